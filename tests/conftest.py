@@ -1,0 +1,23 @@
+"""Shared helpers for the tests."""
+
+import numpy as np
+import pytest
+
+import visctrl as vc
+
+
+def xi_hat(result):
+    """Identified xi as a complex array."""
+    return result.signals["xi[0]"] + 1j * result.signals["xi[1]"]
+
+
+def rel_xi_error(result):
+    """|xi_hat - xi| / |xi| at every output time."""
+    xi = result.scenario.camera.xi
+    return np.abs(xi_hat(result) - xi) / abs(xi)
+
+
+@pytest.fixture(scope="session")
+def paper_kinematic_short():
+    """The paper's kinematic case over 2 s."""
+    return vc.simulate(vc.Scenario.paper().replace(simulation={"duration": 2.0}))

@@ -1,0 +1,149 @@
+"""The command line: outputs, and one-line errors with a non-zero exit."""
+
+import csv
+import json
+import re
+import subprocess
+import sys
+
+import pytest
+
+from visctrl.cli import main
+
+SHORT = """
+[arm]
+link_lengths = [0.3, 0.21]
+[simulation]
+duration = 0.2
+rtol = 1e-8
+atol = 1e-8
+"""
+
+
+def _run_cli(*args):
+    return subprocess.run(
+        [sys.executable, "-m", "visctrl", *args], capture_output=True, text=True, timeout=300
+    )
+
+
+def test_simulate_writes_signals_and_metrics(tmp_path):
+    f = tmp_path / "s.toml"
+    f.write_text(SHORT + '[robot]\nmodel = "dynamic"\n')
+    assert main(["simulate", str(f), "--out", str(tmp_path / "out"), "--no-figures"]) == 0
+    with open(tmp_path / "out" / "signals.csv") as fh:
+        rows = list(csv.reader(fh))
+    header = rows[0]
+    assert header[0] == "time"
+    for name in ("xs[0]", "xs[1]", "xsd[0]", "xsd[1]", "xi[0]", "xi[1]", "u[0]", "u[1]"):
+        assert name in header
+    for name in ("q[0]", "q[1]", "dq[0]", "dq[1]", "tau[0]", "tau[1]"):
+        assert name in header
+    assert len(rows) == 1 + 201
+    assert float(rows[-1][0]) == pytest.approx(0.2)
+    m = json.loads((tmp_path / "out" / "metrics.json").read_text())
+    for key in (
+        "xi_true",
+        "xi_final",
+        "xi_rel_err_final",
+        "alpha_hat",
+        "theta_hat_deg",
+        "err_px_at",
+        "err_final",
+        "err_max",
+        "ise",
+        "u_peak",
+        "tau_peak",
+        "wall_s",
+        "backend",
+    ):
+        assert key in m
+    assert m["xi_rel_err_final"] < 1e-6
+    assert not list((tmp_path / "out").glob("*.png"))
+
+
+def test_reproduce_writes_both_cases_with_figures(tmp_path):
+    out = tmp_path / "rep"
+    assert main(["reproduce", "--out", str(out), "--duration", "0.1"]) == 0
+    for case in ("kinematic", "dynamic"):
+        d = out / case
+        assert (d / "signals.csv").is_file() and (d / "metrics.json").is_file()
+        pngs = {p.name for p in d.glob("*.png")}
+        assert {
+            "tracking_errors.png",
+            "control_inputs.png",
+            "screen_tracking.png",
+            "task_tracking.png",
+            "xi_identification.png",
+        } <= pngs
+    assert "dynamic_response.png" in {p.name for p in (out / "dynamic").glob("*.png")}
+    summary = (out / "summary.md").read_text()
+    assert "| kinematic |" in summary and "| dynamic |" in summary
+
+
+@pytest.mark.parametrize(
+    "body, key",
+    [
+        ("[camera]\ndepth = 0.005\n", "camera.depth"),
+        ("[camera]\nscale = -1.0\n", "camera.scale"),
+        ("[identifier]\ndelta = 0.0\n", "identifier.delta"),
+        ("[camera]\ndepth = nan\n", "camera.depth"),
+        ("[arm]\nq0 = [1.0, 2.0, 3.0]\n", "arm.q0"),
+        ("[camera]\nzoom = 2.0\n", "camera.zoom"),
+        ('[reference]\nshape = "square"\n', "reference.shape"),
+        ("[reference]\nradius = 0.4\n", "reference"),
+        ("[arm]\nq0 = [1.0, 0.0]\n", "arm.q0"),
+    ],
+)
+def test_bad_scenario_is_one_line_error(tmp_path, body, key):
+    f = tmp_path / "bad.toml"
+    text = SHORT.replace("[arm]\nlink_lengths = [0.3, 0.21]\n", "")
+    if "[arm]" in body:
+        body = body.replace("[arm]\n", "[arm]\nlink_lengths = [0.3, 0.21]\n")
+    else:
+        text = "[arm]\nlink_lengths = [0.3, 0.21]\n" + text
+    f.write_text(text + body)
+    proc = _run_cli("simulate", str(f), "--out", str(tmp_path / "o"), "--no-figures")
+    assert proc.returncode != 0
+    lines = proc.stderr.strip().splitlines()
+    assert len(lines) == 1, proc.stderr
+    assert "Traceback" not in proc.stderr
+    assert key in lines[0]
+
+
+def test_missing_file_and_bad_toml(tmp_path):
+    proc = _run_cli("simulate", str(tmp_path / "nope.toml"), "--out", str(tmp_path / "o"))
+    assert proc.returncode != 0 and "nope.toml" in proc.stderr and "Traceback" not in proc.stderr
+    f = tmp_path / "broken.toml"
+    f.write_text("[camera\n")
+    proc = _run_cli("simulate", str(f), "--out", str(tmp_path / "o"))
+    assert proc.returncode != 0 and "TOML" in proc.stderr
+    assert len(proc.stderr.strip().splitlines()) == 1
+
+
+def test_singular_during_run_says_when_and_where(tmp_path):
+    # A point across the base: the end point's path runs through the inner
+    # rim of the workspace, where q2 passes pi.
+    f = tmp_path / "sing.toml"
+    f.write_text(
+        "[arm]\nlink_lengths = [0.3, 0.21]\n"
+        '[reference]\nshape = "point"\ncenter = [-0.05, -0.35]\n'
+        "[simulation]\nduration = 1.0\nrtol = 1e-8\natol = 1e-8\n"
+    )
+    out = tmp_path / "o"
+    proc = _run_cli("simulate", str(f), "--out", str(out), "--no-figures")
+    assert proc.returncode != 0
+    assert "Traceback" not in proc.stderr
+    assert len(proc.stderr.strip().splitlines()) == 1
+    assert re.search(r"singular at t = 0\.\d+ s, q = \[", proc.stderr)
+    # What was integrated before the failure is kept.
+    with open(out / "signals.csv") as fh:
+        rows = list(csv.reader(fh))
+    assert len(rows) > 2
+    m = json.loads((out / "metrics.json").read_text())
+    assert "singular" in m["failed"]
+
+
+def test_help_lists_commands():
+    proc = _run_cli("--help")
+    assert proc.returncode == 0
+    assert "reproduce" in proc.stdout and "simulate" in proc.stdout

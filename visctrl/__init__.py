@@ -1,0 +1,63 @@
+"""visctrl: uncalibrated fixed-camera visual servoing of planar arms, for python-control."""
+
+from .arm import dynamic_arm, kinematic_arm
+from .block import MODE_TIME, Block, SimulationError, block_of, initial_state
+from .camera import camera
+from .controllers import calibrated_pi_controller, joint_pd, pi_controller
+from .identifier import algebraic_identifier, alpha_theta, xi_from_alpha_theta
+from .loops import build_loop, dynamic_loop, kinematic_loop, loop_outputs, switch_times
+from .metrics import compute_metrics, tracking_error
+from .reference import reference
+from .scenario import (
+    ArmSpec,
+    CameraSpec,
+    ControllerSpec,
+    IdentifierSpec,
+    ReferenceSpec,
+    RobotSpec,
+    Scenario,
+    ScenarioError,
+    SimulationSpec,
+    load_scenario,
+)
+from .simulate import Result, simulate, simulate_loop
+
+__all__ = [
+    "ArmSpec",
+    "Block",
+    "CameraSpec",
+    "ControllerSpec",
+    "IdentifierSpec",
+    "MODE_TIME",
+    "ReferenceSpec",
+    "Result",
+    "RobotSpec",
+    "Scenario",
+    "ScenarioError",
+    "SimulationError",
+    "SimulationSpec",
+    "algebraic_identifier",
+    "alpha_theta",
+    "block_of",
+    "build_loop",
+    "calibrated_pi_controller",
+    "camera",
+    "dynamic_arm",
+    "dynamic_loop",
+    "initial_state",
+    "joint_pd",
+    "kinematic_arm",
+    "kinematic_loop",
+    "loop_outputs",
+    "pi_controller",
+    "reference",
+    "simulate",
+    "simulate_loop",
+    "compute_metrics",
+    "tracking_error",
+    "load_scenario",
+    "switch_times",
+    "xi_from_alpha_theta",
+]
+
+__version__ = "0.1.0"

@@ -1,0 +1,132 @@
+"""Planar arm blocks: the kinematic arm and the rigid-body (dynamic) arm."""
+
+from __future__ import annotations
+
+import casadi as ca
+import control as ct
+import numpy as np
+
+from .block import Block, Check, symbols
+from .kinematics import (
+    SINGULARITY_TOL,
+    bias_vector,
+    inertia_matrix,
+    jacobian,
+    joint_velocity,
+    kinetic_energy,
+    manipulability,
+)
+from .scenario import ArmSpec
+from .signals import labels
+
+__all__ = ["kinematic_arm", "dynamic_arm", "singularity_check"]
+
+
+def singularity_check(name: str, q: ca.SX, lengths) -> Check:
+    """A :class:`Check` that stops a run where ``J(q)`` turns singular."""
+    w = manipulability(jacobian(q, lengths), lengths)
+
+    def message(t, x, u):
+        return (
+            f"{name}: Jacobian singular at t = {t:.4f} s, q = "
+            f"[{', '.join(f'{v:.4f}' for v in x[: q.numel()])}] rad "
+            f"(manipulability below {SINGULARITY_TOL:g})"
+        )
+
+    return Check(w - SINGULARITY_TOL, message)
+
+
+def kinematic_arm(arm: ArmSpec | None = None, *, name: str = "arm") -> ct.NonlinearIOSystem:
+    """Kinematic arm ``dq = J(q)^+ u`` with outputs ``q`` and ``vel = J(q) dq``.
+
+    Parameters
+    ----------
+    arm : ArmSpec, optional
+        Geometry and initial configuration (default: the paper's arm).
+    name : str
+        System name.
+
+    Returns
+    -------
+    control.NonlinearIOSystem
+        Inputs ``u[0..1]``; outputs ``q[i]``, ``vel[0..1]``; states ``q[i]``.
+
+    Examples
+    --------
+    >>> sys = kinematic_arm()
+    >>> sys.input_labels, sys.output_labels
+    (['u[0]', 'u[1]'], ['q[0]', 'q[1]', 'vel[0]', 'vel[1]'])
+    """
+    arm = ArmSpec() if arm is None else arm
+    n = arm.n
+    t, ts, q, u, p = symbols(n, 2, 0)
+    J = jacobian(q, arm.link_lengths)
+    dq = joint_velocity(J, u, arm.link_lengths)
+    block = Block(
+        name,
+        t=t,
+        ts=ts,
+        x=q,
+        u=u,
+        p=p,
+        dx=dq,
+        y=ca.vertcat(q, J @ dq),
+        states=labels("q", n),
+        inputs=labels("u", 2),
+        outputs=labels("q", n) + labels("vel", 2),
+        params=(),
+        p_values=(),
+        x0=arm.q0,
+        checks=(singularity_check(name, q, arm.link_lengths),),
+    )
+    return block.iosys()
+
+
+def dynamic_arm(arm: ArmSpec | None = None, *, name: str = "arm") -> ct.NonlinearIOSystem:
+    """Rigid-body arm ``H(q) ddq + C(q, dq) dq = tau`` (``G = 0``, horizontal plane).
+
+    ``H`` and ``C`` follow from the Lagrangian by CasADi.
+
+    Parameters
+    ----------
+    arm : ArmSpec, optional
+        Geometry, mass properties and initial state (default: the paper's arm).
+    name : str
+        System name.
+
+    Returns
+    -------
+    control.NonlinearIOSystem
+        Inputs ``tau[i]``; outputs ``q[i]``, ``dq[i]``, ``vel[0..1]``; states ``q[i]``, ``dq[i]``.
+
+    Examples
+    --------
+    >>> dynamic_arm().output_labels
+    ['q[0]', 'q[1]', 'dq[0]', 'dq[1]', 'vel[0]', 'vel[1]']
+    """
+    arm = ArmSpec() if arm is None else arm
+    n = arm.n
+    t, ts, x, tau, p = symbols(2 * n, n, 0)
+    q, dq = x[:n], x[n:]
+    T = kinetic_energy(q, dq, arm.link_lengths, arm.com_lengths, arm.masses, arm.inertias)
+    H = inertia_matrix(T, dq)
+    c = bias_vector(T, q, dq)
+    ddq = ca.solve(H, tau - c)
+    J = jacobian(q, arm.link_lengths)
+    block = Block(
+        name,
+        t=t,
+        ts=ts,
+        x=x,
+        u=tau,
+        p=p,
+        dx=ca.vertcat(dq, ddq),
+        y=ca.vertcat(q, dq, J @ dq),
+        states=labels("q", n) + labels("dq", n),
+        inputs=labels("tau", n),
+        outputs=labels("q", n) + labels("dq", n) + labels("vel", 2),
+        params=(),
+        p_values=(),
+        x0=np.concatenate([arm.q0, arm.dq0]),
+    )
+    return block.iosys()

@@ -1,0 +1,235 @@
+"""One CasADi definition of a block, and its python-control system.
+
+A :class:`Block` holds the symbolic expressions of a continuous-time block:
+the state derivative ``dx = f(t, ts, x, u, p)`` and the output
+``y = g(t, ts, x, u, p)``.  ``t`` is time; ``ts`` is the time at which
+switching laws are decided (``ts = t`` unless the simulator pins it to a
+segment between switch times, see :data:`MODE_TIME`); ``p`` are the block's
+numerical parameters.  :meth:`Block.iosys` returns a
+:class:`control.NonlinearIOSystem` evaluated through ``casadi.Function.buffer``.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+
+import casadi as ca
+import control as ct
+import numpy as np
+
+__all__ = [
+    "Block",
+    "Check",
+    "MODE_TIME",
+    "SimulationError",
+    "block_of",
+    "initial_state",
+    "symbols",
+]
+
+#: python-control parameter that pins the switching clock ``ts`` for one segment.
+MODE_TIME = "visctrl_mode_time"
+
+
+class SimulationError(RuntimeError):
+    """A run left the region where its model is defined (e.g. a singular Jacobian)."""
+
+
+@dataclass(frozen=True)
+class Check:
+    """A scalar expression that must stay positive while the block runs.
+
+    ``message(t, x, u)`` says what went wrong, when and where.
+    """
+
+    expr: ca.SX
+    message: Callable[[float, np.ndarray, np.ndarray], str]
+
+
+class _Evaluator:
+    """A CasADi function bound to preallocated NumPy buffers (about 1 us a call).
+
+    The buffer object is kept as an attribute for as long as the evaluator
+    lives: letting it go while its trigger is still in use crashes the
+    interpreter.
+    """
+
+    def __init__(self, fn: ca.Function, p: np.ndarray):
+        self.fn = fn
+        self.buffer, self.trigger = fn.buffer()
+        self.t = np.zeros(1)
+        self.ts = np.zeros(1)
+        self.x = np.zeros(fn.nnz_in(2))
+        self.u = np.zeros(fn.nnz_in(3))
+        self.p = np.array(p, dtype=float)
+        self.args = (self.t, self.ts, self.x, self.u, self.p)
+        self.res = [np.zeros(fn.nnz_out(i)) for i in range(fn.n_out())]
+        for i, a in enumerate(self.args):
+            if a.size:
+                self.buffer.set_arg(i, memoryview(a))
+        for i, r in enumerate(self.res):
+            if r.size:
+                self.buffer.set_res(i, memoryview(r))
+
+    def __call__(self, t, x, u, params):
+        self.t[0] = t
+        self.ts[0] = params.get(MODE_TIME, t) if params else t
+        self.x[:] = x
+        self.u[:] = u
+        self.trigger()
+
+
+class _Dynamics(_Evaluator):
+    def __init__(self, fn, p, block: Block):
+        super().__init__(fn, p)
+        self.block = block
+
+    def __call__(self, t, x, u, params):
+        _Evaluator.__call__(self, t, x, u, params)
+        if len(self.res) > 1 and not (self.res[1] > 0).all():
+            i = int(np.flatnonzero(~(self.res[1] > 0))[0])
+            raise SimulationError(self.block.checks[i].message(t, self.x.copy(), self.u.copy()))
+        return self.res[0].copy()
+
+
+class _Output(_Evaluator):
+    def __call__(self, t, x, u, params):
+        _Evaluator.__call__(self, t, x, u, params)
+        return self.res[0].copy()
+
+
+class Block:
+    """A continuous-time block defined once by CasADi expressions.
+
+    Parameters
+    ----------
+    name : str
+        System name (DESIGN §4).
+    t, ts : casadi.SX
+        Scalar symbols for time and for the switching clock.
+    x, u, p : casadi.SX
+        Column symbols for the state, the input and the parameters.
+    dx, y : casadi.SX
+        State derivative and output expressions.
+    states, inputs, outputs, params : sequence of str
+        Labels of the elements of ``x``, ``u``, ``y`` and ``p``.
+    p_values, x0 : array_like
+        Parameter values and default initial state.
+    checks : sequence of Check
+        Conditions that stop a run with :class:`SimulationError`.
+    switch_times : sequence of float
+        Times at which the block's expressions switch law.
+    """
+
+    def __init__(
+        self,
+        name: str,
+        *,
+        t: ca.SX,
+        ts: ca.SX,
+        x: ca.SX,
+        u: ca.SX,
+        p: ca.SX,
+        dx: ca.SX,
+        y: ca.SX,
+        states: Sequence[str],
+        inputs: Sequence[str],
+        outputs: Sequence[str],
+        params: Sequence[str],
+        p_values,
+        x0,
+        checks: Sequence[Check] = (),
+        switch_times: Sequence[float] = (),
+    ):
+        self.name = name
+        self.t, self.ts, self.x, self.u, self.p = t, ts, x, u, p
+        self.dx = ca.densify(ca.vec(dx)) if x.numel() else ca.SX(0, 1)
+        self.y = ca.densify(ca.vec(y))
+        self.states, self.inputs = tuple(states), tuple(inputs)
+        self.outputs, self.params = tuple(outputs), tuple(params)
+        self.p_values = np.asarray(p_values, dtype=float).reshape(-1)
+        self.x0 = np.asarray(x0, dtype=float).reshape(-1)
+        self.checks = tuple(checks)
+        self.switch_times = tuple(sorted(float(s) for s in switch_times))
+        sizes = {
+            "states": (len(self.states), x.numel()),
+            "inputs": (len(self.inputs), u.numel()),
+            "outputs": (len(self.outputs), self.y.numel()),
+            "params": (len(self.params), p.numel()),
+            "p_values": (self.p_values.size, p.numel()),
+            "x0": (self.x0.size, x.numel()),
+        }
+        for what, (given, expected) in sizes.items():
+            if given != expected:
+                raise ValueError(f"{what}: {name} has {expected} entries, got {given}")
+        args = [t, ts, x, u, p]
+        self.output_function = ca.Function(f"{name}_out", args, [self.y])
+        chk = ca.vertcat(*[c.expr for c in self.checks]) if self.checks else ca.SX(0, 1)
+        self.dynamics_function = ca.Function(f"{name}_dyn", args, [self.dx, chk])
+
+    def __repr__(self) -> str:
+        return (
+            f"<Block {self.name}: {len(self.inputs)} in, {len(self.outputs)} out, "
+            f"{len(self.states)} states>"
+        )
+
+    def iosys(self) -> ct.NonlinearIOSystem:
+        """The block as a named :class:`control.NonlinearIOSystem`.
+
+        The returned system keeps a reference to this block
+        (``sys.visctrl_block``) so that loops built from it can be compiled.
+        """
+        out = _Output(self.output_function, self.p_values)
+        upd = None
+        if self.states:
+            upd = _Dynamics(self.dynamics_function, self.p_values, self)
+        sys = ct.nlsys(
+            upd,
+            out,
+            inputs=list(self.inputs),
+            outputs=list(self.outputs),
+            name=self.name,
+            **({"states": list(self.states)} if self.states else {}),
+        )
+        sys.visctrl_block = self
+        return sys
+
+
+def block_of(sys: ct.InputOutputSystem) -> Block:
+    """The :class:`Block` behind a system made by a visctrl factory.
+
+    Raises
+    ------
+    TypeError
+        If ``sys`` was not made by a visctrl factory.
+    """
+    block = getattr(sys, "visctrl_block", None)
+    if block is None:
+        raise TypeError(f"sys: {sys.name!r} is not a visctrl block")
+    return block
+
+
+def initial_state(loop: ct.InterconnectedSystem) -> np.ndarray:
+    """Initial state of a loop of visctrl blocks: each block's ``x0`` in ``syslist`` order.
+
+    Examples
+    --------
+    >>> import visctrl
+    >>> loop = visctrl.kinematic_loop(visctrl.Scenario.paper())
+    >>> initial_state(loop).shape == (loop.nstates,)
+    True
+    """
+    parts = [block_of(s).x0 for s in loop.syslist]
+    return np.concatenate(parts) if parts else np.zeros(0)
+
+
+def symbols(nx: int, nu: int, n_p: int):
+    """Fresh symbols ``t, ts, x, u, p`` for a block definition."""
+    return (
+        ca.SX.sym("t"),
+        ca.SX.sym("ts"),
+        ca.SX.sym("x", nx),
+        ca.SX.sym("u", nu),
+        ca.SX.sym("p", n_p),
+    )

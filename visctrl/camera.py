@@ -1,0 +1,80 @@
+"""Fixed camera block: ``x_s = alpha R(theta) f(q) + beta`` (eq. 4)."""
+
+from __future__ import annotations
+
+import casadi as ca
+import control as ct
+
+from .block import Block, symbols
+from .kinematics import forward_kinematics
+from .scenario import ArmSpec, CameraSpec
+from .signals import labels
+
+__all__ = ["camera", "complex_mul", "complex_div"]
+
+
+def complex_mul(a, b):
+    """Product of two complex numbers stored as pairs ``(re, im)``."""
+    return ca.vertcat(a[0] * b[0] - a[1] * b[1], a[0] * b[1] + a[1] * b[0])
+
+
+def complex_div(a, b, *, safe: bool = False):
+    """Quotient ``a / b`` of pairs; with ``safe`` a zero divisor gives zero, not NaN.
+
+    python-control evaluates every output once with zero inputs, so a division
+    by an input must survive ``b = 0``.
+    """
+    den = b[0] ** 2 + b[1] ** 2
+    if safe:
+        den = ca.if_else(den > 0, den, ca.inf)
+    return ca.vertcat(a[0] * b[0] + a[1] * b[1], a[1] * b[0] - a[0] * b[1]) / den
+
+
+def camera(
+    spec: CameraSpec | None = None, arm: ArmSpec | None = None, *, name: str = "camera"
+) -> ct.NonlinearIOSystem:
+    """Camera block ``q -> xs`` for the end point of ``arm``.
+
+    The parameters ``xi = alpha exp(j theta)`` and ``beta`` are the block's
+    runtime parameters (``xi_re, xi_im, beta_0, beta_1``).
+
+    Parameters
+    ----------
+    spec : CameraSpec, optional
+        Physical or direct camera parameters (default: the paper's camera).
+    arm : ArmSpec, optional
+        The arm whose end point is imaged (default: the paper's arm).
+    name : str
+        System name.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> cam = camera()
+    >>> xs = cam.output(0, [], [2.0, -1.5])
+    >>> xs.shape
+    (2,)
+    """
+    spec = CameraSpec() if spec is None else spec
+    arm = ArmSpec() if arm is None else arm
+    n = arm.n
+    t, ts, x, q, p = symbols(0, n, 4)
+    xs = complex_mul(p[0:2], forward_kinematics(q, arm.link_lengths)) + p[2:4]
+    xi, beta = spec.xi, spec.beta_value
+    block = Block(
+        name,
+        t=t,
+        ts=ts,
+        x=x,
+        u=q,
+        p=p,
+        dx=ca.SX(0, 1),
+        y=xs,
+        states=(),
+        inputs=labels("q", n),
+        outputs=labels("xs", 2),
+        params=("xi_re", "xi_im", "beta_0", "beta_1"),
+        p_values=(xi.real, xi.imag, beta.real, beta.imag),
+        x0=(),
+    )
+    return block.iosys()

@@ -1,0 +1,161 @@
+"""Controller blocks: the certainty-equivalence image-space PI law and the joint PD loop."""
+
+from __future__ import annotations
+
+import casadi as ca
+import control as ct
+import numpy as np
+
+from .arm import singularity_check
+from .block import Block, symbols
+from .camera import complex_div
+from .kinematics import jacobian, joint_velocity
+from .scenario import ArmSpec, ControllerSpec, RobotSpec
+from .signals import labels
+
+__all__ = ["pi_controller", "calibrated_pi_controller", "joint_pd"]
+
+
+def _pi_block(spec: ControllerSpec, xi_input: bool, xi_true: complex, name: str):
+    nu = 8 if xi_input else 6
+    t, ts, integral, u, p = symbols(2, nu, 4 if xi_input else 6)
+    xs, xsd, dxsd = u[0:2], u[2:4], u[4:6]
+    k1, k0 = p[0:2], p[2:4]
+    xi = u[6:8] if xi_input else p[4:6]
+    err = xs - xsd
+    v = dxsd - k1 * err - k0 * integral
+    inputs = labels("xs", 2) + labels("xsd", 2) + labels("dxsd", 2)
+    params = ["k1_0", "k1_1", "k0_0", "k0_1"]
+    values = [*spec.k1, *spec.k0]
+    if xi_input:
+        inputs += labels("xi", 2)
+    else:
+        params += ["xi_re", "xi_im"]
+        values += [xi_true.real, xi_true.imag]
+    return Block(
+        name,
+        t=t,
+        ts=ts,
+        x=integral,
+        u=u,
+        p=p,
+        dx=err,
+        y=complex_div(v, xi, safe=True),
+        states=("int_err_0", "int_err_1"),
+        inputs=inputs,
+        outputs=labels("u", 2),
+        params=params,
+        p_values=values,
+        x0=np.zeros(2),
+    ).iosys()
+
+
+def pi_controller(
+    spec: ControllerSpec | None = None, *, name: str = "controller"
+) -> ct.NonlinearIOSystem:
+    """Certainty-equivalence PI law of eq. (12) on the estimate ``xi``.
+
+    ``v = dxsd - K1 (xs - xsd) - K0 int (xs - xsd)`` and ``u = v / xi`` (complex
+    division, equal to ``alpha^-1 R(theta)^T v``).  With ``xi`` exact the error
+    obeys ``de/dt + K1 e + K0 int e = 0``.
+
+    Parameters
+    ----------
+    spec : ControllerSpec, optional
+        Gains ``k1``, ``k0`` (default ``diag(10, 10)``, ``diag(25, 25)``).
+    name : str
+        System name.
+
+    Returns
+    -------
+    control.NonlinearIOSystem
+        Inputs ``xs``, ``xsd``, ``dxsd``, ``xi``; output ``u``; states ``int_err_0..1``.
+
+    Examples
+    --------
+    >>> ctrl = pi_controller()
+    >>> ctrl.input_labels[-2:], ctrl.output_labels
+    (['xi[0]', 'xi[1]'], ['u[0]', 'u[1]'])
+    """
+    spec = ControllerSpec() if spec is None else spec
+    return _pi_block(spec, True, 0j, name)
+
+
+def calibrated_pi_controller(
+    xi: complex, spec: ControllerSpec | None = None, *, name: str = "controller"
+) -> ct.NonlinearIOSystem:
+    """The PI law of eq. (12) with the true ``xi`` (a calibrated camera), for reference.
+
+    Parameters
+    ----------
+    xi : complex
+        The true ``alpha exp(j theta)`` (px/m).
+    spec : ControllerSpec, optional
+        Gains.
+    name : str
+        System name.
+
+    Examples
+    --------
+    >>> calibrated_pi_controller(-400 + 0j).input_labels
+    ['xs[0]', 'xs[1]', 'xsd[0]', 'xsd[1]', 'dxsd[0]', 'dxsd[1]']
+    """
+    spec = ControllerSpec() if spec is None else spec
+    return _pi_block(spec, False, complex(xi), name)
+
+
+def joint_pd(
+    robot: RobotSpec | None = None, arm: ArmSpec | None = None, *, name: str = "joint_pd"
+) -> ct.NonlinearIOSystem:
+    """Resolved-rate joint PD loop (DESIGN §1).
+
+    ``dqd = J(q)^-1 u``; the state ``q_d`` integrates ``dqd`` from ``q(0)``;
+    ``tau = Kp (q_d - q) + Kv (dqd - dq)``.
+
+    Parameters
+    ----------
+    robot : RobotSpec, optional
+        Gains ``kp``, ``kv`` (default: the paper's).
+    arm : ArmSpec, optional
+        The arm (its geometry gives ``J``, its ``q0`` the initial ``q_d``).
+    name : str
+        System name.
+
+    Returns
+    -------
+    control.NonlinearIOSystem
+        Inputs ``q``, ``dq``, ``u``; outputs ``tau``, ``dqd``; states ``qd[i]``.
+
+    Examples
+    --------
+    >>> joint_pd().output_labels
+    ['tau[0]', 'tau[1]', 'dqd[0]', 'dqd[1]']
+    """
+    arm = ArmSpec() if arm is None else arm
+    robot = RobotSpec() if robot is None else robot
+    n = arm.n
+    kp, kv = robot.kp, robot.kv
+    if len(kp) != n or len(kv) != n:
+        raise ValueError(f"robot: kp and kv need {n} gains each, got {len(kp)} and {len(kv)}")
+    t, ts, qd, u, p = symbols(n, 2 * n + 2, 2 * n)
+    q, dq, v = u[:n], u[n : 2 * n], u[2 * n :]
+    dqd = joint_velocity(jacobian(q, arm.link_lengths), v, arm.link_lengths)
+    tau = p[:n] * (qd - q) + p[n:] * (dqd - dq)
+    block = Block(
+        name,
+        t=t,
+        ts=ts,
+        x=qd,
+        u=u,
+        p=p,
+        dx=dqd,
+        y=ca.vertcat(tau, dqd),
+        states=[f"qd[{i}]" for i in range(n)],
+        inputs=labels("q", n) + labels("dq", n) + labels("u", 2),
+        outputs=labels("tau", n) + labels("dqd", n),
+        params=[f"kp_{i}" for i in range(n)] + [f"kv_{i}" for i in range(n)],
+        p_values=(*kp, *kv),
+        x0=arm.q0,
+        checks=(singularity_check(name, q, arm.link_lengths),),
+    )
+    return block.iosys()

@@ -1,0 +1,182 @@
+"""Algebraic on-line identifier of ``xi = alpha exp(j theta)`` (paper §4, DESIGN §2).
+
+From ``dz/dt = xi v`` (``z = xs[0] + j xs[1]``, ``v = vel[0] + j vel[1]``)::
+
+    paper form:            xi = [(t - t0) z - int z] / int (s - t0) v
+    double-integral form:  xi = int (2s - t - t0) z / int (t - s)(s - t0) v
+
+Both are exact for every ``t > t0`` at which the denominator is non-zero: the
+initial condition and ``beta`` are annihilated.  The running integrals are the
+block's states.  A constant ``z_ref`` is subtracted from ``z`` inside the
+integrals; both numerators are invariant to it, and taking it near the first
+measurement removes the cancellation between ``(t - t0) z`` and ``int z`` at
+small ``t - t0``.
+"""
+
+from __future__ import annotations
+
+import math
+
+import casadi as ca
+import control as ct
+import numpy as np
+
+from .block import Block, symbols
+from .camera import complex_div
+from .scenario import FORMS, IdentifierSpec
+from .signals import labels
+
+__all__ = ["algebraic_identifier", "alpha_theta", "xi_from_alpha_theta"]
+
+_PARAMS = ("t0", "delta", "prior_re", "prior_im", "guard", "hold_rate", "z_ref_0", "z_ref_1")
+
+
+def alpha_theta(xi) -> tuple[float, float]:
+    """``(alpha, theta)`` of ``xi`` by the errata's convention (``alpha < 0``).
+
+    Eq. (16) of the paper, ``alpha = |xi|``, ``theta = arctan(xi2 / xi1)``, contradicts
+    ``alpha < 0`` and loses the quadrant; the sign of ``alpha`` is known from
+    ``depth > focal_length``, so ``alpha = -|xi|`` and ``theta = atan2(-xi2, -xi1)``.
+
+    Parameters
+    ----------
+    xi : complex or pair
+        ``xi`` as a complex number or ``(re, im)``.
+
+    Returns
+    -------
+    alpha : float
+        Scale (px/m), negative.
+    theta : float
+        Rotation (rad) in ``(-pi, pi]``.
+
+    Examples
+    --------
+    >>> a, th = alpha_theta(xi_from_alpha_theta(-402.0, math.radians(135)))
+    >>> round(a, 6), round(math.degrees(th), 6)
+    (-402.0, 135.0)
+    """
+    xi = complex(*xi) if not isinstance(xi, (complex, float, int)) else complex(xi)
+    return -abs(xi), math.atan2(-xi.imag, -xi.real)
+
+
+def xi_from_alpha_theta(alpha: float, theta: float) -> complex:
+    """``xi = alpha exp(j theta)``."""
+    return alpha * complex(math.cos(theta), math.sin(theta))
+
+
+def algebraic_identifier(
+    spec: IdentifierSpec | None = None,
+    *,
+    z_ref=(0.0, 0.0),
+    velocity_signal: str = "vel",
+    name: str = "identifier",
+) -> ct.NonlinearIOSystem:
+    """Algebraic identifier block ``xs, vel -> xi``.
+
+    Before ``t0 + delta`` the output is the prior; afterwards the estimate,
+    except while the denominator is small (``|D| <= guard * int |w v|``, with
+    ``w`` the form's weight), when it holds the last good value.  The held
+    value is a state that tracks the estimate at ``hold_rate`` while it is good.
+    ``guard = 0`` switches the guard off.
+
+    Parameters
+    ----------
+    spec : IdentifierSpec, optional
+        Form, ``t0``, ``delta``, prior, guard and hold rate.
+    z_ref : pair, optional
+        Constant subtracted from ``xs`` inside the integrals (px); the estimate
+        does not depend on it, its rounding error does.  The loop builders use
+        the first measurement.
+    velocity_signal : str
+        Name of the velocity input: ``vel`` (measured ``J(q) dq``) or ``u`` (command).
+    name : str
+        System name.
+
+    Returns
+    -------
+    control.NonlinearIOSystem
+        Inputs ``xs[0..1]``, ``vel[0..1]`` (or ``u[0..1]``); outputs ``xi[0..1]``.
+
+    Examples
+    --------
+    >>> ident = algebraic_identifier()
+    >>> ident.input_labels, ident.output_labels
+    (['xs[0]', 'xs[1]', 'vel[0]', 'vel[1]'], ['xi[0]', 'xi[1]'])
+    """
+    spec = IdentifierSpec() if spec is None else spec
+    if spec.form not in FORMS:  # pragma: no cover - IdentifierSpec checks it
+        raise ValueError(f"form: unknown identifier form {spec.form!r}")
+    paper = spec.form == "paper"
+    nx = 7 if paper else 12
+    t, ts, x, u, p = symbols(nx, 4, len(_PARAMS))
+    t0, delta, prior, guard, rate, z_ref_s = p[0], p[1], p[2:4], p[4], p[5], p[6:8]
+    z, v = u[0:2] - z_ref_s, u[2:4]
+    tau = t - t0
+    on = ts >= t0
+    active = ts >= t0 + delta
+    speed = ca.sqrt(v[0] ** 2 + v[1] ** 2)
+    if paper:
+        Z, V, E, hold = x[0:2], x[2:4], x[4], x[5:7]
+        N = tau * z - Z
+        D = V
+        scale = E
+        rates = ca.vertcat(z, tau * v, tau * speed)
+        states = ("int_z_0", "int_z_1", "int_tv_0", "int_tv_1", "int_t_speed")
+    else:
+        Z, Zt, V, Vt, E, Et, hold = x[0:2], x[2:4], x[4:6], x[6:8], x[8], x[9], x[10:12]
+        N = 2 * Zt - tau * Z
+        D = tau * V - Vt
+        scale = tau * E - Et
+        rates = ca.vertcat(z, tau * z, tau * v, tau**2 * v, tau * speed, tau**2 * speed)
+        states = (
+            "int_z_0",
+            "int_z_1",
+            "int_tz_0",
+            "int_tz_1",
+            "int_tv_0",
+            "int_tv_1",
+            "int_t2v_0",
+            "int_t2v_1",
+            "int_t_speed",
+            "int_t2_speed",
+        )
+    good = ca.sqrt(D[0] ** 2 + D[1] ** 2) > guard * scale
+    good = ca.logic_and(good, scale > 0)
+    estimate = complex_div(N, D, safe=True)
+    tracked = ca.if_else(good, estimate, hold)
+    xi = ca.if_else(active, tracked, prior)
+    # guard = 0 switches the guard off: the hold is then not tracked either, so
+    # an estimate that runs away where D crosses zero does not drive a state.
+    tracking = ca.logic_and(ca.logic_and(active, good), guard > 0)
+    dhold = ca.if_else(tracking, rate * (estimate - hold), ca.DM.zeros(2))
+    dx = ca.vertcat(ca.if_else(on, rates, ca.DM.zeros(rates.numel())), dhold)
+    prior_v = spec.prior
+    x0 = np.zeros(nx)
+    x0[-2:] = (prior_v.real, prior_v.imag)
+    block = Block(
+        name,
+        t=t,
+        ts=ts,
+        x=x,
+        u=u,
+        p=p,
+        dx=dx,
+        y=xi,
+        states=states + ("hold_0", "hold_1"),
+        inputs=labels("xs", 2) + labels(velocity_signal, 2),
+        outputs=labels("xi", 2),
+        params=_PARAMS,
+        p_values=(
+            spec.t0,
+            spec.delta,
+            prior_v.real,
+            prior_v.imag,
+            spec.guard,
+            spec.hold_rate,
+            *z_ref,
+        ),
+        x0=x0,
+        switch_times=(spec.t0, spec.t0 + spec.delta),
+    )
+    return block.iosys()

@@ -1,0 +1,152 @@
+"""Planar serial-arm kinematics and Lagrangian dynamics, defined once in CasADi.
+
+Every Jacobian here is CasADi's symbolic derivative of the forward kinematics;
+the inertia matrix and the Coriolis/centripetal vector follow from the
+Lagrangian.  Nothing is hand-differentiated.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import casadi as ca
+import numpy as np
+
+__all__ = [
+    "SINGULARITY_TOL",
+    "forward_kinematics",
+    "jacobian",
+    "manipulability",
+    "kinetic_energy",
+    "inertia_matrix",
+    "bias_vector",
+    "joint_velocity",
+    "KinematicsFunctions",
+    "reach_annulus",
+]
+
+#: A configuration is singular when ``sqrt(det(J J^T)) / (sum l)^2`` falls below this.
+SINGULARITY_TOL = 1e-4
+
+
+def _angles(q: ca.SX) -> list:
+    phi, out = 0, []
+    for i in range(q.numel()):
+        phi = phi + q[i]
+        out.append(phi)
+    return out
+
+
+def forward_kinematics(q: ca.SX, lengths: Sequence[float]) -> ca.SX:
+    """End-point position ``f(q)`` (m, robot frame) of a planar chain."""
+    phi = _angles(q)
+    x = sum(l * ca.cos(p) for l, p in zip(lengths, phi, strict=True))
+    y = sum(l * ca.sin(p) for l, p in zip(lengths, phi, strict=True))
+    return ca.vertcat(x, y)
+
+
+def jacobian(q: ca.SX, lengths: Sequence[float]) -> ca.SX:
+    """Analytic Jacobian ``J(q) = df/dq`` (2 x n), CasADi's symbolic derivative."""
+    return ca.jacobian(forward_kinematics(q, lengths), q)
+
+
+def manipulability(J: ca.SX, lengths: Sequence[float]) -> ca.SX:
+    """Scale-free manipulability ``sqrt(det(J J^T)) / (sum l)^2``."""
+    return ca.sqrt(ca.fmax(ca.det(J @ J.T), 0)) / float(sum(lengths)) ** 2
+
+
+def joint_velocity(J: ca.SX, v: ca.SX, lengths: Sequence[float]) -> ca.SX:
+    """Joint velocity ``J^+ v`` (``J^-1 v`` for two links, least norm otherwise).
+
+    Zero where ``J`` is singular, so that an output evaluated at a singular
+    configuration (python-control first evaluates every output with zero
+    inputs) is finite; the blocks' checks stop a run that gets there.
+    """
+    if J.shape[0] == J.shape[1]:
+        dq = ca.solve(J, v)
+    else:
+        dq = J.T @ ca.solve(J @ J.T, v)
+    regular = manipulability(J, lengths) > SINGULARITY_TOL
+    return ca.if_else(regular, dq, ca.DM.zeros(dq.numel()))
+
+
+def kinetic_energy(
+    q: ca.SX,
+    dq: ca.SX,
+    lengths: Sequence[float],
+    com_lengths: Sequence[float],
+    masses: Sequence[float],
+    inertias: Sequence[float],
+) -> ca.SX:
+    """Kinetic energy of the chain: point masses at the centres plus link inertias."""
+    phi = _angles(q)
+    dphi = _angles(dq)
+    T = 0
+    base = ca.vertcat(0, 0)
+    for i in range(q.numel()):
+        c = base + com_lengths[i] * ca.vertcat(ca.cos(phi[i]), ca.sin(phi[i]))
+        vc = ca.jacobian(c, q) @ dq
+        T = T + 0.5 * masses[i] * ca.dot(vc, vc) + 0.5 * inertias[i] * dphi[i] ** 2
+        base = base + lengths[i] * ca.vertcat(ca.cos(phi[i]), ca.sin(phi[i]))
+    return T
+
+
+def inertia_matrix(T: ca.SX, dq: ca.SX) -> ca.SX:
+    """Inertia matrix ``H(q) = d^2 T / d dq^2``."""
+    return ca.hessian(T, dq)[0]
+
+
+def bias_vector(T: ca.SX, q: ca.SX, dq: ca.SX) -> ca.SX:
+    """Coriolis and centripetal torques ``C(q, dq) dq`` from Lagrange's equations.
+
+    ``d/dt dT/d(dq) - dT/dq = H q'' + (d(H dq)/dq) dq - dT/dq``.
+    """
+    H = inertia_matrix(T, dq)
+    return ca.jacobian(H @ dq, q) @ dq - ca.gradient(T, q)
+
+
+class KinematicsFunctions:
+    """Numerical CasADi functions of an arm's geometry, for checks and post-processing.
+
+    Parameters
+    ----------
+    lengths : sequence of float
+        Link lengths (m).
+
+    Examples
+    --------
+    >>> k = KinematicsFunctions((0.3, 0.21))
+    >>> k.position((0.0, 0.0)).round(3).tolist()
+    [0.51, 0.0]
+    """
+
+    def __init__(self, lengths: Sequence[float]):
+        self.lengths = tuple(float(v) for v in lengths)
+        q = ca.SX.sym("q", len(self.lengths))
+        J = jacobian(q, self.lengths)
+        self._fk = ca.Function("fk", [q], [forward_kinematics(q, self.lengths)])
+        self._J = ca.Function("J", [q], [J])
+        self._w = ca.Function("w", [q], [manipulability(J, self.lengths)])
+
+    def position(self, q) -> np.ndarray:
+        """End-point position(s); ``q`` of shape (n,) or (n, N)."""
+        return np.array(self._fk(np.asarray(q, dtype=float))).squeeze()
+
+    def positions(self, q: np.ndarray) -> np.ndarray:
+        """End-point positions (2, N) of joint trajectories ``q`` (n, N)."""
+        return np.array(self._fk.map(q.shape[1])(q))
+
+    def jacobian(self, q) -> np.ndarray:
+        """Jacobian ``J(q)`` (2 x n)."""
+        return np.array(self._J(np.asarray(q, dtype=float)))
+
+    def manipulability(self, q) -> float:
+        """Scale-free manipulability at ``q``; singular below :data:`SINGULARITY_TOL`."""
+        return float(self._w(np.asarray(q, dtype=float)))
+
+
+def reach_annulus(lengths: Sequence[float]) -> tuple[float, float]:
+    """Inner and outer radius (m) of the workspace of a planar chain."""
+    total = float(sum(lengths))
+    inner = max(0.0, max(2 * float(v) - total for v in lengths))
+    return inner, total

@@ -1,0 +1,56 @@
+"""Writing a run to a folder: ``signals.csv``, ``metrics.json``, ``scenario.json``, figures."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+
+from .simulate import Result
+
+__all__ = ["write_run", "write_signals", "summary_table"]
+
+
+def write_signals(result: Result, path: str | Path) -> None:
+    """``signals.csv``: a ``time`` column, then one column per signal name."""
+    names = list(result.signals)
+    data = np.column_stack([result.time] + [result.signals[k] for k in names])
+    np.savetxt(
+        path, data, delimiter=",", header=",".join(["time"] + names), comments="", fmt="%.17g"
+    )
+
+
+def write_run(result: Result, out: str | Path, *, figures: bool = True) -> Path:
+    """Write a run's outputs to the folder ``out`` (created if needed)."""
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    write_signals(result, out / "signals.csv")
+    (out / "metrics.json").write_text(json.dumps(result.metrics, indent=2) + "\n")
+    (out / "scenario.json").write_text(json.dumps(result.scenario.to_dict(), indent=2) + "\n")
+    if figures:
+        from .plots import plot_run
+
+        plot_run(result, out)
+    return out
+
+
+def summary_table(rows: dict[str, dict]) -> str:
+    """A Markdown table of the main metrics of several runs, keyed by case name."""
+    head = (
+        "| case | xi rel. error (final) | alpha_hat | theta_hat (deg) | err @1 s (px) "
+        "| err @3 s (px) | err final (px) | err max (px) | ISE (px² s) | u peak (m/s) "
+        "| tau peak (N m) | wall (s) |"
+    )
+    lines = [head, "|" + "---|" * (head.count("|") - 1)]
+    for case, m in rows.items():
+        at = m.get("err_px_at", {})
+        tau = m.get("tau_peak")
+        lines.append(
+            f"| {case} | {m['xi_rel_err_final']:.2e} | {m['alpha_hat']:.2f} "
+            f"| {m['theta_hat_deg']:.4f} | {at.get('1', float('nan')):.3g} "
+            f"| {at.get('3', float('nan')):.3g} | {m['err_final']:.3g} | {m['err_max']:.4g} "
+            f"| {m['ise']:.4g} | {m['u_peak']:.3g} | {'' if tau is None else f'{tau:.4g}'} "
+            f"| {m['wall_s']:.2f} |"
+        )
+    return "\n".join(lines) + "\n"

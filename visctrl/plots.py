@@ -1,0 +1,179 @@
+"""Figures in the style of the paper's Figs. 2, 3, 5, 7 and 9, plus the identification."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+
+from .kinematics import KinematicsFunctions  # noqa: E402
+from .metrics import tracking_error  # noqa: E402
+from .simulate import Result  # noqa: E402
+
+__all__ = ["FIGURES", "plot_run", "screen_velocity_error"]
+
+#: File name -> (paper figure it corresponds to, caption).
+FIGURES = {
+    "tracking_errors.png": ("Fig. 2", "position and velocity tracking errors in the image"),
+    "control_inputs.png": ("Fig. 3", "Cartesian velocity command u"),
+    "dynamic_response.png": ("Fig. 5", "joint PD response: joint errors and torques"),
+    "screen_tracking.png": ("Fig. 7", "tracking in screen coordinates"),
+    "task_tracking.png": ("Fig. 9", "tracking in task coordinates"),
+    "xi_identification.png": ("§4", "identified xi against the truth"),
+}
+
+
+def screen_velocity_error(result: Result) -> np.ndarray:
+    """``dxs/dt - dxsd`` (px/s), with ``dxs/dt = xi vel`` from the true camera."""
+    s = result.signals
+    xi = result.scenario.camera.xi
+    dz = xi * (s["vel[0]"] + 1j * s["vel[1]"])
+    return np.vstack([dz.real - s["dxsd[0]"], dz.imag - s["dxsd[1]"]])
+
+
+def _save(fig, path: Path):
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def _tracking_errors(r: Result, path: Path):
+    s, t = r.signals, r.time
+    dv = screen_velocity_error(r)
+    fig, ax = plt.subplots(3, 1, figsize=(7, 7.5), sharex=True)
+    for i in range(2):
+        ax[0].plot(t, s[f"xs[{i}]"] - s[f"xsd[{i}]"], label=f"$\\Delta x_{{s{i + 1}}}$")
+        ax[1].plot(t, dv[i], label=f"$\\Delta \\dot x_{{s{i + 1}}}$")
+    ax[0].set_ylabel("position error (px)")
+    ax[1].set_ylabel("velocity error (px/s)")
+    ax[2].semilogy(t, np.maximum(tracking_error(s), 1e-16))
+    ax[2].set_ylabel("$|\\Delta x_s|$ (px)")
+    ax[2].set_xlabel("t (s)")
+    for a in ax[:2]:
+        a.legend(loc="upper right")
+    for a in ax:
+        a.grid(True, alpha=0.3)
+    ax[0].set_title(f"Tracking errors ({r.scenario.robot.model} arm)")
+    _save(fig, path)
+
+
+def _control_inputs(r: Result, path: Path):
+    fig, ax = plt.subplots(figsize=(7, 3.5))
+    for i in range(2):
+        ax.plot(r.time, r.signals[f"u[{i}]"], label=f"$u_{i + 1}$")
+    ax.set_xlabel("t (s)")
+    ax.set_ylabel("u (m/s)")
+    ax.set_title("Control inputs")
+    ax.legend()
+    ax.grid(True, alpha=0.3)
+    _save(fig, path)
+
+
+def _dynamic_response(r: Result, path: Path):
+    n = r.scenario.arm.n
+    t = r.time
+    fig, ax = plt.subplots(3, 1, figsize=(7, 7.5), sharex=True)
+    for i in range(n):
+        ax[0].plot(
+            t,
+            r.states[f"joint_pd_qd[{i}]"] - r.signals[f"q[{i}]"],
+            label=f"$q_{{d{i + 1}}} - q_{i + 1}$",
+        )
+        ax[1].plot(t, r.signals[f"tau[{i}]"], label=f"$\\tau_{i + 1}$")
+    ax[2].semilogy(t, np.maximum(tracking_error(r.signals), 1e-16))
+    ax[0].set_ylabel("joint error (rad)")
+    ax[1].set_ylabel("torque (N m)")
+    ax[2].set_ylabel("$|\\Delta x_s|$ (px)")
+    ax[2].set_xlabel("t (s)")
+    for a in ax[:2]:
+        a.legend(loc="upper right")
+    for a in ax:
+        a.grid(True, alpha=0.3)
+    ax[0].set_title("Dynamic response under the joint PD")
+    _save(fig, path)
+
+
+def _plane(path: Path, desired, actual, *, labels, unit, title, base=False):
+    fig, ax = plt.subplots(figsize=(5.5, 5.5))
+    ax.plot(desired[0], desired[1], "k--", label="desired")
+    ax.plot(actual[0], actual[1], label="end point")
+    ax.plot(actual[0][0], actual[1][0], "o", label="start")
+    if base:
+        ax.plot(0, 0, "ks", label="base")
+    ax.set_xlabel(f"{labels[0]} ({unit})")
+    ax.set_ylabel(f"{labels[1]} ({unit})")
+    ax.set_aspect("equal", adjustable="datalim")
+    ax.set_title(title)
+    ax.legend()
+    ax.grid(True, alpha=0.3)
+    _save(fig, path)
+
+
+def _screen_tracking(r: Result, path: Path):
+    s = r.signals
+    _plane(
+        path,
+        (s["xsd[0]"], s["xsd[1]"]),
+        (s["xs[0]"], s["xs[1]"]),
+        labels=("$x_{s1}$", "$x_{s2}$"),
+        unit="px",
+        title="Tracking in screen coordinates",
+    )
+
+
+def _task_tracking(r: Result, path: Path):
+    n = r.scenario.arm.n
+    q = np.vstack([r.signals[f"q[{i}]"] for i in range(n)])
+    p = KinematicsFunctions(r.scenario.arm.link_lengths).positions(q)
+    _plane(
+        path,
+        r.scenario.task_path(r.time),
+        p,
+        labels=("$x_{r1}$", "$x_{r2}$"),
+        unit="m",
+        title="Tracking in task coordinates",
+        base=True,
+    )
+
+
+def _xi_identification(r: Result, path: Path):
+    s, t = r.signals, r.time
+    xi = r.scenario.camera.xi
+    fig, ax = plt.subplots(3, 1, figsize=(7, 7.5), sharex=True)
+    for i, (name, true) in enumerate((("Re", xi.real), ("Im", xi.imag))):
+        ax[i].plot(t, s[f"xi[{i}]"], label=f"{name} $\\hat\\xi$")
+        ax[i].axhline(true, color="k", ls="--", lw=1, label=f"{name} $\\xi$")
+        ax[i].set_ylabel("px/m")
+        ax[i].legend(loc="lower right")
+    rel = np.abs(s["xi[0]"] + 1j * s["xi[1]"] - xi) / abs(xi)
+    ax[2].semilogy(t, np.maximum(rel, 1e-17))
+    ax[2].set_ylabel("$|\\hat\\xi - \\xi| / |\\xi|$")
+    ax[2].set_xlabel("t (s)")
+    for a in ax:
+        a.grid(True, alpha=0.3)
+    ax[0].set_title("Identified $\\xi$")
+    _save(fig, path)
+
+
+def plot_run(result: Result, out: str | Path) -> list[Path]:
+    """Write the figures of a run to the folder ``out``; return their paths."""
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    makers = {
+        "tracking_errors.png": _tracking_errors,
+        "control_inputs.png": _control_inputs,
+        "screen_tracking.png": _screen_tracking,
+        "task_tracking.png": _task_tracking,
+        "xi_identification.png": _xi_identification,
+    }
+    if result.scenario.robot.model == "dynamic":
+        makers["dynamic_response.png"] = _dynamic_response
+    paths = []
+    for name, make in makers.items():
+        make(result, out / name)
+        paths.append(out / name)
+    return paths

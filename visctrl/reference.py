@@ -1,0 +1,79 @@
+"""Reference generator block: desired screen trajectory ``xsd`` and its derivative ``dxsd``."""
+
+from __future__ import annotations
+
+import casadi as ca
+import control as ct
+
+from .block import Block, symbols
+from .camera import complex_mul
+from .paths import path_point
+from .scenario import CameraSpec, ReferenceSpec
+from .signals import labels
+
+__all__ = ["reference"]
+
+
+def reference(
+    spec: ReferenceSpec | None = None,
+    camera: CameraSpec | None = None,
+    *,
+    name: str = "reference",
+) -> ct.NonlinearIOSystem:
+    """Reference generator with outputs ``xsd[0..1]`` (px) and ``dxsd[0..1]`` (px/s).
+
+    A path given in the task frame (metres, robot frame) is imaged by the true
+    camera, ``xsd = xi p(t) + beta``; one given in the screen frame is used as
+    it is.  ``dxsd`` is CasADi's derivative of ``xsd`` in time.
+
+    Parameters
+    ----------
+    spec : ReferenceSpec, optional
+        Shape, frame, centre, radius and period (default: the paper's circle).
+    camera : CameraSpec, optional
+        True camera that images a task-frame path (default: the paper's camera).
+    name : str
+        System name.
+
+    Examples
+    --------
+    >>> ref = reference()
+    >>> ref.output_labels
+    ['xsd[0]', 'xsd[1]', 'dxsd[0]', 'dxsd[1]']
+    """
+    spec = ReferenceSpec() if spec is None else spec
+    camera = CameraSpec() if camera is None else camera
+    t, ts, x, u, p = symbols(0, 0, 8)
+    center, radius, omega, xi, beta = p[0:2], p[2], p[3], p[4:6], p[6:8]
+    path = ca.vertcat(*path_point(spec.shape, t, center, radius, omega))
+    xsd = complex_mul(xi, path) + beta
+    dxsd = ca.jacobian(xsd, t)
+    if spec.frame == "task":
+        xi_v, beta_v = camera.xi, camera.beta_value
+    else:
+        xi_v, beta_v = 1.0 + 0j, 0j
+    block = Block(
+        name,
+        t=t,
+        ts=ts,
+        x=x,
+        u=u,
+        p=p,
+        dx=ca.SX(0, 1),
+        y=ca.vertcat(xsd, dxsd),
+        states=(),
+        inputs=(),
+        outputs=labels("xsd", 2) + labels("dxsd", 2),
+        params=("center_0", "center_1", "radius", "omega", "xi_re", "xi_im", "beta_0", "beta_1"),
+        p_values=(
+            *spec.center,
+            spec.radius,
+            spec.omega,
+            xi_v.real,
+            xi_v.imag,
+            beta_v.real,
+            beta_v.imag,
+        ),
+        x0=(),
+    )
+    return block.iosys()

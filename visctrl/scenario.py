@@ -1,0 +1,571 @@
+"""Scenario description: frozen dataclasses with every default in one place, and a TOML reader.
+
+A scenario describes a problem (camera, arm, reference, controller, identifier,
+robot model, simulation settings) and nothing about how it is solved.  Every
+value is checked on construction; a bad one raises :class:`ScenarioError`
+whose one-line message starts with the offending key (``camera.depth: ...``).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import tomllib
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from .kinematics import SINGULARITY_TOL, KinematicsFunctions, reach_annulus
+from .paths import SHAPES, path_point
+
+__all__ = [
+    "ScenarioError",
+    "CameraSpec",
+    "ArmSpec",
+    "ReferenceSpec",
+    "ControllerSpec",
+    "IdentifierSpec",
+    "RobotSpec",
+    "SimulationSpec",
+    "Scenario",
+    "load_scenario",
+    "LAWS",
+    "FORMS",
+    "MODELS",
+    "BACKENDS",
+    "METHODS",
+    "REACH_MARGIN",
+]
+
+LAWS = ("algebraic-pi", "calibrated-pi")
+FORMS = ("paper", "double-integral")
+MODELS = ("kinematic", "dynamic")
+BACKENDS = ("control",)
+METHODS = ("RK45", "RK23", "DOP853", "Radau", "BDF", "LSODA")
+VELOCITY_SOURCES = ("measured", "command")
+
+#: The reference must stay this fraction of the arm's total reach inside the annulus.
+REACH_MARGIN = 0.02
+
+# Table 1 of the paper (inertias taken as kg m^2, as printed; see docs/errata.md).
+_PAPER_LENGTHS = (0.3, 0.21)
+_PAPER_ARM = dict(com_lengths=(0.21, 0.18), masses=(10.1, 3.1), inertias=(10.1, 3.1))
+_PAPER_Q0 = (2.0, -1.5)
+
+
+class ScenarioError(ValueError):
+    """A scenario value is invalid; the message names the key."""
+
+
+# ----------------------------------------------------------------------------- checks
+def _number(key: str, value: Any) -> float:
+    if isinstance(value, bool) or not isinstance(value, (int, float, np.floating, np.integer)):
+        raise ScenarioError(f"{key}: expected a number, got {value!r}")
+    try:
+        value = float(value)
+    except OverflowError:
+        raise ScenarioError(f"{key}: number too large, got {value!r:.40}") from None
+    if not math.isfinite(value):
+        raise ScenarioError(f"{key}: must be a finite number, got {value}")
+    return value
+
+
+def _positive(key: str, value: Any, *, strict: bool = True) -> float:
+    value = _number(key, value)
+    if value < 0 or (strict and value == 0):
+        raise ScenarioError(f"{key}: must be {'> 0' if strict else '>= 0'}, got {value:g}")
+    return value
+
+
+def _vector(key: str, value: Any, n: int | None = None) -> tuple[float, ...]:
+    if isinstance(value, (str, bytes)) or not hasattr(value, "__len__"):
+        raise ScenarioError(f"{key}: expected a list of numbers, got {value!r}")
+    if n is not None and len(value) != n:
+        raise ScenarioError(f"{key}: expected {n} values, got {len(value)}")
+    return tuple(_number(f"{key}[{i}]", v) for i, v in enumerate(value))
+
+
+def _positive_vector(key: str, value: Any, n: int | None = None, *, strict=True):
+    vec = _vector(key, value, n)
+    for i, v in enumerate(vec):
+        _positive(f"{key}[{i}]", v, strict=strict)
+    return vec
+
+
+def _choice(key: str, value: Any, choices: tuple[str, ...]) -> str:
+    if value not in choices:
+        raise ScenarioError(f"{key}: unknown value {value!r}; expected one of {', '.join(choices)}")
+    return value
+
+
+def _set(obj, name, value):
+    object.__setattr__(obj, name, value)
+
+
+# ----------------------------------------------------------------------------- sections
+@dataclass(frozen=True)
+class CameraSpec:
+    """Fixed camera above the plane, ``x_s = alpha R(theta) f(q) + beta`` (eq. 4).
+
+    Give the physical parameters (``scale``, ``focal_length``, ``depth``,
+    ``theta_deg``, ``optical_axis``, ``image_center``) or ``alpha``,
+    ``theta_deg``, ``beta`` directly.  ``alpha = scale * h``,
+    ``h = focal_length / (focal_length - depth) < 0``.
+    """
+
+    scale: float = 75_000.0
+    focal_length: float = 0.008
+    depth: float = 1.5
+    theta_deg: float = 30.0
+    optical_axis: tuple[float, float] = (0.1, 0.1)
+    image_center: tuple[float, float] = (0.0, 0.0)
+    alpha: float | None = None
+    beta: tuple[float, float] | None = None
+
+    def __post_init__(self):
+        _set(self, "theta_deg", _number("camera.theta_deg", self.theta_deg))
+        if self.alpha is None:
+            if self.beta is not None:
+                raise ScenarioError("camera.beta: give beta together with alpha")
+            _set(self, "scale", _positive("camera.scale", self.scale))
+            _set(self, "focal_length", _positive("camera.focal_length", self.focal_length))
+            depth = _positive("camera.depth", self.depth)
+            if depth <= self.focal_length:
+                raise ScenarioError(
+                    f"camera.depth: must exceed focal_length ({self.focal_length:g} m), "
+                    f"got {depth:g} m"
+                )
+            _set(self, "depth", depth)
+            _set(self, "optical_axis", _vector("camera.optical_axis", self.optical_axis, 2))
+            _set(self, "image_center", _vector("camera.image_center", self.image_center, 2))
+        else:
+            for f in dataclasses.fields(self):
+                if f.name in _CAMERA_PHYSICAL and getattr(self, f.name) != f.default:
+                    raise ScenarioError(
+                        f"camera.{f.name}: not used with alpha; give either the physical "
+                        f"parameters or alpha, theta_deg, beta"
+                    )
+            alpha = _number("camera.alpha", self.alpha)
+            if alpha >= 0:
+                raise ScenarioError(
+                    f"camera.alpha: must be < 0 (a camera above the plane inverts the image), "
+                    f"got {alpha:g}"
+                )
+            _set(self, "alpha", alpha)
+            beta = (0.0, 0.0) if self.beta is None else self.beta
+            _set(self, "beta", _vector("camera.beta", beta, 2))
+
+    @property
+    def theta(self) -> float:
+        """Rotation about the optical axis (rad)."""
+        return math.radians(self.theta_deg)
+
+    @property
+    def alpha_value(self) -> float:
+        """``alpha`` (px/m), negative."""
+        if self.alpha is not None:
+            return self.alpha
+        return self.scale * self.focal_length / (self.focal_length - self.depth)
+
+    @property
+    def xi(self) -> complex:
+        """The true ``xi = alpha exp(j theta)`` (px/m)."""
+        return self.alpha_value * complex(math.cos(self.theta), math.sin(self.theta))
+
+    @property
+    def beta_value(self) -> complex:
+        """``beta = -alpha R(theta) O_R + C`` as a complex number (px)."""
+        if self.beta is not None:
+            return complex(*self.beta)
+        return -self.xi * complex(*self.optical_axis) + complex(*self.image_center)
+
+
+@dataclass(frozen=True)
+class ArmSpec:
+    """Planar serial arm.  Defaults are Table 1 of the paper for its two links.
+
+    For other link lengths, unset values default to ``com_lengths = l/2``,
+    ``masses = 1 kg``, ``inertias = m l^2 / 12``; ``q0`` must then be given
+    unless the arm has two links.
+    """
+
+    link_lengths: tuple[float, ...] = _PAPER_LENGTHS
+    com_lengths: tuple[float, ...] | None = None
+    masses: tuple[float, ...] | None = None
+    inertias: tuple[float, ...] | None = None
+    q0: tuple[float, ...] | None = None
+    dq0: tuple[float, ...] | None = None
+
+    def __post_init__(self):
+        lengths = _positive_vector("arm.link_lengths", self.link_lengths)
+        n = len(lengths)
+        if n < 2:
+            raise ScenarioError(f"arm.link_lengths: need at least 2 links, got {n}")
+        _set(self, "link_lengths", lengths)
+        paper = lengths == _PAPER_LENGTHS
+        com = self.com_lengths
+        if com is None:
+            com = _PAPER_ARM["com_lengths"] if paper else tuple(v / 2 for v in lengths)
+        _set(self, "com_lengths", _positive_vector("arm.com_lengths", com, n, strict=False))
+        for i, (c, l) in enumerate(zip(self.com_lengths, lengths, strict=True)):
+            if c > l:
+                raise ScenarioError(
+                    f"arm.com_lengths[{i}]: must not exceed the link length ({l:g} m), got {c:g}"
+                )
+        masses = self.masses
+        if masses is None:
+            masses = _PAPER_ARM["masses"] if paper else (1.0,) * n
+        _set(self, "masses", _positive_vector("arm.masses", masses, n))
+        inertias = self.inertias
+        if inertias is None:
+            inertias = (
+                _PAPER_ARM["inertias"]
+                if paper
+                else tuple(m * v**2 / 12 for m, v in zip(self.masses, lengths, strict=True))
+            )
+        _set(self, "inertias", _positive_vector("arm.inertias", inertias, n, strict=False))
+        q0 = self.q0
+        if q0 is None:
+            if n != 2:
+                raise ScenarioError(f"arm.q0: required for an arm of {n} links")
+            q0 = _PAPER_Q0
+        _set(self, "q0", _vector("arm.q0", q0, n))
+        _set(self, "dq0", _vector("arm.dq0", (0.0,) * n if self.dq0 is None else self.dq0, n))
+        w = KinematicsFunctions(lengths).manipulability(self.q0)
+        if w < SINGULARITY_TOL:
+            raise ScenarioError(
+                f"arm.q0: starts at a singular configuration (manipulability {w:.2e} "
+                f"< {SINGULARITY_TOL:g})"
+            )
+
+    @property
+    def n(self) -> int:
+        """Number of links."""
+        return len(self.link_lengths)
+
+
+@dataclass(frozen=True)
+class ReferenceSpec:
+    """Desired end-point path.
+
+    ``frame = 'task'``: ``center`` and ``radius`` in metres in the robot frame,
+    imaged by the true camera; ``frame = 'screen'``: in pixels on the screen
+    (then both must be given).  ``circle``: ``center + radius (cos wt, sin wt)``;
+    ``lemniscate``: ``center + radius (sin wt, sin wt cos wt)``; ``w = 2 pi / period``.
+    """
+
+    shape: str = "circle"
+    frame: str = "task"
+    center: tuple[float, float] | None = None
+    radius: float | None = None
+    period: float = 6.0
+
+    def __post_init__(self):
+        _choice("reference.shape", self.shape, SHAPES)
+        _choice("reference.frame", self.frame, ("task", "screen"))
+        center, radius = self.center, self.radius
+        if self.frame == "screen":
+            if center is None:
+                raise ScenarioError("reference.center: required when frame = 'screen'")
+            if radius is None and self.shape != "point":
+                raise ScenarioError("reference.radius: required when frame = 'screen'")
+        center = (-0.3, 0.1) if center is None else center
+        radius = 0.1 if radius is None else radius
+        _set(self, "center", _vector("reference.center", center, 2))
+        _set(self, "radius", _positive("reference.radius", radius, strict=False))
+        _set(self, "period", _positive("reference.period", self.period))
+
+    @property
+    def omega(self) -> float:
+        """Angular rate ``2 pi / period`` (rad/s)."""
+        return 2 * math.pi / self.period
+
+
+@dataclass(frozen=True)
+class ControllerSpec:
+    """Image-space PI law of eq. (12): ``v = dxsd - K1 dx - K0 int dx``, ``u = v / xi_hat``.
+
+    ``algebraic-pi`` uses the identifier's estimate, ``calibrated-pi`` the true ``xi``.
+    """
+
+    law: str = "algebraic-pi"
+    k1: tuple[float, float] = (10.0, 10.0)
+    k0: tuple[float, float] = (25.0, 25.0)
+
+    def __post_init__(self):
+        _choice("controller.law", self.law, LAWS)
+        _set(self, "k1", _positive_vector("controller.k1", self.k1, 2))
+        _set(self, "k0", _positive_vector("controller.k0", self.k0, 2, strict=False))
+
+
+@dataclass(frozen=True)
+class IdentifierSpec:
+    """Algebraic identifier of ``xi`` (paper §4, DESIGN §2).
+
+    ``t0``: start of the integrals (s); ``delta``: time after ``t0`` before the
+    estimate replaces the prior ``prior_alpha exp(j prior_theta)``; ``guard``:
+    the estimate is held while ``|D| <= guard * int |weight v|`` (relative
+    size of the denominator; 0 switches the guard off); ``hold_rate`` (1/s):
+    bandwidth at which the held value tracks the estimate; ``velocity``:
+    ``measured`` feeds ``vel = J(q) dq``, ``command`` feeds the command ``u``.
+    """
+
+    form: str = "paper"
+    t0: float = 0.0
+    delta: float = 0.003
+    prior_alpha: float = -400.0
+    prior_theta_deg: float = 0.0
+    guard: float = 1e-6
+    hold_rate: float = 100.0
+    velocity: str = "measured"
+
+    def __post_init__(self):
+        _choice("identifier.form", self.form, FORMS)
+        _set(self, "t0", _positive("identifier.t0", self.t0, strict=False))
+        _set(self, "delta", _positive("identifier.delta", self.delta))
+        prior = _number("identifier.prior_alpha", self.prior_alpha)
+        if prior >= 0:
+            raise ScenarioError(
+                f"identifier.prior_alpha: must be < 0 (alpha < 0 for a camera above the plane), "
+                f"got {prior:g}"
+            )
+        _set(self, "prior_alpha", prior)
+        _set(self, "prior_theta_deg", _number("identifier.prior_theta_deg", self.prior_theta_deg))
+        _set(self, "guard", _positive("identifier.guard", self.guard, strict=False))
+        _set(self, "hold_rate", _positive("identifier.hold_rate", self.hold_rate))
+        _choice("identifier.velocity", self.velocity, VELOCITY_SOURCES)
+
+    @property
+    def prior(self) -> complex:
+        """The prior ``xi0 = prior_alpha exp(j prior_theta)``."""
+        th = math.radians(self.prior_theta_deg)
+        return self.prior_alpha * complex(math.cos(th), math.sin(th))
+
+
+@dataclass(frozen=True)
+class RobotSpec:
+    """Robot model: ``kinematic`` (``dq = J^-1 u``) or ``dynamic`` under the joint PD.
+
+    ``kp``, ``kv``: joint PD gains, one per joint (defaults: the paper's two-link values).
+    """
+
+    model: str = "kinematic"
+    kp: tuple[float, ...] = (20000.0, 5000.0)
+    kv: tuple[float, ...] = (2000.0, 500.0)
+
+    def __post_init__(self):
+        _choice("robot.model", self.model, MODELS)
+        _set(self, "kp", _positive_vector("robot.kp", self.kp))
+        _set(self, "kv", _positive_vector("robot.kv", self.kv, strict=False))
+
+
+@dataclass(frozen=True)
+class SimulationSpec:
+    """Horizon, output step and integrator settings."""
+
+    duration: float = 6.0
+    dt: float = 0.001
+    method: str = "DOP853"
+    rtol: float = 1e-10
+    atol: float = 1e-10
+    backend: str = "control"
+
+    def __post_init__(self):
+        _set(self, "duration", _positive("simulation.duration", self.duration))
+        dt = _positive("simulation.dt", self.dt)
+        if dt > self.duration:
+            raise ScenarioError(f"simulation.dt: must not exceed duration, got {dt:g} s")
+        steps = self.duration / dt
+        if abs(steps - round(steps)) > 1e-6 * steps:
+            raise ScenarioError(
+                f"simulation.dt: duration ({self.duration:g} s) must be a whole number of steps"
+            )
+        _set(self, "dt", dt)
+        _choice("simulation.method", self.method, METHODS)
+        _set(self, "rtol", _positive("simulation.rtol", self.rtol))
+        _set(self, "atol", _positive("simulation.atol", self.atol))
+        _choice("simulation.backend", self.backend, BACKENDS)
+
+    @property
+    def time(self) -> np.ndarray:
+        """Output times ``0, dt, ..., duration``."""
+        return np.linspace(0.0, self.duration, round(self.duration / self.dt) + 1)
+
+
+_SECTIONS = {
+    "camera": CameraSpec,
+    "arm": ArmSpec,
+    "reference": ReferenceSpec,
+    "controller": ControllerSpec,
+    "identifier": IdentifierSpec,
+    "robot": RobotSpec,
+    "simulation": SimulationSpec,
+}
+
+
+@dataclass(frozen=True)
+class Scenario:
+    """A whole visual-servoing problem.
+
+    Examples
+    --------
+    >>> s = Scenario.paper()
+    >>> round(s.camera.alpha_value, 2)
+    -402.14
+    >>> s.robot.model
+    'kinematic'
+    """
+
+    camera: CameraSpec = field(default_factory=CameraSpec)
+    arm: ArmSpec = field(default_factory=ArmSpec)
+    reference: ReferenceSpec = field(default_factory=ReferenceSpec)
+    controller: ControllerSpec = field(default_factory=ControllerSpec)
+    identifier: IdentifierSpec = field(default_factory=IdentifierSpec)
+    robot: RobotSpec = field(default_factory=RobotSpec)
+    simulation: SimulationSpec = field(default_factory=SimulationSpec)
+
+    def __post_init__(self):
+        for name, cls in _SECTIONS.items():
+            if not isinstance(getattr(self, name), cls):
+                raise ScenarioError(f"{name}: expected a {cls.__name__}")
+        n = self.arm.n
+        defaults = {f.name: f.default for f in dataclasses.fields(RobotSpec)}
+        for key in ("kp", "kv"):
+            # The paper's two-link defaults are not an error on a kinematic arm.
+            used = self.robot.model == "dynamic" or getattr(self.robot, key) != defaults[key]
+            if used and len(getattr(self.robot, key)) != n:
+                raise ScenarioError(
+                    f"robot.{key}: expected {n} values (one per joint), "
+                    f"got {len(getattr(self.robot, key))}"
+                )
+        idn, sim = self.identifier, self.simulation
+        if idn.t0 + idn.delta >= sim.duration:
+            raise ScenarioError(
+                f"identifier.delta: t0 + delta = {idn.t0 + idn.delta:g} s must fall inside "
+                f"the run (simulation.duration = {sim.duration:g} s)"
+            )
+        self._check_reachable()
+
+    # -- geometry
+    def task_path(self, t: np.ndarray) -> np.ndarray:
+        """Desired end-point path in the robot frame (m), shape (2, len(t))."""
+        r = self.reference
+        x, y = path_point(r.shape, np.asarray(t, dtype=float), r.center, r.radius, r.omega)
+        p = np.vstack([np.broadcast_to(x, np.shape(t)), np.broadcast_to(y, np.shape(t))])
+        if r.frame == "task":
+            return p
+        z = (p[0] + 1j * p[1] - self.camera.beta_value) / self.camera.xi
+        return np.vstack([z.real, z.imag])
+
+    def _check_reachable(self):
+        inner, outer = reach_annulus(self.arm.link_lengths)
+        margin = REACH_MARGIN * outer
+        t = np.linspace(0.0, self.reference.period, 2001)
+        p = self.task_path(t)
+        r = np.hypot(p[0], p[1])
+        bad = np.flatnonzero((r < inner + margin) | (r > outer - margin))
+        if bad.size:
+            k = bad[0]
+            raise ScenarioError(
+                f"reference: path leaves the arm's reachable annulus "
+                f"[{inner:.3f}, {outer:.3f}] m less a margin of {margin:.3f} m "
+                f"(radius {r[k]:.3f} m at t = {t[k]:.3f} s)"
+            )
+
+    # -- construction
+    @classmethod
+    def paper(cls, model: str = "kinematic") -> Scenario:
+        """The paper's §5 case (DESIGN §2) for ``model = 'kinematic' | 'dynamic'``."""
+        _choice("model", model, MODELS)
+        return cls(robot=RobotSpec(model=model))
+
+    @classmethod
+    def from_dict(cls, data: Mapping[str, Any], *, require_arm: bool = False) -> Scenario:
+        """Build a scenario from nested mappings (the TOML layout); unknown keys are errors."""
+        if not isinstance(data, Mapping):
+            raise ScenarioError("scenario: expected a table of sections")
+        arm = data.get("arm", {})
+        if require_arm and not (isinstance(arm, Mapping) and "link_lengths" in arm):
+            raise ScenarioError("arm.link_lengths: required")
+        sections = {}
+        for name, table in data.items():
+            if name not in _SECTIONS:
+                raise ScenarioError(
+                    f"{name}: unknown section; expected one of {', '.join(_SECTIONS)}"
+                )
+            if not isinstance(table, Mapping):
+                raise ScenarioError(f"{name}: expected a table")
+            spec = _SECTIONS[name]
+            known = {f.name for f in dataclasses.fields(spec)}
+            for key in table:
+                if key not in known:
+                    raise ScenarioError(f"{name}.{key}: unknown key")
+            if name == "camera":
+                _check_camera_keys(table)
+            kwargs = {k: tuple(v) if isinstance(v, list) else v for k, v in table.items()}
+            try:
+                sections[name] = spec(**kwargs)
+            except TypeError as err:  # pragma: no cover - guarded by the key check
+                raise ScenarioError(f"{name}: {err}") from None
+        return cls(**sections)
+
+    def to_dict(self) -> dict[str, dict[str, Any]]:
+        """The scenario as nested plain dicts (the TOML layout, resolved defaults)."""
+        return dataclasses.asdict(self)
+
+    def replace(self, **sections: Any) -> Scenario:
+        """Copy with whole sections replaced, or ``section={key: value}`` updates."""
+        new = {}
+        for name, value in sections.items():
+            if name not in _SECTIONS:
+                raise ScenarioError(f"{name}: unknown section")
+            if isinstance(value, Mapping):
+                known = {f.name for f in dataclasses.fields(_SECTIONS[name])}
+                for key in value:
+                    if key not in known:
+                        raise ScenarioError(f"{name}.{key}: unknown key")
+                value = dataclasses.replace(getattr(self, name), **value)
+            new[name] = value
+        return dataclasses.replace(self, **new)
+
+
+_CAMERA_PHYSICAL = {"scale", "focal_length", "depth", "optical_axis", "image_center"}
+_CAMERA_DIRECT = {"alpha", "beta"}
+
+
+def _check_camera_keys(table: Mapping[str, Any]):
+    phys = _CAMERA_PHYSICAL & set(table)
+    direct = _CAMERA_DIRECT & set(table)
+    if phys and direct:
+        raise ScenarioError(
+            f"camera.{sorted(direct)[0]}: give either the physical parameters "
+            f"({', '.join(sorted(_CAMERA_PHYSICAL))}) or alpha, theta_deg, beta, not both"
+        )
+    if "beta" in table and "alpha" not in table:
+        raise ScenarioError("camera.beta: give beta together with alpha")
+
+
+def load_scenario(path: str | Path) -> Scenario:
+    """Read a scenario TOML file (schema in ``docs/scenario.md``).
+
+    Raises
+    ------
+    ScenarioError
+        For a missing or unreadable file, bad TOML, an unknown key or a bad value.
+    """
+    path = Path(path)
+    try:
+        with path.open("rb") as fh:
+            data = tomllib.load(fh)
+    except FileNotFoundError:
+        raise ScenarioError(f"{path}: no such scenario file") from None
+    except OSError as err:
+        raise ScenarioError(f"{path}: cannot read ({err.strerror or err})") from None
+    except UnicodeDecodeError:
+        raise ScenarioError(f"{path}: not valid TOML (not UTF-8 text)") from None
+    except tomllib.TOMLDecodeError as err:
+        raise ScenarioError(f"{path}: not valid TOML ({err})") from None
+    return Scenario.from_dict(data, require_arm=True)

@@ -1,0 +1,49 @@
+"""The one table of signal and system names shared by every block (DESIGN §4)."""
+
+from __future__ import annotations
+
+__all__ = ["SIGNALS", "SYSTEMS", "labels"]
+
+#: Signal name -> (meaning, unit).  Every block names its ports from here.
+SIGNALS: dict[str, tuple[str, str]] = {
+    "q": ("joint angles", "rad"),
+    "dq": ("joint velocities", "rad/s"),
+    "xs": ("measured screen position of the end point", "px"),
+    "xsd": ("desired screen trajectory", "px"),
+    "dxsd": ("derivative of the desired screen trajectory", "px/s"),
+    "xi": ("estimate of xi = alpha exp(j theta), (real, imaginary)", "px/m"),
+    "u": ("Cartesian velocity command, robot frame", "m/s"),
+    "vel": ("measured end-point velocity J(q) dq", "m/s"),
+    "dqd": ("desired joint velocity J(q)^-1 u", "rad/s"),
+    "tau": ("joint torques", "N m"),
+}
+
+#: System names used by the factories and the loop builders.
+SYSTEMS: tuple[str, ...] = (
+    "reference",
+    "camera",
+    "arm",
+    "identifier",
+    "controller",
+    "joint_pd",
+)
+
+
+def labels(name: str, n: int) -> list[str]:
+    """Return the element labels ``name[0] ... name[n-1]`` of a vector signal.
+
+    Parameters
+    ----------
+    name : str
+        A key of :data:`SIGNALS`.
+    n : int
+        Length of the vector.
+
+    Examples
+    --------
+    >>> labels("xs", 2)
+    ['xs[0]', 'xs[1]']
+    """
+    if name not in SIGNALS:
+        raise ValueError(f"name: unknown signal {name!r}; known: {', '.join(SIGNALS)}")
+    return [f"{name}[{i}]" for i in range(n)]
