@@ -137,7 +137,8 @@ FULL = {
         "method": "RK45",
         "rtol": 1e-08,
         "atol": 1e-09,
-        "backend": "control",
+        "backend": "compiled",
+        "substeps": 3,
     },
 }
 
@@ -290,6 +291,8 @@ BAD_TOML = [
     ("model-x", '[robot]\nmodel = "x"\n', r"robot\.model"),
     ("method-x", '[simulation]\nmethod = "x"\n', r"simulation\.method"),
     ("backend-x", '[simulation]\nbackend = "x"\n', r"simulation\.backend"),
+    ("substeps-zero", "[simulation]\nsubsteps = 0\n", r"simulation\.substeps"),
+    ("substeps-float", "[simulation]\nsubsteps = 1.5\n", r"simulation\.substeps"),
     ("shape-number", "[reference]\nshape = 1\n", r"reference\.shape"),
     ("delta-zero", "[identifier]\ndelta = 0.0\n", r"identifier\.delta"),
     ("delta-negative", "[identifier]\ndelta = -0.003\n", r"identifier\.delta"),

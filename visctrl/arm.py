@@ -22,14 +22,20 @@ from .signals import labels
 __all__ = ["kinematic_arm", "dynamic_arm", "singularity_check"]
 
 
-def singularity_check(name: str, q: ca.SX, lengths) -> Check:
-    """A :class:`Check` that stops a run where ``J(q)`` turns singular."""
+def singularity_check(name: str, q: ca.SX, lengths, *, source: str = "state") -> Check:
+    """A :class:`Check` that stops a run where ``J(q)`` turns singular.
+
+    ``q`` is the first part of the block's state (``source='state'``) or of its
+    input (``source='input'``).
+    """
     w = manipulability(jacobian(q, lengths), lengths)
+    n = q.numel()
 
     def message(t, x, u):
+        qv = x[:n] if source == "state" else u[:n]
         return (
             f"{name}: Jacobian singular at t = {t:.4f} s, q = "
-            f"[{', '.join(f'{v:.4f}' for v in x[: q.numel()])}] rad "
+            f"[{', '.join(f'{v:.4f}' for v in qv)}] rad "
             f"(manipulability below {SINGULARITY_TOL:g})"
         )
 

@@ -10,7 +10,7 @@ from .kinematics import forward_kinematics
 from .scenario import ArmSpec, CameraSpec
 from .signals import labels
 
-__all__ = ["camera", "complex_mul", "complex_div"]
+__all__ = ["camera", "camera_parameters", "complex_mul", "complex_div"]
 
 
 def complex_mul(a, b):
@@ -28,6 +28,12 @@ def complex_div(a, b, *, safe: bool = False):
     if safe:
         den = ca.if_else(den > 0, den, ca.inf)
     return ca.vertcat(a[0] * b[0] + a[1] * b[1], a[1] * b[0] - a[0] * b[1]) / den
+
+
+def camera_parameters(spec: CameraSpec) -> tuple[float, ...]:
+    """Runtime parameters ``(xi_re, xi_im, beta_0, beta_1)`` of the camera block."""
+    xi, beta = spec.xi, spec.beta_value
+    return (xi.real, xi.imag, beta.real, beta.imag)
 
 
 def camera(
@@ -60,7 +66,6 @@ def camera(
     n = arm.n
     t, ts, x, q, p = symbols(0, n, 4)
     xs = complex_mul(p[0:2], forward_kinematics(q, arm.link_lengths)) + p[2:4]
-    xi, beta = spec.xi, spec.beta_value
     block = Block(
         name,
         t=t,
@@ -74,7 +79,7 @@ def camera(
         inputs=labels("q", n),
         outputs=labels("xs", 2),
         params=("xi_re", "xi_im", "beta_0", "beta_1"),
-        p_values=(xi.real, xi.imag, beta.real, beta.imag),
+        p_values=camera_parameters(spec),
         x0=(),
     )
     return block.iosys()

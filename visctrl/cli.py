@@ -1,4 +1,4 @@
-"""The ``visctrl`` command line: ``reproduce`` and ``simulate``."""
+"""The ``visctrl`` command line: ``reproduce``, ``simulate`` and ``sweep``."""
 
 from __future__ import annotations
 
@@ -8,7 +8,7 @@ from pathlib import Path
 
 from .block import SimulationError
 from .output import summary_table, write_run
-from .scenario import Scenario, ScenarioError, load_scenario
+from .scenario import BACKENDS, Scenario, ScenarioError, load_scenario
 from .simulate import simulate
 
 __all__ = ["main"]
@@ -42,6 +42,7 @@ def _parser() -> argparse.ArgumentParser:
     rep.add_argument(
         "--duration", type=float, default=None, help="override the horizon in seconds (default: 6)"
     )
+    _backend_option(rep)
 
     sim = sub.add_parser(
         "simulate",
@@ -53,10 +54,71 @@ def _parser() -> argparse.ArgumentParser:
     sim.add_argument("scenario", type=Path, help="scenario TOML file (schema: docs/scenario.md)")
     sim.add_argument("--out", type=Path, required=True, help="output folder")
     sim.add_argument("--no-figures", action="store_true", help="skip the PNG figures")
+    _backend_option(sim)
+
+    sw = sub.add_parser(
+        "sweep",
+        help="vary a scenario's camera over a grid or at random (compiled back end)",
+        description=(
+            "Run a scenario over a grid of camera angles (--theta) or N random cameras and "
+            "start configurations (--random) on the compiled back end, and write runs.csv "
+            "(one row per run), summary.json and figures (final error against theta, "
+            "histogram of final errors)."
+        ),
+    )
+    sw.add_argument("scenario", type=Path, help="scenario TOML file (schema: docs/scenario.md)")
+    sw.add_argument("--out", type=Path, required=True, help="output folder")
+    what = sw.add_mutually_exclusive_group(required=True)
+    what.add_argument(
+        "--theta",
+        metavar="START:STOP:STEP",
+        help="camera angles in degrees, STOP included; write --theta=-175:180:5 "
+        "when START is negative",
+    )
+    what.add_argument("--random", type=int, metavar="N", help="N random cameras and starts")
+    sw.add_argument("--seed", type=int, default=0, help="random seed (default: 0)")
+    sw.add_argument(
+        "--scale-range",
+        default="50000:100000",
+        metavar="LO:HI",
+        help="range of the scale alpha0 in px/m for --random (default: 50000:100000)",
+    )
+    sw.add_argument(
+        "--depth-range",
+        default="1.0:2.0",
+        metavar="LO:HI",
+        help="range of the depth in m for --random (default: 1.0:2.0)",
+    )
+    sw.add_argument(
+        "--tol",
+        type=float,
+        default=1e-3,
+        help="a run converged if its final error is at most this, in px (default: 1e-3)",
+    )
+    sw.add_argument("--chunk", type=int, default=64, help="runs per batch call (default: 64)")
+    sw.add_argument(
+        "--scheduler",
+        metavar="ADDRESS",
+        default=None,
+        help="send chunks to this Dask distributed scheduler (needs visctrl[dask])",
+    )
+    sw.add_argument("--no-figures", action="store_true", help="skip the PNG figures")
     return p
 
 
-def _run_one(scenario: Scenario, out: Path, figures: bool) -> dict:
+def _backend_option(parser):
+    parser.add_argument(
+        "--backend",
+        choices=BACKENDS,
+        default=None,
+        help="python-control's input_output_response or the compiled CasADi loop "
+        "(default: the scenario's, 'control')",
+    )
+
+
+def _run_one(scenario: Scenario, out: Path, figures: bool, backend: str | None = None) -> dict:
+    if backend is not None:
+        scenario = scenario.replace(simulation={"backend": backend})
     try:
         result = simulate(scenario, progress=sys.stderr.isatty())
     except SimulationError as err:
@@ -76,7 +138,7 @@ def _reproduce(args) -> int:
         scenario = Scenario.paper(case)
         if args.duration is not None:
             scenario = scenario.replace(simulation={"duration": args.duration})
-        rows[case] = _run_one(scenario, args.out / case, not args.no_figures)
+        rows[case] = _run_one(scenario, args.out / case, not args.no_figures, args.backend)
         # Written after each case, so a later failure keeps what was done.
         text = "# Paper §5 reproduced\n\n" + summary_table(rows)
         (args.out / "summary.md").write_text(text)
@@ -90,10 +152,56 @@ def _reproduce(args) -> int:
 
 def _simulate(args) -> int:
     scenario = load_scenario(args.scenario)
-    m = _run_one(scenario, args.out, not args.no_figures)
+    m = _run_one(scenario, args.out, not args.no_figures, args.backend)
     print(
         f"xi rel. error {m['xi_rel_err_final']:.1e}, final error {m['err_final']:.2e} px, "
         f"wall {m['wall_s']:.1f} s -> {args.out}"
+    )
+    return 0
+
+
+def _sweep(args) -> int:
+    from .sweep import parse_range, random_cases, run_sweep, theta_grid
+
+    base = load_scenario(args.scenario).replace(simulation={"backend": "compiled"})
+    if args.tol <= 0:
+        raise ScenarioError(f"--tol: must be > 0, got {args.tol}")
+    if args.chunk < 1:
+        raise ScenarioError(f"--chunk: must be >= 1, got {args.chunk}")
+    if args.theta is not None:
+        grid = theta_grid(*parse_range(args.theta, "--theta"))
+        varied = ["theta_deg"]
+        overrides = [{"camera": {"theta_deg": float(th)}} for th in grid]
+        describe = {"theta": args.theta}
+    else:
+        varied, overrides = random_cases(
+            base,
+            args.random,
+            args.seed,
+            scale_range=parse_range(args.scale_range, "--scale-range", parts=2),
+            depth_range=parse_range(args.depth_range, "--depth-range", parts=2),
+        )
+        describe = {
+            "random": args.random,
+            "seed": args.seed,
+            "scale_range": args.scale_range,
+            "depth_range": args.depth_range,
+        }
+    summary = run_sweep(
+        base,
+        overrides,
+        varied,
+        args.out,
+        tol=args.tol,
+        chunk=args.chunk,
+        scheduler=args.scheduler,
+        progress=sys.stderr.isatty(),
+        figures=not args.no_figures,
+        describe=describe,
+    )
+    print(
+        f"{summary['runs']} runs: {summary['converged']} converged, {summary['failed']} failed, "
+        f"wall {summary['wall_s']:.1f} s -> {args.out}"
     )
     return 0
 
@@ -104,6 +212,8 @@ def main(argv: list[str] | None = None) -> int:
     try:
         if args.command == "reproduce":
             return _reproduce(args)
+        if args.command == "sweep":
+            return _sweep(args)
         return _simulate(args)
     except (ScenarioError, SimulationError, OSError) as err:
         print(f"visctrl: error: {err}", file=sys.stderr)

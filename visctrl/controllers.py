@@ -13,7 +13,24 @@ from .kinematics import jacobian, joint_velocity
 from .scenario import ArmSpec, ControllerSpec, RobotSpec
 from .signals import labels
 
-__all__ = ["pi_controller", "calibrated_pi_controller", "joint_pd"]
+__all__ = [
+    "pi_controller",
+    "calibrated_pi_controller",
+    "joint_pd",
+    "pi_parameters",
+    "joint_pd_parameters",
+]
+
+
+def pi_parameters(spec: ControllerSpec, xi: complex | None = None) -> tuple[float, ...]:
+    """Runtime parameters of the PI block: gains, and the true ``xi`` if calibrated."""
+    values = (*spec.k1, *spec.k0)
+    return values if xi is None else values + (xi.real, xi.imag)
+
+
+def joint_pd_parameters(robot: RobotSpec) -> tuple[float, ...]:
+    """Runtime parameters ``(kp..., kv...)`` of the joint PD block."""
+    return (*robot.kp, *robot.kv)
 
 
 def _pi_block(spec: ControllerSpec, xi_input: bool, xi_true: complex, name: str):
@@ -26,12 +43,11 @@ def _pi_block(spec: ControllerSpec, xi_input: bool, xi_true: complex, name: str)
     v = dxsd - k1 * err - k0 * integral
     inputs = labels("xs", 2) + labels("xsd", 2) + labels("dxsd", 2)
     params = ["k1_0", "k1_1", "k0_0", "k0_1"]
-    values = [*spec.k1, *spec.k0]
     if xi_input:
         inputs += labels("xi", 2)
     else:
         params += ["xi_re", "xi_im"]
-        values += [xi_true.real, xi_true.imag]
+    values = pi_parameters(spec, None if xi_input else xi_true)
     return Block(
         name,
         t=t,
@@ -154,8 +170,8 @@ def joint_pd(
         inputs=labels("q", n) + labels("dq", n) + labels("u", 2),
         outputs=labels("tau", n) + labels("dqd", n),
         params=[f"kp_{i}" for i in range(n)] + [f"kv_{i}" for i in range(n)],
-        p_values=(*kp, *kv),
+        p_values=joint_pd_parameters(robot),
         x0=arm.q0,
-        checks=(singularity_check(name, q, arm.link_lengths),),
+        checks=(singularity_check(name, q, arm.link_lengths, source="input"),),
     )
     return block.iosys()

@@ -26,7 +26,13 @@ from .camera import complex_div
 from .scenario import FORMS, IdentifierSpec
 from .signals import labels
 
-__all__ = ["algebraic_identifier", "alpha_theta", "xi_from_alpha_theta"]
+__all__ = [
+    "algebraic_identifier",
+    "alpha_theta",
+    "identifier_parameters",
+    "identifier_initial_state",
+    "xi_from_alpha_theta",
+]
 
 _PARAMS = ("t0", "delta", "prior_re", "prior_im", "guard", "hold_rate", "z_ref_0", "z_ref_1")
 
@@ -63,6 +69,19 @@ def alpha_theta(xi) -> tuple[float, float]:
 def xi_from_alpha_theta(alpha: float, theta: float) -> complex:
     """``xi = alpha exp(j theta)``."""
     return alpha * complex(math.cos(theta), math.sin(theta))
+
+
+def identifier_parameters(spec: IdentifierSpec, z_ref=(0.0, 0.0)) -> tuple[float, ...]:
+    """Runtime parameters of the identifier block (names in ``block_of(sys).params``)."""
+    prior = spec.prior
+    return (spec.t0, spec.delta, prior.real, prior.imag, spec.guard, spec.hold_rate, *z_ref)
+
+
+def identifier_initial_state(spec: IdentifierSpec) -> np.ndarray:
+    """Initial state: zero integrals, the held value at the prior."""
+    x0 = np.zeros(7 if spec.form == "paper" else 12)
+    x0[-2:] = (spec.prior.real, spec.prior.imag)
+    return x0
 
 
 def algebraic_identifier(
@@ -151,9 +170,6 @@ def algebraic_identifier(
     tracking = ca.logic_and(ca.logic_and(active, good), guard > 0)
     dhold = ca.if_else(tracking, rate * (estimate - hold), ca.DM.zeros(2))
     dx = ca.vertcat(ca.if_else(on, rates, ca.DM.zeros(rates.numel())), dhold)
-    prior_v = spec.prior
-    x0 = np.zeros(nx)
-    x0[-2:] = (prior_v.real, prior_v.imag)
     block = Block(
         name,
         t=t,
@@ -167,16 +183,8 @@ def algebraic_identifier(
         inputs=labels("xs", 2) + labels(velocity_signal, 2),
         outputs=labels("xi", 2),
         params=_PARAMS,
-        p_values=(
-            spec.t0,
-            spec.delta,
-            prior_v.real,
-            prior_v.imag,
-            spec.guard,
-            spec.hold_rate,
-            *z_ref,
-        ),
-        x0=x0,
+        p_values=identifier_parameters(spec, z_ref),
+        x0=identifier_initial_state(spec),
         switch_times=(spec.t0, spec.t0 + spec.delta),
     )
     return block.iosys()

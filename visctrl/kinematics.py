@@ -7,6 +7,7 @@ Lagrangian.  Nothing is hand-differentiated.
 
 from __future__ import annotations
 
+import functools
 from collections.abc import Sequence
 
 import casadi as ca
@@ -22,6 +23,7 @@ __all__ = [
     "bias_vector",
     "joint_velocity",
     "KinematicsFunctions",
+    "kinematics_functions",
     "reach_annulus",
 ]
 
@@ -143,6 +145,12 @@ class KinematicsFunctions:
     def manipulability(self, q) -> float:
         """Scale-free manipulability at ``q``; singular below :data:`SINGULARITY_TOL`."""
         return float(self._w(np.asarray(q, dtype=float)))
+
+
+@functools.lru_cache(maxsize=64)
+def kinematics_functions(lengths: tuple[float, ...]) -> KinematicsFunctions:
+    """Shared :class:`KinematicsFunctions` of an arm geometry (built once per geometry)."""
+    return KinematicsFunctions(lengths)
 
 
 def reach_annulus(lengths: Sequence[float]) -> tuple[float, float]:

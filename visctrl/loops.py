@@ -3,16 +3,32 @@
 from __future__ import annotations
 
 import control as ct
+import numpy as np
 
 from .arm import dynamic_arm, kinematic_arm
-from .camera import camera
-from .controllers import calibrated_pi_controller, joint_pd, pi_controller
-from .identifier import algebraic_identifier
-from .reference import reference
+from .camera import camera, camera_parameters
+from .controllers import (
+    calibrated_pi_controller,
+    joint_pd,
+    joint_pd_parameters,
+    pi_controller,
+    pi_parameters,
+)
+from .identifier import algebraic_identifier, identifier_initial_state, identifier_parameters
+from .kinematics import kinematics_functions
+from .reference import reference, reference_parameters
 from .scenario import Scenario
 from .signals import labels
 
-__all__ = ["kinematic_loop", "dynamic_loop", "build_loop", "switch_times", "loop_outputs"]
+__all__ = [
+    "kinematic_loop",
+    "dynamic_loop",
+    "build_loop",
+    "switch_times",
+    "loop_outputs",
+    "loop_values",
+    "first_measurement",
+]
 
 
 def loop_outputs(scenario: Scenario) -> list[str]:
@@ -25,9 +41,43 @@ def loop_outputs(scenario: Scenario) -> list[str]:
     return out
 
 
+def first_measurement(scenario: Scenario) -> np.ndarray:
+    """``xs`` at the start, the identifier's ``z_ref``."""
+    f = kinematics_functions(scenario.arm.link_lengths).position(scenario.arm.q0)
+    z = scenario.camera.xi * complex(f[0], f[1]) + scenario.camera.beta_value
+    return np.array([z.real, z.imag])
+
+
+def loop_values(scenario: Scenario) -> dict[str, tuple[np.ndarray, np.ndarray]]:
+    """Runtime parameters and initial state of each block of ``build_loop(scenario)``.
+
+    The same values the factories give their blocks, without building them: a
+    compiled loop takes them as inputs, so one compiled loop serves a batch.
+    """
+    arm, empty = scenario.arm, np.zeros(0)
+    xi = scenario.camera.xi if scenario.controller.law == "calibrated-pi" else None
+    values = {
+        "reference": (reference_parameters(scenario.reference, scenario.camera), empty),
+        "camera": (camera_parameters(scenario.camera), empty),
+        "identifier": (
+            identifier_parameters(scenario.identifier, first_measurement(scenario)),
+            identifier_initial_state(scenario.identifier),
+        ),
+        "controller": (pi_parameters(scenario.controller, xi), np.zeros(2)),
+    }
+    if scenario.robot.model == "dynamic":
+        values["joint_pd"] = (joint_pd_parameters(scenario.robot), np.asarray(arm.q0))
+        values["arm"] = (empty, np.concatenate([arm.q0, arm.dq0]))
+    else:
+        values["arm"] = (empty, np.asarray(arm.q0))
+    return {
+        k: (np.asarray(p, dtype=float), np.asarray(x, dtype=float)) for k, (p, x) in values.items()
+    }
+
+
 def _common(scenario: Scenario) -> list[ct.NonlinearIOSystem]:
     cam = camera(scenario.camera, scenario.arm)
-    xs0 = cam.output(0.0, [], scenario.arm.q0)
+    xs0 = first_measurement(scenario)
     velocity = "vel" if scenario.identifier.velocity == "measured" else "u"
     ident = algebraic_identifier(scenario.identifier, z_ref=xs0, velocity_signal=velocity)
     if scenario.controller.law == "calibrated-pi":

@@ -14,7 +14,7 @@ from .kinematics import KinematicsFunctions  # noqa: E402
 from .metrics import tracking_error  # noqa: E402
 from .simulate import Result  # noqa: E402
 
-__all__ = ["FIGURES", "plot_run", "screen_velocity_error"]
+__all__ = ["FIGURES", "plot_run", "plot_sweep", "screen_velocity_error"]
 
 #: File name -> (paper figure it corresponds to, caption).
 FIGURES = {
@@ -176,4 +176,45 @@ def plot_run(result: Result, out: str | Path) -> list[Path]:
     for name, make in makers.items():
         make(result, out / name)
         paths.append(out / name)
+    return paths
+
+
+def plot_sweep(rows: list[dict], out: str | Path, *, tol: float | None = None) -> list[Path]:
+    """Final error against theta (per law) and the histogram of final errors."""
+    out = Path(out)
+    laws = sorted({r["law"] for r in rows})
+    paths = []
+    if any(r.get("theta_deg") is not None for r in rows):
+        fig, ax = plt.subplots(figsize=(8, 4.5))
+        for law in laws:
+            rs = sorted((r for r in rows if r["law"] == law), key=lambda r: r["theta_deg"])
+            th = np.array([r["theta_deg"] for r in rs], dtype=float)
+            err = np.array([r["err_final"] for r in rs], dtype=float)
+            style = "o-" if len(rs) <= 200 else "."
+            (line,) = ax.semilogy(th, np.maximum(err, 1e-16), style, ms=3, label=law)
+            bad = ~np.isfinite(err)
+            if bad.any():
+                ax.plot(th[bad], np.full(bad.sum(), ax.get_ylim()[1]), "x", color=line.get_color())
+        if tol is not None:
+            ax.axhline(tol, color="k", ls=":", lw=1, label=f"tolerance {tol:g} px")
+        ax.set_xlabel("camera angle theta (deg)")
+        ax.set_ylabel("final tracking error (px)")
+        ax.set_title("Final error against the camera angle (x: run failed)")
+        ax.grid(True, which="both", alpha=0.3)
+        ax.legend()
+        paths.append(out / "final_error_vs_theta.png")
+        _save(fig, paths[-1])
+    fig, ax = plt.subplots(figsize=(7, 4))
+    for law in laws:
+        err = np.array([r["err_final"] for r in rows if r["law"] == law], dtype=float)
+        err = err[np.isfinite(err)]
+        if err.size:
+            ax.hist(np.log10(np.maximum(err, 1e-16)), bins=40, alpha=0.6, label=law)
+    ax.set_xlabel("log10 final tracking error (px)")
+    ax.set_ylabel("runs")
+    ax.set_title("Histogram of final errors")
+    ax.legend()
+    ax.grid(True, alpha=0.3)
+    paths.append(out / "final_error_histogram.png")
+    _save(fig, paths[-1])
     return paths

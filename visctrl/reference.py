@@ -11,7 +11,16 @@ from .paths import path_point
 from .scenario import CameraSpec, ReferenceSpec
 from .signals import labels
 
-__all__ = ["reference"]
+__all__ = ["reference", "reference_parameters"]
+
+
+def reference_parameters(spec: ReferenceSpec, camera: CameraSpec) -> tuple[float, ...]:
+    """Runtime parameters of the reference block: centre, radius, rate and the imaging."""
+    if spec.frame == "task":
+        xi, beta = camera.xi, camera.beta_value
+    else:
+        xi, beta = 1.0 + 0j, 0j
+    return (*spec.center, spec.radius, spec.omega, xi.real, xi.imag, beta.real, beta.imag)
 
 
 def reference(
@@ -48,10 +57,6 @@ def reference(
     path = ca.vertcat(*path_point(spec.shape, t, center, radius, omega))
     xsd = complex_mul(xi, path) + beta
     dxsd = ca.jacobian(xsd, t)
-    if spec.frame == "task":
-        xi_v, beta_v = camera.xi, camera.beta_value
-    else:
-        xi_v, beta_v = 1.0 + 0j, 0j
     block = Block(
         name,
         t=t,
@@ -65,15 +70,7 @@ def reference(
         inputs=(),
         outputs=labels("xsd", 2) + labels("dxsd", 2),
         params=("center_0", "center_1", "radius", "omega", "xi_re", "xi_im", "beta_0", "beta_1"),
-        p_values=(
-            *spec.center,
-            spec.radius,
-            spec.omega,
-            xi_v.real,
-            xi_v.imag,
-            beta_v.real,
-            beta_v.imag,
-        ),
+        p_values=reference_parameters(spec, camera),
         x0=(),
     )
     return block.iosys()

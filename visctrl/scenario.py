@@ -18,7 +18,7 @@ from typing import Any
 
 import numpy as np
 
-from .kinematics import SINGULARITY_TOL, KinematicsFunctions, reach_annulus
+from .kinematics import SINGULARITY_TOL, kinematics_functions, reach_annulus
 from .paths import SHAPES, path_point
 
 __all__ = [
@@ -43,7 +43,7 @@ __all__ = [
 LAWS = ("algebraic-pi", "calibrated-pi")
 FORMS = ("paper", "double-integral")
 MODELS = ("kinematic", "dynamic")
-BACKENDS = ("control",)
+BACKENDS = ("control", "compiled")
 METHODS = ("RK45", "RK23", "DOP853", "Radau", "BDF", "LSODA")
 VELOCITY_SOURCES = ("measured", "command")
 
@@ -234,7 +234,7 @@ class ArmSpec:
             q0 = _PAPER_Q0
         _set(self, "q0", _vector("arm.q0", q0, n))
         _set(self, "dq0", _vector("arm.dq0", (0.0,) * n if self.dq0 is None else self.dq0, n))
-        w = KinematicsFunctions(lengths).manipulability(self.q0)
+        w = kinematics_functions(lengths).manipulability(self.q0)
         if w < SINGULARITY_TOL:
             raise ScenarioError(
                 f"arm.q0: starts at a singular configuration (manipulability {w:.2e} "
@@ -364,7 +364,12 @@ class RobotSpec:
 
 @dataclass(frozen=True)
 class SimulationSpec:
-    """Horizon, output step and integrator settings."""
+    """Horizon, output step and integrator settings.
+
+    ``backend = 'control'``: python-control's ``input_output_response`` with
+    ``method``, ``rtol``, ``atol``.  ``backend = 'compiled'``: the fused CasADi
+    loop with fixed-step RK4, ``substeps`` steps per output step ``dt``.
+    """
 
     duration: float = 6.0
     dt: float = 0.001
@@ -372,6 +377,7 @@ class SimulationSpec:
     rtol: float = 1e-10
     atol: float = 1e-10
     backend: str = "control"
+    substeps: int = 1
 
     def __post_init__(self):
         _set(self, "duration", _positive("simulation.duration", self.duration))
@@ -388,6 +394,10 @@ class SimulationSpec:
         _set(self, "rtol", _positive("simulation.rtol", self.rtol))
         _set(self, "atol", _positive("simulation.atol", self.atol))
         _choice("simulation.backend", self.backend, BACKENDS)
+        sub = self.substeps
+        if isinstance(sub, bool) or not isinstance(sub, (int, np.integer)) or sub < 1:
+            raise ScenarioError(f"simulation.substeps: must be an integer >= 1, got {sub!r}")
+        _set(self, "substeps", int(sub))
 
     @property
     def time(self) -> np.ndarray:
@@ -477,10 +487,38 @@ class Scenario:
 
     # -- construction
     @classmethod
-    def paper(cls, model: str = "kinematic") -> Scenario:
-        """The paper's §5 case (DESIGN §2) for ``model = 'kinematic' | 'dynamic'``."""
+    def paper(cls, model: str = "kinematic", *, backend: str = "control") -> Scenario:
+        """The paper's §5 case (DESIGN §2) for ``model = 'kinematic' | 'dynamic'``.
+
+        On the compiled back end the dynamic case takes two RK4 steps per 1 ms
+        output step: the joint PD's fastest mode (about -290 1/s) costs 2e-3 px
+        at one step, 1.3e-4 px at two (``docs/backends.md``).
+        """
         _choice("model", model, MODELS)
-        return cls(robot=RobotSpec(model=model))
+        _choice("backend", backend, BACKENDS)
+        substeps = 2 if model == "dynamic" else 1
+        return cls(
+            robot=RobotSpec(model=model),
+            simulation=SimulationSpec(backend=backend, substeps=substeps),
+        )
+
+    def structure(self) -> tuple:
+        """The choices that shape the loop's equations (not its numbers).
+
+        Scenarios with equal structure share one compiled loop.
+        """
+        return (
+            self.arm.link_lengths,
+            self.arm.com_lengths,
+            self.arm.masses,
+            self.arm.inertias,
+            self.reference.shape,
+            self.reference.frame,
+            self.controller.law,
+            self.identifier.form,
+            self.identifier.velocity,
+            self.robot.model,
+        )
 
     @classmethod
     def from_dict(cls, data: Mapping[str, Any], *, require_arm: bool = False) -> Scenario:

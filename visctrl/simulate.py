@@ -152,15 +152,18 @@ def simulate_loop(
     return collect(len(ts))
 
 
-def simulate(scenario: Scenario, *, progress: bool = False) -> Result:
+def simulate(scenario: Scenario, *, progress: bool = False, backend: str | None = None) -> Result:
     """Run ``scenario`` and return its signals and metrics.
 
     Parameters
     ----------
     scenario : Scenario
-        The problem; ``scenario.simulation`` gives horizon, step and tolerances.
+        The problem; ``scenario.simulation`` gives horizon, step, tolerances
+        and back end.
     progress : bool
-        Show a progress bar.
+        Show a progress bar (python-control back end).
+    backend : {'control', 'compiled'}, optional
+        Override ``scenario.simulation.backend``.
 
     Examples
     --------
@@ -170,18 +173,28 @@ def simulate(scenario: Scenario, *, progress: bool = False) -> Result:
     >>> r.signals["xs[0]"].shape
     (101,)
     """
+    if backend is not None:
+        scenario = scenario.replace(simulation={"backend": backend})
     sim = scenario.simulation
-    loop = build_loop(scenario)
     start = _time.perf_counter()
     try:
-        t, signals, states = simulate_loop(
-            loop,
-            sim.time,
-            method=sim.method,
-            rtol=sim.rtol,
-            atol=sim.atol,
-            progress=progress,
-        )
+        if sim.backend == "compiled":
+            from .batch import compiled_for, scenario_vectors
+
+            compiled = compiled_for(scenario)
+            compiled.integrator(sim.time, sim.substeps)  # compiling is not the run
+            x0, p = scenario_vectors(compiled, scenario)
+            start = _time.perf_counter()
+            t, signals, states = compiled.run(sim.time, x0=x0, p=p, substeps=sim.substeps)
+        else:
+            t, signals, states = simulate_loop(
+                build_loop(scenario),
+                sim.time,
+                method=sim.method,
+                rtol=sim.rtol,
+                atol=sim.atol,
+                progress=progress,
+            )
     except SimulationError as err:
         t, signals, states = err.partial
         metrics = {}

@@ -1,0 +1,233 @@
+"""Many runs of one compiled loop: scenarios to runtime inputs, and ``casadi`` ``map`` batches."""
+
+from __future__ import annotations
+
+import os
+import time as _time
+from collections.abc import Iterable, Mapping
+from dataclasses import dataclass
+
+import numpy as np
+
+from .block import SimulationError
+from .compile import CompiledLoop, compile
+from .loops import build_loop, loop_values
+from .metrics import compute_metrics
+from .scenario import Scenario, ScenarioError
+
+__all__ = ["BatchRun", "compiled_for", "scenario_vectors", "run_batch", "default_threads"]
+
+_CACHE: dict[tuple, CompiledLoop] = {}
+
+
+def default_threads() -> int:
+    """Threads a batch uses by default: every core."""
+    return max(1, os.cpu_count() or 1)
+
+
+@dataclass
+class BatchRun:
+    """One run of a batch.
+
+    Attributes
+    ----------
+    index : int
+        Position in the batch.
+    scenario : Scenario or None
+        The run's scenario (``None`` for raw parameter vectors or a bad one).
+    metrics : dict or None
+        As in ``metrics.json``; ``None`` if the run failed before it started.
+    error : str or None
+        Why the run failed (a bad parameter set, a singular Jacobian, ...).
+    signals : dict or None
+        Signals by name, when the batch keeps them.
+    """
+
+    index: int
+    scenario: Scenario | None
+    metrics: dict | None
+    error: str | None = None
+    signals: dict | None = None
+
+    @property
+    def ok(self) -> bool:
+        """The run completed."""
+        return self.error is None
+
+
+def compiled_for(scenario: Scenario, *, jit: bool | None = None) -> CompiledLoop:
+    """The compiled loop of ``scenario``'s structure, built once per process.
+
+    Examples
+    --------
+    >>> import visctrl
+    >>> s = visctrl.Scenario.paper()
+    >>> compiled_for(s) is compiled_for(s.replace(camera={"theta_deg": 90.0}))
+    True
+    """
+    key = (scenario.structure(), jit)
+    if key not in _CACHE:
+        compiled = compile(build_loop(scenario), jit=jit)
+        compiled.scenario = scenario
+        _CACHE[key] = compiled
+    return _CACHE[key]
+
+
+def scenario_vectors(compiled: CompiledLoop, scenario: Scenario) -> tuple[np.ndarray, np.ndarray]:
+    """Initial state and runtime parameters of ``scenario`` for ``compiled``.
+
+    Raises
+    ------
+    ScenarioError
+        If ``scenario`` does not have the compiled loop's structure.
+    """
+    base = getattr(compiled, "scenario", None)
+    if base is not None and base.structure() != scenario.structure():
+        raise ScenarioError(
+            "scenario: its structure (arm, shape, frame, law, form, model) differs from "
+            "the compiled loop's"
+        )
+    values = loop_values(scenario)
+    if set(values) != set(compiled.block_names):
+        raise ScenarioError(
+            f"scenario: its blocks {sorted(values)} are not the compiled loop's "
+            f"{sorted(compiled.block_names)}"
+        )
+    x0 = np.concatenate([values[n][1] for n in compiled.block_names])
+    p = np.concatenate([values[n][0] for n in compiled.block_names])
+    if x0.size != compiled.x0.size or p.size != compiled.p0.size:
+        raise ScenarioError("scenario: its sizes do not match the compiled loop")
+    return x0, p
+
+
+def _resolve(compiled, item) -> tuple[Scenario | None, np.ndarray, np.ndarray]:
+    if isinstance(item, Scenario):
+        return (item, *scenario_vectors(compiled, item))
+    if isinstance(item, Mapping):
+        base = getattr(compiled, "scenario", None)
+        if base is None:
+            raise ScenarioError("params: overrides need a loop compiled from a scenario")
+        scenario = base.replace(**item)
+        return (scenario, *scenario_vectors(compiled, scenario))
+    x0, p = item
+    x0, p = np.asarray(x0, dtype=float), np.asarray(p, dtype=float)
+    if x0.shape != compiled.x0.shape or p.shape != compiled.p0.shape:
+        raise ScenarioError(
+            f"params: expected x0 of {compiled.x0.size} and p of {compiled.p0.size} values"
+        )
+    return None, x0, p
+
+
+def run_batch(
+    compiled: CompiledLoop,
+    params_list: Iterable,
+    *,
+    time: np.ndarray | None = None,
+    substeps: int | None = None,
+    threads: int | None = None,
+    chunk: int = 32,
+    progress: bool = False,
+    keep_signals: bool = False,
+    on_chunk=None,
+) -> list[BatchRun]:
+    """Evaluate many parameter sets of one compiled loop with ``casadi`` ``map``.
+
+    Parameters
+    ----------
+    compiled : CompiledLoop
+        From :func:`visctrl.compile` or :func:`compiled_for`.
+    params_list : iterable
+        Each item a :class:`Scenario` of the loop's structure, a mapping of
+        section overrides of the loop's scenario (``{"camera": {"theta_deg": 90}}``),
+        or a pair ``(x0, p)`` of raw vectors.
+    time : ndarray, optional
+        Output times (default: the loop's scenario's).
+    substeps : int, optional
+        RK4 steps per output step (default: the loop's scenario's, else 1).
+    threads : int, optional
+        Threads of the ``map`` (default: every core).
+    chunk : int
+        Runs evaluated per ``map`` call; bounds memory.
+    progress : bool
+        Show a progress bar.
+    keep_signals : bool
+        Keep each run's signals (memory grows with the batch).
+    on_chunk : callable, optional
+        Called with the list of finished :class:`BatchRun` after each chunk, so
+        that a caller can write them out as they come.
+
+    Returns
+    -------
+    list of BatchRun
+        In the order of ``params_list``.  A bad parameter set or a failed run is
+        reported with its reason; the others complete.
+    """
+    base = getattr(compiled, "scenario", None)
+    if time is None:
+        if base is None:
+            raise ValueError("time: required for a loop not compiled from a scenario")
+        time = base.simulation.time
+    if substeps is None:
+        substeps = base.simulation.substeps if base is not None else 1
+    threads = default_threads() if threads is None else int(threads)
+    if chunk < 1:
+        raise ValueError(f"chunk: must be >= 1, got {chunk}")
+    time = np.asarray(time, dtype=float)
+    items = list(params_list)
+    runs: list[BatchRun] = []
+    ready: list[tuple[int, Scenario | None, np.ndarray, np.ndarray]] = []
+    for i, item in enumerate(items):
+        try:
+            ready.append((i, *_resolve(compiled, item)))
+        except (ScenarioError, ValueError, TypeError) as err:
+            runs.append(BatchRun(i, None, None, str(err)))
+    bar = None
+    if progress:
+        from tqdm.auto import tqdm
+
+        bar = tqdm(total=len(items), unit="run", desc=compiled.name)
+        bar.update(len(runs))
+    try:
+        for start in range(0, len(ready), chunk):
+            part = ready[start : start + chunk]
+            done = _run_chunk(compiled, part, time, substeps, threads, keep_signals)
+            runs.extend(done)
+            if on_chunk is not None:
+                on_chunk(done)
+            if bar is not None:
+                bar.update(len(part))
+    finally:
+        if bar is not None:
+            bar.close()
+    runs.sort(key=lambda r: r.index)
+    return runs
+
+
+def _run_chunk(compiled, part, time, substeps, threads, keep_signals) -> list[BatchRun]:
+    from .compile import Runner
+
+    n = len(part)
+    fn = compiled.batch_function(time, n, substeps, min(threads, n))
+    key = ("runner", id(fn))
+    runner = compiled._runners.get(key)
+    if runner is None:
+        runner = compiled._runners[key] = Runner(fn)
+    x0 = np.column_stack([x for _, _, x, _ in part])
+    p = np.column_stack([q for _, _, _, q in part])
+    start = _time.perf_counter()
+    X, Y, C = runner(x0, p)
+    wall = (_time.perf_counter() - start) / n
+    m = time.size
+    out = []
+    for r, (index, scenario, _, pr) in enumerate(part):
+        sl = slice(r * m, (r + 1) * m)
+        try:
+            t, signals, _ = compiled._unpack(time, X[:, sl], Y[:, sl], C[:, sl], pr)
+        except SimulationError as err:
+            out.append(BatchRun(index, scenario, None, str(err)))
+            continue
+        metrics = None
+        if scenario is not None:
+            metrics = compute_metrics(t, signals, scenario, wall_s=wall, backend="compiled")
+        out.append(BatchRun(index, scenario, metrics, None, signals if keep_signals else None))
+    return out

@@ -1,0 +1,411 @@
+"""The compiled back end: one CasADi closed loop fused from the blocks of an interconnect.
+
+:func:`compile` reads an interconnected system's connection maps, orders the
+blocks' output signals by feed-through (single signals, not whole blocks: the
+kinematic arm's ``q`` does not depend on its input, its ``vel`` does), and
+substitutes them into each other.  The result integrates with fixed-step RK4
+through ``casadi`` ``mapaccum``; the camera, initial state, gains and
+identifier settings are inputs of the compiled function, so one compiled loop
+serves a whole batch.
+"""
+
+from __future__ import annotations
+
+import functools
+import os
+import shutil
+import warnings
+
+import casadi as ca
+import control as ct
+import numpy as np
+
+from .block import Block, SimulationError
+
+__all__ = ["CompiledLoop", "compile", "AlgebraicLoopError", "jit_available", "Runner"]
+
+
+class AlgebraicLoopError(ValueError):
+    """The loop's feed-through signals depend on themselves."""
+
+
+@functools.cache
+def jit_available() -> bool:
+    """Whether a system C compiler is found for CasADi's JIT."""
+    return shutil.which(os.environ.get("CC", "gcc")) is not None or shutil.which("cc") is not None
+
+
+def _jit_options() -> dict:
+    if not jit_available():
+        return {}
+    cc = os.environ.get("CC") or ("gcc" if shutil.which("gcc") else "cc")
+    return {
+        "jit": True,
+        "compiler": "shell",
+        "jit_options": {"compiler": cc, "flags": ["-O2"], "verbose": False},
+    }
+
+
+class Runner:
+    """A simulation function bound to preallocated arrays (no conversion on return).
+
+    CasADi stores matrices column-major, so an ``(n, m)`` result is written
+    into a C-ordered ``(m, n)`` array and read back transposed.  The buffer is
+    kept alive with the arrays it points into.
+    """
+
+    def __init__(self, fn: ca.Function):
+        self.fn = fn
+        self.buffer, self.trigger = fn.buffer()
+        self.args = [np.zeros(fn.nnz_in(i)) for i in range(fn.n_in())]
+        self.res = [np.zeros((fn.size2_out(i), fn.size1_out(i))) for i in range(fn.n_out())]
+        for i, a in enumerate(self.args):
+            self.buffer.set_arg(i, memoryview(a))
+        for i, r in enumerate(self.res):
+            if r.size:
+                self.buffer.set_res(i, memoryview(r))
+
+    def __call__(self, *args) -> list[np.ndarray]:
+        for dst, src in zip(self.args, args, strict=True):
+            dst[:] = np.asarray(src, dtype=float).reshape(-1, order="F")
+        self.trigger()
+        return [r.T.copy() for r in self.res]
+
+
+def _blocks(loop: ct.InterconnectedSystem) -> list[Block]:
+    if not isinstance(loop, ct.InterconnectedSystem):
+        raise TypeError(f"loop: expected an interconnected system, got {type(loop).__name__}")
+    foreign = [s.name for s in loop.syslist if getattr(s, "visctrl_block", None) is None]
+    if foreign:
+        raise TypeError(
+            f"loop: sub-system(s) {', '.join(map(repr, foreign))} of {loop.name!r} "
+            f"are not visctrl blocks and cannot be compiled"
+        )
+    if loop.ninputs:
+        raise ValueError(
+            f"loop: {loop.name!r} has external inputs {loop.input_labels}; "
+            f"a compiled loop must be closed"
+        )
+    return [s.visctrl_block for s in loop.syslist]
+
+
+def _order_outputs(blocks, connect_map, out_off, in_off) -> list[int]:
+    """Global output indices in feed-through order; raise on an algebraic loop."""
+    n_out = out_off[-1]
+    owner = np.repeat(np.arange(len(blocks)), np.diff(out_off))
+    # needs[j]: global outputs that output j depends on through its block's inputs
+    needs: list[list[int]] = []
+    for b, block in enumerate(blocks):
+        sp = ca.jacobian_sparsity(block.y, block.u) if block.u.numel() else None
+        dense = np.array(ca.DM(sp, 1)) if sp is not None else np.zeros((block.y.numel(), 0))
+        for i in range(block.y.numel()):
+            deps = []
+            for k in np.flatnonzero(dense[i]):
+                deps.extend(np.flatnonzero(connect_map[in_off[b] + k]).tolist())
+            needs.append(deps)
+    state = np.zeros(n_out, dtype=int)  # 0 new, 1 on the stack, 2 done
+    order: list[int] = []
+    for root in range(n_out):
+        if state[root]:
+            continue
+        stack = [(root, iter(needs[root]))]
+        state[root] = 1
+        while stack:
+            j, it = stack[-1]
+            nxt = next(it, None)
+            if nxt is None:
+                stack.pop()
+                state[j] = 2
+                order.append(j)
+            elif state[nxt] == 1:
+                cycle = [s for s, _ in stack]
+                cycle = cycle[cycle.index(nxt) :]
+                names = sorted({blocks[owner[c]].name for c in cycle})
+                sigs = [blocks[owner[c]].outputs[c - out_off[owner[c]]] for c in cycle]
+                raise AlgebraicLoopError(
+                    f"loop: algebraic loop through {', '.join(names)} "
+                    f"(signals {' -> '.join(reversed(sigs))})"
+                )
+            elif state[nxt] == 0:
+                state[nxt] = 1
+                stack.append((nxt, iter(needs[nxt])))
+    return order
+
+
+class CompiledLoop:
+    """A closed loop of visctrl blocks fused into CasADi functions.
+
+    Attributes
+    ----------
+    name : str
+        Name of the interconnected system.
+    block_names : tuple of str
+        The blocks, in ``syslist`` order.
+    output_labels, state_labels : tuple of str
+        The loop's outputs and states, as in the interconnect.
+    param_labels : tuple of str
+        ``block.param`` for every runtime parameter.
+    x0, p0 : ndarray
+        Initial state and parameters the blocks were built with.
+    rhs, out, checks : casadi.Function
+        ``(t, ts, x, p)`` to the state derivative, the loop outputs and the
+        blocks' checks (each must stay positive).
+    jit : bool
+        Whether integrators are compiled through the system C compiler.
+    """
+
+    def __init__(self, loop: ct.InterconnectedSystem, *, jit: bool | None = None):
+        blocks = _blocks(loop)
+        self.name = loop.name
+        self.blocks = tuple(blocks)
+        self.block_names = tuple(b.name for b in blocks)
+        self.output_labels = tuple(loop.output_labels)
+        self.state_labels = tuple(loop.state_labels)
+        self.param_labels = tuple(f"{b.name}.{p}" for b in blocks for p in b.params)
+        self.x0 = np.concatenate([b.x0 for b in blocks])
+        self.p0 = np.concatenate([b.p_values for b in blocks])
+        if jit is None:
+            jit = jit_available()
+            if not jit:
+                warnings.warn(
+                    "no C compiler found: compiled loops run in CasADi's virtual machine",
+                    RuntimeWarning,
+                    stacklevel=2,
+                )
+        self.jit = bool(jit)
+        self._integrators: dict[tuple, ca.Function] = {}
+        self._runners: dict[tuple, Runner] = {}
+        self._fuse(loop, blocks)
+
+    # ------------------------------------------------------------------ fusion
+    def _fuse(self, loop, blocks):
+        x_off = np.cumsum([0] + [b.x.numel() for b in blocks])
+        p_off = np.cumsum([0] + [b.p.numel() for b in blocks])
+        out_off = np.cumsum([0] + [b.y.numel() for b in blocks])
+        in_off = np.cumsum([0] + [b.u.numel() for b in blocks])
+        C = np.asarray(loop.connect_map)
+        order = _order_outputs(blocks, C, out_off, in_off)
+        owner = np.repeat(np.arange(len(blocks)), np.diff(out_off))
+
+        t, ts = ca.SX.sym("t"), ca.SX.sym("ts")
+        X = ca.SX.sym("x", int(x_off[-1]))
+        P = ca.SX.sym("p", int(p_off[-1]))
+        Y: list = [None] * int(out_off[-1])
+
+        def block_input(b):
+            vals = []
+            for k in range(blocks[b].u.numel()):
+                row = C[in_off[b] + k]
+                sources = np.flatnonzero(row)
+                if any(Y[j] is None for j in sources):
+                    # Not yet known, so (by the ordering) not needed by the output
+                    # being formed: zero stands in for it without changing it.
+                    vals.append(0)
+                else:
+                    vals.append(sum((row[j] * Y[j] for j in sources), ca.SX(0)))
+            return ca.vertcat(*vals) if vals else ca.SX(0, 1)
+
+        def args(b):
+            return (
+                t,
+                ts,
+                X[x_off[b] : x_off[b + 1]],
+                block_input(b),
+                P[p_off[b] : p_off[b + 1]],
+            )
+
+        for j in order:
+            b = owner[j]
+            Y[j] = blocks[b].output_function(*args(b))[j - out_off[b]]
+
+        Yv = ca.vertcat(*Y)
+        U, DX, CHK = [], [], []
+        self._check_owner = []
+        for b, blk in enumerate(blocks):
+            a = args(b)
+            U.append(a[3])
+            dx, chk = blk.dynamics_function(*a)
+            DX.append(dx)
+            CHK.append(chk)
+            self._check_owner.extend([b] * chk.numel())
+        Uv = ca.vertcat(*U)
+        out = ca.mtimes(ca.DM(np.asarray(loop.output_map)), ca.vertcat(Yv, Uv))
+        sym = [t, ts, X, P]
+        self.rhs = ca.Function("rhs", sym, [ca.vertcat(*DX)], ["t", "ts", "x", "p"], ["dx"])
+        self.out = ca.Function("out", sym, [out], ["t", "ts", "x", "p"], ["y"])
+        self.checks = ca.Function("checks", sym, [ca.vertcat(*CHK)], ["t", "ts", "x", "p"], ["c"])
+        self._inputs = ca.Function("inputs", sym, [Uv])
+        self._x_off, self._in_off = x_off, in_off
+
+    # ------------------------------------------------------------- integration
+    def integrator(self, time: np.ndarray, substeps: int = 1) -> ca.Function:
+        """``sim(x0, p) -> (X, Y, C)`` on the uniform grid ``time`` with RK4.
+
+        Each output step is ``substeps`` RK4 steps.  The switching clock ``ts``
+        is the midpoint of the RK4 step, constant over its four stages, so the
+        law in force over a step is the one at its start.  ``X``, ``Y``, ``C``
+        hold states, outputs and checks at every output time (columns).
+        """
+        time = np.asarray(time, dtype=float)
+        if substeps < 1 or int(substeps) != substeps:
+            raise ValueError(f"substeps: must be a positive integer, got {substeps}")
+        dt = np.diff(time)
+        if time.size < 2 or not np.allclose(dt, dt[0], rtol=1e-9, atol=0):
+            raise ValueError("time: expected a uniform grid of at least two points")
+        key = (time.size, float(time[0]), float(time[-1]), int(substeps))
+        if key in self._integrators:
+            return self._integrators[key]
+        N, h_out = time.size - 1, float(dt[0])
+        h = h_out / substeps
+        nx, n_p = self.x0.size, self.p0.size
+        x, tk, p = ca.SX.sym("x", nx), ca.SX.sym("tk"), ca.SX.sym("p", n_p)
+        xi = x
+        for m in range(int(substeps)):
+            t = tk + m * h
+            ts = t + 0.5 * h
+            k1 = self.rhs(t, ts, xi, p)
+            k2 = self.rhs(t + 0.5 * h, ts, xi + 0.5 * h * k1, p)
+            k3 = self.rhs(t + 0.5 * h, ts, xi + 0.5 * h * k2, p)
+            k4 = self.rhs(t + h, ts, xi + h * k3, p)
+            xi = xi + (h / 6.0) * (k1 + 2 * k2 + 2 * k3 + k4)
+        step = ca.Function("step", [x, tk, p], [xi])
+        x0s, ps = ca.MX.sym("x0", nx), ca.MX.sym("p", n_p)
+        T = ca.DM(time[:-1]).T
+        Xs = step.mapaccum("steps", N)(x0s, T, ca.repmat(ps, 1, N))
+        Xall = ca.horzcat(x0s, Xs)
+        Tall = ca.DM(time).T
+        TSall = Tall + 0.5 * h
+        Pall = ca.repmat(ps, 1, N + 1)
+        Yall = self.out.map(N + 1)(Tall, TSall, Xall, Pall)
+        Call = self.checks.map(N + 1)(Tall, TSall, Xall, Pall)
+        fn = self._function("sim", [x0s, ps], [Xall, Yall, Call], ["x0", "p"], ["X", "Y", "C"])
+        self._integrators[key] = fn
+        return fn
+
+    def _function(self, name, ins, outs, in_names, out_names) -> ca.Function:
+        # Through the system C compiler, or CasADi's virtual machine if that fails.
+        if self.jit:
+            try:
+                return ca.Function(name, ins, outs, in_names, out_names, _jit_options())
+            except RuntimeError as err:  # pragma: no cover - depends on the machine
+                warnings.warn(
+                    f"JIT compilation failed ({str(err).splitlines()[0][:80]}); "
+                    f"using CasADi's virtual machine",
+                    RuntimeWarning,
+                    stacklevel=3,
+                )
+                self.jit = False
+        return ca.Function(name, ins, outs, in_names, out_names)
+
+    def batch_function(self, time: np.ndarray, n: int, substeps: int = 1, threads: int = 0):
+        """The simulation of :meth:`integrator` mapped over ``n`` parameter sets.
+
+        Inputs are ``x0`` (nx x n) and ``p`` (np x n); outputs stack the runs
+        side by side.  ``threads`` > 1 evaluates the runs on that many threads.
+        """
+        fn = self.integrator(time, substeps)
+        key = ("map", fn.name(), id(fn), n, threads)
+        if key not in self._integrators:
+            if threads > 1:
+                self._integrators[key] = fn.map(n, "thread", threads)
+            else:
+                self._integrators[key] = fn.map(n)
+        return self._integrators[key]
+
+    def run(
+        self,
+        time: np.ndarray,
+        *,
+        x0: np.ndarray | None = None,
+        p: np.ndarray | None = None,
+        substeps: int = 1,
+    ) -> tuple[np.ndarray, dict, dict]:
+        """Simulate once; return ``(time, signals, states)`` as :func:`simulate_loop` does.
+
+        Raises
+        ------
+        SimulationError
+            If a block's check fails (e.g. a singular Jacobian); its ``partial``
+            attribute holds the run up to the last good output time.
+        """
+        fn = self.integrator(time, substeps)
+        key = (id(fn),)
+        if key not in self._runners:
+            self._runners[key] = Runner(fn)
+        x0 = self.x0 if x0 is None else np.asarray(x0, dtype=float)
+        p = self.p0 if p is None else np.asarray(p, dtype=float)
+        X, Y, C = self._runners[key](x0, p)
+        return self._unpack(np.asarray(time, dtype=float), X, Y, C, p)
+
+    def _unpack(self, time, X, Y, C, p):
+        signals = dict(zip(self.output_labels, Y, strict=True))
+        states = dict(zip(self.state_labels, X, strict=True))
+        failed = self.failure(time, X, C, p)
+        if failed is not None:
+            k, message = failed
+            err = SimulationError(message)
+            err.partial = (
+                time[:k],
+                {n: v[:k] for n, v in signals.items()},
+                {n: v[:k] for n, v in states.items()},
+            )
+            raise err
+        return time, signals, states
+
+    def failure(self, time, X, C, p) -> tuple[int, str] | None:
+        """First output index at which a check fails, and its message; else ``None``."""
+        if C.size == 0:
+            bad = ~np.isfinite(X).all(axis=0)
+            if not bad.any():
+                return None
+            k = int(np.argmax(bad))
+            return k, f"{self.name}: state not finite at t = {time[k]:.4f} s"
+        bad = ~(C > 0).all(axis=0) | ~np.isfinite(X).all(axis=0)
+        if not bad.any():
+            return None
+        k = int(np.argmax(bad))
+        failing = np.flatnonzero(~(C[:, k] > 0))
+        if failing.size == 0:
+            return k, f"{self.name}: state not finite at t = {time[k]:.4f} s"
+        i = int(failing[0])
+        b = self._check_owner[i]
+        first = sum(1 for j in self._check_owner[:i] if j == b)
+        block = self.blocks[b]
+        u = np.array(self._inputs(time[k], time[k], X[:, k], p)).ravel()
+        xb = X[self._x_off[b] : self._x_off[b + 1], k]
+        ub = u[self._in_off[b] : self._in_off[b + 1]]
+        return k, block.checks[first].message(float(time[k]), xb, ub)
+
+
+def compile(loop: ct.InterconnectedSystem, *, jit: bool | None = None) -> CompiledLoop:
+    """Fuse an interconnect of visctrl blocks into a compiled closed loop.
+
+    Parameters
+    ----------
+    loop : control.InterconnectedSystem
+        A closed loop (no external inputs) of visctrl blocks, e.g. from
+        :func:`visctrl.kinematic_loop` or wired by hand with ``control.interconnect``.
+    jit : bool, optional
+        Compile the integrators through the system C compiler (default: when
+        one is found; otherwise CasADi's virtual machine, with a warning).
+
+    Returns
+    -------
+    CompiledLoop
+
+    Raises
+    ------
+    TypeError
+        If a sub-system is not a visctrl block (named in the message).
+    AlgebraicLoopError
+        If feed-through signals form a loop (the systems are named).
+
+    Examples
+    --------
+    >>> import visctrl
+    >>> c = visctrl.compile(visctrl.kinematic_loop(), jit=False)
+    >>> t, signals, states = c.run(visctrl.SimulationSpec(duration=0.01).time)
+    >>> signals["xs[0]"].shape
+    (11,)
+    """
+    return CompiledLoop(loop, jit=jit)

@@ -1,0 +1,327 @@
+"""Sweeps of a scenario on the compiled back end: a grid of camera angles or random cameras."""
+
+from __future__ import annotations
+
+import csv
+import json
+import math
+import time as _time
+from collections.abc import Callable, Mapping, Sequence
+from pathlib import Path
+
+import numpy as np
+
+from .batch import BatchRun, compiled_for, run_batch
+from .kinematics import SINGULARITY_TOL, kinematics_functions, reach_annulus
+from .scenario import REACH_MARGIN, Scenario, ScenarioError
+
+__all__ = [
+    "parse_range",
+    "theta_grid",
+    "random_cases",
+    "random_start",
+    "run_sweep",
+    "ROW_FIELDS",
+]
+
+#: Columns of ``runs.csv`` after the varied parameters.
+ROW_FIELDS = ("law", "xi_rel_err_final", "err_final", "err_max", "ise", "converged", "error")
+
+
+def parse_range(text: str, option: str, *, parts: int = 3) -> tuple[float, ...]:
+    """``'A:B[:C]'`` as floats; a clear error naming ``option`` otherwise."""
+    try:
+        values = tuple(float(v) for v in text.split(":"))
+    except ValueError:
+        values = ()
+    if len(values) != parts or not all(math.isfinite(v) for v in values):
+        shape = ":".join(["START", "STOP", "STEP"][:parts] if parts == 3 else ["LO", "HI"])
+        raise ScenarioError(f"{option}: expected {shape}, got {text!r}")
+    return values
+
+
+def theta_grid(start: float, stop: float, step: float) -> np.ndarray:
+    """Angles ``start, start + step, ...`` up to ``stop`` inclusive (degrees).
+
+    Examples
+    --------
+    >>> theta_grid(-175, 180, 5).size
+    72
+    """
+    if step <= 0 or stop < start:
+        raise ScenarioError(f"--theta: need STOP >= START and STEP > 0, got {start}:{stop}:{step}")
+    n = int(math.floor((stop - start) / step + 1e-9)) + 1
+    return start + step * np.arange(n)
+
+
+def random_start(scenario: Scenario, rng: np.random.Generator, *, tries: int = 1000) -> tuple:
+    """A random start configuration from which the reference is reachable.
+
+    Joint angles are uniform; a draw is kept when it is not near a singular
+    configuration and the straight path from its end point to the reference's
+    start clears the workspace's inner rim (the image-space PI law moves the
+    end point along a near-straight path, so a path through the rim would
+    cross a singularity).
+    """
+    arm = scenario.arm
+    kin = kinematics_functions(arm.link_lengths)
+    inner, outer = reach_annulus(arm.link_lengths)
+    clearance = inner + REACH_MARGIN * outer
+    goal = scenario.task_path(np.zeros(1))[:, 0]
+    for _ in range(tries):
+        q = rng.uniform(-math.pi, math.pi, arm.n)
+        if kin.manipulability(q) < 100 * SINGULARITY_TOL:
+            continue
+        a = kin.position(q)
+        d = goal - a
+        s = np.clip(-np.dot(a, d) / max(np.dot(d, d), 1e-300), 0.0, 1.0)
+        if np.hypot(*(a + s * d)) >= clearance:
+            return tuple(float(v) for v in q)
+    raise ScenarioError("arm.q0: no reachable random start found")  # pragma: no cover
+
+
+def random_cases(
+    base: Scenario,
+    n: int,
+    seed: int,
+    *,
+    scale_range: tuple[float, float] = (50_000.0, 100_000.0),
+    depth_range: tuple[float, float] = (1.0, 2.0),
+) -> tuple[list[str], list[dict]]:
+    """``n`` random cameras and start configurations of ``base``.
+
+    ``theta`` is uniform on ``(-180, 180]`` degrees, ``scale`` and ``depth``
+    uniform on their ranges, the start from :func:`random_start`.
+
+    Returns
+    -------
+    varied, overrides
+        The names of the varied parameters and one override mapping per run.
+    """
+    if n < 1:
+        raise ScenarioError(f"--random: need at least one run, got {n}")
+    lo, hi = scale_range
+    if not 0 < lo <= hi:
+        raise ScenarioError(f"--scale-range: need 0 < LO <= HI, got {lo}:{hi}")
+    dlo, dhi = depth_range
+    if not base.camera.focal_length < dlo <= dhi:
+        raise ScenarioError(
+            f"--depth-range: need focal_length ({base.camera.focal_length:g} m) < LO <= HI, "
+            f"got {dlo}:{dhi}"
+        )
+    rng = np.random.default_rng(seed)
+    varied = ["theta_deg", "scale", "depth"] + [f"q0_{i}" for i in range(base.arm.n)]
+    overrides = []
+    for _ in range(n):
+        theta = 180.0 - 360.0 * rng.random()  # (-180, 180]
+        scale, depth = rng.uniform(lo, hi), rng.uniform(dlo, dhi)
+        q0 = random_start(base, rng)
+        overrides.append(
+            {
+                "camera": {"theta_deg": theta, "scale": scale, "depth": depth},
+                "arm": {"q0": q0},
+            }
+        )
+    return varied, overrides
+
+
+def _varied_values(override: Mapping, varied: Sequence[str]) -> dict:
+    flat = {}
+    for section in override.values():
+        for k, v in section.items():
+            if k == "q0":
+                flat.update({f"q0_{i}": x for i, x in enumerate(v)})
+            else:
+                flat[k] = v
+    return {k: flat.get(k) for k in varied}
+
+
+def _row(run: BatchRun, override: Mapping, varied, law: str, tol: float) -> dict:
+    row = {"index": run.index, **_varied_values(override, varied), "law": law}
+    m = run.metrics or {}
+    for key in ("xi_rel_err_final", "err_final", "err_max", "ise"):
+        row[key] = m.get(key, float("nan"))
+    good = run.ok and math.isfinite(row["err_final"]) and row["err_final"] <= tol
+    row["converged"] = "yes" if good else "no"
+    row["error"] = run.error or ""
+    return row
+
+
+def _run_local(base, overrides, *, chunk, progress, on_rows, row_of):
+    compiled = compiled_for(base)
+    indexed = list(enumerate(overrides))
+
+    def emit(done):
+        on_rows([row_of(r, overrides[r.index]) for r in done])
+
+    runs = run_batch(compiled, overrides, chunk=chunk, progress=progress, on_chunk=emit)
+    # Runs refused before they started are not in any chunk.
+    failed_early = [r for r in runs if r.metrics is None and r.scenario is None]
+    if failed_early:
+        on_rows([row_of(r, overrides[r.index]) for r in failed_early])
+    return [row_of(r, o) for r, (_, o) in zip(runs, indexed, strict=True)]
+
+
+def _remote_chunk(base: Scenario, start: int, overrides: list, chunk: int) -> list[BatchRun]:
+    """Run part of a sweep on a Dask worker (one compiled loop per worker process)."""
+    compiled = compiled_for(base)
+    runs = run_batch(compiled, overrides, chunk=chunk, threads=1)
+    for r in runs:
+        r.index += start
+        r.scenario = None
+    return runs
+
+
+def _run_dask(base, overrides, *, chunk, progress, on_rows, row_of, scheduler):
+    try:
+        from dask.distributed import Client, as_completed
+    except ImportError:
+        raise ScenarioError(
+            "--scheduler: needs Dask distributed (pip install 'visctrl[dask]')"
+        ) from None
+    client = scheduler if not isinstance(scheduler, str) else Client(scheduler)
+    try:
+        futures = [
+            client.submit(_remote_chunk, base, s, overrides[s : s + chunk], chunk, pure=False)
+            for s in range(0, len(overrides), chunk)
+        ]
+        bar = None
+        if progress:
+            from tqdm.auto import tqdm
+
+            bar = tqdm(total=len(overrides), unit="run", desc="sweep")
+        rows = []
+        for fut in as_completed(futures):
+            runs = fut.result()
+            chunk_rows = [row_of(r, overrides[r.index]) for r in runs]
+            rows.extend(chunk_rows)
+            on_rows(chunk_rows)
+            if bar is not None:
+                bar.update(len(runs))
+        if bar is not None:
+            bar.close()
+    finally:
+        if isinstance(scheduler, str):
+            client.close()
+    return sorted(rows, key=lambda r: r["index"])
+
+
+def run_sweep(
+    base: Scenario,
+    overrides: Sequence[Mapping],
+    varied: Sequence[str],
+    out: str | Path,
+    *,
+    tol: float = 1e-3,
+    chunk: int = 64,
+    scheduler=None,
+    progress: bool = False,
+    figures: bool = True,
+    describe: Mapping | None = None,
+    law_of: Callable[[Mapping], str] | None = None,
+) -> dict:
+    """Run every override of ``base`` on the compiled back end and write the sweep.
+
+    Writes ``runs.csv`` (one row per run, appended as chunks finish, then
+    sorted), ``summary.json`` and, unless ``figures`` is false, the final error
+    against ``theta`` and the histogram of final errors.
+
+    Parameters
+    ----------
+    base : Scenario
+        The scenario varied.
+    overrides : sequence of mapping
+        Section overrides, one per run.
+    varied : sequence of str
+        Names of the varied parameters (columns of ``runs.csv``).
+    out : path
+        Output folder.
+    tol : float
+        A run has converged when its final error is at most ``tol`` px.
+    chunk : int
+        Runs per batch call (and per Dask task).
+    scheduler : str or dask.distributed.Client, optional
+        Send chunks to this Dask cluster instead of running locally.
+
+    Returns
+    -------
+    dict
+        The summary written to ``summary.json``.
+    """
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    fields = ["index", *varied, *ROW_FIELDS]
+    path = out / "runs.csv"
+    law_of = law_of or (lambda o: o.get("controller", {}).get("law", base.controller.law))
+
+    def row_of(run, override):
+        return _row(run, override, varied, law_of(override), tol)
+
+    fh = path.open("w", newline="")
+    writer = csv.DictWriter(fh, fieldnames=fields)
+    writer.writeheader()
+
+    def on_rows(rows):
+        writer.writerows(rows)
+        fh.flush()
+
+    start = _time.perf_counter()
+    try:
+        if scheduler is None:
+            rows = _run_local(
+                base, overrides, chunk=chunk, progress=progress, on_rows=on_rows, row_of=row_of
+            )
+        else:
+            rows = _run_dask(
+                base,
+                overrides,
+                chunk=chunk,
+                progress=progress,
+                on_rows=on_rows,
+                row_of=row_of,
+                scheduler=scheduler,
+            )
+    finally:
+        fh.close()
+    wall = _time.perf_counter() - start
+    write_rows(path, rows, fields)
+    summary = summarize(rows, tol=tol, wall_s=wall)
+    summary.update(describe or {})
+    (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
+    if figures:
+        from .plots import plot_sweep
+
+        plot_sweep(rows, out, tol=tol)
+    return summary
+
+
+def write_rows(path: Path, rows: list[dict], fields: Sequence[str]) -> None:
+    """Write ``runs.csv`` in run order."""
+    with path.open("w", newline="") as fh:
+        writer = csv.DictWriter(fh, fieldnames=list(fields))
+        writer.writeheader()
+        writer.writerows(sorted(rows, key=lambda r: r["index"]))
+
+
+def summarize(rows: list[dict], *, tol: float, wall_s: float) -> dict:
+    """Counts and spreads of a sweep, by law."""
+    out: dict = {"runs": len(rows), "tol_px": tol, "wall_s": wall_s, "backend": "compiled"}
+    by_law: dict = {}
+    for law in sorted({r["law"] for r in rows}):
+        rs = [r for r in rows if r["law"] == law]
+        errs = np.array([r["err_final"] for r in rs], dtype=float)
+        ok = np.isfinite(errs)
+        by_law[law] = {
+            "runs": len(rs),
+            "converged": sum(r["converged"] == "yes" for r in rs),
+            "failed": sum(bool(r["error"]) for r in rs),
+            "err_final_max": float(errs[ok].max()) if ok.any() else None,
+            "err_final_median": float(np.median(errs[ok])) if ok.any() else None,
+            "xi_rel_err_final_max": float(
+                np.nanmax([r["xi_rel_err_final"] for r in rs]) if ok.any() else float("nan")
+            ),
+        }
+    out["by_law"] = by_law
+    out["converged"] = sum(v["converged"] for v in by_law.values())
+    out["failed"] = sum(v["failed"] for v in by_law.values())
+    return out
