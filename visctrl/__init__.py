@@ -1,8 +1,10 @@
 """visctrl: uncalibrated fixed-camera visual servoing of planar arms, for python-control."""
 
 from .arm import dynamic_arm, kinematic_arm
+from .batch import BatchRun, compiled_for, run_batch, scenario_vectors
 from .block import MODE_TIME, Block, SimulationError, block_of, initial_state
 from .camera import camera
+from .compiled import AlgebraicLoopError, CompiledLoop, compile
 from .controllers import calibrated_pi_controller, joint_pd, pi_controller
 from .identifier import algebraic_identifier, alpha_theta, xi_from_alpha_theta
 from .loops import build_loop, dynamic_loop, kinematic_loop, loop_outputs, switch_times
@@ -23,6 +25,13 @@ from .scenario import (
 from .simulate import Result, simulate, simulate_loop
 
 __all__ = [
+    "AlgebraicLoopError",
+    "BatchRun",
+    "CompiledLoop",
+    "compile",
+    "compiled_for",
+    "run_batch",
+    "scenario_vectors",
     "ArmSpec",
     "Block",
     "CameraSpec",

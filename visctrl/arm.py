@@ -26,10 +26,14 @@ def singularity_check(name: str, q: ca.SX, lengths, *, source: str = "state") ->
     """A :class:`Check` that stops a run where ``J(q)`` turns singular.
 
     ``q`` is the first part of the block's state (``source='state'``) or of its
-    input (``source='input'``).
+    input (``source='input'``).  For two links ``det J`` is also given as the
+    check's signed measure, so that a fixed-step run that steps over
+    ``det J = 0`` between two evaluations is caught too.
     """
-    w = manipulability(jacobian(q, lengths), lengths)
+    J = jacobian(q, lengths)
     n = q.numel()
+    w = manipulability(J, lengths)
+    signed = ca.det(J) if J.shape[0] == J.shape[1] else None
 
     def message(t, x, u):
         qv = x[:n] if source == "state" else u[:n]
@@ -39,7 +43,7 @@ def singularity_check(name: str, q: ca.SX, lengths, *, source: str = "state") ->
             f"(manipulability below {SINGULARITY_TOL:g})"
         )
 
-    return Check(w - SINGULARITY_TOL, message)
+    return Check(w - SINGULARITY_TOL, message, signed)
 
 
 def kinematic_arm(arm: ArmSpec | None = None, *, name: str = "arm") -> ct.NonlinearIOSystem:

@@ -10,7 +10,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .block import SimulationError
-from .compile import CompiledLoop, compile
+from .compiled import CompiledLoop, compile
 from .loops import build_loop, loop_values
 from .metrics import compute_metrics
 from .scenario import Scenario, ScenarioError
@@ -68,7 +68,7 @@ def compiled_for(scenario: Scenario, *, jit: bool | None = None) -> CompiledLoop
     key = (scenario.structure(), jit)
     if key not in _CACHE:
         compiled = compile(build_loop(scenario), jit=jit)
-        compiled.scenario = scenario
+        compiled.structure = scenario.structure()
         _CACHE[key] = compiled
     return _CACHE[key]
 
@@ -81,8 +81,8 @@ def scenario_vectors(compiled: CompiledLoop, scenario: Scenario) -> tuple[np.nda
     ScenarioError
         If ``scenario`` does not have the compiled loop's structure.
     """
-    base = getattr(compiled, "scenario", None)
-    if base is not None and base.structure() != scenario.structure():
+    structure = getattr(compiled, "structure", None)
+    if structure is not None and structure != scenario.structure():
         raise ScenarioError(
             "scenario: its structure (arm, shape, frame, law, form, model) differs from "
             "the compiled loop's"
@@ -100,15 +100,16 @@ def scenario_vectors(compiled: CompiledLoop, scenario: Scenario) -> tuple[np.nda
     return x0, p
 
 
-def _resolve(compiled, item) -> tuple[Scenario | None, np.ndarray, np.ndarray]:
-    if isinstance(item, Scenario):
-        return (item, *scenario_vectors(compiled, item))
+def _resolve(compiled, item, base, time) -> tuple[Scenario | None, np.ndarray, np.ndarray]:
     if isinstance(item, Mapping):
-        base = getattr(compiled, "scenario", None)
         if base is None:
-            raise ScenarioError("params: overrides need a loop compiled from a scenario")
-        scenario = base.replace(**item)
-        return (scenario, *scenario_vectors(compiled, scenario))
+            raise ScenarioError("params: overrides need the base scenario (base=)")
+        item = base.replace(**item)
+    if isinstance(item, Scenario):
+        grid = item.simulation.time
+        if grid.shape != time.shape or not np.allclose(grid, time, rtol=0, atol=1e-12):
+            raise ScenarioError("simulation: duration and dt differ from the batch's time grid")
+        return (item, *scenario_vectors(compiled, item))
     x0, p = item
     x0, p = np.asarray(x0, dtype=float), np.asarray(p, dtype=float)
     if x0.shape != compiled.x0.shape or p.shape != compiled.p0.shape:
@@ -122,6 +123,7 @@ def run_batch(
     compiled: CompiledLoop,
     params_list: Iterable,
     *,
+    base: Scenario | None = None,
     time: np.ndarray | None = None,
     substeps: int | None = None,
     threads: int | None = None,
@@ -138,12 +140,14 @@ def run_batch(
         From :func:`visctrl.compile` or :func:`compiled_for`.
     params_list : iterable
         Each item a :class:`Scenario` of the loop's structure, a mapping of
-        section overrides of the loop's scenario (``{"camera": {"theta_deg": 90}}``),
-        or a pair ``(x0, p)`` of raw vectors.
+        section overrides of ``base`` (``{"camera": {"theta_deg": 90}}``), or a
+        pair ``(x0, p)`` of raw vectors.
+    base : Scenario, optional
+        The scenario that overrides apply to.
     time : ndarray, optional
-        Output times (default: the loop's scenario's).
+        Output times (default: those of ``base``, else of the first scenario).
     substeps : int, optional
-        RK4 steps per output step (default: the loop's scenario's, else 1).
+        RK4 steps per output step (default: from the same scenario, else 1).
     threads : int, optional
         Threads of the ``map`` (default: every core).
     chunk : int
@@ -162,23 +166,23 @@ def run_batch(
         In the order of ``params_list``.  A bad parameter set or a failed run is
         reported with its reason; the others complete.
     """
-    base = getattr(compiled, "scenario", None)
+    items = list(params_list)
+    first = base or next((i for i in items if isinstance(i, Scenario)), None)
     if time is None:
-        if base is None:
-            raise ValueError("time: required for a loop not compiled from a scenario")
-        time = base.simulation.time
+        if first is None:
+            raise ValueError("time: required when no scenario gives it")
+        time = first.simulation.time
     if substeps is None:
-        substeps = base.simulation.substeps if base is not None else 1
+        substeps = first.simulation.substeps if first is not None else 1
     threads = default_threads() if threads is None else int(threads)
     if chunk < 1:
         raise ValueError(f"chunk: must be >= 1, got {chunk}")
     time = np.asarray(time, dtype=float)
-    items = list(params_list)
     runs: list[BatchRun] = []
     ready: list[tuple[int, Scenario | None, np.ndarray, np.ndarray]] = []
     for i, item in enumerate(items):
         try:
-            ready.append((i, *_resolve(compiled, item)))
+            ready.append((i, *_resolve(compiled, item, base, time)))
         except (ScenarioError, ValueError, TypeError) as err:
             runs.append(BatchRun(i, None, None, str(err)))
     bar = None
@@ -204,7 +208,7 @@ def run_batch(
 
 
 def _run_chunk(compiled, part, time, substeps, threads, keep_signals) -> list[BatchRun]:
-    from .compile import Runner
+    from .compiled import Runner
 
     n = len(part)
     fn = compiled.batch_function(time, n, substeps, min(threads, n))

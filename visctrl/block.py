@@ -40,11 +40,15 @@ class SimulationError(RuntimeError):
 class Check:
     """A scalar expression that must stay positive while the block runs.
 
-    ``message(t, x, u)`` says what went wrong, when and where.
+    ``message(t, x, u)`` says what went wrong, when and where.  ``signed``,
+    if given, is a measure whose sign must not change: a fixed-step integrator
+    may step over the region where ``expr`` is small, but not over a change
+    of sign.
     """
 
     expr: ca.SX
     message: Callable[[float, np.ndarray, np.ndarray], str]
+    signed: ca.SX | None = None
 
 
 class _Evaluator:
@@ -120,6 +124,10 @@ class Block:
         Conditions that stop a run with :class:`SimulationError`.
     switch_times : sequence of float
         Times at which the block's expressions switch law.
+    sampled_outputs : sequence of str
+        Outputs that the compiled back end evaluates at the start of each
+        integration step and holds over its stages (the law in force over a
+        step).  python-control evaluates them continuously.
     """
 
     def __init__(
@@ -141,6 +149,7 @@ class Block:
         x0,
         checks: Sequence[Check] = (),
         switch_times: Sequence[float] = (),
+        sampled_outputs: Sequence[str] = (),
     ):
         self.name = name
         self.t, self.ts, self.x, self.u, self.p = t, ts, x, u, p
@@ -152,6 +161,10 @@ class Block:
         self.x0 = np.asarray(x0, dtype=float).reshape(-1)
         self.checks = tuple(checks)
         self.switch_times = tuple(sorted(float(s) for s in switch_times))
+        self.sampled_outputs = tuple(sampled_outputs)
+        unknown = set(self.sampled_outputs) - set(outputs)
+        if unknown:
+            raise ValueError(f"sampled_outputs: {name} has no output(s) {sorted(unknown)}")
         sizes = {
             "states": (len(self.states), x.numel()),
             "inputs": (len(self.inputs), u.numel()),
@@ -166,7 +179,9 @@ class Block:
         args = [t, ts, x, u, p]
         self.output_function = ca.Function(f"{name}_out", args, [self.y])
         chk = ca.vertcat(*[c.expr for c in self.checks]) if self.checks else ca.SX(0, 1)
-        self.dynamics_function = ca.Function(f"{name}_dyn", args, [self.dx, chk])
+        sgn = [ca.SX(1) if c.signed is None else c.signed for c in self.checks]
+        sgn = ca.vertcat(*sgn) if sgn else ca.SX(0, 1)
+        self.dynamics_function = ca.Function(f"{name}_dyn", args, [self.dx, chk, sgn])
 
     def __repr__(self) -> str:
         return (

@@ -156,7 +156,7 @@ def joint_pd(
     t, ts, qd, u, p = symbols(n, 2 * n + 2, 2 * n)
     q, dq, v = u[:n], u[n : 2 * n], u[2 * n :]
     dqd = joint_velocity(jacobian(q, arm.link_lengths), v, arm.link_lengths)
-    tau = p[:n] * (qd - q) + p[n:] * (dqd - dq)
+    tau = p[:n] * (qd - q) + p[n : 2 * n] * (dqd - dq)
     block = Block(
         name,
         t=t,

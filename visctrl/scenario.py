@@ -488,19 +488,10 @@ class Scenario:
     # -- construction
     @classmethod
     def paper(cls, model: str = "kinematic", *, backend: str = "control") -> Scenario:
-        """The paper's §5 case (DESIGN §2) for ``model = 'kinematic' | 'dynamic'``.
-
-        On the compiled back end the dynamic case takes two RK4 steps per 1 ms
-        output step: the joint PD's fastest mode (about -290 1/s) costs 2e-3 px
-        at one step, 1.3e-4 px at two (``docs/backends.md``).
-        """
+        """The paper's §5 case (DESIGN §2) for ``model = 'kinematic' | 'dynamic'``."""
         _choice("model", model, MODELS)
         _choice("backend", backend, BACKENDS)
-        substeps = 2 if model == "dynamic" else 1
-        return cls(
-            robot=RobotSpec(model=model),
-            simulation=SimulationSpec(backend=backend, substeps=substeps),
-        )
+        return cls(robot=RobotSpec(model=model), simulation=SimulationSpec(backend=backend))
 
     def structure(self) -> tuple:
         """The choices that shape the loop's equations (not its numbers).

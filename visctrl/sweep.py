@@ -154,7 +154,7 @@ def _run_local(base, overrides, *, chunk, progress, on_rows, row_of):
     def emit(done):
         on_rows([row_of(r, overrides[r.index]) for r in done])
 
-    runs = run_batch(compiled, overrides, chunk=chunk, progress=progress, on_chunk=emit)
+    runs = run_batch(compiled, overrides, base=base, chunk=chunk, progress=progress, on_chunk=emit)
     # Runs refused before they started are not in any chunk.
     failed_early = [r for r in runs if r.metrics is None and r.scenario is None]
     if failed_early:
@@ -165,7 +165,7 @@ def _run_local(base, overrides, *, chunk, progress, on_rows, row_of):
 def _remote_chunk(base: Scenario, start: int, overrides: list, chunk: int) -> list[BatchRun]:
     """Run part of a sweep on a Dask worker (one compiled loop per worker process)."""
     compiled = compiled_for(base)
-    runs = run_batch(compiled, overrides, chunk=chunk, threads=1)
+    runs = run_batch(compiled, overrides, base=base, chunk=chunk, threads=1)
     for r in runs:
         r.index += start
         r.scenario = None

@@ -147,8 +147,11 @@ class CompiledLoop:
         ``block.param`` for every runtime parameter.
     x0, p0 : ndarray
         Initial state and parameters the blocks were built with.
-    rhs, out, checks : casadi.Function
-        ``(t, ts, x, p)`` to the state derivative, the loop outputs and the
+    rhs : casadi.Function
+        ``(t, ts, x, p, held)`` to the state derivative, with the blocks'
+        sampled outputs (``Block.sampled_outputs``) given as ``held``.
+    held, out, checks : casadi.Function
+        ``(t, ts, x, p)`` to the sampled outputs, the loop outputs and the
         blocks' checks (each must stay positive).
     jit : bool
         Whether integrators are compiled through the system C compiler.
@@ -190,50 +193,73 @@ class CompiledLoop:
         t, ts = ca.SX.sym("t"), ca.SX.sym("ts")
         X = ca.SX.sym("x", int(x_off[-1]))
         P = ca.SX.sym("p", int(p_off[-1]))
-        Y: list = [None] * int(out_off[-1])
+        held_idx = [
+            int(out_off[b]) + blk.outputs.index(name)
+            for b, blk in enumerate(blocks)
+            for name in blk.sampled_outputs
+        ]
+        H = ca.SX.sym("held", len(held_idx))
 
-        def block_input(b):
-            vals = []
-            for k in range(blocks[b].u.numel()):
-                row = C[in_off[b] + k]
-                sources = np.flatnonzero(row)
-                if any(Y[j] is None for j in sources):
-                    # Not yet known, so (by the ordering) not needed by the output
-                    # being formed: zero stands in for it without changing it.
-                    vals.append(0)
-                else:
-                    vals.append(sum((row[j] * Y[j] for j in sources), ca.SX(0)))
-            return ca.vertcat(*vals) if vals else ca.SX(0, 1)
+        def signals(hold: bool):
+            """Outputs in feed-through order; with ``hold`` the sampled ones are ``H``."""
+            Y: list = [None] * int(out_off[-1])
 
-        def args(b):
-            return (
-                t,
-                ts,
-                X[x_off[b] : x_off[b + 1]],
-                block_input(b),
-                P[p_off[b] : p_off[b + 1]],
-            )
+            def block_input(b):
+                vals = []
+                for k in range(blocks[b].u.numel()):
+                    row = C[in_off[b] + k]
+                    sources = np.flatnonzero(row)
+                    if any(Y[j] is None for j in sources):
+                        # Not yet known, so (by the ordering) not needed by the output
+                        # being formed: zero stands in for it without changing it.
+                        vals.append(0)
+                    else:
+                        vals.append(sum((row[j] * Y[j] for j in sources), ca.SX(0)))
+                return ca.vertcat(*vals) if vals else ca.SX(0, 1)
 
-        for j in order:
-            b = owner[j]
-            Y[j] = blocks[b].output_function(*args(b))[j - out_off[b]]
+            def args(b):
+                return (
+                    t,
+                    ts,
+                    X[x_off[b] : x_off[b + 1]],
+                    block_input(b),
+                    P[p_off[b] : p_off[b + 1]],
+                )
 
-        Yv = ca.vertcat(*Y)
-        U, DX, CHK = [], [], []
-        self._check_owner = []
-        for b, blk in enumerate(blocks):
-            a = args(b)
-            U.append(a[3])
-            dx, chk = blk.dynamics_function(*a)
-            DX.append(dx)
-            CHK.append(chk)
-            self._check_owner.extend([b] * chk.numel())
-        Uv = ca.vertcat(*U)
+            for j in order:
+                if hold and j in held_idx:
+                    Y[j] = H[held_idx.index(j)]
+                    continue
+                b = owner[j]
+                Y[j] = blocks[b].output_function(*args(b))[j - out_off[b]]
+            U, DX, CHK = [], [], []
+            for b, blk in enumerate(blocks):
+                a = args(b)
+                U.append(a[3])
+                dx, chk, sgn = blk.dynamics_function(*a)
+                DX.append(dx)
+                CHK.append(ca.vertcat(chk, sgn))
+            return Y, U, DX, CHK
+
+        Y, U, _, CHK = signals(hold=False)
+        _, _, DX, _ = signals(hold=True)
+        # Rows of the check output: each block's checks, then their signed measures.
+        rows = [
+            (b, i, kind)
+            for b, blk in enumerate(blocks)
+            for kind in (0, 1)
+            for i in range(len(blk.checks))
+        ]
+        self._check_rows = [(b, i) for b, i, kind in rows if kind == 0]
+        self._signed_rows = [(b, i) for b, i, kind in rows if kind == 1]
+        self._row_kind = np.array([kind for _, _, kind in rows], dtype=int)
+        Yv, Uv = ca.vertcat(*Y), ca.vertcat(*U)
         out = ca.mtimes(ca.DM(np.asarray(loop.output_map)), ca.vertcat(Yv, Uv))
-        sym = [t, ts, X, P]
-        self.rhs = ca.Function("rhs", sym, [ca.vertcat(*DX)], ["t", "ts", "x", "p"], ["dx"])
-        self.out = ca.Function("out", sym, [out], ["t", "ts", "x", "p"], ["y"])
-        self.checks = ca.Function("checks", sym, [ca.vertcat(*CHK)], ["t", "ts", "x", "p"], ["c"])
+        sym, names = [t, ts, X, P], ["t", "ts", "x", "p"]
+        self.held = ca.Function("held", sym, [ca.vertcat(*[Y[j] for j in held_idx])], names, ["h"])
+        self.rhs = ca.Function("rhs", sym + [H], [ca.vertcat(*DX)], names + ["held"], ["dx"])
+        self.out = ca.Function("out", sym, [out], names, ["y"])
+        self.checks = ca.Function("checks", sym, [ca.vertcat(*CHK)], names, ["c"])
         self._inputs = ca.Function("inputs", sym, [Uv])
         self._x_off, self._in_off = x_off, in_off
 
@@ -241,10 +267,13 @@ class CompiledLoop:
     def integrator(self, time: np.ndarray, substeps: int = 1) -> ca.Function:
         """``sim(x0, p) -> (X, Y, C)`` on the uniform grid ``time`` with RK4.
 
-        Each output step is ``substeps`` RK4 steps.  The switching clock ``ts``
-        is the midpoint of the RK4 step, constant over its four stages, so the
-        law in force over a step is the one at its start.  ``X``, ``Y``, ``C``
-        hold states, outputs and checks at every output time (columns).
+        Each output step is ``substeps`` RK4 steps.  The law in force over a
+        step is decided at its start: the switching clock ``ts`` is the step's
+        midpoint, constant over its four stages, and the blocks' sampled
+        outputs (the identifier's estimate) are evaluated at the step's start
+        and held over its stages, as in a sampled-data implementation.
+        ``X``, ``Y``, ``C`` hold states, outputs and checks at every output
+        time (columns).
         """
         time = np.asarray(time, dtype=float)
         if substeps < 1 or int(substeps) != substeps:
@@ -263,10 +292,11 @@ class CompiledLoop:
         for m in range(int(substeps)):
             t = tk + m * h
             ts = t + 0.5 * h
-            k1 = self.rhs(t, ts, xi, p)
-            k2 = self.rhs(t + 0.5 * h, ts, xi + 0.5 * h * k1, p)
-            k3 = self.rhs(t + 0.5 * h, ts, xi + 0.5 * h * k2, p)
-            k4 = self.rhs(t + h, ts, xi + h * k3, p)
+            held = self.held(t, ts, xi, p)
+            k1 = self.rhs(t, ts, xi, p, held)
+            k2 = self.rhs(t + 0.5 * h, ts, xi + 0.5 * h * k1, p, held)
+            k3 = self.rhs(t + 0.5 * h, ts, xi + 0.5 * h * k2, p, held)
+            k4 = self.rhs(t + h, ts, xi + h * k3, p, held)
             xi = xi + (h / 6.0) * (k1 + 2 * k2 + 2 * k3 + k4)
         step = ca.Function("step", [x, tk, p], [xi])
         x0s, ps = ca.MX.sym("x0", nx), ca.MX.sym("p", n_p)
@@ -353,28 +383,31 @@ class CompiledLoop:
         return time, signals, states
 
     def failure(self, time, X, C, p) -> tuple[int, str] | None:
-        """First output index at which a check fails, and its message; else ``None``."""
-        if C.size == 0:
-            bad = ~np.isfinite(X).all(axis=0)
-            if not bad.any():
-                return None
-            k = int(np.argmax(bad))
-            return k, f"{self.name}: state not finite at t = {time[k]:.4f} s"
-        bad = ~(C > 0).all(axis=0) | ~np.isfinite(X).all(axis=0)
-        if not bad.any():
+        """First output index at which a check fails, and its message; else ``None``.
+
+        A check fails where its expression is not positive, or where its signed
+        measure changed sign since the previous output time (a fixed step that
+        went over a singular configuration); a state that is not finite fails too.
+        """
+        checks, signed = C[self._row_kind == 0], C[self._row_kind == 1]
+        bad_check = ~(checks > 0)
+        crossed = np.zeros_like(signed, dtype=bool)
+        crossed[:, 1:] = np.sign(signed[:, 1:]) != np.sign(signed[:, :-1])
+        bad = bad_check | crossed
+        nonfinite = ~np.isfinite(X).all(axis=0)
+        cols = bad.any(axis=0) | nonfinite
+        if not cols.any():
             return None
-        k = int(np.argmax(bad))
-        failing = np.flatnonzero(~(C[:, k] > 0))
-        if failing.size == 0:
+        k = int(np.argmax(cols))
+        which = np.flatnonzero(bad[:, k])
+        if which.size == 0:
             return k, f"{self.name}: state not finite at t = {time[k]:.4f} s"
-        i = int(failing[0])
-        b = self._check_owner[i]
-        first = sum(1 for j in self._check_owner[:i] if j == b)
+        b, i = self._check_rows[int(which[0])]
         block = self.blocks[b]
         u = np.array(self._inputs(time[k], time[k], X[:, k], p)).ravel()
         xb = X[self._x_off[b] : self._x_off[b + 1], k]
         ub = u[self._in_off[b] : self._in_off[b + 1]]
-        return k, block.checks[first].message(float(time[k]), xb, ub)
+        return k, block.checks[i].message(float(time[k]), xb, ub)
 
 
 def compile(loop: ct.InterconnectedSystem, *, jit: bool | None = None) -> CompiledLoop:

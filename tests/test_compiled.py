@@ -1,0 +1,203 @@
+"""The compiled back end agrees with python-control, at fourth order, on the same blocks."""
+
+import casadi as ca
+import control as ct
+import numpy as np
+import pytest
+
+import visctrl as vc
+from visctrl.batch import compiled_for, run_batch, scenario_vectors
+from visctrl.block import Block, symbols
+from visctrl.compiled import AlgebraicLoopError
+
+
+def _both(sc, substeps=None):
+    ref = vc.simulate(sc, backend="control")
+    c = compiled_for(sc)
+    x0, p = scenario_vectors(c, sc)
+    sub = sc.simulation.substeps if substeps is None else substeps
+    _, sig, _ = c.run(sc.simulation.time, x0=x0, p=p, substeps=sub)
+    return ref, sig
+
+
+def _xs_gap(ref, sig):
+    return np.hypot(sig["xs[0]"] - ref.signals["xs[0]"], sig["xs[1]"] - ref.signals["xs[1]"]).max()
+
+
+def _xi_gap(ref, sig, t_from=0.1):
+    a = sig["xi[0]"] + 1j * sig["xi[1]"]
+    b = ref.signals["xi[0]"] + 1j * ref.signals["xi[1]"]
+    keep = ref.time >= t_from
+    return (np.abs(a - b) / np.abs(b))[keep].max()
+
+
+@pytest.mark.parametrize(
+    "model, theta_deg, duration",
+    [("kinematic", 30.0, 6.0), ("dynamic", 30.0, 6.0), ("kinematic", 90.0, 2.0)],
+)
+def test_agrees_with_python_control(model, theta_deg, duration):
+    sc = vc.Scenario.paper(model).replace(
+        camera={"theta_deg": theta_deg}, simulation={"duration": duration}
+    )
+    ref, sig = _both(sc)
+    assert _xs_gap(ref, sig) <= 1e-3
+    assert _xi_gap(ref, sig) <= 1e-6
+
+
+@pytest.mark.parametrize("model", ["kinematic", "dynamic"])
+def test_fourth_order_in_the_internal_step(model):
+    sc = vc.Scenario.paper(model).replace(
+        simulation={"duration": 0.5, "rtol": 1e-12, "atol": 1e-12}
+    )
+    ref = vc.simulate(sc, backend="control")
+    c = compiled_for(sc)
+    x0, p = scenario_vectors(c, sc)
+    xs_gaps, xi_gaps = [], []
+    for sub in (1, 2, 4):
+        _, sig, _ = c.run(sc.simulation.time, x0=x0, p=p, substeps=sub)
+        xs_gaps.append(_xs_gap(ref, sig))
+        xi_gaps.append(_xi_gap(ref, sig, t_from=0.01))
+    for gaps in (xs_gaps, xi_gaps):
+        ratios = np.array(gaps[:-1]) / np.array(gaps[1:])
+        # 2^4 = 16 per halving of the step.
+        assert np.all((ratios > 11) & (ratios < 23)), (gaps, ratios)
+
+
+@pytest.mark.parametrize("model", ["kinematic", "dynamic"])
+def test_law_in_force_over_a_step_is_decided_at_its_start(model):
+    # RK4 by hand on the fused right-hand side.  Decided at the step's start,
+    # it is the compiled integrator; with the switching clock and the estimate
+    # taken at each stage instead, the last stage before t0 + delta already sees
+    # the new law and the stages just after it see N/D of stage values.
+    sc = vc.Scenario.paper(model).replace(simulation={"duration": 0.3})
+    ref = vc.simulate(sc, backend="control")
+    c = compiled_for(sc)
+    x0, p = scenario_vectors(c, sc)
+    T = sc.simulation.time
+    h = T[1] - T[0]
+
+    def rhs(t, ts, x, held=None):
+        held = c.held(t, ts, x, p) if held is None else held
+        return np.array(c.rhs(t, ts, x, p, held)).ravel()
+
+    def run(at_start):
+        x, xs = x0.copy(), []
+        for tk in T:
+            xs.append(np.array(c.out(tk, tk + h / 2, x, p)).ravel()[:2])
+            if at_start:
+                held = c.held(tk, tk + h / 2, x, p)
+                stages = [(tk, tk + h / 2, held)] + [(s, tk + h / 2, held) for s in (0, 0, 0)]
+            else:
+                stages = [(tk, tk, None), (0, tk + h / 2, None), (0, tk + h / 2, None)]
+                stages.append((0, tk + h, None))
+            k1 = rhs(tk, stages[0][1], x, stages[0][2])
+            k2 = rhs(tk + h / 2, stages[1][1], x + h / 2 * k1, stages[1][2])
+            k3 = rhs(tk + h / 2, stages[2][1], x + h / 2 * k2, stages[2][2])
+            k4 = rhs(tk + h, stages[3][1], x + h * k3, stages[3][2])
+            x = x + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+        return np.array(xs).T
+
+    xs_ref = np.vstack([ref.signals["xs[0]"], ref.signals["xs[1]"]])
+    right = np.hypot(*(run(True) - xs_ref)).max()
+    wrong = np.hypot(*(run(False) - xs_ref)).max()
+    _, sig, _ = c.run(T, x0=x0, p=p)
+    compiled = np.hypot(sig["xs[0]"] - xs_ref[0], sig["xs[1]"] - xs_ref[1]).max()
+    assert compiled == pytest.approx(right, rel=1e-6, abs=1e-12)
+    assert right <= 1e-3
+    assert wrong > 100 * right
+
+
+def _echo_block():
+    # A visctrl block that feeds the measured velocity straight back as the
+    # reference: with the arm's vel <- u feed-through it closes an algebraic loop.
+    t, ts, x, u, p = symbols(0, 2, 0)
+    return Block(
+        "echo",
+        t=t,
+        ts=ts,
+        x=x,
+        u=u,
+        p=p,
+        dx=ca.SX(0, 1),
+        y=ca.vertcat(u, u),
+        states=(),
+        inputs=("vel[0]", "vel[1]"),
+        outputs=("xsd[0]", "xsd[1]", "dxsd[0]", "dxsd[1]"),
+        params=(),
+        p_values=(),
+        x0=(),
+    ).iosys()
+
+
+def test_algebraic_loop_is_named():
+    sc = vc.Scenario.paper()
+    systems = [
+        _echo_block(),
+        vc.camera(sc.camera, sc.arm),
+        vc.kinematic_arm(sc.arm),
+        vc.calibrated_pi_controller(sc.camera.xi, sc.controller),
+    ]
+    loop = ct.interconnect(systems, inplist=[], outlist=["xs[0]"], outputs=["xs[0]"])
+    with pytest.raises(AlgebraicLoopError, match=r"algebraic loop through arm, controller, echo"):
+        vc.compile(loop)
+
+
+def test_partial_feedthrough_is_not_an_algebraic_loop():
+    # Block by block the kinematic loop is a cycle (arm -> camera -> identifier
+    # -> controller -> arm); signal by signal it is not: q does not depend on u.
+    c = vc.compile(vc.kinematic_loop(), jit=False)
+    assert c.block_names == ("reference", "camera", "identifier", "controller", "arm")
+
+
+@pytest.mark.filterwarnings("ignore:Unused")
+def test_foreign_system_is_named():
+    plain = ct.nlsys(None, lambda t, x, u, params: u, inputs=["u[0]"], outputs=["w"], name="gain")
+    loop = ct.interconnect(
+        [vc.kinematic_arm(), plain], inplist=["u[1]"], outlist=["w"], outputs=["w"]
+    )
+    with pytest.raises(TypeError, match=r"'gain'.*not visctrl blocks"):
+        vc.compile(loop)
+
+
+def test_simulate_with_compiled_backend_has_the_same_signals():
+    sc = vc.Scenario.paper("dynamic").replace(simulation={"duration": 0.2})
+    a = vc.simulate(sc, backend="control")
+    b = vc.simulate(sc, backend="compiled")
+    assert list(a.signals) == list(b.signals)
+    assert set(a.states) == set(b.states)
+    assert set(a.metrics) == set(b.metrics)
+    assert b.metrics["backend"] == "compiled"
+    np.testing.assert_allclose(b.signals["tau[0]"], a.signals["tau[0]"], rtol=1e-3, atol=1.0)
+
+
+def test_batch_reports_failures_and_finishes_the_others():
+    sc = vc.Scenario.paper().replace(simulation={"duration": 1.0})
+    c = compiled_for(sc)
+    items = [
+        {"camera": {"theta_deg": 90.0}},
+        {"arm": {"q0": (1.0, 0.0)}},  # singular start: refused
+        # A small circle across the base: the way there passes the inner rim.
+        {"reference": {"center": (-0.05, -0.35), "radius": 0.02}},
+        {"camera": {"theta_deg": -120.0}},
+    ]
+    runs = run_batch(c, items, base=sc, chunk=2)
+    assert [r.index for r in runs] == [0, 1, 2, 3]
+    assert runs[0].ok and runs[3].ok
+    assert "arm.q0" in runs[1].error and "singular" in runs[1].error
+    assert "Jacobian singular at t = " in runs[2].error
+    # The good runs are the same as when run alone.
+    for r, item in ((runs[0], items[0]), (runs[3], items[3])):
+        alone = vc.simulate(sc.replace(**item), backend="compiled")
+        assert r.metrics["err_final"] == pytest.approx(alone.metrics["err_final"], rel=1e-12)
+        assert r.metrics["xi_rel_err_final"] < 1e-6
+
+
+def test_batch_with_raw_vectors():
+    sc = vc.Scenario.paper().replace(simulation={"duration": 0.2})
+    c = compiled_for(sc)
+    x0, p = scenario_vectors(c, sc)
+    (run,) = run_batch(c, [(x0, p)], time=sc.simulation.time, keep_signals=True)
+    _, sig, _ = c.run(sc.simulation.time, x0=x0, p=p)
+    np.testing.assert_array_equal(run.signals["xs[0]"], sig["xs[0]"])
+    with pytest.raises(vc.ScenarioError, match="structure"):
+        scenario_vectors(c, sc.replace(identifier={"form": "double-integral"}))
