@@ -201,3 +201,18 @@ def test_batch_with_raw_vectors():
     np.testing.assert_array_equal(run.signals["xs[0]"], sig["xs[0]"])
     with pytest.raises(vc.ScenarioError, match="structure"):
         scenario_vectors(c, sc.replace(identifier={"form": "double-integral"}))
+
+
+def test_falls_back_to_the_virtual_machine_without_a_compiler(monkeypatch):
+    import visctrl.compiled as comp
+
+    sc = vc.Scenario.paper().replace(simulation={"duration": 0.05})
+    ref = compiled_for(sc)
+    x0, p = scenario_vectors(ref, sc)
+    _, sig_jit, _ = ref.run(sc.simulation.time, x0=x0, p=p)
+    monkeypatch.setattr(comp, "jit_available", lambda: False)
+    with pytest.warns(RuntimeWarning, match="virtual machine"):
+        c = vc.compile(vc.kinematic_loop())
+    assert not c.jit
+    _, sig, _ = c.run(sc.simulation.time)
+    np.testing.assert_allclose(sig["xs[0]"], sig_jit["xs[0]"], rtol=1e-12, atol=1e-12)

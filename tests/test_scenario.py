@@ -119,7 +119,14 @@ FULL = {
         "radius": 0.1,
         "period": 4.0,
     },
-    "controller": {"law": "calibrated-pi", "k1": [5.0, 6.0], "k0": [7.0, 8.0]},
+    "controller": {
+        "law": "calibrated-pi",
+        "k1": [5.0, 6.0],
+        "k0": [7.0, 8.0],
+        "transpose_gain": 0.2,
+        "transpose_kp": [1.0, 3.0],
+        "transpose_kv": [30.0, 8.0],
+    },
     "identifier": {
         "form": "double-integral",
         "t0": 0.5,
@@ -129,6 +136,11 @@ FULL = {
         "guard": 1e-05,
         "hold_rate": 50.0,
         "velocity": "command",
+        "filter_rate": 5.0,
+        "gain": 30.0,
+        "normalization": 1e-3,
+        "forgetting": 0.5,
+        "p0": 1e5,
     },
     "robot": {"model": "dynamic", "kp": [100.0, 200.0], "kv": [10.0, 20.0]},
     "simulation": {

@@ -9,10 +9,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .block import SimulationError
+from .block import SimulationError, buffered
 from .compiled import CompiledLoop, compile
 from .loops import build_loop, loop_values
-from .metrics import compute_metrics
+from .metrics import compute_metrics, metrics_from_values, reductions
 from .scenario import Scenario, ScenarioError
 
 __all__ = ["BatchRun", "compiled_for", "scenario_vectors", "run_batch", "default_threads"]
@@ -207,19 +207,45 @@ def run_batch(
     return runs
 
 
-def _run_chunk(compiled, part, time, substeps, threads, keep_signals) -> list[BatchRun]:
-    from .compiled import Runner
+def _failed(compiled, time, substeps, index, scenario, x0, p) -> BatchRun:
+    # Only a failed run is integrated again, whole, to say when and where.
+    try:
+        compiled.run(time, x0=x0, p=p, substeps=substeps)
+    except SimulationError as err:
+        return BatchRun(index, scenario, None, str(err))
+    return BatchRun(index, scenario, None, "run failed")  # pragma: no cover
 
+
+def _run_chunk(compiled, part, time, substeps, threads, keep_signals) -> list[BatchRun]:
     n = len(part)
-    fn = compiled.batch_function(time, n, substeps, min(threads, n))
-    key = ("runner", id(fn))
-    runner = compiled._runners.get(key)
-    if runner is None:
-        runner = compiled._runners[key] = Runner(fn)
     x0 = np.column_stack([x for _, _, x, _ in part])
     p = np.column_stack([q for _, _, _, q in part])
+    if keep_signals:
+        return _run_chunk_signals(compiled, part, time, substeps, threads, x0, p)
+    reducer, keys = reductions(compiled.output_labels, time)
+    fn = compiled.summary_function(time, reducer, n, substeps, min(threads, n))
     start = _time.perf_counter()
-    X, Y, C = runner(x0, p)
+    (R,) = buffered(fn)(x0, p)
+    wall = (_time.perf_counter() - start) / n
+    out = []
+    for r, (index, scenario, xr, pr) in enumerate(part):
+        if R[-1, r] < time.size:
+            out.append(_failed(compiled, time, substeps, index, scenario, xr, pr))
+            continue
+        metrics = None
+        if scenario is not None:
+            metrics = metrics_from_values(
+                keys, R[:-1, r], scenario, wall_s=wall, backend="compiled"
+            )
+        out.append(BatchRun(index, scenario, metrics))
+    return out
+
+
+def _run_chunk_signals(compiled, part, time, substeps, threads, x0, p) -> list[BatchRun]:
+    n = len(part)
+    fn = compiled.batch_function(time, n, substeps, min(threads, n))
+    start = _time.perf_counter()
+    X, Y, C = buffered(fn)(x0, p)
     wall = (_time.perf_counter() - start) / n
     m = time.size
     out = []
@@ -233,5 +259,5 @@ def _run_chunk(compiled, part, time, substeps, threads, keep_signals) -> list[Ba
         metrics = None
         if scenario is not None:
             metrics = compute_metrics(t, signals, scenario, wall_s=wall, backend="compiled")
-        out.append(BatchRun(index, scenario, metrics, None, signals if keep_signals else None))
+        out.append(BatchRun(index, scenario, metrics, None, signals))
     return out

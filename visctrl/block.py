@@ -11,6 +11,7 @@ numerical parameters.  :meth:`Block.iosys` returns a
 
 from __future__ import annotations
 
+import threading
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
@@ -20,6 +21,8 @@ import numpy as np
 
 __all__ = [
     "Block",
+    "BufferedFunction",
+    "buffered",
     "Check",
     "MODE_TIME",
     "SimulationError",
@@ -82,6 +85,46 @@ class _Evaluator:
         self.x[:] = x
         self.u[:] = u
         self.trigger()
+
+
+class BufferedFunction:
+    """A CasADi function bound to preallocated NumPy arrays (no DM conversion).
+
+    CasADi stores matrices column-major, so an ``(n, m)`` result is written
+    into a C-ordered ``(m, n)`` array and read back transposed.  The buffer is
+    kept alive with the arrays it points into.
+    """
+
+    def __init__(self, fn: ca.Function):
+        self.fn = fn
+        self.buffer, self.trigger = fn.buffer()
+        self.args = [np.zeros(fn.nnz_in(i)) for i in range(fn.n_in())]
+        self.res = [np.zeros((fn.size2_out(i), fn.size1_out(i))) for i in range(fn.n_out())]
+        for i, a in enumerate(self.args):
+            self.buffer.set_arg(i, memoryview(a))
+        for i, r in enumerate(self.res):
+            if r.size:
+                self.buffer.set_res(i, memoryview(r))
+
+    def __call__(self, *args) -> list[np.ndarray]:
+        for dst, src in zip(self.args, args, strict=True):
+            dst[:] = np.asarray(src, dtype=float).reshape(-1, order="F")
+        self.trigger()
+        return [r.T.copy() for r in self.res]
+
+
+_LOCAL = threading.local()
+
+
+def buffered(fn: ca.Function) -> BufferedFunction:
+    """This thread's :class:`BufferedFunction` of ``fn`` (buffers are not shared)."""
+    cache = getattr(_LOCAL, "cache", None)
+    if cache is None:
+        cache = _LOCAL.cache = {}
+    entry = cache.get(id(fn))
+    if entry is None or entry.fn is not fn:
+        entry = cache[id(fn)] = BufferedFunction(fn)
+    return entry
 
 
 class _Dynamics(_Evaluator):

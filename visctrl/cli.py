@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import sys
+import warnings
 from pathlib import Path
 
 from .block import SimulationError
@@ -206,8 +207,13 @@ def _sweep(args) -> int:
     return 0
 
 
+def _one_line_warning(message, category, filename, lineno, line=None) -> str:
+    return f"visctrl: warning: {message}\n"
+
+
 def main(argv: list[str] | None = None) -> int:
     """Entry point of the ``visctrl`` command; returns the exit status."""
+    warnings.formatwarning = _one_line_warning
     args = _parser().parse_args(argv)
     try:
         if args.command == "reproduce":

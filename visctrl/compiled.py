@@ -14,15 +14,16 @@ from __future__ import annotations
 import functools
 import os
 import shutil
+import tempfile
 import warnings
 
 import casadi as ca
 import control as ct
 import numpy as np
 
-from .block import Block, SimulationError
+from .block import Block, SimulationError, buffered
 
-__all__ = ["CompiledLoop", "compile", "AlgebraicLoopError", "jit_available", "Runner"]
+__all__ = ["CompiledLoop", "compile", "AlgebraicLoopError", "jit_available"]
 
 
 class AlgebraicLoopError(ValueError):
@@ -35,6 +36,13 @@ def jit_available() -> bool:
     return shutil.which(os.environ.get("CC", "gcc")) is not None or shutil.which("cc") is not None
 
 
+@functools.cache
+def _jit_directory() -> str:
+    # CasADi writes its generated C and objects to the working directory unless
+    # told otherwise; a process killed mid-compile would leave them behind.
+    return tempfile.mkdtemp(prefix="visctrl-jit-") + os.sep
+
+
 def _jit_options() -> dict:
     if not jit_available():
         return {}
@@ -42,34 +50,13 @@ def _jit_options() -> dict:
     return {
         "jit": True,
         "compiler": "shell",
-        "jit_options": {"compiler": cc, "flags": ["-O2"], "verbose": False},
+        "jit_options": {
+            "compiler": cc,
+            "flags": ["-O2"],
+            "verbose": False,
+            "directory": _jit_directory(),
+        },
     }
-
-
-class Runner:
-    """A simulation function bound to preallocated arrays (no conversion on return).
-
-    CasADi stores matrices column-major, so an ``(n, m)`` result is written
-    into a C-ordered ``(m, n)`` array and read back transposed.  The buffer is
-    kept alive with the arrays it points into.
-    """
-
-    def __init__(self, fn: ca.Function):
-        self.fn = fn
-        self.buffer, self.trigger = fn.buffer()
-        self.args = [np.zeros(fn.nnz_in(i)) for i in range(fn.n_in())]
-        self.res = [np.zeros((fn.size2_out(i), fn.size1_out(i))) for i in range(fn.n_out())]
-        for i, a in enumerate(self.args):
-            self.buffer.set_arg(i, memoryview(a))
-        for i, r in enumerate(self.res):
-            if r.size:
-                self.buffer.set_res(i, memoryview(r))
-
-    def __call__(self, *args) -> list[np.ndarray]:
-        for dst, src in zip(self.args, args, strict=True):
-            dst[:] = np.asarray(src, dtype=float).reshape(-1, order="F")
-        self.trigger()
-        return [r.T.copy() for r in self.res]
 
 
 def _blocks(loop: ct.InterconnectedSystem) -> list[Block]:
@@ -177,7 +164,6 @@ class CompiledLoop:
                 )
         self.jit = bool(jit)
         self._integrators: dict[tuple, ca.Function] = {}
-        self._runners: dict[tuple, Runner] = {}
         self._fuse(loop, blocks)
 
     # ------------------------------------------------------------------ fusion
@@ -327,6 +313,39 @@ class CompiledLoop:
                 self.jit = False
         return ca.Function(name, ins, outs, in_names, out_names)
 
+    def summary_function(
+        self, time: np.ndarray, reducer: ca.Function, n: int, substeps: int = 1, threads: int = 0
+    ) -> ca.Function:
+        """Runs reduced to a few numbers each: ``(x0, p) -> [reducer(Y); first_bad]``.
+
+        ``x0`` (nx x n) and ``p`` (np x n) hold ``n`` runs side by side; each
+        column of the result is ``reducer`` of the run's outputs and the first
+        output index at which it failed a check (``len(time)`` if none), so
+        that a batch moves a handful of numbers per run, not its trajectories.
+        """
+        key = ("summary", id(self.integrator(time, substeps)), id(reducer), n, threads)
+        if key in self._integrators:
+            return self._integrators[key]
+        fn = self.integrator(time, substeps)
+        N1 = np.asarray(time).size
+        x0, p = ca.MX.sym("x0", self.x0.size), ca.MX.sym("p", self.p0.size)
+        X, Y, C = fn(x0, p)
+        kind = self._row_kind
+        bad = ca.sum1(X * 0 != 0) > 0  # a state not finite
+        if (kind == 0).any():
+            bad = bad + (ca.sum1(C[np.flatnonzero(kind == 0).tolist(), :] <= 0) > 0)
+        if (kind == 1).any():
+            S = C[np.flatnonzero(kind == 1).tolist(), :]
+            crossed = ca.sum1(S[:, 1:] * S[:, :-1] < 0) > 0
+            bad = bad + ca.horzcat(ca.MX(1, 1), crossed)
+        bad = bad > 0
+        k = ca.DM(np.arange(N1)).T
+        first = ca.mmin(bad * k + (1 - bad) * N1)
+        one = ca.Function("summary", [x0, p], [ca.vertcat(reducer(Y), first)])
+        mapped = one.map(n, "thread", threads) if threads > 1 else one.map(n)
+        self._integrators[key] = mapped
+        return mapped
+
     def batch_function(self, time: np.ndarray, n: int, substeps: int = 1, threads: int = 0):
         """The simulation of :meth:`integrator` mapped over ``n`` parameter sets.
 
@@ -359,12 +378,9 @@ class CompiledLoop:
             attribute holds the run up to the last good output time.
         """
         fn = self.integrator(time, substeps)
-        key = (id(fn),)
-        if key not in self._runners:
-            self._runners[key] = Runner(fn)
         x0 = self.x0 if x0 is None else np.asarray(x0, dtype=float)
         p = self.p0 if p is None else np.asarray(p, dtype=float)
-        X, Y, C = self._runners[key](x0, p)
+        X, Y, C = buffered(fn)(x0, p)
         return self._unpack(np.asarray(time, dtype=float), X, Y, C, p)
 
     def _unpack(self, time, X, Y, C, p):

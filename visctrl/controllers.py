@@ -16,6 +16,9 @@ from .signals import labels
 __all__ = [
     "pi_controller",
     "calibrated_pi_controller",
+    "nominal_pi_controller",
+    "transpose_jacobian_controller",
+    "transpose_parameters",
     "joint_pd",
     "pi_parameters",
     "joint_pd_parameters",
@@ -118,6 +121,114 @@ def calibrated_pi_controller(
     """
     spec = ControllerSpec() if spec is None else spec
     return _pi_block(spec, False, complex(xi), name)
+
+
+def nominal_pi_controller(
+    prior: complex, spec: ControllerSpec | None = None, *, name: str = "controller"
+) -> ct.NonlinearIOSystem:
+    """The PI law of eq. (12) on the prior ``xi0`` held for ever.
+
+    Uncalibrated certainty equivalence; with ``xi0 = alpha_prior`` (angle 0)
+    it is the "assume the camera is aligned" scheme.  On a point the error
+    obeys ``e' = -(xi / xi0)(K1 e + K0 int e)``, stable only while
+    ``arg(xi / xi0)`` stays inside a margin below 90 degrees that the integral
+    action narrows (``docs/estimators.md``).
+
+    Examples
+    --------
+    >>> nominal_pi_controller(-400 + 0j).input_labels[-1]
+    'dxsd[1]'
+    """
+    spec = ControllerSpec(law="nominal-pi") if spec is None else spec
+    return _pi_block(spec, False, complex(prior), name)
+
+
+def transpose_parameters(spec: ControllerSpec, prior: complex, model: str) -> tuple[float, ...]:
+    """Runtime parameters of the transpose-Jacobian law: gains and ``P = xi0 / |xi0|``."""
+    unit = complex(prior) / abs(prior)
+    gains = (
+        (spec.transpose_gain,) if model == "kinematic" else (*spec.transpose_kp, *spec.transpose_kv)
+    )
+    return (*gains, unit.real, unit.imag)
+
+
+def transpose_jacobian_controller(
+    prior: complex,
+    spec: ControllerSpec | None = None,
+    arm: ArmSpec | None = None,
+    *,
+    model: str = "kinematic",
+    name: str = "controller",
+) -> ct.NonlinearIOSystem:
+    """Kelly's fixed-camera transpose-Jacobian regulator.
+
+    Kinematic: ``dq = -k J(q)^T P^T (xs - xsd)``, put out as the Cartesian
+    command ``u = J(q) dq`` the kinematic arm takes.  Dynamic:
+    ``tau = J(q)^T P^T Kp (xsd - xs) - Kv dq``, in place of the joint PD.
+    ``P`` is the rotation of the unit complex number ``xi0 / |xi0|``: the
+    prior's angle with the sign of ``alpha`` folded in (``alpha < 0`` is a
+    rotation by pi; without it the law is positive feedback).  The loop is
+    stable only while the angle between ``xi`` and ``xi0`` is below 90 degrees.
+
+    Parameters
+    ----------
+    prior : complex
+        The prior ``xi0``.
+    spec : ControllerSpec, optional
+        ``transpose_gain`` (kinematic), ``transpose_kp``, ``transpose_kv`` (dynamic).
+    arm : ArmSpec, optional
+        The arm whose Jacobian the law uses.
+    model : {'kinematic', 'dynamic'}
+        Which loop the law is for.
+
+    Examples
+    --------
+    >>> transpose_jacobian_controller(-400 + 0j, model="dynamic").output_labels
+    ['tau[0]', 'tau[1]']
+    """
+    spec = ControllerSpec(law="transpose-jacobian") if spec is None else spec
+    arm = ArmSpec() if arm is None else arm
+    n = arm.n
+    kinematic = model == "kinematic"
+    n_p = 3 if kinematic else 2 + n + 2
+    nu = 4 + n if kinematic else 4 + 2 * n
+    t, ts, x, u, p = symbols(0, nu, n_p)
+    xs, xsd, q = u[0:2], u[2:4], u[4 : 4 + n]
+    J = jacobian(q, arm.link_lengths)
+    unit = p[-2:]
+    err = xs - xsd
+    if not kinematic:
+        err = p[0:2] * err  # Kp (xs - xsd)
+    rotated = ca.vertcat(  # P^T e = conj(xi0/|xi0|) e
+        unit[0] * err[0] + unit[1] * err[1], unit[0] * err[1] - unit[1] * err[0]
+    )
+    inputs = labels("xs", 2) + labels("xsd", 2) + labels("q", n)
+    if kinematic:
+        dq = -p[0] * (J.T @ rotated)
+        y, outputs = J @ dq, labels("u", 2)
+        params = ("k", "unit_re", "unit_im")
+    else:
+        dq_in = u[4 + n : 4 + 2 * n]
+        y = -(J.T @ rotated) - p[2 : 2 + n] * dq_in
+        inputs += labels("dq", n)
+        outputs = labels("tau", n)
+        params = ("kp_0", "kp_1", *[f"kv_{i}" for i in range(n)], "unit_re", "unit_im")
+    return Block(
+        name,
+        t=t,
+        ts=ts,
+        x=x,
+        u=u,
+        p=p,
+        dx=ca.SX(0, 1),
+        y=y,
+        states=(),
+        inputs=inputs,
+        outputs=outputs,
+        params=params,
+        p_values=transpose_parameters(spec, prior, model),
+        x0=(),
+    ).iosys()
 
 
 def joint_pd(

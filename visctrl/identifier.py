@@ -23,16 +23,19 @@ import numpy as np
 
 from .block import Block, symbols
 from .camera import complex_div
-from .scenario import FORMS, IdentifierSpec
+from .scenario import IdentifierSpec
 from .signals import labels
 
 __all__ = [
     "algebraic_identifier",
+    "guarded_ratio",
     "alpha_theta",
     "identifier_parameters",
     "identifier_initial_state",
     "xi_from_alpha_theta",
 ]
+
+ALGEBRAIC_FORMS = ("paper", "double-integral")
 
 _PARAMS = ("t0", "delta", "prior_re", "prior_im", "guard", "hold_rate", "z_ref_0", "z_ref_1")
 
@@ -69,6 +72,23 @@ def alpha_theta(xi) -> tuple[float, float]:
 def xi_from_alpha_theta(alpha: float, theta: float) -> complex:
     """``xi = alpha exp(j theta)``."""
     return alpha * complex(math.cos(theta), math.sin(theta))
+
+
+def guarded_ratio(N, D, scale, hold, prior, active, guard, rate):
+    """Output and hold dynamics of an estimate ``N / D`` (complex pairs).
+
+    Before ``active`` the prior; then ``N / D`` while ``|D| > guard * scale``,
+    else the held value, which tracks the estimate at ``rate`` while it is
+    good.  ``guard = 0`` switches the guard off; the hold is then not tracked
+    either, so an estimate that runs away where ``D`` crosses zero does not
+    drive a state.
+    """
+    good = ca.logic_and(ca.sqrt(D[0] ** 2 + D[1] ** 2) > guard * scale, scale > 0)
+    estimate = complex_div(N, D, safe=True)
+    xi = ca.if_else(active, ca.if_else(good, estimate, hold), prior)
+    tracking = ca.logic_and(ca.logic_and(active, good), guard > 0)
+    dhold = ca.if_else(tracking, rate * (estimate - hold), ca.DM.zeros(2))
+    return xi, dhold
 
 
 def identifier_parameters(spec: IdentifierSpec, z_ref=(0.0, 0.0)) -> tuple[float, ...]:
@@ -124,8 +144,11 @@ def algebraic_identifier(
     (['xs[0]', 'xs[1]', 'vel[0]', 'vel[1]'], ['xi[0]', 'xi[1]'])
     """
     spec = IdentifierSpec() if spec is None else spec
-    if spec.form not in FORMS:  # pragma: no cover - IdentifierSpec checks it
-        raise ValueError(f"form: unknown identifier form {spec.form!r}")
+    if spec.form not in ALGEBRAIC_FORMS:
+        raise ValueError(
+            f"form: {spec.form!r} is not an algebraic form ({', '.join(ALGEBRAIC_FORMS)}); "
+            f"see visctrl.estimator"
+        )
     paper = spec.form == "paper"
     nx = 7 if paper else 12
     t, ts, x, u, p = symbols(nx, 4, len(_PARAMS))
@@ -160,15 +183,7 @@ def algebraic_identifier(
             "int_t_speed",
             "int_t2_speed",
         )
-    good = ca.sqrt(D[0] ** 2 + D[1] ** 2) > guard * scale
-    good = ca.logic_and(good, scale > 0)
-    estimate = complex_div(N, D, safe=True)
-    tracked = ca.if_else(good, estimate, hold)
-    xi = ca.if_else(active, tracked, prior)
-    # guard = 0 switches the guard off: the hold is then not tracked either, so
-    # an estimate that runs away where D crosses zero does not drive a state.
-    tracking = ca.logic_and(ca.logic_and(active, good), guard > 0)
-    dhold = ca.if_else(tracking, rate * (estimate - hold), ca.DM.zeros(2))
+    xi, dhold = guarded_ratio(N, D, scale, hold, prior, active, guard, rate)
     dx = ca.vertcat(ca.if_else(on, rates, ca.DM.zeros(rates.numel())), dhold)
     block = Block(
         name,

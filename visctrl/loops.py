@@ -11,10 +11,13 @@ from .controllers import (
     calibrated_pi_controller,
     joint_pd,
     joint_pd_parameters,
+    nominal_pi_controller,
     pi_controller,
     pi_parameters,
+    transpose_jacobian_controller,
+    transpose_parameters,
 )
-from .identifier import algebraic_identifier, identifier_initial_state, identifier_parameters
+from .estimators import estimator, estimator_initial_state, estimator_parameters
 from .kinematics import kinematics_functions
 from .reference import reference, reference_parameters
 from .scenario import Scenario
@@ -31,21 +34,38 @@ __all__ = [
 ]
 
 
+def _joint_pd_used(scenario: Scenario) -> bool:
+    return scenario.robot.model == "dynamic" and scenario.controller.law != "transpose-jacobian"
+
+
 def loop_outputs(scenario: Scenario) -> list[str]:
     """Signal names a loop for ``scenario`` puts out, in ``signals.csv`` order."""
     n = scenario.arm.n
     out = labels("xs", 2) + labels("xsd", 2) + labels("dxsd", 2) + labels("xi", 2)
-    out += labels("u", 2) + labels("vel", 2) + labels("q", n)
+    cartesian = scenario.robot.model == "kinematic" or _joint_pd_used(scenario)
+    if cartesian:
+        out += labels("u", 2)
+    out += labels("vel", 2) + labels("q", n)
     if scenario.robot.model == "dynamic":
-        out += labels("dq", n) + labels("tau", n) + labels("dqd", n)
+        out += labels("dq", n) + labels("tau", n)
+        if _joint_pd_used(scenario):
+            out += labels("dqd", n)
     return out
 
 
 def first_measurement(scenario: Scenario) -> np.ndarray:
-    """``xs`` at the start, the identifier's ``z_ref``."""
+    """``xs`` at the start, the estimator's ``z_ref``."""
     f = kinematics_functions(scenario.arm.link_lengths).position(scenario.arm.q0)
     z = scenario.camera.xi * complex(f[0], f[1]) + scenario.camera.beta_value
     return np.array([z.real, z.imag])
+
+
+def _controller_values(scenario: Scenario) -> np.ndarray:
+    c, prior = scenario.controller, scenario.identifier.prior
+    if c.law == "transpose-jacobian":
+        return np.asarray(transpose_parameters(c, prior, scenario.robot.model))
+    xi = {"calibrated-pi": scenario.camera.xi, "nominal-pi": prior}.get(c.law)
+    return np.asarray(pi_parameters(c, xi))
 
 
 def loop_values(scenario: Scenario) -> dict[str, tuple[np.ndarray, np.ndarray]]:
@@ -55,18 +75,19 @@ def loop_values(scenario: Scenario) -> dict[str, tuple[np.ndarray, np.ndarray]]:
     compiled loop takes them as inputs, so one compiled loop serves a batch.
     """
     arm, empty = scenario.arm, np.zeros(0)
-    xi = scenario.camera.xi if scenario.controller.law == "calibrated-pi" else None
+    stateless = scenario.controller.law == "transpose-jacobian"
     values = {
         "reference": (reference_parameters(scenario.reference, scenario.camera), empty),
         "camera": (camera_parameters(scenario.camera), empty),
         "identifier": (
-            identifier_parameters(scenario.identifier, first_measurement(scenario)),
-            identifier_initial_state(scenario.identifier),
+            estimator_parameters(scenario.identifier, first_measurement(scenario)),
+            estimator_initial_state(scenario.identifier),
         ),
-        "controller": (pi_parameters(scenario.controller, xi), np.zeros(2)),
+        "controller": (_controller_values(scenario), empty if stateless else np.zeros(2)),
     }
-    if scenario.robot.model == "dynamic":
+    if _joint_pd_used(scenario):
         values["joint_pd"] = (joint_pd_parameters(scenario.robot), np.asarray(arm.q0))
+    if scenario.robot.model == "dynamic":
         values["arm"] = (empty, np.concatenate([arm.q0, arm.dq0]))
     else:
         values["arm"] = (empty, np.asarray(arm.q0))
@@ -75,16 +96,24 @@ def loop_values(scenario: Scenario) -> dict[str, tuple[np.ndarray, np.ndarray]]:
     }
 
 
+def controller(scenario: Scenario) -> ct.NonlinearIOSystem:
+    """The controller block of ``scenario.controller.law``."""
+    c, prior = scenario.controller, scenario.identifier.prior
+    if c.law == "calibrated-pi":
+        return calibrated_pi_controller(scenario.camera.xi, c)
+    if c.law == "nominal-pi":
+        return nominal_pi_controller(prior, c)
+    if c.law == "transpose-jacobian":
+        return transpose_jacobian_controller(prior, c, scenario.arm, model=scenario.robot.model)
+    return pi_controller(c)
+
+
 def _common(scenario: Scenario) -> list[ct.NonlinearIOSystem]:
     cam = camera(scenario.camera, scenario.arm)
     xs0 = first_measurement(scenario)
     velocity = "vel" if scenario.identifier.velocity == "measured" else "u"
-    ident = algebraic_identifier(scenario.identifier, z_ref=xs0, velocity_signal=velocity)
-    if scenario.controller.law == "calibrated-pi":
-        ctrl = calibrated_pi_controller(scenario.camera.xi, scenario.controller)
-    else:
-        ctrl = pi_controller(scenario.controller)
-    return [reference(scenario.reference, scenario.camera), cam, ident, ctrl]
+    ident = estimator(scenario.identifier, z_ref=xs0, velocity_signal=velocity)
+    return [reference(scenario.reference, scenario.camera), cam, ident, controller(scenario)]
 
 
 def kinematic_loop(scenario: Scenario | None = None) -> ct.InterconnectedSystem:
@@ -107,15 +136,16 @@ def kinematic_loop(scenario: Scenario | None = None) -> ct.InterconnectedSystem:
     ['reference', 'camera', 'identifier', 'controller', 'arm']
     """
     scenario = Scenario.paper("kinematic") if scenario is None else scenario
+    scenario = scenario.replace(robot={"model": "kinematic"})
     systems = _common(scenario) + [kinematic_arm(scenario.arm)]
-    outputs = loop_outputs(scenario.replace(robot={"model": "kinematic"}))
+    outputs = loop_outputs(scenario)
     return ct.interconnect(
         systems, inplist=[], outlist=outputs, outputs=outputs, name="kinematic_loop"
     )
 
 
 def dynamic_loop(scenario: Scenario | None = None) -> ct.InterconnectedSystem:
-    """Closed loop on the rigid-body arm under the resolved-rate joint PD.
+    """Closed loop on the rigid-body arm, under the joint PD (or the transpose law's torque).
 
     Parameters
     ----------
@@ -129,11 +159,12 @@ def dynamic_loop(scenario: Scenario | None = None) -> ct.InterconnectedSystem:
     15
     """
     scenario = Scenario.paper("dynamic") if scenario is None else scenario
-    systems = _common(scenario) + [
-        joint_pd(scenario.robot, scenario.arm),
-        dynamic_arm(scenario.arm),
-    ]
-    outputs = loop_outputs(scenario.replace(robot={"model": "dynamic"}))
+    scenario = scenario.replace(robot={"model": "dynamic"})
+    systems = _common(scenario)
+    if _joint_pd_used(scenario):
+        systems.append(joint_pd(scenario.robot, scenario.arm))
+    systems.append(dynamic_arm(scenario.arm))
+    outputs = loop_outputs(scenario)
     return ct.interconnect(
         systems, inplist=[], outlist=outputs, outputs=outputs, name="dynamic_loop"
     )

@@ -35,6 +35,10 @@ def write_run(result: Result, out: str | Path, *, figures: bool = True) -> Path:
     return out
 
 
+def _cell(value, spec: str) -> str:
+    return "—" if value is None else format(value, spec)
+
+
 def summary_table(rows: dict[str, dict]) -> str:
     """A Markdown table of the main metrics of several runs, keyed by case name."""
     head = (
@@ -45,12 +49,18 @@ def summary_table(rows: dict[str, dict]) -> str:
     lines = [head, "|" + "---|" * (head.count("|") - 1)]
     for case, m in rows.items():
         at = m.get("err_px_at", {})
-        tau = m.get("tau_peak")
-        lines.append(
-            f"| {case} | {m['xi_rel_err_final']:.2e} | {m['alpha_hat']:.2f} "
-            f"| {m['theta_hat_deg']:.4f} | {at.get('1', float('nan')):.3g} "
-            f"| {at.get('3', float('nan')):.3g} | {m['err_final']:.3g} | {m['err_max']:.4g} "
-            f"| {m['ise']:.4g} | {m['u_peak']:.3g} | {'' if tau is None else f'{tau:.4g}'} "
-            f"| {m['wall_s']:.2f} |"
-        )
+        cells = [
+            _cell(m["xi_rel_err_final"], ".2e"),
+            _cell(m["alpha_hat"], ".2f"),
+            _cell(m["theta_hat_deg"], ".4f"),
+            _cell(at.get("1"), ".3g"),
+            _cell(at.get("3"), ".3g"),
+            _cell(m["err_final"], ".3g"),
+            _cell(m["err_max"], ".4g"),
+            _cell(m["ise"], ".4g"),
+            _cell(m.get("u_peak"), ".3g"),
+            _cell(m.get("tau_peak"), ".4g"),
+            _cell(m["wall_s"], ".2f"),
+        ]
+        lines.append(f"| {case} | " + " | ".join(cells) + " |")
     return "\n".join(lines) + "\n"

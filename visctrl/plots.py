@@ -77,15 +77,19 @@ def _dynamic_response(r: Result, path: Path):
     n = r.scenario.arm.n
     t = r.time
     fig, ax = plt.subplots(3, 1, figsize=(7, 7.5), sharex=True)
+    pd = "joint_pd_qd[0]" in r.states
     for i in range(n):
-        ax[0].plot(
-            t,
-            r.states[f"joint_pd_qd[{i}]"] - r.signals[f"q[{i}]"],
-            label=f"$q_{{d{i + 1}}} - q_{i + 1}$",
-        )
+        if pd:
+            y, label = (
+                r.states[f"joint_pd_qd[{i}]"] - r.signals[f"q[{i}]"],
+                f"$q_{{d{i + 1}}} - q_{i + 1}$",
+            )
+        else:
+            y, label = r.signals[f"dq[{i}]"], f"$\\dot q_{i + 1}$"
+        ax[0].plot(t, y, label=label)
         ax[1].plot(t, r.signals[f"tau[{i}]"], label=f"$\\tau_{i + 1}$")
     ax[2].semilogy(t, np.maximum(tracking_error(r.signals), 1e-16))
-    ax[0].set_ylabel("joint error (rad)")
+    ax[0].set_ylabel("joint error (rad)" if pd else "joint velocity (rad/s)")
     ax[1].set_ylabel("torque (N m)")
     ax[2].set_ylabel("$|\\Delta x_s|$ (px)")
     ax[2].set_xlabel("t (s)")
@@ -165,11 +169,12 @@ def plot_run(result: Result, out: str | Path) -> list[Path]:
     out.mkdir(parents=True, exist_ok=True)
     makers = {
         "tracking_errors.png": _tracking_errors,
-        "control_inputs.png": _control_inputs,
         "screen_tracking.png": _screen_tracking,
         "task_tracking.png": _task_tracking,
         "xi_identification.png": _xi_identification,
     }
+    if "u[0]" in result.signals:
+        makers["control_inputs.png"] = _control_inputs
     if result.scenario.robot.model == "dynamic":
         makers["dynamic_response.png"] = _dynamic_response
     paths = []

@@ -40,8 +40,8 @@ __all__ = [
     "REACH_MARGIN",
 ]
 
-LAWS = ("algebraic-pi", "calibrated-pi")
-FORMS = ("paper", "double-integral")
+LAWS = ("algebraic-pi", "calibrated-pi", "nominal-pi", "transpose-jacobian")
+FORMS = ("paper", "double-integral", "gradient", "rls", "least-squares")
 MODELS = ("kinematic", "dynamic")
 BACKENDS = ("control", "compiled")
 METHODS = ("RK45", "RK23", "DOP853", "Radau", "BDF", "LSODA")
@@ -286,31 +286,57 @@ class ReferenceSpec:
 
 @dataclass(frozen=True)
 class ControllerSpec:
-    """Image-space PI law of eq. (12): ``v = dxsd - K1 dx - K0 int dx``, ``u = v / xi_hat``.
+    """The image-space control law.
 
-    ``algebraic-pi`` uses the identifier's estimate, ``calibrated-pi`` the true ``xi``.
+    PI laws of eq. (12), ``v = dxsd - K1 dx - K0 int dx``, ``u = v / xi``, with
+    ``k1``, ``k0``: ``algebraic-pi`` on the identifier's estimate,
+    ``calibrated-pi`` on the true ``xi``, ``nominal-pi`` on the prior ``xi0``
+    for ever.  ``transpose-jacobian`` (Kelly's fixed-camera regulator):
+    kinematic ``dq = -transpose_gain J^T P^T (xs - xsd)``, dynamic
+    ``tau = J^T P^T transpose_kp (xsd - xs) - transpose_kv dq``, ``P`` the
+    rotation of ``xi0 / |xi0|``; it needs the angle between ``xi`` and ``xi0``
+    below 90 degrees.
     """
 
     law: str = "algebraic-pi"
     k1: tuple[float, float] = (10.0, 10.0)
     k0: tuple[float, float] = (25.0, 25.0)
+    transpose_gain: float = 0.12
+    transpose_kp: tuple[float, float] = (2.0, 2.0)
+    transpose_kv: tuple[float, ...] = (40.0, 10.0)
 
     def __post_init__(self):
         _choice("controller.law", self.law, LAWS)
         _set(self, "k1", _positive_vector("controller.k1", self.k1, 2))
         _set(self, "k0", _positive_vector("controller.k0", self.k0, 2, strict=False))
+        _set(self, "transpose_gain", _positive("controller.transpose_gain", self.transpose_gain))
+        _set(
+            self, "transpose_kp", _positive_vector("controller.transpose_kp", self.transpose_kp, 2)
+        )
+        _set(
+            self,
+            "transpose_kv",
+            _positive_vector("controller.transpose_kv", self.transpose_kv, strict=False),
+        )
 
 
 @dataclass(frozen=True)
 class IdentifierSpec:
-    """Algebraic identifier of ``xi`` (paper §4, DESIGN §2).
+    """Estimator of ``xi`` (paper §4, DESIGN §2; ``docs/estimators.md``).
 
-    ``t0``: start of the integrals (s); ``delta``: time after ``t0`` before the
-    estimate replaces the prior ``prior_alpha exp(j prior_theta)``; ``guard``:
-    the estimate is held while ``|D| <= guard * int |weight v|`` (relative
-    size of the denominator; 0 switches the guard off); ``hold_rate`` (1/s):
+    ``form``: ``paper`` and ``double-integral`` (the algebraic identifier),
+    ``least-squares`` (of ``z`` on ``int v``), ``gradient`` and ``rls`` (on
+    swapping filters).  ``t0``: start of the estimation (s); ``delta``: time
+    after ``t0`` before an algebraic or least-squares estimate replaces the
+    prior ``prior_alpha exp(j prior_theta)`` (the adaptive ones start from the
+    prior); ``guard``: a ratio estimate is held while its denominator is below
+    ``guard`` times its scale (0 switches the guard off); ``hold_rate`` (1/s):
     bandwidth at which the held value tracks the estimate; ``velocity``:
     ``measured`` feeds ``vel = J(q) dq``, ``command`` feeds the command ``u``.
+    Adaptive forms: ``filter_rate`` (1/s), the swapping filters' pole;
+    ``gain`` (1/s), the normalized-gradient rate; ``normalization`` (m^2);
+    ``forgetting`` in (0, 1], the weight RLS keeps of data one second old;
+    ``p0`` (1/(m^2 s)), RLS's initial gain.
     """
 
     form: str = "paper"
@@ -321,6 +347,11 @@ class IdentifierSpec:
     guard: float = 1e-6
     hold_rate: float = 100.0
     velocity: str = "measured"
+    filter_rate: float = 10.0
+    gain: float = 20.0
+    normalization: float = 1e-4
+    forgetting: float = 0.01
+    p0: float = 1e6
 
     def __post_init__(self):
         _choice("identifier.form", self.form, FORMS)
@@ -337,6 +368,12 @@ class IdentifierSpec:
         _set(self, "guard", _positive("identifier.guard", self.guard, strict=False))
         _set(self, "hold_rate", _positive("identifier.hold_rate", self.hold_rate))
         _choice("identifier.velocity", self.velocity, VELOCITY_SOURCES)
+        for key in ("filter_rate", "gain", "normalization", "p0"):
+            _set(self, key, _positive(f"identifier.{key}", getattr(self, key)))
+        lam = _number("identifier.forgetting", self.forgetting)
+        if not 0 < lam <= 1:
+            raise ScenarioError(f"identifier.forgetting: must be in (0, 1], got {lam:g}")
+        _set(self, "forgetting", lam)
 
     @property
     def prior(self) -> complex:
@@ -442,14 +479,20 @@ class Scenario:
             if not isinstance(getattr(self, name), cls):
                 raise ScenarioError(f"{name}: expected a {cls.__name__}")
         n = self.arm.n
-        defaults = {f.name: f.default for f in dataclasses.fields(RobotSpec)}
-        for key in ("kp", "kv"):
-            # The paper's two-link defaults are not an error on a kinematic arm.
-            used = self.robot.model == "dynamic" or getattr(self.robot, key) != defaults[key]
-            if used and len(getattr(self.robot, key)) != n:
+        dynamic = self.robot.model == "dynamic"
+        transpose = self.controller.law == "transpose-jacobian"
+        gains = [
+            ("robot", self.robot, "kp", dynamic and not transpose),
+            ("robot", self.robot, "kv", dynamic and not transpose),
+            ("controller", self.controller, "transpose_kv", dynamic and transpose),
+        ]
+        for section, spec, key, used in gains:
+            # Two-link defaults are not an error where the gains are not used.
+            default = {f.name: f.default for f in dataclasses.fields(spec)}[key]
+            value = getattr(spec, key)
+            if (used or value != default) and len(value) != n:
                 raise ScenarioError(
-                    f"robot.{key}: expected {n} values (one per joint), "
-                    f"got {len(getattr(self.robot, key))}"
+                    f"{section}.{key}: expected {n} values (one per joint), got {len(value)}"
                 )
         idn, sim = self.identifier, self.simulation
         if idn.t0 + idn.delta >= sim.duration:

@@ -54,28 +54,32 @@ def theta_grid(start: float, stop: float, step: float) -> np.ndarray:
     return start + step * np.arange(n)
 
 
-def random_start(scenario: Scenario, rng: np.random.Generator, *, tries: int = 1000) -> tuple:
+def random_start(scenario: Scenario, rng: np.random.Generator, *, tries: int = 10000) -> tuple:
     """A random start configuration from which the reference is reachable.
 
     Joint angles are uniform; a draw is kept when it is not near a singular
-    configuration and the straight path from its end point to the reference's
-    start clears the workspace's inner rim (the image-space PI law moves the
-    end point along a near-straight path, so a path through the rim would
-    cross a singularity).
+    configuration and the straight paths from its end point to every point of
+    the reference path clear the workspace's inner rim by twice the reach
+    margin (the image-space laws move the end point along near-straight
+    paths, so one through the rim would cross a singular configuration).
     """
     arm = scenario.arm
     kin = kinematics_functions(arm.link_lengths)
     inner, outer = reach_annulus(arm.link_lengths)
-    clearance = inner + REACH_MARGIN * outer
-    goal = scenario.task_path(np.zeros(1))[:, 0]
+    clearance = inner + 2 * REACH_MARGIN * outer
+    period = scenario.reference.period
+    goals = scenario.task_path(np.linspace(0.0, period, 64, endpoint=False))
     for _ in range(tries):
         q = rng.uniform(-math.pi, math.pi, arm.n)
         if kin.manipulability(q) < 100 * SINGULARITY_TOL:
             continue
         a = kin.position(q)
-        d = goal - a
-        s = np.clip(-np.dot(a, d) / max(np.dot(d, d), 1e-300), 0.0, 1.0)
-        if np.hypot(*(a + s * d)) >= clearance:
+        if np.hypot(*a) > outer * (1 - 2 * REACH_MARGIN):
+            continue
+        d = goals - a[:, None]
+        s = np.clip(-(a @ d) / np.maximum((d * d).sum(axis=0), 1e-300), 0.0, 1.0)
+        nearest = a[:, None] + s * d
+        if np.hypot(*nearest).min() >= clearance:
             return tuple(float(v) for v in q)
     raise ScenarioError("arm.q0: no reachable random start found")  # pragma: no cover
 
