@@ -9,7 +9,7 @@ from pathlib import Path
 
 from .block import SimulationError
 from .output import summary_table, write_run
-from .scenario import BACKENDS, Scenario, ScenarioError, load_scenario
+from .scenario import BACKENDS, LAWS, Scenario, ScenarioError, load_scenario
 from .simulate import simulate
 
 __all__ = ["main"]
@@ -103,7 +103,28 @@ def _parser() -> argparse.ArgumentParser:
         default=None,
         help="send chunks to this Dask distributed scheduler (needs visctrl[dask])",
     )
+    sw.add_argument(
+        "--law",
+        default=None,
+        metavar="LAW[,LAW...]",
+        help=f"control law(s) to sweep, comma-separated, from {', '.join(LAWS)} "
+        "(default: the scenario's); the figures overlay them",
+    )
     sw.add_argument("--no-figures", action="store_true", help="skip the PNG figures")
+
+    cmp_ = sub.add_parser(
+        "compare",
+        help="run every controller and estimator on a scenario, side by side",
+        description=(
+            "Run the algebraic PI law with every estimator (paper, double-integral, "
+            "least-squares, gradient, rls) and the calibrated, nominal and transpose-Jacobian "
+            "laws on one scenario; write comparison.csv, comparison.md and overlaid figures."
+        ),
+    )
+    cmp_.add_argument("scenario", type=Path, help="scenario TOML file (schema: docs/scenario.md)")
+    cmp_.add_argument("--out", type=Path, required=True, help="output folder")
+    cmp_.add_argument("--no-figures", action="store_true", help="skip the PNG figures")
+    _backend_option(cmp_)
     return p
 
 
@@ -188,11 +209,22 @@ def _sweep(args) -> int:
             "scale_range": args.scale_range,
             "depth_range": args.depth_range,
         }
+    laws = None
+    if args.law is not None:
+        laws = [law.strip() for law in args.law.split(",") if law.strip()]
+        unknown = [law for law in laws if law not in LAWS]
+        if unknown or not laws:
+            raise ScenarioError(
+                f"--law: unknown law {', '.join(map(repr, unknown)) or repr(args.law)}; "
+                f"expected {', '.join(LAWS)}"
+            )
+        describe["laws"] = laws
     summary = run_sweep(
         base,
         overrides,
         varied,
         args.out,
+        laws=laws,
         tol=args.tol,
         chunk=args.chunk,
         scheduler=args.scheduler,
@@ -204,6 +236,22 @@ def _sweep(args) -> int:
         f"{summary['runs']} runs: {summary['converged']} converged, {summary['failed']} failed, "
         f"wall {summary['wall_s']:.1f} s -> {args.out}"
     )
+    return 0
+
+
+def _compare(args) -> int:
+    from .compare import run_compare
+
+    scenario = load_scenario(args.scenario)
+    rows = run_compare(
+        scenario,
+        args.out,
+        backend=args.backend,
+        figures=not args.no_figures,
+        progress=sys.stderr.isatty(),
+    )
+    failed = sum(bool(r["failed"]) for r in rows)
+    print(f"{len(rows)} combinations ({failed} failed) -> {args.out / 'comparison.md'}")
     return 0
 
 
@@ -220,6 +268,8 @@ def main(argv: list[str] | None = None) -> int:
             return _reproduce(args)
         if args.command == "sweep":
             return _sweep(args)
+        if args.command == "compare":
+            return _compare(args)
         return _simulate(args)
     except (ScenarioError, SimulationError, OSError) as err:
         print(f"visctrl: error: {err}", file=sys.stderr)

@@ -14,7 +14,7 @@ from .kinematics import KinematicsFunctions  # noqa: E402
 from .metrics import tracking_error  # noqa: E402
 from .simulate import Result  # noqa: E402
 
-__all__ = ["FIGURES", "plot_run", "plot_sweep", "screen_velocity_error"]
+__all__ = ["FIGURES", "plot_comparison", "plot_run", "plot_sweep", "screen_velocity_error"]
 
 #: File name -> (paper figure it corresponds to, caption).
 FIGURES = {
@@ -221,5 +221,73 @@ def plot_sweep(rows: list[dict], out: str | Path, *, tol: float | None = None) -
     ax.legend()
     ax.grid(True, alpha=0.3)
     paths.append(out / "final_error_histogram.png")
+    _save(fig, paths[-1])
+    return paths
+
+
+def plot_comparison(runs, out: str | Path) -> list[Path]:
+    """Overlaid figures of a comparison, in the style of the paper's Figs. 4-9.
+
+    ``runs`` holds ``(combination, result)`` pairs; a failed run is drawn up
+    to where it stopped.
+    """
+    out = Path(out)
+    runs = [(c, r) for c, r in runs if r is not None and r.time.size > 1]
+    if not runs:
+        return []
+    paths = []
+    dynamic = runs[0][1].scenario.robot.model == "dynamic"
+
+    fig, ax = plt.subplots(2, 1, figsize=(8, 7), sharex=True)
+    for combo, r in runs:
+        ax[0].semilogy(r.time, np.maximum(tracking_error(r.signals), 1e-16), label=combo.label)
+        if dynamic:
+            tau = np.sqrt(sum(v**2 for k, v in r.signals.items() if k.startswith("tau[")))
+            ax[1].semilogy(r.time, np.maximum(tau, 1e-16))
+        elif "u[0]" in r.signals:
+            ax[1].plot(r.time, np.hypot(r.signals["u[0]"], r.signals["u[1]"]))
+    ax[0].set_ylabel("$|x_s - x_{sd}|$ (px)")
+    ax[1].set_ylabel("$|\\tau|$ (N m)" if dynamic else "$|u|$ (m/s)")
+    ax[1].set_xlabel("t (s)")
+    ax[0].set_title("Response of each law (cf. Figs. 4 and 5)")
+    ax[0].legend(fontsize=7, ncol=2)
+    for a in ax:
+        a.grid(True, which="both", alpha=0.3)
+    paths.append(out / "comparison_response.png")
+    _save(fig, paths[-1])
+
+    ref = runs[0][1]
+    fig, ax = plt.subplots(1, 2, figsize=(12, 5.5))
+    ax[0].plot(ref.signals["xsd[0]"], ref.signals["xsd[1]"], "k--", lw=2, label="desired")
+    ax[1].plot(*ref.scenario.task_path(ref.time), "k--", lw=2, label="desired")
+    kin = KinematicsFunctions(ref.scenario.arm.link_lengths)
+    n = ref.scenario.arm.n
+    for combo, r in runs:
+        ax[0].plot(r.signals["xs[0]"], r.signals["xs[1]"], lw=1, label=combo.label)
+        q = np.vstack([r.signals[f"q[{i}]"] for i in range(n)])
+        ax[1].plot(*kin.positions(q), lw=1, label=combo.label)
+    ax[1].plot(0, 0, "ks", label="base")
+    ax[0].set(xlabel="$x_{s1}$ (px)", ylabel="$x_{s2}$ (px)", title="Screen (cf. Figs. 6, 7)")
+    ax[1].set(xlabel="$x_{r1}$ (m)", ylabel="$x_{r2}$ (m)", title="Task (cf. Figs. 8, 9)")
+    for a in ax:
+        a.set_aspect("equal", adjustable="datalim")
+        a.grid(True, alpha=0.3)
+    ax[1].legend(fontsize=7)
+    paths.append(out / "comparison_tracking.png")
+    _save(fig, paths[-1])
+
+    fig, ax = plt.subplots(figsize=(8, 4.5))
+    for combo, r in runs:
+        if combo.estimator is None:
+            continue
+        xi = r.scenario.camera.xi
+        rel = np.abs(r.signals["xi[0]"] + 1j * r.signals["xi[1]"] - xi) / abs(xi)
+        ax.semilogy(r.time, np.maximum(rel, 1e-17), label=combo.estimator)
+    ax.set_xlabel("t (s)")
+    ax.set_ylabel("$|\\hat\\xi - \\xi| / |\\xi|$")
+    ax.set_title("Identification error of each estimator (algebraic-PI loop)")
+    ax.grid(True, which="both", alpha=0.3)
+    ax.legend()
+    paths.append(out / "comparison_identification.png")
     _save(fig, paths[-1])
     return paths

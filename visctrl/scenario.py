@@ -301,7 +301,7 @@ class ControllerSpec:
     law: str = "algebraic-pi"
     k1: tuple[float, float] = (10.0, 10.0)
     k0: tuple[float, float] = (25.0, 25.0)
-    transpose_gain: float = 0.12
+    transpose_gain: float = 0.5
     transpose_kp: tuple[float, float] = (2.0, 2.0)
     transpose_kv: tuple[float, ...] = (40.0, 10.0)
 

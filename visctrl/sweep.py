@@ -6,7 +6,7 @@ import csv
 import json
 import math
 import time as _time
-from collections.abc import Callable, Mapping, Sequence
+from collections.abc import Mapping, Sequence
 from pathlib import Path
 
 import numpy as np
@@ -222,7 +222,7 @@ def run_sweep(
     progress: bool = False,
     figures: bool = True,
     describe: Mapping | None = None,
-    law_of: Callable[[Mapping], str] | None = None,
+    laws: Sequence[str] | None = None,
 ) -> dict:
     """Run every override of ``base`` on the compiled back end and write the sweep.
 
@@ -246,6 +246,9 @@ def run_sweep(
         Runs per batch call (and per Dask task).
     scheduler : str or dask.distributed.Client, optional
         Send chunks to this Dask cluster instead of running locally.
+    laws : sequence of str, optional
+        Run the whole sweep once per control law (default: the scenario's);
+        rows are numbered law after law.
 
     Returns
     -------
@@ -256,11 +259,7 @@ def run_sweep(
     out.mkdir(parents=True, exist_ok=True)
     fields = ["index", *varied, *ROW_FIELDS]
     path = out / "runs.csv"
-    law_of = law_of or (lambda o: o.get("controller", {}).get("law", base.controller.law))
-
-    def row_of(run, override):
-        return _row(run, override, varied, law_of(override), tol)
-
+    laws = list(laws) if laws else [base.controller.law]
     fh = path.open("w", newline="")
     writer = csv.DictWriter(fh, fieldnames=fields)
     writer.writeheader()
@@ -270,21 +269,22 @@ def run_sweep(
         fh.flush()
 
     start = _time.perf_counter()
+    rows = []
     try:
-        if scheduler is None:
-            rows = _run_local(
-                base, overrides, chunk=chunk, progress=progress, on_rows=on_rows, row_of=row_of
-            )
-        else:
-            rows = _run_dask(
-                base,
-                overrides,
-                chunk=chunk,
-                progress=progress,
-                on_rows=on_rows,
-                row_of=row_of,
-                scheduler=scheduler,
-            )
+        for k, law in enumerate(laws):
+            law_base = base.replace(controller={"law": law})
+            offset = k * len(overrides)
+
+            def row_of(run, override, law=law, offset=offset):
+                row = _row(run, override, varied, law, tol)
+                row["index"] += offset
+                return row
+
+            kwargs = dict(chunk=chunk, progress=progress, on_rows=on_rows, row_of=row_of)
+            if scheduler is None:
+                rows += _run_local(law_base, overrides, **kwargs)
+            else:
+                rows += _run_dask(law_base, overrides, scheduler=scheduler, **kwargs)
     finally:
         fh.close()
     wall = _time.perf_counter() - start

@@ -1,0 +1,187 @@
+"""The comparison study: every controller and estimator on one scenario, side by side."""
+
+from __future__ import annotations
+
+import csv
+from collections.abc import Sequence
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from .block import SimulationError
+from .metrics import tracking_error
+from .scenario import FORMS, Scenario
+from .simulate import Result, simulate
+
+__all__ = ["Combination", "combinations", "settling_time", "run_compare", "COLUMNS"]
+
+#: Columns of ``comparison.csv``.
+COLUMNS = (
+    "combination",
+    "law",
+    "estimator",
+    "t_xi_1e-3",
+    "t_xi_1e-6",
+    "err_final",
+    "err_max",
+    "settle_1px",
+    "ise",
+    "u_peak",
+    "tau_peak",
+    "failed",
+)
+
+#: Laws that use the estimate of xi (the others ignore the estimator).
+ESTIMATING_LAWS = ("algebraic-pi",)
+
+
+@dataclass(frozen=True)
+class Combination:
+    """One controller with one estimator (``None`` where the law uses none)."""
+
+    label: str
+    law: str
+    estimator: str | None
+    scenario: Scenario
+
+
+def combinations(scenario: Scenario) -> list[Combination]:
+    """Every law and estimator combination that applies to ``scenario``.
+
+    The algebraic PI law with each estimator, then the calibrated, nominal
+    and transpose-Jacobian laws (which do not use the estimate; the
+    identifier of ``scenario`` still runs beside them).
+    """
+    out = []
+    for form in FORMS:
+        sc = scenario.replace(controller={"law": "algebraic-pi"}, identifier={"form": form})
+        out.append(Combination(f"algebraic-pi + {form}", "algebraic-pi", form, sc))
+    for law in ("calibrated-pi", "nominal-pi", "transpose-jacobian"):
+        out.append(Combination(law, law, None, scenario.replace(controller={"law": law})))
+    return out
+
+
+def settling_time(time: np.ndarray, value: np.ndarray, threshold: float) -> float | None:
+    """First time from which ``value`` stays at or below ``threshold``; ``None`` if it ends above.
+
+    Examples
+    --------
+    >>> settling_time(np.array([0.0, 1.0, 2.0, 3.0]), np.array([5.0, 0.5, 2.0, 0.1]), 1.0)
+    3.0
+    """
+    above = np.flatnonzero(~(np.asarray(value) <= threshold))
+    if above.size == 0:
+        return float(time[0])
+    if above[-1] == len(time) - 1:
+        return None
+    return float(time[above[-1] + 1])
+
+
+def _row(combo: Combination, result: Result | None, error: str | None) -> dict:
+    row = dict.fromkeys(COLUMNS)
+    row.update(
+        combination=combo.label, law=combo.law, estimator=combo.estimator or "", failed=error or ""
+    )
+    if result is None or result.time.size < 2:
+        return row
+    m, s, t = result.metrics, result.signals, result.time
+    if combo.estimator is not None:
+        xi = combo.scenario.camera.xi
+        rel = np.abs(s["xi[0]"] + 1j * s["xi[1]"] - xi) / abs(xi)
+        row["t_xi_1e-3"] = settling_time(t, rel, 1e-3)
+        row["t_xi_1e-6"] = settling_time(t, rel, 1e-6)
+    row["settle_1px"] = settling_time(t, tracking_error(s), 1.0)
+    for key in ("err_final", "err_max", "ise", "u_peak", "tau_peak"):
+        row[key] = m.get(key)
+    return row
+
+
+def _run(combo: Combination, backend: str | None) -> tuple[Result | None, str | None]:
+    try:
+        return simulate(combo.scenario, backend=backend), None
+    except SimulationError as err:
+        return getattr(err, "partial", None), str(err)
+
+
+def _fmt(value, spec=".3g") -> str:
+    if value is None or value == "":
+        return "—"
+    if isinstance(value, str):
+        return value
+    return format(value, spec)
+
+
+def markdown(rows: Sequence[dict], scenario: Scenario) -> str:
+    """``comparison.md``: the rows as a Markdown table, with the scenario stated."""
+    cam = scenario.camera
+    head = (
+        f"# Comparison: {scenario.robot.model} arm, theta = {cam.theta_deg:g} deg, "
+        f"prior theta = {scenario.identifier.prior_theta_deg:g} deg, "
+        f"{scenario.reference.shape} reference\n\n"
+        "Times in s, errors in px (`settle 1 px`: from when the error stays below 1 px; "
+        "`t xi 1e-3`: from when |xi_hat - xi|/|xi| stays below 1e-3; — : never, or not "
+        "applicable).\n\n"
+    )
+    cols = (
+        "combination",
+        "t_xi_1e-3",
+        "t_xi_1e-6",
+        "err_final",
+        "err_max",
+        "settle_1px",
+        "ise",
+        "u_peak",
+        "tau_peak",
+        "failed",
+    )
+    lines = ["| " + " | ".join(c.replace("_", " ") for c in cols) + " |"]
+    lines.append("|" + "---|" * len(cols))
+    for r in rows:
+        lines.append("| " + " | ".join(_fmt(r[c]) for c in cols) + " |")
+    return head + "\n".join(lines) + "\n"
+
+
+def run_compare(
+    scenario: Scenario,
+    out: str | Path,
+    *,
+    backend: str | None = None,
+    figures: bool = True,
+    progress: bool = False,
+) -> list[dict]:
+    """Run every combination of :func:`combinations` and write the comparison.
+
+    Writes ``comparison.csv``, ``comparison.md`` and, with ``figures``, the
+    overlaid figures (``docs/estimators.md``).  A combination that fails (a
+    singular Jacobian, say) keeps its row with the reason, and what it ran.
+
+    Returns
+    -------
+    list of dict
+        The rows of ``comparison.csv``.
+    """
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    combos = combinations(scenario)
+    iterator = combos
+    if progress:
+        from tqdm.auto import tqdm
+
+        iterator = tqdm(combos, unit="run", desc="compare")
+    runs = []
+    rows = []
+    for combo in iterator:
+        result, error = _run(combo, backend)
+        runs.append((combo, result))
+        rows.append(_row(combo, result, error))
+    with (out / "comparison.csv").open("w", newline="") as fh:
+        writer = csv.DictWriter(fh, fieldnames=list(COLUMNS))
+        writer.writeheader()
+        writer.writerows(rows)
+    (out / "comparison.md").write_text(markdown(rows, scenario))
+    if figures:
+        from .plots import plot_comparison
+
+        plot_comparison(runs, out)
+    return rows
