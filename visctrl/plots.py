@@ -191,7 +191,10 @@ def plot_sweep(rows: list[dict], out: str | Path, *, tol: float | None = None) -
     paths = []
     if any(r.get("theta_deg") is not None for r in rows):
         fig, ax = plt.subplots(figsize=(8, 4.5))
-        for law in laws:
+        finite = np.array([r["err_final"] for r in rows], dtype=float)
+        finite = finite[np.isfinite(finite)]
+        top = 10 * finite.max() if finite.size else 1.0
+        for k, law in enumerate(laws):
             rs = sorted((r for r in rows if r["law"] == law), key=lambda r: r["theta_deg"])
             th = np.array([r["theta_deg"] for r in rs], dtype=float)
             err = np.array([r["err_final"] for r in rs], dtype=float)
@@ -199,7 +202,8 @@ def plot_sweep(rows: list[dict], out: str | Path, *, tol: float | None = None) -
             (line,) = ax.semilogy(th, np.maximum(err, 1e-16), style, ms=3, label=law)
             bad = ~np.isfinite(err)
             if bad.any():
-                ax.plot(th[bad], np.full(bad.sum(), ax.get_ylim()[1]), "x", color=line.get_color())
+                y = np.full(bad.sum(), top * 3.0**k)
+                ax.plot(th[bad], y, "x", color=line.get_color())
         if tol is not None:
             ax.axhline(tol, color="k", ls=":", lw=1, label=f"tolerance {tol:g} px")
         ax.set_xlabel("camera angle theta (deg)")

@@ -1,0 +1,75 @@
+"""visctrl compare and the multi-law sweep."""
+
+import csv
+
+import pytest
+
+from visctrl.cli import main
+from visctrl.compare import COLUMNS, settling_time
+
+SHORT = "[arm]\nlink_lengths = [0.3, 0.21]\n[simulation]\nduration = 1.0\nbackend = 'compiled'\n"
+
+
+def _rows(path):
+    with open(path) as fh:
+        return list(csv.DictReader(fh))
+
+
+@pytest.mark.parametrize("model", ["kinematic", "dynamic"])
+def test_compare_writes_every_combination(tmp_path, model):
+    f = tmp_path / "s.toml"
+    f.write_text(SHORT + f'[robot]\nmodel = "{model}"\n')
+    out = tmp_path / "cmp"
+    assert main(["compare", str(f), "--out", str(out)]) == 0
+    rows = _rows(out / "comparison.csv")
+    assert list(rows[0]) == list(COLUMNS)
+    labels = [r["combination"] for r in rows]
+    for form in ("paper", "double-integral", "gradient", "rls", "least-squares"):
+        assert f"algebraic-pi + {form}" in labels
+    for law in ("calibrated-pi", "nominal-pi", "transpose-jacobian"):
+        assert law in labels
+    by = {r["combination"]: r for r in rows}
+    # The exact estimators reach 1e-6 (to the compiled RK4's accuracy) before the
+    # adaptive ones even reach 1e-3.
+    slow = float(by["algebraic-pi + gradient"]["t_xi_1e-3"])
+    for form in ("paper", "double-integral", "least-squares"):
+        assert float(by[f"algebraic-pi + {form}"]["t_xi_1e-6"]) < min(0.05, slow)
+    assert by["nominal-pi"]["t_xi_1e-3"] == ""  # the law uses no estimate
+    if model == "dynamic":
+        assert by["transpose-jacobian"]["u_peak"] == "" and by["transpose-jacobian"]["tau_peak"]
+    md = (out / "comparison.md").read_text()
+    assert md.count("\n| ") == len(rows) + 1
+    for name in ("comparison_response.png", "comparison_tracking.png"):
+        assert (out / name).is_file()
+    assert (out / "comparison_identification.png").is_file()
+
+
+def test_sweep_over_several_laws(tmp_path):
+    f = tmp_path / "s.toml"
+    f.write_text(SHORT)
+    out = tmp_path / "sw"
+    laws = "algebraic-pi,nominal-pi,transpose-jacobian"
+    assert main(["sweep", str(f), "--out", str(out), "--theta=0:180:90", "--law", laws]) == 0
+    rows = _rows(out / "runs.csv")
+    assert [r["law"] for r in rows] == ["algebraic-pi"] * 3 + ["nominal-pi"] * 3 + [
+        "transpose-jacobian"
+    ] * 3
+    assert [int(r["index"]) for r in rows] == list(range(9))
+    alg = [r for r in rows if r["law"] == "algebraic-pi"]
+    assert all(r["error"] == "" for r in alg)
+
+
+def test_sweep_rejects_an_unknown_law(tmp_path, capsys):
+    f = tmp_path / "s.toml"
+    f.write_text(SHORT)
+    assert main(["sweep", str(f), "--out", str(tmp_path / "o"), "--theta=0:0:1", "--law", "x"]) != 0
+    assert "--law" in capsys.readouterr().err
+
+
+def test_settling_time():
+    import numpy as np
+
+    t = np.arange(5.0)
+    assert settling_time(t, np.array([3.0, 0.5, 2.0, 0.5, 0.1]), 1.0) == 3.0
+    assert settling_time(t, np.array([3.0, 0.5, 2.0, 0.5, 1.5]), 1.0) is None
+    assert settling_time(t, np.zeros(5), 1.0) == 0.0

@@ -1,0 +1,103 @@
+"""Every estimator recovers xi; the algebraic and least-squares ones exactly."""
+
+import math
+
+import control as ct
+import numpy as np
+import pytest
+
+import visctrl as vc
+from visctrl.estimators import estimator
+
+
+def _driven(spec, xi, omega=2 * math.pi / 0.8):
+    """An estimator fed exact signals: v = 0.1 (cos wt, sin 2wt), z = xi int v + z0."""
+    z0 = complex(120.0, -40.0)
+
+    def out(t, x, u, params):
+        w = 0.1 * complex(math.sin(omega * t) / omega, (1 - math.cos(2 * omega * t)) / (2 * omega))
+        v = 0.1 * complex(math.cos(omega * t), math.sin(2 * omega * t))
+        z = xi * w + z0
+        return [z.real, z.imag, v.real, v.imag]
+
+    source = ct.nlsys(None, out, inputs=0, outputs=["xs[0]", "xs[1]", "vel[0]", "vel[1]"])
+    est = estimator(spec, z_ref=(z0.real, z0.imag))
+    sys = ct.interconnect(
+        [source, est], inplist=[], outlist=["xi[0]", "xi[1]"], outputs=["xi[0]", "xi[1]"]
+    )
+    return sys, vc.block_of(est).x0
+
+
+def _estimate(form, T, **kw):
+    xi = complex(-300.0, 260.0)
+    spec = vc.IdentifierSpec(form=form, **kw)
+    sys, x0 = _driven(spec, xi)
+    _, sig, _ = vc.simulate_loop(sys, T, x0=x0, rtol=1e-11, atol=1e-11)
+    return np.abs(sig["xi[0]"] + 1j * sig["xi[1]"] - xi) / abs(xi)
+
+
+@pytest.mark.parametrize("form", ["paper", "double-integral", "least-squares"])
+def test_exact_estimators_are_exact_from_t0_plus_delta(form):
+    T = np.linspace(0.0, 1.0, 1001)
+    rel = _estimate(form, T)
+    assert rel[T >= 0.003 + 1e-3].max() <= 1e-8
+    assert rel[0] > 0.1  # the prior, before t0 + delta
+
+
+@pytest.mark.parametrize("form", ["gradient", "rls"])
+def test_adaptive_estimators_converge_only_asymptotically(form):
+    T = np.linspace(0.0, 4.0, 2001)
+    rel = _estimate(form, T)
+    assert rel[-1] <= 1e-6
+    # Not exact early on: still far off after t0 + delta + 1 ms.
+    assert rel[np.searchsorted(T, 0.004)] > 1e-3
+    # And decreasing over the run, second by second.
+    marks = [rel[np.searchsorted(T, s)] for s in (0.5, 1.5, 2.5, 3.5)]
+    assert all(b < a for a, b in zip(marks, marks[1:], strict=False))
+
+
+@pytest.mark.parametrize("form", ["paper", "double-integral", "least-squares", "gradient", "rls"])
+def test_every_estimator_converges_in_the_paper_loop(form):
+    sc = vc.Scenario.paper().replace(identifier={"form": form})
+    r = vc.simulate(sc, backend="compiled")
+    assert r.metrics["xi_rel_err_final"] <= 1e-6
+    assert r.metrics["err_final"] <= 1e-3
+
+
+@pytest.mark.parametrize(
+    "key, value",
+    [
+        ("gain", -1.0),
+        ("gain", 0.0),
+        ("filter_rate", -5.0),
+        ("normalization", 0.0),
+        ("p0", -1.0),
+        ("forgetting", 0.0),
+        ("forgetting", 1.5),
+        ("forgetting", -0.2),
+    ],
+)
+def test_bad_estimator_tuning_names_the_key(key, value):
+    with pytest.raises(vc.ScenarioError, match=rf"^identifier\.{key}:"):
+        vc.IdentifierSpec(form="rls", **{key: value})
+
+
+@pytest.mark.parametrize(
+    "key, value",
+    [
+        ("transpose_gain", -0.5),
+        ("transpose_kp", (1.0, -1.0)),
+        ("transpose_kv", (-1.0, 1.0)),
+        ("k1", (-1.0, 1.0)),
+    ],
+)
+def test_bad_controller_tuning_names_the_key(key, value):
+    with pytest.raises(vc.ScenarioError, match=rf"^controller\.{key}"):
+        vc.ControllerSpec(law="transpose-jacobian", **{key: value})
+
+
+def test_estimators_plug_into_any_controller():
+    for form in ("gradient", "rls", "least-squares"):
+        est = estimator(vc.IdentifierSpec(form=form))
+        assert est.input_labels == ["xs[0]", "xs[1]", "vel[0]", "vel[1]"]
+        assert est.output_labels == ["xi[0]", "xi[1]"]
