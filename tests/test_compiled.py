@@ -216,3 +216,23 @@ def test_falls_back_to_the_virtual_machine_without_a_compiler(monkeypatch):
     assert not c.jit
     _, sig, _ = c.run(sc.simulation.time)
     np.testing.assert_allclose(sig["xs[0]"], sig_jit["xs[0]"], rtol=1e-12, atol=1e-12)
+
+
+def test_hand_wired_loop_compiles_and_matches_python_control():
+    sc = vc.Scenario.paper().replace(simulation={"duration": 0.5})
+    cam = vc.camera(sc.camera, sc.arm)
+    systems = [
+        vc.pi_controller(sc.controller),
+        vc.kinematic_arm(sc.arm),
+        cam,
+        vc.algebraic_identifier(sc.identifier, z_ref=cam.output(0, [], sc.arm.q0)),
+        vc.reference(sc.reference, sc.camera),
+    ]
+    names = ["xs[0]", "xs[1]", "xi[0]", "xi[1]"]
+    loop = ct.interconnect(systems, inplist=[], outlist=names, outputs=names)
+    c = vc.compile(loop)
+    T = sc.simulation.time
+    _, sig, _ = c.run(T)
+    _, ref, _ = vc.simulate_loop(loop, T)
+    np.testing.assert_allclose(sig["xs[0]"], ref["xs[0]"], rtol=0, atol=1e-3)
+    np.testing.assert_allclose(sig["xi[1]"], ref["xi[1]"], rtol=1e-6, atol=0)

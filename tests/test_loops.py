@@ -120,3 +120,22 @@ def test_identification_exact_and_error_converges(theta, scale, depth, rho, phi,
     np.testing.assert_allclose(e, e_ref, rtol=0, atol=1e-6 * scale_px)
     # ... and that solution decays: at 1 s the error is below a tenth of its start.
     assert np.hypot(*e[:, -1]) < 0.1 * np.hypot(*e[:, 0])
+
+
+@pytest.mark.parametrize("shape", ["lemniscate", "circle"])
+def test_screen_frame_reference_is_tracked(shape):
+    # A path given in pixels on the screen, around the start's image.
+    sc = vc.Scenario.paper()
+    xs0 = vc.loops.first_measurement(sc)
+    sc = sc.replace(
+        reference={"shape": shape, "frame": "screen", "center": tuple(xs0 + 10.0), "radius": 20.0},
+        simulation={"duration": 1.5, "rtol": 1e-9, "atol": 1e-9},
+    )
+    r = vc.simulate(sc)
+    t = r.time
+    # The reference is the path itself, in pixels.
+    w = sc.reference.omega
+    x_ref = xs0[0] + 10.0 + 20.0 * (np.cos(w * t) if shape == "circle" else np.sin(w * t))
+    np.testing.assert_allclose(r.signals["xsd[0]"], x_ref, rtol=0, atol=1e-9)
+    err = vc.tracking_error(r.signals)
+    assert err[-1] < 0.02 * err[0]
