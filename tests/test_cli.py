@@ -92,6 +92,8 @@ def test_reproduce_writes_both_cases_with_figures(tmp_path):
         ('[reference]\nshape = "square"\n', "reference.shape"),
         ("[reference]\nradius = 0.4\n", "reference"),
         ("[arm]\nq0 = [1.0, 0.0]\n", "arm.q0"),
+        ("[reference]\nperiod = 1e-320\n", "reference.period"),
+        ("[arm]\ndq0 = [1e300, 0.0]\n[robot]\nmodel = 'dynamic'\n", "integration failed"),
     ],
 )
 def test_bad_scenario_is_one_line_error(tmp_path, body, key):
@@ -147,3 +149,18 @@ def test_help_lists_commands():
     proc = _run_cli("--help")
     assert proc.returncode == 0
     assert "reproduce" in proc.stdout and "simulate" in proc.stdout
+
+
+@pytest.mark.parametrize(
+    "text, key",
+    [
+        ("[arm]\nlink_lengths = [0.3, 0.21]\n[simulation]\nduration = 1e9\n", "simulation.dt"),
+        ("[arm]\nlink_lengths = [1e308, 1e308]\n", "arm.link_lengths"),
+    ],
+)
+def test_values_too_large_are_one_line_errors(tmp_path, text, key):
+    f = tmp_path / "big.toml"
+    f.write_text(text)
+    proc = _run_cli("simulate", str(f), "--out", str(tmp_path / "o"), "--no-figures")
+    lines = proc.stderr.strip().splitlines()
+    assert proc.returncode != 0 and len(lines) == 1 and key in lines[0], proc.stderr

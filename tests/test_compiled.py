@@ -33,7 +33,7 @@ def _xi_gap(ref, sig, t_from=0.1):
 
 @pytest.mark.parametrize(
     "model, theta_deg, duration",
-    [("kinematic", 30.0, 6.0), ("dynamic", 30.0, 6.0), ("kinematic", 90.0, 2.0)],
+    [("kinematic", 30.0, 6.0), ("dynamic", 30.0, 6.0), ("kinematic", 90.0, 6.0)],
 )
 def test_agrees_with_python_control(model, theta_deg, duration):
     sc = vc.Scenario.paper(model).replace(
@@ -236,3 +236,47 @@ def test_hand_wired_loop_compiles_and_matches_python_control():
     _, ref, _ = vc.simulate_loop(loop, T)
     np.testing.assert_allclose(sig["xs[0]"], ref["xs[0]"], rtol=0, atol=1e-3)
     np.testing.assert_allclose(sig["xi[1]"], ref["xi[1]"], rtol=1e-6, atol=0)
+
+
+@pytest.mark.parametrize("key, value", [("t0", 0.1005), ("delta", 0.0035)])
+def test_switches_must_fall_on_the_step_grid(key, value):
+    sc = vc.Scenario.paper().replace(simulation={"duration": 0.5})
+    with pytest.raises(vc.ScenarioError, match=rf"^identifier\.{key}: must be a whole number"):
+        sc.replace(identifier={key: value}, simulation={"backend": "compiled"})
+    # A batch checks its scenarios too, whatever their own back end.
+    c = compiled_for(sc)
+    (run,) = run_batch(c, [{"identifier": {key: value}}], base=sc)
+    assert not run.ok and f"identifier.{key}" in run.error
+    # Four substeps put 0.00025 s steps on the grid.
+    ok = sc.replace(identifier={"t0": 0.10025}, simulation={"substeps": 4, "backend": "compiled"})
+    assert ok.identifier.t0 == 0.10025
+
+
+def test_batch_reports_a_state_that_blows_up():
+    # Far too much damping for a 1 ms explicit step: the state overflows.
+    sc = vc.Scenario.paper("dynamic").replace(
+        controller={"law": "transpose-jacobian", "transpose_kv": (1e5, 1e5)},
+        simulation={"duration": 0.2},
+    )
+    c = compiled_for(sc)
+    (run,) = run_batch(c, [sc])
+    assert not run.ok and "not finite" in run.error and "substeps" in run.error
+    with pytest.raises(vc.SimulationError, match="not finite"):
+        vc.simulate(sc, backend="compiled")
+
+
+def test_python_control_systems_run_from_several_threads():
+    from concurrent.futures import ThreadPoolExecutor
+
+    sc = vc.Scenario.paper().replace(simulation={"duration": 0.2})
+    loop = vc.kinematic_loop(sc)
+    T = sc.simulation.time
+
+    def run(_):
+        return vc.simulate_loop(loop, T, rtol=1e-9, atol=1e-9)[1]["xs[0]"]
+
+    alone = run(None)
+    with ThreadPoolExecutor(4) as pool:
+        results = list(pool.map(run, range(4)))
+    for r in results:
+        np.testing.assert_array_equal(r, alone)

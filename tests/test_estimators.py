@@ -101,3 +101,16 @@ def test_estimators_plug_into_any_controller():
         est = estimator(vc.IdentifierSpec(form=form))
         assert est.input_labels == ["xs[0]", "xs[1]", "vel[0]", "vel[1]"]
         assert est.output_labels == ["xi[0]", "xi[1]"]
+
+
+@pytest.mark.parametrize("form", ["gradient", "rls"])
+def test_adaptive_estimators_started_late_do_not_overshoot(form):
+    # The swapping filters run from the start, so at t0 they are matched to the
+    # measurement and the estimate moves from the prior towards xi at once.
+    sc = vc.Scenario.paper().replace(identifier={"form": form, "t0": 0.5})
+    r = vc.simulate(sc, backend="compiled")
+    xi = sc.camera.xi
+    rel = np.abs(r.signals["xi[0]"] + 1j * r.signals["xi[1]"] - xi) / abs(xi)
+    prior_err = abs(sc.identifier.prior - xi) / abs(xi)
+    assert rel.max() <= prior_err * (1 + 1e-12)
+    assert rel[-1] < 1e-6

@@ -30,8 +30,13 @@ def test_nominal_pi_keeps_a_residual_error_at_40_degrees():
 
 
 def test_nominal_pi_does_not_converge_at_120_degrees():
-    err, _ = _final(_paper("nominal-pi", 120.0))
-    assert err > 50.0  # diverges (here into a singular configuration)
+    # It diverges: the error grows past 50 px, and the arm is driven into a
+    # singular configuration, which stops the run.
+    with pytest.raises(vc.SimulationError, match="singular") as info:
+        vc.simulate(_paper("nominal-pi", 120.0), backend="compiled")
+    partial = info.value.partial
+    err = vc.tracking_error(partial.signals)
+    assert err[-1] > 50.0 and err[-1] > err[0]
     err_alg, _ = _final(_paper("algebraic-pi", 120.0))
     assert err_alg <= 1e-3
 

@@ -53,14 +53,17 @@ def test_random_start_clears_the_inner_rim():
     base = vc.Scenario.paper()
     rng = np.random.default_rng(0)
     inner, outer = reach_annulus(base.arm.link_lengths)
+    clearance = inner + 2 * vc.scenario.REACH_MARGIN * outer
     kin = vc.kinematics.kinematics_functions(base.arm.link_lengths)
-    goal = base.task_path(np.zeros(1))[:, 0]
+    goals = base.task_path(np.linspace(0.0, base.reference.period, 16, endpoint=False))
+    s = np.linspace(0.0, 1.0, 401)
     for _ in range(50):
         q = random_start(base, rng)
         a = kin.position(q)
-        s = np.linspace(0.0, 1.0, 201)
-        path = a[:, None] + (goal - a)[:, None] * s
-        assert np.hypot(*path).min() >= inner
+        assert np.hypot(*a) <= outer
+        for g in goals.T:
+            path = a[:, None] + (g - a)[:, None] * s
+            assert np.hypot(*path).min() >= clearance - 1e-3
 
 
 def test_random_sweep_keeps_failed_runs(tmp_path):
@@ -119,6 +122,9 @@ def test_cli_sweep_and_compiled_backend(tmp_path):
 @pytest.mark.parametrize(
     "args, key",
     [
+        (["--random", "2", "--seed", "-1"], "--seed"),
+        (["--random", "2", "--tol", "nan"], "--tol"),
+        (["--random", "2", "--scheduler", "not an address"], "--scheduler"),
         (["--theta", "1:2"], "--theta"),
         (["--theta=10:0:5"], "--theta"),
         (["--random", "0"], "--random"),
@@ -139,3 +145,10 @@ def test_theta_grid_rejects_bad_ranges():
         theta_grid(0.0, 10.0, 0.0)
     assert theta_grid(0.0, 10.0, 3.0).tolist() == [0.0, 3.0, 6.0, 9.0]
     assert math.isclose(theta_grid(-180.0, 180.0, 0.1)[-1], 180.0)
+
+
+def test_random_sweep_needs_a_physical_camera(tmp_path, capsys):
+    f = tmp_path / "s.toml"
+    f.write_text("[arm]\nlink_lengths = [0.3, 0.21]\n[camera]\nalpha = -400.0\n")
+    assert main(["sweep", str(f), "--out", str(tmp_path / "o"), "--random", "2"]) != 0
+    assert "--random" in capsys.readouterr().err

@@ -5,9 +5,23 @@ from .batch import BatchRun, compiled_for, run_batch, scenario_vectors
 from .block import MODE_TIME, Block, SimulationError, block_of, initial_state
 from .camera import camera
 from .compiled import AlgebraicLoopError, CompiledLoop, compile
-from .controllers import calibrated_pi_controller, joint_pd, pi_controller
+from .controllers import (
+    calibrated_pi_controller,
+    joint_pd,
+    nominal_pi_controller,
+    pi_controller,
+    transpose_jacobian_controller,
+)
+from .estimators import estimator, gradient_estimator, least_squares_estimator, rls_estimator
 from .identifier import algebraic_identifier, alpha_theta, xi_from_alpha_theta
-from .loops import build_loop, dynamic_loop, kinematic_loop, loop_outputs, switch_times
+from .loops import (
+    build_loop,
+    dynamic_loop,
+    kinematic_loop,
+    loop_outputs,
+    loop_values,
+    switch_times,
+)
 from .metrics import compute_metrics, tracking_error
 from .reference import reference
 from .scenario import (
@@ -25,6 +39,13 @@ from .scenario import (
 from .simulate import Result, simulate, simulate_loop
 
 __all__ = [
+    "estimator",
+    "gradient_estimator",
+    "least_squares_estimator",
+    "rls_estimator",
+    "nominal_pi_controller",
+    "transpose_jacobian_controller",
+    "loop_values",
     "AlgebraicLoopError",
     "BatchRun",
     "CompiledLoop",

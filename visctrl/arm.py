@@ -46,20 +46,26 @@ def singularity_check(name: str, q: ca.SX, lengths, *, source: str = "state") ->
     return Check(w - SINGULARITY_TOL, message, signed)
 
 
-def kinematic_arm(arm: ArmSpec | None = None, *, name: str = "arm") -> ct.NonlinearIOSystem:
+def kinematic_arm(
+    arm: ArmSpec | None = None, *, command: str = "cartesian", name: str = "arm"
+) -> ct.NonlinearIOSystem:
     """Kinematic arm ``dq = J(q)^+ u`` with outputs ``q`` and ``vel = J(q) dq``.
 
     Parameters
     ----------
     arm : ArmSpec, optional
         Geometry and initial configuration (default: the paper's arm).
+    command : {'cartesian', 'joint'}
+        ``cartesian``: the input is the Cartesian command ``u`` (inverted through
+        ``J``, so a singular ``J`` stops the run); ``joint``: the input is the
+        joint velocity ``dqd`` itself, for joint-space laws (no inversion).
     name : str
         System name.
 
     Returns
     -------
     control.NonlinearIOSystem
-        Inputs ``u[0..1]``; outputs ``q[i]``, ``vel[0..1]``; states ``q[i]``.
+        Inputs ``u[0..1]`` (or ``dqd[i]``); outputs ``q[i]``, ``vel[0..1]``; states ``q[i]``.
 
     Examples
     --------
@@ -69,9 +75,12 @@ def kinematic_arm(arm: ArmSpec | None = None, *, name: str = "arm") -> ct.Nonlin
     """
     arm = ArmSpec() if arm is None else arm
     n = arm.n
-    t, ts, q, u, p = symbols(n, 2, 0)
+    if command not in ("cartesian", "joint"):
+        raise ValueError(f"command: expected 'cartesian' or 'joint', got {command!r}")
+    joint = command == "joint"
+    t, ts, q, u, p = symbols(n, n if joint else 2, 0)
     J = jacobian(q, arm.link_lengths)
-    dq = joint_velocity(J, u, arm.link_lengths)
+    dq = u if joint else joint_velocity(J, u, arm.link_lengths)
     block = Block(
         name,
         t=t,
@@ -82,12 +91,12 @@ def kinematic_arm(arm: ArmSpec | None = None, *, name: str = "arm") -> ct.Nonlin
         dx=dq,
         y=ca.vertcat(q, J @ dq),
         states=labels("q", n),
-        inputs=labels("u", 2),
+        inputs=labels("dqd", n) if joint else labels("u", 2),
         outputs=labels("q", n) + labels("vel", 2),
         params=(),
         p_values=(),
         x0=arm.q0,
-        checks=(singularity_check(name, q, arm.link_lengths),),
+        checks=() if joint else (singularity_check(name, q, arm.link_lengths),),
     )
     return block.iosys()
 

@@ -109,6 +109,7 @@ def _resolve(compiled, item, base, time) -> tuple[Scenario | None, np.ndarray, n
         grid = item.simulation.time
         if grid.shape != time.shape or not np.allclose(grid, time, rtol=0, atol=1e-12):
             raise ScenarioError("simulation: duration and dt differ from the batch's time grid")
+        item.require_step_grid()
         return (item, *scenario_vectors(compiled, item))
     x0, p = item
     x0, p = np.asarray(x0, dtype=float), np.asarray(p, dtype=float)

@@ -11,6 +11,7 @@ numerical parameters.  :meth:`Block.iosys` returns a
 
 from __future__ import annotations
 
+import contextlib
 import threading
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
@@ -34,6 +35,24 @@ __all__ = [
 #: python-control parameter that pins the switching clock ``ts`` for one segment.
 MODE_TIME = "visctrl_mode_time"
 
+_MODE = threading.local()
+
+
+@contextlib.contextmanager
+def pinned_mode_time(value: float):
+    """Pin the switching clock ``ts`` of every block evaluated in this thread.
+
+    :func:`visctrl.simulate_loop` uses it for each piece between switch times;
+    unlike the :data:`MODE_TIME` parameter, which python-control stores on the
+    shared system objects, it is private to the thread.
+    """
+    previous = getattr(_MODE, "t", None)
+    _MODE.t = float(value)
+    try:
+        yield
+    finally:
+        _MODE.t = previous
+
 
 class SimulationError(RuntimeError):
     """A run left the region where its model is defined (e.g. a singular Jacobian)."""
@@ -54,37 +73,62 @@ class Check:
     signed: ca.SX | None = None
 
 
-class _Evaluator:
-    """A CasADi function bound to preallocated NumPy buffers (about 1 us a call).
+class _Bound:
+    """One thread's buffers of a block function (about 1 us a call).
 
-    The buffer object is kept as an attribute for as long as the evaluator
-    lives: letting it go while its trigger is still in use crashes the
+    The buffer object is kept as an attribute for as long as the arrays it
+    points into: letting it go while its trigger is still in use crashes the
     interpreter.
     """
 
     def __init__(self, fn: ca.Function, p: np.ndarray):
-        self.fn = fn
         self.buffer, self.trigger = fn.buffer()
         self.t = np.zeros(1)
         self.ts = np.zeros(1)
         self.x = np.zeros(fn.nnz_in(2))
         self.u = np.zeros(fn.nnz_in(3))
-        self.p = np.array(p, dtype=float)
-        self.args = (self.t, self.ts, self.x, self.u, self.p)
+        self.p = p.copy()
         self.res = [np.zeros(fn.nnz_out(i)) for i in range(fn.n_out())]
-        for i, a in enumerate(self.args):
+        for i, a in enumerate((self.t, self.ts, self.x, self.u, self.p)):
             if a.size:
                 self.buffer.set_arg(i, memoryview(a))
         for i, r in enumerate(self.res):
             if r.size:
                 self.buffer.set_res(i, memoryview(r))
 
-    def __call__(self, t, x, u, params):
-        self.t[0] = t
-        self.ts[0] = params.get(MODE_TIME, t) if params else t
-        self.x[:] = x
-        self.u[:] = u
-        self.trigger()
+
+class _Evaluator:
+    """A block function evaluated through buffers, one set per thread.
+
+    python-control may be driven from several threads at once (a batch of
+    simulations, say); each thread gets buffers of its own.
+    """
+
+    def __init__(self, fn: ca.Function, p: np.ndarray):
+        self.fn = fn
+        self.p = np.array(p, dtype=float)
+        self._local = threading.local()
+        self._bind()
+
+    def _bind(self) -> _Bound:
+        bound = self._local.bound = _Bound(self.fn, self.p)
+        return bound
+
+    def _eval(self, t, x, u, params) -> _Bound:
+        try:
+            b = self._local.bound
+        except AttributeError:
+            b = self._bind()
+        b.t[0] = t
+        pinned = getattr(_MODE, "t", None)
+        if pinned is not None:
+            b.ts[0] = pinned
+        else:
+            b.ts[0] = params.get(MODE_TIME, t) if params else t
+        b.x[:] = x
+        b.u[:] = u
+        b.trigger()
+        return b
 
 
 class BufferedFunction:
@@ -133,17 +177,16 @@ class _Dynamics(_Evaluator):
         self.block = block
 
     def __call__(self, t, x, u, params):
-        _Evaluator.__call__(self, t, x, u, params)
-        if len(self.res) > 1 and not (self.res[1] > 0).all():
-            i = int(np.flatnonzero(~(self.res[1] > 0))[0])
-            raise SimulationError(self.block.checks[i].message(t, self.x.copy(), self.u.copy()))
-        return self.res[0].copy()
+        b = self._eval(t, x, u, params)
+        if len(b.res) > 1 and not (b.res[1] > 0).all():
+            i = int(np.flatnonzero(~(b.res[1] > 0))[0])
+            raise SimulationError(self.block.checks[i].message(t, b.x.copy(), b.u.copy()))
+        return b.res[0].copy()
 
 
 class _Output(_Evaluator):
     def __call__(self, t, x, u, params):
-        _Evaluator.__call__(self, t, x, u, params)
-        return self.res[0].copy()
+        return self._eval(t, x, u, params).res[0].copy()
 
 
 class Block:

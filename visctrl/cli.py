@@ -3,9 +3,12 @@
 from __future__ import annotations
 
 import argparse
+import math
 import sys
 import warnings
 from pathlib import Path
+
+import numpy as np
 
 from .block import SimulationError
 from .output import summary_table, write_run
@@ -186,8 +189,10 @@ def _sweep(args) -> int:
     from .sweep import parse_range, random_cases, run_sweep, theta_grid
 
     base = load_scenario(args.scenario).replace(simulation={"backend": "compiled"})
-    if args.tol <= 0:
-        raise ScenarioError(f"--tol: must be > 0, got {args.tol}")
+    if not (math.isfinite(args.tol) and args.tol > 0):
+        raise ScenarioError(f"--tol: must be a finite number > 0, got {args.tol}")
+    if args.seed < 0:
+        raise ScenarioError(f"--seed: must be >= 0, got {args.seed}")
     if args.chunk < 1:
         raise ScenarioError(f"--chunk: must be >= 1, got {args.chunk}")
     if args.theta is not None:
@@ -263,6 +268,13 @@ def main(argv: list[str] | None = None) -> int:
     """Entry point of the ``visctrl`` command; returns the exit status."""
     warnings.formatwarning = _one_line_warning
     args = _parser().parse_args(argv)
+    # A run that overflows is reported by its SimulationError; NumPy's own
+    # floating-point warnings on the way there would only add noise.
+    with np.errstate(all="ignore"):
+        return _dispatch(args)
+
+
+def _dispatch(args) -> int:
     try:
         if args.command == "reproduce":
             return _reproduce(args)

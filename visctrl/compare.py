@@ -11,7 +11,7 @@ import numpy as np
 
 from .block import SimulationError
 from .metrics import tracking_error
-from .scenario import FORMS, Scenario
+from .scenario import FORMS, Scenario, ScenarioError
 from .simulate import Result, simulate
 
 __all__ = ["Combination", "combinations", "settling_time", "run_compare", "COLUMNS"]
@@ -43,7 +43,7 @@ class Combination:
     label: str
     law: str
     estimator: str | None
-    scenario: Scenario
+    scenario: Scenario | ScenarioError
 
 
 def combinations(scenario: Scenario) -> list[Combination]:
@@ -55,11 +55,20 @@ def combinations(scenario: Scenario) -> list[Combination]:
     """
     out = []
     for form in FORMS:
-        sc = scenario.replace(controller={"law": "algebraic-pi"}, identifier={"form": form})
+        sc = _variant(scenario, controller={"law": "algebraic-pi"}, identifier={"form": form})
         out.append(Combination(f"algebraic-pi + {form}", "algebraic-pi", form, sc))
     for law in ("calibrated-pi", "nominal-pi", "transpose-jacobian"):
-        out.append(Combination(law, law, None, scenario.replace(controller={"law": law})))
+        out.append(Combination(law, law, None, _variant(scenario, controller={"law": law})))
     return out
+
+
+def _variant(scenario: Scenario, **sections) -> Scenario | ScenarioError:
+    # A combination the scenario cannot take (gains of the wrong length, say)
+    # is reported in its row rather than stopping the comparison.
+    try:
+        return scenario.replace(**sections)
+    except ScenarioError as err:
+        return err
 
 
 def settling_time(time: np.ndarray, value: np.ndarray, threshold: float) -> float | None:
@@ -98,6 +107,8 @@ def _row(combo: Combination, result: Result | None, error: str | None) -> dict:
 
 
 def _run(combo: Combination, backend: str | None) -> tuple[Result | None, str | None]:
+    if isinstance(combo.scenario, ScenarioError):
+        return None, str(combo.scenario)
     try:
         return simulate(combo.scenario, backend=backend), None
     except SimulationError as err:

@@ -39,8 +39,11 @@ def jit_available() -> bool:
 @functools.cache
 def _jit_directory() -> str:
     # CasADi writes its generated C and objects to the working directory unless
-    # told otherwise; a process killed mid-compile would leave them behind.
-    return tempfile.mkdtemp(prefix="visctrl-jit-") + os.sep
+    # told otherwise, and a process killed mid-compile would leave them there.
+    # One folder per user, reused: CasADi names and removes its own files.
+    path = os.path.join(tempfile.gettempdir(), f"visctrl-jit-{os.getuid()}")
+    os.makedirs(path, exist_ok=True)
+    return path + os.sep
 
 
 def _jit_options() -> dict:
@@ -331,9 +334,11 @@ class CompiledLoop:
         x0, p = ca.MX.sym("x0", self.x0.size), ca.MX.sym("p", self.p0.size)
         X, Y, C = fn(x0, p)
         kind = self._row_kind
-        bad = ca.sum1(X * 0 != 0) > 0  # a state not finite
+        # Written so that NaN counts as bad: comparisons with NaN are false.
+        bad = ca.sum1(ca.logic_not(ca.fabs(X) < ca.inf)) > 0  # a state not finite
         if (kind == 0).any():
-            bad = bad + (ca.sum1(C[np.flatnonzero(kind == 0).tolist(), :] <= 0) > 0)
+            checks = C[np.flatnonzero(kind == 0).tolist(), :]
+            bad = bad + (ca.sum1(ca.logic_not(checks > 0)) > 0)
         if (kind == 1).any():
             S = C[np.flatnonzero(kind == 1).tolist(), :]
             crossed = ca.sum1(S[:, 1:] * S[:, :-1] < 0) > 0
@@ -416,8 +421,11 @@ class CompiledLoop:
             return None
         k = int(np.argmax(cols))
         which = np.flatnonzero(bad[:, k])
-        if which.size == 0:
-            return k, f"{self.name}: state not finite at t = {time[k]:.4f} s"
+        if nonfinite[k] or which.size == 0:
+            return k, (
+                f"{self.name}: state not finite at t = {time[k]:.4f} s (the fixed step may be "
+                f"too long for the loop's fastest mode: try more [simulation] substeps)"
+            )
         b, i = self._check_rows[int(which[0])]
         block = self.blocks[b]
         u = np.array(self._inputs(time[k], time[k], X[:, k], p)).ravel()

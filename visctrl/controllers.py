@@ -162,8 +162,8 @@ def transpose_jacobian_controller(
 ) -> ct.NonlinearIOSystem:
     """Kelly's fixed-camera transpose-Jacobian regulator.
 
-    Kinematic: ``dq = -k J(q)^T P^T (xs - xsd)``, put out as the Cartesian
-    command ``u = J(q) dq`` the kinematic arm takes.  Dynamic:
+    Kinematic: ``dq = -k J(q)^T P^T (xs - xsd)``, put out as the joint
+    velocity ``dqd`` (for ``kinematic_arm(command='joint')``).  Dynamic:
     ``tau = J(q)^T P^T Kp (xsd - xs) - Kv dq``, in place of the joint PD.
     ``P`` is the rotation of the unit complex number ``xi0 / |xi0|``: the
     prior's angle with the sign of ``alpha`` folded in (``alpha < 0`` is a
@@ -204,8 +204,7 @@ def transpose_jacobian_controller(
     )
     inputs = labels("xs", 2) + labels("xsd", 2) + labels("q", n)
     if kinematic:
-        dq = -p[0] * (J.T @ rotated)
-        y, outputs = J @ dq, labels("u", 2)
+        y, outputs = -p[0] * (J.T @ rotated), labels("dqd", n)
         params = ("k", "unit_re", "unit_im")
     else:
         dq_in = u[4 + n : 4 + 2 * n]

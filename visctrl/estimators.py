@@ -171,8 +171,12 @@ def _adaptive(spec, z_ref, velocity_signal, name, rls: bool):
         dxi = gain * _cmul_conj(phi, err) / (norm + phi2)
         extra = ca.SX(0, 1)
         states = ("zf_0", "zf_1", "phi_0", "phi_1", "xi_0", "xi_1")
-    rates = ca.vertcat(a * (z - zf), -a * phi + v, dxi, extra)
-    dx = ca.if_else(ts >= t0, rates, ca.DM.zeros(rates.numel()))
+    # The filters run from the start, so that at t0 they are already matched
+    # to the measurement; only the adaptation waits for t0.
+    adapt = ca.vertcat(dxi, extra)
+    dx = ca.vertcat(
+        a * (z - zf), -a * phi + v, ca.if_else(ts >= t0, adapt, ca.DM.zeros(adapt.numel()))
+    )
     return _block(
         name,
         spec,

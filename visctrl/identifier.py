@@ -147,7 +147,7 @@ def algebraic_identifier(
     if spec.form not in ALGEBRAIC_FORMS:
         raise ValueError(
             f"form: {spec.form!r} is not an algebraic form ({', '.join(ALGEBRAIC_FORMS)}); "
-            f"see visctrl.estimator"
+            f"see visctrl.estimator()"
         )
     paper = spec.form == "paper"
     nx = 7 if paper else 12

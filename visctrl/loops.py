@@ -41,15 +41,15 @@ def _joint_pd_used(scenario: Scenario) -> bool:
 def loop_outputs(scenario: Scenario) -> list[str]:
     """Signal names a loop for ``scenario`` puts out, in ``signals.csv`` order."""
     n = scenario.arm.n
+    transpose = scenario.controller.law == "transpose-jacobian"
     out = labels("xs", 2) + labels("xsd", 2) + labels("dxsd", 2) + labels("xi", 2)
-    cartesian = scenario.robot.model == "kinematic" or _joint_pd_used(scenario)
-    if cartesian:
+    if not transpose:
         out += labels("u", 2)
     out += labels("vel", 2) + labels("q", n)
     if scenario.robot.model == "dynamic":
         out += labels("dq", n) + labels("tau", n)
-        if _joint_pd_used(scenario):
-            out += labels("dqd", n)
+    if _joint_pd_used(scenario) or (transpose and scenario.robot.model == "kinematic"):
+        out += labels("dqd", n)
     return out
 
 
@@ -137,7 +137,8 @@ def kinematic_loop(scenario: Scenario | None = None) -> ct.InterconnectedSystem:
     """
     scenario = Scenario.paper("kinematic") if scenario is None else scenario
     scenario = scenario.replace(robot={"model": "kinematic"})
-    systems = _common(scenario) + [kinematic_arm(scenario.arm)]
+    command = "joint" if scenario.controller.law == "transpose-jacobian" else "cartesian"
+    systems = _common(scenario) + [kinematic_arm(scenario.arm, command=command)]
     outputs = loop_outputs(scenario)
     return ct.interconnect(
         systems, inplist=[], outlist=outputs, outputs=outputs, name="kinematic_loop"

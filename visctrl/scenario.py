@@ -50,6 +50,9 @@ VELOCITY_SOURCES = ("measured", "command")
 #: The reference must stay this fraction of the arm's total reach inside the annulus.
 REACH_MARGIN = 0.02
 
+# More output steps than this would not fit in memory as signals.
+_MAX_STEPS = 10_000_000
+
 # Table 1 of the paper (inertias taken as kg m^2, as printed; see docs/errata.md).
 _PAPER_LENGTHS = (0.3, 0.21)
 _PAPER_ARM = dict(com_lengths=(0.21, 0.18), masses=(10.1, 3.1), inertias=(10.1, 3.1))
@@ -201,6 +204,8 @@ class ArmSpec:
 
     def __post_init__(self):
         lengths = _positive_vector("arm.link_lengths", self.link_lengths)
+        if not math.isfinite(sum(lengths) ** 2):
+            raise ScenarioError("arm.link_lengths: too large")
         n = len(lengths)
         if n < 2:
             raise ScenarioError(f"arm.link_lengths: need at least 2 links, got {n}")
@@ -277,6 +282,8 @@ class ReferenceSpec:
         _set(self, "center", _vector("reference.center", center, 2))
         _set(self, "radius", _positive("reference.radius", radius, strict=False))
         _set(self, "period", _positive("reference.period", self.period))
+        if not math.isfinite(2 * math.pi / self.period):
+            raise ScenarioError(f"reference.period: too small, got {self.period:g} s")
 
     @property
     def omega(self) -> float:
@@ -426,6 +433,11 @@ class SimulationSpec:
             raise ScenarioError(
                 f"simulation.dt: duration ({self.duration:g} s) must be a whole number of steps"
             )
+        if steps > _MAX_STEPS:
+            raise ScenarioError(
+                f"simulation.dt: {steps:.3g} output steps, more than {_MAX_STEPS:.0e}; "
+                f"lengthen dt or shorten duration"
+            )
         _set(self, "dt", dt)
         _choice("simulation.method", self.method, METHODS)
         _set(self, "rtol", _positive("simulation.rtol", self.rtol))
@@ -495,12 +507,29 @@ class Scenario:
                     f"{section}.{key}: expected {n} values (one per joint), got {len(value)}"
                 )
         idn, sim = self.identifier, self.simulation
+        if sim.backend == "compiled":
+            self.require_step_grid()
         if idn.t0 + idn.delta >= sim.duration:
             raise ScenarioError(
                 f"identifier.delta: t0 + delta = {idn.t0 + idn.delta:g} s must fall inside "
                 f"the run (simulation.duration = {sim.duration:g} s)"
             )
         self._check_reachable()
+
+    def require_step_grid(self) -> None:
+        """Check that ``t0`` and ``t0 + delta`` fall on the compiled back end's step grid.
+
+        The compiled integrator decides the law at the start of each step, so a
+        switch between two step boundaries would be moved to the next one.
+        """
+        h = self.simulation.dt / self.simulation.substeps
+        for key, value in (("t0", self.identifier.t0), ("delta", self.identifier.delta)):
+            steps = value / h
+            if abs(steps - round(steps)) > 1e-6 * max(1.0, steps):
+                raise ScenarioError(
+                    f"identifier.{key}: must be a whole number of compiled steps "
+                    f"(dt / substeps = {h:g} s), got {value:g} s"
+                )
 
     # -- geometry
     def task_path(self, t: np.ndarray) -> np.ndarray:
@@ -519,7 +548,7 @@ class Scenario:
         t = np.linspace(0.0, self.reference.period, 2001)
         p = self.task_path(t)
         r = np.hypot(p[0], p[1])
-        bad = np.flatnonzero((r < inner + margin) | (r > outer - margin))
+        bad = np.flatnonzero(~((r >= inner + margin) & (r <= outer - margin)))
         if bad.size:
             k = bad[0]
             raise ScenarioError(

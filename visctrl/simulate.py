@@ -8,7 +8,7 @@ from dataclasses import dataclass, field
 import control as ct
 import numpy as np
 
-from .block import MODE_TIME, SimulationError, initial_state
+from .block import SimulationError, initial_state, pinned_mode_time
 from .loops import build_loop, switch_times
 from .metrics import compute_metrics
 from .scenario import Scenario
@@ -128,15 +128,15 @@ def simulate_loop(
 
     try:
         for seg, keep in pieces:
-            resp = ct.input_output_response(
-                loop,
-                seg,
-                0,
-                x,
-                params={MODE_TIME: 0.5 * (seg[0] + seg[-1])},
-                solve_ivp_method=method,
-                solve_ivp_kwargs={"rtol": rtol, "atol": atol},
-            )
+            with pinned_mode_time(0.5 * (seg[0] + seg[-1])):
+                resp = ct.input_output_response(
+                    loop,
+                    seg,
+                    0,
+                    x,
+                    solve_ivp_method=method,
+                    solve_ivp_kwargs={"rtol": rtol, "atol": atol},
+                )
             ts.append(resp.time[keep])
             ys.append(np.atleast_2d(resp.outputs)[:, keep])
             xs.append(np.atleast_2d(resp.states)[:, keep])
@@ -146,6 +146,19 @@ def simulate_loop(
     except SimulationError as err:
         err.partial = collect(len(ts))
         raise
+    except RuntimeError as err:
+        # python-control's own failures (a solver that gives up, or NaN that its
+        # fixed-point iteration reads as an algebraic loop) end the run too.
+        done = collect(len(ts))
+        reached = done[0][-1] if done[0].size else float(time[0])
+        reason = str(err)
+        if "algebraic loop" in reason:
+            reason = "a signal became NaN or infinite"
+        failure = SimulationError(
+            f"{loop.name}: the integration failed after t = {reached:.4f} s ({reason})"
+        )
+        failure.partial = done
+        raise failure from None
     finally:
         if bar is not None:
             bar.close()

@@ -104,6 +104,11 @@ def random_cases(
     """
     if n < 1:
         raise ScenarioError(f"--random: need at least one run, got {n}")
+    if base.camera.alpha is not None:
+        raise ScenarioError(
+            "--random: varies scale and depth, so the scenario's camera must be given by its "
+            "physical parameters, not alpha"
+        )
     lo, hi = scale_range
     if not 0 < lo <= hi:
         raise ScenarioError(f"--scale-range: need 0 < LO <= HI, got {lo}:{hi}")
@@ -183,7 +188,10 @@ def _run_dask(base, overrides, *, chunk, progress, on_rows, row_of, scheduler):
         raise ScenarioError(
             "--scheduler: needs Dask distributed (pip install 'visctrl[dask]')"
         ) from None
-    client = scheduler if not isinstance(scheduler, str) else Client(scheduler)
+    try:
+        client = scheduler if not isinstance(scheduler, str) else Client(scheduler)
+    except (OSError, ValueError, TypeError) as err:
+        raise ScenarioError(f"--scheduler: cannot connect to {scheduler!r} ({err})") from None
     try:
         futures = [
             client.submit(_remote_chunk, base, s, overrides[s : s + chunk], chunk, pure=False)
@@ -291,12 +299,23 @@ def run_sweep(
     write_rows(path, rows, fields)
     summary = summarize(rows, tol=tol, wall_s=wall)
     summary.update(describe or {})
-    (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
+    (out / "summary.json").write_text(json.dumps(_json_safe(summary), indent=2) + "\n")
     if figures:
         from .plots import plot_sweep
 
         plot_sweep(rows, out, tol=tol)
     return summary
+
+
+def _json_safe(value):
+    """NaN and infinities are not JSON: write them as null."""
+    if isinstance(value, dict):
+        return {k: _json_safe(v) for k, v in value.items()}
+    if isinstance(value, list):
+        return [_json_safe(v) for v in value]
+    if isinstance(value, float) and not math.isfinite(value):
+        return None
+    return value
 
 
 def write_rows(path: Path, rows: list[dict], fields: Sequence[str]) -> None:
