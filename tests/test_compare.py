@@ -39,7 +39,11 @@ def test_compare_writes_every_combination(tmp_path, model):
         assert by["transpose-jacobian"]["u_peak"] == "" and by["transpose-jacobian"]["tau_peak"]
     md = (out / "comparison.md").read_text()
     assert md.count("\n| ") == len(rows) + 1
-    for name in ("comparison_response.png", "comparison_tracking.png"):
+    for name in (
+        "comparison_response.png",
+        "comparison_screen_tracking.png",
+        "comparison_task_tracking.png",
+    ):
         assert (out / name).is_file()
     assert (out / "comparison_identification.png").is_file()
 

@@ -134,18 +134,7 @@ def markdown(rows: Sequence[dict], scenario: Scenario) -> str:
         "`t xi 1e-3`: from when |xi_hat - xi|/|xi| stays below 1e-3; — : never, or not "
         "applicable).\n\n"
     )
-    cols = (
-        "combination",
-        "t_xi_1e-3",
-        "t_xi_1e-6",
-        "err_final",
-        "err_max",
-        "settle_1px",
-        "ise",
-        "u_peak",
-        "tau_peak",
-        "failed",
-    )
+    cols = [c for c in COLUMNS if c not in ("law", "estimator")]
     lines = ["| " + " | ".join(c.replace("_", " ") for c in cols) + " |"]
     lines.append("|" + "---|" * len(cols))
     for r in rows:

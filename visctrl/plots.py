@@ -261,24 +261,31 @@ def plot_comparison(runs, out: str | Path) -> list[Path]:
     _save(fig, paths[-1])
 
     ref = runs[0][1]
-    fig, ax = plt.subplots(1, 2, figsize=(12, 5.5))
-    ax[0].plot(ref.signals["xsd[0]"], ref.signals["xsd[1]"], "k--", lw=2, label="desired")
-    ax[1].plot(*ref.scenario.task_path(ref.time), "k--", lw=2, label="desired")
     kin = KinematicsFunctions(ref.scenario.arm.link_lengths)
     n = ref.scenario.arm.n
-    for combo, r in runs:
-        ax[0].plot(r.signals["xs[0]"], r.signals["xs[1]"], lw=1, label=combo.label)
-        q = np.vstack([r.signals[f"q[{i}]"] for i in range(n)])
-        ax[1].plot(*kin.positions(q), lw=1, label=combo.label)
-    ax[1].plot(0, 0, "ks", label="base")
-    ax[0].set(xlabel="$x_{s1}$ (px)", ylabel="$x_{s2}$ (px)", title="Screen (cf. Figs. 6, 7)")
-    ax[1].set(xlabel="$x_{r1}$ (m)", ylabel="$x_{r2}$ (m)", title="Task (cf. Figs. 8, 9)")
-    for a in ax:
-        a.set_aspect("equal", adjustable="datalim")
-        a.grid(True, alpha=0.3)
-    ax[1].legend(fontsize=7)
-    paths.append(out / "comparison_tracking.png")
-    _save(fig, paths[-1])
+    planes = {
+        "comparison_screen_tracking.png": (
+            (ref.signals["xsd[0]"], ref.signals["xsd[1]"]),
+            lambda r: (r.signals["xs[0]"], r.signals["xs[1]"]),
+            ("$x_{s1}$ (px)", "$x_{s2}$ (px)", "Tracking in screen coordinates (cf. Figs. 6, 7)"),
+        ),
+        "comparison_task_tracking.png": (
+            ref.scenario.task_path(ref.time),
+            lambda r: kin.positions(np.vstack([r.signals[f"q[{i}]"] for i in range(n)])),
+            ("$x_{r1}$ (m)", "$x_{r2}$ (m)", "Tracking in task coordinates (cf. Figs. 8, 9)"),
+        ),
+    }
+    for name, (desired, actual, (xl, yl, title)) in planes.items():
+        fig, ax = plt.subplots(figsize=(7, 6))
+        ax.plot(desired[0], desired[1], "k--", lw=2, label="desired")
+        for combo, r in runs:
+            ax.plot(*actual(r), lw=1, label=combo.label)
+        ax.set(xlabel=xl, ylabel=yl, title=title)
+        ax.set_aspect("equal", adjustable="datalim")
+        ax.grid(True, alpha=0.3)
+        ax.legend(fontsize=7)
+        paths.append(out / name)
+        _save(fig, paths[-1])
 
     fig, ax = plt.subplots(figsize=(8, 4.5))
     for combo, r in runs:
