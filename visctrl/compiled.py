@@ -413,7 +413,7 @@ class CompiledLoop:
         checks, signed = C[self._row_kind == 0], C[self._row_kind == 1]
         bad_check = ~(checks > 0)
         crossed = np.zeros_like(signed, dtype=bool)
-        crossed[:, 1:] = np.sign(signed[:, 1:]) != np.sign(signed[:, :-1])
+        crossed[:, 1:] = signed[:, 1:] * signed[:, :-1] < 0  # as in summary_function
         bad = bad_check | crossed
         nonfinite = ~np.isfinite(X).all(axis=0)
         cols = bad.any(axis=0) | nonfinite
