@@ -55,15 +55,16 @@ import math
 import tempfile
 import time
 
-import control as ct
 import numpy as np
+
+# The python-control side is timed exactly as in the blocks benchmark beside it.
+from bench_blocks import METHOD, RTOL
+from bench_blocks import run as run_control
 
 import visctrl
 import visctrl.batch
 import visctrl.sweep
 
-METHOD = "DOP853"
-RTOL = ATOL = 1e-9
 GOLDEN = (math.sqrt(5.0) - 1.0) / 2.0  # low-discrepancy offsets for scale and depth
 
 
@@ -72,20 +73,6 @@ def _runs(values) -> str:
 
 
 # ----------------------------------------------------------------------------- 1. single run
-def run_control(loop: ct.InterconnectedSystem, T: np.ndarray, x0: np.ndarray):
-    """One timed ``input_output_response`` call; returns ``(seconds, response)``."""
-    start = time.perf_counter()
-    resp = ct.input_output_response(
-        loop,
-        T,
-        0,
-        x0,
-        solve_ivp_method=METHOD,
-        solve_ivp_kwargs=dict(rtol=RTOL, atol=ATOL),
-    )
-    return time.perf_counter() - start, resp
-
-
 def run_compiled(c, T: np.ndarray, x0: np.ndarray, p: np.ndarray, substeps: int):
     """One timed ``CompiledLoop.run`` call; returns ``(seconds, (time, signals, states))``."""
     start = time.perf_counter()

@@ -118,14 +118,9 @@ def _echo_block():
         x=x,
         u=u,
         p=p,
-        dx=ca.SX(0, 1),
         y=ca.vertcat(u, u),
-        states=(),
         inputs=("vel[0]", "vel[1]"),
         outputs=("xsd[0]", "xsd[1]", "dxsd[0]", "dxsd[1]"),
-        params=(),
-        p_values=(),
-        x0=(),
     ).iosys()
 
 

@@ -61,9 +61,10 @@ def test_transpose_jacobian_decays_below_90_degrees(theta_deg):
 
 @pytest.mark.parametrize("theta_deg", [100.0, 135.0, -120.0, 180.0])
 def test_transpose_jacobian_does_not_decay_above_90_degrees(theta_deg):
-    err, r = _final(_near_point("transpose-jacobian", theta_deg))
-    e0 = 0.03 * 2 * 402  # about the initial error, px
-    assert err > 0.5 * e0
+    # The run completes (the law drives the joints directly): the error grows.
+    r = vc.simulate(_near_point("transpose-jacobian", theta_deg), backend="compiled")
+    e0 = vc.tracking_error(r.signals)[0]
+    assert r.metrics["err_final"] > 0.5 * e0
 
 
 def test_transpose_rotation_folds_in_the_sign_of_alpha():

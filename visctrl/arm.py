@@ -93,8 +93,6 @@ def kinematic_arm(
         states=labels("q", n),
         inputs=labels("dqd", n) if joint else labels("u", 2),
         outputs=labels("q", n) + labels("vel", 2),
-        params=(),
-        p_values=(),
         x0=arm.q0,
         checks=() if joint else (singularity_check(name, q, arm.link_lengths),),
     )
@@ -144,8 +142,6 @@ def dynamic_arm(arm: ArmSpec | None = None, *, name: str = "arm") -> ct.Nonlinea
         states=labels("q", n) + labels("dq", n),
         inputs=labels("tau", n),
         outputs=labels("q", n) + labels("dq", n) + labels("vel", 2),
-        params=(),
-        p_values=(),
         x0=np.concatenate([arm.q0, arm.dq0]),
     )
     return block.iosys()

@@ -158,8 +158,9 @@ def run_batch(
     keep_signals : bool
         Keep each run's signals (memory grows with the batch).
     on_chunk : callable, optional
-        Called with the list of finished :class:`BatchRun` after each chunk, so
-        that a caller can write them out as they come.
+        Called with the list of finished :class:`BatchRun` after each chunk (and
+        first with the parameter sets refused before any run), so that a caller
+        can write them out as they come.
 
     Returns
     -------
@@ -192,6 +193,8 @@ def run_batch(
 
         bar = tqdm(total=len(items), unit="run", desc=compiled.name)
         bar.update(len(runs))
+    if runs and on_chunk is not None:
+        on_chunk(list(runs))  # the refused ones are finished too
     try:
         for start in range(0, len(ready), chunk):
             part = ready[start : start + chunk]

@@ -200,12 +200,12 @@ class Block:
         Scalar symbols for time and for the switching clock.
     x, u, p : casadi.SX
         Column symbols for the state, the input and the parameters.
-    dx, y : casadi.SX
-        State derivative and output expressions.
-    states, inputs, outputs, params : sequence of str
-        Labels of the elements of ``x``, ``u``, ``y`` and ``p``.
+    y, dx : casadi.SX
+        Output and state derivative expressions (``dx`` only with states).
+    inputs, outputs, states, params : sequence of str
+        Labels of the elements of ``u``, ``y``, ``x`` and ``p``.
     p_values, x0 : array_like
-        Parameter values and default initial state.
+        Parameter values and default initial state (empty by default).
     checks : sequence of Check
         Conditions that stop a run with :class:`SimulationError`.
     switch_times : sequence of float
@@ -225,20 +225,22 @@ class Block:
         x: ca.SX,
         u: ca.SX,
         p: ca.SX,
-        dx: ca.SX,
         y: ca.SX,
-        states: Sequence[str],
         inputs: Sequence[str],
         outputs: Sequence[str],
-        params: Sequence[str],
-        p_values,
-        x0,
+        dx: ca.SX | None = None,
+        states: Sequence[str] = (),
+        params: Sequence[str] = (),
+        p_values=(),
+        x0=(),
         checks: Sequence[Check] = (),
         switch_times: Sequence[float] = (),
         sampled_outputs: Sequence[str] = (),
     ):
         self.name = name
         self.t, self.ts, self.x, self.u, self.p = t, ts, x, u, p
+        if x.numel() and dx is None:
+            raise ValueError(f"dx: {name} has states, so it needs a state derivative")
         self.dx = ca.densify(ca.vec(dx)) if x.numel() else ca.SX(0, 1)
         self.y = ca.densify(ca.vec(y))
         self.states, self.inputs = tuple(states), tuple(inputs)

@@ -10,12 +10,17 @@ from .kinematics import forward_kinematics
 from .scenario import ArmSpec, CameraSpec
 from .signals import labels
 
-__all__ = ["camera", "camera_parameters", "complex_mul", "complex_div"]
+__all__ = ["camera", "camera_parameters", "complex_mul", "complex_mul_conj", "complex_div"]
 
 
 def complex_mul(a, b):
     """Product of two complex numbers stored as pairs ``(re, im)``."""
     return ca.vertcat(a[0] * b[0] - a[1] * b[1], a[0] * b[1] + a[1] * b[0])
+
+
+def complex_mul_conj(a, b):
+    """``conj(a) * b`` of pairs."""
+    return ca.vertcat(a[0] * b[0] + a[1] * b[1], a[0] * b[1] - a[1] * b[0])
 
 
 def complex_div(a, b, *, safe: bool = False):
@@ -27,7 +32,7 @@ def complex_div(a, b, *, safe: bool = False):
     den = b[0] ** 2 + b[1] ** 2
     if safe:
         den = ca.if_else(den > 0, den, ca.inf)
-    return ca.vertcat(a[0] * b[0] + a[1] * b[1], a[1] * b[0] - a[0] * b[1]) / den
+    return complex_mul_conj(b, a) / den
 
 
 def camera_parameters(spec: CameraSpec) -> tuple[float, ...]:
@@ -73,13 +78,10 @@ def camera(
         x=x,
         u=q,
         p=p,
-        dx=ca.SX(0, 1),
         y=xs,
-        states=(),
         inputs=labels("q", n),
         outputs=labels("xs", 2),
         params=("xi_re", "xi_im", "beta_0", "beta_1"),
         p_values=camera_parameters(spec),
-        x0=(),
     )
     return block.iosys()

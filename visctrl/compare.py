@@ -10,7 +10,7 @@ from pathlib import Path
 import numpy as np
 
 from .block import SimulationError
-from .metrics import tracking_error
+from .metrics import tracking_error, xi_error
 from .scenario import FORMS, Scenario, ScenarioError
 from .simulate import Result, simulate
 
@@ -96,8 +96,7 @@ def _row(combo: Combination, result: Result | None, error: str | None) -> dict:
         return row
     m, s, t = result.metrics, result.signals, result.time
     if combo.estimator is not None:
-        xi = combo.scenario.camera.xi
-        rel = np.abs(s["xi[0]"] + 1j * s["xi[1]"] - xi) / abs(xi)
+        rel = xi_error(s, combo.scenario.camera.xi)
         row["t_xi_1e-3"] = settling_time(t, rel, 1e-3)
         row["t_xi_1e-6"] = settling_time(t, rel, 1e-6)
     row["settle_1px"] = settling_time(t, tracking_error(s), 1.0)

@@ -240,7 +240,6 @@ class CompiledLoop:
             for i in range(len(blk.checks))
         ]
         self._check_rows = [(b, i) for b, i, kind in rows if kind == 0]
-        self._signed_rows = [(b, i) for b, i, kind in rows if kind == 1]
         self._row_kind = np.array([kind for _, _, kind in rows], dtype=int)
         Yv, Uv = ca.vertcat(*Y), ca.vertcat(*U)
         out = ca.mtimes(ca.DM(np.asarray(loop.output_map)), ca.vertcat(Yv, Uv))
@@ -333,23 +332,38 @@ class CompiledLoop:
         N1 = np.asarray(time).size
         x0, p = ca.MX.sym("x0", self.x0.size), ca.MX.sym("p", self.p0.size)
         X, Y, C = fn(x0, p)
-        kind = self._row_kind
-        # Written so that NaN counts as bad: comparisons with NaN are false.
-        bad = ca.sum1(ca.logic_not(ca.fabs(X) < ca.inf)) > 0  # a state not finite
-        if (kind == 0).any():
-            checks = C[np.flatnonzero(kind == 0).tolist(), :]
-            bad = bad + (ca.sum1(ca.logic_not(checks > 0)) > 0)
-        if (kind == 1).any():
-            S = C[np.flatnonzero(kind == 1).tolist(), :]
-            crossed = ca.sum1(S[:, 1:] * S[:, :-1] < 0) > 0
-            bad = bad + ca.horzcat(ca.MX(1, 1), crossed)
-        bad = bad > 0
+        bad = ca.sum1(self._failure_flags(N1)(X, C)) > 0
         k = ca.DM(np.arange(N1)).T
         first = ca.mmin(bad * k + (1 - bad) * N1)
         one = ca.Function("summary", [x0, p], [ca.vertcat(reducer(Y), first)])
         mapped = one.map(n, "thread", threads) if threads > 1 else one.map(n)
         self._integrators[key] = mapped
         return mapped
+
+    def _failure_flags(self, n1: int) -> ca.Function:
+        """``(X, C) -> F``: which check fails at which of ``n1`` output times.
+
+        Row ``i`` of ``F`` flags check ``i`` of ``_check_rows`` where its
+        expression is not positive or its signed measure changed sign since the
+        previous output time (a fixed step that went over a singular
+        configuration); the last row flags a state that is not finite.  Written
+        so that NaN counts as a failure: comparisons with NaN are false.
+        """
+        key = ("failure_flags", n1)
+        if key not in self._integrators:
+            kind = self._row_kind
+            X = ca.MX.sym("X", self.x0.size, n1)
+            C = ca.MX.sym("C", kind.size, n1)
+            nonfinite = ca.sum1(ca.logic_not(ca.fabs(X) < ca.inf)) > 0
+            rows = []
+            if (kind == 0).any():
+                checks = C[np.flatnonzero(kind == 0).tolist(), :]
+                signed = C[np.flatnonzero(kind == 1).tolist(), :]
+                crossed = ca.horzcat(ca.MX(checks.shape[0], 1), signed[:, 1:] * signed[:, :-1] < 0)
+                rows.append((ca.logic_not(checks > 0) + crossed) > 0)
+            flags = ca.vertcat(*rows, nonfinite)
+            self._integrators[key] = ca.Function("failure_flags", [X, C], [flags])
+        return self._integrators[key]
 
     def batch_function(self, time: np.ndarray, n: int, substeps: int = 1, threads: int = 0):
         """The simulation of :meth:`integrator` mapped over ``n`` parameter sets.
@@ -406,22 +420,15 @@ class CompiledLoop:
     def failure(self, time, X, C, p) -> tuple[int, str] | None:
         """First output index at which a check fails, and its message; else ``None``.
 
-        A check fails where its expression is not positive, or where its signed
-        measure changed sign since the previous output time (a fixed step that
-        went over a singular configuration); a state that is not finite fails too.
+        The rule is :meth:`_failure_flags`, the one batches use inside CasADi.
         """
-        checks, signed = C[self._row_kind == 0], C[self._row_kind == 1]
-        bad_check = ~(checks > 0)
-        crossed = np.zeros_like(signed, dtype=bool)
-        crossed[:, 1:] = signed[:, 1:] * signed[:, :-1] < 0  # as in summary_function
-        bad = bad_check | crossed
-        nonfinite = ~np.isfinite(X).all(axis=0)
-        cols = bad.any(axis=0) | nonfinite
+        (flags,) = buffered(self._failure_flags(time.size))(X, C)
+        cols = flags.any(axis=0)
         if not cols.any():
             return None
         k = int(np.argmax(cols))
-        which = np.flatnonzero(bad[:, k])
-        if nonfinite[k] or which.size == 0:
+        which = np.flatnonzero(flags[:-1, k])
+        if flags[-1, k] or which.size == 0:
             return k, (
                 f"{self.name}: state not finite at t = {time[k]:.4f} s (the fixed step may be "
                 f"too long for the loop's fastest mode: try more [simulation] substeps)"

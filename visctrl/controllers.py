@@ -8,7 +8,7 @@ import numpy as np
 
 from .arm import singularity_check
 from .block import Block, symbols
-from .camera import complex_div
+from .camera import complex_div, complex_mul_conj
 from .kinematics import jacobian, joint_velocity
 from .scenario import ArmSpec, ControllerSpec, RobotSpec
 from .signals import labels
@@ -199,9 +199,7 @@ def transpose_jacobian_controller(
     err = xs - xsd
     if not kinematic:
         err = p[0:2] * err  # Kp (xs - xsd)
-    rotated = ca.vertcat(  # P^T e = conj(xi0/|xi0|) e
-        unit[0] * err[0] + unit[1] * err[1], unit[0] * err[1] - unit[1] * err[0]
-    )
+    rotated = complex_mul_conj(unit, err)  # P^T e = conj(xi0/|xi0|) e
     inputs = labels("xs", 2) + labels("xsd", 2) + labels("q", n)
     if kinematic:
         y, outputs = -p[0] * (J.T @ rotated), labels("dqd", n)
@@ -219,14 +217,11 @@ def transpose_jacobian_controller(
         x=x,
         u=u,
         p=p,
-        dx=ca.SX(0, 1),
         y=y,
-        states=(),
         inputs=inputs,
         outputs=outputs,
         params=params,
         p_values=transpose_parameters(spec, prior, model),
-        x0=(),
     ).iosys()
 
 

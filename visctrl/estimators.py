@@ -27,8 +27,10 @@ import control as ct
 import numpy as np
 
 from .block import Block, symbols
+from .camera import complex_mul, complex_mul_conj
 from .identifier import (
     ALGEBRAIC_FORMS,
+    ALGEBRAIC_PARAMS,
     algebraic_identifier,
     guarded_ratio,
     identifier_initial_state,
@@ -55,15 +57,6 @@ _ADAPTIVE_PARAMS = (
     "z_ref_0",
     "z_ref_1",
 )
-
-
-def _cmul_conj(a, b):
-    """``conj(a) * b`` for pairs."""
-    return ca.vertcat(a[0] * b[0] + a[1] * b[1], a[0] * b[1] - a[1] * b[0])
-
-
-def _cmul(a, b):
-    return ca.vertcat(a[0] * b[0] - a[1] * b[1], a[0] * b[1] + a[1] * b[0])
 
 
 def estimator_parameters(spec: IdentifierSpec, z_ref=(0.0, 0.0)) -> tuple[float, ...]:
@@ -123,16 +116,16 @@ def least_squares_estimator(
     ['xi[0]', 'xi[1]']
     """
     spec = IdentifierSpec(form="least-squares") if spec is None else spec
-    t, ts, x, u, p = symbols(11, 4, 8)
+    t, ts, x, u, p = symbols(11, 4, len(ALGEBRAIC_PARAMS))
     t0, delta, prior, guard, rate, z_ref_s = p[0], p[1], p[2:4], p[4], p[5], p[6:8]
     z, v = u[0:2] - z_ref_s, u[2:4]
     w, Sw, Sww, Szw, Sz, hold = x[0:2], x[2:4], x[4], x[5:7], x[7:9], x[9:11]
     tau = t - t0
-    N = tau * Szw - _cmul_conj(Sw, Sz)  # tau S_zw - S_z conj(S_w)
+    N = tau * Szw - complex_mul_conj(Sw, Sz)  # tau S_zw - S_z conj(S_w)
     Dr = tau * Sww - (Sw[0] ** 2 + Sw[1] ** 2)
     D = ca.vertcat(Dr, 0)
     xi, dhold = guarded_ratio(N, D, tau * Sww, hold, prior, ts >= t0 + delta, guard, rate)
-    rates = ca.vertcat(v, w, w[0] ** 2 + w[1] ** 2, _cmul_conj(w, z), z)
+    rates = ca.vertcat(v, w, w[0] ** 2 + w[1] ** 2, complex_mul_conj(w, z), z)
     on = ts >= t0
     dx = ca.vertcat(ca.if_else(on, rates, ca.DM.zeros(rates.numel())), dhold)
     states = ("w_0", "w_1", "int_w_0", "int_w_1", "int_ww", "int_zw_0", "int_zw_1")
@@ -149,7 +142,7 @@ def least_squares_estimator(
         dx=dx,
         y=xi,
         states=states + ("int_z_0", "int_z_1", "hold_0", "hold_1"),
-        params=("t0", "delta", "prior_re", "prior_im", "guard", "hold_rate", "z_ref_0", "z_ref_1"),
+        params=ALGEBRAIC_PARAMS,
         switch_times=(spec.t0, spec.t0 + spec.delta),
         sampled_outputs=labels("xi", 2),
     )
@@ -160,15 +153,15 @@ def _adaptive(spec, z_ref, velocity_signal, name, rls: bool):
     t0, a, gain, norm, forget, z_ref_s = p[0], p[1], p[2], p[3], p[4], p[5:7]
     z, v = u[0:2] - z_ref_s, u[2:4]
     zf, phi, xi = x[0:2], x[2:4], x[4:6]
-    err = z - zf - _cmul(xi, phi)
+    err = z - zf - complex_mul(xi, phi)
     phi2 = phi[0] ** 2 + phi[1] ** 2
     if rls:
         P = x[6]
-        dxi = P * _cmul_conj(phi, err)
+        dxi = P * complex_mul_conj(phi, err)
         extra = ca.vertcat(forget * P - P**2 * phi2)
         states = ("zf_0", "zf_1", "phi_0", "phi_1", "xi_0", "xi_1", "P")
     else:
-        dxi = gain * _cmul_conj(phi, err) / (norm + phi2)
+        dxi = gain * complex_mul_conj(phi, err) / (norm + phi2)
         extra = ca.SX(0, 1)
         states = ("zf_0", "zf_1", "phi_0", "phi_1", "xi_0", "xi_1")
     # The filters run from the start, so that at t0 they are already matched

@@ -37,7 +37,16 @@ __all__ = [
 
 ALGEBRAIC_FORMS = ("paper", "double-integral")
 
-_PARAMS = ("t0", "delta", "prior_re", "prior_im", "guard", "hold_rate", "z_ref_0", "z_ref_1")
+ALGEBRAIC_PARAMS = (
+    "t0",
+    "delta",
+    "prior_re",
+    "prior_im",
+    "guard",
+    "hold_rate",
+    "z_ref_0",
+    "z_ref_1",
+)
 
 
 def alpha_theta(xi) -> tuple[float, float]:
@@ -151,7 +160,7 @@ def algebraic_identifier(
         )
     paper = spec.form == "paper"
     nx = 7 if paper else 12
-    t, ts, x, u, p = symbols(nx, 4, len(_PARAMS))
+    t, ts, x, u, p = symbols(nx, 4, len(ALGEBRAIC_PARAMS))
     t0, delta, prior, guard, rate, z_ref_s = p[0], p[1], p[2:4], p[4], p[5], p[6:8]
     z, v = u[0:2] - z_ref_s, u[2:4]
     tau = t - t0
@@ -197,7 +206,7 @@ def algebraic_identifier(
         states=states + ("hold_0", "hold_1"),
         inputs=labels("xs", 2) + labels(velocity_signal, 2),
         outputs=labels("xi", 2),
-        params=_PARAMS,
+        params=ALGEBRAIC_PARAMS,
         p_values=identifier_parameters(spec, z_ref),
         x0=identifier_initial_state(spec),
         switch_times=(spec.t0, spec.t0 + spec.delta),

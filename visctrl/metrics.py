@@ -24,6 +24,7 @@ __all__ = [
     "metrics_from_values",
     "reductions",
     "tracking_error",
+    "xi_error",
 ]
 
 #: Times (s) at which ``err_px_at`` reports the tracking-error norm.
@@ -33,6 +34,11 @@ ERR_TIMES = (0.5, 1.0, 2.0, 3.0)
 def tracking_error(signals: dict[str, np.ndarray]) -> np.ndarray:
     """Norm of ``xs - xsd`` (px) at every output time."""
     return np.hypot(signals["xs[0]"] - signals["xsd[0]"], signals["xs[1]"] - signals["xsd[1]"])
+
+
+def xi_error(signals: dict[str, np.ndarray], xi: complex) -> np.ndarray:
+    """``|xi_hat - xi| / |xi|`` at every output time."""
+    return np.abs(signals["xi[0]"] + 1j * signals["xi[1]"] - xi) / abs(xi)
 
 
 @functools.lru_cache(maxsize=32)

@@ -11,7 +11,7 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
 from .kinematics import KinematicsFunctions  # noqa: E402
-from .metrics import tracking_error  # noqa: E402
+from .metrics import tracking_error, xi_error  # noqa: E402
 from .simulate import Result  # noqa: E402
 
 __all__ = ["FIGURES", "plot_comparison", "plot_run", "plot_sweep", "screen_velocity_error"]
@@ -153,8 +153,7 @@ def _xi_identification(r: Result, path: Path):
         ax[i].axhline(true, color="k", ls="--", lw=1, label=f"{name} $\\xi$")
         ax[i].set_ylabel("px/m")
         ax[i].legend(loc="lower right")
-    rel = np.abs(s["xi[0]"] + 1j * s["xi[1]"] - xi) / abs(xi)
-    ax[2].semilogy(t, np.maximum(rel, 1e-17))
+    ax[2].semilogy(t, np.maximum(xi_error(s, xi), 1e-17))
     ax[2].set_ylabel("$|\\hat\\xi - \\xi| / |\\xi|$")
     ax[2].set_xlabel("t (s)")
     for a in ax:
@@ -291,8 +290,7 @@ def plot_comparison(runs, out: str | Path) -> list[Path]:
     for combo, r in runs:
         if combo.estimator is None:
             continue
-        xi = r.scenario.camera.xi
-        rel = np.abs(r.signals["xi[0]"] + 1j * r.signals["xi[1]"] - xi) / abs(xi)
+        rel = xi_error(r.signals, r.scenario.camera.xi)
         ax.semilogy(r.time, np.maximum(rel, 1e-17), label=combo.estimator)
     ax.set_xlabel("t (s)")
     ax.set_ylabel("$|\\hat\\xi - \\xi| / |\\xi|$")

@@ -64,13 +64,10 @@ def reference(
         x=x,
         u=u,
         p=p,
-        dx=ca.SX(0, 1),
         y=ca.vertcat(xsd, dxsd),
-        states=(),
         inputs=(),
         outputs=labels("xsd", 2) + labels("dxsd", 2),
         params=("center_0", "center_1", "radius", "omega", "xi_re", "xi_im", "beta_0", "beta_1"),
         p_values=reference_parameters(spec, camera),
-        x0=(),
     )
     return block.iosys()

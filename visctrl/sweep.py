@@ -157,18 +157,17 @@ def _row(run: BatchRun, override: Mapping, varied, law: str, tol: float) -> dict
 
 
 def _run_local(base, overrides, *, chunk, progress, on_rows, row_of):
-    compiled = compiled_for(base)
-    indexed = list(enumerate(overrides))
+    rows = []
 
     def emit(done):
-        on_rows([row_of(r, overrides[r.index]) for r in done])
+        new = [row_of(r, overrides[r.index]) for r in done]
+        rows.extend(new)
+        on_rows(new)
 
-    runs = run_batch(compiled, overrides, base=base, chunk=chunk, progress=progress, on_chunk=emit)
-    # Runs refused before they started are not in any chunk.
-    failed_early = [r for r in runs if r.metrics is None and r.scenario is None]
-    if failed_early:
-        on_rows([row_of(r, overrides[r.index]) for r in failed_early])
-    return [row_of(r, o) for r, (_, o) in zip(runs, indexed, strict=True)]
+    run_batch(
+        compiled_for(base), overrides, base=base, chunk=chunk, progress=progress, on_chunk=emit
+    )
+    return sorted(rows, key=lambda r: r["index"])
 
 
 def _remote_chunk(base: Scenario, start: int, overrides: list, chunk: int) -> list[BatchRun]:
