@@ -2,7 +2,7 @@
 
 from .arm import dynamic_arm, kinematic_arm
 from .batch import BatchRun, compiled_for, run_batch, scenario_vectors
-from .block import MODE_TIME, Block, SimulationError, block_of, initial_state
+from .block import Block, BlockSystem, SimulationError, block_of, initial_state
 from .camera import camera
 from .compiled import AlgebraicLoopError, CompiledLoop, compile
 from .controllers import (
@@ -58,7 +58,7 @@ __all__ = [
     "CameraSpec",
     "ControllerSpec",
     "IdentifierSpec",
-    "MODE_TIME",
+    "BlockSystem",
     "ReferenceSpec",
     "Result",
     "RobotSpec",

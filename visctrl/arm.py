@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import casadi as ca
 import control as ct
 import numpy as np
@@ -31,19 +33,26 @@ def singularity_check(name: str, q: ca.SX, lengths, *, source: str = "state") ->
     ``det J = 0`` between two evaluations is caught too.
     """
     J = jacobian(q, lengths)
-    n = q.numel()
     w = manipulability(J, lengths)
     signed = ca.det(J) if J.shape[0] == J.shape[1] else None
+    return Check(w - SINGULARITY_TOL, _SingularMessage(name, q.numel(), source), signed)
 
-    def message(t, x, u):
-        qv = x[:n] if source == "state" else u[:n]
+
+@dataclass(frozen=True)
+class _SingularMessage:
+    """The message of :func:`singularity_check` (an object, so that blocks pickle)."""
+
+    name: str
+    n: int
+    source: str
+
+    def __call__(self, t, x, u) -> str:
+        qv = x[: self.n] if self.source == "state" else u[: self.n]
         return (
-            f"{name}: Jacobian singular at t = {t:.4f} s, q = "
+            f"{self.name}: Jacobian singular at t = {t:.4f} s, q = "
             f"[{', '.join(f'{v:.4f}' for v in qv)}] rad "
             f"(manipulability below {SINGULARITY_TOL:g})"
         )
-
-    return Check(w - SINGULARITY_TOL, message, signed)
 
 
 def kinematic_arm(

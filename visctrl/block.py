@@ -4,17 +4,19 @@ A :class:`Block` holds the symbolic expressions of a continuous-time block:
 the state derivative ``dx = f(t, ts, x, u, p)`` and the output
 ``y = g(t, ts, x, u, p)``.  ``t`` is time; ``ts`` is the time at which
 switching laws are decided (``ts = t`` unless the simulator pins it to a
-segment between switch times, see :data:`MODE_TIME`); ``p`` are the block's
-numerical parameters.  :meth:`Block.iosys` returns a
-:class:`control.NonlinearIOSystem` evaluated through ``casadi.Function.buffer``.
+segment between switch times, see :func:`pinned_mode_time`); ``p`` are the
+block's numerical parameters.  :meth:`Block.iosys` returns a
+:class:`BlockSystem`, a :class:`control.NonlinearIOSystem` evaluated through
+``casadi.Function.buffer``.
 """
 
 from __future__ import annotations
 
 import contextlib
+import math
 import threading
-from collections.abc import Callable, Sequence
-from dataclasses import dataclass
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass, replace
 
 import casadi as ca
 import control as ct
@@ -22,18 +24,15 @@ import numpy as np
 
 __all__ = [
     "Block",
+    "BlockSystem",
     "BufferedFunction",
     "buffered",
     "Check",
-    "MODE_TIME",
     "SimulationError",
     "block_of",
     "initial_state",
     "symbols",
 ]
-
-#: python-control parameter that pins the switching clock ``ts`` for one segment.
-MODE_TIME = "visctrl_mode_time"
 
 _MODE = threading.local()
 
@@ -42,9 +41,9 @@ _MODE = threading.local()
 def pinned_mode_time(value: float):
     """Pin the switching clock ``ts`` of every block evaluated in this thread.
 
-    :func:`visctrl.simulate_loop` uses it for each piece between switch times;
-    unlike the :data:`MODE_TIME` parameter, which python-control stores on the
-    shared system objects, it is private to the thread.
+    :func:`visctrl.simulate_loop` uses it for each piece between switch times,
+    so that no integrator stage straddles a change of law; it is private to
+    the thread, unlike a parameter stored on the shared system objects.
     """
     previous = getattr(_MODE, "t", None)
     _MODE.t = float(value)
@@ -81,13 +80,14 @@ class _Bound:
     interpreter.
     """
 
-    def __init__(self, fn: ca.Function, p: np.ndarray):
+    def __init__(self, fn: ca.Function):
         self.buffer, self.trigger = fn.buffer()
         self.t = np.zeros(1)
         self.ts = np.zeros(1)
         self.x = np.zeros(fn.nnz_in(2))
         self.u = np.zeros(fn.nnz_in(3))
-        self.p = p.copy()
+        self.p = np.zeros(fn.nnz_in(4))
+        self.version = -1
         self.res = [np.zeros(fn.nnz_out(i)) for i in range(fn.n_out())]
         for i, a in enumerate((self.t, self.ts, self.x, self.u, self.p)):
             if a.size:
@@ -95,40 +95,6 @@ class _Bound:
         for i, r in enumerate(self.res):
             if r.size:
                 self.buffer.set_res(i, memoryview(r))
-
-
-class _Evaluator:
-    """A block function evaluated through buffers, one set per thread.
-
-    python-control may be driven from several threads at once (a batch of
-    simulations, say); each thread gets buffers of its own.
-    """
-
-    def __init__(self, fn: ca.Function, p: np.ndarray):
-        self.fn = fn
-        self.p = np.array(p, dtype=float)
-        self._local = threading.local()
-        self._bind()
-
-    def _bind(self) -> _Bound:
-        bound = self._local.bound = _Bound(self.fn, self.p)
-        return bound
-
-    def _eval(self, t, x, u, params) -> _Bound:
-        try:
-            b = self._local.bound
-        except AttributeError:
-            b = self._bind()
-        b.t[0] = t
-        pinned = getattr(_MODE, "t", None)
-        if pinned is not None:
-            b.ts[0] = pinned
-        else:
-            b.ts[0] = params.get(MODE_TIME, t) if params else t
-        b.x[:] = x
-        b.u[:] = u
-        b.trigger()
-        return b
 
 
 class BufferedFunction:
@@ -171,31 +137,132 @@ def buffered(fn: ca.Function) -> BufferedFunction:
     return entry
 
 
-class _Dynamics(_Evaluator):
-    def __init__(self, fn, p, block: Block):
-        super().__init__(fn, p)
-        self.block = block
+def _switch_clock(t: float) -> float:
+    pinned = getattr(_MODE, "t", None)
+    return t if pinned is None else pinned
+
+
+class _Direct:
+    """``updfcn``/``outfcn`` of a block system for direct calls with a params dict.
+
+    The simulation path does not use it (:class:`BlockSystem` overrides
+    ``_rhs`` and ``_out``); it keeps ``sys.updfcn(t, x, u, params)`` and
+    ``sys.outfcn(...)`` working as python-control documents them, and it
+    pickles, unlike a closure.
+    """
+
+    def __init__(self, block: Block, kind: str):
+        self.block, self.kind = block, kind
 
     def __call__(self, t, x, u, params):
-        b = self._eval(t, x, u, params)
+        block = self.block
+        p = block.param_vector(params)
+        args = (t, _switch_clock(t), np.asarray(x, float), np.asarray(u, float), p)
+        if self.kind == "output":
+            return np.array(block.output_function(*args)).ravel()
+        return np.array(block.dynamics_function(*args)[0]).ravel()
+
+
+class BlockSystem(ct.NonlinearIOSystem):
+    """A :class:`Block` as a :class:`control.NonlinearIOSystem`.
+
+    It is an ordinary python-control system: it copies, deep-copies and
+    pickles, can appear twice in one ``interconnect``, and its runtime
+    parameters are ``sys.params`` by name, so ``params=`` in
+    ``input_output_response`` changes the run.  The CasADi functions are
+    evaluated through per-thread buffers (about 1 us a call), rebuilt lazily
+    after a copy.
+
+    Parameters
+    ----------
+    block : Block
+        The definition.
+    name : str, optional
+        System name (default: the block's).
+    params : mapping, optional
+        Parameter values by name, overriding the block's.
+    """
+
+    def __init__(self, block: Block, *, name: str | None = None, params=None):
+        self.visctrl_block = block
+        values = dict(zip(block.params, block.p_values.tolist(), strict=True))
+        if params:
+            values.update(params)
+        super().__init__(
+            _Direct(block, "dynamics") if block.states else None,
+            _Direct(block, "output"),
+            inputs=list(block.inputs),
+            outputs=list(block.outputs),
+            name=block.name if name is None else name,
+            params=values,
+            **({"states": list(block.states)} if block.states else {}),
+        )
+        self._threads = threading.local()
+        self._pvec = block.param_vector(self.params)
+        self._pversion = 0
+
+    # python-control hands every system the merged parameters of its loop and
+    # of the call once per simulation; the vector is taken from them then.
+    def _update_params(self, params):
+        super()._update_params(params)
+        self._pvec = self.visctrl_block.param_vector(self._current_params)
+        self._pversion += 1
+
+    def __getstate__(self):
+        state = self.__dict__.copy()
+        state.pop("_threads", None)
+        return state
+
+    def __setstate__(self, state):
+        self.__dict__.update(state)
+        self._threads = threading.local()
+
+    def _bound(self, kind: int) -> _Bound:
+        try:
+            pair = self._threads.pair
+        except AttributeError:
+            block = self.visctrl_block
+            dyn = _Bound(block.dynamics_function) if block.states else None
+            pair = self._threads.pair = (_Bound(block.output_function), dyn)
+        b = pair[kind]
+        if b.version != self._pversion:
+            b.p[:] = self._pvec
+            b.version = self._pversion
+        return b
+
+    def _eval(self, kind, t, x, u) -> _Bound:
+        b = self._bound(kind)
+        b.t[0] = t
+        b.ts[0] = _switch_clock(t)
+        b.x[:] = x
+        b.u[:] = u
+        b.trigger()
+        return b
+
+    def _out(self, t, x, u):
+        return self._eval(0, t, x, u).res[0].copy()
+
+    def _rhs(self, t, x, u):
+        if not self.nstates:
+            return np.zeros(0)
+        b = self._eval(1, t, x, u)
         if len(b.res) > 1 and not (b.res[1] > 0).all():
             i = int(np.flatnonzero(~(b.res[1] > 0))[0])
-            raise SimulationError(self.block.checks[i].message(t, b.x.copy(), b.u.copy()))
+            check = self.visctrl_block.checks[i]
+            raise SimulationError(check.message(t, b.x.copy(), b.u.copy()))
         return b.res[0].copy()
-
-
-class _Output(_Evaluator):
-    def __call__(self, t, x, u, params):
-        return self._eval(t, x, u, params).res[0].copy()
 
 
 class Block:
     """A continuous-time block defined once by CasADi expressions.
 
+    A block is immutable: copies of its systems share it, and it pickles by
+    its CasADi functions.
+
     Parameters
     ----------
     name : str
-        System name (DESIGN §4).
+        System name (``docs/design.md``, signal names).
     t, ts : casadi.SX
         Scalar symbols for time and for the switching clock.
     x, u, p : casadi.SX
@@ -210,10 +277,6 @@ class Block:
         Conditions that stop a run with :class:`SimulationError`.
     switch_times : sequence of float
         Times at which the block's expressions switch law.
-    sampled_outputs : sequence of str
-        Outputs that the compiled back end evaluates at the start of each
-        integration step and holds over its stages (the law in force over a
-        step).  python-control evaluates them continuously.
     """
 
     def __init__(
@@ -235,7 +298,6 @@ class Block:
         x0=(),
         checks: Sequence[Check] = (),
         switch_times: Sequence[float] = (),
-        sampled_outputs: Sequence[str] = (),
     ):
         self.name = name
         self.t, self.ts, self.x, self.u, self.p = t, ts, x, u, p
@@ -249,10 +311,6 @@ class Block:
         self.x0 = np.asarray(x0, dtype=float).reshape(-1)
         self.checks = tuple(checks)
         self.switch_times = tuple(sorted(float(s) for s in switch_times))
-        self.sampled_outputs = tuple(sampled_outputs)
-        unknown = set(self.sampled_outputs) - set(outputs)
-        if unknown:
-            raise ValueError(f"sampled_outputs: {name} has no output(s) {sorted(unknown)}")
         sizes = {
             "states": (len(self.states), x.numel()),
             "inputs": (len(self.inputs), u.numel()),
@@ -264,6 +322,8 @@ class Block:
         for what, (given, expected) in sizes.items():
             if given != expected:
                 raise ValueError(f"{what}: {name} has {expected} entries, got {given}")
+        if len(set(self.params)) != len(self.params):
+            raise ValueError(f"params: {name} names a parameter twice")
         args = [t, ts, x, u, p]
         self.output_function = ca.Function(f"{name}_out", args, [self.y])
         chk = ca.vertcat(*[c.expr for c in self.checks]) if self.checks else ca.SX(0, 1)
@@ -271,32 +331,66 @@ class Block:
         sgn = ca.vertcat(*sgn) if sgn else ca.SX(0, 1)
         self.dynamics_function = ca.Function(f"{name}_dyn", args, [self.dx, chk, sgn])
 
+    # A block is immutable, so copies share it; pickling keeps the CasADi
+    # functions (SX expressions pickle only inside a CasADi context) and
+    # rebuilds the expressions from them.
+    def __copy__(self):
+        return self
+
+    def __deepcopy__(self, memo):
+        return self
+
+    def __getstate__(self):
+        state = self.__dict__.copy()
+        for key in ("t", "ts", "x", "u", "p", "y", "dx"):
+            state.pop(key)
+        state["checks"] = tuple(replace(c, expr=None, signed=None) for c in self.checks)
+        return state
+
+    def __setstate__(self, state):
+        self.__dict__.update(state)
+        t, ts, x, u, p = self.output_function.sx_in()
+        self.t, self.ts, self.x, self.u, self.p = t, ts, x, u, p
+        self.y = self.output_function(t, ts, x, u, p)
+        self.dx = self.dynamics_function(t, ts, x, u, p)[0]
+
     def __repr__(self) -> str:
         return (
             f"<Block {self.name}: {len(self.inputs)} in, {len(self.outputs)} out, "
             f"{len(self.states)} states>"
         )
 
-    def iosys(self) -> ct.NonlinearIOSystem:
-        """The block as a named :class:`control.NonlinearIOSystem`.
+    def param_vector(self, params: Mapping[str, float] | None) -> np.ndarray:
+        """The parameter vector from ``params`` by name (the block's own values where absent).
+
+        Raises
+        ------
+        TypeError
+            If a value is not a real number (the message names the key).
+        """
+        if not params:
+            return self.p_values.copy()
+        out = self.p_values.copy()
+        for i, key in enumerate(self.params):
+            if key in params:
+                value = params[key]
+                try:
+                    out[i] = value
+                except (TypeError, ValueError):
+                    raise TypeError(
+                        f"params: {key!r} of {self.name} must be a real number, got {value!r}"
+                    ) from None
+                if not math.isfinite(out[i]):
+                    raise ValueError(f"params: {key!r} of {self.name} must be finite, got {value}")
+        return out
+
+    def iosys(self, *, name: str | None = None, params=None) -> BlockSystem:
+        """The block as a named :class:`control.NonlinearIOSystem` (a :class:`BlockSystem`).
 
         The returned system keeps a reference to this block
         (``sys.visctrl_block``) so that loops built from it can be compiled.
         """
-        out = _Output(self.output_function, self.p_values)
-        upd = None
-        if self.states:
-            upd = _Dynamics(self.dynamics_function, self.p_values, self)
-        sys = ct.nlsys(
-            upd,
-            out,
-            inputs=list(self.inputs),
-            outputs=list(self.outputs),
-            name=self.name,
-            **({"states": list(self.states)} if self.states else {}),
-        )
-        sys.visctrl_block = self
-        return sys
+        return BlockSystem(self, name=name, params=params)
 
 
 def block_of(sys: ct.InputOutputSystem) -> Block:
@@ -313,18 +407,62 @@ def block_of(sys: ct.InputOutputSystem) -> Block:
     return block
 
 
-def initial_state(loop: ct.InterconnectedSystem) -> np.ndarray:
-    """Initial state of a loop of visctrl blocks: each block's ``x0`` in ``syslist`` order.
+def initial_state(sys: ct.InputOutputSystem, x0: Mapping[str, object] | None = None) -> np.ndarray:
+    """Initial state of a loop (or of one system), in the order of its state vector.
+
+    Each visctrl block contributes its own initial state; any other system
+    (a user's ``ct.nlsys`` or ``ct.ss``) zeros, unless ``x0`` gives it.
+
+    Parameters
+    ----------
+    sys : control.InputOutputSystem
+        An interconnect, or a single system.
+    x0 : mapping, optional
+        Overrides by sub-system name (the whole state of that system) or by
+        state label (one entry, as in ``sys.state_labels``).
+
+    Raises
+    ------
+    ValueError
+        For a name or label that is not in ``sys``, or a value of the wrong size.
 
     Examples
     --------
+    >>> import control as ct
     >>> import visctrl
     >>> loop = visctrl.kinematic_loop(visctrl.Scenario.paper())
     >>> initial_state(loop).shape == (loop.nstates,)
     True
+    >>> lpf = ct.ss(-50, 50, 1, 0, name="lpf")
+    >>> initial_state(ct.interconnect([lpf], inplist=["lpf.u[0]"], outlist=["lpf.y[0]"]))
+    array([0.])
     """
-    parts = [block_of(s).x0 for s in loop.syslist]
-    return np.concatenate(parts) if parts else np.zeros(0)
+    systems = getattr(sys, "syslist", [sys])
+    offsets = np.cumsum([0] + [s.nstates for s in systems])
+    parts = []
+    for s in systems:
+        block = getattr(s, "visctrl_block", None)
+        parts.append(block.x0.copy() if block is not None else np.zeros(s.nstates))
+    x = np.concatenate(parts) if parts else np.zeros(0)
+    if not x0:
+        return x
+    names = {s.name: k for k, s in enumerate(systems)}
+    names.update(getattr(sys, "syslist_index", {}))
+    labels = {label: k for k, label in enumerate(sys.state_labels)}
+    for key, value in x0.items():
+        if key in labels:
+            x[labels[key]] = float(value)
+        elif key in names:
+            k = names[key]
+            v = np.asarray(value, dtype=float).reshape(-1)
+            if v.size != systems[k].nstates:
+                raise ValueError(
+                    f"x0: {key!r} has {systems[k].nstates} states, got {v.size} values"
+                )
+            x[offsets[k] : offsets[k + 1]] = v
+        else:
+            raise ValueError(f"x0: {key!r} is neither a sub-system nor a state of {sys.name!r}")
+    return x
 
 
 def symbols(nx: int, nu: int, n_p: int):

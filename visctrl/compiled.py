@@ -21,13 +21,10 @@ import casadi as ca
 import control as ct
 import numpy as np
 
-from .block import Block, SimulationError, buffered
+from .block import SimulationError, buffered
+from .fusion import AlgebraicLoopError, Fusion
 
 __all__ = ["CompiledLoop", "compile", "AlgebraicLoopError", "jit_available"]
-
-
-class AlgebraicLoopError(ValueError):
-    """The loop's feed-through signals depend on themselves."""
 
 
 @functools.cache
@@ -62,66 +59,6 @@ def _jit_options() -> dict:
     }
 
 
-def _blocks(loop: ct.InterconnectedSystem) -> list[Block]:
-    if not isinstance(loop, ct.InterconnectedSystem):
-        raise TypeError(f"loop: expected an interconnected system, got {type(loop).__name__}")
-    foreign = [s.name for s in loop.syslist if getattr(s, "visctrl_block", None) is None]
-    if foreign:
-        raise TypeError(
-            f"loop: sub-system(s) {', '.join(map(repr, foreign))} of {loop.name!r} "
-            f"are not visctrl blocks and cannot be compiled"
-        )
-    if loop.ninputs:
-        raise ValueError(
-            f"loop: {loop.name!r} has external inputs {loop.input_labels}; "
-            f"a compiled loop must be closed"
-        )
-    return [s.visctrl_block for s in loop.syslist]
-
-
-def _order_outputs(blocks, connect_map, out_off, in_off) -> list[int]:
-    """Global output indices in feed-through order; raise on an algebraic loop."""
-    n_out = out_off[-1]
-    owner = np.repeat(np.arange(len(blocks)), np.diff(out_off))
-    # needs[j]: global outputs that output j depends on through its block's inputs
-    needs: list[list[int]] = []
-    for b, block in enumerate(blocks):
-        sp = ca.jacobian_sparsity(block.y, block.u) if block.u.numel() else None
-        dense = np.array(ca.DM(sp, 1)) if sp is not None else np.zeros((block.y.numel(), 0))
-        for i in range(block.y.numel()):
-            deps = []
-            for k in np.flatnonzero(dense[i]):
-                deps.extend(np.flatnonzero(connect_map[in_off[b] + k]).tolist())
-            needs.append(deps)
-    state = np.zeros(n_out, dtype=int)  # 0 new, 1 on the stack, 2 done
-    order: list[int] = []
-    for root in range(n_out):
-        if state[root]:
-            continue
-        stack = [(root, iter(needs[root]))]
-        state[root] = 1
-        while stack:
-            j, it = stack[-1]
-            nxt = next(it, None)
-            if nxt is None:
-                stack.pop()
-                state[j] = 2
-                order.append(j)
-            elif state[nxt] == 1:
-                cycle = [s for s, _ in stack]
-                cycle = cycle[cycle.index(nxt) :]
-                names = sorted({blocks[owner[c]].name for c in cycle})
-                sigs = [blocks[owner[c]].outputs[c - out_off[owner[c]]] for c in cycle]
-                raise AlgebraicLoopError(
-                    f"loop: algebraic loop through {', '.join(names)} "
-                    f"(signals {' -> '.join(reversed(sigs))})"
-                )
-            elif state[nxt] == 0:
-                state[nxt] = 1
-                stack.append((nxt, iter(needs[nxt])))
-    return order
-
-
 class CompiledLoop:
     """A closed loop of visctrl blocks fused into CasADi functions.
 
@@ -148,15 +85,24 @@ class CompiledLoop:
     """
 
     def __init__(self, loop: ct.InterconnectedSystem, *, jit: bool | None = None):
-        blocks = _blocks(loop)
-        self.name = loop.name
-        self.blocks = tuple(blocks)
-        self.block_names = tuple(b.name for b in blocks)
-        self.output_labels = tuple(loop.output_labels)
-        self.state_labels = tuple(loop.state_labels)
-        self.param_labels = tuple(f"{b.name}.{p}" for b in blocks for p in b.params)
-        self.x0 = np.concatenate([b.x0 for b in blocks])
-        self.p0 = np.concatenate([b.p_values for b in blocks])
+        fusion = Fusion(loop, "compiled")
+        if loop.ninputs:
+            raise ValueError(
+                f"loop: {loop.name!r} has external inputs {loop.input_labels}; "
+                f"a compiled loop must be closed"
+            )
+        self.fusion = fusion
+        self.name = fusion.name
+        self.blocks = fusion.blocks
+        self.block_names = fusion.block_names
+        self.output_labels = fusion.output_labels
+        self.state_labels = fusion.state_labels
+        self.param_labels = tuple(
+            f"{n}.{p}"
+            for n, b in zip(fusion.block_names, fusion.blocks, strict=True)
+            for p in b.params
+        )
+        self.x0, self.p0 = fusion.x0, fusion.p0
         if jit is None:
             jit = jit_available()
             if not jit:
@@ -167,89 +113,16 @@ class CompiledLoop:
                 )
         self.jit = bool(jit)
         self._integrators: dict[tuple, ca.Function] = {}
-        self._fuse(loop, blocks)
-
-    # ------------------------------------------------------------------ fusion
-    def _fuse(self, loop, blocks):
-        x_off = np.cumsum([0] + [b.x.numel() for b in blocks])
-        p_off = np.cumsum([0] + [b.p.numel() for b in blocks])
-        out_off = np.cumsum([0] + [b.y.numel() for b in blocks])
-        in_off = np.cumsum([0] + [b.u.numel() for b in blocks])
-        C = np.asarray(loop.connect_map)
-        order = _order_outputs(blocks, C, out_off, in_off)
-        owner = np.repeat(np.arange(len(blocks)), np.diff(out_off))
-
         t, ts = ca.SX.sym("t"), ca.SX.sym("ts")
-        X = ca.SX.sym("x", int(x_off[-1]))
-        P = ca.SX.sym("p", int(p_off[-1]))
-        held_idx = [
-            int(out_off[b]) + blk.outputs.index(name)
-            for b, blk in enumerate(blocks)
-            for name in blk.sampled_outputs
-        ]
-        H = ca.SX.sym("held", len(held_idx))
-
-        def signals(hold: bool):
-            """Outputs in feed-through order; with ``hold`` the sampled ones are ``H``."""
-            Y: list = [None] * int(out_off[-1])
-
-            def block_input(b):
-                vals = []
-                for k in range(blocks[b].u.numel()):
-                    row = C[in_off[b] + k]
-                    sources = np.flatnonzero(row)
-                    if any(Y[j] is None for j in sources):
-                        # Not yet known, so (by the ordering) not needed by the output
-                        # being formed: zero stands in for it without changing it.
-                        vals.append(0)
-                    else:
-                        vals.append(sum((row[j] * Y[j] for j in sources), ca.SX(0)))
-                return ca.vertcat(*vals) if vals else ca.SX(0, 1)
-
-            def args(b):
-                return (
-                    t,
-                    ts,
-                    X[x_off[b] : x_off[b + 1]],
-                    block_input(b),
-                    P[p_off[b] : p_off[b + 1]],
-                )
-
-            for j in order:
-                if hold and j in held_idx:
-                    Y[j] = H[held_idx.index(j)]
-                    continue
-                b = owner[j]
-                Y[j] = blocks[b].output_function(*args(b))[j - out_off[b]]
-            U, DX, CHK = [], [], []
-            for b, blk in enumerate(blocks):
-                a = args(b)
-                U.append(a[3])
-                dx, chk, sgn = blk.dynamics_function(*a)
-                DX.append(dx)
-                CHK.append(ca.vertcat(chk, sgn))
-            return Y, U, DX, CHK
-
-        Y, U, _, CHK = signals(hold=False)
-        _, _, DX, _ = signals(hold=True)
-        # Rows of the check output: each block's checks, then their signed measures.
-        rows = [
-            (b, i, kind)
-            for b, blk in enumerate(blocks)
-            for kind in (0, 1)
-            for i in range(len(blk.checks))
-        ]
-        self._check_rows = [(b, i) for b, i, kind in rows if kind == 0]
-        self._row_kind = np.array([kind for _, _, kind in rows], dtype=int)
-        Yv, Uv = ca.vertcat(*Y), ca.vertcat(*U)
-        out = ca.mtimes(ca.DM(np.asarray(loop.output_map)), ca.vertcat(Yv, Uv))
-        sym, names = [t, ts, X, P], ["t", "ts", "x", "p"]
-        self.held = ca.Function("held", sym, [ca.vertcat(*[Y[j] for j in held_idx])], names, ["h"])
-        self.rhs = ca.Function("rhs", sym + [H], [ca.vertcat(*DX)], names + ["held"], ["dx"])
-        self.out = ca.Function("out", sym, [out], names, ["y"])
-        self.checks = ca.Function("checks", sym, [ca.vertcat(*CHK)], names, ["c"])
-        self._inputs = ca.Function("inputs", sym, [Uv])
-        self._x_off, self._in_off = x_off, in_off
+        x, p = ca.SX.sym("x", fusion.nx), ca.SX.sym("p", self.p0.size)
+        w = ca.DM.zeros(fusion.nw)
+        sym, names = [t, ts, x, p], ["t", "ts", "x", "p"]
+        c, sg = fusion.checks(t, ts, x, w, p)
+        self.rhs = ca.Function("rhs", sym, [fusion.rhs(t, ts, x, w, p)], names, ["dx"])
+        self.out = ca.Function("out", sym, [fusion.out(t, ts, x, w, p)], names, ["y"])
+        self.checks = ca.Function("checks", sym, [ca.vertcat(c, sg)], names, ["c"])
+        self._check_rows = fusion.check_rows
+        self._row_kind = np.array([0] * len(fusion.check_rows) + [1] * len(fusion.check_rows))
 
     # ------------------------------------------------------------- integration
     def integrator(self, time: np.ndarray, substeps: int = 1) -> ca.Function:
@@ -280,11 +153,10 @@ class CompiledLoop:
         for m in range(int(substeps)):
             t = tk + m * h
             ts = t + 0.5 * h
-            held = self.held(t, ts, xi, p)
-            k1 = self.rhs(t, ts, xi, p, held)
-            k2 = self.rhs(t + 0.5 * h, ts, xi + 0.5 * h * k1, p, held)
-            k3 = self.rhs(t + 0.5 * h, ts, xi + 0.5 * h * k2, p, held)
-            k4 = self.rhs(t + h, ts, xi + h * k3, p, held)
+            k1 = self.rhs(t, ts, xi, p)
+            k2 = self.rhs(t + 0.5 * h, ts, xi + 0.5 * h * k1, p)
+            k3 = self.rhs(t + 0.5 * h, ts, xi + 0.5 * h * k2, p)
+            k4 = self.rhs(t + h, ts, xi + h * k3, p)
             xi = xi + (h / 6.0) * (k1 + 2 * k2 + 2 * k3 + k4)
         step = ca.Function("step", [x, tk, p], [xi])
         x0s, ps = ca.MX.sym("x0", nx), ca.MX.sym("p", n_p)
@@ -433,12 +305,8 @@ class CompiledLoop:
                 f"{self.name}: state not finite at t = {time[k]:.4f} s (the fixed step may be "
                 f"too long for the loop's fastest mode: try more [simulation] substeps)"
             )
-        b, i = self._check_rows[int(which[0])]
-        block = self.blocks[b]
-        u = np.array(self._inputs(time[k], time[k], X[:, k], p)).ravel()
-        xb = X[self._x_off[b] : self._x_off[b + 1], k]
-        ub = u[self._in_off[b] : self._in_off[b + 1]]
-        return k, block.checks[i].message(float(time[k]), xb, ub)
+        w = np.zeros(self.fusion.nw)
+        return k, self.fusion.check_message(int(which[0]), time[k], X[:, k], w, p)
 
 
 def compile(loop: ct.InterconnectedSystem, *, jit: bool | None = None) -> CompiledLoop:

@@ -49,7 +49,7 @@ def _pi_block(spec: ControllerSpec, xi_input: bool, xi_true: complex, name: str)
     if xi_input:
         inputs += labels("xi", 2)
     else:
-        params += ["xi_re", "xi_im"]
+        params += ["law_xi_re", "law_xi_im"]
     values = pi_parameters(spec, None if xi_input else xi_true)
     return Block(
         name,
@@ -203,13 +203,19 @@ def transpose_jacobian_controller(
     inputs = labels("xs", 2) + labels("xsd", 2) + labels("q", n)
     if kinematic:
         y, outputs = -p[0] * (J.T @ rotated), labels("dqd", n)
-        params = ("k", "unit_re", "unit_im")
+        params = ("jt_gain", "jt_unit_re", "jt_unit_im")
     else:
         dq_in = u[4 + n : 4 + 2 * n]
         y = -(J.T @ rotated) - p[2 : 2 + n] * dq_in
         inputs += labels("dq", n)
         outputs = labels("tau", n)
-        params = ("kp_0", "kp_1", *[f"kv_{i}" for i in range(n)], "unit_re", "unit_im")
+        params = (
+            "jt_kp_0",
+            "jt_kp_1",
+            *[f"jt_kv_{i}" for i in range(n)],
+            "jt_unit_re",
+            "jt_unit_im",
+        )
     return Block(
         name,
         t=t,

@@ -144,7 +144,6 @@ def least_squares_estimator(
         states=states + ("int_z_0", "int_z_1", "hold_0", "hold_1"),
         params=ALGEBRAIC_PARAMS,
         switch_times=(spec.t0, spec.t0 + spec.delta),
-        sampled_outputs=labels("xi", 2),
     )
 
 

@@ -210,9 +210,5 @@ def algebraic_identifier(
         p_values=identifier_parameters(spec, z_ref),
         x0=identifier_initial_state(spec),
         switch_times=(spec.t0, spec.t0 + spec.delta),
-        # N/D at a Runge-Kutta stage amplifies the stage's error of the integrals
-        # by 1/(t - t0)^2 just after t0 + delta; an estimate is a sampled
-        # computation, so the compiled loop takes it at each step's start.
-        sampled_outputs=labels("xi", 2),
     )
     return block.iosys()

@@ -11,7 +11,22 @@ from .paths import path_point
 from .scenario import CameraSpec, ReferenceSpec
 from .signals import labels
 
-__all__ = ["reference", "reference_parameters"]
+__all__ = ["reference", "reference_parameters", "REFERENCE_PARAMS"]
+
+#: Runtime parameters of the reference block: path centre, radius, rate, and
+#: the imaging ``xsd = xi p + beta`` of a task-frame path.  Prefixed, because
+#: python-control merges a loop's parameters into one namespace and the
+#: camera's own ``xi_re`` ... may differ (a screen-frame path is not imaged).
+REFERENCE_PARAMS = (
+    "ref_center_0",
+    "ref_center_1",
+    "ref_radius",
+    "ref_omega",
+    "ref_xi_re",
+    "ref_xi_im",
+    "ref_beta_0",
+    "ref_beta_1",
+)
 
 
 def reference_parameters(spec: ReferenceSpec, camera: CameraSpec) -> tuple[float, ...]:
@@ -67,7 +82,7 @@ def reference(
         y=ca.vertcat(xsd, dxsd),
         inputs=(),
         outputs=labels("xsd", 2) + labels("dxsd", 2),
-        params=("center_0", "center_1", "radius", "omega", "xi_re", "xi_im", "beta_0", "beta_1"),
+        params=REFERENCE_PARAMS,
         p_values=reference_parameters(spec, camera),
     )
     return block.iosys()
