@@ -115,6 +115,9 @@ class Fusion:
         ``(t, ts, x, w, p)`` to the state derivative, the loop outputs and the
         blocks' checks (each check's expression, which must stay positive,
         then its signed measure).
+    jacobian : casadi.Function
+        ``(t, ts, x, w, p)`` to the Jacobian of ``rhs`` in ``x`` (for implicit
+        integrators and for the loop's fastest mode).
     block_inputs : casadi.Function
         ``(t, ts, x, w, p)`` to every block's input, stacked.
     switch_times : tuple of float
@@ -193,7 +196,9 @@ class Fusion:
         Yv, Uv = ca.vertcat(*Y), ca.vertcat(*U)
         out = ca.mtimes(ca.DM(np.asarray(loop.output_map)), ca.vertcat(Yv, Uv))
         sym, names = [t, ts, X, W, P], ["t", "ts", "x", "w", "p"]
-        self.rhs = ca.Function("rhs", sym, [ca.vertcat(*DX)], names, ["dx"])
+        dxv = ca.vertcat(*DX)
+        self.rhs = ca.Function("rhs", sym, [dxv], names, ["dx"])
+        self.jacobian = ca.Function("rhs_jacobian", sym, [ca.jacobian(dxv, X)], names, ["J"])
         self.out = ca.Function("out", sym, [out], names, ["y"])
         self.checks = ca.Function(
             "checks", sym, [ca.vertcat(*CHK), ca.vertcat(*SGN)], names, ["c", "s"]
@@ -210,6 +215,23 @@ class Fusion:
     def nw(self) -> int:
         """Number of external inputs."""
         return len(self.input_labels)
+
+    def fastest_rate(self, t: float = 0.0, x=None, w=None, p=None) -> float:
+        """Largest ``|eigenvalue|`` of the Jacobian of ``rhs`` at ``(t, x)`` (1/s).
+
+        The loop's fastest mode: an explicit fixed step ``h`` must keep
+        ``h * rate`` inside the method's stability region.
+        """
+        x = self.x0 if x is None else x
+        w = np.zeros(self.nw) if w is None else w
+        p = self.p0 if p is None else p
+        J = np.array(self.jacobian(t, t, x, w, p))
+        if J.size == 0:
+            return 0.0
+        # |v| in the identifiers' scale integrals has no derivative at v = 0;
+        # those states feed nothing back, so their entries do not set a mode.
+        J[~np.isfinite(J)] = 0.0
+        return float(np.max(np.abs(np.linalg.eigvals(J))))
 
     def check_message(self, row: int, t: float, x: np.ndarray, w, p) -> str:
         """The message of check ``row`` (of :attr:`check_rows`) at ``(t, x)``."""
