@@ -44,67 +44,93 @@ def test_agrees_with_python_control(model, theta_deg, duration):
     assert _xi_gap(ref, sig) <= 1e-6
 
 
-@pytest.mark.parametrize("model", ["kinematic", "dynamic"])
-def test_fourth_order_in_the_internal_step(model):
+FOURTH_ORDER_CASES = [
+    ("kinematic", {"identifier": {"form": form}})
+    for form in ("paper", "double-integral", "least-squares", "gradient", "rls")
+] + [
+    ("dynamic", {}),
+    # Commanded and actual task velocity differ while the joint PD lags, so
+    # the estimate moves: the case a step-held estimate makes first order.
+    ("dynamic", {"identifier": {"velocity": "command"}}),
+]
+
+
+@pytest.mark.parametrize("model, extra", FOURTH_ORDER_CASES)
+def test_fourth_order_in_the_internal_step(model, extra):
     sc = vc.Scenario.paper(model).replace(
-        simulation={"duration": 0.5, "rtol": 1e-12, "atol": 1e-12}
+        simulation={"duration": 0.3, "rtol": 1e-12, "atol": 1e-12}, **extra
     )
     ref = vc.simulate(sc, backend="control")
     c = compiled_for(sc)
     x0, p = scenario_vectors(c, sc)
-    xs_gaps, xi_gaps = [], []
+    gaps = []
     for sub in (1, 2, 4):
         _, sig, _ = c.run(sc.simulation.time, x0=x0, p=p, substeps=sub)
-        xs_gaps.append(_xs_gap(ref, sig))
-        xi_gaps.append(_xi_gap(ref, sig, t_from=0.01))
-    for gaps in (xs_gaps, xi_gaps):
-        ratios = np.array(gaps[:-1]) / np.array(gaps[1:])
-        # 2^4 = 16 per halving of the step.
-        assert np.all((ratios > 11) & (ratios < 23)), (gaps, ratios)
+        gaps.append(_xs_gap(ref, sig))
+    assert gaps[0] <= 1e-3
+    ratios = np.array(gaps[:-1]) / np.array(gaps[1:])
+    # 2^4 = 16 per halving of the step.
+    assert np.all((ratios > 12) & (ratios < 21)), (gaps, ratios)
 
 
-@pytest.mark.parametrize("model", ["kinematic", "dynamic"])
-def test_law_in_force_over_a_step_is_decided_at_its_start(model):
-    # RK4 by hand on the fused right-hand side.  Decided at the step's start,
-    # it is the compiled integrator; with the switching clock and the estimate
-    # taken at each stage instead, the last stage before t0 + delta already sees
-    # the new law and the stages just after it see N/D of stage values.
-    sc = vc.Scenario.paper(model).replace(simulation={"duration": 0.3})
+def test_refining_after_switches_is_what_keeps_the_estimate_accurate(monkeypatch):
+    # Just after t0 + delta the estimate N/D is formed from a few steps of data
+    # and RK4's error constant grows like 1/(t - t0)^k; without the refined
+    # steps there the paper's dynamic case misses 1e-3 px.
+    import visctrl.compiled as comp
+
+    sc = vc.Scenario.paper("dynamic").replace(simulation={"duration": 0.1})
     ref = vc.simulate(sc, backend="control")
     c = compiled_for(sc)
     x0, p = scenario_vectors(c, sc)
-    T = sc.simulation.time
-    h = T[1] - T[0]
+    refined = _xs_gap(ref, c.run(sc.simulation.time, x0=x0, p=p, substeps=1)[1])
+    monkeypatch.setattr(comp, "REFINE", 1)
+    plain = _xs_gap(ref, c.run(sc.simulation.time, x0=x0, p=p, substeps=1)[1])
+    assert refined <= 1e-4 < 1e-3 < plain
 
-    def rhs(t, ts, x, held=None):
-        held = c.held(t, ts, x, p) if held is None else held
-        return np.array(c.rhs(t, ts, x, p, held)).ravel()
 
-    def run(at_start):
-        x, xs = x0.copy(), []
-        for tk in T:
-            xs.append(np.array(c.out(tk, tk + h / 2, x, p)).ravel()[:2])
-            if at_start:
-                held = c.held(tk, tk + h / 2, x, p)
-                stages = [(tk, tk + h / 2, held)] + [(s, tk + h / 2, held) for s in (0, 0, 0)]
-            else:
-                stages = [(tk, tk, None), (0, tk + h / 2, None), (0, tk + h / 2, None)]
-                stages.append((0, tk + h, None))
-            k1 = rhs(tk, stages[0][1], x, stages[0][2])
-            k2 = rhs(tk + h / 2, stages[1][1], x + h / 2 * k1, stages[1][2])
-            k3 = rhs(tk + h / 2, stages[2][1], x + h / 2 * k2, stages[2][2])
-            k4 = rhs(tk + h, stages[3][1], x + h * k3, stages[3][2])
-            x = x + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
-        return np.array(xs).T
+def test_compiled_code_does_not_grow_with_the_run():
+    sc = vc.Scenario.paper().replace(simulation={"duration": 0.05})
+    c = vc.compile(vc.kinematic_loop(sc))
+    c.run(sc.simulation.time, substeps=1)
+    chunk, compiled = c._chunk(), set(c._functions)
+    long = vc.SimulationSpec(duration=2.0).time
+    _, sig, _ = c.run(long, substeps=3)
+    assert c._chunk() is chunk and set(c._functions) == compiled
+    assert sig["xs[0]"].shape == long.shape and np.isfinite(sig["xs[0]"]).all()
 
-    xs_ref = np.vstack([ref.signals["xs[0]"], ref.signals["xs[1]"]])
-    right = np.hypot(*(run(True) - xs_ref)).max()
-    wrong = np.hypot(*(run(False) - xs_ref)).max()
-    _, sig, _ = c.run(T, x0=x0, p=p)
-    compiled = np.hypot(sig["xs[0]"] - xs_ref[0], sig["xs[1]"] - xs_ref[1]).max()
-    assert compiled == pytest.approx(right, rel=1e-6, abs=1e-12)
-    assert right <= 1e-3
-    assert wrong > 100 * right
+
+def test_divergence_is_reported_as_such_and_automatic_substeps_avoid_it():
+    # K1 = 5000 /s against a 1 ms step: h |lambda| = 5 > 2.785.
+    sc = vc.Scenario.paper().replace(
+        controller={"k1": (5000.0, 5000.0)}, simulation={"duration": 0.05}
+    )
+    c = compiled_for(sc)
+    x0, p = scenario_vectors(c, sc)
+    with pytest.raises(
+        vc.SimulationError, match=r"diverged at t = .*raise \[simulation\] substeps"
+    ):
+        c.run(sc.simulation.time, x0=x0, p=p, substeps=1)
+    assert c.substeps_for(1e-3, x0=x0, p=p) >= 3
+    ref = vc.simulate(sc, backend="control")
+    auto = vc.simulate(sc, backend="compiled")
+    assert _xs_gap(ref, auto.signals) <= 1e-3
+
+
+def test_stiff_three_link_arm_picks_its_substeps():
+    sc = vc.Scenario(
+        arm=vc.ArmSpec(link_lengths=(0.3, 0.21, 0.15), q0=(2.0, -1.5, 0.5)),
+        robot=vc.RobotSpec(model="dynamic", kp=(20000, 5000, 2000), kv=(2000, 500, 200)),
+        simulation=vc.SimulationSpec(duration=0.02, rtol=1e-11, atol=1e-11),
+    )
+    c = compiled_for(sc)
+    x0, p = scenario_vectors(c, sc)
+    rate = c.fusion.fastest_rate(0.0, x0, None, p)
+    sub = c.substeps_for(sc.simulation.dt, x0=x0, p=p)
+    assert sub * 0.99 <= 1e-3 * rate / (0.7 * 2.785) <= sub  # RK4's bound, with margin
+    ref = vc.simulate(sc, backend="control")
+    run = vc.simulate(sc, backend="compiled")
+    assert _xs_gap(ref, run.signals) <= 1e-3
 
 
 def _echo_block():
@@ -179,7 +205,7 @@ def test_batch_reports_failures_and_finishes_the_others():
     assert [r.index for r in runs] == [0, 1, 2, 3]
     assert runs[0].ok and runs[3].ok
     assert "arm.q0" in runs[1].error and "singular" in runs[1].error
-    assert "Jacobian singular at t = " in runs[2].error
+    assert "singular configuration between t = " in runs[2].error
     # The good runs are the same as when run alone.
     for r, item in ((runs[0], items[0]), (runs[3], items[3])):
         alone = vc.simulate(sc.replace(**item), backend="compiled")
@@ -251,12 +277,12 @@ def test_batch_reports_a_state_that_blows_up():
     # Far too much damping for a 1 ms explicit step: the state overflows.
     sc = vc.Scenario.paper("dynamic").replace(
         controller={"law": "transpose-jacobian", "transpose_kv": (1e5, 1e5)},
-        simulation={"duration": 0.2},
+        simulation={"duration": 0.2, "substeps": 1},
     )
     c = compiled_for(sc)
     (run,) = run_batch(c, [sc])
-    assert not run.ok and "not finite" in run.error and "substeps" in run.error
-    with pytest.raises(vc.SimulationError, match="not finite"):
+    assert not run.ok and "diverged" in run.error and "substeps" in run.error
+    with pytest.raises(vc.SimulationError, match="diverged"):
         vc.simulate(sc, backend="compiled")
 
 

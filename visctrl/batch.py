@@ -9,10 +9,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .block import SimulationError, buffered
 from .compiled import CompiledLoop, compile
 from .loops import build_loop, loop_values
-from .metrics import compute_metrics, metrics_from_values, reductions
+from .metrics import Reductions, metrics_from_values
 from .scenario import Scenario, ScenarioError
 
 __all__ = ["BatchRun", "compiled_for", "scenario_vectors", "run_batch", "default_threads"]
@@ -148,7 +147,8 @@ def run_batch(
     time : ndarray, optional
         Output times (default: those of ``base``, else of the first scenario).
     substeps : int, optional
-        RK4 steps per output step (default: from the same scenario, else 1).
+        RK4 steps per output step (default: from the same scenario, else
+        chosen per run by :meth:`CompiledLoop.substeps_for`).
     threads : int, optional
         Threads of the ``map`` (default: every core).
     chunk : int
@@ -174,8 +174,8 @@ def run_batch(
         if first is None:
             raise ValueError("time: required when no scenario gives it")
         time = first.simulation.time
-    if substeps is None:
-        substeps = first.simulation.substeps if first is not None else 1
+    if substeps is None and first is not None:
+        substeps = first.simulation.substeps
     threads = default_threads() if threads is None else int(threads)
     if chunk < 1:
         raise ValueError(f"chunk: must be >= 1, got {chunk}")
@@ -211,57 +211,47 @@ def run_batch(
     return runs
 
 
-def _failed(compiled, time, substeps, index, scenario, x0, p) -> BatchRun:
-    # Only a failed run is integrated again, whole, to say when and where.
-    try:
-        compiled.run(time, x0=x0, p=p, substeps=substeps)
-    except SimulationError as err:
-        return BatchRun(index, scenario, None, str(err))
-    return BatchRun(index, scenario, None, "run failed")  # pragma: no cover
-
-
 def _run_chunk(compiled, part, time, substeps, threads, keep_signals) -> list[BatchRun]:
-    n = len(part)
-    x0 = np.column_stack([x for _, _, x, _ in part])
-    p = np.column_stack([q for _, _, _, q in part])
-    if keep_signals:
-        return _run_chunk_signals(compiled, part, time, substeps, threads, x0, p)
-    reducer, keys = reductions(compiled.output_labels, time)
-    fn = compiled.summary_function(time, reducer, n, substeps, min(threads, n))
-    start = _time.perf_counter()
-    (R,) = buffered(fn)(x0, p)
-    wall = (_time.perf_counter() - start) / n
+    """Runs of a chunk, grouped by their sub-steps so that each is as it would be alone."""
+    groups: dict[int, list] = {}
+    dt = float(time[1] - time[0])
+    for item in part:
+        _, _, x0, p = item
+        sub = substeps if substeps is not None else compiled.substeps_for(dt, x0=x0, p=p)
+        groups.setdefault(sub, []).append(item)
     out = []
-    for r, (index, scenario, xr, pr) in enumerate(part):
-        if R[-1, r] < time.size:
-            out.append(_failed(compiled, time, substeps, index, scenario, xr, pr))
+    for sub, items in groups.items():
+        out += _run_group(compiled, items, time, sub, threads, keep_signals)
+    return sorted(out, key=lambda r: r.index)
+
+
+def _run_group(compiled, part, time, substeps, threads, keep_signals) -> list[BatchRun]:
+    n = len(part)
+    X0 = np.column_stack([x for _, _, x, _ in part])
+    P = np.column_stack([q for _, _, _, q in part])
+    red = Reductions(compiled.output_labels, time, n)
+    kept = np.full((len(compiled.output_labels), n, time.size), np.nan) if keep_signals else None
+
+    def sink(index, Y, X, ok):
+        red.update(index, Y)
+        if kept is not None:
+            kept[:, :, index] = Y
+
+    start = _time.perf_counter()
+    _, failures = compiled.drive(time, X0, P, substeps=substeps, threads=min(threads, n), sink=sink)
+    wall = (_time.perf_counter() - start) / n
+    values = red.values()
+    out = []
+    for r, (index, scenario, _, _) in enumerate(part):
+        if failures[r] is not None:
+            out.append(BatchRun(index, scenario, None, failures[r][1]))
             continue
         metrics = None
         if scenario is not None:
-            metrics = metrics_from_values(
-                keys, R[:-1, r], scenario, wall_s=wall, backend="compiled"
-            )
-        out.append(BatchRun(index, scenario, metrics))
-    return out
-
-
-def _run_chunk_signals(compiled, part, time, substeps, threads, x0, p) -> list[BatchRun]:
-    n = len(part)
-    fn = compiled.batch_function(time, n, substeps, min(threads, n))
-    start = _time.perf_counter()
-    X, Y, C = buffered(fn)(x0, p)
-    wall = (_time.perf_counter() - start) / n
-    m = time.size
-    out = []
-    for r, (index, scenario, _, pr) in enumerate(part):
-        sl = slice(r * m, (r + 1) * m)
-        try:
-            t, signals, _ = compiled._unpack(time, X[:, sl], Y[:, sl], C[:, sl], pr)
-        except SimulationError as err:
-            out.append(BatchRun(index, scenario, None, str(err)))
-            continue
-        metrics = None
-        if scenario is not None:
-            metrics = compute_metrics(t, signals, scenario, wall_s=wall, backend="compiled")
+            own = {k: v[r] for k, v in values.items()}
+            metrics = metrics_from_values(own, scenario, wall_s=wall, backend="compiled")
+        signals = None
+        if kept is not None:
+            signals = dict(zip(compiled.output_labels, kept[:, r, :].copy(), strict=True))
         out.append(BatchRun(index, scenario, metrics, None, signals))
     return out

@@ -1,21 +1,29 @@
-"""The compiled back end: one CasADi closed loop fused from the blocks of an interconnect.
+"""The compiled back end: a loop's fused blocks integrated by fixed-step RK4 in CasADi.
 
-:func:`compile` reads an interconnected system's connection maps, orders the
-blocks' output signals by feed-through (single signals, not whole blocks: the
-kinematic arm's ``q`` does not depend on its input, its ``vel`` does), and
-substitutes them into each other.  The result integrates with fixed-step RK4
-through ``casadi`` ``mapaccum``; the camera, initial state, gains and
-identifier settings are inputs of the compiled function, so one compiled loop
-serves a whole batch.
+:func:`compile` fuses an interconnect of visctrl blocks (:class:`visctrl.fusion.Fusion`)
+and compiles one function, a chunk of RK4 steps through ``casadi`` ``mapaccum``,
+once.  Everything that describes a run is a runtime input of that function:
+the initial state, the blocks' parameters, the start time and the step.  A
+short Python loop calls the chunk as often as the run needs, so the compiled
+code, its compile time and its memory are the same for 6 s and for 3000 s, for
+one sub-step per output step and for a hundred; only the outputs kept grow
+with the run.  The same chunk, mapped, integrates a batch of runs side by side.
+
+Every stage of a step evaluates the whole loop, estimates included (fourth
+order whatever the blocks compute), with the switching clock ``ts`` fixed at
+the step's midpoint: the switch times of the blocks fall on step boundaries
+(the scenario checks it), so no step straddles a change of law.
 """
 
 from __future__ import annotations
 
 import functools
+import math
 import os
 import shutil
 import tempfile
 import warnings
+from collections.abc import Callable
 
 import casadi as ca
 import control as ct
@@ -24,7 +32,20 @@ import numpy as np
 from .block import SimulationError, buffered
 from .fusion import AlgebraicLoopError, Fusion
 
-__all__ = ["CompiledLoop", "compile", "AlgebraicLoopError", "jit_available"]
+__all__ = ["CompiledLoop", "compile", "AlgebraicLoopError", "jit_available", "RK4_STABILITY"]
+
+#: RK4's stability bound on the real axis (``|h lambda|``); sub-steps are
+#: chosen so that the loop's fastest mode stays at :data:`_STEP_MARGIN` of it.
+RK4_STABILITY = 2.785
+_STEP_MARGIN = 0.7
+
+#: Output steps after each switch time that take :data:`REFINE` times the sub-steps.
+REFINE_STEPS = 16
+REFINE = 8
+
+#: RK4 steps per compiled chunk: large enough that the Python loop around it
+#: costs nothing, small enough that a chunk of a batch stays in cache.
+CHUNK_STEPS = 256
 
 
 @functools.cache
@@ -37,7 +58,6 @@ def jit_available() -> bool:
 def _jit_directory() -> str:
     # CasADi writes its generated C and objects to the working directory unless
     # told otherwise, and a process killed mid-compile would leave them there.
-    # One folder per user, reused: CasADi names and removes its own files.
     path = os.path.join(tempfile.gettempdir(), f"visctrl-jit-{os.getuid()}")
     os.makedirs(path, exist_ok=True)
     return path + os.sep
@@ -60,48 +80,37 @@ def _jit_options() -> dict:
 
 
 class CompiledLoop:
-    """A closed loop of visctrl blocks fused into CasADi functions.
+    """A loop of visctrl blocks fused and compiled for fixed-step RK4.
 
     Attributes
     ----------
     name : str
         Name of the interconnected system.
+    fusion : visctrl.fusion.Fusion
+        The fused right-hand side, outputs and checks.
     block_names : tuple of str
         The blocks, in ``syslist`` order.
-    output_labels, state_labels : tuple of str
-        The loop's outputs and states, as in the interconnect.
+    input_labels, output_labels, state_labels : tuple of str
+        The loop's external inputs (held over each output step), outputs and states.
     param_labels : tuple of str
-        ``block.param`` for every runtime parameter.
+        ``system.param`` for every runtime parameter.
     x0, p0 : ndarray
-        Initial state and parameters the blocks were built with.
-    rhs : casadi.Function
-        ``(t, ts, x, p, held)`` to the state derivative, with the blocks'
-        sampled outputs (``Block.sampled_outputs``) given as ``held``.
-    held, out, checks : casadi.Function
-        ``(t, ts, x, p)`` to the sampled outputs, the loop outputs and the
-        blocks' checks (each must stay positive).
+        Initial state and parameters the loop was built with.
     jit : bool
-        Whether integrators are compiled through the system C compiler.
+        Whether the chunk is compiled through the system C compiler.
     """
 
     def __init__(self, loop: ct.InterconnectedSystem, *, jit: bool | None = None):
         fusion = Fusion(loop, "compiled")
-        if loop.ninputs:
-            raise ValueError(
-                f"loop: {loop.name!r} has external inputs {loop.input_labels}; "
-                f"a compiled loop must be closed"
-            )
         self.fusion = fusion
         self.name = fusion.name
         self.blocks = fusion.blocks
         self.block_names = fusion.block_names
+        self.input_labels = fusion.input_labels
         self.output_labels = fusion.output_labels
         self.state_labels = fusion.state_labels
-        self.param_labels = tuple(
-            f"{n}.{p}"
-            for n, b in zip(fusion.block_names, fusion.blocks, strict=True)
-            for p in b.params
-        )
+        pairs = zip(fusion.block_names, fusion.blocks, strict=True)
+        self.param_labels = tuple(f"{n}.{p}" for n, b in pairs for p in b.params)
         self.x0, self.p0 = fusion.x0, fusion.p0
         if jit is None:
             jit = jit_available()
@@ -112,65 +121,63 @@ class CompiledLoop:
                     stacklevel=2,
                 )
         self.jit = bool(jit)
-        self._integrators: dict[tuple, ca.Function] = {}
-        t, ts = ca.SX.sym("t"), ca.SX.sym("ts")
-        x, p = ca.SX.sym("x", fusion.nx), ca.SX.sym("p", self.p0.size)
-        w = ca.DM.zeros(fusion.nw)
-        sym, names = [t, ts, x, p], ["t", "ts", "x", "p"]
-        c, sg = fusion.checks(t, ts, x, w, p)
-        self.rhs = ca.Function("rhs", sym, [fusion.rhs(t, ts, x, w, p)], names, ["dx"])
-        self.out = ca.Function("out", sym, [fusion.out(t, ts, x, w, p)], names, ["y"])
-        self.checks = ca.Function("checks", sym, [ca.vertcat(c, sg)], names, ["c"])
-        self._check_rows = fusion.check_rows
-        self._row_kind = np.array([0] * len(fusion.check_rows) + [1] * len(fusion.check_rows))
+        self._functions: dict[tuple, ca.Function] = {}
 
-    # ------------------------------------------------------------- integration
-    def integrator(self, time: np.ndarray, substeps: int = 1) -> ca.Function:
-        """``sim(x0, p) -> (X, Y, C)`` on the uniform grid ``time`` with RK4.
+    # ------------------------------------------------------------ the chunk
+    def _step(self) -> ca.Function:
+        """``(x, t, h, w, p) -> (x+, y+, c+, s+)``: one RK4 step and the loop at its end."""
+        f = self.fusion
+        x, t, h = ca.SX.sym("x", f.nx), ca.SX.sym("t"), ca.SX.sym("h")
+        w, p = ca.SX.sym("w", f.nw), ca.SX.sym("p", self.p0.size)
+        ts = t + 0.5 * h
+        k1 = f.rhs(t, ts, x, w, p)
+        k2 = f.rhs(t + 0.5 * h, ts, x + 0.5 * h * k1, w, p)
+        k3 = f.rhs(t + 0.5 * h, ts, x + 0.5 * h * k2, w, p)
+        k4 = f.rhs(t + h, ts, x + h * k3, w, p)
+        xn = x + (h / 6.0) * (k1 + 2 * k2 + 2 * k3 + k4)
+        # The outputs at a step boundary follow the law of the step that starts there.
+        tn, tsn = t + h, t + 1.5 * h
+        c, s = f.checks(tn, tsn, xn, w, p)
+        y = f.out(tn, tsn, xn, w, p)
+        return ca.Function("rk4_step", [x, t, h, w, p], [xn, y, c, s])
 
-        Each output step is ``substeps`` RK4 steps.  The law in force over a
-        step is decided at its start: the switching clock ``ts`` is the step's
-        midpoint, constant over its four stages, and the blocks' sampled
-        outputs (the identifier's estimate) are evaluated at the step's start
-        and held over its stages, as in a sampled-data implementation.
-        ``X``, ``Y``, ``C`` hold states, outputs and checks at every output
-        time (columns).
-        """
-        time = np.asarray(time, dtype=float)
-        if substeps < 1 or int(substeps) != substeps:
-            raise ValueError(f"substeps: must be a positive integer, got {substeps}")
-        dt = np.diff(time)
-        if time.size < 2 or not np.allclose(dt, dt[0], rtol=1e-9, atol=0):
-            raise ValueError("time: expected a uniform grid of at least two points")
-        key = (time.size, float(time[0]), float(time[-1]), int(substeps))
-        if key in self._integrators:
-            return self._integrators[key]
-        N, h_out = time.size - 1, float(dt[0])
-        h = h_out / substeps
-        nx, n_p = self.x0.size, self.p0.size
-        x, tk, p = ca.SX.sym("x", nx), ca.SX.sym("tk"), ca.SX.sym("p", n_p)
-        xi = x
-        for m in range(int(substeps)):
-            t = tk + m * h
-            ts = t + 0.5 * h
-            k1 = self.rhs(t, ts, xi, p)
-            k2 = self.rhs(t + 0.5 * h, ts, xi + 0.5 * h * k1, p)
-            k3 = self.rhs(t + 0.5 * h, ts, xi + 0.5 * h * k2, p)
-            k4 = self.rhs(t + h, ts, xi + h * k3, p)
-            xi = xi + (h / 6.0) * (k1 + 2 * k2 + 2 * k3 + k4)
-        step = ca.Function("step", [x, tk, p], [xi])
-        x0s, ps = ca.MX.sym("x0", nx), ca.MX.sym("p", n_p)
-        T = ca.DM(time[:-1]).T
-        Xs = step.mapaccum("steps", N)(x0s, T, ca.repmat(ps, 1, N))
-        Xall = ca.horzcat(x0s, Xs)
-        Tall = ca.DM(time).T
-        TSall = Tall + 0.5 * h
-        Pall = ca.repmat(ps, 1, N + 1)
-        Yall = self.out.map(N + 1)(Tall, TSall, Xall, Pall)
-        Call = self.checks.map(N + 1)(Tall, TSall, Xall, Pall)
-        fn = self._function("sim", [x0s, ps], [Xall, Yall, Call], ["x0", "p"], ["X", "Y", "C"])
-        self._integrators[key] = fn
-        return fn
+    def _chunk(self) -> ca.Function:
+        """``(x0, t, h, W, p) -> (X, Y, C, S)`` over :data:`CHUNK_STEPS` steps, compiled once."""
+        key = ("chunk",)
+        if key not in self._functions:
+            f, K = self.fusion, CHUNK_STEPS
+            acc = self._step().mapaccum("rk4_steps", K, [0], [0])
+            x0, t, h = ca.MX.sym("x0", f.nx), ca.MX.sym("t"), ca.MX.sym("h")
+            W, p = ca.MX.sym("W", f.nw, K), ca.MX.sym("p", self.p0.size)
+            T = t + h * ca.DM(np.arange(K)).T
+            out = acc(x0, T, ca.repmat(h, 1, K), W, ca.repmat(p, 1, K))
+            self._functions[key] = self._function(
+                "chunk", [x0, t, h, W, p], out, ["x0", "t", "h", "W", "p"], ["X", "Y", "C", "S"]
+            )
+        return self._functions[key]
+
+    def _probe(self) -> ca.Function:
+        """``(t, h, x, w, p) -> (y, c, s)``: the loop at the start of a run."""
+        key = ("probe",)
+        if key not in self._functions:
+            f = self.fusion
+            t, h, x = ca.SX.sym("t"), ca.SX.sym("h"), ca.SX.sym("x", f.nx)
+            w, p = ca.SX.sym("w", f.nw), ca.SX.sym("p", self.p0.size)
+            c, s = f.checks(t, t + 0.5 * h, x, w, p)
+            y = f.out(t, t + 0.5 * h, x, w, p)
+            self._functions[key] = ca.Function("probe", [t, h, x, w, p], [y, c, s])
+        return self._functions[key]
+
+    def _mapped(self, which: str, n: int, threads: int) -> ca.Function:
+        base = self._chunk() if which == "chunk" else self._probe()
+        if n == 1:
+            return base
+        key = (which, n, threads)
+        if key not in self._functions:
+            self._functions[key] = (
+                base.map(n, "thread", threads) if threads > 1 else base.map(n, "serial")
+            )
+        return self._functions[key]
 
     def _function(self, name, ins, outs, in_names, out_names) -> ca.Function:
         # Through the system C compiler, or CasADi's virtual machine if that fails.
@@ -187,70 +194,198 @@ class CompiledLoop:
                 self.jit = False
         return ca.Function(name, ins, outs, in_names, out_names)
 
-    def summary_function(
-        self, time: np.ndarray, reducer: ca.Function, n: int, substeps: int = 1, threads: int = 0
-    ) -> ca.Function:
-        """Runs reduced to a few numbers each: ``(x0, p) -> [reducer(Y); first_bad]``.
+    def prepare(self) -> None:
+        """Compile now (the first run would otherwise pay for it)."""
+        self._chunk()
 
-        ``x0`` (nx x n) and ``p`` (np x n) hold ``n`` runs side by side; each
-        column of the result is ``reducer`` of the run's outputs and the first
-        output index at which it failed a check (``len(time)`` if none), so
-        that a batch moves a handful of numbers per run, not its trajectories.
+    # ------------------------------------------------------------- sub-steps
+    def substeps_for(self, dt: float, *, x0=None, p=None, minimum: int = 1) -> int:
+        """RK4 sub-steps per output step ``dt`` that keep the fastest mode stable.
+
+        The fastest mode is the largest ``|eigenvalue|`` of CasADi's Jacobian of
+        the fused right-hand side at the start; the step ``dt / substeps`` keeps
+        ``h |lambda|`` within :data:`_STEP_MARGIN` of RK4's stability bound.
         """
-        key = ("summary", id(self.integrator(time, substeps)), id(reducer), n, threads)
-        if key in self._integrators:
-            return self._integrators[key]
-        fn = self.integrator(time, substeps)
-        N1 = np.asarray(time).size
-        x0, p = ca.MX.sym("x0", self.x0.size), ca.MX.sym("p", self.p0.size)
-        X, Y, C = fn(x0, p)
-        bad = ca.sum1(self._failure_flags(N1)(X, C)) > 0
-        k = ca.DM(np.arange(N1)).T
-        first = ca.mmin(bad * k + (1 - bad) * N1)
-        one = ca.Function("summary", [x0, p], [ca.vertcat(reducer(Y), first)])
-        mapped = one.map(n, "thread", threads) if threads > 1 else one.map(n)
-        self._integrators[key] = mapped
-        return mapped
+        rate = self.fusion.fastest_rate(0.0, self.x0 if x0 is None else x0, None, p)
+        if not math.isfinite(rate):
+            return int(minimum)
+        need = math.ceil(dt * rate / (_STEP_MARGIN * RK4_STABILITY) - 1e-12)
+        return max(int(minimum), need, 1)
 
-    def _failure_flags(self, n1: int) -> ca.Function:
-        """``(X, C) -> F``: which check fails at which of ``n1`` output times.
+    # ---------------------------------------------------------------- driving
+    def drive(
+        self,
+        time: np.ndarray,
+        X0: np.ndarray,
+        P: np.ndarray,
+        *,
+        substeps: int = 1,
+        threads: int = 1,
+        W: np.ndarray | None = None,
+        sink: Callable[[np.ndarray, np.ndarray, np.ndarray, np.ndarray], None] | None = None,
+    ) -> tuple[np.ndarray, list[tuple[int, str] | None]]:
+        """Integrate ``n`` runs side by side over the uniform grid ``time``.
 
-        Row ``i`` of ``F`` flags check ``i`` of ``_check_rows`` where its
-        expression is not positive or its signed measure changed sign since the
-        previous output time (a fixed step that went over a singular
-        configuration); the last row flags a state that is not finite.  Written
-        so that NaN counts as a failure: comparisons with NaN are false.
+        Parameters
+        ----------
+        time : ndarray
+            Output times, uniform, at least two.
+        X0, P : ndarray
+            Initial states (nx x n) and parameters (np x n), a run a column.
+        substeps : int
+            RK4 steps per output step.
+        threads : int
+            Threads over which the runs of a chunk are spread.
+        W : ndarray, optional
+            External inputs (nw x len(time)), each held over the output step
+            that starts at its time; zero by default.
+        sink : callable, optional
+            Called as ``sink(index, Y, X, ok)`` with output indices (m,), the
+            outputs (ny x n x m) and states (nx x n x m) there, and whether each
+            run was still good there (n x m).
+
+        Returns
+        -------
+        reached : ndarray of int
+            For each run, the number of output times it completed (``len(time)``
+            if it finished).
+        failures : list
+            For each run, ``None`` or ``(k, message)``: the first output index
+            it failed at and why.
         """
-        key = ("failure_flags", n1)
-        if key not in self._integrators:
-            kind = self._row_kind
-            X = ca.MX.sym("X", self.x0.size, n1)
-            C = ca.MX.sym("C", kind.size, n1)
-            nonfinite = ca.sum1(ca.logic_not(ca.fabs(X) < ca.inf)) > 0
-            rows = []
-            if (kind == 0).any():
-                checks = C[np.flatnonzero(kind == 0).tolist(), :]
-                signed = C[np.flatnonzero(kind == 1).tolist(), :]
-                crossed = ca.horzcat(ca.MX(checks.shape[0], 1), signed[:, 1:] * signed[:, :-1] < 0)
-                rows.append((ca.logic_not(checks > 0) + crossed) > 0)
-            flags = ca.vertcat(*rows, nonfinite)
-            self._integrators[key] = ca.Function("failure_flags", [X, C], [flags])
-        return self._integrators[key]
+        time = np.asarray(time, dtype=float)
+        dt = _uniform_step(time)
+        if substeps < 1 or int(substeps) != substeps:
+            raise ValueError(f"substeps: must be a positive integer, got {substeps}")
+        S, K = int(substeps), CHUNK_STEPS
+        X0 = np.asarray(X0, dtype=float).reshape(self.x0.size, -1)
+        P = np.asarray(P, dtype=float).reshape(self.p0.size, -1)
+        n = X0.shape[1]
+        h = dt / S
+        nw = self.fusion.nw
+        W = np.zeros((nw, time.size)) if W is None else np.asarray(W, dtype=float)
+        chunk = buffered(self._mapped("chunk", n, threads))
+        probe = buffered(self._mapped("probe", n, threads))
+        y, c, s = probe(np.full(n, time[0]), np.full(n, h), X0, np.tile(W[:, :1], n), P)
+        bad_at = np.full(n, -1)  # first failing internal step, -1 while good
+        why: list = [None] * n
+        first = (y.reshape(-1, n, 1), c.reshape(-1, n, 1), s.reshape(-1, n, 1))
+        self._flag(bad_at, why, first[1], first[2], None, X0[:, :, None], time[:1], [0], h, P, X0)
+        if sink is not None:
+            sink(np.array([0]), first[0], X0[:, :, None], (bad_at < 0)[:, None])
+        x, prev_s = X0, s.reshape(-1, n)
+        for k_start, k_end, sub in self._segments(time, S):
+            hs = dt / sub
+            total = (k_end - k_start) * sub
+            done = 0
+            while done < total and (bad_at < 0).any():
+                t_start = time[k_start] + done * hs
+                idx = k_start + np.arange(done, done + K) // sub  # output step of each
+                Wk = np.tile(W[:, np.minimum(idx, time.size - 1)], n)
+                out = chunk(x, t_start, hs, Wk, P)
+                m = min(K, total - done)
+                Xc, Yc, Cc, Sc = (a.reshape(a.shape[0], n, K)[:, :, :m] for a in out)
+                steps = done + 1 + np.arange(m)  # steps of the segment reached at each column
+                t_col = time[k_start] + steps * hs
+                self._flag(
+                    bad_at,
+                    why,
+                    Cc,
+                    Sc,
+                    prev_s,
+                    Xc,
+                    t_col,
+                    k_start + (steps - 1) // sub + 1,
+                    hs,
+                    P,
+                    X0,
+                )
+                keep = np.flatnonzero(steps % sub == 0)
+                if sink is not None and keep.size:
+                    kout = k_start + steps[keep] // sub
+                    ok = (bad_at[:, None] < 0) | (kout[None, :] < bad_at[:, None])
+                    sink(kout, Yc[:, :, keep], Xc[:, :, keep], ok)
+                x, prev_s = Xc[:, :, -1], Sc[:, :, -1]
+                done += m
+        reached = np.where(bad_at < 0, time.size, bad_at)
+        failures = [None if bad_at[r] < 0 else (int(bad_at[r]), why[r]) for r in range(n)]
+        return reached, failures
 
-    def batch_function(self, time: np.ndarray, n: int, substeps: int = 1, threads: int = 0):
-        """The simulation of :meth:`integrator` mapped over ``n`` parameter sets.
+    def _flag(self, bad_at, why, C, S, prev_s, X, t_col, reached_col, h, P, X0):
+        """Mark where each good run first fails, and say why.
 
-        Inputs are ``x0`` (nx x n) and ``p`` (np x n); outputs stack the runs
-        side by side.  ``threads`` > 1 evaluates the runs on that many threads.
+        ``C``, ``S``, ``X`` (rows x n x m) are the checks, signed measures and
+        states at times ``t_col`` (m,); ``reached_col`` counts the output times
+        complete before each column's step, which is what a run that fails there
+        keeps.  ``prev_s`` holds the signed measures before the first column
+        (``None`` at the start of a run), ``X0`` the runs' initial states.  NaN
+        counts as a failure: comparisons with NaN are false.
         """
-        fn = self.integrator(time, substeps)
-        key = ("map", fn.name(), id(fn), n, threads)
-        if key not in self._integrators:
-            if threads > 1:
-                self._integrators[key] = fn.map(n, "thread", threads)
-            else:
-                self._integrators[key] = fn.map(n)
-        return self._integrators[key]
+        fail = ~np.all(np.isfinite(X), axis=0)
+        crossed = np.zeros(C.shape, dtype=bool)
+        if C.shape[0]:
+            if prev_s is not None:
+                s_all = np.concatenate([prev_s[:, :, None], S], axis=2)
+                crossed = s_all[:, :, 1:] * s_all[:, :, :-1] < 0
+            fail |= (~(C > 0)).any(axis=0) | crossed.any(axis=0)
+        for r in np.flatnonzero((bad_at < 0) & fail.any(axis=1)):
+            k = int(np.argmax(fail[r]))
+            bad_at[r] = reached_col[k]
+            why[r] = self._reason(
+                float(t_col[k]), h, X[:, r, k], C[:, r, k], crossed[:, r, k], P[:, r], X0[:, r]
+            )
+
+    def _segments(self, time: np.ndarray, substeps: int) -> list[tuple[int, int, int]]:
+        """``(first, last, substeps)`` output-step ranges of a run.
+
+        Just after a block's switch time (an estimate that starts from a few
+        milliseconds of data, say) the loop's derivatives scale with the
+        inverse of the time since the switch, and so does RK4's error constant;
+        :data:`REFINE_STEPS` output steps there take :data:`REFINE` times the
+        sub-steps.  A fixed number of refined steps keeps the method's order.
+        """
+        n = time.size - 1
+        dt = time[1] - time[0]
+        fine = np.zeros(n, dtype=bool)
+        for ts in self.fusion.switch_times:
+            k = int(round((ts - time[0]) / dt))
+            if 0 <= k < n:
+                fine[k : k + REFINE_STEPS] = True
+        segments, k = [], 0
+        while k < n:
+            j = k + 1
+            while j < n and fine[j] == fine[k]:
+                j += 1
+            segments.append((k, j, substeps * (REFINE if fine[k] else 1)))
+            k = j
+        return segments
+
+    def _reason(self, t, h, x, c, crossed, p, x0) -> str:
+        """Why a run stopped at ``t``: divergence of the fixed step, or a block's check.
+
+        A run whose step is beyond RK4's stability bound for the loop's fastest
+        mode at the start diverges, and the singular configuration its runaway
+        state runs into is not the cause.
+        """
+        f = self.fusion
+        w = np.zeros(f.nw)
+        rate = f.fastest_rate(0.0, x0, w, p)
+        if not np.all(np.isfinite(x)) or h * rate > RK4_STABILITY:
+            return (
+                f"{self.name}: the fixed-step RK4 diverged at t = {t:.4f} s (step {h:.3g} s; "
+                f"the loop's fastest mode at the start is {rate:.3g} 1/s, h |lambda| = "
+                f"{h * rate:.3g}, stable below {RK4_STABILITY}): raise [simulation] substeps "
+                f"or use the python-control back end"
+            )
+        if not (c > 0).all():
+            row = int(np.flatnonzero(~(c > 0))[0])
+            return f.check_message(row, t, x, w, p)
+        row = int(np.flatnonzero(crossed)[0])
+        b, _ = f.check_rows[row]
+        return (
+            f"{f.blocks[b].name}: crossed a singular configuration between t = {t - h:.4f} "
+            f"and {t:.4f} s (the sign of det J changed within one fixed step)"
+        )
 
     def run(
         self,
@@ -258,28 +393,49 @@ class CompiledLoop:
         *,
         x0: np.ndarray | None = None,
         p: np.ndarray | None = None,
-        substeps: int = 1,
+        substeps: int | None = None,
+        inputs: np.ndarray | None = None,
     ) -> tuple[np.ndarray, dict, dict]:
         """Simulate once; return ``(time, signals, states)`` as :func:`simulate_loop` does.
+
+        Parameters
+        ----------
+        time : ndarray
+            Uniform output times.
+        x0, p : ndarray, optional
+            Initial state and parameters (default: the loop's).
+        substeps : int, optional
+            RK4 steps per output step (default: :meth:`substeps_for`).
+        inputs : ndarray, optional
+            The loop's external inputs at the output times (nw x len(time)),
+            held over each output step; zero by default.
 
         Raises
         ------
         SimulationError
-            If a block's check fails (e.g. a singular Jacobian); its ``partial``
-            attribute holds the run up to the last good output time.
+            If a block's check fails (a singular Jacobian, say) or the fixed
+            step diverges; its ``partial`` attribute holds the run up to the
+            last good output time.
         """
-        fn = self.integrator(time, substeps)
+        time = np.asarray(time, dtype=float)
         x0 = self.x0 if x0 is None else np.asarray(x0, dtype=float)
         p = self.p0 if p is None else np.asarray(p, dtype=float)
-        X, Y, C = buffered(fn)(x0, p)
-        return self._unpack(np.asarray(time, dtype=float), X, Y, C, p)
+        if substeps is None:
+            substeps = self.substeps_for(_uniform_step(time), x0=x0, p=p)
+        Y = np.full((len(self.output_labels), time.size), np.nan)
+        X = np.full((x0.size, time.size), np.nan)
 
-    def _unpack(self, time, X, Y, C, p):
+        def sink(index, y, x, ok):
+            Y[:, index] = y[:, 0, :]
+            X[:, index] = x[:, 0, :]
+
+        reached, failures = self.drive(
+            time, x0[:, None], p[:, None], substeps=substeps, W=inputs, sink=sink
+        )
         signals = dict(zip(self.output_labels, Y, strict=True))
         states = dict(zip(self.state_labels, X, strict=True))
-        failed = self.failure(time, X, C, p)
-        if failed is not None:
-            k, message = failed
+        if failures[0] is not None:
+            k, message = failures[0]
             err = SimulationError(message)
             err.partial = (
                 time[:k],
@@ -289,24 +445,12 @@ class CompiledLoop:
             raise err
         return time, signals, states
 
-    def failure(self, time, X, C, p) -> tuple[int, str] | None:
-        """First output index at which a check fails, and its message; else ``None``.
 
-        The rule is :meth:`_failure_flags`, the one batches use inside CasADi.
-        """
-        (flags,) = buffered(self._failure_flags(time.size))(X, C)
-        cols = flags.any(axis=0)
-        if not cols.any():
-            return None
-        k = int(np.argmax(cols))
-        which = np.flatnonzero(flags[:-1, k])
-        if flags[-1, k] or which.size == 0:
-            return k, (
-                f"{self.name}: state not finite at t = {time[k]:.4f} s (the fixed step may be "
-                f"too long for the loop's fastest mode: try more [simulation] substeps)"
-            )
-        w = np.zeros(self.fusion.nw)
-        return k, self.fusion.check_message(int(which[0]), time[k], X[:, k], w, p)
+def _uniform_step(time: np.ndarray) -> float:
+    dt = np.diff(time)
+    if time.size < 2 or not np.allclose(dt, dt[0], rtol=1e-9, atol=0) or dt[0] <= 0:
+        raise ValueError("time: expected a uniform increasing grid of at least two points")
+    return float(dt[0])
 
 
 def compile(loop: ct.InterconnectedSystem, *, jit: bool | None = None) -> CompiledLoop:
@@ -315,11 +459,12 @@ def compile(loop: ct.InterconnectedSystem, *, jit: bool | None = None) -> Compil
     Parameters
     ----------
     loop : control.InterconnectedSystem
-        A closed loop (no external inputs) of visctrl blocks, e.g. from
-        :func:`visctrl.kinematic_loop` or wired by hand with ``control.interconnect``.
+        A loop of visctrl blocks, e.g. from :func:`visctrl.kinematic_loop` or
+        wired by hand with ``control.interconnect``.  Its external inputs, if
+        any, are given to :meth:`CompiledLoop.run` as signals (zero by default).
     jit : bool, optional
-        Compile the integrators through the system C compiler (default: when
-        one is found; otherwise CasADi's virtual machine, with a warning).
+        Compile through the system C compiler (default: when one is found;
+        otherwise CasADi's virtual machine, with a warning).
 
     Returns
     -------

@@ -1,28 +1,26 @@
 """Figures of merit of a run, as written to ``metrics.json``.
 
-The reductions over a run (errors, integrals, peaks) are one CasADi function
-of the loop's outputs, used on the NumPy signals of a single run and inside
-the compiled batch, where only these few numbers leave each run.
+The reductions over a run (errors, integrals, peaks) are one streaming
+computation over the loop's outputs, :class:`Reductions`: a single run passes
+its signals at once, a compiled batch passes each chunk of output times of many
+runs as it comes, so only these few numbers per run are kept.
 """
 
 from __future__ import annotations
 
-import functools
 import math
 from collections.abc import Sequence
 
-import casadi as ca
 import numpy as np
 
-from .block import buffered
 from .identifier import alpha_theta
 from .scenario import Scenario
 
 __all__ = [
     "ERR_TIMES",
+    "Reductions",
     "compute_metrics",
     "metrics_from_values",
-    "reductions",
     "tracking_error",
     "xi_error",
 ]
@@ -41,46 +39,97 @@ def xi_error(signals: dict[str, np.ndarray], xi: complex) -> np.ndarray:
     return np.abs(signals["xi[0]"] + 1j * signals["xi[1]"] - xi) / abs(xi)
 
 
-@functools.lru_cache(maxsize=32)
-def _reductions(labels: tuple[str, ...], time: tuple[float, ...]) -> tuple[ca.Function, tuple]:
-    t = np.asarray(time)
-    Y = ca.MX.sym("Y", len(labels), t.size)
-    row = {name: i for i, name in enumerate(labels)}
+class Reductions:
+    """The metrics' reductions of ``n`` runs, fed output times in order.
 
-    def sig(name):
-        return Y[row[name], :]
+    Parameters
+    ----------
+    labels : sequence of str
+        The rows of the outputs passed to :meth:`update`.
+    time : ndarray
+        The runs' output times.
+    n : int
+        Number of runs side by side.
 
-    e2 = (sig("xs[0]") - sig("xsd[0]")) ** 2 + (sig("xs[1]") - sig("xsd[1]")) ** 2
-    err = ca.sqrt(e2)
-    keys, vals = [], []
-    for tk in ERR_TIMES:
-        if tk <= t[-1] + 1e-12:
-            keys.append(f"err_at:{tk:g}")
-            vals.append(err[int(np.argmin(np.abs(t - tk)))])
-    keys += ["err_final", "err_max", "ise", "xi_final_re", "xi_final_im"]
-    dt = ca.DM(np.diff(t)).T
-    ise = ca.sum2(0.5 * (e2[:, 1:] + e2[:, :-1]) * dt) if t.size > 1 else ca.MX(0)
-    vals += [err[-1], ca.mmax(err), ise, sig("xi[0]")[-1], sig("xi[1]")[-1]]
-    if "u[0]" in row:
-        keys.append("u_peak")
-        vals.append(ca.mmax(ca.sqrt(sig("u[0]") ** 2 + sig("u[1]") ** 2)))
-    taus = [name for name in labels if name.startswith("tau[")]
-    if taus:
-        keys.append("tau_peak")
-        vals.append(ca.mmax(ca.sqrt(sum(sig(name) ** 2 for name in taus))))
-    return ca.Function("metrics", [Y], [ca.vertcat(*vals)]), tuple(keys)
+    Examples
+    --------
+    >>> t = np.linspace(0.0, 1.0, 11)
+    >>> zero = np.zeros_like(t)
+    >>> sig = {"xs[0]": t, "xs[1]": zero, "xsd[0]": zero, "xsd[1]": zero,
+    ...        "xi[0]": zero - 400, "xi[1]": zero}
+    >>> r = Reductions(list(sig), t, 1)
+    >>> r.update(np.arange(11), np.vstack(list(sig.values()))[:, None, :])
+    >>> round(float(r.values()["ise"][0]), 4)  # trapezoid of t^2 on [0, 1]
+    0.335
+    """
+
+    def __init__(self, labels: Sequence[str], time: np.ndarray, n: int):
+        self.labels = tuple(labels)
+        self.time = np.asarray(time, dtype=float)
+        row = {name: i for i, name in enumerate(self.labels)}
+        self._rows = row
+        self._taus = [row[k] for k in self.labels if k.startswith("tau[")]
+        self._u = "u[0]" in row
+        t = self.time
+        self._at = {
+            f"err_at:{tk:g}": int(np.argmin(np.abs(t - tk)))
+            for tk in ERR_TIMES
+            if tk <= t[-1] + 1e-12
+        }
+        nan = np.full(n, np.nan)
+        self._v = {key: nan.copy() for key in self.keys}
+        for key in ("err_max", "ise", "u_peak", "tau_peak"):
+            if key in self._v:
+                self._v[key][:] = 0.0 if key == "ise" else -np.inf
+        self._last_e2 = nan.copy()
+        self._last_k = -1
+
+    @property
+    def keys(self) -> tuple[str, ...]:
+        """The names of the reduced values, in order."""
+        keys = [*self._at, "err_final", "err_max", "ise", "xi_final_re", "xi_final_im"]
+        if self._u:
+            keys.append("u_peak")
+        if self._taus:
+            keys.append("tau_peak")
+        return tuple(keys)
+
+    def update(self, index: np.ndarray, Y: np.ndarray) -> None:
+        """Take the outputs ``Y`` (rows x n x m) at output indices ``index`` (m,), in order."""
+        r, v = self._rows, self._v
+        index = np.asarray(index)
+        e2 = (Y[r["xs[0]"]] - Y[r["xsd[0]"]]) ** 2 + (Y[r["xs[1]"]] - Y[r["xsd[1]"]]) ** 2
+        err = np.sqrt(e2)
+        for key, k in self._at.items():
+            hit = np.flatnonzero(index == k)
+            if hit.size:
+                v[key] = err[:, hit[0]]
+        v["err_max"] = np.maximum(v["err_max"], err.max(axis=1))
+        ends = np.concatenate([self._last_e2[:, None], e2], axis=1)
+        if self._last_k < 0:
+            ends, steps = e2, np.diff(self.time[index])
+        else:
+            steps = np.diff(self.time[np.concatenate([[self._last_k], index])])
+        v["ise"] = v["ise"] + (0.5 * (ends[:, 1:] + ends[:, :-1]) * steps).sum(axis=1)
+        self._last_e2, self._last_k = e2[:, -1], int(index[-1])
+        v["err_final"] = err[:, -1]
+        v["xi_final_re"], v["xi_final_im"] = Y[r["xi[0]"], :, -1], Y[r["xi[1]"], :, -1]
+        if self._u:
+            u = np.hypot(Y[r["u[0]"]], Y[r["u[1]"]]).max(axis=1)
+            v["u_peak"] = np.maximum(v["u_peak"], u)
+        if self._taus:
+            tau = np.sqrt(sum(Y[i] ** 2 for i in self._taus)).max(axis=1)
+            v["tau_peak"] = np.maximum(v["tau_peak"], tau)
+
+    def values(self) -> dict[str, np.ndarray]:
+        """The reduced values by key, one entry per run."""
+        return {key: self._v[key].copy() for key in self.keys}
 
 
-def reductions(labels: Sequence[str], time: np.ndarray) -> tuple[ca.Function, tuple[str, ...]]:
-    """``f(Y) -> values`` of a run's outputs ``Y`` (rows ``labels``) and the values' keys."""
-    return _reductions(tuple(labels), tuple(float(v) for v in np.asarray(time)))
-
-
-def metrics_from_values(
-    keys: Sequence[str], values: np.ndarray, scenario: Scenario, *, wall_s: float, backend: str
-) -> dict:
-    """The ``metrics.json`` dict from the reductions of a run."""
-    v = dict(zip(keys, np.asarray(values, dtype=float).ravel(), strict=True))
+def metrics_from_values(values: dict, scenario: Scenario, *, wall_s: float, backend: str) -> dict:
+    """The ``metrics.json`` dict from the reductions of a run (key -> number)."""
+    v = {k: float(x) for k, x in values.items()}
+    keys = list(v)
     xi_true = scenario.camera.xi
     xi_final = complex(v["xi_final_re"], v["xi_final_im"])
     a_hat, th_hat = alpha_theta(xi_final)
@@ -118,6 +167,7 @@ def compute_metrics(
     command and of the torque vector, where the loop has them.
     """
     labels = list(signals)
-    fn, keys = reductions(labels, time)
-    (values,) = buffered(fn)(np.vstack([signals[k] for k in labels]))
-    return metrics_from_values(keys, values, scenario, wall_s=wall_s, backend=backend)
+    red = Reductions(labels, time, 1)
+    red.update(np.arange(len(time)), np.vstack([signals[k] for k in labels])[:, None, :])
+    values = {k: v[0] for k, v in red.values().items()}
+    return metrics_from_values(values, scenario, wall_s=wall_s, backend=backend)
