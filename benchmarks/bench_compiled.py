@@ -13,7 +13,7 @@ What is measured
        the scenario's initial state, parameters and substeps.
 
    Only the simulation call is timed.  The one-off cost of compiling (b) — the
-   first ``CompiledLoop.integrator`` call, which generates C code and runs the
+   first ``CompiledLoop.prepare`` call, which generates C code and runs the
    system compiler when JIT is on — is reported on its own line, and (b) is
    called once as a warm-up before the timed runs.  The script prints the best
    of ``--repeats`` for each, the speed-up (a)/(b) (target >= 150) and the
@@ -91,9 +91,10 @@ def bench_single(scenario: visctrl.Scenario, repeats: int) -> None:
     c = visctrl.batch.compiled_for(scenario)
     fuse_s = time.perf_counter() - start
     start = time.perf_counter()
-    c.integrator(T, substeps)
+    c.prepare()
     compile_s = time.perf_counter() - start
     x0_b, p_b = visctrl.batch.scenario_vectors(c, scenario)
+    substeps = substeps or c.substeps_for(T[1] - T[0], x0=x0_b, p=p_b)
     run_compiled(c, T, x0_b, p_b, substeps)  # warm-up (Runner buffers, caches)
 
     times_a, times_b = [], []
@@ -114,7 +115,7 @@ def bench_single(scenario: visctrl.Scenario, repeats: int) -> None:
     print(f"   compiled loop: jit = {c.jit}, substeps = {substeps}")
     print(
         f"   one-off: compiled_for (fuse blocks) {fuse_s:.3f} s, "
-        f"first integrator() (JIT compile) {compile_s:.3f} s"
+        f"first prepare() (JIT compile) {compile_s:.3f} s"
     )
     print(
         f"   (a) python-control {METHOD} rtol=atol={RTOL:g}: {best_a * 1e3:9.2f} ms   "

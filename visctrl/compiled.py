@@ -45,7 +45,7 @@ REFINE = 8
 
 #: RK4 steps per compiled chunk: large enough that the Python loop around it
 #: costs nothing, small enough that a chunk of a batch stays in cache.
-CHUNK_STEPS = 256
+CHUNK_STEPS = 512
 
 
 @functools.cache
@@ -351,13 +351,12 @@ class CompiledLoop:
             k = int(round((ts - time[0]) / dt))
             if 0 <= k < n:
                 fine[k : k + REFINE_STEPS] = True
-        segments, k = [], 0
-        while k < n:
-            j = k + 1
-            while j < n and fine[j] == fine[k]:
-                j += 1
-            segments.append((k, j, substeps * (REFINE if fine[k] else 1)))
-            k = j
+        edges = np.flatnonzero(np.diff(fine)) + 1
+        bounds = np.concatenate([[0], edges, [n]])
+        segments = [
+            (int(a), int(b), substeps * (REFINE if fine[a] else 1))
+            for a, b in zip(bounds[:-1], bounds[1:], strict=True)
+        ]
         return segments
 
     def _reason(self, t, h, x, c, crossed, p, x0) -> str:
