@@ -189,13 +189,13 @@ class BlockSystem(ct.NonlinearIOSystem):
         if params:
             values.update(params)
         super().__init__(
-            _Direct(block, "dynamics") if block.states else None,
+            _Direct(block, "dynamics"),
             _Direct(block, "output"),
             inputs=list(block.inputs),
             outputs=list(block.outputs),
+            states=list(block.states),
             name=block.name if name is None else name,
             params=values,
-            **({"states": list(block.states)} if block.states else {}),
         )
         self._threads = threading.local()
         self._pvec = block.param_vector(self.params)

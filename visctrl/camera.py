@@ -42,7 +42,11 @@ def camera_parameters(spec: CameraSpec) -> tuple[float, ...]:
 
 
 def camera(
-    spec: CameraSpec | None = None, arm: ArmSpec | None = None, *, name: str = "camera"
+    spec: CameraSpec | None = None,
+    arm: ArmSpec | None = None,
+    *,
+    noise_input: bool = False,
+    name: str = "camera",
 ) -> ct.NonlinearIOSystem:
     """Camera block ``q -> xs`` for the end point of ``arm``.
 
@@ -55,6 +59,10 @@ def camera(
         Physical or direct camera parameters (default: the paper's camera).
     arm : ArmSpec, optional
         The arm whose end point is imaged (default: the paper's arm).
+    noise_input : bool
+        Add inputs ``noise[0..1]`` (px) to the measured point, for disturbances
+        and pixel noise given as signals; the loop builders expose them as
+        the loop's inputs.
     name : str
         System name.
 
@@ -69,17 +77,20 @@ def camera(
     spec = CameraSpec() if spec is None else spec
     arm = ArmSpec() if arm is None else arm
     n = arm.n
-    t, ts, x, q, p = symbols(0, n, 4)
+    t, ts, x, u, p = symbols(0, n + (2 if noise_input else 0), 4)
+    q = u[:n]
     xs = complex_mul(p[0:2], forward_kinematics(q, arm.link_lengths)) + p[2:4]
+    if noise_input:
+        xs = xs + u[n:]
     block = Block(
         name,
         t=t,
         ts=ts,
         x=x,
-        u=q,
+        u=u,
         p=p,
         y=xs,
-        inputs=labels("q", n),
+        inputs=labels("q", n) + (labels("noise", 2) if noise_input else []),
         outputs=labels("xs", 2),
         params=("xi_re", "xi_im", "beta_0", "beta_1"),
         p_values=camera_parameters(spec),

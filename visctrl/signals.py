@@ -9,6 +9,7 @@ SIGNALS: dict[str, tuple[str, str]] = {
     "q": ("joint angles", "rad"),
     "dq": ("joint velocities", "rad/s"),
     "xs": ("measured screen position of the end point", "px"),
+    "noise": ("disturbance or pixel noise added to the measured position", "px"),
     "xsd": ("desired screen trajectory", "px"),
     "dxsd": ("derivative of the desired screen trajectory", "px/s"),
     "xi": ("estimate of xi = alpha exp(j theta), (real, imaginary)", "px/m"),
