@@ -17,11 +17,7 @@ the step's midpoint: the switch times of the blocks fall on step boundaries
 
 from __future__ import annotations
 
-import functools
 import math
-import os
-import shutil
-import tempfile
 import warnings
 from collections.abc import Callable
 
@@ -29,6 +25,7 @@ import casadi as ca
 import control as ct
 import numpy as np
 
+from . import jit
 from .block import SimulationError, buffered
 from .fusion import AlgebraicLoopError, Fusion
 
@@ -48,35 +45,9 @@ REFINE = 8
 CHUNK_STEPS = 512
 
 
-@functools.cache
 def jit_available() -> bool:
-    """Whether a system C compiler is found for CasADi's JIT."""
-    return shutil.which(os.environ.get("CC", "gcc")) is not None or shutil.which("cc") is not None
-
-
-@functools.cache
-def _jit_directory() -> str:
-    # CasADi writes its generated C and objects to the working directory unless
-    # told otherwise, and a process killed mid-compile would leave them there.
-    path = os.path.join(tempfile.gettempdir(), f"visctrl-jit-{os.getuid()}")
-    os.makedirs(path, exist_ok=True)
-    return path + os.sep
-
-
-def _jit_options() -> dict:
-    if not jit_available():
-        return {}
-    cc = os.environ.get("CC") or ("gcc" if shutil.which("gcc") else "cc")
-    return {
-        "jit": True,
-        "compiler": "shell",
-        "jit_options": {
-            "compiler": cc,
-            "flags": ["-O2"],
-            "verbose": False,
-            "directory": _jit_directory(),
-        },
-    }
+    """Whether a system C compiler is found for compiled loops."""
+    return jit.compiler() is not None
 
 
 class CompiledLoop:
@@ -180,11 +151,16 @@ class CompiledLoop:
         return self._functions[key]
 
     def _function(self, name, ins, outs, in_names, out_names) -> ca.Function:
-        # Through the system C compiler, or CasADi's virtual machine if that fails.
+        # Through the system C compiler (and the private cache), or CasADi's
+        # virtual machine if the compiler fails; an unsafe cache folder and an
+        # interrupt are not failures of the compiler, and go up.
+        fn = ca.Function(name, ins, outs, in_names, out_names)
         if self.jit:
             try:
-                return ca.Function(name, ins, outs, in_names, out_names, _jit_options())
-            except RuntimeError as err:  # pragma: no cover - depends on the machine
+                return jit.compiled_function(fn)
+            except jit.CacheError:
+                raise
+            except (RuntimeError, OSError) as err:
                 warnings.warn(
                     f"JIT compilation failed ({str(err).splitlines()[0][:80]}); "
                     f"using CasADi's virtual machine",
@@ -192,7 +168,7 @@ class CompiledLoop:
                     stacklevel=3,
                 )
                 self.jit = False
-        return ca.Function(name, ins, outs, in_names, out_names)
+        return fn
 
     def prepare(self) -> None:
         """Compile now (the first run would otherwise pay for it)."""

@@ -1,0 +1,107 @@
+"""The JIT cache: private, keyed by the C source, written atomically, no shell."""
+
+from __future__ import annotations
+
+import os
+import subprocess
+
+import casadi as ca
+import numpy as np
+import pytest
+
+import visctrl as vc
+from visctrl import jit
+
+
+def _square() -> ca.Function:
+    x = ca.SX.sym("x", 2)
+    return ca.Function("square_test", [x], [x * x])
+
+
+@pytest.fixture
+def cache(tmp_path, monkeypatch):
+    path = tmp_path / "cache"
+    monkeypatch.setenv("VISCTRL_CACHE_DIR", str(path))
+    return path
+
+
+pytestmark = pytest.mark.skipif(jit.compiler() is None, reason="no C compiler")
+
+
+def test_compiles_into_a_private_folder_and_reuses_it(cache, monkeypatch):
+    fn = jit.compiled_function(_square())
+    np.testing.assert_allclose(np.array(fn([3.0, 4.0])).ravel(), [9.0, 16.0])
+    assert oct(cache.stat().st_mode & 0o777) == "0o700"
+    objects = list(cache.glob("*.so"))
+    assert len(objects) == 1 and not list(cache.glob("tmp*"))
+
+    def no_compiler(*args, **kwargs):
+        raise AssertionError("the compiler ran again")
+
+    monkeypatch.setattr(subprocess, "run", no_compiler)
+    again = jit.compiled_function(_square())
+    np.testing.assert_allclose(np.array(again([1.0, 2.0])).ravel(), [1.0, 4.0])
+    assert jit.clear_cache() == 1 and not list(cache.iterdir())
+
+
+def test_a_folder_others_can_write_is_refused(cache):
+    cache.mkdir(mode=0o700)
+    os.chmod(cache, 0o777)
+    with pytest.raises(jit.CacheError, match="writable by group or others"):
+        jit.compiled_function(_square())
+    os.chmod(cache, 0o720)
+    with pytest.raises(jit.CacheError, match="writable by group or others"):
+        jit.cache_dir()
+
+
+@pytest.mark.skipif(os.getuid() != 0, reason="needs root to give a folder to another user")
+def test_a_folder_of_another_user_is_refused(cache):
+    cache.mkdir(mode=0o700)
+    os.chown(cache, 65534, 65534)
+    with pytest.raises(jit.CacheError, match="owned by uid 65534"):
+        jit.compiled_function(_square())
+
+
+def test_a_symbolic_link_is_refused(cache, tmp_path):
+    real = tmp_path / "elsewhere"
+    real.mkdir(mode=0o700)
+    cache.symlink_to(real)
+    with pytest.raises(jit.CacheError, match="symbolic link"):
+        jit.cache_dir()
+
+
+def test_a_path_with_spaces_and_shell_characters_runs_nothing(tmp_path, monkeypatch):
+    odd = tmp_path / "a b;touch INJECTED;c $(touch INJECTED2)"
+    monkeypatch.setenv("VISCTRL_CACHE_DIR", str(odd))
+    monkeypatch.chdir(tmp_path)
+    fn = jit.compiled_function(_square())
+    np.testing.assert_allclose(np.array(fn([2.0, 0.5])).ravel(), [4.0, 0.25])
+    assert list(odd.glob("*.so"))
+    planted = [p for p in tmp_path.rglob("INJECTED*")]
+    assert planted == [] and not os.path.exists("INJECTED")
+
+
+def test_stale_temporary_files_are_removed(cache):
+    cache.mkdir(mode=0o700)
+    stale = cache / "tmp-left-over.c"
+    stale.write_text("int x;")
+    os.utime(stale, (0, 0))
+    jit.compiled_function(_square())
+    assert not stale.exists()
+
+
+def test_an_interrupt_while_compiling_is_not_swallowed(cache, monkeypatch):
+    def interrupted(*args, **kwargs):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(subprocess, "run", interrupted)
+    with pytest.raises(KeyboardInterrupt):
+        vc.compile(vc.kinematic_loop()).prepare()
+
+
+def test_a_failing_compiler_falls_back_to_the_virtual_machine(cache, monkeypatch):
+    monkeypatch.setenv("CC", "false")
+    c = vc.compile(vc.kinematic_loop())
+    with pytest.warns(RuntimeWarning, match="JIT compilation failed"):
+        c.prepare()
+    assert not c.jit

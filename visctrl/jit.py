@@ -1,0 +1,187 @@
+"""A private, persistent cache of compiled CasADi functions.
+
+CasADi generates C for a function; the system C compiler turns it into a
+shared object that is loaded into this process, so whoever can write that
+object can run code here.  The cache therefore lives in a folder of the user's
+own (``$VISCTRL_CACHE_DIR``, else ``$XDG_CACHE_HOME/visctrl/jit``, else
+``~/.cache/visctrl/jit``), created ``0700`` and refused unless it is a real
+folder owned by the user and writable by no one else.  Each object is named by
+a hash of its C source, the compiler and its flags, so a second process loads
+it in milliseconds; it is written under a temporary name in the same folder
+and renamed into place, so that a reader never sees half a file.  The compiler
+runs without a shell, its arguments a list, so no character of a path is
+interpreted.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import os
+import shutil
+import stat
+import subprocess
+import tempfile
+import time
+from pathlib import Path
+
+import casadi as ca
+
+__all__ = ["CacheError", "cache_dir", "clear_cache", "compiled_function", "compiler"]
+
+#: Flags of every compiled object.
+FLAGS = ("-O2", "-shared", "-fPIC")
+
+#: Temporary files older than this (s) are left over from a killed process.
+_STALE_S = 3600.0
+
+
+class CacheError(RuntimeError):
+    """The JIT cache folder is not safe to use (the message says why and where)."""
+
+
+def compiler() -> str | None:
+    """The system C compiler (``$CC``, else ``gcc``, else ``cc``), or ``None``."""
+    for name in (os.environ.get("CC"), "gcc", "cc"):
+        if name and shutil.which(name):
+            return shutil.which(name)
+    return None
+
+
+def cache_dir(create: bool = True) -> Path:
+    """The cache folder, checked to be private to this user.
+
+    Raises
+    ------
+    CacheError
+        If it is not a folder, is a symbolic link, belongs to another user, or
+        is writable by group or others.
+    """
+    env = os.environ.get("VISCTRL_CACHE_DIR")
+    if env:
+        path = Path(env)
+    else:
+        base = os.environ.get("XDG_CACHE_HOME") or os.path.join(Path.home(), ".cache")
+        path = Path(base) / "visctrl" / "jit"
+    if create and not path.exists():
+        path.parent.mkdir(parents=True, exist_ok=True)
+        try:
+            path.mkdir(mode=0o700)
+        except FileExistsError:
+            pass
+    _check_private(path)
+    return path
+
+
+def _check_private(path: Path) -> None:
+    try:
+        st = os.lstat(path)
+    except FileNotFoundError:
+        raise CacheError(f"JIT cache {path}: does not exist") from None
+    if stat.S_ISLNK(st.st_mode) or not stat.S_ISDIR(st.st_mode):
+        raise CacheError(f"JIT cache {path}: not a folder (or a symbolic link); refusing it")
+    if st.st_uid != os.getuid():
+        raise CacheError(
+            f"JIT cache {path}: owned by uid {st.st_uid}, not by you ({os.getuid()}); "
+            f"refusing to load code from it (set VISCTRL_CACHE_DIR to a folder of yours)"
+        )
+    if st.st_mode & (stat.S_IWGRP | stat.S_IWOTH):
+        raise CacheError(
+            f"JIT cache {path}: writable by group or others (mode {stat.S_IMODE(st.st_mode):o}); "
+            f"refusing to load code from it (chmod 700 it, or set VISCTRL_CACHE_DIR)"
+        )
+
+
+def _check_object(path: Path) -> None:
+    st = os.lstat(path)
+    if not stat.S_ISREG(st.st_mode) or st.st_uid != os.getuid():
+        raise CacheError(f"JIT cache {path}: not a regular file of yours; refusing to load it")
+    if st.st_mode & (stat.S_IWGRP | stat.S_IWOTH):
+        raise CacheError(f"JIT cache {path}: writable by group or others; refusing to load it")
+
+
+def clear_cache() -> int:
+    """Remove every compiled object and temporary file; return how many files went."""
+    path = cache_dir(create=False) if _exists() else None
+    if path is None:
+        return 0
+    count = 0
+    for entry in path.iterdir():
+        if entry.is_file() and (entry.suffix in (".so", ".c") or entry.name.startswith("tmp")):
+            entry.unlink()
+            count += 1
+    return count
+
+
+def _exists() -> bool:
+    try:
+        cache_dir(create=False)
+    except CacheError as err:
+        if "does not exist" in str(err):
+            return False
+        raise
+    return True
+
+
+def _remove_stale(path: Path) -> None:
+    now = time.time()
+    for entry in path.glob("tmp*"):
+        try:
+            if now - entry.lstat().st_mtime > _STALE_S:
+                entry.unlink()
+        except OSError:  # pragma: no cover - raced by another process
+            pass
+
+
+def compiled_function(fn: ca.Function) -> ca.Function:
+    """``fn`` compiled through the system C compiler, from the cache if it is there.
+
+    Raises
+    ------
+    CacheError
+        If the cache folder is not private.
+    RuntimeError
+        If there is no compiler or it fails (the caller may fall back to
+        CasADi's virtual machine); ``KeyboardInterrupt`` is never caught.
+    """
+    cc = compiler()
+    if cc is None:
+        raise RuntimeError("no C compiler found")
+    gen = ca.CodeGenerator(f"{fn.name()}.c", {"with_header": False})
+    gen.add(fn)
+    source = gen.dump()
+    key = hashlib.sha256(
+        "\0".join([source, os.path.basename(cc), *FLAGS, ca.__version__]).encode()
+    ).hexdigest()[:32]
+    folder = cache_dir()
+    target = folder / f"{fn.name()}-{key}.so"
+    if not target.exists():
+        _remove_stale(folder)
+        _build(cc, source, folder, target)
+    _check_object(target)
+    return ca.external(fn.name(), str(target))
+
+
+def _build(cc: str, source: str, folder: Path, target: Path) -> None:
+    fd, src = tempfile.mkstemp(prefix="tmp-", suffix=".c", dir=folder)
+    obj = src[:-2] + ".so"
+    try:
+        with os.fdopen(fd, "w") as fh:
+            fh.write(source)
+        proc = subprocess.run(
+            [cc, *FLAGS, src, "-o", obj, "-lm"],
+            stdin=subprocess.DEVNULL,
+            capture_output=True,
+            text=True,
+            check=False,
+        )
+        if proc.returncode != 0:
+            first = (proc.stderr.strip().splitlines() or ["no message"])[0][:120]
+            raise RuntimeError(f"the C compiler failed ({first})")
+        os.chmod(obj, 0o700)
+        os.replace(obj, target)
+    finally:
+        for leftover in (src, obj):
+            try:
+                os.unlink(leftover)
+            except FileNotFoundError:
+                pass
