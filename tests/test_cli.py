@@ -1,10 +1,15 @@
-"""The command line: outputs, and one-line errors with a non-zero exit."""
+"""The command line: outputs, and one-line errors with a non-zero exit.
+
+The commands run in this process through ``visctrl.cli.main(argv)``; one test
+starts the installed command as a user would.
+"""
 
 import csv
 import json
 import re
 import subprocess
 import sys
+from types import SimpleNamespace
 
 import pytest
 
@@ -20,10 +25,19 @@ atol = 1e-8
 """
 
 
-def _run_cli(*args):
-    return subprocess.run(
-        [sys.executable, "-m", "visctrl", *args], capture_output=True, text=True, timeout=300
-    )
+@pytest.fixture
+def run_cli(capsys):
+    """``visctrl ARGS`` in this process: exit code and what it printed."""
+
+    def run(*args):
+        try:
+            code = main([str(a) for a in args])
+        except SystemExit as exit_:  # argparse's own exits
+            code = exit_.code
+        out = capsys.readouterr()
+        return SimpleNamespace(returncode=code, stdout=out.out, stderr=out.err)
+
+    return run
 
 
 def test_simulate_writes_signals_and_metrics(tmp_path):
@@ -96,7 +110,7 @@ def test_reproduce_writes_both_cases_with_figures(tmp_path):
         ("[arm]\ndq0 = [1e300, 0.0]\n[robot]\nmodel = 'dynamic'\n", "integration failed"),
     ],
 )
-def test_bad_scenario_is_one_line_error(tmp_path, body, key):
+def test_bad_scenario_is_one_line_error(tmp_path, run_cli, body, key):
     f = tmp_path / "bad.toml"
     text = SHORT.replace("[arm]\nlink_lengths = [0.3, 0.21]\n", "")
     if "[arm]" in body:
@@ -104,7 +118,7 @@ def test_bad_scenario_is_one_line_error(tmp_path, body, key):
     else:
         text = "[arm]\nlink_lengths = [0.3, 0.21]\n" + text
     f.write_text(text + body)
-    proc = _run_cli("simulate", str(f), "--out", str(tmp_path / "o"), "--no-figures")
+    proc = run_cli("simulate", str(f), "--out", str(tmp_path / "o"), "--no-figures")
     assert proc.returncode != 0
     lines = proc.stderr.strip().splitlines()
     assert len(lines) == 1, proc.stderr
@@ -112,17 +126,17 @@ def test_bad_scenario_is_one_line_error(tmp_path, body, key):
     assert key in lines[0]
 
 
-def test_missing_file_and_bad_toml(tmp_path):
-    proc = _run_cli("simulate", str(tmp_path / "nope.toml"), "--out", str(tmp_path / "o"))
+def test_missing_file_and_bad_toml(tmp_path, run_cli):
+    proc = run_cli("simulate", str(tmp_path / "nope.toml"), "--out", str(tmp_path / "o"))
     assert proc.returncode != 0 and "nope.toml" in proc.stderr and "Traceback" not in proc.stderr
     f = tmp_path / "broken.toml"
     f.write_text("[camera\n")
-    proc = _run_cli("simulate", str(f), "--out", str(tmp_path / "o"))
+    proc = run_cli("simulate", str(f), "--out", str(tmp_path / "o"))
     assert proc.returncode != 0 and "TOML" in proc.stderr
     assert len(proc.stderr.strip().splitlines()) == 1
 
 
-def test_singular_during_run_says_when_and_where(tmp_path):
+def test_singular_during_run_says_when_and_where(tmp_path, run_cli):
     # A point across the base: the end point's path runs through the inner
     # rim of the workspace, where q2 passes pi.
     f = tmp_path / "sing.toml"
@@ -132,7 +146,7 @@ def test_singular_during_run_says_when_and_where(tmp_path):
         "[simulation]\nduration = 1.0\nrtol = 1e-8\natol = 1e-8\n"
     )
     out = tmp_path / "o"
-    proc = _run_cli("simulate", str(f), "--out", str(out), "--no-figures")
+    proc = run_cli("simulate", str(f), "--out", str(out), "--no-figures")
     assert proc.returncode != 0
     assert "Traceback" not in proc.stderr
     assert len(proc.stderr.strip().splitlines()) == 1
@@ -145,8 +159,10 @@ def test_singular_during_run_says_when_and_where(tmp_path):
     assert "singular" in m["failed"]
 
 
-def test_help_lists_commands():
-    proc = _run_cli("--help")
+def test_the_installed_command_answers_help():
+    proc = subprocess.run(
+        [sys.executable, "-m", "visctrl", "--help"], capture_output=True, text=True, timeout=120
+    )
     assert proc.returncode == 0
     assert "reproduce" in proc.stdout and "simulate" in proc.stdout
 
@@ -158,9 +174,9 @@ def test_help_lists_commands():
         ("[arm]\nlink_lengths = [1e308, 1e308]\n", "arm.link_lengths"),
     ],
 )
-def test_values_too_large_are_one_line_errors(tmp_path, text, key):
+def test_values_too_large_are_one_line_errors(tmp_path, run_cli, text, key):
     f = tmp_path / "big.toml"
     f.write_text(text)
-    proc = _run_cli("simulate", str(f), "--out", str(tmp_path / "o"), "--no-figures")
+    proc = run_cli("simulate", str(f), "--out", str(tmp_path / "o"), "--no-figures")
     lines = proc.stderr.strip().splitlines()
     assert proc.returncode != 0 and len(lines) == 1 and key in lines[0], proc.stderr
