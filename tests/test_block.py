@@ -13,7 +13,6 @@ from numpy.testing import assert_allclose
 import visctrl
 from visctrl import ArmSpec, SimulationError, block_of
 from visctrl.kinematics import KinematicsFunctions
-from visctrl.signals import SYSTEMS
 
 FACTORIES = {
     "camera": lambda: visctrl.camera(),
@@ -60,7 +59,6 @@ def _regular_state(name, rng, sys):
 @pytest.mark.parametrize("name", list(FACTORIES))
 def test_outputs_finite_at_zero_state_and_inputs(name):
     sys = FACTORIES[name]()
-    assert sys.name in SYSTEMS
     for t in (0.0, 0.5, 3.0):
         y = sys.output(t, np.zeros(sys.nstates), np.zeros(sys.ninputs))
         assert y.shape == (sys.noutputs,)

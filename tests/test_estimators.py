@@ -96,11 +96,27 @@ def test_bad_controller_tuning_names_the_key(key, value):
         vc.ControllerSpec(law="transpose-jacobian", **{key: value})
 
 
-def test_estimators_plug_into_any_controller():
-    for form in ("gradient", "rls", "least-squares"):
-        est = estimator(vc.IdentifierSpec(form=form))
-        assert est.input_labels == ["xs[0]", "xs[1]", "vel[0]", "vel[1]"]
-        assert est.output_labels == ["xi[0]", "xi[1]"]
+def test_least_squares_output_is_the_regression_of_z_on_w():
+    # xi = (tau S_zw - S_z conj(S_w)) / (tau S_ww - |S_w|^2) from the running
+    # sums, written here with complex numbers independently of the block.
+    spec = vc.IdentifierSpec(form="least-squares", guard=0.0)
+    est = estimator(spec)
+    rng = np.random.default_rng(5)
+    labels = est.state_labels
+    for _ in range(5):
+        x = rng.normal(size=est.nstates)
+        t = 0.2 + rng.random()
+        # A reachable state: tau S_ww >= |S_w|^2 (Cauchy-Schwarz).
+        w0, w1 = x[labels.index("int_w_0")], x[labels.index("int_w_1")]
+        x[labels.index("int_ww")] = (w0**2 + w1**2 + rng.random()) / (t - spec.t0)
+        s = dict(zip(labels, x, strict=True))
+        Sw = s["int_w_0"] + 1j * s["int_w_1"]
+        Szw = s["int_zw_0"] + 1j * s["int_zw_1"]
+        Sz = s["int_z_0"] + 1j * s["int_z_1"]
+        tau = t - spec.t0
+        expected = (tau * Szw - Sz * np.conj(Sw)) / (tau * s["int_ww"] - abs(Sw) ** 2)
+        y = est.output(t, x, np.zeros(4))
+        np.testing.assert_allclose(y[0] + 1j * y[1], expected, rtol=1e-12)
 
 
 @pytest.mark.parametrize("form", ["gradient", "rls"])

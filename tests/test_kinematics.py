@@ -170,14 +170,29 @@ def test_forward_kinematics_two_links_closed_form():
     assert_allclose(kin.position((0.0, np.pi)), (l1 - l2, 0.0), rtol=0, atol=1e-15)
 
 
-def test_symbolic_functions_agree_with_kinematics_functions():
+def test_kinematics_of_a_three_link_chain_against_the_closed_form():
+    # f = sum_i l_i (cos phi_i, sin phi_i), phi_i = q_1 + ... + q_i, and column k
+    # of J sums l_i (-sin phi_i, cos phi_i) over the links from k outwards.
     rng = np.random.default_rng(RNG_SEED)
     arm = _random_arm(rng, 3)
+    lengths = np.asarray(arm.link_lengths)
     fns = _dynamics_functions(arm)
     kin = KinematicsFunctions(arm.link_lengths)
     for q in rng.uniform(-np.pi, np.pi, (4, 3)):
-        assert_allclose(_num(fns["f"], q).ravel(), kin.position(q), rtol=1e-14, atol=1e-15)
-        assert_allclose(_num(fns["J"], q), kin.jacobian(q), rtol=1e-14, atol=1e-15)
+        phi = np.cumsum(q)
+        f = np.array([lengths @ np.cos(phi), lengths @ np.sin(phi)])
+        J = np.array(
+            [
+                [-(lengths[k:] @ np.sin(phi[k:])) for k in range(3)],
+                [lengths[k:] @ np.cos(phi[k:]) for k in range(3)],
+            ]
+        )
+        for position, jac in (
+            (_num(fns["f"], q).ravel(), _num(fns["J"], q)),
+            (kin.position(q), kin.jacobian(q)),
+        ):
+            assert_allclose(position, f, rtol=1e-13, atol=1e-15)
+            assert_allclose(jac, J, rtol=1e-13, atol=1e-15)
 
 
 # ----------------------------------------------------------------------------- inertia matrix
