@@ -1,0 +1,54 @@
+"""Result folders: new or refused, checked before work, marked complete, never mixed."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+
+from visctrl.folders import STATUS_FILE, OutputError, ResultFolder
+
+
+def _status(path):
+    return json.loads((path / STATUS_FILE).read_text())
+
+
+def test_a_new_folder_is_written_aside_and_marked_complete(tmp_path):
+    out = tmp_path / "res"
+    with ResultFolder(out) as work:
+        assert work != out and not out.exists()
+        (work / "a.txt").write_text("1")
+    assert (out / "a.txt").read_text() == "1"
+    assert _status(out) == {"complete": True, "reason": None}
+    assert [p.name for p in tmp_path.iterdir()] == ["res"]  # no staging left
+
+
+def test_a_folder_with_results_is_refused_unless_overwritten(tmp_path):
+    out = tmp_path / "res"
+    out.mkdir()
+    (out / "old.png").write_text("stale")
+    with pytest.raises(OutputError, match=r"^--out: .*already holds results.*--overwrite"):
+        ResultFolder(out)
+    with ResultFolder(out, overwrite=True) as work:
+        (work / "new.csv").write_text("x")
+    assert sorted(p.name for p in out.iterdir()) == ["new.csv", STATUS_FILE]
+
+
+def test_an_unwritable_place_is_found_before_any_work(tmp_path):
+    blocker = tmp_path / "file"
+    blocker.write_text("")
+    with pytest.raises(OutputError, match=r"^--out: cannot write into"):
+        ResultFolder(blocker / "res")
+
+
+@pytest.mark.parametrize(
+    "error, reason", [(KeyboardInterrupt, "interrupted"), (RuntimeError, "boom")]
+)
+def test_a_run_cut_short_keeps_what_it_had_and_says_so(tmp_path, error, reason):
+    out = tmp_path / "res"
+    with pytest.raises(error):
+        with ResultFolder(out) as work:
+            (work / "runs.csv").write_text("index\n0\n")
+            raise error("boom") if error is RuntimeError else error()
+    assert (out / "runs.csv").read_text() == "index\n0\n"
+    assert _status(out) == {"complete": False, "reason": reason}

@@ -1,0 +1,99 @@
+"""Result folders handled like data: new or refused, written aside, marked complete.
+
+A command's results are written into a staging folder beside the target
+(``.NAME.partial-XXXX``, created private), which is also the check that the
+target's parent is writable, before any work starts.  When the command ends,
+``status.json`` says whether the results are complete (and, if not, why) and
+the staging folder is renamed into place, so a folder never holds figures or
+summaries of an earlier run beside new data.  An existing folder with files is
+refused unless the command is told to overwrite it; it is then replaced whole.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import tempfile
+from pathlib import Path
+
+__all__ = ["OutputError", "ResultFolder", "STATUS_FILE"]
+
+#: The file that says whether a result folder is complete.
+STATUS_FILE = "status.json"
+
+
+class OutputError(OSError):
+    """The output folder cannot be used (the message names it and says why)."""
+
+
+class ResultFolder:
+    """A result folder being written: ``with ResultFolder(out) as work: ...``.
+
+    Inside the block, write into ``work`` (the staging folder).  On leaving it,
+    the folder is moved to ``out`` and marked complete, or, if the block
+    raised (an error, Ctrl-C), marked incomplete with the reason and moved to
+    ``out`` all the same, so that what was computed is kept.
+
+    Parameters
+    ----------
+    out : path
+        The result folder.
+    overwrite : bool
+        Replace an existing folder that holds files (refused otherwise).
+    option : str
+        How the folder was given, for messages (``--out``).
+
+    Raises
+    ------
+    OutputError
+        If ``out`` holds files and ``overwrite`` is false, is not a folder, or
+        its parent is not writable: before any work is done.
+    """
+
+    def __init__(self, out: str | os.PathLike, *, overwrite: bool = False, option: str = "--out"):
+        self.path = Path(out)
+        self.option = option
+        if self.path.exists() and not self.path.is_dir():
+            raise OutputError(f"{option}: {self.path} exists and is not a folder")
+        if self.path.is_dir() and any(self.path.iterdir()) and not overwrite:
+            raise OutputError(
+                f"{option}: {self.path} already holds results; choose a new folder or pass "
+                f"--overwrite"
+            )
+        parent = self.path.absolute().parent
+        try:
+            parent.mkdir(parents=True, exist_ok=True)
+            self.work = Path(tempfile.mkdtemp(prefix=f".{self.path.name}.partial-", dir=parent))
+        except OSError as err:
+            raise OutputError(
+                f"{option}: cannot write into {parent} ({err.strerror or err})"
+            ) from None
+        self.complete: bool | None = None
+
+    def __enter__(self) -> Path:
+        return self.work
+
+    def __exit__(self, kind, value, tb) -> bool:
+        if kind is None:
+            self.finish(True)
+        elif issubclass(kind, KeyboardInterrupt):
+            self.finish(False, "interrupted")
+        else:
+            self.finish(False, str(value) or kind.__name__)
+        return False
+
+    def finish(self, complete: bool, reason: str | None = None, **extra) -> Path:
+        """Mark the results (in)complete and move them to the target folder."""
+        status = {"complete": bool(complete), "reason": reason, **extra}
+        (self.work / STATUS_FILE).write_text(json.dumps(status, indent=2) + "\n")
+        self.work.chmod(0o755)
+        old = None
+        if self.path.exists():
+            old = Path(tempfile.mkdtemp(prefix=f".{self.path.name}.old-", dir=self.work.parent))
+            os.replace(self.path, old / "previous")
+        os.replace(self.work, self.path)
+        if old is not None:
+            shutil.rmtree(old, ignore_errors=True)
+        self.complete = bool(complete)
+        return self.path
