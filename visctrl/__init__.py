@@ -13,6 +13,7 @@ from .controllers import (
     transpose_jacobian_controller,
 )
 from .estimators import estimator, gradient_estimator, least_squares_estimator, rls_estimator
+from .fuse import FusedSystem, fuse
 from .identifier import algebraic_identifier, alpha_theta, xi_from_alpha_theta
 from .loops import (
     build_loop,
@@ -36,9 +37,12 @@ from .scenario import (
     SimulationSpec,
     load_scenario,
 )
-from .simulate import Result, simulate, simulate_loop
+from .simulate import Result, auto_method, simulate, simulate_loop
 
 __all__ = [
+    "FusedSystem",
+    "fuse",
+    "auto_method",
     "estimator",
     "gradient_estimator",
     "least_squares_estimator",

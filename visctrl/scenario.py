@@ -43,8 +43,8 @@ __all__ = [
 LAWS = ("algebraic-pi", "calibrated-pi", "nominal-pi", "transpose-jacobian")
 FORMS = ("paper", "double-integral", "gradient", "rls", "least-squares")
 MODELS = ("kinematic", "dynamic")
-BACKENDS = ("control", "compiled")
-METHODS = ("RK45", "RK23", "DOP853", "Radau", "BDF", "LSODA")
+BACKENDS = ("control", "fused", "compiled")
+METHODS = ("auto", "RK45", "RK23", "DOP853", "Radau", "BDF", "LSODA")
 VELOCITY_SOURCES = ("measured", "command")
 
 #: The reference must stay this fraction of the arm's total reach inside the annulus.
@@ -410,6 +410,12 @@ class RobotSpec:
 class SimulationSpec:
     """Horizon, output step and integrator settings.
 
+    ``method = 'auto'`` (python-control and fused back ends): DOP853, or Radau
+    on the fused loop with its CasADi Jacobian where the loop's fastest mode
+    times ``dt`` exceeds 1 (:func:`visctrl.simulate.auto_method`); any other
+    ``solve_ivp`` method is used as given.  ``backend = 'fused'``: as
+    ``'control'``, on the loop fused into one system (:func:`visctrl.fuse`).
+
     ``backend = 'control'``: python-control's ``input_output_response`` with
     ``method``, ``rtol``, ``atol``.  ``backend = 'compiled'``: the fused CasADi
     loop with fixed-step RK4, ``substeps`` steps per output step ``dt``.
@@ -417,7 +423,7 @@ class SimulationSpec:
 
     duration: float = 6.0
     dt: float = 0.001
-    method: str = "DOP853"
+    method: str = "auto"
     rtol: float = 1e-10
     atol: float = 1e-10
     backend: str = "control"
