@@ -25,6 +25,14 @@ from .loops import (
 )
 from .metrics import compute_metrics, tracking_error
 from .reference import reference
+from .registry import (
+    get_estimator,
+    get_law,
+    register_estimator,
+    register_law,
+    unregister_estimator,
+    unregister_law,
+)
 from .scenario import (
     ArmSpec,
     CameraSpec,
@@ -50,6 +58,12 @@ __all__ = [
     "nominal_pi_controller",
     "transpose_jacobian_controller",
     "loop_values",
+    "register_law",
+    "register_estimator",
+    "unregister_law",
+    "unregister_estimator",
+    "get_law",
+    "get_estimator",
     "AlgebraicLoopError",
     "BatchRun",
     "CompiledLoop",

@@ -12,7 +12,8 @@ import numpy as np
 
 from .block import SimulationError
 from .output import summary_table, write_run
-from .scenario import BACKENDS, LAWS, Scenario, ScenarioError, load_scenario
+from .registry import estimators, law_names, laws
+from .scenario import BACKENDS, Scenario, ScenarioError, load_scenario
 from .simulate import simulate
 
 __all__ = ["main"]
@@ -110,7 +111,7 @@ def _parser() -> argparse.ArgumentParser:
         "--law",
         default=None,
         metavar="LAW[,LAW...]",
-        help=f"control law(s) to sweep, comma-separated, from {', '.join(LAWS)} "
+        help=f"control law(s) to sweep, comma-separated, from {', '.join(law_names())} "
         "(default: the scenario's); the figures overlay them",
     )
     sw.add_argument("--no-figures", action="store_true", help="skip the PNG figures")
@@ -118,17 +119,27 @@ def _parser() -> argparse.ArgumentParser:
     cmp_ = sub.add_parser(
         "compare",
         help="run every controller and estimator on a scenario, side by side",
-        description=(
-            "Run the algebraic PI law with every estimator (paper, double-integral, "
-            "least-squares, gradient, rls) and the calibrated, nominal and transpose-Jacobian "
-            "laws on one scenario; write comparison.csv, comparison.md and overlaid figures."
-        ),
+        description=_compare_description(),
     )
     cmp_.add_argument("scenario", type=Path, help="scenario TOML file (schema: docs/scenario.md)")
     cmp_.add_argument("--out", type=Path, required=True, help="output folder")
     cmp_.add_argument("--no-figures", action="store_true", help="skip the PNG figures")
     _backend_option(cmp_)
     return p
+
+
+def _compare_description() -> str:
+    # From the registry, so that registered laws and estimators are listed too.
+    estimating = [law.name for law in laws() if law.uses_estimate]
+    others = [law.name for law in laws() if not law.uses_estimate]
+    exact = [e.name for e in estimators() if e.exact]
+    adaptive = [e.name for e in estimators() if not e.exact]
+    text = f"Run each law that uses the estimate of xi ({', '.join(estimating)}) with every "
+    text += f"estimator (exact: {', '.join(exact) or 'none'}; "
+    text += f"asymptotic: {', '.join(adaptive) or 'none'})"
+    if others:
+        text += f", and the laws {', '.join(others)}"
+    return text + ", on one scenario; write comparison.csv, comparison.md and overlaid figures."
 
 
 def _backend_option(parser):
@@ -186,7 +197,7 @@ def _simulate(args) -> int:
 
 
 def _sweep(args) -> int:
-    from .sweep import parse_range, random_cases, run_sweep, theta_grid
+    from .sweep import parse_laws, parse_range, random_cases, run_sweep, theta_grid
 
     base = load_scenario(args.scenario).replace(simulation={"backend": "compiled"})
     if not (math.isfinite(args.tol) and args.tol > 0):
@@ -214,22 +225,16 @@ def _sweep(args) -> int:
             "scale_range": args.scale_range,
             "depth_range": args.depth_range,
         }
-    laws = None
+    chosen = None
     if args.law is not None:
-        laws = [law.strip() for law in args.law.split(",") if law.strip()]
-        unknown = [law for law in laws if law not in LAWS]
-        if unknown or not laws:
-            raise ScenarioError(
-                f"--law: unknown law {', '.join(map(repr, unknown)) or repr(args.law)}; "
-                f"expected {', '.join(LAWS)}"
-            )
-        describe["laws"] = laws
+        chosen = parse_laws(args.law, "--law")
+        describe["laws"] = chosen
     summary = run_sweep(
         base,
         overrides,
         varied,
         args.out,
-        laws=laws,
+        laws=chosen,
         tol=args.tol,
         chunk=args.chunk,
         scheduler=args.scheduler,

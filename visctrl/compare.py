@@ -11,7 +11,8 @@ import numpy as np
 
 from .block import SimulationError
 from .metrics import tracking_error, xi_error
-from .scenario import FORMS, Scenario, ScenarioError
+from .registry import estimators, laws
+from .scenario import Scenario, ScenarioError
 from .simulate import Result, simulate
 
 __all__ = ["Combination", "combinations", "settling_time", "run_compare", "COLUMNS"]
@@ -32,9 +33,6 @@ COLUMNS = (
     "failed",
 )
 
-#: Laws that use the estimate of xi (the others ignore the estimator).
-ESTIMATING_LAWS = ("algebraic-pi",)
-
 
 @dataclass(frozen=True)
 class Combination:
@@ -49,16 +47,27 @@ class Combination:
 def combinations(scenario: Scenario) -> list[Combination]:
     """Every law and estimator combination that applies to ``scenario``.
 
-    The algebraic PI law with each estimator, then the calibrated, nominal
-    and transpose-Jacobian laws (which do not use the estimate; the
-    identifier of ``scenario`` still runs beside them).
+    The registry's laws in order, each law that uses the estimate with every
+    estimator (``law + form``), each other law once (the identifier of
+    ``scenario`` still runs beside it); laws that do not run on
+    ``scenario.robot.model`` are left out.
+
+    Examples
+    --------
+    >>> [c.label for c in combinations(Scenario.paper())][:2]
+    ['algebraic-pi + paper', 'algebraic-pi + double-integral']
     """
     out = []
-    for form in FORMS:
-        sc = _variant(scenario, controller={"law": "algebraic-pi"}, identifier={"form": form})
-        out.append(Combination(f"algebraic-pi + {form}", "algebraic-pi", form, sc))
-    for law in ("calibrated-pi", "nominal-pi", "transpose-jacobian"):
-        out.append(Combination(law, law, None, _variant(scenario, controller={"law": law})))
+    for law in laws():
+        if scenario.robot.model not in law.models:
+            continue
+        if not law.uses_estimate:
+            sc = _variant(scenario, controller={"law": law.name})
+            out.append(Combination(law.name, law.name, None, sc))
+            continue
+        for est in estimators():
+            sc = _variant(scenario, controller={"law": law.name}, identifier={"form": est.name})
+            out.append(Combination(f"{law.name} + {est.name}", law.name, est.name, sc))
     return out
 
 

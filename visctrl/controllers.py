@@ -21,7 +21,9 @@ __all__ = [
     "transpose_parameters",
     "joint_pd",
     "pi_parameters",
+    "pi_initial_state",
     "joint_pd_parameters",
+    "joint_pd_initial_state",
 ]
 
 
@@ -31,9 +33,19 @@ def pi_parameters(spec: ControllerSpec, xi: complex | None = None) -> tuple[floa
     return values if xi is None else values + (xi.real, xi.imag)
 
 
+def pi_initial_state(spec: ControllerSpec) -> np.ndarray:
+    """Initial state ``int_err_0..1`` of the PI block: zero."""
+    return np.zeros(2)
+
+
 def joint_pd_parameters(robot: RobotSpec) -> tuple[float, ...]:
     """Runtime parameters ``(kp..., kv...)`` of the joint PD block."""
     return (*robot.kp, *robot.kv)
+
+
+def joint_pd_initial_state(arm: ArmSpec) -> np.ndarray:
+    """Initial state ``qd[i]`` of the joint PD block: the arm's ``q0``."""
+    return np.asarray(arm.q0, dtype=float)
 
 
 def _pi_block(spec: ControllerSpec, xi_input: bool, xi_true: complex, name: str):
@@ -65,7 +77,7 @@ def _pi_block(spec: ControllerSpec, xi_input: bool, xi_true: complex, name: str)
         outputs=labels("u", 2),
         params=params,
         p_values=values,
-        x0=np.zeros(2),
+        x0=pi_initial_state(spec),
     ).iosys()
 
 
@@ -282,7 +294,7 @@ def joint_pd(
         outputs=labels("tau", n) + labels("dqd", n),
         params=[f"kp_{i}" for i in range(n)] + [f"kv_{i}" for i in range(n)],
         p_values=joint_pd_parameters(robot),
-        x0=arm.q0,
+        x0=joint_pd_initial_state(arm),
         checks=(singularity_check(name, q, arm.link_lengths, source="input"),),
     )
     return block.iosys()

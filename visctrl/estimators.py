@@ -28,14 +28,7 @@ import numpy as np
 
 from .block import Block, symbols
 from .camera import complex_mul, complex_mul_conj
-from .identifier import (
-    ALGEBRAIC_FORMS,
-    ALGEBRAIC_PARAMS,
-    algebraic_identifier,
-    guarded_ratio,
-    identifier_initial_state,
-    identifier_parameters,
-)
+from .identifier import ALGEBRAIC_PARAMS, guarded_ratio, identifier_parameters
 from .scenario import IdentifierSpec
 from .signals import labels
 
@@ -44,8 +37,11 @@ __all__ = [
     "estimator_parameters",
     "estimator_initial_state",
     "least_squares_estimator",
+    "least_squares_initial_state",
     "gradient_estimator",
     "rls_estimator",
+    "adaptive_parameters",
+    "adaptive_initial_state",
 ]
 
 _ADAPTIVE_PARAMS = (
@@ -59,10 +55,16 @@ _ADAPTIVE_PARAMS = (
 )
 
 
-def estimator_parameters(spec: IdentifierSpec, z_ref=(0.0, 0.0)) -> tuple[float, ...]:
-    """Runtime parameters of the estimator block of ``spec.form``."""
-    if spec.form in ALGEBRAIC_FORMS or spec.form == "least-squares":
-        return identifier_parameters(spec, z_ref)
+def least_squares_initial_state(spec: IdentifierSpec) -> np.ndarray:
+    """Initial state of the least-squares block: zero sums, the held value at the prior.
+
+    Its parameters are the algebraic identifier's (:func:`identifier_parameters`).
+    """
+    return np.array([0.0] * 9 + [spec.prior.real, spec.prior.imag])
+
+
+def adaptive_parameters(spec: IdentifierSpec, z_ref=(0.0, 0.0)) -> tuple[float, ...]:
+    """Runtime parameters of the gradient and RLS blocks (names ``_ADAPTIVE_PARAMS``)."""
     return (
         spec.t0,
         spec.filter_rate,
@@ -73,24 +75,34 @@ def estimator_parameters(spec: IdentifierSpec, z_ref=(0.0, 0.0)) -> tuple[float,
     )
 
 
+def adaptive_initial_state(spec: IdentifierSpec, *, rls: bool) -> np.ndarray:
+    """Initial state of the gradient and RLS blocks: zero filters, the estimate at the prior.
+
+    RLS (``rls``) adds its gain ``P``, starting at ``p0``.
+    """
+    x0 = [0.0] * 4 + [spec.prior.real, spec.prior.imag]
+    return np.array(x0 + [spec.p0] if rls else x0)
+
+
+def estimator_parameters(spec: IdentifierSpec, z_ref=(0.0, 0.0)) -> tuple[float, ...]:
+    """Runtime parameters of the estimator block of ``spec.form`` (from its registry entry)."""
+    from .registry import get_estimator
+
+    return tuple(get_estimator(spec.form).values(spec, z_ref)[0])
+
+
 def estimator_initial_state(spec: IdentifierSpec) -> np.ndarray:
-    """Initial state of the estimator block of ``spec.form``."""
-    prior = (spec.prior.real, spec.prior.imag)
-    if spec.form in ALGEBRAIC_FORMS:
-        return identifier_initial_state(spec)
-    if spec.form == "least-squares":
-        return np.array([0.0] * 9 + list(prior))
-    x0 = [0.0] * 4 + list(prior)
-    return np.array(x0 + [spec.p0] if spec.form == "rls" else x0)
+    """Initial state of the estimator block of ``spec.form`` (from its registry entry)."""
+    from .registry import get_estimator
+
+    return np.asarray(get_estimator(spec.form).values(spec, (0.0, 0.0))[1], dtype=float)
 
 
-def _block(name, spec, velocity_signal, z_ref, **kw):
+def _block(name, velocity_signal, **kw):
     return Block(
         name,
         inputs=labels("xs", 2) + labels(velocity_signal, 2),
         outputs=labels("xi", 2),
-        p_values=estimator_parameters(spec, z_ref),
-        x0=estimator_initial_state(spec),
         **kw,
     ).iosys()
 
@@ -131,9 +143,7 @@ def least_squares_estimator(
     states = ("w_0", "w_1", "int_w_0", "int_w_1", "int_ww", "int_zw_0", "int_zw_1")
     return _block(
         name,
-        spec,
         velocity_signal,
-        z_ref,
         t=t,
         ts=ts,
         x=x,
@@ -143,6 +153,8 @@ def least_squares_estimator(
         y=xi,
         states=states + ("int_z_0", "int_z_1", "hold_0", "hold_1"),
         params=ALGEBRAIC_PARAMS,
+        p_values=identifier_parameters(spec, z_ref),
+        x0=least_squares_initial_state(spec),
         switch_times=(spec.t0, spec.t0 + spec.delta),
     )
 
@@ -171,9 +183,7 @@ def _adaptive(spec, z_ref, velocity_signal, name, rls: bool):
     )
     return _block(
         name,
-        spec,
         velocity_signal,
-        z_ref,
         t=t,
         ts=ts,
         x=x,
@@ -183,6 +193,8 @@ def _adaptive(spec, z_ref, velocity_signal, name, rls: bool):
         y=xi,
         states=states,
         params=_ADAPTIVE_PARAMS,
+        p_values=adaptive_parameters(spec, z_ref),
+        x0=adaptive_initial_state(spec, rls=rls),
         switch_times=(spec.t0,),
     )
 
@@ -236,19 +248,17 @@ def estimator(
     velocity_signal: str = "vel",
     name: str = "identifier",
 ) -> ct.NonlinearIOSystem:
-    """The estimator block of ``spec.form`` (any of ``IdentifierSpec`` forms).
+    """The estimator block of ``spec.form``: the factory of its registry entry.
+
+    Any form of :func:`visctrl.registry.estimator_names`, including registered ones.
 
     Examples
     --------
     >>> estimator(IdentifierSpec(form="rls")).name
     'identifier'
     """
+    from .registry import get_estimator
+
     spec = IdentifierSpec() if spec is None else spec
-    factory = {
-        "paper": algebraic_identifier,
-        "double-integral": algebraic_identifier,
-        "least-squares": least_squares_estimator,
-        "gradient": gradient_estimator,
-        "rls": rls_estimator,
-    }[spec.form]
-    return factory(spec, z_ref=z_ref, velocity_signal=velocity_signal, name=name)
+    entry = get_estimator(spec.form)
+    return entry.factory(spec, z_ref=z_ref, velocity_signal=velocity_signal, name=name)

@@ -2,24 +2,17 @@
 
 from __future__ import annotations
 
+from collections.abc import Callable
+
 import control as ct
 import numpy as np
 
 from .arm import dynamic_arm, kinematic_arm
 from .camera import camera, camera_parameters
-from .controllers import (
-    calibrated_pi_controller,
-    joint_pd,
-    joint_pd_parameters,
-    nominal_pi_controller,
-    pi_controller,
-    pi_parameters,
-    transpose_jacobian_controller,
-    transpose_parameters,
-)
-from .estimators import estimator, estimator_initial_state, estimator_parameters
+from .controllers import joint_pd, joint_pd_initial_state, joint_pd_parameters
 from .kinematics import kinematics_functions
 from .reference import reference, reference_parameters
+from .registry import Law, get_estimator, get_law
 from .scenario import Scenario
 from .signals import labels
 
@@ -33,24 +26,151 @@ __all__ = [
     "first_measurement",
 ]
 
+# The order of the signals in a loop's outputs (and in signals.csv).
+_OUTPUT_ORDER = ("xs", "xsd", "dxsd", "xi", "u", "vel", "q", "dq", "tau", "dqd")
+
+
+def _size(signal: str, n: int) -> int:
+    return n if signal in ("q", "dq", "dqd", "tau") else 2
+
+
+def _kinds(names) -> set[str]:
+    return {name.split("[", 1)[0] for name in names}
+
+
+def _law(scenario: Scenario) -> Law:
+    law = get_law(scenario.controller.law)
+    if scenario.robot.model not in law.models:
+        raise ValueError(
+            f"controller.law: {law.name!r} does not run on robot.model {scenario.robot.model!r}"
+        )
+    return law
+
 
 def _joint_pd_used(scenario: Scenario) -> bool:
-    return scenario.robot.model == "dynamic" and scenario.controller.law != "transpose-jacobian"
+    return scenario.robot.model == "dynamic" and not _law(scenario).joint_space
+
+
+def _arm_initial_state(scenario: Scenario) -> np.ndarray:
+    arm = scenario.arm
+    if scenario.robot.model == "dynamic":
+        return np.concatenate([arm.q0, arm.dq0])
+    return np.asarray(arm.q0)
+
+
+def _arm(scenario: Scenario) -> ct.InputOutputSystem:
+    if scenario.robot.model == "dynamic":
+        return dynamic_arm(scenario.arm)
+    command = "joint" if _law(scenario).joint_space else "cartesian"
+    return kinematic_arm(scenario.arm, command=command)
+
+
+def _velocity_signal(scenario: Scenario) -> str:
+    return "vel" if scenario.identifier.velocity == "measured" else "u"
+
+
+def _identifier(scenario: Scenario) -> ct.InputOutputSystem:
+    entry = get_estimator(scenario.identifier.form)
+    velocity = _velocity_signal(scenario)
+    sys = entry.factory(
+        scenario.identifier,
+        z_ref=first_measurement(scenario),
+        velocity_signal=velocity,
+        name="identifier",
+    )
+    _check_ports(f"estimator {entry.name!r}", sys, "identifier", {"xs", velocity}, {"xi"})
+    return sys
+
+
+def _controller(scenario: Scenario) -> ct.InputOutputSystem:
+    law = _law(scenario)
+    model = scenario.robot.model
+    missing = set(law.inputs[model]) - _kinds(loop_outputs(scenario))
+    if missing:
+        raise ValueError(
+            f"law {law.name!r}: reads {', '.join(sorted(missing))}, which the {model} loop "
+            f"does not provide"
+        )
+    sys = law.factory(scenario)
+    _check_ports(
+        f"law {law.name!r}", sys, "controller", set(law.inputs[model]), set(law.outputs[model])
+    )
+    return sys
+
+
+def _check_ports(what, sys, name, inputs, outputs) -> None:
+    # A registry entry declares its block's ports; hold the block to them.
+    if sys.name != name:
+        raise ValueError(f"{what}: its factory must name the system {name!r}, got {sys.name!r}")
+    for kind, declared, labels_ in (
+        ("reads", inputs, sys.input_labels),
+        ("puts out", outputs, sys.output_labels),
+    ):
+        if _kinds(labels_) != declared:
+            raise ValueError(
+                f"{what}: its block {kind} {', '.join(sorted(_kinds(labels_)))}, "
+                f"its entry declares {', '.join(sorted(declared))}"
+            )
+
+
+def _blocks(scenario: Scenario) -> list[tuple[str, Callable, Callable]]:
+    """The loop's blocks in order: ``(name, build, values)``, one line each.
+
+    ``build()`` makes the block; ``values()`` gives its ``(params, x0)``
+    without building it, from the same functions as the factory.
+    """
+    sc, empty = scenario, ()
+    est = get_estimator(sc.identifier.form)
+    law = _law(sc)
+    blocks = [
+        (
+            "reference",
+            lambda: reference(sc.reference, sc.camera),
+            lambda: (reference_parameters(sc.reference, sc.camera), empty),
+        ),
+        (
+            "camera",
+            lambda: camera(sc.camera, sc.arm),
+            lambda: (camera_parameters(sc.camera), empty),
+        ),
+        (
+            "identifier",
+            lambda: _identifier(sc),
+            lambda: est.values(sc.identifier, first_measurement(sc)),
+        ),
+        ("controller", lambda: _controller(sc), lambda: law.values(sc)),
+    ]
+    if _joint_pd_used(sc):
+        blocks.append(
+            (
+                "joint_pd",
+                lambda: joint_pd(sc.robot, sc.arm),
+                lambda: (joint_pd_parameters(sc.robot), joint_pd_initial_state(sc.arm)),
+            )
+        )
+    blocks.append(("arm", lambda: _arm(sc), lambda: (empty, _arm_initial_state(sc))))
+    return blocks
 
 
 def loop_outputs(scenario: Scenario) -> list[str]:
-    """Signal names a loop for ``scenario`` puts out, in ``signals.csv`` order."""
-    n = scenario.arm.n
-    transpose = scenario.controller.law == "transpose-jacobian"
-    out = labels("xs", 2) + labels("xsd", 2) + labels("dxsd", 2) + labels("xi", 2)
-    if not transpose:
-        out += labels("u", 2)
-    out += labels("vel", 2) + labels("q", n)
+    """Signal names a loop for ``scenario`` puts out, in ``signals.csv`` order.
+
+    Every signal that a block of the loop puts out: the law's from its
+    registry entry.
+
+    Examples
+    --------
+    >>> loop_outputs(Scenario.paper())[-4:]
+    ['vel[0]', 'vel[1]', 'q[0]', 'q[1]']
+    """
+    law = _law(scenario)
+    produced = {"xs", "xsd", "dxsd", "xi", "vel", "q", *law.outputs[scenario.robot.model]}
     if scenario.robot.model == "dynamic":
-        out += labels("dq", n) + labels("tau", n)
-    if _joint_pd_used(scenario) or (transpose and scenario.robot.model == "kinematic"):
-        out += labels("dqd", n)
-    return out
+        produced.add("dq")
+    if _joint_pd_used(scenario):
+        produced |= {"tau", "dqd"}
+    n = scenario.arm.n
+    return [name for s in _OUTPUT_ORDER if s in produced for name in labels(s, _size(s, n))]
 
 
 def first_measurement(scenario: Scenario) -> np.ndarray:
@@ -60,64 +180,40 @@ def first_measurement(scenario: Scenario) -> np.ndarray:
     return np.array([z.real, z.imag])
 
 
-def _controller_values(scenario: Scenario) -> np.ndarray:
-    c, prior = scenario.controller, scenario.identifier.prior
-    if c.law == "transpose-jacobian":
-        return np.asarray(transpose_parameters(c, prior, scenario.robot.model))
-    xi = {"calibrated-pi": scenario.camera.xi, "nominal-pi": prior}.get(c.law)
-    return np.asarray(pi_parameters(c, xi))
-
-
 def loop_values(scenario: Scenario) -> dict[str, tuple[np.ndarray, np.ndarray]]:
     """Runtime parameters and initial state of each block of ``build_loop(scenario)``.
 
-    The same values the factories give their blocks, without building them: a
-    compiled loop takes them as inputs, so one compiled loop serves a batch.
+    The same values the factories give their blocks, without building them
+    (the law's and the estimator's from their registry entries), keyed by
+    system name in the loop's order: a compiled loop takes them as inputs, so
+    one compiled loop serves a batch.
+
+    Examples
+    --------
+    >>> list(loop_values(Scenario.paper("dynamic")))
+    ['reference', 'camera', 'identifier', 'controller', 'joint_pd', 'arm']
     """
-    arm, empty = scenario.arm, np.zeros(0)
-    stateless = scenario.controller.law == "transpose-jacobian"
-    values = {
-        "reference": (reference_parameters(scenario.reference, scenario.camera), empty),
-        "camera": (camera_parameters(scenario.camera), empty),
-        "identifier": (
-            estimator_parameters(scenario.identifier, first_measurement(scenario)),
-            estimator_initial_state(scenario.identifier),
-        ),
-        "controller": (_controller_values(scenario), empty if stateless else np.zeros(2)),
-    }
-    if _joint_pd_used(scenario):
-        values["joint_pd"] = (joint_pd_parameters(scenario.robot), np.asarray(arm.q0))
-    if scenario.robot.model == "dynamic":
-        values["arm"] = (empty, np.concatenate([arm.q0, arm.dq0]))
-    else:
-        values["arm"] = (empty, np.asarray(arm.q0))
-    return {
-        k: (np.asarray(p, dtype=float), np.asarray(x, dtype=float)) for k, (p, x) in values.items()
-    }
+    out = {}
+    for name, _, values in _blocks(scenario):
+        p, x0 = values()
+        out[name] = (
+            np.asarray(p, dtype=float).reshape(-1),
+            np.asarray(x0, dtype=float).reshape(-1),
+        )
+    return out
 
 
-def controller(scenario: Scenario) -> ct.NonlinearIOSystem:
-    """The controller block of ``scenario.controller.law``."""
-    c, prior = scenario.controller, scenario.identifier.prior
-    if c.law == "calibrated-pi":
-        return calibrated_pi_controller(scenario.camera.xi, c)
-    if c.law == "nominal-pi":
-        return nominal_pi_controller(prior, c)
-    if c.law == "transpose-jacobian":
-        return transpose_jacobian_controller(prior, c, scenario.arm, model=scenario.robot.model)
-    return pi_controller(c)
-
-
-def _common(scenario: Scenario) -> list[ct.NonlinearIOSystem]:
-    cam = camera(scenario.camera, scenario.arm)
-    xs0 = first_measurement(scenario)
-    velocity = "vel" if scenario.identifier.velocity == "measured" else "u"
-    ident = estimator(scenario.identifier, z_ref=xs0, velocity_signal=velocity)
-    return [reference(scenario.reference, scenario.camera), cam, ident, controller(scenario)]
+def _interconnect(scenario: Scenario, name: str) -> ct.InterconnectedSystem:
+    systems = [build() for _, build, _ in _blocks(scenario)]
+    outputs = loop_outputs(scenario)
+    return ct.interconnect(systems, inplist=[], outlist=outputs, outputs=outputs, name=name)
 
 
 def kinematic_loop(scenario: Scenario | None = None) -> ct.InterconnectedSystem:
     """Closed loop on the kinematic arm: reference, camera, arm, identifier, controller.
+
+    The controller is the block of the law's registry entry; a joint-space
+    law drives the arm's joint velocity directly.
 
     Parameters
     ----------
@@ -137,16 +233,11 @@ def kinematic_loop(scenario: Scenario | None = None) -> ct.InterconnectedSystem:
     """
     scenario = Scenario.paper("kinematic") if scenario is None else scenario
     scenario = scenario.replace(robot={"model": "kinematic"})
-    command = "joint" if scenario.controller.law == "transpose-jacobian" else "cartesian"
-    systems = _common(scenario) + [kinematic_arm(scenario.arm, command=command)]
-    outputs = loop_outputs(scenario)
-    return ct.interconnect(
-        systems, inplist=[], outlist=outputs, outputs=outputs, name="kinematic_loop"
-    )
+    return _interconnect(scenario, "kinematic_loop")
 
 
 def dynamic_loop(scenario: Scenario | None = None) -> ct.InterconnectedSystem:
-    """Closed loop on the rigid-body arm, under the joint PD (or the transpose law's torque).
+    """Closed loop on the rigid-body arm, under the joint PD (or a joint-space law's torque).
 
     Parameters
     ----------
@@ -161,14 +252,7 @@ def dynamic_loop(scenario: Scenario | None = None) -> ct.InterconnectedSystem:
     """
     scenario = Scenario.paper("dynamic") if scenario is None else scenario
     scenario = scenario.replace(robot={"model": "dynamic"})
-    systems = _common(scenario)
-    if _joint_pd_used(scenario):
-        systems.append(joint_pd(scenario.robot, scenario.arm))
-    systems.append(dynamic_arm(scenario.arm))
-    outputs = loop_outputs(scenario)
-    return ct.interconnect(
-        systems, inplist=[], outlist=outputs, outputs=outputs, name="dynamic_loop"
-    )
+    return _interconnect(scenario, "dynamic_loop")
 
 
 def build_loop(scenario: Scenario) -> ct.InterconnectedSystem:

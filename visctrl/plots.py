@@ -287,14 +287,16 @@ def plot_comparison(runs, out: str | Path) -> list[Path]:
         _save(fig, paths[-1])
 
     fig, ax = plt.subplots(figsize=(8, 4.5))
-    for combo, r in runs:
-        if combo.estimator is None:
-            continue
+    estimating = [(c, r) for c, r in runs if c.estimator is not None]
+    laws = list(dict.fromkeys(c.law for c, _ in estimating))
+    for combo, r in estimating:
         rel = xi_error(r.signals, r.scenario.camera.xi)
-        ax.semilogy(r.time, np.maximum(rel, 1e-17), label=combo.estimator)
+        label = combo.estimator if len(laws) == 1 else combo.label
+        ax.semilogy(r.time, np.maximum(rel, 1e-17), label=label)
     ax.set_xlabel("t (s)")
     ax.set_ylabel("$|\\hat\\xi - \\xi| / |\\xi|$")
-    ax.set_title("Identification error of each estimator (algebraic-PI loop)")
+    where = f" ({laws[0]} loop)" if len(laws) == 1 else ""
+    ax.set_title(f"Identification error of each estimator{where}")
     ax.grid(True, which="both", alpha=0.3)
     ax.legend()
     paths.append(out / "comparison_identification.png")

@@ -32,16 +32,12 @@ __all__ = [
     "SimulationSpec",
     "Scenario",
     "load_scenario",
-    "LAWS",
-    "FORMS",
     "MODELS",
     "BACKENDS",
     "METHODS",
     "REACH_MARGIN",
 ]
 
-LAWS = ("algebraic-pi", "calibrated-pi", "nominal-pi", "transpose-jacobian")
-FORMS = ("paper", "double-integral", "gradient", "rls", "least-squares")
 MODELS = ("kinematic", "dynamic")
 BACKENDS = ("control", "fused", "compiled")
 METHODS = ("auto", "RK45", "RK23", "DOP853", "Radau", "BDF", "LSODA")
@@ -61,6 +57,25 @@ _PAPER_Q0 = (2.0, -1.5)
 
 class ScenarioError(ValueError):
     """A scenario value is invalid; the message names the key."""
+
+
+def _registry():
+    # The laws and estimators are those of visctrl.registry, read when a
+    # scenario is checked: the registry imports the block modules, which
+    # import this one.
+    from . import registry
+
+    return registry
+
+
+def __getattr__(name: str):
+    # LAWS and FORMS, kept for compatibility: the names in the registry now,
+    # registered ones included (visctrl.registry.law_names, estimator_names).
+    if name == "LAWS":
+        return _registry().law_names()
+    if name == "FORMS":
+        return _registry().estimator_names()
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 
 
 # ----------------------------------------------------------------------------- checks
@@ -313,7 +328,7 @@ class ControllerSpec:
     transpose_kv: tuple[float, ...] = (40.0, 10.0)
 
     def __post_init__(self):
-        _choice("controller.law", self.law, LAWS)
+        _choice("controller.law", self.law, _registry().law_names())
         _set(self, "k1", _positive_vector("controller.k1", self.k1, 2))
         _set(self, "k0", _positive_vector("controller.k0", self.k0, 2, strict=False))
         _set(self, "transpose_gain", _positive("controller.transpose_gain", self.transpose_gain))
@@ -361,7 +376,7 @@ class IdentifierSpec:
     p0: float = 1e6
 
     def __post_init__(self):
-        _choice("identifier.form", self.form, FORMS)
+        _choice("identifier.form", self.form, _registry().estimator_names())
         _set(self, "t0", _positive("identifier.t0", self.t0, strict=False))
         _set(self, "delta", _positive("identifier.delta", self.delta))
         prior = _number("identifier.prior_alpha", self.prior_alpha)
@@ -498,10 +513,11 @@ class Scenario:
                 raise ScenarioError(f"{name}: expected a {cls.__name__}")
         n = self.arm.n
         dynamic = self.robot.model == "dynamic"
+        law = self._check_law()
         transpose = self.controller.law == "transpose-jacobian"
         gains = [
-            ("robot", self.robot, "kp", dynamic and not transpose),
-            ("robot", self.robot, "kv", dynamic and not transpose),
+            ("robot", self.robot, "kp", dynamic and not law.joint_space),
+            ("robot", self.robot, "kv", dynamic and not law.joint_space),
             ("controller", self.controller, "transpose_kv", dynamic and transpose),
         ]
         for section, spec, key, used in gains:
@@ -521,6 +537,27 @@ class Scenario:
                 f"the run (simulation.duration = {sim.duration:g} s)"
             )
         self._check_reachable()
+
+    def _check_law(self):
+        # What the registry entry of the law declares, against the other sections.
+        try:
+            law = _registry().get_law(self.controller.law)
+        except ValueError:
+            raise ScenarioError(
+                f"controller.law: {self.controller.law!r} is no longer registered"
+            ) from None
+        model = self.robot.model
+        if model not in law.models:
+            raise ScenarioError(
+                f"controller.law: {law.name!r} does not run on robot.model {model!r} "
+                f"(it runs on {', '.join(law.models)})"
+            )
+        if self.identifier.velocity == "command" and "u" not in law.outputs[model]:
+            raise ScenarioError(
+                f"identifier.velocity: 'command' needs a law that puts out the command u; "
+                f"{law.name!r} puts out {', '.join(law.outputs[model])} in the {model} loop"
+            )
+        return law
 
     def require_step_grid(self) -> None:
         """Check that ``t0`` and ``t0 + delta`` fall on the compiled back end's step grid.

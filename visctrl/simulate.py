@@ -351,11 +351,7 @@ def simulate(scenario: Scenario, *, progress: bool = False, backend: str | None 
 
             method = "RK4"
             compiled = compiled_for(scenario)
-            # Compiling is not the run (prepare() in the rewritten compiled loop).
-            if hasattr(compiled, "prepare"):
-                compiled.prepare()
-            else:
-                compiled.integrator(sim.time, sim.substeps)
+            compiled.prepare()  # compiling is not the run
             x0, p = scenario_vectors(compiled, scenario)
             start = _time.perf_counter()
             t, signals, states = compiled.run(sim.time, x0=x0, p=p, substeps=sim.substeps)

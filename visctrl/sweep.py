@@ -13,9 +13,11 @@ import numpy as np
 
 from .batch import BatchRun, compiled_for, run_batch
 from .kinematics import SINGULARITY_TOL, kinematics_functions, reach_annulus
+from .registry import law_names
 from .scenario import REACH_MARGIN, Scenario, ScenarioError
 
 __all__ = [
+    "parse_laws",
     "parse_range",
     "theta_grid",
     "random_cases",
@@ -38,6 +40,25 @@ def parse_range(text: str, option: str, *, parts: int = 3) -> tuple[float, ...]:
         shape = ":".join(["START", "STOP", "STEP"][:parts] if parts == 3 else ["LO", "HI"])
         raise ScenarioError(f"{option}: expected {shape}, got {text!r}")
     return values
+
+
+def parse_laws(text: str, option: str = "--law") -> list[str]:
+    """``'LAW[,LAW...]'`` as a list of registered law names; a clear error naming ``option``.
+
+    Examples
+    --------
+    >>> parse_laws("algebraic-pi, nominal-pi")
+    ['algebraic-pi', 'nominal-pi']
+    """
+    laws = [law.strip() for law in text.split(",") if law.strip()]
+    known = law_names()
+    unknown = [law for law in laws if law not in known]
+    if unknown or not laws:
+        raise ScenarioError(
+            f"{option}: unknown law {', '.join(map(repr, unknown)) or repr(text)}; "
+            f"expected {', '.join(known)}"
+        )
+    return laws
 
 
 def theta_grid(start: float, stop: float, step: float) -> np.ndarray:
