@@ -433,7 +433,9 @@ class SimulationSpec:
 
     ``backend = 'control'``: python-control's ``input_output_response`` with
     ``method``, ``rtol``, ``atol``.  ``backend = 'compiled'``: the fused CasADi
-    loop with fixed-step RK4, ``substeps`` steps per output step ``dt``.
+    loop with fixed-step RK4, ``substeps`` steps per output step ``dt``
+    (default: as many as the loop's fastest mode needs, from CasADi's Jacobian
+    at the start).
     """
 
     duration: float = 6.0
@@ -442,7 +444,7 @@ class SimulationSpec:
     rtol: float = 1e-10
     atol: float = 1e-10
     backend: str = "control"
-    substeps: int = 1
+    substeps: int | None = None
 
     def __post_init__(self):
         _set(self, "duration", _positive("simulation.duration", self.duration))
@@ -465,9 +467,10 @@ class SimulationSpec:
         _set(self, "atol", _positive("simulation.atol", self.atol))
         _choice("simulation.backend", self.backend, BACKENDS)
         sub = self.substeps
-        if isinstance(sub, bool) or not isinstance(sub, (int, np.integer)) or sub < 1:
-            raise ScenarioError(f"simulation.substeps: must be an integer >= 1, got {sub!r}")
-        _set(self, "substeps", int(sub))
+        if sub is not None:
+            if isinstance(sub, bool) or not isinstance(sub, (int, np.integer)) or sub < 1:
+                raise ScenarioError(f"simulation.substeps: must be an integer >= 1, got {sub!r}")
+            _set(self, "substeps", int(sub))
 
     @property
     def time(self) -> np.ndarray:
@@ -565,7 +568,9 @@ class Scenario:
         The compiled integrator decides the law at the start of each step, so a
         switch between two step boundaries would be moved to the next one.
         """
-        h = self.simulation.dt / self.simulation.substeps
+        # Automatic sub-steps are a whole number per output step, so the output
+        # step's grid is theirs too.
+        h = self.simulation.dt / (self.simulation.substeps or 1)
         for key, value in (("t0", self.identifier.t0), ("delta", self.identifier.delta)):
             steps = value / h
             if abs(steps - round(steps)) > 1e-6 * max(1.0, steps):
