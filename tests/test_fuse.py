@@ -108,7 +108,9 @@ def test_loop_with_a_users_own_block_fuses():
     loop = vc.kinematic_loop()
     lpf = _lowpass()
     outputs = list(loop.output_labels) + ["xf[0]", "xf[1]"]
-    wide = ct.interconnect([*loop.syslist, lpf], inplist=[], outlist=outputs, outputs=outputs)
+    wide = ct.interconnect(
+        [*loop.syslist, lpf], inplist=list(loop.input_labels), outlist=outputs, outputs=outputs
+    )
     sys = vc.fuse(wide)
     assert "lpf_rate" in sys.params
     _assert_same_outputs(_run(sys), _run(wide))
@@ -167,7 +169,9 @@ def test_plain_subsystem_is_refused_by_name():
         states=1,
         name="plain_lpf",
     )
-    wide = ct.interconnect([*loop.syslist, plain], inplist=[], outlist=["xf[0]"])
+    wide = ct.interconnect(
+        [*loop.syslist, plain], inplist=list(loop.input_labels), outlist=["xf[0]"]
+    )
     with pytest.raises(TypeError, match=r"^[^\n]*'plain_lpf'[^\n]*cannot be fused$"):
         vc.fuse(wide)
     # simulate_loop still runs it, on the interconnect, with DOP853.
@@ -179,19 +183,16 @@ def test_fused_checks_stop_the_run_with_the_blocks_message():
     x = vc.initial_state(sys)
     x[[sys.state_labels.index("arm_q[0]"), sys.state_labels.index("arm_q[1]")]] = (0.7, 0.0)
     with pytest.raises(vc.SimulationError, match=r"^arm: .*t = 0\.5000 s"):
-        sys.dynamics(0.5, x, [])
+        sys.dynamics(0.5, x, np.zeros(sys.ninputs))
 
 
 def test_jacobian_matches_finite_differences():
     sys = vc.fuse(vc.dynamic_loop())
     t, x = 0.2, vc.initial_state(sys) + 0.01
     J = sys.jacobian(t, x)
-    h = 1e-6
+    h, u = 1e-6, np.zeros(sys.ninputs)
     fd = np.column_stack(
-        [
-            (sys._rhs(t, x + h * e, []) - sys._rhs(t, x - h * e, [])) / (2 * h)
-            for e in np.eye(x.size)
-        ]
+        [(sys._rhs(t, x + h * e, u) - sys._rhs(t, x - h * e, u)) / (2 * h) for e in np.eye(x.size)]
     )
     assert_allclose(J, fd, rtol=1e-5, atol=1e-5 * np.abs(fd).max())
     assert np.isfinite(sys.jacobian(0.0, vc.initial_state(sys))).all()  # |v| = 0 at rest

@@ -65,7 +65,7 @@ def test_a_copy_has_its_own_parameters():
     assert_allclose(ctrl.output(0, x, u), base, rtol=0, atol=0)  # the original is untouched
 
 
-@pytest.mark.filterwarnings("ignore:Unused output")
+@pytest.mark.filterwarnings("ignore:Unused output", "ignore:duplicate object")
 def test_a_system_used_twice_in_one_interconnect():
     # python-control copies the second occurrence; both feed the summed output.
     cam = vc.camera()

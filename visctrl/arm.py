@@ -21,7 +21,14 @@ from .kinematics import (
 from .scenario import ArmSpec
 from .signals import labels
 
-__all__ = ["kinematic_arm", "dynamic_arm", "singularity_check"]
+__all__ = ["kinematic_arm", "dynamic_arm", "singularity_check", "arm_initial_state"]
+
+
+def arm_initial_state(arm: ArmSpec, model: str) -> np.ndarray:
+    """The arm block's initial state: ``q0`` (kinematic) or ``q0, dq0`` (dynamic)."""
+    if model == "dynamic":
+        return np.concatenate([arm.q0, arm.dq0])
+    return np.asarray(arm.q0, dtype=float)
 
 
 def singularity_check(name: str, q: ca.SX, lengths, *, source: str = "state") -> Check:
@@ -102,7 +109,7 @@ def kinematic_arm(
         states=labels("q", n),
         inputs=labels("dqd", n) if joint else labels("u", 2),
         outputs=labels("q", n) + labels("vel", 2),
-        x0=arm.q0,
+        x0=arm_initial_state(arm, "kinematic"),
         checks=() if joint else (singularity_check(name, q, arm.link_lengths),),
     )
     return block.iosys()
@@ -151,6 +158,6 @@ def dynamic_arm(arm: ArmSpec | None = None, *, name: str = "arm") -> ct.Nonlinea
         states=labels("q", n) + labels("dq", n),
         inputs=labels("tau", n),
         outputs=labels("q", n) + labels("dq", n) + labels("vel", 2),
-        x0=np.concatenate([arm.q0, arm.dq0]),
+        x0=arm_initial_state(arm, "dynamic"),
     )
     return block.iosys()

@@ -7,7 +7,7 @@ from collections.abc import Callable
 import control as ct
 import numpy as np
 
-from .arm import dynamic_arm, kinematic_arm
+from .arm import arm_initial_state, dynamic_arm, kinematic_arm
 from .camera import camera, camera_parameters
 from .controllers import joint_pd, joint_pd_initial_state, joint_pd_parameters
 from .kinematics import kinematics_functions
@@ -49,13 +49,6 @@ def _law(scenario: Scenario) -> Law:
 
 def _joint_pd_used(scenario: Scenario) -> bool:
     return scenario.robot.model == "dynamic" and not _law(scenario).joint_space
-
-
-def _arm_initial_state(scenario: Scenario) -> np.ndarray:
-    arm = scenario.arm
-    if scenario.robot.model == "dynamic":
-        return np.concatenate([arm.q0, arm.dq0])
-    return np.asarray(arm.q0)
 
 
 def _arm(scenario: Scenario) -> ct.InputOutputSystem:
@@ -130,7 +123,7 @@ def _blocks(scenario: Scenario) -> list[tuple[str, Callable, Callable]]:
         ),
         (
             "camera",
-            lambda: camera(sc.camera, sc.arm),
+            lambda: camera(sc.camera, sc.arm, noise_input=True),
             lambda: (camera_parameters(sc.camera), empty),
         ),
         (
@@ -148,7 +141,9 @@ def _blocks(scenario: Scenario) -> list[tuple[str, Callable, Callable]]:
                 lambda: (joint_pd_parameters(sc.robot), joint_pd_initial_state(sc.arm)),
             )
         )
-    blocks.append(("arm", lambda: _arm(sc), lambda: (empty, _arm_initial_state(sc))))
+    blocks.append(
+        ("arm", lambda: _arm(sc), lambda: (empty, arm_initial_state(sc.arm, sc.robot.model)))
+    )
     return blocks
 
 
@@ -203,10 +198,18 @@ def loop_values(scenario: Scenario) -> dict[str, tuple[np.ndarray, np.ndarray]]:
     return out
 
 
+#: The loops' inputs: a disturbance or pixel noise on the measured point,
+#: zero in a plain run (``input_output_response(loop, T, 0, x0)``).
+LOOP_INPUTS = tuple(labels("noise", 2))
+
+
 def _interconnect(scenario: Scenario, name: str) -> ct.InterconnectedSystem:
     systems = [build() for _, build, _ in _blocks(scenario)]
     outputs = loop_outputs(scenario)
-    return ct.interconnect(systems, inplist=[], outlist=outputs, outputs=outputs, name=name)
+    inputs = list(LOOP_INPUTS)
+    return ct.interconnect(
+        systems, inplist=inputs, inputs=inputs, outlist=outputs, outputs=outputs, name=name
+    )
 
 
 def kinematic_loop(scenario: Scenario | None = None) -> ct.InterconnectedSystem:
@@ -223,7 +226,8 @@ def kinematic_loop(scenario: Scenario | None = None) -> ct.InterconnectedSystem:
     Returns
     -------
     control.InterconnectedSystem
-        No inputs; outputs :func:`loop_outputs`.
+        Inputs ``noise[0..1]`` (px, added to the measured point; zero for a
+        plain run); outputs :func:`loop_outputs`.
 
     Examples
     --------
