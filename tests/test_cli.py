@@ -5,6 +5,7 @@ starts the installed command as a user would.
 """
 
 import csv
+import importlib
 import json
 import re
 import subprocess
@@ -180,3 +181,99 @@ def test_values_too_large_are_one_line_errors(tmp_path, run_cli, text, key):
     proc = run_cli("simulate", str(f), "--out", str(tmp_path / "o"), "--no-figures")
     lines = proc.stderr.strip().splitlines()
     assert proc.returncode != 0 and len(lines) == 1 and key in lines[0], proc.stderr
+
+
+def test_version_and_help_answer_without_the_simulation_stack(run_cli):
+    import visctrl
+
+    proc = run_cli("--version")
+    assert proc.returncode == 0 and proc.stdout.strip() == f"visctrl {visctrl.__version__}"
+    code = (
+        "import sys; from visctrl.cli import main; main(['--help']); "
+        "print(sorted(m for m in ('control', 'matplotlib', 'scipy') if m in sys.modules))"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60)
+    assert out.stdout.strip().splitlines()[-1] == "[]"
+
+
+def test_theta_with_a_space_is_read_as_a_range(tmp_path, run_cli, monkeypatch):
+    import visctrl.sweep
+
+    seen = {}
+
+    def fake_sweep(base, overrides, varied, out, **kw):
+        seen["thetas"] = [o["camera"]["theta_deg"] for o in overrides]
+        return {"runs": len(overrides), "converged": len(overrides), "failed": 0}
+
+    monkeypatch.setattr(visctrl.sweep, "run_sweep", fake_sweep)
+    f = tmp_path / "s.toml"
+    f.write_text(SHORT)
+    proc = run_cli("sweep", f, "--out", tmp_path / "o", "--theta", "-90:90:90")
+    assert proc.returncode == 0, proc.stderr
+    assert seen["thetas"] == [-90.0, 0.0, 90.0]
+
+
+def test_a_used_output_folder_is_refused_before_any_work(tmp_path, run_cli, monkeypatch):
+    simulation = importlib.import_module("visctrl.simulate")
+
+    f = tmp_path / "s.toml"
+    f.write_text(SHORT)
+    out = tmp_path / "o"
+    assert run_cli("simulate", f, "--out", out, "--no-figures").returncode == 0
+    first = (out / "signals.csv").read_text()
+
+    def no_work(*args, **kwargs):
+        raise AssertionError("simulated although the folder is refused")
+
+    monkeypatch.setattr(simulation, "simulate", no_work)
+    proc = run_cli("simulate", f, "--out", out)
+    assert proc.returncode == 1 and "--overwrite" in proc.stderr
+    assert (out / "signals.csv").read_text() == first
+    blocker = tmp_path / "file"
+    blocker.write_text("")
+    proc = run_cli("simulate", f, "--out", blocker / "o")
+    assert proc.returncode == 1 and "cannot write into" in proc.stderr
+
+
+def test_overwrite_replaces_the_whole_folder(tmp_path, run_cli):
+    f = tmp_path / "s.toml"
+    f.write_text(SHORT)
+    out = tmp_path / "o"
+    out.mkdir()
+    (out / "tracking_errors.png").write_text("stale")
+    assert run_cli("simulate", f, "--out", out, "--no-figures", "--overwrite").returncode == 0
+    assert not (out / "tracking_errors.png").exists()
+    assert json.loads((out / "status.json").read_text())["complete"] is True
+
+
+def test_interrupt_and_internal_errors_are_told_as_such(tmp_path, run_cli, monkeypatch):
+    simulation = importlib.import_module("visctrl.simulate")
+
+    f = tmp_path / "s.toml"
+    f.write_text(SHORT)
+
+    def interrupted(*args, **kwargs):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(simulation, "simulate", interrupted)
+    proc = run_cli("simulate", f, "--out", tmp_path / "a")
+    assert proc.returncode == 130 and "interrupted" in proc.stderr
+    status = json.loads((tmp_path / "a" / "status.json").read_text())
+    assert status == {"complete": False, "reason": "interrupted"}
+
+    def bug(*args, **kwargs):
+        raise TypeError("unexpected")
+
+    monkeypatch.setattr(simulation, "simulate", bug)
+    proc = run_cli("simulate", f, "--out", tmp_path / "b")
+    assert proc.returncode == 4 and "internal error (TypeError: unexpected)" in proc.stderr
+    assert "Traceback" not in proc.stderr and len(proc.stderr.strip().splitlines()) == 1
+
+
+def test_cache_command(tmp_path, run_cli, monkeypatch):
+    monkeypatch.setenv("VISCTRL_CACHE_DIR", str(tmp_path / "jit"))
+    (tmp_path / "jit").mkdir(mode=0o700)
+    (tmp_path / "jit" / "chunk-x.so").write_text("")
+    assert run_cli("cache", "path").stdout.strip() == str(tmp_path / "jit")
+    proc = run_cli("cache", "clear")
+    assert proc.returncode == 0 and "removed 1 file" in proc.stdout

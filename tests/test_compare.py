@@ -53,8 +53,10 @@ def test_sweep_over_several_laws(tmp_path):
     f.write_text(SHORT)
     out = tmp_path / "sw"
     laws = "algebraic-pi,nominal-pi,transpose-jacobian"
-    assert main(["sweep", str(f), "--out", str(out), "--theta=0:180:90", "--law", laws]) == 0
+    # Some runs of the fixed-camera laws fail at 180 degrees: exit 3, rows kept.
+    assert main(["sweep", str(f), "--out", str(out), "--theta=0:180:90", "--law", laws]) == 3
     rows = _rows(out / "runs.csv")
+    assert sum(r["error"] != "" for r in rows) > 0
     assert [r["law"] for r in rows] == ["algebraic-pi"] * 3 + ["nominal-pi"] * 3 + [
         "transpose-jacobian"
     ] * 3

@@ -177,8 +177,7 @@ def test_registered_law_is_everywhere(proportional_law, capsys):
     assert not any(c.law == LAW for c in combinations(vc.Scenario.paper("dynamic")))
     with pytest.raises(vc.ScenarioError, match=r"^controller\.law: .*robot\.model 'dynamic'"):
         vc.Scenario.paper("dynamic").replace(controller={"law": LAW})
-    with pytest.raises(SystemExit):
-        main(["sweep", "--help"])
+    assert main(["sweep", "--help"]) == 0
     assert LAW in capsys.readouterr().out.replace("\n", " ")
 
 

@@ -1,111 +1,115 @@
-"""visctrl: uncalibrated fixed-camera visual servoing of planar arms, for python-control."""
+"""visctrl: uncalibrated fixed-camera visual servoing of planar arms, for python-control.
 
-from .arm import dynamic_arm, kinematic_arm
-from .batch import BatchRun, compiled_for, run_batch, scenario_vectors
-from .block import Block, BlockSystem, SimulationError, block_of, initial_state
-from .camera import camera
-from .compiled import AlgebraicLoopError, CompiledLoop, compile
-from .controllers import (
-    calibrated_pi_controller,
-    joint_pd,
-    nominal_pi_controller,
-    pi_controller,
-    transpose_jacobian_controller,
-)
-from .estimators import estimator, gradient_estimator, least_squares_estimator, rls_estimator
-from .fuse import FusedSystem, fuse
-from .identifier import algebraic_identifier, alpha_theta, xi_from_alpha_theta
-from .loops import (
-    build_loop,
-    dynamic_loop,
-    kinematic_loop,
-    loop_outputs,
-    loop_values,
-    switch_times,
-)
-from .metrics import compute_metrics, tracking_error
-from .reference import reference
-from .registry import (
-    get_estimator,
-    get_law,
-    register_estimator,
-    register_law,
-    unregister_estimator,
-    unregister_law,
-)
-from .scenario import (
-    ArmSpec,
-    CameraSpec,
-    ControllerSpec,
-    IdentifierSpec,
-    ReferenceSpec,
-    RobotSpec,
-    Scenario,
-    ScenarioError,
-    SimulationSpec,
-    load_scenario,
-)
-from .simulate import Result, auto_method, simulate, simulate_loop
+The names below are imported when first used, so that ``import visctrl`` (and
+the command line's ``--help``) does not wait for python-control and CasADi.
+"""
 
-__all__ = [
-    "FusedSystem",
-    "fuse",
-    "auto_method",
-    "estimator",
-    "gradient_estimator",
-    "least_squares_estimator",
-    "rls_estimator",
-    "nominal_pi_controller",
-    "transpose_jacobian_controller",
-    "loop_values",
-    "register_law",
-    "register_estimator",
-    "unregister_law",
-    "unregister_estimator",
-    "get_law",
-    "get_estimator",
-    "AlgebraicLoopError",
-    "BatchRun",
-    "CompiledLoop",
-    "compile",
-    "compiled_for",
-    "run_batch",
-    "scenario_vectors",
-    "ArmSpec",
-    "Block",
-    "CameraSpec",
-    "ControllerSpec",
-    "IdentifierSpec",
-    "BlockSystem",
-    "ReferenceSpec",
-    "Result",
-    "RobotSpec",
-    "Scenario",
-    "ScenarioError",
-    "SimulationError",
-    "SimulationSpec",
-    "algebraic_identifier",
-    "alpha_theta",
-    "block_of",
-    "build_loop",
-    "calibrated_pi_controller",
-    "camera",
-    "dynamic_arm",
-    "dynamic_loop",
-    "initial_state",
-    "joint_pd",
-    "kinematic_arm",
-    "kinematic_loop",
-    "loop_outputs",
-    "pi_controller",
-    "reference",
-    "simulate",
-    "simulate_loop",
-    "compute_metrics",
-    "tracking_error",
-    "load_scenario",
-    "switch_times",
-    "xi_from_alpha_theta",
-]
+from __future__ import annotations
 
-__version__ = "0.1.0"
+import importlib
+import sys
+import types
+
+__version__ = "0.2.0"
+
+# name -> module that defines it
+_NAMES = {
+    # problem description
+    "Scenario": "scenario",
+    "CameraSpec": "scenario",
+    "ArmSpec": "scenario",
+    "ReferenceSpec": "scenario",
+    "ControllerSpec": "scenario",
+    "IdentifierSpec": "scenario",
+    "RobotSpec": "scenario",
+    "SimulationSpec": "scenario",
+    "ScenarioError": "scenario",
+    "load_scenario": "scenario",
+    # blocks
+    "Block": "block",
+    "BlockSystem": "block",
+    "SimulationError": "block",
+    "initial_state": "block",
+    "camera": "camera",
+    "kinematic_arm": "arm",
+    "dynamic_arm": "arm",
+    "reference": "reference",
+    "algebraic_identifier": "identifier",
+    "alpha_theta": "identifier",
+    "xi_from_alpha_theta": "identifier",
+    "estimator": "estimators",
+    "least_squares_estimator": "estimators",
+    "gradient_estimator": "estimators",
+    "rls_estimator": "estimators",
+    "pi_controller": "controllers",
+    "calibrated_pi_controller": "controllers",
+    "nominal_pi_controller": "controllers",
+    "transpose_jacobian_controller": "controllers",
+    "joint_pd": "controllers",
+    # laws and estimators
+    "register_law": "registry",
+    "register_estimator": "registry",
+    "unregister_law": "registry",
+    "unregister_estimator": "registry",
+    "get_law": "registry",
+    "get_estimator": "registry",
+    # loops and back ends
+    "kinematic_loop": "loops",
+    "dynamic_loop": "loops",
+    "build_loop": "loops",
+    "fuse": "fuse",
+    "FusedSystem": "fuse",
+    "compile": "compiled",
+    "CompiledLoop": "compiled",
+    "AlgebraicLoopError": "fusion",
+    "run_batch": "batch",
+    "BatchRun": "batch",
+    # running
+    "simulate": "simulate",
+    "simulate_loop": "simulate",
+    "auto_method": "simulate",
+    "Result": "simulate",
+    "compute_metrics": "metrics",
+    "tracking_error": "metrics",
+    # reachable as attributes, not exported: the loops' internals
+    "block_of": "block",
+    "loop_values": "loops",
+    "loop_outputs": "loops",
+    "switch_times": "loops",
+    "compiled_for": "batch",
+    "scenario_vectors": "batch",
+}
+
+_INTERNAL = {"block_of", "loop_values", "loop_outputs", "switch_times", "compiled_for"}
+_INTERNAL |= {"scenario_vectors"}
+
+# ``compile`` is visctrl.compile, but not exported: ``from visctrl import *``
+# would shadow the builtin.
+__all__ = sorted(n for n in _NAMES if n not in _INTERNAL and n != "compile")
+
+
+class _Package(types.ModuleType):
+    # The import system binds each submodule on its package as it loads; where
+    # a submodule has the name of a function it defines (camera, reference,
+    # simulate, fuse), the function stays the package's attribute, as it was
+    # when this module imported everything.
+    def __setattr__(self, name, value):
+        if isinstance(value, types.ModuleType) and _NAMES.get(name) == name:
+            return
+        super().__setattr__(name, value)
+
+
+sys.modules[__name__].__class__ = _Package
+
+
+def __getattr__(name: str):
+    module = _NAMES.get(name)
+    if module is None:
+        raise AttributeError(f"module 'visctrl' has no attribute {name!r}")
+    value = getattr(importlib.import_module(f"visctrl.{module}"), name)
+    globals()[name] = value
+    return value
+
+
+def __dir__() -> list[str]:
+    return sorted(set(globals()) | set(_NAMES))

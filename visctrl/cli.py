@@ -1,24 +1,37 @@
-"""The ``visctrl`` command line: ``reproduce``, ``simulate`` and ``sweep``."""
+"""The ``visctrl`` command line: ``reproduce``, ``simulate``, ``compare``, ``sweep``, ``cache``.
+
+Arguments are parsed before the simulation stack (python-control, CasADi,
+matplotlib) is imported, so ``--help``, ``--version`` and usage errors answer
+at once.  Exit codes: 0 all good, 1 a handled error (a bad scenario, a run
+that failed, an unusable output folder), 2 usage, 3 some runs of a sweep or a
+comparison failed, 4 an internal error (a bug: please report it), 130
+interrupted.  No traceback is printed unless ``VISCTRL_DEBUG`` is set.
+"""
 
 from __future__ import annotations
 
 import argparse
-import math
+import contextlib
+import os
+import re
 import sys
+import time
 import warnings
 from pathlib import Path
 
-import numpy as np
-
-from .block import SimulationError
-from .output import summary_table, write_run
+from . import __version__
 from .registry import estimators, law_names, laws
 from .scenario import BACKENDS, Scenario, ScenarioError, load_scenario
-from .simulate import simulate
 
 __all__ = ["main"]
 
+EXIT_OK, EXIT_ERROR, EXIT_USAGE, EXIT_PARTIAL, EXIT_BUG, EXIT_INTERRUPTED = 0, 1, 2, 3, 4, 130
+
 _CASES = ("kinematic", "dynamic")
+_EPILOG = (
+    "exit codes: 0 all good, 1 error, 2 usage, 3 some runs failed (sweep, compare), "
+    "4 internal error, 130 interrupted"
+)
 
 
 def _parser() -> argparse.ArgumentParser:
@@ -28,7 +41,9 @@ def _parser() -> argparse.ArgumentParser:
             "Uncalibrated fixed-camera visual servoing of planar arms: an exact algebraic "
             "identifier of the camera's xi = alpha exp(j theta) driving an image-space PI law."
         ),
+        epilog=_EPILOG,
     )
+    p.add_argument("--version", action="version", version=f"visctrl {__version__}")
     sub = p.add_subparsers(dest="command", required=True, metavar="COMMAND")
 
     rep = sub.add_parser(
@@ -39,11 +54,9 @@ def _parser() -> argparse.ArgumentParser:
             "Each case gets a folder with signals.csv, metrics.json, scenario.json and the "
             "figures matching the paper's Figs. 2, 3, 5, 7 and 9; summary.md tabulates both."
         ),
+        epilog=_EPILOG,
     )
-    rep.add_argument(
-        "--out", type=Path, default=Path("results"), help="output folder (default: results)"
-    )
-    rep.add_argument("--no-figures", action="store_true", help="skip the PNG figures")
+    _out_options(rep, default=Path("results"))
     rep.add_argument(
         "--duration", type=float, default=None, help="override the horizon in seconds (default: 6)"
     )
@@ -55,10 +68,10 @@ def _parser() -> argparse.ArgumentParser:
         description=(
             "Simulate the scenario in a TOML file and write signals.csv, metrics.json and figures."
         ),
+        epilog=_EPILOG,
     )
     sim.add_argument("scenario", type=Path, help="scenario TOML file (schema: docs/scenario.md)")
-    sim.add_argument("--out", type=Path, required=True, help="output folder")
-    sim.add_argument("--no-figures", action="store_true", help="skip the PNG figures")
+    _out_options(sim)
     _backend_option(sim)
 
     sw = sub.add_parser(
@@ -67,18 +80,18 @@ def _parser() -> argparse.ArgumentParser:
         description=(
             "Run a scenario over a grid of camera angles (--theta) or N random cameras and "
             "start configurations (--random) on the compiled back end, and write runs.csv "
-            "(one row per run), summary.json and figures (final error against theta, "
-            "histogram of final errors)."
+            "(one row per run, as runs finish), summary.json and figures (final error against "
+            "theta, histogram of final errors)."
         ),
+        epilog=_EPILOG,
     )
     sw.add_argument("scenario", type=Path, help="scenario TOML file (schema: docs/scenario.md)")
-    sw.add_argument("--out", type=Path, required=True, help="output folder")
+    _out_options(sw)
     what = sw.add_mutually_exclusive_group(required=True)
     what.add_argument(
         "--theta",
         metavar="START:STOP:STEP",
-        help="camera angles in degrees, STOP included; write --theta=-175:180:5 "
-        "when START is negative",
+        help="camera angles in degrees, STOP included (e.g. --theta -175:180:5)",
     )
     what.add_argument("--random", type=int, metavar="N", help="N random cameras and starts")
     sw.add_argument("--seed", type=int, default=0, help="random seed (default: 0)")
@@ -114,18 +127,41 @@ def _parser() -> argparse.ArgumentParser:
         help=f"control law(s) to sweep, comma-separated, from {', '.join(law_names())} "
         "(default: the scenario's); the figures overlay them",
     )
-    sw.add_argument("--no-figures", action="store_true", help="skip the PNG figures")
 
     cmp_ = sub.add_parser(
         "compare",
         help="run every controller and estimator on a scenario, side by side",
         description=_compare_description(),
+        epilog=_EPILOG,
     )
     cmp_.add_argument("scenario", type=Path, help="scenario TOML file (schema: docs/scenario.md)")
-    cmp_.add_argument("--out", type=Path, required=True, help="output folder")
-    cmp_.add_argument("--no-figures", action="store_true", help="skip the PNG figures")
+    _out_options(cmp_)
     _backend_option(cmp_)
+
+    cache = sub.add_parser(
+        "cache",
+        help="show or clear the cache of compiled loops",
+        description=(
+            "Compiled loops are kept in a private per-user folder ($VISCTRL_CACHE_DIR, else "
+            "$XDG_CACHE_HOME/visctrl/jit, else ~/.cache/visctrl/jit), so that a new process "
+            "reuses them."
+        ),
+    )
+    cache.add_argument("action", choices=("path", "clear"), help="print the folder, or empty it")
     return p
+
+
+def _out_options(parser, default: Path | None = None) -> None:
+    if default is None:
+        parser.add_argument("--out", type=Path, required=True, help="output folder (a new one)")
+    else:
+        parser.add_argument(
+            "--out", type=Path, default=default, help=f"output folder (default: {default})"
+        )
+    parser.add_argument(
+        "--overwrite", action="store_true", help="replace an output folder that holds results"
+    )
+    parser.add_argument("--no-figures", action="store_true", help="skip the PNG figures")
 
 
 def _compare_description() -> str:
@@ -147,14 +183,39 @@ def _backend_option(parser):
         "--backend",
         choices=BACKENDS,
         default=None,
-        help="python-control's input_output_response or the compiled CasADi loop "
-        "(default: the scenario's, 'control')",
+        help="python-control's input_output_response on the interconnect or on the fused "
+        "loop, or the compiled CasADi loop (default: the scenario's, 'control')",
     )
 
 
-def _run_one(scenario: Scenario, out: Path, figures: bool, backend: str | None = None) -> dict:
-    if backend is not None:
-        scenario = scenario.replace(simulation={"backend": backend})
+_RANGE = re.compile(r"^-[\d.]")
+
+
+def _join_ranges(argv: list[str]) -> list[str]:
+    # ``--theta -90:90:10`` (a space, as most type it): argparse would read the
+    # range, which starts with '-', as an option.
+    out, i = [], 0
+    while i < len(argv):
+        if argv[i] == "--theta" and i + 1 < len(argv) and _RANGE.match(argv[i + 1]):
+            out.append(f"--theta={argv[i + 1]}")
+            i += 2
+        else:
+            out.append(argv[i])
+            i += 1
+    return out
+
+
+# ------------------------------------------------------------------------- commands
+def _describe(m: dict) -> str:
+    return f"xi rel. error {m['xi_rel_err_final']:.1e}, final error {m['err_final']:.2e} px"
+
+
+def _run_one(scenario: Scenario, out: Path, figures: bool) -> dict:
+    """Simulate ``scenario`` into ``out``; a failed run keeps what it computed there."""
+    from .block import SimulationError
+    from .output import write_run
+    from .simulate import simulate
+
     try:
         result = simulate(scenario, progress=sys.stderr.isatty())
     except SimulationError as err:
@@ -167,36 +228,51 @@ def _run_one(scenario: Scenario, out: Path, figures: bool, backend: str | None =
     return result.metrics
 
 
-def _reproduce(args) -> int:
-    args.out.mkdir(parents=True, exist_ok=True)
-    rows = {}
+def _timing(m: dict, start: float) -> str:
+    total = time.perf_counter() - start
+    compile_s = m.get("compile_s")
+    extra = f", of which compiling {compile_s:.2f} s" if compile_s else ""
+    return f"wall {total:.1f} s (run {m['wall_s']:.2f} s{extra})"
+
+
+def _reproduce(args, start: float) -> int:
+    from .folders import ResultFolder
+    from .output import summary_table
+
+    scenarios = {}
     for case in _CASES:
         scenario = Scenario.paper(case)
+        if args.backend is not None:
+            scenario = scenario.replace(simulation={"backend": args.backend})
         if args.duration is not None:
             scenario = scenario.replace(simulation={"duration": args.duration})
-        rows[case] = _run_one(scenario, args.out / case, not args.no_figures, args.backend)
-        # Written after each case, so a later failure keeps what was done.
-        text = "# Paper §5 reproduced\n\n" + summary_table(rows)
-        (args.out / "summary.md").write_text(text)
-        m = rows[case]
-        print(
-            f"{case}: xi rel. error {m['xi_rel_err_final']:.1e}, final error "
-            f"{m['err_final']:.2e} px, wall {m['wall_s']:.1f} s -> {args.out / case}"
-        )
-    return 0
+        scenarios[case] = scenario
+    rows = {}
+    with ResultFolder(args.out, overwrite=args.overwrite) as work:
+        for case, scenario in scenarios.items():
+            rows[case] = m = _run_one(scenario, work / case, not args.no_figures)
+            # Written after each case, so a later failure keeps what was done.
+            (work / "summary.md").write_text("# Paper §5 reproduced\n\n" + summary_table(rows))
+            print(f"{case}: {_describe(m)}, {_timing(m, start)} -> {args.out / case}")
+    return EXIT_OK
 
 
-def _simulate(args) -> int:
+def _simulate(args, start: float) -> int:
+    from .folders import ResultFolder
+
     scenario = load_scenario(args.scenario)
-    m = _run_one(scenario, args.out, not args.no_figures, args.backend)
-    print(
-        f"xi rel. error {m['xi_rel_err_final']:.1e}, final error {m['err_final']:.2e} px, "
-        f"wall {m['wall_s']:.1f} s -> {args.out}"
-    )
-    return 0
+    if args.backend is not None:
+        scenario = scenario.replace(simulation={"backend": args.backend})
+    with ResultFolder(args.out, overwrite=args.overwrite) as work:
+        m = _run_one(scenario, work, not args.no_figures)
+    print(f"{_describe(m)}, {_timing(m, start)} -> {args.out}")
+    return EXIT_OK
 
 
-def _sweep(args) -> int:
+def _sweep(args, start: float) -> int:
+    import math
+
+    from .folders import ResultFolder
     from .sweep import parse_laws, parse_range, random_cases, run_sweep, theta_grid
 
     base = load_scenario(args.scenario).replace(simulation={"backend": "compiled"})
@@ -229,71 +305,121 @@ def _sweep(args) -> int:
     if args.law is not None:
         chosen = parse_laws(args.law, "--law")
         describe["laws"] = chosen
-    summary = run_sweep(
-        base,
-        overrides,
-        varied,
-        args.out,
-        laws=chosen,
-        tol=args.tol,
-        chunk=args.chunk,
-        scheduler=args.scheduler,
-        progress=sys.stderr.isatty(),
-        figures=not args.no_figures,
-        describe=describe,
-    )
+    with ResultFolder(args.out, overwrite=args.overwrite) as work:
+        summary = run_sweep(
+            base,
+            overrides,
+            varied,
+            work,
+            laws=chosen,
+            tol=args.tol,
+            chunk=args.chunk,
+            scheduler=args.scheduler,
+            progress=sys.stderr.isatty(),
+            figures=not args.no_figures,
+            describe=describe,
+        )
+    unconverged = summary["runs"] - summary["converged"] - summary["failed"]
     print(
-        f"{summary['runs']} runs: {summary['converged']} converged, {summary['failed']} failed, "
-        f"wall {summary['wall_s']:.1f} s -> {args.out}"
+        f"{summary['runs']} runs: {summary['converged']} converged, {unconverged} did not "
+        f"converge, {summary['failed']} failed; wall {time.perf_counter() - start:.1f} s "
+        f"-> {args.out}"
     )
-    return 0
+    return EXIT_PARTIAL if summary["failed"] else EXIT_OK
 
 
-def _compare(args) -> int:
+def _compare(args, start: float) -> int:
     from .compare import run_compare
+    from .folders import ResultFolder
 
     scenario = load_scenario(args.scenario)
-    rows = run_compare(
-        scenario,
-        args.out,
-        backend=args.backend,
-        figures=not args.no_figures,
-        progress=sys.stderr.isatty(),
-    )
+    with ResultFolder(args.out, overwrite=args.overwrite) as work:
+        rows = run_compare(
+            scenario,
+            work,
+            backend=args.backend,
+            figures=not args.no_figures,
+            progress=True,
+        )
     failed = sum(bool(r["failed"]) for r in rows)
-    print(f"{len(rows)} combinations ({failed} failed) -> {args.out / 'comparison.md'}")
-    return 0
+    print(
+        f"{len(rows)} combinations ({failed} failed), wall {time.perf_counter() - start:.1f} s "
+        f"-> {args.out / 'comparison.md'}"
+    )
+    return EXIT_PARTIAL if failed else EXIT_OK
 
 
-def _one_line_warning(message, category, filename, lineno, line=None) -> str:
-    return f"visctrl: warning: {message}\n"
+def _cache(args, start: float) -> int:
+    from .jit import cache_dir, clear_cache
+
+    if args.action == "clear":
+        print(f"removed {clear_cache()} file(s) from {cache_dir(create=False)}")
+    else:
+        print(cache_dir(create=False))
+    return EXIT_OK
+
+
+_COMMANDS = {
+    "reproduce": _reproduce,
+    "simulate": _simulate,
+    "sweep": _sweep,
+    "compare": _compare,
+    "cache": _cache,
+}
+
+
+@contextlib.contextmanager
+def _one_line_warnings():
+    # Warnings on the way (a JIT fallback, say) as one line each; the
+    # process's own warning settings are restored on the way out.
+    with warnings.catch_warnings():
+
+        def show(message, category, filename, lineno, file=None, line=None):
+            print(f"visctrl: warning: {message}", file=sys.stderr)
+
+        warnings.showwarning = show
+        yield
 
 
 def main(argv: list[str] | None = None) -> int:
     """Entry point of the ``visctrl`` command; returns the exit status."""
-    warnings.formatwarning = _one_line_warning
-    args = _parser().parse_args(argv)
-    # A run that overflows is reported by its SimulationError; NumPy's own
-    # floating-point warnings on the way there would only add noise.
-    with np.errstate(all="ignore"):
-        return _dispatch(args)
-
-
-def _dispatch(args) -> int:
+    start = time.perf_counter()
+    argv = _join_ranges(list(sys.argv[1:] if argv is None else argv))
     try:
-        if args.command == "reproduce":
-            return _reproduce(args)
-        if args.command == "sweep":
-            return _sweep(args)
-        if args.command == "compare":
-            return _compare(args)
-        return _simulate(args)
-    except (ScenarioError, SimulationError, OSError) as err:
+        args = _parser().parse_args(argv)
+    except SystemExit as exit_:  # --help, --version, usage errors
+        return int(exit_.code or 0)
+    with _one_line_warnings():
+        return _dispatch(args, start)
+
+
+def _dispatch(args, start: float) -> int:
+    import numpy as np
+
+    from .block import SimulationError
+    from .folders import OutputError
+    from .jit import CacheError
+
+    try:
+        # A run that overflows is reported by its SimulationError; NumPy's own
+        # floating-point warnings on the way there would only add noise.
+        with np.errstate(all="ignore"):
+            return _COMMANDS[args.command](args, start)
+    except (ScenarioError, SimulationError, OutputError, CacheError, OSError) as err:
         print(f"visctrl: error: {err}", file=sys.stderr)
-        return 1
+        return EXIT_ERROR
     except KeyboardInterrupt:
         print("visctrl: interrupted", file=sys.stderr)
-        return 130
+        return EXIT_INTERRUPTED
+    except Exception as err:
+        if os.environ.get("VISCTRL_DEBUG"):
+            raise
+        print(
+            f"visctrl: internal error ({type(err).__name__}: {err}); "
+            f"set VISCTRL_DEBUG=1 for the traceback, and please report it",
+            file=sys.stderr,
+        )
+        return EXIT_BUG
 
 
 if __name__ == "__main__":  # pragma: no cover

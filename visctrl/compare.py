@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import csv
+import sys
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -160,9 +161,17 @@ def run_compare(
 ) -> list[dict]:
     """Run every combination of :func:`combinations` and write the comparison.
 
-    Writes ``comparison.csv``, ``comparison.md`` and, with ``figures``, the
-    overlaid figures (``docs/estimators.md``).  A combination that fails (a
-    singular Jacobian, say) keeps its row with the reason, and what it ran.
+    Writes ``comparison.csv`` and ``comparison.md`` after every combination
+    (so an interrupted comparison keeps the ones it finished) and, with
+    ``figures``, the overlaid figures of the finished ones (``docs/estimators.md``).
+    A combination that fails (a singular Jacobian, say) keeps its row with the
+    reason, and what it ran.
+
+    Parameters
+    ----------
+    progress : bool
+        Report progress on standard error: a bar on a terminal, a line per
+        combination otherwise.
 
     Returns
     -------
@@ -173,23 +182,32 @@ def run_compare(
     out.mkdir(parents=True, exist_ok=True)
     combos = combinations(scenario)
     iterator = combos
-    if progress:
+    bar = progress and sys.stderr.isatty()
+    if bar:
         from tqdm.auto import tqdm
 
         iterator = tqdm(combos, unit="run", desc="compare")
-    runs = []
-    rows = []
-    for combo in iterator:
-        result, error = _run(combo, backend)
-        runs.append((combo, result))
-        rows.append(_row(combo, result, error))
+    runs, rows = [], []
+    try:
+        for k, combo in enumerate(iterator):
+            result, error = _run(combo, backend)
+            runs.append((combo, result))
+            rows.append(_row(combo, result, error))
+            _write_tables(out, rows, scenario)
+            if progress and not bar:
+                state = f"failed: {error}" if error else "done"
+                print(f"compare [{k + 1}/{len(combos)}] {combo.label}: {state}", file=sys.stderr)
+    finally:
+        if figures and runs:
+            from .plots import plot_comparison
+
+            plot_comparison(runs, out)
+    return rows
+
+
+def _write_tables(out: Path, rows: list[dict], scenario: Scenario) -> None:
     with (out / "comparison.csv").open("w", newline="") as fh:
         writer = csv.DictWriter(fh, fieldnames=list(COLUMNS))
         writer.writeheader()
         writer.writerows(rows)
     (out / "comparison.md").write_text(markdown(rows, scenario))
-    if figures:
-        from .plots import plot_comparison
-
-        plot_comparison(runs, out)
-    return rows

@@ -16,35 +16,19 @@ loop, comparison and sweep runs it.
 
 from __future__ import annotations
 
+import importlib
 import sys
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from types import MappingProxyType
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
-import control as ct
-import numpy as np
+from .signals import MODELS, SIGNALS
 
-from .controllers import (
-    calibrated_pi_controller,
-    nominal_pi_controller,
-    pi_controller,
-    pi_initial_state,
-    pi_parameters,
-    transpose_jacobian_controller,
-    transpose_parameters,
-)
-from .estimators import (
-    adaptive_initial_state,
-    adaptive_parameters,
-    gradient_estimator,
-    least_squares_estimator,
-    least_squares_initial_state,
-    rls_estimator,
-)
-from .identifier import algebraic_identifier, identifier_initial_state, identifier_parameters
-from .scenario import MODELS, IdentifierSpec, Scenario
-from .signals import SIGNALS
+if TYPE_CHECKING:  # the registry is read before the simulation stack is imported
+    import control as ct
+
+    from .scenario import IdentifierSpec, Scenario
 
 __all__ = [
     "Law",
@@ -258,6 +242,7 @@ def register_law(
     ... )
     >>> law.uses_estimate, law.outputs["dynamic"]
     (True, ('u',))
+    >>> from visctrl import Scenario
     >>> Scenario.paper().replace(controller={"law": "my-pi"}).controller.law
     'my-pi'
     >>> unregister_law("my-pi")
@@ -347,6 +332,7 @@ def register_estimator(
     ...     ),
     ...     exact=True,
     ... )
+    >>> from visctrl import IdentifierSpec
     >>> IdentifierSpec(form="my-least-squares").form
     'my-least-squares'
     >>> unregister_estimator("my-least-squares")
@@ -438,125 +424,89 @@ def estimator_names() -> tuple[str, ...]:
     return tuple(_ESTIMATORS)
 
 
-# ----------------------------------------------------------------------------- built-in laws
-def _algebraic_pi(scenario: Scenario) -> ct.InputOutputSystem:
-    return pi_controller(scenario.controller)
+class _Lazy:
+    """A built-in entry's function, imported when first called.
+
+    The registry is read by the command line's help and by the scenario
+    checks, which must not wait for the blocks' modules (python-control and
+    CasADi) to import.
+    """
+
+    def __init__(self, name: str):
+        self.name = name
+        self._fn = None
+
+    def __call__(self, *args, **kwargs):
+        if self._fn is None:
+            self._fn = getattr(importlib.import_module("visctrl.builtins"), self.name)
+        return self._fn(*args, **kwargs)
+
+    def __repr__(self) -> str:
+        return f"visctrl.builtins.{self.name}"
 
 
-def _algebraic_pi_values(scenario: Scenario) -> Values:
-    c = scenario.controller
-    return pi_parameters(c), pi_initial_state(c)
-
-
-def _calibrated_pi(scenario: Scenario) -> ct.InputOutputSystem:
-    return calibrated_pi_controller(scenario.camera.xi, scenario.controller)
-
-
-def _calibrated_pi_values(scenario: Scenario) -> Values:
-    c = scenario.controller
-    return pi_parameters(c, scenario.camera.xi), pi_initial_state(c)
-
-
-def _nominal_pi(scenario: Scenario) -> ct.InputOutputSystem:
-    return nominal_pi_controller(scenario.identifier.prior, scenario.controller)
-
-
-def _nominal_pi_values(scenario: Scenario) -> Values:
-    c = scenario.controller
-    return pi_parameters(c, scenario.identifier.prior), pi_initial_state(c)
-
-
-def _transpose(scenario: Scenario) -> ct.InputOutputSystem:
-    return transpose_jacobian_controller(
-        scenario.identifier.prior, scenario.controller, scenario.arm, model=scenario.robot.model
-    )
-
-
-def _transpose_values(scenario: Scenario) -> Values:
-    c, model = scenario.controller, scenario.robot.model
-    return transpose_parameters(c, scenario.identifier.prior, model), np.zeros(0)
-
-
+# ----------------------------------------------------------------------------- built-in entries
 _PI_INPUTS = ("xs", "xsd", "dxsd")
 
 register_law(
     "algebraic-pi",
-    _algebraic_pi,
-    _algebraic_pi_values,
+    _Lazy("algebraic_pi"),
+    _Lazy("algebraic_pi_values"),
     inputs=_PI_INPUTS + ("xi",),
     summary="eq. (12) on the estimate of xi",
 )
 register_law(
     "calibrated-pi",
-    _calibrated_pi,
-    _calibrated_pi_values,
+    _Lazy("calibrated_pi"),
+    _Lazy("calibrated_pi_values"),
     inputs=_PI_INPUTS,
     summary="eq. (12) on the true xi (a reference)",
 )
 register_law(
     "nominal-pi",
-    _nominal_pi,
-    _nominal_pi_values,
+    _Lazy("nominal_pi"),
+    _Lazy("nominal_pi_values"),
     inputs=_PI_INPUTS,
     summary="eq. (12) on the prior xi0 for ever",
 )
 register_law(
     "transpose-jacobian",
-    _transpose,
-    _transpose_values,
+    _Lazy("transpose_jacobian"),
+    _Lazy("transpose_jacobian_values"),
     inputs={"kinematic": ("xs", "xsd", "q"), "dynamic": ("xs", "xsd", "q", "dq")},
     joint_space=True,
     summary="Kelly's fixed-camera regulator on the prior's angle",
 )
-
-
-# ----------------------------------------------------------------------------- built-in estimators
-def _algebraic_values(spec: IdentifierSpec, z_ref) -> Values:
-    return identifier_parameters(spec, z_ref), identifier_initial_state(spec)
-
-
-def _least_squares_values(spec: IdentifierSpec, z_ref) -> Values:
-    return identifier_parameters(spec, z_ref), least_squares_initial_state(spec)
-
-
-def _gradient_values(spec: IdentifierSpec, z_ref) -> Values:
-    return adaptive_parameters(spec, z_ref), adaptive_initial_state(spec, rls=False)
-
-
-def _rls_values(spec: IdentifierSpec, z_ref) -> Values:
-    return adaptive_parameters(spec, z_ref), adaptive_initial_state(spec, rls=True)
-
-
 register_estimator(
     "paper",
-    algebraic_identifier,
-    _algebraic_values,
+    _Lazy("algebraic_identifier"),
+    _Lazy("algebraic_values"),
     exact=True,
     summary="the paper's algebraic identifier",
 )
 register_estimator(
     "double-integral",
-    algebraic_identifier,
-    _algebraic_values,
+    _Lazy("algebraic_identifier"),
+    _Lazy("algebraic_values"),
     exact=True,
     summary="the algebraic identifier, measurement under integrals only",
 )
 register_estimator(
     "gradient",
-    gradient_estimator,
-    _gradient_values,
+    _Lazy("gradient_estimator"),
+    _Lazy("gradient_values"),
     summary="normalized gradient on swapping filters",
 )
 register_estimator(
     "rls",
-    rls_estimator,
-    _rls_values,
+    _Lazy("rls_estimator"),
+    _Lazy("rls_values"),
     summary="recursive least squares with forgetting on swapping filters",
 )
 register_estimator(
     "least-squares",
-    least_squares_estimator,
-    _least_squares_values,
+    _Lazy("least_squares_estimator"),
+    _Lazy("least_squares_values"),
     exact=True,
     summary="least squares of z on the integrated velocity",
 )

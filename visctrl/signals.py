@@ -2,7 +2,10 @@
 
 from __future__ import annotations
 
-__all__ = ["SIGNALS", "SYSTEMS", "labels"]
+__all__ = ["SIGNALS", "SYSTEMS", "MODELS", "labels"]
+
+#: Robot models: ``kinematic`` (``dq = J^-1 u``) or ``dynamic`` (rigid body under a joint loop).
+MODELS = ("kinematic", "dynamic")
 
 #: Signal name -> (meaning, unit).  Every block names its ports from here.
 SIGNALS: dict[str, tuple[str, str]] = {
