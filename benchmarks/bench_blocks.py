@@ -8,7 +8,7 @@ with ``solve_ivp_method="DOP853"`` and ``rtol = atol = 1e-9``, for two builds of
 the same closed loop:
 
 (a) ``visctrl.kinematic_loop(scenario)``: every block is one CasADi definition
-    evaluated through ``casadi.Function.buffer`` (DESIGN §3);
+    evaluated through ``casadi.Function.buffer`` (``docs/design.md`` §3);
 (b) the same five blocks (reference, camera, identifier in the "paper" form, PI
     controller, kinematic arm) written here as plain NumPy ``control.nlsys``
     blocks, with the same signal names, states, state order and initial state,

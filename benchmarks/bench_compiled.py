@@ -3,7 +3,7 @@
 What is measured
 ----------------
 1. **Single run.**  The paper's kinematic case (``visctrl.Scenario.paper("kinematic")``,
-   6 s, output step 1 ms) on the same closed loop through both back ends (DESIGN §3):
+   6 s, output step 1 ms) on the same closed loop through both back ends (``docs/design.md`` §3):
 
    (a) python-control: ``visctrl.kinematic_loop(scenario)`` integrated by one
        :func:`control.input_output_response` call with ``solve_ivp_method="DOP853"``

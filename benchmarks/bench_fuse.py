@@ -88,7 +88,7 @@ def bench_fused(duration: float, repeats: int) -> None:
 
 
 def three_link(duration: float) -> visctrl.Scenario:
-    """The stiff three-link case (DESIGN's paper scenario otherwise)."""
+    """The stiff three-link case (the paper's scenario otherwise)."""
     return visctrl.Scenario.paper("dynamic").replace(
         arm=visctrl.ArmSpec(link_lengths=(0.3, 0.21, 0.15), q0=(2.0, -1.5, 0.5)),
         robot=visctrl.RobotSpec(model="dynamic", kp=(20000, 5000, 2000), kv=(2000, 500, 200)),

@@ -1,4 +1,4 @@
-"""The algebraic identifier is exact (paper §4, DESIGN §2)."""
+"""The algebraic identifier is exact (paper §4, docs/design.md §2)."""
 
 import math
 

@@ -246,7 +246,7 @@ def transpose_jacobian_controller(
 def joint_pd(
     robot: RobotSpec | None = None, arm: ArmSpec | None = None, *, name: str = "joint_pd"
 ) -> ct.NonlinearIOSystem:
-    """Resolved-rate joint PD loop (DESIGN §1).
+    """Resolved-rate joint PD loop (``docs/design.md`` §1).
 
     ``dqd = J(q)^-1 u``; the state ``q_d`` integrates ``dqd`` from ``q(0)``;
     ``tau = Kp (q_d - q) + Kv (dqd - dq)``.

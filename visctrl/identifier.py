@@ -1,4 +1,4 @@
-"""Algebraic on-line identifier of ``xi = alpha exp(j theta)`` (paper §4, DESIGN §2).
+"""Algebraic on-line identifier of ``xi = alpha exp(j theta)`` (paper §4, ``docs/design.md`` §2).
 
 From ``dz/dt = xi v`` (``z = xs[0] + j xs[1]``, ``v = vel[0] + j vel[1]``)::
 

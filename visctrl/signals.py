@@ -1,4 +1,4 @@
-"""The one table of signal and system names shared by every block (DESIGN §4)."""
+"""The one table of signal and system names shared by every block (``docs/design.md`` §4)."""
 
 from __future__ import annotations
 
