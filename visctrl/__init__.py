@@ -105,7 +105,13 @@ sys.modules[__name__].__class__ = _Package
 def __getattr__(name: str):
     module = _NAMES.get(name)
     if module is None:
-        raise AttributeError(f"module 'visctrl' has no attribute {name!r}")
+        # A submodule (visctrl.batch, visctrl.plots, ...), imported on first use.
+        try:
+            return importlib.import_module(f"visctrl.{name}")
+        except ModuleNotFoundError as err:
+            if err.name != f"visctrl.{name}":
+                raise
+            raise AttributeError(f"module 'visctrl' has no attribute {name!r}") from None
     value = getattr(importlib.import_module(f"visctrl.{module}"), name)
     globals()[name] = value
     return value
