@@ -89,6 +89,22 @@ def test_params_change_a_run_of_the_loop_as_the_scenario_would():
     assert loop.params["k1_0"] == 10.0 and "xi_re" in loop.params
 
 
+def test_an_unknown_parameter_name_is_an_error():
+    sc = vc.Scenario.paper().replace(simulation={"duration": 0.01})
+    loop = vc.kinematic_loop(sc)
+    T, x0 = sc.simulation.time, vc.initial_state(loop)
+    with pytest.raises(
+        ValueError, match=r"'k1_O' is not a parameter of 'kinematic_loop' \(did you mean"
+    ):
+        ct.input_output_response(loop, T, 0, x0, params={"k1_O": 5.0})
+    with pytest.raises(ValueError, match=r"'gain' is not a parameter of 'controller'"):
+        ct.input_output_response(vc.pi_controller(), T, 0, np.zeros(2), params={"gain": 5.0})
+    # Inside a larger interconnect every sub-system is handed all the names.
+    lpf = ct.ss(-1.0, 1.0, 1.0, 0, inputs=["xs[0]"], outputs=["xf"], name="lpf", params={})
+    wide = ct.interconnect([loop, lpf], inplist=["noise[0]"], outlist=["xf"], check_unused=False)
+    ct.input_output_response(wide, T, 0, vc.initial_state(wide), params={"k1_0": 5.0})
+
+
 def test_a_bad_parameter_value_names_the_key():
     with pytest.raises(TypeError, match=r"'k1_0' of controller must be a real number"):
         vc.pi_controller().output(0, np.zeros(2), np.zeros(8), params={"k1_0": "fast"})

@@ -13,7 +13,9 @@ block's numerical parameters.  :meth:`Block.iosys` returns a
 from __future__ import annotations
 
 import contextlib
+import difflib
 import math
+import sys
 import threading
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, replace
@@ -163,6 +165,32 @@ class _Direct:
         return np.array(block.dynamics_function(*args)[0]).ravel()
 
 
+# InterconnectedSystem._update_params hands each sub-system the merged
+# parameters of all of them, so names from elsewhere are expected there; a
+# call from anywhere else (input_output_response on the system itself) names
+# only this system's parameters.
+_INTERCONNECT_UPDATE = ct.InterconnectedSystem._update_params.__code__
+
+
+def _from_interconnect() -> bool:
+    return sys._getframe(2).f_code is _INTERCONNECT_UPDATE
+
+
+def check_param_names(params: Mapping, name: str, known: Sequence[str]) -> None:
+    """Refuse a parameter name that ``known`` does not have (with the nearest one).
+
+    Raises
+    ------
+    ValueError
+        Naming the unknown parameter and the system.
+    """
+    unknown = [k for k in params if k not in known]
+    if unknown:
+        near = difflib.get_close_matches(str(unknown[0]), list(known), n=1)
+        hint = f" (did you mean {near[0]!r}?)" if near else ""
+        raise ValueError(f"params: {unknown[0]!r} is not a parameter of {name!r}{hint}")
+
+
 class BlockSystem(ct.NonlinearIOSystem):
     """A :class:`Block` as a :class:`control.NonlinearIOSystem`.
 
@@ -204,6 +232,8 @@ class BlockSystem(ct.NonlinearIOSystem):
     # python-control hands every system the merged parameters of its loop and
     # of the call once per simulation; the vector is taken from them then.
     def _update_params(self, params):
+        if params and not _from_interconnect():
+            check_param_names(params, self.name, self.visctrl_block.params)
         super()._update_params(params)
         self._pvec = self.visctrl_block.param_vector(self._current_params)
         self._pversion += 1
@@ -410,8 +440,9 @@ def block_of(sys: ct.InputOutputSystem) -> Block:
 def initial_state(sys: ct.InputOutputSystem, x0: Mapping[str, object] | None = None) -> np.ndarray:
     """Initial state of a loop (or of one system), in the order of its state vector.
 
-    Each visctrl block contributes its own initial state; any other system
-    (a user's ``ct.nlsys`` or ``ct.ss``) zeros, unless ``x0`` gives it.
+    Each visctrl block contributes its own initial state, an interconnect
+    inside the loop its blocks'; any other system (a user's ``ct.nlsys`` or
+    ``ct.ss``) zeros, unless ``x0`` gives it.
 
     Parameters
     ----------
@@ -442,7 +473,12 @@ def initial_state(sys: ct.InputOutputSystem, x0: Mapping[str, object] | None = N
     parts = []
     for s in systems:
         block = getattr(s, "visctrl_block", None)
-        parts.append(block.x0.copy() if block is not None else np.zeros(s.nstates))
+        if block is not None:
+            parts.append(block.x0.copy())
+        elif s is not sys and hasattr(s, "syslist"):
+            parts.append(initial_state(s))  # a loop inside the loop
+        else:
+            parts.append(np.zeros(s.nstates))
     x = np.concatenate(parts) if parts else np.zeros(0)
     if not x0:
         return x

@@ -15,16 +15,22 @@ implicit integrators on stiff loops.
 
 from __future__ import annotations
 
-import difflib
 import re
-import sys as _sys
-from collections.abc import Callable, Mapping
+from collections.abc import Callable
 
 import casadi as ca
 import control as ct
 import numpy as np
 
-from .block import Block, BlockSystem, Check, SimulationError, _switch_clock, buffered
+from .block import (
+    Block,
+    BlockSystem,
+    Check,
+    SimulationError,
+    _switch_clock,
+    buffered,
+    check_param_names,
+)
 from .fusion import Fusion
 
 __all__ = ["FusedSystem", "fuse"]
@@ -62,11 +68,6 @@ class _Message:
         return self.kernel.message(self.row, t, x, u, self.p)
 
 
-# InterconnectedSystem._update_params hands each sub-system the merged
-# parameters of all of them; only names from elsewhere are unknown there.
-_FROM_INTERCONNECT = ct.InterconnectedSystem._update_params.__code__
-
-
 class FusedSystem(BlockSystem):
     """A loop of visctrl blocks fused into one :class:`control.NonlinearIOSystem`.
 
@@ -93,21 +94,8 @@ class FusedSystem(BlockSystem):
     def __init__(self, block: Block, kernel: _Kernel, *, name=None, params=None):
         self._kernel = kernel
         if params:
-            self._check_names(params, block.name if name is None else name, block)
+            check_param_names(params, block.name if name is None else name, block.params)
         super().__init__(block, name=name, params=params)
-
-    @staticmethod
-    def _check_names(params: Mapping, name: str, block: Block) -> None:
-        unknown = [k for k in params if k not in block.params]
-        if unknown:
-            near = difflib.get_close_matches(str(unknown[0]), block.params, n=1)
-            hint = f" (did you mean {near[0]!r}?)" if near else ""
-            raise ValueError(f"params: {unknown[0]!r} is not a parameter of {name!r}{hint}")
-
-    def _update_params(self, params):
-        if params and _sys._getframe(1).f_code is not _FROM_INTERCONNECT:
-            self._check_names(params, self.name, self.visctrl_block)
-        super()._update_params(params)
 
     @property
     def fusion(self) -> Fusion:

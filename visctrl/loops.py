@@ -8,6 +8,7 @@ import control as ct
 import numpy as np
 
 from .arm import arm_initial_state, dynamic_arm, kinematic_arm
+from .block import _from_interconnect, check_param_names
 from .camera import camera, camera_parameters
 from .controllers import joint_pd, joint_pd_initial_state, joint_pd_parameters
 from .kinematics import kinematics_functions
@@ -17,6 +18,7 @@ from .scenario import Scenario
 from .signals import labels
 
 __all__ = [
+    "Loop",
     "kinematic_loop",
     "dynamic_loop",
     "build_loop",
@@ -203,13 +205,31 @@ def loop_values(scenario: Scenario) -> dict[str, tuple[np.ndarray, np.ndarray]]:
 LOOP_INPUTS = tuple(labels("noise", 2))
 
 
+class Loop(ct.InterconnectedSystem):
+    """A loop built by visctrl: an interconnect whose ``params=`` names are checked.
+
+    ``input_output_response(loop, ..., params={"k1_O": 5})`` (a typo) is a
+    :class:`ValueError` naming the key; inside a larger interconnect, which hands
+    every sub-system all of its parameters, names from elsewhere are let through.
+    """
+
+    def _update_params(self, params):
+        if params and not _from_interconnect():
+            check_param_names(params, self.name, tuple(self.params))
+        super()._update_params(params)
+
+
 def _interconnect(scenario: Scenario, name: str) -> ct.InterconnectedSystem:
     systems = [build() for _, build, _ in _blocks(scenario)]
     outputs = loop_outputs(scenario)
     inputs = list(LOOP_INPUTS)
-    return ct.interconnect(
+    loop = ct.interconnect(
         systems, inplist=inputs, inputs=inputs, outlist=outputs, outputs=outputs, name=name
     )
+    # interconnect() resolves the signal names and builds the system; the
+    # subclass only adds the check of parameter names.
+    loop.__class__ = Loop
+    return loop
 
 
 def kinematic_loop(scenario: Scenario | None = None) -> ct.InterconnectedSystem:
