@@ -277,3 +277,21 @@ def test_cache_command(tmp_path, run_cli, monkeypatch):
     assert run_cli("cache", "path").stdout.strip() == str(tmp_path / "jit")
     proc = run_cli("cache", "clear")
     assert proc.returncode == 0 and "removed 1 file" in proc.stdout
+
+
+def test_ctrl_c_while_compiling_stops_the_command(tmp_path, run_cli, monkeypatch):
+    # The compiler gets SIGINT with us; its death must not read as "no compiler".
+    import subprocess as sp
+
+    monkeypatch.setenv("VISCTRL_CACHE_DIR", str(tmp_path / "jit"))  # nothing cached
+    monkeypatch.setattr(importlib.import_module("visctrl.batch"), "_CACHE", {})
+
+    def interrupted(*args, **kwargs):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(sp, "run", interrupted)
+    f = tmp_path / "s.toml"
+    f.write_text(SHORT)
+    proc = run_cli("simulate", f, "--out", tmp_path / "o", "--backend", "compiled")
+    assert proc.returncode == 130 and "interrupted" in proc.stderr
+    assert "virtual machine" not in proc.stderr
