@@ -1,30 +1,110 @@
-"""Figures in the style of the paper's Figs. 2, 3, 5, 7 and 9, plus the identification."""
+"""Figures of a run, a comparison and a sweep.
+
+The figures are drawn with matplotlib's object API (:class:`matplotlib.figure.Figure`,
+never pyplot): building and saving them selects no backend and opens no window, so
+they save headless and leave a user's (a notebook's) backend as it was.  The
+``*_figures`` functions return the figures by file name, to show or to change; the
+``plot_*`` functions write them as PNG files.  A figure whose content matches one of
+the paper's §5 figures (:data:`FIGURES`, :func:`paper_figure`) says so in its title.
+"""
 
 from __future__ import annotations
 
+import math
+from collections.abc import Mapping, Sequence
 from pathlib import Path
 
-import matplotlib
+import numpy as np
+from matplotlib.figure import Figure
+from matplotlib.lines import Line2D
+from matplotlib.ticker import MaxNLocator
 
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
+from .identifier import alpha_theta
+from .kinematics import KinematicsFunctions
+from .metrics import tracking_error, xi_error
+from .scenario import Scenario
+from .simulate import Result
 
-from .kinematics import KinematicsFunctions  # noqa: E402
-from .metrics import tracking_error, xi_error  # noqa: E402
-from .simulate import Result  # noqa: E402
+__all__ = [
+    "FIGURES",
+    "comparison_figures",
+    "paper_figure",
+    "plot_comparison",
+    "plot_run",
+    "plot_sweep",
+    "run_figures",
+    "screen_velocity_error",
+    "sweep_figures",
+]
 
-__all__ = ["FIGURES", "plot_comparison", "plot_run", "plot_sweep", "screen_velocity_error"]
-
-#: File name -> (paper figure it corresponds to, caption).
+#: File name of a run's figure -> (the paper figure it matches, or ``None``; caption).
+#: Figs. 2 and 3 show the kinematic arm, Figs. 5, 7 and 9 the dynamic arm under the
+#: joint PD, all with the paper's controller (:func:`paper_figure`).
 FIGURES = {
     "tracking_errors.png": ("Fig. 2", "position and velocity tracking errors in the image"),
     "control_inputs.png": ("Fig. 3", "Cartesian velocity command u"),
     "dynamic_response.png": ("Fig. 5", "joint PD response: joint errors and torques"),
     "screen_tracking.png": ("Fig. 7", "tracking in screen coordinates"),
     "task_tracking.png": ("Fig. 9", "tracking in task coordinates"),
-    "xi_identification.png": ("§4", "identified xi against the truth"),
+    "xi_identification.png": (None, "identified xi against the truth (the identifier of §4)"),
 }
+
+#: The arm model each paper figure shows.
+_PAPER_MODEL = {
+    "Fig. 2": "kinematic",
+    "Fig. 3": "kinematic",
+    "Fig. 5": "dynamic",
+    "Fig. 7": "dynamic",
+    "Fig. 9": "dynamic",
+}
+
+_DPI = 110
+_FLOOR = 1e-16  # a zero drawn on a log axis
+_ZOOM = 0.02  # s: the identification's zoomed window, at least
+
+
+def paper_figure(name: str, scenario: Scenario) -> str | None:
+    """The paper figure that a run's figure ``name`` matches, if any.
+
+    The paper's §5 figures show its controller (law ``algebraic-pi`` on the
+    ``paper`` identifier) drawing a circle: Figs. 2 and 3 on the kinematic arm,
+    Figs. 5, 7 and 9 on the dynamic arm under the joint PD.  The same figures of
+    other runs match none.
+
+    Parameters
+    ----------
+    name : str
+        A file name of :data:`FIGURES`.
+    scenario : Scenario
+        The scenario that was run.
+
+    Returns
+    -------
+    str or None
+        ``'Fig. 2'``, ..., or ``None``.
+
+    Examples
+    --------
+    >>> paper_figure("tracking_errors.png", Scenario.paper())
+    'Fig. 2'
+    >>> paper_figure("screen_tracking.png", Scenario.paper("dynamic"))
+    'Fig. 7'
+    >>> paper_figure("screen_tracking.png", Scenario.paper()) is None
+    True
+    """
+    if name not in FIGURES:
+        raise ValueError(f"name: expected one of {', '.join(FIGURES)}, got {name!r}")
+    if not isinstance(scenario, Scenario):
+        raise TypeError(f"scenario: expected a Scenario, got {type(scenario).__name__}")
+    fig = FIGURES[name][0]
+    if fig is None:
+        return None
+    ours = (
+        scenario.controller.law == "algebraic-pi"
+        and scenario.identifier.form == "paper"
+        and scenario.reference.shape == "circle"
+    )
+    return fig if ours and scenario.robot.model == _PAPER_MODEL[fig] else None
 
 
 def screen_velocity_error(result: Result) -> np.ndarray:
@@ -35,137 +115,347 @@ def screen_velocity_error(result: Result) -> np.ndarray:
     return np.vstack([dz.real - s["dxsd[0]"], dz.imag - s["dxsd[1]"]])
 
 
-def _save(fig, path: Path):
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+# ----------------------------------------------------------------------------- helpers
+def _figure(width: float, height: float) -> Figure:
+    return Figure(figsize=(width, height), layout="constrained")
 
 
-def _tracking_errors(r: Result, path: Path):
+def _save(figures: Mapping[str, Figure], out: Path) -> list[Path]:
+    paths = []
+    for name, fig in figures.items():
+        fig.savefig(out / name, dpi=_DPI)
+        paths.append(out / name)
+    return paths
+
+
+def _uses_estimate(law: str) -> bool:
+    from .registry import get_law
+
+    try:
+        return get_law(law).uses_estimate
+    except (KeyError, ValueError):
+        return True
+
+
+def _exact(form: str) -> bool:
+    from .registry import get_estimator
+
+    try:
+        return get_estimator(form).exact
+    except (KeyError, ValueError):
+        return False
+
+
+def _describe(scenario: Scenario) -> str:
+    """One line naming the run: arm, camera angle, law (and estimator)."""
+    law = scenario.controller.law
+    if _uses_estimate(law):
+        law = f"{law} + {scenario.identifier.form}"
+    pd = ", joint PD" if scenario.robot.model == "dynamic" else ""
+    return f"{scenario.robot.model} arm{pd}, θ = {scenario.camera.theta_deg:g}°, {law}"
+
+
+def _suptitle(fig: Figure, text: str, scenario: Scenario | None, name: str | None = None):
+    paper = paper_figure(name, scenario) if name and scenario is not None else None
+    if paper:
+        text += f" (cf. paper {paper})"
+    if scenario is not None:
+        text += "\n" + _describe(scenario)
+    fig.suptitle(text, fontsize="medium")
+
+
+def _legend(ax, **kw):
+    """A legend beside the axes, where it hides no data."""
+    return ax.legend(
+        loc="upper left", bbox_to_anchor=(1.01, 1.0), borderaxespad=0.0, fontsize="small", **kw
+    )
+
+
+def _positive(y, floor: float = _FLOOR) -> np.ndarray:
+    """``y`` for a log axis: zeros (and values below ``floor``) drawn at ``floor``."""
+    return np.maximum(np.asarray(y, dtype=float), floor)
+
+
+def _limits(ax, *values, margin: float = 0.08):
+    """Linear y limits covering ``values`` with margins (a constant gets some too)."""
+    v = np.concatenate([np.ravel(np.asarray(x, dtype=float)) for x in values])
+    v = v[np.isfinite(v)]
+    if not v.size:
+        return
+    lo, hi = float(v.min()), float(v.max())
+    pad = margin * (hi - lo) if hi > lo else max(0.05 * abs(hi), 1e-12)
+    ax.set_ylim(lo - pad, hi + pad)
+
+
+def _styles(n: int, dashed: Sequence[bool] | None = None) -> list[dict]:
+    """Line styles that stay distinguishable where curves coincide.
+
+    Each curve its colour, the first drawn widest so a curve under a later one
+    still shows at its edges; ``dashed[k]`` draws curve ``k`` dashed.
+    """
+    dashed = dashed or [False] * n
+    return [
+        dict(
+            color=f"C{k % 10}",
+            ls=(0, (5, 2)) if dashed[k] else "-",
+            lw=1.1 + 1.8 * (n - 1 - k) / max(n - 1, 1),
+        )
+        for k in range(n)
+    ]
+
+
+def _time_axes(fig: Figure, rows: int, t: np.ndarray, t_zoom: float):
+    """Axes in ``rows`` rows: a column zoomed on ``[t[0], t_zoom]`` (in ms) beside the whole run.
+
+    Returns ``(axes, scales)``: ``axes[row][col]`` and each column's time scale
+    (1e3 for the zoomed one, in ms).  When the run is not much longer than the
+    zoom, one column of the whole run.
+    """
+    span = t_zoom - float(t[0])
+    zoom = float(t[-1]) > 2.5 * span
+    if not zoom:
+        grid = fig.subplots(rows, 1, squeeze=False, sharex=True)
+        grid[-1][0].set_xlabel("t (s)")
+        return grid, [1.0]
+    grid = fig.subplots(rows, 2, squeeze=False, sharey="row", width_ratios=[1, 2.2])
+    for row in grid[1:]:
+        row[0].sharex(grid[0][0])
+        row[1].sharex(grid[0][1])
+    grid[0][0].set_xlim((t[0] - 0.03 * span) * 1e3, t_zoom * 1e3)
+    for c, unit in enumerate(("ms", "s")):
+        grid[-1][c].set_xlabel(f"t ({unit})")
+        for row in grid[:-1]:
+            row[c].tick_params(labelbottom=False)
+    grid[0][0].set_title(f"first {span * 1e3:.3g} ms", fontsize="small")
+    grid[0][1].set_title("whole run", fontsize="small")
+    fig.get_layout_engine().set(wspace=0.06)
+    return grid, [1e3, 1.0]
+
+
+def _zoom_end(scenario: Scenario, t: np.ndarray) -> float:
+    spec = scenario.identifier
+    return min(float(t[-1]), spec.t0 + max(_ZOOM, 5 * spec.delta))
+
+
+def _mark_switch(axes_cols, scenario: Scenario, exact: bool):
+    """Dotted lines at ``t0`` (if after the start) and, for an exact estimator, ``t0 + delta``."""
+    spec = scenario.identifier
+    marks = []
+    if spec.t0 > 0:
+        marks.append((spec.t0, "0.6", f"$t_0$ = {spec.t0 * 1e3:g} ms"))
+    if exact:
+        marks.append(
+            (spec.t0 + spec.delta, "k", f"$t_0 + \\delta$ = {(spec.t0 + spec.delta) * 1e3:g} ms")
+        )
+    handles = []
+    for when, color, label in marks:
+        for ax, scale in axes_cols:
+            ax.axvline(when * scale, color=color, ls=":", lw=1.2)
+        handles.append(Line2D([], [], color=color, ls=":", lw=1.2, label=label))
+    return handles
+
+
+def _alpha_theta_deg(re, im) -> tuple[np.ndarray, np.ndarray]:
+    """``alpha = -|xi|`` and ``theta = atan2(-xi2, -xi1)`` (deg, unwrapped), elementwise."""
+    alpha = -np.hypot(re, im)
+    theta = np.degrees(np.unwrap(np.arctan2(-np.asarray(im), -np.asarray(re))))
+    return alpha, theta
+
+
+# ----------------------------------------------------------------------------- one run
+def _tracking_errors(r: Result, name: str) -> Figure:
     s, t = r.signals, r.time
     dv = screen_velocity_error(r)
-    fig, ax = plt.subplots(3, 1, figsize=(7, 7.5), sharex=True)
+    fig = _figure(8, 7.5)
+    ax = fig.subplots(3, 1, sharex=True)
     for i in range(2):
         ax[0].plot(t, s[f"xs[{i}]"] - s[f"xsd[{i}]"], label=f"$\\Delta x_{{s{i + 1}}}$")
         ax[1].plot(t, dv[i], label=f"$\\Delta \\dot x_{{s{i + 1}}}$")
     ax[0].set_ylabel("position error (px)")
     ax[1].set_ylabel("velocity error (px/s)")
-    ax[2].semilogy(t, np.maximum(tracking_error(s), 1e-16))
+    ax[2].semilogy(t, _positive(tracking_error(s)), color="k", lw=1.2, label="$|\\Delta x_s|$")
     ax[2].set_ylabel("$|\\Delta x_s|$ (px)")
     ax[2].set_xlabel("t (s)")
-    for a in ax[:2]:
-        a.legend(loc="upper right")
     for a in ax:
-        a.grid(True, alpha=0.3)
-    ax[0].set_title(f"Tracking errors ({r.scenario.robot.model} arm)")
-    _save(fig, path)
+        _legend(a)
+        a.grid(True, which="major", alpha=0.3)
+    _suptitle(fig, "Tracking errors in the image", r.scenario, name)
+    return fig
 
 
-def _control_inputs(r: Result, path: Path):
-    fig, ax = plt.subplots(figsize=(7, 3.5))
+def _control_inputs(r: Result, name: str) -> Figure:
+    fig = _figure(8, 3.8)
+    ax = fig.subplots()
     for i in range(2):
         ax.plot(r.time, r.signals[f"u[{i}]"], label=f"$u_{i + 1}$")
     ax.set_xlabel("t (s)")
     ax.set_ylabel("u (m/s)")
-    ax.set_title("Control inputs")
-    ax.legend()
+    _legend(ax)
     ax.grid(True, alpha=0.3)
-    _save(fig, path)
+    _suptitle(fig, "Control inputs: the Cartesian velocity command", r.scenario, name)
+    return fig
 
 
-def _dynamic_response(r: Result, path: Path):
+def _dynamic_response(r: Result, name: str) -> Figure:
     n = r.scenario.arm.n
     t = r.time
-    fig, ax = plt.subplots(3, 1, figsize=(7, 7.5), sharex=True)
+    fig = _figure(8, 7.5)
+    ax = fig.subplots(3, 1, sharex=True)
     pd = "joint_pd_qd[0]" in r.states
+    taus = []
     for i in range(n):
         if pd:
-            y, label = (
-                r.states[f"joint_pd_qd[{i}]"] - r.signals[f"q[{i}]"],
-                f"$q_{{d{i + 1}}} - q_{i + 1}$",
-            )
+            y = r.states[f"joint_pd_qd[{i}]"] - r.signals[f"q[{i}]"]
+            label = f"$q_{{d{i + 1}}} - q_{i + 1}$"
         else:
             y, label = r.signals[f"dq[{i}]"], f"$\\dot q_{i + 1}$"
         ax[0].plot(t, y, label=label)
-        ax[1].plot(t, r.signals[f"tau[{i}]"], label=f"$\\tau_{i + 1}$")
-    ax[2].semilogy(t, np.maximum(tracking_error(r.signals), 1e-16))
+        taus.append(r.signals[f"tau[{i}]"])
+        ax[1].plot(t, taus[-1], label=f"$\\tau_{i + 1}$")
+    # The torques' first milliseconds can be a hundred times what follows: a
+    # symmetric-log axis shows both (linear within +-linthresh).
+    tau = np.abs(np.concatenate(taus))
+    tau = tau[np.isfinite(tau)]
+    if tau.size and tau.max() > 0:
+        typical = float(np.percentile(tau, 90))
+        if tau.max() > 20 * typical and typical > 0:
+            linthresh = 10 ** math.floor(math.log10(typical))
+            ax[1].set_yscale("symlog", linthresh=linthresh)
+            ax[1].axhspan(-linthresh, linthresh, color="0.93", zorder=0)
+            ax[1].set_ylabel(f"torque (N m)\nlinear within ±{linthresh:g}")
+        else:
+            ax[1].set_ylabel("torque (N m)")
+    else:
+        ax[1].set_ylabel("torque (N m)")
+    ax[2].semilogy(
+        t, _positive(tracking_error(r.signals)), color="k", lw=1.2, label="$|\\Delta x_s|$"
+    )
     ax[0].set_ylabel("joint error (rad)" if pd else "joint velocity (rad/s)")
-    ax[1].set_ylabel("torque (N m)")
     ax[2].set_ylabel("$|\\Delta x_s|$ (px)")
     ax[2].set_xlabel("t (s)")
-    for a in ax[:2]:
-        a.legend(loc="upper right")
     for a in ax:
+        _legend(a)
         a.grid(True, alpha=0.3)
-    ax[0].set_title("Dynamic response under the joint PD")
-    _save(fig, path)
+    _suptitle(fig, "Dynamic response under the joint PD", r.scenario, name)
+    return fig
 
 
-def _plane(path: Path, desired, actual, *, labels, unit, title, base=False):
-    fig, ax = plt.subplots(figsize=(5.5, 5.5))
-    ax.plot(desired[0], desired[1], "k--", label="desired")
-    ax.plot(actual[0], actual[1], label="end point")
-    ax.plot(actual[0][0], actual[1][0], "o", label="start")
+def _plane(desired, actual, *, labels, unit, base=False) -> tuple[Figure, object]:
+    fig = _figure(7.2, 5.8)
+    ax = fig.subplots()
+    ax.plot(desired[0], desired[1], "k--", lw=1.5, label="desired")
+    ax.plot(actual[0], actual[1], color="C0", lw=1.5, label="end point")
+    ax.plot(actual[0][0], actual[1][0], "o", color="C1", label="start")
+    ax.plot(actual[0][-1], actual[1][-1], "s", color="C0", mfc="none", label="end")
     if base:
-        ax.plot(0, 0, "ks", label="base")
+        ax.plot(0, 0, "k^", label="arm base")
     ax.set_xlabel(f"{labels[0]} ({unit})")
     ax.set_ylabel(f"{labels[1]} ({unit})")
     ax.set_aspect("equal", adjustable="datalim")
-    ax.set_title(title)
-    ax.legend()
+    _legend(ax)
     ax.grid(True, alpha=0.3)
-    _save(fig, path)
+    return fig, ax
 
 
-def _screen_tracking(r: Result, path: Path):
+def _screen_tracking(r: Result, name: str) -> Figure:
     s = r.signals
-    _plane(
-        path,
+    fig, _ = _plane(
         (s["xsd[0]"], s["xsd[1]"]),
         (s["xs[0]"], s["xs[1]"]),
         labels=("$x_{s1}$", "$x_{s2}$"),
         unit="px",
-        title="Tracking in screen coordinates",
     )
+    _suptitle(fig, "Tracking in screen coordinates", r.scenario, name)
+    return fig
 
 
-def _task_tracking(r: Result, path: Path):
+def _task_tracking(r: Result, name: str) -> Figure:
     n = r.scenario.arm.n
     q = np.vstack([r.signals[f"q[{i}]"] for i in range(n)])
     p = KinematicsFunctions(r.scenario.arm.link_lengths).positions(q)
-    _plane(
-        path,
+    fig, _ = _plane(
         r.scenario.task_path(r.time),
         p,
         labels=("$x_{r1}$", "$x_{r2}$"),
         unit="m",
-        title="Tracking in task coordinates",
         base=True,
     )
+    _suptitle(fig, "Tracking in task coordinates", r.scenario, name)
+    return fig
 
 
-def _xi_identification(r: Result, path: Path):
-    s, t = r.signals, r.time
-    xi = r.scenario.camera.xi
-    fig, ax = plt.subplots(3, 1, figsize=(7, 7.5), sharex=True)
-    for i, (name, true) in enumerate((("Re", xi.real), ("Im", xi.imag))):
-        ax[i].plot(t, s[f"xi[{i}]"], label=f"{name} $\\hat\\xi$")
-        ax[i].axhline(true, color="k", ls="--", lw=1, label=f"{name} $\\xi$")
-        ax[i].set_ylabel("px/m")
-        ax[i].legend(loc="lower right")
-    ax[2].semilogy(t, np.maximum(xi_error(s, xi), 1e-17))
-    ax[2].set_ylabel("$|\\hat\\xi - \\xi| / |\\xi|$")
-    ax[2].set_xlabel("t (s)")
-    for a in ax:
-        a.grid(True, alpha=0.3)
-    ax[0].set_title("Identified $\\xi$")
-    _save(fig, path)
+def _xi_identification(r: Result, name: str) -> Figure:
+    s, t, sc = r.signals, r.time, r.scenario
+    xi = sc.camera.xi
+    a_hat, th_hat = _alpha_theta_deg(s["xi[0]"], s["xi[1]"])
+    a_true, th_true = alpha_theta(xi)
+    th_true = math.degrees(th_true)
+    th_true += 360.0 * round((th_hat[-1] - th_true) / 360.0)
+    rel = _positive(xi_error(s, xi))
+    exact = _exact(sc.identifier.form)
+
+    fig = _figure(9, 7.5)
+    grid, scales = _time_axes(fig, 3, t, _zoom_end(sc, t))
+    rows = [
+        (a_hat, a_true, "$\\hat\\alpha$ (px/m)", "$\\hat\\alpha$", "$\\alpha$"),
+        (th_hat, th_true, "$\\hat\\theta$ (deg)", "$\\hat\\theta$", "$\\theta$"),
+    ]
+    for c, scale in enumerate(scales):
+        marker = dict(marker=".", ms=4) if scale != 1.0 else {}
+        for i, (est, true, ylabel, _, _) in enumerate(rows):
+            ax = grid[i][c]
+            ax.plot(t * scale, est, color="C0", lw=1.4, **marker)
+            ax.axhline(true, color="k", ls="--", lw=1)
+            _limits(ax, est, [true])
+            if c == 0:
+                ax.set_ylabel(ylabel)
+        ax = grid[2][c]
+        ax.semilogy(t * scale, rel, color="C3", lw=1.4, **marker)
+        if c == 0:
+            ax.set_ylabel("$|\\hat\\xi - \\xi|\\,/\\,|\\xi|$")
+        for row in grid:
+            row[c].grid(True, alpha=0.3)
+    lo, hi = float(rel.min()), float(rel.max())
+    grid[2][0].set_ylim(lo / 5, hi * 5 if hi > lo else lo * 10)
+    pairs = [(grid[i][0], scales[0]) for i in range(3)]
+    handles = [
+        Line2D([], [], color="C0", lw=1.4, label="estimate ($\\hat\\alpha$, $\\hat\\theta$)"),
+        Line2D([], [], color="k", ls="--", lw=1, label="truth ($\\alpha$, $\\theta$)"),
+        Line2D([], [], color="C3", lw=1.4, label="relative error"),
+        *_mark_switch(pairs, sc, exact),
+    ]
+    fig.legend(handles=handles, loc="outside lower center", ncols=len(handles), fontsize="small")
+    text = "Identification of $\\xi = \\alpha\\, e^{j\\theta}$"
+    if exact:
+        text += ": the prior until $t_0 + \\delta$, then the estimate"
+    _suptitle(fig, text, sc, name)
+    return fig
 
 
-def plot_run(result: Result, out: str | Path) -> list[Path]:
-    """Write the figures of a run to the folder ``out``; return their paths."""
-    out = Path(out)
-    out.mkdir(parents=True, exist_ok=True)
+def run_figures(result: Result) -> dict[str, Figure]:
+    """The figures of a run, by file name (those of :data:`FIGURES` that apply).
+
+    ``control_inputs.png`` needs the command ``u`` and ``dynamic_response.png``
+    the dynamic arm.  The figures are not managed by pyplot: save them with
+    ``fig.savefig``, or show one in a notebook by leaving it as a cell's value.
+
+    Examples
+    --------
+    >>> from visctrl import Scenario, simulate
+    >>> r = simulate(Scenario.paper().replace(simulation={"duration": 0.05}))
+    >>> figs = run_figures(r)
+    >>> sorted(figs)  # doctest: +NORMALIZE_WHITESPACE
+    ['control_inputs.png', 'screen_tracking.png', 'task_tracking.png',
+     'tracking_errors.png', 'xi_identification.png']
+    >>> figs["tracking_errors.png"].get_suptitle().splitlines()[0]
+    'Tracking errors in the image (cf. paper Fig. 2)'
+    """
+    if not isinstance(result, Result):
+        raise TypeError(f"result: expected a Result, got {type(result).__name__}")
+    if result.scenario is None:
+        raise ValueError("result: needs its scenario (result.scenario is None)")
+    if result.time.size < 2:
+        raise ValueError("result: needs at least two output times")
     makers = {
         "tracking_errors.png": _tracking_errors,
         "screen_tracking.png": _screen_tracking,
@@ -176,129 +466,314 @@ def plot_run(result: Result, out: str | Path) -> list[Path]:
         makers["control_inputs.png"] = _control_inputs
     if result.scenario.robot.model == "dynamic":
         makers["dynamic_response.png"] = _dynamic_response
-    paths = []
-    for name, make in makers.items():
-        make(result, out / name)
-        paths.append(out / name)
-    return paths
+    return {name: make(result, name) for name, make in makers.items()}
 
 
-def plot_sweep(rows: list[dict], out: str | Path, *, tol: float | None = None) -> list[Path]:
-    """Final error against theta (per law) and the histogram of final errors."""
+def plot_run(result: Result, out: str | Path) -> list[Path]:
+    """Write the figures of :func:`run_figures` to the folder ``out``; return their paths."""
     out = Path(out)
-    laws = sorted({r["law"] for r in rows})
-    paths = []
-    if any(r.get("theta_deg") is not None for r in rows):
-        fig, ax = plt.subplots(figsize=(8, 4.5))
-        finite = np.array([r["err_final"] for r in rows], dtype=float)
-        finite = finite[np.isfinite(finite)]
-        top = 10 * finite.max() if finite.size else 1.0
+    out.mkdir(parents=True, exist_ok=True)
+    return _save(run_figures(result), out)
+
+
+# ----------------------------------------------------------------------------- sweep
+def _sweep_columns(data) -> dict[str, tuple[np.ndarray | None, np.ndarray]]:
+    """``{law: (theta_deg or None, err_final)}`` from rows or from per-law columns.
+
+    NaN (or ``None``) as ``err_final``: the run gave no final error (it failed);
+    NaN as ``theta_deg``: the run did not take place (an interrupted sweep).
+    """
+
+    def floats(values):
+        return np.array([np.nan if v is None else v for v in values], dtype=float)
+
+    out = {}
+    if isinstance(data, Mapping):
+        for law in sorted(data):
+            cols = data[law]
+            err = floats(np.ravel(cols["err_final"]))
+            theta = cols.get("theta_deg")
+            if theta is not None:
+                theta = floats(np.ravel(theta))
+                if theta.shape != err.shape:
+                    raise ValueError(f"data[{law!r}]: theta_deg and err_final differ in length")
+                ran = np.isfinite(theta)
+                theta, err = theta[ran], err[ran]
+            out[law] = (theta, err)
+        return out
+    for law in sorted({r["law"] for r in data}):
+        rs = [r for r in data if r["law"] == law]
+        err = floats(r["err_final"] for r in rs)
+        theta = None
+        if any(r.get("theta_deg") is not None for r in rs):
+            theta = floats(r.get("theta_deg") for r in rs)
+            ran = np.isfinite(theta)
+            theta, err = theta[ran], err[ran]
+        out[law] = (theta, err)
+    return out
+
+
+def sweep_figures(data, *, tol: float | None = None) -> dict[str, Figure]:
+    """The figures of a sweep, by file name.
+
+    ``final_error_vs_theta.png`` (when the sweep varies ``theta_deg``): the final
+    error against the camera angle per law, failed runs marked at the top;
+    ``final_error_histogram.png``: the runs per bin of final error, per law, on
+    common logarithmic bins, failed runs counted in the title.
+
+    Parameters
+    ----------
+    data : sequence of dict, or dict
+        The rows of ``runs.csv`` (``law``, ``err_final``: NaN or ``None`` for a
+        failed run, and ``theta_deg`` for the first figure), or by law the
+        columns ``{"err_final": array, "theta_deg": array or None}`` (a NaN
+        ``theta_deg``: a run that did not take place).
+    tol : float, optional
+        The convergence tolerance (px), drawn as a line.
+
+    Examples
+    --------
+    >>> rows = [{"law": "algebraic-pi", "theta_deg": th, "err_final": e}
+    ...         for th, e in [(0.0, 1e-10), (90.0, 2e-10), (180.0, float("nan"))]]
+    >>> figs = sweep_figures(rows, tol=1e-3)
+    >>> sorted(figs)
+    ['final_error_histogram.png', 'final_error_vs_theta.png']
+    >>> cols = {"algebraic-pi": {"theta_deg": None, "err_final": np.array([1e-10, 2e-10])}}
+    >>> list(sweep_figures(cols))
+    ['final_error_histogram.png']
+    """
+    columns = _sweep_columns(data)
+    if not any(err.size for _, err in columns.values()):
+        raise ValueError("data: no runs")
+    laws = list(columns)
+    styles = dict(zip(laws, _styles(len(laws)), strict=True))
+    figs = {}
+
+    if any(theta is not None and theta.size for theta, _ in columns.values()):
+        fig = _figure(9, 4.8)
+        ax = fig.subplots()
+        failed_any = False
         for k, law in enumerate(laws):
-            rs = sorted((r for r in rows if r["law"] == law), key=lambda r: r["theta_deg"])
-            th = np.array([r["theta_deg"] for r in rs], dtype=float)
-            err = np.array([r["err_final"] for r in rs], dtype=float)
-            style = "o-" if len(rs) <= 200 else "."
-            (line,) = ax.semilogy(th, np.maximum(err, 1e-16), style, ms=3, label=law)
-            bad = ~np.isfinite(err)
-            if bad.any():
-                y = np.full(bad.sum(), top * 3.0**k)
-                ax.plot(th[bad], y, "x", color=line.get_color())
+            theta, err = columns[law]
+            if theta is None or not theta.size:
+                continue
+            order = np.argsort(theta, kind="stable")
+            th, err = theta[order], err[order]
+            st = styles[law]
+            marker = dict(marker="o", ms=3) if th.size <= 200 else dict(marker=".", ms=2)
+            ok = np.isfinite(err)
+            # Failed runs break the line rather than join their neighbours.
+            y = np.where(ok, _positive(np.where(ok, err, 1.0)), np.nan)
+            ax.semilogy(th, y, color=st["color"], ls=st["ls"], lw=1.2, label=law, **marker)
+            if (~ok).any():
+                failed_any = True
+                # In axes height, so a failure reads as no value rather than as a large one.
+                y = np.full((~ok).sum(), 0.96 - 0.045 * k)
+                ax.plot(
+                    th[~ok], y, "x", color=st["color"], ms=7, transform=ax.get_xaxis_transform()
+                )
         if tol is not None:
             ax.axhline(tol, color="k", ls=":", lw=1, label=f"tolerance {tol:g} px")
-        ax.set_xlabel("camera angle theta (deg)")
+        handles, labels = ax.get_legend_handles_labels()
+        if failed_any:
+            handles.append(Line2D([], [], color="0.3", marker="x", ls="", ms=7))
+            labels.append("run failed")
+        ax.legend(
+            handles,
+            labels,
+            loc="upper left",
+            bbox_to_anchor=(1.01, 1.0),
+            borderaxespad=0.0,
+            fontsize="small",
+        )
+        ax.set_xlabel("camera angle θ (deg)")
         ax.set_ylabel("final tracking error (px)")
-        ax.set_title("Final error against the camera angle (x: run failed)")
-        ax.grid(True, which="both", alpha=0.3)
-        ax.legend()
-        paths.append(out / "final_error_vs_theta.png")
-        _save(fig, paths[-1])
-    fig, ax = plt.subplots(figsize=(7, 4))
+        ax.grid(True, which="major", alpha=0.3)
+        ax.margins(y=0.15)
+        text = "Final tracking error against the camera angle"
+        if failed_any:
+            text += "\n× : the run failed (no final error; drawn at the top)"
+        fig.suptitle(text, fontsize="medium")
+        figs["final_error_vs_theta.png"] = fig
+
+    fig = _figure(8.5, 4.5)
+    ax = fig.subplots()
+    counts, names, failed = [], [], {}
     for law in laws:
-        err = np.array([r["err_final"] for r in rows if r["law"] == law], dtype=float)
-        err = err[np.isfinite(err)]
-        if err.size:
-            ax.hist(np.log10(np.maximum(err, 1e-16)), bins=40, alpha=0.6, label=law)
-    ax.set_xlabel("log10 final tracking error (px)")
+        err = columns[law][1]
+        ok = np.isfinite(err)
+        if (~ok).any():
+            failed[law] = int((~ok).sum())
+        if ok.any():
+            counts.append(_positive(err[ok]))
+            names.append(law)
+    if counts:
+        lo = math.log10(min(float(d.min()) for d in counts))
+        hi = math.log10(max(float(d.max()) for d in counts))
+        if hi - lo < 1.0:
+            mid = 0.5 * (lo + hi)
+            lo, hi = mid - 0.5, mid + 0.5
+        bins = np.logspace(lo, hi, int(np.clip(math.ceil(2 * (hi - lo)), 10, 40)) + 1)
+        ax.hist(
+            counts,
+            bins=bins,
+            label=names,
+            color=[styles[n]["color"] for n in names],
+            alpha=0.85,
+            rwidth=0.9,
+        )
+        ax.set_xscale("log")
+    if tol is not None:
+        ax.axvline(tol, color="k", ls=":", lw=1, label=f"tolerance {tol:g} px")
+    ax.yaxis.set_major_locator(MaxNLocator(integer=True))
+    ax.set_xlabel("final tracking error (px)")
     ax.set_ylabel("runs")
-    ax.set_title("Histogram of final errors")
-    ax.legend()
     ax.grid(True, alpha=0.3)
-    paths.append(out / "final_error_histogram.png")
-    _save(fig, paths[-1])
-    return paths
+    if counts or tol is not None:
+        _legend(ax)
+    text = "Histogram of final tracking errors"
+    if failed:
+        text += "\nfailed runs (not counted): " + ", ".join(f"{k} {v}" for k, v in failed.items())
+    fig.suptitle(text, fontsize="medium")
+    figs["final_error_histogram.png"] = fig
+    return figs
 
 
-def plot_comparison(runs, out: str | Path) -> list[Path]:
-    """Overlaid figures of a comparison, in the style of the paper's Figs. 4-9.
+def plot_sweep(data, out: str | Path, *, tol: float | None = None) -> list[Path]:
+    """Write the figures of :func:`sweep_figures` to the folder ``out``; return their paths.
 
-    ``runs`` holds ``(combination, result)`` pairs; a failed run is drawn up
-    to where it stopped.
+    ``data``: the sweep's rows, or its per-law columns (:func:`sweep_figures`).
     """
     out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    return _save(sweep_figures(data, tol=tol), out)
+
+
+# ----------------------------------------------------------------------------- comparison
+def _ours(runs, name: str) -> str:
+    """`` (<label>: cf. paper Fig. N)`` when one of ``runs`` is the paper's case for ``name``."""
+    for combo, r in runs:
+        fig = paper_figure(name, r.scenario)
+        if fig:
+            return f" ({combo.label}: cf. paper {fig})"
+    return ""
+
+
+def comparison_figures(runs) -> dict[str, Figure]:
+    """The overlaid figures of a comparison, by file name.
+
+    ``runs`` holds ``(combination, result)`` pairs (:func:`visctrl.compare.combinations`);
+    a failed run is drawn up to where it stopped, one without output is left out.
+    ``comparison_response.png``: the tracking error and the command (or torque)
+    norm; ``comparison_screen_tracking.png``, ``comparison_task_tracking.png``: the
+    paths; ``comparison_identification.png``: the estimators' relative errors.
+
+    Examples
+    --------
+    >>> from visctrl import Scenario, simulate
+    >>> from visctrl.compare import combinations
+    >>> combo = combinations(Scenario.paper().replace(simulation={"duration": 0.05}))[0]
+    >>> figs = comparison_figures([(combo, simulate(combo.scenario))])
+    >>> sorted(figs)  # doctest: +NORMALIZE_WHITESPACE
+    ['comparison_identification.png', 'comparison_response.png',
+     'comparison_screen_tracking.png', 'comparison_task_tracking.png']
+    """
     runs = [(c, r) for c, r in runs if r is not None and r.time.size > 1]
     if not runs:
-        return []
-    paths = []
-    dynamic = runs[0][1].scenario.robot.model == "dynamic"
+        return {}
+    figs = {}
+    ref = runs[0][1]
+    sc = ref.scenario
+    dynamic = sc.robot.model == "dynamic"
+    styles = _styles(len(runs), [c.estimator is None for c, _ in runs])
+    where = f"{sc.robot.model} arm{', joint PD' if dynamic else ''}, θ = {sc.camera.theta_deg:g}°"
 
-    fig, ax = plt.subplots(2, 1, figsize=(8, 7), sharex=True)
-    for combo, r in runs:
-        ax[0].semilogy(r.time, np.maximum(tracking_error(r.signals), 1e-16), label=combo.label)
+    fig = _figure(9.5, 7)
+    ax = fig.subplots(2, 1, sharex=True)
+    for (combo, r), st in zip(runs, styles, strict=True):
+        ax[0].semilogy(r.time, _positive(tracking_error(r.signals)), label=combo.label, **st)
         if dynamic:
             tau = np.sqrt(sum(v**2 for k, v in r.signals.items() if k.startswith("tau[")))
-            ax[1].semilogy(r.time, np.maximum(tau, 1e-16))
+            ax[1].semilogy(r.time, _positive(tau), **st)
         elif "u[0]" in r.signals:
-            ax[1].plot(r.time, np.hypot(r.signals["u[0]"], r.signals["u[1]"]))
+            ax[1].plot(r.time, np.hypot(r.signals["u[0]"], r.signals["u[1]"]), **st)
     ax[0].set_ylabel("$|x_s - x_{sd}|$ (px)")
     ax[1].set_ylabel("$|\\tau|$ (N m)" if dynamic else "$|u|$ (m/s)")
     ax[1].set_xlabel("t (s)")
-    ax[0].set_title("Response of each law (cf. Figs. 4 and 5)")
-    ax[0].legend(fontsize=7, ncol=2)
+    _legend(ax[0])
     for a in ax:
-        a.grid(True, which="both", alpha=0.3)
-    paths.append(out / "comparison_response.png")
-    _save(fig, paths[-1])
+        a.grid(True, which="major", alpha=0.3)
+    ours = _ours(runs, "dynamic_response.png") if dynamic else ""
+    fig.suptitle(f"Response of each law{ours}\n{where}", fontsize="medium")
+    figs["comparison_response.png"] = fig
 
-    ref = runs[0][1]
-    kin = KinematicsFunctions(ref.scenario.arm.link_lengths)
-    n = ref.scenario.arm.n
+    kin = KinematicsFunctions(sc.arm.link_lengths)
+    n = sc.arm.n
     planes = {
         "comparison_screen_tracking.png": (
             (ref.signals["xsd[0]"], ref.signals["xsd[1]"]),
             lambda r: (r.signals["xs[0]"], r.signals["xs[1]"]),
-            ("$x_{s1}$ (px)", "$x_{s2}$ (px)", "Tracking in screen coordinates (cf. Figs. 6, 7)"),
+            ("$x_{s1}$ (px)", "$x_{s2}$ (px)", "Tracking in screen coordinates"),
+            "screen_tracking.png",
         ),
         "comparison_task_tracking.png": (
-            ref.scenario.task_path(ref.time),
+            sc.task_path(ref.time),
             lambda r: kin.positions(np.vstack([r.signals[f"q[{i}]"] for i in range(n)])),
-            ("$x_{r1}$ (m)", "$x_{r2}$ (m)", "Tracking in task coordinates (cf. Figs. 8, 9)"),
+            ("$x_{r1}$ (m)", "$x_{r2}$ (m)", "Tracking in task coordinates"),
+            "task_tracking.png",
         ),
     }
-    for name, (desired, actual, (xl, yl, title)) in planes.items():
-        fig, ax = plt.subplots(figsize=(7, 6))
-        ax.plot(desired[0], desired[1], "k--", lw=2, label="desired")
-        for combo, r in runs:
-            ax.plot(*actual(r), lw=1, label=combo.label)
-        ax.set(xlabel=xl, ylabel=yl, title=title)
+    for name, (desired, actual, (xl, yl, title), single) in planes.items():
+        fig = _figure(9, 6.2)
+        ax = fig.subplots()
+        ax.plot(
+            desired[0], desired[1], color="k", ls=(0, (4, 3)), lw=1.2, label="desired", zorder=5
+        )
+        for (combo, r), st in zip(runs, styles, strict=True):
+            x, y = actual(r)
+            ax.plot(x, y, label=combo.label, **st)
+        x0, y0 = actual(ref)
+        ax.plot(x0[0], y0[0], "o", color="0.2", label="start", zorder=6)
+        ax.set(xlabel=xl, ylabel=yl)
         ax.set_aspect("equal", adjustable="datalim")
         ax.grid(True, alpha=0.3)
-        ax.legend(fontsize=7)
-        paths.append(out / name)
-        _save(fig, paths[-1])
+        _legend(ax)
+        fig.suptitle(f"{title}{_ours(runs, single)}\n{where}", fontsize="medium")
+        figs[name] = fig
 
-    fig, ax = plt.subplots(figsize=(8, 4.5))
     estimating = [(c, r) for c, r in runs if c.estimator is not None]
     laws = list(dict.fromkeys(c.law for c, _ in estimating))
-    for combo, r in estimating:
-        rel = xi_error(r.signals, r.scenario.camera.xi)
-        label = combo.estimator if len(laws) == 1 else combo.label
-        ax.semilogy(r.time, np.maximum(rel, 1e-17), label=label)
-    ax.set_xlabel("t (s)")
-    ax.set_ylabel("$|\\hat\\xi - \\xi| / |\\xi|$")
-    where = f" ({laws[0]} loop)" if len(laws) == 1 else ""
-    ax.set_title(f"Identification error of each estimator{where}")
-    ax.grid(True, which="both", alpha=0.3)
-    ax.legend()
-    paths.append(out / "comparison_identification.png")
-    _save(fig, paths[-1])
-    return paths
+    fig = _figure(9.5, 4.8)
+    grid, scales = _time_axes(fig, 1, ref.time, _zoom_end(sc, ref.time))
+    st_of = {c.label: st for (c, _), st in zip(runs, styles, strict=True)}
+    for c, scale in enumerate(scales):
+        ax = grid[0][c]
+        for combo, r in estimating:
+            rel = _positive(xi_error(r.signals, r.scenario.camera.xi))
+            label = combo.estimator if len(laws) == 1 else combo.label
+            st = {**st_of[combo.label], "lw": 1.0}  # thin: the floor of rounding is dense
+            ax.semilogy(r.time * scale, rel, label=label, **st)
+        ax.grid(True, which="major", alpha=0.3)
+    grid[0][0].set_ylabel("$|\\hat\\xi - \\xi|\\,/\\,|\\xi|$")
+    exact = any(_exact(c.estimator) for c, _ in estimating)
+    handles = _mark_switch([(grid[0][0], scales[0])], sc, exact)
+    h, lab = grid[0][-1].get_legend_handles_labels()
+    if h or handles:
+        grid[0][-1].legend(
+            h + handles,
+            lab + [x.get_label() for x in handles],
+            loc="upper left",
+            bbox_to_anchor=(1.01, 1.0),
+            borderaxespad=0.0,
+            fontsize="small",
+        )
+    loop = f" ({laws[0]} loop)" if len(laws) == 1 else ""
+    fig.suptitle(f"Identification error of each estimator{loop}\n{where}", fontsize="medium")
+    figs["comparison_identification.png"] = fig
+    return figs
+
+
+def plot_comparison(runs, out: str | Path) -> list[Path]:
+    """Write the figures of :func:`comparison_figures` to the folder ``out``; return their paths."""
+    out = Path(out)
+    return _save(comparison_figures(runs), out)

@@ -1,0 +1,252 @@
+"""The figures: backend left alone, files written, paper figures named, readable axes."""
+
+import json
+import os
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+import visctrl as vc
+from visctrl import plots
+from visctrl.compare import combinations
+
+PNG = b"\x89PNG\r\n\x1a\n"
+RUN_FILES = {
+    "kinematic": {
+        "tracking_errors.png",
+        "control_inputs.png",
+        "screen_tracking.png",
+        "task_tracking.png",
+        "xi_identification.png",
+    },
+}
+RUN_FILES["dynamic"] = RUN_FILES["kinematic"] | {"dynamic_response.png"}
+# The paper figure each run's figure matches (paper §5): Figs. 2, 3 kinematic; 5, 7, 9 dynamic.
+PAPER = {
+    "kinematic": {"tracking_errors.png": "Fig. 2", "control_inputs.png": "Fig. 3"},
+    "dynamic": {
+        "dynamic_response.png": "Fig. 5",
+        "screen_tracking.png": "Fig. 7",
+        "task_tracking.png": "Fig. 9",
+    },
+}
+
+
+def short(model="kinematic", duration=0.08):
+    # 80 ms: long enough for the identification's zoom beside the whole run.
+    sc = vc.Scenario.paper(model).replace(simulation={"duration": duration, "backend": "compiled"})
+    return vc.simulate(sc)
+
+
+@pytest.fixture(scope="module")
+def runs():
+    return {model: short(model) for model in ("kinematic", "dynamic")}
+
+
+def titles(fig):
+    """Every title of a figure: its suptitle and its axes' titles."""
+    return " | ".join([fig.get_suptitle()] + [ax.get_title() for ax in fig.axes])
+
+
+def is_png(path):
+    data = path.read_bytes()
+    if data[:8] != PNG or data[12:16] != b"IHDR":
+        return False
+    width, height = int.from_bytes(data[16:20], "big"), int.from_bytes(data[20:24], "big")
+    return 200 < width < 3000 and 200 < height < 3000
+
+
+@pytest.mark.parametrize("backend", ["svg", "pdf"])
+def test_import_and_plotting_keep_the_backend(tmp_path, backend):
+    script = f"""
+import json, sys
+import matplotlib
+import visctrl as vc
+out = {{"import": matplotlib.get_backend(), "eager": "visctrl.plots" in sys.modules}}
+import visctrl.plots
+out["plots"] = matplotlib.get_backend()
+sc = vc.Scenario.paper().replace(simulation={{"duration": 0.02, "backend": "compiled"}})
+visctrl.plots.plot_run(vc.simulate(sc), {str(tmp_path)!r})
+out["plotted"] = matplotlib.get_backend()
+# python-control imports pyplot; the figures are not registered with it.
+plt = sys.modules.get("matplotlib.pyplot")
+out["pyplot_figures"] = plt.get_fignums() if plt else []
+print(json.dumps(out))
+"""
+    env = {**os.environ, "MPLBACKEND": backend}
+    proc = subprocess.run(
+        [sys.executable, "-c", script], env=env, capture_output=True, text=True, check=True
+    )
+    out = json.loads(proc.stdout.strip().splitlines()[-1])
+    assert out == {
+        "import": backend,
+        "eager": False,
+        "plots": backend,
+        "plotted": backend,
+        "pyplot_figures": [],
+    }
+    assert sorted(p.name for p in tmp_path.glob("*.png")) == sorted(RUN_FILES["kinematic"])
+
+
+@pytest.mark.parametrize("model", ["kinematic", "dynamic"])
+def test_plot_run_writes_every_figure_as_png(tmp_path, runs, model):
+    paths = plots.plot_run(runs[model], tmp_path / "figs")
+    assert {p.name for p in paths} == RUN_FILES[model]
+    assert set(RUN_FILES[model]) <= set(plots.FIGURES)
+    for p in paths:
+        assert p.parent == tmp_path / "figs"
+        assert is_png(p), p
+
+
+@pytest.mark.parametrize("model", ["kinematic", "dynamic"])
+def test_titles_name_the_matching_paper_figure(runs, model):
+    figs = plots.run_figures(runs[model])
+    for name, fig in figs.items():
+        text = titles(fig)
+        expected = PAPER[model].get(name)
+        if expected:
+            assert f"cf. paper {expected}" in text, (name, text)
+            assert plots.paper_figure(name, runs[model].scenario) == expected
+        else:
+            assert "paper Fig" not in text, (name, text)
+
+
+@pytest.mark.parametrize(
+    "sections",
+    [
+        {"controller": {"law": "nominal-pi"}},
+        {"identifier": {"form": "gradient"}},
+        {"reference": {"shape": "lemniscate"}},
+    ],
+)
+def test_other_runs_claim_no_paper_figure(sections):
+    sc = vc.Scenario.paper().replace(**sections)
+    assert all(plots.paper_figure(name, sc) is None for name in plots.FIGURES)
+
+
+def test_paper_figure_checks_its_arguments():
+    with pytest.raises(ValueError, match="name: expected one of"):
+        plots.paper_figure("nope.png", vc.Scenario.paper())
+    with pytest.raises(TypeError, match="scenario: expected a Scenario"):
+        plots.paper_figure("tracking_errors.png", {})
+
+
+def test_xi_identification_shows_truth_jump_and_log_error(runs):
+    r = runs["kinematic"]
+    fig = plots.run_figures(r)["xi_identification.png"]
+    sc = r.scenario
+    alpha, theta = vc.alpha_theta(sc.camera.xi)
+    jump_ms = (sc.identifier.t0 + sc.identifier.delta) * 1e3
+    zoom, whole = fig.axes[0], fig.axes[1]  # first row: alpha_hat, zoomed then whole run
+    assert zoom.get_xlabel() == "" and fig.axes[4].get_xlabel() == "t (ms)"
+    lo, hi = zoom.get_xlim()
+    assert lo <= 0.0 < jump_ms < hi <= 25.0
+    assert whole.get_xlim()[1] >= r.time[-1]
+    for ax, true in ((fig.axes[0], alpha), (fig.axes[2], np.degrees(theta))):
+        lo, hi = ax.get_ylim()
+        margin = 0.02 * (hi - lo)
+        assert lo + margin < true < hi - margin  # the truth is not on the frame
+    err = fig.axes[4]
+    assert err.get_yscale() == "log"
+    assert "xi" in err.get_ylabel()
+    lo, hi = err.get_ylim()
+    assert lo > 0 and hi / lo > 1e6
+    # The jump is marked at t0 + delta in the zoomed panels.
+    xs = [line.get_xdata()[0] for line in zoom.get_lines() if line.get_linestyle() == ":"]
+    assert xs and np.allclose(xs, jump_ms)
+
+
+def test_xi_identification_short_run_is_one_column():
+    r = short(duration=0.03)
+    fig = plots.run_figures(r)["xi_identification.png"]
+    assert len(fig.axes) == 3
+    assert fig.axes[-1].get_xlabel() == "t (s)"
+
+
+def sweep_rows():
+    rows = []
+    for k, th in enumerate(np.arange(-180.0, 181.0, 30.0)):
+        rows.append({"law": "algebraic-pi", "theta_deg": th, "err_final": 5e-11 * (1 + 0.01 * k)})
+        bad = abs(th) >= 90
+        rows.append(
+            {"law": "nominal-pi", "theta_deg": th, "err_final": None if bad else 1e-7 * (k + 1)}
+        )
+    return rows
+
+
+def test_sweep_histogram_counts_are_integers(tmp_path):
+    figs = plots.sweep_figures(sweep_rows(), tol=1e-3)
+    assert set(figs) == {"final_error_vs_theta.png", "final_error_histogram.png"}
+    (ax,) = figs["final_error_histogram.png"].axes
+    lo, hi = ax.get_ylim()
+    ticks = [t for t in ax.get_yticks() if lo <= t <= hi]
+    assert len(ticks) >= 2
+    np.testing.assert_array_equal(ticks, np.round(ticks))
+    # Every law with a final error shows (common bins), the failed runs are reported.
+    labels = ax.get_legend_handles_labels()[1]
+    assert {"algebraic-pi", "nominal-pi"} <= set(labels)
+    assert "nominal-pi 8" in figs["final_error_histogram.png"].get_suptitle()
+    assert "paper" not in " ".join(titles(f) for f in figs.values())
+    paths = plots.plot_sweep(sweep_rows(), tmp_path, tol=1e-3)
+    assert all(is_png(p) for p in paths)
+
+
+def test_sweep_failures_are_drawn_in_axes_height():
+    fig = plots.sweep_figures(sweep_rows())["final_error_vs_theta.png"]
+    (ax,) = fig.axes
+    marks = [line for line in ax.get_lines() if line.get_marker() == "x"]
+    assert marks
+    for line in marks:
+        assert line.get_transform() == ax.get_xaxis_transform()
+        assert np.all((0 < line.get_ydata()) & (line.get_ydata() < 1))
+
+
+def test_sweep_columns_give_the_same_figures_as_rows():
+    rows = sweep_rows()
+    cols = {}
+    for law in ("algebraic-pi", "nominal-pi"):
+        rs = [r for r in rows if r["law"] == law]
+        cols[law] = {
+            # float32 with NaN: how a streamed sweep keeps them; a NaN angle is a run not done
+            "theta_deg": np.array([r["theta_deg"] for r in rs] + [np.nan], dtype=np.float32),
+            "err_final": np.array(
+                [np.nan if r["err_final"] is None else r["err_final"] for r in rs] + [np.nan],
+                dtype=np.float32,
+            ),
+        }
+    a, b = plots.sweep_figures(rows, tol=1e-3), plots.sweep_figures(cols, tol=1e-3)
+    assert list(a) == list(b)
+    for name in a:
+        assert a[name].get_suptitle() == b[name].get_suptitle()
+    with pytest.raises(ValueError, match="no runs"):
+        plots.sweep_figures([])
+
+
+def test_sweep_without_theta_draws_the_histogram_only():
+    rows = [{"law": "algebraic-pi", "err_final": e} for e in (1e-9, 1e-9, 2e-9)]
+    assert list(plots.sweep_figures(rows)) == ["final_error_histogram.png"]
+
+
+@pytest.mark.parametrize("model", ["kinematic", "dynamic"])
+def test_comparison_names_the_paper_figure_only_for_the_dynamic_case(tmp_path, model):
+    base = vc.Scenario.paper(model).replace(simulation={"duration": 0.02, "backend": "compiled"})
+    combos = [c for c in combinations(base) if c.label in ("algebraic-pi + paper", "nominal-pi")]
+    runs = [(c, vc.simulate(c.scenario)) for c in combos]
+    figs = plots.comparison_figures(runs)
+    text = {name: titles(fig) for name, fig in figs.items()}
+    expected = {
+        "comparison_response.png": "Fig. 5",
+        "comparison_screen_tracking.png": "Fig. 7",
+        "comparison_task_tracking.png": "Fig. 9",
+    }
+    for name, fig in expected.items():
+        if model == "dynamic":
+            assert f"algebraic-pi + paper: cf. paper {fig}" in text[name]
+        else:
+            assert "paper Fig" not in text[name]
+    assert "paper Fig" not in text["comparison_identification.png"]
+    paths = plots.plot_comparison(runs, tmp_path)
+    assert {p.name for p in paths} == set(figs)
+    assert all(is_png(p) for p in paths)
