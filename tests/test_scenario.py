@@ -344,6 +344,14 @@ BAD_TOML = [
     ),
     ("beta-without-alpha", "[camera]\nbeta = [1.0, 2.0]\n", r"camera\.beta"),
     ("section-not-table", "camera = 3.0\n", r"camera"),
+    ("steps-too-many", "[simulation]\nduration = 1e9\n", r"simulation\.dt"),
+    ("period-below-steps", "[reference]\nperiod = 1e-6\n", r"reference\.period"),
+    ("scale-huge", "[camera]\nscale = 1e300\n", r"camera\.scale"),
+    ("scale-tiny", "[camera]\nscale = 1e-300\n", r"camera\.scale"),
+    ("center-huge", "[camera]\nimage_center = [1e300, 0.0]\n", r"camera\.image_center\[0\]"),
+    ("k1-huge", "[controller]\nk1 = [1e300, 1e300]\n", r"controller\.k1\[0\]"),
+    ("inf-float", "[camera]\ndepth = 1e400\n", r"camera\.depth"),
+    ("substeps-too-many", "[simulation]\nsubsteps = 1000000\n", r"simulation\.substeps"),
 ]
 
 
@@ -503,6 +511,19 @@ BAD_SPECS = [
     (SimulationSpec, {"dt": 0.0}, r"simulation\.dt"),
     (SimulationSpec, {"atol": -1e-9}, r"simulation\.atol"),
     (SimulationSpec, {"duration": float("nan")}, r"simulation\.duration"),
+    (ArmSpec, {"link_lengths": {0.3, 0.21}}, r"arm\.link_lengths"),
+    (ArmSpec, {"q0": {1.0: 2.0, 0.5: 1.0}}, r"arm\.q0"),
+    (ArmSpec, {"link_lengths": np.ones((2, 2))}, r"arm\.link_lengths"),
+    (ArmSpec, {"link_lengths": (1e300, 1e300)}, r"arm\.link_lengths\[0\]"),
+    (ArmSpec, {"inertias": (1e300, 1.0)}, r"arm\.inertias\[0\]"),
+    (CameraSpec, {"scale": 1e300}, r"camera\.scale"),
+    (CameraSpec, {"optical_axis": (1e4, 0.0)}, r"camera\.optical_axis\[0\]"),
+    (CameraSpec, {"alpha": -1e13}, r"camera\.alpha"),
+    (ControllerSpec, {"transpose_gain": 1e300}, r"controller\.transpose_gain"),
+    (ControllerSpec, {"k1": {1.0, 2.0}}, r"controller\.k1"),
+    (IdentifierSpec, {"hold_rate": 1e300}, r"identifier\.hold_rate"),
+    (RobotSpec, {"kv": (1.0, 1e300)}, r"robot\.kv\[1\]"),
+    (SimulationSpec, {"substeps": 10**9}, r"simulation\.substeps"),
 ]
 
 
@@ -565,3 +586,24 @@ def test_replace_with_unknown_key_names_it():
 def test_three_link_kinematic_arm_needs_no_joint_gains():
     s = Scenario(arm=ArmSpec(link_lengths=(0.4, 0.3, 0.2), q0=(0.3, 0.5, 0.5)))
     assert s.arm.n == 3
+
+
+def test_ordered_sequences_are_accepted():
+    arm = ArmSpec(link_lengths=np.array([0.3, 0.21]), q0=[2.0, -1.5])
+    assert arm.link_lengths == (0.3, 0.21) and arm.q0 == (2.0, -1.5)
+
+
+@pytest.mark.parametrize(
+    "kwargs",
+    [{"max_steps": 0}, {"max_steps": 1.5}, {"max_links": True}, {"max_gain": float("inf")}],
+)
+def test_limits_are_checked(kwargs):
+    from visctrl.scenario import Limits
+
+    with pytest.raises(ScenarioError, match=rf"^limits\.{next(iter(kwargs))}:"):
+        Limits(**kwargs)
+
+
+def test_limits_name_how_to_raise_them():
+    with pytest.raises(ScenarioError, match=r"max_steps.*VISCTRL_LIMITS"):
+        SimulationSpec(duration=1e9)

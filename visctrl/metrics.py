@@ -13,6 +13,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
+from .block import SimulationError
 from .identifier import alpha_theta
 from .scenario import Scenario
 
@@ -152,6 +153,26 @@ def metrics_from_values(values: dict, scenario: Scenario, *, wall_s: float, back
     return m
 
 
+#: The signals the metrics are computed from.
+_USED = ("xs[", "xsd[", "xi[", "u[", "tau[")
+
+
+def _require_finite(time: np.ndarray, signals: dict[str, np.ndarray]) -> None:
+    first = None
+    for name, values in signals.items():
+        if not name.startswith(_USED):
+            continue
+        bad = np.flatnonzero(~np.isfinite(np.asarray(values, dtype=float)))
+        if bad.size and (first is None or bad[0] < first[0]):
+            first = (int(bad[0]), name)
+    if first is not None:
+        k, name = first
+        raise SimulationError(
+            f"metrics: {name} is NaN or infinite from t = {float(time[k]):.4f} s; "
+            f"a run with such values has no figures"
+        )
+
+
 def compute_metrics(
     time: np.ndarray,
     signals: dict[str, np.ndarray],
@@ -165,8 +186,16 @@ def compute_metrics(
     ``err_max`` and ``ise`` (integral of the squared error norm, px^2 s) cover
     the whole run; ``u_peak`` and ``tau_peak`` are the largest norms of the
     command and of the torque vector, where the loop has them.
+
+    Raises
+    ------
+    SimulationError
+        If a signal the metrics use (``xs``, ``xsd``, ``xi``, ``u``, ``tau``)
+        is NaN or infinite somewhere: such a run has no figures.  The message
+        says which and from when.
     """
     labels = list(signals)
+    _require_finite(time, signals)
     red = Reductions(labels, time, 1)
     red.update(np.arange(len(time)), np.vstack([signals[k] for k in labels])[:, None, :])
     values = {k: v[0] for k, v in red.values().items()}

@@ -4,14 +4,19 @@ A scenario describes a problem (camera, arm, reference, controller, identifier,
 robot model, simulation settings) and nothing about how it is solved.  Every
 value is checked on construction; a bad one raises :class:`ScenarioError`
 whose one-line message starts with the offending key (``camera.depth: ...``).
+Sizes that would make a run hang, exhaust memory or overflow (output steps,
+links, gains, pixels, file size) are bounded by :class:`Limits`, in one place:
+:func:`set_limits` or the environment variable ``VISCTRL_LIMITS`` raise them.
 """
 
 from __future__ import annotations
 
 import dataclasses
 import math
+import os
+import stat
 import tomllib
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -20,9 +25,14 @@ import numpy as np
 
 from .kinematics import SINGULARITY_TOL, kinematics_functions, reach_annulus
 from .paths import SHAPES, path_point
+from .signals import MODELS
 
 __all__ = [
     "ScenarioError",
+    "Limits",
+    "LIMITS",
+    "limits",
+    "set_limits",
     "CameraSpec",
     "ArmSpec",
     "ReferenceSpec",
@@ -38,16 +48,12 @@ __all__ = [
     "REACH_MARGIN",
 ]
 
-MODELS = ("kinematic", "dynamic")
 BACKENDS = ("control", "fused", "compiled")
 METHODS = ("auto", "RK45", "RK23", "DOP853", "Radau", "BDF", "LSODA")
 VELOCITY_SOURCES = ("measured", "command")
 
 #: The reference must stay this fraction of the arm's total reach inside the annulus.
 REACH_MARGIN = 0.02
-
-# More output steps than this would not fit in memory as signals.
-_MAX_STEPS = 10_000_000
 
 # Table 1 of the paper (inertias taken as kg m^2, as printed; see docs/errata.md).
 _PAPER_LENGTHS = (0.3, 0.21)
@@ -57,6 +63,144 @@ _PAPER_Q0 = (2.0, -1.5)
 
 class ScenarioError(ValueError):
     """A scenario value is invalid; the message names the key."""
+
+
+# ----------------------------------------------------------------------------- limits
+@dataclass(frozen=True)
+class Limits:
+    """Bounds on a scenario, checked before any work starts.
+
+    They keep a run's time, memory and numbers within reach: a value beyond
+    one is refused with a :class:`ScenarioError` that names the key and the
+    limit.  The limits in force are :func:`limits`: the module's
+    :data:`LIMITS`, then the environment variable ``VISCTRL_LIMITS``, where set,
+    which overrides them field by field (``VISCTRL_LIMITS="max_steps=1e7
+    max_links=40"``, names separated by spaces or commas; the way to raise them
+    for the command line).  From Python, :func:`set_limits` replaces
+    :data:`LIMITS` for the process.
+
+    Attributes
+    ----------
+    max_steps : int
+        Output steps of a run, ``simulation.duration / simulation.dt``.  Every
+        step keeps each signal and state (8 bytes each, some 35 of them for the
+        paper's dynamic loop: 0.6 GB at the default); the python-control back
+        end takes about a millisecond a step, the compiled one microseconds.
+    max_rk4_steps : int
+        RK4 steps of a compiled run (output steps times sub-steps, explicit or
+        from the loop's fastest mode).
+    max_links : int
+        Links of an arm (and values of any per-joint list): every link adds
+        to the symbolic kinematics and dynamics that each check and run builds.
+    min_period_steps : float
+        Output steps in one ``reference.period`` at least; a reference faster
+        than its sampling is not tracked, and costs the integrator its period.
+    max_length : float
+        Metres: link lengths and the camera's optical axis.
+    max_mass : float
+        Kilograms, and kg m^2: link masses and inertias.
+    max_pixels : float
+        Pixels: any image coordinate (``beta``, the image centre, a screen
+        reference, and the image of the arm's reach, ``|alpha| reach + |beta|``)
+        and ``|alpha|`` (px/m); at 1e12 px a double still resolves 1e-4 px.
+    min_alpha : float
+        Smallest ``|alpha|`` and ``|prior_alpha|`` (px/m): the image must move.
+    max_gain : float
+        Gains and rates of the controller, the joint PD and the identifier.
+    max_file_bytes : int
+        Size of a scenario file read by :func:`load_scenario`.
+    max_depth : int
+        Nesting of tables and lists in a scenario file.
+
+    Examples
+    --------
+    >>> limits().max_links
+    20
+    >>> previous = set_limits(max_steps=10_000_000)
+    >>> SimulationSpec(duration=5000.0).duration
+    5000.0
+    >>> _ = set_limits(previous)
+    """
+
+    max_steps: int = 2_000_000
+    max_rk4_steps: int = 100_000_000
+    max_links: int = 20
+    min_period_steps: float = 10.0
+    max_length: float = 1e3
+    max_mass: float = 1e6
+    max_pixels: float = 1e12
+    min_alpha: float = 1e-6
+    max_gain: float = 1e9
+    max_file_bytes: int = 1 << 20
+    max_depth: int = 8
+
+    def __post_init__(self):
+        for f in dataclasses.fields(self):
+            value = getattr(self, f.name)
+            if f.type == "int":
+                ok = isinstance(value, (int, np.integer)) and not isinstance(value, bool)
+                if not ok and isinstance(value, float) and value.is_integer():
+                    value, ok = int(value), True
+            else:
+                ok = isinstance(value, (int, float, np.number)) and not isinstance(value, bool)
+                value = float(value) if ok else value
+            if not ok or not value > 0 or (isinstance(value, float) and not math.isfinite(value)):
+                raise ScenarioError(f"limits.{f.name}: expected a number > 0, got {value!r}")
+            object.__setattr__(self, f.name, value)
+
+
+#: The limits of this process (:func:`set_limits` replaces them).
+LIMITS = Limits()
+
+_LIMITS_ENV = "VISCTRL_LIMITS"
+
+
+def limits() -> Limits:
+    """The limits in force: :data:`LIMITS`, overridden by ``$VISCTRL_LIMITS`` where set.
+
+    Raises
+    ------
+    ScenarioError
+        If ``VISCTRL_LIMITS`` is malformed (the message names it).
+    """
+    text = os.environ.get(_LIMITS_ENV, "").strip()
+    if not text:
+        return LIMITS
+    names = [f.name for f in dataclasses.fields(Limits)]
+    changes = {}
+    for item in text.replace(",", " ").split():
+        name, sep, value = item.partition("=")
+        if name not in names or not sep:
+            raise ScenarioError(
+                f"{_LIMITS_ENV}: {item!r} is not NAME=VALUE with NAME one of {', '.join(names)}"
+            )
+        try:
+            changes[name] = float(value)
+        except ValueError:
+            raise ScenarioError(f"{_LIMITS_ENV}: {name} = {value!r} is not a number") from None
+    try:
+        return dataclasses.replace(LIMITS, **changes)
+    except ScenarioError as err:
+        raise ScenarioError(f"{_LIMITS_ENV}: {str(err).split(': ', 1)[1]}") from None
+
+
+def set_limits(new: Limits | None = None, /, **changes: float) -> Limits:
+    """Replace :data:`LIMITS` for this process; return the previous ones.
+
+    Give a whole :class:`Limits`, or the fields to change
+    (``set_limits(max_steps=10_000_000)``); ``set_limits(previous)`` restores.
+    ``VISCTRL_LIMITS``, where set, still overrides them (:func:`limits`).
+    """
+    global LIMITS
+    previous = LIMITS
+    if new is not None and not isinstance(new, Limits):
+        raise TypeError(f"new: expected a Limits, got {type(new).__name__}")
+    LIMITS = dataclasses.replace(new or LIMITS, **changes)
+    return previous
+
+
+def _raise_hint(name: str) -> str:
+    return f"limits.{name}; raise it with VISCTRL_LIMITS={name}=... or visctrl.scenario.set_limits"
 
 
 def _registry():
@@ -79,9 +223,19 @@ def __getattr__(name: str):
 
 
 # ----------------------------------------------------------------------------- checks
+def _brief(value: Any, width: int = 60) -> str:
+    """``repr(value)``, cut to ``width`` characters: messages stay one short line."""
+    try:
+        text = repr(value)
+    except RecursionError:  # pragma: no cover - nesting is bounded by load_scenario
+        text = f"<a deeply nested {type(value).__name__}>"
+    text = " ".join(text.split())
+    return text if len(text) <= width else text[: width - 3] + "..."
+
+
 def _number(key: str, value: Any) -> float:
     if isinstance(value, bool) or not isinstance(value, (int, float, np.floating, np.integer)):
-        raise ScenarioError(f"{key}: expected a number, got {value!r}")
+        raise ScenarioError(f"{key}: expected a number, got {_brief(value)}")
     try:
         value = float(value)
     except OverflowError:
@@ -98,11 +252,43 @@ def _positive(key: str, value: Any, *, strict: bool = True) -> float:
     return value
 
 
+def _at_most(key: str, value: float, bound: float, name: str, unit: str = "") -> float:
+    """``value``, refused above the limit ``name`` (``bound``) in magnitude."""
+    if abs(value) > bound:
+        raise ScenarioError(
+            f"{key}: {value:g}{unit} is beyond {bound:g}{unit}, not a physical value "
+            f"({_raise_hint(name)})"
+        )
+    return value
+
+
+def _sized(key: str, value: Any) -> int:
+    """The length of a list of values; anything but an ordered sequence is refused."""
+    if isinstance(value, np.ndarray) and value.ndim != 1:
+        raise ScenarioError(
+            f"{key}: expected a list of numbers, got an array of shape {value.shape}"
+        )
+    if isinstance(value, (str, bytes)) or not isinstance(value, (Sequence, np.ndarray)):
+        if isinstance(value, (set, frozenset)):
+            kind = "a set, which has no order"
+        elif isinstance(value, Mapping):
+            kind = "a mapping"
+        else:
+            kind = _brief(value)
+        raise ScenarioError(f"{key}: expected a list of numbers (a sequence), got {kind}")
+    return len(value)
+
+
 def _vector(key: str, value: Any, n: int | None = None) -> tuple[float, ...]:
-    if isinstance(value, (str, bytes)) or not hasattr(value, "__len__"):
-        raise ScenarioError(f"{key}: expected a list of numbers, got {value!r}")
+    _sized(key, value)
     if n is not None and len(value) != n:
         raise ScenarioError(f"{key}: expected {n} values, got {len(value)}")
+    most = limits().max_links
+    if len(value) > most:
+        raise ScenarioError(
+            f"{key}: {len(value)} values, more than {most}, the most links of an arm "
+            f"({_raise_hint('max_links')})"
+        )
     return tuple(_number(f"{key}[{i}]", v) for i, v in enumerate(value))
 
 
@@ -111,6 +297,35 @@ def _positive_vector(key: str, value: Any, n: int | None = None, *, strict=True)
     for i, v in enumerate(vec):
         _positive(f"{key}[{i}]", v, strict=strict)
     return vec
+
+
+def _gain(key: str, value: Any, *, strict: bool = True) -> float:
+    return _at_most(key, _positive(key, value, strict=strict), limits().max_gain, "max_gain")
+
+
+def _gains(key: str, value: Any, n: int | None = None, *, strict: bool = True):
+    vec = _positive_vector(key, value, n, strict=strict)
+    bound = limits().max_gain
+    for i, v in enumerate(vec):
+        _at_most(f"{key}[{i}]", v, bound, "max_gain")
+    return vec
+
+
+def _bounded_vector(key: str, value: Any, n: int, bound: float, name: str, unit: str):
+    vec = _vector(key, value, n)
+    for i, v in enumerate(vec):
+        _at_most(f"{key}[{i}]", v, bound, name, unit)
+    return vec
+
+
+def _alpha_range(key: str, alpha: float, how: str = "") -> None:
+    lim = limits()
+    if not lim.min_alpha <= abs(alpha) <= lim.max_pixels:
+        name = "min_alpha" if abs(alpha) < lim.min_alpha else "max_pixels"
+        raise ScenarioError(
+            f"{key}: gives |alpha| = {abs(alpha):.3g} px/m{how}, outside "
+            f"[{lim.min_alpha:g}, {lim.max_pixels:g}] px/m ({_raise_hint(name)})"
+        )
 
 
 def _choice(key: str, value: Any, choices: tuple[str, ...]) -> str:
@@ -157,8 +372,29 @@ class CameraSpec:
                     f"got {depth:g} m"
                 )
             _set(self, "depth", depth)
-            _set(self, "optical_axis", _vector("camera.optical_axis", self.optical_axis, 2))
-            _set(self, "image_center", _vector("camera.image_center", self.image_center, 2))
+            lim = limits()
+            axis = _bounded_vector(
+                "camera.optical_axis", self.optical_axis, 2, lim.max_length, "max_length", " m"
+            )
+            _set(self, "optical_axis", axis)
+            center = _bounded_vector(
+                "camera.image_center", self.image_center, 2, lim.max_pixels, "max_pixels", " px"
+            )
+            _set(self, "image_center", center)
+            _alpha_range(
+                "camera.scale",
+                self.alpha_value,
+                f" (scale {self.scale:g} * focal_length / (focal_length - depth))",
+            )
+            beta = self.beta_value
+            if abs(beta) > lim.max_pixels:
+                # Whichever of -xi O_R and C puts it there.
+                shift = abs(beta - complex(*center))
+                key = "optical_axis" if shift > abs(complex(*center)) else "image_center"
+                raise ScenarioError(
+                    f"camera.{key}: puts the robot's origin at {abs(beta):.3g} px on the "
+                    f"screen, beyond {lim.max_pixels:g} px ({_raise_hint('max_pixels')})"
+                )
         else:
             for f in dataclasses.fields(self):
                 if f.name in _CAMERA_PHYSICAL and getattr(self, f.name) != f.default:
@@ -172,9 +408,11 @@ class CameraSpec:
                     f"camera.alpha: must be < 0 (a camera above the plane inverts the image), "
                     f"got {alpha:g}"
                 )
+            _alpha_range("camera.alpha", alpha)
             _set(self, "alpha", alpha)
             beta = (0.0, 0.0) if self.beta is None else self.beta
-            _set(self, "beta", _vector("camera.beta", beta, 2))
+            bound = limits().max_pixels
+            _set(self, "beta", _bounded_vector("camera.beta", beta, 2, bound, "max_pixels", " px"))
 
     @property
     def theta(self) -> float:
@@ -218,9 +456,17 @@ class ArmSpec:
     dq0: tuple[float, ...] | None = None
 
     def __post_init__(self):
+        lim = limits()
+        # The count first: all that follows is work per link.
+        count = _sized("arm.link_lengths", self.link_lengths)
+        if count > lim.max_links:
+            raise ScenarioError(
+                f"arm.link_lengths: {count} links, more than {lim.max_links} "
+                f"({_raise_hint('max_links')})"
+            )
         lengths = _positive_vector("arm.link_lengths", self.link_lengths)
-        if not math.isfinite(sum(lengths) ** 2):
-            raise ScenarioError("arm.link_lengths: too large")
+        for i, v in enumerate(lengths):
+            _at_most(f"arm.link_lengths[{i}]", v, lim.max_length, "max_length", " m")
         n = len(lengths)
         if n < 2:
             raise ScenarioError(f"arm.link_lengths: need at least 2 links, got {n}")
@@ -239,6 +485,8 @@ class ArmSpec:
         if masses is None:
             masses = _PAPER_ARM["masses"] if paper else (1.0,) * n
         _set(self, "masses", _positive_vector("arm.masses", masses, n))
+        for i, v in enumerate(self.masses):
+            _at_most(f"arm.masses[{i}]", v, lim.max_mass, "max_mass", " kg")
         inertias = self.inertias
         if inertias is None:
             inertias = (
@@ -247,6 +495,8 @@ class ArmSpec:
                 else tuple(m * v**2 / 12 for m, v in zip(self.masses, lengths, strict=True))
             )
         _set(self, "inertias", _positive_vector("arm.inertias", inertias, n, strict=False))
+        for i, v in enumerate(self.inertias):
+            _at_most(f"arm.inertias[{i}]", v, lim.max_mass, "max_mass", " kg m^2")
         q0 = self.q0
         if q0 is None:
             if n != 2:
@@ -296,6 +546,11 @@ class ReferenceSpec:
         radius = 0.1 if radius is None else radius
         _set(self, "center", _vector("reference.center", center, 2))
         _set(self, "radius", _positive("reference.radius", radius, strict=False))
+        if self.frame == "screen":
+            bound = limits().max_pixels
+            for i, v in enumerate(self.center):
+                _at_most(f"reference.center[{i}]", v, bound, "max_pixels", " px")
+            _at_most("reference.radius", self.radius, bound, "max_pixels", " px")
         _set(self, "period", _positive("reference.period", self.period))
         if not math.isfinite(2 * math.pi / self.period):
             raise ScenarioError(f"reference.period: too small, got {self.period:g} s")
@@ -329,17 +584,12 @@ class ControllerSpec:
 
     def __post_init__(self):
         _choice("controller.law", self.law, _registry().law_names())
-        _set(self, "k1", _positive_vector("controller.k1", self.k1, 2))
-        _set(self, "k0", _positive_vector("controller.k0", self.k0, 2, strict=False))
-        _set(self, "transpose_gain", _positive("controller.transpose_gain", self.transpose_gain))
-        _set(
-            self, "transpose_kp", _positive_vector("controller.transpose_kp", self.transpose_kp, 2)
-        )
-        _set(
-            self,
-            "transpose_kv",
-            _positive_vector("controller.transpose_kv", self.transpose_kv, strict=False),
-        )
+        _set(self, "k1", _gains("controller.k1", self.k1, 2))
+        _set(self, "k0", _gains("controller.k0", self.k0, 2, strict=False))
+        _set(self, "transpose_gain", _gain("controller.transpose_gain", self.transpose_gain))
+        _set(self, "transpose_kp", _gains("controller.transpose_kp", self.transpose_kp, 2))
+        kv = _gains("controller.transpose_kv", self.transpose_kv, strict=False)
+        _set(self, "transpose_kv", kv)
 
 
 @dataclass(frozen=True)
@@ -385,13 +635,15 @@ class IdentifierSpec:
                 f"identifier.prior_alpha: must be < 0 (alpha < 0 for a camera above the plane), "
                 f"got {prior:g}"
             )
+        _alpha_range("identifier.prior_alpha", prior)
         _set(self, "prior_alpha", prior)
         _set(self, "prior_theta_deg", _number("identifier.prior_theta_deg", self.prior_theta_deg))
         _set(self, "guard", _positive("identifier.guard", self.guard, strict=False))
-        _set(self, "hold_rate", _positive("identifier.hold_rate", self.hold_rate))
+        _set(self, "hold_rate", _gain("identifier.hold_rate", self.hold_rate))
         _choice("identifier.velocity", self.velocity, VELOCITY_SOURCES)
-        for key in ("filter_rate", "gain", "normalization", "p0"):
-            _set(self, key, _positive(f"identifier.{key}", getattr(self, key)))
+        for key in ("filter_rate", "gain", "p0"):
+            _set(self, key, _gain(f"identifier.{key}", getattr(self, key)))
+        _set(self, "normalization", _positive("identifier.normalization", self.normalization))
         lam = _number("identifier.forgetting", self.forgetting)
         if not 0 < lam <= 1:
             raise ScenarioError(f"identifier.forgetting: must be in (0, 1], got {lam:g}")
@@ -417,8 +669,8 @@ class RobotSpec:
 
     def __post_init__(self):
         _choice("robot.model", self.model, MODELS)
-        _set(self, "kp", _positive_vector("robot.kp", self.kp))
-        _set(self, "kv", _positive_vector("robot.kv", self.kv, strict=False))
+        _set(self, "kp", _gains("robot.kp", self.kp))
+        _set(self, "kv", _gains("robot.kv", self.kv, strict=False))
 
 
 @dataclass(frozen=True)
@@ -456,10 +708,12 @@ class SimulationSpec:
             raise ScenarioError(
                 f"simulation.dt: duration ({self.duration:g} s) must be a whole number of steps"
             )
-        if steps > _MAX_STEPS:
+        lim = limits()
+        if steps > lim.max_steps:
             raise ScenarioError(
-                f"simulation.dt: {steps:.3g} output steps, more than {_MAX_STEPS:.0e}; "
-                f"lengthen dt or shorten duration"
+                f"simulation.dt: duration / dt = {steps:.3g} output steps, more than "
+                f"{lim.max_steps:.3g}; lengthen dt or shorten duration "
+                f"({_raise_hint('max_steps')})"
             )
         _set(self, "dt", dt)
         _choice("simulation.method", self.method, METHODS)
@@ -469,7 +723,14 @@ class SimulationSpec:
         sub = self.substeps
         if sub is not None:
             if isinstance(sub, bool) or not isinstance(sub, (int, np.integer)) or sub < 1:
-                raise ScenarioError(f"simulation.substeps: must be an integer >= 1, got {sub!r}")
+                raise ScenarioError(
+                    f"simulation.substeps: must be an integer >= 1, got {_brief(sub)}"
+                )
+            if round(steps) * sub > lim.max_rk4_steps:
+                raise ScenarioError(
+                    f"simulation.substeps: {round(steps) * sub:.3g} RK4 steps in all, more "
+                    f"than {lim.max_rk4_steps:.3g} ({_raise_hint('max_rk4_steps')})"
+                )
             _set(self, "substeps", int(sub))
 
     @property
@@ -532,6 +793,7 @@ class Scenario:
                     f"{section}.{key}: expected {n} values (one per joint), got {len(value)}"
                 )
         idn, sim = self.identifier, self.simulation
+        self._check_sizes()
         if sim.backend == "compiled":
             self.require_step_grid()
         if idn.t0 + idn.delta >= sim.duration:
@@ -540,6 +802,26 @@ class Scenario:
                 f"the run (simulation.duration = {sim.duration:g} s)"
             )
         self._check_reachable()
+
+    def _check_sizes(self):
+        # Limits that join two sections: the image of the reach, the reference's
+        # period against the output step.
+        lim = limits()
+        cam, ref, dt = self.camera, self.reference, self.simulation.dt
+        extent = abs(cam.alpha_value) * reach_annulus(self.arm.link_lengths)[1]
+        extent += abs(cam.beta_value)
+        if extent > lim.max_pixels:
+            key = "camera.alpha" if cam.alpha is not None else "camera.scale"
+            raise ScenarioError(
+                f"{key}: the arm's reach spans up to {extent:.3g} px on the screen, beyond "
+                f"{lim.max_pixels:g} px ({_raise_hint('max_pixels')})"
+            )
+        if ref.shape != "point" and ref.period < lim.min_period_steps * dt:
+            raise ScenarioError(
+                f"reference.period: {ref.period:g} s is shorter than "
+                f"{lim.min_period_steps:g} output steps (simulation.dt = {dt:g} s); lengthen "
+                f"the period or shorten simulation.dt ({_raise_hint('min_period_steps')})"
+            )
 
     def _check_law(self):
         # What the registry entry of the law declares, against the other sections.
@@ -697,24 +979,103 @@ def _check_camera_keys(table: Mapping[str, Any]):
         raise ScenarioError("camera.beta: give beta together with alpha")
 
 
-def load_scenario(path: str | Path) -> Scenario:
+def load_scenario(path: str | os.PathLike) -> Scenario:
     """Read a scenario TOML file (schema in ``docs/scenario.md``).
+
+    The file must be a regular file of at most ``limits().max_file_bytes``
+    (1 MiB), its tables and lists nested at most ``limits().max_depth`` deep
+    (:class:`Limits`).
 
     Raises
     ------
     ScenarioError
-        For a missing or unreadable file, bad TOML, an unknown key or a bad value.
+        For a missing, unreadable, oversized or non-regular file (a device, a
+        FIFO, a directory), bad TOML, an unknown key or a bad value.
     """
     path = Path(path)
+    lim = limits()
+    data = _parse_toml(path, _read_bounded(path, lim.max_file_bytes))
+    depth = _nesting(data, lim.max_depth)
+    if depth > lim.max_depth:
+        raise ScenarioError(
+            f"{path}: tables and lists nested more than {lim.max_depth} deep "
+            f"({_raise_hint('max_depth')})"
+        )
+    return Scenario.from_dict(data, require_arm=True)
+
+
+_FILE_KINDS = (
+    (stat.S_ISDIR, "a directory"),
+    (stat.S_ISFIFO, "a FIFO"),
+    (stat.S_ISCHR, "a character device"),
+    (stat.S_ISBLK, "a block device"),
+    (stat.S_ISSOCK, "a socket"),
+)
+
+
+def _read_bounded(path: Path, limit: int) -> bytes:
+    """The bytes of the regular file ``path``, refused beyond ``limit`` bytes."""
+    # Opened without blocking (a FIFO would wait for a writer), then checked
+    # on the open descriptor, so that what is read is what was checked.
+    flags = os.O_RDONLY | getattr(os, "O_NONBLOCK", 0) | getattr(os, "O_BINARY", 0)
     try:
-        with path.open("rb") as fh:
-            data = tomllib.load(fh)
+        fd = os.open(path, flags)
     except FileNotFoundError:
         raise ScenarioError(f"{path}: no such scenario file") from None
+    except IsADirectoryError:
+        raise ScenarioError(f"{path}: not a regular file (a directory)") from None
     except OSError as err:
         raise ScenarioError(f"{path}: cannot read ({err.strerror or err})") from None
+    try:
+        mode = os.fstat(fd).st_mode
+        if not stat.S_ISREG(mode):
+            kind = next((name for test, name in _FILE_KINDS if test(mode)), "not a file")
+            raise ScenarioError(f"{path}: not a regular file ({kind})")
+        if hasattr(os, "set_blocking"):
+            os.set_blocking(fd, True)
+        chunks, size = [], 0
+        while size <= limit:
+            chunk = os.read(fd, limit + 1 - size)
+            if not chunk:
+                break
+            chunks.append(chunk)
+            size += len(chunk)
+    except OSError as err:
+        raise ScenarioError(f"{path}: cannot read ({err.strerror or err})") from None
+    finally:
+        os.close(fd)
+    if size > limit:
+        raise ScenarioError(
+            f"{path}: larger than {limit} bytes, too large for a scenario file "
+            f"({_raise_hint('max_file_bytes')})"
+        )
+    return b"".join(chunks)
+
+
+def _parse_toml(path: Path, raw: bytes) -> dict:
+    try:
+        return tomllib.loads(raw.decode("utf-8"))
     except UnicodeDecodeError:
         raise ScenarioError(f"{path}: not valid TOML (not UTF-8 text)") from None
     except tomllib.TOMLDecodeError as err:
-        raise ScenarioError(f"{path}: not valid TOML ({err})") from None
-    return Scenario.from_dict(data, require_arm=True)
+        reason = " ".join(str(err).split())
+        raise ScenarioError(f"{path}: not valid TOML ({reason})") from None
+    except RecursionError:
+        raise ScenarioError(
+            f"{path}: tables or lists nested too deep to read (a scenario needs 3 levels)"
+        ) from None
+
+
+def _nesting(data: Any, stop: int) -> int:
+    """Depth of the tables and lists in ``data`` (1 for a flat table), up to ``stop + 1``."""
+    deepest, stack = 0, [(data, 1)]
+    while stack:
+        value, depth = stack.pop()
+        if not isinstance(value, (dict, list)):
+            continue
+        deepest = max(deepest, depth)
+        if deepest > stop:
+            break
+        items = value.values() if isinstance(value, dict) else value
+        stack.extend((v, depth + 1) for v in items if isinstance(v, (dict, list)))
+    return deepest
