@@ -594,7 +594,7 @@ class ControllerSpec:
 
 @dataclass(frozen=True)
 class IdentifierSpec:
-    """Estimator of ``xi`` (paper §4, DESIGN §2; ``docs/estimators.md``).
+    """Estimator of ``xi`` (paper §4, ``docs/design.md`` §2; ``docs/estimators.md``).
 
     ``form``: ``paper`` and ``double-integral`` (the algebraic identifier),
     ``least-squares`` (of ``z`` on ``int v``), ``gradient`` and ``rls`` (on
@@ -890,7 +890,7 @@ class Scenario:
     # -- construction
     @classmethod
     def paper(cls, model: str = "kinematic", *, backend: str = "control") -> Scenario:
-        """The paper's §5 case (DESIGN §2) for ``model = 'kinematic' | 'dynamic'``."""
+        """The paper's §5 case (``docs/design.md`` §5) for ``model = 'kinematic' | 'dynamic'``."""
         _choice("model", model, MODELS)
         _choice("backend", backend, BACKENDS)
         return cls(robot=RobotSpec(model=model), simulation=SimulationSpec(backend=backend))
