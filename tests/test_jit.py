@@ -81,6 +81,22 @@ def test_a_path_with_spaces_and_shell_characters_runs_nothing(tmp_path, monkeypa
     assert planted == [] and not os.path.exists("INJECTED")
 
 
+def test_a_compiled_run_with_an_odd_tmpdir_runs_nothing(tmp_path, monkeypatch):
+    odd = tmp_path / "t m p;touch INJECTED;$(touch INJECTED2)"
+    odd.mkdir()
+    monkeypatch.setenv("TMPDIR", str(odd))
+    monkeypatch.setenv("VISCTRL_CACHE_DIR", str(odd / "jit cache"))
+    monkeypatch.chdir(tmp_path)
+    import tempfile
+
+    monkeypatch.setattr(tempfile, "tempdir", None)  # read TMPDIR again
+    sc = vc.Scenario.paper().replace(simulation={"duration": 0.01})
+    c = vc.compile(vc.kinematic_loop(sc))
+    _, sig, _ = c.run(sc.simulation.time)
+    assert c.jit and np.isfinite(sig["xs[0]"]).all()
+    assert [p for p in tmp_path.rglob("INJECTED*")] == []
+
+
 def test_stale_temporary_files_are_removed(cache):
     cache.mkdir(mode=0o700)
     stale = cache / "tmp-left-over.c"
