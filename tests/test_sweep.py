@@ -1,21 +1,43 @@
-"""Sweeps: the theta grid converges everywhere; random cameras; Dask gives the same rows."""
+"""Sweeps: the theta grid converges everywhere; random cameras; Dask gives the same rows.
 
+Sweeps stream: the cases are generated as they are read, rows are written as
+chunks finish, and a sweep cut short (Ctrl-C, its Dask worker gone) keeps every
+finished run and says so; grids too large are refused before anything runs.
+"""
+
+import contextlib
 import csv
 import json
 import math
+import os
+import time
 
 import numpy as np
 import pytest
 
 import visctrl as vc
+import visctrl.sweep as sweep
 from visctrl.cli import main
 from visctrl.kinematics import reach_annulus
-from visctrl.sweep import random_cases, random_start, run_sweep, theta_grid
+from visctrl.sweep import random_cases, random_start, run_sweep, theta_cases, theta_grid
+
+SHORT = "[arm]\nlink_lengths = [0.3, 0.21]\n[simulation]\nduration = 0.2\n"
 
 
 def _rows(path):
     with open(path) as fh:
         return list(csv.DictReader(fh))
+
+
+def _scenario_file(tmp_path, text=SHORT):
+    f = tmp_path / "s.toml"
+    f.write_text(text)
+    return f
+
+
+def _adds_up(summary):
+    for s in (summary, *summary["by_law"].values()):
+        assert s["runs"] == s["converged"] + s["unconverged"] + s["failed"]
 
 
 def test_theta_sweep_converges_on_the_whole_circle(tmp_path):
@@ -29,7 +51,8 @@ def test_theta_sweep_converges_on_the_whole_circle(tmp_path):
     assert all(r["converged"] == "yes" for r in rows)
     assert max(float(r["err_final"]) for r in rows) <= 1e-3
     assert max(float(r["xi_rel_err_final"]) for r in rows) <= 1e-6
-    assert summary["converged"] == 72 and summary["failed"] == 0
+    assert summary["converged"] == 72 and summary["failed"] == 0 and summary["unconverged"] == 0
+    assert summary["complete"] is True and summary["planned"] == 72
     assert json.loads((tmp_path / "summary.json").read_text())["runs"] == 72
     assert (tmp_path / "final_error_vs_theta.png").is_file()
     assert (tmp_path / "final_error_histogram.png").is_file()
@@ -37,10 +60,12 @@ def test_theta_sweep_converges_on_the_whole_circle(tmp_path):
 
 def test_random_cases_are_reproducible_and_reachable():
     base = vc.Scenario.paper()
-    varied, a = random_cases(base, 20, seed=3)
+    varied, cases = random_cases(base, 20, seed=3)
+    a = list(cases)
     _, b = random_cases(base, 20, seed=3)
     _, c = random_cases(base, 20, seed=4)
-    assert a == b and a != c
+    assert len(cases) == 20 and len(a) == 20
+    assert a == list(cases) == list(b) and a != list(c)  # the same on every reading
     assert varied == ["theta_deg", "scale", "depth", "q0_0", "q0_1"]
     for o in a:
         cam = o["camera"]
@@ -68,7 +93,8 @@ def test_random_start_clears_the_inner_rim():
 
 def test_random_sweep_keeps_failed_runs(tmp_path):
     base = vc.Scenario.paper().replace(simulation={"duration": 1.0})
-    varied, overrides = random_cases(base, 6, seed=1)
+    varied, cases = random_cases(base, 6, seed=1)
+    overrides = list(cases)
     overrides[2] = {"arm": {"q0": (1.0, 0.0)}}  # a singular start
     summary = run_sweep(base, overrides, varied, tmp_path, tol=10.0, chunk=4, figures=False)
     rows = _rows(tmp_path / "runs.csv")
@@ -76,6 +102,108 @@ def test_random_sweep_keeps_failed_runs(tmp_path):
     assert rows[2]["converged"] == "no" and "singular" in rows[2]["error"]
     assert summary["failed"] >= 1
     assert sum(r["error"] == "" for r in rows) == 5
+    _adds_up(summary)
+
+
+def test_theta_cases_are_the_grid_without_building_it():
+    varied, cases = theta_cases(-180.0, 180.0, 0.1)
+    assert varied == ["theta_deg"] and len(cases) == theta_grid(-180.0, 180.0, 0.1).size
+    assert [o["camera"]["theta_deg"] for o in cases] == theta_grid(-180.0, 180.0, 0.1).tolist()
+    start = time.perf_counter()
+    _, huge = theta_cases(0.0, 1e12, 1.0, max_runs=None)  # counted, not built
+    assert len(huge) == 10**12 + 1 and next(iter(huge)) == {"camera": {"theta_deg": 0.0}}
+    assert time.perf_counter() - start < 0.1
+
+
+def test_runs_are_counted_as_converged_unconverged_or_failed(tmp_path, capsys):
+    f = _scenario_file(tmp_path)
+    # At 0.2 s some runs are within the tolerance and some not yet; the nominal
+    # law, which assumes theta = 0, fails for cameras turned far enough.
+    args = ["sweep", str(f), "--out", str(tmp_path / "o"), "--theta=-180:180:45", "--tol", "0.012"]
+    assert main([*args, "--law", "algebraic-pi,nominal-pi", "--no-figures"]) == 3
+    summary = json.loads((tmp_path / "o" / "summary.json").read_text())
+    assert summary["runs"] == summary["planned"] == 18 and summary["complete"] is True
+    assert summary["converged"] and summary["unconverged"] and summary["failed"]
+    _adds_up(summary)
+    out = capsys.readouterr().out
+    assert (
+        f"18 runs: {summary['converged']} converged, {summary['unconverged']} did not converge, "
+        f"{summary['failed']} failed" in out
+    )
+
+
+def test_a_sweep_whose_runs_all_fail_exits_3(tmp_path):
+    # A small circle across the base: every way there crosses a singular configuration.
+    f = _scenario_file(tmp_path, SHORT + "[reference]\ncenter = [-0.05, -0.35]\nradius = 0.02\n")
+    assert main(["sweep", str(f), "--out", str(tmp_path / "o"), "--theta=0:90:30"]) == 3
+    rows = _rows(tmp_path / "o" / "runs.csv")
+    assert len(rows) == 4 and all("singular" in r["error"] for r in rows)
+    summary = json.loads((tmp_path / "o" / "summary.json").read_text())
+    assert summary["failed"] == 4 and summary["complete"] is True
+    _adds_up(summary)
+    assert (tmp_path / "o" / "final_error_histogram.png").is_file()
+
+
+def test_interrupted_sweep_keeps_every_finished_run(tmp_path, monkeypatch, capsys):
+    add = sweep._Tally.add
+    calls = []
+
+    def add_then_interrupt(self, *args):
+        add(self, *args)
+        calls.append(1)
+        if len(calls) == 2:
+            raise KeyboardInterrupt  # Ctrl-C after the second chunk
+
+    monkeypatch.setattr(sweep._Tally, "add", add_then_interrupt)
+    f = _scenario_file(tmp_path)
+    out = tmp_path / "o"
+    assert main(["sweep", str(f), "--out", str(out), "--theta=0:90:10", "--chunk", "3"]) == 130
+    rows = _rows(out / "runs.csv")
+    assert [int(r["index"]) for r in rows] == list(range(6))
+    assert [float(r["theta_deg"]) for r in rows] == [0.0, 10.0, 20.0, 30.0, 40.0, 50.0]
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["complete"] is False and summary["reason"] == "interrupted"
+    assert summary["runs"] == 6 and summary["planned"] == 10
+    _adds_up(summary)
+    assert json.loads((out / "status.json").read_text())["complete"] is False
+    assert capsys.readouterr().err.strip() == "visctrl: interrupted"
+
+
+@pytest.mark.parametrize(
+    "args, key",
+    [
+        (["--theta=0:1e300:1e-300"], "--theta"),
+        (["--theta=0:1e10:1"], "--theta"),
+        (["--theta=0:1000000:1"], "--theta"),
+        (["--theta=0:10:1", "--max-runs", "10"], "--theta"),
+        (["--random", "1000001"], "--random"),
+        (["--random", "11", "--max-runs", "10"], "--random"),
+        (["--theta=0:10:1", "--max-runs", "0"], "--max-runs"),
+        (["--random", "2", "--worker-timeout", "0"], "--worker-timeout"),
+    ],
+)
+def test_grids_too_large_are_refused_at_once(tmp_path, capsys, args, key):
+    f = _scenario_file(tmp_path)
+    start = time.perf_counter()
+    assert main(["sweep", str(f), "--out", str(tmp_path / "o"), *args]) == 1
+    assert time.perf_counter() - start < 0.5
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and key in err[0]
+    assert not (tmp_path / "o").exists()
+
+
+def test_bad_scheduler_writes_nothing(tmp_path, capsys):
+    f = _scenario_file(tmp_path)
+    out = tmp_path / "o"
+    out.mkdir()
+    (out / "runs.csv").write_text("earlier results\n")
+    args = ["sweep", str(f), "--out", str(out), "--random", "2", "--overwrite"]
+    code = main([*args, "--scheduler", "tcp://127.0.0.1:1", "--connect-timeout", "0.5"])
+    assert code == 1
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "--scheduler" in err[0] and "127.0.0.1:1" in err[0]
+    assert (out / "runs.csv").read_text() == "earlier results\n"  # not replaced
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["o", "s.toml"]
 
 
 def test_distributed_sweep_gives_identical_rows(tmp_path):
@@ -98,12 +226,86 @@ def test_distributed_sweep_gives_identical_rows(tmp_path):
         )
     local, remote = _rows(tmp_path / "local" / "runs.csv"), _rows(tmp_path / "dask" / "runs.csv")
     assert len(local) == 10
-    assert local == remote
+    # Dask writes rows as chunks finish: in any order, each with its index.
+    assert local == sorted(remote, key=lambda r: int(r["index"]))
+
+
+def _kill_worker_after_first_chunk(monkeypatch, cluster, restart: bool):
+    from dask import distributed
+
+    add = sweep._Tally.add
+    calls = []
+
+    def add_then_kill(self, *args):
+        add(self, *args)
+        calls.append(1)
+        if len(calls) == 1:
+            # Once the worker is running the next chunk, so that this one dies with it.
+            deadline = time.monotonic() + 10
+            while time.monotonic() < deadline and not any(
+                ws.executing for ws in list(cluster.scheduler.workers.values())
+            ):
+                time.sleep(0.005)
+            if not restart:
+                for nanny in cluster.workers.values():
+                    nanny.close_gracefully()  # no new worker in its place
+            with distributed.Client(cluster) as client, contextlib.suppress(Exception):
+                client.run(os._exit, 1)
+
+    monkeypatch.setattr(sweep._Tally, "add", add_then_kill)
+
+
+def _cluster():
+    from dask import distributed
+
+    return distributed.LocalCluster(
+        n_workers=1, threads_per_worker=1, processes=True, dashboard_address=None
+    )
+
+
+def test_sweep_whose_only_dask_worker_dies_keeps_its_finished_chunks(tmp_path, monkeypatch, capsys):
+    f = _scenario_file(tmp_path)
+    out = tmp_path / "o"
+    with _cluster() as cluster:
+        _kill_worker_after_first_chunk(monkeypatch, cluster, restart=False)
+        args = ["sweep", str(f), "--out", str(out), "--theta=0:350:10", "--chunk", "4"]
+        start = time.perf_counter()
+        code = main([*args, "--scheduler", cluster.scheduler_address, "--worker-timeout", "1"])
+        assert time.perf_counter() - start < 30
+    assert code == 1
+    err = capsys.readouterr().err
+    assert "Traceback" not in err
+    assert err.strip().splitlines()[-1].startswith("visctrl: error: --worker-timeout: no Dask ")
+    rows = _rows(out / "runs.csv")
+    summary = json.loads((out / "summary.json").read_text())
+    assert 4 <= len(rows) == summary["runs"] < 36 and len(rows) % 4 == 0  # whole chunks
+    assert len({r["index"] for r in rows}) == len(rows) and all(r["error"] == "" for r in rows)
+    assert summary["complete"] is False and "--worker-timeout" in summary["reason"]
+    assert json.loads((out / "status.json").read_text())["complete"] is False
+
+
+def test_chunk_whose_dask_worker_dies_is_reported_failed(tmp_path, monkeypatch, capsys):
+    f = _scenario_file(tmp_path, SHORT.replace("duration = 0.2", "duration = 3.0"))
+    out = tmp_path / "o"
+    with _cluster() as cluster:
+        cluster.scheduler.allowed_failures = 0  # no second try: report the chunk failed
+        _kill_worker_after_first_chunk(monkeypatch, cluster, restart=True)
+        args = ["sweep", str(f), "--out", str(out), "--theta=0:350:10", "--chunk", "6"]
+        code = main([*args, "--scheduler", cluster.scheduler_address, "--no-figures"])
+    assert code == 3
+    assert "Traceback" not in capsys.readouterr().err
+    rows = _rows(out / "runs.csv")
+    assert sorted(int(r["index"]) for r in rows) == list(range(36))  # the others ran on
+    failed = [r for r in rows if r["error"]]
+    assert failed and len(failed) % 6 == 0
+    assert all("Dask worker died" in r["error"] for r in failed)
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["complete"] is True and summary["failed"] == len(failed)
+    _adds_up(summary)
 
 
 def test_cli_sweep_and_compiled_backend(tmp_path):
-    f = tmp_path / "s.toml"
-    f.write_text("[arm]\nlink_lengths = [0.3, 0.21]\n[simulation]\nduration = 0.5\n")
+    f = _scenario_file(tmp_path, SHORT.replace("duration = 0.2", "duration = 0.5"))
     assert main(["sweep", str(f), "--out", str(tmp_path / "a"), "--theta=-90:90:45"]) == 0
     rows = _rows(tmp_path / "a" / "runs.csv")
     assert [float(r["theta_deg"]) for r in rows] == [-90.0, -45.0, 0.0, 45.0, 90.0]

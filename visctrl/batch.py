@@ -4,8 +4,9 @@ from __future__ import annotations
 
 import os
 import time as _time
-from collections.abc import Iterable, Mapping
+from collections.abc import Iterable, Mapping, Sized
 from dataclasses import dataclass
+from itertools import islice
 
 import numpy as np
 
@@ -131,8 +132,13 @@ def run_batch(
     progress: bool = False,
     keep_signals: bool = False,
     on_chunk=None,
+    collect: bool = True,
 ) -> list[BatchRun]:
     """Evaluate many parameter sets of one compiled loop with ``casadi`` ``map``.
+
+    ``params_list`` is read ``chunk`` items at a time, as the runs go: it may be
+    a generator, and with ``collect=False`` memory does not grow with the
+    number of runs.
 
     Parameters
     ----------
@@ -141,35 +147,52 @@ def run_batch(
     params_list : iterable
         Each item a :class:`Scenario` of the loop's structure, a mapping of
         section overrides of ``base`` (``{"camera": {"theta_deg": 90}}``), or a
-        pair ``(x0, p)`` of raw vectors.
+        pair ``(x0, p)`` of raw vectors.  Its length, if it has one, sizes the
+        progress bar.
     base : Scenario, optional
         The scenario that overrides apply to.
     time : ndarray, optional
-        Output times (default: those of ``base``, else of the first scenario).
+        Output times (default: those of ``base``, else of the first scenario of
+        the first chunk).
     substeps : int, optional
         RK4 steps per output step (default: from the same scenario, else
         chosen per run by :meth:`CompiledLoop.substeps_for`).
     threads : int, optional
         Threads of the ``map`` (default: every core).
     chunk : int
-        Runs evaluated per ``map`` call; bounds memory.
+        Parameter sets read and evaluated per ``map`` call; bounds memory.
     progress : bool
         Show a progress bar.
     keep_signals : bool
         Keep each run's signals (memory grows with the batch).
     on_chunk : callable, optional
-        Called with the list of finished :class:`BatchRun` after each chunk (and
-        first with the parameter sets refused before any run), so that a caller
+        Called after each chunk with its finished :class:`BatchRun` (the
+        parameter sets it refused included), in index order, so that a caller
         can write them out as they come.
+    collect : bool
+        Keep and return every run (the default); if false, only ``on_chunk``
+        sees them and an empty list is returned.
 
     Returns
     -------
     list of BatchRun
         In the order of ``params_list``.  A bad parameter set or a failed run is
         reported with its reason; the others complete.
+
+    Examples
+    --------
+    >>> import visctrl
+    >>> s = visctrl.Scenario.paper().replace(simulation={"duration": 0.05})
+    >>> cases = ({"camera": {"theta_deg": th}} for th in (0.0, 90.0, 180.0))
+    >>> [r.ok for r in run_batch(compiled_for(s), cases, base=s, chunk=2)]
+    [True, True, True]
     """
-    items = list(params_list)
-    first = base or next((i for i in items if isinstance(i, Scenario)), None)
+    if chunk < 1:
+        raise ValueError(f"chunk: must be >= 1, got {chunk}")
+    total = len(params_list) if isinstance(params_list, Sized) else None
+    items = iter(params_list)
+    part = list(islice(items, chunk))
+    first = base or next((i for i in part if isinstance(i, Scenario)), None)
     if time is None:
         if first is None:
             raise ValueError("time: required when no scenario gives it")
@@ -177,37 +200,37 @@ def run_batch(
     if substeps is None and first is not None:
         substeps = first.simulation.substeps
     threads = default_threads() if threads is None else int(threads)
-    if chunk < 1:
-        raise ValueError(f"chunk: must be >= 1, got {chunk}")
     time = np.asarray(time, dtype=float)
     runs: list[BatchRun] = []
-    ready: list[tuple[int, Scenario | None, np.ndarray, np.ndarray]] = []
-    for i, item in enumerate(items):
-        try:
-            ready.append((i, *_resolve(compiled, item, base, time)))
-        except (ScenarioError, ValueError, TypeError) as err:
-            runs.append(BatchRun(i, None, None, str(err)))
     bar = None
     if progress:
         from tqdm.auto import tqdm
 
-        bar = tqdm(total=len(items), unit="run", desc=compiled.name)
-        bar.update(len(runs))
-    if runs and on_chunk is not None:
-        on_chunk(list(runs))  # the refused ones are finished too
+        bar = tqdm(total=total, unit="run", desc=compiled.name)
+    offset = 0
     try:
-        for start in range(0, len(ready), chunk):
-            part = ready[start : start + chunk]
-            done = _run_chunk(compiled, part, time, substeps, threads, keep_signals)
-            runs.extend(done)
+        while part:
+            done: list[BatchRun] = []
+            ready: list[tuple[int, Scenario | None, np.ndarray, np.ndarray]] = []
+            for i, item in enumerate(part, offset):
+                try:
+                    ready.append((i, *_resolve(compiled, item, base, time)))
+                except (ScenarioError, ValueError, TypeError) as err:
+                    done.append(BatchRun(i, None, None, str(err)))
+            if ready:
+                done += _run_chunk(compiled, ready, time, substeps, threads, keep_signals)
+            done.sort(key=lambda r: r.index)
+            if collect:
+                runs.extend(done)
             if on_chunk is not None:
                 on_chunk(done)
             if bar is not None:
                 bar.update(len(part))
+            offset += len(part)
+            part = list(islice(items, chunk))
     finally:
         if bar is not None:
             bar.close()
-    runs.sort(key=lambda r: r.index)
     return runs
 
 

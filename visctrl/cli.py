@@ -121,6 +121,28 @@ def _parser() -> argparse.ArgumentParser:
         help="send chunks to this Dask distributed scheduler (needs visctrl[dask])",
     )
     sw.add_argument(
+        "--connect-timeout",
+        type=float,
+        default=None,
+        metavar="SECONDS",
+        help="with --scheduler: give up connecting after this long (default: 10)",
+    )
+    sw.add_argument(
+        "--worker-timeout",
+        type=float,
+        default=None,
+        metavar="SECONDS",
+        help="with --scheduler: stop, keeping the finished runs, when no Dask worker has been "
+        "there for this long (default: 60)",
+    )
+    sw.add_argument(
+        "--max-runs",
+        type=int,
+        default=None,
+        metavar="N",
+        help="refuse a sweep of more than N runs per law (default: 1000000)",
+    )
+    sw.add_argument(
         "--law",
         default=None,
         metavar="LAW[,LAW...]",
@@ -272,8 +294,9 @@ def _simulate(args, start: float) -> int:
 def _sweep(args, start: float) -> int:
     import math
 
+    from . import sweep
     from .folders import ResultFolder
-    from .sweep import parse_laws, parse_range, random_cases, run_sweep, theta_grid
+    from .sweep import connect, parse_laws, parse_range, random_cases, run_sweep, theta_cases
 
     base = load_scenario(args.scenario).replace(simulation={"backend": "compiled"})
     if not (math.isfinite(args.tol) and args.tol > 0):
@@ -282,18 +305,29 @@ def _sweep(args, start: float) -> int:
         raise ScenarioError(f"--seed: must be >= 0, got {args.seed}")
     if args.chunk < 1:
         raise ScenarioError(f"--chunk: must be >= 1, got {args.chunk}")
+    max_runs = sweep.MAX_RUNS if args.max_runs is None else args.max_runs
+    if max_runs < 1:
+        raise ScenarioError(f"--max-runs: must be >= 1, got {max_runs}")
+    given = {
+        "--connect-timeout": (args.connect_timeout, sweep.CONNECT_TIMEOUT),
+        "--worker-timeout": (args.worker_timeout, sweep.WORKER_TIMEOUT),
+    }
+    timeouts = {k: default if v is None else v for k, (v, default) in given.items()}
+    for option, value in timeouts.items():
+        if not (math.isfinite(value) and value > 0):
+            raise ScenarioError(f"{option}: must be a finite number > 0, got {value}")
+    # The cases are generated as the sweep reads them; only their number is known here.
     if args.theta is not None:
-        grid = theta_grid(*parse_range(args.theta, "--theta"))
-        varied = ["theta_deg"]
-        overrides = [{"camera": {"theta_deg": float(th)}} for th in grid]
+        varied, cases = theta_cases(*parse_range(args.theta, "--theta"), max_runs=max_runs)
         describe = {"theta": args.theta}
     else:
-        varied, overrides = random_cases(
+        varied, cases = random_cases(
             base,
             args.random,
             args.seed,
             scale_range=parse_range(args.scale_range, "--scale-range", parts=2),
             depth_range=parse_range(args.depth_range, "--depth-range", parts=2),
+            max_runs=max_runs,
         )
         describe = {
             "random": args.random,
@@ -305,24 +339,32 @@ def _sweep(args, start: float) -> int:
     if args.law is not None:
         chosen = parse_laws(args.law, "--law")
         describe["laws"] = chosen
-    with ResultFolder(args.out, overwrite=args.overwrite) as work:
-        summary = run_sweep(
-            base,
-            overrides,
-            varied,
-            work,
-            laws=chosen,
-            tol=args.tol,
-            chunk=args.chunk,
-            scheduler=args.scheduler,
-            progress=sys.stderr.isatty(),
-            figures=not args.no_figures,
-            describe=describe,
-        )
-    unconverged = summary["runs"] - summary["converged"] - summary["failed"]
+    # Connected before the result folder is touched: a bad address writes nothing.
+    client = None
+    if args.scheduler is not None:
+        client = connect(args.scheduler, timeout=timeouts["--connect-timeout"])
+    try:
+        with ResultFolder(args.out, overwrite=args.overwrite) as work:
+            summary = run_sweep(
+                base,
+                cases,
+                varied,
+                work,
+                laws=chosen,
+                tol=args.tol,
+                chunk=args.chunk,
+                scheduler=client,
+                progress=True,
+                figures=not args.no_figures,
+                describe=describe,
+                worker_timeout=timeouts["--worker-timeout"],
+            )
+    finally:
+        if client is not None:
+            client.close()
     print(
-        f"{summary['runs']} runs: {summary['converged']} converged, {unconverged} did not "
-        f"converge, {summary['failed']} failed; wall {time.perf_counter() - start:.1f} s "
+        f"{summary['runs']} runs: {summary['converged']} converged, {summary['unconverged']} "
+        f"did not converge, {summary['failed']} failed; wall {time.perf_counter() - start:.1f} s "
         f"-> {args.out}"
     )
     return EXIT_PARTIAL if summary["failed"] else EXIT_OK

@@ -1,17 +1,29 @@
-"""Sweeps of a scenario on the compiled back end: a grid of camera angles or random cameras."""
+"""Sweeps of a scenario on the compiled back end: a grid of camera angles or random cameras.
+
+A sweep streams: its runs are generated as they are needed
+(:func:`theta_cases`, :func:`random_cases`), evaluated a chunk at a time,
+locally or on a Dask cluster, and written to ``runs.csv`` as each chunk
+finishes.  What is kept in memory besides one chunk is the running summary:
+counts per law, maxima, and the final error (and camera angle) of each run as
+``float32``, for the median and the figures, which is 4 to 8 bytes per run.
+"""
 
 from __future__ import annotations
 
+import contextlib
 import csv
 import json
 import math
+import signal
+import sys
+import threading
 import time as _time
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Iterable, Iterator, Mapping, Sequence
+from itertools import islice
 from pathlib import Path
 
 import numpy as np
 
-from .batch import BatchRun, compiled_for, run_batch
 from .kinematics import SINGULARITY_TOL, kinematics_functions, reach_annulus
 from .registry import law_names
 from .scenario import REACH_MARGIN, Scenario, ScenarioError
@@ -19,15 +31,40 @@ from .scenario import REACH_MARGIN, Scenario, ScenarioError
 __all__ = [
     "parse_laws",
     "parse_range",
+    "theta_count",
     "theta_grid",
+    "theta_cases",
     "random_cases",
     "random_start",
+    "SweepCases",
+    "connect",
     "run_sweep",
+    "WorkerTimeout",
     "ROW_FIELDS",
+    "MAX_RUNS",
 ]
 
-#: Columns of ``runs.csv`` after the varied parameters.
+#: Columns of ``runs.csv`` after the index and the varied parameters.
 ROW_FIELDS = ("law", "xi_rel_err_final", "err_final", "err_max", "ise", "converged", "error")
+
+#: Runs per law a sweep may have unless told otherwise (``--max-runs``).
+MAX_RUNS = 1_000_000
+
+#: Seconds to wait for a Dask scheduler to answer (``--connect-timeout``).
+CONNECT_TIMEOUT = 10.0
+
+#: Seconds a Dask sweep waits for a worker when none is left (``--worker-timeout``).
+WORKER_TIMEOUT = 60.0
+
+#: Times a Dask chunk that raised is run again before its runs are reported failed.
+RETRIES = 2
+
+#: Seconds between progress lines when standard error is not a terminal.
+PROGRESS_EVERY = 10.0
+
+
+class WorkerTimeout(TimeoutError):
+    """A Dask sweep stopped because no worker was left for too long."""
 
 
 def parse_range(text: str, option: str, *, parts: int = 3) -> tuple[float, ...]:
@@ -61,18 +98,138 @@ def parse_laws(text: str, option: str = "--law") -> list[str]:
     return laws
 
 
-def theta_grid(start: float, stop: float, step: float) -> np.ndarray:
+def _check_max_runs(max_runs: int | None) -> None:
+    if max_runs is not None and (isinstance(max_runs, bool) or not isinstance(max_runs, int)):
+        raise TypeError(f"max_runs: expected an int or None, got {max_runs!r}")
+    if max_runs is not None and max_runs < 1:
+        raise ScenarioError(f"--max-runs: must be >= 1, got {max_runs}")
+
+
+def theta_count(start: float, stop: float, step: float, *, max_runs: int | None = MAX_RUNS) -> int:
+    """The number of angles of :func:`theta_grid`, without building them.
+
+    Raises
+    ------
+    ScenarioError
+        Naming ``--theta``, if the range is empty or not finite, or if it has
+        more than ``max_runs`` angles (``None``: no bound).
+
+    Examples
+    --------
+    >>> theta_count(-175, 180, 5)
+    72
+    """
+    _check_max_runs(max_runs)
+    values = (start, stop, step)
+    if not all(math.isfinite(v) for v in values) or step <= 0 or stop < start:
+        raise ScenarioError(f"--theta: need STOP >= START and STEP > 0, got {start}:{stop}:{step}")
+    steps = (stop - start) / step  # inf for a range far wider than its step
+    count = int(math.floor(steps + 1e-9)) + 1 if steps < 2.0**62 else None
+    if count is None or (max_runs is not None and count > max_runs):
+        if count is not None:
+            many = str(count)
+        else:
+            many = f"{steps + 1:.3g}" if math.isfinite(steps) else "more than 1e308"
+        bound = f"more than --max-runs {max_runs}" if max_runs is not None else "too many"
+        hint = "use a larger STEP" + (" or raise --max-runs" if max_runs is not None else "")
+        raise ScenarioError(
+            f"--theta: {start:g}:{stop:g}:{step:g} gives {many} runs per law, {bound}; {hint}"
+        )
+    return count
+
+
+def theta_grid(
+    start: float, stop: float, step: float, *, max_runs: int | None = MAX_RUNS
+) -> np.ndarray:
     """Angles ``start, start + step, ...`` up to ``stop`` inclusive (degrees).
+
+    At most ``max_runs`` of them (see :func:`theta_count`); a sweep does not
+    build this array, it reads :func:`theta_cases`.
 
     Examples
     --------
     >>> theta_grid(-175, 180, 5).size
     72
     """
-    if step <= 0 or stop < start:
-        raise ScenarioError(f"--theta: need STOP >= START and STEP > 0, got {start}:{stop}:{step}")
-    n = int(math.floor((stop - start) / step + 1e-9)) + 1
-    return start + step * np.arange(n)
+    return start + step * np.arange(theta_count(start, stop, step, max_runs=max_runs))
+
+
+class SweepCases:
+    """The runs of a sweep: a count and the overrides, generated as they are read.
+
+    Iterating gives the same overrides each time (for each law of a sweep);
+    ``len`` gives their number without generating them.
+
+    Parameters
+    ----------
+    count : int
+        The number of runs.
+    generate : callable
+        Returns a new iterator over the ``count`` override mappings.
+    """
+
+    def __init__(self, count: int, generate: Callable[[], Iterator[dict]]):
+        self.count = int(count)
+        self._generate = generate
+
+    def __len__(self) -> int:
+        return self.count
+
+    def __iter__(self) -> Iterator[dict]:
+        return islice(self._generate(), self.count)
+
+    def __repr__(self) -> str:
+        return f"<SweepCases: {self.count} runs>"
+
+
+def theta_cases(
+    start: float, stop: float, step: float, *, max_runs: int | None = MAX_RUNS
+) -> tuple[list[str], SweepCases]:
+    """The camera angles of :func:`theta_grid` as sweep overrides, generated lazily.
+
+    Examples
+    --------
+    >>> varied, cases = theta_cases(-90, 90, 45)
+    >>> varied, len(cases), next(iter(cases))
+    (['theta_deg'], 5, {'camera': {'theta_deg': -90.0}})
+    """
+    n = theta_count(start, stop, step, max_runs=max_runs)
+    start, step = float(start), float(step)
+
+    def generate():
+        # As theta_grid computes them: start + step * i in double precision.
+        return ({"camera": {"theta_deg": start + step * i}} for i in range(n))
+
+    return ["theta_deg"], SweepCases(n, generate)
+
+
+class _StartSampler:
+    """:func:`random_start` with the scenario's reach and reference path worked out once."""
+
+    def __init__(self, scenario: Scenario):
+        arm = scenario.arm
+        self.n = arm.n
+        self.kin = kinematics_functions(arm.link_lengths)
+        inner, self.outer = reach_annulus(arm.link_lengths)
+        self.clearance = inner + 2 * REACH_MARGIN * self.outer
+        period = scenario.reference.period
+        self.goals = scenario.task_path(np.linspace(0.0, period, 64, endpoint=False))
+
+    def __call__(self, rng: np.random.Generator, tries: int) -> tuple:
+        kin, goals = self.kin, self.goals
+        for _ in range(tries):
+            q = rng.uniform(-math.pi, math.pi, self.n)
+            if kin.manipulability(q) < 100 * SINGULARITY_TOL:
+                continue
+            a = kin.position(q)
+            if np.hypot(*a) > self.outer * (1 - 2 * REACH_MARGIN):
+                continue
+            d = goals - a[:, None]
+            s = np.clip(-(a @ d) / np.maximum((d * d).sum(axis=0), 1e-300), 0.0, 1.0)
+            nearest = a[:, None] + s * d
+            if np.hypot(*nearest).min() >= self.clearance:
+                return tuple(float(v) for v in q)
+        raise ScenarioError("arm.q0: no reachable random start found")  # pragma: no cover
 
 
 def random_start(scenario: Scenario, rng: np.random.Generator, *, tries: int = 10000) -> tuple:
@@ -84,25 +241,7 @@ def random_start(scenario: Scenario, rng: np.random.Generator, *, tries: int = 1
     margin (the image-space laws move the end point along near-straight
     paths, so one through the rim would cross a singular configuration).
     """
-    arm = scenario.arm
-    kin = kinematics_functions(arm.link_lengths)
-    inner, outer = reach_annulus(arm.link_lengths)
-    clearance = inner + 2 * REACH_MARGIN * outer
-    period = scenario.reference.period
-    goals = scenario.task_path(np.linspace(0.0, period, 64, endpoint=False))
-    for _ in range(tries):
-        q = rng.uniform(-math.pi, math.pi, arm.n)
-        if kin.manipulability(q) < 100 * SINGULARITY_TOL:
-            continue
-        a = kin.position(q)
-        if np.hypot(*a) > outer * (1 - 2 * REACH_MARGIN):
-            continue
-        d = goals - a[:, None]
-        s = np.clip(-(a @ d) / np.maximum((d * d).sum(axis=0), 1e-300), 0.0, 1.0)
-        nearest = a[:, None] + s * d
-        if np.hypot(*nearest).min() >= clearance:
-            return tuple(float(v) for v in q)
-    raise ScenarioError("arm.q0: no reachable random start found")  # pragma: no cover
+    return _StartSampler(scenario)(rng, tries)
 
 
 def random_cases(
@@ -112,19 +251,37 @@ def random_cases(
     *,
     scale_range: tuple[float, float] = (50_000.0, 100_000.0),
     depth_range: tuple[float, float] = (1.0, 2.0),
-) -> tuple[list[str], list[dict]]:
-    """``n`` random cameras and start configurations of ``base``.
+    max_runs: int | None = MAX_RUNS,
+) -> tuple[list[str], SweepCases]:
+    """``n`` random cameras and start configurations of ``base``, generated lazily.
 
     ``theta`` is uniform on ``(-180, 180]`` degrees, ``scale`` and ``depth``
-    uniform on their ranges, the start from :func:`random_start`.
+    uniform on their ranges, the start from :func:`random_start`.  The
+    arguments are checked at once; the overrides are drawn as they are read,
+    the same ones on every reading (one generator seeded with ``seed``).
 
     Returns
     -------
-    varied, overrides
-        The names of the varied parameters and one override mapping per run.
+    varied, cases
+        The names of the varied parameters, and the ``n`` override mappings
+        as :class:`SweepCases` (``list(cases)`` for a list).
+
+    Examples
+    --------
+    >>> import visctrl
+    >>> varied, cases = random_cases(visctrl.Scenario.paper(), 3, seed=0)
+    >>> varied, len(cases), list(cases) == list(cases)
+    (['theta_deg', 'scale', 'depth', 'q0_0', 'q0_1'], 3, True)
     """
+    _check_max_runs(max_runs)
+    if isinstance(n, bool) or not isinstance(n, (int, np.integer)):
+        raise TypeError(f"n: expected an int, got {n!r}")
     if n < 1:
         raise ScenarioError(f"--random: need at least one run, got {n}")
+    if max_runs is not None and n > max_runs:
+        raise ScenarioError(
+            f"--random: {n} runs per law, more than --max-runs {max_runs}; raise --max-runs"
+        )
     if base.camera.alpha is not None:
         raise ScenarioError(
             "--random: varies scale and depth, so the scenario's camera must be given by its "
@@ -139,22 +296,47 @@ def random_cases(
             f"--depth-range: need focal_length ({base.camera.focal_length:g} m) < LO <= HI, "
             f"got {dlo}:{dhi}"
         )
-    rng = np.random.default_rng(seed)
     varied = ["theta_deg", "scale", "depth"] + [f"q0_{i}" for i in range(base.arm.n)]
-    overrides = []
-    for _ in range(n):
-        theta = 180.0 - 360.0 * rng.random()  # (-180, 180]
-        scale, depth = rng.uniform(lo, hi), rng.uniform(dlo, dhi)
-        q0 = random_start(base, rng)
-        overrides.append(
-            {
+
+    def generate():
+        rng = np.random.default_rng(seed)
+        start = _StartSampler(base)
+        while True:
+            theta = 180.0 - 360.0 * rng.random()  # (-180, 180]
+            scale, depth = rng.uniform(lo, hi), rng.uniform(dlo, dhi)
+            q0 = start(rng, 10000)
+            yield {
                 "camera": {"theta_deg": theta, "scale": scale, "depth": depth},
                 "arm": {"q0": q0},
             }
-        )
-    return varied, overrides
+
+    return varied, SweepCases(int(n), generate)
 
 
+def connect(address: str, *, timeout: float = CONNECT_TIMEOUT):
+    """A Dask ``Client`` of the scheduler at ``address``, or a one-line error.
+
+    Raises
+    ------
+    ScenarioError
+        Naming ``--scheduler``, if Dask distributed is not installed or the
+        scheduler does not answer within ``timeout`` seconds.
+    """
+    if not (isinstance(timeout, (int, float)) and math.isfinite(timeout) and timeout > 0):
+        raise ScenarioError(f"--connect-timeout: must be a finite number > 0, got {timeout}")
+    try:
+        from dask.distributed import Client
+    except ImportError:
+        raise ScenarioError(
+            "--scheduler: needs Dask distributed (pip install 'visctrl[dask]')"
+        ) from None
+    try:
+        return Client(address, timeout=timeout, set_as_default=False)
+    except (OSError, ValueError, TypeError) as err:
+        raise ScenarioError(f"--scheduler: cannot connect to {address!r} ({err})") from None
+
+
+# ----------------------------------------------------------------------------- rows
 def _varied_values(override: Mapping, varied: Sequence[str]) -> dict:
     flat = {}
     for section in override.values():
@@ -166,7 +348,7 @@ def _varied_values(override: Mapping, varied: Sequence[str]) -> dict:
     return {k: flat.get(k) for k in varied}
 
 
-def _row(run: BatchRun, override: Mapping, varied, law: str, tol: float) -> dict:
+def _row(run, override: Mapping, varied, law: str, tol: float) -> dict:
     row = {"index": run.index, **_varied_values(override, varied), "law": law}
     m = run.metrics or {}
     for key in ("xi_rel_err_final", "err_final", "err_max", "ise"):
@@ -177,70 +359,246 @@ def _row(run: BatchRun, override: Mapping, varied, law: str, tol: float) -> dict
     return row
 
 
-def _run_local(base, overrides, *, chunk, progress, on_rows, row_of):
-    rows = []
+class _LawTally:
+    """The running figures of one law: counts, maxima, and float32 final errors by run."""
 
-    def emit(done):
-        new = [row_of(r, overrides[r.index]) for r in done]
-        rows.extend(new)
-        on_rows(new)
+    def __init__(self, n: int, theta: bool):
+        self.runs = self.converged = self.failed = 0
+        self.err_max = self.xi_max = -math.inf
+        self.err = np.full(n, np.nan, dtype=np.float32)
+        self.theta = np.full(n, np.nan, dtype=np.float32) if theta else None
 
-    run_batch(
-        compiled_for(base), overrides, base=base, chunk=chunk, progress=progress, on_chunk=emit
-    )
-    return sorted(rows, key=lambda r: r["index"])
+    def add(self, i: int, row: dict) -> None:
+        self.runs += 1
+        self.converged += row["converged"] == "yes"
+        self.failed += bool(row["error"])
+        err, xi = row["err_final"], row["xi_rel_err_final"]
+        if math.isfinite(err):
+            self.err[i] = err
+            self.err_max = max(self.err_max, err)
+        if math.isfinite(xi):
+            self.xi_max = max(self.xi_max, xi)
+        if self.theta is not None and row["theta_deg"] is not None:
+            self.theta[i] = row["theta_deg"]
+
+    def summary(self) -> dict:
+        finite = self.err[np.isfinite(self.err)]
+        return {
+            "runs": self.runs,
+            "converged": self.converged,
+            "unconverged": self.runs - self.converged - self.failed,
+            "failed": self.failed,
+            "err_final_max": self.err_max if finite.size else None,
+            "err_final_median": float(np.median(finite)) if finite.size else None,
+            "xi_rel_err_final_max": self.xi_max if self.xi_max > -math.inf else None,
+        }
 
 
-def _remote_chunk(base: Scenario, start: int, overrides: list, chunk: int) -> list[BatchRun]:
-    """Run part of a sweep on a Dask worker (one compiled loop per worker process)."""
-    compiled = compiled_for(base)
-    runs = run_batch(compiled, overrides, base=base, chunk=chunk, threads=1)
+class _Tally:
+    """``runs.csv`` written as chunks finish, and the summary kept as running figures."""
+
+    def __init__(self, fh, fields, laws, n, varied, tol):
+        self.fh = fh
+        self.writer = csv.DictWriter(fh, fieldnames=fields)
+        self.writer.writeheader()
+        fh.flush()
+        self.n, self.varied, self.tol = n, varied, tol
+        self.by_law = {law: _LawTally(n, "theta_deg" in varied) for law in laws}
+
+    @property
+    def runs(self) -> int:
+        return sum(t.runs for t in self.by_law.values())
+
+    def add(self, k: int, law: str, start: int, part: list, runs: list) -> None:
+        """Write and count the runs of a chunk: ``part[j]`` is run ``start + j`` of law ``k``."""
+        rows = []
+        for r in runs:
+            j = r.index
+            r.index = k * self.n + start + j
+            rows.append(_row(r, part[j], self.varied, law, self.tol))
+        with _uninterrupted():  # so that runs.csv and the counts agree
+            self.writer.writerows(rows)
+            self.fh.flush()
+            tally = self.by_law[law]
+            for r in rows:
+                tally.add(r["index"] - k * self.n, r)
+
+    def summary(self, *, wall_s: float, complete: bool, reason: str | None) -> dict:
+        by_law = {law: t.summary() for law, t in self.by_law.items()}
+        out: dict = {
+            "complete": complete,
+            "reason": reason,
+            "runs": self.runs,
+            "planned": self.n * len(by_law),
+        }
+        for key in ("converged", "unconverged", "failed"):
+            out[key] = sum(v[key] for v in by_law.values())
+        out.update({"tol_px": self.tol, "wall_s": wall_s, "backend": "compiled"})
+        out["by_law"] = by_law
+        return out
+
+    def figure_data(self) -> dict:
+        return {law: {"theta_deg": t.theta, "err_final": t.err} for law, t in self.by_law.items()}
+
+
+@contextlib.contextmanager
+def _uninterrupted():
+    """Hold Ctrl-C back until the block is done (main thread, default handler only)."""
+    if (
+        threading.current_thread() is not threading.main_thread()
+        or signal.getsignal(signal.SIGINT) is not signal.default_int_handler
+    ):
+        yield
+        return
+    caught = []
+    old = signal.signal(signal.SIGINT, lambda *_: caught.append(True))
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGINT, old)
+    if caught:
+        raise KeyboardInterrupt
+
+
+class _Progress:
+    """A bar on a terminal; otherwise a line every :data:`PROGRESS_EVERY` seconds."""
+
+    def __init__(self, total: int, enabled: bool):
+        self.total, self.done = total, 0
+        self.start = self.last = _time.monotonic()
+        self.bar = None
+        self.lines = enabled and not sys.stderr.isatty()
+        if enabled and not self.lines:
+            from tqdm.auto import tqdm
+
+            self.bar = tqdm(total=total, unit="run", desc="sweep")
+
+    def update(self, k: int) -> None:
+        self.done += k
+        if self.bar is not None:
+            self.bar.update(k)
+        elif self.lines and _time.monotonic() - self.last >= PROGRESS_EVERY:
+            self.last = now = _time.monotonic()
+            rate = self.done / max(now - self.start, 1e-9)
+            left = (self.total - self.done) / rate if rate > 0 else math.inf
+            self.note(
+                f"{self.done}/{self.total} runs ({100 * self.done / self.total:.0f}%), "
+                f"{now - self.start:.0f} s, about {left:.0f} s left"
+            )
+
+    def note(self, text: str) -> None:
+        if self.bar is not None:
+            self.bar.write(f"visctrl sweep: {text}", file=sys.stderr)
+        else:
+            print(f"visctrl sweep: {text}", file=sys.stderr, flush=True)
+
+    def close(self) -> None:
+        if self.bar is not None:
+            self.bar.close()
+
+
+# ----------------------------------------------------------------------------- running
+def _chunks(base: Scenario, laws, overrides: Iterable, chunk: int):
+    """``(k, law, law_base, start, part)`` for each chunk, law after law, generated lazily."""
+    for k, law in enumerate(laws):
+        law_base = base.replace(controller={"law": law})
+        items = iter(overrides)
+        start = 0
+        while part := list(islice(items, chunk)):
+            yield k, law, law_base, start, part
+            start += len(part)
+
+
+def _chunk_runs(base: Scenario, part: list, *, threads: int | None = None) -> list:
+    """The runs of one chunk, indexed from 0 within it, without their scenarios."""
+    from .batch import compiled_for, run_batch
+
+    runs = run_batch(compiled_for(base), part, base=base, chunk=len(part), threads=threads)
     for r in runs:
-        r.index += start
         r.scenario = None
     return runs
 
 
-def _run_dask(base, overrides, *, chunk, progress, on_rows, row_of, scheduler):
-    try:
-        from dask.distributed import Client, as_completed
-    except ImportError:
-        raise ScenarioError(
-            "--scheduler: needs Dask distributed (pip install 'visctrl[dask]')"
-        ) from None
-    try:
-        client = scheduler if not isinstance(scheduler, str) else Client(scheduler)
-    except (OSError, ValueError, TypeError) as err:
-        raise ScenarioError(f"--scheduler: cannot connect to {scheduler!r} ({err})") from None
-    try:
-        futures = [
-            client.submit(_remote_chunk, base, s, overrides[s : s + chunk], chunk, pure=False)
-            for s in range(0, len(overrides), chunk)
-        ]
-        bar = None
-        if progress:
-            from tqdm.auto import tqdm
+def _remote_chunk(base: Scenario, part: list) -> list:
+    """Run one chunk on a Dask worker (one compiled loop per worker process)."""
+    return _chunk_runs(base, part, threads=1)
 
-            bar = tqdm(total=len(overrides), unit="run", desc="sweep")
-        rows = []
-        for fut in as_completed(futures):
-            runs = fut.result()
-            chunk_rows = [row_of(r, overrides[r.index]) for r in runs]
-            rows.extend(chunk_rows)
-            on_rows(chunk_rows)
-            if bar is not None:
-                bar.update(len(runs))
-        if bar is not None:
-            bar.close()
+
+def _run_local(chunks, tally: _Tally, bar: _Progress) -> None:
+    for k, law, law_base, start, part in chunks:
+        tally.add(k, law, start, part, _chunk_runs(law_base, part))
+        bar.update(len(part))
+
+
+def _failed_chunk(part: list, err: BaseException) -> list:
+    from .batch import BatchRun
+
+    if type(err).__name__ == "KilledWorker":
+        reason = f"a Dask worker died running this chunk, on every try (KilledWorker: {err})"
+    else:
+        reason = f"the Dask task of this chunk failed ({type(err).__name__}: {err})"
+    reason = " ".join(reason.split())
+    return [BatchRun(j, None, None, reason) for j in range(len(part))]
+
+
+def _run_dask(chunks, tally: _Tally, bar: _Progress, client, *, retries, worker_timeout) -> None:
+    from dask.distributed import wait
+
+    pending: dict = {}  # future -> (k, law, start, part), a few chunks per worker thread
+    source = iter(chunks)
+    exhausted = False
+    alone_since = None
+
+    def refill():
+        nonlocal exhausted
+        limit = max(4, 2 * sum(client.nthreads().values()))
+        while not exhausted and len(pending) < limit:
+            item = next(source, None)
+            if item is None:
+                exhausted = True
+                break
+            k, law, law_base, start, part = item
+            fut = client.submit(_remote_chunk, law_base, part, pure=False, retries=retries)
+            pending[fut] = (k, law, start, part)
+
+    try:
+        refill()
+        while pending:
+            try:
+                with client.as_current():
+                    done, _ = wait(list(pending), timeout=1.0, return_when="FIRST_COMPLETED")
+            except TimeoutError:
+                done = set()
+            for fut in done:
+                k, law, start, part = pending.pop(fut)
+                try:
+                    runs = fut.result()
+                except Exception as err:  # a worker died on every try, or the task raised
+                    runs = _failed_chunk(part, err)
+                fut.release()
+                tally.add(k, law, start, part, runs)
+                bar.update(len(part))
+            if done or client.nthreads():
+                alone_since = None
+            elif alone_since is None:
+                alone_since = _time.monotonic()
+                bar.note(f"no Dask worker; waiting up to {worker_timeout:g} s for one")
+            elif _time.monotonic() - alone_since > worker_timeout:
+                kept = " (their rows are in runs.csv)" if tally.runs else ""
+                raise WorkerTimeout(
+                    f"--worker-timeout: no Dask worker for {worker_timeout:g} s; stopped after "
+                    f"{tally.runs} of {bar.total} runs{kept}"
+                )
+            refill()
     finally:
-        if isinstance(scheduler, str):
-            client.close()
-    return sorted(rows, key=lambda r: r["index"])
+        if pending:
+            with contextlib.suppress(Exception):
+                client.cancel(list(pending))
 
 
 def run_sweep(
     base: Scenario,
-    overrides: Sequence[Mapping],
+    overrides: Iterable[Mapping],
     varied: Sequence[str],
     out: str | Path,
     *,
@@ -251,19 +609,36 @@ def run_sweep(
     figures: bool = True,
     describe: Mapping | None = None,
     laws: Sequence[str] | None = None,
+    worker_timeout: float = WORKER_TIMEOUT,
+    retries: int = RETRIES,
+    connect_timeout: float = CONNECT_TIMEOUT,
 ) -> dict:
     """Run every override of ``base`` on the compiled back end and write the sweep.
 
-    Writes ``runs.csv`` (one row per run, appended as chunks finish, then
-    sorted), ``summary.json`` and, unless ``figures`` is false, the final error
+    Writes ``runs.csv``, one row per run, appended and flushed as each chunk
+    finishes: in index order when run locally, in the order chunks finish on
+    a Dask cluster (the ``index`` column gives each row's place; sort on it).
+    Then ``summary.json`` and, unless ``figures`` is false, the final error
     against ``theta`` and the histogram of final errors.
+
+    Memory does not grow with the number of runs apart from the running
+    summary's ``float32`` final error (and ``theta``) of each run, from which
+    the median and the figures come (the median is that of these ``float32``
+    values, so within 1e-7 relative of the exact one).
+
+    A sweep cut short (Ctrl-C, an error, no Dask worker left) still writes
+    ``summary.json``, with ``"complete": false``, the reason and the counts of
+    the runs finished, which are those of ``runs.csv``; then the exception is
+    raised again.
 
     Parameters
     ----------
     base : Scenario
         The scenario varied.
-    overrides : sequence of mapping
-        Section overrides, one per run.
+    overrides : iterable of mapping
+        Section overrides, one per run, with a length: a list, or the cases
+        of :func:`theta_cases` or :func:`random_cases`, read as the runs go.
+        With several laws it is read once per law.
     varied : sequence of str
         Names of the varied parameters (columns of ``runs.csv``).
     out : path
@@ -273,57 +648,99 @@ def run_sweep(
     chunk : int
         Runs per batch call (and per Dask task).
     scheduler : str or dask.distributed.Client, optional
-        Send chunks to this Dask cluster instead of running locally.
+        Send chunks to this Dask cluster instead of running locally; an
+        address is connected to (within ``connect_timeout`` seconds) before
+        anything is written.
+    progress : bool
+        Report progress on standard error: a bar on a terminal, else a line
+        every ten seconds.
+    figures : bool
+        Write the figures (not for a sweep cut short).
+    describe : mapping, optional
+        Added to the summary (the options of the sweep).
     laws : sequence of str, optional
         Run the whole sweep once per control law (default: the scenario's);
         rows are numbered law after law.
+    worker_timeout : float
+        With Dask: stop (:class:`WorkerTimeout`) when no worker has been
+        connected for this many seconds.
+    retries : int
+        With Dask: times a chunk whose task raised is run again.  A chunk
+        whose worker died is run again on another one by the scheduler, up to
+        its ``distributed.scheduler.allowed-failures``; a chunk that fails
+        either way is reported as failed runs, with the reason.
 
     Returns
     -------
     dict
-        The summary written to ``summary.json``.
+        The summary written to ``summary.json``: ``runs`` (finished) =
+        ``converged`` + ``unconverged`` + ``failed``, overall and in
+        ``by_law``.
+
+    Raises
+    ------
+    WorkerTimeout
+        If no Dask worker was left for ``worker_timeout`` seconds.
+
+    Examples
+    --------
+    >>> import tempfile, visctrl
+    >>> s = visctrl.Scenario.paper().replace(simulation={"duration": 0.2})
+    >>> varied, cases = theta_cases(0, 90, 45)
+    >>> out = tempfile.mkdtemp()
+    >>> run_sweep(s, cases, varied, out, tol=10.0, figures=False)["runs"]
+    3
     """
-    out = Path(out)
-    out.mkdir(parents=True, exist_ok=True)
-    fields = ["index", *varied, *ROW_FIELDS]
-    path = out / "runs.csv"
+    if not hasattr(overrides, "__len__"):
+        raise TypeError("overrides: needs a length (a list, or the cases of theta_cases)")
+    if isinstance(chunk, bool) or not isinstance(chunk, int) or chunk < 1:
+        raise ValueError(f"chunk: must be an int >= 1, got {chunk!r}")
+    if not (math.isfinite(worker_timeout) and worker_timeout > 0):
+        raise ScenarioError(f"--worker-timeout: must be a finite number > 0, got {worker_timeout}")
     laws = list(laws) if laws else [base.controller.law]
-    fh = path.open("w", newline="")
-    writer = csv.DictWriter(fh, fieldnames=fields)
-    writer.writeheader()
-
-    def on_rows(rows):
-        writer.writerows(rows)
-        fh.flush()
-
-    start = _time.perf_counter()
-    rows = []
+    if len(laws) > 1 and iter(overrides) is overrides:
+        raise TypeError("overrides: an iterator is read once; pass a list for several laws")
+    n = len(overrides)
+    client = scheduler
+    if isinstance(scheduler, str):
+        client = connect(scheduler, timeout=connect_timeout)
     try:
-        for k, law in enumerate(laws):
-            law_base = base.replace(controller={"law": law})
-            offset = k * len(overrides)
-
-            def row_of(run, override, law=law, offset=offset):
-                row = _row(run, override, varied, law, tol)
-                row["index"] += offset
-                return row
-
-            kwargs = dict(chunk=chunk, progress=progress, on_rows=on_rows, row_of=row_of)
-            if scheduler is None:
-                rows += _run_local(law_base, overrides, **kwargs)
-            else:
-                rows += _run_dask(law_base, overrides, scheduler=scheduler, **kwargs)
+        out = Path(out)
+        out.mkdir(parents=True, exist_ok=True)
+        fields = ["index", *varied, *ROW_FIELDS]
+        start = _time.perf_counter()
+        bar = _Progress(n * len(laws), progress)
+        with (out / "runs.csv").open("w", newline="") as fh:
+            tally = _Tally(fh, fields, laws, n, list(varied), tol)
+            try:
+                chunks = _chunks(base, laws, overrides, chunk)
+                if client is None:
+                    _run_local(chunks, tally, bar)
+                else:
+                    _run_dask(
+                        chunks, tally, bar, client, retries=retries, worker_timeout=worker_timeout
+                    )
+            except BaseException as err:
+                reason = "interrupted" if isinstance(err, KeyboardInterrupt) else str(err)
+                _write_summary(out, tally, start, describe, False, reason or type(err).__name__)
+                raise
+            finally:
+                bar.close()
     finally:
-        fh.close()
-    wall = _time.perf_counter() - start
-    write_rows(path, rows, fields)
-    summary = summarize(rows, tol=tol, wall_s=wall)
-    summary.update(describe or {})
-    (out / "summary.json").write_text(json.dumps(_json_safe(summary), indent=2) + "\n")
-    if figures:
+        if isinstance(scheduler, str):
+            client.close()
+    summary = _write_summary(out, tally, start, describe, True, None)
+    if figures and tally.runs:
         from .plots import plot_sweep
 
-        plot_sweep(rows, out, tol=tol)
+        plot_sweep(tally.figure_data(), out, tol=tol)
+    return summary
+
+
+def _write_summary(out: Path, tally: _Tally, start, describe, complete, reason) -> dict:
+    summary = tally.summary(wall_s=_time.perf_counter() - start, complete=complete, reason=reason)
+    summary.update(describe or {})
+    (out / "summary.json").write_text(json.dumps(_json_safe(summary), indent=2) + "\n")
     return summary
 
 
@@ -336,35 +753,3 @@ def _json_safe(value):
     if isinstance(value, float) and not math.isfinite(value):
         return None
     return value
-
-
-def write_rows(path: Path, rows: list[dict], fields: Sequence[str]) -> None:
-    """Write ``runs.csv`` in run order."""
-    with path.open("w", newline="") as fh:
-        writer = csv.DictWriter(fh, fieldnames=list(fields))
-        writer.writeheader()
-        writer.writerows(sorted(rows, key=lambda r: r["index"]))
-
-
-def summarize(rows: list[dict], *, tol: float, wall_s: float) -> dict:
-    """Counts and spreads of a sweep, by law."""
-    out: dict = {"runs": len(rows), "tol_px": tol, "wall_s": wall_s, "backend": "compiled"}
-    by_law: dict = {}
-    for law in sorted({r["law"] for r in rows}):
-        rs = [r for r in rows if r["law"] == law]
-        errs = np.array([r["err_final"] for r in rs], dtype=float)
-        ok = np.isfinite(errs)
-        by_law[law] = {
-            "runs": len(rs),
-            "converged": sum(r["converged"] == "yes" for r in rs),
-            "failed": sum(bool(r["error"]) for r in rs),
-            "err_final_max": float(errs[ok].max()) if ok.any() else None,
-            "err_final_median": float(np.median(errs[ok])) if ok.any() else None,
-            "xi_rel_err_final_max": float(
-                np.nanmax([r["xi_rel_err_final"] for r in rs]) if ok.any() else float("nan")
-            ),
-        }
-    out["by_law"] = by_law
-    out["converged"] = sum(v["converged"] for v in by_law.values())
-    out["failed"] = sum(v["failed"] for v in by_law.values())
-    return out
