@@ -253,8 +253,8 @@ def _run_one(scenario: Scenario, out: Path, figures: bool) -> dict:
 def _timing(m: dict, start: float) -> str:
     total = time.perf_counter() - start
     compile_s = m.get("compile_s")
-    extra = f", of which compiling {compile_s:.2f} s" if compile_s else ""
-    return f"wall {total:.1f} s (run {m['wall_s']:.2f} s{extra})"
+    extra = f"compiling {compile_s:.2f} s, " if compile_s is not None else ""
+    return f"wall {total:.1f} s ({extra}run {m['wall_s']:.2f} s)"
 
 
 def _reproduce(args, start: float) -> int:
