@@ -203,7 +203,8 @@ def test_theta_with_a_space_is_read_as_a_range(tmp_path, run_cli, monkeypatch):
 
     def fake_sweep(base, overrides, varied, out, **kw):
         seen["thetas"] = [o["camera"]["theta_deg"] for o in overrides]
-        return {"runs": len(overrides), "converged": len(overrides), "failed": 0}
+        n = len(seen["thetas"])
+        return {"runs": n, "converged": n, "unconverged": 0, "failed": 0, "complete": True}
 
     monkeypatch.setattr(visctrl.sweep, "run_sweep", fake_sweep)
     f = tmp_path / "s.toml"

@@ -5,6 +5,7 @@ from __future__ import annotations
 import os
 import time as _time
 from collections.abc import Iterable, Mapping, Sized
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from itertools import islice
 
@@ -13,7 +14,7 @@ import numpy as np
 from .compiled import CompiledLoop, compile
 from .loops import build_loop, loop_values
 from .metrics import Reductions, metrics_from_values
-from .scenario import Scenario, ScenarioError
+from .scenario import Scenario, ScenarioError, limits
 
 __all__ = ["BatchRun", "compiled_for", "scenario_vectors", "run_batch", "default_threads"]
 
@@ -235,20 +236,46 @@ def run_batch(
 
 
 def _run_chunk(compiled, part, time, substeps, threads, keep_signals) -> list[BatchRun]:
-    """Runs of a chunk, grouped by their sub-steps so that each is as it would be alone."""
+    """Runs of a chunk, grouped by their sub-steps so that each is as it would be alone.
+
+    Each group is split between ``threads`` threads, each integrating its
+    share side by side through its own buffers: the compiled chunk releases
+    the interpreter while it runs, and this measured faster than CasADi's own
+    thread ``map`` of the compiled function, which ran slower than one thread.
+    """
     groups: dict[int, list] = {}
-    dt = float(time[1] - time[0])
-    for item in part:
-        _, _, x0, p = item
-        sub = substeps if substeps is not None else compiled.substeps_for(dt, x0=x0, p=p)
-        groups.setdefault(sub, []).append(item)
     out = []
+    dt = float(time[1] - time[0])
+    bound = limits().max_rk4_steps
+    for item in part:
+        index, scenario, x0, p = item
+        sub = substeps if substeps is not None else compiled.substeps_for(dt, x0=x0, p=p)
+        if sub * (time.size - 1) > bound:
+            out.append(
+                BatchRun(
+                    index,
+                    scenario,
+                    None,
+                    f"simulation.substeps: the loop's fastest mode needs {sub:.3g} RK4 steps "
+                    f"per output step, more than limits.max_rk4_steps = {bound:.3g} in all",
+                )
+            )
+            continue
+        groups.setdefault(sub, []).append(item)
     for sub, items in groups.items():
-        out += _run_group(compiled, items, time, sub, threads, keep_signals)
+        k = max(1, min(threads, len(items)))
+        shares = [items[i::k] for i in range(k)]
+        if k == 1:
+            out += _run_group(compiled, items, time, sub, keep_signals)
+            continue
+        with ThreadPoolExecutor(k) as pool:
+            jobs = [pool.submit(_run_group, compiled, s, time, sub, keep_signals) for s in shares]
+            for job in jobs:
+                out += job.result()
     return sorted(out, key=lambda r: r.index)
 
 
-def _run_group(compiled, part, time, substeps, threads, keep_signals) -> list[BatchRun]:
+def _run_group(compiled, part, time, substeps, keep_signals) -> list[BatchRun]:
     n = len(part)
     X0 = np.column_stack([x for _, _, x, _ in part])
     P = np.column_stack([q for _, _, _, q in part])
@@ -261,7 +288,7 @@ def _run_group(compiled, part, time, substeps, threads, keep_signals) -> list[Ba
             kept[:, :, index] = Y
 
     start = _time.perf_counter()
-    _, failures = compiled.drive(time, X0, P, substeps=substeps, threads=min(threads, n), sink=sink)
+    _, failures = compiled.drive(time, X0, P, substeps=substeps, sink=sink)
     wall = (_time.perf_counter() - start) / n
     values = red.values()
     out = []

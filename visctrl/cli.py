@@ -252,8 +252,8 @@ def _run_one(scenario: Scenario, out: Path, figures: bool) -> dict:
 
 def _timing(m: dict, start: float) -> str:
     total = time.perf_counter() - start
-    compile_s = m.get("compile_s")
-    extra = f"compiling {compile_s:.2f} s, " if compile_s is not None else ""
+    setup = m.get("setup_s") or 0.0
+    extra = f"compiling {setup:.2f} s, " if m.get("backend") == "compiled" else ""
     return f"wall {total:.1f} s ({extra}run {m['wall_s']:.2f} s)"
 
 

@@ -139,15 +139,13 @@ class CompiledLoop:
             self._functions[key] = ca.Function("probe", [t, h, x, w, p], [y, c, s])
         return self._functions[key]
 
-    def _mapped(self, which: str, n: int, threads: int) -> ca.Function:
+    def _mapped(self, which: str, n: int) -> ca.Function:
         base = self._chunk() if which == "chunk" else self._probe()
         if n == 1:
             return base
-        key = (which, n, threads)
+        key = (which, n)
         if key not in self._functions:
-            self._functions[key] = (
-                base.map(n, "thread", threads) if threads > 1 else base.map(n, "serial")
-            )
+            self._functions[key] = base.map(n, "serial")
         return self._functions[key]
 
     def _function(self, name, ins, outs, in_names, out_names) -> ca.Function:
@@ -196,7 +194,6 @@ class CompiledLoop:
         P: np.ndarray,
         *,
         substeps: int = 1,
-        threads: int = 1,
         W: np.ndarray | None = None,
         sink: Callable[[np.ndarray, np.ndarray, np.ndarray, np.ndarray], None] | None = None,
     ) -> tuple[np.ndarray, list[tuple[int, str] | None]]:
@@ -210,8 +207,6 @@ class CompiledLoop:
             Initial states (nx x n) and parameters (np x n), a run a column.
         substeps : int
             RK4 steps per output step.
-        threads : int
-            Threads over which the runs of a chunk are spread.
         W : ndarray, optional
             External inputs (nw x len(time)), each held over the output step
             that starts at its time; zero by default.
@@ -240,8 +235,8 @@ class CompiledLoop:
         h = dt / S
         nw = self.fusion.nw
         W = np.zeros((nw, time.size)) if W is None else np.asarray(W, dtype=float)
-        chunk = buffered(self._mapped("chunk", n, threads))
-        probe = buffered(self._mapped("probe", n, threads))
+        chunk = buffered(self._mapped("chunk", n))
+        probe = buffered(self._mapped("probe", n))
         y, c, s = probe(np.full(n, time[0]), np.full(n, h), X0, np.tile(W[:, :1], n), P)
         bad_at = np.full(n, -1)  # first failing internal step, -1 while good
         why: list = [None] * n

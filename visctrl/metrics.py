@@ -111,7 +111,10 @@ class Reductions:
             ends, steps = e2, np.diff(self.time[index])
         else:
             steps = np.diff(self.time[np.concatenate([[self._last_k], index])])
-        v["ise"] = v["ise"] + (0.5 * (ends[:, 1:] + ends[:, :-1]) * steps).sum(axis=1)
+        area = 0.5 * (ends[:, 1:] + ends[:, :-1]) * steps
+        # Row by row: numpy sums a single row and the rows of a block in
+        # different orders, and a run must not depend on its batch-mates.
+        v["ise"] = v["ise"] + np.array([row.sum() for row in area])
         self._last_e2, self._last_k = e2[:, -1], int(index[-1])
         v["err_final"] = err[:, -1]
         v["xi_final_re"], v["xi_final_im"] = Y[r["xi[0]"], :, -1], Y[r["xi[1]"], :, -1]

@@ -453,16 +453,16 @@ def simulate(
     sim = scenario.simulation
     method = sim.method
     start = _time.perf_counter()
-    compile_s = None
+    setup_s = 0.0
     try:
         if sim.backend == "compiled":
             from .batch import compiled_for, scenario_vectors
 
             method = "RK4"
             compiled = compiled_for(scenario)
-            compile_start = _time.perf_counter()
+            setup_start = _time.perf_counter()
             compiled.prepare()  # compiling (or loading the cached object) is not the run
-            compile_s = _time.perf_counter() - compile_start
+            setup_s = _time.perf_counter() - setup_start
             x0, p = scenario_vectors(compiled, scenario)
             substeps = _compiled_substeps(compiled, scenario, x0, p)
             start = _time.perf_counter()
@@ -486,21 +486,21 @@ def simulate(
         metrics = {}
         if t.size > 1:
             wall = _time.perf_counter() - start
-            metrics = _metrics(t, signals, scenario, wall, method, compile_s)
+            metrics = _metrics(t, signals, scenario, wall, method, setup_s)
         failure.partial = Result(t, signals, states, metrics, scenario)
         if failure is err:
             raise
         raise failure from err
     wall = _time.perf_counter() - start
-    metrics = _metrics(t, signals, scenario, wall, method, compile_s)
+    metrics = _metrics(t, signals, scenario, wall, method, setup_s)
     return Result(t, signals, states, metrics, scenario)
 
 
-def _metrics(t, signals, scenario, wall, method, compile_s) -> dict:
+def _metrics(t, signals, scenario, wall, method, setup_s) -> dict:
     m = compute_metrics(t, signals, scenario, wall_s=wall, backend=scenario.simulation.backend)
     m["method"] = method
-    if compile_s is not None:
-        m["compile_s"] = compile_s  # building the compiled loop, or loading it from the cache
+    # Compiling the loop (or loading it from the cache) is not the run.
+    m["setup_s"] = setup_s
     return m
 
 
