@@ -564,7 +564,12 @@ def sweep_figures(data, *, tol: float | None = None) -> dict[str, Figure]:
             ok = np.isfinite(err)
             # Failed runs break the line rather than join their neighbours.
             y = np.where(ok, _positive(np.where(ok, err, 1.0)), np.nan)
-            ax.semilogy(th, y, color=st["color"], ls=st["ls"], lw=1.2, label=law, **marker)
+            # Many runs (a random sweep) are a cloud of points, not a curve.
+            many = th.size > 2000
+            ls = "none" if many else st["ls"]
+            ax.semilogy(
+                th, y, color=st["color"], ls=ls, lw=1.2, label=law, rasterized=many, **marker
+            )
             if (~ok).any():
                 failed_any = True
                 # In axes height, so a failure reads as no value rather than as a large one.
