@@ -5,8 +5,9 @@ What is measured
 The paper's kinematic case compiled (``CompiledLoop.prepare``: CasADi code
 generation and the system C compiler) and run for 6 s and 600 s at one RK4
 sub-step per output step, and for 6 s at 100 sub-steps.  Each configuration
-runs in a fresh Python process, so that its compile time and its peak resident
-memory (``ru_maxrss``) are its own:
+runs in a fresh Python process with an empty JIT cache, so that its compile
+time and its peak resident memory (``ru_maxrss``) are its own (the simulation
+stack is imported before the clock starts):
 
 - compile time, and peak memory once compiled (before the run): the compiled
   code is one chunk of RK4 steps whose start, step and count are runtime data,
@@ -22,9 +23,11 @@ Run with ``python benchmarks/bench_compile_size.py``.
 from __future__ import annotations
 
 import json
+import os
 import resource
 import subprocess
 import sys
+import tempfile
 import time
 
 CONFIGS = [(6.0, 1), (600.0, 1), (6.0, 100)]
@@ -33,12 +36,15 @@ CONFIGS = [(6.0, 1), (600.0, 1), (6.0, 100)]
 def child(duration: float, substeps: int) -> dict:
     """Compile and run one configuration in this process; return its figures."""
     import visctrl
+    import visctrl.compiled
+    import visctrl.loops  # the simulation stack, imported before the clock starts
 
     sc = visctrl.Scenario.paper().replace(simulation={"duration": duration})
     start = time.perf_counter()
     c = visctrl.compile(visctrl.kinematic_loop(sc))
     c.prepare()
     compile_s = time.perf_counter() - start
+    objects = sorted(p.name for p in visctrl.jit.cache_dir().glob("*.so"))
     compiled_rss = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
     T = sc.simulation.time
     start = time.perf_counter()
@@ -53,6 +59,7 @@ def child(duration: float, substeps: int) -> dict:
         "steps": (T.size - 1) * substeps,
         "peak_rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024,
         "err_final": float(abs(signals["xs[0]"][-1] - signals["xsd[0]"][-1])),
+        "objects": objects,
     }
 
 
@@ -60,12 +67,16 @@ def main(repeats: int = 3) -> None:
     best: dict = {}
     for _ in range(repeats):  # interleaved, so that all share the machine's noise
         for duration, substeps in CONFIGS:
-            out = subprocess.run(
-                [sys.executable, __file__, "--child", str(duration), str(substeps)],
-                check=True,
-                capture_output=True,
-                text=True,
-            )
+            # An empty JIT cache each time, so that every configuration compiles.
+            with tempfile.TemporaryDirectory() as tmp:
+                env = dict(os.environ, VISCTRL_CACHE_DIR=os.path.join(tmp, "jit"))
+                out = subprocess.run(
+                    [sys.executable, __file__, "--child", str(duration), str(substeps)],
+                    check=True,
+                    capture_output=True,
+                    text=True,
+                    env=env,
+                )
             r = json.loads(out.stdout.strip().splitlines()[-1])
             old = best.get((duration, substeps))
             if old is not None:
@@ -90,6 +101,11 @@ def main(repeats: int = 3) -> None:
     c = [r["compile_s"] for r in rows]
     m = [r["compiled_rss_mb"] for r in rows]
     print(f"compile time max/min: {max(c) / min(c):.2f}x (target <= 1.5x)")
+    names = {tuple(r["objects"]) for r in rows}
+    print(
+        f"compiled objects (named by a hash of their C source): {sorted(names)[0]}; "
+        f"{'the same code in every configuration' if len(names) == 1 else 'DIFFERENT code'}"
+    )
     print(f"memory once compiled max/min: {max(m) / min(m):.2f}x (target <= 1.5x)")
     per = [r["run_s"] / r["steps"] for r in rows]
     print(

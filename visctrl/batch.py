@@ -247,9 +247,14 @@ def _run_chunk(compiled, part, time, substeps, threads, keep_signals) -> list[Ba
     out = []
     dt = float(time[1] - time[0])
     bound = limits().max_rk4_steps
-    for item in part:
+    if substeps is None:
+        X0 = np.column_stack([x for _, _, x, _ in part])
+        P = np.column_stack([q for _, _, _, q in part])
+        subs = compiled.substeps_for(dt, x0=X0, p=P).tolist()
+    else:
+        subs = [substeps] * len(part)
+    for item, sub in zip(part, subs, strict=True):
         index, scenario, x0, p = item
-        sub = substeps if substeps is not None else compiled.substeps_for(dt, x0=x0, p=p)
         if sub * (time.size - 1) > bound:
             out.append(
                 BatchRun(

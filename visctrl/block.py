@@ -119,10 +119,14 @@ class BufferedFunction:
                 self.buffer.set_res(i, memoryview(r))
 
     def __call__(self, *args) -> list[np.ndarray]:
+        return [r.copy() for r in self.views(*args)]
+
+    def views(self, *args) -> list[np.ndarray]:
+        """Like calling, but the results are views of the buffers, valid until the next call."""
         for dst, src in zip(self.args, args, strict=True):
             dst[:] = np.asarray(src, dtype=float).reshape(-1, order="F")
         self.trigger()
-        return [r.T.copy() for r in self.res]
+        return [r.T for r in self.res]
 
 
 _LOCAL = threading.local()

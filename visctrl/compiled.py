@@ -17,7 +17,6 @@ the step's midpoint: the switch times of the blocks fall on step boundaries
 
 from __future__ import annotations
 
-import math
 import warnings
 from collections.abc import Callable
 
@@ -173,18 +172,20 @@ class CompiledLoop:
         self._chunk()
 
     # ------------------------------------------------------------- sub-steps
-    def substeps_for(self, dt: float, *, x0=None, p=None, minimum: int = 1) -> int:
+    def substeps_for(self, dt: float, *, x0=None, p=None, minimum: int = 1):
         """RK4 sub-steps per output step ``dt`` that keep the fastest mode stable.
 
         The fastest mode is the largest ``|eigenvalue|`` of CasADi's Jacobian of
         the fused right-hand side at the start; the step ``dt / substeps`` keeps
         ``h |lambda|`` within :data:`_STEP_MARGIN` of RK4's stability bound.
+        Given many runs as columns (``x0`` of ``nx x n``), one count per run.
         """
-        rate = self.fusion.fastest_rate(0.0, self.x0 if x0 is None else x0, None, p)
-        if not math.isfinite(rate):
-            return int(minimum)
-        need = math.ceil(dt * rate / (_STEP_MARGIN * RK4_STABILITY) - 1e-12)
-        return max(int(minimum), need, 1)
+        rate = np.asarray(self.fusion.fastest_rate(0.0, self.x0 if x0 is None else x0, None, p))
+        rate = np.where(np.isfinite(rate), rate, 0.0)
+        need = np.ceil(dt * rate / (_STEP_MARGIN * RK4_STABILITY) - 1e-12)
+        # Beyond any sensible count (a gain of 1e300, say) without overflowing.
+        need = np.maximum(np.minimum(need, 2.0**62), max(int(minimum), 1)).astype(np.int64)
+        return int(need) if need.ndim == 0 else need
 
     # ---------------------------------------------------------------- driving
     def drive(
@@ -236,6 +237,8 @@ class CompiledLoop:
         nw = self.fusion.nw
         W = np.zeros((nw, time.size)) if W is None else np.asarray(W, dtype=float)
         chunk = buffered(self._mapped("chunk", n))
+        quiet = not W.any()  # no external inputs: one zero block serves every chunk
+        zeros = np.zeros((nw, K * n))
         probe = buffered(self._mapped("probe", n))
         y, c, s = probe(np.full(n, time[0]), np.full(n, h), X0, np.tile(W[:, :1], n), P)
         bad_at = np.full(n, -1)  # first failing internal step, -1 while good
@@ -251,9 +254,12 @@ class CompiledLoop:
             done = 0
             while done < total and (bad_at < 0).any():
                 t_start = time[k_start] + done * hs
-                idx = k_start + np.arange(done, done + K) // sub  # output step of each
-                Wk = np.tile(W[:, np.minimum(idx, time.size - 1)], n)
-                out = chunk(x, t_start, hs, Wk, P)
+                if quiet:
+                    Wk = zeros
+                else:
+                    idx = k_start + np.arange(done, done + K) // sub  # output step of each
+                    Wk = np.tile(W[:, np.minimum(idx, time.size - 1)], n)
+                out = chunk.views(x, t_start, hs, Wk, P)
                 m = min(K, total - done)
                 Xc, Yc, Cc, Sc = (a.reshape(a.shape[0], n, K)[:, :, :m] for a in out)
                 steps = done + 1 + np.arange(m)  # steps of the segment reached at each column
@@ -276,7 +282,8 @@ class CompiledLoop:
                     kout = k_start + steps[keep] // sub
                     ok = (bad_at[:, None] < 0) | (kout[None, :] < bad_at[:, None])
                     sink(kout, Yc[:, :, keep], Xc[:, :, keep], ok)
-                x, prev_s = Xc[:, :, -1], Sc[:, :, -1]
+                # The chunk's results are views of its buffers: keep copies.
+                x, prev_s = Xc[:, :, -1].copy(), Sc[:, :, -1].copy()
                 done += m
         reached = np.where(bad_at < 0, time.size, bad_at)
         failures = [None if bad_at[r] < 0 else (int(bad_at[r]), why[r]) for r in range(n)]

@@ -143,6 +143,7 @@ class Fusion:
             ]
         )
         self.switch_times = tuple(sorted({s for b in blocks for s in b.switch_times}))
+        self._jacobians: dict[int, ca.Function] = {}
         self._build(loop, blocks)
 
     def _build(self, loop, blocks):
@@ -216,22 +217,31 @@ class Fusion:
         """Number of external inputs."""
         return len(self.input_labels)
 
-    def fastest_rate(self, t: float = 0.0, x=None, w=None, p=None) -> float:
+    def fastest_rate(self, t: float = 0.0, x=None, w=None, p=None):
         """Largest ``|eigenvalue|`` of the Jacobian of ``rhs`` at ``(t, x)`` (1/s).
 
         The loop's fastest mode: an explicit fixed step ``h`` must keep
-        ``h * rate`` inside the method's stability region.
+        ``h * rate`` inside the method's stability region.  With ``x`` and
+        ``p`` given as columns of many runs (``nx x n``, ``np x n``), one rate
+        per run, from one evaluation of the Jacobian for all of them.
         """
-        x = self.x0 if x is None else x
-        w = np.zeros(self.nw) if w is None else w
-        p = self.p0 if p is None else p
-        J = np.array(self.jacobian(t, t, x, w, p))
-        if J.size == 0:
-            return 0.0
+        x = self.x0 if x is None else np.asarray(x, dtype=float)
+        p = self.p0 if p is None else np.asarray(p, dtype=float)
+        many = x.ndim == 2
+        n = x.shape[1] if many else 1
+        w = np.zeros((self.nw, n)) if w is None else np.asarray(w, dtype=float).reshape(-1, n)
+        if self.nx == 0:
+            return np.zeros(n) if many else 0.0
+        fn = self._jacobians.get(n)
+        if fn is None:
+            fn = self._jacobians[n] = self.jacobian if n == 1 else self.jacobian.map(n)
+        J = np.array(fn(t, t, x.reshape(self.nx, n), w, np.asarray(p).reshape(-1, n)))
+        J = J.reshape(self.nx, n, self.nx).transpose(1, 0, 2)
         # |v| in the identifiers' scale integrals has no derivative at v = 0;
         # those states feed nothing back, so their entries do not set a mode.
         J[~np.isfinite(J)] = 0.0
-        return float(np.max(np.abs(np.linalg.eigvals(J))))
+        rates = np.abs(np.linalg.eigvals(J)).max(axis=1)
+        return rates if many else float(rates[0])
 
     def check_message(self, row: int, t: float, x: np.ndarray, w, p) -> str:
         """The message of check ``row`` (of :attr:`check_rows`) at ``(t, x)``."""
