@@ -296,3 +296,26 @@ def test_ctrl_c_while_compiling_stops_the_command(tmp_path, run_cli, monkeypatch
     proc = run_cli("simulate", f, "--out", tmp_path / "o", "--backend", "compiled")
     assert proc.returncode == 130 and "interrupted" in proc.stderr
     assert "virtual machine" not in proc.stderr
+
+
+def test_ctrl_c_in_a_long_run_keeps_what_was_integrated(tmp_path, run_cli, monkeypatch):
+    import control as ct
+
+    real, calls = ct.input_output_response, []
+
+    def interrupted_later(*args, **kwargs):
+        calls.append(1)
+        if len(calls) > 3:
+            raise KeyboardInterrupt
+        return real(*args, **kwargs)
+
+    monkeypatch.setattr(ct, "input_output_response", interrupted_later)
+    f = tmp_path / "s.toml"
+    f.write_text(SHORT.replace("duration = 0.2", "duration = 2.0"))
+    out = tmp_path / "o"
+    proc = run_cli("simulate", f, "--out", out, "--backend", "control")
+    assert proc.returncode == 130
+    rows = (out / "signals.csv").read_text().splitlines()
+    assert 2 < len(rows) < 2002  # some of the run, not all of it
+    assert json.loads((out / "status.json").read_text())["reason"] == "interrupted"
+    assert json.loads((out / "metrics.json").read_text())["failed"] == "interrupted"

@@ -240,10 +240,10 @@ def _run_one(scenario: Scenario, out: Path, figures: bool) -> dict:
 
     try:
         result = simulate(scenario, progress=sys.stderr.isatty())
-    except SimulationError as err:
+    except (SimulationError, KeyboardInterrupt) as err:
         partial = getattr(err, "partial", None)
         if partial is not None and partial.time.size > 1:
-            partial.metrics["failed"] = str(err)
+            partial.metrics["failed"] = str(err) or "interrupted"
             write_run(partial, out, figures=False)
         raise
     write_run(result, out, figures=figures)

@@ -374,8 +374,8 @@ def _integrate(loop, time, x0, method, jac, rtol, atol, progress):
             x = advance(seg, keep, x, 0.5 * (seg[0] + seg[-1]))
             if bar is not None:
                 bar.update(float(seg[-1] - seg[0]))
-    except SimulationError as err:
-        err.partial = collect()
+    except (SimulationError, KeyboardInterrupt) as err:
+        err.partial = collect()  # an interrupted run keeps what it had too
         raise
     except (RuntimeError, _GaveUp) as err:
         # python-control's own failures (a solver that gives up, or NaN that its
@@ -476,6 +476,14 @@ def simulate(
                 system, sim.time, None, method, jac, sim.rtol, sim.atol, progress
             )
         _refuse_nonfinite(t, signals, states)
+    except KeyboardInterrupt as err:
+        t, signals, states = _finite_part(*getattr(err, "partial", (np.zeros(0), {}, {})))
+        metrics = {}
+        if t.size > 1:
+            wall = _time.perf_counter() - start
+            metrics = _metrics(t, signals, scenario, wall, method, setup_s)
+        err.partial = Result(t, signals, states, metrics, scenario)
+        raise
     except SimulationError as err:
         t, signals, states = _finite_part(*err.partial)
         failure = err
