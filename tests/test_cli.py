@@ -272,6 +272,9 @@ def test_interrupt_and_internal_errors_are_told_as_such(tmp_path, run_cli, monke
 
 
 def test_cache_command(tmp_path, run_cli, monkeypatch):
+    monkeypatch.setenv("VISCTRL_CACHE_DIR", str(tmp_path / "new"))
+    assert run_cli("cache", "clear").returncode == 0  # nothing there yet
+    assert run_cli("cache", "path").stdout.strip() == str(tmp_path / "new")
     monkeypatch.setenv("VISCTRL_CACHE_DIR", str(tmp_path / "jit"))
     (tmp_path / "jit").mkdir(mode=0o700)
     (tmp_path / "jit" / "chunk-x.so").write_text("")

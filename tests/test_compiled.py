@@ -301,3 +301,64 @@ def test_python_control_systems_run_from_several_threads():
         results = list(pool.map(run, range(4)))
     for r in results:
         np.testing.assert_array_equal(r, alone)
+
+
+def test_outputs_see_the_input_in_force_at_their_time():
+    # An integrator with a straight-through output: y = (u, x), x' = u.  Each
+    # output time sees the input held from that time on, and x integrates the
+    # held inputs exactly.
+    t, ts, x, u, p = symbols(1, 1, 0)
+    block = Block(
+        "hold",
+        t=t,
+        ts=ts,
+        x=x,
+        u=u,
+        p=p,
+        dx=u,
+        y=ca.vertcat(u, x),
+        inputs=("noise[0]",),
+        outputs=("w", "x"),
+        states=("x",),
+        x0=(0.0,),
+    ).iosys()
+    loop = ct.interconnect([block], inplist=["noise[0]"], outlist=["w", "x"], outputs=["w", "x"])
+    T = np.linspace(0.0, 0.5, 6)
+    W = np.arange(1.0, 7.0)[None, :]
+    _, sig, _ = vc.compile(loop).run(T, inputs=W, substeps=3)
+    np.testing.assert_array_equal(sig["w"], W[0])
+    np.testing.assert_allclose(sig["x"], np.concatenate([[0.0], np.cumsum(W[0, :-1]) * 0.1]))
+
+
+def test_a_batch_refines_after_each_runs_own_switch_times():
+    sc = vc.Scenario.paper().replace(simulation={"duration": 0.5})
+    c = compiled_for(sc)
+    late = {"identifier": {"delta": 0.2}}
+    (run,) = run_batch(c, [late], base=sc)
+    alone = vc.simulate(sc.replace(**late), backend="compiled")
+    assert run.metrics["err_final"] == pytest.approx(alone.metrics["err_final"], rel=1e-12)
+    fresh = vc.compile(vc.kinematic_loop(sc.replace(**late)))
+    x0, p = scenario_vectors(c, sc.replace(**late))
+    _, sig, _ = fresh.run(sc.simulation.time, x0=x0, p=p)
+    assert alone.signals["xs[0]"][-1] == pytest.approx(sig["xs[0]"][-1], rel=1e-12)
+
+
+def test_an_interrupted_compiled_run_keeps_what_it_had(monkeypatch):
+    import visctrl.compiled as comp
+
+    sc = vc.Scenario.paper().replace(simulation={"duration": 2.0})
+    c = compiled_for(sc)
+    x0, p = scenario_vectors(c, sc)
+    real, calls = comp.CompiledLoop._flag, []
+
+    def interrupted(self, *args):
+        calls.append(1)
+        if len(calls) > 3:
+            raise KeyboardInterrupt
+        return real(self, *args)
+
+    monkeypatch.setattr(comp.CompiledLoop, "_flag", interrupted)
+    with pytest.raises(KeyboardInterrupt) as info:
+        c.run(sc.simulation.time, x0=x0, p=p, substeps=1)
+    t, signals, _ = info.value.partial
+    assert 2 < t.size < sc.simulation.time.size and np.isfinite(signals["xs[0]"]).all()

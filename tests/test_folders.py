@@ -52,3 +52,26 @@ def test_a_run_cut_short_keeps_what_it_had_and_says_so(tmp_path, error, reason):
             raise error("boom") if error is RuntimeError else error()
     assert (out / "runs.csv").read_text() == "index\n0\n"
     assert _status(out) == {"complete": False, "reason": reason}
+
+
+def test_a_failed_overwrite_keeps_the_earlier_results(tmp_path):
+    out = tmp_path / "res"
+    with ResultFolder(out) as work:
+        (work / "signals.csv").write_text("good")
+    with pytest.raises(KeyboardInterrupt):
+        with ResultFolder(out, overwrite=True) as work:
+            (work / "signals.csv").write_text("partial")
+            raise KeyboardInterrupt
+    assert (out / "signals.csv").read_text() == "good" and _status(out)["complete"]
+    beside = tmp_path / "res.incomplete"
+    assert (beside / "signals.csv").read_text() == "partial"
+    assert _status(beside) == {"complete": False, "reason": "interrupted"}
+
+
+def test_a_symbolic_link_as_the_folder_is_refused(tmp_path):
+    (tmp_path / "real").mkdir()
+    (tmp_path / "link").symlink_to(tmp_path / "real")
+    (tmp_path / "dangling").symlink_to(tmp_path / "nowhere")
+    for name in ("link", "dangling"):
+        with pytest.raises(OutputError, match="symbolic link"):
+            ResultFolder(tmp_path / name)

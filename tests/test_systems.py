@@ -105,6 +105,11 @@ def test_an_unknown_parameter_name_is_an_error():
     ct.input_output_response(wide, T, 0, vc.initial_state(wide), params={"k1_0": 5.0})
 
 
+def test_a_block_built_with_an_unknown_parameter_is_refused():
+    with pytest.raises(ValueError, match=r"'k1_9' is not a parameter of 'controller'"):
+        vc.block_of(vc.pi_controller()).iosys(params={"k1_9": 5.0})
+
+
 def test_a_bad_parameter_value_names_the_key():
     with pytest.raises(TypeError, match=r"'k1_0' of controller must be a real number"):
         vc.pi_controller().output(0, np.zeros(2), np.zeros(8), params={"k1_0": "fast"})

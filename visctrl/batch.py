@@ -266,21 +266,34 @@ def _run_chunk(compiled, part, time, substeps, threads, keep_signals) -> list[Ba
                 )
             )
             continue
-        groups.setdefault(sub, []).append(item)
-    for sub, items in groups.items():
+        groups.setdefault((sub, switch_times(scenario)), []).append(item)
+    for (sub, switches), items in groups.items():
         k = max(1, min(threads, len(items)))
         shares = [items[i::k] for i in range(k)]
+        args = (compiled, time, sub, switches, keep_signals)
         if k == 1:
-            out += _run_group(compiled, items, time, sub, keep_signals)
+            out += _run_group(items, *args)
             continue
         with ThreadPoolExecutor(k) as pool:
-            jobs = [pool.submit(_run_group, compiled, s, time, sub, keep_signals) for s in shares]
+            jobs = [pool.submit(_run_group, s, *args) for s in shares]
             for job in jobs:
                 out += job.result()
     return sorted(out, key=lambda r: r.index)
 
 
-def _run_group(compiled, part, time, substeps, keep_signals) -> list[BatchRun]:
+def switch_times(scenario: Scenario | None) -> tuple[float, ...] | None:
+    """Where ``scenario``'s laws switch: the identifier's ``t0`` and ``t0 + delta``.
+
+    They are runtime parameters of a compiled loop, which refines the steps
+    after them; ``None`` (raw vectors) means the times the loop was built with.
+    """
+    if scenario is None:
+        return None
+    idn = scenario.identifier
+    return tuple(sorted({idn.t0, idn.t0 + idn.delta}))
+
+
+def _run_group(part, compiled, time, substeps, switches, keep_signals) -> list[BatchRun]:
     n = len(part)
     X0 = np.column_stack([x for _, _, x, _ in part])
     P = np.column_stack([q for _, _, _, q in part])
@@ -293,7 +306,7 @@ def _run_group(compiled, part, time, substeps, keep_signals) -> list[BatchRun]:
             kept[:, :, index] = Y
 
     start = _time.perf_counter()
-    _, failures = compiled.drive(time, X0, P, substeps=substeps, sink=sink)
+    _, failures = compiled.drive(time, X0, P, substeps=substeps, sink=sink, switch_times=switches)
     wall = (_time.perf_counter() - start) / n
     values = red.values()
     out = []

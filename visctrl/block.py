@@ -219,6 +219,7 @@ class BlockSystem(ct.NonlinearIOSystem):
         self.visctrl_block = block
         values = dict(zip(block.params, block.p_values.tolist(), strict=True))
         if params:
+            check_param_names(params, block.name if name is None else name, block.params)
             values.update(params)
         super().__init__(
             _Direct(block, "dynamics"),

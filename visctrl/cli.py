@@ -1,6 +1,6 @@
 """The ``visctrl`` command line: ``reproduce``, ``simulate``, ``compare``, ``sweep``, ``cache``.
 
-Arguments are parsed before the simulation stack (python-control, CasADi,
+Arguments are parsed before the simulation stack (python-control, SciPy,
 matplotlib) is imported, so ``--help``, ``--version`` and usage errors answer
 at once.  Exit codes: 0 all good, 1 a handled error (a bad scenario, a run
 that failed, an unusable output folder), 2 usage, 3 some runs of a sweep or a
@@ -395,9 +395,9 @@ def _cache(args, start: float) -> int:
     from .jit import cache_dir, clear_cache
 
     if args.action == "clear":
-        print(f"removed {clear_cache()} file(s) from {cache_dir(create=False)}")
+        print(f"removed {clear_cache()} file(s) from the cache")
     else:
-        print(cache_dir(create=False))
+        print(cache_dir(create=True))
     return EXIT_OK
 
 

@@ -95,10 +95,15 @@ class CompiledLoop:
 
     # ------------------------------------------------------------ the chunk
     def _step(self) -> ca.Function:
-        """``(x, t, h, w, p) -> (x+, y+, c+, s+)``: one RK4 step and the loop at its end."""
+        """``(x, t, h, w, wn, p) -> (x+, y+, c+, s+)``: one RK4 step and the loop at its end.
+
+        ``w`` is the external input held over the step, ``wn`` the one in force
+        at its end (where the outputs are taken: an input that feeds an output
+        straight through must not lag a step).
+        """
         f = self.fusion
         x, t, h = ca.SX.sym("x", f.nx), ca.SX.sym("t"), ca.SX.sym("h")
-        w, p = ca.SX.sym("w", f.nw), ca.SX.sym("p", self.p0.size)
+        w, wn, p = ca.SX.sym("w", f.nw), ca.SX.sym("wn", f.nw), ca.SX.sym("p", self.p0.size)
         ts = t + 0.5 * h
         k1 = f.rhs(t, ts, x, w, p)
         k2 = f.rhs(t + 0.5 * h, ts, x + 0.5 * h * k1, w, p)
@@ -107,20 +112,24 @@ class CompiledLoop:
         xn = x + (h / 6.0) * (k1 + 2 * k2 + 2 * k3 + k4)
         # The outputs at a step boundary follow the law of the step that starts there.
         tn, tsn = t + h, t + 1.5 * h
-        c, s = f.checks(tn, tsn, xn, w, p)
-        y = f.out(tn, tsn, xn, w, p)
-        return ca.Function("rk4_step", [x, t, h, w, p], [xn, y, c, s])
+        c, s = f.checks(tn, tsn, xn, wn, p)
+        y = f.out(tn, tsn, xn, wn, p)
+        return ca.Function("rk4_step", [x, t, h, w, wn, p], [xn, y, c, s])
 
     def _chunk(self) -> ca.Function:
-        """``(x0, t, h, W, p) -> (X, Y, C, S)`` over :data:`CHUNK_STEPS` steps, compiled once."""
+        """``(x0, t, h, W, p) -> (X, Y, C, S)`` over :data:`CHUNK_STEPS` steps, compiled once.
+
+        ``W`` has a column per step and one more: step ``j`` holds column ``j``,
+        and the outputs at its end see column ``j + 1``.
+        """
         key = ("chunk",)
         if key not in self._functions:
             f, K = self.fusion, CHUNK_STEPS
             acc = self._step().mapaccum("rk4_steps", K, [0], [0])
             x0, t, h = ca.MX.sym("x0", f.nx), ca.MX.sym("t"), ca.MX.sym("h")
-            W, p = ca.MX.sym("W", f.nw, K), ca.MX.sym("p", self.p0.size)
+            W, p = ca.MX.sym("W", f.nw, K + 1), ca.MX.sym("p", self.p0.size)
             T = t + h * ca.DM(np.arange(K)).T
-            out = acc(x0, T, ca.repmat(h, 1, K), W, ca.repmat(p, 1, K))
+            out = acc(x0, T, ca.repmat(h, 1, K), W[:, :K], W[:, 1:], ca.repmat(p, 1, K))
             self._functions[key] = self._function(
                 "chunk", [x0, t, h, W, p], out, ["x0", "t", "h", "W", "p"], ["X", "Y", "C", "S"]
             )
@@ -197,6 +206,7 @@ class CompiledLoop:
         substeps: int = 1,
         W: np.ndarray | None = None,
         sink: Callable[[np.ndarray, np.ndarray, np.ndarray, np.ndarray], None] | None = None,
+        switch_times=None,
     ) -> tuple[np.ndarray, list[tuple[int, str] | None]]:
         """Integrate ``n`` runs side by side over the uniform grid ``time``.
 
@@ -211,6 +221,10 @@ class CompiledLoop:
         W : ndarray, optional
             External inputs (nw x len(time)), each held over the output step
             that starts at its time; zero by default.
+        switch_times : sequence of float, optional
+            Where the runs' laws switch (the identifier's ``t0`` and
+            ``t0 + delta``, which are runtime parameters): the steps after them
+            are refined.  Default: the switch times the loop was built with.
         sink : callable, optional
             Called as ``sink(index, Y, X, ok)`` with output indices (m,), the
             outputs (ny x n x m) and states (nx x n x m) there, and whether each
@@ -230,15 +244,15 @@ class CompiledLoop:
         if substeps < 1 or int(substeps) != substeps:
             raise ValueError(f"substeps: must be a positive integer, got {substeps}")
         S, K = int(substeps), CHUNK_STEPS
-        X0 = np.asarray(X0, dtype=float).reshape(self.x0.size, -1)
-        P = np.asarray(P, dtype=float).reshape(self.p0.size, -1)
-        n = X0.shape[1]
+        X0, P = np.asarray(X0, dtype=float), np.asarray(P, dtype=float)
+        n = X0.shape[1] if X0.ndim == 2 else P.shape[1] if P.ndim == 2 else 1
+        X0, P = X0.reshape(self.x0.size, n), P.reshape(self.p0.size, n)
         h = dt / S
         nw = self.fusion.nw
         W = np.zeros((nw, time.size)) if W is None else np.asarray(W, dtype=float)
         chunk = buffered(self._mapped("chunk", n))
         quiet = not W.any()  # no external inputs: one zero block serves every chunk
-        zeros = np.zeros((nw, K * n))
+        zeros = np.zeros((nw, (K + 1) * n))
         probe = buffered(self._mapped("probe", n))
         y, c, s = probe(np.full(n, time[0]), np.full(n, h), X0, np.tile(W[:, :1], n), P)
         bad_at = np.full(n, -1)  # first failing internal step, -1 while good
@@ -248,7 +262,7 @@ class CompiledLoop:
         if sink is not None:
             sink(np.array([0]), first[0], X0[:, :, None], (bad_at < 0)[:, None])
         x, prev_s = X0, s.reshape(-1, n)
-        for k_start, k_end, sub in self._segments(time, S):
+        for k_start, k_end, sub in self._segments(time, S, switch_times):
             hs = dt / sub
             total = (k_end - k_start) * sub
             done = 0
@@ -257,7 +271,8 @@ class CompiledLoop:
                 if quiet:
                     Wk = zeros
                 else:
-                    idx = k_start + np.arange(done, done + K) // sub  # output step of each
+                    # The output step of each internal step, and of the end of the last.
+                    idx = k_start + np.arange(done, done + K + 1) // sub
                     Wk = np.tile(W[:, np.minimum(idx, time.size - 1)], n)
                 out = chunk.views(x, t_start, hs, Wk, P)
                 m = min(K, total - done)
@@ -313,7 +328,7 @@ class CompiledLoop:
                 float(t_col[k]), h, X[:, r, k], C[:, r, k], crossed[:, r, k], P[:, r], X0[:, r]
             )
 
-    def _segments(self, time: np.ndarray, substeps: int) -> list[tuple[int, int, int]]:
+    def _segments(self, time: np.ndarray, substeps: int, switch_times=None) -> list:
         """``(first, last, substeps)`` output-step ranges of a run.
 
         Just after a block's switch time (an estimate that starts from a few
@@ -325,7 +340,7 @@ class CompiledLoop:
         n = time.size - 1
         dt = time[1] - time[0]
         fine = np.zeros(n, dtype=bool)
-        for ts in self.fusion.switch_times:
+        for ts in self.fusion.switch_times if switch_times is None else switch_times:
             k = int(round((ts - time[0]) / dt))
             if 0 <= k < n:
                 fine[k : k + REFINE_STEPS] = True
@@ -347,7 +362,8 @@ class CompiledLoop:
         f = self.fusion
         w = np.zeros(f.nw)
         rate = f.fastest_rate(0.0, x0, w, p)
-        if not np.all(np.isfinite(x)) or h * rate > RK4_STABILITY:
+        started = not np.array_equal(x, x0)  # a check that fails at the start is no step's fault
+        if not np.all(np.isfinite(x)) or (started and h * rate > RK4_STABILITY):
             return (
                 f"{self.name}: the fixed-step RK4 diverged at t = {t:.4f} s (step {h:.3g} s; "
                 f"the loop's fastest mode at the start is {rate:.3g} 1/s, h |lambda| = "
@@ -372,6 +388,7 @@ class CompiledLoop:
         p: np.ndarray | None = None,
         substeps: int | None = None,
         inputs: np.ndarray | None = None,
+        switch_times=None,
     ) -> tuple[np.ndarray, dict, dict]:
         """Simulate once; return ``(time, signals, states)`` as :func:`simulate_loop` does.
 
@@ -386,6 +403,8 @@ class CompiledLoop:
         inputs : ndarray, optional
             The loop's external inputs at the output times (nw x len(time)),
             held over each output step; zero by default.
+        switch_times : sequence of float, optional
+            As in :meth:`drive`.
 
         Raises
         ------
@@ -402,13 +421,31 @@ class CompiledLoop:
         Y = np.full((len(self.output_labels), time.size), np.nan)
         X = np.full((x0.size, time.size), np.nan)
 
-        def sink(index, y, x, ok):
+        last = [0]  # output times kept so far
+
+        def keep(index, y, x, ok):
             Y[:, index] = y[:, 0, :]
             X[:, index] = x[:, 0, :]
+            last[0] = int(index[-1]) + 1
 
-        reached, failures = self.drive(
-            time, x0[:, None], p[:, None], substeps=substeps, W=inputs, sink=sink
-        )
+        try:
+            reached, failures = self.drive(
+                time,
+                x0[:, None],
+                p[:, None],
+                substeps=substeps,
+                W=inputs,
+                sink=keep,
+                switch_times=switch_times,
+            )
+        except KeyboardInterrupt as err:  # an interrupted run keeps what it had
+            k = last[0]
+            err.partial = (
+                time[:k],
+                {n: v[:k] for n, v in zip(self.output_labels, Y, strict=True)},
+                {n: v[:k] for n, v in zip(self.state_labels, X, strict=True)},
+            )
+            raise
         signals = dict(zip(self.output_labels, Y, strict=True))
         states = dict(zip(self.state_labels, X, strict=True))
         if failures[0] is not None:

@@ -54,6 +54,8 @@ class ResultFolder:
     def __init__(self, out: str | os.PathLike, *, overwrite: bool = False, option: str = "--out"):
         self.path = Path(out)
         self.option = option
+        if self.path.is_symlink():
+            raise OutputError(f"{option}: {self.path} is a symbolic link; give the folder itself")
         if self.path.exists() and not self.path.is_dir():
             raise OutputError(f"{option}: {self.path} exists and is not a folder")
         if self.path.is_dir() and any(self.path.iterdir()) and not overwrite:
@@ -84,16 +86,26 @@ class ResultFolder:
         return False
 
     def finish(self, complete: bool, reason: str | None = None, **extra) -> Path:
-        """Mark the results (in)complete and move them to the target folder."""
+        """Mark the results (in)complete and move them into place; return where they went.
+
+        Complete results replace the target folder.  Incomplete ones do too,
+        unless the target holds earlier results (an ``--overwrite`` run that
+        failed): those are kept, and the new ones go beside them as
+        ``NAME.incomplete``.
+        """
         status = {"complete": bool(complete), "reason": reason, **extra}
         (self.work / STATUS_FILE).write_text(json.dumps(status, indent=2) + "\n")
         self.work.chmod(0o755)
+        target = self.path
+        if not complete and self.path.is_dir() and any(self.path.iterdir()):
+            target = self.path.with_name(self.path.name + ".incomplete")
         old = None
-        if self.path.exists():
-            old = Path(tempfile.mkdtemp(prefix=f".{self.path.name}.old-", dir=self.work.parent))
-            os.replace(self.path, old / "previous")
-        os.replace(self.work, self.path)
+        if target.exists():
+            old = Path(tempfile.mkdtemp(prefix=f".{target.name}.old-", dir=self.work.parent))
+            os.replace(target, old / "previous")
+        os.replace(self.work, target)
         if old is not None:
             shutil.rmtree(old, ignore_errors=True)
         self.complete = bool(complete)
-        return self.path
+        self.written = target
+        return target

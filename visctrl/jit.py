@@ -17,9 +17,11 @@ from __future__ import annotations
 
 import hashlib
 import os
+import platform
 import shutil
 import stat
 import subprocess
+import sys
 import tempfile
 import time
 from pathlib import Path
@@ -149,16 +151,21 @@ def compiled_function(fn: ca.Function) -> ca.Function:
     gen = ca.CodeGenerator(f"{fn.name()}.c", {"with_header": False})
     gen.add(fn)
     source = gen.dump()
-    key = hashlib.sha256(
-        "\0".join([source, os.path.basename(cc), *FLAGS, ca.__version__]).encode()
-    ).hexdigest()[:32]
+    machine = [sys.platform, platform.machine(), os.path.basename(cc), *FLAGS, ca.__version__]
+    key = hashlib.sha256("\0".join([source, *machine]).encode()).hexdigest()[:32]
     folder = cache_dir()
     target = folder / f"{fn.name()}-{key}.so"
     if not target.exists():
         _remove_stale(folder)
         _build(cc, source, folder, target)
     _check_object(target)
-    return ca.external(fn.name(), str(target))
+    try:
+        return ca.external(fn.name(), str(target))
+    except RuntimeError:
+        # A damaged object (a half-copied cache, say): build it once more.
+        _build(cc, source, folder, target)
+        _check_object(target)
+        return ca.external(fn.name(), str(target))
 
 
 def _build(cc: str, source: str, folder: Path, target: Path) -> None:

@@ -456,7 +456,7 @@ def simulate(
     setup_s = 0.0
     try:
         if sim.backend == "compiled":
-            from .batch import compiled_for, scenario_vectors
+            from .batch import compiled_for, scenario_vectors, switch_times
 
             method = "RK4"
             compiled = compiled_for(scenario)
@@ -466,7 +466,9 @@ def simulate(
             x0, p = scenario_vectors(compiled, scenario)
             substeps = _compiled_substeps(compiled, scenario, x0, p)
             start = _time.perf_counter()
-            t, signals, states = compiled.run(sim.time, x0=x0, p=p, substeps=substeps)
+            t, signals, states = compiled.run(
+                sim.time, x0=x0, p=p, substeps=substeps, switch_times=switch_times(scenario)
+            )
         else:
             loop = build_loop(scenario)
             if sim.backend == "fused":
