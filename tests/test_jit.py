@@ -62,6 +62,17 @@ def test_a_folder_of_another_user_is_refused(cache):
         jit.compiled_function(_square())
 
 
+def test_a_parent_others_can_write_is_refused(tmp_path, monkeypatch):
+    shared = tmp_path / "shared"
+    shared.mkdir()
+    os.chmod(shared, 0o777)  # not sticky: anyone may rename our folder away
+    monkeypatch.setenv("VISCTRL_CACHE_DIR", str(shared / "jit"))
+    with pytest.raises(jit.CacheError, match="writable by others and not sticky"):
+        jit.cache_dir()
+    os.chmod(shared, 0o1777)  # sticky, as /tmp is: only we may rename our entries
+    assert jit.cache_dir() == shared / "jit"
+
+
 def test_a_symbolic_link_is_refused(cache, tmp_path):
     real = tmp_path / "elsewhere"
     real.mkdir(mode=0o700)
