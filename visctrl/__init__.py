@@ -75,12 +75,12 @@ _NAMES = {
     "block_of": "block",
     "loop_values": "loops",
     "loop_outputs": "loops",
-    "switch_times": "loops",
+    "switch_times_of": "simulate",
     "compiled_for": "batch",
     "scenario_vectors": "batch",
 }
 
-_INTERNAL = {"block_of", "loop_values", "loop_outputs", "switch_times", "compiled_for"}
+_INTERNAL = {"block_of", "loop_values", "loop_outputs", "switch_times_of", "compiled_for"}
 _INTERNAL |= {"scenario_vectors"}
 
 # ``compile`` is visctrl.compile, but not exported: ``from visctrl import *``

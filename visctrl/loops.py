@@ -22,7 +22,6 @@ __all__ = [
     "kinematic_loop",
     "dynamic_loop",
     "build_loop",
-    "switch_times",
     "loop_outputs",
     "loop_values",
     "first_measurement",
@@ -284,12 +283,3 @@ def build_loop(scenario: Scenario) -> ct.InterconnectedSystem:
     if scenario.robot.model == "dynamic":
         return dynamic_loop(scenario)
     return kinematic_loop(scenario)
-
-
-def switch_times(loop: ct.InterconnectedSystem) -> list[float]:
-    """Sorted times at which any visctrl block of ``loop`` switches law.
-
-    Systems that are not visctrl blocks declare no switches.
-    """
-    blocks = [getattr(sys, "visctrl_block", None) for sys in loop.syslist]
-    return sorted({s for b in blocks if b is not None for s in b.switch_times})
