@@ -35,6 +35,9 @@ def _toml_value(value) -> str:
         return f'"{value}"'
     if isinstance(value, (list, tuple)):
         return "[" + ", ".join(_toml_value(v) for v in value) + "]"
+    if isinstance(value, dict):  # an inline table; None is an absent key
+        items = [f"{k} = {_toml_value(v)}" for k, v in value.items() if v is not None]
+        return "{" + ", ".join(items) + "}"
     if isinstance(value, float):
         if math.isnan(value):
             return "nan"
@@ -103,6 +106,13 @@ FULL = {
         "theta_deg": -45.0,
         "optical_axis": [0.05, -0.02],
         "image_center": [320.0, 240.0],
+        "frame_rate": 100.0,
+        "latency_frames": 2,
+        "noise_px": 0.25,
+        "quantize": True,
+        "drop_rate": 0.05,
+        "seed": 7,
+        "jump": [{"at": 1.0, "theta_deg": -15.0, "depth": 1.4}],
     },
     "arm": {
         "link_lengths": [0.4, 0.3],
@@ -141,6 +151,9 @@ FULL = {
         "normalization": 1e-3,
         "forgetting": 0.5,
         "p0": 1e5,
+        "reset": "residual",
+        "reset_window": 0.2,
+        "reset_threshold": 4.0,
     },
     "robot": {"model": "dynamic", "kp": [100.0, 200.0], "kv": [10.0, 20.0]},
     "simulation": {
@@ -179,7 +192,9 @@ def test_toml_round_trip_of_full_file(tmp_path):
     for section, table in FULL.items():
         for key, value in table.items():
             got = d[section][key]
-            if isinstance(value, str):
+            if key == "jump":
+                assert [{k: v for k, v in j.items() if v is not None} for j in got] == value
+            elif isinstance(value, str):
                 assert got == value, f"{section}.{key}"
             else:
                 assert_allclose(got, value, rtol=0, atol=0, err_msg=f"{section}.{key}")

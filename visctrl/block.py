@@ -229,6 +229,7 @@ class BlockSystem(ct.NonlinearIOSystem):
             states=list(block.states),
             name=block.name if name is None else name,
             params=values,
+            dt=0 if block.dt is None else block.dt,
         )
         self._threads = threading.local()
         self._pvec = block.param_vector(self.params)
@@ -312,6 +313,9 @@ class Block:
         Conditions that stop a run with :class:`SimulationError`.
     switch_times : sequence of float
         Times at which the block's expressions switch law.
+    dt : float, optional
+        A sampled block's period (s): ``dx`` is then the state at ``t + dt``
+        (``x[k+1] = f(t_k, ts, x[k], u[k], p)``) and the system is discrete-time.
     """
 
     def __init__(
@@ -333,11 +337,16 @@ class Block:
         x0=(),
         checks: Sequence[Check] = (),
         switch_times: Sequence[float] = (),
+        dt: float | None = None,
     ):
         self.name = name
+        if dt is not None and not (math.isfinite(dt) and dt > 0):
+            raise ValueError(f"dt: {name} needs a sampling period > 0, got {dt}")
+        self.dt = None if dt is None else float(dt)
         self.t, self.ts, self.x, self.u, self.p = t, ts, x, u, p
         if x.numel() and dx is None:
-            raise ValueError(f"dx: {name} has states, so it needs a state derivative")
+            what = "next state" if dt is not None else "state derivative"
+            raise ValueError(f"dx: {name} has states, so it needs a {what}")
         self.dx = ca.densify(ca.vec(dx)) if x.numel() else ca.SX(0, 1)
         self.y = ca.densify(ca.vec(y))
         self.states, self.inputs = tuple(states), tuple(inputs)
@@ -383,6 +392,7 @@ class Block:
         return state
 
     def __setstate__(self, state):
+        state.setdefault("dt", None)
         self.__dict__.update(state)
         t, ts, x, u, p = self.output_function.sx_in()
         self.t, self.ts, self.x, self.u, self.p = t, ts, x, u, p
@@ -390,9 +400,10 @@ class Block:
         self.dx = self.dynamics_function(t, ts, x, u, p)[0]
 
     def __repr__(self) -> str:
+        kind = "" if self.dt is None else f", sampled every {self.dt:g} s"
         return (
             f"<Block {self.name}: {len(self.inputs)} in, {len(self.outputs)} out, "
-            f"{len(self.states)} states>"
+            f"{len(self.states)} states{kind}>"
         )
 
     def param_vector(self, params: Mapping[str, float] | None) -> np.ndarray:

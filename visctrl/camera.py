@@ -10,7 +10,15 @@ from .kinematics import forward_kinematics
 from .scenario import ArmSpec, CameraSpec
 from .signals import labels
 
-__all__ = ["camera", "camera_parameters", "complex_mul", "complex_mul_conj", "complex_div"]
+__all__ = [
+    "camera",
+    "camera_parameters",
+    "camera_parameter_names",
+    "image_point",
+    "complex_mul",
+    "complex_mul_conj",
+    "complex_div",
+]
 
 
 def complex_mul(a, b):
@@ -35,10 +43,34 @@ def complex_div(a, b, *, safe: bool = False):
     return complex_mul_conj(b, a) / den
 
 
+def camera_parameter_names(spec: CameraSpec) -> tuple[str, ...]:
+    """Names of :func:`camera_parameters`: ``xi``, ``beta``, then each jump's."""
+    names = ["xi_re", "xi_im", "beta_0", "beta_1"]
+    for i in range(len(spec.jump)):
+        names += [f"jump{i}_{k}" for k in ("at", "xi_re", "xi_im", "beta_0", "beta_1")]
+    return tuple(names)
+
+
 def camera_parameters(spec: CameraSpec) -> tuple[float, ...]:
-    """Runtime parameters ``(xi_re, xi_im, beta_0, beta_1)`` of the camera block."""
-    xi, beta = spec.xi, spec.beta_value
-    return (xi.real, xi.imag, beta.real, beta.imag)
+    """The camera block's runtime parameters: ``xi``, ``beta``, then each jump's."""
+    out = []
+    for k, (at, cam) in enumerate(spec.segments()):
+        xi, beta = cam.xi, cam.beta_value
+        out += ([at] if k else []) + [xi.real, xi.imag, beta.real, beta.imag]
+    return tuple(out)
+
+
+def image_point(p, q, lengths, clock):
+    """``xi f(q) + beta`` with the camera parameters ``p`` of :func:`camera_parameters`.
+
+    Each jump's values hold from its time on (``clock >= at``).
+    """
+    xi, beta = p[0:2], p[2:4]
+    for j in range(4, p.numel() - 4, 5):
+        after = clock >= p[j]
+        xi = ca.if_else(after, p[j + 1 : j + 3], xi)
+        beta = ca.if_else(after, p[j + 3 : j + 5], beta)
+    return complex_mul(xi, forward_kinematics(q, lengths)) + beta
 
 
 def camera(
@@ -51,7 +83,8 @@ def camera(
     """Camera block ``q -> xs`` for the end point of ``arm``.
 
     The parameters ``xi = alpha exp(j theta)`` and ``beta`` are the block's
-    runtime parameters (``xi_re, xi_im, beta_0, beta_1``).
+    runtime parameters (``xi_re, xi_im, beta_0, beta_1``), and for each
+    ``[[camera.jump]]`` its time and the values from then on (``jump0_at``, ...).
 
     Parameters
     ----------
@@ -77,9 +110,11 @@ def camera(
     spec = CameraSpec() if spec is None else spec
     arm = ArmSpec() if arm is None else arm
     n = arm.n
-    t, ts, x, u, p = symbols(0, n + (2 if noise_input else 0), 4)
+    names = camera_parameter_names(spec)
+    t, ts, x, u, p = symbols(0, n + (2 if noise_input else 0), len(names))
     q = u[:n]
-    xs = complex_mul(p[0:2], forward_kinematics(q, arm.link_lengths)) + p[2:4]
+    # A jump switches the law: decided on the switching clock, like the others.
+    xs = image_point(p, q, arm.link_lengths, ts)
     if noise_input:
         xs = xs + u[n:]
     block = Block(
@@ -92,7 +127,8 @@ def camera(
         y=xs,
         inputs=labels("q", n) + (labels("noise", 2) if noise_input else []),
         outputs=labels("xs", 2),
-        params=("xi_re", "xi_im", "beta_0", "beta_1"),
+        params=names,
         p_values=camera_parameters(spec),
+        switch_times=[j.at for j in spec.jump],
     )
     return block.iosys()

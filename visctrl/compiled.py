@@ -104,6 +104,13 @@ class CompiledLoop:
         f = self.fusion
         x, t, h = ca.SX.sym("x", f.nx), ca.SX.sym("t"), ca.SX.sym("h")
         w, wn, p = ca.SX.sym("w", f.nw), ca.SX.sym("wn", f.nw), ca.SX.sym("p", self.p0.size)
+        if f.dt is not None:
+            # A sampled loop: its blocks' own maps from one frame to the next
+            # (the same maps python-control iterates), decided at the frame.
+            xn, tn = f.rhs(t, t, x, w, p), t + h
+            c, s = f.checks(tn, tn, xn, wn, p)
+            y = f.out(tn, tn, xn, wn, p)
+            return ca.Function("frame_step", [x, t, h, w, wn, p], [xn, y, c, s])
         ts = t + 0.5 * h
         k1 = f.rhs(t, ts, x, w, p)
         k2 = f.rhs(t + 0.5 * h, ts, x + 0.5 * h * k1, w, p)
@@ -142,8 +149,9 @@ class CompiledLoop:
             f = self.fusion
             t, h, x = ca.SX.sym("t"), ca.SX.sym("h"), ca.SX.sym("x", f.nx)
             w, p = ca.SX.sym("w", f.nw), ca.SX.sym("p", self.p0.size)
-            c, s = f.checks(t, t + 0.5 * h, x, w, p)
-            y = f.out(t, t + 0.5 * h, x, w, p)
+            ts = t if f.dt is not None else t + 0.5 * h
+            c, s = f.checks(t, ts, x, w, p)
+            y = f.out(t, ts, x, w, p)
             self._functions[key] = ca.Function("probe", [t, h, x, w, p], [y, c, s])
         return self._functions[key]
 
@@ -189,6 +197,9 @@ class CompiledLoop:
         ``h |lambda|`` within :data:`_STEP_MARGIN` of RK4's stability bound.
         Given many runs as columns (``x0`` of ``nx x n``), one count per run.
         """
+        if self.fusion.dt is not None:  # a sampled loop steps frame by frame
+            many = x0 is not None and np.ndim(x0) == 2
+            return np.ones(np.shape(x0)[1], dtype=np.int64) if many else 1
         rate = np.asarray(self.fusion.fastest_rate(0.0, self.x0 if x0 is None else x0, None, p))
         rate = np.where(np.isfinite(rate), rate, 0.0)
         need = np.ceil(dt * rate / (_STEP_MARGIN * RK4_STABILITY) - 1e-12)
@@ -244,6 +255,12 @@ class CompiledLoop:
         if substeps < 1 or int(substeps) != substeps:
             raise ValueError(f"substeps: must be a positive integer, got {substeps}")
         S, K = int(substeps), CHUNK_STEPS
+        period = self.fusion.dt
+        if period is not None and (S != 1 or not np.isclose(dt, period, rtol=1e-9, atol=0)):
+            raise ValueError(
+                f"time: {self.name!r} is sampled every {period:g} s; its grid must step by "
+                f"that, once (got a step of {dt:g} s and {S} sub-steps)"
+            )
         X0, P = np.asarray(X0, dtype=float), np.asarray(P, dtype=float)
         n = X0.shape[1] if X0.ndim == 2 else P.shape[1] if P.ndim == 2 else 1
         X0, P = X0.reshape(self.x0.size, n), P.reshape(self.p0.size, n)
@@ -340,6 +357,8 @@ class CompiledLoop:
         n = time.size - 1
         dt = time[1] - time[0]
         fine = np.zeros(n, dtype=bool)
+        if self.fusion.dt is not None:  # frames are exact maps: nothing to refine
+            return [(0, n, 1)]
         for ts in self.fusion.switch_times if switch_times is None else switch_times:
             k = int(round((ts - time[0]) / dt))
             if 0 <= k < n:
@@ -361,7 +380,11 @@ class CompiledLoop:
         """
         f = self.fusion
         w = np.zeros(f.nw)
-        rate = f.fastest_rate(0.0, x0, w, p)
+        if f.dt is not None and not np.all(np.isfinite(x)):
+            return (
+                f"{self.name}: the sampled loop diverged at t = {t:.4f} s (a state is not finite)"
+            )
+        rate = 0.0 if f.dt is not None else f.fastest_rate(0.0, x0, w, p)
         started = not np.array_equal(x, x0)  # a check that fails at the start is no step's fault
         if not np.all(np.isfinite(x)) or (started and h * rate > RK4_STABILITY):
             return (

@@ -285,5 +285,6 @@ def fuse(loop: ct.InterconnectedSystem, *, name: str | None = None) -> FusedSyst
         x0=fusion.x0,
         checks=checks,
         switch_times=fusion.switch_times,
+        dt=fusion.dt,
     )
     return FusedSystem(block, kernel, name=fusion.name if name is None else name)

@@ -111,6 +111,8 @@ class Fusion:
         python-control's flat namespace shares between blocks that use one).
     x0, p0 : ndarray
         Initial state of the blocks, and the parameters of the loop's systems.
+    dt : float or None
+        The sampling period of a sampled loop (``rhs`` is then the next state).
     rhs, out, checks : casadi.Function
         ``(t, ts, x, w, p)`` to the state derivative, the loop outputs and the
         blocks' checks (each check's expression, which must stay positive,
@@ -126,6 +128,16 @@ class Fusion:
 
     def __init__(self, loop: ct.InterconnectedSystem, what: str = "fused"):
         blocks = loop_blocks(loop, what)
+        periods = {b.dt for b in blocks}
+        if len(periods) > 1:
+            kinds = ", ".join(
+                f"{b.name} ({'continuous' if b.dt is None else f'every {b.dt:g} s'})"
+                for b in blocks
+            )
+            raise ValueError(f"loop: {loop.name!r} mixes time bases: {kinds}")
+        #: The loop's sampling period (s), or ``None`` for a continuous loop,
+        #: whose ``rhs`` is then a derivative rather than the next state.
+        self.dt = periods.pop() if periods else None
         self.name = loop.name
         self.blocks = tuple(blocks)
         self.block_names = tuple(s.name for s in loop.syslist)

@@ -24,15 +24,17 @@ __all__ = [
     "build_loop",
     "loop_outputs",
     "loop_values",
+    "loop_inputs",
+    "frame_substeps",
     "first_measurement",
 ]
 
 # The order of the signals in a loop's outputs (and in signals.csv).
-_OUTPUT_ORDER = ("xs", "xsd", "dxsd", "xi", "u", "vel", "q", "dq", "tau", "dqd")
+_OUTPUT_ORDER = ("xs", "xm", "frame", "xsd", "dxsd", "xi", "u", "vel", "q", "dq", "tau", "dqd")
 
 
 def _size(signal: str, n: int) -> int:
-    return n if signal in ("q", "dq", "dqd", "tau") else 2
+    return n if signal in ("q", "dq", "dqd", "tau") else 1 if signal == "frame" else 2
 
 
 def _kinds(names) -> set[str]:
@@ -148,6 +150,142 @@ def _blocks(scenario: Scenario) -> list[tuple[str, Callable, Callable]]:
     return blocks
 
 
+#: Longest RK4 sub-step of a sampled loop's arm (s), for accuracy.
+MAX_FRAME_SUBSTEP = 1e-3
+
+_PLANT_JACOBIANS: dict[tuple, object] = {}
+
+
+def frame_substeps(scenario: Scenario) -> int:
+    """RK4 sub-steps of a sampled loop's arm over one frame.
+
+    ``[simulation] substeps`` if given; otherwise enough that a sub-step is at
+    most :data:`MAX_FRAME_SUBSTEP` and that the arm's fastest mode at the start
+    (CasADi's Jacobian of the arm with its joint loop) stays within the margin
+    of RK4's stability bound that the compiled back end keeps.
+
+    Examples
+    --------
+    >>> s = Scenario.paper().replace(camera={"frame_rate": 100.0})
+    >>> frame_substeps(s)
+    10
+    """
+    import math
+
+    import casadi as ca
+
+    from .compiled import _STEP_MARGIN, RK4_STABILITY
+
+    if scenario.simulation.substeps is not None:
+        return scenario.simulation.substeps
+    T = scenario.camera.frame_period
+    need = math.ceil(T / MAX_FRAME_SUBSTEP - 1e-9)
+    key = scenario.structure()
+    fn = _PLANT_JACOBIANS.get(key)
+    if fn is None:
+        from .block import block_of
+
+        b = block_of(_plant(scenario))
+        jac = ca.jacobian(b.dx, b.x) if b.x.numel() else ca.SX(0, 0)
+        fn = _PLANT_JACOBIANS[key] = ca.Function("plant_jacobian", [b.x, b.u, b.p], [jac])
+    p, x0 = _sampled_arm_values(scenario)
+    x0 = x0[:-2]  # not the end point of the frame before
+    if x0.size:
+        J = np.array(fn(x0, np.zeros(fn.nnz_in(1)), p))
+        J[~np.isfinite(J)] = 0.0
+        rate = float(np.abs(np.linalg.eigvals(J)).max())
+        need = max(need, math.ceil(T * rate / (_STEP_MARGIN * RK4_STABILITY) - 1e-9))
+    return max(1, need)
+
+
+def _sampled_arm_values(sc: Scenario):
+    p = joint_pd_parameters(sc.robot) if _joint_pd_used(sc) else ()
+    x0 = [arm_initial_state(sc.arm, sc.robot.model)]
+    if _joint_pd_used(sc):
+        x0.insert(0, joint_pd_initial_state(sc.arm))
+    end = kinematics_functions(sc.arm.link_lengths).position(sc.arm.q0)
+    x0.append(np.asarray(end, dtype=float).ravel())
+    return np.asarray(p, dtype=float), np.concatenate(x0)
+
+
+def _sampled_blocks(scenario: Scenario) -> list[tuple[str, Callable, Callable]]:
+    """The blocks of a sampled loop, as :func:`_blocks` gives a continuous loop's."""
+    from . import sampled as sd
+
+    sc, empty = scenario, ()
+    cam, T = sc.camera, sc.camera.frame_period
+    est = get_estimator(sc.identifier.form)
+    law = _law(sc)
+    velocity = _velocity_signal(sc)
+    delay = cam.latency_frames + (1 if velocity == "u" else 0)
+    windowed = sc.identifier.form in sd.WINDOWED_FORMS
+    prior = sc.identifier.prior
+
+    def identifier():
+        if windowed:
+            z_ref = first_measurement(sc)
+            return sd.sampled_identifier(sc.identifier, cam, z_ref=z_ref, velocity_signal=velocity)
+        return sd.sampled(
+            _identifier(sc),
+            T,
+            substeps=1,
+            rename={"xs": "xm"},
+            measured="xm",
+            delay={velocity: delay},
+            hold0=(prior.real, prior.imag),
+        )
+
+    def identifier_values():
+        z_ref = first_measurement(sc)
+        if windowed:
+            return sd.sampled_identifier_values(sc.identifier, cam, z_ref, vel_delay=delay)
+        p, x0 = est.values(sc.identifier, z_ref)
+        return p, np.concatenate([x0, [prior.real, prior.imag], np.zeros(2 * delay)])
+
+    def controller():
+        return sd.sampled(_controller(sc), T, substeps=1, rename={"xs": "xm"}, measured="xm")
+
+    def controller_values():
+        p, x0 = law.values(sc)
+        n_out = len([s for s in law.outputs[sc.robot.model] for _ in range(_size(s, sc.arm.n))])
+        return p, np.concatenate([np.asarray(x0, dtype=float).ravel(), np.zeros(n_out)])
+
+    def arm():
+        return sd.sampled_plant(_plant(sc), sc.arm, T, substeps=frame_substeps(sc))
+
+    return [
+        (
+            "reference",
+            lambda: sd.sampled(reference(sc.reference, sc.camera), T),
+            lambda: (reference_parameters(sc.reference, sc.camera), empty),
+        ),
+        ("camera", lambda: sd.sampled_camera(cam, sc.arm), lambda: sd.sampled_camera_values(cam)),
+        ("identifier", identifier, identifier_values),
+        ("controller", controller, controller_values),
+        ("arm", arm, lambda: _sampled_arm_values(sc)),
+    ]
+
+
+def _plant(scenario: Scenario) -> ct.InputOutputSystem:
+    """The continuous arm of a sampled loop, with the joint PD where the law uses it."""
+    if not _joint_pd_used(scenario):
+        return _arm(scenario)
+    from .fuse import fuse
+
+    n = scenario.arm.n
+    outputs = labels("q", n) + labels("dq", n) + labels("vel", 2) + labels("tau", n)
+    outputs += labels("dqd", n)
+    plant = ct.interconnect(
+        [joint_pd(scenario.robot, scenario.arm), dynamic_arm(scenario.arm)],
+        inplist=labels("u", 2),
+        inputs=labels("u", 2),
+        outlist=outputs,
+        outputs=outputs,
+        name="arm",
+    )
+    return fuse(plant)
+
+
 def loop_outputs(scenario: Scenario) -> list[str]:
     """Signal names a loop for ``scenario`` puts out, in ``signals.csv`` order.
 
@@ -165,6 +303,8 @@ def loop_outputs(scenario: Scenario) -> list[str]:
         produced.add("dq")
     if _joint_pd_used(scenario):
         produced |= {"tau", "dqd"}
+    if scenario.camera.sampled:
+        produced |= {"xm", "frame"}
     n = scenario.arm.n
     return [name for s in _OUTPUT_ORDER if s in produced for name in labels(s, _size(s, n))]
 
@@ -190,7 +330,7 @@ def loop_values(scenario: Scenario) -> dict[str, tuple[np.ndarray, np.ndarray]]:
     ['reference', 'camera', 'identifier', 'controller', 'joint_pd', 'arm']
     """
     out = {}
-    for name, _, values in _blocks(scenario):
+    for name, _, values in _loop_blocks(scenario):
         p, x0 = values()
         out[name] = (
             np.asarray(p, dtype=float).reshape(-1),
@@ -218,10 +358,23 @@ class Loop(ct.InterconnectedSystem):
         super()._update_params(params)
 
 
+def _loop_blocks(scenario: Scenario):
+    return _sampled_blocks(scenario) if scenario.camera.sampled else _blocks(scenario)
+
+
+def loop_inputs(scenario: Scenario) -> tuple[str, ...]:
+    """The loop's inputs: :data:`LOOP_INPUTS`, and ``drop[0]`` for a sampled camera."""
+    if scenario.camera.sampled:
+        from .sampled import SAMPLED_INPUTS
+
+        return SAMPLED_INPUTS
+    return LOOP_INPUTS
+
+
 def _interconnect(scenario: Scenario, name: str) -> ct.InterconnectedSystem:
-    systems = [build() for _, build, _ in _blocks(scenario)]
+    systems = [build() for _, build, _ in _loop_blocks(scenario)]
     outputs = loop_outputs(scenario)
-    inputs = list(LOOP_INPUTS)
+    inputs = list(loop_inputs(scenario))
     loop = ct.interconnect(
         systems, inplist=inputs, inputs=inputs, outlist=outputs, outputs=outputs, name=name
     )

@@ -34,6 +34,7 @@ __all__ = [
     "limits",
     "set_limits",
     "CameraSpec",
+    "CameraJump",
     "ArmSpec",
     "ReferenceSpec",
     "ControllerSpec",
@@ -51,6 +52,9 @@ __all__ = [
 BACKENDS = ("control", "fused", "compiled")
 METHODS = ("auto", "RK45", "RK23", "DOP853", "Radau", "BDF", "LSODA")
 VELOCITY_SOURCES = ("measured", "command")
+RESETS = ("never", "periodic", "residual")
+#: Estimators with a window of data (the ones a reset restarts).
+WINDOWED_FORMS = ("paper", "double-integral", "least-squares")
 
 #: The reference must stay this fraction of the arm's total reach inside the annulus.
 REACH_MARGIN = 0.02
@@ -107,6 +111,9 @@ class Limits:
         Smallest ``|alpha|`` and ``|prior_alpha|`` (px/m): the image must move.
     max_gain : float
         Gains and rates of the controller, the joint PD and the identifier.
+    max_latency_frames : int
+        ``camera.latency_frames``: every frame of delay is two states of the camera
+        (and of each estimator, which aligns its velocity with the late frame).
     max_file_bytes : int
         Size of a scenario file read by :func:`load_scenario`.
     max_depth : int
@@ -131,6 +138,7 @@ class Limits:
     max_pixels: float = 1e12
     min_alpha: float = 1e-6
     max_gain: float = 1e9
+    max_latency_frames: int = 100
     max_file_bytes: int = 1 << 20
     max_depth: int = 8
 
@@ -340,6 +348,70 @@ def _set(obj, name, value):
 
 # ----------------------------------------------------------------------------- sections
 @dataclass(frozen=True)
+class CameraJump:
+    """The camera is bumped at ``at`` (s) and keeps the new values from then on.
+
+    Any of ``theta_deg``, ``scale``, ``depth``, ``optical_axis`` (``None``: unchanged);
+    each jump starts from the camera as the previous one left it.
+    """
+
+    at: float
+    theta_deg: float | None = None
+    scale: float | None = None
+    depth: float | None = None
+    optical_axis: tuple[float, float] | None = None
+
+    def __post_init__(self):
+        _set(self, "at", _positive("camera.jump.at", self.at))
+        if all(getattr(self, k) is None for k in _JUMP_KEYS):
+            raise ScenarioError(
+                f"camera.jump: the jump at {self.at:g} s changes nothing; give any of "
+                f"{', '.join(_JUMP_KEYS)}"
+            )
+        if self.optical_axis is not None:
+            _set(self, "optical_axis", _vector("camera.jump.optical_axis", self.optical_axis, 2))
+
+    def changes(self) -> dict[str, Any]:
+        """The keys the jump sets, for ``dataclasses.replace`` of a :class:`CameraSpec`."""
+        return {k: getattr(self, k) for k in _JUMP_KEYS if getattr(self, k) is not None}
+
+
+_JUMP_KEYS = ("theta_deg", "scale", "depth", "optical_axis")
+
+
+def _jumps(value: Any) -> tuple[CameraJump, ...]:
+    if isinstance(value, (Mapping, str, bytes)) or not isinstance(value, Sequence):
+        raise ScenarioError(
+            f"camera.jump: expected an array of tables ([[camera.jump]]), got {_brief(value)}"
+        )
+    out = []
+    known = {f.name for f in dataclasses.fields(CameraJump)}
+    for i, item in enumerate(value):
+        if isinstance(item, CameraJump):
+            out.append(item)
+            continue
+        if not isinstance(item, Mapping):
+            raise ScenarioError(f"camera.jump[{i}]: expected a table, got {_brief(item)}")
+        for key in item:
+            if key not in known:
+                raise ScenarioError(f"camera.jump[{i}].{key}: unknown key")
+        if "at" not in item:
+            raise ScenarioError(f"camera.jump[{i}].at: required (the time of the jump, s)")
+        kwargs = {k: tuple(v) if isinstance(v, list) else v for k, v in item.items()}
+        out.append(CameraJump(**kwargs))
+    times = [j.at for j in out]
+    if any(b <= a for a, b in zip(times, times[1:], strict=False)):
+        raise ScenarioError(f"camera.jump: times must increase, got {times}")
+    return tuple(out)
+
+
+def _whole(key: str, value: Any, *, minimum: int = 0) -> int:
+    if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < minimum:
+        raise ScenarioError(f"{key}: expected a whole number >= {minimum}, got {_brief(value)}")
+    return int(value)
+
+
+@dataclass(frozen=True)
 class CameraSpec:
     """Fixed camera above the plane, ``x_s = alpha R(theta) f(q) + beta`` (eq. 4).
 
@@ -357,9 +429,17 @@ class CameraSpec:
     image_center: tuple[float, float] = (0.0, 0.0)
     alpha: float | None = None
     beta: tuple[float, float] | None = None
+    frame_rate: float | None = None
+    latency_frames: int = 0
+    noise_px: float = 0.0
+    quantize: bool = False
+    drop_rate: float = 0.0
+    seed: int = 0
+    jump: tuple[CameraJump, ...] = ()
 
     def __post_init__(self):
         _set(self, "theta_deg", _number("camera.theta_deg", self.theta_deg))
+        self._check_sensor()
         if self.alpha is None:
             if self.beta is not None:
                 raise ScenarioError("camera.beta: give beta together with alpha")
@@ -413,6 +493,79 @@ class CameraSpec:
             beta = (0.0, 0.0) if self.beta is None else self.beta
             bound = limits().max_pixels
             _set(self, "beta", _bounded_vector("camera.beta", beta, 2, bound, "max_pixels", " px"))
+
+    def _check_sensor(self):
+        lim = limits()
+        if self.frame_rate is not None:
+            rate = _positive("camera.frame_rate", self.frame_rate)
+            _set(self, "frame_rate", _at_most("camera.frame_rate", rate, lim.max_gain, "max_gain"))
+        _set(self, "latency_frames", _whole("camera.latency_frames", self.latency_frames))
+        if self.latency_frames > lim.max_latency_frames:
+            raise ScenarioError(
+                f"camera.latency_frames: {self.latency_frames} frames, more than "
+                f"{lim.max_latency_frames} ({_raise_hint('max_latency_frames')})"
+            )
+        _set(self, "noise_px", _positive("camera.noise_px", self.noise_px, strict=False))
+        _at_most("camera.noise_px", self.noise_px, lim.max_pixels, "max_pixels", " px")
+        if not isinstance(self.quantize, (bool, np.bool_)):
+            raise ScenarioError(
+                f"camera.quantize: expected true or false, got {_brief(self.quantize)}"
+            )
+        _set(self, "quantize", bool(self.quantize))
+        rate = _number("camera.drop_rate", self.drop_rate)
+        if not 0 <= rate < 1:
+            raise ScenarioError(f"camera.drop_rate: must be in [0, 1), got {rate:g}")
+        _set(self, "drop_rate", rate)
+        _set(self, "seed", _whole("camera.seed", self.seed))
+        if self.frame_rate is None:
+            for key, off in (
+                ("latency_frames", 0),
+                ("noise_px", 0.0),
+                ("quantize", False),
+                ("drop_rate", 0.0),
+            ):
+                if getattr(self, key) != off:
+                    raise ScenarioError(
+                        f"camera.{key}: needs camera.frame_rate (a sampled camera); the "
+                        f"continuous camera has no frames"
+                    )
+        _set(self, "jump", _jumps(self.jump))
+        if self.alpha is not None:
+            for j in self.jump:
+                extra = sorted(set(j.changes()) - {"theta_deg"})
+                if extra:
+                    raise ScenarioError(
+                        f"camera.jump.{extra[0]}: a camera given by alpha and beta can only "
+                        f"jump in theta_deg"
+                    )
+        camera = self
+        for j in self.jump:
+            try:
+                camera = dataclasses.replace(camera, jump=(), **j.changes())
+            except ScenarioError as err:
+                raise ScenarioError(f"camera.jump (at {j.at:g} s): {err}") from None
+
+    @property
+    def sampled(self) -> bool:
+        """Whether the camera delivers frames (``frame_rate`` given)."""
+        return self.frame_rate is not None
+
+    @property
+    def frame_period(self) -> float | None:
+        """``1 / frame_rate`` (s), or ``None`` for the continuous camera."""
+        return None if self.frame_rate is None else 1.0 / self.frame_rate
+
+    @property
+    def noise_level(self) -> float:
+        """The measurement's standard deviation per axis (px): noise and rounding."""
+        return math.sqrt(self.noise_px**2 + (1.0 / 12.0 if self.quantize else 0.0))
+
+    def segments(self) -> list[tuple[float, CameraSpec]]:
+        """``(start, camera)`` for the camera before the first jump and after each one."""
+        out = [(0.0, dataclasses.replace(self, jump=()))]
+        for j in self.jump:
+            out.append((j.at, dataclasses.replace(out[-1][1], **j.changes())))
+        return out
 
     @property
     def theta(self) -> float:
@@ -609,6 +762,15 @@ class IdentifierSpec:
     ``gain`` (1/s), the normalized-gradient rate; ``normalization`` (m^2);
     ``forgetting`` in (0, 1], the weight RLS keeps of data one second old;
     ``p0`` (1/(m^2 s)), RLS's initial gain.
+
+    Sampled cameras only (``camera.frame_rate``), windowed estimators
+    (``paper``, ``double-integral``, ``least-squares``): ``reset`` restarts
+    the estimate's window, ``periodic`` every ``reset_window`` seconds,
+    ``residual`` when the prediction of the frames by the identified model
+    ``z = c + xi w`` misses by more than ``reset_threshold`` times the
+    measurement's noise level for a few frames running (tested once a window
+    is ``reset_window`` old); the last good estimate is held while the new
+    window fills (``delta``).
     """
 
     form: str = "paper"
@@ -624,6 +786,9 @@ class IdentifierSpec:
     normalization: float = 1e-4
     forgetting: float = 0.01
     p0: float = 1e6
+    reset: str = "never"
+    reset_window: float = 0.5
+    reset_threshold: float = 6.0
 
     def __post_init__(self):
         _choice("identifier.form", self.form, _registry().estimator_names())
@@ -648,6 +813,14 @@ class IdentifierSpec:
         if not 0 < lam <= 1:
             raise ScenarioError(f"identifier.forgetting: must be in (0, 1], got {lam:g}")
         _set(self, "forgetting", lam)
+        _choice("identifier.reset", self.reset, RESETS)
+        _set(self, "reset_window", _positive("identifier.reset_window", self.reset_window))
+        threshold = _positive("identifier.reset_threshold", self.reset_threshold)
+        _set(
+            self,
+            "reset_threshold",
+            _at_most("identifier.reset_threshold", threshold, 1e6, "max_gain"),
+        )
 
     @property
     def prior(self) -> complex:
@@ -793,8 +966,10 @@ class Scenario:
                     f"{section}.{key}: expected {n} values (one per joint), got {len(value)}"
                 )
         idn, sim = self.identifier, self.simulation
+        self._check_sampled()
+        sim = self.simulation
         self._check_sizes()
-        if sim.backend == "compiled":
+        if sim.backend == "compiled" and not self.camera.sampled:
             self.require_step_grid()
         if idn.t0 + idn.delta >= sim.duration:
             raise ScenarioError(
@@ -802,6 +977,49 @@ class Scenario:
                 f"the run (simulation.duration = {sim.duration:g} s)"
             )
         self._check_reachable()
+
+    def _check_sampled(self):
+        # A sampled loop puts out one value per frame: its step is the frame period.
+        cam, idn, sim = self.camera, self.identifier, self.simulation
+        for j in cam.jump:
+            if j.at >= sim.duration:
+                raise ScenarioError(
+                    f"camera.jump.at: {j.at:g} s is not inside the run "
+                    f"(simulation.duration = {sim.duration:g} s)"
+                )
+        if not cam.sampled:
+            if idn.reset != "never":
+                raise ScenarioError(
+                    "identifier.reset: needs camera.frame_rate; a reset is a state update "
+                    "of the sampled identifier"
+                )
+            return
+        if idn.reset != "never" and idn.form not in WINDOWED_FORMS:
+            raise ScenarioError(
+                f"identifier.reset: restarts the window of {', '.join(WINDOWED_FORMS)}; "
+                f"{idn.form!r} has none"
+            )
+        T = cam.frame_period
+        default_dt = {f.name: f.default for f in dataclasses.fields(SimulationSpec)}["dt"]
+        if sim.dt != default_dt and not math.isclose(sim.dt, T, rel_tol=1e-9):
+            raise ScenarioError(
+                f"simulation.dt: a sampled loop puts out one value per frame "
+                f"(camera.frame_rate = {cam.frame_rate:g} Hz, a frame every {T:g} s); "
+                f"leave simulation.dt out"
+            )
+        frames = sim.duration / T
+        if abs(frames - round(frames)) > 1e-6 * max(1.0, frames):
+            raise ScenarioError(
+                f"camera.frame_rate: simulation.duration ({sim.duration:g} s) must be a whole "
+                f"number of frames ({frames:.6g} at {cam.frame_rate:g} Hz)"
+            )
+        if round(frames) > limits().max_steps:
+            raise ScenarioError(
+                f"camera.frame_rate: {round(frames):.3g} frames, more than "
+                f"{limits().max_steps:.3g} ({_raise_hint('max_steps')})"
+            )
+        if sim.dt != T:
+            _set(self, "simulation", dataclasses.replace(sim, dt=T))
 
     def _check_sizes(self):
         # Limits that join two sections: the image of the reach, the reference's
@@ -853,11 +1071,13 @@ class Scenario:
         # Automatic sub-steps are a whole number per output step, so the output
         # step's grid is theirs too.
         h = self.simulation.dt / (self.simulation.substeps or 1)
-        for key, value in (("t0", self.identifier.t0), ("delta", self.identifier.delta)):
+        times = [("identifier.t0", self.identifier.t0), ("identifier.delta", self.identifier.delta)]
+        times += [("camera.jump.at", j.at) for j in self.camera.jump]
+        for key, value in times:
             steps = value / h
             if abs(steps - round(steps)) > 1e-6 * max(1.0, steps):
                 raise ScenarioError(
-                    f"identifier.{key}: must be a whole number of compiled steps "
+                    f"{key}: must be a whole number of compiled steps "
                     f"(dt / substeps = {h:g} s), got {value:g} s"
                 )
 
@@ -911,6 +1131,10 @@ class Scenario:
             self.identifier.form,
             self.identifier.velocity,
             self.robot.model,
+            self.camera.frame_rate,
+            self.camera.latency_frames,
+            len(self.camera.jump),
+            self.identifier.reset != "never",
         )
 
     @classmethod

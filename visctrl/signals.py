@@ -12,7 +12,14 @@ SIGNALS: dict[str, tuple[str, str]] = {
     "q": ("joint angles", "rad"),
     "dq": ("joint velocities", "rad/s"),
     "xs": ("measured screen position of the end point", "px"),
+    "xm": (
+        "the image point as a sampled camera delivers it: noisy, rounded, late; NaN in "
+        "results where a frame was lost (0 inside the loop)",
+        "px",
+    ),
+    "frame": ("1 where a sampled camera's frame arrived, 0 where it was lost", "1"),
     "noise": ("disturbance or pixel noise added to the measured position", "px"),
+    "drop": ("1 where a sampled camera loses the frame, else 0", "1"),
     "xsd": ("desired screen trajectory", "px"),
     "dxsd": ("derivative of the desired screen trajectory", "px/s"),
     "xi": ("estimate of xi = alpha exp(j theta), (real, imaginary)", "px/m"),

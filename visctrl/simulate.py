@@ -33,6 +33,7 @@ __all__ = [
     "simulate",
     "simulate_loop",
     "switch_times_of",
+    "frame_metrics",
 ]
 
 #: Longest stretch integrated in one call (a failing one is integrated again
@@ -291,9 +292,11 @@ class _GaveUp(Exception):
     """The solver stopped inside a piece (its partial solution is kept)."""
 
 
-def _integrate(loop, time, x0, method, jac, rtol, atol, progress):
+def _integrate(loop, time, x0, method, jac, rtol, atol, progress, inputs=None):
     x = initial_state(loop) if x0 is None else np.asarray(x0, dtype=float)
-    pieces = _segments(time, switch_times_of(loop))
+    # A sampled loop steps from frame to frame: its laws switch at frames.
+    sampled = loop.isdtime(strict=True)
+    pieces = _segments(time, [] if sampled else switch_times_of(loop))
     kwargs = {"rtol": rtol, "atol": atol}
     if jac is not None:
         kwargs["jac"] = jac
@@ -339,15 +342,20 @@ def _integrate(loop, time, x0, method, jac, rtol, atol, progress):
         """
         with pinned_mode_time(mode):
             try:
-                resp = ct.input_output_response(
-                    loop,
-                    seg,
-                    0,
-                    x,
-                    solve_ivp_method=method,
-                    solve_ivp_kwargs=kwargs,
-                    ignore_errors=True,
-                )
+                if sampled:
+                    idx = np.searchsorted(time, seg - 1e-9 * (time[1] - time[0]))
+                    U = 0 if inputs is None else inputs[:, idx]
+                    resp = ct.input_output_response(loop, seg, U, x)
+                else:
+                    resp = ct.input_output_response(
+                        loop,
+                        seg,
+                        0,
+                        x,
+                        solve_ivp_method=method,
+                        solve_ivp_kwargs=kwargs,
+                        ignore_errors=True,
+                    )
             except (SimulationError, RuntimeError):
                 if seg.size <= 2:
                     keep_start(seg, keep, x)
@@ -397,7 +405,11 @@ def _integrate(loop, time, x0, method, jac, rtol, atol, progress):
 
 
 def simulate(
-    scenario: Scenario | str | os.PathLike, *, progress: bool = False, backend: str | None = None
+    scenario: Scenario | str | os.PathLike,
+    *,
+    progress: bool = False,
+    backend: str | None = None,
+    inputs: dict | None = None,
 ) -> Result:
     """Run ``scenario`` and return its signals and metrics.
 
@@ -414,6 +426,10 @@ def simulate(
         interconnect (on the fused loop if ``method = "auto"`` finds it stiff),
         python-control on the fused loop (:func:`visctrl.fuse`), or the
         compiled fixed-step integrator.
+    inputs : dict, optional
+        A sampled loop's input signals by label (``noise[0]``, ``noise[1]``,
+        ``drop[0]``), one value per frame, in place of those drawn from
+        ``camera.seed`` (:func:`visctrl.sampled.camera_inputs`).
 
     Raises
     ------
@@ -451,14 +467,15 @@ def simulate(
     if backend is not None:
         scenario = scenario.replace(simulation={"backend": backend})
     sim = scenario.simulation
-    method = sim.method
+    method = "frames" if scenario.camera.sampled else sim.method
+    W = _sampled_inputs(scenario, inputs)
     start = _time.perf_counter()
     setup_s = 0.0
     try:
         if sim.backend == "compiled":
             from .batch import compiled_for, scenario_vectors, switch_times
 
-            method = "RK4"
+            method = "frames" if W is not None else "RK4"
             compiled = compiled_for(scenario)
             setup_start = _time.perf_counter()
             compiled.prepare()  # compiling (or loading the cached object) is not the run
@@ -467,27 +484,40 @@ def simulate(
             substeps = _compiled_substeps(compiled, scenario, x0, p)
             start = _time.perf_counter()
             t, signals, states = compiled.run(
-                sim.time, x0=x0, p=p, substeps=substeps, switch_times=switch_times(scenario)
+                sim.time,
+                x0=x0,
+                p=p,
+                substeps=substeps,
+                switch_times=switch_times(scenario),
+                inputs=W,
             )
         else:
             loop = build_loop(scenario)
             if sim.backend == "fused":
                 loop = fuse(loop)
-            system, method, jac = _plan(loop, sim.time, sim.method)
+            if W is not None:
+                system, jac = loop, None
+            else:
+                system, method, jac = _plan(loop, sim.time, sim.method)
             t, signals, states = _integrate(
-                system, sim.time, None, method, jac, sim.rtol, sim.atol, progress
+                system, sim.time, None, method, jac, sim.rtol, sim.atol, progress, W
             )
         _refuse_nonfinite(t, signals, states)
+        _lost_frames(signals)
     except KeyboardInterrupt as err:
         t, signals, states = _finite_part(*getattr(err, "partial", (np.zeros(0), {}, {})))
+        _lost_frames(signals)
         metrics = {}
         if t.size > 1:
             wall = _time.perf_counter() - start
             metrics = _metrics(t, signals, scenario, wall, method, setup_s)
+        if metrics:
+            metrics.update(frame_metrics(t, signals, states, W, scenario))
         err.partial = Result(t, signals, states, metrics, scenario)
         raise
     except SimulationError as err:
         t, signals, states = _finite_part(*err.partial)
+        _lost_frames(signals)
         failure = err
         if t.size <= 1:
             culprit = _start_culprit(scenario)
@@ -497,13 +527,70 @@ def simulate(
         if t.size > 1:
             wall = _time.perf_counter() - start
             metrics = _metrics(t, signals, scenario, wall, method, setup_s)
+            metrics.update(frame_metrics(t, signals, states, W, scenario))
         failure.partial = Result(t, signals, states, metrics, scenario)
         if failure is err:
             raise
         raise failure from err
     wall = _time.perf_counter() - start
     metrics = _metrics(t, signals, scenario, wall, method, setup_s)
+    metrics.update(frame_metrics(t, signals, states, W, scenario))
     return Result(t, signals, states, metrics, scenario)
+
+
+def _lost_frames(signals: dict) -> None:
+    """``xm`` as results show it: NaN where no frame arrived (0 inside the loop)."""
+    if "frame[0]" in signals:
+        lost = signals["frame[0]"] < 0.5
+        for key in ("xm[0]", "xm[1]"):
+            signals[key] = np.where(lost, np.nan, signals[key])
+
+
+def _sampled_inputs(scenario: Scenario, inputs) -> np.ndarray | None:
+    """A sampled loop's input signals over its frames (``None`` for a continuous loop)."""
+    if not scenario.camera.sampled:
+        if inputs:
+            raise ValueError("inputs: only a sampled loop (camera.frame_rate) takes input signals")
+        return None
+    from .sampled import SAMPLED_INPUTS, camera_inputs
+
+    frames = scenario.simulation.time.size
+    W = camera_inputs(scenario.camera, frames)
+    for key, value in (inputs or {}).items():
+        if key not in SAMPLED_INPUTS:
+            raise ValueError(f"inputs: {key!r} is not an input ({', '.join(SAMPLED_INPUTS)})")
+        v = np.asarray(value, dtype=float).reshape(-1)
+        if v.size != frames:
+            raise ValueError(f"inputs: {key!r} needs {frames} values (one a frame), got {v.size}")
+        W[SAMPLED_INPUTS.index(key)] = v
+    return W
+
+
+def frame_metrics(t, signals, states, W, scenario: Scenario) -> dict:
+    """A sampled run's frames: how many, lost by the camera, refused by the identifier.
+
+    ``frames_dropped`` counts the frames the camera lost (``drop``);
+    ``frames_rejected`` the frames that arrived but were not finite (NaN from
+    the camera), which the estimators skip; ``identifier_resets`` the windows
+    restarted, where the identifier has them.
+    """
+    if W is None or t.size == 0:
+        return {}
+    k, L = t.size, scenario.camera.latency_frames
+    W = W[:, :k]
+    dropped = W[2] > 0.5
+    arrived = np.zeros(k, dtype=bool)
+    arrived[L:] = ~dropped[: k - L] if k > L else False
+    bad = signals["frame[0]"] < 0.5
+    out = {
+        "frames": int(k),
+        "frames_dropped": int(dropped.sum()),
+        "frames_rejected": int((bad & arrived).sum()),
+    }
+    resets = states.get("identifier_resets")
+    if resets is not None and len(resets):
+        out["identifier_resets"] = int(resets[-1])
+    return out
 
 
 def _metrics(t, signals, scenario, wall, method, setup_s) -> dict:
