@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable
 
 import control as ct
@@ -26,6 +27,7 @@ __all__ = [
     "loop_values",
     "loop_inputs",
     "frame_substeps",
+    "sampled_estimator",
     "first_measurement",
 ]
 
@@ -170,8 +172,6 @@ def frame_substeps(scenario: Scenario) -> int:
     >>> frame_substeps(s)
     10
     """
-    import math
-
     import casadi as ca
 
     from .compiled import _STEP_MARGIN, RK4_STABILITY
@@ -221,20 +221,6 @@ def _sampled_blocks(scenario: Scenario) -> list[tuple[str, Callable, Callable]]:
     windowed = sc.identifier.form in sd.WINDOWED_FORMS
     prior = sc.identifier.prior
 
-    def identifier():
-        if windowed:
-            z_ref = first_measurement(sc)
-            return sd.sampled_identifier(sc.identifier, cam, z_ref=z_ref, velocity_signal=velocity)
-        return sd.sampled(
-            _identifier(sc),
-            T,
-            substeps=1,
-            rename={"xs": "xm"},
-            measured="xm",
-            delay={velocity: delay},
-            hold0=(prior.real, prior.imag),
-        )
-
     def identifier_values():
         z_ref = first_measurement(sc)
         if windowed:
@@ -260,10 +246,47 @@ def _sampled_blocks(scenario: Scenario) -> list[tuple[str, Callable, Callable]]:
             lambda: (reference_parameters(sc.reference, sc.camera), empty),
         ),
         ("camera", lambda: sd.sampled_camera(cam, sc.arm), lambda: sd.sampled_camera_values(cam)),
-        ("identifier", identifier, identifier_values),
+        ("identifier", lambda: sampled_estimator(sc), identifier_values),
         ("controller", controller, controller_values),
         ("arm", arm, lambda: _sampled_arm_values(sc)),
     ]
+
+
+def sampled_estimator(scenario: Scenario) -> ct.NonlinearIOSystem:
+    """The estimator block of a sampled scenario's loop: ``xm, vel, frame -> xi`` once a frame.
+
+    The exact discrete identifier for the windowed forms
+    (:func:`visctrl.sampled.sampled_identifier`); any other estimator's
+    continuous block with its inputs held over each frame, its velocity
+    delayed with the frames, and its estimate held over lost frames
+    (:func:`visctrl.sampled.discretise`).
+
+    Examples
+    --------
+    >>> s = Scenario.paper().replace(camera={"frame_rate": 100.0}, identifier={"form": "rls"})
+    >>> sampled_estimator(s).input_labels
+    ['xm[0]', 'xm[1]', 'vel[0]', 'vel[1]', 'frame[0]']
+    """
+    from . import sampled as sd
+
+    sc, cam = scenario, scenario.camera
+    if not cam.sampled:
+        raise ValueError("scenario: camera.frame_rate is not set; use the continuous loop")
+    velocity = _velocity_signal(sc)
+    if sc.identifier.form in sd.WINDOWED_FORMS:
+        z_ref = first_measurement(sc)
+        return sd.sampled_identifier(sc.identifier, cam, z_ref=z_ref, velocity_signal=velocity)
+    prior = sc.identifier.prior
+    T = cam.frame_period
+    return sd.sampled(
+        _identifier(sc),
+        T,
+        substeps=math.ceil(T / MAX_FRAME_SUBSTEP - 1e-9),
+        rename={"xs": "xm"},
+        measured="xm",
+        delay={velocity: cam.latency_frames + (1 if velocity == "u" else 0)},
+        hold0=(prior.real, prior.imag),
+    )
 
 
 def _plant(scenario: Scenario) -> ct.InputOutputSystem:
