@@ -1,4 +1,5 @@
-"""The ``visctrl`` command line: ``reproduce``, ``simulate``, ``compare``, ``sweep``, ``cache``.
+"""The ``visctrl`` command line: ``reproduce``, ``simulate``, ``compare``, ``sweep``, ``noise``,
+``cache``.
 
 Arguments are parsed before the simulation stack (python-control, SciPy,
 matplotlib) is imported, so ``--help``, ``--version`` and usage errors answer
@@ -159,6 +160,46 @@ def _parser() -> argparse.ArgumentParser:
     cmp_.add_argument("scenario", type=Path, help="scenario TOML file (schema: docs/scenario.md)")
     _out_options(cmp_)
     _backend_option(cmp_)
+
+    noise = sub.add_parser(
+        "noise",
+        help="every estimator under pixel noise against the Cramér–Rao bound (a sampled camera)",
+        description=(
+            "Run the sampled scenario's loop once without noise, then every estimator open loop "
+            "on its frames plus Gaussian pixel noise, over many noise seeds; write noise.csv "
+            "(estimator, horizon_s, rms_rel_err, crlb_rel_err, ratio) and noise.png (RMS "
+            "relative error of xi_hat against time, with the Cramér–Rao bound). "
+            "See docs/estimators.md, 'Noise study'."
+        ),
+        epilog=_EPILOG,
+    )
+    noise.add_argument("scenario", type=Path, help="scenario TOML file (schema: docs/scenario.md)")
+    _out_options(noise)
+    noise.add_argument(
+        "--sigma", type=float, default=None, help="pixel noise per axis, px (default: 0.5)"
+    )
+    noise.add_argument("--runs", type=int, default=None, help="noise seeds (default: 200)")
+    noise.add_argument("--seed", type=int, default=None, help="seed of the noise (default: 0)")
+    noise.add_argument(
+        "--horizons",
+        default=None,
+        metavar="S[,S...]",
+        help="times after identifier.t0 for the table, s (default: 0.01,0.1,1)",
+    )
+    noise.add_argument(
+        "--estimators",
+        default=None,
+        metavar="FORM[,FORM...]",
+        help="estimators to study (default: all registered)",
+    )
+    noise.add_argument(
+        "--frame-rate",
+        type=float,
+        default=None,
+        metavar="HZ",
+        help="the camera's frame rate (default: the scenario's camera.frame_rate, required "
+        "if the scenario has none)",
+    )
 
     cache = sub.add_parser(
         "cache",
@@ -391,6 +432,67 @@ def _compare(args, start: float) -> int:
     return EXIT_PARTIAL if failed else EXIT_OK
 
 
+def _csv_list(text: str, option: str, convert=str) -> list:
+    items = [item.strip() for item in text.split(",")]
+    if not all(items):
+        raise ScenarioError(f"{option}: expected a comma-separated list, got {text!r}")
+    try:
+        return [convert(item) for item in items]
+    except ValueError:
+        raise ScenarioError(f"{option}: expected comma-separated numbers, got {text!r}") from None
+
+
+def _noise(args, start: float) -> int:
+    import math
+
+    from .folders import ResultFolder
+    from .noise import check_options, noise_study
+
+    scenario = load_scenario(args.scenario)
+    if args.frame_rate is not None:
+        if not (math.isfinite(args.frame_rate) and args.frame_rate > 0):
+            raise ScenarioError(f"--frame-rate: must be a finite number > 0, got {args.frame_rate}")
+        scenario = scenario.replace(camera={"frame_rate": args.frame_rate})
+    given = {
+        "sigma": args.sigma,
+        "runs": args.runs,
+        "seed": args.seed,
+        "horizons": None
+        if args.horizons is None
+        else _csv_list(args.horizons, "--horizons", float),
+        "estimators": None
+        if args.estimators is None
+        else _csv_list(args.estimators, "--estimators"),
+    }
+    options = {k: v for k, v in given.items() if v is not None}
+    check_options(scenario, **options, flag="--")  # before the folder is touched
+    with ResultFolder(args.out, overwrite=args.overwrite) as work:
+        try:
+            study = noise_study(scenario, **options, progress=sys.stderr.isatty())
+        except KeyboardInterrupt as err:  # keep the runs that were done
+            partial = getattr(err, "partial", None)
+            if partial is not None and partial.runs:
+                _write_noise(partial, work, not args.no_figures)
+            raise
+        _write_noise(study, work, not args.no_figures)
+    for h in study.horizons:
+        row = study.best(h)
+        print(
+            f"{h:g} s: best {row['estimator']}, {row['rms_rel_err']:.3g} "
+            f"(bound {row['crlb_rel_err']:.3g}, ratio {row['ratio']:.3f})"
+        )
+    print(f"{study.runs} runs, wall {time.perf_counter() - start:.1f} s -> {args.out}")
+    return EXIT_OK
+
+
+def _write_noise(study, out: Path, figures: bool) -> None:
+    study.to_csv(out / "noise.csv")
+    if figures:
+        from .plots import plot_noise
+
+        plot_noise(study, out)
+
+
 def _cache(args, start: float) -> int:
     from .jit import cache_dir, clear_cache
 
@@ -406,6 +508,7 @@ _COMMANDS = {
     "simulate": _simulate,
     "sweep": _sweep,
     "compare": _compare,
+    "noise": _noise,
     "cache": _cache,
 }
 

@@ -29,7 +29,9 @@ __all__ = [
     "FIGURES",
     "comparison_figures",
     "paper_figure",
+    "noise_figures",
     "plot_comparison",
+    "plot_noise",
     "plot_run",
     "plot_sweep",
     "run_figures",
@@ -782,3 +784,57 @@ def plot_comparison(runs, out: str | Path) -> list[Path]:
     """Write the figures of :func:`comparison_figures` to the folder ``out``; return their paths."""
     out = Path(out)
     return _save(comparison_figures(runs), out)
+
+
+# ----------------------------------------------------------------------------- noise study
+def noise_figures(study) -> dict[str, Figure]:
+    """The noise study's figure (``noise.png``): RMS relative error of ``xi_hat`` against time.
+
+    ``study`` is a :class:`visctrl.noise.NoiseStudy`.  One curve per estimator
+    and the Cramér–Rao bound, on log axes of the time after ``t0``; the
+    table's horizons are marked.
+
+    Examples
+    --------
+    >>> from visctrl import Scenario
+    >>> from visctrl.noise import noise_study
+    >>> s = Scenario.paper().replace(camera={"frame_rate": 1000.0})
+    >>> st = noise_study(s, runs=2, horizons=[0.01], estimators=["least-squares"])
+    >>> list(noise_figures(st))
+    ['noise.png']
+    """
+    sc = study.scenario
+    after = study.time - study.t0
+    k = after > 0
+    fig = _figure(9.5, 5.2)
+    ax = fig.subplots()
+    finite = k & np.isfinite(study.bound)
+    # A wide band under the curves: one that sits on the bound still shows.
+    ax.loglog(
+        after[finite], study.bound[finite], color="0.6", lw=7, alpha=0.55, solid_capstyle="butt",
+        label="Cramér–Rao bound",
+    )  # fmt: skip
+    styles = _styles(len(study.estimators))
+    for name, st in zip(study.estimators, styles, strict=True):
+        ax.loglog(after[k], _positive(study.rms[name][k]), label=name, **st)
+    for h in study.horizons:
+        ax.axvline(h, color="0.5", lw=0.8, ls=":", zorder=0)
+    ax.set_xlabel("time after $t_0$ (s)")
+    ax.set_ylabel("RMS of $|\\hat\\xi - \\xi|\\,/\\,|\\xi|$")
+    ax.grid(True, which="major", alpha=0.3)
+    _legend(ax)
+    runs = f"{study.runs} runs" + ("" if study.complete else " (interrupted)")
+    text = (
+        f"Estimators under pixel noise: σ = {study.sigma:g} px per axis, "
+        f"{sc.camera.frame_rate:g} Hz, {runs}; dotted: the table's horizons"
+    )
+    fig.suptitle(f"{text}\nopen loop on the frames of the noise-free loop: {_describe(sc)}",
+                 fontsize="medium")  # fmt: skip
+    return {"noise.png": fig}
+
+
+def plot_noise(study, out: str | Path) -> list[Path]:
+    """Write the figure of :func:`noise_figures` to the folder ``out``; return its path."""
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    return _save(noise_figures(study), out)

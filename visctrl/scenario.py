@@ -43,6 +43,7 @@ __all__ = [
     "SimulationSpec",
     "Scenario",
     "load_scenario",
+    "as_scenario",
     "MODELS",
     "BACKENDS",
     "METHODS",
@@ -1201,6 +1202,29 @@ def _check_camera_keys(table: Mapping[str, Any]):
         )
     if "beta" in table and "alpha" not in table:
         raise ScenarioError("camera.beta: give beta together with alpha")
+
+
+def as_scenario(scenario: Scenario | str | os.PathLike) -> Scenario:
+    """``scenario`` itself, or the scenario file it names (:func:`load_scenario`).
+
+    Raises
+    ------
+    TypeError
+        If ``scenario`` is neither a Scenario nor a path.
+
+    Examples
+    --------
+    >>> as_scenario(Scenario.paper()).robot.model
+    'kinematic'
+    """
+    if isinstance(scenario, (str, os.PathLike)):
+        return load_scenario(scenario)
+    if not isinstance(scenario, Scenario):
+        raise TypeError(
+            f"scenario: expected a Scenario or the path of a scenario file, "
+            f"got {type(scenario).__name__}"
+        )
+    return scenario
 
 
 def load_scenario(path: str | os.PathLike) -> Scenario:

@@ -22,7 +22,7 @@ from .fuse import FusedSystem, fuse
 from .fusion import AlgebraicLoopError
 from .loops import build_loop
 from .metrics import compute_metrics
-from .scenario import Scenario, ScenarioError, limits, load_scenario
+from .scenario import Scenario, ScenarioError, as_scenario, limits
 
 __all__ = [
     "EXPLICIT_METHOD",
@@ -457,13 +457,7 @@ def simulate(
     >>> bool(abs(f.signals["xs[0]"] - r.signals["xs[0]"]).max() < 1e-9)
     True
     """
-    if isinstance(scenario, (str, os.PathLike)):
-        scenario = load_scenario(scenario)
-    elif not isinstance(scenario, Scenario):
-        raise TypeError(
-            f"scenario: expected a Scenario or the path of a scenario file, "
-            f"got {type(scenario).__name__}"
-        )
+    scenario = as_scenario(scenario)
     if backend is not None:
         scenario = scenario.replace(simulation={"backend": backend})
     sim = scenario.simulation
