@@ -12,7 +12,7 @@ from itertools import islice
 import numpy as np
 
 from .compiled import CompiledLoop, compile
-from .loops import build_loop, loop_values
+from .loops import build_loop, frame_substeps, loop_values
 from .metrics import Reductions, metrics_from_values
 from .scenario import Scenario, ScenarioError, limits
 
@@ -66,10 +66,13 @@ def compiled_for(scenario: Scenario, *, jit: bool | None = None) -> CompiledLoop
     >>> compiled_for(s) is compiled_for(s.replace(camera={"theta_deg": 90.0}))
     True
     """
-    key = (scenario.structure(), jit)
+    # A sampled loop's arm takes its RK4 sub-steps inside each frame map.
+    sub = frame_substeps(scenario) if scenario.camera.sampled else None
+    key = (scenario.structure(), jit, sub)
     if key not in _CACHE:
         compiled = compile(build_loop(scenario), jit=jit)
         compiled.structure = scenario.structure()
+        compiled.frame_substeps = sub
         _CACHE[key] = compiled
     return _CACHE[key]
 
@@ -111,6 +114,12 @@ def _resolve(compiled, item, base, time) -> tuple[Scenario | None, np.ndarray, n
         if grid.shape != time.shape or not np.allclose(grid, time, rtol=0, atol=1e-12):
             raise ScenarioError("simulation: duration and dt differ from the batch's time grid")
         item.require_step_grid()
+        sub = getattr(compiled, "frame_substeps", None)
+        if sub is not None and frame_substeps(item) != sub:
+            raise ScenarioError(
+                f"simulation.substeps: this run's arm needs {frame_substeps(item)} RK4 steps a "
+                f"frame, the compiled loop takes {sub}; give simulation.substeps"
+            )
         return (item, *scenario_vectors(compiled, item))
     x0, p = item
     x0, p = np.asarray(x0, dtype=float), np.asarray(p, dtype=float)
@@ -198,7 +207,9 @@ def run_batch(
         if first is None:
             raise ValueError("time: required when no scenario gives it")
         time = first.simulation.time
-    if substeps is None and first is not None:
+    if compiled.fusion.dt is not None:
+        substeps = 1  # a sampled loop steps frame by frame (its arm's sub-steps are built in)
+    elif substeps is None and first is not None:
         substeps = first.simulation.substeps
     threads = default_threads() if threads is None else int(threads)
     time = np.asarray(time, dtype=float)
@@ -293,6 +304,19 @@ def switch_times(scenario: Scenario | None) -> tuple[float, ...] | None:
     return tuple(sorted({idn.t0, idn.t0 + idn.delta}))
 
 
+def _run_inputs(compiled, part, time) -> np.ndarray | None:
+    """A sampled loop's noise and lost frames, each run's from its own ``camera.seed``."""
+    if compiled.fusion.dt is None:
+        return None
+    from .sampled import camera_inputs
+
+    W = np.zeros((compiled.fusion.nw, len(part), time.size))
+    for r, (_, scenario, _, _) in enumerate(part):
+        if scenario is not None:
+            W[:, r, :] = camera_inputs(scenario.camera, time.size)
+    return W
+
+
 def _run_group(part, compiled, time, substeps, switches, keep_signals) -> list[BatchRun]:
     n = len(part)
     X0 = np.column_stack([x for _, _, x, _ in part])
@@ -305,8 +329,11 @@ def _run_group(part, compiled, time, substeps, switches, keep_signals) -> list[B
         if kept is not None:
             kept[:, :, index] = Y
 
+    W = _run_inputs(compiled, part, time)
     start = _time.perf_counter()
-    _, failures = compiled.drive(time, X0, P, substeps=substeps, sink=sink, switch_times=switches)
+    _, failures = compiled.drive(
+        time, X0, P, substeps=substeps, W=W, sink=sink, switch_times=switches
+    )
     wall = (_time.perf_counter() - start) / n
     values = red.values()
     out = []

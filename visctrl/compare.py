@@ -106,7 +106,7 @@ def _row(combo: Combination, result: Result | None, error: str | None) -> dict:
         return row
     m, s, t = result.metrics, result.signals, result.time
     if combo.estimator is not None:
-        rel = xi_error(s, combo.scenario.camera.xi)
+        rel = xi_error(s, combo.scenario.camera.xi_at(t))
         row["t_xi_1e-3"] = settling_time(t, rel, 1e-3)
         row["t_xi_1e-6"] = settling_time(t, rel, 1e-6)
     row["settle_1px"] = settling_time(t, tracking_error(s), 1.0)

@@ -230,8 +230,9 @@ class CompiledLoop:
         substeps : int
             RK4 steps per output step.
         W : ndarray, optional
-            External inputs (nw x len(time)), each held over the output step
-            that starts at its time; zero by default.
+            External inputs (nw x len(time), or nw x n x len(time) for inputs
+            of each run), each held over the output step that starts at its
+            time; zero by default.
         switch_times : sequence of float, optional
             Where the runs' laws switch (the identifier's ``t0`` and
             ``t0 + delta``, which are runtime parameters): the steps after them
@@ -271,7 +272,8 @@ class CompiledLoop:
         quiet = not W.any()  # no external inputs: one zero block serves every chunk
         zeros = np.zeros((nw, (K + 1) * n))
         probe = buffered(self._mapped("probe", n))
-        y, c, s = probe(np.full(n, time[0]), np.full(n, h), X0, np.tile(W[:, :1], n), P)
+        W0 = W[:, :, 0] if W.ndim == 3 else np.tile(W[:, :1], n)
+        y, c, s = probe(np.full(n, time[0]), np.full(n, h), X0, W0, P)
         bad_at = np.full(n, -1)  # first failing internal step, -1 while good
         why: list = [None] * n
         first = (y.reshape(-1, n, 1), c.reshape(-1, n, 1), s.reshape(-1, n, 1))
@@ -289,8 +291,11 @@ class CompiledLoop:
                     Wk = zeros
                 else:
                     # The output step of each internal step, and of the end of the last.
-                    idx = k_start + np.arange(done, done + K + 1) // sub
-                    Wk = np.tile(W[:, np.minimum(idx, time.size - 1)], n)
+                    idx = np.minimum(k_start + np.arange(done, done + K + 1) // sub, time.size - 1)
+                    if W.ndim == 3:  # each run its own: run by run, as map lays them out
+                        Wk = W[:, :, idx].reshape(nw, n * (K + 1))
+                    else:
+                        Wk = np.tile(W[:, idx], n)
                 out = chunk.views(x, t_start, hs, Wk, P)
                 m = min(K, total - done)
                 Xc, Yc, Cc, Sc = (a.reshape(a.shape[0], n, K)[:, :, :m] for a in out)

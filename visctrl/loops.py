@@ -242,7 +242,7 @@ def _sampled_blocks(scenario: Scenario) -> list[tuple[str, Callable, Callable]]:
     return [
         (
             "reference",
-            lambda: sd.sampled(reference(sc.reference, sc.camera), T),
+            lambda: sd.sampled_reference(reference(sc.reference, sc.camera), T),
             lambda: (reference_parameters(sc.reference, sc.camera), empty),
         ),
         ("camera", lambda: sd.sampled_camera(cam, sc.arm), lambda: sd.sampled_camera_values(cam)),

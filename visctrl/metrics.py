@@ -134,7 +134,7 @@ def metrics_from_values(values: dict, scenario: Scenario, *, wall_s: float, back
     """The ``metrics.json`` dict from the reductions of a run (key -> number)."""
     v = {k: float(x) for k, x in values.items()}
     keys = list(v)
-    xi_true = scenario.camera.xi
+    xi_true = scenario.camera.segments()[-1][1].xi  # after the last jump, if any
     xi_final = complex(v["xi_final_re"], v["xi_final_im"])
     a_hat, th_hat = alpha_theta(xi_final)
     m = {

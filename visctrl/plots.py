@@ -19,7 +19,6 @@ from matplotlib.figure import Figure
 from matplotlib.lines import Line2D
 from matplotlib.ticker import MaxNLocator
 
-from .identifier import alpha_theta
 from .kinematics import KinematicsFunctions
 from .metrics import tracking_error, xi_error
 from .scenario import Scenario
@@ -103,6 +102,8 @@ def paper_figure(name: str, scenario: Scenario) -> str | None:
         scenario.controller.law == "algebraic-pi"
         and scenario.identifier.form == "paper"
         and scenario.reference.shape == "circle"
+        and not scenario.camera.sampled  # the paper's camera is continuous and fixed
+        and not scenario.camera.jump
     )
     return fig if ours and scenario.robot.model == _PAPER_MODEL[fig] else None
 
@@ -110,7 +111,7 @@ def paper_figure(name: str, scenario: Scenario) -> str | None:
 def screen_velocity_error(result: Result) -> np.ndarray:
     """``dxs/dt - dxsd`` (px/s), with ``dxs/dt = xi vel`` from the true camera."""
     s = result.signals
-    xi = result.scenario.camera.xi
+    xi = result.scenario.camera.xi_at(result.time)
     dz = xi * (s["vel[0]"] + 1j * s["vel[1]"])
     return np.vstack([dz.real - s["dxsd[0]"], dz.imag - s["dxsd[1]"]])
 
@@ -386,11 +387,10 @@ def _task_tracking(r: Result, name: str) -> Figure:
 
 def _xi_identification(r: Result, name: str) -> Figure:
     s, t, sc = r.signals, r.time, r.scenario
-    xi = sc.camera.xi
+    xi = sc.camera.xi_at(t)  # the truth, which a camera jump changes
     a_hat, th_hat = _alpha_theta_deg(s["xi[0]"], s["xi[1]"])
-    a_true, th_true = alpha_theta(xi)
-    th_true = math.degrees(th_true)
-    th_true += 360.0 * round((th_hat[-1] - th_true) / 360.0)
+    a_true, th_true = _alpha_theta_deg(xi.real, xi.imag)
+    th_true = th_true + 360.0 * np.round((th_hat[-1] - th_true[-1]) / 360.0)
     rel = _positive(xi_error(s, xi))
     exact = _exact(sc.identifier.form)
 
@@ -405,8 +405,8 @@ def _xi_identification(r: Result, name: str) -> Figure:
         for i, (est, true, ylabel, _, _) in enumerate(rows):
             ax = grid[i][c]
             ax.plot(t * scale, est, color="C0", lw=1.4, **marker)
-            ax.axhline(true, color="k", ls="--", lw=1)
-            _limits(ax, est, [true])
+            ax.plot(t * scale, true, color="k", ls="--", lw=1)
+            _limits(ax, est, np.unique(true))
             if c == 0:
                 ax.set_ylabel(ylabel)
         ax = grid[2][c]
@@ -754,7 +754,7 @@ def comparison_figures(runs) -> dict[str, Figure]:
     for c, scale in enumerate(scales):
         ax = grid[0][c]
         for combo, r in estimating:
-            rel = _positive(xi_error(r.signals, r.scenario.camera.xi))
+            rel = _positive(xi_error(r.signals, r.scenario.camera.xi_at(r.time)))
             label = combo.estimator if len(laws) == 1 else combo.label
             st = {**st_of[combo.label], "lw": 1.0}  # thin: the floor of rounding is dense
             ax.semilogy(r.time * scale, rel, label=label, **st)

@@ -50,6 +50,7 @@ __all__ = [
     "sampled",
     "sampled_camera",
     "sampled_camera_values",
+    "sampled_reference",
     "sampled_plant",
     "sampled_identifier",
     "sampled_identifier_values",
@@ -156,11 +157,16 @@ def discretise(
             continue
         buf = ca.SX.sym(f"{kind}_line_{i}", d)
         line_x.append(buf)
-        line_next.append(ca.vertcat(buf[1:], u[i]))
+        # (CasADi slices a 1 x 1 symbol's [1:] as 1 x 0, which vertcat does not drop.)
+        line_next.append(ca.vertcat(buf[1:d], u[i]) if d > 1 else u[i])
         seen.append(buf[0])
     seen = ca.vertcat(*seen) if seen else ca.SX(0, 1)
     lines = ca.vertcat(*line_x) if line_x else ca.SX(0, 1)
-    line_states = [f"{k}_line{j}_{i}" for i, k in enumerate(kinds) for j in range(delay.get(k, 0))]
+    line_states = [
+        f"line{j}_{label.replace('[', '_').rstrip(']')}"
+        for label, k in zip(inputs, kinds, strict=True)
+        for j in range(delay.get(k, 0))
+    ]
     mask = [k == measured for k in kinds]
     if any(mask):
         flag = ca.SX.sym("frame")
@@ -184,7 +190,7 @@ def discretise(
         y_out = ca.if_else(ok, y, hold)
         x_next = [ca.if_else(ok, xn, x)] if x.numel() else []
         x_all, x_next = x_all + [hold], x_next + [y_out]
-        states += [f"hold_{s}" for s in block.outputs]
+        states += ["hold_" + s.replace("[", "_").rstrip("]") for s in block.outputs]
         x0 += [np.zeros(y.numel()) if hold0 is None else np.asarray(hold0, dtype=float)]
         y = y_out
     x_all.append(lines)
@@ -232,6 +238,43 @@ def sampled(sys: ct.InputOutputSystem, dt: float, **kw) -> ct.NonlinearIOSystem:
     """
     block = discretise(block_of(sys), dt, **kw)
     return block.iosys(name=sys.name)
+
+
+def sampled_reference(sys: ct.InputOutputSystem, dt: float) -> ct.NonlinearIOSystem:
+    """The reference once a frame: ``xsd`` at the frame, ``dxsd`` its mean rate over the next.
+
+    Under a held command the image point moves by ``dt`` times the command's
+    rate over a frame, so the feedforward that carries ``xsd`` from one frame
+    to the next is ``(xsd(t + dt) - xsd(t)) / dt``, not the derivative at
+    ``t``; with it and an exact ``xi`` the PI law's error obeys
+    ``e[k+1] = e[k] - dt (K1 e[k] + K0 I[k])``, ``I[k+1] = I[k] + dt e[k]``.
+
+    Examples
+    --------
+    >>> from visctrl.reference import reference
+    >>> sampled_reference(reference(), 0.01).output_labels
+    ['xsd[0]', 'xsd[1]', 'dxsd[0]', 'dxsd[1]']
+    """
+    block = block_of(sys)
+    base = discretise(block, dt)
+    ix = [base.outputs.index(s) for s in labels("xsd", 2)]
+    idx = [base.outputs.index(s) for s in labels("dxsd", 2)]
+    xsd = ca.vertcat(*[base.y[i] for i in ix])
+    rate = (ca.substitute(xsd, base.t, base.t + dt) - xsd) / dt
+    y = [base.y[i] for i in range(base.y.numel())]
+    for k, i in enumerate(idx):
+        y[i] = rate[k]
+    fields = {k: getattr(base, k) for k in ("t", "ts", "x", "u", "p")}
+    return Block(
+        base.name,
+        **fields,
+        y=ca.vertcat(*y),
+        inputs=base.inputs,
+        outputs=base.outputs,
+        params=base.params,
+        p_values=base.p_values,
+        dt=dt,
+    ).iosys(name=sys.name)
 
 
 # ----------------------------------------------------------------------------- camera

@@ -567,6 +567,14 @@ class CameraSpec:
             out.append((j.at, dataclasses.replace(out[-1][1], **j.changes())))
         return out
 
+    def xi_at(self, t) -> np.ndarray:
+        """The true ``xi`` in force at each time of ``t`` (after the jumps before it)."""
+        t = np.asarray(t, dtype=float)
+        out = np.full(t.shape, self.segments()[0][1].xi, dtype=complex)
+        for at, cam in self.segments()[1:]:
+            out[t >= at] = cam.xi
+        return out
+
     @property
     def theta(self) -> float:
         """Rotation about the optical axis (rad)."""
@@ -1000,13 +1008,6 @@ class Scenario:
                 f"{idn.form!r} has none"
             )
         T = cam.frame_period
-        default_dt = {f.name: f.default for f in dataclasses.fields(SimulationSpec)}["dt"]
-        if sim.dt != default_dt and not math.isclose(sim.dt, T, rel_tol=1e-9):
-            raise ScenarioError(
-                f"simulation.dt: a sampled loop puts out one value per frame "
-                f"(camera.frame_rate = {cam.frame_rate:g} Hz, a frame every {T:g} s); "
-                f"leave simulation.dt out"
-            )
         frames = sim.duration / T
         if abs(frames - round(frames)) > 1e-6 * max(1.0, frames):
             raise ScenarioError(
@@ -1018,7 +1019,7 @@ class Scenario:
                 f"camera.frame_rate: {round(frames):.3g} frames, more than "
                 f"{limits().max_steps:.3g} ({_raise_hint('max_steps')})"
             )
-        if sim.dt != T:
+        if sim.dt != T:  # the output step of a sampled loop is its frame period
             _set(self, "simulation", dataclasses.replace(sim, dt=T))
 
     def _check_sizes(self):
@@ -1068,6 +1069,8 @@ class Scenario:
         The compiled integrator decides the law at the start of each step, so a
         switch between two step boundaries would be moved to the next one.
         """
+        if self.camera.sampled:  # frames are exact maps, decided at each frame
+            return
         # Automatic sub-steps are a whole number per output step, so the output
         # step's grid is theirs too.
         h = self.simulation.dt / (self.simulation.substeps or 1)
@@ -1134,7 +1137,7 @@ class Scenario:
             self.camera.frame_rate,
             self.camera.latency_frames,
             len(self.camera.jump),
-            self.identifier.reset != "never",
+            self.identifier.reset,
         )
 
     @classmethod
@@ -1160,6 +1163,7 @@ class Scenario:
                     raise ScenarioError(f"{name}.{key}: unknown key")
             if name == "camera":
                 _check_camera_keys(table)
+                _check_frame_step(table, data.get("simulation"))
             kwargs = {k: tuple(v) if isinstance(v, list) else v for k, v in table.items()}
             try:
                 sections[name] = spec(**kwargs)
@@ -1189,6 +1193,21 @@ class Scenario:
 
 _CAMERA_PHYSICAL = {"scale", "focal_length", "depth", "optical_axis", "image_center"}
 _CAMERA_DIRECT = {"alpha", "beta"}
+
+
+def _check_frame_step(camera: Mapping[str, Any], simulation: Any):
+    # A sampled loop puts out one value per frame: a step written beside a
+    # frame rate must be its period.
+    if not isinstance(simulation, Mapping) or "dt" not in simulation:
+        return
+    rate, dt = camera.get("frame_rate"), simulation["dt"]
+    if rate is None or not all(isinstance(v, (int, float)) for v in (rate, dt)) or rate <= 0:
+        return
+    if not math.isclose(float(dt) * float(rate), 1.0, rel_tol=1e-9):
+        raise ScenarioError(
+            f"simulation.dt: a sampled loop puts out one value per frame (camera.frame_rate "
+            f"= {rate:g} Hz, a frame every {1 / rate:g} s); leave simulation.dt out"
+        )
 
 
 def _check_camera_keys(table: Mapping[str, Any]):

@@ -1,0 +1,279 @@
+"""Sampled loops: a camera with frames, latency, noise, rounding, lost frames and jumps.
+
+Held against mathematics: the discrete identifier is exact to rounding under a
+held velocity (with lost frames too), the PI law's error obeys its linear
+recurrence, and the back ends, which iterate the same frame maps, agree.
+"""
+
+from __future__ import annotations
+
+import copy
+import math
+import pickle
+
+import control as ct
+import numpy as np
+import pytest
+from numpy.testing import assert_allclose
+
+import visctrl as vc
+from visctrl.loops import frame_substeps, sampled_estimator
+from visctrl.metrics import tracking_error, xi_error
+from visctrl.sampled import camera_inputs, discretise, sampled_camera
+from visctrl.scenario import CameraSpec, ScenarioError
+
+# Gains slow enough for 30 Hz with two frames of latency (T K1 = 0.1).
+SLOW = {"k1": (3.0, 3.0), "k0": (2.0, 2.0)}
+
+
+def _sampled(duration, **camera):
+    return vc.Scenario.paper().replace(
+        camera=camera, simulation={"duration": duration}, controller=SLOW
+    )
+
+
+def _frames(s) -> tuple[int, int]:
+    """``(active, moved)``: the frames at which the estimate may replace the prior.
+
+    ``active``: the first frame delivered at or after ``t0 + delta`` (its
+    measurement ``L`` frames old).  ``moved``: with ``L`` frames of latency the
+    first frame arrives at frame ``L``, the law first moves the arm over the
+    next frame, and that interval is delivered at frame ``2 L + 1``; before it
+    the velocity is zero and the estimate has nothing to divide by.
+    """
+    T, L = s.camera.frame_period, s.camera.latency_frames
+    return math.ceil((s.identifier.t0 + s.identifier.delta) / T - 1e-9) + L, 2 * L + 1
+
+
+@pytest.mark.parametrize("form", ["paper", "double-integral"])
+@pytest.mark.parametrize("rate", [30.0, 60.0, 500.0, 1000.0])
+@pytest.mark.parametrize("latency", [0, 1, 2])
+def test_discrete_identifier_is_exact(form, rate, latency):
+    frames = 12 if rate < 100 else 40
+    s = _sampled(frames / rate, frame_rate=rate, latency_frames=latency)
+    s = s.replace(identifier={"form": form})
+    r = vc.simulate(s)
+    err = xi_error(r.signals, s.camera.xi)
+    active, moved = _frames(s)
+    assert err[0] > 0.1  # the prior, far from the truth
+    assert err[active + 2 :].max() <= 1e-10  # from the second frame after t0 + delta
+    assert err[max(active, moved) :].max() <= 1e-10  # indeed from the first it can be
+
+
+@pytest.mark.parametrize("form", ["paper", "double-integral", "least-squares"])
+def test_lost_frames_are_bridged_exactly(form):
+    s = _sampled(0.5, frame_rate=200.0, latency_frames=1, drop_rate=0.3, seed=3)
+    s = s.replace(identifier={"form": form})
+    r = vc.simulate(s, backend="compiled")
+    lost = r.signals["frame[0]"] < 0.5
+    assert lost[5:].sum() > 20  # many frames lost after the start
+    assert np.isnan(r.signals["xm[0]"][lost]).all()
+    err = xi_error(r.signals, s.camera.xi)
+    assert err[10:].max() <= 1e-10
+
+
+def test_pi_error_obeys_its_discrete_recurrence():
+    # With the exact estimate: e[k+1] = e[k] - T (K1 e[k] + K0 I[k]), I[k+1] = I[k] + T e[k].
+    s = vc.Scenario.paper().replace(
+        camera={"frame_rate": 100.0}, simulation={"duration": 1.0, "backend": "compiled"}
+    )
+    r = vc.simulate(s)
+    T = s.camera.frame_period
+    k1, k0 = np.array(s.controller.k1)[:, None], np.array(s.controller.k0)[:, None]
+    sig, st = r.signals, r.states
+    e = np.vstack([sig["xs[0]"] - sig["xsd[0]"], sig["xs[1]"] - sig["xsd[1]"]])
+    integral = np.vstack([st["controller_int_err_0"], st["controller_int_err_1"]])
+    k = 2  # the estimate is exact from frame 1 on
+    pred = e[:, k:-1] - T * (k1 * e[:, k:-1] + k0 * integral[:, k:-1])
+    assert np.abs(e[:, k:]).max() > 10
+    assert_allclose(e[:, k + 1 :], pred, rtol=0, atol=1e-8)
+    assert_allclose(integral[:, k + 1 :], integral[:, k:-1] + T * e[:, k:-1], rtol=0, atol=1e-12)
+
+
+def test_kilohertz_loop_tracks_like_the_continuous_one():
+    s = vc.Scenario.paper().replace(simulation={"duration": 2.0, "backend": "compiled"})
+    cont = vc.simulate(s)
+    samp = vc.simulate(s.replace(camera={"frame_rate": 1000.0}))
+    assert_allclose(samp.time, cont.time, rtol=0, atol=1e-12)
+    ec, ed = tracking_error(cont.signals), tracking_error(samp.signals)
+    assert np.abs(ed - ec).max() <= 0.01 * ec.max()
+    assert samp.metrics["ise"] == pytest.approx(cont.metrics["ise"], rel=0.01)
+    assert ed[-1] < 0.1  # and it converges, like the continuous loop
+
+
+def test_back_ends_agree_on_a_noisy_sampled_run():
+    s = _sampled(
+        0.3,
+        frame_rate=200.0,
+        latency_frames=1,
+        noise_px=0.5,
+        quantize=True,
+        drop_rate=0.1,
+        seed=5,
+    )
+    ref = vc.simulate(s)
+    assert np.ptp(ref.signals["xm[0]"][np.isfinite(ref.signals["xm[0]"])] % 1.0) == 0.0
+    for backend in ("fused", "compiled"):
+        other = vc.simulate(s, backend=backend)
+        for key, value in ref.signals.items():
+            assert_allclose(other.signals[key], value, rtol=0, atol=1e-9, err_msg=key)
+
+
+def test_camera_delivers_late_noisy_frames():
+    s = _sampled(0.1, frame_rate=100.0, latency_frames=2, noise_px=0.3, seed=1)
+    r = vc.simulate(s)
+    W = camera_inputs(s.camera, r.time.size)
+    xs, xm = r.signals["xs[0]"], r.signals["xm[0]"]
+    assert np.isnan(xm[:2]).all()  # nothing has arrived yet
+    assert_allclose(xm[2:], xs[:-2] + W[0, :-2], rtol=0, atol=1e-9)
+    assert r.metrics["frames_rejected"] == 0
+
+
+def test_drops_and_a_nan_frame_are_counted():
+    s = vc.Scenario.paper().replace(
+        camera={"frame_rate": 1000.0, "drop_rate": 0.1, "seed": 2},
+        simulation={"duration": 6.0, "backend": "compiled"},
+    )
+    noise = np.zeros(s.simulation.time.size)
+    noise[400] = np.nan  # a frame whose detection failed
+    r = vc.simulate(s, inputs={"noise[0]": noise})
+    drops = camera_inputs(s.camera, noise.size)[2]
+    assert r.metrics["frames"] == noise.size
+    assert r.metrics["frames_dropped"] == int(drops.sum()) > 500
+    assert r.metrics["frames_rejected"] == (0 if drops[400] else 1)
+    # The run goes on: the estimate stays exact across the gaps, and the loop
+    # converges (to a floor of a lost frame's drift, not to rounding).
+    assert r.time[-1] == s.simulation.duration
+    assert xi_error(r.signals, s.camera.xi)[5:].max() <= 1e-10
+    assert r.metrics["err_final"] < 0.01
+    assert r.states["identifier_skipped"][-1] == int(drops.sum()) + r.metrics["frames_rejected"]
+
+
+@pytest.mark.parametrize("reset", ["residual", "never"])
+def test_camera_jump_recovers_with_residual_reset(reset):
+    s = vc.load_scenario("examples/camera_jump.toml")
+    s = s.replace(identifier={"reset": reset}, simulation={"duration": 4.0, "backend": "compiled"})
+    try:
+        r = vc.simulate(s)
+    except vc.SimulationError as err:  # without a reset the loop may not survive
+        assert reset == "never"
+        r = err.partial
+    e, t = tracking_error(r.signals), r.time
+    new = s.camera.segments()[1][1].xi
+    back = (t >= 3.5) & (t <= t[-1])
+    rel = abs(complex(r.signals["xi[0]"][-1], r.signals["xi[1]"][-1]) / new - 1)
+    assert e[(t > 3.0) & (t < 3.01)].max() > 50  # the jump moved the image
+    if reset == "residual":
+        assert r.metrics["identifier_resets"] >= 1
+        assert e[back].max() < 1.0
+        assert rel < 0.01
+    else:
+        assert t[-1] < 3.5 or e[back].max() >= 1.0 or rel >= 0.01
+
+
+def test_periodic_reset_restarts_every_window():
+    s = _sampled(1.0, frame_rate=1000.0).replace(
+        identifier={"reset": "periodic", "reset_window": 0.1}, controller={"k1": (10.0, 10.0)}
+    )
+    r = vc.simulate(s, backend="compiled")
+    assert r.metrics["identifier_resets"] == 9
+    assert_allclose(np.unique(r.states["identifier_tw"]), np.arange(10) * 0.1, atol=1e-12)
+    assert xi_error(r.signals, s.camera.xi)[5:].max() <= 1e-10  # held, then exact again
+
+
+def test_sampled_loops_are_python_control_systems():
+    s = _sampled(0.05, frame_rate=100.0)
+    loop = vc.kinematic_loop(s)
+    assert loop.dt == 0.01 and loop.input_labels == ["noise[0]", "noise[1]", "drop[0]"]
+    T = s.simulation.time
+    x0 = vc.initial_state(loop)
+    base = ct.input_output_response(loop, T, 0, x0)
+    again = ct.input_output_response(copy.deepcopy(loop), T, 0, x0)
+    assert_allclose(again.outputs, base.outputs, rtol=0, atol=0)
+    faster = ct.input_output_response(loop, T, 0, x0, params={"k1_0": 6.0})
+    assert not np.allclose(faster.outputs, base.outputs)
+    with pytest.raises(ValueError, match="k1_O"):
+        ct.input_output_response(loop, T, 0, x0, params={"k1_O": 6.0})
+    cam = pickle.loads(pickle.dumps(sampled_camera(s.camera)))
+    assert cam.dt == 0.01 and cam.output_labels[-1] == "frame[0]"
+
+
+def test_estimators_on_a_sampled_camera():
+    for form in ("gradient", "rls"):
+        s = _sampled(0.5, frame_rate=200.0, latency_frames=1, noise_px=0.2)
+        s = s.replace(identifier={"form": form})
+        est = sampled_estimator(s)
+        assert est.dt == s.camera.frame_period
+        assert "frame[0]" in est.input_labels
+        r = vc.simulate(s, backend="compiled")
+        assert np.isfinite(r.signals["xi[0]"]).all()
+        assert_allclose(vc.simulate(s).signals["xi[0]"], r.signals["xi[0]"], rtol=0, atol=1e-9)
+
+
+def test_discretise_holds_over_a_lost_frame():
+    from visctrl.controllers import pi_controller
+
+    b = discretise(vc.block_of(pi_controller()), 0.01, rename={"xs": "xm"}, measured="xm")
+    f = b.dynamics_function
+    x = np.array([1.0, 2.0, 0.3, -0.4])  # integral, then the held command
+    u = np.array([5.0, 6.0, 0.0, 0.0, 0.0, 0.0, -400.0, 0.0, 0.0])  # frame[0] = 0: lost
+    assert_allclose(np.array(f(0.0, 0.0, x, u, b.p_values)[0]).ravel(), x)
+    assert_allclose(np.array(b.output_function(0.0, 0.0, x, u, b.p_values)).ravel(), x[2:])
+    u[-1] = 1.0  # arrived: the integral takes T e
+    xn = np.array(f(0.0, 0.0, x, u, b.p_values)[0]).ravel()
+    assert_allclose(xn[:2], x[:2] + 0.01 * u[:2], rtol=1e-12)
+
+
+def test_frame_substeps_follow_the_arm():
+    kin = vc.Scenario.paper().replace(camera={"frame_rate": 30.0})
+    dyn = vc.Scenario.paper("dynamic").replace(camera={"frame_rate": 30.0})
+    assert frame_substeps(kin) == math.ceil(1 / 30 / 1e-3)
+    assert frame_substeps(dyn) >= frame_substeps(kin)
+    given = kin.replace(simulation={"substeps": 7})
+    assert frame_substeps(given) == 7
+
+
+def test_dynamic_sampled_loop_agrees_between_back_ends():
+    s = vc.Scenario.paper("dynamic").replace(
+        camera={"frame_rate": 500.0, "noise_px": 0.2, "seed": 4},
+        simulation={"duration": 0.2},
+    )
+    a, b = vc.simulate(s), vc.simulate(s, backend="compiled")
+    for key in ("xs[0]", "tau[0]", "xi[1]"):
+        assert_allclose(b.signals[key], a.signals[key], rtol=1e-12, atol=1e-9, err_msg=key)
+
+
+@pytest.mark.parametrize(
+    ("camera", "identifier", "match"),
+    [
+        ({"noise_px": 0.5}, {}, "camera.noise_px: needs camera.frame_rate"),
+        ({"frame_rate": 100.0, "latency_frames": -1}, {}, "camera.latency_frames"),
+        ({"frame_rate": 100.0, "drop_rate": 1.0}, {}, "camera.drop_rate"),
+        ({"frame_rate": 100.0, "quantize": "yes"}, {}, "camera.quantize"),
+        ({"frame_rate": 0.0}, {}, "camera.frame_rate"),
+        ({"frame_rate": 7.7}, {}, "camera.frame_rate: simulation.duration"),
+        ({"jump": [{"at": 9.0, "theta_deg": 1.0}]}, {}, "camera.jump.at"),
+        ({"jump": [{"at": 1.0}]}, {}, "camera.jump: the jump at 1 s changes nothing"),
+        ({"jump": [{"at": 1.0, "tilt": 1.0}]}, {}, r"camera.jump\[0\].tilt: unknown key"),
+        ({"jump": [{"at": 1.0, "depth": 0.001}]}, {}, "camera.jump .at 1 s.: camera.depth"),
+        ({}, {"reset": "periodic"}, "identifier.reset: needs camera.frame_rate"),
+        ({"frame_rate": 100.0}, {"reset": "sometimes"}, "identifier.reset: unknown value"),
+        ({"frame_rate": 100.0}, {"reset": "residual", "form": "rls"}, "identifier.reset"),
+        ({"frame_rate": 100.0}, {"reset_threshold": -1.0}, "identifier.reset_threshold"),
+    ],
+)
+def test_bad_sampled_keys_name_the_key(camera, identifier, match):
+    with pytest.raises(ScenarioError, match=match):
+        vc.Scenario.paper().replace(camera=camera, identifier=identifier)
+
+
+def test_sampled_step_is_the_frame_period():
+    data = {"camera": {"frame_rate": 100.0}, "simulation": {"dt": 0.002}}
+    with pytest.raises(ScenarioError, match="simulation.dt: a sampled loop"):
+        vc.Scenario.from_dict(data)
+    data["simulation"]["dt"] = 0.01
+    assert vc.Scenario.from_dict(data).simulation.dt == 0.01
+    s = vc.Scenario.paper().replace(camera={"frame_rate": 100.0})
+    assert s.simulation.dt == 0.01
+    assert s.replace(camera={"frame_rate": 50.0}).simulation.dt == 0.02
+    assert CameraSpec(frame_rate=100.0).frame_period == 0.01
