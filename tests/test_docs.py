@@ -28,7 +28,10 @@ def test_example_scenarios_load():
 
 def test_schema_doc_example_loads(tmp_path):
     text = (ROOT / "docs" / "scenario.md").read_text()
-    (block,) = re.findall(r"```toml\n(.*?)```", text, flags=re.S)
+    sampled, dynamic = re.findall(r"```toml\n(.*?)```", text, flags=re.S)
     f = tmp_path / "doc.toml"
-    f.write_text(block)
+    f.write_text(dynamic)
     assert vc.load_scenario(f).robot.model == "dynamic"
+    f.write_text(sampled)
+    s = vc.load_scenario(f)
+    assert s.camera.frame_rate == 1000.0 and s.camera.jump[0].theta_deg == 60.0
