@@ -347,6 +347,25 @@ class CameraSpec:
     ``theta_deg``, ``optical_axis``, ``image_center``) or ``alpha``,
     ``theta_deg``, ``beta`` directly.  ``alpha = scale * h``,
     ``h = focal_length / (focal_length - depth) < 0``.
+
+    Parameters
+    ----------
+    scale : float
+        ``alpha0`` (px/m), > 0 (``docs/errata.md`` 3).
+    focal_length : float
+        ``lambda`` (m), > 0.
+    depth : float
+        ``z`` (m), the camera's height above the plane; more than ``focal_length``.
+    theta_deg : float
+        Rotation about the optical axis (degrees).
+    optical_axis : (float, float)
+        ``O_R`` (m), where the optical axis meets the plane, in the robot frame.
+    image_center : (float, float)
+        ``C`` (px).
+    alpha : float, optional
+        ``alpha`` (px/m), < 0, in place of the physical parameters.
+    beta : (float, float), optional
+        ``beta`` (px), with ``alpha``; zero when omitted.
     """
 
     scale: float = 75_000.0
@@ -446,6 +465,21 @@ class ArmSpec:
     For other link lengths, unset values default to ``com_lengths = l/2``,
     ``masses = 1 kg``, ``inertias = m l^2 / 12``; ``q0`` must then be given
     unless the arm has two links.
+
+    Parameters
+    ----------
+    link_lengths : sequence of float
+        Link lengths (m), two or more.
+    com_lengths : sequence of float, optional
+        Distance of each link's centre of mass from its joint (m).
+    masses : sequence of float, optional
+        Link masses (kg).
+    inertias : sequence of float, optional
+        Link inertias about their centres of mass (kg m^2).
+    q0 : sequence of float, optional
+        Initial joint angles (rad), not a singular configuration.
+    dq0 : sequence of float, optional
+        Initial joint velocities (rad/s); zero when omitted.
     """
 
     link_lengths: tuple[float, ...] = _PAPER_LENGTHS
@@ -525,6 +559,19 @@ class ReferenceSpec:
     imaged by the true camera; ``frame = 'screen'``: in pixels on the screen
     (then both must be given).  ``circle``: ``center + radius (cos wt, sin wt)``;
     ``lemniscate``: ``center + radius (sin wt, sin wt cos wt)``; ``w = 2 pi / period``.
+
+    Parameters
+    ----------
+    shape : {'circle', 'lemniscate', 'point'}
+        The path.
+    frame : {'task', 'screen'}
+        Where ``center`` and ``radius`` are given.
+    center : (float, float), optional
+        Centre of the path (m, or px in the screen frame).
+    radius : float, optional
+        Radius of the path (m, or px in the screen frame).
+    period : float
+        Time of one lap (s).
     """
 
     shape: str = "circle"
@@ -573,6 +620,21 @@ class ControllerSpec:
     ``tau = J^T P^T transpose_kp (xsd - xs) - transpose_kv dq``, ``P`` the
     rotation of ``xi0 / |xi0|``; it needs the angle between ``xi`` and ``xi0``
     below 90 degrees.
+
+    Parameters
+    ----------
+    law : str
+        A registered law (:func:`visctrl.get_law`): ``'algebraic-pi'``,
+        ``'calibrated-pi'``, ``'nominal-pi'``, ``'transpose-jacobian'`` or one
+        of :func:`visctrl.register_law`.
+    k1, k0 : (float, float)
+        Diagonals of ``K1`` (1/s, > 0) and ``K0`` (1/s^2, >= 0).
+    transpose_gain : float
+        ``k`` of the kinematic transpose law (rad/(s m px)).
+    transpose_kp : (float, float)
+        ``Kp`` of the dynamic transpose law (N m/(m px)).
+    transpose_kv : sequence of float
+        ``Kv`` of the dynamic transpose law, one per joint (N m s/rad).
     """
 
     law: str = "algebraic-pi"
@@ -596,19 +658,34 @@ class ControllerSpec:
 class IdentifierSpec:
     """Estimator of ``xi`` (paper §4, ``docs/design.md`` §2; ``docs/estimators.md``).
 
-    ``form``: ``paper`` and ``double-integral`` (the algebraic identifier),
-    ``least-squares`` (of ``z`` on ``int v``), ``gradient`` and ``rls`` (on
-    swapping filters).  ``t0``: start of the estimation (s); ``delta``: time
-    after ``t0`` before an algebraic or least-squares estimate replaces the
-    prior ``prior_alpha exp(j prior_theta)`` (the adaptive ones start from the
-    prior); ``guard``: a ratio estimate is held while its denominator is below
-    ``guard`` times its scale (0 switches the guard off); ``hold_rate`` (1/s):
-    bandwidth at which the held value tracks the estimate; ``velocity``:
-    ``measured`` feeds ``vel = J(q) dq``, ``command`` feeds the command ``u``.
-    Adaptive forms: ``filter_rate`` (1/s), the swapping filters' pole;
-    ``gain`` (1/s), the normalized-gradient rate; ``normalization`` (m^2);
-    ``forgetting`` in (0, 1], the weight RLS keeps of data one second old;
-    ``p0`` (1/(m^2 s)), RLS's initial gain.
+    Parameters
+    ----------
+    form : str
+        ``paper`` and ``double-integral`` (the algebraic identifier),
+        ``least-squares`` (of ``z`` on ``int v``), ``gradient`` and ``rls`` (on
+        swapping filters), or one of :func:`visctrl.register_estimator`.
+    t0 : float
+        Start of the estimation (s).
+    delta : float
+        Time after ``t0`` before an algebraic or least-squares estimate
+        replaces the prior (the adaptive ones start from the prior).
+    prior_alpha, prior_theta_deg : float
+        The prior ``xi0 = prior_alpha exp(j prior_theta)`` (px/m, < 0; degrees).
+    guard : float
+        A ratio estimate is held while its denominator is below ``guard``
+        times its scale (0 switches the guard off).
+    hold_rate : float
+        Bandwidth at which the held value tracks the estimate (1/s).
+    velocity : {'measured', 'command'}
+        ``measured`` feeds ``vel = J(q) dq``, ``command`` feeds the command ``u``.
+    filter_rate : float
+        Adaptive forms: the swapping filters' pole (1/s).
+    gain, normalization : float
+        Normalized gradient: its rate (1/s) and normalization (m^2).
+    forgetting : float
+        RLS: in (0, 1], the weight kept of data one second old.
+    p0 : float
+        RLS: the initial gain (1/(m^2 s)).
     """
 
     form: str = "paper"
@@ -660,7 +737,13 @@ class IdentifierSpec:
 class RobotSpec:
     """Robot model: ``kinematic`` (``dq = J^-1 u``) or ``dynamic`` under the joint PD.
 
-    ``kp``, ``kv``: joint PD gains, one per joint (defaults: the paper's two-link values).
+    Parameters
+    ----------
+    model : {'kinematic', 'dynamic'}
+        The arm's model.
+    kp, kv : sequence of float
+        Joint PD gains, one per joint (N m/rad, N m s/rad; defaults: the
+        paper's two-link values).
     """
 
     model: str = "kinematic"
@@ -688,6 +771,21 @@ class SimulationSpec:
     loop with fixed-step RK4, ``substeps`` steps per output step ``dt``
     (default: as many as the loop's fastest mode needs, from CasADi's Jacobian
     at the start).
+
+    Parameters
+    ----------
+    duration : float
+        Length of the run (s), a whole number of output steps.
+    dt : float
+        Output step (s).
+    method : str
+        ``'auto'`` or a ``scipy.integrate.solve_ivp`` method.
+    rtol, atol : float
+        Tolerances of the adaptive integrators.
+    backend : {'control', 'fused', 'compiled'}
+        How the loop is run (``docs/backends.md``).
+    substeps : int, optional
+        Compiled back end: RK4 steps per output step.
     """
 
     duration: float = 6.0
@@ -753,6 +851,19 @@ _SECTIONS = {
 @dataclass(frozen=True)
 class Scenario:
     """A whole visual-servoing problem.
+
+    Parameters
+    ----------
+    camera : CameraSpec
+    arm : ArmSpec
+    reference : ReferenceSpec
+    controller : ControllerSpec
+    identifier : IdentifierSpec
+    robot : RobotSpec
+    simulation : SimulationSpec
+        The sections of a scenario file, each checked on construction and
+        again together (sizes per joint, the reference within reach, the
+        switch times inside the run).
 
     Examples
     --------
@@ -985,6 +1096,15 @@ def load_scenario(path: str | os.PathLike) -> Scenario:
     The file must be a regular file of at most ``limits().max_file_bytes``
     (1 MiB), its tables and lists nested at most ``limits().max_depth`` deep
     (:class:`Limits`).
+
+    Parameters
+    ----------
+    path : str or path-like
+        The TOML file.
+
+    Returns
+    -------
+    Scenario
 
     Raises
     ------
