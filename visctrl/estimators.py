@@ -122,6 +122,17 @@ def least_squares_estimator(
     denominator's scale is ``tau S_ww``, so the guard bounds the
     Cauchy-Schwarz ratio).
 
+    Parameters
+    ----------
+    spec : IdentifierSpec, optional
+        The estimator's settings (``docs/estimators.md``).
+    z_ref : (float, float)
+        The first measurement (px), subtracted from ``xs`` inside the block.
+    velocity_signal : {'vel', 'u'}
+        The signal read as the end-point velocity.
+    name : str
+        System name.
+
     Examples
     --------
     >>> least_squares_estimator(IdentifierSpec(form="least-squares")).output_labels
@@ -211,6 +222,17 @@ def gradient_estimator(
     Knobs: ``filter_rate`` ``a`` (1/s), ``gain`` (1/s), ``normalization``
     (m^2); the estimate starts at the prior and adapts from ``t0``.
 
+    Parameters
+    ----------
+    spec : IdentifierSpec, optional
+        The estimator's settings (``docs/estimators.md``).
+    z_ref : (float, float)
+        The first measurement (px), subtracted from ``xs`` inside the block.
+    velocity_signal : {'vel', 'u'}
+        The signal read as the end-point velocity.
+    name : str
+        System name.
+
     Examples
     --------
     >>> gradient_estimator().state_labels[-2:]
@@ -232,6 +254,17 @@ def rls_estimator(
     Knobs: ``filter_rate`` (1/s), ``forgetting`` in (0, 1] (weight kept of data
     one second old), ``p0`` (initial gain, 1/(m^2 s)).
 
+    Parameters
+    ----------
+    spec : IdentifierSpec, optional
+        The estimator's settings (``docs/estimators.md``).
+    z_ref : (float, float)
+        The first measurement (px), subtracted from ``xs`` inside the block.
+    velocity_signal : {'vel', 'u'}
+        The signal read as the end-point velocity.
+    name : str
+        System name.
+
     Examples
     --------
     >>> rls_estimator().state_labels[-1]
@@ -251,6 +284,17 @@ def estimator(
     """The estimator block of ``spec.form``: the factory of its registry entry.
 
     Any form of :func:`visctrl.registry.estimator_names`, including registered ones.
+
+    Parameters
+    ----------
+    spec : IdentifierSpec, optional
+        The estimator's settings (``docs/estimators.md``).
+    z_ref : (float, float)
+        The first measurement (px), subtracted from ``xs`` inside the block.
+    velocity_signal : {'vel', 'u'}
+        The signal read as the end-point velocity.
+    name : str
+        System name.
 
     Examples
     --------
