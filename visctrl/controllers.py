@@ -146,6 +146,15 @@ def nominal_pi_controller(
     ``arg(xi / xi0)`` stays inside a margin below 90 degrees that the integral
     action narrows (``docs/estimators.md``).
 
+    Parameters
+    ----------
+    prior : complex
+        The prior ``xi0`` the law divides by.
+    spec : ControllerSpec, optional
+        Gains ``k1``, ``k0``.
+    name : str
+        System name.
+
     Examples
     --------
     >>> nominal_pi_controller(-400 + 0j).input_labels[-1]
@@ -192,6 +201,8 @@ def transpose_jacobian_controller(
         The arm whose Jacobian the law uses.
     model : {'kinematic', 'dynamic'}
         Which loop the law is for.
+    name : str
+        System name.
 
     Examples
     --------
