@@ -349,14 +349,26 @@ def register_estimator(
 
 
 def unregister_law(name: str) -> None:
-    """Remove the law ``name`` (a registered one, or a built-in)."""
+    """Remove the law ``name`` (a registered one, or a built-in).
+
+    Parameters
+    ----------
+    name : str
+        The law's name; an unknown one is a ``ValueError``.
+    """
     get_law(name)
     _forget_compiled(name)
     del _LAWS[name]
 
 
 def unregister_estimator(name: str) -> None:
-    """Remove the estimator ``name``."""
+    """Remove the estimator ``name``.
+
+    Parameters
+    ----------
+    name : str
+        The estimator's name; an unknown one is a ``ValueError``.
+    """
     get_estimator(name)
     _forget_compiled(name)
     del _ESTIMATORS[name]
@@ -364,6 +376,11 @@ def unregister_estimator(name: str) -> None:
 
 def get_law(name: str) -> Law:
     """The entry of the law ``name``.
+
+    Parameters
+    ----------
+    name : str
+        The law's name; an unknown one is a ``ValueError`` that lists the known ones.
 
     Examples
     --------
@@ -378,6 +395,12 @@ def get_law(name: str) -> Law:
 
 def get_estimator(name: str) -> Estimator:
     """The entry of the estimator ``name``.
+
+    Parameters
+    ----------
+    name : str
+        The estimator's name (``[identifier] form``); an unknown one is a
+        ``ValueError`` that lists the known ones.
 
     Examples
     --------
