@@ -31,7 +31,17 @@ ERR_TIMES = (0.5, 1.0, 2.0, 3.0)
 
 
 def tracking_error(signals: dict[str, np.ndarray]) -> np.ndarray:
-    """Norm of ``xs - xsd`` (px) at every output time."""
+    """Norm of ``xs - xsd`` (px) at every output time.
+
+    Parameters
+    ----------
+    signals : dict of str to ndarray
+        Signals by name, with ``xs[0..1]`` and ``xsd[0..1]`` (``Result.signals``).
+
+    Returns
+    -------
+    ndarray
+    """
     return np.hypot(signals["xs[0]"] - signals["xsd[0]"], signals["xs[1]"] - signals["xsd[1]"])
 
 
@@ -189,6 +199,24 @@ def compute_metrics(
     ``err_max`` and ``ise`` (integral of the squared error norm, px^2 s) cover
     the whole run; ``u_peak`` and ``tau_peak`` are the largest norms of the
     command and of the torque vector, where the loop has them.
+
+    Parameters
+    ----------
+    time : ndarray
+        Output times (s).
+    signals : dict of str to ndarray
+        Signals by name (``Result.signals``).
+    scenario : Scenario
+        The scenario run (its true ``xi``, switch times and settings).
+    wall_s : float
+        Wall-clock time of the run (s), recorded as it is.
+    backend : str
+        The back end that ran it, recorded as it is.
+
+    Returns
+    -------
+    dict
+        The figures written to ``metrics.json``.
 
     Raises
     ------
