@@ -79,7 +79,19 @@ def alpha_theta(xi) -> tuple[float, float]:
 
 
 def xi_from_alpha_theta(alpha: float, theta: float) -> complex:
-    """``xi = alpha exp(j theta)``."""
+    """``xi = alpha exp(j theta)``, the inverse of :func:`alpha_theta`.
+
+    Parameters
+    ----------
+    alpha : float
+        Scale (px/m), negative for a camera above the plane.
+    theta : float
+        Rotation about the optical axis (rad).
+
+    Returns
+    -------
+    complex
+    """
     return alpha * complex(math.cos(theta), math.sin(theta))
 
 

@@ -279,7 +279,17 @@ def dynamic_loop(scenario: Scenario | None = None) -> ct.InterconnectedSystem:
 
 
 def build_loop(scenario: Scenario) -> ct.InterconnectedSystem:
-    """The loop of ``scenario.robot.model``."""
+    """The loop of ``scenario.robot.model``: :func:`kinematic_loop` or :func:`dynamic_loop`.
+
+    Parameters
+    ----------
+    scenario : Scenario
+        The problem.
+
+    Returns
+    -------
+    control.InterconnectedSystem
+    """
     if scenario.robot.model == "dynamic":
         return dynamic_loop(scenario)
     return kinematic_loop(scenario)

@@ -199,6 +199,18 @@ def auto_method(system: ct.InputOutputSystem, dt: float) -> str:
     (DOP853).  A loop that cannot be fused (a sub-system that is not a visctrl
     block) takes DOP853.
 
+    Parameters
+    ----------
+    system : control.InputOutputSystem
+        The loop (an interconnect or a fused system).
+    dt : float
+        The output step (s).
+
+    Returns
+    -------
+    str
+        ``'DOP853'`` or ``'Radau'``.
+
     Examples
     --------
     >>> import visctrl
