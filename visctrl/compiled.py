@@ -52,6 +52,15 @@ def jit_available() -> bool:
 class CompiledLoop:
     """A loop of visctrl blocks fused and compiled for fixed-step RK4.
 
+    Made by :func:`visctrl.compile`.
+
+    Parameters
+    ----------
+    loop : control.InterconnectedSystem
+        An interconnect of visctrl blocks.
+    jit : bool, optional
+        Compile through the system C compiler (default: where one is found).
+
     Attributes
     ----------
     name : str

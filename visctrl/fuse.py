@@ -80,6 +80,17 @@ class FusedSystem(BlockSystem):
     visctrl block (``sys.visctrl_block``), so it can be wired into a larger
     loop and fused again.
 
+    Parameters
+    ----------
+    block : Block
+        The loop fused into one block.
+    kernel : object
+        The fused loop's CasADi functions and buffers (made by :func:`fuse`).
+    name : str, optional
+        System name (default: the block's).
+    params : dict, optional
+        Parameter values by name, in place of the block's.
+
     Attributes
     ----------
     fusion : visctrl.fusion.Fusion
