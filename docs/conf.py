@@ -1,0 +1,118 @@
+"""Sphinx configuration: the API reference from the docstrings, notebooks executed at every build.
+
+Build with ``sphinx-build -W -b html docs docs/_build/html`` (README).  The
+notebooks under ``notebooks/`` are MyST Markdown text, executed by myst-nb on
+every build; an error in a cell fails the build.  ``VISCTRL_DOCS_FAST=1``
+shortens the notebooks that would take long (their cells read it).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import inspect
+import os
+import sys
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+# The package documented is this checkout's, for autodoc and for the notebooks'
+# kernels (which inherit the environment), installed or not.
+sys.path.insert(0, str(ROOT))
+os.environ["PYTHONPATH"] = os.pathsep.join(
+    [str(ROOT), *filter(None, [os.environ.get("PYTHONPATH")])]
+)
+
+import visctrl  # noqa: E402
+
+project = "visctrl"
+author = "the visctrl developers"
+copyright = "the visctrl developers"
+release = version = visctrl.__version__
+
+extensions = [
+    "sphinx.ext.autodoc",
+    "sphinx.ext.autosummary",
+    "sphinx.ext.mathjax",
+    "numpydoc",
+    "myst_nb",
+]
+
+source_suffix = {".rst": "restructuredtext", ".md": "myst-nb"}
+exclude_patterns = ["_build", "**.ipynb_checkpoints", "figures/README*"]
+templates_path = ["_templates"]
+html_theme = "alabaster"
+html_static_path: list[str] = []
+html_title = f"visctrl {release}"
+
+# Cross-references are checked: a link to a page or an object that does not
+# exist is a warning, and the build runs with -W.
+nitpicky = True
+nitpick_ignore_regex = [
+    # Types of other packages (no inventories are fetched: the build is offline).
+    (r"py:.*", r"(control|ct|numpy|np|casadi|ca|scipy|dask|distributed|matplotlib)(\..*)?"),
+    (r"py:.*", r"(collections|typing|pathlib|os|concurrent)\..*"),
+    (r"py:class", r"(Exception|ValueError|TypeError|RuntimeError|KeyError|TimeoutError)"),
+    # Names of visctrl's modules that the public docstrings mention but that are
+    # not part of the reference (registry entries, limits, module constants).
+    (r"py:class", r"(Law|Estimator|Limits)"),
+    (r"py:data", r"(_STEP_MARGIN|IMPLICIT_METHOD|EXPLICIT_METHOD)"),
+    (r"py:func", r"(loop_outputs|compiled_for|visctrl\.block\.pinned_mode_time)"),
+    (r"py:func", r"visctrl\.(registry\..*|simulate\.auto_method)"),
+]
+
+autosummary_generate = True
+autodoc_typehints = "none"  # numpydoc's parameter lists give the types
+autodoc_member_order = "bysource"
+autodoc_default_options = {"members": True, "show-inheritance": True}
+numpydoc_show_class_members = False
+numpydoc_xref_param_type = False
+
+myst_enable_extensions = ["dollarmath", "amsmath"]
+myst_heading_anchors = 3
+nb_execution_mode = "force"
+nb_execution_raise_on_error = True
+nb_execution_timeout = 600
+nb_execution_show_tb = True
+nb_merge_streams = True
+
+
+# --------------------------------------------------------------------------- API checks
+def _public_names() -> list[str]:
+    # visctrl.compile is public (not in __all__, which would shadow the builtin).
+    return [*visctrl.__all__, "compile"]
+
+
+def _check_api(app) -> None:
+    """Every public name is in the API reference, with a documented parameter list."""
+    from numpydoc.docscrape import ClassDoc, FunctionDoc
+    from sphinx.util import logging
+
+    log = logging.getLogger("visctrl.api")
+    listed = set()
+    for line in (Path(app.srcdir) / "api.rst").read_text().splitlines():
+        if line.startswith("   ") and line.strip() and not line.strip().startswith(":"):
+            listed.add(line.strip())
+    for name in _public_names():
+        if name not in listed:
+            log.warning(f"visctrl.{name} is public but not listed in api.rst")
+        obj = getattr(visctrl, name)
+        doc = ClassDoc(obj) if inspect.isclass(obj) else FunctionDoc(obj)
+        # A dataclass's fields are its parameters: its Attributes document them.
+        sections = ["Parameters", "Attributes"] if dataclasses.is_dataclass(obj) else ["Parameters"]
+        documented = {
+            part.strip().lstrip("*")
+            for section in sections
+            for p in doc[section]
+            for part in p.name.split(",")
+        }
+        try:
+            signature = inspect.signature(obj)
+        except (TypeError, ValueError):
+            continue
+        for p in signature.parameters.values():
+            if p.name != "self" and p.name not in documented:
+                log.warning(f"visctrl.{name}: parameter {p.name!r} is not documented")
+
+
+def setup(app):
+    app.connect("builder-inited", _check_api)
