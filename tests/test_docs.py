@@ -32,3 +32,38 @@ def test_schema_doc_example_loads(tmp_path):
     f = tmp_path / "doc.toml"
     f.write_text(block)
     assert vc.load_scenario(f).robot.model == "dynamic"
+
+
+def _toctree_entries(index: str) -> set[str]:
+    blocks = re.findall(r"```\{toctree\}\n(.*?)```", index, flags=re.S)
+    return {
+        line.strip()
+        for block in blocks
+        for line in block.splitlines()
+        if line.strip() and not line.startswith(":")
+    }
+
+
+def test_every_docs_page_is_in_the_site_and_every_notebook_in_the_readme():
+    docs = ROOT / "docs"
+    pages = {
+        p.relative_to(docs).with_suffix("").as_posix()
+        for p in [*docs.glob("*.md"), *docs.glob("*.rst"), *docs.glob("notebooks/*.md")]
+        if p.stem != "index"
+    }
+    assert "notebooks/quickstart" in pages
+    assert pages == _toctree_entries((docs / "index.md").read_text())
+    readme = (ROOT / "README.md").read_text()
+    for page in pages:
+        suffix = ".rst" if (docs / f"{page}.rst").exists() else ".md"
+        assert f"(docs/{page}{suffix})" in readme, page
+        assert f"docs/_build/html/{page}.html" in readme, page
+
+
+def test_notebooks_are_text_without_outputs():
+    for nb in (ROOT / "docs" / "notebooks").glob("*.md"):
+        text = nb.read_text()
+        assert text.startswith("---\nfile_format: mystnb\n"), nb.name
+        assert "```{code-cell} ipython3" in text, nb.name
+    docs = ROOT / "docs"
+    assert not [*docs.glob("*.ipynb"), *docs.glob("notebooks/*.ipynb")]
