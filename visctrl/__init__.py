@@ -17,6 +17,7 @@ _NAMES = {
     # problem description
     "Scenario": "scenario",
     "CameraSpec": "scenario",
+    "CameraJump": "scenario",
     "ArmSpec": "scenario",
     "ReferenceSpec": "scenario",
     "ControllerSpec": "scenario",
@@ -54,6 +55,10 @@ _NAMES = {
     "get_law": "registry",
     "get_estimator": "registry",
     # loops and back ends
+    "discretise": "sampled",
+    "sampled_camera": "sampled",
+    "sampled_identifier": "sampled",
+    "sampled_estimator": "loops",
     "kinematic_loop": "loops",
     "dynamic_loop": "loops",
     "build_loop": "loops",

@@ -266,6 +266,16 @@ def sampled_estimator(scenario: Scenario) -> ct.NonlinearIOSystem:
     >>> s = Scenario.paper().replace(camera={"frame_rate": 100.0}, identifier={"form": "rls"})
     >>> sampled_estimator(s).input_labels
     ['xm[0]', 'xm[1]', 'vel[0]', 'vel[1]', 'frame[0]']
+
+    Parameters
+    ----------
+    scenario : Scenario
+        A scenario with a sampled camera (``camera.frame_rate``).
+
+    Returns
+    -------
+    control.NonlinearIOSystem
+        A discrete-time system named ``identifier`` (``dt`` = the frame period).
     """
     from . import sampled as sd
 

@@ -351,8 +351,21 @@ def _set(obj, name, value):
 class CameraJump:
     """The camera is bumped at ``at`` (s) and keeps the new values from then on.
 
-    Any of ``theta_deg``, ``scale``, ``depth``, ``optical_axis`` (``None``: unchanged);
-    each jump starts from the camera as the previous one left it.
+    Each jump starts from the camera as the previous one left it.
+
+    Parameters
+    ----------
+    at : float
+        Time of the jump (s), inside the run.
+    theta_deg, scale, depth : float, optional
+        New rotation (degrees), scale (px/m) and depth (m); ``None``: unchanged.
+    optical_axis : (float, float), optional
+        New optical-axis point (m); ``None``: unchanged.
+
+    Examples
+    --------
+    >>> CameraSpec(jump=[{"at": 3.0, "theta_deg": 60.0}]).jump[0].changes()
+    {'theta_deg': 60.0}
     """
 
     at: float
@@ -438,6 +451,21 @@ class CameraSpec:
         ``alpha`` (px/m), < 0, in place of the physical parameters.
     beta : (float, float), optional
         ``beta`` (px), with ``alpha``; zero when omitted.
+    frame_rate : float, optional
+        Frames per second: a sampled camera, and a sampled loop
+        (``docs/scenario.md``, "A real camera"); ``None`` is the continuous camera.
+    latency_frames : int
+        Frames between taking a frame and delivering it.
+    noise_px : float
+        Standard deviation of Gaussian pixel noise per axis (px).
+    quantize : bool
+        Round the delivered point to whole pixels.
+    drop_rate : float
+        Probability in [0, 1) that a frame is lost.
+    seed : int
+        Seed of the noise and the lost frames.
+    jump : sequence of CameraJump or mappings
+        Camera jumps (``[[camera.jump]]``), at increasing times.
     """
 
     scale: float = 75_000.0
