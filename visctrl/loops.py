@@ -242,7 +242,7 @@ def _sampled_blocks(scenario: Scenario) -> list[tuple[str, Callable, Callable]]:
     return [
         (
             "reference",
-            lambda: sd.sampled(reference(sc.reference, sc.camera), T),
+            lambda: sd.sampled_reference(reference(sc.reference, sc.camera), T),
             lambda: (reference_parameters(sc.reference, sc.camera), empty),
         ),
         ("camera", lambda: sd.sampled_camera(cam, sc.arm), lambda: sd.sampled_camera_values(cam)),
@@ -266,6 +266,16 @@ def sampled_estimator(scenario: Scenario) -> ct.NonlinearIOSystem:
     >>> s = Scenario.paper().replace(camera={"frame_rate": 100.0}, identifier={"form": "rls"})
     >>> sampled_estimator(s).input_labels
     ['xm[0]', 'xm[1]', 'vel[0]', 'vel[1]', 'frame[0]']
+
+    Parameters
+    ----------
+    scenario : Scenario
+        A scenario with a sampled camera (``camera.frame_rate``).
+
+    Returns
+    -------
+    control.NonlinearIOSystem
+        A discrete-time system named ``identifier`` (``dt`` = the frame period).
     """
     from . import sampled as sd
 
@@ -455,7 +465,17 @@ def dynamic_loop(scenario: Scenario | None = None) -> ct.InterconnectedSystem:
 
 
 def build_loop(scenario: Scenario) -> ct.InterconnectedSystem:
-    """The loop of ``scenario.robot.model``."""
+    """The loop of ``scenario.robot.model``: :func:`kinematic_loop` or :func:`dynamic_loop`.
+
+    Parameters
+    ----------
+    scenario : Scenario
+        The problem.
+
+    Returns
+    -------
+    control.InterconnectedSystem
+    """
     if scenario.robot.model == "dynamic":
         return dynamic_loop(scenario)
     return kinematic_loop(scenario)
