@@ -76,6 +76,10 @@ _NAMES = {
     "Result": "simulate",
     "compute_metrics": "metrics",
     "tracking_error": "metrics",
+    # the noise study
+    "noise_study": "noise",
+    "NoiseStudy": "noise",
+    "crlb": "noise",
     # reachable as attributes, not exported: the loops' internals
     "block_of": "block",
     "loop_values": "loops",

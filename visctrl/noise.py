@@ -65,10 +65,11 @@ FRAME_CHUNK = 512
 RUN_BATCH = 50
 
 #: Frame-runs per estimator from which the chunks are compiled through the C
-#: compiler.  Measured on the paper case (1001 frames, 200 runs, five
-#: estimators): 3.3-5.5 s in CasADi's virtual machine, 3.6 s compiling first,
-#: 2.0 s from the compile cache; below, the virtual machine needs no compiler.
-JIT_MIN_FRAME_RUNS = 100_000
+#: compiler: the paper case (1001 frames, 200 runs, five estimators) takes
+#: 1.5-1.7 s in CasADi's virtual machine, 0.6 s compiled from the cache, but
+#: 4-8 s compiling first (``benchmarks/bench_noise.py``), so a first study
+#: pays for the compiler only from about a million frame-runs.
+JIT_MIN_FRAME_RUNS = 1_000_000
 
 
 def crlb(w, sigma: float, xi: complex) -> np.ndarray:
@@ -146,7 +147,7 @@ class NoiseStudy:
     runs : int
         Runs done (fewer than asked if the study was interrupted).
     seed : int
-        The seed of the noise (:func:`noise_inputs`).
+        The seed of the noise (``visctrl.noise.noise_inputs``).
     horizons : tuple of float
         Times after ``t0`` (s) tabulated.
     t0 : float
@@ -182,7 +183,7 @@ class NoiseStudy:
 
     @property
     def rows(self) -> list[dict]:
-        """The table: one row per estimator and horizon, columns :data:`COLUMNS`."""
+        """The table: one row per estimator and horizon, columns ``visctrl.noise.COLUMNS``."""
         out = []
         for name in self.estimators:
             for h in self.horizons:
@@ -205,7 +206,7 @@ class NoiseStudy:
         return min(rows, key=lambda r: r["ratio"] if math.isfinite(r["ratio"]) else math.inf)
 
     def to_csv(self, path: str | os.PathLike) -> Path:
-        """Write the table (``noise.csv``): :data:`COLUMNS`, one row per estimator and horizon."""
+        """Write the table (``noise.csv``): one row per estimator and horizon, ``noise.COLUMNS``."""
         path = Path(path)
         with path.open("w", newline="") as fh:
             writer = csv.DictWriter(fh, fieldnames=list(COLUMNS))
@@ -417,7 +418,7 @@ def noise_study(
     the camera's own ``noise_px``, ``quantize`` and ``drop_rate`` off), up to
     ``t0 + max(horizons)``; each estimator's discrete block then runs open
     loop on the frames it delivered plus ``sigma`` of Gaussian noise per axis,
-    with the same velocities, for ``runs`` noise draws (:func:`noise_inputs`;
+    with the same velocities, for ``runs`` noise draws (``visctrl.noise.noise_inputs``;
     the same draws for every estimator).  The RMS over the runs of
     ``|xi_hat - xi| / |xi|`` and the bound (:func:`crlb`) are kept at every
     frame and tabulated at ``t0 + horizon``.
@@ -441,7 +442,7 @@ def noise_study(
         Show a progress bar.
     jit : bool, optional
         Compile the chunks through the C compiler (default: where the study
-        is large enough to pay for it, :data:`JIT_MIN_FRAME_RUNS`).
+        is large enough to pay for it, ``visctrl.noise.JIT_MIN_FRAME_RUNS``).
 
     Returns
     -------
