@@ -110,6 +110,12 @@ def test_without_noise_the_blocks_repeat_the_loop(form, latency):
     expected = xi_error(loop.signals, sc.camera.xi)
     np.testing.assert_allclose(st.rms[form], expected, rtol=0, atol=1e-9)
     assert expected.max() > 0.1 and expected[-1] < 0.1  # a curve to compare
+    # The bound at frame k has the frames taken up to k - latency.
+    T = st.scenario.camera.frame_period
+    w = T * np.cumsum(loop.signals["vel[0]"] + 1j * loop.signals["vel[1]"])
+    assert np.all(np.isinf(st.bound[: latency + 1]))
+    for k in (latency + 1, 10, w.size - 1):
+        assert st.bound[k] == pytest.approx(crlb(w[: k - latency + 1], 1e-12, sc.camera.xi)[-1])
 
 
 def test_a_scenario_with_resets_runs_every_estimator():
