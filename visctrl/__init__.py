@@ -64,6 +64,12 @@ _NAMES = {
     "AlgebraicLoopError": "fusion",
     "run_batch": "batch",
     "BatchRun": "batch",
+    # per-frame objects for a robot's control loop
+    "AlgebraicIdentifier": "realtime",
+    "LeastSquares": "realtime",
+    "GradientEstimator": "realtime",
+    "RLSEstimator": "realtime",
+    "PILaw": "realtime",
     # running
     "simulate": "simulate",
     "simulate_loop": "simulate",

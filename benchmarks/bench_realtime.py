@@ -1,0 +1,131 @@
+"""Speed of the per-frame objects, and of the compiled sampled loop against python-control's.
+
+What is measured
+----------------
+1. ``visctrl.realtime``: one frame of a robot's control loop is one
+   ``AlgebraicIdentifier.update`` (paper form) and one ``PILaw.update`` on its
+   estimate, as a user's loop would call them.  The frames are those of an
+   end point driven by held velocities (``z = c + xi w``), made beforehand as
+   Python complex numbers, with one frame in ten lost (``None``), so only the
+   ``update`` calls are timed.  The rate is frames per second, each frame two
+   calls (target: >= 100,000 frames/s); the best of ``--passes`` passes over
+   the same ``--frames`` frames is kept (many short passes: the machine is
+   shared), the objects ``reset()`` before each.  The identifier's final
+   estimate is checked against the true ``xi``.
+2. The paper's kinematic case with a sampled camera (1 kHz, 0.5 px noise,
+   10 % lost frames, ``--duration`` s) run by :func:`visctrl.simulate` on the
+   compiled back end and on python-control's ``input_output_response`` (the
+   discrete-time interconnect).  A first run of each, which builds the loop
+   (and fills the JIT cache), is printed apart; then ``--repeats`` runs of
+   each, interleaved so that they share the machine's noise, and the best of
+   each is kept.  The script prints both wall times, their ratio and the
+   largest difference between the two runs' ``xi`` (the same discrete maps,
+   so it should be at rounding level).
+
+Run with ``python benchmarks/bench_realtime.py [--frames N] [--passes N] [--repeats N]
+[--duration S]``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+
+import numpy as np
+
+import visctrl
+from visctrl.realtime import AlgebraicIdentifier, PILaw
+
+TARGET = 100_000.0  # frames/s, identifier + PI law
+
+
+def _frames(n: int, dt: float, xi: complex, seed: int = 0):
+    rng = np.random.default_rng(seed)
+    v = 0.1 * (rng.standard_normal(n) + 1j * rng.standard_normal(n))
+    w = np.concatenate([[0.0], np.cumsum(dt * v[1:])])
+    z = 320.0 + 240.0j + xi * w
+    lost = rng.random(n) < 0.1
+    lost[0] = False
+    t = [dt * k for k in range(n)]
+    xs = [None if a else complex(b) for a, b in zip(lost, z, strict=True)]
+    return t, xs, [complex(a) for a in v]
+
+
+def bench_updates(frames: int, passes: int) -> None:
+    dt, xi = 1e-3, -400.0 * complex(np.cos(0.5), np.sin(0.5))
+    t, xs, vel = _frames(frames, dt, xi)
+    xsd, dxsd = 300.0 + 200.0j, 0j
+    ident = AlgebraicIdentifier(prior=-400.0)
+    law = PILaw(10.0, 25.0, dt)
+    best = np.inf
+    for _ in range(passes):
+        ident.reset()
+        law.reset()
+        update_xi, update_u = ident.update, law.update
+        start = time.perf_counter()
+        for tk, zk, vk in zip(t, xs, vel, strict=True):
+            update_u(tk, zk, xsd, dxsd, update_xi(tk, zk, vk))
+        best = min(best, time.perf_counter() - start)
+    rate = frames / best
+    err = abs(ident.estimate - xi) / abs(xi)
+    print(f"1. realtime: {frames} frames (identifier 'paper' + PI law), best of {passes} passes")
+    print(
+        f"   {1e6 * best / frames:.2f} us/frame   {rate:,.0f} frames/s   ({2 * rate:,.0f} calls/s)"
+    )
+    print(f"   ratio to the target ({TARGET:,.0f} frames/s): {rate / TARGET:.2f}")
+    print(f"   skipped frames: {ident.frames_skipped}   final |xi_hat - xi|/|xi| = {err:.1e}")
+
+
+def bench_loops(duration: float, repeats: int) -> None:
+    sc = visctrl.Scenario.paper("kinematic").replace(
+        camera={"frame_rate": 1000.0, "noise_px": 0.5, "drop_rate": 0.1, "seed": 0},
+        simulation={"duration": duration},
+    )
+    backends = ("compiled", "control")
+    runs, first = {}, {}
+    for b in backends:  # not in the best: building the loop, the JIT cache
+        start = time.perf_counter()
+        runs[b] = visctrl.simulate(sc, backend=b)
+        first[b] = time.perf_counter() - start
+    best = dict.fromkeys(backends, np.inf)
+    for _ in range(repeats):
+        for b in backends:
+            start = time.perf_counter()
+            runs[b] = visctrl.simulate(sc, backend=b)
+            best[b] = min(best[b], time.perf_counter() - start)
+    dxi = max(
+        np.max(np.abs(runs["compiled"].signals[s] - runs["control"].signals[s]))
+        for s in ("xi[0]", "xi[1]")
+    )
+    frames = round(duration * sc.camera.frame_rate)
+    print(f"2. sampled loop: paper kinematic, 1 kHz, 0.5 px, 10 % lost, {frames} frames")
+    print(
+        f"   best of {repeats}: compiled {best['compiled']:.3f} s   control {best['control']:.3f} s"
+    )
+    print(f"   speed-up control/compiled: {best['control'] / best['compiled']:.1f}x")
+    print(
+        f"   first runs (building included, not in the best): compiled {first['compiled']:.3f} s"
+        f"   control {first['control']:.3f} s"
+    )
+    print(f"   max |xi_compiled - xi_control| = {dxi:.2e} px/m")
+
+
+def main(argv=None) -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--frames", type=int, default=20_000, help="frames per pass of 1")
+    parser.add_argument("--passes", type=int, default=20, help="passes of 1 (best kept)")
+    parser.add_argument("--repeats", type=int, default=3, help="runs of 2 (best kept)")
+    parser.add_argument("--duration", type=float, default=1.0, help="simulated time of 2 (s)")
+    args = parser.parse_args(argv)
+    if args.frames < 1:
+        parser.error("--frames must be at least 1")
+    if args.passes < 1 or args.repeats < 1:
+        parser.error("--passes and --repeats must be at least 1")
+    if not args.duration > 0:
+        parser.error("--duration must be > 0")
+    bench_updates(args.frames, args.passes)
+    bench_loops(args.duration, args.repeats)
+
+
+if __name__ == "__main__":
+    main()

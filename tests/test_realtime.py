@@ -1,0 +1,354 @@
+"""The per-frame objects against the sampled blocks they run, and against the mathematics."""
+
+import re
+
+import control as ct
+import numpy as np
+import pytest
+
+import visctrl as vc
+from visctrl.loops import first_measurement, sampled_estimator
+from visctrl.realtime import (
+    AlgebraicIdentifier,
+    GradientEstimator,
+    LeastSquares,
+    PILaw,
+    RLSEstimator,
+)
+from visctrl.sampled import camera_inputs, sampled
+
+RATE, NOISE, JUMP_AT = 1000.0, 0.5, 0.15
+NAN_FRAME = 57
+
+
+@pytest.fixture(scope="module")
+def run():
+    """A noisy sampled loop with lost frames, one NaN frame and a camera jump (0.3 s)."""
+    sc = vc.Scenario.paper().replace(
+        camera={
+            "frame_rate": RATE,
+            "noise_px": NOISE,
+            "drop_rate": 0.1,
+            "seed": 4,
+            "jump": [{"at": JUMP_AT, "theta_deg": 60.0}],
+        },
+        simulation={"duration": 0.3},
+    )
+    n = round(sc.simulation.duration * RATE) + 1
+    w = camera_inputs(sc.camera, n)
+    w[0, NAN_FRAME] = np.nan  # the detector gave NaN
+    inputs = dict(zip(("noise[0]", "noise[1]", "drop[0]"), w, strict=True))
+    res = vc.simulate(sc, backend="compiled", inputs=inputs)
+    return sc, res
+
+
+def _c(res, name):
+    return res.signals[f"{name}[0]"] + 1j * res.signals[f"{name}[1]"]
+
+
+def _block_run(sys, time, u):
+    resp = ct.input_output_response(sys, time, u, vc.block_of(sys).x0, return_x=True)
+    y = resp.outputs[0] + 1j * resp.outputs[1]
+    return y, dict(zip(sys.state_labels, resp.states[:, -1], strict=True))
+
+
+def _estimator_inputs(res):
+    xm, vel = _c(res, "xm"), _c(res, "vel")
+    ok = np.isfinite(xm)
+    assert (~ok).sum() > 10 and not ok[NAN_FRAME]  # the run has lost frames to bridge
+    u = np.vstack([np.where(ok, xm.real, 0), np.where(ok, xm.imag, 0), vel.real, vel.imag, ok])
+    return xm, vel, u
+
+
+def _drive(obj, time, xm, vel):
+    # Lost frames as None and as NaN, both.
+    out = []
+    for k, (t, z, v) in enumerate(zip(time, xm, vel, strict=True)):
+        if not np.isfinite(z) and k % 2:
+            z = None
+        out.append(obj.update(t, z, (v.real, v.imag) if k % 3 else v))
+    return np.array(out)
+
+
+def _windowed(form, **keys):
+    if form == "least-squares":
+        return LeastSquares(**keys)
+    return AlgebraicIdentifier(form=form, **keys)
+
+
+def _close(a, b, rtol=1e-12):
+    # Elementwise relative agreement (the estimates are ~400 px/m, never near 0).
+    assert np.all(np.abs(a - b) <= rtol * np.abs(b)), np.max(np.abs(a - b) / np.abs(b))
+
+
+WINDOWED = [
+    ("paper", "never"),
+    ("paper", "residual"),
+    ("double-integral", "periodic"),
+    ("double-integral", "residual"),
+    ("least-squares", "periodic"),
+]
+
+
+@pytest.mark.parametrize(("form", "reset"), WINDOWED)
+def test_windowed_match_the_sampled_identifier(run, form, reset):
+    sc, res = run
+    sc = sc.replace(identifier={"form": form, "reset": reset, "reset_window": 0.05})
+    xm, vel, u = _estimator_inputs(res)
+    ref, states = _block_run(sampled_estimator(sc), res.time, u)
+    idn = sc.identifier
+    keys = dict(
+        t0=idn.t0,
+        delta=idn.delta,
+        prior=idn.prior,
+        guard=idn.guard,
+        reset=reset,
+        reset_window=idn.reset_window,
+        reset_threshold=idn.reset_threshold,
+        noise_px=NOISE,
+        z_ref=first_measurement(sc),
+    )
+    obj = _windowed(form, **keys)
+    _close(_drive(obj, res.time, xm, vel), ref)
+    assert obj.frames == res.time.size
+    assert obj.frames_skipped == states["skipped"] == (~np.isfinite(xm)).sum()
+    assert obj.resets == states["resets"]
+    if reset != "never":
+        assert obj.resets >= 1  # the comparison covers restarts
+    assert obj.estimate == ref[-1]
+
+
+def test_identifier_reproduces_the_compiled_loop(run):
+    sc, res = run
+    xm, vel, _ = _estimator_inputs(res)
+    obj = AlgebraicIdentifier(prior=sc.identifier.prior, z_ref=first_measurement(sc))
+    _close(_drive(obj, res.time, xm, vel), _c(res, "xi"))
+
+
+def test_z_ref_defaults_to_the_first_frame_that_arrives(run):
+    # Where z_ref matters (the swapping filters start at zero), not only for rounding.
+    sc, res = run
+    sc = sc.replace(identifier={"form": "gradient", "gain": 200.0})
+    xm, vel, u = _estimator_inputs(res)
+    xm, vel, u = xm[1:], vel[1:], u[:, 1:]
+    xm[0] = np.nan  # the first frame is lost: the second sets z_ref
+    u[4, 0] = 0.0
+    time = res.time[1:] - res.time[1]
+    block = vc.block_of(sampled_estimator(sc))
+    obj = GradientEstimator(sc.camera.frame_period, prior=sc.identifier.prior, gain=200.0)
+    out = _drive(obj, time, xm, vel)
+    for z_ref, same in ((xm[1], True), (0j, False)):
+        sys = block.iosys(params={"z_ref_0": z_ref.real, "z_ref_1": z_ref.imag})
+        ref, _ = _block_run(sys, time, u)
+        assert np.all(np.abs(out - ref) <= 1e-12 * np.abs(ref)) == same
+
+
+@pytest.mark.parametrize("form", ["gradient", "rls"])
+def test_adaptive_match_their_sampled_blocks(run, form):
+    sc, res = run
+    sc = sc.replace(identifier={"form": form, "gain": 200.0, "forgetting": 0.5})
+    xm, vel, u = _estimator_inputs(res)
+    ref, _ = _block_run(sampled_estimator(sc), res.time, u)
+    idn = sc.identifier
+    keys = dict(t0=idn.t0, prior=idn.prior, filter_rate=idn.filter_rate)
+    keys["z_ref"] = first_measurement(sc)
+    if form == "gradient":
+        obj = GradientEstimator(
+            sc.camera.frame_period, gain=idn.gain, normalization=idn.normalization, **keys
+        )
+    else:
+        obj = RLSEstimator(sc.camera.frame_period, forgetting=idn.forgetting, p0=idn.p0, **keys)
+    out = _drive(obj, res.time, xm, vel)
+    _close(out, ref)
+    assert np.ptp(out.real) > 1.0  # it adapted: the comparison is not of constants
+    assert obj.frames_skipped == (~np.isfinite(xm)).sum()
+
+
+def test_pi_law_matches_the_sampled_law_and_the_loop(run):
+    sc, res = run
+    T = sc.camera.frame_period
+    xm, xsd, dxsd, xi = (_c(res, s) for s in ("xm", "xsd", "dxsd", "xi"))
+    ok = np.isfinite(xm)
+    cols = [np.where(ok, xm.real, 0), np.where(ok, xm.imag, 0)]
+    for z in (xsd, dxsd, xi):
+        cols += [z.real, z.imag]
+    sys = sampled(vc.pi_controller(sc.controller), T, rename={"xs": "xm"}, measured="xm")
+    ref, _ = _block_run(sys, res.time, np.vstack([*cols, ok]))
+    law = PILaw(sc.controller.k1, sc.controller.k0, T)
+    out = np.array(
+        [
+            law.update(t, None if not np.isfinite(a) else a, b, (c.real, c.imag), d)
+            for t, a, b, c, d in zip(res.time, xm, xsd, dxsd, xi, strict=True)
+        ]
+    )
+    _close(out, ref)
+    _close(out, _c(res, "u"), rtol=1e-11)
+    assert law.frames_skipped == (~ok).sum()
+    lost = np.flatnonzero(~ok[1:]) + 1
+    np.testing.assert_array_equal(out[lost], out[lost - 1])  # the command is held
+    assert law.command == out[-1]
+
+
+# ----------------------------------------------------------------------------- mathematics
+XI = -400.0 * np.exp(1j * np.radians(35.0))
+C = 300.0 - 150.0j
+
+
+def _linear_motion(n, seed=0, gaps=True):
+    """Frames of ``z = C + XI w`` at uneven times, ``w`` integrating held velocities."""
+    rng = np.random.default_rng(seed)
+    h = rng.uniform(0.4e-3, 2.5e-3, n)
+    t = np.concatenate([[0.0], np.cumsum(h[1:])])
+    v = 0.2 * (rng.standard_normal(n) + 1j * rng.standard_normal(n))  # held over (t[k-1], t[k]]
+    w = np.concatenate([[0.0], np.cumsum(h[1:] * v[1:])])
+    z = C + XI * w
+    lost = rng.random(n) < 0.15 if gaps else np.zeros(n, bool)
+    lost[0] = False
+    return t, [None if a else b for a, b in zip(lost, z, strict=True)], v, lost
+
+
+@pytest.mark.parametrize("form", ["paper", "double-integral", "least-squares"])
+@pytest.mark.parametrize("t0", [0.0, 0.02])
+def test_exact_on_linear_motion_with_uneven_frames_and_gaps(form, t0):
+    t, z, v, lost = _linear_motion(120)
+    prior = -380.0 + 40j
+    keys = dict(t0=t0, delta=0.005, prior=prior)
+    obj = _windowed(form, **keys)
+    out = np.array([obj.update(*a) for a in zip(t, z, v, strict=True)])
+    assert obj.frames_skipped == lost.sum()
+    start = np.flatnonzero((t >= t0) & ~lost)[0]
+    ready = t - t[start] >= 0.005
+    assert np.all(out[~ready] == prior)
+    err = np.abs(out[ready] - XI) / abs(XI)
+    assert err[1:].max() <= 1e-10, err.max()
+
+
+def test_periodic_restarts_stay_exact():
+    t, z, v, _ = _linear_motion(200, seed=1, gaps=False)
+    obj = AlgebraicIdentifier(delta=0.004, prior=-400.0, reset="periodic", reset_window=0.05)
+    out = np.array([obj.update(*a) for a in zip(t, z, v, strict=True)])
+    # A window restarts at the first frame at least reset_window after its own start.
+    starts, k = [0], 0
+    while True:
+        later = np.flatnonzero(t >= t[k] + 0.05 - 1e-12)
+        if not later.size:
+            break
+        k = later[0]
+        starts.append(k)
+    assert obj.resets == len(starts) - 1 >= 3
+    err = np.abs(out - XI) / abs(XI)
+    assert err[t >= 0.004 + t[1]].max() <= 1e-10  # held, then the new window's
+
+
+def test_restart_holds_then_identifies_again():
+    t, z, v, _ = _linear_motion(80, seed=2, gaps=False)
+    obj = AlgebraicIdentifier(delta=0.005, prior=-400.0)
+    for a in zip(t[:40], z[:40], v[:40], strict=True):
+        before = obj.update(*a)
+    assert abs(before - XI) <= 1e-10 * abs(XI)
+    obj.restart()
+    assert obj.resets == 1
+    out = np.array([obj.update(*a) for a in zip(t[40:], z[40:], v[40:], strict=True)])
+    filling = t[40:] - t[40] < 0.005
+    assert np.all(out[filling] == before) and filling.sum() >= 2
+    assert np.abs(out[~filling] - XI).max() <= 1e-10 * abs(XI)
+
+
+def test_reset_replays_from_the_start(run):
+    sc, res = run
+    xm, vel, _ = _estimator_inputs(res)
+    objs = [
+        AlgebraicIdentifier(prior=sc.identifier.prior, reset="residual", noise_px=NOISE),
+        RLSEstimator(sc.camera.frame_period, prior=sc.identifier.prior),
+    ]
+    for obj in objs:
+        first = _drive(obj, res.time, xm, vel)
+        obj.reset()
+        assert (obj.frames, obj.frames_skipped, obj.estimate) == (0, 0, sc.identifier.prior)
+        np.testing.assert_array_equal(_drive(obj, res.time, xm, vel), first)
+    law = PILaw(10.0, 25.0, 0.001)
+    a = [law.update(0.001 * k, 1 + 1j * k, 0j, 0j, -400.0) for k in range(5)]
+    law.reset()
+    assert law.command == 0
+    assert [law.update(0.001 * k, 1 + 1j * k, 0j, 0j, -400.0) for k in range(5)] == a
+
+
+# ----------------------------------------------------------------------------- bad input
+@pytest.mark.parametrize(
+    ("make", "error", "name"),
+    [
+        (lambda: AlgebraicIdentifier(delta=-1.0), ValueError, "delta"),
+        (lambda: AlgebraicIdentifier(delta="3 ms"), TypeError, "delta"),
+        (lambda: AlgebraicIdentifier(form="least-squares"), ValueError, "form"),
+        (lambda: AlgebraicIdentifier(prior=0), ValueError, "prior"),
+        (lambda: AlgebraicIdentifier(prior="-400"), TypeError, "prior"),
+        (lambda: AlgebraicIdentifier(prior=-1e-9j), ValueError, "prior"),
+        (lambda: AlgebraicIdentifier(reset="sometimes"), ValueError, "reset"),
+        (lambda: AlgebraicIdentifier(noise_px=-0.5), ValueError, "noise_px"),
+        (lambda: AlgebraicIdentifier(z_ref=(1.0,)), TypeError, "z_ref"),
+        (lambda: LeastSquares(reset_window=0), ValueError, "reset_window"),
+        (lambda: GradientEstimator(0.0), ValueError, "dt"),
+        (lambda: GradientEstimator(None), TypeError, "dt"),
+        (lambda: GradientEstimator(0.001, gain=-1.0), ValueError, "gain"),
+        (lambda: RLSEstimator(0.001, forgetting=2.0), ValueError, "forgetting"),
+        (lambda: PILaw(-1.0, 25.0, 0.001), ValueError, "k1"),
+        (lambda: PILaw(10.0, "x", 0.001), TypeError, "k0"),
+        (lambda: PILaw(10.0, 25.0, float("nan")), ValueError, "dt"),
+    ],
+)
+def test_bad_arguments_are_refused_by_name(make, error, name):
+    with pytest.raises(error) as err:
+        make()
+    msg = str(err.value)
+    assert msg.startswith(f"{name}") and "\n" not in msg, msg
+
+
+@pytest.mark.parametrize(
+    ("args", "error", "name"),
+    [
+        ((0.001, 1 + 1j, 0j), ValueError, "t"),  # not later than the previous frame
+        (("now", 1 + 1j, 0j), TypeError, "t"),
+        ((0.003, "1+1j", 0j), TypeError, "xs"),
+        ((0.003, (1.0, 2.0, 3.0), 0j), TypeError, "xs"),
+        ((0.003, 1 + 1j, (1.0,)), TypeError, "vel"),
+        ((0.003, 1 + 1j, complex("nan")), ValueError, "vel"),
+    ],
+)
+def test_bad_frames_are_refused_by_name(args, error, name):
+    obj = AlgebraicIdentifier()
+    obj.update(0.002, 1 + 1j, 0j)
+    with pytest.raises(error) as err:
+        obj.update(*args)
+    msg = str(err.value)
+    assert msg.startswith(f"{name}:") and "\n" not in msg, msg
+    assert obj.frames == 1  # a refused frame leaves no trace
+    obj.update(0.003, 2 + 1j, 0.1j)
+    assert obj.frames == 2
+
+
+@pytest.mark.parametrize("name", ["xsd", "dxsd", "xi"])
+def test_bad_law_inputs_are_refused_by_name(name):
+    law = PILaw(10.0, 25.0, 0.001)
+    args = {"xs": 1 + 1j, "xsd": 0j, "dxsd": 0j, "xi": -400 + 0j}
+    args[name] = float("inf") + 0j
+    with pytest.raises(ValueError, match=f"^{name}:"):
+        law.update(0.0, **args)
+    args[name] = None
+    with pytest.raises(TypeError, match=f"^{name}:"):
+        law.update(0.0, **args)
+
+
+def test_docs_example_runs():
+    from pathlib import Path
+
+    text = (Path(__file__).resolve().parents[1] / "docs" / "realtime.md").read_text()
+    (block,) = re.findall(r"```python\n(.*?)```", text, flags=re.S)
+    env: dict = {}
+    exec(compile(block, "docs/realtime.md", "exec"), env)
+    xi, w = env["xi"], env["w"]
+    assert env["ident"].frames_skipped > 100
+    assert abs(env["xi_hat"] - xi) <= 1e-10 * abs(xi)
+    # With xi known, e'' + 10 e' + 25 e = 0: e(t) = e0 (1 - 5 t) exp(-5 t), 14 e0 exp(-15)
+    # at 3 s; the prior's first 3 ms, the frames and the lost ones add a few times that.
+    e0 = abs(xi * (0.1 + 0.2j) + env["beta"] - env["target"])
+    assert abs(xi * w + env["beta"] - env["target"]) < 10 * 14 * e0 * np.exp(-15.0)
