@@ -351,8 +351,21 @@ def _set(obj, name, value):
 class CameraJump:
     """The camera is bumped at ``at`` (s) and keeps the new values from then on.
 
-    Any of ``theta_deg``, ``scale``, ``depth``, ``optical_axis`` (``None``: unchanged);
-    each jump starts from the camera as the previous one left it.
+    Each jump starts from the camera as the previous one left it.
+
+    Parameters
+    ----------
+    at : float
+        Time of the jump (s), inside the run.
+    theta_deg, scale, depth : float, optional
+        New rotation (degrees), scale (px/m) and depth (m); ``None``: unchanged.
+    optical_axis : (float, float), optional
+        New optical-axis point (m); ``None``: unchanged.
+
+    Examples
+    --------
+    >>> CameraSpec(jump=[{"at": 3.0, "theta_deg": 60.0}]).jump[0].changes()
+    {'theta_deg': 60.0}
     """
 
     at: float
@@ -419,6 +432,40 @@ class CameraSpec:
     ``theta_deg``, ``optical_axis``, ``image_center``) or ``alpha``,
     ``theta_deg``, ``beta`` directly.  ``alpha = scale * h``,
     ``h = focal_length / (focal_length - depth) < 0``.
+
+    Parameters
+    ----------
+    scale : float
+        ``alpha0`` (px/m), > 0 (``docs/errata.md`` 3).
+    focal_length : float
+        ``lambda`` (m), > 0.
+    depth : float
+        ``z`` (m), the camera's height above the plane; more than ``focal_length``.
+    theta_deg : float
+        Rotation about the optical axis (degrees).
+    optical_axis : (float, float)
+        ``O_R`` (m), where the optical axis meets the plane, in the robot frame.
+    image_center : (float, float)
+        ``C`` (px).
+    alpha : float, optional
+        ``alpha`` (px/m), < 0, in place of the physical parameters.
+    beta : (float, float), optional
+        ``beta`` (px), with ``alpha``; zero when omitted.
+    frame_rate : float, optional
+        Frames per second: a sampled camera, and a sampled loop
+        (``docs/scenario.md``, "A real camera"); ``None`` is the continuous camera.
+    latency_frames : int
+        Frames between taking a frame and delivering it.
+    noise_px : float
+        Standard deviation of Gaussian pixel noise per axis (px).
+    quantize : bool
+        Round the delivered point to whole pixels.
+    drop_rate : float
+        Probability in [0, 1) that a frame is lost.
+    seed : int
+        Seed of the noise and the lost frames.
+    jump : sequence of CameraJump or mappings
+        Camera jumps (``[[camera.jump]]``), at increasing times.
     """
 
     scale: float = 75_000.0
@@ -567,6 +614,14 @@ class CameraSpec:
             out.append((j.at, dataclasses.replace(out[-1][1], **j.changes())))
         return out
 
+    def xi_at(self, t) -> np.ndarray:
+        """The true ``xi`` in force at each time of ``t`` (after the jumps before it)."""
+        t = np.asarray(t, dtype=float)
+        out = np.full(t.shape, self.segments()[0][1].xi, dtype=complex)
+        for at, cam in self.segments()[1:]:
+            out[t >= at] = cam.xi
+        return out
+
     @property
     def theta(self) -> float:
         """Rotation about the optical axis (rad)."""
@@ -599,6 +654,21 @@ class ArmSpec:
     For other link lengths, unset values default to ``com_lengths = l/2``,
     ``masses = 1 kg``, ``inertias = m l^2 / 12``; ``q0`` must then be given
     unless the arm has two links.
+
+    Parameters
+    ----------
+    link_lengths : sequence of float
+        Link lengths (m), two or more.
+    com_lengths : sequence of float, optional
+        Distance of each link's centre of mass from its joint (m).
+    masses : sequence of float, optional
+        Link masses (kg).
+    inertias : sequence of float, optional
+        Link inertias about their centres of mass (kg m^2).
+    q0 : sequence of float, optional
+        Initial joint angles (rad), not a singular configuration.
+    dq0 : sequence of float, optional
+        Initial joint velocities (rad/s); zero when omitted.
     """
 
     link_lengths: tuple[float, ...] = _PAPER_LENGTHS
@@ -678,6 +748,19 @@ class ReferenceSpec:
     imaged by the true camera; ``frame = 'screen'``: in pixels on the screen
     (then both must be given).  ``circle``: ``center + radius (cos wt, sin wt)``;
     ``lemniscate``: ``center + radius (sin wt, sin wt cos wt)``; ``w = 2 pi / period``.
+
+    Parameters
+    ----------
+    shape : {'circle', 'lemniscate', 'point'}
+        The path.
+    frame : {'task', 'screen'}
+        Where ``center`` and ``radius`` are given.
+    center : (float, float), optional
+        Centre of the path (m, or px in the screen frame).
+    radius : float, optional
+        Radius of the path (m, or px in the screen frame).
+    period : float
+        Time of one lap (s).
     """
 
     shape: str = "circle"
@@ -726,6 +809,21 @@ class ControllerSpec:
     ``tau = J^T P^T transpose_kp (xsd - xs) - transpose_kv dq``, ``P`` the
     rotation of ``xi0 / |xi0|``; it needs the angle between ``xi`` and ``xi0``
     below 90 degrees.
+
+    Parameters
+    ----------
+    law : str
+        A registered law (:func:`visctrl.get_law`): ``'algebraic-pi'``,
+        ``'calibrated-pi'``, ``'nominal-pi'``, ``'transpose-jacobian'`` or one
+        of :func:`visctrl.register_law`.
+    k1, k0 : (float, float)
+        Diagonals of ``K1`` (1/s, > 0) and ``K0`` (1/s^2, >= 0).
+    transpose_gain : float
+        ``k`` of the kinematic transpose law (rad/(s m px)).
+    transpose_kp : (float, float)
+        ``Kp`` of the dynamic transpose law (N m/(m px)).
+    transpose_kv : sequence of float
+        ``Kv`` of the dynamic transpose law, one per joint (N m s/rad).
     """
 
     law: str = "algebraic-pi"
@@ -749,28 +847,47 @@ class ControllerSpec:
 class IdentifierSpec:
     """Estimator of ``xi`` (paper §4, ``docs/design.md`` §2; ``docs/estimators.md``).
 
-    ``form``: ``paper`` and ``double-integral`` (the algebraic identifier),
-    ``least-squares`` (of ``z`` on ``int v``), ``gradient`` and ``rls`` (on
-    swapping filters).  ``t0``: start of the estimation (s); ``delta``: time
-    after ``t0`` before an algebraic or least-squares estimate replaces the
-    prior ``prior_alpha exp(j prior_theta)`` (the adaptive ones start from the
-    prior); ``guard``: a ratio estimate is held while its denominator is below
-    ``guard`` times its scale (0 switches the guard off); ``hold_rate`` (1/s):
-    bandwidth at which the held value tracks the estimate; ``velocity``:
-    ``measured`` feeds ``vel = J(q) dq``, ``command`` feeds the command ``u``.
-    Adaptive forms: ``filter_rate`` (1/s), the swapping filters' pole;
-    ``gain`` (1/s), the normalized-gradient rate; ``normalization`` (m^2);
-    ``forgetting`` in (0, 1], the weight RLS keeps of data one second old;
-    ``p0`` (1/(m^2 s)), RLS's initial gain.
-
-    Sampled cameras only (``camera.frame_rate``), windowed estimators
-    (``paper``, ``double-integral``, ``least-squares``): ``reset`` restarts
-    the estimate's window, ``periodic`` every ``reset_window`` seconds,
-    ``residual`` when the prediction of the frames by the identified model
-    ``z = c + xi w`` misses by more than ``reset_threshold`` times the
-    measurement's noise level for a few frames running (tested once a window
-    is ``reset_window`` old); the last good estimate is held while the new
-    window fills (``delta``).
+    Parameters
+    ----------
+    form : str
+        ``paper`` and ``double-integral`` (the algebraic identifier),
+        ``least-squares`` (of ``z`` on ``int v``), ``gradient`` and ``rls`` (on
+        swapping filters), or one of :func:`visctrl.register_estimator`.
+    t0 : float
+        Start of the estimation (s).
+    delta : float
+        Time after ``t0`` before an algebraic or least-squares estimate
+        replaces the prior (the adaptive ones start from the prior).
+    prior_alpha, prior_theta_deg : float
+        The prior ``xi0 = prior_alpha exp(j prior_theta)`` (px/m, < 0; degrees).
+    guard : float
+        A ratio estimate is held while its denominator is below ``guard``
+        times its scale (0 switches the guard off).
+    hold_rate : float
+        Bandwidth at which the held value tracks the estimate (1/s).
+    velocity : {'measured', 'command'}
+        ``measured`` feeds ``vel = J(q) dq``, ``command`` feeds the command ``u``.
+    filter_rate : float
+        Adaptive forms: the swapping filters' pole (1/s).
+    gain, normalization : float
+        Normalized gradient: its rate (1/s) and normalization (m^2).
+    forgetting : float
+        RLS: in (0, 1], the weight kept of data one second old.
+    p0 : float
+        RLS: the initial gain (1/(m^2 s)).
+    reset : {'never', 'periodic', 'residual'}
+        Sampled cameras only (``camera.frame_rate``), windowed estimators
+        (``paper``, ``double-integral``, ``least-squares``): restart the
+        estimate's window every ``reset_window`` seconds (``periodic``), or when
+        the frames' residual against the identified model ``z = c + xi w``
+        exceeds ``reset_threshold`` noise levels for a few frames running
+        (``residual``, tested once a window is ``reset_window`` old).  The last
+        good estimate is held until the new window is ``delta`` old.
+    reset_window : float
+        The period (``periodic``) or the age before a window is tested
+        (``residual``), in s.
+    reset_threshold : float
+        ``residual``: the threshold in noise levels (``noise_px``, rounding).
     """
 
     form: str = "paper"
@@ -833,7 +950,13 @@ class IdentifierSpec:
 class RobotSpec:
     """Robot model: ``kinematic`` (``dq = J^-1 u``) or ``dynamic`` under the joint PD.
 
-    ``kp``, ``kv``: joint PD gains, one per joint (defaults: the paper's two-link values).
+    Parameters
+    ----------
+    model : {'kinematic', 'dynamic'}
+        The arm's model.
+    kp, kv : sequence of float
+        Joint PD gains, one per joint (N m/rad, N m s/rad; defaults: the
+        paper's two-link values).
     """
 
     model: str = "kinematic"
@@ -861,6 +984,21 @@ class SimulationSpec:
     loop with fixed-step RK4, ``substeps`` steps per output step ``dt``
     (default: as many as the loop's fastest mode needs, from CasADi's Jacobian
     at the start).
+
+    Parameters
+    ----------
+    duration : float
+        Length of the run (s), a whole number of output steps.
+    dt : float
+        Output step (s).
+    method : str
+        ``'auto'`` or a ``scipy.integrate.solve_ivp`` method.
+    rtol, atol : float
+        Tolerances of the adaptive integrators.
+    backend : {'control', 'fused', 'compiled'}
+        How the loop is run (``docs/backends.md``).
+    substeps : int, optional
+        Compiled back end: RK4 steps per output step.
     """
 
     duration: float = 6.0
@@ -926,6 +1064,19 @@ _SECTIONS = {
 @dataclass(frozen=True)
 class Scenario:
     """A whole visual-servoing problem.
+
+    Parameters
+    ----------
+    camera : CameraSpec
+    arm : ArmSpec
+    reference : ReferenceSpec
+    controller : ControllerSpec
+    identifier : IdentifierSpec
+    robot : RobotSpec
+    simulation : SimulationSpec
+        The sections of a scenario file, each checked on construction and
+        again together (sizes per joint, the reference within reach, the
+        switch times inside the run).
 
     Examples
     --------
@@ -1000,13 +1151,6 @@ class Scenario:
                 f"{idn.form!r} has none"
             )
         T = cam.frame_period
-        default_dt = {f.name: f.default for f in dataclasses.fields(SimulationSpec)}["dt"]
-        if sim.dt != default_dt and not math.isclose(sim.dt, T, rel_tol=1e-9):
-            raise ScenarioError(
-                f"simulation.dt: a sampled loop puts out one value per frame "
-                f"(camera.frame_rate = {cam.frame_rate:g} Hz, a frame every {T:g} s); "
-                f"leave simulation.dt out"
-            )
         frames = sim.duration / T
         if abs(frames - round(frames)) > 1e-6 * max(1.0, frames):
             raise ScenarioError(
@@ -1018,7 +1162,7 @@ class Scenario:
                 f"camera.frame_rate: {round(frames):.3g} frames, more than "
                 f"{limits().max_steps:.3g} ({_raise_hint('max_steps')})"
             )
-        if sim.dt != T:
+        if sim.dt != T:  # the output step of a sampled loop is its frame period
             _set(self, "simulation", dataclasses.replace(sim, dt=T))
 
     def _check_sizes(self):
@@ -1068,6 +1212,8 @@ class Scenario:
         The compiled integrator decides the law at the start of each step, so a
         switch between two step boundaries would be moved to the next one.
         """
+        if self.camera.sampled:  # frames are exact maps, decided at each frame
+            return
         # Automatic sub-steps are a whole number per output step, so the output
         # step's grid is theirs too.
         h = self.simulation.dt / (self.simulation.substeps or 1)
@@ -1134,7 +1280,7 @@ class Scenario:
             self.camera.frame_rate,
             self.camera.latency_frames,
             len(self.camera.jump),
-            self.identifier.reset != "never",
+            self.identifier.reset,
         )
 
     @classmethod
@@ -1160,6 +1306,7 @@ class Scenario:
                     raise ScenarioError(f"{name}.{key}: unknown key")
             if name == "camera":
                 _check_camera_keys(table)
+                _check_frame_step(table, data.get("simulation"))
             kwargs = {k: tuple(v) if isinstance(v, list) else v for k, v in table.items()}
             try:
                 sections[name] = spec(**kwargs)
@@ -1191,6 +1338,21 @@ _CAMERA_PHYSICAL = {"scale", "focal_length", "depth", "optical_axis", "image_cen
 _CAMERA_DIRECT = {"alpha", "beta"}
 
 
+def _check_frame_step(camera: Mapping[str, Any], simulation: Any):
+    # A sampled loop puts out one value per frame: a step written beside a
+    # frame rate must be its period.
+    if not isinstance(simulation, Mapping) or "dt" not in simulation:
+        return
+    rate, dt = camera.get("frame_rate"), simulation["dt"]
+    if rate is None or not all(isinstance(v, (int, float)) for v in (rate, dt)) or rate <= 0:
+        return
+    if not math.isclose(float(dt) * float(rate), 1.0, rel_tol=1e-9):
+        raise ScenarioError(
+            f"simulation.dt: a sampled loop puts out one value per frame (camera.frame_rate "
+            f"= {rate:g} Hz, a frame every {1 / rate:g} s); leave simulation.dt out"
+        )
+
+
 def _check_camera_keys(table: Mapping[str, Any]):
     phys = _CAMERA_PHYSICAL & set(table)
     direct = _CAMERA_DIRECT & set(table)
@@ -1209,6 +1371,15 @@ def load_scenario(path: str | os.PathLike) -> Scenario:
     The file must be a regular file of at most ``limits().max_file_bytes``
     (1 MiB), its tables and lists nested at most ``limits().max_depth`` deep
     (:class:`Limits`).
+
+    Parameters
+    ----------
+    path : str or path-like
+        The TOML file.
+
+    Returns
+    -------
+    Scenario
 
     Raises
     ------
