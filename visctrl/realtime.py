@@ -8,13 +8,13 @@ The work per frame is fixed (O(1)) and no array is allocated.  An object
 serves one loop: its arrays are not shared between threads.
 
 - :class:`AlgebraicIdentifier` (forms ``paper`` and ``double-integral``) and
-  :class:`LeastSquares` are :func:`visctrl.sampled.sampled_identifier`: exact
+  :class:`LeastSquares` are :func:`visctrl.sampled_identifier`: exact
   under a velocity held between frames, for any intervals between frames
   (the identifier keeps the time of the previous frame);
 - :class:`GradientEstimator` and :class:`RLSEstimator` are their continuous
   blocks with the inputs held over each frame of a fixed period ``dt``, as in
-  a sampled loop (:func:`visctrl.loops.sampled_estimator`);
-- :class:`PILaw` is :func:`visctrl.controllers.pi_controller` discretised with
+  a sampled loop (:func:`visctrl.sampled_estimator`);
+- :class:`PILaw` is :func:`visctrl.pi_controller` discretised with
   its inputs held over ``dt``; it holds its command on a lost frame.
 
 A frame that did not arrive is given as ``None`` or NaN: the estimators
@@ -387,7 +387,7 @@ class AlgebraicIdentifier(_Windowed):
     """The algebraic identifier of ``xi``, one frame at a time (paper §4).
 
     The exact discrete identifier of a sampled loop
-    (:func:`visctrl.sampled.sampled_identifier`) with no latency: each frame
+    (:func:`visctrl.sampled_identifier`) with no latency: each frame
     is taken at the time given to :meth:`update`, with the velocity held since
     the previous one, so frames need not be evenly spaced.  Under a held
     velocity the end point moves linearly between frames and the estimate is
@@ -461,11 +461,15 @@ class AlgebraicIdentifier(_Windowed):
 class LeastSquares(_Windowed):
     """Least squares of the frames on the integrated velocity, one frame at a time.
 
-    The ``least-squares`` form of :func:`visctrl.sampled.sampled_identifier`:
+    The ``least-squares`` form of :func:`visctrl.sampled_identifier`:
     ``z = c + xi w`` fitted to the frames, ``w`` the end point's displacement
     under the held velocities; exact without noise from ``t0 + delta`` on,
-    and the efficient estimator under white pixel noise.  The parameters are
-    :class:`AlgebraicIdentifier`'s.
+    and the efficient estimator under white pixel noise.
+
+    Parameters
+    ----------
+    t0, delta, prior, guard, reset, reset_window, reset_threshold, noise_px, z_ref
+        As for :class:`AlgebraicIdentifier`.
 
     Examples
     --------
@@ -532,14 +536,14 @@ class _Adaptive(_Estimator):
         x0 = block.x0.copy()
         for label, value in (("xi_0", prior.real), ("xi_1", prior.imag)):
             x0[block.states.index(label)] = value
-        super().__init__(block, block.p_values, x0, ("hold_xi[0]", "hold_xi[1]"), z_ref)
+        super().__init__(block, block.p_values, x0, ("hold_xi_0", "hold_xi_1"), z_ref)
         self.dt = dt
 
 
 class GradientEstimator(_Adaptive):
     """The normalized-gradient estimator of ``xi``, one frame of ``dt`` at a time.
 
-    Its continuous block (:func:`visctrl.estimators.gradient_estimator`) with
+    Its continuous block (:func:`visctrl.gradient_estimator`) with
     the frame's measurement and velocity held over the next ``dt``, integrated
     by RK4 (sub-steps of at most 1 ms), as in a sampled loop: frames are taken
     to come every ``dt``.  The estimate is held over a lost frame.
@@ -593,7 +597,7 @@ class GradientEstimator(_Adaptive):
 class RLSEstimator(_Adaptive):
     """Recursive least squares with forgetting, one frame of ``dt`` at a time.
 
-    Its continuous block (:func:`visctrl.estimators.rls_estimator`) with the
+    Its continuous block (:func:`visctrl.rls_estimator`) with the
     inputs held over each frame, like :class:`GradientEstimator`.
 
     Parameters
@@ -657,7 +661,7 @@ def _gains(name: str, value) -> tuple[float, float]:
 class PILaw(_Realtime):
     """The certainty-equivalence PI law of eq. (12), one frame of ``dt`` at a time.
 
-    :func:`visctrl.controllers.pi_controller` with its inputs held over each
+    :func:`visctrl.pi_controller` with its inputs held over each
     frame (the discrete law of a sampled loop):
     ``u_k = (dxsd_k - K1 e_k - K0 I_k) / xi_k`` with ``e_k = xs_k - xsd_k``
     and ``I_{k+1} = I_k + dt e_k``.  On a frame that did not arrive the
@@ -686,7 +690,7 @@ class PILaw(_Realtime):
         spec = _spec(lambda: ControllerSpec(k1=k1, k0=k0))
         sys = pi_controller(spec)
         block = discretise(block_of(sys), dt, substeps=1, rename={"xs": "xm"}, measured="xm")
-        super().__init__(block, block.p_values, block.x0, ("hold_u[0]", "hold_u[1]"), None)
+        super().__init__(block, block.p_values, block.x0, ("hold_u_0", "hold_u_1"), None)
         self.dt = dt
 
     @property
