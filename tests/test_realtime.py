@@ -352,3 +352,33 @@ def test_docs_example_runs():
     # at 3 s; the prior's first 3 ms, the frames and the lost ones add a few times that.
     e0 = abs(xi * (0.1 + 0.2j) + env["beta"] - env["target"])
     assert abs(xi * w + env["beta"] - env["target"]) < 10 * 14 * e0 * np.exp(-15.0)
+
+
+@pytest.mark.parametrize("how", ["copy", "deepcopy", "pickle"])
+def test_a_copy_goes_on_alone_from_the_same_state(run, how):
+    import copy
+    import pickle
+
+    sc, res = run
+    xm, vel, _ = _estimator_inputs(res)
+    half = res.time.size // 2
+    objs = [
+        AlgebraicIdentifier(prior=sc.identifier.prior, reset="residual", noise_px=NOISE),
+        GradientEstimator(sc.camera.frame_period, prior=sc.identifier.prior, gain=200.0),
+    ]
+    for obj in objs:
+        _drive(obj, res.time[:half], xm[:half], vel[:half])
+        twin = {
+            "copy": copy.copy,
+            "deepcopy": copy.deepcopy,
+            "pickle": lambda o: pickle.loads(pickle.dumps(o)),
+        }[how](obj)
+        assert (twin.frames, twin.frames_skipped, twin.estimate) == (
+            obj.frames,
+            obj.frames_skipped,
+            obj.estimate,
+        )
+        rest = (res.time[half:], xm[half:], vel[half:])
+        a = _drive(obj, *rest)
+        assert twin.frames == half  # the original's frames did not reach the copy
+        np.testing.assert_array_equal(_drive(twin, *rest), a)

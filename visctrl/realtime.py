@@ -27,6 +27,7 @@ from __future__ import annotations
 
 import cmath
 import dataclasses
+import functools
 import math
 from collections.abc import Callable
 
@@ -180,8 +181,33 @@ class _Frames:
         self.k = 0
 
 
+def _remember(init):
+    """Keep a public constructor's arguments: a copy or a pickle is built anew from them."""
+
+    @functools.wraps(init)
+    def wrapper(self, *args, **kwargs):
+        init(self, *args, **kwargs)
+        self._given = (args, kwargs)
+
+    return wrapper
+
+
+def _rebuilt(cls, args, kwargs, state):
+    obj = cls(*args, **kwargs)
+    f = obj._frames
+    np.asarray(f.x[0])[:] = state["x"]  # views of the buffers' arrays
+    np.asarray(f.p)[:] = state["p"]
+    for key in ("_last", "_z_pending", "_count", "_skipped"):
+        setattr(obj, key, state[key])
+    return obj
+
+
 class _Realtime:
-    """What the per-frame objects share: the frames, the clock, the counters."""
+    """What the per-frame objects share: the frames, the clock, the counters.
+
+    A copy (``copy.copy``, ``copy.deepcopy``) or a pickle is a new object in
+    the same state, with buffers of its own.
+    """
 
     def __init__(self, block: Block, p, x0, held: tuple[str, str], z_ref):
         self._block = block
@@ -202,6 +228,14 @@ class _Realtime:
         self._z_pending = self._z_at is not None and not self._z_given
         self._count = 0
         self._skipped = 0
+
+    def __reduce__(self):
+        f = self._frames
+        state = {"x": np.array(f.x[f.k]), "p": np.array(f.p)}
+        state.update({key: getattr(self, key) for key in ("_last", "_z_pending", "_count")})
+        state["_skipped"] = self._skipped
+        args, kwargs = self._given
+        return (_rebuilt, (type(self), args, kwargs, state))
 
     @property
     def frames(self) -> int:
@@ -414,7 +448,9 @@ class AlgebraicIdentifier(_Windowed):
     reset_window, reset_threshold : float
         See ``reset``.
     noise_px : float
-        The measurement's standard deviation per axis (px), for ``residual``.
+        The measurement's standard deviation per axis (px), rounding
+        included, for ``residual``: with 0 the threshold is that of a
+        noise-free camera (``reset_threshold`` times 1e-3 px).
     z_ref : complex or pair, optional
         Constant taken off the measurements in the sums (px), for rounding;
         by default the first frame that arrives.
@@ -435,6 +471,7 @@ class AlgebraicIdentifier(_Windowed):
     (True, 1)
     """
 
+    @_remember
     def __init__(
         self,
         t0: float = _ID["t0"],
@@ -483,6 +520,7 @@ class LeastSquares(_Windowed):
     True
     """
 
+    @_remember
     def __init__(
         self,
         t0: float = _ID["t0"],
@@ -572,6 +610,7 @@ class GradientEstimator(_Adaptive):
     (0.001, 1)
     """
 
+    @_remember
     def __init__(
         self,
         dt: float,
@@ -624,6 +663,7 @@ class RLSEstimator(_Adaptive):
     ((-400-100j), 1)
     """
 
+    @_remember
     def __init__(
         self,
         dt: float,
@@ -684,6 +724,7 @@ class PILaw(_Realtime):
     ((0.025+0j), 1)
     """
 
+    @_remember
     def __init__(self, k1, k0, dt: float):
         k1, k0 = _gains("k1", k1), _gains("k0", k0)
         dt = _period(dt)
