@@ -8,8 +8,11 @@ recurrence, and the back ends, which iterate the same frame maps, agree.
 from __future__ import annotations
 
 import copy
+import csv
+import json
 import math
 import pickle
+from pathlib import Path
 
 import control as ct
 import numpy as np
@@ -277,3 +280,32 @@ def test_sampled_step_is_the_frame_period():
     assert s.simulation.dt == 0.01
     assert s.replace(camera={"frame_rate": 50.0}).simulation.dt == 0.02
     assert CameraSpec(frame_rate=100.0).frame_period == 0.01
+
+
+def _sampled_file(tmp_path, duration=0.2):
+    text = Path("examples/real_camera.toml").read_text()
+    text += f"\n[simulation]\nduration = {duration}\n"
+    path = tmp_path / "real.toml"
+    path.write_text(text)
+    return path
+
+
+def test_command_line_takes_sampled_scenarios(tmp_path):
+    from visctrl.cli import main
+
+    f = _sampled_file(tmp_path)
+    out = tmp_path / "sim"
+    assert main(["simulate", str(f), "--out", str(out), "--no-figures"]) == 0
+    with open(out / "signals.csv") as fh:
+        header = next(csv.reader(fh))
+    assert {"xs[0]", "xm[0]", "frame[0]"} <= set(header)
+    metrics = json.loads((out / "metrics.json").read_text())
+    assert metrics["frames"] == 201 and metrics["frames_dropped"] >= 0
+    sweep = tmp_path / "sweep"
+    assert main(["sweep", str(f), "--theta", "0:90:45", "--out", str(sweep), "--no-figures"]) == 0
+    rows = list(csv.DictReader(open(sweep / "runs.csv")))
+    assert len(rows) == 3 and all(r["error"] == "" for r in rows)
+    comp = tmp_path / "compare"
+    assert main(["compare", str(f), "--out", str(comp), "--no-figures"]) == 0
+    table = list(csv.DictReader(open(comp / "comparison.csv")))
+    assert len(table) == 8 and all(r["failed"] == "" and r["err_final"] for r in table)
