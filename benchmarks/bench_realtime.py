@@ -115,7 +115,7 @@ def main(argv=None) -> None:
     parser.add_argument("--frames", type=int, default=20_000, help="frames per pass of 1")
     parser.add_argument("--passes", type=int, default=20, help="passes of 1 (best kept)")
     parser.add_argument("--repeats", type=int, default=3, help="runs of 2 (best kept)")
-    parser.add_argument("--duration", type=float, default=1.0, help="simulated time of 2 (s)")
+    parser.add_argument("--duration", type=float, default=5.0, help="simulated time of 2 (s)")
     args = parser.parse_args(argv)
     if args.frames < 1:
         parser.error("--frames must be at least 1")
