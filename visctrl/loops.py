@@ -256,10 +256,10 @@ def sampled_estimator(scenario: Scenario) -> ct.NonlinearIOSystem:
     """The estimator block of a sampled scenario's loop: ``xm, vel, frame -> xi`` once a frame.
 
     The exact discrete identifier for the windowed forms
-    (:func:`visctrl.sampled.sampled_identifier`); any other estimator's
+    (:func:`visctrl.sampled_identifier`); any other estimator's
     continuous block with its inputs held over each frame, its velocity
     delayed with the frames, and its estimate held over lost frames
-    (:func:`visctrl.sampled.discretise`).
+    (:func:`visctrl.discretise`).
 
     Examples
     --------

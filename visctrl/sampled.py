@@ -505,7 +505,7 @@ def sampled_identifier(
     Resets (``spec.reset``) restart the window; the last good estimate is held
     until the new window is ``delta`` old.  ``residual``: the frames' residual
     against the identified model, ``z - z_first - xi_hat w``, is
-    beyond ``reset_threshold`` times the noise level for :data:`RESET_FRAMES`
+    beyond ``reset_threshold`` times the noise level for ``RESET_FRAMES`` (3)
     frames running, tested once the window is ``reset_window`` old.
 
     Parameters

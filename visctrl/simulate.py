@@ -441,7 +441,7 @@ def simulate(
     inputs : dict, optional
         A sampled loop's input signals by label (``noise[0]``, ``noise[1]``,
         ``drop[0]``), one value per frame, in place of those drawn from
-        ``camera.seed`` (:func:`visctrl.sampled.camera_inputs`).
+        ``camera.seed`` (``visctrl.sampled.camera_inputs``).
 
     Raises
     ------
