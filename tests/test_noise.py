@@ -99,7 +99,7 @@ def test_the_same_seed_gives_the_same_study():
     np.testing.assert_array_equal(a.bound, c.bound)
 
 
-@pytest.mark.parametrize(("form", "latency"), [("rls", 0), ("paper", 2)])
+@pytest.mark.parametrize(("form", "latency"), [("rls", 0), ("rls", 1), ("paper", 2)])
 def test_without_noise_the_blocks_repeat_the_loop(form, latency):
     # The study's open-loop block, fed the loop's own frames (late by the
     # latency, the velocity delayed with them), puts out what the loop's
