@@ -23,7 +23,7 @@ import visctrl as vc
 from visctrl.loops import frame_substeps, sampled_estimator
 from visctrl.metrics import tracking_error, xi_error
 from visctrl.sampled import camera_inputs, discretise, sampled_camera
-from visctrl.scenario import CameraSpec, ScenarioError
+from visctrl.scenario import BACKENDS, CameraSpec, ScenarioError
 
 # Gains slow enough for 30 Hz with two frames of latency (T K1 = 0.1).
 SLOW = {"k1": (3.0, 3.0), "k0": (2.0, 2.0)}
@@ -263,6 +263,12 @@ def test_dynamic_sampled_loop_agrees_between_back_ends():
         ({"frame_rate": 100.0}, {"reset": "sometimes"}, "identifier.reset: unknown value"),
         ({"frame_rate": 100.0}, {"reset": "residual", "form": "rls"}, "identifier.reset"),
         ({"frame_rate": 100.0}, {"reset_threshold": -1.0}, "identifier.reset_threshold"),
+        (
+            {"frame_rate": 1000.0},
+            {"reset": "periodic", "reset_window": 0.002},
+            "identifier.reset_window: 0.002 s leaves a window no time",
+        ),
+        ({"frame_rate": 1.0, "latency_frames": 6}, {}, "camera.latency_frames: 6 frames"),
     ],
 )
 def test_bad_sampled_keys_name_the_key(camera, identifier, match):
@@ -309,3 +315,62 @@ def test_command_line_takes_sampled_scenarios(tmp_path):
     assert main(["compare", str(f), "--out", str(comp), "--no-figures"]) == 0
     table = list(csv.DictReader(open(comp / "comparison.csv")))
     assert len(table) == 8 and all(r["failed"] == "" and r["err_final"] for r in table)
+
+
+def test_a_nan_frame_runs_alike_on_every_back_end():
+    s = _sampled(0.2, frame_rate=100.0)
+    noise = np.zeros(s.simulation.time.size)
+    noise[5] = np.nan
+    runs = [vc.simulate(s, backend=b, inputs={"noise[0]": noise}) for b in BACKENDS]
+    for r in runs:
+        assert r.metrics["frames_rejected"] == 1 and r.metrics["frames_dropped"] == 0
+        assert np.isnan(r.signals["xm[0]"][5]) and np.isfinite(r.signals["xm[0]"][6])
+        assert_allclose(r.signals["xs[0]"], runs[0].signals["xs[0]"], rtol=0, atol=1e-9)
+
+
+@pytest.mark.parametrize("form", ["paper", "double-integral", "least-squares"])
+def test_residual_reset_does_not_fire_on_noise(form):
+    s = vc.Scenario.paper().replace(
+        camera={"frame_rate": 1000.0, "noise_px": 0.5, "seed": 3},
+        identifier={"form": form, "reset": "residual"},
+        simulation={"duration": 3.0, "backend": "compiled"},
+    )
+    assert vc.simulate(s).metrics["identifier_resets"] == 0
+
+
+def test_residual_reset_holds_the_estimate_from_before_the_jump():
+    s = vc.load_scenario("examples/camera_jump.toml").replace(
+        camera={"jump": [{"at": 0.25, "theta_deg": 45.0}]},
+        simulation={"duration": 0.3, "backend": "compiled"},
+    )
+    r = vc.simulate(s)
+    t, xi = r.time, r.signals["xi[0]"] + 1j * r.signals["xi[1]"]
+    old, new = s.camera.xi, s.camera.segments()[1][1].xi
+    assert r.metrics["identifier_resets"] == 1
+    fresh = np.flatnonzero(np.abs(xi / new - 1) < 1e-10)
+    fresh = fresh[t[fresh] >= 0.25][0]
+    # From the jump until the new window gives the new camera: the old one, exactly.
+    assert np.abs(xi[(t >= 0.25) & (t < t[fresh])] / old - 1).max() < 1e-10
+    assert t[fresh] - 0.25 < 0.01
+
+
+def test_sampled_compiled_run_takes_the_arms_substeps():
+    s = _sampled(0.1, frame_rate=100.0).replace(simulation={"substeps": 20})
+    a, b = vc.simulate(s), vc.simulate(s, backend="compiled")
+    assert frame_substeps(s) == 20
+    assert_allclose(b.signals["xs[0]"], a.signals["xs[0]"], rtol=0, atol=1e-9)
+
+
+def test_compare_takes_a_sampled_scenario_with_resets():
+    from visctrl.compare import combinations
+
+    s = _sampled(0.1, frame_rate=200.0).replace(identifier={"reset": "periodic"})
+    combos = combinations(s)
+    assert all(isinstance(c.scenario, vc.Scenario) for c in combos)
+    resets = {c.estimator: c.scenario.identifier.reset for c in combos if c.estimator}
+    assert resets["paper"] == "periodic" and resets["rls"] == "never"
+
+
+def test_from_dict_of_to_dict_round_trips_a_sampled_scenario():
+    s = vc.load_scenario("examples/camera_jump.toml")
+    assert vc.Scenario.from_dict(s.to_dict()) == s

@@ -157,8 +157,9 @@ def run_batch(
     params_list : iterable
         Each item a :class:`Scenario` of the loop's structure, a mapping of
         section overrides of ``base`` (``{"camera": {"theta_deg": 90}}``), or a
-        pair ``(x0, p)`` of raw vectors.  Its length, if it has one, sizes the
-        progress bar.
+        pair ``(x0, p)`` of raw vectors (a sampled loop runs those without
+        noise or lost frames; a scenario draws its own from ``camera.seed``).
+        Its length, if it has one, sizes the progress bar.
     base : Scenario, optional
         The scenario that overrides apply to.
     time : ndarray, optional
@@ -348,5 +349,9 @@ def _run_group(part, compiled, time, substeps, switches, keep_signals) -> list[B
         signals = None
         if kept is not None:
             signals = dict(zip(compiled.output_labels, kept[:, r, :].copy(), strict=True))
+            if "frame[0]" in signals:  # as simulate shows them: NaN where no frame came
+                lost = signals["frame[0]"] < 0.5
+                for key in ("xm[0]", "xm[1]"):
+                    signals[key][lost] = np.nan
         out.append(BatchRun(index, scenario, metrics, None, signals))
     return out

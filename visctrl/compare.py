@@ -13,7 +13,7 @@ import numpy as np
 from .block import SimulationError
 from .metrics import tracking_error, xi_error
 from .registry import estimators, laws
-from .scenario import Scenario, ScenarioError
+from .scenario import WINDOWED_FORMS, Scenario, ScenarioError
 from .simulate import Result, simulate
 
 __all__ = ["Combination", "combinations", "settling_time", "run_compare", "COLUMNS"]
@@ -67,7 +67,10 @@ def combinations(scenario: Scenario) -> list[Combination]:
             out.append(Combination(law.name, law.name, None, sc))
             continue
         for est in estimators():
-            sc = _variant(scenario, controller={"law": law.name}, identifier={"form": est.name})
+            # A reset restarts a window, which only the windowed estimators have.
+            reset = scenario.identifier.reset if est.name in WINDOWED_FORMS else "never"
+            ident = {"form": est.name, "reset": reset}
+            sc = _variant(scenario, controller={"law": law.name}, identifier=ident)
             out.append(Combination(f"{law.name} + {est.name}", law.name, est.name, sc))
     return out
 

@@ -40,7 +40,7 @@ from .camera import (
     image_point,
 )
 from .kinematics import forward_kinematics, kinematics_functions
-from .scenario import WINDOWED_FORMS, ArmSpec, CameraSpec, IdentifierSpec
+from .scenario import RESET_FRAMES, WINDOWED_FORMS, ArmSpec, CameraSpec, IdentifierSpec
 from .signals import labels
 
 __all__ = [
@@ -59,8 +59,6 @@ __all__ = [
     "WINDOWED_FORMS",
 ]
 
-#: Consecutive frames whose residual exceeds the threshold before a ``residual`` reset.
-RESET_FRAMES = 3
 #: Floor of the noise level (px) that ``reset_threshold`` multiplies: a noise-free
 #: camera still has rounding error of its own far below it.
 MIN_NOISE_LEVEL = 1e-3
@@ -328,7 +326,7 @@ def sampled_camera(
     xs = image_point(p[:-1], q, arm.link_lengths, t)
     raw = xs + noise
     meas = ca.if_else(p[-1] > 0.5, ca.floor(raw + 0.5), raw)
-    ok = ca.logic_and(drop <= 0.5, _finite(meas))
+    ok = ca.logic_and(drop <= 0.5, _finite(meas))  # drop: 1 lost, 2 arrived unusable
     meas = ca.if_else(ok, meas, 0)
     if L:
         line = ca.reshape(x, 3, L)  # columns: oldest first; rows: value, value, arrived
@@ -451,7 +449,7 @@ def _reset_level(spec: IdentifierSpec, camera: CameraSpec) -> float:
 
 def _layout(form: str) -> list[tuple[str, int]]:
     """The discrete identifier's state, in order: (name, size)."""
-    head = [("t_prev", 1), ("tw", 1), ("on", 1), ("w", 2), ("z_first", 2)]
+    head = [("t_prev", 1), ("tw", 1), ("on", 1), ("w", 2), ("z_last", 2), ("w_last", 2)]
     if form == "paper":
         sums = [("Zc", 2), ("Zx", 2), ("V1", 2), ("E1", 1), ("zc", 2), ("zx", 2)]
     elif form == "double-integral":
@@ -459,7 +457,7 @@ def _layout(form: str) -> list[tuple[str, int]]:
         sums += [("E1", 1), ("E2", 1), ("zc", 2), ("zx", 2)]
     else:
         sums = [("n", 1), ("Sw", 2), ("Sww", 1), ("Szw", 2), ("Sz", 2)]
-    tail = [("bad", 1), ("hold", 2), ("skipped", 1), ("resets", 1)]
+    tail = [("bad", 1), ("hold", 2), ("good", 2), ("skipped", 1), ("resets", 1)]
     return head + sums + tail
 
 
@@ -472,8 +470,10 @@ def sampled_identifier_values(
     p = np.array((*p, _reset_level(spec, camera)))
     layout = _layout(spec.form)
     x0 = np.zeros(sum(k for _, k in layout) + 2 * vel_delay)
-    off = sum(k for nm, k in layout[: [nm for nm, _ in layout].index("hold")])
-    x0[off : off + 2] = (prior.real, prior.imag)
+    names = [nm for nm, _ in layout]
+    for key in ("hold", "good"):
+        off = sum(k for _, k in layout[: names.index(key)])
+        x0[off : off + 2] = (prior.real, prior.imag)
     return p, x0
 
 
@@ -503,10 +503,15 @@ def sampled_identifier(
     velocity of its interval (the velocity input is delayed as much).
 
     Resets (``spec.reset``) restart the window; the last good estimate is held
-    until the new window is ``delta`` old.  ``residual``: the frames' residual
-    against the identified model, ``z - z_first - xi_hat w``, is
-    beyond ``reset_threshold`` times the noise level for ``RESET_FRAMES`` (3)
-    frames running, tested once the window is ``reset_window`` old.
+    until the new window is ``delta`` old.  ``residual``: the one-step
+    prediction residual ``z_k - z_g - xi_hat (w_k - w_g)`` from the last frame
+    ``g`` that fitted (the frame before, while the frames fit) is beyond
+    ``reset_threshold`` times the residual's noise level, ``sqrt(2)`` times
+    the camera's, for ``RESET_FRAMES`` (3) frames running; a window is tested
+    once it is ``reset_window`` old.  An outlier is one frame and does not
+    reset; a camera jump moves every later frame off the prediction and does.
+    While frames miss, and after a reset, the estimate of the last frame that
+    fitted is put out.
 
     Parameters
     ----------
@@ -556,12 +561,14 @@ def sampled_identifier(
     w_b = S["w"] + h * v
     hold = S["hold"]
 
-    # The residual of this frame against the model identified so far.
-    # A window begins at a frame that arrived, where w = 0.
-    pred = S["z_first"] + complex_mul(hold, w_b)
+    # The one-step prediction from the last frame that fitted: the frame before
+    # while the frames fit, and across a run of misses the one before them, so
+    # that a camera jump keeps missing while an outlier misses once.
+    pred = S["z_last"] + complex_mul(S["good"], w_b - S["w_last"])
     r = z - pred
-    exceed = ca.logic_and(ok, ca.sqrt(r[0] ** 2 + r[1] ** 2) > P["reset_level"])
     old = tau_b >= P["reset_window"] - 1e-9 * T
+    # Only a window old enough to have an estimate is tested.
+    exceed = ca.logic_and(ca.logic_and(ok, old), ca.sqrt(r[0] ** 2 + r[1] ** 2) > P["reset_level"])
     if spec.reset == "periodic":
         due = ca.logic_and(on, old)
     elif spec.reset == "residual":
@@ -626,7 +633,14 @@ def sampled_identifier(
     else:
         first.update(n=ca.DM(1), Sz=z)
     active = ca.logic_and(going, ca.logic_and(b >= P["delta"] - 1e-9 * T, good))
-    xi = ca.if_else(active, est, hold)
+    bad = ca.if_else(exceed, S["bad"] + 1, ca.if_else(ok, 0, S["bad"]))
+    missing = bad > 0 if spec.reset == "residual" else ca.SX(0)
+    # While frames miss the prediction and when a window restarts, the
+    # estimate of the last frame that fitted.
+    xi = ca.if_else(
+        ca.logic_and(active, ca.logic_not(missing)), est, ca.if_else(due, S["good"], hold)
+    )
+    xi = ca.if_else(ca.logic_and(active, missing), S["good"], xi)
 
     nxt = {}
     for key, _ in layout:
@@ -636,10 +650,15 @@ def sampled_identifier(
     nxt["tw"] = ca.if_else(begin, tm, S["tw"])
     nxt["on"] = ca.if_else(begin, 1, ca.if_else(due, 0, S["on"]))
     nxt["w"] = ca.if_else(begin, ca.DM.zeros(2), ca.if_else(going, w_b, S["w"]))
-    nxt["z_first"] = ca.if_else(begin, z, S["z_first"])
-    bad = ca.if_else(exceed, S["bad"] + 1, ca.if_else(ok, 0, S["bad"]))
+    fits = ca.logic_and(ok, ca.logic_not(exceed))
+    last = ca.logic_or(begin, ca.logic_and(going, fits))
+    nxt["z_last"] = ca.if_else(last, z, S["z_last"])
+    nxt["w_last"] = ca.if_else(
+        begin, ca.DM.zeros(2), ca.if_else(ca.logic_and(going, fits), w_b, S["w_last"])
+    )
     nxt["bad"] = ca.if_else(begin, 0, ca.if_else(going, bad, S["bad"]))
     nxt["hold"] = xi
+    nxt["good"] = ca.if_else(ca.logic_and(active, ca.logic_not(missing)), est, S["good"])
     nxt["skipped"] = S["skipped"] + ca.if_else(ok, 0, 1)
     nxt["resets"] = S["resets"] + ca.if_else(ca.logic_and(due, S["on"] > 0.5), 1, 0)
     dx = [nxt[key] for key, _ in layout]

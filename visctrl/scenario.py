@@ -54,6 +54,8 @@ BACKENDS = ("control", "fused", "compiled")
 METHODS = ("auto", "RK45", "RK23", "DOP853", "Radau", "BDF", "LSODA")
 VELOCITY_SOURCES = ("measured", "command")
 RESETS = ("never", "periodic", "residual")
+#: Frames running whose residual misses before a ``residual`` reset.
+RESET_FRAMES = 3
 #: Estimators with a window of data (the ones a reset restarts).
 WINDOWED_FORMS = ("paper", "double-integral", "least-squares")
 
@@ -1153,10 +1155,21 @@ class Scenario:
             )
         T = cam.frame_period
         frames = sim.duration / T
+        if idn.reset != "never" and idn.reset_window < idn.delta + RESET_FRAMES * T - 1e-12:
+            raise ScenarioError(
+                f"identifier.reset_window: {idn.reset_window:g} s leaves a window no time to "
+                f"give an estimate; at least delta + {RESET_FRAMES} frames "
+                f"({idn.delta + RESET_FRAMES * T:g} s)"
+            )
         if abs(frames - round(frames)) > 1e-6 * max(1.0, frames):
             raise ScenarioError(
                 f"camera.frame_rate: simulation.duration ({sim.duration:g} s) must be a whole "
                 f"number of frames ({frames:.6g} at {cam.frame_rate:g} Hz)"
+            )
+        if cam.latency_frames >= round(frames):
+            raise ScenarioError(
+                f"camera.latency_frames: {cam.latency_frames} frames of delay, and the run has "
+                f"{round(frames)}: no frame would arrive"
             )
         if round(frames) > limits().max_steps:
             raise ScenarioError(
@@ -1300,6 +1313,8 @@ class Scenario:
                 )
             if not isinstance(table, Mapping):
                 raise ScenarioError(f"{name}: expected a table")
+            # None is an absent key (to_dict writes the camera's unused alpha, beta so).
+            table = {k: v for k, v in table.items() if v is not None}
             spec = _SECTIONS[name]
             known = {f.name for f in dataclasses.fields(spec)}
             for key in table:

@@ -19,7 +19,7 @@ SIGNALS: dict[str, tuple[str, str]] = {
     ),
     "frame": ("1 where a sampled camera's frame arrived, 0 where it was lost", "1"),
     "noise": ("disturbance or pixel noise added to the measured position", "px"),
-    "drop": ("1 where a sampled camera loses the frame, else 0", "1"),
+    "drop": ("1 where a sampled camera loses the frame, 2 where it cannot measure it", "1"),
     "xsd": ("desired screen trajectory", "px"),
     "dxsd": ("derivative of the desired screen trajectory", "px/s"),
     "xi": ("estimate of xi = alpha exp(j theta), (real, imaginary)", "px/m"),

@@ -552,6 +552,11 @@ def _lost_frames(signals: dict) -> None:
             signals[key] = np.where(lost, np.nan, signals[key])
 
 
+#: ``drop[0]`` of a frame that arrived but could not be measured (a detection
+#: that failed: NaN given as its noise); 1 is a frame the camera lost.
+REJECTED = 2.0
+
+
 def _sampled_inputs(scenario: Scenario, inputs) -> np.ndarray | None:
     """A sampled loop's input signals over its frames (``None`` for a continuous loop)."""
     if not scenario.camera.sampled:
@@ -569,24 +574,35 @@ def _sampled_inputs(scenario: Scenario, inputs) -> np.ndarray | None:
         if v.size != frames:
             raise ValueError(f"inputs: {key!r} needs {frames} values (one a frame), got {v.size}")
         W[SAMPLED_INPUTS.index(key)] = v
+    # A detection that failed (noise not finite) is a frame that arrived unusable:
+    # drop = 2.  NaN itself cannot enter python-control, which interpolates its
+    # inputs (0 * NaN) and multiplies them through its connection maps.
+    failed = ~np.all(np.isfinite(W[:2]), axis=0)
+    W[:2, failed] = 0.0
+    W[2, failed & (W[2] <= 0.5)] = REJECTED
     return W
 
 
 def frame_metrics(t, signals, states, W, scenario: Scenario) -> dict:
     """A sampled run's frames: how many, lost by the camera, refused by the identifier.
 
-    ``frames_dropped`` counts the frames the camera lost (``drop``);
-    ``frames_rejected`` the frames that arrived but were not finite (NaN from
-    the camera), which the estimators skip; ``identifier_resets`` the windows
-    restarted, where the identifier has them.
+    ``frames_dropped`` counts the frames the camera lost (``drop = 1``) that
+    the run would have received; ``frames_rejected`` the frames that arrived
+    but could not be measured (``drop = 2``, a NaN from the detector), which
+    the estimators skip; ``identifier_resets`` the windows restarted, where
+    the identifier has them.
     """
     if W is None or t.size == 0:
         return {}
     k, L = t.size, scenario.camera.latency_frames
     W = W[:, :k]
-    dropped = W[2] > 0.5
-    arrived = np.zeros(k, dtype=bool)
-    arrived[L:] = ~dropped[: k - L] if k > L else False
+    lost = (W[2] > 0.5) & (W[2] < REJECTED - 0.5)
+    arrived = np.zeros(k, dtype=bool)  # at frame k, the frame taken at k - L came
+    if k > L:
+        arrived[L:] = ~lost[: k - L]
+        dropped = lost[: k - L]  # frames lost that the run would have received
+    else:
+        dropped = lost[:0]
     bad = signals["frame[0]"] < 0.5
     out = {
         "frames": int(k),
@@ -611,6 +627,8 @@ def _compiled_substeps(compiled, scenario: Scenario, x0, p) -> int:
     """The compiled run's RK4 steps per output step, refused beyond ``max_rk4_steps`` in all."""
     sim = scenario.simulation
     time = sim.time
+    if scenario.camera.sampled:  # frame by frame; the arm's sub-steps are in the frame map
+        return 1
     substeps = sim.substeps
     if substeps is None:
         substeps = compiled.substeps_for(float(time[1] - time[0]), x0=x0, p=p)
