@@ -115,15 +115,22 @@ def kinematic_arm(
     return block.iosys()
 
 
-def dynamic_arm(arm: ArmSpec | None = None, *, name: str = "arm") -> ct.NonlinearIOSystem:
-    """Rigid-body arm ``H(q) ddq + C(q, dq) dq = tau`` (``G = 0``, horizontal plane).
+def dynamic_arm(
+    arm: ArmSpec | None = None, *, tau_max=None, name: str = "arm"
+) -> ct.NonlinearIOSystem:
+    """Rigid-body arm ``H(q) ddq + C(q, dq) dq = sat(tau)`` (``G = 0``, horizontal plane).
 
-    ``H`` and ``C`` follow from the Lagrangian by CasADi.
+    ``H`` and ``C`` follow from the Lagrangian by CasADi.  With ``tau_max``
+    the torque each joint receives is clamped to ``[-tau_max_i, tau_max_i]``,
+    a hard clamp as a saturated drive applies it (``docs/tuning.md``); the
+    right-hand side stays continuous, so both back ends integrate it.
 
     Parameters
     ----------
     arm : ArmSpec, optional
         Geometry, mass properties and initial state (default: the paper's arm).
+    tau_max : sequence of float, optional
+        Torque limit of each joint (N m); default none.
     name : str
         System name.
 
@@ -144,7 +151,13 @@ def dynamic_arm(arm: ArmSpec | None = None, *, name: str = "arm") -> ct.Nonlinea
     T = kinetic_energy(q, dq, arm.link_lengths, arm.com_lengths, arm.masses, arm.inertias)
     H = inertia_matrix(T, dq)
     c = bias_vector(T, q, dq)
-    ddq = ca.solve(H, tau - c)
+    applied = tau
+    if tau_max is not None:
+        limit = np.asarray(tau_max, dtype=float).reshape(-1)
+        if limit.size != n or not np.all(limit > 0):
+            raise ValueError(f"tau_max: expected {n} limits > 0, got {tuple(limit)}")
+        applied = ca.fmin(ca.fmax(tau, -ca.DM(limit)), ca.DM(limit))
+    ddq = ca.solve(H, applied - c)
     J = jacobian(q, arm.link_lengths)
     block = Block(
         name,

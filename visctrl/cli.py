@@ -1,4 +1,5 @@
-"""The ``visctrl`` command line: ``reproduce``, ``simulate``, ``compare``, ``sweep``, ``cache``.
+"""The ``visctrl`` command line: ``reproduce``, ``simulate``, ``compare``, ``sweep``, ``tune``,
+``cache``.
 
 Arguments are parsed before the simulation stack (python-control, SciPy,
 matplotlib) is imported, so ``--help``, ``--version`` and usage errors answer
@@ -159,6 +160,56 @@ def _parser() -> argparse.ArgumentParser:
     cmp_.add_argument("scenario", type=Path, help="scenario TOML file (schema: docs/scenario.md)")
     _out_options(cmp_)
     _backend_option(cmp_)
+
+    tn = sub.add_parser(
+        "tune",
+        help="tune the gains with IPOPT and exact derivatives through the compiled loop",
+        description=(
+            "Tune a scenario's gains (IPOPT on the compiled loop's rollout, exact gradients) to "
+            "minimise the image error's ISE or ITAE under limits on the joint torque, speed or "
+            "command, over a set of cameras; write tuned.toml (loadable by visctrl simulate), "
+            "tune.json, tune.md and before/after figures, with a coarse grid and a "
+            "derivative-free optimiser as baselines (docs/tuning.md)."
+        ),
+        epilog=_EPILOG,
+    )
+    tn.add_argument("scenario", type=Path, help="scenario TOML file (schema: docs/scenario.md)")
+    _out_options(tn)
+    tn.add_argument(
+        "--gains",
+        default=None,
+        metavar="NAME[,NAME...]",
+        help="gains to tune: k1, k0, kp, kv (every joint) or one joint's, as kp_0 "
+        "(default: every one the loop has)",
+    )
+    tn.add_argument("--objective", choices=("ise", "itae"), default="ise", help="default: ise")
+    tn.add_argument(
+        "--effort", type=float, default=0.0, metavar="W", help="weight on the effort integral"
+    )
+    tn.add_argument(
+        "--tau-max", type=float, default=None, metavar="NM", help="limit on |tau_i| in N m"
+    )
+    tn.add_argument(
+        "--speed-max", type=float, default=None, metavar="RAD_S", help="limit on |dq_i| in rad/s"
+    )
+    tn.add_argument(
+        "--command-max", type=float, default=None, metavar="M_S", help="limit on |u| in m/s"
+    )
+    cams = tn.add_mutually_exclusive_group()
+    cams.add_argument(
+        "--theta",
+        metavar="START:STOP:STEP",
+        help="camera angles in degrees, STOP included (default: the scenario's camera only)",
+    )
+    cams.add_argument("--random", type=int, metavar="N", help="N random cameras and starts")
+    tn.add_argument("--seed", type=int, default=0, help="random seed (default: 0)")
+    tn.add_argument(
+        "--worst-case", action="store_true", help="minimise the worst camera instead of the sum"
+    )
+    tn.add_argument("--max-iter", type=int, default=None, help="IPOPT iterations (default: 300)")
+    tn.add_argument(
+        "--no-baselines", action="store_true", help="skip the grid and derivative-free baselines"
+    )
 
     cache = sub.add_parser(
         "cache",
@@ -391,6 +442,66 @@ def _compare(args, start: float) -> int:
     return EXIT_PARTIAL if failed else EXIT_OK
 
 
+def _tune(args, start: float) -> int:
+    from .folders import ResultFolder
+    from .sweep import parse_range
+    from .tune import TuneOptions, TuneProblem, random_cameras, theta_cameras, write_tune
+
+    base = load_scenario(args.scenario)
+    limits = {}
+    for option, kind in (("tau_max", "tau"), ("speed_max", "dq"), ("command_max", "u")):
+        value = getattr(args, option)
+        if value is not None:
+            if not (value > 0 and value < float("inf")):
+                raise ScenarioError(f"--{option.replace('_', '-')}: must be > 0, got {value}")
+            limits[kind] = value
+    if args.seed < 0:
+        raise ScenarioError(f"--seed: must be >= 0, got {args.seed}")
+    cameras = None
+    if args.theta is not None:
+        cameras = theta_cameras(*parse_range(args.theta, "--theta"))
+    elif args.random is not None:
+        cameras = random_cameras(base, args.random, args.seed)
+    problem = TuneProblem(
+        base,
+        gains=args.gains,
+        objective=args.objective,
+        effort=args.effort,
+        limits=limits,
+        cameras=cameras,
+        worst_case=args.worst_case,
+    )
+    options = TuneOptions(
+        baselines=not args.no_baselines,
+        **({} if args.max_iter is None else {"max_iter": args.max_iter}),
+    )
+
+    def report(row):
+        print(
+            f"round {row['round']} iteration {row['iteration']:3d}: objective "
+            f"{row['objective']:.6g} (scaled), largest limit excess {row['max_violation']:.2e}",
+            file=sys.stderr,
+            flush=True,
+        )
+
+    with ResultFolder(args.out, overwrite=args.overwrite) as work:
+        result = write_tune(problem, options, work, figures=not args.no_figures, progress=report)
+    after = result.after
+    worst = max(c.get("err_final", float("inf")) for c in after["per_camera"])
+    peaks = ", ".join(f"{k} peak {max(v):.4g}" for k, v in after["peaks"].items())
+    print(
+        f"{result.status} after {result.iterations} iterations: objective "
+        f"{result.before['objective']:.4g} -> {after['objective']:.4g}, {peaks}, worst final "
+        f"error {worst:.3g} px; wall {time.perf_counter() - start:.1f} s -> {args.out}"
+    )
+    if not result.feasible:
+        raise ScenarioError(
+            f"tune: the optimiser could not meet the limits ({result.status}); the best point "
+            f"found is in {args.out / 'tune.json'}"
+        )
+    return EXIT_OK
+
+
 def _cache(args, start: float) -> int:
     from .jit import cache_dir, clear_cache
 
@@ -406,6 +517,7 @@ _COMMANDS = {
     "simulate": _simulate,
     "sweep": _sweep,
     "compare": _compare,
+    "tune": _tune,
     "cache": _cache,
 }
 

@@ -154,8 +154,14 @@ def _remove_stale(path: Path) -> None:
             pass
 
 
-def compiled_function(fn: ca.Function) -> ca.Function:
+def compiled_function(
+    fn: ca.Function, *, extra: tuple[ca.Function, ...] = (), flags: tuple[str, ...] = FLAGS
+) -> ca.Function:
     """``fn`` compiled through the system C compiler, from the cache if it is there.
+
+    ``extra`` functions go into the same object: ``jac_NAME`` there is the
+    Jacobian CasADi's ``external`` uses for ``NAME``.  ``flags`` replace the
+    optimisation flag(s) of :data:`FLAGS` (``-shared -fPIC`` are kept).
 
     Raises
     ------
@@ -170,32 +176,35 @@ def compiled_function(fn: ca.Function) -> ca.Function:
         raise RuntimeError("no C compiler found")
     gen = ca.CodeGenerator(f"{fn.name()}.c", {"with_header": False})
     gen.add(fn)
+    for other in extra:
+        gen.add(other)
     source = gen.dump()
-    machine = [sys.platform, platform.machine(), os.path.basename(cc), *FLAGS, ca.__version__]
+    flags = tuple(dict.fromkeys([*flags, "-shared", "-fPIC"]))
+    machine = [sys.platform, platform.machine(), os.path.basename(cc), *flags, ca.__version__]
     key = hashlib.sha256("\0".join([source, *machine]).encode()).hexdigest()[:32]
     folder = cache_dir()
     target = folder / f"{fn.name()}-{key}.so"
     if not target.exists():
         _remove_stale(folder)
-        _build(cc, source, folder, target)
+        _build(cc, source, folder, target, flags)
     _check_object(target)
     try:
         return ca.external(fn.name(), str(target))
     except RuntimeError:
         # A damaged object (a half-copied cache, say): build it once more.
-        _build(cc, source, folder, target)
+        _build(cc, source, folder, target, flags)
         _check_object(target)
         return ca.external(fn.name(), str(target))
 
 
-def _build(cc: str, source: str, folder: Path, target: Path) -> None:
+def _build(cc: str, source: str, folder: Path, target: Path, flags=FLAGS) -> None:
     fd, src = tempfile.mkstemp(prefix="tmp-", suffix=".c", dir=folder)
     obj = src[:-2] + ".so"
     try:
         with os.fdopen(fd, "w") as fh:
             fh.write(source)
         proc = subprocess.run(
-            [cc, *FLAGS, src, "-o", obj, "-lm"],
+            [cc, *flags, src, "-o", obj, "-lm"],
             stdin=subprocess.DEVNULL,
             capture_output=True,
             text=True,

@@ -54,7 +54,7 @@ def _joint_pd_used(scenario: Scenario) -> bool:
 
 def _arm(scenario: Scenario) -> ct.InputOutputSystem:
     if scenario.robot.model == "dynamic":
-        return dynamic_arm(scenario.arm)
+        return dynamic_arm(scenario.arm, tau_max=scenario.robot.tau_max)
     command = "joint" if _law(scenario).joint_space else "cartesian"
     return kinematic_arm(scenario.arm, command=command)
 

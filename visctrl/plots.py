@@ -35,6 +35,8 @@ __all__ = [
     "run_figures",
     "screen_velocity_error",
     "sweep_figures",
+    "plot_tune",
+    "tune_figures",
 ]
 
 #: File name of a run's figure -> (the paper figure it matches, or ``None``; caption).
@@ -782,3 +784,83 @@ def plot_comparison(runs, out: str | Path) -> list[Path]:
     """Write the figures of :func:`comparison_figures` to the folder ``out``; return their paths."""
     out = Path(out)
     return _save(comparison_figures(runs), out)
+
+
+# ----------------------------------------------------------------------------- tuning
+def tune_figures(result) -> dict[str, Figure]:
+    """Before/after figures of a :class:`visctrl.tune.TuneResult`.
+
+    ``tune_error.png``: the image-error norm at every camera of the set, given
+    gains against tuned; ``tune_torque.png`` (or ``tune_command.png`` on the
+    kinematic arm): each joint's torque (the command's norm) at the first
+    camera, with the limits.
+    """
+    before, after = result.signals["before"], result.signals["after"]
+    limits = result.problem_limits
+    fig = _figure(8, 4.2)
+    ax = fig.subplots()
+    for k, (sb, sa) in enumerate(zip(before, after, strict=True)):
+        lab = k == 0
+        if sb is not None:
+            ax.semilogy(sb["time"], _positive(tracking_error(sb)), color="C0", lw=0.8,
+                        alpha=0.7, label="given gains" if lab else None)  # fmt: skip
+        if sa is not None:
+            ax.semilogy(sa["time"], _positive(tracking_error(sa)), color="C1", lw=0.8,
+                        alpha=0.9, label="tuned gains" if lab else None)  # fmt: skip
+    ax.set_xlabel("t (s)")
+    ax.set_ylabel("$|\\Delta x_s|$ (px)")
+    ax.grid(True, which="major", alpha=0.3)
+    _legend(ax)
+    n_cam = len(after)
+    fig.suptitle(
+        f"Image error, given against tuned gains, at the {n_cam} camera(s) of the set\n"
+        + _describe(result.scenario),
+        fontsize="medium",
+    )
+    figures = {"tune_error.png": fig}
+    sb, sa = before[0], after[0]
+    if sa is None:
+        return figures
+    torques = [k for k in sa if k.startswith("tau[")]
+    if torques:
+        fig = _figure(8, 2.6 * len(torques) + 0.8)
+        axes = np.atleast_1d(fig.subplots(len(torques), 1, sharex=True))
+        for i, (a, name) in enumerate(zip(axes, torques, strict=True)):
+            if sb is not None:
+                a.plot(sb["time"], sb[name], color="C0", lw=0.9, label="given gains")
+            a.plot(sa["time"], sa[name], color="C1", lw=0.9, label="tuned gains")
+            lim = limits.get("tau")
+            if lim is not None:
+                for sign in (-1, 1):
+                    a.axhline(sign * lim[i], color="k", ls="--", lw=0.8,
+                              label="limit" if sign > 0 else None)  # fmt: skip
+            a.set_yscale("symlog", linthresh=max(float(np.abs(sa[name]).max()), 1.0))
+            a.set_ylabel(f"$\\tau_{i + 1}$ (N m)")
+            a.grid(True, alpha=0.3)
+            _legend(a)
+        axes[-1].set_xlabel("t (s)")
+        fig.suptitle(
+            "Joint torques (commanded), given against tuned gains\n" + _describe(result.scenario),
+            fontsize="medium",
+        )
+        figures["tune_torque.png"] = fig
+    elif "u[0]" in sa:
+        fig = _figure(8, 3.8)
+        a = fig.subplots()
+        if sb is not None:
+            a.plot(sb["time"], np.hypot(sb["u[0]"], sb["u[1]"]), color="C0", label="given gains")
+        a.plot(sa["time"], np.hypot(sa["u[0]"], sa["u[1]"]), color="C1", label="tuned gains")
+        if "u" in limits:
+            a.axhline(limits["u"][0], color="k", ls="--", lw=0.8, label="limit")
+        a.set_xlabel("t (s)")
+        a.set_ylabel("|u| (m/s)")
+        a.grid(True, alpha=0.3)
+        _legend(a)
+        fig.suptitle("Command norm, given against tuned gains", fontsize="medium")
+        figures["tune_command.png"] = fig
+    return figures
+
+
+def plot_tune(result, out: str | Path) -> list[Path]:
+    """Write :func:`tune_figures` into the folder ``out``."""
+    return _save(tune_figures(result), Path(out))

@@ -661,16 +661,28 @@ class RobotSpec:
     """Robot model: ``kinematic`` (``dq = J^-1 u``) or ``dynamic`` under the joint PD.
 
     ``kp``, ``kv``: joint PD gains, one per joint (defaults: the paper's two-link values).
+    ``tau_max``: the motors' torque limits (N m, one per joint, dynamic model only;
+    default none): the torque the arm receives is clamped to ``[-tau_max, tau_max]``
+    (a hard clamp, as a saturated drive does), while the ``tau`` signal stays the
+    commanded torque.
     """
 
     model: str = "kinematic"
     kp: tuple[float, ...] = (20000.0, 5000.0)
     kv: tuple[float, ...] = (2000.0, 500.0)
+    tau_max: tuple[float, ...] | None = None
 
     def __post_init__(self):
         _choice("robot.model", self.model, MODELS)
         _set(self, "kp", _gains("robot.kp", self.kp))
         _set(self, "kv", _gains("robot.kv", self.kv, strict=False))
+        if self.tau_max is not None:
+            if self.model != "dynamic":
+                raise ScenarioError(
+                    "robot.tau_max: torque limits need robot.model = 'dynamic' (the kinematic "
+                    "arm has no torques)"
+                )
+            _set(self, "tau_max", _positive_vector("robot.tau_max", self.tau_max))
 
 
 @dataclass(frozen=True)
@@ -783,11 +795,14 @@ class Scenario:
             ("robot", self.robot, "kp", dynamic and not law.joint_space),
             ("robot", self.robot, "kv", dynamic and not law.joint_space),
             ("controller", self.controller, "transpose_kv", dynamic and transpose),
+            ("robot", self.robot, "tau_max", dynamic),
         ]
         for section, spec, key, used in gains:
             # Two-link defaults are not an error where the gains are not used.
             default = {f.name: f.default for f in dataclasses.fields(spec)}[key]
             value = getattr(spec, key)
+            if value is None:
+                continue
             if (used or value != default) and len(value) != n:
                 raise ScenarioError(
                     f"{section}.{key}: expected {n} values (one per joint), got {len(value)}"
@@ -911,6 +926,7 @@ class Scenario:
             self.identifier.form,
             self.identifier.velocity,
             self.robot.model,
+            self.robot.tau_max,
         )
 
     @classmethod

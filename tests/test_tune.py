@@ -1,0 +1,274 @@
+"""Gain tuning: exact derivatives against finite differences, limits met, one-line errors.
+
+The rollouts here are short (a fraction of a second, a few cameras) and run in
+CasADi's virtual machine; the paper's full case is ``benchmarks/bench_tune.py``.
+"""
+
+import json
+import tomllib
+
+import numpy as np
+import pytest
+
+import visctrl as vc
+from visctrl.cli import main
+from visctrl.tune import (
+    GainTuner,
+    TuneError,
+    TuneOptions,
+    TuneProblem,
+    scenario_toml,
+    theta_cameras,
+    tune,
+    tuning_grid,
+)
+
+DYN = vc.Scenario.paper("dynamic").replace(simulation={"duration": 0.3})
+FAST = TuneOptions(baselines=False, jit=False, max_iter=200)
+
+
+def _central_jacobian(tuner, g0, h=1e-4):
+    """d(J, Z)/d(log g) by central differences."""
+    cols = []
+    for i in range(g0.size):
+        up, dn = g0.copy(), g0.copy()
+        up[i] *= np.exp(h)
+        dn[i] *= np.exp(-h)
+        (Ju, Zu), (Jd, Zd) = tuner.values(up), tuner.values(dn)
+        cols.append(np.concatenate([Ju, Zu.ravel()]) - np.concatenate([Jd, Zd.ravel()]))
+    return np.column_stack(cols) / (2 * h)
+
+
+@pytest.mark.parametrize("objective, effort", [("ise", 0.0), ("itae", 1e-4)])
+def test_gradients_match_central_differences(objective, effort):
+    # Objective and every limited signal at every sample, in the log-gains.
+    problem = TuneProblem(
+        DYN.replace(simulation={"duration": 0.2}),
+        objective=objective,
+        effort=effort,
+        limits={"tau": 200.0, "dq": 5.0, "u": 0.5},
+        cameras=theta_cameras(-90, 90, 180),
+    )
+    tuner = GainTuner(problem, FAST)
+    g0 = tuner.g0
+    import casadi as ca
+
+    y = ca.MX.sym("y", g0.size)
+    J, Z = tuner.evaluate(ca.exp(y))
+    jac = ca.Function("jac", [y], [ca.jacobian(ca.vertcat(ca.vec(J), ca.vec(Z)), y)])
+    exact = np.array(jac(np.log(g0)))
+    fd = _central_jacobian(tuner, g0)
+    nc = len(tuner.cameras)
+    # The objective of each camera, row by row.
+    for c in range(nc):
+        np.testing.assert_allclose(exact[c], fd[c], rtol=1e-5, atol=1e-5 * np.abs(exact[c]).max())
+    # Each limit's rows (every sample of each joint at each camera), as a block.
+    Zrows = exact[nc:].reshape(tuner.nz, nc, -1, g0.size)
+    Zfd = fd[nc:].reshape(tuner.nz, nc, -1, g0.size)
+    for i, (kind, joint, _) in enumerate(tuner.rows):
+        scale = np.abs(Zrows[i]).max()
+        assert scale > 0, (kind, joint)
+        np.testing.assert_allclose(Zrows[i], Zfd[i], rtol=1e-5, atol=1e-5 * scale)
+        # The peak's gradient is that of its sample: checked at the arg-max too.
+        k = np.unravel_index(np.argmax(np.abs(Zrows[i]).sum(axis=-1)), Zrows[i].shape[:2])
+        np.testing.assert_allclose(Zrows[i][k], Zfd[i][k], rtol=1e-5)
+
+
+def test_grid_lands_on_switch_times_and_end():
+    s = vc.Scenario.paper().replace(identifier={"t0": 0.01, "delta": 0.004})
+    t = tuning_grid(s, 0.01, 1.2)
+    for mark in (0.0, 0.01, 0.014, 6.0):
+        assert np.isclose(t, mark, rtol=0, atol=1e-12).any()
+    assert np.all(np.diff(t) > 0) and np.diff(t).max() <= 0.01 * (1 + 1e-9)
+    # The first step after a switch is about the compiled back end's refined step.
+    assert 0.001 / 8 / 1.2 < np.diff(t)[0] <= 0.001 / 8
+
+
+def test_torque_limit_met_on_the_grid_and_at_full_resolution():
+    cams = theta_cameras(-150, 150, 150)
+    r = tune(DYN, limits={"tau": 200.0}, cameras=cams, options=FAST)
+    assert r.success, r.status
+    assert r.feasible
+    peaks = np.array([c["tau_peak"] for c in r.after["per_camera"]])
+    assert peaks.shape == (3, 2)
+    assert peaks.max() <= 200.0 * 1.005
+    before = np.array([c["tau_peak"] for c in r.before["per_camera"]])
+    assert before.max() > 1e4  # the paper's gains are far outside the limit
+    assert r.baselines["ipopt"]["max_violation"] <= 1e-6
+    assert r.iterations == len(r.history) - len(r.rounds)
+
+
+def test_tuned_scenario_on_python_control_outside_the_set():
+    # Tuned over three cameras, simulated by python-control at two others.
+    s = DYN.replace(simulation={"duration": 0.5})
+    r = tune(s, limits={"tau": 200.0}, cameras=theta_cameras(-120, 120, 120), options=FAST)
+    assert r.feasible
+    tuned = r.scenario.replace(robot={"tau_max": None})
+    for theta in (-60.0, 75.0):
+        run = vc.simulate(tuned.replace(camera={"theta_deg": theta}, simulation={"rtol": 1e-8}))
+        tau = np.vstack([run.signals["tau[0]"], run.signals["tau[1]"]])
+        assert np.abs(tau).max() <= 200.0 * 1.02
+
+
+def test_worst_case_is_no_worse_at_its_worst_camera():
+    cams = theta_cameras(-90, 90, 90)
+    args = dict(gains=("k1",), limits={}, cameras=cams, options=FAST)
+    s = vc.Scenario.paper().replace(simulation={"duration": 0.3})
+    total = tune(s, **args)
+    worst = tune(s, worst_case=True, **args)
+    on_tuning = [GainTuner(TuneProblem(s, gains=("k1",), limits={}, cameras=cams), FAST)]
+    t = on_tuning[0]
+    J_sum = t.values(np.array(list(total.gains.values())))[0]
+    J_worst = t.values(np.array(list(worst.gains.values())))[0]
+    assert J_worst.max() <= J_sum.max() * (1 + 1e-6)
+    assert J_sum.sum() <= J_worst.sum() * (1 + 1e-6)
+
+
+def test_baselines_are_reported_beside_ipopt():
+    s = vc.Scenario.paper().replace(simulation={"duration": 0.2})
+    opts = TuneOptions(jit=False, grid_points=4, max_evals=300)
+    r = tune(s, gains=("k1",), limits={"u": 0.3}, options=opts)
+    b = r.baselines
+    assert set(b) == {"ipopt", "grid", "nelder-mead"}
+    assert b["grid"]["points"] == 4 and b["grid"]["loop_evaluations"] == 4
+    assert b["grid"]["feasible"]
+    # IPOPT's point meets the limit and is no worse than the grid's best feasible one.
+    assert b["ipopt"]["max_violation"] <= 1e-6
+    assert b["ipopt"]["objective"] <= b["grid"]["objective"] * (1 + 1e-6)
+    assert 0 < b["nelder-mead"]["loop_evaluations"] <= 300
+
+
+@pytest.mark.parametrize(
+    "kwargs, match",
+    [
+        ({"gains": ("k2",)}, r"gains: unknown gain 'k2'"),
+        ({"gains": ("kp_5",)}, r"gains: 'kp_5' is not a gain"),
+        ({"gains": ("k1", "k1_0")}, r"gains: k1_0 is named twice"),
+        ({"bounds": {"k1": (5.0, 1.0)}}, r"bounds.k1: lower bound 5 above the upper 1"),
+        ({"bounds": {"k1": (0.0, 1.0)}}, r"bounds.k1: lower bound must be > 0"),
+        ({"bounds": {"kq": (1.0, 2.0)}}, r"bounds: 'kq' is not a tuned gain"),
+        ({"limits": {"tau": -1.0}}, r"limits.tau: must be finite and > 0"),
+        ({"limits": {"torque": 1.0}}, r"limits: unknown 'torque'"),
+        ({"limits": {"tau": [1.0, 2.0, 3.0]}}, r"limits.tau: expected 1 or 2 values"),
+        ({"objective": "iae"}, r"objective: unknown 'iae'"),
+        ({"effort": -1.0}, r"effort: must be >= 0"),
+        ({"cameras": []}, r"cameras: the set is empty"),
+        ({"cameras": [{"depth": 0.001}]}, r"cameras\[0\]: camera.depth"),
+    ],
+)
+def test_bad_requests_are_one_line_errors(kwargs, match):
+    with pytest.raises(TuneError, match=match) as err:
+        TuneProblem(vc.Scenario.paper("dynamic"), **kwargs)
+    assert "\n" not in str(err.value)
+
+
+def test_kinematic_loop_has_no_joint_gains_or_torques():
+    with pytest.raises(TuneError, match=r"gains: 'kp' is not a gain of this scenario's loop"):
+        TuneProblem(vc.Scenario.paper(), gains=("kp",), limits={})
+    with pytest.raises(TuneError, match=r"limits.tau: needs robot.model = 'dynamic'"):
+        TuneProblem(vc.Scenario.paper(), limits={"tau": 1.0})
+
+
+def test_an_infeasible_request_is_reported_with_the_best_point():
+    # No k1 makes the command's peak at t = 0 vanish: a limit of 1e-6 m/s cannot be met.
+    s = vc.Scenario.paper().replace(simulation={"duration": 0.1})
+    opts = TuneOptions(baselines=False, jit=False, max_iter=30, recheck_rounds=0)
+    r = tune(s, gains=("k1",), limits={"u": 1e-6}, bounds={"k1": (1.0, 20.0)}, options=opts)
+    assert not r.feasible
+    assert set(r.gains) == {"k1_0", "k1_1"}
+
+
+def test_scenario_toml_round_trip():
+    s = vc.Scenario.paper("dynamic").replace(
+        robot={"tau_max": (150.0, 80.0)}, controller={"k1": (3.5, 2.25)}
+    )
+    assert vc.Scenario.from_dict(tomllib.loads(scenario_toml(s, "a\nb"))) == s
+
+
+SHORT = """
+[arm]
+link_lengths = [0.3, 0.21]
+[simulation]
+duration = 0.2
+"""
+
+
+def test_command_line_writes_the_results(tmp_path, capsys):
+    f = tmp_path / "s.toml"
+    f.write_text(SHORT)
+    out = tmp_path / "out"
+    args = ["tune", str(f), "--out", str(out), "--gains", "k1", "--command-max", "0.3"]
+    args += ["--theta=0:60:60", "--max-iter", "50"]
+    assert main(args) == 0
+    err = capsys.readouterr().err
+    assert "iteration   0" in err and "iteration   1" in err
+    for name in ("tuned.toml", "tune.json", "tune.md", "tune_error.png", "tune_command.png"):
+        assert (out / name).is_file(), name
+    data = json.loads((out / "tune.json").read_text())
+    assert data["success"] and data["feasible"]
+    assert {"ipopt", "grid", "nelder-mead"} <= set(data["baselines"])
+    assert len(data["after"]["per_camera"]) == 2
+    tuned = vc.load_scenario(out / "tuned.toml")
+    assert tuned.controller.k1 == pytest.approx((data["gains"]["k1_0"], data["gains"]["k1_1"]))
+    sim = tmp_path / "sim"
+    assert main(["simulate", str(out / "tuned.toml"), "--out", str(sim), "--no-figures"]) == 0
+    m = json.loads((sim / "metrics.json").read_text())
+    assert m["u_peak"] <= 0.3 * 1.02
+
+
+@pytest.mark.parametrize(
+    "extra, match",
+    [
+        (["--gains", "k9"], "gains: unknown gain 'k9'"),
+        (["--tau-max", "-5"], "--tau-max: must be > 0"),
+        (["--tau-max", "200"], "limits.tau: needs robot.model = 'dynamic'"),
+        (["--theta=10:0:5"], "--theta: need STOP >= START"),
+    ],
+)
+def test_command_line_errors_are_one_line(tmp_path, capsys, extra, match):
+    f = tmp_path / "s.toml"
+    f.write_text(SHORT)
+    code = main(["tune", str(f), "--out", str(tmp_path / "o"), *extra])
+    err = capsys.readouterr().err
+    assert code == 1
+    assert match in err
+    assert err.count("\n") == 1 and "Traceback" not in err
+
+
+def test_tau_max_saturates_the_arm_on_both_back_ends():
+    s = vc.Scenario.paper("dynamic").replace(
+        robot={"tau_max": (150.0, 60.0)}, simulation={"duration": 0.05, "rtol": 1e-9}
+    )
+    arm = vc.dynamic_arm(s.arm, tau_max=s.robot.tau_max)
+    blk = vc.block_of(arm)
+    x = np.concatenate([s.arm.q0, [0.3, -0.2]])
+    f = blk.dynamics_function
+    # Beyond the limit the arm receives the limit itself; inside it, the command.
+    high = np.array(f(0, 0, x, [1e4, -1e4], [])[0]).ravel()
+    at = np.array(f(0, 0, x, [150.0, -60.0], [])[0]).ravel()
+    inside = np.array(f(0, 0, x, [100.0, -50.0], [])[0]).ravel()
+    free = vc.block_of(vc.dynamic_arm(s.arm))
+    np.testing.assert_allclose(high, at, rtol=1e-14)
+    np.testing.assert_allclose(
+        inside, np.array(free.dynamics_function(0, 0, x, [100.0, -50.0], [])[0]).ravel(), rtol=1e-14
+    )
+    ctrl = vc.simulate(s)
+    comp = vc.simulate(s, backend="compiled")
+    assert np.abs(ctrl.signals["tau[0]"]).max() > 150.0  # the command saturates
+    for name in ("q[0]", "q[1]", "dq[0]", "dq[1]"):
+        np.testing.assert_allclose(comp.signals[name], ctrl.signals[name], rtol=1e-5, atol=1e-6)
+    plain = vc.simulate(s.replace(robot={"tau_max": None}))
+    assert np.abs(plain.signals["dq[0]"] - ctrl.signals["dq[0]"]).max() > 1e-2
+
+
+@pytest.mark.parametrize(
+    "robot, match",
+    [
+        ({"model": "kinematic", "tau_max": (1.0, 1.0)}, "robot.tau_max: torque limits need"),
+        ({"model": "dynamic", "tau_max": (1.0, -1.0)}, r"robot.tau_max\[1\]: must be > 0"),
+        ({"model": "dynamic", "tau_max": (1.0,)}, "robot.tau_max: expected 2 values"),
+    ],
+)
+def test_tau_max_is_checked(robot, match):
+    with pytest.raises(vc.ScenarioError, match=match):
+        vc.Scenario.from_dict({"robot": robot})

@@ -1,0 +1,1340 @@
+"""Gain tuning with exact derivatives through the compiled closed loop (``docs/tuning.md``).
+
+The problem is described apart from the solver, as acados separates its
+optimal-control problem from its solver: :class:`TuneProblem` says which gains
+move, what they minimise, which limits the run must meet and over which
+cameras; :class:`TuneOptions` says how the optimiser works; :class:`GainTuner`
+builds the CasADi functions and solves; :func:`tune` does all three.
+
+The rollout is the compiled loop's own step map (the fused blocks and RK4, from
+:class:`visctrl.compiled.CompiledLoop`) accumulated over a time grid with
+``mapaccum``, the gains symbols among the runtime parameters, the cameras
+through ``map``.  The objective (ISE or ITAE of the image error, plus an
+optional effort weight) and the limits (peak joint torque per joint, peak joint
+speed, peak command) are functions of that rollout, so IPOPT (``nlpsol``) gets
+their exact gradients.  Peaks are path constraints at every sample of the
+rollout, never the ``max()`` of a trajectory; the blocks' own checks (a
+singular Jacobian) are path constraints too, so the optimiser stays where the
+model holds.  The tuning grid is coarser than the scenario's (geometric steps
+from each switch time, capped by the loop's fastest mode); the result is
+checked at full resolution on the compiled back end, and the limits are
+tightened and the problem solved again where that check misses them.
+"""
+
+from __future__ import annotations
+
+import math
+import time as _time
+import warnings
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass, field
+
+import casadi as ca
+import numpy as np
+
+from . import jit
+from .batch import compiled_for, run_batch, scenario_vectors
+from .compiled import _STEP_MARGIN, REFINE, RK4_STABILITY, CompiledLoop
+from .scenario import CameraSpec, Scenario, ScenarioError
+
+__all__ = [
+    "TuneProblem",
+    "TuneOptions",
+    "TuneResult",
+    "GainTuner",
+    "tune",
+    "theta_cameras",
+    "random_cameras",
+    "OBJECTIVES",
+    "LIMIT_KINDS",
+    "GAIN_GROUPS",
+    "TuneError",
+    "tuning_grid",
+    "write_tune",
+    "scenario_toml",
+]
+
+#: Objectives: integral of the squared image-error norm, or of time times its norm.
+OBJECTIVES = ("ise", "itae")
+
+#: Limits: ``tau`` peak joint torque per joint (N m), ``dq`` peak joint speed per
+#: joint (rad/s), ``u`` peak norm of the Cartesian command (m/s).
+LIMIT_KINDS = ("tau", "dq", "u")
+
+#: Gain names: a group moves all its joints' gains (by index ``_i`` alone).
+GAIN_GROUPS = {
+    "k1": ("controller", "k1", "controller.k1_"),
+    "k0": ("controller", "k0", "controller.k0_"),
+    "kp": ("robot", "kp", "joint_pd.kp_"),
+    "kv": ("robot", "kv", "joint_pd.kv_"),
+}
+
+#: Softening of the error norm in ITAE (px): ``sqrt(e.e + eps^2)`` has a
+#: derivative at ``e = 0`` and differs from ``|e|`` by at most ``eps``.
+ITAE_EPS = 1e-6
+
+#: A limited signal beyond this many times its limit ends an IPOPT trial step.
+_RUNAWAY = 1e4
+
+_SECTIONS = ("camera", "arm", "reference", "controller", "identifier", "robot", "simulation")
+
+
+class TuneError(ScenarioError):
+    """A tuning request is invalid; the message names the option."""
+
+
+# ----------------------------------------------------------------------------- cameras
+def theta_cameras(start: float, stop: float, step: float) -> list[dict]:
+    """Camera angles ``start, start + step, ..., stop`` (degrees) as scenario overrides.
+
+    Examples
+    --------
+    >>> theta_cameras(-150, 150, 60)[0]
+    {'camera': {'theta_deg': -150.0}}
+    >>> len(theta_cameras(-150, 150, 60))
+    6
+    """
+    from .sweep import theta_cases
+
+    return list(theta_cases(start, stop, step, max_runs=1000)[1])
+
+
+def random_cameras(base: Scenario, n: int, seed: int, **ranges) -> list[dict]:
+    """``n`` random cameras (scale, depth, angle) and starts, as :func:`visctrl.sweep.random_cases`.
+
+    Examples
+    --------
+    >>> import visctrl
+    >>> cams = random_cameras(visctrl.Scenario.paper(), 2, seed=1)
+    >>> sorted(cams[0])
+    ['arm', 'camera']
+    """
+    from .sweep import random_cases
+
+    return list(random_cases(base, n, seed, max_runs=1000, **ranges)[1])
+
+
+def _camera_override(item, i: int) -> dict:
+    if isinstance(item, CameraSpec):
+        return {"camera": item}
+    if isinstance(item, Mapping):
+        if item and set(item) <= set(_SECTIONS):
+            return dict(item)
+        return {"camera": dict(item)}
+    raise TuneError(
+        f"cameras[{i}]: expected a CameraSpec or a mapping of camera keys or of sections, "
+        f"got {type(item).__name__}"
+    )
+
+
+# ----------------------------------------------------------------------------- problem
+@dataclass(frozen=True)
+class TuneProblem:
+    """What to tune: gains, objective, limits, cameras and bounds (no solver settings).
+
+    Parameters
+    ----------
+    scenario : Scenario
+        The loop and its starting gains.
+    gains : sequence of str, optional
+        Names from :data:`GAIN_GROUPS` (``"kp"`` moves every joint's ``kp``)
+        or single gains (``"kp_0"``); default every group the loop has
+        (``k1, k0`` and, under the joint PD, ``kp, kv``).
+    objective : {'ise', 'itae'}
+        ``ise``: integral of ``|xs - xsd|^2`` (px^2 s); ``itae``: of
+        ``t |xs - xsd|`` (px s^2).  Summed or maximised over the cameras.
+    effort : float
+        Weight on the integral of ``|tau|^2`` (dynamic) or ``|u|^2``
+        (kinematic), added to each camera's objective.
+    limits : mapping
+        ``{"tau": 200.0}``: bounds on the peaks, a number or one per joint
+        (:data:`LIMIT_KINDS`).
+    cameras : sequence, optional
+        Scenario overrides (:func:`theta_cameras`, :func:`random_cameras`),
+        camera-key mappings or :class:`CameraSpec`; default the scenario's own.
+    worst_case : bool
+        Minimise the largest camera objective (an epigraph variable) instead of the sum.
+    bounds : mapping
+        ``{"kp": (100.0, 1e5)}``: bounds of a gain name (a group's bound applies
+        to each of its joints); unset gains may move a factor :attr:`span`
+        either way from their start.
+    span : float
+        The default bound factor (> 1).
+    """
+
+    scenario: Scenario
+    gains: tuple[str, ...] | None = None
+    objective: str = "ise"
+    effort: float = 0.0
+    limits: Mapping[str, float | Sequence[float]] = field(default_factory=lambda: {"tau": 200.0})
+    cameras: Sequence | None = None
+    worst_case: bool = False
+    bounds: Mapping[str, tuple[float, float]] = field(default_factory=dict)
+    span: float = 100.0
+
+    def __post_init__(self):
+        if not isinstance(self.scenario, Scenario):
+            raise TypeError(f"scenario: expected a Scenario, got {type(self.scenario).__name__}")
+        if self.gains is None:
+            labels = _loop_param_labels(self.scenario)
+            present = [g for g, (_, _, prefix) in GAIN_GROUPS.items() if f"{prefix}0" in labels]
+            object.__setattr__(self, "gains", tuple(present))
+        if isinstance(self.gains, str):
+            object.__setattr__(self, "gains", tuple(g for g in self.gains.split(",") if g))
+        object.__setattr__(self, "gains", tuple(str(g).strip() for g in self.gains))
+        if not self.gains:
+            raise TuneError("gains: name at least one gain")
+        if self.objective not in OBJECTIVES:
+            raise TuneError(
+                f"objective: unknown {self.objective!r}; expected one of {', '.join(OBJECTIVES)}"
+            )
+        if not (isinstance(self.effort, (int, float)) and math.isfinite(self.effort)):
+            raise TuneError(f"effort: expected a finite number >= 0, got {self.effort!r}")
+        if self.effort < 0:
+            raise TuneError(f"effort: must be >= 0, got {self.effort:g}")
+        if not (isinstance(self.span, (int, float)) and math.isfinite(self.span) and self.span > 1):
+            raise TuneError(f"span: expected a finite number > 1, got {self.span!r}")
+        if not isinstance(self.limits, Mapping):
+            raise TuneError("limits: expected a mapping such as {'tau': 200.0}")
+        if not isinstance(self.bounds, Mapping):
+            raise TuneError("bounds: expected a mapping such as {'kp': (100.0, 1e5)}")
+        # Every name, limit and bound is checked here, against the loop.
+        self.entries()
+        self.limit_vectors()
+        self.gain_bounds()
+        self.camera_scenarios()
+
+    # -- gains
+    def entries(self) -> list[tuple[str, str, str, int]]:
+        """``(name, section, key, joint)`` of every tuned scalar gain, in order."""
+        sc = self.scenario
+        labels = _loop_param_labels(sc)
+        out, seen = [], set()
+        for name in self.gains:
+            group, _, index = name.partition("_")
+            if group not in GAIN_GROUPS or (index and not index.isdigit()):
+                raise TuneError(
+                    f"gains: unknown gain {name!r}; expected {', '.join(GAIN_GROUPS)} or one "
+                    f"joint's, as kp_0"
+                )
+            section, key, prefix = GAIN_GROUPS[group]
+            values = getattr(getattr(sc, section), key)
+            joints = range(len(values)) if not index else [int(index)]
+            for j in joints:
+                if j >= len(values) or f"{prefix}{j}" not in labels:
+                    raise TuneError(
+                        f"gains: {name!r} is not a gain of this scenario's loop "
+                        f"(robot.model {sc.robot.model!r}, law {sc.controller.law!r})"
+                    )
+                label = f"{prefix}{j}"
+                if label in seen:
+                    raise TuneError(f"gains: {label.split('.')[1]} is named twice")
+                seen.add(label)
+                out.append((f"{group}_{j}", section, key, j))
+        return out
+
+    def start(self) -> np.ndarray:
+        """The starting value of every tuned gain."""
+        return np.array([getattr(getattr(self.scenario, s), k)[j] for _, s, k, j in self.entries()])
+
+    def gain_bounds(self) -> tuple[np.ndarray, np.ndarray]:
+        """Lower and upper bounds of every tuned gain (all > 0: gains are tuned on a log scale)."""
+        entries, g0 = self.entries(), self.start()
+        lo, hi = g0 / self.span, g0 * self.span
+        names = {e[0] for e in entries} | {e[0].split("_")[0] for e in entries}
+        for name, pair in self.bounds.items():
+            if name not in names:
+                raise TuneError(f"bounds: {name!r} is not a tuned gain ({', '.join(self.gains)})")
+            try:
+                a, b = (float(v) for v in pair)
+            except (TypeError, ValueError):
+                raise TuneError(f"bounds.{name}: expected (lower, upper), got {pair!r}") from None
+            if not (math.isfinite(a) and math.isfinite(b)):
+                raise TuneError(f"bounds.{name}: must be finite, got ({a:g}, {b:g})")
+            if a <= 0:
+                raise TuneError(
+                    f"bounds.{name}: lower bound must be > 0 (gains are tuned on a log scale), "
+                    f"got {a:g}"
+                )
+            if a > b:
+                raise TuneError(f"bounds.{name}: lower bound {a:g} above the upper {b:g}")
+            for i, e in enumerate(entries):
+                if e[0] == name or e[0].split("_")[0] == name:
+                    lo[i], hi[i] = a, b
+        return lo, hi
+
+    # -- limits
+    def limit_vectors(self) -> dict[str, np.ndarray]:
+        """Each limit as one bound per joint (``u``: one bound on the norm)."""
+        sc, out = self.scenario, {}
+        n = sc.arm.n
+        for kind, value in self.limits.items():
+            if kind not in LIMIT_KINDS:
+                raise TuneError(
+                    f"limits: unknown {kind!r}; expected one of {', '.join(LIMIT_KINDS)}"
+                )
+            if kind in ("tau", "dq") and sc.robot.model != "dynamic":
+                raise TuneError(f"limits.{kind}: needs robot.model = 'dynamic'")
+            size = 1 if kind == "u" else n
+            vec = np.atleast_1d(np.asarray(value, dtype=object))
+            if vec.size == 1:
+                vec = np.repeat(vec, size)
+            if vec.size != size:
+                raise TuneError(f"limits.{kind}: expected 1 or {size} values, got {vec.size}")
+            try:
+                vec = np.array([float(v) for v in vec])
+            except (TypeError, ValueError):
+                raise TuneError(f"limits.{kind}: expected numbers, got {value!r}") from None
+            if not np.all(np.isfinite(vec)) or np.any(vec <= 0):
+                raise TuneError(f"limits.{kind}: must be finite and > 0, got {value!r}")
+            out[kind] = vec
+        return out
+
+    # -- cameras
+    def camera_scenarios(self) -> list[Scenario]:
+        """The scenario at each camera of the set."""
+        if self.cameras is None:
+            return [self.scenario]
+        if isinstance(self.cameras, (str, bytes)) or not isinstance(self.cameras, Sequence):
+            raise TuneError("cameras: expected a list of cameras")
+        if not self.cameras:
+            raise TuneError("cameras: the set is empty")
+        out = []
+        for i, item in enumerate(self.cameras):
+            try:
+                out.append(self.scenario.replace(**_camera_override(item, i)))
+            except ScenarioError as err:
+                raise TuneError(f"cameras[{i}]: {err}") from None
+        return out
+
+    def with_gains(self, values: np.ndarray, scenario: Scenario | None = None) -> Scenario:
+        """``scenario`` (default the problem's) with the tuned gains set to ``values``."""
+        sc = self.scenario if scenario is None else scenario
+        changes: dict[str, dict[str, list]] = {}
+        for (_, section, key, j), v in zip(self.entries(), values, strict=True):
+            current = changes.setdefault(section, {}).setdefault(
+                key, list(getattr(getattr(sc, section), key))
+            )
+            current[j] = float(v)
+        return sc.replace(**{s: {k: tuple(v) for k, v in kv.items()} for s, kv in changes.items()})
+
+
+def _loop_param_labels(scenario: Scenario) -> tuple[str, ...]:
+    # ``system.param`` of the loop's runtime parameters (the loop is built once
+    # per structure and kept).
+    return compiled_for(scenario, jit=False).param_labels
+
+
+# ----------------------------------------------------------------------------- options
+@dataclass(frozen=True)
+class TuneOptions:
+    """How the tuning is solved.
+
+    Parameters
+    ----------
+    max_iter : int
+        IPOPT iterations.
+    tol : float
+        IPOPT's convergence tolerance (on the scaled problem).
+    max_step : float
+        Largest step of the tuning grid (s); it also keeps the loop's fastest
+        mode at the start within the compiled back end's margin of RK4's
+        stability bound.
+    growth : float
+        Ratio of successive steps after each switch time (> 1).
+    recheck_rounds : int
+        Times the limits are tightened and the problem solved again when the
+        full-resolution check misses them by more than ``recheck_tol``.
+    recheck_tol : float
+        Relative excess over a limit that the full-resolution check accepts.
+    baselines : bool
+        Also run the coarse grid and the derivative-free optimiser.
+    grid_points : int
+        Points per tuned gain name of the coarse grid (log-spaced over its bounds).
+    derivative_free : {'Nelder-Mead', 'Powell'}
+        SciPy method of the derivative-free baseline.
+    max_evals : int
+        Objective evaluations the derivative-free baseline may spend.
+    penalty : float
+        Weight of the summed (scaled) limit violations in its objective.
+    jit : bool, optional
+        Compile the rollout and its Jacobian with the system C compiler
+        (default: when one is found).
+    """
+
+    max_iter: int = 300
+    tol: float = 1e-6
+    max_step: float = 0.01
+    growth: float = 1.15
+    recheck_rounds: int = 2
+    recheck_tol: float = 0.005
+    baselines: bool = True
+    grid_points: int = 5
+    derivative_free: str = "Nelder-Mead"
+    max_evals: int = 3000
+    penalty: float = 100.0
+    jit: bool | None = None
+
+    def __post_init__(self):
+        for key in ("max_iter", "grid_points", "max_evals"):
+            v = getattr(self, key)
+            if isinstance(v, bool) or not isinstance(v, int) or v < 1:
+                raise TuneError(f"{key}: expected an integer >= 1, got {v!r}")
+        if isinstance(self.recheck_rounds, bool) or not isinstance(self.recheck_rounds, int):
+            raise TuneError(
+                f"recheck_rounds: expected an integer >= 0, got {self.recheck_rounds!r}"
+            )
+        if self.recheck_rounds < 0:
+            raise TuneError(f"recheck_rounds: expected an integer >= 0, got {self.recheck_rounds}")
+        for key in ("tol", "max_step", "recheck_tol", "penalty"):
+            v = getattr(self, key)
+            if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
+                raise TuneError(f"{key}: expected a finite number > 0, got {v!r}")
+        if not (isinstance(self.growth, (int, float)) and 1 < self.growth <= 4):
+            raise TuneError(f"growth: expected a number in (1, 4], got {self.growth!r}")
+        if self.derivative_free not in ("Nelder-Mead", "Powell"):
+            raise TuneError(
+                f"derivative_free: expected 'Nelder-Mead' or 'Powell', got {self.derivative_free!r}"
+            )
+
+
+# ----------------------------------------------------------------------------- result
+@dataclass
+class TuneResult:
+    """A finished tuning.
+
+    Attributes
+    ----------
+    gains : dict
+        Tuned value of every scalar gain (``kp_0``...).
+    start : dict
+        Their starting values.
+    scenario : Scenario
+        The scenario with the tuned gains.
+    status : str
+        IPOPT's return status; ``success`` whether it converged.
+    iterations : int
+        IPOPT iterations (all rounds).
+    wall_s : float
+        Wall time of the whole tuning (building, IPOPT, rechecks, not the baselines).
+    before, after : dict
+        Objective and limits at full resolution, total and per camera.
+    baselines : dict
+        ``ipopt``, ``grid`` and the derivative-free method: objective (on the
+        tuning grid), feasibility, loop evaluations and wall time.
+    history : list of dict
+        Per IPOPT iteration: objective (scaled) and the largest limit violation.
+    rounds : list of dict
+        The limits solved for in each round and what the full-resolution check found.
+    """
+
+    gains: dict
+    start: dict
+    scenario: Scenario
+    status: str
+    success: bool
+    iterations: int
+    wall_s: float
+    before: dict
+    after: dict
+    baselines: dict
+    history: list
+    rounds: list
+    feasible: bool = True
+    limits: dict = field(default_factory=dict)
+    signals: dict = field(default_factory=dict, repr=False)
+
+    @property
+    def problem_limits(self) -> dict:
+        """Each limit, one bound per joint (``u``: one)."""
+        return self.limits
+
+    def to_dict(self) -> dict:
+        """As written to ``tune.json``."""
+        return {
+            "status": self.status,
+            "success": self.success,
+            "feasible": self.feasible,
+            "iterations": self.iterations,
+            "wall_s": self.wall_s,
+            "gains": self.gains,
+            "start": self.start,
+            "limits": {k: list(v) for k, v in self.limits.items()},
+            "before": self.before,
+            "after": self.after,
+            "baselines": self.baselines,
+            "rounds": self.rounds,
+            "history": self.history,
+        }
+
+
+# ----------------------------------------------------------------------------- grid
+def tuning_grid(scenario: Scenario, max_step: float, growth: float) -> np.ndarray:
+    """Times of the tuning rollout: geometric steps from each switch time, capped at ``max_step``.
+
+    After a switch (the identifier's ``t0`` and ``t0 + delta``, and the start)
+    the loop's derivatives scale with the inverse of the time since it, so the
+    steps start at the compiled back end's refined step and grow by ``growth``;
+    every switch time is a grid point.
+
+    Examples
+    --------
+    >>> import visctrl
+    >>> t = tuning_grid(visctrl.Scenario.paper(), 0.01, 1.15)
+    >>> bool(np.isclose(t, 0.003).any()), t[-1]
+    (True, 6.0)
+    """
+    sim, idn = scenario.simulation, scenario.identifier
+    h0 = sim.dt / ((sim.substeps or 1) * REFINE)
+    marks = sorted({0.0, idn.t0, idn.t0 + idn.delta, sim.duration})
+    times = [0.0]
+    for a, b in zip(marks[:-1], marks[1:], strict=True):
+        steps, h, total = [], h0, 0.0
+        while total < (b - a) * (1 - 1e-12):
+            steps.append(h)
+            total += h
+            h = min(h * growth, max_step)
+        steps = np.asarray(steps) * ((b - a) / total)  # land on b
+        times.extend(a + np.cumsum(steps))
+        times[-1] = b
+    return np.asarray(times)
+
+
+def _trapezoid(t):
+    h = np.diff(t)
+    w = np.zeros(t.size)
+    w[:-1] += h / 2
+    w[1:] += h / 2
+    return w
+
+
+def _integrand(objective: str, t, e2, effort2, weight: float):
+    """The objective's integrand from the squared error and effort norms (NumPy or CasADi)."""
+    core = e2 if objective == "ise" else t * (e2 + ITAE_EPS**2) ** 0.5
+    return core + weight * effort2 if weight else core
+
+
+# ----------------------------------------------------------------------------- the tuner
+class GainTuner:
+    """The NLP of a :class:`TuneProblem`, and its solution with IPOPT.
+
+    Attributes
+    ----------
+    problem : TuneProblem
+    options : TuneOptions
+    compiled : CompiledLoop
+        The loop whose step map the rollout accumulates.
+    time : ndarray
+        The tuning grid.
+    names : list of str
+        The tuned scalar gains.
+    evaluate : casadi.Function
+        ``gains (ng) -> (J (1 x cams), Z)``: each camera's objective and the
+        path signals (rows :attr:`rows`, columns the samples of each camera).
+    """
+
+    def __init__(self, problem: TuneProblem, options: TuneOptions | None = None):
+        self.problem = problem
+        self.options = TuneOptions() if options is None else options
+        sc = problem.scenario.replace(simulation={"backend": "compiled", "substeps": None})
+        self.compiled: CompiledLoop = compiled_for(sc, jit=False)
+        self.cameras = [
+            s.replace(simulation={"backend": "compiled", "substeps": None})
+            for s in problem.camera_scenarios()
+        ]
+        for s in self.cameras:
+            s.require_step_grid()
+        entries = problem.entries()
+        self.names = [e[0] for e in entries]
+        labels = self.compiled.param_labels
+        self.index = [labels.index(GAIN_GROUPS[e[0].split("_")[0]][2] + str(e[3])) for e in entries]
+        self.g0 = problem.start()
+        self.lower, self.upper = problem.gain_bounds()
+        vectors = [scenario_vectors(self.compiled, s) for s in self.cameras]
+        self.X0 = np.column_stack([v[0] for v in vectors])
+        self.P = np.column_stack([v[1] for v in vectors])
+        self.limits = problem.limit_vectors()
+        rate = max(
+            self.compiled.fusion.fastest_rate(0.0, self.X0[:, i], None, self.P[:, i])
+            for i in range(self.X0.shape[1])
+        )
+        cap = _STEP_MARGIN * RK4_STABILITY / rate if rate > 0 else math.inf
+        self.max_step = min(self.options.max_step, cap)
+        self.time = tuning_grid(sc, self.max_step, self.options.growth)
+        self.evaluations = {"rollouts": 0, "derivatives": 0}
+        self._build()
+
+    # -- the rollout
+    def _rows(self):
+        out = self.compiled.output_labels
+        r = {n: i for i, n in enumerate(out)}
+        n = self.problem.scenario.arm.n
+        rows = []  # (kind, joint or None, how the raw rows make it)
+        for kind in self.limits:
+            if kind == "u":
+                rows.append(("u", 0, (r["u[0]"], r["u[1]"])))
+            else:
+                rows += [(kind, j, (r[f"{kind}[{j}]"],)) for j in range(n)]
+        return r, rows
+
+    def _build(self):
+        comp, prob = self.compiled, self.problem
+        f = comp.fusion
+        # The step map: RK4 over the fused right-hand side for a continuous loop.
+        # A sampled loop's next-state map has the same signature, so the rollout
+        # below serves it unchanged.
+        step, probe = comp._step(), comp._probe()
+        t = self.time
+        N = t.size - 1
+        ng, nc = len(self.index), self.X0.shape[1]
+        r, rows = self._rows()
+        self.rows = rows
+        g = ca.MX.sym("g", ng)
+        x0 = ca.MX.sym("x0", f.nx)
+        p = ca.MX.sym("p", comp.p0.size)
+        T = ca.MX.sym("T", 1, N + 1)
+        sel = np.zeros((comp.p0.size, ng))
+        sel[self.index, np.arange(ng)] = 1.0
+        keep = np.ones(comp.p0.size)
+        keep[self.index] = 0.0
+        pg = p * ca.DM(keep) + ca.mtimes(ca.DM(sel), g)
+        H = T[:, 1:] - T[:, :-1]
+        acc = step.mapaccum("tune_steps", N)
+        zeros = ca.DM.zeros(f.nw, N)
+        _, Y, C, S = acc(x0, T[:, :-1], H, zeros, zeros, ca.repmat(pg, 1, N))
+        y0, c0, s0 = probe(T[0, 0], H[0, 0], x0, ca.DM.zeros(f.nw), pg)
+        Y, C, S = ca.horzcat(y0, Y), ca.horzcat(c0, C), ca.horzcat(s0, S)
+        e2 = (Y[r["xs[0]"], :] - Y[r["xsd[0]"], :]) ** 2
+        e2 += (Y[r["xs[1]"], :] - Y[r["xsd[1]"], :]) ** 2
+        effort = 0
+        if prob.effort:
+            kind = "tau" if "tau[0]" in r else "u"
+            names = [k for k in r if k.startswith(kind + "[")]
+            effort = sum(Y[r[k], :] ** 2 for k in names)
+        W = ca.MX.sym("W", N + 1)  # trapezoid weights, an input like the grid
+        J = ca.mtimes(_integrand(prob.objective, T, e2, effort, prob.effort), W)
+        Z = []
+        for kind, _, raw in rows:
+            Z.append(Y[raw[0], :] ** 2 + Y[raw[1], :] ** 2 if kind == "u" else Y[raw[0], :])
+        nchk = C.shape[0]
+        Z += [C, S] if nchk else []
+        self.n_checks = nchk
+        Zm = ca.vertcat(*Z) if Z else ca.MX(0, N + 1)
+        one = ca.Function("tune_rollout_one", [g, x0, p, T, W], [J, Zm])
+        mapped = one.map(nc, "serial")
+        gs = ca.MX.sym("g", ng)
+        Xs, Ps = ca.MX.sym("X0", f.nx, nc), ca.MX.sym("P", comp.p0.size, nc)
+        Ts, Ws = ca.MX.sym("T", 1, N + 1), ca.MX.sym("W", N + 1)
+        Jc, Zc = mapped(gs, Xs, Ps, Ts, Ws)
+        fn = ca.Function(
+            f"tune_{comp.name}_{nc}x{N}", [gs, Xs, Ps, Ts, Ws], [Jc, Zc],
+            ["g", "X0", "P", "T", "W"], ["J", "Z"],
+        )  # fmt: skip
+        self._raw = fn
+        self._data = [ca.DM(self.X0), ca.DM(self.P), ca.DM(t).T, ca.DM(_trapezoid(t))]
+        self._fn = self._compiled(fn)
+        self.nz = Zm.shape[0]
+        gsym = ca.MX.sym("gains", ng)
+        Jo, Zo = self._fn(gsym, *self._data)
+        self.evaluate = ca.Function("tune_evaluate", [gsym], [Jo, Zo], ["gains"], ["J", "Z"])
+
+    def _compiled(self, fn: ca.Function) -> ca.Function:
+        use = self.options.jit
+        if use is None:
+            use = jit.compiler() is not None
+            if not use:
+                warnings.warn(
+                    "no C compiler found: the tuning rollout runs in CasADi's virtual machine",
+                    RuntimeWarning,
+                    stacklevel=3,
+                )
+        if not use:
+            return fn
+        try:
+            # -O1: the Jacobian's C is large, and -O2 triples its compile time
+            # for little gain.
+            return jit.compiled_function(fn, extra=(_gain_jacobian(fn),), flags=("-O1",))
+        except jit.CacheError:
+            raise
+        except (RuntimeError, OSError) as err:
+            warnings.warn(
+                f"JIT compilation failed ({str(err).splitlines()[0][:80]}); the tuning rollout "
+                f"runs in CasADi's virtual machine",
+                RuntimeWarning,
+                stacklevel=3,
+            )
+            return fn
+
+    # -- numbers at a point
+    def values(self, gains: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Each camera's objective (on the tuning grid) and the path signals at ``gains``."""
+        self.evaluations["rollouts"] += len(self.cameras)
+        J, Z = self.evaluate(np.asarray(gains, dtype=float))
+        return np.array(J).ravel(), np.array(Z)
+
+    def peaks(self, Z: np.ndarray) -> dict[str, np.ndarray]:
+        """Peak of each limited signal: ``{kind: array (joints, cameras)}``."""
+        nc = len(self.cameras)
+        Z = Z.reshape(self.nz, nc, -1)
+        out: dict[str, list] = {}
+        for i, (kind, _, _) in enumerate(self.rows):
+            v = np.abs(Z[i]).max(axis=1)
+            out.setdefault(kind, []).append(np.sqrt(v) if kind == "u" else v)
+        return {k: np.array(v) for k, v in out.items()}
+
+    def violation(self, Z: np.ndarray, scale: dict | None = None) -> float:
+        """Largest relative excess over a limit, or over a check's bound, at any sample."""
+        cons = self._constraint_values(Z, scale)
+        return float(max(0.0, np.max(cons - 1.0), -np.min(self._check_values(Z)), 0.0))
+
+    def _constraint_values(self, Z, scale=None):
+        nc = len(self.cameras)
+        Z = Z.reshape(self.nz, nc, -1)
+        vals = []
+        for i, (kind, j, _) in enumerate(self.rows):
+            lim = self.limits[kind][j] * (1.0 if scale is None else scale[kind])
+            vals.append(np.abs(Z[i]) / (lim**2 if kind == "u" else lim))
+        return np.array(vals) if vals else np.zeros(1)
+
+    def _check_values(self, Z):
+        nc = len(self.cameras)
+        Z = Z.reshape(self.nz, nc, -1)
+        k, m = len(self.rows), self.n_checks
+        if not m:
+            return np.zeros(1)
+        C, S = Z[k : k + m], Z[k + m : k + 2 * m]
+        sign = np.sign(S[:, :, :1])
+        return np.concatenate([C.ravel(), (S * sign).ravel()])
+
+    # -- the NLP
+    def nlp(self, scale: dict | None = None) -> tuple[dict, dict, float]:
+        """The NLP in the log-gains (and an epigraph variable), its bounds and objective scale.
+
+        Objective: the camera objectives' sum (or worst case) divided by its
+        value at the start.  Constraints: each limited signal at every sample
+        over its limit (``u``: its squared norm over the squared limit) in
+        ``[-1, 1]``, each block check at every sample over its size at the start
+        ``>= 0``, and ``det J`` keeping its sign at every sample.
+        """
+        prob, nc = self.problem, len(self.cameras)
+        J0, Z0 = self.values(self.g0)
+        self.J_start, self.Z_start = J0, Z0
+        if not np.all(np.isfinite(J0)) or not np.all(np.isfinite(Z0)):
+            raise TuneError(
+                "scenario: the loop does not run at the starting gains on the tuning grid "
+                "(non-finite values); start from gains that run"
+            )
+        ng = len(self.index)
+        # The objective is an epigraph variable in both cases: its gradient is
+        # then constant, and the rollout's Jacobian is needed once an iteration
+        # (for the constraints), not twice.
+        y = ca.MX.sym("y", ng + 1)
+        lg = y[:ng]
+        Jc, Zc = self.evaluate(ca.exp(lg))
+        Zc = ca.reshape(Zc, self.nz, -1)
+        # A rollout far outside the region of interest (a fixed step beyond
+        # RK4's stability bound for gains far above the start, say) is an
+        # evaluation error for IPOPT, which then steps back, rather than huge
+        # numbers that wreck its linear algebra.
+        if self.rows:
+            k = len(self.rows)
+            size = ca.mmax(ca.fabs(Zc[:k, :]) / ca.DM(self._row_scale()))
+            Jc = Jc + ca.if_else(size > _RUNAWAY, np.nan, 0.0)
+        fscale = self.objective_value(J0)
+        fscale = fscale if fscale > 0 else 1.0
+        f = y[ng]
+        epigraph = ca.vec(Jc) if prob.worst_case else ca.sum2(Jc)
+        g = [epigraph / fscale - y[ng]]
+        lbg = [-np.inf * np.ones(epigraph.numel())]
+        ubg = [np.zeros(epigraph.numel())]
+        for i, (kind, j, _) in enumerate(self.rows):
+            lim = self.limits[kind][j] * (1.0 if scale is None else scale[kind])
+            row = Zc[i, :].T
+            if kind == "u":
+                g.append(row / lim**2)
+                lbg.append(-np.inf * np.ones(row.shape[0]))
+            else:
+                g.append(row / lim)
+                lbg.append(-np.ones(row.shape[0]))
+            ubg.append(np.ones(row.shape[0]))
+        k, m = len(self.rows), self.n_checks
+        if m:
+            Z0r = Z0.reshape(self.nz, nc, -1)
+            for i in range(m):
+                c_scale = np.maximum(np.abs(Z0r[k + i, :, 0]), 1e-12)
+                s_first = Z0r[k + m + i, :, 0]
+                s_sign = np.where(s_first < 0, -1.0, 1.0) / np.maximum(np.abs(s_first), 1e-12)
+                samples = Z0r.shape[2]
+                c_w = np.repeat(1.0 / c_scale, samples)
+                s_w = np.repeat(s_sign, samples)
+                g.append(Zc[k + i, :].T * ca.DM(c_w))
+                g.append(Zc[k + m + i, :].T * ca.DM(s_w))
+                n_rows = nc * samples
+                lbg += [np.zeros(n_rows), np.zeros(n_rows)]
+                ubg += [np.inf * np.ones(n_rows), np.inf * np.ones(n_rows)]
+        G = ca.vertcat(*g) if g else ca.MX(0, 1)
+        lbx = np.log(self.lower)
+        ubx = np.log(self.upper)
+        lbx, ubx = np.append(lbx, 0.0), np.append(ubx, np.inf)  # objectives are >= 0
+        x0 = np.append(np.log(self.g0), self.objective_value(J0) / fscale)
+        bounds = {
+            "lbx": lbx,
+            "ubx": ubx,
+            "lbg": np.concatenate(lbg) if lbg else np.zeros(0),
+            "ubg": np.concatenate(ubg) if ubg else np.zeros(0),
+            "x0": x0,
+        }
+        return {"x": y, "f": f, "g": G}, bounds, fscale
+
+    def _row_scale(self) -> np.ndarray:
+        # Each limited row's limit (squared for the command's squared norm).
+        return np.array([self.limits[k][j] ** (2 if k == "u" else 1) for k, j, _ in self.rows])
+
+    def objective_value(self, J: np.ndarray) -> float:
+        """The problem's objective from the cameras' (sum or worst case)."""
+        return float(np.max(J) if self.problem.worst_case else np.sum(J))
+
+    def solve(self, progress: Callable[[dict], None] | None = None) -> TuneResult:
+        """Tune: IPOPT on the tuning grid, a full-resolution check, tightened limits if needed."""
+        start = _time.perf_counter()
+        opts = self.options
+        scale = {k: 1.0 for k in self.limits}
+        x_start = None
+        history, rounds = [], []
+        total_iter, status, success = 0, "", False
+        ipopt_stats = {"rollouts": 0, "derivatives": 0, "wall_s": 0.0}
+        before = self.full_resolution(self.g0)
+        best = self.g0
+        for round_ in range(opts.recheck_rounds + 1):
+            nlp, bounds, fscale = self.nlp(scale)
+            if x_start is not None:
+                bounds["x0"][: len(self.index)] = np.log(x_start)
+                bounds["x0"][-1] = self.objective_value(self.values(x_start)[0]) / fscale
+            cb = _Progress(self, bounds, history, progress, round_)
+            solver = ca.nlpsol(
+                "tune",
+                "ipopt",
+                nlp,
+                {
+                    "ipopt.hessian_approximation": "limited-memory",
+                    "ipopt.max_iter": opts.max_iter,
+                    "ipopt.tol": opts.tol,
+                    "ipopt.print_level": 0,
+                    "print_time": False,
+                    "ipopt.sb": "yes",
+                    # Approximate minimum degree: the constraint Jacobian has a
+                    # dense column per gain, which MUMPS's default ordering
+                    # turns into seconds of fill-in an iteration.
+                    "ipopt.mumps_pivot_order": 0,
+                    # The start is often far outside the limits (the paper's
+                    # torque peaks at 85 times 200 N m): the adaptive barrier
+                    # leaves it in far fewer iterations than the monotone one.
+                    "ipopt.mu_strategy": "adaptive",
+                    "iteration_callback": cb,
+                },
+            )
+            t0 = _time.perf_counter()
+            sol = solver(**bounds)
+            ipopt_stats["wall_s"] += _time.perf_counter() - t0
+            stats = solver.stats()
+            status = stats.get("return_status", "unknown")
+            success = bool(stats.get("success", False))
+            total_iter += int(stats.get("iter_count", 0))
+            n_cam = len(self.cameras)
+            for key in ("nlp_f", "nlp_g"):
+                ipopt_stats["rollouts"] += int(stats.get(f"n_call_{key}", 0)) * n_cam
+            for key in ("nlp_grad_f", "nlp_jac_g", "nlp_grad"):
+                ipopt_stats["derivatives"] += int(stats.get(f"n_call_{key}", 0)) * n_cam
+            x = np.exp(np.array(sol["x"]).ravel()[: len(self.index)])
+            best = x
+            x_start = x
+            after = self.full_resolution(x)
+            excess = {
+                k: float(np.max(after["peaks"][k] / self.limits[k][:, None])) for k in self.limits
+            }
+            rounds.append(
+                {
+                    "round": round_,
+                    "limits_solved": {k: (self.limits[k] * scale[k]).tolist() for k in self.limits},
+                    "status": status,
+                    "iterations": int(stats.get("iter_count", 0)),
+                    "full_resolution_peak_over_limit": excess,
+                }
+            )
+            missed = {k: v for k, v in excess.items() if v > 1 + opts.recheck_tol}
+            if not missed or not success or round_ == opts.recheck_rounds:
+                break
+            for k, v in missed.items():
+                # Aim a little inside: the grid's peak and the full run's differ.
+                scale[k] = scale[k] / v * (1 - opts.recheck_tol / 2)
+        J, Z = self.values(best)
+        feasible = self.violation(Z) <= 1e-6 * 0 + 1e-3 and all(
+            float(np.max(after["peaks"][k] / self.limits[k][:, None])) <= 1 + opts.recheck_tol
+            for k in self.limits
+        )
+        wall = _time.perf_counter() - start
+        tuned = self.problem.with_gains(best)
+        ipopt = {
+            "objective": self.objective_value(J),
+            "max_violation": self.violation(Z),
+            "loop_evaluations": ipopt_stats["rollouts"] + ipopt_stats["derivatives"],
+            "rollouts": ipopt_stats["rollouts"],
+            "derivative_rollouts": ipopt_stats["derivatives"],
+            "wall_s": ipopt_stats["wall_s"],
+            "iterations": total_iter,
+            "status": status,
+        }
+        baselines = {"ipopt": ipopt}
+        result = TuneResult(
+            gains=dict(zip(self.names, map(float, best), strict=True)),
+            start=dict(zip(self.names, map(float, self.g0), strict=True)),
+            scenario=tuned,
+            status=status,
+            success=success,
+            iterations=total_iter,
+            wall_s=wall,
+            before=_public(before),
+            after=_public(after),
+            baselines=baselines,
+            history=history,
+            rounds=rounds,
+            feasible=bool(feasible),
+            limits={k: v.tolist() for k, v in self.limits.items()},
+            signals={"before": before["signals"], "after": after["signals"]},
+        )
+        if opts.baselines:
+            baselines["grid"] = self.grid_baseline()
+            baselines[opts.derivative_free.lower()] = self.derivative_free_baseline()
+        return result
+
+    # -- full resolution
+    def full_resolution(self, gains: np.ndarray) -> dict:
+        """Objective, peaks and final errors at the scenario's own step on the compiled back end."""
+        cams = [self.problem.with_gains(gains, s) for s in self.cameras]
+        comp = compiled_for(cams[0])
+        runs = run_batch(comp, cams, keep_signals=True, chunk=len(cams))
+        return _summarise(self, runs, cams)
+
+    # -- baselines
+    def grid_baseline(self) -> dict:
+        """The best point of a coarse log-spaced grid that meets the limits."""
+        import itertools
+
+        start = _time.perf_counter()
+        before = self.evaluations["rollouts"]
+        names = list(self.problem.gains)
+        groups = [
+            [i for i, n in enumerate(self.names) if n == name or n.split("_")[0] == name]
+            for name in names
+        ]
+        k = self.options.grid_points
+        axes = []
+        for idx in groups:
+            # One factor per tuned name, over the range its bounds allow.
+            lo = max(np.max(self.lower[idx] / self.g0[idx]), 1e-300)
+            hi = np.min(self.upper[idx] / self.g0[idx])
+            axes.append(np.geomspace(lo, hi, k))
+        best, best_x, points = math.inf, None, 0
+        for factors in itertools.product(*axes):
+            x = self.g0.copy()
+            for idx, fac in zip(groups, factors, strict=True):
+                x[idx] = self.g0[idx] * fac
+            J, Z = self.values(x)
+            points += 1
+            if not (np.all(np.isfinite(J)) and np.all(np.isfinite(Z))):
+                continue
+            value = self.objective_value(J)
+            if self.violation(Z) <= 1e-9 and value < best:
+                best, best_x = value, x
+        return {
+            "objective": None if best_x is None else float(best),
+            "feasible": best_x is not None,
+            "gains": None
+            if best_x is None
+            else dict(zip(self.names, map(float, best_x), strict=True)),
+            "points": points,
+            "loop_evaluations": self.evaluations["rollouts"] - before,
+            "wall_s": _time.perf_counter() - start,
+        }
+
+    def derivative_free_baseline(self) -> dict:
+        """SciPy's derivative-free optimiser on the penalised objective, from the same start."""
+        from scipy.optimize import minimize
+
+        start = _time.perf_counter()
+        before = self.evaluations["rollouts"]
+        fscale = self.objective_value(self.values(self.g0)[0]) or 1.0
+        pen = self.options.penalty
+        trace = []
+
+        def merit(y):
+            x = np.exp(np.clip(y, np.log(self.lower), np.log(self.upper)))
+            J, Z = self.values(x)
+            if not (np.all(np.isfinite(J)) and np.all(np.isfinite(Z))):
+                return 1e30
+            value = self.objective_value(J) / fscale + pen * self.violation(Z)
+            trace.append((self.evaluations["rollouts"] - before, value))
+            return value
+
+        method = self.options.derivative_free
+        res = minimize(
+            merit,
+            np.log(self.g0),
+            method=method,
+            bounds=list(zip(np.log(self.lower), np.log(self.upper), strict=True)),
+            options={"maxfev": self.options.max_evals, "xatol": 1e-4, "fatol": 1e-7},
+        )
+        x = np.exp(np.clip(res.x, np.log(self.lower), np.log(self.upper)))
+        J, Z = self.values(x)
+        return {
+            "objective": self.objective_value(J),
+            "max_violation": self.violation(Z),
+            "feasible": self.violation(Z) <= 1e-3,
+            "gains": dict(zip(self.names, map(float, x), strict=True)),
+            "loop_evaluations": self.evaluations["rollouts"] - before - len(self.cameras),
+            "wall_s": _time.perf_counter() - start,
+            "status": str(res.message),
+            "trace": trace,
+        }
+
+
+def _gain_jacobian(fn: ca.Function) -> ca.Function:
+    """``jac_NAME`` of ``fn`` in CasADi's layout, exact in the first input (the gains).
+
+    The other inputs (cameras, grid, weights) are data of the problem, never
+    differentiated: their blocks are structurally zero, which keeps the
+    compiled Jacobian to the forward sweep in the gains.
+    """
+    ins = [ca.MX.sym(fn.name_in(i), fn.sparsity_in(i)) for i in range(fn.n_in())]
+    outs = fn.call(ins)
+    nominal = [ca.MX.sym(f"out_{fn.name_out(j)}", fn.sparsity_out(j)) for j in range(fn.n_out())]
+    blocks, names = [], []
+    for j, o in enumerate(outs):
+        for i, x in enumerate(ins):
+            blocks.append(ca.jacobian(o, x) if i == 0 else ca.MX(o.numel(), x.numel()))
+            names.append(f"jac_{fn.name_out(j)}_{fn.name_in(i)}")
+    in_names = [fn.name_in(i) for i in range(fn.n_in())]
+    in_names += [f"out_{fn.name_out(j)}" for j in range(fn.n_out())]
+    return ca.Function(f"jac_{fn.name()}", ins + nominal, blocks, in_names, names)
+
+
+class _Progress(ca.Callback):
+    """IPOPT's per-iteration callback: history and the caller's progress."""
+
+    def __init__(self, tuner, bounds, history, report, round_):
+        ca.Callback.__init__(self)
+        self.tuner, self.history, self.report, self.round = tuner, history, report, round_
+        self.lbg, self.ubg = bounds["lbg"], bounds["ubg"]
+        self.nx, self.ng = bounds["x0"].size, bounds["lbg"].size
+        self.iteration = 0
+        self.construct("tune_progress", {})
+
+    def get_n_in(self):
+        return ca.nlpsol_n_out()
+
+    def get_n_out(self):
+        return 1
+
+    def get_name_in(self, i):
+        return ca.nlpsol_out(i)
+
+    def get_name_out(self, i):
+        return "ret"
+
+    def get_sparsity_in(self, i):
+        name = ca.nlpsol_out(i)
+        if name in ("f",):
+            return ca.Sparsity.dense(1)
+        if name in ("x", "lam_x"):
+            return ca.Sparsity.dense(self.nx)
+        if name in ("g", "lam_g"):
+            return ca.Sparsity.dense(self.ng)
+        return ca.Sparsity(0, 0)
+
+    def eval(self, arg):
+        names = [ca.nlpsol_out(i) for i in range(ca.nlpsol_n_out())]
+        g = np.array(arg[names.index("g")]).ravel() if self.ng else np.zeros(0)
+        viol = 0.0
+        if g.size:
+            viol = float(max(0.0, np.max(g - self.ubg), np.max(self.lbg - g)))
+        row = {
+            "round": self.round,
+            "iteration": self.iteration,
+            "objective": float(arg[names.index("f")]),
+            "max_violation": viol,
+        }
+        self.history.append(row)
+        if self.report is not None:
+            self.report(row)
+        self.iteration += 1
+        return [0]
+
+
+def _summarise(tuner: GainTuner, runs, cams) -> dict:
+    prob = tuner.problem
+    per_camera, peaks, objectives, signals = [], {k: [] for k in tuner.limits}, [], []
+    for run, sc in zip(runs, cams, strict=True):
+        if not run.ok:
+            per_camera.append({"camera": _camera_label(sc), "error": run.error})
+            objectives.append(math.inf)
+            for k in peaks:
+                peaks[k].append(np.full(tuner.limits[k].size, math.inf))
+            signals.append(None)
+            continue
+        sig = run.signals
+        t = sc.simulation.time
+        e2 = (sig["xs[0]"] - sig["xsd[0]"]) ** 2 + (sig["xs[1]"] - sig["xsd[1]"]) ** 2
+        effort = 0.0
+        if prob.effort:
+            kind = "tau" if "tau[0]" in sig else "u"
+            effort = sum(v**2 for k, v in sig.items() if k.startswith(kind + "["))
+        value = float(_integrand(prob.objective, t, e2, effort, prob.effort) @ _trapezoid(t))
+        row = {
+            "camera": _camera_label(sc),
+            "objective": value,
+            "err_final": float(np.sqrt(e2[-1])),
+            "err_max": float(np.sqrt(e2.max())),
+        }
+        for k in peaks:
+            if k == "u":
+                v = np.array([np.hypot(sig["u[0]"], sig["u[1]"]).max()])
+            else:
+                v = np.array([np.abs(sig[f"{k}[{j}]"]).max() for j in range(prob.scenario.arm.n)])
+            peaks[k].append(v)
+            row[f"{k}_peak"] = v.tolist()
+        per_camera.append(row)
+        objectives.append(value)
+        signals.append({"time": t, **sig})
+    J = np.array(objectives)
+    return {
+        "objective": tuner.objective_value(J),
+        "per_camera": per_camera,
+        "peaks": {k: np.array(v).T for k, v in peaks.items()},
+        "signals": signals,
+    }
+
+
+def _public(summary: dict) -> dict:
+    return {
+        "objective": summary["objective"],
+        "peaks": {k: v.max(axis=1).tolist() for k, v in summary["peaks"].items()},
+        "per_camera": summary["per_camera"],
+    }
+
+
+def _camera_label(sc: Scenario) -> dict:
+    cam = sc.camera
+    out = {"theta_deg": cam.theta_deg}
+    if cam.alpha is None:
+        out.update(scale=cam.scale, depth=cam.depth)
+    else:
+        out["alpha"] = cam.alpha
+    out["q0"] = list(sc.arm.q0)
+    return out
+
+
+def tune(
+    scenario: Scenario,
+    gains: Sequence[str] | None = None,
+    objective: str = "ise",
+    limits: Mapping | None = None,
+    cameras: Sequence | None = None,
+    bounds: Mapping | None = None,
+    *,
+    effort: float = 0.0,
+    worst_case: bool = False,
+    options: TuneOptions | None = None,
+    progress: Callable[[dict], None] | None = None,
+) -> TuneResult:
+    """Tune a scenario's gains with IPOPT and exact derivatives through the compiled loop.
+
+    Parameters
+    ----------
+    scenario : Scenario
+        The loop and its starting gains.
+    gains, objective, limits, cameras, bounds, effort, worst_case
+        As in :class:`TuneProblem` (``limits`` default ``{"tau": 200.0}`` on
+        the dynamic model, none on the kinematic one).
+    options : TuneOptions, optional
+        Solver settings.
+    progress : callable, optional
+        Called with ``{"round", "iteration", "objective", "max_violation"}``
+        after each IPOPT iteration.
+
+    Returns
+    -------
+    TuneResult
+
+    Examples
+    --------
+    >>> import visctrl
+    >>> s = visctrl.Scenario.paper().replace(simulation={"duration": 0.2})
+    >>> r = tune(s, gains=("k1",), limits={"u": 0.5},
+    ...          options=TuneOptions(max_iter=20, baselines=False, jit=False))
+    >>> r.after["peaks"]["u"][0] <= 0.5 * 1.005
+    True
+    """
+    if limits is None:
+        limits = {"tau": 200.0} if scenario.robot.model == "dynamic" else {}
+    problem = TuneProblem(
+        scenario,
+        gains=tuple(gains) if gains is not None and not isinstance(gains, str) else gains,
+        objective=objective,
+        effort=effort,
+        limits=limits,
+        cameras=cameras,
+        worst_case=worst_case,
+        bounds={} if bounds is None else bounds,
+    )
+    return GainTuner(problem, options).solve(progress)
+
+
+# ----------------------------------------------------------------------------- output
+def _toml_value(value) -> str:
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    if isinstance(value, str):
+        return '"' + value.replace("\\", "\\\\").replace('"', '\\"') + '"'
+    if isinstance(value, (int, np.integer)):
+        return str(int(value))
+    if isinstance(value, (float, np.floating)):
+        return repr(float(value))
+    if isinstance(value, (tuple, list)):
+        return "[" + ", ".join(_toml_value(v) for v in value) + "]"
+    raise TypeError(f"no TOML form for {type(value).__name__}")
+
+
+def scenario_toml(scenario: Scenario, header: str = "") -> str:
+    """``scenario`` as a TOML file that :func:`visctrl.load_scenario` reads back equal.
+
+    Every value is written resolved; unset optional keys (``None``) are left out.
+
+    Examples
+    --------
+    >>> import tomllib, visctrl
+    >>> s = visctrl.Scenario.paper("dynamic")
+    >>> visctrl.Scenario.from_dict(tomllib.loads(scenario_toml(s))) == s
+    True
+    """
+    lines = [f"# {line}" for line in header.splitlines()]
+    for section, table in scenario.to_dict().items():
+        lines += ["", f"[{section}]"]
+        lines += [f"{k} = {_toml_value(v)}" for k, v in table.items() if v is not None]
+    return "\n".join(lines).lstrip("\n") + "\n"
+
+
+def _table(result: TuneResult) -> str:
+    b = result.baselines
+    rows = [
+        "| method | objective | limits met | loop evaluations | wall (s) |",
+        "|---|---|---|---|---|",
+    ]
+    for name, m in b.items():
+        obj = "—" if m.get("objective") is None else f"{m['objective']:.6g}"
+        met = m.get("feasible", m.get("max_violation", 0.0) <= 1e-3)
+        rows.append(
+            f"| {name} | {obj} | {'yes' if met else 'no'} | {m['loop_evaluations']} "
+            f"| {m['wall_s']:.2f} |"
+        )
+    return "\n".join(rows) + "\n"
+
+
+def tune_report(result: TuneResult, problem: TuneProblem) -> str:
+    """``tune.md``: gains, objective and limits before and after, per camera; the baselines."""
+    unit = "px² s" if problem.objective == "ise" else "px s²"
+    out = [
+        "# Gain tuning",
+        "",
+        f"Objective: {problem.objective.upper()} of the image error ({unit})"
+        + (f" + {problem.effort:g} × effort" if problem.effort else "")
+        + f", {'worst case' if problem.worst_case else 'sum'} over "
+        f"{len(result.after['per_camera'])} camera(s). Limits: "
+        + (", ".join(f"{k} ≤ {v}" for k, v in result.limits.items()) or "none")
+        + ".",
+        "",
+        f"IPOPT: {result.status}, {result.iterations} iterations, wall {result.wall_s:.1f} s; "
+        f"limits met at full resolution: {'yes' if result.feasible else 'no'}.",
+        "",
+        "| gain | given | tuned |",
+        "|---|---|---|",
+    ]
+    out += [f"| {k} | {result.start[k]:.6g} | {v:.6g} |" for k, v in result.gains.items()]
+    out += [
+        "",
+        "## Before and after (full resolution, compiled back end)",
+        "",
+        f"Objective: {result.before['objective']:.6g} → {result.after['objective']:.6g} {unit}.",
+        "",
+    ]
+    kinds = list(result.limits)
+    head = "| camera | objective before | after | final error before (px) | after |"
+    head += "".join(f" {k} peak before | after |" for k in kinds)
+    out += [head, "|" + "---|" * (head.count("|") - 1)]
+    for cb, ca_ in zip(result.before["per_camera"], result.after["per_camera"], strict=True):
+        cam = ", ".join(f"{k} {v:g}" for k, v in cb["camera"].items() if k != "q0")
+        cells = [cam]
+        for key in ("objective", "err_final"):
+            cells += [_num(cb.get(key)), _num(ca_.get(key))]
+        for k in kinds:
+            cells += [_num(max(cb.get(f"{k}_peak", [math.nan]))),
+                      _num(max(ca_.get(f"{k}_peak", [math.nan])))]  # fmt: skip
+        out.append("| " + " | ".join(cells) + " |")
+    out += [
+        "",
+        "## Baselines (objective on the tuning grid)",
+        "",
+        "A loop evaluation is one rollout of one camera; IPOPT's count includes the "
+        "rollouts with derivatives.",
+        "",
+        _table(result),
+    ]
+    return "\n".join(out)
+
+
+def _num(v) -> str:
+    return "—" if v is None or (isinstance(v, float) and not math.isfinite(v)) else f"{v:.4g}"
+
+
+def write_tune(
+    problem: TuneProblem,
+    options: TuneOptions | None,
+    out,
+    *,
+    figures: bool = True,
+    progress: Callable[[dict], None] | None = None,
+) -> TuneResult:
+    """Tune and write ``tuned.toml``, ``tune.json``, ``tune.md`` and the figures into ``out``.
+
+    ``tuned.toml`` is the scenario with the tuned gains; with a torque limit
+    and no ``robot.tau_max`` of its own it also gets ``tau_max`` at the
+    limit, so that it runs as an arm whose drives saturate there.
+    """
+    import json
+    from pathlib import Path
+
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    result = GainTuner(problem, options).solve(progress)
+    tuned = result.scenario
+    if "tau" in result.limits and tuned.robot.tau_max is None:
+        tuned = tuned.replace(robot={"tau_max": tuple(result.limits["tau"])})
+        result.scenario = tuned
+    (out / "tuned.toml").write_text(
+        scenario_toml(tuned, f"Tuned by visctrl tune ({result.status}); see tune.md.")
+    )
+    data = result.to_dict()
+    (out / "tune.json").write_text(json.dumps(data, indent=2, default=_json) + "\n")
+    (out / "tune.md").write_text(tune_report(result, problem))
+    if figures:
+        from .plots import plot_tune
+
+        plot_tune(result, out)
+    return result
+
+
+def _json(value):
+    if isinstance(value, np.ndarray):
+        return value.tolist()
+    if isinstance(value, (np.floating, np.integer)):
+        return value.item()
+    raise TypeError(f"not JSON: {type(value).__name__}")
