@@ -195,6 +195,13 @@ def _parser() -> argparse.ArgumentParser:
     tn.add_argument(
         "--command-max", type=float, default=None, metavar="M_S", help="limit on |u| in m/s"
     )
+    tn.add_argument(
+        "--err-final",
+        type=float,
+        default=None,
+        metavar="PX",
+        help="limit on the image error at the end of the run, in px (a terminal constraint)",
+    )
     cams = tn.add_mutually_exclusive_group()
     cams.add_argument(
         "--theta",
@@ -449,7 +456,13 @@ def _tune(args, start: float) -> int:
 
     base = load_scenario(args.scenario)
     limits = {}
-    for option, kind in (("tau_max", "tau"), ("speed_max", "dq"), ("command_max", "u")):
+    options_limits = (
+        ("tau_max", "tau"),
+        ("speed_max", "dq"),
+        ("command_max", "u"),
+        ("err_final", "err_final"),
+    )
+    for option, kind in options_limits:
         value = getattr(args, option)
         if value is not None:
             if not (value > 0 and value < float("inf")):

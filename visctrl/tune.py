@@ -58,8 +58,9 @@ __all__ = [
 OBJECTIVES = ("ise", "itae")
 
 #: Limits: ``tau`` peak joint torque per joint (N m), ``dq`` peak joint speed per
-#: joint (rad/s), ``u`` peak norm of the Cartesian command (m/s).
-LIMIT_KINDS = ("tau", "dq", "u")
+#: joint (rad/s), ``u`` peak norm of the Cartesian command (m/s), ``err_final``
+#: the image error's norm at the end of the run (px), a terminal constraint.
+LIMIT_KINDS = ("tau", "dq", "u", "err_final")
 
 #: Gain names: a group moves all its joints' gains (by index ``_i`` alone).
 GAIN_GROUPS = {
@@ -73,8 +74,12 @@ GAIN_GROUPS = {
 #: derivative at ``e = 0`` and differs from ``|e|`` by at most ``eps``.
 ITAE_EPS = 1e-6
 
-#: A limited signal beyond this many times its limit ends an IPOPT trial step.
-_RUNAWAY = 1e4
+#: Limits on a norm, constrained through its square (smooth at zero).
+_SQUARED = ("u", "err_final")
+
+#: A limited signal beyond this many times its limit (or its excess at the
+#: start, if larger) ends an IPOPT trial step.
+_RUNAWAY = 100.0
 
 _SECTIONS = ("camera", "arm", "reference", "controller", "identifier", "robot", "simulation")
 
@@ -275,7 +280,7 @@ class TuneProblem:
                 )
             if kind in ("tau", "dq") and sc.robot.model != "dynamic":
                 raise TuneError(f"limits.{kind}: needs robot.model = 'dynamic'")
-            size = 1 if kind == "u" else n
+            size = 1 if kind in ("u", "err_final") else n
             vec = np.atleast_1d(np.asarray(value, dtype=object))
             if vec.size == 1:
                 vec = np.repeat(vec, size)
@@ -573,6 +578,8 @@ class GainTuner:
         for kind in self.limits:
             if kind == "u":
                 rows.append(("u", 0, (r["u[0]"], r["u[1]"])))
+            elif kind == "err_final":
+                rows.append((kind, 0, ()))
             else:
                 rows += [(kind, j, (r[f"{kind}[{j}]"],)) for j in range(n)]
         return r, rows
@@ -615,7 +622,12 @@ class GainTuner:
         J = ca.mtimes(_integrand(prob.objective, T, e2, effort, prob.effort), W)
         Z = []
         for kind, _, raw in rows:
-            Z.append(Y[raw[0], :] ** 2 + Y[raw[1], :] ** 2 if kind == "u" else Y[raw[0], :])
+            if kind == "err_final":
+                Z.append(e2)
+            elif kind == "u":
+                Z.append(Y[raw[0], :] ** 2 + Y[raw[1], :] ** 2)
+            else:
+                Z.append(Y[raw[0], :])
         nchk = C.shape[0]
         Z += [C, S] if nchk else []
         self.n_checks = nchk
@@ -678,8 +690,8 @@ class GainTuner:
         Z = Z.reshape(self.nz, nc, -1)
         out: dict[str, list] = {}
         for i, (kind, _, _) in enumerate(self.rows):
-            v = np.abs(Z[i]).max(axis=1)
-            out.setdefault(kind, []).append(np.sqrt(v) if kind == "u" else v)
+            v = np.abs(Z[i][:, -1:] if kind == "err_final" else Z[i]).max(axis=1)
+            out.setdefault(kind, []).append(np.sqrt(v) if kind in _SQUARED else v)
         return {k: np.array(v) for k, v in out.items()}
 
     def violation(self, Z: np.ndarray, scale: dict | None = None) -> float:
@@ -693,8 +705,9 @@ class GainTuner:
         vals = []
         for i, (kind, j, _) in enumerate(self.rows):
             lim = self.limits[kind][j] * (1.0 if scale is None else scale[kind])
-            vals.append(np.abs(Z[i]) / (lim**2 if kind == "u" else lim))
-        return np.array(vals) if vals else np.zeros(1)
+            z = Z[i][:, -1:] if kind == "err_final" else Z[i]
+            vals.append((np.abs(z) / (lim**2 if kind in _SQUARED else lim)).ravel())
+        return np.concatenate(vals) if vals else np.zeros(1)
 
     def _check_values(self, Z):
         nc = len(self.cameras)
@@ -736,10 +749,12 @@ class GainTuner:
         # RK4's stability bound for gains far above the start, say) is an
         # evaluation error for IPOPT, which then steps back, rather than huge
         # numbers that wreck its linear algebra.
-        if self.rows:
-            k = len(self.rows)
-            size = ca.mmax(ca.fabs(Zc[:k, :]) / ca.DM(self._row_scale()))
-            Jc = Jc + ca.if_else(size > _RUNAWAY, np.nan, 0.0)
+        peak_rows = [i for i, (kind, _, _) in enumerate(self.rows) if kind != "err_final"]
+        if peak_rows:
+            scale_rows = ca.DM(self._row_scale()[peak_rows])
+            start_size = np.max(np.abs(Z0.reshape(self.nz, -1)[peak_rows]) / scale_rows)
+            size = ca.mmax(ca.fabs(Zc[peak_rows, :]) / scale_rows)
+            Jc = Jc + ca.if_else(size > _RUNAWAY * max(1.0, start_size), np.nan, 0.0)
         fscale = self.objective_value(J0)
         fscale = fscale if fscale > 0 else 1.0
         f = y[ng]
@@ -750,7 +765,10 @@ class GainTuner:
         for i, (kind, j, _) in enumerate(self.rows):
             lim = self.limits[kind][j] * (1.0 if scale is None else scale[kind])
             row = Zc[i, :].T
-            if kind == "u":
+            if kind == "err_final":
+                samples = row.shape[0] // nc
+                row = row[[(c + 1) * samples - 1 for c in range(nc)]]
+            if kind in _SQUARED:
                 g.append(row / lim**2)
                 lbg.append(-np.inf * np.ones(row.shape[0]))
             else:
@@ -788,7 +806,7 @@ class GainTuner:
 
     def _row_scale(self) -> np.ndarray:
         # Each limited row's limit (squared for the command's squared norm).
-        return np.array([self.limits[k][j] ** (2 if k == "u" else 1) for k, j, _ in self.rows])
+        return np.array([self.limits[k][j] ** (2 if k in _SQUARED else 1) for k, j, _ in self.rows])
 
     def objective_value(self, J: np.ndarray) -> float:
         """The problem's objective from the cameras' (sum or worst case)."""
@@ -1098,6 +1116,8 @@ def _summarise(tuner: GainTuner, runs, cams) -> dict:
         for k in peaks:
             if k == "u":
                 v = np.array([np.hypot(sig["u[0]"], sig["u[1]"]).max()])
+            elif k == "err_final":
+                v = np.array([np.sqrt(e2[-1])])
             else:
                 v = np.array([np.abs(sig[f"{k}[{j}]"]).max() for j in range(prob.scenario.arm.n)])
             peaks[k].append(v)
