@@ -67,8 +67,9 @@ def main() -> None:
     df = b.get("nelder-mead")
     if df is not None:
         ip = b["ipopt"]
-        print(f"derivative-free / IPOPT: loop evaluations {df['loop_evaluations'] / ip['loop_evaluations']:.2f}, "
-              f"wall time {df['wall_s'] / ip['wall_s']:.2f}; objective IPOPT {ip['objective']:.6g} "
+        evals = df["loop_evaluations"] / ip["loop_evaluations"]
+        print(f"derivative-free / IPOPT: loop evaluations {evals:.2f}, wall time "
+              f"{df['wall_s'] / ip['wall_s']:.2f}; objective IPOPT {ip['objective']:.6g} "
               f"vs {df['objective']:.6g}")  # fmt: skip
         # Where the derivative-free run first reached IPOPT's objective, if it did.
         reached = [n for n, v in df["trace"] if v <= ip["objective"] / df["trace"][0][1]]
@@ -84,8 +85,9 @@ def main() -> None:
     for theta in (-180.0, -120.0, -60.0, 0.0, 60.0, 120.0):
         run = visctrl.simulate(tuned.replace(camera={"theta_deg": theta}))
         tau = max(np.abs(run.signals[k]).max() for k in ("tau[0]", "tau[1]"))
+        final = run.metrics["err_final"]
         print(f"python-control at theta {theta:+6.1f}: tau peak {tau:.2f} N m "
-              f"({tau / 200.0:.4f} of the limit), final error {run.metrics['err_final']:.3g} px")  # fmt: skip
+              f"({tau / 200.0:.4f} of the limit), final error {final:.3g} px")  # fmt: skip
 
 
 if __name__ == "__main__":

@@ -142,7 +142,12 @@ FULL = {
         "forgetting": 0.5,
         "p0": 1e5,
     },
-    "robot": {"model": "dynamic", "kp": [100.0, 200.0], "kv": [10.0, 20.0]},
+    "robot": {
+        "model": "dynamic",
+        "kp": [100.0, 200.0],
+        "kv": [10.0, 20.0],
+        "tau_max": [150.0, 90.0],
+    },
     "simulation": {
         "duration": 2.0,
         "dt": 0.01,

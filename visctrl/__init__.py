@@ -70,6 +70,11 @@ _NAMES = {
     "auto_method": "simulate",
     "Result": "simulate",
     "compute_metrics": "metrics",
+    # tuning
+    "tune": "tune",
+    "TuneProblem": "tune",
+    "TuneOptions": "tune",
+    "TuneResult": "tune",
     "tracking_error": "metrics",
     # reachable as attributes, not exported: the loops' internals
     "block_of": "block",

@@ -162,18 +162,7 @@ class CompiledLoop:
         # interrupt are not failures of the compiler, and go up.
         fn = ca.Function(name, ins, outs, in_names, out_names)
         if self.jit:
-            try:
-                return jit.compiled_function(fn)
-            except jit.CacheError:
-                raise
-            except (RuntimeError, OSError) as err:
-                warnings.warn(
-                    f"JIT compilation failed ({str(err).splitlines()[0][:80]}); "
-                    f"using CasADi's virtual machine",
-                    RuntimeWarning,
-                    stacklevel=3,
-                )
-                self.jit = False
+            fn, self.jit = jit.compiled_or_virtual(fn, stacklevel=3)
         return fn
 
     def prepare(self) -> None:

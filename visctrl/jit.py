@@ -24,11 +24,19 @@ import subprocess
 import sys
 import tempfile
 import time
+import warnings
 from pathlib import Path
 
 import casadi as ca
 
-__all__ = ["CacheError", "cache_dir", "clear_cache", "compiled_function", "compiler"]
+__all__ = [
+    "CacheError",
+    "cache_dir",
+    "clear_cache",
+    "compiled_function",
+    "compiled_or_virtual",
+    "compiler",
+]
 
 #: Flags of every compiled object.
 FLAGS = ("-O2", "-shared", "-fPIC")
@@ -195,6 +203,28 @@ def compiled_function(
         _build(cc, source, folder, target, flags)
         _check_object(target)
         return ca.external(fn.name(), str(target))
+
+
+def compiled_or_virtual(
+    fn: ca.Function, *, stacklevel: int = 2, **kwargs
+) -> tuple[ca.Function, bool]:
+    """:func:`compiled_function`, or ``fn`` itself with a warning if the compiler fails.
+
+    Returns the function and whether it is compiled.  An unsafe cache folder
+    and an interrupt are not failures of the compiler, and go up.
+    """
+    try:
+        return compiled_function(fn, **kwargs), True
+    except CacheError:
+        raise
+    except (RuntimeError, OSError) as err:
+        warnings.warn(
+            f"JIT compilation failed ({str(err).splitlines()[0][:80]}); "
+            f"using CasADi's virtual machine",
+            RuntimeWarning,
+            stacklevel=stacklevel + 1,
+        )
+        return fn, False
 
 
 def _build(cc: str, source: str, folder: Path, target: Path, flags=FLAGS) -> None:

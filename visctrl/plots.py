@@ -148,13 +148,15 @@ def _exact(form: str) -> bool:
         return False
 
 
-def _describe(scenario: Scenario) -> str:
-    """One line naming the run: arm, camera angle, law (and estimator)."""
+def _describe(scenario: Scenario, theta: float | str | None = None) -> str:
+    """One line naming the run: arm, camera angle (``theta``, default the scenario's), law."""
     law = scenario.controller.law
     if _uses_estimate(law):
         law = f"{law} + {scenario.identifier.form}"
     pd = ", joint PD" if scenario.robot.model == "dynamic" else ""
-    return f"{scenario.robot.model} arm{pd}, θ = {scenario.camera.theta_deg:g}°, {law}"
+    theta = scenario.camera.theta_deg if theta is None else theta
+    angle = theta if isinstance(theta, str) else f"θ = {theta:g}°"
+    return f"{scenario.robot.model} arm{pd}, {angle}, {law}"
 
 
 def _suptitle(fig: Figure, text: str, scenario: Scenario | None, name: str | None = None):
@@ -813,14 +815,16 @@ def tune_figures(result) -> dict[str, Figure]:
     _legend(ax)
     n_cam = len(after)
     fig.suptitle(
-        f"Image error, given against tuned gains, at the {n_cam} camera(s) of the set\n"
-        + _describe(result.scenario),
+        "Image error, given against tuned gains\n"
+        + _describe(result.scenario, f"{n_cam} camera(s) of the set"),
         fontsize="medium",
     )
     figures = {"tune_error.png": fig}
     sb, sa = before[0], after[0]
     if sa is None:
         return figures
+    theta = result.after["per_camera"][0]["camera"]["theta_deg"]
+    where = "at the first camera of the set: " + _describe(result.scenario, theta)
     torques = [k for k in sa if k.startswith("tau[")]
     if torques:
         fig = _figure(8, 2.6 * len(torques) + 0.8)
@@ -840,7 +844,7 @@ def tune_figures(result) -> dict[str, Figure]:
             _legend(a)
         axes[-1].set_xlabel("t (s)")
         fig.suptitle(
-            "Joint torques (commanded), given against tuned gains\n" + _describe(result.scenario),
+            "Joint torques (commanded), given against tuned gains\n" + where,
             fontsize="medium",
         )
         figures["tune_torque.png"] = fig
@@ -856,7 +860,7 @@ def tune_figures(result) -> dict[str, Figure]:
         a.set_ylabel("|u| (m/s)")
         a.grid(True, alpha=0.3)
         _legend(a)
-        fig.suptitle("Command norm, given against tuned gains", fontsize="medium")
+        fig.suptitle("Command norm, given against tuned gains\n" + where, fontsize="medium")
         figures["tune_command.png"] = fig
     return figures
 

@@ -662,20 +662,10 @@ class GainTuner:
                 )
         if not use:
             return fn
-        try:
-            # -O1: the Jacobian's C is large, and -O2 triples its compile time
-            # for little gain.
-            return jit.compiled_function(fn, extra=(_gain_jacobian(fn),), flags=("-O1",))
-        except jit.CacheError:
-            raise
-        except (RuntimeError, OSError) as err:
-            warnings.warn(
-                f"JIT compilation failed ({str(err).splitlines()[0][:80]}); the tuning rollout "
-                f"runs in CasADi's virtual machine",
-                RuntimeWarning,
-                stacklevel=3,
-            )
-            return fn
+        # -O1: the Jacobian's C is large, and -O2 triples its compile time for
+        # little gain.
+        extra = (_gain_jacobian(fn),)
+        return jit.compiled_or_virtual(fn, stacklevel=3, extra=extra, flags=("-O1",))[0]
 
     # -- numbers at a point
     def values(self, gains: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -751,9 +741,9 @@ class GainTuner:
         # numbers that wreck its linear algebra.
         peak_rows = [i for i, (kind, _, _) in enumerate(self.rows) if kind != "err_final"]
         if peak_rows:
-            scale_rows = ca.DM(self._row_scale()[peak_rows])
+            scale_rows = self._row_scale()[peak_rows][:, None]
             start_size = np.max(np.abs(Z0.reshape(self.nz, -1)[peak_rows]) / scale_rows)
-            size = ca.mmax(ca.fabs(Zc[peak_rows, :]) / scale_rows)
+            size = ca.mmax(ca.fabs(Zc[peak_rows, :]) / ca.DM(scale_rows))
             Jc = Jc + ca.if_else(size > _RUNAWAY * max(1.0, start_size), np.nan, 0.0)
         fscale = self.objective_value(J0)
         fscale = fscale if fscale > 0 else 1.0
