@@ -46,7 +46,7 @@ def test_gradients_match_central_differences(objective, effort):
         DYN.replace(simulation={"duration": 0.2}),
         objective=objective,
         effort=effort,
-        limits={"tau": 200.0, "dq": 5.0, "u": 0.5},
+        limits={"tau": 200.0, "dq": 5.0, "u": 0.5, "err_final": 1.0},
         cameras=theta_cameras(-90, 90, 180),
     )
     tuner = GainTuner(problem, FAST)

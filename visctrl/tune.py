@@ -486,7 +486,7 @@ def tuning_grid(scenario: Scenario, max_step: float, growth: float) -> np.ndarra
     --------
     >>> import visctrl
     >>> t = tuning_grid(visctrl.Scenario.paper(), 0.01, 1.15)
-    >>> bool(np.isclose(t, 0.003).any()), t[-1]
+    >>> bool(np.isclose(t, 0.003).any()), float(t[-1])
     (True, 6.0)
     """
     sim, idn = scenario.simulation, scenario.identifier
@@ -876,7 +876,7 @@ class GainTuner:
                 # Aim a little inside: the grid's peak and the full run's differ.
                 scale[k] = scale[k] / v * (1 - opts.recheck_tol / 2)
         J, Z = self.values(best)
-        feasible = self.violation(Z) <= 1e-6 * 0 + 1e-3 and all(
+        feasible = self.violation(Z) <= 1e-3 and all(
             float(np.max(after["peaks"][k] / self.limits[k][:, None])) <= 1 + opts.recheck_tol
             for k in self.limits
         )
@@ -1179,10 +1179,10 @@ def tune(
     --------
     >>> import visctrl
     >>> s = visctrl.Scenario.paper().replace(simulation={"duration": 0.2})
-    >>> r = tune(s, gains=("k1",), limits={"u": 0.5},
-    ...          options=TuneOptions(max_iter=20, baselines=False, jit=False))
-    >>> r.after["peaks"]["u"][0] <= 0.5 * 1.005
-    True
+    >>> r = tune(s, gains=("k1", "k0"), limits={"u": 1.0},
+    ...          options=TuneOptions(baselines=False, jit=False))
+    >>> r.success, r.after["peaks"]["u"][0] <= 1.0 * 1.005
+    (True, True)
     """
     if limits is None:
         limits = {"tau": 200.0} if scenario.robot.model == "dynamic" else {}
