@@ -155,7 +155,12 @@ FULL = {
         "reset_window": 0.2,
         "reset_threshold": 4.0,
     },
-    "robot": {"model": "dynamic", "kp": [100.0, 200.0], "kv": [10.0, 20.0]},
+    "robot": {
+        "model": "dynamic",
+        "kp": [100.0, 200.0],
+        "kv": [10.0, 20.0],
+        "tau_max": [150.0, 90.0],
+    },
     "simulation": {
         "duration": 2.0,
         "dt": 0.01,

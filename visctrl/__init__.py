@@ -81,6 +81,11 @@ _NAMES = {
     "auto_method": "simulate",
     "Result": "simulate",
     "compute_metrics": "metrics",
+    # tuning
+    "tune": "tune",
+    "TuneProblem": "tune",
+    "TuneOptions": "tune",
+    "TuneResult": "tune",
     "tracking_error": "metrics",
     # the noise study
     "noise_study": "noise",

@@ -58,7 +58,7 @@ def _joint_pd_used(scenario: Scenario) -> bool:
 
 def _arm(scenario: Scenario) -> ct.InputOutputSystem:
     if scenario.robot.model == "dynamic":
-        return dynamic_arm(scenario.arm)
+        return dynamic_arm(scenario.arm, tau_max=scenario.robot.tau_max)
     command = "joint" if _law(scenario).joint_space else "cartesian"
     return kinematic_arm(scenario.arm, command=command)
 
@@ -309,7 +309,7 @@ def _plant(scenario: Scenario) -> ct.InputOutputSystem:
     outputs = labels("q", n) + labels("dq", n) + labels("vel", 2) + labels("tau", n)
     outputs += labels("dqd", n)
     plant = ct.interconnect(
-        [joint_pd(scenario.robot, scenario.arm), dynamic_arm(scenario.arm)],
+        [joint_pd(scenario.robot, scenario.arm), _arm(scenario)],
         inplist=labels("u", 2),
         inputs=labels("u", 2),
         outlist=outputs,
