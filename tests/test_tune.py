@@ -49,10 +49,13 @@ def test_gradients_match_central_differences(objective, effort):
         limits={"tau": 200.0, "dq": 5.0, "u": 0.5, "err_final": 1.0},
         cameras=theta_cameras(-90, 90, 180),
     )
-    tuner = GainTuner(problem, FAST)
-    g0 = tuner.g0
+    _check_gradients(GainTuner(problem, FAST))
+
+
+def _check_gradients(tuner):
     import casadi as ca
 
+    g0 = tuner.g0
     y = ca.MX.sym("y", g0.size)
     J, Z = tuner.evaluate(ca.exp(y))
     jac = ca.Function("exact_jacobian", [y], [ca.jacobian(ca.vertcat(ca.vec(J), ca.vec(Z.T)), y)])
@@ -72,6 +75,65 @@ def test_gradients_match_central_differences(objective, effort):
         # The peak's gradient is that of its sample: checked at the arg-max too.
         k = np.unravel_index(np.argmax(np.abs(Zrows[i]).sum(axis=-1)), Zrows[i].shape[:2])
         np.testing.assert_allclose(Zrows[i][k], Zfd[i][k], rtol=1e-5)
+
+
+SAMPLED_KIN = vc.Scenario.paper().replace(
+    camera={
+        "frame_rate": 200.0,
+        "latency_frames": 1,
+        "noise_px": 0.3,
+        "drop_rate": 0.1,
+        "quantize": True,
+        "seed": 4,
+    },
+    simulation={"duration": 0.2},
+)
+SAMPLED_DYN = vc.Scenario.paper("dynamic").replace(
+    camera={"frame_rate": 200.0}, simulation={"duration": 0.1}
+)
+
+
+@pytest.mark.parametrize(
+    "scenario, limits",
+    [
+        (SAMPLED_KIN, {"u": 0.5, "err_final": 1.0}),
+        (SAMPLED_DYN, {"tau": 200.0, "dq": 5.0}),
+    ],
+    ids=["kinematic-noisy-late-rounded", "dynamic"],
+)
+def test_sampled_gradients_match_central_differences(scenario, limits):
+    # The rollout is the fused frame map over the frames, noise and lost frames
+    # from camera.seed, without the rounding (piecewise constant); the joint
+    # PD's gains are the sampled arm's parameters.
+    problem = TuneProblem(scenario, limits=limits, cameras=theta_cameras(-90, 90, 180))
+    tuner = GainTuner(problem, FAST)
+    assert np.allclose(np.diff(tuner.time), scenario.camera.frame_period, rtol=1e-12, atol=0)
+    noisy = scenario.camera.noise_px > 0
+    assert tuner.W.shape[1] == 2 and bool(tuner.W[:2].any()) == noisy
+    _check_gradients(tuner)
+
+
+def test_sampled_rollout_is_the_scenarios_run():
+    # Same frames, same noise and lost frames: the tuning objective and peaks
+    # are those of the compiled back end's own run (rounding off in both).
+    s = SAMPLED_KIN.replace(camera={"quantize": False})
+    tuner = GainTuner(TuneProblem(s, gains=("k1", "k0"), limits={"u": 0.5}), FAST)
+    J, Z = tuner.values(tuner.g0)
+    full = tuner.full_resolution(tuner.g0)
+    np.testing.assert_allclose(J[0], full["objective"], rtol=1e-9)
+    np.testing.assert_allclose(tuner.peaks(Z)["u"], full["peaks"]["u"], rtol=1e-9)
+
+
+def test_sampled_tuning_meets_the_limit_on_python_control():
+    s = vc.Scenario.paper().replace(camera={"frame_rate": 100.0}, simulation={"duration": 0.5})
+    r = tune(s, gains=("k1", "k0"), limits={"u": 2.0, "err_final": 1.0}, options=FAST)
+    assert r.success and r.feasible, r.status
+    assert r.before["peaks"]["u"][0] > 3.0  # the paper's gains are outside the limit
+    run = vc.simulate(r.scenario.replace(simulation={"backend": "control"}))
+    assert run.metrics["u_peak"] <= 2.0 * 1.005
+    # From about 150 px at its largest to within the terminal limit.
+    assert run.metrics["err_max"] > 100.0
+    assert run.metrics["err_final"] <= 1.0 * 1.005
 
 
 def test_grid_lands_on_switch_times_and_end():
@@ -113,6 +175,22 @@ def test_tuned_scenario_on_python_control_outside_the_set(tuned_dynamic):
         run = vc.simulate(tuned.replace(camera={"theta_deg": theta}, simulation={"rtol": 1e-8}))
         tau = np.vstack([run.signals["tau[0]"], run.signals["tau[1]"]])
         assert np.abs(tau).max() <= 200.0 * 1.02
+
+
+def test_evaluations_to_an_iteration_replay_the_round():
+    s = vc.Scenario.paper().replace(simulation={"duration": 0.2})
+    tuner = GainTuner(TuneProblem(s, gains=("k1", "k0"), limits={"u": 1.0}), FAST)
+    r = tuner.solve()
+    n = r.rounds[0]["iterations"]
+    assert n > 3 and [h["iteration"] for h in r.history if h["round"] == 0] == list(range(n + 1))
+    walls = [h["wall_s"] for h in r.history]
+    assert np.all(np.diff(walls) > 0) and walls[-1] <= r.baselines["ipopt"]["wall_s"]
+    counts = [tuner.evaluations_to(r, 0, k) for k in (0, 1, n // 2, n - 1)]
+    # A rollout and its derivatives at the start, more with every iteration,
+    # and the solve's own count at its end.
+    assert counts[0] >= 2 and np.all(np.diff(counts) > 0)
+    assert counts[-1] < r.rounds[0]["loop_evaluations"] == tuner.evaluations_to(r, 0, n)
+    assert r.baselines["ipopt"]["loop_evaluations"] == r.rounds[0]["loop_evaluations"]
 
 
 def test_worst_case_is_no_worse_at_its_worst_camera():

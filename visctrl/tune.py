@@ -19,6 +19,10 @@ model holds.  The tuning grid is coarser than the scenario's (geometric steps
 from each switch time, capped by the loop's fastest mode); the result is
 checked at full resolution on the compiled back end, and the limits are
 tightened and the problem solved again where that check misses them.
+
+A sampled scenario (``camera.frame_rate``) is rolled out on its own frames with
+its fused frame map, each camera's seed-drawn noise and lost frames as inputs,
+and without whole-pixel rounding, which has no derivative; the check rounds.
 """
 
 from __future__ import annotations
@@ -35,6 +39,8 @@ import numpy as np
 from . import jit
 from .batch import compiled_for, run_batch, scenario_vectors
 from .compiled import _STEP_MARGIN, REFINE, RK4_STABILITY, CompiledLoop
+from .loops import frame_substeps
+from .sampled import camera_inputs
 from .scenario import CameraSpec, Scenario, ScenarioError
 
 __all__ = [
@@ -182,7 +188,7 @@ class TuneProblem:
             raise TypeError(f"scenario: expected a Scenario, got {type(self.scenario).__name__}")
         if self.gains is None:
             labels = _loop_param_labels(self.scenario)
-            present = [g for g, (_, _, prefix) in GAIN_GROUPS.items() if f"{prefix}0" in labels]
+            present = [g for g in GAIN_GROUPS if _gain_label(labels, g, 0)]
             object.__setattr__(self, "gains", tuple(present))
         if isinstance(self.gains, str):
             object.__setattr__(self, "gains", tuple(g for g in self.gains.split(",") if g))
@@ -222,16 +228,16 @@ class TuneProblem:
                     f"gains: unknown gain {name!r}; expected {', '.join(GAIN_GROUPS)} or one "
                     f"joint's, as kp_0"
                 )
-            section, key, prefix = GAIN_GROUPS[group]
+            section, key, _ = GAIN_GROUPS[group]
             values = getattr(getattr(sc, section), key)
             joints = range(len(values)) if not index else [int(index)]
             for j in joints:
-                if j >= len(values) or f"{prefix}{j}" not in labels:
+                label = _gain_label(labels, group, j) if j < len(values) else None
+                if label is None:
                     raise TuneError(
                         f"gains: {name!r} is not a gain of this scenario's loop "
                         f"(robot.model {sc.robot.model!r}, law {sc.controller.law!r})"
                     )
-                label = f"{prefix}{j}"
                 if label in seen:
                     raise TuneError(f"gains: {label.split('.')[1]} is named twice")
                 seen.add(label)
@@ -322,6 +328,19 @@ class TuneProblem:
             )
             current[j] = float(v)
         return sc.replace(**{s: {k: tuple(v) for k, v in kv.items()} for s, kv in changes.items()})
+
+
+def _gain_label(labels: Sequence[str], group: str, joint: int) -> str | None:
+    """The loop's parameter label of a gain, or ``None`` if the loop has none.
+
+    A sampled loop fuses the joint PD into its arm's frame map, whose
+    parameters carry the arm's name.
+    """
+    prefix = GAIN_GROUPS[group][2]
+    for label in (f"{prefix}{joint}", f"arm.{prefix.split('.', 1)[1]}{joint}"):
+        if label in labels:
+            return label
+    return None
 
 
 def _loop_param_labels(scenario: Scenario) -> tuple[str, ...]:
@@ -428,9 +447,11 @@ class TuneResult:
         ``ipopt``, ``grid`` and the derivative-free method: objective (on the
         tuning grid), feasibility, loop evaluations and wall time.
     history : list of dict
-        Per IPOPT iteration: objective (scaled) and the largest limit violation.
+        Per IPOPT iteration: objective (scaled), the largest limit violation,
+        the gains and IPOPT's wall time up to it (all rounds).
     rounds : list of dict
-        The limits solved for in each round and what the full-resolution check found.
+        The limits solved for in each round, its start, IPOPT's iterations,
+        loop evaluations and wall time, and what the full-resolution check found.
     """
 
     gains: dict
@@ -541,31 +562,51 @@ class GainTuner:
     def __init__(self, problem: TuneProblem, options: TuneOptions | None = None):
         self.problem = problem
         self.options = TuneOptions() if options is None else options
-        sc = problem.scenario.replace(simulation={"backend": "compiled", "substeps": None})
+        self.sampled = problem.scenario.camera.sampled
+        cams = problem.camera_scenarios()
+        if self.sampled:
+            # The arm's RK4 sub-steps are part of a sampled loop's frame map:
+            # one count for every camera (the largest any needs at the start).
+            sub = problem.scenario.simulation.substeps
+            if sub is None:
+                sub = max(frame_substeps(c) for c in [problem.scenario, *cams])
+            settings = {"backend": "compiled", "substeps": sub}
+        else:
+            settings = {"backend": "compiled", "substeps": None}
+        sc = problem.scenario.replace(simulation=settings)
         self.compiled: CompiledLoop = compiled_for(sc, jit=False)
-        self.cameras = [
-            s.replace(simulation={"backend": "compiled", "substeps": None})
-            for s in problem.camera_scenarios()
-        ]
-        for s in self.cameras:
-            s.require_step_grid()
+        self.cameras = [c.replace(simulation=settings) for c in cams]
+        for c in self.cameras:
+            c.require_step_grid()
         entries = problem.entries()
         self.names = [e[0] for e in entries]
         labels = self.compiled.param_labels
-        self.index = [labels.index(GAIN_GROUPS[e[0].split("_")[0]][2] + str(e[3])) for e in entries]
+        self.index = [labels.index(_gain_label(labels, e[0].split("_")[0], e[3])) for e in entries]
         self.g0 = problem.start()
         self.lower, self.upper = problem.gain_bounds()
-        vectors = [scenario_vectors(self.compiled, s) for s in self.cameras]
+        vectors = [scenario_vectors(self.compiled, c) for c in self.cameras]
         self.X0 = np.column_stack([v[0] for v in vectors])
         self.P = np.column_stack([v[1] for v in vectors])
         self.limits = problem.limit_vectors()
-        rate = max(
-            self.compiled.fusion.fastest_rate(0.0, self.X0[:, i], None, self.P[:, i])
-            for i in range(self.X0.shape[1])
-        )
-        cap = _STEP_MARGIN * RK4_STABILITY / rate if rate > 0 else math.inf
-        self.max_step = min(self.options.max_step, cap)
-        self.time = tuning_grid(sc, self.max_step, self.options.growth)
+        if self.sampled:
+            # The frame grid, each camera's own noise and lost frames (drawn from
+            # its camera.seed, as every back end draws them), and no rounding:
+            # whole-pixel rounding is piecewise constant, its derivative zero
+            # almost everywhere; the full-resolution check rounds.
+            self.max_step = sc.camera.frame_period
+            self.time = sc.simulation.time
+            self.W = np.stack([camera_inputs(c.camera, self.time.size) for c in self.cameras], 1)
+            if "camera.quantize" in labels:
+                self.P[labels.index("camera.quantize"), :] = 0.0
+        else:
+            rate = max(
+                self.compiled.fusion.fastest_rate(0.0, self.X0[:, i], None, self.P[:, i])
+                for i in range(self.X0.shape[1])
+            )
+            cap = _STEP_MARGIN * RK4_STABILITY / rate if rate > 0 else math.inf
+            self.max_step = min(self.options.max_step, cap)
+            self.time = tuning_grid(sc, self.max_step, self.options.growth)
+            self.W = np.zeros((self.compiled.fusion.nw, len(self.cameras), self.time.size))
         self.evaluations = {"rollouts": 0, "derivatives": 0}
         self._build()
 
@@ -587,9 +628,8 @@ class GainTuner:
     def _build(self):
         comp, prob = self.compiled, self.problem
         f = comp.fusion
-        # The step map: RK4 over the fused right-hand side for a continuous loop.
-        # A sampled loop's next-state map has the same signature, so the rollout
-        # below serves it unchanged.
+        # The step map: RK4 over the fused right-hand side for a continuous loop,
+        # the fused frame map for a sampled one (same signature; h the frame period).
         step, probe = comp._step(), comp._probe()
         t = self.time
         N = t.size - 1
@@ -607,9 +647,11 @@ class GainTuner:
         pg = p * ca.DM(keep) + ca.mtimes(ca.DM(sel), g)
         H = T[:, 1:] - T[:, :-1]
         acc = step.mapaccum("tune_steps", N)
-        zeros = ca.DM.zeros(f.nw, N)
-        _, Y, C, S = acc(x0, T[:, :-1], H, zeros, zeros, ca.repmat(pg, 1, N))
-        y0, c0, s0 = probe(T[0, 0], H[0, 0], x0, ca.DM.zeros(f.nw), pg)
+        # The external inputs at the samples (a sampled camera's noise and lost
+        # frames; zero otherwise): step j holds column j, its end sees j + 1.
+        Wx = ca.MX.sym("Wx", f.nw, N + 1)
+        _, Y, C, S = acc(x0, T[:, :-1], H, Wx[:, :-1], Wx[:, 1:], ca.repmat(pg, 1, N))
+        y0, c0, s0 = probe(T[0, 0], H[0, 0], x0, Wx[:, 0], pg)
         Y, C, S = ca.horzcat(y0, Y), ca.horzcat(c0, C), ca.horzcat(s0, S)
         e2 = (Y[r["xs[0]"], :] - Y[r["xsd[0]"], :]) ** 2
         e2 += (Y[r["xs[1]"], :] - Y[r["xsd[1]"], :]) ** 2
@@ -632,18 +674,20 @@ class GainTuner:
         Z += [C, S] if nchk else []
         self.n_checks = nchk
         Zm = ca.vertcat(*Z) if Z else ca.MX(0, N + 1)
-        one = ca.Function("tune_rollout_one", [g, x0, p, T, W], [J, Zm])
+        one = ca.Function("tune_rollout_one", [g, x0, p, Wx, T, W], [J, Zm])
         mapped = one.map(nc, "serial")
         gs = ca.MX.sym("g", ng)
         Xs, Ps = ca.MX.sym("X0", f.nx, nc), ca.MX.sym("P", comp.p0.size, nc)
+        Us = ca.MX.sym("U", f.nw, nc * (N + 1))
         Ts, Ws = ca.MX.sym("T", 1, N + 1), ca.MX.sym("W", N + 1)
-        Jc, Zc = mapped(gs, Xs, Ps, Ts, Ws)
+        Jc, Zc = mapped(gs, Xs, Ps, Us, Ts, Ws)
         fn = ca.Function(
-            f"tune_{comp.name}_{nc}x{N}", [gs, Xs, Ps, Ts, Ws], [Jc, Zc],
-            ["g", "X0", "P", "T", "W"], ["J", "Z"],
+            f"tune_{comp.name}_{nc}x{N}", [gs, Xs, Ps, Us, Ts, Ws], [Jc, Zc],
+            ["g", "X0", "P", "U", "T", "W"], ["J", "Z"],
         )  # fmt: skip
         self._raw = fn
-        self._data = [ca.DM(self.X0), ca.DM(self.P), ca.DM(t).T, ca.DM(_trapezoid(t))]
+        U = self.W.reshape(f.nw, nc * (N + 1))  # camera by camera, as map lays them out
+        self._data = [ca.DM(self.X0), ca.DM(self.P), ca.DM(U), ca.DM(t).T, ca.DM(_trapezoid(t))]
         self._fn = self._compiled(fn)
         self.nz = Zm.shape[0]
         gsym = ca.MX.sym("gains", ng)
@@ -814,45 +858,17 @@ class GainTuner:
         before = self.full_resolution(self.g0)
         best = self.g0
         for round_ in range(opts.recheck_rounds + 1):
-            nlp, bounds, fscale = self.nlp(scale)
-            if x_start is not None:
-                bounds["x0"][: len(self.index)] = np.log(x_start)
-                bounds["x0"][-1] = self.objective_value(self.values(x_start)[0]) / fscale
-            cb = _Progress(self, bounds, history, progress, round_)
-            solver = ca.nlpsol(
-                "tune",
-                "ipopt",
-                nlp,
-                {
-                    "ipopt.hessian_approximation": "limited-memory",
-                    "ipopt.max_iter": opts.max_iter,
-                    "ipopt.tol": opts.tol,
-                    "ipopt.print_level": 0,
-                    "print_time": False,
-                    "ipopt.sb": "yes",
-                    # Approximate minimum degree: the constraint Jacobian has a
-                    # dense column per gain, which MUMPS's default ordering
-                    # turns into seconds of fill-in an iteration.
-                    "ipopt.mumps_pivot_order": 0,
-                    # The start is often far outside the limits (the paper's
-                    # torque peaks at 85 times 200 N m): the adaptive barrier
-                    # leaves it in far fewer iterations than the monotone one.
-                    "ipopt.mu_strategy": "adaptive",
-                    "iteration_callback": cb,
-                },
+            x0_round = None if x_start is None else np.array(x_start)
+            _, _, (sol, stats, wall) = self._round(
+                scale, x0_round, history, progress, round_, ipopt_stats["wall_s"]
             )
-            t0 = _time.perf_counter()
-            sol = solver(**bounds)
-            ipopt_stats["wall_s"] += _time.perf_counter() - t0
-            stats = solver.stats()
+            ipopt_stats["wall_s"] += wall
             status = stats.get("return_status", "unknown")
             success = bool(stats.get("success", False))
             total_iter += int(stats.get("iter_count", 0))
-            n_cam = len(self.cameras)
-            for key in ("nlp_f", "nlp_g"):
-                ipopt_stats["rollouts"] += int(stats.get(f"n_call_{key}", 0)) * n_cam
-            for key in ("nlp_grad_f", "nlp_jac_g", "nlp_grad"):
-                ipopt_stats["derivatives"] += int(stats.get(f"n_call_{key}", 0)) * n_cam
+            used = _ipopt_evaluations(stats, len(self.cameras))
+            ipopt_stats["rollouts"] += used["rollouts"]
+            ipopt_stats["derivatives"] += used["derivatives"]
             x = np.exp(np.array(sol["x"]).ravel()[: len(self.index)])
             best = x
             x_start = x
@@ -864,8 +880,17 @@ class GainTuner:
                 {
                     "round": round_,
                     "limits_solved": {k: (self.limits[k] * scale[k]).tolist() for k in self.limits},
+                    "start": None if x0_round is None else x0_round.tolist(),
                     "status": status,
                     "iterations": int(stats.get("iter_count", 0)),
+                    "loop_evaluations": used["rollouts"] + used["derivatives"],
+                    "wall_s": wall,
+                    # Where IPOPT's time went: its own work and each function's.
+                    "timing": {
+                        k[len("t_wall_") :]: float(v)
+                        for k, v in stats.items()
+                        if k.startswith("t_wall_") and v
+                    },
                     "full_resolution_peak_over_limit": excess,
                 }
             )
@@ -915,12 +940,88 @@ class GainTuner:
             baselines[opts.derivative_free.lower()] = self.derivative_free_baseline()
         return result
 
+    def _round(self, scale, x_start, history, progress, round_, before_s, max_iter=None):
+        """One IPOPT solve of the NLP with the limits ``scale``d, from ``x_start`` (gains).
+
+        Returns the solver, its bounds and ``(solution, stats, wall time)``.
+        """
+        opts = self.options
+        nlp, bounds, fscale = self.nlp(scale)
+        if x_start is not None:
+            bounds["x0"][: len(self.index)] = np.log(x_start)
+            bounds["x0"][-1] = self.objective_value(self.values(x_start)[0]) / fscale
+        cb = _Progress(self, bounds, history, progress, round_)
+        solver = ca.nlpsol(
+            "tune",
+            "ipopt",
+            nlp,
+            {
+                "ipopt.hessian_approximation": "limited-memory",
+                "ipopt.max_iter": opts.max_iter if max_iter is None else max_iter,
+                "ipopt.tol": opts.tol,
+                "ipopt.print_level": 0,
+                "print_time": False,
+                "ipopt.sb": "yes",
+                # Approximate minimum degree: the constraint Jacobian has a
+                # dense column per gain, which MUMPS's default ordering
+                # turns into seconds of fill-in an iteration.
+                "ipopt.mumps_pivot_order": 0,
+                # The start is often far outside the limits (the paper's
+                # torque peaks at 85 times 200 N m): the adaptive barrier
+                # leaves it in far fewer iterations than the monotone one.
+                "ipopt.mu_strategy": "adaptive",
+                "iteration_callback": cb,
+            },
+        )
+        # Each iteration's time is counted from where the round's wall time is.
+        t0 = _time.perf_counter()
+        cb.clock = (before_s, t0)
+        sol = solver(**bounds)
+        return solver, bounds, (sol, solver.stats(), _time.perf_counter() - t0)
+
+    def evaluations_to(self, result: TuneResult, round_: int, iteration: int) -> int:
+        """Loop evaluations IPOPT spent to reach ``iteration`` of ``round_`` of ``result``.
+
+        CasADi counts a solver's function calls only when it returns, so the
+        round is solved again, as it was, with ``max_iter = iteration`` (IPOPT
+        is deterministic); the rounds before it count in full.
+        """
+        rounds = result.rounds
+        if not 0 <= round_ < len(rounds):
+            raise ValueError(f"round_: expected 0..{len(rounds) - 1}, got {round_}")
+        done = sum(r["loop_evaluations"] for r in rounds[:round_])
+        r = rounds[round_]
+        if iteration >= r["iterations"]:
+            return done + r["loop_evaluations"]
+        scale = {
+            k: float(np.max(np.asarray(v) / self.limits[k])) for k, v in r["limits_solved"].items()
+        }
+        start = None if r["start"] is None else np.asarray(r["start"])
+        _, _, (_, stats, _) = self._round(scale, start, [], None, round_, 0.0, max_iter=iteration)
+        used = _ipopt_evaluations(stats, len(self.cameras))
+        return done + used["rollouts"] + used["derivatives"]
+
     # -- full resolution
     def full_resolution(self, gains: np.ndarray) -> dict:
-        """Objective, peaks and final errors at the scenario's own step on the compiled back end."""
+        """Objective, peaks and final errors at the scenario's own step on the compiled back end.
+
+        A sampled scenario runs as given: with whole-pixel rounding if it asks
+        for it, and with its own arm sub-steps (``frame_substeps`` at these
+        gains, unless ``simulation.substeps`` sets them).
+        """
         cams = [self.problem.with_gains(gains, s) for s in self.cameras]
-        comp = compiled_for(cams[0])
-        runs = run_batch(comp, cams, keep_signals=True, chunk=len(cams))
+        groups: dict = {}
+        if self.sampled:
+            own = self.problem.scenario.simulation.substeps
+            cams = [c.replace(simulation={"substeps": own}) for c in cams]
+        for i, c in enumerate(cams):
+            groups.setdefault(frame_substeps(c) if self.sampled else None, []).append(i)
+        runs: list = [None] * len(cams)
+        for idx in groups.values():
+            part = [cams[i] for i in idx]
+            done = run_batch(compiled_for(part[0]), part, keep_signals=True, chunk=len(part))
+            for i, run in zip(idx, done, strict=True):
+                runs[i] = run
         return _summarise(self, runs, cams)
 
     # -- baselines
@@ -1006,6 +1107,13 @@ class GainTuner:
         }
 
 
+def _ipopt_evaluations(stats: dict, cameras: int) -> dict:
+    """Rollouts (one camera each) without and with derivatives in an IPOPT solve's stats."""
+    plain = sum(int(stats.get(f"n_call_{k}", 0)) for k in ("nlp_f", "nlp_g"))
+    deriv = sum(int(stats.get(f"n_call_{k}", 0)) for k in ("nlp_grad_f", "nlp_jac_g", "nlp_grad"))
+    return {"rollouts": plain * cameras, "derivatives": deriv * cameras}
+
+
 def _gain_jacobian(fn: ca.Function) -> ca.Function:
     """``jac_NAME`` of ``fn`` in CasADi's layout, exact in the first input (the gains).
 
@@ -1029,12 +1137,14 @@ def _gain_jacobian(fn: ca.Function) -> ca.Function:
 class _Progress(ca.Callback):
     """IPOPT's per-iteration callback: history and the caller's progress."""
 
-    def __init__(self, tuner, bounds, history, report, round_):
+    def __init__(self, tuner, bounds, history, report, round_, clock=None):
         ca.Callback.__init__(self)
         self.tuner, self.history, self.report, self.round = tuner, history, report, round_
         self.lbg, self.ubg = bounds["lbg"], bounds["ubg"]
         self.nx, self.ng = bounds["x0"].size, bounds["lbg"].size
         self.iteration = 0
+        # (seconds of IPOPT before this round, perf_counter at this round's start)
+        self.clock = clock
         self.construct("tune_progress", {})
 
     def get_n_in(self):
@@ -1065,12 +1175,17 @@ class _Progress(ca.Callback):
         viol = 0.0
         if g.size:
             viol = float(max(0.0, np.max(g - self.ubg), np.max(self.lbg - g)))
+        x = np.array(arg[names.index("x")]).ravel()
         row = {
             "round": self.round,
             "iteration": self.iteration,
             "objective": float(arg[names.index("f")]),
             "max_violation": viol,
+            "gains": np.exp(x[: len(self.tuner.index)]).tolist(),
         }
+        if self.clock is not None:
+            before, t0 = self.clock
+            row["wall_s"] = before + _time.perf_counter() - t0
         self.history.append(row)
         if self.report is not None:
             self.report(row)
