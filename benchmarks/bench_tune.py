@@ -19,12 +19,30 @@ objective is the summed ISE.  In one run, side by side:
    loop evaluations, wall time.
 
 It prints each method's figures and the ratios derivative-free / IPOPT of the
-loop evaluations and of the wall time, then the full-resolution check of the
-tuned gains at the set and at six cameras outside it on the python-control
-back end (peak torque against 200 N m, final error).
+loop evaluations and of the wall time, in totals and to the point where IPOPT
+first reached the derivative-free optimiser's result: the first IPOPT iterate
+that meets the limits (largest relative excess <= 1e-3 on the tuning grid, the
+threshold the derivative-free result is judged by) with an objective no worse
+than the derivative-free optimiser's final one if that met the limits, and
+otherwise with a penalised objective (the same merit it minimised: objective
+over its start value plus ``penalty`` times the excess) no worse than its best.
+Every IPOPT iterate is evaluated afterwards for this (not counted); the loop
+evaluations to that iterate are IPOPT's function calls up to it, counted by
+solving its round again with ``max_iter`` set to that iteration (CasADi counts
+calls only when a solve returns; IPOPT is deterministic); its wall time is
+IPOPT's own up to that iteration's callback.
+
+The whole tuning (building the rollout, compiling it or loading it from the
+cache, IPOPT, the full-resolution checks; not the baselines) is timed
+``--repeat`` times (default 2) and the best is printed against the 2-minute
+target; the first run's baselines are left out of its time.
+
+Then the full-resolution check of the tuned gains at the set and at six
+cameras outside it on the python-control back end (peak torque against
+200 N m, final error).
 
 Run with ``python benchmarks/bench_tune.py [--grid-points K] [--max-evals N]
-[--err-final PX] [--no-outside]``.
+[--err-final PX] [--repeat R] [--no-outside]``.
 """
 
 from __future__ import annotations
@@ -35,28 +53,79 @@ import time
 import numpy as np
 
 
+def first_reach(tuner, result, df: dict, *, objective_only: bool = False) -> dict | None:
+    """The first IPOPT iterate that meets the limits and matches the derivative-free result.
+
+    ``objective_only``: match its final objective whether or not it met the limits.
+    """
+    fscale = tuner.objective_value(tuner.J_start) or 1.0
+    pen = tuner.options.penalty
+    if objective_only:
+        what, target = "final objective", df["objective"]
+    elif df["feasible"]:
+        what, target = "final objective (it met the limits)", df["objective"]
+    else:
+        what = "best penalised objective (it ended outside the limits)"
+        target = min(v for _, v in df["trace"])
+    for row in result.history:
+        J, Z = tuner.evaluate(np.asarray(row["gains"]))
+        J, Z = np.array(J).ravel(), np.array(Z)
+        viol = tuner.violation(Z)
+        obj = tuner.objective_value(J)
+        if not (np.isfinite(obj) and viol <= 1e-3):
+            continue
+        value = obj if objective_only or df["feasible"] else obj / fscale + pen * viol
+        if value <= target:
+            evals = tuner.evaluations_to(result, row["round"], row["iteration"])
+            return {
+                "what": what,
+                "target": target,
+                "round": row["round"],
+                "iteration": row["iteration"],
+                "objective": obj,
+                "value": value,
+                "loop_evaluations": evals,
+                "wall_s": row["wall_s"],
+            }
+    return None
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--grid-points", type=int, default=5)
     ap.add_argument("--max-evals", type=int, default=3000)
     ap.add_argument("--err-final", type=float, default=0.05)
+    ap.add_argument("--repeat", type=int, default=2)
     ap.add_argument("--no-outside", action="store_true")
     args = ap.parse_args()
 
     import visctrl
-    from visctrl.tune import TuneOptions, theta_cameras, tune
+    from visctrl.tune import GainTuner, TuneOptions, TuneProblem, theta_cameras
 
     s = visctrl.Scenario.paper("dynamic")
     limits = {"tau": 200.0}
     if args.err_final > 0:
         limits["err_final"] = args.err_final
-    opts = TuneOptions(grid_points=args.grid_points, max_evals=args.max_evals)
-    t0 = time.perf_counter()
-    r = tune(s, limits=limits, cameras=theta_cameras(-150, 150, 60), options=opts)
-    wall = time.perf_counter() - t0
+    problem = TuneProblem(s, limits=limits, cameras=theta_cameras(-150, 150, 60))
+    walls = []
+    for k in range(max(1, args.repeat)):
+        opts = TuneOptions(
+            grid_points=args.grid_points, max_evals=args.max_evals, baselines=(k == 0)
+        )
+        t0 = time.perf_counter()
+        tuner = GainTuner(problem, opts)
+        res = tuner.solve()
+        whole = time.perf_counter() - t0
+        spent = sum(m["wall_s"] for name, m in res.baselines.items() if name != "ipopt")
+        walls.append(whole - spent)
+        build = whole - spent - res.wall_s
+        print(f"run {k + 1}: whole tuning {walls[-1]:.1f} s (build {build:.1f} s, "
+              f"IPOPT and checks {res.wall_s:.1f} s); baselines {spent:.1f} s")  # fmt: skip
+        if k == 0:
+            r, first_tuner = res, tuner
+    print(f"whole tuning, best of {len(walls)}: {min(walls):.1f} s (target < 120 s)")
     b = r.baselines
-    print(f"IPOPT: {r.status}, {r.iterations} iterations; tuning wall {r.wall_s:.1f} s "
-          f"(with the baselines {wall:.1f} s)")  # fmt: skip
+    print(f"IPOPT: {r.status}, {r.iterations} iterations")
     print(f"tuned gains: {', '.join(f'{k} {v:.4g}' for k, v in r.gains.items())}")
     print(f"{'method':<12} {'objective':>12} {'limits met':>10} {'loop evals':>10} {'wall s':>8}")
     for name, m in b.items():
@@ -68,13 +137,26 @@ def main() -> None:
     if df is not None:
         ip = b["ipopt"]
         evals = df["loop_evaluations"] / ip["loop_evaluations"]
-        print(f"derivative-free / IPOPT: loop evaluations {evals:.2f}, wall time "
+        print(f"totals, derivative-free / IPOPT: loop evaluations {evals:.2f}, wall time "
               f"{df['wall_s'] / ip['wall_s']:.2f}; objective IPOPT {ip['objective']:.6g} "
               f"vs {df['objective']:.6g}")  # fmt: skip
-        # Where the derivative-free run first reached IPOPT's objective, if it did.
-        reached = [n for n, v in df["trace"] if v <= ip["objective"] / df["trace"][0][1]]
-        print(f"derivative-free evaluations to reach IPOPT's objective: "
-              f"{reached[0] if reached else 'never'}")  # fmt: skip
+        for strict in (False, True):
+            reach = first_reach(first_tuner, r, df, objective_only=strict)
+            if reach is None:
+                print("IPOPT never met the limits with the derivative-free objective or better")
+                continue
+            print(f"IPOPT first met the limits with the derivative-free optimiser's "
+                  f"{reach['what']} ({reach['target']:.6g}) or better at round "
+                  f"{reach['round']} iteration {reach['iteration']}: objective "
+                  f"{reach['objective']:.6g}, {reach['loop_evaluations']} loop evaluations, "
+                  f"{reach['wall_s']:.2f} s")  # fmt: skip
+            print(f"  derivative-free totals / IPOPT to that point: loop evaluations "
+                  f"{df['loop_evaluations'] / reach['loop_evaluations']:.2f}, wall time "
+                  f"{df['wall_s'] / reach['wall_s']:.2f}")  # fmt: skip
+    for rd in r.rounds:
+        tm = rd.get("timing", {})
+        parts = ", ".join(f"{k} {v:.1f} s" for k, v in sorted(tm.items(), key=lambda kv: -kv[1]))
+        print(f"IPOPT round {rd['round']} wall: {parts}")
     peaks = np.array([c["tau_peak"] for c in r.after["per_camera"]])
     finals = np.array([c["err_final"] for c in r.after["per_camera"]])
     print(f"full resolution at the set: tau peak {peaks.max():.2f} N m, final error "

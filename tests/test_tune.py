@@ -179,8 +179,14 @@ def test_tuned_scenario_on_python_control_outside_the_set(tuned_dynamic):
 
 def test_evaluations_to_an_iteration_replay_the_round():
     s = vc.Scenario.paper().replace(simulation={"duration": 0.2})
+    import time
+
+    t0 = time.perf_counter()
     tuner = GainTuner(TuneProblem(s, gains=("k1", "k0"), limits={"u": 1.0}), FAST)
     r = tuner.solve()
+    total = time.perf_counter() - t0
+    # The tuning's wall time counts the building of the rollout too.
+    assert tuner.build_s > 0 and tuner.build_s + r.baselines["ipopt"]["wall_s"] <= r.wall_s <= total
     n = r.rounds[0]["iterations"]
     assert n > 3 and [h["iteration"] for h in r.history if h["round"] == 0] == list(range(n + 1))
     walls = [h["wall_s"] for h in r.history]

@@ -560,6 +560,7 @@ class GainTuner:
     """
 
     def __init__(self, problem: TuneProblem, options: TuneOptions | None = None):
+        built = _time.perf_counter()
         self.problem = problem
         self.options = TuneOptions() if options is None else options
         self.sampled = problem.scenario.camera.sampled
@@ -609,6 +610,8 @@ class GainTuner:
             self.W = np.zeros((self.compiled.fusion.nw, len(self.cameras), self.time.size))
         self.evaluations = {"rollouts": 0, "derivatives": 0}
         self._build()
+        #: Seconds spent building the rollout (compiling it or loading it from the cache).
+        self.build_s = _time.perf_counter() - built
 
     # -- the rollout
     def _rows(self):
@@ -905,7 +908,7 @@ class GainTuner:
             float(np.max(after["peaks"][k] / self.limits[k][:, None])) <= 1 + opts.recheck_tol
             for k in self.limits
         )
-        wall = _time.perf_counter() - start
+        wall = self.build_s + _time.perf_counter() - start
         tuned = self.problem.with_gains(best)
         ipopt = {
             "objective": self.objective_value(J),
