@@ -148,7 +148,7 @@ class TuneProblem:
     scenario : Scenario
         The loop and its starting gains.
     gains : sequence of str, optional
-        Names from :data:`GAIN_GROUPS` (``"kp"`` moves every joint's ``kp``)
+        Names from ``visctrl.tune.GAIN_GROUPS`` (``"kp"`` moves every joint's ``kp``)
         or single gains (``"kp_0"``); default every group the loop has
         (``k1, k0`` and, under the joint PD, ``kp, kv``).
     objective : {'ise', 'itae'}
@@ -159,15 +159,15 @@ class TuneProblem:
         (kinematic), added to each camera's objective.
     limits : mapping
         ``{"tau": 200.0}``: bounds on the peaks, a number or one per joint
-        (:data:`LIMIT_KINDS`).
+        (``visctrl.tune.LIMIT_KINDS``).
     cameras : sequence, optional
-        Scenario overrides (:func:`theta_cameras`, :func:`random_cameras`),
+        Scenario overrides (``visctrl.tune.theta_cameras``, ``visctrl.tune.random_cameras``),
         camera-key mappings or :class:`CameraSpec`; default the scenario's own.
     worst_case : bool
         Minimise the largest camera objective (an epigraph variable) instead of the sum.
     bounds : mapping
         ``{"kp": (100.0, 1e5)}``: bounds of a gain name (a group's bound applies
-        to each of its joints); unset gains may move a factor :attr:`span`
+        to each of its joints); unset gains may move a factor ``span``
         either way from their start.
     span : float
         The default bound factor (> 1).
@@ -436,7 +436,9 @@ class TuneResult:
     scenario : Scenario
         The scenario with the tuned gains.
     status : str
-        IPOPT's return status; ``success`` whether it converged.
+        IPOPT's return status.
+    success : bool
+        Whether IPOPT converged.
     iterations : int
         IPOPT iterations (all rounds).
     wall_s : float
@@ -452,6 +454,13 @@ class TuneResult:
     rounds : list of dict
         The limits solved for in each round, its start, IPOPT's iterations,
         loop evaluations and wall time, and what the full-resolution check found.
+    feasible : bool
+        Whether the tuned gains meet every limit at full resolution (within
+        ``recheck_tol``) and on the tuning grid.
+    limits : dict
+        Each limit, one bound per joint (``u``, ``err_final``: one).
+    signals : dict
+        The full-resolution signals of every camera, ``before`` and ``after``.
     """
 
     gains: dict
