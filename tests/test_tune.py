@@ -224,7 +224,10 @@ def test_baselines_are_reported_beside_ipopt():
     # IPOPT's point meets the limit and is no worse than the grid's best feasible one.
     assert b["ipopt"]["max_violation"] <= 1e-6
     assert b["ipopt"]["objective"] <= b["grid"]["objective"] * (1 + 1e-6)
-    assert 0 < b["nelder-mead"]["loop_evaluations"] <= 310  # maxfev, give or take a step
+    nm = b["nelder-mead"]
+    assert 0 < nm["loop_evaluations"] <= 310  # maxfev, give or take a step
+    # Its count is its own evaluations (one camera each here), each in its trace.
+    assert nm["loop_evaluations"] == len(nm["trace"]) == nm["trace"][-1][0]
 
 
 @pytest.mark.parametrize(

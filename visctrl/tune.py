@@ -1083,8 +1083,10 @@ class GainTuner:
         from scipy.optimize import minimize
 
         start = _time.perf_counter()
-        before = self.evaluations["rollouts"]
         fscale = self.objective_value(self.values(self.g0)[0]) or 1.0
+        # The optimiser's own evaluations: not the scale's above, nor the
+        # report's of its result below.
+        before = self.evaluations["rollouts"]
         pen = self.options.penalty
         trace = []
 
@@ -1105,6 +1107,7 @@ class GainTuner:
             bounds=list(zip(np.log(self.lower), np.log(self.upper), strict=True)),
             options={"maxfev": self.options.max_evals, "xatol": 1e-4, "fatol": 1e-7},
         )
+        used = self.evaluations["rollouts"] - before
         x = np.exp(np.clip(res.x, np.log(self.lower), np.log(self.upper)))
         J, Z = self.values(x)
         return {
@@ -1112,7 +1115,7 @@ class GainTuner:
             "max_violation": self.violation(Z),
             "feasible": self.violation(Z) <= 1e-3,
             "gains": dict(zip(self.names, map(float, x), strict=True)),
-            "loop_evaluations": self.evaluations["rollouts"] - before - len(self.cameras),
+            "loop_evaluations": used,
             "wall_s": _time.perf_counter() - start,
             "status": str(res.message),
             "trace": trace,
