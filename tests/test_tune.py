@@ -365,3 +365,33 @@ def test_tau_max_saturates_the_arm_on_both_back_ends():
 def test_tau_max_is_checked(robot, match):
     with pytest.raises(vc.ScenarioError, match=match):
         vc.Scenario.from_dict({"robot": robot})
+
+
+def test_compiled_jacobian_is_the_forward_derivative_in_the_gains():
+    # The Jacobian compiled with the rollout: one forward direction per gain,
+    # against CasADi's own Jacobian of the same rollout (the compiled path of
+    # GainTuner uses it; the tests above run in the virtual machine).
+    import casadi as ca
+
+    from visctrl.tune import _gain_jacobian
+
+    problem = TuneProblem(
+        DYN.replace(simulation={"duration": 0.1}),
+        limits={"tau": 200.0},
+        cameras=theta_cameras(-90, 90, 180),
+    )
+    tuner = GainTuner(problem, FAST)
+    fn = tuner._raw
+    args = [ca.DM(tuner.g0), *tuner._data]
+    outs = fn(*args)
+    ours = _gain_jacobian(fn)(*args, *outs)
+    ins = [ca.MX.sym(fn.name_in(i), fn.sparsity_in(i)) for i in range(fn.n_in())]
+    ref = ca.Function("ref", ins, [ca.jacobian(o, ins[0]) for o in fn.call(ins)])(*args)
+    gains_blocks = [ours[j * fn.n_in()] for j in range(fn.n_out())]
+    for got, want in zip(gains_blocks, ref, strict=True):
+        want = np.array(ca.densify(want))
+        assert np.abs(want).max() > 0
+        np.testing.assert_allclose(np.array(ca.densify(got)), want, rtol=1e-12, atol=1e-12)
+    for j in range(fn.n_out()):  # the data's blocks are structurally zero
+        for i in range(1, fn.n_in()):
+            assert ours[j * fn.n_in() + i].nnz() == 0

@@ -1133,16 +1133,25 @@ def _gain_jacobian(fn: ca.Function) -> ca.Function:
     """``jac_NAME`` of ``fn`` in CasADi's layout, exact in the first input (the gains).
 
     The other inputs (cameras, grid, weights) are data of the problem, never
-    differentiated: their blocks are structurally zero, which keeps the
-    compiled Jacobian to the forward sweep in the gains.
+    differentiated: their blocks are structurally zero.  The gains' block is
+    ``fn``'s forward derivative with one direction per gain (identity seeds):
+    CasADi's ``jacobian`` through the rollout's ``map`` and ``mapaccum``
+    propagates more directions than the gains and costs about twice as much.
     """
     ins = [ca.MX.sym(fn.name_in(i), fn.sparsity_in(i)) for i in range(fn.n_in())]
     outs = fn.call(ins)
     nominal = [ca.MX.sym(f"out_{fn.name_out(j)}", fn.sparsity_out(j)) for j in range(fn.n_out())]
+    ng = fn.sparsity_in(0).numel()
+    seeds = [ca.DM.eye(ng)] + [
+        ca.DM.zeros(fn.size1_in(i), fn.size2_in(i) * ng) for i in range(1, fn.n_in())
+    ]
+    sens = fn.forward(ng)(*ins, *nominal, *seeds)
     blocks, names = [], []
     for j, o in enumerate(outs):
+        m = o.shape[1]
+        d = ca.horzcat(*[ca.vec(sens[j][:, k * m : (k + 1) * m]) for k in range(ng)])
         for i, x in enumerate(ins):
-            blocks.append(ca.jacobian(o, x) if i == 0 else ca.MX(o.numel(), x.numel()))
+            blocks.append(d if i == 0 else ca.MX(o.numel(), x.numel()))
             names.append(f"jac_{fn.name_out(j)}_{fn.name_in(i)}")
     in_names = [fn.name_in(i) for i in range(fn.n_in())]
     in_names += [f"out_{fn.name_out(j)}" for j in range(fn.n_out())]
