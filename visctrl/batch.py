@@ -14,6 +14,7 @@ import numpy as np
 from .compiled import CompiledLoop, compile
 from .loops import build_loop, frame_substeps, loop_values
 from .metrics import Reductions, metrics_from_values
+from .sampled import show_lost_frames
 from .scenario import Scenario, ScenarioError, limits
 
 __all__ = ["BatchRun", "compiled_for", "scenario_vectors", "run_batch", "default_threads"]
@@ -349,9 +350,6 @@ def _run_group(part, compiled, time, substeps, switches, keep_signals) -> list[B
         signals = None
         if kept is not None:
             signals = dict(zip(compiled.output_labels, kept[:, r, :].copy(), strict=True))
-            if "frame[0]" in signals:  # as simulate shows them: NaN where no frame came
-                lost = signals["frame[0]"] < 0.5
-                for key in ("xm[0]", "xm[1]"):
-                    signals[key][lost] = np.nan
+            show_lost_frames(signals)  # as simulate shows them
         out.append(BatchRun(index, scenario, metrics, None, signals))
     return out

@@ -15,6 +15,7 @@ from .controllers import joint_pd, joint_pd_initial_state, joint_pd_parameters
 from .kinematics import kinematics_functions
 from .reference import reference, reference_parameters
 from .registry import Law, get_estimator, get_law
+from .sampled import held_substeps, velocity_delay
 from .scenario import Scenario
 from .signals import labels
 
@@ -152,9 +153,6 @@ def _blocks(scenario: Scenario) -> list[tuple[str, Callable, Callable]]:
     return blocks
 
 
-#: Longest RK4 sub-step of a sampled loop's arm (s), for accuracy.
-MAX_FRAME_SUBSTEP = 1e-3
-
 _PLANT_JACOBIANS: dict[tuple, object] = {}
 
 
@@ -162,7 +160,7 @@ def frame_substeps(scenario: Scenario) -> int:
     """RK4 sub-steps of a sampled loop's arm over one frame.
 
     ``[simulation] substeps`` if given; otherwise enough that a sub-step is at
-    most :data:`MAX_FRAME_SUBSTEP` and that the arm's fastest mode at the start
+    most ``visctrl.sampled.MAX_FRAME_SUBSTEP`` (1 ms) and that the arm's fastest mode at the start
     (CasADi's Jacobian of the arm with its joint loop) stays within the margin
     of RK4's stability bound that the compiled back end keeps.
 
@@ -179,7 +177,7 @@ def frame_substeps(scenario: Scenario) -> int:
     if scenario.simulation.substeps is not None:
         return scenario.simulation.substeps
     T = scenario.camera.frame_period
-    need = math.ceil(T / MAX_FRAME_SUBSTEP - 1e-9)
+    need = held_substeps(T)
     key = scenario.structure()
     fn = _PLANT_JACOBIANS.get(key)
     if fn is None:
@@ -217,7 +215,7 @@ def _sampled_blocks(scenario: Scenario) -> list[tuple[str, Callable, Callable]]:
     est = get_estimator(sc.identifier.form)
     law = _law(sc)
     velocity = _velocity_signal(sc)
-    delay = cam.latency_frames + (1 if velocity == "u" else 0)
+    delay = velocity_delay(cam, velocity)
     windowed = sc.identifier.form in sd.WINDOWED_FORMS
     prior = sc.identifier.prior
 
@@ -291,10 +289,10 @@ def sampled_estimator(scenario: Scenario) -> ct.NonlinearIOSystem:
     return sd.sampled(
         _identifier(sc),
         T,
-        substeps=math.ceil(T / MAX_FRAME_SUBSTEP - 1e-9),
+        substeps=held_substeps(T),
         rename={"xs": "xm"},
         measured="xm",
-        delay={velocity: cam.latency_frames + (1 if velocity == "u" else 0)},
+        delay={velocity: velocity_delay(cam, velocity)},
         hold0=(prior.real, prior.imag),
     )
 

@@ -37,8 +37,7 @@ import numpy as np
 from .block import Block, block_of
 from .controllers import pi_controller
 from .estimators import gradient_estimator, rls_estimator
-from .loops import MAX_FRAME_SUBSTEP
-from .sampled import discretise, sampled_identifier, sampled_identifier_values
+from .sampled import discretise, held_substeps, sampled_identifier, sampled_identifier_values
 from .scenario import CameraSpec, ControllerSpec, IdentifierSpec, ScenarioError, _brief
 
 __all__ = [
@@ -553,7 +552,7 @@ def _held_estimator(sys, dt: float, prior: complex) -> Block:
     return discretise(
         block_of(sys),
         dt,
-        substeps=math.ceil(dt / MAX_FRAME_SUBSTEP - 1e-9),
+        substeps=held_substeps(dt),
         rename={"xs": "xm"},
         measured="xm",
         hold0=(prior.real, prior.imag),

@@ -57,14 +57,43 @@ __all__ = [
     "camera_inputs",
     "SAMPLED_INPUTS",
     "WINDOWED_FORMS",
+    "MAX_FRAME_SUBSTEP",
+    "held_substeps",
+    "velocity_delay",
+    "show_lost_frames",
 ]
 
 #: Floor of the noise level (px) that ``reset_threshold`` multiplies: a noise-free
 #: camera still has rounding error of its own far below it.
 MIN_NOISE_LEVEL = 1e-3
 
+#: Longest RK4 sub-step of a block integrated over a frame (s), for accuracy.
+MAX_FRAME_SUBSTEP = 1e-3
+
 #: The inputs of a sampled loop: pixel noise and the lost-frame flag, per frame.
 SAMPLED_INPUTS = (*labels("noise", 2), "drop[0]")
+
+
+def held_substeps(dt: float) -> int:
+    """RK4 sub-steps over a frame of ``dt`` s: each at most :data:`MAX_FRAME_SUBSTEP`."""
+    return max(1, math.ceil(dt / MAX_FRAME_SUBSTEP - 1e-9))
+
+
+def velocity_delay(camera: CameraSpec, velocity_signal: str) -> int:
+    """Frames an estimator delays its velocity input to pair it with the frame delivered.
+
+    ``latency_frames``; one more for the command ``u``, which was held over the
+    frame before the one whose end it is read at.
+    """
+    return camera.latency_frames + (1 if velocity_signal == "u" else 0)
+
+
+def show_lost_frames(signals: dict) -> None:
+    """``xm`` as results show it, in place: NaN where no frame arrived (0 inside the loop)."""
+    if "frame[0]" in signals:
+        lost = signals["frame[0]"] < 0.5
+        for key in ("xm[0]", "xm[1]"):
+            signals[key] = np.where(lost, np.nan, signals[key])
 
 
 def _finite(a) -> ca.SX:
@@ -539,7 +568,7 @@ def sampled_identifier(
     if form not in WINDOWED_FORMS:
         raise ValueError(f"spec.form: {form!r} has no exact discrete form; use discretise()")
     T, L = camera.frame_period, camera.latency_frames
-    d = L + (1 if velocity_signal == "u" else 0)
+    d = velocity_delay(camera, velocity_signal)
     layout = _layout(form)
     nx = sum(k for _, k in layout)
     t, ts, x, u, p = symbols(nx + 2 * d, 5, len(_ID_PARAMS))

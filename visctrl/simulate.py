@@ -22,6 +22,7 @@ from .fuse import FusedSystem, fuse
 from .fusion import AlgebraicLoopError
 from .loops import build_loop
 from .metrics import compute_metrics
+from .sampled import show_lost_frames
 from .scenario import Scenario, ScenarioError, as_scenario, limits
 
 __all__ = [
@@ -509,10 +510,10 @@ def simulate(
                 system, sim.time, None, method, jac, sim.rtol, sim.atol, progress, W
             )
         _refuse_nonfinite(t, signals, states)
-        _lost_frames(signals)
+        show_lost_frames(signals)
     except KeyboardInterrupt as err:
         t, signals, states = _finite_part(*getattr(err, "partial", (np.zeros(0), {}, {})))
-        _lost_frames(signals)
+        show_lost_frames(signals)
         metrics = {}
         if t.size > 1:
             wall = _time.perf_counter() - start
@@ -523,7 +524,7 @@ def simulate(
         raise
     except SimulationError as err:
         t, signals, states = _finite_part(*err.partial)
-        _lost_frames(signals)
+        show_lost_frames(signals)
         failure = err
         if t.size <= 1:
             culprit = _start_culprit(scenario)
@@ -542,14 +543,6 @@ def simulate(
     metrics = _metrics(t, signals, scenario, wall, method, setup_s)
     metrics.update(frame_metrics(t, signals, states, W, scenario))
     return Result(t, signals, states, metrics, scenario)
-
-
-def _lost_frames(signals: dict) -> None:
-    """``xm`` as results show it: NaN where no frame arrived (0 inside the loop)."""
-    if "frame[0]" in signals:
-        lost = signals["frame[0]"] < 0.5
-        for key in ("xm[0]", "xm[1]"):
-            signals[key] = np.where(lost, np.nan, signals[key])
 
 
 #: ``drop[0]`` of a frame that arrived but could not be measured (a detection
