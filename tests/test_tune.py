@@ -21,6 +21,7 @@ from visctrl.tune import (
     theta_cameras,
     tune,
     tuning_grid,
+    write_tune,
 )
 
 DYN = vc.Scenario.paper("dynamic").replace(simulation={"duration": 0.3})
@@ -268,6 +269,129 @@ def test_an_infeasible_request_is_reported_with_the_best_point():
     r = tune(s, gains=("k1",), limits={"u": 1e-6}, bounds={"k1": (1.0, 20.0)}, options=opts)
     assert not r.feasible
     assert set(r.gains) == {"k1_0", "k1_1"}
+
+
+def test_an_unfinished_round_gives_its_best_iterate():
+    # Three iterations cannot converge; the result is the history's best point
+    # (inside the limit with the lowest objective, or else the smallest excess),
+    # judged here by rolling each iterate out again.
+    s = vc.Scenario.paper().replace(simulation={"duration": 0.2})
+    opts = TuneOptions(baselines=False, jit=False, max_iter=3, recheck_rounds=0)
+    problem = TuneProblem(s, gains=("k1", "k0"), limits={"u": 0.5})
+    tuner = GainTuner(problem, opts)
+    r = tuner.solve()
+    assert r.status == "Maximum_Iterations_Exceeded" and not r.success
+    keys = []
+    for h in r.history:
+        J, Z = tuner.values(np.asarray(h["gains"]))
+        viol = tuner.violation(Z)
+        keys.append((0, J.sum()) if viol <= 1e-3 else (1, viol))
+    best = np.asarray(r.history[min(range(len(keys)), key=keys.__getitem__)]["gains"])
+    assert np.array(list(r.gains.values())) == pytest.approx(best, rel=1e-12)
+    assert r.rounds[0]["gains"] == pytest.approx(best, rel=1e-12)
+
+
+def _interrupt_at(iteration):
+    """A progress callback that sends this process an interrupt at ``iteration``."""
+    import os
+    import signal
+
+    def progress(row):
+        if row["iteration"] == iteration:
+            os.kill(os.getpid(), signal.SIGINT)
+
+    return progress
+
+
+@pytest.fixture
+def interrupts():
+    # Python's own handler, as a user's terminal has it (whatever the runner set).
+    import signal
+
+    previous = signal.signal(signal.SIGINT, signal.default_int_handler)
+    yield
+    signal.signal(signal.SIGINT, previous)
+
+
+def test_an_interrupt_keeps_the_best_point_so_far(tmp_path, interrupts):
+    s = vc.Scenario.paper().replace(simulation={"duration": 0.2})
+    problem = TuneProblem(s, gains=("k1", "k0"), limits={"u": 0.5})
+    opts = TuneOptions(jit=False, max_iter=100)
+    with pytest.raises(KeyboardInterrupt) as err:
+        write_tune(problem, opts, tmp_path, progress=_interrupt_at(4))
+    r = err.value.partial
+    assert r.status == "Interrupted" and r.interrupted and not r.success
+    # IPOPT stopped there: no more iterations, no second round, no baselines.
+    assert 4 <= len(r.history) <= 6 and len(r.rounds) == 1 and set(r.baselines) == {"ipopt"}
+    data = json.loads((tmp_path / "tune.json").read_text())
+    assert data["status"] == "Interrupted" and data["interrupted"]
+    assert data["gains"] == pytest.approx(r.gains)
+    assert vc.load_scenario(tmp_path / "tuned.toml").controller.k1 == pytest.approx(
+        (r.gains["k1_0"], r.gains["k1_1"])
+    )
+
+
+def test_an_interrupt_in_the_baselines_keeps_the_tuned_point(monkeypatch):
+    s = vc.Scenario.paper().replace(simulation={"duration": 0.2})
+    problem = TuneProblem(s, gains=("k1", "k0"), limits={"u": 1.0})
+    tuner = GainTuner(problem, TuneOptions(jit=False, grid_points=3))
+
+    def stop():
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(tuner, "derivative_free_baseline", stop)
+    with pytest.raises(KeyboardInterrupt) as err:
+        tuner.solve()
+    r = err.value.partial
+    assert r.success and r.feasible and r.interrupted
+    assert set(r.baselines) == {"ipopt", "grid"}
+
+
+def test_command_line_interrupt_exits_130_and_keeps_the_results(tmp_path, capsys, monkeypatch):
+    import visctrl.cli as cli
+
+    f = tmp_path / "s.toml"
+    f.write_text(SHORT)
+    out = tmp_path / "out"
+    real = GainTuner.solve
+
+    def interrupted(self, progress=None):
+        def report(row):
+            progress(row)
+            if row["iteration"] == 3:
+                raise KeyboardInterrupt
+
+        return real(self, report)
+
+    monkeypatch.setattr(GainTuner, "solve", interrupted)
+    args = ["tune", str(f), "--out", str(out), "--gains", "k1,k0", "--command-max", "0.5"]
+    assert cli.main(args) == 130
+    assert "interrupted" in capsys.readouterr().err
+    data = json.loads((out / "tune.json").read_text())
+    assert data["status"] == "Interrupted"
+    assert json.loads((out / "status.json").read_text())["complete"] is False
+
+
+def test_the_command_line_defaults_to_the_librarys_limits(tmp_path, capsys, monkeypatch):
+    import importlib
+
+    from visctrl.tune import default_limits
+
+    module = importlib.import_module("visctrl.tune")
+    seen = []
+
+    def record(problem, *args, **kwargs):
+        seen.append(dict(problem.limits))
+        # An interrupt that CasADi's bindings wrap on its way up is still one.
+        raise SystemError("returned a result with an exception set") from KeyboardInterrupt()
+
+    monkeypatch.setattr(module, "write_tune", record)
+    f = tmp_path / "s.toml"
+    f.write_text(SHORT + '[robot]\nmodel = "dynamic"\n')
+    assert main(["tune", str(f), "--out", str(tmp_path / "o")]) == 130
+    assert "visctrl: interrupted" in capsys.readouterr().err
+    assert seen == [{"tau": 200.0}] == [default_limits(vc.Scenario.paper("dynamic"))]
+    assert TuneProblem(vc.Scenario.paper()).limits == {} == default_limits(vc.Scenario.paper())
 
 
 def test_scenario_toml_round_trip():

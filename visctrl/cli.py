@@ -227,7 +227,11 @@ def _parser() -> argparse.ArgumentParser:
         "--effort", type=float, default=0.0, metavar="W", help="weight on the effort integral"
     )
     tn.add_argument(
-        "--tau-max", type=float, default=None, metavar="NM", help="limit on |tau_i| in N m"
+        "--tau-max",
+        type=float,
+        default=None,
+        metavar="NM",
+        help="limit on |tau_i| in N m (default, when no limit is given: 200 on the dynamic arm)",
     )
     tn.add_argument(
         "--speed-max", type=float, default=None, metavar="RAD_S", help="limit on |dq_i| in rad/s"
@@ -571,6 +575,8 @@ def _tune(args, start: float) -> int:
             limits[kind] = value
     if args.seed < 0:
         raise ScenarioError(f"--seed: must be >= 0, got {args.seed}")
+    if not limits:
+        limits = None  # the library's default (default_limits)
     cameras = None
     if args.theta is not None:
         cameras = theta_cameras(*parse_range(args.theta, "--theta"))
@@ -681,6 +687,10 @@ def _dispatch(args, start: float) -> int:
         print("visctrl: interrupted", file=sys.stderr)
         return EXIT_INTERRUPTED
     except Exception as err:
+        if isinstance(err, SystemError) and isinstance(err.__cause__, KeyboardInterrupt):
+            # An interrupt inside a call into CasADi's bindings comes out wrapped.
+            print("visctrl: interrupted", file=sys.stderr)
+            return EXIT_INTERRUPTED
         if os.environ.get("VISCTRL_DEBUG"):
             raise
         print(

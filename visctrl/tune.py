@@ -28,6 +28,8 @@ and without whole-pixel rounding, which has no derivative; the check rounds.
 from __future__ import annotations
 
 import math
+import signal
+import threading
 import time as _time
 import warnings
 from collections.abc import Callable, Mapping, Sequence
@@ -56,6 +58,7 @@ __all__ = [
     "GAIN_GROUPS",
     "TuneError",
     "tuning_grid",
+    "default_limits",
     "write_tune",
     "scenario_toml",
 ]
@@ -76,6 +79,10 @@ GAIN_GROUPS = {
     "kv": ("robot", "kv", "joint_pd.kv_"),
 }
 
+#: The default torque limit (N m): a two-link arm of the paper's size has
+#: drives of a few hundred.
+DEFAULT_TAU_MAX = 200.0
+
 #: Softening of the error norm in ITAE (px): ``sqrt(e.e + eps^2)`` has a
 #: derivative at ``e = 0`` and differs from ``|e|`` by at most ``eps``.
 ITAE_EPS = 1e-6
@@ -95,6 +102,22 @@ class TuneError(ScenarioError):
 
 
 # ----------------------------------------------------------------------------- cameras
+def default_limits(scenario: Scenario) -> dict:
+    """The limits a tuning meets unless told otherwise.
+
+    ``{"tau": DEFAULT_TAU_MAX}`` on the dynamic arm (without a torque limit
+    the gains grow until the loop's fastest mode leaves the step's stability
+    region), none on the kinematic one.
+
+    Examples
+    --------
+    >>> import visctrl
+    >>> default_limits(visctrl.Scenario.paper("dynamic")), default_limits(visctrl.Scenario.paper())
+    ({'tau': 200.0}, {})
+    """
+    return {"tau": DEFAULT_TAU_MAX} if scenario.robot.model == "dynamic" else {}
+
+
 def theta_cameras(start: float, stop: float, step: float) -> list[dict]:
     """Camera angles ``start, start + step, ..., stop`` (degrees) as scenario overrides.
 
@@ -157,9 +180,9 @@ class TuneProblem:
     effort : float
         Weight on the integral of ``|tau|^2`` (dynamic) or ``|u|^2``
         (kinematic), added to each camera's objective.
-    limits : mapping
+    limits : mapping, optional
         ``{"tau": 200.0}``: bounds on the peaks, a number or one per joint
-        (``visctrl.tune.LIMIT_KINDS``).
+        (``visctrl.tune.LIMIT_KINDS``); default ``visctrl.tune.default_limits``.
     cameras : sequence, optional
         Scenario overrides (``visctrl.tune.theta_cameras``, ``visctrl.tune.random_cameras``),
         camera-key mappings or :class:`CameraSpec`; default the scenario's own.
@@ -177,7 +200,7 @@ class TuneProblem:
     gains: tuple[str, ...] | None = None
     objective: str = "ise"
     effort: float = 0.0
-    limits: Mapping[str, float | Sequence[float]] = field(default_factory=lambda: {"tau": 200.0})
+    limits: Mapping[str, float | Sequence[float]] | None = None
     cameras: Sequence | None = None
     worst_case: bool = False
     bounds: Mapping[str, tuple[float, float]] = field(default_factory=dict)
@@ -205,6 +228,8 @@ class TuneProblem:
             raise TuneError(f"effort: must be >= 0, got {self.effort:g}")
         if not (isinstance(self.span, (int, float)) and math.isfinite(self.span) and self.span > 1):
             raise TuneError(f"span: expected a finite number > 1, got {self.span!r}")
+        if self.limits is None:
+            object.__setattr__(self, "limits", default_limits(self.scenario))
         if not isinstance(self.limits, Mapping):
             raise TuneError("limits: expected a mapping such as {'tau': 200.0}")
         if not isinstance(self.bounds, Mapping):
@@ -436,7 +461,7 @@ class TuneResult:
     scenario : Scenario
         The scenario with the tuned gains.
     status : str
-        IPOPT's return status.
+        IPOPT's return status, or ``Interrupted``.
     success : bool
         Whether IPOPT converged.
     iterations : int
@@ -457,6 +482,9 @@ class TuneResult:
     feasible : bool
         Whether the tuned gains meet every limit at full resolution (within
         ``recheck_tol``) and on the tuning grid.
+    interrupted : bool
+        Whether an interrupt cut the tuning or its baselines short (the
+        result is then the best point found so far).
     limits : dict
         Each limit, one bound per joint (``u``, ``err_final``: one).
     signals : dict
@@ -476,6 +504,7 @@ class TuneResult:
     history: list
     rounds: list
     feasible: bool = True
+    interrupted: bool = False
     limits: dict = field(default_factory=dict)
     signals: dict = field(default_factory=dict, repr=False)
 
@@ -490,6 +519,7 @@ class TuneResult:
             "status": self.status,
             "success": self.success,
             "feasible": self.feasible,
+            "interrupted": self.interrupted,
             "iterations": self.iterations,
             "wall_s": self.wall_s,
             "gains": self.gains,
@@ -859,7 +889,22 @@ class GainTuner:
         return float(np.max(J) if self.problem.worst_case else np.sum(J))
 
     def solve(self, progress: Callable[[dict], None] | None = None) -> TuneResult:
-        """Tune: IPOPT on the tuning grid, a full-resolution check, tightened limits if needed."""
+        """Tune: IPOPT on the tuning grid, a full-resolution check, tightened limits if needed.
+
+        A round IPOPT does not finish (an iteration limit, a failed
+        restoration, an interrupt) gives its best iterate: the one that meets
+        the limits on the tuning grid with the lowest objective, or failing
+        that the one closest to them.  The result is the best point of all
+        rounds: one that meets the limits at full resolution before one that
+        does not, then the lower objective (or the smaller excess).
+
+        Raises
+        ------
+        KeyboardInterrupt
+            On an interrupt, after the best point found so far has been
+            checked: its ``partial`` attribute is that :class:`TuneResult`
+            (status ``Interrupted``, no baselines).
+        """
         start = _time.perf_counter()
         opts = self.options
         scale = {k: 1.0 for k in self.limits}
@@ -868,26 +913,41 @@ class GainTuner:
         total_iter, status, success = 0, "", False
         ipopt_stats = {"rollouts": 0, "derivatives": 0, "wall_s": 0.0}
         before = self.full_resolution(self.g0)
-        best = self.g0
+        best = None  # (rank, gains, full-resolution check, IPOPT's status and success)
+        interrupted = False
         for round_ in range(opts.recheck_rounds + 1):
             x0_round = None if x_start is None else np.array(x_start)
-            _, _, (sol, stats, wall) = self._round(
+            _, _, (sol, stats, wall), cb = self._round(
                 scale, x0_round, history, progress, round_, ipopt_stats["wall_s"]
             )
+            # CasADi turns an interrupt into IPOPT's user-requested stop, which
+            # nothing else here requests; the callback's flag may not see it
+            # (it can land in CasADi's own code around the callback).
+            interrupted = cb.interrupted or stats.get("return_status") == "User_Requested_Stop"
             ipopt_stats["wall_s"] += wall
-            status = stats.get("return_status", "unknown")
-            success = bool(stats.get("success", False))
+            status = "Interrupted" if interrupted else stats.get("return_status", "unknown")
+            success = bool(stats.get("success", False)) and not interrupted
             total_iter += int(stats.get("iter_count", 0))
             used = _ipopt_evaluations(stats, len(self.cameras))
             ipopt_stats["rollouts"] += used["rollouts"]
             ipopt_stats["derivatives"] += used["derivatives"]
             x = np.exp(np.array(sol["x"]).ravel()[: len(self.index)])
-            best = x
-            x_start = x
-            after = self.full_resolution(x)
+            try:
+                if not success:
+                    x = self.best_iterate([h["gains"] for h in history if h["round"] == round_], x)
+                x_start = x
+                after = self.full_resolution(x)
+            except (KeyboardInterrupt, SystemError) as err:
+                if best is None or not _is_interrupt(err):
+                    raise
+                interrupted = True  # keep the best of the rounds before
+                break
             excess = {
                 k: float(np.max(after["peaks"][k] / self.limits[k][:, None])) for k in self.limits
             }
+            rank = self._rank(x, after)
+            if best is None or rank < best[0]:
+                best = (rank, x, after, status, success)
             rounds.append(
                 {
                     "round": round_,
@@ -903,22 +963,19 @@ class GainTuner:
                         for k, v in stats.items()
                         if k.startswith("t_wall_") and v
                     },
+                    "gains": x.tolist(),
                     "full_resolution_peak_over_limit": excess,
                 }
             )
             missed = {k: v for k, v in excess.items() if v > 1 + opts.recheck_tol}
-            if not missed or not success or round_ == opts.recheck_rounds:
+            if interrupted or not missed or not success or round_ == opts.recheck_rounds:
                 break
             for k, v in missed.items():
                 # Aim a little inside: the grid's peak and the full run's differ.
                 scale[k] = scale[k] / v * (1 - opts.recheck_tol / 2)
-        J, Z = self.values(best)
-        feasible = self.violation(Z) <= 1e-3 and all(
-            float(np.max(after["peaks"][k] / self.limits[k][:, None])) <= 1 + opts.recheck_tol
-            for k in self.limits
-        )
+        rank, best_x, after, status, success = best
+        J, Z = self.values(best_x)
         wall = self.build_s + _time.perf_counter() - start
-        tuned = self.problem.with_gains(best)
         ipopt = {
             "objective": self.objective_value(J),
             "max_violation": self.violation(Z),
@@ -931,11 +988,11 @@ class GainTuner:
         }
         baselines = {"ipopt": ipopt}
         result = TuneResult(
-            gains=dict(zip(self.names, map(float, best), strict=True)),
+            gains=dict(zip(self.names, map(float, best_x), strict=True)),
             start=dict(zip(self.names, map(float, self.g0), strict=True)),
-            scenario=tuned,
-            status=status,
-            success=success,
+            scenario=self.problem.with_gains(best_x),
+            status="Interrupted" if interrupted else status,
+            success=success and not interrupted,
             iterations=total_iter,
             wall_s=wall,
             before=_public(before),
@@ -943,19 +1000,63 @@ class GainTuner:
             baselines=baselines,
             history=history,
             rounds=rounds,
-            feasible=bool(feasible),
+            feasible=rank[0] == 0,
             limits={k: v.tolist() for k, v in self.limits.items()},
             signals={"before": before["signals"], "after": after["signals"]},
         )
-        if opts.baselines:
-            baselines["grid"] = self.grid_baseline()
-            baselines[opts.derivative_free.lower()] = self.derivative_free_baseline()
+        if not interrupted and opts.baselines:
+            try:
+                baselines["grid"] = self.grid_baseline()
+                baselines[opts.derivative_free.lower()] = self.derivative_free_baseline()
+            except (KeyboardInterrupt, SystemError) as err:
+                if not _is_interrupt(err):
+                    raise
+                interrupted = True  # the tuned point stands; the baselines are cut short
+        if interrupted:
+            result.interrupted = True
+            err = KeyboardInterrupt("tuning interrupted")
+            err.partial = result
+            raise err
         return result
+
+    def _rank(self, gains: np.ndarray, after: dict) -> tuple[int, float]:
+        """Sort key of a candidate: meets the limits (0) or not (1), then objective or excess."""
+        _, Z = self.values(gains)
+        full = max(
+            (float(np.max(after["peaks"][k] / self.limits[k][:, None])) for k in self.limits),
+            default=0.0,
+        )
+        grid = self.violation(Z)
+        if not np.isfinite(after["objective"]):
+            return (2, math.inf)
+        if grid <= 1e-3 and full <= 1 + self.options.recheck_tol:
+            return (0, float(after["objective"]))
+        return (1, max(grid, full - 1))
+
+    def best_iterate(self, iterates: Sequence, fallback: np.ndarray) -> np.ndarray:
+        """The iterate that meets the limits on the tuning grid with the lowest objective.
+
+        Failing that, the one with the smallest excess; ``fallback`` (IPOPT's
+        returned point) when no iterate runs.
+        """
+        best, best_key = np.asarray(fallback, dtype=float), (2, math.inf)
+        for gains in [*iterates, fallback]:
+            gains = np.asarray(gains, dtype=float)
+            J, Z = self.values(gains)
+            value = self.objective_value(J)
+            if not (np.isfinite(value) and np.all(np.isfinite(Z))):
+                continue
+            viol = self.violation(Z)
+            key = (0, value) if viol <= 1e-3 else (1, viol)
+            if key < best_key:
+                best, best_key = gains, key
+        return best
 
     def _round(self, scale, x_start, history, progress, round_, before_s, max_iter=None):
         """One IPOPT solve of the NLP with the limits ``scale``d, from ``x_start`` (gains).
 
-        Returns the solver, its bounds and ``(solution, stats, wall time)``.
+        Returns the solver, its bounds, ``(solution, stats, wall time)`` and
+        the iteration callback (``interrupted`` if an interrupt stopped IPOPT).
         """
         opts = self.options
         nlp, bounds, fscale = self.nlp(scale)
@@ -988,8 +1089,33 @@ class GainTuner:
         # Each iteration's time is counted from where the round's wall time is.
         t0 = _time.perf_counter()
         cb.clock = (before_s, t0)
-        sol = solver(**bounds)
-        return solver, bounds, (sol, solver.stats(), _time.perf_counter() - t0)
+        # Where an interrupt lands inside IPOPT decides how CasADi reports it
+        # (a user-requested stop, an exception, or the interrupt itself), so
+        # the handler itself notes it.
+        previous = None
+        if (
+            threading.current_thread() is threading.main_thread()
+            and signal.getsignal(signal.SIGINT) is signal.default_int_handler
+        ):
+
+            def noted(signum, frame):
+                cb.interrupted = True
+                raise KeyboardInterrupt
+
+            previous = signal.signal(signal.SIGINT, noted)
+        try:
+            sol, stats = solver(**bounds), solver.stats()
+        except KeyboardInterrupt:
+            # Raised by CasADi's own check between iterations: IPOPT's point
+            # is then the last one the callback saw.
+            cb.interrupted = True
+            seen = [h["gains"] for h in history if h["round"] == round_]
+            last = seen[-1] if seen else (self.g0 if x_start is None else x_start)
+            sol, stats = {"x": np.append(np.log(last), 0.0)}, {}
+        finally:
+            if previous is not None:
+                signal.signal(signal.SIGINT, previous)
+        return solver, bounds, (sol, stats, _time.perf_counter() - t0), cb
 
     def evaluations_to(self, result: TuneResult, round_: int, iteration: int) -> int:
         """Loop evaluations IPOPT spent to reach ``iteration`` of ``round_`` of ``result``.
@@ -1009,7 +1135,9 @@ class GainTuner:
             k: float(np.max(np.asarray(v) / self.limits[k])) for k, v in r["limits_solved"].items()
         }
         start = None if r["start"] is None else np.asarray(r["start"])
-        _, _, (_, stats, _) = self._round(scale, start, [], None, round_, 0.0, max_iter=iteration)
+        _, _, (_, stats, _), _ = self._round(
+            scale, start, [], None, round_, 0.0, max_iter=iteration
+        )
         used = _ipopt_evaluations(stats, len(self.cameras))
         return done + used["rollouts"] + used["derivatives"]
 
@@ -1122,6 +1250,15 @@ class GainTuner:
         }
 
 
+def _is_interrupt(err: BaseException | None) -> bool:
+    """An interrupt, or one that CasADi's bindings wrapped in a ``SystemError`` on its way up."""
+    while err is not None:
+        if isinstance(err, KeyboardInterrupt):
+            return True
+        err = (err.__cause__ or err.__context__) if isinstance(err, SystemError) else None
+    return False
+
+
 def _ipopt_evaluations(stats: dict, cameras: int) -> dict:
     """Rollouts (one camera each) without and with derivatives in an IPOPT solve's stats."""
     plain = sum(int(stats.get(f"n_call_{k}", 0)) for k in ("nlp_f", "nlp_g"))
@@ -1167,6 +1304,7 @@ class _Progress(ca.Callback):
         self.lbg, self.ubg = bounds["lbg"], bounds["ubg"]
         self.nx, self.ng = bounds["x0"].size, bounds["lbg"].size
         self.iteration = 0
+        self.interrupted = False
         # (seconds of IPOPT before this round, perf_counter at this round's start)
         self.clock = clock
         self.construct("tune_progress", {})
@@ -1194,6 +1332,15 @@ class _Progress(ca.Callback):
         return ca.Sparsity(0, 0)
 
     def eval(self, arg):
+        try:
+            return self._eval(arg)
+        except KeyboardInterrupt:
+            # CasADi turns an error here into IPOPT's user-requested stop and
+            # returns the current point.
+            self.interrupted = True
+            raise
+
+    def _eval(self, arg):
         names = [ca.nlpsol_out(i) for i in range(ca.nlpsol_n_out())]
         g = np.array(arg[names.index("g")]).ravel() if self.ng else np.zeros(0)
         viol = 0.0
@@ -1302,8 +1449,7 @@ def tune(
     scenario : Scenario
         The loop and its starting gains.
     gains, objective, limits, cameras, bounds, effort, worst_case
-        As in :class:`TuneProblem` (``limits`` default ``{"tau": 200.0}`` on
-        the dynamic model, none on the kinematic one).
+        As in :class:`TuneProblem` (``limits`` default ``visctrl.tune.default_limits``).
     options : TuneOptions, optional
         Solver settings.
     progress : callable, optional
@@ -1323,8 +1469,6 @@ def tune(
     >>> r.success, r.after["peaks"]["u"][0] <= 1.0 * 1.005
     (True, True)
     """
-    if limits is None:
-        limits = {"tau": 200.0} if scenario.robot.model == "dynamic" else {}
     problem = TuneProblem(
         scenario,
         gains=tuple(gains) if gains is not None and not isinstance(gains, str) else gains,
@@ -1456,14 +1600,28 @@ def write_tune(
 
     ``tuned.toml`` is the scenario with the tuned gains; with a torque limit
     and no ``robot.tau_max`` of its own it also gets ``tau_max`` at the
-    limit, so that it runs as an arm whose drives saturate there.
+    limit, so that it runs as an arm whose drives saturate there.  An
+    interrupt writes the best point found so far (status ``Interrupted``,
+    no figures) and goes up.
     """
-    import json
     from pathlib import Path
 
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
-    result = GainTuner(problem, options).solve(progress)
+    try:
+        result = GainTuner(problem, options).solve(progress)
+    except KeyboardInterrupt as err:  # keep the best point found so far
+        partial = getattr(err, "partial", None)
+        if partial is not None:
+            _write_result(partial, problem, out, figures=False)
+        raise
+    _write_result(result, problem, out, figures=figures)
+    return result
+
+
+def _write_result(result: TuneResult, problem: TuneProblem, out, *, figures: bool) -> None:
+    import json
+
     tuned = result.scenario
     if "tau" in result.limits and tuned.robot.tau_max is None:
         tuned = tuned.replace(robot={"tau_max": tuple(result.limits["tau"])})
@@ -1478,7 +1636,6 @@ def write_tune(
         from .plots import plot_tune
 
         plot_tune(result, out)
-    return result
 
 
 def _json(value):
