@@ -672,7 +672,7 @@ def _dispatch(args, start: float) -> int:
     import numpy as np
 
     from .block import SimulationError
-    from .folders import OutputError
+    from .folders import OutputError, is_interrupt
     from .jit import CacheError
 
     try:
@@ -687,7 +687,7 @@ def _dispatch(args, start: float) -> int:
         print("visctrl: interrupted", file=sys.stderr)
         return EXIT_INTERRUPTED
     except Exception as err:
-        if isinstance(err, SystemError) and isinstance(err.__cause__, KeyboardInterrupt):
+        if is_interrupt(err):
             # An interrupt inside a call into CasADi's bindings comes out wrapped.
             print("visctrl: interrupted", file=sys.stderr)
             return EXIT_INTERRUPTED

@@ -17,10 +17,25 @@ import shutil
 import tempfile
 from pathlib import Path
 
-__all__ = ["OutputError", "ResultFolder", "STATUS_FILE"]
+__all__ = ["OutputError", "ResultFolder", "STATUS_FILE", "is_interrupt"]
 
 #: The file that says whether a result folder is complete.
 STATUS_FILE = "status.json"
+
+
+def is_interrupt(err: BaseException | None) -> bool:
+    """An interrupt, or one that CasADi's bindings wrapped in a ``SystemError`` on its way up.
+
+    Examples
+    --------
+    >>> is_interrupt(KeyboardInterrupt()), is_interrupt(ValueError())
+    (True, False)
+    """
+    while err is not None:
+        if isinstance(err, KeyboardInterrupt):
+            return True
+        err = (err.__cause__ or err.__context__) if isinstance(err, SystemError) else None
+    return False
 
 
 class OutputError(OSError):
@@ -79,7 +94,7 @@ class ResultFolder:
     def __exit__(self, kind, value, tb) -> bool:
         if kind is None:
             self.finish(True)
-        elif issubclass(kind, KeyboardInterrupt):
+        elif is_interrupt(value):
             self.finish(False, "interrupted")
         else:
             self.finish(False, str(value) or kind.__name__)

@@ -854,7 +854,7 @@ def tune_figures(result) -> dict[str, Figure]:
     camera, with the limits.
     """
     before, after = result.signals["before"], result.signals["after"]
-    limits = result.problem_limits
+    limits = result.limits
     fig = _figure(8, 4.2)
     ax = fig.subplots()
     for k, (sb, sa) in enumerate(zip(before, after, strict=True)):

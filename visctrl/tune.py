@@ -41,6 +41,7 @@ import numpy as np
 from . import jit
 from .batch import compiled_for, run_batch, scenario_vectors
 from .compiled import _STEP_MARGIN, REFINE, RK4_STABILITY, CompiledLoop
+from .folders import is_interrupt
 from .loops import frame_substeps
 from .sampled import camera_inputs
 from .scenario import CameraSpec, Scenario, ScenarioError
@@ -508,11 +509,6 @@ class TuneResult:
     limits: dict = field(default_factory=dict)
     signals: dict = field(default_factory=dict, repr=False)
 
-    @property
-    def problem_limits(self) -> dict:
-        """Each limit, one bound per joint (``u``: one)."""
-        return self.limits
-
     def to_dict(self) -> dict:
         """As written to ``tune.json``."""
         return {
@@ -920,9 +916,9 @@ class GainTuner:
             _, _, (sol, stats, wall), cb = self._round(
                 scale, x0_round, history, progress, round_, ipopt_stats["wall_s"]
             )
-            # CasADi turns an interrupt into IPOPT's user-requested stop, which
-            # nothing else here requests; the callback's flag may not see it
-            # (it can land in CasADi's own code around the callback).
+            # An error in the iteration callback (an interrupt raised from the
+            # caller's progress, say) is IPOPT's user-requested stop, which
+            # nothing else here requests.
             interrupted = cb.interrupted or stats.get("return_status") == "User_Requested_Stop"
             ipopt_stats["wall_s"] += wall
             status = "Interrupted" if interrupted else stats.get("return_status", "unknown")
@@ -938,7 +934,7 @@ class GainTuner:
                 x_start = x
                 after = self.full_resolution(x)
             except (KeyboardInterrupt, SystemError) as err:
-                if best is None or not _is_interrupt(err):
+                if best is None or not is_interrupt(err):
                     raise
                 interrupted = True  # keep the best of the rounds before
                 break
@@ -1009,7 +1005,7 @@ class GainTuner:
                 baselines["grid"] = self.grid_baseline()
                 baselines[opts.derivative_free.lower()] = self.derivative_free_baseline()
             except (KeyboardInterrupt, SystemError) as err:
-                if not _is_interrupt(err):
+                if not is_interrupt(err):
                     raise
                 interrupted = True  # the tuned point stands; the baselines are cut short
         if interrupted:
@@ -1250,15 +1246,6 @@ class GainTuner:
         }
 
 
-def _is_interrupt(err: BaseException | None) -> bool:
-    """An interrupt, or one that CasADi's bindings wrapped in a ``SystemError`` on its way up."""
-    while err is not None:
-        if isinstance(err, KeyboardInterrupt):
-            return True
-        err = (err.__cause__ or err.__context__) if isinstance(err, SystemError) else None
-    return False
-
-
 def _ipopt_evaluations(stats: dict, cameras: int) -> dict:
     """Rollouts (one camera each) without and with derivatives in an IPOPT solve's stats."""
     plain = sum(int(stats.get(f"n_call_{k}", 0)) for k in ("nlp_f", "nlp_g"))
@@ -1332,15 +1319,6 @@ class _Progress(ca.Callback):
         return ca.Sparsity(0, 0)
 
     def eval(self, arg):
-        try:
-            return self._eval(arg)
-        except KeyboardInterrupt:
-            # CasADi turns an error here into IPOPT's user-requested stop and
-            # returns the current point.
-            self.interrupted = True
-            raise
-
-    def _eval(self, arg):
         names = [ca.nlpsol_out(i) for i in range(ca.nlpsol_n_out())]
         g = np.array(arg[names.index("g")]).ravel() if self.ng else np.zeros(0)
         viol = 0.0
