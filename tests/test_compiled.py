@@ -343,6 +343,27 @@ def test_a_batch_refines_after_each_runs_own_switch_times():
     assert alone.signals["xs[0]"][-1] == pytest.approx(sig["xs[0]"][-1], rel=1e-12)
 
 
+def test_a_batch_refines_after_each_runs_own_camera_jumps():
+    # A jump's time is a runtime parameter: a loop built for a jump at 0.4 s
+    # runs one at 0.2 s as a loop built for it does (refined after 0.2 s).
+    sc = vc.Scenario.paper().replace(
+        camera={"jump": [{"at": 0.4, "theta_deg": 60.0}]}, simulation={"duration": 0.5}
+    )
+    early = sc.replace(camera={"jump": [{"at": 0.2, "theta_deg": 60.0}]})
+    assert early.structure() == sc.structure()
+    (run,) = run_batch(compiled_for(sc), [early], keep_signals=True)
+    fresh = vc.compile(vc.kinematic_loop(early))
+    assert fresh.fusion.switch_times == (0.0, 0.003, 0.2)
+    x0, p = scenario_vectors(fresh, early)
+    t = early.simulation.time
+    _, sig, _ = fresh.run(t, x0=x0, p=p)
+    # Unrefined after the jump, the image point differs by about 2e-10 px.
+    _, coarse, _ = fresh.run(t, x0=x0, p=p, switch_times=(0.0, 0.003))
+    assert np.abs(coarse["xs[0]"] - sig["xs[0]"]).max() > 1e-11
+    for k in ("xs[0]", "xs[1]"):
+        np.testing.assert_allclose(run.signals[k], sig[k], rtol=0, atol=1e-12)
+
+
 def test_an_interrupted_compiled_run_keeps_what_it_had(monkeypatch):
     import visctrl.compiled as comp
 

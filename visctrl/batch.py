@@ -279,7 +279,10 @@ def _run_chunk(compiled, part, time, substeps, threads, keep_signals) -> list[Ba
                 )
             )
             continue
-        groups.setdefault((sub, switch_times(scenario)), []).append(item)
+        # A sampled loop's frames are exact maps with nothing to refine: its
+        # runs group by sub-steps alone.
+        switches = None if compiled.fusion.dt is not None else switch_times(scenario)
+        groups.setdefault((sub, switches), []).append(item)
     for (sub, switches), items in groups.items():
         k = max(1, min(threads, len(items)))
         shares = [items[i::k] for i in range(k)]
@@ -295,7 +298,8 @@ def _run_chunk(compiled, part, time, substeps, threads, keep_signals) -> list[Ba
 
 
 def switch_times(scenario: Scenario | None) -> tuple[float, ...] | None:
-    """Where ``scenario``'s laws switch: the identifier's ``t0`` and ``t0 + delta``.
+    """Where ``scenario``'s laws switch: the identifier's ``t0`` and ``t0 + delta``,
+    and the camera's jumps (the times its blocks declare).
 
     They are runtime parameters of a compiled loop, which refines the steps
     after them; ``None`` (raw vectors) means the times the loop was built with.
@@ -303,7 +307,7 @@ def switch_times(scenario: Scenario | None) -> tuple[float, ...] | None:
     if scenario is None:
         return None
     idn = scenario.identifier
-    return tuple(sorted({idn.t0, idn.t0 + idn.delta}))
+    return tuple(sorted({idn.t0, idn.t0 + idn.delta, *(j.at for j in scenario.camera.jump)}))
 
 
 def _run_inputs(compiled, part, time) -> np.ndarray | None:
