@@ -44,6 +44,15 @@ REFINE = 8
 CHUNK_STEPS = 512
 
 
+def rk4_substeps(h, rate):
+    """RK4 sub-steps over ``h`` that keep ``h_sub |lambda|`` within the margin of the bound.
+
+    ``rate`` is the loop's fastest ``|lambda|`` (a number or an array); the
+    count is a float array of ``ceil`` values, at least 0.
+    """
+    return np.ceil(h * np.asarray(rate, dtype=float) / (_STEP_MARGIN * RK4_STABILITY) - 1e-12)
+
+
 def jit_available() -> bool:
     """Whether a system C compiler is found for compiled loops."""
     return jit.compiler() is not None
@@ -200,7 +209,7 @@ class CompiledLoop:
             return np.ones(np.shape(x0)[1], dtype=np.int64) if many else 1
         rate = np.asarray(self.fusion.fastest_rate(0.0, self.x0 if x0 is None else x0, None, p))
         rate = np.where(np.isfinite(rate), rate, 0.0)
-        need = np.ceil(dt * rate / (_STEP_MARGIN * RK4_STABILITY) - 1e-12)
+        need = rk4_substeps(dt, rate)
         # Beyond any sensible count (a gain of 1e300, say) without overflowing.
         need = np.maximum(np.minimum(need, 2.0**62), max(int(minimum), 1)).astype(np.int64)
         return int(need) if need.ndim == 0 else need

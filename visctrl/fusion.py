@@ -21,6 +21,18 @@ from .block import Block
 __all__ = ["Fusion", "AlgebraicLoopError", "loop_blocks"]
 
 
+def largest_rate(J) -> np.ndarray:
+    """The largest ``|eigenvalue|`` of each Jacobian in ``J`` (``... x n x n``).
+
+    ``|v|`` in the identifiers' scale integrals has no derivative at ``v = 0``;
+    those states feed nothing back, so their (non-finite) entries do not set
+    a mode and count as zero.
+    """
+    J = np.array(J, dtype=float)
+    J[~np.isfinite(J)] = 0.0
+    return np.abs(np.linalg.eigvals(J)).max(axis=-1)
+
+
 class AlgebraicLoopError(ValueError):
     """The loop's feed-through signals depend on themselves."""
 
@@ -248,11 +260,7 @@ class Fusion:
         if fn is None:
             fn = self._jacobians[n] = self.jacobian if n == 1 else self.jacobian.map(n)
         J = np.array(fn(t, t, x.reshape(self.nx, n), w, np.asarray(p).reshape(-1, n)))
-        J = J.reshape(self.nx, n, self.nx).transpose(1, 0, 2)
-        # |v| in the identifiers' scale integrals has no derivative at v = 0;
-        # those states feed nothing back, so their entries do not set a mode.
-        J[~np.isfinite(J)] = 0.0
-        rates = np.abs(np.linalg.eigvals(J)).max(axis=1)
+        rates = largest_rate(J.reshape(self.nx, n, self.nx).transpose(1, 0, 2))
         return rates if many else float(rates[0])
 
     def check_message(self, row: int, t: float, x: np.ndarray, w, p) -> str:

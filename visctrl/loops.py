@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import math
 from collections.abc import Callable
 
 import control as ct
@@ -172,7 +171,8 @@ def frame_substeps(scenario: Scenario) -> int:
     """
     import casadi as ca
 
-    from .compiled import _STEP_MARGIN, RK4_STABILITY
+    from .compiled import rk4_substeps
+    from .fusion import largest_rate
 
     if scenario.simulation.substeps is not None:
         return scenario.simulation.substeps
@@ -189,10 +189,8 @@ def frame_substeps(scenario: Scenario) -> int:
     p, x0 = _sampled_arm_values(scenario)
     x0 = x0[:-2]  # not the end point of the frame before
     if x0.size:
-        J = np.array(fn(x0, np.zeros(fn.nnz_in(1)), p))
-        J[~np.isfinite(J)] = 0.0
-        rate = float(np.abs(np.linalg.eigvals(J)).max())
-        need = max(need, math.ceil(T * rate / (_STEP_MARGIN * RK4_STABILITY) - 1e-9))
+        rate = largest_rate(fn(x0, np.zeros(fn.nnz_in(1)), p))
+        need = max(need, int(rk4_substeps(T, rate)))
     return max(1, need)
 
 
@@ -227,7 +225,7 @@ def _sampled_blocks(scenario: Scenario) -> list[tuple[str, Callable, Callable]]:
         return p, np.concatenate([x0, [prior.real, prior.imag], np.zeros(2 * delay)])
 
     def controller():
-        return sd.sampled(_controller(sc), T, substeps=1, rename={"xs": "xm"}, measured="xm")
+        return sd.sampled(_controller(sc), T, **sd.held_options(T))
 
     def controller_values():
         p, x0 = law.values(sc)
@@ -289,11 +287,8 @@ def sampled_estimator(scenario: Scenario) -> ct.NonlinearIOSystem:
     return sd.sampled(
         _identifier(sc),
         T,
-        substeps=held_substeps(T),
-        rename={"xs": "xm"},
-        measured="xm",
         delay={velocity: velocity_delay(cam, velocity)},
-        hold0=(prior.real, prior.imag),
+        **sd.held_options(T, prior),
     )
 
 

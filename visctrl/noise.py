@@ -116,7 +116,7 @@ def crlb(w, sigma: float, xi: complex) -> np.ndarray:
         return np.sqrt(2.0 * sigma**2 / spread) / abs(xi)
 
 
-def noise_inputs(seed: int, run: int, runs: int | None = None):
+def noise_inputs(seed: int, run: int):
     """The noise generator of run ``run``: ``numpy.random.default_rng`` on its own stream.
 
     Run ``r`` draws from child ``r`` of ``numpy.random.SeedSequence(seed)``

@@ -37,7 +37,7 @@ import numpy as np
 from .block import Block, block_of
 from .controllers import pi_controller
 from .estimators import gradient_estimator, rls_estimator
-from .sampled import discretise, held_substeps, sampled_identifier, sampled_identifier_values
+from .sampled import discretise, held_options, sampled_identifier
 from .scenario import CameraSpec, ControllerSpec, IdentifierSpec, ScenarioError, _brief
 
 __all__ = [
@@ -390,7 +390,7 @@ class _Windowed(_Estimator):
         )
         camera = _spec(lambda: CameraSpec(frame_rate=_TIME_SCALE_RATE, noise_px=noise_px))
         block = block_of(sampled_identifier(spec, camera))
-        p, x0 = sampled_identifier_values(spec, camera)
+        p, x0 = block.p_values, block.x0.copy()
         hold = block.states.index("hold_0")
         x0[hold : hold + 2] = prior.real, prior.imag
         self._on = block.states.index("on")
@@ -549,14 +549,7 @@ class LeastSquares(_Windowed):
 # ----------------------------------------------------------------------------- held inputs
 def _held_estimator(sys, dt: float, prior: complex) -> Block:
     """An estimator block with its inputs held over each frame, as in a sampled loop."""
-    return discretise(
-        block_of(sys),
-        dt,
-        substeps=held_substeps(dt),
-        rename={"xs": "xm"},
-        measured="xm",
-        hold0=(prior.real, prior.imag),
-    )
+    return discretise(block_of(sys), dt, **held_options(dt, prior))
 
 
 class _Adaptive(_Estimator):
@@ -729,7 +722,7 @@ class PILaw(_Realtime):
         dt = _period(dt)
         spec = _spec(lambda: ControllerSpec(k1=k1, k0=k0))
         sys = pi_controller(spec)
-        block = discretise(block_of(sys), dt, substeps=1, rename={"xs": "xm"}, measured="xm")
+        block = discretise(block_of(sys), dt, **held_options(dt))
         super().__init__(block, block.p_values, block.x0, ("hold_u_0", "hold_u_1"), None)
         self.dt = dt
 

@@ -59,6 +59,7 @@ __all__ = [
     "WINDOWED_FORMS",
     "MAX_FRAME_SUBSTEP",
     "held_substeps",
+    "held_options",
     "velocity_delay",
     "show_lost_frames",
 ]
@@ -77,6 +78,26 @@ SAMPLED_INPUTS = (*labels("noise", 2), "drop[0]")
 def held_substeps(dt: float) -> int:
     """RK4 sub-steps over a frame of ``dt`` s: each at most :data:`MAX_FRAME_SUBSTEP`."""
     return max(1, math.ceil(dt / MAX_FRAME_SUBSTEP - 1e-9))
+
+
+def held_options(dt: float, prior: complex | None = None) -> dict:
+    """How a sampled loop discretises a block that reads the frames (:func:`discretise`'s keys).
+
+    ``xs`` is read as the measured ``xm``, the inputs are held over each frame;
+    an estimator (``prior`` given) takes :func:`held_substeps` RK4 sub-steps
+    and puts out ``prior`` until its first frame, a law (no ``prior``) one.
+
+    Examples
+    --------
+    >>> held_options(0.01)
+    {'rename': {'xs': 'xm'}, 'measured': 'xm', 'substeps': 1}
+    >>> held_options(0.01, -400 + 0j)["substeps"]
+    10
+    """
+    opts = {"rename": {"xs": "xm"}, "measured": "xm"}
+    if prior is None:
+        return {**opts, "substeps": 1}
+    return {**opts, "substeps": held_substeps(dt), "hold0": (prior.real, prior.imag)}
 
 
 def velocity_delay(camera: CameraSpec, velocity_signal: str) -> int:

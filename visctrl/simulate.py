@@ -482,7 +482,8 @@ def simulate(
         if sim.backend == "compiled":
             from .batch import compiled_for, scenario_vectors, switch_times
 
-            method = "frames" if W is not None else "RK4"
+            if not scenario.camera.sampled:
+                method = "RK4"
             compiled = compiled_for(scenario)
             setup_start = _time.perf_counter()
             compiled.prepare()  # compiling (or loading the cached object) is not the run
@@ -517,9 +518,7 @@ def simulate(
         metrics = {}
         if t.size > 1:
             wall = _time.perf_counter() - start
-            metrics = _metrics(t, signals, scenario, wall, method, setup_s)
-        if metrics:
-            metrics.update(frame_metrics(t, signals, states, W, scenario))
+            metrics = _metrics(t, signals, states, W, scenario, wall, method, setup_s)
         err.partial = Result(t, signals, states, metrics, scenario)
         raise
     except SimulationError as err:
@@ -533,15 +532,13 @@ def simulate(
         metrics = {}
         if t.size > 1:
             wall = _time.perf_counter() - start
-            metrics = _metrics(t, signals, scenario, wall, method, setup_s)
-            metrics.update(frame_metrics(t, signals, states, W, scenario))
+            metrics = _metrics(t, signals, states, W, scenario, wall, method, setup_s)
         failure.partial = Result(t, signals, states, metrics, scenario)
         if failure is err:
             raise
         raise failure from err
     wall = _time.perf_counter() - start
-    metrics = _metrics(t, signals, scenario, wall, method, setup_s)
-    metrics.update(frame_metrics(t, signals, states, W, scenario))
+    metrics = _metrics(t, signals, states, W, scenario, wall, method, setup_s)
     return Result(t, signals, states, metrics, scenario)
 
 
@@ -608,11 +605,12 @@ def frame_metrics(t, signals, states, W, scenario: Scenario) -> dict:
     return out
 
 
-def _metrics(t, signals, scenario, wall, method, setup_s) -> dict:
+def _metrics(t, signals, states, W, scenario, wall, method, setup_s) -> dict:
     m = compute_metrics(t, signals, scenario, wall_s=wall, backend=scenario.simulation.backend)
     m["method"] = method
     # Compiling the loop (or loading it from the cache) is not the run.
     m["setup_s"] = setup_s
+    m.update(frame_metrics(t, signals, states, W, scenario))
     return m
 
 
