@@ -5,6 +5,16 @@ import pytest
 
 import visctrl as vc
 
+#: A short kinematic scenario file's text (the paper's arm, 0.2 s).
+SHORT = "[arm]\nlink_lengths = [0.3, 0.21]\n[simulation]\nduration = 0.2\n"
+
+
+def scenario_file(folder, text=SHORT):
+    """``folder/s.toml`` holding ``text``."""
+    f = folder / "s.toml"
+    f.write_text(text)
+    return f
+
 
 def xi_hat(result):
     """Identified xi as a complex array."""

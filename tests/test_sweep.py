@@ -14,6 +14,7 @@ import time
 
 import numpy as np
 import pytest
+from conftest import SHORT, scenario_file
 
 import visctrl as vc
 import visctrl.sweep as sweep
@@ -21,18 +22,10 @@ from visctrl.cli import main
 from visctrl.kinematics import reach_annulus
 from visctrl.sweep import random_cases, random_start, run_sweep, theta_cases, theta_grid
 
-SHORT = "[arm]\nlink_lengths = [0.3, 0.21]\n[simulation]\nduration = 0.2\n"
-
 
 def _rows(path):
     with open(path) as fh:
         return list(csv.DictReader(fh))
-
-
-def _scenario_file(tmp_path, text=SHORT):
-    f = tmp_path / "s.toml"
-    f.write_text(text)
-    return f
 
 
 def _adds_up(summary):
@@ -116,7 +109,7 @@ def test_theta_cases_are_the_grid_without_building_it():
 
 
 def test_runs_are_counted_as_converged_unconverged_or_failed(tmp_path, capsys):
-    f = _scenario_file(tmp_path)
+    f = scenario_file(tmp_path)
     # At 0.2 s some runs are within the tolerance and some not yet; the nominal
     # law, which assumes theta = 0, fails for cameras turned far enough.
     args = ["sweep", str(f), "--out", str(tmp_path / "o"), "--theta=-180:180:45", "--tol", "0.012"]
@@ -134,7 +127,7 @@ def test_runs_are_counted_as_converged_unconverged_or_failed(tmp_path, capsys):
 
 def test_a_sweep_whose_runs_all_fail_exits_3(tmp_path):
     # A small circle across the base: every way there crosses a singular configuration.
-    f = _scenario_file(tmp_path, SHORT + "[reference]\ncenter = [-0.05, -0.35]\nradius = 0.02\n")
+    f = scenario_file(tmp_path, SHORT + "[reference]\ncenter = [-0.05, -0.35]\nradius = 0.02\n")
     assert main(["sweep", str(f), "--out", str(tmp_path / "o"), "--theta=0:90:30"]) == 3
     rows = _rows(tmp_path / "o" / "runs.csv")
     assert len(rows) == 4 and all("singular" in r["error"] for r in rows)
@@ -155,7 +148,7 @@ def test_interrupted_sweep_keeps_every_finished_run(tmp_path, monkeypatch, capsy
             raise KeyboardInterrupt  # Ctrl-C after the second chunk
 
     monkeypatch.setattr(sweep._Tally, "add", add_then_interrupt)
-    f = _scenario_file(tmp_path)
+    f = scenario_file(tmp_path)
     out = tmp_path / "o"
     assert main(["sweep", str(f), "--out", str(out), "--theta=0:90:10", "--chunk", "3"]) == 130
     rows = _rows(out / "runs.csv")
@@ -183,7 +176,7 @@ def test_interrupted_sweep_keeps_every_finished_run(tmp_path, monkeypatch, capsy
     ],
 )
 def test_grids_too_large_are_refused_at_once(tmp_path, capsys, args, key):
-    f = _scenario_file(tmp_path)
+    f = scenario_file(tmp_path)
     start = time.perf_counter()
     assert main(["sweep", str(f), "--out", str(tmp_path / "o"), *args]) == 1
     assert time.perf_counter() - start < 0.5
@@ -193,7 +186,7 @@ def test_grids_too_large_are_refused_at_once(tmp_path, capsys, args, key):
 
 
 def test_bad_scheduler_writes_nothing(tmp_path, capsys):
-    f = _scenario_file(tmp_path)
+    f = scenario_file(tmp_path)
     out = tmp_path / "o"
     out.mkdir()
     (out / "runs.csv").write_text("earlier results\n")
@@ -264,7 +257,7 @@ def _cluster():
 
 
 def test_sweep_whose_only_dask_worker_dies_keeps_its_finished_chunks(tmp_path, monkeypatch, capsys):
-    f = _scenario_file(tmp_path)
+    f = scenario_file(tmp_path)
     out = tmp_path / "o"
     with _cluster() as cluster:
         _kill_worker_after_first_chunk(monkeypatch, cluster, restart=False)
@@ -285,7 +278,7 @@ def test_sweep_whose_only_dask_worker_dies_keeps_its_finished_chunks(tmp_path, m
 
 
 def test_chunk_whose_dask_worker_dies_is_reported_failed(tmp_path, monkeypatch, capsys):
-    f = _scenario_file(tmp_path, SHORT.replace("duration = 0.2", "duration = 3.0"))
+    f = scenario_file(tmp_path, SHORT.replace("duration = 0.2", "duration = 3.0"))
     out = tmp_path / "o"
     with _cluster() as cluster:
         cluster.scheduler.allowed_failures = 0  # no second try: report the chunk failed
@@ -305,7 +298,7 @@ def test_chunk_whose_dask_worker_dies_is_reported_failed(tmp_path, monkeypatch, 
 
 
 def test_cli_sweep_and_compiled_backend(tmp_path):
-    f = _scenario_file(tmp_path, SHORT.replace("duration = 0.2", "duration = 0.5"))
+    f = scenario_file(tmp_path, SHORT.replace("duration = 0.2", "duration = 0.5"))
     assert main(["sweep", str(f), "--out", str(tmp_path / "a"), "--theta=-90:90:45"]) == 0
     rows = _rows(tmp_path / "a" / "runs.csv")
     assert [float(r["theta_deg"]) for r in rows] == [-90.0, -45.0, 0.0, 45.0, 90.0]

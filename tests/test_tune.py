@@ -9,6 +9,7 @@ import tomllib
 
 import numpy as np
 import pytest
+from conftest import SHORT, scenario_file
 
 import visctrl as vc
 from visctrl.cli import main
@@ -350,8 +351,7 @@ def test_an_interrupt_in_the_baselines_keeps_the_tuned_point(monkeypatch):
 def test_command_line_interrupt_exits_130_and_keeps_the_results(tmp_path, capsys, monkeypatch):
     import visctrl.cli as cli
 
-    f = tmp_path / "s.toml"
-    f.write_text(SHORT)
+    f = scenario_file(tmp_path)
     out = tmp_path / "out"
     real = GainTuner.solve
 
@@ -386,8 +386,7 @@ def test_the_command_line_defaults_to_the_librarys_limits(tmp_path, capsys, monk
         raise SystemError("returned a result with an exception set") from KeyboardInterrupt()
 
     monkeypatch.setattr(module, "write_tune", record)
-    f = tmp_path / "s.toml"
-    f.write_text(SHORT + '[robot]\nmodel = "dynamic"\n')
+    f = scenario_file(tmp_path, SHORT + '[robot]\nmodel = "dynamic"\n')
     assert main(["tune", str(f), "--out", str(tmp_path / "o")]) == 130
     assert "visctrl: interrupted" in capsys.readouterr().err
     assert seen == [{"tau": 200.0}] == [default_limits(vc.Scenario.paper("dynamic"))]
@@ -401,17 +400,8 @@ def test_scenario_toml_round_trip():
     assert vc.Scenario.from_dict(tomllib.loads(scenario_toml(s, "a\nb"))) == s
 
 
-SHORT = """
-[arm]
-link_lengths = [0.3, 0.21]
-[simulation]
-duration = 0.2
-"""
-
-
 def test_command_line_writes_the_results(tmp_path, capsys):
-    f = tmp_path / "s.toml"
-    f.write_text(SHORT)
+    f = scenario_file(tmp_path)
     out = tmp_path / "out"
     args = ["tune", str(f), "--out", str(out), "--gains", "k1,k0", "--command-max", "1.0"]
     args += ["--theta=0:60:60", "--max-iter", "50"]
@@ -443,8 +433,7 @@ def test_command_line_writes_the_results(tmp_path, capsys):
     ],
 )
 def test_command_line_errors_are_one_line(tmp_path, capsys, extra, match):
-    f = tmp_path / "s.toml"
-    f.write_text(SHORT)
+    f = scenario_file(tmp_path)
     code = main(["tune", str(f), "--out", str(tmp_path / "o"), *extra])
     err = capsys.readouterr().err
     assert code == 1
