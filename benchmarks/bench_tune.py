@@ -125,13 +125,20 @@ def main() -> None:
             r, first_tuner = res, tuner
     print(f"whole tuning, best of {len(walls)}: {min(walls):.1f} s (target < 120 s)")
     b = r.baselines
-    print(f"IPOPT: {r.status}, {r.iterations} iterations")
+    given = [max(c["tau_peak"]) for c in r.before["per_camera"]]
+    print(f"given gains at full resolution: tau peak {min(given):.0f} to {max(given):.0f} N m "
+          f"over the cameras")  # fmt: skip
+    _, bounds, _ = first_tuner.nlp()
+    print(f"IPOPT: {r.status}, {r.iterations} iterations, {bounds['lbg'].size} constraints")
     print(f"tuned gains: {', '.join(f'{k} {v:.4g}' for k, v in r.gains.items())}")
-    print(f"{'method':<12} {'objective':>12} {'limits met':>10} {'loop evals':>10} {'wall s':>8}")
+    print(f"{'method':<12} {'objective':>12} {'limits met':>10} {'excess':>8} {'loop evals':>10} "
+          f"{'wall s':>8}")  # fmt: skip
     for name, m in b.items():
         obj = "-" if m.get("objective") is None else f"{m['objective']:.6g}"
         met = m.get("feasible", m.get("max_violation", 0.0) <= 1e-3)
-        print(f"{name:<12} {obj:>12} {str(met):>10} {m['loop_evaluations']:>10} "
+        # The largest relative excess over a limit on the tuning grid (1: twice the limit).
+        excess = "-" if m.get("max_violation") is None else f"{m['max_violation']:.3g}"
+        print(f"{name:<12} {obj:>12} {str(met):>10} {excess:>8} {m['loop_evaluations']:>10} "
               f"{m['wall_s']:>8.2f}")  # fmt: skip
     df = b.get("nelder-mead")
     if df is not None:
