@@ -38,7 +38,7 @@ def test_crlb_is_the_inverse_fisher_information():
     np.testing.assert_allclose(b[1:], direct, rtol=1e-9)
     # Real pairs give the same, and an offset of every w changes nothing (c is free).
     np.testing.assert_allclose(crlb(np.c_[w.real, w.imag], sigma, xi), b, rtol=1e-12)
-    np.testing.assert_allclose(crlb(w + (3 - 2j), sigma, xi), b, rtol=1e-6)
+    np.testing.assert_allclose(crlb(w + (3 - 2j), sigma, xi), b, rtol=1e-12)
 
 
 def _weights(form, w, T):

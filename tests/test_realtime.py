@@ -220,7 +220,7 @@ def test_exact_on_linear_motion_with_uneven_frames_and_gaps(form, t0):
     ready = t - t[start] >= 0.005
     assert np.all(out[~ready] == prior)
     err = np.abs(out[ready] - XI) / abs(XI)
-    assert err[1:].max() <= 1e-10, err.max()
+    assert err.max() <= 1e-12, err.max()
 
 
 def test_periodic_restarts_stay_exact():

@@ -59,8 +59,8 @@ def test_discrete_identifier_is_exact(form, rate, latency):
     err = xi_error(r.signals, s.camera.xi)
     active, moved = _frames(s)
     assert err[0] > 0.1  # the prior, far from the truth
-    assert err[active + 2 :].max() <= 1e-10  # from the second frame after t0 + delta
-    assert err[max(active, moved) :].max() <= 1e-10  # indeed from the first it can be
+    assert err[active + 2 :].max() <= 1e-12  # from the second frame after t0 + delta
+    assert err[max(active, moved) :].max() <= 1e-12  # indeed from the first it can be
 
 
 @pytest.mark.parametrize("form", ["paper", "double-integral", "least-squares"])
@@ -72,7 +72,7 @@ def test_lost_frames_are_bridged_exactly(form):
     assert lost[5:].sum() > 20  # many frames lost after the start
     assert np.isnan(r.signals["xm[0]"][lost]).all()
     err = xi_error(r.signals, s.camera.xi)
-    assert err[10:].max() <= 1e-10
+    assert err[10:].max() <= 1e-12
 
 
 def test_pi_error_obeys_its_discrete_recurrence():
@@ -147,7 +147,7 @@ def test_drops_and_a_nan_frame_are_counted():
     # The run goes on: the estimate stays exact across the gaps, and the loop
     # converges (to a floor of a lost frame's drift, not to rounding).
     assert r.time[-1] == s.simulation.duration
-    assert xi_error(r.signals, s.camera.xi)[5:].max() <= 1e-10
+    assert xi_error(r.signals, s.camera.xi)[5:].max() <= 1e-12
     assert r.metrics["err_final"] < 0.01
     assert r.states["identifier_skipped"][-1] == int(drops.sum()) + r.metrics["frames_rejected"]
 
@@ -181,7 +181,7 @@ def test_periodic_reset_restarts_every_window():
     r = vc.simulate(s, backend="compiled")
     assert r.metrics["identifier_resets"] == 9
     assert_allclose(np.unique(r.states["identifier_tw"]), np.arange(10) * 0.1, atol=1e-12)
-    assert xi_error(r.signals, s.camera.xi)[5:].max() <= 1e-10  # held, then exact again
+    assert xi_error(r.signals, s.camera.xi)[5:].max() <= 1e-12  # held, then exact again
 
 
 def test_sampled_loops_are_python_control_systems():
