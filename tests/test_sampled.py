@@ -20,6 +20,7 @@ import pytest
 from numpy.testing import assert_allclose
 
 import visctrl as vc
+from visctrl.batch import compiled_for, run_batch
 from visctrl.loops import frame_substeps, sampled_estimator
 from visctrl.metrics import tracking_error, xi_error
 from visctrl.sampled import camera_inputs, discretise, sampled_camera
@@ -311,6 +312,12 @@ def test_command_line_takes_sampled_scenarios(tmp_path):
     assert main(["sweep", str(f), "--theta", "0:90:45", "--out", str(sweep), "--no-figures"]) == 0
     rows = list(csv.DictReader(open(sweep / "runs.csv")))
     assert len(rows) == 3 and all(r["error"] == "" for r in rows)
+    # Each row's frames, as the scenario at that angle simulated alone.
+    at_90 = vc.load_scenario(f).replace(camera={"theta_deg": 90.0})
+    alone = vc.simulate(at_90, backend="compiled")
+    for key in ("frames_dropped", "frames_rejected"):
+        assert int(rows[2][key]) == alone.metrics[key]
+    assert alone.metrics["frames_dropped"] > 0
     comp = tmp_path / "compare"
     assert main(["compare", str(f), "--out", str(comp), "--no-figures"]) == 0
     table = list(csv.DictReader(open(comp / "comparison.csv")))
@@ -374,3 +381,24 @@ def test_compare_takes_a_sampled_scenario_with_resets():
 def test_from_dict_of_to_dict_round_trips_a_sampled_scenario():
     s = vc.load_scenario("examples/camera_jump.toml")
     assert vc.Scenario.from_dict(s.to_dict()) == s
+
+
+def test_a_batch_counts_frames_as_each_run_does():
+    # Lost frames from each run's own seed and rate, a frame of latency, and
+    # the periodic resets: the batch's frame metrics are those of each
+    # scenario simulated alone.
+    base = _sampled(0.3, frame_rate=200.0, latency_frames=1).replace(
+        identifier={"reset": "periodic", "reset_window": 0.1}
+    )
+    cases = [
+        base.replace(camera={"seed": seed, "drop_rate": rate})
+        for seed, rate in ((1, 0.1), (2, 0.2), (3, 0.3))
+    ]
+    runs = run_batch(compiled_for(cases[0]), cases, chunk=len(cases))
+    keys = ("frames", "frames_dropped", "frames_rejected", "identifier_resets")
+    dropped = set()
+    for run, s in zip(runs, cases, strict=True):
+        alone = vc.simulate(s, backend="compiled").metrics
+        assert {k: run.metrics[k] for k in keys} == {k: alone[k] for k in keys}
+        dropped.add(alone["frames_dropped"])
+    assert len(dropped) == 3 and min(dropped) > 0  # each run's own lost frames

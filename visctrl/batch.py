@@ -329,13 +329,16 @@ def _run_group(part, compiled, time, substeps, switches, keep_signals) -> list[B
     P = np.column_stack([q for _, _, _, q in part])
     red = Reductions(compiled.output_labels, time, n)
     kept = np.full((len(compiled.output_labels), n, time.size), np.nan) if keep_signals else None
+    W = _run_inputs(compiled, part, time)
+    frames = _FrameCounts(compiled, part, W) if W is not None else None
 
     def sink(index, Y, X, ok):
         red.update(index, Y)
         if kept is not None:
             kept[:, :, index] = Y
+        if frames is not None:
+            frames.update(index, Y, X)
 
-    W = _run_inputs(compiled, part, time)
     start = _time.perf_counter()
     _, failures = compiled.drive(
         time, X0, P, substeps=substeps, W=W, sink=sink, switch_times=switches
@@ -351,9 +354,55 @@ def _run_group(part, compiled, time, substeps, switches, keep_signals) -> list[B
         if scenario is not None:
             own = {k: v[r] for k, v in values.items()}
             metrics = metrics_from_values(own, scenario, wall_s=wall, backend="compiled")
+            if frames is not None:
+                metrics.update(frames.metrics(r))
         signals = None
         if kept is not None:
             signals = dict(zip(compiled.output_labels, kept[:, r, :].copy(), strict=True))
             show_lost_frames(signals)  # as simulate shows them
         out.append(BatchRun(index, scenario, metrics, None, signals))
     return out
+
+
+class _FrameCounts:
+    """A sampled batch's frame metrics (as :func:`visctrl.simulate.frame_metrics`), as it runs.
+
+    The lost frames come from each run's camera inputs; the frames that arrived
+    but were refused (``frame[0]`` low) are counted sample by sample, so that
+    a batch keeps no signals for them.
+    """
+
+    def __init__(self, compiled, part, W):
+        from .simulate import frame_arrivals
+
+        T = W.shape[2]
+        self.T = T
+        self.arrived = np.zeros((len(part), T), dtype=bool)
+        self.dropped = np.zeros(len(part), dtype=int)
+        for r, (_, scenario, _, _) in enumerate(part):
+            if scenario is not None:
+                self.arrived[r], self.dropped[r] = frame_arrivals(
+                    W[:, r, :], scenario.camera.latency_frames
+                )
+        self.rejected = np.zeros(len(part), dtype=int)
+        self.row = compiled.output_labels.index("frame[0]")
+        labels = compiled.state_labels
+        key = "identifier_resets"
+        self.resets_row = labels.index(key) if key in labels else None
+        self.resets = np.zeros(len(part))
+
+    def update(self, index, Y, X):
+        bad = Y[self.row] < 0.5  # runs x samples
+        self.rejected += (bad & self.arrived[:, index]).sum(axis=1)
+        if self.resets_row is not None and index[-1] == self.T - 1:
+            self.resets = X[self.resets_row, :, -1]
+
+    def metrics(self, r: int) -> dict:
+        out = {
+            "frames": int(self.T),
+            "frames_dropped": int(self.dropped[r]),
+            "frames_rejected": int(self.rejected[r]),
+        }
+        if self.resets_row is not None:
+            out["identifier_resets"] = int(self.resets[r])
+        return out

@@ -34,6 +34,7 @@ __all__ = [
     "simulate",
     "simulate_loop",
     "switch_times_of",
+    "frame_arrivals",
     "frame_metrics",
 ]
 
@@ -573,6 +574,23 @@ def _sampled_inputs(scenario: Scenario, inputs) -> np.ndarray | None:
     return W
 
 
+def frame_arrivals(W: np.ndarray, latency_frames: int) -> tuple[np.ndarray, int]:
+    """Whether a frame arrived at each sample of a sampled run, and how many the camera lost.
+
+    ``W`` is the run's camera inputs (noise and the drop flag, by sample); at
+    sample ``k`` the frame taken at ``k - latency_frames`` arrives unless the
+    camera lost it.  The count is of the lost frames the run would have
+    received.
+    """
+    k, L = W.shape[1], latency_frames
+    lost = (W[2] > 0.5) & (W[2] < REJECTED - 0.5)
+    arrived = np.zeros(k, dtype=bool)
+    if k <= L:
+        return arrived, 0
+    arrived[L:] = ~lost[: k - L]
+    return arrived, int(lost[: k - L].sum())
+
+
 def frame_metrics(t, signals, states, W, scenario: Scenario) -> dict:
     """A sampled run's frames: how many, lost by the camera, refused by the identifier.
 
@@ -584,19 +602,12 @@ def frame_metrics(t, signals, states, W, scenario: Scenario) -> dict:
     """
     if W is None or t.size == 0:
         return {}
-    k, L = t.size, scenario.camera.latency_frames
-    W = W[:, :k]
-    lost = (W[2] > 0.5) & (W[2] < REJECTED - 0.5)
-    arrived = np.zeros(k, dtype=bool)  # at frame k, the frame taken at k - L came
-    if k > L:
-        arrived[L:] = ~lost[: k - L]
-        dropped = lost[: k - L]  # frames lost that the run would have received
-    else:
-        dropped = lost[:0]
+    k = t.size
+    arrived, dropped = frame_arrivals(W[:, :k], scenario.camera.latency_frames)
     bad = signals["frame[0]"] < 0.5
     out = {
         "frames": int(k),
-        "frames_dropped": int(dropped.sum()),
+        "frames_dropped": dropped,
         "frames_rejected": int((bad & arrived).sum()),
     }
     resets = states.get("identifier_resets")

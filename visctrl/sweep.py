@@ -41,11 +41,15 @@ __all__ = [
     "run_sweep",
     "WorkerTimeout",
     "ROW_FIELDS",
+    "FRAME_FIELDS",
     "MAX_RUNS",
 ]
 
 #: Columns of ``runs.csv`` after the index and the varied parameters.
 ROW_FIELDS = ("law", "xi_rel_err_final", "err_final", "err_max", "ise", "converged", "error")
+
+#: Further columns of a sampled sweep: the frames each run lost and refused.
+FRAME_FIELDS = ("frames_dropped", "frames_rejected")
 
 #: Runs per law a sweep may have unless told otherwise (``--max-runs``).
 MAX_RUNS = 1_000_000
@@ -348,11 +352,13 @@ def _varied_values(override: Mapping, varied: Sequence[str]) -> dict:
     return {k: flat.get(k) for k in varied}
 
 
-def _row(run, override: Mapping, varied, law: str, tol: float) -> dict:
+def _row(run, override: Mapping, varied, law: str, tol: float, frames: bool = False) -> dict:
     row = {"index": run.index, **_varied_values(override, varied), "law": law}
     m = run.metrics or {}
     for key in ("xi_rel_err_final", "err_final", "err_max", "ise"):
         row[key] = m.get(key, float("nan"))
+    if frames:
+        row.update({key: m.get(key, "") for key in FRAME_FIELDS})
     good = run.ok and math.isfinite(row["err_final"]) and row["err_final"] <= tol
     row["converged"] = "yes" if good else "no"
     row["error"] = run.error or ""
@@ -403,6 +409,7 @@ class _Tally:
         self.writer.writeheader()
         fh.flush()
         self.n, self.varied, self.tol = n, varied, tol
+        self.frames = FRAME_FIELDS[0] in fields
         self.by_law = {law: _LawTally(n, "theta_deg" in varied) for law in laws}
 
     @property
@@ -415,7 +422,7 @@ class _Tally:
         for r in runs:
             j = r.index
             r.index = k * self.n + start + j
-            rows.append(_row(r, part[j], self.varied, law, self.tol))
+            rows.append(_row(r, part[j], self.varied, law, self.tol, self.frames))
         with _uninterrupted():  # so that runs.csv and the counts agree
             self.writer.writerows(rows)
             self.fh.flush()
@@ -708,6 +715,8 @@ def run_sweep(
         out = Path(out)
         out.mkdir(parents=True, exist_ok=True)
         fields = ["index", *varied, *ROW_FIELDS]
+        if base.camera.sampled:
+            fields += FRAME_FIELDS
         start = _time.perf_counter()
         bar = _Progress(n * len(laws), progress)
         with (out / "runs.csv").open("w", newline="") as fh:
