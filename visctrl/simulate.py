@@ -581,6 +581,13 @@ def frame_arrivals(W: np.ndarray, latency_frames: int) -> tuple[np.ndarray, int]
     sample ``k`` the frame taken at ``k - latency_frames`` arrives unless the
     camera lost it.  The count is of the lost frames the run would have
     received.
+
+    Examples
+    --------
+    >>> W = np.zeros((3, 5))
+    >>> W[2, 1] = 1.0  # the camera loses frame 1, which arrives one frame late
+    >>> frame_arrivals(W, 1)
+    (array([False,  True, False,  True,  True]), 1)
     """
     k, L = W.shape[1], latency_frames
     lost = (W[2] > 0.5) & (W[2] < REJECTED - 0.5)
