@@ -313,11 +313,12 @@ def test_command_line_takes_sampled_scenarios(tmp_path):
     rows = list(csv.DictReader(open(sweep / "runs.csv")))
     assert len(rows) == 3 and all(r["error"] == "" for r in rows)
     # Each row's frames, as the scenario at that angle simulated alone.
-    at_90 = vc.load_scenario(f).replace(camera={"theta_deg": 90.0})
-    alone = vc.simulate(at_90, backend="compiled")
-    for key in ("frames_dropped", "frames_rejected"):
-        assert int(rows[2][key]) == alone.metrics[key]
-    assert alone.metrics["frames_dropped"] > 0
+    for row in rows:
+        at = vc.load_scenario(f).replace(camera={"theta_deg": float(row["theta_deg"])})
+        alone = vc.simulate(at, backend="compiled").metrics
+        assert alone["frames_dropped"] > 0
+        for key in ("frames_dropped", "frames_rejected"):
+            assert int(row[key]) == alone[key]
     comp = tmp_path / "compare"
     assert main(["compare", str(f), "--out", str(comp), "--no-figures"]) == 0
     table = list(csv.DictReader(open(comp / "comparison.csv")))
@@ -385,20 +386,53 @@ def test_from_dict_of_to_dict_round_trips_a_sampled_scenario():
 
 def test_a_batch_counts_frames_as_each_run_does():
     # Lost frames from each run's own seed and rate, a frame of latency, and
-    # the periodic resets: the batch's frame metrics are those of each
-    # scenario simulated alone.
-    base = _sampled(0.3, frame_rate=200.0, latency_frames=1).replace(
-        identifier={"reset": "periodic", "reset_window": 0.1}
+    # each run's own reset window, over more frames than one of the compiled
+    # loop's chunks: the batch's frame metrics are those of each scenario
+    # simulated alone.
+    base = _sampled(3.0, frame_rate=200.0, latency_frames=1).replace(
+        identifier={"reset": "periodic"}
     )
     cases = [
-        base.replace(camera={"seed": seed, "drop_rate": rate})
-        for seed, rate in ((1, 0.1), (2, 0.2), (3, 0.3))
+        base.replace(camera={"seed": seed, "drop_rate": rate}, identifier={"reset_window": w})
+        for seed, rate, w in ((1, 0.1, 0.1), (2, 0.2, 0.25), (3, 0.3, 0.4))
     ]
+    assert base.simulation.time.size > 512
     runs = run_batch(compiled_for(cases[0]), cases, chunk=len(cases))
     keys = ("frames", "frames_dropped", "frames_rejected", "identifier_resets")
-    dropped = set()
+    seen = []
     for run, s in zip(runs, cases, strict=True):
         alone = vc.simulate(s, backend="compiled").metrics
         assert {k: run.metrics[k] for k in keys} == {k: alone[k] for k in keys}
-        dropped.add(alone["frames_dropped"])
-    assert len(dropped) == 3 and min(dropped) > 0  # each run's own lost frames
+        seen.append((alone["frames_dropped"], alone["identifier_resets"]))
+    assert len({d for d, _ in seen}) == 3 and len({r for _, r in seen}) == 3
+
+
+def test_a_batchs_frame_counts_add_up_over_its_sink_calls():
+    # Frames refused (arrived, frame[0] low) and the resets at the end, fed in
+    # two calls as the compiled loop feeds them: as frame_metrics counts the
+    # whole run.
+    from visctrl.batch import _FrameCounts
+    from visctrl.simulate import frame_metrics
+
+    base = _sampled(0.3, frame_rate=200.0, latency_frames=2, drop_rate=0.3).replace(
+        identifier={"reset": "periodic", "reset_window": 0.1}
+    )
+    cases = [base.replace(camera={"seed": seed}) for seed in (1, 2)]
+    comp = compiled_for(base)
+    t = base.simulation.time
+    W = np.stack([camera_inputs(c.camera, t.size) for c in cases], 1)
+    rng = np.random.default_rng(0)
+    Y = np.zeros((len(comp.output_labels), 2, t.size))
+    row = comp.output_labels.index("frame[0]")
+    Y[row] = rng.random((2, t.size)) < 0.7
+    X = np.zeros((len(comp.state_labels), 2, t.size))
+    resets = comp.state_labels.index("identifier_resets")
+    X[resets] = np.cumsum(rng.random((2, t.size)) < 0.05, axis=1)
+    counts = _FrameCounts(comp, [(i, c, None, None) for i, c in enumerate(cases)], W)
+    for index in np.array_split(np.arange(t.size), [25]):
+        counts.update(index, Y[:, :, index], X[:, :, index])
+    for r, c in enumerate(cases):
+        signals, states = {"frame[0]": Y[row, r]}, {"identifier_resets": X[resets, r]}
+        want = frame_metrics(t, signals, states, W[:, r], c)
+        assert counts.metrics(r) == want
+        assert want["frames_rejected"] > 5 and want["identifier_resets"] > 0

@@ -14,7 +14,7 @@ import numpy as np
 from .compiled import CompiledLoop, compile
 from .loops import build_loop, frame_substeps, loop_values
 from .metrics import Reductions, metrics_from_values
-from .sampled import show_lost_frames
+from .sampled import frame_arrivals, frame_counts, show_lost_frames
 from .scenario import Scenario, ScenarioError, limits
 
 __all__ = ["BatchRun", "compiled_for", "scenario_vectors", "run_batch", "default_threads"]
@@ -365,7 +365,7 @@ def _run_group(part, compiled, time, substeps, switches, keep_signals) -> list[B
 
 
 class _FrameCounts:
-    """A sampled batch's frame metrics (as :func:`visctrl.simulate.frame_metrics`), as it runs.
+    """A sampled batch's frame metrics (as :func:`visctrl.sampled.frame_counts`), as it runs.
 
     The lost frames come from each run's camera inputs; the frames that arrived
     but were refused (``frame[0]`` low) are counted sample by sample, so that
@@ -373,8 +373,6 @@ class _FrameCounts:
     """
 
     def __init__(self, compiled, part, W):
-        from .simulate import frame_arrivals
-
         T = W.shape[2]
         self.T = T
         self.arrived = np.zeros((len(part), T), dtype=bool)
@@ -398,11 +396,5 @@ class _FrameCounts:
             self.resets = X[self.resets_row, :, -1]
 
     def metrics(self, r: int) -> dict:
-        out = {
-            "frames": int(self.T),
-            "frames_dropped": int(self.dropped[r]),
-            "frames_rejected": int(self.rejected[r]),
-        }
-        if self.resets_row is not None:
-            out["identifier_resets"] = int(self.resets[r])
-        return out
+        resets = None if self.resets_row is None else self.resets[r]
+        return frame_counts(self.T, self.dropped[r], self.rejected[r], resets)

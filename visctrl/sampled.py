@@ -55,6 +55,9 @@ __all__ = [
     "sampled_identifier",
     "sampled_identifier_values",
     "camera_inputs",
+    "frame_arrivals",
+    "frame_counts",
+    "REJECTED",
     "SAMPLED_INPUTS",
     "WINDOWED_FORMS",
     "MAX_FRAME_SUBSTEP",
@@ -107,6 +110,56 @@ def velocity_delay(camera: CameraSpec, velocity_signal: str) -> int:
     frame before the one whose end it is read at.
     """
     return camera.latency_frames + (1 if velocity_signal == "u" else 0)
+
+
+#: ``drop[0]`` of a frame that arrived but could not be measured (a detection
+#: that failed: NaN given as its noise); 1 is a frame the camera lost.
+REJECTED = 2.0
+
+
+def frame_arrivals(W: np.ndarray, latency_frames: int) -> tuple[np.ndarray, int]:
+    """Whether a frame arrived at each sample of a sampled run, and how many the camera lost.
+
+    ``W`` is the run's camera inputs (noise and the drop flag, by sample); at
+    sample ``k`` the frame taken at ``k - latency_frames`` arrives unless the
+    camera lost it.  The count is of the lost frames the run would have
+    received.
+
+    Examples
+    --------
+    >>> W = np.zeros((3, 5))
+    >>> W[2, 1] = 1.0  # the camera loses frame 1, which arrives one frame late
+    >>> frame_arrivals(W, 1)
+    (array([False,  True, False,  True,  True]), 1)
+    """
+    k, L = W.shape[1], latency_frames
+    lost = (W[2] > 0.5) & (W[2] < REJECTED - 0.5)
+    arrived = np.zeros(k, dtype=bool)
+    if k <= L:
+        return arrived, 0
+    arrived[L:] = ~lost[: k - L]
+    return arrived, int(lost[: k - L].sum())
+
+
+def frame_counts(frames: int, dropped: int, rejected: int, resets=None) -> dict:
+    """A sampled run's frame metrics, as ``metrics.json`` has them.
+
+    ``resets`` (the identifier's restarted windows) is left out where the
+    identifier has none to count (``None``).
+
+    Examples
+    --------
+    >>> frame_counts(61, 2, 0)
+    {'frames': 61, 'frames_dropped': 2, 'frames_rejected': 0}
+    """
+    out = {
+        "frames": int(frames),
+        "frames_dropped": int(dropped),
+        "frames_rejected": int(rejected),
+    }
+    if resets is not None:
+        out["identifier_resets"] = int(resets)
+    return out
 
 
 def show_lost_frames(signals: dict) -> None:

@@ -22,7 +22,7 @@ from .fuse import FusedSystem, fuse
 from .fusion import AlgebraicLoopError
 from .loops import build_loop
 from .metrics import compute_metrics
-from .sampled import show_lost_frames
+from .sampled import REJECTED, frame_arrivals, frame_counts, show_lost_frames
 from .scenario import Scenario, ScenarioError, as_scenario, limits
 
 __all__ = [
@@ -34,7 +34,6 @@ __all__ = [
     "simulate",
     "simulate_loop",
     "switch_times_of",
-    "frame_arrivals",
     "frame_metrics",
 ]
 
@@ -543,11 +542,6 @@ def simulate(
     return Result(t, signals, states, metrics, scenario)
 
 
-#: ``drop[0]`` of a frame that arrived but could not be measured (a detection
-#: that failed: NaN given as its noise); 1 is a frame the camera lost.
-REJECTED = 2.0
-
-
 def _sampled_inputs(scenario: Scenario, inputs) -> np.ndarray | None:
     """A sampled loop's input signals over its frames (``None`` for a continuous loop)."""
     if not scenario.camera.sampled:
@@ -574,30 +568,6 @@ def _sampled_inputs(scenario: Scenario, inputs) -> np.ndarray | None:
     return W
 
 
-def frame_arrivals(W: np.ndarray, latency_frames: int) -> tuple[np.ndarray, int]:
-    """Whether a frame arrived at each sample of a sampled run, and how many the camera lost.
-
-    ``W`` is the run's camera inputs (noise and the drop flag, by sample); at
-    sample ``k`` the frame taken at ``k - latency_frames`` arrives unless the
-    camera lost it.  The count is of the lost frames the run would have
-    received.
-
-    Examples
-    --------
-    >>> W = np.zeros((3, 5))
-    >>> W[2, 1] = 1.0  # the camera loses frame 1, which arrives one frame late
-    >>> frame_arrivals(W, 1)
-    (array([False,  True, False,  True,  True]), 1)
-    """
-    k, L = W.shape[1], latency_frames
-    lost = (W[2] > 0.5) & (W[2] < REJECTED - 0.5)
-    arrived = np.zeros(k, dtype=bool)
-    if k <= L:
-        return arrived, 0
-    arrived[L:] = ~lost[: k - L]
-    return arrived, int(lost[: k - L].sum())
-
-
 def frame_metrics(t, signals, states, W, scenario: Scenario) -> dict:
     """A sampled run's frames: how many, lost by the camera, refused by the identifier.
 
@@ -611,16 +581,10 @@ def frame_metrics(t, signals, states, W, scenario: Scenario) -> dict:
         return {}
     k = t.size
     arrived, dropped = frame_arrivals(W[:, :k], scenario.camera.latency_frames)
-    bad = signals["frame[0]"] < 0.5
-    out = {
-        "frames": int(k),
-        "frames_dropped": dropped,
-        "frames_rejected": int((bad & arrived).sum()),
-    }
+    rejected = int(((signals["frame[0]"] < 0.5) & arrived).sum())
     resets = states.get("identifier_resets")
-    if resets is not None and len(resets):
-        out["identifier_resets"] = int(resets[-1])
-    return out
+    resets = resets[-1] if resets is not None and len(resets) else None
+    return frame_counts(k, dropped, rejected, resets)
 
 
 def _metrics(t, signals, states, W, scenario, wall, method, setup_s) -> dict:
