@@ -119,10 +119,24 @@ def test_runs_are_counted_as_converged_unconverged_or_failed(tmp_path, capsys):
     assert summary["converged"] and summary["unconverged"] and summary["failed"]
     _adds_up(summary)
     out = capsys.readouterr().out
+    # The largest final error of the runs that did not converge, for choosing --tol.
+    rows = _rows(tmp_path / "o" / "runs.csv")
+    largest = max(float(r["err_final"]) for r in rows if r["converged"] == "no" and not r["error"])
+    assert largest > 0.012
     assert (
-        f"18 runs: {summary['converged']} converged, {summary['unconverged']} did not converge, "
+        f"18 runs: {summary['converged']} converged (final error <= 0.012 px), "
+        f"{summary['unconverged']} did not (largest final error {largest:.3g} px; see --tol), "
         f"{summary['failed']} failed" in out
     )
+
+
+def test_a_sweep_that_converges_names_no_largest_error(tmp_path, capsys):
+    f = scenario_file(tmp_path)
+    args = ["sweep", str(f), "--out", str(tmp_path / "o"), "--theta=0:90:90", "--tol", "1e3"]
+    assert main([*args, "--no-figures"]) == 0
+    out = capsys.readouterr().out
+    assert "2 runs: 2 converged (final error <= 1000 px), 0 did not, 0 failed" in out
+    assert "largest" not in out
 
 
 def test_a_sweep_whose_runs_all_fail_exits_3(tmp_path):

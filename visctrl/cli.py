@@ -465,11 +465,25 @@ def _sweep(args, start: float) -> int:
         if client is not None:
             client.close()
     print(
-        f"{summary['runs']} runs: {summary['converged']} converged, {summary['unconverged']} "
-        f"did not converge, {summary['failed']} failed; wall {time.perf_counter() - start:.1f} s "
-        f"-> {args.out}"
+        f"{summary['runs']} runs: {summary['converged']} converged "
+        f"(final error <= {summary['tol_px']:g} px), {summary['unconverged']} did not"
+        f"{_largest_final(summary)}, {summary['failed']} failed; "
+        f"wall {time.perf_counter() - start:.1f} s -> {args.out}"
     )
     return EXIT_PARTIAL if summary["failed"] else EXIT_OK
+
+
+def _largest_final(summary: dict) -> str:
+    """The largest final error when some runs did not converge, so ``--tol`` can be chosen.
+
+    A sampled camera's error settles to a band set by its latency and noise
+    rather than to zero; the default tolerance suits the ideal camera.
+    """
+    errs = [v["err_final_max"] for v in summary["by_law"].values()]
+    errs = [e for e in errs if e is not None]
+    if not summary["unconverged"] or not errs:
+        return ""
+    return f" (largest final error {max(errs):.3g} px; see --tol)"
 
 
 def _compare(args, start: float) -> int:
