@@ -28,9 +28,11 @@ otherwise with a penalised objective (the same merit it minimised: objective
 over its start value plus ``penalty`` times the excess) no worse than its best.
 Every IPOPT iterate is evaluated afterwards for this (not counted); the loop
 evaluations to that iterate are IPOPT's function calls up to it, counted by
-solving its round again with ``max_iter`` set to that iteration (CasADi counts
-calls only when a solve returns; IPOPT is deterministic); its wall time is
-IPOPT's own up to that iteration's callback.
+solving its round again and stopping it from the callback at that iterate
+(CasADi counts calls only when a solve returns; IPOPT is deterministic); its
+wall time is IPOPT's own up to that callback.  Iterates are numbered by
+IPOPT's callback, which comes once an iteration and once more where a
+restoration phase starts, so the numbers can run past IPOPT's iteration count.
 
 The whole tuning (building the rollout, compiling it or loading it from the
 cache, IPOPT, the full-resolution checks; not the baselines) is timed
@@ -125,7 +127,7 @@ def main() -> None:
             r, first_tuner = res, tuner
     print(f"whole tuning, best of {len(walls)}: {min(walls):.1f} s (target < 120 s)")
     b = r.baselines
-    given = [max(c["tau_peak"]) for c in r.before["per_camera"]]
+    given = [max(c["tau_joint_peak"]) for c in r.before["per_camera"]]
     print(f"given gains at full resolution: tau peak {min(given):.0f} to {max(given):.0f} N m "
           f"over the cameras")  # fmt: skip
     _, bounds, _ = first_tuner.nlp()
@@ -164,7 +166,7 @@ def main() -> None:
         tm = rd.get("timing", {})
         parts = ", ".join(f"{k} {v:.1f} s" for k, v in sorted(tm.items(), key=lambda kv: -kv[1]))
         print(f"IPOPT round {rd['round']} wall: {parts}")
-    peaks = np.array([c["tau_peak"] for c in r.after["per_camera"]])
+    peaks = np.array([c["tau_joint_peak"] for c in r.after["per_camera"]])
     finals = np.array([c["err_final"] for c in r.after["per_camera"]])
     print(f"full resolution at the set: tau peak {peaks.max():.2f} N m, final error "
           f"<= {finals.max():.3g} px")  # fmt: skip

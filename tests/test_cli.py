@@ -12,6 +12,7 @@ import subprocess
 import sys
 from types import SimpleNamespace
 
+import numpy as np
 import pytest
 
 from visctrl.cli import main
@@ -74,6 +75,11 @@ def test_simulate_writes_signals_and_metrics(tmp_path):
         assert key in m
     assert m["xi_rel_err_final"] < 1e-6
     assert not list((tmp_path / "out").glob("*.png"))
+    # The torque's peaks from the signals: the vector's norm, and each joint's |tau_i|.
+    tau = np.array([[float(r[header.index(f"tau[{j}]")]) for r in rows[1:]] for j in (0, 1)])
+    assert m["tau_peak"] == pytest.approx(np.hypot(*tau).max(), rel=1e-12)
+    assert m["tau_joint_peak"] == pytest.approx(np.abs(tau).max(axis=1), rel=1e-12)
+    assert max(m["tau_joint_peak"]) < m["tau_peak"]
 
 
 def test_reproduce_writes_both_cases_with_figures(tmp_path):
@@ -204,7 +210,10 @@ def test_theta_with_a_space_is_read_as_a_range(tmp_path, run_cli, monkeypatch):
     def fake_sweep(base, overrides, varied, out, **kw):
         seen["thetas"] = [o["camera"]["theta_deg"] for o in overrides]
         n = len(seen["thetas"])
-        return {"runs": n, "converged": n, "unconverged": 0, "failed": 0, "complete": True}
+        return {
+            "runs": n, "converged": n, "unconverged": 0, "failed": 0, "complete": True,
+            "tol_px": kw["tol"], "by_law": {},
+        }  # fmt: skip
 
     monkeypatch.setattr(visctrl.sweep, "run_sweep", fake_sweep)
     f = tmp_path / "s.toml"

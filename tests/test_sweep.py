@@ -176,6 +176,46 @@ def test_interrupted_sweep_keeps_every_finished_run(tmp_path, monkeypatch, capsy
     assert capsys.readouterr().err.strip() == "visctrl: interrupted"
 
 
+@pytest.fixture
+def background():
+    """SIGINT ignored, as a shell starts a background job; SIGTERM is then the way to stop it."""
+    import signal
+
+    previous = signal.signal(signal.SIGINT, signal.SIG_IGN), signal.getsignal(signal.SIGTERM)
+    yield
+    signal.signal(signal.SIGINT, previous[0])
+    assert signal.getsignal(signal.SIGTERM) is previous[1]  # the command put it back
+
+
+def test_sigterm_stops_a_sweep_as_ctrl_c_does_after_the_chunk_it_was_writing(
+    tmp_path, monkeypatch, capsys, background
+):
+    import os
+    import signal
+
+    add = sweep._LawTally.add
+    seen = []
+
+    def add_and_terminate(self, i, row):
+        seen.append(i)
+        if len(seen) == 4:  # the first run of the second chunk, while the chunk is written
+            os.kill(os.getpid(), signal.SIGTERM)
+        add(self, i, row)
+
+    monkeypatch.setattr(sweep._LawTally, "add", add_and_terminate)
+    f = scenario_file(tmp_path)
+    out = tmp_path / "o"
+    assert main(["sweep", str(f), "--out", str(out), "--theta=0:90:10", "--chunk", "3"]) == 143
+    assert capsys.readouterr().err.strip() == "visctrl: terminated"
+    # The chunk it was counting was finished: the file and the counts agree.
+    rows = _rows(out / "runs.csv")
+    assert [int(r["index"]) for r in rows] == list(range(6)) == seen
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["complete"] is False and summary["reason"] == "interrupted"
+    assert summary["runs"] == 6
+    _adds_up(summary)
+
+
 @pytest.mark.parametrize(
     "args, key",
     [

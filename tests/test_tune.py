@@ -18,6 +18,7 @@ from visctrl.tune import (
     TuneError,
     TuneOptions,
     TuneProblem,
+    random_cameras,
     scenario_toml,
     theta_cameras,
     tune,
@@ -159,10 +160,12 @@ def test_torque_limit_met_on_the_grid_and_at_full_resolution(tuned_dynamic):
     r = tuned_dynamic
     assert r.success, r.status
     assert r.feasible
-    peaks = np.array([c["tau_peak"] for c in r.after["per_camera"]])
+    # The tuned scenario runs as an arm whose drives saturate at the limit, as tuned.toml.
+    assert r.scenario.robot.tau_max == (200.0, 200.0)
+    peaks = np.array([c["tau_joint_peak"] for c in r.after["per_camera"]])
     assert peaks.shape == (6, 2)
     assert peaks.max() <= 200.0 * 1.005
-    before = np.array([c["tau_peak"] for c in r.before["per_camera"]])
+    before = np.array([c["tau_joint_peak"] for c in r.before["per_camera"]])
     assert before.max() > 1e4  # the paper's gains are far outside the limit
     assert r.baselines["ipopt"]["max_violation"] <= 1e-6
     # The per-iteration history starts far outside the limit and ends inside it.
@@ -190,6 +193,7 @@ def test_evaluations_to_an_iteration_replay_the_round():
     # The tuning's wall time counts the building of the rollout too.
     assert tuner.build_s > 0 and tuner.build_s + r.baselines["ipopt"]["wall_s"] <= r.wall_s <= total
     n = r.rounds[0]["iterations"]
+    # No restoration here: a row per iteration and one for the start.
     assert n > 3 and [h["iteration"] for h in r.history if h["round"] == 0] == list(range(n + 1))
     walls = [h["wall_s"] for h in r.history]
     assert np.all(np.diff(walls) > 0) and walls[-1] <= r.baselines["ipopt"]["wall_s"]
@@ -199,6 +203,24 @@ def test_evaluations_to_an_iteration_replay_the_round():
     assert counts[0] >= 2 and np.all(np.diff(counts) > 0)
     assert counts[-1] < r.rounds[0]["loop_evaluations"] == tuner.evaluations_to(r, 0, n)
     assert r.baselines["ipopt"]["loop_evaluations"] == r.rounds[0]["loop_evaluations"]
+
+
+def test_evaluations_to_a_history_row_stop_the_replay_there_through_restorations():
+    # Far outside the limit IPOPT restores feasibility, and its callback then
+    # comes once more than its iteration count: a history row is a callback.
+    s = vc.Scenario.paper().replace(simulation={"duration": 0.2})
+    tuner = GainTuner(TuneProblem(s, gains=("k1", "k0"), limits={"u": 0.1}), FAST)
+    r = tuner.solve()
+    rows = [h for h in r.history if h["round"] == 0]
+    assert r.success and len(rows) > r.rounds[0]["iterations"] + 1
+    gains = np.array([h["gains"] for h in rows])
+    k = len(rows) - 3  # past every restoration
+    replay = []
+    tuner._round({"u": 1.0}, None, replay, None, 0, 0.0, stop_after=k)
+    # The replay stops at that row, on the same iterates.
+    assert len(replay) == k + 1 and np.array_equal([h["gains"] for h in replay], gains[: k + 1])
+    counts = [tuner.evaluations_to(r, 0, j) for j in (k - 1, k, len(rows) - 1)]
+    assert counts[0] < counts[1] < counts[2] == r.rounds[0]["loop_evaluations"]
 
 
 def test_worst_case_is_no_worse_at_its_worst_camera():
@@ -248,12 +270,29 @@ def test_baselines_are_reported_beside_ipopt():
         ({"effort": -1.0}, r"effort: must be >= 0"),
         ({"cameras": []}, r"cameras: the set is empty"),
         ({"cameras": [{"depth": 0.001}]}, r"cameras\[0\]: camera.depth"),
+        ({"cameras": ["x"]}, r"^cameras\[0\]: expected a CameraSpec or a mapping"),
+        ({"limits": {"tau": "200"}}, r"limits.tau: expected numbers, got '200'"),
+        ({"limits": {"tau": True}}, r"limits.tau: expected numbers, got True"),
+        ({"worst_case": "yes"}, r"worst_case: expected True or False, got 'yes'"),
     ],
 )
 def test_bad_requests_are_one_line_errors(kwargs, match):
     with pytest.raises(TuneError, match=match) as err:
         TuneProblem(vc.Scenario.paper("dynamic"), **kwargs)
     assert "\n" not in str(err.value)
+
+
+@pytest.mark.parametrize(
+    "call, match",
+    [
+        (lambda: theta_cameras(0, 10, 0), r"^theta_cameras: --theta: need STOP >= START"),
+        (lambda: random_cameras(vc.Scenario.paper(), 0, 1), r"^random_cameras: --random: need"),
+        (lambda: random_cameras(vc.Scenario.paper(), 2, -1), r"^random_cameras: seed must be"),
+    ],
+)
+def test_camera_sets_name_the_function_in_their_errors(call, match):
+    with pytest.raises(TuneError, match=match):
+        call()
 
 
 def test_kinematic_loop_has_no_joint_gains_or_torques():
@@ -348,27 +387,58 @@ def test_an_interrupt_in_the_baselines_keeps_the_tuned_point(monkeypatch):
     assert set(r.baselines) == {"ipopt", "grid"}
 
 
-def test_command_line_interrupt_exits_130_and_keeps_the_results(tmp_path, capsys, monkeypatch):
-    import visctrl.cli as cli
+def _raise_interrupt():
+    raise KeyboardInterrupt
+
+
+def _send_sigterm():
+    import os
+    import signal
+
+    os.kill(os.getpid(), signal.SIGTERM)
+
+
+@pytest.mark.parametrize(
+    "stop, sigint, code, said",
+    [
+        # Ctrl-C in a terminal.
+        (_raise_interrupt, "default", 130, "visctrl: interrupted"),
+        # A background job (SIGINT ignored) stopped by `timeout` or a scheduler.
+        (_send_sigterm, "ignored", 143, "visctrl: terminated"),
+    ],
+)
+def test_command_line_stopped_inside_ipopt_keeps_the_best_point_so_far(
+    tmp_path, capsys, monkeypatch, stop, sigint, code, said
+):
+    import signal
 
     f = scenario_file(tmp_path)
-    out = tmp_path / "out"
+    out = tmp_path / "o"
     real = GainTuner.solve
 
-    def interrupted(self, progress=None):
+    def stopped(self, progress=None):
         def report(row):
             progress(row)
             if row["iteration"] == 3:
-                raise KeyboardInterrupt
+                stop()
 
         return real(self, report)
 
-    monkeypatch.setattr(GainTuner, "solve", interrupted)
-    args = ["tune", str(f), "--out", str(out), "--gains", "k1,k0", "--command-max", "0.5"]
-    assert cli.main(args) == 130
-    assert "interrupted" in capsys.readouterr().err
+    monkeypatch.setattr(GainTuner, "solve", stopped)
+    handler = signal.SIG_IGN if sigint == "ignored" else signal.default_int_handler
+    previous = signal.signal(signal.SIGINT, handler), signal.getsignal(signal.SIGTERM)
+    try:
+        args = ["tune", str(f), "--out", str(out), "--gains", "k1,k0", "--command-max", "0.5"]
+        assert main(args) == code
+    finally:
+        signal.signal(signal.SIGINT, previous[0])
+    assert signal.getsignal(signal.SIGTERM) is previous[1]  # put back
+    assert capsys.readouterr().err.splitlines()[-1] == said
     data = json.loads((out / "tune.json").read_text())
-    assert data["status"] == "Interrupted"
+    # IPOPT stopped there, noted as an interrupt (not as a failed solve): no
+    # second round, no baselines.
+    assert data["status"] == "Interrupted" and data["interrupted"]
+    assert 4 <= len(data["history"]) <= 6 and set(data["baselines"]) == {"ipopt"}
     assert json.loads((out / "status.json").read_text())["complete"] is False
 
 
@@ -426,9 +496,12 @@ def test_command_line_writes_the_results(tmp_path, capsys):
 @pytest.mark.parametrize(
     "extra, match",
     [
-        (["--gains", "k9"], "gains: unknown gain 'k9'"),
-        (["--tau-max", "-5"], "--tau-max: must be > 0"),
-        (["--tau-max", "200"], "limits.tau: needs robot.model = 'dynamic'"),
+        (["--gains", "k9"], "--gains: unknown gain 'k9'"),
+        (["--gains", "k1,k1"], "--gains: k1_0 is named twice"),
+        (["--tau-max", "-5"], "--tau-max: must be a finite number > 0, got -5"),
+        (["--tau-max", "inf"], "--tau-max: must be a finite number > 0, got inf"),
+        (["--tau-max", "200"], "--tau-max: needs robot.model = 'dynamic'"),
+        (["--max-iter", "0"], "--max-iter: expected an integer >= 1, got 0"),
         (["--theta=10:0:5"], "--theta: need STOP >= START"),
     ],
 )
@@ -439,6 +512,28 @@ def test_command_line_errors_are_one_line(tmp_path, capsys, extra, match):
     assert code == 1
     assert match in err
     assert err.count("\n") == 1 and "Traceback" not in err
+
+
+def test_command_line_exits_1_when_ipopt_does_not_converge(tmp_path, capsys):
+    # Two iterations are not enough; the best point is written all the same.
+    f = scenario_file(tmp_path)
+    out = tmp_path / "o"
+    args = ["tune", str(f), "--out", str(out), "--gains", "k1,k0", "--theta=0:60:60"]
+    assert main([*args, "--max-iter", "2", "--no-baselines", "--no-figures"]) == 1
+    err = capsys.readouterr().err.splitlines()[-1]
+    assert "tune: IPOPT did not converge (Maximum_Iterations_Exceeded)" in err
+    # No limit bounds the gains on this kinematic arm, and the message says so.
+    assert "no --tau-max, --speed-max or --command-max and no --effort" in err
+    data = json.loads((out / "tune.json").read_text())
+    assert data["status"] == "Maximum_Iterations_Exceeded" and not data["success"]
+    assert vc.load_scenario(out / "tuned.toml").controller.k1 == pytest.approx(
+        (data["gains"]["k1_0"], data["gains"]["k1_1"])
+    )
+    # With a limit that bounds the gains, the hint is not given.
+    args = ["tune", str(f), "--out", str(tmp_path / "p"), "--gains", "k1", "--command-max", "1e3"]
+    assert main([*args, "--max-iter", "1", "--no-baselines", "--no-figures"]) == 1
+    err = capsys.readouterr().err.splitlines()[-1]
+    assert "did not converge" in err and "--effort" not in err
 
 
 def test_tau_max_saturates_the_arm_on_both_back_ends():

@@ -86,6 +86,10 @@ _NAMES = {
     "TuneProblem": "tune",
     "TuneOptions": "tune",
     "TuneResult": "tune",
+    "TuneError": "tune",
+    "GainTuner": "tune",
+    "theta_cameras": "tune",
+    "random_cameras": "tune",
     "tracking_error": "metrics",
     # the noise study
     "noise_study": "noise",

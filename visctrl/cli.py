@@ -6,7 +6,9 @@ matplotlib) is imported, so ``--help``, ``--version`` and usage errors answer
 at once.  Exit codes: 0 all good, 1 a handled error (a bad scenario, a run
 that failed, an unusable output folder), 2 usage, 3 some runs of a sweep or a
 comparison failed, 4 an internal error (a bug: please report it), 130
-interrupted.  No traceback is printed unless ``VISCTRL_DEBUG`` is set.
+interrupted (Ctrl-C), 143 terminated (``SIGTERM``, as ``timeout`` and job
+schedulers send it; what was done is kept as on Ctrl-C).  No traceback is
+printed unless ``VISCTRL_DEBUG`` is set.
 """
 
 from __future__ import annotations
@@ -15,7 +17,9 @@ import argparse
 import contextlib
 import os
 import re
+import signal
 import sys
+import threading
 import time
 import warnings
 from pathlib import Path
@@ -27,11 +31,12 @@ from .scenario import BACKENDS, Scenario, ScenarioError, load_scenario
 __all__ = ["main"]
 
 EXIT_OK, EXIT_ERROR, EXIT_USAGE, EXIT_PARTIAL, EXIT_BUG, EXIT_INTERRUPTED = 0, 1, 2, 3, 4, 130
+EXIT_TERMINATED = 128 + signal.SIGTERM
 
 _CASES = ("kinematic", "dynamic")
 _EPILOG = (
     "exit codes: 0 all good, 1 error, 2 usage, 3 some runs failed (sweep, compare), "
-    "4 internal error, 130 interrupted"
+    "4 internal error, 130 interrupted, 143 terminated"
 )
 
 
@@ -571,44 +576,49 @@ def _write_noise(study, out: Path, figures: bool) -> None:
 def _tune(args, start: float) -> int:
     from .folders import ResultFolder
     from .sweep import parse_range
-    from .tune import TuneOptions, TuneProblem, random_cameras, theta_cameras, write_tune
+    from .tune import (
+        PEAK_KEYS,
+        TuneError,
+        TuneOptions,
+        TuneProblem,
+        random_cameras,
+        theta_cameras,
+        write_tune,
+    )
 
     base = load_scenario(args.scenario)
     limits = {}
-    options_limits = (
-        ("tau_max", "tau"),
-        ("speed_max", "dq"),
-        ("command_max", "u"),
-        ("err_final", "err_final"),
-    )
-    for option, kind in options_limits:
-        value = getattr(args, option)
+    for kind, option in _LIMIT_OPTIONS.items():
+        value = getattr(args, option[2:].replace("-", "_"))
         if value is not None:
             if not (value > 0 and value < float("inf")):
-                raise ScenarioError(f"--{option.replace('_', '-')}: must be > 0, got {value}")
+                raise ScenarioError(f"{option}: must be a finite number > 0, got {value}")
             limits[kind] = value
     if args.seed < 0:
         raise ScenarioError(f"--seed: must be >= 0, got {args.seed}")
     if not limits:
         limits = None  # the library's default (default_limits)
     cameras = None
-    if args.theta is not None:
-        cameras = theta_cameras(*parse_range(args.theta, "--theta"))
-    elif args.random is not None:
-        cameras = random_cameras(base, args.random, args.seed)
-    problem = TuneProblem(
-        base,
-        gains=args.gains,
-        objective=args.objective,
-        effort=args.effort,
-        limits=limits,
-        cameras=cameras,
-        worst_case=args.worst_case,
-    )
-    options = TuneOptions(
-        baselines=not args.no_baselines,
-        **({} if args.max_iter is None else {"max_iter": args.max_iter}),
-    )
+    try:
+        if args.theta is not None:
+            cameras = theta_cameras(*parse_range(args.theta, "--theta"))
+        elif args.random is not None:
+            cameras = random_cameras(base, args.random, args.seed)
+        problem = TuneProblem(
+            base,
+            gains=args.gains,
+            objective=args.objective,
+            effort=args.effort,
+            limits=limits,
+            cameras=cameras,
+            worst_case=args.worst_case,
+        )
+        options = TuneOptions(
+            baselines=not args.no_baselines,
+            **({} if args.max_iter is None else {"max_iter": args.max_iter}),
+        )
+    except TuneError as err:
+        raise ScenarioError(_tune_option_names(str(err))) from None
 
     def report(row):
         print(
@@ -622,18 +632,53 @@ def _tune(args, start: float) -> int:
         result = write_tune(problem, options, work, figures=not args.no_figures, progress=report)
     after = result.after
     worst = max(c.get("err_final", float("inf")) for c in after["per_camera"])
-    peaks = ", ".join(f"{k} peak {max(v):.4g}" for k, v in after["peaks"].items())
+    figures = [f"objective {result.before['objective']:.4g} -> {after['objective']:.4g}"]
+    figures += [f"{PEAK_KEYS[k]} {max(v):.4g}" for k, v in after["peaks"].items() if k in PEAK_KEYS]
+    figures.append(f"worst final error {worst:.3g} px")
     print(
-        f"{result.status} after {result.iterations} iterations: objective "
-        f"{result.before['objective']:.4g} -> {after['objective']:.4g}, {peaks}, worst final "
-        f"error {worst:.3g} px; wall {time.perf_counter() - start:.1f} s -> {args.out}"
+        f"{result.status} after {result.iterations} iterations: {', '.join(figures)}; "
+        f"wall {time.perf_counter() - start:.1f} s -> {args.out}"
     )
+    best = f"the best point found is in {args.out / 'tune.json'}"
     if not result.feasible:
         raise ScenarioError(
-            f"tune: the optimiser could not meet the limits ({result.status}); the best point "
-            f"found is in {args.out / 'tune.json'}"
+            f"tune: the optimiser could not meet the limits ({result.status}); {best}"
         )
+    if not result.success:
+        hint = ""
+        if not set(result.limits) & {"tau", "dq", "u"} and not problem.effort:
+            # Nothing then keeps the gains from growing until the rollout
+            # leaves its integrator's stability region.
+            hint = " (with no --tau-max, --speed-max or --command-max and no --effort, the "
+            hint += "objective falls as the gains grow: give one)"
+        raise ScenarioError(f"tune: IPOPT did not converge ({result.status}){hint}; {best}")
     return EXIT_OK
+
+
+#: The option that sets each limit of a tuning.
+_LIMIT_OPTIONS = {
+    "tau": "--tau-max",
+    "dq": "--speed-max",
+    "u": "--command-max",
+    "err_final": "--err-final",
+}
+
+#: The library's names of a tuning request and the options that set them.
+_TUNE_OPTIONS = {
+    "gains": "--gains",
+    "objective": "--objective",
+    "effort": "--effort",
+    "max_iter": "--max-iter",
+    **{f"limits.{kind}": option for kind, option in _LIMIT_OPTIONS.items()},
+}
+
+
+def _tune_option_names(message: str) -> str:
+    """A :class:`visctrl.tune.TuneError` message naming the option instead of the field."""
+    key, sep, rest = message.partition(": ")
+    if key in ("theta_cameras", "random_cameras") and rest.startswith("--"):
+        return rest  # it names the option already
+    return f"{_TUNE_OPTIONS[key]}: {rest}" if sep and key in _TUNE_OPTIONS else message
 
 
 def _cache(args, start: float) -> int:
@@ -670,6 +715,31 @@ def _one_line_warnings():
         yield
 
 
+_TERMINATED = threading.Event()
+
+
+@contextlib.contextmanager
+def _terminate_as_interrupt():
+    # Without this a SIGTERM kills the process outright, and a tuning or a
+    # sweep keeps nothing of what it had done.  Marked, it is noted or held
+    # back wherever Ctrl-C is (visctrl.folders.interrupt_signals).
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+
+    def stop(signum, frame):
+        _TERMINATED.set()
+        raise KeyboardInterrupt
+
+    stop.raises_interrupt = True  # so that a tuning or a sweep notes it as Ctrl-C
+    _TERMINATED.clear()
+    previous = signal.signal(signal.SIGTERM, stop)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGTERM, previous)
+
+
 def main(argv: list[str] | None = None) -> int:
     """Entry point of the ``visctrl`` command; returns the exit status."""
     start = time.perf_counter()
@@ -678,7 +748,7 @@ def main(argv: list[str] | None = None) -> int:
         args = _parser().parse_args(argv)
     except SystemExit as exit_:  # --help, --version, usage errors
         return int(exit_.code or 0)
-    with _one_line_warnings():
+    with _one_line_warnings(), _terminate_as_interrupt():
         return _dispatch(args, start)
 
 
@@ -698,13 +768,11 @@ def _dispatch(args, start: float) -> int:
         print(f"visctrl: error: {err}", file=sys.stderr)
         return EXIT_ERROR
     except KeyboardInterrupt:
-        print("visctrl: interrupted", file=sys.stderr)
-        return EXIT_INTERRUPTED
+        return _interrupted()
     except Exception as err:
         if is_interrupt(err):
             # An interrupt inside a call into CasADi's bindings comes out wrapped.
-            print("visctrl: interrupted", file=sys.stderr)
-            return EXIT_INTERRUPTED
+            return _interrupted()
         if os.environ.get("VISCTRL_DEBUG"):
             raise
         print(
@@ -713,6 +781,14 @@ def _dispatch(args, start: float) -> int:
             file=sys.stderr,
         )
         return EXIT_BUG
+
+
+def _interrupted() -> int:
+    if _TERMINATED.is_set():
+        print("visctrl: terminated", file=sys.stderr)
+        return EXIT_TERMINATED
+    print("visctrl: interrupted", file=sys.stderr)
+    return EXIT_INTERRUPTED
 
 
 if __name__ == "__main__":  # pragma: no cover

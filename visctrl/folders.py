@@ -14,13 +14,37 @@ from __future__ import annotations
 import json
 import os
 import shutil
+import signal
 import tempfile
+import threading
 from pathlib import Path
 
-__all__ = ["OutputError", "ResultFolder", "STATUS_FILE", "is_interrupt"]
+__all__ = ["OutputError", "ResultFolder", "STATUS_FILE", "interrupt_signals", "is_interrupt"]
 
 #: The file that says whether a result folder is complete.
 STATUS_FILE = "status.json"
+
+
+def raises_interrupt(handler) -> bool:
+    """Whether a signal handler stops the program with ``KeyboardInterrupt``.
+
+    Python's own Ctrl-C handler does, and so does one marked
+    ``raises_interrupt = True`` (the command line's for ``SIGTERM``).
+    """
+    return handler is signal.default_int_handler or getattr(handler, "raises_interrupt", False)
+
+
+def interrupt_signals() -> list[int]:
+    """The signals that stop this program with ``KeyboardInterrupt`` now.
+
+    ``SIGINT`` unless it is ignored (a background job) or handled otherwise,
+    and ``SIGTERM`` under the command line.  Code that must note or hold back
+    an interrupt replaces these handlers and only these; off the main thread
+    there are none (handlers run there only).
+    """
+    if threading.current_thread() is not threading.main_thread():
+        return []
+    return [s for s in (signal.SIGINT, signal.SIGTERM) if raises_interrupt(signal.getsignal(s))]
 
 
 def is_interrupt(err: BaseException | None) -> bool:

@@ -29,6 +29,9 @@ __all__ = [
 #: Times (s) at which ``err_px_at`` reports the tracking-error norm.
 ERR_TIMES = (0.5, 1.0, 2.0, 3.0)
 
+#: Each joint's largest ``|tau_i|`` (N m), a list in ``metrics.json``.
+JOINT_PEAK = "tau_joint_peak"
+
 
 def tracking_error(signals: dict[str, np.ndarray]) -> np.ndarray:
     """Norm of ``xs - xsd`` (px) at every output time.
@@ -80,6 +83,7 @@ class Reductions:
         row = {name: i for i, name in enumerate(self.labels)}
         self._rows = row
         self._taus = [row[k] for k in self.labels if k.startswith("tau[")]
+        self._joint_keys = tuple(f"{JOINT_PEAK}:{j}" for j in range(len(self._taus)))
         self._u = "u[0]" in row
         t = self.time
         self._at = {
@@ -89,7 +93,7 @@ class Reductions:
         }
         nan = np.full(n, np.nan)
         self._v = {key: nan.copy() for key in self.keys}
-        for key in ("err_max", "ise", "u_peak", "tau_peak"):
+        for key in ("err_max", "ise", "u_peak", "tau_peak", *self._joint_keys):
             if key in self._v:
                 self._v[key][:] = 0.0 if key == "ise" else -np.inf
         self._last_e2 = nan.copy()
@@ -102,7 +106,7 @@ class Reductions:
         if self._u:
             keys.append("u_peak")
         if self._taus:
-            keys.append("tau_peak")
+            keys += ["tau_peak", *self._joint_keys]
         return tuple(keys)
 
     def update(self, index: np.ndarray, Y: np.ndarray) -> None:
@@ -134,6 +138,8 @@ class Reductions:
         if self._taus:
             tau = np.sqrt(sum(Y[i] ** 2 for i in self._taus)).max(axis=1)
             v["tau_peak"] = np.maximum(v["tau_peak"], tau)
+            for key, i in zip(self._joint_keys, self._taus, strict=True):
+                v[key] = np.maximum(v[key], np.abs(Y[i]).max(axis=1))
 
     def values(self) -> dict[str, np.ndarray]:
         """The reduced values by key, one entry per run."""
@@ -161,6 +167,9 @@ def metrics_from_values(values: dict, scenario: Scenario, *, wall_s: float, back
     for key in ("u_peak", "tau_peak"):
         if key in v:
             m[key] = float(v[key])
+    joints = [v[k] for k in keys if k.startswith(JOINT_PEAK + ":")]
+    if joints:
+        m[JOINT_PEAK] = joints
     m["wall_s"] = wall_s
     m["backend"] = backend
     return m
@@ -198,7 +207,9 @@ def compute_metrics(
 
     ``err_max`` and ``ise`` (integral of the squared error norm, px^2 s) cover
     the whole run; ``u_peak`` and ``tau_peak`` are the largest norms of the
-    command and of the torque vector, where the loop has them.
+    command and of the torque vector, where the loop has them, and
+    ``tau_joint_peak`` each joint's largest ``|tau_i|`` (what a per-joint
+    torque limit such as ``visctrl tune --tau-max`` bounds).
 
     Parameters
     ----------

@@ -895,7 +895,7 @@ def tune_figures(result) -> dict[str, Figure]:
                     a.axhline(sign * lim[i], color="k", ls="--", lw=0.8,
                               label="limit" if sign > 0 else None)  # fmt: skip
             a.set_yscale("symlog", linthresh=max(float(np.abs(sa[name]).max()), 1.0))
-            a.set_ylabel(f"$\\tau_{i + 1}$ (N m)")
+            a.set_ylabel(f"{name} (N m)")  # as tune.json and the gains name joints
             a.grid(True, alpha=0.3)
             _legend(a)
         axes[-1].set_xlabel("t (s)")

@@ -16,7 +16,6 @@ import json
 import math
 import signal
 import sys
-import threading
 import time as _time
 from collections.abc import Callable, Iterable, Iterator, Mapping, Sequence
 from itertools import islice
@@ -24,6 +23,7 @@ from pathlib import Path
 
 import numpy as np
 
+from .folders import interrupt_signals
 from .kinematics import SINGULARITY_TOL, kinematics_functions, reach_annulus
 from .registry import law_names
 from .scenario import REACH_MARGIN, Scenario, ScenarioError
@@ -450,21 +450,17 @@ class _Tally:
 
 @contextlib.contextmanager
 def _uninterrupted():
-    """Hold Ctrl-C back until the block is done (main thread, default handler only)."""
-    if (
-        threading.current_thread() is not threading.main_thread()
-        or signal.getsignal(signal.SIGINT) is not signal.default_int_handler
-    ):
-        yield
-        return
+    """Hold an interrupt (Ctrl-C, ``SIGTERM`` under the command line) back until the block ends."""
     caught = []
-    old = signal.signal(signal.SIGINT, lambda *_: caught.append(True))
+    old = {s: signal.signal(s, lambda s_, f_: caught.append((s_, f_))) for s in interrupt_signals()}
     try:
         yield
     finally:
-        signal.signal(signal.SIGINT, old)
+        for s, handler in old.items():
+            signal.signal(s, handler)
     if caught:
-        raise KeyboardInterrupt
+        s, frame = caught[0]
+        old[s](s, frame)  # raises, as it would have
 
 
 class _Progress:

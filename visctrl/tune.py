@@ -29,7 +29,6 @@ from __future__ import annotations
 
 import math
 import signal
-import threading
 import time as _time
 import warnings
 from collections.abc import Callable, Mapping, Sequence
@@ -41,7 +40,7 @@ import numpy as np
 from . import jit
 from .batch import compiled_for, run_batch, scenario_vectors
 from .compiled import _STEP_MARGIN, REFINE, RK4_STABILITY, CompiledLoop
-from .folders import is_interrupt
+from .folders import interrupt_signals, is_interrupt
 from .loops import frame_substeps
 from .sampled import camera_inputs
 from .scenario import CameraSpec, Scenario, ScenarioError
@@ -64,6 +63,9 @@ __all__ = [
     "scenario_toml",
 ]
 
+#: The most cameras a set may have (each is a rollout in every evaluation).
+MAX_CAMERAS = 1000
+
 #: Objectives: integral of the squared image-error norm, or of time times its norm.
 OBJECTIVES = ("ise", "itae")
 
@@ -71,6 +73,18 @@ OBJECTIVES = ("ise", "itae")
 #: joint (rad/s), ``u`` peak norm of the Cartesian command (m/s), ``err_final``
 #: the image error's norm at the end of the run (px), a terminal constraint.
 LIMIT_KINDS = ("tau", "dq", "u", "err_final")
+
+#: Where a camera's peak of each limited signal is in ``tune.json``: the names
+#: ``metrics.json`` gives them (``tau_joint_peak``: each joint's largest
+#: ``|tau_i|``, not ``tau_peak``, the torque vector's norm).  ``err_final`` is
+#: the camera's own ``err_final``.
+PEAK_KEYS = {"tau": "tau_joint_peak", "dq": "dq_joint_peak", "u": "u_peak"}
+
+_PEAK_LABELS = {
+    "tau": "max \\|τ_i\\| (N m)",
+    "dq": "max \\|dq_i\\| (rad/s)",
+    "u": "max \\|u\\| (m/s)",
+}
 
 #: Gain names: a group moves all its joints' gains (by index ``_i`` alone).
 GAIN_GROUPS = {
@@ -131,11 +145,23 @@ def theta_cameras(start: float, stop: float, step: float) -> list[dict]:
     """
     from .sweep import theta_cases
 
-    return list(theta_cases(start, stop, step, max_runs=1000)[1])
+    try:
+        return list(theta_cases(start, stop, step, max_runs=MAX_CAMERAS)[1])
+    except ScenarioError as err:  # it speaks of the command line's option
+        raise TuneError(f"theta_cameras: {err}") from None
 
 
-def random_cameras(base: Scenario, n: int, seed: int, **ranges) -> list[dict]:
+def random_cameras(
+    base: Scenario,
+    n: int,
+    seed: int,
+    *,
+    scale_range: tuple[float, float] | None = None,
+    depth_range: tuple[float, float] | None = None,
+) -> list[dict]:
     """``n`` random cameras (scale, depth, angle) and starts, as :func:`visctrl.sweep.random_cases`.
+
+    ``scale_range`` and ``depth_range`` default to its own.
 
     Examples
     --------
@@ -146,7 +172,14 @@ def random_cameras(base: Scenario, n: int, seed: int, **ranges) -> list[dict]:
     """
     from .sweep import random_cases
 
-    return list(random_cases(base, n, seed, max_runs=1000, **ranges)[1])
+    if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
+        raise TuneError(f"random_cameras: seed must be an integer >= 0, got {seed!r}")
+    ranges = {"scale_range": scale_range, "depth_range": depth_range}
+    ranges = {k: v for k, v in ranges.items() if v is not None}
+    try:
+        return list(random_cases(base, n, seed, max_runs=MAX_CAMERAS, **ranges)[1])
+    except ScenarioError as err:  # it speaks of the command line's options
+        raise TuneError(f"random_cameras: {err}") from None
 
 
 def _camera_override(item, i: int) -> dict:
@@ -229,6 +262,8 @@ class TuneProblem:
             raise TuneError(f"effort: must be >= 0, got {self.effort:g}")
         if not (isinstance(self.span, (int, float)) and math.isfinite(self.span) and self.span > 1):
             raise TuneError(f"span: expected a finite number > 1, got {self.span!r}")
+        if not isinstance(self.worst_case, (bool, np.bool_)):
+            raise TuneError(f"worst_case: expected True or False, got {self.worst_case!r}")
         if self.limits is None:
             object.__setattr__(self, "limits", default_limits(self.scenario))
         if not isinstance(self.limits, Mapping):
@@ -319,6 +354,8 @@ class TuneProblem:
             if vec.size != size:
                 raise TuneError(f"limits.{kind}: expected 1 or {size} values, got {vec.size}")
             try:
+                if any(isinstance(v, (str, bytes, bool, np.bool_)) for v in vec):
+                    raise TypeError("not a number")
                 vec = np.array([float(v) for v in vec])
             except (TypeError, ValueError):
                 raise TuneError(f"limits.{kind}: expected numbers, got {value!r}") from None
@@ -338,8 +375,9 @@ class TuneProblem:
             raise TuneError("cameras: the set is empty")
         out = []
         for i, item in enumerate(self.cameras):
+            override = _camera_override(item, i)
             try:
-                out.append(self.scenario.replace(**_camera_override(item, i)))
+                out.append(self.scenario.replace(**override))
             except ScenarioError as err:
                 raise TuneError(f"cameras[{i}]: {err}") from None
         return out
@@ -475,8 +513,10 @@ class TuneResult:
         ``ipopt``, ``grid`` and the derivative-free method: objective (on the
         tuning grid), feasibility, loop evaluations and wall time.
     history : list of dict
-        Per IPOPT iteration: objective (scaled), the largest limit violation,
-        the gains and IPOPT's wall time up to it (all rounds).
+        Per call of IPOPT's iteration callback (once an iteration, and once
+        more where a restoration phase starts): objective (scaled), the
+        largest limit violation, the gains and IPOPT's wall time up to it
+        (all rounds).
     rounds : list of dict
         The limits solved for in each round, its start, IPOPT's iterations,
         loop evaluations and wall time, and what the full-resolution check found.
@@ -749,6 +789,18 @@ class GainTuner:
         extra = (_gain_jacobian(fn),)
         return jit.compiled_or_virtual(fn, stacklevel=3, extra=extra, flags=("-O1",))[0]
 
+    def tuned_scenario(self, gains: np.ndarray) -> Scenario:
+        """The problem's scenario with ``gains``, as ``tuned.toml`` holds it.
+
+        With a torque limit and no ``robot.tau_max`` of its own it also gets
+        ``tau_max`` at the limit, so that it runs as an arm whose drives
+        saturate there.
+        """
+        tuned = self.problem.with_gains(gains)
+        if "tau" in self.limits and tuned.robot.tau_max is None:
+            tuned = tuned.replace(robot={"tau_max": tuple(map(float, self.limits["tau"]))})
+        return tuned
+
     # -- numbers at a point
     def values(self, gains: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Each camera's objective (on the tuning grid) and the path signals at ``gains``."""
@@ -986,7 +1038,7 @@ class GainTuner:
         result = TuneResult(
             gains=dict(zip(self.names, map(float, best_x), strict=True)),
             start=dict(zip(self.names, map(float, self.g0), strict=True)),
-            scenario=self.problem.with_gains(best_x),
+            scenario=self.tuned_scenario(best_x),
             status="Interrupted" if interrupted else status,
             success=success and not interrupted,
             iterations=total_iter,
@@ -1048,7 +1100,7 @@ class GainTuner:
                 best, best_key = gains, key
         return best
 
-    def _round(self, scale, x_start, history, progress, round_, before_s, max_iter=None):
+    def _round(self, scale, x_start, history, progress, round_, before_s, stop_after=None):
         """One IPOPT solve of the NLP with the limits ``scale``d, from ``x_start`` (gains).
 
         Returns the solver, its bounds, ``(solution, stats, wall time)`` and
@@ -1059,17 +1111,22 @@ class GainTuner:
         if x_start is not None:
             bounds["x0"][: len(self.index)] = np.log(x_start)
             bounds["x0"][-1] = self.objective_value(self.values(x_start)[0]) / fscale
-        cb = _Progress(self, bounds, history, progress, round_)
+        cb = _Progress(self, bounds, history, progress, round_, stop_after=stop_after)
         solver = ca.nlpsol(
             "tune",
             "ipopt",
             nlp,
             {
                 "ipopt.hessian_approximation": "limited-memory",
-                "ipopt.max_iter": opts.max_iter if max_iter is None else max_iter,
+                "ipopt.max_iter": opts.max_iter,
                 "ipopt.tol": opts.tol,
                 "ipopt.print_level": 0,
                 "print_time": False,
+                # A trial point past the runaway guard evaluates to NaN on
+                # purpose, for IPOPT to step back from; CasADi would print a
+                # warning for each among the progress lines.  A real failure
+                # is IPOPT's status.
+                "show_eval_warnings": False,
                 "ipopt.sb": "yes",
                 # Approximate minimum degree: the constraint Jacobian has a
                 # dense column per gain, which MUMPS's default ordering
@@ -1088,17 +1145,14 @@ class GainTuner:
         # Where an interrupt lands inside IPOPT decides how CasADi reports it
         # (a user-requested stop, an exception, or the interrupt itself), so
         # the handler itself notes it.
-        previous = None
-        if (
-            threading.current_thread() is threading.main_thread()
-            and signal.getsignal(signal.SIGINT) is signal.default_int_handler
-        ):
+        previous = {}
 
-            def noted(signum, frame):
-                cb.interrupted = True
-                raise KeyboardInterrupt
+        def noted(signum, frame):
+            cb.interrupted = True
+            previous[signum](signum, frame)  # raises KeyboardInterrupt
 
-            previous = signal.signal(signal.SIGINT, noted)
+        for s in interrupt_signals():
+            previous[s] = signal.signal(s, noted)
         try:
             sol, stats = solver(**bounds), solver.stats()
         except KeyboardInterrupt:
@@ -1109,30 +1163,31 @@ class GainTuner:
             last = seen[-1] if seen else (self.g0 if x_start is None else x_start)
             sol, stats = {"x": np.append(np.log(last), 0.0)}, {}
         finally:
-            if previous is not None:
-                signal.signal(signal.SIGINT, previous)
+            for s, handler in previous.items():
+                signal.signal(s, handler)
         return solver, bounds, (sol, stats, _time.perf_counter() - t0), cb
 
     def evaluations_to(self, result: TuneResult, round_: int, iteration: int) -> int:
-        """Loop evaluations IPOPT spent to reach ``iteration`` of ``round_`` of ``result``.
+        """Loop evaluations IPOPT spent to reach history row ``iteration`` of ``round_``.
 
         CasADi counts a solver's function calls only when it returns, so the
-        round is solved again, as it was, with ``max_iter = iteration`` (IPOPT
-        is deterministic); the rounds before it count in full.
+        round is solved again, as it was, and stopped from its callback at
+        that row (IPOPT is deterministic); the rounds before it count in full.
         """
         rounds = result.rounds
         if not 0 <= round_ < len(rounds):
             raise ValueError(f"round_: expected 0..{len(rounds) - 1}, got {round_}")
         done = sum(r["loop_evaluations"] for r in rounds[:round_])
         r = rounds[round_]
-        if iteration >= r["iterations"]:
+        rows = sum(1 for h in result.history if h["round"] == round_)
+        if iteration >= rows - 1:
             return done + r["loop_evaluations"]
         scale = {
             k: float(np.max(np.asarray(v) / self.limits[k])) for k, v in r["limits_solved"].items()
         }
         start = None if r["start"] is None else np.asarray(r["start"])
         _, _, (_, stats, _), _ = self._round(
-            scale, start, [], None, round_, 0.0, max_iter=iteration
+            scale, start, [], None, round_, 0.0, stop_after=iteration
         )
         used = _ipopt_evaluations(stats, len(self.cameras))
         return done + used["rollouts"] + used["derivatives"]
@@ -1285,9 +1340,10 @@ def _gain_jacobian(fn: ca.Function) -> ca.Function:
 class _Progress(ca.Callback):
     """IPOPT's per-iteration callback: history and the caller's progress."""
 
-    def __init__(self, tuner, bounds, history, report, round_, clock=None):
+    def __init__(self, tuner, bounds, history, report, round_, clock=None, stop_after=None):
         ca.Callback.__init__(self)
         self.tuner, self.history, self.report, self.round = tuner, history, report, round_
+        self.stop_after = stop_after
         self.lbg, self.ubg = bounds["lbg"], bounds["ubg"]
         self.nx, self.ng = bounds["x0"].size, bounds["lbg"].size
         self.iteration = 0
@@ -1339,7 +1395,8 @@ class _Progress(ca.Callback):
         if self.report is not None:
             self.report(row)
         self.iteration += 1
-        return [0]
+        # Nonzero stops IPOPT, as a user's request (evaluations_to).
+        return [int(self.stop_after is not None and row["iteration"] >= self.stop_after)]
 
 
 def _summarise(tuner: GainTuner, runs, cams) -> dict:
@@ -1371,11 +1428,12 @@ def _summarise(tuner: GainTuner, runs, cams) -> dict:
             if k == "u":
                 v = np.array([np.hypot(sig["u[0]"], sig["u[1]"]).max()])
             elif k == "err_final":
-                v = np.array([np.sqrt(e2[-1])])
+                v = np.array([np.sqrt(e2[-1])])  # the row's err_final
             else:
                 v = np.array([np.abs(sig[f"{k}[{j}]"]).max() for j in range(prob.scenario.arm.n)])
             peaks[k].append(v)
-            row[f"{k}_peak"] = v.tolist()
+            if k in PEAK_KEYS:
+                row[PEAK_KEYS[k]] = v.tolist()
         per_camera.append(row)
         objectives.append(value)
         signals.append({"time": t, **sig})
@@ -1520,11 +1578,14 @@ def tune_report(result: TuneResult, problem: TuneProblem) -> str:
         + (f" + {problem.effort:g} × effort" if problem.effort else "")
         + f", {'worst case' if problem.worst_case else 'sum'} over "
         f"{len(result.after['per_camera'])} camera(s). Limits: "
-        + (", ".join(f"{k} ≤ {v}" for k, v in result.limits.items()) or "none")
+        + (", ".join(_limit_text(k, v) for k, v in result.limits.items()) or "none")
         + ".",
         "",
-        f"IPOPT: {result.status}, {result.iterations} iterations, wall {result.wall_s:.1f} s; "
-        f"limits met at full resolution: {'yes' if result.feasible else 'no'}.",
+        f"IPOPT: {result.status}, {result.iterations} iterations "
+        f"({result.baselines['ipopt']['wall_s']:.1f} s); the whole tuning (building the "
+        f"rollout, IPOPT and the full-resolution checks, not the baselines) "
+        f"{result.wall_s:.1f} s; limits met at full resolution: "
+        f"{'yes' if result.feasible else 'no'}.",
         "",
         "| gain | given | tuned |",
         "|---|---|---|",
@@ -1537,9 +1598,9 @@ def tune_report(result: TuneResult, problem: TuneProblem) -> str:
         f"Objective: {result.before['objective']:.6g} → {result.after['objective']:.6g} {unit}.",
         "",
     ]
-    kinds = list(result.limits)
+    kinds = [k for k in result.limits if k in PEAK_KEYS]
     head = "| camera | objective before | after | final error before (px) | after |"
-    head += "".join(f" {k} peak before | after |" for k in kinds)
+    head += "".join(f" {_PEAK_LABELS[k]} before | after |" for k in kinds)
     out += [head, "|" + "---|" * (head.count("|") - 1)]
     for cb, ca_ in zip(result.before["per_camera"], result.after["per_camera"], strict=True):
         cam = ", ".join(f"{k} {v:g}" for k, v in cb["camera"].items() if k != "q0")
@@ -1547,19 +1608,28 @@ def tune_report(result: TuneResult, problem: TuneProblem) -> str:
         for key in ("objective", "err_final"):
             cells += [_num(cb.get(key)), _num(ca_.get(key))]
         for k in kinds:
-            cells += [_num(max(cb.get(f"{k}_peak", [math.nan]))),
-                      _num(max(ca_.get(f"{k}_peak", [math.nan])))]  # fmt: skip
+            cells += [_num(max(cb.get(PEAK_KEYS[k], [math.nan]))),
+                      _num(max(ca_.get(PEAK_KEYS[k], [math.nan])))]  # fmt: skip
         out.append("| " + " | ".join(cells) + " |")
     out += [
         "",
-        "## Baselines (objective on the tuning grid)",
+        "## Baselines (objective on the tuning grid)" if len(result.baselines) > 1 else
+        "## IPOPT's solve (objective on the tuning grid; no baselines were run)",
         "",
         "A loop evaluation is one rollout of one camera; IPOPT's count includes the "
         "rollouts with derivatives.",
         "",
         _table(result),
-    ]
+    ]  # fmt: skip
     return "\n".join(out)
+
+
+def _limit_text(kind: str, bounds) -> str:
+    """``tau ≤ [200, 200] N m``: a limit as ``tune.md`` states it."""
+    values = ", ".join(f"{v:g}" for v in bounds)
+    what = {"tau": "\\|τ_i\\|", "dq": "\\|dq_i\\|", "u": "\\|u\\|", "err_final": "final error"}
+    unit = {"tau": "N m", "dq": "rad/s", "u": "m/s", "err_final": "px"}
+    return f"{what[kind]} ≤ {values if len(bounds) == 1 else '[' + values + ']'} {unit[kind]}"
 
 
 def _num(v) -> str:
@@ -1576,9 +1646,7 @@ def write_tune(
 ) -> TuneResult:
     """Tune and write ``tuned.toml``, ``tune.json``, ``tune.md`` and the figures into ``out``.
 
-    ``tuned.toml`` is the scenario with the tuned gains; with a torque limit
-    and no ``robot.tau_max`` of its own it also gets ``tau_max`` at the
-    limit, so that it runs as an arm whose drives saturate there.  An
+    ``tuned.toml`` is the result's scenario (:meth:`GainTuner.tuned_scenario`).  An
     interrupt writes the best point found so far (status ``Interrupted``,
     no figures) and goes up.
     """
@@ -1600,12 +1668,8 @@ def write_tune(
 def _write_result(result: TuneResult, problem: TuneProblem, out, *, figures: bool) -> None:
     import json
 
-    tuned = result.scenario
-    if "tau" in result.limits and tuned.robot.tau_max is None:
-        tuned = tuned.replace(robot={"tau_max": tuple(result.limits["tau"])})
-        result.scenario = tuned
     (out / "tuned.toml").write_text(
-        scenario_toml(tuned, f"Tuned by visctrl tune ({result.status}); see tune.md.")
+        scenario_toml(result.scenario, f"Tuned by visctrl tune ({result.status}); see tune.md.")
     )
     data = result.to_dict()
     (out / "tune.json").write_text(json.dumps(data, indent=2, default=_json) + "\n")
