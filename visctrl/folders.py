@@ -19,7 +19,14 @@ import tempfile
 import threading
 from pathlib import Path
 
-__all__ = ["OutputError", "ResultFolder", "STATUS_FILE", "interrupt_signals", "is_interrupt"]
+__all__ = [
+    "OutputError",
+    "ResultFolder",
+    "STATUS_FILE",
+    "interrupt_signals",
+    "is_interrupt",
+    "raises_interrupt",
+]
 
 #: The file that says whether a result folder is complete.
 STATUS_FILE = "status.json"
@@ -30,6 +37,12 @@ def raises_interrupt(handler) -> bool:
 
     Python's own Ctrl-C handler does, and so does one marked
     ``raises_interrupt = True`` (the command line's for ``SIGTERM``).
+
+    Examples
+    --------
+    >>> import signal
+    >>> raises_interrupt(signal.default_int_handler), raises_interrupt(signal.SIG_IGN)
+    (True, False)
     """
     return handler is signal.default_int_handler or getattr(handler, "raises_interrupt", False)
 
@@ -41,6 +54,17 @@ def interrupt_signals() -> list[int]:
     and ``SIGTERM`` under the command line.  Code that must note or hold back
     an interrupt replaces these handlers and only these; off the main thread
     there are none (handlers run there only).
+
+    Examples
+    --------
+    >>> import signal
+    >>> previous = signal.signal(signal.SIGINT, signal.SIG_IGN)  # as a background job
+    >>> interrupt_signals()
+    []
+    >>> _ = signal.signal(signal.SIGINT, signal.default_int_handler)
+    >>> interrupt_signals() == [signal.SIGINT]
+    True
+    >>> _ = signal.signal(signal.SIGINT, previous)
     """
     if threading.current_thread() is not threading.main_thread():
         return []
