@@ -136,6 +136,22 @@ def default_limits(scenario: Scenario) -> dict:
 def theta_cameras(start: float, stop: float, step: float) -> list[dict]:
     """Camera angles ``start, start + step, ..., stop`` (degrees) as scenario overrides.
 
+    Parameters
+    ----------
+    start, stop, step : float
+        The angles in degrees, ``stop`` included (``visctrl tune --theta``).
+
+    Returns
+    -------
+    list of dict
+        ``{"camera": {"theta_deg": ...}}`` for each angle, a ``cameras`` set.
+
+    Raises
+    ------
+    TuneError
+        If ``stop < start``, ``step <= 0`` or the set has more than
+        :data:`MAX_CAMERAS` cameras.
+
     Examples
     --------
     >>> theta_cameras(-150, 150, 60)[0]
@@ -161,7 +177,28 @@ def random_cameras(
 ) -> list[dict]:
     """``n`` random cameras (scale, depth, angle) and starts, as :func:`visctrl.sweep.random_cases`.
 
-    ``scale_range`` and ``depth_range`` default to its own.
+    Parameters
+    ----------
+    base : Scenario
+        The scenario whose camera and start are varied (its camera given by
+        scale and depth, not ``alpha``).
+    n : int
+        Number of cameras, 1 to :data:`MAX_CAMERAS`.
+    seed : int
+        Seed of the generator (>= 0): the same seed gives the same set.
+    scale_range, depth_range : (float, float), optional
+        Uniform ranges of the scale (px/m) and depth (m); default those of
+        :func:`visctrl.sweep.random_cases` (``visctrl sweep --random``).
+
+    Returns
+    -------
+    list of dict
+        Scenario overrides (``camera`` and ``arm`` sections), a ``cameras`` set.
+
+    Raises
+    ------
+    TuneError
+        If an argument is out of range.
 
     Examples
     --------
@@ -618,6 +655,14 @@ def _integrand(objective: str, t, e2, effort2, weight: float):
 # ----------------------------------------------------------------------------- the tuner
 class GainTuner:
     """The NLP of a :class:`TuneProblem`, and its solution with IPOPT.
+
+    Parameters
+    ----------
+    problem : TuneProblem
+        What is tuned.
+    options : TuneOptions, optional
+        How (default ``TuneOptions()``).  The rollout is built (and compiled,
+        or loaded from the cache) here; :meth:`solve` runs IPOPT.
 
     Attributes
     ----------
