@@ -150,7 +150,7 @@ def theta_cameras(start: float, stop: float, step: float) -> list[dict]:
     ------
     TuneError
         If ``stop < start``, ``step <= 0`` or the set has more than
-        :data:`MAX_CAMERAS` cameras.
+        ``visctrl.tune.MAX_CAMERAS`` cameras.
 
     Examples
     --------
@@ -175,7 +175,7 @@ def random_cameras(
     scale_range: tuple[float, float] | None = None,
     depth_range: tuple[float, float] | None = None,
 ) -> list[dict]:
-    """``n`` random cameras (scale, depth, angle) and starts, as :func:`visctrl.sweep.random_cases`.
+    """``n`` random cameras (scale, depth, angle) and starts, as ``visctrl sweep --random``.
 
     Parameters
     ----------
@@ -183,12 +183,12 @@ def random_cameras(
         The scenario whose camera and start are varied (its camera given by
         scale and depth, not ``alpha``).
     n : int
-        Number of cameras, 1 to :data:`MAX_CAMERAS`.
+        Number of cameras, 1 to ``visctrl.tune.MAX_CAMERAS``.
     seed : int
         Seed of the generator (>= 0): the same seed gives the same set.
     scale_range, depth_range : (float, float), optional
         Uniform ranges of the scale (px/m) and depth (m); default those of
-        :func:`visctrl.sweep.random_cases` (``visctrl sweep --random``).
+        ``visctrl.sweep.random_cases`` (``visctrl sweep --random``).
 
     Returns
     -------
@@ -676,7 +676,7 @@ class GainTuner:
         The tuned scalar gains.
     evaluate : casadi.Function
         ``gains (ng) -> (J (1 x cams), Z)``: each camera's objective and the
-        path signals (rows :attr:`rows`, columns the samples of each camera).
+        path signals (rows ``rows``, columns the samples of each camera).
     """
 
     def __init__(self, problem: TuneProblem, options: TuneOptions | None = None):
