@@ -216,11 +216,19 @@ def test_evaluations_to_a_history_row_stop_the_replay_there_through_restorations
     gains = np.array([h["gains"] for h in rows])
     k = len(rows) - 3  # past every restoration
     replay = []
-    tuner._round({"u": 1.0}, None, replay, None, 0, 0.0, stop_after=k)
+    _, _, (_, stats, _), _ = tuner._round({"u": 1.0}, None, replay, None, 0, 0.0, stop_after=k)
     # The replay stops at that row, on the same iterates.
     assert len(replay) == k + 1 and np.array_equal([h["gains"] for h in replay], gains[: k + 1])
+    assert stats["return_status"] == "User_Requested_Stop"
+    # Its count is what evaluations_to gives for that row: IPOPT's own calls,
+    # one camera each, with and without derivatives.
+    calls = sum(v for key, v in stats.items() if key.startswith("n_call_nlp_"))
+    assert tuner.evaluations_to(r, 0, k) == calls
     counts = [tuner.evaluations_to(r, 0, j) for j in (k - 1, k, len(rows) - 1)]
     assert counts[0] < counts[1] < counts[2] == r.rounds[0]["loop_evaluations"]
+    for bad in (-1, len(rows)):
+        with pytest.raises(ValueError, match="iteration: expected 0"):
+            tuner.evaluations_to(r, 0, bad)
 
 
 def test_worst_case_is_no_worse_at_its_worst_camera():
@@ -522,18 +530,30 @@ def test_command_line_exits_1_when_ipopt_does_not_converge(tmp_path, capsys):
     assert main([*args, "--max-iter", "2", "--no-baselines", "--no-figures"]) == 1
     err = capsys.readouterr().err.splitlines()[-1]
     assert "tune: IPOPT did not converge (Maximum_Iterations_Exceeded)" in err
-    # No limit bounds the gains on this kinematic arm, and the message says so.
-    assert "no --tau-max, --speed-max or --command-max and no --effort" in err
+    assert "--effort" not in err  # a cap on the iterations is not a runaway
     data = json.loads((out / "tune.json").read_text())
     assert data["status"] == "Maximum_Iterations_Exceeded" and not data["success"]
     assert vc.load_scenario(out / "tuned.toml").controller.k1 == pytest.approx(
         (data["gains"]["k1_0"], data["gains"]["k1_1"])
     )
-    # With a limit that bounds the gains, the hint is not given.
-    args = ["tune", str(f), "--out", str(tmp_path / "p"), "--gains", "k1", "--command-max", "1e3"]
-    assert main([*args, "--max-iter", "1", "--no-baselines", "--no-figures"]) == 1
+
+
+def test_command_line_says_when_nothing_but_the_bounds_held_the_gains(tmp_path, capsys):
+    # The kinematic arm has no default limit: the ISE falls as the gains grow,
+    # until the rollout leaves RK4's stability region and its derivatives overflow.
+    f = tmp_path / "k.toml"
+    f.write_text(scenario_toml(vc.Scenario.paper().replace(simulation={"duration": 1.0}), "k"))
+    out = tmp_path / "o"
+    assert main(["tune", str(f), "--out", str(out), "--no-baselines", "--no-figures"]) == 1
     err = capsys.readouterr().err.splitlines()[-1]
-    assert "did not converge" in err and "--effort" not in err
+    assert "tune: IPOPT did not converge (Invalid_Number_Detected)" in err
+    assert "with no --tau-max, --speed-max or --command-max and no --effort" in err
+    data = json.loads((out / "tune.json").read_text())
+    # The gains grew before it stopped, and the best point found is written.
+    assert data["gains"]["k1_0"] > 2 * data["start"]["k1_0"]
+    assert vc.load_scenario(out / "tuned.toml").controller.k1[0] == pytest.approx(
+        data["gains"]["k1_0"]
+    )
 
 
 def test_tau_max_saturates_the_arm_on_both_back_ends():

@@ -646,11 +646,13 @@ def _tune(args, start: float) -> int:
         )
     if not result.success:
         hint = ""
-        if not set(result.limits) & {"tau", "dq", "u"} and not problem.effort:
-            # Nothing then keeps the gains from growing until the rollout
-            # leaves its integrator's stability region.
+        unbounded = not set(result.limits) & {"tau", "dq", "u"} and not problem.effort
+        if unbounded and result.status == "Invalid_Number_Detected":
+            # The rollout's derivatives overflowed: with nothing but the
+            # bounds to stop them, the gains grew until the rollout left its
+            # integrator's stability region.
             hint = " (with no --tau-max, --speed-max or --command-max and no --effort, the "
-            hint += "objective falls as the gains grow: give one)"
+            hint += "objective falls as the gains grow until the rollout is unstable: give one)"
         raise ScenarioError(f"tune: IPOPT did not converge ({result.status}){hint}; {best}")
     return EXIT_OK
 
@@ -723,7 +725,11 @@ def _terminate_as_interrupt():
     # Without this a SIGTERM kills the process outright, and a tuning or a
     # sweep keeps nothing of what it had done.  Marked, it is noted or held
     # back wherever Ctrl-C is (visctrl.folders.interrupt_signals).
-    if threading.current_thread() is not threading.main_thread():
+    if (
+        threading.current_thread() is not threading.main_thread()
+        # Ignored by whoever started us, or handled outside Python: left so.
+        or signal.getsignal(signal.SIGTERM) is not signal.SIG_DFL
+    ):
         yield
         return
 

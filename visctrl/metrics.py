@@ -19,6 +19,7 @@ from .scenario import Scenario
 
 __all__ = [
     "ERR_TIMES",
+    "JOINT_PEAK",
     "Reductions",
     "compute_metrics",
     "metrics_from_values",

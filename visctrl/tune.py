@@ -42,6 +42,7 @@ from .batch import compiled_for, run_batch, scenario_vectors
 from .compiled import _STEP_MARGIN, REFINE, RK4_STABILITY, CompiledLoop
 from .folders import interrupt_signals, is_interrupt
 from .loops import frame_substeps
+from .metrics import JOINT_PEAK
 from .sampled import camera_inputs
 from .scenario import CameraSpec, Scenario, ScenarioError
 
@@ -55,6 +56,8 @@ __all__ = [
     "random_cameras",
     "OBJECTIVES",
     "LIMIT_KINDS",
+    "PEAK_KEYS",
+    "MAX_CAMERAS",
     "GAIN_GROUPS",
     "TuneError",
     "tuning_grid",
@@ -74,16 +77,19 @@ OBJECTIVES = ("ise", "itae")
 #: the image error's norm at the end of the run (px), a terminal constraint.
 LIMIT_KINDS = ("tau", "dq", "u", "err_final")
 
-#: Where a camera's peak of each limited signal is in ``tune.json``: the names
-#: ``metrics.json`` gives them (``tau_joint_peak``: each joint's largest
-#: ``|tau_i|``, not ``tau_peak``, the torque vector's norm).  ``err_final`` is
-#: the camera's own ``err_final``.
-PEAK_KEYS = {"tau": "tau_joint_peak", "dq": "dq_joint_peak", "u": "u_peak"}
+#: Where a camera's peak of each limited signal is in ``tune.json``:
+#: ``tau_joint_peak`` and ``u_peak`` as ``metrics.json`` names them (each
+#: joint's largest ``|tau_i|``, not ``tau_peak``, the torque vector's norm; the
+#: command's largest norm), ``dq_joint_peak`` each joint's largest ``|dq_i|``.
+#: ``err_final`` is the camera's own ``err_final``.
+PEAK_KEYS = {"tau": JOINT_PEAK, "dq": "dq_joint_peak", "u": "u_peak"}
 
-_PEAK_LABELS = {
-    "tau": "max \\|τ_i\\| (N m)",
-    "dq": "max \\|dq_i\\| (rad/s)",
-    "u": "max \\|u\\| (m/s)",
+#: How ``tune.md`` writes each limited quantity (escaped for a table) and its unit.
+_LIMIT_TEXT = {
+    "tau": ("\\|τ_i\\|", "N m"),
+    "dq": ("\\|dq_i\\|", "rad/s"),
+    "u": ("\\|u\\|", "m/s"),
+    "err_final": ("final error", "px"),
 }
 
 #: Gain names: a group moves all its joints' gains (by index ``_i`` alone).
@@ -1196,9 +1202,9 @@ class GainTuner:
             cb.interrupted = True
             previous[signum](signum, frame)  # raises KeyboardInterrupt
 
-        for s in interrupt_signals():
-            previous[s] = signal.signal(s, noted)
         try:
+            for s in interrupt_signals():
+                previous[s] = signal.signal(s, noted)
             sol, stats = solver(**bounds), solver.stats()
         except KeyboardInterrupt:
             # Raised by CasADi's own check between iterations: IPOPT's point
@@ -1225,6 +1231,10 @@ class GainTuner:
         done = sum(r["loop_evaluations"] for r in rounds[:round_])
         r = rounds[round_]
         rows = sum(1 for h in result.history if h["round"] == round_)
+        if isinstance(iteration, bool) or not isinstance(iteration, (int, np.integer)):
+            raise TypeError(f"iteration: expected an int, got {iteration!r}")
+        if not 0 <= iteration < rows:
+            raise ValueError(f"iteration: expected 0..{rows - 1} (round {round_}), got {iteration}")
         if iteration >= rows - 1:
             return done + r["loop_evaluations"]
         scale = {
@@ -1645,7 +1655,9 @@ def tune_report(result: TuneResult, problem: TuneProblem) -> str:
     ]
     kinds = [k for k in result.limits if k in PEAK_KEYS]
     head = "| camera | objective before | after | final error before (px) | after |"
-    head += "".join(f" {_PEAK_LABELS[k]} before | after |" for k in kinds)
+    head += "".join(
+        f" max {_LIMIT_TEXT[k][0]} ({_LIMIT_TEXT[k][1]}) before | after |" for k in kinds
+    )
     out += [head, "|" + "---|" * (head.count("|") - 1)]
     for cb, ca_ in zip(result.before["per_camera"], result.after["per_camera"], strict=True):
         cam = ", ".join(f"{k} {v:g}" for k, v in cb["camera"].items() if k != "q0")
@@ -1672,9 +1684,8 @@ def tune_report(result: TuneResult, problem: TuneProblem) -> str:
 def _limit_text(kind: str, bounds) -> str:
     """``tau ≤ [200, 200] N m``: a limit as ``tune.md`` states it."""
     values = ", ".join(f"{v:g}" for v in bounds)
-    what = {"tau": "\\|τ_i\\|", "dq": "\\|dq_i\\|", "u": "\\|u\\|", "err_final": "final error"}
-    unit = {"tau": "N m", "dq": "rad/s", "u": "m/s", "err_final": "px"}
-    return f"{what[kind]} ≤ {values if len(bounds) == 1 else '[' + values + ']'} {unit[kind]}"
+    what, unit = _LIMIT_TEXT[kind]
+    return f"{what} ≤ {values if len(bounds) == 1 else '[' + values + ']'} {unit}"
 
 
 def _num(v) -> str:
