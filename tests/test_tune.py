@@ -623,3 +623,35 @@ def test_compiled_jacobian_is_the_forward_derivative_in_the_gains():
     for j in range(fn.n_out()):  # the data's blocks are structurally zero
         for i in range(1, fn.n_in()):
             assert ours[j * fn.n_in() + i].nnz() == 0
+
+
+@pytest.mark.parametrize(
+    "limits, warned", [({"tau": [200.0]}, True), ({"err_final": [1.0]}, False)]
+)
+def test_command_line_warns_when_the_tuned_gains_settle_far_worse(
+    tmp_path, capsys, monkeypatch, limits, warned
+):
+    # The paper's dynamic case tuned for the torque alone ends about 2.7 px off
+    # where its given gains end 0.002 px off (6 s, too long to tune here): the
+    # command's report of such a result, from what the tuning returns.
+    import importlib
+    from types import SimpleNamespace
+
+    module = importlib.import_module("visctrl.tune")
+
+    def tuned(problem, options, out, **kwargs):
+        return SimpleNamespace(
+            status="Solve_Succeeded", iterations=1, feasible=True, success=True, limits=limits,
+            before={"objective": 1.0, "per_camera": [{"err_final": 0.002}]},
+            after={"objective": 2.0, "per_camera": [{"err_final": 2.7}], "peaks": {}},
+        )  # fmt: skip
+
+    monkeypatch.setattr(module, "write_tune", tuned)
+    f = scenario_file(tmp_path, SHORT + '[robot]\nmodel = "dynamic"\n')
+    assert main(["tune", str(f), "--out", str(tmp_path / "o")]) == 0
+    err = capsys.readouterr().err
+    expected = (
+        "visctrl: warning: the tuned gains end 2.7 px off at their worst camera (the given "
+        "ones 0.002 px); --err-final PX requires them to settle"
+    )
+    assert (expected in err) is warned

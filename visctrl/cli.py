@@ -632,6 +632,15 @@ def _tune(args, start: float) -> int:
         result = write_tune(problem, options, work, figures=not args.no_figures, progress=report)
     after = result.after
     worst = max(c.get("err_final", float("inf")) for c in after["per_camera"])
+    given = max(c.get("err_final", float("inf")) for c in result.before["per_camera"])
+    if "err_final" not in result.limits and worst > 10 * given:
+        # An integral objective under a peak limit can trade the end of the
+        # run for its start; only --err-final asks the loop to settle.
+        warnings.warn(
+            f"the tuned gains end {worst:.3g} px off at their worst camera (the given ones "
+            f"{given:.3g} px); --err-final PX requires them to settle",
+            stacklevel=1,
+        )
     figures = [f"objective {result.before['objective']:.4g} -> {after['objective']:.4g}"]
     figures += [f"{PEAK_KEYS[k]} {max(v):.4g}" for k, v in after["peaks"].items() if k in PEAK_KEYS]
     figures.append(f"worst final error {worst:.3g} px")
