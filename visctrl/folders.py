@@ -11,6 +11,7 @@ refused unless the command is told to overwrite it; it is then replaced whole.
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 import shutil
@@ -23,6 +24,7 @@ __all__ = [
     "OutputError",
     "ResultFolder",
     "STATUS_FILE",
+    "interrupt_handlers",
     "interrupt_signals",
     "is_interrupt",
     "raises_interrupt",
@@ -69,6 +71,36 @@ def interrupt_signals() -> list[int]:
     if threading.current_thread() is not threading.main_thread():
         return []
     return [s for s in (signal.SIGINT, signal.SIGTERM) if raises_interrupt(signal.getsignal(s))]
+
+
+@contextlib.contextmanager
+def interrupt_handlers(handler):
+    """Within the block, :func:`interrupt_signals` call ``handler(signum, frame, previous)``.
+
+    ``previous`` is the handler it replaced (calling it raises the interrupt
+    as it would have been raised); every one is put back at the end.
+
+    Examples
+    --------
+    >>> import os, signal
+    >>> previous = signal.signal(signal.SIGINT, signal.default_int_handler)
+    >>> seen = []
+    >>> with interrupt_handlers(lambda s, f, old: seen.append(old)):
+    ...     os.kill(os.getpid(), signal.SIGINT)
+    >>> seen == [signal.default_int_handler]
+    True
+    >>> _ = signal.signal(signal.SIGINT, previous)
+    """
+    previous = {}
+    try:
+        for s in interrupt_signals():
+            # Known before the handler is in place, for a signal on the way.
+            previous[s] = signal.getsignal(s)
+            signal.signal(s, lambda signum, frame: handler(signum, frame, previous[signum]))
+        yield
+    finally:
+        for s, old in previous.items():
+            signal.signal(s, old)
 
 
 def is_interrupt(err: BaseException | None) -> bool:

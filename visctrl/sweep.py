@@ -14,7 +14,6 @@ import contextlib
 import csv
 import json
 import math
-import signal
 import sys
 import time as _time
 from collections.abc import Callable, Iterable, Iterator, Mapping, Sequence
@@ -23,7 +22,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .folders import interrupt_signals
+from .folders import interrupt_handlers
 from .kinematics import SINGULARITY_TOL, kinematics_functions, reach_annulus
 from .registry import law_names
 from .scenario import REACH_MARGIN, Scenario, ScenarioError
@@ -452,15 +451,11 @@ class _Tally:
 def _uninterrupted():
     """Hold an interrupt (Ctrl-C, ``SIGTERM`` under the command line) back until the block ends."""
     caught = []
-    old = {s: signal.signal(s, lambda s_, f_: caught.append((s_, f_))) for s in interrupt_signals()}
-    try:
+    with interrupt_handlers(lambda s, frame, old: caught.append((s, frame, old))):
         yield
-    finally:
-        for s, handler in old.items():
-            signal.signal(s, handler)
     if caught:
-        s, frame = caught[0]
-        old[s](s, frame)  # raises, as it would have
+        s, frame, old = caught[0]
+        old(s, frame)  # raises, as it would have
 
 
 class _Progress:

@@ -28,7 +28,6 @@ and without whole-pixel rounding, which has no derivative; the check rounds.
 from __future__ import annotations
 
 import math
-import signal
 import time as _time
 import warnings
 from collections.abc import Callable, Mapping, Sequence
@@ -40,7 +39,7 @@ import numpy as np
 from . import jit
 from .batch import compiled_for, run_batch, scenario_vectors
 from .compiled import _STEP_MARGIN, REFINE, RK4_STABILITY, CompiledLoop
-from .folders import interrupt_signals, is_interrupt
+from .folders import interrupt_handlers, is_interrupt
 from .loops import frame_substeps
 from .metrics import JOINT_PEAK
 from .sampled import camera_inputs
@@ -1193,19 +1192,17 @@ class GainTuner:
         # Each iteration's time is counted from where the round's wall time is.
         t0 = _time.perf_counter()
         cb.clock = (before_s, t0)
+
         # Where an interrupt lands inside IPOPT decides how CasADi reports it
         # (a user-requested stop, an exception, or the interrupt itself), so
         # the handler itself notes it.
-        previous = {}
-
-        def noted(signum, frame):
+        def noted(signum, frame, previous):
             cb.interrupted = True
-            previous[signum](signum, frame)  # raises KeyboardInterrupt
+            previous(signum, frame)  # raises KeyboardInterrupt
 
         try:
-            for s in interrupt_signals():
-                previous[s] = signal.signal(s, noted)
-            sol, stats = solver(**bounds), solver.stats()
+            with interrupt_handlers(noted):
+                sol, stats = solver(**bounds), solver.stats()
         except KeyboardInterrupt:
             # Raised by CasADi's own check between iterations: IPOPT's point
             # is then the last one the callback saw.
@@ -1213,9 +1210,6 @@ class GainTuner:
             seen = [h["gains"] for h in history if h["round"] == round_]
             last = seen[-1] if seen else (self.g0 if x_start is None else x_start)
             sol, stats = {"x": np.append(np.log(last), 0.0)}, {}
-        finally:
-            for s, handler in previous.items():
-                signal.signal(s, handler)
         return solver, bounds, (sol, stats, _time.perf_counter() - t0), cb
 
     def evaluations_to(self, result: TuneResult, round_: int, iteration: int) -> int:
