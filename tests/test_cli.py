@@ -212,7 +212,7 @@ def test_theta_with_a_space_is_read_as_a_range(tmp_path, run_cli, monkeypatch):
         n = len(seen["thetas"])
         return {
             "runs": n, "converged": n, "unconverged": 0, "failed": 0, "complete": True,
-            "tol_px": kw["tol"], "by_law": {},
+            "tol_px": kw["tol"], "by_law": {}, "wall_s": 0.0,
         }  # fmt: skip
 
     monkeypatch.setattr(visctrl.sweep, "run_sweep", fake_sweep)
@@ -249,11 +249,18 @@ def test_overwrite_replaces_the_whole_folder(tmp_path, run_cli):
     f = tmp_path / "s.toml"
     f.write_text(SHORT)
     out = tmp_path / "o"
-    out.mkdir()
-    (out / "tracking_errors.png").write_text("stale")
+    assert run_cli("simulate", f, "--out", out).returncode == 0
+    assert (out / "tracking_errors.png").exists()
     assert run_cli("simulate", f, "--out", out, "--no-figures", "--overwrite").returncode == 0
     assert not (out / "tracking_errors.png").exists()
     assert json.loads((out / "status.json").read_text())["complete"] is True
+    # A folder of anything else is not replaced: one line, exit 1, its files kept.
+    mine = tmp_path / "mine"
+    mine.mkdir()
+    (mine / "notes.txt").write_text("keep")
+    proc = run_cli("simulate", f, "--out", mine, "--no-figures", "--overwrite")
+    assert proc.returncode == 1 and "is not a result folder" in proc.stderr
+    assert (mine / "notes.txt").read_text() == "keep"
 
 
 def test_interrupt_and_internal_errors_are_told_as_such(tmp_path, run_cli, monkeypatch):
@@ -283,7 +290,12 @@ def test_interrupt_and_internal_errors_are_told_as_such(tmp_path, run_cli, monke
 def test_cache_command(tmp_path, run_cli, monkeypatch):
     monkeypatch.setenv("VISCTRL_CACHE_DIR", str(tmp_path / "new"))
     assert run_cli("cache", "clear").returncode == 0  # nothing there yet
-    assert run_cli("cache", "path").stdout.strip() == str(tmp_path / "new")
+    # Asking where it is does not make it.
+    assert run_cli("cache", "path").stdout.strip() == f"{tmp_path / 'new'} (not made yet)"
+    assert not (tmp_path / "new").exists()
+    monkeypatch.setenv("VISCTRL_CACHE_DIR", str(tmp_path / "no" / "such" / "place"))
+    assert run_cli("cache", "clear").returncode == 0  # nor do its parents need to exist
+    assert not (tmp_path / "no").exists()
     monkeypatch.setenv("VISCTRL_CACHE_DIR", str(tmp_path / "jit"))
     (tmp_path / "jit").mkdir(mode=0o700)
     (tmp_path / "jit" / "chunk-x.so").write_text("")
@@ -357,3 +369,19 @@ def test_sigterm_becomes_an_interrupt_only_where_it_would_kill(monkeypatch, befo
     finally:
         signal.signal(signal.SIGTERM, previous)
     assert raises_interrupt(seen[0]) is (before == "default")
+
+
+def test_an_error_line_escapes_control_characters_and_is_cut_short(tmp_path, run_cli):
+    # A file's keys and values reach the message: no escape sequence reaches
+    # the terminal, and a huge value is not echoed whole.
+    f = tmp_path / "s.toml"
+    f.write_text(SHORT + '["came\\u001b[31mra"]\nx = 1\n')
+    proc = run_cli("simulate", f, "--out", tmp_path / "a")
+    assert proc.returncode == 1 and "\x1b" not in proc.stderr
+    assert "came\\x1b[31mra: unknown section" in proc.stderr
+    g = tmp_path / "t.toml"
+    g.write_text(SHORT + '[camera]\ntheta_deg = "' + "a" * 100_000 + '"\n')
+    proc = run_cli("simulate", g, "--out", tmp_path / "b")
+    line = proc.stderr.strip()
+    assert proc.returncode == 1 and "\n" not in line and len(line) < 600
+    assert line.startswith("visctrl: error: camera.theta_deg: expected a number")

@@ -39,6 +39,7 @@ def test_compare_writes_every_combination(tmp_path, model):
         assert by["transpose-jacobian"]["u_peak"] == "" and by["transpose-jacobian"]["tau_peak"]
     md = (out / "comparison.md").read_text()
     assert md.count("\n| ") == len(rows) + 1
+    assert "Incomplete" not in md
     for name in (
         "comparison_response.png",
         "comparison_screen_tracking.png",
@@ -79,3 +80,29 @@ def test_settling_time():
     assert settling_time(t, np.array([3.0, 0.5, 2.0, 0.5, 0.1]), 1.0) == 3.0
     assert settling_time(t, np.array([3.0, 0.5, 2.0, 0.5, 1.5]), 1.0) is None
     assert settling_time(t, np.zeros(5), 1.0) == 0.0
+
+
+def test_an_interrupted_comparison_says_its_table_is_partial(tmp_path, monkeypatch):
+    import json
+
+    import visctrl.compare as cmp
+    from visctrl.scenario import load_scenario
+
+    calls, real = [], cmp._run
+
+    def third_interrupted(combo, backend):
+        calls.append(combo)
+        if len(calls) == 3:
+            raise KeyboardInterrupt
+        return real(combo, backend)
+
+    monkeypatch.setattr(cmp, "_run", third_interrupted)
+    f = tmp_path / "s.toml"
+    f.write_text(SHORT.replace("1.0", "0.1"))
+    out = tmp_path / "cmp"
+    assert main(["compare", str(f), "--out", str(out), "--no-figures"]) == 130
+    total = len(cmp.combinations(load_scenario(f)))
+    md = (out / "comparison.md").read_text()
+    assert f"**Incomplete: 2 of {total} combinations finished**" in md
+    assert len(_rows(out / "comparison.csv")) == 2
+    assert json.loads((out / "status.json").read_text())["complete"] is False

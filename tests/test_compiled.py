@@ -224,6 +224,23 @@ def test_batch_with_raw_vectors():
         scenario_vectors(c, sc.replace(identifier={"form": "double-integral"}))
 
 
+def test_batch_of_a_hand_compiled_loop_refuses_scenarios_of_other_equations():
+    # visctrl.compile knows the loop, not the scenario: a scenario whose arm or
+    # path is another would otherwise run with this loop's equations.
+    sc = vc.Scenario.paper().replace(simulation={"duration": 0.05})
+    c = vc.compile(vc.kinematic_loop(sc), jit=False)
+    items = [
+        {"camera": {"theta_deg": 40.0}},
+        {"arm": {"link_lengths": (0.4, 0.3)}},
+        {"reference": {"shape": "lemniscate"}},
+    ]
+    same, arm, shape = run_batch(c, items, base=sc, keep_signals=True)
+    alone = vc.simulate(sc.replace(**items[0]), backend="compiled")
+    np.testing.assert_allclose(same.signals["xs[0]"], alone.signals["xs[0]"], atol=1e-12)
+    assert "its camera, arm are defined otherwise" in arm.error
+    assert "its reference is defined otherwise" in shape.error
+
+
 def test_falls_back_to_the_virtual_machine_without_a_compiler(monkeypatch):
     import visctrl.compiled as comp
 

@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import json
+import os
+from pathlib import Path
 
 import pytest
 
@@ -25,13 +27,51 @@ def test_a_new_folder_is_written_aside_and_marked_complete(tmp_path):
 
 def test_a_folder_with_results_is_refused_unless_overwritten(tmp_path):
     out = tmp_path / "res"
-    out.mkdir()
-    (out / "old.png").write_text("stale")
+    with ResultFolder(out) as work:
+        (work / "old.png").write_text("stale")
     with pytest.raises(OutputError, match=r"^--out: .*already holds results.*--overwrite"):
         ResultFolder(out)
     with ResultFolder(out, overwrite=True) as work:
         (work / "new.csv").write_text("x")
     assert sorted(p.name for p in out.iterdir()) == ["new.csv", STATUS_FILE]
+
+
+def test_overwrite_replaces_only_a_result_folder(tmp_path):
+    # A folder of something else (no status.json) is never deleted.
+    out = tmp_path / "thesis"
+    out.mkdir()
+    (out / "chapter1.tex").write_text("precious")
+    with pytest.raises(OutputError, match=r"^--out: .*no status.json, so it is not a result"):
+        ResultFolder(out, overwrite=True)
+    assert (out / "chapter1.tex").read_text() == "precious"
+
+
+def test_the_current_folder_and_its_parents_are_refused_before_any_work(tmp_path, monkeypatch):
+    inner = tmp_path / "a" / "b"
+    inner.mkdir(parents=True)
+    with ResultFolder(inner) as work:  # a result folder, so only the place is wrong
+        (work / "x.csv").write_text("x")
+    monkeypatch.chdir(inner)
+    for out in (".", "", str(inner), "..", str(tmp_path)):
+        with pytest.raises(OutputError, match=r"^--out: "):
+            ResultFolder(out, overwrite=True)
+    assert not [p for p in tmp_path.rglob("*partial*")]
+
+
+def test_a_failed_move_says_where_the_results_are(tmp_path, monkeypatch):
+    out = tmp_path / "res"
+    folder = ResultFolder(out)
+    real = os.replace
+
+    def refuse(src, dst):
+        if Path(dst) == out:
+            raise OSError(16, "Device or resource busy")
+        return real(src, dst)
+
+    monkeypatch.setattr(os, "replace", refuse)
+    with pytest.raises(OutputError, match=r"^--out: cannot move the results into .*they are in "):
+        folder.finish(True)
+    assert (folder.work / STATUS_FILE).is_file()
 
 
 def test_an_unwritable_place_is_found_before_any_work(tmp_path):

@@ -174,6 +174,10 @@ def test_plain_subsystem_is_refused_by_name():
     )
     with pytest.raises(TypeError, match=r"^[^\n]*'plain_lpf'[^\n]*cannot be fused$"):
         vc.fuse(wide)
+    # A loop nested in an interconnect is said to be one, not "not a block".
+    nested = ct.interconnect([loop], inplist=list(loop.input_labels), outlist=["xs[0]"])
+    with pytest.raises(TypeError, match=r"'kinematic_loop' of .* are interconnects; only one"):
+        vc.fuse(nested)
     # simulate_loop still runs it, on the interconnect, with DOP853.
     assert vc.auto_method(wide, 1e-3) == "DOP853"
 

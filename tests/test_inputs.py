@@ -462,3 +462,69 @@ def test_segments_are_linear():
 
 def test_segments_of_a_single_time():
     assert simulate_module._segments(np.array([0.0]), [0.0]) == []
+
+
+_SHORT_T = np.linspace(0.0, 0.01, 11)
+
+
+@pytest.mark.parametrize(
+    "call, error, match",
+    [
+        # The factories name the argument given the wrong thing (swapped, say).
+        (
+            lambda: vc.camera(vc.ArmSpec(), vc.CameraSpec()),
+            TypeError,
+            r"^spec: expected a CameraSpec",
+        ),
+        (lambda: vc.pi_controller("fast"), TypeError, r"^spec: expected a ControllerSpec"),
+        (lambda: vc.joint_pd(vc.ArmSpec()), TypeError, r"^robot: expected a RobotSpec"),
+        (lambda: vc.reference(None, vc.ArmSpec()), TypeError, r"^camera: expected a CameraSpec"),
+        (lambda: vc.estimator("rls"), TypeError, r"^spec: expected an IdentifierSpec"),
+        (lambda: vc.algebraic_identifier(z_ref=(1, 2, 3)), ScenarioError, r"^z_ref: expected 2"),
+        (lambda: vc.kinematic_loop("paper"), ScenarioError, r"^paper: no such scenario file"),
+        (
+            lambda: vc.initial_state(vc.kinematic_loop(), [1, 2]),
+            TypeError,
+            r"^x0: expected a mapping",
+        ),
+        (lambda: vc.initial_state(vc.kinematic_loop(), {"arm": "abc"}), TypeError, r"^x0: 'arm'"),
+        # A compiled run's vectors and a simulation's settings are checked first.
+        (lambda: _compiled().run(_SHORT_T, p=np.zeros(3)), ValueError, r"^p: expected \d+ values"),
+        (
+            lambda: _compiled().run(_SHORT_T, x0=[math.nan] * 11),
+            ValueError,
+            r"^x0: expected finite",
+        ),
+        (
+            lambda: _compiled().run(_SHORT_T, inputs=np.zeros((2, 3))),
+            ValueError,
+            r"^inputs: expected shape",
+        ),
+        (lambda: _compiled().run(_SHORT_T[None]), ValueError, r"^time: expected a 1-D array"),
+        (
+            lambda: vc.simulate_loop(vc.kinematic_loop(), _SHORT_T, method="foo"),
+            ValueError,
+            r"^method:",
+        ),
+        (lambda: vc.simulate_loop(vc.kinematic_loop(), _SHORT_T, rtol=-1), ValueError, r"^rtol:"),
+        (
+            lambda: vc.simulate_loop(vc.kinematic_loop(), _SHORT_T[::-1]),
+            ValueError,
+            r"^time: expected increasing",
+        ),
+        (
+            lambda: vc.simulate_loop(vc.kinematic_loop(), _SHORT_T, x0=[0.0]),
+            ValueError,
+            r"^x0: expected 11",
+        ),
+    ],
+)
+def test_bad_arguments_to_the_library_name_themselves(call, error, match):
+    with pytest.raises(error, match=match):
+        call()
+
+
+def _compiled():
+    from visctrl.batch import compiled_for
+
+    return compiled_for(Scenario.paper().replace(simulation={"duration": 0.01}))

@@ -531,6 +531,7 @@ BAD_SPECS = [
     (SimulationSpec, {"dt": 0.0}, r"simulation\.dt"),
     (SimulationSpec, {"atol": -1e-9}, r"simulation\.atol"),
     (SimulationSpec, {"duration": float("nan")}, r"simulation\.duration"),
+    (SimulationSpec, {"duration": 1.7e308}, r"simulation\.dt"),  # duration / dt overflows
     (ArmSpec, {"link_lengths": {0.3, 0.21}}, r"arm\.link_lengths"),
     (ArmSpec, {"q0": {1.0: 2.0, 0.5: 1.0}}, r"arm\.q0"),
     (ArmSpec, {"link_lengths": np.ones((2, 2))}, r"arm\.link_lengths"),
@@ -627,3 +628,20 @@ def test_limits_are_checked(kwargs):
 def test_limits_name_how_to_raise_them():
     with pytest.raises(ScenarioError, match=r"max_steps.*VISCTRL_LIMITS"):
         SimulationSpec(duration=1e9)
+
+
+def test_replace_refuses_what_a_file_refuses_and_drops_what_a_switch_leaves():
+    s = Scenario.paper()
+    # The task frame's center and radius are metres, not pixels.
+    with pytest.raises(ScenarioError, match=r"^reference\.center: required when frame = 'screen'"):
+        s.replace(reference={"frame": "screen"})
+    with pytest.raises(ScenarioError, match=r"^camera\.alpha: give either the physical"):
+        s.replace(camera={"alpha": -400.0, "scale": 75000.0})
+    with pytest.raises(ScenarioError, match=r"^camera\.beta: give beta together with alpha"):
+        s.replace(camera={"beta": (1.0, 2.0)})
+    deep = s.replace(camera={"depth": 2.0})
+    direct = deep.replace(camera={"alpha": -400.0})  # the physical parameters go
+    assert direct.camera.alpha_value == -400.0 and direct.camera.depth == 1.5
+    assert direct.replace(camera={"beta": (1.0, 2.0)}).camera.beta == (1.0, 2.0)
+    back = direct.replace(camera={"depth": 2.0})  # and alpha, beta the other way
+    assert back.camera.alpha is None and back.camera == deep.camera

@@ -227,6 +227,11 @@ def test_sigterm_stops_a_sweep_as_ctrl_c_does_after_the_chunk_it_was_writing(
         (["--random", "11", "--max-runs", "10"], "--random"),
         (["--theta=0:10:1", "--max-runs", "0"], "--max-runs"),
         (["--random", "2", "--worker-timeout", "0"], "--worker-timeout"),
+        # Options that mean something only beside another are not ignored.
+        (["--theta=0:10:5", "--seed", "7"], "--seed: applies only with --random"),
+        (["--theta=0:10:5", "--scale-range", "1:2"], "--scale-range: applies only with --random"),
+        (["--random", "2", "--connect-timeout", "3"], "--connect-timeout: applies only with"),
+        (["--random", "2", "--law", "algebraic-pi,algebraic-pi"], "'algebraic-pi' named twice"),
     ],
 )
 def test_grids_too_large_are_refused_at_once(tmp_path, capsys, args, key):
@@ -244,6 +249,7 @@ def test_bad_scheduler_writes_nothing(tmp_path, capsys):
     out = tmp_path / "o"
     out.mkdir()
     (out / "runs.csv").write_text("earlier results\n")
+    (out / "status.json").write_text('{"complete": true}\n')  # a result folder
     args = ["sweep", str(f), "--out", str(out), "--random", "2", "--overwrite"]
     code = main([*args, "--scheduler", "tcp://127.0.0.1:1", "--connect-timeout", "0.5"])
     assert code == 1

@@ -105,6 +105,35 @@ def test_an_unknown_parameter_name_is_an_error():
     ct.input_output_response(wide, T, 0, vc.initial_state(wide), params={"k1_0": 5.0})
 
 
+def test_an_unknown_name_is_an_error_on_an_interconnect_wired_by_hand():
+    sc = vc.Scenario.paper().replace(simulation={"duration": 0.01})
+    T = sc.simulation.time
+    loop = vc.kinematic_loop(sc)
+    names = ["xs[0]", "xs[1]"]
+    by_hand = ct.interconnect(loop.syslist, inplist=[], outlist=names, check_unused=False)
+    x0 = vc.initial_state(by_hand)
+    base = ct.input_output_response(by_hand, T, 0, x0)
+    fast = ct.input_output_response(by_hand, T, 0, x0, params={"k1_0": 40.0})
+    assert np.abs(fast.outputs[0] - base.outputs[0]).max() > 1e-3
+    with pytest.raises(ValueError, match=r"'k1_O' is not a parameter of any system of 'sys\["):
+        ct.input_output_response(by_hand, T, 0, x0, params={"k1_O": 40.0})
+    with pytest.raises(ValueError, match=r"not qualified by system: 'k1_0'"):
+        ct.input_output_response(by_hand, T, 0, x0, params={"controller.k1_0": 40.0})
+    # A linear system of the user's reads no names: still checked.
+    lpf = ct.ss(-1.0, 1.0, 1.0, 0, inputs=["xs[0]"], outputs=["xf"], name="lpf")
+    wide = ct.interconnect([loop, lpf], inplist=["noise[0]"], outlist=["xf"], check_unused=False)
+    with pytest.raises(ValueError, match=r"'k1_O' is not a parameter of any system of"):
+        ct.input_output_response(wide, T, 0, vc.initial_state(wide), params={"k1_O": 5.0})
+    # A nonlinear one's function may read any name, as python-control allows.
+    gain = ct.nlsys(
+        None, lambda t, x, u, params: params.get("g", 1.0) * u, inputs=["xs[0]"],
+        outputs=["xg"], name="gain",
+    )  # fmt: skip
+    mixed = ct.interconnect([loop, gain], inplist=["noise[0]"], outlist=["xg"], check_unused=False)
+    out = ct.input_output_response(mixed, T, 0, vc.initial_state(mixed), params={"g": 2.0})
+    assert_allclose(out.outputs, 2.0 * base.outputs[0], rtol=1e-9)
+
+
 def test_a_block_built_with_an_unknown_parameter_is_refused():
     with pytest.raises(ValueError, match=r"'k1_9' is not a parameter of 'controller'"):
         vc.block_of(vc.pi_controller()).iosys(params={"k1_9": 5.0})

@@ -4,7 +4,9 @@ The rollouts here are short (a fraction of a second, a few cameras) and run in
 CasADi's virtual machine; the paper's full case is ``benchmarks/bench_tune.py``.
 """
 
+import importlib
 import json
+import re
 import tomllib
 
 import numpy as np
@@ -492,6 +494,17 @@ def test_command_line_writes_the_results(tmp_path, capsys):
     assert data["success"] and data["feasible"]
     assert {"ipopt", "grid", "nelder-mead"} <= set(data["baselines"])
     assert len(data["after"]["per_camera"]) == 2
+    # Every table of tune.md renders: its rows have the header's cells
+    # (a limit's label such as \|u\| holds escaped pipes).
+    lines = (out / "tune.md").read_text().splitlines()
+    cells = [len(re.split(r"(?<!\\)\|", x)) if x.startswith("|") else 0 for x in lines]
+    tables = [i for i, x in enumerate(lines) if x.startswith("|---")]
+    assert len(tables) >= 3 and any("\\|u\\|" in lines[i - 1] for i in tables)
+    for i in tables:
+        k = i + 1
+        while k < len(lines) and cells[k]:
+            assert cells[k] == cells[i] == cells[i - 1], lines[k]
+            k += 1
     tuned = vc.load_scenario(out / "tuned.toml")
     assert tuned.controller.k1 == pytest.approx((data["gains"]["k1_0"], data["gains"]["k1_1"]))
     assert tuned.controller.k0 == pytest.approx((data["gains"]["k0_0"], data["gains"]["k0_1"]))
@@ -511,6 +524,7 @@ def test_command_line_writes_the_results(tmp_path, capsys):
         (["--tau-max", "200"], "--tau-max: needs robot.model = 'dynamic'"),
         (["--max-iter", "0"], "--max-iter: expected an integer >= 1, got 0"),
         (["--theta=10:0:5"], "--theta: need STOP >= START"),
+        (["--seed", "3"], "--seed: applies only with --random"),
     ],
 )
 def test_command_line_errors_are_one_line(tmp_path, capsys, extra, match):
@@ -547,7 +561,7 @@ def test_command_line_says_when_nothing_but_the_bounds_held_the_gains(tmp_path, 
     assert main(["tune", str(f), "--out", str(out), "--no-baselines", "--no-figures"]) == 1
     err = capsys.readouterr().err.splitlines()[-1]
     assert "tune: IPOPT did not converge (Invalid_Number_Detected)" in err
-    assert "with no --tau-max, --speed-max or --command-max and no --effort" in err
+    assert "with no torque, speed or command limit and no --effort" in err
     data = json.loads((out / "tune.json").read_text())
     # The gains grew before it stopped, and the best point found is written.
     assert data["gains"]["k1_0"] > 2 * data["start"]["k1_0"]
@@ -655,3 +669,29 @@ def test_command_line_warns_when_the_tuned_gains_settle_far_worse(
         "ones 0.002 px); --err-final PX requires them to settle"
     )
     assert (expected in err) is warned
+
+
+@pytest.mark.parametrize(
+    "extra, limits",
+    [
+        ([], {"tau": 200.0}),
+        (["--err-final", "0.05"], {"tau": 200.0, "err_final": 0.05}),
+        (["--tau-max", "150", "--err-final", "0.05"], {"tau": 150.0, "err_final": 0.05}),
+        (["--tau-max", "none", "--err-final", "0.05"], {"err_final": 0.05}),
+    ],
+)
+def test_command_line_keeps_the_default_torque_limit_beside_other_limits(
+    tmp_path, monkeypatch, extra, limits
+):
+    tune_module = importlib.import_module("visctrl.tune")
+    asked = {}
+
+    def record(problem, *args, **kwargs):
+        asked.update({k: float(v[0]) for k, v in problem.limit_vectors().items()})
+        raise KeyboardInterrupt  # stop before any work
+
+    monkeypatch.setattr(tune_module, "write_tune", record)
+    f = tmp_path / "d.toml"
+    f.write_text(tune_module.scenario_toml(DYN))
+    main(["tune", str(f), "--out", str(tmp_path / "o"), *extra])
+    assert asked == limits

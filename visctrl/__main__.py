@@ -1,7 +1,22 @@
-"""``python -m visctrl`` runs the command line."""
+"""The ``visctrl`` command (and ``python -m visctrl``)."""
 
+import signal
 import sys
 
-from .cli import main
+from .folders import is_interrupt
 
-sys.exit(main())
+
+def main() -> int:
+    """Run :func:`visctrl.cli.main`; a Ctrl-C while it is imported is told as an interrupt."""
+    try:
+        from .cli import main as run
+    except (KeyboardInterrupt, ImportError) as err:
+        if not is_interrupt(err):
+            raise
+        print("visctrl: interrupted", file=sys.stderr)
+        return 128 + signal.SIGINT
+    return run()
+
+
+if __name__ == "__main__":
+    sys.exit(main())

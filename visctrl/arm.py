@@ -18,7 +18,7 @@ from .kinematics import (
     kinetic_energy,
     manipulability,
 )
-from .scenario import ArmSpec
+from .scenario import ArmSpec, spec_arg
 from .signals import labels
 
 __all__ = ["kinematic_arm", "dynamic_arm", "singularity_check", "arm_initial_state"]
@@ -89,7 +89,7 @@ def kinematic_arm(
     >>> sys.input_labels, sys.output_labels
     (['u[0]', 'u[1]'], ['q[0]', 'q[1]', 'vel[0]', 'vel[1]'])
     """
-    arm = ArmSpec() if arm is None else arm
+    arm = spec_arg(arm, ArmSpec, "arm")
     n = arm.n
     if command not in ("cartesian", "joint"):
         raise ValueError(f"command: expected 'cartesian' or 'joint', got {command!r}")
@@ -144,7 +144,7 @@ def dynamic_arm(
     >>> dynamic_arm().output_labels
     ['q[0]', 'q[1]', 'dq[0]', 'dq[1]', 'vel[0]', 'vel[1]']
     """
-    arm = ArmSpec() if arm is None else arm
+    arm = spec_arg(arm, ArmSpec, "arm")
     n = arm.n
     t, ts, x, tau, p = symbols(2 * n, n, 0)
     q, dq = x[:n], x[n:]

@@ -11,6 +11,7 @@ from itertools import islice
 
 import numpy as np
 
+from .block import block_of
 from .compiled import CompiledLoop, compile
 from .loops import build_loop, frame_substeps, loop_values
 from .metrics import Reductions, metrics_from_values
@@ -20,6 +21,7 @@ from .scenario import Scenario, ScenarioError, limits
 __all__ = ["BatchRun", "compiled_for", "scenario_vectors", "run_batch", "default_threads"]
 
 _CACHE: dict[tuple, CompiledLoop] = {}
+_DEFINITIONS: dict[tuple, dict[str, str]] = {}
 
 
 def default_threads() -> int:
@@ -98,11 +100,33 @@ def scenario_vectors(compiled: CompiledLoop, scenario: Scenario) -> tuple[np.nda
             f"scenario: its blocks {sorted(values)} are not the compiled loop's "
             f"{sorted(compiled.block_names)}"
         )
+    if structure is None:
+        # A loop from visctrl.compile (by hand, or the user's own blocks): its
+        # blocks' definitions must be those the scenario builds, or the run
+        # would take this scenario's numbers into other equations.
+        ours = dict(zip(compiled.block_names, (b.digest for b in compiled.blocks), strict=True))
+        theirs = _definitions(scenario)
+        differ = [n for n in compiled.block_names if ours[n] != theirs[n]]
+        if differ:
+            raise ScenarioError(
+                f"scenario: its {', '.join(differ)} {'is' if len(differ) == 1 else 'are'} "
+                "defined otherwise than the compiled loop's (another arm, path shape, frame, "
+                "law, form or model); compile its own loop, or pass (x0, p) pairs"
+            )
     x0 = np.concatenate([values[n][1] for n in compiled.block_names])
     p = np.concatenate([values[n][0] for n in compiled.block_names])
     if x0.size != compiled.x0.size or p.size != compiled.p0.size:
         raise ScenarioError("scenario: its sizes do not match the compiled loop")
     return x0, p
+
+
+def _definitions(scenario: Scenario) -> dict[str, str]:
+    """Each block's :attr:`~visctrl.block.Block.digest` in ``build_loop(scenario)``, by name."""
+    key = scenario.structure()
+    if key not in _DEFINITIONS:
+        loop = build_loop(scenario)
+        _DEFINITIONS[key] = {s.name: block_of(s).digest for s in loop.syslist}
+    return _DEFINITIONS[key]
 
 
 def _resolve(compiled, item, base, time) -> tuple[Scenario | None, np.ndarray, np.ndarray]:

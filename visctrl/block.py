@@ -14,11 +14,13 @@ from __future__ import annotations
 
 import contextlib
 import difflib
+import hashlib
 import math
 import sys
 import threading
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, replace
+from functools import cached_property
 
 import casadi as ca
 import control as ct
@@ -180,7 +182,30 @@ def _from_interconnect() -> bool:
     return sys._getframe(2).f_code is _INTERCONNECT_UPDATE
 
 
-def check_param_names(params: Mapping, name: str, known: Sequence[str]) -> None:
+def _outermost_update() -> tuple[ct.InterconnectedSystem, Mapping | None] | None:
+    """The outermost interconnect handing out parameters on the stack, and the call's own."""
+    frame, found = sys._getframe(2), None
+    while frame is not None:
+        if frame.f_code is _INTERCONNECT_UPDATE:
+            found = frame
+        frame = frame.f_back
+    return None if found is None else (found.f_locals["self"], found.f_locals["params"])
+
+
+def _only_blocks(system: ct.InterconnectedSystem) -> bool:
+    """Whether every system inside is a visctrl block or linear: none reads unlisted names."""
+    for s in system.syslist:
+        if isinstance(s, ct.InterconnectedSystem):
+            if not _only_blocks(s):
+                return False
+        elif not isinstance(s, (BlockSystem, ct.StateSpace, ct.TransferFunction)):
+            return False
+    return True
+
+
+def check_param_names(
+    params: Mapping, name: str, known: Sequence[str], *, where: str = "a parameter of"
+) -> None:
     """Refuse a parameter name that ``known`` does not have (with the nearest one).
 
     Raises
@@ -190,9 +215,15 @@ def check_param_names(params: Mapping, name: str, known: Sequence[str]) -> None:
     """
     unknown = [k for k in params if k not in known]
     if unknown:
-        near = difflib.get_close_matches(str(unknown[0]), list(known), n=1)
-        hint = f" (did you mean {near[0]!r}?)" if near else ""
-        raise ValueError(f"params: {unknown[0]!r} is not a parameter of {name!r}{hint}")
+        key = str(unknown[0])
+        bare = key.rsplit(".", 1)[-1]
+        if bare != key and bare in known:
+            # CompiledLoop.param_labels qualify names by block; python-control's do not.
+            hint = f" (python-control's names are not qualified by system: {bare!r})"
+        else:
+            near = difflib.get_close_matches(key, list(known), n=1)
+            hint = f" (did you mean {near[0]!r}?)" if near else ""
+        raise ValueError(f"params: {unknown[0]!r} is not {where} {name!r}{hint}")
 
 
 class BlockSystem(ct.NonlinearIOSystem):
@@ -238,11 +269,25 @@ class BlockSystem(ct.NonlinearIOSystem):
     # python-control hands every system the merged parameters of its loop and
     # of the call once per simulation; the vector is taken from them then.
     def _update_params(self, params):
-        if params and not _from_interconnect():
-            check_param_names(params, self.name, self.visctrl_block.params)
+        if params:
+            self._check_param_names(params)
         super()._update_params(params)
         self._pvec = self.visctrl_block.param_vector(self._current_params)
         self._pversion += 1
+
+    def _check_param_names(self, params):
+        top = _outermost_update()
+        if top is None:
+            check_param_names(params, self.name, self.visctrl_block.params)
+            return
+        # Inside an interconnect: the names of the call are checked against
+        # the whole loop's (python-control merges them into its params), unless
+        # a system of the user's own is in it, whose function may read any name.
+        system, given = top
+        if given and _only_blocks(system):
+            check_param_names(
+                given, system.name, tuple(system.params), where="a parameter of any system of"
+            )
 
     def __getstate__(self):
         state = self.__dict__.copy()
@@ -406,6 +451,31 @@ class Block:
             f"{len(self.states)} states{kind}>"
         )
 
+    @cached_property
+    def digest(self) -> str:
+        """A digest of the block's definition: its equations and signal names, not its values.
+
+        Two blocks with the same digest take the same parameter vector and
+        initial state to the same run, so one compiled loop serves both; the
+        numbers its factory bakes into the expressions (an arm's link lengths,
+        say) are part of it, its ``p_values`` and ``x0`` are not.
+
+        Examples
+        --------
+        >>> import visctrl
+        >>> arm = visctrl.ArmSpec()
+        >>> a = block_of(visctrl.kinematic_arm(arm))
+        >>> b = block_of(visctrl.kinematic_arm(visctrl.ArmSpec(link_lengths=(0.4, 0.3))))
+        >>> a.digest == block_of(visctrl.kinematic_arm(arm)).digest, a.digest == b.digest
+        (True, False)
+        """
+        h = hashlib.sha256()
+        names = (self.name, self.dt, self.states, self.inputs, self.outputs, self.params)
+        h.update(repr(names).encode())
+        for fn in (self.output_function, self.dynamics_function):
+            h.update(fn.serialize().encode())
+        return h.hexdigest()
+
     def param_vector(self, params: Mapping[str, float] | None) -> np.ndarray:
         """The parameter vector from ``params`` by name (the block's own values where absent).
 
@@ -496,17 +566,27 @@ def initial_state(sys: ct.InputOutputSystem, x0: Mapping[str, object] | None = N
         else:
             parts.append(np.zeros(s.nstates))
     x = np.concatenate(parts) if parts else np.zeros(0)
-    if not x0:
+    if x0 is None or (isinstance(x0, Mapping) and not x0):
         return x
+    if not isinstance(x0, Mapping):
+        raise TypeError(
+            f"x0: expected a mapping of system names or state labels to values, "
+            f"got {type(x0).__name__}"
+        )
     names = {s.name: k for k, s in enumerate(systems)}
     names.update(getattr(sys, "syslist_index", {}))
     labels = {label: k for k, label in enumerate(sys.state_labels)}
     for key, value in x0.items():
+        try:
+            v = np.asarray(value, dtype=float).reshape(-1)
+        except (TypeError, ValueError):
+            raise TypeError(f"x0: {key!r} must be real numbers, got {value!r}") from None
         if key in labels:
-            x[labels[key]] = float(value)
+            if v.size != 1:
+                raise ValueError(f"x0: {key!r} is one state, got {v.size} values")
+            x[labels[key]] = v[0]
         elif key in names:
             k = names[key]
-            v = np.asarray(value, dtype=float).reshape(-1)
             if v.size != systems[k].nstates:
                 raise ValueError(
                     f"x0: {key!r} has {systems[k].nstates} states, got {v.size} values"

@@ -7,7 +7,7 @@ import control as ct
 
 from .block import Block, symbols
 from .kinematics import forward_kinematics
-from .scenario import ArmSpec, CameraSpec
+from .scenario import ArmSpec, CameraSpec, spec_arg
 from .signals import labels
 
 __all__ = [
@@ -107,8 +107,8 @@ def camera(
     >>> xs.shape
     (2,)
     """
-    spec = CameraSpec() if spec is None else spec
-    arm = ArmSpec() if arm is None else arm
+    spec = spec_arg(spec, CameraSpec, "spec")
+    arm = spec_arg(arm, ArmSpec, "arm")
     n = arm.n
     names = camera_parameter_names(spec)
     t, ts, x, u, p = symbols(0, n + (2 if noise_input else 0), len(names))

@@ -100,16 +100,16 @@ def _parser() -> argparse.ArgumentParser:
         help="camera angles in degrees, STOP included (e.g. --theta -175:180:5)",
     )
     what.add_argument("--random", type=int, metavar="N", help="N random cameras and starts")
-    sw.add_argument("--seed", type=int, default=0, help="random seed (default: 0)")
+    sw.add_argument("--seed", type=int, default=None, help="with --random: seed (default: 0)")
     sw.add_argument(
         "--scale-range",
-        default="50000:100000",
+        default=None,
         metavar="LO:HI",
         help="range of the scale alpha0 in px/m for --random (default: 50000:100000)",
     )
     sw.add_argument(
         "--depth-range",
-        default="1.0:2.0",
+        default=None,
         metavar="LO:HI",
         help="range of the depth in m for --random (default: 1.0:2.0)",
     )
@@ -233,10 +233,10 @@ def _parser() -> argparse.ArgumentParser:
     )
     tn.add_argument(
         "--tau-max",
-        type=float,
+        type=_limit_or_none,
         default=None,
         metavar="NM",
-        help="limit on |tau_i| in N m (default, when no limit is given: 200 on the dynamic arm)",
+        help="limit on |tau_i| in N m (default: 200 on the dynamic arm; 'none': no torque limit)",
     )
     tn.add_argument(
         "--speed-max", type=float, default=None, metavar="RAD_S", help="limit on |dq_i| in rad/s"
@@ -258,7 +258,7 @@ def _parser() -> argparse.ArgumentParser:
         help="camera angles in degrees, STOP included (default: the scenario's camera only)",
     )
     cams.add_argument("--random", type=int, metavar="N", help="N random cameras and starts")
-    tn.add_argument("--seed", type=int, default=0, help="random seed (default: 0)")
+    tn.add_argument("--seed", type=int, default=None, help="with --random: seed (default: 0)")
     tn.add_argument(
         "--worst-case", action="store_true", help="minimise the worst camera instead of the sum"
     )
@@ -381,7 +381,10 @@ def _reproduce(args, start: float) -> int:
         for case, scenario in scenarios.items():
             rows[case] = m = _run_one(scenario, work / case, not args.no_figures)
             # Written after each case, so a later failure keeps what was done.
-            (work / "summary.md").write_text("# Paper §5 reproduced\n\n" + summary_table(rows))
+            left = len(scenarios) - len(rows)
+            note = f"**Incomplete: {len(rows)} of {len(scenarios)} cases finished**\n\n"
+            text = "# Paper §5 reproduced\n\n" + (note if left else "") + summary_table(rows)
+            (work / "summary.md").write_text(text)
             print(f"{case}: {_describe(m)}, {_timing(m, start)} -> {args.out / case}")
     return EXIT_OK
 
@@ -405,6 +408,13 @@ def _sweep(args, start: float) -> int:
     from .folders import ResultFolder
     from .sweep import connect, parse_laws, parse_range, random_cases, run_sweep, theta_cases
 
+    _only_with(args, "--random", "--seed", "--scale-range", "--depth-range")
+    _only_with(args, "--scheduler", "--connect-timeout", "--worker-timeout")
+    args.seed = 0 if args.seed is None else args.seed
+    if args.scale_range is None:
+        args.scale_range = "50000:100000"
+    if args.depth_range is None:
+        args.depth_range = "1.0:2.0"
     base = load_scenario(args.scenario).replace(simulation={"backend": "compiled"})
     if not (math.isfinite(args.tol) and args.tol > 0):
         raise ScenarioError(f"--tol: must be a finite number > 0, got {args.tol}")
@@ -473,7 +483,7 @@ def _sweep(args, start: float) -> int:
         f"{summary['runs']} runs: {summary['converged']} converged "
         f"(final error <= {summary['tol_px']:g} px), {summary['unconverged']} did not"
         f"{_largest_final(summary)}, {summary['failed']} failed; "
-        f"wall {time.perf_counter() - start:.1f} s -> {args.out}"
+        f"wall {time.perf_counter() - start:.1f} s (runs {summary['wall_s']:.2f} s) -> {args.out}"
     )
     return EXIT_PARTIAL if summary["failed"] else EXIT_OK
 
@@ -581,23 +591,27 @@ def _tune(args, start: float) -> int:
         TuneError,
         TuneOptions,
         TuneProblem,
+        default_limits,
         random_cameras,
         theta_cameras,
         write_tune,
     )
 
+    _only_with(args, "--random", "--seed")
+    args.seed = 0 if args.seed is None else args.seed
     base = load_scenario(args.scenario)
     limits = {}
     for kind, option in _LIMIT_OPTIONS.items():
         value = getattr(args, option[2:].replace("-", "_"))
-        if value is not None:
+        if value is not None and value is not _NO_LIMIT:
             if not (value > 0 and value < float("inf")):
                 raise ScenarioError(f"{option}: must be a finite number > 0, got {value}")
             limits[kind] = value
     if args.seed < 0:
         raise ScenarioError(f"--seed: must be >= 0, got {args.seed}")
-    if not limits:
-        limits = None  # the library's default (default_limits)
+    if args.tau_max is None:
+        # The torque default holds beside the other limits; only --tau-max none drops it.
+        limits = {**default_limits(base), **limits}
     cameras = None
     try:
         if args.theta is not None:
@@ -642,7 +656,13 @@ def _tune(args, start: float) -> int:
             stacklevel=1,
         )
     figures = [f"objective {result.before['objective']:.4g} -> {after['objective']:.4g}"]
-    figures += [f"{PEAK_KEYS[k]} {max(v):.4g}" for k, v in after["peaks"].items() if k in PEAK_KEYS]
+    # The given gains' peaks beside the tuned ones: a higher objective is the limits' price.
+    before = result.before.get("peaks", {})
+    figures += [
+        f"{PEAK_KEYS[k]} {max(before[k]):.4g} -> {max(v):.4g}" if k in before
+        else f"{PEAK_KEYS[k]} {max(v):.4g}"
+        for k, v in after["peaks"].items() if k in PEAK_KEYS
+    ]  # fmt: skip
     figures.append(f"worst final error {worst:.3g} px")
     print(
         f"{result.status} after {result.iterations} iterations: {', '.join(figures)}; "
@@ -660,10 +680,24 @@ def _tune(args, start: float) -> int:
             # The rollout's derivatives overflowed: with nothing but the
             # bounds to stop them, the gains grew until the rollout left its
             # integrator's stability region.
-            hint = " (with no --tau-max, --speed-max or --command-max and no --effort, the "
-            hint += "objective falls as the gains grow until the rollout is unstable: give one)"
+            hint = " (with no torque, speed or command limit and no --effort, the objective "
+            hint += "falls as the gains grow until the rollout is unstable: give one)"
         raise ScenarioError(f"tune: IPOPT did not converge ({result.status}){hint}; {best}")
     return EXIT_OK
+
+
+#: ``--tau-max none``: no torque limit, not the default one.
+_NO_LIMIT = "none"
+
+
+def _limit_or_none(text: str):
+    """A limit's value, or ``none`` (the option's default limit dropped)."""
+    if text.strip().lower() == _NO_LIMIT:
+        return _NO_LIMIT
+    try:
+        return float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number or 'none', got {text!r}") from None
 
 
 #: The option that sets each limit of a tuning.
@@ -693,12 +727,18 @@ def _tune_option_names(message: str) -> str:
 
 
 def _cache(args, start: float) -> int:
-    from .jit import cache_dir, clear_cache
+    from .jit import CacheError, cache_dir, clear_cache
 
     if args.action == "clear":
         print(f"removed {clear_cache()} file(s) from the cache")
-    else:
-        print(cache_dir(create=True))
+        return EXIT_OK
+    try:
+        print(cache_dir(create=False))
+    except CacheError as err:
+        if "does not exist" not in str(err):
+            raise
+        # Asking where it is does not make it; the first compiled run does.
+        print(f"{str(err).split(': ')[0].removeprefix('JIT cache ')} (not made yet)")
     return EXIT_OK
 
 
@@ -758,21 +798,32 @@ def _terminate_as_interrupt():
 def main(argv: list[str] | None = None) -> int:
     """Entry point of the ``visctrl`` command; returns the exit status."""
     start = time.perf_counter()
-    argv = _join_ranges(list(sys.argv[1:] if argv is None else argv))
     try:
-        args = _parser().parse_args(argv)
-    except SystemExit as exit_:  # --help, --version, usage errors
-        return int(exit_.code or 0)
-    with _one_line_warnings(), _terminate_as_interrupt():
-        return _dispatch(args, start)
+        argv = _join_ranges(list(sys.argv[1:] if argv is None else argv))
+        try:
+            args = _parser().parse_args(argv)
+        except SystemExit as exit_:  # --help, --version, usage errors
+            return int(exit_.code or 0)
+        with _one_line_warnings(), _terminate_as_interrupt():
+            return _dispatch(args, start)
+    except KeyboardInterrupt:  # before or after a command's own handling
+        return _interrupted()
 
 
 def _dispatch(args, start: float) -> int:
-    import numpy as np
-
-    from .block import SimulationError
     from .folders import OutputError, is_interrupt
-    from .jit import CacheError
+
+    try:
+        # An interrupt in the first second lands in these imports (NumPy's
+        # may turn it into an ImportError): it is an interrupt all the same.
+        import numpy as np
+
+        from .block import SimulationError
+        from .jit import CacheError
+    except BaseException as err:
+        if is_interrupt(err) or _TERMINATED.is_set():
+            return _interrupted()
+        raise
 
     try:
         # A run that overflows is reported by its SimulationError; NumPy's own
@@ -780,7 +831,7 @@ def _dispatch(args, start: float) -> int:
         with np.errstate(all="ignore"):
             return _COMMANDS[args.command](args, start)
     except (ScenarioError, SimulationError, OutputError, CacheError, OSError) as err:
-        print(f"visctrl: error: {err}", file=sys.stderr)
+        print(f"visctrl: error: {_printable(str(err))}", file=sys.stderr)
         return EXIT_ERROR
     except KeyboardInterrupt:
         return _interrupted()
@@ -796,6 +847,21 @@ def _dispatch(args, start: float) -> int:
             file=sys.stderr,
         )
         return EXIT_BUG
+
+
+def _only_with(args, needed: str, *options: str) -> None:
+    """Refuse ``options`` given without ``needed``, which alone gives them a meaning."""
+    if getattr(args, needed[2:].replace("-", "_")) is not None:
+        return
+    for option in options:
+        if getattr(args, option[2:].replace("-", "_")) is not None:
+            raise ScenarioError(f"{option}: applies only with {needed}")
+
+
+def _printable(text: str, limit: int = 400) -> str:
+    """``text`` for a terminal: control characters escaped (keys can hold any), cut short."""
+    text = "".join(c if c.isprintable() else repr(c)[1:-1] for c in text)
+    return text if len(text) <= limit else f"{text[:limit]}... ({len(text)} characters)"
 
 
 def _interrupted() -> int:

@@ -135,8 +135,12 @@ def _fmt(value, spec=".3g") -> str:
     return format(value, spec)
 
 
-def markdown(rows: Sequence[dict], scenario: Scenario) -> str:
-    """``comparison.md``: the rows as a Markdown table, with the scenario stated."""
+def markdown(rows: Sequence[dict], scenario: Scenario, total: int | None = None) -> str:
+    """``comparison.md``: the rows as a Markdown table, with the scenario stated.
+
+    With ``total`` (the combinations of the comparison) and fewer rows, it
+    says that the table holds only those finished so far.
+    """
     cam = scenario.camera
     head = (
         f"# Comparison: {scenario.robot.model} arm, theta = {cam.theta_deg:g} deg, "
@@ -151,6 +155,8 @@ def markdown(rows: Sequence[dict], scenario: Scenario) -> str:
     lines.append("|" + "---|" * len(cols))
     for r in rows:
         lines.append("| " + " | ".join(_fmt(r[c]) for c in cols) + " |")
+    if total is not None and len(rows) < total:
+        head += f"**Incomplete: {len(rows)} of {total} combinations finished** (`status.json`).\n\n"
     return head + "\n".join(lines) + "\n"
 
 
@@ -196,7 +202,7 @@ def run_compare(
             result, error = _run(combo, backend)
             runs.append((combo, result))
             rows.append(_row(combo, result, error))
-            _write_tables(out, rows, scenario)
+            _write_tables(out, rows, scenario, len(combos))
             if progress and not bar:
                 state = f"failed: {error}" if error else "done"
                 print(f"compare [{k + 1}/{len(combos)}] {combo.label}: {state}", file=sys.stderr)
@@ -208,9 +214,9 @@ def run_compare(
     return rows
 
 
-def _write_tables(out: Path, rows: list[dict], scenario: Scenario) -> None:
+def _write_tables(out: Path, rows: list[dict], scenario: Scenario, total: int) -> None:
     with (out / "comparison.csv").open("w", newline="") as fh:
         writer = csv.DictWriter(fh, fieldnames=list(COLUMNS))
         writer.writeheader()
         writer.writerows(rows)
-    (out / "comparison.md").write_text(markdown(rows, scenario))
+    (out / "comparison.md").write_text(markdown(rows, scenario, total))

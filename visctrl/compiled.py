@@ -448,9 +448,17 @@ class CompiledLoop:
             step diverges; its ``partial`` attribute holds the run up to the
             last good output time.
         """
-        time = np.asarray(time, dtype=float)
-        x0 = self.x0 if x0 is None else np.asarray(x0, dtype=float)
-        p = self.p0 if p is None else np.asarray(p, dtype=float)
+        time = _vector("time", time, None)
+        x0 = self.x0 if x0 is None else _vector("x0", x0, self.x0.size, "states")
+        p = self.p0 if p is None else _vector("p", p, self.p0.size, "parameters")
+        if inputs is not None:
+            inputs = _real("inputs", inputs)
+            shape = (self.fusion.nw, time.size)
+            if inputs.shape != shape:
+                raise ValueError(
+                    f"inputs: expected shape {shape} (the loop's inputs by the output times), "
+                    f"got {inputs.shape}"
+                )
         if substeps is None:
             substeps = self.substeps_for(_uniform_step(time), x0=x0, p=p)
         Y = np.full((len(self.output_labels), time.size), np.nan)
@@ -493,6 +501,24 @@ class CompiledLoop:
             )
             raise err
         return time, signals, states
+
+
+def _real(name: str, value) -> np.ndarray:
+    try:
+        out = np.asarray(value, dtype=float)
+    except (TypeError, ValueError):
+        raise TypeError(f"{name}: expected an array of real numbers, got {value!r}") from None
+    if not np.all(np.isfinite(out)):
+        raise ValueError(f"{name}: expected finite values, got NaN or infinity")
+    return out
+
+
+def _vector(name: str, value, size: int | None, what: str = "") -> np.ndarray:
+    out = _real(name, value)
+    if out.ndim != 1 or (size is not None and out.size != size):
+        expected = "a 1-D array" if size is None else f"{size} values (the loop's {what})"
+        raise ValueError(f"{name}: expected {expected}, got shape {out.shape}")
+    return out
 
 
 def _uniform_step(time: np.ndarray) -> float:

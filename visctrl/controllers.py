@@ -10,7 +10,7 @@ from .arm import singularity_check
 from .block import Block, symbols
 from .camera import complex_div, complex_mul_conj
 from .kinematics import jacobian, joint_velocity
-from .scenario import ArmSpec, ControllerSpec, RobotSpec
+from .scenario import ArmSpec, ControllerSpec, RobotSpec, spec_arg
 from .signals import labels
 
 __all__ = [
@@ -108,7 +108,7 @@ def pi_controller(
     >>> ctrl.input_labels[-2:], ctrl.output_labels
     (['xi[0]', 'xi[1]'], ['u[0]', 'u[1]'])
     """
-    spec = ControllerSpec() if spec is None else spec
+    spec = spec_arg(spec, ControllerSpec, "spec")
     return _pi_block(spec, True, 0j, name)
 
 
@@ -131,7 +131,7 @@ def calibrated_pi_controller(
     >>> calibrated_pi_controller(-400 + 0j).input_labels
     ['xs[0]', 'xs[1]', 'xsd[0]', 'xsd[1]', 'dxsd[0]', 'dxsd[1]']
     """
-    spec = ControllerSpec() if spec is None else spec
+    spec = spec_arg(spec, ControllerSpec, "spec")
     return _pi_block(spec, False, complex(xi), name)
 
 
@@ -160,7 +160,7 @@ def nominal_pi_controller(
     >>> nominal_pi_controller(-400 + 0j).input_labels[-1]
     'dxsd[1]'
     """
-    spec = ControllerSpec(law="nominal-pi") if spec is None else spec
+    spec = spec_arg(spec, ControllerSpec, "spec", law="nominal-pi")
     return _pi_block(spec, False, complex(prior), name)
 
 
@@ -209,8 +209,8 @@ def transpose_jacobian_controller(
     >>> transpose_jacobian_controller(-400 + 0j, model="dynamic").output_labels
     ['tau[0]', 'tau[1]']
     """
-    spec = ControllerSpec(law="transpose-jacobian") if spec is None else spec
-    arm = ArmSpec() if arm is None else arm
+    spec = spec_arg(spec, ControllerSpec, "spec", law="transpose-jacobian")
+    arm = spec_arg(arm, ArmSpec, "arm")
     n = arm.n
     kinematic = model == "kinematic"
     n_p = 3 if kinematic else 2 + n + 2
@@ -281,8 +281,8 @@ def joint_pd(
     >>> joint_pd().output_labels
     ['tau[0]', 'tau[1]', 'dqd[0]', 'dqd[1]']
     """
-    arm = ArmSpec() if arm is None else arm
-    robot = RobotSpec() if robot is None else robot
+    arm = spec_arg(arm, ArmSpec, "arm")
+    robot = spec_arg(robot, RobotSpec, "robot")
     n = arm.n
     kp, kv = robot.kp, robot.kv
     if len(kp) != n or len(kv) != n:

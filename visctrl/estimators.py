@@ -29,7 +29,7 @@ import numpy as np
 from .block import Block, symbols
 from .camera import complex_mul, complex_mul_conj
 from .identifier import ALGEBRAIC_PARAMS, guarded_ratio, identifier_parameters
-from .scenario import IdentifierSpec
+from .scenario import IdentifierSpec, _vector, spec_arg
 from .signals import labels
 
 __all__ = [
@@ -71,7 +71,7 @@ def adaptive_parameters(spec: IdentifierSpec, z_ref=(0.0, 0.0)) -> tuple[float, 
         spec.gain,
         spec.normalization,
         -math.log(spec.forgetting),
-        *z_ref,
+        *_vector("z_ref", z_ref, 2),
     )
 
 
@@ -138,7 +138,7 @@ def least_squares_estimator(
     >>> least_squares_estimator(IdentifierSpec(form="least-squares")).output_labels
     ['xi[0]', 'xi[1]']
     """
-    spec = IdentifierSpec(form="least-squares") if spec is None else spec
+    spec = spec_arg(spec, IdentifierSpec, "spec", form="least-squares")
     t, ts, x, u, p = symbols(11, 4, len(ALGEBRAIC_PARAMS))
     t0, delta, prior, guard, rate, z_ref_s = p[0], p[1], p[2:4], p[4], p[5], p[6:8]
     z, v = u[0:2] - z_ref_s, u[2:4]
@@ -238,7 +238,7 @@ def gradient_estimator(
     >>> gradient_estimator().state_labels[-2:]
     ['xi_0', 'xi_1']
     """
-    spec = IdentifierSpec(form="gradient") if spec is None else spec
+    spec = spec_arg(spec, IdentifierSpec, "spec", form="gradient")
     return _adaptive(spec, z_ref, velocity_signal, name, rls=False)
 
 
@@ -270,7 +270,7 @@ def rls_estimator(
     >>> rls_estimator().state_labels[-1]
     'P'
     """
-    spec = IdentifierSpec(form="rls") if spec is None else spec
+    spec = spec_arg(spec, IdentifierSpec, "spec", form="rls")
     return _adaptive(spec, z_ref, velocity_signal, name, rls=True)
 
 
@@ -303,6 +303,6 @@ def estimator(
     """
     from .registry import get_estimator
 
-    spec = IdentifierSpec() if spec is None else spec
+    spec = spec_arg(spec, IdentifierSpec, "spec")
     entry = get_estimator(spec.form)
     return entry.factory(spec, z_ref=z_ref, velocity_signal=velocity_signal, name=name)

@@ -104,7 +104,10 @@ def interrupt_handlers(handler):
 
 
 def is_interrupt(err: BaseException | None) -> bool:
-    """An interrupt, or one that CasADi's bindings wrapped in a ``SystemError`` on its way up.
+    """An interrupt, or one wrapped on its way up.
+
+    CasADi's bindings wrap it in a ``SystemError``; an extension module
+    interrupted while it is imported (NumPy's) raises an ``ImportError`` from it.
 
     Examples
     --------
@@ -114,7 +117,8 @@ def is_interrupt(err: BaseException | None) -> bool:
     while err is not None:
         if isinstance(err, KeyboardInterrupt):
             return True
-        err = (err.__cause__ or err.__context__) if isinstance(err, SystemError) else None
+        wrapped = isinstance(err, (SystemError, ImportError))
+        err = (err.__cause__ or err.__context__) if wrapped else None
     return False
 
 
@@ -153,11 +157,27 @@ class ResultFolder:
             raise OutputError(f"{option}: {self.path} is a symbolic link; give the folder itself")
         if self.path.exists() and not self.path.is_dir():
             raise OutputError(f"{option}: {self.path} exists and is not a folder")
-        if self.path.is_dir() and any(self.path.iterdir()) and not overwrite:
+        if str(out) == "":
+            raise OutputError(f"{option}: empty; give a folder")
+        here, full = Path.cwd().resolve(), self.path.resolve()
+        if full == here or full in here.parents:
             raise OutputError(
-                f"{option}: {self.path} already holds results; choose a new folder or pass "
-                f"--overwrite"
+                f"{option}: {self.path} is the current folder or holds it; give a folder inside it"
             )
+        if full.is_dir() and os.path.ismount(full):
+            raise OutputError(f"{option}: {self.path} is a mount point; give a folder inside it")
+        if self.path.is_dir() and any(self.path.iterdir()):
+            if not overwrite:
+                raise OutputError(
+                    f"{option}: {self.path} already holds results; choose a new folder or pass "
+                    f"--overwrite"
+                )
+            # --overwrite replaces results, never a folder of something else.
+            if not (self.path / STATUS_FILE).is_file():
+                raise OutputError(
+                    f"{option}: {self.path} holds files but no {STATUS_FILE}, so it is not a "
+                    f"result folder; --overwrite replaces only those"
+                )
         parent = self.path.absolute().parent
         try:
             parent.mkdir(parents=True, exist_ok=True)
@@ -194,13 +214,24 @@ class ResultFolder:
         target = self.path
         if not complete and self.path.is_dir() and any(self.path.iterdir()):
             target = self.path.with_name(self.path.name + ".incomplete")
+            if target.exists() and not (target / STATUS_FILE).is_file():
+                target = Path(tempfile.mkdtemp(prefix=f"{target.name}-", dir=target.parent))
         old = None
-        if target.exists():
-            old = Path(tempfile.mkdtemp(prefix=f".{target.name}.old-", dir=self.work.parent))
-            os.replace(target, old / "previous")
-        os.replace(self.work, target)
-        if old is not None:
-            shutil.rmtree(old, ignore_errors=True)
+        try:
+            if target.exists():
+                old = Path(tempfile.mkdtemp(prefix=f".{target.name}.old-", dir=self.work.parent))
+                os.replace(target, old / "previous")
+            os.replace(self.work, target)
+        except OSError as err:
+            if old is not None and (old / "previous").exists() and not target.exists():
+                os.replace(old / "previous", target)  # put the earlier results back
+            raise OutputError(
+                f"{self.option}: cannot move the results into {target} "
+                f"({err.strerror or err}); they are in {self.work}"
+            ) from None
+        finally:
+            if old is not None:
+                shutil.rmtree(old, ignore_errors=True)
         self.complete = bool(complete)
         self.written = target
         return target

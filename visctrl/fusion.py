@@ -49,6 +49,13 @@ def loop_blocks(loop: ct.InterconnectedSystem, what: str = "fused") -> list[Bloc
     if not isinstance(loop, ct.InterconnectedSystem):
         raise TypeError(f"loop: expected an interconnected system, got {type(loop).__name__}")
     foreign = [s.name for s in loop.syslist if getattr(s, "visctrl_block", None) is None]
+    nested = [s.name for s in loop.syslist if isinstance(s, ct.InterconnectedSystem)]
+    if nested:
+        raise TypeError(
+            f"loop: sub-system(s) {', '.join(map(repr, nested))} of {loop.name!r} "
+            f"are interconnects; only one flat interconnect of blocks can be {what}: "
+            f"wire their systems into the loop itself"
+        )
     if foreign:
         raise TypeError(
             f"loop: sub-system(s) {', '.join(map(repr, foreign))} of {loop.name!r} "

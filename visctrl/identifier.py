@@ -23,7 +23,7 @@ import numpy as np
 
 from .block import Block, symbols
 from .camera import complex_div
-from .scenario import IdentifierSpec
+from .scenario import IdentifierSpec, _vector, spec_arg
 from .signals import labels
 
 __all__ = [
@@ -115,7 +115,15 @@ def guarded_ratio(N, D, scale, hold, prior, active, guard, rate):
 def identifier_parameters(spec: IdentifierSpec, z_ref=(0.0, 0.0)) -> tuple[float, ...]:
     """Runtime parameters of the identifier block (names in ``block_of(sys).params``)."""
     prior = spec.prior
-    return (spec.t0, spec.delta, prior.real, prior.imag, spec.guard, spec.hold_rate, *z_ref)
+    return (
+        spec.t0,
+        spec.delta,
+        prior.real,
+        prior.imag,
+        spec.guard,
+        spec.hold_rate,
+        *_vector("z_ref", z_ref, 2),
+    )
 
 
 def identifier_initial_state(spec: IdentifierSpec) -> np.ndarray:
@@ -164,7 +172,7 @@ def algebraic_identifier(
     >>> ident.input_labels, ident.output_labels
     (['xs[0]', 'xs[1]', 'vel[0]', 'vel[1]'], ['xi[0]', 'xi[1]'])
     """
-    spec = IdentifierSpec() if spec is None else spec
+    spec = spec_arg(spec, IdentifierSpec, "spec")
     if spec.form not in ALGEBRAIC_FORMS:
         raise ValueError(
             f"form: {spec.form!r} is not an algebraic form ({', '.join(ALGEBRAIC_FORMS)}); "

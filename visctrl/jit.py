@@ -102,11 +102,11 @@ def _check_ancestors(path: Path) -> None:
 
 
 def _check_private(path: Path) -> None:
-    _check_ancestors(path)
     try:
         st = os.lstat(path)
     except FileNotFoundError:
         raise CacheError(f"JIT cache {path}: does not exist") from None
+    _check_ancestors(path)
     if stat.S_ISLNK(st.st_mode) or not stat.S_ISDIR(st.st_mode):
         raise CacheError(f"JIT cache {path}: not a folder (or a symbolic link); refusing it")
     if st.st_uid != os.getuid():

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 from collections.abc import Callable
 
 import control as ct
@@ -15,7 +16,7 @@ from .kinematics import kinematics_functions
 from .reference import reference, reference_parameters
 from .registry import Law, get_estimator, get_law
 from .sampled import held_substeps, velocity_delay
-from .scenario import Scenario
+from .scenario import Scenario, as_scenario
 from .signals import labels
 
 __all__ = [
@@ -410,7 +411,7 @@ def _interconnect(scenario: Scenario, name: str) -> ct.InterconnectedSystem:
     return loop
 
 
-def kinematic_loop(scenario: Scenario | None = None) -> ct.InterconnectedSystem:
+def kinematic_loop(scenario: Scenario | str | os.PathLike | None = None) -> ct.InterconnectedSystem:
     """Closed loop on the kinematic arm: reference, camera, arm, identifier, controller.
 
     The controller is the block of the law's registry entry; a joint-space
@@ -418,8 +419,8 @@ def kinematic_loop(scenario: Scenario | None = None) -> ct.InterconnectedSystem:
 
     Parameters
     ----------
-    scenario : Scenario, optional
-        The problem (default: the paper's kinematic case).
+    scenario : Scenario or path, optional
+        The problem, or its TOML file (default: the paper's kinematic case).
 
     Returns
     -------
@@ -433,18 +434,18 @@ def kinematic_loop(scenario: Scenario | None = None) -> ct.InterconnectedSystem:
     >>> [s.name for s in loop.syslist]
     ['reference', 'camera', 'identifier', 'controller', 'arm']
     """
-    scenario = Scenario.paper("kinematic") if scenario is None else scenario
+    scenario = Scenario.paper("kinematic") if scenario is None else as_scenario(scenario)
     scenario = scenario.replace(robot={"model": "kinematic"})
     return _interconnect(scenario, "kinematic_loop")
 
 
-def dynamic_loop(scenario: Scenario | None = None) -> ct.InterconnectedSystem:
+def dynamic_loop(scenario: Scenario | str | os.PathLike | None = None) -> ct.InterconnectedSystem:
     """Closed loop on the rigid-body arm, under the joint PD (or a joint-space law's torque).
 
     Parameters
     ----------
-    scenario : Scenario, optional
-        The problem (default: the paper's dynamic case).
+    scenario : Scenario or path, optional
+        The problem, or its TOML file (default: the paper's dynamic case).
 
     Examples
     --------
@@ -452,7 +453,7 @@ def dynamic_loop(scenario: Scenario | None = None) -> ct.InterconnectedSystem:
     >>> loop.nstates
     15
     """
-    scenario = Scenario.paper("dynamic") if scenario is None else scenario
+    scenario = Scenario.paper("dynamic") if scenario is None else as_scenario(scenario)
     scenario = scenario.replace(robot={"model": "dynamic"})
     return _interconnect(scenario, "dynamic_loop")
 

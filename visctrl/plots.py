@@ -157,9 +157,32 @@ def _describe(scenario: Scenario, theta: float | str | None = None) -> str:
     if _uses_estimate(law):
         law = f"{law} + {scenario.identifier.form}"
     pd = ", joint PD" if scenario.robot.model == "dynamic" else ""
-    theta = scenario.camera.theta_deg if theta is None else theta
-    angle = theta if isinstance(theta, str) else f"θ = {theta:g}°"
+    if theta is None:
+        angle = _angle(scenario)
+    else:
+        angle = theta if isinstance(theta, str) else f"θ = {theta:g}°"
     return f"{scenario.robot.model} arm{pd}, {angle}, {law}"
+
+
+def _label(combo, result, text: str | None = None) -> str:
+    """A comparison run's legend entry; one that stopped early says when."""
+    text = combo.label if text is None else text
+    end = result.scenario.simulation.duration
+    if result.time.size and result.time[-1] < end * (1 - 1e-9):
+        text += f" (failed at {result.time[-1]:.2g} s)"
+    return text
+
+
+def _angle(scenario: Scenario) -> str:
+    """``θ = 30°``, with the camera's jumps (``→ 60° at 3 s``, or only their time)."""
+    text = f"θ = {scenario.camera.theta_deg:g}°"
+    for jump in scenario.camera.jump:
+        changes = jump.changes()
+        if "theta_deg" in changes:
+            text += f" → {changes['theta_deg']:g}° at {jump.at:g} s"
+        else:
+            text += f", camera moved at {jump.at:g} s"
+    return text
 
 
 def _suptitle(fig: Figure, text: str, scenario: Scenario | None, name: str | None = None):
@@ -347,10 +370,19 @@ def _dynamic_response(r: Result, name: str) -> Figure:
     return fig
 
 
+def _desired(ax, desired, **line) -> None:
+    """The desired path, or a cross where it is a point (a line of no length shows nothing)."""
+    x, y = np.asarray(desired[0], dtype=float), np.asarray(desired[1], dtype=float)
+    if np.ptp(x) + np.ptp(y) <= 1e-9 * (1.0 + np.abs(x).max() + np.abs(y).max()):
+        ax.plot(x[:1], y[:1], "x", color="k", ms=10, mew=2, label="desired", zorder=7)
+    else:
+        ax.plot(x, y, color="k", label="desired", **line)
+
+
 def _plane(desired, actual, *, labels, unit, base=False) -> tuple[Figure, object]:
     fig = _figure(7.2, 5.8)
     ax = fig.subplots()
-    ax.plot(desired[0], desired[1], "k--", lw=1.5, label="desired")
+    _desired(ax, desired, ls="--", lw=1.5)
     ax.plot(actual[0], actual[1], color="C0", lw=1.5, label="end point")
     ax.plot(actual[0][0], actual[1][0], "o", color="C1", label="start")
     ax.plot(actual[0][-1], actual[1][-1], "s", color="C0", mfc="none", label="end")
@@ -519,7 +551,7 @@ def _sweep_columns(data) -> dict[str, tuple[np.ndarray | None, np.ndarray]]:
     return out
 
 
-def sweep_figures(data, *, tol: float | None = None) -> dict[str, Figure]:
+def sweep_figures(data, *, tol: float | None = None, joined: bool = True) -> dict[str, Figure]:
     """The figures of a sweep, by file name.
 
     ``final_error_vs_theta.png`` (when the sweep varies ``theta_deg``): the final
@@ -536,6 +568,10 @@ def sweep_figures(data, *, tol: float | None = None) -> dict[str, Figure]:
         ``theta_deg``: a run that did not take place).
     tol : float, optional
         The convergence tolerance (px), drawn as a line.
+    joined : bool
+        Join each law's runs by a line across the camera angle (a sweep of
+        the angle alone); false: points only, for runs that differ in more
+        than the angle (a random sweep).
 
     Examples
     --------
@@ -570,9 +606,10 @@ def sweep_figures(data, *, tol: float | None = None) -> dict[str, Figure]:
             ok = np.isfinite(err)
             # Failed runs break the line rather than join their neighbours.
             y = np.where(ok, _positive(np.where(ok, err, 1.0)), np.nan)
-            # Many runs (a random sweep) are a cloud of points, not a curve.
+            # Runs that differ in more than the angle, or very many, are a
+            # cloud of points: a line between them would draw a trend that is not there.
             many = th.size > 2000
-            ls = "none" if many else st["ls"]
+            ls = "none" if many or not joined else st["ls"]
             ax.semilogy(
                 th, y, color=st["color"], ls=ls, lw=1.2, label=law, rasterized=many, **marker
             )
@@ -650,14 +687,16 @@ def sweep_figures(data, *, tol: float | None = None) -> dict[str, Figure]:
     return figs
 
 
-def plot_sweep(data, out: str | Path, *, tol: float | None = None) -> list[Path]:
+def plot_sweep(
+    data, out: str | Path, *, tol: float | None = None, joined: bool = True
+) -> list[Path]:
     """Write the figures of :func:`sweep_figures` to the folder ``out``; return their paths.
 
-    ``data``: the sweep's rows, or its per-law columns (:func:`sweep_figures`).
+    ``data``, ``tol``, ``joined``: as :func:`sweep_figures` takes them.
     """
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
-    return _save(sweep_figures(data, tol=tol), out)
+    return _save(sweep_figures(data, tol=tol, joined=joined), out)
 
 
 # ----------------------------------------------------------------------------- comparison
@@ -697,12 +736,12 @@ def comparison_figures(runs) -> dict[str, Figure]:
     sc = ref.scenario
     dynamic = sc.robot.model == "dynamic"
     styles = _styles(len(runs), [c.estimator is None for c, _ in runs])
-    where = f"{sc.robot.model} arm{', joint PD' if dynamic else ''}, θ = {sc.camera.theta_deg:g}°"
+    where = f"{sc.robot.model} arm{', joint PD' if dynamic else ''}, {_angle(sc)}"
 
     fig = _figure(9.5, 7)
     ax = fig.subplots(2, 1, sharex=True)
     for (combo, r), st in zip(runs, styles, strict=True):
-        ax[0].semilogy(r.time, _positive(tracking_error(r.signals)), label=combo.label, **st)
+        ax[0].semilogy(r.time, _positive(tracking_error(r.signals)), label=_label(combo, r), **st)
         if dynamic:
             tau = np.sqrt(sum(v**2 for k, v in r.signals.items() if k.startswith("tau[")))
             ax[1].semilogy(r.time, _positive(tau), **st)
@@ -737,12 +776,10 @@ def comparison_figures(runs) -> dict[str, Figure]:
     for name, (desired, actual, (xl, yl, title), single) in planes.items():
         fig = _figure(9, 6.2)
         ax = fig.subplots()
-        ax.plot(
-            desired[0], desired[1], color="k", ls=(0, (4, 3)), lw=1.2, label="desired", zorder=5
-        )
+        _desired(ax, desired, ls=(0, (4, 3)), lw=1.2, zorder=5)
         for (combo, r), st in zip(runs, styles, strict=True):
             x, y = actual(r)
-            ax.plot(x, y, label=combo.label, **st)
+            ax.plot(x, y, label=_label(combo, r), **st)
         x0, y0 = actual(ref)
         ax.plot(x0[0], y0[0], "o", color="0.2", label="start", zorder=6)
         ax.set(xlabel=xl, ylabel=yl)
@@ -761,7 +798,7 @@ def comparison_figures(runs) -> dict[str, Figure]:
         ax = grid[0][c]
         for combo, r in estimating:
             rel = _positive(xi_error(r.signals, r.scenario.camera.xi_at(r.time)))
-            label = combo.estimator if len(laws) == 1 else combo.label
+            label = _label(combo, r, combo.estimator if len(laws) == 1 else combo.label)
             st = {**st_of[combo.label], "lw": 1.0}  # thin: the floor of rounding is dense
             ax.semilogy(r.time * scale, rel, label=label, **st)
         ax.grid(True, which="major", alpha=0.3)
@@ -894,8 +931,18 @@ def tune_figures(result) -> dict[str, Figure]:
                 for sign in (-1, 1):
                     a.axhline(sign * lim[i], color="k", ls="--", lw=0.8,
                               label="limit" if sign > 0 else None)  # fmt: skip
-            a.set_yscale("symlog", linthresh=max(float(np.abs(sa[name]).max()), 1.0))
-            a.set_ylabel(f"{name} (N m)")  # as tune.json and the gains name joints
+            # Linear up to the tuned run's peak, logarithmic beyond (the given
+            # gains' torques can be a hundred times larger).
+            linthresh = max(float(np.abs(sa[name]).max()), 1.0)
+            top = max(
+                [linthresh, *([] if lim is None else [lim[i]])]
+                + ([] if sb is None else [float(np.nanmax(np.abs(sb[name])))])
+            )
+            a.set_yscale("symlog", linthresh=linthresh)
+            a.set_ylim(-1.6 * top, 1.6 * top)
+            a.axhspan(-linthresh, linthresh, color="0.93", zorder=0)
+            # Named as tune.json and the gains name the joints.
+            a.set_ylabel(f"{name} (N m)\nlinear within ±{linthresh:.3g}")
             a.grid(True, alpha=0.3)
             _legend(a)
         axes[-1].set_xlabel("t (s)")

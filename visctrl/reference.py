@@ -8,7 +8,7 @@ import control as ct
 from .block import Block, symbols
 from .camera import complex_mul
 from .paths import path_point
-from .scenario import CameraSpec, ReferenceSpec
+from .scenario import CameraSpec, ReferenceSpec, spec_arg
 from .signals import labels
 
 __all__ = ["reference", "reference_parameters", "REFERENCE_PARAMS"]
@@ -65,8 +65,8 @@ def reference(
     >>> ref.output_labels
     ['xsd[0]', 'xsd[1]', 'dxsd[0]', 'dxsd[1]']
     """
-    spec = ReferenceSpec() if spec is None else spec
-    camera = CameraSpec() if camera is None else camera
+    spec = spec_arg(spec, ReferenceSpec, "spec")
+    camera = spec_arg(camera, CameraSpec, "camera")
     t, ts, x, u, p = symbols(0, 0, 8)
     center, radius, omega, xi, beta = p[0:2], p[2], p[3], p[4:6], p[6:8]
     path = ca.vertcat(*path_point(spec.shape, t, center, radius, omega))

@@ -40,7 +40,14 @@ from .camera import (
     image_point,
 )
 from .kinematics import forward_kinematics, kinematics_functions
-from .scenario import RESET_FRAMES, WINDOWED_FORMS, ArmSpec, CameraSpec, IdentifierSpec
+from .scenario import (
+    RESET_FRAMES,
+    WINDOWED_FORMS,
+    ArmSpec,
+    CameraSpec,
+    IdentifierSpec,
+    spec_arg,
+)
 from .signals import labels
 
 __all__ = [
@@ -421,7 +428,7 @@ def sampled_camera(
     """
     if not spec.sampled:
         raise ValueError("spec: the camera has no frame_rate; use visctrl.camera()")
-    arm = ArmSpec() if arm is None else arm
+    arm = spec_arg(arm, ArmSpec, "arm")
     n, L = arm.n, spec.latency_frames
     names, values = _camera_params(spec)
     t, ts, x, u, p = symbols(3 * L, n + 3, len(names))

@@ -1031,16 +1031,17 @@ class SimulationSpec:
         if dt > self.duration:
             raise ScenarioError(f"simulation.dt: must not exceed duration, got {dt:g} s")
         steps = self.duration / dt
-        if abs(steps - round(steps)) > 1e-6 * steps:
-            raise ScenarioError(
-                f"simulation.dt: duration ({self.duration:g} s) must be a whole number of steps"
-            )
         lim = limits()
+        # The count first: duration / dt can overflow to infinity.
         if steps > lim.max_steps:
             raise ScenarioError(
                 f"simulation.dt: duration / dt = {steps:.3g} output steps, more than "
                 f"{lim.max_steps:.3g}; lengthen dt or shorten duration "
                 f"({_raise_hint('max_steps')})"
+            )
+        if abs(steps - round(steps)) > 1e-6 * steps:
+            raise ScenarioError(
+                f"simulation.dt: duration ({self.duration:g} s) must be a whole number of steps"
             )
         _set(self, "dt", dt)
         _choice("simulation.method", self.method, METHODS)
@@ -1362,6 +1363,7 @@ class Scenario:
                 for key in value:
                     if key not in known:
                         raise ScenarioError(f"{name}.{key}: unknown key")
+                value = _switched(getattr(self, name), dict(value))
                 value = dataclasses.replace(getattr(self, name), **value)
             new[name] = value
         return dataclasses.replace(self, **new)
@@ -1369,6 +1371,27 @@ class Scenario:
 
 _CAMERA_PHYSICAL = {"scale", "focal_length", "depth", "optical_axis", "image_center"}
 _CAMERA_DIRECT = {"alpha", "beta"}
+
+
+def _switched(current: Any, update: dict) -> dict:
+    """``update`` of a section as a file would give it: the other way of stating it dropped.
+
+    A camera stated by ``alpha`` and ``beta`` takes no physical parameters and
+    the other way round; a reference moved to the other frame has no center
+    or radius in its units unless the update gives them.
+    """
+    if isinstance(current, CameraSpec):
+        # beta alone moves the image of a camera already stated by alpha.
+        _check_camera_keys(update, has_alpha=current.alpha is not None)
+        if _CAMERA_DIRECT & set(update):
+            fields = {f.name: f.default for f in dataclasses.fields(CameraSpec)}
+            update = {k: fields[k] for k in _CAMERA_PHYSICAL} | update
+        elif _CAMERA_PHYSICAL & set(update):
+            update = {"alpha": None, "beta": None} | update
+    elif isinstance(current, ReferenceSpec):
+        if update.get("frame", current.frame) != current.frame:
+            update = {"center": None, "radius": None} | update
+    return update
 
 
 def _check_frame_step(camera: Mapping[str, Any], simulation: Any):
@@ -1386,7 +1409,7 @@ def _check_frame_step(camera: Mapping[str, Any], simulation: Any):
         )
 
 
-def _check_camera_keys(table: Mapping[str, Any]):
+def _check_camera_keys(table: Mapping[str, Any], has_alpha: bool = False):
     phys = _CAMERA_PHYSICAL & set(table)
     direct = _CAMERA_DIRECT & set(table)
     if phys and direct:
@@ -1394,8 +1417,35 @@ def _check_camera_keys(table: Mapping[str, Any]):
             f"camera.{sorted(direct)[0]}: give either the physical parameters "
             f"({', '.join(sorted(_CAMERA_PHYSICAL))}) or alpha, theta_deg, beta, not both"
         )
-    if "beta" in table and "alpha" not in table:
+    if "beta" in table and "alpha" not in table and not has_alpha:
         raise ScenarioError("camera.beta: give beta together with alpha")
+
+
+def spec_arg(value: Any, cls: type, name: str, **defaults: Any) -> Any:
+    """A factory's spec argument: ``value`` if it is a ``cls``, ``cls(**defaults)`` for None.
+
+    Raises
+    ------
+    TypeError
+        Naming the argument, for anything else (arguments swapped, say).
+
+    Examples
+    --------
+    >>> spec_arg(None, ArmSpec, "arm").link_lengths
+    (0.3, 0.21)
+    >>> spec_arg(CameraSpec(), ArmSpec, "arm")
+    Traceback (most recent call last):
+    ...
+    TypeError: arm: expected an ArmSpec (or None), got CameraSpec
+    """
+    if value is None:
+        return cls(**defaults)
+    if not isinstance(value, cls):
+        article = "an" if cls.__name__[0] in "AEIOU" else "a"
+        raise TypeError(
+            f"{name}: expected {article} {cls.__name__} (or None), got {type(value).__name__}"
+        )
+    return value
 
 
 def as_scenario(scenario: Scenario | str | os.PathLike) -> Scenario:

@@ -18,12 +18,13 @@ import control as ct
 import numpy as np
 
 from .block import SimulationError, initial_state, pinned_mode_time
+from .compiled import _vector
 from .fuse import FusedSystem, fuse
 from .fusion import AlgebraicLoopError
 from .loops import build_loop
 from .metrics import compute_metrics
 from .sampled import REJECTED, frame_arrivals, frame_counts, show_lost_frames
-from .scenario import Scenario, ScenarioError, as_scenario, limits
+from .scenario import METHODS, Scenario, ScenarioError, as_scenario, limits
 
 __all__ = [
     "EXPLICIT_METHOD",
@@ -296,7 +297,17 @@ def simulate_loop(
     >>> sig["xs[0]"].shape
     (51,)
     """
-    time = np.asarray(time, dtype=float)
+    time = _vector("time", time, None)
+    if time.size < 2 or np.any(np.diff(time) <= 0):
+        raise ValueError("time: expected increasing output times, at least two")
+    if x0 is not None:
+        x0 = _vector("x0", x0, loop.nstates, "states")
+    if method not in METHODS:
+        raise ValueError(f"method: expected one of {', '.join(METHODS)}, got {method!r}")
+    for key, value in (("rtol", rtol), ("atol", atol)):
+        real = isinstance(value, (int, float)) and not isinstance(value, bool)
+        if not (real and math.isfinite(value) and value > 0):
+            raise ValueError(f"{key}: expected a finite number > 0, got {value!r}")
     system, method, jac = _plan(loop, time, method)
     return _integrate(system, time, x0, method, jac, rtol, atol, progress)
 

@@ -91,6 +91,9 @@ def parse_laws(text: str, option: str = "--law") -> list[str]:
     ['algebraic-pi', 'nominal-pi']
     """
     laws = [law.strip() for law in text.split(",") if law.strip()]
+    twice = sorted({law for law in laws if laws.count(law) > 1})
+    if twice:
+        raise ScenarioError(f"{option}: {', '.join(map(repr, twice))} named twice")
     known = law_names()
     unknown = [law for law in laws if law not in known]
     if unknown or not laws:
@@ -733,7 +736,7 @@ def run_sweep(
     if figures and tally.runs:
         from .plots import plot_sweep
 
-        plot_sweep(tally.figure_data(), out, tol=tol)
+        plot_sweep(tally.figure_data(), out, tol=tol, joined=list(varied) == ["theta_deg"])
     return summary
 
 

@@ -1652,7 +1652,7 @@ def tune_report(result: TuneResult, problem: TuneProblem) -> str:
     head += "".join(
         f" max {_LIMIT_TEXT[k][0]} ({_LIMIT_TEXT[k][1]}) before | after |" for k in kinds
     )
-    out += [head, "|" + "---|" * (head.count("|") - 1)]
+    out += [head, "|" + "---|" * (head.replace("\\|", "").count("|") - 1)]
     for cb, ca_ in zip(result.before["per_camera"], result.after["per_camera"], strict=True):
         cam = ", ".join(f"{k} {v:g}" for k, v in cb["camera"].items() if k != "q0")
         cells = [cam]
