@@ -9,13 +9,10 @@ them by signal name, ``control.input_output_response`` runs the loop.
 import argparse
 
 import control as ct
-import matplotlib
+import numpy as np
+from matplotlib.figure import Figure
 
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
-
-import visctrl as vc  # noqa: E402
+import visctrl as vc
 
 parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
 parser.add_argument("--fast", action="store_true", help="short horizon, loose tolerances")
@@ -60,13 +57,13 @@ print(f"identified alpha = {alpha:.4f} px/m, theta = {np.degrees(theta):.6f} deg
 print(f"true       alpha = {cam_spec.alpha_value:.4f} px/m, theta = {cam_spec.theta_deg} deg")
 print(f"tracking error: {err[0]:.1f} px at t = 0, {err[-1]:.2e} px at t = {T[-1]:g} s")
 
-fig, ax = plt.subplots(1, 2, figsize=(10, 4))
+fig = Figure(figsize=(10, 4), layout="constrained")
+ax = fig.subplots(1, 2)
 ax[0].plot(y["xsd[0]"], y["xsd[1]"], "k--", label="desired")
 ax[0].plot(y["xs[0]"], y["xs[1]"], label="end point")
 ax[0].set(xlabel="$x_{s1}$ (px)", ylabel="$x_{s2}$ (px)", aspect="equal", title="screen")
 ax[0].legend()
 ax[1].semilogy(T, np.maximum(err, 1e-16))
 ax[1].set(xlabel="t (s)", ylabel="$|x_s - x_{sd}|$ (px)", title="tracking error")
-fig.tight_layout()
 fig.savefig(args.out, dpi=100)
 print(f"figure: {args.out}")

@@ -6,13 +6,10 @@ python examples/compare_estimators.py [--fast] [--out FIGURE.png]
 import argparse
 
 import control as ct
-import matplotlib
+import numpy as np
+from matplotlib.figure import Figure
 
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
-
-import visctrl as vc  # noqa: E402
+import visctrl as vc
 
 parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
 parser.add_argument("--fast", action="store_true", help="short horizon")
@@ -24,7 +21,8 @@ camera = vc.camera(cam, arm)
 z_ref = camera.output(0, [], arm.q0)
 T = np.linspace(0.0, 1.0 if args.fast else 4.0, 1001 if args.fast else 4001)
 
-fig, ax = plt.subplots(figsize=(8, 4.5))
+fig = Figure(figsize=(8, 4.5), layout="constrained")
+ax = fig.subplots()
 for form in ("paper", "least-squares", "gradient", "rls"):
     # The only line that changes between the loops:
     ident = vc.estimators.estimator(vc.IdentifierSpec(form=form), z_ref=z_ref)
@@ -47,11 +45,11 @@ for form in ("paper", "least-squares", "gradient", "rls"):
         continue
     rel = np.abs(sig["xi[0]"] + 1j * sig["xi[1]"] - cam.xi) / abs(cam.xi)
     print(f"{form:>14}: |xi_hat - xi|/|xi| = {rel[-1]:.1e} at t = {t[-1]:g} s{note}")
-    ax.semilogy(t, np.maximum(rel, 1e-17), label=form)
+    label = f"{form} (stopped at {t[-1]:.2g} s)" if note else form
+    ax.semilogy(t, np.maximum(rel, 1e-17), label=label)
 
 ax.set(xlabel="t (s)", ylabel="$|\\hat\\xi - \\xi|/|\\xi|$", title="Estimators in the same loop")
 ax.grid(True, which="both", alpha=0.3)
 ax.legend()
-fig.tight_layout()
 fig.savefig(args.out, dpi=100)
 print(f"figure: {args.out}")

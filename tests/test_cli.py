@@ -16,6 +16,7 @@ import numpy as np
 import pytest
 
 from visctrl.cli import main
+from visctrl.folders import ResultFolder
 
 SHORT = """
 [arm]
@@ -99,6 +100,23 @@ def test_reproduce_writes_both_cases_with_figures(tmp_path):
     assert "dynamic_response.png" in {p.name for p in (out / "dynamic").glob("*.png")}
     summary = (out / "summary.md").read_text()
     assert "| kinematic |" in summary and "| dynamic |" in summary
+    assert "Incomplete" not in summary
+
+
+def test_an_interrupted_reproduce_says_its_summary_is_partial(tmp_path, monkeypatch, capsys):
+    cli = importlib.import_module("visctrl.cli")
+    real = cli._run_one
+
+    def second_interrupted(scenario, out, figures):
+        if scenario.robot.model == "dynamic":
+            raise KeyboardInterrupt
+        return real(scenario, out, figures)
+
+    monkeypatch.setattr(cli, "_run_one", second_interrupted)
+    out = tmp_path / "rep"
+    assert main(["reproduce", "--out", str(out), "--duration", "0.05", "--no-figures"]) == 130
+    summary = (out / "summary.md").read_text()
+    assert "**Incomplete: 1 of 2 cases finished**" in summary and "| kinematic |" in summary
 
 
 @pytest.mark.parametrize(
@@ -249,8 +267,8 @@ def test_overwrite_replaces_the_whole_folder(tmp_path, run_cli):
     f = tmp_path / "s.toml"
     f.write_text(SHORT)
     out = tmp_path / "o"
-    assert run_cli("simulate", f, "--out", out).returncode == 0
-    assert (out / "tracking_errors.png").exists()
+    with ResultFolder(out) as work:  # an earlier result folder, with a figure
+        (work / "tracking_errors.png").write_text("stale")
     assert run_cli("simulate", f, "--out", out, "--no-figures", "--overwrite").returncode == 0
     assert not (out / "tracking_errors.png").exists()
     assert json.loads((out / "status.json").read_text())["complete"] is True
@@ -291,7 +309,8 @@ def test_cache_command(tmp_path, run_cli, monkeypatch):
     monkeypatch.setenv("VISCTRL_CACHE_DIR", str(tmp_path / "new"))
     assert run_cli("cache", "clear").returncode == 0  # nothing there yet
     # Asking where it is does not make it.
-    assert run_cli("cache", "path").stdout.strip() == f"{tmp_path / 'new'} (not made yet)"
+    proc = run_cli("cache", "path")
+    assert proc.stdout.strip() == str(tmp_path / "new") and "not made yet" in proc.stderr
     assert not (tmp_path / "new").exists()
     monkeypatch.setenv("VISCTRL_CACHE_DIR", str(tmp_path / "no" / "such" / "place"))
     assert run_cli("cache", "clear").returncode == 0  # nor do its parents need to exist
@@ -385,3 +404,25 @@ def test_an_error_line_escapes_control_characters_and_is_cut_short(tmp_path, run
     line = proc.stderr.strip()
     assert proc.returncode == 1 and "\n" not in line and len(line) < 600
     assert line.startswith("visctrl: error: camera.theta_deg: expected a number")
+
+
+@pytest.mark.parametrize("wrapped", [False, True])
+def test_a_ctrl_c_while_the_command_starts_is_an_interrupt(monkeypatch, capsys, wrapped):
+    # The command line's own imports take a moment; a Ctrl-C then (or one an
+    # extension module turns into an ImportError while it loads) is no traceback.
+    import types
+
+    from visctrl.__main__ import main as entry
+
+    class Interrupted(types.ModuleType):
+        def __getattr__(self, name):
+            if not wrapped:
+                raise KeyboardInterrupt
+            try:
+                raise KeyboardInterrupt
+            except KeyboardInterrupt:
+                raise ImportError("initialization failed") from None
+
+    monkeypatch.setitem(sys.modules, "visctrl.cli", Interrupted("visctrl.cli"))
+    assert entry() == 130
+    assert capsys.readouterr().err.strip() == "visctrl: interrupted"

@@ -1,5 +1,7 @@
 """The compiled back end agrees with python-control, at fourth order, on the same blocks."""
 
+from pathlib import Path
+
 import casadi as ca
 import control as ct
 import numpy as np
@@ -9,6 +11,8 @@ import visctrl as vc
 from visctrl.batch import compiled_for, run_batch, scenario_vectors
 from visctrl.block import Block, symbols
 from visctrl.compiled import AlgebraicLoopError
+
+EXAMPLES = Path(__file__).resolve().parents[1] / "examples"
 
 
 def _both(sc, substeps=None):
@@ -239,6 +243,21 @@ def test_batch_of_a_hand_compiled_loop_refuses_scenarios_of_other_equations():
     np.testing.assert_allclose(same.signals["xs[0]"], alone.signals["xs[0]"], atol=1e-12)
     assert "its camera, arm are defined otherwise" in arm.error
     assert "its reference is defined otherwise" in shape.error
+
+
+def test_batch_of_a_hand_compiled_sampled_loop_tells_its_arms_sub_steps_apart():
+    # A sampled arm holds its RK4 sub-steps a frame, which the scenario's
+    # structure does not name: in either order, the loop's own scenario runs
+    # and the one with other sub-steps is refused.
+    from visctrl.loops import build_loop, frame_substeps
+
+    s = vc.load_scenario(EXAMPLES / "real_camera.toml").replace(simulation={"duration": 0.02})
+    other = s.replace(simulation={"substeps": frame_substeps(s) + 5})
+    c = vc.compile(build_loop(s), jit=False)
+    for items in ([other, s], [s, other]):
+        runs = {id(item): run for item, run in zip(items, run_batch(c, items), strict=True)}
+        assert runs[id(s)].ok
+        assert "its arm is defined otherwise" in runs[id(other)].error
 
 
 def test_falls_back_to_the_virtual_machine_without_a_compiler(monkeypatch):

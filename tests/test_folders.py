@@ -52,10 +52,28 @@ def test_the_current_folder_and_its_parents_are_refused_before_any_work(tmp_path
     with ResultFolder(inner) as work:  # a result folder, so only the place is wrong
         (work / "x.csv").write_text("x")
     monkeypatch.chdir(inner)
-    for out in (".", "", str(inner), "..", str(tmp_path)):
-        with pytest.raises(OutputError, match=r"^--out: "):
+    with pytest.raises(OutputError, match=r"^--out: empty"):
+        ResultFolder("", overwrite=True)
+    for out in (".", str(inner), "..", str(tmp_path)):
+        with pytest.raises(OutputError, match=r"^--out: .* is the current folder or holds it"):
             ResultFolder(out, overwrite=True)
     assert not [p for p in tmp_path.rglob("*partial*")]
+
+
+@pytest.mark.skipif(not os.path.ismount("/proc"), reason="needs /proc mounted")
+def test_a_mount_point_is_refused():
+    with pytest.raises(OutputError, match=r"^--out: /proc is a mount point"):
+        ResultFolder("/proc", overwrite=True)
+
+
+def test_a_case_folder_of_a_result_folder_can_be_overwritten(tmp_path):
+    # reproduce writes one status.json for results/kinematic and results/dynamic.
+    with ResultFolder(tmp_path / "results") as work:
+        (work / "kinematic").mkdir()
+        (work / "kinematic" / "metrics.json").write_text("{}")
+    with ResultFolder(tmp_path / "results" / "kinematic", overwrite=True) as work:
+        (work / "metrics.json").write_text('{"new": 1}')
+    assert (tmp_path / "results" / "kinematic" / STATUS_FILE).is_file()
 
 
 def test_a_failed_move_says_where_the_results_are(tmp_path, monkeypatch):
@@ -72,6 +90,25 @@ def test_a_failed_move_says_where_the_results_are(tmp_path, monkeypatch):
     with pytest.raises(OutputError, match=r"^--out: cannot move the results into .*they are in "):
         folder.finish(True)
     assert (folder.work / STATUS_FILE).is_file()
+
+
+def test_a_failed_move_puts_the_earlier_results_back(tmp_path, monkeypatch):
+    out = tmp_path / "res"
+    with ResultFolder(out) as work:
+        (work / "runs.csv").write_text("earlier\n")
+    folder = ResultFolder(out, overwrite=True)
+    real = os.replace
+
+    def refuse_new(src, dst):
+        if Path(src) == folder.work:
+            raise OSError(16, "Device or resource busy")
+        return real(src, dst)
+
+    monkeypatch.setattr(os, "replace", refuse_new)
+    with pytest.raises(OutputError, match=r"they are in .*partial"):
+        folder.finish(True)
+    assert (out / "runs.csv").read_text() == "earlier\n"
+    assert not list(tmp_path.glob(".res.old-*"))
 
 
 def test_an_unwritable_place_is_found_before_any_work(tmp_path):

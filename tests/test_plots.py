@@ -4,6 +4,7 @@ import json
 import os
 import subprocess
 import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -11,6 +12,8 @@ import pytest
 import visctrl as vc
 from visctrl import plots
 from visctrl.compare import combinations
+
+EXAMPLES = Path(__file__).resolve().parents[1] / "examples"
 
 PNG = b"\x89PNG\r\n\x1a\n"
 RUN_FILES = {
@@ -250,3 +253,32 @@ def test_comparison_names_the_paper_figure_only_for_the_dynamic_case(tmp_path, m
     paths = plots.plot_comparison(runs, tmp_path)
     assert {p.name for p in paths} == set(figs)
     assert all(is_png(p) for p in paths)
+
+
+def test_a_sweep_of_more_than_the_angle_is_drawn_as_points():
+    # A line across theta between runs of other scales and starts draws a trend
+    # that is not there.
+    for joined, style in ((True, "-"), (False, "None")):
+        fig = plots.sweep_figures(sweep_rows(), joined=joined)["final_error_vs_theta.png"]
+        (ax,) = fig.axes
+        laws = [line for line in ax.get_lines() if line.get_label() == "algebraic-pi"]
+        assert laws and all(line.get_linestyle() == style for line in laws)
+
+
+def test_a_point_reference_is_a_cross_and_a_jump_is_in_the_title():
+    fig, ax = plots._plane(
+        ([1.0] * 5, [2.0] * 5), ([0.0, 0.5, 1.0], [0.0, 1.0, 2.0]), labels=("x", "y"), unit="px"
+    )
+    (desired,) = [line for line in ax.get_lines() if line.get_label() == "desired"]
+    assert desired.get_marker() == "x" and len(desired.get_xdata()) == 1
+    jump = vc.load_scenario(EXAMPLES / "camera_jump.toml")
+    assert "θ = 30° → 60° at 3 s" in plots._describe(jump)
+
+
+def test_a_comparison_run_that_stopped_says_when_in_its_legend(runs):
+    r = runs["kinematic"]
+    (combo,) = [c for c in combinations(r.scenario) if c.label == "nominal-pi"]
+    assert plots._label(combo, r) == "nominal-pi"
+    cut = vc.simulate(r.scenario.replace(simulation={"duration": 0.04}))
+    cut.scenario = r.scenario  # a run of the longer scenario that ended at 0.04 s
+    assert plots._label(combo, cut) == "nominal-pi (failed at 0.04 s)"

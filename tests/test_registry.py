@@ -230,3 +230,28 @@ def test_a_law_reading_a_signal_the_loop_lacks_is_refused():
             vc.build_loop(vc.Scenario.paper().replace(controller={"law": LAW}))
     finally:
         vc.unregister_law(LAW)
+
+
+def test_a_law_registered_again_is_checked_against_its_new_definition(proportional_law):
+    # The block definitions a batch checks scenarios against go with the law.
+    from visctrl.batch import run_batch
+
+    sc = vc.Scenario.paper().replace(controller={"law": LAW}, simulation={"duration": 0.01})
+    (run,) = run_batch(vc.compile(vc.build_loop(sc), jit=False), [sc])
+    assert run.ok
+
+    def doubled(scenario):  # another law under the same name: twice the gain
+        sys = _proportional(scenario)
+        block = block_of(sys)
+        return Block(
+            "controller", t=block.t, ts=block.ts, x=block.x, u=block.u, p=block.p,
+            y=2 * block.y, inputs=block.inputs, outputs=block.outputs, params=block.params,
+            p_values=block.p_values,
+        ).iosys()  # fmt: skip
+
+    vc.register_law(
+        LAW, doubled, _proportional_values, inputs=("xs", "xsd", "dxsd", "xi"),
+        models=("kinematic",), replace=True,
+    )  # fmt: skip
+    (again,) = run_batch(vc.compile(vc.build_loop(sc), jit=False), [sc])
+    assert again.ok, again.error

@@ -137,6 +137,9 @@ def test_a_sweep_that_converges_names_no_largest_error(tmp_path, capsys):
     out = capsys.readouterr().out
     assert "2 runs: 2 converged (final error <= 1000 px), 0 did not, 0 failed" in out
     assert "largest" not in out
+    # The command's wall time, and the runs' own as summary.json gives it.
+    summary = json.loads((tmp_path / "o" / "summary.json").read_text())
+    assert f"(runs {summary['wall_s']:.2f} s)" in out
 
 
 def test_a_sweep_whose_runs_all_fail_exits_3(tmp_path):
@@ -227,18 +230,16 @@ def test_sigterm_stops_a_sweep_as_ctrl_c_does_after_the_chunk_it_was_writing(
         (["--random", "11", "--max-runs", "10"], "--random"),
         (["--theta=0:10:1", "--max-runs", "0"], "--max-runs"),
         (["--random", "2", "--worker-timeout", "0"], "--worker-timeout"),
-        # Options that mean something only beside another are not ignored.
-        (["--theta=0:10:5", "--seed", "7"], "--seed: applies only with --random"),
-        (["--theta=0:10:5", "--scale-range", "1:2"], "--scale-range: applies only with --random"),
-        (["--random", "2", "--connect-timeout", "3"], "--connect-timeout: applies only with"),
-        (["--random", "2", "--law", "algebraic-pi,algebraic-pi"], "'algebraic-pi' named twice"),
     ],
 )
-def test_grids_too_large_are_refused_at_once(tmp_path, capsys, args, key):
+def test_grids_too_large_are_refused_at_once(tmp_path, capsys, monkeypatch, args, key):
+    def no_work(*args, **kwargs):
+        raise AssertionError("the sweep started")
+
+    # Refused before a run or a case is made (the cases come lazily, as the sweep reads them).
+    monkeypatch.setattr(sweep, "run_sweep", no_work)
     f = scenario_file(tmp_path)
-    start = time.perf_counter()
     assert main(["sweep", str(f), "--out", str(tmp_path / "o"), *args]) == 1
-    assert time.perf_counter() - start < 0.5
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and key in err[0]
     assert not (tmp_path / "o").exists()
@@ -407,3 +408,21 @@ def test_random_sweep_needs_a_physical_camera(tmp_path, capsys):
     f.write_text("[arm]\nlink_lengths = [0.3, 0.21]\n[camera]\nalpha = -400.0\n")
     assert main(["sweep", str(f), "--out", str(tmp_path / "o"), "--random", "2"]) != 0
     assert "--random" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize(
+    "args, message",
+    [
+        # Options that mean something only beside another are not ignored.
+        (["--theta=0:10:5", "--seed", "7"], "--seed: applies only with --random"),
+        (["--theta=0:10:5", "--scale-range", "1:2"], "--scale-range: applies only with --random"),
+        (["--random", "2", "--connect-timeout", "3"], "--connect-timeout: applies only with"),
+        (["--random", "2", "--law", "algebraic-pi,algebraic-pi"], "'algebraic-pi' named twice"),
+    ],
+)
+def test_options_without_what_gives_them_meaning_are_refused(tmp_path, capsys, args, message):
+    f = scenario_file(tmp_path)
+    assert main(["sweep", str(f), "--out", str(tmp_path / "o"), *args]) == 1
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and message in err[0]
+    assert not (tmp_path / "o").exists()

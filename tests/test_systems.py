@@ -119,6 +119,12 @@ def test_an_unknown_name_is_an_error_on_an_interconnect_wired_by_hand():
         ct.input_output_response(by_hand, T, 0, x0, params={"k1_O": 40.0})
     with pytest.raises(ValueError, match=r"not qualified by system: 'k1_0'"):
         ct.input_output_response(by_hand, T, 0, x0, params={"controller.k1_0": 40.0})
+    # Built with params= of its own, the interconnect still knows its systems' names.
+    own = ct.interconnect(
+        loop.syslist, inplist=[], outlist=names, check_unused=False, params={"k1_0": 40.0}
+    )
+    again = ct.input_output_response(own, T, 0, x0, params={"k1_1": 10.0})
+    assert_allclose(again.outputs, fast.outputs, rtol=1e-9, atol=1e-9)
     # A linear system of the user's reads no names: still checked.
     lpf = ct.ss(-1.0, 1.0, 1.0, 0, inputs=["xs[0]"], outputs=["xf"], name="lpf")
     wide = ct.interconnect([loop, lpf], inplist=["noise[0]"], outlist=["xf"], check_unused=False)

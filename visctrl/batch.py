@@ -111,7 +111,8 @@ def scenario_vectors(compiled: CompiledLoop, scenario: Scenario) -> tuple[np.nda
             raise ScenarioError(
                 f"scenario: its {', '.join(differ)} {'is' if len(differ) == 1 else 'are'} "
                 "defined otherwise than the compiled loop's (another arm, path shape, frame, "
-                "law, form or model); compile its own loop, or pass (x0, p) pairs"
+                "law, form or model, or a sampled arm's sub-steps); compile its own loop, or "
+                "pass (x0, p) pairs"
             )
     x0 = np.concatenate([values[n][1] for n in compiled.block_names])
     p = np.concatenate([values[n][0] for n in compiled.block_names])
@@ -122,7 +123,8 @@ def scenario_vectors(compiled: CompiledLoop, scenario: Scenario) -> tuple[np.nda
 
 def _definitions(scenario: Scenario) -> dict[str, str]:
     """Each block's :attr:`~visctrl.block.Block.digest` in ``build_loop(scenario)``, by name."""
-    key = scenario.structure()
+    # As compiled_for keys its loops: a sampled arm holds its sub-steps a frame.
+    key = (scenario.structure(), frame_substeps(scenario) if scenario.camera.sampled else None)
     if key not in _DEFINITIONS:
         loop = build_loop(scenario)
         _DEFINITIONS[key] = {s.name: block_of(s).digest for s in loop.syslist}

@@ -16,6 +16,7 @@ import contextlib
 import difflib
 import hashlib
 import math
+import reprlib
 import sys
 import threading
 from collections.abc import Callable, Mapping, Sequence
@@ -192,15 +193,24 @@ def _outermost_update() -> tuple[ct.InterconnectedSystem, Mapping | None] | None
     return None if found is None else (found.f_locals["self"], found.f_locals["params"])
 
 
-def _only_blocks(system: ct.InterconnectedSystem) -> bool:
-    """Whether every system inside is a visctrl block or linear: none reads unlisted names."""
+def _param_names(system: ct.InterconnectedSystem) -> set | None:
+    """Every parameter name the systems inside take; None if one may read any name.
+
+    Each interconnect's own ``params`` count too (python-control merges its
+    systems' into them only when it is built without ``params=``).
+    """
+    names = set(system.params)
     for s in system.syslist:
         if isinstance(s, ct.InterconnectedSystem):
-            if not _only_blocks(s):
-                return False
-        elif not isinstance(s, (BlockSystem, ct.StateSpace, ct.TransferFunction)):
-            return False
-    return True
+            inner = _param_names(s)
+            if inner is None:
+                return None
+            names |= inner
+        elif isinstance(s, (BlockSystem, ct.StateSpace, ct.TransferFunction)):
+            names |= set(s.params)
+        else:  # a system of the user's own: its function may read any name
+            return None
+    return names
 
 
 def check_param_names(
@@ -284,9 +294,10 @@ class BlockSystem(ct.NonlinearIOSystem):
         # the whole loop's (python-control merges them into its params), unless
         # a system of the user's own is in it, whose function may read any name.
         system, given = top
-        if given and _only_blocks(system):
+        known = _param_names(system) if given else None
+        if known is not None:
             check_param_names(
-                given, system.name, tuple(system.params), where="a parameter of any system of"
+                given, system.name, sorted(known), where="a parameter of any system of"
             )
 
     def __getstate__(self):
@@ -580,7 +591,8 @@ def initial_state(sys: ct.InputOutputSystem, x0: Mapping[str, object] | None = N
         try:
             v = np.asarray(value, dtype=float).reshape(-1)
         except (TypeError, ValueError):
-            raise TypeError(f"x0: {key!r} must be real numbers, got {value!r}") from None
+            got = reprlib.repr(value)
+            raise TypeError(f"x0: {key!r} must be real numbers, got {got}") from None
         if key in labels:
             if v.size != 1:
                 raise ValueError(f"x0: {key!r} is one state, got {v.size} values")

@@ -411,10 +411,6 @@ def _sweep(args, start: float) -> int:
     _only_with(args, "--random", "--seed", "--scale-range", "--depth-range")
     _only_with(args, "--scheduler", "--connect-timeout", "--worker-timeout")
     args.seed = 0 if args.seed is None else args.seed
-    if args.scale_range is None:
-        args.scale_range = "50000:100000"
-    if args.depth_range is None:
-        args.depth_range = "1.0:2.0"
     base = load_scenario(args.scenario).replace(simulation={"backend": "compiled"})
     if not (math.isfinite(args.tol) and args.tol > 0):
         raise ScenarioError(f"--tol: must be a finite number > 0, got {args.tol}")
@@ -438,20 +434,20 @@ def _sweep(args, start: float) -> int:
         varied, cases = theta_cases(*parse_range(args.theta, "--theta"), max_runs=max_runs)
         describe = {"theta": args.theta}
     else:
-        varied, cases = random_cases(
-            base,
-            args.random,
-            args.seed,
-            scale_range=parse_range(args.scale_range, "--scale-range", parts=2),
-            depth_range=parse_range(args.depth_range, "--depth-range", parts=2),
-            max_runs=max_runs,
-        )
-        describe = {
-            "random": args.random,
-            "seed": args.seed,
-            "scale_range": args.scale_range,
-            "depth_range": args.depth_range,
+        # Only the ranges given: random_cases holds the defaults.
+        ranges = {
+            key: parse_range(text, option, parts=2)
+            for key, text, option in (
+                ("scale_range", args.scale_range, "--scale-range"),
+                ("depth_range", args.depth_range, "--depth-range"),
+            )
+            if text is not None
         }
+        varied, cases = random_cases(base, args.random, args.seed, max_runs=max_runs, **ranges)
+        used = {k: random_cases.__kwdefaults__[k] for k in ("scale_range", "depth_range")}
+        used.update(ranges)
+        describe = {"random": args.random, "seed": args.seed}
+        describe.update({k: list(v) for k, v in used.items()})
     chosen = None
     if args.law is not None:
         chosen = parse_laws(args.law, "--law")
@@ -603,7 +599,7 @@ def _tune(args, start: float) -> int:
     limits = {}
     for kind, option in _LIMIT_OPTIONS.items():
         value = getattr(args, option[2:].replace("-", "_"))
-        if value is not None and value is not _NO_LIMIT:
+        if value is not None and value != _NO_LIMIT:
             if not (value > 0 and value < float("inf")):
                 raise ScenarioError(f"{option}: must be a finite number > 0, got {value}")
             limits[kind] = value
@@ -727,18 +723,19 @@ def _tune_option_names(message: str) -> str:
 
 
 def _cache(args, start: float) -> int:
-    from .jit import CacheError, cache_dir, clear_cache
+    from .jit import cache_dir, cache_path, clear_cache
 
     if args.action == "clear":
         print(f"removed {clear_cache()} file(s) from the cache")
         return EXIT_OK
-    try:
-        print(cache_dir(create=False))
-    except CacheError as err:
-        if "does not exist" not in str(err):
-            raise
+    path = cache_path()
+    if path.exists():
+        cache_dir(create=False)  # a folder that would be refused is said so
+        print(path)
+    else:
         # Asking where it is does not make it; the first compiled run does.
-        print(f"{str(err).split(': ')[0].removeprefix('JIT cache ')} (not made yet)")
+        print(path)
+        print("visctrl: the cache folder is not made yet", file=sys.stderr)
     return EXIT_OK
 
 

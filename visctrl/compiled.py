@@ -17,6 +17,7 @@ the step's midpoint: the switch times of the blocks fall on step boundaries
 
 from __future__ import annotations
 
+import reprlib
 import warnings
 from collections.abc import Callable
 
@@ -448,11 +449,11 @@ class CompiledLoop:
             step diverges; its ``partial`` attribute holds the run up to the
             last good output time.
         """
-        time = _vector("time", time, None)
-        x0 = self.x0 if x0 is None else _vector("x0", x0, self.x0.size, "states")
-        p = self.p0 if p is None else _vector("p", p, self.p0.size, "parameters")
+        time = _array_arg("time", time, None)
+        x0 = self.x0 if x0 is None else _array_arg("x0", x0, self.x0.size, "states")
+        p = self.p0 if p is None else _array_arg("p", p, self.p0.size, "parameters")
         if inputs is not None:
-            inputs = _real("inputs", inputs)
+            inputs = _real_array("inputs", inputs)
             shape = (self.fusion.nw, time.size)
             if inputs.shape != shape:
                 raise ValueError(
@@ -503,18 +504,20 @@ class CompiledLoop:
         return time, signals, states
 
 
-def _real(name: str, value) -> np.ndarray:
+def _real_array(name: str, value) -> np.ndarray:
     try:
         out = np.asarray(value, dtype=float)
     except (TypeError, ValueError):
-        raise TypeError(f"{name}: expected an array of real numbers, got {value!r}") from None
+        raise TypeError(
+            f"{name}: expected an array of real numbers, got {reprlib.repr(value)}"
+        ) from None
     if not np.all(np.isfinite(out)):
         raise ValueError(f"{name}: expected finite values, got NaN or infinity")
     return out
 
 
-def _vector(name: str, value, size: int | None, what: str = "") -> np.ndarray:
-    out = _real(name, value)
+def _array_arg(name: str, value, size: int | None, what: str = "") -> np.ndarray:
+    out = _real_array(name, value)
     if out.ndim != 1 or (size is not None and out.size != size):
         expected = "a 1-D array" if size is None else f"{size} values (the loop's {what})"
         raise ValueError(f"{name}: expected {expected}, got shape {out.shape}")

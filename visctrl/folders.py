@@ -172,8 +172,12 @@ class ResultFolder:
                     f"{option}: {self.path} already holds results; choose a new folder or pass "
                     f"--overwrite"
                 )
-            # --overwrite replaces results, never a folder of something else.
-            if not (self.path / STATUS_FILE).is_file():
+            # --overwrite replaces results (a result folder, or a case of
+            # one such as reproduce's), never a folder of something else.
+            case = (self.path.parent / STATUS_FILE).is_file() and (
+                self.path / "metrics.json"
+            ).is_file()
+            if not ((self.path / STATUS_FILE).is_file() or case):
                 raise OutputError(
                     f"{option}: {self.path} holds files but no {STATUS_FILE}, so it is not a "
                     f"result folder; --overwrite replaces only those"
@@ -223,15 +227,21 @@ class ResultFolder:
                 os.replace(target, old / "previous")
             os.replace(self.work, target)
         except OSError as err:
-            if old is not None and (old / "previous").exists() and not target.exists():
-                os.replace(old / "previous", target)  # put the earlier results back
+            kept = ""
+            if old is not None and (old / "previous").exists():
+                try:
+                    os.replace(old / "previous", target)  # put the earlier results back
+                    shutil.rmtree(old, ignore_errors=True)
+                except OSError:
+                    kept = f", the earlier ones in {old / 'previous'}"
+            elif old is not None:
+                shutil.rmtree(old, ignore_errors=True)
             raise OutputError(
                 f"{self.option}: cannot move the results into {target} "
-                f"({err.strerror or err}); they are in {self.work}"
+                f"({err.strerror or err}); they are in {self.work}{kept}"
             ) from None
-        finally:
-            if old is not None:
-                shutil.rmtree(old, ignore_errors=True)
+        if old is not None:
+            shutil.rmtree(old, ignore_errors=True)
         self.complete = bool(complete)
         self.written = target
         return target

@@ -32,6 +32,7 @@ import casadi as ca
 __all__ = [
     "CacheError",
     "cache_dir",
+    "cache_path",
     "clear_cache",
     "compiled_function",
     "compiled_or_virtual",
@@ -57,6 +58,15 @@ def compiler() -> str | None:
     return None
 
 
+def cache_path() -> Path:
+    """Where the cache folder is (``VISCTRL_CACHE_DIR``, or under the user's cache), unchecked."""
+    env = os.environ.get("VISCTRL_CACHE_DIR")
+    if env:
+        return Path(env)
+    base = os.environ.get("XDG_CACHE_HOME") or os.path.join(Path.home(), ".cache")
+    return Path(base) / "visctrl" / "jit"
+
+
 def cache_dir(create: bool = True) -> Path:
     """The cache folder, checked to be private to this user.
 
@@ -66,12 +76,7 @@ def cache_dir(create: bool = True) -> Path:
         If it is not a folder, is a symbolic link, belongs to another user, or
         is writable by group or others.
     """
-    env = os.environ.get("VISCTRL_CACHE_DIR")
-    if env:
-        path = Path(env)
-    else:
-        base = os.environ.get("XDG_CACHE_HOME") or os.path.join(Path.home(), ".cache")
-        path = Path(base) / "visctrl" / "jit"
+    path = cache_path()
     if create and not path.exists():
         path.parent.mkdir(parents=True, exist_ok=True)
         try:

@@ -164,6 +164,13 @@ def _describe(scenario: Scenario, theta: float | str | None = None) -> str:
     return f"{scenario.robot.model} arm{pd}, {angle}, {law}"
 
 
+def _finite_peak(values) -> float:
+    """The largest finite ``|value|`` (0 if none): a run that blew up still bounds an axis."""
+    v = np.abs(np.asarray(values, dtype=float))
+    v = v[np.isfinite(v)]
+    return float(v.max()) if v.size else 0.0
+
+
 def _label(combo, result, text: str | None = None) -> str:
     """A comparison run's legend entry; one that stopped early says when."""
     text = combo.label if text is None else text
@@ -936,7 +943,7 @@ def tune_figures(result) -> dict[str, Figure]:
             linthresh = max(float(np.abs(sa[name]).max()), 1.0)
             top = max(
                 [linthresh, *([] if lim is None else [lim[i]])]
-                + ([] if sb is None else [float(np.nanmax(np.abs(sb[name])))])
+                + ([] if sb is None else [_finite_peak(sb[name])])
             )
             a.set_yscale("symlog", linthresh=linthresh)
             a.set_ylim(-1.6 * top, 1.6 * top)

@@ -173,10 +173,12 @@ def _forget_compiled(name: str) -> None:
     # law's and the form's names: a name registered again with another
     # definition must be compiled again.  Dropping more than needed only
     # costs a compilation.
-    cache = getattr(sys.modules.get("visctrl.batch"), "_CACHE", None)
-    if isinstance(cache, dict):
-        for key in [k for k in cache if _mentions(k, name)]:
-            cache.pop(key, None)
+    batch = sys.modules.get("visctrl.batch")
+    # The compiled loops, and the block definitions scenarios are checked against.
+    for cache in (getattr(batch, "_CACHE", None), getattr(batch, "_DEFINITIONS", None)):
+        if isinstance(cache, dict):
+            for key in [k for k in cache if _mentions(k, name)]:
+                cache.pop(key, None)
 
 
 def _mentions(key: Any, name: str) -> bool:

@@ -28,6 +28,7 @@ from .paths import SHAPES, path_point
 from .signals import MODELS
 
 __all__ = [
+    "spec_arg",
     "ScenarioError",
     "Limits",
     "LIMITS",
@@ -1349,8 +1350,23 @@ class Scenario:
         return cls(**sections)
 
     def to_dict(self) -> dict[str, dict[str, Any]]:
-        """The scenario as nested plain dicts (the TOML layout, resolved defaults)."""
-        return dataclasses.asdict(self)
+        """The scenario as nested plain dicts (the TOML layout, resolved defaults).
+
+        The way of stating the camera it does not use is ``None`` (absent in a
+        file), so that :meth:`from_dict` and :meth:`replace` take it back:
+        ``alpha`` and ``beta`` of a physical camera, the physical parameters of
+        one stated by ``alpha``.
+
+        Examples
+        --------
+        >>> s = Scenario.paper().replace(camera={"alpha": -400.0})
+        >>> s.to_dict()["camera"]["depth"] is None, Scenario.from_dict(s.to_dict()) == s
+        (True, True)
+        """
+        out = dataclasses.asdict(self)
+        if self.camera.alpha is not None:
+            out["camera"].update(dict.fromkeys(_CAMERA_PHYSICAL))
+        return out
 
     def replace(self, **sections: Any) -> Scenario:
         """Copy with whole sections replaced, or ``section={key: value}`` updates."""
@@ -1381,12 +1397,15 @@ def _switched(current: Any, update: dict) -> dict:
     or radius in its units unless the update gives them.
     """
     if isinstance(current, CameraSpec):
+        # None is an absent key, as in a file (to_dict writes the unused way so).
+        given = {k: v for k, v in update.items() if v is not None}
+        update = {k: v for k, v in update.items() if v is not None or k not in _CAMERA_PHYSICAL}
         # beta alone moves the image of a camera already stated by alpha.
-        _check_camera_keys(update, has_alpha=current.alpha is not None)
-        if _CAMERA_DIRECT & set(update):
+        _check_camera_keys(given, has_alpha=current.alpha is not None)
+        if _CAMERA_DIRECT & set(given):
             fields = {f.name: f.default for f in dataclasses.fields(CameraSpec)}
             update = {k: fields[k] for k in _CAMERA_PHYSICAL} | update
-        elif _CAMERA_PHYSICAL & set(update):
+        elif _CAMERA_PHYSICAL & set(given):
             update = {"alpha": None, "beta": None} | update
     elif isinstance(current, ReferenceSpec):
         if update.get("frame", current.frame) != current.frame:

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import numbers
 import os
 import time as _time
 from dataclasses import dataclass, field
@@ -18,7 +19,7 @@ import control as ct
 import numpy as np
 
 from .block import SimulationError, initial_state, pinned_mode_time
-from .compiled import _vector
+from .compiled import _array_arg
 from .fuse import FusedSystem, fuse
 from .fusion import AlgebraicLoopError
 from .loops import build_loop
@@ -297,15 +298,15 @@ def simulate_loop(
     >>> sig["xs[0]"].shape
     (51,)
     """
-    time = _vector("time", time, None)
+    time = _array_arg("time", time, None)
     if time.size < 2 or np.any(np.diff(time) <= 0):
         raise ValueError("time: expected increasing output times, at least two")
     if x0 is not None:
-        x0 = _vector("x0", x0, loop.nstates, "states")
+        x0 = _array_arg("x0", x0, loop.nstates, "states")
     if method not in METHODS:
         raise ValueError(f"method: expected one of {', '.join(METHODS)}, got {method!r}")
     for key, value in (("rtol", rtol), ("atol", atol)):
-        real = isinstance(value, (int, float)) and not isinstance(value, bool)
+        real = isinstance(value, numbers.Real) and not isinstance(value, bool)
         if not (real and math.isfinite(value) and value > 0):
             raise ValueError(f"{key}: expected a finite number > 0, got {value!r}")
     system, method, jac = _plan(loop, time, method)
