@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import os
+import re
 from pathlib import Path
 
 import pytest
@@ -92,23 +93,38 @@ def test_a_failed_move_says_where_the_results_are(tmp_path, monkeypatch):
     assert (folder.work / STATUS_FILE).is_file()
 
 
-def test_a_failed_move_puts_the_earlier_results_back(tmp_path, monkeypatch):
+def _overwrite_refused(tmp_path, monkeypatch, refused):
+    """An --overwrite of earlier results whose moves ``refused(src, dst)`` fail."""
     out = tmp_path / "res"
     with ResultFolder(out) as work:
         (work / "runs.csv").write_text("earlier\n")
     folder = ResultFolder(out, overwrite=True)
     real = os.replace
 
-    def refuse_new(src, dst):
-        if Path(src) == folder.work:
+    def replace(src, dst):
+        if refused(Path(src), Path(dst), folder):
             raise OSError(16, "Device or resource busy")
         return real(src, dst)
 
-    monkeypatch.setattr(os, "replace", refuse_new)
+    monkeypatch.setattr(os, "replace", replace)
+    return out, folder
+
+
+def test_a_failed_move_puts_the_earlier_results_back(tmp_path, monkeypatch):
+    out, folder = _overwrite_refused(tmp_path, monkeypatch, lambda s, d, f: s == f.work)
     with pytest.raises(OutputError, match=r"they are in .*partial"):
         folder.finish(True)
     assert (out / "runs.csv").read_text() == "earlier\n"
     assert not list(tmp_path.glob(".res.old-*"))
+
+
+def test_a_failed_move_and_put_back_keeps_the_earlier_results_and_says_where(tmp_path, monkeypatch):
+    # Neither the new results nor the earlier ones get back into place.
+    out, folder = _overwrite_refused(tmp_path, monkeypatch, lambda s, d, f: d == f.path)
+    with pytest.raises(OutputError, match=r"the earlier ones in (\S+)$") as err:
+        folder.finish(True)
+    kept = Path(re.search(r"the earlier ones in (\S+)$", str(err.value)).group(1))
+    assert (kept / "runs.csv").read_text() == "earlier\n"
 
 
 def test_an_unwritable_place_is_found_before_any_work(tmp_path):

@@ -124,3 +124,11 @@ def test_guard_holds_last_good_value():
     near = np.abs(T - t_zero) < 2e-3
     assert np.abs(est_bare[near] - xi).max() / abs(xi) > 10.0
     assert np.abs(est_guard[near] - xi).max() / abs(xi) < 0.3
+
+
+def test_alpha_theta_keeps_theta_in_its_interval_and_refuses_zero():
+    # -xi of a real positive xi has a negative zero imaginary part: atan2 gives -pi.
+    assert vc.alpha_theta(400.0) == (-400.0, math.pi)
+    assert vc.alpha_theta(complex(400.0, -0.0))[1] == math.pi
+    with pytest.raises(ValueError, match=r"^xi: zero has no scale or rotation"):
+        vc.alpha_theta(0.0)

@@ -436,3 +436,11 @@ def test_a_batchs_frame_counts_add_up_over_its_sink_calls():
         want = frame_metrics(t, signals, states, W[:, r], c)
         assert counts.metrics(r) == want
         assert want["frames_rejected"] > 5 and want["identifier_resets"] > 0
+
+
+def test_a_drop_input_other_than_a_frames_state_is_refused():
+    s = vc.load_scenario("examples/real_camera.toml").replace(simulation={"duration": 0.01})
+    n = s.simulation.time.size
+    for bad in (0.5, 3.0):
+        with pytest.raises(ValueError, match=rf"^inputs: 'drop\[0\]' is 0 .* got {bad:g}$"):
+            vc.simulate(s, inputs={"drop[0]": np.full(n, bad)})

@@ -645,6 +645,7 @@ def test_replace_refuses_what_a_file_refuses_and_drops_what_a_switch_leaves():
     assert direct.replace(camera={"beta": (1.0, 2.0)}).camera.beta == (1.0, 2.0)
     back = direct.replace(camera={"depth": 2.0})  # and alpha, beta the other way
     assert back.camera.alpha is None and back.camera == deep.camera
+    assert direct.replace(camera={"alpha": None}).camera == s.camera  # beta goes too
     # A section as to_dict writes it (an unused alpha as None) goes back in.
     for sc in (deep, direct):
         assert sc.replace(camera=sc.to_dict()["camera"]).camera == sc.camera

@@ -214,7 +214,8 @@ def test_sigterm_stops_a_sweep_as_ctrl_c_does_after_the_chunk_it_was_writing(
     rows = _rows(out / "runs.csv")
     assert [int(r["index"]) for r in rows] == list(range(6)) == seen
     summary = json.loads((out / "summary.json").read_text())
-    assert summary["complete"] is False and summary["reason"] == "interrupted"
+    assert summary["complete"] is False and summary["reason"] == "terminated"
+    assert json.loads((out / "status.json").read_text())["reason"] == "terminated"
     assert summary["runs"] == 6
     _adds_up(summary)
 
@@ -426,3 +427,14 @@ def test_options_without_what_gives_them_meaning_are_refused(tmp_path, capsys, a
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and message in err[0]
     assert not (tmp_path / "o").exists()
+
+
+def test_a_random_sweep_records_the_ranges_it_drew_from(tmp_path):
+    f = scenario_file(tmp_path)
+    args = ["sweep", str(f), "--out", str(tmp_path / "o"), "--random", "2", "--no-figures"]
+    assert main([*args, "--depth-range", "1.2:1.8"]) == 0
+    summary = json.loads((tmp_path / "o" / "summary.json").read_text())
+    assert summary["scale_range"] == list(sweep.SCALE_RANGE)  # the default
+    assert summary["depth_range"] == [1.2, 1.8]
+    rows = _rows(tmp_path / "o" / "runs.csv")
+    assert all(1.2 <= float(r["depth"]) <= 1.8 for r in rows)

@@ -695,3 +695,14 @@ def test_command_line_keeps_the_default_torque_limit_beside_other_limits(
     f.write_text(tune_module.scenario_toml(DYN))
     main(["tune", str(f), "--out", str(tmp_path / "o"), *extra])
     assert asked == limits
+
+
+@pytest.mark.parametrize("name", ["camera_jump.toml", "real_camera.toml", "paper_dynamic.toml"])
+def test_tuned_toml_of_every_example_loads_back_equal(name):
+    # tuned.toml is the scenario with the tuned gains: every section, camera
+    # jumps (an array of tables) included, must read back as it was.
+    tune_module = importlib.import_module("visctrl.tune")
+    s = vc.load_scenario(f"examples/{name}")
+    for sc in (s, s.replace(camera={"alpha": -400.0})) if not s.camera.jump else (s,):
+        text = tune_module.scenario_toml(sc, "header")
+        assert vc.Scenario.from_dict(tomllib.loads(text)) == sc

@@ -25,6 +25,7 @@ import warnings
 from pathlib import Path
 
 from . import __version__
+from .folders import TERMINATED
 from .registry import estimators, law_names, laws
 from .scenario import BACKENDS, Scenario, ScenarioError, load_scenario
 
@@ -444,8 +445,7 @@ def _sweep(args, start: float) -> int:
             if text is not None
         }
         varied, cases = random_cases(base, args.random, args.seed, max_runs=max_runs, **ranges)
-        used = {k: random_cases.__kwdefaults__[k] for k in ("scale_range", "depth_range")}
-        used.update(ranges)
+        used = {"scale_range": sweep.SCALE_RANGE, "depth_range": sweep.DEPTH_RANGE} | ranges
         describe = {"random": args.random, "seed": args.seed}
         describe.update({k: list(v) for k, v in used.items()})
     chosen = None
@@ -763,14 +763,12 @@ def _one_line_warnings():
         yield
 
 
-_TERMINATED = threading.Event()
-
-
 @contextlib.contextmanager
 def _terminate_as_interrupt():
     # Without this a SIGTERM kills the process outright, and a tuning or a
     # sweep keeps nothing of what it had done.  Marked, it is noted or held
     # back wherever Ctrl-C is (visctrl.folders.interrupt_signals).
+    TERMINATED.clear()  # of an earlier command in this process
     if (
         threading.current_thread() is not threading.main_thread()
         # Ignored by whoever started us, or handled outside Python: left so.
@@ -780,11 +778,10 @@ def _terminate_as_interrupt():
         return
 
     def stop(signum, frame):
-        _TERMINATED.set()
+        TERMINATED.set()
         raise KeyboardInterrupt
 
     stop.raises_interrupt = True  # so that a tuning or a sweep notes it as Ctrl-C
-    _TERMINATED.clear()
     previous = signal.signal(signal.SIGTERM, stop)
     try:
         yield
@@ -818,7 +815,7 @@ def _dispatch(args, start: float) -> int:
         from .block import SimulationError
         from .jit import CacheError
     except BaseException as err:
-        if is_interrupt(err) or _TERMINATED.is_set():
+        if is_interrupt(err) or TERMINATED.is_set():
             return _interrupted()
         raise
 
@@ -862,7 +859,7 @@ def _printable(text: str, limit: int = 400) -> str:
 
 
 def _interrupted() -> int:
-    if _TERMINATED.is_set():
+    if TERMINATED.is_set():
         print("visctrl: terminated", file=sys.stderr)
         return EXIT_TERMINATED
     print("visctrl: interrupted", file=sys.stderr)

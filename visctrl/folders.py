@@ -23,8 +23,12 @@ from pathlib import Path
 __all__ = [
     "OutputError",
     "ResultFolder",
+    "METRICS_FILE",
     "STATUS_FILE",
+    "TERMINATED",
+    "interrupt_reason",
     "interrupt_handlers",
+    "interrupts_held",
     "interrupt_signals",
     "is_interrupt",
     "raises_interrupt",
@@ -32,6 +36,18 @@ __all__ = [
 
 #: The file that says whether a result folder is complete.
 STATUS_FILE = "status.json"
+
+#: A run's figures of merit, in every folder of one run (a case of ``reproduce`` too).
+METRICS_FILE = "metrics.json"
+
+#: Set by the command line's SIGTERM handler, which stops a run as Ctrl-C
+#: does: what is kept then says it was terminated, not interrupted.
+TERMINATED = threading.Event()
+
+
+def interrupt_reason() -> str:
+    """``"terminated"`` after a SIGTERM the command line took, else ``"interrupted"``."""
+    return "terminated" if TERMINATED.is_set() else "interrupted"
 
 
 def raises_interrupt(handler) -> bool:
@@ -103,6 +119,36 @@ def interrupt_handlers(handler):
             signal.signal(s, old)
 
 
+@contextlib.contextmanager
+def interrupts_held():
+    """Hold an interrupt (Ctrl-C, ``SIGTERM`` under the command line) back until the block ends.
+
+    Then it is raised as it would have been: for work that must not stop
+    half done (a chunk of rows and its counts, a folder's two moves).
+
+    Examples
+    --------
+    >>> import os, signal
+    >>> previous = signal.signal(signal.SIGINT, signal.default_int_handler)
+    >>> done = []
+    >>> try:
+    ...     with interrupts_held():
+    ...         os.kill(os.getpid(), signal.SIGINT)
+    ...         done.append("the rest of the block")
+    ... except KeyboardInterrupt:
+    ...     done.append("then the interrupt")
+    >>> done
+    ['the rest of the block', 'then the interrupt']
+    >>> _ = signal.signal(signal.SIGINT, previous)
+    """
+    caught = []
+    with interrupt_handlers(lambda s, frame, old: caught.append((s, frame, old))):
+        yield
+    if caught:
+        s, frame, old = caught[0]
+        old(s, frame)  # raises, as it would have
+
+
 def is_interrupt(err: BaseException | None) -> bool:
     """An interrupt, or one wrapped on its way up.
 
@@ -146,8 +192,12 @@ class ResultFolder:
     Raises
     ------
     OutputError
-        If ``out`` holds files and ``overwrite`` is false, is not a folder, or
-        its parent is not writable: before any work is done.
+        Before any work is done: if ``out`` holds files and ``overwrite`` is
+        false, or it holds files but is no result folder (neither a
+        ``status.json`` of its own nor a run's ``metrics.json`` in a folder
+        that has one, as a case of ``reproduce``); if it is not a folder, is
+        the current folder or holds it, is a mount point, or its parent is not
+        writable.
     """
 
     def __init__(self, out: str | os.PathLike, *, overwrite: bool = False, option: str = "--out"):
@@ -175,7 +225,7 @@ class ResultFolder:
             # --overwrite replaces results (a result folder, or a case of
             # one such as reproduce's), never a folder of something else.
             case = (self.path.parent / STATUS_FILE).is_file() and (
-                self.path / "metrics.json"
+                self.path / METRICS_FILE
             ).is_file()
             if not ((self.path / STATUS_FILE).is_file() or case):
                 raise OutputError(
@@ -199,7 +249,7 @@ class ResultFolder:
         if kind is None:
             self.finish(True)
         elif is_interrupt(value):
-            self.finish(False, "interrupted")
+            self.finish(False, interrupt_reason())
         else:
             self.finish(False, str(value) or kind.__name__)
         return False
@@ -220,6 +270,14 @@ class ResultFolder:
             target = self.path.with_name(self.path.name + ".incomplete")
             if target.exists() and not (target / STATUS_FILE).is_file():
                 target = Path(tempfile.mkdtemp(prefix=f"{target.name}-", dir=target.parent))
+        # Between the two moves the target is gone: an interrupt waits for both.
+        with interrupts_held():
+            self._move_into(target)
+        self.complete = bool(complete)
+        self.written = target
+        return target
+
+    def _move_into(self, target: Path) -> None:
         old = None
         try:
             if target.exists():
@@ -242,6 +300,3 @@ class ResultFolder:
             ) from None
         if old is not None:
             shutil.rmtree(old, ignore_errors=True)
-        self.complete = bool(complete)
-        self.written = target
-        return target

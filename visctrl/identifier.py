@@ -73,9 +73,19 @@ def alpha_theta(xi) -> tuple[float, float]:
     >>> a, th = alpha_theta(xi_from_alpha_theta(-402.0, math.radians(135)))
     >>> round(a, 6), round(math.degrees(th), 6)
     (-402.0, 135.0)
+    >>> alpha_theta(400.0)  # theta = pi, not -pi (a signed zero would give that)
+    (-400.0, 3.141592653589793)
+
+    Raises
+    ------
+    ValueError
+        If ``xi`` is zero (it has no rotation).
     """
     xi = complex(*xi) if not isinstance(xi, (complex, float, int)) else complex(xi)
-    return -abs(xi), math.atan2(-xi.imag, -xi.real)
+    if xi == 0:
+        raise ValueError("xi: zero has no scale or rotation")
+    # + 0.0 turns a negative zero positive, which keeps theta in (-pi, pi].
+    return -abs(xi), math.atan2(-xi.imag + 0.0, -xi.real + 0.0)
 
 
 def xi_from_alpha_theta(alpha: float, theta: float) -> complex:

@@ -59,7 +59,22 @@ def compiler() -> str | None:
 
 
 def cache_path() -> Path:
-    """Where the cache folder is (``VISCTRL_CACHE_DIR``, or under the user's cache), unchecked."""
+    """Where the cache folder is (``VISCTRL_CACHE_DIR``, or under the user's cache), unchecked.
+
+    :func:`cache_dir` checks it (and makes it); this only says where it is.
+
+    Examples
+    --------
+    >>> import os
+    >>> before = os.environ.get("VISCTRL_CACHE_DIR")
+    >>> os.environ["VISCTRL_CACHE_DIR"] = "/nonexistent/visctrl-cache"
+    >>> str(cache_path()), os.path.exists("/nonexistent")
+    ('/nonexistent/visctrl-cache', False)
+    >>> if before is None:
+    ...     del os.environ["VISCTRL_CACHE_DIR"]
+    ... else:
+    ...     os.environ["VISCTRL_CACHE_DIR"] = before
+    """
     env = os.environ.get("VISCTRL_CACHE_DIR")
     if env:
         return Path(env)

@@ -153,7 +153,7 @@ def metrics_from_values(values: dict, scenario: Scenario, *, wall_s: float, back
     keys = list(v)
     xi_true = scenario.camera.segments()[-1][1].xi  # after the last jump, if any
     xi_final = complex(v["xi_final_re"], v["xi_final_im"])
-    a_hat, th_hat = alpha_theta(xi_final)
+    a_hat, th_hat = alpha_theta(xi_final) if xi_final != 0 else (math.nan, math.nan)
     m = {
         "xi_true": [xi_true.real, xi_true.imag],
         "xi_final": [xi_final.real, xi_final.imag],

@@ -7,6 +7,7 @@ from pathlib import Path
 
 import numpy as np
 
+from .folders import METRICS_FILE
 from .simulate import Result
 
 __all__ = ["write_run", "write_signals", "summary_table"]
@@ -26,7 +27,7 @@ def write_run(result: Result, out: str | Path, *, figures: bool = True) -> Path:
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     write_signals(result, out / "signals.csv")
-    (out / "metrics.json").write_text(json.dumps(result.metrics, indent=2) + "\n")
+    (out / METRICS_FILE).write_text(json.dumps(result.metrics, indent=2) + "\n")
     (out / "scenario.json").write_text(json.dumps(result.scenario.to_dict(), indent=2) + "\n")
     if figures:
         from .plots import plot_run

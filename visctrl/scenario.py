@@ -1369,7 +1369,16 @@ class Scenario:
         return out
 
     def replace(self, **sections: Any) -> Scenario:
-        """Copy with whole sections replaced, or ``section={key: value}`` updates."""
+        """Copy with whole sections replaced, or ``section={key: value}`` updates.
+
+        An update is read as a file's table would be: a camera given by
+        ``alpha`` drops its physical parameters and the other way round, and a
+        reference moved to the other frame drops its center and radius. A
+        ``None`` is what the key takes when a file leaves it out (its default,
+        or unset), except that a camera's physical parameters given as
+        ``None`` (as :meth:`to_dict` writes them for a camera stated by
+        ``alpha``) are left as they are; ``alpha=None`` sets ``beta`` aside too.
+        """
         new = {}
         for name, value in sections.items():
             if name not in _SECTIONS:
@@ -1400,6 +1409,8 @@ def _switched(current: Any, update: dict) -> dict:
         # None is an absent key, as in a file (to_dict writes the unused way so).
         given = {k: v for k, v in update.items() if v is not None}
         update = {k: v for k, v in update.items() if v is not None or k not in _CAMERA_PHYSICAL}
+        if "alpha" in update and update["alpha"] is None:
+            update.setdefault("beta", None)  # beta goes with alpha
         # beta alone moves the image of a camera already stated by alpha.
         _check_camera_keys(given, has_alpha=current.alpha is not None)
         if _CAMERA_DIRECT & set(given):

@@ -570,6 +570,12 @@ def _sampled_inputs(scenario: Scenario, inputs) -> np.ndarray | None:
         v = np.asarray(value, dtype=float).reshape(-1)
         if v.size != frames:
             raise ValueError(f"inputs: {key!r} needs {frames} values (one a frame), got {v.size}")
+        if key == "drop[0]" and not np.isin(v, (0.0, 1.0, REJECTED)).all():
+            bad = v[~np.isin(v, (0.0, 1.0, REJECTED))][0]
+            raise ValueError(
+                f"inputs: 'drop[0]' is 0 (a frame arrived), 1 (lost) or {REJECTED:g} "
+                f"(arrived unusable) a frame, got {bad:g}"
+            )
         W[SAMPLED_INPUTS.index(key)] = v
     # A detection that failed (noise not finite) is a frame that arrived unusable:
     # drop = 2.  NaN itself cannot enter python-control, which interpolates its

@@ -22,7 +22,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .folders import interrupt_handlers
+from .folders import interrupt_reason, interrupts_held
 from .kinematics import SINGULARITY_TOL, kinematics_functions, reach_annulus
 from .registry import law_names
 from .scenario import REACH_MARGIN, Scenario, ScenarioError
@@ -34,6 +34,8 @@ __all__ = [
     "theta_grid",
     "theta_cases",
     "random_cases",
+    "SCALE_RANGE",
+    "DEPTH_RANGE",
     "random_start",
     "SweepCases",
     "connect",
@@ -250,13 +252,18 @@ def random_start(scenario: Scenario, rng: np.random.Generator, *, tries: int = 1
     return _StartSampler(scenario)(rng, tries)
 
 
+#: Uniform ranges of a random camera's scale (px/m) and depth (m), by default.
+SCALE_RANGE = (50_000.0, 100_000.0)
+DEPTH_RANGE = (1.0, 2.0)
+
+
 def random_cases(
     base: Scenario,
     n: int,
     seed: int,
     *,
-    scale_range: tuple[float, float] = (50_000.0, 100_000.0),
-    depth_range: tuple[float, float] = (1.0, 2.0),
+    scale_range: tuple[float, float] = SCALE_RANGE,
+    depth_range: tuple[float, float] = DEPTH_RANGE,
     max_runs: int | None = MAX_RUNS,
 ) -> tuple[list[str], SweepCases]:
     """``n`` random cameras and start configurations of ``base``, generated lazily.
@@ -425,7 +432,7 @@ class _Tally:
             j = r.index
             r.index = k * self.n + start + j
             rows.append(_row(r, part[j], self.varied, law, self.tol, self.frames))
-        with _uninterrupted():  # so that runs.csv and the counts agree
+        with interrupts_held():  # so that runs.csv and the counts agree
             self.writer.writerows(rows)
             self.fh.flush()
             tally = self.by_law[law]
@@ -448,17 +455,6 @@ class _Tally:
 
     def figure_data(self) -> dict:
         return {law: {"theta_deg": t.theta, "err_final": t.err} for law, t in self.by_law.items()}
-
-
-@contextlib.contextmanager
-def _uninterrupted():
-    """Hold an interrupt (Ctrl-C, ``SIGTERM`` under the command line) back until the block ends."""
-    caught = []
-    with interrupt_handlers(lambda s, frame, old: caught.append((s, frame, old))):
-        yield
-    if caught:
-        s, frame, old = caught[0]
-        old(s, frame)  # raises, as it would have
 
 
 class _Progress:
@@ -724,7 +720,7 @@ def run_sweep(
                         chunks, tally, bar, client, retries=retries, worker_timeout=worker_timeout
                     )
             except BaseException as err:
-                reason = "interrupted" if isinstance(err, KeyboardInterrupt) else str(err)
+                reason = interrupt_reason() if isinstance(err, KeyboardInterrupt) else str(err)
                 _write_summary(out, tally, start, describe, False, reason or type(err).__name__)
                 raise
             finally:

@@ -1579,6 +1579,9 @@ def _toml_value(value) -> str:
         return repr(float(value))
     if isinstance(value, (tuple, list)):
         return "[" + ", ".join(_toml_value(v) for v in value) + "]"
+    if isinstance(value, Mapping):  # a camera jump: an inline table, unset keys left out
+        items = (f"{k} = {_toml_value(v)}" for k, v in value.items() if v is not None)
+        return "{" + ", ".join(items) + "}"
     raise TypeError(f"no TOML form for {type(value).__name__}")
 
 
@@ -1592,6 +1595,9 @@ def scenario_toml(scenario: Scenario, header: str = "") -> str:
     >>> import tomllib, visctrl
     >>> s = visctrl.Scenario.paper("dynamic")
     >>> visctrl.Scenario.from_dict(tomllib.loads(scenario_toml(s))) == s
+    True
+    >>> j = s.replace(camera={"jump": [{"at": 3.0, "theta_deg": 60.0}], "alpha": -400.0})
+    >>> visctrl.Scenario.from_dict(tomllib.loads(scenario_toml(j))) == j
     True
     """
     lines = [f"# {line}" for line in header.splitlines()]
@@ -1718,11 +1724,12 @@ def write_tune(
 def _write_result(result: TuneResult, problem: TuneProblem, out, *, figures: bool) -> None:
     import json
 
+    # The numbers first: what a later file fails on does not take them along.
+    data = result.to_dict()
+    (out / "tune.json").write_text(json.dumps(data, indent=2, default=_json) + "\n")
     (out / "tuned.toml").write_text(
         scenario_toml(result.scenario, f"Tuned by visctrl tune ({result.status}); see tune.md.")
     )
-    data = result.to_dict()
-    (out / "tune.json").write_text(json.dumps(data, indent=2, default=_json) + "\n")
     (out / "tune.md").write_text(tune_report(result, problem))
     if figures:
         from .plots import plot_tune
