@@ -233,6 +233,8 @@ def test_cli_frame_rate_makes_a_scenario_sampled(tmp_path, capsys):
         (["--horizons", "5"], "--horizons:"),
         (["--horizons", "0.0001"], "--horizons:"),
         (["--horizons", "0.01", "--estimators", "paper,kalman"], "--estimators:"),
+        (["--horizons", "0.02,0.01,0.02"], "--horizons: 0.02 given twice"),
+        (["--horizons", "0.01", "--estimators", "paper,paper"], "--estimators: 'paper' named"),
         (["--frame-rate", "-5"], "--frame-rate:"),
     ],
 )

@@ -295,7 +295,8 @@ def test_bad_requests_are_one_line_errors(kwargs, match):
 @pytest.mark.parametrize(
     "call, match",
     [
-        (lambda: theta_cameras(0, 10, 0), r"^theta_cameras: --theta: need STOP >= START"),
+        (lambda: theta_cameras(0, 10, 0), r"^theta_cameras: need stop >= start and step > 0"),
+        (lambda: theta_cameras(0, 1e9, 1e-3), r"^theta_cameras: .* cameras, more than 1000"),
         (lambda: random_cameras(vc.Scenario.paper(), 0, 1), r"^random_cameras: --random: need"),
         (lambda: random_cameras(vc.Scenario.paper(), 2, -1), r"^random_cameras: seed must be"),
     ],
@@ -523,7 +524,7 @@ def test_command_line_writes_the_results(tmp_path, capsys):
         (["--tau-max", "inf"], "--tau-max: must be a finite number > 0, got inf"),
         (["--tau-max", "200"], "--tau-max: needs robot.model = 'dynamic'"),
         (["--max-iter", "0"], "--max-iter: expected an integer >= 1, got 0"),
-        (["--theta=10:0:5"], "--theta: need STOP >= START"),
+        (["--theta=10:0:5"], "--theta: need stop >= start"),
         (["--seed", "3"], "--seed: applies only with --random"),
     ],
 )
@@ -706,3 +707,32 @@ def test_tuned_toml_of_every_example_loads_back_equal(name):
     for sc in (s, s.replace(camera={"alpha": -400.0})) if not s.camera.jump else (s,):
         text = tune_module.scenario_toml(sc, "header")
         assert vc.Scenario.from_dict(tomllib.loads(text)) == sc
+
+
+def test_an_error_in_progress_is_passed_on_and_a_bad_progress_or_options_refused():
+    problem = TuneProblem(DYN, gains=("k1",))
+    with pytest.raises(TypeError, match=r"^options: expected a TuneOptions, got dict"):
+        GainTuner(problem, {"max_iter": 3})
+    tuner = GainTuner(problem, TuneOptions(baselines=False, jit=False, max_iter=5))
+    with pytest.raises(TypeError, match=r"^progress: expected a callable or None, got 5"):
+        tuner.solve(5)
+    seen = []
+
+    def buggy(row):  # the caller's own bug: not an interrupt, not IPOPT's failure
+        seen.append(row["iteration"])
+        if len(seen) == 2:
+            raise ValueError("my callback bug")
+
+    with pytest.raises(ValueError, match="^my callback bug$"):
+        tuner.solve(buggy)
+    assert seen == [0, 1]
+
+
+def test_gains_that_break_the_limits_get_no_saturation():
+    # Simulating the result's scenario must give the run its `after` describes.
+    problem = TuneProblem(DYN, gains=("k1",), limits={"tau": 200.0})
+    r = GainTuner(problem, TuneOptions(baselines=False, jit=False, max_iter=1)).solve()
+    assert not r.feasible and r.scenario.robot.tau_max is None
+    run = vc.simulate(r.scenario)  # the one camera of the set: the scenario's
+    peak = max(np.abs(run.signals[f"tau[{i}]"]).max() for i in (0, 1))
+    assert peak == pytest.approx(max(r.after["per_camera"][0]["tau_joint_peak"]), rel=0.02)

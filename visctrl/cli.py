@@ -710,6 +710,7 @@ _TUNE_OPTIONS = {
     "objective": "--objective",
     "effort": "--effort",
     "max_iter": "--max-iter",
+    "theta_cameras": "--theta",
     **{f"limits.{kind}": option for kind, option in _LIMIT_OPTIONS.items()},
 }
 

@@ -266,9 +266,13 @@ def check_options(
     try:
         hs = tuple(float(h) for h in horizons)
     except (TypeError, ValueError):
-        raise bad("horizons", f"expected seconds, got {horizons!r}") from None
+        raise bad("horizons", f"expected a sequence of seconds, got {horizons!r}") from None
     if not hs:
         raise bad("horizons", "give at least one")
+    if len(set(hs)) != len(hs):
+        twice = sorted({h for h in hs if hs.count(h) > 1})
+        raise bad("horizons", f"{', '.join(f'{h:g}' for h in twice)} given twice")
+    hs = tuple(sorted(hs))
     T, t0 = cam.frame_period, scenario.identifier.t0
     end = scenario.simulation.duration
     for h in hs:
@@ -290,10 +294,13 @@ def check_options(
         names = (estimators,) if isinstance(estimators, str) else tuple(estimators)
     if not names:
         raise bad("estimators", "give at least one")
+    twice = sorted({n for n in names if names.count(n) > 1})
+    if twice:
+        raise bad("estimators", f"{', '.join(map(repr, twice))} named twice")
     for name in names:
         if name not in known:
             raise bad("estimators", f"unknown estimator {name!r} (known: {', '.join(known)})")
-    return float(sigma), int(runs), int(seed), hs, tuple(dict.fromkeys(names))
+    return float(sigma), int(runs), int(seed), hs, tuple(names)
 
 
 # --------------------------------------------------------------------------- study

@@ -901,14 +901,15 @@ def tune_figures(result) -> dict[str, Figure]:
     limits = result.limits
     fig = _figure(8, 4.2)
     ax = fig.subplots()
+    n_each = " (a curve a camera)" if len(after) > 1 else ""
     for k, (sb, sa) in enumerate(zip(before, after, strict=True)):
         lab = k == 0
         if sb is not None:
             ax.semilogy(sb["time"], _positive(tracking_error(sb)), color="C0", lw=0.8,
-                        alpha=0.7, label="given gains" if lab else None)  # fmt: skip
+                        alpha=0.7, label="given gains" + n_each if lab else None)  # fmt: skip
         if sa is not None:
             ax.semilogy(sa["time"], _positive(tracking_error(sa)), color="C1", lw=0.8,
-                        alpha=0.9, label="tuned gains" if lab else None)  # fmt: skip
+                        alpha=0.9, label="tuned gains" + n_each if lab else None)  # fmt: skip
     ax.set_xlabel("t (s)")
     ax.set_ylabel("$|\\Delta x_s|$ (px)")
     ax.grid(True, which="major", alpha=0.3)
@@ -938,9 +939,11 @@ def tune_figures(result) -> dict[str, Figure]:
                 for sign in (-1, 1):
                     a.axhline(sign * lim[i], color="k", ls="--", lw=0.8,
                               label="limit" if sign > 0 else None)  # fmt: skip
-            # Linear up to the tuned run's peak, logarithmic beyond (the given
-            # gains' torques can be a hundred times larger).
-            linthresh = max(float(np.abs(sa[name]).max()), 1.0)
+            # Linear up to the limit (or the tuned run's peak), logarithmic
+            # beyond: the given gains' torques can be a hundred times larger,
+            # and so can tuned ones that missed the limit.
+            linthresh = float(lim[i]) if lim is not None else _finite_peak(sa[name])
+            linthresh = max(linthresh, 1.0)
             top = max(
                 [linthresh, *([] if lim is None else [lim[i]])]
                 + ([] if sb is None else [_finite_peak(sb[name])])

@@ -164,12 +164,20 @@ def theta_cameras(start: float, stop: float, step: float) -> list[dict]:
     >>> len(theta_cameras(-150, 150, 60))
     6
     """
-    from .sweep import theta_cases
+    from .sweep import theta_cases, theta_count
 
     try:
-        return list(theta_cases(start, stop, step, max_runs=MAX_CAMERAS)[1])
-    except ScenarioError as err:  # it speaks of the command line's option
-        raise TuneError(f"theta_cameras: {err}") from None
+        n = theta_count(start, stop, step, max_runs=None)
+    except ScenarioError:  # it speaks of the command line's option
+        raise TuneError(
+            f"theta_cameras: need stop >= start and step > 0, got {start}, {stop}, {step}"
+        ) from None
+    if n > MAX_CAMERAS:
+        raise TuneError(
+            f"theta_cameras: {start:g} to {stop:g} by {step:g} gives {n} cameras, more than "
+            f"{MAX_CAMERAS}; use a larger step"
+        )
+    return list(theta_cases(start, stop, step, max_runs=None)[1])
 
 
 def random_cameras(
@@ -687,6 +695,11 @@ class GainTuner:
     def __init__(self, problem: TuneProblem, options: TuneOptions | None = None):
         built = _time.perf_counter()
         self.problem = problem
+        if options is not None and not isinstance(options, TuneOptions):
+            raise TypeError(
+                f"options: expected a TuneOptions, got {type(options).__name__} "
+                f"(TuneOptions(**options) for a dict)"
+            )
         self.options = TuneOptions() if options is None else options
         self.sampled = problem.scenario.camera.sampled
         cams = problem.camera_scenarios()
@@ -839,15 +852,17 @@ class GainTuner:
         extra = (_gain_jacobian(fn),)
         return jit.compiled_or_virtual(fn, stacklevel=3, extra=extra, flags=("-O1",))[0]
 
-    def tuned_scenario(self, gains: np.ndarray) -> Scenario:
+    def tuned_scenario(self, gains: np.ndarray, feasible: bool = True) -> Scenario:
         """The problem's scenario with ``gains``, as ``tuned.toml`` holds it.
 
-        With a torque limit and no ``robot.tau_max`` of its own it also gets
-        ``tau_max`` at the limit, so that it runs as an arm whose drives
-        saturate there.
+        With a torque limit, no ``robot.tau_max`` of its own and ``gains``
+        that meet the limits (``feasible``), it also gets ``tau_max`` at the
+        limit, so that it runs as an arm whose drives saturate there.  Gains
+        that break the limits are left unsaturated: the run is then the one
+        the result's ``after`` describes, not another one that clips it.
         """
         tuned = self.problem.with_gains(gains)
-        if "tau" in self.limits and tuned.robot.tau_max is None:
+        if feasible and "tau" in self.limits and tuned.robot.tau_max is None:
             tuned = tuned.replace(robot={"tau_max": tuple(map(float, self.limits["tau"]))})
         return tuned
 
@@ -1002,7 +1017,12 @@ class GainTuner:
             On an interrupt, after the best point found so far has been
             checked: its ``partial`` attribute is that :class:`TuneResult`
             (status ``Interrupted``, no baselines).
+        TypeError
+            If ``progress`` is not callable.  What ``progress`` raises stops
+            the tuning and is passed on.
         """
+        if progress is not None and not callable(progress):
+            raise TypeError(f"progress: expected a callable or None, got {progress!r}")
         start = _time.perf_counter()
         opts = self.options
         scale = {k: 1.0 for k in self.limits}
@@ -1088,7 +1108,7 @@ class GainTuner:
         result = TuneResult(
             gains=dict(zip(self.names, map(float, best_x), strict=True)),
             start=dict(zip(self.names, map(float, self.g0), strict=True)),
-            scenario=self.tuned_scenario(best_x),
+            scenario=self.tuned_scenario(best_x, feasible=rank[0] == 0),
             status="Interrupted" if interrupted else status,
             success=success and not interrupted,
             iterations=total_iter,
@@ -1210,6 +1230,8 @@ class GainTuner:
             seen = [h["gains"] for h in history if h["round"] == round_]
             last = seen[-1] if seen else (self.g0 if x_start is None else x_start)
             sol, stats = {"x": np.append(np.log(last), 0.0)}, {}
+        if cb.error is not None:
+            raise cb.error
         return solver, bounds, (sol, stats, _time.perf_counter() - t0), cb
 
     def evaluations_to(self, result: TuneResult, round_: int, iteration: int) -> int:
@@ -1397,6 +1419,7 @@ class _Progress(ca.Callback):
         self.nx, self.ng = bounds["x0"].size, bounds["lbg"].size
         self.iteration = 0
         self.interrupted = False
+        self.error: Exception | None = None  # raised by ``report``
         # (seconds of IPOPT before this round, perf_counter at this round's start)
         self.clock = clock
         self.construct("tune_progress", {})
@@ -1442,7 +1465,11 @@ class _Progress(ca.Callback):
             row["wall_s"] = before + _time.perf_counter() - t0
         self.history.append(row)
         if self.report is not None:
-            self.report(row)
+            try:
+                self.report(row)
+            except Exception as err:  # the caller's bug, not IPOPT's: stop and pass it on
+                self.error = err
+                return [1]
         self.iteration += 1
         # Nonzero stops IPOPT, as a user's request (evaluations_to).
         return [int(self.stop_after is not None and row["iteration"] >= self.stop_after)]
