@@ -312,6 +312,10 @@ def test_bad_arguments_are_refused_by_name(make, error, name):
         ((0.003, (1.0, 2.0, 3.0), 0j), TypeError, "xs"),
         ((0.003, 1 + 1j, (1.0,)), TypeError, "vel"),
         ((0.003, 1 + 1j, complex("nan")), ValueError, "vel"),
+        ((0.003, np.array([[1.0], [2.0]]), 0j), TypeError, "xs"),  # not a pair of numbers
+        ((0.003, True, 0j), TypeError, "xs"),
+        ((0.003, complex("inf"), 0j), ValueError, "xs"),  # lost is None or NaN, not inf
+        ((0.003, (np.inf, 1.0), 0j), ValueError, "xs"),
     ],
 )
 def test_bad_frames_are_refused_by_name(args, error, name):
@@ -382,3 +386,12 @@ def test_a_copy_goes_on_alone_from_the_same_state(run, how):
         a = _drive(obj, *rest)
         assert twin.frames == half  # the original's frames did not reach the copy
         np.testing.assert_array_equal(_drive(twin, *rest), a)
+
+
+def test_numpy_complex_scalars_are_points():
+    a, b = AlgebraicIdentifier(), AlgebraicIdentifier()
+    for k, z in enumerate((1 + 1j, 2 + 1j, 3 + 2j)):
+        t = 0.001 * (k + 2)
+        ea = a.update(t, np.complex64(z), np.complex64(0.1j))
+        assert ea == b.update(t, complex(np.complex64(z)), complex(np.complex64(0.1j)))
+    assert a.frames == 3 and a.frames_skipped == 0

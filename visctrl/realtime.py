@@ -60,6 +60,7 @@ _TIME_SCALE_RATE = 1000.0
 _INF = math.inf
 _NAN = math.nan
 _REAL = (int, float, np.integer, np.floating)
+_COMPLEX = (complex, np.complexfloating)
 _ESTIMATOR_INPUTS = ("vel",)
 _LAW_INPUTS = ("xsd", "dxsd", "xi")
 
@@ -87,7 +88,7 @@ def _point(name: str, value, *, lost: bool = False) -> complex | None:
     """A number (complex or real) or a pair of real numbers; ``None`` or NaN where ``lost``."""
     if value is None and lost:
         return None
-    if isinstance(value, (complex, *_REAL)) and not isinstance(value, bool):
+    if isinstance(value, (complex, np.complexfloating, *_REAL)) and not isinstance(value, bool):
         z = complex(value)
     else:
         try:
@@ -96,8 +97,11 @@ def _point(name: str, value, *, lost: bool = False) -> complex | None:
         except (TypeError, ValueError):
             what = "a complex number or a pair of real numbers" + (", or None" if lost else "")
             raise TypeError(f"{name}: expected {what}, got {_brief(value)}") from None
-    if not (math.isfinite(z.real) and math.isfinite(z.imag)) and not lost:
-        raise ValueError(f"{name}: must be finite, got {value!r}")
+    if not (math.isfinite(z.real) and math.isfinite(z.imag)):
+        if lost and (math.isnan(z.real) or math.isnan(z.imag)):
+            return None
+        lost_too = " (None or NaN: a frame that did not arrive)" if lost else ""
+        raise ValueError(f"{name}: must be finite{lost_too}, got {value!r}")
     return z
 
 
@@ -259,17 +263,19 @@ class _Realtime:
         try:
             if not self._last < t < _INF:
                 raise ValueError
-            if isinstance(xs, complex):
+            if isinstance(xs, _COMPLEX):
                 re, im = xs.real, xs.imag
             elif xs is None:
                 re = im = _NAN
-            elif isinstance(xs, _REAL):
+            elif isinstance(xs, _REAL) and not isinstance(xs, bool):
                 re, im = xs, 0.0
             else:
                 re, im = xs
+                if not (isinstance(re, _REAL) and isinstance(im, _REAL)):
+                    raise TypeError  # an array, say: _point says what was wanted
             n = 2
             for z in points:
-                if isinstance(z, complex):
+                if isinstance(z, _COMPLEX):
                     a, b = z.real, z.imag
                 elif isinstance(z, _REAL):
                     a, b = z, 0.0
@@ -281,6 +287,8 @@ class _Realtime:
                 u[n + 1] = b
                 n += 2
             arrived = re - re == 0.0 and im - im == 0.0
+            if not arrived and re == re and im == im:
+                raise ValueError  # infinite, not lost (lost is None or NaN)
             f.t[0] = t
         except (TypeError, ValueError) as err:
             checks = [lambda: self._time_error(t), lambda: _point("xs", xs, lost=True)]
