@@ -382,9 +382,10 @@ def _reproduce(args, start: float) -> int:
         for case, scenario in scenarios.items():
             rows[case] = m = _run_one(scenario, work / case, not args.no_figures)
             # Written after each case, so a later failure keeps what was done.
-            left = len(scenarios) - len(rows)
-            note = f"**Incomplete: {len(rows)} of {len(scenarios)} cases finished**\n\n"
-            text = "# Paper §5 reproduced\n\n" + (note if left else "") + summary_table(rows)
+            text = "# Paper §5 reproduced\n\n"
+            if len(rows) < len(scenarios):
+                text += f"**Incomplete: {len(rows)} of {len(scenarios)} cases finished**\n\n"
+            text += summary_table(rows)
             (work / "summary.md").write_text(text)
             print(f"{case}: {_describe(m)}, {_timing(m, start)} -> {args.out / case}")
     return EXIT_OK
@@ -732,11 +733,9 @@ def _cache(args, start: float) -> int:
     path = cache_path()
     if path.exists():
         cache_dir(create=False)  # a folder that would be refused is said so
-        print(path)
-    else:
-        # Asking where it is does not make it; the first compiled run does.
-        print(path)
+    else:  # asking where it is does not make it; the first compiled run does
         print("visctrl: the cache folder is not made yet", file=sys.stderr)
+    print(path)
     return EXIT_OK
 
 
