@@ -342,13 +342,52 @@ def test_bad_law_inputs_are_refused_by_name(name):
         law.update(0.0, **args)
 
 
-def test_docs_example_runs():
+def _docs_loop(substitutions: dict[str, str]) -> dict:
+    """The loop of docs/realtime.md's example, run with its lines replaced as given."""
     from pathlib import Path
 
     text = (Path(__file__).resolve().parents[1] / "docs" / "realtime.md").read_text()
     (block,) = re.findall(r"```python\n(.*?)```", text, flags=re.S)
+    for old, new in substitutions.items():
+        assert old in block, old
+        block = block.replace(old, new)
     env: dict = {}
     exec(compile(block, "docs/realtime.md", "exec"), env)
+    return env
+
+
+def test_docs_noisy_loop_ranks_the_estimators():
+    # docs/realtime.md: with 0.5 px of noise on each axis, least squares ends
+    # an order of magnitude closer than the double integral, and the paper's
+    # form far off; the median of seeds 0-4, each frame's noise drawn before
+    # its loss from the example's generator.
+    makers = {
+        "least-squares": "visctrl.LeastSquares(prior=-400)",
+        "double-integral": 'visctrl.AlgebraicIdentifier(prior=-400, form="double-integral")',
+        "paper": "visctrl.AlgebraicIdentifier(prior=-400)",
+    }
+    median = {}
+    for name, maker in makers.items():
+        errors = []
+        for seed in range(5):
+            env = _docs_loop(
+                {
+                    "ident = visctrl.AlgebraicIdentifier(prior=-400)": f"ident = {maker}",
+                    "rng = np.random.default_rng(0)": f"rng = np.random.default_rng({seed})",
+                    "frame = xi * w + beta\n": (
+                        "frame = xi * w + beta + 0.5 * complex(*rng.standard_normal(2))\n"
+                    ),
+                }
+            )
+            errors.append(abs(env["xi_hat"] - env["xi"]) / abs(env["xi"]))
+        median[name] = float(np.median(errors))
+    assert median["least-squares"] < median["double-integral"] / 5
+    assert median["double-integral"] < 0.1
+    assert median["paper"] > 1.0
+
+
+def test_docs_example_runs():
+    env = _docs_loop({})
     xi, w = env["xi"], env["w"]
     assert env["ident"].frames_skipped > 100
     assert abs(env["xi_hat"] - xi) <= 1e-10 * abs(xi)
