@@ -193,6 +193,10 @@ def _outermost_update() -> tuple[ct.InterconnectedSystem, Mapping | None] | None
     return None if found is None else (found.f_locals["self"], found.f_locals["params"])
 
 
+#: The interconnect, the call's parameters and their names last found good.
+_LAST_CHECK: list = [None]
+
+
 def _param_names(system: ct.InterconnectedSystem) -> set | None:
     """Every parameter name the systems inside take; None if one may read any name.
 
@@ -286,6 +290,12 @@ class BlockSystem(ct.NonlinearIOSystem):
         self._pversion += 1
 
     def _check_param_names(self, params):
+        caller = sys._getframe(2)
+        if caller.f_code is _INTERCONNECT_UPDATE and not caller.f_locals["params"]:
+            # The call named none (an inner interconnect is handed the merged
+            # parameters): nothing to check, and no stack to walk on every
+            # dynamics() or output() call.
+            return
         top = _outermost_update()
         if top is None:
             check_param_names(params, self.name, self.visctrl_block.params)
@@ -294,11 +304,19 @@ class BlockSystem(ct.NonlinearIOSystem):
         # the whole loop's (python-control merges them into its params), unless
         # a system of the user's own is in it, whose function may read any name.
         system, given = top
-        known = _param_names(system) if given else None
+        if not given:
+            return
+        # Once a call, not once for each block it hands them to.
+        done = (system, given, tuple(given))
+        last = _LAST_CHECK[0]
+        if last is not None and last[0] is system and last[1] is given and last[2] == done[2]:
+            return
+        known = _param_names(system)
         if known is not None:
             check_param_names(
                 given, system.name, sorted(known), where="a parameter of any system of"
             )
+        _LAST_CHECK[0] = done
 
     def __getstate__(self):
         state = self.__dict__.copy()
