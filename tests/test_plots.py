@@ -282,3 +282,28 @@ def test_a_comparison_run_that_stopped_says_when_in_its_legend(runs):
     cut = vc.simulate(r.scenario.replace(simulation={"duration": 0.04}))
     cut.scenario = r.scenario  # a run of the longer scenario that ended at 0.04 s
     assert plots._label(combo, cut) == "nominal-pi (failed at 0.04 s)"
+
+
+def test_tune_torque_axis_holds_both_runs_peaks():
+    # A tuning whose result missed its limit: the tuned peak (500 N m, over the
+    # 200 N m limit and the given gains' 50) must be on the axis, not clipped.
+    from types import SimpleNamespace
+
+    t = np.linspace(0.0, 1.0, 101)
+    zero = np.zeros_like(t)
+
+    def run(peak):
+        tau = peak * np.sin(np.pi * t)
+        return {"time": t, "xs[0]": zero + 1.0, "xs[1]": zero, "xsd[0]": zero, "xsd[1]": zero,
+                "tau[0]": tau, "tau[1]": -tau}  # fmt: skip
+
+    result = SimpleNamespace(
+        signals={"before": [run(50.0)], "after": [run(500.0)]},
+        limits={"tau": (200.0, 200.0)},
+        after={"per_camera": [{"camera": {"theta_deg": 30.0}}]},
+        scenario=vc.Scenario.paper("dynamic"),
+    )
+    fig = plots.tune_figures(result)["tune_torque.png"]
+    for ax in fig.axes:
+        lo, hi = ax.get_ylim()
+        assert lo < -500.0 and hi > 500.0

@@ -944,9 +944,9 @@ def tune_figures(result) -> dict[str, Figure]:
             # and so can tuned ones that missed the limit.
             linthresh = float(lim[i]) if lim is not None else _finite_peak(sa[name])
             linthresh = max(linthresh, 1.0)
+            # Room for both runs' peaks: a tuned run that missed the limit shows by how much.
             top = max(
-                [linthresh, *([] if lim is None else [lim[i]])]
-                + ([] if sb is None else [_finite_peak(sb[name])])
+                linthresh, _finite_peak(sa[name]), 0.0 if sb is None else _finite_peak(sb[name])
             )
             a.set_yscale("symlog", linthresh=linthresh)
             a.set_ylim(-1.6 * top, 1.6 * top)
