@@ -297,6 +297,7 @@ def test_bad_requests_are_one_line_errors(kwargs, match):
     [
         (lambda: theta_cameras(0, 10, 0), r"^theta_cameras: need stop >= start and step > 0"),
         (lambda: theta_cameras(0, 1e9, 1e-3), r"^theta_cameras: .* cameras, more than 1000"),
+        (lambda: theta_cameras(0, 1e300, 1e-10), r"^theta_cameras: .* too many cameras, more"),
         (lambda: random_cameras(vc.Scenario.paper(), 0, 1), r"^random_cameras: --random: need"),
         (lambda: random_cameras(vc.Scenario.paper(), 2, -1), r"^random_cameras: seed must be"),
     ],

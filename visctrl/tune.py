@@ -166,15 +166,19 @@ def theta_cameras(start: float, stop: float, step: float) -> list[dict]:
     """
     from .sweep import theta_cases, theta_count
 
-    try:
-        n = theta_count(start, stop, step, max_runs=None)
-    except ScenarioError:  # it speaks of the command line's option
+    # theta_count's own errors name the command line's option; these name the arguments.
+    if not all(math.isfinite(v) for v in (start, stop, step)) or step <= 0 or stop < start:
         raise TuneError(
             f"theta_cameras: need stop >= start and step > 0, got {start}, {stop}, {step}"
-        ) from None
+        )
+    try:
+        n = theta_count(start, stop, step, max_runs=None)
+    except ScenarioError:  # too many to count
+        n = math.inf
     if n > MAX_CAMERAS:
         raise TuneError(
-            f"theta_cameras: {start:g} to {stop:g} by {step:g} gives {n} cameras, more than "
+            f"theta_cameras: {start:g} to {stop:g} by {step:g} gives "
+            f"{f'{n:g}' if math.isfinite(n) else 'too many'} cameras, more than "
             f"{MAX_CAMERAS}; use a larger step"
         )
     return list(theta_cases(start, stop, step, max_runs=None)[1])
