@@ -314,6 +314,9 @@ def test_bad_arguments_are_refused_by_name(make, error, name):
         ((0.003, 1 + 1j, complex("nan")), ValueError, "vel"),
         ((0.003, np.array([[1.0], [2.0]]), 0j), TypeError, "xs"),  # not a pair of numbers
         ((0.003, True, 0j), TypeError, "xs"),
+        ((0.003, (True, False), 0j), TypeError, "xs"),
+        ((0.003, 1 + 1j, True), TypeError, "vel"),  # the same rule for every point
+        ((0.003, 1 + 1j, (1.0, True)), TypeError, "vel"),
         ((0.003, complex("inf"), 0j), ValueError, "xs"),  # lost is None or NaN, not inf
         ((0.003, (np.inf, 1.0), 0j), ValueError, "xs"),
     ],
@@ -338,6 +341,9 @@ def test_bad_law_inputs_are_refused_by_name(name):
     with pytest.raises(ValueError, match=f"^{name}:"):
         law.update(0.0, **args)
     args[name] = None
+    with pytest.raises(TypeError, match=f"^{name}:"):
+        law.update(0.0, **args)
+    args[name] = True
     with pytest.raises(TypeError, match=f"^{name}:"):
         law.update(0.0, **args)
 

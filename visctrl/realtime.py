@@ -84,11 +84,26 @@ def _real(name: str, value) -> float:
     return float(value)
 
 
+def _parts(z):
+    """A point's real and imaginary parts, fast; ``TypeError`` or ``ValueError`` if it is none.
+
+    Taken on trust in the frame's hot path: :func:`_point` says what was wanted.
+    """
+    if isinstance(z, _COMPLEX):
+        return z.real, z.imag
+    if isinstance(z, _REAL) and z.__class__ is not bool:
+        return z, 0.0
+    a, b = z
+    if not (isinstance(a, _REAL) and isinstance(b, _REAL)) or bool in (a.__class__, b.__class__):
+        raise TypeError  # an array or a bool, say
+    return a, b
+
+
 def _point(name: str, value, *, lost: bool = False) -> complex | None:
     """A number (complex or real) or a pair of real numbers; ``None`` or NaN where ``lost``."""
     if value is None and lost:
         return None
-    if isinstance(value, (complex, np.complexfloating, *_REAL)) and not isinstance(value, bool):
+    if isinstance(value, (*_COMPLEX, *_REAL)) and not isinstance(value, bool):
         z = complex(value)
     else:
         try:
@@ -263,24 +278,14 @@ class _Realtime:
         try:
             if not self._last < t < _INF:
                 raise ValueError
+            # A complex point (the usual one) is read inline: this is the hot path.
             if isinstance(xs, _COMPLEX):
                 re, im = xs.real, xs.imag
-            elif xs is None:
-                re = im = _NAN
-            elif isinstance(xs, _REAL) and not isinstance(xs, bool):
-                re, im = xs, 0.0
             else:
-                re, im = xs
-                if not (isinstance(re, _REAL) and isinstance(im, _REAL)):
-                    raise TypeError  # an array, say: _point says what was wanted
+                re, im = (_NAN, _NAN) if xs is None else _parts(xs)
             n = 2
             for z in points:
-                if isinstance(z, _COMPLEX):
-                    a, b = z.real, z.imag
-                elif isinstance(z, _REAL):
-                    a, b = z, 0.0
-                else:
-                    a, b = z
+                a, b = (z.real, z.imag) if isinstance(z, _COMPLEX) else _parts(z)
                 if not (a - a == 0.0 and b - b == 0.0):
                     raise ValueError
                 u[n] = a
