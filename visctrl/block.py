@@ -16,7 +16,6 @@ import contextlib
 import difflib
 import hashlib
 import math
-import reprlib
 import sys
 import threading
 from collections.abc import Callable, Mapping, Sequence
@@ -26,6 +25,8 @@ from functools import cached_property
 import casadi as ca
 import control as ct
 import numpy as np
+
+from .scenario import _brief
 
 __all__ = [
     "Block",
@@ -609,8 +610,7 @@ def initial_state(sys: ct.InputOutputSystem, x0: Mapping[str, object] | None = N
         try:
             v = np.asarray(value, dtype=float).reshape(-1)
         except (TypeError, ValueError):
-            got = reprlib.repr(value)
-            raise TypeError(f"x0: {key!r} must be real numbers, got {got}") from None
+            raise TypeError(f"x0: {key!r} must be real numbers, got {_brief(value)}") from None
         if key in labels:
             if v.size != 1:
                 raise ValueError(f"x0: {key!r} is one state, got {v.size} values")

@@ -17,7 +17,6 @@ the step's midpoint: the switch times of the blocks fall on step boundaries
 
 from __future__ import annotations
 
-import reprlib
 import warnings
 from collections.abc import Callable
 
@@ -28,6 +27,7 @@ import numpy as np
 from . import jit
 from .block import SimulationError, buffered
 from .fusion import AlgebraicLoopError, Fusion
+from .scenario import _brief
 
 __all__ = ["CompiledLoop", "compile", "AlgebraicLoopError", "jit_available", "RK4_STABILITY"]
 
@@ -508,9 +508,7 @@ def _real_array(name: str, value) -> np.ndarray:
     try:
         out = np.asarray(value, dtype=float)
     except (TypeError, ValueError):
-        raise TypeError(
-            f"{name}: expected an array of real numbers, got {reprlib.repr(value)}"
-        ) from None
+        raise TypeError(f"{name}: expected an array of real numbers, got {_brief(value)}") from None
     if not np.all(np.isfinite(out)):
         raise ValueError(f"{name}: expected finite values, got NaN or infinity")
     return out
