@@ -641,6 +641,27 @@ def test_compiled_jacobian_is_the_forward_derivative_in_the_gains():
             assert ours[j * fn.n_in() + i].nnz() == 0
 
 
+def test_a_trial_point_far_past_the_starts_peak_is_an_evaluation_error():
+    # The runaway guard: IPOPT gets NaN for a point whose torque peaks past 10
+    # times the start's (the start is past the limit), and numbers below that.
+    import casadi as ca
+
+    tuner = GainTuner(TuneProblem(DYN, limits={"tau": 200.0}), FAST)
+    nlp, _, _ = tuner.nlp()
+    constraints = ca.Function("constraints", [nlp["x"]], [nlp["g"]])
+    start = tuner.peaks(tuner.Z_start)["tau"].max()
+    assert start > 200.0
+    k1 = [tuner.names.index("k1_0"), tuner.names.index("k1_1")]
+    for factor, runaway in ((8.0, False), (12.0, True)):
+        gains = tuner.g0.copy()
+        gains[k1] *= factor
+        _, Z = tuner.values(gains)
+        assert np.all(np.isfinite(Z))  # the rollout itself runs
+        assert (tuner.peaks(Z)["tau"].max() > 10 * start) == runaway
+        g = np.array(constraints(np.append(np.log(gains), 1.0)))
+        assert np.isnan(g).any() == runaway
+
+
 @pytest.mark.parametrize(
     "limits, warned", [({"tau": [200.0]}, True), ({"err_final": [1.0]}, False)]
 )

@@ -111,8 +111,11 @@ ITAE_EPS = 1e-6
 _SQUARED = ("u", "err_final")
 
 #: A limited signal beyond this many times its limit (or its excess at the
-#: start, if larger) ends an IPOPT trial step.
-_RUNAWAY = 100.0
+#: start, if larger) ends an IPOPT trial step.  At 100 a trial step of a
+#: worst-case tuning reached 65 times the start's torque peak and was taken;
+#: IPOPT's restoration phase then ran 150 s in a near-singular KKT system and
+#: failed, where 10 turns that step back and the tuning converges.
+_RUNAWAY = 10.0
 
 _SECTIONS = ("camera", "arm", "reference", "controller", "identifier", "robot", "simulation")
 
