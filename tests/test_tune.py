@@ -641,24 +641,35 @@ def test_compiled_jacobian_is_the_forward_derivative_in_the_gains():
             assert ours[j * fn.n_in() + i].nnz() == 0
 
 
-def test_a_trial_point_far_past_the_starts_peak_is_an_evaluation_error():
-    # The runaway guard: IPOPT gets NaN for a point whose torque peaks past 10
-    # times the start's (the start is past the limit), and numbers below that.
+@pytest.mark.parametrize(
+    "scenario, kind, gains, below",
+    [
+        (DYN, "tau", ("k1", "k0", "kp", "kv"), 8.0),
+        # The command's constraint is its squared norm; the guard is on the norm.
+        (vc.Scenario.paper().replace(simulation={"duration": 0.2}), "u", ("k1", "k0"), 4.0),
+    ],
+)
+def test_a_trial_point_far_past_the_starts_peak_is_an_evaluation_error(
+    scenario, kind, gains, below
+):
+    # The runaway guard: IPOPT gets NaN for a point whose limited signal peaks
+    # past 10 times the start's (the start is past the limit), numbers below.
     import casadi as ca
 
-    tuner = GainTuner(TuneProblem(DYN, limits={"tau": 200.0}), FAST)
+    tuner = GainTuner(TuneProblem(scenario, gains=gains, limits={kind: 1.0}), FAST)
     nlp, _, _ = tuner.nlp()
     constraints = ca.Function("constraints", [nlp["x"]], [nlp["g"]])
-    start = tuner.peaks(tuner.Z_start)["tau"].max()
-    assert start > 200.0
+    start = tuner.peaks(tuner.Z_start)[kind].max()
+    assert start > 1.0
     k1 = [tuner.names.index("k1_0"), tuner.names.index("k1_1")]
-    for factor, runaway in ((8.0, False), (12.0, True)):
-        gains = tuner.g0.copy()
-        gains[k1] *= factor
-        _, Z = tuner.values(gains)
+    for factor, runaway in ((below, False), (12.0, True)):
+        values = tuner.g0.copy()
+        values[k1] *= factor
+        _, Z = tuner.values(values)
         assert np.all(np.isfinite(Z))  # the rollout itself runs
-        assert (tuner.peaks(Z)["tau"].max() > 10 * start) == runaway
-        g = np.array(constraints(np.append(np.log(gains), 1.0)))
+        peak = tuner.peaks(Z)[kind].max() / start
+        assert (peak > 10) == runaway and peak > 0.9 * factor
+        g = np.array(constraints(np.append(np.log(values), 1.0)))
         assert np.isnan(g).any() == runaway
 
 

@@ -110,8 +110,8 @@ ITAE_EPS = 1e-6
 #: Limits on a norm, constrained through its square (smooth at zero).
 _SQUARED = ("u", "err_final")
 
-#: A limited signal beyond this many times its limit (or its excess at the
-#: start, if larger) ends an IPOPT trial step.  At 100 a trial step of a
+#: A limited signal beyond this many times its limit (or its peak at the
+#: start, if further over) ends an IPOPT trial step.  At 100 a trial step of a
 #: worst-case tuning reached 65 times the start's torque peak and was taken;
 #: IPOPT's restoration phase then ran 150 s in a near-singular KKT system and
 #: failed, where 10 turns that step back and the tuning converges.
@@ -947,9 +947,15 @@ class GainTuner:
         # numbers that wreck its linear algebra.
         peak_rows = [i for i, (kind, _, _) in enumerate(self.rows) if kind != "err_final"]
         if peak_rows:
-            scale_rows = self._row_scale()[peak_rows][:, None]
-            start_size = np.max(np.abs(Z0.reshape(self.nz, -1)[peak_rows]) / scale_rows)
-            size = ca.mmax(ca.fabs(Zc[peak_rows, :]) / ca.DM(scale_rows))
+            row_scale = self._row_scale()
+
+            def over(peak, i):  # a row's peak over its limit: the command's norm, not its square
+                ratio = peak / row_scale[i]
+                return ratio**0.5 if self.rows[i][0] in _SQUARED else ratio
+
+            Z0r = np.abs(Z0.reshape(self.nz, -1))
+            start_size = max(over(Z0r[i].max(), i) for i in peak_rows)
+            size = ca.mmax(ca.vertcat(*[over(ca.mmax(ca.fabs(Zc[i, :])), i) for i in peak_rows]))
             Jc = Jc + ca.if_else(size > _RUNAWAY * max(1.0, start_size), np.nan, 0.0)
         fscale = self.objective_value(J0)
         fscale = fscale if fscale > 0 else 1.0
