@@ -284,26 +284,50 @@ def test_a_comparison_run_that_stopped_says_when_in_its_legend(runs):
     assert plots._label(combo, cut) == "nominal-pi (failed at 0.04 s)"
 
 
-def test_tune_torque_axis_holds_both_runs_peaks():
-    # A tuning whose result missed its limit: the tuned peak (500 N m, over the
-    # 200 N m limit and the given gains' 50) must be on the axis, not clipped.
+def _tune_result(before, after, errors=None):
+    """A tuning result with runs whose torques peak at ``before``/``after`` (None: failed)."""
     from types import SimpleNamespace
 
     t = np.linspace(0.0, 1.0, 101)
     zero = np.zeros_like(t)
 
     def run(peak):
+        if peak is None:
+            return None
         tau = peak * np.sin(np.pi * t)
         return {"time": t, "xs[0]": zero + 1.0, "xs[1]": zero, "xsd[0]": zero, "xsd[1]": zero,
                 "tau[0]": tau, "tau[1]": -tau}  # fmt: skip
 
-    result = SimpleNamespace(
-        signals={"before": [run(50.0)], "after": [run(500.0)]},
+    errors = errors or [None] * len(after)
+    cams = [{"camera": {"theta_deg": 30.0 * k}, "error": e} for k, e in enumerate(errors)]
+    return SimpleNamespace(
+        signals={"before": [run(p) for p in before], "after": [run(p) for p in after]},
         limits={"tau": (200.0, 200.0)},
-        after={"per_camera": [{"camera": {"theta_deg": 30.0}}]},
+        after={"per_camera": cams},
         scenario=vc.Scenario.paper("dynamic"),
     )
-    fig = plots.tune_figures(result)["tune_torque.png"]
+
+
+def test_tune_torque_axis_holds_both_runs_peaks():
+    # A tuning whose result missed its limit: the tuned peak (500 N m, over the
+    # 200 N m limit and the given gains' 50) must be on the axis, not clipped.
+    fig = plots.tune_figures(_tune_result([50.0], [500.0]))["tune_torque.png"]
     for ax in fig.axes:
         lo, hi = ax.get_ylim()
         assert lo < -500.0 and hi > 500.0
+
+
+def test_tune_torque_shows_the_camera_nearest_its_limit():
+    # Of three cameras the second's tuned run breaks the limit: that is the one drawn.
+    fig = plots.tune_figures(_tune_result([50.0] * 3, [150.0, 260.0, 190.0]))["tune_torque.png"]
+    assert "camera 2 of 3" in fig.get_suptitle()
+    tuned = [line for line in fig.axes[0].lines if line.get_label() == "tuned gains"]
+    assert np.isclose(np.abs(tuned[0].get_ydata()).max(), 260.0)
+
+
+def test_tune_error_figure_says_why_when_no_run_completed():
+    why = "joint_pd: crossed a singular configuration between t = 0.2140 and 0.2150 s"
+    figures = plots.tune_figures(_tune_result([None], [None], errors=[why]))
+    assert list(figures) == ["tune_error.png"]
+    (ax,) = figures["tune_error.png"].axes
+    assert ax.get_legend() is None and why in " ".join(ax.texts[0].get_text().split())

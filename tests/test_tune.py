@@ -674,10 +674,16 @@ def test_a_trial_point_far_past_the_starts_peak_is_an_evaluation_error(
 
 
 @pytest.mark.parametrize(
-    "limits, warned", [({"tau": [200.0]}, True), ({"err_final": [1.0]}, False)]
+    "limits, given, final, warned",
+    [
+        ({"tau": [200.0]}, 0.002, 2.7, True),
+        ({"err_final": [1.0]}, 0.002, 2.7, False),
+        # Ten times further off, but settled all the same.
+        ({"tau": [200.0]}, 4.7e-11, 0.0044, False),
+    ],
 )
 def test_command_line_warns_when_the_tuned_gains_settle_far_worse(
-    tmp_path, capsys, monkeypatch, limits, warned
+    tmp_path, capsys, monkeypatch, limits, given, final, warned
 ):
     # The paper's dynamic case tuned for the torque alone ends about 2.7 px off
     # where its given gains end 0.002 px off (6 s, too long to tune here): the
@@ -690,8 +696,8 @@ def test_command_line_warns_when_the_tuned_gains_settle_far_worse(
     def tuned(problem, options, out, **kwargs):
         return SimpleNamespace(
             status="Solve_Succeeded", iterations=1, feasible=True, success=True, limits=limits,
-            before={"objective": 1.0, "per_camera": [{"err_final": 0.002}]},
-            after={"objective": 2.0, "per_camera": [{"err_final": 2.7}], "peaks": {}},
+            before={"objective": 1.0, "per_camera": [{"err_final": given}]},
+            after={"objective": 2.0, "per_camera": [{"err_final": final}], "peaks": {}},
         )  # fmt: skip
 
     monkeypatch.setattr(module, "write_tune", tuned)
@@ -699,10 +705,34 @@ def test_command_line_warns_when_the_tuned_gains_settle_far_worse(
     assert main(["tune", str(f), "--out", str(tmp_path / "o")]) == 0
     err = capsys.readouterr().err
     expected = (
-        "visctrl: warning: the tuned gains end 2.7 px off at their worst camera (the given "
-        "ones 0.002 px); --err-final PX requires them to settle"
+        f"visctrl: warning: the tuned gains end {final:.3g} px off at their worst camera (the "
+        f"given ones {given:.3g} px); --err-final PX requires them to settle"
     )
     assert (expected in err) is warned
+    assert ("warning: the tuned gains end" in err) is warned
+
+
+def test_command_line_says_why_the_given_gains_run_failed(tmp_path, capsys, monkeypatch):
+    # The given gains on an arm clamped at 150 N m cross a singular
+    # configuration: the summary's figures are inf, and a warning says why.
+    module = importlib.import_module("visctrl.tune")
+    why = "joint_pd: crossed a singular configuration between t = 0.2140 and 0.2150 s"
+
+    def tuned(problem, options, out, **kwargs):
+        from types import SimpleNamespace
+
+        return SimpleNamespace(
+            status="Solve_Succeeded", iterations=1, feasible=True, success=True, limits={},
+            before={"objective": np.inf, "per_camera": [{"error": why}, {"err_final": 0.1}]},
+            after={"objective": 2.0, "per_camera": [{"err_final": 0.01}] * 2, "peaks": {}},
+        )  # fmt: skip
+
+    monkeypatch.setattr(module, "write_tune", tuned)
+    f = scenario_file(tmp_path, SHORT + '[robot]\nmodel = "dynamic"\n')
+    assert main(["tune", str(f), "--out", str(tmp_path / "o")]) == 0
+    err = capsys.readouterr().err
+    assert f"visctrl: warning: the given gains' run fails at 1 of 2 camera(s): {why}" in err
+    assert "the tuned gains' run fails" not in err
 
 
 @pytest.mark.parametrize(
@@ -759,6 +789,27 @@ def test_an_error_in_progress_is_passed_on_and_a_bad_progress_or_options_refused
     with pytest.raises(ValueError, match="^my callback bug$"):
         tuner.solve(buggy)
     assert seen == [0, 1]
+
+
+def test_an_arm_with_its_own_tau_max_is_tuned_to_stay_inside_it():
+    own = (150.0, 150.0)
+    s = DYN.replace(robot={"tau_max": own})
+    problem = TuneProblem(s)
+    assert problem.limits == {"tau": list(own)}
+    tuner = GainTuner(problem, TuneOptions(baselines=False, jit=False, max_iter=80))
+    assert tuner.clamp_left_out
+    # The given gains on the clamped arm cross a singular configuration; the
+    # rollout without the clamp runs, and the checks run the arm as given.
+    assert np.all(np.isfinite(tuner.values(tuner.g0)[0]))
+    r = tuner.solve()
+    assert not np.isfinite(r.before["objective"])
+    assert "singular" in r.before["per_camera"][0]["error"]
+    assert r.feasible and r.scenario.robot.tau_max == own
+    assert max(r.after["peaks"]["tau"]) <= 150.0 * (1 + tuner.options.recheck_tol)
+    run = vc.simulate(r.scenario, backend="compiled")
+    assert np.isclose(run.metrics["ise"], r.after["objective"], rtol=1e-6)
+    # A limit above the drives' leaves the clamp in: the tuned arm saturates.
+    assert not GainTuner(TuneProblem(s, limits={"tau": 300.0}), FAST).clamp_left_out
 
 
 def test_gains_that_break_the_limits_get_no_saturation():

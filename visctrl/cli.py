@@ -644,7 +644,16 @@ def _tune(args, start: float) -> int:
     after = result.after
     worst = max(c.get("err_final", float("inf")) for c in after["per_camera"])
     given = max(c.get("err_final", float("inf")) for c in result.before["per_camera"])
-    if "err_final" not in result.limits and worst > 10 * given:
+    for which, summary in (("given", result.before), ("tuned", result.after)):
+        failed = [c["error"] for c in summary["per_camera"] if c.get("error")]
+        if failed:
+            # Its figures are then inf; say why.
+            warnings.warn(
+                f"the {which} gains' run fails at {len(failed)} of "
+                f"{len(summary['per_camera'])} camera(s): {failed[0]}",
+                stacklevel=1,
+            )
+    if "err_final" not in result.limits and worst > max(10 * given, _SETTLED_PX):
         # An integral objective under a peak limit can trade the end of the
         # run for its start; only --err-final asks the loop to settle.
         warnings.warn(
@@ -682,6 +691,10 @@ def _tune(args, start: float) -> int:
         raise ScenarioError(f"tune: IPOPT did not converge ({result.status}){hint}; {best}")
     return EXIT_OK
 
+
+#: A final error (px) below which tuned gains count as settled, whatever the
+#: given ones reached: the tuning's sense of converged (docs/tuning.md).
+_SETTLED_PX = 0.1
 
 #: ``--tau-max none``: no torque limit, not the default one.
 _NO_LIMIT = "none"

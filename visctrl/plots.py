@@ -11,6 +11,7 @@ the paper's §5 figures (:data:`FIGURES`, :func:`paper_figure`) says so in its t
 from __future__ import annotations
 
 import math
+import textwrap
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 
@@ -894,26 +895,43 @@ def tune_figures(result) -> dict[str, Figure]:
 
     ``tune_error.png``: the image-error norm at every camera of the set, given
     gains against tuned; ``tune_torque.png`` (or ``tune_command.png`` on the
-    kinematic arm): each joint's torque (the command's norm) at the first
-    camera, with the limits.
+    kinematic arm): each joint's torque (the command's norm) with the limits,
+    at the camera whose tuned run comes closest to (or furthest over) them
+    (the first camera without a torque or command limit).  With no run
+    completed, the error figure says why.
     """
     before, after = result.signals["before"], result.signals["after"]
     limits = result.limits
     fig = _figure(8, 4.2)
     ax = fig.subplots()
     n_each = " (a curve a camera)" if len(after) > 1 else ""
-    for k, (sb, sa) in enumerate(zip(before, after, strict=True)):
-        lab = k == 0
-        if sb is not None:
-            ax.semilogy(sb["time"], _positive(tracking_error(sb)), color="C0", lw=0.8,
-                        alpha=0.7, label="given gains" + n_each if lab else None)  # fmt: skip
-        if sa is not None:
-            ax.semilogy(sa["time"], _positive(tracking_error(sa)), color="C1", lw=0.8,
-                        alpha=0.9, label="tuned gains" + n_each if lab else None)  # fmt: skip
+    for runs, text, color, alpha in ((before, "given", "C0", 0.7), (after, "tuned", "C1", 0.9)):
+        ran = [r for r in runs if r is not None]
+        label = f"{text} gains{n_each}"
+        if len(ran) < len(runs):  # a failed run has no curve: say so where the curves are named
+            failed = len(runs) - len(ran)
+            label += f" (failed at {failed} of {len(runs)})" if len(runs) > 1 else " (failed)"
+        if not ran:
+            ax.plot([], [], color=color, label=label)
+        for r in ran:
+            ax.semilogy(r["time"], _positive(tracking_error(r)), color=color, lw=0.8,
+                        alpha=alpha, label=label)  # fmt: skip
+            label = None
     ax.set_xlabel("t (s)")
     ax.set_ylabel("$|\\Delta x_s|$ (px)")
     ax.grid(True, which="major", alpha=0.3)
-    _legend(ax)
+    if any(len(line.get_xdata()) for line in ax.lines):
+        _legend(ax)
+    else:
+        failed = [c.get("error") for c in result.after["per_camera"] if c.get("error")]
+        reason = ":\n" + textwrap.fill(failed[0], 70) if failed else ""
+        ax.text(0.5, 0.5, "no run completed at full resolution" + reason, ha="center",
+                va="center", transform=ax.transAxes)  # fmt: skip
+        ax.set_yscale("linear")
+        ax.set_xticks([])
+        ax.set_yticks([])
+        ax.set_xlabel("")
+        ax.set_ylabel("")
     n_cam = len(after)
     fig.suptitle(
         "Image error, given against tuned gains\n"
@@ -921,11 +939,17 @@ def tune_figures(result) -> dict[str, Figure]:
         fontsize="medium",
     )
     figures = {"tune_error.png": fig}
-    sb, sa = before[0], after[0]
-    if sa is None:
+    k = _binding_camera(after, limits)
+    if k is None:
         return figures
-    theta = result.after["per_camera"][0]["camera"]["theta_deg"]
-    where = "at the first camera of the set: " + _describe(result.scenario, theta)
+    sb, sa = before[k], after[k]
+    theta = result.after["per_camera"][k]["camera"]["theta_deg"]
+    which = (
+        "the first camera of the set"
+        if len(after) == 1 or not limits
+        else (f"camera {k + 1} of {len(after)}, the tuned gains' closest to the limits")
+    )
+    where = f"at {which}: " + _describe(result.scenario, theta)
     torques = [k for k in sa if k.startswith("tau[")]
     if torques:
         fig = _figure(8, 2.6 * len(torques) + 0.8)
@@ -933,6 +957,8 @@ def tune_figures(result) -> dict[str, Figure]:
         for i, (a, name) in enumerate(zip(axes, torques, strict=True)):
             if sb is not None:
                 a.plot(sb["time"], sb[name], color="C0", lw=0.9, label="given gains")
+            else:
+                a.plot([], [], color="C0", label="given gains (failed)")
             a.plot(sa["time"], sa[name], color="C1", lw=0.9, label="tuned gains")
             lim = limits.get("tau")
             if lim is not None:
@@ -966,6 +992,8 @@ def tune_figures(result) -> dict[str, Figure]:
         a = fig.subplots()
         if sb is not None:
             a.plot(sb["time"], np.hypot(sb["u[0]"], sb["u[1]"]), color="C0", label="given gains")
+        else:
+            a.plot([], [], color="C0", label="given gains (failed)")
         a.plot(sa["time"], np.hypot(sa["u[0]"], sa["u[1]"]), color="C1", label="tuned gains")
         if "u" in limits:
             a.axhline(limits["u"][0], color="k", ls="--", lw=0.8, label="limit")
@@ -976,6 +1004,26 @@ def tune_figures(result) -> dict[str, Figure]:
         fig.suptitle("Command norm, given against tuned gains\n" + where, fontsize="medium")
         figures["tune_command.png"] = fig
     return figures
+
+
+def _binding_camera(after: list, limits: dict) -> int | None:
+    """The camera whose tuned run comes closest to (or furthest over) its torque or command limit.
+
+    The first that ran when there is no such limit; None when none ran.
+    """
+    ran = [k for k, s in enumerate(after) if s is not None]
+    if not ran:
+        return None
+
+    def nearness(s):
+        if "tau" in limits and "tau[0]" in s:
+            n = len(limits["tau"])
+            return max(_finite_peak(s[f"tau[{i}]"]) / limits["tau"][i] for i in range(n))
+        if "u" in limits and "u[0]" in s:
+            return _finite_peak(np.hypot(s["u[0]"], s["u[1]"])) / limits["u"][0]
+        return 0.0
+
+    return max(ran, key=lambda k: (nearness(after[k]), -k))
 
 
 def plot_tune(result, out: str | Path) -> list[Path]:

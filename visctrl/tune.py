@@ -128,17 +128,23 @@ class TuneError(ScenarioError):
 def default_limits(scenario: Scenario) -> dict:
     """The limits a tuning meets unless told otherwise.
 
-    ``{"tau": DEFAULT_TAU_MAX}`` on the dynamic arm (without a torque limit
-    the gains grow until the loop's fastest mode leaves the step's stability
-    region), none on the kinematic one.
+    On the dynamic arm a torque limit (without one the gains grow until the
+    loop's fastest mode leaves the step's stability region): the arm's own
+    ``robot.tau_max`` if it has one, so that the command stays where its
+    drives do not saturate, else ``DEFAULT_TAU_MAX``.  None on the kinematic arm.
 
     Examples
     --------
     >>> import visctrl
     >>> default_limits(visctrl.Scenario.paper("dynamic")), default_limits(visctrl.Scenario.paper())
     ({'tau': 200.0}, {})
+    >>> default_limits(visctrl.Scenario.paper("dynamic").replace(robot={"tau_max": [150, 90]}))
+    {'tau': [150.0, 90.0]}
     """
-    return {"tau": DEFAULT_TAU_MAX} if scenario.robot.model == "dynamic" else {}
+    if scenario.robot.model != "dynamic":
+        return {}
+    own = scenario.robot.tau_max
+    return {"tau": DEFAULT_TAU_MAX if own is None else [float(v) for v in own]}
 
 
 def theta_cameras(start: float, stop: float, step: float) -> list[dict]:
@@ -697,6 +703,11 @@ class GainTuner:
     evaluate : casadi.Function
         ``gains (ng) -> (J (1 x cams), Z)``: each camera's objective and the
         path signals (rows ``rows``, columns the samples of each camera).
+    clamp_left_out : bool
+        Whether the rollout leaves out the arm's own ``robot.tau_max``: it
+        does when the torque limit is at or below it at every joint, where no
+        point that meets the limits reaches the clamp.  The full-resolution
+        checks (``before``, ``after``) run the arm with it.
     """
 
     def __init__(self, problem: TuneProblem, options: TuneOptions | None = None):
@@ -719,9 +730,21 @@ class GainTuner:
             settings = {"backend": "compiled", "substeps": sub}
         else:
             settings = {"backend": "compiled", "substeps": None}
-        sc = problem.scenario.replace(simulation=settings)
+        self.limits = problem.limit_vectors()
+        # The full-resolution checks run the arm as given; the tuning's rollout
+        # leaves out a torque clamp that no point meeting the limits reaches.
+        # Without it the optimiser sees the command's smooth dependence on the
+        # gains, rather than a clamped arm that may run into a singular
+        # configuration far outside the limits.
+        own = problem.scenario.robot.tau_max
+        unclamped = own is not None and "tau" in self.limits
+        unclamped = unclamped and bool(np.all(self.limits["tau"] <= np.asarray(own)))
+        self.clamp_left_out = unclamped
+        rollout = {"simulation": settings, **({"robot": {"tau_max": None}} if unclamped else {})}
+        sc = problem.scenario.replace(**rollout)
         self.compiled: CompiledLoop = compiled_for(sc, jit=False)
-        self.cameras = [c.replace(simulation=settings) for c in cams]
+        self.checked = [c.replace(simulation=settings) for c in cams]
+        self.cameras = [c.replace(**rollout) for c in cams]
         for c in self.cameras:
             c.require_step_grid()
         entries = problem.entries()
@@ -733,7 +756,6 @@ class GainTuner:
         vectors = [scenario_vectors(self.compiled, c) for c in self.cameras]
         self.X0 = np.column_stack([v[0] for v in vectors])
         self.P = np.column_stack([v[1] for v in vectors])
-        self.limits = problem.limit_vectors()
         if self.sampled:
             # The frame grid, each camera's own noise and lost frames (drawn from
             # its camera.seed, as every back end draws them), and no rounding:
@@ -1284,7 +1306,7 @@ class GainTuner:
         for it, and with its own arm sub-steps (``frame_substeps`` at these
         gains, unless ``simulation.substeps`` sets them).
         """
-        cams = [self.problem.with_gains(gains, s) for s in self.cameras]
+        cams = [self.problem.with_gains(gains, s) for s in self.checked]
         groups: dict = {}
         if self.sampled:
             own = self.problem.scenario.simulation.substeps
