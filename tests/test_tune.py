@@ -4,6 +4,7 @@ The rollouts here are short (a fraction of a second, a few cameras) and run in
 CasADi's virtual machine; the paper's full case is ``benchmarks/bench_tune.py``.
 """
 
+import dataclasses
 import importlib
 import json
 import re
@@ -24,6 +25,7 @@ from visctrl.tune import (
     scenario_toml,
     theta_cameras,
     tune,
+    tune_report,
     tuning_grid,
     write_tune,
 )
@@ -314,6 +316,26 @@ def test_kinematic_loop_has_no_joint_gains_or_torques():
         TuneProblem(vc.Scenario.paper(), limits={"tau": 1.0})
 
 
+def test_tune_takes_a_scenario_file_and_a_span(tmp_path):
+    opts = TuneOptions(baselines=False, jit=False, max_iter=30)
+    r = tune(scenario_file(tmp_path), gains=("k1",), limits={"u": 1.0}, span=2.0, options=opts)
+    start = np.array(list(r.start.values()))
+    ratio = np.array(list(r.gains.values())) / start
+    assert np.all((ratio >= 0.5 * (1 - 1e-9)) & (ratio <= 2.0 * (1 + 1e-9)))
+    with pytest.raises(TypeError, match="scenario: expected a Scenario or the path"):
+        tune(3)
+
+
+def test_a_law_without_the_tuned_gains_is_told_as_such():
+    s = vc.Scenario.paper().replace(controller={"law": "transpose-jacobian"})
+    match = (
+        r"^gains: the loop \('transpose-jacobian' law, kinematic arm\) has none of the gains "
+        r"a tuning sets \(k1, k0, kp, kv\)$"
+    )
+    with pytest.raises(TuneError, match=match):
+        TuneProblem(s)
+
+
 def test_an_infeasible_request_is_reported_with_the_best_point():
     # No k1 makes the command's peak at t = 0 vanish: a limit of 1e-6 m/s cannot be met.
     s = vc.Scenario.paper().replace(simulation={"duration": 0.1})
@@ -499,6 +521,8 @@ def test_command_line_writes_the_results(tmp_path, capsys):
     # Every table of tune.md renders: its rows have the header's cells
     # (a limit's label such as \|u\| holds escaped pipes).
     lines = (out / "tune.md").read_text().splitlines()
+    first_cells = {x.split("|")[1].strip() for x in lines if x.startswith("|")}
+    assert {"theta_deg 0", "theta_deg 60"} <= first_cells  # what sets the cameras apart
     cells = [len(re.split(r"(?<!\\)\|", x)) if x.startswith("|") else 0 for x in lines]
     tables = [i for i, x in enumerate(lines) if x.startswith("|---")]
     assert len(tables) >= 3 and any("\\|u\\|" in lines[i - 1] for i in tables)
@@ -735,6 +759,30 @@ def test_command_line_says_why_the_given_gains_run_failed(tmp_path, capsys, monk
     assert "the tuned gains' run fails" not in err
 
 
+@pytest.mark.parametrize("grid_met", [True, False])
+def test_command_line_points_to_a_grid_point_that_meets_the_limits(
+    tmp_path, capsys, monkeypatch, grid_met
+):
+    module = importlib.import_module("visctrl.tune")
+
+    def tuned(problem, options, out, **kwargs):
+        from types import SimpleNamespace
+
+        return SimpleNamespace(
+            status="Infeasible_Problem_Detected", iterations=9, feasible=False, success=False,
+            limits={"u": [1.0]}, baselines={"grid": {"feasible": grid_met}},
+            before={"objective": 1.0, "per_camera": [{"err_final": 0.1}]},
+            after={"objective": 2.0, "per_camera": [{"err_final": 0.01}], "peaks": {}},
+        )  # fmt: skip
+
+    monkeypatch.setattr(module, "write_tune", tuned)
+    f = scenario_file(tmp_path, SHORT)
+    assert main(["tune", str(f), "--out", str(tmp_path / "o"), "--command-max", "1"]) == 1
+    err = capsys.readouterr().err.strip().splitlines()[-1]
+    assert err.startswith("visctrl: error: tune: the optimiser could not meet the limits")
+    assert err.endswith("meets them on the tuning grid: baselines.grid.gains there") is grid_met
+
+
 @pytest.mark.parametrize(
     "extra, limits",
     [
@@ -810,6 +858,27 @@ def test_an_arm_with_its_own_tau_max_is_tuned_to_stay_inside_it():
     assert np.isclose(run.metrics["ise"], r.after["objective"], rtol=1e-6)
     # A limit above the drives' leaves the clamp in: the tuned arm saturates.
     assert not GainTuner(TuneProblem(s, limits={"tau": 300.0}), FAST).clamp_left_out
+    # tune.md gives the failed run's reason; were the tuned gains infeasible, it
+    # would point to a feasible point of the grid baseline.
+    why = r.before["per_camera"][0]["error"]
+    report = tune_report(r, problem)
+    assert f"- theta_deg 30, scale 75000, depth 1.5, given gains: {why}" in report
+    assert "baselines.grid.gains" not in report
+    grid = {"objective": 123.0, "feasible": True, "loop_evaluations": 9, "wall_s": 0.1}
+    missed = dataclasses.replace(r, feasible=False, baselines={**r.baselines, "grid": grid})
+    assert "(objective 123): `baselines.grid.gains` in tune.json" in tune_report(missed, problem)
+
+
+def test_tune_md_names_cameras_by_what_sets_them_apart():
+    from visctrl.tune import _camera_names
+
+    cams = [{"theta_deg": t, "scale": 75000.0, "q0": [2.0, -1.5]} for t in (-30.0, 30.0)]
+    assert _camera_names(cams) == ["theta_deg -30", "theta_deg 30"]
+    assert _camera_names(cams[:1]) == ["theta_deg -30, scale 75000"]
+    starts = [{**cams[0], "q0": [2.0, -1.5]}, {**cams[0], "q0": [1.0, -1.0]}]
+    assert _camera_names(starts) == ["q0 (2, -1.5)", "q0 (1, -1)"]
+    seeds = [{**cams[0], "seed": k} for k in (1, 2)]
+    assert _camera_names(seeds) == ["seed 1", "seed 2"]
 
 
 def test_gains_that_break_the_limits_get_no_saturation():

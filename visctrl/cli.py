@@ -676,6 +676,9 @@ def _tune(args, start: float) -> int:
     )
     best = f"the best point found is in {args.out / 'tune.json'}"
     if not result.feasible:
+        if (result.baselines.get("grid") or {}).get("feasible"):
+            best += "; the grid baseline's best point meets them on the tuning grid: "
+            best += "baselines.grid.gains there"
         raise ScenarioError(
             f"tune: the optimiser could not meet the limits ({result.status}); {best}"
         )

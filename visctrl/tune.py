@@ -28,6 +28,7 @@ and without whole-pixel rounding, which has no derivative; the check rounds.
 from __future__ import annotations
 
 import math
+import os
 import time as _time
 import warnings
 from collections.abc import Callable, Mapping, Sequence
@@ -43,7 +44,7 @@ from .folders import interrupt_handlers, is_interrupt
 from .loops import frame_substeps
 from .metrics import JOINT_PEAK
 from .sampled import camera_inputs
-from .scenario import CameraSpec, Scenario, ScenarioError
+from .scenario import CameraSpec, Scenario, ScenarioError, as_scenario
 
 __all__ = [
     "TuneProblem",
@@ -309,6 +310,12 @@ class TuneProblem:
         if self.gains is None:
             labels = _loop_param_labels(self.scenario)
             present = [g for g in GAIN_GROUPS if _gain_label(labels, g, 0)]
+            if not present:
+                raise TuneError(
+                    f"gains: the loop ({self.scenario.controller.law!r} law, "
+                    f"{self.scenario.robot.model} arm) has none of the gains a tuning sets "
+                    f"({', '.join(GAIN_GROUPS)})"
+                )
             object.__setattr__(self, "gains", tuple(present))
         if isinstance(self.gains, str):
             object.__setattr__(self, "gains", tuple(g for g in self.gains.split(",") if g))
@@ -1572,12 +1579,28 @@ def _camera_label(sc: Scenario) -> dict:
         out.update(scale=cam.scale, depth=cam.depth)
     else:
         out["alpha"] = cam.alpha
+    if cam.noise_px or cam.drop_rate:
+        out["seed"] = cam.seed  # draws its noise and lost frames
     out["q0"] = list(sc.arm.q0)
     return out
 
 
+def _camera_names(cameras: Sequence[dict]) -> list[str]:
+    """A table's name of each camera: the keys that tell the set apart (all but ``q0`` for one)."""
+    keys = list(dict.fromkeys(k for c in cameras for k in c))
+    differ = [k for k in keys if len({repr(c.get(k)) for c in cameras}) > 1]
+    shown = differ or [k for k in keys if k != "q0"]
+    return [", ".join(f"{k} {_num_text(c.get(k))}" for k in shown) for c in cameras]
+
+
+def _num_text(value) -> str:
+    if isinstance(value, (list, tuple)):
+        return "(" + ", ".join(f"{v:.4g}" for v in value) + ")"
+    return f"{value:g}" if isinstance(value, (int, float)) else str(value)
+
+
 def tune(
-    scenario: Scenario,
+    scenario: Scenario | str | os.PathLike,
     gains: Sequence[str] | None = None,
     objective: str = "ise",
     limits: Mapping | None = None,
@@ -1586,6 +1609,7 @@ def tune(
     *,
     effort: float = 0.0,
     worst_case: bool = False,
+    span: float | None = None,
     options: TuneOptions | None = None,
     progress: Callable[[dict], None] | None = None,
 ) -> TuneResult:
@@ -1593,10 +1617,11 @@ def tune(
 
     Parameters
     ----------
-    scenario : Scenario
-        The loop and its starting gains.
-    gains, objective, limits, cameras, bounds, effort, worst_case
-        As in :class:`TuneProblem` (``limits`` default ``visctrl.tune.default_limits``).
+    scenario : Scenario or path
+        The loop and its starting gains (or a scenario file).
+    gains, objective, limits, cameras, bounds, effort, worst_case, span
+        As in :class:`TuneProblem` (``limits`` default ``visctrl.tune.default_limits``,
+        ``span`` its default).
     options : TuneOptions, optional
         Solver settings.
     progress : callable, optional
@@ -1617,7 +1642,7 @@ def tune(
     (True, True)
     """
     problem = TuneProblem(
-        scenario,
+        as_scenario(scenario),
         gains=tuple(gains) if gains is not None and not isinstance(gains, str) else gains,
         objective=objective,
         effort=effort,
@@ -1625,6 +1650,7 @@ def tune(
         cameras=cameras,
         worst_case=worst_case,
         bounds={} if bounds is None else bounds,
+        **({} if span is None else {"span": span}),
     )
     return GainTuner(problem, options).solve(progress)
 
@@ -1704,6 +1730,17 @@ def tune_report(result: TuneResult, problem: TuneProblem) -> str:
         f"{result.wall_s:.1f} s; limits met at full resolution: "
         f"{'yes' if result.feasible else 'no'}.",
         "",
+    ]
+    grid = result.baselines.get("grid") or {}
+    if not result.feasible and grid.get("feasible"):
+        out += [
+            f"The grid baseline has a point that meets the limits on the tuning grid "
+            f"(objective {grid['objective']:.6g}): `baselines.grid.gains` in tune.json.",
+            "",
+        ]
+    if getattr(result, "interrupted", False):
+        out += ["The tuning was interrupted: baselines it had not run are left out.", ""]
+    out += [
         "| gain | given | tuned |",
         "|---|---|---|",
     ]
@@ -1721,8 +1758,9 @@ def tune_report(result: TuneResult, problem: TuneProblem) -> str:
         f" max {_LIMIT_TEXT[k][0]} ({_LIMIT_TEXT[k][1]}) before | after |" for k in kinds
     )
     out += [head, "|" + "---|" * (head.replace("\\|", "").count("|") - 1)]
-    for cb, ca_ in zip(result.before["per_camera"], result.after["per_camera"], strict=True):
-        cam = ", ".join(f"{k} {v:g}" for k, v in cb["camera"].items() if k != "q0")
+    names = _camera_names([c["camera"] for c in result.before["per_camera"]])
+    pairs = list(zip(result.before["per_camera"], result.after["per_camera"], strict=True))
+    for cam, (cb, ca_) in zip(names, pairs, strict=True):
         cells = [cam]
         for key in ("objective", "err_final"):
             cells += [_num(cb.get(key)), _num(ca_.get(key))]
@@ -1730,6 +1768,14 @@ def tune_report(result: TuneResult, problem: TuneProblem) -> str:
             cells += [_num(max(cb.get(PEAK_KEYS[k], [math.nan]))),
                       _num(max(ca_.get(PEAK_KEYS[k], [math.nan])))]  # fmt: skip
         out.append("| " + " | ".join(cells) + " |")
+    failed = [
+        f"- {cam}, {which} gains: {c['error']}"
+        for cam, pair in zip(names, pairs, strict=True)
+        for which, c in zip(("given", "tuned"), pair, strict=True)
+        if c.get("error")
+    ]
+    if failed:
+        out += ["", "Runs that failed (their figures are dashes):", "", *failed]
     out += [
         "",
         "## Baselines (objective on the tuning grid)" if len(result.baselines) > 1 else
