@@ -326,6 +326,18 @@ def test_tune_takes_a_scenario_file_and_a_span(tmp_path):
         tune(3)
 
 
+def test_the_limit_excess_is_in_each_quantitys_own_units():
+    # The command and the final error are constrained by their squares; their
+    # excess is told in m/s and px, as the torque's is in N m.
+    s = vc.Scenario.paper().replace(simulation={"duration": 0.2})
+    limits = {"u": 1.0, "err_final": 1e-3}
+    t = GainTuner(TuneProblem(s, gains=("k1",), limits=limits), FAST)
+    _, Z = t.values(t.g0)
+    over = [t.peaks(Z)[k].max() / v for k, v in limits.items()]
+    assert min(over) > 2.0
+    assert t.violation(Z) == pytest.approx(max(over) - 1.0, rel=1e-12)
+
+
 def test_a_law_without_the_tuned_gains_is_told_as_such():
     s = vc.Scenario.paper().replace(controller={"law": "transpose-jacobian"})
     match = (
@@ -790,6 +802,9 @@ def test_command_line_points_to_a_grid_point_that_meets_the_limits(
         (["--err-final", "0.05"], {"tau": 200.0, "err_final": 0.05}),
         (["--tau-max", "150", "--err-final", "0.05"], {"tau": 150.0, "err_final": 0.05}),
         (["--tau-max", "none", "--err-final", "0.05"], {"err_final": 0.05}),
+        # One per joint, and the arm's own tau_max as the default.
+        (["--tau-max", "150,90", "--speed-max", "3,4"], {"tau": [150, 90], "dq": [3, 4]}),
+        (["--robot-tau-max=120"], {"tau": [120, 120]}),
     ],
 )
 def test_command_line_keeps_the_default_torque_limit_beside_other_limits(
@@ -799,14 +814,19 @@ def test_command_line_keeps_the_default_torque_limit_beside_other_limits(
     asked = {}
 
     def record(problem, *args, **kwargs):
-        asked.update({k: float(v[0]) for k, v in problem.limit_vectors().items()})
+        asked.update({k: list(v) for k, v in problem.limit_vectors().items()})
         raise KeyboardInterrupt  # stop before any work
 
     monkeypatch.setattr(tune_module, "write_tune", record)
     f = tmp_path / "d.toml"
-    f.write_text(tune_module.scenario_toml(DYN))
-    main(["tune", str(f), "--out", str(tmp_path / "o"), *extra])
-    assert asked == limits
+    own = [e for e in extra if e.startswith("--robot-tau-max=")]
+    scenario = DYN.replace(robot={"tau_max": [float(own[0].split("=")[1])] * 2}) if own else DYN
+    f.write_text(tune_module.scenario_toml(scenario))
+    main(["tune", str(f), "--out", str(tmp_path / "o"), *[e for e in extra if e not in own]])
+    joints = DYN.arm.n
+    expected = {k: list(v) if isinstance(v, list) else [v] * (1 if k == "err_final" else joints)
+                for k, v in limits.items()}  # fmt: skip
+    assert asked == expected
 
 
 @pytest.mark.parametrize("name", ["camera_jump.toml", "real_camera.toml", "paper_dynamic.toml"])

@@ -237,10 +237,15 @@ def _parser() -> argparse.ArgumentParser:
         type=_limit_or_none,
         default=None,
         metavar="NM",
-        help="limit on |tau_i| in N m (default: 200 on the dynamic arm; 'none': no torque limit)",
+        help="limit on |tau_i| in N m, one or one per joint (150,90); default: the scenario's "
+        "robot.tau_max, else 200 on the dynamic arm; 'none': no torque limit",
     )
     tn.add_argument(
-        "--speed-max", type=float, default=None, metavar="RAD_S", help="limit on |dq_i| in rad/s"
+        "--speed-max",
+        type=_per_joint,
+        default=None,
+        metavar="RAD_S",
+        help="limit on |dq_i| in rad/s, one or one per joint",
     )
     tn.add_argument(
         "--command-max", type=float, default=None, metavar="M_S", help="limit on |u| in m/s"
@@ -601,8 +606,9 @@ def _tune(args, start: float) -> int:
     for kind, option in _LIMIT_OPTIONS.items():
         value = getattr(args, option[2:].replace("-", "_"))
         if value is not None and value != _NO_LIMIT:
-            if not (value > 0 and value < float("inf")):
-                raise ScenarioError(f"{option}: must be a finite number > 0, got {value}")
+            for v in value if isinstance(value, tuple) else (value,):
+                if not (v > 0 and v < float("inf")):
+                    raise ScenarioError(f"{option}: must be a finite number > 0, got {v}")
             limits[kind] = value
     if args.seed < 0:
         raise ScenarioError(f"--seed: must be >= 0, got {args.seed}")
@@ -703,14 +709,22 @@ _SETTLED_PX = 0.1
 _NO_LIMIT = "none"
 
 
+def _per_joint(text: str, also: str = ""):
+    """A limit: one number, or one per joint separated by commas (a tuple)."""
+    try:
+        values = tuple(float(v) for v in text.split(","))
+    except ValueError:
+        raise argparse.ArgumentTypeError(
+            f"expected a number or one per joint (150,90){also}, got {text!r}"
+        ) from None
+    return values[0] if len(values) == 1 else values
+
+
 def _limit_or_none(text: str):
-    """A limit's value, or ``none`` (the option's default limit dropped)."""
+    """A limit's value (or one per joint), or ``none`` (the option's default limit dropped)."""
     if text.strip().lower() == _NO_LIMIT:
         return _NO_LIMIT
-    try:
-        return float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a number or 'none', got {text!r}") from None
+    return _per_joint(text, also=" or 'none'")
 
 
 #: The option that sets each limit of a tuning.

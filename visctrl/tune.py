@@ -920,7 +920,11 @@ class GainTuner:
         return {k: np.array(v) for k, v in out.items()}
 
     def violation(self, Z: np.ndarray, scale: dict | None = None) -> float:
-        """Largest relative excess over a limit, or over a check's bound, at any sample."""
+        """Largest relative excess over a limit, or over a check's bound, at any sample.
+
+        In each limited quantity's own units (the command's norm and the final
+        error, not their squares): 1 is twice the limit.
+        """
         cons = self._constraint_values(Z, scale)
         return float(max(0.0, np.max(cons - 1.0), -np.min(self._check_values(Z)), 0.0))
 
@@ -930,8 +934,8 @@ class GainTuner:
         vals = []
         for i, (kind, j, _) in enumerate(self.rows):
             lim = self.limits[kind][j] * (1.0 if scale is None else scale[kind])
-            z = Z[i][:, -1:] if kind == "err_final" else Z[i]
-            vals.append((np.abs(z) / (lim**2 if kind in _SQUARED else lim)).ravel())
+            z = np.abs(Z[i][:, -1:] if kind == "err_final" else Z[i])
+            vals.append(((np.sqrt(z) if kind in _SQUARED else z) / lim).ravel())
         return np.concatenate(vals) if vals else np.zeros(1)
 
     def _check_values(self, Z):
