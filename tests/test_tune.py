@@ -9,6 +9,7 @@ import importlib
 import json
 import re
 import tomllib
+import warnings
 
 import numpy as np
 import pytest
@@ -336,6 +337,14 @@ def test_the_limit_excess_is_in_each_quantitys_own_units():
     over = [t.peaks(Z)[k].max() / v for k, v in limits.items()]
     assert min(over) > 2.0
     assert t.violation(Z) == pytest.approx(max(over) - 1.0, rel=1e-12)
+
+
+def test_bounds_that_leave_out_the_start_are_told():
+    with pytest.warns(UserWarning, match=r"^bounds: the start of kp_0, kp_1 is outside its bounds"):
+        TuneProblem(DYN, bounds={"kp": (1.0, 10.0)})
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        TuneProblem(DYN, bounds={"kp": (1.0, 1e6)})
 
 
 def test_a_law_without_the_tuned_gains_is_told_as_such():

@@ -343,7 +343,15 @@ class TuneProblem:
         # Every name, limit and bound is checked here, against the loop.
         self.entries()
         self.limit_vectors()
-        self.gain_bounds()
+        lo, hi = self.gain_bounds()
+        outside = [e[0] for e, g, a, b in zip(self.entries(), self.start(), lo, hi, strict=True)
+                   if not a <= g <= b]  # fmt: skip
+        if outside:
+            warnings.warn(
+                f"bounds: the start of {', '.join(outside)} is outside its bounds; "
+                f"the tuning starts from inside them, the given gains stay the 'before' run",
+                stacklevel=3,
+            )
         self.camera_scenarios()
 
     # -- gains
