@@ -284,7 +284,7 @@ def test_a_comparison_run_that_stopped_says_when_in_its_legend(runs):
     assert plots._label(combo, cut) == "nominal-pi (failed at 0.04 s)"
 
 
-def _tune_result(before, after, errors=None):
+def _tune_result(before, after, errors=None, limits=None):
     """A tuning result with runs whose torques peak at ``before``/``after`` (None: failed)."""
     from types import SimpleNamespace
 
@@ -302,7 +302,7 @@ def _tune_result(before, after, errors=None):
     cams = [{"camera": {"theta_deg": 30.0 * k}, "error": e} for k, e in enumerate(errors)]
     return SimpleNamespace(
         signals={"before": [run(p) for p in before], "after": [run(p) for p in after]},
-        limits={"tau": (200.0, 200.0)},
+        limits={"tau": (200.0, 200.0)} if limits is None else limits,
         after={"per_camera": cams},
         scenario=vc.Scenario.paper("dynamic"),
     )
@@ -323,6 +323,11 @@ def test_tune_torque_shows_the_camera_nearest_its_limit():
     assert "camera 2 of 3" in fig.get_suptitle()
     tuned = [line for line in fig.axes[0].lines if line.get_label() == "tuned gains"]
     assert np.isclose(np.abs(tuned[0].get_ydata()).max(), 260.0)
+    # A limit on something else (the joint speed) chooses nothing: the first, and no claim.
+    fig = plots.tune_figures(
+        _tune_result([50.0] * 3, [150.0, 260.0, 190.0], limits={"dq": (3.0, 3.0)})
+    )["tune_torque.png"]
+    assert "camera 1 of 3, the first:" in fig.get_suptitle() and "limit" not in fig.get_suptitle()
 
 
 def test_tune_error_figure_says_why_when_no_run_completed():

@@ -337,11 +337,25 @@ def test_the_limit_excess_is_in_each_quantitys_own_units():
     over = [t.peaks(Z)[k].max() / v for k, v in limits.items()]
     assert min(over) > 2.0
     assert t.violation(Z) == pytest.approx(max(over) - 1.0, rel=1e-12)
+    # The progress lines read IPOPT's constraint values the same way.
+    rows = []
+    t.solve(progress=rows.append)
+    assert rows[0]["gains"] == pytest.approx(t.g0.tolist(), rel=1e-12)
+    assert rows[0]["max_violation"] == pytest.approx(max(over) - 1.0, rel=1e-9)
 
 
 def test_bounds_that_leave_out_the_start_are_told():
     with pytest.warns(UserWarning, match=r"^bounds: the start of kp_0, kp_1 is outside its bounds"):
         TuneProblem(DYN, bounds={"kp": (1.0, 10.0)})
+    # Through tune(), at the caller's line, once, and the baselines start inside the bounds.
+    s = vc.Scenario.paper().replace(simulation={"duration": 0.1})
+    opts = TuneOptions(jit=False, max_iter=5, grid_points=2, max_evals=20)
+    with warnings.catch_warnings(record=True) as told:
+        warnings.simplefilter("always")
+        tune(s, gains=("k1",), limits={"u": 10.0}, bounds={"k1": (20.0, 40.0)}, options=opts)
+    assert [(w.filename, str(w.message)[:30]) for w in told] == [
+        (__file__, "bounds: the start of k1_0, k1_"),
+    ]
     with warnings.catch_warnings():
         warnings.simplefilter("error")
         TuneProblem(DYN, bounds={"kp": (1.0, 1e6)})
@@ -421,6 +435,8 @@ def test_an_interrupt_keeps_the_best_point_so_far(tmp_path, interrupts):
     data = json.loads((tmp_path / "tune.json").read_text())
     assert data["status"] == "Interrupted" and data["interrupted"]
     assert data["gains"] == pytest.approx(r.gains)
+    report = (tmp_path / "tune.md").read_text()
+    assert "The tuning was interrupted in IPOPT: the gains are the best point it had" in report
     assert vc.load_scenario(tmp_path / "tuned.toml").controller.k1 == pytest.approx(
         (r.gains["k1_0"], r.gains["k1_1"])
     )
@@ -440,6 +456,8 @@ def test_an_interrupt_in_the_baselines_keeps_the_tuned_point(monkeypatch):
     r = err.value.partial
     assert r.success and r.feasible and r.interrupted
     assert set(r.baselines) == {"ipopt", "grid"}
+    report = tune_report(r, problem)
+    assert "The tuning was interrupted in the baselines: those it had not finished" in report
 
 
 def _raise_interrupt():
@@ -805,19 +823,19 @@ def test_command_line_points_to_a_grid_point_that_meets_the_limits(
 
 
 @pytest.mark.parametrize(
-    "extra, limits",
+    "extra, own, limits",
     [
-        ([], {"tau": 200.0}),
-        (["--err-final", "0.05"], {"tau": 200.0, "err_final": 0.05}),
-        (["--tau-max", "150", "--err-final", "0.05"], {"tau": 150.0, "err_final": 0.05}),
-        (["--tau-max", "none", "--err-final", "0.05"], {"err_final": 0.05}),
+        ([], None, {"tau": 200.0}),
+        (["--err-final", "0.05"], None, {"tau": 200.0, "err_final": 0.05}),
+        (["--tau-max", "150", "--err-final", "0.05"], None, {"tau": 150.0, "err_final": 0.05}),
+        (["--tau-max", "none", "--err-final", "0.05"], None, {"err_final": 0.05}),
         # One per joint, and the arm's own tau_max as the default.
-        (["--tau-max", "150,90", "--speed-max", "3,4"], {"tau": [150, 90], "dq": [3, 4]}),
-        (["--robot-tau-max=120"], {"tau": [120, 120]}),
+        (["--tau-max", "150,90", "--speed-max", "3,4"], None, {"tau": [150, 90], "dq": [3, 4]}),
+        ([], (120.0, 110.0), {"tau": [120, 110]}),
     ],
 )
 def test_command_line_keeps_the_default_torque_limit_beside_other_limits(
-    tmp_path, monkeypatch, extra, limits
+    tmp_path, monkeypatch, extra, own, limits
 ):
     tune_module = importlib.import_module("visctrl.tune")
     asked = {}
@@ -828,10 +846,8 @@ def test_command_line_keeps_the_default_torque_limit_beside_other_limits(
 
     monkeypatch.setattr(tune_module, "write_tune", record)
     f = tmp_path / "d.toml"
-    own = [e for e in extra if e.startswith("--robot-tau-max=")]
-    scenario = DYN.replace(robot={"tau_max": [float(own[0].split("=")[1])] * 2}) if own else DYN
-    f.write_text(tune_module.scenario_toml(scenario))
-    main(["tune", str(f), "--out", str(tmp_path / "o"), *[e for e in extra if e not in own]])
+    f.write_text(tune_module.scenario_toml(DYN.replace(robot={"tau_max": own})))
+    main(["tune", str(f), "--out", str(tmp_path / "o"), *extra])
     joints = DYN.arm.n
     expected = {k: list(v) if isinstance(v, list) else [v] * (1 if k == "err_final" else joints)
                 for k, v in limits.items()}  # fmt: skip

@@ -895,10 +895,10 @@ def tune_figures(result) -> dict[str, Figure]:
 
     ``tune_error.png``: the image-error norm at every camera of the set, given
     gains against tuned; ``tune_torque.png`` (or ``tune_command.png`` on the
-    kinematic arm): each joint's torque (the command's norm) with the limits,
-    at the camera whose tuned run comes closest to (or furthest over) them
-    (the first camera without a torque or command limit).  With no run
-    completed, the error figure says why.
+    kinematic arm): each joint's torque (the command's norm) with its limit,
+    at the camera whose tuned run comes closest to (or furthest over) it (the
+    first that ran when it has no limit).  With no run completed, the error
+    figure says why.
     """
     before, after = result.signals["before"], result.signals["after"]
     limits = result.limits
@@ -939,17 +939,19 @@ def tune_figures(result) -> dict[str, Figure]:
         fontsize="medium",
     )
     figures = {"tune_error.png": fig}
-    k = _binding_camera(after, limits)
+    k, by_limit = _binding_camera(after, limits)
     if k is None:
         return figures
     sb, sa = before[k], after[k]
     theta = result.after["per_camera"][k]["camera"]["theta_deg"]
-    which = (
-        "the first camera of the set"
-        if len(after) == 1 or not limits
-        else (f"camera {k + 1} of {len(after)}, the tuned gains' closest to the limits")
-    )
-    where = f"at {which}: " + _describe(result.scenario, theta)
+    if len(after) == 1:
+        which = ""
+    elif by_limit:
+        which = f"camera {k + 1} of {len(after)}, the tuned gains' closest to the limit"
+    else:
+        which = f"camera {k + 1} of {len(after)}" + (", the first" if k == 0 else "")
+
+    where = (f"at {which}: " if which else "") + _describe(result.scenario, theta)
     torques = [k for k in sa if k.startswith("tau[")]
     if torques:
         fig = _figure(8, 2.6 * len(torques) + 0.8)
@@ -1006,24 +1008,33 @@ def tune_figures(result) -> dict[str, Figure]:
     return figures
 
 
-def _binding_camera(after: list, limits: dict) -> int | None:
-    """The camera whose tuned run comes closest to (or furthest over) its torque or command limit.
+def _binding_camera(after: list, limits: dict) -> tuple[int, bool] | tuple[None, bool]:
+    """The camera the torque (command) figure shows, and whether a limit chose it.
 
-    The first that ran when there is no such limit; None when none ran.
+    The one whose tuned run comes closest to (or furthest over) the limit of
+    what the figure draws: the torque on the dynamic arm, the command's norm
+    on the kinematic one.  The first that ran when that has no limit; None
+    when none ran.
     """
     ran = [k for k, s in enumerate(after) if s is not None]
     if not ran:
-        return None
+        return None, False
+    s0 = after[ran[0]]
+    if "tau[0]" in s0:
+        if "tau" not in limits:
+            return ran[0], False
+        n = len(limits["tau"])
 
-    def nearness(s):
-        if "tau" in limits and "tau[0]" in s:
-            n = len(limits["tau"])
+        def nearness(s):
             return max(_finite_peak(s[f"tau[{i}]"]) / limits["tau"][i] for i in range(n))
-        if "u" in limits and "u[0]" in s:
-            return _finite_peak(np.hypot(s["u[0]"], s["u[1]"])) / limits["u"][0]
-        return 0.0
+    else:
+        if "u" not in limits or "u[0]" not in s0:
+            return ran[0], False
 
-    return max(ran, key=lambda k: (nearness(after[k]), -k))
+        def nearness(s):
+            return _finite_peak(np.hypot(s["u[0]"], s["u[1]"])) / limits["u"][0]
+
+    return max(ran, key=lambda k: (nearness(after[k]), -k)), True
 
 
 def plot_tune(result, out: str | Path) -> list[Path]:

@@ -1005,6 +1005,7 @@ class GainTuner:
         g = [epigraph / fscale - y[ng]]
         lbg = [-np.inf * np.ones(epigraph.numel())]
         ubg = [np.zeros(epigraph.numel())]
+        squared = []  # per limit row: constrained by its square (the command, the final error)
         for i, (kind, j, _) in enumerate(self.rows):
             lim = self.limits[kind][j] * (1.0 if scale is None else scale[kind])
             row = Zc[i, :].T
@@ -1018,6 +1019,7 @@ class GainTuner:
                 g.append(row / lim)
                 lbg.append(-np.ones(row.shape[0]))
             ubg.append(np.ones(row.shape[0]))
+            squared.append(np.full(row.shape[0], kind in _SQUARED))
         k, m = len(self.rows), self.n_checks
         if m:
             Z0r = Z0.reshape(self.nz, nc, -1)
@@ -1034,6 +1036,9 @@ class GainTuner:
                 lbg += [np.zeros(n_rows), np.zeros(n_rows)]
                 ubg += [np.inf * np.ones(n_rows), np.inf * np.ones(n_rows)]
         G = ca.vertcat(*g) if g else ca.MX(0, 1)
+        # Where the progress lines read the limit excess in each quantity's units.
+        squared = np.concatenate(squared) if squared else np.zeros(0, bool)
+        self.g_layout = (epigraph.numel(), squared)
         lbx = np.log(self.lower)
         ubx = np.log(self.upper)
         lbx, ubx = np.append(lbx, 0.0), np.append(ubx, np.inf)  # objectives are >= 0
@@ -1404,9 +1409,11 @@ class GainTuner:
             return value
 
         method = self.options.derivative_free
+        # From the start, or the nearest point inside the bounds if they leave it out.
+        y0 = np.clip(np.log(self.g0), np.log(self.lower), np.log(self.upper))
         res = minimize(
             merit,
-            np.log(self.g0),
+            y0,
             method=method,
             bounds=list(zip(np.log(self.lower), np.log(self.upper), strict=True)),
             options={"maxfev": self.options.max_evals, "xatol": 1e-4, "fatol": 1e-7},
@@ -1462,6 +1469,20 @@ def _gain_jacobian(fn: ca.Function) -> ca.Function:
     return ca.Function(f"jac_{fn.name()}", ins + nominal, blocks, in_names, names)
 
 
+def _excess(g, lbg, ubg, n_objective: int, squared: np.ndarray) -> float:
+    """The largest limit excess of IPOPT's constraint values, as :meth:`GainTuner.violation`.
+
+    Past the objective's epigraph rows (not limits): the limit rows, squared
+    ones compared by their roots, then the blocks' checks.
+    """
+    g, lbg, ubg = g[n_objective:], lbg[n_objective:], ubg[n_objective:]
+    k = squared.size
+    root = np.sqrt(np.maximum(g[:k][squared], 0.0))
+    over = [root - 1.0, g[:k][~squared] - ubg[:k][~squared], lbg[:k][~squared] - g[:k][~squared]]
+    over.append(lbg[k:] - g[k:])  # a check's rows are bounded below only
+    return float(max([0.0, *(float(np.max(v)) for v in over if v.size)]))
+
+
 class _Progress(ca.Callback):
     """IPOPT's per-iteration callback: history and the caller's progress."""
 
@@ -1503,9 +1524,7 @@ class _Progress(ca.Callback):
     def eval(self, arg):
         names = [ca.nlpsol_out(i) for i in range(ca.nlpsol_n_out())]
         g = np.array(arg[names.index("g")]).ravel() if self.ng else np.zeros(0)
-        viol = 0.0
-        if g.size:
-            viol = float(max(0.0, np.max(g - self.ubg), np.max(self.lbg - g)))
+        viol = _excess(g, self.lbg, self.ubg, *self.tuner.g_layout)
         x = np.array(arg[names.index("x")]).ravel()
         row = {
             "round": self.round,
@@ -1653,17 +1672,21 @@ def tune(
     >>> r.success, r.after["peaks"]["u"][0] <= 1.0 * 1.005
     (True, True)
     """
-    problem = TuneProblem(
-        as_scenario(scenario),
-        gains=tuple(gains) if gains is not None and not isinstance(gains, str) else gains,
-        objective=objective,
-        effort=effort,
-        limits=limits,
-        cameras=cameras,
-        worst_case=worst_case,
-        bounds={} if bounds is None else bounds,
-        **({} if span is None else {"span": span}),
-    )
+    with warnings.catch_warnings(record=True) as told:
+        warnings.simplefilter("always")
+        problem = TuneProblem(
+            as_scenario(scenario),
+            gains=tuple(gains) if gains is not None and not isinstance(gains, str) else gains,
+            objective=objective,
+            effort=effort,
+            limits=limits,
+            cameras=cameras,
+            worst_case=worst_case,
+            bounds={} if bounds is None else bounds,
+            **({} if span is None else {"span": span}),
+        )
+    for w in told:  # at the caller's line, not this one
+        warnings.warn(w.message, w.category, stacklevel=2)
     return GainTuner(problem, options).solve(progress)
 
 
@@ -1751,7 +1774,12 @@ def tune_report(result: TuneResult, problem: TuneProblem) -> str:
             "",
         ]
     if getattr(result, "interrupted", False):
-        out += ["The tuning was interrupted: baselines it had not run are left out.", ""]
+        cut = (
+            "IPOPT: the gains are the best point it had found, and no baselines were run"
+            if result.status == "Interrupted"
+            else "the baselines: those it had not finished are left out"
+        )
+        out += [f"The tuning was interrupted in {cut}.", ""]
     out += [
         "| gain | given | tuned |",
         "|---|---|---|",
