@@ -1626,7 +1626,7 @@ def _camera_names(cameras: Sequence[dict]) -> list[str]:
 
 def _num_text(value) -> str:
     if isinstance(value, (list, tuple)):
-        return "(" + ", ".join(f"{v:.4g}" for v in value) + ")"
+        return "(" + ", ".join(_num(v) for v in value) + ")"
     return f"{value:g}" if isinstance(value, (int, float)) else str(value)
 
 
