@@ -674,24 +674,40 @@ def test_tau_max_is_checked(robot, match):
         vc.Scenario.from_dict({"robot": robot})
 
 
-def test_compiled_jacobian_is_the_forward_derivative_in_the_gains():
-    # The Jacobian compiled with the rollout: one forward direction per gain,
-    # against CasADi's own Jacobian of the same rollout (the compiled path of
-    # GainTuner uses it; the tests above run in the virtual machine).
+@pytest.mark.parametrize(
+    "scenario, kwargs",
+    [
+        (DYN.replace(simulation={"duration": 0.1}), {"limits": {"tau": 200.0}}),
+        (
+            DYN.replace(simulation={"duration": 0.1}),
+            {"objective": "itae", "effort": 1e-4, "limits": {"dq": 5.0, "err_final": 1.0}},
+        ),
+        (vc.Scenario.paper().replace(simulation={"duration": 0.1}), {"limits": {"u": 0.5}}),
+        (SAMPLED_KIN, {"effort": 1e-3, "limits": {"u": 0.5, "err_final": 1.0}}),
+        (SAMPLED_DYN, {"limits": {"tau": 200.0, "dq": 5.0}}),
+    ],
+    ids=[
+        "dynamic-tau",
+        "dynamic-itae-effort",
+        "kinematic-u",
+        "sampled-kinematic",
+        "sampled-dynamic",
+    ],
+)
+def test_compiled_jacobian_is_the_rollouts_derivative_in_the_gains(scenario, kwargs):
+    # The Jacobian compiled with the rollout (one pass carrying the state's
+    # sensitivity to the gains), against CasADi's own Jacobian of the same
+    # rollout: the compiled path of GainTuner uses it, the tests above run in
+    # the virtual machine.
     import casadi as ca
 
-    from visctrl.tune import _gain_jacobian
-
-    problem = TuneProblem(
-        DYN.replace(simulation={"duration": 0.1}),
-        limits={"tau": 200.0},
-        cameras=theta_cameras(-90, 90, 180),
-    )
+    problem = TuneProblem(scenario, cameras=theta_cameras(-90, 90, 180), **kwargs)
     tuner = GainTuner(problem, FAST)
     fn = tuner._raw
-    args = [ca.DM(tuner.g0), *tuner._data]
+    # Away from the start, where every gain moves the run.
+    args = [ca.DM(tuner.g0 * np.linspace(0.7, 1.3, tuner.g0.size)), *tuner._data]
     outs = fn(*args)
-    ours = _gain_jacobian(fn)(*args, *outs)
+    ours = tuner._gain_jacobian()(*args, *outs)
     ins = [ca.MX.sym(fn.name_in(i), fn.sparsity_in(i)) for i in range(fn.n_in())]
     ref = ca.Function("ref", ins, [ca.jacobian(o, ins[0]) for o in fn.call(ins)])(*args)
     gains_blocks = [ours[j * fn.n_in()] for j in range(fn.n_out())]

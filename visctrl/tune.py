@@ -39,6 +39,7 @@ import numpy as np
 
 from . import jit
 from .batch import compiled_for, run_batch, scenario_vectors
+from .blas import one_blas_thread
 from .compiled import _STEP_MARGIN, REFINE, RK4_STABILITY, CompiledLoop
 from .folders import interrupt_handlers, is_interrupt
 from .loops import frame_substeps
@@ -811,7 +812,7 @@ class GainTuner:
         return r, rows
 
     def _build(self):
-        comp, prob = self.compiled, self.problem
+        comp = self.compiled
         f = comp.fusion
         # The step map: RK4 over the fused right-hand side for a continuous loop,
         # the fused frame map for a sampled one (same signature; h the frame period).
@@ -821,6 +822,8 @@ class GainTuner:
         ng, nc = len(self.index), self.X0.shape[1]
         r, rows = self._rows()
         self.rows = rows
+        used = self._used_outputs(r)
+        post = self._post(r, used, N, probe.size1_out(1))
         g = ca.MX.sym("g", ng)
         x0 = ca.MX.sym("x0", f.nx)
         p = ca.MX.sym("p", comp.p0.size)
@@ -829,6 +832,7 @@ class GainTuner:
         sel[self.index, np.arange(ng)] = 1.0
         keep = np.ones(comp.p0.size)
         keep[self.index] = 0.0
+        self._select = (sel, keep, used)
         pg = p * ca.DM(keep) + ca.mtimes(ca.DM(sel), g)
         H = T[:, 1:] - T[:, :-1]
         acc = step.mapaccum("tune_steps", N)
@@ -838,27 +842,10 @@ class GainTuner:
         _, Y, C, S = acc(x0, T[:, :-1], H, Wx[:, :-1], Wx[:, 1:], ca.repmat(pg, 1, N))
         y0, c0, s0 = probe(T[0, 0], H[0, 0], x0, Wx[:, 0], pg)
         Y, C, S = ca.horzcat(y0, Y), ca.horzcat(c0, C), ca.horzcat(s0, S)
-        e2 = (Y[r["xs[0]"], :] - Y[r["xsd[0]"], :]) ** 2
-        e2 += (Y[r["xs[1]"], :] - Y[r["xsd[1]"], :]) ** 2
-        effort = 0
-        if prob.effort:
-            kind = "tau" if "tau[0]" in r else "u"
-            names = [k for k in r if k.startswith(kind + "[")]
-            effort = sum(Y[r[k], :] ** 2 for k in names)
         W = ca.MX.sym("W", N + 1)  # trapezoid weights, an input like the grid
-        J = ca.mtimes(_integrand(prob.objective, T, e2, effort, prob.effort), W)
-        Z = []
-        for kind, _, raw in rows:
-            if kind == "err_final":
-                Z.append(e2)
-            elif kind == "u":
-                Z.append(Y[raw[0], :] ** 2 + Y[raw[1], :] ** 2)
-            else:
-                Z.append(Y[raw[0], :])
-        nchk = C.shape[0]
-        Z += [C, S] if nchk else []
-        self.n_checks = nchk
-        Zm = ca.vertcat(*Z) if Z else ca.MX(0, N + 1)
+        J, Zm = post(Y[used, :], C, S, T, W)
+        self.n_checks = C.shape[0]
+        self.nz = Zm.shape[0]
         one = ca.Function("tune_rollout_one", [g, x0, p, Wx, T, W], [J, Zm])
         mapped = one.map(nc, "serial")
         gs = ca.MX.sym("g", ng)
@@ -871,13 +858,133 @@ class GainTuner:
             ["g", "X0", "P", "U", "T", "W"], ["J", "Z"],
         )  # fmt: skip
         self._raw = fn
+        self._post_fn = post
         U = self.W.reshape(f.nw, nc * (N + 1))  # camera by camera, as map lays them out
         self._data = [ca.DM(self.X0), ca.DM(self.P), ca.DM(U), ca.DM(t).T, ca.DM(_trapezoid(t))]
         self._fn = self._compiled(fn)
-        self.nz = Zm.shape[0]
         gsym = ca.MX.sym("gains", ng)
         Jo, Zo = self._fn(gsym, *self._data)
         self.evaluate = ca.Function("tune_evaluate", [gsym], [Jo, Zo], ["gains"], ["J", "Z"])
+
+    def _effort_outputs(self, r: dict) -> list[str]:
+        # The effort's signals: the torque on a dynamic arm, the command on a kinematic one.
+        if not self.problem.effort:
+            return []
+        kind = "tau" if "tau[0]" in r else "u"
+        return [k for k in r if k.startswith(kind + "[")]
+
+    def _used_outputs(self, r: dict) -> list[int]:
+        # The loop outputs the objective and the limits read, in output order.
+        names = ["xs[0]", "xs[1]", "xsd[0]", "xsd[1]", *self._effort_outputs(r)]
+        rows = [i for _, _, raw in self.rows for i in raw]
+        return sorted({r[n] for n in names} | set(rows))
+
+    def _post(self, r: dict, used: list[int], N: int, nchk: int) -> ca.Function:
+        """``(Y, C, S, T, W) -> (J, Z)``: one camera's objective and path signals.
+
+        ``Y`` holds the ``used`` loop outputs at the samples, ``C`` and ``S``
+        the blocks' checks and signed measures, ``T`` the grid and ``W`` its
+        trapezoid weights.
+        """
+        prob = self.problem
+        at = {k: used.index(i) for k, i in r.items() if i in used}
+        Y = ca.MX.sym("Y", len(used), N + 1)
+        C, S = ca.MX.sym("C", nchk, N + 1), ca.MX.sym("S", nchk, N + 1)
+        T, W = ca.MX.sym("T", 1, N + 1), ca.MX.sym("W", N + 1)
+        e2 = (Y[at["xs[0]"], :] - Y[at["xsd[0]"], :]) ** 2
+        e2 += (Y[at["xs[1]"], :] - Y[at["xsd[1]"], :]) ** 2
+        effort = sum(Y[at[k], :] ** 2 for k in self._effort_outputs(r)) if prob.effort else 0
+        J = ca.mtimes(_integrand(prob.objective, T, e2, effort, prob.effort), W)
+        Z = []
+        for kind, _, raw in self.rows:
+            if kind == "err_final":
+                Z.append(e2)
+            elif kind == "u":
+                Z.append(Y[used.index(raw[0]), :] ** 2 + Y[used.index(raw[1]), :] ** 2)
+            else:
+                Z.append(Y[used.index(raw[0]), :])
+        Z += [C, S] if nchk else []
+        Zm = ca.vertcat(*Z) if Z else ca.MX(0, N + 1)
+        return ca.Function(
+            "tune_post", [Y, C, S, T, W], [J, Zm], ["Y", "C", "S", "T", "W"], ["J", "Z"]
+        )
+
+    def _gain_jacobian(self) -> ca.Function:
+        """``jac_NAME`` of the rollout in CasADi's layout, exact in the gains.
+
+        The other inputs (cameras, grid, weights) are data of the problem, never
+        differentiated: their blocks are structurally zero.  The gains' block
+        comes from one pass over the grid that carries the state's sensitivity
+        to the gains (``nx`` by ``ng``) beside the state: each step's forward
+        derivative in the state and the gains only, so that nothing that
+        depends on time, the inputs or the other parameters alone is
+        differentiated, and the step is evaluated once, not again under a
+        forward derivative of the whole ``mapaccum``.
+        """
+        comp, fn = self.compiled, self._raw
+        f, post = comp.fusion, self._post_fn
+        sel, keep, used = self._select
+        step, probe = comp._step(), comp._probe()
+        nx, nw, npar, ng = f.nx, f.nw, comp.p0.size, len(self.index)
+        N, nc, nchk = self.time.size - 1, self.X0.shape[1], self.n_checks
+        ne = len(used) + 2 * nchk
+        # One step and the outputs at its end, with their sensitivities.
+        t, h, w, wn = ca.SX.sym("t"), ca.SX.sym("h"), ca.SX.sym("w", nw), ca.SX.sym("wn", nw)
+        p, g = ca.SX.sym("p", npar), ca.SX.sym("g", ng)
+        x, Sx = ca.SX.sym("x", nx), ca.SX.sym("Sx", nx, ng)
+        pg = p * ca.DM(keep) + ca.mtimes(ca.DM(sel), g)
+        xn, y, c, s = step(x, t, h, w, wn, pg)
+        E = ca.vertcat(xn, y[used], c, s)
+        dE = ca.jtimes(E, ca.vertcat(x, g), ca.vertcat(Sx, ca.DM.eye(ng)))
+        sens_step = ca.Function(
+            "tune_sens_step", [ca.vertcat(x, ca.vec(Sx)), t, h, w, wn, p, g],
+            [ca.vertcat(xn, ca.vec(dE[:nx, :])), ca.vertcat(E[nx:], ca.vec(dE[nx:, :]))],
+        )  # fmt: skip
+        # The outputs at the start, where the state is the camera's (no gain in it).
+        x = ca.SX.sym("x", nx)
+        y, c, s = probe(t, h, x, w, pg)
+        E = ca.vertcat(y[used], c, s)
+        dE = ca.jtimes(E, g, ca.DM.eye(ng))
+        sens_probe = ca.Function("tune_sens_probe", [t, h, x, w, p, g], [ca.vertcat(E, ca.vec(dE))])
+
+        g, x0, p = ca.MX.sym("g", ng), ca.MX.sym("x0", nx), ca.MX.sym("p", npar)
+        T, Wx, W = ca.MX.sym("T", 1, N + 1), ca.MX.sym("Wx", nw, N + 1), ca.MX.sym("W", N + 1)
+        H = T[:, 1:] - T[:, :-1]
+        acc = sens_step.mapaccum("tune_sens_steps", N)
+        xa0 = ca.vertcat(x0, ca.DM.zeros(nx * ng))
+        _, O = acc(xa0, T[:, :-1], H, Wx[:, :-1], Wx[:, 1:], ca.repmat(p, 1, N), ca.repmat(g, 1, N))
+        O = ca.horzcat(sens_probe(T[0, 0], H[0, 0], x0, Wx[:, 0], p, g), O)
+        nu = len(used)
+        parts = [(0, nu), (nu, nu + nchk), (nu + nchk, ne)]  # Y, C, S
+        nominal = [O[a:b, :] for a, b in parts]
+        seeds = [
+            ca.horzcat(*[O[ne * (1 + j) + a : ne * (1 + j) + b, :] for j in range(ng)])
+            for a, b in parts
+        ]
+        J, Z = post(*nominal, T, W)
+        dJ, dZ = post.forward(ng)(
+            *nominal, T, W, J, Z, *seeds, ca.MX(1, (N + 1) * ng), ca.MX(N + 1, ng)
+        )
+        m = N + 1
+        dZ = ca.horzcat(*[ca.vec(dZ[:, j * m : (j + 1) * m]) for j in range(ng)])
+        one = ca.Function("tune_sens_one", [g, x0, p, Wx, T, W], [dJ, dZ])
+        ins = [ca.MX.sym(fn.name_in(i), fn.sparsity_in(i)) for i in range(fn.n_in())]
+        outs = [ca.MX.sym(f"out_{fn.name_out(j)}", fn.sparsity_out(j)) for j in range(fn.n_out())]
+        dJc, dZc = one.map(nc, "serial")(*ins)
+        # Camera by camera, as the rollout's outputs lay them out.
+        gains = [
+            ca.reshape(dJc, ng, nc).T,
+            ca.vertcat(*[dZc[:, k * ng : (k + 1) * ng] for k in range(nc)]),
+        ]
+        blocks, names = [], []
+        for j, d in enumerate(gains):
+            for i, x in enumerate(ins):
+                blocks.append(d if i == 0 else ca.MX(fn.sparsity_out(j).numel(), x.numel()))
+                names.append(f"jac_{fn.name_out(j)}_{fn.name_in(i)}")
+        in_names = [fn.name_in(i) for i in range(fn.n_in())] + [
+            f"out_{fn.name_out(j)}" for j in range(fn.n_out())
+        ]
+        return ca.Function(f"jac_{fn.name()}", ins + outs, blocks, in_names, names)
 
     def _compiled(self, fn: ca.Function) -> ca.Function:
         use = self.options.jit
@@ -893,7 +1000,7 @@ class GainTuner:
             return fn
         # -O1: the Jacobian's C is large, and -O2 triples its compile time for
         # little gain.
-        extra = (_gain_jacobian(fn),)
+        extra = (self._gain_jacobian(),)
         return jit.compiled_or_virtual(fn, stacklevel=3, extra=extra, flags=("-O1",))[0]
 
     def tuned_scenario(self, gains: np.ndarray, feasible: bool = True) -> Scenario:
@@ -1280,7 +1387,7 @@ class GainTuner:
             previous(signum, frame)  # raises KeyboardInterrupt
 
         try:
-            with interrupt_handlers(noted):
+            with interrupt_handlers(noted), one_blas_thread():
                 sol, stats = solver(**bounds), solver.stats()
         except KeyboardInterrupt:
             # Raised by CasADi's own check between iterations: IPOPT's point
@@ -1438,35 +1545,6 @@ def _ipopt_evaluations(stats: dict, cameras: int) -> dict:
     plain = sum(int(stats.get(f"n_call_{k}", 0)) for k in ("nlp_f", "nlp_g"))
     deriv = sum(int(stats.get(f"n_call_{k}", 0)) for k in ("nlp_grad_f", "nlp_jac_g", "nlp_grad"))
     return {"rollouts": plain * cameras, "derivatives": deriv * cameras}
-
-
-def _gain_jacobian(fn: ca.Function) -> ca.Function:
-    """``jac_NAME`` of ``fn`` in CasADi's layout, exact in the first input (the gains).
-
-    The other inputs (cameras, grid, weights) are data of the problem, never
-    differentiated: their blocks are structurally zero.  The gains' block is
-    ``fn``'s forward derivative with one direction per gain (identity seeds):
-    CasADi's ``jacobian`` through the rollout's ``map`` and ``mapaccum``
-    propagates more directions than the gains and costs about twice as much.
-    """
-    ins = [ca.MX.sym(fn.name_in(i), fn.sparsity_in(i)) for i in range(fn.n_in())]
-    outs = fn.call(ins)
-    nominal = [ca.MX.sym(f"out_{fn.name_out(j)}", fn.sparsity_out(j)) for j in range(fn.n_out())]
-    ng = fn.sparsity_in(0).numel()
-    seeds = [ca.DM.eye(ng)] + [
-        ca.DM.zeros(fn.size1_in(i), fn.size2_in(i) * ng) for i in range(1, fn.n_in())
-    ]
-    sens = fn.forward(ng)(*ins, *nominal, *seeds)
-    blocks, names = [], []
-    for j, o in enumerate(outs):
-        m = o.shape[1]
-        d = ca.horzcat(*[ca.vec(sens[j][:, k * m : (k + 1) * m]) for k in range(ng)])
-        for i, x in enumerate(ins):
-            blocks.append(d if i == 0 else ca.MX(o.numel(), x.numel()))
-            names.append(f"jac_{fn.name_out(j)}_{fn.name_in(i)}")
-    in_names = [fn.name_in(i) for i in range(fn.n_in())]
-    in_names += [f"out_{fn.name_out(j)}" for j in range(fn.n_out())]
-    return ca.Function(f"jac_{fn.name()}", ins + nominal, blocks, in_names, names)
 
 
 def _excess(g, lbg, ubg, n_objective: int, squared: np.ndarray) -> float:
