@@ -998,8 +998,7 @@ class GainTuner:
                 )
         if not use:
             return fn
-        # -O1: the Jacobian's C is large, and -O2 triples its compile time for
-        # little gain.
+        # -O1: -O2 and -O3 ran the Jacobian no faster and compile longer.
         extra = (self._gain_jacobian(),)
         return jit.compiled_or_virtual(fn, stacklevel=3, extra=extra, flags=("-O1",))[0]
 
