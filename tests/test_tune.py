@@ -617,6 +617,40 @@ def test_command_line_exits_1_when_ipopt_does_not_converge(tmp_path, capsys):
     )
 
 
+@pytest.mark.parametrize(
+    "status, extra, hinted",
+    [
+        # A sampled loop's KKT systems turn singular as the gains run away.
+        ("Restoration_Failed", [], True),
+        ("Maximum_Iterations_Exceeded", [], False),  # a cap, not a runaway
+        ("Restoration_Failed", ["--command-max", "1"], False),  # a limit held them
+    ],
+)
+def test_command_line_hint_on_a_runaway_follows_ipopts_status(
+    tmp_path, capsys, monkeypatch, status, extra, hinted
+):
+    import importlib
+    from types import SimpleNamespace
+
+    module = importlib.import_module("visctrl.tune")
+
+    def ended(problem, options, out, **kwargs):
+        per_camera = [{"err_final": 0.01}]
+        return SimpleNamespace(
+            status=status, iterations=9, feasible=True, success=False, limits=problem.limits,
+            before={"objective": 2.0, "per_camera": per_camera},
+            after={"objective": 1.0, "per_camera": per_camera, "peaks": {}},
+        )  # fmt: skip
+
+    monkeypatch.setattr(module, "write_tune", ended)
+    f = scenario_file(tmp_path)
+    assert main(["tune", str(f), "--out", str(tmp_path / "o"), *extra]) == 1
+    lines = capsys.readouterr().err.splitlines()
+    assert f"tune: IPOPT did not converge ({status})" in lines[-1]
+    assert ("with no torque, speed or command limit" in lines[-1]) is hinted
+    assert lines[0].startswith("visctrl: warning: no torque") is not bool(extra)
+
+
 def test_command_line_says_when_nothing_but_the_bounds_held_the_gains(tmp_path, capsys):
     # The kinematic arm has no default limit: the ISE falls as the gains grow,
     # until the rollout leaves RK4's stability region and its derivatives overflow.
@@ -624,7 +658,12 @@ def test_command_line_says_when_nothing_but_the_bounds_held_the_gains(tmp_path, 
     f.write_text(scenario_toml(vc.Scenario.paper().replace(simulation={"duration": 1.0}), "k"))
     out = tmp_path / "o"
     assert main(["tune", str(f), "--out", str(out), "--no-baselines", "--no-figures"]) == 1
-    err = capsys.readouterr().err.splitlines()[-1]
+    lines = capsys.readouterr().err.splitlines()
+    # Said before the run, and again with the result.
+    assert lines[0].startswith(
+        "visctrl: warning: no torque, speed or command limit and no --effort"
+    )
+    err = lines[-1]
     assert "tune: IPOPT did not converge (Invalid_Number_Detected)" in err
     assert "with no torque, speed or command limit and no --effort" in err
     data = json.loads((out / "tune.json").read_text())

@@ -5,8 +5,10 @@ dense fronts.  A tuning's fronts are tiny (the gains' few columns against
 thousands of path constraints), so OpenBLAS's worker threads find nothing to
 share: they spin between calls, take the second core from the rollout, and
 cost a tuning about a sixth of its wall time on two cores (docs/tuning.md).
-:func:`one_blas_thread` runs a block with that library on one thread; the
-arithmetic, and so IPOPT's path, does not change.
+:func:`one_blas_thread` runs a block with that library on one thread.  Calls
+that small are not split across threads anyway, so IPOPT's path does not
+change; large fronts (a near-singular KKT system) are, and there one thread
+rounds differently and moves the path.
 
 The library is the one CasADi's wheel ships (``libcasadi-tp-openblas``), found
 among what the process has already loaded (``RTLD_NOLOAD``): nothing is

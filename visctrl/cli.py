@@ -637,6 +637,14 @@ def _tune(args, start: float) -> int:
     except TuneError as err:
         raise ScenarioError(_tune_option_names(str(err))) from None
 
+    if _unbounded(problem):
+        warnings.warn(
+            "no torque, speed or command limit and no --effort: nothing but the gains' bounds "
+            "stops the objective falling as they grow, so the tuning may run until the rollout "
+            "is unstable (give --command-max, --speed-max or --effort)",
+            stacklevel=1,
+        )
+
     def report(row):
         print(
             f"round {row['round']} iteration {row['iteration']:3d}: objective "
@@ -690,15 +698,24 @@ def _tune(args, start: float) -> int:
         )
     if not result.success:
         hint = ""
-        unbounded = not set(result.limits) & {"tau", "dq", "u"} and not problem.effort
-        if unbounded and result.status == "Invalid_Number_Detected":
-            # The rollout's derivatives overflowed: with nothing but the
-            # bounds to stop them, the gains grew until the rollout left its
-            # integrator's stability region.
+        if _unbounded(problem) and result.status in _RUNAWAY_STATUS:
+            # The rollout's derivatives overflowed, or its KKT systems turned
+            # singular: with nothing but the bounds to stop them, the gains
+            # grew until the rollout left its stability region.
             hint = " (with no torque, speed or command limit and no --effort, the objective "
             hint += "falls as the gains grow until the rollout is unstable: give one)"
         raise ScenarioError(f"tune: IPOPT did not converge ({result.status}){hint}; {best}")
     return EXIT_OK
+
+
+#: IPOPT's ends of a run whose gains grew until the rollout turned unstable
+#: (not a cap on the iterations or the time).
+_RUNAWAY_STATUS = ("Invalid_Number_Detected", "Restoration_Failed", "Error_In_Step_Computation")
+
+
+def _unbounded(problem) -> bool:
+    # No limit on what grows with the gains, and no effort weight against them.
+    return not set(problem.limits) & {"tau", "dq", "u"} and not problem.effort
 
 
 #: A final error (px) below which tuned gains count as settled, whatever the
