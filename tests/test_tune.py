@@ -724,6 +724,11 @@ def test_tau_max_is_checked(robot, match):
         (vc.Scenario.paper().replace(simulation={"duration": 0.1}), {"limits": {"u": 0.5}}),
         (SAMPLED_KIN, {"effort": 1e-3, "limits": {"u": 0.5, "err_final": 1.0}}),
         (SAMPLED_DYN, {"limits": {"tau": 200.0, "dq": 5.0}}),
+        (
+            DYN.replace(simulation={"duration": 0.1}),
+            {"limits": {}, "worst_case": True, "cameras": theta_cameras(30, 30, 1)},
+        ),
+        (vc.Scenario.paper().replace(simulation={"duration": 0.1}), {"effort": 1e-3}),
     ],
     ids=[
         "dynamic-tau",
@@ -731,6 +736,8 @@ def test_tau_max_is_checked(robot, match):
         "kinematic-u",
         "sampled-kinematic",
         "sampled-dynamic",
+        "dynamic-one-camera-worst-no-limits",
+        "kinematic-effort-only",
     ],
 )
 def test_compiled_jacobian_is_the_rollouts_derivative_in_the_gains(scenario, kwargs):
@@ -740,7 +747,7 @@ def test_compiled_jacobian_is_the_rollouts_derivative_in_the_gains(scenario, kwa
     # the virtual machine.
     import casadi as ca
 
-    problem = TuneProblem(scenario, cameras=theta_cameras(-90, 90, 180), **kwargs)
+    problem = TuneProblem(scenario, **{"cameras": theta_cameras(-90, 90, 180), **kwargs})
     tuner = GainTuner(problem, FAST)
     fn = tuner._raw
     # Away from the start, where every gain moves the run.

@@ -638,10 +638,11 @@ def _tune(args, start: float) -> int:
         raise ScenarioError(_tune_option_names(str(err))) from None
 
     if _unbounded(problem):
+        give = "--tau-max, " if base.robot.model == "dynamic" else ""
         warnings.warn(
             "no torque, speed or command limit and no --effort: nothing but the gains' bounds "
             "stops the objective falling as they grow, so the tuning may run until the rollout "
-            "is unstable (give --command-max, --speed-max or --effort)",
+            f"is unstable (give {give}--command-max, --speed-max or --effort)",
             stacklevel=1,
         )
 
