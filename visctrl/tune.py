@@ -832,7 +832,6 @@ class GainTuner:
         sel[self.index, np.arange(ng)] = 1.0
         keep = np.ones(comp.p0.size)
         keep[self.index] = 0.0
-        self._select = (sel, keep, used)
         pg = p * ca.DM(keep) + ca.mtimes(ca.DM(sel), g)
         H = T[:, 1:] - T[:, :-1]
         acc = step.mapaccum("tune_steps", N)
@@ -858,7 +857,8 @@ class GainTuner:
             ["g", "X0", "P", "U", "T", "W"], ["J", "Z"],
         )  # fmt: skip
         self._raw = fn
-        self._post_fn = post
+        # What the Jacobian's one pass is built from (the step maps, not built again).
+        self._parts = (step, probe, post, sel, keep, used)
         U = self.W.reshape(f.nw, nc * (N + 1))  # camera by camera, as map lays them out
         self._data = [ca.DM(self.X0), ca.DM(self.P), ca.DM(U), ca.DM(t).T, ca.DM(_trapezoid(t))]
         self._fn = self._compiled(fn)
@@ -922,9 +922,8 @@ class GainTuner:
         forward derivative of the whole ``mapaccum``.
         """
         comp, fn = self.compiled, self._raw
-        f, post = comp.fusion, self._post_fn
-        sel, keep, used = self._select
-        step, probe = comp._step(), comp._probe()
+        f = comp.fusion
+        step, probe, post, sel, keep, used = self._parts
         nx, nw, npar, ng = f.nx, f.nw, comp.p0.size, len(self.index)
         N, nc, nchk = self.time.size - 1, self.X0.shape[1], self.n_checks
         ne = len(used) + 2 * nchk
