@@ -16,6 +16,7 @@ import pytest
 from conftest import SHORT, scenario_file
 
 import visctrl as vc
+from visctrl import jit
 from visctrl.cli import main
 from visctrl.tune import (
     GainTuner,
@@ -225,9 +226,11 @@ def test_evaluations_to_a_history_row_stop_the_replay_there_through_restorations
     # The replay stops at that row, on the same iterates.
     assert len(replay) == k + 1 and np.array_equal([h["gains"] for h in replay], gains[: k + 1])
     assert stats["return_status"] == "User_Requested_Stop"
-    # Its count is what evaluations_to gives for that row: IPOPT's own calls,
-    # one camera each, with and without derivatives.
-    calls = sum(v for key, v in stats.items() if key.startswith("n_call_nlp_"))
+    # Its count is what evaluations_to gives for that row: IPOPT's own calls
+    # that run the rollout, one camera each, with and without derivatives (the
+    # objective is the epigraph variable: its calls run none).
+    calls = stats["n_call_nlp_g"] + stats["n_call_nlp_jac_g"]
+    assert stats["n_call_nlp_f"] > 0 and stats["n_call_nlp_grad_f"] > 0
     assert tuner.evaluations_to(r, 0, k) == calls
     counts = [tuner.evaluations_to(r, 0, j) for j in (k - 1, k, len(rows) - 1)]
     assert counts[0] < counts[1] < counts[2] == r.rounds[0]["loop_evaluations"]
@@ -764,6 +767,90 @@ def test_compiled_jacobian_is_the_rollouts_derivative_in_the_gains(scenario, kwa
     for j in range(fn.n_out()):  # the data's blocks are structurally zero
         for i in range(1, fn.n_in()):
             assert ours[j * fn.n_in() + i].nnz() == 0
+
+
+@pytest.mark.parametrize(
+    "scenario, kwargs, compiled",
+    [
+        (
+            DYN.replace(simulation={"duration": 0.1}),
+            {"limits": {"tau": 200.0, "err_final": 1.0}, "cameras": theta_cameras(-90, 90, 180)},
+            True,
+        ),
+        (
+            SAMPLED_KIN,
+            {"effort": 1e-3, "limits": {"u": 0.5, "err_final": 1.0}, "worst_case": True},
+            False,
+        ),
+        (
+            DYN.replace(simulation={"duration": 0.1}),
+            {"limits": {}, "worst_case": True, "cameras": theta_cameras(30, 30, 1)},
+            False,
+        ),
+    ],
+    ids=["dynamic-sum-compiled", "sampled-kinematic-worst", "one-camera-no-limits"],
+)
+def test_the_compiled_nlp_gives_ipopt_casadis_own_numbers(scenario, kwargs, compiled):
+    # IPOPT solves the compiled NLP (one pass for the constraints and their
+    # Jacobian); it must see what CasADi derives from GainTuner.nlp(), bit for
+    # bit, sparsity included, so that its path is the same. One case compiled
+    # (a compile costs seconds); on the others the same functions in CasADi's
+    # virtual machine give the same numbers to rounding.
+    import casadi as ca
+
+    if compiled and jit.compiler() is None:
+        pytest.skip("no C compiler")
+    problem = TuneProblem(scenario, **kwargs)
+    tuner = GainTuner(problem, dataclasses.replace(FAST, jit=compiled))
+    scale = {k: 0.9 for k in tuner.limits}  # a recheck round's tightened limits
+    nlp, bounds, _ = tuner.nlp(scale)
+    consts, bounds2, _ = tuner._nlp_setup(scale)
+    for key in bounds:
+        np.testing.assert_array_equal(bounds[key], bounds2[key])
+    par = tuner.nlp_parameters(consts)
+    opts = {"ipopt.hessian_approximation": "limited-memory", "print_time": False}
+    ref = ca.nlpsol("ref", "ipopt", nlp, opts)
+    if compiled:
+        ours = ca.nlpsol("ours", "ipopt", tuner._oracle, opts).get_function
+    else:
+        assert tuner._oracle is None
+        ours = {f.name(): f for f in tuner._nlp_functions()}.get
+    # The objective is the epigraph variable: its calls run no rollout (nor
+    # are they counted as loop evaluations).
+    assert ref.get_function("nlp_f").n_instructions() < 5
+    rng = np.random.default_rng(3)
+    for x in (bounds["x0"], bounds["x0"] + rng.uniform(-0.3, 0.3, bounds["x0"].size)):
+        for name in ("nlp_f", "nlp_g", "nlp_grad_f", "nlp_jac_g"):
+            want = ref.get_function(name).call([x, ca.DM()])
+            got = ours(name).call([x, par])
+            for w, v in zip(want, got, strict=True):
+                if compiled:
+                    assert w.sparsity() == v.sparsity(), name
+                    np.testing.assert_array_equal(np.array(v.nonzeros()), np.array(w.nonzeros()))
+                else:
+                    # Here GainTuner.nlp() differentiates the rollout by
+                    # CasADi's own rules, whose sparsity is finer and whose
+                    # rounding differs from the one pass.
+                    assert w.sparsity().is_subset(v.sparsity()), name
+                    np.testing.assert_allclose(
+                        np.array(ca.densify(v)), np.array(ca.densify(w)), rtol=1e-12, atol=1e-12
+                    )
+        lam_f, lam_g = 0.7, rng.normal(size=bounds["lbg"].size)
+        want = ref.get_function("nlp_grad")(x, ca.DM(), lam_f, lam_g)[2]
+        got = ours("nlp_grad")(x, par, lam_f, lam_g)[2]
+        np.testing.assert_allclose(np.array(got), np.array(want), rtol=1e-12, atol=1e-12)
+    if not compiled:
+        return
+    # And so IPOPT's iterates are the same, round for round.
+    runs = []
+    for oracle in (tuner._oracle, None):
+        tuner._oracle, history = oracle, []
+        _, _, (sol, stats, _), _ = tuner._round(scale, None, history, None, 0, 0.0)
+        runs.append((np.array(sol["x"]).ravel(), stats["iter_count"], history))
+    (x1, n1, h1), (x2, n2, h2) = runs
+    np.testing.assert_array_equal(x1, x2)
+    assert n1 == n2 > 3
+    assert [h["gains"] for h in h1] == [h["gains"] for h in h2]
 
 
 @pytest.mark.parametrize(

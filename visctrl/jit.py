@@ -183,13 +183,19 @@ def _remove_stale(path: Path) -> None:
 
 
 def compiled_function(
-    fn: ca.Function, *, extra: tuple[ca.Function, ...] = (), flags: tuple[str, ...] = FLAGS
-) -> ca.Function:
+    fn: ca.Function,
+    *,
+    extra: tuple[ca.Function, ...] = (),
+    flags: tuple[str, ...] = FLAGS,
+    load: tuple[str, ...] = (),
+) -> ca.Function | tuple[ca.Function, ...]:
     """``fn`` compiled through the system C compiler, from the cache if it is there.
 
     ``extra`` functions go into the same object: ``jac_NAME`` there is the
     Jacobian CasADi's ``external`` uses for ``NAME``.  ``flags`` replace the
-    optimisation flag(s) of :data:`FLAGS` (``-shared -fPIC`` are kept).
+    optimisation flag(s) of :data:`FLAGS` (``-shared -fPIC`` are kept).  With
+    ``load`` (names of ``extra`` functions) the result is a tuple: ``fn``'s
+    external, then theirs, from the same object.
 
     Raises
     ------
@@ -216,13 +222,18 @@ def compiled_function(
         _remove_stale(folder)
         _build(cc, source, folder, target, flags)
     _check_object(target)
+
+    def loaded():
+        got = tuple(ca.external(name, str(target)) for name in (fn.name(), *load))
+        return got if load else got[0]
+
     try:
-        return ca.external(fn.name(), str(target))
+        return loaded()
     except RuntimeError:
         # A damaged object (a half-copied cache, say): build it once more.
         _build(cc, source, folder, target, flags)
         _check_object(target)
-        return ca.external(fn.name(), str(target))
+        return loaded()
 
 
 def compiled_or_virtual(

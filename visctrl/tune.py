@@ -812,6 +812,7 @@ class GainTuner:
         return r, rows
 
     def _build(self):
+        self._sens = None
         comp = self.compiled
         f = comp.fusion
         # The step map: RK4 over the fused right-hand side for a continuous loop,
@@ -861,7 +862,7 @@ class GainTuner:
         self._parts = (step, probe, post, sel, keep, used)
         U = self.W.reshape(f.nw, nc * (N + 1))  # camera by camera, as map lays them out
         self._data = [ca.DM(self.X0), ca.DM(self.P), ca.DM(U), ca.DM(t).T, ca.DM(_trapezoid(t))]
-        self._fn = self._compiled(fn)
+        self._fn, self._oracle = self._compiled(fn)
         gsym = ca.MX.sym("gains", ng)
         Jo, Zo = self._fn(gsym, *self._data)
         self.evaluate = ca.Function("tune_evaluate", [gsym], [Jo, Zo], ["gains"], ["J", "Z"])
@@ -909,18 +910,23 @@ class GainTuner:
             "tune_post", [Y, C, S, T, W], [J, Zm], ["Y", "C", "S", "T", "W"], ["J", "Z"]
         )
 
-    def _gain_jacobian(self) -> ca.Function:
-        """``jac_NAME`` of the rollout in CasADi's layout, exact in the gains.
+    def _sensitivities(self) -> ca.Function:
+        """``(g, X0, P, U, T, W) -> (J, Z, dJ, dZ)``: the rollout and its derivative in the gains.
 
-        The other inputs (cameras, grid, weights) are data of the problem, never
-        differentiated: their blocks are structurally zero.  The gains' block
-        comes from one pass over the grid that carries the state's sensitivity
-        to the gains (``nx`` by ``ng``) beside the state: each step's forward
+        One pass over the grid that carries the state's sensitivity to the
+        gains (``nx`` by ``ng``) beside the state: each step's forward
         derivative in the state and the gains only, so that nothing that
         depends on time, the inputs or the other parameters alone is
         differentiated, and the step is evaluated once, not again under a
-        forward derivative of the whole ``mapaccum``.
+        forward derivative of the whole ``mapaccum``.  ``J`` and ``Z`` are the
+        rollout's outputs (bit for bit those of the plain rollout); ``dJ``
+        (``cams x ng``) and ``dZ`` (``Z.numel() x ng``) their Jacobians, rows
+        in the order of ``vec(J)`` and ``vec(Z)``.  Built once, and shared by
+        the rollout's ``jac_`` function and the NLP's, so that compiled code
+        holds one copy.
         """
+        if self._sens is not None:
+            return self._sens
         comp, fn = self.compiled, self._raw
         f = comp.fusion
         step, probe, post, sel, keep, used = self._parts
@@ -966,15 +972,29 @@ class GainTuner:
         )
         m = N + 1
         dZ = ca.horzcat(*[ca.vec(dZ[:, j * m : (j + 1) * m]) for j in range(ng)])
-        one = ca.Function("tune_sens_one", [g, x0, p, Wx, T, W], [dJ, dZ])
+        one = ca.Function("tune_sens_one", [g, x0, p, Wx, T, W], [J, Z, dJ, dZ])
+        ins = [ca.MX.sym(fn.name_in(i), fn.sparsity_in(i)) for i in range(fn.n_in())]
+        Jc, Zc, dJc, dZc = one.map(nc, "serial")(*ins)
+        # Camera by camera, as the rollout's outputs lay them out.
+        dJc = ca.reshape(dJc, ng, nc).T
+        dZc = ca.vertcat(*[dZc[:, k * ng : (k + 1) * ng] for k in range(nc)])
+        names = [fn.name_in(i) for i in range(fn.n_in())]
+        self._sens = ca.Function(
+            f"sens_{fn.name()}", ins, [Jc, Zc, dJc, dZc], names, ["J", "Z", "dJ", "dZ"]
+        )
+        return self._sens
+
+    def _gain_jacobian(self) -> ca.Function:
+        """``jac_NAME`` of the rollout in CasADi's layout, exact in the gains.
+
+        The other inputs (cameras, grid, weights) are data of the problem, never
+        differentiated: their blocks are structurally zero.  The gains' block
+        is :meth:`_sensitivities`'.
+        """
+        fn = self._raw
         ins = [ca.MX.sym(fn.name_in(i), fn.sparsity_in(i)) for i in range(fn.n_in())]
         outs = [ca.MX.sym(f"out_{fn.name_out(j)}", fn.sparsity_out(j)) for j in range(fn.n_out())]
-        dJc, dZc = one.map(nc, "serial")(*ins)
-        # Camera by camera, as the rollout's outputs lay them out.
-        gains = [
-            ca.reshape(dJc, ng, nc).T,
-            ca.vertcat(*[dZc[:, k * ng : (k + 1) * ng] for k in range(nc)]),
-        ]
+        gains = self._sensitivities()(*ins)[2:]
         blocks, names = [], []
         for j, d in enumerate(gains):
             for i, x in enumerate(ins):
@@ -985,7 +1005,11 @@ class GainTuner:
         ]
         return ca.Function(f"jac_{fn.name()}", ins + outs, blocks, in_names, names)
 
-    def _compiled(self, fn: ca.Function) -> ca.Function:
+    def _compiled(self, fn: ca.Function) -> tuple[ca.Function, ca.Function | None]:
+        """The rollout compiled with its Jacobian, and the NLP's oracle from the same object.
+
+        The oracle (``None`` in CasADi's virtual machine) is :meth:`_nlp_functions`'.
+        """
         use = self.options.jit
         if use is None:
             use = jit.compiler() is not None
@@ -996,10 +1020,98 @@ class GainTuner:
                     stacklevel=3,
                 )
         if not use:
-            return fn
+            return fn, None
+        nlp = self._nlp_functions()
         # -O1: -O2 and -O3 ran the Jacobian no faster and compile longer.
-        extra = (self._gain_jacobian(),)
-        return jit.compiled_or_virtual(fn, stacklevel=3, extra=extra, flags=("-O1",))[0]
+        loaded, done = jit.compiled_or_virtual(
+            fn, stacklevel=3, extra=(self._gain_jacobian(), *nlp), flags=("-O1",), load=("nlp",)
+        )
+        return (loaded[0], loaded[1]) if done else (fn, None)
+
+    # -- the compiled NLP
+    def _nlp_functions(self) -> list[ca.Function]:
+        """The NLP as IPOPT's CasADi interface asks for it, for the compiled object.
+
+        ``nlp``, ``nlp_f``, ``nlp_g``, ``nlp_grad_f``, ``nlp_jac_g`` and
+        ``nlp_grad`` of ``(x, p)``: ``x`` the NLP's variables, ``p`` the
+        rollout's data and :meth:`_nlp_setup`'s numbers (:meth:`nlp_parameters`),
+        so that one compiled object serves every round and start.  They
+        compute what CasADi derives from :meth:`nlp`, bit for bit, but
+        ``nlp_jac_g`` takes the constraints and their Jacobian from one pass of
+        :meth:`_sensitivities` and scales them in compiled code, where CasADi's
+        Jacobian of :meth:`nlp` runs the rollout again for its values and
+        scales and copies the Jacobian's entries in its virtual machine
+        (181,497 of them, a fifth of each call, on the paper's case).  ``nlp_grad``
+        (which CasADi builds but IPOPT does not call) takes the rollout's data
+        as constants, as the rollout's Jacobian does.
+        """
+        fn, sens = self._raw, self._sensitivities()
+        ng, nc = len(self.index), len(self.cameras)
+        data = [fn.sparsity_in(i) for i in range(1, fn.n_in())]
+        samples = self.time.size
+        sizes = [sp.numel() for sp in data]
+        sizes += [1, 1, 1, len(self.rows), len(self.rows), len(self.rows)]
+        sizes += [nc * samples] * (2 * self.n_checks)
+        x = ca.MX.sym("x", ng + 1)
+        p = ca.MX.sym("p", sum(sizes))
+        cuts = np.cumsum([0, *sizes]).tolist()
+        parts = [p[a:b] for a, b in zip(cuts[:-1], cuts[1:], strict=True)]
+        args = [
+            ca.reshape(v, sp.size1(), sp.size2())
+            for v, sp in zip(parts[: len(data)], data, strict=True)
+        ]
+        rest = parts[len(data) :]
+        m = self.n_checks
+        consts = {
+            "fscale": rest[0],
+            "rfscale": rest[1],
+            "guard": rest[2],
+            "peak": rest[3],
+            "lim": [rest[4][i] for i in range(len(self.rows))],
+            "rlim": [rest[5][i] for i in range(len(self.rows))],
+            "check_w": rest[6 : 6 + m],
+            "sign_w": rest[6 + m :],
+        }
+        # The constraints from the rollout's outputs, as a function of them.
+        Js = ca.MX.sym("J", fn.sparsity_out(0))
+        Zs = ca.MX.sym("Z", fn.sparsity_out(1))
+        gfun = ca.Function("tune_nlp_constraints", [Js, Zs, x, p],
+                           [self._constraints(Js, Zs, x, consts)])  # fmt: skip
+        e = ca.exp(x[:ng])
+        f, grad_f = x[ng], ca.DM(np.eye(ng + 1)[ng])
+        J, Z = fn(e, *args)
+        g = gfun(J, Z, x, p)
+        J, Z, dJ, dZ = sens(e, *args)
+        gs = gfun(J, Z, x, p)
+        de = ca.diag(e)
+        jac = self._constraint_jacobian(ca.mtimes(dJ, de), ca.mtimes(dZ, de), consts)
+        lam_f, lam_g = ca.MX.sym("lam_f"), ca.MX.sym("lam_g", g.numel())
+        # The data's part of the gradient in p is zero, as in the rollout's Jacobian.
+        adj_p = gfun.reverse(1)(J, Z, x, p, gs, lam_g)[3]
+        grad_x = ca.mtimes(jac.T, lam_g) + lam_f * grad_f
+        xp, names = [x, p], ["x", "p"]
+        return [
+            ca.Function("nlp", xp, [f, g], names, ["f", "g"]),
+            ca.Function("nlp_f", xp, [f], names, ["f"]),
+            ca.Function("nlp_g", xp, [g], names, ["g"]),
+            ca.Function("nlp_grad_f", xp, [f, grad_f], names, ["f", "grad_f_x"]),
+            ca.Function("nlp_jac_g", xp, [gs, jac], names, ["g", "jac_g_x"]),
+            ca.Function(
+                "nlp_grad",
+                [*xp, lam_f, lam_g],
+                [f, gs, grad_x, adj_p],
+                [*names, "lam_f", "lam_g"],
+                ["f", "g", "grad_gamma_x", "grad_gamma_p"],
+            ),  # fmt: skip
+        ]
+
+    def nlp_parameters(self, consts: dict) -> np.ndarray:
+        """The compiled NLP's ``p``: the rollout's data, then :meth:`_nlp_setup`'s numbers."""
+        parts = [np.asarray(ca.vec(d)).ravel() for d in self._data]
+        parts += [[consts["fscale"]], [consts["rfscale"]], [consts["guard"]], consts["peak"]]
+        parts += [consts["lim"], consts["rlim"]]
+        parts += [*consts["check_w"], *consts["sign_w"]]
+        return np.concatenate([np.asarray(v, dtype=float).ravel() for v in parts])
 
     def tuned_scenario(self, gains: np.ndarray, feasible: bool = True) -> Scenario:
         """The problem's scenario with ``gains``, as ``tuned.toml`` holds it.
@@ -1070,6 +1182,25 @@ class GainTuner:
         over its limit (``u``: its squared norm over the squared limit) in
         ``[-1, 1]``, each block check at every sample over its size at the start
         ``>= 0``, and ``det J`` keeping its sign at every sample.
+
+        With a compiler IPOPT solves its compiled form (:meth:`_nlp_functions`),
+        which gives the same numbers faster.
+        """
+        consts, bounds, fscale = self._nlp_setup(scale)
+        ng = len(self.index)
+        y = ca.MX.sym("y", ng + 1)
+        Jc, Zc = self.evaluate(ca.exp(y[:ng]))
+        return {"x": y, "f": y[ng], "g": self._constraints(Jc, Zc, y, consts)}, bounds, fscale
+
+    def _nlp_setup(self, scale: dict | None) -> tuple[dict, dict, float]:
+        """The NLP's numbers (limits, scales, the runaway guard), its bounds and objective scale.
+
+        The numbers are those :meth:`_constraints` and
+        :meth:`_constraint_jacobian` read, each a float or a vector:
+        ``fscale``, ``guard`` (the runaway threshold), ``peak`` (each limited
+        row's limit, squared for a squared row, unscaled), ``lim`` (each limit
+        row's divisor this round), ``check_w``, ``sign_w`` (each check's rows'
+        weights), and the reciprocals ``rfscale`` and ``rlim``.
         """
         prob, nc = self.problem, len(self.cameras)
         J0, Z0 = self.values(self.g0)
@@ -1079,13 +1210,67 @@ class GainTuner:
                 "scenario: the loop does not run at the starting gains on the tuning grid "
                 "(non-finite values); start from gains that run"
             )
-        ng = len(self.index)
-        # The objective is an epigraph variable in both cases: its gradient is
-        # then constant, and the rollout's Jacobian is needed once an iteration
-        # (for the constraints), not twice.
-        y = ca.MX.sym("y", ng + 1)
-        lg = y[:ng]
-        Jc, Zc = self.evaluate(ca.exp(lg))
+        consts: dict = {"peak": self._row_scale(), "guard": math.inf}
+        peak_rows = [i for i, (kind, _, _) in enumerate(self.rows) if kind != "err_final"]
+        if peak_rows:
+            Z0r = np.abs(Z0.reshape(self.nz, -1))
+            start_size = max(self._over(Z0r[i].max(), i, consts["peak"]) for i in peak_rows)
+            consts["guard"] = _RUNAWAY * max(1.0, start_size)
+        fscale = self.objective_value(J0)
+        fscale = fscale if fscale > 0 else 1.0
+        consts["fscale"] = fscale
+        consts["rfscale"] = 1.0 / fscale
+        n_epi = nc if prob.worst_case else 1
+        lbg, ubg = [-np.inf * np.ones(n_epi)], [np.zeros(n_epi)]
+        squared = []  # per limit row: constrained by its square (the command, the final error)
+        consts["lim"], consts["rlim"] = [], []
+        samples = Z0.size // (self.nz * nc)
+        for kind, j, _ in self.rows:
+            lim = self.limits[kind][j] * (1.0 if scale is None else scale[kind])
+            n_rows = nc if kind == "err_final" else nc * samples
+            consts["lim"].append(lim**2 if kind in _SQUARED else lim)
+            consts["rlim"].append(1.0 / consts["lim"][-1])
+            lbg.append(-np.inf * np.ones(n_rows) if kind in _SQUARED else -np.ones(n_rows))
+            ubg.append(np.ones(n_rows))
+            squared.append(np.full(n_rows, kind in _SQUARED))
+        k, m = len(self.rows), self.n_checks
+        consts["check_w"], consts["sign_w"] = [], []
+        Z0r = Z0.reshape(self.nz, nc, -1)
+        for i in range(m):
+            c_scale = np.maximum(np.abs(Z0r[k + i, :, 0]), 1e-12)
+            s_first = Z0r[k + m + i, :, 0]
+            s_sign = np.where(s_first < 0, -1.0, 1.0) / np.maximum(np.abs(s_first), 1e-12)
+            consts["check_w"].append(np.repeat(1.0 / c_scale, samples))
+            consts["sign_w"].append(np.repeat(s_sign, samples))
+            lbg += [np.zeros(nc * samples), np.zeros(nc * samples)]
+            ubg += [np.inf * np.ones(nc * samples), np.inf * np.ones(nc * samples)]
+        # Where the progress lines read the limit excess in each quantity's units.
+        squared = np.concatenate(squared) if squared else np.zeros(0, bool)
+        self.g_layout = (n_epi, squared)
+        lbx = np.append(np.log(self.lower), 0.0)  # objectives are >= 0
+        ubx = np.append(np.log(self.upper), np.inf)
+        x0 = np.append(np.log(self.g0), self.objective_value(J0) / fscale)
+        bounds = {
+            "lbx": lbx,
+            "ubx": ubx,
+            "lbg": np.concatenate(lbg),
+            "ubg": np.concatenate(ubg),
+            "x0": x0,
+        }
+        return consts, bounds, fscale
+
+    def _over(self, peak, i: int, row_scale):
+        # A row's peak over its limit: the command's norm, not its square.
+        ratio = peak / row_scale[i]
+        return ratio**0.5 if self.rows[i][0] in _SQUARED else ratio
+
+    def _constraints(self, Jc, Zc, y, c: dict):
+        """The NLP's constraints from the rollout's outputs ``Jc``, ``Zc`` and the variables ``y``.
+
+        ``c`` holds :meth:`_nlp_setup`'s numbers, as numbers (the NLP of
+        :meth:`nlp`) or as symbols (the compiled NLP, whose parameters they are).
+        """
+        prob, nc, ng = self.problem, len(self.cameras), len(self.index)
         Zc = ca.reshape(Zc, self.nz, -1)
         # A rollout far outside the region of interest (a fixed step beyond
         # RK4's stability bound for gains far above the start, say) is an
@@ -1093,69 +1278,51 @@ class GainTuner:
         # numbers that wreck its linear algebra.
         peak_rows = [i for i, (kind, _, _) in enumerate(self.rows) if kind != "err_final"]
         if peak_rows:
-            row_scale = self._row_scale()
-
-            def over(peak, i):  # a row's peak over its limit: the command's norm, not its square
-                ratio = peak / row_scale[i]
-                return ratio**0.5 if self.rows[i][0] in _SQUARED else ratio
-
-            Z0r = np.abs(Z0.reshape(self.nz, -1))
-            start_size = max(over(Z0r[i].max(), i) for i in peak_rows)
-            size = ca.mmax(ca.vertcat(*[over(ca.mmax(ca.fabs(Zc[i, :])), i) for i in peak_rows]))
-            Jc = Jc + ca.if_else(size > _RUNAWAY * max(1.0, start_size), np.nan, 0.0)
-        fscale = self.objective_value(J0)
-        fscale = fscale if fscale > 0 else 1.0
-        f = y[ng]
+            sizes = [self._over(ca.mmax(ca.fabs(Zc[i, :])), i, c["peak"]) for i in peak_rows]
+            Jc = Jc + ca.if_else(ca.mmax(ca.vertcat(*sizes)) > c["guard"], np.nan, 0.0)
         epigraph = ca.vec(Jc) if prob.worst_case else ca.sum2(Jc)
-        g = [epigraph / fscale - y[ng]]
-        lbg = [-np.inf * np.ones(epigraph.numel())]
-        ubg = [np.zeros(epigraph.numel())]
-        squared = []  # per limit row: constrained by its square (the command, the final error)
-        for i, (kind, j, _) in enumerate(self.rows):
-            lim = self.limits[kind][j] * (1.0 if scale is None else scale[kind])
+        g = [epigraph / c["fscale"] - y[ng]]
+        for i, (kind, _, _) in enumerate(self.rows):
             row = Zc[i, :].T
             if kind == "err_final":
                 samples = row.shape[0] // nc
-                row = row[[(c + 1) * samples - 1 for c in range(nc)]]
-            if kind in _SQUARED:
-                g.append(row / lim**2)
-                lbg.append(-np.inf * np.ones(row.shape[0]))
-            else:
-                g.append(row / lim)
-                lbg.append(-np.ones(row.shape[0]))
-            ubg.append(np.ones(row.shape[0]))
-            squared.append(np.full(row.shape[0], kind in _SQUARED))
+                row = row[[(cam + 1) * samples - 1 for cam in range(nc)]]
+            g.append(row / c["lim"][i])
         k, m = len(self.rows), self.n_checks
-        if m:
-            Z0r = Z0.reshape(self.nz, nc, -1)
-            for i in range(m):
-                c_scale = np.maximum(np.abs(Z0r[k + i, :, 0]), 1e-12)
-                s_first = Z0r[k + m + i, :, 0]
-                s_sign = np.where(s_first < 0, -1.0, 1.0) / np.maximum(np.abs(s_first), 1e-12)
-                samples = Z0r.shape[2]
-                c_w = np.repeat(1.0 / c_scale, samples)
-                s_w = np.repeat(s_sign, samples)
-                g.append(Zc[k + i, :].T * ca.DM(c_w))
-                g.append(Zc[k + m + i, :].T * ca.DM(s_w))
-                n_rows = nc * samples
-                lbg += [np.zeros(n_rows), np.zeros(n_rows)]
-                ubg += [np.inf * np.ones(n_rows), np.inf * np.ones(n_rows)]
-        G = ca.vertcat(*g) if g else ca.MX(0, 1)
-        # Where the progress lines read the limit excess in each quantity's units.
-        squared = np.concatenate(squared) if squared else np.zeros(0, bool)
-        self.g_layout = (epigraph.numel(), squared)
-        lbx = np.log(self.lower)
-        ubx = np.log(self.upper)
-        lbx, ubx = np.append(lbx, 0.0), np.append(ubx, np.inf)  # objectives are >= 0
-        x0 = np.append(np.log(self.g0), self.objective_value(J0) / fscale)
-        bounds = {
-            "lbx": lbx,
-            "ubx": ubx,
-            "lbg": np.concatenate(lbg) if lbg else np.zeros(0),
-            "ubg": np.concatenate(ubg) if ubg else np.zeros(0),
-            "x0": x0,
-        }
-        return {"x": y, "f": f, "g": G}, bounds, fscale
+        for i in range(m):
+            g.append(Zc[k + i, :].T * c["check_w"][i])
+            g.append(Zc[k + m + i, :].T * c["sign_w"][i])
+        return ca.vertcat(*g)
+
+    def _constraint_jacobian(self, dJ, dZ, c: dict):
+        """The Jacobian of :meth:`_constraints` in the log-gains and the epigraph variable.
+
+        ``dJ`` and ``dZ`` are the rollout's Jacobian in the gains already times
+        ``exp(log-gains)`` (rows in the order of ``vec(J)`` and ``vec(Z)``).
+        Every entry is the product CasADi's forward derivative of
+        :meth:`nlp` forms, in its order: a division by a constant there is a
+        product with its reciprocal (``rlim``, ``rfscale``), so that the
+        compiled NLP gives IPOPT the same numbers and the same path.
+        """
+        nz, nc = self.nz, len(self.cameras)
+        epi = dJ if self.problem.worst_case else ca.sum1(dJ)
+        blocks = [epi * c["rfscale"]]
+        samples = dZ.shape[0] // (nz * nc)
+        for i, (kind, _, _) in enumerate(self.rows):
+            if kind == "err_final":
+                rows = [i + nz * ((cam + 1) * samples - 1) for cam in range(nc)]
+            else:
+                rows = list(range(i, dZ.shape[0], nz))
+            blocks.append(dZ[rows, :] * c["rlim"][i])
+        k, m = len(self.rows), self.n_checks
+        for i in range(m):
+            for row, w in ((k + i, c["check_w"][i]), (k + m + i, c["sign_w"][i])):
+                blocks.append(ca.mtimes(ca.diag(w), dZ[list(range(row, dZ.shape[0], nz)), :]))
+        gains = ca.vertcat(*blocks)
+        n_epi = epi.shape[0]
+        column = ca.Sparsity.triplet(gains.shape[0], 1, list(range(n_epi)), [0] * n_epi)
+        epigraph = ca.DM(column, -1.0)
+        return ca.horzcat(gains, epigraph)
 
     def _row_scale(self) -> np.ndarray:
         # Each limited row's limit (squared for the command's squared norm).
@@ -1341,7 +1508,12 @@ class GainTuner:
         the iteration callback (``interrupted`` if an interrupt stopped IPOPT).
         """
         opts = self.options
-        nlp, bounds, fscale = self.nlp(scale)
+        if self._oracle is not None:
+            consts, bounds, fscale = self._nlp_setup(scale)
+            nlp = self._oracle
+            bounds["p"] = self.nlp_parameters(consts)
+        else:
+            nlp, bounds, fscale = self.nlp(scale)
         if x_start is not None:
             bounds["x0"][: len(self.index)] = np.log(x_start)
             bounds["x0"][-1] = self.objective_value(self.values(x_start)[0]) / fscale
@@ -1539,9 +1711,14 @@ class GainTuner:
 
 
 def _ipopt_evaluations(stats: dict, cameras: int) -> dict:
-    """Rollouts (one camera each) without and with derivatives in an IPOPT solve's stats."""
-    plain = sum(int(stats.get(f"n_call_{k}", 0)) for k in ("nlp_f", "nlp_g"))
-    deriv = sum(int(stats.get(f"n_call_{k}", 0)) for k in ("nlp_grad_f", "nlp_jac_g", "nlp_grad"))
+    """Rollouts (one camera each) without and with derivatives in an IPOPT solve's stats.
+
+    The objective is the epigraph variable, so ``nlp_f`` and ``nlp_grad_f``
+    read it alone and run no rollout; ``nlp_g`` and ``nlp_jac_g`` (and
+    ``nlp_grad``, which IPOPT does not call) each run one at every camera.
+    """
+    plain = int(stats.get("n_call_nlp_g", 0))
+    deriv = sum(int(stats.get(f"n_call_{k}", 0)) for k in ("nlp_jac_g", "nlp_grad"))
     return {"rollouts": plain * cameras, "derivatives": deriv * cameras}
 
 
@@ -1568,6 +1745,7 @@ class _Progress(ca.Callback):
         self.stop_after = stop_after
         self.lbg, self.ubg = bounds["lbg"], bounds["ubg"]
         self.nx, self.ng = bounds["x0"].size, bounds["lbg"].size
+        self.np_ = bounds["p"].size if "p" in bounds else 0
         self.iteration = 0
         self.interrupted = False
         self.error: Exception | None = None  # raised by ``report``
@@ -1595,6 +1773,8 @@ class _Progress(ca.Callback):
             return ca.Sparsity.dense(self.nx)
         if name in ("g", "lam_g"):
             return ca.Sparsity.dense(self.ng)
+        if name == "lam_p":
+            return ca.Sparsity.dense(self.np_)
         return ca.Sparsity(0, 0)
 
     def eval(self, arg):
