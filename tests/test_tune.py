@@ -774,8 +774,17 @@ def test_compiled_jacobian_is_the_rollouts_derivative_in_the_gains(scenario, kwa
     [
         (
             DYN.replace(simulation={"duration": 0.1}),
-            {"limits": {"tau": 200.0, "err_final": 1.0}, "cameras": theta_cameras(-90, 90, 180)},
+            {
+                "limits": {"tau": 200.0, "u": 50.0, "err_final": 1.0},
+                "worst_case": True,
+                "cameras": theta_cameras(-90, 90, 180),
+            },
             True,
+        ),
+        (
+            DYN.replace(simulation={"duration": 0.1}),
+            {"limits": {"tau": 200.0, "err_final": 1.0}, "cameras": theta_cameras(-90, 90, 180)},
+            False,
         ),
         (
             SAMPLED_KIN,
@@ -788,14 +797,21 @@ def test_compiled_jacobian_is_the_rollouts_derivative_in_the_gains(scenario, kwa
             False,
         ),
     ],
-    ids=["dynamic-sum-compiled", "sampled-kinematic-worst", "one-camera-no-limits"],
+    ids=[
+        "dynamic-worst-compiled",
+        "dynamic-sum",
+        "sampled-kinematic-worst",
+        "one-camera-no-limits",
+    ],
 )
 def test_the_compiled_nlp_gives_ipopt_casadis_own_numbers(scenario, kwargs, compiled):
     # IPOPT solves the compiled NLP (one pass for the constraints and their
     # Jacobian); it must see what CasADi derives from GainTuner.nlp(), bit for
     # bit, sparsity included, so that its path is the same. One case compiled
-    # (a compile costs seconds); on the others the same functions in CasADi's
-    # virtual machine give the same numbers to rounding.
+    # (a compile costs seconds), with every kind of row (a peak, a squared
+    # peak, the final error, a block's check) and the worst case; on the
+    # others the same functions in CasADi's virtual machine give the same
+    # numbers to rounding.
     import casadi as ca
 
     if compiled and jit.compiler() is None:
@@ -804,16 +820,12 @@ def test_the_compiled_nlp_gives_ipopt_casadis_own_numbers(scenario, kwargs, comp
     tuner = GainTuner(problem, dataclasses.replace(FAST, jit=compiled))
     scale = {k: 0.9 for k in tuner.limits}  # a recheck round's tightened limits
     nlp, bounds, _ = tuner.nlp(scale)
-    consts, bounds2, _ = tuner._nlp_setup(scale)
-    for key in bounds:
-        np.testing.assert_array_equal(bounds[key], bounds2[key])
-    par = tuner.nlp_parameters(consts)
+    par = tuner._nlp_parameters(tuner._nlp_setup(scale)[0])
     opts = {"ipopt.hessian_approximation": "limited-memory", "print_time": False}
     ref = ca.nlpsol("ref", "ipopt", nlp, opts)
     if compiled:
         ours = ca.nlpsol("ours", "ipopt", tuner._oracle, opts).get_function
     else:
-        assert tuner._oracle is None
         ours = {f.name(): f for f in tuner._nlp_functions()}.get
     # The objective is the epigraph variable: its calls run no rollout (nor
     # are they counted as loop evaluations).

@@ -1034,7 +1034,7 @@ class GainTuner:
 
         ``nlp``, ``nlp_f``, ``nlp_g``, ``nlp_grad_f``, ``nlp_jac_g`` and
         ``nlp_grad`` of ``(x, p)``: ``x`` the NLP's variables, ``p`` the
-        rollout's data and :meth:`_nlp_setup`'s numbers (:meth:`nlp_parameters`),
+        rollout's data and :meth:`_nlp_setup`'s numbers (:meth:`_nlp_parameters`),
         so that one compiled object serves every round and start.  They
         compute what CasADi derives from :meth:`nlp`, bit for bit, but
         ``nlp_jac_g`` takes the constraints and their Jacobian from one pass of
@@ -1042,8 +1042,9 @@ class GainTuner:
         Jacobian of :meth:`nlp` runs the rollout again for its values and
         scales and copies the Jacobian's entries in its virtual machine
         (181,497 of them, a fifth of each call, on the paper's case).  ``nlp_grad``
-        (which CasADi builds but IPOPT does not call) takes the rollout's data
-        as constants, as the rollout's Jacobian does.
+        (which CasADi calls for the parameters' multipliers, switched off in
+        :meth:`_round`) takes the rollout's data as constants, as the rollout's
+        Jacobian does.
         """
         fn, sens = self._raw, self._sensitivities()
         ng, nc = len(self.index), len(self.cameras)
@@ -1105,7 +1106,7 @@ class GainTuner:
             ),  # fmt: skip
         ]
 
-    def nlp_parameters(self, consts: dict) -> np.ndarray:
+    def _nlp_parameters(self, consts: dict) -> np.ndarray:
         """The compiled NLP's ``p``: the rollout's data, then :meth:`_nlp_setup`'s numbers."""
         parts = [np.asarray(ca.vec(d)).ravel() for d in self._data]
         parts += [[consts["fscale"]], [consts["rfscale"]], [consts["guard"]], consts["peak"]]
@@ -1183,8 +1184,8 @@ class GainTuner:
         ``[-1, 1]``, each block check at every sample over its size at the start
         ``>= 0``, and ``det J`` keeping its sign at every sample.
 
-        With a compiler IPOPT solves its compiled form (:meth:`_nlp_functions`),
-        which gives the same numbers faster.
+        With a compiler IPOPT solves its compiled form, which gives the same
+        numbers faster (compiled into the rollout's object).
         """
         consts, bounds, fscale = self._nlp_setup(scale)
         ng = len(self.index)
@@ -1511,7 +1512,7 @@ class GainTuner:
         if self._oracle is not None:
             consts, bounds, fscale = self._nlp_setup(scale)
             nlp = self._oracle
-            bounds["p"] = self.nlp_parameters(consts)
+            bounds["p"] = self._nlp_parameters(consts)
         else:
             nlp, bounds, fscale = self.nlp(scale)
         if x_start is not None:
@@ -1533,6 +1534,9 @@ class GainTuner:
                 # warning for each among the progress lines.  A real failure
                 # is IPOPT's status.
                 "show_eval_warnings": False,
+                # The multipliers of the parameters are read nowhere, and
+                # would cost a gradient pass over every camera after a solve.
+                "calc_lam_p": False,
                 "ipopt.sb": "yes",
                 # Approximate minimum degree: the constraint Jacobian has a
                 # dense column per gain, which MUMPS's default ordering
@@ -1715,7 +1719,8 @@ def _ipopt_evaluations(stats: dict, cameras: int) -> dict:
 
     The objective is the epigraph variable, so ``nlp_f`` and ``nlp_grad_f``
     read it alone and run no rollout; ``nlp_g`` and ``nlp_jac_g`` (and
-    ``nlp_grad``, which IPOPT does not call) each run one at every camera.
+    ``nlp_grad``, called only for the parameters' multipliers, which the
+    solves do not ask for) each run one at every camera.
     """
     plain = int(stats.get("n_call_nlp_g", 0))
     deriv = sum(int(stats.get(f"n_call_{k}", 0)) for k in ("nlp_jac_g", "nlp_grad"))
