@@ -1271,8 +1271,8 @@ class GainTuner:
         ``c`` holds :meth:`_nlp_setup`'s numbers, as numbers (the NLP of
         :meth:`nlp`) or as symbols (the compiled NLP, whose parameters they are).
         """
-        prob, nc, ng = self.problem, len(self.cameras), len(self.index)
-        Zc = ca.reshape(Zc, self.nz, -1)
+        prob, ng = self.problem, len(self.index)
+        Zv, Zc = Zc, ca.reshape(Zc, self.nz, -1)
         # A rollout far outside the region of interest (a fixed step beyond
         # RK4's stability bound for gains far above the start, say) is an
         # evaluation error for IPOPT, which then steps back, rather than huge
@@ -1283,17 +1283,25 @@ class GainTuner:
             Jc = Jc + ca.if_else(ca.mmax(ca.vertcat(*sizes)) > c["guard"], np.nan, 0.0)
         epigraph = ca.vec(Jc) if prob.worst_case else ca.sum2(Jc)
         g = [epigraph / c["fscale"] - y[ng]]
-        for i, (kind, _, _) in enumerate(self.rows):
-            row = Zc[i, :].T
-            if kind == "err_final":
-                samples = row.shape[0] // nc
-                row = row[[(cam + 1) * samples - 1 for cam in range(nc)]]
-            g.append(row / c["lim"][i])
+        for i in range(len(self.rows)):
+            g.append(Zv[self._z_rows(i, Zv.numel())] / c["lim"][i])
         k, m = len(self.rows), self.n_checks
         for i in range(m):
-            g.append(Zc[k + i, :].T * c["check_w"][i])
-            g.append(Zc[k + m + i, :].T * c["sign_w"][i])
+            g.append(Zv[self._z_rows(k + i, Zv.numel())] * c["check_w"][i])
+            g.append(Zv[self._z_rows(k + m + i, Zv.numel())] * c["sign_w"][i])
         return ca.vertcat(*g)
+
+    def _z_rows(self, i: int, size: int) -> list[int]:
+        """Where row ``i`` of ``Z`` is constrained, as indices into ``vec(Z)`` of ``size``.
+
+        Every sample of every camera, camera by camera; the final error only
+        at each camera's last sample.
+        """
+        rows = list(range(i, size, self.nz))
+        if i < len(self.rows) and self.rows[i][0] == "err_final":
+            samples = len(rows) // len(self.cameras)
+            rows = rows[samples - 1 :: samples]
+        return rows
 
     def _constraint_jacobian(self, dJ, dZ, c: dict):
         """The Jacobian of :meth:`_constraints` in the log-gains and the epigraph variable.
@@ -1305,20 +1313,14 @@ class GainTuner:
         product with its reciprocal (``rlim``, ``rfscale``), so that the
         compiled NLP gives IPOPT the same numbers and the same path.
         """
-        nz, nc = self.nz, len(self.cameras)
         epi = dJ if self.problem.worst_case else ca.sum1(dJ)
         blocks = [epi * c["rfscale"]]
-        samples = dZ.shape[0] // (nz * nc)
-        for i, (kind, _, _) in enumerate(self.rows):
-            if kind == "err_final":
-                rows = [i + nz * ((cam + 1) * samples - 1) for cam in range(nc)]
-            else:
-                rows = list(range(i, dZ.shape[0], nz))
-            blocks.append(dZ[rows, :] * c["rlim"][i])
+        for i in range(len(self.rows)):
+            blocks.append(dZ[self._z_rows(i, dZ.shape[0]), :] * c["rlim"][i])
         k, m = len(self.rows), self.n_checks
         for i in range(m):
             for row, w in ((k + i, c["check_w"][i]), (k + m + i, c["sign_w"][i])):
-                blocks.append(ca.mtimes(ca.diag(w), dZ[list(range(row, dZ.shape[0], nz)), :]))
+                blocks.append(ca.mtimes(ca.diag(w), dZ[self._z_rows(row, dZ.shape[0]), :]))
         gains = ca.vertcat(*blocks)
         n_epi = epi.shape[0]
         column = ca.Sparsity.triplet(gains.shape[0], 1, list(range(n_epi)), [0] * n_epi)
