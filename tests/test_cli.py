@@ -364,32 +364,6 @@ def test_ctrl_c_in_a_long_run_keeps_what_was_integrated(tmp_path, run_cli, monke
     assert json.loads((out / "metrics.json").read_text())["failed"] == "interrupted"
 
 
-@pytest.mark.parametrize("before", ["default", "ignored"])
-def test_sigterm_becomes_an_interrupt_only_where_it_would_kill(monkeypatch, before):
-    # A SIGTERM the parent chose to ignore stays ignored; one that would kill
-    # the process stops the command as Ctrl-C does, and is put back after.
-    import signal
-
-    import visctrl.cli as cli
-    from visctrl.folders import raises_interrupt
-
-    seen = []
-
-    def command(args, start):
-        seen.append(signal.getsignal(signal.SIGTERM))
-        return 0
-
-    monkeypatch.setitem(cli._COMMANDS, "cache", command)
-    handler = signal.SIG_DFL if before == "default" else signal.SIG_IGN
-    previous = signal.signal(signal.SIGTERM, handler)
-    try:
-        assert main(["cache", "path"]) == 0
-        assert signal.getsignal(signal.SIGTERM) is handler
-    finally:
-        signal.signal(signal.SIGTERM, previous)
-    assert raises_interrupt(seen[0]) is (before == "default")
-
-
 def test_an_error_line_escapes_control_characters_and_is_cut_short(tmp_path, run_cli):
     # A file's keys and values reach the message: no escape sequence reaches
     # the terminal, and a huge value is not echoed whole.

@@ -263,7 +263,7 @@ def test_cli_interrupt_keeps_what_it_had(tmp_path, scenario_file, interrupt_seco
     status = json.loads((out / "status.json").read_text())
     assert status == {"complete": False, "reason": "interrupted"}
     assert len((out / "noise.csv").read_text().splitlines()) == 2
-    assert (out / "noise.png").exists()
+    assert not (out / "noise.png").exists()  # a stopped command keeps its numbers, at once
 
 
 def test_scenario_errors_name_their_key():

@@ -10,7 +10,7 @@ def main() -> int:
         from .cli import main as run
     except (KeyboardInterrupt, ImportError) as err:
         # An extension module interrupted while it loads raises an ImportError.
-        from .folders import is_interrupt
+        from .interrupts import is_interrupt
 
         if not is_interrupt(err):
             raise

@@ -7,8 +7,10 @@ at once.  Exit codes: 0 all good, 1 a handled error (a bad scenario, a run
 that failed, an unusable output folder), 2 usage, 3 some runs of a sweep or a
 comparison failed, 4 an internal error (a bug: please report it), 130
 interrupted (Ctrl-C), 143 terminated (``SIGTERM``, as ``timeout`` and job
-schedulers send it; what was done is kept as on Ctrl-C).  No traceback is
-printed unless ``VISCTRL_DEBUG`` is set.
+schedulers send it), 129 hung up (``SIGHUP``, a closed terminal); each of these
+three stops the command within a second and keeps what was done, marked
+incomplete (:mod:`visctrl.interrupts`).  No traceback is printed unless
+``VISCTRL_DEBUG`` is set.
 """
 
 from __future__ import annotations
@@ -19,25 +21,25 @@ import os
 import re
 import signal
 import sys
-import threading
 import time
 import warnings
 from pathlib import Path
 
-from . import __version__
-from .folders import TERMINATED
+from . import __version__, interrupts
 from .registry import estimators, law_names, laws
 from .scenario import BACKENDS, Scenario, ScenarioError, load_scenario
 
 __all__ = ["main"]
 
-EXIT_OK, EXIT_ERROR, EXIT_USAGE, EXIT_PARTIAL, EXIT_BUG, EXIT_INTERRUPTED = 0, 1, 2, 3, 4, 130
-EXIT_TERMINATED = 128 + signal.SIGTERM
+EXIT_OK, EXIT_ERROR, EXIT_USAGE, EXIT_PARTIAL, EXIT_BUG = 0, 1, 2, 3, 4
+#: A command stopped by a signal exits with 128 plus its number, as a shell reports it.
+EXIT_INTERRUPTED, EXIT_TERMINATED = 128 + signal.SIGINT, 128 + signal.SIGTERM
+EXIT_HUNG_UP = 128 + getattr(signal, "SIGHUP", 1)
 
 _CASES = ("kinematic", "dynamic")
 _EPILOG = (
     "exit codes: 0 all good, 1 error, 2 usage, 3 some runs failed (sweep, compare), "
-    "4 internal error, 130 interrupted, 143 terminated"
+    "4 internal error, 130 interrupted, 143 terminated, 129 hung up"
 )
 
 
@@ -564,7 +566,8 @@ def _noise(args, start: float) -> int:
         except KeyboardInterrupt as err:  # keep the runs that were done
             partial = getattr(err, "partial", None)
             if partial is not None and partial.runs:
-                _write_noise(partial, work, not args.no_figures)
+                # Its numbers, at once; no figure (as every command that is stopped).
+                _write_noise(partial, work, False)
             raise
         _write_noise(study, work, not args.no_figures)
     for h in study.horizons:
@@ -811,32 +814,6 @@ def _one_line_warnings():
         yield
 
 
-@contextlib.contextmanager
-def _terminate_as_interrupt():
-    # Without this a SIGTERM kills the process outright, and a tuning or a
-    # sweep keeps nothing of what it had done.  Marked, it is noted or held
-    # back wherever Ctrl-C is (visctrl.folders.interrupt_signals).
-    TERMINATED.clear()  # of an earlier command in this process
-    if (
-        threading.current_thread() is not threading.main_thread()
-        # Ignored by whoever started us, or handled outside Python: left so.
-        or signal.getsignal(signal.SIGTERM) is not signal.SIG_DFL
-    ):
-        yield
-        return
-
-    def stop(signum, frame):
-        TERMINATED.set()
-        raise KeyboardInterrupt
-
-    stop.raises_interrupt = True  # so that a tuning or a sweep notes it as Ctrl-C
-    previous = signal.signal(signal.SIGTERM, stop)
-    try:
-        yield
-    finally:
-        signal.signal(signal.SIGTERM, previous)
-
-
 def main(argv: list[str] | None = None) -> int:
     """Entry point of the ``visctrl`` command; returns the exit status."""
     start = time.perf_counter()
@@ -846,14 +823,15 @@ def main(argv: list[str] | None = None) -> int:
             args = _parser().parse_args(argv)
         except SystemExit as exit_:  # --help, --version, usage errors
             return int(exit_.code or 0)
-        with _one_line_warnings(), _terminate_as_interrupt():
+        with _one_line_warnings(), interrupts.stop_signals():
             return _dispatch(args, start)
     except KeyboardInterrupt:  # before or after a command's own handling
         return _interrupted()
 
 
 def _dispatch(args, start: float) -> int:
-    from .folders import OutputError, is_interrupt
+    from .folders import OutputError
+    from .interrupts import is_interrupt, watching
 
     try:
         # An interrupt in the first second lands in these imports (NumPy's
@@ -863,14 +841,14 @@ def _dispatch(args, start: float) -> int:
         from .block import SimulationError
         from .jit import CacheError
     except BaseException as err:
-        if is_interrupt(err) or TERMINATED.is_set():
+        if is_interrupt(err) or interrupts.received() is not None:
             return _interrupted()
         raise
 
     try:
         # A run that overflows is reported by its SimulationError; NumPy's own
         # floating-point warnings on the way there would only add noise.
-        with np.errstate(all="ignore"):
+        with np.errstate(all="ignore"), watching():
             return _COMMANDS[args.command](args, start)
     except (ScenarioError, SimulationError, OutputError, CacheError, OSError) as err:
         print(f"visctrl: error: {_printable(str(err))}", file=sys.stderr)
@@ -906,12 +884,16 @@ def _printable(text: str, limit: int = 400) -> str:
     return text if len(text) <= limit else f"{text[:limit]}... ({len(text)} characters)"
 
 
+#: The exit status of a command stopped by each signal.
+_EXIT_BY_SIGNAL = {signal.SIGINT: EXIT_INTERRUPTED, signal.SIGTERM: EXIT_TERMINATED}
+if hasattr(signal, "SIGHUP"):
+    _EXIT_BY_SIGNAL[signal.SIGHUP] = EXIT_HUNG_UP
+
+
 def _interrupted() -> int:
-    if TERMINATED.is_set():
-        print("visctrl: terminated", file=sys.stderr)
-        return EXIT_TERMINATED
-    print("visctrl: interrupted", file=sys.stderr)
-    return EXIT_INTERRUPTED
+    with contextlib.suppress(OSError):  # a hung-up terminal takes no more lines
+        print(f"visctrl: {interrupts.interrupt_reason()}", file=sys.stderr)
+    return _EXIT_BY_SIGNAL.get(interrupts.received(), EXIT_INTERRUPTED)
 
 
 if __name__ == "__main__":  # pragma: no cover

@@ -27,6 +27,7 @@ import numpy as np
 from . import jit
 from .block import SimulationError, buffered
 from .fusion import AlgebraicLoopError, Fusion
+from .interrupts import check, watching
 from .scenario import _brief
 
 __all__ = ["CompiledLoop", "compile", "AlgebraicLoopError", "jit_available", "RK4_STABILITY"]
@@ -330,6 +331,7 @@ class CompiledLoop:
                 # The chunk's results are views of its buffers: keep copies.
                 x, prev_s = Xc[:, :, -1].copy(), Sc[:, :, -1].copy()
                 done += m
+                check()  # a batch's worker threads stop too
         reached = np.where(bad_at < 0, time.size, bad_at)
         failures = [None if bad_at[r] < 0 else (int(bad_at[r]), why[r]) for r in range(n)]
         return reached, failures
@@ -473,15 +475,16 @@ class CompiledLoop:
             last[0] = int(index[-1]) + 1
 
         try:
-            reached, failures = self.drive(
-                time,
-                x0[:, None],
-                p[:, None],
-                substeps=substeps,
-                W=inputs,
-                sink=keep,
-                switch_times=switch_times,
-            )
+            with watching():
+                reached, failures = self.drive(
+                    time,
+                    x0[:, None],
+                    p[:, None],
+                    substeps=substeps,
+                    W=inputs,
+                    sink=keep,
+                    switch_times=switch_times,
+                )
         except KeyboardInterrupt as err:  # an interrupted run keeps what it had
             k = last[0]
             err.partial = (

@@ -11,27 +11,19 @@ refused unless the command is told to overwrite it; it is then replaced whole.
 
 from __future__ import annotations
 
-import contextlib
 import json
 import os
 import shutil
-import signal
 import tempfile
-import threading
 from pathlib import Path
+
+from .interrupts import interrupt_reason, interrupts_held, is_interrupt
 
 __all__ = [
     "OutputError",
     "ResultFolder",
     "METRICS_FILE",
     "STATUS_FILE",
-    "TERMINATED",
-    "interrupt_reason",
-    "interrupt_handlers",
-    "interrupts_held",
-    "interrupt_signals",
-    "is_interrupt",
-    "raises_interrupt",
 ]
 
 #: The file that says whether a result folder is complete.
@@ -39,133 +31,6 @@ STATUS_FILE = "status.json"
 
 #: A run's figures of merit, in every folder of one run (a case of ``reproduce`` too).
 METRICS_FILE = "metrics.json"
-
-#: Set by the command line's SIGTERM handler, which stops a run as Ctrl-C
-#: does: what is kept then says it was terminated, not interrupted.
-TERMINATED = threading.Event()
-
-
-def interrupt_reason() -> str:
-    """``"terminated"`` after a SIGTERM the command line took, else ``"interrupted"``."""
-    return "terminated" if TERMINATED.is_set() else "interrupted"
-
-
-def raises_interrupt(handler) -> bool:
-    """Whether a signal handler stops the program with ``KeyboardInterrupt``.
-
-    Python's own Ctrl-C handler does, and so does one marked
-    ``raises_interrupt = True`` (the command line's for ``SIGTERM``).
-
-    Examples
-    --------
-    >>> import signal
-    >>> raises_interrupt(signal.default_int_handler), raises_interrupt(signal.SIG_IGN)
-    (True, False)
-    """
-    return handler is signal.default_int_handler or getattr(handler, "raises_interrupt", False)
-
-
-def interrupt_signals() -> list[int]:
-    """The signals that stop this program with ``KeyboardInterrupt`` now.
-
-    ``SIGINT`` unless it is ignored (a background job) or handled otherwise,
-    and ``SIGTERM`` under the command line.  Code that must note or hold back
-    an interrupt replaces these handlers and only these; off the main thread
-    there are none (handlers run there only).
-
-    Examples
-    --------
-    >>> import signal
-    >>> previous = signal.signal(signal.SIGINT, signal.SIG_IGN)  # as a background job
-    >>> interrupt_signals()
-    []
-    >>> _ = signal.signal(signal.SIGINT, signal.default_int_handler)
-    >>> interrupt_signals() == [signal.SIGINT]
-    True
-    >>> _ = signal.signal(signal.SIGINT, previous)
-    """
-    if threading.current_thread() is not threading.main_thread():
-        return []
-    return [s for s in (signal.SIGINT, signal.SIGTERM) if raises_interrupt(signal.getsignal(s))]
-
-
-@contextlib.contextmanager
-def interrupt_handlers(handler):
-    """Within the block, :func:`interrupt_signals` call ``handler(signum, frame, previous)``.
-
-    ``previous`` is the handler it replaced (calling it raises the interrupt
-    as it would have been raised); every one is put back at the end.
-
-    Examples
-    --------
-    >>> import os, signal
-    >>> previous = signal.signal(signal.SIGINT, signal.default_int_handler)
-    >>> seen = []
-    >>> with interrupt_handlers(lambda s, f, old: seen.append(old)):
-    ...     os.kill(os.getpid(), signal.SIGINT)
-    >>> seen == [signal.default_int_handler]
-    True
-    >>> _ = signal.signal(signal.SIGINT, previous)
-    """
-    previous = {}
-    try:
-        for s in interrupt_signals():
-            # Known before the handler is in place, for a signal on the way.
-            previous[s] = signal.getsignal(s)
-            signal.signal(s, lambda signum, frame: handler(signum, frame, previous[signum]))
-        yield
-    finally:
-        for s, old in previous.items():
-            signal.signal(s, old)
-
-
-@contextlib.contextmanager
-def interrupts_held():
-    """Hold an interrupt (Ctrl-C, ``SIGTERM`` under the command line) back until the block ends.
-
-    Then it is raised as it would have been: for work that must not stop
-    half done (a chunk of rows and its counts, a folder's two moves).
-
-    Examples
-    --------
-    >>> import os, signal
-    >>> previous = signal.signal(signal.SIGINT, signal.default_int_handler)
-    >>> done = []
-    >>> try:
-    ...     with interrupts_held():
-    ...         os.kill(os.getpid(), signal.SIGINT)
-    ...         done.append("the rest of the block")
-    ... except KeyboardInterrupt:
-    ...     done.append("then the interrupt")
-    >>> done
-    ['the rest of the block', 'then the interrupt']
-    >>> _ = signal.signal(signal.SIGINT, previous)
-    """
-    caught = []
-    with interrupt_handlers(lambda s, frame, old: caught.append((s, frame, old))):
-        yield
-    if caught:
-        s, frame, old = caught[0]
-        old(s, frame)  # raises, as it would have
-
-
-def is_interrupt(err: BaseException | None) -> bool:
-    """An interrupt, or one wrapped on its way up.
-
-    CasADi's bindings wrap it in a ``SystemError``; an extension module
-    interrupted while it is imported (NumPy's) raises an ``ImportError`` from it.
-
-    Examples
-    --------
-    >>> is_interrupt(KeyboardInterrupt()), is_interrupt(ValueError())
-    (True, False)
-    """
-    while err is not None:
-        if isinstance(err, KeyboardInterrupt):
-            return True
-        wrapped = isinstance(err, (SystemError, ImportError))
-        err = (err.__cause__ or err.__context__) if wrapped else None
-    return False
 
 
 class OutputError(OSError):

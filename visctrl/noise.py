@@ -34,6 +34,7 @@ from pathlib import Path
 import casadi as ca
 import numpy as np
 
+from .interrupts import check, interrupts_held, watching
 from .scenario import WINDOWED_FORMS, Scenario, ScenarioError, as_scenario
 
 __all__ = [
@@ -385,6 +386,7 @@ def _run_batch(models, noise_of, time, xi, batch, n):
             Nz = np.zeros((m.inputs.shape[0], batch * K))
             Nz[m.noisy] = noise
             x, E = m.chunk(states[m.name], t[None, :], U, Nz, m.p, xi)
+            check()  # an interrupt CasADi's argument conversion took for a type mismatch
             states[m.name] = np.array(x)
             E = np.array(E).reshape(batch, K)[:n, :m_cols]
             sums[m.name][start : start + m_cols] += E.sum(axis=0)
@@ -508,21 +510,24 @@ def noise_study(
 
         bar = tqdm(total=runs, unit="run", desc="noise", leave=False)
     try:
-        for first in range(0, runs, batch):
-            n = min(batch, runs - first)
-            gens = [noise_inputs(seed, r) for r in range(first, first + n)]
+        # Left before ``partial`` is set: an interrupt stops the runs, not what follows.
+        with watching():
+            for first in range(0, runs, batch):
+                n = min(batch, runs - first)
+                gens = [noise_inputs(seed, r) for r in range(first, first + n)]
 
-            def noise_of(frames, gens=gens):
-                return [sigma * g.standard_normal((frames, 2)) for g in gens]
+                def noise_of(frames, gens=gens):
+                    return [sigma * g.standard_normal((frames, 2)) for g in gens]
 
-            sums = _run_batch(models, noise_of, time, xi, batch, n)
-            # A batch counts once every estimator has it: the runs stay the same for all.
-            for name in names:
-                totals[name] += sums[name]
-                study.rms[name] = np.sqrt(totals[name] / (study.runs + n))
-            study.runs += n
-            if bar is not None:
-                bar.update(n)
+                sums = _run_batch(models, noise_of, time, xi, batch, n)
+                # A batch counts once every estimator has it: the runs stay the same for all.
+                with interrupts_held():
+                    for name in names:
+                        totals[name] += sums[name]
+                        study.rms[name] = np.sqrt(totals[name] / (study.runs + n))
+                    study.runs += n
+                if bar is not None:
+                    bar.update(n)
     except KeyboardInterrupt as err:
         err.partial = study
         raise

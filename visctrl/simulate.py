@@ -22,6 +22,7 @@ from .block import SimulationError, initial_state, pinned_mode_time
 from .compiled import _array_arg
 from .fuse import FusedSystem, fuse
 from .fusion import AlgebraicLoopError
+from .interrupts import watching
 from .loops import build_loop
 from .metrics import compute_metrics
 from .sampled import REJECTED, frame_arrivals, frame_counts, show_lost_frames
@@ -403,10 +404,11 @@ def _integrate(loop, time, x0, method, jac, rtol, atol, progress, inputs=None):
         return states[:, -1]
 
     try:
-        for seg, keep in pieces:
-            x = advance(seg, keep, x, 0.5 * (seg[0] + seg[-1]))
-            if bar is not None:
-                bar.update(float(seg[-1] - seg[0]))
+        with watching():
+            for seg, keep in pieces:
+                x = advance(seg, keep, x, 0.5 * (seg[0] + seg[-1]))
+                if bar is not None:
+                    bar.update(float(seg[-1] - seg[0]))
     except (SimulationError, KeyboardInterrupt) as err:
         err.partial = collect()  # an interrupted run keeps what it had too
         raise

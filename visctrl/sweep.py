@@ -22,7 +22,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .folders import interrupt_reason, interrupts_held
+from .interrupts import interrupt_reason, interrupts_held, is_interrupt, watching
 from .kinematics import SINGULARITY_TOL, kinematics_functions, reach_annulus
 from .registry import law_names
 from .scenario import REACH_MARGIN, Scenario, ScenarioError
@@ -712,15 +712,23 @@ def run_sweep(
         with (out / "runs.csv").open("w", newline="") as fh:
             tally = _Tally(fh, fields, laws, n, list(varied), tol)
             try:
-                chunks = _chunks(base, laws, overrides, chunk)
-                if client is None:
-                    _run_local(chunks, tally, bar)
-                else:
-                    _run_dask(
-                        chunks, tally, bar, client, retries=retries, worker_timeout=worker_timeout
-                    )
+                # Out of the watched block before the summary is written: an
+                # interrupt stops the runs, not the writing of what they did.
+                with watching():
+                    chunks = _chunks(base, laws, overrides, chunk)
+                    if client is None:
+                        _run_local(chunks, tally, bar)
+                    else:
+                        _run_dask(
+                            chunks,
+                            tally,
+                            bar,
+                            client,
+                            retries=retries,
+                            worker_timeout=worker_timeout,
+                        )
             except BaseException as err:
-                reason = interrupt_reason() if isinstance(err, KeyboardInterrupt) else str(err)
+                reason = interrupt_reason() if is_interrupt(err) else str(err)
                 _write_summary(out, tally, start, describe, False, reason or type(err).__name__)
                 raise
             finally:

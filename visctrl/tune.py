@@ -41,7 +41,7 @@ from . import jit
 from .batch import compiled_for, run_batch, scenario_vectors
 from .blas import one_blas_thread
 from .compiled import _STEP_MARGIN, REFINE, RK4_STABILITY, CompiledLoop
-from .folders import interrupt_handlers, is_interrupt
+from .interrupts import interrupt_handlers, is_interrupt, pending, watching
 from .loops import frame_substeps
 from .metrics import JOINT_PEAK
 from .sampled import camera_inputs
@@ -1385,15 +1385,21 @@ class GainTuner:
             ipopt_stats["derivatives"] += used["derivatives"]
             x = np.exp(np.array(sol["x"]).ravel()[: len(self.index)])
             try:
-                if not success:
-                    x = self.best_iterate([h["gains"] for h in history if h["round"] == round_], x)
-                x_start = x
-                after = self.full_resolution(x)
+                with watching():
+                    if not success:
+                        seen = [h["gains"] for h in history if h["round"] == round_]
+                        x = self.best_iterate(seen, x)
+                    x_start = x
+                    after = self.full_resolution(x)
             except (KeyboardInterrupt, SystemError) as err:
-                if best is None or not is_interrupt(err):
+                if not is_interrupt(err):
                     raise
-                interrupted = True  # keep the best of the rounds before
-                break
+                interrupted = True
+                if best is not None:
+                    break  # keep the best of the rounds before
+                # The first round's point, checked all the same: what the
+                # tuning found is kept (a second interrupt stops this too).
+                after = self.full_resolution(x)
             excess = {
                 k: float(np.max(after["peaks"][k] / self.limits[k][:, None])) for k in self.limits
             }
@@ -1458,8 +1464,9 @@ class GainTuner:
         )
         if not interrupted and opts.baselines:
             try:
-                baselines["grid"] = self.grid_baseline()
-                baselines[opts.derivative_free.lower()] = self.derivative_free_baseline()
+                with watching():
+                    baselines["grid"] = self.grid_baseline()
+                    baselines[opts.derivative_free.lower()] = self.derivative_free_baseline()
             except (KeyboardInterrupt, SystemError) as err:
                 if not is_interrupt(err):
                     raise
@@ -1563,7 +1570,7 @@ class GainTuner:
             previous(signum, frame)  # raises KeyboardInterrupt
 
         try:
-            with interrupt_handlers(noted), one_blas_thread():
+            with watching(), interrupt_handlers(noted), one_blas_thread():
                 sol, stats = solver(**bounds), solver.stats()
         except KeyboardInterrupt:
             # Raised by CasADi's own check between iterations: IPOPT's point
@@ -1800,6 +1807,10 @@ class _Progress(ca.Callback):
             before, t0 = self.clock
             row["wall_s"] = before + _time.perf_counter() - t0
         self.history.append(row)
+        if pending() is not None:
+            # An interrupt lost on its way through CasADi: stop at this iterate.
+            self.interrupted = True
+            return [1]
         if self.report is not None:
             try:
                 self.report(row)

@@ -1,0 +1,280 @@
+"""Interrupts: SIGINT, SIGTERM and SIGHUP stop every command within a second, keeping its work.
+
+An interrupt that lands while CasADi's bindings convert an argument is taken
+for a type mismatch and lost (the call goes on); these tests make one land
+there and hold the watched block to stopping all the same.  The commands are
+signalled as they run, in a process of their own (``tests/_signal_tries.py``),
+at random moments of their setup and their work.
+"""
+
+import importlib
+import json
+import os
+import select
+import signal
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+import casadi as ca
+import numpy as np
+import pytest
+
+import visctrl as vc
+from visctrl import interrupts
+from visctrl.cli import main
+
+HERE = Path(__file__).parent
+
+
+class _Trap(np.ndarray):
+    """An array whose conversion by CasADi's bindings sends this process a SIGINT once.
+
+    The bindings call ``astype`` while they convert it, inside the overload
+    resolution that takes an exception for a type that does not fit.
+    """
+
+    armed = False
+
+    def astype(self, *args, **kwargs):
+        if _Trap.armed:
+            _Trap.armed = False
+            os.kill(os.getpid(), signal.SIGINT)
+        return np.asarray(self).astype(*args, **kwargs)
+
+
+@pytest.fixture
+def trap():
+    """Arrays that lose an interrupt in CasADi's conversion, with Ctrl-C raising."""
+    previous = signal.signal(signal.SIGINT, signal.default_int_handler)
+    _Trap.armed = True
+    yield lambda values: np.asarray(values, dtype=float).view(_Trap)
+    _Trap.armed = False
+    signal.signal(signal.SIGINT, previous)
+    interrupts.forget()
+
+
+def _double():
+    x = ca.SX.sym("x", 3)
+    return ca.Function("double", [x], [2 * x])
+
+
+def test_casadis_argument_conversion_loses_an_interrupt(trap):
+    # What the rest is about: the call goes on as if nothing had happened.
+    out = _double()(trap([0.0, 1.0, 2.0]))
+    np.testing.assert_array_equal(np.array(out).ravel(), [0.0, 2.0, 4.0])
+    assert not _Trap.armed  # the signal was sent, inside the conversion
+
+
+def test_a_watched_block_stops_on_an_interrupt_casadi_lost(trap):
+    f = _double()
+    start = time.monotonic()
+    with pytest.raises(KeyboardInterrupt), interrupts.watching():
+        f(trap([0.0, 1.0, 2.0]))  # the interrupt is lost here
+        while time.monotonic() - start < 10:
+            f(np.zeros(3))  # and the work goes on
+    assert time.monotonic() - start < 1.0
+    assert interrupts.pending() is None  # dealt with once it left the block
+
+
+def test_an_error_while_an_interrupt_is_pending_leaves_as_that_interrupt(trap):
+    with pytest.raises(KeyboardInterrupt) as info, interrupts.watching():
+        _double()(trap([1.0, 2.0, 3.0]))
+        raise NotImplementedError("Wrong number or type of arguments for 'Function_call'")
+    assert isinstance(info.value.__cause__, NotImplementedError)
+
+
+def test_a_block_that_ends_with_an_interrupt_pending_raises_it(trap):
+    with pytest.raises(KeyboardInterrupt), interrupts.watching():
+        _double()(trap([1.0, 2.0, 3.0]))
+
+
+def test_check_stops_a_worker_thread(trap):
+    # A batch's threads integrate side by side; an interrupt stops them too.
+    raised = []
+
+    def work():
+        try:
+            while True:
+                interrupts.check()
+                time.sleep(0.001)
+        except KeyboardInterrupt:
+            raised.append(time.monotonic())
+
+    worker = threading.Thread(target=work, daemon=True)
+    worker.start()
+    start = time.monotonic()
+    with pytest.raises(KeyboardInterrupt), interrupts.watching():
+        _double()(trap([1.0, 2.0, 3.0]))
+        worker.join(timeout=5)
+    assert raised and raised[0] - start < 1.0
+
+
+def test_a_noise_study_stops_on_a_lost_interrupt_and_keeps_its_runs(trap, monkeypatch):
+    import visctrl.noise as noise
+
+    s = vc.Scenario.paper().replace(camera={"frame_rate": 1000.0})
+    batches = []
+    run_batch = noise._run_batch
+
+    def lost_on_the_third(models, *args):
+        batches.append(1)
+        if len(batches) == 3:
+            for m in models:
+                m.p = np.asarray(m.p, dtype=float).view(_Trap)  # the next chunk's conversion
+        return run_batch(models, *args)
+
+    monkeypatch.setattr(noise, "_run_batch", lost_on_the_third)
+    monkeypatch.setattr(noise, "RUN_BATCH", 4)
+    start = time.monotonic()
+    with pytest.raises(KeyboardInterrupt) as info:
+        noise.noise_study(s, runs=400, horizons=[0.02], estimators=["least-squares"])
+    assert time.monotonic() - start < 30
+    assert info.value.partial.runs == 8  # the two batches before, whole
+    assert not info.value.partial.complete
+
+
+@pytest.mark.parametrize("name", ["SIGTERM", "SIGHUP"])
+@pytest.mark.parametrize("before", ["default", "ignored"])
+def test_the_command_line_takes_a_signal_only_where_it_would_stop_it(monkeypatch, name, before):
+    # Ignored by whoever started us (nohup, a background job): left so.
+    import visctrl.cli as cli
+
+    signum = getattr(signal, name)
+    seen = []
+
+    def command(args, start):
+        seen.append(signal.getsignal(signum))
+        return 0
+
+    monkeypatch.setitem(cli._COMMANDS, "cache", command)
+    handler = signal.SIG_DFL if before == "default" else signal.SIG_IGN
+    previous = signal.signal(signum, handler)
+    try:
+        assert main(["cache", "path"]) == 0
+        assert signal.getsignal(signum) is handler
+    finally:
+        signal.signal(signum, previous)
+    assert interrupts.raises_interrupt(seen[0]) is (before == "default")
+
+
+@pytest.mark.parametrize(
+    "name, code, line",
+    [("SIGINT", 130, "interrupted"), ("SIGTERM", 143, "terminated"), ("SIGHUP", 129, "hung up")],
+)
+def test_each_signal_has_its_exit_status_and_reason(
+    tmp_path, monkeypatch, capsys, name, code, line
+):
+    simulation = importlib.import_module("visctrl.simulate")  # the module, not the function
+
+    signum = getattr(signal, name)
+    real = simulation.simulate
+
+    def signalled(*args, **kwargs):
+        os.kill(os.getpid(), signum)
+        return real(*args, **kwargs)
+
+    monkeypatch.setattr(simulation, "simulate", signalled)
+    f = tmp_path / "s.toml"
+    f.write_text("[arm]\nlink_lengths = [0.3, 0.21]\n[simulation]\nduration = 0.2\n")
+    # Taken by the command line only where it would stop the program.
+    default = signal.default_int_handler if name == "SIGINT" else signal.SIG_DFL
+    previous = signal.signal(signum, default)
+    out = tmp_path / "o"
+    try:
+        assert main(["simulate", str(f), "--out", str(out), "--no-figures"]) == code
+    finally:
+        signal.signal(signum, previous)
+    assert capsys.readouterr().err.strip().splitlines()[-1] == f"visctrl: {line}"
+    assert json.loads((out / "status.json").read_text()) == {"complete": False, "reason": line}
+
+
+def _tries(commands: str, tries: int, seed: int) -> list[dict]:
+    proc = subprocess.run(
+        [sys.executable, str(HERE / "_signal_tries.py"), commands, "SIGINT,SIGTERM,SIGHUP"]
+        + [str(tries), str(seed)],
+        capture_output=True,
+        text=True,
+        timeout=240,
+        env={**os.environ, "PYTHONPATH": os.pathsep.join([str(HERE.parent), *sys.path])},
+    )
+    rows = [json.loads(line) for line in proc.stdout.splitlines() if line.startswith("{")]
+    assert proc.returncode == 0, (proc.returncode, rows[-1:], proc.stderr[-2000:])
+    return rows
+
+
+@pytest.mark.parametrize("command", ["noise", "sweep", "tune"])
+def test_every_signal_stops_a_running_command_within_a_second(command):
+    rows = _tries(command, 10, seed={"noise": 1, "sweep": 2, "tune": 3}[command])
+    assert len(rows) == 10
+    from _signal_tries import REASON
+
+    for r in rows:
+        where = f"{r['signal']} {r['delay']} s into {command}'s {r['phase']}"
+        assert r["code"] == r["expected"], where
+        assert r["stop_s"] is not None and r["stop_s"] < 1.0, where
+        kept = r["kept"]
+        if r["phase"] != "setup":
+            assert kept is not None, where  # the folder was made before the work
+        if kept is None:
+            continue
+        assert kept["status"] == {"complete": False, "reason": REASON[r["signal"]]}, where
+        if command == "sweep":
+            # Whole chunks, as many rows as the summary counts.
+            assert kept["rows"] == kept["summary_runs"] and kept["rows"] % 8 == 0, where
+            assert kept["summary_complete"] is False, where
+            if r["phase"] == "runs":
+                assert kept["rows"] >= 16, where
+        if command == "noise" and r["phase"] == "runs":
+            assert kept["rows"] > 0, where  # the runs finished are in noise.csv
+        if command == "tune" and r["phase"] != "setup":
+            assert "tune_status" in kept, where  # the best point found so far
+        if command == "tune" and r["phase"] == "baselines":
+            assert kept["tune_status"] != "Interrupted", where  # the tuned point stands
+
+
+def test_a_closed_terminal_stops_a_sweep_and_keeps_its_rows(tmp_path):
+    # SIGHUP as a terminal sends it: the command's terminal is gone, and so is
+    # every write to it.
+    pty = pytest.importorskip("pty")
+    f = tmp_path / "s.toml"
+    f.write_text("[arm]\nlink_lengths = [0.3, 0.21]\n[simulation]\nduration = 0.2\n")
+    out = tmp_path / "o"
+    argv = [sys.executable, "-m", "visctrl", "sweep", str(f), "--out", str(out)]
+    argv += ["--theta=0:359.9:0.1", "--chunk", "8"]
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(HERE.parent), *sys.path])}
+    pid, fd = pty.fork()
+    if pid == 0:  # pragma: no cover - the child
+        os.execve(sys.executable, argv, env)
+    try:
+        # Until the staging folder holds some rows; the terminal reads what comes.
+        deadline = time.monotonic() + 60
+        while time.monotonic() < deadline:
+            staged = list(tmp_path.glob(".o.partial-*/runs.csv"))
+            if staged and len(staged[0].read_text().splitlines()) > 16:
+                break
+            if select.select([fd], [], [], 0.05)[0]:
+                os.read(fd, 4096)  # a full terminal would hold the command up
+    finally:
+        os.close(fd)  # the terminal hangs up
+    closed = time.monotonic()
+    for _ in range(300):
+        done, status = os.waitpid(pid, os.WNOHANG)
+        if done:
+            break
+        time.sleep(0.05)
+    else:
+        os.kill(pid, signal.SIGKILL)
+        os.waitpid(pid, 0)
+        pytest.fail("the sweep went on after its terminal closed")
+    assert time.monotonic() - closed < 5
+    assert os.waitstatus_to_exitcode(status) == 129
+    assert json.loads((out / "status.json").read_text()) == {
+        "complete": False,
+        "reason": "hung up",
+    }
+    rows = (out / "runs.csv").read_text().splitlines()[1:]
+    summary = json.loads((out / "summary.json").read_text())
+    assert len(rows) == summary["runs"] > 0 and summary["complete"] is False
