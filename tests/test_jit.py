@@ -2,8 +2,10 @@
 
 from __future__ import annotations
 
+import gc
 import os
 import subprocess
+import time
 
 import casadi as ca
 import numpy as np
@@ -38,7 +40,7 @@ def test_compiles_into_a_private_folder_and_reuses_it(cache, monkeypatch):
     def no_compiler(*args, **kwargs):
         raise AssertionError("the compiler ran again")
 
-    monkeypatch.setattr(subprocess, "run", no_compiler)
+    monkeypatch.setattr(subprocess, "Popen", no_compiler)
     again = jit.compiled_function(_square())
     np.testing.assert_allclose(np.array(again([1.0, 2.0])).ravel(), [1.0, 4.0])
     assert jit.clear_cache() == 1 and not list(cache.iterdir())
@@ -121,7 +123,7 @@ def test_an_interrupt_while_compiling_is_not_swallowed(cache, monkeypatch):
     def interrupted(*args, **kwargs):
         raise KeyboardInterrupt
 
-    monkeypatch.setattr(subprocess, "run", interrupted)
+    monkeypatch.setattr(subprocess, "Popen", interrupted)
     with pytest.raises(KeyboardInterrupt):
         vc.compile(vc.kinematic_loop()).prepare()
 
@@ -132,3 +134,111 @@ def test_a_failing_compiler_falls_back_to_the_virtual_machine(cache, monkeypatch
     with pytest.warns(RuntimeWarning, match="JIT compilation failed"):
         c.prepare()
     assert not c.jit
+
+
+def _truncate(path):
+    os.truncate(path, 1000)  # as a disk that filled, or a copy cut short, leaves it
+
+
+def _flip_a_byte(path):
+    data = bytearray(path.read_bytes())
+    data[len(data) // 2] ^= 0xFF
+    path.write_bytes(bytes(data))
+
+
+def _forget_loaded():
+    # The process must not call the damaged object: drop every function loaded from it.
+    gc.collect()
+
+
+def test_a_truncated_object_is_compiled_again_before_a_run_loads_it(cache):
+    sc = vc.Scenario.paper().replace(simulation={"duration": 0.01})
+    _, first, _ = vc.compile(vc.kinematic_loop(sc)).run(sc.simulation.time)
+    _forget_loaded()
+    (obj,) = cache.glob("*.so")
+    _truncate(obj)
+    c = vc.compile(vc.kinematic_loop(sc))
+    with pytest.warns(RuntimeWarning, match="damaged"):
+        _, again, _ = c.run(sc.simulation.time)
+    assert c.jit
+    np.testing.assert_array_equal(again["xs[0]"], first["xs[0]"])
+    (rebuilt,) = cache.glob("*.so")
+    assert rebuilt != obj and rebuilt.stat().st_size > 1000
+
+
+@pytest.mark.parametrize("damage", [_truncate, _flip_a_byte])
+def test_a_damaged_object_is_removed_and_built_again(cache, damage):
+    jit.compiled_function(_square())
+    _forget_loaded()
+    (obj,) = cache.glob("*.so")
+    damage(obj)
+    with pytest.warns(RuntimeWarning, match=f"{obj.name}: damaged"):
+        fn = jit.compiled_function(_square())
+    np.testing.assert_allclose(np.array(fn([3.0, 0.5])).ravel(), [9.0, 0.25])
+    (rebuilt,) = cache.glob("*.so")
+    assert rebuilt != obj
+    # The name records the hash of the bytes it was built with.
+    assert jit._digest(rebuilt) == rebuilt.name[: -len(".so")].rsplit("-", 1)[1]
+
+
+def test_an_object_without_its_hash_is_built_again(cache, monkeypatch):
+    jit.compiled_function(_square())
+    (obj,) = cache.glob("*.so")
+    unrecorded = obj.with_name(obj.name.rsplit("-", 1)[0] + ".so")  # no hash in its name
+    os.replace(obj, unrecorded)
+    fn = jit.compiled_function(_square())
+    np.testing.assert_allclose(np.array(fn([2.0, 1.0])).ravel(), [4.0, 1.0])
+    (rebuilt,) = cache.glob("*.so")
+    assert rebuilt.name.startswith(unrecorded.stem + "-") and not unrecorded.exists()
+
+
+def test_a_link_or_a_fifo_in_place_of_an_object_is_refused(cache, tmp_path):
+    jit.compiled_function(_square())
+    (obj,) = cache.glob("*.so")
+    real = tmp_path / "elsewhere.so"
+    os.replace(obj, real)
+    obj.symlink_to(real)
+    with pytest.raises(jit.CacheError, match="not a regular file of yours"):
+        jit.compiled_function(_square())
+    obj.unlink()
+    os.mkfifo(obj, 0o600)  # a FIFO would hold an open for reading until written to
+    with pytest.raises(jit.CacheError, match="not a regular file of yours"):
+        jit.compiled_function(_square())
+
+
+def test_cache_clear_removes_the_objects_and_their_records(cache):
+    jit.compiled_function(_square())
+    assert jit.clear_cache() == 1
+    assert list(cache.iterdir()) == []
+
+
+def test_a_compiler_that_hangs_is_stopped_with_its_children(cache, tmp_path, monkeypatch):
+    pid_file = tmp_path / "child.pid"
+    cc = tmp_path / "slow-cc"
+    cc.write_text(f'#!/bin/sh\nsleep 60 &\necho $! > "{pid_file}"\nwait\n')
+    cc.chmod(0o755)
+    monkeypatch.setenv("CC", str(cc))
+    monkeypatch.setattr(jit, "COMPILE_TIMEOUT_S", 0.5)
+    start = time.monotonic()
+    with pytest.raises(RuntimeError, match=r"ran past 0.5 s and was stopped"):
+        jit.compiled_function(_square())
+    assert time.monotonic() - start < 5
+    child = int(pid_file.read_text())
+    assert _gone(child)
+    assert not list(cache.glob("tmp*"))
+    with pytest.warns(RuntimeWarning, match="ran past 0.5 s"):
+        _, compiled = jit.compiled_or_virtual(_square())
+    assert not compiled
+
+
+def _gone(pid: int) -> bool:
+    """Whether ``pid`` has exited (a zombie no parent reaps has exited too)."""
+    for _ in range(50):
+        try:
+            with open(f"/proc/{pid}/stat") as fh:
+                if fh.read().rsplit(")", 1)[1].split()[0] == "Z":
+                    return True
+        except FileNotFoundError:
+            return True
+        time.sleep(0.02)
+    return False

@@ -7,10 +7,14 @@ own (``$VISCTRL_CACHE_DIR``, else ``$XDG_CACHE_HOME/visctrl/jit``, else
 ``~/.cache/visctrl/jit``), created ``0700`` and refused unless it is a real
 folder owned by the user and writable by no one else.  Each object is named by
 a hash of its C source, the compiler and its flags, so a second process loads
-it in milliseconds; it is written under a temporary name in the same folder
-and renamed into place, so that a reader never sees half a file.  The compiler
-runs without a shell, its arguments a list, so no character of a path is
-interpreted.
+it in milliseconds, and by a hash of its own bytes, taken when it was built
+and checked before it is loaded: an object cut short or changed since (a disk
+that filled, a half-copied cache) would crash the process that maps it, so it
+is removed and built again.  It is written under a temporary name in the same
+folder and renamed into place, so that a reader never sees half a file.  The
+compiler runs without a shell, its arguments a list, so no character of a path
+is interpreted, in a process group of its own that is stopped whole after
+:data:`COMPILE_TIMEOUT_S` or an interrupt.
 """
 
 from __future__ import annotations
@@ -19,6 +23,7 @@ import hashlib
 import os
 import platform
 import shutil
+import signal
 import stat
 import subprocess
 import sys
@@ -30,6 +35,7 @@ from pathlib import Path
 import casadi as ca
 
 __all__ = [
+    "COMPILE_TIMEOUT_S",
     "CacheError",
     "cache_dir",
     "cache_path",
@@ -44,6 +50,14 @@ FLAGS = ("-O2", "-shared", "-fPIC")
 
 #: Temporary files older than this (s) are left over from a killed process.
 _STALE_S = 3600.0
+
+#: Longest one compile may take (s); the compiler is then stopped, and the
+#: caller falls back to CasADi's virtual machine.  The largest object of the
+#: package (the tuning NLP) compiles in seconds.
+COMPILE_TIMEOUT_S = 600.0
+
+#: Hex digits of an object's own hash in its name.
+_DIGEST_CHARS = 32
 
 
 class CacheError(RuntimeError):
@@ -141,12 +155,56 @@ def _check_private(path: Path) -> None:
         )
 
 
-def _check_object(path: Path) -> None:
-    st = os.lstat(path)
+def _check_object(path: Path, st: os.stat_result) -> None:
     if not stat.S_ISREG(st.st_mode) or st.st_uid != os.getuid():
         raise CacheError(f"JIT cache {path}: not a regular file of yours; refusing to load it")
     if st.st_mode & (stat.S_IWGRP | stat.S_IWOTH):
         raise CacheError(f"JIT cache {path}: writable by group or others; refusing to load it")
+
+
+def _digest(path: Path) -> str:
+    """The hash of the object at ``path``, read without following a link.
+
+    ``O_NONBLOCK``: a FIFO put there does not hold the open; it is refused.
+    """
+    flags = os.O_RDONLY | os.O_NOFOLLOW | os.O_NONBLOCK | os.O_CLOEXEC
+    try:
+        fd = os.open(path, flags)
+    except OSError as err:  # ELOOP: a symbolic link
+        raise CacheError(
+            f"JIT cache {path}: not a regular file of yours ({err.strerror}); refusing to load it"
+        ) from None
+    with os.fdopen(fd, "rb") as fh:
+        _check_object(path, os.fstat(fh.fileno()))
+        return hashlib.file_digest(fh, "sha256").hexdigest()[:_DIGEST_CHARS]
+
+
+def _cached(folder: Path, prefix: str) -> Path | None:
+    """The object named ``prefix + DIGEST.so`` whose bytes hash to ``DIGEST``, if any.
+
+    One that does not (cut short, changed) is removed, with a warning.
+    """
+    for entry in sorted(folder.iterdir()):
+        name = entry.name
+        if not (name.startswith(prefix) and name.endswith(".so")):
+            continue
+        if _digest(entry) == name[len(prefix) : -len(".so")]:
+            return entry
+        warnings.warn(
+            f"JIT cache {entry}: damaged (its bytes do not match the hash it was built "
+            f"with); compiling it again",
+            RuntimeWarning,
+            stacklevel=3,
+        )
+        _unlink(entry)
+    return None
+
+
+def _unlink(path: Path | str) -> None:
+    try:
+        os.unlink(path)
+    except FileNotFoundError:  # raced by another process
+        pass
 
 
 def clear_cache() -> int:
@@ -197,13 +255,18 @@ def compiled_function(
     ``load`` (names of ``extra`` functions) the result is a tuple: ``fn``'s
     external, then theirs, from the same object.
 
+    An object in the cache whose bytes no longer match the hash it was built
+    with is removed and built again, with a :class:`RuntimeWarning`.
+
     Raises
     ------
     CacheError
-        If the cache folder is not private.
+        If the cache folder is not private, or an object in it is not a
+        regular file of the user's.
     RuntimeError
-        If there is no compiler or it fails (the caller may fall back to
-        CasADi's virtual machine); ``KeyboardInterrupt`` is never caught.
+        If there is no compiler, it fails or runs past
+        :data:`COMPILE_TIMEOUT_S` (the caller may fall back to CasADi's
+        virtual machine); ``KeyboardInterrupt`` is never caught.
     """
     cc = compiler()
     if cc is None:
@@ -217,23 +280,14 @@ def compiled_function(
     machine = [sys.platform, platform.machine(), os.path.basename(cc), *flags, ca.__version__]
     key = hashlib.sha256("\0".join([source, *machine]).encode()).hexdigest()[:32]
     folder = cache_dir()
-    target = folder / f"{fn.name()}-{key}.so"
-    if not target.exists():
+    prefix = f"{fn.name()}-{key}-"
+    target = _cached(folder, prefix)
+    if target is None:
         _remove_stale(folder)
-        _build(cc, source, folder, target, flags)
-    _check_object(target)
-
-    def loaded():
-        got = tuple(ca.external(name, str(target)) for name in (fn.name(), *load))
-        return got if load else got[0]
-
-    try:
-        return loaded()
-    except RuntimeError:
-        # A damaged object (a half-copied cache, say): build it once more.
-        _build(cc, source, folder, target, flags)
-        _check_object(target)
-        return loaded()
+        _unlink(folder / f"{fn.name()}-{key}.so")  # named before objects carried their hash
+        target = _build(cc, source, folder, prefix, flags)
+    got = tuple(ca.external(name, str(target)) for name in (fn.name(), *load))
+    return got if load else got[0]
 
 
 def compiled_or_virtual(
@@ -258,27 +312,71 @@ def compiled_or_virtual(
         return fn, False
 
 
-def _build(cc: str, source: str, folder: Path, target: Path, flags=FLAGS) -> None:
+def _build(cc: str, source: str, folder: Path, prefix: str, flags=FLAGS) -> Path:
+    """Compile ``source`` into ``folder`` as ``prefix + DIGEST.so``; return its path.
+
+    ``DIGEST`` is the hash of the object's bytes.  The compiler writes the
+    temporary source's name into the object, so a rebuilt object has a name of
+    its own: a process that still has a damaged one loaded (the dynamic loader
+    knows a library by its path) loads the new one.
+    """
     fd, src = tempfile.mkstemp(prefix="tmp-", suffix=".c", dir=folder)
     obj = src[:-2] + ".so"
     try:
         with os.fdopen(fd, "w") as fh:
             fh.write(source)
-        proc = subprocess.run(
-            [cc, *flags, src, "-o", obj, "-lm"],
-            stdin=subprocess.DEVNULL,
-            capture_output=True,
-            text=True,
-            check=False,
-        )
-        if proc.returncode != 0:
-            first = (proc.stderr.strip().splitlines() or ["no message"])[0][:120]
-            raise RuntimeError(f"the C compiler failed ({first})")
+        _run_compiler([cc, *flags, src, "-o", obj, "-lm"])
         os.chmod(obj, 0o700)
+        target = folder / f"{prefix}{_digest(Path(obj))}.so"
         os.replace(obj, target)
+        return target
     finally:
         for leftover in (src, obj):
-            try:
-                os.unlink(leftover)
-            except FileNotFoundError:
-                pass
+            _unlink(leftover)
+
+
+def _run_compiler(argv: list[str]) -> None:
+    """Run the compiler, in a process group of its own that is killed whole if it must stop.
+
+    Raises
+    ------
+    RuntimeError
+        If it fails (its first line of error), or runs past :data:`COMPILE_TIMEOUT_S`.
+    """
+    proc = subprocess.Popen(
+        argv,
+        stdin=subprocess.DEVNULL,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        process_group=0,
+    )
+    try:
+        _, stderr = proc.communicate(timeout=COMPILE_TIMEOUT_S)
+    except subprocess.TimeoutExpired:
+        _kill(proc)
+        raise RuntimeError(
+            f"the C compiler ran past {COMPILE_TIMEOUT_S:g} s and was stopped "
+            f"(visctrl.jit.COMPILE_TIMEOUT_S)"
+        ) from None
+    except BaseException:  # an interrupt: the compiler's whole group goes too
+        _kill(proc)
+        raise
+    if proc.returncode != 0:
+        first = (stderr.strip().splitlines() or ["no message"])[0][:120]
+        raise RuntimeError(f"the C compiler failed ({first})")
+
+
+def _kill(proc: subprocess.Popen) -> None:
+    """Kill ``proc``'s process group (the compiler driver and its passes) and reap it."""
+    try:
+        os.killpg(proc.pid, signal.SIGKILL)
+    except ProcessLookupError:  # already gone
+        pass
+    for pipe in (proc.stdout, proc.stderr):
+        if pipe is not None:
+            pipe.close()
+    try:
+        proc.wait(timeout=10)
+    except subprocess.TimeoutExpired:  # pragma: no cover - SIGKILL is not refused
+        pass
