@@ -1,6 +1,8 @@
 """Closed loops: the error obeys the linear PI dynamics of eq. (13) once xi is identified."""
 
+import copy
 import math
+import pickle
 
 import control as ct
 import numpy as np
@@ -139,3 +141,41 @@ def test_screen_frame_reference_is_tracked(shape):
     np.testing.assert_allclose(r.signals["xsd[0]"], x_ref, rtol=0, atol=1e-9)
     err = vc.tracking_error(r.signals)
     assert err[-1] < 0.02 * err[0]
+
+
+def _response(loop, periods=6):
+    T = np.arange(periods) * loop.dt if loop.isdtime(strict=True) else np.linspace(0, 0.02, 5)
+    return ct.input_output_response(loop, T, 0, vc.initial_state(loop)).outputs
+
+
+_SAMPLED = vc.Scenario.paper().replace(camera={"frame_rate": 100.0, "noise_px": 0.3})
+
+
+@pytest.mark.parametrize(
+    "make",
+    [
+        lambda: vc.kinematic_loop(),
+        lambda: vc.dynamic_loop(),
+        lambda: vc.kinematic_loop(_SAMPLED),
+        lambda: vc.fuse(vc.kinematic_loop()),
+    ],
+    ids=["kinematic", "dynamic", "sampled", "fused"],
+)
+def test_a_ready_loop_pickles_to_one_that_runs_the_same(make):
+    loop = make()
+    twin = pickle.loads(pickle.dumps(loop))
+    assert type(twin) is type(loop) and twin.output_labels == loop.output_labels
+    np.testing.assert_array_equal(_response(twin), _response(loop))
+
+
+def test_a_copy_of_a_loop_evaluates_its_own_blocks():
+    loop = vc.kinematic_loop()
+    ref = _response(loop)
+    twins = [copy.copy(loop), copy.deepcopy(loop), pickle.loads(pickle.dumps(loop))]
+
+    def spent(*args):
+        raise AssertionError("the original loop was evaluated")
+
+    loop._rhs = loop._out = spent  # python-control's closures would call these
+    for twin in twins:
+        np.testing.assert_array_equal(_response(twin), ref)

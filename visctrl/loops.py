@@ -384,6 +384,27 @@ class Loop(ct.InterconnectedSystem):
             check_param_names(params, self.name, tuple(self.params))
         super()._update_params(params)
 
+    # python-control evaluates an interconnect through two closures over it,
+    # made in its __init__: they do not pickle, and a deep copy would share
+    # them, evaluating the original's blocks.  A copy or an unpickled loop
+    # gets its own, as methods.
+    def __getstate__(self):
+        state = self.__dict__.copy()
+        del state["updfcn"], state["outfcn"]
+        return state
+
+    def __setstate__(self, state):
+        self.__dict__.update(state)
+        self.updfcn, self.outfcn = self._updfcn, self._outfcn
+
+    def _updfcn(self, t, x, u, params):
+        self._update_params(params)
+        return self._rhs(t, x, u)
+
+    def _outfcn(self, t, x, u, params):
+        self._update_params(params)
+        return self._out(t, x, u)
+
 
 def _loop_blocks(scenario: Scenario):
     return _sampled_blocks(scenario) if scenario.camera.sampled else _blocks(scenario)
