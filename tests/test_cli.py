@@ -324,7 +324,8 @@ def test_cache_command(tmp_path, run_cli, monkeypatch):
 
 
 def test_ctrl_c_while_compiling_stops_the_command(tmp_path, run_cli, monkeypatch):
-    # The compiler gets SIGINT with us; its death must not read as "no compiler".
+    # Ctrl-C while the compiler runs (it is stopped with its process group)
+    # must not read as "no compiler".
     import subprocess as sp
 
     monkeypatch.setenv("VISCTRL_CACHE_DIR", str(tmp_path / "jit"))  # nothing cached
@@ -333,7 +334,7 @@ def test_ctrl_c_while_compiling_stops_the_command(tmp_path, run_cli, monkeypatch
     def interrupted(*args, **kwargs):
         raise KeyboardInterrupt
 
-    monkeypatch.setattr(sp, "run", interrupted)
+    monkeypatch.setattr(sp, "Popen", interrupted)
     f = tmp_path / "s.toml"
     f.write_text(SHORT)
     proc = run_cli("simulate", f, "--out", tmp_path / "o", "--backend", "compiled")

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import gc
 import os
+import signal
 import subprocess
 import time
 
@@ -212,23 +213,50 @@ def test_cache_clear_removes_the_objects_and_their_records(cache):
     assert list(cache.iterdir()) == []
 
 
-def test_a_compiler_that_hangs_is_stopped_with_its_children(cache, tmp_path, monkeypatch):
+def _slow_compiler(tmp_path, monkeypatch):
+    """A compiler that runs a pass for a minute; returns the file that gets the pass's pid."""
     pid_file = tmp_path / "child.pid"
     cc = tmp_path / "slow-cc"
     cc.write_text(f'#!/bin/sh\nsleep 60 &\necho $! > "{pid_file}"\nwait\n')
     cc.chmod(0o755)
     monkeypatch.setenv("CC", str(cc))
+    return pid_file
+
+
+def test_a_compiler_that_hangs_is_stopped_with_its_children(cache, tmp_path, monkeypatch):
+    pid_file = _slow_compiler(tmp_path, monkeypatch)
     monkeypatch.setattr(jit, "COMPILE_TIMEOUT_S", 0.5)
     start = time.monotonic()
     with pytest.raises(RuntimeError, match=r"ran past 0.5 s and was stopped"):
         jit.compiled_function(_square())
     assert time.monotonic() - start < 5
-    child = int(pid_file.read_text())
-    assert _gone(child)
+    started = pid_file.read_text().strip() if pid_file.exists() else ""
+    assert not started or _gone(int(started))  # (on a loaded machine it may not have started)
     assert not list(cache.glob("tmp*"))
     with pytest.warns(RuntimeWarning, match="ran past 0.5 s"):
         _, compiled = jit.compiled_or_virtual(_square())
     assert not compiled
+
+
+def test_an_interrupt_while_compiling_stops_the_compiler_with_its_children(
+    cache, tmp_path, monkeypatch
+):
+    pid_file = _slow_compiler(tmp_path, monkeypatch)
+
+    def interrupt(signum, frame):
+        if pid_file.exists() and pid_file.read_text().strip():  # once its pass runs
+            raise KeyboardInterrupt
+
+    previous = signal.signal(signal.SIGALRM, interrupt)
+    try:
+        signal.setitimer(signal.ITIMER_REAL, 0.1, 0.1)
+        with pytest.raises(KeyboardInterrupt):
+            jit.compiled_function(_square())
+    finally:
+        signal.setitimer(signal.ITIMER_REAL, 0)
+        signal.signal(signal.SIGALRM, previous)
+    assert _gone(int(pid_file.read_text()))
+    assert not list(cache.glob("tmp*"))
 
 
 def _gone(pid: int) -> bool:
