@@ -79,7 +79,9 @@ _NAMES = {
     "simulate": "simulate",
     "simulate_loop": "simulate",
     "auto_method": "simulate",
-    "Result": "simulate",
+    "Result": "results",
+    "ResultFolderError": "results",
+    "load_result": "results",
     "compute_metrics": "metrics",
     # tuning
     "tune": "tune",

@@ -27,6 +27,7 @@ import numpy as np
 from . import jit
 from .block import SimulationError, buffered
 from .fusion import AlgebraicLoopError, Fusion
+from .results import Result
 from .scenario import _brief
 
 __all__ = ["CompiledLoop", "compile", "AlgebraicLoopError", "jit_available", "RK4_STABILITY"]
@@ -425,8 +426,8 @@ class CompiledLoop:
         substeps: int | None = None,
         inputs: np.ndarray | None = None,
         switch_times=None,
-    ) -> tuple[np.ndarray, dict, dict]:
-        """Simulate once; return ``(time, signals, states)`` as :func:`simulate_loop` does.
+    ) -> Result:
+        """Simulate once: a :class:`visctrl.Result` (``time, signals, states = c.run(T)``).
 
         Parameters
         ----------
@@ -501,7 +502,7 @@ class CompiledLoop:
                 {n: v[:k] for n, v in states.items()},
             )
             raise err
-        return time, signals, states
+        return Result(time, signals, states, sysname=self.name)
 
 
 def _real_array(name: str, value) -> np.ndarray:

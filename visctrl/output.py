@@ -1,4 +1,7 @@
-"""Writing a run to a folder: ``signals.csv``, ``metrics.json``, ``scenario.json``, figures."""
+"""Writing a run to a folder: ``signals.csv``, ``states.csv``, ``metrics.json``, figures, ...
+
+:func:`visctrl.load_result` reads such a folder back.
+"""
 
 from __future__ import annotations
 
@@ -13,10 +16,11 @@ from .simulate import Result
 __all__ = ["write_run", "write_signals", "summary_table"]
 
 
-def write_signals(result: Result, path: str | Path) -> None:
-    """``signals.csv``: a ``time`` column, then one column per signal name."""
-    names = list(result.signals)
-    data = np.column_stack([result.time] + [result.signals[k] for k in names])
+def write_signals(result: Result, path: str | Path, columns: dict | None = None) -> None:
+    """``signals.csv``: a ``time`` column, then one column per signal name (or of ``columns``)."""
+    columns = result.signals if columns is None else columns
+    names = list(columns)
+    data = np.column_stack([result.time] + [columns[k] for k in names])
     np.savetxt(
         path, data, delimiter=",", header=",".join(["time"] + names), comments="", fmt="%.17g"
     )
@@ -27,6 +31,7 @@ def write_run(result: Result, out: str | Path, *, figures: bool = True) -> Path:
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     write_signals(result, out / "signals.csv")
+    write_signals(result, out / "states.csv", result.states)
     (out / METRICS_FILE).write_text(json.dumps(result.metrics, indent=2) + "\n")
     (out / "scenario.json").write_text(json.dumps(result.scenario.to_dict(), indent=2) + "\n")
     if figures:

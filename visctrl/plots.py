@@ -209,6 +209,25 @@ def _legend(ax, **kw):
     )
 
 
+def peaked_axis(ax, label: str, values) -> str:
+    """A symmetric-log y axis where a few values (the first milliseconds) dwarf the rest.
+
+    A torque's start can be a hundred times what follows: beyond 20 times the
+    90th percentile of ``|values|``, the axis is linear only within
+    ``+-linthresh`` (shaded), the power of ten below that percentile.  Returns
+    ``label``, with the linear range where the axis is not linear.
+    """
+    v = np.abs(np.asarray(values, dtype=float)).ravel()
+    v = v[np.isfinite(v)]
+    typical = float(np.percentile(v, 90)) if v.size else 0.0
+    if not (typical > 0 and v.max() > 20 * typical):
+        return label
+    linthresh = 10 ** math.floor(math.log10(typical))
+    ax.set_yscale("symlog", linthresh=linthresh)
+    ax.axhspan(-linthresh, linthresh, color="0.93", zorder=0)
+    return f"{label}\nlinear within ±{linthresh:g}"
+
+
 def _positive(y, floor: float = _FLOOR) -> np.ndarray:
     """``y`` for a log axis: zeros (and values below ``floor``) drawn at ``floor``."""
     return np.maximum(np.asarray(y, dtype=float), floor)
@@ -350,21 +369,7 @@ def _dynamic_response(r: Result, name: str) -> Figure:
         ax[0].plot(t, y, label=label)
         taus.append(r.signals[f"tau[{i}]"])
         ax[1].plot(t, taus[-1], label=f"$\\tau_{i + 1}$")
-    # The torques' first milliseconds can be a hundred times what follows: a
-    # symmetric-log axis shows both (linear within +-linthresh).
-    tau = np.abs(np.concatenate(taus))
-    tau = tau[np.isfinite(tau)]
-    if tau.size and tau.max() > 0:
-        typical = float(np.percentile(tau, 90))
-        if tau.max() > 20 * typical and typical > 0:
-            linthresh = 10 ** math.floor(math.log10(typical))
-            ax[1].set_yscale("symlog", linthresh=linthresh)
-            ax[1].axhspan(-linthresh, linthresh, color="0.93", zorder=0)
-            ax[1].set_ylabel(f"torque (N m)\nlinear within ±{linthresh:g}")
-        else:
-            ax[1].set_ylabel("torque (N m)")
-    else:
-        ax[1].set_ylabel("torque (N m)")
+    ax[1].set_ylabel(peaked_axis(ax[1], "torque (N m)", np.concatenate(taus)))
     ax[2].semilogy(
         t, _positive(tracking_error(r.signals)), color="k", lw=1.2, label="$|\\Delta x_s|$"
     )

@@ -13,7 +13,6 @@ import math
 import numbers
 import os
 import time as _time
-from dataclasses import dataclass, field
 
 import control as ct
 import numpy as np
@@ -24,6 +23,7 @@ from .fuse import FusedSystem, fuse
 from .fusion import AlgebraicLoopError
 from .loops import build_loop
 from .metrics import compute_metrics
+from .results import Result
 from .sampled import REJECTED, frame_arrivals, frame_counts, show_lost_frames
 from .scenario import METHODS, Scenario, ScenarioError, as_scenario, limits
 
@@ -51,31 +51,6 @@ IMPLICIT_METHOD = "Radau"
 STIFF_RATIO = 1.0
 
 _IMPLICIT = ("Radau", "BDF", "LSODA")
-
-
-@dataclass
-class Result:
-    """Outcome of a run.
-
-    Attributes
-    ----------
-    time : ndarray
-        Output times (s).
-    signals : dict of str to ndarray
-        Every output signal by its name (``'xs[0]'``, ``'q[1]'``, ...).
-    states : dict of str to ndarray
-        Every state by its interconnect label (``'controller_int_err_0'``, ...).
-    metrics : dict
-        The figures written to ``metrics.json``.
-    scenario : Scenario
-        The scenario that was run.
-    """
-
-    time: np.ndarray
-    signals: dict[str, np.ndarray]
-    states: dict[str, np.ndarray]
-    metrics: dict = field(default_factory=dict)
-    scenario: Scenario | None = None
 
 
 def _segments(grid: np.ndarray, switches: list[float]) -> list[tuple[np.ndarray, np.ndarray]]:
@@ -279,8 +254,9 @@ def simulate_loop(
 
     Returns
     -------
-    time, signals, states
-        Output times reached, and signals and states by label.
+    Result
+        Output times reached, and signals and states by label (it unpacks as
+        ``time, signals, states``).
 
     Raises
     ------
@@ -310,7 +286,9 @@ def simulate_loop(
         if not (real and math.isfinite(value) and value > 0):
             raise ValueError(f"{key}: expected a finite number > 0, got {value!r}")
     system, method, jac = _plan(loop, time, method)
-    return _integrate(system, time, x0, method, jac, rtol, atol, progress)
+    return Result(
+        *_integrate(system, time, x0, method, jac, rtol, atol, progress), sysname=loop.name
+    )
 
 
 class _GaveUp(Exception):
@@ -545,7 +523,9 @@ def simulate(
         if t.size > 1:
             wall = _time.perf_counter() - start
             metrics = _metrics(t, signals, states, W, scenario, wall, method, setup_s)
-        failure.partial = Result(t, signals, states, metrics, scenario)
+        failure.partial = Result(
+            t, signals, states, metrics, scenario, success=False, message=str(failure)
+        )
         if failure is err:
             raise
         raise failure from err

@@ -1,0 +1,460 @@
+"""A run's outcome as python-control data, and a result folder read back.
+
+:class:`Result` is a :class:`control.TimeResponseData`: ``resp.outputs['xs[0]']``,
+``resp.to_pandas()`` and the rest of python-control's interface work on it,
+and it keeps what visctrl adds: the signals and states as mappings by name, the
+metrics and the scenario.  :func:`load_result` gives it back from the folder
+that ``visctrl simulate`` (:func:`visctrl.output.write_run`) wrote.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import warnings
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+
+import control as ct
+import numpy as np
+
+from .folders import METRICS_FILE, STATUS_FILE
+from .scenario import Scenario, ScenarioError
+from .signals import SIGNALS
+
+__all__ = [
+    "Result",
+    "ResultFolderError",
+    "load_result",
+    "SIGNALS_FILE",
+    "STATES_FILE",
+    "SCENARIO_FILE",
+]
+
+#: A run's output signals: a ``time`` column, then one column per signal name.
+SIGNALS_FILE = "signals.csv"
+#: A run's states, laid out as :data:`SIGNALS_FILE` (one column per state label).
+STATES_FILE = "states.csv"
+#: The scenario that was run, as :meth:`Scenario.to_dict` has it.
+SCENARIO_FILE = "scenario.json"
+
+#: The panels of :meth:`Result.plot` by default: the signal kinds drawn
+#: together (the second dashed, in the colours of the first), where the run has them.
+_PANELS = (("xs", "xsd"), ("xi",), ("u",), ("q",), ("tau",), ("dq",))
+
+
+class Result(ct.TimeResponseData):
+    """Outcome of a run: a :class:`control.TimeResponseData` with its metrics and scenario.
+
+    The signals are its outputs and the states its states, both by name:
+    ``resp.outputs['xs[0]']`` as in python-control, and ``resp.signals`` and
+    ``resp.states`` as mappings of name to array.  ``resp.to_pandas()`` is a
+    table of time, signals and states (it needs pandas); :meth:`plot` draws the
+    main signals.  For visctrl's own interface it unpacks as
+    ``time, signals, states = resp`` (python-control's legacy ``t, y = resp``
+    does not apply).
+
+    Parameters
+    ----------
+    time : array_like
+        Output times (s).
+    signals : mapping of str to array_like
+        Every output signal by name, a value per output time.
+    states : mapping of str to array_like, optional
+        Every state by its interconnect label.
+    metrics : dict, optional
+        The figures written to ``metrics.json``.
+    scenario : Scenario, optional
+        The scenario that was run.
+    success : bool
+        False where the run did not finish (python-control's meaning).
+    message : str, optional
+        Why it did not.
+    sysname : str, optional
+        Name of the system that ran.
+
+    Attributes
+    ----------
+    time : ndarray
+        Output times (s).
+    signals : dict of str to ndarray
+        Every output signal by its name (``'xs[0]'``, ``'q[1]'``, ...), a new
+        dict of views of ``y`` at each access.
+    states : dict of str to ndarray
+        Every state by its interconnect label (``'controller_int_err_0'``, ...),
+        views of ``x``.
+    metrics : dict
+        The figures written to ``metrics.json``.
+    scenario : Scenario or None
+        The scenario that was run.
+
+    Examples
+    --------
+    >>> import visctrl
+    >>> s = visctrl.Scenario.paper().replace(simulation={"duration": 0.05})
+    >>> resp = visctrl.simulate(s)
+    >>> resp.outputs["xs[0]"].shape, resp.signals["xs[0]"].shape
+    ((51,), (51,))
+    >>> t, signals, states = resp
+    >>> "controller_int_err_0" in states, resp.success
+    (True, True)
+    """
+
+    def __init__(
+        self,
+        time,
+        signals: Mapping[str, np.ndarray],
+        states: Mapping[str, np.ndarray] | None = None,
+        metrics: dict | None = None,
+        scenario: Scenario | None = None,
+        *,
+        success: bool = True,
+        message: str | None = None,
+        sysname: str | None = None,
+    ):
+        t = np.asarray(time, dtype=float).reshape(-1)
+        states = {} if states is None else states
+        super().__init__(
+            t,
+            _rows(signals, t.size, "signals"),
+            _rows(states, t.size, "states"),
+            issiso=False,
+            output_labels=list(signals),
+            state_labels=list(states),
+            sysname=sysname,
+            success=success,
+            message=message,
+        )
+        # python-control keeps no labels (None) for no signals; a run's are always lists.
+        self.output_labels, self.state_labels = list(signals), list(states)
+        self.metrics = {} if metrics is None else metrics
+        self.scenario = scenario
+
+    @property
+    def signals(self) -> dict[str, np.ndarray]:
+        """Every output signal by name: a new dict of views of ``y``."""
+        return dict(zip(self.output_labels, self.y, strict=True))
+
+    @property
+    def states(self) -> dict[str, np.ndarray]:
+        """Every state by label: a new dict of views of ``x``."""
+        return dict(zip(self.state_labels, self.x, strict=True))
+
+    # visctrl's own unpacking (simulate_loop's and CompiledLoop.run's tuple).
+    def __iter__(self):
+        return iter((self.time, self.signals, self.states))
+
+    def __getitem__(self, index):
+        return tuple(self)[index]
+
+    def __len__(self) -> int:
+        return 3
+
+    def __repr__(self) -> str:
+        span = f"{self.time[0]:g}..{self.time[-1]:g} s" if self.time.size else "no times"
+        done = "" if self.success else f", incomplete: {self.message}"
+        return (
+            f"<Result {self.sysname or 'run'}: {self.time.size} times, {span}, "
+            f"{self.noutputs} signals, {self.nstates} states{done}>"
+        )
+
+    def plot(self, signals=None, *, ax=None, title: str | None = None, **kwargs) -> ct.ControlPlot:
+        """Draw the run's main signals against time, a few to a panel.
+
+        By default: the screen point ``xs`` with the desired ``xsd`` (dashed,
+        same colours), the estimate ``xi``, the command ``u`` and the joint
+        angles ``q``, and for a dynamic arm the torques ``tau`` and the joint
+        velocities ``dq``, two panels a row.  python-control's own plot of
+        every output, one to a row, is ``control.time_response_plot(resp)``.
+
+        Parameters
+        ----------
+        signals : sequence, optional
+            The panels: each a signal name or a list of names drawn together.
+        ax : array of matplotlib Axes, optional
+            Axes to draw on, one per panel (another run's ``cplt.axes``, to
+            overlay it); by default the current figure if it is empty, else
+            a new one (pyplot's).
+        title : str, optional
+            The figure's title (default: the scenario in one line, or the
+            system's name).
+        **kwargs
+            Line properties for every line (``lw=1``, ...).
+
+        Returns
+        -------
+        control.ControlPlot
+            The lines (an array of lists, one per panel), axes and figure.
+
+        Raises
+        ------
+        ValueError
+            If a signal named is not one of the result's, or there is none to draw.
+
+        Examples
+        --------
+        >>> import matplotlib.pyplot as plt
+        >>> import visctrl
+        >>> resp = visctrl.simulate(visctrl.Scenario.paper().replace(simulation={"duration": 0.1}))
+        >>> cplt = resp.plot()
+        >>> cplt.lines.shape, [line.get_label() for line in cplt.lines[0, 0]][:2]
+        ((2, 2), ['xs[0]', 'xs[1]'])
+        >>> cplt = resp.plot(["xs[0]", ["u[0]", "u[1]"]])
+        >>> cplt.lines.shape
+        (2, 1)
+        >>> plt.close("all")
+        """
+        from matplotlib import pyplot as plt
+
+        from .plots import peaked_axis
+
+        panels = self._panels(signals)
+        ncols = 2 if len(panels) > 2 else 1
+        nrows = math.ceil(len(panels) / ncols)
+        with plt.rc_context(ct.config.defaults["ctrlplot.rcParams"]):
+            if ax is None:
+                fig = plt.gcf() if not plt.gcf().axes else plt.figure()
+                fig.set_layout_engine("constrained")
+                axes = fig.subplots(nrows, ncols, sharex=True, squeeze=False)
+            else:
+                axes = np.asarray(ax, dtype=object).reshape(-1)
+                if axes.size < len(panels):
+                    raise ValueError(f"ax: {len(panels)} panels to draw, {axes.size} axes given")
+                axes = axes[: nrows * ncols].reshape(nrows, ncols)
+                fig = axes.flat[0].figure
+            lines = np.empty(axes.shape, dtype=object)
+            for k, a in enumerate(axes.flat):
+                lines.flat[k] = []
+                if k >= len(panels):
+                    a.set_axis_off()  # an odd panel out: its neighbour keeps the time labels
+                    axes.flat[k - ncols].xaxis.set_tick_params(labelbottom=True)
+                    axes.flat[k - ncols].set_xlabel("t (s)")
+                    continue
+                label, curves = panels[k]
+                rows = [self.y[self.output_labels.index(name)] for name, _ in curves]
+                for row, (_, style) in zip(rows, curves, strict=True):
+                    (line,) = a.plot(self.time, row, **style)
+                    if kwargs:
+                        line.set(**kwargs)
+                    lines.flat[k].append(line)
+                a.set_ylabel(peaked_axis(a, label, rows))
+                a.grid(True, alpha=0.3)
+                a.legend(ncols=2 if len(curves) > 2 else 1, fontsize="x-small", loc="best")
+            for a in axes[-1]:
+                a.set_xlabel("t (s)")
+            fig.suptitle(self._title() if title is None else title)
+        return ct.ControlPlot(lines, axes, fig)
+
+    def _title(self) -> str:
+        if self.scenario is None:
+            return self.sysname or "visctrl run"
+        from .plots import _describe
+
+        text = _describe(self.scenario)
+        return text if self.success else f"{text} (incomplete)"
+
+    def _panels(self, signals) -> list[tuple[str, list[tuple[str, dict]]]]:
+        """``(y label, [(signal, line style), ...])`` per panel."""
+        names = self.output_labels
+        if signals is None:
+            panels = []
+            for kinds in _PANELS:
+                first = [n for n in names if _kind(n) == kinds[0]]
+                if not first:
+                    continue
+                curves = [(n, {"color": f"C{i}", "label": n}) for i, n in enumerate(first)]
+                for kind in kinds[1:]:
+                    others = [n for n in names if _kind(n) == kind]
+                    curves += [
+                        (n, {"color": f"C{i}", "ls": "--", "label": n})
+                        for i, n in enumerate(others)
+                    ]
+                panels.append((_axis_label(kinds), curves))
+            if not panels:
+                raise ValueError("signals: the result has none of xs, xi, u, q; name some")
+            return panels
+        if isinstance(signals, str) or not isinstance(signals, Sequence) or not signals:
+            raise ValueError(
+                f"signals: expected a list of panels (a name or a list of names each), "
+                f"got {signals!r}"
+            )
+        panels = []
+        for panel in signals:
+            group = [panel] if isinstance(panel, str) else list(panel)
+            for n in group:
+                if n not in names:
+                    raise ValueError(
+                        f"signals: {n!r} is not a signal of this result ({', '.join(names)})"
+                    )
+            curves = [(n, {"color": f"C{i}", "label": n}) for i, n in enumerate(group)]
+            panels.append((_axis_label(dict.fromkeys(_kind(n) for n in group)), curves))
+        return panels
+
+
+def _rows(values: Mapping[str, np.ndarray], n: int, what: str) -> np.ndarray:
+    if not values:
+        return np.zeros((0, n))
+    rows = np.array([np.asarray(v, dtype=float).reshape(-1) for v in values.values()])
+    if rows.ndim != 2 or rows.shape[1] != n:
+        raise ValueError(f"{what}: expected {n} values each (one per output time)")
+    return rows
+
+
+def _kind(name: str) -> str:
+    return name.split("[", 1)[0]
+
+
+def _axis_label(kinds) -> str:
+    """``xs, xsd (px)``: the kinds of a panel, and their unit where they share one."""
+    kinds = list(kinds)
+    units = {SIGNALS[k][1] for k in kinds if k in SIGNALS}
+    unit = f" ({units.pop()})" if len(units) == 1 and all(k in SIGNALS for k in kinds) else ""
+    return ", ".join(kinds) + unit
+
+
+class ResultFolderError(ValueError):
+    """A folder :func:`load_result` cannot read as a run's results (the message says why)."""
+
+
+def load_result(folder: str | os.PathLike) -> Result:
+    """The :class:`Result` of the run whose folder ``visctrl simulate`` wrote.
+
+    Reads ``signals.csv``, ``states.csv``, ``metrics.json`` and
+    ``scenario.json`` (``visctrl.output.write_run``); the values are those
+    of the run exactly (the tables are written to 17 significant digits).  A
+    case folder of ``visctrl reproduce`` (``out/kinematic``) is one run too.
+
+    Incomplete results (a run that failed or was interrupted, as
+    ``status.json`` or ``metrics.json`` says, or a folder missing one of the
+    files other than ``signals.csv``) are loaded as far as they go, with
+    ``success = False``, the reason in ``message`` and a ``RuntimeWarning``.
+    A folder written before states were kept has no ``states.csv``: its result
+    has no states (and is not marked incomplete for that).
+
+    Parameters
+    ----------
+    folder : str or path
+        The run's result folder.
+
+    Returns
+    -------
+    Result
+
+    Raises
+    ------
+    ResultFolderError
+        If ``folder`` is not a folder, holds no ``signals.csv`` (it is then not
+        one run's results: the message names the run folders inside, or why
+        the run wrote none), or a file in it cannot be read as a run's.
+
+    Examples
+    --------
+    >>> import tempfile, visctrl
+    >>> from visctrl.output import write_run
+    >>> resp = visctrl.simulate(visctrl.Scenario.paper().replace(simulation={"duration": 0.05}))
+    >>> out = write_run(resp, tempfile.mkdtemp(), figures=False)
+    >>> back = visctrl.load_result(out)
+    >>> bool((back.signals["xs[0]"] == resp.signals["xs[0]"]).all()), back.scenario == resp.scenario
+    (True, True)
+    """
+    path = Path(folder)
+    if not path.is_dir():
+        what = "does not exist" if not path.exists() else "is not a folder"
+        raise ResultFolderError(f"{path}: {what}; give a run's result folder")
+    status = _status(path)
+    if not (path / SIGNALS_FILE).is_file():
+        raise ResultFolderError(_not_a_run(path, status))
+    time, signals = _table(path / SIGNALS_FILE)
+    missing = []
+    states = {}
+    if (path / STATES_FILE).is_file():
+        t_states, states = _table(path / STATES_FILE)
+        if not np.array_equal(t_states, time):
+            raise ResultFolderError(
+                f"{path / STATES_FILE}: its times are not those of {SIGNALS_FILE}"
+            )
+    metrics = _json(path / METRICS_FILE, missing)
+    if not isinstance(metrics, dict):
+        raise ResultFolderError(f"{path / METRICS_FILE}: expected a JSON object of metrics")
+    data = _json(path / SCENARIO_FILE, missing)
+    try:
+        scenario = None if data is None else Scenario.from_dict(data)
+    except ScenarioError as err:
+        raise ResultFolderError(f"{path / SCENARIO_FILE}: {err}") from None
+    reasons = []
+    if status is not None and not status.get("complete", True):
+        reasons.append(str(status.get("reason") or "marked incomplete"))
+    elif "failed" in metrics:
+        reasons.append(str(metrics["failed"]))
+    if missing:
+        reasons.append(f"no {' or '.join(missing)}")
+    message = "; ".join(reasons) or None
+    if message:
+        warnings.warn(
+            f"{path}: incomplete results ({message}); loaded what is there",
+            RuntimeWarning,
+            stacklevel=2,
+        )
+    return Result(time, signals, states, metrics, scenario, success=not message, message=message)
+
+
+def _status(path: Path) -> dict | None:
+    """The folder's ``status.json`` (a case's is its parent's), or None."""
+    for where in (path, path.parent):
+        if (where / STATUS_FILE).is_file():
+            status = _json(where / STATUS_FILE, [])
+            return status if isinstance(status, dict) else None
+    return None
+
+
+def _not_a_run(path: Path, status: dict | None) -> str:
+    runs = sorted(p.name for p in path.iterdir() if (p / SIGNALS_FILE).is_file())
+    if runs:
+        return (
+            f"{path}: no {SIGNALS_FILE}; it holds several runs, load one of its folders "
+            f"({', '.join(runs)})"
+        )
+    if status is not None and not status.get("complete", True):
+        return (
+            f"{path}: no {SIGNALS_FILE}; the run kept no signals "
+            f"({status.get('reason') or 'incomplete'})"
+        )
+    return f"{path}: no {SIGNALS_FILE}, so it is not the result folder of a run"
+
+
+def _json(path: Path, missing: list):
+    """``path``'s JSON (None, and its name put in ``missing``, where there is no such file)."""
+    if not path.is_file():
+        missing.append(path.name)
+        return {} if path.name == METRICS_FILE else None
+    try:
+        return json.loads(path.read_text())
+    except (OSError, UnicodeDecodeError, ValueError) as err:
+        raise ResultFolderError(f"{path}: not readable as JSON ({err})") from None
+
+
+def _table(path: Path) -> tuple[np.ndarray, dict[str, np.ndarray]]:
+    """``(time, columns by name)`` of a table :func:`visctrl.output.write_signals` wrote."""
+    try:
+        with open(path) as fh:
+            names = fh.readline().strip().split(",")
+            if names[0] != "time" or len(set(names)) != len(names):
+                raise ResultFolderError(
+                    f"{path}: its first line must name a time column, then each column once"
+                )
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore", UserWarning)  # a table of no rows
+                data = np.loadtxt(fh, delimiter=",", ndmin=2)
+    except (OSError, UnicodeDecodeError, ValueError) as err:
+        if isinstance(err, ResultFolderError):
+            raise
+        first = str(err).splitlines()[0] if str(err) else type(err).__name__
+        raise ResultFolderError(f"{path}: not a table of numbers ({first})") from None
+    if data.size == 0:
+        data = np.zeros((0, len(names)))
+    if data.shape[1] != len(names):
+        raise ResultFolderError(
+            f"{path}: {data.shape[1]} columns of numbers under {len(names)} names"
+        )
+    return data[:, 0].copy(), {n: data[:, i].copy() for i, n in enumerate(names[1:], 1)}
