@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import gc
 import os
 import signal
 import subprocess
@@ -137,25 +136,28 @@ def test_a_failing_compiler_falls_back_to_the_virtual_machine(cache, monkeypatch
     assert not c.jit
 
 
+def _damaged(path, data: bytes) -> None:
+    # A new file in its place, as a copy cut short leaves it: changing the file
+    # in place would change the pages this process may still have mapped.
+    fresh = path.with_name("damaged-" + path.name)
+    fresh.write_bytes(data)
+    os.chmod(fresh, 0o700)
+    os.replace(fresh, path)
+
+
 def _truncate(path):
-    os.truncate(path, 1000)  # as a disk that filled, or a copy cut short, leaves it
+    _damaged(path, path.read_bytes()[:1000])
 
 
 def _flip_a_byte(path):
     data = bytearray(path.read_bytes())
     data[len(data) // 2] ^= 0xFF
-    path.write_bytes(bytes(data))
-
-
-def _forget_loaded():
-    # The process must not call the damaged object: drop every function loaded from it.
-    gc.collect()
+    _damaged(path, bytes(data))
 
 
 def test_a_truncated_object_is_compiled_again_before_a_run_loads_it(cache):
     sc = vc.Scenario.paper().replace(simulation={"duration": 0.01})
     _, first, _ = vc.compile(vc.kinematic_loop(sc)).run(sc.simulation.time)
-    _forget_loaded()
     (obj,) = cache.glob("*.so")
     _truncate(obj)
     c = vc.compile(vc.kinematic_loop(sc))
@@ -170,7 +172,6 @@ def test_a_truncated_object_is_compiled_again_before_a_run_loads_it(cache):
 @pytest.mark.parametrize("damage", [_truncate, _flip_a_byte])
 def test_a_damaged_object_is_removed_and_built_again(cache, damage):
     jit.compiled_function(_square())
-    _forget_loaded()
     (obj,) = cache.glob("*.so")
     damage(obj)
     with pytest.warns(RuntimeWarning, match=f"{obj.name}: damaged"):
