@@ -3,7 +3,9 @@
 from __future__ import annotations
 
 import os
+import signal
 import subprocess
+import time
 
 import casadi as ca
 import numpy as np
@@ -38,7 +40,7 @@ def test_compiles_into_a_private_folder_and_reuses_it(cache, monkeypatch):
     def no_compiler(*args, **kwargs):
         raise AssertionError("the compiler ran again")
 
-    monkeypatch.setattr(subprocess, "run", no_compiler)
+    monkeypatch.setattr(subprocess, "Popen", no_compiler)
     again = jit.compiled_function(_square())
     np.testing.assert_allclose(np.array(again([1.0, 2.0])).ravel(), [1.0, 4.0])
     assert jit.clear_cache() == 1 and not list(cache.iterdir())
@@ -121,7 +123,7 @@ def test_an_interrupt_while_compiling_is_not_swallowed(cache, monkeypatch):
     def interrupted(*args, **kwargs):
         raise KeyboardInterrupt
 
-    monkeypatch.setattr(subprocess, "run", interrupted)
+    monkeypatch.setattr(subprocess, "Popen", interrupted)
     with pytest.raises(KeyboardInterrupt):
         vc.compile(vc.kinematic_loop()).prepare()
 
@@ -132,3 +134,140 @@ def test_a_failing_compiler_falls_back_to_the_virtual_machine(cache, monkeypatch
     with pytest.warns(RuntimeWarning, match="JIT compilation failed"):
         c.prepare()
     assert not c.jit
+
+
+def _damaged(path, data: bytes) -> None:
+    # A new file in its place, as a copy cut short leaves it: changing the file
+    # in place would change the pages this process may still have mapped.
+    fresh = path.with_name("damaged-" + path.name)
+    fresh.write_bytes(data)
+    os.chmod(fresh, 0o700)
+    os.replace(fresh, path)
+
+
+def _truncate(path):
+    _damaged(path, path.read_bytes()[:1000])
+
+
+def _flip_a_byte(path):
+    data = bytearray(path.read_bytes())
+    data[len(data) // 2] ^= 0xFF
+    _damaged(path, bytes(data))
+
+
+def test_a_truncated_object_is_compiled_again_before_a_run_loads_it(cache):
+    sc = vc.Scenario.paper().replace(simulation={"duration": 0.01})
+    _, first, _ = vc.compile(vc.kinematic_loop(sc)).run(sc.simulation.time)
+    (obj,) = cache.glob("*.so")
+    _truncate(obj)
+    c = vc.compile(vc.kinematic_loop(sc))
+    with pytest.warns(RuntimeWarning, match="damaged"):
+        _, again, _ = c.run(sc.simulation.time)
+    assert c.jit
+    np.testing.assert_array_equal(again["xs[0]"], first["xs[0]"])
+    (rebuilt,) = cache.glob("*.so")
+    assert rebuilt != obj and rebuilt.stat().st_size > 1000
+
+
+@pytest.mark.parametrize("damage", [_truncate, _flip_a_byte])
+def test_a_damaged_object_is_removed_and_built_again(cache, damage):
+    jit.compiled_function(_square())
+    (obj,) = cache.glob("*.so")
+    damage(obj)
+    with pytest.warns(RuntimeWarning, match=f"{obj.name}: damaged"):
+        fn = jit.compiled_function(_square())
+    np.testing.assert_allclose(np.array(fn([3.0, 0.5])).ravel(), [9.0, 0.25])
+    (rebuilt,) = cache.glob("*.so")
+    assert rebuilt != obj
+    # The name records the hash of the bytes it was built with.
+    assert jit._digest(rebuilt) == rebuilt.name[: -len(".so")].rsplit("-", 1)[1]
+
+
+def test_an_object_without_its_hash_is_built_again(cache, monkeypatch):
+    jit.compiled_function(_square())
+    (obj,) = cache.glob("*.so")
+    unrecorded = obj.with_name(obj.name.rsplit("-", 1)[0] + ".so")  # no hash in its name
+    os.replace(obj, unrecorded)
+    fn = jit.compiled_function(_square())
+    np.testing.assert_allclose(np.array(fn([2.0, 1.0])).ravel(), [4.0, 1.0])
+    (rebuilt,) = cache.glob("*.so")
+    assert rebuilt.name.startswith(unrecorded.stem + "-") and not unrecorded.exists()
+
+
+def test_a_link_or_a_fifo_in_place_of_an_object_is_refused(cache, tmp_path):
+    jit.compiled_function(_square())
+    (obj,) = cache.glob("*.so")
+    real = tmp_path / "elsewhere.so"
+    os.replace(obj, real)
+    obj.symlink_to(real)
+    with pytest.raises(jit.CacheError, match="not a regular file of yours"):
+        jit.compiled_function(_square())
+    obj.unlink()
+    os.mkfifo(obj, 0o600)  # a FIFO would hold an open for reading until written to
+    with pytest.raises(jit.CacheError, match="not a regular file of yours"):
+        jit.compiled_function(_square())
+
+
+def test_cache_clear_removes_the_objects_and_their_records(cache):
+    jit.compiled_function(_square())
+    assert jit.clear_cache() == 1
+    assert list(cache.iterdir()) == []
+
+
+def _slow_compiler(tmp_path, monkeypatch):
+    """A compiler that runs a pass for a minute; returns the file that gets the pass's pid."""
+    pid_file = tmp_path / "child.pid"
+    cc = tmp_path / "slow-cc"
+    cc.write_text(f'#!/bin/sh\nsleep 60 &\necho $! > "{pid_file}"\nwait\n')
+    cc.chmod(0o755)
+    monkeypatch.setenv("CC", str(cc))
+    return pid_file
+
+
+def test_a_compiler_that_hangs_is_stopped_with_its_children(cache, tmp_path, monkeypatch):
+    pid_file = _slow_compiler(tmp_path, monkeypatch)
+    monkeypatch.setattr(jit, "COMPILE_TIMEOUT_S", 0.5)
+    start = time.monotonic()
+    with pytest.raises(RuntimeError, match=r"ran past 0.5 s and was stopped"):
+        jit.compiled_function(_square())
+    assert time.monotonic() - start < 5
+    started = pid_file.read_text().strip() if pid_file.exists() else ""
+    assert not started or _gone(int(started))  # (on a loaded machine it may not have started)
+    assert not list(cache.glob("tmp*"))
+    with pytest.warns(RuntimeWarning, match="ran past 0.5 s"):
+        _, compiled = jit.compiled_or_virtual(_square())
+    assert not compiled
+
+
+def test_an_interrupt_while_compiling_stops_the_compiler_with_its_children(
+    cache, tmp_path, monkeypatch
+):
+    pid_file = _slow_compiler(tmp_path, monkeypatch)
+
+    def interrupt(signum, frame):
+        if pid_file.exists() and pid_file.read_text().strip():  # once its pass runs
+            raise KeyboardInterrupt
+
+    previous = signal.signal(signal.SIGALRM, interrupt)
+    try:
+        signal.setitimer(signal.ITIMER_REAL, 0.1, 0.1)
+        with pytest.raises(KeyboardInterrupt):
+            jit.compiled_function(_square())
+    finally:
+        signal.setitimer(signal.ITIMER_REAL, 0)
+        signal.signal(signal.SIGALRM, previous)
+    assert _gone(int(pid_file.read_text()))
+    assert not list(cache.glob("tmp*"))
+
+
+def _gone(pid: int) -> bool:
+    """Whether ``pid`` has exited (a zombie no parent reaps has exited too)."""
+    for _ in range(50):
+        try:
+            with open(f"/proc/{pid}/stat") as fh:
+                if fh.read().rsplit(")", 1)[1].split()[0] == "Z":
+                    return True
+        except FileNotFoundError:
+            return True
+        time.sleep(0.02)
+    return False
