@@ -268,7 +268,7 @@ def test_overwrite_replaces_the_whole_folder(tmp_path, run_cli):
     f.write_text(SHORT)
     out = tmp_path / "o"
     with ResultFolder(out) as work:  # an earlier result folder, with a figure
-        (work / "tracking_errors.png").write_text("stale")
+        work.write_text("tracking_errors.png", "stale")
     assert run_cli("simulate", f, "--out", out, "--no-figures", "--overwrite").returncode == 0
     assert not (out / "tracking_errors.png").exists()
     assert json.loads((out / "status.json").read_text())["complete"] is True
@@ -294,7 +294,7 @@ def test_interrupt_and_internal_errors_are_told_as_such(tmp_path, run_cli, monke
     proc = run_cli("simulate", f, "--out", tmp_path / "a")
     assert proc.returncode == 130 and "interrupted" in proc.stderr
     status = json.loads((tmp_path / "a" / "status.json").read_text())
-    assert status == {"complete": False, "reason": "interrupted"}
+    assert (status["complete"], status["reason"]) == (False, "interrupted")
 
     def bug(*args, **kwargs):
         raise TypeError("unexpected")

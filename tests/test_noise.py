@@ -261,7 +261,7 @@ def test_cli_interrupt_keeps_what_it_had(tmp_path, scenario_file, interrupt_seco
     argv = ["noise", scenario_file, "--runs", "6", "--horizons", "0.01", "--out", out]
     assert main([str(a) for a in [*argv, "--estimators", "paper"]]) == 130
     status = json.loads((out / "status.json").read_text())
-    assert status == {"complete": False, "reason": "interrupted"}
+    assert (status["complete"], status["reason"]) == (False, "interrupted")
     assert len((out / "noise.csv").read_text().splitlines()) == 2
     assert (out / "noise.png").exists()
 

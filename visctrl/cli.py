@@ -4,7 +4,8 @@
 Arguments are parsed before the simulation stack (python-control, SciPy,
 matplotlib) is imported, so ``--help``, ``--version`` and usage errors answer
 at once.  Exit codes: 0 all good, 1 a handled error (a bad scenario, a run
-that failed, an unusable output folder), 2 usage, 3 some runs of a sweep or a
+that failed, an unusable output folder, or results that went beside
+``--out`` because a folder appeared there during the run), 2 usage, 3 some runs of a sweep or a
 comparison failed, 4 an internal error (a bug: please report it), 130
 interrupted (Ctrl-C), 143 terminated (``SIGTERM``, as ``timeout`` and job
 schedulers send it; what was done is kept as on Ctrl-C).  No traceback is
@@ -341,11 +342,19 @@ def _join_ranges(argv: list[str]) -> list[str]:
 
 
 # ------------------------------------------------------------------------- commands
+def _result_folder(args):
+    """The command's result folder, kept on ``args`` for :func:`_dispatch`'s exit status."""
+    from .folders import ResultFolder
+
+    args.folder = ResultFolder(args.out, overwrite=args.overwrite)
+    return args.folder
+
+
 def _describe(m: dict) -> str:
     return f"xi rel. error {m['xi_rel_err_final']:.1e}, final error {m['err_final']:.2e} px"
 
 
-def _run_one(scenario: Scenario, out: Path, figures: bool) -> dict:
+def _run_one(scenario: Scenario, out, figures: bool) -> dict:
     """Simulate ``scenario`` into ``out``; a failed run keeps what it computed there."""
     from .block import SimulationError
     from .output import write_run
@@ -371,7 +380,6 @@ def _timing(m: dict, start: float) -> str:
 
 
 def _reproduce(args, start: float) -> int:
-    from .folders import ResultFolder
     from .output import summary_table
 
     scenarios = {}
@@ -383,28 +391,27 @@ def _reproduce(args, start: float) -> int:
             scenario = scenario.replace(simulation={"duration": args.duration})
         scenarios[case] = scenario
     rows = {}
-    with ResultFolder(args.out, overwrite=args.overwrite) as work:
+    with _result_folder(args) as work:
         for case, scenario in scenarios.items():
-            rows[case] = m = _run_one(scenario, work / case, not args.no_figures)
+            rows[case] = m = _run_one(scenario, work.sub(case), not args.no_figures)
             # Written after each case, so a later failure keeps what was done.
             text = "# Paper §5 reproduced\n\n"
             if len(rows) < len(scenarios):
                 text += f"**Incomplete: {len(rows)} of {len(scenarios)} cases finished**\n\n"
             text += summary_table(rows)
-            (work / "summary.md").write_text(text)
+            work.write_text("summary.md", text)
             print(f"{case}: {_describe(m)}, {_timing(m, start)} -> {args.out / case}")
     return EXIT_OK
 
 
 def _simulate(args, start: float) -> int:
-    from .folders import ResultFolder
-
     scenario = load_scenario(args.scenario)
     if args.backend is not None:
         scenario = scenario.replace(simulation={"backend": args.backend})
-    with ResultFolder(args.out, overwrite=args.overwrite) as work:
+    folder = _result_folder(args)
+    with folder as work:
         m = _run_one(scenario, work, not args.no_figures)
-    print(f"{_describe(m)}, {_timing(m, start)} -> {args.out}")
+    print(f"{_describe(m)}, {_timing(m, start)} -> {folder.written}")
     return EXIT_OK
 
 
@@ -412,7 +419,6 @@ def _sweep(args, start: float) -> int:
     import math
 
     from . import sweep
-    from .folders import ResultFolder
     from .sweep import connect, parse_laws, parse_range, random_cases, run_sweep, theta_cases
 
     _only_with(args, "--random", "--seed", "--scale-range", "--depth-range")
@@ -463,7 +469,8 @@ def _sweep(args, start: float) -> int:
     if args.scheduler is not None:
         client = connect(args.scheduler, timeout=timeouts["--connect-timeout"])
     try:
-        with ResultFolder(args.out, overwrite=args.overwrite) as work:
+        folder = _result_folder(args)
+        with folder as work:
             summary = run_sweep(
                 base,
                 cases,
@@ -485,7 +492,8 @@ def _sweep(args, start: float) -> int:
         f"{summary['runs']} runs: {summary['converged']} converged "
         f"(final error <= {summary['tol_px']:g} px), {summary['unconverged']} did not"
         f"{_largest_final(summary)}, {summary['failed']} failed; "
-        f"wall {time.perf_counter() - start:.1f} s (runs {summary['wall_s']:.2f} s) -> {args.out}"
+        f"wall {time.perf_counter() - start:.1f} s (runs {summary['wall_s']:.2f} s) "
+        f"-> {folder.written}"
     )
     return EXIT_PARTIAL if summary["failed"] else EXIT_OK
 
@@ -505,10 +513,10 @@ def _largest_final(summary: dict) -> str:
 
 def _compare(args, start: float) -> int:
     from .compare import run_compare
-    from .folders import ResultFolder
 
     scenario = load_scenario(args.scenario)
-    with ResultFolder(args.out, overwrite=args.overwrite) as work:
+    folder = _result_folder(args)
+    with folder as work:
         rows = run_compare(
             scenario,
             work,
@@ -519,7 +527,7 @@ def _compare(args, start: float) -> int:
     failed = sum(bool(r["failed"]) for r in rows)
     print(
         f"{len(rows)} combinations ({failed} failed), wall {time.perf_counter() - start:.1f} s "
-        f"-> {args.out / 'comparison.md'}"
+        f"-> {folder.written / 'comparison.md'}"
     )
     return EXIT_PARTIAL if failed else EXIT_OK
 
@@ -537,7 +545,6 @@ def _csv_list(text: str, option: str, convert=str) -> list:
 def _noise(args, start: float) -> int:
     import math
 
-    from .folders import ResultFolder
     from .noise import check_options, noise_study
 
     scenario = load_scenario(args.scenario)
@@ -558,7 +565,8 @@ def _noise(args, start: float) -> int:
     }
     options = {k: v for k, v in given.items() if v is not None}
     check_options(scenario, **options, flag="--")  # before the folder is touched
-    with ResultFolder(args.out, overwrite=args.overwrite) as work:
+    folder = _result_folder(args)
+    with folder as work:
         try:
             study = noise_study(scenario, **options, progress=sys.stderr.isatty())
         except KeyboardInterrupt as err:  # keep the runs that were done
@@ -573,12 +581,12 @@ def _noise(args, start: float) -> int:
             f"{h:g} s: best {row['estimator']}, {row['rms_rel_err']:.3g} "
             f"(bound {row['crlb_rel_err']:.3g}, ratio {row['ratio']:.3f})"
         )
-    print(f"{study.runs} runs, wall {time.perf_counter() - start:.1f} s -> {args.out}")
+    print(f"{study.runs} runs, wall {time.perf_counter() - start:.1f} s -> {folder.written}")
     return EXIT_OK
 
 
-def _write_noise(study, out: Path, figures: bool) -> None:
-    study.to_csv(out / "noise.csv")
+def _write_noise(study, out, figures: bool) -> None:
+    study.to_csv(out)
     if figures:
         from .plots import plot_noise
 
@@ -586,7 +594,6 @@ def _write_noise(study, out: Path, figures: bool) -> None:
 
 
 def _tune(args, start: float) -> int:
-    from .folders import ResultFolder
     from .sweep import parse_range
     from .tune import (
         PEAK_KEYS,
@@ -654,7 +661,8 @@ def _tune(args, start: float) -> int:
             flush=True,
         )
 
-    with ResultFolder(args.out, overwrite=args.overwrite) as work:
+    folder = _result_folder(args)
+    with folder as work:
         result = write_tune(problem, options, work, figures=not args.no_figures, progress=report)
     after = result.after
     worst = max(c.get("err_final", float("inf")) for c in after["per_camera"])
@@ -687,9 +695,9 @@ def _tune(args, start: float) -> int:
     figures.append(f"worst final error {worst:.3g} px")
     print(
         f"{result.status} after {result.iterations} iterations: {', '.join(figures)}; "
-        f"wall {time.perf_counter() - start:.1f} s -> {args.out}"
+        f"wall {time.perf_counter() - start:.1f} s -> {folder.written}"
     )
-    best = f"the best point found is in {args.out / 'tune.json'}"
+    best = f"the best point found is in {folder.written / 'tune.json'}"
     if not result.feasible:
         if (result.baselines.get("grid") or {}).get("feasible"):
             best += "; the grid baseline's best point meets them on the tuning grid: "
@@ -871,7 +879,13 @@ def _dispatch(args, start: float) -> int:
         # A run that overflows is reported by its SimulationError; NumPy's own
         # floating-point warnings on the way there would only add noise.
         with np.errstate(all="ignore"):
-            return _COMMANDS[args.command](args, start)
+            code = _COMMANDS[args.command](args, start)
+        folder = getattr(args, "folder", None)
+        if code == EXIT_OK and folder is not None and folder.written != folder.path:
+            # A folder appeared at --out during the run: the results went
+            # beside it (a warning said where), which is no clean success.
+            return EXIT_ERROR
+        return code
     except (ScenarioError, SimulationError, OutputError, CacheError, OSError) as err:
         print(f"visctrl: error: {_printable(str(err))}", file=sys.stderr)
         return EXIT_ERROR

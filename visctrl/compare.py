@@ -13,6 +13,7 @@ import numpy as np
 from .block import SimulationError
 from .metrics import tracking_error, xi_error
 from .registry import estimators, laws
+from .safedir import Folder, as_folder
 from .scenario import WINDOWED_FORMS, Scenario, ScenarioError
 from .simulate import Result, simulate
 
@@ -162,7 +163,7 @@ def markdown(rows: Sequence[dict], scenario: Scenario, total: int | None = None)
 
 def run_compare(
     scenario: Scenario,
-    out: str | Path,
+    out: str | Path | Folder,
     *,
     backend: str | None = None,
     figures: bool = True,
@@ -187,8 +188,7 @@ def run_compare(
     list of dict
         The rows of ``comparison.csv``.
     """
-    out = Path(out)
-    out.mkdir(parents=True, exist_ok=True)
+    out = as_folder(out)
     combos = combinations(scenario)
     iterator = combos
     bar = progress and sys.stderr.isatty()
@@ -214,9 +214,9 @@ def run_compare(
     return rows
 
 
-def _write_tables(out: Path, rows: list[dict], scenario: Scenario, total: int) -> None:
-    with (out / "comparison.csv").open("w", newline="") as fh:
+def _write_tables(out: Folder, rows: list[dict], scenario: Scenario, total: int) -> None:
+    with out.open("comparison.csv", newline="") as fh:
         writer = csv.DictWriter(fh, fieldnames=list(COLUMNS))
         writer.writeheader()
         writer.writerows(rows)
-    (out / "comparison.md").write_text(markdown(rows, scenario, total))
+    out.write_text("comparison.md", markdown(rows, scenario, total))

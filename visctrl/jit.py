@@ -29,6 +29,8 @@ from pathlib import Path
 
 import casadi as ca
 
+from .safedir import unsafe_ancestor
+
 __all__ = [
     "CacheError",
     "cache_dir",
@@ -104,21 +106,14 @@ def cache_dir(create: bool = True) -> Path:
 
 def _check_ancestors(path: Path) -> None:
     # Whoever can rename entries in a parent folder can swap the cache folder
-    # for one of theirs: every parent must belong to root or to the user and
-    # be writable by no one else, unless it is sticky (as /tmp is).
-    for parent in Path(os.path.abspath(path)).parents:
-        st = os.stat(parent)
-        if st.st_uid not in (0, os.getuid()):
-            raise CacheError(
-                f"JIT cache {path}: its parent {parent} belongs to uid {st.st_uid}; refusing "
-                f"it (set VISCTRL_CACHE_DIR to a folder of yours)"
-            )
-        open_to_others = st.st_mode & (stat.S_IWGRP | stat.S_IWOTH)
-        if open_to_others and not st.st_mode & stat.S_ISVTX:
-            raise CacheError(
-                f"JIT cache {path}: its parent {parent} is writable by others and not sticky "
-                f"(mode {stat.S_IMODE(st.st_mode):o}); refusing it"
-            )
+    # for one of theirs (the rule result folders follow too).
+    found = unsafe_ancestor(path)
+    if found is not None:
+        parent, why = found
+        raise CacheError(
+            f"JIT cache {path}: its parent {parent} {why}; refusing it "
+            f"(set VISCTRL_CACHE_DIR to a folder of yours)"
+        )
 
 
 def _check_private(path: Path) -> None:

@@ -34,6 +34,7 @@ from pathlib import Path
 import casadi as ca
 import numpy as np
 
+from .safedir import Folder, file_in
 from .scenario import WINDOWED_FORMS, Scenario, ScenarioError, as_scenario
 
 __all__ = [
@@ -205,10 +206,14 @@ class NoiseStudy:
         rows = [r for r in self.rows if r["horizon_s"] == horizon]
         return min(rows, key=lambda r: r["ratio"] if math.isfinite(r["ratio"]) else math.inf)
 
-    def to_csv(self, path: str | os.PathLike) -> Path:
-        """Write the table (``noise.csv``): one row per estimator and horizon, ``noise.COLUMNS``."""
-        path = Path(path)
-        with path.open("w", newline="") as fh:
+    def to_csv(self, path: str | os.PathLike | Folder) -> Path:
+        """Write the table: one row per estimator and horizon, ``noise.COLUMNS``; return its path.
+
+        ``path`` is the file, or a ``visctrl.safedir.Folder`` to write
+        ``noise.csv`` in.
+        """
+        folder, name = file_in(path, "noise.csv")
+        with folder.open(name, newline="") as fh:
             writer = csv.DictWriter(fh, fieldnames=list(COLUMNS))
             writer.writeheader()
             for row in self.rows:

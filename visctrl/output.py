@@ -3,37 +3,48 @@
 from __future__ import annotations
 
 import json
+import os
 from pathlib import Path
 
 import numpy as np
 
 from .folders import METRICS_FILE
+from .safedir import Folder, as_folder, file_in
 from .simulate import Result
 
 __all__ = ["write_run", "write_signals", "summary_table"]
 
 
-def write_signals(result: Result, path: str | Path) -> None:
-    """``signals.csv``: a ``time`` column, then one column per signal name."""
+def write_signals(result: Result, path: str | os.PathLike | Folder) -> Path:
+    """``signals.csv``: a ``time`` column, then one column per signal name.
+
+    ``path`` is the file, or a ``visctrl.safedir.Folder`` to write
+    ``signals.csv`` in; returns the file's path.
+    """
+    folder, name = file_in(path, "signals.csv")
     names = list(result.signals)
     data = np.column_stack([result.time] + [result.signals[k] for k in names])
-    np.savetxt(
-        path, data, delimiter=",", header=",".join(["time"] + names), comments="", fmt="%.17g"
-    )
+    with folder.open(name) as fh:
+        np.savetxt(
+            fh, data, delimiter=",", header=",".join(["time"] + names), comments="", fmt="%.17g"
+        )
+    return folder.path / name
 
 
-def write_run(result: Result, out: str | Path, *, figures: bool = True) -> Path:
-    """Write a run's outputs to the folder ``out`` (created if needed)."""
-    out = Path(out)
-    out.mkdir(parents=True, exist_ok=True)
-    write_signals(result, out / "signals.csv")
-    (out / METRICS_FILE).write_text(json.dumps(result.metrics, indent=2) + "\n")
-    (out / "scenario.json").write_text(json.dumps(result.scenario.to_dict(), indent=2) + "\n")
+def write_run(result: Result, out: str | os.PathLike | Folder, *, figures: bool = True) -> Path:
+    """Write a run's outputs to the folder ``out`` (created if needed); return its path.
+
+    ``out`` is a path, or a ``visctrl.safedir.Folder`` (a result folder's).
+    """
+    out = as_folder(out)
+    write_signals(result, out)
+    out.write_text(METRICS_FILE, json.dumps(result.metrics, indent=2) + "\n")
+    out.write_text("scenario.json", json.dumps(result.scenario.to_dict(), indent=2) + "\n")
     if figures:
         from .plots import plot_run
 
         plot_run(result, out)
-    return out
+    return out.path
 
 
 def _cell(value, spec: str) -> str:

@@ -22,6 +22,7 @@ from matplotlib.ticker import MaxNLocator
 
 from .kinematics import KinematicsFunctions
 from .metrics import tracking_error, xi_error
+from .safedir import Folder, as_folder
 from .scenario import Scenario
 from .simulate import Result
 
@@ -126,11 +127,14 @@ def _figure(width: float, height: float) -> Figure:
     return Figure(figsize=(width, height), layout="constrained")
 
 
-def _save(figures: Mapping[str, Figure], out: Path) -> list[Path]:
+def _save(figures: Mapping[str, Figure], out) -> list[Path]:
+    # Into files the result folder opened: never through a link (visctrl.safedir).
+    folder = as_folder(out)
     paths = []
     for name, fig in figures.items():
-        fig.savefig(out / name, dpi=_DPI)
-        paths.append(out / name)
+        with folder.open(name, "wb") as fh:
+            fig.savefig(fh, format=Path(name).suffix[1:], dpi=_DPI)
+        paths.append(folder.path / name)
     return paths
 
 
@@ -515,10 +519,8 @@ def run_figures(result: Result) -> dict[str, Figure]:
     return {name: make(result, name) for name, make in makers.items()}
 
 
-def plot_run(result: Result, out: str | Path) -> list[Path]:
+def plot_run(result: Result, out: str | Path | Folder) -> list[Path]:
     """Write the figures of :func:`run_figures` to the folder ``out``; return their paths."""
-    out = Path(out)
-    out.mkdir(parents=True, exist_ok=True)
     return _save(run_figures(result), out)
 
 
@@ -696,14 +698,12 @@ def sweep_figures(data, *, tol: float | None = None, joined: bool = True) -> dic
 
 
 def plot_sweep(
-    data, out: str | Path, *, tol: float | None = None, joined: bool = True
+    data, out: str | Path | Folder, *, tol: float | None = None, joined: bool = True
 ) -> list[Path]:
     """Write the figures of :func:`sweep_figures` to the folder ``out``; return their paths.
 
     ``data``, ``tol``, ``joined``: as :func:`sweep_figures` takes them.
     """
-    out = Path(out)
-    out.mkdir(parents=True, exist_ok=True)
     return _save(sweep_figures(data, tol=tol, joined=joined), out)
 
 
@@ -829,9 +829,8 @@ def comparison_figures(runs) -> dict[str, Figure]:
     return figs
 
 
-def plot_comparison(runs, out: str | Path) -> list[Path]:
+def plot_comparison(runs, out: str | Path | Folder) -> list[Path]:
     """Write the figures of :func:`comparison_figures` to the folder ``out``; return their paths."""
-    out = Path(out)
     return _save(comparison_figures(runs), out)
 
 
@@ -882,10 +881,8 @@ def noise_figures(study) -> dict[str, Figure]:
     return {"noise.png": fig}
 
 
-def plot_noise(study, out: str | Path) -> list[Path]:
+def plot_noise(study, out: str | Path | Folder) -> list[Path]:
     """Write the figure of :func:`noise_figures` to the folder ``out``; return its path."""
-    out = Path(out)
-    out.mkdir(parents=True, exist_ok=True)
     return _save(noise_figures(study), out)
 
 
@@ -1037,6 +1034,6 @@ def _binding_camera(after: list, limits: dict) -> tuple[int, bool] | tuple[None,
     return max(ran, key=lambda k: (nearness(after[k]), -k)), True
 
 
-def plot_tune(result, out: str | Path) -> list[Path]:
+def plot_tune(result, out: str | Path | Folder) -> list[Path]:
     """Write :func:`tune_figures` into the folder ``out``."""
-    return _save(tune_figures(result), Path(out))
+    return _save(tune_figures(result), out)

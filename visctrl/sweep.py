@@ -25,6 +25,7 @@ import numpy as np
 from .folders import interrupt_reason, interrupts_held
 from .kinematics import SINGULARITY_TOL, kinematics_functions, reach_annulus
 from .registry import law_names
+from .safedir import Folder, as_folder
 from .scenario import REACH_MARGIN, Scenario, ScenarioError
 
 __all__ = [
@@ -597,7 +598,7 @@ def run_sweep(
     base: Scenario,
     overrides: Iterable[Mapping],
     varied: Sequence[str],
-    out: str | Path,
+    out: str | Path | Folder,
     *,
     tol: float = 1e-3,
     chunk: int = 64,
@@ -638,8 +639,8 @@ def run_sweep(
         With several laws it is read once per law.
     varied : sequence of str
         Names of the varied parameters (columns of ``runs.csv``).
-    out : path
-        Output folder.
+    out : path or visctrl.safedir.Folder
+        Output folder (made if missing).
     tol : float
         A run has converged when its final error is at most ``tol`` px.
     chunk : int
@@ -702,14 +703,13 @@ def run_sweep(
     if isinstance(scheduler, str):
         client = connect(scheduler, timeout=connect_timeout)
     try:
-        out = Path(out)
-        out.mkdir(parents=True, exist_ok=True)
+        out = as_folder(out)
         fields = ["index", *varied, *ROW_FIELDS]
         if base.camera.sampled:
             fields += FRAME_FIELDS
         start = _time.perf_counter()
         bar = _Progress(n * len(laws), progress)
-        with (out / "runs.csv").open("w", newline="") as fh:
+        with out.open("runs.csv", newline="") as fh:
             tally = _Tally(fh, fields, laws, n, list(varied), tol)
             try:
                 chunks = _chunks(base, laws, overrides, chunk)
@@ -736,10 +736,10 @@ def run_sweep(
     return summary
 
 
-def _write_summary(out: Path, tally: _Tally, start, describe, complete, reason) -> dict:
+def _write_summary(out: Folder, tally: _Tally, start, describe, complete, reason) -> dict:
     summary = tally.summary(wall_s=_time.perf_counter() - start, complete=complete, reason=reason)
     summary.update(describe or {})
-    (out / "summary.json").write_text(json.dumps(_json_safe(summary), indent=2) + "\n")
+    out.write_text("summary.json", json.dumps(_json_safe(summary), indent=2) + "\n")
     return summary
 
 

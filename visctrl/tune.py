@@ -2117,10 +2117,9 @@ def write_tune(
     interrupt writes the best point found so far (status ``Interrupted``,
     no figures) and goes up.
     """
-    from pathlib import Path
+    from .safedir import as_folder
 
-    out = Path(out)
-    out.mkdir(parents=True, exist_ok=True)
+    out = as_folder(out)
     try:
         result = GainTuner(problem, options).solve(progress)
     except KeyboardInterrupt as err:  # keep the best point found so far
@@ -2137,11 +2136,12 @@ def _write_result(result: TuneResult, problem: TuneProblem, out, *, figures: boo
 
     # The numbers first: what a later file fails on does not take them along.
     data = result.to_dict()
-    (out / "tune.json").write_text(json.dumps(data, indent=2, default=_json) + "\n")
-    (out / "tuned.toml").write_text(
-        scenario_toml(result.scenario, f"Tuned by visctrl tune ({result.status}); see tune.md.")
+    out.write_text("tune.json", json.dumps(data, indent=2, default=_json) + "\n")
+    out.write_text(
+        "tuned.toml",
+        scenario_toml(result.scenario, f"Tuned by visctrl tune ({result.status}); see tune.md."),
     )
-    (out / "tune.md").write_text(tune_report(result, problem))
+    out.write_text("tune.md", tune_report(result, problem))
     if figures:
         from .plots import plot_tune
 
