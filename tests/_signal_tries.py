@@ -80,6 +80,7 @@ def _arguments(command: str, folder: Path, out: Path) -> list[str]:
 def kept(command: str, out: Path) -> dict:
     """What a stopped command left in its result folder."""
     status = json.loads((out / "status.json").read_text())
+    status = {k: status[k] for k in ("complete", "reason")}  # beside the manifest
     got = {"status": status, "files": sorted(p.name for p in out.iterdir())}
     if command == "noise" and (out / "noise.csv").exists():
         with open(out / "noise.csv") as fh:

@@ -188,7 +188,8 @@ def test_each_signal_has_its_exit_status_and_reason(
     finally:
         signal.signal(signum, previous)
     assert capsys.readouterr().err.strip().splitlines()[-1] == f"visctrl: {line}"
-    assert json.loads((out / "status.json").read_text()) == {"complete": False, "reason": line}
+    status = json.loads((out / "status.json").read_text())
+    assert (status["complete"], status["reason"]) == (False, line)
 
 
 def _tries(commands: str, tries: int, seed: int) -> list[dict]:
@@ -271,10 +272,8 @@ def test_a_closed_terminal_stops_a_sweep_and_keeps_its_rows(tmp_path):
         pytest.fail("the sweep went on after its terminal closed")
     assert time.monotonic() - closed < 5
     assert os.waitstatus_to_exitcode(status) == 129
-    assert json.loads((out / "status.json").read_text()) == {
-        "complete": False,
-        "reason": "hung up",
-    }
+    status = json.loads((out / "status.json").read_text())
+    assert (status["complete"], status["reason"]) == (False, "hung up")
     rows = (out / "runs.csv").read_text().splitlines()[1:]
     summary = json.loads((out / "summary.json").read_text())
     assert len(rows) == summary["runs"] > 0 and summary["complete"] is False
