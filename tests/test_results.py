@@ -291,3 +291,33 @@ def test_a_damaged_file_is_named(kinematic, tmp_path, name, text, match):
 def test_load_result_is_public():
     assert vc.load_result is load_result and vc.Result is Result
     assert {"load_result", "Result", "ResultFolderError"} <= set(vc.__all__)
+
+
+def test_python_controls_own_run_of_a_ready_loop_becomes_a_result(kinematic):
+    # The same loop through control.input_output_response: the same signals,
+    # and the same readable figure, from its response.
+    sc = kinematic.scenario
+    loop = vc.kinematic_loop(sc)
+    resp = ct.input_output_response(
+        loop,
+        kinematic.time,
+        0,
+        vc.initial_state(loop),
+        solve_ivp_method="DOP853",
+        solve_ivp_kwargs={"rtol": sc.simulation.rtol, "atol": sc.simulation.atol},
+    )
+    r = Result.from_response(resp, sc)
+    assert r.sysname == "kinematic_loop" and r.scenario is sc
+    np.testing.assert_allclose(r.signals["xs[0]"], kinematic.signals["xs[0]"], atol=1e-6)
+    assert list(r.states) == list(resp.state_labels)
+    labels = [[line.get_label() for line in cell] for cell in r.plot().lines.flat]
+    assert labels[0] == ["xs[0]", "xs[1]", "xsd[0]", "xsd[1]"]
+
+
+@pytest.mark.parametrize(
+    "resp, error, match",
+    [(None, TypeError, "^resp: expected a control.TimeResponseData")],
+)
+def test_from_response_refuses_what_is_not_a_response(resp, error, match):
+    with pytest.raises(error, match=match):
+        Result.from_response(resp)

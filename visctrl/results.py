@@ -131,6 +131,55 @@ class Result(ct.TimeResponseData):
         self.metrics = {} if metrics is None else metrics
         self.scenario = scenario
 
+    @classmethod
+    def from_response(cls, resp: ct.TimeResponseData, scenario: Scenario | None = None) -> Result:
+        """A python-control response of a visctrl loop as a :class:`Result`.
+
+        For a loop run with python-control's own ``input_output_response``:
+        its outputs become the signals and its states the states, by their
+        labels, and :meth:`plot` draws them readably.
+
+        Parameters
+        ----------
+        resp : control.TimeResponseData
+            A response with one trace (``ct.input_output_response``'s).
+        scenario : Scenario, optional
+            The scenario the loop was built from, if any.
+
+        Raises
+        ------
+        TypeError
+            If ``resp`` is not a ``control.TimeResponseData``.
+        ValueError
+            If it has several traces or no output labels.
+
+        Examples
+        --------
+        >>> import control as ct, numpy as np, visctrl
+        >>> loop = visctrl.kinematic_loop()
+        >>> T = np.linspace(0.0, 0.05, 51)
+        >>> resp = ct.input_output_response(loop, T, 0, visctrl.initial_state(loop))
+        >>> r = visctrl.Result.from_response(resp)
+        >>> r.signals["xs[0]"].shape, r.sysname
+        ((51,), 'kinematic_loop')
+        """
+        if not isinstance(resp, ct.TimeResponseData):
+            raise TypeError(f"resp: expected a control.TimeResponseData, got {type(resp).__name__}")
+        if resp.ntraces > 1 or not resp.output_labels:
+            raise ValueError("resp: expected one trace with labelled outputs")
+        y = np.atleast_2d(np.asarray(resp.y, dtype=float).reshape(resp.noutputs, -1))
+        labels = list(resp.state_labels or [])
+        x = np.asarray(resp.x, dtype=float).reshape(len(labels), -1) if labels else None
+        return cls(
+            resp.time,
+            dict(zip(resp.output_labels, y, strict=True)),
+            {} if x is None else dict(zip(labels, x, strict=True)),
+            scenario=scenario,
+            success=bool(getattr(resp, "success", True)),
+            message=getattr(resp, "message", None),
+            sysname=resp.sysname,
+        )
+
     @property
     def signals(self) -> dict[str, np.ndarray]:
         """Every output signal by name: a new dict of views of ``y``."""
