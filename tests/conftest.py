@@ -1,5 +1,7 @@
 """Shared helpers for the tests."""
 
+import contextlib
+
 import numpy as np
 import pytest
 
@@ -31,3 +33,38 @@ def rel_xi_error(result):
 def paper_kinematic_short():
     """The paper's kinematic case over 2 s."""
     return vc.simulate(vc.Scenario.paper().replace(simulation={"duration": 2.0}))
+
+
+@contextlib.contextmanager
+def local_cluster(n_workers: int = 1, *, processes: bool = True):
+    """A Dask ``LocalCluster`` of one-thread workers, closed within bounds however the test ends.
+
+    Its scheduler's web server takes a free port (8787 may be another's).
+    """
+    from dask import distributed
+
+    cluster = distributed.LocalCluster(
+        n_workers=n_workers,
+        threads_per_worker=1,
+        processes=processes,
+        dashboard_address=None,
+        scheduler_kwargs={"dashboard_address": ":0"},
+    )
+    try:
+        yield cluster
+    finally:
+        cluster.close(timeout=30)
+
+
+def send_astray(monkeypatch, astray):
+    """Dask tasks whose ``astray(tag, tries so far)`` is true go to a worker that is not there.
+
+    The scheduler then holds them as ``no-worker`` while a worker is there: a
+    task that no live worker will compute.
+    """
+    from visctrl.cluster import _Driver
+
+    def where(self, task):
+        return {"workers": ["tcp://127.0.0.1:1"]} if astray(task.tag, task.tries) else {}
+
+    monkeypatch.setattr(_Driver, "where", where)

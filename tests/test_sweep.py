@@ -5,7 +5,6 @@ chunks finish, and a sweep cut short (Ctrl-C, its Dask worker gone) keeps every
 finished run and says so; grids too large are refused before anything runs.
 """
 
-import contextlib
 import csv
 import json
 import math
@@ -14,7 +13,7 @@ import time
 
 import numpy as np
 import pytest
-from conftest import SHORT, scenario_file
+from conftest import SHORT, local_cluster, scenario_file, send_astray
 
 import visctrl as vc
 import visctrl.sweep as sweep
@@ -246,6 +245,8 @@ def test_grids_too_large_are_refused_at_once(tmp_path, capsys, monkeypatch, args
     assert not (tmp_path / "o").exists()
 
 
+@pytest.mark.dask
+@pytest.mark.timeout(120)
 def test_bad_scheduler_writes_nothing(tmp_path, capsys):
     f = scenario_file(tmp_path)
     out = tmp_path / "o"
@@ -261,15 +262,13 @@ def test_bad_scheduler_writes_nothing(tmp_path, capsys):
     assert sorted(p.name for p in tmp_path.iterdir()) == ["o", "s.toml"]
 
 
+@pytest.mark.dask
+@pytest.mark.timeout(120)
 def test_distributed_sweep_gives_identical_rows(tmp_path):
-    from dask import distributed  # the test extra installs it
-
     base = vc.Scenario.paper().replace(simulation={"duration": 0.5})
     varied, overrides = random_cases(base, 10, seed=7)
     run_sweep(base, overrides, varied, tmp_path / "local", chunk=3, figures=False)
-    with distributed.LocalCluster(
-        n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None
-    ) as cluster:
+    with local_cluster(2) as cluster:
         run_sweep(
             base,
             overrides,
@@ -286,42 +285,45 @@ def test_distributed_sweep_gives_identical_rows(tmp_path):
 
 
 def _kill_worker_after_first_chunk(monkeypatch, cluster, restart: bool):
-    from dask import distributed
+    """Kill the only worker once the first chunk is counted.
+
+    With ``restart``, once it runs the next chunk, which dies with it; without,
+    once it holds a computed chunk not yet fetched, whose result goes with it
+    (its nanny does not start a new worker).
+    """
+    import signal
 
     add = sweep._Tally.add
     calls = []
+
+    def ready():
+        tasks = list(cluster.scheduler.tasks.values())
+        if restart:
+            return any(ws.executing for ws in list(cluster.scheduler.workers.values()))
+        # The chunk just counted may still be in memory: another is too.
+        return sum(ts.state == "memory" for ts in tasks) >= 2
 
     def add_then_kill(self, *args):
         add(self, *args)
         calls.append(1)
         if len(calls) == 1:
-            # Once the worker is running the next chunk, so that this one dies with it.
             deadline = time.monotonic() + 10
-            while time.monotonic() < deadline and not any(
-                ws.executing for ws in list(cluster.scheduler.workers.values())
-            ):
+            while time.monotonic() < deadline and not ready():
                 time.sleep(0.005)
+            (nanny,) = cluster.workers.values()
             if not restart:
-                for nanny in cluster.workers.values():
-                    nanny.close_gracefully()  # no new worker in its place
-            with distributed.Client(cluster) as client, contextlib.suppress(Exception):
-                client.run(os._exit, 1)
+                nanny.close_gracefully()  # no new worker in its place
+            os.kill(nanny.pid, signal.SIGKILL)
 
     monkeypatch.setattr(sweep._Tally, "add", add_then_kill)
 
 
-def _cluster():
-    from dask import distributed
-
-    return distributed.LocalCluster(
-        n_workers=1, threads_per_worker=1, processes=True, dashboard_address=None
-    )
-
-
+@pytest.mark.dask
+@pytest.mark.timeout(120)
 def test_sweep_whose_only_dask_worker_dies_keeps_its_finished_chunks(tmp_path, monkeypatch, capsys):
     f = scenario_file(tmp_path)
     out = tmp_path / "o"
-    with _cluster() as cluster:
+    with local_cluster() as cluster:
         _kill_worker_after_first_chunk(monkeypatch, cluster, restart=False)
         args = ["sweep", str(f), "--out", str(out), "--theta=0:350:10", "--chunk", "4"]
         start = time.perf_counter()
@@ -339,10 +341,12 @@ def test_sweep_whose_only_dask_worker_dies_keeps_its_finished_chunks(tmp_path, m
     assert json.loads((out / "status.json").read_text())["complete"] is False
 
 
+@pytest.mark.dask
+@pytest.mark.timeout(120)
 def test_chunk_whose_dask_worker_dies_is_reported_failed(tmp_path, monkeypatch, capsys):
     f = scenario_file(tmp_path, SHORT.replace("duration = 0.2", "duration = 3.0"))
     out = tmp_path / "o"
-    with _cluster() as cluster:
+    with local_cluster() as cluster:
         cluster.scheduler.allowed_failures = 0  # no second try: report the chunk failed
         _kill_worker_after_first_chunk(monkeypatch, cluster, restart=True)
         args = ["sweep", str(f), "--out", str(out), "--theta=0:350:10", "--chunk", "6"]
@@ -357,6 +361,50 @@ def test_chunk_whose_dask_worker_dies_is_reported_failed(tmp_path, monkeypatch, 
     summary = json.loads((out / "summary.json").read_text())
     assert summary["complete"] is True and summary["failed"] == len(failed)
     _adds_up(summary)
+
+
+@pytest.mark.dask
+@pytest.mark.timeout(120)
+def test_chunk_that_no_dask_worker_runs_is_tried_again_then_reported_failed(
+    tmp_path, monkeypatch, capsys
+):
+    from visctrl.cluster import connect
+
+    base = vc.Scenario.paper().replace(simulation={"duration": 0.2})
+    varied, cases = theta_cases(0, 80, 10)
+    send_astray(monkeypatch, lambda tag, tries: tag[2] == 3)  # the chunk of runs 3-5, always
+    with local_cluster(processes=False) as cluster:
+        client = connect(cluster.scheduler_address, timeout=10)
+        try:
+            summary = run_sweep(
+                base,
+                cases,
+                varied,
+                tmp_path,
+                chunk=3,
+                figures=False,
+                tol=10.0,
+                scheduler=client,
+                worker_timeout=0.3,
+            )
+        finally:
+            client.close(timeout=10)
+    rows = sorted(_rows(tmp_path / "runs.csv"), key=lambda r: int(r["index"]))
+    assert [int(r["index"]) for r in rows] == list(range(9))
+    failed = [int(r["index"]) for r in rows if r["error"]]
+    assert failed == [3, 4, 5]
+    assert rows[3]["error"] == (
+        "this chunk was not run: no live Dask worker computed it (the scheduler held it as "
+        "'no-worker' for 0.3 s, on each of 3 tries)"
+    )
+    assert summary["complete"] is True and summary["failed"] == 3
+    _adds_up(summary)
+    err = capsys.readouterr().err.splitlines()
+    assert err == [
+        f"visctrl sweep: the chunk of runs 3-5 (algebraic-pi): the scheduler held it as "
+        f"'no-worker' for 0.3 s; submitted again (try {n} of 3)"
+        for n in (2, 3)
+    ]
 
 
 def test_cli_sweep_and_compiled_backend(tmp_path):

@@ -412,8 +412,9 @@ def _sweep(args, start: float) -> int:
     import math
 
     from . import sweep
+    from .cluster import close, connect
     from .folders import ResultFolder
-    from .sweep import connect, parse_laws, parse_range, random_cases, run_sweep, theta_cases
+    from .sweep import parse_laws, parse_range, random_cases, run_sweep, theta_cases
 
     _only_with(args, "--random", "--seed", "--scale-range", "--depth-range")
     _only_with(args, "--scheduler", "--connect-timeout", "--worker-timeout")
@@ -480,7 +481,7 @@ def _sweep(args, start: float) -> int:
             )
     finally:
         if client is not None:
-            client.close()
+            close(client)
     print(
         f"{summary['runs']} runs: {summary['converged']} converged "
         f"(final error <= {summary['tol_px']:g} px), {summary['unconverged']} did not"

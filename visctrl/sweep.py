@@ -10,7 +10,6 @@ counts per law, maxima, and the final error (and camera angle) of each run as
 
 from __future__ import annotations
 
-import contextlib
 import csv
 import json
 import math
@@ -22,6 +21,8 @@ from pathlib import Path
 
 import numpy as np
 
+from .cluster import CONNECT_TIMEOUT, WORKER_TIMEOUT, TaskStalled, WorkerTimeout, connect, run_tasks
+from .cluster import close as _close_client
 from .folders import interrupt_reason, interrupts_held
 from .kinematics import SINGULARITY_TOL, kinematics_functions, reach_annulus
 from .registry import law_names
@@ -55,21 +56,11 @@ FRAME_FIELDS = ("frames_dropped", "frames_rejected")
 #: Runs per law a sweep may have unless told otherwise (``--max-runs``).
 MAX_RUNS = 1_000_000
 
-#: Seconds to wait for a Dask scheduler to answer (``--connect-timeout``).
-CONNECT_TIMEOUT = 10.0
-
-#: Seconds a Dask sweep waits for a worker when none is left (``--worker-timeout``).
-WORKER_TIMEOUT = 60.0
-
 #: Times a Dask chunk that raised is run again before its runs are reported failed.
 RETRIES = 2
 
 #: Seconds between progress lines when standard error is not a terminal.
 PROGRESS_EVERY = 10.0
-
-
-class WorkerTimeout(TimeoutError):
-    """A Dask sweep stopped because no worker was left for too long."""
 
 
 def parse_range(text: str, option: str, *, parts: int = 3) -> tuple[float, ...]:
@@ -326,29 +317,6 @@ def random_cases(
     return varied, SweepCases(int(n), generate)
 
 
-def connect(address: str, *, timeout: float = CONNECT_TIMEOUT):
-    """A Dask ``Client`` of the scheduler at ``address``, or a one-line error.
-
-    Raises
-    ------
-    ScenarioError
-        Naming ``--scheduler``, if Dask distributed is not installed or the
-        scheduler does not answer within ``timeout`` seconds.
-    """
-    if not (isinstance(timeout, (int, float)) and math.isfinite(timeout) and timeout > 0):
-        raise ScenarioError(f"--connect-timeout: must be a finite number > 0, got {timeout}")
-    try:
-        from dask.distributed import Client
-    except ImportError:
-        raise ScenarioError(
-            "--scheduler: needs Dask distributed (pip install 'visctrl[dask]')"
-        ) from None
-    try:
-        return Client(address, timeout=timeout, set_as_default=False)
-    except (OSError, ValueError, TypeError) as err:
-        raise ScenarioError(f"--scheduler: cannot connect to {address!r} ({err})") from None
-
-
 # ----------------------------------------------------------------------------- rows
 def _varied_values(override: Mapping, varied: Sequence[str]) -> dict:
     flat = {}
@@ -532,6 +500,8 @@ def _failed_chunk(part: list, err: BaseException) -> list:
 
     if type(err).__name__ == "KilledWorker":
         reason = f"a Dask worker died running this chunk, on every try (KilledWorker: {err})"
+    elif isinstance(err, TaskStalled):
+        reason = f"this chunk was not run: {err}"
     else:
         reason = f"the Dask task of this chunk failed ({type(err).__name__}: {err})"
     reason = " ".join(reason.split())
@@ -539,58 +509,35 @@ def _failed_chunk(part: list, err: BaseException) -> list:
 
 
 def _run_dask(chunks, tally: _Tally, bar: _Progress, client, *, retries, worker_timeout) -> None:
-    from dask.distributed import wait
+    def tasks():
+        for k, law, law_base, start, part in chunks:
+            yield (k, law, start, part), (law_base, part)
 
-    pending: dict = {}  # future -> (k, law, start, part), a few chunks per worker thread
-    source = iter(chunks)
-    exhausted = False
-    alone_since = None
+    def done(tag, runs, err):
+        k, law, start, part = tag
+        tally.add(k, law, start, part, runs if err is None else _failed_chunk(part, err))
+        bar.update(len(part))
 
-    def refill():
-        nonlocal exhausted
-        limit = max(4, 2 * sum(client.nthreads().values()))
-        while not exhausted and len(pending) < limit:
-            item = next(source, None)
-            if item is None:
-                exhausted = True
-                break
-            k, law, law_base, start, part = item
-            fut = client.submit(_remote_chunk, law_base, part, pure=False, retries=retries)
-            pending[fut] = (k, law, start, part)
+    def name(tag):  # by the index column of runs.csv
+        k, law, start, part = tag
+        first = k * tally.n + start
+        return f"the chunk of runs {first}-{first + len(part) - 1} ({law})"
 
     try:
-        refill()
-        while pending:
-            try:
-                with client.as_current():
-                    done, _ = wait(list(pending), timeout=1.0, return_when="FIRST_COMPLETED")
-            except TimeoutError:
-                done = set()
-            for fut in done:
-                k, law, start, part = pending.pop(fut)
-                try:
-                    runs = fut.result()
-                except Exception as err:  # a worker died on every try, or the task raised
-                    runs = _failed_chunk(part, err)
-                fut.release()
-                tally.add(k, law, start, part, runs)
-                bar.update(len(part))
-            if done or client.nthreads():
-                alone_since = None
-            elif alone_since is None:
-                alone_since = _time.monotonic()
-                bar.note(f"no Dask worker; waiting up to {worker_timeout:g} s for one")
-            elif _time.monotonic() - alone_since > worker_timeout:
-                kept = " (their rows are in runs.csv)" if tally.runs else ""
-                raise WorkerTimeout(
-                    f"--worker-timeout: no Dask worker for {worker_timeout:g} s; stopped after "
-                    f"{tally.runs} of {bar.total} runs{kept}"
-                )
-            refill()
-    finally:
-        if pending:
-            with contextlib.suppress(Exception):
-                client.cancel(list(pending))
+        run_tasks(
+            client,
+            _remote_chunk,
+            tasks(),
+            done,
+            retries=retries,
+            worker_timeout=worker_timeout,
+            name=name,
+            note=bar.note,
+        )
+    except WorkerTimeout as err:
+        kept = " (their rows are in runs.csv)" if tally.runs else ""
+        stopped = f"stopped after {tally.runs} of {bar.total} runs{kept}"
+        raise WorkerTimeout(f"{err}; {stopped}") from None
 
 
 def run_sweep(
@@ -660,12 +607,16 @@ def run_sweep(
         rows are numbered law after law.
     worker_timeout : float
         With Dask: stop (:class:`WorkerTimeout`) when no worker has been
-        connected for this many seconds.
+        connected for this many seconds; and submit again a chunk that no
+        live worker computed for this long (held by the scheduler where
+        nothing runs it, or its result lost and not to be fetched), see
+        :func:`visctrl.cluster.run_tasks`.
     retries : int
-        With Dask: times a chunk whose task raised is run again.  A chunk
-        whose worker died is run again on another one by the scheduler, up to
-        its ``distributed.scheduler.allowed-failures``; a chunk that fails
-        either way is reported as failed runs, with the reason.
+        With Dask: times a chunk whose task raised, or that no worker
+        computed, is run again.  A chunk whose worker died is run again on
+        another one by the scheduler, up to its
+        ``distributed.scheduler.allowed-failures``; a chunk that fails any of
+        these ways is reported as failed runs, with the reason.
 
     Returns
     -------
@@ -727,7 +678,7 @@ def run_sweep(
                 bar.close()
     finally:
         if isinstance(scheduler, str):
-            client.close()
+            _close_client(client)
     summary = _write_summary(out, tally, start, describe, True, None)
     if figures and tally.runs:
         from .plots import plot_sweep
