@@ -217,6 +217,34 @@ def test_batch_reports_failures_and_finishes_the_others():
         assert r.metrics["xi_rel_err_final"] < 1e-6
 
 
+def test_a_batch_share_that_raises_stops_the_other_at_its_next_chunk(monkeypatch):
+    import threading
+    import time
+
+    import visctrl.batch as batch
+
+    sc = vc.Scenario.paper().replace(simulation={"duration": 60.0})
+    c = compiled_for(sc)
+    items = [{"camera": {"theta_deg": t}} for t in (0.0, 30.0)]
+    first, others = [], []  # the threads of the sink's calls
+    lock = threading.Lock()
+    update = batch.Reductions.update
+
+    def update_or_fail(self, index, Y):  # each share's sink, after each chunk of steps
+        with lock:
+            failing = not first
+            (first if failing else others).append(threading.current_thread())
+        if failing:
+            raise ValueError("one share failed")
+        time.sleep(0.05)  # so that the other share's 140 chunks take 7 s
+        update(self, index, Y)
+
+    monkeypatch.setattr(batch.Reductions, "update", update_or_fail)
+    with pytest.raises(ValueError, match="one share failed"):
+        run_batch(c, items, base=sc, threads=2)
+    assert len(others) < 20  # the other share stopped long before its end
+
+
 def test_batch_with_raw_vectors():
     sc = vc.Scenario.paper().replace(simulation={"duration": 0.2})
     c = compiled_for(sc)

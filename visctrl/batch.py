@@ -3,9 +3,10 @@
 from __future__ import annotations
 
 import os
+import threading
 import time as _time
 from collections.abc import Iterable, Mapping, Sized
-from concurrent.futures import ThreadPoolExecutor
+from concurrent.futures import FIRST_EXCEPTION, ThreadPoolExecutor, wait
 from dataclasses import dataclass
 from itertools import islice
 
@@ -316,10 +317,20 @@ def _run_chunk(compiled, part, time, substeps, threads, keep_signals) -> list[Ba
         if k == 1:
             out += _run_group(items, *args)
             continue
+        stop = threading.Event()
         with ThreadPoolExecutor(k) as pool:
-            jobs = [pool.submit(_run_group, s, *args) for s in shares]
-            for job in jobs:
-                out += job.result()
+            jobs = [pool.submit(_run_group, s, *args, stop=stop) for s in shares]
+            try:
+                done, _ = wait(jobs, return_when=FIRST_EXCEPTION)
+                for job in done:
+                    job.result()  # a share that raised raises here, not after the others
+                for job in jobs:
+                    out += job.result()
+            except BaseException:
+                # An interrupt, or one share's error: the other shares end at
+                # their next chunk of steps rather than at their last.
+                stop.set()
+                raise
     return sorted(out, key=lambda r: r.index)
 
 
@@ -349,7 +360,11 @@ def _run_inputs(compiled, part, time) -> np.ndarray | None:
     return W
 
 
-def _run_group(part, compiled, time, substeps, switches, keep_signals) -> list[BatchRun]:
+class _Stopped(Exception):
+    """A share of a group given up, as the thread waiting for it stopped."""
+
+
+def _run_group(part, compiled, time, substeps, switches, keep_signals, stop=None) -> list[BatchRun]:
     n = len(part)
     X0 = np.column_stack([x for _, _, x, _ in part])
     P = np.column_stack([q for _, _, _, q in part])
@@ -359,6 +374,8 @@ def _run_group(part, compiled, time, substeps, switches, keep_signals) -> list[B
     frames = _FrameCounts(compiled, part, W) if W is not None else None
 
     def sink(index, Y, X, ok):
+        if stop is not None and stop.is_set():
+            raise _Stopped
         red.update(index, Y)
         if kept is not None:
             kept[:, :, index] = Y
