@@ -407,6 +407,18 @@ def run_tasks(
     WorkerTimeout
         If no worker was there, or the scheduler did not answer, for
         ``worker_timeout`` seconds; the tasks not yet ended are released.
+
+    Examples
+    --------
+    >>> from dask.distributed import LocalCluster
+    >>> squares = {}
+    >>> with LocalCluster(n_workers=1, processes=False, dashboard_address=None) as cluster:
+    ...     client = connect(cluster.scheduler_address)
+    ...     tasks = [(i, (i, 2)) for i in range(4)]
+    ...     run_tasks(client, pow, tasks, lambda i, value, err: squares.update({i: value}))
+    ...     close(client)
+    >>> dict(sorted(squares.items()))
+    {0: 0, 1: 1, 2: 4, 3: 9}
     """
     driver = _Driver(
         client,
