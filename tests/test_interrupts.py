@@ -213,7 +213,7 @@ def test_every_signal_stops_a_running_command_within_a_second(command):
     from _signal_tries import REASON
 
     for r in rows:
-        where = f"{r['signal']} {r['delay']} s into {command}'s {r['phase']}"
+        where = f"{r['signal']} {r['delay']} s into {command}'s {r['phase']}: {r}"
         assert r["code"] == r["expected"], where
         assert r["stop_s"] is not None and r["stop_s"] < 1.0, where
         kept = r["kept"]

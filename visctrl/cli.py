@@ -421,7 +421,8 @@ def _sweep(args, start: float) -> int:
     import math
 
     from . import sweep
-    from .sweep import connect, parse_laws, parse_range, random_cases, run_sweep, theta_cases
+    from .cluster import close, connect
+    from .sweep import parse_laws, parse_range, random_cases, run_sweep, theta_cases
 
     _only_with(args, "--random", "--seed", "--scale-range", "--depth-range")
     _only_with(args, "--scheduler", "--connect-timeout", "--worker-timeout")
@@ -489,7 +490,7 @@ def _sweep(args, start: float) -> int:
             )
     finally:
         if client is not None:
-            client.close()
+            close(client)
     print(
         f"{summary['runs']} runs: {summary['converged']} converged "
         f"(final error <= {summary['tol_px']:g} px), {summary['unconverged']} did not"
