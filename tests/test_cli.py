@@ -10,6 +10,7 @@ import json
 import re
 import subprocess
 import sys
+import time
 from types import SimpleNamespace
 
 import numpy as np
@@ -426,3 +427,80 @@ def test_a_ctrl_c_while_the_command_starts_is_an_interrupt(monkeypatch, capsys, 
     monkeypatch.setitem(sys.modules, "visctrl.cli", Interrupted("visctrl.cli"))
     assert entry() == 130
     assert capsys.readouterr().err.strip() == "visctrl: interrupted"
+
+
+# ----------------------------------------------------------------------------- bounds
+def _refused_before_the_folder(run_cli, tmp_path, args, starts: str):
+    """``visctrl ARGS --out o`` refused at once with one line ``starts``, and no ``o`` made."""
+    out = tmp_path / "o"
+    start = time.perf_counter()
+    proc = run_cli(*args, "--out", out, "--no-figures")
+    assert time.perf_counter() - start < 5.0  # a guard: checked before any work
+    line = proc.stderr.strip()
+    assert proc.returncode == 1 and "\n" not in line, proc.stderr
+    assert line.startswith(f"visctrl: error: {starts}"), line
+    assert not out.exists()
+    return line
+
+
+@pytest.mark.parametrize(
+    ("rate", "duration", "starts"),
+    [
+        (0.001, 2000.0, "camera.frame_rate: 1000000 RK4 sub-steps a frame, more than 1000"),
+        (1e-6, 2e6, "camera.frame_rate: 1000000000 RK4 sub-steps a frame, more than 1000"),
+        (1.0, 2e5, "camera.frame_rate: 200000000 RK4 steps in all, more than 100000000"),
+    ],
+)
+def test_a_sampled_camera_with_long_frames_is_refused_at_once(
+    tmp_path, run_cli, rate, duration, starts
+):
+    # Its sub-steps, 1 ms each, are unrolled into the frame map: a million of
+    # them is more than memory holds.
+    f = tmp_path / "slow.toml"
+    f.write_text(
+        "[arm]\nlink_lengths = [0.3, 0.21]\n[reference]\nshape = 'point'\n"
+        f"[camera]\nframe_rate = {rate}\n[simulation]\nduration = {duration}\n"
+    )
+    line = _refused_before_the_folder(run_cli, tmp_path, ["simulate", f], starts)
+    assert "VISCTRL_LIMITS" in line
+
+
+@pytest.mark.parametrize(
+    ("limits", "starts"),
+    [
+        ("max_steps=-1", "VISCTRL_LIMITS: max_steps: expected a whole number > 0, got -1"),
+        ("max_cameras=2.5", "VISCTRL_LIMITS: max_cameras: expected a whole number > 0"),
+        ("max_gain=nan", "VISCTRL_LIMITS: max_gain: expected a number > 0, got nan"),
+        ("max_iterations=1e10", "VISCTRL_LIMITS: max_iterations: at most 2147483647"),
+    ],
+)
+def test_a_bad_limit_names_itself(tmp_path, run_cli, monkeypatch, limits, starts):
+    f = tmp_path / "s.toml"
+    f.write_text(SHORT)
+    monkeypatch.setenv("VISCTRL_LIMITS", limits)
+    _refused_before_the_folder(run_cli, tmp_path, ["simulate", f], starts)
+
+
+def test_an_integer_of_too_many_digits_is_named_by_its_key(tmp_path, run_cli):
+    f = tmp_path / "s.toml"
+    f.write_text(SHORT + "[camera]\nseed = " + "7" * 5000 + "\n")
+    starts = "camera.seed: an integer of 5000 digits, more than the 4300 that Python reads"
+    _refused_before_the_folder(run_cli, tmp_path, ["simulate", f], starts)
+
+
+@pytest.mark.parametrize(
+    ("extra", "starts"),
+    [
+        (["--depth-range", "1:1e300"], "--depth-range: the camera at scale 50000 px/m and depth"),
+        (["--scale-range", "1e-300:1"], "--scale-range: the camera at scale 1e-300 px/m"),
+        (["--scale-range", "1:1e300"], "--scale-range: the camera at scale 1e+300 px/m"),
+        (["--random", "1000000000"], "--random: 1000000000 runs per law, more than --max-runs"),
+    ],
+)
+def test_random_cameras_no_run_can_take_are_refused_before_the_sweep(
+    tmp_path, run_cli, extra, starts
+):
+    f = tmp_path / "s.toml"
+    f.write_text(SHORT)
+    args = ["sweep", f, *(["--random", "2"] if "--random" not in extra else []), *extra]
+    _refused_before_the_folder(run_cli, tmp_path, args, starts)

@@ -82,6 +82,16 @@ def test_bad_estimator_tuning_names_the_key(key, value):
         vc.IdentifierSpec(form="rls", **{key: value})
 
 
+@pytest.mark.parametrize("form", ["least-squares", "gradient", "rls"])
+@pytest.mark.parametrize("signal", ["xs", "v", 5, ["vel"]])
+def test_a_velocity_signal_other_than_vel_or_u_is_refused(form, signal):
+    # 'xs' would give the block two inputs of each label.
+    spec = vc.IdentifierSpec(form=form)
+    with pytest.raises(ValueError, match=r"^velocity_signal: expected one of vel, u, got "):
+        estimator(spec, velocity_signal=signal)
+    assert estimator(spec, velocity_signal="u").input_labels[2:] == ["u[0]", "u[1]"]
+
+
 @pytest.mark.parametrize(
     "key, value",
     [

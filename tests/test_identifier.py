@@ -132,3 +132,13 @@ def test_alpha_theta_keeps_theta_in_its_interval_and_refuses_zero():
     assert vc.alpha_theta(complex(400.0, -0.0))[1] == math.pi
     with pytest.raises(ValueError, match=r"^xi: zero has no scale or rotation"):
         vc.alpha_theta(0.0)
+
+
+@pytest.mark.parametrize("signal", ["xs", "velocity", None])
+def test_the_identifier_reads_vel_or_u_only(signal):
+    with pytest.raises(ValueError, match=r"^velocity_signal: expected one of vel, u, got "):
+        vc.algebraic_identifier(velocity_signal=signal)
+    with pytest.raises(ValueError, match=r"^velocity_signal: expected one of vel, u"):
+        vc.sampled_identifier(
+            vc.IdentifierSpec(), vc.CameraSpec(frame_rate=100.0), velocity_signal=signal
+        )

@@ -120,6 +120,24 @@ def test_nesting_beyond_the_depth_limit(tmp_path, no_work):
     assert "nested more than" in _refused(load_scenario, f"{path}:", path)
 
 
+_DIGITS = "1" * 5000  # Python reads at most 4300 digits of a decimal integer
+
+
+@pytest.mark.parametrize(
+    ("text", "key"),
+    [
+        (PAPER_ARM + f"[camera]\nseed = {_DIGITS}\n", "camera.seed"),
+        (f"[arm]\nlink_lengths = [0.3, 0.21]\nq0 = [\n  2.0,\n  {_DIGITS},\n]\n", "arm.q0"),
+        (PAPER_ARM + f"# {_DIGITS}\n[camera]\nseed = 1{'0_' * 4400}0\n", "camera.seed"),
+    ],
+    ids=["a key", "a list over lines", "after a comment"],
+)
+def test_an_integer_longer_than_python_reads_is_named_by_its_key(tmp_path, no_work, text, key):
+    path = _write(tmp_path, text)
+    message = _refused(load_scenario, f"{key}: an integer of ", path)
+    assert "digits, more than the 4300 that Python reads" in message and "line " in message
+
+
 def test_long_values_are_cut_in_messages(no_work):
     message = _refused(ArmSpec, "arm.q0[0]:", q0=([[0.1] * 10_000], 0.5))
     assert len(message) < 200
@@ -215,6 +233,29 @@ def test_simulate_takes_a_path(tmp_path):
 def test_simulate_refuses_other_types(no_work):
     with pytest.raises(TypeError, match=r"^scenario: expected a Scenario or the path"):
         vc.simulate({"arm": {"link_lengths": [0.3, 0.21]}})
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "error", "match"),
+    [
+        ({"inputs": [np.zeros(6)]}, TypeError, r"^inputs: expected a mapping of input labels"),
+        ({"inputs": "noise[0]"}, TypeError, r"^inputs: expected a mapping"),
+        ({"inputs": {"noise[0]": ["a"] * 6}}, TypeError, r"^inputs: 'noise\[0\]' needs numbers"),
+        ({"inputs": {"noise[0]": [[1.0, 2.0], 3.0]}}, TypeError, r"^inputs: 'noise\[0\]' needs"),
+        ({"backend": 5}, ValueError, r"^backend: expected one of control, fused, compiled, got 5"),
+        ({"backend": "fast"}, ValueError, r"^backend: expected one of"),
+    ],
+)
+def test_simulate_names_the_argument_it_refuses(no_work, kwargs, error, match):
+    s = Scenario.paper().replace(camera={"frame_rate": 100.0}, simulation={"duration": 0.05})
+    with pytest.raises(error, match=match) as info:
+        vc.simulate(s, **kwargs)
+    assert "\n" not in str(info.value)
+
+
+def test_a_continuous_loop_takes_no_inputs_of_any_kind(no_work):
+    with pytest.raises(TypeError, match=r"^inputs: expected a mapping"):
+        vc.simulate(Scenario.paper(), inputs=[1.0])
 
 
 def test_simulate_of_a_bad_file_is_a_scenario_error(tmp_path, no_work):

@@ -1,7 +1,9 @@
 """The noise study: the Cramér–Rao bound, the estimators against it, the command line."""
 
 import csv
+import importlib
 import json
+import time
 
 import numpy as np
 import pytest
@@ -143,6 +145,35 @@ def test_options_are_checked():
         noise_study(3)
 
 
+@pytest.mark.parametrize(
+    ("kwargs", "match"),
+    [
+        (
+            {"sigma": 1e13},
+            r"^sigma: 1e\+13 px is beyond 1e\+12 px, not a physical value \(limits\.max_pixels",
+        ),
+        ({"sigma": 1e-300}, r"^sigma: 1e-300 px is below 1e-150 px"),
+        ({"runs": 10**9}, r"^runs: 1000000000 runs, more than 1000000 \(limits\.max_runs"),
+        ({"runs": 10**400}, r"^runs: too many runs, more than 1000000"),
+        ({"horizons": [0.001]}, r"^horizons: the run up to 0.001 s: identifier\.delta"),
+    ],
+)
+def test_options_are_bounded_before_any_run(monkeypatch, kwargs, match):
+    def forbidden(*args, **kwargs):
+        raise AssertionError("the study started before its options were checked")
+
+    monkeypatch.setattr(importlib.import_module("visctrl.simulate"), "simulate", forbidden)
+    start = time.perf_counter()
+    with pytest.raises(ScenarioError, match=match) as err:
+        noise_study(SAMPLED, **{"horizons": [0.01], **kwargs})
+    assert time.perf_counter() - start < 5.0 and "\n" not in str(err.value)
+
+
+def test_the_runs_limit_can_be_raised(monkeypatch):
+    monkeypatch.setenv("VISCTRL_LIMITS", "max_runs=2000000")
+    assert noise.check_options(SAMPLED, runs=1_500_000, horizons=[0.01])[1] == 1_500_000
+
+
 @pytest.fixture
 def interrupt_second_batch(monkeypatch):
     """Ctrl-C during the second batch of runs, of ``size`` runs each."""
@@ -236,6 +267,14 @@ def test_cli_frame_rate_makes_a_scenario_sampled(tmp_path, capsys):
         (["--horizons", "0.02,0.01,0.02"], "--horizons: 0.02 given twice"),
         (["--horizons", "0.01", "--estimators", "paper,paper"], "--estimators: 'paper' named"),
         (["--frame-rate", "-5"], "--frame-rate:"),
+        # Found before the folder is made, and by the option that was given.
+        (["--sigma", "1e300"], "--sigma: 1e+300 px is beyond 1e+12 px"),
+        (["--sigma", "1e-300"], "--sigma: 1e-300 px is below 1e-150 px"),
+        (["--runs", "1000000000"], "--runs: 1000000000 runs, more than 1000000 (limits.max_runs"),
+        (["--horizons", "0.002"], "--horizons: the run up to 0.002 s: identifier.delta"),
+        (["--frame-rate", "1e9"], "--frame-rate: 1e+09 Hz: 3e+07 frames, more than 2000000"),
+        (["--frame-rate", "1e-300"], "--frame-rate: 1e-300 Hz: a frame of 1e+300 s is longer"),
+        (["--frame-rate", "0.001"], "--frame-rate: 0.001 Hz: a frame of 1000 s is longer"),
     ],
 )
 def test_cli_bad_options_are_one_line_errors(tmp_path, scenario_file, capsys, extra, starts):

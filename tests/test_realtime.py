@@ -1,6 +1,7 @@
 """The per-frame objects against the sampled blocks they run, and against the mathematics."""
 
 import re
+import time
 
 import control as ct
 import numpy as np
@@ -294,6 +295,17 @@ def test_reset_replays_from_the_start(run):
         (lambda: PILaw(-1.0, 25.0, 0.001), ValueError, "k1"),
         (lambda: PILaw(10.0, "x", 0.001), TypeError, "k0"),
         (lambda: PILaw(10.0, 25.0, float("nan")), ValueError, "dt"),
+        (lambda: PILaw(10.0, 25.0, True), TypeError, "dt"),
+        (lambda: PILaw({10.0: 1, 20.0: 2}, 25.0, 0.001), TypeError, "k1"),  # no order
+        (lambda: AlgebraicIdentifier(z_ref={320.0: 1, 240.0: 2}), TypeError, "z_ref"),
+        (lambda: AlgebraicIdentifier(z_ref={320.0, 240.0}), TypeError, "z_ref"),
+        # A window restarted before it is delta old never gives an estimate.
+        (
+            lambda: AlgebraicIdentifier(reset="periodic", reset_window=1e-4),
+            ValueError,
+            "reset_window",
+        ),
+        (lambda: LeastSquares(reset="residual", reset_window=0.003), ValueError, "reset_window"),
     ],
 )
 def test_bad_arguments_are_refused_by_name(make, error, name):
@@ -319,6 +331,10 @@ def test_bad_arguments_are_refused_by_name(make, error, name):
         ((0.003, 1 + 1j, (1.0, True)), TypeError, "vel"),
         ((0.003, complex("inf"), 0j), ValueError, "xs"),  # lost is None or NaN, not inf
         ((0.003, (np.inf, 1.0), 0j), ValueError, "xs"),
+        ((True, 1 + 1j, 0j), TypeError, "t"),  # later than 0.002 as a number, but no time
+        ((np.True_, 1 + 1j, 0j), TypeError, "t"),
+        ((0.003, {1.0: 0, 2.0: 0}, 0j), TypeError, "xs"),  # two numbers, in no order
+        ((0.003, 1 + 1j, {0.1, 0.2}), TypeError, "vel"),
     ],
 )
 def test_bad_frames_are_refused_by_name(args, error, name):
@@ -331,6 +347,34 @@ def test_bad_frames_are_refused_by_name(args, error, name):
     assert obj.frames == 1  # a refused frame leaves no trace
     obj.update(0.003, 2 + 1j, 0.1j)
     assert obj.frames == 2
+
+
+def test_a_window_longer_than_delta_by_a_few_frames_is_taken():
+    ident = AlgebraicIdentifier(reset="periodic", reset_window=0.01)
+    assert ident.update(0.0, 1 + 1j, 0.1j) == ident.estimate
+
+
+@pytest.mark.parametrize("cls", [GradientEstimator, RLSEstimator])
+@pytest.mark.parametrize("dt", [10.0, 1e6, 1e300])
+def test_a_long_frame_is_refused_before_its_sub_steps_are_built(cls, dt, monkeypatch):
+    # Each sub-step is unrolled into the frame's map: a 10 s frame in 1 ms
+    # sub-steps would take most of a minute to build.
+    from visctrl import realtime
+
+    def forbidden(*args, **kwargs):
+        raise AssertionError("the frame was built before its sub-steps were counted")
+
+    monkeypatch.setattr(realtime, "discretise", forbidden)
+    start = time.perf_counter()
+    refusal = r"^dt: \d.* RK4 sub-steps a frame, more than 1000 .*limits\.max_frame_substeps"
+    with pytest.raises(ValueError, match=refusal) as err:
+        cls(dt)
+    assert time.perf_counter() - start < 5.0 and "\n" not in str(err.value)
+
+
+def test_a_frame_of_a_second_is_built():
+    est = GradientEstimator(1.0, prior=-400)
+    assert est.update(0.0, (320.0, 240.0), 0j) == -400
 
 
 @pytest.mark.parametrize("name", ["xsd", "dxsd", "xi"])

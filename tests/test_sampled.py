@@ -12,6 +12,7 @@ import csv
 import json
 import math
 import pickle
+import time
 from pathlib import Path
 
 import control as ct
@@ -25,6 +26,8 @@ from visctrl.loops import frame_substeps, sampled_estimator
 from visctrl.metrics import tracking_error, xi_error
 from visctrl.sampled import camera_inputs, discretise, sampled_camera
 from visctrl.scenario import BACKENDS, CameraSpec, ScenarioError
+
+PAPER_ARM = "[arm]\nlink_lengths = [0.3, 0.21]\n"
 
 # Gains slow enough for 30 Hz with two frames of latency (T K1 = 0.1).
 SLOW = {"k1": (3.0, 3.0), "k0": (2.0, 2.0)}
@@ -444,3 +447,117 @@ def test_a_drop_input_other_than_a_frames_state_is_refused():
     for bad in (0.5, 3.0):
         with pytest.raises(ValueError, match=rf"^inputs: 'drop\[0\]' is 0 .* got {bad:g}$"):
             vc.simulate(s, inputs={"drop[0]": np.full(n, bad)})
+
+
+# ----------------------------------------------------------------------------- bounds
+def _refused_at_once(make, match: str) -> str:
+    start = time.perf_counter()
+    with pytest.raises(ScenarioError, match=match) as err:
+        make()
+    assert time.perf_counter() - start < 5.0  # a guard: the count comes before the work
+    assert "\n" not in str(err.value)
+    return str(err.value)
+
+
+@pytest.mark.parametrize(("rate", "frames"), [(1e-3, 2), (1e-6, 2), (1e-300, 0.5)])
+def test_a_frame_too_long_is_refused_before_its_map_is_built(monkeypatch, rate, frames):
+    # Each RK4 sub-step is unrolled into the frame's map: a 1000 s frame in
+    # 1 ms sub-steps is a million of them, which no memory holds.
+    from visctrl import sampled as sd
+
+    monkeypatch.setattr(sd, "_held_integrator", _forbidden)
+    change = {"camera": {"frame_rate": rate}, "simulation": {"duration": frames / rate}}
+    if frames < 1:
+        change.pop("simulation")  # the default 6 s
+    many = r"\d+ RK4 sub-steps a frame, more than 1000 .*limits\.max_frame_substeps"
+    match = rf"^camera\.frame_rate: ({many}|a frame of 1e\+300 s is longer than the run)"
+    _refused_at_once(lambda: vc.Scenario.paper().replace(**change), match)
+
+
+def test_a_long_sampled_run_counts_its_frames_not_steps_of_a_step_it_does_not_use(tmp_path):
+    # 3000 s at 30 Hz: 90,000 frames, where 1 ms steps would be 3e6.
+    s = vc.Scenario.paper().replace(camera={"frame_rate": 30.0}, simulation={"duration": 3000.0})
+    assert s.simulation.dt == 1 / 30.0 and s.simulation.time.size == 90_001
+    path = tmp_path / "long.toml"
+    path.write_text(PAPER_ARM + "[simulation]\nduration = 3000.0\n[camera]\nframe_rate = 30.0\n")
+    assert vc.load_scenario(path).simulation.dt == 1 / 30.0
+    assert vc.Scenario.from_dict(vc.Scenario.paper().to_dict()).simulation.dt == 0.001
+
+
+def test_too_many_frames_to_count_are_refused():
+    # duration / dt is 1e5 output steps, but 1e309 frames: beyond any float.
+    sim = {"duration": 1e300, "dt": 1e295}
+    match = r"^camera\.frame_rate: too many frames, more than 2000000 .*limits\.max_steps"
+    _refused_at_once(
+        lambda: vc.Scenario.paper().replace(camera={"frame_rate": 1e9}, simulation=sim), match
+    )
+
+
+def test_explicit_sub_steps_of_a_frame_are_bounded():
+    change = {"camera": {"frame_rate": 100.0}, "simulation": {"substeps": 5000}}
+    match = r"^simulation\.substeps: 5000 RK4 sub-steps a frame, more than 1000"
+    _refused_at_once(lambda: vc.Scenario.paper().replace(**change), match)
+    change["simulation"]["substeps"] = 1000
+    assert vc.Scenario.paper().replace(**change).simulation.substeps == 1000
+
+
+def test_sub_steps_in_all_are_bounded():
+    # 1 s frames at 1 ms sub-steps over 2e5 s: 2e8 RK4 steps in all.
+    change = {
+        "camera": {"frame_rate": 1.0},
+        "simulation": {"duration": 2e5, "dt": 1.0},
+        "reference": {"shape": "point"},
+    }
+    match = r"^camera\.frame_rate: 200000000 RK4 steps in all, more than 100000000 \(200000 frames"
+    _refused_at_once(lambda: vc.Scenario.paper().replace(**change), match)
+
+
+def test_a_windowed_identifier_needs_no_sub_steps_of_its_own():
+    # With the arm's sub-steps given, only an estimator integrated over the
+    # frame takes the 1 ms ones.
+    change = {"camera": {"frame_rate": 0.5}, "simulation": {"duration": 20.0, "substeps": 10}}
+    change["reference"] = {"shape": "point"}
+    assert vc.Scenario.paper().replace(**change).camera.frame_period == 2.0
+    change["identifier"] = {"form": "rls"}
+    match = r"^camera\.frame_rate: 2000 RK4 sub-steps a frame, more than 1000 \(a frame of 2 s"
+    _refused_at_once(lambda: vc.Scenario.paper().replace(**change), match)
+
+
+def test_a_stiff_arm_needs_too_many_sub_steps_a_frame():
+    s = vc.Scenario.paper("dynamic").replace(
+        camera={"frame_rate": 2.0}, robot={"kp": (2e8, 5e7)}, reference={"shape": "point"}
+    )
+    match = (
+        r"^camera\.frame_rate: \d+ RK4 sub-steps a frame, more than 1000 \(the arm's fastest mode"
+    )
+    _refused_at_once(lambda: frame_substeps(s), match)
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "error", "match"),
+    [
+        (
+            {"substeps": 10**6},
+            ScenarioError,
+            r"^substeps: 1000000 RK4 sub-steps a frame, more than",
+        ),
+        ({"substeps": 0}, ValueError, r"^substeps: expected a whole number >= 1"),
+        ({"substeps": 2.5}, TypeError, r"^substeps: expected a whole number >= 1"),
+        ({"substeps": True}, TypeError, r"^substeps: expected a whole number >= 1"),
+        ({"dt": math.nan}, ValueError, r"^dt: the frame period must be a finite number > 0"),
+        ({"dt": "10 ms"}, TypeError, r"^dt: expected a number of seconds"),
+    ],
+)
+def test_discretise_checks_its_frame_before_building_it(monkeypatch, kwargs, error, match):
+    from visctrl import sampled as sd
+    from visctrl.block import block_of
+    from visctrl.estimators import gradient_estimator
+
+    block = block_of(gradient_estimator())
+    monkeypatch.setattr(sd, "_held_integrator", _forbidden)
+    with pytest.raises(error, match=match):
+        discretise(block, **{"dt": 0.01, **kwargs})
+
+
+def _forbidden(*args, **kwargs):
+    raise AssertionError("the frame map was built before its size was checked")

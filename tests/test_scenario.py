@@ -5,6 +5,7 @@ from __future__ import annotations
 import dataclasses
 import math
 import re
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -628,6 +629,92 @@ def test_limits_are_checked(kwargs):
 def test_limits_name_how_to_raise_them():
     with pytest.raises(ScenarioError, match=r"max_steps.*VISCTRL_LIMITS"):
         SimulationSpec(duration=1e9)
+
+
+def test_a_lower_bound_is_lowered_not_raised():
+    with pytest.raises(ScenarioError, match=r"limits\.min_alpha; lower it with VISCTRL_LIMITS"):
+        CameraSpec(scale=1e-300)
+
+
+def test_ipopt_counts_no_more_iterations_than_a_32_bit_integer():
+    from visctrl.scenario import Limits
+
+    assert Limits(max_iterations=2**31 - 1).max_iterations == 2**31 - 1
+    with pytest.raises(ScenarioError, match=r"^limits\.max_iterations: at most 2147483647"):
+        Limits(max_iterations=2**32)
+
+
+@pytest.mark.parametrize("text", ["max_steps=-1", "max_steps=1.5", "max_cameras=inf"])
+def test_a_bad_limit_in_the_environment_is_named(monkeypatch, text):
+    monkeypatch.setenv("VISCTRL_LIMITS", text)
+    name = text.split("=")[0]
+    with pytest.raises(
+        ScenarioError, match=rf"^VISCTRL_LIMITS: {name}: expected a whole number > 0"
+    ):
+        Scenario.paper()
+
+
+def _hinted_limits() -> set[str]:
+    """Every limit a refusal in the package's source names: its hints and its counts."""
+    import visctrl
+
+    root = Path(visctrl.__file__).parent
+    text = "\n".join(f.read_text() for f in root.glob("*.py"))
+    calls = re.findall(r"limit_hint\(\s*[\"'](\w+)[\"']", text)
+    calls += re.findall(r"check_count\((?:[^()]|\([^()]*\))*?,\s*[\"'](\w+)[\"']\s*,", text)
+    calls += re.findall(r"_at_most\([^)]*?[\"'](\w+)[\"']", text)
+    calls += re.findall(r"_bounded_vector\([^)]*?[\"'](\w+)[\"'],\s*[\"'][^\"']*[\"']\s*\)", text)
+    calls += re.findall(r"limits\.(\w+)\s*=", text)  # "limits.NAME = ..." in a message
+    calls += re.findall(r"limits\(\)\.(\w+)", text)
+    return set(calls)
+
+
+def test_every_limit_a_refusal_names_exists():
+    from visctrl.scenario import Limits
+
+    fields = {f.name for f in dataclasses.fields(Limits)}
+    named = _hinted_limits()
+    # The search finds the hints it is meant to (a search that found none would pass).
+    assert {"max_frame_substeps", "max_cameras", "max_runs", "max_rk4_steps", "max_gain"} <= named
+    assert named <= fields, sorted(named - fields)
+
+
+def test_the_limits_table_of_the_docs_has_every_limit():
+    from visctrl.scenario import Limits
+
+    text = (Path(__file__).resolve().parents[1] / "docs" / "scenario.md").read_text()
+    table = text.split("## Limits", 1)[1].split("\n\n")[2]
+    rows = re.findall(r"^\| `(\w+)` \| ([^|]+) \|", table, flags=re.M)
+    assert [name for name, _ in rows] == [f.name for f in dataclasses.fields(Limits)]
+
+
+def test_a_hint_of_no_limit_is_a_bug_of_its_own():
+    from visctrl.scenario import limit_hint
+
+    with pytest.raises(ValueError, match=r"^name: 'max_camera' is not a limit"):
+        limit_hint("max_camera")
+
+
+@pytest.mark.parametrize("count", [1001, 10**30, math.inf, math.nan])
+def test_check_count_refuses_past_the_limit_by_the_key_given(count):
+    from visctrl.scenario import check_count
+
+    refusal = (
+        r"^cameras\[\]: .* cameras, more than 1000 \(fewer, please; limits\.max_cameras; raise"
+    )
+    with pytest.raises(ScenarioError, match=refusal) as err:
+        check_count("cameras[]", count, "max_cameras", "cameras", "fewer, please")
+    assert "\n" not in str(err.value)
+    assert check_count("cameras[]", 1000, "max_cameras", "cameras") == 1000
+
+
+def test_too_many_camera_jumps_are_refused_before_they_are_read():
+    jumps = [{"at": 0.001 * (i + 1), "theta_deg": float(i % 2)} for i in range(100_000)]
+    with pytest.raises(
+        ScenarioError, match=r"^camera\.jump: 100000 jumps, more than 1000 .*max_jumps"
+    ):
+        CameraSpec(jump=jumps)
+    assert len(CameraSpec(jump=jumps[:1000]).jump) == 1000
 
 
 def test_replace_refuses_what_a_file_refuses_and_drops_what_a_switch_leaves():

@@ -8,6 +8,7 @@ import dataclasses
 import importlib
 import json
 import re
+import time as _time
 import tomllib
 import warnings
 
@@ -290,6 +291,14 @@ def test_baselines_are_reported_beside_ipopt():
         ({"limits": {"tau": "200"}}, r"limits.tau: expected numbers, got '200'"),
         ({"limits": {"tau": True}}, r"limits.tau: expected numbers, got True"),
         ({"worst_case": "yes"}, r"worst_case: expected True or False, got 'yes'"),
+        # Numbers the NLP cannot hold: an effort that overflows the objective,
+        # limits whose squares or scales overflow, gains no scenario takes.
+        ({"effort": 1e308}, r"^effort: 1e\+308 is beyond 1e\+09 \(limits\.max_gain"),
+        ({"span": 1e300}, r"^span: 1e\+300 is beyond 1e\+09"),
+        ({"bounds": {"kp": (1.0, 1e300)}}, r"^bounds\.kp: 1e\+300 is beyond 1e\+09"),
+        ({"limits": {"tau": 1e300}}, r"^limits\.tau: 1e\+300 is outside \[1e-09, 1e\+09\]"),
+        ({"limits": {"u": 1e-300}}, r"^limits\.u: 1e-300 is outside \[1e-09, 1e\+09\]"),
+        ({"limits": {"tau": (200.0, 1e-300)}}, r"^limits\.tau: 1e-300 is outside"),
     ],
 )
 def test_bad_requests_are_one_line_errors(kwargs, match):
@@ -303,7 +312,11 @@ def test_bad_requests_are_one_line_errors(kwargs, match):
     [
         (lambda: theta_cameras(0, 10, 0), r"^theta_cameras: need stop >= start and step > 0"),
         (lambda: theta_cameras(0, 1e9, 1e-3), r"^theta_cameras: .* cameras, more than 1000"),
-        (lambda: theta_cameras(0, 1e300, 1e-10), r"^theta_cameras: .* too many cameras, more"),
+        (lambda: theta_cameras(0, 1e300, 1e-10), r"^theta_cameras: too many cameras, more than"),
+        (
+            lambda: random_cameras(vc.Scenario.paper(), 10**9, 1),
+            r"^random_cameras: 1000000000 cameras, more than 1000 \(limits\.max_cameras",
+        ),
         (lambda: random_cameras(vc.Scenario.paper(), 0, 1), r"^random_cameras: --random: need"),
         (lambda: random_cameras(vc.Scenario.paper(), 2, -1), r"^random_cameras: seed must be"),
     ],
@@ -593,6 +606,14 @@ def test_command_line_writes_the_results(tmp_path, capsys):
         (["--max-iter", "0"], "--max-iter: expected an integer >= 1, got 0"),
         (["--theta=10:0:5"], "--theta: need stop >= start"),
         (["--seed", "3"], "--seed: applies only with --random"),
+        # IPOPT counts in 32 bits: 2**32 iterations were none, 2**31 an internal error.
+        (["--max-iter", "4294967296"], "--max-iter: 4294967296 iterations, more than 100000"),
+        (["--max-iter", "2147483648"], "--max-iter: 2147483648 iterations, more than 100000"),
+        (["--random", "1000000000"], "--random: 1000000000 cameras, more than 1000 (limits.max_c"),
+        (["--theta=0:360:1e-9"], "--theta: 360000000001 cameras, more than 1000 (0 to 360 by"),
+        (["--effort", "1e308"], "--effort: 1e+308 is beyond 1e+09 (limits.max_gain"),
+        (["--command-max", "1e300"], "--command-max: 1e+300 is outside [1e-09, 1e+09]"),
+        (["--err-final", "1e-300"], "--err-final: 1e-300 is outside [1e-09, 1e+09]"),
     ],
 )
 def test_command_line_errors_are_one_line(tmp_path, capsys, extra, match):
@@ -602,6 +623,90 @@ def test_command_line_errors_are_one_line(tmp_path, capsys, extra, match):
     assert code == 1
     assert match in err
     assert err.count("\n") == 1 and "Traceback" not in err
+    assert "--max-runs" not in err  # an option of visctrl sweep, not of visctrl tune
+    assert not (tmp_path / "o").exists()  # found before the folder is made
+
+
+def test_command_line_refuses_a_coarse_grid_too_large_before_the_folder(tmp_path, capsys):
+    f = tmp_path / "d.toml"
+    f.write_text(SHORT + "[robot]\nmodel = 'dynamic'\n")
+    gains = "kp_0,kp_1,kv_0,kv_1,k1_0,k1_1,k0_0,k0_1"  # 5 points each: 390625 of them
+    assert main(["tune", str(f), "--out", str(tmp_path / "o"), "--gains", gains]) == 1
+    err = capsys.readouterr().err
+    assert err.startswith("visctrl: error: --gains: 390625 points in the coarse grid, more than")
+    assert "limits.max_grid_points" in err and not (tmp_path / "o").exists()
+
+
+def _quick(call, match: str):
+    """``call()`` refused with ``match`` within a guard of 5 s: checked before the work."""
+    start = _time.perf_counter()
+    with pytest.raises(TuneError, match=match) as err:
+        call()
+    assert _time.perf_counter() - start < 5.0 and "\n" not in str(err.value)
+
+
+def test_the_default_bounds_stop_where_a_scenario_takes_gains():
+    lo, hi = TuneProblem(DYN, gains=("kp",), span=1e6).gain_bounds()
+    # kp starts at 20000 and 5000: a factor 1e6 up is beyond limits().max_gain.
+    np.testing.assert_array_equal(hi, [1e9, 1e9])
+    np.testing.assert_allclose(lo, [0.02, 0.005], rtol=1e-12)
+
+
+def test_ten_thousand_cameras_are_refused_before_any_is_read():
+    cams = [{"theta_deg": float(i % 360)} for i in range(10_000)]
+    refusal = r"^cameras: 10000 cameras, more than 1000 \(limits\.max_cameras; raise it"
+    _quick(lambda: TuneProblem(DYN, cameras=cams), refusal)
+    _quick(lambda: tune(DYN, cameras=cams, options=FAST), refusal)
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "match"),
+    [
+        ({"max_iter": 2**32}, r"^max_iter: 4294967296 iterations, more than 100000"),
+        ({"max_evals": 10**9}, r"^max_evals: 1000000000 evaluations, more than 100000"),
+        ({"recheck_rounds": 10**6}, r"^recheck_rounds: 1000000 rounds, more than 100000"),
+        ({"grid_points": 10**5}, r"^grid_points: 100000 points a gain, more than 10000"),
+        ({"max_iter": 2.0}, r"^max_iter: expected an integer >= 1, got 2.0"),
+        ({"recheck_rounds": -1}, r"^recheck_rounds: expected an integer >= 0, got -1"),
+    ],
+)
+def test_option_counts_are_bounded(kwargs, match):
+    _quick(lambda: TuneOptions(**kwargs), match)
+
+
+def test_the_coarse_grid_is_counted_before_anything_is_built(monkeypatch):
+    problem = TuneProblem(DYN, gains=("kp_0", "kp_1", "kv_0", "kv_1", "k1_0", "k1_1"))
+    monkeypatch.setattr(importlib.import_module("visctrl.tune"), "compiled_for", _forbidden)
+    refusal = r"^grid_points: 15625 points in the coarse grid, more than 10000 \(5 points a gain"
+    _quick(lambda: GainTuner(problem, TuneOptions(jit=False)), refusal)
+    # Without the baselines there is no grid to count.
+    TuneOptions(baselines=False).check(problem)
+
+
+@pytest.mark.parametrize(("max_step", "growth"), [(1e-9, 1.15), (1e-300, 1.15), (0.01, 1 + 1e-15)])
+def test_a_tuning_grid_too_fine_is_refused_before_it_is_built(max_step, growth):
+    s = vc.Scenario.paper().replace(simulation={"duration": 600.0})
+    refusal = r"^max_step: .* points in the tuning grid, more than 2000000 .*limits\.max_steps"
+    _quick(lambda: tuning_grid(s, max_step, growth), refusal)
+
+
+def test_the_tuning_grid_count_bounds_the_grid_built():
+    from visctrl.tune import REFINE, _grid_steps
+
+    s = vc.Scenario.paper()
+    marks = [0.0, 0.003, 6.0]  # the start, t0 + delta, the end
+    h0 = s.simulation.dt / REFINE
+    for max_step, growth in [(0.01, 1.15), (1e-4, 1.5), (1.0, 1.01), (0.01, 1.0000001)]:
+        built = tuning_grid(s, max_step, growth).size - 1
+        counted = sum(
+            _grid_steps(b - a, h0, growth, max_step)
+            for a, b in zip(marks[:-1], marks[1:], strict=True)
+        )
+        assert built <= counted <= built + len(marks), (max_step, growth)
+
+
+def _forbidden(*args, **kwargs):
+    raise AssertionError("work started before the request was refused")
 
 
 def test_command_line_exits_1_when_ipopt_does_not_converge(tmp_path, capsys):

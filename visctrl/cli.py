@@ -452,6 +452,7 @@ def _sweep(args, start: float) -> int:
         }
         varied, cases = random_cases(base, args.random, args.seed, max_runs=max_runs, **ranges)
         used = {"scale_range": sweep.SCALE_RANGE, "depth_range": sweep.DEPTH_RANGE} | ranges
+        _check_random_cameras(base, used, ranges)
         describe = {"random": args.random, "seed": args.seed}
         describe.update({k: list(v) for k, v in used.items()})
     chosen = None
@@ -488,6 +489,26 @@ def _sweep(args, start: float) -> int:
         f"wall {time.perf_counter() - start:.1f} s (runs {summary['wall_s']:.2f} s) -> {args.out}"
     )
     return EXIT_PARTIAL if summary["failed"] else EXIT_OK
+
+
+def _check_random_cameras(base: Scenario, used: dict, given: dict) -> None:
+    """Refuse ``--scale-range`` and ``--depth-range`` that would give cameras no run can take.
+
+    ``|alpha| = scale f / (depth - f)`` grows with the scale and falls with the
+    depth, and the image's bounds with ``|alpha|``: the cameras of the two
+    corners with the largest and the smallest ``|alpha|`` bound every random one.
+    """
+    (lo, hi), (dlo, dhi) = used["scale_range"], used["depth_range"]
+    for scale, depth, first in ((hi, dlo, "scale_range"), (lo, dhi, "depth_range")):
+        try:
+            base.replace(camera={"scale": scale, "depth": depth})
+        except ScenarioError as err:
+            other = "depth_range" if first == "scale_range" else "scale_range"
+            key = first if first in given else other if other in given else None
+            option = "--random" if key is None else "--" + key.replace("_", "-")
+            raise ScenarioError(
+                f"{option}: the camera at scale {scale:g} px/m and depth {depth:g} m: {err}"
+            ) from None
 
 
 def _largest_final(summary: dict) -> str:
@@ -544,7 +565,12 @@ def _noise(args, start: float) -> int:
     if args.frame_rate is not None:
         if not (math.isfinite(args.frame_rate) and args.frame_rate > 0):
             raise ScenarioError(f"--frame-rate: must be a finite number > 0, got {args.frame_rate}")
-        scenario = scenario.replace(camera={"frame_rate": args.frame_rate})
+        try:
+            scenario = scenario.replace(camera={"frame_rate": args.frame_rate})
+        except ScenarioError as err:
+            # What the scenario says of its frame rate is said of the option that set it.
+            text = str(err).removeprefix("camera.frame_rate: ")
+            raise ScenarioError(f"--frame-rate: {args.frame_rate:g} Hz: {text}") from None
     given = {
         "sigma": args.sigma,
         "runs": args.runs,
@@ -634,6 +660,7 @@ def _tune(args, start: float) -> int:
             baselines=not args.no_baselines,
             **({} if args.max_iter is None else {"max_iter": args.max_iter}),
         )
+        options.check(problem)  # before the folder is made
     except TuneError as err:
         raise ScenarioError(_tune_option_names(str(err))) from None
 
@@ -760,6 +787,8 @@ _TUNE_OPTIONS = {
     "effort": "--effort",
     "max_iter": "--max-iter",
     "theta_cameras": "--theta",
+    "random_cameras": "--random",
+    "grid_points": "--gains",
     **{f"limits.{kind}": option for kind, option in _LIMIT_OPTIONS.items()},
 }
 

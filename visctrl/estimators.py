@@ -28,7 +28,7 @@ import numpy as np
 
 from .block import Block, symbols
 from .camera import complex_mul, complex_mul_conj
-from .identifier import ALGEBRAIC_PARAMS, guarded_ratio, identifier_parameters
+from .identifier import ALGEBRAIC_PARAMS, guarded_ratio, identifier_parameters, velocity_labels
 from .scenario import IdentifierSpec, _vector, spec_arg
 from .signals import labels
 
@@ -101,7 +101,7 @@ def estimator_initial_state(spec: IdentifierSpec) -> np.ndarray:
 def _block(name, velocity_signal, **kw):
     return Block(
         name,
-        inputs=labels("xs", 2) + labels(velocity_signal, 2),
+        inputs=labels("xs", 2) + velocity_labels(velocity_signal),
         outputs=labels("xi", 2),
         **kw,
     ).iosys()

@@ -33,6 +33,8 @@ __all__ = [
     "identifier_parameters",
     "identifier_initial_state",
     "xi_from_alpha_theta",
+    "velocity_labels",
+    "VELOCITY_SIGNALS",
 ]
 
 ALGEBRAIC_FORMS = ("paper", "double-integral")
@@ -122,6 +124,26 @@ def guarded_ratio(N, D, scale, hold, prior, active, guard, rate):
     return xi, dhold
 
 
+#: The velocity signals an estimator reads: the measured ``J(q) dq``, or the command ``u``.
+VELOCITY_SIGNALS = ("vel", "u")
+
+
+def velocity_labels(velocity_signal: str) -> list[str]:
+    """The labels of an estimator's velocity input; another signal is a ``ValueError``.
+
+    Examples
+    --------
+    >>> velocity_labels("u")
+    ['u[0]', 'u[1]']
+    """
+    if not isinstance(velocity_signal, str) or velocity_signal not in VELOCITY_SIGNALS:
+        raise ValueError(
+            f"velocity_signal: expected one of {', '.join(VELOCITY_SIGNALS)}, "
+            f"got {velocity_signal!r:.60}"
+        )
+    return labels(velocity_signal, 2)
+
+
 def identifier_parameters(spec: IdentifierSpec, z_ref=(0.0, 0.0)) -> tuple[float, ...]:
     """Runtime parameters of the identifier block (names in ``block_of(sys).params``)."""
     prior = spec.prior
@@ -183,6 +205,7 @@ def algebraic_identifier(
     (['xs[0]', 'xs[1]', 'vel[0]', 'vel[1]'], ['xi[0]', 'xi[1]'])
     """
     spec = spec_arg(spec, IdentifierSpec, "spec")
+    velocity = velocity_labels(velocity_signal)
     if spec.form not in ALGEBRAIC_FORMS:
         raise ValueError(
             f"form: {spec.form!r} is not an algebraic form ({', '.join(ALGEBRAIC_FORMS)}); "
@@ -234,7 +257,7 @@ def algebraic_identifier(
         dx=dx,
         y=xi,
         states=states + ("hold_0", "hold_1"),
-        inputs=labels("xs", 2) + labels(velocity_signal, 2),
+        inputs=labels("xs", 2) + velocity,
         outputs=labels("xi", 2),
         params=ALGEBRAIC_PARAMS,
         p_values=identifier_parameters(spec, z_ref),

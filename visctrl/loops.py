@@ -16,7 +16,7 @@ from .kinematics import kinematics_functions
 from .reference import reference, reference_parameters
 from .registry import Law, get_estimator, get_law
 from .sampled import held_substeps, velocity_delay
-from .scenario import Scenario, as_scenario
+from .scenario import Scenario, as_scenario, check_count
 from .signals import labels
 
 __all__ = [
@@ -178,7 +178,7 @@ def frame_substeps(scenario: Scenario) -> int:
     if scenario.simulation.substeps is not None:
         return scenario.simulation.substeps
     T = scenario.camera.frame_period
-    need = held_substeps(T)
+    need = held_substeps(T, "camera.frame_rate")
     key = scenario.structure()
     fn = _PLANT_JACOBIANS.get(key)
     if fn is None:
@@ -191,7 +191,19 @@ def frame_substeps(scenario: Scenario) -> int:
     x0 = x0[:-2]  # not the end point of the frame before
     if x0.size:
         rate = largest_rate(fn(x0, np.zeros(fn.nnz_in(1)), p))
-        need = max(need, int(rk4_substeps(T, rate)))
+        stiff = float(rk4_substeps(T, rate))
+        if stiff > need:
+            # Counted before the frame map is built: its sub-steps are unrolled in it.
+            frames = round(scenario.simulation.duration / T)
+            advice = (
+                f"the arm's fastest mode ({float(rate):.3g} 1/s) needs them; raise the frame "
+                "rate or lower robot.kp and robot.kv"
+            )
+            what = "RK4 sub-steps a frame"
+            need = check_count("camera.frame_rate", stiff, "max_frame_substeps", what, advice)
+            total = frames * need
+            what, advice = "RK4 steps in all", f"{frames} frames of {need}; {advice}"
+            check_count("camera.frame_rate", total, "max_rk4_steps", what, advice)
     return max(1, need)
 
 

@@ -34,11 +34,20 @@ from pathlib import Path
 import casadi as ca
 import numpy as np
 
-from .scenario import WINDOWED_FORMS, Scenario, ScenarioError, as_scenario
+from .scenario import (
+    WINDOWED_FORMS,
+    Scenario,
+    ScenarioError,
+    as_scenario,
+    check_count,
+    limit_hint,
+    limits,
+)
 
 __all__ = [
     "COLUMNS",
     "SIGMA",
+    "MIN_SIGMA",
     "RUNS",
     "SEED",
     "HORIZONS",
@@ -58,6 +67,10 @@ SIGMA = 0.5
 RUNS = 200
 SEED = 0
 HORIZONS = (0.01, 0.1, 1.0)
+
+#: The least pixel noise a study takes (px): the bound is made of its square,
+#: which must not underflow to zero.
+MIN_SIGMA = 1e-150
 
 #: Frames per call of the compiled chunk, and runs mapped side by side in it:
 #: the memory of a study is that of one chunk, whatever its length and runs.
@@ -233,7 +246,10 @@ def check_options(
 
     Returns ``(sigma, runs, seed, horizons, estimators)``; a bad value is a
     :class:`visctrl.ScenarioError` (a ``ValueError``) naming the option, as
-    ``flag + name`` (``flag="--"`` for the command line).
+    ``flag + name`` (``flag="--"`` for the command line): ``sigma`` from
+    :data:`MIN_SIGMA` to ``limits().max_pixels``, at most ``limits().max_runs``
+    runs (:class:`visctrl.scenario.Limits`).  The scenarios the study will run
+    are built here, so that none of them fails once the work has started.
 
     Examples
     --------
@@ -250,9 +266,20 @@ def check_options(
         raise bad("sigma", f"must be a number of pixels, got {sigma!r}")
     if not (math.isfinite(sigma) and sigma > 0):
         raise bad("sigma", f"must be a finite number of pixels > 0, got {sigma}")
+    if sigma < MIN_SIGMA:
+        raise bad(
+            "sigma",
+            f"{sigma:g} px is below {MIN_SIGMA:g} px: its square, of which the bound is made, "
+            f"would vanish in double precision",
+        )
+    bound = limits().max_pixels
+    if sigma > bound:
+        why = f"not a physical value ({limit_hint('max_pixels')})"
+        raise bad("sigma", f"{sigma:g} px is beyond {bound:g} px, {why}")
     for name, value, low in (("runs", runs, 1), ("seed", seed, 0)):
         if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < low:
             raise bad(name, f"must be an integer >= {low}, got {value!r}")
+    check_count(f"{flag}runs", runs, "max_runs", "runs")
     cam = scenario.camera
     if not cam.sampled:
         raise ScenarioError(
@@ -300,6 +327,13 @@ def check_options(
     for name in names:
         if name not in known:
             raise bad("estimators", f"unknown estimator {name!r} (known: {', '.join(known)})")
+    # The scenarios the study will run, built now: an error is found before any work.
+    try:
+        clean = _clean(scenario, hs[-1])
+    except ScenarioError as err:
+        raise bad("horizons", f"the run up to {t0 + hs[-1]:g} s: {err}") from None
+    for name in names:
+        _estimator_scenario(clean, name, float(sigma))
     return float(sigma), int(runs), int(seed), hs, tuple(names)
 
 
@@ -314,16 +348,21 @@ def _clean(scenario: Scenario, horizon: float) -> Scenario:
     )
 
 
+def _estimator_scenario(scenario: Scenario, form: str, sigma: float) -> Scenario:
+    """The scenario of one estimator's study: its form, and the study's noise level."""
+    # The noise level is what a residual reset's threshold is in units of; a
+    # reset restarts a window, which only the windowed forms have.
+    idn = {"form": form} if form in WINDOWED_FORMS else {"form": form, "reset": "never"}
+    return scenario.replace(camera={"noise_px": sigma}, identifier=idn)
+
+
 class _Estimator:
     """One estimator's discrete block as a compiled chunk: frames rolled, runs mapped."""
 
     def __init__(self, scenario: Scenario, form: str, sigma: float, signals, batch, jit):
         from .loops import sampled_estimator
 
-        # The study's noise level (a residual reset's threshold is in units of
-        # it); a reset restarts a window, which only the windowed forms have.
-        idn = {"form": form} if form in WINDOWED_FORMS else {"form": form, "reset": "never"}
-        sc = scenario.replace(camera={"noise_px": sigma}, identifier=idn)
+        sc = _estimator_scenario(scenario, form, sigma)
         b = sampled_estimator(sc).visctrl_block
         self.name, self.x0, self.p = form, b.x0, b.p_values
         # The block's inputs from the noise-free run: the measured point (NaN

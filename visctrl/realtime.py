@@ -37,7 +37,7 @@ import numpy as np
 from .block import Block, block_of
 from .controllers import pi_controller
 from .estimators import gradient_estimator, rls_estimator
-from .sampled import discretise, held_options, sampled_identifier
+from .sampled import _frame_step, discretise, held_options, held_substeps, sampled_identifier
 from .scenario import CameraSpec, ControllerSpec, IdentifierSpec, ScenarioError, _brief
 
 __all__ = [
@@ -61,6 +61,8 @@ _INF = math.inf
 _NAN = math.nan
 _REAL = (int, float, np.integer, np.floating)
 _COMPLEX = (complex, np.complexfloating)
+_PAIRS = (tuple, list, np.ndarray)
+_BOOLS = (bool, np.bool_)
 _ESTIMATOR_INPUTS = ("vel",)
 _LAW_INPUTS = ("xsd", "dxsd", "xi")
 
@@ -93,9 +95,20 @@ def _parts(z):
         return z.real, z.imag
     if isinstance(z, _REAL) and z.__class__ is not bool:
         return z, 0.0
-    a, b = z
+    a, b = _pair(z)
     if not (isinstance(a, _REAL) and isinstance(b, _REAL)) or bool in (a.__class__, b.__class__):
         raise TypeError  # an array or a bool, say
+    return a, b
+
+
+def _pair(value):
+    """The two items of an ordered pair (a tuple, a list, an array); ``TypeError`` otherwise.
+
+    A mapping or a set of two numbers unpacks too, but in no order a point has.
+    """
+    if not isinstance(value, _PAIRS):
+        raise TypeError
+    a, b = value
     return a, b
 
 
@@ -107,7 +120,7 @@ def _point(name: str, value, *, lost: bool = False) -> complex | None:
         z = complex(value)
     else:
         try:
-            re, im = value
+            re, im = _pair(value)
             z = complex(_real(name, re), _real(name, im))
         except (TypeError, ValueError):
             what = "a complex number or a pair of real numbers" + (", or None" if lost else "")
@@ -153,10 +166,8 @@ def _numbers(**values) -> None:
 
 
 def _period(dt) -> float:
-    dt = _real("dt", dt)
-    if not (math.isfinite(dt) and dt > 0):
-        raise ValueError(f"dt: the frame period must be a finite number > 0 (s), got {dt!r}")
-    return dt
+    # discretise's own check, before any block is built.
+    return _frame_step(_real("dt", dt), 1)[0]
 
 
 # ----------------------------------------------------------------------------- frames
@@ -276,7 +287,8 @@ class _Realtime:
         f = self._frames
         u = f.u
         try:
-            if not self._last < t < _INF:
+            # A bool compares as a number, but is no time (a float, the usual one, is).
+            if not self._last < t < _INF or (t.__class__ is not float and t.__class__ in _BOOLS):
                 raise ValueError
             # A complex point (the usual one) is read inline: this is the hot path.
             if isinstance(xs, _COMPLEX):
@@ -401,6 +413,12 @@ class _Windowed(_Estimator):
             ),
             {"prior_alpha": "prior", "prior_theta_deg": "prior"},
         )
+        if spec.reset != "never" and spec.reset_window <= spec.delta:
+            # Restarted before it is delta old, a window never gives an estimate.
+            raise ValueError(
+                f"reset_window: {reset_window!r} s leaves a window no time to give an estimate; "
+                f"it must be longer than delta ({delta!r} s) by a few frames"
+            )
         camera = _spec(lambda: CameraSpec(frame_rate=_TIME_SCALE_RATE, noise_px=noise_px))
         block = block_of(sampled_identifier(spec, camera))
         p, x0 = block.p_values, block.x0.copy()
@@ -568,6 +586,7 @@ def _held_estimator(sys, dt: float, prior: complex) -> Block:
 class _Adaptive(_Estimator):
     def __init__(self, factory, dt, prior, z_ref, **keys):
         dt = _period(dt)
+        held_substeps(dt)  # counted before the frame's sub-steps are built
         _numbers(**keys)
         prior = _prior(prior)
         form = "rls" if factory is rls_estimator else "gradient"
@@ -696,7 +715,7 @@ def _gains(name: str, value) -> tuple[float, float]:
     if isinstance(value, _REAL) and not isinstance(value, bool):
         return (float(value), float(value))
     try:
-        a, b = value
+        a, b = _pair(value)
     except (TypeError, ValueError):
         what = "a gain or a pair of gains"
         raise TypeError(f"{name}: expected {what}, got {_brief(value)}") from None

@@ -39,13 +39,17 @@ from .camera import (
     complex_mul_conj,
     image_point,
 )
+from .identifier import velocity_labels
 from .kinematics import forward_kinematics, kinematics_functions
 from .scenario import (
+    MAX_FRAME_SUBSTEP,
     RESET_FRAMES,
     WINDOWED_FORMS,
     ArmSpec,
     CameraSpec,
     IdentifierSpec,
+    check_count,
+    held_substeps,
     spec_arg,
 )
 from .signals import labels
@@ -78,16 +82,8 @@ __all__ = [
 #: camera still has rounding error of its own far below it.
 MIN_NOISE_LEVEL = 1e-3
 
-#: Longest RK4 sub-step of a block integrated over a frame (s), for accuracy.
-MAX_FRAME_SUBSTEP = 1e-3
-
 #: The inputs of a sampled loop: pixel noise and the lost-frame flag, per frame.
 SAMPLED_INPUTS = (*labels("noise", 2), "drop[0]")
-
-
-def held_substeps(dt: float) -> int:
-    """RK4 sub-steps over a frame of ``dt`` s: each at most :data:`MAX_FRAME_SUBSTEP`."""
-    return max(1, math.ceil(dt / MAX_FRAME_SUBSTEP - 1e-9))
 
 
 def held_options(dt: float, prior: complex | None = None) -> dict:
@@ -251,7 +247,15 @@ def discretise(
     >>> b = discretise(block_of(pi_controller()), 0.01, rename={"xs": "xm"}, measured="xm")
     >>> b.dt, b.inputs[:2], b.inputs[-1]
     (0.01, ('xm[0]', 'xm[1]'), 'frame[0]')
+
+    Raises
+    ------
+    TypeError, ValueError
+        For a ``dt`` that is not a finite number > 0, or ``substeps`` that is
+        not a whole number >= 1; a :class:`visctrl.ScenarioError` (a
+        ``ValueError``) for more than ``limits().max_frame_substeps`` of them.
     """
+    dt, substeps = _frame_step(dt, substeps)
     rename, delay = dict(rename or {}), dict(delay or {})
     t, ts, x, u, p = block.t, block.ts, block.x, block.u, block.p
     inputs = [_renamed(s, rename) for s in block.inputs]
@@ -327,6 +331,21 @@ def discretise(
         x0=np.concatenate(x0),
         checks=checks,
         dt=dt,
+    )
+
+
+def _frame_step(dt, substeps) -> tuple[float, int]:
+    """``dt`` and ``substeps`` of :func:`discretise`, checked before anything is built."""
+    if isinstance(dt, bool) or not isinstance(dt, (int, float, np.integer, np.floating)):
+        raise TypeError(f"dt: expected a number of seconds, got {type(dt).__name__}")
+    if not (math.isfinite(dt) and dt > 0):
+        raise ValueError(f"dt: the frame period must be a finite number > 0 (s), got {dt!r}")
+    if isinstance(substeps, bool) or not isinstance(substeps, (int, np.integer)):
+        raise TypeError(f"substeps: expected a whole number >= 1, got {substeps!r}")
+    if substeps < 1:
+        raise ValueError(f"substeps: expected a whole number >= 1, got {substeps}")
+    return float(dt), check_count(
+        "substeps", substeps, "max_frame_substeps", "RK4 sub-steps a frame"
     )
 
 
@@ -648,6 +667,7 @@ def sampled_identifier(
     form = spec.form
     if form not in WINDOWED_FORMS:
         raise ValueError(f"spec.form: {form!r} has no exact discrete form; use discretise()")
+    velocity = velocity_labels(velocity_signal)
     T, L = camera.frame_period, camera.latency_frames
     d = velocity_delay(camera, velocity_signal)
     layout = _layout(form)
@@ -786,7 +806,7 @@ def sampled_identifier(
         p=p,
         y=xi,
         dx=ca.vertcat(*dx),
-        inputs=labels("xm", 2) + labels(velocity_signal, 2) + ["frame[0]"],
+        inputs=labels("xm", 2) + velocity + ["frame[0]"],
         outputs=labels("xi", 2),
         states=states,
         params=_ID_PARAMS,

@@ -5,7 +5,8 @@ robot model, simulation settings) and nothing about how it is solved.  Every
 value is checked on construction; a bad one raises :class:`ScenarioError`
 whose one-line message starts with the offending key (``camera.depth: ...``).
 Sizes that would make a run hang, exhaust memory or overflow (output steps,
-links, gains, pixels, file size) are bounded by :class:`Limits`, in one place:
+sub-steps, links, gains, pixels, camera jumps, file size, and the counts of a
+tuning or a noise study) are bounded by :class:`Limits`, in one place:
 :func:`set_limits` or the environment variable ``VISCTRL_LIMITS`` raise them.
 """
 
@@ -14,7 +15,9 @@ from __future__ import annotations
 import dataclasses
 import math
 import os
+import re
 import stat
+import sys
 import tomllib
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
@@ -34,6 +37,10 @@ __all__ = [
     "LIMITS",
     "limits",
     "set_limits",
+    "limit_hint",
+    "check_count",
+    "held_substeps",
+    "MAX_FRAME_SUBSTEP",
     "CameraSpec",
     "CameraJump",
     "ArmSpec",
@@ -62,6 +69,9 @@ WINDOWED_FORMS = ("paper", "double-integral", "least-squares")
 
 #: The reference must stay this fraction of the arm's total reach inside the annulus.
 REACH_MARGIN = 0.02
+
+#: Longest RK4 sub-step of a block integrated over a frame (s), for accuracy.
+MAX_FRAME_SUBSTEP = 1e-3
 
 # Table 1 of the paper (inertias taken as kg m^2, as printed; see docs/errata.md).
 _PAPER_LENGTHS = (0.3, 0.21)
@@ -96,7 +106,14 @@ class Limits:
         end takes about a millisecond a step, the compiled one microseconds.
     max_rk4_steps : int
         RK4 steps of a compiled run (output steps times sub-steps, explicit or
-        from the loop's fastest mode).
+        from the loop's fastest mode), and of a sampled run (frames times the
+        sub-steps of a frame).
+    max_frame_substeps : int
+        RK4 sub-steps over one frame of a block integrated under held inputs
+        (a sampled loop's arm, an adaptive estimator's frame, :func:`visctrl.discretise`):
+        each sub-step is unrolled into the frame's symbolic map, which takes
+        about a millisecond a sub-step to build (and more to compile).  At the
+        1 ms sub-step, frames of up to 1 s.
     max_links : int
         Links of an arm (and values of any per-joint list): every link adds
         to the symbolic kinematics and dynamics that each check and run builds.
@@ -114,10 +131,27 @@ class Limits:
     min_alpha : float
         Smallest ``|alpha|`` and ``|prior_alpha|`` (px/m): the image must move.
     max_gain : float
-        Gains and rates of the controller, the joint PD and the identifier.
+        Gains and rates of the controller, the joint PD and the identifier; a
+        tuning's gain bounds, ``span`` and ``effort``, and its limits (which
+        lie within ``1 / max_gain`` and ``max_gain``).
     max_latency_frames : int
         ``camera.latency_frames``: every frame of delay is two states of the camera
         (and of each estimator, which aligns its velocity with the late frame).
+    max_jumps : int
+        ``camera.jump`` entries: every jump is a switch of the camera's
+        expressions and a segment of the integration.
+    max_cameras : int
+        Cameras of a tuning (``cameras``, ``--theta``, ``--random``): each is a
+        rollout in every evaluation of the problem.
+    max_iterations : int
+        Iterations of a tuning: IPOPT's ``max_iter``, the derivative-free
+        baseline's ``max_evals`` and the ``recheck_rounds`` (IPOPT counts in a
+        32-bit integer).
+    max_grid_points : int
+        Points of a tuning's coarse grid baseline, ``grid_points`` to the power
+        of the tuned gain names: each point is a rollout at every camera.
+    max_runs : int
+        Noise draws of a noise study (``runs``, ``--runs``).
     max_file_bytes : int
         Size of a scenario file read by :func:`load_scenario`.
     max_depth : int
@@ -135,6 +169,7 @@ class Limits:
 
     max_steps: int = 2_000_000
     max_rk4_steps: int = 100_000_000
+    max_frame_substeps: int = 1000
     max_links: int = 20
     min_period_steps: float = 10.0
     max_length: float = 1e3
@@ -143,22 +178,39 @@ class Limits:
     min_alpha: float = 1e-6
     max_gain: float = 1e9
     max_latency_frames: int = 100
+    max_jumps: int = 1000
+    max_cameras: int = 1000
+    max_iterations: int = 100_000
+    max_grid_points: int = 10_000
+    max_runs: int = 1_000_000
     max_file_bytes: int = 1 << 20
     max_depth: int = 8
 
     def __post_init__(self):
         for f in dataclasses.fields(self):
             value = getattr(self, f.name)
-            if f.type == "int":
+            whole = f.type == "int"
+            if whole:
                 ok = isinstance(value, (int, np.integer)) and not isinstance(value, bool)
                 if not ok and isinstance(value, float) and value.is_integer():
                     value, ok = int(value), True
+                value = int(value) if ok else value
             else:
                 ok = isinstance(value, (int, float, np.number)) and not isinstance(value, bool)
                 value = float(value) if ok else value
             if not ok or not value > 0 or (isinstance(value, float) and not math.isfinite(value)):
-                raise ScenarioError(f"limits.{f.name}: expected a number > 0, got {value!r}")
+                kind = "a whole number" if whole else "a number"
+                raise ScenarioError(f"limits.{f.name}: expected {kind} > 0, got {value!r}")
             object.__setattr__(self, f.name, value)
+        if self.max_iterations > _MAX_INT32:
+            raise ScenarioError(
+                f"limits.max_iterations: at most {_MAX_INT32} (IPOPT counts its iterations in "
+                f"a 32-bit integer), got {self.max_iterations}"
+            )
+
+
+#: The largest count IPOPT takes.
+_MAX_INT32 = 2**31 - 1
 
 
 #: The limits of this process (:func:`set_limits` replaces them).
@@ -193,7 +245,8 @@ def limits() -> Limits:
     try:
         return dataclasses.replace(LIMITS, **changes)
     except ScenarioError as err:
-        raise ScenarioError(f"{_LIMITS_ENV}: {str(err).split(': ', 1)[1]}") from None
+        # "limits.max_steps: ..." as "VISCTRL_LIMITS: max_steps: ...": the name the user wrote.
+        raise ScenarioError(f"{_LIMITS_ENV}: {str(err).removeprefix('limits.')}") from None
 
 
 def set_limits(new: Limits | None = None, /, **changes: float) -> Limits:
@@ -211,8 +264,84 @@ def set_limits(new: Limits | None = None, /, **changes: float) -> Limits:
     return previous
 
 
-def _raise_hint(name: str) -> str:
-    return f"limits.{name}; raise it with VISCTRL_LIMITS={name}=... or visctrl.scenario.set_limits"
+def limit_hint(name: str) -> str:
+    """How a refusal names the limit ``name`` (a field of :class:`Limits`) and how to raise it.
+
+    Examples
+    --------
+    >>> limit_hint("max_runs")
+    'limits.max_runs; raise it with VISCTRL_LIMITS=max_runs=... or visctrl.scenario.set_limits'
+    """
+    if name not in _LIMIT_NAMES:
+        raise ValueError(f"name: {name!r} is not a limit ({', '.join(_LIMIT_NAMES)})")
+    verb = "lower" if name.startswith("min_") else "raise"
+    return f"limits.{name}; {verb} it with VISCTRL_LIMITS={name}=... or visctrl.scenario.set_limits"
+
+
+_LIMIT_NAMES = tuple(f.name for f in dataclasses.fields(Limits))
+
+
+def check_count(
+    key: str,
+    count: Any,
+    name: str,
+    what: str,
+    advice: str = "",
+    *,
+    error: type[ScenarioError] | None = None,
+) -> int:
+    """``count`` as an int, refused above the limit ``name`` with a message naming ``key``.
+
+    Parameters
+    ----------
+    key : str
+        What the user gave: a scenario key, an argument or an option.
+    count : int or float
+        The count, checked before the work it counts starts (a float may be
+        beyond any int: ``inf`` is refused like any count over the limit).
+    name : str
+        The field of :class:`Limits` that bounds it.
+    what : str
+        What is counted, plural (``"cameras"``).
+    advice : str, optional
+        How to ask for less, put before the limit's name.
+    error : type, optional
+        The error raised, a :class:`ScenarioError` by default.
+
+    Raises
+    ------
+    ScenarioError
+        ``key: N what, more than LIMIT (advice; limits.NAME; raise it with ...)``.
+
+    Examples
+    --------
+    >>> check_count("cameras", 12, "max_cameras", "cameras")
+    12
+    >>> check_count("cameras", 2000, "max_cameras", "cameras")
+    Traceback (most recent call last):
+    ...
+    visctrl.scenario.ScenarioError: cameras: 2000 cameras, more than 1000 (limits.max_cameras; ...
+    """
+    bound = getattr(limits(), name)
+    if not count <= bound:  # NaN too
+        raise (error or ScenarioError)(
+            f"{key}: {_count_text(count)} {what}, more than {_count_text(bound)} "
+            f"({advice + '; ' if advice else ''}{limit_hint(name)})"
+        )
+    return int(count)
+
+
+def _count_text(n: float) -> str:
+    """A count as a message shows it: an int in full up to 15 digits, else to three digits."""
+    if isinstance(n, (int, np.integer)):
+        n = int(n)
+        if abs(n) < 10**15:
+            return str(n)
+        return f"{float(n):.3g}" if n.bit_length() < 1000 else "too many"
+    n = float(n)
+    if n.is_integer() and abs(n) < 1e7:
+        return str(int(n))
+    return "too many" if math.isinf(n) else f"{n:.3g}"
 
 
 def _registry():
@@ -269,7 +398,7 @@ def _at_most(key: str, value: float, bound: float, name: str, unit: str = "") ->
     if abs(value) > bound:
         raise ScenarioError(
             f"{key}: {value:g}{unit} is beyond {bound:g}{unit}, not a physical value "
-            f"({_raise_hint(name)})"
+            f"({limit_hint(name)})"
         )
     return value
 
@@ -295,12 +424,7 @@ def _vector(key: str, value: Any, n: int | None = None) -> tuple[float, ...]:
     _sized(key, value)
     if n is not None and len(value) != n:
         raise ScenarioError(f"{key}: expected {n} values, got {len(value)}")
-    most = limits().max_links
-    if len(value) > most:
-        raise ScenarioError(
-            f"{key}: {len(value)} values, more than {most}, the most links of an arm "
-            f"({_raise_hint('max_links')})"
-        )
+    check_count(key, len(value), "max_links", "values", "the most links of an arm")
     return tuple(_number(f"{key}[{i}]", v) for i, v in enumerate(value))
 
 
@@ -336,7 +460,7 @@ def _alpha_range(key: str, alpha: float, how: str = "") -> None:
         name = "min_alpha" if abs(alpha) < lim.min_alpha else "max_pixels"
         raise ScenarioError(
             f"{key}: gives |alpha| = {abs(alpha):.3g} px/m{how}, outside "
-            f"[{lim.min_alpha:g}, {lim.max_pixels:g}] px/m ({_raise_hint(name)})"
+            f"[{lim.min_alpha:g}, {lim.max_pixels:g}] px/m ({limit_hint(name)})"
         )
 
 
@@ -401,6 +525,7 @@ def _jumps(value: Any) -> tuple[CameraJump, ...]:
         raise ScenarioError(
             f"camera.jump: expected an array of tables ([[camera.jump]]), got {_brief(value)}"
         )
+    check_count("camera.jump", len(value), "max_jumps", "jumps")
     out = []
     known = {f.name for f in dataclasses.fields(CameraJump)}
     for i, item in enumerate(value):
@@ -420,6 +545,28 @@ def _jumps(value: Any) -> tuple[CameraJump, ...]:
     if any(b <= a for a, b in zip(times, times[1:], strict=False)):
         raise ScenarioError(f"camera.jump: times must increase, got {times}")
     return tuple(out)
+
+
+def held_substeps(dt: float, key: str = "dt") -> int:
+    """RK4 sub-steps over a frame of ``dt`` s, each at most :data:`MAX_FRAME_SUBSTEP` (1 ms).
+
+    Refused beyond ``limits().max_frame_substeps`` (a :class:`ScenarioError`
+    naming ``key``), before anything is built.
+
+    Examples
+    --------
+    >>> held_substeps(0.01), held_substeps(0.0001)
+    (10, 1)
+    """
+    n = dt / MAX_FRAME_SUBSTEP - 1e-9
+    n = max(1, math.ceil(n)) if n < 2.0**62 else n  # not a count of any int beyond that
+    return check_count(
+        key,
+        n,
+        "max_frame_substeps",
+        "RK4 sub-steps a frame",
+        f"a frame of {dt:g} s in sub-steps of at most {MAX_FRAME_SUBSTEP:g} s",
+    )
 
 
 def _whole(key: str, value: Any, *, minimum: int = 0) -> int:
@@ -524,7 +671,7 @@ class CameraSpec:
                 key = "optical_axis" if shift > abs(complex(*center)) else "image_center"
                 raise ScenarioError(
                     f"camera.{key}: puts the robot's origin at {abs(beta):.3g} px on the "
-                    f"screen, beyond {lim.max_pixels:g} px ({_raise_hint('max_pixels')})"
+                    f"screen, beyond {lim.max_pixels:g} px ({limit_hint('max_pixels')})"
                 )
         else:
             for f in dataclasses.fields(self):
@@ -550,12 +697,9 @@ class CameraSpec:
         if self.frame_rate is not None:
             rate = _positive("camera.frame_rate", self.frame_rate)
             _set(self, "frame_rate", _at_most("camera.frame_rate", rate, lim.max_gain, "max_gain"))
-        _set(self, "latency_frames", _whole("camera.latency_frames", self.latency_frames))
-        if self.latency_frames > lim.max_latency_frames:
-            raise ScenarioError(
-                f"camera.latency_frames: {self.latency_frames} frames, more than "
-                f"{lim.max_latency_frames} ({_raise_hint('max_latency_frames')})"
-            )
+        latency = _whole("camera.latency_frames", self.latency_frames)
+        check_count("camera.latency_frames", latency, "max_latency_frames", "frames")
+        _set(self, "latency_frames", latency)
         _set(self, "noise_px", _positive("camera.noise_px", self.noise_px, strict=False))
         _at_most("camera.noise_px", self.noise_px, lim.max_pixels, "max_pixels", " px")
         if not isinstance(self.quantize, (bool, np.bool_)):
@@ -686,11 +830,7 @@ class ArmSpec:
         lim = limits()
         # The count first: all that follows is work per link.
         count = _sized("arm.link_lengths", self.link_lengths)
-        if count > lim.max_links:
-            raise ScenarioError(
-                f"arm.link_lengths: {count} links, more than {lim.max_links} "
-                f"({_raise_hint('max_links')})"
-            )
+        check_count("arm.link_lengths", count, "max_links", "links")
         lengths = _positive_vector("arm.link_lengths", self.link_lengths)
         for i, v in enumerate(lengths):
             _at_most(f"arm.link_lengths[{i}]", v, lim.max_length, "max_length", " m")
@@ -936,12 +1076,8 @@ class IdentifierSpec:
         _set(self, "forgetting", lam)
         _choice("identifier.reset", self.reset, RESETS)
         _set(self, "reset_window", _positive("identifier.reset_window", self.reset_window))
-        threshold = _positive("identifier.reset_threshold", self.reset_threshold)
-        _set(
-            self,
-            "reset_threshold",
-            _at_most("identifier.reset_threshold", threshold, 1e6, "max_gain"),
-        )
+        # A ratio of noise levels, bounded as the gains are (the bound its hint names).
+        _set(self, "reset_threshold", _gain("identifier.reset_threshold", self.reset_threshold))
 
     @property
     def prior(self) -> complex:
@@ -983,7 +1119,7 @@ class RobotSpec:
                     "robot.tau_max: torque limits need robot.model = 'dynamic' (the kinematic "
                     "arm has no torques)"
                 )
-            _set(self, "tau_max", _positive_vector("robot.tau_max", self.tau_max))
+            _set(self, "tau_max", _gains("robot.tau_max", self.tau_max))
 
 
 @dataclass(frozen=True)
@@ -1032,14 +1168,9 @@ class SimulationSpec:
         if dt > self.duration:
             raise ScenarioError(f"simulation.dt: must not exceed duration, got {dt:g} s")
         steps = self.duration / dt
-        lim = limits()
         # The count first: duration / dt can overflow to infinity.
-        if steps > lim.max_steps:
-            raise ScenarioError(
-                f"simulation.dt: duration / dt = {steps:.3g} output steps, more than "
-                f"{lim.max_steps:.3g}; lengthen dt or shorten duration "
-                f"({_raise_hint('max_steps')})"
-            )
+        advice = "duration / dt; lengthen dt or shorten duration"
+        check_count("simulation.dt", steps, "max_steps", "output steps", advice)
         if abs(steps - round(steps)) > 1e-6 * steps:
             raise ScenarioError(
                 f"simulation.dt: duration ({self.duration:g} s) must be a whole number of steps"
@@ -1055,11 +1186,9 @@ class SimulationSpec:
                 raise ScenarioError(
                     f"simulation.substeps: must be an integer >= 1, got {_brief(sub)}"
                 )
-            if round(steps) * sub > lim.max_rk4_steps:
-                raise ScenarioError(
-                    f"simulation.substeps: {round(steps) * sub:.3g} RK4 steps in all, more "
-                    f"than {lim.max_rk4_steps:.3g} ({_raise_hint('max_rk4_steps')})"
-                )
+            check_count(
+                "simulation.substeps", round(steps) * sub, "max_rk4_steps", "RK4 steps in all"
+            )
             _set(self, "substeps", int(sub))
 
     @property
@@ -1173,29 +1302,52 @@ class Scenario:
             )
         T = cam.frame_period
         frames = sim.duration / T
-        if idn.reset != "never" and idn.reset_window < idn.delta + RESET_FRAMES * T - 1e-12:
+        # The count first: beyond it, frames may not even be a finite number.
+        check_count("camera.frame_rate", frames, "max_steps", "frames")
+        if frames < 1 - 1e-6:
             raise ScenarioError(
-                f"identifier.reset_window: {idn.reset_window:g} s leaves a window no time to "
-                f"give an estimate; at least delta + {RESET_FRAMES} frames "
-                f"({idn.delta + RESET_FRAMES * T:g} s)"
+                f"camera.frame_rate: a frame of {T:g} s is longer than the run "
+                f"(simulation.duration = {sim.duration:g} s)"
             )
         if abs(frames - round(frames)) > 1e-6 * max(1.0, frames):
             raise ScenarioError(
                 f"camera.frame_rate: simulation.duration ({sim.duration:g} s) must be a whole "
                 f"number of frames ({frames:.6g} at {cam.frame_rate:g} Hz)"
             )
-        if cam.latency_frames >= round(frames):
+        frames = round(frames)
+        self._check_frame_substeps(frames)
+        if idn.reset != "never" and idn.reset_window < idn.delta + RESET_FRAMES * T - 1e-12:
+            raise ScenarioError(
+                f"identifier.reset_window: {idn.reset_window:g} s leaves a window no time to "
+                f"give an estimate; at least delta + {RESET_FRAMES} frames "
+                f"({idn.delta + RESET_FRAMES * T:g} s)"
+            )
+        if cam.latency_frames >= frames:
             raise ScenarioError(
                 f"camera.latency_frames: {cam.latency_frames} frames of delay, and the run has "
-                f"{round(frames)}: no frame would arrive"
-            )
-        if round(frames) > limits().max_steps:
-            raise ScenarioError(
-                f"camera.frame_rate: {round(frames):.3g} frames, more than "
-                f"{limits().max_steps:.3g} ({_raise_hint('max_steps')})"
+                f"{frames}: no frame would arrive"
             )
         if sim.dt != T:  # the output step of a sampled loop is its frame period
             _set(self, "simulation", dataclasses.replace(sim, dt=T))
+
+    def _check_frame_substeps(self, frames: int) -> None:
+        # Each sub-step of a frame is unrolled into the frame's map: counted
+        # before any is built, per frame and in all.  The arm takes
+        # simulation.substeps where given; an estimator that is not windowed
+        # is integrated over the frame in held_substeps.
+        T, sub = self.camera.frame_period, self.simulation.substeps
+        counts = []
+        if sub is not None:
+            sub = check_count(
+                "simulation.substeps", sub, "max_frame_substeps", "RK4 sub-steps a frame"
+            )
+            counts.append(("simulation.substeps", sub))
+        if sub is None or self.identifier.form not in WINDOWED_FORMS:
+            counts.append(("camera.frame_rate", held_substeps(T, "camera.frame_rate")))
+        key, most = max(counts, key=lambda item: item[1])
+        check_count(
+            key, frames * most, "max_rk4_steps", "RK4 steps in all", f"{frames} frames of {most}"
+        )
 
     def _check_sizes(self):
         # Limits that join two sections: the image of the reach, the reference's
@@ -1208,13 +1360,13 @@ class Scenario:
             key = "camera.alpha" if cam.alpha is not None else "camera.scale"
             raise ScenarioError(
                 f"{key}: the arm's reach spans up to {extent:.3g} px on the screen, beyond "
-                f"{lim.max_pixels:g} px ({_raise_hint('max_pixels')})"
+                f"{lim.max_pixels:g} px ({limit_hint('max_pixels')})"
             )
         if ref.shape != "point" and ref.period < lim.min_period_steps * dt:
             raise ScenarioError(
                 f"reference.period: {ref.period:g} s is shorter than "
                 f"{lim.min_period_steps:g} output steps (simulation.dt = {dt:g} s); lengthen "
-                f"the period or shorten simulation.dt ({_raise_hint('min_period_steps')})"
+                f"the period or shorten simulation.dt ({limit_hint('min_period_steps')})"
             )
 
     def _check_law(self):
@@ -1343,6 +1495,10 @@ class Scenario:
                 _check_camera_keys(table)
                 _check_frame_step(table, data.get("simulation"))
             kwargs = {k: tuple(v) if isinstance(v, list) else v for k, v in table.items()}
+            camera = data.get("camera")
+            sampled = isinstance(camera, Mapping) and camera.get("frame_rate") is not None
+            if name == "simulation" and sampled:
+                kwargs = _frame_step_pending(kwargs, SimulationSpec.duration)
             try:
                 sections[name] = spec(**kwargs)
             except TypeError as err:  # pragma: no cover - guarded by the key check
@@ -1380,7 +1536,8 @@ class Scenario:
         ``alpha``) are left as they are; ``alpha=None`` sets ``beta`` aside too.
         """
         new = {}
-        for name, value in sections.items():
+        # The simulation last: its step depends on whether the camera is sampled.
+        for name, value in sorted(sections.items(), key=lambda item: item[0] == "simulation"):
             if name not in _SECTIONS:
                 raise ScenarioError(f"{name}: unknown section")
             if isinstance(value, Mapping):
@@ -1389,6 +1546,9 @@ class Scenario:
                     if key not in known:
                         raise ScenarioError(f"{name}.{key}: unknown key")
                 value = _switched(getattr(self, name), dict(value))
+                camera = new.get("camera", self.camera)
+                if name == "simulation" and isinstance(camera, CameraSpec) and camera.sampled:
+                    value = _frame_step_pending(value, self.simulation.duration)
                 value = dataclasses.replace(getattr(self, name), **value)
             new[name] = value
         return dataclasses.replace(self, **new)
@@ -1396,6 +1556,19 @@ class Scenario:
 
 _CAMERA_PHYSICAL = {"scale", "focal_length", "depth", "optical_axis", "image_center"}
 _CAMERA_DIRECT = {"alpha", "beta"}
+
+
+def _frame_step_pending(simulation: dict, duration: float) -> dict:
+    """A sampled scenario's ``simulation`` table, its step left to the camera.
+
+    A sampled loop's step is its frame period, set once the camera is checked
+    (:meth:`Scenario._check_sampled`), which counts the run's frames.  Until
+    then the step is the whole run: the default ``dt``, which the loop does not
+    use, would count output steps that are not there.
+    """
+    if "dt" in simulation:
+        return simulation
+    return {**simulation, "dt": simulation.get("duration", duration)}
 
 
 def _switched(current: Any, update: dict) -> dict:
@@ -1530,7 +1703,7 @@ def load_scenario(path: str | os.PathLike) -> Scenario:
     if depth > lim.max_depth:
         raise ScenarioError(
             f"{path}: tables and lists nested more than {lim.max_depth} deep "
-            f"({_raise_hint('max_depth')})"
+            f"({limit_hint('max_depth')})"
         )
     return Scenario.from_dict(data, require_arm=True)
 
@@ -1578,14 +1751,15 @@ def _read_bounded(path: Path, limit: int) -> bytes:
     if size > limit:
         raise ScenarioError(
             f"{path}: larger than {limit} bytes, too large for a scenario file "
-            f"({_raise_hint('max_file_bytes')})"
+            f"({limit_hint('max_file_bytes')})"
         )
     return b"".join(chunks)
 
 
 def _parse_toml(path: Path, raw: bytes) -> dict:
     try:
-        return tomllib.loads(raw.decode("utf-8"))
+        text = raw.decode("utf-8")
+        return tomllib.loads(text)
     except UnicodeDecodeError:
         raise ScenarioError(f"{path}: not valid TOML (not UTF-8 text)") from None
     except tomllib.TOMLDecodeError as err:
@@ -1595,6 +1769,39 @@ def _parse_toml(path: Path, raw: bytes) -> dict:
         raise ScenarioError(
             f"{path}: tables or lists nested too deep to read (a scenario needs 3 levels)"
         ) from None
+    except ValueError:  # an integer of more digits than Python converts from text
+        raise _long_integer(path, text) from None
+
+
+_TABLE = re.compile(r"\s*\[\[?\s*([^\]]+?)\s*\]")
+_KEY = re.compile(r"\s*([\w.\"'-]+?)\s*=")
+_DIGITS = re.compile(r"\d[\d_]*")
+
+
+def _long_integer(path: Path, text: str) -> ScenarioError:
+    """The error of a decimal integer longer than ``sys.get_int_max_str_digits()``, by its key.
+
+    The TOML reader gives no place for it; the key is that of the line it is
+    on, or of the last key before it (a list over several lines).
+    """
+    most = sys.get_int_max_str_digits()
+    table, key = "", ""
+    for number, line in enumerate(text.splitlines(), 1):
+        code = line.split("#", 1)[0]
+        if header := _TABLE.match(code):
+            table, key = header.group(1).replace(" ", ""), ""
+            continue
+        if name := _KEY.match(code):
+            key = name.group(1)
+        for run in _DIGITS.finditer(code):
+            digits = len(run.group().replace("_", ""))
+            if digits > most:
+                where = ".".join(k for k in (table, key) if k) or str(path)
+                return ScenarioError(
+                    f"{where}: an integer of {digits} digits, more than the {most} that Python "
+                    f"reads (line {number} of {path})"
+                )
+    return ScenarioError(f"{path}: not valid TOML (an integer too long to read)")
 
 
 def _nesting(data: Any, stop: int) -> int:

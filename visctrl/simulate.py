@@ -13,6 +13,7 @@ import math
 import numbers
 import os
 import time as _time
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 
 import control as ct
@@ -24,8 +25,17 @@ from .fuse import FusedSystem, fuse
 from .fusion import AlgebraicLoopError
 from .loops import build_loop
 from .metrics import compute_metrics
-from .sampled import REJECTED, frame_arrivals, frame_counts, show_lost_frames
-from .scenario import METHODS, Scenario, ScenarioError, as_scenario, limits
+from .sampled import REJECTED, SAMPLED_INPUTS, frame_arrivals, frame_counts, show_lost_frames
+from .scenario import (
+    BACKENDS,
+    METHODS,
+    Scenario,
+    ScenarioError,
+    _brief,
+    as_scenario,
+    limit_hint,
+    limits,
+)
 
 __all__ = [
     "EXPLICIT_METHOD",
@@ -459,7 +469,10 @@ def simulate(
     Raises
     ------
     TypeError
-        If ``scenario`` is neither a Scenario nor a path.
+        If ``scenario`` is neither a Scenario nor a path, or ``inputs`` not a
+        mapping of input labels to numbers.
+    ValueError
+        For an unknown ``backend``, input label or number of input values.
     ScenarioError
         For a file that is not a scenario, or a compiled run whose fastest mode
         needs more RK4 steps than ``limits().max_rk4_steps``.
@@ -484,6 +497,8 @@ def simulate(
     """
     scenario = as_scenario(scenario)
     if backend is not None:
+        if not isinstance(backend, str) or backend not in BACKENDS:
+            raise ValueError(f"backend: expected one of {', '.join(BACKENDS)}, got {backend!r:.60}")
         scenario = scenario.replace(simulation={"backend": backend})
     sim = scenario.simulation
     method = "frames" if scenario.camera.sampled else sim.method
@@ -556,18 +571,28 @@ def simulate(
 
 def _sampled_inputs(scenario: Scenario, inputs) -> np.ndarray | None:
     """A sampled loop's input signals over its frames (``None`` for a continuous loop)."""
+    if inputs is not None and not isinstance(inputs, Mapping):
+        raise TypeError(
+            f"inputs: expected a mapping of input labels ({', '.join(SAMPLED_INPUTS)}) to "
+            f"one value a frame, got {type(inputs).__name__}"
+        )
     if not scenario.camera.sampled:
         if inputs:
             raise ValueError("inputs: only a sampled loop (camera.frame_rate) takes input signals")
         return None
-    from .sampled import SAMPLED_INPUTS, camera_inputs
+    from .sampled import camera_inputs
 
     frames = scenario.simulation.time.size
     W = camera_inputs(scenario.camera, frames)
     for key, value in (inputs or {}).items():
         if key not in SAMPLED_INPUTS:
             raise ValueError(f"inputs: {key!r} is not an input ({', '.join(SAMPLED_INPUTS)})")
-        v = np.asarray(value, dtype=float).reshape(-1)
+        try:
+            v = np.asarray(value, dtype=float).reshape(-1)
+        except (TypeError, ValueError):
+            raise TypeError(
+                f"inputs: {key!r} needs numbers, one a frame, got {_brief(value)}"
+            ) from None
         if v.size != frames:
             raise ValueError(f"inputs: {key!r} needs {frames} values (one a frame), got {v.size}")
         if key == "drop[0]" and not np.isin(v, (0.0, 1.0, REJECTED)).all():
@@ -635,8 +660,7 @@ def _compiled_substeps(compiled, scenario: Scenario, x0, p) -> int:
             raise ScenarioError(f"{culprit} ({need})")
         raise ScenarioError(
             f"simulation.substeps: {need}; lower the gains, or run backend 'control' (an "
-            f"implicit method) (limits.max_rk4_steps; raise it with "
-            f"VISCTRL_LIMITS=max_rk4_steps=... or visctrl.scenario.set_limits)"
+            f"implicit method) ({limit_hint('max_rk4_steps')})"
         )
     return substeps
 

@@ -45,7 +45,15 @@ from .folders import interrupt_handlers, is_interrupt
 from .loops import frame_substeps
 from .metrics import JOINT_PEAK
 from .sampled import camera_inputs
-from .scenario import CameraSpec, Scenario, ScenarioError, as_scenario
+from .scenario import (
+    CameraSpec,
+    Scenario,
+    ScenarioError,
+    as_scenario,
+    check_count,
+    limit_hint,
+)
+from .scenario import limits as _limits
 
 __all__ = [
     "TuneProblem",
@@ -58,7 +66,6 @@ __all__ = [
     "OBJECTIVES",
     "LIMIT_KINDS",
     "PEAK_KEYS",
-    "MAX_CAMERAS",
     "GAIN_GROUPS",
     "TuneError",
     "tuning_grid",
@@ -66,9 +73,6 @@ __all__ = [
     "write_tune",
     "scenario_toml",
 ]
-
-#: The most cameras a set may have (each is a rollout in every evaluation).
-MAX_CAMERAS = 1000
 
 #: Objectives: integral of the squared image-error norm, or of time times its norm.
 OBJECTIVES = ("ise", "itae")
@@ -166,7 +170,7 @@ def theta_cameras(start: float, stop: float, step: float) -> list[dict]:
     ------
     TuneError
         If ``stop < start``, ``step <= 0`` or the set has more than
-        ``visctrl.tune.MAX_CAMERAS`` cameras.
+        ``limits().max_cameras`` cameras (:class:`visctrl.scenario.Limits`).
 
     Examples
     --------
@@ -186,12 +190,8 @@ def theta_cameras(start: float, stop: float, step: float) -> list[dict]:
         n = theta_count(start, stop, step, max_runs=None)
     except ScenarioError:  # too many to count
         n = math.inf
-    if n > MAX_CAMERAS:
-        raise TuneError(
-            f"theta_cameras: {start:g} to {stop:g} by {step:g} gives "
-            f"{f'{n:g}' if math.isfinite(n) else 'too many'} cameras, more than "
-            f"{MAX_CAMERAS}; use a larger step"
-        )
+    advice = f"{start:g} to {stop:g} by {step:g}; use a larger step"
+    check_count("theta_cameras", n, "max_cameras", "cameras", advice, error=TuneError)
     return list(theta_cases(start, stop, step, max_runs=None)[1])
 
 
@@ -211,7 +211,7 @@ def random_cameras(
         The scenario whose camera and start are varied (its camera given by
         scale and depth, not ``alpha``).
     n : int
-        Number of cameras, 1 to ``visctrl.tune.MAX_CAMERAS``.
+        Number of cameras, 1 to ``limits().max_cameras`` (:class:`visctrl.scenario.Limits`).
     seed : int
         Seed of the generator (>= 0): the same seed gives the same set.
     scale_range, depth_range : (float, float), optional
@@ -241,8 +241,11 @@ def random_cameras(
         raise TuneError(f"random_cameras: seed must be an integer >= 0, got {seed!r}")
     ranges = {"scale_range": scale_range, "depth_range": depth_range}
     ranges = {k: v for k, v in ranges.items() if v is not None}
+    if isinstance(n, (int, np.integer)) and not isinstance(n, bool):
+        # Counted here, against the cameras' limit (random_cases counts a sweep's runs).
+        check_count("random_cameras", n, "max_cameras", "cameras", error=TuneError)
     try:
-        return list(random_cases(base, n, seed, max_runs=MAX_CAMERAS, **ranges)[1])
+        return list(random_cases(base, n, seed, max_runs=None, **ranges)[1])
     except ScenarioError as err:  # it speaks of the command line's options
         raise TuneError(f"random_cameras: {err}") from None
 
@@ -308,6 +311,9 @@ class TuneProblem:
     def __post_init__(self):
         if not isinstance(self.scenario, Scenario):
             raise TypeError(f"scenario: expected a Scenario, got {type(self.scenario).__name__}")
+        if isinstance(self.cameras, Sequence) and not isinstance(self.cameras, (str, bytes)):
+            # The count first: every camera is a scenario to check and a rollout to run.
+            check_count("cameras", len(self.cameras), "max_cameras", "cameras", error=TuneError)
         if self.gains is None:
             labels = _loop_param_labels(self.scenario)
             present = [g for g in GAIN_GROUPS if _gain_label(labels, g, 0)]
@@ -331,8 +337,10 @@ class TuneProblem:
             raise TuneError(f"effort: expected a finite number >= 0, got {self.effort!r}")
         if self.effort < 0:
             raise TuneError(f"effort: must be >= 0, got {self.effort:g}")
+        _gain_sized("effort", self.effort)
         if not (isinstance(self.span, (int, float)) and math.isfinite(self.span) and self.span > 1):
             raise TuneError(f"span: expected a finite number > 1, got {self.span!r}")
+        _gain_sized("span", self.span)
         if not isinstance(self.worst_case, (bool, np.bool_)):
             raise TuneError(f"worst_case: expected True or False, got {self.worst_case!r}")
         if self.limits is None:
@@ -391,7 +399,8 @@ class TuneProblem:
     def gain_bounds(self) -> tuple[np.ndarray, np.ndarray]:
         """Lower and upper bounds of every tuned gain (all > 0: gains are tuned on a log scale)."""
         entries, g0 = self.entries(), self.start()
-        lo, hi = g0 / self.span, g0 * self.span
+        # No further than a scenario takes them: the tuned scenario is one.
+        lo, hi = g0 / self.span, np.minimum(g0 * self.span, _limits().max_gain)
         names = {e[0] for e in entries} | {e[0].split("_")[0] for e in entries}
         for name, pair in self.bounds.items():
             if name not in names:
@@ -409,6 +418,7 @@ class TuneProblem:
                 )
             if a > b:
                 raise TuneError(f"bounds.{name}: lower bound {a:g} above the upper {b:g}")
+            _gain_sized(f"bounds.{name}", b)
             for i, e in enumerate(entries):
                 if e[0] == name or e[0].split("_")[0] == name:
                     lo[i], hi[i] = a, b
@@ -440,6 +450,10 @@ class TuneProblem:
                 raise TuneError(f"limits.{kind}: expected numbers, got {value!r}") from None
             if not np.all(np.isfinite(vec)) or np.any(vec <= 0):
                 raise TuneError(f"limits.{kind}: must be finite and > 0, got {value!r}")
+            for v in vec:
+                # Constrained through its square and scaled by it: a limit of
+                # 1e300 or 1e-300 is no number in the NLP.
+                _gain_sized(f"limits.{kind}", v, both_ways=True)
             out[kind] = vec
         return out
 
@@ -473,6 +487,14 @@ class TuneProblem:
         return sc.replace(**{s: {k: tuple(v) for k, v in kv.items()} for s, kv in changes.items()})
 
 
+def _gain_sized(key: str, value: float, *, both_ways: bool = False) -> None:
+    """Refuse ``value`` beyond ``limits().max_gain`` (and below its inverse, ``both_ways``)."""
+    bound = _limits().max_gain
+    if value > bound or (both_ways and value < 1.0 / bound):
+        span = f"outside [{1.0 / bound:g}, {bound:g}]" if both_ways else f"beyond {bound:g}"
+        raise TuneError(f"{key}: {value:g} is {span} ({limit_hint('max_gain')})")
+
+
 def _gain_label(labels: Sequence[str], group: str, joint: int) -> str | None:
     """The loop's parameter label of a gain, or ``None`` if the loop has none.
 
@@ -493,6 +515,15 @@ def _loop_param_labels(scenario: Scenario) -> tuple[str, ...]:
 
 
 # ----------------------------------------------------------------------------- options
+#: The counts of :class:`TuneOptions`: the least of each, the limit that bounds it, what it counts.
+_OPTION_COUNTS = {
+    "max_iter": (1, "max_iterations", "iterations"),
+    "max_evals": (1, "max_iterations", "evaluations"),
+    "recheck_rounds": (0, "max_iterations", "rounds"),
+    "grid_points": (1, "max_grid_points", "points a gain"),
+}
+
+
 @dataclass(frozen=True)
 class TuneOptions:
     """How the tuning is solved.
@@ -500,7 +531,9 @@ class TuneOptions:
     Parameters
     ----------
     max_iter : int
-        IPOPT iterations.
+        IPOPT iterations, at most ``limits().max_iterations``
+        (:class:`visctrl.scenario.Limits`), as ``max_evals`` and
+        ``recheck_rounds`` are.
     tol : float
         IPOPT's convergence tolerance (on the scaled problem).
     max_step : float
@@ -517,7 +550,9 @@ class TuneOptions:
     baselines : bool
         Also run the coarse grid and the derivative-free optimiser.
     grid_points : int
-        Points per tuned gain name of the coarse grid (log-spaced over its bounds).
+        Points per tuned gain name of the coarse grid (log-spaced over its
+        bounds); the grid, ``grid_points`` to the power of the names, has at
+        most ``limits().max_grid_points``.
     derivative_free : {'Nelder-Mead', 'Powell'}
         SciPy method of the derivative-free baseline.
     max_evals : int
@@ -543,16 +578,11 @@ class TuneOptions:
     jit: bool | None = None
 
     def __post_init__(self):
-        for key in ("max_iter", "grid_points", "max_evals"):
+        for key, (low, name, what) in _OPTION_COUNTS.items():
             v = getattr(self, key)
-            if isinstance(v, bool) or not isinstance(v, int) or v < 1:
-                raise TuneError(f"{key}: expected an integer >= 1, got {v!r}")
-        if isinstance(self.recheck_rounds, bool) or not isinstance(self.recheck_rounds, int):
-            raise TuneError(
-                f"recheck_rounds: expected an integer >= 0, got {self.recheck_rounds!r}"
-            )
-        if self.recheck_rounds < 0:
-            raise TuneError(f"recheck_rounds: expected an integer >= 0, got {self.recheck_rounds}")
+            if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < low:
+                raise TuneError(f"{key}: expected an integer >= {low}, got {v!r}")
+            object.__setattr__(self, key, check_count(key, v, name, what, error=TuneError))
         for key in ("tol", "max_step", "recheck_tol", "penalty"):
             v = getattr(self, key)
             if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
@@ -563,6 +593,22 @@ class TuneOptions:
             raise TuneError(
                 f"derivative_free: expected 'Nelder-Mead' or 'Powell', got {self.derivative_free!r}"
             )
+
+    def check(self, problem: TuneProblem) -> None:
+        """Refuse options that ``problem`` makes too large, before anything is built.
+
+        Raises
+        ------
+        TuneError
+            Naming ``grid_points`` if the baselines' coarse grid, ``grid_points``
+            to the power of the tuned gain names, has more than
+            ``limits().max_grid_points`` points (each a rollout at every camera).
+        """
+        if self.baselines:
+            names, k = len(problem.gains), self.grid_points
+            advice = f"{k} points a gain, {names} gains; tune fewer gains or skip the baselines"
+            points = "points in the coarse grid"
+            check_count("grid_points", k**names, "max_grid_points", points, advice, error=TuneError)
 
 
 # ----------------------------------------------------------------------------- result
@@ -667,6 +713,18 @@ def tuning_grid(scenario: Scenario, max_step: float, growth: float) -> np.ndarra
     sim, idn = scenario.simulation, scenario.identifier
     h0 = sim.dt / ((sim.substeps or 1) * REFINE)
     marks = sorted({0.0, idn.t0, idn.t0 + idn.delta, sim.duration})
+    if not (isinstance(max_step, (int, float)) and max_step > 0):
+        raise TuneError(f"max_step: expected a finite number > 0, got {max_step!r}")
+    if not (isinstance(growth, (int, float)) and 1 < growth <= 4):
+        raise TuneError(f"growth: expected a number in (1, 4], got {growth!r}")
+    # Counted before the grid is built (a step far below the run's length would never end).
+    count = sum(
+        _grid_steps(b - a, h0, growth, max_step) for a, b in zip(marks[:-1], marks[1:], strict=True)
+    )
+    advice = f"{sim.duration:g} s in steps of at most {max_step:g} s; lengthen max_step"
+    check_count(
+        "max_step", count, "max_steps", "points in the tuning grid", advice, error=TuneError
+    )
     times = [0.0]
     for a, b in zip(marks[:-1], marks[1:], strict=True):
         steps, h, total = [], h0, 0.0
@@ -678,6 +736,19 @@ def tuning_grid(scenario: Scenario, max_step: float, growth: float) -> np.ndarra
         times.extend(a + np.cumsum(steps))
         times[-1] = b
     return np.asarray(times)
+
+
+def _grid_steps(length: float, h0: float, growth: float, max_step: float) -> float:
+    """How many steps of :func:`tuning_grid` cover ``length`` (an upper bound by one, closed form).
+
+    The steps start at ``h0`` and grow by ``growth`` up to ``max_step``.
+    """
+    log_g = math.log(growth)
+    ramp = max(0.0, math.log(max_step / h0) / log_g)  # steps before the cap
+    covered = h0 * math.expm1(ramp * log_g) / (growth - 1.0)
+    if covered >= length:
+        return math.log1p(length * (growth - 1.0) / h0) / log_g + 1.0
+    return ramp + (length - covered) / max_step + 1.0
 
 
 def _trapezoid(t):
@@ -735,6 +806,7 @@ class GainTuner:
                 f"(TuneOptions(**options) for a dict)"
             )
         self.options = TuneOptions() if options is None else options
+        self.options.check(problem)
         self.sampled = problem.scenario.camera.sampled
         cams = problem.camera_scenarios()
         if self.sampled:
@@ -789,7 +861,15 @@ class GainTuner:
             )
             cap = _STEP_MARGIN * RK4_STABILITY / rate if rate > 0 else math.inf
             self.max_step = min(self.options.max_step, cap)
-            self.time = tuning_grid(sc, self.max_step, self.options.growth)
+            try:
+                self.time = tuning_grid(sc, self.max_step, self.options.growth)
+            except TuneError as err:
+                if cap >= self.options.max_step:
+                    raise
+                raise TuneError(
+                    f"{err} (the loop's fastest mode, {rate:.3g} 1/s, caps the step at "
+                    f"{cap:.3g} s: lower the gains)"
+                ) from None
             self.W = np.zeros((self.compiled.fusion.nw, len(self.cameras), self.time.size))
         self.evaluations = {"rollouts": 0, "derivatives": 0}
         self._build()
