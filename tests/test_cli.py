@@ -479,3 +479,17 @@ def test_random_cameras_no_run_can_take_are_refused_before_the_sweep(
     f.write_text(SHORT)
     args = ["sweep", f, *(["--random", "2"] if "--random" not in extra else []), *extra]
     _refused_before_the_folder(run_cli, tmp_path, args, starts)
+
+
+@pytest.mark.parametrize(
+    "value, message",
+    [
+        ("-1", "visctrl: error: --duration: must be > 0, got -1"),
+        ("1e9", "visctrl: error: --duration: 1e+09: simulation.dt: 1e+12 output steps, more"),
+    ],
+)
+def test_reproduce_names_its_duration_option(tmp_path, run_cli, value, message):
+    out = tmp_path / "o"
+    proc = run_cli("reproduce", "--out", out, "--duration", value)
+    assert proc.returncode == 1 and proc.stderr.startswith(message), proc.stderr
+    assert proc.stderr.count("\n") == 1 and not out.exists()

@@ -1,5 +1,6 @@
 """The compiled back end agrees with python-control, at fourth order, on the same blocks."""
 
+import time as time_
 from pathlib import Path
 
 import casadi as ca
@@ -16,7 +17,9 @@ EXAMPLES = Path(__file__).resolve().parents[1] / "examples"
 
 
 def _both(sc, substeps=None):
-    ref = vc.simulate(sc, backend="control")
+    # python-control on the fused loop, whose outputs are the interconnect's
+    # bit for bit (tests/test_fuse.py) in a tenth of the time.
+    ref = vc.simulate(sc, backend="fused")
     c = compiled_for(sc)
     x0, p = scenario_vectors(c, sc)
     sub = sc.simulation.substeps if substeps is None else substeps
@@ -447,3 +450,18 @@ def test_an_interrupted_compiled_run_keeps_what_it_had(monkeypatch):
         c.run(sc.simulation.time, x0=x0, p=p, substeps=1)
     t, signals, _ = info.value.partial
     assert 2 < t.size < sc.simulation.time.size and np.isfinite(signals["xs[0]"]).all()
+
+
+def test_sub_steps_beyond_the_limit_are_refused_before_the_first_step():
+    c = vc.compile(vc.kinematic_loop(), jit=False)
+    time = vc.SimulationSpec(duration=1.0).time
+    start = time_.perf_counter()
+    with pytest.raises(vc.ScenarioError, match=r"^substeps: .* RK4 steps in all, more than"):
+        c.run(time, substeps=10**9)
+    assert time_.perf_counter() - start < 5  # refused, not run
+
+
+def test_a_batch_of_too_many_runs_side_by_side_is_refused():
+    s = vc.Scenario.paper().replace(simulation={"duration": 0.05})
+    with pytest.raises(vc.ScenarioError, match=r"^chunk: 100000 runs in one call, more than"):
+        run_batch(compiled_for(s), [{}], base=s, chunk=100_000)

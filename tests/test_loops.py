@@ -113,7 +113,8 @@ def test_identification_exact_and_error_converges(theta, scale, depth, rho, phi,
         reference={"center": center, "radius": radius},
         simulation={"duration": 1.0, "rtol": 1e-10, "atol": 1e-10},
     )
-    r = vc.simulate(sc)
+    # On the fused loop: the interconnect's outputs bit for bit (tests/test_fuse.py), faster.
+    r = vc.simulate(sc, backend="fused")
     idn = sc.identifier
     assert rel_xi_error(r)[r.time >= idn.t0 + idn.delta + 1e-3 - 1e-12].max() <= 1e-8
     t, e_ref, i1 = closed_form_error(r, idn.t0 + idn.delta)

@@ -230,8 +230,13 @@ def test_sigterm_stops_a_sweep_as_ctrl_c_does_after_the_chunk_it_was_writing(
         (["--random", "11", "--max-runs", "10"], "--random"),
         (["--theta=0:10:1", "--max-runs", "0"], "--max-runs"),
         (["--random", "2", "--worker-timeout", "0"], "--worker-timeout"),
+        (["--random", "2", "--chunk", "100000"], "--chunk: 100000 runs in one call, more than"),
+        (["--random", "2", "--scheduler", "tcp://127.0.0.1:1", "--connect-timeout", "1e300"],
+         "--connect-timeout: 1e+300 s, more than 86400 s (limits.max_wait_s"),
+        (["--random", "2", "--scheduler", "tcp://127.0.0.1:1", "--worker-timeout", "1e300"],
+         "--worker-timeout: 1e+300 s"),
     ],
-)
+)  # fmt: skip
 def test_grids_too_large_are_refused_at_once(tmp_path, capsys, monkeypatch, args, key):
     def no_work(*args, **kwargs):
         raise AssertionError("the sweep started")
@@ -422,6 +427,19 @@ def test_cli_sweep_and_compiled_backend(tmp_path):
     )
     m = json.loads((out / "metrics.json").read_text())
     assert m["backend"] == "compiled" and m["xi_rel_err_final"] < 1e-6
+
+
+def test_the_runs_of_a_sweep_are_bounded_by_the_limit_in_force(tmp_path, capsys, monkeypatch):
+    # One bound for the runs of a sweep and of a noise study: limits.max_runs,
+    # which --max-runs overrides for a sweep.
+    monkeypatch.setenv("VISCTRL_LIMITS", "max_runs=10")
+    f = scenario_file(tmp_path)
+    assert main(["sweep", str(f), "--out", str(tmp_path / "o"), "--theta=0:90:1"]) == 1
+    err = capsys.readouterr().err
+    assert "gives 91 runs per law, more than 10 (limits.max_runs;" in err
+    with pytest.raises(vc.ScenarioError, match=r"^--random: 11 runs per law, more than 10 \("):
+        random_cases(vc.Scenario.paper(), 11, 0)
+    assert len(theta_cases(0, 90, 1, max_runs=100)[1]) == 91  # an explicit bound instead
 
 
 @pytest.mark.parametrize(

@@ -17,7 +17,7 @@ from .compiled import CompiledLoop, compile
 from .loops import build_loop, frame_substeps, loop_values
 from .metrics import Reductions, metrics_from_values
 from .sampled import frame_arrivals, frame_counts, show_lost_frames
-from .scenario import Scenario, ScenarioError, limits
+from .scenario import Scenario, ScenarioError, check_count, limits
 
 __all__ = ["BatchRun", "compiled_for", "scenario_vectors", "run_batch", "default_threads"]
 
@@ -226,8 +226,9 @@ def run_batch(
     >>> [r.ok for r in run_batch(compiled_for(s), cases, base=s, chunk=2)]
     [True, True, True]
     """
-    if chunk < 1:
-        raise ValueError(f"chunk: must be >= 1, got {chunk}")
+    if isinstance(chunk, bool) or not isinstance(chunk, (int, np.integer)) or chunk < 1:
+        raise ValueError(f"chunk: must be an int >= 1, got {chunk!r}")
+    check_count("chunk", chunk, "max_batch", "runs in one call")
     total = len(params_list) if isinstance(params_list, Sized) else None
     items = iter(params_list)
     part = list(islice(items, chunk))

@@ -28,7 +28,7 @@ from pathlib import Path
 
 from . import __version__, interrupts
 from .registry import estimators, law_names, laws
-from .scenario import BACKENDS, Scenario, ScenarioError, load_scenario
+from .scenario import BACKENDS, Scenario, ScenarioError, check_count, check_seconds, load_scenario
 
 __all__ = ["main"]
 
@@ -150,7 +150,7 @@ def _parser() -> argparse.ArgumentParser:
         type=int,
         default=None,
         metavar="N",
-        help="refuse a sweep of more than N runs per law (default: 1000000)",
+        help="refuse a sweep of more than N runs per law (default: limits.max_runs, 1000000)",
     )
     sw.add_argument(
         "--law",
@@ -390,7 +390,7 @@ def _reproduce(args, start: float) -> int:
         if args.backend is not None:
             scenario = scenario.replace(simulation={"backend": args.backend})
         if args.duration is not None:
-            scenario = scenario.replace(simulation={"duration": args.duration})
+            scenario = _set_by_option(scenario, "--duration", "simulation.duration", args.duration)
         scenarios[case] = scenario
     rows = {}
     with _result_folder(args) as work:
@@ -434,17 +434,15 @@ def _sweep(args, start: float) -> int:
         raise ScenarioError(f"--seed: must be >= 0, got {args.seed}")
     if args.chunk < 1:
         raise ScenarioError(f"--chunk: must be >= 1, got {args.chunk}")
-    max_runs = sweep.MAX_RUNS if args.max_runs is None else args.max_runs
-    if max_runs < 1:
-        raise ScenarioError(f"--max-runs: must be >= 1, got {max_runs}")
+    check_count("--chunk", args.chunk, "max_batch", "runs in one call")
+    max_runs = sweep.LIMIT if args.max_runs is None else args.max_runs
     given = {
         "--connect-timeout": (args.connect_timeout, sweep.CONNECT_TIMEOUT),
         "--worker-timeout": (args.worker_timeout, sweep.WORKER_TIMEOUT),
     }
     timeouts = {k: default if v is None else v for k, (v, default) in given.items()}
     for option, value in timeouts.items():
-        if not (math.isfinite(value) and value > 0):
-            raise ScenarioError(f"{option}: must be a finite number > 0, got {value}")
+        check_seconds(option, value)
     # The cases are generated as the sweep reads them; only their number is known here.
     if args.theta is not None:
         varied, cases = theta_cases(*parse_range(args.theta, "--theta"), max_runs=max_runs)
@@ -575,12 +573,8 @@ def _noise(args, start: float) -> int:
     if args.frame_rate is not None:
         if not (math.isfinite(args.frame_rate) and args.frame_rate > 0):
             raise ScenarioError(f"--frame-rate: must be a finite number > 0, got {args.frame_rate}")
-        try:
-            scenario = scenario.replace(camera={"frame_rate": args.frame_rate})
-        except ScenarioError as err:
-            # What the scenario says of its frame rate is said of the option that set it.
-            text = str(err).removeprefix("camera.frame_rate: ")
-            raise ScenarioError(f"--frame-rate: {args.frame_rate:g} Hz: {text}") from None
+        rate = args.frame_rate
+        scenario = _set_by_option(scenario, "--frame-rate", "camera.frame_rate", rate, "Hz")
     given = {
         "sigma": args.sigma,
         "runs": args.runs,
@@ -911,6 +905,18 @@ def _dispatch(args, start: float) -> int:
             file=sys.stderr,
         )
         return EXIT_BUG
+
+
+def _set_by_option(scenario: Scenario, option: str, key: str, value, unit: str = "") -> Scenario:
+    """``scenario`` with ``key`` set to ``value``; what it says of the key is said of ``option``."""
+    section, name = key.split(".")
+    try:
+        return scenario.replace(**{section: {name: value}})
+    except ScenarioError as err:
+        text = str(err).removeprefix(f"{key}: ")
+        if "got " not in text:  # say what was given
+            text = f"{value:g}{' ' + unit if unit else ''}: {text}"
+        raise ScenarioError(f"{option}: {text}") from None
 
 
 def _only_with(args, needed: str, *options: str) -> None:

@@ -20,14 +20,13 @@ then go to another worker or the no-worker clock starts.
 from __future__ import annotations
 
 import contextlib
-import math
 import threading
 import time as _time
 from collections.abc import Callable, Iterable
 from dataclasses import dataclass
 from typing import Any
 
-from .scenario import ScenarioError
+from .scenario import ScenarioError, check_seconds
 
 __all__ = [
     "connect",
@@ -158,9 +157,7 @@ def connect(address: str, *, timeout: float = CONNECT_TIMEOUT):
         or what answers is not a Dask scheduler; naming ``--connect-timeout``
         if ``timeout`` is not a finite number > 0.
     """
-    ok = isinstance(timeout, (int, float)) and not isinstance(timeout, bool)
-    if not (ok and math.isfinite(timeout) and timeout > 0):
-        raise ScenarioError(f"--connect-timeout: must be a finite number > 0, got {timeout!r}")
+    check_seconds("--connect-timeout", timeout)
     try:
         from dask.distributed import Client
     except ImportError:

@@ -29,7 +29,7 @@ from .block import SimulationError, buffered
 from .fusion import AlgebraicLoopError, Fusion
 from .interrupts import check, watching
 from .results import Result
-from .scenario import _brief
+from .scenario import _brief, check_count
 
 __all__ = ["CompiledLoop", "compile", "AlgebraicLoopError", "jit_available", "RK4_STABILITY"]
 
@@ -266,6 +266,8 @@ class CompiledLoop:
         if substeps < 1 or int(substeps) != substeps:
             raise ValueError(f"substeps: must be a positive integer, got {substeps}")
         S, K = int(substeps), CHUNK_STEPS
+        # Refused before the first step, rather than run for days.
+        check_count("substeps", S * (time.size - 1), "max_rk4_steps", "RK4 steps in all")
         period = self.fusion.dt
         if period is not None and (S != 1 or not np.isclose(dt, period, rtol=1e-9, atol=0)):
             raise ValueError(

@@ -39,6 +39,7 @@ __all__ = [
     "set_limits",
     "limit_hint",
     "check_count",
+    "check_seconds",
     "held_substeps",
     "MAX_FRAME_SUBSTEP",
     "CameraSpec",
@@ -151,7 +152,15 @@ class Limits:
         Points of a tuning's coarse grid baseline, ``grid_points`` to the power
         of the tuned gain names: each point is a rollout at every camera.
     max_runs : int
-        Noise draws of a noise study (``runs``, ``--runs``).
+        Noise draws of a noise study (``runs``, ``--runs``), and runs per law
+        of a sweep (``max_runs``, ``--max-runs`` by default).
+    max_batch : int
+        Runs integrated side by side in one call (a batch's ``chunk``, a
+        sweep's ``--chunk``): each holds its states, inputs and outputs over a
+        chunk of steps, some 100 kB, while the call runs.
+    max_wait_s : float
+        Seconds of any timeout (``--connect-timeout``, ``--worker-timeout``):
+        a wait longer than a day is no timeout.
     max_file_bytes : int
         Size of a scenario file read by :func:`load_scenario`.
     max_depth : int
@@ -183,6 +192,8 @@ class Limits:
     max_iterations: int = 100_000
     max_grid_points: int = 10_000
     max_runs: int = 1_000_000
+    max_batch: int = 4096
+    max_wait_s: float = 86_400.0
     max_file_bytes: int = 1 << 20
     max_depth: int = 8
 
@@ -329,6 +340,29 @@ def check_count(
             f"({advice + '; ' if advice else ''}{limit_hint(name)})"
         )
     return int(count)
+
+
+def check_seconds(key: str, value: Any, *, error: type[ScenarioError] | None = None) -> float:
+    """A timeout in seconds: a finite number > 0 and at most ``limits().max_wait_s``.
+
+    Examples
+    --------
+    >>> check_seconds("--worker-timeout", 60)
+    60.0
+    >>> check_seconds("--worker-timeout", 1e300)
+    Traceback (most recent call last):
+    ...
+    visctrl.scenario.ScenarioError: --worker-timeout: 1e+300 s, more than 86400 s (limits...
+    """
+    ok = isinstance(value, (int, float, np.number)) and not isinstance(value, bool)
+    if not (ok and math.isfinite(value) and value > 0):
+        raise (error or ScenarioError)(f"{key}: must be a finite number > 0, got {value!r}")
+    bound = limits().max_wait_s
+    if value > bound:
+        raise (error or ScenarioError)(
+            f"{key}: {value:g} s, more than {bound:g} s ({limit_hint('max_wait_s')})"
+        )
+    return float(value)
 
 
 def _count_text(n: float) -> str:

@@ -27,7 +27,15 @@ from .interrupts import interrupt_reason, interrupts_held, is_interrupt, watchin
 from .kinematics import SINGULARITY_TOL, kinematics_functions, reach_annulus
 from .registry import law_names
 from .safedir import Folder, as_folder
-from .scenario import REACH_MARGIN, Scenario, ScenarioError
+from .scenario import (
+    REACH_MARGIN,
+    Scenario,
+    ScenarioError,
+    check_count,
+    check_seconds,
+    limit_hint,
+    limits,
+)
 
 __all__ = [
     "parse_laws",
@@ -45,7 +53,7 @@ __all__ = [
     "WorkerTimeout",
     "ROW_FIELDS",
     "FRAME_FIELDS",
-    "MAX_RUNS",
+    "LIMIT",
 ]
 
 #: Columns of ``runs.csv`` after the index and the varied parameters.
@@ -54,8 +62,8 @@ ROW_FIELDS = ("law", "xi_rel_err_final", "err_final", "err_max", "ise", "converg
 #: Further columns of a sampled sweep: the frames each run lost and refused.
 FRAME_FIELDS = ("frames_dropped", "frames_rejected")
 
-#: Runs per law a sweep may have unless told otherwise (``--max-runs``).
-MAX_RUNS = 1_000_000
+#: ``max_runs`` not given: the bound in force, ``limits().max_runs``.
+LIMIT = "limits.max_runs"
 
 #: Times a Dask chunk that raised is run again before its runs are reported failed.
 RETRIES = 2
@@ -98,28 +106,34 @@ def parse_laws(text: str, option: str = "--law") -> list[str]:
     return laws
 
 
-def _check_max_runs(max_runs: int | None) -> None:
+def _runs_bound(max_runs) -> tuple[int | None, str]:
+    """The bound on the runs per law, and how a refusal names it and says to raise it."""
+    if max_runs == LIMIT:
+        bound = limits().max_runs
+        return bound, f"more than {bound} ({limit_hint('max_runs')}, or give --max-runs)"
     if max_runs is not None and (isinstance(max_runs, bool) or not isinstance(max_runs, int)):
         raise TypeError(f"max_runs: expected an int or None, got {max_runs!r}")
     if max_runs is not None and max_runs < 1:
         raise ScenarioError(f"--max-runs: must be >= 1, got {max_runs}")
+    return max_runs, f"more than --max-runs {max_runs}; raise --max-runs"
 
 
-def theta_count(start: float, stop: float, step: float, *, max_runs: int | None = MAX_RUNS) -> int:
+def theta_count(start: float, stop: float, step: float, *, max_runs: int | None = LIMIT) -> int:
     """The number of angles of :func:`theta_grid`, without building them.
 
     Raises
     ------
     ScenarioError
         Naming ``--theta``, if the range is empty or not finite, or if it has
-        more than ``max_runs`` angles (``None``: no bound).
+        more than ``max_runs`` angles (by default ``limits().max_runs``;
+        ``None``: no bound, for a caller that bounds the count itself).
 
     Examples
     --------
     >>> theta_count(-175, 180, 5)
     72
     """
-    _check_max_runs(max_runs)
+    max_runs, beyond = _runs_bound(max_runs)
     values = (start, stop, step)
     if not all(math.isfinite(v) for v in values) or step <= 0 or stop < start:
         raise ScenarioError(f"--theta: need STOP >= START and STEP > 0, got {start}:{stop}:{step}")
@@ -130,16 +144,16 @@ def theta_count(start: float, stop: float, step: float, *, max_runs: int | None 
             many = str(count)
         else:
             many = f"{steps + 1:.3g}" if math.isfinite(steps) else "more than 1e308"
-        bound = f"more than --max-runs {max_runs}" if max_runs is not None else "too many"
-        hint = "use a larger STEP" + (" or raise --max-runs" if max_runs is not None else "")
+        bound = beyond if max_runs is not None else "too many"
         raise ScenarioError(
-            f"--theta: {start:g}:{stop:g}:{step:g} gives {many} runs per law, {bound}; {hint}"
+            f"--theta: {start:g}:{stop:g}:{step:g} gives {many} runs per law, {bound}; "
+            f"use a larger STEP"
         )
     return count
 
 
 def theta_grid(
-    start: float, stop: float, step: float, *, max_runs: int | None = MAX_RUNS
+    start: float, stop: float, step: float, *, max_runs: int | None = LIMIT
 ) -> np.ndarray:
     """Angles ``start, start + step, ...`` up to ``stop`` inclusive (degrees).
 
@@ -183,7 +197,7 @@ class SweepCases:
 
 
 def theta_cases(
-    start: float, stop: float, step: float, *, max_runs: int | None = MAX_RUNS
+    start: float, stop: float, step: float, *, max_runs: int | None = LIMIT
 ) -> tuple[list[str], SweepCases]:
     """The camera angles of :func:`theta_grid` as sweep overrides, generated lazily.
 
@@ -256,7 +270,7 @@ def random_cases(
     *,
     scale_range: tuple[float, float] = SCALE_RANGE,
     depth_range: tuple[float, float] = DEPTH_RANGE,
-    max_runs: int | None = MAX_RUNS,
+    max_runs: int | None = LIMIT,
 ) -> tuple[list[str], SweepCases]:
     """``n`` random cameras and start configurations of ``base``, generated lazily.
 
@@ -278,15 +292,13 @@ def random_cases(
     >>> varied, len(cases), list(cases) == list(cases)
     (['theta_deg', 'scale', 'depth', 'q0_0', 'q0_1'], 3, True)
     """
-    _check_max_runs(max_runs)
+    max_runs, beyond = _runs_bound(max_runs)
     if isinstance(n, bool) or not isinstance(n, (int, np.integer)):
         raise TypeError(f"n: expected an int, got {n!r}")
     if n < 1:
         raise ScenarioError(f"--random: need at least one run, got {n}")
     if max_runs is not None and n > max_runs:
-        raise ScenarioError(
-            f"--random: {n} runs per law, more than --max-runs {max_runs}; raise --max-runs"
-        )
+        raise ScenarioError(f"--random: {n} runs per law, {beyond}")
     if base.camera.alpha is not None:
         raise ScenarioError(
             "--random: varies scale and depth, so the scenario's camera must be given by its "
@@ -644,8 +656,8 @@ def run_sweep(
         raise TypeError("overrides: needs a length (a list, or the cases of theta_cases)")
     if isinstance(chunk, bool) or not isinstance(chunk, int) or chunk < 1:
         raise ValueError(f"chunk: must be an int >= 1, got {chunk!r}")
-    if not (math.isfinite(worker_timeout) and worker_timeout > 0):
-        raise ScenarioError(f"--worker-timeout: must be a finite number > 0, got {worker_timeout}")
+    check_count("chunk", chunk, "max_batch", "runs in one call")
+    check_seconds("--worker-timeout", worker_timeout)
     laws = list(laws) if laws else [base.controller.law]
     if len(laws) > 1 and iter(overrides) is overrides:
         raise TypeError("overrides: an iterator is read once; pass a list for several laws")
