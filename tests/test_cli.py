@@ -469,7 +469,7 @@ def test_an_integer_of_too_many_digits_is_named_by_its_key(tmp_path, run_cli):
         (["--depth-range", "1:1e300"], "--depth-range: the camera at scale 50000 px/m and depth"),
         (["--scale-range", "1e-300:1"], "--scale-range: the camera at scale 1e-300 px/m"),
         (["--scale-range", "1:1e300"], "--scale-range: the camera at scale 1e+300 px/m"),
-        (["--random", "1000000000"], "--random: 1000000000 runs per law, more than --max-runs"),
+        (["--random", "1000000000"], "--random: 1000000000 runs per law, more than 1000000 ("),
     ],
 )
 def test_random_cameras_no_run_can_take_are_refused_before_the_sweep(
