@@ -277,3 +277,36 @@ def test_a_closed_terminal_stops_a_sweep_and_keeps_its_rows(tmp_path):
     rows = (out / "runs.csv").read_text().splitlines()[1:]
     summary = json.loads((out / "summary.json").read_text())
     assert len(rows) == summary["runs"] > 0 and summary["complete"] is False
+
+
+@pytest.mark.parametrize("where", ["_rank", "tuned_scenario"])
+def test_a_tuning_stopped_while_it_keeps_its_best_point_still_keeps_it(
+    tmp_path, monkeypatch, capsys, where
+):
+    # After IPOPT, a round's point is ranked and the result assembled: an
+    # interrupt then waits for them, and the point is written.
+    tune = importlib.import_module("visctrl.tune")  # the module, not the function
+
+    real = getattr(tune.GainTuner, where)
+    sent = []
+
+    def signalled(self, *args, **kwargs):
+        if not sent:
+            sent.append(1)
+            os.kill(os.getpid(), signal.SIGINT)
+        return real(self, *args, **kwargs)
+
+    monkeypatch.setattr(tune.GainTuner, where, signalled)
+    f = tmp_path / "s.toml"
+    f.write_text("[arm]\nlink_lengths = [0.3, 0.21]\n[simulation]\nduration = 0.3\n")
+    out = tmp_path / "o"
+    argv = ["tune", str(f), "--out", str(out), "--command-max", "0.5", "--max-iter", "5"]
+    previous = signal.signal(signal.SIGINT, signal.default_int_handler)
+    try:
+        assert main(argv) == 130
+    finally:
+        signal.signal(signal.SIGINT, previous)
+    assert sent
+    assert json.loads((out / "tune.json").read_text())["status"] == "Interrupted"
+    assert (out / "tuned.toml").is_file()
+    assert json.loads((out / "status.json").read_text())["reason"] == "interrupted"

@@ -37,6 +37,7 @@ __all__ = [
     "REASONS",
     "REPEAT_S",
     "check",
+    "deferred",
     "forget",
     "interrupt_handlers",
     "interrupt_reason",
@@ -253,6 +254,40 @@ def interrupts_held():
     if caught:
         s, frame, old = caught[0]
         old(s, frame)  # raises, as it would have
+
+
+@contextlib.contextmanager
+def deferred():
+    """Hold an interrupt back until the block ends, and hand it over instead of raising it.
+
+    Yields a list that, once the block has ended, holds the signals that came
+    (or one that was pending): for work that keeps what is already done (a
+    tuning's best point) and then stops itself.  They are noted (the
+    command's reason and exit status are theirs) and dealt with.
+
+    Examples
+    --------
+    >>> import os, signal
+    >>> previous = signal.signal(signal.SIGINT, signal.default_int_handler)
+    >>> with deferred() as came:
+    ...     os.kill(os.getpid(), signal.SIGINT)
+    ...     done = "the rest of the block"
+    >>> came == [signal.SIGINT], done, pending()
+    (True, 'the rest of the block', None)
+    >>> _ = signal.signal(signal.SIGINT, previous)
+    """
+    came: list[int] = []
+
+    def hold(signum, frame, previous):
+        note(signum)
+        came.append(signum)
+
+    with interrupt_handlers(hold):
+        yield came
+    if _pending is not None:
+        if not came:
+            came.append(_pending)
+        _acknowledge()
 
 
 def _noting(previous):

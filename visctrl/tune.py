@@ -41,7 +41,7 @@ from . import jit
 from .batch import compiled_for, run_batch, scenario_vectors
 from .blas import one_blas_thread
 from .compiled import _STEP_MARGIN, REFINE, RK4_STABILITY, CompiledLoop
-from .interrupts import interrupt_handlers, is_interrupt, pending, watching
+from .interrupts import deferred, interrupt_handlers, is_interrupt, pending, watching
 from .loops import frame_substeps
 from .metrics import JOINT_PEAK
 from .sampled import camera_inputs
@@ -1449,9 +1449,16 @@ class GainTuner:
         interrupted = False
         for round_ in range(opts.recheck_rounds + 1):
             x0_round = None if x_start is None else np.array(x_start)
-            _, _, (sol, stats, wall), cb = self._round(
-                scale, x0_round, history, progress, round_, ipopt_stats["wall_s"]
-            )
+            try:
+                with watching():
+                    _, _, (sol, stats, wall), cb = self._round(
+                        scale, x0_round, history, progress, round_, ipopt_stats["wall_s"]
+                    )
+            except (KeyboardInterrupt, SystemError) as err:
+                if best is None or not is_interrupt(err):
+                    raise
+                interrupted = True  # before a later round's first iterate
+                break
             # An error in the iteration callback (an interrupt raised from the
             # caller's progress, say) is IPOPT's user-requested stop, which
             # nothing else here requests.
@@ -1469,7 +1476,6 @@ class GainTuner:
                     if not success:
                         seen = [h["gains"] for h in history if h["round"] == round_]
                         x = self.best_iterate(seen, x)
-                    x_start = x
                     after = self.full_resolution(x)
             except (KeyboardInterrupt, SystemError) as err:
                 if not is_interrupt(err):
@@ -1478,14 +1484,20 @@ class GainTuner:
                 if best is not None:
                     break  # keep the best of the rounds before
                 # The first round's point, checked all the same: what the
-                # tuning found is kept (a second interrupt stops this too).
-                after = self.full_resolution(x)
-            excess = {
-                k: float(np.max(after["peaks"][k] / self.limits[k][:, None])) for k in self.limits
-            }
-            rank = self._rank(x, after)
-            if best is None or rank < best[0]:
-                best = (rank, x, after, status, success)
+                # tuning found is kept (an interrupt waits for this check).
+                with deferred():
+                    after = self.full_resolution(x)
+            x_start = x
+            # The round's record and the best point so far agree, whenever an interrupt comes.
+            with deferred() as came:
+                excess = {
+                    k: float(np.max(after["peaks"][k] / self.limits[k][:, None]))
+                    for k in self.limits
+                }
+                rank = self._rank(x, after)
+                if best is None or rank < best[0]:
+                    best = (rank, x, after, status, success)
+            interrupted = interrupted or bool(came)
             rounds.append(
                 {
                     "round": round_,
@@ -1512,7 +1524,10 @@ class GainTuner:
                 # Aim a little inside: the grid's peak and the full run's differ.
                 scale[k] = scale[k] / v * (1 - opts.recheck_tol / 2)
         rank, best_x, after, status, success = best
-        J, Z = self.values(best_x)
+        with deferred() as came:  # one run: the best point's figures on the tuning grid
+            J, Z = self.values(best_x)
+            scenario = self.tuned_scenario(best_x, feasible=rank[0] == 0)
+        interrupted = interrupted or bool(came)
         wall = self.build_s + _time.perf_counter() - start
         ipopt = {
             "objective": self.objective_value(J),
@@ -1528,7 +1543,7 @@ class GainTuner:
         result = TuneResult(
             gains=dict(zip(self.names, map(float, best_x), strict=True)),
             start=dict(zip(self.names, map(float, self.g0), strict=True)),
-            scenario=self.tuned_scenario(best_x, feasible=rank[0] == 0),
+            scenario=scenario,
             status="Interrupted" if interrupted else status,
             success=success and not interrupted,
             iterations=total_iter,
