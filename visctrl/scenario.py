@@ -92,11 +92,11 @@ class Limits:
     They keep a run's time, memory and numbers within reach: a value beyond
     one is refused with a :class:`ScenarioError` that names the key and the
     limit.  The limits in force are :func:`limits`: the module's
-    :data:`LIMITS`, then the environment variable ``VISCTRL_LIMITS``, where set,
+    ``LIMITS``, then the environment variable ``VISCTRL_LIMITS``, where set,
     which overrides them field by field (``VISCTRL_LIMITS="max_steps=1e7
     max_links=40"``, names separated by spaces or commas; the way to raise them
     for the command line).  From Python, :func:`set_limits` replaces
-    :data:`LIMITS` for the process.
+    ``LIMITS`` for the process.
 
     Attributes
     ----------
@@ -162,7 +162,7 @@ class Limits:
         Seconds of any timeout (``--connect-timeout``, ``--worker-timeout``):
         a wait longer than a day is no timeout.
     max_file_bytes : int
-        Size of a scenario file read by :func:`load_scenario`.
+        Size of a scenario file read by :func:`visctrl.load_scenario`.
     max_depth : int
         Nesting of tables and lists in a scenario file.
 
@@ -231,7 +231,7 @@ _LIMITS_ENV = "VISCTRL_LIMITS"
 
 
 def limits() -> Limits:
-    """The limits in force: :data:`LIMITS`, overridden by ``$VISCTRL_LIMITS`` where set.
+    """The limits in force: ``LIMITS``, overridden by ``$VISCTRL_LIMITS`` where set.
 
     Raises
     ------
@@ -261,7 +261,7 @@ def limits() -> Limits:
 
 
 def set_limits(new: Limits | None = None, /, **changes: float) -> Limits:
-    """Replace :data:`LIMITS` for this process; return the previous ones.
+    """Replace ``LIMITS`` for this process; return the previous ones.
 
     Give a whole :class:`Limits`, or the fields to change
     (``set_limits(max_steps=10_000_000)``); ``set_limits(previous)`` restores.
