@@ -7,6 +7,7 @@ starts the installed command as a user would.
 import csv
 import importlib
 import json
+import os
 import re
 import subprocess
 import sys
@@ -16,6 +17,7 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 
+from visctrl import jit
 from visctrl.cli import main
 from visctrl.folders import ResultFolder
 
@@ -493,3 +495,44 @@ def test_reproduce_names_its_duration_option(tmp_path, run_cli, value, message):
     proc = run_cli("reproduce", "--out", out, "--duration", value)
     assert proc.returncode == 1 and proc.stderr.startswith(message), proc.stderr
     assert proc.stderr.count("\n") == 1 and not out.exists()
+
+
+@pytest.mark.parametrize(
+    "args, starts",
+    [
+        (["tune", "{f}", "--random", "0"], "--random: need at least one camera, got 0"),
+        (["sweep", "{f}", "--theta=0:10:5", "--law", "algebraic-pi,,nominal-pi"],
+         "--law: an empty name in 'algebraic-pi,,nominal-pi'"),
+    ],
+)  # fmt: skip
+def test_counts_and_lists_are_named_as_given(tmp_path, run_cli, args, starts):
+    f = tmp_path / "s.toml"
+    f.write_text(SHORT)
+    _refused_before_the_folder(run_cli, tmp_path, [a.format(f=f) for a in args], starts)
+
+
+def test_an_empty_out_is_a_usage_error(tmp_path, run_cli):
+    f = tmp_path / "s.toml"
+    f.write_text(SHORT)
+    proc = run_cli("simulate", f, "--out", "")
+    assert proc.returncode == 2 and "argument --out: empty; give a folder" in proc.stderr
+
+
+@pytest.mark.skipif(jit.compiler() is None, reason="no C compiler: nothing is compiled")
+@pytest.mark.parametrize(
+    "cache, starts",
+    [
+        ("relative/jit", "VISCTRL_CACHE_DIR: 'relative/jit' is not an absolute path"),
+        ("{tmp}/open/jit", "JIT cache {tmp}/open/jit: its parent {tmp}/open is writable by"),
+    ],
+)
+def test_an_unsafe_cache_is_refused_before_the_folder_is_made(
+    tmp_path, run_cli, monkeypatch, cache, starts
+):
+    (tmp_path / "open").mkdir()
+    os.chmod(tmp_path / "open", 0o777)
+    monkeypatch.setenv("VISCTRL_CACHE_DIR", cache.format(tmp=tmp_path))
+    f = tmp_path / "s.toml"
+    f.write_text(SHORT)
+    args = ["simulate", f, "--backend", "compiled"]
+    _refused_before_the_folder(run_cli, tmp_path, args, starts.format(tmp=tmp_path))

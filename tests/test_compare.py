@@ -100,7 +100,8 @@ def test_an_interrupted_comparison_says_its_table_is_partial(tmp_path, monkeypat
     f = tmp_path / "s.toml"
     f.write_text(SHORT.replace("1.0", "0.1"))
     out = tmp_path / "cmp"
-    assert main(["compare", str(f), "--out", str(out), "--no-figures"]) == 130
+    assert main(["compare", str(f), "--out", str(out)]) == 130
+    assert not list(out.glob("*.png"))  # a stopped command keeps its tables, at once
     total = len(cmp.combinations(load_scenario(f)))
     md = (out / "comparison.md").read_text()
     assert f"**Incomplete: 2 of {total} combinations finished**" in md

@@ -330,6 +330,34 @@ def test_a_parent_of_another_user_is_refused_and_a_swapped_staging_folder_is_not
     assert not (parent / "res").exists()
 
 
+@pytest.mark.skipif(os.geteuid() != 0, reason="needs root to make a link of another user's")
+def test_a_link_of_another_users_on_the_way_is_not_followed(tmp_path, monkeypatch):
+    # In a sticky folder anyone may add an entry: a link there, made by
+    # another user, to a folder of root's would take the results there.
+    shared = tmp_path / "shared"
+    shared.mkdir()
+    os.chmod(shared, 0o1777)
+    victim = tmp_path / "root-only"
+    victim.mkdir(mode=0o700)
+    link = shared / "theirs"
+    link.symlink_to(victim)
+    os.chown(link, NOBODY, NOBODY, follow_symlinks=False)
+    with pytest.raises(OutputError, match=r"theirs is a link of uid 65534's, not yours or root's"):
+        ResultFolder(link / "out")
+    assert list(victim.iterdir()) == []
+    # The compile cache is refused through it too.
+    from visctrl import jit
+
+    monkeypatch.setenv("VISCTRL_CACHE_DIR", str(link / "jit"))
+    with pytest.raises(jit.CacheError, match=r"theirs is a link of uid 65534's"):
+        jit.cache_dir()
+    assert list(victim.iterdir()) == []
+    # A link of one's own is taken, as the system takes it.
+    own = shared / "mine"
+    own.symlink_to(victim)
+    assert safedir.resolved(own / "out") == victim / "out"
+
+
 # ------------------------------------------------------- results never destroyed
 def test_two_runs_started_into_one_new_folder_keep_both(tmp_path):
     out = tmp_path / "res"
@@ -416,7 +444,14 @@ def test_a_disk_too_full_for_status_json_still_moves_what_was_written(tmp_path, 
             work.write_text("a.csv", "1\n")
             full.append(True)
             work.write_text("b.csv", "2\n")
-    assert (out / "a.csv").read_text() == "1\n" and not (out / STATUS_FILE).exists()
+    assert (out / "a.csv").read_text() == "1\n"
+    # Marked unfinished since it was made: what stopped it could not be written.
+    assert _status(out) == {
+        "complete": False,
+        "reason": folders.UNFINISHED,
+        "written_by": _status(out)["written_by"],
+        "files": {},
+    }
     assert [p.name for p in tmp_path.iterdir()] == ["res"]  # no staging or temporary file left
 
 
@@ -439,3 +474,13 @@ def test_a_name_too_long_is_one_line_naming_out(tmp_path, capsys):
         work.write_text("a.txt", "2")
     assert first.written == longest and second.written.name.endswith(".incomplete")
     assert (second.written / "a.txt").read_text() == "2"
+
+
+def test_a_staging_folder_says_it_is_unfinished_from_the_start(tmp_path):
+    # Killed outright, a run leaves its hidden staging folder saying so.
+    folder = ResultFolder(tmp_path / "res")
+    status = json.loads((folder.work.path / STATUS_FILE).read_text())
+    assert status["complete"] is False and status["reason"] == folders.UNFINISHED
+    with folder as work:
+        work.write_text("a.csv", "1\n")
+    assert _status(tmp_path / "res")["complete"] is True

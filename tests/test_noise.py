@@ -301,7 +301,8 @@ def test_cli_interrupt_keeps_what_it_had(tmp_path, scenario_file, interrupt_seco
     assert main([str(a) for a in [*argv, "--estimators", "paper"]]) == 130
     status = json.loads((out / "status.json").read_text())
     assert (status["complete"], status["reason"]) == (False, "interrupted")
-    assert len((out / "noise.csv").read_text().splitlines()) == 2
+    rows = list(csv.DictReader((out / "noise.csv").open()))
+    assert len(rows) == 1 and 0 < status["runs"] < status["runs_planned"] == 6
     assert not (out / "noise.png").exists()  # a stopped command keeps its numbers, at once
 
 

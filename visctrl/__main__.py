@@ -1,7 +1,12 @@
 """The ``visctrl`` command (and ``python -m visctrl``)."""
 
+import contextlib
+import os
 import signal
 import sys
+
+#: Exit statuses of a command that a signal stopped (``visctrl.cli``'s).
+_STOPPED = {128 + signal.SIGINT, 128 + signal.SIGTERM, 128 + getattr(signal, "SIGHUP", 1)}
 
 
 def main() -> int:
@@ -19,5 +24,22 @@ def main() -> int:
     return run()
 
 
+def console() -> None:
+    """The ``visctrl`` command: :func:`main`, ending the process with its status.
+
+    A command that a signal stopped ends with that status (130, 143, 129)
+    once its output is flushed: Python itself would end such a process by
+    ``SIGINT`` whatever the command said, when the interrupt had passed through
+    code that an extension module ran (an import cut short, say).
+    """
+    code = main()
+    if code in _STOPPED:
+        for stream in (sys.stdout, sys.stderr):
+            with contextlib.suppress(OSError, ValueError):
+                stream.flush()
+        os._exit(code)
+    sys.exit(code)
+
+
 if __name__ == "__main__":
-    sys.exit(main())
+    console()

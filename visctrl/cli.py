@@ -289,12 +289,19 @@ def _parser() -> argparse.ArgumentParser:
     return p
 
 
+def _folder(text: str) -> Path:
+    # Path("") is the current folder: an empty --out is a mistake, not that.
+    if not text:
+        raise argparse.ArgumentTypeError("empty; give a folder")
+    return Path(text)
+
+
 def _out_options(parser, default: Path | None = None) -> None:
     if default is None:
-        parser.add_argument("--out", type=Path, required=True, help="output folder (a new one)")
+        parser.add_argument("--out", type=_folder, required=True, help="output folder (a new one)")
     else:
         parser.add_argument(
-            "--out", type=Path, default=default, help=f"output folder (default: {default})"
+            "--out", type=_folder, default=default, help=f"output folder (default: {default})"
         )
     parser.add_argument(
         "--overwrite", action="store_true", help="replace an output folder that holds results"
@@ -344,10 +351,17 @@ def _join_ranges(argv: list[str]) -> list[str]:
 
 
 # ------------------------------------------------------------------------- commands
-def _result_folder(args):
-    """The command's result folder, kept on ``args`` for :func:`_dispatch`'s exit status."""
-    from .folders import ResultFolder
+def _result_folder(args, *, compiles: bool = True):
+    """The command's result folder, kept on ``args`` for :func:`_dispatch`'s exit status.
 
+    A command that ``compiles`` (its loop through the C compiler) has the
+    compile cache checked first, so that an unsafe one makes no folder.
+    """
+    from .folders import ResultFolder
+    from .jit import cache_dir, compiler
+
+    if compiles and compiler() is not None:
+        cache_dir()
     args.folder = ResultFolder(args.out, overwrite=args.overwrite)
     return args.folder
 
@@ -393,7 +407,8 @@ def _reproduce(args, start: float) -> int:
             scenario = _set_by_option(scenario, "--duration", "simulation.duration", args.duration)
         scenarios[case] = scenario
     rows = {}
-    with _result_folder(args) as work:
+    compiles = any(sc.simulation.backend == "compiled" for sc in scenarios.values())
+    with _result_folder(args, compiles=compiles) as work:
         for case, scenario in scenarios.items():
             rows[case] = m = _run_one(scenario, work.sub(case), not args.no_figures)
             # Written after each case, so a later failure keeps what was done.
@@ -410,7 +425,7 @@ def _simulate(args, start: float) -> int:
     scenario = load_scenario(args.scenario)
     if args.backend is not None:
         scenario = scenario.replace(simulation={"backend": args.backend})
-    folder = _result_folder(args)
+    folder = _result_folder(args, compiles=scenario.simulation.backend == "compiled")
     with folder as work:
         m = _run_one(scenario, work, not args.no_figures)
     print(f"{_describe(m)}, {_timing(m, start)} -> {folder.written}")
@@ -537,7 +552,8 @@ def _compare(args, start: float) -> int:
     from .compare import run_compare
 
     scenario = load_scenario(args.scenario)
-    folder = _result_folder(args)
+    backend = args.backend or scenario.simulation.backend
+    folder = _result_folder(args, compiles=backend == "compiled")
     with folder as work:
         rows = run_compare(
             scenario,
@@ -587,7 +603,7 @@ def _noise(args, start: float) -> int:
         else _csv_list(args.estimators, "--estimators"),
     }
     options = {k: v for k, v in given.items() if v is not None}
-    check_options(scenario, **options, flag="--")  # before the folder is touched
+    planned = check_options(scenario, **options, flag="--")[1]  # before the folder is touched
     folder = _result_folder(args)
     with folder as work:
         try:
@@ -597,6 +613,8 @@ def _noise(args, start: float) -> int:
             if partial is not None and partial.runs:
                 # Its numbers, at once; no figure (as every command that is stopped).
                 _write_noise(partial, work, False)
+            done = partial.runs if partial is not None else 0
+            folder.note(runs=done, runs_planned=planned)  # what noise.csv rests on
             raise
         _write_noise(study, work, not args.no_figures)
     for h in study.horizons:

@@ -11,6 +11,7 @@ from pathlib import Path
 import numpy as np
 
 from .block import SimulationError
+from .interrupts import is_interrupt
 from .metrics import tracking_error, xi_error
 from .registry import estimators, laws
 from .safedir import Folder, as_folder
@@ -206,12 +207,21 @@ def run_compare(
             if progress and not bar:
                 state = f"failed: {error}" if error else "done"
                 print(f"compare [{k + 1}/{len(combos)}] {combo.label}: {state}", file=sys.stderr)
-    finally:
-        if figures and runs:
-            from .plots import plot_comparison
-
-            plot_comparison(runs, out)
+    except BaseException as err:
+        # Stopped (or failed): the tables of the runs finished are written;
+        # a stopped command draws no figures, so that it stops at once.
+        if figures and runs and not is_interrupt(err):
+            _figures(runs, out)
+        raise
+    if figures and runs:
+        _figures(runs, out)
     return rows
+
+
+def _figures(runs, out: Folder) -> None:
+    from .plots import plot_comparison
+
+    plot_comparison(runs, out)
 
 
 def _write_tables(out: Folder, rows: list[dict], scenario: Scenario, total: int) -> None:

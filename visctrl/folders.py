@@ -44,6 +44,9 @@ __all__ = [
 #: The file that says whether a result folder is complete.
 STATUS_FILE = "status.json"
 
+#: Its reason from the start of a run until the run says how it ended.
+UNFINISHED = "not finished: the run stopped before it could say why (killed, or the disk full)"
+
 #: A run's figures of merit, in every folder of one run (a case of ``reproduce`` too).
 METRICS_FILE = "metrics.json"
 
@@ -105,6 +108,7 @@ class ResultFolder:
         self.option = option
         self.complete: bool | None = None
         self.written: Path | None = None
+        self._noted: dict = {}
         try:
             self._check_place(str(out))
         except OutputError:
@@ -126,6 +130,19 @@ class ResultFolder:
                 f"{option}: cannot write into {self._parent_path} ({err.strerror or err})"
             ) from None
         self.work = Folder._opened(fd, self._parent_path / self._staged, self.path, option, {}, "")
+        # Unfinished from the start: a run killed outright, or one whose last
+        # status cannot be written (a full disk), leaves a folder that says so.
+        try:
+            self._write_status({"complete": False, "reason": UNFINISHED})
+        except BaseException:
+            self.work.close()
+            self._close_parent()
+            raise
+
+    def _write_status(self, status: dict) -> None:
+        files = {k: v for k, v in self.work.written().items() if k != STATUS_FILE}
+        status = {**status, "written_by": f"visctrl {__version__}", "files": files}
+        self.work.write_text(STATUS_FILE, json.dumps(status, indent=2) + "\n", atomic=True)
 
     def _check_place(self, given: str) -> None:
         option = self.option
@@ -207,6 +224,10 @@ class ResultFolder:
             return name
         raise FileExistsError(f"no free name {prefix}XXXXXXXX")
 
+    def note(self, **fields) -> None:
+        """Fields for ``status.json`` beside ``complete`` and ``reason`` (how much was done)."""
+        self._noted.update(fields)
+
     def __enter__(self) -> Folder:
         return self.work
 
@@ -234,18 +255,13 @@ class ResultFolder:
         or the earlier results of a run that did not complete, are kept.
         Nothing is replaced by the move itself.
         """
-        status = {
-            "complete": bool(complete),
-            "reason": reason,
-            **extra,
-            "written_by": f"visctrl {__version__}",
-            "files": self.work.written(),
-        }
         self._status_error = None
         try:
-            self.work.write_text(STATUS_FILE, json.dumps(status, indent=2) + "\n", atomic=True)
+            fields = {**self._noted, **extra}
+            self._write_status({"complete": bool(complete), "reason": reason, **fields})
         except OutputError as err:
-            self._status_error = err  # the results are moved into place all the same
+            # The results are moved into place all the same, still marked unfinished.
+            self._status_error = err
         os.fchmod(self.work.fileno(), 0o755)
         # Between the moves the target is gone, or the earlier results half
         # removed: an interrupt waits for them.

@@ -93,6 +93,9 @@ def cache_path() -> Path:
     """
     env = os.environ.get("VISCTRL_CACHE_DIR")
     if env:
+        if not os.path.isabs(env):
+            # Else where code is loaded from would follow the current folder.
+            raise CacheError(f"VISCTRL_CACHE_DIR: {env!r} is not an absolute path; give one")
         return Path(env)
     base = os.environ.get("XDG_CACHE_HOME") or os.path.join(Path.home(), ".cache")
     return Path(base) / "visctrl" / "jit"
@@ -109,6 +112,7 @@ def cache_dir(create: bool = True) -> Path:
     """
     path = cache_path()
     if create and not path.exists():
+        _check_ancestors(path)  # before anything is made on the way
         path.parent.mkdir(parents=True, exist_ok=True)
         try:
             path.mkdir(mode=0o700)

@@ -35,6 +35,8 @@ __all__ = [
     "as_folder",
     "file_in",
     "open_dir",
+    "resolved",
+    "UnsafePath",
     "rename_noreplace",
     "unsafe_ancestor",
     "unsafe_folder",
@@ -72,15 +74,84 @@ def unsafe_folder(st: os.stat_result) -> str | None:
     return None
 
 
+#: Links followed on the way to one path at most, as the system's own limit.
+_MAX_LINKS = 40
+
+
+class UnsafePath(OSError):
+    """A path that others could redirect: ``where`` and ``why`` say how."""
+
+    def __init__(self, where: Path, why: str):
+        super().__init__(f"{where} {why}")
+        self.where, self.why = where, why
+
+
+def resolved(path: str | os.PathLike) -> Path:
+    """``path`` made absolute with its links followed, as the system would follow them.
+
+    A link is followed only if it belongs to this user or to root: one that
+    another user made (in a sticky folder such as ``/tmp``, where anyone may
+    add an entry) could send what is written to a place of theirs choosing.
+    The system refuses such links only where ``fs.protected_symlinks`` is on.
+    A part that does not exist yet ends the resolution (it is made later).
+
+    Raises
+    ------
+    UnsafePath
+        For a link of another user's, or too many links on the way.
+
+    Examples
+    --------
+    >>> str(resolved("/"))
+    '/'
+    """
+    done = Path("/")
+    todo = list(reversed(Path(os.getcwd(), path).parts[1:]))
+    links = 0
+    while todo:
+        name = todo.pop()
+        if name == "..":
+            done = done.parent
+            continue
+        here = done / name
+        try:
+            st = os.lstat(here)
+        except (FileNotFoundError, NotADirectoryError):
+            return Path(here, *reversed(todo))
+        if not stat.S_ISLNK(st.st_mode):
+            done = here
+            continue
+        if st.st_uid not in (0, os.getuid()):
+            raise UnsafePath(here, f"is a link of uid {st.st_uid}'s, not yours or root's")
+        links += 1
+        if links > _MAX_LINKS:
+            raise UnsafePath(here, f"leads through more than {_MAX_LINKS} links")
+        target = Path(os.readlink(here))
+        if target.is_absolute():
+            done = Path("/")
+        todo.extend(reversed(target.parts[1:] if target.is_absolute() else target.parts))
+    return done
+
+
 def unsafe_ancestor(path: str | os.PathLike) -> tuple[Path, str] | None:
     """The first folder above ``path`` that others could change, and why; ``None`` if none.
+
+    The folders are those that ``path`` leads through (:func:`resolved`); a
+    link of another user's on the way is such a place too.
 
     Examples
     --------
     >>> unsafe_ancestor("/")  # nothing above it
     """
-    for parent in Path(os.path.abspath(path)).parents:
-        why = unsafe_folder(os.stat(parent))
+    try:
+        real = resolved(path)
+    except UnsafePath as err:
+        return err.where, err.why
+    for parent in real.parents:
+        try:
+            why = unsafe_folder(os.stat(parent))
+        except FileNotFoundError:  # made later, by whoever asked for it, below a checked one
+            continue
         if why is not None:
             return parent, why
     return None
@@ -91,11 +162,12 @@ def open_dir(
 ) -> int:
     """An open descriptor of the folder ``path``, reached without following a link.
 
-    The path is resolved (a link the user put on the way is taken), then each
-    folder on it is opened from the one above (``O_NOFOLLOW``), so that what
-    is checked is what is used: every folder above ``path`` (and ``path``
-    itself with ``check_last``) must pass :func:`unsafe_folder`.  With
-    ``create``, missing folders are made.
+    The path is resolved (:func:`resolved`: a link of the user's or root's on
+    the way is taken, another user's refused), then each folder on it is
+    opened from the one above (``O_NOFOLLOW``), so that what is checked is
+    what is used: every folder above ``path`` (and ``path`` itself with
+    ``check_last``) must pass :func:`unsafe_folder`.  With ``create``, missing
+    folders are made.
 
     Raises
     ------
@@ -113,8 +185,13 @@ def open_dir(
     """
     shown = Path(path)
     try:
-        parts = Path(os.path.realpath(path)).parts
+        parts = resolved(path).parts
         fd = os.open(parts[0], DIR_FLAGS)
+    except UnsafePath as err:
+        raise OutputError(
+            f"{label}: {err.where} {err.why}, so others could send what is written elsewhere; "
+            f"refusing it (give the folder itself)"
+        ) from None
     except OSError as err:
         raise OutputError(f"{label}: cannot write into {shown} ({err.strerror or err})") from None
     try:

@@ -92,7 +92,9 @@ def parse_laws(text: str, option: str = "--law") -> list[str]:
     >>> parse_laws("algebraic-pi, nominal-pi")
     ['algebraic-pi', 'nominal-pi']
     """
-    laws = [law.strip() for law in text.split(",") if law.strip()]
+    laws = [law.strip() for law in text.split(",")]
+    if "" in laws and laws != [""]:
+        raise ScenarioError(f"{option}: an empty name in {text!r}; separate laws by one comma")
     twice = sorted({law for law in laws if laws.count(law) > 1})
     if twice:
         raise ScenarioError(f"{option}: {', '.join(map(repr, twice))} named twice")

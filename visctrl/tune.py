@@ -243,6 +243,8 @@ def random_cameras(
     ranges = {k: v for k, v in ranges.items() if v is not None}
     if isinstance(n, (int, np.integer)) and not isinstance(n, bool):
         # Counted here, against the cameras' limit (random_cases counts a sweep's runs).
+        if n < 1:
+            raise TuneError(f"random_cameras: --random: need at least one camera, got {n}")
         check_count("random_cameras", n, "max_cameras", "cameras", error=TuneError)
     try:
         return list(random_cases(base, n, seed, max_runs=None, **ranges)[1])
@@ -1474,8 +1476,10 @@ class GainTuner:
             try:
                 with watching():
                     if not success:
-                        seen = [h["gains"] for h in history if h["round"] == round_]
-                        x = self.best_iterate(seen, x)
+                        rows = [h for h in history if h["round"] == round_]
+                        if interrupted:
+                            rows = _likely_best(rows)
+                        x = self.best_iterate([h["gains"] for h in rows], x)
                     after = self.full_resolution(x)
             except (KeyboardInterrupt, SystemError) as err:
                 if not is_interrupt(err):
@@ -1673,7 +1677,8 @@ class GainTuner:
             cb.interrupted = True
             seen = [h["gains"] for h in history if h["round"] == round_]
             last = seen[-1] if seen else (self.g0 if x_start is None else x_start)
-            sol, stats = {"x": np.append(np.log(last), 0.0)}, {}
+            # IPOPT's own count is lost with the call: the callback saw iteration 0 on.
+            sol, stats = {"x": np.append(np.log(last), 0.0)}, {"iter_count": max(len(seen) - 1, 0)}
         if cb.error is not None:
             raise cb.error
         return solver, bounds, (sol, stats, _time.perf_counter() - t0), cb
@@ -1915,6 +1920,26 @@ class _Progress(ca.Callback):
         self.iteration += 1
         # Nonzero stops IPOPT, as a user's request (evaluations_to).
         return [int(self.stop_after is not None and row["iteration"] >= self.stop_after)]
+
+
+#: Iterates a stopped round checks for its best point: the solver's own best few.
+_STOPPED_CANDIDATES = 5
+
+
+def _likely_best(rows: list[dict]) -> list[dict]:
+    """A stopped round's candidates: the few best by IPOPT's own figures, and the last.
+
+    Each iterate's objective is checked again before it is kept
+    (:meth:`GainTuner.best_iterate`); a stopped tuning checks these few rather
+    than every iterate, so that it stops at once.
+    """
+
+    def key(h):
+        over = h["max_violation"] > 1e-3
+        return (over, h["max_violation"] if over else h["objective"])
+
+    chosen = sorted(rows, key=key)[:_STOPPED_CANDIDATES]
+    return chosen + [r for r in rows[-1:] if r not in chosen]
 
 
 def _summarise(tuner: GainTuner, runs, cams) -> dict:
