@@ -95,6 +95,9 @@ def main(argv=None) -> int:
     )
     parser.add_argument("-k", default=None, metavar="EXPR", help="pytest's -k, to narrow")
     parser.add_argument("--logs", type=Path, default=None, help="keep each run's output here")
+    parser.add_argument(
+        "--record", action="store_true", help="write the result into docs/benchmarks.md"
+    )
     args = parser.parse_args(argv)
     if args.runs < 1 or not args.deadline > 0 or args.burners < 0:
         parser.error("need --runs >= 1, --deadline > 0 and --burners >= 0")
@@ -125,6 +128,15 @@ def main(argv=None) -> int:
         f"{counts['hang']} hung; wall per run median {statistics.median(walls):.1f} s, "
         f"slowest {walls[slowest]:.1f} s (run {slowest + 1}); logs in {logs}"
     )
+    if args.record:
+        from _record import record
+
+        hung = "none hung" if not counts["hang"] else f"{counts['hang']} hung"
+        record(
+            "stress_dask",
+            f"**{counts['pass']}/{len(results)} passed, {hung}**; a run took "
+            f"{min(walls):.1f}–{max(walls):.1f} s (median {statistics.median(walls):.1f} s)",
+        )
     return 0 if counts["pass"] == len(results) else 1
 
 
