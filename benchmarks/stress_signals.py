@@ -10,7 +10,8 @@ burner processes (``--load``).  A try is honoured when the command returns
 within a second of the signal with the signal's exit status (130, 143, 129)
 and a result folder, where it had made one, marked incomplete with the
 signal's reason and holding what was finished (for ``sweep`` as many rows as
-its summary counts, whole chunks).
+its summary counts, whole chunks), or marked complete where the signal came
+as the finished results were being put in place.
 
 Prints a table of honoured tries and the slowest stop, per command and signal;
 ``--record`` writes the totals into ``docs/benchmarks.md``.
@@ -50,6 +51,8 @@ def honoured(row: dict) -> bool:
     kept = row["kept"]
     if kept is None:
         return row["phase"] == "setup"  # stopped before it made its folder
+    if kept["status"] == {"complete": True, "reason": None}:
+        return True  # the signal came as the finished results were put in place
     if kept["status"] != {"complete": False, "reason": REASON[row["signal"]]}:
         return False
     if row["command"] == "sweep":

@@ -210,7 +210,12 @@ def main(argv: list[str]) -> int:
                 name = names[i % len(names)]
                 phase = phases[(i // len(names)) % len(phases)]
                 delay = rng.uniform(0.0, 0.4)
-                print(json.dumps(one_try(command, name, phase, delay, Path(tmp))), flush=True)
+                for _ in range(4):
+                    row = one_try(command, name, phase, delay, Path(tmp))
+                    if row["stop_s"] is not None:
+                        break
+                    delay /= 4  # the phase ended, and the command, before the signal: sooner
+                print(json.dumps(row), flush=True)
     return 0
 
 

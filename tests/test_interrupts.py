@@ -221,6 +221,11 @@ def test_every_signal_stops_a_running_command_within_a_second(command):
             assert kept is not None, where  # the folder was made before the work
         if kept is None:
             continue
+        if kept["status"]["complete"]:
+            # The signal came as the finished results were put in place (a move
+            # holds it back): complete they are.
+            assert kept["status"]["reason"] is None, where
+            continue
         assert kept["status"] == {"complete": False, "reason": REASON[r["signal"]]}, where
         if command == "sweep":
             # Whole chunks, as many rows as the summary counts.
