@@ -38,7 +38,7 @@ import control as ct
 import numpy as np
 
 import visctrl
-from visctrl.kinematics import SINGULARITY_TOL
+from visctrl.model.kinematics import SINGULARITY_TOL
 
 METHOD = "DOP853"
 RTOL = ATOL = 1e-9

@@ -36,7 +36,7 @@ CONFIGS = [(6.0, 1), (600.0, 1), (6.0, 100)]
 def child(duration: float, substeps: int) -> dict:
     """Compile and run one configuration in this process; return its figures."""
     import visctrl
-    import visctrl.compiled
+    import visctrl.backends.compiled
     import visctrl.loops  # the simulation stack, imported before the clock starts
 
     sc = visctrl.Scenario.paper().replace(simulation={"duration": duration})
@@ -44,7 +44,7 @@ def child(duration: float, substeps: int) -> dict:
     c = visctrl.compile(visctrl.kinematic_loop(sc))
     c.prepare()
     compile_s = time.perf_counter() - start
-    objects = sorted(p.name for p in visctrl.jit.cache_dir().glob("*.so"))
+    objects = sorted(p.name for p in visctrl.backends.jit.cache_dir().glob("*.so"))
     compiled_rss = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
     T = sc.simulation.time
     start = time.perf_counter()

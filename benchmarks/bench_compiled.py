@@ -8,7 +8,7 @@ What is measured
    (a) python-control: ``visctrl.kinematic_loop(scenario)`` integrated by one
        :func:`control.input_output_response` call with ``solve_ivp_method="DOP853"``
        and ``rtol = atol = 1e-9``;
-   (b) compiled: ``visctrl.batch.compiled_for(scenario)``, then
+   (b) compiled: ``visctrl.run.batch.compiled_for(scenario)``, then
        ``CompiledLoop.run`` (fixed-step RK4 through ``casadi`` ``mapaccum``) with
        the scenario's initial state, parameters and substeps.
 
@@ -24,7 +24,7 @@ What is measured
    ``depth`` within +-10 % of the paper's), as prebuilt :class:`visctrl.Scenario`
    objects (``Scenario.replace`` happens outside every timed region):
 
-   (batch)      one :func:`visctrl.batch.run_batch` call (``casadi`` ``map`` on
+   (batch)      one :func:`visctrl.run.batch.run_batch` call (``casadi`` ``map`` on
                 every core, chunks of 32);
    (sequential) a Python loop doing, per run, ``scenario_vectors`` +
                 ``CompiledLoop.run`` + :func:`visctrl.compute_metrics`, i.e. the
@@ -35,9 +35,9 @@ What is measured
    batch/sequential (target <= 0.6 on a two-core machine).  Both sides are
    warmed up once before the timed repetitions.
 
-3. **Sweep.**  ``visctrl.sweep.random_cases(scenario, --sweep-runs, seed=0)`` (random
+3. **Sweep.**  ``visctrl.studies.sweep.random_cases(scenario, --sweep-runs, seed=0)`` (random
    cameras and start configurations; timed apart) and one
-   :func:`visctrl.sweep.run_sweep` call into a temporary directory without
+   :func:`visctrl.studies.sweep.run_sweep` call into a temporary directory without
    figures; the script prints its wall time and the converged / failed counts of
    the returned summary.  The sweep is run once (it is the long part).
 
@@ -62,8 +62,8 @@ from bench_blocks import METHOD, RTOL
 from bench_blocks import run as run_control
 
 import visctrl
-import visctrl.batch
-import visctrl.sweep
+import visctrl.run.batch
+import visctrl.studies.sweep
 
 GOLDEN = (math.sqrt(5.0) - 1.0) / 2.0  # low-discrepancy offsets for scale and depth
 
@@ -88,12 +88,12 @@ def bench_single(scenario: visctrl.Scenario, repeats: int) -> None:
     x0_a = visctrl.initial_state(loop)
 
     start = time.perf_counter()
-    c = visctrl.batch.compiled_for(scenario)
+    c = visctrl.run.batch.compiled_for(scenario)
     fuse_s = time.perf_counter() - start
     start = time.perf_counter()
     c.prepare()
     compile_s = time.perf_counter() - start
-    x0_b, p_b = visctrl.batch.scenario_vectors(c, scenario)
+    x0_b, p_b = visctrl.run.batch.scenario_vectors(c, scenario)
     substeps = substeps or c.substeps_for(T[1] - T[0], x0=x0_b, p=p_b)
     run_compiled(c, T, x0_b, p_b, substeps)  # warm-up (Runner buffers, caches)
 
@@ -151,7 +151,7 @@ def run_sequential(c, scenarios: list[visctrl.Scenario]) -> tuple[float, list]:
     results = []
     for s in scenarios:
         sim = s.simulation
-        x0, p = visctrl.batch.scenario_vectors(c, s)
+        x0, p = visctrl.run.batch.scenario_vectors(c, s)
         t0 = time.perf_counter()
         try:
             t, signals, _ = c.run(sim.time, x0=x0, p=p, substeps=sim.substeps)
@@ -166,7 +166,7 @@ def run_sequential(c, scenarios: list[visctrl.Scenario]) -> tuple[float, list]:
 def run_batched(c, scenarios: list[visctrl.Scenario]) -> tuple[float, list]:
     """One ``run_batch`` call; ``(seconds, results)`` as :func:`run_sequential`."""
     start = time.perf_counter()
-    runs = visctrl.batch.run_batch(c, scenarios)
+    runs = visctrl.run.batch.run_batch(c, scenarios)
     wall = time.perf_counter() - start
     return wall, [r.metrics if r.ok else r.error for r in runs]
 
@@ -187,7 +187,7 @@ def compare(batch: list, seq: list) -> tuple[float, int]:
 
 
 def bench_batch(scenario: visctrl.Scenario, n: int, repeats: int) -> None:
-    c = visctrl.batch.compiled_for(scenario)
+    c = visctrl.run.batch.compiled_for(scenario)
     scenarios = camera_scenarios(scenario, n)
     # Warm-up: builds the mapped functions and their buffers for every chunk size.
     run_batched(c, scenarios)
@@ -209,7 +209,7 @@ def bench_batch(scenario: visctrl.Scenario, n: int, repeats: int) -> None:
         f"best of {repeats} (interleaved)"
     )
     print(
-        f"   run_batch, {visctrl.batch.default_threads()} threads: {best_b:8.3f} s   "
+        f"   run_batch, {visctrl.run.batch.default_threads()} threads: {best_b:8.3f} s   "
         f"({1e3 * best_b / n:.3f} ms/run)   runs [s]: {_runs(times_batch)}"
     )
     print(
@@ -223,11 +223,13 @@ def bench_batch(scenario: visctrl.Scenario, n: int, repeats: int) -> None:
 # ----------------------------------------------------------------------------- 3. sweep
 def bench_sweep(scenario: visctrl.Scenario, n: int) -> None:
     start = time.perf_counter()
-    varied, overrides = visctrl.sweep.random_cases(scenario, n, seed=0)
+    varied, overrides = visctrl.studies.sweep.random_cases(scenario, n, seed=0)
     cases_s = time.perf_counter() - start
     with tempfile.TemporaryDirectory(prefix="bench_compiled_") as out_dir:
         start = time.perf_counter()
-        summary = visctrl.sweep.run_sweep(scenario, overrides, varied, out_dir, figures=False)
+        summary = visctrl.studies.sweep.run_sweep(
+            scenario, overrides, varied, out_dir, figures=False
+        )
         wall = time.perf_counter() - start
     print(f"3. sweep: {n} random cameras and starts (random_cases seed 0: {cases_s:.3f} s)")
     print(

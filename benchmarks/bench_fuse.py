@@ -24,7 +24,7 @@ What is measured
 2. **Stiff arm.**  A three-link dynamic arm (links 0.3, 0.21, 0.15 m,
    ``q0 = (2.0, -1.5, 0.5)``, ``kp = (20000, 5000, 2000)``, ``kv = (2000, 500,
    200)``, 3 s, output step 1 ms), whose fastest mode is about 9e4 1/s, run by
-   :func:`visctrl.simulate` with the default settings (python-control back end,
+   :func:`visctrl.run.simulation` with the default settings (python-control back end,
    ``method = "auto"``, ``rtol = atol = 1e-10``): the time of the whole call
    (building the loop included), the method it chose and, as a check, the
    largest ``xs`` difference against DOP853 on the fused loop at the same
@@ -46,7 +46,7 @@ import numpy as np
 from bench_blocks import METHOD, RTOL, max_difference, run
 
 import visctrl
-from visctrl.fusion import Fusion
+from visctrl.backends.fusion import Fusion
 
 
 def _runs(values) -> str:

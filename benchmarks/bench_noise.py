@@ -2,7 +2,7 @@
 
 What is measured
 ----------------
-``visctrl.noise.noise_study`` on the paper's kinematic case at 1 kHz,
+``visctrl.studies.noise.noise_study`` on the paper's kinematic case at 1 kHz,
 sigma = 0.5 px, 200 runs, horizons 10 ms, 100 ms and 1 s, every estimator:
 
 1. with the chunks in CasADi's virtual machine (``jit=False``);
@@ -12,7 +12,7 @@ sigma = 0.5 px, 200 runs, horizons 10 ms, 100 ms and 1 s, every estimator:
 
 The two are interleaved, best of ``--repeats``, and their tables must agree to
 rounding.  The study chooses the compiler from
-``visctrl.noise.JIT_MIN_FRAME_RUNS`` frame-runs per estimator (200,200 here).
+``visctrl.studies.noise.JIT_MIN_FRAME_RUNS`` frame-runs per estimator (200,200 here).
 
 Run with ``python benchmarks/bench_noise.py [--repeats N]``.
 """
@@ -25,7 +25,7 @@ import tempfile
 import time
 
 import visctrl as vc
-from visctrl.noise import noise_study
+from visctrl.studies.noise import noise_study
 
 
 def _timed(scenario, jit: bool):

@@ -2,7 +2,7 @@
 
 What is measured
 ----------------
-1. ``visctrl.realtime``: one frame of a robot's control loop is one
+1. ``visctrl.realtime.objects``: one frame of a robot's control loop is one
    ``AlgebraicIdentifier.update`` (paper form) and one ``PILaw.update`` on its
    estimate, as a user's loop would call them.  The frames are those of an
    end point driven by held velocities (``z = c + xi w``), made beforehand as
@@ -13,7 +13,7 @@ What is measured
    shared), the objects ``reset()`` before each.  The identifier's final
    estimate is checked against the true ``xi``.
 2. The paper's kinematic case with a sampled camera (1 kHz, 0.5 px noise,
-   10 % lost frames, ``--duration`` s) run by :func:`visctrl.simulate` on the
+   10 % lost frames, ``--duration`` s) run by :func:`visctrl.run.simulation` on the
    compiled back end and on python-control's ``input_output_response`` (the
    discrete-time interconnect).  A first run of each, which builds the loop
    (and fills the JIT cache), is printed apart; then ``--repeats`` runs of
@@ -34,7 +34,7 @@ import time
 import numpy as np
 
 import visctrl
-from visctrl.realtime import AlgebraicIdentifier, PILaw
+from visctrl.realtime.objects import AlgebraicIdentifier, PILaw
 
 TARGET = 100_000.0  # frames/s, identifier + PI law
 

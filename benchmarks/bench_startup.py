@@ -27,7 +27,7 @@ import time
 _RUN = """
 import time
 import visctrl
-import visctrl.batch, visctrl.loops, visctrl.simulate  # the stack, before the clock
+import visctrl.run.batch, visctrl.loops, visctrl.simulate  # the stack, before the clock
 start = time.perf_counter()
 r = visctrl.simulate(visctrl.Scenario.paper(), backend="compiled")
 print(time.perf_counter() - start, r.metrics["err_final"])

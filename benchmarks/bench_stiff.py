@@ -40,8 +40,8 @@ def scenario() -> visctrl.Scenario:
 
 def main() -> None:
     sc = scenario()
-    c = visctrl.batch.compiled_for(sc)
-    x0, p = visctrl.batch.scenario_vectors(c, sc)
+    c = visctrl.run.batch.compiled_for(sc)
+    x0, p = visctrl.run.batch.scenario_vectors(c, sc)
     rate = c.fusion.fastest_rate(0.0, x0, None, p)
     sub = c.substeps_for(sc.simulation.dt, x0=x0, p=p)
     start = time.perf_counter()

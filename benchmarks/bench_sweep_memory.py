@@ -33,7 +33,7 @@ from pathlib import Path
 
 _CHILD = """
 import json, resource, sys, time
-from visctrl.cli import main
+from visctrl.cli.app import main
 start = time.perf_counter()
 code = main(sys.argv[1:])
 wall = time.perf_counter() - start

@@ -25,7 +25,7 @@ fig = Figure(figsize=(8, 4.5), layout="constrained")
 ax = fig.subplots()
 for form in ("paper", "least-squares", "gradient", "rls"):
     # The only line that changes between the loops:
-    ident = vc.estimators.estimator(vc.IdentifierSpec(form=form), z_ref=z_ref)
+    ident = vc.blocks.estimator(vc.IdentifierSpec(form=form), z_ref=z_ref)
     loop = ct.interconnect(
         [vc.reference(camera=cam), camera, vc.kinematic_arm(arm), ident, vc.pi_controller()],
         inplist=[],

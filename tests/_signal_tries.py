@@ -1,7 +1,7 @@
 """Signals sent to a running ``visctrl`` command, in this process: honoured, and what was kept.
 
 ``python tests/_signal_tries.py COMMAND[,COMMAND...] SIGNAL[,SIGNAL...] TRIES [SEED]``
-runs each command TRIES times through :func:`visctrl.cli.main`, the signals
+runs each command TRIES times through :func:`visctrl.cli.app.main`, the signals
 taken in turn, and sends the signal from a thread at a random moment of a
 phase of the command's work (its setup, its runs, for ``tune`` IPOPT's
 iterations and the baselines after).  It prints one JSON line per try: the
@@ -52,12 +52,12 @@ SHORT = "[arm]\nlink_lengths = [0.3, 0.21]\n[simulation]\nduration = {duration}\
 #: call starts the phase (``None``: from the command's start).  The runs'
 #: phases start once some runs are done, which the folder must then keep.
 PHASES = {
-    "noise": {"setup": None, "runs": ("visctrl.noise", "_run_batch", 2)},
-    "sweep": {"setup": None, "runs": ("visctrl.sweep", "_chunk_runs", 3)},
+    "noise": {"setup": None, "runs": ("visctrl.studies.noise", "_run_batch", 2)},
+    "sweep": {"setup": None, "runs": ("visctrl.studies.sweep", "_chunk_runs", 3)},
     "tune": {
         "setup": None,
-        "ipopt": ("visctrl.tune", "_Progress.eval", 1),
-        "baselines": ("visctrl.tune", "GainTuner.grid_baseline", 1),
+        "ipopt": ("visctrl.tuning.tuner", "_Progress.eval", 1),
+        "baselines": ("visctrl.tuning.tuner", "GainTuner.grid_baseline", 1),
     },
 }
 
@@ -126,7 +126,7 @@ class _Phase:
 
 def one_try(command: str, name: str, phase: str, delay: float, folder: Path) -> dict:
     """Run ``command``; send signal ``name`` ``delay`` s into ``phase``; what happened."""
-    from visctrl.cli import main
+    from visctrl.cli.app import main
 
     out = folder / f"out-{command}-{name}-{time.monotonic_ns()}"
     argv = _arguments(command, folder, out)
@@ -188,12 +188,12 @@ def one_try(command: str, name: str, phase: str, delay: float, folder: Path) -> 
 def main(argv: list[str]) -> int:
     # Imported first: a signal that cuts an import short leaves a module half
     # made for the next try in this process, as no real command ever sees.
-    import visctrl.cli  # noqa: F401
-    import visctrl.noise  # noqa: F401
-    import visctrl.plots  # noqa: F401
-    import visctrl.simulate  # noqa: F401
-    import visctrl.sweep  # noqa: F401
-    import visctrl.tune  # noqa: F401
+    import visctrl.cli.app  # noqa: F401
+    import visctrl.plots.figures  # noqa: F401
+    import visctrl.run.simulation  # noqa: F401
+    import visctrl.studies.noise  # noqa: F401
+    import visctrl.studies.sweep  # noqa: F401
+    import visctrl.tuning.tuner  # noqa: F401
 
     commands, names = argv[0].split(","), argv[1].split(",")
     tries = int(argv[2])

@@ -62,7 +62,7 @@ def send_astray(monkeypatch, astray):
     The scheduler then holds them as ``no-worker`` while a worker is there: a
     task that no live worker will compute.
     """
-    from visctrl.cluster import _Driver
+    from visctrl.studies.cluster import _Driver
 
     def where(self, task):
         return {"workers": ["tcp://127.0.0.1:1"]} if astray(task.tag, task.tries) else {}

@@ -3,7 +3,7 @@
 import casadi as ca
 import pytest
 
-from visctrl.blas import _casadi_openblas, one_blas_thread
+from visctrl.backends.blas import _casadi_openblas, one_blas_thread
 
 
 @pytest.fixture

@@ -12,7 +12,7 @@ from numpy.testing import assert_allclose
 
 import visctrl
 from visctrl import ArmSpec, SimulationError, block_of
-from visctrl.kinematics import KinematicsFunctions
+from visctrl.model.kinematics import KinematicsFunctions
 
 FACTORIES = {
     "camera": lambda: visctrl.camera(),

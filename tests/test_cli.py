@@ -1,6 +1,6 @@
 """The command line: outputs, and one-line errors with a non-zero exit.
 
-The commands run in this process through ``visctrl.cli.main(argv)``; one test
+The commands run in this process through ``visctrl.cli.app.main(argv)``; one test
 starts the installed command as a user would.
 """
 
@@ -17,9 +17,9 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 
-from visctrl import jit
-from visctrl.cli import main
-from visctrl.folders import ResultFolder
+from visctrl.backends import jit
+from visctrl.cli.app import main
+from visctrl.io.folders import ResultFolder
 
 SHORT = """
 [arm]
@@ -107,7 +107,7 @@ def test_reproduce_writes_both_cases_with_figures(tmp_path):
 
 
 def test_an_interrupted_reproduce_says_its_summary_is_partial(tmp_path, monkeypatch, capsys):
-    cli = importlib.import_module("visctrl.cli")
+    cli = importlib.import_module("visctrl.cli.app")
     real = cli._run_one
 
     def second_interrupted(scenario, out, figures):
@@ -216,7 +216,7 @@ def test_version_and_help_answer_without_the_simulation_stack(run_cli):
     proc = run_cli("--version")
     assert proc.returncode == 0 and proc.stdout.strip() == f"visctrl {visctrl.__version__}"
     code = (
-        "import sys; from visctrl.cli import main; main(['--help']); "
+        "import sys; from visctrl.cli.app import main; main(['--help']); "
         "print(sorted(m for m in ('control', 'matplotlib', 'scipy') if m in sys.modules))"
     )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60)
@@ -224,7 +224,7 @@ def test_version_and_help_answer_without_the_simulation_stack(run_cli):
 
 
 def test_theta_with_a_space_is_read_as_a_range(tmp_path, run_cli, monkeypatch):
-    import visctrl.sweep
+    import visctrl.studies.sweep
 
     seen = {}
 
@@ -236,7 +236,7 @@ def test_theta_with_a_space_is_read_as_a_range(tmp_path, run_cli, monkeypatch):
             "tol_px": kw["tol"], "by_law": {}, "wall_s": 0.0,
         }  # fmt: skip
 
-    monkeypatch.setattr(visctrl.sweep, "run_sweep", fake_sweep)
+    monkeypatch.setattr(visctrl.studies.sweep, "run_sweep", fake_sweep)
     f = tmp_path / "s.toml"
     f.write_text(SHORT)
     proc = run_cli("sweep", f, "--out", tmp_path / "o", "--theta", "-90:90:90")
@@ -245,7 +245,7 @@ def test_theta_with_a_space_is_read_as_a_range(tmp_path, run_cli, monkeypatch):
 
 
 def test_a_used_output_folder_is_refused_before_any_work(tmp_path, run_cli, monkeypatch):
-    simulation = importlib.import_module("visctrl.simulate")
+    simulation = importlib.import_module("visctrl.run.simulation")
 
     f = tmp_path / "s.toml"
     f.write_text(SHORT)
@@ -285,7 +285,7 @@ def test_overwrite_replaces_the_whole_folder(tmp_path, run_cli):
 
 
 def test_interrupt_and_internal_errors_are_told_as_such(tmp_path, run_cli, monkeypatch):
-    simulation = importlib.import_module("visctrl.simulate")
+    simulation = importlib.import_module("visctrl.run.simulation")
 
     f = tmp_path / "s.toml"
     f.write_text(SHORT)
@@ -332,7 +332,7 @@ def test_ctrl_c_while_compiling_stops_the_command(tmp_path, run_cli, monkeypatch
     import subprocess as sp
 
     monkeypatch.setenv("VISCTRL_CACHE_DIR", str(tmp_path / "jit"))  # nothing cached
-    monkeypatch.setattr(importlib.import_module("visctrl.batch"), "_CACHE", {})
+    monkeypatch.setattr(importlib.import_module("visctrl.run.batch"), "_CACHE", {})
 
     def interrupted(*args, **kwargs):
         raise KeyboardInterrupt
@@ -401,7 +401,7 @@ def test_a_ctrl_c_while_the_command_starts_is_an_interrupt(monkeypatch, capsys, 
             except KeyboardInterrupt:
                 raise ImportError("initialization failed") from None
 
-    monkeypatch.setitem(sys.modules, "visctrl.cli", Interrupted("visctrl.cli"))
+    monkeypatch.setitem(sys.modules, "visctrl.cli.app", Interrupted("visctrl.cli.app"))
     assert entry() == 130
     assert capsys.readouterr().err.strip() == "visctrl: interrupted"
 

@@ -4,8 +4,8 @@ import csv
 
 import pytest
 
-from visctrl.cli import main
-from visctrl.compare import COLUMNS, settling_time
+from visctrl.cli.app import main
+from visctrl.studies.compare import COLUMNS, settling_time
 
 SHORT = "[arm]\nlink_lengths = [0.3, 0.21]\n[simulation]\nduration = 1.0\nbackend = 'compiled'\n"
 
@@ -85,8 +85,8 @@ def test_settling_time():
 def test_an_interrupted_comparison_says_its_table_is_partial(tmp_path, monkeypatch):
     import json
 
-    import visctrl.compare as cmp
-    from visctrl.scenario import load_scenario
+    import visctrl.studies.compare as cmp
+    from visctrl.scenario.spec import load_scenario
 
     calls, real = [], cmp._run
 

@@ -9,9 +9,9 @@ import numpy as np
 import pytest
 
 import visctrl as vc
-from visctrl.batch import compiled_for, run_batch, scenario_vectors
-from visctrl.block import Block, symbols
-from visctrl.compiled import AlgebraicLoopError
+from visctrl.backends.compiled import AlgebraicLoopError
+from visctrl.blocks.block import Block, symbols
+from visctrl.run.batch import compiled_for, run_batch, scenario_vectors
 
 EXAMPLES = Path(__file__).resolve().parents[1] / "examples"
 
@@ -84,7 +84,7 @@ def test_refining_after_switches_is_what_keeps_the_estimate_accurate(monkeypatch
     # Just after t0 + delta the estimate N/D is formed from a few steps of data
     # and RK4's error constant grows like 1/(t - t0)^k; without the refined
     # steps there the paper's dynamic case misses 1e-3 px.
-    import visctrl.compiled as comp
+    import visctrl.backends.compiled as comp
 
     sc = vc.Scenario.paper("dynamic").replace(simulation={"duration": 0.1})
     ref = vc.simulate(sc, backend="control")
@@ -224,7 +224,7 @@ def test_a_batch_share_that_raises_stops_the_other_at_its_next_chunk(monkeypatch
     import threading
     import time
 
-    import visctrl.batch as batch
+    import visctrl.run.batch as batch
 
     sc = vc.Scenario.paper().replace(simulation={"duration": 60.0})
     c = compiled_for(sc)
@@ -292,7 +292,7 @@ def test_batch_of_a_hand_compiled_sampled_loop_tells_its_arms_sub_steps_apart():
 
 
 def test_falls_back_to_the_virtual_machine_without_a_compiler(monkeypatch):
-    import visctrl.compiled as comp
+    import visctrl.backends.compiled as comp
 
     sc = vc.Scenario.paper().replace(simulation={"duration": 0.05})
     ref = compiled_for(sc)
@@ -432,7 +432,7 @@ def test_a_batch_refines_after_each_runs_own_camera_jumps():
 
 
 def test_an_interrupted_compiled_run_keeps_what_it_had(monkeypatch):
-    import visctrl.compiled as comp
+    import visctrl.backends.compiled as comp
 
     sc = vc.Scenario.paper().replace(simulation={"duration": 2.0})
     c = compiled_for(sc)

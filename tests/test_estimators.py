@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 import visctrl as vc
-from visctrl.estimators import estimator
+from visctrl.blocks.estimators import estimator
 
 
 def _driven(spec, xi, omega=2 * math.pi / 0.8):

@@ -12,9 +12,10 @@ from pathlib import Path
 
 import pytest
 
-from visctrl import folders, safedir
-from visctrl.cli import main
-from visctrl.folders import STATUS_FILE, OutputError, ResultFolder
+from visctrl import safedir
+from visctrl.cli.app import main
+from visctrl.io import folders
+from visctrl.io.folders import STATUS_FILE, OutputError, ResultFolder
 from visctrl.safedir import Folder
 
 NOBODY = 65534
@@ -346,7 +347,7 @@ def test_a_link_of_another_users_on_the_way_is_not_followed(tmp_path, monkeypatc
         ResultFolder(link / "out")
     assert list(victim.iterdir()) == []
     # The compile cache is refused through it too.
-    from visctrl import jit
+    from visctrl.backends import jit
 
     monkeypatch.setenv("VISCTRL_CACHE_DIR", str(link / "jit"))
     with pytest.raises(jit.CacheError, match=r"theirs is a link of uid 65534's"):
@@ -374,7 +375,7 @@ def test_two_runs_started_into_one_new_folder_keep_both(tmp_path):
 
 def _cli_run(tmp_path, monkeypatch, during):
     """``visctrl simulate`` whose run writes two files and calls ``during(out)``."""
-    cli = importlib.import_module("visctrl.cli")
+    cli = importlib.import_module("visctrl.cli.app")
 
     def run(scenario, work, figures):
         work.write_text("signals.csv", "time\n0\n")

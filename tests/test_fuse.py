@@ -11,9 +11,9 @@ import pytest
 from numpy.testing import assert_allclose
 
 import visctrl as vc
-from visctrl.block import symbols
-from visctrl.fusion import Fusion
-from visctrl.simulate import STIFF_RATIO, switch_times_of
+from visctrl.backends.fusion import Fusion
+from visctrl.blocks.block import symbols
+from visctrl.run.simulation import STIFF_RATIO, switch_times_of
 
 DOP853 = {"solve_ivp_method": "DOP853", "solve_ivp_kwargs": {"rtol": 1e-10, "atol": 1e-10}}
 T = np.linspace(0.0, 0.3, 301)

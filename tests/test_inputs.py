@@ -18,10 +18,10 @@ import pytest
 
 import visctrl as vc
 from visctrl import ArmSpec, Scenario, ScenarioError, SimulationError, load_scenario
-from visctrl import scenario as scenario_module
-from visctrl.metrics import compute_metrics
+from visctrl.run.metrics import compute_metrics
+from visctrl.scenario import spec as scenario_module
 
-simulate_module = importlib.import_module("visctrl.simulate")
+simulate_module = importlib.import_module("visctrl.run.simulation")
 
 PAPER_ARM = "[arm]\nlink_lengths = [0.3, 0.21]\n"
 
@@ -566,6 +566,6 @@ def test_bad_arguments_to_the_library_name_themselves(call, error, match):
 
 
 def _compiled():
-    from visctrl.batch import compiled_for
+    from visctrl.run.batch import compiled_for
 
     return compiled_for(Scenario.paper().replace(simulation={"duration": 0.01}))

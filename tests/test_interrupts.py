@@ -24,7 +24,7 @@ import pytest
 
 import visctrl as vc
 from visctrl import interrupts
-from visctrl.cli import main
+from visctrl.cli.app import main
 
 HERE = Path(__file__).parent
 
@@ -113,7 +113,7 @@ def test_check_stops_a_worker_thread(trap):
 
 
 def test_a_noise_study_stops_on_a_lost_interrupt_and_keeps_its_runs(trap, monkeypatch):
-    import visctrl.noise as noise
+    import visctrl.studies.noise as noise
 
     s = vc.Scenario.paper().replace(camera={"frame_rate": 1000.0})
     batches = []
@@ -140,7 +140,7 @@ def test_a_noise_study_stops_on_a_lost_interrupt_and_keeps_its_runs(trap, monkey
 @pytest.mark.parametrize("before", ["default", "ignored"])
 def test_the_command_line_takes_a_signal_only_where_it_would_stop_it(monkeypatch, name, before):
     # Ignored by whoever started us (nohup, a background job): left so.
-    import visctrl.cli as cli
+    import visctrl.cli.app as cli
 
     signum = getattr(signal, name)
     seen = []
@@ -167,7 +167,7 @@ def test_the_command_line_takes_a_signal_only_where_it_would_stop_it(monkeypatch
 def test_each_signal_has_its_exit_status_and_reason(
     tmp_path, monkeypatch, capsys, name, code, line
 ):
-    simulation = importlib.import_module("visctrl.simulate")  # the module, not the function
+    simulation = importlib.import_module("visctrl.run.simulation")  # the module, not the function
 
     signum = getattr(signal, name)
     real = simulation.simulate
@@ -290,7 +290,7 @@ def test_a_tuning_stopped_while_it_keeps_its_best_point_still_keeps_it(
 ):
     # After IPOPT, a round's point is ranked and the result assembled: an
     # interrupt then waits for them, and the point is written.
-    tune = importlib.import_module("visctrl.tune")  # the module, not the function
+    tune = importlib.import_module("visctrl.tuning.tuner")  # the module, not the function
 
     real = getattr(tune.GainTuner, where)
     sent = []

@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 
 import visctrl as vc
-from visctrl import jit
+from visctrl.backends import jit
 
 
 def _square() -> ca.Function:

@@ -10,7 +10,7 @@ from numpy.testing import assert_allclose
 
 import visctrl
 from visctrl import ArmSpec, block_of
-from visctrl.kinematics import (
+from visctrl.model.kinematics import (
     KinematicsFunctions,
     bias_vector,
     forward_kinematics,
@@ -363,7 +363,7 @@ def test_manipulability_two_links():
     for q1 in (-2.0, 0.0, 1.3):
         assert_allclose(kin.manipulability((q1, 0.0)), 0.0, rtol=0, atol=1e-7)
         assert_allclose(kin.manipulability((q1, np.pi)), 0.0, rtol=0, atol=1e-7)
-        assert kin.manipulability((q1, 0.0)) < visctrl.kinematics.SINGULARITY_TOL
+        assert kin.manipulability((q1, 0.0)) < visctrl.model.kinematics.SINGULARITY_TOL
     rng = np.random.default_rng(RNG_SEED)
     for q in rng.uniform(-np.pi, np.pi, (6, 2)):
         # det(J J^T) = (l1 l2 sin q2)^2 for two links.

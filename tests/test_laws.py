@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 import visctrl as vc
-from visctrl.kinematics import kinematics_functions
+from visctrl.model.kinematics import kinematics_functions
 
 
 def _final(sc):
@@ -69,7 +69,7 @@ def test_transpose_jacobian_does_not_decay_above_90_degrees(theta_deg):
 
 def test_transpose_rotation_folds_in_the_sign_of_alpha():
     # xi0 = -400 (theta0 = 0): P is the rotation by pi, not the identity.
-    ctrl = vc.controllers.transpose_jacobian_controller(-400 + 0j)
+    ctrl = vc.blocks.transpose_jacobian_controller(-400 + 0j)
     p = vc.block_of(ctrl).p_values
     np.testing.assert_allclose(p[-2:], [-1.0, 0.0], atol=1e-15)
 

@@ -9,12 +9,12 @@ import numpy as np
 import pytest
 from scipy import stats
 
-import visctrl.noise as noise
+import visctrl.studies.noise as noise
 from visctrl import Scenario, ScenarioError, simulate
-from visctrl.cli import main
-from visctrl.metrics import xi_error
-from visctrl.noise import COLUMNS, crlb, noise_study
-from visctrl.registry import estimator_names
+from visctrl.cli.app import main
+from visctrl.registry.entries import estimator_names
+from visctrl.run.metrics import xi_error
+from visctrl.studies.noise import COLUMNS, crlb, noise_study
 
 SAMPLED = Scenario.paper().replace(camera={"frame_rate": 1000.0}, simulation={"duration": 0.05})
 
@@ -47,7 +47,7 @@ def _weights(form, w, T):
     """The frames' weights ``c`` of a windowed estimator: ``xi_hat = sum c z / sum c w``.
 
     From the discrete forms' sums on a window of frames ``0 .. k`` a frame
-    apart (:func:`visctrl.sampled.sampled_identifier`): the trapezoid for
+    apart (:func:`visctrl.sampled.frames.sampled_identifier`): the trapezoid for
     ``int z``, the exact integral of the interpolated ``sigma z`` for
     ``int sigma z``.
     """
@@ -162,7 +162,7 @@ def test_options_are_bounded_before_any_run(monkeypatch, kwargs, match):
     def forbidden(*args, **kwargs):
         raise AssertionError("the study started before its options were checked")
 
-    monkeypatch.setattr(importlib.import_module("visctrl.simulate"), "simulate", forbidden)
+    monkeypatch.setattr(importlib.import_module("visctrl.run.simulation"), "simulate", forbidden)
     start = time.perf_counter()
     with pytest.raises(ScenarioError, match=match) as err:
         noise_study(SAMPLED, **{"horizons": [0.01], **kwargs})

@@ -10,8 +10,8 @@ import numpy as np
 import pytest
 
 import visctrl as vc
-from visctrl import plots
-from visctrl.compare import combinations
+from visctrl.plots import figures as plots
+from visctrl.studies.compare import combinations
 
 EXAMPLES = Path(__file__).resolve().parents[1] / "examples"
 
@@ -67,11 +67,11 @@ def test_import_and_plotting_keep_the_backend(tmp_path, backend):
 import json, sys
 import matplotlib
 import visctrl as vc
-out = {{"import": matplotlib.get_backend(), "eager": "visctrl.plots" in sys.modules}}
-import visctrl.plots
+out = {{"import": matplotlib.get_backend(), "eager": "visctrl.plots.figures" in sys.modules}}
+import visctrl.plots.figures
 out["plots"] = matplotlib.get_backend()
 sc = vc.Scenario.paper().replace(simulation={{"duration": 0.02, "backend": "compiled"}})
-visctrl.plots.plot_run(vc.simulate(sc), {str(tmp_path)!r})
+visctrl.plots.figures.plot_run(vc.simulate(sc), {str(tmp_path)!r})
 out["plotted"] = matplotlib.get_backend()
 # python-control imports pyplot; the figures are not registered with it.
 plt = sys.modules.get("matplotlib.pyplot")
@@ -272,7 +272,7 @@ def test_a_point_reference_is_a_cross_and_a_jump_is_in_the_title():
     (desired,) = [line for line in ax.get_lines() if line.get_label() == "desired"]
     assert desired.get_marker() == "x" and len(desired.get_xdata()) == 1
     jump = vc.load_scenario(EXAMPLES / "camera_jump.toml")
-    assert "θ = 30° → 60° at 3 s" in plots._describe(jump)
+    assert "θ = 30° → 60° at 3 s" in jump.describe()
 
 
 def test_a_comparison_run_that_stopped_says_when_in_its_legend(runs):

@@ -9,14 +9,14 @@ import pytest
 
 import visctrl as vc
 from visctrl.loops import first_measurement, sampled_estimator
-from visctrl.realtime import (
+from visctrl.realtime.objects import (
     AlgebraicIdentifier,
     GradientEstimator,
     LeastSquares,
     PILaw,
     RLSEstimator,
 )
-from visctrl.sampled import camera_inputs, sampled
+from visctrl.sampled.frames import camera_inputs, sampled
 
 RATE, NOISE, JUMP_AT = 1000.0, 0.5, 0.15
 NAN_FRAME = 57
@@ -359,7 +359,7 @@ def test_a_window_longer_than_delta_by_a_few_frames_is_taken():
 def test_a_long_frame_is_refused_before_its_sub_steps_are_built(cls, dt, monkeypatch):
     # Each sub-step is unrolled into the frame's map: a 10 s frame in 1 ms
     # sub-steps would take most of a minute to build.
-    from visctrl import realtime
+    from visctrl.realtime import objects as realtime
 
     def forbidden(*args, **kwargs):
         raise AssertionError("the frame was built before its sub-steps were counted")

@@ -5,12 +5,12 @@ import numpy as np
 import pytest
 
 import visctrl as vc
-from visctrl.block import Block, block_of, symbols
-from visctrl.camera import complex_div
-from visctrl.cli import main
-from visctrl.compare import combinations
-from visctrl.registry import estimator_names, get_law, laws
+from visctrl.blocks.block import Block, block_of, symbols
+from visctrl.blocks.imaging import complex_div
+from visctrl.cli.app import main
+from visctrl.registry.entries import estimator_names, get_law, laws
 from visctrl.signals import labels
+from visctrl.studies.compare import combinations
 
 # Every value away from its default, and no two alike, so that a parameter
 # or state put in the wrong place shows.
@@ -168,7 +168,7 @@ def test_registered_law_runs_on_both_back_ends(proportional_law):
 
 
 def test_registered_law_is_everywhere(proportional_law, capsys):
-    assert LAW in vc.scenario.LAWS
+    assert LAW in vc.scenario.spec.LAWS
     kinematic = [c.label for c in combinations(vc.Scenario.paper())]
     assert [f"{LAW} + {form}" for form in estimator_names()] == [
         c for c in kinematic if c.startswith(LAW)
@@ -209,7 +209,7 @@ def test_unregistered_law_is_unknown():
 def test_bad_registrations_name_the_argument(kwargs, match):
     with pytest.raises(ValueError, match=match):
         vc.register_law(LAW, _proportional, _proportional_values, **kwargs)
-    assert LAW not in vc.scenario.LAWS
+    assert LAW not in vc.scenario.spec.LAWS
 
 
 def test_a_block_unlike_its_entry_is_refused():
@@ -234,7 +234,7 @@ def test_a_law_reading_a_signal_the_loop_lacks_is_refused():
 
 def test_a_law_registered_again_is_checked_against_its_new_definition(proportional_law):
     # The block definitions a batch checks scenarios against go with the law.
-    from visctrl.batch import run_batch
+    from visctrl.run.batch import run_batch
 
     sc = vc.Scenario.paper().replace(controller={"law": LAW}, simulation={"duration": 0.01})
     (run,) = run_batch(vc.compile(vc.build_loop(sc), jit=False), [sc])

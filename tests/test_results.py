@@ -11,9 +11,9 @@ import pytest
 from matplotlib import pyplot as plt
 
 import visctrl as vc
-from visctrl.cli import main
-from visctrl.output import write_run
-from visctrl.results import Result, ResultFolderError, load_result
+from visctrl import Result, ResultFolderError, load_result
+from visctrl.cli.app import main
+from visctrl.io.writers import write_run
 
 matplotlib.use("Agg")
 

@@ -21,11 +21,11 @@ import pytest
 from numpy.testing import assert_allclose
 
 import visctrl as vc
-from visctrl.batch import compiled_for, run_batch
 from visctrl.loops import frame_substeps, sampled_estimator
-from visctrl.metrics import tracking_error, xi_error
-from visctrl.sampled import camera_inputs, discretise, sampled_camera
-from visctrl.scenario import BACKENDS, CameraSpec, ScenarioError
+from visctrl.run.batch import compiled_for, run_batch
+from visctrl.run.metrics import tracking_error, xi_error
+from visctrl.sampled.frames import camera_inputs, discretise, sampled_camera
+from visctrl.scenario.spec import BACKENDS, CameraSpec, ScenarioError
 
 PAPER_ARM = "[arm]\nlink_lengths = [0.3, 0.21]\n"
 
@@ -218,7 +218,7 @@ def test_estimators_on_a_sampled_camera():
 
 
 def test_discretise_holds_over_a_lost_frame():
-    from visctrl.controllers import pi_controller
+    from visctrl.blocks.controllers import pi_controller
 
     b = discretise(vc.block_of(pi_controller()), 0.01, rename={"xs": "xm"}, measured="xm")
     f = b.dynamics_function
@@ -301,7 +301,7 @@ def _sampled_file(tmp_path, duration=0.2):
 
 
 def test_command_line_takes_sampled_scenarios(tmp_path):
-    from visctrl.cli import main
+    from visctrl.cli.app import main
 
     f = _sampled_file(tmp_path)
     out = tmp_path / "sim"
@@ -373,7 +373,7 @@ def test_sampled_compiled_run_takes_the_arms_substeps():
 
 
 def test_compare_takes_a_sampled_scenario_with_resets():
-    from visctrl.compare import combinations
+    from visctrl.studies.compare import combinations
 
     s = _sampled(0.1, frame_rate=200.0).replace(identifier={"reset": "periodic"})
     combos = combinations(s)
@@ -414,8 +414,8 @@ def test_a_batchs_frame_counts_add_up_over_its_sink_calls():
     # Frames refused (arrived, frame[0] low) and the resets at the end, fed in
     # two calls as the compiled loop feeds them: as frame_metrics counts the
     # whole run.
-    from visctrl.batch import _FrameCounts
-    from visctrl.simulate import frame_metrics
+    from visctrl.run.batch import _FrameCounts
+    from visctrl.run.simulation import frame_metrics
 
     base = _sampled(0.3, frame_rate=200.0, latency_frames=2, drop_rate=0.3).replace(
         identifier={"reset": "periodic", "reset_window": 0.1}
@@ -463,7 +463,7 @@ def _refused_at_once(make, match: str) -> str:
 def test_a_frame_too_long_is_refused_before_its_map_is_built(monkeypatch, rate, frames):
     # Each RK4 sub-step is unrolled into the frame's map: a 1000 s frame in
     # 1 ms sub-steps is a million of them, which no memory holds.
-    from visctrl import sampled as sd
+    from visctrl.sampled import frames as sd
 
     monkeypatch.setattr(sd, "_held_integrator", _forbidden)
     change = {"camera": {"frame_rate": rate}, "simulation": {"duration": frames / rate}}
@@ -549,9 +549,9 @@ def test_a_stiff_arm_needs_too_many_sub_steps_a_frame():
     ],
 )
 def test_discretise_checks_its_frame_before_building_it(monkeypatch, kwargs, error, match):
-    from visctrl import sampled as sd
-    from visctrl.block import block_of
-    from visctrl.estimators import gradient_estimator
+    from visctrl.blocks.block import block_of
+    from visctrl.blocks.estimators import gradient_estimator
+    from visctrl.sampled import frames as sd
 
     block = block_of(gradient_estimator())
     monkeypatch.setattr(sd, "_held_integrator", _forbidden)

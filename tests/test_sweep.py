@@ -16,10 +16,10 @@ import pytest
 from conftest import SHORT, local_cluster, scenario_file, send_astray
 
 import visctrl as vc
-import visctrl.sweep as sweep
-from visctrl.cli import main
-from visctrl.kinematics import reach_annulus
-from visctrl.sweep import random_cases, random_start, run_sweep, theta_cases, theta_grid
+import visctrl.studies.sweep as sweep
+from visctrl.cli.app import main
+from visctrl.model.kinematics import reach_annulus
+from visctrl.studies.sweep import random_cases, random_start, run_sweep, theta_cases, theta_grid
 
 
 def _rows(path):
@@ -71,7 +71,7 @@ def test_random_start_clears_the_inner_rim():
     rng = np.random.default_rng(0)
     inner, outer = reach_annulus(base.arm.link_lengths)
     clearance = inner + 2 * vc.scenario.REACH_MARGIN * outer
-    kin = vc.kinematics.kinematics_functions(base.arm.link_lengths)
+    kin = vc.model.kinematics_functions(base.arm.link_lengths)
     goals = base.task_path(np.linspace(0.0, base.reference.period, 16, endpoint=False))
     s = np.linspace(0.0, 1.0, 401)
     for _ in range(50):
@@ -373,7 +373,7 @@ def test_chunk_whose_dask_worker_dies_is_reported_failed(tmp_path, monkeypatch, 
 def test_chunk_that_no_dask_worker_runs_is_tried_again_then_reported_failed(
     tmp_path, monkeypatch, capsys
 ):
-    from visctrl.cluster import connect
+    from visctrl.studies.cluster import connect
 
     base = vc.Scenario.paper().replace(simulation={"duration": 0.2})
     varied, cases = theta_cases(0, 80, 10)

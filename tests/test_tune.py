@@ -17,9 +17,9 @@ import pytest
 from conftest import SHORT, scenario_file
 
 import visctrl as vc
-from visctrl import jit
-from visctrl.cli import main
-from visctrl.tune import (
+from visctrl.backends import jit
+from visctrl.cli.app import main
+from visctrl.tuning.tuner import (
     GainTuner,
     TuneError,
     TuneOptions,
@@ -534,9 +534,9 @@ def test_command_line_stopped_inside_ipopt_keeps_the_best_point_so_far(
 def test_the_command_line_defaults_to_the_librarys_limits(tmp_path, capsys, monkeypatch):
     import importlib
 
-    from visctrl.tune import default_limits
+    from visctrl.tuning.tuner import default_limits
 
-    module = importlib.import_module("visctrl.tune")
+    module = importlib.import_module("visctrl.tuning.tuner")
     seen = []
 
     def record(problem, *args, **kwargs):
@@ -676,7 +676,7 @@ def test_option_counts_are_bounded(kwargs, match):
 
 def test_the_coarse_grid_is_counted_before_anything_is_built(monkeypatch):
     problem = TuneProblem(DYN, gains=("kp_0", "kp_1", "kv_0", "kv_1", "k1_0", "k1_1"))
-    monkeypatch.setattr(importlib.import_module("visctrl.tune"), "compiled_for", _forbidden)
+    monkeypatch.setattr(importlib.import_module("visctrl.tuning.tuner"), "compiled_for", _forbidden)
     refusal = r"^grid_points: 15625 points in the coarse grid, more than 10000 \(5 points a gain"
     _quick(lambda: GainTuner(problem, TuneOptions(jit=False)), refusal)
     # Without the baselines there is no grid to count.
@@ -691,7 +691,7 @@ def test_a_tuning_grid_too_fine_is_refused_before_it_is_built(max_step, growth):
 
 
 def test_the_tuning_grid_count_bounds_the_grid_built():
-    from visctrl.tune import REFINE, _grid_steps
+    from visctrl.tuning.tuner import REFINE, _grid_steps
 
     s = vc.Scenario.paper()
     marks = [0.0, 0.003, 6.0]  # the start, t0 + delta, the end
@@ -740,7 +740,7 @@ def test_command_line_hint_on_a_runaway_follows_ipopts_status(
     import importlib
     from types import SimpleNamespace
 
-    module = importlib.import_module("visctrl.tune")
+    module = importlib.import_module("visctrl.tuning.tuner")
 
     def ended(problem, options, out, **kwargs):
         per_camera = [{"err_final": 0.01}]
@@ -1020,7 +1020,7 @@ def test_command_line_warns_when_the_tuned_gains_settle_far_worse(
     import importlib
     from types import SimpleNamespace
 
-    module = importlib.import_module("visctrl.tune")
+    module = importlib.import_module("visctrl.tuning.tuner")
 
     def tuned(problem, options, out, **kwargs):
         return SimpleNamespace(
@@ -1044,7 +1044,7 @@ def test_command_line_warns_when_the_tuned_gains_settle_far_worse(
 def test_command_line_says_why_the_given_gains_run_failed(tmp_path, capsys, monkeypatch):
     # The given gains on an arm clamped at 150 N m cross a singular
     # configuration: the summary's figures are inf, and a warning says why.
-    module = importlib.import_module("visctrl.tune")
+    module = importlib.import_module("visctrl.tuning.tuner")
     why = "joint_pd: crossed a singular configuration between t = 0.2140 and 0.2150 s"
 
     def tuned(problem, options, out, **kwargs):
@@ -1068,7 +1068,7 @@ def test_command_line_says_why_the_given_gains_run_failed(tmp_path, capsys, monk
 def test_command_line_points_to_a_grid_point_that_meets_the_limits(
     tmp_path, capsys, monkeypatch, grid_met
 ):
-    module = importlib.import_module("visctrl.tune")
+    module = importlib.import_module("visctrl.tuning.tuner")
 
     def tuned(problem, options, out, **kwargs):
         from types import SimpleNamespace
@@ -1103,7 +1103,7 @@ def test_command_line_points_to_a_grid_point_that_meets_the_limits(
 def test_command_line_keeps_the_default_torque_limit_beside_other_limits(
     tmp_path, monkeypatch, extra, own, limits
 ):
-    tune_module = importlib.import_module("visctrl.tune")
+    tune_module = importlib.import_module("visctrl.tuning.tuner")
     asked = {}
 
     def record(problem, *args, **kwargs):
@@ -1124,7 +1124,7 @@ def test_command_line_keeps_the_default_torque_limit_beside_other_limits(
 def test_tuned_toml_of_every_example_loads_back_equal(name):
     # tuned.toml is the scenario with the tuned gains: every section, camera
     # jumps (an array of tables) included, must read back as it was.
-    tune_module = importlib.import_module("visctrl.tune")
+    tune_module = importlib.import_module("visctrl.tuning.tuner")
     s = vc.load_scenario(f"examples/{name}")
     for sc in (s, s.replace(camera={"alpha": -400.0})) if not s.camera.jump else (s,):
         text = tune_module.scenario_toml(sc, "header")
@@ -1181,7 +1181,7 @@ def test_an_arm_with_its_own_tau_max_is_tuned_to_stay_inside_it():
 
 
 def test_tune_md_names_cameras_by_what_sets_them_apart():
-    from visctrl.tune import _camera_names
+    from visctrl.tuning.tuner import _camera_names
 
     cams = [{"theta_deg": t, "scale": 75000.0, "q0": [2.0, -1.5]} for t in (-30.0, 30.0)]
     assert _camera_names(cams) == ["theta_deg -30", "theta_deg 30"]

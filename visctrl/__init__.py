@@ -7,103 +7,106 @@ the command line's ``--help``) does not wait for python-control and CasADi.
 from __future__ import annotations
 
 import importlib
-import sys
-import types
 
 __version__ = "0.2.0"
 
 # name -> module that defines it
 _NAMES = {
+    # errors
+    "VisctrlError": "errors",
+    "UsageError": "errors",
+    "OutputError": "errors",
+    "CacheError": "errors",
     # problem description
-    "Scenario": "scenario",
-    "CameraSpec": "scenario",
-    "CameraJump": "scenario",
-    "ArmSpec": "scenario",
-    "ReferenceSpec": "scenario",
-    "ControllerSpec": "scenario",
-    "IdentifierSpec": "scenario",
-    "RobotSpec": "scenario",
-    "SimulationSpec": "scenario",
-    "ScenarioError": "scenario",
-    "load_scenario": "scenario",
+    "Scenario": "scenario.spec",
+    "CameraSpec": "scenario.spec",
+    "CameraJump": "scenario.spec",
+    "ArmSpec": "scenario.spec",
+    "ReferenceSpec": "scenario.spec",
+    "ControllerSpec": "scenario.spec",
+    "IdentifierSpec": "scenario.spec",
+    "RobotSpec": "scenario.spec",
+    "SimulationSpec": "scenario.spec",
+    "ScenarioError": "errors",
+    "load_scenario": "scenario.spec",
     # blocks
-    "Block": "block",
-    "BlockSystem": "block",
-    "SimulationError": "block",
-    "initial_state": "block",
-    "camera": "camera",
-    "kinematic_arm": "arm",
-    "dynamic_arm": "arm",
-    "reference": "reference",
-    "algebraic_identifier": "identifier",
-    "alpha_theta": "identifier",
-    "xi_from_alpha_theta": "identifier",
-    "estimator": "estimators",
-    "least_squares_estimator": "estimators",
-    "gradient_estimator": "estimators",
-    "rls_estimator": "estimators",
-    "pi_controller": "controllers",
-    "calibrated_pi_controller": "controllers",
-    "nominal_pi_controller": "controllers",
-    "transpose_jacobian_controller": "controllers",
-    "joint_pd": "controllers",
+    "Block": "blocks.block",
+    "BlockSystem": "blocks.block",
+    "SimulationError": "errors",
+    "initial_state": "blocks.block",
+    "camera": "blocks.imaging",
+    "kinematic_arm": "blocks.arm",
+    "dynamic_arm": "blocks.arm",
+    "reference": "blocks.references",
+    "algebraic_identifier": "blocks.identifier",
+    "alpha_theta": "blocks.identifier",
+    "xi_from_alpha_theta": "blocks.identifier",
+    "estimator": "blocks.estimators",
+    "least_squares_estimator": "blocks.estimators",
+    "gradient_estimator": "blocks.estimators",
+    "rls_estimator": "blocks.estimators",
+    "pi_controller": "blocks.controllers",
+    "calibrated_pi_controller": "blocks.controllers",
+    "nominal_pi_controller": "blocks.controllers",
+    "transpose_jacobian_controller": "blocks.controllers",
+    "joint_pd": "blocks.controllers",
     # laws and estimators
-    "register_law": "registry",
-    "register_estimator": "registry",
-    "unregister_law": "registry",
-    "unregister_estimator": "registry",
-    "get_law": "registry",
-    "get_estimator": "registry",
+    "register_law": "registry.entries",
+    "register_estimator": "registry.entries",
+    "unregister_law": "registry.entries",
+    "unregister_estimator": "registry.entries",
+    "get_law": "registry.entries",
+    "get_estimator": "registry.entries",
     # loops and back ends
-    "discretise": "sampled",
-    "sampled_camera": "sampled",
-    "sampled_identifier": "sampled",
+    "discretise": "sampled.frames",
+    "sampled_camera": "sampled.frames",
+    "sampled_identifier": "sampled.frames",
     "sampled_estimator": "loops",
     "kinematic_loop": "loops",
     "dynamic_loop": "loops",
     "build_loop": "loops",
-    "fuse": "fuse",
-    "FusedSystem": "fuse",
-    "compile": "compiled",
-    "CompiledLoop": "compiled",
-    "AlgebraicLoopError": "fusion",
-    "run_batch": "batch",
-    "BatchRun": "batch",
+    "fuse": "backends.fused",
+    "FusedSystem": "backends.fused",
+    "compile": "backends.compiled",
+    "CompiledLoop": "backends.compiled",
+    "AlgebraicLoopError": "errors",
+    "run_batch": "run.batch",
+    "BatchRun": "run.batch",
     # per-frame objects for a robot's control loop
-    "AlgebraicIdentifier": "realtime",
-    "LeastSquares": "realtime",
-    "GradientEstimator": "realtime",
-    "RLSEstimator": "realtime",
-    "PILaw": "realtime",
+    "AlgebraicIdentifier": "realtime.objects",
+    "LeastSquares": "realtime.objects",
+    "GradientEstimator": "realtime.objects",
+    "RLSEstimator": "realtime.objects",
+    "PILaw": "realtime.objects",
     # running
-    "simulate": "simulate",
-    "simulate_loop": "simulate",
-    "auto_method": "simulate",
-    "Result": "results",
-    "ResultFolderError": "results",
-    "load_result": "results",
-    "compute_metrics": "metrics",
+    "simulate": "run.simulation",
+    "simulate_loop": "run.simulation",
+    "auto_method": "run.simulation",
+    "Result": "result",
+    "ResultFolderError": "errors",
+    "load_result": "io.results",
+    "compute_metrics": "run.metrics",
     # tuning
-    "tune": "tune",
-    "TuneProblem": "tune",
-    "TuneOptions": "tune",
-    "TuneResult": "tune",
-    "TuneError": "tune",
-    "GainTuner": "tune",
-    "theta_cameras": "tune",
-    "random_cameras": "tune",
-    "tracking_error": "metrics",
+    "tune": "tuning.tuner",
+    "TuneProblem": "tuning.tuner",
+    "TuneOptions": "tuning.tuner",
+    "TuneResult": "tuning.tuner",
+    "TuneError": "errors",
+    "GainTuner": "tuning.tuner",
+    "theta_cameras": "tuning.tuner",
+    "random_cameras": "tuning.tuner",
+    "tracking_error": "run.metrics",
     # the noise study
-    "noise_study": "noise",
-    "NoiseStudy": "noise",
-    "crlb": "noise",
+    "noise_study": "studies.noise",
+    "NoiseStudy": "studies.noise",
+    "crlb": "studies.noise",
     # reachable as attributes, not exported: the loops' internals
-    "block_of": "block",
+    "block_of": "blocks.block",
     "loop_values": "loops",
     "loop_outputs": "loops",
-    "switch_times_of": "simulate",
-    "compiled_for": "batch",
-    "scenario_vectors": "batch",
+    "switch_times_of": "run.simulation",
+    "compiled_for": "run.batch",
+    "scenario_vectors": "run.batch",
 }
 
 _INTERNAL = {"block_of", "loop_values", "loop_outputs", "switch_times_of", "compiled_for"}
@@ -114,24 +117,10 @@ _INTERNAL |= {"scenario_vectors"}
 __all__ = sorted(n for n in _NAMES if n not in _INTERNAL and n != "compile")
 
 
-class _Package(types.ModuleType):
-    # The import system binds each submodule on its package as it loads; where
-    # a submodule has the name of a function it defines (camera, reference,
-    # simulate, fuse), the function stays the package's attribute, as it was
-    # when this module imported everything.
-    def __setattr__(self, name, value):
-        if isinstance(value, types.ModuleType) and _NAMES.get(name) == name:
-            return
-        super().__setattr__(name, value)
-
-
-sys.modules[__name__].__class__ = _Package
-
-
 def __getattr__(name: str):
     module = _NAMES.get(name)
     if module is None:
-        # A submodule (visctrl.batch, visctrl.plots, ...), imported on first use.
+        # A subpackage (visctrl.run, visctrl.plots, ...), imported on first use.
         try:
             return importlib.import_module(f"visctrl.{name}")
         except ModuleNotFoundError as err:

@@ -5,14 +5,14 @@ import os
 import signal
 import sys
 
-#: Exit statuses of a command that a signal stopped (``visctrl.cli``'s).
+#: Exit statuses of a command that a signal stopped (``visctrl.cli.app``'s).
 _STOPPED = {128 + signal.SIGINT, 128 + signal.SIGTERM, 128 + getattr(signal, "SIGHUP", 1)}
 
 
 def main() -> int:
     """Run :func:`visctrl.cli.main`; a Ctrl-C while it is imported is told as an interrupt."""
     try:
-        from .cli import main as run
+        from .cli.app import main as run
     except (KeyboardInterrupt, ImportError) as err:
         # An extension module interrupted while it loads raises an ImportError.
         from .interrupts import is_interrupt

@@ -8,15 +8,19 @@ from collections.abc import Callable
 import control as ct
 import numpy as np
 
-from .arm import arm_initial_state, dynamic_arm, kinematic_arm
-from .block import _from_interconnect, check_param_names
-from .camera import camera, camera_parameters
-from .controllers import joint_pd, joint_pd_initial_state, joint_pd_parameters
-from .kinematics import kinematics_functions
-from .reference import reference, reference_parameters
-from .registry import Law, get_estimator, get_law
-from .sampled import held_substeps, velocity_delay
-from .scenario import Scenario, as_scenario, check_count
+from .backends.compiled import rk4_substeps
+from .backends.fused import fuse
+from .backends.fusion import largest_rate
+from .blocks.arm import arm_initial_state, dynamic_arm, kinematic_arm
+from .blocks.block import _from_interconnect, block_of, check_param_names
+from .blocks.controllers import joint_pd, joint_pd_initial_state, joint_pd_parameters
+from .blocks.imaging import camera, camera_parameters
+from .blocks.references import reference, reference_parameters
+from .model.kinematics import kinematics_functions
+from .registry.entries import Law, get_estimator, get_law
+from .sampled import frames as sd
+from .sampled.frames import SAMPLED_INPUTS, held_substeps, velocity_delay
+from .scenario.spec import Scenario, as_scenario, check_count
 from .signals import labels
 
 __all__ = [
@@ -172,9 +176,6 @@ def frame_substeps(scenario: Scenario) -> int:
     """
     import casadi as ca
 
-    from .compiled import rk4_substeps
-    from .fusion import largest_rate
-
     if scenario.simulation.substeps is not None:
         return scenario.simulation.substeps
     T = scenario.camera.frame_period
@@ -182,8 +183,6 @@ def frame_substeps(scenario: Scenario) -> int:
     key = scenario.structure()
     fn = _PLANT_JACOBIANS.get(key)
     if fn is None:
-        from .block import block_of
-
         b = block_of(_plant(scenario))
         jac = ca.jacobian(b.dx, b.x) if b.x.numel() else ca.SX(0, 0)
         fn = _PLANT_JACOBIANS[key] = ca.Function("plant_jacobian", [b.x, b.u, b.p], [jac])
@@ -219,7 +218,6 @@ def _sampled_arm_values(sc: Scenario):
 
 def _sampled_blocks(scenario: Scenario) -> list[tuple[str, Callable, Callable]]:
     """The blocks of a sampled loop, as :func:`_blocks` gives a continuous loop's."""
-    from . import sampled as sd
 
     sc, empty = scenario, ()
     cam, T = sc.camera, sc.camera.frame_period
@@ -286,7 +284,6 @@ def sampled_estimator(scenario: Scenario) -> ct.NonlinearIOSystem:
     control.NonlinearIOSystem
         A discrete-time system named ``identifier`` (``dt`` = the frame period).
     """
-    from . import sampled as sd
 
     sc, cam = scenario, scenario.camera
     if not cam.sampled:
@@ -309,7 +306,6 @@ def _plant(scenario: Scenario) -> ct.InputOutputSystem:
     """The continuous arm of a sampled loop, with the joint PD where the law uses it."""
     if not _joint_pd_used(scenario):
         return _arm(scenario)
-    from .fuse import fuse
 
     n = scenario.arm.n
     outputs = labels("q", n) + labels("dq", n) + labels("vel", 2) + labels("tau", n)
@@ -425,8 +421,6 @@ def _loop_blocks(scenario: Scenario):
 def loop_inputs(scenario: Scenario) -> tuple[str, ...]:
     """The loop's inputs: :data:`LOOP_INPUTS`, and ``drop[0]`` for a sampled camera."""
     if scenario.camera.sampled:
-        from .sampled import SAMPLED_INPUTS
-
         return SAMPLED_INPUTS
     return LOOP_INPUTS
 

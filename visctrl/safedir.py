@@ -29,6 +29,8 @@ import sys
 import weakref
 from pathlib import Path
 
+from .errors import OutputError
+
 __all__ = [
     "Folder",
     "OutputError",
@@ -49,10 +51,6 @@ DIR_FLAGS = os.O_RDONLY | _O["O_DIRECTORY"] | _O["O_NOFOLLOW"] | _O["O_CLOEXEC"]
 NEW_FLAGS = os.O_WRONLY | os.O_CREAT | os.O_EXCL | _O["O_NOFOLLOW"] | _O["O_CLOEXEC"]
 #: A file read, never through a link, and without waiting on a FIFO.
 READ_FLAGS = os.O_RDONLY | _O["O_NOFOLLOW"] | _O["O_CLOEXEC"] | getattr(os, "O_NONBLOCK", 0)
-
-
-class OutputError(OSError):
-    """The output folder cannot be used (the message names it and says why)."""
 
 
 def unsafe_folder(st: os.stat_result) -> str | None:

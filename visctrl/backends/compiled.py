@@ -1,0 +1,571 @@
+"""The compiled back end: a loop's fused blocks integrated by fixed-step RK4 in CasADi.
+
+:func:`compile` fuses an interconnect of visctrl blocks (:class:`visctrl.backends.Fusion`)
+and compiles one function, a chunk of RK4 steps through ``casadi`` ``mapaccum``,
+once.  Everything that describes a run is a runtime input of that function:
+the initial state, the blocks' parameters, the start time and the step.  A
+short Python loop calls the chunk as often as the run needs, so the compiled
+code, its compile time and its memory are the same for 6 s and for 3000 s, for
+one sub-step per output step and for a hundred; only the outputs kept grow
+with the run.  The same chunk, mapped, integrates a batch of runs side by side.
+
+Every stage of a step evaluates the whole loop, estimates included (fourth
+order whatever the blocks compute), with the switching clock ``ts`` fixed at
+the step's midpoint: the switch times of the blocks fall on step boundaries
+(the scenario checks it), so no step straddles a change of law.
+"""
+
+from __future__ import annotations
+
+import warnings
+from collections.abc import Callable
+
+import casadi as ca
+import control as ct
+import numpy as np
+
+from ..blocks.block import SimulationError, buffered
+from ..errors import brief as _brief
+from ..interrupts import check, watching
+from ..result import Result
+from ..scenario.spec import check_count
+from . import jit
+from .fusion import AlgebraicLoopError, Fusion
+
+__all__ = ["CompiledLoop", "compile", "AlgebraicLoopError", "jit_available", "RK4_STABILITY"]
+
+#: RK4's stability bound on the real axis (``|h lambda|``); sub-steps are
+#: chosen so that the loop's fastest mode stays at :data:`_STEP_MARGIN` of it.
+RK4_STABILITY = 2.785
+_STEP_MARGIN = 0.7
+
+#: Output steps after each switch time that take :data:`REFINE` times the sub-steps.
+REFINE_STEPS = 16
+REFINE = 8
+
+#: RK4 steps per compiled chunk: large enough that the Python loop around it
+#: costs nothing, small enough that a chunk of a batch stays in cache.
+CHUNK_STEPS = 512
+
+
+def rk4_substeps(h, rate):
+    """RK4 sub-steps over ``h`` that keep ``h_sub |lambda|`` within the margin of the bound.
+
+    ``rate`` is the loop's fastest ``|lambda|`` (a number or an array); the
+    count is a float array of ``ceil`` values, at least 0.
+    """
+    return np.ceil(h * np.asarray(rate, dtype=float) / (_STEP_MARGIN * RK4_STABILITY) - 1e-12)
+
+
+def jit_available() -> bool:
+    """Whether a system C compiler is found for compiled loops."""
+    return jit.compiler() is not None
+
+
+class CompiledLoop:
+    """A loop of visctrl blocks fused and compiled for fixed-step RK4.
+
+    Made by :func:`visctrl.compile`.
+
+    Parameters
+    ----------
+    loop : control.InterconnectedSystem
+        An interconnect of visctrl blocks.
+    jit : bool, optional
+        Compile through the system C compiler (default: where one is found).
+
+    Attributes
+    ----------
+    name : str
+        Name of the interconnected system.
+    fusion : visctrl.backends.Fusion
+        The fused right-hand side, outputs and checks.
+    block_names : tuple of str
+        The blocks, in ``syslist`` order.
+    input_labels, output_labels, state_labels : tuple of str
+        The loop's external inputs (held over each output step), outputs and states.
+    param_labels : tuple of str
+        ``system.param`` for every runtime parameter.
+    x0, p0 : ndarray
+        Initial state and parameters the loop was built with.
+    jit : bool
+        Whether the chunk is compiled through the system C compiler.
+    """
+
+    def __init__(self, loop: ct.InterconnectedSystem, *, jit: bool | None = None):
+        fusion = Fusion(loop, "compiled")
+        self.fusion = fusion
+        self.name = fusion.name
+        self.blocks = fusion.blocks
+        self.block_names = fusion.block_names
+        self.input_labels = fusion.input_labels
+        self.output_labels = fusion.output_labels
+        self.state_labels = fusion.state_labels
+        pairs = zip(fusion.block_names, fusion.blocks, strict=True)
+        self.param_labels = tuple(f"{n}.{p}" for n, b in pairs for p in b.params)
+        self.x0, self.p0 = fusion.x0, fusion.p0
+        if jit is None:
+            jit = jit_available()
+            if not jit:
+                warnings.warn(
+                    "no C compiler found: compiled loops run in CasADi's virtual machine",
+                    RuntimeWarning,
+                    stacklevel=2,
+                )
+        self.jit = bool(jit)
+        self._functions: dict[tuple, ca.Function] = {}
+
+    # ------------------------------------------------------------ the chunk
+    def _step(self) -> ca.Function:
+        """``(x, t, h, w, wn, p) -> (x+, y+, c+, s+)``: one RK4 step and the loop at its end.
+
+        ``w`` is the external input held over the step, ``wn`` the one in force
+        at its end (where the outputs are taken: an input that feeds an output
+        straight through must not lag a step).
+        """
+        f = self.fusion
+        x, t, h = ca.SX.sym("x", f.nx), ca.SX.sym("t"), ca.SX.sym("h")
+        w, wn, p = ca.SX.sym("w", f.nw), ca.SX.sym("wn", f.nw), ca.SX.sym("p", self.p0.size)
+        if f.dt is not None:
+            # A sampled loop: its blocks' own maps from one frame to the next
+            # (the same maps python-control iterates), decided at the frame.
+            xn, tn = f.rhs(t, t, x, w, p), t + h
+            c, s = f.checks(tn, tn, xn, wn, p)
+            y = f.out(tn, tn, xn, wn, p)
+            return ca.Function("frame_step", [x, t, h, w, wn, p], [xn, y, c, s])
+        ts = t + 0.5 * h
+        k1 = f.rhs(t, ts, x, w, p)
+        k2 = f.rhs(t + 0.5 * h, ts, x + 0.5 * h * k1, w, p)
+        k3 = f.rhs(t + 0.5 * h, ts, x + 0.5 * h * k2, w, p)
+        k4 = f.rhs(t + h, ts, x + h * k3, w, p)
+        xn = x + (h / 6.0) * (k1 + 2 * k2 + 2 * k3 + k4)
+        # The outputs at a step boundary follow the law of the step that starts there.
+        tn, tsn = t + h, t + 1.5 * h
+        c, s = f.checks(tn, tsn, xn, wn, p)
+        y = f.out(tn, tsn, xn, wn, p)
+        return ca.Function("rk4_step", [x, t, h, w, wn, p], [xn, y, c, s])
+
+    def _chunk(self) -> ca.Function:
+        """``(x0, t, h, W, p) -> (X, Y, C, S)`` over :data:`CHUNK_STEPS` steps, compiled once.
+
+        ``W`` has a column per step and one more: step ``j`` holds column ``j``,
+        and the outputs at its end see column ``j + 1``.
+        """
+        key = ("chunk",)
+        if key not in self._functions:
+            f, K = self.fusion, CHUNK_STEPS
+            acc = self._step().mapaccum("rk4_steps", K, [0], [0])
+            x0, t, h = ca.MX.sym("x0", f.nx), ca.MX.sym("t"), ca.MX.sym("h")
+            W, p = ca.MX.sym("W", f.nw, K + 1), ca.MX.sym("p", self.p0.size)
+            T = t + h * ca.DM(np.arange(K)).T
+            out = acc(x0, T, ca.repmat(h, 1, K), W[:, :K], W[:, 1:], ca.repmat(p, 1, K))
+            self._functions[key] = self._function(
+                "chunk", [x0, t, h, W, p], out, ["x0", "t", "h", "W", "p"], ["X", "Y", "C", "S"]
+            )
+        return self._functions[key]
+
+    def _probe(self) -> ca.Function:
+        """``(t, h, x, w, p) -> (y, c, s)``: the loop at the start of a run."""
+        key = ("probe",)
+        if key not in self._functions:
+            f = self.fusion
+            t, h, x = ca.SX.sym("t"), ca.SX.sym("h"), ca.SX.sym("x", f.nx)
+            w, p = ca.SX.sym("w", f.nw), ca.SX.sym("p", self.p0.size)
+            ts = t if f.dt is not None else t + 0.5 * h
+            c, s = f.checks(t, ts, x, w, p)
+            y = f.out(t, ts, x, w, p)
+            self._functions[key] = ca.Function("probe", [t, h, x, w, p], [y, c, s])
+        return self._functions[key]
+
+    def _mapped(self, which: str, n: int) -> ca.Function:
+        base = self._chunk() if which == "chunk" else self._probe()
+        if n == 1:
+            return base
+        key = (which, n)
+        if key not in self._functions:
+            self._functions[key] = base.map(n, "serial")
+        return self._functions[key]
+
+    def _function(self, name, ins, outs, in_names, out_names) -> ca.Function:
+        # Through the system C compiler (and the private cache), or CasADi's
+        # virtual machine if the compiler fails; an unsafe cache folder and an
+        # interrupt are not failures of the compiler, and go up.
+        fn = ca.Function(name, ins, outs, in_names, out_names)
+        if self.jit:
+            fn, self.jit = jit.compiled_or_virtual(fn, stacklevel=3)
+        return fn
+
+    def prepare(self) -> None:
+        """Compile now (the first run would otherwise pay for it)."""
+        self._chunk()
+
+    # ------------------------------------------------------------- sub-steps
+    def substeps_for(self, dt: float, *, x0=None, p=None, minimum: int = 1):
+        """RK4 sub-steps per output step ``dt`` that keep the fastest mode stable.
+
+        The fastest mode is the largest ``|eigenvalue|`` of CasADi's Jacobian of
+        the fused right-hand side at the start; the step ``dt / substeps`` keeps
+        ``h |lambda|`` within :data:`_STEP_MARGIN` of RK4's stability bound.
+        Given many runs as columns (``x0`` of ``nx x n``), one count per run.
+        """
+        if self.fusion.dt is not None:  # a sampled loop steps frame by frame
+            many = x0 is not None and np.ndim(x0) == 2
+            return np.ones(np.shape(x0)[1], dtype=np.int64) if many else 1
+        rate = np.asarray(self.fusion.fastest_rate(0.0, self.x0 if x0 is None else x0, None, p))
+        rate = np.where(np.isfinite(rate), rate, 0.0)
+        need = rk4_substeps(dt, rate)
+        # Beyond any sensible count (a gain of 1e300, say) without overflowing.
+        need = np.maximum(np.minimum(need, 2.0**62), max(int(minimum), 1)).astype(np.int64)
+        return int(need) if need.ndim == 0 else need
+
+    # ---------------------------------------------------------------- driving
+    def drive(
+        self,
+        time: np.ndarray,
+        X0: np.ndarray,
+        P: np.ndarray,
+        *,
+        substeps: int = 1,
+        W: np.ndarray | None = None,
+        sink: Callable[[np.ndarray, np.ndarray, np.ndarray, np.ndarray], None] | None = None,
+        switch_times=None,
+    ) -> tuple[np.ndarray, list[tuple[int, str] | None]]:
+        """Integrate ``n`` runs side by side over the uniform grid ``time``.
+
+        Parameters
+        ----------
+        time : ndarray
+            Output times, uniform, at least two.
+        X0, P : ndarray
+            Initial states (nx x n) and parameters (np x n), a run a column.
+        substeps : int
+            RK4 steps per output step.
+        W : ndarray, optional
+            External inputs (nw x len(time), or nw x n x len(time) for inputs
+            of each run), each held over the output step that starts at its
+            time; zero by default.
+        switch_times : sequence of float, optional
+            Where the runs' laws switch (the identifier's ``t0`` and
+            ``t0 + delta``, which are runtime parameters): the steps after them
+            are refined.  Default: the switch times the loop was built with.
+        sink : callable, optional
+            Called as ``sink(index, Y, X, ok)`` with output indices (m,), the
+            outputs (ny x n x m) and states (nx x n x m) there, and whether each
+            run was still good there (n x m).
+
+        Returns
+        -------
+        reached : ndarray of int
+            For each run, the number of output times it completed (``len(time)``
+            if it finished).
+        failures : list
+            For each run, ``None`` or ``(k, message)``: the first output index
+            it failed at and why.
+        """
+        time = np.asarray(time, dtype=float)
+        dt = _uniform_step(time)
+        if substeps < 1 or int(substeps) != substeps:
+            raise ValueError(f"substeps: must be a positive integer, got {substeps}")
+        S, K = int(substeps), CHUNK_STEPS
+        # Refused before the first step, rather than run for days.
+        check_count("substeps", S * (time.size - 1), "max_rk4_steps", "RK4 steps in all")
+        period = self.fusion.dt
+        if period is not None and (S != 1 or not np.isclose(dt, period, rtol=1e-9, atol=0)):
+            raise ValueError(
+                f"time: {self.name!r} is sampled every {period:g} s; its grid must step by "
+                f"that, once (got a step of {dt:g} s and {S} sub-steps)"
+            )
+        X0, P = np.asarray(X0, dtype=float), np.asarray(P, dtype=float)
+        n = X0.shape[1] if X0.ndim == 2 else P.shape[1] if P.ndim == 2 else 1
+        X0, P = X0.reshape(self.x0.size, n), P.reshape(self.p0.size, n)
+        h = dt / S
+        nw = self.fusion.nw
+        W = np.zeros((nw, time.size)) if W is None else np.asarray(W, dtype=float)
+        chunk = buffered(self._mapped("chunk", n))
+        quiet = not W.any()  # no external inputs: one zero block serves every chunk
+        zeros = np.zeros((nw, (K + 1) * n))
+        probe = buffered(self._mapped("probe", n))
+        W0 = W[:, :, 0] if W.ndim == 3 else np.tile(W[:, :1], n)
+        y, c, s = probe(np.full(n, time[0]), np.full(n, h), X0, W0, P)
+        bad_at = np.full(n, -1)  # first failing internal step, -1 while good
+        why: list = [None] * n
+        first = (y.reshape(-1, n, 1), c.reshape(-1, n, 1), s.reshape(-1, n, 1))
+        self._flag(bad_at, why, first[1], first[2], None, X0[:, :, None], time[:1], [0], h, P, X0)
+        if sink is not None:
+            sink(np.array([0]), first[0], X0[:, :, None], (bad_at < 0)[:, None])
+        x, prev_s = X0, s.reshape(-1, n)
+        for k_start, k_end, sub in self._segments(time, S, switch_times):
+            hs = dt / sub
+            total = (k_end - k_start) * sub
+            done = 0
+            while done < total and (bad_at < 0).any():
+                t_start = time[k_start] + done * hs
+                if quiet:
+                    Wk = zeros
+                else:
+                    # The output step of each internal step, and of the end of the last.
+                    idx = np.minimum(k_start + np.arange(done, done + K + 1) // sub, time.size - 1)
+                    if W.ndim == 3:  # each run its own: run by run, as map lays them out
+                        Wk = W[:, :, idx].reshape(nw, n * (K + 1))
+                    else:
+                        Wk = np.tile(W[:, idx], n)
+                out = chunk.views(x, t_start, hs, Wk, P)
+                m = min(K, total - done)
+                Xc, Yc, Cc, Sc = (a.reshape(a.shape[0], n, K)[:, :, :m] for a in out)
+                steps = done + 1 + np.arange(m)  # steps of the segment reached at each column
+                t_col = time[k_start] + steps * hs
+                self._flag(
+                    bad_at,
+                    why,
+                    Cc,
+                    Sc,
+                    prev_s,
+                    Xc,
+                    t_col,
+                    k_start + (steps - 1) // sub + 1,
+                    hs,
+                    P,
+                    X0,
+                )
+                keep = np.flatnonzero(steps % sub == 0)
+                if sink is not None and keep.size:
+                    kout = k_start + steps[keep] // sub
+                    ok = (bad_at[:, None] < 0) | (kout[None, :] < bad_at[:, None])
+                    sink(kout, Yc[:, :, keep], Xc[:, :, keep], ok)
+                # The chunk's results are views of its buffers: keep copies.
+                x, prev_s = Xc[:, :, -1].copy(), Sc[:, :, -1].copy()
+                done += m
+                check()  # a batch's worker threads stop too
+        reached = np.where(bad_at < 0, time.size, bad_at)
+        failures = [None if bad_at[r] < 0 else (int(bad_at[r]), why[r]) for r in range(n)]
+        return reached, failures
+
+    def _flag(self, bad_at, why, C, S, prev_s, X, t_col, reached_col, h, P, X0):
+        """Mark where each good run first fails, and say why.
+
+        ``C``, ``S``, ``X`` (rows x n x m) are the checks, signed measures and
+        states at times ``t_col`` (m,); ``reached_col`` counts the output times
+        complete before each column's step, which is what a run that fails there
+        keeps.  ``prev_s`` holds the signed measures before the first column
+        (``None`` at the start of a run), ``X0`` the runs' initial states.  NaN
+        counts as a failure: comparisons with NaN are false.
+        """
+        fail = ~np.all(np.isfinite(X), axis=0)
+        crossed = np.zeros(C.shape, dtype=bool)
+        if C.shape[0]:
+            if prev_s is not None:
+                s_all = np.concatenate([prev_s[:, :, None], S], axis=2)
+                crossed = s_all[:, :, 1:] * s_all[:, :, :-1] < 0
+            fail |= (~(C > 0)).any(axis=0) | crossed.any(axis=0)
+        for r in np.flatnonzero((bad_at < 0) & fail.any(axis=1)):
+            k = int(np.argmax(fail[r]))
+            bad_at[r] = reached_col[k]
+            why[r] = self._reason(
+                float(t_col[k]), h, X[:, r, k], C[:, r, k], crossed[:, r, k], P[:, r], X0[:, r]
+            )
+
+    def _segments(self, time: np.ndarray, substeps: int, switch_times=None) -> list:
+        """``(first, last, substeps)`` output-step ranges of a run.
+
+        Just after a block's switch time (an estimate that starts from a few
+        milliseconds of data, say) the loop's derivatives scale with the
+        inverse of the time since the switch, and so does RK4's error constant;
+        :data:`REFINE_STEPS` output steps there take :data:`REFINE` times the
+        sub-steps.  A fixed number of refined steps keeps the method's order.
+        """
+        n = time.size - 1
+        dt = time[1] - time[0]
+        fine = np.zeros(n, dtype=bool)
+        if self.fusion.dt is not None:  # frames are exact maps: nothing to refine
+            return [(0, n, 1)]
+        for ts in self.fusion.switch_times if switch_times is None else switch_times:
+            k = int(round((ts - time[0]) / dt))
+            if 0 <= k < n:
+                fine[k : k + REFINE_STEPS] = True
+        edges = np.flatnonzero(np.diff(fine)) + 1
+        bounds = np.concatenate([[0], edges, [n]])
+        segments = [
+            (int(a), int(b), substeps * (REFINE if fine[a] else 1))
+            for a, b in zip(bounds[:-1], bounds[1:], strict=True)
+        ]
+        return segments
+
+    def _reason(self, t, h, x, c, crossed, p, x0) -> str:
+        """Why a run stopped at ``t``: divergence of the fixed step, or a block's check.
+
+        A run whose step is beyond RK4's stability bound for the loop's fastest
+        mode at the start diverges, and the singular configuration its runaway
+        state runs into is not the cause.
+        """
+        f = self.fusion
+        w = np.zeros(f.nw)
+        if f.dt is not None and not np.all(np.isfinite(x)):
+            return (
+                f"{self.name}: the sampled loop diverged at t = {t:.4f} s (a state is not finite)"
+            )
+        rate = 0.0 if f.dt is not None else f.fastest_rate(0.0, x0, w, p)
+        started = not np.array_equal(x, x0)  # a check that fails at the start is no step's fault
+        if not np.all(np.isfinite(x)) or (started and h * rate > RK4_STABILITY):
+            return (
+                f"{self.name}: the fixed-step RK4 diverged at t = {t:.4f} s (step {h:.3g} s; "
+                f"the loop's fastest mode at the start is {rate:.3g} 1/s, h |lambda| = "
+                f"{h * rate:.3g}, stable below {RK4_STABILITY}): raise [simulation] substeps "
+                f"or use the python-control back end"
+            )
+        if not (c > 0).all():
+            row = int(np.flatnonzero(~(c > 0))[0])
+            return f.check_message(row, t, x, w, p)
+        row = int(np.flatnonzero(crossed)[0])
+        b, _ = f.check_rows[row]
+        return (
+            f"{f.blocks[b].name}: crossed a singular configuration between t = {t - h:.4f} "
+            f"and {t:.4f} s (the sign of det J changed within one fixed step)"
+        )
+
+    def run(
+        self,
+        time: np.ndarray,
+        *,
+        x0: np.ndarray | None = None,
+        p: np.ndarray | None = None,
+        substeps: int | None = None,
+        inputs: np.ndarray | None = None,
+        switch_times=None,
+    ) -> Result:
+        """Simulate once: a :class:`visctrl.Result` (``time, signals, states = c.run(T)``).
+
+        Parameters
+        ----------
+        time : ndarray
+            Uniform output times.
+        x0, p : ndarray, optional
+            Initial state and parameters (default: the loop's).
+        substeps : int, optional
+            RK4 steps per output step (default: :meth:`substeps_for`).
+        inputs : ndarray, optional
+            The loop's external inputs at the output times (nw x len(time)),
+            held over each output step; zero by default.
+        switch_times : sequence of float, optional
+            As in :meth:`drive`.
+
+        Raises
+        ------
+        SimulationError
+            If a block's check fails (a singular Jacobian, say) or the fixed
+            step diverges; its ``partial`` attribute holds the run up to the
+            last good output time.
+        """
+        time = _array_arg("time", time, None)
+        x0 = self.x0 if x0 is None else _array_arg("x0", x0, self.x0.size, "states")
+        p = self.p0 if p is None else _array_arg("p", p, self.p0.size, "parameters")
+        if inputs is not None:
+            inputs = _real_array("inputs", inputs)
+            shape = (self.fusion.nw, time.size)
+            if inputs.shape != shape:
+                raise ValueError(
+                    f"inputs: expected shape {shape} (the loop's inputs by the output times), "
+                    f"got {inputs.shape}"
+                )
+        if substeps is None:
+            substeps = self.substeps_for(_uniform_step(time), x0=x0, p=p)
+        Y = np.full((len(self.output_labels), time.size), np.nan)
+        X = np.full((x0.size, time.size), np.nan)
+
+        last = [0]  # output times kept so far
+
+        def keep(index, y, x, ok):
+            Y[:, index] = y[:, 0, :]
+            X[:, index] = x[:, 0, :]
+            last[0] = int(index[-1]) + 1
+
+        try:
+            with watching():
+                reached, failures = self.drive(
+                    time,
+                    x0[:, None],
+                    p[:, None],
+                    substeps=substeps,
+                    W=inputs,
+                    sink=keep,
+                    switch_times=switch_times,
+                )
+        except KeyboardInterrupt as err:  # an interrupted run keeps what it had
+            k = last[0]
+            err.partial = (
+                time[:k],
+                {n: v[:k] for n, v in zip(self.output_labels, Y, strict=True)},
+                {n: v[:k] for n, v in zip(self.state_labels, X, strict=True)},
+            )
+            raise
+        signals = dict(zip(self.output_labels, Y, strict=True))
+        states = dict(zip(self.state_labels, X, strict=True))
+        if failures[0] is not None:
+            k, message = failures[0]
+            err = SimulationError(message)
+            err.partial = (
+                time[:k],
+                {n: v[:k] for n, v in signals.items()},
+                {n: v[:k] for n, v in states.items()},
+            )
+            raise err
+        return Result(time, signals, states, sysname=self.name)
+
+
+def _real_array(name: str, value) -> np.ndarray:
+    try:
+        out = np.asarray(value, dtype=float)
+    except (TypeError, ValueError):
+        raise TypeError(f"{name}: expected an array of real numbers, got {_brief(value)}") from None
+    if not np.all(np.isfinite(out)):
+        raise ValueError(f"{name}: expected finite values, got NaN or infinity")
+    return out
+
+
+def _array_arg(name: str, value, size: int | None, what: str = "") -> np.ndarray:
+    out = _real_array(name, value)
+    if out.ndim != 1 or (size is not None and out.size != size):
+        expected = "a 1-D array" if size is None else f"{size} values (the loop's {what})"
+        raise ValueError(f"{name}: expected {expected}, got shape {out.shape}")
+    return out
+
+
+def _uniform_step(time: np.ndarray) -> float:
+    dt = np.diff(time)
+    if time.size < 2 or not np.allclose(dt, dt[0], rtol=1e-9, atol=0) or dt[0] <= 0:
+        raise ValueError("time: expected a uniform increasing grid of at least two points")
+    return float(dt[0])
+
+
+def compile(loop: ct.InterconnectedSystem, *, jit: bool | None = None) -> CompiledLoop:
+    """Fuse an interconnect of visctrl blocks into a compiled closed loop.
+
+    Parameters
+    ----------
+    loop : control.InterconnectedSystem
+        A loop of visctrl blocks, e.g. from :func:`visctrl.kinematic_loop` or
+        wired by hand with ``control.interconnect``.  Its external inputs, if
+        any, are given to :meth:`CompiledLoop.run` as signals (zero by default).
+    jit : bool, optional
+        Compile through the system C compiler (default: when one is found;
+        otherwise CasADi's virtual machine, with a warning).
+
+    Returns
+    -------
+    CompiledLoop
+
+    Raises
+    ------
+    TypeError
+        If a sub-system is not a visctrl block (named in the message).
+    AlgebraicLoopError
+        If feed-through signals form a loop (the systems are named).
+
+    Examples
+    --------
+    >>> import visctrl
+    >>> c = visctrl.compile(visctrl.kinematic_loop(), jit=False)
+    >>> t, signals, states = c.run(visctrl.SimulationSpec(duration=0.01).time)
+    >>> signals["xs[0]"].shape
+    (11,)
+    """
+    return CompiledLoop(loop, jit=jit)

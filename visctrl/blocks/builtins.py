@@ -1,0 +1,109 @@
+"""The built-in laws and estimators of :mod:`visctrl.registry.entries`: their blocks and values.
+
+Each law has ``NAME(scenario)``, the block, and ``NAME_values(scenario)``,
+its ``(params, x0)``; each estimator the factory and ``NAME_values(spec,
+z_ref)``.  Both call the same ``*_parameters`` and ``*_initial_state``
+functions, so a block's layout is declared once.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import control as ct
+import numpy as np
+
+from ..scenario.spec import IdentifierSpec, Scenario
+from .controllers import (
+    calibrated_pi_controller,
+    nominal_pi_controller,
+    pi_controller,
+    pi_initial_state,
+    pi_parameters,
+    transpose_jacobian_controller,
+    transpose_parameters,
+)
+from .estimators import (
+    adaptive_initial_state,
+    adaptive_parameters,
+    gradient_estimator,
+    least_squares_estimator,
+    least_squares_initial_state,
+    rls_estimator,
+)
+from .identifier import algebraic_identifier, identifier_initial_state, identifier_parameters
+
+__all__ = [
+    "algebraic_pi",
+    "algebraic_pi_values",
+    "calibrated_pi",
+    "calibrated_pi_values",
+    "nominal_pi",
+    "nominal_pi_values",
+    "transpose_jacobian",
+    "transpose_jacobian_values",
+    "algebraic_identifier",
+    "algebraic_values",
+    "gradient_estimator",
+    "gradient_values",
+    "rls_estimator",
+    "rls_values",
+    "least_squares_estimator",
+    "least_squares_values",
+]
+
+Values = tuple[Sequence[float], Sequence[float]]
+
+
+def algebraic_pi(scenario: Scenario) -> ct.InputOutputSystem:
+    return pi_controller(scenario.controller)
+
+
+def algebraic_pi_values(scenario: Scenario) -> Values:
+    c = scenario.controller
+    return pi_parameters(c), pi_initial_state(c)
+
+
+def calibrated_pi(scenario: Scenario) -> ct.InputOutputSystem:
+    return calibrated_pi_controller(scenario.camera.xi, scenario.controller)
+
+
+def calibrated_pi_values(scenario: Scenario) -> Values:
+    c = scenario.controller
+    return pi_parameters(c, scenario.camera.xi), pi_initial_state(c)
+
+
+def nominal_pi(scenario: Scenario) -> ct.InputOutputSystem:
+    return nominal_pi_controller(scenario.identifier.prior, scenario.controller)
+
+
+def nominal_pi_values(scenario: Scenario) -> Values:
+    c = scenario.controller
+    return pi_parameters(c, scenario.identifier.prior), pi_initial_state(c)
+
+
+def transpose_jacobian(scenario: Scenario) -> ct.InputOutputSystem:
+    return transpose_jacobian_controller(
+        scenario.identifier.prior, scenario.controller, scenario.arm, model=scenario.robot.model
+    )
+
+
+def transpose_jacobian_values(scenario: Scenario) -> Values:
+    c, model = scenario.controller, scenario.robot.model
+    return transpose_parameters(c, scenario.identifier.prior, model), np.zeros(0)
+
+
+def algebraic_values(spec: IdentifierSpec, z_ref) -> Values:
+    return identifier_parameters(spec, z_ref), identifier_initial_state(spec)
+
+
+def least_squares_values(spec: IdentifierSpec, z_ref) -> Values:
+    return identifier_parameters(spec, z_ref), least_squares_initial_state(spec)
+
+
+def gradient_values(spec: IdentifierSpec, z_ref) -> Values:
+    return adaptive_parameters(spec, z_ref), adaptive_initial_state(spec, rls=False)
+
+
+def rls_values(spec: IdentifierSpec, z_ref) -> Values:
+    return adaptive_parameters(spec, z_ref), adaptive_initial_state(spec, rls=True)

@@ -1,0 +1,85 @@
+"""visctrl's exceptions, one per kind of failure, and the one-line value in a message.
+
+Every exception visctrl raises on purpose is a :class:`VisctrlError`; each also
+derives from the built-in exception a Python caller would catch for it
+(``ValueError`` for a bad value, ``OSError`` for a folder, ``RuntimeError`` for a
+run), so code written against either keeps working. The command line maps them
+to its exit statuses (:mod:`visctrl.cli`): a :class:`UsageError` is a usage error
+(2), the others an error (1).
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+__all__ = [
+    "VisctrlError",
+    "ScenarioError",
+    "UsageError",
+    "SimulationError",
+    "TuneError",
+    "OutputError",
+    "CacheError",
+    "ResultFolderError",
+    "AlgebraicLoopError",
+    "brief",
+]
+
+
+class VisctrlError(Exception):
+    """The base of the exceptions visctrl raises on purpose."""
+
+
+class ScenarioError(VisctrlError, ValueError):
+    """A scenario value is invalid; the message names the key."""
+
+
+class UsageError(VisctrlError, ValueError):
+    """A command-line option or a function's argument is invalid; the message names it."""
+
+
+class SimulationError(VisctrlError, RuntimeError):
+    """A run left the region where its model is defined (e.g. a singular Jacobian)."""
+
+
+class TuneError(UsageError):
+    """A tuning request is invalid; the message names the option."""
+
+
+class OutputError(VisctrlError, OSError):
+    """The output folder cannot be used (the message names it and says why)."""
+
+
+class CacheError(VisctrlError, RuntimeError):
+    """The JIT cache folder is not safe to use (the message says why and where)."""
+
+
+class ResultFolderError(VisctrlError, ValueError):
+    """A folder that :func:`~visctrl.load_result` cannot read as a run's results."""
+
+
+class AlgebraicLoopError(VisctrlError, ValueError):
+    """The blocks' direct feedthrough forms a loop with no state to break it."""
+
+
+def brief(value: Any, width: int = 60) -> str:
+    """``repr(value)``, cut to ``width`` characters: messages stay one short line.
+
+    Parameters
+    ----------
+    value : object
+        The value to show.
+    width : int, optional
+        The longest text returned, in characters.
+
+    Examples
+    --------
+    >>> brief("x" * 100, width=10)
+    "'xxxxxx..."
+    """
+    try:
+        text = repr(value)
+    except RecursionError:  # pragma: no cover - nesting is bounded by load_scenario
+        text = f"<a deeply nested {type(value).__name__}>"
+    text = " ".join(text.split())
+    return text if len(text) <= width else text[: width - 3] + "..."

@@ -1,0 +1,3 @@
+"""Figures."""
+
+from .figures import *  # noqa: F403

@@ -1,0 +1,5 @@
+"""Running a loop: simulate, the metrics, batches."""
+
+from .batch import *  # noqa: F403
+from .metrics import *  # noqa: F403
+from .simulation import *  # noqa: F403

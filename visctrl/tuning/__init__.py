@@ -1,0 +1,3 @@
+"""Gain tuning with CasADi and IPOPT."""
+
+from .tuner import *  # noqa: F403
