@@ -46,7 +46,7 @@ import numpy as np
 from bench_blocks import METHOD, RTOL, max_difference, run
 
 import visctrl
-from visctrl.backends.fusion import Fusion
+from visctrl.backends.symbolic import Fusion
 
 
 def _runs(values) -> str:

@@ -11,7 +11,7 @@ import pytest
 from numpy.testing import assert_allclose
 
 import visctrl as vc
-from visctrl.backends.fusion import Fusion
+from visctrl.backends.symbolic import Fusion
 from visctrl.blocks.block import symbols
 from visctrl.run.simulation import STIFF_RATIO, switch_times_of
 

@@ -10,7 +10,7 @@ import numpy as np
 
 from .backends.compiled import rk4_substeps
 from .backends.fused import fuse
-from .backends.fusion import largest_rate
+from .backends.symbolic import largest_rate
 from .blocks.arm import arm_initial_state, dynamic_arm, kinematic_arm
 from .blocks.block import _from_interconnect, block_of, check_param_names
 from .blocks.controllers import joint_pd, joint_pd_initial_state, joint_pd_parameters

@@ -3,5 +3,5 @@
 from .blas import *  # noqa: F403
 from .compiled import *  # noqa: F403
 from .fused import *  # noqa: F403
-from .fusion import *  # noqa: F403
 from .jit import *  # noqa: F403
+from .symbolic import *  # noqa: F403

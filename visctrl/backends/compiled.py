@@ -30,7 +30,7 @@ from ..interrupts import check, watching
 from ..result import Result
 from ..scenario.spec import check_count
 from . import jit
-from .fusion import AlgebraicLoopError, Fusion
+from .symbolic import AlgebraicLoopError, Fusion
 
 __all__ = ["CompiledLoop", "compile", "AlgebraicLoopError", "jit_available", "RK4_STABILITY"]
 

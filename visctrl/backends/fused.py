@@ -31,7 +31,7 @@ from ..blocks.block import (
     buffered,
     check_param_names,
 )
-from .fusion import Fusion
+from .symbolic import Fusion
 
 __all__ = ["FusedSystem", "fuse"]
 

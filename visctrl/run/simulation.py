@@ -20,7 +20,7 @@ import numpy as np
 
 from ..backends.compiled import _array_arg
 from ..backends.fused import FusedSystem, fuse
-from ..backends.fusion import AlgebraicLoopError
+from ..backends.symbolic import AlgebraicLoopError
 from ..blocks.block import SimulationError, initial_state, pinned_mode_time
 from ..interrupts import watching
 from ..loops import build_loop

@@ -1,4 +1,4 @@
-"""Signal-level fusion of a loop of visctrl blocks into CasADi functions.
+"""A loop of visctrl blocks as one symbolic CasADi function, signal by signal.
 
 :class:`Fusion` reads an interconnected system's connection maps, orders the
 blocks' output signals by feed-through (single signals, not whole blocks: the
@@ -6,7 +6,7 @@ kinematic arm's ``q`` does not depend on its input, its ``vel`` does), and
 substitutes them into each other.  The result is the loop's right-hand side,
 outputs and checks as CasADi functions of ``(t, ts, x, w, p)``: time, the
 switching clock, the loop's state, its external inputs and the blocks'
-parameters.  :func:`visctrl.backends.fused` (one python-control system) and
+parameters.  :func:`visctrl.fuse` (one python-control system) and
 :func:`visctrl.compile` (fixed-step integration) are both built on it.
 """
 
