@@ -15,7 +15,7 @@ import pytest
 from conftest import local_cluster, send_astray
 from dask import distributed  # noqa: F401  (the test extra installs it) imported before any clock
 
-from visctrl.scenario.spec import ScenarioError
+from visctrl.errors import ScenarioError
 from visctrl.studies.cluster import TaskStalled, WorkerTimeout, connect, run_tasks
 
 pytestmark = [pytest.mark.dask, pytest.mark.timeout(60)]

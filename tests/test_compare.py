@@ -86,7 +86,7 @@ def test_an_interrupted_comparison_says_its_table_is_partial(tmp_path, monkeypat
     import json
 
     import visctrl.studies.compare as cmp
-    from visctrl.scenario.spec import load_scenario
+    from visctrl.scenario.files import load_scenario
 
     calls, real = [], cmp._run
 

@@ -19,7 +19,8 @@ import pytest
 import visctrl as vc
 from visctrl import ArmSpec, Scenario, ScenarioError, SimulationError, load_scenario
 from visctrl.run.metrics import compute_metrics
-from visctrl.scenario import spec as scenario_module
+from visctrl.scenario import bounds as bounds_module
+from visctrl.scenario import sections as sections_module
 
 simulate_module = importlib.import_module("visctrl.run.simulation")
 
@@ -54,7 +55,7 @@ def no_work(monkeypatch):
 @pytest.fixture
 def no_link_work(monkeypatch, no_work):
     """Building an arm's kinematics fails the test too."""
-    monkeypatch.setattr(scenario_module, "kinematics_functions", _forbidden)
+    monkeypatch.setattr(sections_module, "kinematics_functions", _forbidden)
 
 
 def _refused(call, key: str, *args, **kwargs) -> str:
@@ -183,19 +184,19 @@ def test_non_physical_link_lengths(no_link_work, lengths):
 
 
 def test_limits_raised_from_python():
-    previous = scenario_module.set_limits(max_steps=10_000_000)
+    previous = bounds_module.set_limits(max_steps=10_000_000)
     try:
-        assert scenario_module.limits().max_steps == 10_000_000
+        assert bounds_module.limits().max_steps == 10_000_000
         assert vc.SimulationSpec(duration=5000.0).duration == 5000.0
     finally:
-        scenario_module.set_limits(previous)
+        bounds_module.set_limits(previous)
     with pytest.raises(ScenarioError, match=r"^simulation\.dt:"):
         vc.SimulationSpec(duration=5000.0)
 
 
 def test_limits_raised_from_the_environment(monkeypatch):
     monkeypatch.setenv("VISCTRL_LIMITS", "max_links=30, max_steps=1e7")
-    lim = scenario_module.limits()
+    lim = bounds_module.limits()
     assert lim.max_links == 30 and lim.max_steps == 10_000_000
     assert isinstance(lim.max_steps, int)
     n = 25
@@ -300,7 +301,7 @@ def test_direct_camera_bounds(no_work):
 
 
 def test_screen_reference_bounds(no_work):
-    ref = scenario_module.ReferenceSpec
+    ref = sections_module.ReferenceSpec
     _refused(ref, "reference.center[0]:", frame="screen", center=(1e300, 0.0), radius=1.0)
     _refused(ref, "reference.radius:", frame="screen", center=(0.0, 0.0), radius=1e300)
 

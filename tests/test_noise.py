@@ -47,7 +47,7 @@ def _weights(form, w, T):
     """The frames' weights ``c`` of a windowed estimator: ``xi_hat = sum c z / sum c w``.
 
     From the discrete forms' sums on a window of frames ``0 .. k`` a frame
-    apart (:func:`visctrl.sampled.frames.sampled_identifier`): the trapezoid for
+    apart (:func:`visctrl.sampled.identifier.sampled_identifier`): the trapezoid for
     ``int z``, the exact integral of the interpolated ``sigma z`` for
     ``int sigma z``.
     """

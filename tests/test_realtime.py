@@ -16,7 +16,8 @@ from visctrl.realtime.objects import (
     PILaw,
     RLSEstimator,
 )
-from visctrl.sampled.frames import camera_inputs, sampled
+from visctrl.sampled.camera import camera_inputs
+from visctrl.sampled.held import sampled
 
 RATE, NOISE, JUMP_AT = 1000.0, 0.5, 0.15
 NAN_FRAME = 57

@@ -21,11 +21,14 @@ import pytest
 from numpy.testing import assert_allclose
 
 import visctrl as vc
+from visctrl.errors import ScenarioError
 from visctrl.loops import frame_substeps, sampled_estimator
 from visctrl.run.batch import compiled_for, run_batch
 from visctrl.run.metrics import tracking_error, xi_error
-from visctrl.sampled.frames import camera_inputs, discretise, sampled_camera
-from visctrl.scenario.spec import BACKENDS, CameraSpec, ScenarioError
+from visctrl.sampled.camera import camera_inputs, sampled_camera
+from visctrl.sampled.held import discretise
+from visctrl.scenario.camera import CameraSpec
+from visctrl.scenario.sections import BACKENDS
 
 PAPER_ARM = "[arm]\nlink_lengths = [0.3, 0.21]\n"
 
@@ -463,7 +466,7 @@ def _refused_at_once(make, match: str) -> str:
 def test_a_frame_too_long_is_refused_before_its_map_is_built(monkeypatch, rate, frames):
     # Each RK4 sub-step is unrolled into the frame's map: a 1000 s frame in
     # 1 ms sub-steps is a million of them, which no memory holds.
-    from visctrl.sampled import frames as sd
+    from visctrl.sampled import held as sd
 
     monkeypatch.setattr(sd, "_held_integrator", _forbidden)
     change = {"camera": {"frame_rate": rate}, "simulation": {"duration": frames / rate}}
@@ -551,7 +554,7 @@ def test_a_stiff_arm_needs_too_many_sub_steps_a_frame():
 def test_discretise_checks_its_frame_before_building_it(monkeypatch, kwargs, error, match):
     from visctrl.blocks.block import block_of
     from visctrl.blocks.estimators import gradient_estimator
-    from visctrl.sampled import frames as sd
+    from visctrl.sampled import held as sd
 
     block = block_of(gradient_estimator())
     monkeypatch.setattr(sd, "_held_integrator", _forbidden)

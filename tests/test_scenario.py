@@ -620,7 +620,7 @@ def test_ordered_sequences_are_accepted():
     [{"max_steps": 0}, {"max_steps": 1.5}, {"max_links": True}, {"max_gain": float("inf")}],
 )
 def test_limits_are_checked(kwargs):
-    from visctrl.scenario.spec import Limits
+    from visctrl.scenario.bounds import Limits
 
     with pytest.raises(ScenarioError, match=rf"^limits\.{next(iter(kwargs))}:"):
         Limits(**kwargs)
@@ -637,7 +637,7 @@ def test_a_lower_bound_is_lowered_not_raised():
 
 
 def test_ipopt_counts_no_more_iterations_than_a_32_bit_integer():
-    from visctrl.scenario.spec import Limits
+    from visctrl.scenario.bounds import Limits
 
     assert Limits(max_iterations=2**31 - 1).max_iterations == 2**31 - 1
     with pytest.raises(ScenarioError, match=r"^limits\.max_iterations: at most 2147483647"):
@@ -670,7 +670,7 @@ def _hinted_limits() -> set[str]:
 
 
 def test_every_limit_a_refusal_names_exists():
-    from visctrl.scenario.spec import Limits
+    from visctrl.scenario.bounds import Limits
 
     fields = {f.name for f in dataclasses.fields(Limits)}
     named = _hinted_limits()
@@ -680,7 +680,7 @@ def test_every_limit_a_refusal_names_exists():
 
 
 def test_the_limits_table_of_the_docs_has_every_limit():
-    from visctrl.scenario.spec import Limits
+    from visctrl.scenario.bounds import Limits
 
     text = (Path(__file__).resolve().parents[1] / "docs" / "scenario.md").read_text()
     table = text.split("## Limits", 1)[1].split("\n\n")[2]
@@ -689,7 +689,7 @@ def test_the_limits_table_of_the_docs_has_every_limit():
 
 
 def test_a_hint_of_no_limit_is_a_bug_of_its_own():
-    from visctrl.scenario.spec import limit_hint
+    from visctrl.scenario.bounds import limit_hint
 
     with pytest.raises(ValueError, match=r"^name: 'max_camera' is not a limit"):
         limit_hint("max_camera")
@@ -697,7 +697,7 @@ def test_a_hint_of_no_limit_is_a_bug_of_its_own():
 
 @pytest.mark.parametrize("count", [1001, 10**30, math.inf, math.nan])
 def test_check_count_refuses_past_the_limit_by_the_key_given(count):
-    from visctrl.scenario.spec import check_count
+    from visctrl.scenario.bounds import check_count
 
     refusal = (
         r"^cameras\[\]: .* cameras, more than 1000 \(fewer, please; limits\.max_cameras; raise"

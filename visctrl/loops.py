@@ -8,6 +8,7 @@ from collections.abc import Callable
 import control as ct
 import numpy as np
 
+from . import sampled as sd
 from .backends.compiled import rk4_substeps
 from .backends.fused import fuse
 from .backends.symbolic import largest_rate
@@ -18,9 +19,11 @@ from .blocks.imaging import camera, camera_parameters
 from .blocks.references import reference, reference_parameters
 from .model.kinematics import kinematics_functions
 from .registry.entries import Law, get_estimator, get_law
-from .sampled import frames as sd
-from .sampled.frames import SAMPLED_INPUTS, held_substeps, velocity_delay
-from .scenario.spec import Scenario, as_scenario, check_count
+from .sampled.camera import SAMPLED_INPUTS
+from .sampled.identifier import velocity_delay
+from .scenario.bounds import check_count, held_substeps
+from .scenario.files import as_scenario
+from .scenario.spec import Scenario
 from .signals import labels
 
 __all__ = [

@@ -28,7 +28,7 @@ from ..blocks.block import SimulationError, buffered
 from ..errors import brief as _brief
 from ..interrupts import check, watching
 from ..result import Result
-from ..scenario.spec import check_count
+from ..scenario.bounds import check_count
 from . import jit
 from .symbolic import AlgebraicLoopError, Fusion
 

@@ -17,7 +17,8 @@ from ..model.kinematics import (
     kinetic_energy,
     manipulability,
 )
-from ..scenario.spec import ArmSpec, spec_arg
+from ..scenario.checks import spec_arg
+from ..scenario.sections import ArmSpec
 from ..signals import labels
 from .block import Block, Check, symbols
 

@@ -13,7 +13,8 @@ from collections.abc import Sequence
 import control as ct
 import numpy as np
 
-from ..scenario.spec import IdentifierSpec, Scenario
+from ..scenario.sections import IdentifierSpec
+from ..scenario.spec import Scenario
 from .controllers import (
     calibrated_pi_controller,
     nominal_pi_controller,

@@ -7,7 +7,8 @@ import control as ct
 import numpy as np
 
 from ..model.kinematics import jacobian, joint_velocity
-from ..scenario.spec import ArmSpec, ControllerSpec, RobotSpec, spec_arg
+from ..scenario.checks import spec_arg
+from ..scenario.sections import ArmSpec, ControllerSpec, RobotSpec
 from ..signals import labels
 from .arm import singularity_check
 from .block import Block, symbols

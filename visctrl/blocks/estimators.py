@@ -27,7 +27,8 @@ import control as ct
 import numpy as np
 
 from ..registry.entries import get_estimator
-from ..scenario.spec import IdentifierSpec, _vector, spec_arg
+from ..scenario.checks import check_vector, spec_arg
+from ..scenario.sections import IdentifierSpec
 from ..signals import labels
 from .block import Block, symbols
 from .identifier import ALGEBRAIC_PARAMS, guarded_ratio, identifier_parameters, velocity_labels
@@ -72,7 +73,7 @@ def adaptive_parameters(spec: IdentifierSpec, z_ref=(0.0, 0.0)) -> tuple[float, 
         spec.gain,
         spec.normalization,
         -math.log(spec.forgetting),
-        *_vector("z_ref", z_ref, 2),
+        *check_vector("z_ref", z_ref, 2),
     )
 
 

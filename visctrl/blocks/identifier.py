@@ -21,7 +21,8 @@ import casadi as ca
 import control as ct
 import numpy as np
 
-from ..scenario.spec import IdentifierSpec, _vector, spec_arg
+from ..scenario.checks import check_vector, spec_arg
+from ..scenario.sections import IdentifierSpec
 from ..signals import labels
 from .block import Block, symbols
 from .imaging import complex_div
@@ -154,7 +155,7 @@ def identifier_parameters(spec: IdentifierSpec, z_ref=(0.0, 0.0)) -> tuple[float
         prior.imag,
         spec.guard,
         spec.hold_rate,
-        *_vector("z_ref", z_ref, 2),
+        *check_vector("z_ref", z_ref, 2),
     )
 
 

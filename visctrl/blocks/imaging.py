@@ -6,7 +6,9 @@ import casadi as ca
 import control as ct
 
 from ..model.kinematics import forward_kinematics
-from ..scenario.spec import ArmSpec, CameraSpec, spec_arg
+from ..scenario.camera import CameraSpec
+from ..scenario.checks import spec_arg
+from ..scenario.sections import ArmSpec
 from ..signals import labels
 from .block import Block, symbols
 

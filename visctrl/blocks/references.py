@@ -6,7 +6,9 @@ import casadi as ca
 import control as ct
 
 from ..model.shapes import path_point
-from ..scenario.spec import CameraSpec, ReferenceSpec, spec_arg
+from ..scenario.camera import CameraSpec
+from ..scenario.checks import spec_arg
+from ..scenario.sections import ReferenceSpec
 from ..signals import labels
 from .block import Block, symbols
 from .imaging import complex_mul

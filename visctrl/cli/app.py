@@ -27,15 +27,12 @@ import warnings
 from pathlib import Path
 
 from .. import __version__, interrupts
+from ..errors import ScenarioError
 from ..registry.entries import estimators, law_names, laws
-from ..scenario.spec import (
-    BACKENDS,
-    Scenario,
-    ScenarioError,
-    check_count,
-    check_seconds,
-    load_scenario,
-)
+from ..scenario.bounds import check_count, check_seconds
+from ..scenario.files import load_scenario
+from ..scenario.sections import BACKENDS
+from ..scenario.spec import Scenario
 
 __all__ = ["main"]
 

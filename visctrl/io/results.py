@@ -9,9 +9,9 @@ from pathlib import Path
 
 import numpy as np
 
-from ..errors import ResultFolderError
+from ..errors import ResultFolderError, ScenarioError
 from ..result import Result
-from ..scenario.spec import Scenario, ScenarioError
+from ..scenario.spec import Scenario
 from .folders import METRICS_FILE, STATUS_FILE
 
 __all__ = ["ResultFolderError", "load_result", "SIGNALS_FILE", "STATES_FILE", "SCENARIO_FILE"]

@@ -1,6 +1,6 @@
 """Per-frame estimators of ``xi`` and the PI law for a robot's control loop (``docs/design.md`` §3).
 
-Each object here is a sampled block of :mod:`visctrl.sampled.frames` run one frame
+Each object here is a sampled block of :mod:`visctrl.sampled` run one frame
 at a time outside any simulation: ``update`` writes the frame's numbers into
 preallocated arrays, makes one call of a CasADi function that gives the
 block's output and its next state together, and swaps the two state arrays.
@@ -39,14 +39,11 @@ from ..blocks.controllers import pi_controller
 from ..blocks.estimators import gradient_estimator, rls_estimator
 from ..errors import ScenarioError
 from ..errors import brief as _brief
-from ..sampled.frames import (
-    _frame_step,
-    discretise,
-    held_options,
-    held_substeps,
-    sampled_identifier,
-)
-from ..scenario.spec import CameraSpec, ControllerSpec, IdentifierSpec
+from ..sampled.held import discretise, frame_step, held_options
+from ..sampled.identifier import sampled_identifier
+from ..scenario.bounds import held_substeps
+from ..scenario.camera import CameraSpec
+from ..scenario.sections import ControllerSpec, IdentifierSpec
 
 __all__ = [
     "AlgebraicIdentifier",
@@ -175,7 +172,7 @@ def _numbers(**values) -> None:
 
 def _period(dt) -> float:
     # discretise's own check, before any block is built.
-    return _frame_step(_real("dt", dt), 1)[0]
+    return frame_step(_real("dt", dt), 1)[0]
 
 
 # ----------------------------------------------------------------------------- frames

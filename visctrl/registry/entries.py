@@ -28,7 +28,8 @@ from ..signals import MODELS, SIGNALS
 if TYPE_CHECKING:  # the registry is read before the simulation stack is imported
     import control as ct
 
-    from ..scenario.spec import IdentifierSpec, Scenario
+    from ..scenario.sections import IdentifierSpec
+    from ..scenario.spec import Scenario
 
 __all__ = [
     "Law",

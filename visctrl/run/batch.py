@@ -14,9 +14,11 @@ import numpy as np
 
 from ..backends.compiled import CompiledLoop, compile
 from ..blocks.block import block_of
+from ..errors import ScenarioError
 from ..loops import build_loop, frame_substeps, loop_values
-from ..sampled.frames import camera_inputs, frame_arrivals, frame_counts, show_lost_frames
-from ..scenario.spec import Scenario, ScenarioError, check_count, limits
+from ..sampled.camera import camera_inputs, frame_arrivals, frame_counts, show_lost_frames
+from ..scenario.bounds import check_count, limits
+from ..scenario.spec import Scenario
 from .metrics import Reductions, metrics_from_values
 
 __all__ = ["BatchRun", "compiled_for", "scenario_vectors", "run_batch", "default_threads"]

@@ -22,10 +22,12 @@ from ..backends.compiled import _array_arg
 from ..backends.fused import FusedSystem, fuse
 from ..backends.symbolic import AlgebraicLoopError
 from ..blocks.block import SimulationError, initial_state, pinned_mode_time
+from ..errors import ScenarioError
+from ..errors import brief as _brief
 from ..interrupts import watching
 from ..loops import build_loop
 from ..result import Result
-from ..sampled.frames import (
+from ..sampled.camera import (
     REJECTED,
     SAMPLED_INPUTS,
     camera_inputs,
@@ -33,16 +35,10 @@ from ..sampled.frames import (
     frame_counts,
     show_lost_frames,
 )
-from ..scenario.spec import (
-    BACKENDS,
-    METHODS,
-    Scenario,
-    ScenarioError,
-    _brief,
-    as_scenario,
-    limit_hint,
-    limits,
-)
+from ..scenario.bounds import limit_hint, limits
+from ..scenario.files import as_scenario
+from ..scenario.sections import BACKENDS, METHODS
+from ..scenario.spec import Scenario
 from .batch import compiled_for, scenario_vectors, switch_times
 from .metrics import compute_metrics
 

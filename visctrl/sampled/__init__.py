@@ -1,3 +1,34 @@
-"""The camera sampled at its frame rate: discretisation, sampled camera and identifier."""
+"""A real camera: frames, latency, noise, rounding, lost frames and jumps (``docs/design.md`` §3).
 
-from .frames import *  # noqa: F403
+A sampled loop is a discrete-time interconnect whose step is the camera's
+frame period ``T``.  Each block is a map from one frame to the next, built
+from the continuous blocks' own CasADi definitions:
+
+- the arm (with the joint PD on the dynamic arm) is integrated over one frame
+  under the zero-order-held command by CasADi's ``integrator`` (RK4 sub-steps);
+  its ``vel`` output is the end point's mean velocity over the last frame,
+  from the joint angles, i.e. the velocity held since the previous frame;
+- the camera samples ``xi f(q) + beta`` (the true ``xs``) and delivers ``xm``:
+  plus the noise input, rounded to whole pixels if asked, ``latency_frames``
+  frames late, NaN where the ``drop`` input says the frame is lost;
+- the windowed estimators (``paper``, ``double-integral``, ``least-squares``)
+  are exact discrete identifiers (:func:`sampled_identifier`); any other
+  estimator and every law is its continuous block with its inputs held over
+  the frame, integrated by the same ``integrator``;
+- a frame that does not arrive (NaN) is skipped: estimators bridge it, laws
+  hold their last command.
+
+States stay finite (a lost frame is a flag, not a NaN in a state), so a
+diverging run is still told from a lost frame.
+
+- :mod:`~visctrl.sampled.held`: :func:`discretise`, a block over one frame
+  under held inputs, and the reference and arm so sampled;
+- :mod:`~visctrl.sampled.camera`: :func:`sampled_camera`, its noise and
+  lost-frame inputs, and a run's frame counts;
+- :mod:`~visctrl.sampled.identifier`: :func:`sampled_identifier`, the exact
+  discrete identifier.
+"""
+
+from .camera import *  # noqa: F403
+from .held import *  # noqa: F403
+from .identifier import *  # noqa: F403

@@ -26,7 +26,8 @@ from collections.abc import Callable, Iterable
 from dataclasses import dataclass
 from typing import Any
 
-from ..scenario.spec import ScenarioError, check_seconds
+from ..errors import ScenarioError
+from ..scenario.bounds import check_seconds
 
 __all__ = [
     "connect",

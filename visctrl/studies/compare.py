@@ -11,12 +11,14 @@ from pathlib import Path
 import numpy as np
 
 from ..blocks.block import SimulationError
+from ..errors import ScenarioError
 from ..interrupts import is_interrupt
 from ..registry.entries import estimators, laws
 from ..run.metrics import tracking_error, xi_error
 from ..run.simulation import Result, simulate
 from ..safedir import Folder, as_folder
-from ..scenario.spec import WINDOWED_FORMS, Scenario, ScenarioError
+from ..scenario.sections import WINDOWED_FORMS
+from ..scenario.spec import Scenario
 
 __all__ = ["Combination", "combinations", "settling_time", "run_compare", "COLUMNS"]
 

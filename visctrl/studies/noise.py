@@ -35,20 +35,16 @@ import casadi as ca
 import numpy as np
 
 from ..backends import jit as jit_
+from ..errors import ScenarioError
 from ..interrupts import check, interrupts_held, watching
 from ..loops import sampled_estimator
 from ..registry.entries import estimator_names
 from ..run.simulation import simulate
 from ..safedir import Folder, file_in
-from ..scenario.spec import (
-    WINDOWED_FORMS,
-    Scenario,
-    ScenarioError,
-    as_scenario,
-    check_count,
-    limit_hint,
-    limits,
-)
+from ..scenario.bounds import check_count, limit_hint, limits
+from ..scenario.files import as_scenario
+from ..scenario.sections import WINDOWED_FORMS
+from ..scenario.spec import Scenario
 
 __all__ = [
     "COLUMNS",

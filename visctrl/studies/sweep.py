@@ -21,20 +21,14 @@ from pathlib import Path
 
 import numpy as np
 
+from ..errors import ScenarioError
 from ..interrupts import interrupt_reason, interrupts_held, is_interrupt, watching
 from ..model.kinematics import SINGULARITY_TOL, kinematics_functions, reach_annulus
 from ..registry.entries import law_names
 from ..run.batch import BatchRun, compiled_for, run_batch
 from ..safedir import Folder, as_folder
-from ..scenario.spec import (
-    REACH_MARGIN,
-    Scenario,
-    ScenarioError,
-    check_count,
-    check_seconds,
-    limit_hint,
-    limits,
-)
+from ..scenario.bounds import check_count, check_seconds, limit_hint, limits
+from ..scenario.spec import REACH_MARGIN, Scenario
 from .cluster import CONNECT_TIMEOUT, WORKER_TIMEOUT, TaskStalled, WorkerTimeout, connect, run_tasks
 from .cluster import close as _close_client
 

@@ -40,7 +40,7 @@ import numpy as np
 from ..backends import jit
 from ..backends.blas import one_blas_thread
 from ..backends.compiled import _STEP_MARGIN, REFINE, RK4_STABILITY, CompiledLoop
-from ..errors import TuneError
+from ..errors import ScenarioError, TuneError
 from ..interrupts import (
     deferred,
     interrupt_handlers,
@@ -53,16 +53,12 @@ from ..loops import frame_substeps
 from ..run.batch import compiled_for, run_batch, scenario_vectors
 from ..run.metrics import JOINT_PEAK
 from ..safedir import as_folder
-from ..sampled.frames import camera_inputs
-from ..scenario.spec import (
-    CameraSpec,
-    Scenario,
-    ScenarioError,
-    as_scenario,
-    check_count,
-    limit_hint,
-)
-from ..scenario.spec import limits as _limits
+from ..sampled.camera import camera_inputs
+from ..scenario.bounds import check_count, limit_hint
+from ..scenario.bounds import limits as _limits
+from ..scenario.camera import CameraSpec
+from ..scenario.files import as_scenario
+from ..scenario.spec import Scenario
 from ..studies.sweep import random_cases, theta_cases, theta_count
 
 __all__ = [

@@ -1,0 +1,359 @@
+"""Blocks over one frame: a continuous block integrated under inputs held over the frame.
+
+:func:`discretise` turns a block's own CasADi definition into a map from one
+frame to the next (CasADi's RK4 ``integrator``), with delay lines for a late
+camera and a held output where a frame is lost; :func:`sampled_reference` and
+:func:`sampled_plant` are the reference and the arm so sampled.
+"""
+
+from __future__ import annotations
+
+import math
+
+import casadi as ca
+import control as ct
+import numpy as np
+
+from ..blocks.block import Block, Check, block_of
+from ..model.kinematics import forward_kinematics, kinematics_functions
+from ..scenario.bounds import MAX_FRAME_SUBSTEP, check_count, held_substeps
+from ..scenario.sections import ArmSpec
+from ..signals import labels
+
+__all__ = [
+    "discretise",
+    "frame_step",
+    "sampled",
+    "sampled_reference",
+    "sampled_plant",
+    "held_options",
+    "MAX_FRAME_SUBSTEP",
+    "held_substeps",
+]
+
+
+def held_options(dt: float, prior: complex | None = None) -> dict:
+    """How a sampled loop discretises a block that reads the frames (:func:`discretise`'s keys).
+
+    ``xs`` is read as the measured ``xm``, the inputs are held over each frame;
+    an estimator (``prior`` given) takes :func:`held_substeps` RK4 sub-steps
+    and puts out ``prior`` until its first frame, a law (no ``prior``) one.
+
+    Examples
+    --------
+    >>> held_options(0.01)
+    {'rename': {'xs': 'xm'}, 'measured': 'xm', 'substeps': 1}
+    >>> held_options(0.01, -400 + 0j)["substeps"]
+    10
+    """
+    opts = {"rename": {"xs": "xm"}, "measured": "xm"}
+    if prior is None:
+        return {**opts, "substeps": 1}
+    return {**opts, "substeps": held_substeps(dt), "hold0": (prior.real, prior.imag)}
+
+
+def _finite(a) -> ca.SX:
+    """1 where every entry of ``a`` is a finite number (NaN fails ``a == a``)."""
+    ok = ca.SX(1)
+    for i in range(a.numel()):
+        ok = ca.logic_and(ok, ca.logic_and(a[i] == a[i], ca.fabs(a[i]) < ca.inf))
+    return ok
+
+
+def _held_integrator(name, dx, x, t, ts, u, p, dt, substeps, u_value):
+    """``x(t + dt)`` with the input held at ``u_value``: CasADi's RK4 ``integrator``.
+
+    The switching clock is the frame's own time: the law in force over a frame
+    is decided when it starts.
+    """
+    tau = ca.SX.sym("tau")
+    xv = ca.SX.sym("xv", x.numel())
+    ode = ca.substitute(dx, ca.vertcat(t, ts, x), ca.vertcat(t + tau, t, xv))
+    held = ca.vertcat(t, u, p)
+    F = ca.integrator(
+        f"{name}_frame",
+        "rk",
+        {"x": xv, "p": held, "t": tau, "ode": ode},
+        0.0,
+        float(dt),
+        {"number_of_finite_elements": int(substeps), "simplify": True},
+    )
+    return F(x0=x, p=ca.vertcat(t, u_value, p))["xf"]
+
+
+def discretise(
+    block: Block,
+    dt: float,
+    *,
+    substeps: int = 1,
+    measured: str | None = None,
+    rename: dict[str, str] | None = None,
+    delay: dict[str, int] | None = None,
+    hold0=None,
+    name: str | None = None,
+) -> Block:
+    """A continuous block as a sampled one: inputs held over each frame of ``dt`` s.
+
+    The state is integrated over the frame by CasADi's RK4 ``integrator``
+    (``substeps`` steps); the output is the continuous block's at the frame.
+
+    Parameters
+    ----------
+    block : Block
+        The continuous definition.
+    dt : float
+        Frame period (s).
+    substeps : int
+        RK4 steps per frame.
+    measured : str, optional
+        An input signal (after ``rename``) that can be lost: the block gets an
+        input ``frame[0]``, and where it is 0 (or the signal is not finite)
+        the state is frozen and the output held at its last value.
+    rename : dict, optional
+        Input signal renames, e.g. ``{"xs": "xm"}`` for a block that reads the
+        measured point.
+    delay : dict, optional
+        Input signals to delay by a number of frames (a camera's latency:
+        the velocity that goes with a late frame is as late).
+    hold0 : array_like, optional
+        The held output before the first frame arrives (default zero).
+    name : str, optional
+        Name of the sampled block (default: the block's).
+
+    Examples
+    --------
+    >>> from visctrl.blocks.controllers import pi_controller
+    >>> b = discretise(block_of(pi_controller()), 0.01, rename={"xs": "xm"}, measured="xm")
+    >>> b.dt, b.inputs[:2], b.inputs[-1]
+    (0.01, ('xm[0]', 'xm[1]'), 'frame[0]')
+
+    Raises
+    ------
+    TypeError, ValueError
+        For a ``dt`` that is not a finite number > 0, or ``substeps`` that is
+        not a whole number >= 1; a :class:`visctrl.ScenarioError` (a
+        ``ValueError``) for more than ``limits().max_frame_substeps`` of them.
+    """
+    dt, substeps = frame_step(dt, substeps)
+    rename, delay = dict(rename or {}), dict(delay or {})
+    t, ts, x, u, p = block.t, block.ts, block.x, block.u, block.p
+    inputs = [_renamed(s, rename) for s in block.inputs]
+    kinds = [s.split("[", 1)[0] for s in inputs]
+    # Delay lines: the block sees the input of d frames ago.
+    line_x, line_next, seen = [], [], []
+    for i, kind in enumerate(kinds):
+        d = delay.get(kind, 0)
+        if d <= 0:
+            seen.append(u[i])
+            continue
+        buf = ca.SX.sym(f"{kind}_line_{i}", d)
+        line_x.append(buf)
+        # (CasADi slices a 1 x 1 symbol's [1:] as 1 x 0, which vertcat does not drop.)
+        line_next.append(ca.vertcat(buf[1:d], u[i]) if d > 1 else u[i])
+        seen.append(buf[0])
+    seen = ca.vertcat(*seen) if seen else ca.SX(0, 1)
+    lines = ca.vertcat(*line_x) if line_x else ca.SX(0, 1)
+    line_states = [
+        f"line{j}_{label.replace('[', '_').rstrip(']')}"
+        for label, k in zip(inputs, kinds, strict=True)
+        for j in range(delay.get(k, 0))
+    ]
+    mask = [k == measured for k in kinds]
+    if any(mask):
+        flag = ca.SX.sym("frame")
+        ok = ca.logic_and(
+            flag > 0.5, _finite(ca.vertcat(*[seen[i] for i, m in enumerate(mask) if m]))
+        )
+        u_all, inputs = ca.vertcat(u, flag), inputs + ["frame[0]"]
+    else:
+        ok, u_all = 1, u
+    # A lost input is replaced by zero inside the block's expressions, whose
+    # results are then not used: NaN must not reach a state.
+    clean = ca.vertcat(*[ca.if_else(ok, seen[i], 0) if m else seen[i] for i, m in enumerate(mask)])
+    y = ca.substitute(block.y, ca.vertcat(ts, u), ca.vertcat(t, clean))
+    if x.numel():
+        xn = _held_integrator(block.name, block.dx, x, t, ts, u, p, dt, substeps, clean)
+    else:
+        xn = ca.SX(0, 1)
+    states, x_all, x_next, x0 = list(block.states), [x], [xn], [block.x0]
+    if any(mask):
+        hold = ca.SX.sym("y_hold", y.numel())
+        y_out = ca.if_else(ok, y, hold)
+        x_next = [ca.if_else(ok, xn, x)] if x.numel() else []
+        x_all, x_next = x_all + [hold], x_next + [y_out]
+        states += ["hold_" + s.replace("[", "_").rstrip("]") for s in block.outputs]
+        x0 += [np.zeros(y.numel()) if hold0 is None else np.asarray(hold0, dtype=float)]
+        y = y_out
+    x_all.append(lines)
+    x_next += line_next
+    states += line_states
+    x0.append(np.zeros(lines.numel()))
+
+    def held(e):
+        return None if e is None else ca.substitute(e, ca.vertcat(ts, u), ca.vertcat(t, clean))
+
+    checks = [Check(held(c.expr), c.message, held(c.signed)) for c in block.checks]
+    return Block(
+        block.name if name is None else name,
+        t=t,
+        ts=ts,
+        x=ca.vertcat(*x_all),
+        u=u_all,
+        p=p,
+        y=y,
+        dx=ca.vertcat(*x_next) if x_next else None,
+        inputs=inputs,
+        outputs=block.outputs,
+        states=states,
+        params=block.params,
+        p_values=block.p_values,
+        x0=np.concatenate(x0),
+        checks=checks,
+        dt=dt,
+    )
+
+
+def frame_step(dt: float, substeps: int) -> tuple[float, int]:
+    """``dt`` and ``substeps`` of :func:`discretise`, checked before anything is built.
+
+    Parameters
+    ----------
+    dt : float
+        Frame period (s), a finite number > 0.
+    substeps : int
+        RK4 steps per frame, a whole number from 1 to ``limits().max_frame_substeps``.
+
+    Returns
+    -------
+    tuple
+        ``(float(dt), int(substeps))``.
+
+    Raises
+    ------
+    TypeError, ValueError
+        Naming the argument; a :class:`visctrl.ScenarioError` (a ``ValueError``)
+        beyond the limit.
+
+    Examples
+    --------
+    >>> frame_step(0.01, 10)
+    (0.01, 10)
+    >>> frame_step(0.0, 1)
+    Traceback (most recent call last):
+    ...
+    ValueError: dt: the frame period must be a finite number > 0 (s), got 0.0
+    """
+    if isinstance(dt, bool) or not isinstance(dt, (int, float, np.integer, np.floating)):
+        raise TypeError(f"dt: expected a number of seconds, got {type(dt).__name__}")
+    if not (math.isfinite(dt) and dt > 0):
+        raise ValueError(f"dt: the frame period must be a finite number > 0 (s), got {dt!r}")
+    if isinstance(substeps, bool) or not isinstance(substeps, (int, np.integer)):
+        raise TypeError(f"substeps: expected a whole number >= 1, got {substeps!r}")
+    if substeps < 1:
+        raise ValueError(f"substeps: expected a whole number >= 1, got {substeps}")
+    return float(dt), check_count(
+        "substeps", substeps, "max_frame_substeps", "RK4 sub-steps a frame"
+    )
+
+
+def _renamed(label: str, rename: dict[str, str]) -> str:
+    kind, _, rest = label.partition("[")
+    return f"{rename.get(kind, kind)}[{rest}" if rest else rename.get(kind, kind)
+
+
+def sampled(sys: ct.InputOutputSystem, dt: float, **kw) -> ct.NonlinearIOSystem:
+    """:func:`discretise` for a system made by a visctrl factory; returns the sampled system.
+
+    Examples
+    --------
+    >>> from visctrl.blocks.references import reference
+    >>> sampled(reference(), 0.01).dt
+    0.01
+    """
+    block = discretise(block_of(sys), dt, **kw)
+    return block.iosys(name=sys.name)
+
+
+def sampled_reference(sys: ct.InputOutputSystem, dt: float) -> ct.NonlinearIOSystem:
+    """The reference once a frame: ``xsd`` at the frame, ``dxsd`` its mean rate over the next.
+
+    Under a held command the image point moves by ``dt`` times the command's
+    rate over a frame, so the feedforward that carries ``xsd`` from one frame
+    to the next is ``(xsd(t + dt) - xsd(t)) / dt``, not the derivative at
+    ``t``; with it and an exact ``xi`` the PI law's error obeys
+    ``e[k+1] = e[k] - dt (K1 e[k] + K0 I[k])``, ``I[k+1] = I[k] + dt e[k]``.
+
+    Examples
+    --------
+    >>> from visctrl.blocks.references import reference
+    >>> sampled_reference(reference(), 0.01).output_labels
+    ['xsd[0]', 'xsd[1]', 'dxsd[0]', 'dxsd[1]']
+    """
+    block = block_of(sys)
+    base = discretise(block, dt)
+    ix = [base.outputs.index(s) for s in labels("xsd", 2)]
+    idx = [base.outputs.index(s) for s in labels("dxsd", 2)]
+    xsd = ca.vertcat(*[base.y[i] for i in ix])
+    rate = (ca.substitute(xsd, base.t, base.t + dt) - xsd) / dt
+    y = [base.y[i] for i in range(base.y.numel())]
+    for k, i in enumerate(idx):
+        y[i] = rate[k]
+    fields = {k: getattr(base, k) for k in ("t", "ts", "x", "u", "p")}
+    return Block(
+        base.name,
+        **fields,
+        y=ca.vertcat(*y),
+        inputs=base.inputs,
+        outputs=base.outputs,
+        params=base.params,
+        p_values=base.p_values,
+        dt=dt,
+    ).iosys(name=sys.name)
+
+
+def sampled_plant(
+    plant: ct.InputOutputSystem, arm: ArmSpec, dt: float, *, substeps: int, name: str = "arm"
+) -> ct.NonlinearIOSystem:
+    """The arm (with its joint loop) over one frame under a held command.
+
+    ``plant`` is a continuous visctrl block or a fused loop of them whose
+    outputs include ``q``; the sampled arm puts out the same signals at the
+    frame, except ``vel``, which becomes the end point's mean velocity over the
+    last frame, ``(f(q_k) - f(q_{k-1})) / dt``: the velocity held since the
+    previous frame, as the joint encoders give it.
+
+    Examples
+    --------
+    >>> from visctrl.blocks.arm import kinematic_arm
+    >>> s = sampled_plant(kinematic_arm(), ArmSpec(), 0.01, substeps=10)
+    >>> s.output_labels
+    ['q[0]', 'q[1]', 'vel[0]', 'vel[1]']
+    """
+    base = discretise(block_of(plant), dt, substeps=substeps)
+    n = arm.n
+    iq = [base.outputs.index(s) for s in labels("q", n)]
+    q = ca.vertcat(*[base.y[i] for i in iq])
+    f = forward_kinematics(q, arm.link_lengths)
+    prev = ca.SX.sym("end_prev", 2)
+    vel = (f - prev) / dt
+    y = [vel[int(s[4])] if s.startswith("vel[") else base.y[i] for i, s in enumerate(base.outputs)]
+    end0 = kinematics_functions(arm.link_lengths).position(arm.q0)
+    block = Block(
+        name,
+        t=base.t,
+        ts=base.ts,
+        x=ca.vertcat(base.x, prev),
+        u=base.u,
+        p=base.p,
+        y=ca.vertcat(*y),
+        dx=ca.vertcat(base.dx, f),
+        inputs=base.inputs,
+        outputs=base.outputs,
+        states=base.states + ("end_prev_0", "end_prev_1"),
+        params=base.params,
+        p_values=base.p_values,
+        x0=np.concatenate([base.x0, np.asarray(end0, dtype=float).ravel()]),
+        checks=base.checks,
+        dt=dt,
+    )
+    return block.iosys()
