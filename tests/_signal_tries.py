@@ -189,7 +189,7 @@ def main(argv: list[str]) -> int:
     # Imported first: a signal that cuts an import short leaves a module half
     # made for the next try in this process, as no real command ever sees.
     import visctrl.cli.app  # noqa: F401
-    import visctrl.plots.figures  # noqa: F401
+    import visctrl.plots  # noqa: F401
     import visctrl.run.simulation  # noqa: F401
     import visctrl.studies.noise  # noqa: F401
     import visctrl.studies.sweep  # noqa: F401

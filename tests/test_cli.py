@@ -4,6 +4,7 @@ The commands run in this process through ``visctrl.cli.app.main(argv)``; one tes
 starts the installed command as a user would.
 """
 
+import argparse
 import csv
 import importlib
 import json
@@ -17,6 +18,7 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 
+from visctrl import Scenario, errors, load_scenario
 from visctrl.backends import jit
 from visctrl.cli.app import main
 from visctrl.io.folders import ResultFolder
@@ -107,7 +109,7 @@ def test_reproduce_writes_both_cases_with_figures(tmp_path):
 
 
 def test_an_interrupted_reproduce_says_its_summary_is_partial(tmp_path, monkeypatch, capsys):
-    cli = importlib.import_module("visctrl.cli.app")
+    cli = importlib.import_module("visctrl.cli.reproduce")
     real = cli._run_one
 
     def second_interrupted(scenario, out, figures):
@@ -407,14 +409,18 @@ def test_a_ctrl_c_while_the_command_starts_is_an_interrupt(monkeypatch, capsys, 
 
 
 # ----------------------------------------------------------------------------- bounds
-def _refused_before_the_folder(run_cli, tmp_path, args, starts: str):
-    """``visctrl ARGS --out o`` refused at once with one line ``starts``, and no ``o`` made."""
+def _refused_before_the_folder(run_cli, tmp_path, args, starts: str, code: int = 1):
+    """``visctrl ARGS --out o`` refused at once with one line ``starts``, exit ``code``, no ``o``.
+
+    ``code`` 1 for a value the scenario or the library refuses, 2 for an
+    option's value the command refuses (a usage error).
+    """
     out = tmp_path / "o"
     start = time.perf_counter()
     proc = run_cli(*args, "--out", out, "--no-figures")
     assert time.perf_counter() - start < 5.0  # a guard: checked before any work
     line = proc.stderr.strip()
-    assert proc.returncode == 1 and "\n" not in line, proc.stderr
+    assert proc.returncode == code and "\n" not in line, proc.stderr
     assert line.startswith(f"visctrl: error: {starts}"), line
     assert not out.exists()
     return line
@@ -466,21 +472,23 @@ def test_an_integer_of_too_many_digits_is_named_by_its_key(tmp_path, run_cli):
 
 
 @pytest.mark.parametrize(
-    ("extra", "starts"),
+    ("extra", "starts", "code"),
     [
-        (["--depth-range", "1:1e300"], "--depth-range: the camera at scale 50000 px/m and depth"),
-        (["--scale-range", "1e-300:1"], "--scale-range: the camera at scale 1e-300 px/m"),
-        (["--scale-range", "1:1e300"], "--scale-range: the camera at scale 1e+300 px/m"),
-        (["--random", "1000000000"], "--random: 1000000000 runs per law, more than 1000000 ("),
+        (["--depth-range", "1:1e300"], "--depth-range: the camera at scale 50000 px/m and depth",
+         2),
+        (["--scale-range", "1e-300:1"], "--scale-range: the camera at scale 1e-300 px/m", 2),
+        (["--scale-range", "1:1e300"], "--scale-range: the camera at scale 1e+300 px/m", 2),
+        (["--random", "1000000000"], "--random: 1000000000 runs per law, more than 1000000 (",
+         1),
     ],
-)
+)  # fmt: skip
 def test_random_cameras_no_run_can_take_are_refused_before_the_sweep(
-    tmp_path, run_cli, extra, starts
+    tmp_path, run_cli, extra, starts, code
 ):
     f = tmp_path / "s.toml"
     f.write_text(SHORT)
     args = ["sweep", f, *(["--random", "2"] if "--random" not in extra else []), *extra]
-    _refused_before_the_folder(run_cli, tmp_path, args, starts)
+    _refused_before_the_folder(run_cli, tmp_path, args, starts, code)
 
 
 @pytest.mark.parametrize(
@@ -493,7 +501,7 @@ def test_random_cameras_no_run_can_take_are_refused_before_the_sweep(
 def test_reproduce_names_its_duration_option(tmp_path, run_cli, value, message):
     out = tmp_path / "o"
     proc = run_cli("reproduce", "--out", out, "--duration", value)
-    assert proc.returncode == 1 and proc.stderr.startswith(message), proc.stderr
+    assert proc.returncode == 2 and proc.stderr.startswith(message), proc.stderr
     assert proc.stderr.count("\n") == 1 and not out.exists()
 
 
@@ -536,3 +544,87 @@ def test_an_unsafe_cache_is_refused_before_the_folder_is_made(
     f.write_text(SHORT)
     args = ["simulate", f, "--backend", "compiled"]
     _refused_before_the_folder(run_cli, tmp_path, args, starts.format(tmp=tmp_path))
+
+
+# ----------------------------------------------------------------------------- error kinds
+def test_a_bad_scenario_key_is_a_scenario_error_and_exits_1(tmp_path, run_cli):
+    f = tmp_path / "s.toml"
+    f.write_text(SHORT + "[camera]\nnope = 1\n")
+    with pytest.raises(errors.ScenarioError, match=r"^camera\.nope: unknown key$") as info:
+        load_scenario(f)
+    assert not isinstance(info.value, errors.UsageError)
+    proc = run_cli("simulate", f, "--out", tmp_path / "o", "--no-figures")
+    assert proc.returncode == 1 and proc.stderr == f"visctrl: error: {info.value}\n"
+    assert not (tmp_path / "o").exists()
+
+
+@pytest.mark.parametrize(
+    "args, starts",
+    [
+        (["sweep", "{f}", "--random", "2", "--tol", "nan"],
+         "--tol: must be a finite number > 0, got nan"),
+        (["sweep", "{f}", "--random", "2", "--chunk", "0"], "--chunk: must be >= 1, got 0"),
+        (["sweep", "{f}", "--theta=0:10:5", "--seed", "7"], "--seed: applies only with --random"),
+        (["noise", "{f}", "--frame-rate", "-5"], "--frame-rate: must be a finite number > 0"),
+        (["noise", "{f}", "--frame-rate", "500", "--horizons", "0.1,"],
+         "--horizons: expected a comma-separated list, got '0.1,'"),
+        (["reproduce", "--duration", "-1"], "--duration: must be > 0, got -1"),
+    ],
+)  # fmt: skip
+def test_a_bad_option_is_a_usage_error_and_exits_2(tmp_path, run_cli, args, starts):
+    f = tmp_path / "s.toml"
+    f.write_text(SHORT)
+    _refused_before_the_folder(run_cli, tmp_path, [a.format(f=f) for a in args], starts, 2)
+
+
+def test_the_commands_option_checks_raise_usage_errors():
+    from visctrl.cli import options
+
+    with pytest.raises(errors.UsageError, match=r"^--seed: applies only with --random$") as info:
+        options._only_with(argparse.Namespace(random=None, seed=7), "--random", "--seed")
+    assert not isinstance(info.value, errors.ScenarioError)
+    options._only_with(argparse.Namespace(random=2, seed=7), "--random", "--seed")  # meant
+    # What the scenario refuses, once an option put it there, is said of the option.
+    with pytest.raises(errors.UsageError, match=r"^--duration: must be > 0, got -1"):
+        options._set_by_option(Scenario.paper(), "--duration", "simulation.duration", -1.0)
+    with pytest.raises(errors.UsageError, match=r"^--horizons: expected comma-separated numbers"):
+        options._csv_list("0.1,x", "--horizons", float)
+    with pytest.raises(errors.UsageError, match=r"^--tol: must be a finite number > 0, got inf"):
+        options._finite_positive("--tol", float("inf"))
+    with pytest.raises(errors.UsageError, match=r"^--seed: must be >= 0, got -1$"):
+        options._at_least("--seed", -1, 0)
+    assert options._finite_positive("--tol", 0.5) == 0.5
+    assert options._at_least("--seed", 0, 0) == 0
+
+
+def test_an_unsafe_output_folder_is_an_output_error_and_exits_1(tmp_path, run_cli):
+    f = tmp_path / "s.toml"
+    f.write_text(SHORT)
+    real = tmp_path / "real"
+    real.mkdir()
+    link = tmp_path / "link"
+    link.symlink_to(real)
+    with pytest.raises(errors.OutputError, match="is a symbolic link") as info:
+        ResultFolder(link)
+    assert isinstance(info.value, OSError) and not isinstance(info.value, errors.UsageError)
+    proc = run_cli("simulate", f, "--out", link, "--no-figures")
+    assert proc.returncode == 1
+    assert (
+        proc.stderr == f"visctrl: error: --out: {link} is a symbolic link; give the folder itself\n"
+    )
+    assert not any(real.iterdir())
+
+
+@pytest.mark.parametrize("name", sorted(n for n in errors.__all__ if n[0].isupper()))
+def test_every_visctrl_error_has_its_exit_status(monkeypatch, run_cli, name):
+    # Raised by a command: usage errors exit 2, as argparse's own; the others 1.
+    cls = getattr(errors, name)
+    cli = importlib.import_module("visctrl.cli.app")
+
+    def command(args, start):
+        raise cls("key: bad value\x1b[31m")
+
+    monkeypatch.setitem(cli._COMMANDS, "cache", command)
+    proc = run_cli("cache", "path")
+    assert proc.returncode == (2 if issubclass(cls, errors.UsageError) else 1)
+    assert proc.stderr == "visctrl: error: key: bad value\\x1b[31m\n"

@@ -375,7 +375,7 @@ def test_two_runs_started_into_one_new_folder_keep_both(tmp_path):
 
 def _cli_run(tmp_path, monkeypatch, during):
     """``visctrl simulate`` whose run writes two files and calls ``during(out)``."""
-    cli = importlib.import_module("visctrl.cli.app")
+    cli = importlib.import_module("visctrl.cli.simulate")
 
     def run(scenario, work, figures):
         work.write_text("signals.csv", "time\n0\n")

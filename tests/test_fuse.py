@@ -13,7 +13,8 @@ from numpy.testing import assert_allclose
 import visctrl as vc
 from visctrl.backends.symbolic import Fusion
 from visctrl.blocks.block import symbols
-from visctrl.run.simulation import STIFF_RATIO, switch_times_of
+from visctrl.run.piecewise import switch_times_of
+from visctrl.run.simulation import STIFF_RATIO
 
 DOP853 = {"solve_ivp_method": "DOP853", "solve_ivp_kwargs": {"rtol": 1e-10, "atol": 1e-10}}
 T = np.linspace(0.0, 0.3, 301)

@@ -22,6 +22,7 @@ from visctrl.run.metrics import compute_metrics
 from visctrl.scenario import spec as scenario_module
 
 simulate_module = importlib.import_module("visctrl.run.simulation")
+piecewise = importlib.import_module("visctrl.run.piecewise")
 
 PAPER_ARM = "[arm]\nlink_lengths = [0.3, 0.21]\n"
 
@@ -463,7 +464,7 @@ GRIDS = [(6.0, 1e-3), (1.0, 0.1), (3.0, 0.7), (0.1, 1e-3), (5.0, 0.25), (10.0, 0
 )
 def test_segments_as_before(duration, dt, switches):
     grid = np.linspace(0.0, duration, round(duration / dt) + 1)
-    new, old = simulate_module._segments(grid, switches), _old_segments(grid, switches)
+    new, old = piecewise._segments(grid, switches), _old_segments(grid, switches)
     assert len(new) == len(old)
     for (t_new, k_new), (t_old, k_old) in zip(new, old, strict=True):
         np.testing.assert_array_equal(t_new, t_old)
@@ -475,7 +476,7 @@ def test_segments_of_random_grids_as_before():
     for _ in range(100):
         grid = np.sort(rng.uniform(0.0, rng.uniform(0.01, 5.0), rng.integers(2, 300)))
         switches = [*rng.choice(grid, 2), *rng.uniform(grid[0], grid[-1], 2)]
-        new, old = simulate_module._segments(grid, switches), _old_segments(grid, switches)
+        new, old = piecewise._segments(grid, switches), _old_segments(grid, switches)
         assert [len(t) for t, _ in new] == [len(t) for t, _ in old]
         for (t_new, k_new), (t_old, k_old) in zip(new, old, strict=True):
             np.testing.assert_array_equal(t_new, t_old)
@@ -486,7 +487,7 @@ def test_segments_of_long_steps_end():
     # duration = 1e9, dt = 1e3 once looped for ever (0.5 s added to 1e9); here 1e5 steps.
     grid = np.linspace(0.0, 1e8, 100_001)
     with _Timer() as timer:
-        pieces = simulate_module._segments(grid, [0.0, 0.003])
+        pieces = piecewise._segments(grid, [0.0, 0.003])
     assert len(pieces) == 100_000
     assert timer.elapsed < 5 * QUICK
 
@@ -495,14 +496,14 @@ def test_segments_are_linear():
     # 30,000 one-step pieces once took seconds (every piece scanned the grid).
     grid = np.linspace(0.0, 30_000.0, 30_001)
     with _Timer() as timer:
-        pieces = simulate_module._segments(grid, [0.0, 0.003])
+        pieces = piecewise._segments(grid, [0.0, 0.003])
     assert len(pieces) == 30_001  # and the switch at 0.003 s
     assert timer.elapsed < QUICK
     np.testing.assert_array_equal(np.concatenate([t[k] for t, k in pieces]), grid)
 
 
 def test_segments_of_a_single_time():
-    assert simulate_module._segments(np.array([0.0]), [0.0]) == []
+    assert piecewise._segments(np.array([0.0]), [0.0]) == []
 
 
 _SHORT_T = np.linspace(0.0, 0.01, 11)

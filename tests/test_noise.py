@@ -253,35 +253,39 @@ def test_cli_frame_rate_makes_a_scenario_sampled(tmp_path, capsys):
 
 
 @pytest.mark.parametrize(
-    ("extra", "starts"),
+    ("extra", "starts", "code"),
     [
-        (["--sigma", "0"], "--sigma:"),
-        (["--sigma", "nan"], "--sigma:"),
-        (["--runs", "0"], "--runs:"),
-        (["--seed", "-1"], "--seed:"),
-        (["--horizons", "0.01,x"], "--horizons:"),
-        (["--horizons", "0.01,,0.02"], "--horizons:"),
-        (["--horizons", "5"], "--horizons:"),
-        (["--horizons", "0.0001"], "--horizons:"),
-        (["--horizons", "0.01", "--estimators", "paper,kalman"], "--estimators:"),
-        (["--horizons", "0.02,0.01,0.02"], "--horizons: 0.02 given twice"),
-        (["--horizons", "0.01", "--estimators", "paper,paper"], "--estimators: 'paper' named"),
-        (["--frame-rate", "-5"], "--frame-rate:"),
+        (["--sigma", "0"], "--sigma:", 1),
+        (["--sigma", "nan"], "--sigma:", 1),
+        (["--runs", "0"], "--runs:", 1),
+        (["--seed", "-1"], "--seed:", 1),
+        (["--horizons", "0.01,x"], "--horizons:", 2),
+        (["--horizons", "0.01,,0.02"], "--horizons:", 2),
+        (["--horizons", "5"], "--horizons:", 1),
+        (["--horizons", "0.0001"], "--horizons:", 1),
+        (["--horizons", "0.01", "--estimators", "paper,kalman"], "--estimators:", 1),
+        (["--horizons", "0.02,0.01,0.02"], "--horizons: 0.02 given twice", 1),
+        (["--horizons", "0.01", "--estimators", "paper,paper"], "--estimators: 'paper' named", 1),
+        (["--frame-rate", "-5"], "--frame-rate:", 2),
         # Found before the folder is made, and by the option that was given.
-        (["--sigma", "1e300"], "--sigma: 1e+300 px is beyond 1e+12 px"),
-        (["--sigma", "1e-300"], "--sigma: 1e-300 px is below 1e-150 px"),
-        (["--runs", "1000000000"], "--runs: 1000000000 runs, more than 1000000 (limits.max_runs"),
-        (["--horizons", "0.002"], "--horizons: the run up to 0.002 s: identifier.delta"),
-        (["--frame-rate", "1e9"], "--frame-rate: 1e+09 Hz: 3e+07 frames, more than 2000000"),
-        (["--frame-rate", "1e-300"], "--frame-rate: 1e-300 Hz: a frame of 1e+300 s is longer"),
-        (["--frame-rate", "0.001"], "--frame-rate: 0.001 Hz: a frame of 1000 s is longer"),
+        (["--sigma", "1e300"], "--sigma: 1e+300 px is beyond 1e+12 px", 1),
+        (["--sigma", "1e-300"], "--sigma: 1e-300 px is below 1e-150 px", 1),
+        (
+            ["--runs", "1000000000"],
+            "--runs: 1000000000 runs, more than 1000000 (limits.max_runs",
+            1,
+        ),
+        (["--horizons", "0.002"], "--horizons: the run up to 0.002 s: identifier.delta", 1),
+        (["--frame-rate", "1e9"], "--frame-rate: 1e+09 Hz: 3e+07 frames, more than 2000000", 2),
+        (["--frame-rate", "1e-300"], "--frame-rate: 1e-300 Hz: a frame of 1e+300 s is longer", 2),
+        (["--frame-rate", "0.001"], "--frame-rate: 0.001 Hz: a frame of 1000 s is longer", 2),
     ],
 )
-def test_cli_bad_options_are_one_line_errors(tmp_path, scenario_file, capsys, extra, starts):
+def test_cli_bad_options_are_one_line_errors(tmp_path, scenario_file, capsys, extra, starts, code):
     out = tmp_path / "out"
-    code = main([str(a) for a in ["noise", scenario_file, "--out", out, *extra]])
+    status = main([str(a) for a in ["noise", scenario_file, "--out", out, *extra]])
     err = capsys.readouterr().err
-    assert code == 1
+    assert status == code
     assert err.startswith(f"visctrl: error: {starts}") and err.count("\n") == 1, err
     assert not out.exists()
 

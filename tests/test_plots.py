@@ -10,7 +10,9 @@ import numpy as np
 import pytest
 
 import visctrl as vc
-from visctrl.plots import figures as plots
+from visctrl import plots
+from visctrl.plots.compare import _label
+from visctrl.plots.runs import _plane
 from visctrl.studies.compare import combinations
 
 EXAMPLES = Path(__file__).resolve().parents[1] / "examples"
@@ -67,11 +69,12 @@ def test_import_and_plotting_keep_the_backend(tmp_path, backend):
 import json, sys
 import matplotlib
 import visctrl as vc
-out = {{"import": matplotlib.get_backend(), "eager": "visctrl.plots.figures" in sys.modules}}
-import visctrl.plots.figures
+eager = any(m == "visctrl.plots" or m.startswith("visctrl.plots.") for m in sys.modules)
+out = {{"import": matplotlib.get_backend(), "eager": eager}}
+import visctrl.plots
 out["plots"] = matplotlib.get_backend()
 sc = vc.Scenario.paper().replace(simulation={{"duration": 0.02, "backend": "compiled"}})
-visctrl.plots.figures.plot_run(vc.simulate(sc), {str(tmp_path)!r})
+visctrl.plots.plot_run(vc.simulate(sc), {str(tmp_path)!r})
 out["plotted"] = matplotlib.get_backend()
 # python-control imports pyplot; the figures are not registered with it.
 plt = sys.modules.get("matplotlib.pyplot")
@@ -266,7 +269,7 @@ def test_a_sweep_of_more_than_the_angle_is_drawn_as_points():
 
 
 def test_a_point_reference_is_a_cross_and_a_jump_is_in_the_title():
-    fig, ax = plots._plane(
+    fig, ax = _plane(
         ([1.0] * 5, [2.0] * 5), ([0.0, 0.5, 1.0], [0.0, 1.0, 2.0]), labels=("x", "y"), unit="px"
     )
     (desired,) = [line for line in ax.get_lines() if line.get_label() == "desired"]
@@ -278,10 +281,10 @@ def test_a_point_reference_is_a_cross_and_a_jump_is_in_the_title():
 def test_a_comparison_run_that_stopped_says_when_in_its_legend(runs):
     r = runs["kinematic"]
     (combo,) = [c for c in combinations(r.scenario) if c.label == "nominal-pi"]
-    assert plots._label(combo, r) == "nominal-pi"
+    assert _label(combo, r) == "nominal-pi"
     cut = vc.simulate(r.scenario.replace(simulation={"duration": 0.04}))
     cut.scenario = r.scenario  # a run of the longer scenario that ended at 0.04 s
-    assert plots._label(combo, cut) == "nominal-pi (failed at 0.04 s)"
+    assert _label(combo, cut) == "nominal-pi (failed at 0.04 s)"
 
 
 def _tune_result(before, after, errors=None, limits=None):

@@ -220,31 +220,31 @@ def test_sigterm_stops_a_sweep_as_ctrl_c_does_after_the_chunk_it_was_writing(
 
 
 @pytest.mark.parametrize(
-    "args, key",
+    "args, key, code",
     [
-        (["--theta=0:1e300:1e-300"], "--theta"),
-        (["--theta=0:1e10:1"], "--theta"),
-        (["--theta=0:1000000:1"], "--theta"),
-        (["--theta=0:10:1", "--max-runs", "10"], "--theta"),
-        (["--random", "1000001"], "--random"),
-        (["--random", "11", "--max-runs", "10"], "--random"),
-        (["--theta=0:10:1", "--max-runs", "0"], "--max-runs"),
-        (["--random", "2", "--worker-timeout", "0"], "--worker-timeout"),
-        (["--random", "2", "--chunk", "100000"], "--chunk: 100000 runs in one call, more than"),
+        (["--theta=0:1e300:1e-300"], "--theta", 1),
+        (["--theta=0:1e10:1"], "--theta", 1),
+        (["--theta=0:1000000:1"], "--theta", 1),
+        (["--theta=0:10:1", "--max-runs", "10"], "--theta", 1),
+        (["--random", "1000001"], "--random", 1),
+        (["--random", "11", "--max-runs", "10"], "--random", 1),
+        (["--theta=0:10:1", "--max-runs", "0"], "--max-runs", 1),
+        (["--random", "2", "--worker-timeout", "0"], "--worker-timeout", 2),
+        (["--random", "2", "--chunk", "100000"], "--chunk: 100000 runs in one call, more than", 2),
         (["--random", "2", "--scheduler", "tcp://127.0.0.1:1", "--connect-timeout", "1e300"],
-         "--connect-timeout: 1e+300 s, more than 86400 s (limits.max_wait_s"),
+         "--connect-timeout: 1e+300 s, more than 86400 s (limits.max_wait_s", 2),
         (["--random", "2", "--scheduler", "tcp://127.0.0.1:1", "--worker-timeout", "1e300"],
-         "--worker-timeout: 1e+300 s"),
+         "--worker-timeout: 1e+300 s", 2),
     ],
 )  # fmt: skip
-def test_grids_too_large_are_refused_at_once(tmp_path, capsys, monkeypatch, args, key):
+def test_grids_too_large_are_refused_at_once(tmp_path, capsys, monkeypatch, args, key, code):
     def no_work(*args, **kwargs):
         raise AssertionError("the sweep started")
 
     # Refused before a run or a case is made (the cases come lazily, as the sweep reads them).
     monkeypatch.setattr(sweep, "run_sweep", no_work)
     f = scenario_file(tmp_path)
-    assert main(["sweep", str(f), "--out", str(tmp_path / "o"), *args]) == 1
+    assert main(["sweep", str(f), "--out", str(tmp_path / "o"), *args]) == code
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and key in err[0]
     assert not (tmp_path / "o").exists()
@@ -478,18 +478,22 @@ def test_random_sweep_needs_a_physical_camera(tmp_path, capsys):
 
 
 @pytest.mark.parametrize(
-    "args, message",
+    "args, message, code",
     [
         # Options that mean something only beside another are not ignored.
-        (["--theta=0:10:5", "--seed", "7"], "--seed: applies only with --random"),
-        (["--theta=0:10:5", "--scale-range", "1:2"], "--scale-range: applies only with --random"),
-        (["--random", "2", "--connect-timeout", "3"], "--connect-timeout: applies only with"),
-        (["--random", "2", "--law", "algebraic-pi,algebraic-pi"], "'algebraic-pi' named twice"),
+        (["--theta=0:10:5", "--seed", "7"], "--seed: applies only with --random", 2),
+        (
+            ["--theta=0:10:5", "--scale-range", "1:2"],
+            "--scale-range: applies only with --random",
+            2,
+        ),
+        (["--random", "2", "--connect-timeout", "3"], "--connect-timeout: applies only with", 2),
+        (["--random", "2", "--law", "algebraic-pi,algebraic-pi"], "'algebraic-pi' named twice", 1),
     ],
 )
-def test_options_without_what_gives_them_meaning_are_refused(tmp_path, capsys, args, message):
+def test_options_without_what_gives_them_meaning_are_refused(tmp_path, capsys, args, message, code):
     f = scenario_file(tmp_path)
-    assert main(["sweep", str(f), "--out", str(tmp_path / "o"), *args]) == 1
+    assert main(["sweep", str(f), "--out", str(tmp_path / "o"), *args]) == code
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and message in err[0]
     assert not (tmp_path / "o").exists()

@@ -596,31 +596,35 @@ def test_command_line_writes_the_results(tmp_path, capsys):
 
 
 @pytest.mark.parametrize(
-    "extra, match",
+    "extra, match, status",
     [
-        (["--gains", "k9"], "--gains: unknown gain 'k9'"),
-        (["--gains", "k1,k1"], "--gains: k1_0 is named twice"),
-        (["--tau-max", "-5"], "--tau-max: must be a finite number > 0, got -5"),
-        (["--tau-max", "inf"], "--tau-max: must be a finite number > 0, got inf"),
-        (["--tau-max", "200"], "--tau-max: needs robot.model = 'dynamic'"),
-        (["--max-iter", "0"], "--max-iter: expected an integer >= 1, got 0"),
-        (["--theta=10:0:5"], "--theta: need stop >= start"),
-        (["--seed", "3"], "--seed: applies only with --random"),
+        (["--gains", "k9"], "--gains: unknown gain 'k9'", 1),
+        (["--gains", "k1,k1"], "--gains: k1_0 is named twice", 1),
+        (["--tau-max", "-5"], "--tau-max: must be a finite number > 0, got -5", 1),
+        (["--tau-max", "inf"], "--tau-max: must be a finite number > 0, got inf", 1),
+        (["--tau-max", "200"], "--tau-max: needs robot.model = 'dynamic'", 1),
+        (["--max-iter", "0"], "--max-iter: expected an integer >= 1, got 0", 1),
+        (["--theta=10:0:5"], "--theta: need stop >= start", 1),
+        (["--seed", "3"], "--seed: applies only with --random", 2),
         # IPOPT counts in 32 bits: 2**32 iterations were none, 2**31 an internal error.
-        (["--max-iter", "4294967296"], "--max-iter: 4294967296 iterations, more than 100000"),
-        (["--max-iter", "2147483648"], "--max-iter: 2147483648 iterations, more than 100000"),
-        (["--random", "1000000000"], "--random: 1000000000 cameras, more than 1000 (limits.max_c"),
-        (["--theta=0:360:1e-9"], "--theta: 360000000001 cameras, more than 1000 (0 to 360 by"),
-        (["--effort", "1e308"], "--effort: 1e+308 is beyond 1e+09 (limits.max_gain"),
-        (["--command-max", "1e300"], "--command-max: 1e+300 is outside [1e-09, 1e+09]"),
-        (["--err-final", "1e-300"], "--err-final: 1e-300 is outside [1e-09, 1e+09]"),
+        (["--max-iter", "4294967296"], "--max-iter: 4294967296 iterations, more than 100000", 1),
+        (["--max-iter", "2147483648"], "--max-iter: 2147483648 iterations, more than 100000", 1),
+        (
+            ["--random", "1000000000"],
+            "--random: 1000000000 cameras, more than 1000 (limits.max_c",
+            1,
+        ),
+        (["--theta=0:360:1e-9"], "--theta: 360000000001 cameras, more than 1000 (0 to 360 by", 1),
+        (["--effort", "1e308"], "--effort: 1e+308 is beyond 1e+09 (limits.max_gain", 1),
+        (["--command-max", "1e300"], "--command-max: 1e+300 is outside [1e-09, 1e+09]", 1),
+        (["--err-final", "1e-300"], "--err-final: 1e-300 is outside [1e-09, 1e+09]", 1),
     ],
 )
-def test_command_line_errors_are_one_line(tmp_path, capsys, extra, match):
+def test_command_line_errors_are_one_line(tmp_path, capsys, extra, match, status):
     f = scenario_file(tmp_path)
     code = main(["tune", str(f), "--out", str(tmp_path / "o"), *extra])
     err = capsys.readouterr().err
-    assert code == 1
+    assert code == status
     assert match in err
     assert err.count("\n") == 1 and "Traceback" not in err
     assert "--max-runs" not in err  # an option of visctrl sweep, not of visctrl tune

@@ -104,7 +104,7 @@ _NAMES = {
     "block_of": "blocks.block",
     "loop_values": "loops",
     "loop_outputs": "loops",
-    "switch_times_of": "run.simulation",
+    "switch_times_of": "run.piecewise",
     "compiled_for": "run.batch",
     "scenario_vectors": "run.batch",
 }

@@ -53,7 +53,7 @@ def write_run(result: Result, out: str | os.PathLike | Folder, *, figures: bool 
     out.write_text(METRICS_FILE, json.dumps(result.metrics, indent=2) + "\n")
     out.write_text("scenario.json", json.dumps(result.scenario.to_dict(), indent=2) + "\n")
     if figures:
-        from ..plots.figures import plot_run
+        from ..plots.runs import plot_run
 
         plot_run(result, out)
     return out.path

@@ -3,12 +3,13 @@
 The integration method may be chosen by the loop's stiffness
 (``method = "auto"``, :func:`auto_method`): DOP853 where the loop's fastest
 mode is slow against the output step, otherwise Radau on the fused loop with
-its CasADi Jacobian (docs/backends.md, "Which back end and method").
+its CasADi Jacobian (docs/backends.md, "Which back end and method").  The
+loop is integrated piece by piece (:mod:`visctrl.run.piecewise`); a run that
+fails says why (:mod:`visctrl.run.diagnosis`).
 """
 
 from __future__ import annotations
 
-import dataclasses
 import math
 import numbers
 import os
@@ -21,8 +22,7 @@ import numpy as np
 from ..backends.compiled import _array_arg
 from ..backends.fused import FusedSystem, fuse
 from ..backends.symbolic import AlgebraicLoopError
-from ..blocks.block import SimulationError, initial_state, pinned_mode_time
-from ..interrupts import watching
+from ..blocks.block import SimulationError
 from ..loops import build_loop
 from ..result import Result
 from ..sampled.frames import (
@@ -44,7 +44,9 @@ from ..scenario.spec import (
     limits,
 )
 from .batch import compiled_for, scenario_vectors, switch_times
+from .diagnosis import _finite_part, _refuse_nonfinite, _start_culprit
 from .metrics import compute_metrics
+from .piecewise import _integrate
 
 __all__ = [
     "EXPLICIT_METHOD",
@@ -54,13 +56,8 @@ __all__ = [
     "auto_method",
     "simulate",
     "simulate_loop",
-    "switch_times_of",
     "frame_metrics",
 ]
-
-#: Longest stretch integrated in one call (a failing one is integrated again
-#: in halves, so that a failed run keeps its signals up to the failing step).
-_CHUNK_S = 0.5
 
 #: ``method = "auto"`` on a loop that is not stiff.
 EXPLICIT_METHOD = "DOP853"
@@ -70,95 +67,6 @@ IMPLICIT_METHOD = "Radau"
 STIFF_RATIO = 1.0
 
 _IMPLICIT = ("Radau", "BDF", "LSODA")
-
-
-def _segments(grid: np.ndarray, switches: list[float]) -> list[tuple[np.ndarray, np.ndarray]]:
-    """Split the output grid at switch times and chunk boundaries.
-
-    Returns ``(times, keep)`` per piece: the piece's evaluation times (both
-    ends included) and which of them are output times to keep.  A switch time
-    within rounding of a grid point is moved onto it; one between grid points
-    becomes an extra piece boundary that is not put out.  Each boundary is kept
-    from the later piece, so outputs at a switch follow the new law.  The
-    chunk boundaries, every :data:`_CHUNK_S` from the start, are moved onto
-    their nearest grid points.  Linear in the grid's length (the grid sorted).
-    """
-    grid = np.asarray(grid, dtype=float)
-    n = grid.size
-    if n < 2:
-        return []
-    start, stop = float(grid[0]), float(grid[-1])
-    tol = 1e-9 * max(1.0, abs(stop))
-    cut = np.zeros(n, dtype=bool)
-    cut[[0, -1]] = True
-    # Chunk edges start + k C (k = 1 .. last, each < stop - tol): a grid point
-    # is cut where an edge falls in its cell of nearest points, (lo, hi].
-    last = math.floor((stop - tol - start) / _CHUNK_S)
-    while last >= 1 and start + last * _CHUNK_S >= stop - tol:
-        last -= 1
-    if last >= 1:
-        mid = 0.5 * (grid[:-1] + grid[1:])
-        lo = np.concatenate([[-np.inf], mid])
-        hi = np.concatenate([mid, [np.inf]])
-        with np.errstate(invalid="ignore"):
-            first_k = np.maximum(np.floor((lo - start) / _CHUNK_S) + 1, 1)
-            last_k = np.minimum(np.floor((hi - start) / _CHUNK_S), last)
-        cut |= first_k <= last_k
-    # Switches: onto the nearest grid point within tol, else extra boundaries.
-    extra = []
-    for s in switches:
-        if not start + tol < s < stop - tol:
-            continue
-        j = int(np.searchsorted(grid, s))
-        k = j if j < n and (j == 0 or grid[j] - s < s - grid[j - 1]) else j - 1
-        if abs(grid[k] - s) <= tol:
-            cut[k] = True
-        else:
-            extra.append(float(s))
-    extra = np.unique(extra)
-    bounds = np.concatenate([grid[cut], extra])
-    on_grid = np.concatenate([np.ones(int(cut.sum()), dtype=bool), np.zeros(extra.size, bool)])
-    order = np.argsort(bounds, kind="stable")
-    bounds, on_grid = bounds[order], on_grid[order]
-    # The grid points strictly inside each piece: first[i]:after[i].
-    first = np.searchsorted(grid, bounds[:-1] + tol, side="right")
-    after = np.maximum(np.searchsorted(grid, bounds[1:] - tol, side="left"), first)
-    pieces = []
-    for i in range(bounds.size - 1):
-        times = np.concatenate(
-            [bounds[i : i + 1], grid[first[i] : after[i]], bounds[i + 1 : i + 2]]
-        )
-        keep = np.ones(times.size, dtype=bool)
-        keep[0] = on_grid[i]
-        keep[-1] = i == bounds.size - 2
-        pieces.append((times, keep))
-    return pieces
-
-
-def switch_times_of(system: ct.InputOutputSystem) -> list[float]:
-    """Sorted times at which ``system`` switches law: a loop's blocks', or a fused system's.
-
-    Sub-systems that are not visctrl blocks declare no switches; nested
-    interconnects are searched too.
-
-    Examples
-    --------
-    >>> import visctrl
-    >>> loop = visctrl.kinematic_loop()
-    >>> switch_times_of(loop) == switch_times_of(visctrl.fuse(loop)) == [0.0, 0.003]
-    True
-    """
-    found: set[float] = set()
-    stack = [system]
-    while stack:
-        sys = stack.pop()
-        if isinstance(sys, ct.InterconnectedSystem):
-            stack.extend(sys.syslist)
-            continue
-        block = getattr(sys, "visctrl_block", None)
-        if block is not None:
-            found.update(block.switch_times)
-    return sorted(found)
 
 
 def _output_step(time: np.ndarray) -> float:
@@ -308,123 +216,6 @@ def simulate_loop(
     return Result(
         *_integrate(system, time, x0, method, jac, rtol, atol, progress), sysname=loop.name
     )
-
-
-class _GaveUp(Exception):
-    """The solver stopped inside a piece (its partial solution is kept)."""
-
-
-def _integrate(loop, time, x0, method, jac, rtol, atol, progress, inputs=None):
-    x = initial_state(loop) if x0 is None else np.asarray(x0, dtype=float)
-    # A sampled loop steps from frame to frame: its laws switch at frames.
-    sampled = loop.isdtime(strict=True)
-    pieces = _segments(time, [] if sampled else switch_times_of(loop))
-    kwargs = {"rtol": rtol, "atol": atol}
-    if jac is not None:
-        kwargs["jac"] = jac
-    ts, ys, xs = [], [], []
-    bar = None
-    if progress:
-        from tqdm.auto import tqdm
-
-        bar = tqdm(total=float(time[-1] - time[0]), unit="s", desc=loop.name, leave=False)
-
-    def collect():
-        if not ts:
-            return np.zeros(0), {}, {}
-        t = np.concatenate(ts)
-        y = np.concatenate(ys, axis=1)
-        s = np.concatenate(xs, axis=1)
-        return (
-            t,
-            dict(zip(loop.output_labels, y, strict=True)),
-            dict(zip(loop.state_labels, s, strict=True)),
-        )
-
-    def keep_start(seg, keep, x):
-        # A step that fails at once: its first output, from the state reached.
-        if not keep[0]:
-            return
-        try:
-            y = np.asarray(loop.output(seg[0], x, np.zeros(loop.ninputs)), dtype=float)
-        except (SimulationError, RuntimeError, ValueError, FloatingPointError):
-            return
-        if np.all(np.isfinite(y)):
-            ts.append(seg[:1])
-            ys.append(y.reshape(-1, 1))
-            xs.append(np.asarray(x, dtype=float).reshape(-1, 1))
-
-    def advance(seg, keep, x, mode):
-        """Integrate one piece from ``x``; return the state at its end.
-
-        Where the right-hand side raises (a block's check, or NaN), the piece
-        is integrated again in halves, down to the output step that fails, so
-        that the signals are kept up to it; where the solver gives up, its
-        partial solution is kept.
-        """
-        with pinned_mode_time(mode):
-            try:
-                if sampled:
-                    idx = np.searchsorted(time, seg - 1e-9 * (time[1] - time[0]))
-                    U = 0 if inputs is None else inputs[:, idx]
-                    resp = ct.input_output_response(loop, seg, U, x)
-                else:
-                    resp = ct.input_output_response(
-                        loop,
-                        seg,
-                        0,
-                        x,
-                        solve_ivp_method=method,
-                        solve_ivp_kwargs=kwargs,
-                        ignore_errors=True,
-                    )
-            except (SimulationError, RuntimeError):
-                if seg.size <= 2:
-                    keep_start(seg, keep, x)
-                    raise
-                resp = None
-        if resp is None:
-            m = seg.size // 2
-            head = keep[: m + 1].copy()
-            head[-1] = False  # kept from the second half
-            x = advance(seg[: m + 1], head, x, mode)
-            return advance(seg[m:], keep[m:], x, mode)
-        reached = resp.time.size
-        k = keep[:reached]
-        states = np.atleast_2d(resp.states)
-        ts.append(resp.time[k])
-        ys.append(np.atleast_2d(resp.outputs)[:, k])
-        xs.append(states[:, k])
-        if not resp.success:
-            raise _GaveUp(resp.message or "the solver stopped")
-        return states[:, -1]
-
-    try:
-        with watching():
-            for seg, keep in pieces:
-                x = advance(seg, keep, x, 0.5 * (seg[0] + seg[-1]))
-                if bar is not None:
-                    bar.update(float(seg[-1] - seg[0]))
-    except (SimulationError, KeyboardInterrupt) as err:
-        err.partial = collect()  # an interrupted run keeps what it had too
-        raise
-    except (RuntimeError, _GaveUp) as err:
-        # python-control's own failures (a solver that gives up, or NaN that its
-        # fixed-point iteration reads as an algebraic loop) end the run too.
-        done = collect()
-        reached = done[0][-1] if done[0].size else float(time[0])
-        reason = " ".join(str(err).split())
-        if "algebraic loop" in reason or "NaN or infinite" in reason:
-            reason = "a signal became NaN or infinite"
-        failure = SimulationError(
-            f"{loop.name}: the integration failed after t = {reached:.4f} s ({reason})"
-        )
-        failure.partial = done
-        raise failure from None
-    finally:
-        if bar is not None:
-            bar.close()
-    return collect()
 
 
 def simulate(
@@ -650,158 +441,3 @@ def _compiled_substeps(compiled, scenario: Scenario, x0, p) -> int:
             f"implicit method) ({limit_hint('max_rk4_steps')})"
         )
     return substeps
-
-
-def _first_nonfinite(signals: dict, states: dict) -> tuple[int, str] | None:
-    """``(index, name)`` of the first NaN or infinite value of a run, or None."""
-    first = None
-    for name, values in (*signals.items(), *states.items()):
-        bad = np.flatnonzero(~np.isfinite(values))
-        if bad.size and (first is None or bad[0] < first[0]):
-            first = (int(bad[0]), name)
-    return first
-
-
-def _refuse_nonfinite(t, signals, states) -> None:
-    found = _first_nonfinite(signals, states)
-    if found is not None:
-        k, name = found
-        err = SimulationError(f"{name} became NaN or infinite at t = {t[k]:.4f} s (an overflow)")
-        err.partial = (t, signals, states)
-        raise err
-
-
-def _finite_part(t, signals, states):
-    """A failed run's partial signals, up to the first NaN or infinite value."""
-    found = _first_nonfinite(signals, states)
-    if found is None:
-        return t, signals, states
-    k = found[0]
-    return t[:k], {n: v[:k] for n, v in signals.items()}, {n: v[:k] for n, v in states.items()}
-
-
-#: Blocks of the scenario's loops, and the sections whose values they take.
-_BLOCK_SECTIONS = {
-    "reference": ("reference", "camera"),
-    "camera": ("camera",),
-    "identifier": ("identifier",),
-    "controller": ("controller",),
-    "joint_pd": ("robot",),
-    "arm": ("arm", "robot"),
-}
-
-#: Values beyond this at t = 0 count as an overflow to come.
-_HUGE = 1e150
-
-
-def _start_culprit(scenario: Scenario) -> str | None:
-    """Why a run fails at its start: the block whose values are not finite there, and the key.
-
-    The loop is evaluated at t = 0 and its initial state; a block that starts
-    from a huge state (beyond 1e150), or that is fed inputs below that but
-    puts out, or changes at, NaN, infinite or huge values, is a source.  Of
-    the sections whose values the sources take, the value furthest from its
-    default (in orders of magnitude) is named.  None if every value at t = 0
-    is finite.
-    """
-    try:
-        loop = build_loop(scenario)
-        sources = _start_sources(loop, scenario.simulation.time)
-    except Exception:  # noqa: BLE001 - a diagnosis must not hide the failure it explains
-        return None
-    if not sources:
-        return None
-    sections = [sec for name, _ in sources for sec in _BLOCK_SECTIONS.get(name, ())]
-    extreme = _most_extreme(scenario, sections) or _most_extreme(scenario, _BLOCK_SECTIONS)
-    where = "; ".join(f"the {name} block's {what}" for name, what in sources)
-    if extreme is None:
-        return f"{loop.name}: at t = 0, {where}"
-    key, value = extreme
-    return f"{key}: at t = 0, {where}, with {key} = {value:.3g}"
-
-
-def _start_sources(loop, time) -> list[tuple[str, str]]:
-    """``(block name, what is not finite)`` of each block that fails at t = 0 on finite inputs."""
-    x = initial_state(loop)
-    t0 = float(time[0])
-    first = _segments(time[:2], switch_times_of(loop))[0][0]
-    systems = loop.syslist if isinstance(loop, ct.InterconnectedSystem) else [loop]
-    offsets, si, ui, yi = [], 0, 0, 0
-    for sys in systems:
-        offsets.append((si, ui, yi))
-        si, ui, yi = si + sys.nstates, ui + sys.ninputs, yi + sys.noutputs
-    bad = lambda v: not np.all(np.abs(v) <= _HUGE)  # noqa: E731 - NaN is bad too
-    found = []
-    with pinned_mode_time(0.5 * (first[0] + first[-1])), np.errstate(all="ignore"):
-        if isinstance(loop, ct.InterconnectedSystem):
-            loop._update_params({})
-            u = np.zeros(ui)
-            y = np.zeros(yi)
-            for _ in range(len(systems) + 1):  # the feed-through settles
-                for sys, (s0, u0, y0) in zip(systems, offsets, strict=True):
-                    y[y0 : y0 + sys.noutputs] = sys._out(
-                        t0, x[s0 : s0 + sys.nstates], u[u0 : u0 + sys.ninputs]
-                    )
-                u = loop.connect_map @ y
-        else:
-            u = np.zeros(loop.ninputs)
-        for sys, (s0, u0, _) in zip(systems, offsets, strict=True):
-            ui_, xi_ = u[u0 : u0 + sys.ninputs], x[s0 : s0 + sys.nstates]
-            what = []
-            mask = ~(np.abs(xi_) <= _HUGE)
-            if mask.any():
-                names = [sys.state_labels[i] for i in np.flatnonzero(mask)]
-                what.append(f"initial {_are(names)} {_show(xi_, mask)}")
-            if bad(ui_):  # fed by a source
-                if what:
-                    found.append((sys.name, " and ".join(what)))
-                continue
-            yv = np.asarray(sys._out(t0, xi_, ui_), dtype=float)
-            names = [sys.output_labels[i] for i in np.flatnonzero(~(np.abs(yv) <= _HUGE))]
-            if names:
-                what.append(f"output {_are(names)} {_show(yv, ~(np.abs(yv) <= _HUGE))}")
-            if sys.nstates:
-                try:
-                    dx = np.asarray(sys._rhs(t0, xi_, ui_), dtype=float)
-                except SimulationError as err:
-                    what.append(f"check fails ({err})")
-                else:
-                    mask = ~(np.abs(dx) <= _HUGE)
-                    names = [sys.state_labels[i] for i in np.flatnonzero(mask)]
-                    if names:
-                        what.append(f"rate of {_are(names)} {_show(dx, mask)}")
-            if what:
-                found.append((sys.name, " and ".join(what)))
-    return found
-
-
-def _are(names: list[str]) -> str:
-    return f"{names[0]} is" if len(names) == 1 else f"{', '.join(names)} are"
-
-
-def _show(values: np.ndarray, mask: np.ndarray) -> str:
-    shown = sorted({f"{v:.3g}" for v in values[mask]})
-    return "/".join(shown)
-
-
-def _most_extreme(scenario: Scenario, sections) -> tuple[str, float] | None:
-    """The value of ``sections`` furthest from the default scenario's, in orders of magnitude."""
-    default = Scenario()
-    best = None
-    for section in dict.fromkeys(sections):
-        ours, theirs = getattr(scenario, section), getattr(default, section)
-        for f in dataclasses.fields(ours):
-            value, ref = getattr(ours, f.name), getattr(theirs, f.name)
-            values = value if isinstance(value, tuple) else (value,)
-            refs = ref if isinstance(ref, tuple) else (ref,)
-            for i, v in enumerate(values):
-                if isinstance(v, bool) or not isinstance(v, (int, float)):
-                    continue
-                r = refs[i] if i < len(refs) and isinstance(refs[i], (int, float)) else 1.0
-                if v == r:
-                    continue
-                score = abs(math.log10(max(abs(v), 1e-300)) - math.log10(max(abs(r), 1.0)))
-                key = f"{section}.{f.name}" + (f"[{i}]" if isinstance(value, tuple) else "")
-                if best is None or score > best[0]:
-                    best = (score, key, float(v))
-    return None if best is None else best[1:]

@@ -219,7 +219,7 @@ def run_compare(
 
 
 def _figures(runs, out: Folder) -> None:
-    from ..plots.figures import plot_comparison
+    from ..plots.compare import plot_comparison
 
     plot_comparison(runs, out)
 

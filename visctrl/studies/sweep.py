@@ -702,7 +702,7 @@ def run_sweep(
             _close_client(client)
     summary = _write_summary(out, tally, start, describe, True, None)
     if figures and tally.runs:
-        from ..plots.figures import plot_sweep
+        from ..plots.sweep import plot_sweep
 
         plot_sweep(tally.figure_data(), out, tol=tol, joined=list(varied) == ["theta_deg"])
     return summary

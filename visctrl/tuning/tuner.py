@@ -2279,7 +2279,7 @@ def _write_result(result: TuneResult, problem: TuneProblem, out, *, figures: boo
         out.write_text("tuned.toml", toml)
         out.write_text("tune.md", report)
     if figures:
-        from ..plots.figures import plot_tune
+        from ..plots.tune import plot_tune
 
         plot_tune(result, out)
 
