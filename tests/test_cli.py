@@ -479,7 +479,7 @@ def test_an_integer_of_too_many_digits_is_named_by_its_key(tmp_path, run_cli):
         (["--scale-range", "1e-300:1"], "--scale-range: the camera at scale 1e-300 px/m", 2),
         (["--scale-range", "1:1e300"], "--scale-range: the camera at scale 1e+300 px/m", 2),
         (["--random", "1000000000"], "--random: 1000000000 runs per law, more than 1000000 (",
-         1),
+         2),
     ],
 )  # fmt: skip
 def test_random_cameras_no_run_can_take_are_refused_before_the_sweep(
@@ -506,17 +506,17 @@ def test_reproduce_names_its_duration_option(tmp_path, run_cli, value, message):
 
 
 @pytest.mark.parametrize(
-    "args, starts",
+    "args, starts, code",
     [
-        (["tune", "{f}", "--random", "0"], "--random: need at least one camera, got 0"),
+        (["tune", "{f}", "--random", "0"], "--random: need at least one camera, got 0", 1),
         (["sweep", "{f}", "--theta=0:10:5", "--law", "algebraic-pi,,nominal-pi"],
-         "--law: an empty name in 'algebraic-pi,,nominal-pi'"),
+         "--law: an empty name in 'algebraic-pi,,nominal-pi'", 2),
     ],
 )  # fmt: skip
-def test_counts_and_lists_are_named_as_given(tmp_path, run_cli, args, starts):
+def test_counts_and_lists_are_named_as_given(tmp_path, run_cli, args, starts, code):
     f = tmp_path / "s.toml"
     f.write_text(SHORT)
-    _refused_before_the_folder(run_cli, tmp_path, [a.format(f=f) for a in args], starts)
+    _refused_before_the_folder(run_cli, tmp_path, [a.format(f=f) for a in args], starts, code)
 
 
 def test_an_empty_out_is_a_usage_error(tmp_path, run_cli):

@@ -15,7 +15,7 @@ import pytest
 from conftest import local_cluster, send_astray
 from dask import distributed  # noqa: F401  (the test extra installs it) imported before any clock
 
-from visctrl.errors import ScenarioError
+from visctrl.errors import ClusterError, UsageError
 from visctrl.studies.cluster import TaskStalled, WorkerTimeout, connect, run_tasks
 
 pytestmark = [pytest.mark.dask, pytest.mark.timeout(60)]
@@ -83,7 +83,7 @@ def _free_port() -> int:
 def test_a_malformed_address_is_refused_without_connecting(address, message):
     before = set(threading.enumerate())
     start = time.monotonic()
-    with pytest.raises(ScenarioError, match=f"^--scheduler: .*{message}"):
+    with pytest.raises(UsageError, match=f"^--scheduler: .*{message}"):
         connect(address, timeout=30)
     assert time.monotonic() - start < 0.5
     assert not _threads_settle(before, within=0)  # no thread was started
@@ -94,7 +94,7 @@ def test_nothing_or_something_else_at_the_address_fails_within_the_timeout(answe
     before = set(threading.enumerate())
     with _server(answer) as address:
         start = time.monotonic()
-        with pytest.raises(ScenarioError, match="^--scheduler: ") as err:
+        with pytest.raises(ClusterError, match="^--scheduler: ") as err:
             connect(address, timeout=1.0)
         assert time.monotonic() - start < 1.5
     if answer is None:
@@ -108,7 +108,7 @@ def test_nothing_listening_fails_within_the_timeout():
     before = set(threading.enumerate())
     address = f"tcp://127.0.0.1:{_free_port()}"
     start = time.monotonic()
-    with pytest.raises(ScenarioError, match="no Dask scheduler answered at 'tcp://127.0.0.1:"):
+    with pytest.raises(ClusterError, match="no Dask scheduler answered at 'tcp://127.0.0.1:"):
         connect(address, timeout=0.5)
     assert time.monotonic() - start < 1.5
     assert not _threads_settle(before)
@@ -135,7 +135,7 @@ def cluster():
 def test_a_worker_is_not_a_scheduler(cluster):
     local, _ = cluster
     (worker,) = local.scheduler.workers
-    with pytest.raises(ScenarioError, match="is a Dask Worker, not a scheduler"):
+    with pytest.raises(ClusterError, match="is a Dask Worker, not a scheduler"):
         connect(worker, timeout=5)
 
 

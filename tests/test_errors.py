@@ -15,6 +15,7 @@ BUILTIN = {
     "TuneError": ValueError,
     "OutputError": OSError,
     "CacheError": RuntimeError,
+    "ClusterError": ConnectionError,
     "ResultFolderError": ValueError,
     "AlgebraicLoopError": ValueError,
 }

@@ -1,7 +1,6 @@
 """The noise study: the Cramér–Rao bound, the estimators against it, the command line."""
 
 import csv
-import importlib
 import json
 import time
 
@@ -10,7 +9,7 @@ import pytest
 from scipy import stats
 
 import visctrl.studies.noise as noise
-from visctrl import Scenario, ScenarioError, simulate
+from visctrl import Scenario, ScenarioError, UsageError, simulate
 from visctrl.cli.app import main
 from visctrl.registry.entries import estimator_names
 from visctrl.run.metrics import xi_error
@@ -162,9 +161,9 @@ def test_options_are_bounded_before_any_run(monkeypatch, kwargs, match):
     def forbidden(*args, **kwargs):
         raise AssertionError("the study started before its options were checked")
 
-    monkeypatch.setattr(importlib.import_module("visctrl.run.simulation"), "simulate", forbidden)
+    monkeypatch.setattr(noise, "simulate", forbidden)
     start = time.perf_counter()
-    with pytest.raises(ScenarioError, match=match) as err:
+    with pytest.raises(UsageError, match=match) as err:
         noise_study(SAMPLED, **{"horizons": [0.01], **kwargs})
     assert time.perf_counter() - start < 5.0 and "\n" not in str(err.value)
 
@@ -255,27 +254,27 @@ def test_cli_frame_rate_makes_a_scenario_sampled(tmp_path, capsys):
 @pytest.mark.parametrize(
     ("extra", "starts", "code"),
     [
-        (["--sigma", "0"], "--sigma:", 1),
-        (["--sigma", "nan"], "--sigma:", 1),
-        (["--runs", "0"], "--runs:", 1),
-        (["--seed", "-1"], "--seed:", 1),
+        (["--sigma", "0"], "--sigma:", 2),
+        (["--sigma", "nan"], "--sigma:", 2),
+        (["--runs", "0"], "--runs:", 2),
+        (["--seed", "-1"], "--seed:", 2),
         (["--horizons", "0.01,x"], "--horizons:", 2),
         (["--horizons", "0.01,,0.02"], "--horizons:", 2),
-        (["--horizons", "5"], "--horizons:", 1),
-        (["--horizons", "0.0001"], "--horizons:", 1),
-        (["--horizons", "0.01", "--estimators", "paper,kalman"], "--estimators:", 1),
-        (["--horizons", "0.02,0.01,0.02"], "--horizons: 0.02 given twice", 1),
-        (["--horizons", "0.01", "--estimators", "paper,paper"], "--estimators: 'paper' named", 1),
+        (["--horizons", "5"], "--horizons:", 2),
+        (["--horizons", "0.0001"], "--horizons:", 2),
+        (["--horizons", "0.01", "--estimators", "paper,kalman"], "--estimators:", 2),
+        (["--horizons", "0.02,0.01,0.02"], "--horizons: 0.02 given twice", 2),
+        (["--horizons", "0.01", "--estimators", "paper,paper"], "--estimators: 'paper' named", 2),
         (["--frame-rate", "-5"], "--frame-rate:", 2),
         # Found before the folder is made, and by the option that was given.
-        (["--sigma", "1e300"], "--sigma: 1e+300 px is beyond 1e+12 px", 1),
-        (["--sigma", "1e-300"], "--sigma: 1e-300 px is below 1e-150 px", 1),
+        (["--sigma", "1e300"], "--sigma: 1e+300 px is beyond 1e+12 px", 2),
+        (["--sigma", "1e-300"], "--sigma: 1e-300 px is below 1e-150 px", 2),
         (
             ["--runs", "1000000000"],
             "--runs: 1000000000 runs, more than 1000000 (limits.max_runs",
-            1,
+            2,
         ),
-        (["--horizons", "0.002"], "--horizons: the run up to 0.002 s: identifier.delta", 1),
+        (["--horizons", "0.002"], "--horizons: the run up to 0.002 s: identifier.delta", 2),
         (["--frame-rate", "1e9"], "--frame-rate: 1e+09 Hz: 3e+07 frames, more than 2000000", 2),
         (["--frame-rate", "1e-300"], "--frame-rate: 1e-300 Hz: a frame of 1e+300 s is longer", 2),
         (["--frame-rate", "0.001"], "--frame-rate: 0.001 Hz: a frame of 1000 s is longer", 2),

@@ -222,13 +222,13 @@ def test_sigterm_stops_a_sweep_as_ctrl_c_does_after_the_chunk_it_was_writing(
 @pytest.mark.parametrize(
     "args, key, code",
     [
-        (["--theta=0:1e300:1e-300"], "--theta", 1),
-        (["--theta=0:1e10:1"], "--theta", 1),
-        (["--theta=0:1000000:1"], "--theta", 1),
-        (["--theta=0:10:1", "--max-runs", "10"], "--theta", 1),
-        (["--random", "1000001"], "--random", 1),
-        (["--random", "11", "--max-runs", "10"], "--random", 1),
-        (["--theta=0:10:1", "--max-runs", "0"], "--max-runs", 1),
+        (["--theta=0:1e300:1e-300"], "--theta", 2),
+        (["--theta=0:1e10:1"], "--theta", 2),
+        (["--theta=0:1000000:1"], "--theta", 2),
+        (["--theta=0:10:1", "--max-runs", "10"], "--theta", 2),
+        (["--random", "1000001"], "--random", 2),
+        (["--random", "11", "--max-runs", "10"], "--random", 2),
+        (["--theta=0:10:1", "--max-runs", "0"], "--max-runs", 2),
         (["--random", "2", "--worker-timeout", "0"], "--worker-timeout", 2),
         (["--random", "2", "--chunk", "100000"], "--chunk: 100000 runs in one call, more than", 2),
         (["--random", "2", "--scheduler", "tcp://127.0.0.1:1", "--connect-timeout", "1e300"],
@@ -434,10 +434,10 @@ def test_the_runs_of_a_sweep_are_bounded_by_the_limit_in_force(tmp_path, capsys,
     # which --max-runs overrides for a sweep.
     monkeypatch.setenv("VISCTRL_LIMITS", "max_runs=10")
     f = scenario_file(tmp_path)
-    assert main(["sweep", str(f), "--out", str(tmp_path / "o"), "--theta=0:90:1"]) == 1
+    assert main(["sweep", str(f), "--out", str(tmp_path / "o"), "--theta=0:90:1"]) == 2
     err = capsys.readouterr().err
     assert "gives 91 runs per law, more than 10 (limits.max_runs;" in err
-    with pytest.raises(vc.ScenarioError, match=r"^--random: 11 runs per law, more than 10 \("):
+    with pytest.raises(vc.UsageError, match=r"^--random: 11 runs per law, more than 10 \("):
         random_cases(vc.Scenario.paper(), 11, 0)
     assert len(theta_cases(0, 90, 1, max_runs=100)[1]) == 91  # an explicit bound instead
 
@@ -464,7 +464,7 @@ def test_cli_sweep_bad_options(tmp_path, capsys, args, key):
 
 
 def test_theta_grid_rejects_bad_ranges():
-    with pytest.raises(vc.ScenarioError, match="--theta"):
+    with pytest.raises(vc.UsageError, match="--theta"):
         theta_grid(0.0, 10.0, 0.0)
     assert theta_grid(0.0, 10.0, 3.0).tolist() == [0.0, 3.0, 6.0, 9.0]
     assert math.isclose(theta_grid(-180.0, 180.0, 0.1)[-1], 180.0)
@@ -488,7 +488,7 @@ def test_random_sweep_needs_a_physical_camera(tmp_path, capsys):
             2,
         ),
         (["--random", "2", "--connect-timeout", "3"], "--connect-timeout: applies only with", 2),
-        (["--random", "2", "--law", "algebraic-pi,algebraic-pi"], "'algebraic-pi' named twice", 1),
+        (["--random", "2", "--law", "algebraic-pi,algebraic-pi"], "'algebraic-pi' named twice", 2),
     ],
 )
 def test_options_without_what_gives_them_meaning_are_refused(tmp_path, capsys, args, message, code):

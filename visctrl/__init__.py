@@ -17,6 +17,7 @@ _NAMES = {
     "UsageError": "errors",
     "OutputError": "errors",
     "CacheError": "errors",
+    "ClusterError": "errors",
     # problem description
     "Scenario": "scenario.spec",
     "CameraSpec": "scenario.camera",

@@ -20,6 +20,7 @@ __all__ = [
     "TuneError",
     "OutputError",
     "CacheError",
+    "ClusterError",
     "ResultFolderError",
     "AlgebraicLoopError",
     "brief",
@@ -52,6 +53,10 @@ class OutputError(VisctrlError, OSError):
 
 class CacheError(VisctrlError, RuntimeError):
     """The JIT cache folder is not safe to use (the message says why and where)."""
+
+
+class ClusterError(VisctrlError, ConnectionError):
+    """A Dask scheduler cannot be reached or used (the message names ``--scheduler``)."""
 
 
 class ResultFolderError(VisctrlError, ValueError):

@@ -26,7 +26,7 @@ from collections.abc import Callable, Iterable
 from dataclasses import dataclass
 from typing import Any
 
-from ..errors import ScenarioError
+from ..errors import ClusterError, UsageError
 from ..scenario.bounds import check_seconds
 
 __all__ = [
@@ -84,7 +84,7 @@ def _checked_address(address) -> str:
 
     example = "an address such as tcp://HOST:8786"
     if not isinstance(address, str) or not address.strip():
-        raise ScenarioError(f"--scheduler: expected {example}, got {address!r}")
+        raise UsageError(f"--scheduler: expected {example}, got {address!r}")
     try:
         scheme, location = parse_address(address.strip())
         get_backend(scheme)
@@ -93,7 +93,7 @@ def _checked_address(address) -> str:
             if not 0 < port < 65536:
                 raise ValueError(f"port {port} is not between 1 and 65535")
     except (ValueError, TypeError) as err:
-        raise ScenarioError(f"--scheduler: {address!r} is not {example} ({err})") from None
+        raise UsageError(f"--scheduler: {address!r} is not {example} ({err})") from None
     return address.strip()
 
 
@@ -158,11 +158,11 @@ def connect(address: str, *, timeout: float = CONNECT_TIMEOUT):
         or what answers is not a Dask scheduler; naming ``--connect-timeout``
         if ``timeout`` is not a finite number > 0.
     """
-    check_seconds("--connect-timeout", timeout)
+    check_seconds("--connect-timeout", timeout, error=UsageError)
     try:
         from dask.distributed import Client
     except ImportError:
-        raise ScenarioError(
+        raise UsageError(
             "--scheduler: needs Dask distributed (pip install 'visctrl[dask]')"
         ) from None
     address = _checked_address(address)
@@ -173,18 +173,18 @@ def connect(address: str, *, timeout: float = CONNECT_TIMEOUT):
         # Dask tries again until the timeout when nothing listens (a scheduler
         # may be starting): a time-out says all there is to say.
         timed_out = isinstance(err, TimeoutError) or str(err).startswith("Timed out")
-        raise ScenarioError(
+        raise ClusterError(
             f"--scheduler: no Dask scheduler answered at {address!r} within "
             f"--connect-timeout {timeout:g} s" + ("" if timed_out else f" ({_one_line(err)})")
         ) from None
     except Exception as err:  # something else is there (a web server, say)
-        raise ScenarioError(
+        raise ClusterError(
             f"--scheduler: {address!r} did not answer as a Dask scheduler ({_one_line(err)})"
         ) from None
     kind = identity.get("type") if isinstance(identity, dict) else None
     if kind != "Scheduler":
         what = f"a Dask {kind}" if kind else "not a Dask server"
-        raise ScenarioError(f"--scheduler: {address!r} is {what}, not a scheduler")
+        raise ClusterError(f"--scheduler: {address!r} is {what}, not a scheduler")
     failure = None
     try:
         return Client(address, timeout=max(deadline - _time.monotonic(), 0.5), set_as_default=False)
@@ -192,7 +192,7 @@ def connect(address: str, *, timeout: float = CONNECT_TIMEOUT):
         failure = f"--scheduler: cannot connect to {address!r} ({_one_line(err)})"
     # Raised outside the handler, so that the half-made client is not kept alive
     # by the exception's context (it would stall the interpreter's exit).
-    raise ScenarioError(failure)
+    raise ClusterError(failure)
 
 
 def close(client, *, timeout: float = CLOSE_TIMEOUT) -> None:

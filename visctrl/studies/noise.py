@@ -35,7 +35,7 @@ import casadi as ca
 import numpy as np
 
 from ..backends import jit as jit_
-from ..errors import ScenarioError
+from ..errors import ScenarioError, UsageError
 from ..interrupts import check, interrupts_held, watching
 from ..loops import sampled_estimator
 from ..registry.entries import estimator_names
@@ -265,7 +265,7 @@ def check_options(
     """
 
     def bad(name, text):
-        return ScenarioError(f"{flag}{name}: {text}")
+        return UsageError(f"{flag}{name}: {text}")
 
     if not isinstance(sigma, numbers.Real) or isinstance(sigma, bool):
         raise bad("sigma", f"must be a number of pixels, got {sigma!r}")
@@ -284,7 +284,7 @@ def check_options(
     for name, value, low in (("runs", runs, 1), ("seed", seed, 0)):
         if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < low:
             raise bad(name, f"must be an integer >= {low}, got {value!r}")
-    check_count(f"{flag}runs", runs, "max_runs", "runs")
+    check_count(f"{flag}runs", runs, "max_runs", "runs", error=UsageError)
     cam = scenario.camera
     if not cam.sampled:
         raise ScenarioError(

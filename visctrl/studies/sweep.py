@@ -21,7 +21,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..errors import ScenarioError
+from ..errors import ScenarioError, UsageError
 from ..interrupts import interrupt_reason, interrupts_held, is_interrupt, watching
 from ..model.kinematics import SINGULARITY_TOL, kinematics_functions, reach_annulus
 from ..registry.entries import law_names
@@ -75,7 +75,7 @@ def parse_range(text: str, option: str, *, parts: int = 3) -> tuple[float, ...]:
         values = ()
     if len(values) != parts or not all(math.isfinite(v) for v in values):
         shape = ":".join(["START", "STOP", "STEP"][:parts] if parts == 3 else ["LO", "HI"])
-        raise ScenarioError(f"{option}: expected {shape}, got {text!r}")
+        raise UsageError(f"{option}: expected {shape}, got {text!r}")
     return values
 
 
@@ -89,14 +89,14 @@ def parse_laws(text: str, option: str = "--law") -> list[str]:
     """
     laws = [law.strip() for law in text.split(",")]
     if "" in laws and laws != [""]:
-        raise ScenarioError(f"{option}: an empty name in {text!r}; separate laws by one comma")
+        raise UsageError(f"{option}: an empty name in {text!r}; separate laws by one comma")
     twice = sorted({law for law in laws if laws.count(law) > 1})
     if twice:
-        raise ScenarioError(f"{option}: {', '.join(map(repr, twice))} named twice")
+        raise UsageError(f"{option}: {', '.join(map(repr, twice))} named twice")
     known = law_names()
     unknown = [law for law in laws if law not in known]
     if unknown or not laws:
-        raise ScenarioError(
+        raise UsageError(
             f"{option}: unknown law {', '.join(map(repr, unknown)) or repr(text)}; "
             f"expected {', '.join(known)}"
         )
@@ -111,7 +111,7 @@ def _runs_bound(max_runs) -> tuple[int | None, str]:
     if max_runs is not None and (isinstance(max_runs, bool) or not isinstance(max_runs, int)):
         raise TypeError(f"max_runs: expected an int or None, got {max_runs!r}")
     if max_runs is not None and max_runs < 1:
-        raise ScenarioError(f"--max-runs: must be >= 1, got {max_runs}")
+        raise UsageError(f"--max-runs: must be >= 1, got {max_runs}")
     return max_runs, f"more than --max-runs {max_runs}; raise --max-runs"
 
 
@@ -133,7 +133,7 @@ def theta_count(start: float, stop: float, step: float, *, max_runs: int | None 
     max_runs, beyond = _runs_bound(max_runs)
     values = (start, stop, step)
     if not all(math.isfinite(v) for v in values) or step <= 0 or stop < start:
-        raise ScenarioError(f"--theta: need STOP >= START and STEP > 0, got {start}:{stop}:{step}")
+        raise UsageError(f"--theta: need STOP >= START and STEP > 0, got {start}:{stop}:{step}")
     steps = (stop - start) / step  # inf for a range far wider than its step
     count = int(math.floor(steps + 1e-9)) + 1 if steps < 2.0**62 else None
     if count is None or (max_runs is not None and count > max_runs):
@@ -142,7 +142,7 @@ def theta_count(start: float, stop: float, step: float, *, max_runs: int | None 
         else:
             many = f"{steps + 1:.3g}" if math.isfinite(steps) else "more than 1e308"
         bound = beyond if max_runs is not None else "too many"
-        raise ScenarioError(
+        raise UsageError(
             f"--theta: {start:g}:{stop:g}:{step:g} gives {many} runs per law, {bound}; "
             f"use a larger STEP"
         )
@@ -293,20 +293,20 @@ def random_cases(
     if isinstance(n, bool) or not isinstance(n, (int, np.integer)):
         raise TypeError(f"n: expected an int, got {n!r}")
     if n < 1:
-        raise ScenarioError(f"--random: need at least one run, got {n}")
+        raise UsageError(f"--random: need at least one run, got {n}")
     if max_runs is not None and n > max_runs:
-        raise ScenarioError(f"--random: {n} runs per law, {beyond}")
+        raise UsageError(f"--random: {n} runs per law, {beyond}")
     if base.camera.alpha is not None:
-        raise ScenarioError(
+        raise UsageError(
             "--random: varies scale and depth, so the scenario's camera must be given by its "
             "physical parameters, not alpha"
         )
     lo, hi = scale_range
     if not 0 < lo <= hi:
-        raise ScenarioError(f"--scale-range: need 0 < LO <= HI, got {lo}:{hi}")
+        raise UsageError(f"--scale-range: need 0 < LO <= HI, got {lo}:{hi}")
     dlo, dhi = depth_range
     if not base.camera.focal_length < dlo <= dhi:
-        raise ScenarioError(
+        raise UsageError(
             f"--depth-range: need focal_length ({base.camera.focal_length:g} m) < LO <= HI, "
             f"got {dlo}:{dhi}"
         )
@@ -652,7 +652,7 @@ def run_sweep(
     if isinstance(chunk, bool) or not isinstance(chunk, int) or chunk < 1:
         raise ValueError(f"chunk: must be an int >= 1, got {chunk!r}")
     check_count("chunk", chunk, "max_batch", "runs in one call")
-    check_seconds("--worker-timeout", worker_timeout)
+    check_seconds("--worker-timeout", worker_timeout, error=UsageError)
     laws = list(laws) if laws else [base.controller.law]
     if len(laws) > 1 and iter(overrides) is overrides:
         raise TypeError("overrides: an iterator is read once; pass a list for several laws")
