@@ -11,8 +11,9 @@ import numpy as np
 from .backends.compiled import rk4_substeps
 from .backends.fused import fuse
 from .backends.symbolic import largest_rate
+from .blocks.adapter import HookedInterconnect, is_parameter_update
 from .blocks.arm import arm_initial_state, dynamic_arm, kinematic_arm
-from .blocks.block import _from_interconnect, block_of, check_param_names
+from .blocks.block import block_of, check_param_names
 from .blocks.controllers import joint_pd, joint_pd_initial_state, joint_pd_parameters
 from .blocks.imaging import camera, camera_parameters
 from .blocks.references import reference, reference_parameters
@@ -379,39 +380,18 @@ def loop_values(scenario: Scenario) -> dict[str, tuple[np.ndarray, np.ndarray]]:
 LOOP_INPUTS = tuple(labels("noise", 2))
 
 
-class Loop(ct.InterconnectedSystem):
+class Loop(HookedInterconnect):
     """A loop built by visctrl: an interconnect whose ``params=`` names are checked.
 
     ``input_output_response(loop, ..., params={"k1_O": 5})`` (a typo) is a
     :class:`ValueError` naming the key; inside a larger interconnect, which hands
     every sub-system all of its parameters, names from elsewhere are let through.
+    A copy or an unpickled loop evaluates its own blocks.
     """
 
-    def _update_params(self, params):
-        if params and not _from_interconnect():
+    def _params_given(self, params, caller):
+        if params and not is_parameter_update(caller):
             check_param_names(params, self.name, tuple(self.params))
-        super()._update_params(params)
-
-    # python-control evaluates an interconnect through two closures over it,
-    # made in its __init__: they do not pickle, and a deep copy would share
-    # them, evaluating the original's blocks.  A copy or an unpickled loop
-    # gets its own, as methods.
-    def __getstate__(self):
-        state = self.__dict__.copy()
-        del state["updfcn"], state["outfcn"]
-        return state
-
-    def __setstate__(self, state):
-        self.__dict__.update(state)
-        self.updfcn, self.outfcn = self._updfcn, self._outfcn
-
-    def _updfcn(self, t, x, u, params):
-        self._update_params(params)
-        return self._rhs(t, x, u)
-
-    def _outfcn(self, t, x, u, params):
-        self._update_params(params)
-        return self._out(t, x, u)
 
 
 def _loop_blocks(scenario: Scenario):
@@ -434,8 +414,7 @@ def _interconnect(scenario: Scenario, name: str) -> ct.InterconnectedSystem:
     )
     # interconnect() resolves the signal names and builds the system; the
     # subclass only adds the check of parameter names.
-    loop.__class__ = Loop
-    return loop
+    return Loop.adopt(loop)
 
 
 def kinematic_loop(scenario: Scenario | str | os.PathLike | None = None) -> ct.InterconnectedSystem:

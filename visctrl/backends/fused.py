@@ -120,7 +120,7 @@ class FusedSystem(BlockSystem):
     def x0(self) -> np.ndarray:
         return self.visctrl_block.x0.copy()
 
-    def _rhs(self, t, x, u):
+    def _dynamics_now(self, t, x, u):
         if not self.nstates:
             return np.zeros(0)
         b = self._eval(1, t, x, u)

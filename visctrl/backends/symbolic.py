@@ -16,6 +16,7 @@ import casadi as ca
 import control as ct
 import numpy as np
 
+from ..blocks.adapter import connection_maps, loop_params
 from ..blocks.block import Block
 from ..errors import AlgebraicLoopError
 
@@ -61,7 +62,7 @@ def loop_blocks(loop: ct.InterconnectedSystem, what: str = "fused") -> list[Bloc
     return [s.visctrl_block for s in loop.syslist]
 
 
-def _order_outputs(blocks, connect_map, out_off, in_off) -> list[int]:
+def _order_outputs(blocks, connect, out_off, in_off) -> list[int]:
     """Global output indices in feed-through order; raise on an algebraic loop."""
     n_out = out_off[-1]
     owner = np.repeat(np.arange(len(blocks)), np.diff(out_off))
@@ -77,7 +78,7 @@ def _order_outputs(blocks, connect_map, out_off, in_off) -> list[int]:
         for i in range(ny):
             deps = []
             for k in np.flatnonzero(dense[i]):
-                deps.extend(np.flatnonzero(connect_map[in_off[b] + k]).tolist())
+                deps.extend(np.flatnonzero(connect[in_off[b] + k]).tolist())
             needs.append(deps)
     state = np.zeros(n_out, dtype=int)  # 0 new, 1 on the stack, 2 done
     order: list[int] = []
@@ -166,7 +167,7 @@ class Fusion:
         # into it from the loop (``interconnect(..., params=)``).
         self.p0 = np.concatenate(
             [
-                b.param_vector({**s.params, **loop.params})
+                b.param_vector(loop_params(loop, s))
                 for b, s in zip(blocks, loop.syslist, strict=True)
             ]
         )
@@ -179,8 +180,7 @@ class Fusion:
         p_off = np.cumsum([0] + [b.p.numel() for b in blocks])
         out_off = np.cumsum([0] + [b.y.numel() for b in blocks])
         in_off = np.cumsum([0] + [b.u.numel() for b in blocks])
-        C = np.asarray(loop.connect_map)
-        Win = np.asarray(loop.input_map)
+        C, Win, Wout = connection_maps(loop)
         order = _order_outputs(blocks, C, out_off, in_off)
         owner = np.repeat(np.arange(len(blocks)), np.diff(out_off))
 
@@ -223,7 +223,7 @@ class Fusion:
             SGN.append(sgn)
         self.check_rows = [(b, i) for b, blk in enumerate(blocks) for i in range(len(blk.checks))]
         Yv, Uv = ca.vertcat(*Y), ca.vertcat(*U)
-        out = ca.mtimes(ca.DM(np.asarray(loop.output_map)), ca.vertcat(Yv, Uv))
+        out = ca.mtimes(ca.DM(Wout), ca.vertcat(Yv, Uv))
         sym, names = [t, ts, X, W, P], ["t", "ts", "x", "w", "p"]
         dxv = ca.vertcat(*DX)
         self.rhs = ca.Function("rhs", sym, [dxv], names, ["dx"])

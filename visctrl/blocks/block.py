@@ -16,7 +16,6 @@ import contextlib
 import difflib
 import hashlib
 import math
-import sys
 import threading
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, replace
@@ -28,6 +27,7 @@ import numpy as np
 
 from ..errors import SimulationError
 from ..errors import brief as _brief
+from .adapter import HookedSystem, outermost_parameter_update, parameter_update_call
 
 __all__ = [
     "Block",
@@ -152,10 +152,10 @@ def _switch_clock(t: float) -> float:
 class _Direct:
     """``updfcn``/``outfcn`` of a block system for direct calls with a params dict.
 
-    The simulation path does not use it (:class:`BlockSystem` overrides
-    ``_rhs`` and ``_out``); it keeps ``sys.updfcn(t, x, u, params)`` and
-    ``sys.outfcn(...)`` working as python-control documents them, and it
-    pickles, unlike a closure.
+    The simulation path does not use it (a :class:`BlockSystem` is evaluated
+    through methods of its own, see ``visctrl.blocks.adapter.HookedSystem``);
+    it keeps ``sys.updfcn(t, x, u, params)`` and ``sys.outfcn(...)`` working
+    as python-control documents them, and it pickles, unlike a closure.
     """
 
     def __init__(self, block: Block, kind: str):
@@ -168,27 +168,6 @@ class _Direct:
         if self.kind == "output":
             return np.array(block.output_function(*args)).ravel()
         return np.array(block.dynamics_function(*args)[0]).ravel()
-
-
-# InterconnectedSystem._update_params hands each sub-system the merged
-# parameters of all of them, so names from elsewhere are expected there; a
-# call from anywhere else (input_output_response on the system itself) names
-# only this system's parameters.
-_INTERCONNECT_UPDATE = ct.InterconnectedSystem._update_params.__code__
-
-
-def _from_interconnect() -> bool:
-    return sys._getframe(2).f_code is _INTERCONNECT_UPDATE
-
-
-def _outermost_update() -> tuple[ct.InterconnectedSystem, Mapping | None] | None:
-    """The outermost interconnect handing out parameters on the stack, and the call's own."""
-    frame, found = sys._getframe(2), None
-    while frame is not None:
-        if frame.f_code is _INTERCONNECT_UPDATE:
-            found = frame
-        frame = frame.f_back
-    return None if found is None else (found.f_locals["self"], found.f_locals["params"])
 
 
 #: The interconnect, the call's parameters and their names last found good.
@@ -238,7 +217,7 @@ def check_param_names(
         raise ValueError(f"params: {unknown[0]!r} is not {where} {name!r}{hint}")
 
 
-class BlockSystem(ct.NonlinearIOSystem):
+class BlockSystem(HookedSystem):
     """A :class:`Block` as a :class:`control.NonlinearIOSystem`.
 
     It is an ordinary python-control system: it copies, deep-copies and
@@ -280,21 +259,20 @@ class BlockSystem(ct.NonlinearIOSystem):
 
     # python-control hands every system the merged parameters of its loop and
     # of the call once per simulation; the vector is taken from them then.
-    def _update_params(self, params):
-        if params:
-            self._check_param_names(params)
-        super()._update_params(params)
-        self._pvec = self.visctrl_block.param_vector(self._current_params)
+    def _params_current(self, current):
+        self._pvec = self.visctrl_block.param_vector(current)
         self._pversion += 1
 
-    def _check_param_names(self, params):
-        caller = sys._getframe(2)
-        if caller.f_code is _INTERCONNECT_UPDATE and not caller.f_locals["params"]:
+    def _params_given(self, params, caller):
+        if not params:
+            return
+        call = parameter_update_call(caller)
+        if call is not None and not call[1]:
             # The call named none (an inner interconnect is handed the merged
             # parameters): nothing to check, and no stack to walk on every
             # dynamics() or output() call.
             return
-        top = _outermost_update()
+        top = outermost_parameter_update(caller)
         if top is None:
             check_param_names(params, self.name, self.visctrl_block.params)
             return
@@ -347,10 +325,10 @@ class BlockSystem(ct.NonlinearIOSystem):
         b.trigger()
         return b
 
-    def _out(self, t, x, u):
+    def _output_now(self, t, x, u):
         return self._eval(0, t, x, u).res[0].copy()
 
-    def _rhs(self, t, x, u):
+    def _dynamics_now(self, t, x, u):
         if not self.nstates:
             return np.zeros(0)
         b = self._eval(1, t, x, u)
