@@ -71,7 +71,13 @@ _watchdog: threading.Thread | None = None
 
 
 def note(signum: int) -> None:
-    """Note that ``signum`` is stopping the program (a signal handler calls this)."""
+    """Note that ``signum`` is stopping the program (a signal handler calls this).
+
+    Parameters
+    ----------
+    signum : int
+        The signal's number.
+    """
     global _pending, _received, _raised_at, _watchdog
     with _lock:
         _pending = _received = int(signum)
@@ -157,6 +163,11 @@ def raises_interrupt(handler) -> bool:
     Python's own Ctrl-C handler does, and so does one marked
     ``raises_interrupt = True`` (the command line's).
 
+    Parameters
+    ----------
+    handler : callable or int
+        A signal handler, as ``signal.getsignal`` returns it.
+
     Examples
     --------
     >>> import signal
@@ -196,6 +207,11 @@ def interrupt_handlers(handler):
 
     ``previous`` is the handler it replaced (calling it raises the interrupt
     as it would have been raised); every one is put back at the end.
+
+    Parameters
+    ----------
+    handler : callable
+        ``handler(signum, frame, previous)``, called for each interrupt signal.
 
     Examples
     --------
@@ -361,6 +377,11 @@ def is_interrupt(err: BaseException | None) -> bool:
     ``NotImplementedError``); an extension module interrupted while it is
     imported (NumPy's) raises an ``ImportError`` from it.
 
+    Parameters
+    ----------
+    err : BaseException or None
+        The error (None: no error).
+
     Examples
     --------
     >>> is_interrupt(KeyboardInterrupt()), is_interrupt(ValueError())
@@ -378,6 +399,11 @@ def is_interrupt(err: BaseException | None) -> bool:
 
 def as_interrupt(err: BaseException) -> KeyboardInterrupt:
     """``err`` if it is a ``KeyboardInterrupt``, else a new one saying why (raise it ``from err``).
+
+    Parameters
+    ----------
+    err : BaseException
+        The error an interrupt came as.
 
     Examples
     --------

@@ -169,6 +169,11 @@ def frame_substeps(scenario: Scenario) -> int:
     (CasADi's Jacobian of the arm with its joint loop) stays within the margin
     of RK4's stability bound that the compiled back end keeps.
 
+    Parameters
+    ----------
+    scenario : Scenario
+        A scenario with a sampled camera.
+
     Examples
     --------
     >>> s = Scenario.paper().replace(camera={"frame_rate": 100.0})
@@ -328,6 +333,11 @@ def loop_outputs(scenario: Scenario) -> list[str]:
     Every signal that a block of the loop puts out: the law's from its
     registry entry.
 
+    Parameters
+    ----------
+    scenario : Scenario
+        The problem.
+
     Examples
     --------
     >>> loop_outputs(Scenario.paper())[-4:]
@@ -346,7 +356,13 @@ def loop_outputs(scenario: Scenario) -> list[str]:
 
 
 def first_measurement(scenario: Scenario) -> np.ndarray:
-    """``xs`` at the start, the estimator's ``z_ref``."""
+    """``xs`` at the start, the estimator's ``z_ref``.
+
+    Parameters
+    ----------
+    scenario : Scenario
+        The problem: its arm's ``q0`` and its camera.
+    """
     f = kinematics_functions(scenario.arm.link_lengths).position(scenario.arm.q0)
     z = scenario.camera.xi * complex(f[0], f[1]) + scenario.camera.beta_value
     return np.array([z.real, z.imag])
@@ -359,6 +375,11 @@ def loop_values(scenario: Scenario) -> dict[str, tuple[np.ndarray, np.ndarray]]:
     (the law's and the estimator's from their registry entries), keyed by
     system name in the loop's order: a compiled loop takes them as inputs, so
     one compiled loop serves a batch.
+
+    Parameters
+    ----------
+    scenario : Scenario
+        The problem.
 
     Examples
     --------
@@ -399,7 +420,13 @@ def _loop_blocks(scenario: Scenario):
 
 
 def loop_inputs(scenario: Scenario) -> tuple[str, ...]:
-    """The loop's inputs: :data:`LOOP_INPUTS`, and ``drop[0]`` for a sampled camera."""
+    """The loop's inputs: :data:`LOOP_INPUTS`, and ``drop[0]`` for a sampled camera.
+
+    Parameters
+    ----------
+    scenario : Scenario
+        The problem.
+    """
     if scenario.camera.sampled:
         return SAMPLED_INPUTS
     return LOOP_INPUTS

@@ -219,6 +219,8 @@ class Result(ct.TimeResponseData):
 
         Raises
         ------
+        TypeError
+            Naming a keyword that is not a line property.
         ValueError
             If a signal named is not one of the result's, or there is none to draw.
 
@@ -236,7 +238,13 @@ class Result(ct.TimeResponseData):
         >>> plt.close("all")
         """
         from matplotlib import pyplot as plt
+        from matplotlib.lines import Line2D
 
+        # Refused before anything is drawn (matplotlib would stop half-way, on
+        # the first line, with an AttributeError).
+        unknown = [k for k in kwargs if not callable(getattr(Line2D, f"set_{k}", None))]
+        if unknown:
+            raise TypeError(f"plot: unrecognized keyword {unknown[0]!r} (not a line property)")
         panels = self._panels(signals)
         ncols = 2 if len(panels) > 2 else 1
         nrows = math.ceil(len(panels) / ncols)
@@ -346,6 +354,15 @@ def peaked_axis(ax, label: str, values) -> str:
     90th percentile of ``|values|``, the axis is linear only within
     ``+-linthresh`` (shaded), the power of ten below that percentile.  Returns
     ``label``, with the linear range where the axis is not linear.
+
+    Parameters
+    ----------
+    ax : matplotlib.axes.Axes
+        The axes the values are drawn on.
+    label : str
+        The axis' label.
+    values : array_like
+        The values drawn.
     """
     v = np.abs(np.asarray(values, dtype=float)).ravel()
     v = v[np.isfinite(v)]

@@ -59,6 +59,11 @@ def unsafe_folder(st: os.stat_result) -> str | None:
     It must belong to root or to this user and be writable by no one else,
     unless it is sticky (then only an entry's owner may rename it).
 
+    Parameters
+    ----------
+    st : os.stat_result
+        The folder's status (``os.stat``, ``os.fstat``).
+
     Examples
     --------
     >>> import os
@@ -77,7 +82,15 @@ _MAX_LINKS = 40
 
 
 class UnsafePath(OSError):
-    """A path that others could redirect: ``where`` and ``why`` say how."""
+    """A path that others could redirect: ``where`` and ``why`` say how.
+
+    Parameters
+    ----------
+    where : pathlib.Path
+        The place.
+    why : str
+        What others could do there.
+    """
 
     def __init__(self, where: Path, why: str):
         super().__init__(f"{where} {why}")
@@ -92,6 +105,11 @@ def resolved(path: str | os.PathLike) -> Path:
     add an entry) could send what is written to a place of theirs choosing.
     The system refuses such links only where ``fs.protected_symlinks`` is on.
     A part that does not exist yet ends the resolution (it is made later).
+
+    Parameters
+    ----------
+    path : str or os.PathLike
+        The path.
 
     Raises
     ------
@@ -137,6 +155,11 @@ def unsafe_ancestor(path: str | os.PathLike) -> tuple[Path, str] | None:
     The folders are those that ``path`` leads through (:func:`resolved`); a
     link of another user's on the way is such a place too.
 
+    Parameters
+    ----------
+    path : str or os.PathLike
+        The path.
+
     Examples
     --------
     >>> unsafe_ancestor("/")  # nothing above it
@@ -166,6 +189,17 @@ def open_dir(
     what is used: every folder above ``path`` (and ``path`` itself with
     ``check_last``) must pass :func:`unsafe_folder`.  With ``create``, missing
     folders are made.
+
+    Parameters
+    ----------
+    path : str or os.PathLike
+        The folder.
+    label : str
+        What the folder is for the user (an option's name), for the messages.
+    create : bool
+        Make missing folders (0700).
+    check_last : bool
+        Check ``path`` itself too, not only the folders above it.
 
     Raises
     ------
@@ -250,6 +284,13 @@ def rename_noreplace(src: str, dst: str, dir_fd: int) -> None:
     without it) ``dst`` is made as an empty folder first, which fails if
     anything is there, and renamed over: a rename replaces neither a file nor
     a folder that holds one.
+
+    Parameters
+    ----------
+    src, dst : str
+        The folder's name and its new name.
+    dir_fd : int
+        The open folder both are in.
 
     Raises
     ------
@@ -399,6 +440,17 @@ class Folder:
         A failure while it is written keeps what reached it, except a file
         that replaces another (or ``atomic``): that one is dropped and the
         earlier file kept.
+
+        Parameters
+        ----------
+        name : str
+            The file's name (no folder in it).
+        mode : {'w', 'wb'}
+            Text (UTF-8) or bytes.
+        newline : str, optional
+            As for :func:`open` in text mode.
+        atomic : bool
+            Write to a temporary file renamed into place at the end, even for a new file.
         """
         _check_name(name)
         if mode not in ("w", "wb"):
@@ -443,13 +495,29 @@ class Folder:
             self._files[rel] = raw
 
     def write_text(self, name: str, text: str, *, atomic: bool = False) -> Path:
-        """Write ``text`` (UTF-8) to the file ``name``; return its path."""
+        """Write ``text`` (UTF-8) to the file ``name``; return its path.
+
+        Parameters
+        ----------
+        name : str
+            The file's name (no folder in it).
+        text : str
+            What to write.
+        atomic : bool
+            As for :meth:`open`.
+        """
         with self.open(name, atomic=atomic) as fh:
             fh.write(text)
         return self.path / name
 
     def sub(self, name: str) -> Folder:
-        """The subfolder ``name``, made if missing (never through a link)."""
+        """The subfolder ``name``, made if missing (never through a link).
+
+        Parameters
+        ----------
+        name : str
+            The subfolder's name (no folder in it).
+        """
         _check_name(name)
         dir_fd = self.fileno()
         try:
@@ -480,12 +548,27 @@ class Folder:
 
 
 def as_folder(out: str | os.PathLike | Folder, *, label: str = "out") -> Folder:
-    """``out`` itself if it is a :class:`Folder`, else the folder at that path, opened."""
+    """``out`` itself if it is a :class:`Folder`, else the folder at that path, opened.
+
+    Parameters
+    ----------
+    out : str, os.PathLike or Folder
+        The folder.
+    label : str
+        What the folder is for the user (an option's name), for the messages.
+    """
     return out if isinstance(out, Folder) else Folder(out, label=label)
 
 
 def file_in(target: str | os.PathLike | Folder, name: str) -> tuple[Folder, str]:
     """Where a file goes: ``name`` in a :class:`Folder`, or a path's own folder and name.
+
+    Parameters
+    ----------
+    target : str, os.PathLike or Folder
+        A file's path, or the folder to put ``name`` in.
+    name : str
+        The file's name in a folder.
 
     Examples
     --------

@@ -207,6 +207,17 @@ class CompiledLoop:
         the fused right-hand side at the start; the step ``dt / substeps`` keeps
         ``h |lambda|`` within :data:`_STEP_MARGIN` of RK4's stability bound.
         Given many runs as columns (``x0`` of ``nx x n``), one count per run.
+
+        Parameters
+        ----------
+        dt : float
+            The output step (s).
+        x0 : array_like, optional
+            The initial state (default: the blocks'), or one column per run.
+        p : array_like, optional
+            The parameters (default: the loop's), or one column per run.
+        minimum : int
+            The fewest sub-steps to return.
         """
         if self.fusion.dt is not None:  # a sampled loop steps frame by frame
             many = x0 is not None and np.ndim(x0) == 2

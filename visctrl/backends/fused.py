@@ -142,6 +142,15 @@ class FusedSystem(BlockSystem):
         (the derivative of ``|v|`` in the identifiers' scale integrals at
         ``v = 0``; those states feed nothing back) are set to zero.
 
+        Parameters
+        ----------
+        t : float
+            Time (s).
+        x : array_like
+            The fused state.
+        u : array_like, optional
+            The loop's inputs (default: zeros).
+
         Examples
         --------
         >>> import visctrl
@@ -186,6 +195,15 @@ class FusedSystem(BlockSystem):
 
         The loop's fastest mode, under the current parameters: an explicit
         method's step ``h`` must keep ``h * rate`` inside its stability region.
+
+        Parameters
+        ----------
+        t : float
+            Time (s).
+        x : array_like, optional
+            The fused state (default: :attr:`x0`).
+        u : array_like, optional
+            The loop's inputs (default: zeros).
         """
         if not self.nstates:
             return 0.0

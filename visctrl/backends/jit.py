@@ -101,6 +101,11 @@ def cache_path() -> Path:
 def cache_dir(create: bool = True) -> Path:
     """The cache folder, checked to be private to this user.
 
+    Parameters
+    ----------
+    create : bool
+        Make the folder (0700) if it is not there yet.
+
     Raises
     ------
     CacheError
@@ -254,6 +259,17 @@ def compiled_function(
     An object in the cache whose bytes no longer match the hash it was built
     with is removed and built again, with a :class:`RuntimeWarning`.
 
+    Parameters
+    ----------
+    fn : casadi.Function
+        The function to compile.
+    extra : tuple of casadi.Function
+        More functions for the same object.
+    flags : tuple of str
+        The compiler's optimisation flags.
+    load : tuple of str
+        Names of ``extra`` functions to load from the object too.
+
     Raises
     ------
     CacheError
@@ -293,6 +309,15 @@ def compiled_or_virtual(
 
     Returns the function and whether it is compiled.  An unsafe cache folder
     and an interrupt are not failures of the compiler, and go up.
+
+    Parameters
+    ----------
+    fn : casadi.Function
+        The function to compile.
+    stacklevel : int
+        Where the warning points, counted from the caller.
+    **kwargs
+        The keywords of :func:`compiled_function` (``extra``, ``flags``, ``load``).
     """
     try:
         return compiled_function(fn, **kwargs), True

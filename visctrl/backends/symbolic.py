@@ -38,6 +38,13 @@ def largest_rate(J) -> np.ndarray:
 def loop_blocks(loop: ct.InterconnectedSystem, what: str = "fused") -> list[Block]:
     """The :class:`Block` of every sub-system of ``loop``.
 
+    Parameters
+    ----------
+    loop : control.InterconnectedSystem
+        A flat interconnect of visctrl blocks.
+    what : str
+        What is to be done with the loop, for the messages (``'fused'``, ``'compiled'``).
+
     Raises
     ------
     TypeError
@@ -114,6 +121,13 @@ class Fusion:
 
     ``w`` are the loop's external inputs (``loop.input_labels``), ``p`` the
     blocks' parameters side by side in ``syslist`` order.
+
+    Parameters
+    ----------
+    loop : control.InterconnectedSystem
+        A flat interconnect of visctrl blocks, all on one time base.
+    what : str
+        What is to be done with the loop, for the messages (``'fused'``, ``'compiled'``).
 
     Attributes
     ----------
@@ -252,6 +266,17 @@ class Fusion:
         ``h * rate`` inside the method's stability region.  With ``x`` and
         ``p`` given as columns of many runs (``nx x n``, ``np x n``), one rate
         per run, from one evaluation of the Jacobian for all of them.
+
+        Parameters
+        ----------
+        t : float
+            Time (s).
+        x : array_like, optional
+            The state (default: :attr:`x0`), or one column per run.
+        w : array_like, optional
+            The loop's inputs (default: zeros).
+        p : array_like, optional
+            The parameters (default: :attr:`p0`), or one column per run.
         """
         x = self.x0 if x is None else np.asarray(x, dtype=float)
         p = self.p0 if p is None else np.asarray(p, dtype=float)
@@ -268,7 +293,19 @@ class Fusion:
         return rates if many else float(rates[0])
 
     def check_message(self, row: int, t: float, x: np.ndarray, w, p) -> str:
-        """The message of check ``row`` (of :attr:`check_rows`) at ``(t, x)``."""
+        """The message of check ``row`` (of :attr:`check_rows`) at ``(t, x)``.
+
+        Parameters
+        ----------
+        row : int
+            The check, a row of :attr:`check_rows`.
+        t : float
+            Time (s).
+        x : ndarray
+            The loop's state.
+        w, p : array_like
+            The loop's inputs and parameters.
+        """
         b, i = self.check_rows[row]
         u = np.array(self.block_inputs(t, t, x, w, p)).ravel()
         xb = x[self.x_off[b] : self.x_off[b + 1]]

@@ -25,7 +25,15 @@ __all__ = ["kinematic_arm", "dynamic_arm", "singularity_check", "arm_initial_sta
 
 
 def arm_initial_state(arm: ArmSpec, model: str) -> np.ndarray:
-    """The arm block's initial state: ``q0`` (kinematic) or ``q0, dq0`` (dynamic)."""
+    """The arm block's initial state: ``q0`` (kinematic) or ``q0, dq0`` (dynamic).
+
+    Parameters
+    ----------
+    arm : ArmSpec
+        The arm.
+    model : {'kinematic', 'dynamic'}
+        The arm's model.
+    """
     if model == "dynamic":
         return np.concatenate([arm.q0, arm.dq0])
     return np.asarray(arm.q0, dtype=float)
@@ -38,6 +46,17 @@ def singularity_check(name: str, q: ca.SX, lengths, *, source: str = "state") ->
     input (``source='input'``).  For two links ``det J`` is also given as the
     check's signed measure, so that a fixed-step run that steps over
     ``det J = 0`` between two evaluations is caught too.
+
+    Parameters
+    ----------
+    name : str
+        The block's name, for the message.
+    q : casadi.SX
+        The joint angle symbols (a part of the block's state or input).
+    lengths : sequence of float
+        Link lengths (m).
+    source : {'state', 'input'}
+        Where ``q`` comes from, for the message.
     """
     J = jacobian(q, lengths)
     w = manipulability(J, lengths)

@@ -68,6 +68,15 @@ class Check:
     if given, is a measure whose sign must not change: a fixed-step integrator
     may step over the region where ``expr`` is small, but not over a change
     of sign.
+
+    Attributes
+    ----------
+    expr : casadi.SX
+        The scalar that must stay positive, of the block's ``(t, ts, x, u, p)``.
+    message : callable
+        ``message(t, x, u)``: the error's text where ``expr`` is not positive.
+    signed : casadi.SX, optional
+        A measure whose sign must not change along the run.
     """
 
     expr: ca.SX
@@ -106,6 +115,11 @@ class BufferedFunction:
     CasADi stores matrices column-major, so an ``(n, m)`` result is written
     into a C-ordered ``(m, n)`` array and read back transposed.  The buffer is
     kept alive with the arrays it points into.
+
+    Parameters
+    ----------
+    fn : casadi.Function
+        The function to bind.
     """
 
     def __init__(self, fn: ca.Function):
@@ -123,7 +137,13 @@ class BufferedFunction:
         return [r.copy() for r in self.views(*args)]
 
     def views(self, *args) -> list[np.ndarray]:
-        """Like calling, but the results are views of the buffers, valid until the next call."""
+        """Like calling, but the results are views of the buffers, valid until the next call.
+
+        Parameters
+        ----------
+        *args : array_like
+            The function's inputs, one per input of ``fn``, in order.
+        """
         for dst, src in zip(self.args, args, strict=True):
             dst[:] = np.asarray(src, dtype=float).reshape(-1, order="F")
         self.trigger()
@@ -134,7 +154,13 @@ _LOCAL = threading.local()
 
 
 def buffered(fn: ca.Function) -> BufferedFunction:
-    """This thread's :class:`BufferedFunction` of ``fn`` (buffers are not shared)."""
+    """This thread's :class:`BufferedFunction` of ``fn`` (buffers are not shared).
+
+    Parameters
+    ----------
+    fn : casadi.Function
+        The function to bind (one binding per thread, kept while ``fn`` lives).
+    """
     cache = getattr(_LOCAL, "cache", None)
     if cache is None:
         cache = _LOCAL.cache = {}
@@ -484,6 +510,11 @@ class Block:
     def param_vector(self, params: Mapping[str, float] | None) -> np.ndarray:
         """The parameter vector from ``params`` by name (the block's own values where absent).
 
+        Parameters
+        ----------
+        params : mapping of str to float, or None
+            Values by parameter name; names the block does not have are left out.
+
         Raises
         ------
         TypeError
@@ -510,12 +541,24 @@ class Block:
 
         The returned system keeps a reference to this block
         (``sys.visctrl_block``) so that loops built from it can be compiled.
+
+        Parameters
+        ----------
+        name : str, optional
+            System name (default: the block's).
+        params : mapping, optional
+            Parameter values by name, overriding the block's.
         """
         return BlockSystem(self, name=name, params=params)
 
 
 def block_of(sys: ct.InputOutputSystem) -> Block:
     """The :class:`Block` behind a system made by a visctrl factory.
+
+    Parameters
+    ----------
+    sys : control.InputOutputSystem
+        A system.
 
     Raises
     ------
@@ -603,7 +646,13 @@ def initial_state(sys: ct.InputOutputSystem, x0: Mapping[str, object] | None = N
 
 
 def symbols(nx: int, nu: int, n_p: int):
-    """Fresh symbols ``t, ts, x, u, p`` for a block definition."""
+    """Fresh symbols ``t, ts, x, u, p`` for a block definition.
+
+    Parameters
+    ----------
+    nx, nu, n_p : int
+        Sizes of the state, the input and the parameter vector.
+    """
     return (
         ca.SX.sym("t"),
         ca.SX.sym("ts"),

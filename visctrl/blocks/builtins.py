@@ -56,54 +56,150 @@ Values = tuple[Sequence[float], Sequence[float]]
 
 
 def algebraic_pi(scenario: Scenario) -> ct.InputOutputSystem:
+    """The ``algebraic-pi`` law's block: the PI law (12) on the estimate of ``xi``.
+
+    Parameters
+    ----------
+    scenario : Scenario
+        The problem: its controller, camera, identifier prior and arm.
+    """
     return pi_controller(scenario.controller)
 
 
 def algebraic_pi_values(scenario: Scenario) -> Values:
+    """The ``algebraic-pi`` block's ``(params, x0)`` for ``scenario``.
+
+    Parameters
+    ----------
+    scenario : Scenario
+        The problem: its controller, camera, identifier prior and arm.
+    """
     c = scenario.controller
     return pi_parameters(c), pi_initial_state(c)
 
 
 def calibrated_pi(scenario: Scenario) -> ct.InputOutputSystem:
+    """The ``calibrated-pi`` law's block: the PI law (12) on the true ``xi``.
+
+    Parameters
+    ----------
+    scenario : Scenario
+        The problem: its controller, camera, identifier prior and arm.
+    """
     return calibrated_pi_controller(scenario.camera.xi, scenario.controller)
 
 
 def calibrated_pi_values(scenario: Scenario) -> Values:
+    """The ``calibrated-pi`` block's ``(params, x0)`` for ``scenario``.
+
+    Parameters
+    ----------
+    scenario : Scenario
+        The problem: its controller, camera, identifier prior and arm.
+    """
     c = scenario.controller
     return pi_parameters(c, scenario.camera.xi), pi_initial_state(c)
 
 
 def nominal_pi(scenario: Scenario) -> ct.InputOutputSystem:
+    """The ``nominal-pi`` law's block: the PI law (12) on the prior ``xi0`` for ever.
+
+    Parameters
+    ----------
+    scenario : Scenario
+        The problem: its controller, camera, identifier prior and arm.
+    """
     return nominal_pi_controller(scenario.identifier.prior, scenario.controller)
 
 
 def nominal_pi_values(scenario: Scenario) -> Values:
+    """The ``nominal-pi`` block's ``(params, x0)`` for ``scenario``.
+
+    Parameters
+    ----------
+    scenario : Scenario
+        The problem: its controller, camera, identifier prior and arm.
+    """
     c = scenario.controller
     return pi_parameters(c, scenario.identifier.prior), pi_initial_state(c)
 
 
 def transpose_jacobian(scenario: Scenario) -> ct.InputOutputSystem:
+    """The ``transpose-jacobian`` law's block: Kelly's regulator on the prior's angle.
+
+    Parameters
+    ----------
+    scenario : Scenario
+        The problem: its controller, camera, identifier prior and arm.
+    """
     return transpose_jacobian_controller(
         scenario.identifier.prior, scenario.controller, scenario.arm, model=scenario.robot.model
     )
 
 
 def transpose_jacobian_values(scenario: Scenario) -> Values:
+    """The ``transpose-jacobian`` block's ``(params, x0)`` for ``scenario``.
+
+    Parameters
+    ----------
+    scenario : Scenario
+        The problem: its controller, camera, identifier prior and arm.
+    """
     c, model = scenario.controller, scenario.robot.model
     return transpose_parameters(c, scenario.identifier.prior, model), np.zeros(0)
 
 
 def algebraic_values(spec: IdentifierSpec, z_ref) -> Values:
+    """The algebraic identifier's ``(params, x0)`` (the ``paper`` and ``double-integral`` forms).
+
+    Parameters
+    ----------
+    spec : IdentifierSpec
+        The estimator's settings.
+    z_ref : array_like
+        Constant subtracted from ``xs`` inside the integrals (px; the loops
+        use the first measurement).
+    """
     return identifier_parameters(spec, z_ref), identifier_initial_state(spec)
 
 
 def least_squares_values(spec: IdentifierSpec, z_ref) -> Values:
+    """The ``least-squares`` estimator's ``(params, x0)``.
+
+    Parameters
+    ----------
+    spec : IdentifierSpec
+        The estimator's settings.
+    z_ref : array_like
+        Constant subtracted from ``xs`` inside the integrals (px; the loops
+        use the first measurement).
+    """
     return identifier_parameters(spec, z_ref), least_squares_initial_state(spec)
 
 
 def gradient_values(spec: IdentifierSpec, z_ref) -> Values:
+    """The ``gradient`` estimator's ``(params, x0)``.
+
+    Parameters
+    ----------
+    spec : IdentifierSpec
+        The estimator's settings.
+    z_ref : array_like
+        Constant subtracted from ``xs`` inside the integrals (px; the loops
+        use the first measurement).
+    """
     return adaptive_parameters(spec, z_ref), adaptive_initial_state(spec, rls=False)
 
 
 def rls_values(spec: IdentifierSpec, z_ref) -> Values:
+    """The ``rls`` estimator's ``(params, x0)``.
+
+    Parameters
+    ----------
+    spec : IdentifierSpec
+        The estimator's settings.
+    z_ref : array_like
+        Constant subtracted from ``xs`` inside the integrals (px; the loops
+        use the first measurement).
+    """
     return adaptive_parameters(spec, z_ref), adaptive_initial_state(spec, rls=True)

@@ -28,23 +28,49 @@ __all__ = [
 
 
 def pi_parameters(spec: ControllerSpec, xi: complex | None = None) -> tuple[float, ...]:
-    """Runtime parameters of the PI block: gains, and the true ``xi`` if calibrated."""
+    """Runtime parameters of the PI block: gains, and the true ``xi`` if calibrated.
+
+    Parameters
+    ----------
+    spec : ControllerSpec
+        The law's gains.
+    xi : complex, optional
+        The true ``xi``, for the calibrated law.
+    """
     values = (*spec.k1, *spec.k0)
     return values if xi is None else values + (xi.real, xi.imag)
 
 
 def pi_initial_state(spec: ControllerSpec) -> np.ndarray:
-    """Initial state ``int_err_0..1`` of the PI block: zero."""
+    """Initial state ``int_err_0..1`` of the PI block: zero.
+
+    Parameters
+    ----------
+    spec : ControllerSpec
+        The law (its state does not depend on it).
+    """
     return np.zeros(2)
 
 
 def joint_pd_parameters(robot: RobotSpec) -> tuple[float, ...]:
-    """Runtime parameters ``(kp..., kv...)`` of the joint PD block."""
+    """Runtime parameters ``(kp..., kv...)`` of the joint PD block.
+
+    Parameters
+    ----------
+    robot : RobotSpec
+        The joint loop's gains.
+    """
     return (*robot.kp, *robot.kv)
 
 
 def joint_pd_initial_state(arm: ArmSpec) -> np.ndarray:
-    """Initial state ``qd[i]`` of the joint PD block: the arm's ``q0``."""
+    """Initial state ``qd[i]`` of the joint PD block: the arm's ``q0``.
+
+    Parameters
+    ----------
+    arm : ArmSpec
+        The arm, whose ``q0`` starts the desired joint angles.
+    """
     return np.asarray(arm.q0, dtype=float)
 
 
@@ -165,7 +191,17 @@ def nominal_pi_controller(
 
 
 def transpose_parameters(spec: ControllerSpec, prior: complex, model: str) -> tuple[float, ...]:
-    """Runtime parameters of the transpose-Jacobian law: gains and ``P = xi0 / |xi0|``."""
+    """Runtime parameters of the transpose-Jacobian law: gains and ``P = xi0 / |xi0|``.
+
+    Parameters
+    ----------
+    spec : ControllerSpec
+        The law's gains.
+    prior : complex
+        The prior ``xi0``; only its direction is used.
+    model : {'kinematic', 'dynamic'}
+        The arm's model: one gain for a kinematic arm, ``kp`` and ``kv`` for a dynamic one.
+    """
     unit = complex(prior) / abs(prior)
     gains = (
         (spec.transpose_gain,) if model == "kinematic" else (*spec.transpose_kp, *spec.transpose_kv)

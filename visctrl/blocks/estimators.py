@@ -60,12 +60,26 @@ def least_squares_initial_state(spec: IdentifierSpec) -> np.ndarray:
     """Initial state of the least-squares block: zero sums, the held value at the prior.
 
     Its parameters are the algebraic identifier's (:func:`identifier_parameters`).
+
+    Parameters
+    ----------
+    spec : IdentifierSpec
+        The estimator's settings (its prior).
     """
     return np.array([0.0] * 9 + [spec.prior.real, spec.prior.imag])
 
 
 def adaptive_parameters(spec: IdentifierSpec, z_ref=(0.0, 0.0)) -> tuple[float, ...]:
-    """Runtime parameters of the gradient and RLS blocks (names ``_ADAPTIVE_PARAMS``)."""
+    """Runtime parameters of the gradient and RLS blocks (names ``_ADAPTIVE_PARAMS``).
+
+    Parameters
+    ----------
+    spec : IdentifierSpec
+        The estimator's settings.
+    z_ref : array_like
+        Constant subtracted from ``xs`` inside the integrals (px; the loops
+        use the first measurement).
+    """
     return (
         spec.t0,
         spec.filter_rate,
@@ -80,19 +94,41 @@ def adaptive_initial_state(spec: IdentifierSpec, *, rls: bool) -> np.ndarray:
     """Initial state of the gradient and RLS blocks: zero filters, the estimate at the prior.
 
     RLS (``rls``) adds its gain ``P``, starting at ``p0``.
+
+    Parameters
+    ----------
+    spec : IdentifierSpec
+        The estimator's settings (its prior and ``p0``).
+    rls : bool
+        The RLS block's state (with its gain ``P``), else the gradient block's.
     """
     x0 = [0.0] * 4 + [spec.prior.real, spec.prior.imag]
     return np.array(x0 + [spec.p0] if rls else x0)
 
 
 def estimator_parameters(spec: IdentifierSpec, z_ref=(0.0, 0.0)) -> tuple[float, ...]:
-    """Runtime parameters of the estimator block of ``spec.form`` (from its registry entry)."""
+    """Runtime parameters of the estimator block of ``spec.form`` (from its registry entry).
+
+    Parameters
+    ----------
+    spec : IdentifierSpec
+        The estimator's settings; ``spec.form`` names its registry entry.
+    z_ref : array_like
+        Constant subtracted from ``xs`` inside the integrals (px; the loops
+        use the first measurement).
+    """
 
     return tuple(get_estimator(spec.form).values(spec, z_ref)[0])
 
 
 def estimator_initial_state(spec: IdentifierSpec) -> np.ndarray:
-    """Initial state of the estimator block of ``spec.form`` (from its registry entry)."""
+    """Initial state of the estimator block of ``spec.form`` (from its registry entry).
+
+    Parameters
+    ----------
+    spec : IdentifierSpec
+        The estimator's settings; ``spec.form`` names its registry entry.
+    """
 
     return np.asarray(get_estimator(spec.form).values(spec, (0.0, 0.0))[1], dtype=float)
 

@@ -115,6 +115,23 @@ def guarded_ratio(N, D, scale, hold, prior, active, guard, rate):
     good.  ``guard = 0`` switches the guard off; the hold is then not tracked
     either, so an estimate that runs away where ``D`` crosses zero does not
     drive a state.
+
+    Parameters
+    ----------
+    N, D : casadi.SX
+        Numerator and denominator of the estimate, complex pairs ``(re, im)``.
+    scale : casadi.SX
+        The size of ``D`` that counts as large (``|D|`` is compared with ``guard * scale``).
+    hold : casadi.SX
+        The held value (a state of the block).
+    prior : casadi.SX
+        The estimate before ``active``.
+    active : casadi.SX
+        True from ``t0 + delta`` on.
+    guard : casadi.SX
+        The guard's relative threshold; 0 switches it off.
+    rate : casadi.SX
+        How fast the hold tracks a good estimate (1/s).
     """
     good = ca.logic_and(ca.sqrt(D[0] ** 2 + D[1] ** 2) > guard * scale, scale > 0)
     estimate = complex_div(N, D, safe=True)
@@ -131,6 +148,11 @@ VELOCITY_SIGNALS = ("vel", "u")
 def velocity_labels(velocity_signal: str) -> list[str]:
     """The labels of an estimator's velocity input; another signal is a ``ValueError``.
 
+    Parameters
+    ----------
+    velocity_signal : {'vel', 'u'}
+        The measured end-point velocity or the command.
+
     Examples
     --------
     >>> velocity_labels("u")
@@ -145,7 +167,16 @@ def velocity_labels(velocity_signal: str) -> list[str]:
 
 
 def identifier_parameters(spec: IdentifierSpec, z_ref=(0.0, 0.0)) -> tuple[float, ...]:
-    """Runtime parameters of the identifier block (names in ``block_of(sys).params``)."""
+    """Runtime parameters of the identifier block (names in ``block_of(sys).params``).
+
+    Parameters
+    ----------
+    spec : IdentifierSpec
+        The identifier's settings.
+    z_ref : array_like
+        Constant subtracted from ``xs`` inside the integrals (px; the loops
+        use the first measurement).
+    """
     prior = spec.prior
     return (
         spec.t0,
@@ -159,7 +190,13 @@ def identifier_parameters(spec: IdentifierSpec, z_ref=(0.0, 0.0)) -> tuple[float
 
 
 def identifier_initial_state(spec: IdentifierSpec) -> np.ndarray:
-    """Initial state: zero integrals, the held value at the prior."""
+    """Initial state: zero integrals, the held value at the prior.
+
+    Parameters
+    ----------
+    spec : IdentifierSpec
+        The identifier's settings (its prior).
+    """
     x0 = np.zeros(7 if spec.form == "paper" else 12)
     x0[-2:] = (spec.prior.real, spec.prior.imag)
     return x0

@@ -22,12 +22,24 @@ __all__ = [
 
 
 def complex_mul(a, b):
-    """Product of two complex numbers stored as pairs ``(re, im)``."""
+    """Product of two complex numbers stored as pairs ``(re, im)``.
+
+    Parameters
+    ----------
+    a, b : casadi.SX
+        Complex numbers as columns ``(re, im)``.
+    """
     return ca.vertcat(a[0] * b[0] - a[1] * b[1], a[0] * b[1] + a[1] * b[0])
 
 
 def complex_mul_conj(a, b):
-    """``conj(a) * b`` of pairs."""
+    """``conj(a) * b`` of pairs.
+
+    Parameters
+    ----------
+    a, b : casadi.SX
+        Complex numbers as columns ``(re, im)``.
+    """
     return ca.vertcat(a[0] * b[0] + a[1] * b[1], a[0] * b[1] - a[1] * b[0])
 
 
@@ -36,6 +48,13 @@ def complex_div(a, b, *, safe: bool = False):
 
     python-control evaluates every output once with zero inputs, so a division
     by an input must survive ``b = 0``.
+
+    Parameters
+    ----------
+    a, b : casadi.SX
+        Dividend and divisor as columns ``(re, im)``.
+    safe : bool
+        Give zero for a zero divisor (default: NaN, as the division does).
     """
     den = b[0] ** 2 + b[1] ** 2
     if safe:
@@ -44,7 +63,13 @@ def complex_div(a, b, *, safe: bool = False):
 
 
 def camera_parameter_names(spec: CameraSpec) -> tuple[str, ...]:
-    """Names of :func:`camera_parameters`: ``xi``, ``beta``, then each jump's."""
+    """Names of :func:`camera_parameters`: ``xi``, ``beta``, then each jump's.
+
+    Parameters
+    ----------
+    spec : CameraSpec
+        The camera.
+    """
     names = ["xi_re", "xi_im", "beta_0", "beta_1"]
     for i in range(len(spec.jump)):
         names += [f"jump{i}_{k}" for k in ("at", "xi_re", "xi_im", "beta_0", "beta_1")]
@@ -52,7 +77,13 @@ def camera_parameter_names(spec: CameraSpec) -> tuple[str, ...]:
 
 
 def camera_parameters(spec: CameraSpec) -> tuple[float, ...]:
-    """The camera block's runtime parameters: ``xi``, ``beta``, then each jump's."""
+    """The camera block's runtime parameters: ``xi``, ``beta``, then each jump's.
+
+    Parameters
+    ----------
+    spec : CameraSpec
+        The camera.
+    """
     out = []
     for k, (at, cam) in enumerate(spec.segments()):
         xi, beta = cam.xi, cam.beta_value
@@ -64,6 +95,17 @@ def image_point(p, q, lengths, clock):
     """``xi f(q) + beta`` with the camera parameters ``p`` of :func:`camera_parameters`.
 
     Each jump's values hold from its time on (``clock >= at``).
+
+    Parameters
+    ----------
+    p : casadi.SX
+        The camera's parameters, as :func:`camera_parameters` orders them.
+    q : casadi.SX
+        Joint angles (rad).
+    lengths : sequence of float
+        Link lengths (m).
+    clock : casadi.SX
+        The time the jumps are compared with (the switching clock ``ts``).
     """
     xi, beta = p[0:2], p[2:4]
     for j in range(4, p.numel() - 4, 5):

@@ -30,7 +30,15 @@ REFERENCE_PARAMS = (
 
 
 def reference_parameters(spec: ReferenceSpec, camera: CameraSpec) -> tuple[float, ...]:
-    """Runtime parameters of the reference block: centre, radius, rate and the imaging."""
+    """Runtime parameters of the reference block: centre, radius, rate and the imaging.
+
+    Parameters
+    ----------
+    spec : ReferenceSpec
+        The reference.
+    camera : CameraSpec
+        The camera that images a robot-frame reference into the screen.
+    """
     if spec.frame == "task":
         xi, beta = camera.xi, camera.beta_value
     else:

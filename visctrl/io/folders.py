@@ -225,7 +225,13 @@ class ResultFolder:
         raise FileExistsError(f"no free name {prefix}XXXXXXXX")
 
     def note(self, **fields) -> None:
-        """Fields for ``status.json`` beside ``complete`` and ``reason`` (how much was done)."""
+        """Fields for ``status.json`` beside ``complete`` and ``reason`` (how much was done).
+
+        Parameters
+        ----------
+        **fields
+            Values by name, written to ``status.json`` as they are (any name).
+        """
         self._noted.update(fields)
 
     def __enter__(self) -> Folder:
@@ -254,6 +260,15 @@ class ResultFolder:
         taken), with a warning: a folder that appeared there during the run,
         or the earlier results of a run that did not complete, are kept.
         Nothing is replaced by the move itself.
+
+        Parameters
+        ----------
+        complete : bool
+            Whether the run finished.
+        reason : str, optional
+            Why it did not.
+        **extra
+            More fields for ``status.json``, after those of :meth:`note` (any name).
         """
         self._status_error = None
         try:

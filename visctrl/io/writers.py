@@ -30,6 +30,17 @@ def write_signals(
     ``path`` is the file, or a ``visctrl.safedir.Folder`` to write ``name``
     in; ``columns`` (name to array) replaces the signals, as the states do
     in ``states.csv``.  Returns the file's path.
+
+    Parameters
+    ----------
+    result : Result
+        The run.
+    path : str, os.PathLike or Folder
+        The file, or the folder to write ``name`` in.
+    columns : dict, optional
+        Columns by name in place of the signals.
+    name : str
+        The file's name in a folder.
     """
     folder, name = file_in(path, name)
     columns = result.signals if columns is None else columns
@@ -46,6 +57,15 @@ def write_run(result: Result, out: str | os.PathLike | Folder, *, figures: bool 
     """Write a run's outputs to the folder ``out`` (created if needed); return its path.
 
     ``out`` is a path, or a ``visctrl.safedir.Folder`` (a result folder's).
+
+    Parameters
+    ----------
+    result : Result
+        The run.
+    out : str, os.PathLike or Folder
+        The folder.
+    figures : bool
+        Draw the run's figures too.
     """
     out = as_folder(out)
     write_signals(result, out)
@@ -64,7 +84,13 @@ def _cell(value, spec: str) -> str:
 
 
 def summary_table(rows: dict[str, dict]) -> str:
-    """A Markdown table of the main metrics of several runs, keyed by case name."""
+    """A Markdown table of the main metrics of several runs, keyed by case name.
+
+    Parameters
+    ----------
+    rows : dict of str to dict
+        Each run's metrics (as in ``metrics.json``) by case name.
+    """
     head = (
         "| case | xi rel. error (final) | alpha_hat | theta_hat (deg) | err @1 s (px) "
         "| err @3 s (px) | err final (px) | err max (px) | ISE (px² s) | u peak (m/s) "

@@ -40,7 +40,15 @@ def _angles(q: ca.SX) -> list:
 
 
 def forward_kinematics(q: ca.SX, lengths: Sequence[float]) -> ca.SX:
-    """End-point position ``f(q)`` (m, robot frame) of a planar chain."""
+    """End-point position ``f(q)`` (m, robot frame) of a planar chain.
+
+    Parameters
+    ----------
+    q : casadi.SX
+        Joint angles (rad), a column of n.
+    lengths : sequence of float
+        Link lengths (m), n of them.
+    """
     phi = _angles(q)
     x = sum(l * ca.cos(p) for l, p in zip(lengths, phi, strict=True))
     y = sum(l * ca.sin(p) for l, p in zip(lengths, phi, strict=True))
@@ -48,12 +56,28 @@ def forward_kinematics(q: ca.SX, lengths: Sequence[float]) -> ca.SX:
 
 
 def jacobian(q: ca.SX, lengths: Sequence[float]) -> ca.SX:
-    """Analytic Jacobian ``J(q) = df/dq`` (2 x n), CasADi's symbolic derivative."""
+    """Analytic Jacobian ``J(q) = df/dq`` (2 x n), CasADi's symbolic derivative.
+
+    Parameters
+    ----------
+    q : casadi.SX
+        Joint angles (rad), a column of n.
+    lengths : sequence of float
+        Link lengths (m), n of them.
+    """
     return ca.jacobian(forward_kinematics(q, lengths), q)
 
 
 def manipulability(J: ca.SX, lengths: Sequence[float]) -> ca.SX:
-    """Scale-free manipulability ``sqrt(det(J J^T)) / (sum l)^2``."""
+    """Scale-free manipulability ``sqrt(det(J J^T)) / (sum l)^2``.
+
+    Parameters
+    ----------
+    J : casadi.SX
+        The Jacobian ``J(q)`` (2 x n).
+    lengths : sequence of float
+        Link lengths (m): their sum scales the measure to the arm's size.
+    """
     return ca.sqrt(ca.fmax(ca.det(J @ J.T), 0)) / float(sum(lengths)) ** 2
 
 
@@ -63,6 +87,15 @@ def joint_velocity(J: ca.SX, v: ca.SX, lengths: Sequence[float]) -> ca.SX:
     Zero where ``J`` is singular, so that an output evaluated at a singular
     configuration (python-control first evaluates every output with zero
     inputs) is finite; the blocks' checks stop a run that gets there.
+
+    Parameters
+    ----------
+    J : casadi.SX
+        The Jacobian ``J(q)`` (2 x n).
+    v : casadi.SX
+        End-point velocity (m/s, robot frame), a column of 2.
+    lengths : sequence of float
+        Link lengths (m), for the singularity test (:func:`manipulability`).
     """
     if J.shape[0] == J.shape[1]:
         dq = ca.solve(J, v)
@@ -80,7 +113,21 @@ def kinetic_energy(
     masses: Sequence[float],
     inertias: Sequence[float],
 ) -> ca.SX:
-    """Kinetic energy of the chain: point masses at the centres plus link inertias."""
+    """Kinetic energy of the chain: point masses at the centres plus link inertias.
+
+    Parameters
+    ----------
+    q, dq : casadi.SX
+        Joint angles (rad) and joint velocities (rad/s), columns of n.
+    lengths : sequence of float
+        Link lengths (m).
+    com_lengths : sequence of float
+        Distance (m) from each joint to its link's centre of mass.
+    masses : sequence of float
+        Link masses (kg).
+    inertias : sequence of float
+        Link moments of inertia about their centres of mass (kg m^2).
+    """
     phi = _angles(q)
     dphi = _angles(dq)
     T = 0
@@ -94,7 +141,15 @@ def kinetic_energy(
 
 
 def inertia_matrix(T: ca.SX, dq: ca.SX) -> ca.SX:
-    """Inertia matrix ``H(q) = d^2 T / d dq^2``."""
+    """Inertia matrix ``H(q) = d^2 T / d dq^2``.
+
+    Parameters
+    ----------
+    T : casadi.SX
+        Kinetic energy (:func:`kinetic_energy`).
+    dq : casadi.SX
+        The joint velocity symbols ``T`` is a function of.
+    """
     return ca.hessian(T, dq)[0]
 
 
@@ -102,6 +157,13 @@ def bias_vector(T: ca.SX, q: ca.SX, dq: ca.SX) -> ca.SX:
     """Coriolis and centripetal torques ``C(q, dq) dq`` from Lagrange's equations.
 
     ``d/dt dT/d(dq) - dT/dq = H q'' + (d(H dq)/dq) dq - dT/dq``.
+
+    Parameters
+    ----------
+    T : casadi.SX
+        Kinetic energy (:func:`kinetic_energy`).
+    q, dq : casadi.SX
+        The joint angle and velocity symbols ``T`` is a function of.
     """
     H = inertia_matrix(T, dq)
     return ca.jacobian(H @ dq, q) @ dq - ca.gradient(T, q)
@@ -131,19 +193,43 @@ class KinematicsFunctions:
         self._w = ca.Function("w", [q], [manipulability(J, self.lengths)])
 
     def position(self, q) -> np.ndarray:
-        """End-point position(s); ``q`` of shape (n,) or (n, N)."""
+        """End-point position(s); ``q`` of shape (n,) or (n, N).
+
+        Parameters
+        ----------
+        q : array_like
+            Joint angles (rad), of shape (n,) or (n, N).
+        """
         return np.array(self._fk(np.asarray(q, dtype=float))).squeeze()
 
     def positions(self, q: np.ndarray) -> np.ndarray:
-        """End-point positions (2, N) of joint trajectories ``q`` (n, N)."""
+        """End-point positions (2, N) of joint trajectories ``q`` (n, N).
+
+        Parameters
+        ----------
+        q : ndarray
+            Joint angles (rad), one column per sample (n, N).
+        """
         return np.array(self._fk.map(q.shape[1])(q))
 
     def jacobian(self, q) -> np.ndarray:
-        """Jacobian ``J(q)`` (2 x n)."""
+        """Jacobian ``J(q)`` (2 x n).
+
+        Parameters
+        ----------
+        q : array_like
+            Joint angles (rad), n of them.
+        """
         return np.array(self._J(np.asarray(q, dtype=float)))
 
     def manipulability(self, q) -> float:
-        """Scale-free manipulability at ``q``; singular below :data:`SINGULARITY_TOL`."""
+        """Scale-free manipulability at ``q``; singular below :data:`SINGULARITY_TOL`.
+
+        Parameters
+        ----------
+        q : array_like
+            Joint angles (rad), n of them.
+        """
         return float(self._w(np.asarray(q, dtype=float)))
 
 
@@ -154,7 +240,13 @@ def kinematics_functions(lengths: tuple[float, ...]) -> KinematicsFunctions:
 
 
 def reach_annulus(lengths: Sequence[float]) -> tuple[float, float]:
-    """Inner and outer radius (m) of the workspace of a planar chain."""
+    """Inner and outer radius (m) of the workspace of a planar chain.
+
+    Parameters
+    ----------
+    lengths : sequence of float
+        Link lengths (m).
+    """
     total = float(sum(lengths))
     inner = max(0.0, max(2 * float(v) - total for v in lengths))
     return inner, total

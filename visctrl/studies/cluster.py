@@ -195,7 +195,15 @@ def connect(address: str, *, timeout: float = CONNECT_TIMEOUT):
 
 
 def close(client, *, timeout: float = CLOSE_TIMEOUT) -> None:
-    """Close ``client`` within ``timeout`` seconds, whatever became of its scheduler."""
+    """Close ``client`` within ``timeout`` seconds, whatever became of its scheduler.
+
+    Parameters
+    ----------
+    client : dask.distributed.Client
+        The client.
+    timeout : float
+        Seconds to wait at most.
+    """
     with contextlib.suppress(Exception):
         client.close(timeout=timeout)
 

@@ -39,7 +39,19 @@ COLUMNS = (
 
 @dataclass(frozen=True)
 class Combination:
-    """One controller with one estimator (``None`` where the law uses none)."""
+    """One controller with one estimator (``None`` where the law uses none).
+
+    Attributes
+    ----------
+    label : str
+        The combination's name in the table (``law + estimator``).
+    law : str
+        The control law's registry name.
+    estimator : str or None
+        The estimator's registry name (``None`` where the law uses none).
+    scenario : Scenario or ScenarioError
+        The scenario it runs, or why it cannot run.
+    """
 
     label: str
     law: str
@@ -54,6 +66,11 @@ def combinations(scenario: Scenario) -> list[Combination]:
     estimator (``law + form``), each other law once (the identifier of
     ``scenario`` still runs beside it); laws that do not run on
     ``scenario.robot.model`` are left out.
+
+    Parameters
+    ----------
+    scenario : Scenario
+        The problem; its law and estimator are replaced in each combination.
 
     Examples
     --------
@@ -88,6 +105,15 @@ def _variant(scenario: Scenario, **sections) -> Scenario | ScenarioError:
 
 def settling_time(time: np.ndarray, value: np.ndarray, threshold: float) -> float | None:
     """First time from which ``value`` stays at or below ``threshold``; ``None`` if it ends above.
+
+    Parameters
+    ----------
+    time : ndarray
+        Sample times (s).
+    value : ndarray
+        The values at those times.
+    threshold : float
+        The bound to stay at or below.
 
     Examples
     --------
@@ -180,6 +206,15 @@ def run_compare(
 
     Parameters
     ----------
+    scenario : Scenario
+        The problem; its law and estimator are replaced in each combination.
+    out : str, pathlib.Path or Folder
+        Output folder (made if missing).
+    backend : str, optional
+        The back end of every run (default: the scenario's), as for
+        :func:`visctrl.simulate`.
+    figures : bool
+        Draw the overlaid figures too.
     progress : bool
         Report progress on standard error: a bar on a terminal, a line per
         combination otherwise.

@@ -142,6 +142,13 @@ def noise_inputs(seed: int, run: int):
     (independent of how many runs there are), frame by frame, the two axes of
     a frame together: ``sigma * rng.standard_normal((frames, 2))``.
 
+    Parameters
+    ----------
+    seed : int
+        The study's seed.
+    run : int
+        The run's number (from 0).
+
     Examples
     --------
     >>> a = noise_inputs(0, 3).standard_normal((4, 2))
@@ -196,7 +203,13 @@ class NoiseStudy:
     complete: bool = True
 
     def index(self, horizon: float) -> int:
-        """The frame at ``t0 + horizon`` (the last one at or before it)."""
+        """The frame at ``t0 + horizon`` (the last one at or before it).
+
+        Parameters
+        ----------
+        horizon : float
+            Time after ``t0`` (s).
+        """
         T = self.scenario.camera.frame_period
         return int(math.floor((self.t0 + horizon - self.time[0]) / T + 1e-6))
 
@@ -220,7 +233,13 @@ class NoiseStudy:
         return out
 
     def best(self, horizon: float) -> dict:
-        """The row of the estimator closest to the bound at ``horizon``."""
+        """The row of the estimator closest to the bound at ``horizon``.
+
+        Parameters
+        ----------
+        horizon : float
+            Time after ``t0`` (s), one of :attr:`horizons`.
+        """
         rows = [r for r in self.rows if r["horizon_s"] == horizon]
         return min(rows, key=lambda r: r["ratio"] if math.isfinite(r["ratio"]) else math.inf)
 
@@ -229,6 +248,11 @@ class NoiseStudy:
 
         ``path`` is the file, or a ``visctrl.safedir.Folder`` to write
         ``noise.csv`` in.
+
+        Parameters
+        ----------
+        path : str, os.PathLike or Folder
+            The file, or the folder to write ``noise.csv`` in.
         """
         folder, name = file_in(path, "noise.csv")
         with folder.open(name, newline="") as fh:
@@ -260,6 +284,23 @@ def check_options(
     :data:`MIN_SIGMA` to ``limits().max_pixels``, at most ``limits().max_runs``
     runs (:class:`visctrl.scenario.Limits`).  The scenarios the study will run
     are built here, so that none of them fails once the work has started.
+
+    Parameters
+    ----------
+    scenario : Scenario
+        A scenario with a sampled camera.
+    sigma : float
+        Pixel noise per axis (px).
+    runs : int
+        Noisy runs per estimator.
+    seed : int
+        Seed of the noise (:func:`noise_inputs`).
+    horizons : sequence of float
+        Times after ``t0`` (s) to tabulate.
+    estimators : sequence of str, optional
+        Registry names of the estimators to compare (default: every exact one).
+    flag : str
+        Prefix of the option names in the messages (``"--"`` for the command line).
 
     Examples
     --------

@@ -74,7 +74,17 @@ PROGRESS_EVERY = 10.0
 
 
 def parse_range(text: str, option: str, *, parts: int = 3) -> tuple[float, ...]:
-    """``'A:B[:C]'`` as floats; a clear error naming ``option`` otherwise."""
+    """``'A:B[:C]'`` as floats; a clear error naming ``option`` otherwise.
+
+    Parameters
+    ----------
+    text : str
+        ``'A:B:C'`` (or ``'A:B'`` with ``parts=2``).
+    option : str
+        The option's name, for the message.
+    parts : int
+        How many numbers to expect.
+    """
     try:
         values = tuple(float(v) for v in text.split(":"))
     except ValueError:
@@ -87,6 +97,13 @@ def parse_range(text: str, option: str, *, parts: int = 3) -> tuple[float, ...]:
 
 def parse_laws(text: str, option: str = "--law") -> list[str]:
     """``'LAW[,LAW...]'`` as a list of registered law names; a clear error naming ``option``.
+
+    Parameters
+    ----------
+    text : str
+        Law names separated by commas.
+    option : str
+        The option's name, for the message.
 
     Examples
     --------
@@ -123,6 +140,13 @@ def _runs_bound(max_runs) -> tuple[int | None, str]:
 
 def theta_count(start: float, stop: float, step: float, *, max_runs: int | None = LIMIT) -> int:
     """The number of angles of :func:`theta_grid`, without building them.
+
+    Parameters
+    ----------
+    start, stop, step : float
+        The range of camera angles (degrees), ``stop`` included.
+    max_runs : int or None
+        The most angles allowed (default: ``limits().max_runs``; None: no bound).
 
     Raises
     ------
@@ -162,6 +186,13 @@ def theta_grid(
 
     At most ``max_runs`` of them (see :func:`theta_count`); a sweep does not
     build this array, it reads :func:`theta_cases`.
+
+    Parameters
+    ----------
+    start, stop, step : float
+        The range of camera angles (degrees), ``stop`` included.
+    max_runs : int or None
+        The most angles allowed (default: ``limits().max_runs``; None: no bound).
 
     Examples
     --------
@@ -203,6 +234,13 @@ def theta_cases(
     start: float, stop: float, step: float, *, max_runs: int | None = LIMIT
 ) -> tuple[list[str], SweepCases]:
     """The camera angles of :func:`theta_grid` as sweep overrides, generated lazily.
+
+    Parameters
+    ----------
+    start, stop, step : float
+        The range of camera angles (degrees), ``stop`` included.
+    max_runs : int or None
+        The most angles allowed (default: ``limits().max_runs``; None: no bound).
 
     Examples
     --------
@@ -257,6 +295,15 @@ def random_start(scenario: Scenario, rng: np.random.Generator, *, tries: int = 1
     the reference path clear the workspace's inner rim by twice the reach
     margin (the image-space laws move the end point along near-straight
     paths, so one through the rim would cross a singular configuration).
+
+    Parameters
+    ----------
+    scenario : Scenario
+        The arm and the reference.
+    rng : numpy.random.Generator
+        The draws' source.
+    tries : int
+        Draws to make at most before giving up.
     """
     return _StartSampler(scenario)(rng, tries)
 
@@ -281,6 +328,19 @@ def random_cases(
     uniform on their ranges, the start from :func:`random_start`.  The
     arguments are checked at once; the overrides are drawn as they are read,
     the same ones on every reading (one generator seeded with ``seed``).
+
+    Parameters
+    ----------
+    base : Scenario
+        The scenario varied.
+    n : int
+        Number of runs.
+    seed : int
+        Seed of the one generator the draws come from.
+    scale_range, depth_range : tuple of float
+        The uniform ranges of the camera's scale (px/m) and depth (m).
+    max_runs : int or None
+        The most runs allowed (default: ``limits().max_runs``; None: no bound).
 
     Returns
     -------
@@ -631,6 +691,8 @@ def run_sweep(
         another one by the scheduler, up to its
         ``distributed.scheduler.allowed-failures``; a chunk that fails any of
         these ways is reported as failed runs, with the reason.
+    connect_timeout : float
+        With a scheduler's address: seconds to wait for the connection.
 
     Returns
     -------

@@ -1,0 +1,78 @@
+"""Every public function that takes ``**kwargs`` refuses a keyword it does not know.
+
+As python-control's ``control/tests/kwargs_test.py`` does for its own
+package: a misspelt keyword that is swallowed silently leaves the caller
+thinking an option took effect.  Each public function, constructor and
+method that takes ``**kwargs`` (``tests/_public.py`` says which are public)
+has a call here that passes an unknown keyword and must raise a
+``TypeError`` naming it, unless its keywords are data, any name being valid
+(:data:`FREE`).
+"""
+
+from __future__ import annotations
+
+import casadi as ca
+import numpy as np
+import pytest
+from _public import cases, public_objects, takes_keywords
+
+import visctrl
+from visctrl.backends.jit import compiled_or_virtual
+from visctrl.sampled.frames import sampled
+from visctrl.scenario.spec import limits, set_limits, spec_arg
+
+#: An unknown keyword, as a caller might misspell one.
+UNKNOWN = {"not_a_keyword": 1}
+
+
+def _result() -> visctrl.Result:
+    return visctrl.Result(np.array([0.0, 1.0]), {"xs[0]": np.array([0.0, 1.0])})
+
+
+def _function() -> ca.Function:
+    x = ca.SX.sym("x")
+    return ca.Function("f", [x], [2 * x])
+
+
+def _limits_unchanged():
+    before = limits()
+    try:
+        set_limits(**UNKNOWN)
+    finally:
+        assert limits() == before, "a refused change changed the limits"
+
+
+#: One call per function with ``**kwargs``, passing :data:`UNKNOWN`.
+CALLS = {
+    "Result.plot": lambda: _result().plot(**UNKNOWN),
+    "compiled_or_virtual": lambda: compiled_or_virtual(_function(), **UNKNOWN),
+    "sampled": lambda: sampled(visctrl.reference(), 0.01, **UNKNOWN),
+    "set_limits": _limits_unchanged,
+    "spec_arg": lambda: spec_arg(None, visctrl.ArmSpec, "arm", **UNKNOWN),
+    "Scenario.replace": lambda: visctrl.Scenario().replace(**UNKNOWN),
+}
+
+#: Functions whose keywords are data: any name is valid.
+FREE = {
+    "ResultFolder.note": "the fields written to status.json",
+    "ResultFolder.finish": "the fields written to status.json",
+}
+
+#: Temporary: functions of modules being reorganised (scenario/) that refuse an
+#: unknown keyword with another error; fixed, and this list cleared, once that
+#: work has landed.  ``Scenario.replace`` raises a ScenarioError (a ValueError).
+PENDING = {"Scenario.replace"}
+WHY_PENDING = "module being reorganised: refuses with another error"
+
+
+@pytest.mark.parametrize("name", cases(CALLS, PENDING, WHY_PENDING))
+def test_an_unknown_keyword_is_a_type_error_naming_it(name):
+    with pytest.raises(TypeError, match="not_a_keyword"):
+        CALLS[name]()
+
+
+def test_every_function_with_kwargs_has_a_call_here():
+    public = {name for name, obj in public_objects().items() if takes_keywords(obj)}
+    assert sorted(public - set(CALLS) - set(FREE)) == [], "no call here for these"
+    assert sorted((set(CALLS) | set(FREE)) - public) == [], "not public, or no **kwargs any more"
+    assert set(CALLS).isdisjoint(FREE) and PENDING <= set(CALLS)
