@@ -19,9 +19,11 @@ import pytest
 import visctrl as vc
 from visctrl import ArmSpec, Scenario, ScenarioError, SimulationError, load_scenario
 from visctrl.run.metrics import compute_metrics
-from visctrl.scenario import spec as scenario_module
+from visctrl.scenario import bounds as bounds_module
+from visctrl.scenario import sections as sections_module
 
 simulate_module = importlib.import_module("visctrl.run.simulation")
+piecewise = importlib.import_module("visctrl.run.piecewise")
 
 PAPER_ARM = "[arm]\nlink_lengths = [0.3, 0.21]\n"
 
@@ -54,7 +56,7 @@ def no_work(monkeypatch):
 @pytest.fixture
 def no_link_work(monkeypatch, no_work):
     """Building an arm's kinematics fails the test too."""
-    monkeypatch.setattr(scenario_module, "kinematics_functions", _forbidden)
+    monkeypatch.setattr(sections_module, "kinematics_functions", _forbidden)
 
 
 def _refused(call, key: str, *args, **kwargs) -> str:
@@ -183,19 +185,19 @@ def test_non_physical_link_lengths(no_link_work, lengths):
 
 
 def test_limits_raised_from_python():
-    previous = scenario_module.set_limits(max_steps=10_000_000)
+    previous = bounds_module.set_limits(max_steps=10_000_000)
     try:
-        assert scenario_module.limits().max_steps == 10_000_000
+        assert bounds_module.limits().max_steps == 10_000_000
         assert vc.SimulationSpec(duration=5000.0).duration == 5000.0
     finally:
-        scenario_module.set_limits(previous)
+        bounds_module.set_limits(previous)
     with pytest.raises(ScenarioError, match=r"^simulation\.dt:"):
         vc.SimulationSpec(duration=5000.0)
 
 
 def test_limits_raised_from_the_environment(monkeypatch):
     monkeypatch.setenv("VISCTRL_LIMITS", "max_links=30, max_steps=1e7")
-    lim = scenario_module.limits()
+    lim = bounds_module.limits()
     assert lim.max_links == 30 and lim.max_steps == 10_000_000
     assert isinstance(lim.max_steps, int)
     n = 25
@@ -300,7 +302,7 @@ def test_direct_camera_bounds(no_work):
 
 
 def test_screen_reference_bounds(no_work):
-    ref = scenario_module.ReferenceSpec
+    ref = sections_module.ReferenceSpec
     _refused(ref, "reference.center[0]:", frame="screen", center=(1e300, 0.0), radius=1.0)
     _refused(ref, "reference.radius:", frame="screen", center=(0.0, 0.0), radius=1e300)
 
@@ -463,7 +465,7 @@ GRIDS = [(6.0, 1e-3), (1.0, 0.1), (3.0, 0.7), (0.1, 1e-3), (5.0, 0.25), (10.0, 0
 )
 def test_segments_as_before(duration, dt, switches):
     grid = np.linspace(0.0, duration, round(duration / dt) + 1)
-    new, old = simulate_module._segments(grid, switches), _old_segments(grid, switches)
+    new, old = piecewise._segments(grid, switches), _old_segments(grid, switches)
     assert len(new) == len(old)
     for (t_new, k_new), (t_old, k_old) in zip(new, old, strict=True):
         np.testing.assert_array_equal(t_new, t_old)
@@ -475,7 +477,7 @@ def test_segments_of_random_grids_as_before():
     for _ in range(100):
         grid = np.sort(rng.uniform(0.0, rng.uniform(0.01, 5.0), rng.integers(2, 300)))
         switches = [*rng.choice(grid, 2), *rng.uniform(grid[0], grid[-1], 2)]
-        new, old = simulate_module._segments(grid, switches), _old_segments(grid, switches)
+        new, old = piecewise._segments(grid, switches), _old_segments(grid, switches)
         assert [len(t) for t, _ in new] == [len(t) for t, _ in old]
         for (t_new, k_new), (t_old, k_old) in zip(new, old, strict=True):
             np.testing.assert_array_equal(t_new, t_old)
@@ -486,7 +488,7 @@ def test_segments_of_long_steps_end():
     # duration = 1e9, dt = 1e3 once looped for ever (0.5 s added to 1e9); here 1e5 steps.
     grid = np.linspace(0.0, 1e8, 100_001)
     with _Timer() as timer:
-        pieces = simulate_module._segments(grid, [0.0, 0.003])
+        pieces = piecewise._segments(grid, [0.0, 0.003])
     assert len(pieces) == 100_000
     assert timer.elapsed < 5 * QUICK
 
@@ -495,14 +497,14 @@ def test_segments_are_linear():
     # 30,000 one-step pieces once took seconds (every piece scanned the grid).
     grid = np.linspace(0.0, 30_000.0, 30_001)
     with _Timer() as timer:
-        pieces = simulate_module._segments(grid, [0.0, 0.003])
+        pieces = piecewise._segments(grid, [0.0, 0.003])
     assert len(pieces) == 30_001  # and the switch at 0.003 s
     assert timer.elapsed < QUICK
     np.testing.assert_array_equal(np.concatenate([t[k] for t, k in pieces]), grid)
 
 
 def test_segments_of_a_single_time():
-    assert simulate_module._segments(np.array([0.0]), [0.0]) == []
+    assert piecewise._segments(np.array([0.0]), [0.0]) == []
 
 
 _SHORT_T = np.linspace(0.0, 0.01, 11)
