@@ -267,6 +267,40 @@ def test_connection_maps_refuse_what_is_not_an_interconnect():
         adapter.connection_maps(Probe("a"))
 
 
+def _settled(loop, x):
+    return adapter.settle_static(loop, 0.0, x, skip=lambda u: False)
+
+
+def test_compute_static_io_settles_the_inputs_as_settle_static_does():
+    loop, _, _ = _pair()
+    x = np.array([0.5, -0.25])
+    loop._update_params({})
+    ulist, ylist = loop._compute_static_io(0.0, x, np.zeros(loop.ninputs))
+    settled = _settled(loop, x)
+    assert_allclose(np.concatenate([s.input for s in settled]), ulist, rtol=0, atol=0)
+    assert_allclose(np.concatenate([s.output for s in settled]), ylist[:2], rtol=0, atol=0)
+    # b is fed a's output y = x + k u with u = 0
+    assert settled[1].input.tolist() == [0.5]
+
+
+def test_compute_static_io_takes_a_nan_for_an_algebraic_loop():
+    loop, _, _ = _pair()
+    x = np.array([np.nan, 0.0])
+    loop._update_params({})
+    with pytest.raises(RuntimeError, match="algebraic loop"):
+        loop._compute_static_io(0.0, x, np.zeros(loop.ninputs))
+    settled = _settled(loop, x)  # the reason settle_static has its own passes
+    assert np.isnan(settled[1].input).all() and np.isnan(settled[1].rate).all()
+
+
+def test_settle_static_leaves_out_what_skip_refuses():
+    loop, _, _ = _pair()
+    huge = lambda u: bool(np.any(np.abs(u) > 1e150))  # noqa: E731
+    settled = adapter.settle_static(loop, 0.0, np.array([1e200, 0.0]), skip=huge)
+    assert settled[0].output is not None and settled[1].output is None
+    assert settled[1].rate is None and settled[1].system.name == "b"
+
+
 #: python-control's internals: attributes read, methods defined or called.
 INTERNALS = {
     "_update_params",
@@ -305,13 +339,6 @@ def _internal_uses(path: Path) -> list[str]:
 def test_no_module_but_the_adapter_touches_python_control_internals():
     root = Path(visctrl.__file__).parent
     here = root / "blocks" / "adapter.py"
-    # run/simulation.py's start diagnosis moves here once its split has landed.
-    moving = {root / "run" / "simulation.py"}
-    uses = [
-        u
-        for p in sorted(root.rglob("*.py"))
-        if p != here and p not in moving
-        for u in _internal_uses(p)
-    ]
+    uses = [u for p in sorted(root.rglob("*.py")) if p != here for u in _internal_uses(p)]
     assert uses == []
     assert _internal_uses(here), "the check finds nothing even in the adapter"

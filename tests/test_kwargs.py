@@ -18,8 +18,8 @@ from _public import cases, public_objects, takes_keywords
 
 import visctrl
 from visctrl.backends.jit import compiled_or_virtual
-from visctrl.sampled.frames import sampled
-from visctrl.scenario.spec import limits, set_limits, spec_arg
+from visctrl.sampled import sampled
+from visctrl.scenario import limits, set_limits, spec_arg
 
 #: An unknown keyword, as a caller might misspell one.
 UNKNOWN = {"not_a_keyword": 1}

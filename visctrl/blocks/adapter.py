@@ -10,7 +10,9 @@ things they need have no public python-control API:
   :class:`HookedInterconnect`);
 - telling the parameters an interconnect hands down to its systems from a
   call's own (:func:`parameter_update_call`,
-  :func:`outermost_parameter_update`).
+  :func:`outermost_parameter_update`);
+- every system of a loop evaluated at one instant on the loop's settled
+  static signals, where a value may be NaN (:func:`settle_static`).
 
 The connection matrices (:func:`connection_maps`) and the parameters a
 system of a loop runs with (:func:`loop_params`) are read here too: the
@@ -23,13 +25,16 @@ changes one fails the test named after it.
 
 from __future__ import annotations
 
+import dataclasses
 import sys
 import types
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from typing import NamedTuple
 
 import control as ct
 import numpy as np
+
+from ..errors import SimulationError
 
 __all__: list[str] = []
 
@@ -320,3 +325,99 @@ def connection_maps(loop: ct.InterconnectedSystem) -> ConnectionMaps:
                 f"from its systems (python-control {ct.__version__})"
             )
     return maps
+
+
+@dataclasses.dataclass(frozen=True)
+class SystemAt:
+    """A system of a loop evaluated at one time and state (:func:`settle_static`).
+
+    Attributes
+    ----------
+    system : control.InputOutputSystem
+        The system.
+    state, input : ndarray
+        Its part of the loop's state, and its input once the feed-through
+        has settled.
+    output : ndarray or None
+        Its output; None where it was skipped.
+    rate : ndarray, SimulationError or None
+        Its state's rate, or the error its check raised; None without a
+        state, or where it was skipped.
+    """
+
+    system: ct.InputOutputSystem
+    state: np.ndarray
+    input: np.ndarray
+    output: np.ndarray | None
+    rate: np.ndarray | SimulationError | None
+
+
+def settle_static(
+    loop: ct.InputOutputSystem,
+    t: float,
+    x: np.ndarray,
+    skip: Callable[[np.ndarray], bool],
+) -> list[SystemAt]:
+    """Each system of ``loop`` at time ``t`` and loop state ``x``, zero loop inputs.
+
+    The systems' inputs are those the loop's connections give once the
+    feed-through has settled: one pass of every output per system, and one
+    more, as python-control's private ``InterconnectedSystem._compute_static_io``
+    does, but without its algebraic-loop error, which a NaN (never equal to
+    itself) would raise, and without reading the loop's inputs.  A system
+    whose input ``skip`` refuses is not evaluated.  python-control's public
+    ``output()`` of an interconnect gives only the loop's outputs.
+
+    Relies on the private ``_update_params(params)`` of the interconnect
+    (which hands each system its merged parameters, 0.10.0 on), the private
+    ``_out(t, x, u)`` and ``_rhs(t, x, u)`` of each system (since 0.8), and
+    :func:`connection_maps`.
+
+    Parameters
+    ----------
+    loop : control.InputOutputSystem
+        An interconnect, or a single system (evaluated with the parameters
+        it last had).
+    t : float
+        Time (s).
+    x : ndarray
+        The loop's state.
+    skip : callable
+        ``skip(u)``: whether to leave out a system fed the input ``u``.
+
+    Returns
+    -------
+    list of SystemAt
+        One per system, in ``syslist`` order.
+    """
+    systems = loop.syslist if isinstance(loop, ct.InterconnectedSystem) else [loop]
+    offsets, si, ui, yi = [], 0, 0, 0
+    for system in systems:
+        offsets.append((si, ui, yi))
+        si, ui, yi = si + system.nstates, ui + system.ninputs, yi + system.noutputs
+    if isinstance(loop, ct.InterconnectedSystem):
+        connect = connection_maps(loop).connect
+        loop._update_params({})
+        u = np.zeros(ui)
+        y = np.zeros(yi)
+        for _ in range(len(systems) + 1):  # the feed-through settles
+            for system, (s0, u0, y0) in zip(systems, offsets, strict=True):
+                y[y0 : y0 + system.noutputs] = system._out(
+                    t, x[s0 : s0 + system.nstates], u[u0 : u0 + system.ninputs]
+                )
+            u = connect @ y
+    else:
+        u = np.zeros(loop.ninputs)
+    found = []
+    for system, (s0, u0, _) in zip(systems, offsets, strict=True):
+        us, xs = u[u0 : u0 + system.ninputs], x[s0 : s0 + system.nstates]
+        output = rate = None
+        if not skip(us):
+            output = np.asarray(system._out(t, xs, us), dtype=float)
+            if system.nstates:
+                try:
+                    rate = np.asarray(system._rhs(t, xs, us), dtype=float)
+                except SimulationError as err:
+                    rate = err
+        found.append(SystemAt(system, xs, us, output, rate))
+    return found

@@ -9,11 +9,10 @@ from __future__ import annotations
 
 import dataclasses
 import math
-from collections.abc import Callable
 
-import control as ct
 import numpy as np
 
+from ..blocks.adapter import settle_static
 from ..blocks.block import SimulationError, initial_state, pinned_mode_time
 from ..loops import build_loop
 from ..scenario.spec import Scenario
@@ -94,7 +93,7 @@ def _start_sources(loop, time) -> list[tuple[str, str]]:
     first = _segments(time[:2], switch_times_of(loop))[0][0]
     found = []
     with pinned_mode_time(0.5 * (first[0] + first[-1])), np.errstate(all="ignore"):
-        blocks = _blocks_at(loop, float(time[0]), x, skip=_huge)
+        blocks = settle_static(loop, float(time[0]), x, skip=_huge)
         for block in blocks:
             sys, what = block.system, []
             mask = ~(np.abs(block.state) <= _HUGE)
@@ -121,62 +120,6 @@ def _start_sources(loop, time) -> list[tuple[str, str]]:
 def _huge(values: np.ndarray) -> bool:
     """Whether any of ``values`` is beyond :data:`_HUGE`, or NaN."""
     return not np.all(np.abs(values) <= _HUGE)
-
-
-@dataclasses.dataclass(frozen=True)
-class _BlockAt:
-    """A sub-system of a loop evaluated at one time and state (:func:`_blocks_at`)."""
-
-    system: ct.InputOutputSystem
-    state: np.ndarray
-    input: np.ndarray
-    #: Its output; None where it was skipped.
-    output: np.ndarray | None
-    #: Its state's rate, or the error its check raised; None without state, or skipped.
-    rate: np.ndarray | SimulationError | None
-
-
-def _blocks_at(
-    loop: ct.InputOutputSystem, t: float, x: np.ndarray, skip: Callable[[np.ndarray], bool]
-) -> list[_BlockAt]:
-    """Each sub-system of ``loop`` at time ``t`` and loop state ``x``.
-
-    The inputs are those that the loop's connections give once the
-    feed-through has settled (one pass per sub-system, and one more); a
-    sub-system whose input ``skip`` refuses is not evaluated.  The one place
-    here that reaches into python-control's internals (``_update_params``,
-    ``_out``, ``_rhs``, ``connect_map``), so that they stay together.
-    """
-    systems = loop.syslist if isinstance(loop, ct.InterconnectedSystem) else [loop]
-    offsets, si, ui, yi = [], 0, 0, 0
-    for sys in systems:
-        offsets.append((si, ui, yi))
-        si, ui, yi = si + sys.nstates, ui + sys.ninputs, yi + sys.noutputs
-    if isinstance(loop, ct.InterconnectedSystem):
-        loop._update_params({})
-        u = np.zeros(ui)
-        y = np.zeros(yi)
-        for _ in range(len(systems) + 1):  # the feed-through settles
-            for sys, (s0, u0, y0) in zip(systems, offsets, strict=True):
-                y[y0 : y0 + sys.noutputs] = sys._out(
-                    t, x[s0 : s0 + sys.nstates], u[u0 : u0 + sys.ninputs]
-                )
-            u = loop.connect_map @ y
-    else:
-        u = np.zeros(loop.ninputs)
-    blocks = []
-    for sys, (s0, u0, _) in zip(systems, offsets, strict=True):
-        us, xs = u[u0 : u0 + sys.ninputs], x[s0 : s0 + sys.nstates]
-        output = rate = None
-        if not skip(us):
-            output = np.asarray(sys._out(t, xs, us), dtype=float)
-            if sys.nstates:
-                try:
-                    rate = np.asarray(sys._rhs(t, xs, us), dtype=float)
-                except SimulationError as err:
-                    rate = err
-        blocks.append(_BlockAt(sys, xs, us, output, rate))
-    return blocks
 
 
 def _are(names: list[str]) -> str:
