@@ -203,6 +203,18 @@ def test_interrupted_study_keeps_the_finished_runs(interrupt_second_batch):
     assert np.isfinite(partial.rows[0]["ratio"])
 
 
+def test_a_study_stopped_in_its_noise_free_run_has_no_partial_study(monkeypatch):
+    def stopped(scenario):
+        err = KeyboardInterrupt()
+        err.partial = simulate(scenario.replace(simulation={"duration": 0.01}))
+        raise err
+
+    monkeypatch.setattr(noise, "simulate", stopped)
+    with pytest.raises(KeyboardInterrupt) as info:
+        noise_study(SAMPLED, runs=9, horizons=[0.01], estimators=["paper"])
+    assert info.value.partial is None
+
+
 # ------------------------------------------------------------------------ command line
 SCENARIO = """
 [arm]

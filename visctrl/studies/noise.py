@@ -545,7 +545,8 @@ def noise_study(
     SimulationError
         If the noise-free loop fails.
     KeyboardInterrupt
-        With ``partial``, the study over the batches of runs finished.
+        With ``partial``, the study over the batches of runs finished (None
+        if it was stopped before the first).
 
     Examples
     --------
@@ -561,7 +562,12 @@ def noise_study(
         scenario, sigma=sigma, runs=runs, seed=seed, horizons=horizons, estimators=estimators
     )
     clean = _clean(scenario, max(horizons))
-    result = simulate(clean)
+    try:
+        result = simulate(clean)
+    except KeyboardInterrupt as err:
+        # The run's partial result is not a study's: no run of the study was done.
+        err.partial = None
+        raise
     time, signals = result.time, result.signals
     xi = np.array([clean.camera.xi.real, clean.camera.xi.imag])
     batch = min(runs, RUN_BATCH)
