@@ -120,7 +120,7 @@ class FusedSystem(BlockSystem):
     def x0(self) -> np.ndarray:
         return self.visctrl_block.x0.copy()
 
-    def _rhs(self, t, x, u):
+    def _dynamics_now(self, t, x, u):
         if not self.nstates:
             return np.zeros(0)
         b = self._eval(1, t, x, u)
@@ -141,6 +141,15 @@ class FusedSystem(BlockSystem):
         (:func:`visctrl.blocks.block.pinned_mode_time`).  Entries that are not finite
         (the derivative of ``|v|`` in the identifiers' scale integrals at
         ``v = 0``; those states feed nothing back) are set to zero.
+
+        Parameters
+        ----------
+        t : float
+            Time (s).
+        x : array_like
+            The fused state.
+        u : array_like, optional
+            The loop's inputs (default: zeros).
 
         Examples
         --------
@@ -186,6 +195,15 @@ class FusedSystem(BlockSystem):
 
         The loop's fastest mode, under the current parameters: an explicit
         method's step ``h`` must keep ``h * rate`` inside its stability region.
+
+        Parameters
+        ----------
+        t : float
+            Time (s).
+        x : array_like, optional
+            The fused state (default: :attr:`x0`).
+        u : array_like, optional
+            The loop's inputs (default: zeros).
         """
         if not self.nstates:
             return 0.0

@@ -16,6 +16,7 @@ import casadi as ca
 import control as ct
 import numpy as np
 
+from ..blocks.adapter import connection_maps, loop_params
 from ..blocks.block import Block
 from ..errors import AlgebraicLoopError
 
@@ -36,6 +37,13 @@ def largest_rate(J) -> np.ndarray:
 
 def loop_blocks(loop: ct.InterconnectedSystem, what: str = "fused") -> list[Block]:
     """The :class:`Block` of every sub-system of ``loop``.
+
+    Parameters
+    ----------
+    loop : control.InterconnectedSystem
+        A flat interconnect of visctrl blocks.
+    what : str
+        What is to be done with the loop, for the messages (``'fused'``, ``'compiled'``).
 
     Raises
     ------
@@ -61,7 +69,7 @@ def loop_blocks(loop: ct.InterconnectedSystem, what: str = "fused") -> list[Bloc
     return [s.visctrl_block for s in loop.syslist]
 
 
-def _order_outputs(blocks, connect_map, out_off, in_off) -> list[int]:
+def _order_outputs(blocks, connect, out_off, in_off) -> list[int]:
     """Global output indices in feed-through order; raise on an algebraic loop."""
     n_out = out_off[-1]
     owner = np.repeat(np.arange(len(blocks)), np.diff(out_off))
@@ -77,7 +85,7 @@ def _order_outputs(blocks, connect_map, out_off, in_off) -> list[int]:
         for i in range(ny):
             deps = []
             for k in np.flatnonzero(dense[i]):
-                deps.extend(np.flatnonzero(connect_map[in_off[b] + k]).tolist())
+                deps.extend(np.flatnonzero(connect[in_off[b] + k]).tolist())
             needs.append(deps)
     state = np.zeros(n_out, dtype=int)  # 0 new, 1 on the stack, 2 done
     order: list[int] = []
@@ -113,6 +121,13 @@ class Fusion:
 
     ``w`` are the loop's external inputs (``loop.input_labels``), ``p`` the
     blocks' parameters side by side in ``syslist`` order.
+
+    Parameters
+    ----------
+    loop : control.InterconnectedSystem
+        A flat interconnect of visctrl blocks, all on one time base.
+    what : str
+        What is to be done with the loop, for the messages (``'fused'``, ``'compiled'``).
 
     Attributes
     ----------
@@ -166,7 +181,7 @@ class Fusion:
         # into it from the loop (``interconnect(..., params=)``).
         self.p0 = np.concatenate(
             [
-                b.param_vector({**s.params, **loop.params})
+                b.param_vector(loop_params(loop, s))
                 for b, s in zip(blocks, loop.syslist, strict=True)
             ]
         )
@@ -179,8 +194,7 @@ class Fusion:
         p_off = np.cumsum([0] + [b.p.numel() for b in blocks])
         out_off = np.cumsum([0] + [b.y.numel() for b in blocks])
         in_off = np.cumsum([0] + [b.u.numel() for b in blocks])
-        C = np.asarray(loop.connect_map)
-        Win = np.asarray(loop.input_map)
+        C, Win, Wout = connection_maps(loop)
         order = _order_outputs(blocks, C, out_off, in_off)
         owner = np.repeat(np.arange(len(blocks)), np.diff(out_off))
 
@@ -223,7 +237,7 @@ class Fusion:
             SGN.append(sgn)
         self.check_rows = [(b, i) for b, blk in enumerate(blocks) for i in range(len(blk.checks))]
         Yv, Uv = ca.vertcat(*Y), ca.vertcat(*U)
-        out = ca.mtimes(ca.DM(np.asarray(loop.output_map)), ca.vertcat(Yv, Uv))
+        out = ca.mtimes(ca.DM(Wout), ca.vertcat(Yv, Uv))
         sym, names = [t, ts, X, W, P], ["t", "ts", "x", "w", "p"]
         dxv = ca.vertcat(*DX)
         self.rhs = ca.Function("rhs", sym, [dxv], names, ["dx"])
@@ -252,6 +266,17 @@ class Fusion:
         ``h * rate`` inside the method's stability region.  With ``x`` and
         ``p`` given as columns of many runs (``nx x n``, ``np x n``), one rate
         per run, from one evaluation of the Jacobian for all of them.
+
+        Parameters
+        ----------
+        t : float
+            Time (s).
+        x : array_like, optional
+            The state (default: :attr:`x0`), or one column per run.
+        w : array_like, optional
+            The loop's inputs (default: zeros).
+        p : array_like, optional
+            The parameters (default: :attr:`p0`), or one column per run.
         """
         x = self.x0 if x is None else np.asarray(x, dtype=float)
         p = self.p0 if p is None else np.asarray(p, dtype=float)
@@ -268,7 +293,19 @@ class Fusion:
         return rates if many else float(rates[0])
 
     def check_message(self, row: int, t: float, x: np.ndarray, w, p) -> str:
-        """The message of check ``row`` (of :attr:`check_rows`) at ``(t, x)``."""
+        """The message of check ``row`` (of :attr:`check_rows`) at ``(t, x)``.
+
+        Parameters
+        ----------
+        row : int
+            The check, a row of :attr:`check_rows`.
+        t : float
+            Time (s).
+        x : ndarray
+            The loop's state.
+        w, p : array_like
+            The loop's inputs and parameters.
+        """
         b, i = self.check_rows[row]
         u = np.array(self.block_inputs(t, t, x, w, p)).ravel()
         xb = x[self.x_off[b] : self.x_off[b + 1]]

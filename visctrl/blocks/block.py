@@ -16,7 +16,6 @@ import contextlib
 import difflib
 import hashlib
 import math
-import sys
 import threading
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, replace
@@ -28,6 +27,7 @@ import numpy as np
 
 from ..errors import SimulationError
 from ..errors import brief as _brief
+from .adapter import HookedSystem, outermost_parameter_update, parameter_update_call
 
 __all__ = [
     "Block",
@@ -68,6 +68,15 @@ class Check:
     if given, is a measure whose sign must not change: a fixed-step integrator
     may step over the region where ``expr`` is small, but not over a change
     of sign.
+
+    Attributes
+    ----------
+    expr : casadi.SX
+        The scalar that must stay positive, of the block's ``(t, ts, x, u, p)``.
+    message : callable
+        ``message(t, x, u)``: the error's text where ``expr`` is not positive.
+    signed : casadi.SX, optional
+        A measure whose sign must not change along the run.
     """
 
     expr: ca.SX
@@ -106,6 +115,11 @@ class BufferedFunction:
     CasADi stores matrices column-major, so an ``(n, m)`` result is written
     into a C-ordered ``(m, n)`` array and read back transposed.  The buffer is
     kept alive with the arrays it points into.
+
+    Parameters
+    ----------
+    fn : casadi.Function
+        The function to bind.
     """
 
     def __init__(self, fn: ca.Function):
@@ -123,7 +137,13 @@ class BufferedFunction:
         return [r.copy() for r in self.views(*args)]
 
     def views(self, *args) -> list[np.ndarray]:
-        """Like calling, but the results are views of the buffers, valid until the next call."""
+        """Like calling, but the results are views of the buffers, valid until the next call.
+
+        Parameters
+        ----------
+        *args : array_like
+            The function's inputs, one per input of ``fn``, in order.
+        """
         for dst, src in zip(self.args, args, strict=True):
             dst[:] = np.asarray(src, dtype=float).reshape(-1, order="F")
         self.trigger()
@@ -134,7 +154,13 @@ _LOCAL = threading.local()
 
 
 def buffered(fn: ca.Function) -> BufferedFunction:
-    """This thread's :class:`BufferedFunction` of ``fn`` (buffers are not shared)."""
+    """This thread's :class:`BufferedFunction` of ``fn`` (buffers are not shared).
+
+    Parameters
+    ----------
+    fn : casadi.Function
+        The function to bind (one binding per thread, kept while ``fn`` lives).
+    """
     cache = getattr(_LOCAL, "cache", None)
     if cache is None:
         cache = _LOCAL.cache = {}
@@ -152,10 +178,10 @@ def _switch_clock(t: float) -> float:
 class _Direct:
     """``updfcn``/``outfcn`` of a block system for direct calls with a params dict.
 
-    The simulation path does not use it (:class:`BlockSystem` overrides
-    ``_rhs`` and ``_out``); it keeps ``sys.updfcn(t, x, u, params)`` and
-    ``sys.outfcn(...)`` working as python-control documents them, and it
-    pickles, unlike a closure.
+    The simulation path does not use it (a :class:`BlockSystem` is evaluated
+    through methods of its own, see ``visctrl.blocks.adapter.HookedSystem``);
+    it keeps ``sys.updfcn(t, x, u, params)`` and ``sys.outfcn(...)`` working
+    as python-control documents them, and it pickles, unlike a closure.
     """
 
     def __init__(self, block: Block, kind: str):
@@ -168,27 +194,6 @@ class _Direct:
         if self.kind == "output":
             return np.array(block.output_function(*args)).ravel()
         return np.array(block.dynamics_function(*args)[0]).ravel()
-
-
-# InterconnectedSystem._update_params hands each sub-system the merged
-# parameters of all of them, so names from elsewhere are expected there; a
-# call from anywhere else (input_output_response on the system itself) names
-# only this system's parameters.
-_INTERCONNECT_UPDATE = ct.InterconnectedSystem._update_params.__code__
-
-
-def _from_interconnect() -> bool:
-    return sys._getframe(2).f_code is _INTERCONNECT_UPDATE
-
-
-def _outermost_update() -> tuple[ct.InterconnectedSystem, Mapping | None] | None:
-    """The outermost interconnect handing out parameters on the stack, and the call's own."""
-    frame, found = sys._getframe(2), None
-    while frame is not None:
-        if frame.f_code is _INTERCONNECT_UPDATE:
-            found = frame
-        frame = frame.f_back
-    return None if found is None else (found.f_locals["self"], found.f_locals["params"])
 
 
 #: The interconnect, the call's parameters and their names last found good.
@@ -238,7 +243,7 @@ def check_param_names(
         raise ValueError(f"params: {unknown[0]!r} is not {where} {name!r}{hint}")
 
 
-class BlockSystem(ct.NonlinearIOSystem):
+class BlockSystem(HookedSystem):
     """A :class:`Block` as a :class:`control.NonlinearIOSystem`.
 
     It is an ordinary python-control system: it copies, deep-copies and
@@ -280,21 +285,20 @@ class BlockSystem(ct.NonlinearIOSystem):
 
     # python-control hands every system the merged parameters of its loop and
     # of the call once per simulation; the vector is taken from them then.
-    def _update_params(self, params):
-        if params:
-            self._check_param_names(params)
-        super()._update_params(params)
-        self._pvec = self.visctrl_block.param_vector(self._current_params)
+    def _params_current(self, current):
+        self._pvec = self.visctrl_block.param_vector(current)
         self._pversion += 1
 
-    def _check_param_names(self, params):
-        caller = sys._getframe(2)
-        if caller.f_code is _INTERCONNECT_UPDATE and not caller.f_locals["params"]:
+    def _params_given(self, params, caller):
+        if not params:
+            return
+        call = parameter_update_call(caller)
+        if call is not None and not call[1]:
             # The call named none (an inner interconnect is handed the merged
             # parameters): nothing to check, and no stack to walk on every
             # dynamics() or output() call.
             return
-        top = _outermost_update()
+        top = outermost_parameter_update(caller)
         if top is None:
             check_param_names(params, self.name, self.visctrl_block.params)
             return
@@ -347,10 +351,10 @@ class BlockSystem(ct.NonlinearIOSystem):
         b.trigger()
         return b
 
-    def _out(self, t, x, u):
+    def _output_now(self, t, x, u):
         return self._eval(0, t, x, u).res[0].copy()
 
-    def _rhs(self, t, x, u):
+    def _dynamics_now(self, t, x, u):
         if not self.nstates:
             return np.zeros(0)
         b = self._eval(1, t, x, u)
@@ -506,6 +510,11 @@ class Block:
     def param_vector(self, params: Mapping[str, float] | None) -> np.ndarray:
         """The parameter vector from ``params`` by name (the block's own values where absent).
 
+        Parameters
+        ----------
+        params : mapping of str to float, or None
+            Values by parameter name; names the block does not have are left out.
+
         Raises
         ------
         TypeError
@@ -532,12 +541,24 @@ class Block:
 
         The returned system keeps a reference to this block
         (``sys.visctrl_block``) so that loops built from it can be compiled.
+
+        Parameters
+        ----------
+        name : str, optional
+            System name (default: the block's).
+        params : mapping, optional
+            Parameter values by name, overriding the block's.
         """
         return BlockSystem(self, name=name, params=params)
 
 
 def block_of(sys: ct.InputOutputSystem) -> Block:
     """The :class:`Block` behind a system made by a visctrl factory.
+
+    Parameters
+    ----------
+    sys : control.InputOutputSystem
+        A system.
 
     Raises
     ------
@@ -625,7 +646,13 @@ def initial_state(sys: ct.InputOutputSystem, x0: Mapping[str, object] | None = N
 
 
 def symbols(nx: int, nu: int, n_p: int):
-    """Fresh symbols ``t, ts, x, u, p`` for a block definition."""
+    """Fresh symbols ``t, ts, x, u, p`` for a block definition.
+
+    Parameters
+    ----------
+    nx, nu, n_p : int
+        Sizes of the state, the input and the parameter vector.
+    """
     return (
         ca.SX.sym("t"),
         ca.SX.sym("ts"),

@@ -138,6 +138,13 @@ def noise_inputs(seed: int, run: int):
     (independent of how many runs there are), frame by frame, the two axes of
     a frame together: ``sigma * rng.standard_normal((frames, 2))``.
 
+    Parameters
+    ----------
+    seed : int
+        The study's seed.
+    run : int
+        The run's number (from 0).
+
     Examples
     --------
     >>> a = noise_inputs(0, 3).standard_normal((4, 2))
@@ -192,7 +199,13 @@ class NoiseStudy:
     complete: bool = True
 
     def index(self, horizon: float) -> int:
-        """The frame at ``t0 + horizon`` (the last one at or before it)."""
+        """The frame at ``t0 + horizon`` (the last one at or before it).
+
+        Parameters
+        ----------
+        horizon : float
+            Time after ``t0`` (s).
+        """
         T = self.scenario.camera.frame_period
         return int(math.floor((self.t0 + horizon - self.time[0]) / T + 1e-6))
 
@@ -216,7 +229,13 @@ class NoiseStudy:
         return out
 
     def best(self, horizon: float) -> dict:
-        """The row of the estimator closest to the bound at ``horizon``."""
+        """The row of the estimator closest to the bound at ``horizon``.
+
+        Parameters
+        ----------
+        horizon : float
+            Time after ``t0`` (s), one of :attr:`horizons`.
+        """
         rows = [r for r in self.rows if r["horizon_s"] == horizon]
         return min(rows, key=lambda r: r["ratio"] if math.isfinite(r["ratio"]) else math.inf)
 
@@ -225,6 +244,11 @@ class NoiseStudy:
 
         ``path`` is the file, or a ``visctrl.safedir.Folder`` to write
         ``noise.csv`` in.
+
+        Parameters
+        ----------
+        path : str, os.PathLike or Folder
+            The file, or the folder to write ``noise.csv`` in.
         """
         folder, name = file_in(path, "noise.csv")
         with folder.open(name, newline="") as fh:
@@ -256,6 +280,23 @@ def check_options(
     :data:`MIN_SIGMA` to ``limits().max_pixels``, at most ``limits().max_runs``
     runs (:class:`visctrl.scenario.Limits`).  The scenarios the study will run
     are built here, so that none of them fails once the work has started.
+
+    Parameters
+    ----------
+    scenario : Scenario
+        A scenario with a sampled camera.
+    sigma : float
+        Pixel noise per axis (px).
+    runs : int
+        Noisy runs per estimator.
+    seed : int
+        Seed of the noise (:func:`noise_inputs`).
+    horizons : sequence of float
+        Times after ``t0`` (s) to tabulate.
+    estimators : sequence of str, optional
+        Registry names of the estimators to compare (default: every exact one).
+    flag : str
+        Prefix of the option names in the messages (``"--"`` for the command line).
 
     Examples
     --------
@@ -504,7 +545,8 @@ def noise_study(
     SimulationError
         If the noise-free loop fails.
     KeyboardInterrupt
-        With ``partial``, the study over the batches of runs finished.
+        With ``partial``, the study over the batches of runs finished (None
+        if it was stopped before the first).
 
     Examples
     --------
@@ -520,7 +562,12 @@ def noise_study(
         scenario, sigma=sigma, runs=runs, seed=seed, horizons=horizons, estimators=estimators
     )
     clean = _clean(scenario, max(horizons))
-    result = simulate(clean)
+    try:
+        result = simulate(clean)
+    except KeyboardInterrupt as err:
+        # The run's partial result is not a study's: no run of the study was done.
+        err.partial = None
+        raise
     time, signals = result.time, result.signals
     xi = np.array([clean.camera.xi.real, clean.camera.xi.imag])
     batch = min(runs, RUN_BATCH)
