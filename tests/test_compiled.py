@@ -140,6 +140,36 @@ def test_stiff_three_link_arm_picks_its_substeps():
     assert _xs_gap(ref, run.signals) <= 1e-3
 
 
+def test_the_step_and_the_start_a_run_takes_are_public_functions():
+    # step_function and probe_function are the maps every run steps through:
+    # a run without refined steps is one step of step_function an output step.
+    sc = vc.Scenario.paper("dynamic").replace(simulation={"duration": 0.005})
+    c = compiled_for(sc)
+    x0, p = scenario_vectors(c, sc)
+    t = sc.simulation.time
+    _, sig, states = c.run(t, x0=x0, p=p, substeps=1, switch_times=())
+    run_y = np.array([sig[k] for k in c.output_labels])
+    run_x = np.array([states[k] for k in c.state_labels])
+    w = np.zeros(c.fusion.nw)
+    y0, c0, _ = c.probe_function()(t[0], t[1] - t[0], x0, w, p)
+    np.testing.assert_array_equal(np.array(y0).ravel(), run_y[:, 0])
+    assert np.all(np.array(c0) > 0)  # the blocks' checks hold at the start
+    step = c.step_function()
+    x = x0
+    for k in range(1, t.size):
+        x, y, _, _ = step(x, t[k - 1], t[k] - t[k - 1], w, w, p)
+        np.testing.assert_allclose(np.array(x).ravel(), run_x[:, k], rtol=1e-14, atol=1e-14)
+        np.testing.assert_allclose(np.array(y).ravel(), run_y[:, k], rtol=1e-14, atol=1e-14)
+    # The largest stable step is the one the sub-steps keep to.
+    h, rate = c.stable_step(x0, p)
+    assert rate == pytest.approx(c.fusion.fastest_rate(0.0, x0, None, p), rel=1e-12)
+    assert c.substeps_for(0.05, x0=x0, p=p) == np.ceil(0.05 / h - 1e-12) > 1
+    two = c.stable_step(np.column_stack([x0, x0]), np.column_stack([p, 2 * p]))
+    assert two[1] > rate  # the faster run of the two sets it
+    sampled = compiled_for(sc.replace(camera={"frame_rate": 200.0}))
+    assert sampled.stable_step() == (np.inf, 0.0)
+
+
 def _echo_block():
     # A visctrl block that feeds the measured velocity straight back as the
     # reference: with the arm's vel <- u feed-through it closes an algebraic loop.

@@ -17,6 +17,7 @@ the step's midpoint: the switch times of the blocks fall on step boundaries
 
 from __future__ import annotations
 
+import math
 import warnings
 from collections.abc import Callable
 
@@ -116,12 +117,24 @@ class CompiledLoop:
         self._functions: dict[tuple, ca.Function] = {}
 
     # ------------------------------------------------------------ the chunk
-    def _step(self) -> ca.Function:
-        """``(x, t, h, w, wn, p) -> (x+, y+, c+, s+)``: one RK4 step and the loop at its end.
+    def step_function(self) -> ca.Function:
+        """``(x, t, h, w, wn, p) -> (x+, y+, c+, s+)``: one step, and the loop at its end.
 
-        ``w`` is the external input held over the step, ``wn`` the one in force
-        at its end (where the outputs are taken: an input that feeds an output
-        straight through must not lag a step).
+        The step every run takes: RK4 over the fused right-hand side from
+        ``t`` to ``t + h``, or for a sampled loop its blocks' map from one
+        frame to the next (``h`` the frame period).  ``x`` is the state, ``p``
+        the runtime parameters (``param_labels``), ``w`` the external input
+        held over the step and ``wn`` the one in force at its end (where the
+        outputs are taken: an input that feeds an output straight through must
+        not lag a step).  ``y+`` are the outputs (``output_labels``), ``c+``
+        the blocks' checks (positive where the model holds) and ``s+`` their
+        signed measures (a change of sign is a crossing) at the step's end.
+        A CasADi function of symbols, for a caller that builds on the step
+        (``mapaccum`` over a grid of its own, derivatives in the parameters).
+
+        Returns
+        -------
+        casadi.Function
         """
         f = self.fusion
         x, t, h = ca.SX.sym("x", f.nx), ca.SX.sym("t"), ca.SX.sym("h")
@@ -154,7 +167,7 @@ class CompiledLoop:
         key = ("chunk",)
         if key not in self._functions:
             f, K = self.fusion, CHUNK_STEPS
-            acc = self._step().mapaccum("rk4_steps", K, [0], [0])
+            acc = self.step_function().mapaccum("rk4_steps", K, [0], [0])
             x0, t, h = ca.MX.sym("x0", f.nx), ca.MX.sym("t"), ca.MX.sym("h")
             W, p = ca.MX.sym("W", f.nw, K + 1), ca.MX.sym("p", self.p0.size)
             T = t + h * ca.DM(np.arange(K)).T
@@ -164,8 +177,17 @@ class CompiledLoop:
             )
         return self._functions[key]
 
-    def _probe(self) -> ca.Function:
-        """``(t, h, x, w, p) -> (y, c, s)``: the loop at the start of a run."""
+    def probe_function(self) -> ca.Function:
+        """``(t, h, x, w, p) -> (y, c, s)``: the loop's outputs, checks and measures at the start.
+
+        The outputs, checks and signed measures of :meth:`step_function`, at
+        the state ``x`` itself (the law in force over a first step ``h``);
+        built once and kept.
+
+        Returns
+        -------
+        casadi.Function
+        """
         key = ("probe",)
         if key not in self._functions:
             f = self.fusion
@@ -178,7 +200,7 @@ class CompiledLoop:
         return self._functions[key]
 
     def _mapped(self, which: str, n: int) -> ca.Function:
-        base = self._chunk() if which == "chunk" else self._probe()
+        base = self._chunk() if which == "chunk" else self.probe_function()
         if n == 1:
             return base
         key = (which, n)
@@ -200,6 +222,40 @@ class CompiledLoop:
         self._chunk()
 
     # ------------------------------------------------------------- sub-steps
+    def stable_step(self, x0=None, p=None) -> tuple[float, float]:
+        """The largest fixed RK4 step for the loop's fastest mode at the start, and that mode.
+
+        The step keeps ``h |lambda|`` within :data:`_STEP_MARGIN` of RK4's
+        stability bound, as :meth:`substeps_for` does; ``|lambda|`` is the
+        largest ``|eigenvalue|`` of the fused right-hand side's Jacobian at the
+        start.  Given many runs as columns (``x0`` of ``nx x n``), the fastest
+        of them sets both.
+
+        Parameters
+        ----------
+        x0, p : ndarray, optional
+            Initial states and parameters, a vector or a run a column
+            (default: the loop's).
+
+        Returns
+        -------
+        step : float
+            The largest stable step (s); ``inf`` where the loop has no mode
+            that moves, or steps frame by frame (a sampled loop).
+        rate : float
+            The fastest mode's ``|lambda|`` (1/s), 0 for a sampled loop.
+        """
+        if self.fusion.dt is not None:
+            return math.inf, 0.0
+        X0 = np.asarray(self.x0 if x0 is None else x0, dtype=float)
+        P = np.asarray(self.p0 if p is None else p, dtype=float)
+        n = X0.shape[1] if X0.ndim == 2 else P.shape[1] if P.ndim == 2 else 1
+        X0, P = X0.reshape(self.x0.size, -1), P.reshape(self.p0.size, -1)
+        X0 = np.repeat(X0, n, axis=1) if X0.shape[1] < n else X0
+        P = np.repeat(P, n, axis=1) if P.shape[1] < n else P
+        rate = max(float(self.fusion.fastest_rate(0.0, X0[:, i], None, P[:, i])) for i in range(n))
+        return (_STEP_MARGIN * RK4_STABILITY / rate if rate > 0 else math.inf), rate
+
     def substeps_for(self, dt: float, *, x0=None, p=None, minimum: int = 1):
         """RK4 sub-steps per output step ``dt`` that keep the fastest mode stable.
 
