@@ -23,6 +23,7 @@ __all__ = [
     "Reductions",
     "compute_metrics",
     "metrics_from_values",
+    "reduce_run",
     "tracking_error",
     "xi_error",
 ]
@@ -65,6 +66,10 @@ class Reductions:
         The runs' output times.
     n : int
         Number of runs side by side.
+    joint_peaks : sequence of str
+        Signals whose largest ``|name_i|`` is reduced joint by joint, as
+        ``NAME_joint_peak:i`` (``tau`` gives :data:`JOINT_PEAK`, the one
+        ``metrics.json`` holds).
 
     Examples
     --------
@@ -78,13 +83,20 @@ class Reductions:
     0.335
     """
 
-    def __init__(self, labels: Sequence[str], time: np.ndarray, n: int):
+    def __init__(
+        self, labels: Sequence[str], time: np.ndarray, n: int, joint_peaks: Sequence[str] = ("tau",)
+    ):
         self.labels = tuple(labels)
         self.time = np.asarray(time, dtype=float)
         row = {name: i for i, name in enumerate(self.labels)}
         self._rows = row
         self._taus = [row[k] for k in self.labels if k.startswith("tau[")]
-        self._joint_keys = tuple(f"{JOINT_PEAK}:{j}" for j in range(len(self._taus)))
+        joints = {name: [row[k] for k in self.labels if k.startswith(f"{name}[")]
+                  for name in joint_peaks}  # fmt: skip
+        self._joint_rows = [i for rows in joints.values() for i in rows]
+        self._joint_keys = tuple(
+            f"{name}_joint_peak:{j}" for name, rows in joints.items() for j in range(len(rows))
+        )
         self._u = "u[0]" in row
         t = self.time
         self._at = {
@@ -107,8 +119,8 @@ class Reductions:
         if self._u:
             keys.append("u_peak")
         if self._taus:
-            keys += ["tau_peak", *self._joint_keys]
-        return tuple(keys)
+            keys.append("tau_peak")
+        return (*keys, *self._joint_keys)
 
     def update(self, index: np.ndarray, Y: np.ndarray) -> None:
         """Take the outputs ``Y`` (rows x n x m) at output indices ``index`` (m,), in order."""
@@ -139,12 +151,37 @@ class Reductions:
         if self._taus:
             tau = np.sqrt(sum(Y[i] ** 2 for i in self._taus)).max(axis=1)
             v["tau_peak"] = np.maximum(v["tau_peak"], tau)
-            for key, i in zip(self._joint_keys, self._taus, strict=True):
-                v[key] = np.maximum(v[key], np.abs(Y[i]).max(axis=1))
+        for key, i in zip(self._joint_keys, self._joint_rows, strict=True):
+            v[key] = np.maximum(v[key], np.abs(Y[i]).max(axis=1))
 
     def values(self) -> dict[str, np.ndarray]:
         """The reduced values by key, one entry per run."""
         return {key: self._v[key].copy() for key in self.keys}
+
+
+def reduce_run(
+    time: np.ndarray, signals: dict[str, np.ndarray], *, joint_peaks: Sequence[str] = ("tau",)
+) -> dict[str, float]:
+    """The reductions of one run (:class:`Reductions`) over all its output times.
+
+    Parameters
+    ----------
+    time : ndarray
+        Output times (s).
+    signals : dict of str to ndarray
+        Signals by name (``Result.signals``).
+    joint_peaks : sequence of str
+        As in :class:`Reductions`.
+
+    Returns
+    -------
+    dict
+        Each reduced value by key (``err_final``, ``u_peak``, ``tau_joint_peak:0``, ...).
+    """
+    labels = list(signals)
+    red = Reductions(labels, time, 1, joint_peaks)
+    red.update(np.arange(len(time)), np.vstack([signals[k] for k in labels])[:, None, :])
+    return {k: float(v[0]) for k, v in red.values().items()}
 
 
 def metrics_from_values(values: dict, scenario: Scenario, *, wall_s: float, backend: str) -> dict:
@@ -237,9 +274,6 @@ def compute_metrics(
         is NaN or infinite somewhere: such a run has no figures.  The message
         says which and from when.
     """
-    labels = list(signals)
     _require_finite(time, signals)
-    red = Reductions(labels, time, 1)
-    red.update(np.arange(len(time)), np.vstack([signals[k] for k in labels])[:, None, :])
-    values = {k: v[0] for k, v in red.values().items()}
+    values = reduce_run(time, signals)
     return metrics_from_values(values, scenario, wall_s=wall_s, backend=backend)
