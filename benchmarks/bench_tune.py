@@ -3,7 +3,7 @@
 What is measured
 ----------------
 The paper's dynamic case (``visctrl.Scenario.paper("dynamic")``, 6 s) is tuned
-by :func:`visctrl.tuning.tuner` over its gains ``k1, k0, kp, kv`` (eight scalars) with
+by :func:`visctrl.tune` over its gains ``k1, k0, kp, kv`` (eight scalars) with
 ``|tau_i| <= 200 N m`` and a final image error of at most ``--err-final`` px
 (0.05 by default) at six cameras, theta = -150, -90, ..., 150 degrees; the
 objective is the summed ISE.  In one run, side by side:
@@ -102,7 +102,7 @@ def main() -> None:
     args = ap.parse_args()
 
     import visctrl
-    from visctrl.tuning.tuner import GainTuner, TuneOptions, TuneProblem, theta_cameras
+    from visctrl.tuning import GainTuner, TuneOptions, TuneProblem, theta_cameras
 
     s = visctrl.Scenario.paper("dynamic")
     limits = {"tau": 200.0}

@@ -56,7 +56,7 @@ PHASES = {
     "sweep": {"setup": None, "runs": ("visctrl.studies.sweep", "_chunk_runs", 3)},
     "tune": {
         "setup": None,
-        "ipopt": ("visctrl.tuning.tuner", "_Progress.eval", 1),
+        "ipopt": ("visctrl.tuning.rounds", "_Progress.eval", 1),
         "baselines": ("visctrl.tuning.tuner", "GainTuner.grid_baseline", 1),
     },
 }
@@ -193,6 +193,7 @@ def main(argv: list[str]) -> int:
     import visctrl.run.simulation  # noqa: F401
     import visctrl.studies.noise  # noqa: F401
     import visctrl.studies.sweep  # noqa: F401
+    import visctrl.tuning.rounds  # noqa: F401
     import visctrl.tuning.tuner  # noqa: F401
 
     commands, names = argv[0].split(","), argv[1].split(",")

@@ -70,3 +70,21 @@ def test_notebooks_are_text_without_outputs():
         assert "```{code-cell} ipython3" in text, nb.name
     docs = ROOT / "docs"
     assert not [*docs.glob("*.ipynb"), *docs.glob("notebooks/*.ipynb")]
+
+
+def test_estimators_doc_registers_a_law_that_tunes():
+    # The registering example: a law from outside the package, simulated and
+    # tuned through the gains its entry declares.
+    text = (ROOT / "docs" / "estimators.md").read_text()
+    (block,) = [
+        b for b in re.findall(r"```python\n(.*?)```", text, flags=re.S) if "register_law" in b
+    ]
+    env: dict = {}
+    try:
+        exec(compile(block, "estimators.md", "exec"), env)
+    finally:
+        vc.unregister_law("proportional")
+    tuned = env["tuned"]
+    assert env["r"].metrics["err_final"] < 1e-3
+    assert tuned.success and tuned.feasible and set(tuned.gains) == {"k1_0", "k1_1"}
+    assert tuned.before["peaks"]["u"][0] > 2.0 >= tuned.after["peaks"]["u"][0] / 1.005

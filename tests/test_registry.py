@@ -204,11 +204,33 @@ def test_unregistered_law_is_unknown():
         ({"inputs": ("xs",), "joint_space": True, "outputs": ("u",)}, r"^outputs: a joint-space"),
         ({"inputs": ("xs",), "models": ("static",)}, r"^models: unknown model 'static'"),
         ({"inputs": {"kinematic": ("xs",)}}, r"^inputs: expected an entry for each model"),
+        (
+            {"inputs": ("xs",), "gains": {"k1_0": ("tp_k_0",)}},
+            r"^gains: a name is a \[controller\]",
+        ),
+        (
+            {"inputs": ("xs",), "gains": {"k1": ("tp_k_0",), "k0": ("tp_k_0",)}},
+            r"^gains\['k0'\]: 'tp_k_0' is no label, or one named twice",
+        ),
     ],
 )
 def test_bad_registrations_name_the_argument(kwargs, match):
     with pytest.raises(ValueError, match=match):
         vc.register_law(LAW, _proportional, _proportional_values, **kwargs)
+    assert LAW not in vc.scenario.spec.LAWS
+
+
+@pytest.mark.parametrize(
+    "gains, match",
+    [
+        (("k1",), r"^gains: expected a mapping of gain names"),
+        ({"k1": "tp_k_0"}, r"^gains\['k1'\]: expected a sequence of labels"),
+        ({"k1": ()}, r"^gains\['k1'\]: expected a sequence of labels"),
+    ],
+)
+def test_gains_of_the_wrong_type_are_refused(gains, match):
+    with pytest.raises(TypeError, match=match):
+        vc.register_law(LAW, _proportional, _proportional_values, inputs=("xs",), gains=gains)
     assert LAW not in vc.scenario.spec.LAWS
 
 
@@ -255,3 +277,51 @@ def test_a_law_registered_again_is_checked_against_its_new_definition(proportion
     )  # fmt: skip
     (again,) = run_batch(vc.compile(vc.build_loop(sc), jit=False), [sc])
     assert again.ok, again.error
+
+
+# ----------------------------------------------------------------------------- tuning a law
+@pytest.mark.parametrize("law", [law for law in laws() if law.gains])
+def test_builtin_gains_set_parameters_of_their_blocks(law):
+    # Each declared gain names a [controller] key and, in order, the block's
+    # parameters that take its values.
+    for model in law.models:
+        sc = _scenario(law.name, "paper", model)
+        block = block_of(law.factory(sc))
+        params = dict(zip(block.params, law.values(sc)[0], strict=True))
+        for key, names in law.gains.items():
+            assert [params[p] for p in names] == list(getattr(sc.controller, key)), (key, model)
+
+
+def test_a_law_registered_with_gains_is_tuned(proportional_law):
+    vc.register_law(
+        LAW, _proportional, _proportional_values, inputs=("xs", "xsd", "dxsd", "xi"),
+        models=("kinematic",), gains={"k1": ("tp_k_0", "tp_k_1")}, replace=True,
+    )  # fmt: skip
+    sc = vc.Scenario.paper().replace(controller={"law": LAW}, simulation={"duration": 0.3})
+    opts = vc.TuneOptions(baselines=False, jit=False, max_iter=100)
+    r = vc.tune(sc, limits={"u": 2.0}, options=opts)
+    assert r.success and r.feasible, r.status
+    assert set(r.gains) == {"k1_0", "k1_1"} and r.start == {"k1_0": 10.0, "k1_1": 10.0}
+    # The given gains break the limit; the tuned ones are lower, at it.
+    assert r.before["peaks"]["u"][0] > 3.0 and max(r.gains.values()) < 10.0
+    assert r.scenario.controller.k1 == pytest.approx((r.gains["k1_0"], r.gains["k1_1"]))
+    run = vc.simulate(r.scenario, backend="compiled")
+    assert 2.0 * 0.99 <= run.metrics["u_peak"] <= 2.0 * (1 + opts.recheck_tol)
+
+
+def test_a_law_that_declares_no_gains_is_not_tuned(proportional_law):
+    sc = vc.Scenario.paper().replace(controller={"law": LAW})
+    with pytest.raises(vc.TuneError, match=rf"^gains: the '{LAW}' law declares no tunable gains"):
+        vc.TuneProblem(sc)
+    with pytest.raises(vc.TuneError, match=r"^gains: 'k1' is not a gain .*declares no tunable"):
+        vc.TuneProblem(sc, gains=("k1",))
+
+
+def test_gains_that_name_no_parameter_of_the_block_are_told(proportional_law):
+    vc.register_law(
+        LAW, _proportional, _proportional_values, inputs=("xs", "xsd", "dxsd", "xi"),
+        models=("kinematic",), gains={"k1": ("tp_k_0", "tp_q_1")}, replace=True,
+    )  # fmt: skip
+    sc = vc.Scenario.paper().replace(controller={"law": LAW})
+    with pytest.raises(vc.TuneError, match=r"gain 'k1' sets 'tp_q_1', which its block has no"):
+        vc.TuneProblem(sc)

@@ -19,9 +19,9 @@ from conftest import SHORT, scenario_file
 import visctrl as vc
 from visctrl.backends import jit
 from visctrl.cli.app import main
-from visctrl.tuning.tuner import (
+from visctrl.errors import TuneError
+from visctrl.tuning import (
     GainTuner,
-    TuneError,
     TuneOptions,
     TuneProblem,
     random_cameras,
@@ -144,6 +144,20 @@ def test_sampled_tuning_meets_the_limit_on_python_control():
     # From about 150 px at its largest to within the terminal limit.
     assert run.metrics["err_max"] > 100.0
     assert run.metrics["err_final"] <= 1.0 * 1.005
+
+
+def test_the_checks_figures_are_those_of_metrics_json():
+    # The full-resolution check reads its figures from the run's reductions,
+    # each joint's speed among them, as metrics.json has the rest.
+    s = DYN.replace(simulation={"duration": 0.1})
+    problem = TuneProblem(s, gains=("kp",), limits={"tau": 200.0, "dq": 5.0, "err_final": 1.0})
+    cam = GainTuner(problem, FAST).full_resolution(problem.start())["per_camera"][0]
+    run = vc.simulate(s, backend="compiled")
+    for key in ("err_final", "err_max", "tau_joint_peak"):
+        assert cam[key] == pytest.approx(run.metrics[key], rel=1e-12), key
+    dq = [np.abs(run.signals[f"dq[{j}]"]).max() for j in range(s.arm.n)]
+    assert cam["dq_joint_peak"] == pytest.approx(dq, rel=1e-12)
+    assert "dq_joint_peak" not in run.metrics  # metrics.json keeps its keys
 
 
 def test_grid_lands_on_switch_times_and_end():
@@ -534,9 +548,9 @@ def test_command_line_stopped_inside_ipopt_keeps_the_best_point_so_far(
 def test_the_command_line_defaults_to_the_librarys_limits(tmp_path, capsys, monkeypatch):
     import importlib
 
-    from visctrl.tuning.tuner import default_limits
+    from visctrl.tuning.problem import default_limits
 
-    module = importlib.import_module("visctrl.tuning.tuner")
+    module = importlib.import_module("visctrl.tuning.report")
     seen = []
 
     def record(problem, *args, **kwargs):
@@ -691,7 +705,8 @@ def test_a_tuning_grid_too_fine_is_refused_before_it_is_built(max_step, growth):
 
 
 def test_the_tuning_grid_count_bounds_the_grid_built():
-    from visctrl.tuning.tuner import REFINE, _grid_steps
+    from visctrl.backends.compiled import REFINE
+    from visctrl.tuning.rollout import _grid_steps
 
     s = vc.Scenario.paper()
     marks = [0.0, 0.003, 6.0]  # the start, t0 + delta, the end
@@ -740,7 +755,7 @@ def test_command_line_hint_on_a_runaway_follows_ipopts_status(
     import importlib
     from types import SimpleNamespace
 
-    module = importlib.import_module("visctrl.tuning.tuner")
+    module = importlib.import_module("visctrl.tuning.report")
 
     def ended(problem, options, out, **kwargs):
         per_camera = [{"err_final": 0.01}]
@@ -857,11 +872,11 @@ def test_compiled_jacobian_is_the_rollouts_derivative_in_the_gains(scenario, kwa
 
     problem = TuneProblem(scenario, **{"cameras": theta_cameras(-90, 90, 180), **kwargs})
     tuner = GainTuner(problem, FAST)
-    fn = tuner._raw
+    fn = tuner.rollout.function
     # Away from the start, where every gain moves the run.
-    args = [ca.DM(tuner.g0 * np.linspace(0.7, 1.3, tuner.g0.size)), *tuner._data]
+    args = [ca.DM(tuner.g0 * np.linspace(0.7, 1.3, tuner.g0.size)), *tuner.rollout.data]
     outs = fn(*args)
-    ours = tuner._gain_jacobian()(*args, *outs)
+    ours = tuner.rollout.gain_jacobian()(*args, *outs)
     ins = [ca.MX.sym(fn.name_in(i), fn.sparsity_in(i)) for i in range(fn.n_in())]
     ref = ca.Function("ref", ins, [ca.jacobian(o, ins[0]) for o in fn.call(ins)])(*args)
     gains_blocks = [ours[j * fn.n_in()] for j in range(fn.n_out())]
@@ -925,13 +940,13 @@ def test_the_compiled_nlp_gives_ipopt_casadis_own_numbers(scenario, kwargs, comp
     tuner = GainTuner(problem, dataclasses.replace(FAST, jit=compiled))
     scale = {k: 0.9 for k in tuner.limits}  # a recheck round's tightened limits
     nlp, bounds, _ = tuner.nlp(scale)
-    par = tuner._nlp_parameters(tuner._nlp_setup(scale)[0])
+    par = tuner.program.parameters(tuner.program.setup(scale)[0])
     opts = {"ipopt.hessian_approximation": "limited-memory", "print_time": False}
     ref = ca.nlpsol("ref", "ipopt", nlp, opts)
     if compiled:
-        ours = ca.nlpsol("ours", "ipopt", tuner._oracle, opts).get_function
+        ours = ca.nlpsol("ours", "ipopt", tuner.oracle, opts).get_function
     else:
-        ours = {f.name(): f for f in tuner._nlp_functions()}.get
+        ours = {f.name(): f for f in tuner.program.functions()}.get
     # The objective is the epigraph variable: its calls run no rollout (nor
     # are they counted as loop evaluations).
     assert ref.get_function("nlp_f").n_instructions() < 5
@@ -960,8 +975,8 @@ def test_the_compiled_nlp_gives_ipopt_casadis_own_numbers(scenario, kwargs, comp
         return
     # And so IPOPT's iterates are the same, round for round.
     runs = []
-    for oracle in (tuner._oracle, None):
-        tuner._oracle, history = oracle, []
+    for oracle in (tuner.oracle, None):
+        tuner.oracle, history = oracle, []
         _, _, (sol, stats, _), _ = tuner._round(scale, None, history, None, 0, 0.0)
         runs.append((np.array(sol["x"]).ravel(), stats["iter_count"], history))
     (x1, n1, h1), (x2, n2, h2) = runs
@@ -1020,7 +1035,7 @@ def test_command_line_warns_when_the_tuned_gains_settle_far_worse(
     import importlib
     from types import SimpleNamespace
 
-    module = importlib.import_module("visctrl.tuning.tuner")
+    module = importlib.import_module("visctrl.tuning.report")
 
     def tuned(problem, options, out, **kwargs):
         return SimpleNamespace(
@@ -1044,7 +1059,7 @@ def test_command_line_warns_when_the_tuned_gains_settle_far_worse(
 def test_command_line_says_why_the_given_gains_run_failed(tmp_path, capsys, monkeypatch):
     # The given gains on an arm clamped at 150 N m cross a singular
     # configuration: the summary's figures are inf, and a warning says why.
-    module = importlib.import_module("visctrl.tuning.tuner")
+    module = importlib.import_module("visctrl.tuning.report")
     why = "joint_pd: crossed a singular configuration between t = 0.2140 and 0.2150 s"
 
     def tuned(problem, options, out, **kwargs):
@@ -1068,7 +1083,7 @@ def test_command_line_says_why_the_given_gains_run_failed(tmp_path, capsys, monk
 def test_command_line_points_to_a_grid_point_that_meets_the_limits(
     tmp_path, capsys, monkeypatch, grid_met
 ):
-    module = importlib.import_module("visctrl.tuning.tuner")
+    module = importlib.import_module("visctrl.tuning.report")
 
     def tuned(problem, options, out, **kwargs):
         from types import SimpleNamespace
@@ -1103,7 +1118,7 @@ def test_command_line_points_to_a_grid_point_that_meets_the_limits(
 def test_command_line_keeps_the_default_torque_limit_beside_other_limits(
     tmp_path, monkeypatch, extra, own, limits
 ):
-    tune_module = importlib.import_module("visctrl.tuning.tuner")
+    tune_module = importlib.import_module("visctrl.tuning.report")
     asked = {}
 
     def record(problem, *args, **kwargs):
@@ -1124,7 +1139,7 @@ def test_command_line_keeps_the_default_torque_limit_beside_other_limits(
 def test_tuned_toml_of_every_example_loads_back_equal(name):
     # tuned.toml is the scenario with the tuned gains: every section, camera
     # jumps (an array of tables) included, must read back as it was.
-    tune_module = importlib.import_module("visctrl.tuning.tuner")
+    tune_module = importlib.import_module("visctrl.tuning.report")
     s = vc.load_scenario(f"examples/{name}")
     for sc in (s, s.replace(camera={"alpha": -400.0})) if not s.camera.jump else (s,):
         text = tune_module.scenario_toml(sc, "header")
@@ -1181,7 +1196,7 @@ def test_an_arm_with_its_own_tau_max_is_tuned_to_stay_inside_it():
 
 
 def test_tune_md_names_cameras_by_what_sets_them_apart():
-    from visctrl.tuning.tuner import _camera_names
+    from visctrl.tuning.report import _camera_names
 
     cams = [{"theta_deg": t, "scale": 75000.0, "q0": [2.0, -1.5]} for t in (-30.0, 30.0)]
     assert _camera_names(cams) == ["theta_deg -30", "theta_deg 30"]

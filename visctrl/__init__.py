@@ -88,13 +88,13 @@ _NAMES = {
     "compute_metrics": "run.metrics",
     # tuning
     "tune": "tuning.tuner",
-    "TuneProblem": "tuning.tuner",
-    "TuneOptions": "tuning.tuner",
-    "TuneResult": "tuning.tuner",
+    "TuneProblem": "tuning.problem",
+    "TuneOptions": "tuning.options",
+    "TuneResult": "tuning.options",
     "TuneError": "errors",
     "GainTuner": "tuning.tuner",
-    "theta_cameras": "tuning.tuner",
-    "random_cameras": "tuning.tuner",
+    "theta_cameras": "tuning.problem",
+    "random_cameras": "tuning.problem",
     "tracking_error": "run.metrics",
     # the noise study
     "noise_study": "studies.noise",

@@ -643,17 +643,11 @@ def _write_noise(study, out, figures: bool) -> None:
 
 
 def _tune(args, start: float) -> int:
+    from ..errors import TuneError
     from ..studies.sweep import parse_range
-    from ..tuning.tuner import (
-        PEAK_KEYS,
-        TuneError,
-        TuneOptions,
-        TuneProblem,
-        default_limits,
-        random_cameras,
-        theta_cameras,
-        write_tune,
-    )
+    from ..tuning.options import TuneOptions
+    from ..tuning.problem import TuneProblem, default_limits, random_cameras, theta_cameras
+    from ..tuning.report import tune_failure, tune_summary, tune_warnings, unbounded, write_tune
 
     _only_with(args, "--random", "--seed")
     args.seed = 0 if args.seed is None else args.seed
@@ -694,7 +688,7 @@ def _tune(args, start: float) -> int:
     except TuneError as err:
         raise ScenarioError(_tune_option_names(str(err))) from None
 
-    if _unbounded(problem):
+    if unbounded(problem):
         give = "--tau-max, " if base.robot.model == "dynamic" else ""
         warnings.warn(
             "no torque, speed or command limit and no --effort: nothing but the gains' bounds "
@@ -714,72 +708,14 @@ def _tune(args, start: float) -> int:
     folder = _result_folder(args)
     with folder as work:
         result = write_tune(problem, options, work, figures=not args.no_figures, progress=report)
-    after = result.after
-    worst = max(c.get("err_final", float("inf")) for c in after["per_camera"])
-    given = max(c.get("err_final", float("inf")) for c in result.before["per_camera"])
-    for which, summary in (("given", result.before), ("tuned", result.after)):
-        failed = [c["error"] for c in summary["per_camera"] if c.get("error")]
-        if failed:
-            # Its figures are then inf; say why.
-            warnings.warn(
-                f"the {which} gains' run fails at {len(failed)} of "
-                f"{len(summary['per_camera'])} camera(s): {failed[0]}",
-                stacklevel=1,
-            )
-    if "err_final" not in result.limits and worst > max(10 * given, _SETTLED_PX):
-        # An integral objective under a peak limit can trade the end of the
-        # run for its start; only --err-final asks the loop to settle.
-        warnings.warn(
-            f"the tuned gains end {worst:.3g} px off at their worst camera (the given ones "
-            f"{given:.3g} px); --err-final PX requires them to settle",
-            stacklevel=1,
-        )
-    figures = [f"objective {result.before['objective']:.4g} -> {after['objective']:.4g}"]
-    # The given gains' peaks beside the tuned ones: a higher objective is the limits' price.
-    before = result.before.get("peaks", {})
-    figures += [
-        f"{PEAK_KEYS[k]} {max(before[k]):.4g} -> {max(v):.4g}" if k in before
-        else f"{PEAK_KEYS[k]} {max(v):.4g}"
-        for k, v in after["peaks"].items() if k in PEAK_KEYS
-    ]  # fmt: skip
-    figures.append(f"worst final error {worst:.3g} px")
-    print(
-        f"{result.status} after {result.iterations} iterations: {', '.join(figures)}; "
-        f"wall {time.perf_counter() - start:.1f} s -> {folder.written}"
-    )
-    best = f"the best point found is in {folder.written / 'tune.json'}"
-    if not result.feasible:
-        if (result.baselines.get("grid") or {}).get("feasible"):
-            best += "; the grid baseline's best point meets them on the tuning grid: "
-            best += "baselines.grid.gains there"
-        raise ScenarioError(
-            f"tune: the optimiser could not meet the limits ({result.status}); {best}"
-        )
-    if not result.success:
-        hint = ""
-        if _unbounded(problem) and result.status in _RUNAWAY_STATUS:
-            # The rollout's derivatives overflowed, or its KKT systems turned
-            # singular: with nothing but the bounds to stop them, the gains
-            # grew until the rollout left its stability region.
-            hint = " (with no torque, speed or command limit and no --effort, the objective "
-            hint += "falls as the gains grow until the rollout is unstable: give one)"
-        raise ScenarioError(f"tune: IPOPT did not converge ({result.status}){hint}; {best}")
+    for message in tune_warnings(result):
+        warnings.warn(message, stacklevel=1)
+    print(f"{tune_summary(result)}; wall {time.perf_counter() - start:.1f} s -> {folder.written}")
+    failure = tune_failure(result, problem, folder.written / "tune.json")
+    if failure is not None:
+        raise failure
     return EXIT_OK
 
-
-#: IPOPT's ends of a run whose gains grew until the rollout turned unstable
-#: (not a cap on the iterations or the time).
-_RUNAWAY_STATUS = ("Invalid_Number_Detected", "Restoration_Failed", "Error_In_Step_Computation")
-
-
-def _unbounded(problem) -> bool:
-    # No limit on what grows with the gains, and no effort weight against them.
-    return not set(problem.limits) & {"tau", "dq", "u"} and not problem.effort
-
-
-#: A final error (px) below which tuned gains count as settled, whatever the
-#: given ones reached: the tuning's sense of converged (docs/tuning.md).
-_SETTLED_PX = 0.1
 
 #: ``--tau-max none``: no torque limit, not the default one.
 _NO_LIMIT = "none"

@@ -76,6 +76,10 @@ class Law:
         The robot models the law runs on.
     summary : str
         One line for the command line's help and the docs.
+    gains : mapping of str to tuple of str, or None
+        The gains a tuning may set (``visctrl.tune``): each ``[controller]``
+        key to the block's parameters it gives, one a value, in order
+        (``{"k1": ("k1_0", "k1_1")}``); ``None`` where the law declares none.
     """
 
     name: str
@@ -86,6 +90,7 @@ class Law:
     joint_space: bool = False
     models: tuple[str, ...] = MODELS
     summary: str = ""
+    gains: Mapping[str, tuple[str, ...]] | None = None
 
     @property
     def uses_estimate(self) -> bool:
@@ -197,6 +202,7 @@ def register_law(
     joint_space: bool = False,
     models: Sequence[str] = MODELS,
     summary: str = "",
+    gains: Mapping[str, Sequence[str]] | None = None,
     replace: bool = False,
 ) -> Law:
     """Register a control law under ``name`` (see :class:`Law` for the fields).
@@ -220,6 +226,10 @@ def register_law(
         Robot models the law runs on (default: both).
     summary : str
         One line for the help text.
+    gains : mapping of str to sequence of str, optional
+        The tunable gains: each ``[controller]`` key the law reads to the
+        block's parameter labels it sets, one a value (see :class:`Law`);
+        without it a tuning of the law is refused.
     replace : bool
         Replace an entry of the same name instead of refusing it.
 
@@ -266,6 +276,7 @@ def register_law(
             outputs = {m: outputs[m] for m in models}
     ins = _per_model("inputs", inputs, models)
     outs = _per_model("outputs", outputs, models)
+    gains = None if gains is None else _gain_labels(gains)
     for m in models:
         command = ("dqd" if m == "kinematic" else "tau") if joint_space else "u"
         if command not in outs[m]:
@@ -284,10 +295,30 @@ def register_law(
         joint_space=joint_space,
         models=models,
         summary=str(summary),
+        gains=gains,
     )
     _forget_compiled(name)
     _LAWS[name] = law
     return law
+
+
+def _gain_labels(gains: Any) -> Mapping[str, tuple[str, ...]]:
+    """``register_law``'s ``gains``, checked: names (not ``NAME_0``, a joint's) to unique labels."""
+    if not isinstance(gains, Mapping):
+        raise TypeError(f"gains: expected a mapping of gain names to labels, got {gains!r}")
+    out, seen = {}, set()
+    for key, labels in gains.items():
+        stem, _, last = str(key).rpartition("_")
+        if not isinstance(key, str) or not key.isidentifier() or (stem and last.isdigit()):
+            raise ValueError(f"gains: a name is a [controller] key such as 'k1', got {key!r}")
+        if isinstance(labels, str) or not isinstance(labels, Sequence) or not labels:
+            raise TypeError(f"gains[{key!r}]: expected a sequence of labels, got {labels!r}")
+        for label in labels:
+            if not isinstance(label, str) or not label or label in seen:
+                raise ValueError(f"gains[{key!r}]: {label!r} is no label, or one named twice")
+            seen.add(label)
+        out[key] = tuple(labels)
+    return MappingProxyType(out)
 
 
 def register_estimator(
@@ -472,6 +503,8 @@ class _Lazy:
 
 # ----------------------------------------------------------------------------- built-in entries
 _PI_INPUTS = ("xs", "xsd", "dxsd")
+#: Eq. (12)'s gains, ``controller.k1`` and ``controller.k0``, a pair each.
+_PI_GAINS = {"k1": ("k1_0", "k1_1"), "k0": ("k0_0", "k0_1")}
 
 register_law(
     "algebraic-pi",
@@ -479,6 +512,7 @@ register_law(
     _Lazy("algebraic_pi_values"),
     inputs=_PI_INPUTS + ("xi",),
     summary="eq. (12) on the estimate of xi",
+    gains=_PI_GAINS,
 )
 register_law(
     "calibrated-pi",
@@ -486,6 +520,7 @@ register_law(
     _Lazy("calibrated_pi_values"),
     inputs=_PI_INPUTS,
     summary="eq. (12) on the true xi (a reference)",
+    gains=_PI_GAINS,
 )
 register_law(
     "nominal-pi",
@@ -493,6 +528,7 @@ register_law(
     _Lazy("nominal_pi_values"),
     inputs=_PI_INPUTS,
     summary="eq. (12) on the prior xi0 for ever",
+    gains=_PI_GAINS,
 )
 register_law(
     "transpose-jacobian",
@@ -501,6 +537,9 @@ register_law(
     inputs={"kinematic": ("xs", "xsd", "q"), "dynamic": ("xs", "xsd", "q", "dq")},
     joint_space=True,
     summary="Kelly's fixed-camera regulator on the prior's angle",
+    # None declared: its gains differ by model, and the dynamic law's Kv has
+    # one a joint, which labels fixed at registration cannot name.
+    gains={},
 )
 register_estimator(
     "paper",

@@ -1,3 +1,46 @@
-"""Gain tuning with CasADi and IPOPT."""
+"""Gain tuning with CasADi and IPOPT (``docs/tuning.md``).
 
-from .tuner import *  # noqa: F403
+One concept a module: the request (:mod:`.problem`), the solver's settings
+and its result (:mod:`.options`), the rollout and its sensitivities
+(:mod:`.rollout`), the NLP (:mod:`.nlp`), IPOPT's rounds (:mod:`.rounds`), the
+full-resolution check (:mod:`.check`), the baselines (:mod:`.baselines`), the
+tuner that joins them (:mod:`.tuner`) and what a tuning writes (:mod:`.report`).
+"""
+
+from .check import PEAK_KEYS
+from .options import TuneOptions, TuneResult
+from .problem import (
+    DEFAULT_TAU_MAX,
+    LIMIT_KINDS,
+    OBJECTIVES,
+    ROBOT_GAINS,
+    TuneProblem,
+    default_limits,
+    known_gains,
+    random_cameras,
+    theta_cameras,
+)
+from .report import scenario_toml, tune_report, write_tune
+from .rollout import tuning_grid
+from .tuner import GainTuner, tune
+
+__all__ = [
+    "TuneProblem",
+    "TuneOptions",
+    "TuneResult",
+    "GainTuner",
+    "tune",
+    "theta_cameras",
+    "random_cameras",
+    "default_limits",
+    "known_gains",
+    "tuning_grid",
+    "write_tune",
+    "tune_report",
+    "scenario_toml",
+    "OBJECTIVES",
+    "LIMIT_KINDS",
+    "PEAK_KEYS",
+    "ROBOT_GAINS",
+    "DEFAULT_TAU_MAX",
+]

@@ -1,0 +1,148 @@
+"""The full-resolution check of a tuning: each camera's run on the compiled back end.
+
+The tuning grid is coarser than the scenario's; gains are checked at the
+scenario's own step (and a sampled scenario with its whole-pixel rounding),
+and the figures of each run are those of ``metrics.json``
+(:mod:`visctrl.run.metrics`), its joint speeds' peaks beside.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+
+import numpy as np
+
+from ..loops import frame_substeps
+from ..run.batch import compiled_for, run_batch
+from ..run.metrics import JOINT_PEAK, reduce_run, tracking_error
+from ..scenario.spec import Scenario
+from .problem import TuneProblem
+from .rollout import integrand, trapezoid
+
+__all__ = ["full_resolution", "public_summary", "PEAK_KEYS"]
+
+#: Where a camera's peak of each limited signal is in ``tune.json``:
+#: ``tau_joint_peak`` and ``u_peak`` as ``metrics.json`` names them (each
+#: joint's largest ``|tau_i|``, not ``tau_peak``, the torque vector's norm; the
+#: command's largest norm), ``dq_joint_peak`` each joint's largest ``|dq_i|``.
+#: ``err_final`` is the camera's own ``err_final``.
+PEAK_KEYS = {"tau": JOINT_PEAK, "dq": "dq_joint_peak", "u": "u_peak"}
+
+
+def full_resolution(
+    problem: TuneProblem, checked: Sequence[Scenario], gains: np.ndarray, limits: dict
+) -> dict:
+    """Objective, peaks and final errors at the scenario's own step on the compiled back end.
+
+    A sampled scenario runs as given: with whole-pixel rounding if it asks
+    for it, and with its own arm sub-steps (``frame_substeps`` at these
+    gains, unless ``simulation.substeps`` sets them).
+
+    Parameters
+    ----------
+    problem : TuneProblem
+        The problem.
+    checked : sequence of Scenario
+        Each camera's scenario as the check runs it.
+    gains : ndarray
+        A value for each tuned gain.
+    limits : dict
+        Each limit, one bound per joint.
+
+    Returns
+    -------
+    dict
+        ``objective``, ``per_camera`` (each camera's figures, or why its run
+        failed), ``peaks`` (each limited signal, joints by cameras) and each
+        camera's ``signals``.
+    """
+    cams = [problem.with_gains(gains, s) for s in checked]
+    sampled = problem.scenario.camera.sampled
+    groups: dict = {}
+    if sampled:
+        own = problem.scenario.simulation.substeps
+        cams = [c.replace(simulation={"substeps": own}) for c in cams]
+    for i, c in enumerate(cams):
+        groups.setdefault(frame_substeps(c) if sampled else None, []).append(i)
+    runs: list = [None] * len(cams)
+    for idx in groups.values():
+        part = [cams[i] for i in idx]
+        done = run_batch(compiled_for(part[0]), part, keep_signals=True, chunk=len(part))
+        for i, run in zip(idx, done, strict=True):
+            runs[i] = run
+    return _summarise(problem, limits, runs, cams)
+
+
+def _summarise(problem: TuneProblem, limits: dict, runs, cams) -> dict:
+    per_camera, peaks, objectives, signals = [], {k: [] for k in limits}, [], []
+    n = problem.scenario.arm.n
+    for run, sc in zip(runs, cams, strict=True):
+        if not run.ok:
+            per_camera.append({"camera": _camera_label(sc), "error": run.error})
+            objectives.append(math.inf)
+            for k in peaks:
+                peaks[k].append(np.full(limits[k].size, math.inf))
+            signals.append(None)
+            continue
+        sig = run.signals
+        t = sc.simulation.time
+        effort = 0.0
+        if problem.effort:
+            kind = "tau" if "tau[0]" in sig else "u"
+            effort = sum(v**2 for k, v in sig.items() if k.startswith(kind + "["))
+        e2 = tracking_error(sig) ** 2
+        value = float(integrand(problem.objective, t, e2, effort, problem.effort) @ trapezoid(t))
+        figures = reduce_run(t, sig, joint_peaks=[k for k in ("tau", "dq") if k in limits])
+        row = {
+            "camera": _camera_label(sc),
+            "objective": value,
+            "err_final": figures["err_final"],
+            "err_max": figures["err_max"],
+        }
+        for k in peaks:
+            if k in ("u", "err_final"):
+                v = np.array([figures[PEAK_KEYS.get(k, k)]])
+            else:
+                v = np.array([figures[f"{PEAK_KEYS[k]}:{j}"] for j in range(n)])
+            peaks[k].append(v)
+            if k in PEAK_KEYS:
+                row[PEAK_KEYS[k]] = v.tolist()
+        per_camera.append(row)
+        objectives.append(value)
+        signals.append({"time": t, **sig})
+    J = np.array(objectives)
+    return {
+        "objective": problem.objective_value(J),
+        "per_camera": per_camera,
+        "peaks": {k: np.array(v).T for k, v in peaks.items()},
+        "signals": signals,
+    }
+
+
+def public_summary(summary: dict) -> dict:
+    """A check's figures as the result's ``before`` and ``after`` hold them (no signals).
+
+    Parameters
+    ----------
+    summary : dict
+        :func:`full_resolution`'s.
+    """
+    return {
+        "objective": summary["objective"],
+        "peaks": {k: v.max(axis=1).tolist() for k, v in summary["peaks"].items()},
+        "per_camera": summary["per_camera"],
+    }
+
+
+def _camera_label(sc: Scenario) -> dict:
+    cam = sc.camera
+    out = {"theta_deg": cam.theta_deg}
+    if cam.alpha is None:
+        out.update(scale=cam.scale, depth=cam.depth)
+    else:
+        out["alpha"] = cam.alpha
+    if cam.noise_px or cam.drop_rate:
+        out["seed"] = cam.seed  # draws its noise and lost frames
+    out["q0"] = list(sc.arm.q0)
+    return out

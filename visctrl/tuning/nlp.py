@@ -1,0 +1,422 @@
+"""The tuning's NLP: objective, limits and checks of the rollout, in the log-gains.
+
+Peaks are path constraints at every sample of the rollout, never the ``max()``
+of a trajectory; the blocks' own checks (a singular Jacobian) are path
+constraints too, so the optimiser stays where the model holds.  The NLP is
+given to IPOPT as CasADi builds it (:meth:`TuneNLP.nlp`), or compiled with the
+rollout into one object (:meth:`TuneNLP.functions`, :func:`compile_rollout`),
+whose constraint Jacobian comes from one pass of the rollout's sensitivities.
+"""
+
+from __future__ import annotations
+
+import math
+import warnings
+
+import casadi as ca
+import numpy as np
+
+from ..backends import jit
+from ..errors import SimulationError
+from .problem import TuneProblem
+from .rollout import Rollout
+
+__all__ = ["TuneNLP", "compile_rollout", "SQUARED"]
+
+#: Limits on a norm, constrained through its square (smooth at zero).
+SQUARED = ("u", "err_final")
+
+#: A limited signal beyond this many times its limit (or its peak at the
+#: start, if further over) ends an IPOPT trial step.  At 100 a trial step of a
+#: worst-case tuning reached 65 times the start's torque peak and was taken;
+#: IPOPT's restoration phase then ran 150 s in a near-singular KKT system and
+#: failed, where 10 turns that step back and the tuning converges.
+_RUNAWAY = 10.0
+
+
+class TuneNLP:
+    """The NLP of a :class:`TuneProblem` on its :class:`Rollout`, and how its numbers read.
+
+    Parameters
+    ----------
+    rollout : Rollout
+        The rollout the NLP constrains.
+    problem : TuneProblem
+        The problem (objective's sum or worst case, the gains' start and bounds).
+    limits : dict
+        Each limit, one bound per joint (:meth:`TuneProblem.limit_vectors`).
+
+    Attributes
+    ----------
+    J_start, Z_start : ndarray
+        The rollout's objectives and path signals at the start (set by :meth:`setup`).
+    g_layout : tuple
+        The epigraph's rows and which limit rows are squared (set by
+        :meth:`setup`), to read IPOPT's constraint values as limit excesses.
+    """
+
+    def __init__(self, rollout: Rollout, problem: TuneProblem, limits: dict):
+        self.rollout, self.problem, self.limits = rollout, problem, limits
+        self.g0 = problem.start()
+        self.lower, self.upper = problem.gain_bounds()
+        self.J_start = self.Z_start = None
+        self.g_layout = None
+
+    @property
+    def _rows(self):
+        return self.rollout.rows
+
+    # -- reading the rollout's signals
+    def peaks(self, Z: np.ndarray) -> dict[str, np.ndarray]:
+        """Peak of each limited signal: ``{kind: array (joints, cameras)}``.
+
+        Parameters
+        ----------
+        Z : ndarray
+            The rollout's path signals (:meth:`Rollout.values`).
+        """
+        ro = self.rollout
+        Z = Z.reshape(ro.nz, ro.cameras, -1)
+        out: dict[str, list] = {}
+        for i, (kind, _, _) in enumerate(self._rows):
+            v = np.abs(Z[i][:, -1:] if kind == "err_final" else Z[i]).max(axis=1)
+            out.setdefault(kind, []).append(np.sqrt(v) if kind in SQUARED else v)
+        return {k: np.array(v) for k, v in out.items()}
+
+    def violation(self, Z: np.ndarray, scale: dict | None = None) -> float:
+        """Largest relative excess over a limit, or over a check's bound, at any sample.
+
+        In each limited quantity's own units (the command's norm and the final
+        error, not their squares): 1 is twice the limit.
+
+        Parameters
+        ----------
+        Z : ndarray
+            The rollout's path signals (:meth:`Rollout.values`).
+        scale : dict, optional
+            A factor on each limit (a recheck round's tightened limits).
+        """
+        cons = self._constraint_values(Z, scale)
+        return float(max(0.0, np.max(cons - 1.0), -np.min(self._check_values(Z)), 0.0))
+
+    def _constraint_values(self, Z, scale=None):
+        ro = self.rollout
+        Z = Z.reshape(ro.nz, ro.cameras, -1)
+        vals = []
+        for i, (kind, j, _) in enumerate(self._rows):
+            lim = self.limits[kind][j] * (1.0 if scale is None else scale[kind])
+            z = np.abs(Z[i][:, -1:] if kind == "err_final" else Z[i])
+            vals.append(((np.sqrt(z) if kind in SQUARED else z) / lim).ravel())
+        return np.concatenate(vals) if vals else np.zeros(1)
+
+    def _check_values(self, Z):
+        ro = self.rollout
+        Z = Z.reshape(ro.nz, ro.cameras, -1)
+        k, m = len(self._rows), ro.n_checks
+        if not m:
+            return np.zeros(1)
+        C, S = Z[k : k + m], Z[k + m : k + 2 * m]
+        sign = np.sign(S[:, :, :1])
+        return np.concatenate([C.ravel(), (S * sign).ravel()])
+
+    # -- the NLP
+    def nlp(self, scale: dict | None = None) -> tuple[dict, dict, float]:
+        """The NLP in the log-gains (and an epigraph variable), its bounds and objective scale.
+
+        Objective: the camera objectives' sum (or worst case) divided by its
+        value at the start.  Constraints: each limited signal at every sample
+        over its limit (``u``: its squared norm over the squared limit) in
+        ``[-1, 1]``, each block check at every sample over its size at the start
+        ``>= 0``, and ``det J`` keeping its sign at every sample.
+
+        With a compiler IPOPT solves its compiled form (:meth:`functions`),
+        which gives the same numbers faster.
+
+        Parameters
+        ----------
+        scale : dict, optional
+            A factor on each limit (a recheck round's tightened limits).
+        """
+        consts, bounds, fscale = self.setup(scale)
+        ng = len(self.rollout.index)
+        y = ca.MX.sym("y", ng + 1)
+        Jc, Zc = self.rollout.evaluate(ca.exp(y[:ng]))
+        return {"x": y, "f": y[ng], "g": self._constraints(Jc, Zc, y, consts)}, bounds, fscale
+
+    def setup(self, scale: dict | None) -> tuple[dict, dict, float]:
+        """The NLP's numbers (limits, scales, the runaway guard), its bounds and objective scale.
+
+        The numbers are those :meth:`_constraints` and
+        :meth:`_constraint_jacobian` read, each a float or a vector:
+        ``fscale``, ``guard`` (the runaway threshold), ``peak`` (each limited
+        row's limit, squared for a squared row, unscaled), ``lim`` (each limit
+        row's divisor this round), ``check_w``, ``sign_w`` (each check's rows'
+        weights), and the reciprocals ``rfscale`` and ``rlim``.
+
+        Parameters
+        ----------
+        scale : dict or None
+            A factor on each limit (a recheck round's tightened limits).
+
+        Raises
+        ------
+        SimulationError
+            If the loop does not run at the starting gains on the tuning grid.
+        """
+        ro, prob = self.rollout, self.problem
+        nc = ro.cameras
+        J0, Z0 = ro.values(self.g0)
+        self.J_start, self.Z_start = J0, Z0
+        if not np.all(np.isfinite(J0)) or not np.all(np.isfinite(Z0)):
+            raise SimulationError(
+                "tune: the loop does not run at the starting gains on the tuning grid "
+                "(non-finite values); start from gains that run"
+            )
+        consts: dict = {"peak": self._row_scale(), "guard": math.inf}
+        peak_rows = [i for i, (kind, _, _) in enumerate(self._rows) if kind != "err_final"]
+        if peak_rows:
+            Z0r = np.abs(Z0.reshape(ro.nz, -1))
+            start_size = max(self._over(Z0r[i].max(), i, consts["peak"]) for i in peak_rows)
+            consts["guard"] = _RUNAWAY * max(1.0, start_size)
+        fscale = prob.objective_value(J0)
+        fscale = fscale if fscale > 0 else 1.0
+        consts["fscale"] = fscale
+        consts["rfscale"] = 1.0 / fscale
+        n_epi = nc if prob.worst_case else 1
+        lbg, ubg = [-np.inf * np.ones(n_epi)], [np.zeros(n_epi)]
+        squared = []  # per limit row: constrained by its square (the command, the final error)
+        consts["lim"], consts["rlim"] = [], []
+        samples = Z0.size // (ro.nz * nc)
+        for kind, j, _ in self._rows:
+            lim = self.limits[kind][j] * (1.0 if scale is None else scale[kind])
+            n_rows = nc if kind == "err_final" else nc * samples
+            consts["lim"].append(lim**2 if kind in SQUARED else lim)
+            consts["rlim"].append(1.0 / consts["lim"][-1])
+            lbg.append(-np.inf * np.ones(n_rows) if kind in SQUARED else -np.ones(n_rows))
+            ubg.append(np.ones(n_rows))
+            squared.append(np.full(n_rows, kind in SQUARED))
+        k, m = len(self._rows), ro.n_checks
+        consts["check_w"], consts["sign_w"] = [], []
+        Z0r = Z0.reshape(ro.nz, nc, -1)
+        for i in range(m):
+            c_scale = np.maximum(np.abs(Z0r[k + i, :, 0]), 1e-12)
+            s_first = Z0r[k + m + i, :, 0]
+            s_sign = np.where(s_first < 0, -1.0, 1.0) / np.maximum(np.abs(s_first), 1e-12)
+            consts["check_w"].append(np.repeat(1.0 / c_scale, samples))
+            consts["sign_w"].append(np.repeat(s_sign, samples))
+            lbg += [np.zeros(nc * samples), np.zeros(nc * samples)]
+            ubg += [np.inf * np.ones(nc * samples), np.inf * np.ones(nc * samples)]
+        # Where the progress lines read the limit excess in each quantity's units.
+        squared = np.concatenate(squared) if squared else np.zeros(0, bool)
+        self.g_layout = (n_epi, squared)
+        lbx = np.append(np.log(self.lower), 0.0)  # objectives are >= 0
+        ubx = np.append(np.log(self.upper), np.inf)
+        x0 = np.append(np.log(self.g0), prob.objective_value(J0) / fscale)
+        bounds = {
+            "lbx": lbx,
+            "ubx": ubx,
+            "lbg": np.concatenate(lbg),
+            "ubg": np.concatenate(ubg),
+            "x0": x0,
+        }
+        return consts, bounds, fscale
+
+    def parameters(self, consts: dict) -> np.ndarray:
+        """The compiled NLP's ``p``: the rollout's data, then :meth:`setup`'s numbers.
+
+        Parameters
+        ----------
+        consts : dict
+            :meth:`setup`'s numbers.
+        """
+        parts = [np.asarray(ca.vec(d)).ravel() for d in self.rollout.data]
+        parts += [[consts["fscale"]], [consts["rfscale"]], [consts["guard"]], consts["peak"]]
+        parts += [consts["lim"], consts["rlim"]]
+        parts += [*consts["check_w"], *consts["sign_w"]]
+        return np.concatenate([np.asarray(v, dtype=float).ravel() for v in parts])
+
+    def _over(self, peak, i: int, row_scale):
+        # A row's peak over its limit: the command's norm, not its square.
+        ratio = peak / row_scale[i]
+        return ratio**0.5 if self._rows[i][0] in SQUARED else ratio
+
+    def _constraints(self, Jc, Zc, y, c: dict):
+        """The NLP's constraints from the rollout's outputs ``Jc``, ``Zc`` and the variables ``y``.
+
+        ``c`` holds :meth:`setup`'s numbers, as numbers (the NLP of
+        :meth:`nlp`) or as symbols (the compiled NLP, whose parameters they are).
+        """
+        ro = self.rollout
+        ng = len(ro.index)
+        Zv, Zc = Zc, ca.reshape(Zc, ro.nz, -1)
+        # A rollout far outside the region of interest (a fixed step beyond
+        # RK4's stability bound for gains far above the start, say) is an
+        # evaluation error for IPOPT, which then steps back, rather than huge
+        # numbers that wreck its linear algebra.
+        peak_rows = [i for i, (kind, _, _) in enumerate(self._rows) if kind != "err_final"]
+        if peak_rows:
+            sizes = [self._over(ca.mmax(ca.fabs(Zc[i, :])), i, c["peak"]) for i in peak_rows]
+            Jc = Jc + ca.if_else(ca.mmax(ca.vertcat(*sizes)) > c["guard"], np.nan, 0.0)
+        epigraph = ca.vec(Jc) if self.problem.worst_case else ca.sum2(Jc)
+        g = [epigraph / c["fscale"] - y[ng]]
+        for i in range(len(self._rows)):
+            g.append(Zv[self._z_rows(i, Zv.numel())] / c["lim"][i])
+        k, m = len(self._rows), ro.n_checks
+        for i in range(m):
+            g.append(Zv[self._z_rows(k + i, Zv.numel())] * c["check_w"][i])
+            g.append(Zv[self._z_rows(k + m + i, Zv.numel())] * c["sign_w"][i])
+        return ca.vertcat(*g)
+
+    def _z_rows(self, i: int, size: int) -> list[int]:
+        """Where row ``i`` of ``Z`` is constrained, as indices into ``vec(Z)`` of ``size``.
+
+        Every sample of every camera, camera by camera; the final error only
+        at each camera's last sample.
+        """
+        rows = list(range(i, size, self.rollout.nz))
+        if i < len(self._rows) and self._rows[i][0] == "err_final":
+            samples = len(rows) // self.rollout.cameras
+            rows = rows[samples - 1 :: samples]
+        return rows
+
+    def _constraint_jacobian(self, dJ, dZ, c: dict):
+        """The Jacobian of :meth:`_constraints` in the log-gains and the epigraph variable.
+
+        ``dJ`` and ``dZ`` are the rollout's Jacobian in the gains already times
+        ``exp(log-gains)`` (rows in the order of ``vec(J)`` and ``vec(Z)``).
+        Every entry is the product CasADi's forward derivative of
+        :meth:`nlp` forms, in its order: a division by a constant there is a
+        product with its reciprocal (``rlim``, ``rfscale``), so that the
+        compiled NLP gives IPOPT the same numbers and the same path.
+        """
+        epi = dJ if self.problem.worst_case else ca.sum1(dJ)
+        blocks = [epi * c["rfscale"]]
+        for i in range(len(self._rows)):
+            blocks.append(dZ[self._z_rows(i, dZ.shape[0]), :] * c["rlim"][i])
+        k, m = len(self._rows), self.rollout.n_checks
+        for i in range(m):
+            for row, w in ((k + i, c["check_w"][i]), (k + m + i, c["sign_w"][i])):
+                blocks.append(ca.mtimes(ca.diag(w), dZ[self._z_rows(row, dZ.shape[0]), :]))
+        gains = ca.vertcat(*blocks)
+        n_epi = epi.shape[0]
+        column = ca.Sparsity.triplet(gains.shape[0], 1, list(range(n_epi)), [0] * n_epi)
+        epigraph = ca.DM(column, -1.0)
+        return ca.horzcat(gains, epigraph)
+
+    def _row_scale(self) -> np.ndarray:
+        # Each limited row's limit (squared for the command's squared norm).
+        return np.array([self.limits[k][j] ** (2 if k in SQUARED else 1) for k, j, _ in self._rows])
+
+    # -- the compiled NLP
+    def functions(self) -> list[ca.Function]:
+        """The NLP as IPOPT's CasADi interface asks for it, for the compiled object.
+
+        ``nlp``, ``nlp_f``, ``nlp_g``, ``nlp_grad_f``, ``nlp_jac_g`` and
+        ``nlp_grad`` of ``(x, p)``: ``x`` the NLP's variables, ``p`` the
+        rollout's data and :meth:`setup`'s numbers (:meth:`parameters`), so
+        that one compiled object serves every round and start.  They compute
+        what CasADi derives from :meth:`nlp`, bit for bit, but ``nlp_jac_g``
+        takes the constraints and their Jacobian from one pass of
+        :meth:`Rollout.sensitivities` and scales them in compiled code, where
+        CasADi's Jacobian of :meth:`nlp` runs the rollout again for its values
+        and scales and copies the Jacobian's entries in its virtual machine
+        (181,497 of them, a fifth of each call, on the paper's case).
+        ``nlp_grad`` (which CasADi calls for the parameters' multipliers,
+        switched off by the solves) takes the rollout's data as constants, as
+        the rollout's Jacobian does.
+        """
+        ro = self.rollout
+        fn, sens = ro.function, ro.sensitivities()
+        ng, nc = len(ro.index), ro.cameras
+        data = [fn.sparsity_in(i) for i in range(1, fn.n_in())]
+        samples = ro.time.size
+        sizes = [sp.numel() for sp in data]
+        sizes += [1, 1, 1, len(self._rows), len(self._rows), len(self._rows)]
+        sizes += [nc * samples] * (2 * ro.n_checks)
+        x = ca.MX.sym("x", ng + 1)
+        p = ca.MX.sym("p", sum(sizes))
+        cuts = np.cumsum([0, *sizes]).tolist()
+        parts = [p[a:b] for a, b in zip(cuts[:-1], cuts[1:], strict=True)]
+        args = [
+            ca.reshape(v, sp.size1(), sp.size2())
+            for v, sp in zip(parts[: len(data)], data, strict=True)
+        ]
+        rest = parts[len(data) :]
+        m = ro.n_checks
+        consts = {
+            "fscale": rest[0],
+            "rfscale": rest[1],
+            "guard": rest[2],
+            "peak": rest[3],
+            "lim": [rest[4][i] for i in range(len(self._rows))],
+            "rlim": [rest[5][i] for i in range(len(self._rows))],
+            "check_w": rest[6 : 6 + m],
+            "sign_w": rest[6 + m :],
+        }
+        # The constraints from the rollout's outputs, as a function of them.
+        Js = ca.MX.sym("J", fn.sparsity_out(0))
+        Zs = ca.MX.sym("Z", fn.sparsity_out(1))
+        gfun = ca.Function("tune_nlp_constraints", [Js, Zs, x, p],
+                           [self._constraints(Js, Zs, x, consts)])  # fmt: skip
+        e = ca.exp(x[:ng])
+        f, grad_f = x[ng], ca.DM(np.eye(ng + 1)[ng])
+        J, Z = fn(e, *args)
+        g = gfun(J, Z, x, p)
+        J, Z, dJ, dZ = sens(e, *args)
+        gs = gfun(J, Z, x, p)
+        de = ca.diag(e)
+        jac = self._constraint_jacobian(ca.mtimes(dJ, de), ca.mtimes(dZ, de), consts)
+        lam_f, lam_g = ca.MX.sym("lam_f"), ca.MX.sym("lam_g", g.numel())
+        # The data's part of the gradient in p is zero, as in the rollout's Jacobian.
+        adj_p = gfun.reverse(1)(J, Z, x, p, gs, lam_g)[3]
+        grad_x = ca.mtimes(jac.T, lam_g) + lam_f * grad_f
+        xp, names = [x, p], ["x", "p"]
+        return [
+            ca.Function("nlp", xp, [f, g], names, ["f", "g"]),
+            ca.Function("nlp_f", xp, [f], names, ["f"]),
+            ca.Function("nlp_g", xp, [g], names, ["g"]),
+            ca.Function("nlp_grad_f", xp, [f, grad_f], names, ["f", "grad_f_x"]),
+            ca.Function("nlp_jac_g", xp, [gs, jac], names, ["g", "jac_g_x"]),
+            ca.Function(
+                "nlp_grad",
+                [*xp, lam_f, lam_g],
+                [f, gs, grad_x, adj_p],
+                [*names, "lam_f", "lam_g"],
+                ["f", "g", "grad_gamma_x", "grad_gamma_p"],
+            ),  # fmt: skip
+        ]
+
+
+def compile_rollout(
+    rollout: Rollout, program: TuneNLP, use: bool | None
+) -> tuple[ca.Function, ca.Function | None]:
+    """The rollout compiled with its Jacobian, and the NLP's oracle from the same object.
+
+    The oracle (``None`` in CasADi's virtual machine) is :meth:`TuneNLP.functions`'.
+
+    Parameters
+    ----------
+    rollout : Rollout
+        The rollout to compile.
+    program : TuneNLP
+        Its NLP, compiled into the same object.
+    use : bool or None
+        Compile with the system C compiler (``None``: when one is found).
+    """
+    fn = rollout.function
+    if use is None:
+        use = jit.compiler() is not None
+        if not use:
+            warnings.warn(
+                "no C compiler found: the tuning rollout runs in CasADi's virtual machine",
+                RuntimeWarning,
+                stacklevel=3,
+            )
+    if not use:
+        return fn, None
+    nlp = program.functions()
+    # -O1: -O2 and -O3 ran the Jacobian no faster and compile longer.
+    loaded, done = jit.compiled_or_virtual(
+        fn, stacklevel=3, extra=(rollout.gain_jacobian(), *nlp), flags=("-O1",), load=("nlp",)
+    )
+    return (loaded[0], loaded[1]) if done else (fn, None)

@@ -1,0 +1,196 @@
+"""How a tuning is solved (:class:`TuneOptions`) and what it gives (:class:`TuneResult`)."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from ..errors import TuneError
+from ..scenario.spec import Scenario, check_count
+from .problem import TuneProblem
+
+__all__ = ["TuneOptions", "TuneResult"]
+
+#: The counts of :class:`TuneOptions`: the least of each, the limit that bounds it, what it counts.
+_OPTION_COUNTS = {
+    "max_iter": (1, "max_iterations", "iterations"),
+    "max_evals": (1, "max_iterations", "evaluations"),
+    "recheck_rounds": (0, "max_iterations", "rounds"),
+    "grid_points": (1, "max_grid_points", "points a gain"),
+}
+
+
+@dataclass(frozen=True)
+class TuneOptions:
+    """How the tuning is solved.
+
+    Parameters
+    ----------
+    max_iter : int
+        IPOPT iterations, at most ``limits().max_iterations``
+        (:class:`visctrl.scenario.Limits`), as ``max_evals`` and
+        ``recheck_rounds`` are.
+    tol : float
+        IPOPT's convergence tolerance (on the scaled problem).
+    max_step : float
+        Largest step of the tuning grid (s); it also keeps the loop's fastest
+        mode at the start within the compiled back end's margin of RK4's
+        stability bound.
+    growth : float
+        Ratio of successive steps after each switch time (> 1).
+    recheck_rounds : int
+        Times the limits are tightened and the problem solved again when the
+        full-resolution check misses them by more than ``recheck_tol``.
+    recheck_tol : float
+        Relative excess over a limit that the full-resolution check accepts.
+    baselines : bool
+        Also run the coarse grid and the derivative-free optimiser.
+    grid_points : int
+        Points per tuned gain name of the coarse grid (log-spaced over its
+        bounds); the grid, ``grid_points`` to the power of the names, has at
+        most ``limits().max_grid_points``.
+    derivative_free : {'Nelder-Mead', 'Powell'}
+        SciPy method of the derivative-free baseline.
+    max_evals : int
+        Objective evaluations the derivative-free baseline may spend.
+    penalty : float
+        Weight of the summed (scaled) limit violations in its objective.
+    jit : bool, optional
+        Compile the rollout and its Jacobian with the system C compiler
+        (default: when one is found).
+    """
+
+    max_iter: int = 300
+    tol: float = 1e-6
+    max_step: float = 0.01
+    growth: float = 1.15
+    recheck_rounds: int = 2
+    recheck_tol: float = 0.005
+    baselines: bool = True
+    grid_points: int = 5
+    derivative_free: str = "Nelder-Mead"
+    max_evals: int = 3000
+    penalty: float = 100.0
+    jit: bool | None = None
+
+    def __post_init__(self):
+        for key, (low, name, what) in _OPTION_COUNTS.items():
+            v = getattr(self, key)
+            if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < low:
+                raise TuneError(f"{key}: expected an integer >= {low}, got {v!r}")
+            object.__setattr__(self, key, check_count(key, v, name, what, error=TuneError))
+        for key in ("tol", "max_step", "recheck_tol", "penalty"):
+            v = getattr(self, key)
+            if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
+                raise TuneError(f"{key}: expected a finite number > 0, got {v!r}")
+        if not (isinstance(self.growth, (int, float)) and 1 < self.growth <= 4):
+            raise TuneError(f"growth: expected a number in (1, 4], got {self.growth!r}")
+        if self.derivative_free not in ("Nelder-Mead", "Powell"):
+            raise TuneError(
+                f"derivative_free: expected 'Nelder-Mead' or 'Powell', got {self.derivative_free!r}"
+            )
+
+    def check(self, problem: TuneProblem) -> None:
+        """Refuse options that ``problem`` makes too large, before anything is built.
+
+        Parameters
+        ----------
+        problem : TuneProblem
+            The problem these options are to solve.
+
+        Raises
+        ------
+        TuneError
+            Naming ``grid_points`` if the baselines' coarse grid, ``grid_points``
+            to the power of the tuned gain names, has more than
+            ``limits().max_grid_points`` points (each a rollout at every camera).
+        """
+        if self.baselines:
+            names, k = len(problem.gains), self.grid_points
+            advice = f"{k} points a gain, {names} gains; tune fewer gains or skip the baselines"
+            points = "points in the coarse grid"
+            check_count("grid_points", k**names, "max_grid_points", points, advice, error=TuneError)
+
+
+@dataclass
+class TuneResult:
+    """A finished tuning.
+
+    Attributes
+    ----------
+    gains : dict
+        Tuned value of every scalar gain (``kp_0``...).
+    start : dict
+        Their starting values.
+    scenario : Scenario
+        The scenario with the tuned gains.
+    status : str
+        IPOPT's return status, or ``Interrupted``.
+    success : bool
+        Whether IPOPT converged.
+    iterations : int
+        IPOPT iterations (all rounds).
+    wall_s : float
+        Wall time of the whole tuning (building, IPOPT, rechecks, not the baselines).
+    before, after : dict
+        Objective and limits at full resolution, total and per camera.
+    baselines : dict
+        ``ipopt``, ``grid`` and the derivative-free method: objective (on the
+        tuning grid), feasibility, loop evaluations and wall time.
+    history : list of dict
+        Per call of IPOPT's iteration callback (once an iteration, and once
+        more where a restoration phase starts): objective (scaled), the
+        largest limit violation, the gains and IPOPT's wall time up to it
+        (all rounds).
+    rounds : list of dict
+        The limits solved for in each round, its start, IPOPT's iterations,
+        loop evaluations and wall time, and what the full-resolution check found.
+    feasible : bool
+        Whether the tuned gains meet every limit at full resolution (within
+        ``recheck_tol``) and on the tuning grid.
+    interrupted : bool
+        Whether an interrupt cut the tuning or its baselines short (the
+        result is then the best point found so far).
+    limits : dict
+        Each limit, one bound per joint (``u``, ``err_final``: one).
+    signals : dict
+        The full-resolution signals of every camera, ``before`` and ``after``.
+    """
+
+    gains: dict
+    start: dict
+    scenario: Scenario
+    status: str
+    success: bool
+    iterations: int
+    wall_s: float
+    before: dict
+    after: dict
+    baselines: dict
+    history: list
+    rounds: list
+    feasible: bool = True
+    interrupted: bool = False
+    limits: dict = field(default_factory=dict)
+    signals: dict = field(default_factory=dict, repr=False)
+
+    def to_dict(self) -> dict:
+        """As written to ``tune.json``."""
+        return {
+            "status": self.status,
+            "success": self.success,
+            "feasible": self.feasible,
+            "interrupted": self.interrupted,
+            "iterations": self.iterations,
+            "wall_s": self.wall_s,
+            "gains": self.gains,
+            "start": self.start,
+            "limits": {k: list(v) for k, v in self.limits.items()},
+            "before": self.before,
+            "after": self.after,
+            "baselines": self.baselines,
+            "rounds": self.rounds,
+            "history": self.history,
+        }

@@ -1,0 +1,409 @@
+"""What a tuning writes and says: ``tuned.toml``, ``tune.json``, ``tune.md`` and its diagnostics.
+
+:func:`write_tune` tunes and writes the result folder; :func:`tune_report` is
+``tune.md``; :func:`scenario_toml` writes a scenario that loads back equal.
+:func:`tune_summary`, :func:`tune_warnings` and :func:`tune_failure` read a
+result as the ``visctrl tune`` command reports it.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from collections.abc import Callable, Mapping, Sequence
+
+import numpy as np
+
+from ..errors import SimulationError
+from ..interrupts import interrupts_held
+from ..safedir import as_folder
+from ..scenario.spec import Scenario
+from .check import PEAK_KEYS
+from .options import TuneOptions, TuneResult
+from .problem import TuneProblem
+from .tuner import GainTuner
+
+__all__ = [
+    "write_tune",
+    "tune_report",
+    "scenario_toml",
+    "tune_summary",
+    "tune_warnings",
+    "tune_failure",
+    "unbounded",
+    "RUNAWAY_STATUS",
+    "SETTLED_PX",
+]
+
+#: How ``tune.md`` writes each limited quantity (escaped for a table) and its unit.
+_LIMIT_TEXT = {
+    "tau": ("\\|τ_i\\|", "N m"),
+    "dq": ("\\|dq_i\\|", "rad/s"),
+    "u": ("\\|u\\|", "m/s"),
+    "err_final": ("final error", "px"),
+}
+
+
+def _toml_value(value) -> str:
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    if isinstance(value, str):
+        return '"' + value.replace("\\", "\\\\").replace('"', '\\"') + '"'
+    if isinstance(value, (int, np.integer)):
+        return str(int(value))
+    if isinstance(value, (float, np.floating)):
+        return repr(float(value))
+    if isinstance(value, (tuple, list)):
+        return "[" + ", ".join(_toml_value(v) for v in value) + "]"
+    if isinstance(value, Mapping):  # a camera jump: an inline table, unset keys left out
+        items = (f"{k} = {_toml_value(v)}" for k, v in value.items() if v is not None)
+        return "{" + ", ".join(items) + "}"
+    raise TypeError(f"no TOML form for {type(value).__name__}")
+
+
+def scenario_toml(scenario: Scenario, header: str = "") -> str:
+    """``scenario`` as a TOML file that :func:`visctrl.load_scenario` reads back equal.
+
+    Every value is written resolved; unset optional keys (``None``) are left out.
+
+    Parameters
+    ----------
+    scenario : Scenario
+        The scenario to write.
+    header : str
+        Comment lines at the top of the file.
+
+    Examples
+    --------
+    >>> import tomllib, visctrl
+    >>> s = visctrl.Scenario.paper("dynamic")
+    >>> visctrl.Scenario.from_dict(tomllib.loads(scenario_toml(s))) == s
+    True
+    >>> j = s.replace(camera={"jump": [{"at": 3.0, "theta_deg": 60.0}], "alpha": -400.0})
+    >>> visctrl.Scenario.from_dict(tomllib.loads(scenario_toml(j))) == j
+    True
+    """
+    lines = [f"# {line}" for line in header.splitlines()]
+    for section, table in scenario.to_dict().items():
+        lines += ["", f"[{section}]"]
+        lines += [f"{k} = {_toml_value(v)}" for k, v in table.items() if v is not None]
+    return "\n".join(lines).lstrip("\n") + "\n"
+
+
+def _table(result: TuneResult) -> str:
+    b = result.baselines
+    rows = [
+        "| method | objective | limits met | loop evaluations | wall (s) |",
+        "|---|---|---|---|---|",
+    ]
+    for name, m in b.items():
+        obj = "—" if m.get("objective") is None else f"{m['objective']:.6g}"
+        met = m.get("feasible", m.get("max_violation", 0.0) <= 1e-3)
+        rows.append(
+            f"| {name} | {obj} | {'yes' if met else 'no'} | {m['loop_evaluations']} "
+            f"| {m['wall_s']:.2f} |"
+        )
+    return "\n".join(rows) + "\n"
+
+
+def tune_report(result: TuneResult, problem: TuneProblem) -> str:
+    """``tune.md``: gains, objective and limits before and after, per camera; the baselines.
+
+    Parameters
+    ----------
+    result : TuneResult
+        The tuning's result.
+    problem : TuneProblem
+        Its request.
+    """
+    unit = "px² s" if problem.objective == "ise" else "px s²"
+    out = [
+        "# Gain tuning",
+        "",
+        f"Objective: {problem.objective.upper()} of the image error ({unit})"
+        + (f" + {problem.effort:g} × effort" if problem.effort else "")
+        + f", {'worst case' if problem.worst_case else 'sum'} over "
+        f"{len(result.after['per_camera'])} camera(s). Limits: "
+        + (", ".join(_limit_text(k, v) for k, v in result.limits.items()) or "none")
+        + ".",
+        "",
+        f"IPOPT: {result.status}, {result.iterations} iterations "
+        f"({result.baselines['ipopt']['wall_s']:.1f} s); the whole tuning (building the "
+        f"rollout, IPOPT and the full-resolution checks, not the baselines) "
+        f"{result.wall_s:.1f} s; limits met at full resolution: "
+        f"{'yes' if result.feasible else 'no'}.",
+        "",
+    ]
+    grid = result.baselines.get("grid") or {}
+    if not result.feasible and grid.get("feasible"):
+        out += [
+            f"The grid baseline has a point that meets the limits on the tuning grid "
+            f"(objective {grid['objective']:.6g}): `baselines.grid.gains` in tune.json.",
+            "",
+        ]
+    if getattr(result, "interrupted", False):
+        cut = (
+            "IPOPT: the gains are the best point it had found, and no baselines were run"
+            if result.status == "Interrupted"
+            else "the baselines: those it had not finished are left out"
+        )
+        out += [f"The tuning was interrupted in {cut}.", ""]
+    out += [
+        "| gain | given | tuned |",
+        "|---|---|---|",
+    ]
+    out += [f"| {k} | {result.start[k]:.6g} | {v:.6g} |" for k, v in result.gains.items()]
+    out += [
+        "",
+        "## Before and after (full resolution, compiled back end)",
+        "",
+        f"Objective: {result.before['objective']:.6g} → {result.after['objective']:.6g} {unit}.",
+        "",
+    ]
+    kinds = [k for k in result.limits if k in PEAK_KEYS]
+    head = "| camera | objective before | after | final error before (px) | after |"
+    head += "".join(
+        f" max {_LIMIT_TEXT[k][0]} ({_LIMIT_TEXT[k][1]}) before | after |" for k in kinds
+    )
+    out += [head, "|" + "---|" * (head.replace("\\|", "").count("|") - 1)]
+    names = _camera_names([c["camera"] for c in result.before["per_camera"]])
+    pairs = list(zip(result.before["per_camera"], result.after["per_camera"], strict=True))
+    for cam, (cb, ca_) in zip(names, pairs, strict=True):
+        cells = [cam]
+        for key in ("objective", "err_final"):
+            cells += [_num(cb.get(key)), _num(ca_.get(key))]
+        for k in kinds:
+            cells += [_num(max(cb.get(PEAK_KEYS[k], [math.nan]))),
+                      _num(max(ca_.get(PEAK_KEYS[k], [math.nan])))]  # fmt: skip
+        out.append("| " + " | ".join(cells) + " |")
+    failed = [
+        f"- {cam}, {which} gains: {c['error']}"
+        for cam, pair in zip(names, pairs, strict=True)
+        for which, c in zip(("given", "tuned"), pair, strict=True)
+        if c.get("error")
+    ]
+    if failed:
+        out += ["", "Runs that failed (their figures are dashes):", "", *failed]
+    out += [
+        "",
+        "## Baselines (objective on the tuning grid)" if len(result.baselines) > 1 else
+        "## IPOPT's solve (objective on the tuning grid; no baselines were run)",
+        "",
+        "A loop evaluation is one rollout of one camera; IPOPT's count includes the "
+        "rollouts with derivatives.",
+        "",
+        _table(result),
+    ]  # fmt: skip
+    return "\n".join(out)
+
+
+def _limit_text(kind: str, bounds) -> str:
+    """``tau ≤ [200, 200] N m``: a limit as ``tune.md`` states it."""
+    values = ", ".join(f"{v:g}" for v in bounds)
+    what, unit = _LIMIT_TEXT[kind]
+    return f"{what} ≤ {values if len(bounds) == 1 else '[' + values + ']'} {unit}"
+
+
+def _num(v) -> str:
+    return "—" if v is None or (isinstance(v, float) and not math.isfinite(v)) else f"{v:.4g}"
+
+
+def write_tune(
+    problem: TuneProblem,
+    options: TuneOptions | None,
+    out,
+    *,
+    figures: bool = True,
+    progress: Callable[[dict], None] | None = None,
+) -> TuneResult:
+    """Tune and write ``tuned.toml``, ``tune.json``, ``tune.md`` and the figures into ``out``.
+
+    ``tuned.toml`` is the result's scenario (:meth:`GainTuner.tuned_scenario`).  An
+    interrupt writes the best point found so far (status ``Interrupted``,
+    no figures) and goes up.
+
+    Parameters
+    ----------
+    problem : TuneProblem
+        What to tune.
+    options : TuneOptions or None
+        How (default ``TuneOptions()``).
+    out : path or folder
+        The result folder (:func:`visctrl.safedir.as_folder`).
+    figures : bool
+        Also draw the before-and-after figures.
+    progress : callable, optional
+        Called with each history row after each IPOPT iteration.
+    """
+
+    out = as_folder(out)
+    try:
+        result = GainTuner(problem, options).solve(progress)
+    except KeyboardInterrupt as err:  # keep the best point found so far
+        partial = getattr(err, "partial", None)
+        if partial is not None:
+            _write_result(partial, problem, out, figures=False)
+        raise
+    _write_result(result, problem, out, figures=figures)
+    return result
+
+
+def _write_result(result: TuneResult, problem: TuneProblem, out, *, figures: bool) -> None:
+    # The numbers first: what a later file fails on does not take them along.
+    # A signal that comes while they are written waits for the last of them
+    # (a fraction of a second): a stop never leaves one of them half written.
+    data = result.to_dict()
+    toml = scenario_toml(result.scenario, f"Tuned by visctrl tune ({result.status}); see tune.md.")
+    report = tune_report(result, problem)
+    with interrupts_held():
+        out.write_text("tune.json", json.dumps(data, indent=2, default=_json) + "\n")
+        out.write_text("tuned.toml", toml)
+        out.write_text("tune.md", report)
+    if figures:
+        from ..plots.figures import plot_tune
+
+        plot_tune(result, out)
+
+
+def _json(value):
+    if isinstance(value, np.ndarray):
+        return value.tolist()
+    if isinstance(value, (np.floating, np.integer)):
+        return value.item()
+    raise TypeError(f"not JSON: {type(value).__name__}")
+
+
+def _camera_names(cameras: Sequence[dict]) -> list[str]:
+    """A table's name of each camera: the keys that tell the set apart (all but ``q0`` for one)."""
+    keys = list(dict.fromkeys(k for c in cameras for k in c))
+    differ = [k for k in keys if len({repr(c.get(k)) for c in cameras}) > 1]
+    shown = differ or [k for k in keys if k != "q0"]
+    return [", ".join(f"{k} {_num_text(c.get(k))}" for k in shown) for c in cameras]
+
+
+def _num_text(value) -> str:
+    if isinstance(value, (list, tuple)):
+        return "(" + ", ".join(_num(v) for v in value) + ")"
+    return f"{value:g}" if isinstance(value, (int, float)) else str(value)
+
+
+# ----------------------------------------------------------------------------- diagnostics
+#: IPOPT's ends of a run whose gains grew until the rollout turned unstable
+#: (not a cap on the iterations or the time).
+RUNAWAY_STATUS = ("Invalid_Number_Detected", "Restoration_Failed", "Error_In_Step_Computation")
+
+#: A final error (px) below which tuned gains count as settled, whatever the
+#: given ones reached: the tuning's sense of converged (docs/tuning.md).
+SETTLED_PX = 0.1
+
+
+def unbounded(problem: TuneProblem) -> bool:
+    """Whether nothing but the gains' bounds holds them: no limit on what grows, no effort.
+
+    Parameters
+    ----------
+    problem : TuneProblem
+        The tuning request.
+    """
+    return not set(problem.limits) & {"tau", "dq", "u"} and not problem.effort
+
+
+def _final_errors(result: TuneResult) -> tuple[float, float]:
+    # The worst camera's final error, tuned and given (inf where a run failed).
+    worst = max(c.get("err_final", float("inf")) for c in result.after["per_camera"])
+    given = max(c.get("err_final", float("inf")) for c in result.before["per_camera"])
+    return worst, given
+
+
+def tune_warnings(result: TuneResult) -> list[str]:
+    """What a tuning's result warns of: runs that failed, tuned gains that settle far worse.
+
+    An integral objective under a peak limit can trade the end of the run for
+    its start; only an ``err_final`` limit asks the loop to settle.
+
+    Parameters
+    ----------
+    result : TuneResult
+        The tuning's result.
+
+    Returns
+    -------
+    list of str
+        One line each, in the order ``visctrl tune`` gives them.
+    """
+    worst, given = _final_errors(result)
+    out = []
+    for which, summary in (("given", result.before), ("tuned", result.after)):
+        failed = [c["error"] for c in summary["per_camera"] if c.get("error")]
+        if failed:
+            # Its figures are then inf; say why.
+            out.append(
+                f"the {which} gains' run fails at {len(failed)} of "
+                f"{len(summary['per_camera'])} camera(s): {failed[0]}"
+            )
+    if "err_final" not in result.limits and worst > max(10 * given, SETTLED_PX):
+        out.append(
+            f"the tuned gains end {worst:.3g} px off at their worst camera (the given ones "
+            f"{given:.3g} px); --err-final PX requires them to settle"
+        )
+    return out
+
+
+def tune_summary(result: TuneResult) -> str:
+    """One line of a tuning's outcome: its status, objective and peaks before and after.
+
+    The given gains' peaks stand beside the tuned ones: a higher objective is
+    the limits' price.
+
+    Parameters
+    ----------
+    result : TuneResult
+        The tuning's result.
+    """
+    worst, _ = _final_errors(result)
+    after = result.after
+    figures = [f"objective {result.before['objective']:.4g} -> {after['objective']:.4g}"]
+    before = result.before.get("peaks", {})
+    figures += [
+        f"{PEAK_KEYS[k]} {max(before[k]):.4g} -> {max(v):.4g}" if k in before
+        else f"{PEAK_KEYS[k]} {max(v):.4g}"
+        for k, v in after["peaks"].items() if k in PEAK_KEYS
+    ]  # fmt: skip
+    figures.append(f"worst final error {worst:.3g} px")
+    return f"{result.status} after {result.iterations} iterations: {', '.join(figures)}"
+
+
+def tune_failure(result: TuneResult, problem: TuneProblem, where) -> SimulationError | None:
+    """The error a tuning that did not succeed ends with, or ``None`` where it did.
+
+    Gains that miss the limits at full resolution, or IPOPT's solve that did
+    not converge; where nothing but the bounds held the gains and IPOPT ended
+    as a rollout that turned unstable does, the message says to give a limit.
+
+    Parameters
+    ----------
+    result : TuneResult
+        The tuning's result.
+    problem : TuneProblem
+        Its request.
+    where : path
+        The ``tune.json`` that holds the best point found.
+    """
+    best = f"the best point found is in {where}"
+    if not result.feasible:
+        if (result.baselines.get("grid") or {}).get("feasible"):
+            best += "; the grid baseline's best point meets them on the tuning grid: "
+            best += "baselines.grid.gains there"
+        return SimulationError(
+            f"tune: the optimiser could not meet the limits ({result.status}); {best}"
+        )
+    if not result.success:
+        hint = ""
+        if unbounded(problem) and result.status in RUNAWAY_STATUS:
+            # The rollout's derivatives overflowed, or its KKT systems turned
+            # singular: with nothing but the bounds to stop them, the gains
+            # grew until the rollout left its stability region.
+            hint = " (with no torque, speed or command limit and no --effort, the objective "
+            hint += "falls as the gains grow until the rollout is unstable: give one)"
+        return SimulationError(f"tune: IPOPT did not converge ({result.status}){hint}; {best}")
+    return None

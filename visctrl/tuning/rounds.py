@@ -1,0 +1,515 @@
+"""IPOPT's rounds of a tuning: the solve, its progress, and the best point of each round.
+
+IPOPT (``nlpsol``) solves the NLP on the tuning grid; the result is checked at
+full resolution on the compiled back end, and the limits are tightened and
+the problem solved again where that check misses them.  Each function takes
+the :class:`~visctrl.tuning.GainTuner` whose rollout, NLP and checks it runs.
+"""
+
+from __future__ import annotations
+
+import math
+import time as _time
+from collections.abc import Callable, Sequence
+from typing import TYPE_CHECKING
+
+import casadi as ca
+import numpy as np
+
+from ..backends.blas import one_blas_thread
+from ..errors import TuneError
+from ..interrupts import deferred, interrupt_handlers, is_interrupt, pending, watching
+from .check import public_summary
+from .options import TuneResult
+
+if TYPE_CHECKING:  # the tuner hands itself in
+    from .tuner import GainTuner
+
+__all__ = ["solve", "ipopt_round", "rank_candidate", "best_iterate", "evaluations_to"]
+
+
+def solve(tuner: GainTuner, progress: Callable[[dict], None] | None = None) -> TuneResult:
+    """Tune: IPOPT on the tuning grid, a full-resolution check, tightened limits if needed.
+
+    A round IPOPT does not finish (an iteration limit, a failed
+    restoration, an interrupt) gives its best iterate: the one that meets
+    the limits on the tuning grid with the lowest objective, or failing
+    that the one closest to them.  The result is the best point of all
+    rounds: one that meets the limits at full resolution before one that
+    does not, then the lower objective (or the smaller excess).
+
+    Parameters
+    ----------
+    tuner : GainTuner
+        The tuning to solve.
+    progress : callable, optional
+        Called with each history row (:class:`TuneResult`'s ``history``).
+
+    Raises
+    ------
+    KeyboardInterrupt
+        On an interrupt, after the best point found so far has been
+        checked: its ``partial`` attribute is that :class:`TuneResult`
+        (status ``Interrupted``, no baselines).
+    TypeError
+        If ``progress`` is not callable.  What ``progress`` raises stops
+        the tuning and is passed on.
+    """
+    if progress is not None and not callable(progress):
+        raise TypeError(f"progress: expected a callable or None, got {progress!r}")
+    start = _time.perf_counter()
+    opts = tuner.options
+    scale = {k: 1.0 for k in tuner.limits}
+    x_start = None
+    history, rounds = [], []
+    total_iter, status, success = 0, "", False
+    ipopt_stats = {"rollouts": 0, "derivatives": 0, "wall_s": 0.0}
+    before = tuner.full_resolution(tuner.g0)
+    best = None  # (rank, gains, full-resolution check, IPOPT's status and success)
+    interrupted = False
+    for round_ in range(opts.recheck_rounds + 1):
+        x0_round = None if x_start is None else np.array(x_start)
+        try:
+            with watching():
+                _, _, (sol, stats, wall), cb = tuner._round(
+                    scale, x0_round, history, progress, round_, ipopt_stats["wall_s"]
+                )
+        except (KeyboardInterrupt, SystemError) as err:
+            if best is None or not is_interrupt(err):
+                raise
+            interrupted = True  # before a later round's first iterate
+            break
+        # An error in the iteration callback (an interrupt raised from the
+        # caller's progress, say) is IPOPT's user-requested stop, which
+        # nothing else here requests.
+        interrupted = cb.interrupted or stats.get("return_status") == "User_Requested_Stop"
+        ipopt_stats["wall_s"] += wall
+        status = "Interrupted" if interrupted else stats.get("return_status", "unknown")
+        success = bool(stats.get("success", False)) and not interrupted
+        total_iter += int(stats.get("iter_count", 0))
+        used = _ipopt_evaluations(stats, len(tuner.cameras))
+        ipopt_stats["rollouts"] += used["rollouts"]
+        ipopt_stats["derivatives"] += used["derivatives"]
+        x = np.exp(np.array(sol["x"]).ravel()[: len(tuner.names)])
+        try:
+            with watching():
+                if not success:
+                    rows = [h for h in history if h["round"] == round_]
+                    if interrupted:
+                        rows = _likely_best(rows)
+                    x = tuner.best_iterate([h["gains"] for h in rows], x)
+                after = tuner.full_resolution(x)
+        except (KeyboardInterrupt, SystemError) as err:
+            if not is_interrupt(err):
+                raise
+            interrupted = True
+            if best is not None:
+                break  # keep the best of the rounds before
+            # The first round's point, checked all the same: what the
+            # tuning found is kept (an interrupt waits for this check).
+            with deferred():
+                after = tuner.full_resolution(x)
+        x_start = x
+        # The round's record and the best point so far agree, whenever an interrupt comes.
+        with deferred() as came:
+            excess = {
+                k: float(np.max(after["peaks"][k] / tuner.limits[k][:, None])) for k in tuner.limits
+            }
+            rank = tuner._rank(x, after)
+            if best is None or rank < best[0]:
+                best = (rank, x, after, status, success)
+        interrupted = interrupted or bool(came)
+        rounds.append(
+            {
+                "round": round_,
+                "limits_solved": {k: (tuner.limits[k] * scale[k]).tolist() for k in tuner.limits},
+                "start": None if x0_round is None else x0_round.tolist(),
+                "status": status,
+                "iterations": int(stats.get("iter_count", 0)),
+                "loop_evaluations": used["rollouts"] + used["derivatives"],
+                "wall_s": wall,
+                # Where IPOPT's time went: its own work and each function's.
+                "timing": {
+                    k[len("t_wall_") :]: float(v)
+                    for k, v in stats.items()
+                    if k.startswith("t_wall_") and v
+                },
+                "gains": x.tolist(),
+                "full_resolution_peak_over_limit": excess,
+            }
+        )
+        missed = {k: v for k, v in excess.items() if v > 1 + opts.recheck_tol}
+        if interrupted or not missed or not success or round_ == opts.recheck_rounds:
+            break
+        for k, v in missed.items():
+            # Aim a little inside: the grid's peak and the full run's differ.
+            scale[k] = scale[k] / v * (1 - opts.recheck_tol / 2)
+    rank, best_x, after, status, success = best
+    with deferred() as came:  # one run: the best point's figures on the tuning grid
+        J, Z = tuner.values(best_x)
+        scenario = tuner.tuned_scenario(best_x, feasible=rank[0] == 0)
+    interrupted = interrupted or bool(came)
+    wall = tuner.build_s + _time.perf_counter() - start
+    ipopt = {
+        "objective": tuner.objective_value(J),
+        "max_violation": tuner.violation(Z),
+        "loop_evaluations": ipopt_stats["rollouts"] + ipopt_stats["derivatives"],
+        "rollouts": ipopt_stats["rollouts"],
+        "derivative_rollouts": ipopt_stats["derivatives"],
+        "wall_s": ipopt_stats["wall_s"],
+        "iterations": total_iter,
+        "status": status,
+    }
+    baselines = {"ipopt": ipopt}
+    result = TuneResult(
+        gains=dict(zip(tuner.names, map(float, best_x), strict=True)),
+        start=dict(zip(tuner.names, map(float, tuner.g0), strict=True)),
+        scenario=scenario,
+        status="Interrupted" if interrupted else status,
+        success=success and not interrupted,
+        iterations=total_iter,
+        wall_s=wall,
+        before=public_summary(before),
+        after=public_summary(after),
+        baselines=baselines,
+        history=history,
+        rounds=rounds,
+        feasible=rank[0] == 0,
+        limits={k: v.tolist() for k, v in tuner.limits.items()},
+        signals={"before": before["signals"], "after": after["signals"]},
+    )
+    if not interrupted and opts.baselines:
+        try:
+            with watching():
+                baselines["grid"] = tuner.grid_baseline()
+                baselines[opts.derivative_free.lower()] = tuner.derivative_free_baseline()
+        except (KeyboardInterrupt, SystemError) as err:
+            if not is_interrupt(err):
+                raise
+            interrupted = True  # the tuned point stands; the baselines are cut short
+    if interrupted:
+        result.interrupted = True
+        err = KeyboardInterrupt("tuning interrupted")
+        err.partial = result
+        raise err
+    return result
+
+
+def rank_candidate(tuner: GainTuner, gains: np.ndarray, after: dict) -> tuple[int, float]:
+    """Sort key of a candidate: meets the limits (0) or not (1), then objective or excess.
+
+    Parameters
+    ----------
+    tuner : GainTuner
+        The tuning.
+    gains : ndarray
+        The candidate's gains.
+    after : dict
+        Their full-resolution check (:meth:`GainTuner.full_resolution`).
+    """
+    _, Z = tuner.values(gains)
+    full = max(
+        (float(np.max(after["peaks"][k] / tuner.limits[k][:, None])) for k in tuner.limits),
+        default=0.0,
+    )
+    grid = tuner.violation(Z)
+    if not np.isfinite(after["objective"]):
+        return (2, math.inf)
+    if grid <= 1e-3 and full <= 1 + tuner.options.recheck_tol:
+        return (0, float(after["objective"]))
+    return (1, max(grid, full - 1))
+
+
+def best_iterate(tuner: GainTuner, iterates: Sequence, fallback: np.ndarray) -> np.ndarray:
+    """The iterate that meets the limits on the tuning grid with the lowest objective.
+
+    Failing that, the one with the smallest excess; ``fallback`` (IPOPT's
+    returned point) when no iterate runs.
+
+    Parameters
+    ----------
+    tuner : GainTuner
+        The tuning.
+    iterates : sequence
+        The gains of each iterate.
+    fallback : ndarray
+        IPOPT's returned point.
+    """
+    best, best_key = np.asarray(fallback, dtype=float), (2, math.inf)
+    for gains in [*iterates, fallback]:
+        gains = np.asarray(gains, dtype=float)
+        J, Z = tuner.values(gains)
+        value = tuner.objective_value(J)
+        if not (np.isfinite(value) and np.all(np.isfinite(Z))):
+            continue
+        viol = tuner.violation(Z)
+        key = (0, value) if viol <= 1e-3 else (1, viol)
+        if key < best_key:
+            best, best_key = gains, key
+    return best
+
+
+def ipopt_round(
+    tuner: GainTuner, scale, x_start, history, progress, round_, before_s, stop_after=None
+):
+    """One IPOPT solve of the NLP with the limits ``scale``d, from ``x_start`` (gains).
+
+    Returns the solver, its bounds, ``(solution, stats, wall time)`` and
+    the iteration callback (``interrupted`` if an interrupt stopped IPOPT).
+
+    Parameters
+    ----------
+    tuner : GainTuner
+        The tuning.
+    scale : dict
+        A factor on each limit.
+    x_start : ndarray or None
+        The gains to start from (default the problem's start).
+    history : list
+        Where each iteration's row is appended.
+    progress : callable or None
+        Called with each row.
+    round_ : int
+        The round, as the rows name it.
+    before_s : float
+        IPOPT's wall time in the rounds before (the rows' ``wall_s`` go on from it).
+    stop_after : int, optional
+        Stop IPOPT at this history row (a replay, :func:`evaluations_to`).
+
+    Raises
+    ------
+    TuneError
+        If IPOPT fails with an error of its own (not a status).
+    """
+    opts = tuner.options
+    if tuner.oracle is not None:
+        consts, bounds, fscale = tuner.program.setup(scale)
+        nlp = tuner.oracle
+        bounds["p"] = tuner.program.parameters(consts)
+    else:
+        nlp, bounds, fscale = tuner.nlp(scale)
+    if x_start is not None:
+        bounds["x0"][: len(tuner.names)] = np.log(x_start)
+        bounds["x0"][-1] = tuner.objective_value(tuner.values(x_start)[0]) / fscale
+    cb = _Progress(
+        tuner.program, len(tuner.names), bounds, history, progress, round_, stop_after=stop_after
+    )
+    solver = ca.nlpsol(
+        "tune",
+        "ipopt",
+        nlp,
+        {
+            "ipopt.hessian_approximation": "limited-memory",
+            "ipopt.max_iter": opts.max_iter,
+            "ipopt.tol": opts.tol,
+            "ipopt.print_level": 0,
+            "print_time": False,
+            # A trial point past the runaway guard evaluates to NaN on
+            # purpose, for IPOPT to step back from; CasADi would print a
+            # warning for each among the progress lines.  A real failure
+            # is IPOPT's status.
+            "show_eval_warnings": False,
+            # The multipliers of the parameters are read nowhere, and
+            # would cost a gradient pass over every camera after a solve.
+            "calc_lam_p": False,
+            "ipopt.sb": "yes",
+            # Approximate minimum degree: the constraint Jacobian has a
+            # dense column per gain, which MUMPS's default ordering
+            # turns into seconds of fill-in an iteration.
+            "ipopt.mumps_pivot_order": 0,
+            # The start is often far outside the limits (the paper's
+            # torque peaks at 85 times 200 N m): the adaptive barrier
+            # leaves it in far fewer iterations than the monotone one.
+            "ipopt.mu_strategy": "adaptive",
+            "iteration_callback": cb,
+        },
+    )
+    # Each iteration's time is counted from where the round's wall time is.
+    t0 = _time.perf_counter()
+    cb.clock = (before_s, t0)
+
+    # Where an interrupt lands inside IPOPT decides how CasADi reports it
+    # (a user-requested stop, an exception, or the interrupt itself), so
+    # the handler itself notes it.
+    def noted(signum, frame, previous):
+        cb.interrupted = True
+        previous(signum, frame)  # raises KeyboardInterrupt
+
+    try:
+        with watching(), interrupt_handlers(noted), one_blas_thread():
+            sol, stats = solver(**bounds), solver.stats()
+    except KeyboardInterrupt:
+        # Raised by CasADi's own check between iterations: IPOPT's point
+        # is then the last one the callback saw.
+        cb.interrupted = True
+        seen = [h["gains"] for h in history if h["round"] == round_]
+        last = seen[-1] if seen else (tuner.g0 if x_start is None else x_start)
+        # IPOPT's own count is lost with the call: the callback saw iteration 0 on.
+        sol, stats = {"x": np.append(np.log(last), 0.0)}, {"iter_count": max(len(seen) - 1, 0)}
+    except RuntimeError as err:
+        if is_interrupt(err):
+            raise
+        what = str(err).strip().splitlines()[-1] if str(err).strip() else type(err).__name__
+        raise TuneError(f"tune: IPOPT failed in round {round_}: {what}") from err
+    if cb.error is not None:
+        raise cb.error
+    return solver, bounds, (sol, stats, _time.perf_counter() - t0), cb
+
+
+def evaluations_to(tuner: GainTuner, result: TuneResult, round_: int, iteration: int) -> int:
+    """Loop evaluations IPOPT spent to reach history row ``iteration`` of ``round_``.
+
+    CasADi counts a solver's function calls only when it returns, so the
+    round is solved again, as it was, and stopped from its callback at
+    that row (IPOPT is deterministic); the rounds before it count in full.
+
+    Parameters
+    ----------
+    tuner : GainTuner
+        The tuning ``result`` came from.
+    result : TuneResult
+        The solved tuning.
+    round_ : int
+        Its round.
+    iteration : int
+        The history row of that round.
+    """
+    rounds = result.rounds
+    if not 0 <= round_ < len(rounds):
+        raise ValueError(f"round_: expected 0..{len(rounds) - 1}, got {round_}")
+    done = sum(r["loop_evaluations"] for r in rounds[:round_])
+    r = rounds[round_]
+    rows = sum(1 for h in result.history if h["round"] == round_)
+    if isinstance(iteration, bool) or not isinstance(iteration, (int, np.integer)):
+        raise TypeError(f"iteration: expected an int, got {iteration!r}")
+    if not 0 <= iteration < rows:
+        raise ValueError(f"iteration: expected 0..{rows - 1} (round {round_}), got {iteration}")
+    if iteration >= rows - 1:
+        return done + r["loop_evaluations"]
+    scale = {
+        k: float(np.max(np.asarray(v) / tuner.limits[k])) for k, v in r["limits_solved"].items()
+    }
+    start = None if r["start"] is None else np.asarray(r["start"])
+    _, _, (_, stats, _), _ = tuner._round(scale, start, [], None, round_, 0.0, stop_after=iteration)
+    used = _ipopt_evaluations(stats, len(tuner.cameras))
+    return done + used["rollouts"] + used["derivatives"]
+
+
+def _ipopt_evaluations(stats: dict, cameras: int) -> dict:
+    """Rollouts (one camera each) without and with derivatives in an IPOPT solve's stats.
+
+    The objective is the epigraph variable, so ``nlp_f`` and ``nlp_grad_f``
+    read it alone and run no rollout; ``nlp_g`` and ``nlp_jac_g`` (and
+    ``nlp_grad``, called only for the parameters' multipliers, which the
+    solves do not ask for) each run one at every camera.
+    """
+    plain = int(stats.get("n_call_nlp_g", 0))
+    deriv = sum(int(stats.get(f"n_call_{k}", 0)) for k in ("nlp_jac_g", "nlp_grad"))
+    return {"rollouts": plain * cameras, "derivatives": deriv * cameras}
+
+
+def _excess(g, lbg, ubg, n_objective: int, squared: np.ndarray) -> float:
+    """The largest limit excess of IPOPT's constraint values, as :meth:`TuneNLP.violation`.
+
+    Past the objective's epigraph rows (not limits): the limit rows, squared
+    ones compared by their roots, then the blocks' checks.
+    """
+    g, lbg, ubg = g[n_objective:], lbg[n_objective:], ubg[n_objective:]
+    k = squared.size
+    root = np.sqrt(np.maximum(g[:k][squared], 0.0))
+    over = [root - 1.0, g[:k][~squared] - ubg[:k][~squared], lbg[:k][~squared] - g[:k][~squared]]
+    over.append(lbg[k:] - g[k:])  # a check's rows are bounded below only
+    return float(max([0.0, *(float(np.max(v)) for v in over if v.size)]))
+
+
+class _Progress(ca.Callback):
+    """IPOPT's per-iteration callback: history and the caller's progress."""
+
+    def __init__(self, program, ng, bounds, history, report, round_, clock=None, stop_after=None):
+        ca.Callback.__init__(self)
+        self.program, self.ng_gains = program, ng
+        self.history, self.report, self.round = history, report, round_
+        self.stop_after = stop_after
+        self.lbg, self.ubg = bounds["lbg"], bounds["ubg"]
+        self.nx, self.ng = bounds["x0"].size, bounds["lbg"].size
+        self.np_ = bounds["p"].size if "p" in bounds else 0
+        self.iteration = 0
+        self.interrupted = False
+        self.error: Exception | None = None  # raised by ``report``
+        # (seconds of IPOPT before this round, perf_counter at this round's start)
+        self.clock = clock
+        self.construct("tune_progress", {})
+
+    def get_n_in(self):
+        return ca.nlpsol_n_out()
+
+    def get_n_out(self):
+        return 1
+
+    def get_name_in(self, i):
+        return ca.nlpsol_out(i)
+
+    def get_name_out(self, i):
+        return "ret"
+
+    def get_sparsity_in(self, i):
+        name = ca.nlpsol_out(i)
+        if name in ("f",):
+            return ca.Sparsity.dense(1)
+        if name in ("x", "lam_x"):
+            return ca.Sparsity.dense(self.nx)
+        if name in ("g", "lam_g"):
+            return ca.Sparsity.dense(self.ng)
+        if name == "lam_p":
+            return ca.Sparsity.dense(self.np_)
+        return ca.Sparsity(0, 0)
+
+    def eval(self, arg):
+        names = [ca.nlpsol_out(i) for i in range(ca.nlpsol_n_out())]
+        g = np.array(arg[names.index("g")]).ravel() if self.ng else np.zeros(0)
+        viol = _excess(g, self.lbg, self.ubg, *self.program.g_layout)
+        x = np.array(arg[names.index("x")]).ravel()
+        row = {
+            "round": self.round,
+            "iteration": self.iteration,
+            "objective": float(arg[names.index("f")]),
+            "max_violation": viol,
+            "gains": np.exp(x[: self.ng_gains]).tolist(),
+        }
+        if self.clock is not None:
+            before, t0 = self.clock
+            row["wall_s"] = before + _time.perf_counter() - t0
+        self.history.append(row)
+        if pending() is not None:
+            # An interrupt lost on its way through CasADi: stop at this iterate.
+            self.interrupted = True
+            return [1]
+        if self.report is not None:
+            try:
+                self.report(row)
+            except Exception as err:  # the caller's bug, not IPOPT's: stop and pass it on
+                self.error = err
+                return [1]
+        self.iteration += 1
+        # Nonzero stops IPOPT, as a user's request (evaluations_to).
+        return [int(self.stop_after is not None and row["iteration"] >= self.stop_after)]
+
+
+#: Iterates a stopped round checks for its best point: the solver's own best few.
+_STOPPED_CANDIDATES = 5
+
+
+def _likely_best(rows: list[dict]) -> list[dict]:
+    """A stopped round's candidates: the few best by IPOPT's own figures, and the last.
+
+    Each iterate's objective is checked again before it is kept
+    (:func:`best_iterate`); a stopped tuning checks these few rather
+    than every iterate, so that it stops at once.
+    """
+
+    def key(h):
+        over = h["max_violation"] > 1e-3
+        return (over, h["max_violation"] if over else h["objective"])
+
+    chosen = sorted(rows, key=key)[:_STOPPED_CANDIDATES]
+    return chosen + [r for r in rows[-1:] if r not in chosen]
