@@ -508,7 +508,7 @@ def test_reproduce_names_its_duration_option(tmp_path, run_cli, value, message):
 @pytest.mark.parametrize(
     "args, starts, code",
     [
-        (["tune", "{f}", "--random", "0"], "--random: need at least one camera, got 0", 1),
+        (["tune", "{f}", "--random", "0"], "--random: need at least one camera, got 0", 2),
         (["sweep", "{f}", "--theta=0:10:5", "--law", "algebraic-pi,,nominal-pi"],
          "--law: an empty name in 'algebraic-pi,,nominal-pi'", 2),
     ],

@@ -7,7 +7,8 @@ import sys
 import time
 import warnings
 
-from ..scenario import ScenarioError, load_scenario
+from ..errors import UsageError
+from ..scenario import load_scenario
 from .exits import _EPILOG, EXIT_OK
 from .options import _only_with, _out_options, _result_folder, _scenario_argument
 
@@ -88,17 +89,11 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
 
 
 def _tune(args, start: float) -> int:
+    from ..errors import TuneError
     from ..studies.sweep import parse_range
-    from ..tuning.tuner import (
-        PEAK_KEYS,
-        TuneError,
-        TuneOptions,
-        TuneProblem,
-        default_limits,
-        random_cameras,
-        theta_cameras,
-        write_tune,
-    )
+    from ..tuning.options import TuneOptions
+    from ..tuning.problem import TuneProblem, default_limits, random_cameras, theta_cameras
+    from ..tuning.report import tune_failure, tune_summary, tune_warnings, unbounded, write_tune
 
     _only_with(args, "--random", "--seed")
     args.seed = 0 if args.seed is None else args.seed
@@ -109,10 +104,10 @@ def _tune(args, start: float) -> int:
         if value is not None and value != _NO_LIMIT:
             for v in value if isinstance(value, tuple) else (value,):
                 if not (v > 0 and v < float("inf")):
-                    raise ScenarioError(f"{option}: must be a finite number > 0, got {v}")
+                    raise UsageError(f"{option}: must be a finite number > 0, got {v}")
             limits[kind] = value
     if args.seed < 0:
-        raise ScenarioError(f"--seed: must be >= 0, got {args.seed}")
+        raise UsageError(f"--seed: must be >= 0, got {args.seed}")
     if args.tau_max is None:
         # The torque default holds beside the other limits; only --tau-max none drops it.
         limits = {**default_limits(base), **limits}
@@ -137,9 +132,9 @@ def _tune(args, start: float) -> int:
         )
         options.check(problem)  # before the folder is made
     except TuneError as err:
-        raise ScenarioError(_tune_option_names(str(err))) from None
+        raise UsageError(_tune_option_names(str(err))) from None
 
-    if _unbounded(problem):
+    if unbounded(problem):
         give = "--tau-max, " if base.robot.model == "dynamic" else ""
         warnings.warn(
             "no torque, speed or command limit and no --effort: nothing but the gains' bounds "
@@ -159,72 +154,14 @@ def _tune(args, start: float) -> int:
     folder = _result_folder(args)
     with folder as work:
         result = write_tune(problem, options, work, figures=not args.no_figures, progress=report)
-    after = result.after
-    worst = max(c.get("err_final", float("inf")) for c in after["per_camera"])
-    given = max(c.get("err_final", float("inf")) for c in result.before["per_camera"])
-    for which, summary in (("given", result.before), ("tuned", result.after)):
-        failed = [c["error"] for c in summary["per_camera"] if c.get("error")]
-        if failed:
-            # Its figures are then inf; say why.
-            warnings.warn(
-                f"the {which} gains' run fails at {len(failed)} of "
-                f"{len(summary['per_camera'])} camera(s): {failed[0]}",
-                stacklevel=1,
-            )
-    if "err_final" not in result.limits and worst > max(10 * given, _SETTLED_PX):
-        # An integral objective under a peak limit can trade the end of the
-        # run for its start; only --err-final asks the loop to settle.
-        warnings.warn(
-            f"the tuned gains end {worst:.3g} px off at their worst camera (the given ones "
-            f"{given:.3g} px); --err-final PX requires them to settle",
-            stacklevel=1,
-        )
-    figures = [f"objective {result.before['objective']:.4g} -> {after['objective']:.4g}"]
-    # The given gains' peaks beside the tuned ones: a higher objective is the limits' price.
-    before = result.before.get("peaks", {})
-    figures += [
-        f"{PEAK_KEYS[k]} {max(before[k]):.4g} -> {max(v):.4g}" if k in before
-        else f"{PEAK_KEYS[k]} {max(v):.4g}"
-        for k, v in after["peaks"].items() if k in PEAK_KEYS
-    ]  # fmt: skip
-    figures.append(f"worst final error {worst:.3g} px")
-    print(
-        f"{result.status} after {result.iterations} iterations: {', '.join(figures)}; "
-        f"wall {time.perf_counter() - start:.1f} s -> {folder.written}"
-    )
-    best = f"the best point found is in {folder.written / 'tune.json'}"
-    if not result.feasible:
-        if (result.baselines.get("grid") or {}).get("feasible"):
-            best += "; the grid baseline's best point meets them on the tuning grid: "
-            best += "baselines.grid.gains there"
-        raise ScenarioError(
-            f"tune: the optimiser could not meet the limits ({result.status}); {best}"
-        )
-    if not result.success:
-        hint = ""
-        if _unbounded(problem) and result.status in _RUNAWAY_STATUS:
-            # The rollout's derivatives overflowed, or its KKT systems turned
-            # singular: with nothing but the bounds to stop them, the gains
-            # grew until the rollout left its stability region.
-            hint = " (with no torque, speed or command limit and no --effort, the objective "
-            hint += "falls as the gains grow until the rollout is unstable: give one)"
-        raise ScenarioError(f"tune: IPOPT did not converge ({result.status}){hint}; {best}")
+    for message in tune_warnings(result):
+        warnings.warn(message, stacklevel=1)
+    print(f"{tune_summary(result)}; wall {time.perf_counter() - start:.1f} s -> {folder.written}")
+    failure = tune_failure(result, problem, folder.written / "tune.json")
+    if failure is not None:
+        raise failure
     return EXIT_OK
 
-
-#: IPOPT's ends of a run whose gains grew until the rollout turned unstable
-#: (not a cap on the iterations or the time).
-_RUNAWAY_STATUS = ("Invalid_Number_Detected", "Restoration_Failed", "Error_In_Step_Computation")
-
-
-def _unbounded(problem) -> bool:
-    # No limit on what grows with the gains, and no effort weight against them.
-    return not set(problem.limits) & {"tau", "dq", "u"} and not problem.effort
-
-
-#: A final error (px) below which tuned gains count as settled, whatever the
-#: given ones reached: the tuning's sense of converged (docs/tuning.md).
-_SETTLED_PX = 0.1
 
 #: ``--tau-max none``: no torque limit, not the default one.
 _NO_LIMIT = "none"
