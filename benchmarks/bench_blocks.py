@@ -26,7 +26,8 @@ visctrl/numpy (the design target is <= 0.6) and the largest difference between
 the two runs' ``xs`` and ``xi`` outputs, which checks that the NumPy loop is
 the same model.
 
-Run with ``python benchmarks/bench_blocks.py [--repeats N] [--duration S]``.
+Run with ``python benchmarks/bench_blocks.py [--repeats N] [--duration S]``;
+``benchmarks/run.py`` writes its row into ``docs/benchmarks.md``.
 """
 
 from __future__ import annotations
@@ -36,6 +37,7 @@ import time
 
 import control as ct
 import numpy as np
+from _record import Row, report, sci
 
 import visctrl
 from visctrl.model.kinematics import SINGULARITY_TOL
@@ -297,6 +299,7 @@ def main(argv=None) -> None:
         times_b.append(wall)
 
     best_a, best_b = min(times_a), min(times_b)
+    dxs = max_difference(resp_a, resp_b, "xs")
     print(
         f"kinematic paper case: {args.duration:g} s, {T.size} output points, "
         f"{METHOD} rtol = atol = {RTOL:g}, best of {args.repeats} (interleaved)"
@@ -304,8 +307,18 @@ def main(argv=None) -> None:
     print(f"(a) visctrl blocks: {best_a:.3f} s   runs: {', '.join(f'{v:.3f}' for v in times_a)}")
     print(f"(b) NumPy blocks:   {best_b:.3f} s   runs: {', '.join(f'{v:.3f}' for v in times_b)}")
     print(f"ratio visctrl/numpy: {best_a / best_b:.3f}   (target <= 0.6)")
-    print(f"max |xs_a - xs_b| = {max_difference(resp_a, resp_b, 'xs'):.3e} px")
+    print(f"max |xs_a - xs_b| = {dxs:.3e} px")
     print(f"max |xi_a - xi_b| = {max_difference(resp_a, resp_b, 'xi'):.3e} px/m")
+    what = (
+        "visctrl's blocks vs the same loop as plain NumPy `nlsys` blocks, kinematic paper "
+        f"case ({args.duration:g} s), `input_output_response`, {METHOD}, "
+        f"`rtol = atol = {RTOL:g}`"
+    ).replace("e-0", "e-")
+    result = (
+        f"**{best_a / best_b:.2f}×** ({best_a:.2f} s vs {best_b:.2f} s, best of "
+        f"{args.repeats}; the loops agree to {sci(dxs)} px)"
+    )
+    report(__file__, [Row(what, result, "≤ 0.6×")])
 
 
 if __name__ == "__main__":

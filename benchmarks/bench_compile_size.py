@@ -17,7 +17,8 @@ stack is imported before the clock starts):
   (the script prints the time per step, which should be flat; a run that
   keeps an output at every step pays a little more per step for it).
 
-Run with ``python benchmarks/bench_compile_size.py``.
+Run with ``python benchmarks/bench_compile_size.py``;
+``benchmarks/run.py`` writes its rows into ``docs/benchmarks.md``.
 """
 
 from __future__ import annotations
@@ -29,6 +30,8 @@ import subprocess
 import sys
 import tempfile
 import time
+
+from _record import Row, report
 
 CONFIGS = [(6.0, 1), (600.0, 1), (6.0, 100)]
 
@@ -44,7 +47,10 @@ def child(duration: float, substeps: int) -> dict:
     c = visctrl.compile(visctrl.kinematic_loop(sc))
     c.prepare()
     compile_s = time.perf_counter() - start
-    objects = sorted(p.name for p in visctrl.backends.jit.cache_dir().glob("*.so"))
+    # An object is named NAME-KEY-DIGEST.so: KEY hashes its C source and compiler, DIGEST
+    # its own bytes, which differ from one build to the next.
+    cache = visctrl.backends.jit.cache_dir()
+    objects = sorted(p.name.rsplit("-", 1)[0] for p in cache.glob("*.so"))
     compiled_rss = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
     T = sc.simulation.time
     start = time.perf_counter()
@@ -103,7 +109,7 @@ def main(repeats: int = 3) -> None:
     print(f"compile time max/min: {max(c) / min(c):.2f}x (target <= 1.5x)")
     names = {tuple(r["objects"]) for r in rows}
     print(
-        f"compiled objects (named by a hash of their C source): {sorted(names)[0]}; "
+        f"compiled objects (by the hash of their C source): {sorted(names)[0]}; "
         f"{'the same code in every configuration' if len(names) == 1 else 'DIFFERENT code'}"
     )
     print(f"memory once compiled max/min: {max(m) / min(m):.2f}x (target <= 1.5x)")
@@ -112,6 +118,20 @@ def main(repeats: int = 3) -> None:
         f"run time per RK4 step, 600 s against 6 s (one output per step in both): "
         f"{per[1] / per[0]:.2f}x; 100 sub-steps against 1 (outputs kept every 100th step): "
         f"{per[2] / per[0]:.2f}x (linear in the steps: ~1 or below)"
+    )
+    same = "the same compiled object" if len(names) == 1 else "**different compiled objects**"
+    report(
+        __file__,
+        [
+            Row(
+                "compiling the paper loop for 6 s and 600 s, 1 and 100 sub-steps",
+                f"{same} in all three; compile time within **{max(c) / min(c):.2f}×**, memory "
+                f"once compiled within **{max(m) / min(m):.2f}×** ({max(m):.0f} MB); time per "
+                f"RK4 step {per[1] / per[0]:.2f}× and {per[2] / per[0]:.2f}× that of 6 s "
+                f"(best of {repeats})",
+                "≤ 1.5×",
+            )
+        ],
     )
 
 

@@ -45,7 +45,8 @@ The repetitions of 1 and 2 are interleaved a/b/a/b/... so that both sides share
 the machine's noise, and the best of ``--repeats`` is kept for each.
 
 Run with ``python benchmarks/bench_compiled.py [--repeats N] [--batch-runs N]
-[--sweep-runs N]`` (``--sweep-runs 0`` skips the sweep).
+[--sweep-runs N]`` (``--sweep-runs 0`` skips the sweep);
+``benchmarks/run.py`` writes its rows into ``docs/benchmarks.md``.
 """
 
 from __future__ import annotations
@@ -56,6 +57,7 @@ import tempfile
 import time
 
 import numpy as np
+from _record import Row, report, sci
 
 # The python-control side is timed exactly as in the blocks benchmark beside it.
 from bench_blocks import METHOD, RTOL
@@ -80,7 +82,7 @@ def run_compiled(c, T: np.ndarray, x0: np.ndarray, p: np.ndarray, substeps: int)
     return time.perf_counter() - start, out
 
 
-def bench_single(scenario: visctrl.Scenario, repeats: int) -> None:
+def bench_single(scenario: visctrl.Scenario, repeats: int) -> Row:
     T = scenario.simulation.time
     substeps = scenario.simulation.substeps
 
@@ -127,6 +129,13 @@ def bench_single(scenario: visctrl.Scenario, repeats: int) -> None:
     )
     print(f"   speed-up (a)/(b): {best_a / best_b:.0f}x   (target >= 150)")
     print(f"   max |xs_a - xs_b| = {dxs:.3e} px")
+    return Row(
+        "compiled loop vs visctrl's python-control back end, kinematic paper case "
+        f"({T[-1] - T[0]:g} s)",
+        f"{best_b * 1e3:.1f} ms vs {best_a:.2f} s: **{best_a / best_b:.0f}×** (best of {repeats}; "
+        f"`xs` {sci(dxs)} px apart)",
+        "≥ 150×",
+    )
 
 
 # ----------------------------------------------------------------------------- 2. batch
@@ -186,7 +195,7 @@ def compare(batch: list, seq: list) -> tuple[float, int]:
     return worst, failed
 
 
-def bench_batch(scenario: visctrl.Scenario, n: int, repeats: int) -> None:
+def bench_batch(scenario: visctrl.Scenario, n: int, repeats: int) -> Row:
     c = visctrl.run.batch.compiled_for(scenario)
     scenarios = camera_scenarios(scenario, n)
     # Warm-up: builds the mapped functions and their buffers for every chunk size.
@@ -218,10 +227,16 @@ def bench_batch(scenario: visctrl.Scenario, n: int, repeats: int) -> None:
     )
     print(f"   ratio batch/sequential: {best_b / best_s:.3f}   (target <= 0.6)")
     print(f"   max |err_final batch - sequential| = {worst:.3e} px; failed runs: {failed} on both")
+    threads = visctrl.run.batch.default_threads()
+    return Row(
+        f"batch of {n} runs (`run_batch`, {threads} threads) vs {n} sequential compiled runs",
+        f"**{best_b / best_s:.2f}×** ({best_b:.2f} s vs {best_s:.2f} s, best of {repeats})",
+        "≤ 0.6×",
+    )
 
 
 # ----------------------------------------------------------------------------- 3. sweep
-def bench_sweep(scenario: visctrl.Scenario, n: int) -> None:
+def bench_sweep(scenario: visctrl.Scenario, n: int) -> Row:
     start = time.perf_counter()
     varied, overrides = visctrl.studies.sweep.random_cases(scenario, n, seed=0)
     cases_s = time.perf_counter() - start
@@ -237,6 +252,12 @@ def bench_sweep(scenario: visctrl.Scenario, n: int) -> None:
         f"summary wall_s {summary['wall_s']:.3f} s)"
     )
     print(f"   converged: {summary['converged']} / {summary['runs']}   failed: {summary['failed']}")
+    return Row(
+        f"sweep of {n:,} random cameras and starts, 6 s paper case",
+        f"**{wall:.0f} s**; {summary['converged']:,} of {summary['runs']:,} converged, "
+        f"{summary['failed']} failed",
+        "finishes",
+    )
 
 
 # ----------------------------------------------------------------------------- main
@@ -256,10 +277,11 @@ def main(argv=None) -> None:
         parser.error("--sweep-runs must be at least 0")
 
     scenario = visctrl.Scenario.paper("kinematic")
-    bench_single(scenario, args.repeats)
-    bench_batch(scenario, args.batch_runs, args.repeats)
+    rows = [bench_single(scenario, args.repeats)]
+    rows.append(bench_batch(scenario, args.batch_runs, args.repeats))
     if args.sweep_runs:
-        bench_sweep(scenario, args.sweep_runs)
+        rows.append(bench_sweep(scenario, args.sweep_runs))
+    report(__file__, rows)
 
 
 if __name__ == "__main__":

@@ -32,7 +32,8 @@ What is measured
    Target: under 3 minutes (DOP853 on the interconnect needs minutes).  Run once.
 
 Run with ``python benchmarks/bench_fuse.py [--repeats N] [--duration S]
-[--stiff-duration S] [--no-check]`` (``--stiff-duration 0`` skips part 2).
+[--stiff-duration S] [--no-check]`` (``--stiff-duration 0`` skips part 2);
+``benchmarks/run.py`` writes its rows into ``docs/benchmarks.md``.
 """
 
 from __future__ import annotations
@@ -41,6 +42,7 @@ import argparse
 import time
 
 import numpy as np
+from _record import Row, report, sci
 
 # The python-control call is timed exactly as in the blocks benchmark beside it.
 from bench_blocks import METHOD, RTOL, max_difference, run
@@ -53,7 +55,7 @@ def _runs(values) -> str:
     return ", ".join(f"{v:.3f}" for v in values)
 
 
-def bench_fused(duration: float, repeats: int) -> None:
+def bench_fused(duration: float, repeats: int) -> Row:
     scenario = visctrl.Scenario.paper("kinematic").replace(simulation={"duration": duration})
     T = scenario.simulation.time
     loop = visctrl.kinematic_loop(scenario)
@@ -81,10 +83,16 @@ def bench_fused(duration: float, repeats: int) -> None:
     print(f"   (a) fused system: {best_a:.3f} s   runs: {_runs(times_a)}")
     print(f"   (b) interconnect: {best_b:.3f} s   runs: {_runs(times_b)}")
     print(f"   ratio fused/interconnect: {best_a / best_b:.3f}   (target <= 0.2)")
-    print(
-        f"   max |xs_a - xs_b| = {max_difference(resp_a, resp_b, 'xs'):.3e} px   (target <= 1e-9)"
-    )
+    dxs = max_difference(resp_a, resp_b, "xs")
+    print(f"   max |xs_a - xs_b| = {dxs:.3e} px   (target <= 1e-9)")
     print(f"   max |xi_a - xi_b| = {max_difference(resp_a, resp_b, 'xi'):.3e} px/m")
+    return Row(
+        f"`visctrl.fuse(loop)` vs the interconnect, kinematic paper case ({duration:g} s), "
+        f"{METHOD}, `rtol = atol = {RTOL:g}`".replace("e-0", "e-"),
+        f"**{best_a / best_b:.2f}×** ({best_a:.2f} s vs {best_b:.2f} s, best of {repeats}; "
+        f"outputs {sci(dxs)} px apart)",
+        "≤ 0.2×",
+    )
 
 
 def three_link(duration: float) -> visctrl.Scenario:
@@ -96,7 +104,7 @@ def three_link(duration: float) -> visctrl.Scenario:
     )
 
 
-def bench_stiff(duration: float, check: bool) -> None:
+def bench_stiff(duration: float, check: bool) -> Row:
     scenario = three_link(duration)
     rate = Fusion(visctrl.build_loop(scenario)).fastest_rate()
     start = time.perf_counter()
@@ -111,14 +119,21 @@ def bench_stiff(duration: float, check: bool) -> None:
     print(
         f"   visctrl.simulate: {wall:.2f} s, method {result.metrics['method']}   (target < 180 s)"
     )
+    what = f"three-link stiff arm ({duration:g} s), `visctrl.simulate` with default settings"
+    text = f"**{wall:.1f} s** with {result.metrics['method']} (fastest mode {sci(rate)} 1/s)"
     if not check:
-        return
+        return Row(what, text, "< 3 min")
     explicit = {"method": "DOP853", "backend": "fused"}
     start = time.perf_counter()
     ref = visctrl.simulate(scenario.replace(simulation=explicit))
     ref_s = time.perf_counter() - start
     dxs = max(float(np.max(np.abs(result.signals[k] - ref.signals[k]))) for k in ("xs[0]", "xs[1]"))
     print(f"   check: DOP853 on the fused loop {ref_s:.2f} s, max |xs - xs_DOP853| = {dxs:.3e} px")
+    return Row(
+        f"{what}, against DOP853 on the fused loop",
+        f"{text}; DOP853 on the fused loop {ref_s:.0f} s, {sci(dxs)} px apart",
+        "< 3 min",
+    )
 
 
 def main(argv=None) -> None:
@@ -132,9 +147,10 @@ def main(argv=None) -> None:
     args = parser.parse_args(argv)
     if args.repeats < 1:
         parser.error("--repeats must be at least 1")
-    bench_fused(args.duration, args.repeats)
+    rows = [bench_fused(args.duration, args.repeats)]
     if args.stiff_duration > 0:
-        bench_stiff(args.stiff_duration, not args.no_check)
+        rows.append(bench_stiff(args.stiff_duration, not args.no_check))
+    report(__file__, rows)
 
 
 if __name__ == "__main__":

@@ -14,7 +14,8 @@ The two are interleaved, best of ``--repeats``, and their tables must agree to
 rounding.  The study chooses the compiler from
 ``visctrl.studies.noise.JIT_MIN_FRAME_RUNS`` frame-runs per estimator (200,200 here).
 
-Run with ``python benchmarks/bench_noise.py [--repeats N]``.
+Run with ``python benchmarks/bench_noise.py [--repeats N]``;
+``benchmarks/run.py`` writes its rows into ``docs/benchmarks.md``.
 """
 
 from __future__ import annotations
@@ -23,6 +24,8 @@ import argparse
 import os
 import tempfile
 import time
+
+from _record import Row, report, sci
 
 import visctrl as vc
 from visctrl.studies.noise import noise_study
@@ -38,6 +41,8 @@ def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--repeats", type=int, default=3)
     args = ap.parse_args()
+    if args.repeats < 1:
+        ap.error("--repeats must be at least 1")
     scenario = vc.Scenario.paper().replace(camera={"frame_rate": 1000.0})
     with tempfile.TemporaryDirectory() as cache:
         os.environ["VISCTRL_CACHE_DIR"] = cache
@@ -61,6 +66,19 @@ def main() -> None:
             f"  {row['estimator']:16s} {row['horizon_s']:5g} s  rms {row['rms_rel_err']:.3g}  "
             f"bound {row['crlb_rel_err']:.3g}  ratio {row['ratio']:.3f}"
         )
+    estimators = len({row["estimator"] for row in b.rows})
+    report(
+        __file__,
+        [
+            Row(
+                f"noise study, paper kinematic case at 1 kHz, 200 runs, {estimators} "
+                "estimators: compiled chunks (from the cache) vs CasADi's virtual machine",
+                f"**{min(jit) / min(vm):.2f}×** ({min(jit):.2f} s vs {min(vm):.2f} s, best of "
+                f"{args.repeats}; tables agree to {sci(worst, 0)}); compiling first takes "
+                f"{first:.1f} s",
+            )
+        ],
+    )
 
 
 if __name__ == "__main__":

@@ -23,7 +23,7 @@ What is measured
    so it should be at rounding level).
 
 Run with ``python benchmarks/bench_realtime.py [--frames N] [--passes N] [--repeats N]
-[--duration S]``.
+[--duration S]``; ``benchmarks/run.py`` writes its rows into ``docs/benchmarks.md``.
 """
 
 from __future__ import annotations
@@ -32,6 +32,7 @@ import argparse
 import time
 
 import numpy as np
+from _record import Row, report, sci
 
 import visctrl
 from visctrl.realtime.objects import AlgebraicIdentifier, PILaw
@@ -51,7 +52,7 @@ def _frames(n: int, dt: float, xi: complex, seed: int = 0):
     return t, xs, [complex(a) for a in v]
 
 
-def bench_updates(frames: int, passes: int) -> None:
+def bench_updates(frames: int, passes: int) -> Row:
     dt, xi = 1e-3, -400.0 * complex(np.cos(0.5), np.sin(0.5))
     t, xs, vel = _frames(frames, dt, xi)
     xsd, dxsd = 300.0 + 200.0j, 0j
@@ -74,9 +75,16 @@ def bench_updates(frames: int, passes: int) -> None:
     )
     print(f"   ratio to the target ({TARGET:,.0f} frames/s): {rate / TARGET:.2f}")
     print(f"   skipped frames: {ident.frames_skipped}   final |xi_hat - xi|/|xi| = {err:.1e}")
+    return Row(
+        "`update` of the real-time identifier (`paper`) and PI law, one each a frame, "
+        "10 % of the frames lost",
+        f"**{round(rate, -3):,.0f} frames/s** ({1e6 * best / frames:.1f} µs a frame; best of "
+        f"{passes} passes of {frames:,} frames)",
+        f"≥ {TARGET:,.0f} frames/s",
+    )
 
 
-def bench_loops(duration: float, repeats: int) -> None:
+def bench_loops(duration: float, repeats: int) -> Row:
     sc = visctrl.Scenario.paper("kinematic").replace(
         camera={"frame_rate": 1000.0, "noise_px": 0.5, "drop_rate": 0.1, "seed": 0},
         simulation={"duration": duration},
@@ -108,6 +116,13 @@ def bench_loops(duration: float, repeats: int) -> None:
         f"   control {first['control']:.3f} s"
     )
     print(f"   max |xi_compiled - xi_control| = {dxi:.2e} px/m")
+    c, p = best["compiled"], best["control"]
+    return Row(
+        "compiled sampled loop vs python-control's discrete-time interconnect, paper "
+        f"kinematic case, 1 kHz camera, 0.5 px noise, 10 % lost, {frames} frames",
+        f"{1e3 * c:.0f} ms vs {p:.2f} s: **{p / c:.0f}×** (best of {repeats}; `xi` agrees to "
+        f"{sci(dxi)} px/m)",
+    )
 
 
 def main(argv=None) -> None:
@@ -123,8 +138,10 @@ def main(argv=None) -> None:
         parser.error("--passes and --repeats must be at least 1")
     if not args.duration > 0:
         parser.error("--duration must be > 0")
-    bench_updates(args.frames, args.passes)
-    bench_loops(args.duration, args.repeats)
+    report(
+        __file__,
+        [bench_updates(args.frames, args.passes), bench_loops(args.duration, args.repeats)],
+    )
 
 
 if __name__ == "__main__":

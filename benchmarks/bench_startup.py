@@ -12,7 +12,8 @@ What is measured
    object (target: at most 0.2 s).  The cache is a temporary folder
    (``VISCTRL_CACHE_DIR``), so the user's own is untouched.
 
-Run with ``python benchmarks/bench_startup.py [--repeats N]``.
+Run with ``python benchmarks/bench_startup.py [--repeats N]``; ``benchmarks/run.py``
+writes its rows into ``docs/benchmarks.md``.
 """
 
 from __future__ import annotations
@@ -24,10 +25,12 @@ import sys
 import tempfile
 import time
 
+from _record import Row, report
+
 _RUN = """
 import time
 import visctrl
-import visctrl.run.batch, visctrl.loops, visctrl.simulate  # the stack, before the clock
+import visctrl.run.batch, visctrl.loops, visctrl.run.simulation  # the stack, before the clock
 start = time.perf_counter()
 r = visctrl.simulate(visctrl.Scenario.paper(), backend="compiled")
 print(time.perf_counter() - start, r.metrics["err_final"])
@@ -53,6 +56,8 @@ def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--repeats", type=int, default=5)
     args = ap.parse_args()
+    if args.repeats < 1:
+        ap.error("--repeats must be at least 1")
     helps = [_help_seconds() for _ in range(args.repeats)]
     print(f"1. visctrl --help: best {min(helps):.3f} s of {args.repeats} (target <= 0.5 s)")
     cold, warm = [], []
@@ -61,11 +66,25 @@ def main() -> None:
             cache = os.path.join(tmp, "jit")
             cold.append(_first_run(cache))
             warm.append(_first_run(cache))
+    cold_s, warm_s = min(w for w, _ in cold), min(w for w, _ in warm)
     print(
         f"2. first compiled run of a new process, paper kinematic case, best of {args.repeats}:\n"
-        f"   empty cache (compiles): {min(w for w, _ in cold):.3f} s\n"
-        f"   cached object:          {min(w for w, _ in warm):.3f} s (target <= 0.2 s)\n"
+        f"   empty cache (compiles): {cold_s:.3f} s\n"
+        f"   cached object:          {warm_s:.3f} s (target <= 0.2 s)\n"
         f"   final errors agree: {cold[0][1]:.3e} / {warm[0][1]:.3e} px"
+    )
+    best = f"best of {args.repeats}"
+    report(
+        __file__,
+        [
+            Row("`visctrl --help`", f"**{min(helps):.2f} s** ({best})", "≤ 0.5 s"),
+            Row(
+                "a new process's first compiled run of the paper's kinematic case, "
+                "cached compile vs empty cache",
+                f"**{warm_s:.2f} s** vs {cold_s:.2f} s ({best})",
+                "≤ 0.2 s",
+            ),
+        ],
     )
 
 

@@ -17,7 +17,8 @@ of steps a second.
 - the largest distance between the two runs' ``xs`` (target: 1e-3 px).
 
 Both are timed once, wall clock, whole calls.  Run with
-``python benchmarks/bench_stiff.py``.
+``python benchmarks/bench_stiff.py``;
+``benchmarks/run.py`` writes its rows into ``docs/benchmarks.md``.
 """
 
 from __future__ import annotations
@@ -25,6 +26,7 @@ from __future__ import annotations
 import time
 
 import numpy as np
+from _record import Row, report, sci
 
 import visctrl
 
@@ -61,6 +63,18 @@ def main() -> None:
     )
     print(f"  largest |xs_compiled - xs_control|: {gap:.2e} px (target <= 1e-3)")
     print(f"  final tracking error: {comp.metrics['err_final']:.3g} px")
+    method = ctrl.metrics.get("method", sc.simulation.method)
+    report(
+        __file__,
+        [
+            Row(
+                "three-link stiff arm, 3 s, default settings, compiled and python-control",
+                f"compiled **{comp_s:.1f} s** ({sub} sub-steps), python-control "
+                f"**{ctrl_s:.1f} s** ({method}); they agree to {sci(gap)} px",
+                "< 30 s, < 3 min",
+            )
+        ],
+    )
 
 
 if __name__ == "__main__":

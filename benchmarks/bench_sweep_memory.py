@@ -18,6 +18,7 @@ What still grows with ``N`` is the running summary, 4 bytes per run
 
 Run with ``python benchmarks/bench_sweep_memory.py [--small N] [--large N]
 [--duration S] [--no-figures]``; the large sweep takes a few minutes.
+``benchmarks/run.py`` writes its rows into ``docs/benchmarks.md``.
 """
 
 from __future__ import annotations
@@ -30,6 +31,8 @@ import subprocess
 import sys
 import tempfile
 from pathlib import Path
+
+from _record import Row, report
 
 _CHILD = """
 import json, resource, sys, time
@@ -102,6 +105,19 @@ def main(argv=None) -> None:
         print(
             f"peak RSS ratio {args.large} / {args.small} runs: {ratio:.3f} (target <= 1.2); "
             f"{extra:.1f} bytes per extra run"
+        )
+        figures = "without figures" if args.no_figures else "with figures"
+        report(
+            __file__,
+            [
+                Row(
+                    f"random sweep of {args.large:,} runs vs {args.small:,} "
+                    f"({args.duration:g} s horizon), peak memory, {figures}",
+                    f"**{ratio:.2f}×** ({large['maxrss_kib'] / 1024:.0f} vs "
+                    f"{small['maxrss_kib'] / 1024:.0f} MiB)",
+                    "≤ 1.2×",
+                )
+            ],
         )
     finally:
         shutil.rmtree(work, ignore_errors=True)

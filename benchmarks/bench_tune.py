@@ -44,7 +44,8 @@ cameras outside it on the python-control back end (peak torque against
 200 N m, final error).
 
 Run with ``python benchmarks/bench_tune.py [--grid-points K] [--max-evals N]
-[--err-final PX] [--repeat R] [--no-outside]``.
+[--err-final PX] [--repeat R] [--no-outside]``; ``benchmarks/run.py`` writes its
+rows into ``docs/benchmarks.md``.
 """
 
 from __future__ import annotations
@@ -53,6 +54,7 @@ import argparse
 import time
 
 import numpy as np
+from _record import Row, report
 
 
 def first_reach(tuner, result, df: dict, *, objective_only: bool = False) -> dict | None:
@@ -125,7 +127,8 @@ def main() -> None:
               f"IPOPT and checks {res.wall_s:.1f} s); baselines {spent:.1f} s")  # fmt: skip
         if k == 0:
             r, first_tuner = res, tuner
-    print(f"whole tuning, best of {len(walls)}: {min(walls):.1f} s (target < 120 s)")
+    whole = min(walls)
+    print(f"whole tuning, best of {len(walls)}: {whole:.1f} s (target < 120 s)")
     b = r.baselines
     given = [max(c["tau_joint_peak"]) for c in r.before["per_camera"]]
     print(f"given gains at full resolution: tau peak {min(given):.0f} to {max(given):.0f} N m "
@@ -143,6 +146,7 @@ def main() -> None:
         print(f"{name:<12} {obj:>12} {str(met):>10} {excess:>8} {m['loop_evaluations']:>10} "
               f"{m['wall_s']:>8.2f}")  # fmt: skip
     df = b.get("nelder-mead")
+    first = None
     if df is not None:
         ip = b["ipopt"]
         evals = df["loop_evaluations"] / ip["loop_evaluations"]
@@ -159,6 +163,8 @@ def main() -> None:
                   f"{reach['round']} iteration {reach['iteration']}: objective "
                   f"{reach['objective']:.6g}, {reach['loop_evaluations']} loop evaluations, "
                   f"{reach['wall_s']:.2f} s")  # fmt: skip
+            if not strict:
+                first = reach
             print(f"  derivative-free totals / IPOPT to that point: loop evaluations "
                   f"{df['loop_evaluations'] / reach['loop_evaluations']:.2f}, wall time "
                   f"{df['wall_s'] / reach['wall_s']:.2f}")  # fmt: skip
@@ -170,8 +176,45 @@ def main() -> None:
     finals = np.array([c["err_final"] for c in r.after["per_camera"]])
     print(f"full resolution at the set: tau peak {peaks.max():.2f} N m, final error "
           f"<= {finals.max():.3g} px")  # fmt: skip
+    case = (
+        f"tuning the paper's dynamic case (8 gains, |τ_i| ≤ 200 N m, final error ≤ "
+        f"{args.err_final:g} px, 6 cameras)"
+    )
+    ip = b["ipopt"]
+    rows = [
+        Row(
+            f"{case}: the whole tuning, compiled object from the cache",
+            f"**{whole:.1f} s** (best of {len(walls)}); IPOPT `{r.status}` in {r.iterations} "
+            f"iterations and {ip['loop_evaluations']} loop evaluations, objective "
+            f"{ip['objective']:.5g} px² s; torque peak {peaks.max():.2f} N m at full "
+            f"resolution (the given gains: {min(given):,.0f}–{max(given):,.0f} N m)",
+            "< 2 min",
+        )
+    ]
+    if df is not None:
+        grid = b.get("grid", {})
+        met = "meets" if grid.get("feasible") else "no point meets"
+        versus = "no IPOPT iterate reaches its result"
+        if first is not None:
+            versus = (
+                f"IPOPT's first iterate that does (iterate {first['iteration']}, objective "
+                f"{first['objective']:.5g}): Nelder–Mead's totals are **"
+                f"{df['loop_evaluations'] / first['loop_evaluations']:.2f}×** its loop "
+                f"evaluations and **{df['wall_s'] / first['wall_s']:.2f}×** its wall time"
+            )
+        rows.append(
+            Row(
+                f"{case}: IPOPT against Nelder–Mead and a coarse grid from the same start",
+                f"Nelder–Mead objective {df['objective']:.5g}, largest excess "
+                f"{df['max_violation']:.3g}, {df['loop_evaluations']} loop evaluations; the "
+                f"{grid.get('points', 0)}-point grid: {met} the limits; against {versus}",
+                "fewer loop evaluations, less wall time",
+            )
+        )
     if args.no_outside:
+        report(__file__, rows)
         return
+    outside = []
     tuned = r.scenario.replace(robot={"tau_max": None})
     for theta in (-180.0, -120.0, -60.0, 0.0, 60.0, 120.0):
         run = visctrl.simulate(tuned.replace(camera={"theta_deg": theta}))
@@ -179,6 +222,18 @@ def main() -> None:
         final = run.metrics["err_final"]
         print(f"python-control at theta {theta:+6.1f}: tau peak {tau:.2f} N m "
               f"({tau / 200.0:.4f} of the limit), final error {final:.3g} px")  # fmt: skip
+        outside.append((tau, final))
+    taus, ends = [t for t, _ in outside], [e for _, e in outside]
+    rows.append(
+        Row(
+            "the tuned gains at six cameras outside the set (θ = −180°, −120°, …, 120°), "
+            "python-control back end",
+            f"torque peaks {min(taus):.1f}–{max(taus):.1f} N m (at most **"
+            f"{max(0.0, 100 * (max(taus) / 200.0 - 1)):.2f} %** over the limit), final errors "
+            f"{min(ends):.3f}–{max(ends):.3f} px",
+        )
+    )
+    report(__file__, rows)
 
 
 if __name__ == "__main__":

@@ -20,7 +20,8 @@ slowest run; it exits 1 unless every run passed.
 
 Run with ``python benchmarks/stress_dask.py [--runs N] [--deadline S]
 [--burners K] [-k EXPR]`` from a clone with the test extra installed
-(``pip install -e ".[test]"``); docs/benchmarks.md gives how long a run took.
+(``pip install -e ".[test]"``); ``benchmarks/run.py`` writes the counts into
+``docs/benchmarks.md``.
 """
 
 from __future__ import annotations
@@ -33,6 +34,8 @@ import subprocess
 import sys
 import time
 from pathlib import Path
+
+from _record import Row, report
 
 ROOT = Path(__file__).resolve().parent.parent
 
@@ -95,9 +98,6 @@ def main(argv=None) -> int:
     )
     parser.add_argument("-k", default=None, metavar="EXPR", help="pytest's -k, to narrow")
     parser.add_argument("--logs", type=Path, default=None, help="keep each run's output here")
-    parser.add_argument(
-        "--record", action="store_true", help="write the result into docs/benchmarks.md"
-    )
     args = parser.parse_args(argv)
     if args.runs < 1 or not args.deadline > 0 or args.burners < 0:
         parser.error("need --runs >= 1, --deadline > 0 and --burners >= 0")
@@ -128,15 +128,25 @@ def main(argv=None) -> int:
         f"{counts['hang']} hung; wall per run median {statistics.median(walls):.1f} s, "
         f"slowest {walls[slowest]:.1f} s (run {slowest + 1}); logs in {logs}"
     )
-    if args.record:
-        from _record import record
-
-        hung = "none hung" if not counts["hang"] else f"{counts['hang']} hung"
-        record(
-            "stress_dask",
-            f"**{counts['pass']}/{len(results)} passed, {hung}**; a run took "
-            f"{min(walls):.1f}–{max(walls):.1f} s (median {statistics.median(walls):.1f} s)",
-        )
+    hung = "none hung" if not counts["hang"] else f"{counts['hang']} hung"
+    narrowed = f" -k '{args.k}'" if args.k else ""
+    what = (
+        f"the suite's Dask tests (`pytest -m dask{narrowed} tests`: sweeps on a "
+        "`LocalCluster` with its worker killed, chunks and tasks that no worker runs, "
+        f"addresses where no scheduler answers), {len(results)} runs in a row beside "
+        f"{args.burners} spinning processes, each run with a {args.deadline:g} s deadline"
+    )
+    report(
+        __file__,
+        [
+            Row(
+                what,
+                f"**{counts['pass']}/{len(results)} passed, {hung}**; a run took "
+                f"{min(walls):.1f}–{max(walls):.1f} s (median {statistics.median(walls):.1f} s)",
+                "every run passes, none hangs",
+            )
+        ],
+    )
     return 0 if counts["pass"] == len(results) else 1
 
 

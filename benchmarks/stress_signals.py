@@ -14,9 +14,9 @@ its summary counts, whole chunks), or marked complete where the signal came
 as the finished results were being put in place.
 
 Prints a table of honoured tries and the slowest stop, per command and signal;
-``--record`` writes the totals into ``docs/benchmarks.md``.
+``benchmarks/run.py`` writes the totals into ``docs/benchmarks.md``.
 
-Run with ``python benchmarks/stress_signals.py [--tries N] [--load] [--record]``.
+Run with ``python benchmarks/stress_signals.py [--tries N] [--load]``.
 """
 
 from __future__ import annotations
@@ -29,6 +29,8 @@ import subprocess
 import sys
 import time
 from pathlib import Path
+
+from _record import Row, report
 
 ROOT = Path(__file__).resolve().parent.parent
 TRIES = ROOT / "tests" / "_signal_tries.py"
@@ -82,7 +84,6 @@ def main() -> None:
     ap.add_argument("--tries", type=int, default=10, help="tries per command and signal")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--load", action="store_true", help="keep every core busy meanwhile")
-    ap.add_argument("--record", action="store_true", help="write the totals into the docs")
     args = ap.parse_args()
     stop = multiprocessing.Event()
     burners = []
@@ -111,17 +112,21 @@ def main() -> None:
         for b in burners:
             b.join(timeout=5)
     n = len(COMMANDS) * len(SIGNALS) * args.tries
-    load = ", every core loaded" if args.load else ""
-    line = (
-        f"{totals}/{n} honoured ({args.tries} tries per command and signal{load}); "
-        f"slowest stop {slowest:.2f} s; {time.monotonic() - start:.0f} s in all"
+    load = ", every core kept busy" if args.load else ""
+    result = (
+        f"**{totals}/{n} honoured**; slowest stop {slowest:.2f} s; "
+        f"{time.monotonic() - start:.0f} s in all"
     )
-    print(line)
-    if args.record:
-        from _record import record
-
-        what = "SIGINT, SIGTERM and SIGHUP at random moments of `noise`, `sweep` and `tune`"
-        record("stress_signals", line, what=what)
+    print(result)
+    what = (
+        "SIGINT, SIGTERM and SIGHUP sent at random moments of a running `noise`, `sweep` and "
+        "`tune` (setup, runs, IPOPT's iterations, the baselines), "
+        f"{args.tries} tries per command and signal{load}"
+    )
+    report(
+        __file__,
+        [Row(what, result, "every try stops within a second, keeping what was finished")],
+    )
 
 
 if __name__ == "__main__":

@@ -40,9 +40,23 @@ extensions = [
 source_suffix = {".rst": "restructuredtext", ".md": "myst-nb"}
 exclude_patterns = ["_build", "**.ipynb_checkpoints", "figures/README*"]
 templates_path = ["_templates"]
-html_theme = "alabaster"
-html_static_path: list[str] = []
+html_theme = "pydata_sphinx_theme"
+html_static_path = ["_static"]
+html_css_files = ["visctrl.css"]  # a content column wide enough for the pages' code
 html_title = f"visctrl {release}"
+html_theme_options = {
+    "navbar_align": "left",
+    "header_links_before_dropdown": 4,
+    "navigation_with_keys": False,
+    "show_toc_level": 2,
+    "secondary_sidebar_items": ["page-toc"],
+    "footer_start": ["copyright"],
+    "footer_end": ["sphinx-version", "theme-version"],
+}
+# The site is flat (the pages, the notebooks, the reference): the navigation bar
+# and the index list every page, so no left sidebar takes the code's width.
+html_sidebars = {"**": []}
+# Mathematics in the pages is MyST's $...$ and $$...$$ (dollarmath), drawn by MathJax.
 
 # Cross-references are checked: a link to a page or an object that does not
 # exist is a warning, and the build runs with -W.
@@ -56,8 +70,10 @@ nitpick_ignore_regex = [
     # not part of the reference (registry entries, limits, module constants).
     (r"py:class", r"(Law|Estimator|Limits)"),
     (r"py:data", r"(_STEP_MARGIN|IMPLICIT_METHOD|EXPLICIT_METHOD)"),
-    (r"py:func", r"(loop_outputs|compiled_for|visctrl\.block\.pinned_mode_time)"),
-    (r"py:func", r"visctrl\.(registry\..*|simulate\.auto_method)"),
+    (r"py:func", r"(loop_outputs|compiled_for|visctrl\.blocks\.block\.pinned_mode_time)"),
+    (r"py:func", r"visctrl\.(registry\..*|run\.(simulation\.)?auto_method)"),
+    # Modules that docstrings name with :func: (the reference documents names).
+    (r"py:func", r"visctrl\.(backends\.fused|run\.simulation)"),
 ]
 
 autosummary_generate = True
@@ -114,5 +130,23 @@ def _check_api(app) -> None:
                 log.warning(f"visctrl.{name}: parameter {p.name!r} is not documented")
 
 
+def _public_name(app, env, node, contnode):
+    """A reference to a public name by its module's path (a base class, ``visctrl.errors.X``)
+    or bare (``ScenarioError``) goes to its entry in the reference, ``visctrl.X``."""
+    target = node.get("reftarget", "")
+    if node.get("refdomain") != "py":
+        return None
+    module, _, name = target.rpartition(".")
+    if name not in _public_names() or target == f"visctrl.{name}":
+        return None
+    if module and module != getattr(getattr(visctrl, name), "__module__", None):
+        return None
+    py = env.get_domain("py")
+    return py.resolve_xref(
+        env, node["refdoc"], app.builder, node["reftype"], f"visctrl.{name}", node, contnode
+    )
+
+
 def setup(app):
     app.connect("builder-inited", _check_api)
+    app.connect("missing-reference", _public_name)
