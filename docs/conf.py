@@ -9,6 +9,7 @@ shortens the notebooks that would take long (their cells read it).
 from __future__ import annotations
 
 import dataclasses
+import importlib
 import inspect
 import os
 import sys
@@ -66,14 +67,6 @@ nitpick_ignore_regex = [
     (r"py:.*", r"(control|ct|numpy|np|casadi|ca|scipy|dask|distributed|matplotlib)(\..*)?"),
     (r"py:.*", r"(collections|typing|pathlib|os|concurrent)\..*"),
     (r"py:class", r"(Exception|ValueError|TypeError|RuntimeError|KeyError|TimeoutError)"),
-    # Names of visctrl's modules that the public docstrings mention but that are
-    # not part of the reference (registry entries, limits, module constants).
-    (r"py:class", r"(Law|Estimator|Limits)"),
-    (r"py:data", r"(_STEP_MARGIN|IMPLICIT_METHOD|EXPLICIT_METHOD)"),
-    (r"py:func", r"(loop_outputs|compiled_for|visctrl\.blocks\.block\.pinned_mode_time)"),
-    (r"py:func", r"visctrl\.(registry\..*|run\.(simulation\.)?auto_method)"),
-    # Modules that docstrings name with :func: (the reference documents names).
-    (r"py:func", r"visctrl\.(backends\.fused|run\.simulation)"),
 ]
 
 autosummary_generate = True
@@ -131,15 +124,16 @@ def _check_api(app) -> None:
 
 
 def _public_name(app, env, node, contnode):
-    """A reference to a public name by its module's path (a base class, ``visctrl.errors.X``)
-    or bare (``ScenarioError``) goes to its entry in the reference, ``visctrl.X``."""
+    """A reference to a public name by a module's path that has it (a base class,
+    ``visctrl.errors.X``, ``visctrl.scenario.X``) or bare (``ScenarioError``) goes to its
+    entry in the reference, ``visctrl.X``."""
     target = node.get("reftarget", "")
     if node.get("refdomain") != "py":
         return None
     module, _, name = target.rpartition(".")
     if name not in _public_names() or target == f"visctrl.{name}":
         return None
-    if module and module != getattr(getattr(visctrl, name), "__module__", None):
+    if module and _exported(module, name) is not getattr(visctrl, name):
         return None
     py = env.get_domain("py")
     return py.resolve_xref(
@@ -147,6 +141,42 @@ def _public_name(app, env, node, contnode):
     )
 
 
+def _exported(module: str, name: str):
+    """``module.name`` where ``module`` is a visctrl module that has it, else None."""
+    if module.split(".")[0] != "visctrl":
+        return None
+    try:
+        return getattr(importlib.import_module(module), name, None)
+    except ImportError:
+        return None
+
+
+def _in_reference(cls) -> bool:
+    """Whether ``cls`` has an entry in the reference: another package's, or a public name."""
+    if cls.__module__.split(".")[0] != "visctrl":
+        return True
+    return getattr(visctrl, cls.__name__, None) is cls
+
+
+def _shown_bases(app, name, obj, options, bases):
+    """A class's bases as the reference shows them: one it does not document, by its own.
+
+    ``BlockSystem`` derives from an adapter of python-control's
+    ``NonlinearIOSystem`` internal to ``visctrl.blocks``: the reader is shown
+    the python-control class.
+    """
+    shown = []
+    todo = list(bases)
+    while todo:
+        base = todo.pop(0)
+        if _in_reference(base):
+            shown.append(base)
+        else:
+            todo[:0] = [b for b in base.__bases__ if b is not object]
+    bases[:] = list(dict.fromkeys(shown))
+
+
 def setup(app):
     app.connect("builder-inited", _check_api)
     app.connect("missing-reference", _public_name)
+    app.connect("autodoc-process-bases", _shown_bases)

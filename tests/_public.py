@@ -15,7 +15,6 @@ import pkgutil
 import warnings
 
 import numpydoc.docscrape as npd
-import pytest
 
 import visctrl
 
@@ -130,21 +129,6 @@ def missing(obj) -> list[str] | None:
     return [p for p in params if p not in names]
 
 
-def defined_under(obj, packages) -> bool:
-    """Whether ``obj`` is defined in one of the subpackages ``packages`` of visctrl."""
-    parts = obj.__module__.split(".")
-    return len(parts) > 1 and parts[1] in packages
-
-
 def takes_keywords(obj) -> bool:
     """Whether a caller may pass ``obj`` any keyword (``**kwargs``)."""
     return any(p.kind is inspect.Parameter.VAR_KEYWORD for p in signature(obj))
-
-
-def cases(names, pending, reason: str) -> list:
-    """``names`` as pytest parameters, those in ``pending`` expected to fail (strictly).
-
-    Strict, so that a name fixed elsewhere is noticed and taken off the list.
-    """
-    marks = pytest.mark.xfail(strict=True, reason=reason)
-    return [pytest.param(n, id=n, marks=marks if n in pending else ()) for n in sorted(names)]

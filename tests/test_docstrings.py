@@ -16,79 +16,18 @@ from __future__ import annotations
 import dataclasses
 
 import pytest
-from _public import cases, defined_under, missing, public_objects, signature, spelled
-
-#: Subpackages being split or extended right now: their names are reported
-#: through :data:`PENDING` rather than fixed here.
-REORGANISED = ("scenario", "sampled", "plots", "cli", "run", "tuning", "realtime", "registry")
-
-#: Temporary: public names defined in the subpackages being reorganised whose
-#: docstrings leave out a parameter.  Their modules are being split and
-#: extended; the docstrings are fixed, and this list cleared, once that has landed.
-PENDING: set[str] = {
-    "CameraSpec.xi_at",
-    "Reductions.update",
-    "Scenario.from_dict",
-    "Scenario.paper",
-    "Scenario.replace",
-    "Scenario.task_path",
-    "TuneProblem.objective_value",
-    "TuneProblem.with_gains",
-    "as_scenario",
-    "camera_inputs",
-    "check_seconds",
-    "comparison_figures",
-    "compiled_for",
-    "frame_arrivals",
-    "frame_counts",
-    "frame_metrics",
-    "held_options",
-    "held_substeps",
-    "limit_hint",
-    "main",
-    "metrics_from_values",
-    "noise_figures",
-    "plot_comparison",
-    "plot_noise",
-    "plot_run",
-    "plot_sweep",
-    "plot_tune",
-    "run_figures",
-    "sampled",
-    "sampled_camera_values",
-    "sampled_identifier_values",
-    "sampled_plant",
-    "sampled_reference",
-    "scenario_vectors",
-    "screen_velocity_error",
-    "set_limits",
-    "show_lost_frames",
-    "spec_arg",
-    "switch_times_of",
-    "trapezoid",
-    "tune_figures",
-    "velocity_delay",
-    "xi_error",
-}
-WHY_PENDING = "module being reorganised: its docstring is fixed after"
+from _public import missing, public_objects, signature, spelled
 
 PUBLIC = public_objects()
 
 
-@pytest.mark.parametrize("name", cases(PUBLIC, PENDING, WHY_PENDING))
+@pytest.mark.parametrize("name", sorted(PUBLIC))
 def test_every_parameter_is_documented(name):
     obj = PUBLIC[name]
     gaps = missing(obj)
     params = [spelled(p) for p in signature(obj)]
     assert gaps is not None, f"{name}: no Parameters section for {params}"
     assert gaps == [], f"{name}: parameters not in its Parameters section: {gaps}"
-
-
-def test_pending_lists_only_names_being_reorganised():
-    unknown = sorted(PENDING - set(PUBLIC))
-    assert unknown == [], f"PENDING names that are not public any more: {unknown}"
-    elsewhere = sorted(n for n in PENDING if not defined_under(PUBLIC[n], REORGANISED))
-    assert elsewhere == [], f"PENDING names outside the modules being reorganised: {elsewhere}"
 
 
 def test_the_check_finds_an_undocumented_parameter():

@@ -14,7 +14,7 @@ from __future__ import annotations
 import casadi as ca
 import numpy as np
 import pytest
-from _public import cases, public_objects, takes_keywords
+from _public import public_objects, takes_keywords
 
 import visctrl
 from visctrl.backends.jit import compiled_or_virtual
@@ -58,14 +58,8 @@ FREE = {
     "ResultFolder.finish": "the fields written to status.json",
 }
 
-#: Temporary: functions of modules being reorganised (scenario/) that refuse an
-#: unknown keyword with another error; fixed, and this list cleared, once that
-#: work has landed.  ``Scenario.replace`` raises a ScenarioError (a ValueError).
-PENDING = {"Scenario.replace"}
-WHY_PENDING = "module being reorganised: refuses with another error"
 
-
-@pytest.mark.parametrize("name", cases(CALLS, PENDING, WHY_PENDING))
+@pytest.mark.parametrize("name", sorted(CALLS))
 def test_an_unknown_keyword_is_a_type_error_naming_it(name):
     with pytest.raises(TypeError, match="not_a_keyword"):
         CALLS[name]()
@@ -75,4 +69,4 @@ def test_every_function_with_kwargs_has_a_call_here():
     public = {name for name, obj in public_objects().items() if takes_keywords(obj)}
     assert sorted(public - set(CALLS) - set(FREE)) == [], "no call here for these"
     assert sorted((set(CALLS) | set(FREE)) - public) == [], "not public, or no **kwargs any more"
-    assert set(CALLS).isdisjoint(FREE) and PENDING <= set(CALLS)
+    assert set(CALLS).isdisjoint(FREE)

@@ -605,6 +605,19 @@ def test_replace_with_unknown_key_names_it():
         Scenario.paper().replace(camera={"focus": 1.0})
 
 
+def test_replace_with_unknown_section_is_a_type_error_naming_it():
+    # A keyword that is no section is a caller's slip (a TypeError, as Python's
+    # own for an unknown keyword); a key or value of a section is the
+    # scenario's to refuse (a ScenarioError), as a file's would be.
+    s = Scenario.paper()
+    with pytest.raises(TypeError, match=r"^replace: unrecognized keyword 'cmaera'") as info:
+        s.replace(camera={"theta_deg": 60.0}, cmaera={"theta_deg": 60.0})
+    assert not isinstance(info.value, ScenarioError)
+    assert "camera, arm, reference" in str(info.value)
+    with pytest.raises(ScenarioError, match=r"^camera: expected a CameraSpec"):
+        s.replace(camera=ArmSpec())
+
+
 def test_three_link_kinematic_arm_needs_no_joint_gains():
     s = Scenario(arm=ArmSpec(link_lengths=(0.4, 0.3, 0.2), q0=(0.3, 0.5, 0.5)))
     assert s.arm.n == 3

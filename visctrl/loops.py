@@ -462,7 +462,7 @@ def kinematic_loop(scenario: Scenario | str | os.PathLike | None = None) -> ct.I
     -------
     control.InterconnectedSystem
         Inputs ``noise[0..1]`` (px, added to the measured point; zero for a
-        plain run); outputs :func:`loop_outputs`.
+        plain run); outputs those of ``visctrl.loops.loop_outputs(scenario)``.
 
     Examples
     --------

@@ -225,7 +225,7 @@ class CompiledLoop:
     def stable_step(self, x0=None, p=None) -> tuple[float, float]:
         """The largest fixed RK4 step for the loop's fastest mode at the start, and that mode.
 
-        The step keeps ``h |lambda|`` within :data:`_STEP_MARGIN` of RK4's
+        The step keeps ``h |lambda|`` within ``_STEP_MARGIN`` (0.7) of RK4's
         stability bound, as :meth:`substeps_for` does; ``|lambda|`` is the
         largest ``|eigenvalue|`` of the fused right-hand side's Jacobian at the
         start.  Given many runs as columns (``x0`` of ``nx x n``), the fastest
@@ -261,7 +261,7 @@ class CompiledLoop:
 
         The fastest mode is the largest ``|eigenvalue|`` of CasADi's Jacobian of
         the fused right-hand side at the start; the step ``dt / substeps`` keeps
-        ``h |lambda|`` within :data:`_STEP_MARGIN` of RK4's stability bound.
+        ``h |lambda|`` within ``_STEP_MARGIN`` (0.7) of RK4's stability bound.
         Given many runs as columns (``x0`` of ``nx x n``), one count per run.
 
         Parameters

@@ -138,7 +138,7 @@ class FusedSystem(BlockSystem):
         """Jacobian of the state derivative in the state at ``(t, x, u)`` (CasADi, exact).
 
         ``u`` defaults to zero inputs; the switching clock is the one in force
-        (:func:`visctrl.blocks.block.pinned_mode_time`).  Entries that are not finite
+        (``visctrl.blocks.block.pinned_mode_time``).  Entries that are not finite
         (the derivative of ``|v|`` in the identifiers' scale integrals at
         ``v = 0``; those states feed nothing back) are set to zero.
 
@@ -201,7 +201,7 @@ class FusedSystem(BlockSystem):
         t : float
             Time (s).
         x : array_like, optional
-            The fused state (default: :attr:`x0`).
+            The fused state (default: the system's ``x0``).
         u : array_like, optional
             The loop's inputs (default: zeros).
         """

@@ -319,7 +319,7 @@ def estimator(
 ) -> ct.NonlinearIOSystem:
     """The estimator block of ``spec.form``: the factory of its registry entry.
 
-    Any form of :func:`visctrl.registry.estimator_names`, including registered ones.
+    Any form of ``visctrl.registry.estimator_names()``, including registered ones.
 
     Parameters
     ----------

@@ -101,7 +101,28 @@ def _one_line_warnings():
 
 
 def main(argv: list[str] | None = None) -> int:
-    """Entry point of the ``visctrl`` command; returns the exit status."""
+    """Entry point of the ``visctrl`` command; returns the exit status.
+
+    Parameters
+    ----------
+    argv : list of str, optional
+        The command line after the program's name (``["simulate",
+        "s.toml", "--out", "out"]``); ``sys.argv[1:]`` by default.
+
+    Returns
+    -------
+    int
+        0 all good, 1 an error (one line on standard error), 2 a usage
+        error, 3 some runs failed (sweep, compare), 4 an internal error,
+        130, 143 or 129 stopped by ``SIGINT``, ``SIGTERM`` or ``SIGHUP``
+        (``visctrl.cli.exits``).
+
+    Examples
+    --------
+    >>> main(["--version"])  # doctest: +ELLIPSIS
+    visctrl ...
+    0
+    """
     start = time.perf_counter()
     try:
         argv = _join_ranges(list(sys.argv[1:] if argv is None else argv))

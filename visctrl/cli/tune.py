@@ -207,7 +207,7 @@ _TUNE_OPTIONS = {
 
 
 def _tune_option_names(message: str) -> str:
-    """A :class:`visctrl.tuning.TuneError` message naming the option instead of the field."""
+    """A :class:`~visctrl.errors.TuneError` message naming the option instead of the field."""
     key, sep, rest = message.partition(": ")
     if key in ("theta_cameras", "random_cameras") and rest.startswith("--"):
         return rest  # it names the option already

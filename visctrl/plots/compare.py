@@ -54,6 +54,17 @@ def comparison_figures(runs) -> dict[str, Figure]:
     norm; ``comparison_screen_tracking.png``, ``comparison_task_tracking.png``: the
     paths; ``comparison_identification.png``: the estimators' relative errors.
 
+    Parameters
+    ----------
+    runs : sequence of (Combination, Result or None)
+        Each law (and estimator) combination with its run; the first run
+        drawn gives the scenario the titles and the desired paths are of.
+
+    Returns
+    -------
+    dict of str to matplotlib.figure.Figure
+        The figures by file name; empty when no run has output.
+
     Examples
     --------
     >>> from visctrl import Scenario, simulate
@@ -158,5 +169,19 @@ def comparison_figures(runs) -> dict[str, Figure]:
 
 
 def plot_comparison(runs, out: str | Path | Folder) -> list[Path]:
-    """Write the figures of :func:`comparison_figures` to the folder ``out``; return their paths."""
+    """Write the figures of :func:`comparison_figures` to the folder ``out``; return their paths.
+
+    Parameters
+    ----------
+    runs : sequence of (Combination, Result or None)
+        As :func:`comparison_figures` takes them.
+    out : str, path-like or Folder
+        The folder the figures go in (made if missing), or an open
+        :class:`~visctrl.safedir.Folder`; a file of the same name is replaced.
+
+    Returns
+    -------
+    list of pathlib.Path
+        The files written.
+    """
     return _save(comparison_figures(runs), out)

@@ -20,6 +20,17 @@ def noise_figures(study) -> dict[str, Figure]:
     and the Cramér–Rao bound, on log axes of the time after ``t0``; the
     table's horizons are marked.
 
+    Parameters
+    ----------
+    study : NoiseStudy
+        The study (:func:`visctrl.studies.noise.noise_study`), complete or
+        interrupted (the title says so).
+
+    Returns
+    -------
+    dict of str to matplotlib.figure.Figure
+        ``{"noise.png": figure}``.
+
     Examples
     --------
     >>> from visctrl import Scenario
@@ -60,5 +71,19 @@ def noise_figures(study) -> dict[str, Figure]:
 
 
 def plot_noise(study, out: str | Path | Folder) -> list[Path]:
-    """Write the figure of :func:`noise_figures` to the folder ``out``; return its path."""
+    """Write the figure of :func:`noise_figures` to the folder ``out``; return its path.
+
+    Parameters
+    ----------
+    study : NoiseStudy
+        As :func:`noise_figures` takes it.
+    out : str, path-like or Folder
+        The folder the figures go in (made if missing), or an open
+        :class:`~visctrl.safedir.Folder`; a file of the same name is replaced.
+
+    Returns
+    -------
+    list of pathlib.Path
+        The file written (``noise.png``).
+    """
     return _save(noise_figures(study), out)

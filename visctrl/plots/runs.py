@@ -97,7 +97,19 @@ def paper_figure(name: str, scenario: Scenario) -> str | None:
 
 
 def screen_velocity_error(result: Result) -> np.ndarray:
-    """``dxs/dt - dxsd`` (px/s), with ``dxs/dt = xi vel`` from the true camera."""
+    """``dxs/dt - dxsd`` (px/s), with ``dxs/dt = xi vel`` from the true camera.
+
+    Parameters
+    ----------
+    result : Result
+        A run with its scenario and the signals ``vel[0..1]`` (m/s) and
+        ``dxsd[0..1]`` (px/s); the camera's jumps are followed.
+
+    Returns
+    -------
+    numpy.ndarray
+        Shape ``(2, len(result.time))``: the two screen axes.
+    """
     s = result.signals
     xi = result.scenario.camera.xi_at(result.time)
     dz = xi * (s["vel[0]"] + 1j * s["vel[1]"])
@@ -281,6 +293,24 @@ def run_figures(result: Result) -> dict[str, Figure]:
     the dynamic arm.  The figures are not managed by pyplot: save them with
     ``fig.savefig``, or show one in a notebook by leaving it as a cell's value.
 
+    Parameters
+    ----------
+    result : Result
+        A run (:func:`~visctrl.simulate`) with its scenario and at least two
+        output times; one that failed is drawn up to where it stopped.
+
+    Returns
+    -------
+    dict of str to matplotlib.figure.Figure
+        The figures by file name.
+
+    Raises
+    ------
+    TypeError
+        If ``result`` is not a :class:`~visctrl.Result`.
+    ValueError
+        If it has no scenario or fewer than two output times.
+
     Examples
     --------
     >>> from visctrl import Scenario, simulate
@@ -312,5 +342,19 @@ def run_figures(result: Result) -> dict[str, Figure]:
 
 
 def plot_run(result: Result, out: str | Path | Folder) -> list[Path]:
-    """Write the figures of :func:`run_figures` to the folder ``out``; return their paths."""
+    """Write the figures of :func:`run_figures` to the folder ``out``; return their paths.
+
+    Parameters
+    ----------
+    result : Result
+        As :func:`run_figures` takes it.
+    out : str, path-like or Folder
+        The folder the figures go in (made if missing), or an open
+        :class:`~visctrl.safedir.Folder`; a file of the same name is replaced.
+
+    Returns
+    -------
+    list of pathlib.Path
+        The files written.
+    """
     return _save(run_figures(result), out)

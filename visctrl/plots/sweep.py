@@ -194,6 +194,22 @@ def plot_sweep(
 ) -> list[Path]:
     """Write the figures of :func:`sweep_figures` to the folder ``out``; return their paths.
 
-    ``data``, ``tol``, ``joined``: as :func:`sweep_figures` takes them.
+    Parameters
+    ----------
+    data : sequence of dict, or dict
+        The sweep's rows or columns, as :func:`sweep_figures` takes them.
+    out : str, path-like or Folder
+        The folder the figures go in (made if missing), or an open
+        :class:`~visctrl.safedir.Folder`; a file of the same name is replaced.
+    tol : float, optional
+        The convergence tolerance (px), drawn as a line.
+    joined : bool, default True
+        Join each law's runs by a line across the camera angle (false: points
+        only), as in :func:`sweep_figures`.
+
+    Returns
+    -------
+    list of pathlib.Path
+        The files written.
     """
     return _save(sweep_figures(data, tol=tol, joined=joined), out)

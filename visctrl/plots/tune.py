@@ -24,6 +24,18 @@ def tune_figures(result) -> dict[str, Figure]:
     at the camera whose tuned run comes closest to (or furthest over) it (the
     first that ran when it has no limit).  With no run completed, the error
     figure says why.
+
+    Parameters
+    ----------
+    result : TuneResult
+        A tuning's result (:func:`~visctrl.tune`), with the full-resolution
+        runs before and after (``signals``) and the limits they were held to.
+
+    Returns
+    -------
+    dict of str to matplotlib.figure.Figure
+        ``tune_error.png``, and ``tune_torque.png`` or ``tune_command.png``
+        where a run has the signals.
     """
     before, after = result.signals["before"], result.signals["after"]
     limits = result.limits
@@ -163,5 +175,19 @@ def _binding_camera(after: list, limits: dict) -> tuple[int, bool] | tuple[None,
 
 
 def plot_tune(result, out: str | Path | Folder) -> list[Path]:
-    """Write :func:`tune_figures` into the folder ``out``."""
+    """Write :func:`tune_figures` into the folder ``out``; return the paths written.
+
+    Parameters
+    ----------
+    result : TuneResult
+        As :func:`tune_figures` takes it.
+    out : str, path-like or Folder
+        The folder the figures go in (made if missing), or an open
+        :class:`~visctrl.safedir.Folder`; a file of the same name is replaced.
+
+    Returns
+    -------
+    list of pathlib.Path
+        The files written.
+    """
     return _save(tune_figures(result), out)

@@ -206,7 +206,7 @@ def register_law(
     gains: Mapping[str, Sequence[str]] | None = None,
     replace: bool = False,
 ) -> Law:
-    """Register a control law under ``name`` (see :class:`Law` for the fields).
+    """Register a control law under ``name`` (see :class:`~visctrl.registry.Law` for the fields).
 
     Parameters
     ----------
@@ -222,14 +222,14 @@ def register_law(
         Signals the block puts out; by default ``u``, or for a joint-space
         law ``dqd`` (kinematic) and ``tau`` (dynamic).
     joint_space : bool
-        The law commands the joints (see :class:`Law`).
+        The law commands the joints (see :class:`~visctrl.registry.Law`).
     models : sequence of str
         Robot models the law runs on (default: both).
     summary : str
         One line for the help text.
     gains : mapping of str to sequence of str, optional
         The tunable gains: each ``[controller]`` key the law reads to the
-        block's parameter labels it sets, one a value (see :class:`Law`);
+        block's parameter labels it sets, one a value (see :class:`~visctrl.registry.Law`);
         without it a tuning of the law is refused.
     replace : bool
         Replace an entry of the same name instead of refusing it.
@@ -331,7 +331,7 @@ def register_estimator(
     summary: str = "",
     replace: bool = False,
 ) -> Estimator:
-    """Register an estimator of ``xi`` under ``name`` (see :class:`Estimator`).
+    """Register an estimator of ``xi`` under ``name`` (see :class:`~visctrl.registry.Estimator`).
 
     Parameters
     ----------

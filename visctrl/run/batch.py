@@ -65,6 +65,23 @@ class BatchRun:
 def compiled_for(scenario: Scenario, *, jit: bool | None = None) -> CompiledLoop:
     """The compiled loop of ``scenario``'s structure, built once per process.
 
+    Scenarios of equal :meth:`~visctrl.Scenario.structure` (and, sampled, equal
+    sub-steps a frame) share the loop; their numbers are its runtime values
+    (:func:`scenario_vectors`).
+
+    Parameters
+    ----------
+    scenario : Scenario
+        The scenario whose loop (:func:`~visctrl.build_loop`) is compiled.
+    jit : bool, optional
+        Compile through the system C compiler (default: where one is found),
+        as :func:`~visctrl.compile`; loops compiled either way are kept apart.
+
+    Returns
+    -------
+    CompiledLoop
+        The loop, kept for the rest of the process.
+
     Examples
     --------
     >>> import visctrl
@@ -85,6 +102,21 @@ def compiled_for(scenario: Scenario, *, jit: bool | None = None) -> CompiledLoop
 
 def scenario_vectors(compiled: CompiledLoop, scenario: Scenario) -> tuple[np.ndarray, np.ndarray]:
     """Initial state and runtime parameters of ``scenario`` for ``compiled``.
+
+    Parameters
+    ----------
+    compiled : CompiledLoop
+        From :func:`compiled_for`, or :func:`~visctrl.compile` of a loop whose
+        blocks are defined as ``build_loop(scenario)`` defines them.
+    scenario : Scenario
+        The run's scenario.
+
+    Returns
+    -------
+    x0 : numpy.ndarray
+        The loop's initial state, block by block.
+    p : numpy.ndarray
+        The loop's runtime parameters, block by block.
 
     Raises
     ------
@@ -183,7 +215,7 @@ def run_batch(
     Parameters
     ----------
     compiled : CompiledLoop
-        From :func:`visctrl.compile` or :func:`compiled_for`.
+        From :func:`visctrl.compile` or ``visctrl.run.compiled_for``.
     params_list : iterable
         Each item a :class:`Scenario` of the loop's structure, a mapping of
         section overrides of ``base`` (``{"camera": {"theta_deg": 90}}``), or a

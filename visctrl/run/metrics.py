@@ -51,7 +51,26 @@ def tracking_error(signals: dict[str, np.ndarray]) -> np.ndarray:
 
 
 def xi_error(signals: dict[str, np.ndarray], xi: complex) -> np.ndarray:
-    """``|xi_hat - xi| / |xi|`` at every output time."""
+    """``|xi_hat - xi| / |xi|`` at every output time.
+
+    Parameters
+    ----------
+    signals : dict of str to ndarray
+        Signals by name, with the estimate ``xi[0..1]`` (px/m,
+        ``Result.signals``).
+    xi : complex
+        The true ``xi`` (px/m), not zero.
+
+    Returns
+    -------
+    ndarray
+        The relative error (dimensionless) at each output time.
+
+    Examples
+    --------
+    >>> xi_error({"xi[0]": np.array([-400.0, -300.0]), "xi[1]": np.zeros(2)}, -400 + 0j)
+    array([0.  , 0.25])
+    """
     return np.abs(signals["xi[0]"] + 1j * signals["xi[1]"] - xi) / abs(xi)
 
 
@@ -123,7 +142,17 @@ class Reductions:
         return (*keys, *self._joint_keys)
 
     def update(self, index: np.ndarray, Y: np.ndarray) -> None:
-        """Take the outputs ``Y`` (rows x n x m) at output indices ``index`` (m,), in order."""
+        """Take the outputs ``Y`` (rows x n x m) at output indices ``index`` (m,), in order.
+
+        Parameters
+        ----------
+        index : ndarray of int
+            The ``m`` output times' indices into ``time``, increasing and
+            following those of the previous call.
+        Y : ndarray
+            The outputs there, shape ``(len(labels), n, m)``: each row a
+            signal of ``labels``, each column of the middle axis a run.
+        """
         r, v = self._rows, self._v
         index = np.asarray(index)
         e2 = (Y[r["xs[0]"]] - Y[r["xsd[0]"]]) ** 2 + (Y[r["xs[1]"]] - Y[r["xsd[1]"]]) ** 2
@@ -185,7 +214,29 @@ def reduce_run(
 
 
 def metrics_from_values(values: dict, scenario: Scenario, *, wall_s: float, backend: str) -> dict:
-    """The ``metrics.json`` dict from the reductions of a run (key -> number)."""
+    """The ``metrics.json`` dict from the reductions of a run (key -> number).
+
+    Parameters
+    ----------
+    values : dict
+        The run's reductions by key (:func:`reduce_run`, or one run's entry
+        of :meth:`Reductions.values`).
+    scenario : Scenario
+        The run's scenario, for the true ``xi`` (after the last camera jump).
+    wall_s : float
+        The run's wall-clock time (s), written as ``wall_s``.
+    backend : str
+        The back end that ran it (``control``, ``fused``, ``compiled``),
+        written as ``backend``.
+
+    Returns
+    -------
+    dict
+        The metrics by name: ``xi_true``, ``xi_final``, ``xi_rel_err_final``,
+        ``alpha_hat`` (px/m), ``theta_hat_deg`` (deg), ``err_px_at`` (px by
+        time), ``err_final``, ``err_max`` (px), ``ise`` (px^2 s) and, where
+        the loop has them, ``u_peak``, ``tau_peak`` and :data:`JOINT_PEAK`.
+    """
     v = {k: float(x) for k, x in values.items()}
     keys = list(v)
     xi_true = scenario.camera.segments()[-1][1].xi  # after the last jump, if any

@@ -93,6 +93,17 @@ def switch_times_of(system: ct.InputOutputSystem) -> list[float]:
     Sub-systems that are not visctrl blocks declare no switches; nested
     interconnects are searched too.
 
+    Parameters
+    ----------
+    system : control.InputOutputSystem
+        A visctrl block, a loop of them (``control.interconnect``), or a
+        fused loop (:func:`~visctrl.fuse`).
+
+    Returns
+    -------
+    list of float
+        The switch times (s), each once.
+
     Examples
     --------
     >>> import visctrl

@@ -97,9 +97,9 @@ def auto_method(system: ct.InputOutputSystem, dt: float) -> str:
     than the output step: ``rate * dt > STIFF_RATIO`` (1).  An explicit
     method's step is then held by stability below what the signals asked
     for need (DOP853 keeps ``h * rate`` below about 6), so the run takes
-    :data:`IMPLICIT_METHOD` (Radau); otherwise :data:`EXPLICIT_METHOD`
-    (DOP853).  A loop that cannot be fused (a sub-system that is not a visctrl
-    block) takes DOP853.
+    ``IMPLICIT_METHOD`` (Radau); otherwise ``EXPLICIT_METHOD`` (DOP853),
+    both constants of ``visctrl.run``.  A loop that cannot be fused (a
+    sub-system that is not a visctrl block) takes DOP853.
 
     Parameters
     ----------
@@ -160,7 +160,7 @@ def simulate_loop(
     ----------
     loop : control.InputOutputSystem
         An interconnect (of visctrl blocks or not), or a fused loop
-        (:func:`visctrl.backends.fused`).
+        (:func:`visctrl.fuse`).
     time : array_like
         Output times.
     x0 : array_like, optional
@@ -234,7 +234,7 @@ def simulate(
     backend : {'control', 'fused', 'compiled'}, optional
         Override ``scenario.simulation.backend``: python-control on the
         interconnect (on the fused loop if ``method = "auto"`` finds it stiff),
-        python-control on the fused loop (:func:`visctrl.backends.fused`), or the
+        python-control on the fused loop (:func:`visctrl.fuse`), or the
         compiled fixed-step integrator.
     inputs : dict, optional
         A sampled loop's input signals by label (``noise[0]``, ``noise[1]``,
@@ -385,7 +385,13 @@ def _sampled_inputs(scenario: Scenario, inputs) -> np.ndarray | None:
     return W
 
 
-def frame_metrics(t, signals, states, W, scenario: Scenario) -> dict:
+def frame_metrics(
+    t: np.ndarray,
+    signals: dict[str, np.ndarray],
+    states: dict[str, np.ndarray],
+    W: np.ndarray | None,
+    scenario: Scenario,
+) -> dict:
     """A sampled run's frames: how many, lost by the camera, refused by the identifier.
 
     ``frames_dropped`` counts the frames the camera lost (``drop = 1``) that
@@ -393,6 +399,31 @@ def frame_metrics(t, signals, states, W, scenario: Scenario) -> dict:
     but could not be measured (``drop = 2``, a NaN from the detector), which
     the estimators skip; ``identifier_resets`` the windows restarted, where
     the identifier has them.
+
+    Parameters
+    ----------
+    t : ndarray
+        The run's output times (s), one a frame; a run stopped early has
+        fewer than ``W`` has columns.
+    signals : dict of str to ndarray
+        The run's signals by name, with ``frame[0]`` (before
+        :func:`~visctrl.sampled.camera.show_lost_frames` or after: it reads
+        only the flag).
+    states : dict of str to ndarray
+        The run's states by name; ``identifier_resets``, where present, is
+        the identifier's count of restarted windows.
+    W : ndarray or None
+        The camera inputs fed to the run, shape ``(3, frames)``
+        (:func:`~visctrl.sampled.camera.camera_inputs`); None for a
+        continuous camera.
+    scenario : Scenario
+        The run's scenario (its ``camera.latency_frames``).
+
+    Returns
+    -------
+    dict
+        :func:`~visctrl.sampled.camera.frame_counts` of the run; empty for a
+        continuous camera or a run with no output.
     """
     if W is None or t.size == 0:
         return {}

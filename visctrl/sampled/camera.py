@@ -43,6 +43,23 @@ def frame_arrivals(W: np.ndarray, latency_frames: int) -> tuple[np.ndarray, int]
     camera lost it.  The count is of the lost frames the run would have
     received.
 
+    Parameters
+    ----------
+    W : numpy.ndarray
+        The camera inputs, shape ``(3, samples)``: rows ``noise[0]``,
+        ``noise[1]`` (px) and ``drop[0]`` (1 a frame the camera lost,
+        :data:`REJECTED` one that arrived unusable, else 0).
+    latency_frames : int
+        Frames between a frame's capture and its arrival
+        (``camera.latency_frames``).
+
+    Returns
+    -------
+    arrived : numpy.ndarray of bool
+        One per sample: whether a frame arrived there.
+    lost : int
+        Frames the camera lost among those that would have arrived in the run.
+
     Examples
     --------
     >>> W = np.zeros((3, 5))
@@ -65,6 +82,24 @@ def frame_counts(frames: int, dropped: int, rejected: int, resets=None) -> dict:
     ``resets`` (the identifier's restarted windows) is left out where the
     identifier has none to count (``None``).
 
+    Parameters
+    ----------
+    frames : int
+        Frames of the run (samples of the sampled loop).
+    dropped : int
+        Frames the camera lost.
+    rejected : int
+        Frames that arrived but could not be measured (not finite).
+    resets : int, optional
+        Windows the identifier restarted (``identifier.reset``); None, the
+        default, where it has none.
+
+    Returns
+    -------
+    dict
+        ``frames``, ``frames_dropped``, ``frames_rejected`` and, where
+        counted, ``identifier_resets``, each an int.
+
     Examples
     --------
     >>> frame_counts(61, 2, 0)
@@ -81,7 +116,22 @@ def frame_counts(frames: int, dropped: int, rejected: int, resets=None) -> dict:
 
 
 def show_lost_frames(signals: dict) -> None:
-    """``xm`` as results show it, in place: NaN where no frame arrived (0 inside the loop)."""
+    """``xm`` as results show it, in place: NaN where no frame arrived (0 inside the loop).
+
+    Parameters
+    ----------
+    signals : dict
+        A run's signals by label (arrays over the output times); ``xm[0]``
+        and ``xm[1]`` are replaced where ``frame[0]`` is 0.  Signals without
+        ``frame[0]`` (a continuous camera's) are left as they are.
+
+    Examples
+    --------
+    >>> s = {"frame[0]": np.array([0.0, 1.0]), "xm[0]": np.zeros(2), "xm[1]": np.ones(2)}
+    >>> show_lost_frames(s)
+    >>> s["xm[0]"], s["xm[1]"]
+    (array([nan,  0.]), array([nan,  1.]))
+    """
     if "frame[0]" in signals:
         lost = signals["frame[0]"] < 0.5
         for key in ("xm[0]", "xm[1]"):
@@ -95,7 +145,23 @@ def _camera_params(spec: CameraSpec) -> tuple[list[str], list[float]]:
 
 
 def sampled_camera_values(spec: CameraSpec) -> tuple[np.ndarray, np.ndarray]:
-    """Runtime parameters and initial state of :func:`sampled_camera` (no frame delivered yet)."""
+    """Runtime parameters and initial state of :func:`sampled_camera` (no frame delivered yet).
+
+    Parameters
+    ----------
+    spec : CameraSpec
+        A sampled camera (``frame_rate`` given).
+
+    Returns
+    -------
+    p : numpy.ndarray
+        The camera's parameters: ``xi`` (real and imaginary parts, px/m),
+        ``beta`` (px), each jump's time (s) and values, then ``quantize``
+        (1.0 to round to whole pixels, else 0.0).
+    x0 : numpy.ndarray
+        Zeros: three states (a frame's two coordinates and whether it
+        arrived) for each of the ``latency_frames`` frames in transit.
+    """
     return np.array(_camera_params(spec)[1]), np.zeros(3 * spec.latency_frames)
 
 
@@ -111,15 +177,15 @@ def sampled_camera(
     where it did not: lost (``drop > 0.5``), not finite (a NaN from the
     detector, given as a noise input), or before the first one arrives; ``xm``
     is then 0 in the loop, which cannot carry NaN, and NaN in a result of
-    :func:`visctrl.run.simulation`.
+    :func:`~visctrl.simulate`.
 
     Parameters
     ----------
     spec : CameraSpec
         A sampled camera (``frame_rate`` given).
     arm : ArmSpec, optional
-        The arm whose end point is imaged.
-    name : str
+        The arm whose end point is imaged (default: the paper's).
+    name : str, default 'camera'
         System name.
 
     Examples
@@ -180,6 +246,19 @@ def camera_inputs(spec: CameraSpec, frames: int) -> np.ndarray:
     ``drop[0]`` (1 with probability ``drop_rate``): the same sequence for both
     back ends.  The noise is drawn first, then the drops, from
     ``numpy.random.default_rng(seed)``.
+
+    Parameters
+    ----------
+    spec : CameraSpec
+        The camera: its ``noise_px`` (px, standard deviation per axis),
+        ``drop_rate`` (probability a frame is lost) and ``seed``.
+    frames : int
+        Frames to draw (samples of the run).
+
+    Returns
+    -------
+    numpy.ndarray
+        Shape ``(3, frames)``.
 
     Examples
     --------

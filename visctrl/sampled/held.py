@@ -39,6 +39,26 @@ def held_options(dt: float, prior: complex | None = None) -> dict:
     an estimator (``prior`` given) takes :func:`held_substeps` RK4 sub-steps
     and puts out ``prior`` until its first frame, a law (no ``prior``) one.
 
+    Parameters
+    ----------
+    dt : float
+        Frame period (s).
+    prior : complex, optional
+        The estimator's prior ``xi`` (px/m), held as its output until the
+        first frame arrives; None (the default) for a law.
+
+    Returns
+    -------
+    dict
+        Keywords of :func:`discretise`: ``rename``, ``measured``,
+        ``substeps`` and, for an estimator, ``hold0``.
+
+    Raises
+    ------
+    ScenarioError
+        For an estimator's frame needing more than
+        ``limits().max_frame_substeps`` sub-steps.
+
     Examples
     --------
     >>> held_options(0.01)
@@ -264,6 +284,23 @@ def _renamed(label: str, rename: dict[str, str]) -> str:
 def sampled(sys: ct.InputOutputSystem, dt: float, **kw) -> ct.NonlinearIOSystem:
     """:func:`discretise` for a system made by a visctrl factory; returns the sampled system.
 
+    Parameters
+    ----------
+    sys : control.InputOutputSystem
+        A continuous system made by a visctrl factory (one that carries its
+        :class:`~visctrl.Block`).
+    dt : float
+        Frame period (s).
+    **kw
+        Keywords of :func:`discretise` (``substeps``, ``measured``,
+        ``rename``, ``delay``, ``hold0``); an unknown one is a ``TypeError``
+        naming it.  The sampled system keeps the name of ``sys``.
+
+    Returns
+    -------
+    control.NonlinearIOSystem
+        The system once a frame (``dt`` set).
+
     Examples
     --------
     >>> from visctrl.blocks.references import reference
@@ -282,6 +319,18 @@ def sampled_reference(sys: ct.InputOutputSystem, dt: float) -> ct.NonlinearIOSys
     to the next is ``(xsd(t + dt) - xsd(t)) / dt``, not the derivative at
     ``t``; with it and an exact ``xi`` the PI law's error obeys
     ``e[k+1] = e[k] - dt (K1 e[k] + K0 I[k])``, ``I[k+1] = I[k] + dt e[k]``.
+
+    Parameters
+    ----------
+    sys : control.InputOutputSystem
+        The continuous reference (:func:`~visctrl.reference`).
+    dt : float
+        Frame period (s).
+
+    Returns
+    -------
+    control.NonlinearIOSystem
+        The sampled reference, with the name of ``sys``.
 
     Examples
     --------
@@ -321,6 +370,27 @@ def sampled_plant(
     frame, except ``vel``, which becomes the end point's mean velocity over the
     last frame, ``(f(q_k) - f(q_{k-1})) / dt``: the velocity held since the
     previous frame, as the joint encoders give it.
+
+    Parameters
+    ----------
+    plant : control.InputOutputSystem
+        The continuous arm (:func:`~visctrl.kinematic_arm`), or the dynamic
+        arm fused with its joint PD loop.
+    arm : ArmSpec
+        The arm's geometry, for the end point's position (``link_lengths``)
+        and its value at the start (``q0``).
+    dt : float
+        Frame period (s).
+    substeps : int
+        RK4 steps per frame (keyword only).
+    name : str, default 'arm'
+        System name.
+
+    Returns
+    -------
+    control.NonlinearIOSystem
+        The sampled arm, with the states of ``plant`` then the end point's
+        position at the previous frame (m).
 
     Examples
     --------

@@ -41,6 +41,25 @@ def velocity_delay(camera: CameraSpec, velocity_signal: str) -> int:
 
     ``latency_frames``; one more for the command ``u``, which was held over the
     frame before the one whose end it is read at.
+
+    Parameters
+    ----------
+    camera : CameraSpec
+        The sampled camera (its ``latency_frames``).
+    velocity_signal : {'vel', 'u'}
+        The velocity the estimator reads: the arm's over the last frame, or
+        the command.
+
+    Returns
+    -------
+    int
+        The delay, in frames.
+
+    Examples
+    --------
+    >>> cam = CameraSpec(frame_rate=100.0, latency_frames=2)
+    >>> velocity_delay(cam, "vel"), velocity_delay(cam, "u")
+    (2, 3)
     """
     return camera.latency_frames + (1 if velocity_signal == "u" else 0)
 
@@ -78,7 +97,30 @@ def _layout(form: str) -> list[tuple[str, int]]:
 def sampled_identifier_values(
     spec: IdentifierSpec, camera: CameraSpec, z_ref=(0.0, 0.0), *, vel_delay: int = 0
 ) -> tuple[np.ndarray, np.ndarray]:
-    """Runtime parameters and initial state of :func:`sampled_identifier`."""
+    """Runtime parameters and initial state of :func:`sampled_identifier`.
+
+    Parameters
+    ----------
+    spec : IdentifierSpec
+        The identifier: ``t0``, ``delta`` (s), ``guard``, reset settings, and
+        its ``form``, which lays out the state.
+    camera : CameraSpec
+        The sampled camera, whose noise level scales the reset threshold.
+    z_ref : pair of float, default (0, 0)
+        Constant taken off ``xm`` in the sums (px), as the block was built.
+    vel_delay : int, default 0
+        Frames the velocity input is delayed (:func:`velocity_delay`): two
+        states of the delay line each.
+
+    Returns
+    -------
+    p : numpy.ndarray
+        ``t0``, ``delta``, ``guard``, ``z_ref``, ``reset_window`` and the
+        reset level (px).
+    x0 : numpy.ndarray
+        Zeros (the sums, the counts, the velocity's delay line) except the
+        held and the last good estimate, which start at the prior ``xi``.
+    """
     prior = spec.prior
     p = (spec.t0, spec.delta, spec.guard, *z_ref, spec.reset_window)
     p = np.array((*p, _reset_level(spec, camera)))

@@ -18,7 +18,7 @@ from typing import Any
 
 import numpy as np
 
-from ..errors import ScenarioError
+from ..errors import ScenarioError, VisctrlError
 
 __all__ = [
     "Limits",
@@ -216,6 +216,35 @@ def set_limits(new: Limits | None = None, /, **changes: float) -> Limits:
     Give a whole :class:`Limits`, or the fields to change
     (``set_limits(max_steps=10_000_000)``); ``set_limits(previous)`` restores.
     ``VISCTRL_LIMITS``, where set, still overrides them (:func:`limits`).
+
+    Parameters
+    ----------
+    new : Limits, optional
+        The limits to put in force (positional only); by default the ones
+        in force now, changed by ``changes``.
+    **changes : float
+        Fields of :class:`Limits` to change, each to its new value (the
+        field's unit: steps, seconds, bytes, pixels, ...).
+
+    Returns
+    -------
+    Limits
+        The limits replaced, for ``set_limits(previous)``.
+
+    Raises
+    ------
+    TypeError
+        If ``new`` is not a :class:`Limits`, or a keyword is not one of its
+        fields.
+    ScenarioError
+        For a value a limit cannot take, naming the field.
+
+    Examples
+    --------
+    >>> previous = set_limits(max_links=40)
+    >>> limits().max_links, previous.max_links
+    (40, 20)
+    >>> _ = set_limits(previous)
     """
     global LIMITS
     previous = LIMITS
@@ -227,6 +256,22 @@ def set_limits(new: Limits | None = None, /, **changes: float) -> Limits:
 
 def limit_hint(name: str) -> str:
     """How a refusal names the limit ``name`` (a field of :class:`Limits`) and how to raise it.
+
+    Parameters
+    ----------
+    name : str
+        A field of :class:`Limits` (``"max_runs"``).
+
+    Returns
+    -------
+    str
+        ``limits.NAME; raise it with ...`` (``lower`` for a ``min_`` limit),
+        to end a refusal's message.
+
+    Raises
+    ------
+    ValueError
+        If ``name`` is not a field of :class:`Limits`.
 
     Examples
     --------
@@ -249,7 +294,7 @@ def check_count(
     what: str,
     advice: str = "",
     *,
-    error: type[ScenarioError] | None = None,
+    error: type[VisctrlError] | None = None,
 ) -> int:
     """``count`` as an int, refused above the limit ``name`` with a message naming ``key``.
 
@@ -292,8 +337,30 @@ def check_count(
     return int(count)
 
 
-def check_seconds(key: str, value: Any, *, error: type[ScenarioError] | None = None) -> float:
+def check_seconds(key: str, value: Any, *, error: type[VisctrlError] | None = None) -> float:
     """A timeout in seconds: a finite number > 0 and at most ``limits().max_wait_s``.
+
+    Parameters
+    ----------
+    key : str
+        What the user gave (an option such as ``--worker-timeout``, or an
+        argument), to start the message of a refusal.
+    value : float
+        The timeout (s).
+    error : type, optional
+        The error class raised, :class:`ScenarioError` by default (a
+        command's options pass ``UsageError``).
+
+    Returns
+    -------
+    float
+        ``value`` as a float.
+
+    Raises
+    ------
+    ScenarioError
+        (or ``error``) For a value that is not a finite number > 0, or one
+        over the limit, naming ``key``.
 
     Examples
     --------
@@ -337,6 +404,24 @@ def held_substeps(dt: float, key: str = "dt") -> int:
 
     Refused beyond ``limits().max_frame_substeps`` (a :class:`ScenarioError`
     naming ``key``), before anything is built.
+
+    Parameters
+    ----------
+    dt : float
+        The frame's length (s), over which the inputs are held.
+    key : str, default 'dt'
+        What gave ``dt`` (a scenario key such as ``camera.frame_rate``, or an
+        argument), to name in a refusal.
+
+    Returns
+    -------
+    int
+        The sub-steps, at least 1: ``ceil(dt / MAX_FRAME_SUBSTEP)``.
+
+    Raises
+    ------
+    ScenarioError
+        For more sub-steps than ``limits().max_frame_substeps``.
 
     Examples
     --------

@@ -307,7 +307,25 @@ class CameraSpec:
         return out
 
     def xi_at(self, t) -> np.ndarray:
-        """The true ``xi`` in force at each time of ``t`` (after the jumps before it)."""
+        """The true ``xi`` in force at each time of ``t`` (after the jumps before it).
+
+        Parameters
+        ----------
+        t : float or array_like
+            Times (s) from the start of the run.
+
+        Returns
+        -------
+        numpy.ndarray
+            ``xi = alpha exp(j theta)`` (px/m, complex), the shape of ``t``.
+
+        Examples
+        --------
+        >>> cam = CameraSpec(alpha=-400.0, theta_deg=0.0, jump=[{"at": 1.0, "theta_deg": 90.0}])
+        >>> xi = cam.xi_at([0.5, 1.5])  # alpha < 0: theta = 0 puts xi at 180 degrees
+        >>> np.abs(xi), np.degrees(np.angle(xi)).round(6)
+        (array([400., 400.]), array([180., -90.]))
+        """
         t = np.asarray(t, dtype=float)
         out = np.full(t.shape, self.segments()[0][1].xi, dtype=complex)
         for at, cam in self.segments()[1:]:

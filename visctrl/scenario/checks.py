@@ -154,6 +154,23 @@ def _set(obj, name, value):
 def spec_arg(value: Any, cls: type, name: str, **defaults: Any) -> Any:
     """A factory's spec argument: ``value`` if it is a ``cls``, ``cls(**defaults)`` for None.
 
+    Parameters
+    ----------
+    value : object
+        What the caller passed: a ``cls``, or None for the default.
+    cls : type
+        The spec class expected (:class:`~visctrl.ArmSpec`, ...).
+    name : str
+        The factory's argument, to name in a refusal.
+    **defaults
+        Fields of the ``cls`` made when ``value`` is None, in place of the
+        spec's own defaults; an unknown field is a ``TypeError`` naming it.
+
+    Returns
+    -------
+    object
+        A ``cls``.
+
     Raises
     ------
     TypeError

@@ -25,6 +25,15 @@ __all__ = ["load_scenario", "as_scenario"]
 def as_scenario(scenario: Scenario | str | os.PathLike) -> Scenario:
     """``scenario`` itself, or the scenario file it names (:func:`load_scenario`).
 
+    Parameters
+    ----------
+    scenario : Scenario, str or path-like
+        A scenario, or the path of a scenario TOML file.
+
+    Returns
+    -------
+    Scenario
+
     Raises
     ------
     TypeError
@@ -50,7 +59,7 @@ def load_scenario(path: str | os.PathLike) -> Scenario:
 
     The file must be a regular file of at most ``limits().max_file_bytes``
     (1 MiB), its tables and lists nested at most ``limits().max_depth`` deep
-    (:class:`Limits`).
+    (:class:`~visctrl.scenario.Limits`).
 
     Parameters
     ----------

@@ -394,9 +394,9 @@ class SimulationSpec:
 
     ``method = 'auto'`` (python-control and fused back ends): DOP853, or Radau
     on the fused loop with its CasADi Jacobian where the loop's fastest mode
-    times ``dt`` exceeds 1 (:func:`visctrl.run.auto_method`); any other
+    times ``dt`` exceeds 1 (:func:`visctrl.auto_method`); any other
     ``solve_ivp`` method is used as given.  ``backend = 'fused'``: as
-    ``'control'``, on the loop fused into one system (:func:`visctrl.backends.fused`).
+    ``'control'``, on the loop fused into one system (:func:`visctrl.fuse`).
 
     ``backend = 'control'``: python-control's ``input_output_response`` with
     ``method``, ``rtol``, ``atol``.  ``backend = 'compiled'``: the fused CasADi

@@ -259,7 +259,20 @@ class Scenario:
 
     # -- geometry
     def task_path(self, t: np.ndarray) -> np.ndarray:
-        """Desired end-point path in the robot frame (m), shape (2, len(t))."""
+        """Desired end-point path in the robot frame (m), shape (2, len(t)).
+
+        Parameters
+        ----------
+        t : array_like
+            Times (s) from the start of the run.
+
+        Returns
+        -------
+        numpy.ndarray
+            The ``x`` and ``y`` rows (m); a path given on the screen
+            (``reference.frame = 'screen'``) is mapped back through the true
+            camera before any jump.
+        """
         r = self.reference
         x, y = path_point(r.shape, np.asarray(t, dtype=float), r.center, r.radius, r.omega)
         p = np.vstack([np.broadcast_to(x, np.shape(t)), np.broadcast_to(y, np.shape(t))])
@@ -315,7 +328,26 @@ class Scenario:
 
     @classmethod
     def paper(cls, model: str = "kinematic", *, backend: str = "control") -> Scenario:
-        """The paper's §5 case (``docs/design.md`` §5) for ``model = 'kinematic' | 'dynamic'``."""
+        """The paper's §5 case (``docs/design.md`` §5) for ``model = 'kinematic' | 'dynamic'``.
+
+        Parameters
+        ----------
+        model : {'kinematic', 'dynamic'}, default 'kinematic'
+            The robot model: the arm driven by joint velocities, or its
+            dynamics under the joint PD loop.
+        backend : {'control', 'fused', 'compiled'}, default 'control'
+            How :func:`~visctrl.simulate` runs it (``simulation.backend``).
+
+        Raises
+        ------
+        ScenarioError
+            For a model or a back end that does not exist.
+
+        Examples
+        --------
+        >>> Scenario.paper("dynamic", backend="compiled").simulation.backend
+        'compiled'
+        """
         _choice("model", model, MODELS)
         _choice("backend", backend, BACKENDS)
         return cls(robot=RobotSpec(model=model), simulation=SimulationSpec(backend=backend))
@@ -345,7 +377,33 @@ class Scenario:
 
     @classmethod
     def from_dict(cls, data: Mapping[str, Any], *, require_arm: bool = False) -> Scenario:
-        """Build a scenario from nested mappings (the TOML layout); unknown keys are errors."""
+        """Build a scenario from nested mappings (the TOML layout); unknown keys are errors.
+
+        Parameters
+        ----------
+        data : mapping
+            Section name to a mapping of that section's keys, as a scenario
+            file's tables (``docs/scenario.md``); lists become tuples, and a
+            ``None`` is a key left out.  Sections left out take their defaults.
+        require_arm : bool, default False
+            Refuse data without ``arm.link_lengths`` (as a scenario file must
+            give it).
+
+        Returns
+        -------
+        Scenario
+
+        Raises
+        ------
+        ScenarioError
+            For an unknown section or key, a table that is not a mapping, or a
+            value the scenario refuses, naming the key.
+
+        Examples
+        --------
+        >>> Scenario.from_dict({"camera": {"theta_deg": 60}}).camera.theta_deg
+        60.0
+        """
         if not isinstance(data, Mapping):
             raise ScenarioError("scenario: expected a table of sections")
         arm = data.get("arm", {})
@@ -409,12 +467,48 @@ class Scenario:
         or unset), except that a camera's physical parameters given as
         ``None`` (as :meth:`to_dict` writes them for a camera stated by
         ``alpha``) are left as they are; ``alpha=None`` sets ``beta`` aside too.
+
+        Parameters
+        ----------
+        **sections : section spec or mapping
+            Keyed by section name (``arm``, ``camera``, ``reference``,
+            ``controller``, ``identifier``, ``robot``, ``simulation``): the
+            whole section (an :class:`ArmSpec`, :class:`CameraSpec`, ...), or a
+            mapping of that section's keys to their new values, in the units
+            of a scenario file.
+
+        Returns
+        -------
+        Scenario
+            The new scenario, checked as a whole; ``self`` is left as it is.
+
+        Raises
+        ------
+        TypeError
+            For a keyword that is not a section (a misspelt name is a
+            programming error), naming it.
+        ScenarioError
+            For an unknown key of a section or a value the scenario refuses,
+            naming the key.
+
+        Examples
+        --------
+        >>> Scenario.paper().replace(camera={"theta_deg": 60.0}).camera.theta_deg
+        60.0
+        >>> Scenario.paper().replace(cmaera={"theta_deg": 60.0})
+        Traceback (most recent call last):
+        ...
+        TypeError: replace: unrecognized keyword 'cmaera' (not a section; expected one of ...
         """
+        unknown = [name for name in sections if name not in _SECTIONS]
+        if unknown:
+            raise TypeError(
+                f"replace: unrecognized keyword {unknown[0]!r} "
+                f"(not a section; expected one of {', '.join(_SECTIONS)})"
+            )
         new = {}
         # The simulation last: its step depends on whether the camera is sampled.
         for name, value in sorted(sections.items(), key=lambda item: item[0] == "simulation"):
-            if name not in _SECTIONS:
-                raise ScenarioError(f"{name}: unknown section")
             if isinstance(value, Mapping):
                 known = {f.name for f in dataclasses.fields(_SECTIONS[name])}
                 for key in value:

@@ -234,7 +234,7 @@ class NoiseStudy:
         Parameters
         ----------
         horizon : float
-            Time after ``t0`` (s), one of :attr:`horizons`.
+            Time after ``t0`` (s), one of the study's ``horizons``.
         """
         rows = [r for r in self.rows if r["horizon_s"] == horizon]
         return min(rows, key=lambda r: r["ratio"] if math.isfinite(r["ratio"]) else math.inf)

@@ -506,7 +506,27 @@ class TuneProblem:
         return out
 
     def with_gains(self, values: np.ndarray, scenario: Scenario | None = None) -> Scenario:
-        """``scenario`` (default the problem's) with the tuned gains set to ``values``."""
+        """``scenario`` (default the problem's) with the tuned gains set to ``values``.
+
+        Parameters
+        ----------
+        values : numpy.ndarray
+            One value per tuned scalar gain, in the order of :meth:`entries`
+            (a joint's gain in its key's units: ``kp`` in N m/rad, say).
+        scenario : Scenario, optional
+            The scenario to change (one of :meth:`camera_scenarios`, say);
+            the problem's by default.  Its other gains are kept.
+
+        Returns
+        -------
+        Scenario
+
+        Raises
+        ------
+        ScenarioError
+            For a value the scenario refuses (not positive, beyond
+            ``limits().max_gain``), naming the key.
+        """
         sc = self.scenario if scenario is None else scenario
         changes: dict[str, dict[str, list]] = {}
         for e, v in zip(self.entries(), values, strict=True):
@@ -520,7 +540,17 @@ class TuneProblem:
                              for s, kv in changes.items()})  # fmt: skip
 
     def objective_value(self, J: np.ndarray) -> float:
-        """The problem's objective from the cameras' (their sum or, ``worst_case``, the largest)."""
+        """The problem's objective from the cameras' (their sum or, ``worst_case``, the largest).
+
+        Parameters
+        ----------
+        J : numpy.ndarray
+            Each camera's objective, in the order of :meth:`camera_scenarios`.
+
+        Returns
+        -------
+        float
+        """
         return float(np.max(J) if self.worst_case else np.sum(J))
 
 

@@ -141,7 +141,24 @@ def rollout_grid(
 
 
 def trapezoid(t: np.ndarray) -> np.ndarray:
-    """The trapezoid rule's weights on the grid ``t``: ``f @ trapezoid(t)`` integrates ``f``."""
+    """The trapezoid rule's weights on the grid ``t``: ``f @ trapezoid(t)`` integrates ``f``.
+
+    Parameters
+    ----------
+    t : numpy.ndarray
+        The grid's times (s), increasing, at least two of them.
+
+    Returns
+    -------
+    numpy.ndarray
+        One weight (s) per time of ``t``: half of each neighbouring step.
+
+    Examples
+    --------
+    >>> t = np.array([0.0, 1.0, 3.0])
+    >>> trapezoid(t), float(t @ trapezoid(t))  # exact on a line: 3^2 / 2
+    (array([0.5, 1.5, 1. ]), 4.5)
+    """
     h = np.diff(t)
     w = np.zeros(t.size)
     w[:-1] += h / 2

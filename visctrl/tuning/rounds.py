@@ -409,7 +409,7 @@ def _ipopt_evaluations(stats: dict, cameras: int) -> dict:
 
 
 def _excess(g, lbg, ubg, n_objective: int, squared: np.ndarray) -> float:
-    """The largest limit excess of IPOPT's constraint values, as :meth:`TuneNLP.violation`.
+    """The largest limit excess of IPOPT's constraint values, as ``TuneNLP.violation`` has it.
 
     Past the objective's epigraph rows (not limits): the limit rows, squared
     ones compared by their roots, then the blocks' checks.
