@@ -50,6 +50,11 @@ CALLS = {
     "set_limits": _limits_unchanged,
     "spec_arg": lambda: spec_arg(None, visctrl.ArmSpec, "arm", **UNKNOWN),
     "Scenario.replace": lambda: visctrl.Scenario().replace(**UNKNOWN),
+    "FrameLaw.update": lambda: visctrl.PILaw(10.0, 25.0, 0.01).update(0.0, 0j, **UNKNOWN),
+    "RegisteredEstimator": lambda: visctrl.realtime.RegisteredEstimator("paper", **UNKNOWN),
+    "RegisteredLaw": lambda: visctrl.realtime.RegisteredLaw("algebraic-pi", 0.01, **UNKNOWN),
+    "for_estimator": lambda: visctrl.for_estimator("rls", 0.01, **UNKNOWN),
+    "for_law": lambda: visctrl.for_law("broyden-pi", 0.01, **UNKNOWN),
 }
 
 #: Functions whose keywords are data: any name is valid.

@@ -5,10 +5,10 @@ import numpy as np
 import pytest
 
 import visctrl as vc
-from visctrl.blocks.block import Block, block_of, symbols
+from visctrl.blocks.block import Block, as_system, block_of, symbols
 from visctrl.blocks.imaging import complex_div
 from visctrl.cli.app import main
-from visctrl.registry.entries import estimator_names, get_law, laws
+from visctrl.registry.entries import estimator_names, estimators, get_estimator, get_law, laws
 from visctrl.signals import labels
 from visctrl.studies.compare import combinations
 
@@ -45,7 +45,7 @@ _COMBOS = [
     for law in laws()
     for form in estimator_names()
     for model in ("kinematic", "dynamic")
-    if model in law.models
+    if model in law.models and get_estimator(form).serves(law)
 ]
 
 
@@ -75,11 +75,14 @@ def test_loop_values_are_the_built_blocks_values(law, form, model):
 
 
 def test_every_builtin_combination_is_covered():
-    assert len(_COMBOS) == 4 * 5 * 2
+    # Four laws with each of six estimators, and broyden-pi (it reads jac) with
+    # broyden, the one estimator that puts it out; on both models.
+    assert len(_COMBOS) == (4 * 6 + 1) * 2
 
 
 def test_flags_of_the_builtin_laws():
-    assert [law.name for law in laws() if law.uses_estimate] == ["algebraic-pi"]
+    assert [law.name for law in laws() if law.uses_estimate] == ["algebraic-pi", "broyden-pi"]
+    assert get_law("broyden-pi").estimates == ("jac",)
     jt = get_law("transpose-jacobian")
     assert jt.joint_space and jt.outputs["kinematic"] == ("dqd",)
     assert jt.outputs["dynamic"] == ("tau",)
@@ -284,9 +287,10 @@ def test_a_law_registered_again_is_checked_against_its_new_definition(proportion
 def test_builtin_gains_set_parameters_of_their_blocks(law):
     # Each declared gain names a [controller] key and, in order, the block's
     # parameters that take its values.
+    form = next(e.name for e in estimators() if e.serves(law))
     for model in law.models:
-        sc = _scenario(law.name, "paper", model)
-        block = block_of(law.factory(sc))
+        sc = _scenario(law.name, form, model)
+        block = block_of(as_system(law.factory(sc)))
         params = dict(zip(block.params, law.values(sc)[0], strict=True))
         for key, names in law.gains.items():
             assert [params[p] for p in names] == list(getattr(sc.controller, key)), (key, model)
@@ -325,3 +329,47 @@ def test_gains_that_name_no_parameter_of_the_block_are_told(proportional_law):
     sc = vc.Scenario.paper().replace(controller={"law": LAW})
     with pytest.raises(vc.TuneError, match=r"gain 'k1' sets 'tp_q_1', which its block has no"):
         vc.TuneProblem(sc)
+
+
+def test_listeners_hear_every_change_and_the_batch_cache_listens(proportional_law):
+    # The compiled loops of a law go when it is registered again (batch listens;
+    # the registry reaches into no other module).
+    from visctrl.run import batch
+
+    heard = []
+    listener = vc.registry.on_change(lambda kind, name: heard.append((kind, name)))
+    try:
+        sc = vc.Scenario.paper().replace(controller={"law": LAW}, simulation={"duration": 0.01})
+        batch.compiled_for(sc, jit=False)
+        assert any(LAW in key[0] for key in batch._CACHE)
+        vc.register_law(
+            LAW, _proportional, _proportional_values, inputs=("xs", "xsd", "dxsd", "xi"),
+            models=("kinematic",), replace=True,
+        )  # fmt: skip
+        assert not any(LAW in key[0] for key in batch._CACHE)
+        vc.unregister_law(LAW)
+        vc.register_law(LAW, _proportional, _proportional_values, inputs=("xs",))
+    finally:
+        vc.registry.off_change(listener)
+    assert heard == [("law", LAW)] * 3
+    assert "sys.modules" not in open(vc.registry.entries.__file__).read()
+
+
+def test_functions_may_be_named_by_reference():
+    # Registering by "module:attribute" imports nothing until the first call.
+    entry = vc.register_law(
+        LAW,
+        "visctrl.blocks.builtins:algebraic_pi",
+        "visctrl.blocks.builtins:algebraic_pi_values",
+        inputs=("xs", "xsd", "dxsd", "xi"),
+    )
+    try:
+        assert isinstance(entry.factory, vc.registry.Lazy)
+        sc = vc.Scenario.paper().replace(controller={"law": LAW})
+        _assert_values_match(sc)
+    finally:
+        vc.unregister_law(LAW)
+    with pytest.raises(TypeError, match=r"^factory: expected a callable or a 'module:attribute'"):
+        vc.register_law(LAW, 3, _proportional_values, inputs=("xs",))
+    with pytest.raises(ValueError, match=r"^reference: expected 'module:attribute'"):
+        vc.register_law(LAW, "no-colon", _proportional_values, inputs=("xs",))

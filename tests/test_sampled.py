@@ -328,7 +328,8 @@ def test_command_line_takes_sampled_scenarios(tmp_path):
     comp = tmp_path / "compare"
     assert main(["compare", str(f), "--out", str(comp), "--no-figures"]) == 0
     table = list(csv.DictReader(open(comp / "comparison.csv")))
-    assert len(table) == 8 and all(r["failed"] == "" and r["err_final"] for r in table)
+    # algebraic-pi with each of six estimators, broyden-pi with broyden, three other laws.
+    assert len(table) == 10 and all(r["failed"] == "" and r["err_final"] for r in table)
 
 
 def test_a_nan_frame_runs_alike_on_every_back_end():

@@ -79,6 +79,10 @@ _NAMES = {
     "GradientEstimator": "realtime.objects",
     "RLSEstimator": "realtime.objects",
     "PILaw": "realtime.objects",
+    "FrameEstimator": "realtime.base",
+    "FrameLaw": "realtime.base",
+    "for_estimator": "realtime.objects",
+    "for_law": "realtime.objects",
     # running
     "simulate": "run.simulation",
     "simulate_loop": "run.simulation",

@@ -14,18 +14,19 @@ from .backends.fused import fuse
 from .backends.symbolic import largest_rate
 from .blocks.adapter import HookedInterconnect, is_parameter_update
 from .blocks.arm import arm_initial_state, dynamic_arm, kinematic_arm
-from .blocks.block import block_of, check_param_names
+from .blocks.block import as_system, block_of, check_param_names
 from .blocks.controllers import joint_pd, joint_pd_initial_state, joint_pd_parameters
 from .blocks.imaging import camera, camera_parameters
 from .blocks.references import reference, reference_parameters
+from .errors import ScenarioError
 from .model.kinematics import kinematics_functions
-from .registry.entries import Law, get_estimator, get_law
+from .registry.entries import Estimator, Law, forget, get_estimator, get_law, on_change
 from .sampled.camera import SAMPLED_INPUTS
 from .sampled.identifier import velocity_delay
 from .scenario.bounds import check_count, held_substeps
 from .scenario.files import as_scenario
 from .scenario.spec import Scenario
-from .signals import labels
+from .signals import SIZES, labels
 
 __all__ = [
     "Loop",
@@ -41,11 +42,13 @@ __all__ = [
 ]
 
 # The order of the signals in a loop's outputs (and in signals.csv).
-_OUTPUT_ORDER = ("xs", "xm", "frame", "xsd", "dxsd", "xi", "u", "vel", "q", "dq", "tau", "dqd")
+_OUTPUT_ORDER = (
+    "xs", "xm", "frame", "xsd", "dxsd", "xi", "jac", "u", "vel", "q", "dq", "tau", "dqd",
+)  # fmt: skip
 
 
 def _size(signal: str, n: int) -> int:
-    return n if signal in ("q", "dq", "dqd", "tau") else 1 if signal == "frame" else 2
+    return n if signal in ("q", "dq", "dqd", "tau") else SIZES.get(signal, 2)
 
 
 def _kinds(names) -> set[str]:
@@ -79,13 +82,39 @@ def _velocity_signal(scenario: Scenario) -> str:
 def _identifier(scenario: Scenario) -> ct.InputOutputSystem:
     entry = get_estimator(scenario.identifier.form)
     velocity = _velocity_signal(scenario)
-    sys = entry.factory(
-        scenario.identifier,
-        z_ref=first_measurement(scenario),
-        velocity_signal=velocity,
-        name="identifier",
+    sys = as_system(
+        entry.factory(
+            scenario.identifier,
+            z_ref=first_measurement(scenario),
+            velocity_signal=velocity,
+            name="identifier",
+        )
     )
-    _check_ports(f"estimator {entry.name!r}", sys, "identifier", {"xs", velocity}, {"xi"})
+    _check_ports(
+        f"estimator {entry.name!r}", sys, "identifier", {"xs", velocity}, set(entry.outputs)
+    )
+    return sys
+
+
+def _sampled_identifier(scenario: Scenario, entry: Estimator) -> ct.InputOutputSystem:
+    # The estimator's own per-frame form, held to the ports its entry declares.
+    velocity = _velocity_signal(scenario)
+    sys = as_system(
+        entry.frame(
+            scenario.identifier,
+            scenario.camera,
+            z_ref=first_measurement(scenario),
+            velocity_signal=velocity,
+            name="identifier",
+        )
+    )
+    ports = {"xm", velocity, "frame"}
+    _check_ports(f"estimator {entry.name!r}", sys, "identifier", ports, set(entry.outputs))
+    if sys.dt != scenario.camera.frame_period:
+        raise ValueError(
+            f"estimator {entry.name!r}: its per-frame block's period is {sys.dt!r} s, the "
+            f"camera's frame period {scenario.camera.frame_period!r} s"
+        )
     return sys
 
 
@@ -94,11 +123,14 @@ def _controller(scenario: Scenario) -> ct.InputOutputSystem:
     model = scenario.robot.model
     missing = set(law.inputs[model]) - _kinds(loop_outputs(scenario))
     if missing:
-        raise ValueError(
-            f"law {law.name!r}: reads {', '.join(sorted(missing))}, which the {model} loop "
-            f"does not provide"
+        form = scenario.identifier.form
+        estimates = sorted(missing & set(law.estimates))
+        why = f" (identifier.form {form!r} does not put it out)" if estimates else ""
+        raise ScenarioError(
+            f"controller.law: {law.name!r} reads {', '.join(sorted(missing))}, which the "
+            f"{model} loop does not provide{why}"
         )
-    sys = law.factory(scenario)
+    sys = as_system(law.factory(scenario))
     _check_ports(
         f"law {law.name!r}", sys, "controller", set(law.inputs[model]), set(law.outputs[model])
     )
@@ -162,6 +194,9 @@ def _blocks(scenario: Scenario) -> list[tuple[str, Callable, Callable]]:
 
 
 _PLANT_JACOBIANS: dict[tuple, object] = {}
+# Keyed by structure, which holds the law's name: a law registered again may
+# command the arm otherwise.
+on_change(lambda kind, name: forget(_PLANT_JACOBIANS, name))
 
 
 def frame_substeps(scenario: Scenario) -> int:
@@ -234,20 +269,25 @@ def _sampled_blocks(scenario: Scenario) -> list[tuple[str, Callable, Callable]]:
     law = _law(sc)
     velocity = _velocity_signal(sc)
     delay = velocity_delay(cam, velocity)
-    windowed = sc.identifier.form in sd.WINDOWED_FORMS
     prior = sc.identifier.prior
 
     def identifier_values():
         z_ref = first_measurement(sc)
-        if windowed:
-            return sd.sampled_identifier_values(sc.identifier, cam, z_ref, vel_delay=delay)
+        if est.frame is not None:
+            return est.frame_values(sc.identifier, cam, z_ref, velocity_signal=velocity)
         p, x0 = est.values(sc.identifier, z_ref)
-        return p, np.concatenate([x0, [prior.real, prior.imag], np.zeros(2 * delay)])
+        hold = np.zeros(sum(_size(s, 0) for s in est.outputs))
+        hold[:2] = prior.real, prior.imag
+        return p, np.concatenate([np.asarray(x0, dtype=float).ravel(), hold, np.zeros(2 * delay)])
 
     def controller():
+        if law.frame is not None:
+            return _sampled_controller(sc, law)
         return sd.sampled(_controller(sc), T, **sd.held_options(T))
 
     def controller_values():
+        if law.frame is not None:
+            return law.frame_values(sc)
         p, x0 = law.values(sc)
         n_out = len([s for s in law.outputs[sc.robot.model] for _ in range(_size(s, sc.arm.n))])
         return p, np.concatenate([np.asarray(x0, dtype=float).ravel(), np.zeros(n_out)])
@@ -271,11 +311,11 @@ def _sampled_blocks(scenario: Scenario) -> list[tuple[str, Callable, Callable]]:
 def sampled_estimator(scenario: Scenario) -> ct.NonlinearIOSystem:
     """The estimator block of a sampled scenario's loop: ``xm, vel, frame -> xi`` once a frame.
 
-    The exact discrete identifier for the windowed forms
-    (:func:`visctrl.sampled_identifier`); any other estimator's
-    continuous block with its inputs held over each frame, its velocity
-    delayed with the frames, and its estimate held over lost frames
-    (:func:`visctrl.discretise`).
+    The per-frame form of the estimator's registry entry where it has one
+    (for the windowed forms the exact discrete identifier,
+    :func:`visctrl.sampled_identifier`); any other estimator's continuous
+    block with its inputs held over each frame, its velocity delayed with the
+    frames, and its estimate held over lost frames (:func:`visctrl.discretise`).
 
     Examples
     --------
@@ -297,18 +337,35 @@ def sampled_estimator(scenario: Scenario) -> ct.NonlinearIOSystem:
     sc, cam = scenario, scenario.camera
     if not cam.sampled:
         raise ValueError("scenario: camera.frame_rate is not set; use the continuous loop")
+    entry = get_estimator(sc.identifier.form)
+    if entry.frame is not None:
+        return _sampled_identifier(sc, entry)
     velocity = _velocity_signal(sc)
-    if sc.identifier.form in sd.WINDOWED_FORMS:
-        z_ref = first_measurement(sc)
-        return sd.sampled_identifier(sc.identifier, cam, z_ref=z_ref, velocity_signal=velocity)
     prior = sc.identifier.prior
     T = cam.frame_period
+    sys = _identifier(sc)
+    hold0 = np.zeros(sys.noutputs)
+    hold0[:2] = prior.real, prior.imag  # the other estimates start at zero, held
     return sd.sampled(
-        _identifier(sc),
+        sys,
         T,
         delay={velocity: velocity_delay(cam, velocity)},
-        **sd.held_options(T, prior),
+        **{**sd.held_options(T, prior), "hold0": hold0},
     )
+
+
+def _sampled_controller(scenario: Scenario, law: Law) -> ct.InputOutputSystem:
+    """The law's own per-frame form, held to the ports its entry declares."""
+    sys = as_system(law.frame(scenario))
+    model = scenario.robot.model
+    inputs = {"xm" if s == "xs" else s for s in law.inputs[model]} | {"frame"}
+    _check_ports(f"law {law.name!r}", sys, "controller", inputs, set(law.outputs[model]))
+    if sys.dt != scenario.camera.frame_period:
+        raise ValueError(
+            f"law {law.name!r}: its per-frame block's period is {sys.dt!r} s, the camera's "
+            f"frame period {scenario.camera.frame_period!r} s"
+        )
+    return sys
 
 
 def _plant(scenario: Scenario) -> ct.InputOutputSystem:
@@ -347,7 +404,8 @@ def loop_outputs(scenario: Scenario) -> list[str]:
     ['vel[0]', 'vel[1]', 'q[0]', 'q[1]']
     """
     law = _law(scenario)
-    produced = {"xs", "xsd", "dxsd", "xi", "vel", "q", *law.outputs[scenario.robot.model]}
+    estimates = get_estimator(scenario.identifier.form).outputs
+    produced = {"xs", "xsd", "dxsd", *estimates, "vel", "q", *law.outputs[scenario.robot.model]}
     if scenario.robot.model == "dynamic":
         produced.add("dq")
     if _joint_pd_used(scenario):

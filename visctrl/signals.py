@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-__all__ = ["SIGNALS", "SYSTEMS", "MODELS", "labels"]
+__all__ = ["SIGNALS", "SIZES", "ESTIMATES", "SYSTEMS", "MODELS", "labels"]
 
 #: Robot models: ``kinematic`` (``dq = J^-1 u``) or ``dynamic`` (rigid body under a joint loop).
 MODELS = ("kinematic", "dynamic")
@@ -23,11 +23,23 @@ SIGNALS: dict[str, tuple[str, str]] = {
     "xsd": ("desired screen trajectory", "px"),
     "dxsd": ("derivative of the desired screen trajectory", "px/s"),
     "xi": ("estimate of xi = alpha exp(j theta), (real, imaginary)", "px/m"),
+    "jac": (
+        "estimate of the image Jacobian J, d xs/dt = J vel, by rows (J00, J01, J10, J11); "
+        "put out only by an estimator that estimates the whole matrix",
+        "px/m",
+    ),
     "u": ("Cartesian velocity command, robot frame", "m/s"),
     "vel": ("measured end-point velocity J(q) dq", "m/s"),
     "dqd": ("desired joint velocity J(q)^-1 u", "rad/s"),
     "tau": ("joint torques", "N m"),
 }
+
+#: Sizes of the signals that are not one per joint (``q``, ``dq``, ``dqd``, ``tau``) or pairs.
+SIZES: dict[str, int] = {"frame": 1, "drop": 1, "jac": 4}
+
+#: The estimates an estimator can put out and a law can read: ``xi`` (every
+#: estimator puts it out), and optionally the whole image Jacobian ``jac``.
+ESTIMATES: tuple[str, ...] = ("xi", "jac")
 
 #: System names used by the factories and the loop builders.
 SYSTEMS: tuple[str, ...] = (

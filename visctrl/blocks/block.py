@@ -27,6 +27,7 @@ import numpy as np
 
 from ..errors import SimulationError
 from ..errors import brief as _brief
+from ..registry.definition import Definition
 from .adapter import HookedSystem, outermost_parameter_update, parameter_update_call
 
 __all__ = [
@@ -37,6 +38,7 @@ __all__ = [
     "Check",
     "SimulationError",
     "block_of",
+    "as_system",
     "initial_state",
     "symbols",
 ]
@@ -569,6 +571,44 @@ def block_of(sys: ct.InputOutputSystem) -> Block:
     if block is None:
         raise TypeError(f"sys: {sys.name!r} is not a visctrl block")
     return block
+
+
+def as_system(made: ct.InputOutputSystem | Block | Definition) -> ct.InputOutputSystem:
+    """What a registry entry's factory made, as a python-control system.
+
+    A :class:`~visctrl.registry.Definition` or a :class:`Block` becomes its
+    :class:`BlockSystem`; a system is returned as it is.
+
+    Parameters
+    ----------
+    made : control.InputOutputSystem, Block or Definition
+        What the factory returned.
+
+    Raises
+    ------
+    TypeError
+        For anything else.
+
+    Examples
+    --------
+    >>> import casadi as ca
+    >>> from visctrl.registry import Definition
+    >>> t, ts, x, u, p = symbols(0, 2, 0)
+    >>> d = Definition("controller", t=t, ts=ts, x=x, u=u, p=p, y=-u,
+    ...                inputs=["xs[0]", "xs[1]"], outputs=["u[0]", "u[1]"])
+    >>> as_system(d).output_labels
+    ['u[0]', 'u[1]']
+    """
+    if isinstance(made, Definition):
+        made = Block(**made.fields())
+    if isinstance(made, Block):
+        return made.iosys()
+    if not isinstance(made, ct.InputOutputSystem):
+        raise TypeError(
+            f"factory: expected a python-control system, a visctrl.Block or a "
+            f"visctrl.registry.Definition, got {_brief(made)}"
+        )
+    return made
 
 
 def initial_state(sys: ct.InputOutputSystem, x0: Mapping[str, object] | None = None) -> np.ndarray:

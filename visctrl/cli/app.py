@@ -29,6 +29,7 @@ import warnings
 
 from .. import __version__, interrupts
 from ..errors import UsageError, VisctrlError
+from ..registry.plugins import load_plugin
 from . import cache, compare, noise, reproduce, simulate, sweep, tune
 from .exits import (
     _EPILOG,
@@ -68,6 +69,14 @@ def _parser() -> argparse.ArgumentParser:
         epilog=_EPILOG,
     )
     p.add_argument("--version", action="version", version=f"visctrl {__version__}")
+    p.add_argument(
+        "--plugin",
+        action="append",
+        default=[],
+        metavar="MODULE",
+        help="import the module MODULE (a dotted name on the Python path) before the "
+        "command, for the laws and estimators it registers; repeatable",
+    )
     sub = p.add_subparsers(dest="command", required=True, metavar="COMMAND")
 
     # In the order ``--help`` lists them.
@@ -130,10 +139,23 @@ def main(argv: list[str] | None = None) -> int:
             args = _parser().parse_args(argv)
         except SystemExit as exit_:  # --help, --version, usage errors
             return int(exit_.code or 0)
+        if not _load_plugins(args.plugin):
+            return EXIT_USAGE
         with _one_line_warnings(), interrupts.stop_signals():
             return _dispatch(args, start)
     except KeyboardInterrupt:  # before or after a command's own handling
         return _interrupted()
+
+
+def _load_plugins(modules: list[str]) -> bool:
+    """Import each ``--plugin`` module; a failure is one line naming ``--plugin``."""
+    try:
+        for module in modules:
+            load_plugin(module)
+    except UsageError as err:
+        print(f"visctrl: error: {_printable(str(err))}", file=sys.stderr)
+        return False
+    return True
 
 
 def _dispatch(args, start: float) -> int:

@@ -36,8 +36,8 @@ def _compare_description() -> str:
     others = [law.name for law in laws() if not law.uses_estimate]
     exact = [e.name for e in estimators() if e.exact]
     adaptive = [e.name for e in estimators() if not e.exact]
-    text = f"Run each law that uses the estimate of xi ({', '.join(estimating)}) with every "
-    text += f"estimator (exact: {', '.join(exact) or 'none'}; "
+    text = f"Run each law that uses an estimate ({', '.join(estimating)}) with every "
+    text += f"estimator that puts it out (exact: {', '.join(exact) or 'none'}; "
     text += f"asymptotic: {', '.join(adaptive) or 'none'})"
     if others:
         text += f", and the laws {', '.join(others)}"

@@ -1,3 +1,4 @@
-"""Per-frame objects for a robot's own control loop."""
+"""Per-frame objects for a robot's own control loop: the contract, and any registered entry's."""
 
+from .base import *  # noqa: F403
 from .objects import *  # noqa: F403

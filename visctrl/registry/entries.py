@@ -2,38 +2,48 @@
 
 A law or an estimator is one entry: its name, the factory of its block, the
 function that gives the block's runtime values (parameters in the block's
-order, and initial state), and the flags that the loop builders, the
-comparison, the command line and the scenario checks read.  The values
-function calls the same ``*_parameters`` and ``*_initial_state`` functions as
-the factory, so a block's layout is declared once; ``tests/test_registry.py``
-holds every entry's values against its built block.
+order, and initial state), its per-frame form, the schema of its own
+parameters, and the flags that the loop builders, the comparison, the command
+line and the scenario checks read.  The values function calls the same
+``*_parameters`` and ``*_initial_state`` functions as the factory, so a
+block's layout is declared once; ``tests/test_registry.py`` holds every
+entry's values against its built block.
 
 A user adds a law or an estimator with :func:`register_law` or
-:func:`register_estimator`, without touching the package; the scenario then
-accepts its name (``[controller] law`` or ``[identifier] form``) and every
-loop, comparison and sweep runs it.
+:func:`register_estimator`, without touching the package, or from another
+package by an entry point (:mod:`visctrl.registry.plugins`); the scenario
+then accepts its name (``[controller] law`` or ``[identifier] form``) and
+every loop, comparison, sweep and per-frame object runs it.  Whatever keeps
+something built from an entry (a compiled loop) listens to the changes
+(:func:`on_change`).
 """
 
 from __future__ import annotations
 
 import importlib
-import sys
 from collections.abc import Callable, Mapping, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from types import MappingProxyType
 from typing import TYPE_CHECKING, Any
 
-from ..signals import MODELS, SIGNALS
+from ..signals import ESTIMATES, MODELS, SIGNALS
+from . import plugins
+from .listeners import changed as _changed
+from .listeners import forget, off_change, on_change
+from .params import Param, resolve, schema
 
 if TYPE_CHECKING:  # the registry is read before the simulation stack is imported
     import control as ct
 
+    from ..scenario.camera import CameraSpec
     from ..scenario.sections import IdentifierSpec
     from ..scenario.spec import Scenario
 
 __all__ = [
     "Law",
     "Estimator",
+    "Param",
+    "Lazy",
     "register_law",
     "register_estimator",
     "unregister_law",
@@ -44,10 +54,16 @@ __all__ = [
     "estimators",
     "law_names",
     "estimator_names",
+    "pairs",
+    "on_change",
+    "off_change",
+    "forget",
 ]
 
 #: What a law's block returns from a scenario: ``(params, x0)``.
 Values = tuple[Sequence[float], Sequence[float]]
+
+_NO_PARAMS: Mapping[str, Param] = MappingProxyType({})
 
 
 @dataclass(frozen=True)
@@ -60,7 +76,8 @@ class Law:
         The value of ``[controller] law``.
     factory : callable
         ``factory(scenario)`` returns the block, a python-control system named
-        ``controller`` (for ``scenario.robot.model``).
+        ``controller`` (for ``scenario.robot.model``) or a
+        :class:`~visctrl.registry.Definition` of it.
     values : callable
         ``values(scenario)`` returns ``(params, x0)``: the block's runtime
         parameters in its parameter order and its initial state, the values
@@ -77,6 +94,16 @@ class Law:
         The robot models the law runs on.
     summary : str
         One line for the command line's help and the docs.
+    frame, frame_values : callable or None
+        The per-frame form, for a sampled loop and for
+        :func:`visctrl.realtime.for_law`: ``frame(scenario)`` the sampled block
+        (period ``scenario.camera.frame_period``; it reads ``xm`` and
+        ``frame[0]`` in place of ``xs``) and ``frame_values(scenario)`` its
+        ``(params, x0)``.  ``None``: the block with its inputs held over each
+        frame (:func:`visctrl.discretise`), holding its command over a lost frame.
+    params : mapping of str to Param
+        The law's own parameters (``[controller.params]``): name to
+        :class:`Param` (default, check).
     gains : mapping of str to tuple of str, or None
         The gains a tuning may set (``visctrl.tune``): each ``[controller]``
         key to the block's parameters it gives, one a value, in order
@@ -84,19 +111,42 @@ class Law:
     """
 
     name: str
-    factory: Callable[[Scenario], ct.InputOutputSystem]
+    factory: Callable[[Scenario], Any]
     values: Callable[[Scenario], Values]
     inputs: Mapping[str, tuple[str, ...]]
     outputs: Mapping[str, tuple[str, ...]]
     joint_space: bool = False
     models: tuple[str, ...] = MODELS
     summary: str = ""
+    frame: Callable[[Scenario], Any] | None = None
+    frame_values: Callable[[Scenario], Values] | None = None
+    params: Mapping[str, Param] = field(default_factory=lambda: _NO_PARAMS)
     gains: Mapping[str, tuple[str, ...]] | None = None
 
     @property
+    def estimates(self) -> tuple[str, ...]:
+        """The estimates (``visctrl.signals.ESTIMATES``) the law reads, in any model."""
+        return tuple(e for e in ESTIMATES if any(e in s for s in self.inputs.values()))
+
+    @property
     def uses_estimate(self) -> bool:
-        """The law reads the estimate ``xi`` of the identifier."""
-        return any("xi" in signals for signals in self.inputs.values())
+        """The law reads an estimate of the identifier (``xi``, or ``jac``)."""
+        return bool(self.estimates)
+
+    def param_values(self, given: Mapping[str, Any] | None = None) -> Mapping[str, Any]:
+        """Every parameter's value: ``given`` (checked against :attr:`params`) and the defaults.
+
+        Parameters
+        ----------
+        given : mapping, optional
+            Values by name (``[controller.params]``).
+
+        Raises
+        ------
+        ScenarioError
+            Naming ``controller.params.NAME`` for an unknown name or a bad value.
+        """
+        return resolve(self.params, given, "controller.params", f"law {self.name!r}")
 
 
 @dataclass(frozen=True)
@@ -111,7 +161,9 @@ class Estimator:
         ``factory(spec, *, z_ref, velocity_signal, name)`` returns the block
         for the :class:`~visctrl.scenario.IdentifierSpec` ``spec``, reading
         ``xs`` and the velocity signal ``velocity_signal`` (``vel`` or ``u``)
-        and putting out ``xi``; ``z_ref`` is the first measurement.
+        and putting out :attr:`outputs`; ``z_ref`` is the first measurement.
+        A python-control system made by visctrl, or a
+        :class:`~visctrl.registry.Definition`.
     values : callable
         ``values(spec, z_ref)`` returns ``(params, x0)``, the values the
         factory gives the block.
@@ -120,19 +172,123 @@ class Estimator:
         otherwise it converges asymptotically.
     summary : str
         One line for the command line's help and the docs.
+    outputs : tuple of str
+        The estimates it puts out: ``xi``, and optionally ``jac``, the whole
+        image Jacobian (``visctrl.signals.ESTIMATES``).
+    windowed : bool
+        It estimates from a window of data, which a reset
+        (``identifier.reset``, :meth:`visctrl.realtime.FrameEstimator.restart`)
+        restarts.
+    frame, frame_values : callable or None
+        The per-frame form, for a sampled loop and for
+        :func:`visctrl.realtime.for_estimator`: ``frame(spec, camera, *, z_ref,
+        velocity_signal, name)`` the sampled block (period
+        ``camera.frame_period``; inputs ``xm``, the velocity, ``frame[0]``;
+        it undoes ``camera.latency_frames`` itself) and ``frame_values(spec,
+        camera, z_ref, *, velocity_signal)`` its ``(params, x0)``.  ``None``:
+        the block with its inputs held over each frame
+        (:func:`visctrl.discretise`), holding its estimate over a lost frame.
+    params : mapping of str to Param
+        The estimator's own parameters (``[identifier.params]``).
     """
 
     name: str
-    factory: Callable[..., ct.InputOutputSystem]
+    factory: Callable[..., Any]
     values: Callable[[IdentifierSpec, Sequence[float]], Values]
     exact: bool = False
     summary: str = ""
+    outputs: tuple[str, ...] = ("xi",)
+    windowed: bool = False
+    frame: Callable[..., Any] | None = None
+    frame_values: Callable[[IdentifierSpec, CameraSpec, Sequence[float]], Values] | None = None
+    params: Mapping[str, Param] = field(default_factory=lambda: _NO_PARAMS)
+
+    def param_values(self, given: Mapping[str, Any] | None = None) -> Mapping[str, Any]:
+        """Every parameter's value: ``given`` (checked against :attr:`params`) and the defaults.
+
+        Parameters
+        ----------
+        given : mapping, optional
+            Values by name (``[identifier.params]``).
+
+        Raises
+        ------
+        ScenarioError
+            Naming ``identifier.params.NAME`` for an unknown name or a bad value.
+        """
+        return resolve(self.params, given, "identifier.params", f"estimator {self.name!r}")
+
+    def serves(self, law: Law) -> bool:
+        """It puts out every estimate ``law`` reads.
+
+        Parameters
+        ----------
+        law : Law
+            A law's entry.
+        """
+        return set(law.estimates) <= set(self.outputs)
 
 
 _LAWS: dict[str, Law] = {}
 _ESTIMATORS: dict[str, Estimator] = {}
+_PLUGINS = {"loaded": False}
 
 
+# ----------------------------------------------------------------------------- lazy references
+class Lazy:
+    """A function named ``"module:attribute"``, imported when first called.
+
+    Registering with references instead of functions imports nothing: the
+    registry is read by the command line's help and by the scenario checks,
+    which must not wait for python-control to import.  :func:`register_law`
+    and :func:`register_estimator` take such strings for any of their
+    functions.
+
+    Parameters
+    ----------
+    reference : str
+        ``"module:attribute"``: the module's dotted name and the function's.
+
+    Examples
+    --------
+    >>> Lazy("math:hypot")(3.0, 4.0)
+    5.0
+    """
+
+    def __init__(self, reference: str):
+        module, sep, attr = str(reference).partition(":")
+        if not (sep and module and attr):
+            raise ValueError(f"reference: expected 'module:attribute', got {reference!r}")
+        self.reference = reference
+        self._module, self._attr = module, attr
+        self._fn = None
+
+    def __call__(self, *args, **kwargs):
+        if self._fn is None:
+            self._fn = getattr(importlib.import_module(self._module), self._attr)
+        return self._fn(*args, **kwargs)
+
+    def __repr__(self) -> str:
+        return f"Lazy({self.reference!r})"
+
+    def __eq__(self, other) -> bool:
+        return isinstance(other, Lazy) and other.reference == self.reference
+
+    def __hash__(self) -> int:
+        return hash(self.reference)
+
+
+def _function(key: str, value: Any, *, optional: bool = False) -> Callable | None:
+    if value is None and optional:
+        return None
+    if isinstance(value, str):
+        return Lazy(value)
+    if not callable(value):
+        raise TypeError(f"{key}: expected a callable or a 'module:attribute' string, got {value!r}")
+    return value
+
+
+# ----------------------------------------------------------------------------- checks
 def _check_name(kind: str, name: Any, table: Mapping, replace: bool) -> str:
     if not isinstance(name, str) or not name or name != name.strip() or "," in name:
         raise ValueError(
@@ -144,9 +300,10 @@ def _check_name(kind: str, name: Any, table: Mapping, replace: bool) -> str:
     return name
 
 
-def _check_callable(key: str, value: Any) -> None:
-    if not callable(value):
-        raise TypeError(f"{key}: expected a callable, got {value!r}")
+def _bool(key: str, value: Any) -> bool:
+    if not isinstance(value, bool):
+        raise TypeError(f"{key}: expected a bool, got {value!r}")
+    return value
 
 
 def _signals(key: str, value: Any) -> tuple[str, ...]:
@@ -174,35 +331,28 @@ def _per_model(key: str, value: Any, models: tuple[str, ...]) -> Mapping[str, tu
     return MappingProxyType(out)
 
 
-def _forget_compiled(name: str) -> None:
-    # Compiled loops are cached by the scenario's structure, which holds the
-    # law's and the form's names: a name registered again with another
-    # definition must be compiled again.  Dropping more than needed only
-    # costs a compilation.
-    batch = sys.modules.get("visctrl.run.batch")
-    # The compiled loops, and the block definitions scenarios are checked against.
-    for cache in (getattr(batch, "_CACHE", None), getattr(batch, "_DEFINITIONS", None)):
-        if isinstance(cache, dict):
-            for key in [k for k in cache if _mentions(k, name)]:
-                cache.pop(key, None)
+def _frame_pair(frame: Any, frame_values: Any) -> tuple[Callable | None, Callable | None]:
+    frame = _function("frame", frame, optional=True)
+    frame_values = _function("frame_values", frame_values, optional=True)
+    if (frame is None) != (frame_values is None):
+        raise ValueError("frame_values: give the per-frame form's values with it (frame)")
+    return frame, frame_values
 
 
-def _mentions(key: Any, name: str) -> bool:
-    if isinstance(key, tuple):
-        return any(_mentions(k, name) for k in key)
-    return isinstance(key, str) and key == name
-
-
+# ----------------------------------------------------------------------------- registration
 def register_law(
     name: str,
-    factory: Callable[[Scenario], ct.InputOutputSystem],
-    values: Callable[[Scenario], Values],
+    factory: Callable[[Scenario], ct.InputOutputSystem] | str,
+    values: Callable[[Scenario], Values] | str,
     *,
     inputs: Sequence[str] | Mapping[str, Sequence[str]],
     outputs: Sequence[str] | Mapping[str, Sequence[str]] | None = None,
     joint_space: bool = False,
     models: Sequence[str] = MODELS,
     summary: str = "",
+    frame: Callable | str | None = None,
+    frame_values: Callable | str | None = None,
+    params: Mapping[str, Any] | None = None,
     gains: Mapping[str, Sequence[str]] | None = None,
     replace: bool = False,
 ) -> Law:
@@ -212,9 +362,10 @@ def register_law(
     ----------
     name : str
         The value of ``[controller] law``.
-    factory : callable
-        ``factory(scenario)``: the block, named ``controller``.
-    values : callable
+    factory : callable or str
+        ``factory(scenario)``: the block, named ``controller``; or
+        ``"module:attribute"`` naming it (imported when first called).
+    values : callable or str
         ``values(scenario)``: ``(params, x0)`` of the block, in its order.
     inputs : sequence of str, or mapping of model to sequence of str
         Signals the block reads (the same for every model, or per model).
@@ -227,6 +378,11 @@ def register_law(
         Robot models the law runs on (default: both).
     summary : str
         One line for the help text.
+    frame, frame_values : callable or str, optional
+        The per-frame form and its values (see :class:`Law`), both or neither.
+    params : mapping, optional
+        The law's own parameters: name to default, or to a :class:`Param`
+        (default and check).
     gains : mapping of str to sequence of str, optional
         The tunable gains: each ``[controller]`` key the law reads to the
         block's parameter labels it sets, one a value (see :class:`~visctrl.registry.Law`);
@@ -261,10 +417,9 @@ def register_law(
     >>> unregister_law("my-pi")
     """
     _check_name("law", name, _LAWS, replace)
-    _check_callable("factory", factory)
-    _check_callable("values", values)
-    if not isinstance(joint_space, bool):
-        raise TypeError(f"joint_space: expected a bool, got {joint_space!r}")
+    factory, values = _function("factory", factory), _function("values", values)
+    frame, frame_values = _frame_pair(frame, frame_values)
+    _bool("joint_space", joint_space)
     if isinstance(models, str) or not isinstance(models, Sequence) or not models:
         raise TypeError(f"models: expected a non-empty sequence of models, got {models!r}")
     for m in models:
@@ -296,10 +451,13 @@ def register_law(
         joint_space=joint_space,
         models=models,
         summary=str(summary),
+        frame=frame,
+        frame_values=frame_values,
+        params=schema(params, f"law {name!r}"),
         gains=gains,
     )
-    _forget_compiled(name)
     _LAWS[name] = law
+    _changed("law", name)
     return law
 
 
@@ -324,10 +482,15 @@ def _gain_labels(gains: Any) -> Mapping[str, tuple[str, ...]]:
 
 def register_estimator(
     name: str,
-    factory: Callable[..., ct.InputOutputSystem],
-    values: Callable[[IdentifierSpec, Sequence[float]], Values],
+    factory: Callable[..., ct.InputOutputSystem] | str,
+    values: Callable[[IdentifierSpec, Sequence[float]], Values] | str,
     *,
     exact: bool = False,
+    outputs: Sequence[str] = ("xi",),
+    windowed: bool = False,
+    frame: Callable | str | None = None,
+    frame_values: Callable | str | None = None,
+    params: Mapping[str, Any] | None = None,
     summary: str = "",
     replace: bool = False,
 ) -> Estimator:
@@ -337,12 +500,21 @@ def register_estimator(
     ----------
     name : str
         The value of ``[identifier] form``.
-    factory : callable
-        ``factory(spec, *, z_ref, velocity_signal, name)``: the block.
-    values : callable
+    factory : callable or str
+        ``factory(spec, *, z_ref, velocity_signal, name)``: the block; or
+        ``"module:attribute"`` naming it.
+    values : callable or str
         ``values(spec, z_ref)``: ``(params, x0)`` of the block, in its order.
     exact : bool
         Exact from ``t0 + delta`` on.
+    outputs : sequence of str
+        The estimates it puts out: ``xi`` first, then optionally ``jac``.
+    windowed : bool
+        A reset restarts its window of data.
+    frame, frame_values : callable or str, optional
+        The per-frame form and its values (see :class:`Estimator`), both or neither.
+    params : mapping, optional
+        The estimator's own parameters: name to default, or to a :class:`Param`.
     summary : str
         One line for the help text.
     replace : bool
@@ -372,13 +544,30 @@ def register_estimator(
     >>> unregister_estimator("my-least-squares")
     """
     _check_name("estimator", name, _ESTIMATORS, replace)
-    _check_callable("factory", factory)
-    _check_callable("values", values)
-    if not isinstance(exact, bool):
-        raise TypeError(f"exact: expected a bool, got {exact!r}")
-    est = Estimator(name=name, factory=factory, values=values, exact=exact, summary=str(summary))
-    _forget_compiled(name)
+    factory, values = _function("factory", factory), _function("values", values)
+    frame, frame_values = _frame_pair(frame, frame_values)
+    _bool("exact", exact)
+    _bool("windowed", windowed)
+    outs = _signals("outputs", outputs)
+    if not outs or outs[0] != "xi" or not set(outs) <= set(ESTIMATES):
+        raise ValueError(
+            f"outputs: an estimator puts out 'xi' first, then any of "
+            f"{', '.join(ESTIMATES[1:])}; got {list(outs)}"
+        )
+    est = Estimator(
+        name=name,
+        factory=factory,
+        values=values,
+        exact=exact,
+        summary=str(summary),
+        outputs=outs,
+        windowed=windowed,
+        frame=frame,
+        frame_values=frame_values,
+        params=schema(params, f"estimator {name!r}"),
+    )
     _ESTIMATORS[name] = est
+    _changed("estimator", name)
     return est
 
 
@@ -391,8 +580,8 @@ def unregister_law(name: str) -> None:
         The law's name; an unknown one is a ``ValueError``.
     """
     get_law(name)
-    _forget_compiled(name)
     del _LAWS[name]
+    _changed("law", name)
 
 
 def unregister_estimator(name: str) -> None:
@@ -404,8 +593,17 @@ def unregister_estimator(name: str) -> None:
         The estimator's name; an unknown one is a ``ValueError``.
     """
     get_estimator(name)
-    _forget_compiled(name)
     del _ESTIMATORS[name]
+    _changed("estimator", name)
+
+
+# ----------------------------------------------------------------------------- reading
+def _read() -> None:
+    # The installed plugins join the table when it is first read; a plugin
+    # that reads the registry while it loads finds it as it stands.
+    if not _PLUGINS["loaded"]:
+        _PLUGINS["loaded"] = True
+        plugins.load_entry_points()
 
 
 def get_law(name: str) -> Law:
@@ -421,6 +619,7 @@ def get_law(name: str) -> Law:
     >>> get_law("transpose-jacobian").outputs["kinematic"]
     ('dqd',)
     """
+    _read()
     try:
         return _LAWS[name]
     except (KeyError, TypeError):
@@ -441,6 +640,7 @@ def get_estimator(name: str) -> Estimator:
     >>> get_estimator("rls").exact
     False
     """
+    _read()
     try:
         return _ESTIMATORS[name]
     except (KeyError, TypeError):
@@ -451,11 +651,13 @@ def get_estimator(name: str) -> Estimator:
 
 def laws() -> tuple[Law, ...]:
     """Every law, in registration order (the built-ins first)."""
+    _read()
     return tuple(_LAWS.values())
 
 
 def estimators() -> tuple[Estimator, ...]:
     """Every estimator, in registration order (the built-ins first)."""
+    _read()
     return tuple(_ESTIMATORS.values())
 
 
@@ -467,6 +669,7 @@ def law_names() -> tuple[str, ...]:
     >>> law_names()[:2]
     ('algebraic-pi', 'calibrated-pi')
     """
+    _read()
     return tuple(_LAWS)
 
 
@@ -475,103 +678,53 @@ def estimator_names() -> tuple[str, ...]:
 
     Examples
     --------
-    >>> estimator_names()
+    >>> estimator_names()[:5]
     ('paper', 'double-integral', 'gradient', 'rls', 'least-squares')
     """
+    _read()
     return tuple(_ESTIMATORS)
 
 
-class _Lazy:
-    """A built-in entry's function, imported when first called.
+def pairs(law: Law | str) -> tuple[Estimator, ...]:
+    """The estimators that put out every estimate ``law`` reads (none if it reads none).
 
-    The registry is read by the command line's help and by the scenario
-    checks, which must not wait for the blocks' modules (python-control and
-    CasADi) to import.
+    Parameters
+    ----------
+    law : Law or str
+        An entry, or a law's name.
+
+    Examples
+    --------
+    >>> [e.name for e in pairs("broyden-pi")]
+    ['broyden']
+    >>> pairs("nominal-pi")
+    ()
     """
+    law = get_law(law) if isinstance(law, str) else law
+    if not law.uses_estimate:
+        return ()
+    return tuple(e for e in estimators() if e.serves(law))
 
-    def __init__(self, name: str):
-        self.name = name
-        self._fn = None
 
-    def __call__(self, *args, **kwargs):
-        if self._fn is None:
-            self._fn = getattr(importlib.import_module("visctrl.blocks.builtins"), self.name)
-        return self._fn(*args, **kwargs)
+class _WindowedForms(Sequence):
+    """The names of the windowed estimators, read from the registry each time it is used."""
+
+    def _names(self) -> tuple[str, ...]:
+        return tuple(e.name for e in estimators() if e.windowed)
+
+    def __getitem__(self, index):
+        return self._names()[index]
+
+    def __len__(self) -> int:
+        return len(self._names())
+
+    def __contains__(self, name) -> bool:
+        return name in self._names()
 
     def __repr__(self) -> str:
-        return f"visctrl.builtins.{self.name}"
+        return repr(self._names())
 
 
-# ----------------------------------------------------------------------------- built-in entries
-_PI_INPUTS = ("xs", "xsd", "dxsd")
-#: Eq. (12)'s gains, ``controller.k1`` and ``controller.k0``, a pair each.
-_PI_GAINS = {"k1": ("k1_0", "k1_1"), "k0": ("k0_0", "k0_1")}
-
-register_law(
-    "algebraic-pi",
-    _Lazy("algebraic_pi"),
-    _Lazy("algebraic_pi_values"),
-    inputs=_PI_INPUTS + ("xi",),
-    summary="eq. (12) on the estimate of xi",
-    gains=_PI_GAINS,
-)
-register_law(
-    "calibrated-pi",
-    _Lazy("calibrated_pi"),
-    _Lazy("calibrated_pi_values"),
-    inputs=_PI_INPUTS,
-    summary="eq. (12) on the true xi (a reference)",
-    gains=_PI_GAINS,
-)
-register_law(
-    "nominal-pi",
-    _Lazy("nominal_pi"),
-    _Lazy("nominal_pi_values"),
-    inputs=_PI_INPUTS,
-    summary="eq. (12) on the prior xi0 for ever",
-    gains=_PI_GAINS,
-)
-register_law(
-    "transpose-jacobian",
-    _Lazy("transpose_jacobian"),
-    _Lazy("transpose_jacobian_values"),
-    inputs={"kinematic": ("xs", "xsd", "q"), "dynamic": ("xs", "xsd", "q", "dq")},
-    joint_space=True,
-    summary="Kelly's fixed-camera regulator on the prior's angle",
-    # None declared: its gains differ by model, and the dynamic law's Kv has
-    # one a joint, which labels fixed at registration cannot name.
-    gains={},
-)
-register_estimator(
-    "paper",
-    _Lazy("algebraic_identifier"),
-    _Lazy("algebraic_values"),
-    exact=True,
-    summary="the paper's algebraic identifier",
-)
-register_estimator(
-    "double-integral",
-    _Lazy("algebraic_identifier"),
-    _Lazy("algebraic_values"),
-    exact=True,
-    summary="the algebraic identifier, measurement under integrals only",
-)
-register_estimator(
-    "gradient",
-    _Lazy("gradient_estimator"),
-    _Lazy("gradient_values"),
-    summary="normalized gradient on swapping filters",
-)
-register_estimator(
-    "rls",
-    _Lazy("rls_estimator"),
-    _Lazy("rls_values"),
-    summary="recursive least squares with forgetting on swapping filters",
-)
-register_estimator(
-    "least-squares",
-    _Lazy("least_squares_estimator"),
-    _Lazy("least_squares_values"),
-    exact=True,
-    summary="least squares of z on the integrated velocity",
-)
+#: The windowed estimators' names (a reset restarts their window): a view of
+#: the registry's ``windowed`` flags, for the scenario's checks.
+WINDOWED_FORMS: Sequence[str] = _WindowedForms()

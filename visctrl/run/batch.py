@@ -16,6 +16,7 @@ from ..backends.compiled import CompiledLoop, compile
 from ..blocks.block import block_of
 from ..errors import ScenarioError
 from ..loops import build_loop, frame_substeps, loop_values
+from ..registry.entries import forget, on_change
 from ..sampled.camera import camera_inputs, frame_arrivals, frame_counts, show_lost_frames
 from ..scenario.bounds import check_count, limits
 from ..scenario.spec import Scenario
@@ -25,6 +26,16 @@ __all__ = ["BatchRun", "compiled_for", "scenario_vectors", "run_batch", "default
 
 _CACHE: dict[tuple, CompiledLoop] = {}
 _DEFINITIONS: dict[tuple, dict[str, str]] = {}
+
+
+@on_change
+def _forget(kind: str, name: str) -> None:
+    # Compiled loops are cached by the scenario's structure, which holds the
+    # law's and the form's names: a name registered again with another
+    # definition must be compiled again.  Dropping more than needed only
+    # costs a compilation.
+    forget(_CACHE, name)
+    forget(_DEFINITIONS, name)
 
 
 def default_threads() -> int:

@@ -11,10 +11,11 @@ from the continuous blocks' own CasADi definitions:
 - the camera samples ``xi f(q) + beta`` (the true ``xs``) and delivers ``xm``:
   plus the noise input, rounded to whole pixels if asked, ``latency_frames``
   frames late, NaN where the ``drop`` input says the frame is lost;
-- the windowed estimators (``paper``, ``double-integral``, ``least-squares``)
-  are exact discrete identifiers (:func:`sampled_identifier`); any other
-  estimator and every law is its continuous block with its inputs held over
-  the frame, integrated by the same ``integrator``;
+- an estimator or a law with a per-frame form of its own (its registry
+  entry's ``frame``: the windowed estimators' is the exact discrete
+  identifier, :func:`sampled_identifier`) runs it; any other is its
+  continuous block with its inputs held over the frame, integrated by the
+  same ``integrator``;
 - a frame that does not arrive (NaN) is skipped: estimators bridge it, laws
   hold their last command.
 

@@ -17,7 +17,7 @@ from ..blocks.block import Block, symbols
 from ..blocks.identifier import velocity_labels
 from ..blocks.imaging import complex_div, complex_mul, complex_mul_conj
 from ..scenario.camera import CameraSpec
-from ..scenario.sections import RESET_FRAMES, WINDOWED_FORMS, IdentifierSpec
+from ..scenario.sections import RESET_FRAMES, IdentifierSpec
 from ..signals import labels
 from .held import _finite
 
@@ -27,7 +27,6 @@ __all__ = [
     "velocity_delay",
     "MIN_NOISE_LEVEL",
     "RESET_FRAMES",
-    "WINDOWED_FORMS",
 ]
 
 
@@ -64,6 +63,9 @@ def velocity_delay(camera: CameraSpec, velocity_signal: str) -> int:
     return camera.latency_frames + (1 if velocity_signal == "u" else 0)
 
 
+#: The forms with an exact discrete identifier (a layout of :func:`_layout`).
+_EXACT_FORMS = ("paper", "double-integral", "least-squares")
+
 _ID_PARAMS = (
     "t0",
     "delta",
@@ -95,7 +97,12 @@ def _layout(form: str) -> list[tuple[str, int]]:
 
 
 def sampled_identifier_values(
-    spec: IdentifierSpec, camera: CameraSpec, z_ref=(0.0, 0.0), *, vel_delay: int = 0
+    spec: IdentifierSpec,
+    camera: CameraSpec,
+    z_ref=(0.0, 0.0),
+    *,
+    vel_delay: int = 0,
+    velocity_signal: str | None = None,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Runtime parameters and initial state of :func:`sampled_identifier`.
 
@@ -111,6 +118,9 @@ def sampled_identifier_values(
     vel_delay : int, default 0
         Frames the velocity input is delayed (:func:`velocity_delay`): two
         states of the delay line each.
+    velocity_signal : {'vel', 'u'}, optional
+        The velocity read; with it the delay is :func:`velocity_delay`'s (the
+        registry's ``frame_values`` contract) and ``vel_delay`` is not used.
 
     Returns
     -------
@@ -121,6 +131,8 @@ def sampled_identifier_values(
         Zeros (the sums, the counts, the velocity's delay line) except the
         held and the last good estimate, which start at the prior ``xi``.
     """
+    if velocity_signal is not None:
+        vel_delay = velocity_delay(camera, velocity_signal)
     prior = spec.prior
     p = (spec.t0, spec.delta, spec.guard, *z_ref, spec.reset_window)
     p = np.array((*p, _reset_level(spec, camera)))
@@ -192,7 +204,7 @@ def sampled_identifier(
     (['xm[0]', 'xm[1]', 'vel[0]', 'vel[1]', 'frame[0]'], 0.01)
     """
     form = spec.form
-    if form not in WINDOWED_FORMS:
+    if form not in _EXACT_FORMS:
         raise ValueError(f"spec.form: {form!r} has no exact discrete form; use discretise()")
     velocity = velocity_labels(velocity_signal)
     T, L = camera.frame_period, camera.latency_frames

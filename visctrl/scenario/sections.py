@@ -16,6 +16,7 @@ from ..errors import brief as _brief
 from ..model.kinematics import SINGULARITY_TOL, kinematics_functions
 from ..model.shapes import SHAPES
 from ..registry import entries as _registry
+from ..registry.entries import WINDOWED_FORMS  # noqa: F401  (for .spec)
 from ..signals import MODELS
 from .bounds import check_count, limits
 from .checks import (
@@ -51,8 +52,6 @@ VELOCITY_SOURCES = ("measured", "command")
 RESETS = ("never", "periodic", "residual")
 #: Frames running whose residual misses before a ``residual`` reset.
 RESET_FRAMES = 3
-#: Estimators with a window of data (the ones a reset restarts).
-WINDOWED_FORMS = ("paper", "double-integral", "least-squares")
 
 
 # Table 1 of the paper (inertias taken as kg m^2, as printed; see docs/errata.md).

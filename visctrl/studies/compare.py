@@ -13,11 +13,10 @@ import numpy as np
 from ..blocks.block import SimulationError
 from ..errors import ScenarioError
 from ..interrupts import is_interrupt
-from ..registry.entries import estimators, laws
+from ..registry.entries import laws, pairs
 from ..run.metrics import tracking_error, xi_error
 from ..run.simulation import Result, simulate
 from ..safedir import Folder, as_folder
-from ..scenario.sections import WINDOWED_FORMS
 from ..scenario.spec import Scenario
 
 __all__ = ["Combination", "combinations", "settling_time", "run_compare", "COLUMNS"]
@@ -64,10 +63,10 @@ class Combination:
 def combinations(scenario: Scenario) -> list[Combination]:
     """Every law and estimator combination that applies to ``scenario``.
 
-    The registry's laws in order, each law that uses the estimate with every
-    estimator (``law + form``), each other law once (the identifier of
-    ``scenario`` still runs beside it); laws that do not run on
-    ``scenario.robot.model`` are left out.
+    The registry's laws in order, each law that uses an estimate with every
+    estimator that puts it out (``law + form``; :func:`visctrl.registry.pairs`),
+    each other law once (the identifier of ``scenario`` still runs beside it);
+    laws that do not run on ``scenario.robot.model`` are left out.
 
     Parameters
     ----------
@@ -87,9 +86,9 @@ def combinations(scenario: Scenario) -> list[Combination]:
             sc = _variant(scenario, controller={"law": law.name})
             out.append(Combination(law.name, law.name, None, sc))
             continue
-        for est in estimators():
+        for est in pairs(law):
             # A reset restarts a window, which only the windowed estimators have.
-            reset = scenario.identifier.reset if est.name in WINDOWED_FORMS else "never"
+            reset = scenario.identifier.reset if est.windowed else "never"
             ident = {"form": est.name, "reset": reset}
             sc = _variant(scenario, controller={"law": law.name}, identifier=ident)
             out.append(Combination(f"{law.name} + {est.name}", law.name, est.name, sc))

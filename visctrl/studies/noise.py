@@ -38,12 +38,11 @@ from ..backends import jit as jit_
 from ..errors import ScenarioError, UsageError
 from ..interrupts import check, interrupts_held, watching
 from ..loops import sampled_estimator
-from ..registry.entries import estimator_names
+from ..registry.entries import estimator_names, get_estimator
 from ..run.simulation import simulate
 from ..safedir import Folder, file_in
 from ..scenario.bounds import check_count, limit_hint, limits
 from ..scenario.files import as_scenario
-from ..scenario.sections import WINDOWED_FORMS
 from ..scenario.spec import Scenario
 
 __all__ = [
@@ -398,7 +397,8 @@ def _estimator_scenario(scenario: Scenario, form: str, sigma: float) -> Scenario
     """The scenario of one estimator's study: its form, and the study's noise level."""
     # The noise level is what a residual reset's threshold is in units of; a
     # reset restarts a window, which only the windowed forms have.
-    idn = {"form": form} if form in WINDOWED_FORMS else {"form": form, "reset": "never"}
+    windowed = get_estimator(form).windowed
+    idn = {"form": form} if windowed else {"form": form, "reset": "never"}
     return scenario.replace(camera={"noise_px": sigma}, identifier=idn)
 
 
@@ -428,7 +428,7 @@ class _Estimator:
         # A sampled block decides its law at the frame: ts = t.
         xn, y = ca.substitute([b.dx, b.y], [b.ts], [t])
         xi = ca.SX.sym("xi", 2)
-        e = y - xi
+        e = y[0:2] - xi  # xi comes first among an estimator's outputs
         err2 = (e[0] ** 2 + e[1] ** 2) / (xi[0] ** 2 + xi[1] ** 2)
         step = ca.Function("noise_step", [x, t, u, p, xi], [xn, err2])
         acc = step.mapaccum("noise_frames", K, [0], [0])

@@ -1,0 +1,555 @@
+"""The per-frame contract: a sampled block run one frame at a time (``docs/realtime.md``).
+
+:class:`FrameEstimator` (``update(t, xs, vel) -> xi``) and :class:`FrameLaw`
+(``update(t, xs, ...) -> u``) run any sampled block with the ports of an
+estimator or a law: ``update`` writes the frame's numbers into preallocated
+arrays, makes one call of a CasADi function that gives the block's output and
+its next state together, and swaps the two state arrays.  The work per frame
+is fixed (O(1)) and no array is allocated.  An object serves one loop: its
+arrays are not shared between threads.
+
+A frame that did not arrive is given as ``None`` or NaN: the estimators
+bridge it, the laws hold their command, and both count it.  Times are
+seconds; pass times that start near zero (e.g. since the start of the run): a
+clock reading of days has too few digits left for the intervals between
+frames.
+"""
+
+from __future__ import annotations
+
+import cmath
+import functools
+import math
+from collections.abc import Callable
+
+import casadi as ca
+import numpy as np
+
+from ..blocks.block import Block
+from ..errors import ScenarioError
+from ..errors import brief as _brief
+from ..sampled.held import frame_step
+
+__all__ = ["FrameObject", "FrameEstimator", "FrameLaw"]
+
+_INF = math.inf
+_NAN = math.nan
+_REAL = (int, float, np.integer, np.floating)
+_COMPLEX = (complex, np.complexfloating)
+_PAIRS = (tuple, list, np.ndarray)
+_BOOLS = (bool, np.bool_)
+
+
+# ----------------------------------------------------------------------------- arguments
+def spec_of(make: Callable, renames: dict[str, str] | None = None):
+    """``make()``, with a scenario error worded for the argument instead of the key."""
+    try:
+        return make()
+    except ScenarioError as err:
+        msg = str(err).split(": ", 1)
+        key = msg[0].split(".", 1)[-1]
+        for old, new in (renames or {}).items():
+            key = key.replace(old, new)
+        raise ValueError(f"{key}: {msg[1]}") from None
+
+
+def real(name: str, value) -> float:
+    """``value`` as a float; a ``TypeError`` naming ``name`` if it is no real number."""
+    if isinstance(value, bool) or not isinstance(value, _REAL):
+        raise TypeError(f"{name}: expected a real number, got {_brief(value)}")
+    return float(value)
+
+
+def _parts(z):
+    """A point's real and imaginary parts, fast; ``TypeError`` or ``ValueError`` if it is none.
+
+    Taken on trust in the frame's hot path: :func:`_point` says what was wanted.
+    """
+    if isinstance(z, _COMPLEX):
+        return z.real, z.imag
+    if isinstance(z, _REAL) and z.__class__ is not bool:
+        return z, 0.0
+    a, b = pair(z)
+    if not (isinstance(a, _REAL) and isinstance(b, _REAL)) or bool in (a.__class__, b.__class__):
+        raise TypeError  # an array or a bool, say
+    return a, b
+
+
+def pair(value):
+    """The two items of an ordered pair (a tuple, a list, an array); ``TypeError`` otherwise.
+
+    A mapping or a set of two numbers unpacks too, but in no order a point has.
+    """
+    if not isinstance(value, _PAIRS):
+        raise TypeError
+    a, b = value
+    return a, b
+
+
+def _point(name: str, value, *, lost: bool = False) -> complex | None:
+    """A number (complex or real) or a pair of real numbers; ``None`` or NaN where ``lost``."""
+    if value is None and lost:
+        return None
+    if isinstance(value, (*_COMPLEX, *_REAL)) and not isinstance(value, bool):
+        z = complex(value)
+    else:
+        try:
+            re, im = pair(value)
+            z = complex(real(name, re), real(name, im))
+        except (TypeError, ValueError):
+            what = "a complex number or a pair of real numbers" + (", or None" if lost else "")
+            raise TypeError(f"{name}: expected {what}, got {_brief(value)}") from None
+    if not (math.isfinite(z.real) and math.isfinite(z.imag)):
+        if lost and (math.isnan(z.real) or math.isnan(z.imag)):
+            return None
+        lost_too = " (None or NaN: a frame that did not arrive)" if lost else ""
+        raise ValueError(f"{name}: must be finite{lost_too}, got {value!r}")
+    return z
+
+
+def _vector(name: str, value, n: int) -> np.ndarray:
+    """``n`` finite real numbers (a sequence or an array of any shape, read by rows)."""
+    try:
+        a = np.asarray(value, dtype=float).reshape(-1)
+        if isinstance(value, (str, bytes, dict, set)) or a.size != n:
+            raise TypeError
+        items = np.asarray(value, dtype=object).reshape(-1)
+        if any(isinstance(v, _BOOLS) for v in items):
+            raise TypeError
+    except (TypeError, ValueError):
+        raise TypeError(f"{name}: expected {n} real numbers, got {_brief(value)}") from None
+    if not np.isfinite(a).all():
+        raise ValueError(f"{name}: must be finite, got {value!r}")
+    return a
+
+
+def _refusal(checks, err: Exception) -> Exception:
+    """The error of the first argument check that fails (``err`` if none does).
+
+    ``update`` takes its arguments on trust and asks why only when they fail.
+    """
+    for check in checks:
+        try:
+            check()
+        except (TypeError, ValueError) as why:
+            return why
+    return err
+
+
+def prior_of(value) -> complex:
+    """A prior ``xi0``: a finite non-zero complex number (``prior`` in the messages)."""
+    if isinstance(value, bool) or not isinstance(value, (int, float, complex, np.number)):
+        raise TypeError(f"prior: expected a complex number, got {_brief(value)}")
+    z = complex(value)
+    if not (math.isfinite(z.real) and math.isfinite(z.imag)) or z == 0:
+        raise ValueError(f"prior: must be a finite non-zero complex number, got {value!r}")
+    return z
+
+
+def prior_keys(prior: complex) -> dict[str, float]:
+    """The scenario's ``prior_alpha < 0`` and ``prior_theta_deg`` of the same ``xi``."""
+    return {"prior_alpha": -abs(prior), "prior_theta_deg": math.degrees(cmath.phase(-prior))}
+
+
+def period(dt) -> float:
+    """A frame period: :func:`visctrl.discretise`'s own check, before any block is built."""
+    return frame_step(real("dt", dt), 1)[0]
+
+
+# ----------------------------------------------------------------------------- frames
+class _Frames:
+    """A sampled block's output and next state in one CasADi call, through fixed buffers.
+
+    Two buffers of the same function read the state from one array and write
+    the next state into the other, in turn, so a frame swaps the arrays
+    instead of copying or allocating.  The buffer objects are kept for as long
+    as the arrays they point into (see :class:`visctrl.blocks.BufferedFunction`).
+    The scalars are written and read through memoryviews of the arrays, the
+    fastest element access from Python.
+    """
+
+    def __init__(self, block: Block, p: np.ndarray, x0: np.ndarray):
+        t, x, u = block.t, block.x, block.u
+        y, xn = ca.substitute([block.y, block.dx], [block.ts], [t])
+        self.function = ca.Function(f"{block.name}_frame", [t, x, u, block.p], [y, xn])
+        self.x0 = np.array(x0, dtype=float)
+        self._arrays = [np.zeros(1), np.zeros(u.numel()), np.array(p, dtype=float)]
+        self._arrays += [np.zeros(y.numel()), self.x0.copy(), self.x0.copy()]
+        self.t, self.u, self.p, self.y = (memoryview(a) for a in self._arrays[:4])
+        self.x = (memoryview(self._arrays[4]), memoryview(self._arrays[5]))
+        self._buffers, triggers = [], []
+        for k in (0, 1):
+            buf, trigger = self.function.buffer()
+            for i, a in enumerate((self.t, self.x[k], self.u, self.p)):
+                if len(a):
+                    buf.set_arg(i, a)
+            buf.set_res(0, self.y)
+            if len(self.x[1 - k]):
+                buf.set_res(1, self.x[1 - k])
+            self._buffers.append(buf)
+            triggers.append(trigger)
+        self.triggers = tuple(triggers)
+        self.k = 0  # self.x[k] is the current state
+        # The output before any frame: a lost frame's, from the initial state
+        # (the next state it writes into the other array is not kept).
+        self.triggers[0]()
+        self.y0 = np.array(self._arrays[3])
+
+    def reset(self) -> None:
+        self._arrays[4][:] = self.x0
+        self._arrays[3][:] = self.y0
+        self.k = 0
+
+
+def remember(init):
+    """Keep a public constructor's arguments: a copy or a pickle is built anew from them."""
+
+    @functools.wraps(init)
+    def wrapper(self, *args, **kwargs):
+        init(self, *args, **kwargs)
+        self._given = (args, kwargs)
+
+    return wrapper
+
+
+def _rebuilt(cls, args, kwargs, state):
+    obj = cls(*args, **kwargs)
+    f = obj._frames
+    np.asarray(f.x[0])[:] = state["x"]  # views of the buffers' arrays
+    np.asarray(f.p)[:] = state["p"]
+    np.asarray(f.y)[:] = state["y"]
+    for key in ("_last", "_z_pending", "_count", "_skipped"):
+        setattr(obj, key, state[key])
+    return obj
+
+
+class FrameObject:
+    """A sampled block run one frame at a time: the frames, the clock, the counters.
+
+    The block's inputs are ``xm`` (the frame), then the other signals in its
+    order, then ``frame[0]`` (1 where the frame arrived), which this object
+    sets.  A copy (``copy.copy``, ``copy.deepcopy``) or a pickle is a new
+    object in the same state, with buffers of its own.
+
+    Parameters
+    ----------
+    block : Block
+        A sampled block (:func:`visctrl.discretise`, or an entry's per-frame form).
+    p, x0 : array_like
+        Its parameters and initial state.
+    z_ref : complex or pair, optional
+        Its ``z_ref_0``, ``z_ref_1`` parameters, if it has them; by default
+        the first frame that arrives.
+    """
+
+    def __init__(self, block: Block, p, x0, z_ref=None):
+        kinds = [s.split("[", 1)[0] for s in block.inputs]
+        if "xm" not in kinds or kinds[-1] != "frame":
+            raise ValueError(
+                f"block: a per-frame block reads xm and ends with frame[0], got {block.inputs}"
+            )
+        self._block = block
+        self._frames = _Frames(block, p, x0)
+        self._xs_at = kinds.index("xm")
+        order = [k for k in dict.fromkeys(kinds) if k not in ("xm", "frame")]
+        self.inputs = tuple(order)
+        self._slots = tuple((kinds.index(k), kinds.count(k)) for k in order)
+        self._flag_at = len(kinds) - 1
+        # The usual layout (xm first, then pairs, then the flag) has a faster path.
+        pairs_after = [(2 + 2 * j, 2) for j in range(len(order))]
+        self._pairs = self._xs_at == 0 and list(self._slots) == pairs_after
+        self._z_at = block.params.index("z_ref_0") if "z_ref_0" in block.params else None
+        self._z_given = z_ref is not None
+        if z_ref is not None:
+            z = _point("z_ref", z_ref)
+            self._frames.p[self._z_at] = z.real
+            self._frames.p[self._z_at + 1] = z.imag
+        self.reset()
+
+    def reset(self) -> None:
+        """Back to the state at construction: the counters at zero, as if no frame had come."""
+        self._frames.reset()
+        self._last = -_INF
+        self._z_pending = self._z_at is not None and not self._z_given
+        self._count = 0
+        self._skipped = 0
+
+    def __reduce__(self):
+        f = self._frames
+        state = {"x": np.array(f.x[f.k]), "p": np.array(f.p), "y": np.array(f.y)}
+        state.update({key: getattr(self, key) for key in ("_last", "_z_pending", "_count")})
+        state["_skipped"] = self._skipped
+        args, kwargs = self._given
+        return (_rebuilt, (type(self), args, kwargs, state))
+
+    @property
+    def frames(self) -> int:
+        """Calls of ``update`` since construction or :meth:`reset`."""
+        return self._count
+
+    @property
+    def frames_skipped(self) -> int:
+        """Frames that did not arrive (``None`` or not finite), bridged or held over."""
+        return self._skipped
+
+    @property
+    def state(self) -> dict[str, float]:
+        """The block's state by label (a copy)."""
+        f = self._frames
+        return dict(zip(self._block.states, np.array(f.x[f.k]).tolist(), strict=True))
+
+    @property
+    def output(self) -> dict[str, float]:
+        """The block's last output by label (before any frame: a lost frame's)."""
+        return dict(zip(self._block.outputs, np.array(self._frames.y).tolist(), strict=True))
+
+    def _frame(self, t, xs, points: tuple, names: tuple[str, ...]):
+        """One frame: ``xs`` (may be lost), then ``points`` into the inputs, then the flag.
+
+        The arguments are taken on trust and checked only when they fail
+        (:func:`_refusal`); a refused frame changes nothing.
+        """
+        f = self._frames
+        u = f.u
+        slots = self._slots
+        try:
+            # A bool compares as a number, but is no time (a float, the usual one, is).
+            if not self._last < t < _INF or (t.__class__ is not float and t.__class__ in _BOOLS):
+                raise ValueError
+            # A complex point (the usual one) is read inline: this is the hot path.
+            if isinstance(xs, _COMPLEX):
+                re, im = xs.real, xs.imag
+            else:
+                re, im = (_NAN, _NAN) if xs is None else _parts(xs)
+            if len(points) != len(slots):
+                raise TypeError
+            if self._pairs:
+                n = 2
+                for z in points:
+                    a, b = (z.real, z.imag) if isinstance(z, _COMPLEX) else _parts(z)
+                    if not (a - a == 0.0 and b - b == 0.0):
+                        raise ValueError
+                    u[n] = a
+                    u[n + 1] = b
+                    n += 2
+            else:
+                for (at, size), z in zip(slots, points):  # noqa: B905 (counted above)
+                    if size == 2:
+                        a, b = (z.real, z.imag) if isinstance(z, _COMPLEX) else _parts(z)
+                        if not (a - a == 0.0 and b - b == 0.0):
+                            raise ValueError
+                        u[at] = a
+                        u[at + 1] = b
+                    else:
+                        u[at : at + size] = memoryview(_vector("", z, size))
+            arrived = re - re == 0.0 and im - im == 0.0
+            if not arrived and re == re and im == im:
+                raise ValueError  # infinite, not lost (lost is None or NaN)
+            f.t[0] = t
+        except (TypeError, ValueError) as err:
+            checks = [lambda: self._time_error(t), lambda: _point("xs", xs, lost=True)]
+            if len(points) != len(slots):
+                n = len(slots)
+                what = f"{n} input{'s' if n != 1 else ''} after xs ({', '.join(names)})"
+                checks.append(lambda: _raise(TypeError(f"{names[0]}: expected {what}")))
+            checks += [
+                (lambda z=z, name=name: _point(name, z))
+                if size == 2
+                else (lambda z=z, name=name, size=size: _vector(name, z, size))
+                for z, name, (_, size) in zip(points, names, slots)  # noqa: B905
+            ]
+            raise _refusal(checks, err) from None
+        i = self._xs_at
+        if arrived:
+            if self._z_pending:
+                f.p[self._z_at] = re
+                f.p[self._z_at + 1] = im
+                self._z_pending = False
+            u[i] = re
+            u[i + 1] = im
+            u[self._flag_at] = 1.0
+        else:
+            u[i] = u[i + 1] = u[self._flag_at] = 0.0
+            self._skipped += 1
+        k = f.k
+        f.triggers[k]()
+        f.k = 1 - k
+        self._last = t
+        self._count += 1
+        return f.y
+
+    def _time_error(self, t):
+        t = real("t", t)
+        if not math.isfinite(t):
+            raise ValueError(f"t: must be a finite time (s), got {t!r}")
+        if not t > self._last:
+            raise ValueError(
+                f"t: must be later than the previous frame's ({self._last:g} s), got {t!r}"
+            )
+
+
+def _raise(err: Exception):
+    raise err
+
+
+class FrameEstimator(FrameObject):
+    """An estimator one frame at a time: ``update(t, xs, vel) -> xi``.
+
+    The contract every per-frame estimator keeps (as do-mpc's
+    ``Estimator.make_step``): :meth:`update` takes a frame and returns the
+    estimate of ``xi``; :attr:`estimate` is the last one (the prior before any
+    frame); :meth:`restart` begins estimating anew, :meth:`reset` returns to
+    the state at construction; :attr:`frames`, :attr:`frames_skipped`,
+    :attr:`resets` count; :attr:`state` and :attr:`output` show the block.
+    An estimator of the whole image Jacobian gives it as :attr:`jacobian`.
+    The block's outputs are ``xi`` first, and ``jac`` if it has it.
+
+    Parameters
+    ----------
+    block : Block
+        A sampled block with the ports of :class:`FrameObject`.
+    p, x0 : array_like
+        Its parameters and initial state.
+    z_ref : complex or pair, optional
+        Its ``z_ref_0``, ``z_ref_1`` parameters, if it has them; by default
+        the first frame that arrives.
+    """
+
+    def update(self, t: float, xs, vel) -> complex:
+        """Take the frame measured at ``t`` and return the estimate of ``xi``.
+
+        Parameters
+        ----------
+        t : float
+            Time the frame was measured (s), later than the previous call's.
+        xs : complex, pair of float or None
+            The measured image point (px); ``None`` or NaN for a frame that did
+            not arrive (skipped and counted in :attr:`frames_skipped`).
+        vel : complex or pair of float
+            The task-space velocity held since the previous call (m/s).
+
+        Returns
+        -------
+        complex
+            The estimate of ``xi`` after this frame.
+
+        Raises
+        ------
+        TypeError, ValueError
+            Naming the argument that is not a number, a point or finite, or a
+            time that does not increase.
+        """
+        y = self._frame(t, xs, (vel,), self.inputs)
+        return complex(y[0], y[1])
+
+    @property
+    def estimate(self) -> complex:
+        """The last estimate of ``xi`` (the prior before the first frame)."""
+        y = self._frames.y
+        return complex(y[0], y[1])
+
+    @property
+    def jacobian(self) -> np.ndarray | None:
+        """The last estimate of the image Jacobian (2 x 2, px/m); ``None`` if it has none."""
+        if "jac[0]" not in self._block.outputs:
+            return None
+        i = self._block.outputs.index("jac[0]")
+        return np.array(self._frames.y[i : i + 4]).reshape(2, 2)
+
+    @property
+    def resets(self) -> int:
+        """Restarts of a window: by a ``reset`` rule and by :meth:`restart` (0 if it has none)."""
+        states = self._block.states
+        return int(self._state("resets")) if "resets" in states else 0
+
+    def restart(self) -> None:
+        """Begin a new window at the next frame that arrives (the paper's Remark 2).
+
+        For an estimator with a window of data (its block has the states
+        ``on`` and ``resets``): the last estimate is held until the new window
+        is ``delta`` old, and the restart is counted in :attr:`resets`.  An
+        adaptive estimator has no window: it follows a change by adapting,
+        and a restart changes nothing.  :meth:`reset` instead forgets
+        everything.
+        """
+        states = self._block.states
+        if "on" not in states or "resets" not in states:
+            return
+        f = self._frames
+        x = f.x[f.k]
+        on, resets = states.index("on"), states.index("resets")
+        if x[on] > 0.5:
+            x[on] = 0.0
+            x[resets] += 1.0
+
+    def _state(self, label: str) -> float:
+        f = self._frames
+        return f.x[f.k][self._block.states.index(label)]
+
+
+class FrameLaw(FrameObject):
+    """A control law one frame at a time: ``update(t, xs, *inputs) -> u``.
+
+    :attr:`inputs` names the signals ``update`` takes after ``xs``, in order
+    (for the PI law of eq. (12): ``xsd``, ``dxsd``, ``xi``); each is a complex
+    number or a pair, or for a signal of other size (``jac``, ``q``) that
+    many numbers.  On a frame that did not arrive the command is held.
+
+    Parameters
+    ----------
+    block : Block
+        A sampled block with the ports of :class:`FrameObject`.
+    p, x0 : array_like
+        Its parameters and initial state.
+    z_ref : complex or pair, optional
+        Its ``z_ref_0``, ``z_ref_1`` parameters, if it has them; by default
+        the first frame that arrives.
+    """
+
+    def update(self, t: float, xs, *inputs, **named):
+        """Take the frame measured at ``t`` and return the command to hold until the next.
+
+        Parameters
+        ----------
+        t : float
+            Time of the frame (s), later than the previous call's.
+        xs : complex, pair of float or None
+            The measured image point (px); ``None`` or NaN where the frame did
+            not arrive (the last command is held).
+        *inputs, **named
+            The signals of :attr:`inputs`, in order or by name.
+
+        Returns
+        -------
+        complex or ndarray
+            The task-space velocity command ``u`` (m/s) as a complex number,
+            or a joint-space law's command (``dqd`` or ``tau``) as an array.
+
+        Raises
+        ------
+        TypeError, ValueError
+            Naming the argument that is not a number, a point or finite, or a
+            time that does not increase.
+        """
+        if named:
+            unknown = sorted(set(named) - set(self.inputs))
+            if unknown:
+                raise TypeError(
+                    f"{unknown[0]}: not an input of this law ({', '.join(self.inputs)})"
+                )
+            given = dict(zip(self.inputs, inputs))  # noqa: B905 (checked in _frame)
+            missing = [n for n in self.inputs[len(inputs) :] if n not in named]
+            if missing:
+                raise TypeError(f"{missing[0]}: missing")
+            inputs = tuple(given.get(n, named.get(n)) for n in self.inputs)
+        return self._command(self._frame(t, xs, inputs, self.inputs))
+
+    @property
+    def command(self):
+        """The last command (zero before the first frame)."""
+        return self._command(self._frames.y)
+
+    def _command(self, y):
+        if len(y) == 2:
+            return complex(y[0], y[1])
+        return np.array(y)
