@@ -69,19 +69,12 @@ def test_bad_parameters_name_their_key(given, match):
 
 
 def test_the_law_with_the_exact_jacobian_has_the_pi_error_dynamics():
-    # Started at J, the estimate stays there (its residual is zero), and the
-    # law is eq. (12) on the exact xi: the calibrated PI law's run, to the
-    # integrator's tolerance.  The same functions serve under another name,
-    # with that entry's parameters.
+    # Started at J ([identifier.params] initial), the estimate stays there (its
+    # residual is zero), and the law is eq. (12) on the exact xi: the
+    # calibrated PI law's run, to the integrator's tolerance.
     sc = _scenario(simulation={"duration": 1.0})
-    est = get_estimator("broyden")
-    params = {**est.params, "initial": vc.registry.Param(tuple(_true(sc)))}
-    vc.register_estimator("test-broyden-exact", est.factory, est.values, outputs=est.outputs,
-                          params=params)  # fmt: skip
-    try:
-        run = vc.simulate(sc.replace(identifier={"form": "test-broyden-exact"}), backend="fused")
-    finally:
-        vc.unregister_estimator("test-broyden-exact")
+    exact = sc.replace(identifier={"params": {"initial": list(_true(sc))}})
+    run = vc.simulate(exact, backend="fused")
     ref = vc.simulate(sc.replace(controller={"law": "calibrated-pi"}), backend="fused")
     for i in range(2):
         np.testing.assert_allclose(
@@ -89,6 +82,31 @@ def test_the_law_with_the_exact_jacobian_has_the_pi_error_dynamics():
         )
     np.testing.assert_allclose(_jac(run.signals), _true(sc), rtol=1e-9)
     assert _error(ref.signals)[0] > 100.0  # the error that PI law removed was large
+
+
+def test_the_same_functions_serve_under_another_name():
+    # An entry's functions read their parameters from the spec, which the
+    # scenario checked against the entry its form names.
+    est = get_estimator("broyden")
+    params = {**est.params, "gain": vc.registry.Param(1000.0)}
+    vc.register_estimator(
+        "test-broyden-fast",
+        est.factory,
+        est.values,
+        outputs=est.outputs,
+        frame=est.frame,
+        frame_values=est.frame_values,
+        params=params,
+    )
+    try:
+        sc = _scenario(simulation={"backend": "compiled"})
+        fast = sc.replace(identifier={"form": "test-broyden-fast"})
+        assert fast.identifier.params["gain"] == 1000.0
+        a, b = (vc.simulate(s).signals for s in (sc, fast))
+    finally:
+        vc.unregister_estimator("test-broyden-fast")
+    # The prior weighs less: 1/gain (measured: 1.5e-5 against 1.6e-4 at 6 s).
+    assert _rel(_jac(b), _true(sc)) < _rel(_jac(a), _true(sc)) / 5
 
 
 THETAS = np.arange(-80.0, 81.0, 20.0)
@@ -275,6 +293,70 @@ def test_sweep_over_its_law_and_simulate(tmp_path):
 
 
 def test_a_law_on_jac_without_an_estimator_of_it_is_refused():
-    sc = vc.Scenario.paper().replace(controller={"law": "broyden-pi"})
+    match = r"^controller\.law: 'broyden-pi' reads jac, which identifier\.form 'paper' does not "
+    match += r"put out \(give one that does: broyden\)$"
+    with pytest.raises(vc.ScenarioError, match=match):
+        vc.Scenario.paper().replace(controller={"law": "broyden-pi"})
+    # Changing form and law together is one scenario that can run.
+    sc = vc.Scenario.paper().replace(**BROYDEN)
     with pytest.raises(vc.ScenarioError, match=r"^controller\.law: 'broyden-pi' reads jac"):
-        vc.build_loop(sc)
+        sc.replace(identifier={"form": "rls"})
+
+
+# ----------------------------------------------------------------------------- its parameters
+def test_its_parameters_come_from_the_scenario_file(tmp_path):
+    f = tmp_path / "s.toml"
+    f.write_text(SHORT + '[controller]\nlaw = "broyden-pi"\n[identifier.params]\ngain = 1000.0\n'
+                 "initial = [-400.0, 0.0, 0.0, -400.0]\n")  # fmt: skip
+    sc = vc.load_scenario(f)
+    assert dict(sc.identifier.params) == {
+        "forgetting": 0.5, "gain": 1000.0, "epsilon": 1e-4, "initial": (-400.0, 0.0, 0.0, -400.0),
+    }  # fmt: skip
+    # The block takes them: its P starts at gain I.
+    block = vc.block_of(vc.build_loop(sc).syslist[2])
+    x0 = dict(zip(block.states, block.x0, strict=True))
+    assert x0["P_00"] == x0["P_11"] == 1000.0 and x0["J_00"] == -400.0
+    # The scenario written out loads back equal (the results' scenario.toml).
+    from visctrl.tuning.report import scenario_toml
+
+    assert vc.Scenario.from_dict(__import__("tomllib").loads(scenario_toml(sc))) == sc
+    # Another form drops them.
+    assert dict(sc.replace(controller={"law": "algebraic-pi"}, identifier={"form": "rls"})
+                .identifier.params) == {}  # fmt: skip
+
+
+@pytest.mark.parametrize(
+    "table, message",
+    [
+        ("gamma = 1.0", "identifier.params.gamma: estimator 'broyden' has no such parameter; "
+         "it takes forgetting, gain, epsilon, initial"),
+        ("forgetting = 2.0", "identifier.params.forgetting: must be in (0, 1], got 2.0"),
+        ('gain = "fast"', "identifier.params.gain: expected a real number, got 'fast'"),
+        ("initial = [1.0, 2.0, 2.0, 4.0]", "identifier.params.initial: a singular matrix"),
+    ],
+)  # fmt: skip
+def test_a_bad_parameter_in_a_file_is_one_line_naming_its_key(tmp_path, capsys, table, message):
+    f = tmp_path / "s.toml"
+    f.write_text(SHORT + f"[identifier.params]\n{table}\n")
+    assert main(["simulate", str(f), "--out", str(tmp_path / "o"), "--no-figures"]) == 1
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and err.startswith(f"visctrl: error: {message}"), err
+
+
+def test_the_per_frame_object_takes_its_parameters():
+    est = vc.for_estimator("broyden", 0.01, params={"gain": 1000.0})
+    assert est.state["P_00"] == 1000.0 * 0.01  # P(0) over one frame
+    with pytest.raises(ValueError, match=r"^params\.gain: must be > 0"):
+        vc.for_estimator("broyden", 0.01, params={"gain": -1.0})
+
+
+def test_tune_sets_its_gains():
+    # Its entry declares K1 and K0 as gains: a short tuning meets a command limit.
+    sc = _scenario(simulation={"duration": 0.3})
+    opts = vc.TuneOptions(baselines=False, jit=False, max_iter=100)
+    r = vc.tune(sc, limits={"u": 2.0}, options=opts)
+    assert r.success and r.feasible, r.status
+    assert set(r.gains) == {"k1_0", "k1_1", "k0_0", "k0_1"}
+    assert r.before["peaks"]["u"][0] > 3.0  # the given gains break the limit
+    run = vc.simulate(r.scenario, backend="compiled")
+    assert 2.0 * 0.99 <= run.metrics["u_peak"] <= 2.0 * (1 + opts.recheck_tol)

@@ -349,8 +349,11 @@ def test_example_scenarios_load():
 
 def test_schema_doc_example_loads(tmp_path):
     text = (DOCS / "scenario.md").read_text()
-    sampled, dynamic = re.findall(r"```toml\n(.*?)```", text, flags=re.S)
+    params, sampled, dynamic = re.findall(r"```toml\n(.*?)```", text, flags=re.S)
     f = tmp_path / "doc.toml"
+    f.write_text(params)
+    s = vc.load_scenario(f)
+    assert s.identifier.params["gain"] == 1000.0 and s.controller.law == "broyden-pi"
     f.write_text(dynamic)
     assert vc.load_scenario(f).robot.model == "dynamic"
     f.write_text(sampled)

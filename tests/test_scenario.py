@@ -137,6 +137,7 @@ FULL = {
         "transpose_gain": 0.2,
         "transpose_kp": [1.0, 3.0],
         "transpose_kv": [30.0, 8.0],
+        "params": {},  # calibrated-pi has none (tests/test_toy_law.py: a law that has)
     },
     "identifier": {
         "form": "double-integral",
@@ -155,6 +156,7 @@ FULL = {
         "reset": "residual",
         "reset_window": 0.2,
         "reset_threshold": 4.0,
+        "params": {},  # double-integral has none (tests/test_broyden.py: one that has)
     },
     "robot": {
         "model": "dynamic",
@@ -200,7 +202,7 @@ def test_toml_round_trip_of_full_file(tmp_path):
             got = d[section][key]
             if key == "jump":
                 assert [{k: v for k, v in j.items() if v is not None} for j in got] == value
-            elif isinstance(value, str):
+            elif isinstance(value, (str, dict)):
                 assert got == value, f"{section}.{key}"
             else:
                 assert_allclose(got, value, rtol=0, atol=0, err_msg=f"{section}.{key}")

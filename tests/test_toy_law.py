@@ -24,7 +24,7 @@ INPUTS = ("xs", "xsd", "dxsd", "xi")
 
 
 def _gains(scenario):
-    return vc.get_law(LAW).param_values(getattr(scenario.controller, "params", None))["k"]
+    return scenario.controller.params["k"]  # [controller.params] k, checked by the scenario
 
 
 def toy_values(scenario):
@@ -56,6 +56,11 @@ def toy_frame(scenario):
     return _toy(scenario, "xm", frame=True)
 
 
+def _positive(k):
+    if not min(k) > 0:
+        raise ValueError(f"must be > 0, got {list(k)}")
+
+
 def toy_frame_values(scenario):
     return _gains(scenario), (0.0, 0.0)
 
@@ -71,7 +76,11 @@ def toy_law(request):
         inputs=INPUTS,
         frame=toy_frame if own else None,
         frame_values=toy_frame_values if own else None,
-        params={"k": vc.registry.Param(K, summary="gains per axis (1/s)")},
+        params={
+            "k": vc.registry.Param(K, _positive, "gains per axis (1/s)"),
+            "mode": vc.registry.Param("proportional", summary="a choice (structure)"),
+        },
+        gains={"k": ("toy_k_0", "toy_k_1")},
         summary="a proportional law (test)",
     )
     yield entry
@@ -143,9 +152,46 @@ def test_frame_by_frame_it_matches_the_sampled_loop(toy_law, sampled_scenario):
 
 
 def test_its_own_parameters_are_checked_by_name(toy_law):
-    assert toy_law.param_values() == {"k": K}
-    assert toy_law.param_values({"k": [1, 2]}) == {"k": (1.0, 2.0)}
+    assert toy_law.param_values() == {"k": K, "mode": "proportional"}
+    assert toy_law.param_values({"k": [1, 2]})["k"] == (1.0, 2.0)
     with pytest.raises(vc.ScenarioError, match=r"^controller\.params\.k: expected 2 numbers"):
         toy_law.param_values({"k": [1.0]})
+    with pytest.raises(vc.ScenarioError, match=r"^controller\.params\.k: must be > 0"):
+        vc.Scenario.paper().replace(controller={"law": LAW, "params": {"k": [1.0, -2.0]}})
     with pytest.raises(vc.ScenarioError, match=r"^controller\.params\.kk: law 'test-toy' has no"):
-        toy_law.param_values({"kk": 1.0})
+        vc.Scenario.paper().replace(controller={"law": LAW, "params": {"kk": 1.0}})
+
+
+def test_its_gains_come_from_the_scenario_file(toy_law, tmp_path):
+    f = tmp_path / "s.toml"
+    f.write_text(
+        "[arm]\nlink_lengths = [0.3, 0.21]\n[simulation]\nduration = 0.3\n"
+        f'[controller]\nlaw = "{LAW}"\n[controller.params]\nk = [5.0, 20.0]\n'
+    )
+    sc = vc.load_scenario(f)
+    run = vc.simulate(sc, backend="fused")
+    e, t = _error(run), run.time
+    i1 = int(np.flatnonzero(t >= sc.identifier.t0 + sc.identifier.delta - 1e-12)[0])
+    k = np.array([5.0, 20.0])[:, None]
+    predicted = e[:, [i1]] * np.exp(-k * (t[i1:] - t[i1]))
+    np.testing.assert_allclose(e[:, i1:], predicted, rtol=0, atol=1e-7 * np.abs(e).max())
+
+
+def test_a_choice_among_its_parameters_is_part_of_the_structure(toy_law):
+    # A number is a runtime value of the block; a string may change its equations.
+    sc = vc.Scenario.paper().replace(controller={"law": LAW})
+    assert sc.replace(controller={"params": {"k": [1.0, 2.0]}}).structure() == sc.structure()
+    assert sc.replace(controller={"params": {"mode": "other"}}).structure() != sc.structure()
+
+
+def test_it_is_tuned(toy_law):
+    # Its gain k is its own parameter, which its entry declares tunable.
+    sc = vc.Scenario.paper().replace(controller={"law": LAW}, simulation={"duration": 0.3})
+    opts = vc.TuneOptions(baselines=False, jit=False, max_iter=100)
+    r = vc.tune(sc, limits={"u": 2.0}, options=opts)
+    assert r.success and r.feasible, r.status
+    assert set(r.gains) == {"k_0", "k_1"} and r.start == {"k_0": K[0], "k_1": K[1]}
+    assert r.before["peaks"]["u"][0] > 2.5 and max(r.gains.values()) < max(K)
+    assert r.scenario.controller.params["k"] == pytest.approx((r.gains["k_0"], r.gains["k_1"]))
+    run = vc.simulate(r.scenario, backend="compiled")
+    assert 2.0 * 0.99 <= run.metrics["u_peak"] <= 2.0 * (1 + opts.recheck_tol)

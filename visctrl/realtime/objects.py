@@ -24,7 +24,7 @@ import numpy as np
 
 from ..blocks.block import Block, as_system, block_of
 from ..errors import brief as _brief
-from ..registry.entries import get_estimator, get_law
+from ..registry.entries import get_estimator, get_law, pairs
 from ..sampled.held import discretise, held_options
 from ..scenario.bounds import held_substeps
 from ..scenario.camera import CameraSpec
@@ -120,7 +120,9 @@ def law_block(law: str, dt: float, scenario: Scenario | None = None, **keys) -> 
     """The per-frame block of the law ``law`` with a frame every ``dt`` s.
 
     ``keys`` are ``[controller]`` settings of ``scenario`` (default: the
-    paper's), which gives the law the rest (the arm, the prior, the model).
+    paper's), which gives the law the rest (the arm, the prior, the model);
+    where its estimator does not put out what the law reads, one that does
+    stands in (the identifier is not part of the law's block).
     """
     entry = get_law(law)
     dt = period(dt)
@@ -131,7 +133,11 @@ def law_block(law: str, dt: float, scenario: Scenario | None = None, **keys) -> 
     base = Scenario.paper() if scenario is None else scenario
     if not isinstance(base, Scenario):
         raise TypeError(f"scenario: expected a visctrl.Scenario, got {_brief(base)}")
-    sc = spec_of(lambda: base.replace(controller={"law": law, **keys}))
+    sections = {"controller": {"law": law, **keys}}
+    if not get_estimator(base.identifier.form).serves(entry) and pairs(entry):
+        # The identifier is not the law's: a form that gives what it reads.
+        sections["identifier"] = {"form": pairs(entry)[0].name}
+    sc = spec_of(lambda: base.replace(**sections))
     if entry.frame is None:
         sys = as_system(entry.factory(sc))
         return discretise(block_of(sys), dt, **held_options(dt))
@@ -171,7 +177,8 @@ class RegisteredEstimator(FrameEstimator):
         that arrives.
     **keys
         Further settings of :class:`~visctrl.IdentifierSpec` (``t0``,
-        ``delta``, ``gain``, ...).
+        ``delta``, ``gain``, ..., and ``params``, the estimator's own
+        parameters, as ``[identifier.params]``).
     """
 
     @remember
@@ -205,7 +212,8 @@ class RegisteredLaw(FrameLaw):
         What else the law reads from a scenario (the arm, the prior, the
         robot model); default: the paper's.
     **keys
-        ``[controller]`` settings (``k1``, ``k0``, ...).
+        ``[controller]`` settings (``k1``, ``k0``, ..., and ``params``, the
+        law's own parameters, as ``[controller.params]``).
     """
 
     @remember

@@ -66,7 +66,8 @@ out.
 Parameters (``[identifier.params]``): ``forgetting`` (``lambda``, in (0, 1]),
 ``gain`` (1/s), ``epsilon`` ((m/s)^2) and ``initial``, the starting
 ``J_hat`` by rows (px/m); empty, the prior's similarity
-``alpha_prior R(theta_prior)``.
+``alpha_prior R(theta_prior)``.  The law's gains ``controller.k1`` and
+``controller.k0`` are declared tunable (``visctrl tune``).
 """
 
 from __future__ import annotations
@@ -76,7 +77,7 @@ import math
 import casadi as ca
 
 from .definition import Definition
-from .entries import Param, get_estimator, register_estimator, register_law
+from .entries import Param, register_estimator, register_law
 
 __all__ = ["similarity"]
 
@@ -105,9 +106,9 @@ def _initial(value: tuple) -> None:
 
 
 def _params(spec):
-    # The scenario's [identifier.params] where it has them, else the defaults
-    # of the entry it names (these functions may serve under another name).
-    return get_estimator(spec.form).param_values(getattr(spec, "params", None))
+    # The scenario's [identifier.params], checked against the schema of the
+    # entry it names (these functions may serve under another name).
+    return spec.params
 
 
 def _start(spec) -> tuple[float, ...]:
@@ -361,4 +362,5 @@ register_law(
     law_values,
     inputs=("xs", "xsd", "dxsd", "jac"),
     summary="eq. (12) on the estimated image Jacobian (reads jac)",
+    gains={"k1": ("k1_0", "k1_1"), "k0": ("k0_0", "k0_1")},
 )

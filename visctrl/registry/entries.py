@@ -704,27 +704,3 @@ def pairs(law: Law | str) -> tuple[Estimator, ...]:
     if not law.uses_estimate:
         return ()
     return tuple(e for e in estimators() if e.serves(law))
-
-
-class _WindowedForms(Sequence):
-    """The names of the windowed estimators, read from the registry each time it is used."""
-
-    def _names(self) -> tuple[str, ...]:
-        return tuple(e.name for e in estimators() if e.windowed)
-
-    def __getitem__(self, index):
-        return self._names()[index]
-
-    def __len__(self) -> int:
-        return len(self._names())
-
-    def __contains__(self, name) -> bool:
-        return name in self._names()
-
-    def __repr__(self) -> str:
-        return repr(self._names())
-
-
-#: The windowed estimators' names (a reset restarts their window): a view of
-#: the registry's ``windowed`` flags, for the scenario's checks.
-WINDOWED_FORMS: Sequence[str] = _WindowedForms()

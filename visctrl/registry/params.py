@@ -19,7 +19,7 @@ from typing import Any
 from ..errors import ScenarioError
 from ..errors import brief as _brief
 
-__all__ = ["Param", "schema", "resolve"]
+__all__ = ["Param", "ParamValues", "schema", "resolve"]
 
 _NAME = re.compile(r"^[a-z][a-z0-9_]*$")
 _REAL = (int, float)
@@ -45,6 +45,44 @@ class Param:
     default: Any
     check: Callable[[Any], Any] | None = None
     summary: str = ""
+
+
+class ParamValues(Mapping):
+    """An entry's parameter values by name: a read-only, hashable mapping.
+
+    What a scenario section keeps (``ControllerSpec.params``,
+    ``IdentifierSpec.params``): a frozen section stays hashable and compares
+    by value (with any mapping of the same items).
+
+    Parameters
+    ----------
+    values : mapping, optional
+        The values.
+
+    Examples
+    --------
+    >>> v = ParamValues({"gamma": 2.0})
+    >>> v["gamma"], hash(v) == hash(ParamValues({"gamma": 2.0})), v == {"gamma": 2.0}
+    (2.0, True, True)
+    """
+
+    def __init__(self, values: Mapping[str, Any] | None = None):
+        self._values = dict(values or {})
+
+    def __getitem__(self, name: str) -> Any:
+        return self._values[name]
+
+    def __iter__(self):
+        return iter(self._values)
+
+    def __len__(self) -> int:
+        return len(self._values)
+
+    def __hash__(self) -> int:
+        return hash(tuple(sorted(self._values.items())))
+
+    def __repr__(self) -> str:
+        return f"ParamValues({self._values!r})"
 
 
 def _kind(value: Any) -> str:
@@ -169,7 +207,7 @@ def resolve(
 
     Returns
     -------
-    mapping
+    ParamValues
         Read-only, in the schema's order.
 
     Raises
@@ -199,4 +237,4 @@ def resolve(
         out[name] = (
             _checked(f"{key}.{name}", param, given[name]) if name in given else param.default
         )
-    return MappingProxyType(out)
+    return ParamValues(out)

@@ -7,7 +7,7 @@ construction (:mod:`visctrl.scenario.checks`).
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -16,7 +16,7 @@ from ..errors import brief as _brief
 from ..model.kinematics import SINGULARITY_TOL, kinematics_functions
 from ..model.shapes import SHAPES
 from ..registry import entries as _registry
-from ..registry.entries import WINDOWED_FORMS  # noqa: F401  (for .spec)
+from ..registry.params import ParamValues
 from ..signals import MODELS
 from .bounds import check_count, limits
 from .checks import (
@@ -233,6 +233,9 @@ class ControllerSpec:
         ``Kp`` of the dynamic transpose law (N m/(m px)).
     transpose_kv : sequence of float
         ``Kv`` of the dynamic transpose law, one per joint (N m s/rad).
+    params : mapping
+        The law's own parameters (``[controller.params]``), checked against
+        its registry entry's schema; the defaults fill in the rest.
     """
 
     law: str = "algebraic-pi"
@@ -241,9 +244,11 @@ class ControllerSpec:
     transpose_gain: float = 0.5
     transpose_kp: tuple[float, float] = (2.0, 2.0)
     transpose_kv: tuple[float, ...] = (40.0, 10.0)
+    params: ParamValues = field(default_factory=ParamValues)
 
     def __post_init__(self):
         _choice("controller.law", self.law, _registry.law_names())
+        _set(self, "params", _registry.get_law(self.law).param_values(self.params))
         _set(self, "k1", _gains("controller.k1", self.k1, 2))
         _set(self, "k0", _gains("controller.k0", self.k0, 2, strict=False))
         _set(self, "transpose_gain", _gain("controller.transpose_gain", self.transpose_gain))
@@ -297,6 +302,9 @@ class IdentifierSpec:
         (``residual``), in s.
     reset_threshold : float
         ``residual``: the threshold in noise levels (``noise_px``, rounding).
+    params : mapping
+        The estimator's own parameters (``[identifier.params]``), checked
+        against its registry entry's schema; the defaults fill in the rest.
     """
 
     form: str = "paper"
@@ -315,9 +323,11 @@ class IdentifierSpec:
     reset: str = "never"
     reset_window: float = 0.5
     reset_threshold: float = 6.0
+    params: ParamValues = field(default_factory=ParamValues)
 
     def __post_init__(self):
         _choice("identifier.form", self.form, _registry.estimator_names())
+        _set(self, "params", _registry.get_estimator(self.form).param_values(self.params))
         _set(self, "t0", _positive("identifier.t0", self.t0, strict=False))
         _set(self, "delta", _positive("identifier.delta", self.delta))
         prior = _number("identifier.prior_alpha", self.prior_alpha)

@@ -27,7 +27,6 @@ from .checks import _choice, _set
 from .sections import (
     BACKENDS,
     RESET_FRAMES,
-    WINDOWED_FORMS,
     ArmSpec,
     ControllerSpec,
     IdentifierSpec,
@@ -141,9 +140,10 @@ class Scenario:
                     "of the sampled identifier"
                 )
             return
-        if idn.reset != "never" and idn.form not in WINDOWED_FORMS:
+        if idn.reset != "never" and not self._estimator().windowed:
+            windowed = [e.name for e in _registry.estimators() if e.windowed]
             raise ScenarioError(
-                f"identifier.reset: restarts the window of {', '.join(WINDOWED_FORMS)}; "
+                f"identifier.reset: restarts the window of {', '.join(windowed)}; "
                 f"{idn.form!r} has none"
             )
         T = cam.frame_period
@@ -179,8 +179,8 @@ class Scenario:
     def _check_frame_substeps(self, frames: int) -> None:
         # Each sub-step of a frame is unrolled into the frame's map: counted
         # before any is built, per frame and in all.  The arm takes
-        # simulation.substeps where given; an estimator that is not windowed
-        # is integrated over the frame in held_substeps.
+        # simulation.substeps where given; an estimator without a per-frame
+        # form of its own is integrated over the frame in held_substeps.
         T, sub = self.camera.frame_period, self.simulation.substeps
         counts = []
         if sub is not None:
@@ -188,7 +188,7 @@ class Scenario:
                 "simulation.substeps", sub, "max_frame_substeps", "RK4 sub-steps a frame"
             )
             counts.append(("simulation.substeps", sub))
-        if sub is None or self.identifier.form not in WINDOWED_FORMS:
+        if sub is None or self._estimator().frame is None:
             counts.append(("camera.frame_rate", held_substeps(T, "camera.frame_rate")))
         key, most = max(counts, key=lambda item: item[1])
         check_count(
@@ -234,7 +234,24 @@ class Scenario:
                 f"identifier.velocity: 'command' needs a law that puts out the command u; "
                 f"{law.name!r} puts out {', '.join(law.outputs[model])} in the {model} loop"
             )
+        est = self._estimator()
+        missing = [e for e in law.estimates if e not in est.outputs]
+        if missing:
+            serving = [e.name for e in _registry.pairs(law)]
+            raise ScenarioError(
+                f"controller.law: {law.name!r} reads {', '.join(missing)}, which "
+                f"identifier.form {est.name!r} does not put out (give one that does: "
+                f"{', '.join(serving) or 'none is registered'})"
+            )
         return law
+
+    def _estimator(self):
+        try:
+            return _registry.get_estimator(self.identifier.form)
+        except ValueError:
+            raise ScenarioError(
+                f"identifier.form: {self.identifier.form!r} is no longer registered"
+            ) from None
 
     def require_step_grid(self) -> None:
         """Check that ``t0`` and ``t0 + delta`` fall on the compiled back end's step grid.
@@ -355,9 +372,14 @@ class Scenario:
     def structure(self) -> tuple:
         """The choices that shape the loop's equations (not its numbers).
 
-        Scenarios with equal structure share one compiled loop.
+        Scenarios with equal structure share one compiled loop.  A law's or
+        an estimator's own parameter that is a number (or numbers) is a
+        runtime value of its block; one that is a choice (a string, a bool)
+        is part of the structure.
         """
         return (
+            _choices(self.controller.params),
+            _choices(self.identifier.params),
             self.arm.link_lengths,
             self.arm.com_lengths,
             self.arm.masses,
@@ -455,6 +477,8 @@ class Scenario:
         out = dataclasses.asdict(self)
         if self.camera.alpha is not None:
             out["camera"].update(dict.fromkeys(_CAMERA_PHYSICAL))
+        for section in ("controller", "identifier"):  # a table of their own
+            out[section]["params"] = dict(getattr(self, section).params)
         return out
 
     def replace(self, **sections: Any) -> Scenario:
@@ -523,6 +547,11 @@ class Scenario:
         return dataclasses.replace(self, **new)
 
 
+def _choices(params: Mapping[str, Any]) -> tuple:
+    """The parameters that are choices (strings, bools), which shape a block's equations."""
+    return tuple((k, v) for k, v in params.items() if isinstance(v, (str, bool)))
+
+
 def _frame_step_pending(simulation: dict, duration: float) -> dict:
     """A sampled scenario's ``simulation`` table, its step left to the camera.
 
@@ -559,6 +588,12 @@ def _switched(current: Any, update: dict) -> dict:
     elif isinstance(current, ReferenceSpec):
         if update.get("frame", current.frame) != current.frame:
             update = {"center": None, "radius": None} | update
+    # Another law or estimator takes its own parameters: those of the one it
+    # replaces go, unless the update gives them.
+    elif isinstance(current, ControllerSpec) and update.get("law", current.law) != current.law:
+        update = {"params": {}} | update
+    elif isinstance(current, IdentifierSpec) and update.get("form", current.form) != current.form:
+        update = {"params": {}} | update
     return update
 
 

@@ -38,7 +38,7 @@ from ..backends import jit as jit_
 from ..errors import ScenarioError, UsageError
 from ..interrupts import check, interrupts_held, watching
 from ..loops import sampled_estimator
-from ..registry.entries import estimator_names, get_estimator
+from ..registry.entries import estimator_names, get_estimator, get_law
 from ..run.simulation import simulate
 from ..safedir import Folder, file_in
 from ..scenario.bounds import check_count, limit_hint, limits
@@ -397,9 +397,14 @@ def _estimator_scenario(scenario: Scenario, form: str, sigma: float) -> Scenario
     """The scenario of one estimator's study: its form, and the study's noise level."""
     # The noise level is what a residual reset's threshold is in units of; a
     # reset restarts a window, which only the windowed forms have.
-    windowed = get_estimator(form).windowed
-    idn = {"form": form} if windowed else {"form": form, "reset": "never"}
-    return scenario.replace(camera={"noise_px": sigma}, identifier=idn)
+    est = get_estimator(form)
+    idn = {"form": form} if est.windowed else {"form": form, "reset": "never"}
+    sections = {"camera": {"noise_px": sigma}, "identifier": idn}
+    if not est.serves(get_law(scenario.controller.law)):
+        # The estimator runs open loop, on the frames of a run made beforehand:
+        # the law it would feed is of no account (the calibrated PI law stands in).
+        sections["controller"] = {"law": "calibrated-pi"}
+    return scenario.replace(**sections)
 
 
 class _Estimator:

@@ -8,6 +8,7 @@ robot's those of its joint PD (``robot.kp``, ``robot.kv``).
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import warnings
 from collections.abc import Mapping, Sequence
@@ -22,6 +23,7 @@ from ..run.batch import compiled_for
 from ..scenario.bounds import check_count, limit_hint
 from ..scenario.bounds import limits as _limits
 from ..scenario.camera import CameraSpec
+from ..scenario.sections import ControllerSpec
 from ..scenario.spec import Scenario
 from ..studies.sweep import random_cases, theta_cases, theta_count
 
@@ -231,12 +233,13 @@ def _loop_gains(scenario: Scenario) -> dict[str, tuple[str, str, tuple[str, ...]
     labels = set(_loop_param_labels(scenario))
     out = {}
     for name, params in (law.gains or {}).items():
-        value = getattr(scenario.controller, name, None)
+        section = "controller" if name in _CONTROLLER_KEYS else "controller.params"
+        value = _section(scenario, section).get(name)
         size = len(value) if isinstance(value, tuple) else 1
         if not (isinstance(value, (tuple, float)) and size == len(params)):
             raise TuneError(
-                f"gains: the {law.name!r} law's gain {name!r} is no [controller] key of "
-                f"{len(params)} number(s), one for each parameter it sets"
+                f"gains: the {law.name!r} law's gain {name!r} is no [controller] key or "
+                f"parameter of {len(params)} number(s), one for each parameter it sets"
             )
         full = tuple(f"controller.{p}" for p in params)
         missing = [p for p in full if p not in labels]
@@ -245,7 +248,7 @@ def _loop_gains(scenario: Scenario) -> dict[str, tuple[str, str, tuple[str, ...]
                 f"gains: the {law.name!r} law's gain {name!r} sets "
                 f"{missing[0].split('.', 1)[1]!r}, which its block has no parameter of"
             )
-        out[name] = ("controller", name, full)
+        out[name] = (section, name, full)
     n = scenario.arm.n
     for name in ROBOT_GAINS:
         for block in _ROBOT_BLOCKS:
@@ -535,9 +538,13 @@ class TuneProblem:
             )
             current[e.joint] = float(v)
         scalar = {(s, k) for s, kv in changes.items() for k in kv
-                  if not isinstance(getattr(getattr(sc, s), k), tuple)}  # fmt: skip
-        return sc.replace(**{s: {k: v[0] if (s, k) in scalar else tuple(v) for k, v in kv.items()}
-                             for s, kv in changes.items()})  # fmt: skip
+                  if not isinstance(_section(sc, s)[k], tuple)}  # fmt: skip
+        sections = {s: {k: v[0] if (s, k) in scalar else tuple(v) for k, v in kv.items()}
+                    for s, kv in changes.items()}  # fmt: skip
+        own = sections.pop("controller.params", None)
+        if own is not None:  # the law's own parameters: the whole table, changed
+            sections.setdefault("controller", {})["params"] = {**sc.controller.params, **own}
+        return sc.replace(**sections)
 
     def objective_value(self, J: np.ndarray) -> float:
         """The problem's objective from the cameras' (their sum or, ``worst_case``, the largest).
@@ -556,5 +563,17 @@ class TuneProblem:
 
 def _values(scenario: Scenario, section: str, key: str) -> tuple[float, ...]:
     """A gain's values in ``scenario``: a scalar key as one value."""
-    value = getattr(getattr(scenario, section), key)
+    value = _section(scenario, section)[key]
     return tuple(value) if isinstance(value, tuple) else (float(value),)
+
+
+#: The keys of ``[controller]`` itself; a law's other gains are its own parameters.
+_CONTROLLER_KEYS = {f.name for f in dataclasses.fields(ControllerSpec)} - {"law", "params"}
+
+
+def _section(scenario: Scenario, section: str) -> Mapping:
+    """The keys of ``section`` (``controller.params``: the law's own parameters) by name."""
+    if section == "controller.params":
+        return scenario.controller.params
+    spec = getattr(scenario, section)
+    return {f.name: getattr(spec, f.name) for f in dataclasses.fields(spec)}
