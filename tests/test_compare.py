@@ -66,6 +66,22 @@ def test_sweep_over_several_laws(tmp_path):
     assert all(r["error"] == "" for r in alg)
 
 
+def test_sweep_runs_a_law_with_an_estimator_that_gives_what_it_reads(tmp_path):
+    # broyden-pi reads the image Jacobian, which the scenario's estimator
+    # (paper) does not put out: the sweep pairs it with one that does, as
+    # compare does, and the other law keeps the scenario's estimator.
+    f = tmp_path / "s.toml"
+    f.write_text(SHORT.replace("duration = 1.0", "duration = 2.0"))
+    out = tmp_path / "sw"
+    laws = "broyden-pi,algebraic-pi"
+    assert main(["sweep", str(f), "--out", str(out), "--theta=0:30:30", "--law", laws]) == 0
+    rows = _rows(out / "runs.csv")
+    assert [r["law"] for r in rows] == ["broyden-pi"] * 2 + ["algebraic-pi"] * 2
+    assert all(r["error"] == "" for r in rows)
+    # Both track the circle (the PI law's own lag: about 0.06 px at 2 s).
+    assert all(float(r["err_final"]) < 0.1 for r in rows), rows
+
+
 def test_sweep_rejects_an_unknown_law(tmp_path, capsys):
     f = tmp_path / "s.toml"
     f.write_text(SHORT)

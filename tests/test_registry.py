@@ -8,7 +8,14 @@ import visctrl as vc
 from visctrl.blocks.block import Block, as_system, block_of, symbols
 from visctrl.blocks.imaging import complex_div
 from visctrl.cli.app import main
-from visctrl.registry.entries import estimator_names, estimators, get_estimator, get_law, laws
+from visctrl.registry.entries import (
+    estimator_names,
+    estimators,
+    get_estimator,
+    get_law,
+    laws,
+    pairs,
+)
 from visctrl.signals import labels
 from visctrl.studies.compare import combinations
 
@@ -75,13 +82,28 @@ def test_loop_values_are_the_built_blocks_values(law, form, model):
 
 
 def test_every_builtin_combination_is_covered():
-    # Four laws with each of six estimators, and broyden-pi (it reads jac) with
-    # broyden, the one estimator that puts it out; on both models.
-    assert len(_COMBOS) == (4 * 6 + 1) * 2
+    # Every registered law on each of its models, with each estimator that
+    # gives what it reads (counted by the registry's own pairing; a law that
+    # reads no estimate runs with any), and the built-in pairs among them:
+    # adding an entry adds its combinations here without a count to edit.
+    expected = sum(
+        len(law.models) * (len(pairs(law)) if law.uses_estimate else len(estimators()))
+        for law in laws()
+    )
+    assert len(_COMBOS) == expected
+    for combo in [
+        ("algebraic-pi", "paper", "kinematic"),
+        ("algebraic-pi", "rls", "dynamic"),
+        ("broyden-pi", "broyden", "kinematic"),
+        ("transpose-jacobian", "paper", "dynamic"),
+    ]:
+        assert combo in _COMBOS
 
 
 def test_flags_of_the_builtin_laws():
-    assert [law.name for law in laws() if law.uses_estimate] == ["algebraic-pi", "broyden-pi"]
+    estimating = {law.name for law in laws() if law.uses_estimate}
+    assert {"algebraic-pi", "broyden-pi"} <= estimating
+    assert not estimating & {"calibrated-pi", "nominal-pi", "transpose-jacobian"}
     assert get_law("broyden-pi").estimates == ("jac",)
     jt = get_law("transpose-jacobian")
     assert jt.joint_space and jt.outputs["kinematic"] == ("dqd",)

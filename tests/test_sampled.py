@@ -328,8 +328,13 @@ def test_command_line_takes_sampled_scenarios(tmp_path):
     comp = tmp_path / "compare"
     assert main(["compare", str(f), "--out", str(comp), "--no-figures"]) == 0
     table = list(csv.DictReader(open(comp / "comparison.csv")))
-    # algebraic-pi with each of six estimators, broyden-pi with broyden, three other laws.
-    assert len(table) == 10 and all(r["failed"] == "" and r["err_final"] for r in table)
+    # Every combination compare makes of the registry's laws and estimators
+    # (the algebraic PI law with each estimator among them), none failed.
+    from visctrl.studies.compare import combinations
+
+    assert len(table) == len(combinations(vc.load_scenario(f)))
+    assert sum(r["combination"].startswith("algebraic-pi + ") for r in table) >= 5
+    assert all(r["failed"] == "" and r["err_final"] for r in table)
 
 
 def test_a_nan_frame_runs_alike_on_every_back_end():

@@ -407,7 +407,7 @@ class FrameEstimator(FrameObject):
     Parameters
     ----------
     block : Block
-        A sampled block with the ports of :class:`FrameObject`.
+        A sampled block with the ports of ``FrameObject``.
     p, x0 : array_like
         Its parameters and initial state.
     z_ref : complex or pair, optional
@@ -490,7 +490,7 @@ class FrameEstimator(FrameObject):
 class FrameLaw(FrameObject):
     """A control law one frame at a time: ``update(t, xs, *inputs) -> u``.
 
-    :attr:`inputs` names the signals ``update`` takes after ``xs``, in order
+    ``inputs`` names the signals ``update`` takes after ``xs``, in order
     (for the PI law of eq. (12): ``xsd``, ``dxsd``, ``xi``); each is a complex
     number or a pair, or for a signal of other size (``jac``, ``q``) that
     many numbers.  On a frame that did not arrive the command is held.
@@ -498,7 +498,7 @@ class FrameLaw(FrameObject):
     Parameters
     ----------
     block : Block
-        A sampled block with the ports of :class:`FrameObject`.
+        A sampled block with the ports of ``FrameObject``.
     p, x0 : array_like
         Its parameters and initial state.
     z_ref : complex or pair, optional
@@ -517,7 +517,7 @@ class FrameLaw(FrameObject):
             The measured image point (px); ``None`` or NaN where the frame did
             not arrive (the last command is held).
         *inputs, **named
-            The signals of :attr:`inputs`, in order or by name.
+            The signals of ``inputs``, in order or by name.
 
         Returns
         -------

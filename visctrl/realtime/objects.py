@@ -1,8 +1,8 @@
 """Per-frame objects of any registered estimator or law, for a robot's loop (``docs/realtime.md``).
 
 :func:`for_estimator` and :func:`for_law` build the per-frame object of a
-registry entry (:mod:`visctrl.registry`), a :class:`RegisteredEstimator` or a
-:class:`RegisteredLaw`: its per-frame form where the entry has one (for the
+registry entry (:mod:`visctrl.registry`), a :class:`~visctrl.realtime.RegisteredEstimator` or a
+:class:`~visctrl.realtime.RegisteredLaw`: its per-frame form where the entry has one (for the
 windowed estimators :func:`visctrl.sampled_identifier`, exact for any
 intervals between frames, as it keeps the time of the previous frame),
 otherwise its continuous block with its inputs held over each frame of a
@@ -230,11 +230,11 @@ def for_estimator(form: str, dt: float | None = None, **keys) -> RegisteredEstim
     Parameters
     ----------
     form : str
-        A name of :func:`visctrl.registry.estimator_names`.
+        A name of ``visctrl.registry.estimator_names()``.
     dt : float, optional
         Frame period (s), for an estimator without a per-frame form of its own.
     **keys
-        As for :class:`RegisteredEstimator`.
+        As for :class:`~visctrl.realtime.RegisteredEstimator`.
 
     Examples
     --------
@@ -251,11 +251,11 @@ def for_law(law: str, dt: float, **keys) -> RegisteredLaw:
     Parameters
     ----------
     law : str
-        A name of :func:`visctrl.registry.law_names`.
+        A name of ``visctrl.registry.law_names()``.
     dt : float
         Frame period (s).
     **keys
-        As for :class:`RegisteredLaw`.
+        As for :class:`~visctrl.realtime.RegisteredLaw`.
 
     Examples
     --------

@@ -15,7 +15,7 @@ package by an entry point (:mod:`visctrl.registry.plugins`); the scenario
 then accepts its name (``[controller] law`` or ``[identifier] form``) and
 every loop, comparison, sweep and per-frame object runs it.  Whatever keeps
 something built from an entry (a compiled loop) listens to the changes
-(:func:`on_change`).
+(:func:`~visctrl.registry.on_change`).
 """
 
 from __future__ import annotations
@@ -103,7 +103,7 @@ class Law:
         frame (:func:`visctrl.discretise`), holding its command over a lost frame.
     params : mapping of str to Param
         The law's own parameters (``[controller.params]``): name to
-        :class:`Param` (default, check).
+        :class:`~visctrl.registry.Param` (default, check).
     gains : mapping of str to tuple of str, or None
         The gains a tuning may set (``visctrl.tune``): each ``[controller]``
         key to the block's parameters it gives, one a value, in order
@@ -134,7 +134,7 @@ class Law:
         return bool(self.estimates)
 
     def param_values(self, given: Mapping[str, Any] | None = None) -> Mapping[str, Any]:
-        """Every parameter's value: ``given`` (checked against :attr:`params`) and the defaults.
+        """Every parameter's value: ``given`` (checked against ``params``) and the defaults.
 
         Parameters
         ----------
@@ -161,7 +161,7 @@ class Estimator:
         ``factory(spec, *, z_ref, velocity_signal, name)`` returns the block
         for the :class:`~visctrl.scenario.IdentifierSpec` ``spec``, reading
         ``xs`` and the velocity signal ``velocity_signal`` (``vel`` or ``u``)
-        and putting out :attr:`outputs`; ``z_ref`` is the first measurement.
+        and putting out ``outputs``; ``z_ref`` is the first measurement.
         A python-control system made by visctrl, or a
         :class:`~visctrl.registry.Definition`.
     values : callable
@@ -177,7 +177,7 @@ class Estimator:
         image Jacobian (``visctrl.signals.ESTIMATES``).
     windowed : bool
         It estimates from a window of data, which a reset
-        (``identifier.reset``, :meth:`visctrl.realtime.FrameEstimator.restart`)
+        (``identifier.reset``, ``FrameEstimator.restart()``)
         restarts.
     frame, frame_values : callable or None
         The per-frame form, for a sampled loop and for
@@ -204,7 +204,7 @@ class Estimator:
     params: Mapping[str, Param] = field(default_factory=lambda: _NO_PARAMS)
 
     def param_values(self, given: Mapping[str, Any] | None = None) -> Mapping[str, Any]:
-        """Every parameter's value: ``given`` (checked against :attr:`params`) and the defaults.
+        """Every parameter's value: ``given`` (checked against ``params``) and the defaults.
 
         Parameters
         ----------
@@ -379,9 +379,9 @@ def register_law(
     summary : str
         One line for the help text.
     frame, frame_values : callable or str, optional
-        The per-frame form and its values (see :class:`Law`), both or neither.
+        The per-frame form and its values (see :class:`~visctrl.registry.Law`), both or neither.
     params : mapping, optional
-        The law's own parameters: name to default, or to a :class:`Param`
+        The law's own parameters: name to default, or to a :class:`~visctrl.registry.Param`
         (default and check).
     gains : mapping of str to sequence of str, optional
         The tunable gains: each ``[controller]`` key the law reads to the
@@ -512,9 +512,10 @@ def register_estimator(
     windowed : bool
         A reset restarts its window of data.
     frame, frame_values : callable or str, optional
-        The per-frame form and its values (see :class:`Estimator`), both or neither.
+        The per-frame form and its values (see :class:`~visctrl.registry.Estimator`),
+        both or neither.
     params : mapping, optional
-        The estimator's own parameters: name to default, or to a :class:`Param`.
+        The estimator's own parameters: name to default, or to a :class:`~visctrl.registry.Param`.
     summary : str
         One line for the help text.
     replace : bool

@@ -3,7 +3,7 @@
 A compiled loop, a cached block definition or a plant's Jacobian is built
 from the entries its scenario names; when an entry is registered again or
 removed, the registry calls each listener, which drops what it built from it
-(:func:`on_change`).  The registry reaches into no other module to do so.
+(:func:`~visctrl.registry.on_change`).  The registry reaches into no other module to do so.
 """
 
 from __future__ import annotations
@@ -19,7 +19,7 @@ def on_change(callback: Callable[[str, str], None]) -> Callable[[str, str], None
     """Call ``callback(kind, name)`` after every registration or removal.
 
     ``kind`` is ``"law"`` or ``"estimator"``.  What keeps something built
-    from an entry (the compiled loops of :mod:`visctrl.run.batch`) drops it
+    from an entry (the compiled loops of ``visctrl.run.batch``) drops it
     there, so that a name registered again is built again.  Returns
     ``callback`` (it can decorate).
 
@@ -47,12 +47,12 @@ def on_change(callback: Callable[[str, str], None]) -> Callable[[str, str], None
 
 
 def off_change(callback: Callable[[str, str], None]) -> None:
-    """Stop calling ``callback`` (see :func:`on_change`); one never added is ignored.
+    """Stop calling ``callback`` (:func:`~visctrl.registry.on_change`); one never added is ignored.
 
     Parameters
     ----------
     callback : callable
-        A listener given to :func:`on_change`.
+        A listener given to :func:`~visctrl.registry.on_change`.
     """
     if callback in _LISTENERS:
         _LISTENERS.remove(callback)
@@ -61,7 +61,7 @@ def off_change(callback: Callable[[str, str], None]) -> None:
 def forget(cache: dict, name: str) -> None:
     """Drop from ``cache`` every key that holds ``name`` (in tuples, at any depth).
 
-    For a listener of :func:`on_change` whose cache is keyed by scenario
+    For a listener of :func:`~visctrl.registry.on_change` whose cache is keyed by scenario
     structures, which hold the law's and the estimator's names.
 
     Parameters

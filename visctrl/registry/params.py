@@ -138,12 +138,12 @@ def _checked(key: str, param: Param, value: Any) -> Any:
 
 
 def schema(value: Mapping[str, Any] | None, owner: str) -> Mapping[str, Param]:
-    """A registration's ``params`` as a read-only mapping of name to :class:`Param`.
+    """A registration's ``params``: a read-only mapping of name to :class:`~visctrl.registry.Param`.
 
     Parameters
     ----------
     value : mapping, optional
-        Name to default, or to a :class:`Param`.
+        Name to default, or to a :class:`~visctrl.registry.Param`.
     owner : str
         ``"law 'NAME'"`` or ``"estimator 'NAME'"``, for the messages.
 

@@ -33,7 +33,7 @@ _MODULE = re.compile(r"^[A-Za-z_][A-Za-z0-9_]*(\.[A-Za-z_][A-Za-z0-9_]*)*$")
 
 
 def load_entry_points() -> list[str]:
-    """Load every entry point of :data:`GROUPS`; returns the ``group:name`` of each loaded.
+    """Load every entry point of ``GROUPS``; returns the ``group:name`` of each loaded.
 
     One that fails to load is a warning naming it, not an error: a broken
     plugin does not stop visctrl.
