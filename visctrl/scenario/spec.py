@@ -481,6 +481,37 @@ class Scenario:
             out[section]["params"] = dict(getattr(self, section).params)
         return out
 
+    def with_law(self, law: str) -> Scenario:
+        """This scenario run with the law ``law``, and an estimator that gives what it reads.
+
+        A law that reads an estimate the scenario's estimator does not put out
+        (``broyden-pi`` reads the image Jacobian ``jac``; ``paper`` gives ``xi``
+        only) gets the first registered estimator that does, as ``visctrl
+        compare`` pairs them; otherwise this is ``replace(controller={"law": law})``.
+
+        Parameters
+        ----------
+        law : str
+            A registered law's name.
+
+        Returns
+        -------
+        Scenario
+
+        Examples
+        --------
+        >>> Scenario.paper().with_law("broyden-pi").identifier.form
+        'broyden'
+        >>> Scenario.paper().with_law("nominal-pi").identifier.form
+        'paper'
+        """
+        entry = _registry.get_law(law)
+        if entry.uses_estimate and not _registry.get_estimator(self.identifier.form).serves(entry):
+            served = _registry.pairs(entry)
+            if served:
+                return self.replace(controller={"law": law}, identifier={"form": served[0].name})
+        return self.replace(controller={"law": law})
+
     def replace(self, **sections: Any) -> Scenario:
         """Copy with whole sections replaced, or ``section={key: value}`` updates.
 

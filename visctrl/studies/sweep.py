@@ -24,7 +24,7 @@ import numpy as np
 from ..errors import ScenarioError, UsageError
 from ..interrupts import interrupt_reason, interrupts_held, is_interrupt, watching
 from ..model.kinematics import SINGULARITY_TOL, kinematics_functions, reach_annulus
-from ..registry.entries import get_estimator, get_law, law_names, pairs
+from ..registry.entries import law_names
 from ..run.batch import BatchRun, compiled_for, run_batch
 from ..safedir import Folder, as_folder
 from ..scenario.bounds import check_count, check_seconds, limit_hint, limits
@@ -45,7 +45,6 @@ __all__ = [
     "SweepCases",
     "connect",
     "run_sweep",
-    "law_scenario",
     "WorkerTimeout",
     "ROW_FIELDS",
     "FRAME_FIELDS",
@@ -534,41 +533,6 @@ class _Progress:
 
 
 # ----------------------------------------------------------------------------- running
-def law_scenario(base: Scenario, law: str) -> Scenario:
-    """``base`` run with the law ``law``, and an estimator that gives what it reads.
-
-    A law that reads an estimate the scenario's estimator does not put out
-    (``broyden-pi`` reads the image Jacobian ``jac``; ``paper`` gives ``xi``
-    only) gets the first registered estimator that does, as ``visctrl compare``
-    pairs them.
-
-    Parameters
-    ----------
-    base : Scenario
-        The scenario of the sweep.
-    law : str
-        A registered law's name.
-
-    Returns
-    -------
-    Scenario
-
-    Examples
-    --------
-    >>> import visctrl
-    >>> law_scenario(visctrl.Scenario.paper(), "broyden-pi").identifier.form
-    'broyden'
-    >>> law_scenario(visctrl.Scenario.paper(), "nominal-pi").identifier.form
-    'paper'
-    """
-    entry = get_law(law)
-    if entry.uses_estimate and not get_estimator(base.identifier.form).serves(entry):
-        served = pairs(entry)
-        if served:
-            return base.replace(controller={"law": law}, identifier={"form": served[0].name})
-    return base.replace(controller={"law": law})
-
-
 def _chunks(bases: Sequence[Scenario], laws, overrides: Iterable, chunk: int):
     """``(k, law, law_base, start, part)`` for each chunk, law after law, generated lazily."""
     for k, (law, law_base) in enumerate(zip(laws, bases, strict=True)):
@@ -754,7 +718,7 @@ def run_sweep(
     if len(laws) > 1 and iter(overrides) is overrides:
         raise TypeError("overrides: an iterator is read once; pass a list for several laws")
     # Every law's scenario before the folder: a law that cannot run makes none.
-    bases = [law_scenario(base, law) for law in laws]
+    bases = [base.with_law(law) for law in laws]
     n = len(overrides)
     client = scheduler
     if isinstance(scheduler, str):
