@@ -13,6 +13,7 @@ BUILTIN = {
     "UsageError": ValueError,
     "SimulationError": RuntimeError,
     "TuneError": ValueError,
+    "SolverError": RuntimeError,
     "OutputError": OSError,
     "CacheError": RuntimeError,
     "ClusterError": ConnectionError,

@@ -97,6 +97,7 @@ _NAMES = {
     "TuneOptions": "tuning.options",
     "TuneResult": "tuning.options",
     "TuneError": "errors",
+    "SolverError": "errors",
     "GainTuner": "tuning.tuner",
     "theta_cameras": "tuning.problem",
     "random_cameras": "tuning.problem",

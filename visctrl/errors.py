@@ -18,6 +18,7 @@ __all__ = [
     "UsageError",
     "SimulationError",
     "TuneError",
+    "SolverError",
     "OutputError",
     "CacheError",
     "ClusterError",
@@ -45,6 +46,12 @@ class SimulationError(VisctrlError, RuntimeError):
 
 class TuneError(UsageError):
     """A tuning request is invalid; the message names the option."""
+
+
+class SolverError(VisctrlError, RuntimeError):
+    """An optimiser ended without what it was asked for (IPOPT did not converge, or
+    the gains it found miss a limit); the message says how, and where the best
+    point found is."""
 
 
 class OutputError(VisctrlError, OSError):

@@ -14,7 +14,7 @@ from collections.abc import Callable, Mapping, Sequence
 
 import numpy as np
 
-from ..errors import SimulationError
+from ..errors import SolverError
 from ..interrupts import interrupts_held
 from ..safedir import as_folder
 from ..scenario.spec import Scenario
@@ -373,7 +373,7 @@ def tune_summary(result: TuneResult) -> str:
     return f"{result.status} after {result.iterations} iterations: {', '.join(figures)}"
 
 
-def tune_failure(result: TuneResult, problem: TuneProblem, where) -> SimulationError | None:
+def tune_failure(result: TuneResult, problem: TuneProblem, where) -> SolverError | None:
     """The error a tuning that did not succeed ends with, or ``None`` where it did.
 
     Gains that miss the limits at full resolution, or IPOPT's solve that did
@@ -394,7 +394,7 @@ def tune_failure(result: TuneResult, problem: TuneProblem, where) -> SimulationE
         if (result.baselines.get("grid") or {}).get("feasible"):
             best += "; the grid baseline's best point meets them on the tuning grid: "
             best += "baselines.grid.gains there"
-        return SimulationError(
+        return SolverError(
             f"tune: the optimiser could not meet the limits ({result.status}); {best}"
         )
     if not result.success:
@@ -405,5 +405,5 @@ def tune_failure(result: TuneResult, problem: TuneProblem, where) -> SimulationE
             # grew until the rollout left its stability region.
             hint = " (with no torque, speed or command limit and no --effort, the objective "
             hint += "falls as the gains grow until the rollout is unstable: give one)"
-        return SimulationError(f"tune: IPOPT did not converge ({result.status}){hint}; {best}")
+        return SolverError(f"tune: IPOPT did not converge ({result.status}){hint}; {best}")
     return None
