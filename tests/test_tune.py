@@ -490,6 +490,30 @@ def test_an_interrupt_in_the_baselines_keeps_the_tuned_point(monkeypatch):
     assert "The tuning was interrupted in the baselines: those it had not finished" in report
 
 
+def test_an_interrupt_as_the_first_round_ends_keeps_its_best_iterate(monkeypatch):
+    # A stop after IPOPT's iterates but before the round returns (its
+    # teardown) leaves no round record: the iterates seen are checked and the
+    # likely best of them kept, not the stop passed on with nothing.
+    s = vc.Scenario.paper().replace(simulation={"duration": 0.2})
+    problem = TuneProblem(s, gains=("k1", "k0"), limits={"u": 1.0})
+    tuner = GainTuner(problem, TuneOptions(jit=False, baselines=False, max_iter=4))
+    real = tuner._round
+
+    def ends_interrupted(scale, x0, history, progress, round_, wall):
+        real(scale, x0, history, progress, round_, wall)
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(tuner, "_round", ends_interrupted)
+    with pytest.raises(KeyboardInterrupt) as err:
+        tuner.solve()
+    r = err.value.partial
+    assert r.interrupted and r.status == "Interrupted" and not r.success
+    seen = [np.asarray(h["gains"]) for h in r.history]
+    assert seen and any(np.allclose(list(r.gains.values()), g, rtol=1e-12) for g in seen)
+    assert r.rounds == []
+    assert "interrupted" in tune_report(r, problem) and r.to_dict()["status"] == "Interrupted"
+
+
 def _raise_interrupt():
     raise KeyboardInterrupt
 

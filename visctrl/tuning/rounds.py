@@ -75,10 +75,22 @@ def solve(tuner: GainTuner, progress: Callable[[dict], None] | None = None) -> T
                     scale, x0_round, history, progress, round_, ipopt_stats["wall_s"]
                 )
         except (KeyboardInterrupt, SystemError) as err:
-            if best is None or not is_interrupt(err):
+            if not is_interrupt(err):
                 raise
-            interrupted = True  # before a later round's first iterate
-            break
+            interrupted = True
+            rows = [h for h in history if h["round"] == round_]
+            if best is None and rows:
+                # Stopped as the first round was ending (after an iterate, before
+                # IPOPT returned): its likely best iterate is checked and kept,
+                # as a stop during the round's own check keeps its point.
+                with deferred():
+                    x = np.asarray(rows[-1]["gains"], dtype=float)
+                    x = tuner.best_iterate([h["gains"] for h in _likely_best(rows)], x)
+                    after = tuner.full_resolution(x)
+                    best = (tuner._rank(x, after), x, after, "Interrupted", False)
+            if best is None:
+                raise
+            break  # before a later round's first iterate, or as the first one ended
         # An error in the iteration callback (an interrupt raised from the
         # caller's progress, say) is IPOPT's user-requested stop, which
         # nothing else here requests.
