@@ -86,6 +86,13 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     tn.add_argument(
         "--no-baselines", action="store_true", help="skip the grid and derivative-free baselines"
     )
+    tn.add_argument(
+        "--baselines",
+        default=None,
+        metavar="NAME[,NAME...]",
+        help="baselines to run: grid, nelder-mead, powell, cma-es, tpe (cma-es and tpe need "
+        "pip install 'visctrl[baselines]'), or all (those installed); default: grid,nelder-mead",
+    )
 
 
 def _tune(args, start: float) -> int:
@@ -127,7 +134,7 @@ def _tune(args, start: float) -> int:
             worst_case=args.worst_case,
         )
         options = TuneOptions(
-            baselines=not args.no_baselines,
+            baselines=False if args.no_baselines else (args.baselines or True),
             **({} if args.max_iter is None else {"max_iter": args.max_iter}),
         )
         options.check(problem)  # before the folder is made

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -10,9 +11,13 @@ import numpy as np
 from ..errors import TuneError
 from ..scenario.bounds import check_count
 from ..scenario.spec import Scenario
+from .baselines import BASELINES, missing_package
 from .problem import TuneProblem
 
-__all__ = ["TuneOptions", "TuneResult"]
+__all__ = ["TuneOptions", "TuneResult", "gains_at_bound", "AT_BOUND_RTOL"]
+
+#: How near (relative) a gain must be to a bound to count as ending at it.
+AT_BOUND_RTOL = 1e-6
 
 #: The counts of :class:`TuneOptions`: the least of each, the limit that bounds it, what it counts.
 _OPTION_COUNTS = {
@@ -46,8 +51,16 @@ class TuneOptions:
         full-resolution check misses them by more than ``recheck_tol``.
     recheck_tol : float
         Relative excess over a limit that the full-resolution check accepts.
-    baselines : bool
-        Also run the coarse grid and the derivative-free optimiser.
+    baselines : bool, str or sequence of str
+        Which baselines to run after IPOPT, on the same penalised objective,
+        cameras and start: names among ``grid``, ``nelder-mead``, ``powell``
+        (SciPy), ``cma-es`` (``cma``) and ``tpe`` (Optuna), as a sequence or
+        one comma-separated string; ``True`` the coarse grid and
+        ``derivative_free`` (what it has always run), ``False`` or ``()``
+        none, ``"all"`` the grid, ``derivative_free``, ``cma-es`` and ``tpe``,
+        each whose package is installed (the others are skipped, with a note
+        in the report).  A named baseline whose package
+        is missing is refused, naming the ``baselines`` extra.
     grid_points : int
         Points per tuned gain name of the coarse grid (log-spaced over its
         bounds); the grid, ``grid_points`` to the power of the names, has at
@@ -57,7 +70,10 @@ class TuneOptions:
     max_evals : int
         Objective evaluations the derivative-free baseline may spend.
     penalty : float
-        Weight of the summed (scaled) limit violations in its objective.
+        Weight of the largest (relative) limit excess in the derivative-free
+        baselines' objective.
+    seed : int
+        Seed of the randomised baselines (``cma-es``, ``tpe``).
     jit : bool, optional
         Compile the rollout and its Jacobian with the system C compiler
         (default: when one is found).
@@ -69,11 +85,12 @@ class TuneOptions:
     growth: float = 1.15
     recheck_rounds: int = 2
     recheck_tol: float = 0.005
-    baselines: bool = True
+    baselines: bool | str | Sequence[str] = True
     grid_points: int = 5
     derivative_free: str = "Nelder-Mead"
     max_evals: int = 3000
     penalty: float = 100.0
+    seed: int = 0
     jit: bool | None = None
 
     def __post_init__(self):
@@ -92,6 +109,50 @@ class TuneOptions:
             raise TuneError(
                 f"derivative_free: expected 'Nelder-Mead' or 'Powell', got {self.derivative_free!r}"
             )
+        if isinstance(self.seed, bool) or not isinstance(self.seed, (int, np.integer)):
+            raise TuneError(f"seed: expected an integer >= 0, got {self.seed!r}")
+        if not 0 <= self.seed < 2**31 - 1:
+            raise TuneError(f"seed: expected an integer in [0, 2**31 - 1), got {self.seed!r}")
+        for name, named in self.baseline_names():
+            why = missing_package(name) if named else None
+            if why is not None:
+                raise TuneError(f"baselines: {why}")
+
+    def baseline_names(self) -> list[tuple[str, bool]]:
+        """The baselines to run, in order, each with whether it was named.
+
+        ``True`` names the coarse grid and ``derivative_free``; ``"all"``
+        runs those, ``cma-es`` and ``tpe`` but names none of them, so that
+        one whose package is missing is skipped rather than refused.
+
+        Raises
+        ------
+        TuneError
+            Naming ``baselines`` if it is not a bool, ``"all"`` or names of
+            known baselines, or names one twice.
+        """
+        value = self.baselines
+        if isinstance(value, bool):
+            return [("grid", True), (self.derivative_free.lower(), True)] if value else []
+        if isinstance(value, str) and value.strip().lower() == "all":
+            every = ("grid", self.derivative_free.lower(), "cma-es", "tpe")
+            return [(name, False) for name in every]
+        names = value.split(",") if isinstance(value, str) else value
+        if not isinstance(names, Sequence) or not all(isinstance(n, str) for n in names):
+            raise TuneError(
+                f"baselines: expected True, False, 'all' or names of baselines, got {value!r}"
+            )
+        out: list[tuple[str, bool]] = []
+        for raw in names:
+            name = raw.strip().lower()
+            if name not in BASELINES:
+                raise TuneError(
+                    f"baselines: unknown {raw.strip()!r}; expected {', '.join(BASELINES)} or all"
+                )
+            if any(name == n for n, _ in out):
+                raise TuneError(f"baselines: {name} is named twice")
+            out.append((name, True))
+        return out
 
     def check(self, problem: TuneProblem) -> None:
         """Refuse options that ``problem`` makes too large, before anything is built.
@@ -108,7 +169,7 @@ class TuneOptions:
             to the power of the tuned gain names, has more than
             ``limits().max_grid_points`` points (each a rollout at every camera).
         """
-        if self.baselines:
+        if any(name == "grid" for name, _ in self.baseline_names()):
             names, k = len(problem.gains), self.grid_points
             advice = f"{k} points a gain, {names} gains; tune fewer gains or skip the baselines"
             points = "points in the coarse grid"
@@ -138,8 +199,11 @@ class TuneResult:
     before, after : dict
         Objective and limits at full resolution, total and per camera.
     baselines : dict
-        ``ipopt``, ``grid`` and the derivative-free method: objective (on the
-        tuning grid), feasibility, loop evaluations and wall time.
+        ``ipopt`` and each baseline run (:attr:`TuneOptions.baselines`):
+        objective (on the tuning grid), the largest relative limit excess
+        (``max_violation``), feasibility, loop evaluations and wall time; the
+        derivative-free ones also their penalised objective; one skipped
+        for want of its package is ``{"skipped": why}``.
     history : list of dict
         Per call of IPOPT's iteration callback (once an iteration, and once
         more where a restoration phase starts): objective (scaled), the
@@ -158,6 +222,9 @@ class TuneResult:
         Each limit, one bound per joint (``u``, ``err_final``: one).
     signals : dict
         The full-resolution signals of every camera, ``before`` and ``after``.
+    at_bound : dict
+        Each tuned gain that ends at (within a relative ``AT_BOUND_RTOL``
+        of) one of its bounds: ``{"k0_0": "lower"}`` (:func:`gains_at_bound`).
     """
 
     gains: dict
@@ -176,6 +243,7 @@ class TuneResult:
     interrupted: bool = False
     limits: dict = field(default_factory=dict)
     signals: dict = field(default_factory=dict, repr=False)
+    at_bound: dict = field(default_factory=dict)
 
     def to_dict(self) -> dict:
         """As written to ``tune.json``."""
@@ -187,6 +255,7 @@ class TuneResult:
             "iterations": self.iterations,
             "wall_s": self.wall_s,
             "gains": self.gains,
+            "at_bound": self.at_bound,
             "start": self.start,
             "limits": {k: list(v) for k, v in self.limits.items()},
             "before": self.before,
@@ -195,3 +264,28 @@ class TuneResult:
             "rounds": self.rounds,
             "history": self.history,
         }
+
+
+def gains_at_bound(
+    names: Sequence[str], gains: np.ndarray, lower: np.ndarray, upper: np.ndarray
+) -> dict[str, str]:
+    """The gains that end at one of their bounds: ``{name: "lower" or "upper"}``.
+
+    At a bound means within a relative :data:`AT_BOUND_RTOL` of it: a gain
+    there was held by its bound rather than chosen by the objective and the
+    limits, and a wider bound may do better.
+
+    Parameters
+    ----------
+    names : sequence of str
+        The tuned scalar gains.
+    gains, lower, upper : ndarray
+        Their values and bounds, in the same order.
+    """
+    out = {}
+    for name, g, lo, hi in zip(names, gains, lower, upper, strict=True):
+        if abs(g - lo) <= AT_BOUND_RTOL * abs(lo):
+            out[name] = "lower"
+        elif abs(g - hi) <= AT_BOUND_RTOL * abs(hi):
+            out[name] = "upper"
+    return out

@@ -30,6 +30,7 @@ __all__ = [
     "tune_summary",
     "tune_warnings",
     "tune_failure",
+    "limit_excess",
     "unbounded",
     "RUNAWAY_STATUS",
     "SETTLED_PX",
@@ -93,17 +94,80 @@ def scenario_toml(scenario: Scenario, header: str = "") -> str:
 def _table(result: TuneResult) -> str:
     b = result.baselines
     rows = [
-        "| method | objective | limits met | loop evaluations | wall (s) |",
-        "|---|---|---|---|---|",
+        "| method | objective | worst limit excess | limits met | loop evaluations | wall (s) |",
+        "|---|---|---|---|---|---|",
     ]
+    skipped = []
     for name, m in b.items():
+        if "skipped" in m:
+            skipped.append(f"- {name}: skipped, {m['skipped']}")
+            continue
         obj = "—" if m.get("objective") is None else f"{m['objective']:.6g}"
-        met = m.get("feasible", m.get("max_violation", 0.0) <= 1e-3)
+        met = m.get("feasible", (m.get("max_violation") or 0.0) <= 1e-3)
+        excess = m.get("max_violation")
+        excess = "—" if excess is None else f"{excess:.3g}"
         rows.append(
-            f"| {name} | {obj} | {'yes' if met else 'no'} | {m['loop_evaluations']} "
+            f"| {name} | {obj} | {excess} | {'yes' if met else 'no'} | {m['loop_evaluations']} "
             f"| {m['wall_s']:.2f} |"
         )
-    return "\n".join(rows) + "\n"
+    return "\n".join(rows) + "\n" + ("\n" + "\n".join(skipped) + "\n" if skipped else "")
+
+
+def limit_excess(result: TuneResult) -> dict[str, dict]:
+    """Each limit's worst excess at full resolution: how far over, at which camera and joint.
+
+    Parameters
+    ----------
+    result : TuneResult
+        The tuning's result (its ``after`` and ``limits``).
+
+    Returns
+    -------
+    dict
+        ``{kind: {"excess", "peak", "limit", "joint", "camera"}}`` for each
+        limit its worst camera's peak exceeds: ``excess`` the relative
+        excess (0.1 is 10 % over), ``joint`` ``None`` for ``u`` and
+        ``err_final``, ``camera`` the camera's entry of ``per_camera``.  A
+        camera whose run failed, or whose figures are missing, is left out.
+    """
+    out: dict[str, dict] = {}
+    for kind, bounds in result.limits.items():
+        for cam in result.after.get("per_camera", []):
+            peaks = cam.get(PEAK_KEYS.get(kind, kind))
+            if peaks is None:
+                continue
+            peaks = [peaks] if kind == "err_final" else list(peaks)
+            bounds_ = np.broadcast_to(bounds, len(peaks))
+            for j, (peak, bound) in enumerate(zip(peaks, bounds_, strict=True)):
+                excess = peak / bound - 1.0
+                if excess > 0 and excess > out.get(kind, {}).get("excess", 0.0):
+                    out[kind] = {
+                        "excess": float(excess),
+                        "peak": float(peak),
+                        "limit": float(bound),
+                        "joint": j if kind in ("tau", "dq") else None,
+                        "camera": cam["camera"],
+                    }
+    return out
+
+
+def _excess_text(result: TuneResult) -> str:
+    """``|τ_i| by 12 % (224 N m at joint 1 against 200, camera theta_deg 60)``: each missed."""
+    found = limit_excess(result)
+    if not found:
+        grid = (result.baselines.get("ipopt") or {}).get("max_violation")
+        return "" if grid is None else f"the largest excess on the tuning grid is {grid:.3g}"
+    names = _camera_names([c["camera"] for c in result.after["per_camera"]])
+    label = {repr(c["camera"]): n for c, n in zip(result.after["per_camera"], names, strict=True)}
+    parts = []
+    for kind, e in found.items():
+        what, unit = _LIMIT_TEXT[kind]
+        joint = "" if e["joint"] is None else f" at joint {e['joint']}"
+        parts.append(
+            f"{what.replace(chr(92), '')} by {100 * e['excess']:.3g} % ({e['peak']:.4g} {unit}"
+            f"{joint} against {e['limit']:.4g}, camera {label[repr(e['camera'])]})"
+        )
+    return "; ".join(parts)
 
 
 def tune_report(result: TuneResult, problem: TuneProblem) -> str:
@@ -134,6 +198,13 @@ def tune_report(result: TuneResult, problem: TuneProblem) -> str:
         f"{'yes' if result.feasible else 'no'}.",
         "",
     ]
+    at_bound = getattr(result, "at_bound", None) or {}
+    if at_bound:
+        ends = _bound_text(at_bound)
+        out += [f"Gains that end at a bound (a wider one may do better): {ends}.", ""]
+    if not result.feasible:
+        missed = _excess_text(result)
+        out += [f"The limits are not met by the best point found: {missed or 'see below'}.", ""]
     grid = result.baselines.get("grid") or {}
     if not result.feasible and grid.get("feasible"):
         out += [
@@ -197,6 +268,11 @@ def tune_report(result: TuneResult, problem: TuneProblem) -> str:
     return "\n".join(out)
 
 
+def _bound_text(at_bound: Mapping[str, str]) -> str:
+    """``k0_0 (lower), kp_1 (upper)``."""
+    return ", ".join(f"{name} ({side})" for name, side in at_bound.items())
+
+
 def _limit_text(kind: str, bounds) -> str:
     """``tau ≤ [200, 200] N m``: a limit as ``tune.md`` states it."""
     values = ", ".join(f"{v:g}" for v in bounds)
@@ -253,6 +329,7 @@ def _write_result(result: TuneResult, problem: TuneProblem, out, *, figures: boo
     # A signal that comes while they are written waits for the last of them
     # (a fraction of a second): a stop never leaves one of them half written.
     data = result.to_dict()
+    data["limit_excess"] = limit_excess(result)
     toml = scenario_toml(result.scenario, f"Tuned by visctrl tune ({result.status}); see tune.md.")
     report = tune_report(result, problem)
     with interrupts_held():
@@ -341,6 +418,12 @@ def tune_warnings(result: TuneResult) -> list[str]:
                 f"the {which} gains' run fails at {len(failed)} of "
                 f"{len(summary['per_camera'])} camera(s): {failed[0]}"
             )
+    at_bound = getattr(result, "at_bound", None) or {}
+    if at_bound:
+        out.append(
+            f"tuned gains at a bound: {_bound_text(at_bound)}; a wider bound "
+            f"(TuneProblem bounds or span) may do better"
+        )
     if "err_final" not in result.limits and worst > max(10 * given, SETTLED_PX):
         out.append(
             f"the tuned gains end {worst:.3g} px off at their worst camera (the given ones "
@@ -394,8 +477,10 @@ def tune_failure(result: TuneResult, problem: TuneProblem, where) -> SolverError
         if (result.baselines.get("grid") or {}).get("feasible"):
             best += "; the grid baseline's best point meets them on the tuning grid: "
             best += "baselines.grid.gains there"
+        missed = _excess_text(result)
         return SolverError(
-            f"tune: the optimiser could not meet the limits ({result.status}); {best}"
+            f"tune: the optimiser could not meet the limits ({result.status})"
+            f"{': ' + missed if missed else ''}; {best}"
         )
     if not result.success:
         hint = ""

@@ -19,8 +19,9 @@ import numpy as np
 from ..backends.blas import one_blas_thread
 from ..errors import TuneError
 from ..interrupts import deferred, interrupt_handlers, is_interrupt, pending, watching
+from .baselines import run_baselines
 from .check import public_summary
-from .options import TuneResult
+from .options import TuneResult, gains_at_bound
 
 if TYPE_CHECKING:  # the tuner hands itself in
     from .tuner import GainTuner
@@ -177,12 +178,12 @@ def solve(tuner: GainTuner, progress: Callable[[dict], None] | None = None) -> T
         feasible=rank[0] == 0,
         limits={k: v.tolist() for k, v in tuner.limits.items()},
         signals={"before": before["signals"], "after": after["signals"]},
+        at_bound=gains_at_bound(tuner.names, best_x, tuner.lower, tuner.upper),
     )
-    if not interrupted and opts.baselines:
+    if not interrupted and opts.baseline_names():
         try:
             with watching():
-                baselines["grid"] = tuner.grid_baseline()
-                baselines[opts.derivative_free.lower()] = tuner.derivative_free_baseline()
+                run_baselines(tuner, baselines)
         except (KeyboardInterrupt, SystemError) as err:
             if not is_interrupt(err):
                 raise
