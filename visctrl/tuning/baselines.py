@@ -119,20 +119,26 @@ def derivative_free_baseline(tuner: GainTuner, method: str | None = None) -> dic
     """
     from scipy.optimize import minimize
 
-    start = _time.perf_counter()
-    opts = tuner.options
-    method = opts.derivative_free if method is None else method
-    merit, trace, y0, log_lo, log_hi = penalised(tuner)
-    before = tuner.evaluations["rollouts"]
-    res = minimize(
-        merit,
-        y0,
-        method=method,
-        bounds=list(zip(log_lo, log_hi, strict=True)),
-        options={"maxfev": opts.max_evals, "xatol": 1e-4, "fatol": 1e-7},
-    )
-    used = tuner.evaluations["rollouts"] - before
-    return _optimiser_result(tuner, merit, res.x, used, start, str(res.message), trace)
+    method = tuner.options.derivative_free if method is None else method
+
+    def run(merit, y0, log_lo, log_hi):
+        res = minimize(
+            merit,
+            y0,
+            method=method,
+            bounds=list(zip(log_lo, log_hi, strict=True)),
+            options={"maxfev": tuner.options.max_evals, **_TOLERANCES[method]},
+        )
+        return res.x, str(res.message)
+
+    return _optimise(tuner, run)
+
+
+#: SciPy's stopping tolerances of each method (in the log-gains, and on the penalised objective).
+_TOLERANCES = {
+    "Nelder-Mead": {"xatol": 1e-4, "fatol": 1e-7},
+    "Powell": {"xtol": 1e-4, "ftol": 1e-7},
+}
 
 
 def penalised(tuner: GainTuner) -> tuple[Callable, list, np.ndarray, np.ndarray, np.ndarray]:
@@ -153,7 +159,8 @@ def penalised(tuner: GainTuner) -> tuple[Callable, list, np.ndarray, np.ndarray,
     merit : callable
         Log-gains to the penalised objective; each finite value is appended
         to ``trace`` with the loop evaluations spent up to it.  Its
-        ``score(J, Z)`` is the same value from a rollout's figures.
+        ``score(J, Z)`` is the same value from a rollout's figures, its
+        ``best`` the lowest value it has given and its point.
     trace : list of tuple
         ``(loop evaluations, value)`` of each evaluation of ``merit``.
     y0 : ndarray
@@ -180,9 +187,12 @@ def penalised(tuner: GainTuner) -> tuple[Callable, list, np.ndarray, np.ndarray,
         value = score(J, Z)
         if value < 1e30:
             trace.append((tuner.evaluations["rollouts"] - before, value))
+        if value < merit.best[0]:
+            merit.best = (value, np.array(y, dtype=float))
         return value
 
     merit.score = score  # the same value at a point already rolled out
+    merit.best = (math.inf, None)  # the lowest value it has given, and where
 
     return merit, trace, np.clip(np.log(tuner.g0), log_lo, log_hi), log_lo, log_hi
 
@@ -206,6 +216,20 @@ def _optimiser_result(tuner, merit, y, used: int, start: float, status: str, tra
     }
 
 
+def _optimise(tuner: GainTuner, run: Callable) -> dict:
+    # One derivative-free baseline: ``run(merit, y0, log_lo, log_hi) -> (y, status)``
+    # minimises the penalised objective; its own evaluations are counted.
+    start = _time.perf_counter()
+    merit, trace, y0, log_lo, log_hi = penalised(tuner)
+    before = tuner.evaluations["rollouts"]
+    y, status = run(merit, y0, log_lo, log_hi)
+    used = tuner.evaluations["rollouts"] - before
+    if merit.best[1] is not None:
+        # The best point it evaluated: where Powell, say, stops at its budget may be worse.
+        y = merit.best[1]
+    return _optimiser_result(tuner, merit, y, used, start, status, trace)
+
+
 def cma_baseline(tuner: GainTuner) -> dict:
     """CMA-ES (``cma``) on the penalised objective, from the same start, seeded.
 
@@ -223,31 +247,30 @@ def cma_baseline(tuner: GainTuner) -> dict:
     """
     import cma
 
-    start = _time.perf_counter()
     opts = tuner.options
-    merit, trace, y0, log_lo, log_hi = penalised(tuner)
-    before = tuner.evaluations["rollouts"]
-    width = np.maximum(log_hi - log_lo, 1e-12)
-    settings = {
-        "bounds": [list(log_lo), list(log_hi)],
-        "CMA_stds": list(width / width.max()),
-        "maxfevals": opts.max_evals,
-        # cma takes a seed of 0 for "draw one": shift by one so that every seed is fixed.
-        "seed": opts.seed + 1,
-        "verbose": -9,
-        "verb_log": 0,
-        "verb_disp": 0,
-    }
-    es = cma.CMAEvolutionStrategy(list(y0), 0.2 * float(width.max()), settings)
-    evals = 0
-    while not es.stop() and evals < opts.max_evals:
-        ask = es.ask(number=min(es.popsize, opts.max_evals - evals))
-        es.tell(ask, [merit(y) for y in ask])
-        evals += len(ask)
-    best = es.result.xbest if es.result.xbest is not None else y0
-    used = tuner.evaluations["rollouts"] - before
-    stop = ", ".join(es.stop()) or "maxfevals"
-    return _optimiser_result(tuner, merit, best, used, start, stop, trace)
+
+    def run(merit, y0, log_lo, log_hi):
+        width = np.maximum(log_hi - log_lo, 1e-12)
+        settings = {
+            "bounds": [list(log_lo), list(log_hi)],
+            "CMA_stds": list(width / width.max()),
+            "maxfevals": opts.max_evals,
+            # cma takes a seed of 0 for "draw one": shifted by one, every seed is fixed.
+            "seed": opts.seed + 1,
+            "verbose": -9,
+            "verb_log": 0,
+            "verb_disp": 0,
+        }
+        es = cma.CMAEvolutionStrategy(list(y0), 0.2 * float(width.max()), settings)
+        evals = 0
+        while not es.stop() and evals < opts.max_evals:
+            ask = es.ask(number=min(es.popsize, opts.max_evals - evals))
+            es.tell(ask, [merit(y) for y in ask])
+            evals += len(ask)
+        best = es.result.xbest if es.result.xbest is not None else y0
+        return best, ", ".join(es.stop()) or "maxfevals"
+
+    return _optimise(tuner, run)
 
 
 def tpe_baseline(tuner: GainTuner) -> dict:
@@ -265,25 +288,23 @@ def tpe_baseline(tuner: GainTuner) -> dict:
     """
     import optuna
 
-    start = _time.perf_counter()
     opts = tuner.options
-    merit, trace, y0, log_lo, log_hi = penalised(tuner)
-    before = tuner.evaluations["rollouts"]
     keys = [f"log_{name}" for name in tuner.names]
-    optuna.logging.set_verbosity(optuna.logging.WARNING)
-    study = optuna.create_study(
-        direction="minimize", sampler=optuna.samplers.TPESampler(seed=opts.seed)
-    )
-    study.enqueue_trial(dict(zip(keys, map(float, y0), strict=True)))
 
-    def objective(trial) -> float:
-        y = [trial.suggest_float(k, a, b) for k, a, b in zip(keys, log_lo, log_hi, strict=True)]
-        return merit(y)
+    def run(merit, y0, log_lo, log_hi):
+        optuna.logging.set_verbosity(optuna.logging.WARNING)
+        sampler = optuna.samplers.TPESampler(seed=opts.seed)
+        study = optuna.create_study(direction="minimize", sampler=sampler)
+        study.enqueue_trial(dict(zip(keys, map(float, y0), strict=True)))
 
-    study.optimize(objective, n_trials=opts.max_evals)
-    best = [study.best_params[k] for k in keys]
-    used = tuner.evaluations["rollouts"] - before
-    return _optimiser_result(tuner, merit, best, used, start, f"{opts.max_evals} trials", trace)
+        def objective(trial) -> float:
+            bounds = zip(keys, log_lo, log_hi, strict=True)
+            return merit([trial.suggest_float(k, float(a), float(b)) for k, a, b in bounds])
+
+        study.optimize(objective, n_trials=opts.max_evals)
+        return [study.best_params[k] for k in keys], f"{opts.max_evals} trials"
+
+    return _optimise(tuner, run)
 
 
 def run_baselines(tuner: GainTuner, into: dict) -> dict:

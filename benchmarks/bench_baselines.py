@@ -1,0 +1,87 @@
+"""Gain tuning's baselines: IPOPT against the grid, Nelder-Mead, CMA-ES and TPE on one objective.
+
+What is measured
+----------------
+The paper's dynamic case (``visctrl.Scenario.paper("dynamic")``), its first
+``--duration`` seconds (1 by default, so that the run takes minutes), is tuned
+over its gains ``k1, k0, kp, kv`` (eight scalars) with ``|tau_i| <= 200 N m``
+at three cameras, theta = -120, 0, 120 degrees; the objective is the summed
+ISE.  IPOPT (exact derivatives) solves it; then, in the same run and on the
+same tuning grid, cameras and limits:
+
+- the coarse grid (``--grid-points`` log-spaced factors per gain name), its
+  best point that meets the limits;
+- Nelder-Mead (SciPy), CMA-ES (``cma``) and Optuna's TPE, each on the same
+  penalised objective (the objective over its start value plus ``penalty``
+  times the largest relative limit excess), in the log-gains within their
+  bounds, from the given gains, with ``--max-evals`` evaluations of it
+  (each a rollout at every camera), seeded with ``--seed``.
+
+Each method's row: its objective on the tuning grid, its worst relative limit
+excess there (0 inside the limits; 1 is twice a limit), its loop evaluations
+(one rollout of one camera; IPOPT's include those with derivatives) and its
+wall time.  CMA-ES and TPE need ``pip install 'visctrl[baselines]'``; a
+missing one is skipped and said so.
+
+Run with ``python benchmarks/bench_baselines.py [--duration S] [--max-evals N]
+[--grid-points K] [--seed N]``; ``benchmarks/run.py`` writes its rows into
+``docs/benchmarks.md``.
+"""
+
+from __future__ import annotations
+
+import argparse
+
+from _record import Row, report
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--duration", type=float, default=1.0)
+    ap.add_argument("--max-evals", type=int, default=3000)
+    ap.add_argument("--grid-points", type=int, default=5)
+    ap.add_argument("--seed", type=int, default=0)
+    args = ap.parse_args()
+
+    import visctrl
+    from visctrl.tuning import TuneOptions, TuneProblem, theta_cameras, tune_report
+
+    s = visctrl.Scenario.paper("dynamic").replace(simulation={"duration": args.duration})
+    problem = TuneProblem(s, limits={"tau": 200.0}, cameras=theta_cameras(-120, 120, 120))
+    opts = TuneOptions(
+        baselines="all",
+        grid_points=args.grid_points,
+        max_evals=args.max_evals,
+        seed=args.seed,
+    )
+    r = visctrl.GainTuner(problem, opts).solve()
+    print(tune_report(r, problem).split("## Baselines", 1)[-1])
+    case = (
+        f"tuning the paper's dynamic case, its first {args.duration:g} s (8 gains, "
+        f"|τ_i| ≤ 200 N m, 3 cameras); baselines on the same penalised objective from the "
+        f"same start, {args.max_evals} evaluations each, seed {args.seed}"
+    )
+    rows = []
+    for name, m in r.baselines.items():
+        if "skipped" in m:
+            print(f"{name}: skipped, {m['skipped']}")
+            continue
+        obj = "no point meets the limits" if m.get("objective") is None else (
+            f"objective **{m['objective']:.5g}** px² s"
+        )  # fmt: skip
+        excess = m.get("max_violation")
+        excess = "—" if excess is None else f"{excess:.3g}"
+        label = {"ipopt": f"IPOPT (`{r.status}`, {r.iterations} iterations)",
+                 "grid": f"coarse grid ({m.get('points')} points)"}.get(name, name)  # fmt: skip
+        rows.append(
+            Row(
+                f"{case}: {label}",
+                f"{obj}, worst limit excess {excess}, {m['loop_evaluations']} loop "
+                f"evaluations, {m['wall_s']:.1f} s",
+            )
+        )
+    report(__file__, rows)
+
+
+if __name__ == "__main__":
+    main()
