@@ -148,9 +148,11 @@ def test_a_gain_held_at_its_bound_is_named_everywhere(tmp_path):
     assert any(w.startswith(f"tuned gains at a bound: {text}") for w in tune_warnings(r))
 
 
-def test_at_a_bound_is_within_a_relative_1e_6():
+def test_at_a_bound_is_within_its_relative_tolerance():
+    from visctrl.tuning.options import AT_BOUND_RTOL as rtol
+
     lo, hi = np.array([1.0, 1.0, 1.0, 2.0]), np.array([10.0, 10.0, 10.0, 4.0])
-    x = np.array([1.0 + 0.9e-6, 1.0 + 1.1e-6, 10.0 * (1 - 0.9e-6), 3.0])
+    x = np.array([1.0 + 0.9 * rtol, 1.0 + 1.1 * rtol, 10.0 * (1 - 0.9 * rtol), 3.0])
     assert gains_at_bound(["a", "b", "c", "d"], x, lo, hi) == {"a": "lower", "c": "upper"}
 
 

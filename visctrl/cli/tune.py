@@ -209,6 +209,7 @@ _TUNE_OPTIONS = {
     "theta_cameras": "--theta",
     "random_cameras": "--random",
     "grid_points": "--gains",
+    "baselines": "--baselines",
     **{f"limits.{kind}": option for kind, option in _LIMIT_OPTIONS.items()},
 }
 

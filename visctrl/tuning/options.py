@@ -17,7 +17,9 @@ from .problem import TuneProblem
 __all__ = ["TuneOptions", "TuneResult", "gains_at_bound", "AT_BOUND_RTOL"]
 
 #: How near (relative) a gain must be to a bound to count as ending at it.
-AT_BOUND_RTOL = 1e-6
+#: IPOPT ends a few 1e-6 inside a bound it presses against (its interior
+#: push), so a tighter tolerance would miss the gains a bound holds.
+AT_BOUND_RTOL = 1e-4
 
 #: The counts of :class:`TuneOptions`: the least of each, the limit that bounds it, what it counts.
 _OPTION_COUNTS = {
