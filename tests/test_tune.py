@@ -1219,3 +1219,117 @@ def test_gains_that_break_the_limits_get_no_saturation():
     run = vc.simulate(r.scenario)  # the one camera of the set: the scenario's
     peak = max(np.abs(run.signals[f"tau[{i}]"]).max() for i in (0, 1))
     assert peak == pytest.approx(max(r.after["per_camera"][0]["tau_joint_peak"]), rel=0.02)
+
+
+# ----------------------------------------------------------------------------- a camera range
+def test_theta_range_is_every_angle_checked_at_its_resolution():
+    r = vc.theta_range(0, 120)
+    assert r.working == (0.0, 60.0, 120.0)
+    dense = r.dense_angles()
+    assert dense[0] == 0.0 and dense[-1] == 120.0 and np.max(np.diff(dense)) <= 1.0 + 1e-12
+    fine = vc.theta_range(0, 1, resolution=0.3)
+    assert np.max(np.diff(fine.dense_angles())) <= 0.3 and fine.dense_angles().size == 5
+    assert r.with_working([40.0, 60.0]).working == (0.0, 40.0, 60.0, 120.0)
+    problem = TuneProblem(DYN, cameras=r)
+    assert [s.camera.theta_deg for s in problem.camera_scenarios()] == [0.0, 60.0, 120.0]
+    assert len(problem.dense_scenarios()) == dense.size
+
+
+@pytest.mark.parametrize(
+    "kwargs, match",
+    [
+        ({"start": 10, "stop": 0}, r"^theta_range: need finite start <= stop"),
+        ({"start": 0, "stop": 10, "resolution": 2}, r"^theta_range: resolution must be in"),
+        ({"start": 0, "stop": 10, "working": [20]}, r"^theta_range: working angles must be"),
+        ({"start": 0, "stop": 10, "per_round": 0}, r"^theta_range: per_round must be"),
+        ({"start": 0, "stop": 1e6}, r"^theta_range: 1000001 cameras, more than 1000"),
+    ],
+)
+def test_theta_range_refuses_bad_arguments(kwargs, match):
+    with pytest.raises(TuneError, match=match):
+        vc.theta_range(**kwargs)
+
+
+@pytest.mark.parametrize(
+    "theta, match",
+    [
+        ("0:x", "--theta: expected START:STOP or START:STOP:STEP (degrees), got '0:x'"),
+        ("0:1:2:3", "--theta: expected START:STOP or START:STOP:STEP (degrees), got '0:1:2:3'"),
+        ("5", "--theta: expected START:STOP or START:STOP:STEP (degrees), got '5'"),
+        ("10:0", "--theta: need finite start <= stop, got 10.0, 0.0"),
+        ("0:1e6", "--theta: 1000001 cameras, more than 1000"),
+    ],
+)
+def test_command_line_theta_range_errors_are_one_line(tmp_path, capsys, theta, match):
+    f = scenario_file(tmp_path)
+    code = main(["tune", str(f), "--out", str(tmp_path / "o"), f"--theta={theta}"])
+    err = capsys.readouterr().err
+    assert code == 2 and match in err
+    assert err.count("\n") == 1 and "Traceback" not in err
+    assert not (tmp_path / "o").exists()
+
+
+def test_violators_are_the_worst_of_each_stretch_and_new():
+    from visctrl.tuning.exchange import violators
+
+    theta = np.arange(0.0, 10.0)
+    tau = np.array([-0.5, 0.1, 0.3, 0.2, -0.1, 0.05, 0.4, 0.6, 0.5, -0.2])
+    check = {"theta_deg": theta, "excess": {"tau": tau}, "failed": []}
+    assert violators(check, [0.0, 9.0], 0.005, 5) == [7.0, 2.0]
+    assert violators(check, [0.0, 9.0], 0.005, 1) == [7.0]
+    assert violators(check, [7.0], 0.005, 5) == [2.0]  # the working set's own stays out
+    assert violators(check, [], 0.7, 5) == []
+
+
+def test_exchange_adds_the_camera_a_coarse_set_misses(tmp_path, capsys):
+    # The working set 0, 60, 120 degrees: the gains tuned there exceed the
+    # torque limit between them, which the dense check finds and the next
+    # round's working set holds.
+    f = tmp_path / "d.toml"
+    f.write_text(scenario_toml(DYN))
+    out = tmp_path / "out"
+    args = ["tune", str(f), "--out", str(out), "--theta=0:120", "--no-baselines", "--no-figures"]
+    assert main(args) == 0
+    err = capsys.readouterr().err
+    assert "exchange 0 round 0 iteration   0" in err and "exchange 1 round 0" in err
+    data = json.loads((out / "tune.json").read_text())
+    ex = data["exchange"]
+    tol = TuneOptions().recheck_tol
+    assert ex["range"]["cameras"] == 121 and ex["range"]["resolution"] == 1.0
+    first, last = ex["rounds"][0], ex["rounds"][-1]
+    assert first["working_set"] == [0.0, 60.0, 120.0]
+    assert first["dense"]["tau"]["excess"] > tol  # missed between the cameras
+    assert first["added"] and first["dense"]["tau"]["theta_deg"] == first["added"][0]
+    assert set(first["added"]) <= set(last["working_set"])
+    assert first["dense"]["tau"]["theta_deg"] not in (0.0, 60.0, 120.0)
+    assert last["dense"]["tau"]["excess"] <= tol and not last["added"]
+    assert ex["holds"] and ex["dense"] == last["dense"] and data["feasible"]
+    # The final working set's cameras, each its tuned peaks within the limit.
+    assert len(data["after"]["per_camera"]) == len(last["working_set"])
+    assert max(data["after"]["peaks"]["tau"]) <= 200.0 * (1 + tol)
+    assert {r["exchange"] for r in data["rounds"]} == set(range(len(ex["rounds"])))
+    assert data["iterations"] == sum(r["iterations"] for r in ex["rounds"])
+    report = (out / "tune.md").read_text()
+    assert "## Exchange rounds (camera range)" in report
+    rows = [x for x in report.splitlines() if x.startswith("| 0 | 0, 60, 120 |")]
+    assert len(rows) == 1 and f"{first['dense']['tau']['theta_deg']:g}" in rows[0]
+    assert len([x for x in report.splitlines() if re.match(r"\| \d+ \| [-\d., ]+ \|", x)]) == len(
+        ex["rounds"]
+    )
+    assert "Final dense check: holds" in report
+    # The tuned scenario meets the limit between the first working set's cameras too.
+    tuned = vc.load_scenario(out / "tuned.toml")
+    theta = first["dense"]["tau"]["theta_deg"]
+    run = vc.simulate(tuned.replace(camera={"theta_deg": theta}, robot={"tau_max": None}))
+    peak = max(np.max(np.abs(run.signals[k])) for k in ("tau[0]", "tau[1]"))
+    assert peak <= 200.0 * (1 + tol)
+
+
+def test_exchange_stops_at_its_round_limit():
+    r = tune(DYN, cameras=vc.theta_range(0, 120, max_rounds=1), options=FAST)
+    assert isinstance(r, vc.RangeTuneResult) and len(r.exchange["rounds"]) == 1
+    rec = r.exchange["rounds"][0]
+    assert rec["dense"]["tau"]["excess"] > FAST.recheck_tol and rec["added"] == []
+    assert not r.exchange["holds"] and not r.feasible
+    assert r.scenario.robot.tau_max is None  # gains that miss the limits get no clamp
+    assert "Final dense check: does not hold" in tune_report(r, TuneProblem(DYN))

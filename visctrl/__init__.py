@@ -96,10 +96,13 @@ _NAMES = {
     "TuneProblem": "tuning.problem",
     "TuneOptions": "tuning.options",
     "TuneResult": "tuning.options",
+    "RangeTuneResult": "tuning.exchange",
     "TuneError": "errors",
     "SolverError": "errors",
     "GainTuner": "tuning.tuner",
     "theta_cameras": "tuning.problem",
+    "theta_range": "tuning.problem",
+    "CameraRange": "tuning.problem",
     "random_cameras": "tuning.problem",
     "tracking_error": "run.metrics",
     # the noise study

@@ -74,8 +74,10 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     cams = tn.add_mutually_exclusive_group()
     cams.add_argument(
         "--theta",
-        metavar="START:STOP:STEP",
-        help="camera angles in degrees, STOP included (default: the scenario's camera only)",
+        metavar="START:STOP[:STEP]",
+        help="camera angles in degrees, STOP included: every STEP, or without STEP every angle "
+        "of the range, by the exchange method, checked every degree (default: the scenario's "
+        "camera only)",
     )
     cams.add_argument("--random", type=int, metavar="N", help="N random cameras and starts")
     tn.add_argument("--seed", type=int, default=None, help="with --random: seed (default: 0)")
@@ -90,9 +92,14 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
 
 def _tune(args, start: float) -> int:
     from ..errors import TuneError
-    from ..studies.sweep import parse_range
     from ..tuning.options import TuneOptions
-    from ..tuning.problem import TuneProblem, default_limits, random_cameras, theta_cameras
+    from ..tuning.problem import (
+        TuneProblem,
+        default_limits,
+        random_cameras,
+        theta_cameras,
+        theta_range,
+    )
     from ..tuning.report import tune_failure, tune_summary, tune_warnings, unbounded, write_tune
 
     _only_with(args, "--random", "--seed")
@@ -114,7 +121,8 @@ def _tune(args, start: float) -> int:
     cameras = None
     try:
         if args.theta is not None:
-            cameras = theta_cameras(*parse_range(args.theta, "--theta"))
+            values = _theta(args.theta)
+            cameras = theta_cameras(*values) if len(values) == 3 else theta_range(*values)
         elif args.random is not None:
             cameras = random_cameras(base, args.random, args.seed)
         problem = TuneProblem(
@@ -144,8 +152,9 @@ def _tune(args, start: float) -> int:
         )
 
     def report(row):
+        exchange = f"exchange {row['exchange']} " if "exchange" in row else ""
         print(
-            f"round {row['round']} iteration {row['iteration']:3d}: objective "
+            f"{exchange}round {row['round']} iteration {row['iteration']:3d}: objective "
             f"{row['objective']:.6g} (scaled), largest limit excess {row['max_violation']:.2e}",
             file=sys.stderr,
             flush=True,
@@ -161,6 +170,20 @@ def _tune(args, start: float) -> int:
     if failure is not None:
         raise failure
     return EXIT_OK
+
+
+def _theta(text: str) -> tuple[float, ...]:
+    """``--theta``'s ``START:STOP`` (a range) or ``START:STOP:STEP`` (a grid) as numbers."""
+    from ..studies.sweep import parse_range
+
+    message = f"--theta: expected START:STOP or START:STOP:STEP (degrees), got {text!r}"
+    parts = text.count(":") + 1
+    if parts not in (2, 3):
+        raise UsageError(message)
+    try:
+        return parse_range(text, "--theta", parts=parts)
+    except UsageError:
+        raise UsageError(message) from None
 
 
 #: ``--tau-max none``: no torque limit, not the default one.
@@ -200,6 +223,7 @@ _TUNE_OPTIONS = {
     "effort": "--effort",
     "max_iter": "--max-iter",
     "theta_cameras": "--theta",
+    "theta_range": "--theta",
     "random_cameras": "--random",
     "grid_points": "--gains",
     **{f"limits.{kind}": option for kind, option in _LIMIT_OPTIONS.items()},

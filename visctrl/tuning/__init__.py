@@ -3,22 +3,26 @@
 One concept a module: the request (:mod:`.problem`), the solver's settings
 and its result (:mod:`.options`), the rollout and its sensitivities
 (:mod:`.rollout`), the NLP (:mod:`.nlp`), IPOPT's rounds (:mod:`.rounds`), the
-full-resolution check (:mod:`.check`), the baselines (:mod:`.baselines`), the
+full-resolution check (:mod:`.check`), the exchange method over a camera
+range (:mod:`.exchange`), the baselines (:mod:`.baselines`), the
 tuner that joins them (:mod:`.tuner`) and what a tuning writes (:mod:`.report`).
 """
 
 from .check import PEAK_KEYS
+from .exchange import RangeTuneResult
 from .options import TuneOptions, TuneResult
 from .problem import (
     DEFAULT_TAU_MAX,
     LIMIT_KINDS,
     OBJECTIVES,
     ROBOT_GAINS,
+    CameraRange,
     TuneProblem,
     default_limits,
     known_gains,
     random_cameras,
     theta_cameras,
+    theta_range,
 )
 from .report import scenario_toml, tune_report, write_tune
 from .rollout import tuning_grid
@@ -28,9 +32,12 @@ __all__ = [
     "TuneProblem",
     "TuneOptions",
     "TuneResult",
+    "RangeTuneResult",
     "GainTuner",
     "tune",
     "theta_cameras",
+    "theta_range",
+    "CameraRange",
     "random_cameras",
     "default_limits",
     "known_gains",

@@ -20,7 +20,7 @@ from ..scenario.spec import Scenario
 from .problem import TuneProblem
 from .rollout import integrand, trapezoid
 
-__all__ = ["full_resolution", "public_summary", "PEAK_KEYS"]
+__all__ = ["full_resolution", "dense_check", "public_summary", "PEAK_KEYS"]
 
 #: Where a camera's peak of each limited signal is in ``tune.json``:
 #: ``tau_joint_peak`` and ``u_peak`` as ``metrics.json`` names them (each
@@ -72,6 +72,61 @@ def full_resolution(
         for i, run in zip(idx, done, strict=True):
             runs[i] = run
     return _summarise(problem, limits, runs, cams)
+
+
+def dense_check(
+    problem: TuneProblem,
+    checked: Sequence[Scenario],
+    gains: np.ndarray,
+    limits: dict,
+    *,
+    chunk: int = 32,
+) -> dict:
+    """Each camera's largest excess over each limit, at full resolution (a range's dense check).
+
+    The cameras run as :func:`full_resolution` runs them, ``chunk`` at a
+    time, and only their peaks are kept, so that memory does not grow with
+    the number of cameras.
+
+    Parameters
+    ----------
+    problem : TuneProblem
+        The problem.
+    checked : sequence of Scenario
+        Each camera's scenario as the check runs it.
+    gains : ndarray
+        A value for each tuned gain.
+    limits : dict
+        Each limit, one bound per joint.
+    chunk : int
+        Cameras run together.
+
+    Returns
+    -------
+    dict
+        ``theta_deg`` (each camera's angle), ``excess`` (for each limit, each
+        camera's largest peak over its bound, less one: > 0 where it is
+        exceeded, ``inf`` where the run failed) and ``failed`` (the angles
+        whose run failed, and why).
+    """
+    if isinstance(chunk, bool) or not isinstance(chunk, int) or chunk < 1:
+        raise ValueError(f"chunk: expected an integer >= 1, got {chunk!r}")
+    excess: dict = {k: [] for k in limits}
+    failed = []
+    for i in range(0, len(checked), chunk):
+        part = full_resolution(problem, checked[i : i + chunk], gains, limits)
+        for k in limits:
+            excess[k].extend(np.max(part["peaks"][k] / limits[k][:, None], axis=0) - 1.0)
+        failed += [
+            (row["camera"]["theta_deg"], row["error"])
+            for row in part["per_camera"]
+            if "error" in row
+        ]
+    return {
+        "theta_deg": np.array([s.camera.theta_deg for s in checked]),
+        "excess": {k: np.array(v) for k, v in excess.items()},
+        "failed": failed,
+    }
 
 
 def _summarise(problem: TuneProblem, limits: dict, runs, cams) -> dict:

@@ -30,7 +30,9 @@ from ..studies.sweep import random_cases, theta_cases, theta_count
 __all__ = [
     "TuneProblem",
     "TunedGain",
+    "CameraRange",
     "theta_cameras",
+    "theta_range",
     "random_cameras",
     "default_limits",
     "known_gains",
@@ -138,6 +140,144 @@ def theta_cameras(start: float, stop: float, step: float) -> list[dict]:
     advice = f"{start:g} to {stop:g} by {step:g}; use a larger step"
     check_count("theta_cameras", n, "max_cameras", "cameras", advice, error=TuneError)
     return list(theta_cases(start, stop, step, max_runs=None)[1])
+
+
+def _theta_override(theta: float) -> dict:
+    # A camera of an angle set, as theta_cases writes it.
+    return {"camera": {"theta_deg": float(theta)}}
+
+
+@dataclass(frozen=True)
+class CameraRange:
+    """Every camera angle in ``[start, stop]``, tuned by the exchange method.
+
+    The tuning solves on a working set of angles, checks the tuned gains at
+    every angle of the dense set (``resolution`` apart, at full resolution on
+    the compiled back end), adds the worst violators to the working set and
+    solves again from the gains it has, until the dense check meets the
+    limits or ``max_rounds`` solves have run (``docs/tuning.md``).  Made by
+    :func:`theta_range`, which checks its arguments.
+
+    Parameters
+    ----------
+    start, stop : float
+        The range of camera angles in degrees (``stop >= start``).
+    resolution : float
+        Largest spacing of the dense check's angles, in degrees (0 < r <= 1).
+    working : tuple of float
+        The first working set's angles (default the ends and the midpoint).
+    per_round : int
+        Violators at most added to the working set after a round (each the
+        worst of its stretch of the range).
+    max_rounds : int
+        Solves at most (the first one included).
+    """
+
+    start: float
+    stop: float
+    resolution: float = 1.0
+    working: tuple[float, ...] = ()
+    per_round: int = 2
+    max_rounds: int = 5
+
+    def dense_angles(self) -> np.ndarray:
+        """The dense check's angles: the ends and evenly between, ``resolution`` apart or less."""
+        n = max(math.ceil((self.stop - self.start) / self.resolution - 1e-9), 0) + 1
+        return np.linspace(self.start, self.stop, n) if n > 1 else np.array([self.start])
+
+    def cameras(self, angles: Sequence[float] | None = None) -> list[dict]:
+        """Scenario overrides at ``angles`` (default the working set), as :func:`theta_cameras`'.
+
+        Parameters
+        ----------
+        angles : sequence of float, optional
+            Camera angles in degrees.
+        """
+        return [_theta_override(t) for t in (self.working if angles is None else angles)]
+
+    def with_working(self, angles: Sequence[float]) -> CameraRange:
+        """The same range with ``angles`` added to its working set (in order, once each).
+
+        Parameters
+        ----------
+        angles : sequence of float
+            Camera angles in degrees.
+        """
+        merged = sorted({float(t) for t in (*self.working, *angles)})
+        return dataclasses.replace(self, working=tuple(merged))
+
+
+def theta_range(
+    start: float,
+    stop: float,
+    *,
+    resolution: float = 1.0,
+    working: Sequence[float] | None = None,
+    per_round: int = 2,
+    max_rounds: int = 5,
+) -> CameraRange:
+    """Every camera angle in ``[start, stop]`` (degrees), a continuous ``cameras`` set.
+
+    A :class:`TuneProblem` over it meets its limits at every angle of the
+    range as far as a check every ``resolution`` degrees tells, by the
+    exchange method (``visctrl tune --theta=START:STOP``, ``docs/tuning.md``).
+
+    Parameters
+    ----------
+    start, stop : float
+        The range in degrees, both included (``stop >= start``).
+    resolution : float
+        Largest spacing of the dense check's angles (0 < ``resolution`` <= 1 degree).
+    working : sequence of float, optional
+        The first working set's angles, inside the range (default ``start``,
+        the midpoint and ``stop``).
+    per_round : int
+        Violators at most added to the working set after each solve (>= 1).
+    max_rounds : int
+        Solves at most, the first included (>= 1); the tuning stops there
+        whether or not the dense check holds.
+
+    Returns
+    -------
+    CameraRange
+
+    Raises
+    ------
+    TuneError
+        Naming the argument that is out of range, or if the dense check has
+        more than ``limits().max_cameras`` cameras.
+
+    Examples
+    --------
+    >>> r = theta_range(-150, 150)
+    >>> r.working, len(r.dense_angles())
+    ((-150.0, 0.0, 150.0), 301)
+    >>> r.cameras()[0]
+    {'camera': {'theta_deg': -150.0}}
+    """
+    values = (start, stop, resolution)
+    if any(isinstance(v, bool) or not isinstance(v, (int, float, np.number)) for v in values):
+        raise TuneError(f"theta_range: expected numbers, got {start!r}, {stop!r}, {resolution!r}")
+    if not all(math.isfinite(v) for v in values) or stop < start:
+        raise TuneError(f"theta_range: need finite start <= stop, got {start}, {stop}")
+    if not 0 < resolution <= 1:
+        raise TuneError(f"theta_range: resolution must be in (0, 1] degree, got {resolution}")
+    for key, v in (("per_round", per_round), ("max_rounds", max_rounds)):
+        if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < 1:
+            raise TuneError(f"theta_range: {key} must be an integer >= 1, got {v!r}")
+        check_count(f"theta_range: {key}", v, "max_iterations", key, error=TuneError)
+    start, stop = float(start), float(stop)
+    if working is None:
+        working = (start, (start + stop) / 2, stop)
+    working = sorted({float(t) for t in working})
+    if not working or not all(start <= t <= stop for t in working):
+        raise TuneError(f"theta_range: working angles must be inside [{start:g}, {stop:g}]")
+    rng = CameraRange(start, stop, float(resolution), tuple(working), int(per_round),
+                      int(max_rounds))  # fmt: skip
+    n = rng.dense_angles().size
+    advice = f"{start:g} to {stop:g} every {resolution:g} degree; use a coarser resolution"
+    check_count("theta_range", n, "max_cameras", "cameras", advice, error=TuneError)
+    return rng
 
 
 def random_cameras(
@@ -314,9 +454,11 @@ class TuneProblem:
     limits : mapping, optional
         ``{"tau": 200.0}``: bounds on the peaks, a number or one per joint
         (``visctrl.tuning.LIMIT_KINDS``); default ``visctrl.tuning.default_limits``.
-    cameras : sequence, optional
+    cameras : sequence or CameraRange, optional
         Scenario overrides (``visctrl.tuning.theta_cameras``, ``visctrl.tuning.random_cameras``),
-        camera-key mappings or :class:`CameraSpec`; default the scenario's own.
+        camera-key mappings or :class:`CameraSpec`; or a continuous range of
+        angles (``visctrl.tuning.theta_range``), tuned by the exchange method
+        on its working set; default the scenario's own.
     worst_case : bool
         Minimise the largest camera objective (an epigraph variable) instead of the sum.
     bounds : mapping
@@ -332,7 +474,7 @@ class TuneProblem:
     objective: str = "ise"
     effort: float = 0.0
     limits: Mapping[str, float | Sequence[float]] | None = None
-    cameras: Sequence | None = None
+    cameras: Sequence | CameraRange | None = None
     worst_case: bool = False
     bounds: Mapping[str, tuple[float, float]] = field(default_factory=dict)
     span: float = 100.0
@@ -340,6 +482,11 @@ class TuneProblem:
     def __post_init__(self):
         if not isinstance(self.scenario, Scenario):
             raise TypeError(f"scenario: expected a Scenario, got {type(self.scenario).__name__}")
+        c = self.cameras
+        if isinstance(c, CameraRange):  # checked as theta_range checks its arguments
+            again = theta_range(c.start, c.stop, resolution=c.resolution, working=c.working or None,
+                                per_round=c.per_round, max_rounds=c.max_rounds)  # fmt: skip
+            object.__setattr__(self, "cameras", again)
         if isinstance(self.cameras, Sequence) and not isinstance(self.cameras, (str, bytes)):
             # The count first: every camera is a scenario to check and a rollout to run.
             check_count("cameras", len(self.cameras), "max_cameras", "cameras", error=TuneError)
@@ -495,12 +642,29 @@ class TuneProblem:
         """The scenario at each camera of the set."""
         if self.cameras is None:
             return [self.scenario]
+        if isinstance(self.cameras, CameraRange):  # its working set
+            return self._scenarios(self.cameras.cameras())
         if isinstance(self.cameras, (str, bytes)) or not isinstance(self.cameras, Sequence):
             raise TuneError("cameras: expected a list of cameras")
         if not self.cameras:
             raise TuneError("cameras: the set is empty")
+        return self._scenarios(self.cameras)
+
+    def dense_scenarios(self) -> list[Scenario]:
+        """The scenario at each angle of a camera range's dense check (:class:`CameraRange`).
+
+        Raises
+        ------
+        TuneError
+            If the problem's cameras are no range.
+        """
+        if not isinstance(self.cameras, CameraRange):
+            raise TuneError("cameras: a dense check needs a camera range (theta_range)")
+        return self._scenarios(self.cameras.cameras(self.cameras.dense_angles()))
+
+    def _scenarios(self, cameras: Sequence) -> list[Scenario]:
         out = []
-        for i, item in enumerate(self.cameras):
+        for i, item in enumerate(cameras):
             override = _camera_override(item, i)
             try:
                 out.append(self.scenario.replace(**override))

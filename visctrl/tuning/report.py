@@ -26,6 +26,7 @@ from .tuner import GainTuner
 __all__ = [
     "write_tune",
     "tune_report",
+    "exchange_section",
     "scenario_toml",
     "tune_summary",
     "tune_warnings",
@@ -194,7 +195,64 @@ def tune_report(result: TuneResult, problem: TuneProblem) -> str:
         "",
         _table(result),
     ]  # fmt: skip
+    out += exchange_section(result)
     return "\n".join(out)
+
+
+def exchange_section(result: TuneResult) -> list[str]:
+    """``tune.md``'s lines on a camera range's exchange rounds (none for a set of cameras).
+
+    Each round's working set, IPOPT's status, the dense check's worst excess
+    over each limit and its angle, and the angles it added; then the final
+    dense check.
+
+    Parameters
+    ----------
+    result : TuneResult
+        The tuning's result (a :class:`~visctrl.tuning.RangeTuneResult` has rounds).
+    """
+    ex = getattr(result, "exchange", None)
+    if not ex:
+        return []
+    rng = ex["range"]
+    kinds = list(result.limits)
+    out = [
+        "",
+        "## Exchange rounds (camera range)",
+        "",
+        f"Every camera angle in [{rng['start']:g}°, {rng['stop']:g}°], checked at "
+        f"{rng['cameras']} angles at most {rng['resolution']:g}° apart (full resolution, "
+        f"compiled back end); at most {rng['per_round']} angle(s) added a round, at most "
+        f"{rng['max_rounds']} round(s). Excess: the largest peak over its limit, less one "
+        "(> 0: exceeded).",
+        "",
+    ]
+    head = "| round | working set (°) | IPOPT | " + "".join(
+        f"dense {_LIMIT_TEXT[k][0]}: worst excess | at (°) | " for k in kinds
+    )
+    head += "added (°) |"
+    out += [head, "|" + "---|" * (head.replace("\\|", "").count("|") - 1)]
+    for rec in ex["rounds"]:
+        cells = [str(rec["round"]), ", ".join(f"{t:g}" for t in rec["working_set"]), rec["status"]]
+        for k in kinds:
+            worst = (rec["dense"] or {}).get(k)
+            cells += ["—", "—"] if worst is None else [
+                f"{worst['excess']:+.3g}", f"{worst['theta_deg']:g}"]  # fmt: skip
+        cells.append(", ".join(f"{t:g}" for t in rec["added"]) or "—")
+        out.append("| " + " | ".join(cells) + " |")
+    if ex["dense"] is None:
+        out += ["", "The final dense check did not run (the tuning was interrupted)."]
+    else:
+        worst = "; ".join(
+            f"{_LIMIT_TEXT[k][0]} {w['excess']:+.3g} at {w['theta_deg']:g}°"
+            for k, w in ex["dense"].items()
+        )
+        verdict = "holds" if ex["holds"] else "does not hold"
+        out += ["", f"Final dense check: {verdict} ({worst or 'no limits'})."]
+    failed = ex["rounds"][-1]["dense_failed"] if ex["rounds"] else []
+    if failed:
+        out += [f"Runs that failed in it: {', '.join(f'{t:g}° ({why})' for t, why in failed)}."]
+    return out + [""]
 
 
 def _limit_text(kind: str, bounds) -> str:

@@ -25,10 +25,22 @@ from .options import TuneResult
 if TYPE_CHECKING:  # the tuner hands itself in
     from .tuner import GainTuner
 
-__all__ = ["solve", "ipopt_round", "rank_candidate", "best_iterate", "evaluations_to"]
+__all__ = [
+    "solve",
+    "run_baselines",
+    "raise_partial",
+    "ipopt_round",
+    "rank_candidate",
+    "best_iterate",
+    "evaluations_to",
+]
 
 
-def solve(tuner: GainTuner, progress: Callable[[dict], None] | None = None) -> TuneResult:
+def solve(
+    tuner: GainTuner,
+    progress: Callable[[dict], None] | None = None,
+    start_gains: np.ndarray | None = None,
+) -> TuneResult:
     """Tune: IPOPT on the tuning grid, a full-resolution check, tightened limits if needed.
 
     A round IPOPT does not finish (an iteration limit, a failed
@@ -44,6 +56,9 @@ def solve(tuner: GainTuner, progress: Callable[[dict], None] | None = None) -> T
         The tuning to solve.
     progress : callable, optional
         Called with each history row (:class:`TuneResult`'s ``history``).
+    start_gains : ndarray, optional
+        The gains IPOPT starts from (default the problem's start, which the
+        result's ``start`` and ``before`` stay): an exchange round's, say.
 
     Raises
     ------
@@ -60,7 +75,7 @@ def solve(tuner: GainTuner, progress: Callable[[dict], None] | None = None) -> T
     start = _time.perf_counter()
     opts = tuner.options
     scale = {k: 1.0 for k in tuner.limits}
-    x_start = None
+    x_start = None if start_gains is None else np.asarray(start_gains, dtype=float)
     history, rounds = [], []
     total_iter, status, success = 0, "", False
     ipopt_stats = {"rollouts": 0, "derivatives": 0, "wall_s": 0.0}
@@ -179,20 +194,48 @@ def solve(tuner: GainTuner, progress: Callable[[dict], None] | None = None) -> T
         signals={"before": before["signals"], "after": after["signals"]},
     )
     if not interrupted and opts.baselines:
-        try:
-            with watching():
-                baselines["grid"] = tuner.grid_baseline()
-                baselines[opts.derivative_free.lower()] = tuner.derivative_free_baseline()
-        except (KeyboardInterrupt, SystemError) as err:
-            if not is_interrupt(err):
-                raise
-            interrupted = True  # the tuned point stands; the baselines are cut short
+        interrupted = run_baselines(tuner, baselines)
     if interrupted:
-        result.interrupted = True
-        err = KeyboardInterrupt("tuning interrupted")
-        err.partial = result
-        raise err
+        raise_partial(result)
     return result
+
+
+def run_baselines(tuner: GainTuner, baselines: dict) -> bool:
+    """Run the coarse grid and the derivative-free baseline into ``baselines``.
+
+    Returns whether an interrupt cut them short (the tuned point stands;
+    the baselines that finished are kept).
+
+    Parameters
+    ----------
+    tuner : GainTuner
+        The tuning.
+    baselines : dict
+        A result's ``baselines``, IPOPT's among them.
+    """
+    try:
+        with watching():
+            baselines["grid"] = tuner.grid_baseline()
+            baselines[tuner.options.derivative_free.lower()] = tuner.derivative_free_baseline()
+    except (KeyboardInterrupt, SystemError) as err:
+        if not is_interrupt(err):
+            raise
+        return True
+    return False
+
+
+def raise_partial(result: TuneResult):
+    """Raise the ``KeyboardInterrupt`` of an interrupted tuning, ``result`` its ``partial``.
+
+    Parameters
+    ----------
+    result : TuneResult
+        The best point found so far, marked ``interrupted``.
+    """
+    result.interrupted = True
+    err = KeyboardInterrupt("tuning interrupted")
+    err.partial = result
+    raise err
 
 
 def rank_candidate(tuner: GainTuner, gains: np.ndarray, after: dict) -> tuple[int, float]:

@@ -29,11 +29,11 @@ from ..run.batch import compiled_for, scenario_vectors
 from ..sampled.camera import camera_inputs
 from ..scenario.files import as_scenario
 from ..scenario.spec import Scenario
-from . import baselines, rounds
+from . import baselines, exchange, rounds
 from .check import full_resolution
 from .nlp import TuneNLP, compile_rollout
 from .options import TuneOptions, TuneResult
-from .problem import TuneProblem
+from .problem import CameraRange, TuneProblem
 from .rollout import Rollout, rollout_grid
 
 __all__ = ["GainTuner", "tune"]
@@ -71,7 +71,9 @@ class GainTuner:
         Their start and bounds.
     cameras, checked : list of Scenario
         Each camera's scenario as the rollout runs it, and as the
-        full-resolution check does.
+        full-resolution check does (of a camera range, its working set).
+    settings : dict
+        The ``simulation`` keys the full-resolution check runs with.
     limits : dict
         Each limit, one bound per joint.
     evaluate : casadi.Function
@@ -128,6 +130,7 @@ class GainTuner:
         rollout = {"simulation": settings, **({"robot": {"tau_max": None}} if unclamped else {})}
         sc = problem.scenario.replace(**rollout)
         self.compiled: CompiledLoop = compiled_for(sc, jit=False)
+        self.settings = settings
         self.checked = [c.replace(simulation=settings) for c in cams]
         self.cameras = [c.replace(**rollout) for c in cams]
         for c in self.cameras:
@@ -262,17 +265,26 @@ class GainTuner:
         """
         return full_resolution(self.problem, self.checked, gains, self.limits)
 
+    def dense_scenarios(self) -> list[Scenario]:
+        """Each angle of the camera range's dense check, as the full-resolution check runs it."""
+        return [c.replace(simulation=self.settings) for c in self.problem.dense_scenarios()]
+
     # -- solving
     def solve(self, progress: Callable[[dict], None] | None = None) -> TuneResult:
         """Tune: IPOPT on the tuning grid, a full-resolution check, tightened limits if needed.
 
-        See ``visctrl.tuning.rounds.solve``.
+        See ``visctrl.tuning.rounds.solve``; over a camera range
+        (:func:`~visctrl.tuning.theta_range`) the exchange method,
+        ``visctrl.tuning.exchange.solve_range``, whose result also holds its
+        ``exchange`` rounds.
 
         Parameters
         ----------
         progress : callable, optional
             Called with each history row after each IPOPT iteration.
         """
+        if isinstance(self.problem.cameras, CameraRange):
+            return exchange.solve_range(self, progress)
         return rounds.solve(self, progress)
 
     def _round(self, scale, x_start, history, progress, round_, before_s, stop_after=None):

@@ -1,0 +1,244 @@
+"""A tuning over a continuous range of cameras, by the exchange method.
+
+Semi-infinite programming, as MATLAB's robust ``systune`` does it: the limits
+must hold at every angle of a range, infinitely many constraints.  IPOPT
+solves on a finite working set of cameras (:class:`~visctrl.tuning.CameraRange`);
+the tuned gains are checked at every angle of a dense set on the compiled
+back end (:func:`~visctrl.tuning.check.dense_check`); the worst violators,
+each the worst of its stretch of the range, join the working set and IPOPT
+solves again from the gains it has, until the dense check holds or the
+range's ``max_rounds`` solves have run.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import time as _time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
+
+import numpy as np
+
+from ..interrupts import is_interrupt, watching
+from .check import dense_check
+from .options import TuneResult
+from .problem import CameraRange
+from .rounds import raise_partial, run_baselines, solve
+
+if TYPE_CHECKING:  # the tuner hands itself in
+    from .tuner import GainTuner
+
+__all__ = ["RangeTuneResult", "solve_range", "violators"]
+
+#: IPOPT's status for a working set whose limits it found no way to meet.
+_INFEASIBLE = "Infeasible_Problem_Detected"
+
+#: The ``ipopt`` baseline's counts, summed over the exchange rounds.
+_IPOPT_SUMS = ("loop_evaluations", "rollouts", "derivative_rollouts", "wall_s", "iterations")
+
+
+@dataclass
+class RangeTuneResult(TuneResult):
+    """A tuning over a camera range: a :class:`TuneResult` and its exchange rounds.
+
+    Its ``before``, ``after`` and ``rounds`` are those of the last working
+    set (each round's row names its exchange round); ``feasible`` also asks
+    that the last dense check holds; ``iterations``, ``history`` and IPOPT's
+    counts cover every exchange round.
+
+    Attributes
+    ----------
+    exchange : dict
+        ``range`` (its ends, resolution, dense cameras, ``per_round`` and
+        ``max_rounds``), ``rounds`` (each solve's working set, IPOPT's status
+        and iterations, the gains, the dense check's worst excess over each
+        limit and the angle where it is, and the angles it added), ``dense``
+        (the last dense check's worst excess per limit and where) and
+        ``holds`` (whether it meets every limit within ``recheck_tol``).
+    """
+
+    exchange: dict = field(default_factory=dict)
+
+    def to_dict(self) -> dict:
+        """As written to ``tune.json``: :meth:`TuneResult.to_dict` and ``exchange``."""
+        return {**super().to_dict(), "exchange": self.exchange}
+
+
+def violators(check: dict, working, tol: float, most: int) -> list[float]:
+    """The angles to add to the working set: the worst of each stretch over the limits.
+
+    A camera counts if its largest excess over a limit is above ``tol``
+    (or its run failed) and no neighbour in the dense set is worse: adjacent
+    angles of one violation are one camera, not several.
+
+    Parameters
+    ----------
+    check : dict
+        :func:`~visctrl.tuning.check.dense_check`'s.
+    working : sequence of float
+        The working set's angles, never added again.
+    tol : float
+        The relative excess accepted (``TuneOptions.recheck_tol``).
+    most : int
+        Angles at most, the worst first.
+    """
+    theta = check["theta_deg"]
+    if not check["excess"] or theta.size == 0:
+        return []
+    e = np.max(np.vstack(list(check["excess"].values())), axis=0)
+    left = np.concatenate([[-np.inf], e[:-1]])
+    right = np.concatenate([e[1:], [-np.inf]])
+    peaks = np.flatnonzero((e > tol) & (e >= left) & (e >= right))
+    known = np.asarray(list(working), dtype=float)
+    fresh = [i for i in peaks if not np.any(np.isclose(known, theta[i], rtol=0, atol=1e-9))]
+    fresh.sort(key=lambda i: -e[i])
+    return [float(theta[i]) for i in fresh[:most]]
+
+
+def _worst(check: dict) -> dict:
+    """Each limit's largest excess over the dense set and its angle."""
+    out = {}
+    for k, e in check["excess"].items():
+        i = int(np.argmax(e))
+        out[k] = {"excess": float(e[i]), "theta_deg": float(check["theta_deg"][i])}
+    return out
+
+
+def _holds(check: dict, tol: float) -> bool:
+    return not check["failed"] and all(float(np.max(e)) <= tol for e in check["excess"].values())
+
+
+def solve_range(
+    tuner: GainTuner, progress: Callable[[dict], None] | None = None
+) -> RangeTuneResult:
+    """Tune over the problem's camera range by the exchange method.
+
+    Each exchange round is a whole solve (:func:`~visctrl.tuning.rounds.solve`,
+    its full-resolution rechecks included) on the working set, started from
+    the gains of the round before, then a dense check of its gains.  The
+    baselines, if asked for, run once, on the last working set.
+
+    Parameters
+    ----------
+    tuner : GainTuner
+        The tuning, on the range's first working set.
+    progress : callable, optional
+        Called with each history row, which also names its ``exchange`` round.
+
+    Raises
+    ------
+    KeyboardInterrupt
+        On an interrupt: its ``partial`` attribute is the
+        :class:`RangeTuneResult` of the rounds so far.
+    TypeError
+        If ``progress`` is not callable.
+    """
+    if progress is not None and not callable(progress):
+        raise TypeError(f"progress: expected a callable or None, got {progress!r}")
+    problem = tuner.problem
+    rng: CameraRange = problem.cameras
+    opts = tuner.options
+    # The baselines once, at the end, on the last working set.
+    quiet = dataclasses.replace(opts, baselines=False)
+    tuner.options = quiet
+    dense = tuner.dense_scenarios()
+    tol = opts.recheck_tol
+    records, results = [], []
+    start_gains, check = None, None
+    extra_s = 0.0
+    for k in range(rng.max_rounds):
+
+        def tagged(row, k=k):
+            row["exchange"] = k
+            if progress is not None:
+                progress(row)
+
+        try:
+            result = solve(tuner, tagged, start_gains)
+        except KeyboardInterrupt as err:
+            partial = getattr(err, "partial", None)
+            if partial is None:
+                raise
+            results.append(partial)
+            records.append(_record(k, rng, partial, None, []))
+            raise_partial(_joined(tuner, results, records, rng, None, tol))
+        results.append(result)
+        gains = np.array([result.gains[n] for n in tuner.names])
+        began = _time.perf_counter()
+        try:
+            with watching():
+                check = dense_check(problem, dense, gains, tuner.limits)
+        except (KeyboardInterrupt, SystemError) as err:
+            if not is_interrupt(err):
+                raise
+            records.append(_record(k, rng, result, None, []))
+            raise_partial(_joined(tuner, results, records, rng, None, tol))
+        extra_s += _time.perf_counter() - began
+        added = [] if k == rng.max_rounds - 1 else violators(check, rng.working, tol, rng.per_round)
+        records.append(_record(k, rng, result, check, added))
+        if not added or result.status == _INFEASIBLE:
+            break  # more cameras only add constraints to a problem IPOPT found infeasible
+        rng = rng.with_working(added)
+        tuner = type(tuner)(dataclasses.replace(problem, cameras=rng), quiet)
+        start_gains = gains
+    joined = _joined(tuner, results, records, rng, check, tol, extra_s)
+    tuner.options = opts
+    if opts.baselines and run_baselines(tuner, joined.baselines):
+        raise_partial(joined)
+    return joined
+
+
+def _record(k: int, rng: CameraRange, result: TuneResult, check, added) -> dict:
+    """One exchange round as ``tune.json`` lists it."""
+    return {
+        "round": k,
+        "working_set": list(rng.working),
+        "status": result.status,
+        "iterations": result.iterations,
+        "feasible_on_working_set": result.feasible,
+        "gains": dict(result.gains),
+        "dense": None if check is None else _worst(check),
+        "dense_failed": [] if check is None else [list(f) for f in check["failed"]],
+        "added": list(added),
+    }
+
+
+def _joined(tuner, results, records, rng, check, tol, extra_s=0.0) -> RangeTuneResult:
+    """The rounds' results as one: the last one's point, every round's counts."""
+    last = results[-1]
+    holds = check is not None and _holds(check, tol)
+    feasible = last.feasible and holds
+    gains = np.array([last.gains[n] for n in tuner.names])
+    fields = {f.name: getattr(last, f.name) for f in dataclasses.fields(TuneResult)}
+    ipopt = dict(last.baselines["ipopt"])
+    for key in _IPOPT_SUMS:
+        ipopt[key] = sum(r.baselines["ipopt"][key] for r in results)
+    for k, r in enumerate(results):
+        for row in r.rounds:
+            row["exchange"] = k
+    fields.update(
+        scenario=tuner.tuned_scenario(gains, feasible=feasible),
+        iterations=sum(r.iterations for r in results),
+        wall_s=sum(r.wall_s for r in results) + extra_s,
+        history=[h for r in results for h in r.history],
+        rounds=[row for r in results for row in r.rounds],
+        baselines={"ipopt": ipopt},
+        feasible=feasible,
+        interrupted=any(r.interrupted for r in results),
+    )
+    dense = rng.dense_angles()
+    exchange = {
+        "range": {
+            "start": rng.start,
+            "stop": rng.stop,
+            "resolution": rng.resolution,
+            "cameras": int(dense.size),
+            "per_round": rng.per_round,
+            "max_rounds": rng.max_rounds,
+        },
+        "rounds": records,
+        "dense": None if check is None else _worst(check),
+        "holds": holds,
+    }
+    return RangeTuneResult(**fields, exchange=exchange)
