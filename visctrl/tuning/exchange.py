@@ -49,6 +49,10 @@ class RangeTuneResult(TuneResult):
 
     Attributes
     ----------
+    gains, start, scenario, status, success, iterations, wall_s, before, after
+        As in :class:`TuneResult`, over the rounds as above.
+    baselines, history, rounds, feasible, interrupted, limits, signals
+        As in :class:`TuneResult`, over the rounds as above.
     exchange : dict
         ``range`` (its ends, resolution, dense cameras, ``per_round`` and
         ``max_rounds``), ``rounds`` (each solve's working set, IPOPT's status
@@ -136,12 +140,19 @@ def solve_range(
     """
     if progress is not None and not callable(progress):
         raise TypeError(f"progress: expected a callable or None, got {progress!r}")
-    problem = tuner.problem
-    rng: CameraRange = problem.cameras
     opts = tuner.options
     # The baselines once, at the end, on the last working set.
     quiet = dataclasses.replace(opts, baselines=False)
-    tuner.options = quiet
+    first, tuner.options = tuner, quiet
+    try:
+        return _exchange(tuner, progress, opts, quiet)
+    finally:
+        first.options = opts
+
+
+def _exchange(tuner: GainTuner, progress, opts, quiet) -> RangeTuneResult:
+    problem = tuner.problem
+    rng: CameraRange = problem.cameras
     dense = tuner.dense_scenarios()
     tol = opts.recheck_tol
     records, results = [], []
@@ -158,8 +169,10 @@ def solve_range(
             result = solve(tuner, tagged, start_gains)
         except KeyboardInterrupt as err:
             partial = getattr(err, "partial", None)
-            if partial is None:
-                raise
+            if partial is None:  # before this round's first iterate
+                if not results:
+                    raise
+                raise_partial(_joined(tuner, results, records, rng, check, tol, extra_s))
             results.append(partial)
             records.append(_record(k, rng, partial, None, []))
             raise_partial(_joined(tuner, results, records, rng, None, tol))
@@ -175,10 +188,12 @@ def solve_range(
             records.append(_record(k, rng, result, None, []))
             raise_partial(_joined(tuner, results, records, rng, None, tol))
         extra_s += _time.perf_counter() - began
-        added = [] if k == rng.max_rounds - 1 else violators(check, rng.working, tol, rng.per_round)
+        # More cameras only add constraints to a problem IPOPT found infeasible.
+        last = k == rng.max_rounds - 1 or result.status == _INFEASIBLE
+        added = [] if last else violators(check, rng.working, tol, rng.per_round)
         records.append(_record(k, rng, result, check, added))
-        if not added or result.status == _INFEASIBLE:
-            break  # more cameras only add constraints to a problem IPOPT found infeasible
+        if not added:
+            break
         rng = rng.with_working(added)
         tuner = type(tuner)(dataclasses.replace(problem, cameras=rng), quiet)
         start_gains = gains
