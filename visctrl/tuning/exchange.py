@@ -54,12 +54,13 @@ class RangeTuneResult(TuneResult):
     baselines, history, rounds, feasible, interrupted, limits, signals
         As in :class:`TuneResult`, over the rounds as above.
     exchange : dict
-        ``range`` (its ends, resolution, dense cameras, ``per_round`` and
-        ``max_rounds``), ``rounds`` (each solve's working set, IPOPT's status
-        and iterations, the gains, the dense check's worst excess over each
-        limit and the angle where it is, and the angles it added), ``dense``
-        (the last dense check's worst excess per limit and where) and
-        ``holds`` (whether it meets every limit within ``recheck_tol``).
+        ``range`` (its ends, resolution, dense cameras, ``per_round``,
+        ``max_rounds`` and the excess ``tolerance`` a check accepts),
+        ``rounds`` (each solve's working set, IPOPT's status and
+        iterations, the gains, the dense check's worst excess over each limit
+        and the angle where it is, and the angles it added), ``dense`` (the
+        last dense check's worst excess per limit and where) and ``holds``
+        (whether it meets every limit within ``recheck_tol``).
     """
 
     exchange: dict = field(default_factory=dict)
@@ -251,6 +252,7 @@ def _joined(tuner, results, records, rng, check, tol, extra_s=0.0) -> RangeTuneR
             "cameras": int(dense.size),
             "per_round": rng.per_round,
             "max_rounds": rng.max_rounds,
+            "tolerance": tol,
         },
         "rounds": records,
         "dense": None if check is None else _worst(check),

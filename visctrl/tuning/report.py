@@ -217,14 +217,13 @@ def exchange_section(result: TuneResult) -> list[str]:
     rng = ex["range"]
     kinds = list(result.limits)
     out = [
-        "",
         "## Exchange rounds (camera range)",
         "",
         f"Every camera angle in [{rng['start']:g}°, {rng['stop']:g}°], checked at "
         f"{rng['cameras']} angles at most {rng['resolution']:g}° apart (full resolution, "
         f"compiled back end); at most {rng['per_round']} angle(s) added a round, at most "
         f"{rng['max_rounds']} round(s). Excess: the largest peak over its limit, less one "
-        "(> 0: exceeded).",
+        f"(> 0: exceeded); a check holds where no excess is above {rng['tolerance']:g}.",
         "",
     ]
     head = "| round | working set (°) | IPOPT | " + "".join(
