@@ -201,7 +201,7 @@ class TuneResult:
     before, after : dict
         Objective and limits at full resolution, total and per camera.
     baselines : dict
-        ``ipopt`` and each baseline run (:attr:`TuneOptions.baselines`):
+        ``ipopt`` and each baseline run (``TuneOptions.baselines``):
         objective (on the tuning grid), the largest relative limit excess
         (``max_violation``), feasibility, loop evaluations and wall time; the
         derivative-free ones also their penalised objective; one skipped
@@ -226,7 +226,7 @@ class TuneResult:
         The full-resolution signals of every camera, ``before`` and ``after``.
     at_bound : dict
         Each tuned gain that ends at (within a relative ``AT_BOUND_RTOL``
-        of) one of its bounds: ``{"k0_0": "lower"}`` (:func:`gains_at_bound`).
+        of) one of its bounds: ``{"k0_0": "lower"}`` (``visctrl.tuning.gains_at_bound``).
     """
 
     gains: dict
