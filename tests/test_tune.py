@@ -1350,7 +1350,8 @@ def test_exchange_adds_the_camera_a_coarse_set_misses(tmp_path, capsys):
 
 
 def test_exchange_stops_at_its_round_limit():
-    r = tune(DYN, cameras=vc.theta_range(0, 120, max_rounds=1), options=FAST)
+    opts = dataclasses.replace(FAST, max_iter=40)  # one round, cut short: its dense check misses
+    r = tune(DYN, cameras=vc.theta_range(0, 120, max_rounds=1), options=opts)
     assert isinstance(r, vc.RangeTuneResult) and len(r.exchange["rounds"]) == 1
     rec = r.exchange["rounds"][0]
     assert rec["dense"]["tau"]["excess"] > FAST.recheck_tol and rec["added"] == []
