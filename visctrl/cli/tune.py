@@ -69,7 +69,16 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         type=float,
         default=None,
         metavar="PX",
-        help="limit on the image error at the end of the run, in px (a terminal constraint)",
+        help="limit on the image error over the last --settle seconds, in px (default: 0.05, "
+        "or 3 times a noisy camera's noise_px where that is larger)",
+    )
+    tn.add_argument(
+        "--settle",
+        type=float,
+        default=None,
+        metavar="S",
+        help="seconds at the end of the run over which the error stays below --err-final "
+        "(default: 1; 0: the last instant only)",
     )
     cams = tn.add_mutually_exclusive_group()
     cams.add_argument(
@@ -122,9 +131,11 @@ def _tune(args, start: float) -> int:
             limits[kind] = value
     if args.seed < 0:
         raise UsageError(f"--seed: must be >= 0, got {args.seed}")
-    if args.tau_max is None:
-        # The torque default holds beside the other limits; only --tau-max none drops it.
-        limits = {**default_limits(base), **limits}
+    # The defaults hold beside the limits given; --tau-max none drops the torque's only.
+    defaults = default_limits(base)
+    if args.tau_max == _NO_LIMIT:
+        defaults.pop("tau", None)
+    limits = {**defaults, **limits}
     cameras = None
     try:
         if args.theta is not None:
@@ -140,6 +151,7 @@ def _tune(args, start: float) -> int:
             limits=limits,
             cameras=cameras,
             worst_case=args.worst_case,
+            **({} if args.settle is None else {"settle": args.settle}),
         )
         options = TuneOptions(
             baselines=False if args.no_baselines else (args.baselines or True),
@@ -234,6 +246,7 @@ _TUNE_OPTIONS = {
     "random_cameras": "--random",
     "grid_points": "--gains",
     "baselines": "--baselines",
+    "settle": "--settle",
     **{f"limits.{kind}": option for kind, option in _LIMIT_OPTIONS.items()},
 }
 

@@ -20,14 +20,16 @@ from ..scenario.spec import Scenario
 from .problem import TuneProblem
 from .rollout import integrand, trapezoid
 
-__all__ = ["full_resolution", "dense_check", "public_summary", "PEAK_KEYS"]
+__all__ = ["full_resolution", "dense_check", "public_summary", "settled_error", "PEAK_KEYS"]
 
 #: Where a camera's peak of each limited signal is in ``tune.json``:
 #: ``tau_joint_peak`` and ``u_peak`` as ``metrics.json`` names them (each
 #: joint's largest ``|tau_i|``, not ``tau_peak``, the torque vector's norm; the
 #: command's largest norm), ``dq_joint_peak`` each joint's largest ``|dq_i|``.
-#: ``err_final`` is the camera's own ``err_final``.
-PEAK_KEYS = {"tau": JOINT_PEAK, "dq": "dq_joint_peak", "u": "u_peak"}
+#: The ``err_final`` limit reads ``err_settled``, the error's largest norm over
+#: the last ``settle`` seconds (``err_final`` is its norm at the end, as
+#: ``metrics.json`` has it).
+PEAK_KEYS = {"tau": JOINT_PEAK, "dq": "dq_joint_peak", "u": "u_peak", "err_final": "err_settled"}
 
 
 def full_resolution(
@@ -149,10 +151,12 @@ def _summarise(problem: TuneProblem, limits: dict, runs, cams) -> dict:
         e2 = tracking_error(sig) ** 2
         value = float(integrand(problem.objective, t, e2, effort, problem.effort) @ trapezoid(t))
         figures = reduce_run(t, sig, joint_peaks=[k for k in ("tau", "dq") if k in limits])
+        figures["err_settled"] = settled_error(t, e2, problem.settle)
         row = {
             "camera": _camera_label(sc),
             "objective": value,
             "err_final": figures["err_final"],
+            "err_settled": figures["err_settled"],
             "err_max": figures["err_max"],
         }
         for k in peaks:
@@ -161,7 +165,7 @@ def _summarise(problem: TuneProblem, limits: dict, runs, cams) -> dict:
             else:
                 v = np.array([figures[f"{PEAK_KEYS[k]}:{j}"] for j in range(n)])
             peaks[k].append(v)
-            if k in PEAK_KEYS:
+            if k in PEAK_KEYS and k != "err_final":  # err_settled is in the row already
                 row[PEAK_KEYS[k]] = v.tolist()
         per_camera.append(row)
         objectives.append(value)
@@ -173,6 +177,28 @@ def _summarise(problem: TuneProblem, limits: dict, runs, cams) -> dict:
         "peaks": {k: np.array(v).T for k, v in peaks.items()},
         "signals": signals,
     }
+
+
+def settled_error(t: np.ndarray, e2: np.ndarray, settle: float) -> float:
+    """The image error's largest norm over the last ``settle`` seconds (px).
+
+    Parameters
+    ----------
+    t : numpy.ndarray
+        The run's times (s).
+    e2 : numpy.ndarray
+        The squared error norm at them (px^2).
+    settle : float
+        The window at the end of the run (s); 0: the last sample only.
+
+    Examples
+    --------
+    >>> t = np.linspace(0.0, 2.0, 5)
+    >>> settled_error(t, np.array([4.0, 1.0, 0.25, 0.0, 0.01]), 1.0)
+    0.5
+    """
+    tail = t >= t[-1] - settle - 1e-9 * max(float(t[-1]), 1.0)
+    return float(np.sqrt(np.max(e2[tail])))
 
 
 def public_summary(summary: dict) -> dict:

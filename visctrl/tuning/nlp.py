@@ -61,6 +61,9 @@ class TuneNLP:
         self.lower, self.upper = problem.gain_bounds()
         self.J_start = self.Z_start = None
         self.g_layout = None
+        # The samples the settled error is constrained at: the last ``settle`` seconds.
+        t = rollout.time
+        self.tail = np.flatnonzero(t >= t[-1] - problem.settle - 1e-9 * max(t[-1], 1.0))
 
     @property
     def _rows(self):
@@ -79,7 +82,7 @@ class TuneNLP:
         Z = Z.reshape(ro.nz, ro.cameras, -1)
         out: dict[str, list] = {}
         for i, (kind, _, _) in enumerate(self._rows):
-            v = np.abs(Z[i][:, -1:] if kind == "err_final" else Z[i]).max(axis=1)
+            v = np.abs(Z[i][:, self.tail] if kind == "err_final" else Z[i]).max(axis=1)
             out.setdefault(kind, []).append(np.sqrt(v) if kind in SQUARED else v)
         return {k: np.array(v) for k, v in out.items()}
 
@@ -105,7 +108,7 @@ class TuneNLP:
         vals = []
         for i, (kind, j, _) in enumerate(self._rows):
             lim = self.limits[kind][j] * (1.0 if scale is None else scale[kind])
-            z = np.abs(Z[i][:, -1:] if kind == "err_final" else Z[i])
+            z = np.abs(Z[i][:, self.tail] if kind == "err_final" else Z[i])
             vals.append(((np.sqrt(z) if kind in SQUARED else z) / lim).ravel())
         return np.concatenate(vals) if vals else np.zeros(1)
 
@@ -184,12 +187,12 @@ class TuneNLP:
         consts["rfscale"] = 1.0 / fscale
         n_epi = nc if prob.worst_case else 1
         lbg, ubg = [-np.inf * np.ones(n_epi)], [np.zeros(n_epi)]
-        squared = []  # per limit row: constrained by its square (the command, the final error)
+        squared = []  # per limit row: constrained by its square (the command, the settled error)
         consts["lim"], consts["rlim"] = [], []
         samples = Z0.size // (ro.nz * nc)
         for kind, j, _ in self._rows:
             lim = self.limits[kind][j] * (1.0 if scale is None else scale[kind])
-            n_rows = nc if kind == "err_final" else nc * samples
+            n_rows = nc * (self.tail.size if kind == "err_final" else samples)
             consts["lim"].append(lim**2 if kind in SQUARED else lim)
             consts["rlim"].append(1.0 / consts["lim"][-1])
             lbg.append(-np.inf * np.ones(n_rows) if kind in SQUARED else -np.ones(n_rows))
@@ -270,13 +273,13 @@ class TuneNLP:
     def _z_rows(self, i: int, size: int) -> list[int]:
         """Where row ``i`` of ``Z`` is constrained, as indices into ``vec(Z)`` of ``size``.
 
-        Every sample of every camera, camera by camera; the final error only
-        at each camera's last sample.
+        Every sample of every camera, camera by camera; the settled error
+        only at each camera's samples of the last ``settle`` seconds.
         """
         rows = list(range(i, size, self.rollout.nz))
         if i < len(self._rows) and self._rows[i][0] == "err_final":
             samples = len(rows) // self.rollout.cameras
-            rows = rows[samples - 1 :: samples]
+            rows = [rows[k * samples + j] for k in range(self.rollout.cameras) for j in self.tail]
         return rows
 
     def _constraint_jacobian(self, dJ, dZ, c: dict):

@@ -227,6 +227,9 @@ class TuneResult:
     at_bound : dict
         Each tuned gain that ends at (within a relative ``AT_BOUND_RTOL``
         of) one of its bounds: ``{"k0_0": "lower"}`` (``visctrl.tuning.gains_at_bound``).
+    settle : float
+        Seconds at the end of the run the ``err_final`` limit and each
+        camera's ``err_settled`` cover (``TuneProblem.settle``).
     """
 
     gains: dict
@@ -246,6 +249,7 @@ class TuneResult:
     limits: dict = field(default_factory=dict)
     signals: dict = field(default_factory=dict, repr=False)
     at_bound: dict = field(default_factory=dict)
+    settle: float = 0.0
 
     def to_dict(self) -> dict:
         """As written to ``tune.json``."""
@@ -260,6 +264,7 @@ class TuneResult:
             "at_bound": self.at_bound,
             "start": self.start,
             "limits": {k: list(v) for k, v in self.limits.items()},
+            "settle_s": self.settle,
             "before": self.before,
             "after": self.after,
             "baselines": self.baselines,

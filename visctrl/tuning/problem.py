@@ -40,6 +40,10 @@ __all__ = [
     "LIMIT_KINDS",
     "ROBOT_GAINS",
     "DEFAULT_TAU_MAX",
+    "DEFAULT_ERR_FINAL",
+    "DEFAULT_SETTLE",
+    "NOISE_ERR_FACTOR",
+    "default_err_final",
 ]
 
 #: Objectives: integral of the squared image-error norm, or of time times its norm.
@@ -47,7 +51,8 @@ OBJECTIVES = ("ise", "itae")
 
 #: Limits: ``tau`` peak joint torque per joint (N m), ``dq`` peak joint speed per
 #: joint (rad/s), ``u`` peak norm of the Cartesian command (m/s), ``err_final``
-#: the image error's norm at the end of the run (px), a terminal constraint.
+#: the image error's norm over the last ``settle`` seconds of the run (px), so
+#: that the loop has settled rather than passes through the limit at the end.
 LIMIT_KINDS = ("tau", "dq", "u", "err_final")
 
 #: The robot's gains (``robot.kp``, ``robot.kv``): those of its joint PD, whose
@@ -59,6 +64,19 @@ _ROBOT_BLOCKS = ("joint_pd", "arm")
 #: The default torque limit (N m): a two-link arm of the paper's size has
 #: drives of a few hundred.
 DEFAULT_TAU_MAX = 200.0
+
+#: The default bound on the settled image error (px): below a tenth of a
+#: pixel, which a noise-free camera resolves by interpolation.
+DEFAULT_ERR_FINAL = 0.05
+
+#: On a noisy camera the settled error is bounded by this many times its noise
+#: (``camera.noise_px``), where that is above ``DEFAULT_ERR_FINAL``: the loop
+#: follows its noisy measurements, and no gain settles it below their spread.
+NOISE_ERR_FACTOR = 3.0
+
+#: The default settling time (s): the error stays below its bound over the
+#: whole last second of the run (the last sixth of a run shorter than 6 s).
+DEFAULT_SETTLE = 1.0
 
 _SECTIONS = ("camera", "arm", "reference", "controller", "identifier", "robot", "simulation")
 
@@ -77,10 +95,14 @@ class TunedGain(NamedTuple):
 def default_limits(scenario: Scenario) -> dict:
     """The limits a tuning meets unless told otherwise.
 
-    On the dynamic arm a torque limit (without one the gains grow until the
-    loop's fastest mode leaves the step's stability region): the arm's own
-    ``robot.tau_max`` if it has one, so that the command stays where its
-    drives do not saturate, else ``DEFAULT_TAU_MAX``.  None on the kinematic arm.
+    A settled error: ``err_final``, the image error's norm over the last
+    ``settle`` seconds, at most ``DEFAULT_ERR_FINAL`` px, or
+    ``NOISE_ERR_FACTOR`` times a noisy camera's ``noise_px`` where that is
+    larger (:func:`default_err_final`).  On the dynamic arm a torque limit as
+    well (without one the gains grow until the loop's fastest mode leaves the
+    step's stability region): the arm's own ``robot.tau_max`` if it has one,
+    so that the command stays where its drives do not saturate, else
+    ``DEFAULT_TAU_MAX``.
 
     Parameters
     ----------
@@ -90,15 +112,43 @@ def default_limits(scenario: Scenario) -> dict:
     Examples
     --------
     >>> import visctrl
-    >>> default_limits(visctrl.Scenario.paper("dynamic")), default_limits(visctrl.Scenario.paper())
-    ({'tau': 200.0}, {})
+    >>> default_limits(visctrl.Scenario.paper("dynamic"))
+    {'tau': 200.0, 'err_final': 0.05}
+    >>> default_limits(visctrl.Scenario.paper())
+    {'err_final': 0.05}
     >>> default_limits(visctrl.Scenario.paper("dynamic").replace(robot={"tau_max": [150, 90]}))
-    {'tau': [150.0, 90.0]}
+    {'tau': [150.0, 90.0], 'err_final': 0.05}
     """
-    if scenario.robot.model != "dynamic":
-        return {}
-    own = scenario.robot.tau_max
-    return {"tau": DEFAULT_TAU_MAX if own is None else [float(v) for v in own]}
+    out: dict = {}
+    if scenario.robot.model == "dynamic":
+        own = scenario.robot.tau_max
+        out["tau"] = DEFAULT_TAU_MAX if own is None else [float(v) for v in own]
+    out["err_final"] = default_err_final(scenario)
+    return out
+
+
+def default_err_final(scenario: Scenario) -> float:
+    """The default bound on the settled image error (px): ``DEFAULT_ERR_FINAL``, or the noise's.
+
+    On a sampled camera with ``noise_px`` the bound is ``NOISE_ERR_FACTOR``
+    times it where that is larger: the loop follows its noisy measurements.
+
+    Parameters
+    ----------
+    scenario : Scenario
+        The scenario to tune.
+
+    Examples
+    --------
+    >>> import visctrl
+    >>> sc = visctrl.Scenario.paper()
+    >>> noisy = sc.replace(camera={"frame_rate": 1000.0, "noise_px": 0.5})
+    >>> default_err_final(sc), default_err_final(noisy)
+    (0.05, 1.5)
+    """
+    cam = scenario.camera
+    noise = float(cam.noise_px or 0.0) if cam.sampled else 0.0
+    return max(DEFAULT_ERR_FINAL, NOISE_ERR_FACTOR * noise)
 
 
 def theta_cameras(start: float, stop: float, step: float) -> list[dict]:
@@ -467,6 +517,11 @@ class TuneProblem:
         either way from their start.
     span : float
         The default bound factor (> 1).
+    settle : float, optional
+        Seconds at the end of the run over which the ``err_final`` limit holds
+        at every sample (0: at the last one only), shorter than the run;
+        default ``DEFAULT_SETTLE``, or a sixth of a shorter run than six
+        times that.
     """
 
     scenario: Scenario
@@ -478,6 +533,7 @@ class TuneProblem:
     worst_case: bool = False
     bounds: Mapping[str, tuple[float, float]] = field(default_factory=dict)
     span: float = 100.0
+    settle: float | None = None
 
     def __post_init__(self):
         if not isinstance(self.scenario, Scenario):
@@ -509,6 +565,16 @@ class TuneProblem:
         if not (isinstance(self.span, (int, float)) and math.isfinite(self.span) and self.span > 1):
             raise TuneError(f"span: expected a finite number > 1, got {self.span!r}")
         _gain_sized("span", self.span)
+        duration = self.scenario.simulation.duration
+        if self.settle is None:
+            object.__setattr__(self, "settle", min(DEFAULT_SETTLE, duration / 6))
+        if not (isinstance(self.settle, (int, float)) and not isinstance(self.settle, bool)
+                and math.isfinite(self.settle) and 0 <= self.settle < duration):  # fmt: skip
+            raise TuneError(
+                f"settle: expected seconds in [0, {duration:g}) (the run's length), "
+                f"got {self.settle!r}"
+            )
+        object.__setattr__(self, "settle", float(self.settle))
         if not isinstance(self.worst_case, (bool, np.bool_)):
             raise TuneError(f"worst_case: expected True or False, got {self.worst_case!r}")
         if self.limits is None:

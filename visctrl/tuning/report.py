@@ -42,7 +42,7 @@ _LIMIT_TEXT = {
     "tau": ("\\|τ_i\\|", "N m"),
     "dq": ("\\|dq_i\\|", "rad/s"),
     "u": ("\\|u\\|", "m/s"),
-    "err_final": ("final error", "px"),
+    "err_final": ("settled error", "px"),
 }
 
 
@@ -232,8 +232,9 @@ def tune_report(result: TuneResult, problem: TuneProblem) -> str:
         f"Objective: {result.before['objective']:.6g} → {result.after['objective']:.6g} {unit}.",
         "",
     ]
-    kinds = [k for k in result.limits if k in PEAK_KEYS]
-    head = "| camera | objective before | after | final error before (px) | after |"
+    kinds = [k for k in result.limits if k in PEAK_KEYS and k != "err_final"]
+    settle = f"settled error, last {_settle(result):g} s"
+    head = f"| camera | objective before | after | {settle}, before (px) | after |"
     head += "".join(
         f" max {_LIMIT_TEXT[k][0]} ({_LIMIT_TEXT[k][1]}) before | after |" for k in kinds
     )
@@ -242,7 +243,7 @@ def tune_report(result: TuneResult, problem: TuneProblem) -> str:
     pairs = list(zip(result.before["per_camera"], result.after["per_camera"], strict=True))
     for cam, (cb, ca_) in zip(names, pairs, strict=True):
         cells = [cam]
-        for key in ("objective", "err_final"):
+        for key in ("objective", "err_settled"):
             cells += [_num(cb.get(key)), _num(ca_.get(key))]
         for k in kinds:
             cells += [_num(max(cb.get(PEAK_KEYS[k], [math.nan]))),
@@ -443,10 +444,15 @@ def unbounded(problem: TuneProblem) -> bool:
 
 
 def _final_errors(result: TuneResult) -> tuple[float, float]:
-    # The worst camera's final error, tuned and given (inf where a run failed).
-    worst = max(c.get("err_final", float("inf")) for c in result.after["per_camera"])
-    given = max(c.get("err_final", float("inf")) for c in result.before["per_camera"])
+    # The worst camera's settled error, tuned and given (inf where a run failed).
+    worst = max(c.get("err_settled", float("inf")) for c in result.after["per_camera"])
+    given = max(c.get("err_settled", float("inf")) for c in result.before["per_camera"])
     return worst, given
+
+
+def _settle(result: TuneResult) -> float:
+    # The seconds the settled error is taken over (older results: the last sample).
+    return float(getattr(result, "settle", 0.0) or 0.0)
 
 
 def tune_warnings(result: TuneResult) -> list[str]:
@@ -507,9 +513,9 @@ def tune_summary(result: TuneResult) -> str:
     figures += [
         f"{PEAK_KEYS[k]} {max(before[k]):.4g} -> {max(v):.4g}" if k in before
         else f"{PEAK_KEYS[k]} {max(v):.4g}"
-        for k, v in after["peaks"].items() if k in PEAK_KEYS
+        for k, v in after["peaks"].items() if k in PEAK_KEYS and k != "err_final"
     ]  # fmt: skip
-    figures.append(f"worst final error {worst:.3g} px")
+    figures.append(f"worst settled error (last {_settle(result):g} s) {worst:.3g} px")
     return f"{result.status} after {result.iterations} iterations: {', '.join(figures)}"
 
 

@@ -206,6 +206,7 @@ def solve(
         limits={k: v.tolist() for k, v in tuner.limits.items()},
         signals={"before": before["signals"], "after": after["signals"]},
         at_bound=gains_at_bound(tuner.names, best_x, tuner.lower, tuner.upper),
+        settle=tuner.problem.settle,
     )
     if not interrupted and opts.baseline_names():
         interrupted = baselines_kept(tuner, baselines)

@@ -343,6 +343,7 @@ def tune(
     effort: float = 0.0,
     worst_case: bool = False,
     span: float | None = None,
+    settle: float | None = None,
     options: TuneOptions | None = None,
     progress: Callable[[dict], None] | None = None,
 ) -> TuneResult:
@@ -352,9 +353,9 @@ def tune(
     ----------
     scenario : Scenario or path
         The loop and its starting gains (or a scenario file).
-    gains, objective, limits, cameras, bounds, effort, worst_case, span
+    gains, objective, limits, cameras, bounds, effort, worst_case, span, settle
         As in :class:`TuneProblem` (``limits`` default ``visctrl.tuning.default_limits``,
-        ``span`` its default).
+        ``span`` and ``settle`` its defaults).
     options : TuneOptions, optional
         Solver settings.
     progress : callable, optional
@@ -386,6 +387,7 @@ def tune(
             worst_case=worst_case,
             bounds={} if bounds is None else bounds,
             **({} if span is None else {"span": span}),
+            **({} if settle is None else {"settle": settle}),
         )
     for w in told:  # at the caller's line, not this one
         warnings.warn(w.message, w.category, stacklevel=2)
