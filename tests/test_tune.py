@@ -136,7 +136,8 @@ def test_sampled_rollout_is_the_scenarios_run():
 
 def test_sampled_tuning_meets_the_limit_on_python_control():
     s = vc.Scenario.paper().replace(camera={"frame_rate": 100.0}, simulation={"duration": 0.5})
-    r = tune(s, gains=("k1", "k0"), limits={"u": 2.0, "err_final": 1.0}, options=FAST)
+    # settle=0: the error's limit at the end only, which the check below reads.
+    r = tune(s, gains=("k1", "k0"), limits={"u": 2.0, "err_final": 1.0}, settle=0.0, options=FAST)
     assert r.success and r.feasible, r.status
     assert r.before["peaks"]["u"][0] > 3.0  # the paper's gains are outside the limit
     run = vc.simulate(r.scenario.replace(simulation={"backend": "control"}))
@@ -586,8 +587,12 @@ def test_the_command_line_defaults_to_the_librarys_limits(tmp_path, capsys, monk
     f = scenario_file(tmp_path, SHORT + '[robot]\nmodel = "dynamic"\n')
     assert main(["tune", str(f), "--out", str(tmp_path / "o")]) == 130
     assert "visctrl: interrupted" in capsys.readouterr().err
-    assert seen == [{"tau": 200.0}] == [default_limits(vc.Scenario.paper("dynamic"))]
-    assert TuneProblem(vc.Scenario.paper()).limits == {} == default_limits(vc.Scenario.paper())
+    dyn = {"tau": 200.0, "err_final": 0.05, "damping": 0.5}
+    assert seen == [dyn] == [default_limits(vc.Scenario.paper("dynamic"))]
+    kinematic = {"err_final": 0.05}
+    assert (
+        TuneProblem(vc.Scenario.paper()).limits == kinematic == default_limits(vc.Scenario.paper())
+    )
 
 
 def test_scenario_toml_round_trip():
@@ -601,7 +606,7 @@ def test_command_line_writes_the_results(tmp_path, capsys):
     f = scenario_file(tmp_path)
     out = tmp_path / "out"
     args = ["tune", str(f), "--out", str(out), "--gains", "k1,k0", "--command-max", "1.0"]
-    args += ["--theta=0:60:60", "--max-iter", "50"]
+    args += ["--theta=0:60:60", "--max-iter", "50", "--err-final", "none"]
     assert main(args) == 0
     err = capsys.readouterr().err
     assert "iteration   0" in err and "iteration   1" in err
@@ -757,6 +762,7 @@ def test_command_line_exits_1_when_ipopt_does_not_converge(tmp_path, capsys):
     f = scenario_file(tmp_path)
     out = tmp_path / "o"
     args = ["tune", str(f), "--out", str(out), "--gains", "k1,k0", "--theta=0:60:60"]
+    args += ["--err-final", "none"]  # no limit to miss: a cap on the iterations alone
     assert main([*args, "--max-iter", "2", "--no-baselines", "--no-figures"]) == 1
     err = capsys.readouterr().err.splitlines()[-1]
     assert "tune: IPOPT did not converge (Maximum_Iterations_Exceeded)" in err
@@ -1068,8 +1074,8 @@ def test_command_line_warns_when_the_tuned_gains_settle_far_worse(
     def tuned(problem, options, out, **kwargs):
         return SimpleNamespace(
             status="Solve_Succeeded", iterations=1, feasible=True, success=True, limits=limits,
-            before={"objective": 1.0, "per_camera": [{"err_final": given}]},
-            after={"objective": 2.0, "per_camera": [{"err_final": final}], "peaks": {}},
+            before={"objective": 1.0, "per_camera": [{"err_settled": given}]},
+            after={"objective": 2.0, "per_camera": [{"err_settled": final}], "peaks": {}},
         )  # fmt: skip
 
     monkeypatch.setattr(module, "write_tune", tuned)
@@ -1143,7 +1149,7 @@ def test_command_line_points_to_a_grid_point_that_meets_the_limits(
         ([], (120.0, 110.0), {"tau": [120, 110]}),
     ],
 )
-def test_command_line_keeps_the_default_torque_limit_beside_other_limits(
+def test_command_line_keeps_the_default_limits_beside_other_limits(
     tmp_path, monkeypatch, extra, own, limits
 ):
     tune_module = importlib.import_module("visctrl.tuning.report")
@@ -1158,6 +1164,8 @@ def test_command_line_keeps_the_default_torque_limit_beside_other_limits(
     f.write_text(tune_module.scenario_toml(DYN.replace(robot={"tau_max": own})))
     main(["tune", str(f), "--out", str(tmp_path / "o"), *extra])
     joints = DYN.arm.n
+    # The settled error and the joint PD's damping hold unless given otherwise.
+    limits = {"err_final": 0.05, "damping": 0.5, **limits}
     expected = {k: list(v) if isinstance(v, list) else [v] * (1 if k == "err_final" else joints)
                 for k, v in limits.items()}  # fmt: skip
     assert asked == expected
@@ -1196,8 +1204,8 @@ def test_an_error_in_progress_is_passed_on_and_a_bad_progress_or_options_refused
 def test_an_arm_with_its_own_tau_max_is_tuned_to_stay_inside_it():
     own = (150.0, 150.0)
     s = DYN.replace(robot={"tau_max": own})
-    problem = TuneProblem(s)
-    assert problem.limits == {"tau": list(own)}
+    assert TuneProblem(s).limits == {"tau": list(own), "err_final": 0.05, "damping": 0.5}
+    problem = TuneProblem(s, limits={"tau": list(own)})  # a run too short to settle
     tuner = GainTuner(problem, TuneOptions(baselines=False, jit=False, max_iter=80))
     assert tuner.clamp_left_out
     # The given gains on the clamped arm cross a singular configuration; the
@@ -1313,6 +1321,7 @@ def test_exchange_adds_the_camera_a_coarse_set_misses(tmp_path, capsys):
     f.write_text(scenario_toml(DYN))
     out = tmp_path / "out"
     args = ["tune", str(f), "--out", str(out), "--theta=0:120", "--no-baselines", "--no-figures"]
+    args += ["--err-final", "none", "--damping", "none"]  # the torque alone, on a short run
     assert main(args) == 0
     err = capsys.readouterr().err
     assert "exchange 0 round 0 iteration   0" in err and "exchange 1 round 0" in err

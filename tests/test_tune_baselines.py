@@ -180,6 +180,7 @@ def test_an_infeasible_result_names_the_limit_its_excess_and_camera(tmp_path):
 def test_command_line_selects_the_baselines(tmp_path, capsys):
     f = scenario_file(tmp_path, SHORT)
     args = ["tune", str(f), "--gains", "k1,k0", "--command-max", "1.0", "--no-figures"]
+    args += ["--err-final", "none"]  # the command alone, on a short run
     assert main([*args, "--out", str(tmp_path / "a"), "--baselines", "grid"]) == 0
     data = json.loads((tmp_path / "a" / "tune.json").read_text())
     assert set(data["baselines"]) == {"ipopt", "grid"}

@@ -66,11 +66,19 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     )
     tn.add_argument(
         "--err-final",
-        type=float,
+        type=_limit_or_none,
         default=None,
         metavar="PX",
         help="limit on the image error over the last --settle seconds, in px (default: 0.05, "
-        "or 3 times a noisy camera's noise_px where that is larger)",
+        "or 3 times a noisy camera's noise_px where that is larger); 'none': no such limit",
+    )
+    tn.add_argument(
+        "--damping",
+        type=_limit_or_none,
+        default=None,
+        metavar="ZETA",
+        help="least damping ratio of each joint PD loop, kv / (2 sqrt(kp M_jj(q))) along the "
+        "run, one or one per joint (default: 0.5 on the dynamic arm); 'none': no such limit",
     )
     tn.add_argument(
         "--settle",
@@ -89,7 +97,17 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         "camera only)",
     )
     cams.add_argument("--random", type=int, metavar="N", help="N random cameras and starts")
-    tn.add_argument("--seed", type=int, default=None, help="with --random: seed (default: 0)")
+    tn.add_argument(
+        "--starts",
+        type=int,
+        default=None,
+        metavar="N",
+        help="N random reachable starting configurations besides the scenario's (and its "
+        "arm.starts): every camera from each (default: 0)",
+    )
+    tn.add_argument(
+        "--seed", type=int, default=None, help="with --random or --starts: seed (default: 0)"
+    )
     tn.add_argument(
         "--worst-case", action="store_true", help="minimise the worst camera instead of the sum"
     )
@@ -108,17 +126,13 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
 
 def _tune(args, start: float) -> int:
     from ..errors import TuneError
+    from ..tuning.cases import random_cameras, random_starts, theta_cameras, theta_range
     from ..tuning.options import TuneOptions
-    from ..tuning.problem import (
-        TuneProblem,
-        default_limits,
-        random_cameras,
-        theta_cameras,
-        theta_range,
-    )
+    from ..tuning.problem import TuneProblem, default_limits
     from ..tuning.report import tune_failure, tune_summary, tune_warnings, unbounded, write_tune
 
-    _only_with(args, "--random", "--seed")
+    if args.starts is None:
+        _only_with(args, "--random", "--seed")
     args.seed = 0 if args.seed is None else args.seed
     base = load_scenario(args.scenario)
     limits = {}
@@ -131,10 +145,11 @@ def _tune(args, start: float) -> int:
             limits[kind] = value
     if args.seed < 0:
         raise UsageError(f"--seed: must be >= 0, got {args.seed}")
-    # The defaults hold beside the limits given; --tau-max none drops the torque's only.
+    # The defaults hold beside the limits given; 'none' drops one.
     defaults = default_limits(base)
-    if args.tau_max == _NO_LIMIT:
-        defaults.pop("tau", None)
+    for kind, option in _LIMIT_OPTIONS.items():
+        if getattr(args, option[2:].replace("-", "_")) == _NO_LIMIT:
+            defaults.pop(kind, None)
     limits = {**defaults, **limits}
     cameras = None
     try:
@@ -143,6 +158,7 @@ def _tune(args, start: float) -> int:
             cameras = theta_cameras(*values) if len(values) == 3 else theta_range(*values)
         elif args.random is not None:
             cameras = random_cameras(base, args.random, args.seed)
+        starts = () if args.starts is None else random_starts(base, args.starts, args.seed)
         problem = TuneProblem(
             base,
             gains=args.gains,
@@ -151,6 +167,7 @@ def _tune(args, start: float) -> int:
             limits=limits,
             cameras=cameras,
             worst_case=args.worst_case,
+            starts=starts,
             **({} if args.settle is None else {"settle": args.settle}),
         )
         options = TuneOptions(
@@ -233,6 +250,7 @@ _LIMIT_OPTIONS = {
     "dq": "--speed-max",
     "u": "--command-max",
     "err_final": "--err-final",
+    "damping": "--damping",
 }
 
 #: The library's names of a tuning request and the options that set them.
@@ -244,6 +262,8 @@ _TUNE_OPTIONS = {
     "theta_cameras": "--theta",
     "theta_range": "--theta",
     "random_cameras": "--random",
+    "random_starts": "--starts",
+    "starts": "--starts",
     "grid_points": "--gains",
     "baselines": "--baselines",
     "settle": "--settle",
@@ -254,6 +274,6 @@ _TUNE_OPTIONS = {
 def _tune_option_names(message: str) -> str:
     """A :class:`~visctrl.errors.TuneError` message naming the option instead of the field."""
     key, sep, rest = message.partition(": ")
-    if key in ("theta_cameras", "random_cameras") and rest.startswith("--"):
+    if key in ("theta_cameras", "random_cameras", "random_starts") and rest.startswith("--"):
         return rest  # it names the option already
     return f"{_TUNE_OPTIONS[key]}: {rest}" if sep and key in _TUNE_OPTIONS else message

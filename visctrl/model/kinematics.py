@@ -25,6 +25,7 @@ __all__ = [
     "KinematicsFunctions",
     "kinematics_functions",
     "reach_annulus",
+    "joint_inertias",
 ]
 
 #: A configuration is singular when ``sqrt(det(J J^T)) / (sum l)^2`` falls below this.
@@ -250,3 +251,33 @@ def reach_annulus(lengths: Sequence[float]) -> tuple[float, float]:
     total = float(sum(lengths))
     inner = max(0.0, max(2 * float(v) - total for v in lengths))
     return inner, total
+
+
+@functools.lru_cache(maxsize=64)
+def joint_inertias(
+    lengths: tuple[float, ...],
+    com_lengths: tuple[float, ...],
+    masses: tuple[float, ...],
+    inertias: tuple[float, ...],
+) -> ca.Function:
+    """``q -> diag H(q)``: the inertia each joint moves with the others held (kg m^2).
+
+    The diagonal of the inertia matrix (:func:`inertia_matrix`), the largest
+    inertia a joint's own loop sees, so that a damping ratio taken with it
+    is the joint loop's smallest.  Built once per arm.
+
+    Parameters
+    ----------
+    lengths, com_lengths, masses, inertias : tuple of float
+        The arm's links, as :func:`kinetic_energy` takes them.
+
+    Examples
+    --------
+    >>> f = joint_inertias((1.0, 1.0), (0.5, 0.5), (1.0, 1.0), (0.0, 0.0))
+    >>> [round(float(v), 6) for v in f([0.0, 0.0]).full().ravel()]  # m (l/2)^2 + m (l + l/2)^2
+    [2.5, 0.25]
+    """
+    n = len(lengths)
+    q, dq = ca.SX.sym("q", n), ca.SX.sym("dq", n)
+    H = inertia_matrix(kinetic_energy(q, dq, lengths, com_lengths, masses, inertias), dq)
+    return ca.Function("joint_inertias", [q], [ca.diag(H)], ["q"], ["m"])

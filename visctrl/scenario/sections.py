@@ -82,6 +82,9 @@ class ArmSpec:
         Initial joint angles (rad), not a singular configuration.
     dq0 : sequence of float, optional
         Initial joint velocities (rad/s); zero when omitted.
+    starts : sequence of sequence of float, optional
+        Other starting configurations (rad), each as ``q0``, that a tuning
+        meets its limits from besides ``q0`` (``visctrl tune``); none by default.
     """
 
     link_lengths: tuple[float, ...] = _PAPER_LENGTHS
@@ -90,6 +93,7 @@ class ArmSpec:
     inertias: tuple[float, ...] | None = None
     q0: tuple[float, ...] | None = None
     dq0: tuple[float, ...] | None = None
+    starts: tuple[tuple[float, ...], ...] = ()
 
     def __post_init__(self):
         lim = limits()
@@ -136,12 +140,21 @@ class ArmSpec:
             q0 = _PAPER_Q0
         _set(self, "q0", check_vector("arm.q0", q0, n))
         _set(self, "dq0", check_vector("arm.dq0", (0.0,) * n if self.dq0 is None else self.dq0, n))
-        w = kinematics_functions(lengths).manipulability(self.q0)
-        if w < SINGULARITY_TOL:
-            raise ScenarioError(
-                f"arm.q0: starts at a singular configuration (manipulability {w:.2e} "
-                f"< {SINGULARITY_TOL:g})"
-            )
+        kin = kinematics_functions(lengths)
+        _sized("arm.starts", self.starts)
+        check_count("arm.starts", len(self.starts), "max_cameras", "starts")
+        starts = tuple(check_vector(f"arm.starts[{i}]", q, n) for i, q in enumerate(self.starts))
+        _set(self, "starts", starts)
+        for key, q in (
+            ("arm.q0", self.q0),
+            *((f"arm.starts[{i}]", q) for i, q in enumerate(starts)),
+        ):
+            w = kin.manipulability(q)
+            if w < SINGULARITY_TOL:
+                raise ScenarioError(
+                    f"{key}: starts at a singular configuration (manipulability {w:.2e} "
+                    f"< {SINGULARITY_TOL:g})"
+                )
 
     @property
     def n(self) -> int:

@@ -1,13 +1,15 @@
 """Gain tuning with CasADi and IPOPT (``docs/tuning.md``).
 
-One concept a module: the request (:mod:`.problem`), the solver's settings
-and its result (:mod:`.options`), the rollout and its sensitivities
-(:mod:`.rollout`), the NLP (:mod:`.nlp`), IPOPT's rounds (:mod:`.rounds`), the
-full-resolution check (:mod:`.check`), the exchange method over a camera
-range (:mod:`.exchange`), the baselines (:mod:`.baselines`), the
-tuner that joins them (:mod:`.tuner`) and what a tuning writes (:mod:`.report`).
+One concept a module: the request (:mod:`.problem`), its cases
+(:mod:`.cases`), the solver's settings and its result (:mod:`.options`), the
+rollout and its sensitivities (:mod:`.rollout`), the NLP (:mod:`.nlp`),
+IPOPT's rounds (:mod:`.rounds`), the full-resolution check (:mod:`.check`),
+the exchange method over a camera range (:mod:`.exchange`), the baselines
+(:mod:`.baselines`), the tuner that joins them (:mod:`.tuner`) and what a
+tuning writes (:mod:`.report`).
 """
 
+from .cases import CameraRange, random_cameras, random_starts, theta_cameras, theta_range
 from .check import PEAK_KEYS
 from .exchange import RangeTuneResult
 from .options import TuneOptions, TuneResult
@@ -16,13 +18,9 @@ from .problem import (
     LIMIT_KINDS,
     OBJECTIVES,
     ROBOT_GAINS,
-    CameraRange,
     TuneProblem,
     default_limits,
     known_gains,
-    random_cameras,
-    theta_cameras,
-    theta_range,
 )
 from .report import scenario_toml, tune_report, write_tune
 from .rollout import tuning_grid
@@ -39,6 +37,7 @@ __all__ = [
     "theta_range",
     "CameraRange",
     "random_cameras",
+    "random_starts",
     "default_limits",
     "known_gains",
     "tuning_grid",

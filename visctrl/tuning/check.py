@@ -14,13 +14,22 @@ from collections.abc import Sequence
 import numpy as np
 
 from ..loops import frame_substeps
+from ..model.kinematics import joint_inertias
 from ..run.batch import compiled_for, run_batch
 from ..run.metrics import JOINT_PEAK, reduce_run, tracking_error
 from ..scenario.spec import Scenario
 from .problem import TuneProblem
 from .rollout import integrand, trapezoid
 
-__all__ = ["full_resolution", "dense_check", "public_summary", "settled_error", "PEAK_KEYS"]
+__all__ = [
+    "full_resolution",
+    "dense_check",
+    "public_summary",
+    "settled_error",
+    "damping_peaks",
+    "damping_ratio",
+    "PEAK_KEYS",
+]
 
 #: Where a camera's peak of each limited signal is in ``tune.json``:
 #: ``tau_joint_peak`` and ``u_peak`` as ``metrics.json`` names them (each
@@ -29,7 +38,14 @@ __all__ = ["full_resolution", "dense_check", "public_summary", "settled_error", 
 #: The ``err_final`` limit reads ``err_settled``, the error's largest norm over
 #: the last ``settle`` seconds (``err_final`` is its norm at the end, as
 #: ``metrics.json`` has it).
-PEAK_KEYS = {"tau": JOINT_PEAK, "dq": "dq_joint_peak", "u": "u_peak", "err_final": "err_settled"}
+#: A ``damping`` limit's is ``zeta_min``, each joint PD's least damping ratio.
+PEAK_KEYS = {
+    "tau": JOINT_PEAK,
+    "dq": "dq_joint_peak",
+    "u": "u_peak",
+    "err_final": "err_settled",
+    "damping": "zeta_min",
+}
 
 
 def full_resolution(
@@ -106,10 +122,10 @@ def dense_check(
     Returns
     -------
     dict
-        ``theta_deg`` (each camera's angle), ``excess`` (for each limit, each
-        camera's largest peak over its bound, less one: > 0 where it is
-        exceeded, ``inf`` where the run failed) and ``failed`` (the angles
-        whose run failed, and why).
+        ``theta_deg`` (each case's camera angle), ``q0`` (its start),
+        ``excess`` (for each limit, each case's largest peak over its
+        bound, less one: > 0 where it is exceeded, ``inf`` where the run
+        failed) and ``failed`` (the angles whose run failed, and why).
     """
     if isinstance(chunk, bool) or not isinstance(chunk, int) or chunk < 1:
         raise ValueError(f"chunk: expected an integer >= 1, got {chunk!r}")
@@ -126,6 +142,7 @@ def dense_check(
         ]
     return {
         "theta_deg": np.array([s.camera.theta_deg for s in checked]),
+        "q0": np.array([s.arm.q0 for s in checked]),
         "excess": {k: np.array(v) for k, v in excess.items()},
         "failed": failed,
     }
@@ -160,12 +177,15 @@ def _summarise(problem: TuneProblem, limits: dict, runs, cams) -> dict:
             "err_max": figures["err_max"],
         }
         for k in peaks:
-            if k in ("u", "err_final"):
+            if k == "damping":
+                v = damping_peaks(sc, sig)
+                row["zeta_min"] = damping_ratio(v).tolist()
+            elif k in ("u", "err_final"):
                 v = np.array([figures[PEAK_KEYS.get(k, k)]])
             else:
                 v = np.array([figures[f"{PEAK_KEYS[k]}:{j}"] for j in range(n)])
             peaks[k].append(v)
-            if k in PEAK_KEYS and k != "err_final":  # err_settled is in the row already
+            if k in PEAK_KEYS and k not in ("err_final", "damping"):  # in the row already
                 row[PEAK_KEYS[k]] = v.tolist()
         per_camera.append(row)
         objectives.append(value)
@@ -209,11 +229,48 @@ def public_summary(summary: dict) -> dict:
     summary : dict
         :func:`full_resolution`'s.
     """
+    peaks = {k: v.max(axis=1) for k, v in summary["peaks"].items()}
+    if "damping" in peaks:  # the least damping ratio, as the rows give it
+        peaks["damping"] = damping_ratio(peaks["damping"])
     return {
         "objective": summary["objective"],
-        "peaks": {k: v.max(axis=1).tolist() for k, v in summary["peaks"].items()},
+        "peaks": {k: v.tolist() for k, v in peaks.items()},
         "per_camera": summary["per_camera"],
     }
+
+
+def damping_peaks(scenario: Scenario, signals: dict) -> np.ndarray:
+    """Each joint's largest ``kp M_jj(q) / kv^2`` over a run, ``1 / (4 zeta^2)`` at its least.
+
+    Parameters
+    ----------
+    scenario : Scenario
+        The run's scenario (its arm and joint PD gains).
+    signals : dict
+        The run's signals, ``q[j]`` among them.
+    """
+    arm, robot = scenario.arm, scenario.robot
+    q = np.vstack([np.asarray(signals[f"q[{j}]"], dtype=float) for j in range(arm.n)])
+    inertia = joint_inertias(arm.link_lengths, arm.com_lengths, arm.masses, arm.inertias)
+    M = np.array(inertia.map(q.shape[1])(q))
+    ratio = np.asarray(robot.kp)[:, None] * M / np.asarray(robot.kv)[:, None] ** 2
+    return ratio.max(axis=1)
+
+
+def damping_ratio(peak: np.ndarray) -> np.ndarray:
+    """The damping ratio ``zeta`` from the peak of ``kp M / kv^2 = 1 / (4 zeta^2)``.
+
+    Parameters
+    ----------
+    peak : numpy.ndarray
+        :func:`damping_peaks`' (or the rollout's) values.
+
+    Examples
+    --------
+    >>> damping_ratio(np.array([1.0, 0.25]))
+    array([0.5, 1. ])
+    """
+    return 0.5 / np.sqrt(np.asarray(peak, dtype=float))
 
 
 def _camera_label(sc: Scenario) -> dict:

@@ -73,9 +73,9 @@ class RangeTuneResult(TuneResult):
 def violators(check: dict, working, tol: float, most: int) -> list[float]:
     """The angles to add to the working set: the worst of each stretch over the limits.
 
-    A camera counts if its largest excess over a limit is above ``tol``
-    (or its run failed) and no neighbour in the dense set is worse: adjacent
-    angles of one violation are one camera, not several.
+    An angle counts if its largest excess over a limit, from any start, is
+    above ``tol`` (or a run failed) and no neighbour in the dense set is
+    worse: adjacent angles of one violation are one camera, not several.
 
     Parameters
     ----------
@@ -91,7 +91,11 @@ def violators(check: dict, working, tol: float, most: int) -> list[float]:
     theta = check["theta_deg"]
     if not check["excess"] or theta.size == 0:
         return []
-    e = np.max(np.vstack(list(check["excess"].values())), axis=0)
+    per_case = np.max(np.vstack(list(check["excess"].values())), axis=0)
+    # Each angle's worst start (the dense set's angles are in increasing order).
+    theta, at = np.unique(theta, return_inverse=True)
+    e = np.full(theta.size, -np.inf)
+    np.maximum.at(e, at, per_case)
     left = np.concatenate([[-np.inf], e[:-1]])
     right = np.concatenate([e[1:], [-np.inf]])
     peaks = np.flatnonzero((e > tol) & (e >= left) & (e >= right))
@@ -102,11 +106,13 @@ def violators(check: dict, working, tol: float, most: int) -> list[float]:
 
 
 def _worst(check: dict) -> dict:
-    """Each limit's largest excess over the dense set and its angle."""
+    """Each limit's largest excess over the dense set, its angle and start."""
     out = {}
     for k, e in check["excess"].items():
         i = int(np.argmax(e))
         out[k] = {"excess": float(e[i]), "theta_deg": float(check["theta_deg"][i])}
+        if "q0" in check:
+            out[k]["q0"] = [float(v) for v in check["q0"][i]]
     return out
 
 

@@ -17,23 +17,18 @@ from typing import NamedTuple
 
 import numpy as np
 
-from ..errors import ScenarioError, TuneError, UsageError
+from ..errors import ScenarioError, TuneError
 from ..registry.entries import get_law, laws
 from ..run.batch import compiled_for
 from ..scenario.bounds import check_count, limit_hint
 from ..scenario.bounds import limits as _limits
-from ..scenario.camera import CameraSpec
 from ..scenario.sections import ControllerSpec
 from ..scenario.spec import Scenario
-from ..studies.sweep import random_cases, theta_cases, theta_count
+from .cases import CameraRange, camera_override, theta_range
 
 __all__ = [
     "TuneProblem",
     "TunedGain",
-    "CameraRange",
-    "theta_cameras",
-    "theta_range",
-    "random_cameras",
     "default_limits",
     "known_gains",
     "OBJECTIVES",
@@ -42,6 +37,7 @@ __all__ = [
     "DEFAULT_TAU_MAX",
     "DEFAULT_ERR_FINAL",
     "DEFAULT_SETTLE",
+    "DEFAULT_DAMPING",
     "NOISE_ERR_FACTOR",
     "default_err_final",
 ]
@@ -52,8 +48,10 @@ OBJECTIVES = ("ise", "itae")
 #: Limits: ``tau`` peak joint torque per joint (N m), ``dq`` peak joint speed per
 #: joint (rad/s), ``u`` peak norm of the Cartesian command (m/s), ``err_final``
 #: the image error's norm over the last ``settle`` seconds of the run (px), so
-#: that the loop has settled rather than passes through the limit at the end.
-LIMIT_KINDS = ("tau", "dq", "u", "err_final")
+#: that the loop has settled rather than passes through the limit at the end;
+#: ``damping`` the least damping ratio of each joint PD loop, ``kv / (2 sqrt(kp
+#: M_jj(q)))`` with the inertia ``M_jj`` its joint moves at each instant.
+LIMIT_KINDS = ("tau", "dq", "u", "err_final", "damping")
 
 #: The robot's gains (``robot.kp``, ``robot.kv``): those of its joint PD, whose
 #: parameters ``kp_i``, ``kv_i`` are the ``joint_pd`` block's, or the ``arm``
@@ -74,11 +72,13 @@ DEFAULT_ERR_FINAL = 0.05
 #: follows its noisy measurements, and no gain settles it below their spread.
 NOISE_ERR_FACTOR = 3.0
 
+#: The default least damping ratio of each joint PD loop: a lightly damped
+#: joint loop rings in the torque and the image error.
+DEFAULT_DAMPING = 0.5
+
 #: The default settling time (s): the error stays below its bound over the
 #: whole last second of the run (the last sixth of a run shorter than 6 s).
 DEFAULT_SETTLE = 1.0
-
-_SECTIONS = ("camera", "arm", "reference", "controller", "identifier", "robot", "simulation")
 
 
 class TunedGain(NamedTuple):
@@ -102,7 +102,8 @@ def default_limits(scenario: Scenario) -> dict:
     well (without one the gains grow until the loop's fastest mode leaves the
     step's stability region): the arm's own ``robot.tau_max`` if it has one,
     so that the command stays where its drives do not saturate, else
-    ``DEFAULT_TAU_MAX``.
+    ``DEFAULT_TAU_MAX``; and each joint PD's damping ratio at least
+    ``DEFAULT_DAMPING``.
 
     Parameters
     ----------
@@ -113,17 +114,19 @@ def default_limits(scenario: Scenario) -> dict:
     --------
     >>> import visctrl
     >>> default_limits(visctrl.Scenario.paper("dynamic"))
-    {'tau': 200.0, 'err_final': 0.05}
+    {'tau': 200.0, 'err_final': 0.05, 'damping': 0.5}
     >>> default_limits(visctrl.Scenario.paper())
     {'err_final': 0.05}
     >>> default_limits(visctrl.Scenario.paper("dynamic").replace(robot={"tau_max": [150, 90]}))
-    {'tau': [150.0, 90.0], 'err_final': 0.05}
+    {'tau': [150.0, 90.0], 'err_final': 0.05, 'damping': 0.5}
     """
     out: dict = {}
     if scenario.robot.model == "dynamic":
         own = scenario.robot.tau_max
         out["tau"] = DEFAULT_TAU_MAX if own is None else [float(v) for v in own]
     out["err_final"] = default_err_final(scenario)
+    if scenario.robot.model == "dynamic":
+        out["damping"] = DEFAULT_DAMPING
     return out
 
 
@@ -149,254 +152,6 @@ def default_err_final(scenario: Scenario) -> float:
     cam = scenario.camera
     noise = float(cam.noise_px or 0.0) if cam.sampled else 0.0
     return max(DEFAULT_ERR_FINAL, NOISE_ERR_FACTOR * noise)
-
-
-def theta_cameras(start: float, stop: float, step: float) -> list[dict]:
-    """Camera angles ``start, start + step, ..., stop`` (degrees) as scenario overrides.
-
-    Parameters
-    ----------
-    start, stop, step : float
-        The angles in degrees, ``stop`` included (``visctrl tune --theta``).
-
-    Returns
-    -------
-    list of dict
-        ``{"camera": {"theta_deg": ...}}`` for each angle, a ``cameras`` set.
-
-    Raises
-    ------
-    TuneError
-        If ``stop < start``, ``step <= 0`` or the set has more than
-        ``limits().max_cameras`` cameras (:class:`visctrl.scenario.Limits`).
-
-    Examples
-    --------
-    >>> theta_cameras(-150, 150, 60)[0]
-    {'camera': {'theta_deg': -150.0}}
-    >>> len(theta_cameras(-150, 150, 60))
-    6
-    """
-
-    # theta_count's own errors name the command line's option; these name the arguments.
-    if not all(math.isfinite(v) for v in (start, stop, step)) or step <= 0 or stop < start:
-        raise TuneError(
-            f"theta_cameras: need stop >= start and step > 0, got {start}, {stop}, {step}"
-        )
-    try:
-        n = theta_count(start, stop, step, max_runs=None)
-    except UsageError:  # too many to count
-        n = math.inf
-    advice = f"{start:g} to {stop:g} by {step:g}; use a larger step"
-    check_count("theta_cameras", n, "max_cameras", "cameras", advice, error=TuneError)
-    return list(theta_cases(start, stop, step, max_runs=None)[1])
-
-
-def _theta_override(theta: float) -> dict:
-    # A camera of an angle set, as theta_cases writes it.
-    return {"camera": {"theta_deg": float(theta)}}
-
-
-@dataclass(frozen=True)
-class CameraRange:
-    """Every camera angle in ``[start, stop]``, tuned by the exchange method.
-
-    The tuning solves on a working set of angles, checks the tuned gains at
-    every angle of the dense set (``resolution`` apart, at full resolution on
-    the compiled back end), adds the worst violators to the working set and
-    solves again from the gains it has, until the dense check meets the
-    limits or ``max_rounds`` solves have run (``docs/tuning.md``).  Made by
-    :func:`theta_range`, which checks its arguments.
-
-    Parameters
-    ----------
-    start, stop : float
-        The range of camera angles in degrees (``stop >= start``).
-    resolution : float
-        Largest spacing of the dense check's angles, in degrees (0 < r <= 1).
-    working : tuple of float
-        The first working set's angles (default the ends and the midpoint).
-    per_round : int
-        Violators at most added to the working set after a round (each the
-        worst of its stretch of the range).
-    max_rounds : int
-        Solves at most (the first one included).
-    """
-
-    start: float
-    stop: float
-    resolution: float = 1.0
-    working: tuple[float, ...] = ()
-    per_round: int = 2
-    max_rounds: int = 5
-
-    def dense_angles(self) -> np.ndarray:
-        """The dense check's angles: the ends and evenly between, ``resolution`` apart or less."""
-        n = max(math.ceil((self.stop - self.start) / self.resolution - 1e-9), 0) + 1
-        return np.linspace(self.start, self.stop, n) if n > 1 else np.array([self.start])
-
-    def cameras(self, angles: Sequence[float] | None = None) -> list[dict]:
-        """Scenario overrides at ``angles`` (default the working set), as :func:`theta_cameras`'.
-
-        Parameters
-        ----------
-        angles : sequence of float, optional
-            Camera angles in degrees.
-        """
-        return [_theta_override(t) for t in (self.working if angles is None else angles)]
-
-    def with_working(self, angles: Sequence[float]) -> CameraRange:
-        """The same range with ``angles`` added to its working set (in order, once each).
-
-        Parameters
-        ----------
-        angles : sequence of float
-            Camera angles in degrees.
-        """
-        merged = sorted({float(t) for t in (*self.working, *angles)})
-        return dataclasses.replace(self, working=tuple(merged))
-
-
-def theta_range(
-    start: float,
-    stop: float,
-    *,
-    resolution: float = 1.0,
-    working: Sequence[float] | None = None,
-    per_round: int = 2,
-    max_rounds: int = 5,
-) -> CameraRange:
-    """Every camera angle in ``[start, stop]`` (degrees), a continuous ``cameras`` set.
-
-    A :class:`TuneProblem` over it meets its limits at every angle of the
-    range as far as a check every ``resolution`` degrees tells, by the
-    exchange method (``visctrl tune --theta=START:STOP``, ``docs/tuning.md``).
-
-    Parameters
-    ----------
-    start, stop : float
-        The range in degrees, both included (``stop >= start``).
-    resolution : float
-        Largest spacing of the dense check's angles (0 < ``resolution`` <= 1 degree).
-    working : sequence of float, optional
-        The first working set's angles, inside the range (default ``start``,
-        the midpoint and ``stop``).
-    per_round : int
-        Violators at most added to the working set after each solve (>= 1).
-    max_rounds : int
-        Solves at most, the first included (>= 1); the tuning stops there
-        whether or not the dense check holds.
-
-    Returns
-    -------
-    CameraRange
-
-    Raises
-    ------
-    TuneError
-        Naming the argument that is out of range, or if the dense check has
-        more than ``limits().max_cameras`` cameras.
-
-    Examples
-    --------
-    >>> r = theta_range(-150, 150)
-    >>> r.working, len(r.dense_angles())
-    ((-150.0, 0.0, 150.0), 301)
-    >>> r.cameras()[0]
-    {'camera': {'theta_deg': -150.0}}
-    """
-    values = (start, stop, resolution)
-    if any(isinstance(v, bool) or not isinstance(v, (int, float, np.number)) for v in values):
-        raise TuneError(f"theta_range: expected numbers, got {start!r}, {stop!r}, {resolution!r}")
-    if not all(math.isfinite(v) for v in values) or stop < start:
-        raise TuneError(f"theta_range: need finite start <= stop, got {start}, {stop}")
-    if not 0 < resolution <= 1:
-        raise TuneError(f"theta_range: resolution must be in (0, 1] degree, got {resolution}")
-    for key, v in (("per_round", per_round), ("max_rounds", max_rounds)):
-        if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < 1:
-            raise TuneError(f"theta_range: {key} must be an integer >= 1, got {v!r}")
-        check_count(f"theta_range: {key}", v, "max_iterations", key, error=TuneError)
-    start, stop = float(start), float(stop)
-    if working is None:
-        working = (start, (start + stop) / 2, stop)
-    working = sorted({float(t) for t in working})
-    if not working or not all(start <= t <= stop for t in working):
-        raise TuneError(f"theta_range: working angles must be inside [{start:g}, {stop:g}]")
-    rng = CameraRange(start, stop, float(resolution), tuple(working), int(per_round),
-                      int(max_rounds))  # fmt: skip
-    n = rng.dense_angles().size
-    advice = f"{start:g} to {stop:g} every {resolution:g} degree; use a coarser resolution"
-    check_count("theta_range", n, "max_cameras", "cameras", advice, error=TuneError)
-    return rng
-
-
-def random_cameras(
-    base: Scenario,
-    n: int,
-    seed: int,
-    *,
-    scale_range: tuple[float, float] | None = None,
-    depth_range: tuple[float, float] | None = None,
-) -> list[dict]:
-    """``n`` random cameras (scale, depth, angle) and starts, as ``visctrl sweep --random``.
-
-    Parameters
-    ----------
-    base : Scenario
-        The scenario whose camera and start are varied (its camera given by
-        scale and depth, not ``alpha``).
-    n : int
-        Number of cameras, 1 to ``limits().max_cameras`` (:class:`visctrl.scenario.Limits`).
-    seed : int
-        Seed of the generator (>= 0): the same seed gives the same set.
-    scale_range, depth_range : (float, float), optional
-        Uniform ranges of the scale (px/m) and depth (m); default those of
-        ``visctrl.studies.random_cases`` (``visctrl sweep --random``).
-
-    Returns
-    -------
-    list of dict
-        Scenario overrides (``camera`` and ``arm`` sections), a ``cameras`` set.
-
-    Raises
-    ------
-    TuneError
-        If an argument is out of range.
-
-    Examples
-    --------
-    >>> import visctrl
-    >>> cams = random_cameras(visctrl.Scenario.paper(), 2, seed=1)
-    >>> sorted(cams[0])
-    ['arm', 'camera']
-    """
-
-    if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
-        raise TuneError(f"random_cameras: seed must be an integer >= 0, got {seed!r}")
-    ranges = {"scale_range": scale_range, "depth_range": depth_range}
-    ranges = {k: v for k, v in ranges.items() if v is not None}
-    if isinstance(n, (int, np.integer)) and not isinstance(n, bool):
-        # Counted here, against the cameras' limit (random_cases counts a sweep's runs).
-        if n < 1:
-            raise TuneError(f"random_cameras: --random: need at least one camera, got {n}")
-        check_count("random_cameras", n, "max_cameras", "cameras", error=TuneError)
-    try:
-        return list(random_cases(base, n, seed, max_runs=None, **ranges)[1])
-    except (ScenarioError, UsageError) as err:  # it speaks of the command line's options
-        raise TuneError(f"random_cameras: {err}") from None
-
-
-def _camera_override(item, i: int) -> dict:
-    if isinstance(item, CameraSpec):
-        return {"camera": item}
-    if isinstance(item, Mapping):
-        if item and set(item) <= set(_SECTIONS):
-            return dict(item)
-        return {"camera": dict(item)}
-    raise TuneError(
-        f"cameras[{i}]: expected a CameraSpec or a mapping of camera keys or of sections, "
-        f"got {type(item).__name__}"
-    )
 
 
 # ----------------------------------------------------------------------------- gains
@@ -517,6 +272,11 @@ class TuneProblem:
         either way from their start.
     span : float
         The default bound factor (> 1).
+    starts : sequence of sequence of float, optional
+        Starting configurations (rad) besides each camera's own start (and
+        the scenario's ``arm.starts``): each camera is a case from each of
+        them, and the limits hold in every case
+        (``visctrl.tuning.random_starts``).
     settle : float, optional
         Seconds at the end of the run over which the ``err_final`` limit holds
         at every sample (0: at the last one only), shorter than the run;
@@ -533,6 +293,7 @@ class TuneProblem:
     worst_case: bool = False
     bounds: Mapping[str, tuple[float, float]] = field(default_factory=dict)
     span: float = 100.0
+    starts: Sequence[Sequence[float]] = ()
     settle: float | None = None
 
     def __post_init__(self):
@@ -543,9 +304,12 @@ class TuneProblem:
             again = theta_range(c.start, c.stop, resolution=c.resolution, working=c.working or None,
                                 per_round=c.per_round, max_rounds=c.max_rounds)  # fmt: skip
             object.__setattr__(self, "cameras", again)
+        self._check_starts()
         if isinstance(self.cameras, Sequence) and not isinstance(self.cameras, (str, bytes)):
-            # The count first: every camera is a scenario to check and a rollout to run.
-            check_count("cameras", len(self.cameras), "max_cameras", "cameras", error=TuneError)
+            # The count first: every case is a scenario to check and a rollout to run.
+            starts = len(self.start_configurations())
+            what = "cameras" if starts == 1 else "cases (cameras times starts)"
+            check_count("cameras", len(self.cameras) * starts, "max_cameras", what, error=TuneError)
         if self.gains is None:
             object.__setattr__(self, "gains", _default_gains(self.scenario))
         if isinstance(self.gains, str):
@@ -596,6 +360,32 @@ class TuneProblem:
                 stacklevel=3,
             )
         self.camera_scenarios()
+
+    def _check_starts(self) -> None:
+        starts = self.starts
+        if starts is None:
+            starts = ()
+        if isinstance(starts, (str, bytes)) or not isinstance(starts, Sequence):
+            raise TuneError(f"starts: expected a list of joint configurations, got {starts!r}")
+        check_count("starts", len(starts), "max_cameras", "starts", error=TuneError)
+        n, out = self.scenario.arm.n, []
+        for i, q in enumerate(starts):
+            try:  # checked as the scenario checks its own q0
+                arm = dataclasses.replace(self.scenario.arm, q0=q, starts=())
+            except ScenarioError as err:
+                raise TuneError(f"starts[{i}]: {str(err).partition(': ')[2]}") from None
+            out.append(arm.q0)
+        if any(len(q) != n for q in out):  # pragma: no cover - the arm refuses it first
+            raise TuneError(f"starts: expected {n} joint angles a start")
+        object.__setattr__(self, "starts", tuple(out))
+
+    def start_configurations(self) -> list[tuple[float, ...] | None]:
+        """Each case's start at a camera: ``None`` its own, then the scenario's and the problem's.
+
+        The scenario's ``arm.starts`` and :attr:`starts`, each once, in order.
+        """
+        extra = [q for q in (*self.scenario.arm.starts, *self.starts) if q != self.scenario.arm.q0]
+        return [None, *dict.fromkeys(extra)]
 
     # -- gains
     def entries(self) -> list[TunedGain]:
@@ -680,7 +470,7 @@ class TuneProblem:
                 raise TuneError(
                     f"limits: unknown {kind!r}; expected one of {', '.join(LIMIT_KINDS)}"
                 )
-            if kind in ("tau", "dq") and sc.robot.model != "dynamic":
+            if kind in ("tau", "dq", "damping") and sc.robot.model != "dynamic":
                 raise TuneError(f"limits.{kind}: needs robot.model = 'dynamic'")
             size = 1 if kind in ("u", "err_final") else n
             vec = np.atleast_1d(np.asarray(value, dtype=object))
@@ -703,9 +493,21 @@ class TuneProblem:
             out[kind] = vec
         return out
 
+    def row_limits(self) -> dict[str, np.ndarray]:
+        """Each limit as the bound its signal's peak stays at or below, one per joint.
+
+        As :meth:`limit_vectors`, but a ``damping`` ratio ``zeta`` as the
+        bound ``1 / (4 zeta^2)`` on ``kp M_jj(q) / kv^2``, the signal the
+        rollout and the checks read, so that every limit is a peak below a bound.
+        """
+        out = self.limit_vectors()
+        if "damping" in out:
+            out["damping"] = 1.0 / (4.0 * out["damping"] ** 2)
+        return out
+
     # -- cameras
     def camera_scenarios(self) -> list[Scenario]:
-        """The scenario at each camera of the set."""
+        """The scenario of each case: each camera of the set from each start, camera by camera."""
         if self.cameras is None:
             return [self.scenario]
         if isinstance(self.cameras, CameraRange):  # its working set
@@ -717,7 +519,7 @@ class TuneProblem:
         return self._scenarios(self.cameras)
 
     def dense_scenarios(self) -> list[Scenario]:
-        """The scenario at each angle of a camera range's dense check (:class:`CameraRange`).
+        """Each case of a camera range's dense check: every angle from every start.
 
         Raises
         ------
@@ -729,13 +531,19 @@ class TuneProblem:
         return self._scenarios(self.cameras.cameras(self.cameras.dense_angles()))
 
     def _scenarios(self, cameras: Sequence) -> list[Scenario]:
-        out = []
+        # Camera by camera, each from every start (its own first).
+        out, starts = [], self.start_configurations()
         for i, item in enumerate(cameras):
-            override = _camera_override(item, i)
+            override = camera_override(item, i)
             try:
-                out.append(self.scenario.replace(**override))
+                at = self.scenario.replace(**override)
             except ScenarioError as err:
                 raise TuneError(f"cameras[{i}]: {err}") from None
+            for j, q in enumerate(starts):
+                try:
+                    out.append(at if q is None else at.replace(arm={"q0": q}))
+                except ScenarioError as err:  # pragma: no cover - checked as a start
+                    raise TuneError(f"cameras[{i}], starts[{j - 1}]: {err}") from None
         return out
 
     def with_gains(self, values: np.ndarray, scenario: Scenario | None = None) -> Scenario:

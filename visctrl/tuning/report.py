@@ -43,7 +43,12 @@ _LIMIT_TEXT = {
     "dq": ("\\|dq_i\\|", "rad/s"),
     "u": ("\\|u\\|", "m/s"),
     "err_final": ("settled error", "px"),
+    "damping": ("damping ratio ζ_i", ""),
 }
+
+#: Limits that bound their quantity from below (a damping ratio): the excess
+#: is how far short of it the quantity falls.
+_LOWER_BOUNDS = ("damping",)
 
 
 def _toml_value(value) -> str:
@@ -140,13 +145,13 @@ def limit_excess(result: TuneResult) -> dict[str, dict]:
             peaks = [peaks] if kind == "err_final" else list(peaks)
             bounds_ = np.broadcast_to(bounds, len(peaks))
             for j, (peak, bound) in enumerate(zip(peaks, bounds_, strict=True)):
-                excess = peak / bound - 1.0
+                excess = (bound / peak if kind in _LOWER_BOUNDS else peak / bound) - 1.0
                 if excess > 0 and excess > out.get(kind, {}).get("excess", 0.0):
                     out[kind] = {
                         "excess": float(excess),
                         "peak": float(peak),
                         "limit": float(bound),
-                        "joint": j if kind in ("tau", "dq") else None,
+                        "joint": j if kind in ("tau", "dq", "damping") else None,
                         "camera": cam["camera"],
                     }
     return out
@@ -190,7 +195,14 @@ def tune_report(result: TuneResult, problem: TuneProblem) -> str:
         + f", {'worst case' if problem.worst_case else 'sum'} over "
         f"{len(result.after['per_camera'])} camera(s). Limits: "
         + (", ".join(_limit_text(k, v) for k, v in result.limits.items()) or "none")
-        + ".",
+        + "."
+        + (
+            f" The settled error is the largest over the last {_settle(result):g} s of the run;"
+            " a damping ratio is each joint PD's, kv / (2 sqrt(kp M_jj(q))), at its least"
+            " over the run."
+            if result.limits
+            else ""
+        ),
         "",
         f"IPOPT: {result.status}, {result.iterations} iterations "
         f"({result.baselines['ipopt']['wall_s']:.1f} s); the whole tuning (building the "
@@ -236,7 +248,9 @@ def tune_report(result: TuneResult, problem: TuneProblem) -> str:
     settle = f"settled error, last {_settle(result):g} s"
     head = f"| camera | objective before | after | {settle}, before (px) | after |"
     head += "".join(
-        f" max {_LIMIT_TEXT[k][0]} ({_LIMIT_TEXT[k][1]}) before | after |" for k in kinds
+        f" {'min' if k in _LOWER_BOUNDS else 'max'} {_LIMIT_TEXT[k][0]}"
+        f"{f' ({_LIMIT_TEXT[k][1]})' if _LIMIT_TEXT[k][1] else ''} before | after |"
+        for k in kinds
     )
     out += [head, "|" + "---|" * (head.replace("\\|", "").count("|") - 1)]
     names = _camera_names([c["camera"] for c in result.before["per_camera"]])
@@ -246,8 +260,8 @@ def tune_report(result: TuneResult, problem: TuneProblem) -> str:
         for key in ("objective", "err_settled"):
             cells += [_num(cb.get(key)), _num(ca_.get(key))]
         for k in kinds:
-            cells += [_num(max(cb.get(PEAK_KEYS[k], [math.nan]))),
-                      _num(max(ca_.get(PEAK_KEYS[k], [math.nan])))]  # fmt: skip
+            cells += [_num(_worst(k, cb.get(PEAK_KEYS[k], [math.nan]))),
+                      _num(_worst(k, ca_.get(PEAK_KEYS[k], [math.nan])))]  # fmt: skip
         out.append("| " + " | ".join(cells) + " |")
     failed = [
         f"- {cam}, {which} gains: {c['error']}"
@@ -335,7 +349,9 @@ def _limit_text(kind: str, bounds) -> str:
     """``tau ≤ [200, 200] N m``: a limit as ``tune.md`` states it."""
     values = ", ".join(f"{v:g}" for v in bounds)
     what, unit = _LIMIT_TEXT[kind]
-    return f"{what} ≤ {values if len(bounds) == 1 else '[' + values + ']'} {unit}"
+    sign = "≥" if kind in _LOWER_BOUNDS else "≤"
+    text = f"{what} {sign} {values if len(bounds) == 1 else '[' + values + ']'} {unit}"
+    return text.rstrip()
 
 
 def _num(v) -> str:
@@ -511,12 +527,17 @@ def tune_summary(result: TuneResult) -> str:
     figures = [f"objective {result.before['objective']:.4g} -> {after['objective']:.4g}"]
     before = result.before.get("peaks", {})
     figures += [
-        f"{PEAK_KEYS[k]} {max(before[k]):.4g} -> {max(v):.4g}" if k in before
-        else f"{PEAK_KEYS[k]} {max(v):.4g}"
+        f"{PEAK_KEYS[k]} {_worst(k, before[k]):.4g} -> {_worst(k, v):.4g}" if k in before
+        else f"{PEAK_KEYS[k]} {_worst(k, v):.4g}"
         for k, v in after["peaks"].items() if k in PEAK_KEYS and k != "err_final"
     ]  # fmt: skip
     figures.append(f"worst settled error (last {_settle(result):g} s) {worst:.3g} px")
     return f"{result.status} after {result.iterations} iterations: {', '.join(figures)}"
+
+
+def _worst(kind: str, values) -> float:
+    # The worst of a limited quantity: the largest peak, the least damping ratio.
+    return min(values) if kind in _LOWER_BOUNDS else max(values)
 
 
 def tune_failure(result: TuneResult, problem: TuneProblem, where) -> SolverError | None:

@@ -23,7 +23,9 @@ import numpy as np
 
 from ..backends.compiled import REFINE, CompiledLoop
 from ..errors import TuneError
+from ..model.kinematics import joint_inertias
 from ..scenario.bounds import check_count
+from ..scenario.sections import ArmSpec
 from ..scenario.spec import Scenario
 
 __all__ = ["Rollout", "tuning_grid", "rollout_grid", "trapezoid", "integrand", "ITAE_EPS"]
@@ -206,6 +208,8 @@ class Rollout:
         The effort's weight.
     joints : int
         The arm's joints.
+    arm : ArmSpec, optional
+        The arm, whose inertia a ``damping`` limit reads (required with one).
 
     Attributes
     ----------
@@ -241,9 +245,15 @@ class Rollout:
         objective: str,
         effort: float,
         joints: int,
+        arm: ArmSpec | None = None,
     ):
         self.compiled, self.time, self.X0, self.P, self.W = compiled, time, X0, P, W
         self.index = list(index)
+        self.arm = arm
+        if "damping" in limits:
+            if arm is None:
+                raise TypeError("arm: a damping limit reads the arm's inertia; pass the arm")
+            self._pd = _joint_pd_index(compiled.param_labels, joints)
         self.objective, self.effort = objective, effort
         self.evaluations = {"rollouts": 0, "derivatives": 0}
         self._sens = None
@@ -285,7 +295,7 @@ class Rollout:
         y0, c0, s0 = probe(T[0, 0], H[0, 0], x0, Wx[:, 0], pg)
         Y, C, S = ca.horzcat(y0, Y), ca.horzcat(c0, C), ca.horzcat(s0, S)
         W = ca.MX.sym("W", N + 1)  # trapezoid weights, an input like the grid
-        J, Zm = post(Y[used, :], C, S, T, W)
+        J, Zm = post(Y[used, :], C, S, T, W, pg)
         self.n_checks = C.shape[0]
         self.nz = Zm.shape[0]
         one = ca.Function("tune_rollout_one", [g, x0, p, Wx, T, W], [J, Zm])
@@ -343,32 +353,42 @@ class Rollout:
         return sorted({r[n] for n in names} | set(rows))
 
     def _post(self, r: dict, used: list[int], N: int, nchk: int) -> ca.Function:
-        """``(Y, C, S, T, W) -> (J, Z)``: one camera's objective and path signals.
+        """``(Y, C, S, T, W, P) -> (J, Z)``: one camera's objective and path signals.
 
         ``Y`` holds the ``used`` loop outputs at the samples, ``C`` and ``S``
-        the blocks' checks and signed measures, ``T`` the grid and ``W`` its
-        trapezoid weights.
+        the blocks' checks and signed measures, ``T`` the grid, ``W`` its
+        trapezoid weights and ``P`` the runtime parameters, gains set (a
+        ``damping`` row reads the joint PD's).
         """
         at = {k: used.index(i) for k, i in r.items() if i in used}
         Y = ca.MX.sym("Y", len(used), N + 1)
         C, S = ca.MX.sym("C", nchk, N + 1), ca.MX.sym("S", nchk, N + 1)
         T, W = ca.MX.sym("T", 1, N + 1), ca.MX.sym("W", N + 1)
+        P = ca.MX.sym("P", self.compiled.p0.size)
         e2 = (Y[at["xs[0]"], :] - Y[at["xsd[0]"], :]) ** 2
         e2 += (Y[at["xs[1]"], :] - Y[at["xsd[1]"], :]) ** 2
         effort = sum(Y[at[k], :] ** 2 for k in self._effort_outputs(r)) if self.effort else 0
         J = ca.mtimes(integrand(self.objective, T, e2, effort, self.effort), W)
         Z = []
-        for kind, _, raw in self.rows:
+        for kind, j, raw in self.rows:
             if kind == "err_final":
                 Z.append(e2)
             elif kind == "u":
                 Z.append(Y[used.index(raw[0]), :] ** 2 + Y[used.index(raw[1]), :] ** 2)
+            elif kind == "damping":
+                # kp M_jj(q) / kv^2 = 1 / (4 zeta^2): the joint loop's damping ratio
+                # with the inertia its joint moves at each sample.
+                q = Y[[used.index(i) for i in raw], :]
+                a = self.arm
+                inertia = joint_inertias(a.link_lengths, a.com_lengths, a.masses, a.inertias)
+                kp, kv = P[self._pd[j][0]], P[self._pd[j][1]]
+                Z.append(kp * inertia.map(N + 1)(q)[j, :] / kv**2)
             else:
                 Z.append(Y[used.index(raw[0]), :])
         Z += [C, S] if nchk else []
         Zm = ca.vertcat(*Z) if Z else ca.MX(0, N + 1)
         return ca.Function(
-            "tune_post", [Y, C, S, T, W], [J, Zm], ["Y", "C", "S", "T", "W"], ["J", "Z"]
+            "tune_post", [Y, C, S, T, W, P], [J, Zm], ["Y", "C", "S", "T", "W", "P"], ["J", "Z"]
         )
 
     def sensitivities(self) -> ca.Function:
@@ -427,9 +447,11 @@ class Rollout:
             ca.horzcat(*[O[ne * (1 + j) + a : ne * (1 + j) + b, :] for j in range(ng)])
             for a, b in parts
         ]
-        J, Z = post(*nominal, T, W)
+        # The parameters with the gains set, and their derivative in the gains.
+        pg = p * ca.DM(keep) + ca.mtimes(ca.DM(sel), g)
+        J, Z = post(*nominal, T, W, pg)
         dJ, dZ = post.forward(ng)(
-            *nominal, T, W, J, Z, *seeds, ca.MX(1, (N + 1) * ng), ca.MX(N + 1, ng)
+            *nominal, T, W, pg, J, Z, *seeds, ca.MX(1, (N + 1) * ng), ca.MX(N + 1, ng), ca.DM(sel)
         )
         m = N + 1
         dZ = ca.horzcat(*[ca.vec(dZ[:, j * m : (j + 1) * m]) for j in range(ng)])
@@ -467,6 +489,15 @@ class Rollout:
         return ca.Function(f"jac_{fn.name()}", ins + outs, blocks, in_names, names)
 
 
+def _joint_pd_index(labels: Sequence[str], n: int) -> list[tuple[int, int]]:
+    """Where each joint's ``kp``, ``kv`` are among the runtime parameters (PD or sampled arm)."""
+    for block in ("joint_pd", "arm"):
+        names = [(f"{block}.kp_{j}", f"{block}.kv_{j}") for j in range(n)]
+        if all(a in labels and b in labels for a, b in names):
+            return [(labels.index(a), labels.index(b)) for a, b in names]
+    raise TuneError("limits.damping: needs a joint PD (robot.model = 'dynamic')")
+
+
 def _limit_rows(r: dict, limits: Sequence[str], n: int) -> list[tuple]:
     """``(kind, joint, output rows)`` of each limited signal: a row per joint, one for a norm."""
     rows = []
@@ -475,6 +506,8 @@ def _limit_rows(r: dict, limits: Sequence[str], n: int) -> list[tuple]:
             rows.append(("u", 0, (r["u[0]"], r["u[1]"])))
         elif kind == "err_final":
             rows.append((kind, 0, ()))
+        elif kind == "damping":  # each joint's reads every joint angle
+            rows += [(kind, j, tuple(r[f"q[{k}]"] for k in range(n))) for j in range(n)]
         else:
             rows += [(kind, j, (r[f"{kind}[{j}]"],)) for j in range(n)]
     return rows

@@ -203,7 +203,7 @@ def solve(
         history=history,
         rounds=rounds,
         feasible=rank[0] == 0,
-        limits={k: v.tolist() for k, v in tuner.limits.items()},
+        limits={k: v.tolist() for k, v in tuner.problem.limit_vectors().items()},
         signals={"before": before["signals"], "after": after["signals"]},
         at_bound=gains_at_bound(tuner.names, best_x, tuner.lower, tuner.upper),
         settle=tuner.problem.settle,

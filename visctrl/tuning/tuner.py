@@ -75,7 +75,8 @@ class GainTuner:
     settings : dict
         The ``simulation`` keys the full-resolution check runs with.
     limits : dict
-        Each limit, one bound per joint.
+        Each limit, one bound per joint, as its signal's peak reads it
+        (:meth:`TuneProblem.row_limits`: a damping ratio as ``1 / (4 zeta^2)``).
     evaluate : casadi.Function
         ``gains (ng) -> (J (1 x cams), Z)``: each camera's objective and the
         path signals (rows ``rows``, columns the samples of each camera).
@@ -117,7 +118,7 @@ class GainTuner:
             settings = {"backend": "compiled", "substeps": sub}
         else:
             settings = {"backend": "compiled", "substeps": None}
-        self.limits = problem.limit_vectors()
+        self.limits = problem.row_limits()
         # The full-resolution checks run the arm as given; the tuning's rollout
         # leaves out a torque clamp that no point meeting the limits reaches.
         # Without it the optimiser sees the command's smooth dependence on the
@@ -159,7 +160,7 @@ class GainTuner:
             W = np.zeros((self.compiled.fusion.nw, len(self.cameras), time.size))
         self.rollout = Rollout(
             self.compiled, time, X0, P, W, index, list(self.limits),
-            problem.objective, problem.effort, problem.scenario.arm.n,
+            problem.objective, problem.effort, problem.scenario.arm.n, problem.scenario.arm,
         )  # fmt: skip
         self.program = TuneNLP(self.rollout, problem, self.limits)
         fn, self.oracle = compile_rollout(self.rollout, self.program, self.options.jit)
@@ -343,6 +344,7 @@ def tune(
     effort: float = 0.0,
     worst_case: bool = False,
     span: float | None = None,
+    starts: Sequence | None = None,
     settle: float | None = None,
     options: TuneOptions | None = None,
     progress: Callable[[dict], None] | None = None,
@@ -353,7 +355,7 @@ def tune(
     ----------
     scenario : Scenario or path
         The loop and its starting gains (or a scenario file).
-    gains, objective, limits, cameras, bounds, effort, worst_case, span, settle
+    gains, objective, limits, cameras, bounds, effort, worst_case, span, starts, settle
         As in :class:`TuneProblem` (``limits`` default ``visctrl.tuning.default_limits``,
         ``span`` and ``settle`` its defaults).
     options : TuneOptions, optional
@@ -387,6 +389,7 @@ def tune(
             worst_case=worst_case,
             bounds={} if bounds is None else bounds,
             **({} if span is None else {"span": span}),
+            starts=() if starts is None else starts,
             **({} if settle is None else {"settle": settle}),
         )
     for w in told:  # at the caller's line, not this one
