@@ -122,6 +122,7 @@ FULL = {
         "inertias": [0.03, 0.01],
         "q0": [1.0, 1.2],
         "dq0": [0.1, -0.1],
+        "starts": [[1.0, -1.2], [2.5, -0.8]],
     },
     "reference": {
         "shape": "lemniscate",

@@ -268,7 +268,15 @@ def random_cameras(
 
 
 def camera_override(item, i: int) -> dict:
-    """Camera ``i`` of a set as scenario overrides (a spec, camera keys or sections)."""
+    """Camera ``i`` of a set as scenario overrides (a spec, camera keys or sections).
+
+    Parameters
+    ----------
+    item : CameraSpec or mapping
+        The camera: a spec, a mapping of camera keys, or one of sections.
+    i : int
+        Its place in the set, which an error names.
+    """
     if isinstance(item, CameraSpec):
         return {"camera": item}
     if isinstance(item, Mapping):
