@@ -508,8 +508,8 @@ class TuneProblem:
     # -- cameras
     def camera_scenarios(self) -> list[Scenario]:
         """The scenario of each case: each camera of the set from each start, camera by camera."""
-        if self.cameras is None:
-            return [self.scenario]
+        if self.cameras is None:  # the scenario's own camera, from every start
+            return self._scenarios([{}])
         if isinstance(self.cameras, CameraRange):  # its working set
             return self._scenarios(self.cameras.cameras())
         if isinstance(self.cameras, (str, bytes)) or not isinstance(self.cameras, Sequence):

@@ -20,7 +20,7 @@ from ..safedir import as_folder
 from ..scenario.spec import Scenario
 from .check import PEAK_KEYS
 from .options import TuneOptions, TuneResult
-from .problem import TuneProblem
+from .problem import DEFAULT_ERR_FINAL, NOISE_ERR_FACTOR, TuneProblem
 from .tuner import GainTuner
 
 __all__ = [
@@ -202,7 +202,8 @@ def tune_report(result: TuneResult, problem: TuneProblem) -> str:
             " over the run."
             if result.limits
             else ""
-        ),
+        )
+        + _noise_text(problem),
         "",
         f"IPOPT: {result.status}, {result.iterations} iterations "
         f"({result.baselines['ipopt']['wall_s']:.1f} s); the whole tuning (building the "
@@ -343,6 +344,17 @@ def exchange_section(result: TuneResult) -> list[str]:
     if failed:
         out += [f"Runs that failed in it: {', '.join(f'{t:g}° ({why})' for t, why in failed)}."]
     return out + [""]
+
+
+def _noise_text(problem: TuneProblem) -> str:
+    # On a noisy camera the settled error's default follows the noise: say so.
+    cam = problem.scenario.camera
+    if not (cam.sampled and cam.noise_px):
+        return ""
+    return (
+        f" The camera's noise is {cam.noise_px:g} px; the settled error's default bound is "
+        f"{NOISE_ERR_FACTOR:g} times it where that is above {DEFAULT_ERR_FINAL:g} px."
+    )
 
 
 def _limit_text(kind: str, bounds) -> str:

@@ -1,0 +1,203 @@
+"""Settled error, joint-loop damping and starts of a tuning, checked against their definitions."""
+
+import math
+
+import numpy as np
+import pytest
+
+import visctrl as vc
+from visctrl.cli.app import main
+from visctrl.errors import TuneError
+from visctrl.model.kinematics import joint_inertias, kinematics_functions
+from visctrl.run.metrics import tracking_error
+from visctrl.tuning import GainTuner, TuneOptions, TuneProblem, random_starts, theta_cameras
+from visctrl.tuning.check import damping_peaks, damping_ratio, settled_error
+from visctrl.tuning.exchange import violators
+from visctrl.tuning.report import scenario_toml
+
+DYN = vc.Scenario.paper("dynamic").replace(simulation={"duration": 0.2})
+FAST = TuneOptions(baselines=False, jit=False, max_iter=200)
+
+
+def _paper_inertia(arm, q):
+    # The two-link arm's inertia matrix diagonal, written out (Spong, Hutchinson
+    # and Vidyasagar, eq. 7.87): point masses at the centres plus link inertias.
+    (l1, _), (c1, c2), (m1, m2), (i1, i2) = (
+        arm.link_lengths,
+        arm.com_lengths,
+        arm.masses,
+        arm.inertias,
+    )
+    m11 = m1 * c1**2 + m2 * (l1**2 + c2**2 + 2 * l1 * c2 * math.cos(q[1])) + i1 + i2
+    return np.array([m11, m2 * c2**2 + i2])
+
+
+def test_joint_inertias_are_the_inertia_matrix_diagonal_written_out():
+    arm = vc.Scenario.paper("dynamic").arm
+    f = joint_inertias(arm.link_lengths, arm.com_lengths, arm.masses, arm.inertias)
+    rng = np.random.default_rng(3)
+    for q in rng.uniform(-math.pi, math.pi, (5, 2)):
+        np.testing.assert_allclose(np.array(f(q)).ravel(), _paper_inertia(arm, q), rtol=1e-13)
+
+
+def test_the_damping_row_is_the_joint_loops_ratio_at_every_sample():
+    # The rollout's damping rows against kp M_jj(q(t)) / kv^2 from its own q(t),
+    # and the full-resolution check's least ratio against the same from the run.
+    problem = TuneProblem(DYN, gains=("kp", "kv"), limits={"damping": 0.5})
+    tuner = GainTuner(problem, FAST)
+    J, Z = tuner.values(tuner.g0)
+    assert [r[0] for r in tuner.rows] == ["damping", "damping"]
+    sc = problem.scenario
+    run = vc.simulate(sc, backend="compiled")
+    full = damping_peaks(sc, run.signals)
+    arm = sc.arm
+    q = np.vstack([run.signals["q[0]"], run.signals["q[1]"]])
+    written_out = np.array([_paper_inertia(arm, qk) for qk in q.T]).T
+    ratio = np.array(sc.robot.kp)[:, None] * written_out / np.array(sc.robot.kv)[:, None] ** 2
+    np.testing.assert_allclose(full, ratio.max(axis=1), rtol=1e-12)
+    # The tuning grid's samples are fewer; the peak is where the arm starts.
+    np.testing.assert_allclose(tuner.peaks(Z)["damping"][:, 0], full, rtol=1e-6)
+    kp, kv = np.array(sc.robot.kp), np.array(sc.robot.kv)
+    zeta = kv / (2 * np.sqrt(kp * written_out.max(axis=1)))
+    np.testing.assert_allclose(damping_ratio(full), zeta, rtol=1e-12)
+
+
+def test_a_damping_limit_is_met_on_python_control():
+    # The paper's joint PD is overdamped (zeta about 1.9 and 2.0); ask for more
+    # than it has and check the tuned loop on the fused python-control system.
+    limits = {"tau": 20000.0, "damping": 2.5}
+    problem = TuneProblem(DYN, gains=("kp", "kv"), limits=limits)
+    r = GainTuner(problem, FAST).solve()
+    assert r.success and r.feasible, r.status
+    run = vc.simulate(r.scenario, backend="fused")
+    zeta = damping_ratio(damping_peaks(r.scenario, run.signals))
+    assert np.all(zeta >= 2.5 * (1 - 1e-3)), zeta
+    assert np.all(np.array(r.after["per_camera"][0]["zeta_min"]) >= 2.5 * (1 - 1e-3))
+    assert min(r.after["peaks"]["damping"]) == pytest.approx(zeta.min(), rel=1e-3)
+
+
+def test_the_settled_error_holds_over_the_whole_window_on_python_control():
+    # The terminal limit alone lets the error pass through the bound at the end;
+    # over a window it stays below it from the window's start on.
+    s = vc.Scenario.paper().replace(simulation={"duration": 0.3})
+    limits = {"u": 10.0, "err_final": 20.0}
+    r = vc.tune(s, gains=("k1", "k0"), limits=limits, settle=0.1, options=FAST)
+    assert r.success and r.feasible, r.status
+    run = vc.simulate(r.scenario, backend="fused")
+    t = run.signals["time"] if "time" in run.signals else r.scenario.simulation.time
+    e = tracking_error(run.signals)
+    window = t >= t[-1] - 0.1 - 1e-12
+    assert e[window].max() <= 20.0 * 1.005
+    assert r.after["per_camera"][0]["err_settled"] == pytest.approx(e[window].max(), rel=1e-6)
+    assert settled_error(t, e**2, 0.1) == pytest.approx(e[window].max(), rel=1e-12)
+    # The rollout's constrained samples are exactly those of the window.
+    tuner = GainTuner(TuneProblem(s, gains=("k1", "k0"), limits=limits, settle=0.1), FAST)
+    tail = tuner.time[tuner.program.tail]
+    assert tail[0] >= tuner.time[-1] - 0.1 - 1e-12 and tail[-1] == tuner.time[-1]
+    before = tuner.time[: tuner.program.tail[0]]
+    assert before.size and before[-1] < tuner.time[-1] - 0.1
+
+
+@pytest.mark.parametrize(
+    "settle, match",
+    [
+        (0.2, r"^settle: expected seconds in \[0, 0.2\) \(the run's length\), got 0.2$"),
+        (-1.0, r"^settle: expected seconds in \[0, 0.2\)"),
+        (math.nan, r"^settle: expected seconds"),
+        ("1", r"^settle: expected seconds"),
+    ],
+)
+def test_a_settle_outside_the_run_is_refused(settle, match):
+    with pytest.raises(TuneError, match=match):
+        TuneProblem(DYN, settle=settle)
+
+
+def test_the_default_settle_is_a_second_or_a_sixth_of_a_short_run():
+    assert TuneProblem(vc.Scenario.paper("dynamic")).settle == 1.0
+    assert TuneProblem(DYN).settle == pytest.approx(0.2 / 6)
+
+
+def test_random_starts_reach_the_reference_and_repeat_with_their_seed():
+    s = vc.Scenario.paper("dynamic")
+    starts = random_starts(s, 5, seed=7)
+    assert starts == random_starts(s, 5, seed=7) != random_starts(s, 5, seed=8)
+    kin = kinematics_functions(s.arm.link_lengths)
+    for q in starts:
+        assert len(q) == 2 and kin.manipulability(q) > 1e-3
+    with pytest.raises(TuneError, match=r"^random_starts: n must be an integer >= 0"):
+        random_starts(s, -1, seed=0)
+
+
+def test_every_camera_runs_from_every_start_its_own_first():
+    s = DYN.replace(arm={"starts": [[1.0, -1.2]]})
+    extra = [(2.5, -0.8), (1.0, -1.2)]  # the second is the scenario's own: once
+    problem = TuneProblem(s, limits={"tau": 200.0}, cameras=theta_cameras(0, 60, 60),
+                          starts=extra)  # fmt: skip
+    cases = problem.camera_scenarios()
+    assert [(c.camera.theta_deg, c.arm.q0) for c in cases] == [
+        (t, q) for t in (0.0, 60.0) for q in ((2.0, -1.5), (1.0, -1.2), (2.5, -0.8))
+    ]
+    tuner = GainTuner(problem, FAST)
+    assert tuner.rollout.cameras == 6
+
+
+@pytest.mark.parametrize(
+    "starts, match",
+    [
+        ([[1.0]], r"^starts\[0\]: expected 2 values, got 1$"),
+        ([[2.0, -1.5], [1.0, 0.0]], r"^starts\[1\]: starts at a singular configuration"),
+        ("1,2", r"^starts: expected a list of joint configurations"),
+    ],
+)
+def test_bad_starts_are_refused_naming_them(starts, match):
+    with pytest.raises(TuneError, match=match):
+        TuneProblem(DYN, starts=starts)
+
+
+def test_violators_take_each_angles_worst_start():
+    # Two starts a camera: an angle counts by the worse of its two.
+    theta = np.repeat([0.0, 1.0, 2.0, 3.0], 2)
+    tau = np.array([-0.5, -0.4, 0.2, -0.1, -0.3, 0.4, -0.2, -0.3])
+    check = {"theta_deg": theta, "excess": {"tau": tau}, "failed": []}
+    assert violators(check, [], 0.005, 5) == [2.0]
+    assert violators(check, [2.0], 0.005, 5) == []
+
+
+def test_command_line_starts_settle_and_damping(tmp_path, monkeypatch, capsys):
+    import importlib
+
+    report = importlib.import_module("visctrl.tuning.report")
+    asked = []
+
+    def record(problem, *args, **kwargs):
+        asked.append(problem)
+        raise KeyboardInterrupt  # stop before any work
+
+    monkeypatch.setattr(report, "write_tune", record)
+    f = tmp_path / "d.toml"
+    f.write_text(scenario_toml(vc.Scenario.paper("dynamic")))
+    args = ["tune", str(f), "--tau-max", "200"]
+    out = [f"--out={tmp_path / 'o'}"]
+    assert main([*args, *out, "--starts", "2", "--seed", "3", "--settle", "0.5",
+                 "--damping", "0.7"]) == 130  # fmt: skip
+    (p,) = asked
+    assert p.starts == tuple(random_starts(vc.Scenario.paper("dynamic"), 2, seed=3))
+    assert p.settle == 0.5 and len(p.camera_scenarios()) == 3
+    assert p.limit_vectors()["damping"].tolist() == [0.7, 0.7]
+    assert p.limit_vectors()["err_final"].tolist() == [0.05]
+    assert (
+        main([*args, f"--out={tmp_path / 'p'}", "--damping", "none", "--err-final", "none"]) == 130
+    )
+    assert len(asked) == 2 and set(asked[-1].limits) == {"tau"}
+    capsys.readouterr()
+    for extra, message in (
+        (["--settle", "7"], "--settle: expected seconds in [0, 6)"),
+        (["--starts", "-1"], "--starts: n must be an integer >= 0, got -1"),
+        (["--damping", "0"], "--damping: must be a finite number > 0, got 0.0"),
+    ):
+        assert main([*args, *out, *extra]) == 2
+        assert message in capsys.readouterr().err
+    kinematic = tmp_path / "k.toml"
+    kinematic.write_text(scenario_toml(vc.Scenario.paper()))
+    assert main(["tune", str(kinematic), "--out", str(tmp_path / "k"), "--damping", "0.5"]) == 2
+    assert "--damping: needs robot.model = 'dynamic'" in capsys.readouterr().err
