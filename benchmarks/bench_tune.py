@@ -43,9 +43,23 @@ Then the full-resolution check of the tuned gains at the set and at six
 cameras outside it on the python-control back end (peak torque against
 200 N m, final error).
 
+The constraint formulations (``TuneOptions.constraints``), side by side on
+the same problem: the windowed bounds (the default, whose tuning is the one
+above) against the exact per-sample constraints, tuned again alone (no
+baselines): the whole tuning's wall time, IPOPT's iterations, the objective
+and the worst excess over a limit at full resolution (target: the windowed
+objective within 1 % of the exact one, or better, in at most a third of its
+wall time).  Then IPOPT's time per iteration, in all and its own (less the
+NLP functions' calls), of each formulation at 1, 6 and 24 cameras (the
+first ``--scaling-iter`` iterations from the start, the compiled object
+built first), each as a ratio to its 1-camera cost, so that how it grows with
+the cameras can be read.
+
 Run with ``python benchmarks/bench_tune.py [--grid-points K] [--max-evals N]
-[--err-final PX] [--repeat R] [--no-outside]``; ``benchmarks/run.py`` writes its
-rows into ``docs/benchmarks.md``.
+[--err-final PX] [--repeat R] [--no-outside] [--quick]``; ``--quick`` tunes the
+case's first 2 s, scales over 1, 3 and 12 cameras and repeats once (a
+check of the script, not the figures of record).  ``benchmarks/run.py``
+writes its rows into ``docs/benchmarks.md``.
 """
 
 from __future__ import annotations
@@ -94,6 +108,96 @@ def first_reach(tuner, result, df: dict, *, objective_only: bool = False) -> dic
     return None
 
 
+def formulations(problem, args, windowed, windowed_wall: float) -> list:
+    """The exact per-sample constraints tuned beside the windowed tuning ``windowed``: rows.
+
+    ``windowed_wall``: the windowed tuning's whole wall time (without its baselines).
+    """
+    from visctrl.tuning import GainTuner, TuneOptions
+
+    t0 = time.perf_counter()
+    tuner = GainTuner(problem, TuneOptions(baselines=False, constraints="exact"))
+    exact = tuner.solve()
+    exact_wall = time.perf_counter() - t0
+    print(f"\n{'constraints':<12} {'wall s':>8} {'iter':>6} {'objective':>12} {'excess':>10}")
+    got = {}
+    for name, r, wall in (("exact", exact, exact_wall), ("windows", windowed, windowed_wall)):
+        worst = max(
+            float(np.max(np.asarray(r.after["peaks"][k]) / np.asarray(r.limits[k])))
+            for k in r.limits
+        )
+        obj = r.baselines["ipopt"]["objective"]
+        got[name] = (wall, r.iterations, obj, worst - 1.0)
+        print(f"{name:<12} {wall:>8.1f} {r.iterations:>6} {obj:>12.6g} {worst - 1.0:>+10.2e}")
+        for rd in r.rounds:
+            c = rd.get("constraints", {})
+            passes = c.get("passes", [])
+            told = "; ".join(
+                f"{p['iterations']} it, grid excess {p['grid_excess']:.1e}, moved {p['moved']:.1e}"
+                for p in passes
+            )
+            print(f"  round {rd['round']}: {rd['status']}, {rd['iterations']} iterations"
+                  f"{', passes: ' + told if told else ''}")  # fmt: skip
+    (we, ie, oe, xe), (ww, iw, ow, xw) = got["exact"], got["windows"]
+    print(f"windows / exact: wall time {ww / we:.3f}, objective {ow / oe - 1:+.3%}")
+    case = f"{len(problem.cameras)} cameras"
+    rows = [
+        Row(
+            f"tuning the paper's dynamic case ({case}): windowed constraints (24 windows, KS "
+            f"bound, corrected) against the exact per-sample ones",
+            f"windows **{ww:.1f} s**, {iw} iterations, objective {ow:.5g} "
+            f"(**{ow / oe - 1:+.2%}**), worst excess {xw:+.1e}; exact {we:.1f} s, {ie} "
+            f"iterations, objective {oe:.5g}, worst excess {xe:+.1e} (at full resolution)",
+            "objective within 1 %, at most a third of the wall time",
+        )
+    ]
+    rows.append(scaling(problem, args))
+    return rows
+
+
+def scaling(problem, args) -> Row:
+    """IPOPT's time per iteration of each formulation against the cameras: one row."""
+    from visctrl.tuning import GainTuner, TuneOptions, theta_cameras
+
+    counts = (1, 3, 12) if args.quick else (1, 6, 24)
+    per: dict = {}
+    print(f"\nIPOPT per iteration (first {args.scaling_iter} iterations from the start)")
+    print(f"{'constraints':<12} {'cameras':>7} {'s/iter':>9} {'own s/iter':>10} {'ratio':>7} "
+          f"{'own ratio':>9}")  # fmt: skip
+    for form in ("exact", "windows"):
+        for n in counts:
+            step = 360.0 / n
+            cams = theta_cameras(-180 + step / 2, 180 - step / 2, step)
+            prob = problem.__class__(
+                problem.scenario, limits=problem.limits, cameras=cams, settle=problem.settle
+            )
+            opts = TuneOptions(
+                baselines=False, constraints=form, max_iter=args.scaling_iter, recheck_rounds=0
+            )
+            r = GainTuner(prob, opts).solve()
+            tm = r.rounds[0]["timing"]
+            total = tm.get("total", r.baselines["ipopt"]["wall_s"])
+            calls = sum(v for k, v in tm.items() if k.startswith("nlp_"))
+            it = max(r.iterations, 1)
+            per[form, n] = (total / it, (total - calls) / it)
+            t1, o1 = per[form, counts[0]]
+            t, o = per[form, n]
+            print(f"{form:<12} {n:>7} {t:>9.4f} {o:>10.4f} {t / t1:>7.1f} {o / o1:>9.1f}")
+    parts = []
+    for form in ("exact", "windows"):
+        t1, o1 = per[form, counts[0]]
+        ratios = ", ".join(
+            f"{per[form, n][0] / t1:.1f}× ({per[form, n][1] / o1:.1f}× own)" for n in counts[1:]
+        )
+        parts.append(f"{form}: {per[form, counts[0]][0] * 1e3:.1f} ms at 1 camera, {ratios}")
+    return Row(
+        f"IPOPT's time per iteration against the cameras ({', '.join(map(str, counts))}), "
+        f"each formulation as a ratio to its 1-camera cost (its own work in brackets)",
+        "; ".join(parts),
+        "about linear",
+    )
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--grid-points", type=int, default=5)
@@ -101,12 +205,18 @@ def main() -> None:
     ap.add_argument("--err-final", type=float, default=0.05)
     ap.add_argument("--repeat", type=int, default=2)
     ap.add_argument("--no-outside", action="store_true")
+    ap.add_argument("--quick", action="store_true", help="the first 2 s, fewer cameras, once")
+    ap.add_argument("--scaling-iter", type=int, default=30)
     args = ap.parse_args()
+    if args.quick:
+        args.repeat = 1
 
     import visctrl
     from visctrl.tuning import GainTuner, TuneOptions, TuneProblem, theta_cameras
 
     s = visctrl.Scenario.paper("dynamic")
+    if args.quick:
+        s = s.replace(simulation={"duration": 2.0})
     limits = {"tau": 200.0}
     if args.err_final > 0:
         limits["err_final"] = args.err_final
@@ -211,6 +321,7 @@ def main() -> None:
                 "fewer loop evaluations, less wall time",
             )
         )
+    rows += formulations(problem, args, r, walls[0])
     if args.no_outside:
         report(__file__, rows)
         return

@@ -20,6 +20,7 @@ from ..backends import jit
 from ..errors import SimulationError
 from .problem import TuneProblem
 from .rollout import Rollout
+from .windows import corrections, ks, window_layout
 
 __all__ = ["TuneNLP", "compile_rollout", "SQUARED"]
 
@@ -45,6 +46,13 @@ class TuneNLP:
         The problem (objective's sum or worst case, the gains' start and bounds).
     limits : dict
         Each limit, one bound per joint (:meth:`TuneProblem.limit_vectors`).
+    constraints : {'windows', 'exact'}
+        The limits and checks at every sample (``exact``), or one bound per
+        window of samples (``windows``, :mod:`visctrl.tuning.windows`).
+    windows : int
+        Windows of each row at each camera (``windows`` only).
+    rho : float
+        The windows' Kreisselmeier–Steinhauser sharpness (on values over their limit).
 
     Attributes
     ----------
@@ -55,8 +63,19 @@ class TuneNLP:
         :meth:`setup`), to read IPOPT's constraint values as limit excesses.
     """
 
-    def __init__(self, rollout: Rollout, problem: TuneProblem, limits: dict):
+    def __init__(
+        self,
+        rollout: Rollout,
+        problem: TuneProblem,
+        limits: dict,
+        constraints: str = "windows",
+        windows: int = 24,
+        rho: float = 100.0,
+    ):
+        if constraints not in ("windows", "exact"):
+            raise ValueError(f"constraints: expected 'windows' or 'exact', got {constraints!r}")
         self.rollout, self.problem, self.limits = rollout, problem, limits
+        self.constraints, self.rho = constraints, float(rho)
         self.g0 = problem.start()
         self.lower, self.upper = problem.gain_bounds()
         self.J_start = self.Z_start = None
@@ -64,6 +83,14 @@ class TuneNLP:
         # The samples the settled error is constrained at: the last ``settle`` seconds.
         t = rollout.time
         self.tail = np.flatnonzero(t >= t[-1] - problem.settle - 1e-9 * max(t[-1], 1.0))
+        self.windows = None
+        if constraints == "windows":
+            size = rollout.nz * rollout.cameras * t.size
+            rows = [self._z_rows(i, size) for i in range(rollout.nz)]
+            signed = [kind not in SQUARED for kind, _, _ in self._rows]
+            self.windows = window_layout(rows, rollout.cameras, windows, len(signed), signed)
+        #: Each limit window's correction (``windows`` only; set by :meth:`corrections`).
+        self.n_corrections = sum(w.limit is not None for w in self.windows or ())
 
     @property
     def _rows(self):
@@ -123,7 +150,9 @@ class TuneNLP:
         return np.concatenate([C.ravel(), (S * sign).ravel()])
 
     # -- the NLP
-    def nlp(self, scale: dict | None = None) -> tuple[dict, dict, float]:
+    def nlp(
+        self, scale: dict | None = None, corrections: np.ndarray | None = None
+    ) -> tuple[dict, dict, float]:
         """The NLP in the log-gains (and an epigraph variable), its bounds and objective scale.
 
         Objective: the camera objectives' sum (or worst case) divided by its
@@ -139,8 +168,12 @@ class TuneNLP:
         ----------
         scale : dict, optional
             A factor on each limit (a recheck round's tightened limits).
+        corrections : ndarray, optional
+            Each limit window's correction (``windows``; default ones).
         """
         consts, bounds, fscale = self.setup(scale)
+        if corrections is not None:
+            consts["rs"] = 1.0 / np.asarray(corrections, dtype=float)
         ng = len(self.rollout.index)
         y = ca.MX.sym("y", ng + 1)
         Jc, Zc = self.rollout.evaluate(ca.exp(y[:ng]))
@@ -209,8 +242,18 @@ class TuneNLP:
             consts["sign_w"].append(np.repeat(s_sign, samples))
             lbg += [np.zeros(nc * samples), np.zeros(nc * samples)]
             ubg += [np.inf * np.ones(nc * samples), np.inf * np.ones(nc * samples)]
+        if self.windows is not None:
+            # One row a window: a limit's bound over its correction <= 1, a check's least >= 0.
+            lbg, ubg, squared = lbg[:1], ubg[:1], []
+            for w in self.windows:
+                lim = w.limit is not None
+                lbg.append([-np.inf if lim else 0.0])
+                ubg.append([1.0 if lim else np.inf])
+                if lim:
+                    squared.append([self._rows[w.row][0] in SQUARED])
+            consts["rs"] = np.ones(self.n_corrections)
         # Where the progress lines read the limit excess in each quantity's units.
-        squared = np.concatenate(squared) if squared else np.zeros(0, bool)
+        squared = np.concatenate(squared).astype(bool) if squared else np.zeros(0, bool)
         self.g_layout = (n_epi, squared)
         lbx = np.append(np.log(self.lower), 0.0)  # objectives are >= 0
         ubx = np.append(np.log(self.upper), np.inf)
@@ -236,6 +279,8 @@ class TuneNLP:
         parts += [[consts["fscale"]], [consts["rfscale"]], [consts["guard"]], consts["peak"]]
         parts += [consts["lim"], consts["rlim"]]
         parts += [*consts["check_w"], *consts["sign_w"]]
+        if self.windows is not None:
+            parts.append(consts["rs"])
         return np.concatenate([np.asarray(v, dtype=float).ravel() for v in parts])
 
     def _over(self, peak, i: int, row_scale):
@@ -262,6 +307,8 @@ class TuneNLP:
             Jc = Jc + ca.if_else(ca.mmax(ca.vertcat(*sizes)) > c["guard"], np.nan, 0.0)
         epigraph = ca.vec(Jc) if self.problem.worst_case else ca.sum2(Jc)
         g = [epigraph / c["fscale"] - y[ng]]
+        if self.windows is not None:
+            return ca.vertcat(*g, self._window_rows(Zv, c))
         for i in range(len(self._rows)):
             g.append(Zv[self._z_rows(i, Zv.numel())] / c["lim"][i])
         k, m = len(self._rows), ro.n_checks
@@ -269,6 +316,65 @@ class TuneNLP:
             g.append(Zv[self._z_rows(k + i, Zv.numel())] * c["check_w"][i])
             g.append(Zv[self._z_rows(k + m + i, Zv.numel())] * c["sign_w"][i])
         return ca.vertcat(*g)
+
+    def _window_rows(self, Zv, c: dict):
+        """Each window's row of the NLP from ``vec(Z)``: a limit's bound, a check's least value.
+
+        A limit's values are its row's over its limit (both signs of a
+        signed row), its bound :func:`~visctrl.tuning.windows.ks` times the
+        window's reciprocal correction ``rs``; a check's, its row's times
+        its per-sample weights, bounded from below by ``-KS(-v)``.
+        """
+        k = len(self._rows)
+        weights = [*c["check_w"], *c["sign_w"]]
+        out = []
+        for w in self.windows:
+            v = Zv[w.index.tolist()]
+            if w.limit is not None:
+                v = v * c["rlim"][w.row]
+                out.append(ks(ca.vertcat(v, -v) if w.signed else v, self.rho) * c["rs"][w.limit])
+            else:
+                v = v * weights[w.row - k][w.where.tolist()]
+                out.append(-ks(-v, self.rho))
+        return ca.vertcat(*out)
+
+    def window_values(self, Z: np.ndarray, scale: dict | None = None) -> list[np.ndarray]:
+        """Each limit window's values at ``Z``, as its bound reads them (``windows`` only).
+
+        Parameters
+        ----------
+        Z : ndarray
+            The rollout's path signals (:meth:`Rollout.values`).
+        scale : dict, optional
+            A factor on each limit (a recheck round's tightened limits).
+        """
+        zv = np.asarray(Z).ravel(order="F")
+        # Each row's divisor this round, as setup's ``lim`` (the square of a squared row's).
+        lim = [
+            self.limits[kind][j] * (1.0 if scale is None else scale[kind])
+            for kind, j, _ in self._rows
+        ]
+        lim = [
+            v**2 if kind in SQUARED else v for v, (kind, _, _) in zip(lim, self._rows, strict=True)
+        ]
+        out = []
+        for w in self.windows:
+            if w.limit is not None:
+                v = zv[w.index] / lim[w.row]
+                out.append(np.concatenate([v, -v]) if w.signed else v)
+        return out
+
+    def corrections(self, Z: np.ndarray, scale: dict | None = None) -> np.ndarray:
+        """Each limit window's correction at ``Z``: ``1 + KS - max`` of its values.
+
+        Parameters
+        ----------
+        Z : ndarray
+            The rollout's path signals (:meth:`Rollout.values`).
+        scale : dict, optional
+            A factor on each limit (a recheck round's tightened limits).
+        """
+        return corrections(self.window_values(Z, scale), self.rho)
 
     def _z_rows(self, i: int, size: int) -> list[int]:
         """Where row ``i`` of ``Z`` is constrained, as indices into ``vec(Z)`` of ``size``.
@@ -306,6 +412,28 @@ class TuneNLP:
         epigraph = ca.DM(column, -1.0)
         return ca.horzcat(gains, epigraph)
 
+    def _window_jacobian(self, Z, p, dJ, dZ, c: dict):
+        """The Jacobian of the windowed constraints, from the rollout's ``dZ`` rows.
+
+        Each window's row is its bound's weights (the softmax of its values)
+        times the rows of ``dZ`` it reads: the forward derivative of
+        :meth:`_window_rows` in ``Z``, seeded with each gain's column of
+        ``dZ``, evaluated in compiled code beside the rollout.  It is the
+        derivative CasADi forms of :meth:`nlp`, by the same rules.
+        """
+        ng = dZ.shape[1]
+        # ``p`` is the NLP's parameter symbol, which ``c``'s entries are parts of.
+        Zs = ca.MX.sym("Z", Z.sparsity())
+        rows = ca.Function("tune_windows", [Zs, p], [self._window_rows(ca.vec(Zs), c)])
+        seeds = ca.horzcat(*[ca.reshape(dZ[:, j], Z.shape[0], Z.shape[1]) for j in range(ng)])
+        out = rows(Z, p)
+        gains = rows.forward(ng)(Z, p, out, seeds, ca.MX(p.shape[0], ng))
+        epi = dJ if self.problem.worst_case else ca.sum1(dJ)
+        gains = ca.vertcat(epi * c["rfscale"], gains)
+        n_epi = epi.shape[0]
+        column = ca.Sparsity.triplet(gains.shape[0], 1, list(range(n_epi)), [0] * n_epi)
+        return ca.horzcat(gains, ca.DM(column, -1.0))
+
     def _row_scale(self) -> np.ndarray:
         # Each limited row's limit (squared for the command's squared norm).
         return np.array([self.limits[k][j] ** (2 if k in SQUARED else 1) for k, j, _ in self._rows])
@@ -336,6 +464,7 @@ class TuneNLP:
         sizes = [sp.numel() for sp in data]
         sizes += [1, 1, 1, len(self._rows), len(self._rows), len(self._rows)]
         sizes += [nc * samples] * (2 * ro.n_checks)
+        sizes += [self.n_corrections] if self.windows is not None else []
         x = ca.MX.sym("x", ng + 1)
         p = ca.MX.sym("p", sum(sizes))
         cuts = np.cumsum([0, *sizes]).tolist()
@@ -354,7 +483,8 @@ class TuneNLP:
             "lim": [rest[4][i] for i in range(len(self._rows))],
             "rlim": [rest[5][i] for i in range(len(self._rows))],
             "check_w": rest[6 : 6 + m],
-            "sign_w": rest[6 + m :],
+            "sign_w": rest[6 + m : 6 + 2 * m],
+            "rs": rest[6 + 2 * m] if self.windows is not None else None,
         }
         # The constraints from the rollout's outputs, as a function of them.
         Js = ca.MX.sym("J", fn.sparsity_out(0))
@@ -368,7 +498,11 @@ class TuneNLP:
         J, Z, dJ, dZ = sens(e, *args)
         gs = gfun(J, Z, x, p)
         de = ca.diag(e)
-        jac = self._constraint_jacobian(ca.mtimes(dJ, de), ca.mtimes(dZ, de), consts)
+        dJ, dZ = ca.mtimes(dJ, de), ca.mtimes(dZ, de)
+        if self.windows is None:
+            jac = self._constraint_jacobian(dJ, dZ, consts)
+        else:
+            jac = self._window_jacobian(Z, p, dJ, dZ, consts)
         lam_f, lam_g = ca.MX.sym("lam_f"), ca.MX.sym("lam_g", g.numel())
         # The data's part of the gradient in p is zero, as in the rollout's Jacobian.
         adj_p = gfun.reverse(1)(J, Z, x, p, gs, lam_g)[3]

@@ -27,6 +27,7 @@ _OPTION_COUNTS = {
     "max_evals": (1, "max_iterations", "evaluations"),
     "recheck_rounds": (0, "max_iterations", "rounds"),
     "grid_points": (1, "max_grid_points", "points a gain"),
+    "windows": (1, "max_grid_points", "windows a signal"),
 }
 
 
@@ -79,6 +80,18 @@ class TuneOptions:
     jit : bool, optional
         Compile the rollout and its Jacobian with the system C compiler
         (default: when one is found).
+    constraints : {'windows', 'exact'}
+        How IPOPT sees the limits and the blocks' checks: one smooth bound
+        (Kreisselmeier–Steinhauser) per window of samples of each limited
+        signal at each camera, corrected after each solve until the limits
+        hold at every sample of the tuning grid (``windows``), or one
+        constraint at every sample (``exact``).
+    windows : int
+        Windows of each limited signal at each camera (``windows``), at most
+        ``limits().max_grid_points``.
+    ks_rho : float
+        Sharpness of the windows' bound on values over their limit: its
+        excess over the window's peak is at most ``log(samples) / ks_rho``.
     """
 
     max_iter: int = 300
@@ -94,6 +107,9 @@ class TuneOptions:
     penalty: float = 100.0
     seed: int = 0
     jit: bool | None = None
+    constraints: str = "windows"
+    windows: int = 24
+    ks_rho: float = 100.0
 
     def __post_init__(self):
         for key, (low, name, what) in _OPTION_COUNTS.items():
@@ -101,7 +117,9 @@ class TuneOptions:
             if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < low:
                 raise TuneError(f"{key}: expected an integer >= {low}, got {v!r}")
             object.__setattr__(self, key, check_count(key, v, name, what, error=TuneError))
-        for key in ("tol", "max_step", "recheck_tol", "penalty"):
+        if self.constraints not in ("windows", "exact"):
+            raise TuneError(f"constraints: expected 'windows' or 'exact', got {self.constraints!r}")
+        for key in ("tol", "max_step", "recheck_tol", "penalty", "ks_rho"):
             v = getattr(self, key)
             if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
                 raise TuneError(f"{key}: expected a finite number > 0, got {v!r}")

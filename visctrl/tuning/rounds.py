@@ -163,6 +163,8 @@ def solve(
                     if k.startswith("t_wall_") and v
                 },
                 "gains": x.tolist(),
+                # How IPOPT saw the limits: each pass of a windowed round.
+                "constraints": stats.get("constraints", {"form": tuner.program.constraints}),
                 "full_resolution_peak_over_limit": excess,
             }
         )
@@ -337,20 +339,106 @@ def ipopt_round(
     TuneError
         If IPOPT fails with an error of its own (not a status).
     """
-    opts = tuner.options
-    if tuner.oracle is not None:
-        consts, bounds, fscale = tuner.program.setup(scale)
-        nlp = tuner.oracle
-        bounds["p"] = tuner.program.parameters(consts)
-    else:
-        nlp, bounds, fscale = tuner.nlp(scale)
+    program = tuner.program
+    windowed = program.windows is not None
+    corr = None
+    if windowed:
+        # The windows' corrections start where the round does: none from the
+        # problem's start (the bounds conservative), read at a round's given start.
+        corr = np.ones(program.n_corrections)
+        if x_start is not None:
+            corr = program.corrections(tuner.values(x_start)[1], scale)
+    nlp, bounds, fscale = _nlp(tuner, scale, corr)
     if x_start is not None:
         bounds["x0"][: len(tuner.names)] = np.log(x_start)
         bounds["x0"][-1] = tuner.objective_value(tuner.values(x_start)[0]) / fscale
     cb = _Progress(
-        tuner.program, len(tuner.names), bounds, history, progress, round_, stop_after=stop_after
+        program, len(tuner.names), bounds, history, progress, round_, stop_after=stop_after
     )
-    solver = ca.nlpsol(
+    solver = _ipopt(tuner, nlp, cb)
+    # Each iteration's time is counted from where the round's wall time is.
+    t0 = _time.perf_counter()
+    cb.clock = (before_s, t0)
+
+    # Where an interrupt lands inside IPOPT decides how CasADi reports it
+    # (a user-requested stop, an exception, or the interrupt itself), so
+    # the handler itself notes it.
+    def noted(signum, frame, previous):
+        cb.interrupted = True
+        previous(signum, frame)  # raises KeyboardInterrupt
+
+    passes, stats, sol = [], {}, {}
+    try:
+        with watching(), interrupt_handlers(noted), one_blas_thread():
+            for k in range(_PASSES if windowed else 1):
+                if k:  # from the last pass's point, with its corrections
+                    nlp, pass_bounds, _ = _nlp(tuner, scale, corr)
+                    bounds = {**pass_bounds, "x0": np.array(sol["x"]).ravel()}
+                    if tuner.oracle is None:  # the corrections are constants of this NLP
+                        solver = _ipopt(tuner, nlp, cb)
+                sol = solver(**bounds)
+                stats = _merged(stats, solver.stats())
+                done = not (stats.get("success") and windowed) or cb.interrupted
+                if done or stats.get("return_status") == "User_Requested_Stop":
+                    break
+                corr, record = _corrected(tuner, scale, sol, corr)
+                passes.append({"iterations": int(solver.stats().get("iter_count", 0)), **record})
+                if record["grid_excess"] <= _EXCESS_TOL and record["moved"] <= _MOVE_TOL:
+                    break
+    except KeyboardInterrupt:
+        # Raised by CasADi's own check between iterations: IPOPT's point
+        # is then the last one the callback saw.
+        cb.interrupted = True
+        seen = [h["gains"] for h in history if h["round"] == round_]
+        last = seen[-1] if seen else (tuner.g0 if x_start is None else x_start)
+        # IPOPT's own count is lost with the call: the callback saw iteration 0 on.
+        sol, stats = {"x": np.append(np.log(last), 0.0)}, {"iter_count": max(len(seen) - 1, 0)}
+    except RuntimeError as err:
+        if is_interrupt(err):
+            raise
+        what = str(err).strip().splitlines()[-1] if str(err).strip() else type(err).__name__
+        raise TuneError(f"tune: IPOPT failed in round {round_}: {what}") from err
+    if cb.error is not None:
+        raise cb.error
+    stats["constraints"] = {"form": program.constraints}
+    if windowed:
+        stats["constraints"].update(
+            windows=tuner.options.windows,
+            rows=len(program.windows),
+            ks_rho=program.rho,
+            passes=passes,
+        )
+    return solver, bounds, (sol, stats, _time.perf_counter() - t0), cb
+
+
+#: IPOPT solves of a round at most with windowed constraints: the first and its corrections.
+_PASSES = 4
+#: A pass ends the round when the tuning grid's largest excess over a limit
+#: is within the first (IPOPT's own feasibility, as the exact constraints
+#: end) and the corrections moved by no more than the second.
+_EXCESS_TOL, _MOVE_TOL = 1e-6, 1e-3
+
+
+def _nlp(tuner: GainTuner, scale: dict, corr):
+    """The round's NLP with the windows' corrections ``corr``, its bounds and objective scale.
+
+    The compiled oracle takes them in its parameters; the NLP CasADi builds, as constants.
+    """
+    if tuner.oracle is not None:
+        consts, bounds, fscale = tuner.program.setup(scale)
+        if corr is not None:
+            consts["rs"] = 1.0 / corr
+        nlp = tuner.oracle
+        bounds["p"] = tuner.program.parameters(consts)
+    else:
+        nlp, bounds, fscale = tuner.program.nlp(scale, corr)
+    return nlp, bounds, fscale
+
+
+def _ipopt(tuner: GainTuner, nlp, cb) -> ca.Function:
+    """IPOPT on ``nlp``, with the options' limits and ``cb`` its iteration callback."""
+    opts = tuner.options
+    return ca.nlpsol(
         "tune",
         "ipopt",
         nlp,
@@ -380,36 +468,32 @@ def ipopt_round(
             "iteration_callback": cb,
         },
     )
-    # Each iteration's time is counted from where the round's wall time is.
-    t0 = _time.perf_counter()
-    cb.clock = (before_s, t0)
 
-    # Where an interrupt lands inside IPOPT decides how CasADi reports it
-    # (a user-requested stop, an exception, or the interrupt itself), so
-    # the handler itself notes it.
-    def noted(signum, frame, previous):
-        cb.interrupted = True
-        previous(signum, frame)  # raises KeyboardInterrupt
 
-    try:
-        with watching(), interrupt_handlers(noted), one_blas_thread():
-            sol, stats = solver(**bounds), solver.stats()
-    except KeyboardInterrupt:
-        # Raised by CasADi's own check between iterations: IPOPT's point
-        # is then the last one the callback saw.
-        cb.interrupted = True
-        seen = [h["gains"] for h in history if h["round"] == round_]
-        last = seen[-1] if seen else (tuner.g0 if x_start is None else x_start)
-        # IPOPT's own count is lost with the call: the callback saw iteration 0 on.
-        sol, stats = {"x": np.append(np.log(last), 0.0)}, {"iter_count": max(len(seen) - 1, 0)}
-    except RuntimeError as err:
-        if is_interrupt(err):
-            raise
-        what = str(err).strip().splitlines()[-1] if str(err).strip() else type(err).__name__
-        raise TuneError(f"tune: IPOPT failed in round {round_}: {what}") from err
-    if cb.error is not None:
-        raise cb.error
-    return solver, bounds, (sol, stats, _time.perf_counter() - t0), cb
+def _corrected(tuner: GainTuner, scale: dict, sol: dict, corr: np.ndarray):
+    """The windows' corrections at a pass's solution, and what the pass found there.
+
+    On the tuning grid: the largest excess over a limit or a check at any
+    sample (``grid_excess``), and how far the corrections moved (``moved``).
+    """
+    x = np.exp(np.array(sol["x"]).ravel()[: len(tuner.names)])
+    _, Z = tuner.values(x)
+    new = tuner.program.corrections(Z, scale)
+    record = {
+        "grid_excess": tuner.program.violation(Z, scale),
+        "moved": float(np.max(np.abs(new - corr), initial=0.0)),
+        "correction_max": float(np.max(new, initial=1.0)),
+    }
+    return new, record
+
+
+def _merged(total: dict, stats: dict) -> dict:
+    """IPOPT's stats of a round's passes: counts and times summed, the status the last's."""
+    out = dict(stats)
+    for key, v in total.items():
+        if key == "iter_count" or key.startswith(("n_call_", "t_wall_", "t_proc_")):
+            out[key] = v + stats.get(key, 0)
+    return out
 
 
 def evaluations_to(tuner: GainTuner, result: TuneResult, round_: int, iteration: int) -> int:

@@ -161,7 +161,10 @@ class GainTuner:
             self.compiled, time, X0, P, W, index, list(self.limits),
             problem.objective, problem.effort, problem.scenario.arm.n,
         )  # fmt: skip
-        self.program = TuneNLP(self.rollout, problem, self.limits)
+        opts = self.options
+        self.program = TuneNLP(
+            self.rollout, problem, self.limits, opts.constraints, opts.windows, opts.ks_rho
+        )
         fn, self.oracle = compile_rollout(self.rollout, self.program, self.options.jit)
         if fn is not self.rollout.function:
             self.rollout.use(fn)

@@ -1,0 +1,199 @@
+"""The tuning's constraint formulations: windowed bounds against the exact per-sample ones.
+
+Short rollouts in CasADi's virtual machine, as in ``tests/test_tune.py``; the
+paper's full case is ``benchmarks/bench_tune.py``.
+"""
+
+import dataclasses
+
+import casadi as ca
+import numpy as np
+import pytest
+
+import visctrl as vc
+from visctrl.backends import jit
+from visctrl.errors import TuneError
+from visctrl.tuning import GainTuner, TuneOptions, TuneProblem, theta_cameras
+from visctrl.tuning.nlp import TuneNLP
+
+DYN = vc.Scenario.paper("dynamic").replace(simulation={"duration": 0.1})
+FAST = TuneOptions(baselines=False, jit=False, max_iter=200)
+EVERY_ROW = {"tau": 200.0, "dq": 5.0, "u": 50.0, "err_final": 1.0}
+
+
+def _tuner(scenario=DYN, options=FAST, **kwargs):
+    kwargs = {"cameras": theta_cameras(-90, 90, 180), "limits": EVERY_ROW, **kwargs}
+    return GainTuner(TuneProblem(scenario, **kwargs), options)
+
+
+def _parameters(tuner, scale, corrections):
+    consts = tuner.program.setup(scale)[0]
+    consts["rs"] = 1.0 / corrections
+    return tuner.program.parameters(consts)
+
+
+def test_every_constrained_sample_is_in_one_window_of_its_row():
+    tuner = _tuner(options=dataclasses.replace(FAST, windows=5))
+    prog, ro = tuner.program, tuner.rollout
+    size = ro.nz * ro.cameras * ro.time.size
+    for i in range(ro.nz):
+        mine = [w for w in prog.windows if w.row == i]
+        want = prog._z_rows(i, size)
+        # Five windows a camera (a window a sample where it has fewer), of consecutive samples.
+        assert len(mine) == min(5, len(want) // ro.cameras) * ro.cameras
+        got = np.concatenate([w.index for w in mine])
+        np.testing.assert_array_equal(np.sort(got), np.sort(want))
+        assert all(np.all(np.diff(w.index) == ro.nz) for w in mine)
+    # The settled error's windows cover the tail only; the limits are counted apart.
+    tail_row = [i for i, (k, _, _) in enumerate(prog._rows) if k == "err_final"][0]
+    samples = np.concatenate([w.index for w in prog.windows if w.row == tail_row])
+    assert samples.size == ro.cameras * prog.tail.size < ro.cameras * ro.time.size
+    limited = [w for w in prog.windows if w.row < len(prog._rows)]
+    assert prog.n_corrections == len(limited) > 0
+    assert [w.limit for w in limited] == list(range(prog.n_corrections))
+    # A row with fewer samples than windows has a window a sample.
+    many = _tuner(options=dataclasses.replace(FAST, windows=10_000)).program
+    assert len(many.windows) == sum(len(many._z_rows(i, size)) for i in range(ro.nz))
+
+
+def test_windowed_constraints_gradients_match_central_differences():
+    # Every kind of row (a peak, a squared peak, the settled error, a block's
+    # check and sign), with corrections other than one and tightened limits.
+    tuner = _tuner(DYN.replace(simulation={"duration": 0.2}))
+    scale = {k: 0.9 for k in tuner.limits}
+    rng = np.random.default_rng(5)
+    corr = 1.0 + rng.uniform(0.0, 0.03, tuner.program.n_corrections)
+    par = _parameters(tuner, scale, corr)
+    fns = {f.name(): f for f in tuner.program.functions()}
+    _, bounds, _ = tuner.nlp(scale, corr)
+    x = bounds["x0"] + np.append(rng.uniform(-0.2, 0.2, bounds["x0"].size - 1), 0.0)
+    _, jac = fns["nlp_jac_g"](x, par)
+    jac = np.array(ca.densify(jac))
+    h = 1e-4
+    fd = np.column_stack(
+        [
+            (
+                np.array(fns["nlp_g"](x + h * e, par)) - np.array(fns["nlp_g"](x - h * e, par))
+            ).ravel()
+            / (2 * h)
+            for e in np.eye(x.size)
+        ]
+    )
+    n_limit = tuner.program.n_corrections
+    for block in (slice(1, 1 + n_limit), slice(1 + n_limit, None)):  # limits, then checks
+        scale_ = np.abs(jac[block]).max()
+        assert scale_ > 0
+        np.testing.assert_allclose(jac[block], fd[block], rtol=1e-5, atol=1e-5 * scale_)
+    # The window with the largest derivative, row by row.
+    k = np.argmax(np.abs(jac[1 : 1 + n_limit]).sum(axis=1)) + 1
+    np.testing.assert_allclose(jac[k], fd[k], rtol=1e-5)
+    # And the NLP CasADi builds with those corrections has the same values.
+    nlp, _, _ = tuner.nlp(scale, corr)
+    g = ca.Function("g", [nlp["x"]], [nlp["g"]])
+    np.testing.assert_allclose(np.array(g(x)), np.array(fns["nlp_g"](x, par)), rtol=1e-14)
+
+
+@pytest.mark.parametrize(
+    "constraints, kwargs, compiled",
+    [
+        ("windows", {"worst_case": True}, False),
+        ("windows", {"limits": {"tau": 200.0, "err_final": 1.0}}, False),
+        ("exact", {"worst_case": True}, True),
+    ],
+    ids=["windows-worst", "windows-sum", "exact-compiled"],
+)
+def test_the_compiled_nlp_is_casadis_own_in_each_formulation(constraints, kwargs, compiled):
+    # As tests/test_tune.py compares them (whose compiled case is the default,
+    # windowed): CasADi's derivatives of GainTuner.nlp() against the NLP of one
+    # pass, bit for bit when compiled, to rounding in the virtual machine.
+    if compiled and jit.compiler() is None:
+        pytest.skip("no C compiler")
+    opts = dataclasses.replace(FAST, jit=compiled, constraints=constraints, windows=6)
+    tuner = _tuner(options=opts, **kwargs)
+    scale = {k: 0.9 for k in tuner.limits}
+    windowed = constraints == "windows"
+    corr = 1.0 + np.linspace(0.0, 0.02, tuner.program.n_corrections) if windowed else None
+    nlp, bounds, _ = tuner.program.nlp(scale, corr)
+    consts = tuner.program.setup(scale)[0]
+    if windowed:
+        consts["rs"] = 1.0 / corr
+    par = tuner.program.parameters(consts)
+    opts = {"ipopt.hessian_approximation": "limited-memory", "print_time": False}
+    ref = ca.nlpsol("ref", "ipopt", nlp, opts)
+    if compiled:
+        ours = ca.nlpsol("ours", "ipopt", tuner.oracle, opts).get_function
+    else:
+        ours = {f.name(): f for f in tuner.program.functions()}.get
+    rng = np.random.default_rng(3)
+    for x in (bounds["x0"], bounds["x0"] + rng.uniform(-0.3, 0.3, bounds["x0"].size)):
+        for name in ("nlp_f", "nlp_g", "nlp_grad_f", "nlp_jac_g"):
+            want = ref.get_function(name).call([x, ca.DM()])
+            got = ours(name).call([x, par])
+            for w, v in zip(want, got, strict=True):
+                if compiled:
+                    assert w.sparsity() == v.sparsity(), name
+                    np.testing.assert_array_equal(np.array(v.nonzeros()), np.array(w.nonzeros()))
+                else:
+                    assert w.sparsity().is_subset(v.sparsity()), name
+                    w, v = np.array(ca.densify(w)), np.array(ca.densify(v))
+                    np.testing.assert_allclose(v, w, rtol=1e-12, atol=1e-12 * np.abs(w).max())
+        lam_f, lam_g = 0.7, rng.normal(size=bounds["lbg"].size)
+        want = np.array(ref.get_function("nlp_grad")(x, ca.DM(), lam_f, lam_g)[2])
+        got = np.array(ours("nlp_grad")(x, par, lam_f, lam_g)[2])
+        np.testing.assert_allclose(got, want, rtol=1e-12, atol=1e-12 * np.abs(want).max())
+    # The windows are far fewer rows than the samples.
+    exact = TuneNLP(tuner.rollout, tuner.problem, tuner.limits, "exact").setup(scale)[1]
+    assert (bounds["lbg"].size < exact["lbg"].size / 5) == windowed
+
+
+def test_windowed_optimum_is_the_exact_one_and_meets_every_sample():
+    problem = TuneProblem(
+        DYN.replace(simulation={"duration": 0.3}),
+        limits={"tau": 200.0},
+        cameras=theta_cameras(-150, 150, 150),
+    )
+    found = {}
+    for form in ("exact", "windows"):
+        tuner = GainTuner(problem, dataclasses.replace(FAST, constraints=form))
+        r = tuner.solve()
+        assert r.success and r.feasible, (form, r.status)
+        _, Z = tuner.values(np.array(list(r.gains.values())))
+        found[form] = (r, tuner.violation(Z))
+    (exact, _), (windowed, excess) = found["exact"], found["windows"]
+    assert exact.rounds[0]["constraints"] == {"form": "exact"}
+    rec = windowed.rounds[0]["constraints"]
+    assert rec["form"] == "windows" and rec["windows"] == 24
+    # The conservative first solve, then corrections until every sample holds.
+    assert 2 <= len(rec["passes"]) <= 4
+    assert rec["passes"][0]["grid_excess"] <= 1e-6 < rec["passes"][0]["moved"]
+    assert excess <= 1e-6  # every sample of the tuning grid, not a window's bound
+    f_exact = exact.baselines["ipopt"]["objective"]
+    f_win = windowed.baselines["ipopt"]["objective"]
+    assert f_win <= 1.01 * f_exact
+    # Not far below either: both meet the same per-sample limits.
+    assert f_win >= 0.99 * f_exact
+
+
+@pytest.mark.parametrize(
+    "kwargs, match",
+    [
+        ({"constraints": "ks"}, "constraints"),
+        ({"constraints": None}, "constraints"),
+        ({"windows": 0}, "windows"),
+        ({"windows": 2.5}, "windows"),
+        ({"windows": True}, "windows"),
+        ({"windows": 10**9}, "windows"),
+        ({"ks_rho": 0.0}, "ks_rho"),
+        ({"ks_rho": float("inf")}, "ks_rho"),
+        ({"ks_rho": "50"}, "ks_rho"),
+    ],
+)
+def test_bad_constraint_options_are_refused_naming_the_key(kwargs, match):
+    with pytest.raises(TuneError, match=f"^{match}: "):
+        TuneOptions(**kwargs)
+
+
+def test_the_nlp_refuses_an_unknown_formulation():
+    tuner = _tuner(options=dataclasses.replace(FAST, constraints="exact"))
+    with pytest.raises(ValueError, match="constraints"):
+        TuneNLP(tuner.rollout, tuner.problem, tuner.limits, "sampled")
