@@ -65,7 +65,7 @@ def test_windowed_constraints_gradients_match_central_differences():
     corr = 1.0 + rng.uniform(0.0, 0.03, tuner.program.n_corrections)
     par = _parameters(tuner, scale, corr)
     fns = {f.name(): f for f in tuner.program.functions()}
-    _, bounds, _ = tuner.nlp(scale, corr)
+    _, bounds, _ = tuner.program.nlp(scale, corr)
     x = bounds["x0"] + np.append(rng.uniform(-0.2, 0.2, bounds["x0"].size - 1), 0.0)
     _, jac = fns["nlp_jac_g"](x, par)
     jac = np.array(ca.densify(jac))
@@ -88,7 +88,7 @@ def test_windowed_constraints_gradients_match_central_differences():
     k = np.argmax(np.abs(jac[1 : 1 + n_limit]).sum(axis=1)) + 1
     np.testing.assert_allclose(jac[k], fd[k], rtol=1e-5)
     # And the NLP CasADi builds with those corrections has the same values.
-    nlp, _, _ = tuner.nlp(scale, corr)
+    nlp, _, _ = tuner.program.nlp(scale, corr)
     g = ca.Function("g", [nlp["x"]], [nlp["g"]])
     np.testing.assert_allclose(np.array(g(x)), np.array(fns["nlp_g"](x, par)), rtol=1e-14)
 

@@ -2,7 +2,10 @@
 
 Peaks are path constraints at every sample of the rollout, never the ``max()``
 of a trajectory; the blocks' own checks (a singular Jacobian) are path
-constraints too, so the optimiser stays where the model holds.  The NLP is
+constraints too, so the optimiser stays where the model holds.  They are
+given to IPOPT at every sample (``exact``) or as one smooth bound per window
+of samples (``windows``, :mod:`visctrl.tuning.windows`), corrected between
+solves until every sample holds.  The NLP is
 given to IPOPT as CasADi builds it (:meth:`TuneNLP.nlp`), or compiled with the
 rollout into one object (:meth:`TuneNLP.functions`, :func:`compile_rollout`),
 whose constraint Jacobian comes from one pass of the rollout's sensitivities.

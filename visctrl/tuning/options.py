@@ -109,7 +109,7 @@ class TuneOptions:
     jit: bool | None = None
     constraints: str = "windows"
     windows: int = 24
-    ks_rho: float = 100.0
+    ks_rho: float = 30.0
 
     def __post_init__(self):
         for key, (low, name, what) in _OPTION_COUNTS.items():

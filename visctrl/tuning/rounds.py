@@ -367,7 +367,7 @@ def ipopt_round(
         cb.interrupted = True
         previous(signum, frame)  # raises KeyboardInterrupt
 
-    passes, stats, sol = [], {}, {}
+    passes, stats, sol, good = [], {}, {}, None
     try:
         with watching(), interrupt_handlers(noted), one_blas_thread():
             for k in range(_PASSES if windowed else 1):
@@ -376,14 +376,28 @@ def ipopt_round(
                     bounds = {**pass_bounds, "x0": np.array(sol["x"]).ravel()}
                     if tuner.oracle is None:  # the corrections are constants of this NLP
                         solver = _ipopt(tuner, nlp, cb)
+                    # Its first point is the last pass's: one history row an iterate.
+                    cb.skip = True
                 sol = solver(**bounds)
-                stats = _merged(stats, solver.stats())
-                done = not (stats.get("success") and windowed) or cb.interrupted
-                if done or stats.get("return_status") == "User_Requested_Stop":
+                last = solver.stats()
+                stats = _merged(stats, last)
+                if cb.interrupted or last.get("return_status") == "User_Requested_Stop":
                     break
-                corr, record = _corrected(tuner, scale, sol, corr)
-                passes.append({"iterations": int(solver.stats().get("iter_count", 0)), **record})
-                if record["grid_excess"] <= _EXCESS_TOL and record["moved"] <= _MOVE_TOL:
+                record = {"iterations": int(last.get("iter_count", 0))}
+                record["status"] = last.get("return_status", "unknown")
+                if not last.get("success"):
+                    if good is not None:
+                        # A correction's solve that fails keeps the last one that converged.
+                        passes.append(record)
+                        sol = good[0]
+                        stats.update({k: good[1][k] for k in _STATUS if k in good[1]})
+                    break
+                if not windowed:
+                    break
+                good = (sol, last)
+                corr, found = _corrected(tuner, scale, sol, corr)
+                passes.append({**record, **found})
+                if found["grid_excess"] <= _EXCESS_TOL and found["moved"] <= _MOVE_TOL:
                     break
     except KeyboardInterrupt:
         # Raised by CasADi's own check between iterations: IPOPT's point
@@ -413,6 +427,8 @@ def ipopt_round(
 
 #: IPOPT solves of a round at most with windowed constraints: the first and its corrections.
 _PASSES = 4
+#: IPOPT's stats that say how a solve ended.
+_STATUS = ("return_status", "success", "unified_return_status")
 #: A pass ends the round when the tuning grid's largest excess over a limit
 #: is within the first (IPOPT's own feasibility, as the exact constraints
 #: end) and the corrections moved by no more than the second.
@@ -574,6 +590,7 @@ class _Progress(ca.Callback):
         self.nx, self.ng = bounds["x0"].size, bounds["lbg"].size
         self.np_ = bounds["p"].size if "p" in bounds else 0
         self.iteration = 0
+        self.skip = False  # the next call is a correction pass's start (no row)
         self.interrupted = False
         self.error: Exception | None = None  # raised by ``report``
         # (seconds of IPOPT before this round, perf_counter at this round's start)
@@ -605,6 +622,9 @@ class _Progress(ca.Callback):
         return ca.Sparsity(0, 0)
 
     def eval(self, arg):
+        if self.skip:
+            self.skip = False
+            return [0]
         names = [ca.nlpsol_out(i) for i in range(ca.nlpsol_n_out())]
         g = np.array(arg[names.index("g")]).ravel() if self.ng else np.zeros(0)
         viol = _excess(g, self.lbg, self.ubg, *self.program.g_layout)

@@ -23,7 +23,12 @@ from dataclasses import dataclass
 import casadi as ca
 import numpy as np
 
-__all__ = ["Window", "window_layout", "ks", "ks_values", "corrections"]
+__all__ = ["Window", "window_layout", "ks", "ks_values", "corrections", "MARGIN"]
+
+#: How far inside its limit a corrected window aims (of the limit): a change
+#: of the objective far below the 1 % the windows are held to, so that the
+#: last solve ends inside the per-sample limits rather than a few 1e-6 out.
+MARGIN = 1e-4
 
 
 @dataclass(frozen=True)
@@ -122,7 +127,8 @@ def corrections(V: list[np.ndarray], rho: float) -> np.ndarray:
     A window whose peak is over its limit aims as far inside (at most its
     gap, so ``s >= 1``): its overshoot is the gap's change between solves,
     which shrinks from one to the next, so that the next solve ends inside
-    rather than as far out again.
+    rather than as far out again; every window aims :data:`MARGIN` inside
+    besides, for what IPOPT's own tolerance leaves.
 
     Parameters
     ----------
@@ -133,4 +139,4 @@ def corrections(V: list[np.ndarray], rho: float) -> np.ndarray:
     """
     bound, mx = ks_values(V, rho)
     gap = np.maximum(bound - mx, 0.0)
-    return 1.0 + gap - np.minimum(np.maximum(mx - 1.0, 0.0), gap)
+    return 1.0 + gap - np.minimum(np.maximum(mx - 1.0, 0.0) + MARGIN, gap)
