@@ -809,12 +809,13 @@ def test_command_line_hint_on_a_runaway_follows_ipopts_status(
 
 
 def test_command_line_says_when_nothing_but_the_bounds_held_the_gains(tmp_path, capsys):
-    # The kinematic arm has no default limit: the ISE falls as the gains grow,
+    # Without its settled-error limit the kinematic arm has none: the ISE falls as the gains grow,
     # until the rollout leaves RK4's stability region and its derivatives overflow.
     f = tmp_path / "k.toml"
     f.write_text(scenario_toml(vc.Scenario.paper().replace(simulation={"duration": 1.0}), "k"))
     out = tmp_path / "o"
-    assert main(["tune", str(f), "--out", str(out), "--no-baselines", "--no-figures"]) == 1
+    args = ["tune", str(f), "--out", str(out), "--no-baselines", "--no-figures"]
+    assert main([*args, "--err-final", "none"]) == 1  # no limit at all
     lines = capsys.readouterr().err.splitlines()
     # Said before the run, and again with the result.
     assert lines[0].startswith(
@@ -971,7 +972,10 @@ def test_the_compiled_nlp_gives_ipopt_casadis_own_numbers(scenario, kwargs, comp
     if compiled and jit.compiler() is None:
         pytest.skip("no C compiler")
     problem = TuneProblem(scenario, **kwargs)
-    tuner = GainTuner(problem, dataclasses.replace(FAST, jit=compiled))
+    # Bit for bit in the exact formulation; the windows' own test
+    # (tests/test_tune_constraints.py) compares theirs to rounding.
+    form = "exact" if compiled else "windows"
+    tuner = GainTuner(problem, dataclasses.replace(FAST, jit=compiled, constraints=form))
     scale = {k: 0.9 for k in tuner.limits}  # a recheck round's tightened limits
     nlp, bounds, _ = tuner.nlp(scale)
     par = tuner.program.parameters(tuner.program.setup(scale)[0])

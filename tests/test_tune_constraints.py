@@ -17,7 +17,7 @@ from visctrl.tuning import GainTuner, TuneOptions, TuneProblem, theta_cameras
 from visctrl.tuning.nlp import TuneNLP
 
 DYN = vc.Scenario.paper("dynamic").replace(simulation={"duration": 0.1})
-FAST = TuneOptions(baselines=False, jit=False, max_iter=200)
+FAST = TuneOptions(baselines=False, jit=False, max_iter=200, constraints="windows")
 EVERY_ROW = {"tau": 200.0, "dq": 5.0, "u": 50.0, "err_final": 1.0}
 
 
@@ -99,13 +99,16 @@ def test_windowed_constraints_gradients_match_central_differences():
         ("windows", {"worst_case": True}, False),
         ("windows", {"limits": {"tau": 200.0, "err_final": 1.0}}, False),
         ("exact", {"worst_case": True}, True),
+        ("windows", {"limits": {"tau": 200.0, "err_final": 1.0}}, True),
     ],
-    ids=["windows-worst", "windows-sum", "exact-compiled"],
+    ids=["windows-worst", "windows-sum", "exact-compiled", "windows-compiled"],
 )
 def test_the_compiled_nlp_is_casadis_own_in_each_formulation(constraints, kwargs, compiled):
     # As tests/test_tune.py compares them (whose compiled case is the default,
     # windowed): CasADi's derivatives of GainTuner.nlp() against the NLP of one
-    # pass, bit for bit when compiled, to rounding in the virtual machine.
+    # pass, bit for bit when compiled in the exact formulation, to rounding
+    # otherwise: the windows' Jacobian is their softmax weights times the rows
+    # of the one pass, where CasADi differentiates their maximum and exponentials.
     if compiled and jit.compiler() is None:
         pytest.skip("no C compiler")
     opts = dataclasses.replace(FAST, jit=compiled, constraints=constraints, windows=6)
@@ -113,6 +116,8 @@ def test_the_compiled_nlp_is_casadis_own_in_each_formulation(constraints, kwargs
     scale = {k: 0.9 for k in tuner.limits}
     windowed = constraints == "windows"
     corr = 1.0 + np.linspace(0.0, 0.02, tuner.program.n_corrections) if windowed else None
+    if windowed:  # each window's sharpness its own, as a retried solve has them
+        tuner.program.sharp = 1.0 + np.linspace(0.0, 1.0, len(tuner.program.windows))
     nlp, bounds, _ = tuner.program.nlp(scale, corr)
     consts = tuner.program.setup(scale)[0]
     if windowed:
@@ -130,7 +135,7 @@ def test_the_compiled_nlp_is_casadis_own_in_each_formulation(constraints, kwargs
             want = ref.get_function(name).call([x, ca.DM()])
             got = ours(name).call([x, par])
             for w, v in zip(want, got, strict=True):
-                if compiled:
+                if compiled and not windowed:
                     assert w.sparsity() == v.sparsity(), name
                     np.testing.assert_array_equal(np.array(v.nonzeros()), np.array(w.nonzeros()))
                 else:
@@ -197,3 +202,30 @@ def test_the_nlp_refuses_an_unknown_formulation():
     tuner = _tuner(options=dataclasses.replace(FAST, constraints="exact"))
     with pytest.raises(ValueError, match="constraints"):
         TuneNLP(tuner.rollout, tuner.problem, tuner.limits, "sampled")
+
+
+def test_a_checks_window_reads_its_least_value_after_its_correction():
+    # -KS(-v) is below min(v) by up to log(n) / rho; corrected at a point, the
+    # row reads min(v) there (less the margin it aims inside by).
+    from visctrl.tuning.windows import MARGIN
+
+    tuner = _tuner(limits={"tau": 200.0})
+    prog, ro = tuner.program, tuner.rollout
+    _, Z = tuner.values(tuner.g0)
+    nlp, bounds, _ = prog.nlp()
+    prog.corrections(Z)
+    nlp, bounds, _ = prog.nlp(None, np.ones(prog.n_corrections))
+    g = np.array(ca.Function("g", [nlp["x"]], [nlp["g"]])(bounds["x0"])).ravel()
+    n_epi = 1
+    k, per_row = len(ro.rows), ro.cameras * ro.time.size
+    zv = np.asarray(Z).ravel(order="F")
+    checked = 0
+    for i, w in enumerate(prog.windows):
+        if w.limit is not None:
+            continue
+        v = prog._check_weights[(w.row - k) * per_row + w.where] * zv[w.index]
+        bound_gap = prog.add[i] + MARGIN
+        if bound_gap > MARGIN:  # the bound was below the least value by more than the margin
+            assert g[n_epi + i] == pytest.approx(v.min() - MARGIN, abs=1e-12)
+            checked += 1
+    assert checked > 0

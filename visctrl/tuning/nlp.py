@@ -23,7 +23,7 @@ from ..backends import jit
 from ..errors import SimulationError
 from .problem import TuneProblem
 from .rollout import Rollout
-from .windows import corrections, ks, window_layout
+from .windows import MARGIN, corrections, ks_values, window_layout, window_matrices
 
 __all__ = ["TuneNLP", "compile_rollout", "SQUARED"]
 
@@ -49,7 +49,7 @@ class TuneNLP:
         The problem (objective's sum or worst case, the gains' start and bounds).
     limits : dict
         Each limit, one bound per joint (:meth:`TuneProblem.limit_vectors`).
-    constraints : {'windows', 'exact'}
+    constraints : {'exact', 'windows'}
         The limits and checks at every sample (``exact``), or one bound per
         window of samples (``windows``, :mod:`visctrl.tuning.windows`).
     windows : int
@@ -71,7 +71,7 @@ class TuneNLP:
         rollout: Rollout,
         problem: TuneProblem,
         limits: dict,
-        constraints: str = "windows",
+        constraints: str = "exact",
         windows: int = 24,
         rho: float = 100.0,
     ):
@@ -87,6 +87,14 @@ class TuneNLP:
         t = rollout.time
         self.tail = np.flatnonzero(t >= t[-1] - problem.settle - 1e-9 * max(t[-1], 1.0))
         self.windows = None
+        self._window_matrices = None
+        #: Each window's additive correction (``windows`` only): a check's window
+        #: reads its least value >= 0 at the last pass's point (:meth:`corrections`).
+        self.add = None
+        self._check_weights = None
+        #: Each window's sharpness, a factor on ``rho`` (``windows`` only): a round's
+        #: first solve that fails is tried again with windows twice as sharp.
+        self.sharp = None
         if constraints == "windows":
             size = rollout.nz * rollout.cameras * t.size
             rows = [self._z_rows(i, size) for i in range(rollout.nz)]
@@ -255,6 +263,13 @@ class TuneNLP:
                 if lim:
                     squared.append([self._rows[w.row][0] in SQUARED])
             consts["rs"] = np.ones(self.n_corrections)
+            if self.sharp is None:  # rho itself, until a failed first solve sharpens it
+                self.sharp = np.ones(len(self.windows))
+            if self.add is None:  # the checks' windows as conservative as their bound
+                self.add = np.zeros(len(self.windows))
+            consts["sharp"], consts["add"] = self.sharp, self.add
+            # The checks' weights as numbers, for their windows' corrections.
+            self._check_weights = np.concatenate([*consts["check_w"], *consts["sign_w"]] or [[]])
         # Where the progress lines read the limit excess in each quantity's units.
         squared = np.concatenate(squared).astype(bool) if squared else np.zeros(0, bool)
         self.g_layout = (n_epi, squared)
@@ -283,7 +298,7 @@ class TuneNLP:
         parts += [consts["lim"], consts["rlim"]]
         parts += [*consts["check_w"], *consts["sign_w"]]
         if self.windows is not None:
-            parts.append(consts["rs"])
+            parts += [consts["rs"], consts["sharp"], consts["add"]]
         return np.concatenate([np.asarray(v, dtype=float).ravel() for v in parts])
 
     def _over(self, peak, i: int, row_scale):
@@ -326,20 +341,36 @@ class TuneNLP:
         A limit's values are its row's over its limit (both signs of a
         signed row), its bound :func:`~visctrl.tuning.windows.ks` times the
         window's reciprocal correction ``rs``; a check's, its row's times
-        its per-sample weights, bounded from below by ``-KS(-v)``.
+        its per-sample weights, bounded from below by ``-KS(-v)``.  All
+        windows at once (:class:`~visctrl.tuning.windows.WindowMatrices`).
         """
-        k = len(self._rows)
-        weights = [*c["check_w"], *c["sign_w"]]
-        out = []
-        for w in self.windows:
-            v = Zv[w.index.tolist()]
-            if w.limit is not None:
-                v = v * c["rlim"][w.row]
-                out.append(ks(ca.vertcat(v, -v) if w.signed else v, self.rho) * c["rs"][w.limit])
-            else:
-                v = v * weights[w.row - k][w.where.tolist()]
-                out.append(-ks(-v, self.rho))
-        return ca.vertcat(*out)
+        M = self._matrices()
+        u = M.values(ca.vec(Zv), *self._window_scales(c))
+        bound, _ = M.bounds(u, self._sharp_row(c))
+        add = c["add"]
+        add = ca.DM(np.asarray(add, dtype=float)) if isinstance(add, np.ndarray) else add
+        return M.factors(c["rs"]) * bound + add
+
+    def _sharp_row(self, c: dict):
+        # Each window's rho, a row: numbers in the NLP CasADi builds, parameters in the compiled.
+        sharp = c["sharp"]
+        return self.rho * (ca.DM(np.asarray(sharp, dtype=float)) if isinstance(sharp, np.ndarray)
+                           else sharp).T  # fmt: skip
+
+    def _window_scales(self, c: dict):
+        # The reciprocal limits, and the checks' weights end to end, as the matrices read them.
+        rlim = ca.vertcat(*c["rlim"]) if self._rows else ca.DM.zeros(1)
+        weights = ca.vertcat(*c["check_w"], *c["sign_w"]) if self.rollout.n_checks else ca.DM(1, 1)
+        return rlim, weights
+
+    def _matrices(self):
+        if self._window_matrices is None:
+            ro = self.rollout
+            self._window_matrices = window_matrices(
+                self.windows, ro.nz * ro.cameras * ro.time.size, max(len(self._rows), 1),
+                ro.cameras * ro.time.size, 2 * ro.n_checks,
+            )  # fmt: skip
+        return self._window_matrices
 
     def window_values(self, Z: np.ndarray, scale: dict | None = None) -> list[np.ndarray]:
         """Each limit window's values at ``Z``, as its bound reads them (``windows`` only).
@@ -370,6 +401,8 @@ class TuneNLP:
     def corrections(self, Z: np.ndarray, scale: dict | None = None) -> np.ndarray:
         """Each limit window's correction at ``Z``: ``1 + KS - max`` of its values.
 
+        Read with each window's sharpness (:attr:`sharp`, a factor on ``rho``).
+
         Parameters
         ----------
         Z : ndarray
@@ -377,7 +410,19 @@ class TuneNLP:
         scale : dict, optional
             A factor on each limit (a recheck round's tightened limits).
         """
-        return corrections(self.window_values(Z, scale), self.rho)
+        if self.sharp is None:
+            self.sharp = np.ones(len(self.windows))
+        limited = np.array([w.limit is not None for w in self.windows])
+        self.add = np.zeros(len(self.windows))
+        if not limited.all() and self._check_weights is not None:
+            # A check's window: its row -KS(-v) + gap reads min(v) >= 0 here.
+            zv = np.asarray(Z).ravel(order="F")
+            k, per_row = len(self._rows), self.rollout.cameras * self.rollout.time.size
+            V = [-self._check_weights[(w.row - k) * per_row + w.where] * zv[w.index]
+                 for w in self.windows if w.limit is None]  # fmt: skip
+            bound, mx = ks_values(V, self.rho * self.sharp[~limited])
+            self.add[~limited] = np.maximum(bound - mx - MARGIN, 0.0)
+        return corrections(self.window_values(Z, scale), self.rho * self.sharp[limited])
 
     def _z_rows(self, i: int, size: int) -> list[int]:
         """Where row ``i`` of ``Z`` is constrained, as indices into ``vec(Z)`` of ``size``.
@@ -415,22 +460,21 @@ class TuneNLP:
         epigraph = ca.DM(column, -1.0)
         return ca.horzcat(gains, epigraph)
 
-    def _window_jacobian(self, Z, p, dJ, dZ, c: dict):
+    def _window_jacobian(self, Z, dJ, dZ, c: dict):
         """The Jacobian of the windowed constraints, from the rollout's ``dZ`` rows.
 
-        Each window's row is its bound's weights (the softmax of its values)
-        times the rows of ``dZ`` it reads: the forward derivative of
-        :meth:`_window_rows` in ``Z``, seeded with each gain's column of
-        ``dZ``, evaluated in compiled code beside the rollout.  It is the
-        derivative CasADi forms of :meth:`nlp`, by the same rules.
+        A window's bound's derivative is the softmax of its values times
+        their derivatives (the maximum's shift cancels): each entry's weight
+        times its factor times its row of ``dZ``, gathered by window, a few
+        matrix products in compiled code beside the rollout.
         """
+        M = self._matrices()
         ng = dZ.shape[1]
-        # ``p`` is the NLP's parameter symbol, which ``c``'s entries are parts of.
-        Zs = ca.MX.sym("Z", Z.sparsity())
-        rows = ca.Function("tune_windows", [Zs, p], [self._window_rows(ca.vec(Zs), c)])
-        seeds = ca.horzcat(*[ca.reshape(dZ[:, j], Z.shape[0], Z.shape[1]) for j in range(ng)])
-        out = rows(Z, p)
-        gains = rows.forward(ng)(Z, p, out, seeds, ca.MX(p.shape[0], ng))
+        rlim, weights = self._window_scales(c)
+        coef = M.coefficients(rlim, weights)
+        _, soft = M.bounds(coef * ca.mtimes(M.select, ca.vec(Z)), self._sharp_row(c))
+        rows = ca.mtimes(M.select, dZ) * ca.repmat(soft * coef, 1, ng)
+        gains = ca.mtimes(M.gather, rows) * ca.repmat(M.factors(c["rs"]), 1, ng)
         epi = dJ if self.problem.worst_case else ca.sum1(dJ)
         gains = ca.vertcat(epi * c["rfscale"], gains)
         n_epi = epi.shape[0]
@@ -467,7 +511,7 @@ class TuneNLP:
         sizes = [sp.numel() for sp in data]
         sizes += [1, 1, 1, len(self._rows), len(self._rows), len(self._rows)]
         sizes += [nc * samples] * (2 * ro.n_checks)
-        sizes += [self.n_corrections] if self.windows is not None else []
+        sizes += [self.n_corrections, *[len(self.windows)] * 2] if self.windows is not None else []
         x = ca.MX.sym("x", ng + 1)
         p = ca.MX.sym("p", sum(sizes))
         cuts = np.cumsum([0, *sizes]).tolist()
@@ -488,6 +532,8 @@ class TuneNLP:
             "check_w": rest[6 : 6 + m],
             "sign_w": rest[6 + m : 6 + 2 * m],
             "rs": rest[6 + 2 * m] if self.windows is not None else None,
+            "sharp": rest[7 + 2 * m] if self.windows is not None else None,
+            "add": rest[8 + 2 * m] if self.windows is not None else None,
         }
         # The constraints from the rollout's outputs, as a function of them.
         Js = ca.MX.sym("J", fn.sparsity_out(0))
@@ -505,7 +551,7 @@ class TuneNLP:
         if self.windows is None:
             jac = self._constraint_jacobian(dJ, dZ, consts)
         else:
-            jac = self._window_jacobian(Z, p, dJ, dZ, consts)
+            jac = self._window_jacobian(Z, dJ, dZ, consts)
         lam_f, lam_g = ca.MX.sym("lam_f"), ca.MX.sym("lam_g", g.numel())
         # The data's part of the gradient in p is zero, as in the rollout's Jacobian.
         adj_p = gfun.reverse(1)(J, Z, x, p, gs, lam_g)[3]

@@ -80,12 +80,14 @@ class TuneOptions:
     jit : bool, optional
         Compile the rollout and its Jacobian with the system C compiler
         (default: when one is found).
-    constraints : {'windows', 'exact'}
-        How IPOPT sees the limits and the blocks' checks: one smooth bound
+    constraints : {'exact', 'windows'}
+        How IPOPT sees the limits and the blocks' checks: one constraint at
+        every sample (``exact``), or one smooth bound
         (Kreisselmeier–Steinhauser) per window of samples of each limited
-        signal at each camera, corrected after each solve until the limits
-        hold at every sample of the tuning grid (``windows``), or one
-        constraint at every sample (``exact``).
+        signal and check at each camera, corrected after each solve until
+        they hold at every sample of the tuning grid (``windows``: far fewer
+        rows for IPOPT's linear algebra, but from the same start IPOPT may
+        end at another local optimum; ``docs/tuning.md``).
     windows : int
         Windows of each limited signal at each camera (``windows``), at most
         ``limits().max_grid_points``.
@@ -107,9 +109,9 @@ class TuneOptions:
     penalty: float = 100.0
     seed: int = 0
     jit: bool | None = None
-    constraints: str = "windows"
+    constraints: str = "exact"
     windows: int = 24
-    ks_rho: float = 30.0
+    ks_rho: float = 100.0
 
     def __post_init__(self):
         for key, (low, name, what) in _OPTION_COUNTS.items():

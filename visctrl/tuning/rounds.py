@@ -346,6 +346,7 @@ def ipopt_round(
         # The windows' corrections start where the round does: none from the
         # problem's start (the bounds conservative), read at a round's given start.
         corr = np.ones(program.n_corrections)
+        program.sharp = program.add = None  # each round starts at rho itself (TuneNLP.setup)
         if x_start is not None:
             corr = program.corrections(tuner.values(x_start)[1], scale)
     nlp, bounds, fscale = _nlp(tuner, scale, corr)
@@ -368,14 +369,18 @@ def ipopt_round(
         previous(signum, frame)  # raises KeyboardInterrupt
 
     passes, stats, sol, good = [], {}, {}, None
+    first, retries, k = dict(bounds), 0, 0
     try:
         with watching(), interrupt_handlers(noted), one_blas_thread():
-            for k in range(_PASSES if windowed else 1):
+            while k < (_PASSES if windowed else 1):
                 if k:  # from the last pass's point, with its corrections
                     nlp, pass_bounds, _ = _nlp(tuner, scale, corr)
-                    bounds = {**pass_bounds, "x0": np.array(sol["x"]).ravel()}
-                    if tuner.oracle is None:  # the corrections are constants of this NLP
-                        solver = _ipopt(tuner, nlp, cb)
+                    # Warm: the point and multipliers of the last pass, the barrier
+                    # small, so that IPOPT stays at the active windows it found.
+                    bounds = {**pass_bounds, "x0": np.array(sol["x"]).ravel(),
+                              "lam_x0": sol["lam_x"], "lam_g0": sol["lam_g"]}  # fmt: skip
+                    if tuner.oracle is None or k == 1:  # the NLP's constants, or warm options
+                        solver = _ipopt(tuner, nlp, cb, warm=True)
                     # Its first point is the last pass's: one history row an iterate.
                     cb.skip = True
                 sol = solver(**bounds)
@@ -391,6 +396,18 @@ def ipopt_round(
                         passes.append(record)
                         sol = good[0]
                         stats.update({k: good[1][k] for k in _STATUS if k in good[1]})
+                    elif windowed and retries < _RETRIES and not _budget_spent(last, tuner):
+                        # IPOPT's path through smooth bounds can end in a failed
+                        # restoration where a sharper one does not: the first
+                        # solve again from the round's start, the windows twice as sharp.
+                        retries += 1
+                        passes.append({**record, "sharper_after": True})
+                        program.sharp = program.sharp * 2.0
+                        nlp, bounds, _ = _nlp(tuner, scale, corr)
+                        bounds["x0"] = first["x0"]
+                        if tuner.oracle is None:
+                            solver = _ipopt(tuner, nlp, cb)
+                        continue
                     break
                 if not windowed:
                     break
@@ -399,6 +416,7 @@ def ipopt_round(
                 passes.append({**record, **found})
                 if found["grid_excess"] <= _EXCESS_TOL and found["moved"] <= _MOVE_TOL:
                     break
+                k += 1
     except KeyboardInterrupt:
         # Raised by CasADi's own check between iterations: IPOPT's point
         # is then the last one the callback saw.
@@ -427,6 +445,16 @@ def ipopt_round(
 
 #: IPOPT solves of a round at most with windowed constraints: the first and its corrections.
 _PASSES = 4
+#: First solves again, each with windows twice as sharp, where one fails.
+_RETRIES = 2
+
+
+def _budget_spent(stats: dict, tuner: GainTuner) -> bool:
+    # Only a failed restoration is a path to try again: a cap on the iterations
+    # is the caller's, and a rollout that ran away does so with any sharpness.
+    return stats.get("return_status") != "Restoration_Failed"
+
+
 #: IPOPT's stats that say how a solve ended.
 _STATUS = ("return_status", "success", "unified_return_status")
 #: A pass ends the round when the tuning grid's largest excess over a limit
@@ -451,7 +479,18 @@ def _nlp(tuner: GainTuner, scale: dict, corr):
     return nlp, bounds, fscale
 
 
-def _ipopt(tuner: GainTuner, nlp, cb) -> ca.Function:
+#: IPOPT's options of a correction pass, warm from the pass before: its point
+#: and multipliers kept where they are, the barrier started small.
+_WARM = {
+    "ipopt.warm_start_init_point": "yes",
+    "ipopt.warm_start_bound_push": 1e-9,
+    "ipopt.warm_start_slack_bound_push": 1e-9,
+    "ipopt.warm_start_mult_bound_push": 1e-9,
+    "ipopt.mu_init": 1e-6,
+}
+
+
+def _ipopt(tuner: GainTuner, nlp, cb, *, warm: bool = False) -> ca.Function:
     """IPOPT on ``nlp``, with the options' limits and ``cb`` its iteration callback."""
     opts = tuner.options
     return ca.nlpsol(
@@ -459,6 +498,7 @@ def _ipopt(tuner: GainTuner, nlp, cb) -> ca.Function:
         "ipopt",
         nlp,
         {
+            **(_WARM if warm else {}),
             "ipopt.hessian_approximation": "limited-memory",
             "ipopt.max_iter": opts.max_iter,
             "ipopt.tol": opts.tol,

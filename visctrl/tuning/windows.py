@@ -23,7 +23,16 @@ from dataclasses import dataclass
 import casadi as ca
 import numpy as np
 
-__all__ = ["Window", "window_layout", "ks", "ks_values", "corrections", "MARGIN"]
+__all__ = [
+    "Window",
+    "WindowMatrices",
+    "window_layout",
+    "window_matrices",
+    "ks",
+    "ks_values",
+    "corrections",
+    "MARGIN",
+]
 
 #: How far inside its limit a corrected window aims (of the limit): a change
 #: of the objective far below the 1 % the windows are held to, so that the
@@ -102,24 +111,25 @@ def ks(v, rho):
     return m + ca.log(ca.sum1(ca.exp(rho * (v - m)))) / rho
 
 
-def ks_values(V: list[np.ndarray], rho: float) -> tuple[np.ndarray, np.ndarray]:
+def ks_values(V: list[np.ndarray], rho) -> tuple[np.ndarray, np.ndarray]:
     """Each window's bound (:func:`ks`) and exact maximum, from its values ``V``.
 
     Parameters
     ----------
     V : list of ndarray
         Each window's values (as the constraint reads them).
-    rho : float
-        The bound's sharpness.
+    rho : float or ndarray
+        The bound's sharpness, or each window's.
     """
     mx = np.array([v.max() for v in V])
+    rho = np.broadcast_to(np.asarray(rho, dtype=float), mx.shape)
     bound = np.array(
-        [m + np.log(np.sum(np.exp(rho * (v - m)))) / rho for v, m in zip(V, mx, strict=True)]
+        [m + np.log(np.sum(np.exp(r * (v - m)))) / r for v, m, r in zip(V, mx, rho, strict=True)]
     )
     return bound, mx
 
 
-def corrections(V: list[np.ndarray], rho: float) -> np.ndarray:
+def corrections(V: list[np.ndarray], rho) -> np.ndarray:
     """Each limit window's correction at the point ``V`` was read at: ``1 + KS - max``.
 
     With it the window's bound ``KS <= s`` reads ``max <= 1`` there; the
@@ -140,3 +150,198 @@ def corrections(V: list[np.ndarray], rho: float) -> np.ndarray:
     bound, mx = ks_values(V, rho)
     gap = np.maximum(bound - mx, 0.0)
     return 1.0 + gap - np.minimum(np.maximum(mx - 1.0, 0.0) + MARGIN, gap)
+
+
+#: The value a window's padding takes, below any value a constraint reads:
+#: ``exp(rho (pad - max))`` is zero, and the padding never the window's maximum.
+_PAD = -1e300
+
+
+@dataclass(frozen=True)
+class WindowMatrices:
+    """The windows as constant matrices, so that their bounds are a few vector operations.
+
+    Every window's entries (a sample of its row, twice for both signs of a
+    signed limit) are one vector ``u`` of ``n`` entries, read from ``vec(Z)``
+    by ``select``; ``place`` lays them out as the columns of a matrix of
+    ``length`` rows, one column a window, padded where a window is shorter.
+    Built once per NLP, they keep the compiled NLP's size independent of the
+    number of windows: a window by window expression of hundreds of windows
+    and its derivative grew the generated code past what the compiler builds
+    in minutes.
+
+    Attributes
+    ----------
+    select : casadi.DM
+        ``n x vec(Z)``: each entry's sample.
+    place : casadi.DM
+        ``(length * windows) x n``: each entry's place in its window's column.
+    pad : numpy.ndarray
+        ``length * windows``: zero at an entry's place, ``_PAD`` elsewhere.
+    gather : casadi.DM
+        ``windows x n``: each entry's window.
+    sign : numpy.ndarray
+        Each entry's sign: +1 or -1 for a limit's, -1 for a check's (its
+        least value is minus the bound of its negation).
+    row : casadi.DM
+        ``n x rows``: a limit entry's row (which reciprocal limit scales it).
+    weight : casadi.DM
+        ``n x weights``: a check entry's per-sample weight among
+        ``check_w`` and ``sign_w``, end to end.
+    correction : casadi.DM
+        ``windows x corrections``: a limit window's reciprocal correction.
+    check : numpy.ndarray
+        ``-1`` for a check's window (its row is ``-KS(-v)``), 0 for a limit's.
+    length : int
+        The longest window's entries.
+    """
+
+    select: ca.DM
+    place: ca.DM
+    pad: np.ndarray
+    gather: ca.DM
+    sign: np.ndarray
+    row: ca.DM
+    weight: ca.DM
+    correction: ca.DM
+    check: np.ndarray
+    length: int
+
+    def values(self, Zv, rlim, weights):
+        """Each entry's value ``u`` from ``vec(Z)``, the reciprocal limits and the checks' weights.
+
+        Parameters
+        ----------
+        Zv : casadi.MX
+            ``vec(Z)``, the rollout's path signals.
+        rlim : casadi.MX
+            Each limit row's reciprocal divisor.
+        weights : casadi.MX
+            The checks' per-sample weights, end to end.
+        """
+        return self.coefficients(rlim, weights) * ca.mtimes(self.select, Zv)
+
+    def coefficients(self, rlim, weights):
+        """Each entry's factor on its sample: its sign times its limit's or its check's weight.
+
+        Parameters
+        ----------
+        rlim, weights : casadi.MX
+            As :meth:`values` takes them.
+        """
+        scale = ca.mtimes(self.row, rlim) + ca.mtimes(self.weight, weights)
+        return ca.DM(self.sign) * scale
+
+    def bounds(self, u, rho):
+        """Each window's bound :func:`ks` of its entries ``u``, and the softmax weights of them.
+
+        Parameters
+        ----------
+        u : casadi.MX
+            The entries' values (:meth:`values`).
+        rho : casadi.MX
+            Each window's sharpness, a row.
+
+        Returns
+        -------
+        KS : casadi.MX
+            ``windows x 1``.
+        soft : casadi.MX
+            ``n x 1``: each entry's weight in its window's bound, its derivative.
+        """
+        n_win = self.gather.shape[0]
+        U = ca.reshape(ca.mtimes(self.place, u) + ca.DM(self.pad), self.length, n_win)
+        m = _column_max(U)
+        E = ca.exp(ca.repmat(rho, self.length, 1) * (U - ca.repmat(m, self.length, 1)))
+        S = ca.sum1(E)
+        soft = ca.mtimes(self.place.T, ca.vec(E / ca.repmat(S, self.length, 1)))
+        return (m + ca.log(S) / rho).T, soft
+
+    def factors(self, rs):
+        """Each window's row factor: its reciprocal correction, or -1 for a check's.
+
+        Parameters
+        ----------
+        rs : casadi.MX
+            The limit windows' reciprocal corrections.
+        """
+        if isinstance(rs, np.ndarray):  # numbers, in the NLP CasADi builds
+            rs = ca.DM(rs.astype(float))
+        if rs.numel() == 0:  # no limit: every window a check's
+            return ca.DM(self.check)
+        return ca.mtimes(self.correction, rs) + ca.DM(self.check)
+
+
+def _column_max(U):
+    """Each column's largest entry, by halving the rows (a few vector operations, not one a row)."""
+    rows = U.shape[0]
+    while rows > 1:
+        half = (rows + 1) // 2
+        low = U[half:rows, :]
+        if low.shape[0] < half:  # an odd count: the last row meets the padding
+            low = ca.vertcat(low, ca.DM(np.full((1, U.shape[1]), _PAD)))
+        U = ca.fmax(U[:half, :], low)
+        rows = half
+    return U
+
+
+def window_matrices(windows: list, nz: int, n_rows: int, per_row: int, n_checks: int):
+    """:class:`WindowMatrices` of the windows ``windows`` (:func:`window_layout`).
+
+    Parameters
+    ----------
+    windows : list of Window
+        The windows, in the NLP's row order.
+    nz : int
+        Entries of ``vec(Z)``.
+    n_rows : int
+        The limit rows (one reciprocal limit each), the first of ``Z``'s rows.
+    per_row : int
+        A check row's weights (one a sample of every camera).
+    n_checks : int
+        The check rows after the limit rows (a block's check, then its sign, each).
+
+    Returns
+    -------
+    WindowMatrices
+    """
+    ent_sample, ent_window, ent_sign, ent_row, ent_weight, ent_pos = [], [], [], [], [], []
+    lengths = []
+    for w_i, w in enumerate(windows):
+        idx = np.asarray(w.index, dtype=int)
+        if w.limit is not None:
+            signs = [1.0, -1.0] if w.signed else [1.0]
+            for s in signs:
+                ent_sample += idx.tolist()
+                ent_sign += [s] * idx.size
+                ent_row += [w.row] * idx.size
+                ent_weight += [-1] * idx.size
+        else:
+            ent_sample += idx.tolist()
+            ent_sign += [-1.0] * idx.size
+            ent_row += [-1] * idx.size
+            ent_weight += ((w.row - n_rows) * per_row + np.asarray(w.where)).tolist()
+        count = len(ent_sample) - len(ent_window)
+        ent_pos += list(range(count))
+        ent_window += [w_i] * count
+        lengths.append(count)
+    n, n_win, L = len(ent_sample), len(windows), max(lengths)
+    k = np.arange(n)
+    select = ca.DM(ca.Sparsity.triplet(n, nz, k.tolist(), ent_sample), 1.0)
+    slot = np.asarray(ent_window) * L + np.asarray(ent_pos)
+    place = ca.DM(ca.Sparsity.triplet(L * n_win, n, slot.tolist(), k.tolist()), 1.0)
+    pad = np.full(L * n_win, _PAD)
+    pad[slot] = 0.0
+    gather = ca.DM(ca.Sparsity.triplet(n_win, n, ent_window, k.tolist()), 1.0)
+    lim = [i for i in range(n) if ent_row[i] >= 0]
+    row = ca.DM(ca.Sparsity.triplet(n, n_rows, lim, [ent_row[i] for i in lim]), 1.0)
+    chk = [i for i in range(n) if ent_weight[i] >= 0]
+    n_weights = max(n_checks * per_row, 1)
+    weight = ca.DM(ca.Sparsity.triplet(n, n_weights, chk, [ent_weight[i] for i in chk]), 1.0)
+    limited = [i for i, w in enumerate(windows) if w.limit is not None]
+    correction = ca.DM(
+        ca.Sparsity.triplet(n_win, max(len(limited), 1), limited,
+                            [windows[i].limit for i in limited]), 1.0)  # fmt: skip
+    check = np.array([0.0 if w.limit is not None else -1.0 for w in windows])
+    return WindowMatrices(select, place, pad, gather, np.asarray(ent_sign), row, weight,
+                          correction, check, int(L))  # fmt: skip
