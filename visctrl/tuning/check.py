@@ -29,6 +29,7 @@ __all__ = [
     "damping_peaks",
     "damping_ratio",
     "PEAK_KEYS",
+    "DENSE_PEAKS",
 ]
 
 #: Where a camera's peak of each limited signal is in ``tune.json``:
@@ -125,16 +126,22 @@ def dense_check(
         ``theta_deg`` (each case's camera angle), ``q0`` (its start),
         ``excess`` (for each limit, each case's largest peak over its
         bound, less one: > 0 where it is exceeded, ``inf`` where the run
-        failed) and ``failed`` (the angles whose run failed, and why).
+        failed), ``peaks`` (each limited signal's peaks in the limits' own
+        units, as :data:`DENSE_PEAKS` names them: joints by cases, or one a
+        case; NaN where the run failed) and ``failed`` (the angles whose run
+        failed, and why).
     """
     if isinstance(chunk, bool) or not isinstance(chunk, int) or chunk < 1:
         raise ValueError(f"chunk: expected an integer >= 1, got {chunk!r}")
     excess: dict = {k: [] for k in limits}
+    peaks: dict = {DENSE_PEAKS[k]: [] for k in limits}
     failed = []
     for i in range(0, len(checked), chunk):
         part = full_resolution(problem, checked[i : i + chunk], gains, limits)
+        ran = np.array(["error" not in row for row in part["per_camera"]])
         for k in limits:
             excess[k].extend(np.max(part["peaks"][k] / limits[k][:, None], axis=0) - 1.0)
+            peaks[DENSE_PEAKS[k]].append(np.where(ran, _user_peaks(k, part["peaks"][k]), np.nan))
         failed += [
             (row["camera"]["theta_deg"], row["error"])
             for row in part["per_camera"]
@@ -144,8 +151,31 @@ def dense_check(
         "theta_deg": np.array([s.camera.theta_deg for s in checked]),
         "q0": np.array([s.arm.q0 for s in checked]),
         "excess": {k: np.array(v) for k, v in excess.items()},
+        "peaks": {k: np.concatenate(v, axis=-1) for k, v in peaks.items()},
         "failed": failed,
     }
+
+
+#: A dense check's ``peaks``' name for each limit's: ``err_settled`` and
+#: ``zeta_min`` as each camera's row names them, the others as the limits.
+DENSE_PEAKS = {
+    "tau": "tau",
+    "dq": "dq",
+    "u": "u",
+    "err_final": "err_settled",
+    "damping": "zeta_min",
+}
+
+
+def _user_peaks(limit: str, peaks: np.ndarray) -> np.ndarray:
+    """A check's ``peaks[limit]`` (limits by cameras) in the limit's own units.
+
+    One a camera for the one-bound limits; the least damping ratio for
+    ``damping``, whose internal bound is on ``1 / (4 zeta^2)``.
+    """
+    if limit == "damping":
+        return damping_ratio(peaks)
+    return peaks[0] if limit in ("u", "err_final") else peaks
 
 
 def _summarise(problem: TuneProblem, limits: dict, runs, cams) -> dict:

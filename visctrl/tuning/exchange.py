@@ -21,7 +21,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from ..interrupts import is_interrupt, watching
-from .check import dense_check
+from .check import dense_check, full_resolution
 from .options import TuneResult
 from .problem import CameraRange
 from .rounds import baselines_kept, raise_partial, solve
@@ -61,13 +61,43 @@ class RangeTuneResult(TuneResult):
         and the angle where it is, and the angles it added), ``dense`` (the
         last dense check's worst excess per limit and where) and ``holds``
         (whether it meets every limit within ``recheck_tol``).
+    dense, dense_before : dict
+        Every case of the last dense check, of the tuned gains and of the
+        given ones: ``theta_deg``, ``q0`` and ``peaks`` (as
+        :func:`~visctrl.tuning.check.dense_check` has them, in the limits'
+        units); empty where no check ran (or an interrupt cut it short).
+    worst : dict
+        The last dense check's worst case (its largest excess over a limit):
+        ``index`` into ``dense``, ``theta_deg``, ``q0``, ``excess`` (each
+        limit's) and the full-resolution ``signals`` of its run ``before``
+        and ``after`` (None for a run that failed); empty as ``dense_before``.
     """
 
     exchange: dict = field(default_factory=dict)
+    dense: dict = field(default_factory=dict, repr=False)
+    dense_before: dict = field(default_factory=dict, repr=False)
+    worst: dict = field(default_factory=dict, repr=False)
 
     def to_dict(self) -> dict:
-        """As written to ``tune.json``: :meth:`TuneResult.to_dict` and ``exchange``."""
-        return {**super().to_dict(), "exchange": self.exchange}
+        """As written to ``tune.json``: :meth:`TuneResult.to_dict`, ``exchange`` and the cases.
+
+        ``dense_cases``: each case's angle, start and peaks, ``after`` (the
+        tuned gains) and ``before`` (the given ones), a failed run's as null.
+        """
+        cases = {}
+        if self.dense:
+            cases = {"theta_deg": self.dense["theta_deg"], "q0": self.dense["q0"]}
+            for when, d in (("after", self.dense), ("before", self.dense_before)):
+                if d:
+                    cases[when] = {k: _nulls(v) for k, v in d["peaks"].items()}
+            cases = {k: _nulls(v) if isinstance(v, np.ndarray) else v for k, v in cases.items()}
+        return {**super().to_dict(), "exchange": self.exchange, "dense_cases": cases}
+
+
+def _nulls(values: np.ndarray) -> list:
+    """``values`` as JSON lists, NaN (a failed run) as null."""
+    v = np.asarray(values, dtype=float)
+    return np.where(np.isnan(v), None, v).tolist()
 
 
 def violators(check: dict, working, tol: float, most: int) -> list[float]:
@@ -205,10 +235,46 @@ def _exchange(tuner: GainTuner, progress, opts, quiet) -> RangeTuneResult:
         tuner = type(tuner)(dataclasses.replace(problem, cameras=rng), quiet)
         start_gains = gains
     joined = _joined(tuner, results, records, rng, check, tol, extra_s)
+    try:
+        with watching():
+            _before_and_worst(joined, problem, dense, gains, tuner.limits, check)
+    except (KeyboardInterrupt, SystemError) as err:
+        if not is_interrupt(err):
+            raise
+        raise_partial(joined)
     tuner.options = opts
     if opts.baseline_names() and baselines_kept(tuner, joined.baselines):
         raise_partial(joined)
     return joined
+
+
+def _cases(check: dict) -> dict:
+    """A dense check's cases as the result keeps them: angles, starts and peaks."""
+    return {k: check[k] for k in ("theta_deg", "q0", "peaks")}
+
+
+def _before_and_worst(joined: RangeTuneResult, problem, dense, gains, limits, check) -> None:
+    """The given gains' dense check, and both gains' runs at the tuned ones' worst case.
+
+    For the figures: each is kept on ``joined`` as soon as it is done, so an
+    interrupt keeps what was finished.
+    """
+    joined.dense_before = _cases(dense_check(problem, dense, problem.start(), limits))
+    if not check["excess"]:
+        return
+    excess = np.vstack(list(check["excess"].values()))
+    i = int(np.argmax(np.max(excess, axis=0)))
+    runs = {
+        when: full_resolution(problem, [dense[i]], g, limits)["signals"][0]
+        for when, g in (("before", problem.start()), ("after", gains))
+    }
+    joined.worst = {
+        "index": i,
+        "theta_deg": float(check["theta_deg"][i]),
+        "q0": [float(v) for v in check["q0"][i]],
+        "excess": {k: float(e[i]) for k, e in check["excess"].items()},
+        "signals": runs,
+    }
 
 
 def _record(k: int, rng: CameraRange, result: TuneResult, check, added) -> dict:
@@ -264,4 +330,5 @@ def _joined(tuner, results, records, rng, check, tol, extra_s=0.0) -> RangeTuneR
         "dense": None if check is None else _worst(check),
         "holds": holds,
     }
-    return RangeTuneResult(**fields, exchange=exchange)
+    cases = {} if check is None else _cases(check)
+    return RangeTuneResult(**fields, exchange=exchange, dense=cases)
