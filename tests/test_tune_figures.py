@@ -87,3 +87,25 @@ def test_a_failed_case_is_named_and_a_set_of_cameras_gets_no_range_figure(ranged
     assert r.to_dict()["dense_cases"]["after"]["tau"][0][3] is None
     r = dataclasses.replace(ranged, dense={}, dense_before={}, worst={})
     assert not {"tune_range.png", "tune_worst.png"} & set(tune_figures(r))
+
+
+def test_an_interrupt_in_the_given_gains_check_keeps_the_tuned_one(monkeypatch):
+    from visctrl.tuning import exchange
+
+    real, calls = exchange.dense_check, []
+
+    def stops_second(*args, **kw):
+        calls.append(1)
+        if len(calls) == 2:  # the given gains' check, after the tuned gains'
+            raise KeyboardInterrupt
+        return real(*args, **kw)
+
+    monkeypatch.setattr(exchange, "dense_check", stops_second)
+    opts = TuneOptions(baselines=False, jit=False, max_iter=5)
+    cams = vc.theta_range(0, 4, resolution=1.0, max_rounds=1)
+    with pytest.raises(KeyboardInterrupt) as info:
+        vc.tune(DYN, limits={"tau": TAU}, cameras=cams, options=opts)
+    r = info.value.partial
+    assert r.interrupted and len(calls) == 2
+    assert np.array_equal(r.dense["theta_deg"], np.arange(5.0)) and not r.dense_before
+    assert set(tune_figures(r)) >= {"tune_range.png"} and "tune_worst.png" not in tune_figures(r)
