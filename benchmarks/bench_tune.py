@@ -5,7 +5,7 @@ What is measured
 The paper's dynamic case (``visctrl.Scenario.paper("dynamic")``, 6 s) is tuned
 by :func:`visctrl.tune` over its gains ``k1, k0, kp, kv`` (eight scalars) with
 ``|tau_i| <= 200 N m`` and a final image error of at most ``--err-final`` px
-(0.05 by default) at six cameras, theta = -150, -90, ..., 150 degrees; the
+(0.05 by default; at the end of the run, ``settle=0``) at six cameras, theta = -150, -90, ..., 150 degrees; the
 objective is the summed ISE.  In one run, side by side:
 
 1. **IPOPT** (CasADi ``nlpsol``, L-BFGS Hessian, exact gradients of the rollout
@@ -44,9 +44,9 @@ cameras outside it on the python-control back end (peak torque against
 200 N m, final error).
 
 The constraint formulations (``TuneOptions.constraints``), side by side on
-the same problem: the windowed bounds (the default, whose tuning is the one
-above) against the exact per-sample constraints, tuned again alone (no
-baselines): the whole tuning's wall time, IPOPT's iterations, the objective
+the same problem: the exact per-sample constraints (the default, whose tuning
+is the one above) against the windowed bounds, tuned alone (no baselines,
+compiled object from the cache): the whole tuning's wall time, IPOPT's iterations, the objective
 and the worst excess over a limit at full resolution (target: the windowed
 objective within 1 % of the exact one, or better, in at most a third of its
 wall time).  Then IPOPT's time per iteration, in all and its own (less the
@@ -108,17 +108,20 @@ def first_reach(tuner, result, df: dict, *, objective_only: bool = False) -> dic
     return None
 
 
-def formulations(problem, args, windowed, windowed_wall: float) -> list:
-    """The exact per-sample constraints tuned beside the windowed tuning ``windowed``: rows.
+def formulations(problem, args, exact, exact_wall: float) -> list:
+    """The windowed constraints tuned beside the exact tuning ``exact``: rows.
 
-    ``windowed_wall``: the windowed tuning's whole wall time (without its baselines).
+    ``exact_wall``: the exact tuning's whole wall time (without its baselines,
+    its compiled object from the cache).  The windowed NLP is built once
+    first, so that its tuning too loads its compiled object from the cache.
     """
     from visctrl.tuning import GainTuner, TuneOptions
 
+    opts = TuneOptions(baselines=False, constraints="windows")
+    GainTuner(problem, opts)  # compiled into the cache
     t0 = time.perf_counter()
-    tuner = GainTuner(problem, TuneOptions(baselines=False, constraints="exact"))
-    exact = tuner.solve()
-    exact_wall = time.perf_counter() - t0
+    windowed = GainTuner(problem, opts).solve()
+    windowed_wall = time.perf_counter() - t0
     print(f"\n{'constraints':<12} {'wall s':>8} {'iter':>6} {'objective':>12} {'excess':>10}")
     got = {}
     for name, r, wall in (("exact", exact, exact_wall), ("windows", windowed, windowed_wall)):
@@ -220,7 +223,9 @@ def main() -> None:
     limits = {"tau": 200.0}
     if args.err_final > 0:
         limits["err_final"] = args.err_final
-    problem = TuneProblem(s, limits=limits, cameras=theta_cameras(-150, 150, 60))
+    # The error's limit at the end of the run (settle=0), as this problem has always
+    # had it, so that its figures compare with those measured before.
+    problem = TuneProblem(s, limits=limits, cameras=theta_cameras(-150, 150, 60), settle=0.0)
     walls = []
     for k in range(max(1, args.repeat)):
         opts = TuneOptions(
@@ -321,7 +326,7 @@ def main() -> None:
                 "fewer loop evaluations, less wall time",
             )
         )
-    rows += formulations(problem, args, r, walls[0])
+    rows += formulations(problem, args, r, whole)
     if args.no_outside:
         report(__file__, rows)
         return

@@ -1,0 +1,135 @@
+"""The README's tuning command, and its tuned gains where it did not tune, on python-control.
+
+What is measured
+----------------
+``visctrl tune examples/tune_dynamic.toml --out DIR --tau-max 200
+--theta=-180:180 --starts 3`` (the README's command: the paper's dynamic case
+over 10 s, every camera angle by the exchange method with its dense check
+every degree, from the scenario's start and three random ones; the default
+limits beside the torque's: the error below 0.05 px over the last second,
+each joint PD's damping ratio at least 0.5), run in this process with
+``--no-baselines`` (``benchmarks/bench_baselines.py`` measures those): the
+whole command's wall time (target: under 3 minutes on the 2-core machine),
+IPOPT's status and iterations over the exchange rounds, and whether the
+dense check held.
+
+Then the tuned gains at cameras and starts it did not tune, each run on the
+python-control back end (``backend="control"``): theta = 75, -135, 12 and 170
+degrees, from the scenario's start and from two random starts of another
+seed; for each, the peak joint torque against 200 N m (target: within 2 %),
+the largest image error over the last second (target: below 0.1 px) and each
+joint PD's least damping ratio along the run (target: at least 0.5).
+
+``--scenario FILE`` tunes another scenario the same way (``--theta`` and
+``--starts`` set the range and the starts); ``--skip-outside`` leaves the
+python-control runs out.  ``benchmarks/run.py`` writes its rows into
+``docs/benchmarks.md``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import io
+import json
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+from _record import Row, report
+
+ROOT = Path(__file__).resolve().parent.parent
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--scenario", default=str(ROOT / "examples" / "tune_dynamic.toml"))
+    ap.add_argument("--theta", default="-180:180")
+    ap.add_argument("--starts", type=int, default=3)
+    ap.add_argument("--skip-outside", action="store_true")
+    args = ap.parse_args()
+
+    import visctrl
+    from visctrl.cli.app import main as visctrl_main
+    from visctrl.run.metrics import tracking_error
+    from visctrl.tuning import random_starts
+    from visctrl.tuning.check import damping_peaks, damping_ratio, settled_error
+
+    with tempfile.TemporaryDirectory() as tmp:
+        out = Path(tmp) / "tuned"
+        argv = ["tune", args.scenario, "--out", str(out), "--tau-max", "200",
+                f"--theta={args.theta}", "--starts", str(args.starts), "--no-baselines"]  # fmt: skip
+        print("visctrl", " ".join(argv))
+        lines = io.StringIO()
+        t0 = time.perf_counter()
+        with contextlib.redirect_stderr(lines):
+            code = visctrl_main(argv)
+        wall = time.perf_counter() - t0
+        err = lines.getvalue().splitlines()
+        print("\n".join(line for line in err if "iteration" not in line))
+        data = json.loads((out / "tune.json").read_text())
+        tuned = visctrl.load_scenario(out / "tuned.toml")
+    ex = data.get("exchange", {})
+    rounds = ex.get("rounds", [])
+    print(f"exit {code}, {wall:.1f} s; IPOPT {data['status']}, {data['iterations']} iterations, "
+          f"{len(rounds)} exchange round(s), dense check holds: {ex.get('holds')}")  # fmt: skip
+    for rec in rounds:
+        print(f"  round {rec['round']}: working set {rec['working_set']}, {rec['status']}, "
+              f"{rec['iterations']} iterations, dense {rec['dense']}")  # fmt: skip
+    print(f"gains: {data['gains']}")
+    rows = [
+        Row(
+            "the README's tuning command (`examples/tune_dynamic.toml`, the paper's dynamic "
+            "case over 10 s; `--tau-max 200 --theta=-180:180 --starts 3`, the default settled "
+            "error ≤ 0.05 px over the last second and damping ratio ≥ 0.5; `--no-baselines`)",
+            f"**{wall:.0f} s**, exit {code}; IPOPT `{data['status']}`, {data['iterations']} "
+            f"iterations over {len(rounds)} exchange round(s); dense check (every 1°, "
+            f"{1 + args.starts} starts) holds: {'yes' if ex.get('holds') else 'no'}",
+            "< 3 min",
+        )
+    ]
+    if not args.skip_outside:
+        base = visctrl.load_scenario(args.scenario)
+        others = random_starts(base, 2, seed=101)
+        taus, errs, zetas = [], [], []
+        for theta in (75.0, -135.0, 12.0, 170.0):
+            for q0 in (base.arm.q0, *others):
+                sc = tuned.replace(camera={"theta_deg": theta}, arm={"q0": q0},
+                                   robot={"tau_max": None})  # fmt: skip
+                t1 = time.perf_counter()
+                try:
+                    run = visctrl.simulate(sc, backend="control")
+                except visctrl.VisctrlError as e:
+                    print(f"theta {theta:+6.1f} q0 {np.round(q0, 3)}: failed: {e}")
+                    taus.append(np.inf)
+                    errs.append(np.inf)
+                    zetas.append(0.0)
+                    continue
+                sig = run.signals
+                t = sig["time"] if "time" in sig else sc.simulation.time
+                tau = max(np.abs(sig[k]).max() for k in ("tau[0]", "tau[1]"))
+                e = settled_error(t, tracking_error(sig) ** 2, 1.0)
+                z = float(damping_ratio(damping_peaks(sc, sig)).min())
+                taus.append(tau)
+                errs.append(e)
+                zetas.append(z)
+                print(f"theta {theta:+6.1f} q0 {np.round(q0, 3)}: tau peak {tau:.1f} N m, "
+                      f"settled error {e:.3g} px, least damping {z:.3f} "
+                      f"({time.perf_counter() - t1:.1f} s)")  # fmt: skip
+        rows.append(
+            Row(
+                "the README command's tuned gains at cameras and starts it did not tune "
+                "(θ = 75°, −135°, 12°, 170°; the scenario's start and two random ones, seed "
+                "101), python-control back end",
+                f"torque peaks up to **{max(taus):.1f} N m** ({100 * (max(taus) / 200 - 1):+.1f} "
+                f"% of the limit); error over the last second up to **{max(errs):.3g} px**; "
+                f"least damping ratio **{min(zetas):.3f}**",
+                "within 2 % of 200 N m, < 0.1 px, ≥ 0.5",
+            )
+        )
+    report(__file__, rows)
+
+
+if __name__ == "__main__":
+    main()
