@@ -5,8 +5,8 @@ What is measured
 The paper's dynamic case (``visctrl.Scenario.paper("dynamic")``, 6 s) is tuned
 by :func:`visctrl.tune` over its gains ``k1, k0, kp, kv`` (eight scalars) with
 ``|tau_i| <= 200 N m`` and a final image error of at most ``--err-final`` px
-(0.05 by default; at the end of the run, ``settle=0``) at six cameras, theta = -150, -90, ..., 150 degrees; the
-objective is the summed ISE.  In one run, side by side:
+(0.05 by default; at the end of the run, ``settle=0``) at six cameras,
+theta = -150, -90, ..., 150 degrees; the objective is the summed ISE.  In one run, side by side:
 
 1. **IPOPT** (CasADi ``nlpsol``, L-BFGS Hessian, exact gradients of the rollout
    through ``mapaccum``): its objective on the tuning grid, loop evaluations (one

@@ -58,8 +58,8 @@ def main() -> None:
 
     with tempfile.TemporaryDirectory() as tmp:
         out = Path(tmp) / "tuned"
-        argv = ["tune", args.scenario, "--out", str(out), "--tau-max", "200",
-                f"--theta={args.theta}", "--starts", str(args.starts), "--no-baselines"]  # fmt: skip
+        argv = ["tune", args.scenario, "--out", str(out), "--tau-max", "200"]
+        argv += [f"--theta={args.theta}", "--starts", str(args.starts), "--no-baselines"]
         print("visctrl", " ".join(argv))
         lines = io.StringIO()
         t0 = time.perf_counter()
