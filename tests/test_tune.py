@@ -62,6 +62,21 @@ def test_gradients_match_central_differences(objective, effort):
     _check_gradients(GainTuner(problem, FAST))
 
 
+def test_gradients_of_the_damping_rows_from_several_starts_match_central_differences():
+    # The damping rows read the joint PD's gains and the arm's inertia along q(t);
+    # every camera runs from two starts; the settled error is a window of samples.
+    problem = TuneProblem(
+        DYN.replace(simulation={"duration": 0.2}),
+        limits={"tau": 200.0, "err_final": 1.0, "damping": 0.5},
+        cameras=theta_cameras(-90, 90, 180),
+        starts=[(1.0, -1.2)],
+        settle=0.05,
+    )
+    tuner = GainTuner(problem, FAST)
+    assert len(tuner.cameras) == 4 and [r[0] for r in tuner.rows].count("damping") == 2
+    _check_gradients(tuner)
+
+
 def _check_gradients(tuner):
     import casadi as ca
 
