@@ -64,7 +64,7 @@ class RangeTuneResult(TuneResult):
     dense, dense_before : dict
         Every case of the last dense check, of the tuned gains and of the
         given ones: ``theta_deg``, ``q0`` and ``peaks`` (as
-        :func:`~visctrl.tuning.check.dense_check` has them, in the limits'
+        ``visctrl.tuning.check.dense_check`` has them, in the limits'
         units); empty where no check ran (or an interrupt cut it short).
     worst : dict
         The last dense check's worst case (its largest excess over a limit):

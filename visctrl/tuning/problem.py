@@ -382,7 +382,7 @@ class TuneProblem:
     def start_configurations(self) -> list[tuple[float, ...] | None]:
         """Each case's start at a camera: ``None`` its own, then the scenario's and the problem's.
 
-        The scenario's ``arm.starts`` and :attr:`starts`, each once, in order.
+        The scenario's ``arm.starts`` and the problem's ``starts``, each once, in order.
         """
         extra = [q for q in (*self.scenario.arm.starts, *self.starts) if q != self.scenario.arm.q0]
         return [None, *dict.fromkeys(extra)]
