@@ -255,7 +255,8 @@ def main() -> None:
           f"{'wall s':>8}")  # fmt: skip
     for name, m in b.items():
         obj = "-" if m.get("objective") is None else f"{m['objective']:.6g}"
-        met = m.get("feasible", m.get("max_violation", 0.0) <= 1e-3)
+        viol = m.get("max_violation")
+        met = m.get("feasible", viol is not None and viol <= 1e-3)
         # The largest relative excess over a limit on the tuning grid (1: twice the limit).
         excess = "-" if m.get("max_violation") is None else f"{m['max_violation']:.3g}"
         print(f"{name:<12} {obj:>12} {str(met):>10} {excess:>8} {m['loop_evaluations']:>10} "

@@ -9,7 +9,9 @@ every degree, from the scenario's start and three random ones; the default
 limits beside the torque's: the error below 0.05 px over the last second,
 each joint PD's damping ratio at least 0.5), run in this process with
 ``--no-baselines`` (``benchmarks/bench_baselines.py`` measures those): the
-whole command's wall time (target: under 3 minutes on the 2-core machine),
+whole command's wall time (target: under 3 minutes on the 2-core machine;
+past ``--deadline`` seconds, 1800 by default, it is interrupted as a user
+would, and keeps its best point),
 IPOPT's status and iterations over the exchange rounds, and whether the
 dense check held.
 
@@ -32,6 +34,8 @@ import argparse
 import contextlib
 import io
 import json
+import os
+import signal
 import tempfile
 import time
 from pathlib import Path
@@ -48,6 +52,9 @@ def main() -> None:
     ap.add_argument("--theta", default="-180:180")
     ap.add_argument("--starts", type=int, default=3)
     ap.add_argument("--skip-outside", action="store_true")
+    ap.add_argument(
+        "--deadline", type=float, default=1800.0, help="seconds before the tuning is interrupted"
+    )
     args = ap.parse_args()
 
     import visctrl
@@ -63,8 +70,15 @@ def main() -> None:
         print("visctrl", " ".join(argv))
         lines = io.StringIO()
         t0 = time.perf_counter()
-        with contextlib.redirect_stderr(lines):
-            code = visctrl_main(argv)
+        # Past the deadline the command is interrupted as a user would (Ctrl-C):
+        # it keeps the best point found, and its figures say how far it got.
+        signal.signal(signal.SIGALRM, lambda *_: os.kill(os.getpid(), signal.SIGINT))
+        signal.setitimer(signal.ITIMER_REAL, args.deadline)
+        try:
+            with contextlib.redirect_stderr(lines):
+                code = visctrl_main(argv)
+        finally:
+            signal.setitimer(signal.ITIMER_REAL, 0)
         wall = time.perf_counter() - t0
         err = lines.getvalue().splitlines()
         print("\n".join(line for line in err if "iteration" not in line))
@@ -80,10 +94,12 @@ def main() -> None:
     print(f"gains: {data['gains']}")
     rows = [
         Row(
-            "the README's tuning command (`examples/tune_dynamic.toml`, the paper's dynamic "
-            "case over 10 s; `--tau-max 200 --theta=-180:180 --starts 3`, the default settled "
-            "error ≤ 0.05 px over the last second and damping ratio ≥ 0.5; `--no-baselines`)",
-            f"**{wall:.0f} s**, exit {code}; IPOPT `{data['status']}`, {data['iterations']} "
+            f"the README's tuning command (`{Path(args.scenario).name}`; `--tau-max 200 "
+            f"--theta={args.theta} --starts {args.starts}`, the default settled error ≤ 0.05 px "
+            "over the last second and damping ratio ≥ 0.5; `--no-baselines`)",
+            f"**{wall:.0f} s**, exit {code}"
+            + (f" (interrupted at the {args.deadline:.0f} s deadline)" if code == 130 else "")
+            + f"; IPOPT `{data['status']}`, {data['iterations']} "
             f"iterations over {len(rounds)} exchange round(s); dense check (every 1°, "
             f"{1 + args.starts} starts) holds: {'yes' if ex.get('holds') else 'no'}",
             "< 3 min",
