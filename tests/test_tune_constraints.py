@@ -229,3 +229,18 @@ def test_a_checks_window_reads_its_least_value_after_its_correction():
             assert g[n_epi + i] == pytest.approx(v.min() - MARGIN, abs=1e-12)
             checked += 1
     assert checked > 0
+
+
+def test_auto_takes_windows_past_the_exact_rows_it_keeps(monkeypatch):
+    import importlib
+
+    small = _tuner(options=dataclasses.replace(FAST, constraints="auto"))
+    assert small.program.constraints == "exact"
+    rows = small.rollout.nz * small.rollout.cameras * small.time.size
+    monkeypatch.setattr(
+        importlib.import_module("visctrl.tuning.tuner"), "AUTO_EXACT_ROWS", rows - 1
+    )
+    large = _tuner(options=dataclasses.replace(FAST, constraints="auto"))
+    assert large.program.constraints == "windows" and large.program.windows
+    r = large.solve()
+    assert r.rounds[0]["constraints"]["form"] == "windows"

@@ -14,7 +14,23 @@ from ..scenario.spec import Scenario
 from .baselines import BASELINES, missing_package
 from .problem import TuneProblem
 
-__all__ = ["TuneOptions", "TuneResult", "gains_at_bound", "AT_BOUND_RTOL"]
+__all__ = [
+    "TuneOptions",
+    "TuneResult",
+    "gains_at_bound",
+    "AT_BOUND_RTOL",
+    "AUTO_EXACT_ROWS",
+    "CONSTRAINT_FORMS",
+]
+
+#: The ways IPOPT can see the limits (``TuneOptions.constraints``).
+CONSTRAINT_FORMS = ("auto", "exact", "windows")
+
+#: ``constraints="auto"``: the per-sample rows at most for the exact
+#: formulation.  Six cameras of the paper's 6 s (22,687 rows) factorize in a
+#: fraction of a second an iteration; sixteen cases of a 10 s run (about
+#: 100,000) took minutes a factorization, which no interrupt reaches.
+AUTO_EXACT_ROWS = 40_000
 
 #: How near (relative) a gain must be to a bound to count as ending at it.
 #: IPOPT ends a few 1e-6 inside a bound it presses against (its interior
@@ -80,9 +96,11 @@ class TuneOptions:
     jit : bool, optional
         Compile the rollout and its Jacobian with the system C compiler
         (default: when one is found).
-    constraints : {'exact', 'windows'}
-        How IPOPT sees the limits and the blocks' checks: one constraint at
-        every sample (``exact``), or one smooth bound
+    constraints : {'auto', 'exact', 'windows'}
+        How IPOPT sees the limits and the blocks' checks: ``auto`` (the
+        default) is ``exact`` up to ``AUTO_EXACT_ROWS`` rows, ``windows``
+        beyond, where IPOPT's factorizations of the exact rows take minutes
+        each; one constraint at every sample (``exact``), or one smooth bound
         (Kreisselmeier–Steinhauser) per window of samples of each limited
         signal and check at each camera, corrected after each solve until
         they hold at every sample of the tuning grid (``windows``: far fewer
@@ -109,7 +127,7 @@ class TuneOptions:
     penalty: float = 100.0
     seed: int = 0
     jit: bool | None = None
-    constraints: str = "exact"
+    constraints: str = "auto"
     windows: int = 24
     ks_rho: float = 100.0
 
@@ -119,8 +137,11 @@ class TuneOptions:
             if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < low:
                 raise TuneError(f"{key}: expected an integer >= {low}, got {v!r}")
             object.__setattr__(self, key, check_count(key, v, name, what, error=TuneError))
-        if self.constraints not in ("windows", "exact"):
-            raise TuneError(f"constraints: expected 'windows' or 'exact', got {self.constraints!r}")
+        if self.constraints not in CONSTRAINT_FORMS:
+            raise TuneError(
+                f"constraints: expected one of {', '.join(CONSTRAINT_FORMS)}, "
+                f"got {self.constraints!r}"
+            )
         for key in ("tol", "max_step", "recheck_tol", "penalty", "ks_rho"):
             v = getattr(self, key)
             if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):

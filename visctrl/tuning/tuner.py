@@ -32,7 +32,7 @@ from ..scenario.spec import Scenario
 from . import baselines, exchange, rounds
 from .check import full_resolution
 from .nlp import TuneNLP, compile_rollout
-from .options import TuneOptions, TuneResult
+from .options import AUTO_EXACT_ROWS, TuneOptions, TuneResult
 from .problem import CameraRange, TuneProblem
 from .rollout import Rollout, rollout_grid
 
@@ -163,9 +163,11 @@ class GainTuner:
             problem.objective, problem.effort, problem.scenario.arm.n, problem.scenario.arm,
         )  # fmt: skip
         opts = self.options
-        self.program = TuneNLP(
-            self.rollout, problem, self.limits, opts.constraints, opts.windows, opts.ks_rho
-        )
+        form = opts.constraints
+        if form == "auto":  # every row of Z at every sample: the exact NLP's size, near enough
+            rows = self.rollout.nz * self.rollout.cameras * time.size
+            form = "exact" if rows <= AUTO_EXACT_ROWS else "windows"
+        self.program = TuneNLP(self.rollout, problem, self.limits, form, opts.windows, opts.ks_rho)
         fn, self.oracle = compile_rollout(self.rollout, self.program, self.options.jit)
         if fn is not self.rollout.function:
             self.rollout.use(fn)
