@@ -293,7 +293,7 @@ def random_starts(scenario: Scenario, n: int, seed: int) -> list[tuple[float, ..
     """``n`` random starts of ``scenario``'s arm from which its reference is reachable.
 
     Drawn as ``visctrl sweep --random`` draws its starts
-    (:func:`visctrl.studies.random_start`): uniform joint angles, kept when
+    (``visctrl.studies.random_start``): uniform joint angles, kept when
     they are away from a singular configuration and the straight paths from
     their end point to the reference path clear the workspace's inner rim.
 
