@@ -68,3 +68,36 @@ def send_astray(monkeypatch, astray):
         return {"workers": ["tcp://127.0.0.1:1"]} if astray(task.tag, task.tries) else {}
 
     monkeypatch.setattr(_Driver, "where", where)
+
+
+def assert_nlp_matches(ref, ours, par, bounds, *, bitwise: bool, scaled_atol: bool = False):
+    """CasADi's own NLP solver ``ref`` against ``ours`` (a getter of its functions, on ``par``).
+
+    At the start and a point near it: ``nlp_f``, ``nlp_g``, ``nlp_grad_f``,
+    ``nlp_jac_g`` (bit for bit, sparsity included, where ``bitwise``; else to
+    1e-12, ``ref``'s sparsity within ours) and ``nlp_grad``'s gradient;
+    ``scaled_atol``: the absolute tolerance relative to the largest entry.
+    """
+    import casadi as ca
+
+    def close(got, want):
+        atol = 1e-12 * np.abs(want).max() if scaled_atol else 1e-12
+        np.testing.assert_allclose(got, want, rtol=1e-12, atol=atol)
+
+    rng = np.random.default_rng(3)
+    for x in (bounds["x0"], bounds["x0"] + rng.uniform(-0.3, 0.3, bounds["x0"].size)):
+        for name in ("nlp_f", "nlp_g", "nlp_grad_f", "nlp_jac_g"):
+            want = ref.get_function(name).call([x, ca.DM()])
+            got = ours(name).call([x, par])
+            for w, v in zip(want, got, strict=True):
+                if bitwise:
+                    assert w.sparsity() == v.sparsity(), name
+                    np.testing.assert_array_equal(np.array(v.nonzeros()), np.array(w.nonzeros()))
+                else:
+                    # CasADi's own rules give a finer sparsity and other rounding.
+                    assert w.sparsity().is_subset(v.sparsity()), name
+                    close(np.array(ca.densify(v)), np.array(ca.densify(w)))
+        lam_f, lam_g = 0.7, rng.normal(size=bounds["lbg"].size)
+        want = np.array(ref.get_function("nlp_grad")(x, ca.DM(), lam_f, lam_g)[2])
+        got = np.array(ours("nlp_grad")(x, par, lam_f, lam_g)[2])
+        close(got, want)

@@ -14,7 +14,7 @@ import warnings
 
 import numpy as np
 import pytest
-from conftest import SHORT, scenario_file
+from conftest import SHORT, assert_nlp_matches, scenario_file
 
 import visctrl as vc
 from visctrl.backends import jit
@@ -987,10 +987,8 @@ def test_the_compiled_nlp_gives_ipopt_casadis_own_numbers(scenario, kwargs, comp
     if compiled and jit.compiler() is None:
         pytest.skip("no C compiler")
     problem = TuneProblem(scenario, **kwargs)
-    # Bit for bit in the exact formulation; the windows' own test
-    # (tests/test_tune_constraints.py) compares theirs to rounding.
-    form = "exact" if compiled else "windows"
-    tuner = GainTuner(problem, dataclasses.replace(FAST, jit=compiled, constraints=form))
+    # The exact formulation; tests/test_tune_constraints.py compares the windows'.
+    tuner = GainTuner(problem, dataclasses.replace(FAST, jit=compiled, constraints="exact"))
     scale = {k: 0.9 for k in tuner.limits}  # a recheck round's tightened limits
     nlp, bounds, _ = tuner.nlp(scale)
     par = tuner.program.parameters(tuner.program.setup(scale)[0])
@@ -1003,27 +1001,7 @@ def test_the_compiled_nlp_gives_ipopt_casadis_own_numbers(scenario, kwargs, comp
     # The objective is the epigraph variable: its calls run no rollout (nor
     # are they counted as loop evaluations).
     assert ref.get_function("nlp_f").n_instructions() < 5
-    rng = np.random.default_rng(3)
-    for x in (bounds["x0"], bounds["x0"] + rng.uniform(-0.3, 0.3, bounds["x0"].size)):
-        for name in ("nlp_f", "nlp_g", "nlp_grad_f", "nlp_jac_g"):
-            want = ref.get_function(name).call([x, ca.DM()])
-            got = ours(name).call([x, par])
-            for w, v in zip(want, got, strict=True):
-                if compiled:
-                    assert w.sparsity() == v.sparsity(), name
-                    np.testing.assert_array_equal(np.array(v.nonzeros()), np.array(w.nonzeros()))
-                else:
-                    # Here GainTuner.nlp() differentiates the rollout by
-                    # CasADi's own rules, whose sparsity is finer and whose
-                    # rounding differs from the one pass.
-                    assert w.sparsity().is_subset(v.sparsity()), name
-                    np.testing.assert_allclose(
-                        np.array(ca.densify(v)), np.array(ca.densify(w)), rtol=1e-12, atol=1e-12
-                    )
-        lam_f, lam_g = 0.7, rng.normal(size=bounds["lbg"].size)
-        want = ref.get_function("nlp_grad")(x, ca.DM(), lam_f, lam_g)[2]
-        got = ours("nlp_grad")(x, par, lam_f, lam_g)[2]
-        np.testing.assert_allclose(np.array(got), np.array(want), rtol=1e-12, atol=1e-12)
+    assert_nlp_matches(ref, ours, par, bounds, bitwise=compiled)
     if not compiled:
         return
     # And so IPOPT's iterates are the same, round for round.

@@ -9,6 +9,7 @@ import dataclasses
 import casadi as ca
 import numpy as np
 import pytest
+from conftest import assert_nlp_matches
 
 import visctrl as vc
 from visctrl.backends import jit
@@ -94,61 +95,40 @@ def test_windowed_constraints_gradients_match_central_differences():
 
 
 @pytest.mark.parametrize(
-    "constraints, kwargs, compiled",
+    "kwargs, compiled",
     [
-        ("windows", {"worst_case": True}, False),
-        ("windows", {"limits": {"tau": 200.0, "err_final": 1.0}}, False),
-        ("exact", {"worst_case": True}, True),
-        ("windows", {"limits": {"tau": 200.0, "err_final": 1.0}}, True),
+        ({"worst_case": True}, False),
+        ({"limits": {"tau": 200.0, "err_final": 1.0}}, False),
+        ({"limits": {"tau": 200.0, "err_final": 1.0}}, True),
     ],
-    ids=["windows-worst", "windows-sum", "exact-compiled", "windows-compiled"],
+    ids=["windows-worst", "windows-sum", "windows-compiled"],
 )
-def test_the_compiled_nlp_is_casadis_own_in_each_formulation(constraints, kwargs, compiled):
-    # As tests/test_tune.py compares them (whose compiled case is the default,
-    # windowed): CasADi's derivatives of GainTuner.nlp() against the NLP of one
-    # pass, bit for bit when compiled in the exact formulation, to rounding
-    # otherwise: the windows' Jacobian is their softmax weights times the rows
-    # of the one pass, where CasADi differentiates their maximum and exponentials.
+def test_the_compiled_windowed_nlp_is_casadis_own(kwargs, compiled):
+    # As tests/test_tune.py compares the exact formulation's (bit for bit when
+    # compiled): CasADi's derivatives of GainTuner.nlp() against the NLP of one
+    # pass, to rounding, compiled or not: the windows' Jacobian is their softmax
+    # weights times the rows of the one pass, where CasADi differentiates their
+    # maximum and exponentials.
     if compiled and jit.compiler() is None:
         pytest.skip("no C compiler")
-    opts = dataclasses.replace(FAST, jit=compiled, constraints=constraints, windows=6)
+    opts = dataclasses.replace(FAST, jit=compiled, windows=6)
     tuner = _tuner(options=opts, **kwargs)
     scale = {k: 0.9 for k in tuner.limits}
-    windowed = constraints == "windows"
-    corr = 1.0 + np.linspace(0.0, 0.02, tuner.program.n_corrections) if windowed else None
-    if windowed:  # each window's sharpness its own, as a retried solve has them
-        tuner.program.sharp = 1.0 + np.linspace(0.0, 1.0, len(tuner.program.windows))
+    corr = 1.0 + np.linspace(0.0, 0.02, tuner.program.n_corrections)
+    # Each window's sharpness its own, as a retried solve has them.
+    tuner.program.sharp = 1.0 + np.linspace(0.0, 1.0, len(tuner.program.windows))
     nlp, bounds, _ = tuner.program.nlp(scale, corr)
-    consts = tuner.program.setup(scale)[0]
-    if windowed:
-        consts["rs"] = 1.0 / corr
-    par = tuner.program.parameters(consts)
+    par = _parameters(tuner, scale, corr)
     opts = {"ipopt.hessian_approximation": "limited-memory", "print_time": False}
     ref = ca.nlpsol("ref", "ipopt", nlp, opts)
     if compiled:
         ours = ca.nlpsol("ours", "ipopt", tuner.oracle, opts).get_function
     else:
         ours = {f.name(): f for f in tuner.program.functions()}.get
-    rng = np.random.default_rng(3)
-    for x in (bounds["x0"], bounds["x0"] + rng.uniform(-0.3, 0.3, bounds["x0"].size)):
-        for name in ("nlp_f", "nlp_g", "nlp_grad_f", "nlp_jac_g"):
-            want = ref.get_function(name).call([x, ca.DM()])
-            got = ours(name).call([x, par])
-            for w, v in zip(want, got, strict=True):
-                if compiled and not windowed:
-                    assert w.sparsity() == v.sparsity(), name
-                    np.testing.assert_array_equal(np.array(v.nonzeros()), np.array(w.nonzeros()))
-                else:
-                    assert w.sparsity().is_subset(v.sparsity()), name
-                    w, v = np.array(ca.densify(w)), np.array(ca.densify(v))
-                    np.testing.assert_allclose(v, w, rtol=1e-12, atol=1e-12 * np.abs(w).max())
-        lam_f, lam_g = 0.7, rng.normal(size=bounds["lbg"].size)
-        want = np.array(ref.get_function("nlp_grad")(x, ca.DM(), lam_f, lam_g)[2])
-        got = np.array(ours("nlp_grad")(x, par, lam_f, lam_g)[2])
-        np.testing.assert_allclose(got, want, rtol=1e-12, atol=1e-12 * np.abs(want).max())
+    assert_nlp_matches(ref, ours, par, bounds, bitwise=False, scaled_atol=True)
     # The windows are far fewer rows than the samples.
     exact = TuneNLP(tuner.rollout, tuner.problem, tuner.limits, "exact").setup(scale)[1]
-    assert (bounds["lbg"].size < exact["lbg"].size / 5) == windowed
+    assert bounds["lbg"].size < exact["lbg"].size / 5
 
 
 def test_windowed_optimum_is_the_exact_one_and_meets_every_sample():
@@ -212,7 +192,7 @@ def test_a_checks_window_reads_its_least_value_after_its_correction():
     tuner = _tuner(limits={"tau": 200.0})
     prog, ro = tuner.program, tuner.rollout
     _, Z = tuner.values(tuner.g0)
-    nlp, bounds, _ = prog.nlp()
+    prog.setup(None)  # the checks' weights, from the start
     prog.corrections(Z)
     nlp, bounds, _ = prog.nlp(None, np.ones(prog.n_corrections))
     g = np.array(ca.Function("g", [nlp["x"]], [nlp["g"]])(bounds["x0"])).ravel()

@@ -367,9 +367,11 @@ def _run_chunk(compiled, part, time, substeps, threads, keep_signals) -> list[Ba
         with ThreadPoolExecutor(k) as pool:
             jobs = [pool.submit(_run_group, s, *args, stop=stop) for s in shares]
             try:
-                done, _ = wait(jobs, return_when=FIRST_EXCEPTION)
-                for job in done:
-                    job.result()  # a share that raised raises here, not after the others
+                pending = set(jobs)
+                while pending:  # woken at least once a second, so that an interrupt lands
+                    done, pending = wait(pending, timeout=1.0, return_when=FIRST_EXCEPTION)
+                    for job in done:
+                        job.result()  # a share that raised raises here, not after the others
                 for job in jobs:
                     out += job.result()
             except BaseException:

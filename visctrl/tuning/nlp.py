@@ -23,7 +23,7 @@ from ..backends import jit
 from ..errors import SimulationError
 from .problem import TuneProblem
 from .rollout import Rollout
-from .windows import MARGIN, corrections, ks_values, window_layout, window_matrices
+from .windows import MARGIN, as_dm, corrections, ks_values, window_layout, window_matrices
 
 __all__ = ["TuneNLP", "compile_rollout", "SQUARED"]
 
@@ -234,11 +234,10 @@ class TuneNLP:
         squared = []  # per limit row: constrained by its square (the command, the settled error)
         consts["lim"], consts["rlim"] = [], []
         samples = Z0.size // (ro.nz * nc)
-        for kind, j, _ in self._rows:
-            lim = self.limits[kind][j] * (1.0 if scale is None else scale[kind])
+        for (kind, _, _), lim in zip(self._rows, self._divisors(scale), strict=True):
             n_rows = nc * (self.tail.size if kind == "err_final" else samples)
-            consts["lim"].append(lim**2 if kind in SQUARED else lim)
-            consts["rlim"].append(1.0 / consts["lim"][-1])
+            consts["lim"].append(lim)
+            consts["rlim"].append(1.0 / lim)
             lbg.append(-np.inf * np.ones(n_rows) if kind in SQUARED else -np.ones(n_rows))
             ubg.append(np.ones(n_rows))
             squared.append(np.full(n_rows, kind in SQUARED))
@@ -347,15 +346,11 @@ class TuneNLP:
         M = self._matrices()
         u = M.values(ca.vec(Zv), *self._window_scales(c))
         bound, _ = M.bounds(u, self._sharp_row(c))
-        add = c["add"]
-        add = ca.DM(np.asarray(add, dtype=float)) if isinstance(add, np.ndarray) else add
-        return M.factors(c["rs"]) * bound + add
+        return M.factors(c["rs"]) * bound + as_dm(c["add"])
 
     def _sharp_row(self, c: dict):
         # Each window's rho, a row: numbers in the NLP CasADi builds, parameters in the compiled.
-        sharp = c["sharp"]
-        return self.rho * (ca.DM(np.asarray(sharp, dtype=float)) if isinstance(sharp, np.ndarray)
-                           else sharp).T  # fmt: skip
+        return self.rho * as_dm(c["sharp"]).T
 
     def _window_scales(self, c: dict):
         # The reciprocal limits, and the checks' weights end to end, as the matrices read them.
@@ -383,14 +378,7 @@ class TuneNLP:
             A factor on each limit (a recheck round's tightened limits).
         """
         zv = np.asarray(Z).ravel(order="F")
-        # Each row's divisor this round, as setup's ``lim`` (the square of a squared row's).
-        lim = [
-            self.limits[kind][j] * (1.0 if scale is None else scale[kind])
-            for kind, j, _ in self._rows
-        ]
-        lim = [
-            v**2 if kind in SQUARED else v for v, (kind, _, _) in zip(lim, self._rows, strict=True)
-        ]
+        lim = self._divisors(scale)
         out = []
         for w in self.windows:
             if w.limit is not None:
@@ -483,7 +471,16 @@ class TuneNLP:
 
     def _row_scale(self) -> np.ndarray:
         # Each limited row's limit (squared for the command's squared norm).
-        return np.array([self.limits[k][j] ** (2 if k in SQUARED else 1) for k, j, _ in self._rows])
+        return np.array(self._divisors())
+
+    def _divisors(self, scale: dict | None = None) -> list[float]:
+        # Each limit row's divisor this round: its limit times the round's factor,
+        # squared for a row constrained by its square.
+        out = []
+        for kind, j, _ in self._rows:
+            lim = self.limits[kind][j] * (1.0 if scale is None else scale[kind])
+            out.append(lim**2 if kind in SQUARED else lim)
+        return out
 
     # -- the compiled NLP
     def functions(self) -> list[ca.Function]:

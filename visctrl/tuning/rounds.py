@@ -396,7 +396,7 @@ def ipopt_round(
                         passes.append(record)
                         sol = good[0]
                         stats.update({k: good[1][k] for k in _STATUS if k in good[1]})
-                    elif windowed and retries < _RETRIES and not _budget_spent(last, tuner):
+                    elif windowed and retries < _RETRIES and _sharper_may_help(last):
                         # IPOPT's path through smooth bounds can end in a failed
                         # restoration where a sharper one does not: the first
                         # solve again from the round's start, the windows twice as sharp.
@@ -449,10 +449,10 @@ _PASSES = 4
 _RETRIES = 2
 
 
-def _budget_spent(stats: dict, tuner: GainTuner) -> bool:
+def _sharper_may_help(stats: dict) -> bool:
     # Only a failed restoration is a path to try again: a cap on the iterations
     # is the caller's, and a rollout that ran away does so with any sharpness.
-    return stats.get("return_status") != "Restoration_Failed"
+    return stats.get("return_status") == "Restoration_Failed"
 
 
 #: IPOPT's stats that say how a solve ended.

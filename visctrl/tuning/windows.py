@@ -32,6 +32,7 @@ __all__ = [
     "ks_values",
     "corrections",
     "MARGIN",
+    "as_dm",
 ]
 
 #: How far inside its limit a corrected window aims (of the limit): a change
@@ -265,11 +266,21 @@ class WindowMatrices:
         rs : casadi.MX
             The limit windows' reciprocal corrections.
         """
-        if isinstance(rs, np.ndarray):  # numbers, in the NLP CasADi builds
-            rs = ca.DM(rs.astype(float))
+        rs = as_dm(rs)
         if rs.numel() == 0:  # no limit: every window a check's
             return ca.DM(self.check)
         return ca.mtimes(self.correction, rs) + ca.DM(self.check)
+
+
+def as_dm(v):
+    """``v`` as CasADi takes it: numbers (the NLP CasADi builds) as a DM, symbols as they are.
+
+    Parameters
+    ----------
+    v : numpy.ndarray or casadi.MX
+        A window quantity: numbers, or parameters of the compiled NLP.
+    """
+    return ca.DM(np.asarray(v, dtype=float)) if isinstance(v, np.ndarray) else v
 
 
 def _column_max(U):
