@@ -70,6 +70,21 @@ def send_astray(monkeypatch, astray):
     monkeypatch.setattr(_Driver, "where", where)
 
 
+def nlp_pair(nlp, tuner, compiled: bool):
+    """IPOPT on CasADi's own NLP ``nlp``, and a getter of the tuner's NLP functions to compare.
+
+    The compiled oracle's (as IPOPT calls them) where ``compiled``, else
+    those :meth:`TuneNLP.functions` builds.
+    """
+    import casadi as ca
+
+    opts = {"ipopt.hessian_approximation": "limited-memory", "print_time": False}
+    ref = ca.nlpsol("ref", "ipopt", nlp, opts)
+    if compiled:
+        return ref, ca.nlpsol("ours", "ipopt", tuner.oracle, opts).get_function
+    return ref, {f.name(): f for f in tuner.program.functions()}.get
+
+
 def assert_nlp_matches(ref, ours, par, bounds, *, bitwise: bool, scaled_atol: bool = False):
     """CasADi's own NLP solver ``ref`` against ``ours`` (a getter of its functions, on ``par``).
 

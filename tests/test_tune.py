@@ -14,7 +14,7 @@ import warnings
 
 import numpy as np
 import pytest
-from conftest import SHORT, assert_nlp_matches, scenario_file
+from conftest import SHORT, assert_nlp_matches, nlp_pair, scenario_file
 
 import visctrl as vc
 from visctrl.backends import jit
@@ -982,7 +982,6 @@ def test_the_compiled_nlp_gives_ipopt_casadis_own_numbers(scenario, kwargs, comp
     # peak, the final error, a block's check) and the worst case; on the
     # others the same functions in CasADi's virtual machine give the same
     # numbers to rounding.
-    import casadi as ca
 
     if compiled and jit.compiler() is None:
         pytest.skip("no C compiler")
@@ -992,12 +991,7 @@ def test_the_compiled_nlp_gives_ipopt_casadis_own_numbers(scenario, kwargs, comp
     scale = {k: 0.9 for k in tuner.limits}  # a recheck round's tightened limits
     nlp, bounds, _ = tuner.nlp(scale)
     par = tuner.program.parameters(tuner.program.setup(scale)[0])
-    opts = {"ipopt.hessian_approximation": "limited-memory", "print_time": False}
-    ref = ca.nlpsol("ref", "ipopt", nlp, opts)
-    if compiled:
-        ours = ca.nlpsol("ours", "ipopt", tuner.oracle, opts).get_function
-    else:
-        ours = {f.name(): f for f in tuner.program.functions()}.get
+    ref, ours = nlp_pair(nlp, tuner, compiled)
     # The objective is the epigraph variable: its calls run no rollout (nor
     # are they counted as loop evaluations).
     assert ref.get_function("nlp_f").n_instructions() < 5

@@ -9,7 +9,7 @@ import dataclasses
 import casadi as ca
 import numpy as np
 import pytest
-from conftest import assert_nlp_matches
+from conftest import assert_nlp_matches, nlp_pair
 
 import visctrl as vc
 from visctrl.backends import jit
@@ -119,12 +119,7 @@ def test_the_compiled_windowed_nlp_is_casadis_own(kwargs, compiled):
     tuner.program.sharp = 1.0 + np.linspace(0.0, 1.0, len(tuner.program.windows))
     nlp, bounds, _ = tuner.program.nlp(scale, corr)
     par = _parameters(tuner, scale, corr)
-    opts = {"ipopt.hessian_approximation": "limited-memory", "print_time": False}
-    ref = ca.nlpsol("ref", "ipopt", nlp, opts)
-    if compiled:
-        ours = ca.nlpsol("ours", "ipopt", tuner.oracle, opts).get_function
-    else:
-        ours = {f.name(): f for f in tuner.program.functions()}.get
+    ref, ours = nlp_pair(nlp, tuner, compiled)
     assert_nlp_matches(ref, ours, par, bounds, bitwise=False, scaled_atol=True)
     # The windows are far fewer rows than the samples.
     exact = TuneNLP(tuner.rollout, tuner.problem, tuner.limits, "exact").setup(scale)[1]
