@@ -4,7 +4,8 @@ What is measured
 ----------------
 The paper's dynamic case (``visctrl.Scenario.paper("dynamic")``), its first
 ``--duration`` seconds (1 by default, so that the run takes minutes), is tuned
-over its gains ``k1, k0, kp, kv`` (eight scalars) with ``|tau_i| <= 200 N m``
+over its gains ``k1, k0, kp, kv`` (six scalars: ``K1`` and ``K0`` one factor on both
+screen axes) with ``|tau_i| <= 200 N m``
 at three cameras, theta = -120, 0, 120 degrees; the objective is the summed
 ISE.  IPOPT (exact derivatives) solves it; then, in the same run and on the
 same tuning grid, cameras and limits:
@@ -57,7 +58,7 @@ def main() -> None:
     r = visctrl.GainTuner(problem, opts).solve()
     print(tune_report(r, problem).split("## Baselines", 1)[-1])
     case = (
-        f"tuning the paper's dynamic case, its first {args.duration:g} s (8 gains, "
+        f"tuning the paper's dynamic case, its first {args.duration:g} s ({len(r.gains)} gains, "
         f"|τ_i| ≤ 200 N m, 3 cameras); baselines on the same penalised objective from the "
         f"same start, {args.max_evals} evaluations each, seed {args.seed}"
     )

@@ -3,8 +3,9 @@
 What is measured
 ----------------
 The paper's dynamic case (``visctrl.Scenario.paper("dynamic")``, 6 s) is tuned
-by :func:`visctrl.tune` over its gains ``k1, k0, kp, kv`` (eight scalars) with
-``|tau_i| <= 200 N m`` and a final image error of at most ``--err-final`` px
+by :func:`visctrl.tune` over its gains ``k1, k0, kp, kv`` (six scalars:
+``K1`` and ``K0`` one factor on both screen axes) with ``|tau_i| <= 200 N m``
+and a final image error of at most ``--err-final`` px
 (0.05 by default; at the end of the run, ``settle=0``) at six cameras,
 theta = -150, -90, ..., 150 degrees; the objective is the summed ISE.  In one run, side by side:
 
@@ -293,7 +294,7 @@ def main() -> None:
     print(f"full resolution at the set: tau peak {peaks.max():.2f} N m, final error "
           f"<= {finals.max():.3g} px")  # fmt: skip
     case = (
-        f"tuning the paper's dynamic case (8 gains, |τ_i| ≤ 200 N m, final error ≤ "
+        f"tuning the paper's dynamic case ({len(r.gains)} gains, |τ_i| ≤ 200 N m, final error ≤ "
         f"{args.err_final:g} px, 6 cameras)"
     )
     ip = b["ipopt"]

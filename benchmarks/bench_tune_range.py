@@ -2,13 +2,14 @@
 
 What is measured
 ----------------
-``visctrl tune examples/tune_dynamic.toml --out DIR --tau-max 200
+``visctrl tune examples/tune_dynamic.toml --out DIR --tau-max 500
 --theta=-180:180 --starts 3`` (the README's command: the paper's dynamic case
 over 10 s, every camera angle by the exchange method with its dense check
 every degree, from the scenario's start and three random ones; the default
 limits beside the torque's: the error below 0.05 px over the last second,
-each joint PD's damping ratio at least 0.5), run in this process with
-``--no-baselines`` (``benchmarks/bench_baselines.py`` measures those): the
+each joint PD's damping ratio at least 0.5; no baselines, which a camera
+range leaves out by default, ``benchmarks/bench_baselines.py`` measures
+them), run in this process: the
 whole command's wall time (target: under 3 minutes on the 2-core machine;
 past ``--deadline`` seconds, 1800 by default, it is interrupted as a user
 would, and keeps its best point),
@@ -18,13 +19,13 @@ dense check held.
 Then the tuned gains at cameras and starts it did not tune, each run on the
 python-control back end (``backend="control"``): theta = 75, -135, 12 and 170
 degrees, from the scenario's start and from two random starts of another
-seed; for each, the peak joint torque against 200 N m (target: within 2 %),
+seed; for each, the peak joint torque against the limit (target: within 2 %),
 the largest image error over the last second (target: below 0.1 px) and each
 joint PD's least damping ratio along the run (target: at least 0.5).
 
-``--scenario FILE`` tunes another scenario the same way (``--theta`` and
-``--starts`` set the range and the starts); ``--skip-outside`` leaves the
-python-control runs out.  ``benchmarks/run.py`` writes its rows into
+``--scenario FILE`` tunes another scenario the same way (``--theta``,
+``--starts`` and ``--tau-max`` set the range, the starts and the limit);
+``--skip-outside`` leaves the python-control runs out.  ``benchmarks/run.py`` writes its rows into
 ``docs/benchmarks.md``.
 """
 
@@ -51,6 +52,7 @@ def main() -> None:
     ap.add_argument("--scenario", default=str(ROOT / "examples" / "tune_dynamic.toml"))
     ap.add_argument("--theta", default="-180:180")
     ap.add_argument("--starts", type=int, default=3)
+    ap.add_argument("--tau-max", type=float, default=500.0)
     ap.add_argument("--skip-outside", action="store_true")
     ap.add_argument(
         "--deadline", type=float, default=1800.0, help="seconds before the tuning is interrupted"
@@ -65,8 +67,8 @@ def main() -> None:
 
     with tempfile.TemporaryDirectory() as tmp:
         out = Path(tmp) / "tuned"
-        argv = ["tune", args.scenario, "--out", str(out), "--tau-max", "200"]
-        argv += [f"--theta={args.theta}", "--starts", str(args.starts), "--no-baselines"]
+        argv = ["tune", args.scenario, "--out", str(out), "--tau-max", f"{args.tau_max:g}"]
+        argv += [f"--theta={args.theta}", "--starts", str(args.starts)]
         print("visctrl", " ".join(argv))
         lines = io.StringIO()
         t0 = time.perf_counter()
@@ -94,9 +96,10 @@ def main() -> None:
     print(f"gains: {data['gains']}")
     rows = [
         Row(
-            f"the README's tuning command (`{Path(args.scenario).name}`; `--tau-max 200 "
-            f"--theta={args.theta} --starts {args.starts}`, the default settled error ≤ 0.05 px "
-            "over the last second and damping ratio ≥ 0.5; `--no-baselines`)",
+            f"the README's tuning command (`{Path(args.scenario).name}`; "
+            f"`--tau-max {args.tau_max:g} --theta={args.theta} --starts {args.starts}`, "
+            "the default settled error ≤ 0.05 px "
+            "over the last second and damping ratio ≥ 0.5; no baselines over a range)",
             f"**{wall:.0f} s**, exit {code}"
             + (f" (interrupted at the {args.deadline:.0f} s deadline)" if code == 130 else "")
             + f"; IPOPT `{data['status']}`, {data['iterations']} "
@@ -138,10 +141,11 @@ def main() -> None:
                 "the README command's tuned gains at cameras and starts it did not tune "
                 "(θ = 75°, −135°, 12°, 170°; the scenario's start and two random ones, seed "
                 "101), python-control back end",
-                f"torque peaks up to **{max(taus):.1f} N m** ({100 * (max(taus) / 200 - 1):+.1f} "
+                f"torque peaks up to **{max(taus):.1f} N m** "
+                f"({100 * (max(taus) / args.tau_max - 1):+.1f} "
                 f"% of the limit); error over the last second up to **{max(errs):.3g} px**; "
                 f"least damping ratio **{min(zetas):.3f}**",
-                "within 2 % of 200 N m, < 0.1 px, ≥ 0.5",
+                f"within 2 % of {args.tau_max:g} N m, < 0.1 px, ≥ 0.5",
             )
         )
     report(__file__, rows)

@@ -356,7 +356,7 @@ def test_tune_sets_its_gains():
     opts = vc.TuneOptions(baselines=False, jit=False, max_iter=100)
     r = vc.tune(sc, limits={"u": 2.0}, options=opts)
     assert r.success and r.feasible, r.status
-    assert set(r.gains) == {"k1_0", "k1_1", "k0_0", "k0_1"}
+    assert set(r.gains) == {"k1", "k0"}  # one factor on both screen axes
     assert r.before["peaks"]["u"][0] > 3.0  # the given gains break the limit
     run = vc.simulate(r.scenario, backend="compiled")
     assert 2.0 * 0.99 <= run.metrics["u_peak"] <= 2.0 * (1 + opts.recheck_tol)

@@ -403,5 +403,5 @@ def test_estimators_doc_registers_a_law_that_tunes():
         vc.unregister_law("proportional")
     tuned = env["tuned"]
     assert env["r"].metrics["err_final"] < 1e-3
-    assert tuned.success and tuned.feasible and set(tuned.gains) == {"k1_0", "k1_1"}
+    assert tuned.success and tuned.feasible and set(tuned.gains) == {"k1"}
     assert tuned.before["peaks"]["u"][0] > 2.0 >= tuned.after["peaks"]["u"][0] / 1.005

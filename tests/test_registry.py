@@ -327,10 +327,10 @@ def test_a_law_registered_with_gains_is_tuned(proportional_law):
     opts = vc.TuneOptions(baselines=False, jit=False, max_iter=100)
     r = vc.tune(sc, limits={"u": 2.0}, options=opts)
     assert r.success and r.feasible, r.status
-    assert set(r.gains) == {"k1_0", "k1_1"} and r.start == {"k1_0": 10.0, "k1_1": 10.0}
+    assert set(r.gains) == {"k1"} and r.start == {"k1": 10.0}
     # The given gains break the limit; the tuned ones are lower, at it.
     assert r.before["peaks"]["u"][0] > 3.0 and max(r.gains.values()) < 10.0
-    assert r.scenario.controller.k1 == pytest.approx((r.gains["k1_0"], r.gains["k1_1"]))
+    assert r.scenario.controller.k1 == pytest.approx((r.gains["k1"], r.gains["k1"]))
     run = vc.simulate(r.scenario, backend="compiled")
     assert 2.0 * 0.99 <= run.metrics["u_peak"] <= 2.0 * (1 + opts.recheck_tol)
 

@@ -130,6 +130,7 @@ FULL = {
         "center": [0.3, 0.3],
         "radius": 0.1,
         "period": 4.0,
+        "blend": 1.5,
     },
     "controller": {
         "law": "calibrated-pi",
@@ -348,6 +349,8 @@ BAD_TOML = [
     ("dt-not-whole", "[simulation]\nduration = 1.0\ndt = 0.3\n", r"simulation\.dt"),
     ("rtol-zero", "[simulation]\nrtol = 0.0\n", r"simulation\.rtol"),
     ("period-zero", "[reference]\nperiod = 0.0\n", r"reference\.period"),
+    ("blend-negative", "[reference]\nblend = -1.0\n", r"reference\.blend"),
+    ("blend-text", '[reference]\nblend = "2 s"\n', r"reference\.blend"),
     ("radius-negative", "[reference]\nradius = -0.1\n", r"reference\.radius"),
     ("circle-too-big", "[reference]\nradius = 0.3\n", r"reference"),
     ("centre-too-far", "[reference]\ncenter = [0.8, 0.0]\nradius = 0.05\n", r"reference"),

@@ -65,8 +65,9 @@ def test_gradients_match_central_differences(objective, effort):
 def test_gradients_of_the_damping_rows_from_several_starts_match_central_differences():
     # The damping rows read the joint PD's gains and the arm's inertia along q(t);
     # every camera runs from two starts; the settled error is a window of samples.
+    # K1 starts unequal on the two screen axes: one factor moves both, at their ratio.
     problem = TuneProblem(
-        DYN.replace(simulation={"duration": 0.2}),
+        DYN.replace(simulation={"duration": 0.2}, controller={"k1": (10.0, 6.0)}),
         limits={"tau": 200.0, "err_final": 1.0, "damping": 0.5},
         cameras=theta_cameras(-90, 90, 180),
         starts=[(1.0, -1.2)],
@@ -74,6 +75,7 @@ def test_gradients_of_the_damping_rows_from_several_starts_match_central_differe
     )
     tuner = GainTuner(problem, FAST)
     assert len(tuner.cameras) == 4 and [r[0] for r in tuner.rows].count("damping") == 2
+    assert tuner.names[:2] == ["k1", "k0"]
     _check_gradients(tuner)
 
 
@@ -400,7 +402,7 @@ def test_bounds_that_leave_out_the_start_are_told():
         warnings.simplefilter("always")
         tune(s, gains=("k1",), limits={"u": 10.0}, bounds={"k1": (20.0, 40.0)}, options=opts)
     assert [(w.filename, str(w.message)[:30]) for w in told] == [
-        (__file__, "bounds: the start of k1_0, k1_"),
+        (__file__, "bounds: the start of k1 is out"),
     ]
     with warnings.catch_warnings():
         warnings.simplefilter("error")
@@ -423,7 +425,7 @@ def test_an_infeasible_request_is_reported_with_the_best_point():
     opts = TuneOptions(baselines=False, jit=False, max_iter=30, recheck_rounds=0)
     r = tune(s, gains=("k1",), limits={"u": 1e-6}, bounds={"k1": (1.0, 20.0)}, options=opts)
     assert not r.feasible
-    assert set(r.gains) == {"k1_0", "k1_1"}
+    assert set(r.gains) == {"k1"}
 
 
 def test_an_unfinished_round_gives_its_best_iterate():
@@ -484,7 +486,7 @@ def test_an_interrupt_keeps_the_best_point_so_far(tmp_path, interrupts):
     report = (tmp_path / "tune.md").read_text()
     assert "The tuning was interrupted in IPOPT: the gains are the best point it had" in report
     assert vc.load_scenario(tmp_path / "tuned.toml").controller.k1 == pytest.approx(
-        (r.gains["k1_0"], r.gains["k1_1"])
+        (r.gains["k1"], r.gains["k1"])
     )
 
 
@@ -645,8 +647,9 @@ def test_command_line_writes_the_results(tmp_path, capsys):
             assert cells[k] == cells[i] == cells[i - 1], lines[k]
             k += 1
     tuned = vc.load_scenario(out / "tuned.toml")
-    assert tuned.controller.k1 == pytest.approx((data["gains"]["k1_0"], data["gains"]["k1_1"]))
-    assert tuned.controller.k0 == pytest.approx((data["gains"]["k0_0"], data["gains"]["k0_1"]))
+    # One factor on both screen axes, which start equal.
+    assert tuned.controller.k1 == pytest.approx((data["gains"]["k1"],) * 2)
+    assert tuned.controller.k0 == pytest.approx((data["gains"]["k0"],) * 2)
     sim = tmp_path / "sim"
     assert main(["simulate", str(out / "tuned.toml"), "--out", str(sim), "--no-figures"]) == 0
     m = json.loads((sim / "metrics.json").read_text())
@@ -785,7 +788,7 @@ def test_command_line_exits_1_when_ipopt_does_not_converge(tmp_path, capsys):
     data = json.loads((out / "tune.json").read_text())
     assert data["status"] == "Maximum_Iterations_Exceeded" and not data["success"]
     assert vc.load_scenario(out / "tuned.toml").controller.k1 == pytest.approx(
-        (data["gains"]["k1_0"], data["gains"]["k1_1"])
+        (data["gains"]["k1"], data["gains"]["k1"])
     )
 
 
@@ -841,9 +844,9 @@ def test_command_line_says_when_nothing_but_the_bounds_held_the_gains(tmp_path, 
     assert "with no torque, speed or command limit and no --effort" in err
     data = json.loads((out / "tune.json").read_text())
     # The gains grew before it stopped, and the best point found is written.
-    assert data["gains"]["k1_0"] > 2 * data["start"]["k1_0"]
+    assert data["gains"]["k1"] > 2 * data["start"]["k1"]
     assert vc.load_scenario(out / "tuned.toml").controller.k1[0] == pytest.approx(
-        data["gains"]["k1_0"]
+        data["gains"]["k1"]
     )
 
 
@@ -1030,7 +1033,7 @@ def test_a_trial_point_far_past_the_starts_peak_is_an_evaluation_error(
     constraints = ca.Function("constraints", [nlp["x"]], [nlp["g"]])
     start = tuner.peaks(tuner.Z_start)[kind].max()
     assert start > 1.0
-    k1 = [tuner.names.index("k1_0"), tuner.names.index("k1_1")]
+    k1 = [tuner.names.index("k1")]
     for factor, runaway in ((below, False), (12.0, True)):
         values = tuner.g0.copy()
         values[k1] *= factor
@@ -1256,6 +1259,10 @@ def test_theta_range_is_every_angle_checked_at_its_resolution():
     problem = TuneProblem(DYN, cameras=r)
     assert [s.camera.theta_deg for s in problem.camera_scenarios()] == [0.0, 60.0, 120.0]
     assert len(problem.dense_scenarios()) == dense.size
+    # A whole turn's ends are one camera: checked once, and three apart to start.
+    turn = vc.theta_range(-180, 180)
+    assert turn.working == (-180.0, -60.0, 60.0)
+    assert turn.dense_angles().size == 360 and turn.dense_angles()[-1] == 179.0
 
 
 @pytest.mark.parametrize(

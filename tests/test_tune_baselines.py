@@ -3,6 +3,7 @@
 Short horizons and few evaluations; the paper's case is ``benchmarks/bench_baselines.py``.
 """
 
+import dataclasses
 import json
 
 import numpy as np
@@ -137,10 +138,10 @@ def test_a_gain_held_at_its_bound_is_named_everywhere(tmp_path):
     # ISE falls as k1 grows, and a loose command limit lets it: k1 ends at its upper bound.
     problem = TuneProblem(KIN, gains=("k1",), limits={"u": 100.0}, bounds={"k1": (5.0, 12.0)})
     r = write_tune(problem, TuneOptions(jit=False, baselines=False), tmp_path, figures=False)
-    assert r.gains["k1_0"] == pytest.approx(12.0, rel=1e-6)
-    assert r.at_bound == {"k1_0": "upper", "k1_1": "upper"}
+    assert r.gains["k1"] == pytest.approx(12.0, rel=1e-6)
+    assert r.at_bound == {"k1": "upper"}
     assert json.loads((tmp_path / "tune.json").read_text())["at_bound"] == r.at_bound
-    text = "k1_0 (upper), k1_1 (upper)"
+    text = "k1 (upper)"
     assert (
         f"Gains that end at a bound (a wider one may do better): {text}."
         in (tmp_path / "tune.md").read_text()
@@ -187,3 +188,15 @@ def test_command_line_selects_the_baselines(tmp_path, capsys):
     assert main([*args, "--out", str(tmp_path / "b"), "--baselines", "grid,bogus"]) == 2
     assert "baselines: unknown 'bogus'" in capsys.readouterr().err
     assert not (tmp_path / "b").exists()
+
+
+def test_a_camera_range_runs_no_baselines_unless_named():
+    # The default set would run on the last working set alone, which the dense
+    # check judges; a named baseline still runs there.
+    rng = vc.theta_range(0, 10)
+    opts = TuneOptions(jit=False, max_iter=50, max_evals=10, grid_points=2)
+    r = tune(KIN, gains=("k1",), limits={"u": 1.0}, cameras=rng, options=opts)
+    assert set(r.baselines) == {"ipopt"} and r.exchange
+    grid = dataclasses.replace(opts, baselines=("grid",))
+    named = tune(KIN, gains=("k1",), limits={"u": 1.0}, cameras=rng, options=grid)
+    assert set(named.baselines) == {"ipopt", "grid"}

@@ -81,7 +81,9 @@ def test_the_settled_error_holds_over_the_whole_window_on_python_control():
     # over a window it stays below it from the window's start on.
     s = vc.Scenario.paper().replace(simulation={"duration": 0.3})
     limits = {"u": 10.0, "err_final": 20.0}
-    r = vc.tune(s, gains=("k1", "k0"), limits=limits, settle=0.1, options=FAST)
+    # Each screen axis on its own: on 0.3 s the ISE hardly moves with one K0 factor,
+    # which IPOPT climbs for hundreds of iterations; the window is the subject here.
+    r = vc.tune(s, gains=("k1", "k0"), limits=limits, settle=0.1, shared=(), options=FAST)
     assert r.success and r.feasible, r.status
     run = vc.simulate(r.scenario, backend="fused")
     t = run.signals["time"] if "time" in run.signals else r.scenario.simulation.time
@@ -189,6 +191,17 @@ def test_command_line_starts_settle_and_damping(tmp_path, monkeypatch, capsys):
         main([*args, f"--out={tmp_path / 'p'}", "--damping", "none", "--err-final", "none"]) == 130
     )
     assert len(asked) == 2 and set(asked[-1].limits) == {"tau"}
+    assert asked[0].shared == ("k1", "k0") and [e.name for e in asked[0].entries()][:2] == [
+        "k1",
+        "k0",
+    ]
+    assert main([*args, f"--out={tmp_path / 'a'}", "--per-axis"]) == 130
+    assert asked[-1].shared == () and [e.name for e in asked[-1].entries()][:4] == [
+        "k1_0",
+        "k1_1",
+        "k0_0",
+        "k0_1",
+    ]
     capsys.readouterr()
     for extra, message in (
         (["--settle", "7"], "--settle: expected seconds in [0, 6)"),
@@ -201,3 +214,46 @@ def test_command_line_starts_settle_and_damping(tmp_path, monkeypatch, capsys):
     kinematic.write_text(scenario_toml(vc.Scenario.paper()))
     assert main(["tune", str(kinematic), "--out", str(tmp_path / "k"), "--damping", "0.5"]) == 2
     assert "--damping: needs robot.model = 'dynamic'" in capsys.readouterr().err
+
+
+def test_screen_axis_gains_are_one_factor_at_their_ratio():
+    sc = DYN.replace(controller={"k1": (10.0, 5.0)})
+    p = TuneProblem(sc)
+    assert p.shared == ("k1", "k0") and [e.name for e in p.entries()] == [
+        "k1", "k0", "kp_0", "kp_1", "kv_0", "kv_1"
+    ]  # fmt: skip
+    assert p.start()[:2].tolist() == [10.0, 25.0]
+    tuned = p.with_gains([4.0, 30.0, *p.start()[2:]])
+    assert tuned.controller.k1 == (4.0, 2.0) and tuned.controller.k0 == (30.0, 30.0)
+    # Per axis on request, or for a gain named by its axis.
+    assert [e.name for e in TuneProblem(sc, shared=()).entries()][:2] == ["k1_0", "k1_1"]
+    assert [e.name for e in TuneProblem(sc, gains=("k1_0", "kp")).entries()] == [
+        "k1_0", "kp_0", "kp_1"
+    ]  # fmt: skip
+    with pytest.raises(TuneError, match=r"^shared: 'kp' is not a gain name of gains \(k1\)"):
+        TuneProblem(sc, gains=("k1",), shared=("kp",))
+
+
+def _error_norm(scenario):
+    r = vc.simulate(scenario.replace(simulation={"backend": "compiled"}))
+    s = r.signals
+    return np.hypot(s["xs[0]"] - s["xsd[0]"], s["xs[1]"] - s["xsd[1]"])
+
+
+def test_one_gain_on_both_screen_axes_gives_the_same_loop_at_every_camera_angle():
+    # With the true xi (calibrated law) and K1 = k1 I, K0 = k0 I the joint motion
+    # is the task-space error's, which the camera's rotation does not change: the
+    # image error's norm is the same at every angle.  Gains that differ between
+    # the screen axes turn with the camera.
+    sc = vc.Scenario.paper("dynamic").replace(
+        controller={"law": "calibrated-pi", "k1": (3.0, 3.0), "k0": (6.0, 6.0)},
+        robot={"kp": (1500.0, 300.0), "kv": (150.0, 60.0)},
+        simulation={"duration": 1.0},
+    )
+    at = [_error_norm(sc.replace(camera={"theta_deg": t})) for t in (30.0, 120.0, -100.0)]
+    scale = at[0].max()
+    for e in at[1:]:
+        np.testing.assert_allclose(e, at[0], rtol=0, atol=1e-8 * scale)
+    apart = sc.replace(controller={"k1": (3.0, 1.5)})
+    a, b = (_error_norm(apart.replace(camera={"theta_deg": t})) for t in (30.0, 120.0))
+    assert np.abs(a - b).max() > 1e-2 * scale

@@ -164,8 +164,8 @@ def _blocks(scenario: Scenario) -> list[tuple[str, Callable, Callable]]:
     blocks = [
         (
             "reference",
-            lambda: reference(sc.reference, sc.camera),
-            lambda: (reference_parameters(sc.reference, sc.camera), empty),
+            lambda: reference(sc.reference, sc.camera, arm=sc.arm),
+            lambda: (reference_parameters(sc.reference, sc.camera, sc.arm), empty),
         ),
         (
             "camera",
@@ -298,8 +298,8 @@ def _sampled_blocks(scenario: Scenario) -> list[tuple[str, Callable, Callable]]:
     return [
         (
             "reference",
-            lambda: sd.sampled_reference(reference(sc.reference, sc.camera), T),
-            lambda: (reference_parameters(sc.reference, sc.camera), empty),
+            lambda: sd.sampled_reference(reference(sc.reference, sc.camera, arm=sc.arm), T),
+            lambda: (reference_parameters(sc.reference, sc.camera, sc.arm), empty),
         ),
         ("camera", lambda: sd.sampled_camera(cam, sc.arm), lambda: sd.sampled_camera_values(cam)),
         ("identifier", lambda: sampled_estimator(sc), identifier_values),

@@ -42,6 +42,12 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         help="gains to tune: k1, k0, kp, kv (every joint) or one joint's, as kp_0 "
         "(default: every one the loop has)",
     )
+    tn.add_argument(
+        "--per-axis",
+        action="store_true",
+        help="tune k1, k0 on each screen axis on its own (default: one factor on both, which "
+        "keeps the loop's response the same whatever the camera's rotation)",
+    )
     tn.add_argument("--objective", choices=("ise", "itae"), default="ise", help="default: ise")
     tn.add_argument(
         "--effort", type=float, default=0.0, metavar="W", help="weight on the effort integral"
@@ -169,6 +175,7 @@ def _tune(args, start: float) -> int:
             worst_case=args.worst_case,
             starts=starts,
             **({} if args.settle is None else {"settle": args.settle}),
+            **({"shared": ()} if args.per_axis else {}),
         )
         options = TuneOptions(
             baselines=False if args.no_baselines else (args.baselines or True),
@@ -267,6 +274,7 @@ _TUNE_OPTIONS = {
     "grid_points": "--gains",
     "baselines": "--baselines",
     "settle": "--settle",
+    "shared": "--gains",
     **{f"limits.{kind}": option for kind, option in _LIMIT_OPTIONS.items()},
 }
 

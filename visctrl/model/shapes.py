@@ -11,15 +11,64 @@ from typing import Any
 import casadi as ca
 import numpy as np
 
-__all__ = ["SHAPES", "path_point"]
+__all__ = ["SHAPES", "path_point", "blend_step", "blended_point"]
 
 SHAPES: tuple[str, ...] = ("circle", "lemniscate", "point")
 
 
+def _symbolic(t: Any) -> bool:
+    return isinstance(t, (ca.SX, ca.MX, ca.DM))
+
+
 def _ops(t: Any):
-    if isinstance(t, (ca.SX, ca.MX, ca.DM)):
+    if _symbolic(t):
         return ca.cos, ca.sin
     return np.cos, np.sin
+
+
+def blend_step(t: Any, blend: Any):
+    """The quintic smooth step ``s(t / blend)``: 0 at t = 0, 1 from ``t = blend`` on.
+
+    ``s(r) = 10 r^3 - 15 r^4 + 6 r^5`` has zero first and second derivatives
+    at both ends, so a path joined through it keeps a continuous velocity and
+    acceleration.  ``blend = 0`` is the step 1 from t = 0 on.
+
+    Parameters
+    ----------
+    t : float, ndarray or casadi.SX
+        Time (s).
+    blend : float or casadi.SX
+        The joining time (s), >= 0.
+
+    Examples
+    --------
+    >>> [round(float(blend_step(t, 2.0)), 6) for t in (0.0, 1.0, 2.0, 3.0)]
+    [0.0, 0.5, 1.0, 1.0]
+    """
+    if _symbolic(t) or _symbolic(blend):
+        # Both branches are evaluated: the guarded divisor keeps the unused one finite.
+        r = ca.fmin(ca.fmax(t, 0) / ca.fmax(blend, 1e-300), 1)
+        return ca.if_else(blend > 0, r**3 * (10 - 15 * r + 6 * r**2), 1)
+    if blend == 0:
+        return np.ones_like(np.asarray(t, dtype=float))
+    r = np.clip(np.asarray(t, dtype=float) / blend, 0.0, 1.0)
+    return r**3 * (10 - 15 * r + 6 * r**2)
+
+
+def blended_point(point: tuple, start: Any, t: Any, blend: Any):
+    """``start + s(t / blend) (point - start)``: a path joined from ``start``.
+
+    Parameters
+    ----------
+    point : (x, y)
+        The path's point at ``t`` (:func:`path_point`).
+    start : pair
+        Where the joined path starts.
+    t, blend
+        As :func:`blend_step`.
+    """
+    s = blend_step(t, blend)
+    return tuple(start[i] + s * (point[i] - start[i]) for i in range(2))
 
 
 def path_point(shape: str, t: Any, center: Any, radius: Any, omega: Any):

@@ -171,6 +171,14 @@ class ReferenceSpec:
     (then both must be given).  ``circle``: ``center + radius (cos wt, sin wt)``;
     ``lemniscate``: ``center + radius (sin wt, sin wt cos wt)``; ``w = 2 pi / period``.
 
+    ``blend > 0`` starts the reference where the arm's end point starts and
+    joins the path over the first ``blend`` seconds,
+    ``p0 + s(t / blend) (path(t) - p0)`` with the quintic smooth step ``s``
+    (``s``, ``s'`` and ``s''`` are 0 at the start and ``s = 1``, ``s' = s'' = 0``
+    at the end): the image error and the velocity command start at zero
+    instead of a step, which a joint PD turns into a torque kick of
+    ``Kv K1 J^-1 e(0) / |xi|``.
+
     Parameters
     ----------
     shape : {'circle', 'lemniscate', 'point'}
@@ -183,6 +191,9 @@ class ReferenceSpec:
         Radius of the path (m, or px in the screen frame).
     period : float
         Time of one lap (s).
+    blend : float
+        Time over which the reference joins the path from the arm's start
+        (s, default 0: the path from t = 0, as the paper flies it).
     """
 
     shape: str = "circle"
@@ -190,6 +201,7 @@ class ReferenceSpec:
     center: tuple[float, float] | None = None
     radius: float | None = None
     period: float = 6.0
+    blend: float = 0.0
 
     def __post_init__(self):
         _choice("reference.shape", self.shape, SHAPES)
@@ -212,6 +224,7 @@ class ReferenceSpec:
         _set(self, "period", _positive("reference.period", self.period))
         if not math.isfinite(2 * math.pi / self.period):
             raise ScenarioError(f"reference.period: too small, got {self.period:g} s")
+        _set(self, "blend", _positive("reference.blend", self.blend, strict=False))
 
     @property
     def omega(self) -> float:

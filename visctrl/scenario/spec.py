@@ -17,8 +17,8 @@ from typing import Any
 import numpy as np
 
 from ..errors import ScenarioError
-from ..model.kinematics import reach_annulus
-from ..model.shapes import path_point
+from ..model.kinematics import kinematics_functions, reach_annulus
+from ..model.shapes import blend_step, blended_point, path_point
 from ..registry import entries as _registry
 from ..signals import MODELS
 from .bounds import check_count, held_substeps, limit_hint, limits
@@ -288,23 +288,31 @@ class Scenario:
         numpy.ndarray
             The ``x`` and ``y`` rows (m); a path given on the screen
             (``reference.frame = 'screen'``) is mapped back through the true
-            camera before any jump.
+            camera before any jump.  A blended reference (``reference.blend``)
+            joins it from the arm's start.
         """
-        r = self.reference
-        x, y = path_point(r.shape, np.asarray(t, dtype=float), r.center, r.radius, r.omega)
+        r, t = self.reference, np.asarray(t, dtype=float)
+        x, y = path_point(r.shape, t, r.center, r.radius, r.omega)
         p = np.vstack([np.broadcast_to(x, np.shape(t)), np.broadcast_to(y, np.shape(t))])
-        if r.frame == "task":
-            return p
-        z = (p[0] + 1j * p[1] - self.camera.beta_value) / self.camera.xi
-        return np.vstack([z.real, z.imag])
+        if r.frame == "screen":
+            z = (p[0] + 1j * p[1] - self.camera.beta_value) / self.camera.xi
+            p = np.vstack([z.real, z.imag])
+        if r.blend > 0:
+            start = kinematics_functions(self.arm.link_lengths).position(self.arm.q0)
+            p = np.vstack(blended_point(tuple(p), start, t, r.blend))
+        return p
 
     def _check_reachable(self):
         inner, outer = reach_annulus(self.arm.link_lengths)
         margin = REACH_MARGIN * outer
-        t = np.linspace(0.0, self.reference.period, 2001)
+        # A blended reference is checked over its blend and one whole lap after
+        # it, its margin growing from none at the start, where the arm is.
+        blend = self.reference.blend
+        t = np.linspace(0.0, self.reference.period + blend, 2001)
         p = self.task_path(t)
         r = np.hypot(p[0], p[1])
-        bad = np.flatnonzero(~((r >= inner + margin) & (r <= outer - margin)))
+        grown = margin * blend_step(t, blend)
+        bad = np.flatnonzero(~((r >= inner + grown) & (r <= outer - grown)))
         if bad.size:
             k = bad[0]
             raise ScenarioError(

@@ -15,6 +15,7 @@ from .exchange import RangeTuneResult
 from .options import TuneOptions, TuneResult
 from .problem import (
     DEFAULT_TAU_MAX,
+    IMAGE_AXIS_GAINS,
     LIMIT_KINDS,
     OBJECTIVES,
     ROBOT_GAINS,
@@ -48,5 +49,6 @@ __all__ = [
     "LIMIT_KINDS",
     "PEAK_KEYS",
     "ROBOT_GAINS",
+    "IMAGE_AXIS_GAINS",
     "DEFAULT_TAU_MAX",
 ]

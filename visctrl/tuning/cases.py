@@ -108,13 +108,17 @@ class CameraRange:
     stop: float
     resolution: float = 1.0
     working: tuple[float, ...] = ()
-    per_round: int = 2
+    per_round: int = 4
     max_rounds: int = 5
 
     def dense_angles(self) -> np.ndarray:
-        """The dense check's angles: the ends and evenly between, ``resolution`` apart or less."""
+        """The dense check's angles: the ends and evenly between, ``resolution`` apart or less.
+
+        Over a whole turn ``stop`` is the camera ``start`` is and is left out.
+        """
         n = max(math.ceil((self.stop - self.start) / self.resolution - 1e-9), 0) + 1
-        return np.linspace(self.start, self.stop, n) if n > 1 else np.array([self.start])
+        angles = np.linspace(self.start, self.stop, n) if n > 1 else np.array([self.start])
+        return angles[:-1] if self.stop - self.start == 360.0 else angles
 
     def cameras(self, angles: Sequence[float] | None = None) -> list[dict]:
         """Scenario overrides at ``angles`` (default the working set), as :func:`theta_cameras`'.
@@ -144,7 +148,7 @@ def theta_range(
     *,
     resolution: float = 1.0,
     working: Sequence[float] | None = None,
-    per_round: int = 2,
+    per_round: int = 4,
     max_rounds: int = 5,
 ) -> CameraRange:
     """Every camera angle in ``[start, stop]`` (degrees), a continuous ``cameras`` set.
@@ -161,7 +165,8 @@ def theta_range(
         Largest spacing of the dense check's angles (0 < ``resolution`` <= 1 degree).
     working : sequence of float, optional
         The first working set's angles, inside the range (default ``start``,
-        the midpoint and ``stop``).
+        the midpoint and ``stop``; over a whole turn, where ``stop`` is the
+        camera ``start`` is, three angles a third of a turn apart from ``start``).
     per_round : int
         Violators at most added to the working set after each solve (>= 1).
     max_rounds : int
@@ -199,7 +204,8 @@ def theta_range(
         check_count(f"theta_range: {key}", v, "max_iterations", key, error=TuneError)
     start, stop = float(start), float(stop)
     if working is None:
-        working = (start, (start + stop) / 2, stop)
+        whole = stop - start == 360.0
+        working = (start, start + 120, start + 240) if whole else (start, (start + stop) / 2, stop)
     working = sorted({float(t) for t in working})
     if not working or not all(start <= t <= stop for t in working):
         raise TuneError(f"theta_range: working angles must be inside [{start:g}, {stop:g}]")

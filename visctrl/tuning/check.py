@@ -8,6 +8,7 @@ and the figures of each run are those of ``metrics.json``
 
 from __future__ import annotations
 
+import functools
 import math
 from collections.abc import Sequence
 
@@ -281,10 +282,16 @@ def damping_peaks(scenario: Scenario, signals: dict) -> np.ndarray:
     """
     arm, robot = scenario.arm, scenario.robot
     q = np.vstack([np.asarray(signals[f"q[{j}]"], dtype=float) for j in range(arm.n)])
-    inertia = joint_inertias(arm.link_lengths, arm.com_lengths, arm.masses, arm.inertias)
-    M = np.array(inertia.map(q.shape[1])(q))
+    links = (arm.link_lengths, arm.com_lengths, arm.masses, arm.inertias)
+    M = np.array(_mapped_inertias(links, q.shape[1])(q))
     ratio = np.asarray(robot.kp)[:, None] * M / np.asarray(robot.kv)[:, None] ** 2
     return ratio.max(axis=1)
+
+
+@functools.lru_cache(maxsize=16)
+def _mapped_inertias(links: tuple, samples: int):
+    # A dense check runs every case on one grid: one mapped function serves them all.
+    return joint_inertias(*links).map(samples)
 
 
 def damping_ratio(peak: np.ndarray) -> np.ndarray:

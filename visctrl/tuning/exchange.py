@@ -177,14 +177,16 @@ def solve_range(
     """
     if progress is not None and not callable(progress):
         raise TypeError(f"progress: expected a callable or None, got {progress!r}")
-    opts = tuner.options
+    given = opts = tuner.options
+    if opts.baselines is True:  # the default: none over a range (TuneOptions.baselines)
+        opts = dataclasses.replace(opts, baselines=False)
     # The baselines once, at the end, on the last working set.
     quiet = dataclasses.replace(opts, baselines=False)
     first, tuner.options = tuner, quiet
     try:
         return _exchange(tuner, progress, opts, quiet)
     finally:
-        first.options = opts
+        first.options = given
 
 
 def _exchange(tuner: GainTuner, progress, opts, quiet) -> RangeTuneResult:

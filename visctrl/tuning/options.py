@@ -75,11 +75,14 @@ class TuneOptions:
         cameras and start: names among ``grid``, ``nelder-mead``, ``powell``
         (SciPy), ``cma-es`` (``cma``) and ``tpe`` (Optuna), as a sequence or
         one comma-separated string; ``True`` the coarse grid and
-        ``derivative_free`` (what it has always run), ``False`` or ``()``
-        none, ``"all"`` the grid, ``derivative_free``, ``cma-es`` and ``tpe``,
-        each whose package is installed (the others are skipped, with a note
-        in the report).  A named baseline whose package
-        is missing is refused, naming the ``baselines`` extra.
+        ``derivative_free`` (what it has always run), except over a camera
+        range, where it is none: a baseline there would run on the last
+        working set only, which the exchange's dense check judges, not
+        the range; ``False`` or ``()`` none, ``"all"`` the grid,
+        ``derivative_free``, ``cma-es`` and ``tpe``, each whose package is
+        installed (the others are skipped, with a note in the report).  A
+        named baseline whose package is missing is refused, naming the
+        ``baselines`` extra.
     grid_points : int
         Points per tuned gain name of the coarse grid (log-spaced over its
         bounds); the grid, ``grid_points`` to the power of the names, has at

@@ -38,6 +38,7 @@ __all__ = [
     "DEFAULT_ERR_FINAL",
     "DEFAULT_SETTLE",
     "DEFAULT_DAMPING",
+    "IMAGE_AXIS_GAINS",
     "NOISE_ERR_FACTOR",
     "default_err_final",
 ]
@@ -81,14 +82,32 @@ DEFAULT_DAMPING = 0.5
 DEFAULT_SETTLE = 1.0
 
 
+#: Gains that act on the screen's two axes (the PI laws' ``K1``, ``K0``, the
+#: transpose law's ``Kp``): tuned by default as one factor on both axes
+#: (``TuneProblem.shared``).  The camera's rotation is unknown, so no screen
+#: axis is special: gains that differ between the axes give a loop whose
+#: response turns with the camera, tuned to the angles of the set.
+IMAGE_AXIS_GAINS = ("k1", "k0", "transpose_kp")
+
+
 class TunedGain(NamedTuple):
-    """One tuned scalar gain: ``kp_0`` is ``robot.kp[0]``, the loop's ``joint_pd.kp_0``."""
+    """One tuned gain: ``kp_0`` is ``robot.kp[0]``, the loop's ``joint_pd.kp_0``.
+
+    A shared gain (``k1`` on both screen axes) is one value that sets
+    ``joint`` and ``label``, and each of ``also``'s ``(joint, label, ratio)``
+    at ``ratio`` times it (their ratio at the start).
+    """
 
     name: str
     section: str
     key: str
     joint: int
     label: str
+    also: tuple[tuple[int, str, float], ...] = ()
+
+    def targets(self) -> list[tuple[int, str, float]]:
+        """Every ``(joint, label, ratio)`` this gain sets, itself first at ratio 1."""
+        return [(self.joint, self.label, 1.0), *self.also]
 
 
 # ----------------------------------------------------------------------------- defaults, cameras
@@ -282,6 +301,11 @@ class TuneProblem:
         at every sample (0: at the last one only), shorter than the run;
         default ``DEFAULT_SETTLE``, or a sixth of a shorter run than six
         times that.
+    shared : sequence of str, optional
+        Gain names of ``gains`` tuned as one factor on all their axes or
+        joints, which keep their ratio at the start (reported under the
+        name, ``k1``); default those of ``IMAGE_AXIS_GAINS`` that ``gains``
+        names whole; ``()`` tunes each axis on its own (``k1_0``, ``k1_1``).
     """
 
     scenario: Scenario
@@ -295,6 +319,7 @@ class TuneProblem:
     span: float = 100.0
     starts: Sequence[Sequence[float]] = ()
     settle: float | None = None
+    shared: Sequence[str] | None = None
 
     def __post_init__(self):
         if not isinstance(self.scenario, Scenario):
@@ -317,6 +342,7 @@ class TuneProblem:
         object.__setattr__(self, "gains", tuple(str(g).strip() for g in self.gains))
         if not self.gains:
             raise TuneError("gains: name at least one gain")
+        self._check_shared()
         if self.objective not in OBJECTIVES:
             raise TuneError(
                 f"objective: unknown {self.objective!r}; expected one of {', '.join(OBJECTIVES)}"
@@ -360,6 +386,23 @@ class TuneProblem:
                 stacklevel=3,
             )
         self.camera_scenarios()
+
+    def _check_shared(self) -> None:
+        shared = self.shared
+        if shared is None:
+            shared = [g for g in IMAGE_AXIS_GAINS if g in self.gains]
+        if isinstance(shared, str):
+            shared = [g for g in shared.split(",") if g]
+        if not isinstance(shared, Sequence):
+            raise TuneError(f"shared: expected a list of gain names, got {shared!r}")
+        shared = tuple(str(g).strip() for g in shared)
+        for name in shared:
+            if name not in self.gains:
+                raise TuneError(
+                    f"shared: {name!r} is not a gain name of gains ({', '.join(self.gains)}) "
+                    f"that moves several axes or joints, as k1"
+                )
+        object.__setattr__(self, "shared", shared)
 
     def _check_starts(self) -> None:
         starts = self.starts
@@ -420,7 +463,14 @@ class TuneProblem:
                 if labels[j] in seen:
                     raise TuneError(f"gains: {group}_{j} is named twice")
                 seen.add(labels[j])
-                out.append(TunedGain(f"{group}_{j}", section, key, j, labels[j]))
+            if name in self.shared and len(labels) > 1:
+                v = _values(sc, section, key)
+                also = tuple(
+                    (j, labels[j], v[j] / v[0] if v[0] else 1.0) for j in range(1, len(labels))
+                )
+                out.append(TunedGain(name, section, key, 0, labels[0], also))
+                continue
+            out.extend(TunedGain(f"{group}_{j}", section, key, j, labels[j]) for j in joints)
         return out
 
     def start(self) -> np.ndarray:
@@ -574,7 +624,8 @@ class TuneProblem:
             current = changes.setdefault(e.section, {}).setdefault(
                 e.key, list(_values(sc, e.section, e.key))
             )
-            current[e.joint] = float(v)
+            for j, _, ratio in e.targets():
+                current[j] = float(v) * ratio
         scalar = {(s, k) for s, kv in changes.items() for k in kv
                   if not isinstance(_section(sc, s)[k], tuple)}  # fmt: skip
         sections = {s: {k: v[0] if (s, k) in scalar else tuple(v) for k, v in kv.items()}

@@ -198,8 +198,10 @@ class Rollout:
         Each camera's initial state and runtime parameters, a camera a column.
     W : ndarray
         Each camera's external inputs at the samples (``nw x cameras x samples``).
-    index : sequence of int
-        Where each tuned gain is among the runtime parameters.
+    index : sequence of int, or of sequences of (int, float)
+        Where each tuned gain is among the runtime parameters: one index, or
+        the ``(index, ratio)`` of each parameter a shared gain sets at
+        ``ratio`` times its value.
     limits : sequence of str
         The limited quantities (``visctrl.tuning.LIMIT_KINDS``), in order.
     objective : {'ise', 'itae'}
@@ -281,10 +283,12 @@ class Rollout:
         x0 = ca.MX.sym("x0", f.nx)
         p = ca.MX.sym("p", comp.p0.size)
         T = ca.MX.sym("T", 1, N + 1)
+        # The parameters as the gains set them: p * keep + sel g.
         sel = np.zeros((comp.p0.size, ng))
-        sel[self.index, np.arange(ng)] = 1.0
-        keep = np.ones(comp.p0.size)
-        keep[self.index] = 0.0
+        for j, where in enumerate(self.index):
+            for i, ratio in [(where, 1.0)] if np.isscalar(where) else where:
+                sel[i, j] = ratio
+        keep = np.where(sel.any(axis=1), 0.0, 1.0)
         pg = p * ca.DM(keep) + ca.mtimes(ca.DM(sel), g)
         H = T[:, 1:] - T[:, :-1]
         acc = step.mapaccum("tune_steps", N)

@@ -139,7 +139,7 @@ class GainTuner:
         entries = problem.entries()
         self.names = [e.name for e in entries]
         labels = self.compiled.param_labels
-        index = [labels.index(e.label) for e in entries]
+        index = [[(labels.index(lab), r) for _, lab, r in e.targets()] for e in entries]
         self.g0 = problem.start()
         self.lower, self.upper = problem.gain_bounds()
         vectors = [scenario_vectors(self.compiled, c) for c in self.cameras]
@@ -351,6 +351,7 @@ def tune(
     span: float | None = None,
     starts: Sequence | None = None,
     settle: float | None = None,
+    shared: Sequence[str] | None = None,
     options: TuneOptions | None = None,
     progress: Callable[[dict], None] | None = None,
 ) -> TuneResult:
@@ -360,9 +361,9 @@ def tune(
     ----------
     scenario : Scenario or path
         The loop and its starting gains (or a scenario file).
-    gains, objective, limits, cameras, bounds, effort, worst_case, span, starts, settle
+    gains, objective, limits, cameras, bounds, effort, worst_case, span, starts, settle, shared
         As in :class:`TuneProblem` (``limits`` default ``visctrl.tuning.default_limits``,
-        ``span`` and ``settle`` its defaults).
+        ``span``, ``settle`` and ``shared`` its defaults).
     options : TuneOptions, optional
         Solver settings.
     progress : callable, optional
@@ -396,6 +397,7 @@ def tune(
             **({} if span is None else {"span": span}),
             starts=() if starts is None else starts,
             **({} if settle is None else {"settle": settle}),
+            shared=shared,
         )
     for w in told:  # at the caller's line, not this one
         warnings.warn(w.message, w.category, stacklevel=2)
