@@ -44,17 +44,17 @@ Then the full-resolution check of the tuned gains at the set and at six
 cameras outside it on the python-control back end (peak torque against
 200 N m, final error).
 
-The constraint formulations (``TuneOptions.constraints``), side by side on
-the same problem: the exact per-sample constraints (the default, whose tuning
-is the one above) against the windowed bounds, tuned alone (no baselines,
-compiled object from the cache): the whole tuning's wall time, IPOPT's iterations, the objective
-and the worst excess over a limit at full resolution (target: the windowed
-objective within 1 % of the exact one, or better, in at most a third of its
-wall time).  Then IPOPT's time per iteration, in all and its own (less the
-NLP functions' calls), of each formulation at 1, 6 and 24 cameras (the
-first ``--scaling-iter`` iterations from the start, the compiled object
-built first), each as a ratio to its 1-camera cost, so that how it grows with
-the cameras can be read.
+The constraint formulations (``TuneOptions.constraints``), side by side on the
+same problem (the default, ``"auto"``, is the tuning above: windows at this
+size): the exact per-sample constraints against the windowed bounds, each tuned
+alone (no baselines, compiled object from the cache): the whole tuning's wall
+time, IPOPT's iterations, the objective and the worst excess over a limit at
+full resolution (target: the windowed objective within 1 % of the exact one, or
+better, in at most a third of its wall time). Then IPOPT's time per iteration,
+in all and its own (less the NLP functions' calls), of each formulation at 1, 6
+and 24 cameras (the first ``--scaling-iter`` iterations from the start, the
+compiled object built first), each as a ratio to its 1-camera cost, so that how
+it grows with the cameras can be read.
 
 Run with ``python benchmarks/bench_tune.py [--grid-points K] [--max-evals N]
 [--err-final PX] [--repeat R] [--no-outside] [--quick]``; ``--quick`` tunes the
@@ -109,23 +109,24 @@ def first_reach(tuner, result, df: dict, *, objective_only: bool = False) -> dic
     return None
 
 
-def formulations(problem, args, exact, exact_wall: float) -> list:
-    """The windowed constraints tuned beside the exact tuning ``exact``: rows.
+def formulations(problem, args) -> list:
+    """The exact and the windowed constraints, each tuned alone: rows.
 
-    ``exact_wall``: the exact tuning's whole wall time (without its baselines,
-    its compiled object from the cache).  The windowed NLP is built once
-    first, so that its tuning too loads its compiled object from the cache.
+    Each NLP is built once first, so that its tuning loads its compiled
+    object from the cache.
     """
     from visctrl.tuning import GainTuner, TuneOptions
 
-    opts = TuneOptions(baselines=False, constraints="windows")
-    GainTuner(problem, opts)  # compiled into the cache
-    t0 = time.perf_counter()
-    windowed = GainTuner(problem, opts).solve()
-    windowed_wall = time.perf_counter() - t0
+    tuned = {}
+    for form in ("exact", "windows"):
+        opts = TuneOptions(baselines=False, constraints=form)
+        GainTuner(problem, opts)  # compiled into the cache
+        t0 = time.perf_counter()
+        r = GainTuner(problem, opts).solve()
+        tuned[form] = (r, time.perf_counter() - t0)
     print(f"\n{'constraints':<12} {'wall s':>8} {'iter':>6} {'objective':>12} {'excess':>10}")
     got = {}
-    for name, r, wall in (("exact", exact, exact_wall), ("windows", windowed, windowed_wall)):
+    for name, (r, wall) in tuned.items():
         worst = max(
             float(np.max(np.asarray(r.after["peaks"][k]) / np.asarray(r.limits[k])))
             for k in r.limits
@@ -328,7 +329,7 @@ def main() -> None:
                 "fewer loop evaluations, less wall time",
             )
         )
-    rows += formulations(problem, args, r, whole)
+    rows += formulations(problem, args)
     if args.no_outside:
         report(__file__, rows)
         return

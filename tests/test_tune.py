@@ -1309,6 +1309,10 @@ def test_violators_are_the_worst_of_each_stretch_and_new():
     assert violators(check, [0.0, 9.0], 0.005, 1) == [7.0]
     assert violators(check, [7.0], 0.005, 5) == [2.0]  # the working set's own stays out
     assert violators(check, [], 0.7, 5) == []
+    # Over a whole turn the ends are neighbours: one violation across them is one camera.
+    ends = {"theta_deg": theta, "excess": {"tau": np.array([0.4, *tau[1:-1], 0.5])}, "failed": []}
+    assert violators(ends, [], 0.005, 5) == [7.0, 9.0, 0.0, 2.0]
+    assert violators(ends, [], 0.005, 5, circular=True) == [7.0, 9.0, 2.0]
 
 
 def test_exchange_adds_the_camera_a_coarse_set_misses(tmp_path, capsys):
@@ -1365,3 +1369,48 @@ def test_exchange_stops_at_its_round_limit():
     assert not r.exchange["holds"] and not r.feasible
     assert r.scenario.robot.tau_max is None  # gains that miss the limits get no clamp
     assert "Final dense check: does not hold" in tune_report(r, TuneProblem(DYN))
+
+
+def test_an_interrupt_inside_a_long_linear_solve_leaves_at_once(monkeypatch, interrupts):
+    # IPOPT's callback runs once an iteration; a factorization can take minutes
+    # between two.  A solve that blocks (as MUMPS does, outside Python) still
+    # gives way to Ctrl-C within a fraction of a second, keeping the start.
+    import signal
+    import threading
+    import time
+
+    import casadi as ca
+
+    from visctrl.tuning import rounds
+
+    # Seconds of work in compiled code, where no signal handler can run.
+    x = ca.SX.sym("x")
+    e = x
+    for _ in range(1000):
+        e = ca.sin(e) + x
+    n = 200_000
+    busy = ca.Function("busy", [x], [e]).map(n, "serial")
+
+    class Stuck:
+        def __call__(self, **bounds):
+            busy(ca.DM.ones(1, n))
+            return {}
+
+        def stats(self):
+            return {"return_status": "User_Requested_Stop"}
+
+    monkeypatch.setattr(rounds, "_ipopt", lambda *a, **k: Stuck())
+    s = vc.Scenario.paper().replace(simulation={"duration": 0.1})
+    tuner = GainTuner(TuneProblem(s, gains=("k1",), limits={"u": 1.0}), FAST)
+    main_thread = threading.main_thread().ident
+    timer = threading.Timer(0.3, signal.pthread_kill, (main_thread, signal.SIGINT))
+    began = time.perf_counter()
+    timer.start()
+    try:
+        with pytest.raises(KeyboardInterrupt) as err:
+            tuner.solve()
+    finally:
+        timer.cancel()
+    assert time.perf_counter() - began < 2.5
+    r = err.value.partial
+    assert r.interrupted and r.gains == pytest.approx({"k1": 10.0})

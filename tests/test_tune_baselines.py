@@ -66,6 +66,14 @@ def test_each_optimiser_reports_the_penalised_objective_at_its_gains(name):
     assert np.all(x >= tuner.lower * (1 - 1e-12)) and np.all(x <= tuner.upper * (1 + 1e-12))
 
 
+def test_cma_es_runs_whole_generations_within_its_budget():
+    # Three gains: a generation of 7, 3 parents; 36 evaluations leave room for
+    # five and one over, which cma refuses as a generation.
+    tuner = _tuner(max_evals=36)
+    b = bl.cma_baseline(tuner)
+    assert b["loop_evaluations"] == 5 * 7 * len(tuner.cameras)
+
+
 @pytest.mark.parametrize("name", ["nelder-mead", "tpe"])
 def test_optimisers_that_evaluate_the_start_evaluate_it_first(name):
     tuner = _tuner()
@@ -195,8 +203,10 @@ def test_a_camera_range_runs_no_baselines_unless_named():
     # check judges; a named baseline still runs there.
     rng = vc.theta_range(0, 10)
     opts = TuneOptions(jit=False, max_iter=50, max_evals=10, grid_points=2)
-    r = tune(KIN, gains=("k1",), limits={"u": 1.0}, cameras=rng, options=opts)
+    tuner = GainTuner(TuneProblem(KIN, gains=("k1",), limits={"u": 1.0}, cameras=rng), opts)
+    r = tuner.solve()
     assert set(r.baselines) == {"ipopt"} and r.exchange
+    assert tuner.options is opts  # the caller's, as given
     grid = dataclasses.replace(opts, baselines=("grid",))
     named = tune(KIN, gains=("k1",), limits={"u": 1.0}, cameras=rng, options=grid)
     assert set(named.baselines) == {"ipopt", "grid"}

@@ -232,6 +232,15 @@ def test_screen_axis_gains_are_one_factor_at_their_ratio():
     ]  # fmt: skip
     with pytest.raises(TuneError, match=r"^shared: 'kp' is not a gain name of gains \(k1\)"):
         TuneProblem(sc, gains=("k1",), shared=("kp",))
+    # One axis is no group to share.
+    with pytest.raises(TuneError, match=r"^shared: 'k1_0' is not a gain name"):
+        TuneProblem(sc, gains=("k1_0", "k1_1"), shared=("k1_0",))
+    # The value is the largest start's, the others at their ratio to it (a 0 stays 0).
+    zero = TuneProblem(sc.replace(controller={"k0": (0.0, 25.0)}), gains=("k0",))
+    assert zero.start().tolist() == [25.0]
+    assert zero.with_gains([5.0]).controller.k0 == (0.0, 5.0)
+    with pytest.raises(TuneError, match=r"^gains: k0 starts at 0 on every axis"):
+        TuneProblem(sc.replace(controller={"k0": (0.0, 0.0)}), gains=("k0",))
 
 
 def _error_norm(scenario):

@@ -29,7 +29,8 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
             "minimise the image error's ISE or ITAE under limits on the joint torque, speed or "
             "command, over a set of cameras; write tuned.toml (loadable by visctrl simulate), "
             "tune.json, tune.md and before/after figures, with a coarse grid and a "
-            "derivative-free optimiser as baselines (docs/tuning.md)."
+            "derivative-free optimiser as baselines, except over a camera range "
+            "(docs/tuning.md)."
         ),
         epilog=_EPILOG,
     )
@@ -126,7 +127,8 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         default=None,
         metavar="NAME[,NAME...]",
         help="baselines to run: grid, nelder-mead, powell, cma-es, tpe (cma-es and tpe need "
-        "pip install 'visctrl[baselines]'), or all (those installed); default: grid,nelder-mead",
+        "pip install 'visctrl[baselines]'), or all (those installed); default: grid,nelder-mead, "
+        "none over a --theta range without a step",
     )
 
 

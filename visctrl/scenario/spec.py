@@ -306,12 +306,14 @@ class Scenario:
         inner, outer = reach_annulus(self.arm.link_lengths)
         margin = REACH_MARGIN * outer
         # A blended reference is checked over its blend and one whole lap after
-        # it, its margin growing from none at the start, where the arm is.
+        # it, its margin growing from the start's own clearance (the arm is
+        # there, whatever the margin) to the whole margin as it joins the path.
         blend = self.reference.blend
         t = np.linspace(0.0, self.reference.period + blend, 2001)
         p = self.task_path(t)
         r = np.hypot(p[0], p[1])
-        grown = margin * blend_step(t, blend)
+        first = min(margin, max(min(r[0] - inner, outer - r[0]), 0.0))
+        grown = first + (margin - first) * blend_step(t, blend)
         bad = np.flatnonzero(~((r >= inner + grown) & (r <= outer - grown)))
         if bad.size:
             k = bad[0]

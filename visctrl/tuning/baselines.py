@@ -236,9 +236,10 @@ def cma_baseline(tuner: GainTuner) -> dict:
     The objective of :func:`penalised`, in the log-gains within their
     bounds (``cma``'s own bound handling), from the given gains; the initial
     step a fifth of the widest log-bound range, each gain's scaled by its
-    own range; at most ``options.max_evals`` evaluations (checked after
-    each generation, so the last generation may end up to its size short of
-    it); ``options.seed`` seeds it.
+    own range; whole generations while ``options.max_evals`` has room for
+    one (``cma`` takes no generation smaller than its parents, so the budget
+    may be left up to a generation short; at least one is run);
+    ``options.seed`` seeds it.
 
     Parameters
     ----------
@@ -263,8 +264,8 @@ def cma_baseline(tuner: GainTuner) -> dict:
         }
         es = cma.CMAEvolutionStrategy(list(y0), 0.2 * float(width.max()), settings)
         evals = 0
-        while not es.stop() and evals < opts.max_evals:
-            ask = es.ask(number=min(es.popsize, opts.max_evals - evals))
+        while not es.stop() and (evals == 0 or opts.max_evals - evals >= es.popsize):
+            ask = es.ask()
             es.tell(ask, [merit(y) for y in ask])
             evals += len(ask)
         best = es.result.xbest if es.result.xbest is not None else y0

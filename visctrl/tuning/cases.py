@@ -96,7 +96,8 @@ class CameraRange:
     resolution : float
         Largest spacing of the dense check's angles, in degrees (0 < r <= 1).
     working : tuple of float
-        The first working set's angles (default the ends and the midpoint).
+        The first working set's angles (:func:`theta_range`'s default: the
+        ends and the midpoint, or three a third of a turn apart over a turn).
     per_round : int
         Violators at most added to the working set after a round (each the
         worst of its stretch of the range).

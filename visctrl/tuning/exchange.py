@@ -100,12 +100,15 @@ def _nulls(values: np.ndarray) -> list:
     return np.where(np.isnan(v), None, v).tolist()
 
 
-def violators(check: dict, working, tol: float, most: int) -> list[float]:
+def violators(
+    check: dict, working, tol: float, most: int, *, circular: bool = False
+) -> list[float]:
     """The angles to add to the working set: the worst of each stretch over the limits.
 
     An angle counts if its largest excess over a limit, from any start, is
     above ``tol`` (or a run failed) and no neighbour in the dense set is
     worse: adjacent angles of one violation are one camera, not several.
+    Over a whole turn (``circular``) the first and last angles are neighbours.
 
     Parameters
     ----------
@@ -117,6 +120,8 @@ def violators(check: dict, working, tol: float, most: int) -> list[float]:
         The relative excess accepted (``TuneOptions.recheck_tol``).
     most : int
         Angles at most, the worst first.
+    circular : bool
+        Whether the dense angles close a whole turn.
     """
     theta = check["theta_deg"]
     if not check["excess"] or theta.size == 0:
@@ -126,8 +131,11 @@ def violators(check: dict, working, tol: float, most: int) -> list[float]:
     theta, at = np.unique(theta, return_inverse=True)
     e = np.full(theta.size, -np.inf)
     np.maximum.at(e, at, per_case)
-    left = np.concatenate([[-np.inf], e[:-1]])
-    right = np.concatenate([e[1:], [-np.inf]])
+    if circular and e.size > 1:
+        left, right = np.roll(e, 1), np.roll(e, -1)
+    else:
+        left = np.concatenate([[-np.inf], e[:-1]])
+        right = np.concatenate([e[1:], [-np.inf]])
     peaks = np.flatnonzero((e > tol) & (e >= left) & (e >= right))
     known = np.asarray(list(working), dtype=float)
     fresh = [i for i in peaks if not np.any(np.isclose(known, theta[i], rtol=0, atol=1e-9))]
@@ -229,7 +237,8 @@ def _exchange(tuner: GainTuner, progress, opts, quiet) -> RangeTuneResult:
         extra_s += _time.perf_counter() - began
         # More cameras only add constraints to a problem IPOPT found infeasible.
         last = k == rng.max_rounds - 1 or result.status == _INFEASIBLE
-        added = [] if last else violators(check, rng.working, tol, rng.per_round)
+        turn = rng.stop - rng.start == 360.0
+        added = [] if last else violators(check, rng.working, tol, rng.per_round, circular=turn)
         records.append(_record(k, rng, result, check, added))
         if not added:
             break

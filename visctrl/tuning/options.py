@@ -27,10 +27,12 @@ __all__ = [
 CONSTRAINT_FORMS = ("auto", "exact", "windows")
 
 #: ``constraints="auto"``: the per-sample rows at most for the exact
-#: formulation.  Six cameras of the paper's 6 s (22,687 rows) factorize in a
-#: fraction of a second an iteration; sixteen cases of a 10 s run (about
-#: 100,000) took minutes a factorization, which no interrupt reaches.
-AUTO_EXACT_ROWS = 40_000
+#: formulation.  Past a few ten thousand rows MUMPS can take minutes a
+#: factorization once the KKT system is badly conditioned (four starts of the
+#: paper's 6 s, 23,940 rows, did under a tight torque limit), while the
+#: windows' few hundred rows stay cheap; on the six cameras of
+#: ``bench_tune`` (22,687 rows) the windows also reach the better optimum.
+AUTO_EXACT_ROWS = 10_000
 
 #: How near (relative) a gain must be to a bound to count as ending at it.
 #: IPOPT ends a few 1e-6 inside a bound it presses against (its interior
@@ -270,7 +272,7 @@ class TuneResult:
         The full-resolution signals of every camera, ``before`` and ``after``.
     at_bound : dict
         Each tuned gain that ends at (within a relative ``AT_BOUND_RTOL``
-        of) one of its bounds: ``{"k0_0": "lower"}`` (``visctrl.tuning.gains_at_bound``).
+        of) one of its bounds: ``{"k0": "lower"}`` (``visctrl.tuning.gains_at_bound``).
     settle : float
         Seconds at the end of the run the ``err_final`` limit and each
         camera's ``err_settled`` cover (``TuneProblem.settle``).

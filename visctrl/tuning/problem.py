@@ -82,12 +82,12 @@ DEFAULT_DAMPING = 0.5
 DEFAULT_SETTLE = 1.0
 
 
-#: Gains that act on the screen's two axes (the PI laws' ``K1``, ``K0``, the
-#: transpose law's ``Kp``): tuned by default as one factor on both axes
-#: (``TuneProblem.shared``).  The camera's rotation is unknown, so no screen
-#: axis is special: gains that differ between the axes give a loop whose
-#: response turns with the camera, tuned to the angles of the set.
-IMAGE_AXIS_GAINS = ("k1", "k0", "transpose_kp")
+#: Gains that act on the screen's two axes (the PI laws' ``K1``, ``K0``):
+#: tuned by default as one factor on both axes (``TuneProblem.shared``).
+#: The camera's rotation is unknown, so no screen axis is special: gains that
+#: differ between the axes give a loop whose response turns with the camera,
+#: tuned to the angles of the set.
+IMAGE_AXIS_GAINS = ("k1", "k0")
 
 
 class TunedGain(NamedTuple):
@@ -396,8 +396,9 @@ class TuneProblem:
         if not isinstance(shared, Sequence):
             raise TuneError(f"shared: expected a list of gain names, got {shared!r}")
         shared = tuple(str(g).strip() for g in shared)
+        whole = set(_loop_gains(self.scenario)) | set(known_gains())
         for name in shared:
-            if name not in self.gains:
+            if name not in self.gains or name not in whole:
                 raise TuneError(
                     f"shared: {name!r} is not a gain name of gains ({', '.join(self.gains)}) "
                     f"that moves several axes or joints, as k1"
@@ -464,11 +465,17 @@ class TuneProblem:
                     raise TuneError(f"gains: {group}_{j} is named twice")
                 seen.add(labels[j])
             if name in self.shared and len(labels) > 1:
+                # One value, the largest start's; the others at their ratio to it.
                 v = _values(sc, section, key)
-                also = tuple(
-                    (j, labels[j], v[j] / v[0] if v[0] else 1.0) for j in range(1, len(labels))
-                )
-                out.append(TunedGain(name, section, key, 0, labels[0], also))
+                ref = int(np.argmax(np.abs(v)))
+                if v[ref] == 0:
+                    raise TuneError(
+                        f"gains: {name} starts at 0 on every axis, and gains are tuned on a "
+                        f"log scale; give it a start > 0"
+                    )
+                others = [j for j in range(len(labels)) if j != ref]
+                also = tuple((j, labels[j], v[j] / v[ref]) for j in others)
+                out.append(TunedGain(name, section, key, ref, labels[ref], also))
                 continue
             out.extend(TunedGain(f"{group}_{j}", section, key, j, labels[j]) for j in joints)
         return out

@@ -9,6 +9,7 @@ the :class:`~visctrl.tuning.GainTuner` whose rollout, NLP and checks it runs.
 from __future__ import annotations
 
 import math
+import threading
 import time as _time
 from collections.abc import Callable, Sequence
 from typing import TYPE_CHECKING
@@ -383,7 +384,7 @@ def ipopt_round(
                         solver = _ipopt(tuner, nlp, cb, warm=True)
                     # Its first point is the last pass's: one history row an iterate.
                     cb.skip = True
-                sol = solver(**bounds)
+                sol = _solve_waiting(solver, bounds, cb)
                 last = solver.stats()
                 stats = _merged(stats, last)
                 if cb.interrupted or last.get("return_status") == "User_Requested_Stop":
@@ -418,8 +419,9 @@ def ipopt_round(
                     break
                 k += 1
     except KeyboardInterrupt:
-        # Raised by CasADi's own check between iterations: IPOPT's point
-        # is then the last one the callback saw.
+        # Raised while the main thread waits for the solve (or by CasADi's
+        # own check between iterations): IPOPT's point is the last one the
+        # callback saw.
         cb.interrupted = True
         seen = [h["gains"] for h in history if h["round"] == round_]
         last = seen[-1] if seen else (tuner.g0 if x_start is None else x_start)
@@ -441,6 +443,44 @@ def ipopt_round(
             passes=passes,
         )
     return solver, bounds, (sol, stats, _time.perf_counter() - t0), cb
+
+
+#: Seconds between the main thread's looks at a solve it waits for.
+_WAIT_S = 0.2
+
+
+def _solve_waiting(solver, bounds: dict, cb: _Progress):
+    """``solver(**bounds)`` on a worker thread, the main thread waiting where an interrupt lands.
+
+    IPOPT's callback, which stops it on an interrupt, runs once an iteration;
+    a linear solve can take minutes between two (MUMPS refactorizing a badly
+    conditioned system with more and more memory), and a signal handler runs
+    only when the main thread is back in Python.  So the main thread waits:
+    an interrupt leaves at once, with the iterates the callback saw, and the
+    solve left behind stops at its next iteration, keeping nothing.
+    """
+    out: dict = {}
+
+    def run():
+        try:
+            out["sol"] = solver(**bounds)
+        except BaseException as err:  # handed to the caller's thread
+            out["error"] = err
+
+    # Not a daemon: a program that ends meanwhile waits for the solve to stop
+    # at its next iteration, rather than killing the thread inside IPOPT's
+    # C++ (which aborts the process).
+    worker = threading.Thread(target=run, name="visctrl-ipopt")
+    worker.start()
+    try:
+        while worker.is_alive():
+            worker.join(_WAIT_S)
+    except BaseException:
+        cb.abandoned = True
+        raise
+    if "error" in out:
+        raise out["error"]
+    return out["sol"]
 
 
 #: IPOPT solves of a round at most with windowed constraints: the first and its corrections.
@@ -632,6 +672,7 @@ class _Progress(ca.Callback):
         self.iteration = 0
         self.skip = False  # the next call is a correction pass's start (no row)
         self.interrupted = False
+        self.abandoned = False  # the caller left on an interrupt: stop, keep nothing
         self.error: Exception | None = None  # raised by ``report``
         # (seconds of IPOPT before this round, perf_counter at this round's start)
         self.clock = clock
@@ -662,6 +703,8 @@ class _Progress(ca.Callback):
         return ca.Sparsity(0, 0)
 
     def eval(self, arg):
+        if self.abandoned:
+            return [1]
         if self.skip:
             self.skip = False
             return [0]
