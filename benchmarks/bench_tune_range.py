@@ -9,12 +9,12 @@ every degree, from the scenario's start and three random ones; the default
 limits beside the torque's: the error below 0.05 px over the last second,
 each joint PD's damping ratio at least 0.5; no baselines, which a camera
 range leaves out by default, ``benchmarks/bench_baselines.py`` measures
-them), run in this process: the
-whole command's wall time (target: under 3 minutes on the 2-core machine;
-past ``--deadline`` seconds, 1800 by default, it is interrupted as a user
-would, and keeps its best point),
-IPOPT's status and iterations over the exchange rounds, and whether the
-dense check held.
+them): the whole command's wall time, first as a command of its own on an
+empty compile cache (a user's first run; ``--no-cold`` skips it), then in
+this process with that cache full (target: under 3 minutes on the 2-core
+machine; past ``--deadline`` seconds, 1800 by default, it is interrupted as
+a user would, and keeps its best point), IPOPT's status and iterations over
+the exchange rounds, and whether the dense check held.
 
 Then the tuned gains at cameras and starts it did not tune, each run on the
 python-control back end (``backend="control"``): theta = 75, -135, 12 and 170
@@ -37,6 +37,8 @@ import io
 import json
 import os
 import signal
+import subprocess
+import sys
 import tempfile
 import time
 from pathlib import Path
@@ -57,6 +59,9 @@ def main() -> None:
     ap.add_argument(
         "--deadline", type=float, default=1800.0, help="seconds before the tuning is interrupted"
     )
+    ap.add_argument(
+        "--no-cold", action="store_true", help="skip the first run, on an empty compile cache"
+    )
     args = ap.parse_args()
 
     import visctrl
@@ -70,6 +75,28 @@ def main() -> None:
         argv = ["tune", args.scenario, "--out", str(out), "--tau-max", f"{args.tau_max:g}"]
         argv += [f"--theta={args.theta}", "--starts", str(args.starts)]
         print("visctrl", " ".join(argv))
+        # Both runs on one compile cache of their own: the first, a command of its
+        # own, finds it empty (a user's first run); the second, this process, full.
+        cache = Path(tmp) / "cache"
+        cache.mkdir(mode=0o700)
+        os.environ["VISCTRL_CACHE_DIR"] = str(cache)
+        cold = None
+        if not args.no_cold:
+            first = [*argv[:3], str(Path(tmp) / "first"), *argv[4:]]
+            t0 = time.perf_counter()
+            try:
+                done = subprocess.run(
+                    [sys.executable, "-m", "visctrl", *first],
+                    capture_output=True,
+                    text=True,
+                    timeout=args.deadline,
+                    check=False,
+                )
+                cold = time.perf_counter() - t0
+                print(f"first run, empty compile cache: exit {done.returncode}, {cold:.1f} s")
+            except subprocess.TimeoutExpired:
+                print(f"first run, empty compile cache: past the {args.deadline:.0f} s deadline")
+                cold = float("inf")
         lines = io.StringIO()
         t0 = time.perf_counter()
         # Past the deadline the command is interrupted as a user would (Ctrl-C):
@@ -100,7 +127,9 @@ def main() -> None:
             f"`--tau-max {args.tau_max:g} --theta={args.theta} --starts {args.starts}`, "
             "the default settled error ≤ 0.05 px "
             "over the last second and damping ratio ≥ 0.5; no baselines over a range)",
-            f"**{wall:.0f} s**, exit {code}"
+            f"**{wall:.0f} s** with the compiled objects cached"
+            + ("" if cold is None else f" ({cold:.0f} s on a first run, its compile cache empty)")
+            + f", exit {code}"
             + (f" (interrupted at the {args.deadline:.0f} s deadline)" if code == 130 else "")
             + f"; IPOPT `{data['status']}`, {data['iterations']} "
             f"iterations over {len(rounds)} exchange round(s); dense check (every 1°, "

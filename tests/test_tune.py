@@ -1371,6 +1371,29 @@ def test_exchange_stops_at_its_round_limit():
     assert "Final dense check: does not hold" in tune_report(r, TuneProblem(DYN))
 
 
+def test_an_interrupt_while_the_next_round_builds_keeps_the_rounds_so_far(monkeypatch):
+    # The first round's dense check adds cameras; building (compiling) the
+    # second round's rollout is interrupted: the first round's point stands.
+    built = []
+    real = GainTuner.__init__
+
+    def init(self, *args, **kwargs):
+        built.append(1)
+        if len(built) == 2:
+            raise KeyboardInterrupt
+        real(self, *args, **kwargs)
+
+    monkeypatch.setattr(GainTuner, "__init__", init)
+    problem = TuneProblem(DYN, limits={"tau": 200.0}, cameras=vc.theta_range(0, 120))
+    with pytest.raises(KeyboardInterrupt) as err:
+        GainTuner(problem, FAST).solve()
+    r = err.value.partial
+    assert isinstance(r, vc.RangeTuneResult) and len(built) == 2
+    (first,) = r.exchange["rounds"]
+    assert first["added"] and r.gains == pytest.approx(first["gains"])
+    assert first["working_set"] == [0.0, 60.0, 120.0]
+
+
 def test_an_interrupt_inside_a_long_linear_solve_leaves_at_once(monkeypatch, interrupts):
     # IPOPT's callback runs once an iteration; a factorization can take minutes
     # between two.  A solve that blocks (as MUMPS does, outside Python) still

@@ -225,26 +225,31 @@ def _exchange(tuner: GainTuner, progress, opts, quiet) -> RangeTuneResult:
             raise_partial(_joined(tuner, results, records, rng, None, tol))
         results.append(result)
         gains = np.array([result.gains[n] for n in tuner.names])
+        # More cameras only add constraints to a problem IPOPT found infeasible.
+        last = k == rng.max_rounds - 1 or result.status == _INFEASIBLE
         began = _time.perf_counter()
         try:
             with watching():
-                check = dense_check(problem, dense, gains, tuner.limits)
+                check, added, every = _checked(tuner, dense, gains, tol, coarse=not last)
         except (KeyboardInterrupt, SystemError) as err:
             if not is_interrupt(err):
                 raise
             records.append(_record(k, rng, result, None, []))
             raise_partial(_joined(tuner, results, records, rng, None, tol))
         extra_s += _time.perf_counter() - began
-        # More cameras only add constraints to a problem IPOPT found infeasible.
-        last = k == rng.max_rounds - 1 or result.status == _INFEASIBLE
-        turn = rng.stop - rng.start == 360.0
-        added = [] if last else violators(check, rng.working, tol, rng.per_round, circular=turn)
-        records.append(_record(k, rng, result, check, added))
+        added = [] if last else added
+        records.append(_record(k, rng, result, check, added, every))
         if not added:
             break
-        rng = rng.with_working(added)
-        tuner = type(tuner)(dataclasses.replace(problem, cameras=rng), quiet)
-        start_gains = gains
+        wider = rng.with_working(added)
+        try:  # building (compiling) the next round's rollout: the rounds so far stay
+            with watching():
+                tuner = type(tuner)(dataclasses.replace(problem, cameras=wider), quiet)
+        except (KeyboardInterrupt, SystemError) as err:
+            if not is_interrupt(err):
+                raise
+            raise_partial(_joined(tuner, results, records, rng, check, tol, extra_s))
+        rng, start_gains = wider, gains
     joined = _joined(tuner, results, records, rng, check, tol, extra_s)
     try:
         with watching():
@@ -257,6 +262,31 @@ def _exchange(tuner: GainTuner, progress, opts, quiet) -> RangeTuneResult:
     if opts.baseline_names() and baselines_kept(tuner, joined.baselines):
         raise_partial(joined)
     return joined
+
+
+#: A round's dense check looks at every this many of its angles first, and
+#: where that finds nothing to add, at all of them: a stretch of the range over
+#: a limit spans several degrees, and the last check is always the whole set.
+COARSE = 5
+
+
+def _checked(tuner: GainTuner, dense, gains, tol: float, coarse: bool):
+    """A round's dense check, the angles it adds and the spacing checked (degrees).
+
+    ``dense``: the whole dense set's cases, as :meth:`GainTuner.dense_scenarios`.
+    """
+    problem, rng = tuner.problem, tuner.problem.cameras
+    turn = rng.stop - rng.start == 360.0
+    angles = rng.dense_angles()
+    if coarse and angles.size > 4 * COARSE:
+        cases = tuner.dense_scenarios(angles[::COARSE])
+        check = dense_check(problem, cases, gains, tuner.limits)
+        added = violators(check, rng.working, tol, rng.per_round, circular=turn)
+        if added:
+            return check, added, float(angles[COARSE] - angles[0])
+    check = dense_check(problem, dense, gains, tuner.limits)
+    added = violators(check, rng.working, tol, rng.per_round, circular=turn)
+    return check, added, float(angles[1] - angles[0]) if angles.size > 1 else 0.0
 
 
 def _cases(check: dict) -> dict:
@@ -288,7 +318,7 @@ def _before_and_worst(joined: RangeTuneResult, problem, dense, gains, limits, ch
     }
 
 
-def _record(k: int, rng: CameraRange, result: TuneResult, check, added) -> dict:
+def _record(k: int, rng: CameraRange, result: TuneResult, check, added, every=None) -> dict:
     """One exchange round as ``tune.json`` lists it."""
     return {
         "round": k,
@@ -298,6 +328,7 @@ def _record(k: int, rng: CameraRange, result: TuneResult, check, added) -> dict:
         "feasible_on_working_set": result.feasible,
         "gains": dict(result.gains),
         "dense": None if check is None else _worst(check),
+        "dense_every": every,
         "dense_failed": [] if check is None else [list(f) for f in check["failed"]],
         "added": list(added),
     }

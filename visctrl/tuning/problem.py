@@ -575,8 +575,13 @@ class TuneProblem:
             raise TuneError("cameras: the set is empty")
         return self._scenarios(self.cameras)
 
-    def dense_scenarios(self) -> list[Scenario]:
+    def dense_scenarios(self, angles: Sequence[float] | None = None) -> list[Scenario]:
         """Each case of a camera range's dense check: every angle from every start.
+
+        Parameters
+        ----------
+        angles : sequence of float, optional
+            The angles (degrees); default the range's dense set.
 
         Raises
         ------
@@ -585,7 +590,9 @@ class TuneProblem:
         """
         if not isinstance(self.cameras, CameraRange):
             raise TuneError("cameras: a dense check needs a camera range (theta_range)")
-        return self._scenarios(self.cameras.cameras(self.cameras.dense_angles()))
+        if angles is None:
+            angles = self.cameras.dense_angles()
+        return self._scenarios(self.cameras.cameras(angles))
 
     def _scenarios(self, cameras: Sequence) -> list[Scenario]:
         # Camera by camera, each from every start (its own first).

@@ -271,9 +271,17 @@ class GainTuner:
         """
         return full_resolution(self.problem, self.checked, gains, self.limits)
 
-    def dense_scenarios(self) -> list[Scenario]:
-        """Each angle of the camera range's dense check, as the full-resolution check runs it."""
-        return [c.replace(simulation=self.settings) for c in self.problem.dense_scenarios()]
+    def dense_scenarios(self, angles: Sequence[float] | None = None) -> list[Scenario]:
+        """Each case of the camera range's dense check, as the full-resolution check runs it.
+
+        Parameters
+        ----------
+        angles : sequence of float, optional
+            The angles to check (degrees), each from every start; default the
+            range's dense set.
+        """
+        cases = self.problem.dense_scenarios(angles)
+        return [c.replace(simulation=self.settings) for c in cases]
 
     # -- solving
     def solve(self, progress: Callable[[dict], None] | None = None) -> TuneResult:
