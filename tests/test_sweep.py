@@ -304,7 +304,9 @@ def _kill_worker_after_first_chunk(monkeypatch, cluster, restart: bool):
     def ready():
         tasks = list(cluster.scheduler.tasks.values())
         if restart:
-            return any(ws.executing for ws in list(cluster.scheduler.workers.values()))
+            # What the scheduler counts against a task when its worker dies: that
+            # it was sent there (its heartbeat's ``executing`` may lag for seconds).
+            return any(ws.processing for ws in list(cluster.scheduler.workers.values()))
         # The chunk just counted may still be in memory: another is too.
         return sum(ts.state == "memory" for ts in tasks) >= 2
 
