@@ -57,6 +57,34 @@ def test_every_constrained_sample_is_in_one_window_of_its_row():
     assert len(many.windows) == sum(len(many._z_rows(i, size)) for i in range(ro.nz))
 
 
+def test_every_cameras_windows_are_the_firsts_a_camera_on():
+    # What lets the NLP map one camera's windows over the cameras.
+    tuner = _tuner(cameras=theta_cameras(-90, 90, 60), options=dataclasses.replace(FAST, windows=5))
+    prog, ro = tuner.program, tuner.rollout
+    per, block = len(prog.windows) // ro.cameras, ro.nz * ro.time.size
+    assert per * ro.cameras == len(prog.windows)
+    first = prog.windows[:per]
+    for c in range(ro.cameras):
+        for a, b in zip(first, prog.windows[c * per : (c + 1) * per], strict=True):
+            assert a.row == b.row and a.signed == b.signed
+            np.testing.assert_array_equal(b.index, a.index + c * block)
+            assert (a.limit is None) == (b.limit is None)
+
+
+def test_the_compiled_windowed_nlps_size_does_not_grow_with_the_cameras():
+    def source_size(n):
+        tuner = _tuner(cameras=theta_cameras(-90, 90, 180 / (n - 1)))
+        assert tuner.rollout.cameras == n
+        gen = ca.CodeGenerator("nlp.c", {"with_header": False})
+        for f in tuner.program.functions():
+            gen.add(f)
+        return len(gen.dump())
+
+    two, eight = source_size(2), source_size(8)
+    # A few lines a camera (its slices of the Jacobian), not its windows' constants.
+    assert eight < 1.1 * two
+
+
 def test_windowed_constraints_gradients_match_central_differences():
     # Every kind of row (a peak, a squared peak, the settled error, a block's
     # check and sign), with corrections other than one and tightened limits.

@@ -87,7 +87,7 @@ class TuneNLP:
         t = rollout.time
         self.tail = np.flatnonzero(t >= t[-1] - problem.settle - 1e-9 * max(t[-1], 1.0))
         self.windows = None
-        self._window_matrices = None
+        self._window_matrices = self._window_fns = None
         #: Each window's additive correction (``windows`` only): a check's window
         #: reads its least value >= 0 at the last pass's point (:meth:`corrections`).
         self.add = None
@@ -340,32 +340,85 @@ class TuneNLP:
         A limit's values are its row's over its limit (both signs of a
         signed row), its bound :func:`~visctrl.tuning.windows.ks` times the
         window's reciprocal correction ``rs``; a check's, its row's times
-        its per-sample weights, bounded from below by ``-KS(-v)``.  All
-        windows at once (:class:`~visctrl.tuning.windows.WindowMatrices`).
+        its per-sample weights, bounded from below by ``-KS(-v)``.  One
+        camera's windows at once (:class:`~visctrl.tuning.windows.WindowMatrices`),
+        mapped over the cameras.
         """
-        M = self._matrices()
-        u = M.values(ca.vec(Zv), *self._window_scales(c))
-        bound, _ = M.bounds(u, self._sharp_row(c))
-        return M.factors(c["rs"]) * bound + as_dm(c["add"])
+        rows, _ = self._window_functions()
+        return ca.vec(rows(self._by_camera(Zv), *self._window_numbers(c)))
 
-    def _sharp_row(self, c: dict):
-        # Each window's rho, a row: numbers in the NLP CasADi builds, parameters in the compiled.
-        return self.rho * as_dm(c["sharp"]).T
+    def _by_camera(self, Z):
+        # vec(Z) a column a camera: each camera's path signals are a block of it.
+        ro = self.rollout
+        return ca.reshape(ca.vec(Z), ro.nz * ro.time.size, ro.cameras)
 
-    def _window_scales(self, c: dict):
-        # The reciprocal limits, and the checks' weights end to end, as the matrices read them.
+    def _window_numbers(self, c: dict) -> list:
+        """``rlim``, the checks' weights, ``rs``, ``sharp`` and ``add``, a column a camera.
+
+        As :meth:`_window_functions` maps them: numbers in the NLP CasADi
+        builds, parameters in the compiled one.
+        """
+        ro = self.rollout
+        nc, samples = ro.cameras, ro.time.size
         rlim = ca.vertcat(*c["rlim"]) if self._rows else ca.DM.zeros(1)
-        weights = ca.vertcat(*c["check_w"], *c["sign_w"]) if self.rollout.n_checks else ca.DM(1, 1)
-        return rlim, weights
+        weights = [ca.reshape(as_dm(w), samples, nc) for w in (*c["check_w"], *c["sign_w"])]
+        per = self._per_camera
+        return [
+            ca.repmat(rlim, 1, nc),
+            ca.vertcat(*weights) if weights else ca.DM.zeros(1, nc),
+            ca.reshape(as_dm(c["rs"]), self.n_corrections // nc, nc),
+            ca.reshape(as_dm(c["sharp"]), per, nc),
+            ca.reshape(as_dm(c["add"]), per, nc),
+        ]
 
     def _matrices(self):
+        # One camera's windows: every camera's are the same a camera's block of vec(Z) on.
         if self._window_matrices is None:
             ro = self.rollout
+            samples = ro.time.size
             self._window_matrices = window_matrices(
-                self.windows, ro.nz * ro.cameras * ro.time.size, max(len(self._rows), 1),
-                ro.cameras * ro.time.size, 2 * ro.n_checks,
+                self.windows[: self._per_camera], ro.nz * samples, max(len(self._rows), 1),
+                samples, 2 * ro.n_checks,
             )  # fmt: skip
         return self._window_matrices
+
+    @property
+    def _per_camera(self) -> int:
+        return len(self.windows) // self.rollout.cameras
+
+    def _window_functions(self) -> tuple[ca.Function, ca.Function]:
+        """One camera's window rows and their Jacobian, each mapped over the cameras.
+
+        ``rows(z, rlim, w, rs, sharp, add)`` and ``jac(z, dz, e, rlim, w, rs,
+        sharp)``, every input a column a camera (:meth:`_window_numbers`;
+        ``dz`` the camera's Jacobian block in the gains, ``e`` the gains): a
+        window's bound's derivative is the softmax of its values times their
+        derivatives (the maximum's shift cancels), each entry's weight times
+        its factor times its row of ``dz``, gathered by window.  Their
+        constants are one camera's, so that the compiled NLP's size does not
+        grow with the cameras.
+        """
+        if self._window_fns is not None:
+            return self._window_fns
+        M, ro = self._matrices(), self.rollout
+        ng, per, size = len(ro.index), self._per_camera, ro.nz * ro.time.size
+        z = ca.MX.sym("z", size)
+        rlim = ca.MX.sym("rlim", max(len(self._rows), 1))
+        w = ca.MX.sym("w", M.weight.shape[1])
+        rs = ca.MX.sym("rs", self.n_corrections // ro.cameras)
+        sharp, add = ca.MX.sym("sharp", per), ca.MX.sym("add", per)
+        rho = self.rho * sharp.T
+        bound, _ = M.bounds(M.values(z, rlim, w), rho)
+        rows = ca.Function("tune_window_rows", [z, rlim, w, rs, sharp, add],
+                           [M.factors(rs) * bound + add])  # fmt: skip
+        dz, e = ca.MX.sym("dz", size, ng), ca.MX.sym("e", ng)
+        coef = M.coefficients(rlim, w)
+        _, soft = M.bounds(coef * ca.mtimes(M.select, z), rho)
+        entries = ca.mtimes(M.select, ca.mtimes(dz, ca.diag(e))) * ca.repmat(soft * coef, 1, ng)
+        gains = ca.mtimes(M.gather, entries) * ca.repmat(M.factors(rs), 1, ng)
+        jac = ca.Function("tune_window_jac", [z, dz, e, rlim, w, rs, sharp], [gains])
+        self._window_fns = (rows.map(ro.cameras, "serial"), jac.map(ro.cameras, "serial"))
+        return self._window_fns
 
     def window_values(self, Z: np.ndarray, scale: dict | None = None) -> list[np.ndarray]:
         """Each limit window's values at ``Z``, as its bound reads them (``windows`` only).
@@ -448,21 +501,21 @@ class TuneNLP:
         epigraph = ca.DM(column, -1.0)
         return ca.horzcat(gains, epigraph)
 
-    def _window_jacobian(self, Z, dJ, dZ, c: dict):
-        """The Jacobian of the windowed constraints, from the rollout's ``dZ`` rows.
+    def _window_jacobian(self, Z, dJ, dZ, e, c: dict):
+        """The Jacobian of the windowed constraints in the log-gains and the epigraph variable.
 
-        A window's bound's derivative is the softmax of its values times
-        their derivatives (the maximum's shift cancels): each entry's weight
-        times its factor times its row of ``dZ``, gathered by window, a few
-        matrix products in compiled code beside the rollout.
+        ``dJ`` is the objectives' Jacobian in the gains already times ``e``,
+        the gains; ``dZ`` the path signals', a block a camera
+        (:meth:`Rollout.sensitivity_blocks`).  Each camera's windows' rows
+        from :meth:`_window_functions`, a few matrix products in compiled
+        code beside the rollout.
         """
-        M = self._matrices()
-        ng = dZ.shape[1]
-        rlim, weights = self._window_scales(c)
-        coef = M.coefficients(rlim, weights)
-        _, soft = M.bounds(coef * ca.mtimes(M.select, ca.vec(Z)), self._sharp_row(c))
-        rows = ca.mtimes(M.select, dZ) * ca.repmat(soft * coef, 1, ng)
-        gains = ca.mtimes(M.gather, rows) * ca.repmat(M.factors(c["rs"]), 1, ng)
+        ro = self.rollout
+        ng, nc = dZ.shape[1] // ro.cameras, ro.cameras
+        _, jac = self._window_functions()
+        rlim, w, rs, sharp, _ = self._window_numbers(c)
+        G = jac(self._by_camera(Z), dZ, ca.repmat(e, 1, nc), rlim, w, rs, sharp)
+        gains = ca.vertcat(*[G[:, k * ng : (k + 1) * ng] for k in range(nc)])
         epi = dJ if self.problem.worst_case else ca.sum1(dJ)
         gains = ca.vertcat(epi * c["rfscale"], gains)
         n_epi = epi.shape[0]
@@ -541,14 +594,15 @@ class TuneNLP:
         f, grad_f = x[ng], ca.DM(np.eye(ng + 1)[ng])
         J, Z = fn(e, *args)
         g = gfun(J, Z, x, p)
-        J, Z, dJ, dZ = sens(e, *args)
-        gs = gfun(J, Z, x, p)
         de = ca.diag(e)
-        dJ, dZ = ca.mtimes(dJ, de), ca.mtimes(dZ, de)
         if self.windows is None:
-            jac = self._constraint_jacobian(dJ, dZ, consts)
+            J, Z, dJ, dZ = sens(e, *args)
+            jac = self._constraint_jacobian(ca.mtimes(dJ, de), ca.mtimes(dZ, de), consts)
         else:
-            jac = self._window_jacobian(Z, dJ, dZ, consts)
+            J, Z, dJ, dZ = ro.sensitivity_blocks()(e, *args)
+            dJ = ca.mtimes(ca.reshape(dJ, ng, nc).T, de)
+            jac = self._window_jacobian(Z, dJ, dZ, e, consts)
+        gs = gfun(J, Z, x, p)
         lam_f, lam_g = ca.MX.sym("lam_f"), ca.MX.sym("lam_g", g.numel())
         # The data's part of the gradient in p is zero, as in the rollout's Jacobian.
         adj_p = gfun.reverse(1)(J, Z, x, p, gs, lam_g)[3]

@@ -461,15 +461,29 @@ class Rollout:
         dZ = ca.horzcat(*[ca.vec(dZ[:, j * m : (j + 1) * m]) for j in range(ng)])
         one = ca.Function("tune_sens_one", [g, x0, p, Wx, T, W], [J, Z, dJ, dZ])
         ins = [ca.MX.sym(fn.name_in(i), fn.sparsity_in(i)) for i in range(fn.n_in())]
-        Jc, Zc, dJc, dZc = one.map(nc, "serial")(*ins)
+        names = [fn.name_in(i) for i in range(fn.n_in())]
+        outs = ["J", "Z", "dJ", "dZ"]
+        self._blocks = ca.Function(
+            f"sensb_{fn.name()}", ins, one.map(nc, "serial")(*ins), names, outs
+        )
+        Jc, Zc, dJc, dZc = self._blocks(*ins)
         # Camera by camera, as the rollout's outputs lay them out.
         dJc = ca.reshape(dJc, ng, nc).T
         dZc = ca.vertcat(*[dZc[:, k * ng : (k + 1) * ng] for k in range(nc)])
-        names = [fn.name_in(i) for i in range(fn.n_in())]
-        self._sens = ca.Function(
-            f"sens_{fn.name()}", ins, [Jc, Zc, dJc, dZc], names, ["J", "Z", "dJ", "dZ"]
-        )
+        self._sens = ca.Function(f"sens_{fn.name()}", ins, [Jc, Zc, dJc, dZc], names, outs)
         return self._sens
+
+    def sensitivity_blocks(self) -> ca.Function:
+        """:meth:`sensitivities` as its map over the cameras gives them: one block a camera.
+
+        ``dJ`` is ``1 x (ng cams)`` and ``dZ`` ``(nz samples) x (ng cams)``,
+        camera ``k``'s Jacobian in columns ``k ng`` to ``(k + 1) ng``: what a
+        function of one camera's path signals, mapped over the cameras, reads
+        (:meth:`TuneNLP.functions` with windows).  The same compiled code as
+        :meth:`sensitivities`, which is built on it.
+        """
+        self.sensitivities()
+        return self._blocks
 
     def gain_jacobian(self) -> ca.Function:
         """``jac_NAME`` of the rollout in CasADi's layout, exact in the gains.

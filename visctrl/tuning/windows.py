@@ -68,7 +68,11 @@ class Window:
 
 
 def window_layout(rows: list[list[int]], cameras: int, windows: int, limits: int, signed) -> list:
-    """Each row's windows, camera by camera, in order.
+    """The windows camera by camera, each camera's row by row, in order.
+
+    Every camera's windows are the first camera's, its samples a whole
+    camera's block of ``vec(Z)`` further on: one camera's windows, mapped over
+    the cameras, are the NLP's rows (:meth:`TuneNLP._window_functions`).
 
     Parameters
     ----------
@@ -85,11 +89,11 @@ def window_layout(rows: list[list[int]], cameras: int, windows: int, limits: int
         Whether each limit row is bounded on both signs.
     """
     out, n_limit = [], 0
-    for r, idx in enumerate(rows):
-        idx = np.asarray(idx, dtype=int).reshape(cameras, -1)
-        count = idx.shape[1]
-        cuts = np.array_split(np.arange(count), min(windows, count)) if count else []
-        for c in range(cameras):
+    per_row = [np.asarray(idx, dtype=int).reshape(cameras, -1) for idx in rows]
+    for c in range(cameras):
+        for r, idx in enumerate(per_row):
+            count = idx.shape[1]
+            cuts = np.array_split(np.arange(count), min(windows, count)) if count else []
             for part in cuts:
                 limit = n_limit if r < limits else None
                 n_limit += r < limits
@@ -166,10 +170,12 @@ class WindowMatrices:
     signed limit) are one vector ``u`` of ``n`` entries, read from ``vec(Z)``
     by ``select``; ``place`` lays them out as the columns of a matrix of
     ``length`` rows, one column a window, padded where a window is shorter.
-    Built once per NLP, they keep the compiled NLP's size independent of the
-    number of windows: a window by window expression of hundreds of windows
-    and its derivative grew the generated code past what the compiler builds
-    in minutes.
+    Built once per NLP for one camera's windows, which the NLP maps over the
+    cameras, they keep the compiled NLP's size independent of the number of
+    windows and of cameras: a window by window expression of hundreds of
+    windows grew the generated code past what the compiler builds in
+    minutes, and matrices of every camera's windows by some 4 MB of C a
+    camera.
 
     Attributes
     ----------
