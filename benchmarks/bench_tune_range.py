@@ -16,6 +16,11 @@ machine; past ``--deadline`` seconds, 1800 by default, it is interrupted as
 a user would, and keeps its best point), IPOPT's status and iterations over
 the exchange rounds, and whether the dense check held.
 
+Then the command's own start check (``tune.json``'s ``start_check``: the
+tuned gains from the eight random starts ``--check-starts`` draws by default,
+which the tuning did not include): how many hold the limits, the largest
+torque excess, and the runs that failed.
+
 Then the tuned gains at cameras and starts it did not tune, each run on the
 python-control back end (``backend="control"``): theta = 75, -135, 12 and 170
 degrees, from the scenario's start and from two random starts of another
@@ -137,6 +142,31 @@ def main() -> None:
             "< 3 min",
         )
     ]
+    checked = data.get("start_check") or {}
+    if checked.get("cameras"):
+        worst = checked["worst"].get("tau", {})
+        failed = {tuple(f["q0"]) for f in checked["failed"]}
+        print(f"start check: {checked['held']} of {len(checked['starts'])} starts hold; "
+              f"worst torque excess {worst.get('excess')}; {len(checked['failed'])} runs failed "
+              f"from {len(failed)} start(s)")  # fmt: skip
+        rows.append(
+            Row(
+                f"the README command's start check: its tuned gains from the "
+                f"{len(checked['starts'])} random starts it did not tune for (`--check-starts`' "
+                f"default), each at {checked['cameras']} camera angles 5° apart, compiled back end",
+                f"the limits hold from **{checked['held']} of {len(checked['starts'])}**; "
+                f"torque up to **{100 * worst.get('excess', float('nan')):+.0f} %** of the "
+                f"limit (of the runs that ran); {len(checked['failed'])} runs failed, from "
+                f"{len(failed)} start(s) ("
+                + (
+                    checked["failed"][0]["error"].split(" between")[0]
+                    if checked["failed"]
+                    else "none"
+                )
+                + ")",
+                "reported (a start is part of the problem)",
+            )
+        )
     if not args.skip_outside:
         base = visctrl.load_scenario(args.scenario)
         others = random_starts(base, 2, seed=101)

@@ -633,6 +633,13 @@ def test_command_line_writes_the_results(tmp_path, capsys):
     assert data["success"] and data["feasible"]
     assert {"ipopt", "grid", "nelder-mead"} <= set(data["baselines"])
     assert len(data["after"]["per_camera"]) == 2
+    # By default the tuned gains are run from eight starts not tuned for, at each camera.
+    checked = data["start_check"]
+    assert len(checked["starts"]) == 8 and checked["cameras"] == 2
+    assert 0 <= checked["held"] <= 8 and len(checked["excess"]["u"]) == 8
+    if checked["held"] < 8:
+        assert "they hold only from the starts tuned for" in err
+    assert "## Starts not tuned for" in (out / "tune.md").read_text()
     # Every table of tune.md renders: its rows have the header's cells
     # (a limit's label such as \|u\| holds escaped pipes).
     lines = (out / "tune.md").read_text().splitlines()
@@ -666,7 +673,12 @@ def test_command_line_writes_the_results(tmp_path, capsys):
         (["--tau-max", "200"], "--tau-max: needs robot.model = 'dynamic'", 2),
         (["--max-iter", "0"], "--max-iter: expected an integer >= 1, got 0", 2),
         (["--theta=10:0:5"], "--theta: need stop >= start", 2),
-        (["--seed", "3"], "--seed: applies only with --random", 2),
+        (
+            ["--check-starts", "0", "--seed", "3"],
+            "--seed: applies only with --random, --starts or --check-starts",
+            2,
+        ),
+        (["--check-starts", "-1"], "--check-starts: must be >= 0, got -1", 2),
         # IPOPT counts in 32 bits: 2**32 iterations were none, 2**31 an internal error.
         (["--max-iter", "4294967296"], "--max-iter: 4294967296 iterations, more than 100000", 2),
         (["--max-iter", "2147483648"], "--max-iter: 2147483648 iterations, more than 100000", 2),

@@ -1,5 +1,6 @@
 """Settled error, joint-loop damping and starts of a tuning, checked against their definitions."""
 
+import importlib
 import math
 
 import numpy as np
@@ -13,7 +14,7 @@ from visctrl.run.metrics import tracking_error
 from visctrl.tuning import GainTuner, TuneOptions, TuneProblem, random_starts, theta_cameras
 from visctrl.tuning.check import damping_peaks, damping_ratio, settled_error
 from visctrl.tuning.exchange import violators
-from visctrl.tuning.report import scenario_toml
+from visctrl.tuning.report import scenario_toml, start_check_text
 
 DYN = vc.Scenario.paper("dynamic").replace(simulation={"duration": 0.2})
 FAST = TuneOptions(baselines=False, jit=False, max_iter=200)
@@ -156,6 +157,60 @@ def test_bad_starts_are_refused_naming_them(starts, match):
         TuneProblem(DYN, starts=starts)
 
 
+def test_the_start_check_runs_the_tuned_gains_from_starts_not_tuned_for():
+    far = (2.5, -0.8)
+    problem = TuneProblem(DYN, limits={"tau": 200.0}, cameras=theta_cameras(0, 60, 60),
+                          check_starts=[DYN.arm.q0, far])  # fmt: skip
+    assert [(c.camera.theta_deg, c.arm.q0) for c in problem.check_scenarios()] == [
+        (t, q) for t in (0.0, 60.0) for q in (DYN.arm.q0, far)
+    ]
+    result = GainTuner(problem, FAST).solve()
+    sc = result.start_check
+    assert sc["starts"] == [list(DYN.arm.q0), list(far)] and sc["cameras"] == 2
+    # The scenario's own start is the tuned cases': its excess is theirs.
+    own = np.max(result.after["peaks"]["tau"]) / 200.0 - 1.0
+    assert sc["excess"]["tau"][0] == pytest.approx(own, rel=1e-9, abs=1e-12)
+    # The other, on python-control, at its worst camera (the arm as given: no clamp).
+    w = sc["worst"]["tau"]
+    gains = np.array([result.gains[e.name] for e in problem.entries()])
+    at = DYN.replace(camera={"theta_deg": w["theta_deg"]}, arm={"q0": w["q0"]})
+    tuned = problem.with_gains(gains, at)
+    sig = vc.simulate(tuned, backend="control").signals
+    peak = max(np.abs(sig[k]).max() for k in ("tau[0]", "tau[1]"))
+    assert max(sc["excess"]["tau"]) == w["excess"] == pytest.approx(peak / 200 - 1, abs=1e-4)
+    holds = [e <= sc["tolerance"] for e in sc["excess"]["tau"]]
+    assert sc["held"] == sum(holds) and holds[0]
+    text = start_check_text(result)
+    assert text.startswith(f"the limits hold from {sc['held']} of 2 start(s)")
+
+
+@pytest.mark.parametrize(
+    "starts, match",
+    [
+        ([[1.0]], r"^check_starts\[0\]: expected 2 values, got 1$"),
+        ("1,2", r"^check_starts: expected a list of joint configurations"),
+    ],
+)
+def test_bad_check_starts_are_refused_naming_them(starts, match):
+    with pytest.raises(TuneError, match=match):
+        TuneProblem(DYN, check_starts=starts)
+
+
+def test_an_interrupt_in_the_start_check_keeps_the_tuning(monkeypatch):
+    tuner_module = importlib.import_module("visctrl.tuning.tuner")
+
+    def interrupted(*args, **kwargs):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(tuner_module, "start_check", interrupted)
+    problem = TuneProblem(DYN, limits={"tau": 200.0}, check_starts=[(2.5, -0.8)])
+    with pytest.raises(KeyboardInterrupt) as info:
+        GainTuner(problem, FAST).solve()
+    partial = info.value.partial
+    assert partial.interrupted and partial.start_check == {} and partial.iterations > 0
+    assert partial.gains != partial.start
+
+
 def test_violators_take_each_angles_worst_start():
     # Two starts a camera: an angle counts by the worse of its two.
     theta = np.repeat([0.0, 1.0, 2.0, 3.0], 2)
@@ -183,7 +238,9 @@ def test_command_line_starts_settle_and_damping(tmp_path, monkeypatch, capsys):
     assert main([*args, *out, "--starts", "2", "--seed", "3", "--settle", "0.5",
                  "--damping", "0.7"]) == 130  # fmt: skip
     (p,) = asked
-    assert p.starts == tuple(random_starts(vc.Scenario.paper("dynamic"), 2, seed=3))
+    drawn = random_starts(vc.Scenario.paper("dynamic"), 2 + 8, seed=3)
+    # The starts tuned for, then the eight checked by default, one stream.
+    assert p.starts == tuple(drawn[:2]) and p.check_starts == tuple(drawn[2:])
     assert p.settle == 0.5 and len(p.camera_scenarios()) == 3
     assert p.limit_vectors()["damping"].tolist() == [0.7, 0.7]
     assert p.limit_vectors()["err_final"].tolist() == [0.05]
@@ -191,6 +248,9 @@ def test_command_line_starts_settle_and_damping(tmp_path, monkeypatch, capsys):
         main([*args, f"--out={tmp_path / 'p'}", "--damping", "none", "--err-final", "none"]) == 130
     )
     assert len(asked) == 2 and set(asked[-1].limits) == {"tau"}
+    assert asked[-1].check_starts == tuple(random_starts(vc.Scenario.paper("dynamic"), 8, 0))
+    assert main([*args, f"--out={tmp_path / 'n'}", "--check-starts", "0"]) == 130
+    assert asked[-1].check_starts == ()
     assert asked[0].shared == ("k1", "k0") and [e.name for e in asked[0].entries()][:2] == [
         "k1",
         "k0",
@@ -205,7 +265,7 @@ def test_command_line_starts_settle_and_damping(tmp_path, monkeypatch, capsys):
     capsys.readouterr()
     for extra, message in (
         (["--settle", "7"], "--settle: expected seconds in [0, 6)"),
-        (["--starts", "-1"], "--starts: n must be an integer >= 0, got -1"),
+        (["--starts", "-1"], "--starts: must be >= 0, got -1"),
         (["--damping", "0"], "--damping: must be a finite number > 0, got 0.0"),
     ):
         assert main([*args, *out, *extra]) == 2

@@ -10,7 +10,7 @@ import warnings
 from ..errors import UsageError
 from ..scenario import load_scenario
 from .exits import _EPILOG, EXIT_OK
-from .options import _only_with, _out_options, _result_folder, _scenario_argument
+from .options import _out_options, _result_folder, _scenario_argument
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
@@ -113,7 +113,19 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         "arm.starts): every camera from each (default: 0)",
     )
     tn.add_argument(
-        "--seed", type=int, default=None, help="with --random or --starts: seed (default: 0)"
+        "--check-starts",
+        type=int,
+        default=None,
+        metavar="N",
+        help="N more random reachable starts the tuned gains are run from but not tuned for, "
+        "at each camera (over a range, every fifth angle of the dense check): tune.md says "
+        "which hold the limits (default: 8; 0: none)",
+    )
+    tn.add_argument(
+        "--seed",
+        type=int,
+        default=None,
+        help="with --random, --starts or --check-starts: seed (default: 0)",
     )
     tn.add_argument(
         "--worst-case", action="store_true", help="minimise the worst camera instead of the sum"
@@ -136,11 +148,12 @@ def _tune(args, start: float) -> int:
     from ..errors import TuneError
     from ..tuning.cases import random_cameras, random_starts, theta_cameras, theta_range
     from ..tuning.options import TuneOptions
-    from ..tuning.problem import TuneProblem, default_limits
+    from ..tuning.problem import DEFAULT_CHECK_STARTS, TuneProblem, default_limits
     from ..tuning.report import tune_failure, tune_summary, tune_warnings, unbounded, write_tune
 
-    if args.starts is None:
-        _only_with(args, "--random", "--seed")
+    if args.seed is not None and args.starts is None and args.random is None:
+        if args.check_starts == 0:  # no draw the seed would seed
+            raise UsageError("--seed: applies only with --random, --starts or --check-starts")
     args.seed = 0 if args.seed is None else args.seed
     base = load_scenario(args.scenario)
     limits = {}
@@ -166,7 +179,17 @@ def _tune(args, start: float) -> int:
             cameras = theta_cameras(*values) if len(values) == 3 else theta_range(*values)
         elif args.random is not None:
             cameras = random_cameras(base, args.random, args.seed)
-        starts = () if args.starts is None else random_starts(base, args.starts, args.seed)
+        n = 0 if args.starts is None else args.starts
+        m = DEFAULT_CHECK_STARTS if args.check_starts is None else args.check_starts
+        for option, count in (("--starts", n), ("--check-starts", m)):
+            if count < 0:
+                raise UsageError(f"{option}: must be >= 0, got {count}")
+        # One stream: the starts tuned for, then those checked, never the same draw.
+        starts = random_starts(base, n, args.seed) if n else []
+        try:
+            check_starts = random_starts(base, n + m, args.seed)[n:] if m else []
+        except TuneError as err:
+            raise UsageError(f"--check-starts: {str(err).partition(': ')[2]}") from None
         problem = TuneProblem(
             base,
             gains=args.gains,
@@ -176,6 +199,7 @@ def _tune(args, start: float) -> int:
             cameras=cameras,
             worst_case=args.worst_case,
             starts=starts,
+            check_starts=check_starts,
             **({} if args.settle is None else {"settle": args.settle}),
             **({"shared": ()} if args.per_axis else {}),
         )

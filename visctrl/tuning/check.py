@@ -25,6 +25,7 @@ from .rollout import integrand, trapezoid
 __all__ = [
     "full_resolution",
     "dense_check",
+    "start_check",
     "public_summary",
     "settled_error",
     "damping_peaks",
@@ -155,6 +156,71 @@ def dense_check(
         "peaks": {k: np.concatenate(v, axis=-1) for k, v in peaks.items()},
         "failed": failed,
     }
+
+
+def start_check(
+    problem: TuneProblem, checked: Sequence[Scenario], gains: np.ndarray, limits: dict, tol: float
+) -> dict:
+    """The tuned gains from starts they were not tuned for: which hold the limits.
+
+    Each of ``checked`` (:meth:`TuneProblem.check_scenarios`, as the
+    full-resolution check runs them) is run as :func:`dense_check` runs its
+    cases; a start holds where at every camera no limit is exceeded by more
+    than ``tol`` and no run failed.
+
+    Parameters
+    ----------
+    problem : TuneProblem
+        The problem, its ``check_starts`` the starts.
+    checked : sequence of Scenario
+        The cases, camera by camera, each from every check start.
+    gains : ndarray
+        A value for each tuned gain.
+    limits : dict
+        Each limit, one bound per joint.
+    tol : float
+        The relative excess accepted (``TuneOptions.recheck_tol``).
+
+    Returns
+    -------
+    dict
+        ``starts`` (each start, rad), ``cameras`` (cases a start), ``held``
+        (how many hold), ``tolerance`` (``tol``), ``excess`` (each start's largest excess over each
+        limit at any camera, ``inf`` where a run failed), ``worst`` (each
+        limit's largest excess of the runs that ran, its angle and start) and ``failed`` (each
+        failed run's angle, start and why), as JSON takes them.
+    """
+    starts = [list(map(float, q)) for q in problem.check_starts]
+    out = {"starts": starts, "cameras": 0, "held": 0, "tolerance": float(tol), "excess": {},
+           "worst": {}, "failed": []}  # fmt: skip
+    if not starts or not checked or not limits:  # nothing to hold
+        return out
+    check = dense_check(problem, checked, gains, limits)
+    n = len(starts)
+    out["cameras"] = len(checked) // n
+    bad = np.zeros(len(checked), bool)  # a run that fails has every excess inf
+    for e in check["excess"].values():
+        bad |= np.isinf(e)
+    per_start = {k: np.max(np.reshape(e, (-1, n)), axis=0) for k, e in check["excess"].items()}
+    worst = np.max(np.vstack(list(per_start.values())), axis=0) if per_start else np.zeros(n)
+    held = (worst <= tol) & ~np.any(np.reshape(bad, (-1, n)), axis=0)
+    out["held"] = int(np.sum(held))
+    out["excess"] = {k: [float(v) for v in e] for k, e in per_start.items()}
+    for k, e in check["excess"].items():
+        if bad.all():
+            break
+        i = int(np.argmax(np.where(bad, -np.inf, e)))  # of the runs that ran
+        out["worst"][k] = {
+            "excess": float(e[i]),
+            "theta_deg": float(check["theta_deg"][i]),
+            "q0": [float(v) for v in check["q0"][i]],
+        }
+    out["failed"] = [
+        {"theta_deg": float(check["theta_deg"][i]), "q0": [float(v) for v in check["q0"][i]],
+         "error": why}
+        for i, (_, why) in zip(np.flatnonzero(bad), check["failed"], strict=False)
+    ]  # fmt: skip
+    return out
 
 
 #: A dense check's ``peaks``' name for each limit's: ``err_settled`` and

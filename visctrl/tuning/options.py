@@ -276,6 +276,10 @@ class TuneResult:
     settle : float
         Seconds at the end of the run the ``err_final`` limit and each
         camera's ``err_settled`` cover (``TuneProblem.settle``).
+    start_check : dict
+        The tuned gains from the problem's ``check_starts``, which it did not
+        tune for (``visctrl.tuning.check.start_check``); empty where it has
+        none, or an interrupt came first.
     """
 
     gains: dict
@@ -296,6 +300,7 @@ class TuneResult:
     signals: dict = field(default_factory=dict, repr=False)
     at_bound: dict = field(default_factory=dict)
     settle: float = 0.0
+    start_check: dict = field(default_factory=dict)
 
     def to_dict(self) -> dict:
         """As written to ``tune.json``."""
@@ -315,6 +320,7 @@ class TuneResult:
             "after": self.after,
             "baselines": self.baselines,
             "rounds": self.rounds,
+            "start_check": self.start_check,
             "history": self.history,
         }
 

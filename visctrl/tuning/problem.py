@@ -81,6 +81,10 @@ DEFAULT_DAMPING = 0.5
 #: whole last second of the run (the last sixth of a run shorter than 6 s).
 DEFAULT_SETTLE = 1.0
 
+#: Random starts ``visctrl tune`` runs the tuned gains from but does not tune
+#: for (``--check-starts``), drawn after its ``--starts``.
+DEFAULT_CHECK_STARTS = 8
+
 
 #: Gains that act on the screen's two axes (the PI laws' ``K1``, ``K0``):
 #: tuned by default as one factor on both axes (``TuneProblem.shared``).
@@ -306,6 +310,12 @@ class TuneProblem:
         joints, which keep their ratio at the start (reported under the
         name, ``k1``); default those of ``IMAGE_AXIS_GAINS`` that ``gains``
         names whole; ``()`` tunes each axis on its own (``k1_0``, ``k1_1``).
+    check_starts : sequence of sequence of float, optional
+        Starting configurations (rad) the tuned gains are run from but not
+        tuned for, at each camera (over a range, every ``COARSE``-th angle of
+        its dense set): the result says which hold the limits
+        (:func:`visctrl.tuning.check.start_check`), a start being part of the
+        problem the tuning solves.
     """
 
     scenario: Scenario
@@ -320,6 +330,7 @@ class TuneProblem:
     starts: Sequence[Sequence[float]] = ()
     settle: float | None = None
     shared: Sequence[str] | None = None
+    check_starts: Sequence[Sequence[float]] = ()
 
     def __post_init__(self):
         if not isinstance(self.scenario, Scenario):
@@ -406,22 +417,23 @@ class TuneProblem:
         object.__setattr__(self, "shared", shared)
 
     def _check_starts(self) -> None:
-        starts = self.starts
-        if starts is None:
-            starts = ()
-        if isinstance(starts, (str, bytes)) or not isinstance(starts, Sequence):
-            raise TuneError(f"starts: expected a list of joint configurations, got {starts!r}")
-        check_count("starts", len(starts), "max_cameras", "starts", error=TuneError)
-        n, out = self.scenario.arm.n, []
-        for i, q in enumerate(starts):
-            try:  # checked as the scenario checks its own q0
-                arm = dataclasses.replace(self.scenario.arm, q0=q, starts=())
-            except ScenarioError as err:
-                raise TuneError(f"starts[{i}]: {str(err).partition(': ')[2]}") from None
-            out.append(arm.q0)
-        if any(len(q) != n for q in out):  # pragma: no cover - the arm refuses it first
-            raise TuneError(f"starts: expected {n} joint angles a start")
-        object.__setattr__(self, "starts", tuple(out))
+        for key in ("starts", "check_starts"):
+            starts = getattr(self, key)
+            if starts is None:
+                starts = ()
+            if isinstance(starts, (str, bytes)) or not isinstance(starts, Sequence):
+                raise TuneError(f"{key}: expected a list of joint configurations, got {starts!r}")
+            check_count(key, len(starts), "max_cameras", "starts", error=TuneError)
+            n, out = self.scenario.arm.n, []
+            for i, q in enumerate(starts):
+                try:  # checked as the scenario checks its own q0
+                    arm = dataclasses.replace(self.scenario.arm, q0=q, starts=())
+                except ScenarioError as err:
+                    raise TuneError(f"{key}[{i}]: {str(err).partition(': ')[2]}") from None
+                out.append(arm.q0)
+            if any(len(q) != n for q in out):  # pragma: no cover - the arm refuses it first
+                raise TuneError(f"{key}: expected {n} joint angles a start")
+            object.__setattr__(self, key, tuple(out))
 
     def start_configurations(self) -> list[tuple[float, ...] | None]:
         """Each case's start at a camera: ``None`` its own, then the scenario's and the problem's.
@@ -594,9 +606,27 @@ class TuneProblem:
             angles = self.cameras.dense_angles()
         return self._scenarios(self.cameras.cameras(angles))
 
-    def _scenarios(self, cameras: Sequence) -> list[Scenario]:
+    def check_scenarios(self, every: int = 1) -> list[Scenario]:
+        """Each case of the start check: each camera from each of ``check_starts``.
+
+        Over a camera range, every ``every``-th angle of its dense set; of a
+        set, each of its cameras.
+
+        Parameters
+        ----------
+        every : int
+            Over a range, the dense angles' stride.
+        """
+        if isinstance(self.cameras, CameraRange):
+            cameras = self.cameras.cameras(self.cameras.dense_angles()[::every])
+        else:
+            cameras = [{}] if self.cameras is None else self.cameras
+        return self._scenarios(cameras, self.check_starts)
+
+    def _scenarios(self, cameras: Sequence, starts=None) -> list[Scenario]:
         # Camera by camera, each from every start (its own first).
-        out, starts = [], self.start_configurations()
+        out = []
+        starts = self.start_configurations() if starts is None else starts
         for i, item in enumerate(cameras):
             override = camera_override(item, i)
             try:

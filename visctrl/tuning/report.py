@@ -283,7 +283,81 @@ def tune_report(result: TuneResult, problem: TuneProblem) -> str:
         _table(result),
     ]  # fmt: skip
     out += exchange_section(result)
+    out += start_check_section(result)
     return "\n".join(out)
+
+
+def start_check_text(result: TuneResult, markdown: bool = False) -> str | None:
+    """One sentence on the start check: how many of the starts not tuned for hold, the worst.
+
+    ``None`` where none ran.
+
+    Parameters
+    ----------
+    result : TuneResult
+        The tuning's result.
+    markdown : bool
+        Whether the limits' names keep their Markdown escapes.
+    """
+    sc = getattr(result, "start_check", None) or {}
+    if not sc.get("cameras"):
+        return None
+    n = len(sc["starts"])
+    text = (
+        f"the limits hold from {sc['held']} of {n} start(s) it was not tuned for "
+        f"(each at {sc['cameras']} camera(s))"
+    )
+    if sc["worst"]:
+        k, w = max(sc["worst"].items(), key=lambda kw: kw[1]["excess"])
+        name = _LIMIT_TEXT[k][0] if markdown else _LIMIT_TEXT[k][0].replace("\\", "")
+        q0 = ", ".join(f"{v:.3g}" for v in w["q0"])
+        text += f"; the largest excess {w['excess']:+.3g} on {name}"
+        text += f" at {w['theta_deg']:g}°, q0 ({q0})"
+    if sc["failed"]:
+        text += f"; {len(sc['failed'])} run(s) failed ({sc['failed'][0]['error']})"
+    return text
+
+
+def start_check_section(result: TuneResult) -> list[str]:
+    """``tune.md``'s lines on the start check (none where it did not run).
+
+    Each start's largest excess over each limit at any camera, and whether it holds.
+
+    Parameters
+    ----------
+    result : TuneResult
+        The tuning's result.
+    """
+    text = start_check_text(result, markdown=True)
+    if text is None:
+        return []
+    sc = result.start_check
+    tol = sc["tolerance"]
+    kinds = list(sc["excess"])
+    head = "| start q0 (rad) | holds |" + "".join(f" {_LIMIT_TEXT[k][0]}: excess |" for k in kinds)
+    out = [
+        "## Starts not tuned for",
+        "",
+        "The tuned gains from starts the tuning did not include (`TuneProblem.check_starts`, "
+        "`visctrl tune --check-starts`), at full resolution on the compiled back end: a start "
+        "holds where no excess (its largest peak over a limit, less one, at any camera) is "
+        f"above {tol:g} and no run failed. A start farther from the reference asks more of "
+        "the loop; the limits are guaranteed only from the starts tuned for.",
+        "",
+        text[0].upper() + text[1:] + ".",
+        "",
+        head,
+        "|" + "---|" * (head.replace("\\|", "").count("|") - 1),
+    ]
+    failed = {tuple(f["q0"]) for f in sc["failed"]}
+    for i, q in enumerate(sc["starts"]):
+        cells = [", ".join(f"{v:.4g}" for v in q)]
+        excess = [sc["excess"][k][i] for k in kinds]
+        ok = all(e <= tol for e in excess) and tuple(q) not in failed
+        cells.append("yes" if ok else "no")
+        cells += ["failed" if math.isinf(e) else f"{e:+.3g}" for e in excess]
+        out.append("| " + " | ".join(cells) + " |")
+    return out + [""]
 
 
 def _bound_text(at_bound: Mapping[str, str]) -> str:
@@ -515,6 +589,9 @@ def tune_warnings(result: TuneResult) -> list[str]:
             f"tuned gains at a bound: {_bound_text(at_bound)}; a wider bound "
             f"(TuneProblem bounds or span) may do better"
         )
+    sc = getattr(result, "start_check", None) or {}
+    if sc.get("cameras") and sc["held"] < len(sc["starts"]):
+        out.append(f"{start_check_text(result)}; they hold only from the starts tuned for")
     if "err_final" not in result.limits and worst > max(10 * given, SETTLED_PX):
         out.append(
             f"the tuned gains end {worst:.3g} px off at their worst camera (the given ones "

@@ -24,13 +24,14 @@ from collections.abc import Callable, Mapping, Sequence
 import numpy as np
 
 from ..backends.compiled import CompiledLoop
+from ..interrupts import is_interrupt, watching
 from ..loops import frame_substeps
 from ..run.batch import compiled_for, scenario_vectors
 from ..sampled.camera import camera_inputs
 from ..scenario.files import as_scenario
 from ..scenario.spec import Scenario
 from . import baselines, exchange, rounds
-from .check import full_resolution
+from .check import full_resolution, start_check
 from .nlp import TuneNLP, compile_rollout
 from .options import AUTO_EXACT_ROWS, TuneOptions, TuneResult
 from .problem import CameraRange, TuneProblem
@@ -298,8 +299,26 @@ class GainTuner:
             Called with each history row after each IPOPT iteration.
         """
         if isinstance(self.problem.cameras, CameraRange):
-            return exchange.solve_range(self, progress)
-        return rounds.solve(self, progress)
+            result = exchange.solve_range(self, progress)
+        else:
+            result = rounds.solve(self, progress)
+        if self.problem.check_starts:
+            self._start_check(result)
+        return result
+
+    def _start_check(self, result: TuneResult) -> None:
+        # The tuned gains from the starts not tuned for; an interrupt keeps the tuning.
+        every = exchange.COARSE
+        cases = [c.replace(simulation=self.settings) for c in self.problem.check_scenarios(every)]
+        gains = np.array([result.gains[n] for n in self.names])
+        tol = self.options.recheck_tol
+        try:
+            with watching():
+                result.start_check = start_check(self.problem, cases, gains, self.limits, tol)
+        except (KeyboardInterrupt, SystemError) as err:
+            if not is_interrupt(err):
+                raise
+            rounds.raise_partial(result)
 
     def _round(self, scale, x_start, history, progress, round_, before_s, stop_after=None):
         # One IPOPT solve (rounds.ipopt_round): the rounds and their replays call it here.
@@ -360,6 +379,7 @@ def tune(
     starts: Sequence | None = None,
     settle: float | None = None,
     shared: Sequence[str] | None = None,
+    check_starts: Sequence | None = None,
     options: TuneOptions | None = None,
     progress: Callable[[dict], None] | None = None,
 ) -> TuneResult:
@@ -370,6 +390,7 @@ def tune(
     scenario : Scenario or path
         The loop and its starting gains (or a scenario file).
     gains, objective, limits, cameras, bounds, effort, worst_case, span, starts, settle, shared
+    check_starts
         As in :class:`TuneProblem` (``limits`` default ``visctrl.tuning.default_limits``,
         ``span``, ``settle`` and ``shared`` its defaults).
     options : TuneOptions, optional
@@ -406,6 +427,7 @@ def tune(
             starts=() if starts is None else starts,
             **({} if settle is None else {"settle": settle}),
             shared=shared,
+            check_starts=() if check_starts is None else check_starts,
         )
     for w in told:  # at the caller's line, not this one
         warnings.warn(w.message, w.category, stacklevel=2)
