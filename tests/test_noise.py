@@ -13,7 +13,7 @@ from visctrl import Scenario, ScenarioError, UsageError, simulate
 from visctrl.cli.app import main
 from visctrl.registry.entries import estimator_names
 from visctrl.run.metrics import xi_error
-from visctrl.studies.noise import COLUMNS, crlb, noise_study
+from visctrl.studies.noise import COLUMNS, check_options, crlb, noise_study
 
 SAMPLED = Scenario.paper().replace(camera={"frame_rate": 1000.0}, simulation={"duration": 0.05})
 
@@ -330,6 +330,23 @@ def test_scenario_errors_name_their_key():
 def test_cli_help_states_the_api_defaults(capsys):
     assert main(["noise", "--help"]) == 0
     text = " ".join(capsys.readouterr().out.split())
-    for option, value in (("sigma", noise.SIGMA), ("runs", noise.RUNS), ("seed", noise.SEED)):
+    for option, value in (("runs", noise.RUNS), ("seed", noise.SEED)):
         assert f"(default: {value:g})" in text, option
-    assert f"(default: {','.join(f'{h:g}' for h in noise.HORIZONS)})" in text
+    assert f"camera.noise_px, or {noise.SIGMA:g} where it is 0)" in text
+    *first, last = noise.HORIZON_FRAMES
+    assert f"(default: {', '.join(map(str, first))} and {last} frames" in text
+
+
+def test_the_defaults_are_the_cameras_own():
+    # A 60 Hz camera with 1.5 px of noise: the study's noise and its horizons in frames.
+    cam = SAMPLED.replace(camera={"frame_rate": 60.0, "noise_px": 1.5},
+                          simulation={"duration": 2.0})  # fmt: skip
+    sigma, _, _, horizons, _ = check_options(cam, estimators=["least-squares"])
+    T, room = 1 / 60, cam.simulation.duration - cam.identifier.t0
+    # 10 and 100 frames, then the run's end where 1000 frames would be past it.
+    assert sigma == 1.5 and list(horizons) == pytest.approx([10 * T, 100 * T, room])
+    quiet = SAMPLED.replace(camera={"noise_px": 0.0})
+    assert check_options(quiet, estimators=["paper"])[0] == noise.SIGMA
+    assert check_options(quiet, estimators=["paper"])[3][0] == pytest.approx(
+        10 * quiet.camera.frame_period
+    )

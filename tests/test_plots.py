@@ -339,3 +339,13 @@ def test_tune_error_figure_says_why_when_no_run_completed():
     assert list(figures) == ["tune_error.png"]
     (ax,) = figures["tune_error.png"].axes
     assert ax.get_legend() is None and why in " ".join(ax.texts[0].get_text().split())
+
+
+def test_the_zoomed_panel_spans_twenty_of_a_sampled_cameras_frames():
+    from visctrl.plots.style import _zoom_end
+
+    t = np.linspace(0.0, 6.0, 601)
+    ideal = vc.Scenario.paper()
+    assert _zoom_end(ideal, t) == pytest.approx(ideal.identifier.t0 + 0.02)
+    slow = ideal.replace(camera={"frame_rate": 60.0})
+    assert _zoom_end(slow, t) == pytest.approx(slow.identifier.t0 + 20 / 60)

@@ -158,6 +158,7 @@ FULL = {
         "reset": "residual",
         "reset_window": 0.2,
         "reset_threshold": 4.0,
+        "excitation": 3.0,
         "params": {},  # double-integral has none (tests/test_broyden.py: one that has)
     },
     "robot": {

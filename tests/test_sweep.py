@@ -19,6 +19,7 @@ import visctrl as vc
 import visctrl.studies.sweep as sweep
 from visctrl.cli.app import main
 from visctrl.model.kinematics import reach_annulus
+from visctrl.sampled.camera import camera_inputs
 from visctrl.studies.sweep import random_cases, random_start, run_sweep, theta_cases, theta_grid
 
 
@@ -510,3 +511,31 @@ def test_a_random_sweep_records_the_ranges_it_drew_from(tmp_path):
     assert summary["depth_range"] == [1.2, 1.8]
     rows = _rows(tmp_path / "o" / "runs.csv")
     assert all(1.2 <= float(r["depth"]) <= 1.8 for r in rows)
+
+
+def test_a_sampled_random_sweep_gives_each_run_its_own_noise_seed():
+    base = vc.Scenario.paper().replace(camera={"frame_rate": 200.0, "noise_px": 0.5})
+    varied, cases = random_cases(base, 12, seed=3)
+    assert varied[-1] == "seed"
+    seeds = [o["camera"]["seed"] for o in cases]
+    assert len(set(seeds)) == 12 and seeds == [sweep.run_seed(3, i) for i in range(12)]
+    assert seeds != [o["camera"]["seed"] for o in random_cases(base, 12, seed=4)[1]]
+    # The other draws are those of an ideal camera's sweep of the same seed.
+    ideal = list(random_cases(vc.Scenario.paper(), 12, seed=3)[1])
+    for o, p in zip(cases, ideal, strict=True):
+        assert {k: v for k, v in o["camera"].items() if k != "seed"} == p["camera"]
+        assert o["arm"] == p["arm"]
+    draws = [camera_inputs(base.replace(**o).camera, 50) for o in list(cases)[:3]]
+    assert not np.array_equal(draws[0], draws[1]) and not np.array_equal(draws[1], draws[2])
+
+
+def test_the_default_tolerance_is_the_cameras_noise_band(tmp_path, capsys):
+    assert sweep.default_tol(vc.Scenario.paper()) == sweep.TOL
+    noisy = vc.Scenario.paper().replace(camera={"frame_rate": 100.0, "noise_px": 0.4})
+    assert sweep.default_tol(noisy) == pytest.approx(3 * 0.4)
+    f = scenario_file(tmp_path, SHORT + "[camera]\nframe_rate = 100.0\nnoise_px = 0.4\n")
+    out = tmp_path / "o"
+    assert main(["sweep", str(f), "--out", str(out), "--theta=0:10:10", "--no-figures"]) == 0
+    assert json.loads((out / "summary.json").read_text())["tol_px"] == pytest.approx(1.2)
+    # The paper's identifier form under noise is hinted at.
+    assert "identifier.form = 'paper' on a camera with noise_px = 0.4" in capsys.readouterr().err

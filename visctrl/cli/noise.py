@@ -41,7 +41,11 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     _scenario_argument(noise)
     _out_options(noise)
     noise.add_argument(
-        "--sigma", type=float, default=None, help="pixel noise per axis, px (default: 0.5)"
+        "--sigma",
+        type=float,
+        default=None,
+        help="pixel noise per axis, px (default: the scenario's camera.noise_px, or 0.5 "
+        "where it is 0)",
     )
     noise.add_argument("--runs", type=int, default=None, help="noise seeds (default: 200)")
     noise.add_argument("--seed", type=int, default=None, help="seed of the noise (default: 0)")
@@ -49,7 +53,8 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         "--horizons",
         default=None,
         metavar="S[,S...]",
-        help="times after identifier.t0 for the table, s (default: 0.01,0.1,1)",
+        help="times after identifier.t0 for the table, s (default: 10, 100 and 1000 frames, "
+        "those within the run, and the run's end)",
     )
     noise.add_argument(
         "--estimators",

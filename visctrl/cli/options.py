@@ -10,6 +10,7 @@ from __future__ import annotations
 import argparse
 import math
 import re
+import warnings
 from pathlib import Path
 
 from ..errors import UsageError
@@ -102,6 +103,18 @@ def _set_by_option(scenario: Scenario, option: str, key: str, value, unit: str =
         if "got " not in text:  # say what was given
             text = f"{value:g}{' ' + unit if unit else ''}: {text}"
         raise UsageError(f"{option}: {text}") from None
+
+
+def _warn_hints(scenario: Scenario) -> None:
+    """Warn of settings that run but mislead: the paper's identifier form on a noisy camera."""
+    idn, cam = scenario.identifier, scenario.camera
+    if idn.form == "paper" and cam.noise_px > 0:
+        warnings.warn(
+            f"identifier.form = 'paper' on a camera with noise_px = {cam.noise_px:g}: its "
+            "estimate weighs the noise by t - t0 and goes far off once the arm slows "
+            "(docs/estimators.md); form = 'least-squares' is the one for a noisy camera",
+            stacklevel=2,
+        )
 
 
 def _only_with(args, needed: str, *options: str) -> None:

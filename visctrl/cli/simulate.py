@@ -8,7 +8,13 @@ import time
 
 from ..scenario import Scenario, load_scenario
 from .exits import _EPILOG, EXIT_OK
-from .options import _backend_option, _out_options, _result_folder, _scenario_argument
+from .options import (
+    _backend_option,
+    _out_options,
+    _result_folder,
+    _scenario_argument,
+    _warn_hints,
+)
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
@@ -65,6 +71,7 @@ def _simulate(args, start: float) -> int:
     scenario = load_scenario(args.scenario)
     if args.backend is not None:
         scenario = scenario.replace(simulation={"backend": args.backend})
+    _warn_hints(scenario)
     folder = _result_folder(args, compiles=scenario.simulation.backend == "compiled")
     with folder as work:
         m = _run_one(scenario, work, not args.no_figures)

@@ -16,6 +16,7 @@ from .options import (
     _out_options,
     _result_folder,
     _scenario_argument,
+    _warn_hints,
 )
 
 
@@ -47,7 +48,13 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         help="camera angles in degrees, STOP included (e.g. --theta -175:180:5)",
     )
     what.add_argument("--random", type=int, metavar="N", help="N random cameras and starts")
-    sw.add_argument("--seed", type=int, default=None, help="with --random: seed (default: 0)")
+    sw.add_argument(
+        "--seed",
+        type=int,
+        default=None,
+        help="with --random: seed (default: 0); on a sampled camera each run draws its own "
+        "camera.seed from it and the run's index",
+    )
     sw.add_argument(
         "--scale-range",
         default=None,
@@ -63,8 +70,9 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     sw.add_argument(
         "--tol",
         type=float,
-        default=1e-3,
-        help="a run converged if its final error is at most this, in px (default: 1e-3)",
+        default=None,
+        help="a run converged if its final error is at most this, in px (default: 1e-3, or "
+        "three times a noisy camera's camera.noise_px)",
     )
     sw.add_argument("--chunk", type=int, default=64, help="runs per batch call (default: 64)")
     sw.add_argument(
@@ -113,7 +121,9 @@ def _sweep(args, start: float) -> int:
     _only_with(args, "--scheduler", "--connect-timeout", "--worker-timeout")
     args.seed = 0 if args.seed is None else args.seed
     base = load_scenario(args.scenario).replace(simulation={"backend": "compiled"})
-    _finite_positive("--tol", args.tol)
+    _warn_hints(base)
+    if args.tol is not None:
+        _finite_positive("--tol", args.tol)
     _at_least("--seed", args.seed, 0)
     _at_least("--chunk", args.chunk, 1)
     check_count("--chunk", args.chunk, "max_batch", "runs in one call", error=UsageError)
@@ -161,7 +171,7 @@ def _sweep(args, start: float) -> int:
                 varied,
                 work,
                 laws=chosen,
-                tol=args.tol,
+                tol=sweep.default_tol(base) if args.tol is None else args.tol,
                 chunk=args.chunk,
                 scheduler=client,
                 progress=True,

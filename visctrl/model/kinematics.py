@@ -8,6 +8,7 @@ Lagrangian.  Nothing is hand-differentiated.
 from __future__ import annotations
 
 import functools
+import math
 from collections.abc import Sequence
 
 import casadi as ca
@@ -203,6 +204,22 @@ class KinematicsFunctions:
         """
         return np.array(self._fk(np.asarray(q, dtype=float))).squeeze()
 
+    def point(self, q) -> complex:
+        """The end point at ``q`` as a complex number ``x + j y`` (m), as the loop's ``w``.
+
+        Parameters
+        ----------
+        q : array_like
+            Joint angles (rad), n of them.
+
+        Examples
+        --------
+        >>> KinematicsFunctions((0.3, 0.21)).point((0.0, 0.0))
+        (0.51+0j)
+        """
+        x, y = np.array(self._fk(np.asarray(q, dtype=float))).ravel()
+        return complex(x, y)
+
     def positions(self, q: np.ndarray) -> np.ndarray:
         """End-point positions (2, N) of joint trajectories ``q`` (n, N).
 
@@ -234,9 +251,37 @@ class KinematicsFunctions:
         return float(self._w(np.asarray(q, dtype=float)))
 
 
+def kinematics_functions(lengths) -> KinematicsFunctions:
+    """Shared :class:`KinematicsFunctions` of an arm geometry (built once per geometry).
+
+    Numeric forward kinematics and Jacobian for a robot's own loop: the end
+    point's position a per-frame identifier takes (``FrameEstimator.update``'s
+    ``position``), from the joint angles read with the frame.
+
+    Parameters
+    ----------
+    lengths : sequence of float or ArmSpec
+        Link lengths (m), or an arm whose ``link_lengths`` they are.
+
+    Examples
+    --------
+    >>> import visctrl
+    >>> k = visctrl.kinematics_functions(visctrl.Scenario.paper().arm)
+    >>> k.point((0.0, 0.0))
+    (0.51+0j)
+    """
+    lengths = getattr(lengths, "link_lengths", lengths)
+    try:
+        key = tuple(float(v) for v in lengths)
+    except (TypeError, ValueError):
+        raise TypeError(f"lengths: expected link lengths (m), got {lengths!r}") from None
+    if not key or not all(math.isfinite(v) and v > 0 for v in key):
+        raise ValueError(f"lengths: expected finite link lengths > 0 (m), got {lengths!r}")
+    return _shared(key)
+
+
 @functools.lru_cache(maxsize=64)
-def kinematics_functions(lengths: tuple[float, ...]) -> KinematicsFunctions:
-    """Shared :class:`KinematicsFunctions` of an arm geometry (built once per geometry)."""
+def _shared(lengths: tuple[float, ...]) -> KinematicsFunctions:
     return KinematicsFunctions(lengths)
 
 

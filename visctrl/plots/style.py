@@ -20,6 +20,7 @@ from ..scenario.spec import Scenario
 _DPI = 110
 _FLOOR = 1e-16  # a zero drawn on a log axis
 _ZOOM = 0.02  # s: the identification's zoomed window, at least
+_ZOOM_FRAMES = 20  # and at least this many of a sampled camera's frames
 
 
 def _figure(width: float, height: float) -> Figure:
@@ -121,8 +122,9 @@ def _time_axes(fig: Figure, rows: int, t: np.ndarray, t_zoom: float):
 
 
 def _zoom_end(scenario: Scenario, t: np.ndarray) -> float:
-    spec = scenario.identifier
-    return min(float(t[-1]), spec.t0 + max(_ZOOM, 5 * spec.delta))
+    spec, cam = scenario.identifier, scenario.camera
+    frames = _ZOOM_FRAMES * cam.frame_period if cam.sampled else 0.0
+    return min(float(t[-1]), spec.t0 + max(_ZOOM, 5 * spec.delta, frames))
 
 
 def _mark_switch(axes_cols, scenario: Scenario, exact: bool):

@@ -20,6 +20,7 @@ from __future__ import annotations
 import cmath
 import functools
 import math
+import warnings
 from collections.abc import Callable
 
 import casadi as ca
@@ -29,6 +30,7 @@ from ..blocks.block import Block
 from ..errors import ScenarioError
 from ..errors import brief as _brief
 from ..sampled.held import frame_step
+from .image import Handedness
 
 __all__ = ["FrameObject", "FrameEstimator", "FrameLaw"]
 
@@ -218,8 +220,7 @@ def _rebuilt(cls, args, kwargs, state):
     np.asarray(f.x[0])[:] = state["x"]  # views of the buffers' arrays
     np.asarray(f.p)[:] = state["p"]
     np.asarray(f.y)[:] = state["y"]
-    for key in ("_last", "_z_pending", "_count", "_skipped"):
-        setattr(obj, key, state[key])
+    obj._restore(state["kept"])
     return obj
 
 
@@ -277,10 +278,17 @@ class FrameObject:
     def __reduce__(self):
         f = self._frames
         state = {"x": np.array(f.x[f.k]), "p": np.array(f.p), "y": np.array(f.y)}
-        state.update({key: getattr(self, key) for key in ("_last", "_z_pending", "_count")})
-        state["_skipped"] = self._skipped
+        state["kept"] = self._kept()
         args, kwargs = self._given
         return (_rebuilt, (type(self), args, kwargs, state))
+
+    def _kept(self) -> dict:
+        # What a copy takes beside the block's arrays.
+        return {key: getattr(self, key) for key in ("_last", "_z_pending", "_count", "_skipped")}
+
+    def _restore(self, kept: dict) -> None:
+        for key, value in kept.items():
+            setattr(self, key, value)
 
     @property
     def frames(self) -> int:
@@ -415,7 +423,21 @@ class FrameEstimator(FrameObject):
         the first frame that arrives.
     """
 
-    def update(self, t: float, xs, vel) -> complex:
+    def reset(self) -> None:
+        """Back to the state at construction: the counters at zero, as if no frame had come."""
+        super().reset()
+        self._w_last = None
+        self._hand = Handedness()
+
+    def _kept(self) -> dict:
+        return {**super()._kept(), "_w_last": self._w_last, "_hand": self._hand.state()}
+
+    def _restore(self, kept: dict) -> None:
+        kept = dict(kept)
+        self._hand.restore(kept.pop("_hand"))
+        super()._restore(kept)
+
+    def update(self, t: float, xs, vel=None, *, position=None) -> complex:
         """Take the frame measured at ``t`` and return the estimate of ``xi``.
 
         Parameters
@@ -423,10 +445,20 @@ class FrameEstimator(FrameObject):
         t : float
             Time the frame was measured (s), later than the previous call's.
         xs : complex, pair of float or None
-            The measured image point (px); ``None`` or NaN for a frame that did
-            not arrive (skipped and counted in :attr:`frames_skipped`).
+            The measured image point (px), ``x`` right and ``y`` up
+            (:func:`visctrl.image_point` from an image's column and row);
+            ``None`` or NaN for a frame that did not arrive (skipped and
+            counted in :attr:`frames_skipped`).
         vel : complex or pair of float
-            The task-space velocity held since the previous call (m/s).
+            The end point's velocity over the time since the previous call
+            (m/s): its displacement over that time, which the command held
+            over the frame is for a kinematic arm.  Give ``vel`` or ``position``.
+        position : complex or pair of float, optional
+            The end point's position (m) at ``t``, measured with the frame
+            (:func:`visctrl.kinematics_functions` from the joint angles): the
+            velocity is then its displacement since the previous call over
+            the time between them, the mean the identifier is exact with
+            (zero at the first call).
 
         Returns
         -------
@@ -438,9 +470,57 @@ class FrameEstimator(FrameObject):
         TypeError, ValueError
             Naming the argument that is not a number, a point or finite, or a
             time that does not increase.
+
+        Warns
+        -----
+        RuntimeWarning
+            Once, where the frames follow a mirror image of the arm's motion
+            (``xi conj(w) + beta``, an image's rows taken as ``y``), which no
+            ``xi`` represents.
         """
+        before = self._last
+        if position is not None:
+            w = _point("position", position)
+            if vel is not None:
+                raise TypeError("vel: give the velocity or position=, not both")
+            vel = 0j
+            if self._w_last is not None:
+                try:
+                    vel = (w - self._w_last) / (float(t) - before)
+                except (TypeError, ValueError, ZeroDivisionError):
+                    pass  # a time the frame refuses, naming it
+        elif vel is None:
+            raise TypeError("vel: missing (the end point's velocity, or position=)")
         y = self._frame(t, xs, (vel,), self.inputs)
+        if position is not None:
+            self._w_last = w
+        if self._hand.verdict is None:
+            self._handedness(t - before if before > -_INF else 0.0)
         return complex(y[0], y[1])
+
+    def _handedness(self, dt: float) -> None:
+        # The frame as the block took it: the point, whether it arrived, the velocity.
+        u, i = self._frames.u, self._xs_at
+        at = self._slots[0][0]
+        xs = complex(u[i], u[i + 1]) if u[self._flag_at] == 1.0 else None
+        if self._hand.add(xs, complex(u[at], u[at + 1]) * dt) == "mirror":
+            warnings.warn(
+                "xs: the frames follow a mirror image of the arm's motion (xi conj(w) + "
+                "beta), which no xi represents: give image points with y up, "
+                "xs = column - 1j * row (visctrl.image_point)",
+                RuntimeWarning,
+                stacklevel=3,
+            )
+
+    @property
+    def handedness(self) -> str | None:
+        """Which camera map the frames follow: ``"direct"`` (``xi w + beta``), ``"mirror"``.
+
+        ``None`` until the image has moved enough, the arm in more than one
+        direction, to tell (:class:`visctrl.realtime.image.Handedness`); the
+        check stops once it has a verdict.
+        """
+        return self._hand.verdict
 
     @property
     def estimate(self) -> complex:

@@ -19,6 +19,9 @@ The built-in objects are these with their arguments named:
 from __future__ import annotations
 
 import dataclasses
+import inspect
+import os
+import warnings
 
 import numpy as np
 
@@ -195,6 +198,15 @@ class RegisteredEstimator(FrameEstimator):
         real("noise_px", noise_px)
         block, _ = estimator_block(form, dt, prior, noise_px, **keys)
         super().__init__(block, block.p_values, _start_at_prior(block, prior_of(prior)), z_ref)
+        if keys.get("reset") == "residual" and noise_px == 0:
+            # In a loop of its own a camera is a real one, and has noise.
+            warnings.warn(
+                "reset = 'residual' with noise_px = 0: its threshold is that of a noise-free "
+                "camera (reset_threshold times 1e-3 px), which a real image's noise crosses "
+                "at nearly every frame; give the camera's noise_px (px per axis)",
+                RuntimeWarning,
+                stacklevel=_user_level(),
+            )
         self.form = form
         self.dt = dt if dt is None else period(dt)
 
@@ -268,12 +280,32 @@ def for_law(law: str, dt: float, **keys) -> RegisteredLaw:
     return RegisteredLaw(law, dt, **keys)
 
 
+def _user_level() -> int:
+    """The ``stacklevel`` of the first caller outside visctrl, for a warning of its caller."""
+    package = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+    level, frame = 1, inspect.currentframe().f_back
+    while frame is not None and os.path.abspath(frame.f_code.co_filename).startswith(package):
+        frame, level = frame.f_back, level + 1
+    return level
+
+
 # ----------------------------------------------------------------------------- built-in
 class _Windowed(RegisteredEstimator):
     """A windowed identifier with its settings named (the scenario's order)."""
 
     def __init__(
-        self, t0, delta, prior, form, guard, reset, reset_window, reset_threshold, noise_px, z_ref
+        self,
+        t0,
+        delta,
+        prior,
+        form,
+        guard,
+        reset,
+        reset_window,
+        reset_threshold,
+        noise_px,
+        z_ref,
+        excitation,
     ):
         super().__init__(
             form,
@@ -286,6 +318,7 @@ class _Windowed(RegisteredEstimator):
             reset=reset,
             reset_window=reset_window,
             reset_threshold=reset_threshold,
+            excitation=excitation,
         )
 
 
@@ -326,6 +359,11 @@ class AlgebraicIdentifier(_Windowed):
     z_ref : complex or pair, optional
         Constant taken off the measurements in the sums (px), for rounding;
         by default the first frame that arrives.
+    excitation : float
+        A window's estimate is used once the image has moved this many
+        noise levels (``noise_px``) in it; the last good estimate (or the
+        prior) is held until then, as while the arm rests.  0, or
+        ``noise_px = 0``, switches it off.
 
     Examples
     --------
@@ -356,13 +394,14 @@ class AlgebraicIdentifier(_Windowed):
         reset_threshold: float = _ID["reset_threshold"],
         noise_px: float = _CAMERA["noise_px"],
         z_ref=None,
+        excitation: float = _ID["excitation"],
     ):
         if form not in ("paper", "double-integral"):
             raise ValueError(
                 f"form: unknown value {form!r}; expected one of paper, double-integral "
                 f"(LeastSquares, GradientEstimator and RLSEstimator are the other estimators)"
             )
-        args = (guard, reset, reset_window, reset_threshold, noise_px, z_ref)
+        args = (guard, reset, reset_window, reset_threshold, noise_px, z_ref, excitation)
         super().__init__(t0, delta, prior, form, *args)
 
 
@@ -376,7 +415,7 @@ class LeastSquares(_Windowed):
 
     Parameters
     ----------
-    t0, delta, prior, guard, reset, reset_window, reset_threshold, noise_px, z_ref
+    t0, delta, prior, guard, reset, reset_window, reset_threshold, noise_px, z_ref, excitation
         As for :class:`AlgebraicIdentifier`.
 
     Examples
@@ -403,8 +442,9 @@ class LeastSquares(_Windowed):
         reset_threshold: float = _ID["reset_threshold"],
         noise_px: float = _CAMERA["noise_px"],
         z_ref=None,
+        excitation: float = _ID["excitation"],
     ):
-        args = (guard, reset, reset_window, reset_threshold, noise_px, z_ref)
+        args = (guard, reset, reset_window, reset_threshold, noise_px, z_ref, excitation)
         super().__init__(t0, delta, prior, "least-squares", *args)
 
 

@@ -5,6 +5,7 @@ from __future__ import annotations
 import os
 import threading
 import time as _time
+import warnings
 from collections.abc import Iterable, Mapping, Sized
 from concurrent.futures import FIRST_EXCEPTION, ThreadPoolExecutor, wait
 from dataclasses import dataclass
@@ -73,6 +74,11 @@ class BatchRun:
         return self.error is None
 
 
+#: RK4 sub-steps a frame beyond which a sampled loop's compiled frame map is
+#: warned of: each is unrolled into the generated C.
+STIFF_SUBSTEPS = 50
+
+
 def compiled_for(scenario: Scenario, *, jit: bool | None = None) -> CompiledLoop:
     """The compiled loop of ``scenario``'s structure, built once per process.
 
@@ -104,6 +110,16 @@ def compiled_for(scenario: Scenario, *, jit: bool | None = None) -> CompiledLoop
     sub = frame_substeps(scenario) if scenario.camera.sampled else None
     key = (scenario.structure(), jit, sub)
     if key not in _CACHE:
+        if sub is not None and sub > STIFF_SUBSTEPS:
+            warnings.warn(
+                f"camera.frame_rate: the arm needs {sub} RK4 sub-steps a frame (its joint loop "
+                f"is stiff against the links' inertia at {scenario.camera.frame_rate:g} Hz), "
+                "which the compiled back end unrolls into its C code: compiling takes long and "
+                "python-control may run it sooner; lower robot.kp and robot.kv, raise the "
+                "frame rate, or give simulation.backend = 'control'",
+                RuntimeWarning,
+                stacklevel=2,
+            )
         compiled = compile(build_loop(scenario), jit=jit)
         compiled.structure = scenario.structure()
         compiled.frame_substeps = sub

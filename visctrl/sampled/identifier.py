@@ -74,6 +74,7 @@ _ID_PARAMS = (
     "z_ref_1",
     "reset_window",
     "reset_level",
+    "excitation_level",
 )
 
 
@@ -125,8 +126,8 @@ def sampled_identifier_values(
     Returns
     -------
     p : numpy.ndarray
-        ``t0``, ``delta``, ``guard``, ``z_ref``, ``reset_window`` and the
-        reset level (px).
+        ``t0``, ``delta``, ``guard``, ``z_ref``, ``reset_window``, the
+        reset level and the excitation level (px).
     x0 : numpy.ndarray
         Zeros (the sums, the counts, the velocity's delay line) except the
         held and the last good estimate, which start at the prior ``xi``.
@@ -135,7 +136,7 @@ def sampled_identifier_values(
         vel_delay = velocity_delay(camera, velocity_signal)
     prior = spec.prior
     p = (spec.t0, spec.delta, spec.guard, *z_ref, spec.reset_window)
-    p = np.array((*p, _reset_level(spec, camera)))
+    p = np.array((*p, _reset_level(spec, camera), spec.excitation * camera.noise_level))
     layout = _layout(spec.form)
     x0 = np.zeros(sum(k for _, k in layout) + 2 * vel_delay)
     names = [nm for nm, _ in layout]
@@ -169,6 +170,11 @@ def sampled_identifier(
     part in ``xi`` is carried to the denominator.  ``latency_frames`` is
     undone: each frame is taken at its own time ``t - latency T`` with the
     velocity of its interval (the velocity input is delayed as much).
+
+    A window's estimate is used once the image has moved
+    ``spec.excitation`` noise levels in it (read from the estimate's
+    numerator, scaled to the displacement over the window at a constant
+    velocity); before, the last good estimate is held.
 
     Resets (``spec.reset``) restart the window; the last good estimate is held
     until the new window is ``delta`` old.  ``residual``: the one-step
@@ -280,8 +286,14 @@ def sampled_identifier(
             scale = b * new["E1"] - new["E2"]
         den = D - Nx  # xi D = Nc + xi Nx
         est = complex_div(Nc, den, safe=True)
-        good = ca.sqrt(den[0] ** 2 + den[1] ** 2) > P["guard"] * scale
-        good = ca.logic_and(good, scale > 0)
+        size = ca.sqrt(den[0] ** 2 + den[1] ** 2)
+        good = ca.logic_and(size > P["guard"] * scale, scale > 0)
+        # The image's motion in the window (px), from the numerator (xi den
+        # and the frames' noise, not xi_hat times den, which a noisy
+        # estimate inflates): scaled so that motion at a constant velocity
+        # reads its displacement over the window.
+        nc = ca.sqrt(Nc[0] ** 2 + Nc[1] ** 2)
+        moved = ca.if_else(b > 0, 2 * nc / b if form == "paper" else 6 * nc / (b * b), 0)
     else:
         inc = ca.if_else(ok, 1, 0)
         new["n"] = S["n"] + inc
@@ -294,6 +306,13 @@ def sampled_identifier(
         est = complex_div(Nc, ca.vertcat(Dr, 0), safe=True)
         scale = new["n"] * new["Sww"]
         good = ca.logic_and(Dr > P["guard"] * scale, scale > 0)
+        # |xi| times the end point's spread about its mean, sqrt(12) times its
+        # RMS: a constant velocity's displacement over the window.
+        spread = ca.sqrt(ca.fmax(Dr, 0))
+        nc = ca.sqrt(Nc[0] ** 2 + Nc[1] ** 2)
+        moved = ca.if_else(spread > 0, math.sqrt(12.0) * nc / (new["n"] * spread), 0)
+    excited = ca.logic_or(P["excitation_level"] <= 0, moved >= P["excitation_level"])
+    good = ca.logic_and(good, excited)
 
     # A window that begins now: this frame is its first point.
     first = {key: ca.DM.zeros(k) for key, k in layout}

@@ -24,7 +24,13 @@ from .checks import (
     check_vector,
 )
 
-__all__ = ["CameraSpec", "CameraJump"]
+__all__ = ["CameraSpec", "CameraJump", "NOISE_BAND"]
+
+#: On a noisy camera a settled image error is bounded by this many times its
+#: noise (``noise_px``): the loop follows its noisy measurements, and no gain
+#: settles it below their spread (the tuning's ``err_final`` and a sweep's
+#: tolerance by default).
+NOISE_BAND = 3.0
 
 
 @dataclass(frozen=True)

@@ -328,6 +328,12 @@ class IdentifierSpec:
         (``residual``), in s.
     reset_threshold : float
         ``residual``: the threshold in noise levels (``noise_px``, rounding).
+    excitation : float
+        Sampled cameras, windowed estimators: a window's estimate is used
+        only once the image has moved this many noise levels (``noise_px``,
+        rounding) in it; until then the last good estimate (or the prior) is
+        held.  An arm at rest gives a window no excitation, and its estimate is
+        the noise's.  0, or a camera without noise, switches it off.
     params : mapping
         The estimator's own parameters (``[identifier.params]``), checked
         against its registry entry's schema; the defaults fill in the rest.
@@ -349,6 +355,7 @@ class IdentifierSpec:
     reset: str = "never"
     reset_window: float = 0.5
     reset_threshold: float = 6.0
+    excitation: float = 5.0
     params: ParamValues = field(default_factory=ParamValues)
 
     def __post_init__(self):
@@ -379,6 +386,7 @@ class IdentifierSpec:
         _set(self, "reset_window", _positive("identifier.reset_window", self.reset_window))
         # A ratio of noise levels, bounded as the gains are (the bound its hint names).
         _set(self, "reset_threshold", _gain("identifier.reset_threshold", self.reset_threshold))
+        _set(self, "excitation", _gain("identifier.excitation", self.excitation, strict=False))
 
     @property
     def prior(self) -> complex:

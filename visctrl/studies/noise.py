@@ -51,7 +51,9 @@ __all__ = [
     "MIN_SIGMA",
     "RUNS",
     "SEED",
-    "HORIZONS",
+    "HORIZON_FRAMES",
+    "default_sigma",
+    "default_horizons",
     "NoiseStudy",
     "check_options",
     "crlb",
@@ -63,11 +65,13 @@ __all__ = [
 COLUMNS = ("estimator", "horizon_s", "rms_rel_err", "crlb_rel_err", "ratio")
 
 #: Defaults of :func:`noise_study` and ``visctrl noise``: pixel noise per axis
-#: (px), number of runs, seed, horizons after ``t0`` (s).
+#: (px) where the camera has none of its own (:func:`default_sigma`), number of
+#: runs, seed, and the horizons after ``t0`` in the camera's frames, those
+#: within the run (:func:`default_horizons`).
 SIGMA = 0.5
 RUNS = 200
 SEED = 0
-HORIZONS = (0.01, 0.1, 1.0)
+HORIZON_FRAMES = (10, 100, 1000)
 
 #: The least pixel noise a study takes (px): the bound is made of its square,
 #: which must not underflow to zero.
@@ -261,13 +265,57 @@ class NoiseStudy:
 
 
 # ------------------------------------------------------------------------- options
+def default_sigma(scenario: Scenario) -> float:
+    """The noise study's pixel noise by default: the camera's ``noise_px``, else :data:`SIGMA`.
+
+    Parameters
+    ----------
+    scenario : Scenario
+        The scenario studied.
+
+    Examples
+    --------
+    >>> s = Scenario.paper().replace(camera={"frame_rate": 60.0, "noise_px": 1.5})
+    >>> default_sigma(s), default_sigma(Scenario.paper())
+    (1.5, 0.5)
+    """
+    noise = scenario.camera.noise_px
+    return float(noise) if noise > 0 else SIGMA
+
+
+def default_horizons(scenario: Scenario) -> tuple[float, ...]:
+    """The noise study's horizons by default: :data:`HORIZON_FRAMES` frames after ``t0``.
+
+    Those within the run, and the run's end where a longer one is left out.
+
+    Parameters
+    ----------
+    scenario : Scenario
+        A scenario with a sampled camera.
+
+    Examples
+    --------
+    >>> s = Scenario.paper().replace(camera={"frame_rate": 60.0})
+    >>> [round(h, 4) for h in default_horizons(s)]
+    [0.1667, 1.6667, 6.0]
+    """
+    T = scenario.camera.frame_period
+    room = scenario.simulation.duration - scenario.identifier.t0
+    if T is None:
+        raise ScenarioError("camera.frame_rate: the noise study needs a sampled camera")
+    hs = [k * T for k in HORIZON_FRAMES if k * T <= room * (1 + 1e-9)]
+    if len(hs) < len(HORIZON_FRAMES) and (not hs or hs[-1] < room * (1 - 1e-9)):
+        hs.append(room)
+    return tuple(hs)
+
+
 def check_options(
     scenario: Scenario,
     *,
-    sigma: float = SIGMA,
+    sigma: float | None = None,
     runs: int = RUNS,
     seed: int = SEED,
-    horizons: Sequence[float] = HORIZONS,
+    horizons: Sequence[float] | None = None,
     estimators: Sequence[str] | None = None,
     flag: str = "",
 ) -> tuple[float, int, int, tuple[float, ...], tuple[str, ...]]:
@@ -284,14 +332,14 @@ def check_options(
     ----------
     scenario : Scenario
         A scenario with a sampled camera.
-    sigma : float
-        Pixel noise per axis (px).
+    sigma : float, optional
+        Pixel noise per axis (px); default :func:`default_sigma`.
     runs : int
         Noisy runs per estimator.
     seed : int
         Seed of the noise (:func:`noise_inputs`).
-    horizons : sequence of float
-        Times after ``t0`` (s) to tabulate.
+    horizons : sequence of float, optional
+        Times after ``t0`` (s) to tabulate; default :func:`default_horizons`.
     estimators : sequence of str, optional
         Registry names of the estimators to compare (default: every exact one).
     flag : str
@@ -307,6 +355,14 @@ def check_options(
     def bad(name, text):
         return UsageError(f"{flag}{name}: {text}")
 
+    cam = scenario.camera
+    if not cam.sampled:
+        raise ScenarioError(
+            "camera.frame_rate: the noise study needs a sampled camera; set it in the "
+            "scenario (or give --frame-rate on the command line)"
+        )
+    sigma = default_sigma(scenario) if sigma is None else sigma
+    horizons = default_horizons(scenario) if horizons is None else horizons
     if not isinstance(sigma, numbers.Real) or isinstance(sigma, bool):
         raise bad("sigma", f"must be a number of pixels, got {sigma!r}")
     if not (math.isfinite(sigma) and sigma > 0):
@@ -325,12 +381,6 @@ def check_options(
         if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < low:
             raise bad(name, f"must be an integer >= {low}, got {value!r}")
     check_count(f"{flag}runs", runs, "max_runs", "runs", error=UsageError)
-    cam = scenario.camera
-    if not cam.sampled:
-        raise ScenarioError(
-            "camera.frame_rate: the noise study needs a sampled camera; set it in the "
-            "scenario (or give --frame-rate on the command line)"
-        )
     if cam.jump:
         raise ScenarioError(
             "camera.jump: the noise study's bound is for one camera; remove the jumps"
@@ -399,6 +449,9 @@ def _estimator_scenario(scenario: Scenario, form: str, sigma: float) -> Scenario
     # reset restarts a window, which only the windowed forms have.
     est = get_estimator(form)
     idn = {"form": form} if est.windowed else {"form": form, "reset": "never"}
+    # The estimator's own estimate at every frame, against the bound: no
+    # excitation guard holding it at the prior.
+    idn["excitation"] = 0.0
     sections = {"camera": {"noise_px": sigma}, "identifier": idn}
     if not est.serves(get_law(scenario.controller.law)):
         # The estimator runs open loop, on the frames of a run made beforehand:
@@ -498,10 +551,10 @@ def _bound_curve(scenario: Scenario, signals: dict, time: np.ndarray, sigma: flo
 
 def noise_study(
     scenario: Scenario | str | os.PathLike,
-    sigma: float = SIGMA,
+    sigma: float | None = None,
     runs: int = RUNS,
     seed: int = SEED,
-    horizons: Sequence[float] = HORIZONS,
+    horizons: Sequence[float] | None = None,
     estimators: Sequence[str] | None = None,
     *,
     progress: bool = False,
@@ -523,14 +576,17 @@ def noise_study(
     scenario : Scenario or path
         A sampled scenario (``camera.frame_rate``) without camera jumps, whose
         duration reaches ``identifier.t0 + max(horizons)``.
-    sigma : float
-        Pixel noise per axis (px).
+    sigma : float, optional
+        Pixel noise per axis (px); default the camera's ``noise_px``, or
+        :data:`SIGMA` where it has none (:func:`default_sigma`).
     runs : int
         Noise draws.
     seed : int
         Seed of the draws.
-    horizons : sequence of float
-        Times after ``identifier.t0`` (s) for the table, at least a frame.
+    horizons : sequence of float, optional
+        Times after ``identifier.t0`` (s) for the table, at least a frame;
+        default 10, 100 and 1000 frames, those within the run, and its end
+        (:func:`default_horizons`).
     estimators : sequence of str, optional
         Estimator forms (default: every registered one).
     progress : bool

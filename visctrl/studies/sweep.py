@@ -15,20 +15,32 @@ import json
 import math
 import sys
 import time as _time
-from collections.abc import Callable, Iterable, Iterator, Mapping, Sequence
+from collections.abc import Iterable, Mapping, Sequence
 from itertools import islice
 from pathlib import Path
 
 import numpy as np
 
-from ..errors import ScenarioError, UsageError
+from ..errors import UsageError
 from ..interrupts import interrupt_reason, interrupts_held, is_interrupt, watching
-from ..model.kinematics import SINGULARITY_TOL, kinematics_functions, reach_annulus
 from ..registry.entries import law_names
 from ..run.batch import BatchRun, compiled_for, run_batch
 from ..safedir import Folder, as_folder
-from ..scenario.bounds import check_count, check_seconds, limit_hint, limits
-from ..scenario.spec import REACH_MARGIN, Scenario
+from ..scenario.bounds import check_count, check_seconds
+from ..scenario.camera import NOISE_BAND
+from ..scenario.spec import Scenario
+from .cases import (
+    DEPTH_RANGE,
+    LIMIT,
+    SCALE_RANGE,
+    SweepCases,
+    random_cases,
+    random_start,
+    run_seed,
+    theta_cases,
+    theta_count,
+    theta_grid,
+)
 from .cluster import CONNECT_TIMEOUT, WORKER_TIMEOUT, TaskStalled, WorkerTimeout, connect, run_tasks
 from .cluster import close as _close_client
 
@@ -39,17 +51,45 @@ __all__ = [
     "theta_grid",
     "theta_cases",
     "random_cases",
+    "run_seed",
     "SCALE_RANGE",
     "DEPTH_RANGE",
     "random_start",
     "SweepCases",
     "connect",
     "run_sweep",
+    "default_tol",
+    "TOL",
     "WorkerTimeout",
     "ROW_FIELDS",
     "FRAME_FIELDS",
     "LIMIT",
 ]
+
+#: A run of an ideal camera has converged when its final error is at most this (px).
+TOL = 1e-3
+
+
+def default_tol(scenario: Scenario) -> float:
+    """A sweep's tolerance by default: :data:`TOL`, or ``NOISE_BAND`` times a noisy camera's noise.
+
+    A noisy camera's error settles to a band set by its noise rather than to
+    zero.
+
+    Parameters
+    ----------
+    scenario : Scenario
+        The sweep's base scenario.
+
+    Examples
+    --------
+    >>> import visctrl
+    >>> s = visctrl.Scenario.paper()
+    >>> default_tol(s), default_tol(s.replace(camera={"frame_rate": 60.0, "noise_px": 0.5}))
+    (0.001, 1.5)
+    """
+    return max(TOL, NOISE_BAND * scenario.camera.noise_px)
+
 
 #: Columns of ``runs.csv`` after the index and the varied parameters.
 ROW_FIELDS = ("law", "xi_rel_err_final", "err_final", "err_max", "ise", "converged", "error")
@@ -57,8 +97,6 @@ ROW_FIELDS = ("law", "xi_rel_err_final", "err_final", "err_max", "ise", "converg
 #: Further columns of a sampled sweep: the frames each run lost and refused.
 FRAME_FIELDS = ("frames_dropped", "frames_rejected")
 
-#: ``max_runs`` not given: the bound in force, ``limits().max_runs``.
-LIMIT = "limits.max_runs"
 
 #: Times a Dask chunk that raised is run again before its runs are reported failed.
 RETRIES = 2
@@ -118,273 +156,6 @@ def parse_laws(text: str, option: str = "--law") -> list[str]:
             f"expected {', '.join(known)}"
         )
     return laws
-
-
-def _runs_bound(max_runs) -> tuple[int | None, str]:
-    """The bound on the runs per law, and how a refusal names it and says to raise it."""
-    if max_runs == LIMIT:
-        bound = limits().max_runs
-        return bound, f"more than {bound} ({limit_hint('max_runs')}, or give --max-runs)"
-    if max_runs is not None and (isinstance(max_runs, bool) or not isinstance(max_runs, int)):
-        raise TypeError(f"max_runs: expected an int or None, got {max_runs!r}")
-    if max_runs is not None and max_runs < 1:
-        raise UsageError(f"--max-runs: must be >= 1, got {max_runs}")
-    return max_runs, f"more than --max-runs {max_runs}; raise --max-runs"
-
-
-def theta_count(start: float, stop: float, step: float, *, max_runs: int | None = LIMIT) -> int:
-    """The number of angles of :func:`theta_grid`, without building them.
-
-    Parameters
-    ----------
-    start, stop, step : float
-        The range of camera angles (degrees), ``stop`` included.
-    max_runs : int or None
-        The most angles allowed (default: ``limits().max_runs``; None: no bound).
-
-    Raises
-    ------
-    ScenarioError
-        Naming ``--theta``, if the range is empty or not finite, or if it has
-        more than ``max_runs`` angles (by default ``limits().max_runs``;
-        ``None``: no bound, for a caller that bounds the count itself).
-
-    Examples
-    --------
-    >>> theta_count(-175, 180, 5)
-    72
-    """
-    max_runs, beyond = _runs_bound(max_runs)
-    values = (start, stop, step)
-    if not all(math.isfinite(v) for v in values) or step <= 0 or stop < start:
-        raise UsageError(f"--theta: need STOP >= START and STEP > 0, got {start}:{stop}:{step}")
-    steps = (stop - start) / step  # inf for a range far wider than its step
-    count = int(math.floor(steps + 1e-9)) + 1 if steps < 2.0**62 else None
-    if count is None or (max_runs is not None and count > max_runs):
-        if count is not None:
-            many = str(count)
-        else:
-            many = f"{steps + 1:.3g}" if math.isfinite(steps) else "more than 1e308"
-        bound = beyond if max_runs is not None else "too many"
-        raise UsageError(
-            f"--theta: {start:g}:{stop:g}:{step:g} gives {many} runs per law, {bound}; "
-            f"use a larger STEP"
-        )
-    return count
-
-
-def theta_grid(
-    start: float, stop: float, step: float, *, max_runs: int | None = LIMIT
-) -> np.ndarray:
-    """Angles ``start, start + step, ...`` up to ``stop`` inclusive (degrees).
-
-    At most ``max_runs`` of them (see :func:`theta_count`); a sweep does not
-    build this array, it reads :func:`theta_cases`.
-
-    Parameters
-    ----------
-    start, stop, step : float
-        The range of camera angles (degrees), ``stop`` included.
-    max_runs : int or None
-        The most angles allowed (default: ``limits().max_runs``; None: no bound).
-
-    Examples
-    --------
-    >>> theta_grid(-175, 180, 5).size
-    72
-    """
-    return start + step * np.arange(theta_count(start, stop, step, max_runs=max_runs))
-
-
-class SweepCases:
-    """The runs of a sweep: a count and the overrides, generated as they are read.
-
-    Iterating gives the same overrides each time (for each law of a sweep);
-    ``len`` gives their number without generating them.
-
-    Parameters
-    ----------
-    count : int
-        The number of runs.
-    generate : callable
-        Returns a new iterator over the ``count`` override mappings.
-    """
-
-    def __init__(self, count: int, generate: Callable[[], Iterator[dict]]):
-        self.count = int(count)
-        self._generate = generate
-
-    def __len__(self) -> int:
-        return self.count
-
-    def __iter__(self) -> Iterator[dict]:
-        return islice(self._generate(), self.count)
-
-    def __repr__(self) -> str:
-        return f"<SweepCases: {self.count} runs>"
-
-
-def theta_cases(
-    start: float, stop: float, step: float, *, max_runs: int | None = LIMIT
-) -> tuple[list[str], SweepCases]:
-    """The camera angles of :func:`theta_grid` as sweep overrides, generated lazily.
-
-    Parameters
-    ----------
-    start, stop, step : float
-        The range of camera angles (degrees), ``stop`` included.
-    max_runs : int or None
-        The most angles allowed (default: ``limits().max_runs``; None: no bound).
-
-    Examples
-    --------
-    >>> varied, cases = theta_cases(-90, 90, 45)
-    >>> varied, len(cases), next(iter(cases))
-    (['theta_deg'], 5, {'camera': {'theta_deg': -90.0}})
-    """
-    n = theta_count(start, stop, step, max_runs=max_runs)
-    start, step = float(start), float(step)
-
-    def generate():
-        # As theta_grid computes them: start + step * i in double precision.
-        return ({"camera": {"theta_deg": start + step * i}} for i in range(n))
-
-    return ["theta_deg"], SweepCases(n, generate)
-
-
-class _StartSampler:
-    """:func:`random_start` with the scenario's reach and reference path worked out once."""
-
-    def __init__(self, scenario: Scenario):
-        arm = scenario.arm
-        self.n = arm.n
-        self.kin = kinematics_functions(arm.link_lengths)
-        inner, self.outer = reach_annulus(arm.link_lengths)
-        self.clearance = inner + 2 * REACH_MARGIN * self.outer
-        period = scenario.reference.period
-        self.goals = scenario.task_path(np.linspace(0.0, period, 64, endpoint=False))
-
-    def __call__(self, rng: np.random.Generator, tries: int) -> tuple:
-        kin, goals = self.kin, self.goals
-        for _ in range(tries):
-            q = rng.uniform(-math.pi, math.pi, self.n)
-            if kin.manipulability(q) < 100 * SINGULARITY_TOL:
-                continue
-            a = kin.position(q)
-            if np.hypot(*a) > self.outer * (1 - 2 * REACH_MARGIN):
-                continue
-            d = goals - a[:, None]
-            s = np.clip(-(a @ d) / np.maximum((d * d).sum(axis=0), 1e-300), 0.0, 1.0)
-            nearest = a[:, None] + s * d
-            if np.hypot(*nearest).min() >= self.clearance:
-                return tuple(float(v) for v in q)
-        raise ScenarioError("arm.q0: no reachable random start found")  # pragma: no cover
-
-
-def random_start(scenario: Scenario, rng: np.random.Generator, *, tries: int = 10000) -> tuple:
-    """A random start configuration from which the reference is reachable.
-
-    Joint angles are uniform; a draw is kept when it is not near a singular
-    configuration and the straight paths from its end point to every point of
-    the reference path clear the workspace's inner rim by twice the reach
-    margin (the image-space laws move the end point along near-straight
-    paths, so one through the rim would cross a singular configuration).
-
-    Parameters
-    ----------
-    scenario : Scenario
-        The arm and the reference.
-    rng : numpy.random.Generator
-        The draws' source.
-    tries : int
-        Draws to make at most before giving up.
-    """
-    return _StartSampler(scenario)(rng, tries)
-
-
-#: Uniform ranges of a random camera's scale (px/m) and depth (m), by default.
-SCALE_RANGE = (50_000.0, 100_000.0)
-DEPTH_RANGE = (1.0, 2.0)
-
-
-def random_cases(
-    base: Scenario,
-    n: int,
-    seed: int,
-    *,
-    scale_range: tuple[float, float] = SCALE_RANGE,
-    depth_range: tuple[float, float] = DEPTH_RANGE,
-    max_runs: int | None = LIMIT,
-) -> tuple[list[str], SweepCases]:
-    """``n`` random cameras and start configurations of ``base``, generated lazily.
-
-    ``theta`` is uniform on ``(-180, 180]`` degrees, ``scale`` and ``depth``
-    uniform on their ranges, the start from :func:`random_start`.  The
-    arguments are checked at once; the overrides are drawn as they are read,
-    the same ones on every reading (one generator seeded with ``seed``).
-
-    Parameters
-    ----------
-    base : Scenario
-        The scenario varied.
-    n : int
-        Number of runs.
-    seed : int
-        Seed of the one generator the draws come from.
-    scale_range, depth_range : tuple of float
-        The uniform ranges of the camera's scale (px/m) and depth (m).
-    max_runs : int or None
-        The most runs allowed (default: ``limits().max_runs``; None: no bound).
-
-    Returns
-    -------
-    varied, cases
-        The names of the varied parameters, and the ``n`` override mappings
-        as :class:`SweepCases` (``list(cases)`` for a list).
-
-    Examples
-    --------
-    >>> import visctrl
-    >>> varied, cases = random_cases(visctrl.Scenario.paper(), 3, seed=0)
-    >>> varied, len(cases), list(cases) == list(cases)
-    (['theta_deg', 'scale', 'depth', 'q0_0', 'q0_1'], 3, True)
-    """
-    max_runs, beyond = _runs_bound(max_runs)
-    if isinstance(n, bool) or not isinstance(n, (int, np.integer)):
-        raise TypeError(f"n: expected an int, got {n!r}")
-    if n < 1:
-        raise UsageError(f"--random: need at least one run, got {n}")
-    if max_runs is not None and n > max_runs:
-        raise UsageError(f"--random: {n} runs per law, {beyond}")
-    if base.camera.alpha is not None:
-        raise UsageError(
-            "--random: varies scale and depth, so the scenario's camera must be given by its "
-            "physical parameters, not alpha"
-        )
-    lo, hi = scale_range
-    if not 0 < lo <= hi:
-        raise UsageError(f"--scale-range: need 0 < LO <= HI, got {lo}:{hi}")
-    dlo, dhi = depth_range
-    if not base.camera.focal_length < dlo <= dhi:
-        raise UsageError(
-            f"--depth-range: need focal_length ({base.camera.focal_length:g} m) < LO <= HI, "
-            f"got {dlo}:{dhi}"
-        )
-    varied = ["theta_deg", "scale", "depth"] + [f"q0_{i}" for i in range(base.arm.n)]
-
-    def generate():
-        rng = np.random.default_rng(seed)
-        start = _StartSampler(base)
-        while True:
-            theta = 180.0 - 360.0 * rng.random()  # (-180, 180]
-            scale, depth = rng.uniform(lo, hi), rng.uniform(dlo, dhi)
-            q0 = start(rng, 10000)
-            yield {
-                "camera": {"theta_deg": theta, "scale": scale, "depth": depth},
-                "arm": {"q0": q0},
-            }
-
-    return varied, SweepCases(int(n), generate)
 
 
 # ----------------------------------------------------------------------------- rows
@@ -613,7 +384,7 @@ def run_sweep(
     varied: Sequence[str],
     out: str | Path | Folder,
     *,
-    tol: float = 1e-3,
+    tol: float | None = None,
     chunk: int = 64,
     scheduler=None,
     progress: bool = False,
@@ -654,8 +425,9 @@ def run_sweep(
         Names of the varied parameters (columns of ``runs.csv``).
     out : path or visctrl.safedir.Folder
         Output folder (made if missing).
-    tol : float
-        A run has converged when its final error is at most ``tol`` px.
+    tol : float, optional
+        A run has converged when its final error is at most ``tol`` px;
+        default :func:`default_tol` of ``base``.
     chunk : int
         Runs per batch call (and per Dask task).
     scheduler : str or dask.distributed.Client, optional
@@ -713,6 +485,7 @@ def run_sweep(
     if isinstance(chunk, bool) or not isinstance(chunk, int) or chunk < 1:
         raise ValueError(f"chunk: must be an int >= 1, got {chunk!r}")
     check_count("chunk", chunk, "max_batch", "runs in one call")
+    tol = default_tol(base) if tol is None else tol
     check_seconds("--worker-timeout", worker_timeout, error=UsageError)
     laws = list(laws) if laws else [base.controller.law]
     if len(laws) > 1 and iter(overrides) is overrides:

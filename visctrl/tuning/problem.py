@@ -22,6 +22,7 @@ from ..registry.entries import get_law, laws
 from ..run.batch import compiled_for
 from ..scenario.bounds import check_count, limit_hint
 from ..scenario.bounds import limits as _limits
+from ..scenario.camera import NOISE_BAND
 from ..scenario.sections import ControllerSpec
 from ..scenario.spec import Scenario
 from .cases import CameraRange, camera_override, theta_range
@@ -71,7 +72,7 @@ DEFAULT_ERR_FINAL = 0.05
 #: On a noisy camera the settled error is bounded by this many times its noise
 #: (``camera.noise_px``), where that is above ``DEFAULT_ERR_FINAL``: the loop
 #: follows its noisy measurements, and no gain settles it below their spread.
-NOISE_ERR_FACTOR = 3.0
+NOISE_ERR_FACTOR = NOISE_BAND
 
 #: The default least damping ratio of each joint PD loop: a lightly damped
 #: joint loop rings in the torque and the image error.

@@ -557,6 +557,13 @@ def _ipopt(tuner: GainTuner, nlp, cb, *, warm: bool = False) -> ca.Function:
             # dense column per gain, which MUMPS's default ordering
             # turns into seconds of fill-in an iteration.
             "ipopt.mumps_pivot_order": 0,
+            # A pivot tolerance of 1e-4 (IPOPT's default 1e-6): past a
+            # trial step far outside the limits the KKT matrix is nearly
+            # singular, and with the default MUMPS refactored it with growing
+            # workspace for minutes an iteration (the exact constraints on
+            # bench_tune's six cameras, from iteration 79); with 1e-4 the
+            # solve ends in 90 iterations, 8 s.
+            "ipopt.mumps_pivtol": 1e-4,
             # The start is often far outside the limits (the paper's
             # torque peaks at 85 times 200 N m): the adaptive barrier
             # leaves it in far fewer iterations than the monotone one.
