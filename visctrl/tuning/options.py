@@ -29,9 +29,10 @@ CONSTRAINT_FORMS = ("auto", "exact", "windows")
 #: ``constraints="auto"``: the per-sample rows at most for the exact
 #: formulation.  Past a few ten thousand rows MUMPS can take minutes a
 #: factorization once the KKT system is badly conditioned (four starts of the
-#: paper's 6 s, 23,940 rows, did under a tight torque limit), while the
-#: windows' few hundred rows stay cheap; on the six cameras of
-#: ``bench_tune`` (22,687 rows) the windows also reach the better optimum.
+#: paper's 6 s, 23,940 rows, did under a tight torque limit; the pivot
+#: tolerance of ``rounds._ipopt`` cures the case known), while the windows'
+#: few hundred rows stay cheap at any count; from the same start the two can
+#: end at different local optima (``bench_tune``: docs/benchmarks.md).
 AUTO_EXACT_ROWS = 10_000
 
 #: How near (relative) a gain must be to a bound to count as ending at it.
