@@ -241,7 +241,7 @@ class KinematicsFunctions:
         return np.array(self._J(np.asarray(q, dtype=float)))
 
     def manipulability(self, q) -> float:
-        """Scale-free manipulability at ``q``; singular below :data:`SINGULARITY_TOL`.
+        """Scale-free manipulability at ``q``; singular below ``SINGULARITY_TOL``.
 
         Parameters
         ----------

@@ -53,7 +53,7 @@ class Handedness:
     the arm's displacement since the first call) by least squares, and decides
     once the image points spread ``decide_px`` about their mean and the arm
     has moved in more than one direction: the fit whose residual is at most
-    ``ratio`` times the other's.  Until then :attr:`verdict` is ``None``.
+    ``ratio`` times the other's.  Until then ``verdict`` is ``None``.
 
     Parameters
     ----------

@@ -17,7 +17,7 @@ __all__ = ["ScreenReference"]
 class ScreenReference:
     """A scenario's screen reference one frame at a time: ``(xsd, dxsd)`` at a frame.
 
-    As the sampled loop reads it (:func:`visctrl.sampled.held.sampled_reference`):
+    As the sampled loop reads it (``visctrl.sampled.held.sampled_reference``):
     ``xsd`` at the frame's time and ``dxsd`` its mean rate over the next frame,
     ``(xsd(t + dt) - xsd(t)) / dt``, the feedforward with which the PI law's
     error obeys its linear error dynamics under a held command; give both to

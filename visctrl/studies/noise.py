@@ -65,8 +65,8 @@ __all__ = [
 COLUMNS = ("estimator", "horizon_s", "rms_rel_err", "crlb_rel_err", "ratio")
 
 #: Defaults of :func:`noise_study` and ``visctrl noise``: pixel noise per axis
-#: (px) where the camera has none of its own (:func:`default_sigma`), number of
-#: runs, seed, and the horizons after ``t0`` in the camera's frames, those
+#: (px) where the camera has none of its own (:func:`default_sigma`), number
+#: of runs, seed, and the horizons after ``t0`` in the camera's frames, those
 #: within the run (:func:`default_horizons`).
 SIGMA = 0.5
 RUNS = 200
@@ -266,7 +266,7 @@ class NoiseStudy:
 
 # ------------------------------------------------------------------------- options
 def default_sigma(scenario: Scenario) -> float:
-    """The noise study's pixel noise by default: the camera's ``noise_px``, else :data:`SIGMA`.
+    """The noise study's pixel noise by default: the camera's ``noise_px``, else ``SIGMA``.
 
     Parameters
     ----------
@@ -284,7 +284,7 @@ def default_sigma(scenario: Scenario) -> float:
 
 
 def default_horizons(scenario: Scenario) -> tuple[float, ...]:
-    """The noise study's horizons by default: :data:`HORIZON_FRAMES` frames after ``t0``.
+    """The noise study's horizons by default: ``HORIZON_FRAMES`` frames after ``t0``.
 
     Those within the run, and the run's end where a longer one is left out.
 
@@ -333,13 +333,13 @@ def check_options(
     scenario : Scenario
         A scenario with a sampled camera.
     sigma : float, optional
-        Pixel noise per axis (px); default :func:`default_sigma`.
+        Pixel noise per axis (px); default :func:`~visctrl.studies.noise.default_sigma`.
     runs : int
         Noisy runs per estimator.
     seed : int
         Seed of the noise (:func:`noise_inputs`).
     horizons : sequence of float, optional
-        Times after ``t0`` (s) to tabulate; default :func:`default_horizons`.
+        Times after ``t0`` (s) to tabulate; default :func:`~visctrl.studies.noise.default_horizons`.
     estimators : sequence of str, optional
         Registry names of the estimators to compare (default: every exact one).
     flag : str
@@ -578,7 +578,7 @@ def noise_study(
         duration reaches ``identifier.t0 + max(horizons)``.
     sigma : float, optional
         Pixel noise per axis (px); default the camera's ``noise_px``, or
-        :data:`SIGMA` where it has none (:func:`default_sigma`).
+        ``SIGMA`` where it has none (:func:`~visctrl.studies.noise.default_sigma`).
     runs : int
         Noise draws.
     seed : int
@@ -586,7 +586,7 @@ def noise_study(
     horizons : sequence of float, optional
         Times after ``identifier.t0`` (s) for the table, at least a frame;
         default 10, 100 and 1000 frames, those within the run, and its end
-        (:func:`default_horizons`).
+        (:func:`~visctrl.studies.noise.default_horizons`).
     estimators : sequence of str, optional
         Estimator forms (default: every registered one).
     progress : bool

@@ -315,7 +315,7 @@ class TuneProblem:
         Starting configurations (rad) the tuned gains are run from but not
         tuned for, at each camera (over a range, every ``COARSE``-th angle of
         its dense set): the result says which hold the limits
-        (:func:`visctrl.tuning.check.start_check`), a start being part of the
+        (``visctrl.tuning.check.start_check``), a start being part of the
         problem the tuning solves.
     """
 
