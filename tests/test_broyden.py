@@ -2,6 +2,7 @@
 
 import ast
 import csv
+import warnings
 from pathlib import Path
 
 import numpy as np
@@ -239,11 +240,17 @@ def _mirrored_loop(estimator, law, frames=6000, dt=1e-3):
 
 def test_a_mirrored_camera_is_learnt_and_served():
     est = vc.for_estimator("broyden", 1e-3, prior=-400.0)
-    assert _mirrored_loop(est, vc.for_law("broyden-pi", 1e-3)) < 0.1
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # the whole Jacobian represents a mirror: no word
+        assert _mirrored_loop(est, vc.for_law("broyden-pi", 1e-3)) < 0.1
     np.testing.assert_allclose(est.jacobian, MIRROR, rtol=1e-3)
-    # A similarity cannot: on the algebraic identifier the PI law does not get there.
+    assert est.handedness is None
+    # A similarity cannot: on the algebraic identifier the PI law does not get there,
+    # and the identifier says why.
     ident = vc.AlgebraicIdentifier(prior=-400.0)
-    assert not _mirrored_loop(ident, vc.PILaw(10.0, 25.0, 1e-3)) < 1.0
+    with pytest.warns(RuntimeWarning, match=r"^xs: the frames follow a mirror image"):
+        assert not _mirrored_loop(ident, vc.PILaw(10.0, 25.0, 1e-3)) < 1.0
+    assert ident.handedness == "mirror"
 
 
 # ----------------------------------------------------------------------------- command line

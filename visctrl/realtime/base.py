@@ -428,6 +428,8 @@ class FrameEstimator(FrameObject):
         super().reset()
         self._w_last = None
         self._hand = Handedness()
+        # An estimator of the whole image Jacobian represents a mirror too: no check.
+        self._any_hand = "jac[0]" in self._block.outputs
 
     def _kept(self) -> dict:
         return {**super()._kept(), "_w_last": self._w_last, "_hand": self._hand.state()}
@@ -476,7 +478,8 @@ class FrameEstimator(FrameObject):
         RuntimeWarning
             Once, where the frames follow a mirror image of the arm's motion
             (``xi conj(w) + beta``, an image's rows taken as ``y``), which no
-            ``xi`` represents.
+            ``xi`` represents (an estimator of ``xi``; one of the whole image
+            Jacobian represents it and is not checked).
         """
         before = self._last
         if position is not None:
@@ -494,7 +497,7 @@ class FrameEstimator(FrameObject):
         y = self._frame(t, xs, (vel,), self.inputs)
         if position is not None:
             self._w_last = w
-        if self._hand.verdict is None:
+        if self._hand.verdict is None and not self._any_hand:
             self._handedness(t - before if before > -_INF else 0.0)
         return complex(y[0], y[1])
 
@@ -518,7 +521,9 @@ class FrameEstimator(FrameObject):
 
         ``None`` until the image has moved enough, the arm in more than one
         direction, to tell (:class:`visctrl.realtime.image.Handedness`); the
-        check stops once it has a verdict.
+        check stops once it has a verdict.  Always ``None`` for an estimator
+        of the whole image Jacobian (:attr:`jacobian`), which represents a
+        mirrored camera too and is not checked.
         """
         return self._hand.verdict
 
