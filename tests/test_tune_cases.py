@@ -179,7 +179,7 @@ def test_the_start_check_runs_the_tuned_gains_from_starts_not_tuned_for():
     peak = max(np.abs(sig[k]).max() for k in ("tau[0]", "tau[1]"))
     assert max(sc["excess"]["tau"]) == w["excess"] == pytest.approx(peak / 200 - 1, abs=1e-4)
     holds = [e <= sc["tolerance"] for e in sc["excess"]["tau"]]
-    assert sc["held"] == sum(holds) and holds[0]
+    assert sc["held"] == sum(holds) and holds[0] and sc["holds"] == holds
     text = start_check_text(result)
     assert text.startswith(f"the limits hold from {sc['held']} of 2 start(s)")
 

@@ -146,6 +146,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
 
 def _tune(args, start: float) -> int:
     from ..errors import TuneError
+    from ..scenario.bounds import check_count
     from ..tuning.cases import random_cameras, random_starts, theta_cameras, theta_range
     from ..tuning.options import TuneOptions
     from ..tuning.problem import DEFAULT_CHECK_STARTS, TuneProblem, default_limits
@@ -185,11 +186,14 @@ def _tune(args, start: float) -> int:
             if count < 0:
                 raise UsageError(f"{option}: must be >= 0, got {count}")
         # One stream: the starts tuned for, then those checked, never the same draw.
-        starts = random_starts(base, n, args.seed) if n else []
+        check_count("--starts", n, "max_cameras", "starts", error=UsageError)
+        check_count("--check-starts", m, "max_cameras", "starts", error=UsageError)
         try:
-            check_starts = random_starts(base, n + m, args.seed)[n:] if m else []
+            drawn = random_starts(base, n + m, args.seed)
         except TuneError as err:
-            raise UsageError(f"--check-starts: {str(err).partition(': ')[2]}") from None
+            option = "--starts" if n else "--check-starts"
+            raise UsageError(f"{option}: {str(err).partition(': ')[2]}") from None
+        starts, check_starts = drawn[:n], drawn[n:]
         problem = TuneProblem(
             base,
             gains=args.gains,

@@ -18,6 +18,7 @@ frames.
 from __future__ import annotations
 
 import cmath
+import copy
 import functools
 import math
 import warnings
@@ -432,12 +433,8 @@ class FrameEstimator(FrameObject):
         self._any_hand = "jac[0]" in self._block.outputs
 
     def _kept(self) -> dict:
-        return {**super()._kept(), "_w_last": self._w_last, "_hand": self._hand.state()}
-
-    def _restore(self, kept: dict) -> None:
-        kept = dict(kept)
-        self._hand.restore(kept.pop("_hand"))
-        super()._restore(kept)
+        # A copy of the check of its own: a copy goes on alone.
+        return {**super()._kept(), "_w_last": self._w_last, "_hand": copy.deepcopy(self._hand)}
 
     def update(self, t: float, xs, vel=None, *, position=None) -> complex:
         """Take the frame measured at ``t`` and return the estimate of ``xi``.

@@ -123,18 +123,3 @@ class Handedness:
         elif direct <= self.ratio * mirror:
             self.verdict = "direct"
         return self.verdict
-
-    def state(self) -> tuple:
-        """What a copy needs to go on alone."""
-        return (self.verdict, self._w, list(self._sums))
-
-    def restore(self, state: tuple) -> None:
-        """Go on from :meth:`state`.
-
-        Parameters
-        ----------
-        state : tuple
-            As :meth:`state` gave it.
-        """
-        self.verdict, self._w, sums = state
-        self._sums = list(sums)

@@ -184,15 +184,16 @@ def start_check(
     Returns
     -------
     dict
-        ``starts`` (each start, rad), ``cameras`` (cases a start), ``held``
-        (how many hold), ``tolerance`` (``tol``), ``excess`` (each start's largest excess over each
-        limit at any camera, ``inf`` where a run failed), ``worst`` (each
-        limit's largest excess of the runs that ran, its angle and start) and ``failed`` (each
-        failed run's angle, start and why), as JSON takes them.
+        ``starts`` (each start, rad), ``cameras`` (cases a start), ``holds``
+        (whether each holds), ``held`` (how many), ``tolerance`` (``tol``),
+        ``excess`` (each start's largest excess over each limit at any
+        camera, ``inf`` where a run failed), ``worst`` (each limit's largest
+        excess of the runs that ran, its angle and start) and ``failed``
+        (each failed run's angle, start and why), as JSON takes them.
     """
     starts = [list(map(float, q)) for q in problem.check_starts]
-    out = {"starts": starts, "cameras": 0, "held": 0, "tolerance": float(tol), "excess": {},
-           "worst": {}, "failed": []}  # fmt: skip
+    out = {"starts": starts, "cameras": 0, "holds": [], "held": 0, "tolerance": float(tol),
+           "excess": {}, "worst": {}, "failed": []}  # fmt: skip
     if not starts or not checked or not limits:  # nothing to hold
         return out
     check = dense_check(problem, checked, gains, limits)
@@ -201,13 +202,14 @@ def start_check(
     bad = np.zeros(len(checked), bool)  # a run that fails has every excess inf
     for e in check["excess"].values():
         bad |= np.isinf(e)
+    # Cases camera by camera, each from every start: a start is a column.
     per_start = {k: np.max(np.reshape(e, (-1, n)), axis=0) for k, e in check["excess"].items()}
-    worst = np.max(np.vstack(list(per_start.values())), axis=0) if per_start else np.zeros(n)
-    held = (worst <= tol) & ~np.any(np.reshape(bad, (-1, n)), axis=0)
-    out["held"] = int(np.sum(held))
+    holds = np.max(np.vstack(list(per_start.values())), axis=0) <= tol  # inf where one failed
+    out["holds"] = holds.tolist()
+    out["held"] = int(np.sum(holds))
     out["excess"] = {k: [float(v) for v in e] for k, e in per_start.items()}
     for k, e in check["excess"].items():
-        if bad.all():
+        if bad.all():  # no run ran: no worst of them
             break
         i = int(np.argmax(np.where(bad, -np.inf, e)))  # of the runs that ran
         out["worst"][k] = {

@@ -22,7 +22,7 @@ import numpy as np
 from ..backends import jit
 from ..errors import SimulationError
 from .problem import TuneProblem
-from .rollout import Rollout
+from .rollout import Rollout, camera_rows
 from .windows import MARGIN, as_dm, corrections, ks_values, window_layout, window_matrices
 
 __all__ = ["TuneNLP", "compile_rollout", "SQUARED"]
@@ -510,12 +510,11 @@ class TuneNLP:
         from :meth:`_window_functions`, a few matrix products in compiled
         code beside the rollout.
         """
-        ro = self.rollout
-        ng, nc = dZ.shape[1] // ro.cameras, ro.cameras
+        nc = self.rollout.cameras
         _, jac = self._window_functions()
         rlim, w, rs, sharp, _ = self._window_numbers(c)
         G = jac(self._by_camera(Z), dZ, ca.repmat(e, 1, nc), rlim, w, rs, sharp)
-        gains = ca.vertcat(*[G[:, k * ng : (k + 1) * ng] for k in range(nc)])
+        gains = camera_rows(G, nc)
         epi = dJ if self.problem.worst_case else ca.sum1(dJ)
         gains = ca.vertcat(epi * c["rfscale"], gains)
         n_epi = epi.shape[0]

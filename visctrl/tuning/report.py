@@ -349,12 +349,9 @@ def start_check_section(result: TuneResult) -> list[str]:
         head,
         "|" + "---|" * (head.replace("\\|", "").count("|") - 1),
     ]
-    failed = {tuple(f["q0"]) for f in sc["failed"]}
     for i, q in enumerate(sc["starts"]):
-        cells = [", ".join(f"{v:.4g}" for v in q)]
+        cells = [", ".join(f"{v:.4g}" for v in q), "yes" if sc["holds"][i] else "no"]
         excess = [sc["excess"][k][i] for k in kinds]
-        ok = all(e <= tol for e in excess) and tuple(q) not in failed
-        cells.append("yes" if ok else "no")
         cells += ["failed" if math.isinf(e) else f"{e:+.3g}" for e in excess]
         out.append("| " + " | ".join(cells) + " |")
     return out + [""]

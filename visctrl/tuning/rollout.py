@@ -469,7 +469,7 @@ class Rollout:
         Jc, Zc, dJc, dZc = self._blocks(*ins)
         # Camera by camera, as the rollout's outputs lay them out.
         dJc = ca.reshape(dJc, ng, nc).T
-        dZc = ca.vertcat(*[dZc[:, k * ng : (k + 1) * ng] for k in range(nc)])
+        dZc = camera_rows(dZc, nc)
         self._sens = ca.Function(f"sens_{fn.name()}", ins, [Jc, Zc, dJc, dZc], names, outs)
         return self._sens
 
@@ -505,6 +505,20 @@ class Rollout:
             f"out_{fn.name_out(j)}" for j in range(fn.n_out())
         ]
         return ca.Function(f"jac_{fn.name()}", ins + outs, blocks, in_names, names)
+
+
+def camera_rows(blocks, cameras: int):
+    """A map's outputs side by side, a block of columns a camera, as rows camera by camera.
+
+    Parameters
+    ----------
+    blocks : casadi.MX
+        ``rows x (cols cameras)``, camera ``k``'s block in columns ``k cols`` on.
+    cameras : int
+        The cameras.
+    """
+    cols = blocks.shape[1] // cameras
+    return ca.vertcat(*[blocks[:, k * cols : (k + 1) * cols] for k in range(cameras)])
 
 
 def _joint_pd_index(labels: Sequence[str], n: int) -> list[tuple[int, int]]:
