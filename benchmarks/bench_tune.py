@@ -66,6 +66,7 @@ writes its rows into ``docs/benchmarks.md``.
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import time
 
 import numpy as np
@@ -145,14 +146,28 @@ def formulations(problem, args) -> list:
                   f"{', passes: ' + told if told else ''}")  # fmt: skip
     (we, ie, oe, xe), (ww, iw, ow, xw) = got["exact"], got["windows"]
     print(f"windows / exact: wall time {ww / we:.3f}, objective {ow / oe - 1:+.3%}")
+    # From the same start the two can end at different local optima; each one's
+    # optimum as the other formulation finds it from there tells the formulation's
+    # own loss apart from the basin it ended in.
+    cross = {}
+    for here, other in (("windows", "exact"), ("exact", "windows")):
+        start = dataclasses.replace(problem, scenario=tuned[here][0].scenario)
+        r = GainTuner(start, TuneOptions(baselines=False, constraints=other)).solve()
+        cross[here] = (r.baselines["ipopt"]["objective"], r.iterations)
+        print(f"{other} from the {here} optimum: objective {cross[here][0]:.6g} "
+              f"({cross[here][0] / got[here][2] - 1:+.3%}), {r.iterations} iterations")  # fmt: skip
+    (ew, _), (wx, _) = cross["windows"], cross["exact"]
     case = f"{len(problem.cameras)} cameras"
     rows = [
         Row(
             f"tuning the paper's dynamic case ({case}): windowed constraints (24 windows, KS "
             f"bound, corrected) against the exact per-sample ones",
             f"windows **{ww:.1f} s**, {iw} iterations, objective {ow:.5g} "
-            f"(**{ow / oe - 1:+.2%}**), worst excess {xw:+.1e}; exact {we:.1f} s, {ie} "
-            f"iterations, objective {oe:.5g}, worst excess {xe:+.1e} (at full resolution)",
+            f"({ow / oe - 1:+.2%}), worst excess {xw:+.1e}; exact {we:.1f} s, {ie} "
+            f"iterations, objective {oe:.5g}, worst excess {xe:+.1e} (at full resolution). "
+            f"At the same optimum: the exact solve from the windowed optimum ends at "
+            f"{ew:.5g} (**{ow / ew - 1:+.2%}** of it), the windowed solve from the exact "
+            f"optimum at {wx:.5g} (**{wx / oe - 1:+.2%}**)",
             "objective within 1 %, at most a third of the wall time",
         )
     ]

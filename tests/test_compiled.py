@@ -107,6 +107,26 @@ def test_compiled_code_does_not_grow_with_the_run():
     assert sig["xs[0]"].shape == long.shape and np.isfinite(sig["xs[0]"]).all()
 
 
+def test_a_sampled_loops_compiled_code_does_not_grow_with_the_arms_sub_steps():
+    # The arm's RK4 sub-steps are a loop in the frame map, not unrolled into it
+    # (unrolled, the C grew 3.2 times from 12 to 48 sub-steps).
+    def build(substeps):
+        sc = vc.Scenario.paper("dynamic").replace(
+            camera={"frame_rate": 60.0}, simulation={"substeps": substeps, "duration": 0.1}
+        )
+        c = vc.compile(vc.build_loop(sc), jit=False)
+        gen = ca.CodeGenerator("chunk.c", {"with_header": False})
+        gen.add(c._chunk())
+        return sc, len(gen.dump())
+
+    (_, few), (sc, many) = build(12), build(48)
+    assert many < 1.1 * few
+    # The looped frame map is still the one python-control iterates.
+    a, b = vc.simulate(sc), vc.simulate(sc, backend="compiled")
+    for key in ("xs[0]", "tau[1]", "xi[0]"):
+        np.testing.assert_allclose(b.signals[key], a.signals[key], rtol=1e-12, atol=1e-9)
+
+
 def test_divergence_is_reported_as_such_and_automatic_substeps_avoid_it():
     # K1 = 5000 /s against a 1 ms step: h |lambda| = 5 > 2.785.
     sc = vc.Scenario.paper().replace(

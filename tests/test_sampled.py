@@ -15,6 +15,7 @@ import pickle
 import time
 from pathlib import Path
 
+import casadi as ca
 import control as ct
 import numpy as np
 import pytest
@@ -241,6 +242,35 @@ def test_frame_substeps_follow_the_arm():
     assert frame_substeps(dyn) >= frame_substeps(kin)
     given = kin.replace(simulation={"substeps": 7})
     assert frame_substeps(given) == 7
+
+
+@pytest.mark.parametrize("substeps", [1, 7, 40])
+def test_a_frames_sub_step_loop_is_casadis_rk4_integrator(substeps):
+    # A forced pendulum whose law switches at ts = 0.05 s: the frame map, a
+    # loop over sub-steps, against CasADi's own RK4 integrator over the frame.
+    t, ts, x, u, p = vc.blocks.block.symbols(2, 1, 1)
+    force = ca.if_else(ts < 0.05, ca.cos(40 * t), 2 * ca.sin(25 * t)) + u
+    dx = ca.vertcat(x[1], -p[0] * ca.sin(x[0]) - 0.3 * x[1] + force)
+    block = vc.Block(
+        "pendulum", t=t, ts=ts, x=x, u=u, p=p, y=x, dx=dx, inputs=["u[0]"],
+        outputs=["q[0]", "q[1]"], states=["q0", "q1"], params=["g"], p_values=[9.81],
+        x0=[0.3, 0.0],
+    )  # fmt: skip
+    dt, tk = 0.02, 0.04
+    b = discretise(block, dt, substeps=substeps)
+    tau, xv, uv = ca.SX.sym("tau"), ca.SX.sym("xv", 2), ca.SX.sym("uv")
+    ode = ca.substitute(dx, ca.vertcat(t, ts, x, u), ca.vertcat(tk + tau, tk, xv, uv))
+    rk = ca.integrator(
+        "rk", "rk", {"x": xv, "p": ca.vertcat(uv, p), "t": tau, "ode": ode}, 0.0, dt,
+        {"number_of_finite_elements": substeps},
+    )  # fmt: skip
+    rng = np.random.default_rng(substeps)
+    for _ in range(5):
+        x0, u0 = rng.normal(size=2), rng.normal()
+        got = np.array(b.dynamics_function(tk, tk, x0, [u0], [9.81])[0]).ravel()
+        want = np.array(rk(x0=x0, p=[u0, 9.81])["xf"]).ravel()
+        assert_allclose(got, want, rtol=1e-14, atol=1e-15)
+        assert np.abs(got - x0).max() > 1e-3  # the frame moved it
 
 
 def test_dynamic_sampled_loop_agrees_between_back_ends():

@@ -140,6 +140,7 @@ FULL = {
         "transpose_kp": [1.0, 3.0],
         "transpose_kv": [30.0, 8.0],
         "params": {},  # calibrated-pi has none (tests/test_toy_law.py: a law that has)
+        "latency_compensation": True,
     },
     "identifier": {
         "form": "double-integral",
@@ -159,6 +160,7 @@ FULL = {
         "reset_window": 0.2,
         "reset_threshold": 4.0,
         "excitation": 3.0,
+        "reset_tolerance": 0.1,
         "params": {},  # double-integral has none (tests/test_broyden.py: one that has)
     },
     "robot": {

@@ -280,17 +280,27 @@ def _sampled_blocks(scenario: Scenario) -> list[tuple[str, Callable, Callable]]:
         hold[:2] = prior.real, prior.imag
         return p, np.concatenate([np.asarray(x0, dtype=float).ravel(), hold, np.zeros(2 * delay)])
 
+    # The law's prediction over a late camera's frames, if asked for (none without latency).
+    late = cam.latency_frames if sc.controller.latency_compensation else 0
+
     def controller():
         if law.frame is not None:
-            return _sampled_controller(sc, law)
-        return sd.sampled(_controller(sc), T, **sd.held_options(T))
+            sys = _sampled_controller(sc, law)
+        else:
+            sys = sd.sampled(_controller(sc), T, **sd.held_options(T))
+        if not late:
+            return sys
+        return sd.compensated(block_of(sys), late).iosys(name=sys.name)
 
     def controller_values():
         if law.frame is not None:
-            return law.frame_values(sc)
-        p, x0 = law.values(sc)
-        n_out = len([s for s in law.outputs[sc.robot.model] for _ in range(_size(s, sc.arm.n))])
-        return p, np.concatenate([np.asarray(x0, dtype=float).ravel(), np.zeros(n_out)])
+            p, x0 = law.frame_values(sc)
+        else:
+            p, x0 = law.values(sc)
+            n = len([s for s in law.outputs[sc.robot.model] for _ in range(_size(s, sc.arm.n))])
+            x0 = np.concatenate([np.asarray(x0, dtype=float).ravel(), np.zeros(n)])
+        line = np.zeros(2 * max(late - 1, 0))  # the velocities a late law predicts over
+        return p, np.concatenate([np.asarray(x0, dtype=float).ravel(), line])
 
     def arm():
         return sd.sampled_plant(_plant(sc), sc.arm, T, substeps=frame_substeps(sc))

@@ -6,8 +6,10 @@ once.  Everything that describes a run is a runtime input of that function:
 the initial state, the blocks' parameters, the start time and the step.  A
 short Python loop calls the chunk as often as the run needs, so the compiled
 code, its compile time and its memory are the same for 6 s and for 3000 s, for
-one sub-step per output step and for a hundred; only the outputs kept grow
-with the run.  The same chunk, mapped, integrates a batch of runs side by side.
+one sub-step per output step and for a hundred, and for a sampled loop whose
+arm takes ten RK4 sub-steps a frame and a thousand (a loop in its frame map,
+:func:`visctrl.discretise`); only the outputs kept grow with the run.  The
+same chunk, mapped, integrates a batch of runs side by side.
 
 Every stage of a step evaluates the whole loop, estimates included (fourth
 order whatever the blocks compute), with the switching clock ``ts`` fixed at
@@ -29,7 +31,7 @@ from ..blocks.block import SimulationError, buffered
 from ..errors import brief as _brief
 from ..interrupts import check, watching
 from ..result import Result
-from ..scenario.bounds import check_count
+from ..scenario.bounds import MAX_FRAME_SUBSTEP, check_count
 from . import jit
 from .symbolic import AlgebraicLoopError, Fusion
 
@@ -47,6 +49,25 @@ REFINE = 8
 #: RK4 steps per compiled chunk: large enough that the Python loop around it
 #: costs nothing, small enough that a chunk of a batch stays in cache.
 CHUNK_STEPS = 512
+
+
+#: The fused expression repeats the blocks' shared work (each output signal
+#: re-derives its block's inputs; RK4's stages share the trigonometry of the
+#: angles): CasADi's common-subexpression elimination keeps one of each.
+_CSE = {"cse": True}
+
+
+def _chunk_steps(period: float | None) -> int:
+    """Steps of one compiled chunk: :data:`CHUNK_STEPS`, or frames of a sampled loop.
+
+    A frame holds its blocks' RK4 sub-steps, each at most
+    ``MAX_FRAME_SUBSTEP`` (1 ms), so a sampled loop's chunk spans about
+    :data:`CHUNK_STEPS` of those (at least one frame): a run's last chunk,
+    computed whole, then costs little more than the frames it keeps.
+    """
+    if period is None:
+        return CHUNK_STEPS
+    return int(min(CHUNK_STEPS, max(1, math.ceil(CHUNK_STEPS * MAX_FRAME_SUBSTEP / period))))
 
 
 def rk4_substeps(h, rate):
@@ -145,7 +166,7 @@ class CompiledLoop:
             xn, tn = f.rhs(t, t, x, w, p), t + h
             c, s = f.checks(tn, tn, xn, wn, p)
             y = f.out(tn, tn, xn, wn, p)
-            return ca.Function("frame_step", [x, t, h, w, wn, p], [xn, y, c, s])
+            return ca.Function("frame_step", [x, t, h, w, wn, p], [xn, y, c, s], _CSE)
         ts = t + 0.5 * h
         k1 = f.rhs(t, ts, x, w, p)
         k2 = f.rhs(t + 0.5 * h, ts, x + 0.5 * h * k1, w, p)
@@ -156,17 +177,18 @@ class CompiledLoop:
         tn, tsn = t + h, t + 1.5 * h
         c, s = f.checks(tn, tsn, xn, wn, p)
         y = f.out(tn, tsn, xn, wn, p)
-        return ca.Function("rk4_step", [x, t, h, w, wn, p], [xn, y, c, s])
+        return ca.Function("rk4_step", [x, t, h, w, wn, p], [xn, y, c, s], _CSE)
 
     def _chunk(self) -> ca.Function:
-        """``(x0, t, h, W, p) -> (X, Y, C, S)`` over :data:`CHUNK_STEPS` steps, compiled once.
+        """``(x0, t, h, W, p) -> (X, Y, C, S)`` over ``_chunk_steps`` steps, compiled once.
 
         ``W`` has a column per step and one more: step ``j`` holds column ``j``,
         and the outputs at its end see column ``j + 1``.
         """
         key = ("chunk",)
         if key not in self._functions:
-            f, K = self.fusion, CHUNK_STEPS
+            f = self.fusion
+            K = _chunk_steps(f.dt)
             acc = self.step_function().mapaccum("rk4_steps", K, [0], [0])
             x0, t, h = ca.MX.sym("x0", f.nx), ca.MX.sym("t"), ca.MX.sym("h")
             W, p = ca.MX.sym("W", f.nw, K + 1), ca.MX.sym("p", self.p0.size)
@@ -196,7 +218,7 @@ class CompiledLoop:
             ts = t if f.dt is not None else t + 0.5 * h
             c, s = f.checks(t, ts, x, w, p)
             y = f.out(t, ts, x, w, p)
-            self._functions[key] = ca.Function("probe", [t, h, x, w, p], [y, c, s])
+            self._functions[key] = ca.Function("probe", [t, h, x, w, p], [y, c, s], _CSE)
         return self._functions[key]
 
     def _mapped(self, which: str, n: int) -> ca.Function:
@@ -333,7 +355,7 @@ class CompiledLoop:
         dt = _uniform_step(time)
         if substeps < 1 or int(substeps) != substeps:
             raise ValueError(f"substeps: must be a positive integer, got {substeps}")
-        S, K = int(substeps), CHUNK_STEPS
+        S, K = int(substeps), _chunk_steps(self.fusion.dt)
         # Refused before the first step, rather than run for days.
         check_count("substeps", S * (time.size - 1), "max_rk4_steps", "RK4 steps in all")
         period = self.fusion.dt

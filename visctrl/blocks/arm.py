@@ -8,15 +8,8 @@ import casadi as ca
 import control as ct
 import numpy as np
 
-from ..model.kinematics import (
-    SINGULARITY_TOL,
-    bias_vector,
-    inertia_matrix,
-    jacobian,
-    joint_velocity,
-    kinetic_energy,
-    manipulability,
-)
+from ..model.dynamics import forward_dynamics
+from ..model.kinematics import SINGULARITY_TOL, jacobian, joint_velocity, manipulability
 from ..scenario.checks import spec_arg
 from ..scenario.sections import ArmSpec
 from ..signals import labels
@@ -140,7 +133,9 @@ def dynamic_arm(
 ) -> ct.NonlinearIOSystem:
     """Rigid-body arm ``H(q) ddq + C(q, dq) dq = sat(tau)`` (``G = 0``, horizontal plane).
 
-    ``H`` and ``C`` follow from the Lagrangian by CasADi.  With ``tau_max``
+    ``ddq`` by the articulated-body algorithm
+    (:func:`visctrl.model.dynamics.forward_dynamics`), which is the
+    Lagrangian's ``H`` and ``C`` solved without forming them.  With ``tau_max``
     the torque each joint receives is clamped to ``[-tau_max_i, tau_max_i]``,
     a hard clamp as a saturated drive applies it (``docs/tuning.md``); the
     right-hand side stays continuous, so both back ends integrate it.
@@ -168,16 +163,16 @@ def dynamic_arm(
     n = arm.n
     t, ts, x, tau, p = symbols(2 * n, n, 0)
     q, dq = x[:n], x[n:]
-    T = kinetic_energy(q, dq, arm.link_lengths, arm.com_lengths, arm.masses, arm.inertias)
-    H = inertia_matrix(T, dq)
-    c = bias_vector(T, q, dq)
     applied = tau
     if tau_max is not None:
         limit = np.asarray(tau_max, dtype=float).reshape(-1)
         if limit.size != n or not np.all(limit > 0):
             raise ValueError(f"tau_max: expected {n} limits > 0, got {tuple(limit)}")
         applied = ca.fmin(ca.fmax(tau, -ca.DM(limit)), ca.DM(limit))
-    ddq = ca.solve(H, applied - c)
+    # The articulated-body recursion: linear in the links, the Lagrangian's mechanics.
+    ddq = forward_dynamics(
+        q, dq, applied, arm.link_lengths, arm.com_lengths, arm.masses, arm.inertias
+    )
     J = jacobian(q, arm.link_lengths)
     block = Block(
         name,

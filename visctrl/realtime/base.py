@@ -225,6 +225,20 @@ def _rebuilt(cls, args, kwargs, state):
     return obj
 
 
+def mean_velocity(w: complex, w_last: complex | None, t, t_last: float) -> complex:
+    """The end point's mean velocity since the previous frame: its displacement over the time.
+
+    Zero at the first frame (``w_last`` None); a time that cannot divide is
+    left to the frame's own check, which names it.
+    """
+    if w_last is None:
+        return 0j
+    try:
+        return (w - w_last) / (float(t) - t_last)
+    except (TypeError, ValueError, ZeroDivisionError):
+        return 0j
+
+
 class FrameObject:
     """A sampled block run one frame at a time: the frames, the clock, the counters.
 
@@ -410,8 +424,10 @@ class FrameEstimator(FrameObject):
     frame); :meth:`restart` begins estimating anew, :meth:`reset` returns to
     the state at construction; :attr:`frames`, :attr:`frames_skipped`,
     :attr:`resets` count; :attr:`state` and :attr:`output` show the block.
-    An estimator of the whole image Jacobian gives it as :attr:`jacobian`.
-    The block's outputs are ``xi`` first, and ``jac`` if it has it.
+    An estimator of the whole image Jacobian gives it as :attr:`jacobian`;
+    a windowed identifier its running estimate of the pixel noise as
+    :attr:`noise_estimate`.  The block's outputs are ``xi`` first, and
+    ``jac`` if it has it.
 
     Parameters
     ----------
@@ -544,15 +560,35 @@ class FrameEstimator(FrameObject):
         states = self._block.states
         return int(self._state("resets")) if "resets" in states else 0
 
+    @property
+    def noise_estimate(self) -> float | None:
+        """The pixel noise per axis (px) the frames show, from the identifier's residuals.
+
+        Half the RMS of the one-step residuals ``z_k - z_g - xi_hat (w_k -
+        w_g)``, each the difference of two frames' noise: the standard
+        deviation per axis of white noise on the frames, to hold ``noise_px``
+        against.  The mean over the frames that a window's own estimate
+        predicts, exponential over the last 1000 once there are that many; a
+        residual beyond four times the running RMS (a camera jump, an
+        outlier) is left out.  It reads the camera's noise while the frames
+        fit the model (``vel`` the mean velocity over each frame).
+        ``None`` before the first residual, and for an estimator without a
+        window (block states ``noise_n``, ``noise_var``).
+        """
+        if "noise_var" not in self._block.states or self._state("noise_n") < 1:
+            return None
+        return math.sqrt(self._state("noise_var"))
+
     def restart(self) -> None:
         """Begin a new window at the next frame that arrives (the paper's Remark 2).
 
         For an estimator with a window of data (its block has the states
         ``on`` and ``resets``): the last estimate is held until the new window
-        is ``delta`` old, and the restart is counted in :attr:`resets`.  An
-        adaptive estimator has no window: it follows a change by adapting,
-        and a restart changes nothing.  :meth:`reset` instead forgets
-        everything.
+        is ``delta`` old and, under noise, its estimate's predicted error is
+        below ``reset_tolerance`` of it; the restart is counted in
+        :attr:`resets`.  An adaptive estimator has no window: it follows a
+        change by adapting, and a restart changes nothing.  :meth:`reset`
+        instead forgets everything.
         """
         states = self._block.states
         if "on" not in states or "resets" not in states:
@@ -599,7 +635,12 @@ class FrameLaw(FrameObject):
             The measured image point (px); ``None`` or NaN where the frame did
             not arrive (the last command is held).
         *inputs, **named
-            The signals of ``inputs``, in order or by name.
+            The signals of ``inputs``, in order or by name.  A law that
+            predicts over a late camera (``latency_frames``) reads ``vel``,
+            the end point's mean velocity over the last frame (m/s), *now*
+            (not with the late frame); ``position=`` (m, now, from forward
+            kinematics of the joint angles) gives it as the displacement
+            since the previous call over the time between them.
 
         Returns
         -------
@@ -613,6 +654,14 @@ class FrameLaw(FrameObject):
             Naming the argument that is not a number, a point or finite, or a
             time that does not increase.
         """
+        position = named.pop("position", None)
+        if position is not None:
+            if "vel" not in self.inputs:
+                raise TypeError("position: this law reads no velocity (vel)")
+            w = _point("position", position)
+            if len(inputs) > self.inputs.index("vel") or "vel" in named:
+                raise TypeError("vel: give the velocity or position=, not both")
+            named["vel"] = mean_velocity(w, self._w_last, t, self._last)
         if named:
             unknown = sorted(set(named) - set(self.inputs))
             if unknown:
@@ -624,7 +673,18 @@ class FrameLaw(FrameObject):
             if missing:
                 raise TypeError(f"{missing[0]}: missing")
             inputs = tuple(given.get(n, named.get(n)) for n in self.inputs)
-        return self._command(self._frame(t, xs, inputs, self.inputs))
+        y = self._frame(t, xs, inputs, self.inputs)
+        if position is not None:
+            self._w_last = w
+        return self._command(y)
+
+    def reset(self) -> None:
+        """Back to the state at construction: the counters at zero, as if no frame had come."""
+        super().reset()
+        self._w_last = None
+
+    def _kept(self) -> dict:
+        return {**super()._kept(), "_w_last": self._w_last}
 
     @property
     def command(self):

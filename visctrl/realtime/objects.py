@@ -29,6 +29,7 @@ from ..blocks.block import Block, as_system, block_of
 from ..errors import brief as _brief
 from ..registry.entries import get_estimator, get_law, pairs
 from ..sampled.held import discretise, held_options
+from ..sampled.latency import compensated
 from ..scenario.bounds import held_substeps
 from ..scenario.camera import CameraSpec
 from ..scenario.sections import ControllerSpec, IdentifierSpec
@@ -119,13 +120,23 @@ def estimator_block(
     return block, spec
 
 
-def law_block(law: str, dt: float, scenario: Scenario | None = None, **keys) -> Block:
+def law_block(
+    law: str,
+    dt: float,
+    scenario: Scenario | None = None,
+    latency_frames: int | None = None,
+    **keys,
+) -> Block:
     """The per-frame block of the law ``law`` with a frame every ``dt`` s.
 
     ``keys`` are ``[controller]`` settings of ``scenario`` (default: the
     paper's), which gives the law the rest (the arm, the prior, the model);
     where its estimator does not put out what the law reads, one that does
-    stands in (the identifier is not part of the law's block).
+    stands in (the identifier is not part of the law's block).  With
+    ``latency_frames`` L > 0 (default: the scenario's ``camera.latency_frames``
+    where its ``controller.latency_compensation`` is on, else 0) the law
+    predicts the point now from a frame L frames late
+    (:func:`visctrl.compensated`).
     """
     entry = get_law(law)
     dt = period(dt)
@@ -141,15 +152,21 @@ def law_block(law: str, dt: float, scenario: Scenario | None = None, **keys) -> 
         # The identifier is not the law's: a form that gives what it reads.
         sections["identifier"] = {"form": pairs(entry)[0].name}
     sc = spec_of(lambda: base.replace(**sections))
+    if latency_frames is None:
+        latency_frames = sc.camera.latency_frames if sc.controller.latency_compensation else 0
     if entry.frame is None:
         sys = as_system(entry.factory(sc))
-        return discretise(block_of(sys), dt, **held_options(dt))
-    # The per-frame form is built for a sampled camera of that period.
-    frames = max(1, round(sc.simulation.duration / dt))
-    sampled = spec_of(
-        lambda: sc.replace(camera={"frame_rate": 1.0 / dt}, simulation={"duration": frames * dt})
-    )
-    return block_of(as_system(entry.frame(sampled)))
+        block = discretise(block_of(sys), dt, **held_options(dt))
+    else:
+        # The per-frame form is built for a sampled camera of that period.
+        frames = max(1, round(sc.simulation.duration / dt))
+        sampled = spec_of(
+            lambda: sc.replace(
+                camera={"frame_rate": 1.0 / dt}, simulation={"duration": frames * dt}
+            )
+        )
+        block = block_of(as_system(entry.frame(sampled)))
+    return compensated(block, latency_frames)
 
 
 def _start_at_prior(block: Block, prior: complex) -> np.ndarray:
@@ -223,14 +240,27 @@ class RegisteredLaw(FrameLaw):
     scenario : Scenario, optional
         What else the law reads from a scenario (the arm, the prior, the
         robot model); default: the paper's.
+    latency_frames : int, optional
+        Frames a frame arrives late: with L > 0 the law predicts the point
+        now (:func:`visctrl.compensated`) and reads ``vel`` (or
+        ``position=``) last; default: the scenario's ``camera.latency_frames``
+        where its ``controller.latency_compensation`` is on, else 0.
     **keys
         ``[controller]`` settings (``k1``, ``k0``, ..., and ``params``, the
         law's own parameters, as ``[controller.params]``).
     """
 
     @remember
-    def __init__(self, law: str, dt: float, *, scenario: Scenario | None = None, **keys):
-        block = law_block(law, dt, scenario, **keys)
+    def __init__(
+        self,
+        law: str,
+        dt: float,
+        *,
+        scenario: Scenario | None = None,
+        latency_frames: int | None = None,
+        **keys,
+    ):
+        block = law_block(law, dt, scenario, latency_frames, **keys)
         super().__init__(block, block.p_values, block.x0)
         self.law = law
         self.dt = period(dt)
@@ -306,6 +336,7 @@ class _Windowed(RegisteredEstimator):
         noise_px,
         z_ref,
         excitation,
+        reset_tolerance,
     ):
         super().__init__(
             form,
@@ -319,6 +350,7 @@ class _Windowed(RegisteredEstimator):
             reset_window=reset_window,
             reset_threshold=reset_threshold,
             excitation=excitation,
+            reset_tolerance=reset_tolerance,
         )
 
 
@@ -349,7 +381,8 @@ class AlgebraicIdentifier(_Windowed):
         Restart the window every ``reset_window`` s, or when the frames miss
         the identified model by more than ``reset_threshold`` times the noise
         level for a few frames running (tested once a window is
-        ``reset_window`` old).  The last good estimate is held meanwhile.
+        ``reset_window`` old and its own estimate is in use).  The last good
+        estimate is held meanwhile (``reset_tolerance``).
     reset_window, reset_threshold : float
         See ``reset``.
     noise_px : float
@@ -364,6 +397,11 @@ class AlgebraicIdentifier(_Windowed):
         noise levels (``noise_px``) in it; the last good estimate (or the
         prior) is held until then, as while the arm rests.  0, or
         ``noise_px = 0``, switches it off.
+    reset_tolerance : float
+        After a reset or a :meth:`restart`, the new window's estimate is
+        used once its predicted error under ``noise_px`` (the RMS of
+        ``|xi_hat - xi|``) is below this fraction of the last good estimate,
+        which is held until then.  0, or ``noise_px = 0``, switches it off.
 
     Examples
     --------
@@ -395,6 +433,7 @@ class AlgebraicIdentifier(_Windowed):
         noise_px: float = _CAMERA["noise_px"],
         z_ref=None,
         excitation: float = _ID["excitation"],
+        reset_tolerance: float = _ID["reset_tolerance"],
     ):
         if form not in ("paper", "double-integral"):
             raise ValueError(
@@ -402,6 +441,7 @@ class AlgebraicIdentifier(_Windowed):
                 f"(LeastSquares, GradientEstimator and RLSEstimator are the other estimators)"
             )
         args = (guard, reset, reset_window, reset_threshold, noise_px, z_ref, excitation)
+        args += (reset_tolerance,)
         super().__init__(t0, delta, prior, form, *args)
 
 
@@ -416,6 +456,8 @@ class LeastSquares(_Windowed):
     Parameters
     ----------
     t0, delta, prior, guard, reset, reset_window, reset_threshold, noise_px, z_ref, excitation
+        As for :class:`AlgebraicIdentifier`.
+    reset_tolerance : float
         As for :class:`AlgebraicIdentifier`.
 
     Examples
@@ -443,8 +485,10 @@ class LeastSquares(_Windowed):
         noise_px: float = _CAMERA["noise_px"],
         z_ref=None,
         excitation: float = _ID["excitation"],
+        reset_tolerance: float = _ID["reset_tolerance"],
     ):
         args = (guard, reset, reset_window, reset_threshold, noise_px, z_ref, excitation)
+        args += (reset_tolerance,)
         super().__init__(t0, delta, prior, "least-squares", *args)
 
 
@@ -584,6 +628,12 @@ class PILaw(RegisteredLaw):
         Proportional and integral gains (1/s, 1/s^2), per axis or for both.
     dt : float
         Frame period (s).
+    latency_frames : int, default 0
+        Frames each frame arrives late (exposed at ``t - latency_frames * dt``):
+        with L > 0 the law predicts the point now as
+        ``xs + xi (w_now - w_exposed)`` from the end point's mean velocities
+        over the last L frames (:func:`visctrl.compensated`), which
+        :meth:`update` then takes as ``vel`` or ``position=``.
 
     Examples
     --------
@@ -592,15 +642,21 @@ class PILaw(RegisteredLaw):
     (0.025+0j)
     >>> law.update(0.001, None, 100 + 50j, 0j, -400 + 0j), law.frames_skipped
     ((0.025+0j), 1)
+
+    One frame late, the point a frame ago plus ``xi`` times the 1 mm moved since:
+
+    >>> late = PILaw(10.0, 0.0, 0.001, latency_frames=1)
+    >>> late.update(0.0, 100.4 + 50j, 100 + 50j, 0j, -400 + 0j, 1.0 + 0j)  # 100.4 - 0.4
+    0j
     """
 
     @remember
-    def __init__(self, k1, k0, dt: float):
+    def __init__(self, k1, k0, dt: float, *, latency_frames: int = 0):
         k1, k0 = _gains("k1", k1), _gains("k0", k0)
         period(dt)  # named before the gains' scenario checks
-        super().__init__("algebraic-pi", dt, k1=k1, k0=k0)
+        super().__init__("algebraic-pi", dt, k1=k1, k0=k0, latency_frames=latency_frames)
 
-    def update(self, t: float, xs, xsd, dxsd, xi) -> complex:
+    def update(self, t: float, xs, xsd, dxsd, xi, vel=None, *, position=None) -> complex:
         """Take the frame measured at ``t`` and return the command ``u`` to hold until the next.
 
         Parameters
@@ -614,6 +670,13 @@ class PILaw(RegisteredLaw):
             The desired image point (px) and its velocity (px/s).
         xi : complex or pair of float
             The estimate of ``xi`` (px/m).
+        vel : complex or pair of float, optional
+            With ``latency_frames`` > 0: the end point's mean velocity over
+            the last frame, now (m/s).  Give ``vel`` or ``position``.
+        position : complex or pair of float, optional
+            With ``latency_frames`` > 0: the end point's position now (m); the
+            velocity is its displacement since the previous call over the
+            time between them (zero at the first call).
 
         Returns
         -------
@@ -626,4 +689,13 @@ class PILaw(RegisteredLaw):
             Naming the argument that is not a number, a point or finite, or a
             time that does not increase.
         """
-        return self._command(self._frame(t, xs, (xsd, dxsd, xi), self.inputs))
+        if "vel" not in self.inputs:
+            if vel is not None or position is not None:
+                name = "vel" if vel is not None else "position"
+                raise TypeError(f"{name}: a law without latency_frames predicts nothing")
+            return self._command(self._frame(t, xs, (xsd, dxsd, xi), self.inputs))
+        if position is not None:
+            return super().update(t, xs, xsd, dxsd, xi, position=position)
+        if vel is None:
+            raise TypeError("vel: missing (the end point's velocity now, or position=)")
+        return self._command(self._frame(t, xs, (xsd, dxsd, xi, vel), self.inputs))

@@ -19,7 +19,7 @@ from ..errors import ScenarioError
 from ..loops import build_loop, frame_substeps, loop_values
 from ..registry.entries import forget, on_change
 from ..sampled.camera import camera_inputs, frame_arrivals, frame_counts, show_lost_frames
-from ..scenario.bounds import check_count, limits
+from ..scenario.bounds import MAX_FRAME_SUBSTEP, check_count, held_substeps, limits
 from ..scenario.spec import Scenario
 from .metrics import Reductions, metrics_from_values
 
@@ -74,8 +74,9 @@ class BatchRun:
         return self.error is None
 
 
-#: RK4 sub-steps a frame beyond which a sampled loop's compiled frame map is
-#: warned of: each is unrolled into the generated C.
+#: RK4 sub-steps a frame beyond which a sampled loop is warned of: every frame
+#: integrates the arm over that many, so the run's time grows with them (the
+#: compiled code does not: they are a loop in it).
 STIFF_SUBSTEPS = 50
 
 
@@ -111,20 +112,34 @@ def compiled_for(scenario: Scenario, *, jit: bool | None = None) -> CompiledLoop
     key = (scenario.structure(), jit, sub)
     if key not in _CACHE:
         if sub is not None and sub > STIFF_SUBSTEPS:
-            warnings.warn(
-                f"camera.frame_rate: the arm needs {sub} RK4 sub-steps a frame (its joint loop "
-                f"is stiff against the links' inertia at {scenario.camera.frame_rate:g} Hz), "
-                "which the compiled back end unrolls into its C code: compiling takes long and "
-                "python-control may run it sooner; lower robot.kp and robot.kv, raise the "
-                "frame rate, or give simulation.backend = 'control'",
-                RuntimeWarning,
-                stacklevel=2,
-            )
+            warnings.warn(_substeps_warning(scenario, sub), RuntimeWarning, stacklevel=2)
         compiled = compile(build_loop(scenario), jit=jit)
         compiled.structure = scenario.structure()
         compiled.frame_substeps = sub
         _CACHE[key] = compiled
     return _CACHE[key]
+
+
+def _substeps_warning(scenario: Scenario, sub: int) -> str:
+    """What many RK4 sub-steps a frame cost, and what set them (scenario, joint loop, frame)."""
+    T = scenario.camera.frame_period
+    alone = held_substeps(T, "camera.frame_rate")
+    if scenario.simulation.substeps is not None:
+        why, advice = "simulation.substeps", "give fewer for a faster run"
+    elif sub > alone:
+        why = (
+            f"its joint loop is stiff against the links' inertia; sub-steps of at most "
+            f"{MAX_FRAME_SUBSTEP:g} s would be {alone}"
+        )
+        advice = "lower robot.kp and robot.kv, or raise the frame rate, for fewer"
+    else:
+        why = f"sub-steps of at most {MAX_FRAME_SUBSTEP:g} s over a frame of {T:g} s"
+        advice = "raise the frame rate for fewer"
+    return (
+        f"camera.frame_rate: the arm needs {sub} RK4 sub-steps a frame at "
+        f"{scenario.camera.frame_rate:g} Hz ({why}): every frame integrates the arm over "
+        f"that many, on every back end, so the run's time grows with them; {advice}"
+    )
 
 
 def scenario_vectors(compiled: CompiledLoop, scenario: Scenario) -> tuple[np.ndarray, np.ndarray]:

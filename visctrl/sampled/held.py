@@ -1,9 +1,9 @@
 """Blocks over one frame: a continuous block integrated under inputs held over the frame.
 
 :func:`discretise` turns a block's own CasADi definition into a map from one
-frame to the next (CasADi's RK4 ``integrator``), with delay lines for a late
-camera and a held output where a frame is lost; :func:`sampled_reference` and
-:func:`sampled_plant` are the reference and the arm so sampled.
+frame to the next (RK4 sub-steps, a loop in the map), with delay lines for a
+late camera and a held output where a frame is lost; :func:`sampled_reference`
+and :func:`sampled_plant` are the reference and the arm so sampled.
 """
 
 from __future__ import annotations
@@ -81,24 +81,43 @@ def _finite(a) -> ca.SX:
 
 
 def _held_integrator(name, dx, x, t, ts, u, p, dt, substeps, u_value):
-    """``x(t + dt)`` with the input held at ``u_value``: CasADi's RK4 ``integrator``.
+    """``x(t + dt)`` with the input held at ``u_value``: ``substeps`` classical RK4 steps.
 
-    The switching clock is the frame's own time: the law in force over a frame
-    is decided when it starts.
+    The arithmetic of CasADi's RK4 ``integrator``, step for step, but as a
+    loop: one sub-step is a function, folded over the frame, and the frame a
+    call that the block's expressions keep (never inlined), so that they, and
+    the C the compiled back end generates from them, are the same size for
+    ten sub-steps and for a thousand.  The switching clock is the frame's own
+    time: the law in force over a frame is decided when it starts.
     """
-    tau = ca.SX.sym("tau")
-    xv = ca.SX.sym("xv", x.numel())
-    ode = ca.substitute(dx, ca.vertcat(t, ts, x), ca.vertcat(t + tau, t, xv))
+    n, nx = int(substeps), x.numel()
+    h = float(dt) / n
+    tau, xv, j = ca.SX.sym("tau"), ca.SX.sym("xv", nx), ca.SX.sym("j")
     held = ca.vertcat(t, u, p)
-    F = ca.integrator(
-        f"{name}_frame",
-        "rk",
-        {"x": xv, "p": held, "t": tau, "ode": ode},
-        0.0,
-        float(dt),
-        {"number_of_finite_elements": int(substeps), "simplify": True},
+    ode = ca.Function(
+        f"{name}_ode",
+        [tau, xv, held],
+        [ca.substitute(dx, ca.vertcat(t, ts, x), ca.vertcat(t + tau, t, xv))],
     )
-    return F(x0=x, p=ca.vertcat(t, u_value, p))["xf"]
+    k1 = ode(tau, xv, held)
+    k2 = ode(tau + h / 2, xv + (h / 2) * k1, held)
+    k3 = ode(tau + h / 2, xv + (h / 2) * k2, held)
+    k4 = ode(tau + h, xv + h * k3, held)
+    xn = ca.substitute(xv + (h / 6) * (k1 + 2 * k2 + 2 * k3 + k4), tau, j * h)
+    # The sub-step's index rides with the state: its time is j h, as the
+    # integrator's, and no constant of the code grows with the count.
+    step = ca.Function(f"{name}_substep", [ca.vertcat(xv, j), held], [ca.vertcat(xn, j + 1)])
+    start, now = ca.vertcat(x, 0), ca.vertcat(t, u_value, p)
+    if n == 1:  # a law's frame: one step, inline
+        return step(start, now)[:nx]
+    z, hv = ca.MX.sym("z", nx + 1), ca.MX.sym("held", held.numel())
+    frame = ca.Function(
+        f"{name}_frame",
+        [z, hv],
+        [step.fold(n)(z, ca.repmat(hv, 1, n))[:nx]],
+        {"never_inline": True},
+    )
+    return frame(start, now)
 
 
 def discretise(
@@ -114,8 +133,11 @@ def discretise(
 ) -> Block:
     """A continuous block as a sampled one: inputs held over each frame of ``dt`` s.
 
-    The state is integrated over the frame by CasADi's RK4 ``integrator``
-    (``substeps`` steps); the output is the continuous block's at the frame.
+    The state is integrated over the frame in ``substeps`` classical RK4
+    steps, the arithmetic of CasADi's RK4 ``integrator``, kept as a loop (a
+    call to one sub-step folded over the frame): the map's expressions, and
+    the compiled back end's C, do not grow with ``substeps``.  The output is
+    the continuous block's at the frame.
 
     Parameters
     ----------

@@ -262,6 +262,12 @@ class ControllerSpec:
     params : mapping
         The law's own parameters (``[controller.params]``), checked against
         its registry entry's schema; the defaults fill in the rest.
+    latency_compensation : bool
+        On a late sampled camera (``camera.latency_frames`` L > 0), give the
+        law the point predicted for now instead of the late frame:
+        ``xm + xi_hat * (w_k - w_{k-L})``, the identifier's estimate times the
+        end point's displacement since the frame was taken
+        (:func:`visctrl.compensated`).  No effect without latency.
     """
 
     law: str = "algebraic-pi"
@@ -271,9 +277,16 @@ class ControllerSpec:
     transpose_kp: tuple[float, float] = (2.0, 2.0)
     transpose_kv: tuple[float, ...] = (40.0, 10.0)
     params: ParamValues = field(default_factory=ParamValues)
+    latency_compensation: bool = False
 
     def __post_init__(self):
         _choice("controller.law", self.law, _registry.law_names())
+        if not isinstance(self.latency_compensation, (bool, np.bool_)):
+            raise ScenarioError(
+                "controller.latency_compensation: expected true or false, got "
+                f"{_brief(self.latency_compensation)}"
+            )
+        _set(self, "latency_compensation", bool(self.latency_compensation))
         _set(self, "params", _registry.get_law(self.law).param_values(self.params))
         _set(self, "k1", _gains("controller.k1", self.k1, 2))
         _set(self, "k0", _gains("controller.k0", self.k0, 2, strict=False))
@@ -321,13 +334,24 @@ class IdentifierSpec:
         estimate's window every ``reset_window`` seconds (``periodic``), or when
         the frames' residual against the identified model ``z = c + xi w``
         exceeds ``reset_threshold`` noise levels for a few frames running
-        (``residual``, tested once a window is ``reset_window`` old).  The last
-        good estimate is held until the new window is ``delta`` old.
+        (``residual``, tested once a window is ``reset_window`` old and its
+        own estimate is in use).  The last good estimate is held until the new
+        window is ``delta`` old and its estimate's predicted error is below
+        ``reset_tolerance``.
     reset_window : float
         The period (``periodic``) or the age before a window is tested
         (``residual``), in s.
     reset_threshold : float
         ``residual``: the threshold in noise levels (``noise_px``, rounding).
+        The default, 4.5, gives about 0.1 false alarms per hour of frames
+        under white noise (at 1 kHz; ``docs/benchmarks.md``).
+    reset_tolerance : float
+        Sampled cameras, windowed estimators: after a reset (or a
+        ``restart()``), the new window's estimate is used once its predicted
+        error, the RMS of ``|xi_hat - xi|`` under the camera's noise level
+        (``noise_px``, rounding), is below this fraction of the estimate
+        held; until then that estimate is held.  In [0, 1]; 0, or a camera
+        without noise, switches it off.
     excitation : float
         Sampled cameras, windowed estimators: a window's estimate is used
         only once the image has moved this many noise levels (``noise_px``,
@@ -354,8 +378,9 @@ class IdentifierSpec:
     p0: float = 1e6
     reset: str = "never"
     reset_window: float = 0.5
-    reset_threshold: float = 6.0
+    reset_threshold: float = 4.5
     excitation: float = 5.0
+    reset_tolerance: float = 0.1
     params: ParamValues = field(default_factory=ParamValues)
 
     def __post_init__(self):
@@ -387,6 +412,10 @@ class IdentifierSpec:
         # A ratio of noise levels, bounded as the gains are (the bound its hint names).
         _set(self, "reset_threshold", _gain("identifier.reset_threshold", self.reset_threshold))
         _set(self, "excitation", _gain("identifier.excitation", self.excitation, strict=False))
+        tol = _positive("identifier.reset_tolerance", self.reset_tolerance, strict=False)
+        if tol > 1:
+            raise ScenarioError(f"identifier.reset_tolerance: must be in [0, 1], got {tol:g}")
+        _set(self, "reset_tolerance", tol)
 
     @property
     def prior(self) -> complex:

@@ -402,6 +402,7 @@ class Scenario:
             self.robot.model,
             self.camera.frame_rate,
             self.camera.latency_frames,
+            self.controller.latency_compensation,
             len(self.camera.jump),
             self.identifier.reset,
             self.robot.tau_max,

@@ -1,0 +1,172 @@
+"""A stiff sampled loop compiled: compile time, cached runs and code size against python-control.
+
+What is measured
+----------------
+The paper's two links made 1 kg uniform rods (centres of mass at half length,
+inertias ``m l^2 / 12``: ``ArmSpec``'s defaults for links other than Table
+1's), the dynamic model under the joint PD with the paper's gains, a 60 Hz
+camera, the paper's circle for 6 s.  The joint loop is stiff against these
+light links: the arm takes hundreds of RK4 sub-steps a frame
+(``visctrl.loops.frame_substeps``), where the frame alone would need one a
+millisecond.  The paper's own dynamic arm at 60 Hz, which needs no more, is
+measured alike.
+
+- compile: building and compiling the loop (``compiled_for(...).prepare()``)
+  into an empty private compile cache (``VISCTRL_CACHE_DIR``, a temporary
+  folder) (target: under 20 s);
+- cached: ``visctrl.simulate(scenario, backend="compiled")``, whole calls, best
+  of ``--repeats``: with the compiled loop kept in the process, and with the
+  process's loops forgotten (the loop built again and its object loaded from
+  the disk cache, as a new process does);
+- python-control: ``visctrl.simulate(scenario)``, whole calls, best of
+  ``--repeats``; its ratio to the cached run (target: at least 10);
+- the generated C of the compiled chunk (CasADi's code generator), for the
+  case's sub-steps and for a quarter of them (``simulation.substeps``);
+- the largest distance between the two back ends' ``xs``.
+
+Run with ``python benchmarks/bench_sampled_compiled.py [--repeats N]``;
+``benchmarks/run.py`` writes its rows into ``docs/benchmarks.md``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import os
+import tempfile
+import time
+import warnings
+
+import casadi as ca
+import numpy as np
+from _record import Row, report, sci
+
+import visctrl as vc
+from visctrl.loops import frame_substeps
+from visctrl.run import batch
+
+LENGTHS = (0.3, 0.21)
+
+
+def light_arm() -> vc.Scenario:
+    """The paper's dynamic case at 60 Hz on 1 kg uniform links."""
+    arm = {
+        "masses": (1.0, 1.0),
+        "com_lengths": tuple(v / 2 for v in LENGTHS),
+        "inertias": tuple(v**2 / 12 for v in LENGTHS),
+    }
+    return vc.Scenario.paper("dynamic").replace(camera={"frame_rate": 60.0}, arm=arm)
+
+
+def paper_arm() -> vc.Scenario:
+    """The paper's dynamic case at 60 Hz."""
+    return vc.Scenario.paper("dynamic").replace(camera={"frame_rate": 60.0})
+
+
+def source_bytes(sc: vc.Scenario) -> int:
+    """Bytes of the C generated for the compiled chunk of ``sc``'s loop."""
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)  # the sub-steps' warning, seen once
+        chunk = vc.compile(vc.build_loop(sc), jit=False)._chunk()
+    gen = ca.CodeGenerator("chunk.c", {"with_header": False})
+    gen.add(chunk)
+    return len(gen.dump())
+
+
+def best(fn, repeats: int) -> tuple[float, object]:
+    """The shortest of ``repeats`` timed calls of ``fn``, and the last result."""
+    times, out = [], None
+    for _ in range(repeats):
+        start = time.perf_counter()
+        out = fn()
+        times.append(time.perf_counter() - start)
+    return min(times), out
+
+
+def measure(name: str, sc: vc.Scenario, repeats: int) -> dict:
+    """Every figure of one case, each back end timed in this process."""
+    sub = frame_substeps(sc)
+    batch._CACHE.clear()
+    with warnings.catch_warnings(record=True) as said:
+        warnings.simplefilter("always", RuntimeWarning)
+        start = time.perf_counter()
+        batch.compiled_for(sc).prepare()
+        compile_s = time.perf_counter() - start
+    for w in said:
+        print(f"  warning: {w.message}")
+
+    def reloaded():
+        batch._CACHE.clear()
+        return vc.simulate(sc, backend="compiled")
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)  # the sub-steps' again, on each build
+        vc.simulate(sc, backend="compiled")  # the first call's one-off costs (buffers)
+        kept_s, comp = best(lambda: vc.simulate(sc, backend="compiled"), repeats)
+        loaded_s, _ = best(reloaded, repeats)
+        ctrl_s, ctrl = best(lambda: vc.simulate(sc), repeats)
+    gap = np.hypot(
+        comp.signals["xs[0]"] - ctrl.signals["xs[0]"], comp.signals["xs[1]"] - ctrl.signals["xs[1]"]
+    ).max()
+    quarter = max(1, math.ceil(sub / 4))
+    size = source_bytes(sc.replace(simulation={"substeps": sub}))
+    size_q = source_bytes(sc.replace(simulation={"substeps": quarter}))
+    out = {
+        "name": name,
+        "sub": sub,
+        "quarter": quarter,
+        "compile_s": compile_s,
+        "kept_s": kept_s,
+        "loaded_s": loaded_s,
+        "ctrl_s": ctrl_s,
+        "ratio": ctrl_s / kept_s,
+        "ratio_loaded": ctrl_s / loaded_s,
+        "size": size,
+        "size_q": size_q,
+        "gap": gap,
+        "err_final": comp.metrics["err_final"],
+    }
+    print(
+        f"{name}: {sub} RK4 sub-steps a frame, {len(comp.time)} frames\n"
+        f"  compile into an empty cache: {compile_s:.2f} s (target < 20 s)\n"
+        f"  compiled, cached: {kept_s * 1e3:.1f} ms (loop kept), {loaded_s * 1e3:.1f} ms "
+        f"(built again, loaded from the disk cache)\n"
+        f"  python-control: {ctrl_s * 1e3:.1f} ms; ratio {out['ratio']:.1f}x "
+        f"({out['ratio_loaded']:.1f}x against the reloaded run) (target >= 10x)\n"
+        f"  generated C: {size / 1e3:.1f} kB ({size_q / 1e3:.1f} kB at {quarter} sub-steps)\n"
+        f"  largest |xs_compiled - xs_control|: {gap:.2e} px; final error {out['err_final']:.3g} px"
+    )
+    return out
+
+
+def row(m: dict, what: str) -> Row:
+    return Row(
+        f"{what}, 60 Hz, paper PD gains, 6 s ({m['sub']} RK4 sub-steps a frame): compiled back "
+        "end (empty compile cache, then cached) against python-control",
+        f"compile **{m['compile_s']:.2f} s**; a cached run **{m['kept_s'] * 1e3:.0f} ms** "
+        f"({m['loaded_s'] * 1e3:.0f} ms built again and loaded from the cache) against "
+        f"{m['ctrl_s'] * 1e3:.0f} ms: **{m['ratio']:.1f}×** ({m['ratio_loaded']:.1f}×); generated "
+        f"C {m['size'] / 1e3:.0f} kB ({m['size_q'] / 1e3:.0f} kB at {m['quarter']} sub-steps); "
+        f"`xs` agree to {sci(m['gap'])} px",
+        "compile < 20 s, ≥ 10×",
+    )
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--repeats", type=int, default=5)
+    args = ap.parse_args()
+    if args.repeats < 1:
+        ap.error("--repeats must be at least 1")
+    with tempfile.TemporaryDirectory(prefix="bench_sampled_compiled_") as tmp:
+        os.environ["VISCTRL_CACHE_DIR"] = os.path.join(tmp, "jit")
+        light = measure("dynamic arm, 1 kg uniform links", light_arm(), args.repeats)
+        paper = measure("paper dynamic arm", paper_arm(), args.repeats)
+    report(
+        __file__,
+        [row(light, "dynamic arm on 1 kg uniform links"), row(paper, "paper dynamic arm")],
+    )
+
+
+if __name__ == "__main__":
+    main()
