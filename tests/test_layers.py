@@ -31,6 +31,7 @@ FLOORS = [
     ("sampled",),
     ("loops",),
     ("realtime",),
+    ("mujoco",),
     ("run",),
     ("plots",),
     ("io",),

@@ -236,7 +236,7 @@ def frame_substeps(scenario: Scenario) -> int:
         rate = largest_rate(fn(x0, np.zeros(fn.nnz_in(1)), p))
         stiff = float(rk4_substeps(T, rate))
         if stiff > need:
-            # Counted before the frame map is built: its sub-steps are unrolled in it.
+            # Counted before the frame map is built: every frame runs that many.
             frames = round(scenario.simulation.duration / T)
             advice = (
                 f"the arm's fastest mode ({float(rate):.3g} 1/s) needs them; raise the frame "

@@ -134,7 +134,7 @@ def dynamic_arm(
     """Rigid-body arm ``H(q) ddq + C(q, dq) dq = sat(tau)`` (``G = 0``, horizontal plane).
 
     ``ddq`` by the articulated-body algorithm
-    (:func:`visctrl.model.dynamics.forward_dynamics`), which is the
+    (``visctrl.model.dynamics.forward_dynamics``), which is the
     Lagrangian's ``H`` and ``C`` solved without forming them.  With ``tau_max``
     the torque each joint receives is clamped to ``[-tau_max_i, tau_max_i]``,
     a hard clamp as a saturated drive applies it (``docs/tuning.md``); the

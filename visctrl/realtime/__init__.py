@@ -2,5 +2,6 @@
 
 from .base import *  # noqa: F403
 from .image import *  # noqa: F403
+from .joint import *  # noqa: F403
 from .objects import *  # noqa: F403
 from .reference import *  # noqa: F403

@@ -192,9 +192,16 @@ def _integrate(loop, time, x0, method, jac, rtol, atol, progress, inputs=None):
                         solve_ivp_kwargs=kwargs,
                         ignore_errors=True,
                     )
-            except (SimulationError, RuntimeError):
+            except (SimulationError, RuntimeError, ValueError) as err:
+                # SciPy's implicit solvers refuse a Jacobian with infs or NaNs
+                # (asarray_chkfinite): the state ran away, as a RuntimeError would say.
+                nonfinite = isinstance(err, ValueError) and "infs or NaNs" in str(err)
+                if isinstance(err, ValueError) and not nonfinite:
+                    raise
                 if seg.size <= 2:
                     keep_start(seg, keep, x)
+                    if nonfinite:
+                        raise RuntimeError("a signal became NaN or infinite") from err
                     raise
                 resp = None
         if resp is None:

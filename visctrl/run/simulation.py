@@ -26,6 +26,8 @@ from ..blocks.block import SimulationError
 from ..errors import ScenarioError
 from ..errors import brief as _brief
 from ..loops import build_loop
+from ..mujoco import loop as _mujoco
+from ..mujoco.scene import MujocoSpec
 from ..result import Result
 from ..sampled.camera import (
     REJECTED,
@@ -220,6 +222,7 @@ def simulate(
     progress: bool = False,
     backend: str | None = None,
     inputs: dict | None = None,
+    mujoco: MujocoSpec | None = None,
 ) -> Result:
     """Run ``scenario`` and return its signals and metrics.
 
@@ -231,15 +234,21 @@ def simulate(
         back end.
     progress : bool
         Show a progress bar (python-control and fused back ends).
-    backend : {'control', 'fused', 'compiled'}, optional
+    backend : {'control', 'fused', 'compiled', 'mujoco'}, optional
         Override ``scenario.simulation.backend``: python-control on the
         interconnect (on the fused loop if ``method = "auto"`` finds it stiff),
         python-control on the fused loop (:func:`visctrl.fuse`), or the
-        compiled fixed-step integrator.
+        compiled fixed-step integrator.  ``'mujoco'`` runs a sampled scenario
+        on a MuJoCo arm through its rendered camera (``docs/mujoco.md``;
+        ``pip install 'visctrl[mujoco]'``) and returns a
+        :class:`visctrl.mujoco.MujocoResult`.
     inputs : dict, optional
         A sampled loop's input signals by label (``noise[0]``, ``noise[1]``,
         ``drop[0]``), one value per frame, in place of those drawn from
         ``camera.seed`` (``visctrl.sampled.camera_inputs``).
+    mujoco : visctrl.mujoco.MujocoSpec, optional
+        With ``backend='mujoco'``: the image, physics step, marker and what
+        is measured (default :class:`~visctrl.mujoco.MujocoSpec`).
 
     Raises
     ------
@@ -248,6 +257,8 @@ def simulate(
         mapping of input labels to numbers.
     ValueError
         For an unknown ``backend``, input label or number of input values.
+    visctrl.mujoco.MujocoUnavailable
+        With ``backend='mujoco'`` where the ``mujoco`` package is not installed.
     ScenarioError
         For a file that is not a scenario, or a compiled run whose fastest mode
         needs more RK4 steps than ``limits().max_rk4_steps``.
@@ -271,9 +282,18 @@ def simulate(
     True
     """
     scenario = as_scenario(scenario)
+    if backend == _mujoco.BACKEND:
+        return _simulate_mujoco(scenario, mujoco, inputs, progress)
+    if mujoco is not None:
+        raise ValueError(
+            f"mujoco: the options of backend {_mujoco.BACKEND!r}, given with {backend!r}"
+        )
     if backend is not None:
         if not isinstance(backend, str) or backend not in BACKENDS:
-            raise ValueError(f"backend: expected one of {', '.join(BACKENDS)}, got {backend!r:.60}")
+            raise ValueError(
+                f"backend: expected one of {', '.join(BACKENDS)}, got {backend!r:.60} (or "
+                f"{_mujoco.BACKEND!r}, a MuJoCo arm and its rendered camera)"
+            )
         scenario = scenario.replace(simulation={"backend": backend})
     sim = scenario.simulation
     method = "frames" if scenario.camera.sampled else sim.method
@@ -342,6 +362,36 @@ def simulate(
     wall = _time.perf_counter() - start
     metrics = _metrics(t, signals, states, W, scenario, wall, method, setup_s)
     return Result(t, signals, states, metrics, scenario)
+
+
+def _simulate_mujoco(scenario: Scenario, spec, inputs, progress: bool) -> Result:
+    """``simulate`` on MuJoCo: the run of :func:`visctrl.mujoco.run_mujoco`, its metrics."""
+    if inputs is not None:
+        raise ValueError(
+            f"inputs: backend {_mujoco.BACKEND!r} renders its frames and takes no input signals"
+        )
+    try:
+        run = _mujoco.run_mujoco(scenario, spec, progress=progress)
+    except (SimulationError, KeyboardInterrupt) as err:
+        partial = getattr(err, "partial", None)
+        if partial is not None:
+            err.partial = _mujoco_result(partial, scenario, str(err) or "interrupted")
+        raise
+    return _mujoco_result(run, scenario)
+
+
+def _mujoco_result(run, scenario: Scenario, failed: str | None = None) -> Result:
+    t, signals, states = run.time, dict(run.signals), run.states
+    show_lost_frames(signals)
+    metrics = {}
+    if t.size > 1:
+        wall = run.timing.get("total", 0.0)
+        metrics = _metrics(t, signals, states, run.inputs, scenario, wall, "frames", run.setup_s)
+        metrics["backend"] = _mujoco.BACKEND
+        metrics.update(run.metrics())
+    return _mujoco.MujocoResult(
+        t, signals, states, metrics, scenario, success=failed is None, message=failed, run=run
+    )
 
 
 def _sampled_inputs(scenario: Scenario, inputs) -> np.ndarray | None:

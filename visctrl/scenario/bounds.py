@@ -60,9 +60,8 @@ class Limits:
     max_frame_substeps : int
         RK4 sub-steps over one frame of a block integrated under held inputs
         (a sampled loop's arm, an adaptive estimator's frame, :func:`visctrl.discretise`):
-        each sub-step is unrolled into the frame's symbolic map, which takes
-        about a millisecond a sub-step to build (and more to compile).  At the
-        1 ms sub-step, frames of up to 1 s.
+        one sub-step's map is folded over them, so each costs run time at
+        every frame, not code.  At the 1 ms sub-step, frames of up to 1 s.
     max_links : int
         Links of an arm (and values of any per-joint list): every link adds
         to the symbolic kinematics and dynamics that each check and run builds.

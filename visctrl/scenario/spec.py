@@ -177,8 +177,8 @@ class Scenario:
             _set(self, "simulation", dataclasses.replace(sim, dt=T))
 
     def _check_frame_substeps(self, frames: int) -> None:
-        # Each sub-step of a frame is unrolled into the frame's map: counted
-        # before any is built, per frame and in all.  The arm takes
+        # Each sub-step of a frame is run at every frame: counted before any
+        # is built, per frame and in all.  The arm takes
         # simulation.substeps where given; an estimator without a per-frame
         # form of its own is integrated over the frame in held_substeps.
         T, sub = self.camera.frame_period, self.simulation.substeps

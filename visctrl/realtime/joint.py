@@ -1,0 +1,163 @@
+"""The joint PD loop one step at a time, for a robot's own joint servo (``docs/realtime.md``).
+
+:class:`JointPD` runs the joint PD block's one definition
+(:func:`visctrl.joint_pd`, ``docs/design.md`` §1) discretised at the servo's
+period (:func:`visctrl.discretise`): at each step it takes the joint angles and
+velocities read then and the task-space command ``u`` held since the frame,
+and returns the torques to hold until the next step.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+
+from ..blocks.block import block_of
+from ..blocks.controllers import joint_pd, joint_pd_initial_state
+from ..errors import brief as _brief
+from ..sampled.held import discretise
+from ..scenario.sections import ArmSpec, RobotSpec
+from .base import _Frames, _point, _vector, period, remember, spec_of
+
+__all__ = ["JointPD"]
+
+_ROBOT = {f.name: f.default for f in dataclasses.fields(RobotSpec)}
+
+
+class JointPD:
+    """The resolved-rate joint PD loop, one servo step of ``dt`` at a time.
+
+    ``dqd = J(q)^-1 u``, ``tau = Kp (qd - q) + Kv (dqd - dq)``, and the desired
+    angles ``qd`` integrate ``dqd`` from the arm's ``q0``: the joint PD block
+    (:func:`visctrl.joint_pd`) with its inputs held over each step
+    (:func:`visctrl.discretise`), so ``qd[k+1] = qd[k] + dt dqd[k]``.  Each
+    :meth:`update` is one call of its CasADi function on preallocated arrays.
+    Run it at the joint servo's rate (a physics step), with ``u`` the image
+    law's command held from frame to frame.
+
+    Parameters
+    ----------
+    dt : float
+        The servo's period (s).
+    kp, kv : sequence of float
+        The gains, one per joint (N m/rad, N m s/rad); default the scenario's
+        (:class:`~visctrl.RobotSpec`).
+    arm : ArmSpec, optional
+        The arm, whose geometry gives ``J`` and whose ``q0`` starts ``qd``;
+        default the paper's.
+
+    Examples
+    --------
+    >>> pd = JointPD(0.001)
+    >>> tau = pd.update((2.0, -1.5), (0.0, 0.0), 0.01 + 0j)  # q, dq, u
+    >>> tau.shape, bool(abs(pd.dqd).max() > 0)
+    ((2,), True)
+    >>> bool(np.allclose(pd.qd, np.array([2.0, -1.5]) + 0.001 * pd.dqd))  # qd moves by dt dqd
+    True
+    """
+
+    @remember
+    def __init__(
+        self,
+        dt: float,
+        kp=_ROBOT["kp"],
+        kv=_ROBOT["kv"],
+        arm: ArmSpec | None = None,
+    ):
+        self.dt = period(dt)
+        if arm is None:
+            arm = ArmSpec()
+        if not isinstance(arm, ArmSpec):
+            raise TypeError(f"arm: expected a visctrl.ArmSpec, got {_brief(arm)}")
+        n = arm.n
+        gains = {name: tuple(_vector(name, v, n).tolist()) for name, v in (("kp", kp), ("kv", kv))}
+        robot = spec_of(lambda: RobotSpec(model="dynamic", **gains))
+        block = discretise(block_of(joint_pd(robot, arm)), self.dt)
+        self.n = n
+        self.arm = arm
+        self._block = block
+        self._frames = _Frames(block, block.p_values, joint_pd_initial_state(arm))
+        self._inputs = np.asarray(self._frames.u)  # a view: what the function reads
+
+    def reset(self) -> None:
+        """Back to the state at construction: ``qd`` at the arm's ``q0``."""
+        self._frames.reset()
+
+    def update(self, q, dq, u) -> np.ndarray:
+        """Take the joints read at this step and the command; return the torques.
+
+        Parameters
+        ----------
+        q, dq : sequence of float
+            Joint angles (rad) and velocities (rad/s), one per joint.
+        u : complex or pair of float
+            The task-space velocity command (m/s), held since the frame.
+
+        Returns
+        -------
+        numpy.ndarray
+            ``tau`` (N m), one per joint, to hold until the next step.
+
+        Raises
+        ------
+        TypeError, ValueError
+            Naming the argument that is not ``n`` finite numbers or a point.
+        """
+        f, n = self._frames, self.n
+        qa, dqa = _joints("q", q, n), _joints("dq", dq, n)
+        if not (np.isfinite(qa).all() and np.isfinite(dqa).all()):
+            _vector("q", q, n)
+            _vector("dq", dq, n)
+        z = u if u.__class__ is complex else _point("u", u)
+        if not (z.real - z.real == 0.0 and z.imag - z.imag == 0.0):
+            _point("u", u)
+        x = self._inputs
+        x[:n] = qa
+        x[n : 2 * n] = dqa
+        x[2 * n] = z.real
+        x[2 * n + 1] = z.imag
+        k = f.k
+        f.triggers[k]()
+        f.k = 1 - k
+        return np.array(f.y[:n])
+
+    @property
+    def tau(self) -> np.ndarray:
+        """The last torques (N m); zero before the first step."""
+        return np.array(self._frames.y[: self.n])
+
+    @property
+    def dqd(self) -> np.ndarray:
+        """The last desired joint velocities ``J(q)^-1 u`` (rad/s)."""
+        return np.array(self._frames.y[self.n : 2 * self.n])
+
+    @property
+    def qd(self) -> np.ndarray:
+        """The desired joint angles for the next step (rad)."""
+        f = self._frames
+        return np.array(f.x[f.k][: self.n])
+
+    def __reduce__(self):
+        f = self._frames
+        state = (np.array(f.x[f.k]), np.array(f.y))
+        args, kwargs = self._given
+        return (_rebuilt, (type(self), args, kwargs, state))
+
+    def __repr__(self) -> str:
+        return f"<JointPD of {self.n} joints, dt = {self.dt:g} s>"
+
+
+def _joints(name: str, value, n: int) -> np.ndarray:
+    # An array of n floats (the usual case) as it is; anything else checked.
+    if value.__class__ is np.ndarray and value.dtype == np.float64 and value.shape == (n,):
+        return value
+    return _vector(name, value, n)
+
+
+def _rebuilt(cls, args, kwargs, state):
+    obj = cls(*args, **kwargs)
+    f = obj._frames
+    np.asarray(f.x[f.k])[:] = state[0]
+    np.asarray(f.y)[:] = state[1]
+    return obj
