@@ -142,3 +142,57 @@ def test_the_identifier_reads_vel_or_u_only(signal):
         vc.sampled_identifier(
             vc.IdentifierSpec(), vc.CameraSpec(frame_rate=100.0), velocity_signal=signal
         )
+
+
+# ----------------------------------------------------------------------------- resets under noise
+@pytest.mark.parametrize("form", ["paper", "double-integral"])
+def test_the_predicted_errors_weights_are_the_numerators(form):
+    # The numerator is linear in the frames, sum_k c_k z_k: with the arm at
+    # rest, a unit frame k gives c_k; the states' sum of squares must be
+    # sum_k c_k^2, at uneven intervals with lost frames (whose noise is the
+    # last frame's that arrived).
+    rng = np.random.default_rng(0)
+    n = 40
+    t = np.concatenate([[0.0], np.cumsum(rng.uniform(0.5e-3, 2e-3, n - 1))])
+    lost = rng.random(n) < 0.25
+    lost[[0, -1]] = False
+
+    def states(z):
+        obj = vc.AlgebraicIdentifier(form=form, prior=-400.0, z_ref=0j)
+        for k in range(n):
+            obj.update(float(t[k]), None if lost[k] else z[k], 0j)
+        return obj.state
+
+    st = states(np.zeros(n))
+    b = t[-1] - st["tw"]
+    if form == "paper":
+        c2 = b * b - 2 * b * st["gl"] + st["gg"]
+    else:
+        c2 = 4 * st["tt"] - 4 * b * st["gt"] + b * b * st["gg"]
+    cs = []
+    for j in np.flatnonzero(~lost):
+        s = states(np.eye(n)[j])
+        cs.append(b * s["zc_0"] - s["Zc_0"] if form == "paper" else 2 * s["ZTc_0"] - b * s["Zc_0"])
+    assert c2 == pytest.approx(np.sum(np.square(cs)), rel=1e-12)
+
+
+@pytest.mark.parametrize("form", ["paper", "least-squares"])
+def test_the_sampled_loop_keeps_the_noise_estimate_as_states(form):
+    # As tests/test_sampled.py's residual run (3 s, 1 kHz, 0.5 px): sqrt of the
+    # state noise_var reads sigma; its relative spread is 1.4 % (the
+    # per-frame test in tests/test_realtime.py derives it), five of them 7 %.
+    s = vc.Scenario.paper().replace(
+        camera={"frame_rate": 1000.0, "noise_px": 0.5, "seed": 3},
+        identifier={"form": form, "reset": "residual"},
+        simulation={"duration": 3.0, "backend": "compiled"},
+    )
+    r = vc.simulate(s)
+    assert r.states["identifier_noise_n"][-1] == 1000
+    assert abs(math.sqrt(r.states["identifier_noise_var"][-1]) / 0.5 - 1) <= 0.07
+
+
+def test_reset_tolerance_is_a_fraction():
+    assert vc.IdentifierSpec(reset_tolerance=0.0).reset_tolerance == 0.0
+    for bad in (-0.1, 1.5):
+        with pytest.raises(vc.ScenarioError, match=r"^identifier.reset_tolerance: "):
+            vc.IdentifierSpec(reset_tolerance=bad)

@@ -55,6 +55,10 @@ CALLS = {
     "RegisteredLaw": lambda: visctrl.realtime.RegisteredLaw("algebraic-pi", 0.01, **UNKNOWN),
     "for_estimator": lambda: visctrl.for_estimator("rls", 0.01, **UNKNOWN),
     "for_law": lambda: visctrl.for_law("broyden-pi", 0.01, **UNKNOWN),
+    "MujocoSpec.replace": lambda: visctrl.MujocoSpec().replace(**UNKNOWN),
+    "MujocoResult": lambda: visctrl.MujocoResult(
+        np.array([0.0, 1.0]), {"xs[0]": np.array([0.0, 1.0])}, run=None, **UNKNOWN
+    ),
 }
 
 #: Functions whose keywords are data: any name is valid.

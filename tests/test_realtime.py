@@ -1,5 +1,6 @@
 """The per-frame objects against the sampled blocks they run, and against the mathematics."""
 
+import dataclasses
 import re
 import time
 
@@ -485,3 +486,112 @@ def test_numpy_complex_scalars_are_points():
         ea = a.update(t, np.complex64(z), np.complex64(0.1j))
         assert ea == b.update(t, complex(np.complex64(z)), complex(np.complex64(0.1j)))
     assert a.frames == 3 and a.frames_skipped == 0
+
+
+# ----------------------------------------------------------------------------- resets under noise
+def _circle_frames(n, sigma, seed, jump_at=None, turn_deg=30.0):
+    """1 kHz frames of the paper's circle and camera, a turn of the camera at ``jump_at``."""
+    cam = vc.Scenario.paper().camera
+    if jump_at is not None:
+        cam = dataclasses.replace(cam, jump=[{"at": jump_at, "theta_deg": 30.0 + turn_deg}])
+    segs = [(at, c.xi, c.beta_value) for at, c in cam.segments()]
+    t = np.arange(n) * 1e-3
+    w = -0.3 + 0.1j + 0.1 * np.exp(1j * (2 * np.pi * t / 6 + 1.0))
+    v = np.concatenate([[0j], np.diff(w) / 1e-3])
+    xi = np.full(n, segs[0][1])
+    beta = np.full(n, segs[0][2])
+    for at, x, b in segs[1:]:
+        xi[t >= at], beta[t >= at] = x, b
+    rng = np.random.default_rng(seed)
+    noise = sigma * (rng.standard_normal(n) + 1j * rng.standard_normal(n))
+    return t, xi * w + beta + noise, v, xi
+
+
+def _run_frames(obj, t, z, v):
+    return np.array([obj.update(*a) for a in zip(t.tolist(), z.tolist(), v.tolist(), strict=True)])
+
+
+@pytest.mark.parametrize("form", ["paper", "double-integral", "least-squares"])
+def test_after_a_reset_under_noise_the_estimate_held_until_its_predicted_error_is_small(form):
+    # A new window's estimate is used once its predicted RMS error is below
+    # tol |xi_held|.  The error, linear in the noise, is Gaussian: beyond
+    # k tol |xi_held| once in exp(k^2) frames (k = 4.5: 6e8); and at the frame
+    # it is first used, |e|^2 / (tol |xi_held|)^2 is exponential of mean 1
+    # (the prediction falls by about 1 % a frame): over 20 runs, a mean of
+    # standard deviation 0.22, within [1 - 3 x 0.22, 1 + 4 x 0.22].
+    sigma, jump, tol = 1.0, 0.7, vc.IdentifierSpec().reset_tolerance
+    keys = dict(prior=-400.0, reset="residual", noise_px=sigma)
+    firsts = []
+    for seed in range(20):
+        t, z, v, xi = _circle_frames(2200 if form == "paper" else 1200, sigma, seed, jump)
+        obj = _windowed(form, **keys)
+        out = _run_frames(obj, t, z, v)
+        assert obj.resets == 1
+        k = int(np.argmax(t >= jump))
+        held = out[k - 1]
+        fresh = out[k:] != held
+        start = int(np.argmax(fresh))
+        assert fresh[-1] and np.all(fresh[start:])  # held, then the new window's
+        err = np.abs(out[k:] - xi[k:])
+        assert err[fresh].max() <= 4.5 * tol * abs(held)
+        firsts.append((err[start] / (tol * abs(held))) ** 2)
+    assert 1 - 3 * 0.22 <= np.mean(firsts) <= 1 + 4 * 0.22
+    # Without the tolerance the paper form's first estimates are far off under noise.
+    if form == "paper":
+        bare = _run_frames(_windowed(form, **keys, reset_tolerance=0.0), t, z, v)
+        assert np.abs(bare[k:] / xi[k:] - 1).max() > 1.0
+
+
+@pytest.mark.parametrize("form", ["paper", "double-integral", "least-squares"])
+def test_a_noise_free_camera_is_exact_again_delta_after_a_reset(form):
+    # noise_px = 0: the predicted error is 0, the tolerance delays nothing.
+    t, z, v, xi = _circle_frames(600, 0.0, seed=0, jump_at=0.5)
+    runs = []
+    for tol in (vc.IdentifierSpec().reset_tolerance, 0.0):
+        with pytest.warns(RuntimeWarning, match=r"^reset = 'residual' with noise_px = 0"):
+            obj = _windowed(form, prior=-400.0, reset="residual", reset_tolerance=tol)
+        runs.append(_run_frames(obj, t, z, v))
+        assert obj.resets == 1
+    np.testing.assert_array_equal(runs[0], runs[1])
+    # The reset three frames after the jump, then delta (3 ms) of the old estimate.
+    exact = t >= 0.5 + 0.002 + vc.IdentifierSpec().delta - 1e-12
+    assert np.abs(runs[0][exact] / xi[exact] - 1).max() <= 1e-9
+
+
+@pytest.mark.parametrize("sigma", [0.5, 1.0, 2.0])
+def test_the_noise_estimate_reads_the_cameras_noise(sigma):
+    # sigma_hat^2 averages |r_k|^2 / 4 (mean sigma^2, variance sigma^4, lag-one
+    # correlation 1/4: long-run variance 1.5 sigma^4) over the last 1000
+    # frames: a relative spread of sigma_hat of sqrt(1.5 / 2000) / 2 = 1.4 %;
+    # five of them, 7 %.
+    t, z, v, _ = _circle_frames(3000, sigma, seed=int(10 * sigma), jump_at=1.5)
+    obj = LeastSquares(prior=-400.0, reset="residual", noise_px=sigma)
+    assert obj.noise_estimate is None
+    _run_frames(obj, t, z, v)
+    assert obj.resets == 1  # the jump's residuals are left out
+    assert abs(obj.noise_estimate / sigma - 1) <= 0.07
+    # Told no noise and no reset, it reads the frames' noise all the same.
+    blind = AlgebraicIdentifier(form="double-integral", prior=-400.0)
+    _run_frames(blind, t[:1400], z[:1400], v[:1400])
+    assert abs(blind.noise_estimate / sigma - 1) <= 0.07
+    assert GradientEstimator(0.001).noise_estimate is None
+
+
+def test_the_default_threshold_gives_no_false_alarm_where_a_low_one_does():
+    from scipy import stats
+
+    n, default = 60000, vc.IdentifierSpec().reset_threshold
+    # 60 s at 1 kHz and three noise levels: the model expects under 0.05 false alarms.
+    assert vc.reset_false_alarm_rate(default) * 3 * n < 0.05
+    t, _, v, xi = _circle_frames(n, 0.0, seed=0)
+    clean = xi * (-0.3 + 0.1j + 0.1 * np.exp(1j * (2 * np.pi * t / 6 + 1.0)))
+    rng = np.random.default_rng(11)
+    for sigma in (0.5, 1.0, 2.0):
+        z = clean + sigma * (rng.standard_normal(n) + 1j * rng.standard_normal(n))
+        obj = LeastSquares(prior=-400.0, reset="residual", noise_px=sigma)
+        _run_frames(obj, t, z, v)
+        assert obj.resets == 0
+    # At 3 noise levels the same frames do reset, no more often than the model allows.
+    low = LeastSquares(prior=-400.0, reset="residual", noise_px=sigma, reset_threshold=3.0)
+    _run_frames(low, t, z, v)
+    assert 1 <= low.resets <= stats.poisson.ppf(1 - 1e-4, vc.reset_false_alarm_rate(3.0) * n)

@@ -142,7 +142,8 @@ def test_numeric_kinematics_are_exported():
 def _rest_and_move(excitation, form):
     """A 1 kHz loop that moves, rests (restarted there), and moves again, 0.5 px of noise."""
     xi = -400 * np.exp(1j * np.radians(30))
-    keys = {"noise_px": 0.5, "excitation": excitation, "prior": -400.0}
+    # The excitation guard alone: no tolerance on the restarted window's predicted error.
+    keys = {"noise_px": 0.5, "excitation": excitation, "prior": -400.0, "reset_tolerance": 0.0}
     obj = vc.LeastSquares(**keys) if form == "ls" else vc.AlgebraicIdentifier(form=form, **keys)
     rng = np.random.default_rng(1)
     w, out = 0.3 + 0.2j, {}

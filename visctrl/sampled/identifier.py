@@ -24,6 +24,7 @@ from .held import _finite
 __all__ = [
     "sampled_identifier",
     "sampled_identifier_values",
+    "reset_false_alarm_rate",
     "velocity_delay",
     "MIN_NOISE_LEVEL",
     "RESET_FRAMES",
@@ -33,6 +34,18 @@ __all__ = [
 #: Floor of the noise level (px) that ``reset_threshold`` multiplies: a noise-free
 #: camera still has rounding error of its own far below it.
 MIN_NOISE_LEVEL = 1e-3
+
+#: Frames the running noise estimate averages over: the mean of the residuals
+#: up to this many, an exponential average with this horizon after (about 1.4 %
+#: relative spread of the estimate of the standard deviation).
+NOISE_FRAMES = 1000
+
+#: A residual whose square exceeds this many times the running estimate's
+#: (four times its RMS) is left out of the noise estimate: a camera jump's, an
+#: outlier's.  White noise is left out once in 9e6 frames, which biases the
+#: estimate by 2e-6; an estimate too low grows back, as the residuals kept then
+#: average above it.
+NOISE_CLIP = 16.0
 
 
 def velocity_delay(camera: CameraSpec, velocity_signal: str) -> int:
@@ -75,7 +88,51 @@ _ID_PARAMS = (
     "reset_window",
     "reset_level",
     "excitation_level",
+    "noise_level",
+    "reset_tolerance",
 )
+
+
+def reset_false_alarm_rate(threshold: float) -> float:
+    """False alarms a frame of a ``residual`` reset under white pixel noise: a model, from above.
+
+    A reset needs ``RESET_FRAMES`` (3) frames running to miss the one-step
+    prediction from one frame ``g`` by more than ``threshold sqrt(2)`` noise
+    levels.  Given the noise ``n_g`` of ``g``, each misses independently, with
+    ``Q = P(|n - n_g| > threshold sqrt(2) sigma)`` (a noncentral chi-square of
+    two degrees of freedom); the model is ``E[Q^3]`` over ``n_g``.  It leaves
+    out that ``g`` itself fitted and that a reset restarts the test, which
+    make false alarms rarer (``docs/benchmarks.md`` compares it with the
+    measured rates), and the estimate's own error, which enters the residual
+    times one frame's motion.  The rate does not depend on ``sigma``.
+
+    Parameters
+    ----------
+    threshold : float
+        ``reset_threshold``, in noise levels (> 0).
+
+    Returns
+    -------
+    float
+        False alarms per frame tested; times ``3600 f``, per hour at ``f`` frames a second.
+
+    Examples
+    --------
+    >>> round(reset_false_alarm_rate(4.5) * 3600 * 1000, 2)  # per hour of frames at 1 kHz
+    0.1
+    """
+    from scipy import integrate, stats
+
+    if isinstance(threshold, bool) or not isinstance(threshold, (int, float, np.number)):
+        raise TypeError(f"threshold: expected a number of noise levels, got {threshold!r}")
+    if not (math.isfinite(threshold) and threshold > 0):
+        raise ValueError(f"threshold: must be a finite number > 0, got {threshold!r}")
+    c = float(threshold) * math.sqrt(2.0)
+
+    def missed(a):
+        return stats.rayleigh.pdf(a) * stats.ncx2.sf(c * c, 2, a * a) ** RESET_FRAMES
+
+    return integrate.quad(missed, 0.0, c + 40.0, limit=200, points=[c / 2, c])[0]
 
 
 def _reset_level(spec: IdentifierSpec, camera: CameraSpec) -> float:
@@ -86,14 +143,21 @@ def _reset_level(spec: IdentifierSpec, camera: CameraSpec) -> float:
 def _layout(form: str) -> list[tuple[str, int]]:
     """The discrete identifier's state, in order: (name, size)."""
     head = [("t_prev", 1), ("tw", 1), ("on", 1), ("w", 2), ("z_last", 2), ("w_last", 2)]
+    # gl, tl: the weights of the last frame that arrived in int z and int tau z
+    # (they grow until the next one arrives); gg, gt, tt: the sums of the
+    # products of the frames' weights, from which the noise's variance in the
+    # numerator follows.
     if form == "paper":
         sums = [("Zc", 2), ("Zx", 2), ("V1", 2), ("E1", 1), ("zc", 2), ("zx", 2)]
+        sums += [("gl", 1), ("gg", 1)]
     elif form == "double-integral":
         sums = [("Zc", 2), ("Zx", 2), ("ZTc", 2), ("ZTx", 2), ("V1", 2), ("V2", 2)]
         sums += [("E1", 1), ("E2", 1), ("zc", 2), ("zx", 2)]
+        sums += [("gl", 1), ("tl", 1), ("gg", 1), ("gt", 1), ("tt", 1)]
     else:
         sums = [("n", 1), ("Sw", 2), ("Sww", 1), ("Szw", 2), ("Sz", 2)]
-    tail = [("bad", 1), ("hold", 2), ("good", 2), ("skipped", 1), ("resets", 1)]
+    tail = [("bad", 1), ("hold", 2), ("good", 2), ("skipped", 1), ("resets", 1), ("own", 1)]
+    tail += [("noise_n", 1), ("noise_var", 1)]
     return head + sums + tail
 
 
@@ -127,7 +191,8 @@ def sampled_identifier_values(
     -------
     p : numpy.ndarray
         ``t0``, ``delta``, ``guard``, ``z_ref``, ``reset_window``, the
-        reset level and the excitation level (px).
+        reset level and the excitation level (px), the camera's noise level
+        (px) and ``reset_tolerance``.
     x0 : numpy.ndarray
         Zeros (the sums, the counts, the velocity's delay line) except the
         held and the last good estimate, which start at the prior ``xi``.
@@ -136,7 +201,8 @@ def sampled_identifier_values(
         vel_delay = velocity_delay(camera, velocity_signal)
     prior = spec.prior
     p = (spec.t0, spec.delta, spec.guard, *z_ref, spec.reset_window)
-    p = np.array((*p, _reset_level(spec, camera), spec.excitation * camera.noise_level))
+    levels = (_reset_level(spec, camera), spec.excitation * camera.noise_level)
+    p = np.array((*p, *levels, camera.noise_level, spec.reset_tolerance))
     layout = _layout(spec.form)
     x0 = np.zeros(sum(k for _, k in layout) + 2 * vel_delay)
     names = [nm for nm, _ in layout]
@@ -177,15 +243,31 @@ def sampled_identifier(
     velocity); before, the last good estimate is held.
 
     Resets (``spec.reset``) restart the window; the last good estimate is held
-    until the new window is ``delta`` old.  ``residual``: the one-step
+    until the new window is ``delta`` old and its estimate's predicted error
+    is below ``spec.reset_tolerance`` times the estimate held.  The predicted
+    error is the RMS of ``|xi_hat - xi|`` under white noise of the camera's
+    noise level ``sigma`` per axis: the numerator is linear in the frames,
+    ``sum_k c_k z_k``, and its noise has the variance ``2 sigma^2 sum_k
+    c_k^2`` over the squared denominator (for ``least-squares``, ``2
+    sigma^2 n / (n S_ww - |S_w|^2)``); the weights' sums are states
+    (``gl``, ``gg``, and ``tl``, ``gt``, ``tt`` for ``double-integral``),
+    exact for any intervals and lost frames.  ``residual``: the one-step
     prediction residual ``z_k - z_g - xi_hat (w_k - w_g)`` from the last frame
     ``g`` that fitted (the frame before, while the frames fit) is beyond
     ``reset_threshold`` times the residual's noise level, ``sqrt(2)`` times
     the camera's, for ``RESET_FRAMES`` (3) frames running; a window is tested
-    once it is ``reset_window`` old.  An outlier is one frame and does not
-    reset; a camera jump moves every later frame off the prediction and does.
-    While frames miss, and after a reset, the estimate of the last frame that
-    fitted is put out.
+    once it is ``reset_window`` old and its own estimate is in use (state
+    ``own``).  An outlier is one frame and does not reset; a camera jump
+    moves every later frame off the prediction and does.  While frames
+    miss, and after a reset, the estimate of the last frame that fitted is
+    put out.
+
+    The residuals of the frames a window's own estimate predicts also give a
+    running estimate of the pixel noise per axis, ``sqrt(noise_var)`` (states
+    ``noise_var``, ``noise_n``): the mean of ``|r|^2 / 4``, exponential over
+    the last ``NOISE_FRAMES`` (1000), a residual beyond ``NOISE_CLIP`` (16)
+    times the mean left out.  Without a ``residual`` reset no frame is set
+    aside as a miss, and ``g`` is always the frame before.
 
     Parameters
     ----------
@@ -241,9 +323,17 @@ def sampled_identifier(
     # that a camera jump keeps missing while an outlier misses once.
     pred = S["z_last"] + complex_mul(S["good"], w_b - S["w_last"])
     r = z - pred
+    r2 = r[0] ** 2 + r[1] ** 2
     old = tau_b >= P["reset_window"] - 1e-9 * T
-    # Only a window old enough to have an estimate is tested.
-    exceed = ca.logic_and(ca.logic_and(ok, old), ca.sqrt(r[0] ** 2 + r[1] ** 2) > P["reset_level"])
+    # Only a window old enough, and whose own estimate is in use, is tested:
+    # until then the prediction is the estimate from before, which a window
+    # begun by a camera jump would miss again and again.
+    tested = ca.logic_and(ca.logic_and(ok, on), S["own"] > 0.5)
+    exceed = ca.logic_and(ca.logic_and(tested, old), ca.sqrt(r2) > P["reset_level"])
+    if spec.reset != "residual":
+        # No frame is set aside: the residuals (the noise estimate's) are
+        # then those of consecutive frames, whatever the noise level given.
+        exceed = ca.SX(0)
     if spec.reset == "periodic":
         due = ca.logic_and(on, old)
     elif spec.reset == "residual":
@@ -270,10 +360,18 @@ def sampled_identifier(
         new["V1"] = S["V1"] + 0.5 * b2a2 * v
         new["E1"] = S["E1"] + 0.5 * b2a2 * speed
         new["zc"], new["zx"] = zc_b, zx_b
+        # The noise's weights: an interval gives its end points' weights to
+        # their frames, a frame that did not arrive to the last one that did.
+        gn = ca.if_else(ok, 0.5 * h, 0)
+        dg = h - gn
+        new["gg"] = S["gg"] + (S["gl"] + dg) ** 2 - S["gl"] ** 2 + gn**2
+        new["gl"] = ca.if_else(ok, gn, S["gl"] + dg)
         if form == "paper":
             Nc = b * zc_b - new["Zc"]
             Nx = b * zx_b - new["Zx"]
             D, scale = new["V1"], new["E1"]
+            # Nc's noise: b times the last frame's, less int z's weights.
+            c2 = b * b - 2 * b * new["gl"] + new["gg"]
         else:
             b3a3 = h * (a * a + a * b + b * b)
             new["ZTc"] = S["ZTc"] + h / 6 * ((2 * a + b) * zc_a + (a + 2 * b) * zc_b)
@@ -284,6 +382,14 @@ def sampled_identifier(
             Nx = 2 * new["ZTx"] - b * new["Zx"]
             D = b * new["V1"] - new["V2"]
             scale = b * new["E1"] - new["E2"]
+            tn = ca.if_else(ok, h / 6 * (a + 2 * b), 0)
+            dtl = h / 6 * (2 * a + b) + ca.if_else(ok, 0, h / 6 * (a + 2 * b))
+            gl, tl = S["gl"] + dg, S["tl"] + dtl
+            new["gt"] = S["gt"] + gl * tl - S["gl"] * S["tl"] + gn * tn
+            new["tt"] = S["tt"] + tl**2 - S["tl"] ** 2 + tn**2
+            new["tl"] = ca.if_else(ok, tn, tl)
+            # Nc's noise: each frame's weight is 2 (its int tau z) - b (its int z).
+            c2 = 4 * new["tt"] - 4 * b * new["gt"] + b * b * new["gg"]
         den = D - Nx  # xi D = Nc + xi Nx
         est = complex_div(Nc, den, safe=True)
         size = ca.sqrt(den[0] ** 2 + den[1] ** 2)
@@ -294,6 +400,7 @@ def sampled_identifier(
         # reads its displacement over the window.
         nc = ca.sqrt(Nc[0] ** 2 + Nc[1] ** 2)
         moved = ca.if_else(b > 0, 2 * nc / b if form == "paper" else 6 * nc / (b * b), 0)
+        noise2 = ca.fmax(c2, 0)
     else:
         inc = ca.if_else(ok, 1, 0)
         new["n"] = S["n"] + inc
@@ -303,7 +410,8 @@ def sampled_identifier(
         new["Sz"] = S["Sz"] + inc * z
         Nc = new["n"] * new["Szw"] - complex_mul_conj(new["Sw"], new["Sz"])
         Dr = new["n"] * new["Sww"] - (new["Sw"][0] ** 2 + new["Sw"][1] ** 2)
-        est = complex_div(Nc, ca.vertcat(Dr, 0), safe=True)
+        den = ca.vertcat(Dr, 0)
+        est = complex_div(Nc, den, safe=True)
         scale = new["n"] * new["Sww"]
         good = ca.logic_and(Dr > P["guard"] * scale, scale > 0)
         # |xi| times the end point's spread about its mean, sqrt(12) times its
@@ -311,8 +419,22 @@ def sampled_identifier(
         spread = ca.sqrt(ca.fmax(Dr, 0))
         nc = ca.sqrt(Nc[0] ** 2 + Nc[1] ** 2)
         moved = ca.if_else(spread > 0, math.sqrt(12.0) * nc / (new["n"] * spread), 0)
+        # Nc's noise: sum_k |n w_k - Sw|^2 = n Dr times a frame's.
+        noise2 = new["n"] * ca.fmax(Dr, 0)
     excited = ca.logic_or(P["excitation_level"] <= 0, moved >= P["excitation_level"])
     good = ca.logic_and(good, excited)
+    # The estimate's predicted error, the RMS of |xi_hat - xi|: Nc's noise (a
+    # frame's is 2 sigma^2) over |den|.  A window begun by a reset is used
+    # once it is below reset_tolerance times the estimate held, whose size,
+    # unlike the new one's, the noise does not move (measured against its own
+    # size, the new estimate would pass first where the noise has made it
+    # large); the first window replaces the prior at delta, as the paper's does.
+    sigma2 = P["noise_level"] ** 2
+    held2 = S["good"][0] ** 2 + S["good"][1] ** 2
+    size2 = held2 * (den[0] ** 2 + den[1] ** 2)
+    precise = 2 * sigma2 * noise2 <= P["reset_tolerance"] ** 2 * size2
+    gated = ca.logic_and(S["resets"] > 0.5, P["reset_tolerance"] > 0)
+    good = ca.logic_and(good, ca.logic_or(ca.logic_not(gated), precise))
 
     # A window that begins now: this frame is its first point.
     first = {key: ca.DM.zeros(k) for key, k in layout}
@@ -349,6 +471,20 @@ def sampled_identifier(
     nxt["good"] = ca.if_else(ca.logic_and(active, ca.logic_not(missing)), est, S["good"])
     nxt["skipped"] = S["skipped"] + ca.if_else(ok, 0, 1)
     nxt["resets"] = S["resets"] + ca.if_else(ca.logic_and(due, S["on"] > 0.5), 1, 0)
+    nxt["own"] = ca.if_else(
+        begin, 0, ca.if_else(ca.logic_and(active, ca.logic_not(missing)), 1, S["own"])
+    )
+    # The noise per axis from the one-step residuals (two frames' noise each),
+    # over the frames tested, a jump's and an outlier's left out.
+    count = S["noise_n"]
+    sample = ca.logic_and(
+        ca.logic_and(tested, ca.logic_not(begin)),
+        ca.logic_or(count < 0.5, r2 <= 4 * NOISE_CLIP * S["noise_var"]),
+    )
+    count_n = ca.fmin(count + 1, NOISE_FRAMES)
+    nxt["noise_n"] = ca.if_else(sample, count_n, count)
+    var_n = S["noise_var"] + (0.25 * r2 - S["noise_var"]) / count_n
+    nxt["noise_var"] = ca.if_else(sample, var_n, S["noise_var"])
     dx = [nxt[key] for key, _ in layout]
     if d:
         dx.append(ca.vec(ca.horzcat(line[:, 1:], u[2:4])))
