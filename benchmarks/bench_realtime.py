@@ -22,6 +22,12 @@ What is measured
    largest difference between the two runs' ``xi`` (the same discrete maps,
    so it should be at rounding level).
 
+3. The same pair on frames without losses against plain-Python classes
+   doing the same sums (the paper form's trapezoid and closed-form sums, the
+   prior until ``delta``, the guard; the PI law of eq. (12)), interleaved,
+   best of ``--passes``; their commands are checked to agree (target: at
+   most 1.5×).
+
 Run with ``python benchmarks/bench_realtime.py [--frames N] [--passes N] [--repeats N]
 [--duration S]``; ``benchmarks/run.py`` writes its rows into ``docs/benchmarks.md``.
 """
@@ -84,6 +90,95 @@ def bench_updates(frames: int, passes: int) -> Row:
     )
 
 
+class PurePaper:
+    """The paper form's sums in plain Python: the floor a per-frame object is held to.
+
+    ``int z`` by the trapezoid, ``int (s - t0) v`` in closed form under held
+    velocities, the prior until ``t0 + delta``, the guard on the denominator;
+    no lost frames, resets, checks or handedness.
+    """
+
+    def __init__(self, prior: complex, delta: float = 0.003, guard: float = 1e-6):
+        self.prior, self.delta, self.guard = prior, delta, guard
+        self.reset()
+
+    def reset(self) -> None:
+        self.t_prev = self.z_ref = None
+        self.z_last, self.Zc, self.V1, self.E1, self.est = 0j, 0j, 0j, 0.0, self.prior
+
+    def update(self, t: float, xs: complex, vel: complex) -> complex:
+        if self.t_prev is None:
+            self.z_ref, self.t_prev = xs, t
+            return self.est
+        a, b = self.t_prev, t
+        z = xs - self.z_ref
+        self.Zc += (b - a) * (self.z_last + z) / 2
+        rise = (b * b - a * a) / 2
+        self.V1 += vel * rise
+        self.E1 += abs(vel) * rise
+        if b >= self.delta and abs(self.V1) > self.guard * self.E1:
+            self.est = (b * z - self.Zc) / self.V1
+        self.z_last, self.t_prev = z, t
+        return self.est
+
+
+class PurePI:
+    """Eq. (12) in plain Python, one frame of ``dt`` at a time."""
+
+    def __init__(self, k1: float, k0: float, dt: float):
+        self.k1, self.k0, self.dt = k1, k0, dt
+        self.reset()
+
+    def reset(self) -> None:
+        self.integral = self.u = 0j
+
+    def update(self, t, xs, xsd, dxsd, xi) -> complex:
+        e = xs - xsd
+        v = dxsd - self.k1 * e - self.k0 * self.integral
+        self.integral += self.dt * e
+        self.u = v / xi
+        return self.u
+
+
+def bench_pure(frames: int, passes: int) -> Row:
+    """The per-frame objects against plain Python doing the same sums, interleaved."""
+    dt, xi = 1e-3, -400.0 * complex(np.cos(0.5), np.sin(0.5))
+    rng = np.random.default_rng(1)
+    v = [complex(a) for a in 0.1 * (rng.standard_normal(frames) + 1j * rng.standard_normal(frames))]
+    w = np.concatenate([[0.0], np.cumsum(dt * np.array(v[1:]))])
+    xs = [complex(z) for z in 320.0 + 240.0j + xi * w]
+    t = [dt * k for k in range(frames)]
+    xsd, dxsd = 300.0 + 200.0j, 0j
+    pairs = {
+        "visctrl": (AlgebraicIdentifier(prior=-400.0), PILaw(10.0, 25.0, dt)),
+        "plain Python": (PurePaper(-400.0), PurePI(10.0, 25.0, dt)),
+    }
+    best, commands = dict.fromkeys(pairs, np.inf), {}
+    for _ in range(passes):
+        for name, (ident, law) in pairs.items():
+            ident.reset()
+            law.reset()
+            update_xi, update_u = ident.update, law.update
+            out = []
+            start = time.perf_counter()
+            for tk, zk, vk in zip(t, xs, v, strict=True):
+                out.append(update_u(tk, zk, xsd, dxsd, update_xi(tk, zk, vk)))
+            best[name] = min(best[name], time.perf_counter() - start)
+            commands[name] = np.array(out)
+    a, b = commands["visctrl"], commands["plain Python"]
+    agree = float(np.max(np.abs(a - b)) / np.max(np.abs(b)))
+    ours, floor = (1e6 * best[k] / frames for k in ("visctrl", "plain Python"))
+    print(f"3. the same frames, no losses: visctrl {ours:.2f} us/frame, plain Python "
+          f"{floor:.2f} us/frame: {ours / floor:.2f}x; commands agree to {agree:.1e}")  # fmt: skip
+    return Row(
+        "`update` of the real-time identifier (`paper`) and PI law against plain Python "
+        "doing the same sums (the prior, the guard; no lost frames), interleaved",
+        f"{ours:.2f} µs a frame against {floor:.2f} µs: **{ours / floor:.2f}×** (best of "
+        f"{passes} passes of {frames:,} frames; the commands agree to {sci(agree)})",
+        "≤ 1.5×",
+    )
+
+
 def bench_loops(duration: float, repeats: int) -> Row:
     sc = visctrl.Scenario.paper("kinematic").replace(
         camera={"frame_rate": 1000.0, "noise_px": 0.5, "drop_rate": 0.1, "seed": 0},
@@ -140,7 +235,11 @@ def main(argv=None) -> None:
         parser.error("--duration must be > 0")
     report(
         __file__,
-        [bench_updates(args.frames, args.passes), bench_loops(args.duration, args.repeats)],
+        [
+            bench_updates(args.frames, args.passes),
+            bench_pure(args.frames, args.passes),
+            bench_loops(args.duration, args.repeats),
+        ],
     )
 
 

@@ -499,12 +499,7 @@ class FrameEstimator(FrameObject):
             w = _point("position", position)
             if vel is not None:
                 raise TypeError("vel: give the velocity or position=, not both")
-            vel = 0j
-            if self._w_last is not None:
-                try:
-                    vel = (w - self._w_last) / (float(t) - before)
-                except (TypeError, ValueError, ZeroDivisionError):
-                    pass  # a time the frame refuses, naming it
+            vel = mean_velocity(w, self._w_last, t, before)
         elif vel is None:
             raise TypeError("vel: missing (the end point's velocity, or position=)")
         y = self._frame(t, xs, (vel,), self.inputs)

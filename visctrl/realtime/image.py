@@ -45,6 +45,10 @@ def image_point(column, row) -> complex:
     return complex(z) if z.ndim == 0 else z
 
 
+#: Frames between two looks for a verdict.
+_DECIDE_EVERY = 8
+
+
 class Handedness:
     """Which of ``xs = xi w + beta`` and its mirror image the frames follow.
 
@@ -105,7 +109,8 @@ class Handedness:
         s[5] += xs * w
         s[6] += xs.real * xs.real + xs.imag * xs.imag
         s[7] += w * w
-        return self._decide()
+        # The verdict needs the spread of many frames: looked for every few.
+        return None if s[0] % _DECIDE_EVERY else self._decide()
 
     def _decide(self) -> str | None:
         n, sw, sz, ww, zw, zwm, zz, w2 = self._sums
