@@ -53,7 +53,7 @@ SHORT = "[arm]\nlink_lengths = [0.3, 0.21]\n[simulation]\nduration = {duration}\
 #: phases start once some runs are done, which the folder must then keep.
 PHASES = {
     "noise": {"setup": None, "runs": ("visctrl.studies.noise", "_run_batch", 2)},
-    "sweep": {"setup": None, "runs": ("visctrl.studies.sweep", "_chunk_runs", 3)},
+    "sweep": {"setup": None, "runs": ("visctrl.studies.sweep", "_tally_chunk", 3)},
     "tune": {
         "setup": None,
         "ipopt": ("visctrl.tuning.rounds", "_Progress.eval", 1),

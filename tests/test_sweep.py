@@ -539,3 +539,48 @@ def test_the_default_tolerance_is_the_cameras_noise_band(tmp_path, capsys):
     assert json.loads((out / "summary.json").read_text())["tol_px"] == pytest.approx(1.2)
     # The paper's identifier form under noise is hinted at.
     assert "identifier.form = 'paper' on a camera with noise_px = 0.4" in capsys.readouterr().err
+
+
+def test_a_sweeps_rows_are_its_runs_as_one_batch_a_law(tmp_path):
+    base = vc.Scenario.paper().replace(simulation={"duration": 0.3})
+    varied, cases = random_cases(base, 7, seed=5)
+    laws = ["algebraic-pi", "nominal-pi"]
+    run_sweep(base, cases, varied, tmp_path, chunk=3, laws=laws, figures=False)
+    rows = _rows(tmp_path / "runs.csv")
+    assert [int(r["index"]) for r in rows] == list(range(14))
+    for k, law in enumerate(laws):
+        law_base = base.with_law(law)
+        runs = vc.run_batch(vc.run.compiled_for(law_base), list(cases), base=law_base)
+        for i, (run, override) in enumerate(zip(runs, cases, strict=True)):
+            row = rows[k * 7 + i]
+            assert row["law"] == law and float(row["theta_deg"]) == override["camera"]["theta_deg"]
+            assert float(row["q0_1"]) == override["arm"]["q0"][1]
+            if run.ok:
+                assert float(row["err_final"]) == run.metrics["err_final"]  # written to 17 digits
+            else:
+                assert row["error"] == run.error
+
+
+def test_a_sweep_reads_its_cases_as_the_runs_go(tmp_path, monkeypatch):
+    base = vc.Scenario.paper().replace(simulation={"duration": 0.2})
+    _, drawn = random_cases(base, 20, seed=2)
+    read = []
+
+    def generate():
+        for override in drawn:
+            read.append(1)
+            yield override
+
+    cases = sweep.SweepCases(20, generate)
+    add, at_add = sweep._Tally.add, []
+
+    def counted(self, *args):
+        at_add.append(len(read))
+        add(self, *args)
+
+    monkeypatch.setattr(sweep._Tally, "add", counted)
+    run_sweep(base, cases, ["theta_deg"], tmp_path, chunk=3, figures=False)
+    # When chunk j is written, the batch has read up to chunk j + 2: the one it
+    # queued behind the running one, and the one it was resolving meanwhile.
+    assert len(at_add) == 7
+    assert all(n <= min(20, 3 * (j + 3)) for j, n in enumerate(at_add)), at_add

@@ -11,6 +11,12 @@ its static signals (docs/backends.md); the fused system evaluates each signal
 once, so ``input_output_response`` on it gives the interconnect's outputs at a
 fraction of the cost.  It also carries the loop's CasADi Jacobian, for
 implicit integrators on stiff loops.
+
+``simulate(..., backend="fused")`` goes one step further: where the inputs
+are known before the run, it hands the fused right-hand side to
+``scipy.integrate.solve_ivp`` itself (``FusedSystem._evaluator``), without
+``input_output_response``'s interpolation of the inputs at every call, and
+evaluates the outputs over many output times in one CasADi call.
 """
 
 from __future__ import annotations
@@ -25,8 +31,10 @@ import numpy as np
 from ..blocks.block import (
     Block,
     BlockSystem,
+    BufferedFunction,
     Check,
     SimulationError,
+    _Bound,
     _switch_clock,
     buffered,
     check_param_names,
@@ -34,6 +42,10 @@ from ..blocks.block import (
 from .symbolic import Fusion
 
 __all__ = ["FusedSystem", "fuse"]
+
+#: Output times one call of the mapped output function takes (a piece's last
+#: few repeat its last time, and are dropped).
+OUTPUT_BATCH = 64
 
 
 class _Kernel:
@@ -46,12 +58,52 @@ class _Kernel:
 
     def __init__(self, fusion: Fusion, expand: np.ndarray, jacobian: ca.Function):
         self.fusion, self.expand, self.jacobian = fusion, expand, jacobian
+        self._outputs = self._checked = None
 
     def __copy__(self):
         return self
 
     def __deepcopy__(self, memo):
         return self
+
+    def __getstate__(self):
+        state = self.__dict__.copy()
+        state["_outputs"] = state["_checked"] = None  # rebuilt where they are needed
+        return state
+
+    def checked(self, fn: ca.Function) -> ca.Function:
+        """The dynamics ``fn`` with its checks as one flag: ``(dx, ok)``, ``ok = 1`` where all hold.
+
+        A check that is NaN fails, as ``(c > 0).all()`` has it; one flag is
+        read faster than the checks at every call of a solver.
+        """
+        if self._checked is None:
+            args = fn.sx_in()
+            dx, chk, _ = fn(*args)
+            ok = ca.SX(1)
+            for i in range(chk.numel()):
+                ok = ca.logic_and(ok, chk[i] > 0)
+            self._checked = ca.Function(f"{fn.name()}_checked", args, [dx, ok])
+        return self._checked
+
+    def outputs(self, fn: ca.Function) -> ca.Function:
+        """``fn(t, ts, x, w, p)`` mapped over :data:`OUTPUT_BATCH` times, ``ts`` and ``p`` shared.
+
+        Built once, at the first run that needs it (a fused system that is
+        only ever handed to python-control does not pay for it).
+        """
+        if self._outputs is None:
+            n = OUTPUT_BATCH
+            t = ca.MX.sym("t", 1, n)
+            ts = ca.MX.sym("ts")
+            x = ca.MX.sym("x", fn.size1_in(2), n)
+            w = ca.MX.sym("w", fn.size1_in(3), n)
+            p = ca.MX.sym("p", fn.size1_in(4))
+            y = fn.map(n)(t, ca.repmat(ts, 1, n), x, w, ca.repmat(p, 1, n))
+            self._outputs = ca.Function(
+                f"{fn.name()}_many", [t, ts, x, w, p], [y], ["t", "ts", "x", "w", "p"], ["y"]
+            )
+        return self._outputs
 
     def message(self, row: int, t: float, x, w, p) -> str:
         """The message of check ``row`` at ``(t, x)`` under the fused parameters ``p``."""
@@ -126,13 +178,24 @@ class FusedSystem(BlockSystem):
         b = self._eval(1, t, x, u)
         c = b.res[1]
         if c.size and not (c > 0).all():
-            if not (np.isfinite(t) and np.isfinite(b.x).all() and np.isfinite(b.u).all()):
-                # Not the block's domain: the run itself blew up (as python-control
-                # reports it for an interconnect, a RuntimeError).
-                raise RuntimeError(f"{self.name}: a signal became NaN or infinite (t = {t})")
-            row = int(np.flatnonzero(~(c > 0))[0])
-            raise SimulationError(self._kernel.message(row, t, b.x.copy(), b.u.copy(), self._pvec))
+            self._refuse(t, b, self._pvec)
         return b.res[0].copy()
+
+    def _refuse(self, t: float, b: _Bound, p: np.ndarray):
+        """Raise for the check that ``b``'s last evaluation failed, at time ``t``."""
+        if not (np.isfinite(t) and np.isfinite(b.x).all() and np.isfinite(b.u).all()):
+            # Not the block's domain: the run itself blew up (as python-control
+            # reports it for an interconnect, a RuntimeError).
+            raise RuntimeError(f"{self.name}: a signal became NaN or infinite (t = {t})")
+        row = int(np.flatnonzero(~(b.res[1] > 0))[0])
+        raise SimulationError(self._kernel.message(row, t, b.x.copy(), b.u.copy(), p))
+
+    def _evaluator(self) -> _Evaluator:
+        """This thread's :class:`_Evaluator` of the system (made at its first use)."""
+        ev = getattr(self._threads, "evaluator", None)
+        if ev is None or ev.system is not self:  # a copy shares the thread-local store
+            ev = self._threads.evaluator = _Evaluator(self)
+        return ev
 
     def jacobian(self, t: float, x, u=None) -> np.ndarray:
         """Jacobian of the state derivative in the state at ``(t, x, u)`` (CasADi, exact).
@@ -209,6 +272,95 @@ class FusedSystem(BlockSystem):
             return 0.0
         J = self.jacobian(t, self.x0 if x is None else x, u)
         return float(np.max(np.abs(np.linalg.eigvals(J))))
+
+
+class _Evaluator:
+    """A fused system's functions on one thread's buffers, for a run outside python-control.
+
+    ``input_output_response`` interpolates the inputs at every call of the
+    right-hand side and evaluates the outputs one time at a time; where the
+    inputs are known before the run (zero, or one value a frame) neither is
+    needed.  :meth:`start` fixes a piece's switching clock, inputs and the
+    system's current parameters; :meth:`rhs` is then ``fun(t, x)`` for
+    ``scipy.integrate.solve_ivp``, :meth:`step` a sampled loop's next state,
+    and :meth:`outputs` the outputs at many times in a few CasADi calls.  The
+    blocks' checks raise as they do in the system (the same messages).
+    """
+
+    def __init__(self, system: FusedSystem):
+        block = system.visctrl_block
+        self.system = system
+        self.dyn = _Bound(system._kernel.checked(block.dynamics_function))
+        self.full = None  # the checks one by one, for the message of one that fails
+        out = self.out = BufferedFunction(system._kernel.outputs(block.output_function))
+        n = OUTPUT_BATCH
+        # CasADi's columns are the times: C-ordered (time, entry) views of its buffers.
+        self.t, self.ts = out.args[0], out.args[1]
+        self.x = out.args[2].reshape(n, system.nstates)
+        self.w = out.args[3].reshape(n, system.ninputs)
+        self.p = out.args[4]
+
+    def start(self, ts: float, w=None) -> None:
+        """Pin the switching clock at ``ts`` and hold the inputs at ``w`` (default zero).
+
+        Parameters
+        ----------
+        ts : float
+            The piece's switching clock (``visctrl.blocks.block.pinned_mode_time``).
+        w : array_like, optional
+            The inputs :meth:`rhs` holds.
+        """
+        p = self.system._pvec
+        self.dyn.ts[0] = self.ts[0] = ts
+        self.dyn.p[:] = self.p[:] = p
+        self.dyn.u[:] = 0.0 if w is None else w
+
+    def rhs(self, t: float, x: np.ndarray) -> np.ndarray:
+        """The state derivative at ``(t, x)`` (a sampled loop's next state), under :meth:`start`."""
+        b = self.dyn
+        b.t[0] = t
+        b.x[:] = x
+        b.trigger()
+        if not b.res[1][0]:
+            self._refuse(t)
+        return b.res[0].copy()
+
+    def _refuse(self, t: float):
+        b = self.dyn
+        if self.full is None:
+            self.full = _Bound(self.system.visctrl_block.dynamics_function)
+        full = self.full
+        full.t[0], full.ts[0] = t, b.ts[0]
+        full.x[:], full.u[:], full.p[:] = b.x, b.u, b.p
+        full.trigger()
+        self.system._refuse(t, full, full.p)
+
+    def step(self, t: float, x: np.ndarray, w: np.ndarray) -> np.ndarray:
+        """A sampled loop's state after the frame at ``t``, under the inputs ``w``."""
+        self.dyn.u[:] = w
+        return self.rhs(t, x)
+
+    def outputs(self, t: np.ndarray, X: np.ndarray, W: np.ndarray | None = None) -> np.ndarray:
+        """The outputs (one column a time) at the times ``t``, states ``X`` and inputs ``W``.
+
+        ``W`` is zero by default, or one column a time; the switching clock is
+        :meth:`start`'s.
+        """
+        n, y = OUTPUT_BATCH, self.out.res[0]
+        Y = np.empty((self.system.noutputs, t.size))
+        if W is None:
+            self.w[:] = 0.0
+        for a in range(0, t.size, n):
+            k = min(n, t.size - a)
+            self.t[:k] = t[a : a + k]
+            self.x[:k] = X[:, a : a + k].T
+            if W is not None:
+                self.w[:k] = W[:, a : a + k].T
+            # The times past the piece's end repeat its last: finite, and dropped.
+            self.t[k:], self.x[k:], self.w[k:] = self.t[k - 1], self.x[k - 1], self.w[k - 1]
+            self.out.trigger()
+            Y[:, a : a + k] = y[:k].T
+        return Y
 
 
 def _flat_params(fusion: Fusion) -> tuple[tuple[str, ...], np.ndarray, np.ndarray]:

@@ -6,6 +6,7 @@ import os
 import threading
 import time as _time
 import warnings
+from collections import deque
 from collections.abc import Iterable, Mapping, Sized
 from concurrent.futures import FIRST_EXCEPTION, ThreadPoolExecutor, wait
 from dataclasses import dataclass
@@ -208,15 +209,25 @@ def _definitions(scenario: Scenario) -> dict[str, str]:
     return _DEFINITIONS[key]
 
 
-def _resolve(compiled, item, base, time) -> tuple[Scenario | None, np.ndarray, np.ndarray]:
+def _resolve(
+    compiled, item, base, time, grids: set
+) -> tuple[Scenario | None, np.ndarray, np.ndarray]:
+    """A batch item as ``(scenario or None, x0, p)``.
+
+    ``grids`` holds the ``simulation`` sections already found on the batch's
+    time grid.
+    """
     if isinstance(item, Mapping):
         if base is None:
             raise ScenarioError("params: overrides need the base scenario (base=)")
         item = base.replace(**item)
     if isinstance(item, Scenario):
-        grid = item.simulation.time
-        if grid.shape != time.shape or not np.allclose(grid, time, rtol=0, atol=1e-12):
-            raise ScenarioError("simulation: duration and dt differ from the batch's time grid")
+        sim = item.simulation
+        if sim not in grids:  # most runs of a batch share one: its grid is built once
+            grid = sim.time
+            if grid.shape != time.shape or not np.allclose(grid, time, rtol=0, atol=1e-12):
+                raise ScenarioError("simulation: duration and dt differ from the batch's time grid")
+            grids.add(sim)
         item.require_step_grid()
         sub = getattr(compiled, "frame_substeps", None)
         if sub is not None and frame_substeps(item) != sub:
@@ -252,7 +263,10 @@ def run_batch(
 
     ``params_list`` is read ``chunk`` items at a time, as the runs go: it may be
     a generator, and with ``collect=False`` memory does not grow with the
-    number of runs.
+    number of runs.  It is read one chunk ahead: while the threads integrate
+    a chunk, the calling thread makes the next one ready (its scenarios, their
+    vectors), queues it and reports the chunk before, so that its per-run
+    work overlaps the runs; at most three chunks are held at a time.
 
     Parameters
     ----------
@@ -325,92 +339,129 @@ def run_batch(
         from tqdm.auto import tqdm
 
         bar = tqdm(total=total, unit="run", desc=compiled.name)
+
+    def finish(done_chunk: _Chunk) -> None:
+        done = done_chunk.result()
+        if collect:
+            runs.extend(done)
+        if on_chunk is not None:
+            on_chunk(done)
+        if bar is not None:
+            bar.update(done_chunk.size)
+
+    # One chunk ahead: while the threads integrate a chunk (the compiled code
+    # releases the interpreter), this thread resolves the next one and queues
+    # it, and reports the one before, so that the threads do not wait on it.
+    pool = ThreadPoolExecutor(max(1, threads), thread_name_prefix="visctrl-batch")
+    stop = threading.Event()
+    ahead: deque[_Chunk] = deque()
+    grids: set = set()
     offset = 0
     try:
-        while part:
-            done: list[BatchRun] = []
-            ready: list[tuple[int, Scenario | None, np.ndarray, np.ndarray]] = []
-            for i, item in enumerate(part, offset):
-                try:
-                    ready.append((i, *_resolve(compiled, item, base, time)))
-                except (ScenarioError, ValueError, TypeError) as err:
-                    done.append(BatchRun(i, None, None, str(err)))
-            if ready:
-                done += _run_chunk(compiled, ready, time, substeps, threads, keep_signals)
-            done.sort(key=lambda r: r.index)
-            if collect:
-                runs.extend(done)
-            if on_chunk is not None:
-                on_chunk(done)
-            if bar is not None:
-                bar.update(len(part))
-            offset += len(part)
-            part = list(islice(items, chunk))
+        while part or ahead:
+            if part:
+                queued = _Chunk(len(part), pool, stop)
+                ahead.append(queued)
+                ready = []
+                for i, item in enumerate(part, offset):
+                    try:
+                        ready.append((i, *_resolve(compiled, item, base, time, grids)))
+                    except (ScenarioError, ValueError, TypeError) as err:
+                        queued.refused.append(BatchRun(i, None, None, str(err)))
+                if ready:
+                    queued.start(compiled, ready, time, substeps, threads, keep_signals)
+                offset += len(part)
+                part = list(islice(items, chunk))
+            if len(ahead) > 1 or (ahead and not part):
+                finish(ahead[0])  # left in ahead until done, to be stopped with the rest
+                ahead.popleft()
+    except BaseException:
+        # An interrupt, or one share's error: the shares queued are not started,
+        # and those running end at their next chunk of steps rather than at their last.
+        stop.set()
+        for queued in ahead:
+            queued.cancel()
+        raise
     finally:
+        pool.shutdown(wait=False, cancel_futures=True)
         if bar is not None:
             bar.close()
     return runs
 
 
-def _run_chunk(compiled, part, time, substeps, threads, keep_signals) -> list[BatchRun]:
-    """Runs of a chunk, grouped by their sub-steps so that each is as it would be alone.
+#: Seconds a batch stopped early waits for its running shares to reach their
+#: next chunk of steps and see the stop (they take milliseconds).
+STOP_WAIT_S = 10.0
 
-    Each group is split between ``threads`` threads, each integrating its
-    share side by side through its own buffers: the compiled chunk releases
-    the interpreter while it runs, and this measured faster than CasADi's own
-    thread ``map`` of the compiled function, which ran slower than one thread.
+
+class _Chunk:
+    """A chunk of a batch on its way: its refused runs, and its shares, queued or running.
+
+    The runs of a chunk are grouped by their sub-steps (and switch times) so
+    that each is as it would be alone; each group is split between
+    ``threads`` shares, each integrating its runs side by side through its own
+    buffers on a thread of the batch's pool.  This measured faster than
+    CasADi's own thread ``map`` of the compiled function, which ran slower
+    than one thread.
     """
-    groups: dict[int, list] = {}
-    out = []
-    dt = float(time[1] - time[0])
-    bound = limits().max_rk4_steps
-    if substeps is None:
-        X0 = np.column_stack([x for _, _, x, _ in part])
-        P = np.column_stack([q for _, _, _, q in part])
-        subs = compiled.substeps_for(dt, x0=X0, p=P).tolist()
-    else:
-        subs = [substeps] * len(part)
-    for item, sub in zip(part, subs, strict=True):
-        index, scenario, x0, p = item
-        if sub * (time.size - 1) > bound:
-            out.append(
-                BatchRun(
-                    index,
-                    scenario,
-                    None,
-                    f"simulation.substeps: the loop's fastest mode needs {sub:.3g} RK4 steps "
-                    f"per output step, more than limits.max_rk4_steps = {bound:.3g} in all",
+
+    def __init__(self, size: int, pool: ThreadPoolExecutor, stop: threading.Event):
+        self.size, self.pool, self.stop = size, pool, stop
+        self.refused: list[BatchRun] = []
+        self.jobs: list = []
+
+    def start(self, compiled, part, time, substeps, threads, keep_signals) -> None:
+        """Queue the shares of the resolved runs ``part`` on the pool."""
+        groups: dict[tuple, list] = {}
+        dt = float(time[1] - time[0])
+        bound = limits().max_rk4_steps
+        if substeps is None:
+            X0 = np.column_stack([x for _, _, x, _ in part])
+            P = np.column_stack([q for _, _, _, q in part])
+            subs = compiled.substeps_for(dt, x0=X0, p=P).tolist()
+        else:
+            subs = [substeps] * len(part)
+        for item, sub in zip(part, subs, strict=True):
+            index, scenario, x0, p = item
+            if sub * (time.size - 1) > bound:
+                self.refused.append(
+                    BatchRun(
+                        index,
+                        scenario,
+                        None,
+                        f"simulation.substeps: the loop's fastest mode needs {sub:.3g} RK4 "
+                        f"steps per output step, more than limits.max_rk4_steps = {bound:.3g} "
+                        "in all",
+                    )
                 )
-            )
-            continue
-        # A sampled loop's frames are exact maps with nothing to refine: its
-        # runs group by sub-steps alone.
-        switches = None if compiled.fusion.dt is not None else switch_times(scenario)
-        groups.setdefault((sub, switches), []).append(item)
-    for (sub, switches), items in groups.items():
-        k = max(1, min(threads, len(items)))
-        shares = [items[i::k] for i in range(k)]
-        args = (compiled, time, sub, switches, keep_signals)
-        if k == 1:
-            out += _run_group(items, *args)
-            continue
-        stop = threading.Event()
-        with ThreadPoolExecutor(k) as pool:
-            jobs = [pool.submit(_run_group, s, *args, stop=stop) for s in shares]
-            try:
-                pending = set(jobs)
-                while pending:  # woken at least once a second, so that an interrupt lands
-                    done, pending = wait(pending, timeout=1.0, return_when=FIRST_EXCEPTION)
-                    for job in done:
-                        job.result()  # a share that raised raises here, not after the others
-                for job in jobs:
-                    out += job.result()
-            except BaseException:
-                # An interrupt, or one share's error: the other shares end at
-                # their next chunk of steps rather than at their last.
-                stop.set()
-                raise
-    return sorted(out, key=lambda r: r.index)
+                continue
+            # A sampled loop's frames are exact maps with nothing to refine: its
+            # runs group by sub-steps alone.
+            switches = None if compiled.fusion.dt is not None else switch_times(scenario)
+            groups.setdefault((sub, switches), []).append(item)
+        for (sub, switches), items in groups.items():
+            k = max(1, min(threads, len(items)))
+            args = (compiled, time, sub, switches, keep_signals)
+            for i in range(k):
+                self.jobs.append(self.pool.submit(_run_group, items[i::k], *args, stop=self.stop))
+
+    def result(self) -> list[BatchRun]:
+        """The chunk's runs in index order, once its shares are done (a share's error raises)."""
+        pending = set(self.jobs)
+        while pending:  # woken at least once a second, so that an interrupt lands
+            done, pending = wait(pending, timeout=1.0, return_when=FIRST_EXCEPTION)
+            for job in done:
+                job.result()  # a share that raised raises here, not after the others
+        out = list(self.refused)
+        for job in self.jobs:
+            out += job.result()
+        return sorted(out, key=lambda r: r.index)
+
+    def cancel(self) -> None:
+        """Drop the shares not started; give those running :data:`STOP_WAIT_S` to stop."""
+        running = [job for job in self.jobs if not job.cancel()]
+        if running:
+            wait(running, timeout=STOP_WAIT_S)
 
 
 def switch_times(scenario: Scenario | None) -> tuple[float, ...] | None:

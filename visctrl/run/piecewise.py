@@ -5,15 +5,24 @@ switch time and every :data:`_CHUNK_S`, each piece is integrated with the
 switching clock pinned inside it, and a piece whose right-hand side fails is
 integrated again in halves, so that a failed run keeps its signals up to the
 failing output step (docs/backends.md).
+
+Each piece is :func:`control.input_output_response` of the system, or, for a
+fused loop run directly (``backend = "fused"``), ``scipy.integrate.solve_ivp``
+of its right-hand side with the inputs known in advance (``_direct``):
+the same solver and equations, without python-control's handling of the
+inputs at every call.
 """
 
 from __future__ import annotations
 
 import math
+from typing import NamedTuple
 
 import control as ct
 import numpy as np
+import scipy.integrate
 
+from ..backends.fused import FusedSystem
 from ..blocks.block import SimulationError, initial_state, pinned_mode_time
 from ..interrupts import watching
 
@@ -128,10 +137,51 @@ class _GaveUp(Exception):
     """The solver stopped inside a piece (its partial solution is kept)."""
 
 
-def _integrate(loop, time, x0, method, jac, rtol, atol, progress, inputs=None):
+class _Piece(NamedTuple):
+    """A piece's run as :func:`_direct` gives it: what ``input_output_response`` returns."""
+
+    time: np.ndarray
+    outputs: np.ndarray
+    states: np.ndarray
+    success: bool
+    message: str | None
+
+
+def _direct(ev, seg: np.ndarray, x: np.ndarray, mode: float, method, kwargs, W) -> _Piece:
+    """One piece of a fused loop, its right-hand side handed to ``solve_ivp`` itself.
+
+    ``ev`` is the fused system's evaluator; ``W`` a sampled loop's inputs at
+    ``seg`` (None for a continuous loop, whose inputs are zero).  It steps and
+    fails as ``input_output_response`` does: a sampled loop's next state is
+    taken at every time of the piece, the last included, and a solver that
+    gives up returns what it reached.
+    """
+    ev.start(mode)
+    if W is not None:
+        X = np.empty((x.size, seg.size))
+        for k, t in enumerate(seg):
+            X[:, k] = x
+            x = ev.step(t, x, W[:, k])
+        return _Piece(seg, ev.outputs(seg, X, W), X, True, None)
+    sol = scipy.integrate.solve_ivp(
+        ev.rhs, (seg[0], seg[-1]), x, method=method, t_eval=seg, **kwargs
+    )
+    message = None if sol.success else f"solve_ivp failed: {sol.message}"
+    return _Piece(sol.t, ev.outputs(sol.t, sol.y), sol.y, bool(sol.success), message)
+
+
+def _integrate(loop, time, x0, method, jac, rtol, atol, progress, inputs=None, direct=False):
+    """``(time, signals, states)`` of ``loop`` over ``time``, piece by piece.
+
+    ``direct``: a fused loop is run by :func:`_direct` rather than by
+    ``input_output_response`` (a loop that is not fused is run as usual).
+    """
     x = initial_state(loop) if x0 is None else np.asarray(x0, dtype=float)
     # A sampled loop steps from frame to frame: its laws switch at frames.
     sampled = loop.isdtime(strict=True)
+    ev = None
+    if direct and isinstance(loop, FusedSystem) and loop.nstates:
+        ev = loop._evaluator()
     pieces = _segments(time, [] if sampled else switch_times_of(loop))
     kwargs = {"rtol": rtol, "atol": atol}
     if jac is not None:
@@ -178,10 +228,14 @@ def _integrate(loop, time, x0, method, jac, rtol, atol, progress, inputs=None):
         """
         with pinned_mode_time(mode):
             try:
+                U = None
                 if sampled:
                     idx = np.searchsorted(time, seg - 1e-9 * (time[1] - time[0]))
-                    U = 0 if inputs is None else inputs[:, idx]
-                    resp = ct.input_output_response(loop, seg, U, x)
+                    U = np.zeros((loop.ninputs, seg.size)) if inputs is None else inputs[:, idx]
+                if ev is not None:
+                    resp = _direct(ev, seg, x, mode, method, kwargs, U)
+                elif sampled:
+                    resp = ct.input_output_response(loop, seg, 0 if inputs is None else U, x)
                 else:
                     resp = ct.input_output_response(
                         loop,

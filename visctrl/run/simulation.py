@@ -237,8 +237,10 @@ def simulate(
     backend : {'control', 'fused', 'compiled', 'mujoco'}, optional
         Override ``scenario.simulation.backend``: python-control on the
         interconnect (on the fused loop if ``method = "auto"`` finds it stiff),
-        python-control on the fused loop (:func:`visctrl.fuse`), or the
-        compiled fixed-step integrator.  ``'mujoco'`` runs a sampled scenario
+        the fused loop (:func:`visctrl.fuse`) under ``solve_ivp`` directly
+        (the same solver and tolerances, without ``input_output_response``'s
+        handling of the inputs at every call), or the compiled fixed-step
+        integrator.  ``'mujoco'`` runs a sampled scenario
         on a MuJoCo arm through its rendered camera (``docs/mujoco.md``;
         ``pip install 'visctrl[mujoco]'``) and returns a
         :class:`visctrl.mujoco.MujocoResult`.
@@ -321,14 +323,17 @@ def simulate(
             )
         else:
             loop = build_loop(scenario)
-            if sim.backend == "fused":
+            fused = sim.backend == "fused"
+            if fused:
                 loop = fuse(loop)
             if W is not None:
                 system, jac = loop, None
             else:
                 system, method, jac = _plan(loop, sim.time, sim.method)
+            # The fused back end knows its inputs in advance: its pieces go to
+            # solve_ivp directly, not through input_output_response.
             t, signals, states = _integrate(
-                system, sim.time, None, method, jac, sim.rtol, sim.atol, progress, W
+                system, sim.time, None, method, jac, sim.rtol, sim.atol, progress, W, fused
             )
         _refuse_nonfinite(t, signals, states)
         show_lost_frames(signals)

@@ -467,8 +467,11 @@ class SimulationSpec:
     ``method = 'auto'`` (python-control and fused back ends): DOP853, or Radau
     on the fused loop with its CasADi Jacobian where the loop's fastest mode
     times ``dt`` exceeds 1 (:func:`visctrl.auto_method`); any other
-    ``solve_ivp`` method is used as given.  ``backend = 'fused'``: as
-    ``'control'``, on the loop fused into one system (:func:`visctrl.fuse`).
+    ``solve_ivp`` method is used as given.  ``backend = 'fused'``: the loop
+    fused into one system (:func:`visctrl.fuse`), its right-hand side handed
+    to ``scipy.integrate.solve_ivp`` with ``method``, ``rtol``, ``atol``
+    directly, without ``input_output_response``'s handling of the inputs at
+    every call (the same signals as ``'control'`` to the solver's tolerance).
 
     ``backend = 'control'``: python-control's ``input_output_response`` with
     ``method``, ``rtol``, ``atol``.  ``backend = 'compiled'``: the fused CasADi

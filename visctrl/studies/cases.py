@@ -11,10 +11,18 @@ import math
 from collections.abc import Callable, Iterator
 from itertools import islice
 
+import casadi as ca
 import numpy as np
 
+from ..blocks.block import BufferedFunction
 from ..errors import ScenarioError, UsageError
-from ..model.kinematics import SINGULARITY_TOL, kinematics_functions, reach_annulus
+from ..model.kinematics import (
+    SINGULARITY_TOL,
+    forward_kinematics,
+    jacobian,
+    manipulability,
+    reach_annulus,
+)
 from ..scenario.bounds import limit_hint, limits
 from ..scenario.spec import REACH_MARGIN, Scenario
 
@@ -168,24 +176,34 @@ def theta_cases(
 
 
 class _StartSampler:
-    """:func:`random_start` with the scenario's reach and reference path worked out once."""
+    """:func:`random_start` with the scenario's reach and reference path worked out once.
+
+    Each draw's manipulability and end point come from one CasADi function of
+    the model's own expressions, evaluated through a buffer: a sweep draws its
+    starts on the thread that feeds the runs.
+    """
 
     def __init__(self, scenario: Scenario):
         arm = scenario.arm
         self.n = arm.n
-        self.kin = kinematics_functions(arm.link_lengths)
+        q = ca.SX.sym("q", self.n)
+        w = manipulability(jacobian(q, arm.link_lengths), arm.link_lengths)
+        self.reach = BufferedFunction(
+            ca.Function("start_reach", [q], [w, forward_kinematics(q, arm.link_lengths)])
+        )
         inner, self.outer = reach_annulus(arm.link_lengths)
         self.clearance = inner + 2 * REACH_MARGIN * self.outer
         period = scenario.reference.period
         self.goals = scenario.task_path(np.linspace(0.0, period, 64, endpoint=False))
 
     def __call__(self, rng: np.random.Generator, tries: int) -> tuple:
-        kin, goals = self.kin, self.goals
+        reach, goals = self.reach, self.goals
         for _ in range(tries):
             q = rng.uniform(-math.pi, math.pi, self.n)
-            if kin.manipulability(q) < 100 * SINGULARITY_TOL:
+            w, a = reach.views(q)
+            if w[0, 0] < 100 * SINGULARITY_TOL:
                 continue
-            a = kin.position(q)
+            a = a.ravel()
             if np.hypot(*a) > self.outer * (1 - 2 * REACH_MARGIN):
                 continue
             d = goals - a[:, None]

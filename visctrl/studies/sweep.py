@@ -314,24 +314,53 @@ def _chunks(bases: Sequence[Scenario], laws, overrides: Iterable, chunk: int):
             start += len(part)
 
 
-def _chunk_runs(base: Scenario, part: list, *, threads: int | None = None) -> list:
-    """The runs of one chunk, indexed from 0 within it, without their scenarios."""
+def _remote_chunk(base: Scenario, part: list) -> list:
+    """Run one chunk on a Dask worker (one compiled loop per worker process, one thread).
 
-    runs = run_batch(compiled_for(base), part, base=base, chunk=len(part), threads=threads)
+    The runs are indexed from 0 within the chunk and come back without their
+    scenarios.
+    """
+    runs = run_batch(compiled_for(base), part, base=base, chunk=len(part), threads=1)
     for r in runs:
         r.scenario = None
     return runs
 
 
-def _remote_chunk(base: Scenario, part: list) -> list:
-    """Run one chunk on a Dask worker (one compiled loop per worker process)."""
-    return _chunk_runs(base, part, threads=1)
+def _tally_chunk(tally: _Tally, bar: _Progress, k: int, law: str, read: dict, runs: list) -> None:
+    """Write and count a chunk of law ``k``'s batch (``runs``, indexed in the batch).
+
+    ``read`` holds the overrides read so far by index; the chunk's are taken out.
+    """
+    start = runs[0].index
+    part = [read.pop(r.index) for r in runs]
+    for r in runs:
+        r.index -= start
+        r.scenario = None
+    tally.add(k, law, start, part, runs)
+    bar.update(len(runs))
 
 
-def _run_local(chunks, tally: _Tally, bar: _Progress) -> None:
-    for k, law, law_base, start, part in chunks:
-        tally.add(k, law, start, part, _chunk_runs(law_base, part))
-        bar.update(len(part))
+def _run_local(bases, laws, overrides, chunk: int, tally: _Tally, bar: _Progress) -> None:
+    """Each law's runs as one batch: its per-run work overlaps the runs of the chunk before."""
+    for k, (law, law_base) in enumerate(zip(laws, bases, strict=True)):
+        read: dict[int, Mapping] = {}
+
+        def cases(read=read):
+            for i, override in enumerate(overrides):
+                read[i] = override  # for the row of runs.csv, once the run is done
+                yield override
+
+        def done(runs, k=k, law=law, read=read):
+            _tally_chunk(tally, bar, k, law, read, runs)
+
+        run_batch(
+            compiled_for(law_base),
+            cases(),
+            base=law_base,
+            chunk=chunk,
+            on_chunk=done,
+            collect=False,
+        )
 
 
 def _failed_chunk(part: list, err: BaseException) -> list:
@@ -509,12 +538,11 @@ def run_sweep(
                 # Out of the watched block before the summary is written: an
                 # interrupt stops the runs, not the writing of what they did.
                 with watching():
-                    chunks = _chunks(bases, laws, overrides, chunk)
                     if client is None:
-                        _run_local(chunks, tally, bar)
+                        _run_local(bases, laws, overrides, chunk, tally, bar)
                     else:
                         _run_dask(
-                            chunks,
+                            _chunks(bases, laws, overrides, chunk),
                             tally,
                             bar,
                             client,
