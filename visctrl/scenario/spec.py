@@ -53,6 +53,13 @@ _SECTIONS = {
 }
 
 
+#: The reach checks of the paths seen (key: what a path depends on), the
+#: failure's message or None; the oldest forgotten past :data:`_REACH_KEPT`.
+_REACH: dict[tuple, str | None] = {}
+_REACH_KEPT = 256
+_UNSEEN = object()
+
+
 @dataclass(frozen=True)
 class Scenario:
     """A whole visual-servoing problem.
@@ -303,6 +310,21 @@ class Scenario:
         return p
 
     def _check_reachable(self):
+        # What the path depends on, so that a sweep's many scenarios on one
+        # path check it once.
+        r, cam = self.reference, self.camera
+        seen = (cam.xi, cam.beta_value) if r.frame == "screen" else None
+        start = self.arm.q0 if r.blend > 0 else None
+        key = (r, self.arm.link_lengths, seen, start)
+        failure = _REACH.get(key, _UNSEEN)
+        if failure is _UNSEEN:
+            failure = _REACH[key] = self._reach_failure()
+            if len(_REACH) > _REACH_KEPT:
+                _REACH.pop(next(iter(_REACH)))
+        if failure is not None:
+            raise ScenarioError(failure)
+
+    def _reach_failure(self) -> str | None:
         inner, outer = reach_annulus(self.arm.link_lengths)
         margin = REACH_MARGIN * outer
         # A blended reference is checked over its blend and one whole lap after
@@ -315,13 +337,14 @@ class Scenario:
         first = min(margin, max(min(r[0] - inner, outer - r[0]), 0.0))
         grown = first + (margin - first) * blend_step(t, blend)
         bad = np.flatnonzero(~((r >= inner + grown) & (r <= outer - grown)))
-        if bad.size:
-            k = bad[0]
-            raise ScenarioError(
-                f"reference: path leaves the arm's reachable annulus "
-                f"[{inner:.3f}, {outer:.3f}] m less a margin of {margin:.3f} m "
-                f"(radius {r[k]:.3f} m at t = {t[k]:.3f} s)"
-            )
+        if not bad.size:
+            return None
+        k = bad[0]
+        return (
+            f"reference: path leaves the arm's reachable annulus "
+            f"[{inner:.3f}, {outer:.3f}] m less a margin of {margin:.3f} m "
+            f"(radius {r[k]:.3f} m at t = {t[k]:.3f} s)"
+        )
 
     # -- construction
     def describe(self, theta: float | str | None = None) -> str:
