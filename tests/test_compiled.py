@@ -10,7 +10,7 @@ import pytest
 
 import visctrl as vc
 from visctrl.backends.compiled import AlgebraicLoopError
-from visctrl.blocks.block import Block, symbols
+from visctrl.blocks.block import Block, Check, symbols
 from visctrl.run.batch import compiled_for, run_batch, scenario_vectors
 
 EXAMPLES = Path(__file__).resolve().parents[1] / "examples"
@@ -482,24 +482,28 @@ def test_a_batch_refines_after_each_runs_own_camera_jumps():
 
 
 def test_an_interrupted_compiled_run_keeps_what_it_had(monkeypatch):
-    import visctrl.backends.compiled as comp
+    import visctrl.backends.driver as driver
 
     sc = vc.Scenario.paper().replace(simulation={"duration": 2.0})
     c = compiled_for(sc)
     x0, p = scenario_vectors(c, sc)
-    real, calls = comp.CompiledLoop._flag, []
+    calls = []
 
-    def interrupted(self, *args):
+    def interrupted():  # the check for an interrupt after each chunk
         calls.append(1)
         if len(calls) > 3:
             raise KeyboardInterrupt
-        return real(self, *args)
 
-    monkeypatch.setattr(comp.CompiledLoop, "_flag", interrupted)
+    whole = c.run(sc.simulation.time, x0=x0, p=p, substeps=1)
+    monkeypatch.setattr(driver, "check", interrupted)
     with pytest.raises(KeyboardInterrupt) as info:
         c.run(sc.simulation.time, x0=x0, p=p, substeps=1)
-    t, signals, _ = info.value.partial
-    assert 2 < t.size < sc.simulation.time.size and np.isfinite(signals["xs[0]"]).all()
+    t, signals, states = info.value.partial
+    assert 2 < t.size < sc.simulation.time.size
+    # What it had is what the whole run has there, outputs and states.
+    for k in ("xs[0]", "xi[1]", "u[0]"):
+        np.testing.assert_array_equal(signals[k], whole.signals[k][: t.size])
+    np.testing.assert_array_equal(states["arm_q[1]"], whole.states["arm_q[1]"][: t.size])
 
 
 def test_sub_steps_beyond_the_limit_are_refused_before_the_first_step():
@@ -515,3 +519,104 @@ def test_a_batch_of_too_many_runs_side_by_side_is_refused():
     s = vc.Scenario.paper().replace(simulation={"duration": 0.05})
     with pytest.raises(vc.ScenarioError, match=r"^chunk: 100000 runs in one call, more than"):
         run_batch(compiled_for(s), [{}], base=s, chunk=100_000)
+
+
+def test_a_run_in_chunks_is_the_run_step_by_step():
+    # A run takes whole chunks, then its remaining steps in chunks of powers of
+    # two, and its outputs come from each step's start: the states are the
+    # public step map's, step by step, bit for bit (the same arithmetic at the
+    # same times), and the outputs its outputs at each step's end, to the
+    # rounding of the time (t + h there, the next step's own time here).  A
+    # batch's mapped chunks give each run the same, bit for bit.
+    sc = vc.Scenario.paper("dynamic").replace(simulation={"duration": 0.7})
+    c = compiled_for(sc)
+    x0, p = scenario_vectors(c, sc)
+    t = sc.simulation.time
+    switches = (0.0, 0.003)
+    step, w = c.step_function(), np.zeros(c.fusion.nw)
+    for sub in (1, 3):
+        _, sig, states = c.run(t, x0=x0, p=p, substeps=sub, switch_times=switches)
+        run_y = np.array([sig[k] for k in c.output_labels])
+        run_x = np.array([states[k] for k in c.state_labels])
+        x, ys, xs = x0, [], []
+        for k_start, k_end, s in c._segments(t, sub, switches):
+            h = (t[1] - t[0]) / s
+            for g in range((k_end - k_start) * s):
+                x, y, _, _ = step(x, t[k_start] + g * h, h, w, w, p)
+                if (g + 1) % s == 0:
+                    xs.append(np.array(x).ravel())
+                    ys.append(np.array(y).ravel())
+        np.testing.assert_array_equal(run_x[:, 1:], np.array(xs).T)
+        ref = np.array(ys).T
+        # Each signal to rounding of its own size (tau, 1e4 N m at its peak,
+        # carries the time's last digit through the joint PD's gains).
+        scale = np.abs(ref).max(axis=1, keepdims=True)
+        assert (np.abs(run_y[:, 1:] - ref) <= 1e-13 * scale).all()
+        one, two = run_batch(c, [sc, sc], keep_signals=True, substeps=sub, threads=1)
+        for r in (one, two):
+            for k in c.output_labels:
+                np.testing.assert_array_equal(r.signals[k], sig[k])
+
+
+def test_a_run_computes_no_step_it_does_not_keep(monkeypatch):
+    import visctrl.backends.driver as driver
+
+    sc = vc.Scenario.paper().replace(simulation={"duration": 0.7})
+    c = compiled_for(sc)
+    x0, p = scenario_vectors(c, sc)
+    t = sc.simulation.time
+    taken, chunk = [], driver.Drive._chunk
+
+    def counted(self, k_start, sub, done, m, hs):
+        taken.append(m)
+        return chunk(self, k_start, sub, done, m, hs)
+
+    monkeypatch.setattr(driver.Drive, "_chunk", counted)
+    c.run(t, x0=x0, p=p, substeps=1)
+    segments = c._segments(t, 1)
+    # Every step of the run, and one more whose start is the last output time.
+    assert sum(taken) == sum((b - a) * s for a, b, s in segments) + 1
+    sizes = c._sizes()
+    assert set(taken) <= set(sizes)
+    # Whole chunks, then at most one of each smaller size a segment.
+    whole = [m for m in taken if m == sizes[0]]
+    assert len(taken) - len(whole) <= len(segments) * (len(sizes) - 1)
+
+
+def _crossing_loop(low: float, high: float):
+    # x' = 1 from 0, with a check whose signed measure (x - low)(x - high) is
+    # negative only between low and high: a "singular" band one sub-step wide.
+    t, ts, x, u, p = symbols(1, 0, 0)
+    check = Check(1 + 0 * x[0], lambda t, x, u: "never", (x[0] - low) * (x[0] - high))
+    block = Block(
+        "band",
+        t=t,
+        ts=ts,
+        x=x,
+        u=u,
+        p=p,
+        dx=ca.SX(1),
+        y=x,
+        inputs=(),
+        outputs=("x",),
+        states=("x",),
+        x0=(0.0,),
+        checks=(check,),
+    ).iosys()
+    return ct.interconnect([block], inplist=[], outlist=["x"], outputs=["x"])
+
+
+def test_a_crossing_between_output_steps_is_caught():
+    # Output steps of 0.1 s, four RK4 steps each: the band (0.5125, 0.5375)
+    # holds the sub-step state 0.525 and no output time, so the sign is the
+    # same at every output time, and only the checks at each RK4 step see it.
+    c = vc.compile(_crossing_loop(0.5125, 0.5375))
+    T = np.linspace(0.0, 1.0, 11)
+    with pytest.raises(vc.SimulationError, match=r"between t = 0\.5000 and 0\.5250 s") as info:
+        c.run(T, substeps=4)
+    kept, signals, _ = info.value.partial
+    np.testing.assert_array_equal(kept, T[:6])  # up to 0.5 s, before the sub-step that crossed
+    np.testing.assert_allclose(signals["x"], T[:6], rtol=1e-15, atol=1e-15)
+    # One RK4 step an output step jumps over the band: nothing to see.
+    _, whole, _ = c.run(T, substeps=1)
+    np.testing.assert_allclose(whole["x"], T, rtol=1e-15, atol=1e-15)

@@ -75,6 +75,35 @@ def test_fused_loop_has_the_interconnects_signals_and_outputs(model):
     _assert_same_outputs(_run(sys), _run(loop))
 
 
+@pytest.mark.parametrize("model", ["kinematic", "dynamic"])
+def test_each_block_is_evaluated_once_for_each_set_of_its_inputs_known(model, monkeypatch):
+    # Each block is evaluated (outputs, state map and checks together) once,
+    # not once per output signal, but for a block some of whose outputs are
+    # needed before the inputs that the others, or its state, need: the arm,
+    # whose q (and the dynamic arm's dq and vel) needs no input, its state the
+    # command; and, in the kinematic loop, the identifier, whose xi is needed
+    # before the arm's velocity (which follows the command, which needs xi).
+    import visctrl.backends.symbolic as symbolic
+
+    calls, real = {}, symbolic._block_function
+
+    def counting(block):
+        fn = real(block)
+
+        def evaluate(*args):
+            calls[block.name] = calls.get(block.name, 0) + 1
+            return fn(*args)
+
+        return evaluate
+
+    monkeypatch.setattr(symbolic, "_block_function", counting)
+    loop = vc.build_loop(vc.Scenario.paper(model))
+    Fusion(loop)
+    twice = ["arm"] + (["identifier"] if model == "kinematic" else [])
+    assert calls == {**dict.fromkeys(calls, 1), **dict.fromkeys(twice, 2)}
+    assert set(calls) == {s.name for s in loop.syslist}
+
+
 def test_fused_system_takes_its_parameters_by_name():
     loop = vc.kinematic_loop()
     sys = vc.fuse(loop)

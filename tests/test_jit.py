@@ -271,3 +271,49 @@ def _gone(pid: int) -> bool:
             return True
         time.sleep(0.02)
     return False
+
+
+def test_a_compiler_that_refuses_the_fast_flags_builds_without_them(cache, tmp_path, monkeypatch):
+    # A compiler that does not know jit.FAST_FLAGS (which only speed the
+    # object up) still builds it, without them.
+    log, real = tmp_path / "calls", jit.compiler()
+    cc = tmp_path / "old-cc"
+    refused = " ".join(f'"{flag}"' for flag in jit.FAST_FLAGS)
+    cc.write_text(
+        "#!/bin/sh\n"
+        f'echo "$*" >> "{log}"\n'
+        f'for a in "$@"; do for f in {refused}; do\n'
+        '  [ "$a" = "$f" ] && { echo "unknown flag $a" >&2; exit 1; }\n'
+        "done; done\n"
+        f'exec "{real}" "$@"\n'
+    )
+    cc.chmod(0o755)
+    monkeypatch.setenv("CC", str(cc))
+    fn = jit.compiled_function(_square())
+    np.testing.assert_allclose(np.array(fn([3.0, 0.5])).ravel(), [9.0, 0.25])
+    first, second = log.read_text().splitlines()
+    assert all(f in first.split() and f not in second.split() for f in jit.FAST_FLAGS)
+
+
+def test_the_compiled_loops_flags_change_no_result(cache):
+    # The chunks' optimisation (and the flags kept with every object) give
+    # the results of plain -O2, bit for bit: no value-changing optimisation.
+    from visctrl.run.batch import compiled_for, scenario_vectors
+
+    sc = vc.Scenario.paper("dynamic")
+    x0, p = scenario_vectors(compiled_for(sc, jit=False), sc)
+    fn = vc.compile(vc.build_loop(sc), jit=False)._chunk_functions()[64]
+    args = (
+        x0,
+        np.full(fn.size1_in(1), np.nan),
+        1e-3 * np.arange(64.0),
+        np.full(64, 1e-3),
+        np.zeros((fn.size1_in(4), 64)),
+        np.repeat(p[:, None], 64, axis=1),
+    )
+    plain = jit.compiled_function(fn, flags=("-O2",))
+    chosen = jit.compiled_function(fn, flags=jit.LOOP_FLAGS)
+    assert jit.LOOP_FLAGS != ("-O2",)
+    for a, b in zip(plain(*args), chosen(*args), strict=True):
+        assert np.isfinite(np.array(a)).all()
+        np.testing.assert_array_equal(np.array(b), np.array(a))

@@ -1,15 +1,16 @@
 """The compiled back end: a loop's fused blocks integrated by fixed-step RK4 in CasADi.
 
 :func:`compile` fuses an interconnect of visctrl blocks (:class:`visctrl.backends.Fusion`)
-and compiles one function, a chunk of RK4 steps through ``casadi`` ``mapaccum``,
-once.  Everything that describes a run is a runtime input of that function:
-the initial state, the blocks' parameters, the start time and the step.  A
-short Python loop calls the chunk as often as the run needs, so the compiled
-code, its compile time and its memory are the same for 6 s and for 3000 s, for
-one sub-step per output step and for a hundred, and for a sampled loop whose
-arm takes ten RK4 sub-steps a frame and a thousand (a loop in its frame map,
-:func:`visctrl.discretise`); only the outputs kept grow with the run.  The
-same chunk, mapped, integrates a batch of runs side by side.
+and compiles one object, once: chunks of RK4 steps through ``casadi``
+``mapaccum`` (of :data:`CHUNK_STEPS` and of the powers of two below, built on
+each other).  Everything that describes a run is a runtime input: the initial
+state, the blocks' parameters, the steps' times and sizes.  A short Python
+loop calls the chunks as often as the run needs (``visctrl.backends.driver``),
+so the compiled code, its compile time and its memory are the same for 6 s and
+for 3000 s, for one sub-step per output step and for a hundred, and for a
+sampled loop whose arm takes ten RK4 sub-steps a frame and a thousand (a loop
+in its frame map, :func:`visctrl.discretise`); only the outputs kept grow with
+the run.  The same chunks, mapped, integrate a batch of runs side by side.
 
 Every stage of a step evaluates the whole loop, estimates included (fourth
 order whatever the blocks compute), with the switching clock ``ts`` fixed at
@@ -27,12 +28,13 @@ import casadi as ca
 import control as ct
 import numpy as np
 
-from ..blocks.block import SimulationError, buffered
+from ..blocks.block import SimulationError
 from ..errors import brief as _brief
-from ..interrupts import check, watching
+from ..interrupts import watching
 from ..result import Result
 from ..scenario.bounds import MAX_FRAME_SUBSTEP, check_count
 from . import jit
+from .driver import Drive, Kept
 from .symbolic import AlgebraicLoopError, Fusion
 
 __all__ = ["CompiledLoop", "compile", "AlgebraicLoopError", "jit_available", "RK4_STABILITY"]
@@ -51,9 +53,10 @@ REFINE = 8
 CHUNK_STEPS = 512
 
 
-#: The fused expression repeats the blocks' shared work (each output signal
-#: re-derives its block's inputs; RK4's stages share the trigonometry of the
-#: angles): CasADi's common-subexpression elimination keeps one of each.
+#: The fused expression repeats shared work (RK4's stages share the
+#: trigonometry of the angles; a block evaluated at two sets of its inputs,
+#: what does not depend on them): CasADi's common-subexpression elimination
+#: keeps one of each.
 _CSE = {"cse": True}
 
 
@@ -62,12 +65,20 @@ def _chunk_steps(period: float | None) -> int:
 
     A frame holds its blocks' RK4 sub-steps, each at most
     ``MAX_FRAME_SUBSTEP`` (1 ms), so a sampled loop's chunk spans about
-    :data:`CHUNK_STEPS` of those (at least one frame): a run's last chunk,
-    computed whole, then costs little more than the frames it keeps.
+    :data:`CHUNK_STEPS` of those (at least one frame).
     """
     if period is None:
         return CHUNK_STEPS
     return int(min(CHUNK_STEPS, max(1, math.ceil(CHUNK_STEPS * MAX_FRAME_SUBSTEP / period))))
+
+
+def _chunk_sizes(steps: int) -> list[int]:
+    """The chunk sizes a run takes, largest first: ``steps``, then the powers of two below it.
+
+    Taken largest first, a run's steps are whole chunks and a sum of at most
+    one of each smaller size, so a run computes no step it does not take.
+    """
+    return [steps] + [1 << i for i in reversed(range(steps.bit_length())) if 1 << i < steps]
 
 
 def rk4_substeps(h, rate):
@@ -179,25 +190,101 @@ class CompiledLoop:
         y = f.out(tn, tsn, xn, wn, p)
         return ca.Function("rk4_step", [x, t, h, w, wn, p], [xn, y, c, s], _CSE)
 
-    def _chunk(self) -> ca.Function:
-        """``(x0, t, h, W, p) -> (X, Y, C, S)`` over ``_chunk_steps`` steps, compiled once.
+    def _run_step(self) -> ca.Function:
+        """``(x, s0, t, h, w, p) -> (x+, s, y, bad)``: one step, and the loop at its start.
 
-        ``W`` has a column per step and one more: step ``j`` holds column ``j``,
-        and the outputs at its end see column ``j + 1``.
+        The step of :meth:`step_function`, but with the outputs ``y``, the
+        signed measures ``s`` and whether the run fails at its start state
+        (a check not positive, a signed measure whose sign differs from ``s0``,
+        the one before, or a state that is not finite): the loop's signals at
+        the step's start are those its first stage evaluates, so the outputs
+        cost only their storing.  A run's output at a step boundary follows
+        the law of the step that starts there, as :meth:`step_function`'s.
         """
-        key = ("chunk",)
+        key = ("run_step",)
         if key not in self._functions:
             f = self.fusion
-            K = _chunk_steps(f.dt)
-            acc = self.step_function().mapaccum("rk4_steps", K, [0], [0])
-            x0, t, h = ca.MX.sym("x0", f.nx), ca.MX.sym("t"), ca.MX.sym("h")
-            W, p = ca.MX.sym("W", f.nw, K + 1), ca.MX.sym("p", self.p0.size)
-            T = t + h * ca.DM(np.arange(K)).T
-            out = acc(x0, T, ca.repmat(h, 1, K), W[:, :K], W[:, 1:], ca.repmat(p, 1, K))
-            self._functions[key] = self._function(
-                "chunk", [x0, t, h, W, p], out, ["x0", "t", "h", "W", "p"], ["X", "Y", "C", "S"]
+            x, t, h = ca.SX.sym("x", f.nx), ca.SX.sym("t"), ca.SX.sym("h")
+            w, p = ca.SX.sym("w", f.nw), ca.SX.sym("p", self.p0.size)
+            ts = t if f.dt is not None else t + 0.5 * h
+            c, s = f.checks(t, ts, x, w, p)
+            y = f.out(t, ts, x, w, p)
+            if f.dt is not None:
+                xn = f.rhs(t, t, x, w, p)
+            else:
+                k1 = f.rhs(t, ts, x, w, p)
+                k2 = f.rhs(t + 0.5 * h, ts, x + 0.5 * h * k1, w, p)
+                k3 = f.rhs(t + 0.5 * h, ts, x + 0.5 * h * k2, w, p)
+                k4 = f.rhs(t + h, ts, x + h * k3, w, p)
+                xn = x + (h / 6.0) * (k1 + 2 * k2 + 2 * k3 + k4)
+            s = s if s.numel() else ca.SX(1)  # a measure that never changes sign
+            s0 = ca.SX.sym("s0", s.numel())
+            # A state that is not finite makes its sum so (an overflowing sum
+            # of finite states is a run that diverged all the same).
+            ok = ca.fabs(ca.sum1(x)) < ca.inf if f.nx else ca.SX(1)
+            crossed = ca.SX(0)
+            for i in range(c.numel()):
+                ok = ca.logic_and(ok, c[i] > 0)
+            for i in range(s.numel()):
+                crossed = ca.logic_or(crossed, s[i] * s0[i] < 0)
+            bad = ca.logic_or(ca.logic_not(ok), crossed)
+            self._functions[key] = ca.Function(
+                "run_step", [x, s0, t, h, w, p], [xn, s, y, bad], _CSE
             )
         return self._functions[key]
+
+    def _chunk_functions(self) -> dict[int, ca.Function]:
+        """``(x0, s0, T, H, W, P) -> (X, S, Y, B)``: :meth:`_run_step` over each size of steps.
+
+        ``T``, ``H``, ``W`` and ``P`` have a column per step (its time, size,
+        input and parameters); ``X`` holds the states after each step, ``S``,
+        ``Y`` and ``B`` the signed measures, outputs and failures at each
+        step's start.  The powers of two are built on each other, eight steps
+        a level (the 512 steps of :data:`CHUNK_STEPS` are eight calls of the
+        64, each eight of the 8, each eight steps), so that every size calls
+        the one step's code through levels of a few calls each.
+        """
+        K = _chunk_steps(self.fusion.dt)
+        fns = {1: self._run_step()}
+        for m in _chunk_sizes(K)[::-1][1:]:
+            # The largest level below m (a power of eight), m / it times; a
+            # sampled loop's frames a chunk, not a power of two: its steps.
+            base = 1 << (3 * ((m.bit_length() - 2) // 3)) if m & (m - 1) == 0 else 1
+            fns[m] = fns[base].mapaccum(f"chunk{m}", m // base, 2)
+        return fns
+
+    def _compiled(self) -> dict:
+        """The chunks of every size of :func:`_chunk_sizes` and the probe, compiled once.
+
+        One object holds them all (the step's code once): a run takes whole
+        chunks, then its remaining steps in chunks of powers of two, so that
+        no step is computed that the run does not take.
+        """
+        key = ("compiled",)
+        if key not in self._functions:
+            chunks = self._chunk_functions()
+            sizes = sorted(chunks, reverse=True)
+            fns = [chunks[m] for m in sizes] + [self.probe_function()]
+            if self.jit:
+                # Through the system C compiler (and the private cache), or
+                # CasADi's virtual machine if the compiler fails; an unsafe
+                # cache folder and an interrupt are not failures of the
+                # compiler, and go up.
+                names = tuple(fn.name() for fn in fns[1:])
+                got, self.jit = jit.compiled_or_virtual(
+                    fns[0], extra=tuple(fns[1:]), load=names, flags=jit.LOOP_FLAGS, stacklevel=3
+                )
+                fns = list(got) if self.jit else fns
+            self._functions[key] = {**dict(zip(sizes, fns[:-1], strict=True)), "probe": fns[-1]}
+        return self._functions[key]
+
+    def _chunk(self) -> ca.Function:
+        """A batch's largest chunk (compiled where the loop is)."""
+        return self._compiled()[_chunk_steps(self.fusion.dt)]
+
+    def _sizes(self) -> list[int]:
+        """The chunk sizes a run takes, largest first."""
+        return [k for k in self._compiled() if k != "probe"]
 
     def probe_function(self) -> ca.Function:
         """``(t, h, x, w, p) -> (y, c, s)``: the loop's outputs, checks and measures at the start.
@@ -221,8 +308,9 @@ class CompiledLoop:
             self._functions[key] = ca.Function("probe", [t, h, x, w, p], [y, c, s], _CSE)
         return self._functions[key]
 
-    def _mapped(self, which: str, n: int) -> ca.Function:
-        base = self._chunk() if which == "chunk" else self.probe_function()
+    def _mapped(self, which, n: int) -> ca.Function:
+        """A compiled chunk (``which`` its steps) or the probe (``'probe'``) over ``n`` runs."""
+        base = self._compiled()[which]
         if n == 1:
             return base
         key = (which, n)
@@ -230,18 +318,9 @@ class CompiledLoop:
             self._functions[key] = base.map(n, "serial")
         return self._functions[key]
 
-    def _function(self, name, ins, outs, in_names, out_names) -> ca.Function:
-        # Through the system C compiler (and the private cache), or CasADi's
-        # virtual machine if the compiler fails; an unsafe cache folder and an
-        # interrupt are not failures of the compiler, and go up.
-        fn = ca.Function(name, ins, outs, in_names, out_names)
-        if self.jit:
-            fn, self.jit = jit.compiled_or_virtual(fn, stacklevel=3)
-        return fn
-
     def prepare(self) -> None:
         """Compile now (the first run would otherwise pay for it)."""
-        self._chunk()
+        self._compiled()
 
     # ------------------------------------------------------------- sub-steps
     def stable_step(self, x0=None, p=None) -> tuple[float, float]:
@@ -340,7 +419,7 @@ class CompiledLoop:
         sink : callable, optional
             Called as ``sink(index, Y, X, ok)`` with output indices (m,), the
             outputs (ny x n x m) and states (nx x n x m) there, and whether each
-            run was still good there (n x m).
+            run was still good there (n x m), once a chunk of steps.
 
         Returns
         -------
@@ -351,11 +430,15 @@ class CompiledLoop:
             For each run, ``None`` or ``(k, message)``: the first output index
             it failed at and why.
         """
+        return self._drive(time, X0, P, substeps, W, sink, switch_times)
+
+    def _drive(self, time, X0, P, substeps, W, sink, switch_times, kept=None):
+        """:meth:`drive`, or with ``kept`` (a ``Kept``) one run written straight into it."""
         time = np.asarray(time, dtype=float)
         dt = _uniform_step(time)
         if substeps < 1 or int(substeps) != substeps:
             raise ValueError(f"substeps: must be a positive integer, got {substeps}")
-        S, K = int(substeps), _chunk_steps(self.fusion.dt)
+        S = int(substeps)
         # Refused before the first step, rather than run for days.
         check_count("substeps", S * (time.size - 1), "max_rk4_steps", "RK4 steps in all")
         period = self.fusion.dt
@@ -367,91 +450,9 @@ class CompiledLoop:
         X0, P = np.asarray(X0, dtype=float), np.asarray(P, dtype=float)
         n = X0.shape[1] if X0.ndim == 2 else P.shape[1] if P.ndim == 2 else 1
         X0, P = X0.reshape(self.x0.size, n), P.reshape(self.p0.size, n)
-        h = dt / S
-        nw = self.fusion.nw
-        W = np.zeros((nw, time.size)) if W is None else np.asarray(W, dtype=float)
-        chunk = buffered(self._mapped("chunk", n))
-        quiet = not W.any()  # no external inputs: one zero block serves every chunk
-        zeros = np.zeros((nw, (K + 1) * n))
-        probe = buffered(self._mapped("probe", n))
-        W0 = W[:, :, 0] if W.ndim == 3 else np.tile(W[:, :1], n)
-        y, c, s = probe(np.full(n, time[0]), np.full(n, h), X0, W0, P)
-        bad_at = np.full(n, -1)  # first failing internal step, -1 while good
-        why: list = [None] * n
-        first = (y.reshape(-1, n, 1), c.reshape(-1, n, 1), s.reshape(-1, n, 1))
-        self._flag(bad_at, why, first[1], first[2], None, X0[:, :, None], time[:1], [0], h, P, X0)
-        if sink is not None:
-            sink(np.array([0]), first[0], X0[:, :, None], (bad_at < 0)[:, None])
-        x, prev_s = X0, s.reshape(-1, n)
-        for k_start, k_end, sub in self._segments(time, S, switch_times):
-            hs = dt / sub
-            total = (k_end - k_start) * sub
-            done = 0
-            while done < total and (bad_at < 0).any():
-                t_start = time[k_start] + done * hs
-                if quiet:
-                    Wk = zeros
-                else:
-                    # The output step of each internal step, and of the end of the last.
-                    idx = np.minimum(k_start + np.arange(done, done + K + 1) // sub, time.size - 1)
-                    if W.ndim == 3:  # each run its own: run by run, as map lays them out
-                        Wk = W[:, :, idx].reshape(nw, n * (K + 1))
-                    else:
-                        Wk = np.tile(W[:, idx], n)
-                out = chunk.views(x, t_start, hs, Wk, P)
-                m = min(K, total - done)
-                Xc, Yc, Cc, Sc = (a.reshape(a.shape[0], n, K)[:, :, :m] for a in out)
-                steps = done + 1 + np.arange(m)  # steps of the segment reached at each column
-                t_col = time[k_start] + steps * hs
-                self._flag(
-                    bad_at,
-                    why,
-                    Cc,
-                    Sc,
-                    prev_s,
-                    Xc,
-                    t_col,
-                    k_start + (steps - 1) // sub + 1,
-                    hs,
-                    P,
-                    X0,
-                )
-                keep = np.flatnonzero(steps % sub == 0)
-                if sink is not None and keep.size:
-                    kout = k_start + steps[keep] // sub
-                    ok = (bad_at[:, None] < 0) | (kout[None, :] < bad_at[:, None])
-                    sink(kout, Yc[:, :, keep], Xc[:, :, keep], ok)
-                # The chunk's results are views of its buffers: keep copies.
-                x, prev_s = Xc[:, :, -1].copy(), Sc[:, :, -1].copy()
-                done += m
-                check()  # a batch's worker threads stop too
-        reached = np.where(bad_at < 0, time.size, bad_at)
-        failures = [None if bad_at[r] < 0 else (int(bad_at[r]), why[r]) for r in range(n)]
-        return reached, failures
-
-    def _flag(self, bad_at, why, C, S, prev_s, X, t_col, reached_col, h, P, X0):
-        """Mark where each good run first fails, and say why.
-
-        ``C``, ``S``, ``X`` (rows x n x m) are the checks, signed measures and
-        states at times ``t_col`` (m,); ``reached_col`` counts the output times
-        complete before each column's step, which is what a run that fails there
-        keeps.  ``prev_s`` holds the signed measures before the first column
-        (``None`` at the start of a run), ``X0`` the runs' initial states.  NaN
-        counts as a failure: comparisons with NaN are false.
-        """
-        fail = ~np.all(np.isfinite(X), axis=0)
-        crossed = np.zeros(C.shape, dtype=bool)
-        if C.shape[0]:
-            if prev_s is not None:
-                s_all = np.concatenate([prev_s[:, :, None], S], axis=2)
-                crossed = s_all[:, :, 1:] * s_all[:, :, :-1] < 0
-            fail |= (~(C > 0)).any(axis=0) | crossed.any(axis=0)
-        for r in np.flatnonzero((bad_at < 0) & fail.any(axis=1)):
-            k = int(np.argmax(fail[r]))
-            bad_at[r] = reached_col[k]
-            why[r] = self._reason(
-                float(t_col[k]), h, X[:, r, k], C[:, r, k], crossed[:, r, k], P[:, r], X0[:, r]
-            )
+        W = None if W is None else np.asarray(W, dtype=float)
+        drive = Drive(self, time, X0, P, W, sink, kept)
+        return drive.run(self._segments(time, S, switch_times))
 
     def _segments(self, time: np.ndarray, substeps: int, switch_times=None) -> list:
         """``(first, last, substeps)`` output-step ranges of a run.
@@ -488,13 +489,16 @@ class CompiledLoop:
         """
         f = self.fusion
         w = np.zeros(f.nw)
-        if f.dt is not None and not np.all(np.isfinite(x)):
+        with np.errstate(over="ignore", invalid="ignore"):
+            # (Finite states whose sum overflows: a run diverged all the same.)
+            diverged = not math.isfinite(float(np.sum(x)))
+        if f.dt is not None and diverged:
             return (
                 f"{self.name}: the sampled loop diverged at t = {t:.4f} s (a state is not finite)"
             )
         rate = 0.0 if f.dt is not None else f.fastest_rate(0.0, x0, w, p)
         started = not np.array_equal(x, x0)  # a check that fails at the start is no step's fault
-        if not np.all(np.isfinite(x)) or (started and h * rate > RK4_STABILITY):
+        if diverged or (started and h * rate > RK4_STABILITY):
             return (
                 f"{self.name}: the fixed-step RK4 diverged at t = {t:.4f} s (step {h:.3g} s; "
                 f"the loop's fastest mode at the start is {rate:.3g} 1/s, h |lambda| = "
@@ -557,47 +561,31 @@ class CompiledLoop:
                 )
         if substeps is None:
             substeps = self.substeps_for(_uniform_step(time), x0=x0, p=p)
-        Y = np.full((len(self.output_labels), time.size), np.nan)
-        X = np.full((x0.size, time.size), np.nan)
-
-        last = [0]  # output times kept so far
-
-        def keep(index, y, x, ok):
-            Y[:, index] = y[:, 0, :]
-            X[:, index] = x[:, 0, :]
-            last[0] = int(index[-1]) + 1
-
+        kept = Kept(time.size, len(self.output_labels), x0.size)
         try:
             with watching():
-                reached, failures = self.drive(
-                    time,
-                    x0[:, None],
-                    p[:, None],
-                    substeps=substeps,
-                    W=inputs,
-                    sink=keep,
-                    switch_times=switch_times,
+                _, failures = self._drive(
+                    time, x0[:, None], p[:, None], substeps, inputs, None, switch_times, kept
                 )
         except KeyboardInterrupt as err:  # an interrupted run keeps what it had
-            k = last[0]
-            err.partial = (
-                time[:k],
-                {n: v[:k] for n, v in zip(self.output_labels, Y, strict=True)},
-                {n: v[:k] for n, v in zip(self.state_labels, X, strict=True)},
-            )
+            err.partial = self._partial(time, kept, kept.count)
             raise
-        signals = dict(zip(self.output_labels, Y, strict=True))
-        states = dict(zip(self.state_labels, X, strict=True))
         if failures[0] is not None:
             k, message = failures[0]
             err = SimulationError(message)
-            err.partial = (
-                time[:k],
-                {n: v[:k] for n, v in signals.items()},
-                {n: v[:k] for n, v in states.items()},
-            )
+            err.partial = self._partial(time, kept, k)
             raise err
+        signals = dict(zip(self.output_labels, kept.Y.T, strict=True))
+        states = dict(zip(self.state_labels, kept.X[: time.size].T, strict=True))
         return Result(time, signals, states, sysname=self.name)
+
+    def _partial(self, time, kept, k: int) -> tuple:
+        """``(time, signals, states)`` of a run's first ``k`` output times."""
+        return (
+            time[:k],
+            dict(zip(self.output_labels, kept.Y[:k].T, strict=True)),
+            dict(zip(self.state_labels, kept.X[:k].T, strict=True)),
+        )
 
 
 def _real_array(name: str, value) -> np.ndarray:
@@ -620,7 +608,8 @@ def _array_arg(name: str, value, size: int | None, what: str = "") -> np.ndarray
 
 def _uniform_step(time: np.ndarray) -> float:
     dt = np.diff(time)
-    if time.size < 2 or not np.allclose(dt, dt[0], rtol=1e-9, atol=0) or dt[0] <= 0:
+    # (NaN fails the comparison.)
+    if time.size < 2 or not dt[0] > 0 or not (np.abs(dt - dt[0]) <= 1e-9 * dt[0]).all():
         raise ValueError("time: expected a uniform increasing grid of at least two points")
     return float(dt[0])
 

@@ -48,8 +48,28 @@ __all__ = [
     "compiler",
 ]
 
-#: Flags of every compiled object.
+#: Flags of every compiled object whose caller asks for none of its own.
 FLAGS = ("-O2", "-shared", "-fPIC")
+
+#: Flags every object is compiled with, whatever the optimisation asked for:
+#: a shared object, and no multiply-adds fused that the code does not write,
+#: so that the results do not depend on the optimisation level or on the
+#: machine (a compiler may fuse them where the instruction set has them).
+KEPT_FLAGS = ("-ffp-contract=off", "-shared", "-fPIC")
+
+#: Flags that only make an object faster, left out for a compiler that refuses
+#: them: the generated code's own helpers (``casadi_sq``, ``casadi_fmax``, ...)
+#: are functions an object exports, which ``-fPIC`` alone calls through the
+#: symbol table at every use, and this lets the compiler inline them.
+FAST_FLAGS = ("-fno-semantic-interposition",)
+
+#: The optimisation of the compiled loops' chunks: ``-O3`` against ``-O2``,
+#: the same results bit for bit, is measured by ``benchmarks/bench_numba.py``.
+#: Not ``-march=native``: an object so built runs only on processors like the
+#: one that built it, while the cache, which machines may share (a home
+#: folder on a network), keys an object by the platform and machine type
+#: alone; and it changes results in the last digits.
+LOOP_FLAGS = ("-O3",)
 
 #: Temporary files older than this (s) are left over from a killed process.
 _STALE_S = 3600.0
@@ -252,7 +272,8 @@ def compiled_function(
 
     ``extra`` functions go into the same object: ``jac_NAME`` there is the
     Jacobian CasADi's ``external`` uses for ``NAME``.  ``flags`` replace the
-    optimisation flag(s) of :data:`FLAGS` (``-shared -fPIC`` are kept).  With
+    optimisation flag(s) of :data:`FLAGS` (:data:`KEPT_FLAGS` are kept, and
+    :data:`FAST_FLAGS` added where the compiler takes them).  With
     ``load`` (names of ``extra`` functions) the result is a tuple: ``fn``'s
     external, then theirs, from the same object.
 
@@ -288,7 +309,7 @@ def compiled_function(
     for other in extra:
         gen.add(other)
     source = gen.dump()
-    flags = tuple(dict.fromkeys([*flags, "-shared", "-fPIC"]))
+    flags = tuple(dict.fromkeys([*flags, *KEPT_FLAGS, *FAST_FLAGS]))
     machine = [sys.platform, platform.machine(), os.path.basename(cc), *flags, ca.__version__]
     key = hashlib.sha256("\0".join([source, *machine]).encode()).hexdigest()[:32]
     folder = cache_dir()
@@ -346,7 +367,13 @@ def _build(cc: str, source: str, folder: Path, prefix: str, flags=FLAGS) -> Path
     try:
         with os.fdopen(fd, "w") as fh:
             fh.write(source)
-        _run_compiler([cc, *flags, src, "-o", obj, "-lm"])
+        try:
+            _run_compiler([cc, *flags, src, "-o", obj, "-lm"])
+        except _Refused:
+            fewer = [f for f in flags if f not in FAST_FLAGS]
+            if len(fewer) == len(flags):
+                raise
+            _run_compiler([cc, *fewer, src, "-o", obj, "-lm"])  # a compiler without them
         os.chmod(obj, 0o700)
         target = folder / f"{prefix}{_digest(Path(obj))}.so"
         os.replace(obj, target)
@@ -385,7 +412,11 @@ def _run_compiler(argv: list[str]) -> None:
         raise
     if proc.returncode != 0:
         first = (stderr.strip().splitlines() or ["no message"])[0][:120]
-        raise RuntimeError(f"the C compiler failed ({first})")
+        raise _Refused(f"the C compiler failed ({first})")
+
+
+class _Refused(RuntimeError):
+    """The compiler ran and failed (not stopped for running too long)."""
 
 
 def _kill(proc: subprocess.Popen) -> None:

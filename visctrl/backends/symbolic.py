@@ -35,6 +35,19 @@ def largest_rate(J) -> np.ndarray:
     return np.abs(np.linalg.eigvals(J)).max(axis=-1)
 
 
+def _block_function(block: Block) -> ca.Function:
+    """``(t, ts, x, u, p) -> (y, dx, c, s)``: a block's outputs, state map and checks at once.
+
+    Its two functions, called on the block's own symbols, with their common
+    subexpressions shared, so that a loop evaluating the block at one set of
+    inputs builds what its outputs and its state have in common once.
+    """
+    a = [block.t, block.ts, block.x, block.u, block.p]
+    y = block.output_function(*a)
+    dx, chk, sgn = block.dynamics_function(*a)
+    return ca.Function(f"{block.name}_all", a, ca.cse([y, dx, chk, sgn]))
+
+
 def loop_blocks(loop: ct.InterconnectedSystem, what: str = "fused") -> list[Block]:
     """The :class:`Block` of every sub-system of ``loop``.
 
@@ -69,27 +82,35 @@ def loop_blocks(loop: ct.InterconnectedSystem, what: str = "fused") -> list[Bloc
     return [s.visctrl_block for s in loop.syslist]
 
 
-def _order_outputs(blocks, connect, out_off, in_off) -> list[int]:
+def _input_dependence(block: Block) -> tuple[list[np.ndarray], np.ndarray]:
+    """The block's inputs each of its outputs depends on, and those its state map and checks do."""
+    ny, nu = block.y.numel(), block.u.numel()
+    if not nu:
+        return [np.zeros(0, dtype=int)] * ny, np.zeros(0, dtype=int)
+    dense = np.array(ca.DM(ca.jacobian_sparsity(block.y, block.u), 1))
+    rest = [block.dx] + [c.expr for c in block.checks]
+    rest += [c.signed for c in block.checks if c.signed is not None]
+    state = np.array(ca.DM(ca.jacobian_sparsity(ca.vertcat(*rest), block.u), 1))
+    return [np.flatnonzero(row) for row in dense], np.flatnonzero(state.any(axis=0))
+
+
+def _order_outputs(blocks, connect, out_off, in_off, dependence) -> list[int]:
     """Global output indices in feed-through order; raise on an algebraic loop."""
     n_out = out_off[-1]
     owner = np.repeat(np.arange(len(blocks)), np.diff(out_off))
     # needs[j]: global outputs that output j depends on through its block's inputs
     needs: list[list[int]] = []
-    for b, block in enumerate(blocks):
-        fn = block.output_function
-        ny, nu = fn.nnz_out(0), fn.nnz_in(3)
-        if nu:
-            dense = np.array(ca.DM(ca.jacobian_sparsity(block.y, block.u), 1))
-        else:
-            dense = np.zeros((ny, 0))
-        for i in range(ny):
+    for b in range(len(blocks)):
+        for inputs in dependence[b][0]:
             deps = []
-            for k in np.flatnonzero(dense[i]):
+            for k in inputs:
                 deps.extend(np.flatnonzero(connect[in_off[b] + k]).tolist())
             needs.append(deps)
     state = np.zeros(n_out, dtype=int)  # 0 new, 1 on the stack, 2 done
     order: list[int] = []
-    for root in range(n_out):
+    # Outputs that need no input first: a block whose outputs are formed later
+    # then finds more of its inputs known, and is evaluated fewer times.
+    for root in sorted(range(n_out), key=lambda j: bool(needs[j])):
         if state[root]:
             continue
         stack = [(root, iter(needs[root]))]
@@ -195,7 +216,8 @@ class Fusion:
         out_off = np.cumsum([0] + [b.y.numel() for b in blocks])
         in_off = np.cumsum([0] + [b.u.numel() for b in blocks])
         C, Win, Wout = connection_maps(loop)
-        order = _order_outputs(blocks, C, out_off, in_off)
+        dependence = [_input_dependence(b) for b in blocks]
+        order = _order_outputs(blocks, C, out_off, in_off, dependence)
         owner = np.repeat(np.arange(len(blocks)), np.diff(out_off))
 
         t, ts = ca.SX.sym("t"), ca.SX.sym("ts")
@@ -203,35 +225,53 @@ class Fusion:
         W = ca.SX.sym("w", loop.ninputs)
         P = ca.SX.sym("p", int(p_off[-1]))
         Y: list = [None] * int(out_off[-1])
+        sources = [
+            [np.flatnonzero(C[in_off[b] + k]) for k in range(blk.u.numel())]
+            for b, blk in enumerate(blocks)
+        ]
 
-        def block_input(b):
+        def block_input(b, known):
             vals = []
-            for k in range(blocks[b].u.numel()):
-                row = C[in_off[b] + k]
-                sources = np.flatnonzero(row)
-                if any(Y[j] is None for j in sources):
+            for k, ready in enumerate(known):
+                if not ready:
                     # Not yet known, so (by the ordering) not needed by the output
                     # being formed: zero stands in for it without changing it.
                     vals.append(0)
                     continue
-                value = sum((row[j] * Y[j] for j in sources), ca.SX(0))
+                row = C[in_off[b] + k]
+                value = sum((row[j] * Y[j] for j in sources[b][k]), ca.SX(0))
                 ext = Win[in_off[b] + k]
                 for i in np.flatnonzero(ext):
                     value = value + ext[i] * W[i]
                 vals.append(value)
             return ca.vertcat(*vals) if vals else ca.SX(0, 1)
 
-        def args(b):
-            return (t, ts, X[x_off[b] : x_off[b + 1]], block_input(b), P[p_off[b] : p_off[b + 1]])
+        # A block is evaluated (outputs, state map and checks together, so that
+        # what they share is built once) with the inputs known when an output
+        # of it is needed, and that evaluation serves every later output, and
+        # its state, that needs no input it lacked: once for most blocks, twice
+        # for one whose first outputs are needed before some of its inputs.
+        evaluated: list[list[tuple]] = [[] for _ in blocks]
+        functions: dict[int, ca.Function] = {}
+
+        def evaluate(b, needs):
+            for known, value in evaluated[b]:
+                if all(known[k] for k in needs):
+                    return value
+            known = [all(Y[j] is not None for j in s) for s in sources[b]]
+            if b not in functions:
+                functions[b] = _block_function(blocks[b])
+            xb, pb = X[x_off[b] : x_off[b + 1]], P[p_off[b] : p_off[b + 1]]
+            evaluated[b].append((known, functions[b](t, ts, xb, block_input(b, known), pb)))
+            return evaluated[b][-1][1]
 
         for j in order:
             b = owner[j]
-            Y[j] = blocks[b].output_function(*args(b))[j - out_off[b]]
+            Y[j] = evaluate(b, dependence[b][0][j - out_off[b]])[0][j - out_off[b]]
         U, DX, CHK, SGN = [], [], [], []
         for b, blk in enumerate(blocks):
-            a = args(b)
-            U.append(a[3])
-            dx, chk, sgn = blk.dynamics_function(*a)
+            _, dx, chk, sgn = evaluate(b, dependence[b][1])
+            U.append(block_input(b, [True] * blk.u.numel()))
             DX.append(dx)
             CHK.append(chk)
             SGN.append(sgn)
