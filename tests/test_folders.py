@@ -377,7 +377,7 @@ def _cli_run(tmp_path, monkeypatch, during):
     """``visctrl simulate`` whose run writes two files and calls ``during(out)``."""
     cli = importlib.import_module("visctrl.cli.simulate")
 
-    def run(scenario, work, figures):
+    def run(scenario, work, figures, backend=None):
         work.write_text("signals.csv", "time\n0\n")
         during(tmp_path / "res")
         work.write_text("metrics.json", "FULL\n")

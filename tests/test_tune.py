@@ -1397,8 +1397,9 @@ def test_an_interrupt_while_the_next_round_builds_keeps_the_rounds_so_far(monkey
 
     monkeypatch.setattr(GainTuner, "__init__", init)
     problem = TuneProblem(DYN, limits={"tau": 200.0}, cameras=vc.theta_range(0, 120))
+    # Iterations enough for the first round to end and its dense check to add cameras.
     with pytest.raises(KeyboardInterrupt) as err:
-        GainTuner(problem, FAST).solve()
+        GainTuner(problem, dataclasses.replace(FAST, max_iter=400)).solve()
     r = err.value.partial
     assert isinstance(r, vc.RangeTuneResult) and len(built) == 2
     (first,) = r.exchange["rounds"]

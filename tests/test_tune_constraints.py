@@ -81,8 +81,9 @@ def test_the_compiled_windowed_nlps_size_does_not_grow_with_the_cameras():
         return len(gen.dump())
 
     two, eight = source_size(2), source_size(8)
-    # A few lines a camera (its slices of the Jacobian), not its windows' constants.
-    assert eight < 1.1 * two
+    # A few lines a camera (its slices of the Jacobian, about 2 % of the whole),
+    # not its windows' constants (which added more than the whole a camera).
+    assert (eight - two) / 6 < 0.05 * two
 
 
 def test_windowed_constraints_gradients_match_central_differences():

@@ -83,8 +83,9 @@ def forward_dynamics(
     >>> q, dq, tau = ca.SX.sym("q", 2), ca.SX.sym("dq", 2), ca.SX.sym("tau", 2)
     >>> ddq = forward_dynamics(q, dq, tau, (1.0, 1.0), (0.5, 0.5), (1.0, 1.0), (0.0, 0.0))
     >>> f = ca.Function("f", [q, dq, tau], [ddq])
-    >>> float(f([0, 0], [0, 0], [0, 1])[1])  # a torque on the last joint only
-    14.0
+    >>> # Point masses at the middles, stretched: H = [[2.5, 0.75], [0.75, 0.25]].
+    >>> float(f([0, 0], [0, 0], [0, 1])[1])  # a torque on the last joint: 2.5 / det H
+    40.0
     """
     n = q.numel()
     S = ca.DM([1.0, 0.0, 0.0])  # a revolute joint about the plane's normal

@@ -505,7 +505,9 @@ def _run_group(part, compiled, time, substeps, switches, keep_signals, stop=None
     def sink(index, Y, X, ok):
         if stop is not None and stop.is_set():
             raise _Stopped
-        red.update(index, Y)
+        # A failed run's values past its failure may overflow; they are dropped with it.
+        with np.errstate(over="ignore", invalid="ignore"):
+            red.update(index, Y)
         if kept is not None:
             kept[:, :, index] = Y
         if frames is not None:
