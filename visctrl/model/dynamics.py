@@ -37,6 +37,16 @@ def _cross_motion(v) -> ca.SX:
     return ca.vertcat(ca.horzcat(0, 0, 0), ca.horzcat(vy, 0, -w), ca.horzcat(-vx, w, 0))
 
 
+def _congruence(X, A) -> ca.SX:
+    """``X^T A X`` for a symmetric ``A``: its upper triangle, mirrored (half the work saved)."""
+    M = A @ X
+    out = [[None] * 3 for _ in range(3)]
+    for i in range(3):
+        for j in range(i, 3):
+            out[i][j] = out[j][i] = ca.dot(X[:, i], M[:, j])
+    return ca.vertcat(*[ca.horzcat(*row) for row in out])
+
+
 def _inertia(mass: float, com: float, inertia: float) -> ca.DM:
     """A link's spatial inertia at its joint, its centre of mass ``com`` m along it."""
     return ca.DM(
@@ -111,7 +121,7 @@ def forward_dynamics(
         if i:
             Ia = IA[i] - (U[i] @ U[i].T) / D[i]
             pa = pA[i] + Ia @ c[i] + U[i] * (u[i] / D[i])
-            IA[i - 1] = IA[i - 1] + X[i].T @ Ia @ X[i]
+            IA[i - 1] = IA[i - 1] + _congruence(X[i], Ia)
             pA[i - 1] = pA[i - 1] + X[i].T @ pa
     # Pass 3, out again: accelerations (the base does not move; no gravity in the plane).
     ddq, a = [], None
