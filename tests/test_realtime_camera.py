@@ -189,7 +189,7 @@ def test_a_residual_reset_without_the_cameras_noise_is_warned_of_at_the_callers_
         vc.for_estimator("least-squares", reset="residual", noise_px=0.5)
 
 
-def test_a_stiff_sampled_loop_is_warned_of_before_the_compiled_back_end_unrolls_it(monkeypatch):
+def test_a_stiff_sampled_loop_is_warned_of_before_the_compiled_back_end_runs_it(monkeypatch):
     from visctrl.run import batch
 
     s = vc.Scenario.paper().replace(camera={"frame_rate": 100.0}, simulation={"duration": 0.05})
