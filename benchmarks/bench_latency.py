@@ -57,7 +57,7 @@ def per_frame(s: visctrl.Scenario) -> np.ndarray:
     ref = visctrl.ScreenReference(s)
     arm = s.arm
     w = np.empty(n, dtype=complex)
-    w[0] = complex(*np.ravel(visctrl.kinematics_functions(arm).position(arm.q0)))
+    w[0] = visctrl.kinematics_functions(arm).point(arm.q0)
     u, err, xi_hat = 0j, np.empty(n, dtype=complex), s.identifier.prior
     for k in range(n):
         t = k * T
@@ -93,7 +93,7 @@ def error(s: visctrl.Scenario, path: str) -> np.ndarray:
 def decays(latency: int, compensate: bool, k1t: float, path: str) -> bool:
     """Whether the error to a point 0.2 px away decays under ``K1 T = k1t``, ``K0 = 0``."""
     arm = visctrl.Scenario.paper().arm
-    end = complex(*np.ravel(visctrl.kinematics_functions(arm).position(arm.q0)))
+    end = visctrl.kinematics_functions(arm).point(arm.q0)
     s = scenario(
         latency,
         compensate,

@@ -113,7 +113,7 @@ def test_compensation_restores_the_latency_free_stability_limit():
     # Between the two: z^2 - z + K1 T = 0 grows by sqrt(1.5) a frame, z = 1 - K1 T decays by 0.5.
     gains = {"k1": (1.5 * RATE,) * 2, "k0": (0.0, 0.0)}
     arm = vc.Scenario.paper().arm
-    end = complex(*np.ravel(vc.kinematics_functions(arm).position(arm.q0)))
+    end = vc.kinematics_functions(arm).point(arm.q0)
     goal = {"shape": "point", "center": (end.real + 5e-4, end.imag)}  # 0.2 px away
     runs = {}
     for compensate in (False, True):

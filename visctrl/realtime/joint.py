@@ -18,7 +18,7 @@ from ..blocks.controllers import joint_pd, joint_pd_initial_state
 from ..errors import brief as _brief
 from ..sampled.held import discretise
 from ..scenario.sections import ArmSpec, RobotSpec
-from .base import _Frames, _point, _vector, period, remember, spec_of
+from .base import _Frames, _point, _rebuilt, _vector, period, remember, spec_of
 
 __all__ = ["JointPD"]
 
@@ -140,9 +140,12 @@ class JointPD:
 
     def __reduce__(self):
         f = self._frames
-        state = (np.array(f.x[f.k]), np.array(f.y))
+        state = {"x": np.array(f.x[f.k]), "p": np.array(f.p), "y": np.array(f.y), "kept": {}}
         args, kwargs = self._given
         return (_rebuilt, (type(self), args, kwargs, state))
+
+    def _restore(self, kept: dict) -> None:
+        pass  # nothing beside the block's arrays
 
     def __repr__(self) -> str:
         return f"<JointPD of {self.n} joints, dt = {self.dt:g} s>"
@@ -153,11 +156,3 @@ def _joints(name: str, value, n: int) -> np.ndarray:
     if value.__class__ is np.ndarray and value.dtype == np.float64 and value.shape == (n,):
         return value
     return _vector(name, value, n)
-
-
-def _rebuilt(cls, args, kwargs, state):
-    obj = cls(*args, **kwargs)
-    f = obj._frames
-    np.asarray(f.x[f.k])[:] = state[0]
-    np.asarray(f.y)[:] = state[1]
-    return obj
