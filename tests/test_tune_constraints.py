@@ -248,3 +248,19 @@ def test_auto_takes_windows_past_the_exact_rows_it_keeps(monkeypatch):
     assert large.program.constraints == "windows" and large.program.windows
     r = large.solve()
     assert r.rounds[0]["constraints"]["form"] == "windows"
+
+
+@pytest.mark.parametrize("limits", [{"tau": 1e5, "err_final": 1e4}, {"tau": 2e4}])
+def test_the_progress_lines_read_each_window_as_the_row_it_bounds(limits):
+    # The windows interleave the limits' rows with the blocks' checks camera by
+    # camera; each reads as its own kind: at the start a window's excess is the
+    # largest over its samples, less than log(n) / rho above it.
+    tuner = _tuner(limits=limits, options=dataclasses.replace(FAST, max_iter=1))
+    _, Z = tuner.values(tuner.g0)
+    exact = tuner.violation(Z)
+    rows = []
+    tuner.solve(progress=rows.append)
+    assert rows[0]["gains"] == pytest.approx(tuner.g0.tolist(), rel=1e-12)
+    slack = np.log(tuner.rollout.time.size) / FAST.ks_rho
+    assert exact <= rows[0]["max_violation"] <= exact + slack
+    assert (exact == 0.0) == (limits["tau"] > 5e4)  # the start's kick: 24,418 N m

@@ -30,6 +30,10 @@ __all__ = ["TuneNLP", "compile_rollout", "SQUARED"]
 #: Limits on a norm, constrained through its square (smooth at zero).
 SQUARED = ("u", "err_final")
 
+#: How a constraint row past the epigraph reads as a limit excess
+#: (``TuneNLP.g_layout``): a signed limit, a squared one, a block's check.
+ROW_SIGNED, ROW_SQUARED, ROW_CHECK = 0, 1, 2
+
 #: A limited signal beyond this many times its limit (or its peak at the
 #: start, if further over) ends an IPOPT trial step.  At 100 a trial step of a
 #: worst-case tuning reached 65 times the start's torque peak and was taken;
@@ -62,8 +66,9 @@ class TuneNLP:
     J_start, Z_start : ndarray
         The rollout's objectives and path signals at the start (set by :meth:`setup`).
     g_layout : tuple
-        The epigraph's rows and which limit rows are squared (set by
-        :meth:`setup`), to read IPOPT's constraint values as limit excesses.
+        The epigraph's rows and how each row past them reads (``ROW_SIGNED``,
+        ``ROW_SQUARED``, ``ROW_CHECK``; set by :meth:`setup`), to read IPOPT's
+        constraint values as limit excesses.
     """
 
     def __init__(
@@ -231,7 +236,7 @@ class TuneNLP:
         consts["rfscale"] = 1.0 / fscale
         n_epi = nc if prob.worst_case else 1
         lbg, ubg = [-np.inf * np.ones(n_epi)], [np.zeros(n_epi)]
-        squared = []  # per limit row: constrained by its square (the command, the settled error)
+        kinds = []  # per row: a limit (signed, or by its square: command, settled error) or a check
         consts["lim"], consts["rlim"] = [], []
         samples = Z0.size // (ro.nz * nc)
         for (kind, _, _), lim in zip(self._rows, self._divisors(scale), strict=True):
@@ -240,7 +245,7 @@ class TuneNLP:
             consts["rlim"].append(1.0 / lim)
             lbg.append(-np.inf * np.ones(n_rows) if kind in SQUARED else -np.ones(n_rows))
             ubg.append(np.ones(n_rows))
-            squared.append(np.full(n_rows, kind in SQUARED))
+            kinds.append(np.full(n_rows, ROW_SQUARED if kind in SQUARED else ROW_SIGNED))
         k, m = len(self._rows), ro.n_checks
         consts["check_w"], consts["sign_w"] = [], []
         Z0r = Z0.reshape(ro.nz, nc, -1)
@@ -252,15 +257,16 @@ class TuneNLP:
             consts["sign_w"].append(np.repeat(s_sign, samples))
             lbg += [np.zeros(nc * samples), np.zeros(nc * samples)]
             ubg += [np.inf * np.ones(nc * samples), np.inf * np.ones(nc * samples)]
+            kinds.append(np.full(2 * nc * samples, ROW_CHECK))
         if self.windows is not None:
             # One row a window: a limit's bound over its correction <= 1, a check's least >= 0.
-            lbg, ubg, squared = lbg[:1], ubg[:1], []
+            lbg, ubg, kinds = lbg[:1], ubg[:1], []
             for w in self.windows:
                 lim = w.limit is not None
                 lbg.append([-np.inf if lim else 0.0])
                 ubg.append([1.0 if lim else np.inf])
-                if lim:
-                    squared.append([self._rows[w.row][0] in SQUARED])
+                squared = lim and self._rows[w.row][0] in SQUARED
+                kinds.append([ROW_SQUARED if squared else ROW_SIGNED if lim else ROW_CHECK])
             consts["rs"] = np.ones(self.n_corrections)
             if self.sharp is None:  # rho itself, until a failed first solve sharpens it
                 self.sharp = np.ones(len(self.windows))
@@ -269,9 +275,9 @@ class TuneNLP:
             consts["sharp"], consts["add"] = self.sharp, self.add
             # The checks' weights as numbers, for their windows' corrections.
             self._check_weights = np.concatenate([*consts["check_w"], *consts["sign_w"]] or [[]])
-        # Where the progress lines read the limit excess in each quantity's units.
-        squared = np.concatenate(squared).astype(bool) if squared else np.zeros(0, bool)
-        self.g_layout = (n_epi, squared)
+        # How the progress lines read each row's excess, in its quantity's units:
+        # the windows interleave the limits' rows with the checks', camera by camera.
+        self.g_layout = (n_epi, np.concatenate(kinds).astype(int) if kinds else np.zeros(0, int))
         lbx = np.append(np.log(self.lower), 0.0)  # objectives are >= 0
         ubx = np.append(np.log(self.upper), np.inf)
         x0 = np.append(np.log(self.g0), prob.objective_value(J0) / fscale)

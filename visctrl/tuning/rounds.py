@@ -22,6 +22,7 @@ from ..errors import TuneError
 from ..interrupts import deferred, interrupt_handlers, is_interrupt, pending, watching
 from .baselines import run_baselines
 from .check import public_summary
+from .nlp import ROW_CHECK, ROW_SIGNED, ROW_SQUARED
 from .options import TuneResult, gains_at_bound
 
 if TYPE_CHECKING:  # the tuner hands itself in
@@ -651,17 +652,21 @@ def _ipopt_evaluations(stats: dict, cameras: int) -> dict:
     return {"rollouts": plain * cameras, "derivatives": deriv * cameras}
 
 
-def _excess(g, lbg, ubg, n_objective: int, squared: np.ndarray) -> float:
+def _excess(g, lbg, ubg, n_objective: int, kinds: np.ndarray) -> float:
     """The largest limit excess of IPOPT's constraint values, as ``TuneNLP.violation`` has it.
 
-    Past the objective's epigraph rows (not limits): the limit rows, squared
-    ones compared by their roots, then the blocks' checks.
+    Past the objective's epigraph rows (not limits), each row as ``kinds``
+    reads it: a squared limit by its root, a signed one against both its
+    bounds, a block's check against its lower bound.
     """
     g, lbg, ubg = g[n_objective:], lbg[n_objective:], ubg[n_objective:]
-    k = squared.size
-    root = np.sqrt(np.maximum(g[:k][squared], 0.0))
-    over = [root - 1.0, g[:k][~squared] - ubg[:k][~squared], lbg[:k][~squared] - g[:k][~squared]]
-    over.append(lbg[k:] - g[k:])  # a check's rows are bounded below only
+    sq, signed, check = (kinds == k for k in (ROW_SQUARED, ROW_SIGNED, ROW_CHECK))
+    over = [
+        np.sqrt(np.maximum(g[sq], 0.0)) - 1.0,
+        g[signed] - ubg[signed],
+        lbg[signed] - g[signed],
+        lbg[check] - g[check],
+    ]
     return float(max([0.0, *(float(np.max(v)) for v in over if v.size)]))
 
 
