@@ -130,6 +130,26 @@ def test_back_ends_agree_on_a_noisy_sampled_run():
             assert_allclose(other.signals[key], value, rtol=0, atol=1e-9, err_msg=key)
 
 
+@pytest.mark.parametrize("model", ["kinematic", "dynamic"])
+def test_a_singular_crossing_between_frames_stops_every_back_end(model):
+    # A small circle across the base: the way there passes the inner rim, and
+    # det J changes sign between two frames where no frame is near singular.
+    s = vc.Scenario.paper(model).replace(
+        simulation={"duration": 0.2},
+        reference={"center": (-0.05, -0.35), "radius": 0.02},
+        camera={"frame_rate": 60.0},
+    )
+    told = {}
+    for backend in BACKENDS:
+        with pytest.raises(vc.SimulationError, match="crossed a singular configuration") as err:
+            vc.simulate(s, backend=backend)
+        told[backend] = (str(err.value), err.value.partial.time[-1])
+    assert len(set(told.values())) == 1, told
+    msg, last = told["control"]
+    t0 = float(msg.split("between t = ")[1].split(" ")[0])
+    assert last == pytest.approx(t0 - 1 / 60.0, abs=1e-4)  # the run kept up to the frames before
+
+
 def test_camera_delivers_late_noisy_frames():
     s = _sampled(0.1, frame_rate=100.0, latency_frames=2, noise_px=0.3, seed=1)
     r = vc.simulate(s)

@@ -9,6 +9,7 @@ and :func:`sampled_plant` are the reference and the arm so sampled.
 from __future__ import annotations
 
 import math
+from functools import partial
 
 import casadi as ca
 import control as ct
@@ -235,6 +236,14 @@ def discretise(
         return None if e is None else ca.substitute(e, ca.vertcat(ts, u), ca.vertcat(t, clean))
 
     checks = [Check(held(c.expr), c.message, held(c.signed)) for c in block.checks]
+    if x.numel():
+        # python-control's update sees the frames only: a measure whose sign
+        # changes from one frame to the next has crossed between them.
+        checks += [
+            _crossing(held(c.signed), x, x_next[0], block.name, dt)
+            for c in block.checks
+            if c.signed is not None
+        ]
     return Block(
         block.name if name is None else name,
         t=t,
@@ -252,6 +261,18 @@ def discretise(
         x0=np.concatenate(x0),
         checks=checks,
         dt=dt,
+    )
+
+
+def _crossing(signed: ca.SX, x: ca.SX, x_next: ca.SX, name: str, dt: float) -> Check:
+    """A check that ``signed`` keeps its sign from a frame's state to the next's."""
+    return Check(signed * ca.substitute(signed, x, x_next), partial(_crossed, name, dt))
+
+
+def _crossed(name: str, dt: float, t: float, _x, _u) -> str:
+    return (
+        f"{name}: crossed a singular configuration between t = {t:.4f} and {t + dt:.4f} s "
+        "(the sign of det J changed within one frame)"
     )
 
 
