@@ -1,6 +1,7 @@
 """Latency compensation: a law that predicts the point now from a late frame."""
 
 import casadi as ca
+import control as ct
 import numpy as np
 import pytest
 
@@ -75,6 +76,28 @@ def test_no_latency_is_the_law_itself_and_bad_input_is_named():
         vc.compensated(block_of(pi_controller()), 1)
     with pytest.raises(vc.ScenarioError, match=r"^controller.latency_compensation: expected true"):
         vc.ControllerSpec(latency_compensation="yes")
+
+
+def test_a_python_control_system_is_transformed_as_its_block():
+    mine = vc.BlockSystem(block_of(pi_controller()), name="mine", params={"k1_0": 3.0})
+    law = vc.discretise(mine, T, **held_options(T))
+    assert isinstance(law, ct.NonlinearIOSystem) and (law.name, law.dt) == ("mine", T)
+    assert vc.compensated(law, 0) is law
+    late = vc.compensated(law, 2)
+    block = vc.compensated(discretise(block_of(pi_controller()), T, **held_options(T)), 2)
+    assert late.params == {**dict(zip(block.params, block.p_values, strict=True)), "k1_0": 3.0}
+    assert (late.input_labels, late.state_labels) == (list(block.inputs), list(block.states))
+    twin = block.iosys(params=late.params)
+    rng = np.random.default_rng(7)
+    x, u = rng.normal(size=late.nstates), rng.normal(size=late.ninputs)
+    u[-1] = 1.0
+    np.testing.assert_array_equal(late.dynamics(0.5, x, u), twin.dynamics(0.5, x, u))
+    np.testing.assert_array_equal(late.output(0.5, x, u), twin.output(0.5, x, u))
+    refused = ((ct.ss(1, 1, 1, 1), "is not a visctrl block"), ("law", "expected a visctrl"))
+    for bad, match in refused:
+        for transform in (lambda b: vc.compensated(b, 1), lambda b: vc.discretise(b, T)):
+            with pytest.raises(TypeError, match=f"^block: .*{match}"):
+                transform(bad)
 
 
 @pytest.mark.parametrize("backend", ["control", "compiled"])
@@ -164,3 +187,12 @@ def test_the_per_frame_law_takes_the_position_and_refuses_what_it_cannot_use():
         vc.PILaw(10.0, 25.0, T).update(0.0, 101 + 50j, xsd, 0j, xi, 0j)
     with pytest.raises(ValueError, match=r"^latency_frames: expected a number of frames >= 0"):
         vc.PILaw(10.0, 25.0, T, latency_frames=-1)
+    # Both the velocity and the position, or a zero xi: refused, the law as it was.
+    before = by_pos.command
+    for args, named in (((v,), {"position": w}), ((), {"vel": v, "position": w})):
+        with pytest.raises(TypeError, match=r"^vel: give the velocity or position=, not both$"):
+            by_pos.update(9.0, 101 + 50j, xsd, 0j, xi, *args, **named)
+    for zero in (0j, (0.0, 0.0), 0.0):
+        with pytest.raises(ValueError, match=r"^xi: must be non-zero \(the law divides by it\)"):
+            by_vel.update(9.0, 101 + 50j, xsd, 0j, zero, v)
+    assert by_pos.command == before and by_pos.frames == 5 == by_vel.frames

@@ -215,6 +215,22 @@ def test_simulate_backend_mujoco_writes_the_folder_and_a_gif(tmp_path):
     header = (out / "signals.csv").read_text().splitlines()[0].split(",")
     own = vc.simulate(vc.load_scenario(f))
     assert header == ["time", *own.signals]
+    # The folder's manifest holds what is on disk, the GIF too: --overwrite replaces it.
+    listed = json.loads((out / "status.json").read_text())["files"]
+    assert listed["camera.gif"]["size"] == (out / "camera.gif").stat().st_size
+    again = ["simulate", str(f), "--backend", "mujoco", "--out", str(out), "--no-figures"]
+    assert main([*again, "--overwrite"]) == 0
+
+
+@needs_gl
+def test_the_video_covers_the_whole_run_within_its_frames():
+    spec = MujocoSpec(width=64, height=48, video_fps=15.0, video_frames=10)
+    r = vc.simulate(paper(rate=30.0, duration=2.0), backend="mujoco", mujoco=spec)
+    times = np.asarray(r.image_times)
+    assert len(r.images) == times.size <= 10
+    assert times[0] == 0.0 and times[-1] >= 2.0 - 2.0 / 10  # from the start to the end
+    stride = round(np.diff(times).mean() * 30.0)
+    assert r.run.spec.video_fps == pytest.approx(30.0 / stride)
 
 
 # --------------------------------------------------------------------------- refusals
@@ -241,9 +257,24 @@ def test_without_mujoco_the_error_names_the_extra(monkeypatch):
 
 
 def test_gl_backend_choice(monkeypatch):
+    probed = []
     monkeypatch.setattr(gl, "_chosen", None)
     monkeypatch.setenv("MUJOCO_GL", "osmesa")
-    assert gl.gl_backend() == "osmesa"  # as set, not probed
+    monkeypatch.setitem(sys.modules, "mujoco", sys.modules.get("mujoco", object()))
+    real_probe = gl._probe
+    monkeypatch.setattr(gl, "_probe", lambda name: probed.append(name))
+    assert gl.gl_backend() == "osmesa" and probed == []  # as MuJoCo already read it
+    # Not imported yet: tried first, so that a value that cannot render is told at once.
+    monkeypatch.delitem(sys.modules, "mujoco")
+    monkeypatch.setattr(gl, "_require_package", lambda: None)
+    monkeypatch.setattr(gl, "_chosen", None)
+    assert gl.gl_backend() == "osmesa" and probed == ["osmesa"]
+    monkeypatch.setattr(gl, "_chosen", None)
+    monkeypatch.setenv("MUJOCO_GL", "Bogus")
+    monkeypatch.setattr(gl, "_probe", real_probe)
+    with pytest.raises(RendererUnavailable, match=r"^MUJOCO_GL=bogus does not render .*bogus"):
+        gl.gl_backend()
+    assert gl._chosen is None
     monkeypatch.setattr(gl, "_chosen", None)
     monkeypatch.delenv("MUJOCO_GL")
     monkeypatch.setenv("DISPLAY", ":0")
@@ -256,7 +287,6 @@ def test_gl_backend_choice(monkeypatch):
         gl.gl_backend()
     monkeypatch.delitem(sys.modules, "mujoco")
     monkeypatch.setattr(gl, "_probe", lambda name: f"no {name} here")
-    monkeypatch.setattr(gl, "_require_package", lambda: None)
     with pytest.raises(RendererUnavailable, match=r"egl: no egl here; osmesa: no osmesa here"):
         gl.gl_backend()
     assert "MUJOCO_GL" not in gl.os.environ

@@ -27,8 +27,14 @@ def _frames(rate=60.0, n=150):
 def test_image_point_takes_the_row_axis_up():
     assert vc.image_point(320.0, 240.0) == 320 - 240j
     np.testing.assert_array_equal(vc.image_point([1.0, 2.0], [3.0, 4.0]), [1 - 3j, 2 - 4j])
-    with pytest.raises(ValueError, match=r"^image_point: coordinates must be finite"):
+    assert vc.image_point(np.int64(3), 4) == 3 - 4j
+    with pytest.raises(ValueError, match=r"^column: must be finite"):
         vc.image_point(np.nan, 1.0)
+    with pytest.raises(ValueError, match=r"^row: must be finite"):
+        vc.image_point(1.0, [2.0, np.inf])
+    for bad in ("1", None, 1 + 1j, True):
+        with pytest.raises(TypeError, match=r"^column: expected a pixel coordinate"):
+            vc.image_point(bad, 2.0)
 
 
 @pytest.mark.parametrize("form", ["paper", "double-integral", "least-squares"])

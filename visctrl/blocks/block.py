@@ -19,7 +19,7 @@ import math
 import threading
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, replace
-from functools import cached_property
+from functools import cached_property, wraps
 
 import casadi as ca
 import control as ct
@@ -31,6 +31,7 @@ from ..registry.definition import Definition
 from .adapter import HookedSystem, outermost_parameter_update, parameter_update_call
 
 __all__ = [
+    "block_transform",
     "Block",
     "BlockSystem",
     "BufferedFunction",
@@ -571,6 +572,43 @@ def block_of(sys: ct.InputOutputSystem) -> Block:
     if block is None:
         raise TypeError(f"sys: {sys.name!r} is not a visctrl block")
     return block
+
+
+def block_transform(fn):
+    """Let a function of a :class:`Block` take and give the python-control system of one too.
+
+    The wrapped function's first argument may be a visctrl system (its
+    block is transformed, and the result is a system of the same name, its
+    parameters as the given system's where the new block has them) or a
+    :class:`Block` (a block is returned); anything else is refused naming
+    ``block``.
+
+    Parameters
+    ----------
+    fn : callable
+        ``fn(block, *args, **kwargs) -> Block``.
+    """
+
+    @wraps(fn)
+    def wrapped(block, *args, **kwargs):
+        system = None
+        if isinstance(block, ct.InputOutputSystem):
+            system = block
+            block = getattr(system, "visctrl_block", None)
+            if block is None:
+                raise TypeError(f"block: {system.name!r} is not a visctrl block")
+        elif not isinstance(block, Block):
+            raise TypeError(
+                f"block: expected a visctrl block or its python-control system, got {_brief(block)}"
+            )
+        made = fn(block, *args, **kwargs)
+        if system is None or made is block:
+            return made if system is None else system
+        name = system.name if made.name == block.name else made.name
+        params = {k: v for k, v in system.params.items() if k in made.params}
+        return BlockSystem(made, name=name, params=params)
+
+    return wrapped
 
 
 def as_system(made: ct.InputOutputSystem | Block | Definition) -> ct.InputOutputSystem:

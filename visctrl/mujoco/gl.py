@@ -3,7 +3,8 @@
 MuJoCo reads ``MUJOCO_GL`` once, when it is first imported, and PyOpenGL its
 platform then too: the back end must be chosen before ``import mujoco``, and
 cannot be changed in the same process afterwards.  Where ``MUJOCO_GL`` is set,
-it is used as set; where a display is there, MuJoCo's own default (GLFW) is;
+it is used as set, once a child process has made a context with it; where a
+display is there, MuJoCo's own default (GLFW) is;
 otherwise each offscreen back end (``GL_BACKENDS``: EGL, then OSMesa) is
 tried in a child process, and the first that makes a context is set in
 ``MUJOCO_GL``.
@@ -84,7 +85,8 @@ def _probe(name: str) -> str | None:
 def gl_backend() -> str:
     """The OpenGL back end MuJoCo renders with in this process; chosen on the first call.
 
-    ``MUJOCO_GL`` as set, if it is; ``"glfw"`` (MuJoCo's default) where a
+    ``MUJOCO_GL`` as set, if it is (tried first in a child process, if
+    ``mujoco`` is not imported yet); ``"glfw"`` (MuJoCo's default) where a
     display is there (``DISPLAY`` or ``WAYLAND_DISPLAY``); otherwise the first
     of ``GL_BACKENDS`` that makes a context, tried in a child process and
     then set in ``MUJOCO_GL`` for this process (and the processes it starts).
@@ -97,8 +99,9 @@ def gl_backend() -> str:
     Raises
     ------
     RendererUnavailable
-        If none works, saying why each failed and what to install; or if
-        ``mujoco`` was imported before a back end was chosen, with no display.
+        If none works, or the one ``MUJOCO_GL`` names does not, saying why
+        each failed and what to install; or if ``mujoco`` was imported before
+        a back end was chosen, with no display.
     MujocoUnavailable
         If ``mujoco`` is not installed.
 
@@ -112,6 +115,16 @@ def gl_backend() -> str:
         return _chosen
     given = os.environ.get("MUJOCO_GL", "").strip().lower()
     if given:
+        # Tried before MuJoCo reads it: a value it refuses, or one whose
+        # library is missing, would otherwise fail at the first frame.
+        if "mujoco" not in sys.modules:
+            _require_package()
+            why = _probe(given)
+            if why is not None:
+                raise RendererUnavailable(
+                    f"MUJOCO_GL={given} does not render offscreen here ({why}): set it to "
+                    f"{' or '.join(GL_BACKENDS)}, or unset it to have one chosen (docs/mujoco.md)"
+                )
         _chosen = given
         return given
     if _has_display():

@@ -15,6 +15,7 @@ held over the frame while MuJoCo steps the arm: a velocity servo
 from __future__ import annotations
 
 import dataclasses
+import io
 import math
 import time as _time
 import warnings
@@ -217,14 +218,25 @@ def save_gif(images, target, fps: float) -> None:
     if not len(images):
         raise ValueError("images: no frame to write")
     frames = [Image.fromarray(np.asarray(a, dtype=np.uint8)) for a in images]
+    # Pillow writes a file object's data through its file descriptor, past
+    # the object's own write (a results folder counts what it is given).
+    out = io.BytesIO() if hasattr(target, "write") else target
     frames[0].save(
-        target,
+        out,
         format="GIF",
         save_all=True,
         append_images=frames[1:],
-        duration=max(20, round(1000.0 / fps)),
+        duration=_gif_frame_ms(fps),
         loop=0,
     )
+    if out is not target:
+        target.write(out.getvalue())
+
+
+def _gif_frame_ms(fps: float) -> int:
+    # GIF keeps a frame's duration in hundredths of a second; viewers slow
+    # anything under two down.
+    return 10 * max(2, round(100.0 / fps))
 
 
 def _signal_names(n: int, dynamic: bool) -> list[str]:
@@ -334,7 +346,11 @@ def run_mujoco(
     detection = np.full(frames, np.nan + 0j)
     segments = cam.segments()
     run = MujocoRun(time, sig, states, W, spec=spec, gl=gl_backend(), detection=detection)
+    # One frame in `stride`, so that the whole run fits in video_frames (a
+    # long run's video plays faster than the run).
     stride = max(1, round(cam.frame_rate / spec.video_fps))
+    if spec.video_frames:
+        stride = max(stride, math.ceil(frames / spec.video_frames))
     run.spec = dataclasses.replace(spec, video_fps=cam.frame_rate / stride)
     scene.render()  # the renderer's context is made here, not in the first frame
     run.setup_s = _time.perf_counter() - setup

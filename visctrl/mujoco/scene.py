@@ -83,9 +83,12 @@ class MujocoSpec:
         Feed the loop the marker found in the image, or its exact projection.
     video_fps : float
         Frame rate of the camera's video kept with the run (its frames one in
-        ``round(frame_rate / video_fps)``).
+        ``round(frame_rate / video_fps)``), the GIF's to hundredths of a
+        second.
     video_frames : int
-        The most frames kept for the video (0: none).
+        The most frames kept for the video (0: none): a run of more frames
+        than that at ``video_fps`` keeps fewer of them, over the whole run,
+        and its video plays faster than the run.
 
     Examples
     --------

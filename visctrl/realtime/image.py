@@ -33,16 +33,31 @@ def image_point(column, row) -> complex:
     -------
     complex or ndarray of complex
 
+    Raises
+    ------
+    TypeError, ValueError
+        Naming the coordinate that is not real (a string, a complex number,
+        ``None``) or not finite.
+
     Examples
     --------
     >>> image_point(320.0, 240.0)
     (320-240j)
     """
-    u, v = np.asarray(column, dtype=float), np.asarray(row, dtype=float)
-    if not (np.isfinite(u).all() and np.isfinite(v).all()):
-        raise ValueError(f"image_point: coordinates must be finite, got {column!r}, {row!r}")
+    u, v = (_coordinates(name, c) for name, c in (("column", column), ("row", row)))
     z = u - 1j * v
     return complex(z) if z.ndim == 0 else z
+
+
+def _coordinates(name: str, value) -> np.ndarray:
+    """Real pixel coordinates, one or an array of them; refused naming ``name``."""
+    a = np.asarray(value)
+    if a.dtype.kind not in "iuf":  # strings, complex numbers, None, bools are no coordinates
+        raise TypeError(f"{name}: expected a pixel coordinate or an array of them, got {value!r}")
+    a = a.astype(float)
+    if not np.isfinite(a).all():
+        raise ValueError(f"{name}: must be finite, got {value!r}")
+    return a
 
 
 #: Frames between two looks for a verdict.

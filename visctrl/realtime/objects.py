@@ -37,6 +37,7 @@ from ..scenario.spec import Scenario
 from .base import (
     FrameEstimator,
     FrameLaw,
+    _point,
     pair,
     period,
     prior_keys,
@@ -686,15 +687,19 @@ class PILaw(RegisteredLaw):
         Raises
         ------
         TypeError, ValueError
-            Naming the argument that is not a number, a point or finite, or a
-            time that does not increase.
+            Naming the argument that is not a number, a point or finite, a
+            zero ``xi``, or a time that does not increase.
         """
+        if xi == 0 if xi.__class__ is complex else _point("xi", xi) == 0:
+            raise ValueError(f"xi: must be non-zero (the law divides by it), got {xi!r}")
         if "vel" not in self.inputs:
             if vel is not None or position is not None:
                 name = "vel" if vel is not None else "position"
                 raise TypeError(f"{name}: a law without latency_frames predicts nothing")
             return self._command(self._frame(t, xs, (xsd, dxsd, xi), self.inputs))
         if position is not None:
+            if vel is not None:
+                raise TypeError("vel: give the velocity or position=, not both")
             return super().update(t, xs, xsd, dxsd, xi, position=position)
         if vel is None:
             raise TypeError("vel: missing (the end point's velocity now, or position=)")

@@ -15,7 +15,7 @@ import casadi as ca
 import control as ct
 import numpy as np
 
-from ..blocks.block import Block, Check, block_of
+from ..blocks.block import Block, Check, block_of, block_transform
 from ..model.kinematics import forward_kinematics, kinematics_functions
 from ..scenario.bounds import MAX_FRAME_SUBSTEP, check_count, held_substeps
 from ..scenario.sections import ArmSpec
@@ -121,6 +121,7 @@ def _held_integrator(name, dx, x, t, ts, u, p, dt, substeps, u_value):
     return frame(start, now)
 
 
+@block_transform
 def discretise(
     block: Block,
     dt: float,
@@ -142,8 +143,10 @@ def discretise(
 
     Parameters
     ----------
-    block : Block
-        The continuous definition.
+    block : Block or BlockSystem
+        The continuous definition, or its python-control system (a system
+        is then returned, of its name unless ``name`` is given, its
+        parameters kept).
     dt : float
         Frame period (s).
     substeps : int
@@ -173,8 +176,8 @@ def discretise(
     Raises
     ------
     TypeError, ValueError
-        For a ``dt`` that is not a finite number > 0, or ``substeps`` that is
-        not a whole number >= 1; a :class:`visctrl.ScenarioError` (a
+        For a ``block`` that is neither, a ``dt`` that is not a finite number
+        > 0, or ``substeps`` that is not a whole number >= 1; a :class:`visctrl.ScenarioError` (a
         ``ValueError``) for more than ``limits().max_frame_substeps`` of them.
     """
     dt, substeps = frame_step(dt, substeps)

@@ -15,7 +15,7 @@ from __future__ import annotations
 import casadi as ca
 import numpy as np
 
-from ..blocks.block import Block, Check
+from ..blocks.block import Block, Check, block_transform
 from ..blocks.imaging import complex_mul
 from ..signals import labels
 
@@ -25,6 +25,7 @@ __all__ = ["compensated"]
 _LAW_XI = ("law_xi_re", "law_xi_im")
 
 
+@block_transform
 def compensated(block: Block, latency_frames: int) -> Block:
     """A per-frame law that predicts the current point from a frame ``latency_frames`` late.
 
@@ -40,32 +41,35 @@ def compensated(block: Block, latency_frames: int) -> Block:
 
     Parameters
     ----------
-    block : Block
-        A sampled law (``dt`` set) that reads the measured point ``xm``.
+    block : Block or BlockSystem
+        A sampled law (``dt`` set) that reads the measured point ``xm``, or
+        its python-control system.
     latency_frames : int
         Frames between a frame's exposure and its arrival (``L``); 0 returns
         ``block`` itself.
 
     Returns
     -------
-    Block
-        The law with its prediction, of the same name and period.
+    Block or BlockSystem
+        The law with its prediction, of the same name and period: a system
+        for a system (its parameters kept), a block for a block.
 
     Raises
     ------
+    TypeError
+        For a ``block`` that is neither.
     ValueError
         For a block that is not sampled, does not read ``xm``, or already
         reads ``vel``; or a negative ``latency_frames``.
 
     Examples
     --------
-    >>> from visctrl.blocks.block import block_of
-    >>> from visctrl.blocks.controllers import pi_controller
-    >>> from visctrl.sampled.held import discretise, held_options
-    >>> law = discretise(block_of(pi_controller()), 0.01, **held_options(0.01))
+    >>> import visctrl
+    >>> from visctrl.sampled.held import held_options
+    >>> law = visctrl.discretise(visctrl.pi_controller(), 0.01, **held_options(0.01))
     >>> late = compensated(law, 2)
-    >>> late.inputs[-3:], late.states[-2:]
-    (('vel[0]', 'vel[1]', 'frame[0]'), ('vel_line_0_0', 'vel_line_0_1'))
+    >>> late.input_labels[-3:], late.state_labels[-2:]
+    (['vel[0]', 'vel[1]', 'frame[0]'], ['vel_line_0_0', 'vel_line_0_1'])
     """
     if isinstance(latency_frames, bool) or not isinstance(latency_frames, (int, np.integer)):
         raise TypeError(
