@@ -577,6 +577,14 @@ def test_a_bad_option_is_a_usage_error_and_exits_2(tmp_path, run_cli, args, star
     _refused_before_the_folder(run_cli, tmp_path, [a.format(f=f) for a in args], starts, 2)
 
 
+def test_an_unknown_option_is_told_with_the_commands_usage(tmp_path, run_cli):
+    proc = run_cli("simulate", tmp_path / "s.toml", "--out", tmp_path / "o", "--bogus", "1")
+    assert proc.returncode == 2 and proc.stderr.startswith("usage: visctrl simulate ")
+    told = proc.stderr.strip().splitlines()[-1]
+    assert told == "visctrl simulate: error: unrecognized arguments: --bogus 1"
+    assert not (tmp_path / "o").exists()
+
+
 def test_the_commands_option_checks_raise_usage_errors():
     from visctrl.cli import options
 

@@ -72,6 +72,8 @@ def test_no_latency_is_the_law_itself_and_bad_input_is_named():
         vc.compensated(law, -1)
     with pytest.raises(TypeError, match=r"^latency_frames: expected a whole number"):
         vc.compensated(law, 1.5)
+    with pytest.raises(vc.ScenarioError, match=r"^latency_frames: 101 frames, more than 100"):
+        vc.PILaw(10.0, 25.0, T, latency_frames=101)  # a camera's own bound
     with pytest.raises(ValueError, match=r"not sampled"):
         vc.compensated(block_of(pi_controller()), 1)
     with pytest.raises(vc.ScenarioError, match=r"^controller.latency_compensation: expected true"):

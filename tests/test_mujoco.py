@@ -235,6 +235,8 @@ def test_the_video_covers_the_whole_run_within_its_frames():
 
 # --------------------------------------------------------------------------- refusals
 def test_mujoco_backend_refuses_what_it_cannot_run():
+    with pytest.raises(vc.ScenarioError, match=r"^simulation\.backend: 'mujoco' is asked for per"):
+        vc.Scenario.paper().replace(simulation={"backend": "mujoco"})
     with pytest.raises(vc.ScenarioError, match=r"^camera\.frame_rate: the mujoco back end"):
         vc.simulate(vc.Scenario.paper(), backend="mujoco")
     with pytest.raises(ValueError, match=r"^inputs: backend 'mujoco'"):

@@ -349,3 +349,24 @@ def test_the_zoomed_panel_spans_twenty_of_a_sampled_cameras_frames():
     assert _zoom_end(ideal, t) == pytest.approx(ideal.identifier.t0 + 0.02)
     slow = ideal.replace(camera={"frame_rate": 60.0})
     assert _zoom_end(slow, t) == pytest.approx(slow.identifier.t0 + 20 / 60)
+
+
+def test_a_figure_cut_short_is_not_left_behind(tmp_path, monkeypatch):
+    # An interrupt while a figure is written (Ctrl-C in the last second of a
+    # command) leaves neither a part of a PNG nor an entry in the folder's list.
+    from matplotlib.figure import Figure
+
+    from visctrl.plots.style import _save
+    from visctrl.safedir import Folder
+
+    def cut_short(self, fh, **kwargs):
+        fh.write(b"\x89PNG\r\n")
+        raise KeyboardInterrupt
+
+    out = Folder(tmp_path / "out")
+    _save({"whole.png": Figure()}, out)
+    monkeypatch.setattr(Figure, "savefig", cut_short)
+    with pytest.raises(KeyboardInterrupt):
+        _save({"cut.png": Figure()}, out)
+    assert sorted(p.name for p in (tmp_path / "out").iterdir()) == ["whole.png"]
+    assert list(out.written()) == ["whole.png"]

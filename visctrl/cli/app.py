@@ -85,6 +85,11 @@ def _parser() -> argparse.ArgumentParser:
     return p
 
 
+def _command_parser(parser: argparse.ArgumentParser, name: str) -> argparse.ArgumentParser:
+    sub = next(a for a in parser._actions if isinstance(a, argparse._SubParsersAction))
+    return sub.choices[name]
+
+
 _COMMANDS = {
     "reproduce": reproduce._reproduce,
     "simulate": simulate._simulate,
@@ -136,7 +141,12 @@ def main(argv: list[str] | None = None) -> int:
     try:
         argv = _join_ranges(list(sys.argv[1:] if argv is None else argv))
         try:
-            args = _parser().parse_args(argv)
+            parser = _parser()
+            args, extra = parser.parse_known_args(argv)
+            if extra:  # told with the command's usage, not the program's
+                _command_parser(parser, args.command).error(
+                    f"unrecognized arguments: {' '.join(extra)}"
+                )
         except SystemExit as exit_:  # --help, --version, usage errors
             return int(exit_.code or 0)
         if not _load_plugins(args.plugin):

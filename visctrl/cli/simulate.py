@@ -76,7 +76,7 @@ def _run_one(scenario: Scenario, out, figures: bool, backend: str | None = None)
         raise
     write_run(result, out, figures=figures)
     if getattr(result, "images", None):
-        with out.open(VIDEO_FILE, "wb") as fh:
+        with out.open(VIDEO_FILE, "wb", atomic=True) as fh:
             result.save_gif(fh)
     return result.metrics
 

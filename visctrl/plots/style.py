@@ -28,11 +28,12 @@ def _figure(width: float, height: float) -> Figure:
 
 
 def _save(figures: Mapping[str, Figure], out) -> list[Path]:
-    # Into files the result folder opened: never through a link (visctrl.safedir).
+    # Into files the result folder opened: never through a link (visctrl.safedir),
+    # each whole or not at all (a figure cut short by an interrupt is no figure).
     folder = as_folder(out)
     paths = []
     for name, fig in figures.items():
-        with folder.open(name, "wb") as fh:
+        with folder.open(name, "wb", atomic=True) as fh:
             fig.savefig(fh, format=Path(name).suffix[1:], dpi=_DPI)
         paths.append(folder.path / name)
     return paths

@@ -17,6 +17,7 @@ import numpy as np
 
 from ..blocks.block import Block, Check, block_transform
 from ..blocks.imaging import complex_mul
+from ..scenario.bounds import check_count
 from ..signals import labels
 
 __all__ = ["compensated"]
@@ -60,7 +61,8 @@ def compensated(block: Block, latency_frames: int) -> Block:
         For a ``block`` that is neither.
     ValueError
         For a block that is not sampled, does not read ``xm``, or already
-        reads ``vel``; or a negative ``latency_frames``.
+        reads ``vel``; or a negative ``latency_frames``, or one above
+        ``limits().max_latency_frames`` (a camera's own bound).
 
     Examples
     --------
@@ -77,6 +79,7 @@ def compensated(block: Block, latency_frames: int) -> Block:
         )
     if latency_frames < 0:
         raise ValueError(f"latency_frames: expected a number of frames >= 0, got {latency_frames}")
+    check_count("latency_frames", int(latency_frames), "max_latency_frames", "frames")
     if block.dt is None:
         raise ValueError(f"block {block.name!r}: not sampled (no frame period to predict over)")
     inputs = list(block.inputs)

@@ -520,6 +520,11 @@ class SimulationSpec:
         _choice("simulation.method", self.method, METHODS)
         _set(self, "rtol", _positive("simulation.rtol", self.rtol))
         _set(self, "atol", _positive("simulation.atol", self.atol))
+        if self.backend == "mujoco":  # an optional extra's renderer, asked for per run
+            raise ScenarioError(
+                "simulation.backend: 'mujoco' is asked for per run, not in a scenario: "
+                "visctrl simulate --backend mujoco, or visctrl.simulate(..., backend='mujoco')"
+            )
         _choice("simulation.backend", self.backend, BACKENDS)
         sub = self.substeps
         if sub is not None:
