@@ -108,3 +108,33 @@ def test_a_batch_leaves_no_thread_behind():
         time.sleep(0.01)
     assert not left
     assert np.isfinite([r.metrics["err_final"] for r in runs]).all()
+
+
+@pytest.mark.parametrize("frame_rate", [None, 100.0])
+@pytest.mark.parametrize("model", ["kinematic", "dynamic"])
+def test_a_runs_vectors_are_those_of_casadis_own_calls_bit_for_bit(monkeypatch, model, frame_rate):
+    # A batch makes each run's vectors per run (loop_values), the arm's
+    # kinematics of one configuration through buffers rather than CasADi's
+    # call: random cameras (scale, depth, theta), starts and, sampled, seeds.
+    from visctrl.loops import loop_values
+    from visctrl.model.kinematics import kinematics_functions
+    from visctrl.studies.sweep import random_cases
+
+    base = vc.Scenario.paper(model).replace(camera={"frame_rate": frame_rate})
+    varied, cases = random_cases(base, 12, seed=5)
+    cases = list(cases)
+    assert {"theta_deg", "scale", "depth", "q0_0"} <= set(varied)
+    assert ("seed" in cases[0]["camera"]) == (frame_rate is not None)
+    scenarios = [base.replace(**o) for o in cases]
+    fast = [loop_values(s) for s in scenarios]
+    # Every shape but one configuration's goes through CasADi's call.
+    monkeypatch.setattr(kinematics_functions(base.arm.link_lengths), "_shape", None)
+    slow = [loop_values(s) for s in scenarios]
+    for a, b in zip(fast, slow, strict=True):
+        assert list(a) == list(b)
+        for name in a:
+            for u, v in zip(a[name], b[name], strict=True):
+                assert u.dtype == v.dtype == float and np.array_equal(u, v)
+    # The runs differ where their cameras and starts do.
+    assert not np.array_equal(fast[0]["camera"][0], fast[1]["camera"][0])
+    assert not np.array_equal(fast[0]["arm"][1], fast[1]["arm"][1])

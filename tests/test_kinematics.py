@@ -369,3 +369,34 @@ def test_manipulability_two_links():
         # det(J J^T) = (l1 l2 sin q2)^2 for two links.
         expected = abs(l1 * l2 * np.sin(q[1])) / (l1 + l2) ** 2
         assert_allclose(kin.manipulability(q), expected, rtol=1e-10, atol=1e-14)
+
+
+@pytest.mark.parametrize("n", [2, 3, 5])
+def test_one_configuration_is_evaluated_as_the_casadi_call_does_bit_for_bit(n):
+    # One configuration goes through this thread's buffers; the call (any
+    # other shape) converts to and from DM: the same CasADi evaluation.
+    import threading
+
+    rng = np.random.default_rng(RNG_SEED + n)
+    kin = KinematicsFunctions(_random_lengths(rng, n))
+    qs = rng.uniform(-2 * np.pi, 2 * np.pi, (50, n))
+
+    def compare(out: list) -> None:
+        for q in qs:
+            fk = np.array(kin._fk(q)).squeeze()
+            out.append(np.array_equal(kin.position(q), fk) and kin.position(q).shape == (2,))
+            out.append(np.array_equal(kin.position(list(q)), fk))
+            out.append(kin.point(q) == complex(*fk))
+            out.append(np.array_equal(kin.jacobian(q), np.array(kin._J(q))))
+            w = kin.manipulability(q)
+            out.append(type(w) is float and w == float(kin._w(q)))
+
+    here, there = [], []
+    compare(here)
+    worker = threading.Thread(target=compare, args=(there,))
+    worker.start()
+    worker.join(timeout=60)
+    assert not worker.is_alive()
+    assert all(here) and len(there) == len(here) and all(there)
+    # Many configurations at once still map over the columns.
+    assert_allclose(kin.position(qs.T)[:, 3], kin.position(qs[3]), rtol=0, atol=0)

@@ -758,3 +758,20 @@ def test_replace_refuses_what_a_file_refuses_and_drops_what_a_switch_leaves():
     # A section as to_dict writes it (an unused alpha as None) goes back in.
     for sc in (deep, direct):
         assert sc.replace(camera=sc.to_dict()["camera"]).camera == sc.camera
+
+
+def test_camera_segments_are_the_camera_without_jumps_then_after_each():
+    # A camera without jumps is its own one segment (not made and checked
+    # again); with jumps, the first segment is the camera with none.
+    still = CameraSpec(theta_deg=12.5, scale=60_000.0, depth=1.2)
+    assert still.segments() == [(0.0, dataclasses.replace(still, jump=()))]
+    assert still.segments()[0][1] is still
+    moved = dataclasses.replace(
+        still, jump=[{"at": 1.0, "theta_deg": 40.0}, {"at": 2.0, "depth": 1.4}]
+    )
+    (t0, first), (t1, after), (t2, last) = moved.segments()
+    assert (t0, t1, t2) == (0.0, 1.0, 2.0)
+    assert first == still and first.jump == ()
+    assert after == dataclasses.replace(still, theta_deg=40.0)
+    assert last == dataclasses.replace(still, theta_deg=40.0, depth=1.4)
+    assert_allclose(moved.xi_at([0.5, 1.5, 2.5]), [still.xi, after.xi, last.xi], rtol=0, atol=0)

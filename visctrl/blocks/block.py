@@ -27,6 +27,7 @@ import numpy as np
 
 from ..errors import SimulationError
 from ..errors import brief as _brief
+from ..model.buffers import BufferedFunction, buffered
 from ..registry.definition import Definition
 from .adapter import HookedSystem, outermost_parameter_update, parameter_update_call
 
@@ -110,67 +111,6 @@ class _Bound:
         for i, r in enumerate(self.res):
             if r.size:
                 self.buffer.set_res(i, memoryview(r))
-
-
-class BufferedFunction:
-    """A CasADi function bound to preallocated NumPy arrays (no DM conversion).
-
-    CasADi stores matrices column-major, so an ``(n, m)`` result is written
-    into a C-ordered ``(m, n)`` array and read back transposed.  The buffer is
-    kept alive with the arrays it points into.
-
-    Parameters
-    ----------
-    fn : casadi.Function
-        The function to bind.
-    """
-
-    def __init__(self, fn: ca.Function):
-        self.fn = fn
-        self.buffer, self.trigger = fn.buffer()
-        self.args = [np.zeros(fn.nnz_in(i)) for i in range(fn.n_in())]
-        self.res = [np.zeros((fn.size2_out(i), fn.size1_out(i))) for i in range(fn.n_out())]
-        for i, a in enumerate(self.args):
-            self.buffer.set_arg(i, memoryview(a))
-        for i, r in enumerate(self.res):
-            if r.size:
-                self.buffer.set_res(i, memoryview(r))
-
-    def __call__(self, *args) -> list[np.ndarray]:
-        return [r.copy() for r in self.views(*args)]
-
-    def views(self, *args) -> list[np.ndarray]:
-        """Like calling, but the results are views of the buffers, valid until the next call.
-
-        Parameters
-        ----------
-        *args : array_like
-            The function's inputs, one per input of ``fn``, in order.
-        """
-        for dst, src in zip(self.args, args, strict=True):
-            dst[:] = np.asarray(src, dtype=float).reshape(-1, order="F")
-        self.trigger()
-        return [r.T for r in self.res]
-
-
-_LOCAL = threading.local()
-
-
-def buffered(fn: ca.Function) -> BufferedFunction:
-    """This thread's :class:`BufferedFunction` of ``fn`` (buffers are not shared).
-
-    Parameters
-    ----------
-    fn : casadi.Function
-        The function to bind (one binding per thread, kept while ``fn`` lives).
-    """
-    cache = getattr(_LOCAL, "cache", None)
-    if cache is None:
-        cache = _LOCAL.cache = {}
-    entry = cache.get(id(fn))
-    if entry is None or entry.fn is not fn:
-        entry = cache[id(fn)] = BufferedFunction(fn)
-    return entry
 
 
 def _switch_clock(t: float) -> float:

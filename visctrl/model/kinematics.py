@@ -14,6 +14,8 @@ from collections.abc import Sequence
 import casadi as ca
 import numpy as np
 
+from .buffers import buffered
+
 __all__ = [
     "SINGULARITY_TOL",
     "forward_kinematics",
@@ -193,6 +195,10 @@ class KinematicsFunctions:
         self._fk = ca.Function("fk", [q], [forward_kinematics(q, self.lengths)])
         self._J = ca.Function("J", [q], [J])
         self._w = ca.Function("w", [q], [manipulability(J, self.lengths)])
+        # One configuration is evaluated through this thread's buffers (a
+        # microsecond, against tens for a call that converts to and from DM);
+        # other shapes go through the call, which maps over columns.
+        self._shape = (len(self.lengths),)
 
     def position(self, q) -> np.ndarray:
         """End-point position(s); ``q`` of shape (n,) or (n, N).
@@ -202,7 +208,10 @@ class KinematicsFunctions:
         q : array_like
             Joint angles (rad), of shape (n,) or (n, N).
         """
-        return np.array(self._fk(np.asarray(q, dtype=float))).squeeze()
+        q = np.asarray(q, dtype=float)
+        if q.shape == self._shape:
+            return _value(self._fk, q).ravel()
+        return np.array(self._fk(q)).squeeze()
 
     def point(self, q) -> complex:
         """The end point at ``q`` as a complex number ``x + j y`` (m), as the loop's ``w``.
@@ -217,7 +226,7 @@ class KinematicsFunctions:
         >>> KinematicsFunctions((0.3, 0.21)).point((0.0, 0.0))
         (0.51+0j)
         """
-        x, y = np.array(self._fk(np.asarray(q, dtype=float))).ravel()
+        x, y = self.position(q)
         return complex(x, y)
 
     def positions(self, q: np.ndarray) -> np.ndarray:
@@ -238,7 +247,8 @@ class KinematicsFunctions:
         q : array_like
             Joint angles (rad), n of them.
         """
-        return np.array(self._J(np.asarray(q, dtype=float)))
+        q = np.asarray(q, dtype=float)
+        return _value(self._J, q) if q.shape == self._shape else np.array(self._J(q))
 
     def manipulability(self, q) -> float:
         """Scale-free manipulability at ``q``; singular below ``SINGULARITY_TOL``.
@@ -248,7 +258,13 @@ class KinematicsFunctions:
         q : array_like
             Joint angles (rad), n of them.
         """
-        return float(self._w(np.asarray(q, dtype=float)))
+        q = np.asarray(q, dtype=float)
+        return _value(self._w, q).item() if q.shape == self._shape else float(self._w(q))
+
+
+def _value(fn: ca.Function, q: np.ndarray) -> np.ndarray:
+    """``fn(q)``'s one result, evaluated through this thread's buffers (a copy)."""
+    return buffered(fn).views(q)[0].copy()
 
 
 def kinematics_functions(lengths) -> KinematicsFunctions:

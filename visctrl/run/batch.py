@@ -320,7 +320,7 @@ def run_batch(
         raise ValueError(f"chunk: must be an int >= 1, got {chunk!r}")
     check_count("chunk", chunk, "max_batch", "runs in one call")
     total = len(params_list) if isinstance(params_list, Sized) else None
-    items = iter(params_list)
+    items = _handing_over(params_list)
     part = list(islice(items, chunk))
     first = base or next((i for i in part if isinstance(i, Scenario)), None)
     if time is None:
@@ -363,7 +363,7 @@ def run_batch(
                 queued = _Chunk(len(part), pool, stop)
                 ahead.append(queued)
                 ready = []
-                for i, item in enumerate(part, offset):
+                for i, item in enumerate(_handing_over(part), offset):
                     try:
                         ready.append((i, *_resolve(compiled, item, base, time, grids)))
                     except (ScenarioError, ValueError, TypeError) as err:
@@ -387,6 +387,20 @@ def run_batch(
         if bar is not None:
             bar.close()
     return runs
+
+
+def _handing_over(items: Iterable):
+    """``items``, the interpreter handed to the batch's threads after each one.
+
+    Reading a run, making its scenario and its vectors hold the interpreter,
+    which a worker back from its compiled steps waits for: for up to the
+    interpreter's switch interval (5 ms), its core idle, if this thread does
+    not let it go.  Let go between runs, a worker waits for one run's work at
+    most, and this thread's work overlaps the runs.
+    """
+    for item in items:
+        yield item
+        _time.sleep(0)  # a call that lets the interpreter go
 
 
 #: Seconds a batch stopped early waits for its running shares to reach their

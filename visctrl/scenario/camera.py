@@ -307,7 +307,9 @@ class CameraSpec:
 
     def segments(self) -> list[tuple[float, CameraSpec]]:
         """``(start, camera)`` for the camera before the first jump and after each one."""
-        out = [(0.0, dataclasses.replace(self, jump=()))]
+        # Without jumps the camera is its own first segment: made again, it
+        # would be checked again (per run of a batch, and per metrics).
+        out = [(0.0, dataclasses.replace(self, jump=()) if self.jump else self)]
         for j in self.jump:
             out.append((j.at, dataclasses.replace(out[-1][1], **j.changes())))
         return out

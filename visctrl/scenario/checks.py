@@ -21,6 +21,8 @@ __all__ = ["check_vector", "spec_arg"]
 
 
 def _number(key: str, value: Any) -> float:
+    if type(value) is float and math.isfinite(value):
+        return value  # the common case first: a scenario is checked per run of a batch
     if isinstance(value, bool) or not isinstance(value, (int, float, np.floating, np.integer)):
         raise ScenarioError(f"{key}: expected a number, got {_brief(value)}")
     try:
@@ -51,6 +53,8 @@ def _at_most(key: str, value: float, bound: float, name: str, unit: str = "") ->
 
 def _sized(key: str, value: Any) -> int:
     """The length of a list of values; anything but an ordered sequence is refused."""
+    if type(value) is tuple or type(value) is list:
+        return len(value)  # before the checks against abstract classes, which are slow
     if isinstance(value, np.ndarray) and value.ndim != 1:
         raise ScenarioError(
             f"{key}: expected a list of numbers, got an array of shape {value.shape}"

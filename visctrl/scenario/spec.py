@@ -9,6 +9,7 @@ whose one-line message starts with the offending key (``camera.depth: ...``).
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
 from collections.abc import Mapping
 from dataclasses import dataclass, field
@@ -110,7 +111,7 @@ class Scenario:
         ]
         for section, spec, key, used in gains:
             # Two-link defaults are not an error where the gains are not used.
-            default = {f.name: f.default for f in dataclasses.fields(spec)}[key]
+            default = _defaults(type(spec))[key]
             value = getattr(spec, key)
             if value is None:
                 continue
@@ -476,7 +477,7 @@ class Scenario:
             # None is an absent key (to_dict writes the camera's unused alpha, beta so).
             table = {k: v for k, v in table.items() if v is not None}
             spec = _SECTIONS[name]
-            known = {f.name for f in dataclasses.fields(spec)}
+            known = _defaults(spec)
             for key in table:
                 if key not in known:
                     raise ScenarioError(f"{name}.{key}: unknown key")
@@ -599,7 +600,7 @@ class Scenario:
         # The simulation last: its step depends on whether the camera is sampled.
         for name, value in sorted(sections.items(), key=lambda item: item[0] == "simulation"):
             if isinstance(value, Mapping):
-                known = {f.name for f in dataclasses.fields(_SECTIONS[name])}
+                known = _defaults(_SECTIONS[name])
                 for key in value:
                     if key not in known:
                         raise ScenarioError(f"{name}.{key}: unknown key")
@@ -630,6 +631,12 @@ def _frame_step_pending(simulation: dict, duration: float) -> dict:
     return {**simulation, "dt": simulation.get("duration", duration)}
 
 
+@functools.cache
+def _defaults(section: type) -> dict[str, Any]:
+    """A section's fields and their defaults, by name (read per run of a batch: kept)."""
+    return {f.name: f.default for f in dataclasses.fields(section)}
+
+
 def _switched(current: Any, update: dict) -> dict:
     """``update`` of a section as a file would give it: the other way of stating it dropped.
 
@@ -646,7 +653,7 @@ def _switched(current: Any, update: dict) -> dict:
         # beta alone moves the image of a camera already stated by alpha.
         _check_camera_keys(given, has_alpha=current.alpha is not None)
         if _CAMERA_DIRECT & set(given):
-            fields = {f.name: f.default for f in dataclasses.fields(CameraSpec)}
+            fields = _defaults(CameraSpec)
             update = {k: fields[k] for k in _CAMERA_PHYSICAL} | update
         elif _CAMERA_PHYSICAL & set(given):
             update = {"alpha": None, "beta": None} | update
