@@ -400,3 +400,18 @@ def test_one_configuration_is_evaluated_as_the_casadi_call_does_bit_for_bit(n):
     assert all(here) and len(there) == len(here) and all(there)
     # Many configurations at once still map over the columns.
     assert_allclose(kin.position(qs.T)[:, 3], kin.position(qs[3]), rtol=0, atol=0)
+
+
+def test_the_numeric_functions_refuse_what_is_no_configuration():
+    kf = visctrl.kinematics_functions((0.3, 0.21))
+    for method in (kf.point, kf.position, kf.jacobian, kf.manipulability):
+        with pytest.raises(ValueError, match=r"^q: expected 2 joint angles \(rad\)"):
+            method((1.0, 2.0, 3.0))
+        with pytest.raises(TypeError, match=r"^q: expected 2 joint angles \(rad\), got 'ab'"):
+            method("ab")
+    for method in (kf.jacobian, kf.manipulability):  # one configuration only
+        with pytest.raises(ValueError, match=r"got an array of shape \(\)$"):
+            method(1.0)
+    # Many configurations, a column each, where a position is asked for.
+    q = np.array([[0.0, 0.5], [0.0, -1.0]])
+    np.testing.assert_array_equal(kf.position(q)[:, 1], kf.position(q[:, 1]))

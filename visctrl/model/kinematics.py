@@ -197,7 +197,7 @@ class KinematicsFunctions:
         self._w = ca.Function("w", [q], [manipulability(J, self.lengths)])
         # One configuration is evaluated through this thread's buffers (a
         # microsecond, against tens for a call that converts to and from DM);
-        # other shapes go through the call, which maps over columns.
+        # positions of many go through the call, which maps over columns.
         self._shape = (len(self.lengths),)
 
     def position(self, q) -> np.ndarray:
@@ -208,7 +208,7 @@ class KinematicsFunctions:
         q : array_like
             Joint angles (rad), of shape (n,) or (n, N).
         """
-        q = np.asarray(q, dtype=float)
+        q = _joint_angles(q, self._shape, many=True)
         if q.shape == self._shape:
             return _value(self._fk, q).ravel()
         return np.array(self._fk(q)).squeeze()
@@ -247,8 +247,7 @@ class KinematicsFunctions:
         q : array_like
             Joint angles (rad), n of them.
         """
-        q = np.asarray(q, dtype=float)
-        return _value(self._J, q) if q.shape == self._shape else np.array(self._J(q))
+        return _value(self._J, _joint_angles(q, self._shape))
 
     def manipulability(self, q) -> float:
         """Scale-free manipulability at ``q``; singular below ``SINGULARITY_TOL``.
@@ -258,8 +257,20 @@ class KinematicsFunctions:
         q : array_like
             Joint angles (rad), n of them.
         """
-        q = np.asarray(q, dtype=float)
-        return _value(self._w, q).item() if q.shape == self._shape else float(self._w(q))
+        return _value(self._w, _joint_angles(q, self._shape)).item()
+
+
+def _joint_angles(q, shape: tuple[int], many: bool = False) -> np.ndarray:
+    """``q`` as joint angles of ``shape`` (``(n, N)`` of them too, ``many``), or refused."""
+    n = shape[0]
+    try:
+        a = np.asarray(q, dtype=float)
+    except (TypeError, ValueError):
+        raise TypeError(f"q: expected {n} joint angles (rad), got {q!r}") from None
+    if a.shape == shape or (many and a.ndim == 2 and a.shape[0] == n):
+        return a
+    what = f"{n} joint angles (rad)" + (f", or ({n}, N) of them" if many else "")
+    raise ValueError(f"q: expected {what}, got an array of shape {a.shape}")
 
 
 def _value(fn: ca.Function, q: np.ndarray) -> np.ndarray:
