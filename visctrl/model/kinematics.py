@@ -198,7 +198,8 @@ class KinematicsFunctions:
         # One configuration is evaluated through this thread's buffers (a
         # microsecond, against tens for a call that converts to and from DM);
         # positions of many go through the call, which maps over columns.
-        self._shape = (len(self.lengths),)
+        self._n = len(self.lengths)
+        self._shape = (self._n,)
 
     def position(self, q) -> np.ndarray:
         """End-point position(s); ``q`` of shape (n,) or (n, N).
@@ -208,7 +209,7 @@ class KinematicsFunctions:
         q : array_like
             Joint angles (rad), of shape (n,) or (n, N).
         """
-        q = _joint_angles(q, self._shape, many=True)
+        q = _joint_angles(q, self._n, many=True)
         if q.shape == self._shape:
             return _value(self._fk, q).ravel()
         return np.array(self._fk(q)).squeeze()
@@ -247,7 +248,8 @@ class KinematicsFunctions:
         q : array_like
             Joint angles (rad), n of them.
         """
-        return _value(self._J, _joint_angles(q, self._shape))
+        q = _joint_angles(q, self._n)
+        return _value(self._J, q) if q.shape == self._shape else np.array(self._J(q))
 
     def manipulability(self, q) -> float:
         """Scale-free manipulability at ``q``; singular below ``SINGULARITY_TOL``.
@@ -257,17 +259,17 @@ class KinematicsFunctions:
         q : array_like
             Joint angles (rad), n of them.
         """
-        return _value(self._w, _joint_angles(q, self._shape)).item()
+        q = _joint_angles(q, self._n)
+        return _value(self._w, q).item() if q.shape == self._shape else float(self._w(q))
 
 
-def _joint_angles(q, shape: tuple[int], many: bool = False) -> np.ndarray:
-    """``q`` as joint angles of ``shape`` (``(n, N)`` of them too, ``many``), or refused."""
-    n = shape[0]
+def _joint_angles(q, n: int, many: bool = False) -> np.ndarray:
+    """``q`` as ``n`` joint angles (``(n, N)`` of them too, ``many``), or refused naming ``q``."""
     try:
         a = np.asarray(q, dtype=float)
     except (TypeError, ValueError):
         raise TypeError(f"q: expected {n} joint angles (rad), got {q!r}") from None
-    if a.shape == shape or (many and a.ndim == 2 and a.shape[0] == n):
+    if a.shape == (n,) or (many and a.ndim == 2 and a.shape[0] == n):
         return a
     what = f"{n} joint angles (rad)" + (f", or ({n}, N) of them" if many else "")
     raise ValueError(f"q: expected {what}, got an array of shape {a.shape}")
