@@ -415,3 +415,18 @@ def test_the_numeric_functions_refuse_what_is_no_configuration():
     # Many configurations, a column each, where a position is asked for.
     q = np.array([[0.0, 0.5], [0.0, -1.0]])
     np.testing.assert_array_equal(kf.position(q)[:, 1], kf.position(q[:, 1]))
+
+
+def test_the_singularity_checks_signed_measure_is_det_j():
+    # Two links: l1 l2 sin(q2), the determinant of J in closed form.
+    from visctrl.blocks.arm import singularity_check
+
+    lengths = (0.3, 0.21)
+    q = ca.SX.sym("q", 2)
+    check = singularity_check("arm", q, lengths)
+    f = ca.Function("f", [q], [check.signed, ca.det(jacobian(q, lengths))])
+    rng = np.random.default_rng(RNG_SEED)
+    for qv in rng.uniform(-np.pi, np.pi, size=(50, 2)):
+        signed, det = (float(v) for v in f(qv))
+        assert signed == pytest.approx(det, rel=1e-12, abs=1e-16)
+    assert singularity_check("arm", ca.SX.sym("q", 3), (0.3, 0.2, 0.1)).signed is None

@@ -12,6 +12,7 @@ from matplotlib import pyplot as plt
 
 import visctrl as vc
 from visctrl import Result, ResultFolderError, load_result
+from visctrl import result as result_module
 from visctrl.cli.app import main
 from visctrl.io.writers import write_run
 
@@ -94,6 +95,27 @@ def test_compiled_and_hand_wired_runs_are_results_that_unpack_as_before():
     loop = vc.simulate_loop(vc.kinematic_loop(sc), sc.simulation.time)
     assert isinstance(loop, Result) and loop.output_labels == list(c.output_labels)
     np.testing.assert_allclose(loop.signals["xs[0]"], sig["xs[0]"], rtol=0, atol=1e-6)
+
+
+def test_a_result_owns_a_copy_of_what_it_is_given_and_a_compiled_run_its_rows():
+    t, a = np.linspace(0.0, 1.0, 5), np.arange(5.0)
+    r = Result(t, {"a": a}, {"s": 2 * a})
+    a[:] = -1.0  # the caller's array stays the caller's
+    np.testing.assert_array_equal(r.signals["a"], np.arange(5.0))
+    np.testing.assert_array_equal(r.states["s"], 2 * np.arange(5.0))
+    sc = vc.Scenario.paper().replace(simulation={"duration": 0.01})
+    c = vc.compile(vc.kinematic_loop(sc), jit=False)
+    got = c.run(sc.simulation.time)
+    again = Result(*got)  # the same rows through the public constructor, copied
+    for name in got.output_labels:
+        np.testing.assert_array_equal(got.signals[name], again.signals[name])
+    for name in got.state_labels:
+        np.testing.assert_array_equal(got.states[name], again.states[name])
+    probe = np.zeros(2)
+    if np.shares_memory(np.array(result_module._Given(probe)), probe):  # NumPy 2
+        # The rows the chunks wrote, a step a row, kept: a signal is a strided view.
+        assert not got.y.flags.owndata and got.y.flags.f_contiguous
+        assert not got.x.flags.owndata
 
 
 def test_a_run_stopped_at_its_start_is_an_empty_result():

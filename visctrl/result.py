@@ -96,19 +96,58 @@ class Result(ct.TimeResponseData):
     ):
         t = np.asarray(time, dtype=float).reshape(-1)
         states = {} if states is None else states
+        self._keep(
+            t,
+            list(signals),
+            _rows(signals, t.size, "signals"),
+            list(states),
+            _rows(states, t.size, "states"),
+            metrics=metrics,
+            scenario=scenario,
+            success=success,
+            message=message,
+            sysname=sysname,
+        )
+
+    @classmethod
+    def _of_rows(cls, time, output_labels, Y, state_labels, X, **kwargs) -> Result:
+        """A result that keeps ``Y`` and ``X`` (a row a signal, a state) themselves, uncopied.
+
+        For a back end whose run has written them for this result alone;
+        ``kwargs`` are :class:`Result`'s keywords.
+        """
+        self = cls.__new__(cls)
+        t = np.asarray(time, dtype=float).reshape(-1)
+        self._keep(t, list(output_labels), Y, list(state_labels), X, **kwargs)
+        return self
+
+    def _keep(
+        self,
+        t,
+        output_labels,
+        Y,
+        state_labels,
+        X,
+        *,
+        metrics=None,
+        scenario=None,
+        success=True,
+        message=None,
+        sysname=None,
+    ) -> None:
         super().__init__(
             t,
-            _rows(signals, t.size, "signals"),
-            _rows(states, t.size, "states"),
+            _Given(Y),
+            _Given(X),
             issiso=False,
-            output_labels=list(signals),
-            state_labels=list(states),
+            output_labels=output_labels,
+            state_labels=state_labels,
             sysname=sysname,
             success=success,
             message=message,
         )
         # python-control keeps no labels (None) for no signals; a run's are always lists.
-        self.output_labels, self.state_labels = list(signals), list(states)
+        self.output_labels, self.state_labels = output_labels, state_labels
         self.metrics = {} if metrics is None else metrics
         self.scenario = scenario
 
@@ -324,6 +363,24 @@ class Result(ct.TimeResponseData):
             curves = [(n, {"color": f"C{i}", "label": n}) for i, n in enumerate(group)]
             panels.append((_axis_label(dict.fromkeys(_kind(n) for n in group)), curves))
         return panels
+
+
+class _Given:
+    """Rows made for one result alone, kept by it as they are.
+
+    python-control copies the arrays it is given (``np.array``); NumPy 2
+    takes the word of an ``__array__`` that accepts ``copy`` that what it
+    returns is a copy, so these rows are not copied again (an older NumPy
+    copies them).
+    """
+
+    __slots__ = ("rows",)
+
+    def __init__(self, rows: np.ndarray):
+        self.rows = rows
+
+    def __array__(self, dtype=None, copy=None) -> np.ndarray:
+        return self.rows if dtype is None else self.rows.astype(dtype)
 
 
 def _rows(values: Mapping[str, np.ndarray], n: int, what: str) -> np.ndarray:

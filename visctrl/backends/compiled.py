@@ -242,7 +242,10 @@ class CompiledLoop:
         step's start.  The powers of two are built on each other, eight steps
         a level (the 512 steps of :data:`CHUNK_STEPS` are eight calls of the
         64, each eight of the 8, each eight steps), so that every size calls
-        the one step's code through levels of a few calls each.
+        the one step's code through levels of a few calls each.  A level
+        copies its calls' results out of its own work, about 3 % of a step;
+        one level of 64 calls of the 8 saves one of the copies but costs half
+        as much compile time again.
         """
         K = _chunk_steps(self.fusion.dt)
         fns = {1: self._run_step()}
@@ -442,7 +445,7 @@ class CompiledLoop:
         # Refused before the first step, rather than run for days.
         check_count("substeps", S * (time.size - 1), "max_rk4_steps", "RK4 steps in all")
         period = self.fusion.dt
-        if period is not None and (S != 1 or not np.isclose(dt, period, rtol=1e-9, atol=0)):
+        if period is not None and (S != 1 or not abs(dt - period) <= 1e-9 * abs(period)):
             raise ValueError(
                 f"time: {self.name!r} is sampled every {period:g} s; its grid must step by "
                 f"that, once (got a step of {dt:g} s and {S} sub-steps)"
@@ -575,9 +578,9 @@ class CompiledLoop:
             err = SimulationError(message)
             err.partial = self._partial(time, kept, k)
             raise err
-        signals = dict(zip(self.output_labels, kept.Y.T, strict=True))
-        states = dict(zip(self.state_labels, kept.X[: time.size].T, strict=True))
-        return Result(time, signals, states, sysname=self.name)
+        # The rows the chunks wrote, kept as they are: a signal a row, strided.
+        Y, X = kept.Y.T, kept.X[: time.size].T
+        return Result._of_rows(time, self.output_labels, Y, self.state_labels, X, sysname=self.name)
 
     def _partial(self, time, kept, k: int) -> tuple:
         """``(time, signals, states)`` of a run's first ``k`` output times."""

@@ -70,7 +70,7 @@ class _Call:
         self.pointed = False  # states and outputs into a caller's arrays
         self.quiet = True  # the input W is zero
         self.drive = -1  # the drive that set it up last
-        self.P = None  # the parameters it holds
+        self.P = None  # the bytes of the parameters it holds
         self.h = math.nan  # the step it holds
 
     def __call__(self, X=None, Y=None) -> tuple[np.ndarray, np.ndarray]:
@@ -113,6 +113,8 @@ class Drive:
         self.calls: dict[int, _Call] = {}
         self.id = next(_DRIVES)
         self.bad_at = np.full(n, -1)  # first failing output index, -1 while good
+        self.good = n  # runs still good
+        self.P_bytes = P.tobytes()  # what a chunk's buffer is compared by, once a chunk
         self.why: list = [None] * n
         self.x = X0.T.copy()
         # No sign before the start: no crossing there.
@@ -133,7 +135,7 @@ class Drive:
                 total += 1
             # The times of the segment's steps, as every run counts them.
             self.times = self.time[k_start] + hs * np.arange(total)
-            while done < total and (self.bad_at < 0).any():
+            while done < total and self.good:
                 m = next(size for size in self.sizes if size <= total - done)
                 self._chunk(k_start, sub, done, m, hs)
                 done += m
@@ -143,29 +145,32 @@ class Drive:
         failures = [None if b < 0 else (int(b), self.why[r]) for r, b in enumerate(self.bad_at)]
         return reached, failures
 
-    def _inputs(self, idx: np.ndarray) -> np.ndarray:
-        """The external inputs at output indices ``idx``, run by run as map lays them out."""
-        W, n = self.W, self.n
-        if self.quiet:
-            return np.zeros((self.loop.fusion.nw, n * idx.size))
+    def _held(self, idx) -> np.ndarray:
+        """The external inputs at output indices ``idx`` (or a slice), runs x steps x inputs.
+
+        A chunk's inputs as map lays them out (a run's steps in a row, a
+        step's inputs in a row); one row of runs where all runs share them.
+        """
+        W = self.W
         if W.ndim == 3:
-            return W[:, :, idx].reshape(W.shape[0], n * idx.size)
-        return np.tile(W[:, idx], n)
+            return W[:, :, idx].transpose(1, 2, 0)
+        return W[:, idx].T[None]
 
     def _bind(self, m: int) -> _Call:
         call = self.calls.get(m)
         if call is None:
             call = self.calls[m] = _call(self.loop._mapped(m, self.n))
         if call.drive != self.id:
-            if call.P is None or not np.array_equal(call.P, self.P):
+            if call.P != self.P_bytes:
                 # Each run's parameters at each of its steps.
                 call.args[5][:] = np.repeat(self.P.T, m, axis=0).ravel()
-                call.P = self.P.copy()
+                call.P = self.P_bytes
             call.drive = self.id
         return call
 
     def _chunk(self, k_start: int, sub: int, done: int, m: int, hs: float) -> None:
         n, kept = self.n, self.kept
+        k0 = k_start + done  # where the chunk's first step is, when steps are output steps
         call = self._bind(m)
         args = call.args
         args[0][:] = self.x.ravel()
@@ -175,20 +180,23 @@ class Drive:
             args[3].fill(hs)
             call.h = hs
         if not (self.quiet and call.quiet):
-            # The output step of each internal step holds its input.
-            idx = k_start + (done + np.arange(m)) // sub
-            args[4][:] = self._inputs(idx).reshape(-1, order="F")
+            w = args[4].reshape(n, m, -1)
+            if self.quiet:
+                w.fill(0.0)
+            else:
+                # The output step of each internal step holds its input.
+                idx = slice(k0, k0 + m) if sub == 1 else k_start + (done + np.arange(m)) // sub
+                w[:] = self._held(idx)
             call.quiet = self.quiet
         x_in, s_in = self.x, self.s
         direct = kept is not None and self.sink is None and sub == 1
         if direct:
-            k0 = k_start + done
             kept.X[k0] = x_in[0]  # (a segment of several steps an output step may end here)
             X, Y = call(kept.X[k0 + 1 : k0 + 1 + m], kept.Y[k0 : k0 + m])
         else:
             X, Y = call()
         S, B = call.own[1], call.own[3]
-        if B.any():
+        if np.count_nonzero(B):
             self._failed(B.reshape(n, m) > 0.5, x_in, s_in, X, S, k_start, sub, done, hs, m)
         if direct:
             kept.count = k0 + m
@@ -222,9 +230,14 @@ class Drive:
             j = int(np.argmax(B[r]))
             g = done + j  # the failing state: the start of the segment's step g
             self.bad_at[r] = k_start + -(-g // sub)  # the output times complete before it
+            self.good -= 1
             x = x_in[r] if j == 0 else X[r * m + j - 1]
             before = s_in[r] if j == 0 else S[r * m + j - 1]
-            w = self._inputs(np.array([k_start + g // sub]))[:, r]
+            k = k_start + g // sub
+            if self.quiet:
+                w = np.zeros(self.loop.fusion.nw)
+            else:
+                w = self._held([k])[r if self.W.ndim == 3 else 0, 0]
             h = hs if g else self.h_before
             self.why[r] = self._reason(self.times[g], h, hs, x, before, w, r)
 

@@ -54,7 +54,9 @@ def singularity_check(name: str, q: ca.SX, lengths, *, source: str = "state") ->
     """
     J = jacobian(q, lengths)
     w = manipulability(J, lengths)
-    signed = ca.det(J) if J.shape[0] == J.shape[1] else None
+    # det J of two links in closed form, l1 l2 sin(q2): one sine where J's
+    # determinant takes four, in every frame a sampled check evaluates it twice.
+    signed = float(lengths[0]) * float(lengths[1]) * ca.sin(q[1]) if q.numel() == 2 else None
     return Check(w - SINGULARITY_TOL, _SingularMessage(name, q.numel(), source), signed)
 
 
