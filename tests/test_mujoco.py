@@ -28,6 +28,7 @@ from visctrl.mujoco import (
     MujocoUnavailable,
     RendererUnavailable,
     arm_mjcf,
+    check_view,
     find_marker,
     gl,
     gl_backend,
@@ -224,7 +225,7 @@ def test_simulate_backend_mujoco_writes_the_folder_and_a_gif(tmp_path):
 
 @needs_gl
 def test_the_video_covers_the_whole_run_within_its_frames():
-    spec = MujocoSpec(width=64, height=48, video_fps=15.0, video_frames=10)
+    spec = MujocoSpec(width=64, height=48, video_fps=15.0, video_frames=10, measure="truth")
     r = vc.simulate(paper(rate=30.0, duration=2.0), backend="mujoco", mujoco=spec)
     times = np.asarray(r.image_times)
     assert len(r.images) == times.size <= 10
@@ -234,6 +235,26 @@ def test_the_video_covers_the_whole_run_within_its_frames():
 
 
 # --------------------------------------------------------------------------- refusals
+def test_a_task_out_of_the_image_is_refused_before_the_run(tmp_path):
+    # The paper's own camera images the task above a 320 x 240 image: no frame
+    # would show the marker.  Fed the truth, the loop needs no marker in view.
+    s = vc.Scenario.paper().replace(camera={"frame_rate": 60.0}, simulation={"duration": 0.2})
+    match = r"^camera\.optical_axis, camera\.image_center: the .* out of the 320 x 240 image"
+    with pytest.raises(vc.ScenarioError, match=match):
+        vc.simulate(s, backend="mujoco")
+    f = tmp_path / "s.toml"
+    f.write_text("[camera]\nframe_rate = 60.0\n[arm]\nlink_lengths = [0.3, 0.21]\n")
+    assert main(["simulate", str(f), "--backend", "mujoco", "--out", str(tmp_path / "o")]) == 1
+    assert not (tmp_path / "o").exists()
+    inside = paper(duration=2.0)  # the camera right above the task
+    check_view(inside, MujocoSpec())
+    with pytest.raises(vc.ScenarioError, match=r"out of the 160 x 120 image"):
+        check_view(inside, MujocoSpec(width=160, height=120))
+    if GL is not None:
+        run = vc.simulate(s, backend="mujoco", mujoco=MujocoSpec(measure="truth"))
+        assert run.metrics["xi_rel_err_final"] < 1e-9
+
+
 def test_mujoco_backend_refuses_what_it_cannot_run():
     with pytest.raises(vc.ScenarioError, match=r"^simulation\.backend: 'mujoco' is asked for per"):
         vc.Scenario.paper().replace(simulation={"backend": "mujoco"})

@@ -92,6 +92,9 @@ def _check_rendered(scenario: Scenario) -> None:
             "camera.frame_rate (docs/mujoco.md)"
         )
     gl_backend()  # no MuJoCo or no OpenGL: said now, in one line
+    from ..mujoco import MujocoSpec, check_view
+
+    check_view(scenario, MujocoSpec())  # a task out of the image: said now too
 
 
 def _timing(m: dict, start: float) -> str:

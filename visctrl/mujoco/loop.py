@@ -35,7 +35,7 @@ from ..scenario.sections import IdentifierSpec
 from ..scenario.spec import Scenario
 from ..signals import labels
 from .gl import gl_backend
-from .scene import ArmScene, MujocoSpec, check_camera, find_marker
+from .scene import ArmScene, MujocoSpec, check_camera, check_view, find_marker
 
 __all__ = ["BACKEND", "MujocoRun", "MujocoResult", "run_mujoco", "save_gif"]
 
@@ -313,7 +313,8 @@ def run_mujoco(
     Raises
     ------
     ScenarioError
-        For a camera without a frame rate.
+        For a camera without a frame rate, or a task out of the image
+        (:func:`~visctrl.mujoco.check_view`).
     SimulationError
         If the arm reaches a singular configuration; its ``partial`` is the
         :class:`MujocoRun` up to there.
@@ -325,6 +326,8 @@ def run_mujoco(
         raise TypeError(f"spec: expected a MujocoSpec, got {_brief(spec)}")
     sc, cam = scenario, scenario.camera
     check_camera(cam)
+    if spec.measure == "detection":  # the truth is fed wherever the marker is
+        check_view(sc, spec)
     setup = _time.perf_counter()
     T = cam.frame_period
     time = sc.simulation.time
@@ -386,7 +389,7 @@ def run_mujoco(
             clock.lap("detect")
             if found is not None:
                 detection[k] = found - truth
-            elif W[2, k] < 0.5:
+            elif W[2, k] < 0.5 and spec.measure == "detection":  # fed the truth, none is missed
                 missed.append(t)
             point = truth if spec.measure == "truth" else found
             if point is not None and cam.quantize:

@@ -26,7 +26,9 @@ import numpy as np
 
 from ..errors import ScenarioError
 from ..errors import brief as _brief
+from ..model.kinematics import kinematics_functions
 from ..realtime.image import image_point
+from ..realtime.reference import ScreenReference
 from ..scenario.camera import CameraSpec
 from ..scenario.spec import Scenario
 from .gl import gl_backend, load_mujoco
@@ -38,6 +40,7 @@ __all__ = [
     "arm_mjcf",
     "camera_pose",
     "find_marker",
+    "check_view",
     "MEASURES",
     "INTEGRATORS",
 ]
@@ -539,6 +542,49 @@ class ArmScene:
             self.close()
         except Exception:  # noqa: BLE001 - nothing to do about it here
             pass
+
+
+def check_view(scenario: Scenario, spec: MujocoSpec) -> None:
+    """Refuse a scenario whose task leaves the rendered image, naming the camera's keys.
+
+    The task is the end point's start and the screen reference over the run
+    (every camera of its jumps from its time on): each must be imaged
+    inside the ``spec.width`` x ``spec.height`` image, the marker whole with
+    the detection's border of two pixels.  A marker out of view is no frame,
+    and a loop without frames runs blind.
+
+    Parameters
+    ----------
+    scenario : Scenario
+        A sampled scenario.
+    spec : MujocoSpec
+        The image's size and the marker's.
+
+    Raises
+    ------
+    ScenarioError
+        Naming ``camera.optical_axis`` and ``camera.image_center``, with the
+        first point out of view.
+    """
+    cam = scenario.camera
+    time = scenario.simulation.time
+    ref = ScreenReference(scenario, cam.frame_period)
+    step = max(1, time.size // 400)
+    w0 = kinematics_functions(scenario.arm).point(scenario.arm.q0)
+    points = [("the start", 0.0, cam.xi * w0 + cam.beta_value)]
+    points += [("the reference", float(t), ref.at(float(t))[0]) for t in time[::step]]
+    segments = cam.segments()
+    for what, t, z in points:
+        seg = next(c for at, c in reversed(segments) if at <= t)  # the camera in force
+        margin = abs(seg.xi) * spec.marker_radius + 2.0
+        col, row = z.real, -z.imag
+        inside = margin <= col <= spec.width - 1 - margin
+        if not (inside and margin <= row <= spec.height - 1 - margin):
+            raise ScenarioError(
+                f"camera.optical_axis, camera.image_center: {what} at t = {t:.3f} s is imaged at "
+                f"column {col:.0f}, row {row:.0f}, out of the {spec.width} x {spec.height} image "
+                '(docs/mujoco.md, "The paper\'s case")'
+            )
 
 
 def check_camera(camera: CameraSpec) -> None:
