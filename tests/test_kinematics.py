@@ -430,3 +430,19 @@ def test_the_singularity_checks_signed_measure_is_det_j():
         signed, det = (float(v) for v in f(qv))
         assert signed == pytest.approx(det, rel=1e-12, abs=1e-16)
     assert singularity_check("arm", ca.SX.sym("q", 3), (0.3, 0.2, 0.1)).signed is None
+
+
+def test_the_per_thread_buffers_let_their_functions_go():
+    import gc
+
+    from visctrl.model import buffers
+
+    KinematicsFunctions((0.3, 0.21)).point((0.1, 0.2))
+    gc.collect()
+    before = len(buffers._LOCAL.cache)
+    for i in range(20):  # geometries a batch might go through, each once
+        KinematicsFunctions((0.3, 0.2 + 1e-3 * i)).point((0.1, 0.2))
+    kept = KinematicsFunctions((0.3, 0.21))
+    assert kept.point((0.1, 0.2)) == kept.point((0.1, 0.2))
+    gc.collect()
+    assert len(buffers._LOCAL.cache) == before + 1  # kept's function alone

@@ -230,8 +230,8 @@ def test_the_video_covers_the_whole_run_within_its_frames():
     times = np.asarray(r.image_times)
     assert len(r.images) == times.size <= 10
     assert times[0] == 0.0 and times[-1] >= 2.0 - 2.0 / 10  # from the start to the end
-    stride = round(np.diff(times).mean() * 30.0)
-    assert r.run.spec.video_fps == pytest.approx(30.0 / stride)
+    assert round(np.diff(times).mean() * 30.0) > 2  # more frames skipped than 15 a second would
+    assert r.run.spec.video_fps == 15.0  # and played at 15 a second: faster than the run
 
 
 # --------------------------------------------------------------------------- refusals
@@ -239,7 +239,7 @@ def test_a_task_out_of_the_image_is_refused_before_the_run(tmp_path):
     # The paper's own camera images the task above a 320 x 240 image: no frame
     # would show the marker.  Fed the truth, the loop needs no marker in view.
     s = vc.Scenario.paper().replace(camera={"frame_rate": 60.0}, simulation={"duration": 0.2})
-    match = r"^camera\.optical_axis, camera\.image_center: the .* out of the 320 x 240 image"
+    match = r"^reference, camera\.optical_axis, camera\.image_center: the reference at t = 0\.000"
     with pytest.raises(vc.ScenarioError, match=match):
         vc.simulate(s, backend="mujoco")
     f = tmp_path / "s.toml"
@@ -250,6 +250,14 @@ def test_a_task_out_of_the_image_is_refused_before_the_run(tmp_path):
     check_view(inside, MujocoSpec())
     with pytest.raises(vc.ScenarioError, match=r"out of the 160 x 120 image"):
         check_view(inside, MujocoSpec(width=160, height=120))
+    # A jump of the camera that leaves the end point out of view, before the
+    # loop brings it back: named as the jump.
+    jumped = inside.replace(camera={"jump": [{"at": 1.0, "optical_axis": (0.2, 0.5)}]})
+    with pytest.raises(vc.ScenarioError, match=r"^camera\.jump: the end point the jump at 1 s"):
+        check_view(jumped, MujocoSpec())
+    start_out = inside.replace(arm={"q0": (0.3, -0.5)})  # the end point far off the task
+    with pytest.raises(vc.ScenarioError, match=r"^arm\.q0, camera\.optical_axis, camera\.image_c"):
+        check_view(start_out, MujocoSpec())
     if GL is not None:
         run = vc.simulate(s, backend="mujoco", mujoco=MujocoSpec(measure="truth"))
         assert run.metrics["xi_rel_err_final"] < 1e-9

@@ -263,4 +263,5 @@ def test_the_progress_lines_read_each_window_as_the_row_it_bounds(limits):
     assert rows[0]["gains"] == pytest.approx(tuner.g0.tolist(), rel=1e-12)
     slack = np.log(tuner.rollout.time.size) / FAST.ks_rho
     assert exact <= rows[0]["max_violation"] <= exact + slack
-    assert (exact == 0.0) == (limits["tau"] > 5e4)  # the start's kick: 24,418 N m
+    kick = tuner.peaks(Z)["tau"].max()  # the start's torque peak, its kick
+    assert (exact == 0.0) == (limits["tau"] > kick) and limits["tau"] != kick

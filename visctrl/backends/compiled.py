@@ -243,9 +243,8 @@ class CompiledLoop:
         a level (the 512 steps of :data:`CHUNK_STEPS` are eight calls of the
         64, each eight of the 8, each eight steps), so that every size calls
         the one step's code through levels of a few calls each.  A level
-        copies its calls' results out of its own work, about 3 % of a step;
-        one level of 64 calls of the 8 saves one of the copies but costs half
-        as much compile time again.
+        copies its calls' results out of its own work, a small part of a
+        step; flatter levels save some of the copies at more compile time.
         """
         K = _chunk_steps(self.fusion.dt)
         fns = {1: self._run_step()}

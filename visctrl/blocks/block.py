@@ -32,7 +32,6 @@ from ..registry.definition import Definition
 from .adapter import HookedSystem, outermost_parameter_update, parameter_update_call
 
 __all__ = [
-    "block_transform",
     "Block",
     "BlockSystem",
     "BufferedFunction",

@@ -143,10 +143,11 @@ def main(argv: list[str] | None = None) -> int:
         try:
             parser = _parser()
             args, extra = parser.parse_known_args(argv)
-            if extra:  # told with the command's usage, not the program's
-                _command_parser(parser, args.command).error(
-                    f"unrecognized arguments: {' '.join(extra)}"
-                )
+            if extra:  # told with the usage of what it was given to
+                before = argv.index(args.command) if args.command in argv else len(argv)
+                given_to = parser if argv.index(extra[0]) < before else None
+                given_to = given_to or _command_parser(parser, args.command)
+                given_to.error(f"unrecognized arguments: {' '.join(extra)}")
         except SystemExit as exit_:  # --help, --version, usage errors
             return int(exit_.code or 0)
         if not _load_plugins(args.plugin):

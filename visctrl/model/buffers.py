@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import threading
+import weakref
 
 import casadi as ca
 import numpy as np
@@ -21,10 +22,14 @@ class BufferedFunction:
     ----------
     fn : casadi.Function
         The function to bind.
+    keep : bool
+        Hold ``fn`` as ``self.fn`` (the buffer itself keeps what it evaluates
+        alive either way); :func:`buffered`'s bindings do not, so that their
+        cache, weak in its keys, lets ``fn`` go.
     """
 
-    def __init__(self, fn: ca.Function):
-        self.fn = fn
+    def __init__(self, fn: ca.Function, *, keep: bool = True):
+        self.fn = fn if keep else None
         self.buffer, self.trigger = fn.buffer()
         self.args = [np.zeros(fn.nnz_in(i)) for i in range(fn.n_in())]
         self.res = [np.zeros((fn.size2_out(i), fn.size1_out(i))) for i in range(fn.n_out())]
@@ -60,12 +65,14 @@ def buffered(fn: ca.Function) -> BufferedFunction:
     Parameters
     ----------
     fn : casadi.Function
-        The function to bind (one binding per thread, kept while ``fn`` lives).
+        The function to bind (one binding per thread, dropped with ``fn``).
     """
     cache = getattr(_LOCAL, "cache", None)
     if cache is None:
-        cache = _LOCAL.cache = {}
-    entry = cache.get(id(fn))
-    if entry is None or entry.fn is not fn:
-        entry = cache[id(fn)] = BufferedFunction(fn)
+        # Weak keys: a binding holds its function, which must not live on
+        # for it (an arm's functions, per geometry of a batch, per thread).
+        cache = _LOCAL.cache = weakref.WeakKeyDictionary()
+    entry = cache.get(fn)
+    if entry is None:
+        entry = cache[fn] = BufferedFunction(fn, keep=False)
     return entry

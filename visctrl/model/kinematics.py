@@ -14,6 +14,7 @@ from collections.abc import Sequence
 import casadi as ca
 import numpy as np
 
+from ..errors import brief as _brief
 from .buffers import buffered
 
 __all__ = [
@@ -195,8 +196,8 @@ class KinematicsFunctions:
         self._fk = ca.Function("fk", [q], [forward_kinematics(q, self.lengths)])
         self._J = ca.Function("J", [q], [J])
         self._w = ca.Function("w", [q], [manipulability(J, self.lengths)])
-        # One configuration is evaluated through this thread's buffers (a
-        # microsecond, against tens for a call that converts to and from DM);
+        # One configuration is evaluated through this thread's buffers, without
+        # the conversions to and from DM of a call;
         # positions of many go through the call, which maps over columns.
         self._n = len(self.lengths)
         self._shape = (self._n,)
@@ -227,7 +228,7 @@ class KinematicsFunctions:
         >>> KinematicsFunctions((0.3, 0.21)).point((0.0, 0.0))
         (0.51+0j)
         """
-        x, y = self.position(q)
+        x, y = _value(self._fk, _joint_angles(q, self._n)).ravel()
         return complex(x, y)
 
     def positions(self, q: np.ndarray) -> np.ndarray:
@@ -238,6 +239,9 @@ class KinematicsFunctions:
         q : ndarray
             Joint angles (rad), one column per sample (n, N).
         """
+        q = _joint_angles(q, self._n, many=True)
+        if q.ndim != 2:
+            raise ValueError(f"q: expected ({self._n}, N) joint angles (rad), got shape {q.shape}")
         return np.array(self._fk.map(q.shape[1])(q))
 
     def jacobian(self, q) -> np.ndarray:
@@ -265,11 +269,11 @@ class KinematicsFunctions:
 
 def _joint_angles(q, n: int, many: bool = False) -> np.ndarray:
     """``q`` as ``n`` joint angles (``(n, N)`` of them too, ``many``), or refused naming ``q``."""
-    try:
-        a = np.asarray(q, dtype=float)
-    except (TypeError, ValueError):
-        raise TypeError(f"q: expected {n} joint angles (rad), got {q!r}") from None
-    if a.shape == (n,) or (many and a.ndim == 2 and a.shape[0] == n):
+    a = np.asarray(q)
+    if a.dtype.kind not in "iuf":  # strings, bools, complex numbers are no angles
+        raise TypeError(f"q: expected {n} joint angles (rad), got {_brief(q)}")
+    a = a.astype(float, copy=False)
+    if a.shape == (n,) or (many and a.ndim == 2 and a.shape[0] == n and a.shape[1] > 0):
         return a
     what = f"{n} joint angles (rad)" + (f", or ({n}, N) of them" if many else "")
     raise ValueError(f"q: expected {what}, got an array of shape {a.shape}")

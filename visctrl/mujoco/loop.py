@@ -82,7 +82,8 @@ class MujocoRun:
     gl : str
         The OpenGL back end (:func:`~visctrl.mujoco.gl_backend`).
     spec : MujocoSpec
-        The settings it ran with (``video_fps`` the video's own).
+        The settings it ran with (``video_fps`` the rate the video plays at:
+        the frame rate over a whole number of frames).
     """
 
     time: np.ndarray
@@ -349,12 +350,12 @@ def run_mujoco(
     detection = np.full(frames, np.nan + 0j)
     segments = cam.segments()
     run = MujocoRun(time, sig, states, W, spec=spec, gl=gl_backend(), detection=detection)
-    # One frame in `stride`, so that the whole run fits in video_frames (a
-    # long run's video plays faster than the run).
-    stride = max(1, round(cam.frame_rate / spec.video_fps))
-    if spec.video_frames:
-        stride = max(stride, math.ceil(frames / spec.video_frames))
-    run.spec = dataclasses.replace(spec, video_fps=cam.frame_rate / stride)
+    # One frame in `stride`, played at the rate one in `every` would be: the
+    # run's own pace, or faster where the whole run would not fit in
+    # video_frames otherwise.
+    every = max(1, round(cam.frame_rate / spec.video_fps))
+    stride = max(every, math.ceil(frames / spec.video_frames)) if spec.video_frames else every
+    run.spec = dataclasses.replace(spec, video_fps=cam.frame_rate / every)
     scene.render()  # the renderer's context is made here, not in the first frame
     run.setup_s = _time.perf_counter() - setup
     L = cam.latency_frames

@@ -545,10 +545,11 @@ class ArmScene:
 
 
 def check_view(scenario: Scenario, spec: MujocoSpec) -> None:
-    """Refuse a scenario whose task leaves the rendered image, naming the camera's keys.
+    """Refuse a scenario whose task leaves the rendered image, naming the keys that place it.
 
-    The task is the end point's start and the screen reference over the run
-    (every camera of its jumps from its time on): each must be imaged
+    The task is the end point's start, the screen reference over the run,
+    and the end point where each camera jump finds it (the reference's point
+    before the jump, seen by the camera after it): each must be imaged
     inside the ``spec.width`` x ``spec.height`` image, the marker whole with
     the detection's border of two pixels.  A marker out of view is no frame,
     and a loop without frames runs blind.
@@ -563,27 +564,49 @@ def check_view(scenario: Scenario, spec: MujocoSpec) -> None:
     Raises
     ------
     ScenarioError
-        Naming ``camera.optical_axis`` and ``camera.image_center``, with the
-        first point out of view.
+        Naming the keys that place the point out of view (the camera's, and
+        ``arm.q0``, ``reference`` or ``camera.jump``), with the point.
+
+    Examples
+    --------
+    >>> import visctrl
+    >>> s = visctrl.Scenario.paper().replace(camera={"frame_rate": 60.0})
+    >>> try:
+    ...     check_view(s, MujocoSpec())
+    ... except visctrl.ScenarioError as err:
+    ...     print(str(err).split(":")[0])
+    reference, camera.optical_axis, camera.image_center
+    >>> above = {"optical_axis": (-0.16, 0.21), "image_center": (159.5, -119.5)}
+    >>> check_view(s.replace(camera=above), MujocoSpec()) is None
+    True
     """
     cam = scenario.camera
     time = scenario.simulation.time
     ref = ScreenReference(scenario, cam.frame_period)
     step = max(1, time.size // 400)
-    w0 = kinematics_functions(scenario.arm).point(scenario.arm.q0)
-    points = [("the start", 0.0, cam.xi * w0 + cam.beta_value)]
-    points += [("the reference", float(t), ref.at(float(t))[0]) for t in time[::step]]
     segments = cam.segments()
-    for what, t, z in points:
+    placed = "camera.alpha, camera.beta" if cam.alpha is not None else (
+        "camera.optical_axis, camera.image_center"
+    )  # fmt: skip
+    w0 = kinematics_functions(scenario.arm).point(scenario.arm.q0)
+    first = segments[0][1]
+    points = [(f"arm.q0, {placed}", "the start", 0.0, first.xi * w0 + first.beta_value, first)]
+    for t in time[::step]:
         seg = next(c for at, c in reversed(segments) if at <= t)  # the camera in force
+        points.append((f"reference, {placed}", "the reference", float(t), ref.at(float(t))[0], seg))
+    for (_, before), (at, after) in zip(segments, segments[1:], strict=False):
+        w = (ref.at(float(at))[0] - before.beta_value) / before.xi
+        what = f"the end point the jump at {at:g} s finds"
+        points.append(("camera.jump", what, float(at), after.xi * w + after.beta_value, after))
+    for keys, what, t, z, seg in points:
         margin = abs(seg.xi) * spec.marker_radius + 2.0
         col, row = z.real, -z.imag
         inside = margin <= col <= spec.width - 1 - margin
         if not (inside and margin <= row <= spec.height - 1 - margin):
             raise ScenarioError(
-                f"camera.optical_axis, camera.image_center: {what} at t = {t:.3f} s is imaged at "
-                f"column {col:.0f}, row {row:.0f}, out of the {spec.width} x {spec.height} image "
-                '(docs/mujoco.md, "The paper\'s case")'
+                f"{keys}: {what} at t = {t:.3f} s is imaged at column {col:.0f}, row {row:.0f}, "
+                f"out of the {spec.width} x {spec.height} image (docs/mujoco.md, \"The paper's "
+                'case")'
             )
 
 

@@ -14,6 +14,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from ..errors import brief as _brief
+
 __all__ = ["image_point", "Handedness"]
 
 
@@ -53,10 +55,11 @@ def _coordinates(name: str, value) -> np.ndarray:
     """Real pixel coordinates, one or an array of them; refused naming ``name``."""
     a = np.asarray(value)
     if a.dtype.kind not in "iuf":  # strings, complex numbers, None, bools are no coordinates
-        raise TypeError(f"{name}: expected a pixel coordinate or an array of them, got {value!r}")
+        what = "a pixel coordinate or an array of them"
+        raise TypeError(f"{name}: expected {what}, got {_brief(value)}")
     a = a.astype(float)
     if not np.isfinite(a).all():
-        raise ValueError(f"{name}: must be finite, got {value!r}")
+        raise ValueError(f"{name}: must be finite, got {_brief(value)}")
     return a
 
 

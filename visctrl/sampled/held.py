@@ -123,7 +123,7 @@ def _held_integrator(name, dx, x, t, ts, u, p, dt, substeps, u_value):
 
 @block_transform
 def discretise(
-    block: Block,
+    block: Block | ct.InputOutputSystem,
     dt: float,
     *,
     substeps: int = 1,
@@ -132,7 +132,7 @@ def discretise(
     delay: dict[str, int] | None = None,
     hold0=None,
     name: str | None = None,
-) -> Block:
+) -> Block | ct.InputOutputSystem:
     """A continuous block as a sampled one: inputs held over each frame of ``dt`` s.
 
     The state is integrated over the frame in ``substeps`` classical RK4
@@ -245,7 +245,7 @@ def discretise(
         checks += [
             _crossing(held(c.signed), x, x_next[0], block.name, dt)
             for c in block.checks
-            if c.signed is not None
+            if c.signed is not None and ca.depends_on(c.signed, x)  # a joint PD's is its input's
         ]
     return Block(
         block.name if name is None else name,

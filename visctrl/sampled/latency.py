@@ -13,6 +13,7 @@ stability limit ``K1 T < 2`` of a law without latency.
 from __future__ import annotations
 
 import casadi as ca
+import control as ct
 import numpy as np
 
 from ..blocks.block import Block, Check, block_transform
@@ -27,7 +28,9 @@ _LAW_XI = ("law_xi_re", "law_xi_im")
 
 
 @block_transform
-def compensated(block: Block, latency_frames: int) -> Block:
+def compensated(
+    block: Block | ct.InputOutputSystem, latency_frames: int
+) -> Block | ct.InputOutputSystem:
     """A per-frame law that predicts the current point from a frame ``latency_frames`` late.
 
     The law's ``xm`` becomes ``xm + xi * T (vel_k + ... + vel_{k-L+1})``, with
