@@ -205,6 +205,27 @@ def test_limits_raised_from_the_environment(monkeypatch):
     assert arm.n == n
 
 
+def test_a_block_of_checks_reads_the_limits_once(monkeypatch):
+    import threading
+
+    monkeypatch.setenv("VISCTRL_LIMITS", "max_links=30")
+    with bounds_module.limits_read_once():
+        monkeypatch.setenv("VISCTRL_LIMITS", "max_links=40")
+        with bounds_module.limits_read_once():  # nested: the outer reading
+            assert bounds_module.limits().max_links == 30
+        other = []
+        thread = threading.Thread(target=lambda: other.append(bounds_module.limits().max_links))
+        thread.start()
+        thread.join(timeout=10.0)
+        assert other == [40]  # another thread reads for itself
+        assert bounds_module.limits().max_links == 30
+    assert bounds_module.limits().max_links == 40  # read again after the block
+    # A scenario's replace is such a block; its checks see the limits in force.
+    monkeypatch.setenv("VISCTRL_LIMITS", "max_links=3")
+    with pytest.raises(ScenarioError, match=r"^arm\.link_lengths: .*more than 3"):
+        Scenario.paper().replace(arm={"link_lengths": (0.1,) * 4, "q0": (0.5,) * 4})
+
+
 @pytest.mark.parametrize("text", ["max_links", "max_links=many", "speed=3", "max_links=-1"])
 def test_malformed_limits_variable(monkeypatch, text):
     monkeypatch.setenv("VISCTRL_LIMITS", text)

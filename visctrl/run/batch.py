@@ -20,7 +20,13 @@ from ..errors import ScenarioError
 from ..loops import build_loop, frame_substeps, loop_values
 from ..registry.entries import forget, on_change
 from ..sampled.camera import camera_inputs, frame_arrivals, frame_counts, show_lost_frames
-from ..scenario.bounds import MAX_FRAME_SUBSTEP, check_count, held_substeps, limits
+from ..scenario.bounds import (
+    MAX_FRAME_SUBSTEP,
+    check_count,
+    held_substeps,
+    limits,
+    limits_read_once,
+)
 from ..scenario.spec import Scenario
 from .metrics import Reductions, metrics_from_values
 
@@ -363,11 +369,12 @@ def run_batch(
                 queued = _Chunk(len(part), pool, stop)
                 ahead.append(queued)
                 ready = []
-                for i, item in enumerate(_handing_over(part), offset):
-                    try:
-                        ready.append((i, *_resolve(compiled, item, base, time, grids)))
-                    except (ScenarioError, ValueError, TypeError) as err:
-                        queued.refused.append(BatchRun(i, None, None, str(err)))
+                with limits_read_once():  # a chunk's scenarios, checked against one reading
+                    for i, item in enumerate(_handing_over(part), offset):
+                        try:
+                            ready.append((i, *_resolve(compiled, item, base, time, grids)))
+                        except (ScenarioError, ValueError, TypeError) as err:
+                            queued.refused.append(BatchRun(i, None, None, str(err)))
                 if ready:
                     queued.start(compiled, ready, time, substeps, threads, keep_signals)
                 offset += len(part)

@@ -10,9 +10,11 @@ before the work it counts starts.
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import math
 import os
+import threading
 from dataclasses import dataclass
 from typing import Any
 
@@ -179,6 +181,28 @@ LIMITS = Limits()
 _LIMITS_ENV = "VISCTRL_LIMITS"
 
 
+#: The limits a block of checks on this thread reads (:func:`limits_read_once`).
+_PINNED = threading.local()
+
+
+@contextlib.contextmanager
+def limits_read_once():
+    """Within the block, :func:`limits` gives the limits read at its start.
+
+    A scenario's checks ask for the limits a few ten times, each a read of
+    the environment; a batch makes a scenario per run.  Blocks nest (the
+    outermost reads), and each thread has its own.
+    """
+    if getattr(_PINNED, "value", None) is not None:
+        yield
+        return
+    _PINNED.value = limits()
+    try:
+        yield
+    finally:
+        _PINNED.value = None
+
+
 def limits() -> Limits:
     """The limits in force: ``LIMITS``, overridden by ``$VISCTRL_LIMITS`` where set.
 
@@ -187,6 +211,9 @@ def limits() -> Limits:
     ScenarioError
         If ``VISCTRL_LIMITS`` is malformed (the message names it).
     """
+    pinned = getattr(_PINNED, "value", None)
+    if pinned is not None:
+        return pinned
     text = os.environ.get(_LIMITS_ENV, "").strip()
     if not text:
         return LIMITS

@@ -22,7 +22,7 @@ from ..model.kinematics import kinematics_functions, reach_annulus
 from ..model.shapes import blend_step, blended_point, path_point
 from ..registry import entries as _registry
 from ..signals import MODELS
-from .bounds import check_count, held_substeps, limit_hint, limits
+from .bounds import check_count, held_substeps, limit_hint, limits, limits_read_once
 from .camera import _CAMERA_DIRECT, _CAMERA_PHYSICAL, CameraSpec, _check_camera_keys
 from .checks import _choice, _set
 from .sections import (
@@ -596,6 +596,10 @@ class Scenario:
                 f"replace: unrecognized keyword {unknown[0]!r} "
                 f"(not a section; expected one of {', '.join(_SECTIONS)})"
             )
+        with limits_read_once():
+            return self._replaced(sections)
+
+    def _replaced(self, sections: dict) -> Scenario:
         new = {}
         # The simulation last: its step depends on whether the camera is sampled.
         for name, value in sorted(sections.items(), key=lambda item: item[0] == "simulation"):
