@@ -235,6 +235,27 @@ def test_the_video_covers_the_whole_run_within_its_frames():
 
 
 # --------------------------------------------------------------------------- refusals
+@needs_gl
+def test_a_crossing_of_a_singular_configuration_stops_the_rendered_run(tmp_path):
+    # A small circle across the base, the camera high enough to see the way
+    # there: det J changes sign between two frames, as on the other back ends.
+    f = tmp_path / "s.toml"
+    f.write_text(
+        "[camera]\nframe_rate = 120.0\ndepth = 3.0\noptical_axis = [0.0, 0.0]\n"
+        "image_center = [159.5, -119.5]\n[arm]\nlink_lengths = [0.3, 0.21]\n"
+        "[reference]\ncenter = [-0.05, -0.35]\nradius = 0.02\n[simulation]\nduration = 0.3\n"
+    )
+    s = vc.load_scenario(f)
+    with pytest.raises(vc.SimulationError, match=r"^arm: crossed a singular configuration betw"):
+        vc.simulate(s, backend="mujoco")
+    out = tmp_path / "out"
+    assert main(["simulate", str(f), "--backend", "mujoco", "--out", str(out)]) == 1
+    kept = out if out.exists() else next(tmp_path.glob("out*"))
+    status = json.loads((kept / "status.json").read_text())
+    assert not status["complete"] and "camera.gif" in status["files"]
+    assert (kept / "camera.gif").read_bytes()[:6] == b"GIF89a"
+
+
 def test_a_task_out_of_the_image_is_refused_before_the_run(tmp_path):
     # The paper's own camera images the task above a 320 x 240 image: no frame
     # would show the marker.  Fed the truth, the loop needs no marker in view.

@@ -73,12 +73,18 @@ def _run_one(scenario: Scenario, out, figures: bool, backend: str | None = None)
         if partial is not None and partial.time.size > 1:
             partial.metrics["failed"] = str(err) or "interrupted"
             write_run(partial, out, figures=False)
+            if isinstance(err, SimulationError):  # a stop is kept quick; a failure, seen
+                _write_video(partial, out)
         raise
     write_run(result, out, figures=figures)
+    _write_video(result, out)
+    return result.metrics
+
+
+def _write_video(result, out) -> None:
     if getattr(result, "images", None):
         with out.open(VIDEO_FILE, "wb", atomic=True) as fh:
             result.save_gif(fh)
-    return result.metrics
 
 
 def _check_rendered(scenario: Scenario) -> None:

@@ -371,6 +371,7 @@ def run_mujoco(
     clock = _Clock()
     start = clock._t
     k = 0
+    last_sign = 0.0
     try:
         for k in range(frames):
             t = float(time[k])
@@ -403,6 +404,14 @@ def run_mujoco(
                     f"arm: reached a singular configuration at t = {t:.4f} s (manipulability "
                     f"{kin.manipulability(q):.2e} < {SINGULARITY_TOL:g})"
                 )
+            if n == 2:  # det J's sign from frame to frame, as the sampled arm's check has it
+                sign = math.copysign(1.0, math.sin(q[1]))
+                if k and sign != last_sign:
+                    raise SimulationError(
+                        f"arm: crossed a singular configuration between t = {time[k - 1]:.4f} "
+                        f"and {t:.4f} s (the sign of det J changed within one frame)"
+                    )
+                last_sign = sign
             fifo.append((t, point, w, held))
             xi_hat = est.estimate
             delivered = None
