@@ -186,6 +186,27 @@ def test_an_infeasible_result_names_the_limit_its_excess_and_camera(tmp_path):
     assert data["limit_excess"]["u"]["excess"] == pytest.approx(found["u"]["excess"])
 
 
+@pytest.mark.parametrize("blend", [0.0, 0.05])
+def test_a_torque_kick_at_the_start_is_named_as_a_step_references(tmp_path, blend):
+    # The paper's dynamic case: the step reference's first command is a torque
+    # kick at t = 0 that no gain within these bounds brings under 100 N m; a
+    # blended reference has none, and its peak comes later.
+    s = vc.Scenario.paper("dynamic").replace(
+        simulation={"duration": 0.1}, reference={"blend": blend}
+    )
+    problem = TuneProblem(s, gains=("k1",), limits={"tau": 100.0}, bounds={"k1": (5.0, 20.0)})
+    opts = TuneOptions(baselines=False, jit=False, max_iter=5, recheck_rounds=0)
+    r = write_tune(problem, opts, tmp_path, figures=False)
+    found = limit_excess(r)
+    if not blend:
+        assert found["tau"]["t"] == 0.0
+    message = str(tune_failure(r, problem, tmp_path / "tune.json")) if found else ""
+    kick = "at t = 0 s against 100, camera theta_deg 30, scale 75000, depth 1.5), the kick of a "
+    assert (kick + "step reference: [reference] blend removes it" in message) == (not blend)
+    if blend:
+        assert not found or found["tau"]["t"] > 0.0
+
+
 def test_command_line_selects_the_baselines(tmp_path, capsys):
     f = scenario_file(tmp_path, SHORT)
     args = ["tune", str(f), "--gains", "k1,k0", "--command-max", "1.0", "--no-figures"]

@@ -286,6 +286,9 @@ def _summarise(problem: TuneProblem, limits: dict, runs, cams) -> dict:
             peaks[k].append(v)
             if k in PEAK_KEYS and k not in ("err_final", "damping"):  # in the row already
                 row[PEAK_KEYS[k]] = v.tolist()
+            if k == "tau":  # when: a peak at the start is a step reference's kick
+                at = [int(np.argmax(np.abs(sig[f"tau[{j}]"]))) for j in range(n)]
+                row[f"{JOINT_PEAK}_t"] = [float(t[i]) for i in at]
         per_camera.append(row)
         objectives.append(value)
         signals.append({"time": t, **sig})

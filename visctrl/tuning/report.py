@@ -133,7 +133,8 @@ def limit_excess(result: TuneResult) -> dict[str, dict]:
         ``{kind: {"excess", "peak", "limit", "joint", "camera"}}`` for each
         limit its worst camera's peak exceeds: ``excess`` the relative
         excess (0.1 is 10 % over), ``joint`` ``None`` for ``u`` and
-        ``err_final``, ``camera`` the camera's entry of ``per_camera``.  A
+        ``err_final``, ``camera`` the camera's entry of ``per_camera``; the
+        torque's also ``t``, when its peak was (s).  A
         camera whose run failed, or whose figures are missing, is left out.
     """
     out: dict[str, dict] = {}
@@ -154,6 +155,9 @@ def limit_excess(result: TuneResult) -> dict[str, dict]:
                         "joint": j if kind in ("tau", "dq", "damping") else None,
                         "camera": cam["camera"],
                     }
+                    at = cam.get(f"{PEAK_KEYS[kind]}_t") if kind == "tau" else None
+                    if at is not None:
+                        out[kind]["t"] = float(at[j])
     return out
 
 
@@ -169,10 +173,16 @@ def _excess_text(result: TuneResult) -> str:
     for kind, e in found.items():
         what, unit = _LIMIT_TEXT[kind]
         joint = "" if e["joint"] is None else f" at joint {e['joint']}"
+        when = "" if e.get("t") is None else f" at t = {e['t']:.3g} s"
         parts.append(
             f"{what.replace(chr(92), '')} by {100 * e['excess']:.3g} % ({e['peak']:.4g} {unit}"
-            f"{joint} against {e['limit']:.4g}, camera {label[repr(e['camera'])]})"
+            f"{joint}{when} against {e['limit']:.4g}, camera {label[repr(e['camera'])]})"
         )
+        if e.get("t") == 0.0:
+            parts[-1] += (
+                ", the kick of a step reference: [reference] blend removes it "
+                '(docs/tuning.md, "The kick of a step reference")'
+            )
     return "; ".join(parts)
 
 
