@@ -201,8 +201,8 @@ def test_a_torque_kick_at_the_start_is_named_as_a_step_references(tmp_path, blen
     if not blend:
         assert found["tau"]["t"] == 0.0
     message = str(tune_failure(r, problem, tmp_path / "tune.json")) if found else ""
-    kick = "at t = 0 s against 100, camera theta_deg 30, scale 75000, depth 1.5), the kick of a "
-    assert (kick + "step reference: [reference] blend removes it" in message) == (not blend)
+    kick = "at t = 0 s against 100, camera theta_deg 30, scale 75000, depth 1.5), a step "
+    assert (kick + "reference's kick ([reference] blend removes it)" in message) == (not blend)
     if blend:
         assert not found or found["tau"]["t"] > 0.0
 

@@ -216,7 +216,7 @@ def _dispatch(args, start: float) -> int:
         return EXIT_BUG
 
 
-def _printable(text: str, limit: int = 400) -> str:
+def _printable(text: str, limit: int = 800) -> str:
     """``text`` for a terminal: control characters escaped (keys can hold any), cut short."""
     text = "".join(c if c.isprintable() else repr(c)[1:-1] for c in text)
     return text if len(text) <= limit else f"{text[:limit]}... ({len(text)} characters)"

@@ -161,7 +161,7 @@ def limit_excess(result: TuneResult) -> dict[str, dict]:
     return out
 
 
-def _excess_text(result: TuneResult) -> str:
+def _excess_text(result: TuneResult, problem: TuneProblem) -> str:
     """``|τ_i| by 12 % (224 N m at joint 1 against 200, camera theta_deg 60)``: each missed."""
     found = limit_excess(result)
     if not found:
@@ -178,12 +178,20 @@ def _excess_text(result: TuneResult) -> str:
             f"{what.replace(chr(92), '')} by {100 * e['excess']:.3g} % ({e['peak']:.4g} {unit}"
             f"{joint}{when} against {e['limit']:.4g}, camera {label[repr(e['camera'])]})"
         )
-        if e.get("t") == 0.0:
-            parts[-1] += (
-                ", the kick of a step reference: [reference] blend removes it "
-                '(docs/tuning.md, "The kick of a step reference")'
-            )
+        if e.get("t") is not None and _kicked(problem, e["t"]):
+            parts[-1] += ", a step reference's kick ([reference] blend removes it)"
     return "; ".join(parts)
+
+
+def _kicked(problem: TuneProblem, t: float) -> bool:
+    """Whether a torque peak at ``t`` is a step reference's kick: unblended, in the run's start."""
+    sc = problem.scenario
+    return not sc.reference.blend and t <= _KICK_WINDOW * sc.simulation.duration
+
+
+#: The start of a run (of its duration) where a step reference's kick peaks:
+#: the joint PD's torque is largest a few steps in, before the arm has moved.
+_KICK_WINDOW = 0.01
 
 
 def tune_report(result: TuneResult, problem: TuneProblem) -> str:
@@ -227,7 +235,7 @@ def tune_report(result: TuneResult, problem: TuneProblem) -> str:
         ends = _bound_text(at_bound)
         out += [f"Gains that end at a bound (a wider one may do better): {ends}.", ""]
     if not result.feasible:
-        missed = _excess_text(result)
+        missed = _excess_text(result, problem)
         out += [f"The limits are not met by the best point found: {missed or 'see below'}.", ""]
     grid = result.baselines.get("grid") or {}
     if not result.feasible and grid.get("feasible"):
@@ -657,7 +665,7 @@ def tune_failure(result: TuneResult, problem: TuneProblem, where) -> SolverError
         if (result.baselines.get("grid") or {}).get("feasible"):
             best += "; the grid baseline's best point meets them on the tuning grid: "
             best += "baselines.grid.gains there"
-        missed = _excess_text(result)
+        missed = _excess_text(result, problem)
         return SolverError(
             f"tune: the optimiser could not meet the limits ({result.status})"
             f"{': ' + missed if missed else ''}; {best}"
