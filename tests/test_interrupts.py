@@ -315,3 +315,40 @@ def test_a_tuning_stopped_while_it_keeps_its_best_point_still_keeps_it(
     assert json.loads((out / "tune.json").read_text())["status"] == "Interrupted"
     assert (out / "tuned.toml").is_file()
     assert json.loads((out / "status.json").read_text())["reason"] == "interrupted"
+
+
+def test_a_solve_left_behind_keeps_its_callback_alive():
+    # IPOPT calls its iteration callback, a Python object, until it stops; a
+    # caller that leaves on an interrupt drops its reference, and a callback
+    # collected meanwhile is a crash in IPOPT's thread.
+    import _thread
+    import gc
+    import weakref
+
+    from visctrl.tuning.rounds import _solve_waiting
+
+    class Callback:
+        abandoned = False
+
+    release, calls = threading.Event(), []
+
+    def solver(cb_ref):
+        _thread.interrupt_main()  # the caller leaves while the solve runs
+        assert release.wait(timeout=10.0)
+        calls.append(cb_ref() is not None)  # the solve's next call into its callback
+        return {}
+
+    cb = Callback()
+    ref = weakref.ref(cb)
+    with pytest.raises(KeyboardInterrupt):
+        _solve_waiting(lambda **kw: solver(ref), {}, cb)
+    assert cb.abandoned
+    del cb
+    gc.collect()
+    release.set()
+    worker = next(t for t in threading.enumerate() if t.name == "visctrl-ipopt")
+    worker.join(timeout=10.0)
+    assert calls == [True] and not worker.is_alive()
+    del worker
+    gc.collect()
+    assert ref() is None  # let go once the solve is done

@@ -462,7 +462,10 @@ def _solve_waiting(solver, bounds: dict, cb: _Progress):
     """
     out: dict = {}
 
-    def run():
+    def run(callback: _Progress):
+        # The thread holds the callback (``callback``) for as long as IPOPT
+        # may call it: a caller that left on an interrupt drops its own
+        # reference, and IPOPT calling into a collected Python object crashes.
         try:
             out["sol"] = solver(**bounds)
         except BaseException as err:  # handed to the caller's thread
@@ -471,9 +474,9 @@ def _solve_waiting(solver, bounds: dict, cb: _Progress):
     # Not a daemon: a program that ends meanwhile waits for the solve to stop
     # at its next iteration, rather than killing the thread inside IPOPT's
     # C++ (which aborts the process).
-    worker = threading.Thread(target=run, name="visctrl-ipopt")
-    worker.start()
-    try:
+    worker = threading.Thread(target=run, args=(cb,), name="visctrl-ipopt")
+    try:  # an interrupt from the moment the solve starts leaves it abandoned
+        worker.start()
         while worker.is_alive():
             worker.join(_WAIT_S)
     except BaseException:
