@@ -197,14 +197,14 @@ def test_a_torque_kick_at_the_start_is_named_as_a_step_references(tmp_path, blen
     problem = TuneProblem(s, gains=("k1",), limits={"tau": 100.0}, bounds={"k1": (5.0, 20.0)})
     opts = TuneOptions(baselines=False, jit=False, max_iter=5, recheck_rounds=0)
     r = write_tune(problem, opts, tmp_path, figures=False)
-    found = limit_excess(r)
+    at = limit_excess(r)["tau"]["t"]  # missed by far either way
+    assert (at == 0.0) if not blend else (at > 0.0)
+    message = str(tune_failure(r, problem, tmp_path / "tune.json"))
+    kicked = "a step reference's kick ([reference] blend removes it)" in message
+    assert kicked == (not blend)
     if not blend:
-        assert found["tau"]["t"] == 0.0
-    message = str(tune_failure(r, problem, tmp_path / "tune.json")) if found else ""
-    kick = "at t = 0 s against 100, camera theta_deg 30, scale 75000, depth 1.5), a step "
-    assert (kick + "reference's kick ([reference] blend removes it)" in message) == (not blend)
-    if blend:
-        assert not found or found["tau"]["t"] > 0.0
+        where = "at t = 0 s against 100, camera theta_deg 30, scale 75000, depth 1.5), a step"
+        assert where in message
 
 
 def test_command_line_selects_the_baselines(tmp_path, capsys):

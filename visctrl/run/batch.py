@@ -472,10 +472,10 @@ class _Chunk:
         while pending:  # woken at least once a second, so that an interrupt lands
             done, pending = wait(pending, timeout=1.0, return_when=FIRST_EXCEPTION)
             for job in done:
-                job.result()  # a share that raised raises here, not after the others
+                job.result(timeout=0)  # done: a share that raised raises here, first
         out = list(self.refused)
         for job in self.jobs:
-            out += job.result()
+            out += job.result(timeout=0)  # every share is done
         return sorted(out, key=lambda r: r.index)
 
     def cancel(self) -> None:
