@@ -22,7 +22,13 @@ measured alike.
   ``--repeats``; its ratio to the cached run (target: at least 10);
 - the generated C of the compiled chunk (CasADi's code generator), for the
   case's sub-steps and for a quarter of them (``simulation.substeps``);
-- the largest distance between the two back ends' ``xs``.
+- the largest distance between the two back ends' ``xs``;
+- the arm's frame map alone (its RK4 sub-steps folded over one frame, the
+  function both back ends call once a frame), in CasADi's virtual machine as
+  python-control's run calls it and compiled as the compiled chunk's C,
+  best of ``--repeats`` passes of 200 calls: what the sub-steps cost each
+  back end, and what is left of the python-control run beside them
+  (python-control's own work over the frames and the other blocks).
 
 Run with ``python benchmarks/bench_sampled_compiled.py [--repeats N]``;
 ``benchmarks/run.py`` writes its rows into ``docs/benchmarks.md``.
@@ -42,6 +48,7 @@ import numpy as np
 from _record import Row, report, sci
 
 import visctrl as vc
+from visctrl.backends import jit
 from visctrl.loops import frame_substeps
 from visctrl.run import batch
 
@@ -71,6 +78,26 @@ def source_bytes(sc: vc.Scenario) -> int:
     gen = ca.CodeGenerator("chunk.c", {"with_header": False})
     gen.add(chunk)
     return len(gen.dump())
+
+
+def frame_map_s(sc: vc.Scenario, repeats: int) -> tuple[float, float, int]:
+    """One call of the arm's frame map (s): virtual machine, compiled; and its frames."""
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)
+        chunk = vc.compile(vc.build_loop(sc), jit=False)._chunk()
+    vm = chunk.find_function("arm_frame")
+    c = jit.compiled_function(vm, flags=jit.LOOP_FLAGS)
+    x0 = np.concatenate([np.asarray(sc.arm.q0, dtype=float)] * 2 + [np.zeros(sc.arm.n + 1)])
+    out = {}
+    for name, fn in (("vm", vm), ("c", c)):
+        held = np.full(fn.size1_in(1), 0.5)  # time, command, gains: any finite values
+        arrays = [x0[: fn.size1_in(0)].copy(), held, np.zeros(fn.size1_out(0))]
+        buf, trigger = fn.buffer()
+        buf.set_arg(0, memoryview(arrays[0]))
+        buf.set_arg(1, memoryview(arrays[1]))
+        buf.set_res(0, memoryview(arrays[2]))
+        out[name], _ = best(lambda trigger=trigger: [trigger() for _ in range(200)], repeats)
+    return out["vm"] / 200, out["c"] / 200, round(sc.simulation.duration * sc.camera.frame_rate)
 
 
 def best(fn, repeats: int) -> tuple[float, object]:
@@ -105,6 +132,7 @@ def measure(name: str, sc: vc.Scenario, repeats: int) -> dict:
         kept_s, comp = best(lambda: vc.simulate(sc, backend="compiled"), repeats)
         loaded_s, _ = best(reloaded, repeats)
         ctrl_s, ctrl = best(lambda: vc.simulate(sc), repeats)
+    vm_s, c_s, frames = frame_map_s(sc, repeats)
     gap = np.hypot(
         comp.signals["xs[0]"] - ctrl.signals["xs[0]"], comp.signals["xs[1]"] - ctrl.signals["xs[1]"]
     ).max()
@@ -125,6 +153,9 @@ def measure(name: str, sc: vc.Scenario, repeats: int) -> dict:
         "size_q": size_q,
         "gap": gap,
         "err_final": comp.metrics["err_final"],
+        "vm_s": vm_s,
+        "c_s": c_s,
+        "frames": frames,
     }
     print(
         f"{name}: {sub} RK4 sub-steps a frame, {len(comp.time)} frames\n"
@@ -134,7 +165,11 @@ def measure(name: str, sc: vc.Scenario, repeats: int) -> dict:
         f"  python-control: {ctrl_s * 1e3:.1f} ms; ratio {out['ratio']:.1f}x "
         f"({out['ratio_loaded']:.1f}x against the reloaded run) (target >= 10x)\n"
         f"  generated C: {size / 1e3:.1f} kB ({size_q / 1e3:.1f} kB at {quarter} sub-steps)\n"
-        f"  largest |xs_compiled - xs_control|: {gap:.2e} px; final error {out['err_final']:.3g} px"
+        f"  largest |xs_compiled - xs_control|: {gap:.2e} px; "
+        f"final error {out['err_final']:.3g} px\n"
+        f"  the arm's frame map: {vm_s * 1e6:.0f} us in the virtual machine, {c_s * 1e6:.0f} us "
+        f"compiled ({vm_s / c_s:.1f}x); over {frames} frames {vm_s * frames * 1e3:.0f} ms of "
+        f"python-control's {ctrl_s * 1e3:.0f} ms"
     )
     return out
 
@@ -147,7 +182,10 @@ def row(m: dict, what: str) -> Row:
         f"({m['loaded_s'] * 1e3:.0f} ms built again and loaded from the cache) against "
         f"{m['ctrl_s'] * 1e3:.0f} ms: **{m['ratio']:.1f}×** ({m['ratio_loaded']:.1f}×); generated "
         f"C {m['size'] / 1e3:.0f} kB ({m['size_q'] / 1e3:.0f} kB at {m['quarter']} sub-steps); "
-        f"`xs` agree to {sci(m['gap'])} px",
+        f"`xs` agree to {sci(m['gap'])} px; the arm's frame map alone {m['vm_s'] * 1e6:.0f} µs "
+        f"in the virtual machine against {m['c_s'] * 1e6:.0f} µs compiled "
+        f"({m['vm_s'] / m['c_s']:.1f}×), {m['vm_s'] * m['frames'] * 1e3:.0f} ms of "
+        f"python-control's {m['ctrl_s'] * 1e3:.0f} ms",
         "compile < 20 s, ≥ 10×",
     )
 

@@ -620,3 +620,32 @@ def test_discretise_checks_its_frame_before_building_it(monkeypatch, kwargs, err
 
 def _forbidden(*args, **kwargs):
     raise AssertionError("the frame map was built before its size was checked")
+
+
+@pytest.mark.parametrize(
+    ("make", "match"),
+    [
+        (lambda: vc.kinematic_arm(), r"^block: 'arm' is an arm .*visctrl\.sampled_plant"),
+        (
+            lambda: vc.reference(),
+            r"^block: 'reference' is a reference .*visctrl\.sampled_reference",
+        ),
+    ],
+)
+def test_discretise_points_an_arm_or_a_reference_to_its_own_frame_map(make, match):
+    # Held over a frame, an arm's vel = J(q) u passes the command straight back
+    # (an algebraic loop through the identifier), and a reference's dxsd is
+    # not the mean rate the sampled law is exact with.
+    with pytest.raises(ValueError, match=match):
+        vc.discretise(make(), 0.01)
+    arm = vc.sampled_plant(vc.kinematic_arm(), vc.ArmSpec(), 0.01, substeps=2)
+    ref = vc.sampled_reference(vc.reference(), 0.01)
+    assert arm.dt == ref.dt == 0.01
+    # The arm's vel is its end point's displacement over the frame, per second.
+    fk = vc.kinematics_functions(vc.ArmSpec().link_lengths)
+    x0 = vc.initial_state(arm)
+    u = np.array([0.05, -0.02])
+    x1 = arm.dynamics(0.0, x0, u)
+    moved = (fk.position(x1[:2]) - fk.position(x0[:2])) / 0.01
+    assert_allclose(arm.output(0.01, x1, u)[2:4], np.ravel(moved), rtol=1e-12)
+    assert np.linalg.norm(moved) > 1e-3

@@ -197,6 +197,15 @@ def test_a_loop_with_a_users_filter_runs_from_initial_state():
         vc.initial_state(loop, {"nope": 1.0})
     with pytest.raises(ValueError, match="'lpf' has 2 states, got 3 values"):
         vc.initial_state(loop, {"lpf": [1.0, 2.0, 3.0]})
+    with pytest.raises(ValueError, match=r"^x0: 'lpf' must be finite, got \[nan, 0.0\]"):
+        vc.initial_state(loop, {"lpf": [np.nan, 0.0]})
+
+
+def test_initial_state_refuses_what_has_no_state_vector():
+    with pytest.raises(TypeError, match=r"^sys: 'g' is a TransferFunction, .*control\.ss"):
+        vc.initial_state(ct.tf([1], [1, 1], name="g"))
+    with pytest.raises(TypeError, match=r"^sys: expected a python-control system, got 'loop'"):
+        vc.initial_state("loop")
 
 
 def test_a_loop_response_plots_with_python_controls_defaults():

@@ -62,6 +62,8 @@ _NAMES = {
     "discretise": "sampled.held",
     "compensated": "sampled.latency",
     "sampled_camera": "sampled.camera",
+    "sampled_plant": "sampled.held",
+    "sampled_reference": "sampled.held",
     "sampled_identifier": "sampled.identifier",
     "reset_false_alarm_rate": "sampled.identifier",
     "sampled_estimator": "loops",
@@ -152,4 +154,5 @@ def __getattr__(name: str):
 
 
 def __dir__() -> list[str]:
-    return sorted(set(globals()) | set(_NAMES))
+    # The module's own imports (annotations, importlib) are not the package's.
+    return sorted(n for n in set(globals()) | set(_NAMES) if n not in ("annotations", "importlib"))

@@ -606,7 +606,11 @@ def initial_state(sys: ct.InputOutputSystem, x0: Mapping[str, object] | None = N
     Raises
     ------
     ValueError
-        For a name or label that is not in ``sys``, or a value of the wrong size.
+        For a name or label that is not in ``sys``, or a value of the wrong
+        size or not finite.
+    TypeError
+        For a ``sys`` that is no python-control system or has no state vector
+        (a transfer function), or values that are not numbers.
 
     Examples
     --------
@@ -619,7 +623,15 @@ def initial_state(sys: ct.InputOutputSystem, x0: Mapping[str, object] | None = N
     >>> initial_state(ct.interconnect([lpf], inplist=["lpf.u[0]"], outlist=["lpf.y[0]"]))
     array([0.])
     """
+    if not isinstance(sys, ct.InputOutputSystem):
+        raise TypeError(f"sys: expected a python-control system, got {_brief(sys)}")
     systems = getattr(sys, "syslist", [sys])
+    for s in systems:
+        if not isinstance(getattr(s, "nstates", None), (int, np.integer)):
+            raise TypeError(
+                f"sys: {s.name!r} is a {type(s).__name__}, which has no state vector "
+                "(convert it with control.ss)"
+            )
     offsets = np.cumsum([0] + [s.nstates for s in systems])
     parts = []
     for s in systems:
@@ -646,6 +658,8 @@ def initial_state(sys: ct.InputOutputSystem, x0: Mapping[str, object] | None = N
             v = np.asarray(value, dtype=float).reshape(-1)
         except (TypeError, ValueError):
             raise TypeError(f"x0: {key!r} must be real numbers, got {_brief(value)}") from None
+        if not np.all(np.isfinite(v)):
+            raise ValueError(f"x0: {key!r} must be finite, got {value!r}")
         if key in labels:
             if v.size != 1:
                 raise ValueError(f"x0: {key!r} is one state, got {v.size} values")

@@ -99,11 +99,21 @@ def xi_from_alpha_theta(alpha: float, theta: float) -> complex:
     alpha : float
         Scale (px/m), negative for a camera above the plane.
     theta : float
-        Rotation about the optical axis (rad).
+        Rotation about the optical axis (rad; a scenario's ``theta_deg`` is
+        in degrees: ``math.radians`` it).
 
     Returns
     -------
     complex
+
+    Examples
+    --------
+    >>> import math
+    >>> import visctrl
+    >>> cam = visctrl.CameraSpec(theta_deg=30.0)
+    >>> alpha, theta = alpha_theta(cam.xi)
+    >>> round(math.degrees(theta), 9), abs(xi_from_alpha_theta(alpha, theta) - cam.xi) < 1e-9
+    (30.0, True)
     """
     return alpha * complex(math.cos(theta), math.sin(theta))
 

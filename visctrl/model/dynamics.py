@@ -113,21 +113,22 @@ def forward_dynamics(
         # crf(v) I v with crf(v) = -crm(v)^T.
         pA.append(-_cross_motion(vi).T @ (Ii @ vi))
     # Pass 2, back to the base: articulated inertias and bias forces.
-    U, D, u = [None] * n, [None] * n, [None] * n
+    # One division a link: 1 / D_i (a constant at the last link), then products.
+    U, invD, u = [None] * n, [None] * n, [None] * n
     for i in reversed(range(n)):
         U[i] = IA[i] @ S
-        D[i] = U[i][0]
+        invD[i] = 1 / U[i][0]
         u[i] = tau[i] - pA[i][0]
         if i:
-            Ia = IA[i] - (U[i] @ U[i].T) / D[i]
-            pa = pA[i] + Ia @ c[i] + U[i] * (u[i] / D[i])
+            Ia = IA[i] - (U[i] @ U[i].T) * invD[i]
+            pa = pA[i] + Ia @ c[i] + U[i] * (u[i] * invD[i])
             IA[i - 1] = IA[i - 1] + _congruence(X[i], Ia)
             pA[i - 1] = pA[i - 1] + X[i].T @ pa
     # Pass 3, out again: accelerations (the base does not move; no gravity in the plane).
     ddq, a = [], None
     for i in range(n):
         ai = X[i] @ a + c[i] if i else c[i]
-        ddq_i = (u[i] - ca.dot(U[i], ai)) / D[i]
+        ddq_i = (u[i] - ca.dot(U[i], ai)) * invD[i]
         ddq.append(ddq_i)
         a = ai + S * ddq_i
     return ca.vertcat(*ddq)

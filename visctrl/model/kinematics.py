@@ -54,10 +54,25 @@ def forward_kinematics(q: ca.SX, lengths: Sequence[float]) -> ca.SX:
     lengths : sequence of float
         Link lengths (m), n of them.
     """
-    phi = _angles(q)
-    x = sum(l * ca.cos(p) for l, p in zip(lengths, phi, strict=True))
-    y = sum(l * ca.sin(p) for l, p in zip(lengths, phi, strict=True))
+    x = y = 0
+    for length, (c, s) in zip(lengths, _directions(q), strict=True):
+        x, y = x + length * c, y + length * s
     return ca.vertcat(x, y)
+
+
+def _directions(q: ca.SX) -> list:
+    """``(cos, sin)`` of each link's absolute angle ``q_1 + ... + q_i``.
+
+    Each by the angle-addition formulas from the one before and the joint's
+    own angle, so that a chain of n links costs n sines and cosines, those of
+    the joint angles that the dynamics uses too, not another n.
+    """
+    out, c, s = [], None, None
+    for i in range(q.numel()):
+        ci, si = ca.cos(q[i]), ca.sin(q[i])
+        c, s = (ci, si) if c is None else (c * ci - s * si, s * ci + c * si)
+        out.append((c, s))
+    return out
 
 
 def jacobian(q: ca.SX, lengths: Sequence[float]) -> ca.SX:
@@ -83,7 +98,11 @@ def manipulability(J: ca.SX, lengths: Sequence[float]) -> ca.SX:
     lengths : sequence of float
         Link lengths (m): their sum scales the measure to the arm's size.
     """
-    return ca.sqrt(ca.fmax(ca.det(J @ J.T), 0)) / float(sum(lengths)) ** 2
+    scale = float(sum(lengths)) ** 2
+    if J.shape[0] == J.shape[1]:
+        # sqrt(det(J J^T)) is |det J| for a square J, without the square root.
+        return ca.fabs(ca.det(J)) / scale
+    return ca.sqrt(ca.fmax(ca.det(J @ J.T), 0)) / scale
 
 
 def joint_velocity(J: ca.SX, v: ca.SX, lengths: Sequence[float]) -> ca.SX:

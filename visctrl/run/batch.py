@@ -319,7 +319,8 @@ def run_batch(
     >>> import visctrl
     >>> s = visctrl.Scenario.paper().replace(simulation={"duration": 0.05})
     >>> cases = ({"camera": {"theta_deg": th}} for th in (0.0, 90.0, 180.0))
-    >>> [r.ok for r in run_batch(compiled_for(s), cases, base=s, chunk=2)]
+    >>> compiled = visctrl.compile(visctrl.build_loop(s))
+    >>> [r.ok for r in run_batch(compiled, cases, base=s, chunk=2)]
     [True, True, True]
     """
     if isinstance(chunk, bool) or not isinstance(chunk, (int, np.integer)) or chunk < 1:

@@ -168,10 +168,11 @@ def discretise(
 
     Examples
     --------
-    >>> from visctrl.blocks.controllers import pi_controller
-    >>> b = discretise(block_of(pi_controller()), 0.01, rename={"xs": "xm"}, measured="xm")
-    >>> b.dt, b.inputs[:2], b.inputs[-1]
-    (0.01, ('xm[0]', 'xm[1]'), 'frame[0]')
+    >>> import visctrl
+    >>> law = visctrl.pi_controller()
+    >>> b = discretise(law, 0.01, rename={"xs": "xm"}, measured="xm")
+    >>> b.dt, b.input_labels[:2], b.input_labels[-1]
+    (0.01, ['xm[0]', 'xm[1]'], 'frame[0]')
 
     Raises
     ------
@@ -179,7 +180,48 @@ def discretise(
         For a ``block`` that is neither, a ``dt`` that is not a finite number
         > 0, or ``substeps`` that is not a whole number >= 1; a :class:`visctrl.ScenarioError` (a
         ``ValueError``) for more than ``limits().max_frame_substeps`` of them.
+        For an arm (a block that puts out ``vel``) or a reference (``dxsd``):
+        the sampled loop's are :func:`sampled_plant` (``vel`` the mean over
+        the last frame) and :func:`sampled_reference` (``dxsd`` the mean rate
+        over the next), with which the identifier and the PI law are exact.
     """
+    outputs = {s.split("[", 1)[0] for s in block.outputs}
+    if "vel" in outputs:
+        raise ValueError(
+            f"block: {block.name!r} is an arm (it puts out vel): its frame map is "
+            "visctrl.sampled_plant(arm_system, arm_spec, dt, substeps=...), whose vel is the "
+            "mean velocity over the last frame (held, J(q) u passes the command straight back)"
+        )
+    if "dxsd" in outputs:
+        raise ValueError(
+            f"block: {block.name!r} is a reference (it puts out dxsd): its frame map is "
+            "visctrl.sampled_reference(reference_system, dt), whose dxsd is the mean rate over "
+            "the next frame, the feedforward with which the sampled PI law is exact"
+        )
+    return _held_block(
+        block,
+        dt,
+        substeps=substeps,
+        measured=measured,
+        rename=rename,
+        delay=delay,
+        hold0=hold0,
+        name=name,
+    )
+
+
+def _held_block(
+    block: Block,
+    dt: float,
+    *,
+    substeps: int = 1,
+    measured: str | None = None,
+    rename: dict[str, str] | None = None,
+    delay: dict[str, int] | None = None,
+    hold0=None,
+    name: str | None = None,
+) -> Block:
+    """:func:`discretise` of any block, an arm's or a reference's too (their own maps' base)."""
     dt, substeps = frame_step(dt, substeps)
     rename, delay = dict(rename or {}), dict(delay or {})
     t, ts, x, u, p = block.t, block.ts, block.x, block.u, block.p
@@ -349,8 +391,8 @@ def sampled(sys: ct.InputOutputSystem, dt: float, **kw) -> ct.NonlinearIOSystem:
 
     Examples
     --------
-    >>> from visctrl.blocks.references import reference
-    >>> sampled(reference(), 0.01).dt
+    >>> from visctrl.blocks.controllers import pi_controller
+    >>> sampled(pi_controller(), 0.01).dt
     0.01
     """
     block = discretise(block_of(sys), dt, **kw)
@@ -380,12 +422,12 @@ def sampled_reference(sys: ct.InputOutputSystem, dt: float) -> ct.NonlinearIOSys
 
     Examples
     --------
-    >>> from visctrl.blocks.references import reference
-    >>> sampled_reference(reference(), 0.01).output_labels
+    >>> import visctrl
+    >>> visctrl.sampled_reference(visctrl.reference(), 0.01).output_labels
     ['xsd[0]', 'xsd[1]', 'dxsd[0]', 'dxsd[1]']
     """
     block = block_of(sys)
-    base = discretise(block, dt)
+    base = _held_block(block, dt)
     ix = [base.outputs.index(s) for s in labels("xsd", 2)]
     idx = [base.outputs.index(s) for s in labels("dxsd", 2)]
     xsd = ca.vertcat(*[base.y[i] for i in ix])
@@ -440,12 +482,12 @@ def sampled_plant(
 
     Examples
     --------
-    >>> from visctrl.blocks.arm import kinematic_arm
-    >>> s = sampled_plant(kinematic_arm(), ArmSpec(), 0.01, substeps=10)
+    >>> import visctrl
+    >>> s = visctrl.sampled_plant(visctrl.kinematic_arm(), ArmSpec(), 0.01, substeps=10)
     >>> s.output_labels
     ['q[0]', 'q[1]', 'vel[0]', 'vel[1]']
     """
-    base = discretise(block_of(plant), dt, substeps=substeps)
+    base = _held_block(block_of(plant), dt, substeps=substeps)
     n = arm.n
     iq = [base.outputs.index(s) for s in labels("q", n)]
     q = ca.vertcat(*[base.y[i] for i in iq])
