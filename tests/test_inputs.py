@@ -592,3 +592,27 @@ def _compiled():
     from visctrl.run.batch import compiled_for
 
     return compiled_for(Scenario.paper().replace(simulation={"duration": 0.01}))
+
+
+def test_one_gain_is_every_axis_where_their_count_is_known():
+    # As PILaw(10.0, 25.0, dt) takes it: the scenario, for_law and JointPD alike.
+    assert vc.ControllerSpec(k1=4.0, k0=0).k1 == (4.0, 4.0)
+    assert vc.ControllerSpec(k1=4.0, k0=0).k0 == (0.0, 0.0)
+    a = vc.for_law("algebraic-pi", 1e-3, k1=4.0, k0=2.0)
+    b = vc.for_law("algebraic-pi", 1e-3, k1=[4.0, 4.0], k0=[2.0, 2.0])
+    pi = vc.PILaw(4.0, 2.0, 1e-3)
+    args = (0.0, 101 + 52j, 100 + 50j, 0j, -400 + 30j)
+    assert a.update(*args) == b.update(*args) == pi.update(*args) != 0
+    one, each = vc.JointPD(1e-3, kp=90.0, kv=9.0), vc.JointPD(1e-3, kp=(90, 90), kv=(9, 9))
+    np.testing.assert_array_equal(
+        one.update((2.0, -1.5), (0.1, 0.0), 0.01 + 0j),
+        each.update((2.0, -1.5), (0.1, 0.0), 0.01 + 0j),
+    )
+    # Checked as one: its key, not an axis.
+    with pytest.raises(vc.ScenarioError, match=r"^controller\.k1: must be > 0, got -1"):
+        vc.ControllerSpec(k1=-1.0)
+    with pytest.raises(vc.ScenarioError, match=r"^controller\.k1: .*got True"):
+        vc.ControllerSpec(k1=True)
+    # The robot's gains are per joint, whose count the arm gives.
+    with pytest.raises(vc.ScenarioError, match=r"^robot\.kp: expected a list of numbers, one per"):
+        vc.RobotSpec(kp=100.0)

@@ -40,9 +40,9 @@ class JointPD:
     ----------
     dt : float
         The servo's period (s).
-    kp, kv : sequence of float
-        The gains, one per joint (N m/rad, N m s/rad); default the scenario's
-        (:class:`~visctrl.RobotSpec`).
+    kp, kv : float or sequence of float
+        The gains, one per joint or one for every joint (N m/rad, N m s/rad);
+        default the scenario's (:class:`~visctrl.RobotSpec`).
     arm : ArmSpec, optional
         The arm, whose geometry gives ``J`` and whose ``q0`` starts ``qd``;
         default the paper's.
@@ -71,7 +71,10 @@ class JointPD:
         if not isinstance(arm, ArmSpec):
             raise TypeError(f"arm: expected a visctrl.ArmSpec, got {_brief(arm)}")
         n = arm.n
-        gains = {name: tuple(_vector(name, v, n).tolist()) for name, v in (("kp", kp), ("kv", kv))}
+        gains = {
+            name: tuple(_vector(name, _each(v, n), n).tolist())
+            for name, v in (("kp", kp), ("kv", kv))
+        }
         robot = spec_of(lambda: RobotSpec(model="dynamic", **gains))
         block = discretise(block_of(joint_pd(robot, arm)), self.dt)
         self.n = n
@@ -156,3 +159,10 @@ def _joints(name: str, value, n: int) -> np.ndarray:
     if value.__class__ is np.ndarray and value.dtype == np.float64 and value.shape == (n,):
         return value
     return _vector(name, value, n)
+
+
+def _each(value, n: int):
+    """A single gain as every joint's."""
+    if isinstance(value, (int, float, np.integer, np.floating)) and not isinstance(value, bool):
+        return (value,) * n
+    return value

@@ -115,6 +115,12 @@ def _gain(key: str, value: Any, *, strict: bool = True) -> float:
 
 
 def _gains(key: str, value: Any, n: int | None = None, *, strict: bool = True):
+    # One number for every axis where their count is known (k1 = 10 in a file,
+    # as PILaw(10.0, ...) takes it); otherwise one per joint.
+    if isinstance(value, (int, float, np.integer, np.floating)) and not isinstance(value, bool):
+        if n is None:
+            raise ScenarioError(f"{key}: expected a list of numbers, one per joint, got {value!r}")
+        return (_gain(key, value, strict=strict),) * n
     vec = _positive_vector(key, value, n, strict=strict)
     bound = limits().max_gain
     for i, v in enumerate(vec):
