@@ -352,3 +352,49 @@ def test_a_solve_left_behind_keeps_its_callback_alive():
     del worker
     gc.collect()
     assert ref() is None  # let go once the solve is done
+
+
+_TWICE = """
+import os, signal, sys, threading, time, types
+from visctrl import interrupts
+
+def monotonic(fired=[]):
+    # The second signal, as it lands in the first one's handler: where that
+    # handler reads the clock.
+    if threading.current_thread() is threading.main_thread() and not fired:
+        fired.append(1)
+        os.kill(os.getpid(), signal.SIGINT)
+    return time.monotonic()
+
+with interrupts.stop_signals():
+    try:
+        with interrupts.watching():
+            interrupts.time = types.SimpleNamespace(monotonic=monotonic, sleep=time.sleep)
+            print("ready", flush=True)
+            end = time.monotonic() + 30
+            while time.monotonic() < end:
+                pass
+    except KeyboardInterrupt:
+        sys.exit(130)
+sys.exit(3)
+"""
+
+
+def test_a_signal_inside_the_handler_of_another_stops_the_program():
+    # A second signal runs its handler inside the first one's, between any two
+    # of its steps: a handler that took a lock (or started a thread, which
+    # waits on one) waited for itself for ever.
+    env = dict(os.environ, PYTHONPATH=str(HERE.parent))
+    proc = subprocess.Popen(
+        [sys.executable, "-c", _TWICE], stdout=subprocess.PIPE, env=env, text=True
+    )
+    try:
+        ready, _, _ = select.select([proc.stdout], [], [], 60)
+        assert ready and proc.stdout.readline().strip() == "ready"
+        proc.send_signal(signal.SIGINT)
+        assert proc.wait(timeout=10) == 130
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait(timeout=10)
+        proc.stdout.close()

@@ -73,18 +73,19 @@ _watchdog: threading.Thread | None = None
 def note(signum: int) -> None:
     """Note that ``signum`` is stopping the program (a signal handler calls this).
 
+    It only assigns: a second signal runs its handler inside the first one's,
+    between any two of its steps, so a handler that took a lock (or started a
+    thread, which waits on one) could wait for itself for ever.  The watchdog
+    that raises it again is started with the watched block.
+
     Parameters
     ----------
     signum : int
         The signal's number.
     """
-    global _pending, _received, _raised_at, _watchdog
-    with _lock:
-        _pending = _received = int(signum)
-        _raised_at = time.monotonic()
-        if _watchdog is None or not _watchdog.is_alive():
-            _watchdog = threading.Thread(target=_repeat, name="visctrl-interrupts", daemon=True)
-            _watchdog.start()
+    global _pending, _received, _raised_at
+    _raised_at = time.monotonic()
+    _pending = _received = int(signum)
 
 
 def pending() -> int | None:
@@ -134,21 +135,30 @@ def interrupt_reason() -> str:
 
 
 def _repeat() -> None:
-    # The watchdog: raises a pending interrupt again in the main thread while
-    # it is still inside a watched block, until it gets out.
+    # The watchdog, alive while the main thread is inside a watched block:
+    # raises a pending interrupt again there until it gets out.
+    global _watchdog
     while True:
         time.sleep(REPEAT_S / 5)
         with _lock:
-            signum = _pending
-            if signum is None:
-                global _watchdog
+            if _depth == 0:
                 _watchdog = None
                 return
-            due = _depth > 0 and time.monotonic() - _raised_at >= REPEAT_S
+            signum = _pending
+            due = signum is not None and time.monotonic() - _raised_at >= REPEAT_S
         # Sent only to a handler in Python, never to a default action.
         if due and callable(signal.getsignal(signum)):
             _mark_raised()
             signal.pthread_kill(threading.main_thread().ident, signum)
+
+
+def _start_watchdog() -> None:
+    # From the main thread entering a watched block, never from a handler.
+    global _watchdog
+    with _lock:
+        if _watchdog is None or not _watchdog.is_alive():
+            _watchdog = threading.Thread(target=_repeat, name="visctrl-interrupts", daemon=True)
+            _watchdog.start()
 
 
 def _mark_raised() -> None:
@@ -354,6 +364,8 @@ def watching():
         with _lock:
             _depth += 1
     try:
+        if main:
+            _start_watchdog()
         yield
         if main:
             check()  # one that got lost and let the block end
