@@ -48,6 +48,15 @@ def test_a_new_folder_is_written_aside_and_marked_complete(tmp_path):
     assert oct(out.stat().st_mode & 0o777) == "0o755"
 
 
+def test_a_folder_of_ones_own_files_is_not_said_to_hold_results(tmp_path):
+    out = tmp_path / "mine"
+    out.mkdir()
+    (out / "notes.txt").write_text("mine")
+    with pytest.raises(OutputError, match=r"^--out: .*mine is not empty and holds no results"):
+        ResultFolder(out)
+    assert [p.name for p in out.iterdir()] == ["notes.txt"]
+
+
 def test_a_folder_with_results_is_refused_unless_overwritten(tmp_path):
     out = _results(tmp_path, files={"old.png": "stale"})
     with pytest.raises(OutputError, match=r"^--out: .*already holds results.*--overwrite"):
@@ -106,13 +115,14 @@ def test_overwrite_keeps_a_result_folder_that_holds_a_file_of_its_user(tmp_path)
 def test_files_added_to_the_earlier_results_during_an_overwrite_are_kept(tmp_path):
     out = _results(tmp_path)
     with pytest.warns(
-        UserWarning, match=r"gained or changed files during the run \(notes.md\).*res.incomplete"
+        UserWarning, match=r"gained or changed files during the run \(notes.md\).*res.new$"
     ):
         with ResultFolder(out, overwrite=True) as work:
             work.write_text("runs.csv", "new\n")
             (out / "notes.md").write_text("mine")
     assert (out / "runs.csv").read_text() == "earlier\n" and (out / "notes.md").exists()
-    assert (tmp_path / "res.incomplete" / "runs.csv").read_text() == "new\n"
+    assert (tmp_path / "res.new" / "runs.csv").read_text() == "new\n"
+    assert json.loads((tmp_path / "res.new" / "status.json").read_text())["complete"] is True
 
 
 def test_a_file_of_the_earlier_results_edited_during_an_overwrite_is_kept(tmp_path):
@@ -365,12 +375,12 @@ def test_two_runs_started_into_one_new_folder_keep_both(tmp_path):
     first, second = ResultFolder(out), ResultFolder(out)  # both see a new folder
     with first as work:
         work.write_text("runs.csv", "first\n")
-    with pytest.warns(UserWarning, match=r"res was made or filled during the run.*res.incomplete"):
+    with pytest.warns(UserWarning, match=r"res was made or filled during the run.*res.new$"):
         with second as work:
             work.write_text("runs.csv", "second\n")
     assert (out / "runs.csv").read_text() == "first\n"
-    assert (tmp_path / "res.incomplete" / "runs.csv").read_text() == "second\n"
-    assert second.written == tmp_path / "res.incomplete"
+    assert (tmp_path / "res.new" / "runs.csv").read_text() == "second\n"
+    assert second.written == tmp_path / "res.new"
 
 
 def _cli_run(tmp_path, monkeypatch, during):
@@ -399,12 +409,10 @@ def test_a_folder_made_at_out_during_the_run_is_kept_and_the_command_says_so(
     assert _cli_run(tmp_path, monkeypatch, user_makes_it) == 1
     captured = capsys.readouterr()
     warning = [line for line in captured.err.splitlines() if "warning" in line]
-    assert len(warning) == 1 and warning[0].endswith(
-        f"the results are in {tmp_path}/res.incomplete"
-    )
-    assert captured.out.strip().endswith(f"-> {tmp_path}/res.incomplete")
+    assert len(warning) == 1 and warning[0].endswith(f"the results are in {tmp_path}/res.new")
+    assert captured.out.strip().endswith(f"-> {tmp_path}/res.new")
     assert sorted(p.name for p in (tmp_path / "res").iterdir()) == ["notes.txt"]
-    assert (tmp_path / "res.incomplete" / "metrics.json").read_text() == "FULL\n"
+    assert (tmp_path / "res.new" / "metrics.json").read_text() == "FULL\n"
 
 
 def test_a_full_disk_is_one_line_naming_out_and_keeps_what_was_written(
@@ -473,7 +481,7 @@ def test_a_name_too_long_is_one_line_naming_out(tmp_path, capsys):
         work.write_text("a.txt", "1")
     with pytest.warns(UserWarning, match="during the run"), second as work:
         work.write_text("a.txt", "2")
-    assert first.written == longest and second.written.name.endswith(".incomplete")
+    assert first.written == longest and second.written.name.endswith(".new")
     assert (second.written / "a.txt").read_text() == "2"
 
 

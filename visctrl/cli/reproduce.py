@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import time
 from pathlib import Path
 
 from ..scenario import Scenario
@@ -26,8 +27,8 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         help="run the paper's kinematic and dynamic cases (§5) and write their figures",
         description=(
             "Run the paper's §5 study: the kinematic and the dynamic (joint PD) case. "
-            "Each case gets a folder with signals.csv, metrics.json, scenario.json and the "
-            "figures matching the paper's Figs. 2, 3, 5, 7 and 9; summary.md tabulates both."
+            "Each case gets a folder with signals.csv, states.csv, metrics.json, scenario.json and "
+            "the figures matching the paper's Figs. 2, 3, 5, 7 and 9; summary.md tabulates both."
         ),
         epilog=_EPILOG,
     )
@@ -53,6 +54,8 @@ def _reproduce(args, start: float) -> int:
     compiles = any(sc.simulation.backend == "compiled" for sc in scenarios.values())
     with _result_folder(args, compiles=compiles) as work:
         for case, scenario in scenarios.items():
+            # Each case's own wall time; the first's has the command's start in it.
+            began = time.perf_counter() if rows else start
             rows[case] = m = _run_one(scenario, work.sub(case), not args.no_figures)
             # Written after each case, so a later failure keeps what was done.
             text = "# Paper §5 reproduced\n\n"
@@ -60,5 +63,5 @@ def _reproduce(args, start: float) -> int:
                 text += f"**Incomplete: {len(rows)} of {len(scenarios)} cases finished**\n\n"
             text += summary_table(rows)
             work.write_text("summary.md", text)
-            print(f"{case}: {_describe(m)}, {_timing(m, start)} -> {args.out / case}")
+            print(f"{case}: {_describe(m)}, {_timing(m, began)} -> {args.out / case}")
     return EXIT_OK

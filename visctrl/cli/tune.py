@@ -93,7 +93,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         default=None,
         metavar="S",
         help="seconds at the end of the run over which the error stays below --err-final "
-        "(default: 1; 0: the last instant only)",
+        "(default: 1, or a sixth of a run shorter than 6 s; 0: the last instant only)",
     )
     cams = tn.add_mutually_exclusive_group()
     cams.add_argument(
@@ -131,10 +131,11 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         "--worst-case", action="store_true", help="minimise the worst camera instead of the sum"
     )
     tn.add_argument("--max-iter", type=int, default=None, help="IPOPT iterations (default: 300)")
-    tn.add_argument(
+    base = tn.add_mutually_exclusive_group()
+    base.add_argument(
         "--no-baselines", action="store_true", help="skip the grid and derivative-free baselines"
     )
-    tn.add_argument(
+    base.add_argument(
         "--baselines",
         default=None,
         metavar="NAME[,NAME...]",

@@ -8,7 +8,8 @@ the open staging folder, never through a link.  When the command ends,
 ``status.json`` says whether the results are complete (and, if not, why) and
 lists every file written with its size and SHA-256, and the staging folder is
 renamed into place without replacing anything: a folder that appeared there
-meanwhile is left alone and the results go beside it (``NAME.incomplete``).
+meanwhile is left alone and the results go beside it (``NAME.new``, or
+``NAME.incomplete`` for a run that did not finish).
 
 An existing folder with files is refused unless the command is told to
 overwrite it, and then only if it holds nothing but what visctrl wrote there,
@@ -173,6 +174,11 @@ class ResultFolder:
         try:
             if not os.listdir(fd):
                 return None
+            if not overwrite and not self._lists(fd):
+                raise OutputError(
+                    f"{option}: {self.path} is not empty and holds no results visctrl wrote "
+                    f"(no {STATUS_FILE}); choose a new or empty folder"
+                )
             if not overwrite:
                 raise OutputError(
                     f"{option}: {self.path} already holds results; choose a new folder or pass "
@@ -190,6 +196,14 @@ class ResultFolder:
             return _Earlier((st.st_dev, st.st_ino), manifest, prefix)
         finally:
             os.close(fd)
+
+    def _lists(self, fd: int) -> bool:
+        """Whether the open folder ``fd`` has a status file, or is a case its parent's lists."""
+        if _has(fd, STATUS_FILE):
+            return True
+        parent = _manifest(self._parent)
+        name = self.path.name
+        return parent is not None and any(k.startswith(f"{name}/") for k in parent["files"])
 
     def _manifest_of(self, fd: int) -> tuple[dict, str]:
         """The manifest that lists the results in the open folder ``fd``, and their prefix there."""
@@ -256,9 +270,10 @@ class ResultFolder:
         Complete results replace the target folder if it is new (or empty),
         or holds the earlier results that ``overwrite`` replaces: those are
         removed then, only the files visctrl wrote.  Otherwise they go beside
-        it as ``NAME.incomplete`` (or ``NAME.incomplete-XXXXXXXX`` if that is
-        taken), with a warning: a folder that appeared there during the run,
-        or the earlier results of a run that did not complete, are kept.
+        it as ``NAME.new`` (``NAME.incomplete`` for a run that did not
+        complete; ``-XXXXXXXX`` added if that is taken), with a warning: a
+        folder with files in it that appeared there during the run, or the
+        earlier results of a run that did not complete, are kept.
         Nothing is replaced by the move itself.
 
         Parameters
@@ -325,7 +340,7 @@ class ResultFolder:
                 if aside is not None:
                     self._remove_earlier(aside)
                 return self.path, None
-        return self._beside(self._staged, ".incomplete"), why
+        return self._beside(self._staged, ".new" if complete else ".incomplete"), why
 
     def _rename(self, src: str, dst: str, *, empty_ok: bool = False) -> None:
         """Rename ``src`` to ``dst`` in the parent, replacing nothing but an empty folder."""

@@ -175,7 +175,8 @@ def _excess_text(result: TuneResult, problem: TuneProblem) -> str:
         joint = "" if e["joint"] is None else f" at joint {e['joint']}"
         when = "" if e.get("t") is None else f" at t = {e['t']:.3g} s"
         parts.append(
-            f"{what.replace(chr(92), '')} by {100 * e['excess']:.3g} % ({e['peak']:.4g} {unit}"
+            f"{what.replace(chr(92), '')} by {100 * e['excess']:.3g} % "
+            f"({e['peak']:.4g}{' ' + unit if unit else ''}"
             f"{joint}{when} against {e['limit']:.4g}, camera {label[repr(e['camera'])]})"
         )
         if e.get("t") is not None and _kicked(problem, e["t"]):
@@ -215,7 +216,7 @@ def tune_report(result: TuneResult, problem: TuneProblem) -> str:
         + (", ".join(_limit_text(k, v) for k, v in result.limits.items()) or "none")
         + "."
         + (
-            f" The settled error is the largest over the last {_settle(result):g} s of the run;"
+            f" The settled error is the largest over the last {_settle(result):.3g} s of the run;"
             " a damping ratio is each joint PD's, kv / (2 sqrt(kp M_jj(q))), at its least"
             " over the run."
             if result.limits
@@ -264,7 +265,7 @@ def tune_report(result: TuneResult, problem: TuneProblem) -> str:
         "",
     ]
     kinds = [k for k in result.limits if k in PEAK_KEYS and k != "err_final"]
-    settle = f"settled error, last {_settle(result):g} s"
+    settle = f"settled error, last {_settle(result):.3g} s"
     head = f"| camera | objective before | after | {settle}, before (px) | after |"
     head += "".join(
         f" {'min' if k in _LOWER_BOUNDS else 'max'} {_LIMIT_TEXT[k][0]}"
@@ -635,7 +636,7 @@ def tune_summary(result: TuneResult) -> str:
         else f"{PEAK_KEYS[k]} {_worst(k, v):.4g}"
         for k, v in after["peaks"].items() if k in PEAK_KEYS and k != "err_final"
     ]  # fmt: skip
-    figures.append(f"worst settled error (last {_settle(result):g} s) {worst:.3g} px")
+    figures.append(f"worst settled error (last {_settle(result):.3g} s) {worst:.3g} px")
     return f"{result.status} after {result.iterations} iterations: {', '.join(figures)}"
 
 
