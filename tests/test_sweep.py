@@ -103,8 +103,8 @@ def test_theta_cases_are_the_grid_without_building_it():
     assert varied == ["theta_deg"] and len(cases) == theta_grid(-180.0, 180.0, 0.1).size
     assert [o["camera"]["theta_deg"] for o in cases] == theta_grid(-180.0, 180.0, 0.1).tolist()
     start = time.perf_counter()
-    _, huge = theta_cases(0.0, 1e12, 1.0, max_runs=None)  # counted, not built
-    assert len(huge) == 10**12 + 1 and next(iter(huge)) == {"camera": {"theta_deg": 0.0}}
+    _, huge = theta_cases(0.0, 360.0, 1e-9, max_runs=None)  # counted, not built
+    assert len(huge) == 360 * 10**9 + 1 and next(iter(huge)) == {"camera": {"theta_deg": 0.0}}
     assert time.perf_counter() - start < 0.1
 
 
@@ -223,9 +223,9 @@ def test_sigterm_stops_a_sweep_as_ctrl_c_does_after_the_chunk_it_was_writing(
 @pytest.mark.parametrize(
     "args, key, code",
     [
-        (["--theta=0:1e300:1e-300"], "--theta", 2),
-        (["--theta=0:1e10:1"], "--theta", 2),
-        (["--theta=0:1000000:1"], "--theta", 2),
+        (["--theta=0:360:1e-300"], "--theta: 0:360:1e-300 gives 3.6e+302 runs per law", 2),
+        (["--theta=0:360:1e-5"], "--theta: 0:360:1e-05 gives 36000001 runs per law", 2),
+        (["--theta=0:1000000:1"], "--theta: 0:1e+06 spans 1e+06 degrees, more than a turn", 2),
         (["--theta=0:10:1", "--max-runs", "10"], "--theta", 2),
         (["--random", "1000001"], "--random", 2),
         (["--random", "11", "--max-runs", "10"], "--random", 2),
@@ -584,3 +584,18 @@ def test_a_sweep_reads_its_cases_as_the_runs_go(tmp_path, monkeypatch):
     # queued behind the running one, and the one it was resolving meanwhile.
     assert len(at_add) == 7
     assert all(n <= min(20, 3 * (j + 3)) for j, n in enumerate(at_add)), at_add
+
+
+def test_a_law_without_an_estimate_has_no_identification_error_in_its_rows(tmp_path):
+    # The identifier's error is not nominal-pi's (which uses the prior for ever),
+    # as compare leaves it out.
+    base = vc.Scenario.paper().replace(simulation={"duration": 0.2})
+    cases = [{"camera": {"theta_deg": t}} for t in (0.0, 90.0)]
+    laws = ["algebraic-pi", "nominal-pi"]
+    summary = run_sweep(base, cases, ["theta_deg"], tmp_path, laws=laws, figures=False)
+    rows = _rows(tmp_path / "runs.csv")
+    own = [r["xi_rel_err_final"] for r in rows if r["law"] == "nominal-pi"]
+    assert own == ["", ""]
+    assert all(float(r["xi_rel_err_final"]) < 1e-6 for r in rows if r["law"] == "algebraic-pi")
+    assert summary["by_law"]["nominal-pi"]["xi_rel_err_final_max"] is None
+    assert summary["by_law"]["algebraic-pi"]["xi_rel_err_final_max"] < 1e-6

@@ -1284,7 +1284,11 @@ def test_theta_range_is_every_angle_checked_at_its_resolution():
         ({"start": 0, "stop": 10, "resolution": 2}, r"^theta_range: resolution must be in"),
         ({"start": 0, "stop": 10, "working": [20]}, r"^theta_range: working angles must be"),
         ({"start": 0, "stop": 10, "per_round": 0}, r"^theta_range: per_round must be"),
-        ({"start": 0, "stop": 1e6}, r"^theta_range: 1000001 cameras, more than 1000"),
+        (
+            {"start": 0, "stop": 360, "resolution": 0.1},
+            r"^theta_range: 3600 cameras, more than 1000",
+        ),
+        ({"start": 0, "stop": 720}, r"^theta_range: 0 to 720 spans 720 degrees, more than a turn"),
     ],
 )
 def test_theta_range_refuses_bad_arguments(kwargs, match):
@@ -1299,7 +1303,7 @@ def test_theta_range_refuses_bad_arguments(kwargs, match):
         ("0:1:2:3", "--theta: expected START:STOP or START:STOP:STEP (degrees), got '0:1:2:3'"),
         ("5", "--theta: expected START:STOP or START:STOP:STEP (degrees), got '5'"),
         ("10:0", "--theta: need finite start <= stop, got 10.0, 0.0"),
-        ("0:1e6", "--theta: 1000001 cameras, more than 1000"),
+        ("0:1e6", "--theta: 0 to 1e+06 spans 1e+06 degrees, more than a turn"),
     ],
 )
 def test_command_line_theta_range_errors_are_one_line(tmp_path, capsys, theta, match):

@@ -6,9 +6,10 @@ import dataclasses
 
 import numpy as np
 import pytest
+from matplotlib.figure import Figure
 
 import visctrl as vc
-from visctrl.plots.tune import tune_figures
+from visctrl.plots.tune import _symlog_ticks, tune_figures
 from visctrl.tuning import TuneOptions
 
 DYN = vc.Scenario.paper("dynamic").replace(simulation={"duration": 0.3})
@@ -109,3 +110,21 @@ def test_an_interrupt_in_the_given_gains_check_keeps_the_tuned_one(monkeypatch):
     assert r.interrupted and len(calls) == 2
     assert np.array_equal(r.dense["theta_deg"], np.arange(5.0)) and not r.dense_before
     assert set(tune_figures(r)) >= {"tune_range.png"} and "tune_worst.png" not in tune_figures(r)
+
+
+@pytest.mark.parametrize(
+    ("lim", "top"), [(500.0, 3.5e4), (200.0, 3.5e4), (1.0, 50.0), (37.0, 40.0)]
+)
+def test_torque_ticks_stand_apart_with_the_limit_labelled(lim, top):
+    # Matplotlib's own symlog ticks put decades in the linear band, on each other.
+    a = Figure().subplots()
+    a.set_yscale("symlog", linthresh=lim)
+    a.set_ylim(-top, top)
+    _symlog_ticks(a, lim, top)
+    ticks = np.array(a.get_yticks())
+    assert {0.0, lim, -lim} <= set(ticks) and np.all(np.abs(ticks) <= top)
+    at = a.yaxis.get_transform().transform(ticks)
+    gaps = np.diff(at) / (at[-1] - at[0])
+    assert gaps.min() > 0.08  # of the axis: labels of a 3 cm axis 2.4 mm apart or more
+    labels = [a.yaxis.get_major_formatter()(v, i) for i, v in enumerate(ticks)]
+    assert f"{lim:.3g}" in labels and "0" in labels

@@ -2,11 +2,13 @@
 
 from __future__ import annotations
 
+import math
 import textwrap
 from pathlib import Path
 
 import numpy as np
 from matplotlib.figure import Figure
+from matplotlib.ticker import FixedLocator, FuncFormatter, NullLocator
 
 from ..run.metrics import tracking_error
 from ..safedir import Folder
@@ -153,11 +155,37 @@ def _torque_axes(a, name: str, sb, sa, lim: float | None) -> None:
     top = max([linthresh] + [_finite_peak(v) for v in ran])
     a.set_yscale("symlog", linthresh=linthresh)
     a.set_ylim(-1.6 * top, 1.6 * top)
+    _symlog_ticks(a, linthresh, 1.6 * top)
     a.axhspan(-linthresh, linthresh, color="0.93", zorder=0)
     # Named as tune.json and the gains name the joints.
     a.set_ylabel(f"{name} (N m)\nlinear within ±{linthresh:.3g}")
     a.grid(True, alpha=0.3)
     _legend(a)
+
+
+def _symlog_ticks(a, linthresh: float, top: float) -> None:
+    """0 and the limit inside the linear band, whole decades beyond it, none crowded.
+
+    Matplotlib's symlog ticks put decades inside the band too, where they
+    stand on each other.
+    """
+    ticks = [0.0, linthresh]
+    k = math.floor(math.log10(linthresh)) + 1
+    while 10.0**k <= top:
+        if 10.0**k >= 4 * linthresh:  # a decade this close to the limit would crowd it
+            ticks.append(10.0**k)
+        k += 1
+    ticks += [-v for v in ticks if v]
+
+    def label(v, _pos) -> str:
+        sign = "\u2212" if v < 0 else ""
+        if v == 0 or abs(v) == linthresh:
+            return f"{sign}{abs(v):.3g}"
+        return f"{sign}$10^{{{round(math.log10(abs(v)))}}}$"
+
+    a.yaxis.set_major_locator(FixedLocator(sorted(ticks)))
+    a.yaxis.set_major_formatter(FuncFormatter(label))
+    a.yaxis.set_minor_locator(NullLocator())
 
 
 def _binding_camera(after: list, limits: dict) -> tuple[int, bool] | tuple[None, bool]:

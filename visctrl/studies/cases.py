@@ -68,7 +68,8 @@ def theta_count(start: float, stop: float, step: float, *, max_runs: int | None 
     Raises
     ------
     ScenarioError
-        Naming ``--theta``, if the range is empty or not finite, or if it has
+        Naming ``--theta``, if the range is empty, not finite or wider than a
+        turn (360 degrees), or if it has
         more than ``max_runs`` angles (by default ``limits().max_runs``;
         ``None``: no bound, for a caller that bounds the count itself).
 
@@ -81,6 +82,11 @@ def theta_count(start: float, stop: float, step: float, *, max_runs: int | None 
     values = (start, stop, step)
     if not all(math.isfinite(v) for v in values) or step <= 0 or stop < start:
         raise UsageError(f"--theta: need STOP >= START and STEP > 0, got {start}:{stop}:{step}")
+    if stop - start > 360.0:
+        raise UsageError(
+            f"--theta: {start:g}:{stop:g} spans {stop - start:g} degrees, more than a turn: "
+            "the cameras beyond it are those before it again"
+        )
     steps = (stop - start) / step  # inf for a range far wider than its step
     count = int(math.floor(steps + 1e-9)) + 1 if steps < 2.0**62 else None
     if count is None or (max_runs is not None and count > max_runs):

@@ -23,7 +23,7 @@ import numpy as np
 
 from ..errors import UsageError
 from ..interrupts import interrupt_reason, interrupts_held, is_interrupt, watching
-from ..registry.entries import law_names
+from ..registry.entries import get_law, law_names
 from ..run.batch import BatchRun, compiled_for, run_batch
 from ..safedir import Folder, as_folder
 from ..scenario.bounds import check_count, check_seconds
@@ -170,11 +170,15 @@ def _varied_values(override: Mapping, varied: Sequence[str]) -> dict:
     return {k: flat.get(k) for k in varied}
 
 
-def _row(run, override: Mapping, varied, law: str, tol: float, frames: bool = False) -> dict:
+def _row(
+    run, override: Mapping, varied, law: str, tol: float, frames: bool = False, xi: bool = True
+) -> dict:
     row = {"index": run.index, **_varied_values(override, varied), "law": law}
     m = run.metrics or {}
     for key in ("xi_rel_err_final", "err_final", "err_max", "ise"):
         row[key] = m.get(key, float("nan"))
+    if not xi:  # a law that uses no estimate: the identifier's error is not the law's
+        row["xi_rel_err_final"] = ""
     if frames:
         row.update({key: m.get(key, "") for key in FRAME_FIELDS})
     good = run.ok and math.isfinite(row["err_final"]) and row["err_final"] <= tol
@@ -200,7 +204,7 @@ class _LawTally:
         if math.isfinite(err):
             self.err[i] = err
             self.err_max = max(self.err_max, err)
-        if math.isfinite(xi):
+        if xi != "" and math.isfinite(xi):
             self.xi_max = max(self.xi_max, xi)
         if self.theta is not None and row["theta_deg"] is not None:
             self.theta[i] = row["theta_deg"]
@@ -237,10 +241,11 @@ class _Tally:
     def add(self, k: int, law: str, start: int, part: list, runs: list) -> None:
         """Write and count the runs of a chunk: ``part[j]`` is run ``start + j`` of law ``k``."""
         rows = []
+        xi = get_law(law).uses_estimate
         for r in runs:
             j = r.index
             r.index = k * self.n + start + j
-            rows.append(_row(r, part[j], self.varied, law, self.tol, self.frames))
+            rows.append(_row(r, part[j], self.varied, law, self.tol, self.frames, xi))
         with interrupts_held():  # so that runs.csv and the counts agree
             self.writer.writerows(rows)
             self.fh.flush()
