@@ -163,6 +163,10 @@ def test_a_case_folder_of_a_result_folder_can_be_overwritten(tmp_path):
         work.write_text("metrics.json", '{"new": 1}')
     assert (results / "kinematic" / STATUS_FILE).is_file()
     assert (results / "kinematic" / "metrics.json").read_text() == '{"new": 1}'
+    # The parent lists the case no more (its sums were the old files'); the case lists itself.
+    parent = json.loads((results / STATUS_FILE).read_text())
+    assert list(parent["files"]) == ["summary.md"] and parent["replaced_cases"] == ["kinematic"]
+    assert parent["complete"] is True
     # The case now has a manifest of its own, by which the whole folder is still visctrl's.
     with ResultFolder(results, overwrite=True) as work:
         work.write_text("summary.md", "again")

@@ -339,6 +339,8 @@ class ResultFolder:
             else:
                 if aside is not None:
                     self._remove_earlier(aside)
+                if self._earlier is not None and self._earlier.prefix:
+                    self._unlist_case(self._earlier.prefix)
                 return self.path, None
         return self._beside(self._staged, ".new" if complete else ".incomplete"), why
 
@@ -427,6 +429,33 @@ class ResultFolder:
         except OSError as err:
             kept = [f"({err.strerror or err})"]
         self._keep(aside, f"files visctrl did not write or that changed since ({_names(kept)})")
+
+    def _unlist_case(self, prefix: str) -> None:
+        """Drop a replaced case's files from its parent's ``status.json``; its own lists them.
+
+        The parent's listing would name files that are gone, with their old
+        sums.  Written whole under a new name, then moved over the old one.
+        """
+        status = _manifest(self._parent)
+        if status is None:
+            return
+        status["files"] = {k: v for k, v in status["files"].items() if not k.startswith(prefix)}
+        status["replaced_cases"] = sorted({*status.get("replaced_cases", ()), prefix.rstrip("/")})
+        tmp = f".{STATUS_FILE}.{secrets.token_hex(4)}"
+        try:
+            fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL | os.O_CLOEXEC, 0o644,
+                         dir_fd=self._parent)  # fmt: skip
+            with open(fd, "w") as fh:
+                fh.write(json.dumps(status, indent=2) + "\n")
+            os.replace(tmp, STATUS_FILE, src_dir_fd=self._parent, dst_dir_fd=self._parent)
+        except OSError as err:
+            with contextlib.suppress(OSError):
+                os.unlink(tmp, dir_fd=self._parent)
+            warnings.warn(
+                f"{self.option}: the parent's {STATUS_FILE} still lists the replaced "
+                f"{prefix.rstrip('/')} ({err.strerror or err})",
+                stacklevel=5,
+            )
 
     def _keep(self, aside: str, what: str) -> None:
         """Give what is left of the earlier results, set aside, a name beside the target."""
