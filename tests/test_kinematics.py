@@ -140,6 +140,42 @@ def test_jacobian_matches_central_differences(n):
         assert_allclose(J, _fd_jacobian(kin.position, q), rtol=1e-7, atol=1e-9)
 
 
+@pytest.mark.parametrize("n", [1, 2, 3, 5, 8])
+def test_jacobian_is_casadis_derivative_of_the_end_point(n):
+    # Written out column by column; CasADi's own derivative of f(q) to rounding.
+    rng = np.random.default_rng(RNG_SEED + 10 * n)
+    lengths = _random_lengths(rng, n)
+    q = ca.SX.sym("q", n)
+    ours = ca.Function("J", [q], [jacobian(q, lengths)])
+    theirs = ca.Function("dfdq", [q], [ca.jacobian(forward_kinematics(q, lengths), q)])
+    # Each angle's sum taken directly, not by the angle-addition formulas.
+    phi = ca.cumsum(q)
+    direct = ca.vertcat(
+        sum(l * ca.cos(p) for l, p in zip(lengths, ca.vertsplit(phi), strict=True)),
+        sum(l * ca.sin(p) for l, p in zip(lengths, ca.vertsplit(phi), strict=True)),
+    )
+    plain = ca.Function("f", [q], [direct])
+    fk = ca.Function("fk", [q], [forward_kinematics(q, lengths)])
+    for _ in range(5):
+        v = rng.uniform(-np.pi, np.pi, n)
+        assert_allclose(ours(v), theirs(v), rtol=1e-12, atol=1e-14)
+        assert_allclose(fk(v), plain(v), rtol=1e-12, atol=1e-14)
+
+
+def test_jacobian_grows_by_the_same_for_each_link():
+    # Each column from the one after it: linear in the links, where CasADi's
+    # derivative of the angle-addition chain grows faster.
+    def count(n, derive=False):
+        q = ca.SX.sym("q", n)
+        lengths = [0.3] * n
+        J = ca.jacobian(forward_kinematics(q, lengths), q) if derive else jacobian(q, lengths)
+        return ca.Function("J", [q], [J]).n_instructions()
+
+    steps = np.diff([count(n) for n in (3, 4, 5, 6, 7, 8)])
+    assert np.all(steps == steps[0]) and steps[0] > 0
+    assert count(8) < count(8, derive=True)
+
+
 def test_jacobian_two_links_closed_form():
     rng = np.random.default_rng(RNG_SEED)
     l1, l2 = 0.37, 0.22

@@ -47,6 +47,19 @@ def _congruence(X, A) -> ca.SX:
     return ca.vertcat(*[ca.horzcat(*row) for row in out])
 
 
+def _articulated(IA, U, invD) -> ca.SX:
+    """``IA - U U^T / D`` with ``U = IA S``, ``D = U_0``: its first row and column are zero.
+
+    They are ``IA_0j - U_0 U_j / U_0``, exactly zero, and so set: the joint
+    passes no torque about its own axis, and the congruence and products that
+    follow skip them (rounding would leave a residue there for them to carry).
+    """
+    a = IA[1, 1] - U[1] * U[1] * invD
+    b = IA[1, 2] - U[1] * U[2] * invD
+    d = IA[2, 2] - U[2] * U[2] * invD
+    return ca.vertcat(ca.horzcat(0, 0, 0), ca.horzcat(0, a, b), ca.horzcat(0, b, d))
+
+
 def _inertia(mass: float, com: float, inertia: float) -> ca.DM:
     """A link's spatial inertia at its joint, its centre of mass ``com`` m along it."""
     return ca.DM(
@@ -120,7 +133,7 @@ def forward_dynamics(
         invD[i] = 1 / U[i][0]
         u[i] = tau[i] - pA[i][0]
         if i:
-            Ia = IA[i] - (U[i] @ U[i].T) * invD[i]
+            Ia = _articulated(IA[i], U[i], invD[i])
             pa = pA[i] + Ia @ c[i] + U[i] * (u[i] * invD[i])
             IA[i - 1] = IA[i - 1] + _congruence(X[i], Ia)
             pA[i - 1] = pA[i - 1] + X[i].T @ pa

@@ -76,7 +76,12 @@ def _directions(q: ca.SX) -> list:
 
 
 def jacobian(q: ca.SX, lengths: Sequence[float]) -> ca.SX:
-    """Analytic Jacobian ``J(q) = df/dq`` (2 x n), CasADi's symbolic derivative.
+    """Analytic Jacobian ``J(q) = df/dq`` (2 x n).
+
+    Column ``j`` is ``sum_{i >= j} l_i (-sin phi_i, cos phi_i)``, summed from
+    the last link back, so that it grows linearly with the links
+    (``tests/test_kinematics.py`` holds it to CasADi's derivative of
+    :func:`forward_kinematics`).
 
     Parameters
     ----------
@@ -85,7 +90,11 @@ def jacobian(q: ca.SX, lengths: Sequence[float]) -> ca.SX:
     lengths : sequence of float
         Link lengths (m), n of them.
     """
-    return ca.jacobian(forward_kinematics(q, lengths), q)
+    cols, x, y = [], 0, 0
+    for length, (c, s) in reversed(list(zip(lengths, _directions(q), strict=True))):
+        x, y = x - length * s, y + length * c
+        cols.append(ca.vertcat(x, y))
+    return ca.horzcat(*reversed(cols))
 
 
 def manipulability(J: ca.SX, lengths: Sequence[float]) -> ca.SX:
