@@ -173,6 +173,19 @@ def test_a_case_folder_of_a_result_folder_can_be_overwritten(tmp_path):
     assert sorted(p.name for p in results.iterdir()) == [STATUS_FILE, "summary.md"]
 
 
+def test_a_case_written_anew_where_it_was_removed_leaves_its_parents_listing(tmp_path):
+    results = _results(tmp_path, "results", {"dynamic/metrics.json": "{}", "summary.md": "s"})
+    (results / STATUS_FILE).chmod(0o640)
+    (results / "dynamic" / "metrics.json").unlink()
+    (results / "dynamic").rmdir()  # the user removed the case; a run writes it again
+    with ResultFolder(results / "dynamic") as work:
+        work.write_text("metrics.json", '{"new": 1}')
+    parent = json.loads((results / STATUS_FILE).read_text())
+    assert list(parent["files"]) == ["summary.md"] and parent["replaced_cases"] == ["dynamic"]
+    assert oct((results / STATUS_FILE).stat().st_mode & 0o777) == "0o640"  # its mode kept
+    assert sorted(p.name for p in results.iterdir()) == ["dynamic", STATUS_FILE, "summary.md"]
+
+
 def _refusing(monkeypatch, refused):
     """Make ``rename_noreplace(src, dst, fd)`` fail where ``refused(src, dst)``."""
     real = folders.rename_noreplace

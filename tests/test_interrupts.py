@@ -398,3 +398,40 @@ def test_a_signal_inside_the_handler_of_another_stops_the_program():
             proc.kill()
             proc.wait(timeout=10)
         proc.stdout.close()
+
+
+class _SignallingLock:
+    """A lock that sends this process a SIGINT as it is first released."""
+
+    def __init__(self, lock):
+        self.lock, self.armed = lock, True
+
+    def __enter__(self):
+        return self.lock.__enter__()
+
+    def __exit__(self, *exc):
+        out = self.lock.__exit__(*exc)
+        if self.armed:
+            self.armed = False
+            os.kill(os.getpid(), signal.SIGINT)
+        return out
+
+
+def test_a_signal_as_a_watched_block_starts_leaves_nothing_set(monkeypatch):
+    # Raised while the block sets up (its depth counted, its handlers in place):
+    # the depth, the handlers and the pending interrupt are all undone.
+    previous = signal.signal(signal.SIGINT, signal.default_int_handler)
+    try:
+        monkeypatch.setattr(interrupts, "_lock", _SignallingLock(interrupts._lock))
+        with pytest.raises(KeyboardInterrupt):
+            with interrupts.watching():
+                pytest.fail("the block ran")
+        assert interrupts._depth == 0 and interrupts.pending() is None
+        assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
+        monkeypatch.undo()
+        with interrupts.watching():  # the next block is not stopped by it
+            done = True
+        assert done
+    finally:
+        signal.signal(signal.SIGINT, previous)
+        interrupts.forget()

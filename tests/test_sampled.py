@@ -638,6 +638,13 @@ def test_discretise_points_an_arm_or_a_reference_to_its_own_frame_map(make, matc
     # not the mean rate the sampled law is exact with.
     with pytest.raises(ValueError, match=match):
         vc.discretise(make(), 0.01)
+    # A block of one's own that puts out a velocity (a filter) is neither.
+    t, ts, x, u, p = vc.blocks.block.symbols(2, 2, 0)
+    filt = vc.Block(
+        "velfilter", t=t, ts=ts, x=x, u=u, p=p, y=x, dx=20 * (u - x),
+        inputs=["q[0]", "q[1]"], outputs=["vel[0]", "vel[1]"], states=["v0", "v1"], x0=[0.0, 0.0],
+    )  # fmt: skip
+    assert vc.discretise(filt, 0.01).outputs == ("vel[0]", "vel[1]")
     arm = vc.sampled_plant(vc.kinematic_arm(), vc.ArmSpec(), 0.01, substeps=2)
     ref = vc.sampled_reference(vc.reference(), 0.01)
     assert arm.dt == ref.dt == 0.01

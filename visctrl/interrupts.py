@@ -354,17 +354,19 @@ def watching():
     """
     global _depth
     main = threading.current_thread() is threading.main_thread()
-    previous = {}
-    if main and _depth == 0:
-        for s in interrupt_signals():
-            if not getattr(signal.getsignal(s), "notes", False):
-                previous[s] = signal.getsignal(s)
-                signal.signal(s, _noting(previous[s]))
-    if main:
-        with _lock:
-            _depth += 1
+    previous, counted = {}, False
     try:
+        # Inside the try: a signal as the block starts undoes what was set up.
+        if main and _depth == 0:
+            for s in interrupt_signals():
+                if not getattr(signal.getsignal(s), "notes", False):
+                    previous[s] = signal.getsignal(s)
+                    signal.signal(s, _noting(previous[s]))
         if main:
+            with _lock:
+                # No call between them, so no handler can run between them.
+                _depth += 1
+                counted = True
             _start_watchdog()
         yield
         if main:
@@ -375,7 +377,7 @@ def watching():
         _acknowledge()
         raise as_interrupt(err) from (None if isinstance(err, KeyboardInterrupt) else err)
     finally:
-        if main:
+        if counted:
             with _lock:
                 _depth -= 1
         for s, old in previous.items():

@@ -339,8 +339,7 @@ class ResultFolder:
             else:
                 if aside is not None:
                     self._remove_earlier(aside)
-                if self._earlier is not None and self._earlier.prefix:
-                    self._unlist_case(self._earlier.prefix)
+                self._unlist_case(f"{name}/")
                 return self.path, None
         return self._beside(self._staged, ".new" if complete else ".incomplete"), why
 
@@ -437,15 +436,17 @@ class ResultFolder:
         sums.  Written whole under a new name, then moved over the old one.
         """
         status = _manifest(self._parent)
-        if status is None:
-            return
+        if status is None or not any(k.startswith(prefix) for k in status["files"]):
+            return  # not a case of a result folder (or one already dropped)
         status["files"] = {k: v for k, v in status["files"].items() if not k.startswith(prefix)}
         status["replaced_cases"] = sorted({*status.get("replaced_cases", ()), prefix.rstrip("/")})
         tmp = f".{STATUS_FILE}.{secrets.token_hex(4)}"
         try:
-            fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL | os.O_CLOEXEC, 0o644,
+            mode = stat.S_IMODE(os.stat(STATUS_FILE, dir_fd=self._parent).st_mode)
+            fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL | os.O_CLOEXEC, 0o600,
                          dir_fd=self._parent)  # fmt: skip
             with open(fd, "w") as fh:
+                os.fchmod(fd, mode)  # the file's own mode, as it was
                 fh.write(json.dumps(status, indent=2) + "\n")
             os.replace(tmp, STATUS_FILE, src_dir_fd=self._parent, dst_dir_fd=self._parent)
         except OSError as err:

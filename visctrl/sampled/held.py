@@ -180,19 +180,22 @@ def discretise(
         For a ``block`` that is neither, a ``dt`` that is not a finite number
         > 0, or ``substeps`` that is not a whole number >= 1; a :class:`visctrl.ScenarioError` (a
         ``ValueError``) for more than ``limits().max_frame_substeps`` of them.
-        For an arm (a block that puts out ``vel``) or a reference (``dxsd``):
+        For an arm (a block that puts out ``q`` and ``vel``) or a reference
+        (``xsd`` and ``dxsd``):
         the sampled loop's are :func:`sampled_plant` (``vel`` the mean over
         the last frame) and :func:`sampled_reference` (``dxsd`` the mean rate
         over the next), with which the identifier and the PI law are exact.
     """
     outputs = {s.split("[", 1)[0] for s in block.outputs}
-    if "vel" in outputs:
+    # An arm puts out its joints and its end point's velocity; a reference its
+    # point and rate.  A block of the user's with one of the names is neither.
+    if {"q", "vel"} <= outputs:
         raise ValueError(
             f"block: {block.name!r} is an arm (it puts out vel): its frame map is "
             "visctrl.sampled_plant(arm_system, arm_spec, dt, substeps=...), whose vel is the "
             "mean velocity over the last frame (held, J(q) u passes the command straight back)"
         )
-    if "dxsd" in outputs:
+    if {"xsd", "dxsd"} <= outputs:
         raise ValueError(
             f"block: {block.name!r} is a reference (it puts out dxsd): its frame map is "
             "visctrl.sampled_reference(reference_system, dt), whose dxsd is the mean rate over "
