@@ -510,3 +510,40 @@ def test_a_staging_folder_says_it_is_unfinished_from_the_start(tmp_path):
     with folder as work:
         work.write_text("a.csv", "1\n")
     assert _status(tmp_path / "res")["complete"] is True
+
+
+def test_two_cases_written_again_at_once_both_leave_the_listing(tmp_path, monkeypatch):
+    # Each reads, edits and replaces the parent's listing, one at a time (a lock
+    # on the parent): one that cannot wait its turn says so and edits nothing,
+    # so no edit is written over another.
+    files = {"kinematic/metrics.json": "{}", "dynamic/metrics.json": "{}", "summary.md": "s"}
+    results = _results(tmp_path, "results", files)
+    kin = ResultFolder(results / "kinematic", overwrite=True)
+    dyn = ResultFolder(results / "dynamic", overwrite=True)
+    real = folders.ResultFolder._rewrite_listing
+
+    def meanwhile(self, prefix):
+        if prefix == "kinematic/":  # the other run finishes while this one holds the lock
+            with pytest.warns(UserWarning, match=r"still lists the replaced dynamic \(another"):
+                dyn.finish(True)
+        return real(self, prefix)
+
+    monkeypatch.setattr(folders.ResultFolder, "_rewrite_listing", meanwhile)
+    kin.finish(True)
+    monkeypatch.undo()
+    parent = json.loads((results / STATUS_FILE).read_text())
+    # The one that could not wait said so, and left its case listed; the next write drops it.
+    assert parent["replaced_cases"] == ["kinematic"] and "dynamic/metrics.json" in parent["files"]
+    with ResultFolder(results / "dynamic", overwrite=True) as work:
+        work.write_text("metrics.json", "{}")
+    parent = json.loads((results / STATUS_FILE).read_text())
+    assert list(parent["files"]) == ["summary.md"]
+    assert parent["replaced_cases"] == ["dynamic", "kinematic"]
+
+
+def test_a_listing_left_by_a_killed_rewrite_is_visctrls_own(tmp_path):
+    results = _results(tmp_path, "results", {"summary.md": "s"})
+    (results / ".status.json.0123abcd").write_text("{}")  # killed between write and move
+    with ResultFolder(results, overwrite=True) as work:
+        work.write_text("summary.md", "again")
+    assert sorted(p.name for p in results.iterdir()) == [STATUS_FILE, "summary.md"]

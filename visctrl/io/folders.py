@@ -21,11 +21,13 @@ from __future__ import annotations
 
 import contextlib
 import errno
+import fcntl
 import hashlib
 import json
 import os
 import secrets
 import stat
+import time
 import warnings
 import weakref
 from dataclasses import dataclass
@@ -438,9 +440,28 @@ class ResultFolder:
         status = _manifest(self._parent)
         if status is None or not any(k.startswith(prefix) for k in status["files"]):
             return  # not a case of a result folder (or one already dropped)
+        # Two cases written again at once each read, edit and replace the
+        # listing: one at a time, or one's edit is lost.  (A short wait: the
+        # move it follows holds interrupts back.)
+        if not _locked(self._parent, _LISTING_WAIT_S):
+            warnings.warn(
+                f"{self.option}: the parent's {STATUS_FILE} still lists the replaced "
+                f"{prefix.rstrip('/')} (another run held it for {_LISTING_WAIT_S:g} s)",
+                stacklevel=5,
+            )
+            return
+        try:
+            self._rewrite_listing(prefix)
+        finally:
+            fcntl.flock(self._parent, fcntl.LOCK_UN)
+
+    def _rewrite_listing(self, prefix: str) -> None:
+        status = _manifest(self._parent)
+        if status is None or not any(k.startswith(prefix) for k in status["files"]):
+            return  # not a case of a result folder (or one already dropped)
         status["files"] = {k: v for k, v in status["files"].items() if not k.startswith(prefix)}
         status["replaced_cases"] = sorted({*status.get("replaced_cases", ()), prefix.rstrip("/")})
-        tmp = f".{STATUS_FILE}.{secrets.token_hex(4)}"
+        tmp = f"{_LISTING_TMP}{secrets.token_hex(4)}"
         try:
             mode = stat.S_IMODE(os.stat(STATUS_FILE, dir_fd=self._parent).st_mode)
             fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL | os.O_CLOEXEC, 0o600,
@@ -467,6 +488,36 @@ class ResultFolder:
         warnings.warn(
             f"{self.option}: {what} of the earlier {self.path} are kept in {where}", stacklevel=5
         )
+
+
+#: The longest wait (s) for another run's rewrite of a parent's listing (milliseconds).
+_LISTING_WAIT_S = 0.5
+
+#: A parent's listing being rewritten: the name, then eight hex digits.
+_LISTING_TMP = f".{STATUS_FILE}."
+
+
+def _locked(fd: int, wait_s: float) -> bool:
+    """An exclusive lock on the open folder ``fd`` within ``wait_s`` seconds (advisory)."""
+    deadline = time.monotonic() + wait_s
+    while True:
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+            return True
+        except BlockingIOError:
+            if time.monotonic() >= deadline:
+                return False
+            time.sleep(0.01)
+
+
+def _leftover_listing(name: str) -> bool:
+    """A parent's listing whose rewrite a killed run left behind."""
+    tail = name[len(_LISTING_TMP) :]
+    return (
+        name.startswith(_LISTING_TMP)
+        and len(tail) == 8
+        and all(c in "0123456789abcdef" for c in tail)
+    )
 
 
 # -------------------------------------------------------------------- manifests
@@ -554,6 +605,9 @@ def _unwritten(
                     os.rmdir(name, dir_fd=fd)
         elif name == STATUS_FILE and not prefix:
             continue  # the manifest itself
+        elif not prefix and _leftover_listing(name):
+            if remove:  # visctrl's own, from a run killed as it rewrote the listing
+                os.unlink(name, dir_fd=fd)
         elif _same(fd, name, files.get(prefix + name), hashes or remove):
             if remove:
                 os.unlink(name, dir_fd=fd)
