@@ -225,7 +225,7 @@ def test_sigterm_stops_a_sweep_as_ctrl_c_does_after_the_chunk_it_was_writing(
     [
         (["--theta=0:360:1e-300"], "--theta: 0:360:1e-300 gives 3.6e+302 runs per law", 2),
         (["--theta=0:360:1e-5"], "--theta: 0:360:1e-05 gives 36000001 runs per law", 2),
-        (["--theta=0:1000000:1"], "--theta: 0:1e+06 spans 1e+06 degrees, more than a turn", 2),
+        (["--theta=0:1000000:1"], "--theta: 0 to 1e+06 spans 1e+06 degrees, more than a turn", 2),
         (["--theta=0:10:1", "--max-runs", "10"], "--theta", 2),
         (["--random", "1000001"], "--random", 2),
         (["--random", "11", "--max-runs", "10"], "--random", 2),

@@ -201,11 +201,7 @@ class ResultFolder:
 
     def _lists(self, fd: int) -> bool:
         """Whether the open folder ``fd`` has a status file, or is a case its parent's lists."""
-        if _has(fd, STATUS_FILE):
-            return True
-        parent = _manifest(self._parent)
-        name = self.path.name
-        return parent is not None and any(k.startswith(f"{name}/") for k in parent["files"])
+        return _has(fd, STATUS_FILE) or _lists_case(_manifest(self._parent), self.path.name)
 
     def _manifest_of(self, fd: int) -> tuple[dict, str]:
         """The manifest that lists the results in the open folder ``fd``, and their prefix there."""
@@ -216,11 +212,7 @@ class ResultFolder:
         parent = _manifest(self._parent)
         exists = _has(fd, STATUS_FILE)
         # A case of reproduce (results/kinematic) is listed in its parent's manifest.
-        if (
-            not exists
-            and parent is not None
-            and any(k.startswith(f"{name}/") for k in parent["files"])
-        ):
+        if not exists and _lists_case(parent, name):
             return parent, f"{name}/"
         what = f"a {STATUS_FILE} visctrl did not write" if exists else f"no {STATUS_FILE}"
         raise OutputError(
@@ -341,7 +333,7 @@ class ResultFolder:
             else:
                 if aside is not None:
                     self._remove_earlier(aside)
-                self._unlist_case(f"{name}/")
+                self._unlist_case(name)
                 return self.path, None
         return self._beside(self._staged, ".new" if complete else ".incomplete"), why
 
@@ -431,36 +423,38 @@ class ResultFolder:
             kept = [f"({err.strerror or err})"]
         self._keep(aside, f"files visctrl did not write or that changed since ({_names(kept)})")
 
-    def _unlist_case(self, prefix: str) -> None:
+    def _unlist_case(self, case: str) -> None:
         """Drop a replaced case's files from its parent's ``status.json``; its own lists them.
 
         The parent's listing would name files that are gone, with their old
         sums.  Written whole under a new name, then moved over the old one.
         """
-        status = _manifest(self._parent)
-        if status is None or not any(k.startswith(prefix) for k in status["files"]):
+        if not _lists_case(_manifest(self._parent), case):
             return  # not a case of a result folder (or one already dropped)
         # Two cases written again at once each read, edit and replace the
         # listing: one at a time, or one's edit is lost.  (A short wait: the
         # move it follows holds interrupts back.)
         if not _locked(self._parent, _LISTING_WAIT_S):
-            warnings.warn(
-                f"{self.option}: the parent's {STATUS_FILE} still lists the replaced "
-                f"{prefix.rstrip('/')} (another run held it for {_LISTING_WAIT_S:g} s)",
-                stacklevel=5,
-            )
+            self._still_listed(case, f"another run held it for {_LISTING_WAIT_S:g} s")
             return
         try:
-            self._rewrite_listing(prefix)
+            self._rewrite_listing(case)
         finally:
             fcntl.flock(self._parent, fcntl.LOCK_UN)
 
-    def _rewrite_listing(self, prefix: str) -> None:
+    def _still_listed(self, case: str, why: str) -> None:
+        warnings.warn(
+            f"{self.option}: the parent's {STATUS_FILE} still lists the replaced {case} ({why})",
+            stacklevel=6,
+        )
+
+    def _rewrite_listing(self, case: str) -> None:
         status = _manifest(self._parent)
-        if status is None or not any(k.startswith(prefix) for k in status["files"]):
-            return  # not a case of a result folder (or one already dropped)
+        if not _lists_case(status, case):
+            return  # dropped by another run meanwhile
+        prefix = f"{case}/"
         status["files"] = {k: v for k, v in status["files"].items() if not k.startswith(prefix)}
-        status["replaced_cases"] = sorted({*status.get("replaced_cases", ()), prefix.rstrip("/")})
+        status["replaced_cases"] = sorted({*status.get("replaced_cases", ()), case})
         tmp = f"{_LISTING_TMP}{secrets.token_hex(4)}"
         try:
             mode = stat.S_IMODE(os.stat(STATUS_FILE, dir_fd=self._parent).st_mode)
@@ -473,11 +467,7 @@ class ResultFolder:
         except OSError as err:
             with contextlib.suppress(OSError):
                 os.unlink(tmp, dir_fd=self._parent)
-            warnings.warn(
-                f"{self.option}: the parent's {STATUS_FILE} still lists the replaced "
-                f"{prefix.rstrip('/')} ({err.strerror or err})",
-                stacklevel=5,
-            )
+            self._still_listed(case, str(err.strerror or err))
 
     def _keep(self, aside: str, what: str) -> None:
         """Give what is left of the earlier results, set aside, a name beside the target."""
@@ -490,7 +480,8 @@ class ResultFolder:
         )
 
 
-#: The longest wait (s) for another run's rewrite of a parent's listing (milliseconds).
+#: The longest wait (s) for another run's rewrite of a parent's listing, which
+#: takes milliseconds.
 _LISTING_WAIT_S = 0.5
 
 #: A parent's listing being rewritten: the name, then eight hex digits.
@@ -508,6 +499,11 @@ def _locked(fd: int, wait_s: float) -> bool:
             if time.monotonic() >= deadline:
                 return False
             time.sleep(0.01)
+
+
+def _lists_case(status: dict | None, case: str) -> bool:
+    """Whether a result folder's ``status`` lists files of its case folder ``case``."""
+    return status is not None and any(k.startswith(f"{case}/") for k in status["files"])
 
 
 def _leftover_listing(name: str) -> bool:

@@ -17,6 +17,7 @@ from ..blocks.block import block_of
 from ..blocks.controllers import joint_pd, joint_pd_initial_state
 from ..errors import brief as _brief
 from ..sampled.held import discretise
+from ..scenario.checks import is_number
 from ..scenario.sections import ArmSpec, RobotSpec
 from .base import _Frames, _point, _rebuilt, _vector, period, remember, spec_of
 
@@ -72,7 +73,7 @@ class JointPD:
             raise TypeError(f"arm: expected a visctrl.ArmSpec, got {_brief(arm)}")
         n = arm.n
         gains = {
-            name: tuple(_vector(name, _each(v, n), n).tolist())
+            name: tuple(_vector(name, (v,) * n if is_number(v) else v, n).tolist())
             for name, v in (("kp", kp), ("kv", kv))
         }
         robot = spec_of(lambda: RobotSpec(model="dynamic", **gains))
@@ -159,10 +160,3 @@ def _joints(name: str, value, n: int) -> np.ndarray:
     if value.__class__ is np.ndarray and value.dtype == np.float64 and value.shape == (n,):
         return value
     return _vector(name, value, n)
-
-
-def _each(value, n: int):
-    """A single gain as every joint's."""
-    if isinstance(value, (int, float, np.integer, np.floating)) and not isinstance(value, bool):
-        return (value,) * n
-    return value

@@ -32,6 +32,7 @@ from ..sampled.held import discretise, held_options
 from ..sampled.latency import compensated
 from ..scenario.bounds import held_substeps
 from ..scenario.camera import CameraSpec
+from ..scenario.checks import is_number
 from ..scenario.sections import ControllerSpec, IdentifierSpec
 from ..scenario.spec import Scenario
 from .base import (
@@ -602,7 +603,7 @@ class RLSEstimator(RegisteredEstimator):
 
 
 def _gains(name: str, value) -> tuple[float, float]:
-    if isinstance(value, (int, float, np.integer, np.floating)) and not isinstance(value, bool):
+    if is_number(value):
         return (float(value), float(value))
     try:
         a, b = pair(value)

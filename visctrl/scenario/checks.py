@@ -17,7 +17,7 @@ from ..errors import ScenarioError
 from ..errors import brief as _brief
 from .bounds import check_count, limit_hint, limits
 
-__all__ = ["check_vector", "spec_arg"]
+__all__ = ["check_vector", "is_number", "spec_arg"]
 
 
 def _number(key: str, value: Any) -> float:
@@ -114,10 +114,26 @@ def _gain(key: str, value: Any, *, strict: bool = True) -> float:
     return _at_most(key, _positive(key, value, strict=strict), limits().max_gain, "max_gain")
 
 
+def is_number(value: Any) -> bool:
+    """Whether ``value`` is one real number (a bool is not): a gain given for every axis.
+
+    Parameters
+    ----------
+    value : object
+        What was given for a gain or a list of them.
+
+    Examples
+    --------
+    >>> is_number(10), is_number(2.5), is_number(True), is_number([1.0, 2.0])
+    (True, True, False, False)
+    """
+    return isinstance(value, (int, float, np.integer, np.floating)) and not isinstance(value, bool)
+
+
 def _gains(key: str, value: Any, n: int | None = None, *, strict: bool = True):
     # One number for every axis where their count is known (k1 = 10 in a file,
     # as PILaw(10.0, ...) takes it); otherwise one per joint.
-    if isinstance(value, (int, float, np.integer, np.floating)) and not isinstance(value, bool):
+    if is_number(value):
         if n is None:
             raise ScenarioError(f"{key}: expected a list of numbers, one per joint, got {value!r}")
         return (_gain(key, value, strict=strict),) * n

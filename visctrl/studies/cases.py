@@ -55,6 +55,26 @@ def _runs_bound(max_runs) -> tuple[int | None, str]:
     return max_runs, f"more than --max-runs {max_runs}; raise --max-runs"
 
 
+def within_a_turn(key: str, start: float, stop: float, error: type[Exception]) -> None:
+    """Refuse camera angles from ``start`` to ``stop`` (degrees) wider than a turn.
+
+    The cameras beyond a turn are those before it again.
+
+    Examples
+    --------
+    >>> within_a_turn("--theta", -180, 180, ValueError)
+    >>> within_a_turn("--theta", 0, 720, ValueError)  # doctest: +ELLIPSIS
+    Traceback (most recent call last):
+    ...
+    ValueError: --theta: 0 to 720 spans 720 degrees, more than a turn: ...
+    """
+    if stop - start > 360.0:
+        raise error(
+            f"{key}: {start:g} to {stop:g} spans {stop - start:g} degrees, more than a turn: "
+            "the cameras beyond it are those before it again"
+        )
+
+
 def theta_count(start: float, stop: float, step: float, *, max_runs: int | None = LIMIT) -> int:
     """The number of angles of :func:`theta_grid`, without building them.
 
@@ -82,11 +102,7 @@ def theta_count(start: float, stop: float, step: float, *, max_runs: int | None 
     values = (start, stop, step)
     if not all(math.isfinite(v) for v in values) or step <= 0 or stop < start:
         raise UsageError(f"--theta: need STOP >= START and STEP > 0, got {start}:{stop}:{step}")
-    if stop - start > 360.0:
-        raise UsageError(
-            f"--theta: {start:g}:{stop:g} spans {stop - start:g} degrees, more than a turn: "
-            "the cameras beyond it are those before it again"
-        )
+    within_a_turn("--theta", start, stop, UsageError)
     steps = (stop - start) / step  # inf for a range far wider than its step
     count = int(math.floor(steps + 1e-9)) + 1 if steps < 2.0**62 else None
     if count is None or (max_runs is not None and count > max_runs):

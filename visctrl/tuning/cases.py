@@ -17,6 +17,7 @@ from ..errors import ScenarioError, TuneError, UsageError
 from ..scenario.bounds import check_count
 from ..scenario.camera import CameraSpec
 from ..scenario.spec import Scenario
+from ..studies.cases import within_a_turn
 from ..studies.sweep import random_cases, random_start, theta_cases, theta_count
 
 __all__ = [
@@ -197,11 +198,7 @@ def theta_range(
         raise TuneError(f"theta_range: expected numbers, got {start!r}, {stop!r}, {resolution!r}")
     if not all(math.isfinite(v) for v in values) or stop < start:
         raise TuneError(f"theta_range: need finite start <= stop, got {start}, {stop}")
-    if stop - start > 360.0:
-        raise TuneError(
-            f"theta_range: {start:g} to {stop:g} spans {stop - start:g} degrees, more than a "
-            "turn: the cameras beyond it are those before it again"
-        )
+    within_a_turn("theta_range", start, stop, TuneError)
     if not 0 < resolution <= 1:
         raise TuneError(f"theta_range: resolution must be in (0, 1] degree, got {resolution}")
     for key, v in (("per_round", per_round), ("max_rounds", max_rounds)):
