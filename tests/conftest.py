@@ -1,7 +1,5 @@
 """Shared helpers for the tests."""
 
-import contextlib
-
 import numpy as np
 import pytest
 
@@ -33,27 +31,6 @@ def rel_xi_error(result):
 def paper_kinematic_short():
     """The paper's kinematic case over 2 s."""
     return vc.simulate(vc.Scenario.paper().replace(simulation={"duration": 2.0}))
-
-
-@contextlib.contextmanager
-def local_cluster(n_workers: int = 1, *, processes: bool = True):
-    """A Dask ``LocalCluster`` of one-thread workers, closed within bounds however the test ends.
-
-    Its scheduler's web server takes a free port (8787 may be another's).
-    """
-    from dask import distributed
-
-    cluster = distributed.LocalCluster(
-        n_workers=n_workers,
-        threads_per_worker=1,
-        processes=processes,
-        dashboard_address=None,
-        scheduler_kwargs={"dashboard_address": ":0"},
-    )
-    try:
-        yield cluster
-    finally:
-        cluster.close(timeout=30)
 
 
 def send_astray(monkeypatch, astray):

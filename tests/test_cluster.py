@@ -12,11 +12,11 @@ import threading
 import time
 
 import pytest
-from conftest import local_cluster, send_astray
-from dask import distributed  # noqa: F401  (the test extra installs it) imported before any clock
+from conftest import send_astray
+from dask import distributed  # (the test extra installs it) imported before any clock
 
 from visctrl.errors import ClusterError, UsageError
-from visctrl.studies.cluster import TaskStalled, WorkerTimeout, connect, run_tasks
+from visctrl.studies.cluster import TaskStalled, WorkerTimeout, connect, local_cluster, run_tasks
 
 pytestmark = [pytest.mark.dask, pytest.mark.timeout(60)]
 
@@ -220,3 +220,81 @@ def test_a_result_lost_with_the_only_worker_is_not_waited_for():
             run_tasks(client, operator.pow, tasks, on_done, worker_timeout=0.5)
         assert time.monotonic() - start < 5
         assert ended == ["a"]
+
+
+class _Stuck:
+    """A ``LocalCluster`` whose start waits until ``released`` is set."""
+
+    released = threading.Event()
+    closed: list = []
+
+    def __init__(self, **kwargs):
+        if not self.released.wait(10):
+            raise RuntimeError("never released")
+
+    def close(self, timeout=None):
+        self.closed.append(timeout)
+
+
+def test_a_local_cluster_that_does_not_start_is_given_up_within_the_timeout(monkeypatch):
+    monkeypatch.setattr(distributed, "LocalCluster", _Stuck)
+    _Stuck.released.clear()
+    _Stuck.closed.clear()
+    start = time.monotonic()
+    with pytest.raises(ClusterError, match=r"^local_cluster: 2 Dask worker\(s\) not started wi"):
+        with local_cluster(2, timeout=0.3):
+            pytest.fail("a cluster that did not start was given")
+    assert time.monotonic() - start < 1.5
+    _Stuck.released.set()  # it starts after all: closed, since nobody holds it
+    deadline = time.monotonic() + 5
+    while not _Stuck.closed and time.monotonic() < deadline:
+        time.sleep(0.01)
+    assert _Stuck.closed == [0.3]
+
+
+def test_a_local_cluster_that_fails_to_start_says_why(monkeypatch):
+    def refuse(**kwargs):
+        raise OSError("no ports left")
+
+    monkeypatch.setattr(distributed, "LocalCluster", refuse)
+    with pytest.raises(ClusterError, match=r"failed to start \(OSError: no ports left\)$"):
+        with local_cluster(1, timeout=5):
+            pass
+
+
+def test_a_local_cluster_whose_close_fails_is_left(monkeypatch):
+    class Unclosable(_Stuck):
+        def close(self, timeout=None):
+            raise TimeoutError("its workers did not stop")
+
+    monkeypatch.setattr(distributed, "LocalCluster", Unclosable)
+    Unclosable.released.set()
+    with local_cluster(1, timeout=5) as cluster:
+        assert isinstance(cluster, Unclosable)
+
+
+def test_a_local_cluster_runs_tasks_and_stops_its_threads():
+    before = set(threading.enumerate())
+    with local_cluster(1, processes=False, timeout=30) as cluster:
+        client = connect(cluster.scheduler_address, timeout=10)
+        try:
+            assert client.submit(operator.mul, 6, 7).result(timeout=10) == 42
+        finally:
+            client.close(timeout=10)
+    assert not _threads_settle(before, within=5)
+
+
+@pytest.mark.parametrize(
+    "kwargs, message",
+    [
+        ({"n_workers": -1}, "n_workers: expected a whole number >= 0, got -1"),
+        ({"n_workers": 1.5}, "n_workers: expected a whole number >= 0, got 1.5"),
+        ({"n_workers": True}, "n_workers: expected a whole number >= 0, got True"),
+        ({"timeout": 0}, "timeout: "),
+        ({"timeout": float("nan")}, "timeout: "),
+    ],
+)
+def test_a_local_cluster_refuses_bad_arguments(kwargs, message):
+    with pytest.raises(UsageError, match="^" + message.replace("(", r"\(")):
+        with local_cluster(**kwargs):
+            pass

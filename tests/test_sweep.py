@@ -13,13 +13,14 @@ import time
 
 import numpy as np
 import pytest
-from conftest import SHORT, local_cluster, scenario_file, send_astray
+from conftest import SHORT, scenario_file, send_astray
 
 import visctrl as vc
 import visctrl.studies.sweep as sweep
 from visctrl.cli.app import main
 from visctrl.model.kinematics import reach_annulus
 from visctrl.sampled.camera import camera_inputs
+from visctrl.studies.cluster import local_cluster
 from visctrl.studies.sweep import random_cases, random_start, run_sweep, theta_cases, theta_grid
 
 
@@ -331,7 +332,7 @@ def _kill_worker_after_first_chunk(monkeypatch, cluster, restart: bool):
 def test_sweep_whose_only_dask_worker_dies_keeps_its_finished_chunks(tmp_path, monkeypatch, capsys):
     f = scenario_file(tmp_path)
     out = tmp_path / "o"
-    with local_cluster() as cluster:
+    with local_cluster(1) as cluster:
         _kill_worker_after_first_chunk(monkeypatch, cluster, restart=False)
         args = ["sweep", str(f), "--out", str(out), "--theta=0:350:10", "--chunk", "4"]
         start = time.perf_counter()
@@ -354,7 +355,7 @@ def test_sweep_whose_only_dask_worker_dies_keeps_its_finished_chunks(tmp_path, m
 def test_chunk_whose_dask_worker_dies_is_reported_failed(tmp_path, monkeypatch, capsys):
     f = scenario_file(tmp_path, SHORT.replace("duration = 0.2", "duration = 3.0"))
     out = tmp_path / "o"
-    with local_cluster() as cluster:
+    with local_cluster(1) as cluster:
         cluster.scheduler.allowed_failures = 0  # no second try: report the chunk failed
         _kill_worker_after_first_chunk(monkeypatch, cluster, restart=True)
         args = ["sweep", str(f), "--out", str(out), "--theta=0:350:10", "--chunk", "6"]
@@ -381,7 +382,7 @@ def test_chunk_that_no_dask_worker_runs_is_tried_again_then_reported_failed(
     base = vc.Scenario.paper().replace(simulation={"duration": 0.2})
     varied, cases = theta_cases(0, 80, 10)
     send_astray(monkeypatch, lambda tag, tries: tag[2] == 3)  # the chunk of runs 3-5, always
-    with local_cluster(processes=False) as cluster:
+    with local_cluster(1, processes=False) as cluster:
         client = connect(cluster.scheduler_address, timeout=10)
         try:
             summary = run_sweep(

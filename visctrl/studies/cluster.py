@@ -20,9 +20,10 @@ then go to another worker or the no-worker clock starts.
 from __future__ import annotations
 
 import contextlib
+import logging
 import threading
 import time as _time
-from collections.abc import Callable, Iterable
+from collections.abc import Callable, Iterable, Iterator
 from dataclasses import dataclass
 from typing import Any
 
@@ -30,6 +31,7 @@ from ..errors import ClusterError, UsageError
 from ..scenario.bounds import check_seconds
 
 __all__ = [
+    "local_cluster",
     "connect",
     "close",
     "run_tasks",
@@ -52,6 +54,9 @@ CALL_TIMEOUT = 10.0
 
 #: Seconds closing a client may take.
 CLOSE_TIMEOUT = 5.0
+
+#: Seconds that starting, and closing, a :func:`local_cluster` may take.
+LOCAL_TIMEOUT = 60.0
 
 #: Seconds at most between two looks at the tasks.
 POLL = 1.0
@@ -193,6 +198,100 @@ def connect(address: str, *, timeout: float = CONNECT_TIMEOUT):
     # Raised outside the handler, so that the half-made client is not kept alive
     # by the exception's context (it would stall the interpreter's exit).
     raise ClusterError(failure)
+
+
+@contextlib.contextmanager
+def local_cluster(
+    n_workers: int = 2, *, processes: bool = True, timeout: float = LOCAL_TIMEOUT
+) -> Iterator[Any]:
+    """A Dask ``LocalCluster`` of one-thread workers, started and closed within ``timeout``.
+
+    ``with LocalCluster(...)`` waits without end if a worker never starts or
+    never stops; this one gives up.  Its web servers take no fixed port, so
+    that two of them, or another program's, do not collide.
+
+    Parameters
+    ----------
+    n_workers : int
+        Workers, each one thread (0: none yet, ``cluster.scale(n)`` adds them).
+    processes : bool
+        Workers in processes of their own (as a sweep's are on a real
+        cluster); ``False`` runs them as threads of this process.
+    timeout : float
+        Seconds that starting the cluster may take, and closing it.
+
+    Yields
+    ------
+    dask.distributed.LocalCluster
+        Give its ``scheduler_address`` to :func:`~visctrl.run_sweep` (or
+        ``visctrl sweep --scheduler``).
+
+    Raises
+    ------
+    UsageError
+        If Dask distributed is not installed, ``n_workers`` is not a whole
+        number ≥ 0 or ``timeout`` not a finite number > 0.
+    ClusterError
+        If the cluster did not start within ``timeout`` seconds, or failed to.
+
+    Examples
+    --------
+    >>> with local_cluster(1, processes=False) as cluster:
+    ...     client = connect(cluster.scheduler_address)
+    ...     print(client.submit(pow, 3, 2).result(timeout=10))
+    ...     close(client)
+    9
+    """
+    check_seconds("timeout", timeout, error=UsageError)
+    if isinstance(n_workers, bool) or not isinstance(n_workers, int) or n_workers < 0:
+        raise UsageError(f"n_workers: expected a whole number >= 0, got {n_workers!r}")
+    try:
+        from dask import distributed
+    except ImportError:
+        raise UsageError(
+            "local_cluster: needs Dask distributed (pip install 'visctrl[dask]')"
+        ) from None
+    made: dict = {}
+    lock = threading.Lock()
+
+    def start():
+        try:
+            cluster = distributed.LocalCluster(
+                n_workers=n_workers,
+                threads_per_worker=1,
+                processes=processes,
+                dashboard_address=None,
+                scheduler_kwargs={"dashboard_address": ":0"},
+                silence_logs=logging.ERROR,
+                death_timeout=timeout,  # a worker's own start, bounded
+            )
+        except BaseException as err:  # handed to the caller's thread
+            made["error"] = err
+            return
+        with lock:
+            made["cluster"] = cluster
+            late = made.get("abandoned", False)
+        if late:  # the caller gave up waiting: nobody else will close it
+            with contextlib.suppress(Exception):
+                cluster.close(timeout=timeout)
+
+    # Started in a thread of its own, so that a start that never ends holds
+    # only that thread.
+    thread = threading.Thread(target=start, name="visctrl-local-cluster", daemon=True)
+    thread.start()
+    thread.join(timeout)
+    with lock:
+        cluster = made.get("cluster")
+        made["abandoned"] = cluster is None
+    if cluster is None:
+        why = made.get("error")
+        what = f"failed to start ({_one_line(why)})" if why else f"not started within {timeout:g} s"
+        raise ClusterError(f"local_cluster: {n_workers} Dask worker(s) {what}")
+    try:
+        yield cluster
+    finally:
+        with contextlib.suppress(Exception):  # a close that times out leaves it to the OS
+            cluster.close(timeout=timeout)
 
 
 def close(client, *, timeout: float = CLOSE_TIMEOUT) -> None:
@@ -416,9 +515,8 @@ def run_tasks(
 
     Examples
     --------
-    >>> from dask.distributed import LocalCluster
     >>> squares = {}
-    >>> with LocalCluster(n_workers=1, processes=False, dashboard_address=None) as cluster:
+    >>> with local_cluster(1, processes=False) as cluster:
     ...     client = connect(cluster.scheduler_address)
     ...     tasks = [(i, (i, 2)) for i in range(4)]
     ...     run_tasks(client, pow, tasks, lambda i, value, err: squares.update({i: value}))
