@@ -5,10 +5,10 @@ What is measured
 The paper's dynamic case (``visctrl.Scenario.paper("dynamic")``), its first
 ``--duration`` seconds (1 by default, so that the run takes minutes), is tuned
 over its gains ``k1, k0, kp, kv`` (six scalars: ``K1`` and ``K0`` one factor on both
-screen axes) with ``|tau_i| <= 200 N m``
-at three cameras, theta = -120, 0, 120 degrees; the objective is the summed
-ISE.  IPOPT (exact derivatives) solves it; then, in the same run and on the
-same tuning grid, cameras and limits:
+screen axes) with ``|tau_i| <= 200 N m`` at three cameras, theta = -120, 0,
+120 degrees, the law started as the paper's is (``bumpless=False``); the
+objective is the summed ISE.  IPOPT (exact derivatives) solves it; then, in
+the same run and on the same tuning grid, cameras and limits:
 
 - the coarse grid (``--grid-points`` log-spaced factors per gain name), its
   best point that meets the limits;
@@ -48,7 +48,9 @@ def main() -> None:
     from visctrl.tuning import TuneOptions, TuneProblem, theta_cameras, tune_report
 
     s = visctrl.Scenario.paper("dynamic").replace(simulation={"duration": args.duration})
-    problem = TuneProblem(s, limits={"tau": 200.0}, cameras=theta_cameras(-120, 120, 120))
+    cams = theta_cameras(-120, 120, 120)
+    # The law as the paper starts it (its kick included): the problem measured since.
+    problem = TuneProblem(s, limits={"tau": 200.0}, cameras=cams, bumpless=False)
     opts = TuneOptions(
         baselines="all",
         grid_points=args.grid_points,

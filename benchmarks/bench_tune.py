@@ -7,7 +7,9 @@ by :func:`visctrl.tune` over its gains ``k1, k0, kp, kv`` (six scalars:
 ``K1`` and ``K0`` one factor on both screen axes) with ``|tau_i| <= 200 N m``
 and a final image error of at most ``--err-final`` px
 (0.05 by default; at the end of the run, ``settle=0``) at six cameras,
-theta = -150, -90, ..., 150 degrees; the objective is the summed ISE.  In one run, side by side:
+theta = -150, -90, ..., 150 degrees; the objective is the summed ISE; the law
+starts as the paper's does, with the step (``bumpless=False``).  In one run,
+side by side:
 
 1. **IPOPT** (CasADi ``nlpsol``, L-BFGS Hessian, exact gradients of the rollout
    through ``mapaccum``): its objective on the tuning grid, loop evaluations (one
@@ -189,7 +191,11 @@ def scaling(problem, args) -> Row:
             step = 360.0 / n
             cams = theta_cameras(-180 + step / 2, 180 - step / 2, step)
             prob = problem.__class__(
-                problem.scenario, limits=problem.limits, cameras=cams, settle=problem.settle
+                problem.scenario,
+                limits=problem.limits,
+                cameras=cams,
+                settle=problem.settle,
+                bumpless=problem.bumpless,
             )
             opts = TuneOptions(
                 baselines=False, constraints=form, max_iter=args.scaling_iter, recheck_rounds=0
@@ -242,7 +248,9 @@ def main() -> None:
         limits["err_final"] = args.err_final
     # The error's limit at the end of the run (settle=0), as this problem has always
     # had it, so that its figures compare with those measured before.
-    problem = TuneProblem(s, limits=limits, cameras=theta_cameras(-150, 150, 60), settle=0.0)
+    cams = theta_cameras(-150, 150, 60)
+    # The law as the paper starts it (its kick included): the problem measured since.
+    problem = TuneProblem(s, limits=limits, cameras=cams, settle=0.0, bumpless=False)
     walls = []
     for k in range(max(1, args.repeat)):
         opts = TuneOptions(

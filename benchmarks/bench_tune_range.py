@@ -2,15 +2,16 @@
 
 What is measured
 ----------------
-``visctrl tune examples/tune_dynamic.toml --out DIR --tau-max 500
---theta=-180:180 --starts 3`` (the README's command: the paper's dynamic case
-over 10 s, every camera angle by the exchange method with its dense check
-every degree, from the scenario's start and three random ones; the default
-limits beside the torque's: the error below 0.05 px over the last second,
-each joint PD's damping ratio at least 0.5; no baselines, which a camera
-range leaves out by default, ``benchmarks/bench_baselines.py`` measures
-them): the whole command's wall time, first as a command of its own on an
-empty compile cache (a user's first run; ``--no-cold`` skips it), then in
+``visctrl tune examples/paper_dynamic.toml --out DIR --tau-max 200
+--theta=-180:180 --starts 3`` (the README's command: the paper's dynamic case,
+every camera angle by the exchange method with its dense check every degree,
+from the scenario's start and three random ones; the default limits beside
+the torque's: the error below 0.05 px over the last second, each joint PD's
+damping ratio at least 0.5; the law started bumpless, as tuning does by
+default; no baselines, which a camera range leaves out by default,
+``benchmarks/bench_baselines.py`` measures them): the whole command's wall
+time, first as a command of its own on an empty compile cache (a user's
+first run; ``--no-cold`` skips it), then in
 this process with that cache full (target: under 3 minutes on the 2-core
 machine; past ``--deadline`` seconds, 1800 by default, it is interrupted as
 a user would, and keeps its best point), IPOPT's status and iterations over
@@ -56,10 +57,10 @@ ROOT = Path(__file__).resolve().parent.parent
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    ap.add_argument("--scenario", default=str(ROOT / "examples" / "tune_dynamic.toml"))
+    ap.add_argument("--scenario", default=str(ROOT / "examples" / "paper_dynamic.toml"))
     ap.add_argument("--theta", default="-180:180")
     ap.add_argument("--starts", type=int, default=3)
-    ap.add_argument("--tau-max", type=float, default=500.0)
+    ap.add_argument("--tau-max", type=float, default=200.0)
     ap.add_argument("--skip-outside", action="store_true")
     ap.add_argument(
         "--deadline", type=float, default=1800.0, help="seconds before the tuning is interrupted"
@@ -193,7 +194,7 @@ def main() -> None:
                 errs.append(e)
                 zetas.append(z)
                 print(f"theta {theta:+6.1f} q0 {np.round(q0, 3)}: tau peak {tau:.1f} N m, "
-                      f"settled error {e:.3g} px, least damping {z:.3f} "
+                      f"settled error {e:.3g} px, least damping {z:.4f} "
                       f"({time.perf_counter() - t1:.1f} s)")  # fmt: skip
         rows.append(
             Row(
@@ -203,7 +204,7 @@ def main() -> None:
                 f"torque peaks up to **{max(taus):.1f} N m** "
                 f"({100 * (max(taus) / args.tau_max - 1):+.1f} "
                 f"% of the limit); error over the last second up to **{max(errs):.3g} px**; "
-                f"least damping ratio **{min(zetas):.3f}**",
+                f"least damping ratio **{min(zetas):.4f}**",
                 f"within 2 % of {args.tau_max:g} N m, < 0.1 px, ≥ 0.5",
             )
         )

@@ -361,7 +361,7 @@ def test_tune_sets_its_gains():
     # Its entry declares K1 and K0 as gains: a short tuning meets a command limit.
     sc = _scenario(simulation={"duration": 0.3})
     opts = vc.TuneOptions(baselines=False, jit=False, max_iter=100)
-    r = vc.tune(sc, limits={"u": 2.0}, options=opts)
+    r = vc.tune(sc, limits={"u": 2.0}, options=opts, bumpless=False)
     assert r.success and r.feasible, r.status
     assert set(r.gains) == {"k1", "k0"}  # one factor on both screen axes
     assert r.before["peaks"]["u"][0] > 3.0  # the given gains break the limit

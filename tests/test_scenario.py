@@ -141,6 +141,7 @@ FULL = {
         "transpose_kv": [30.0, 8.0],
         "params": {},  # calibrated-pi has none (tests/test_toy_law.py: a law that has)
         "latency_compensation": True,
+        "bumpless": True,
     },
     "identifier": {
         "form": "double-integral",

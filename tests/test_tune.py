@@ -58,6 +58,7 @@ def test_gradients_match_central_differences(objective, effort):
         effort=effort,
         limits={"tau": 200.0, "dq": 5.0, "u": 0.5, "err_final": 1.0},
         cameras=theta_cameras(-90, 90, 180),
+        bumpless=False,
     )
     _check_gradients(GainTuner(problem, FAST))
 
@@ -72,6 +73,7 @@ def test_gradients_of_the_damping_rows_from_several_starts_match_central_differe
         cameras=theta_cameras(-90, 90, 180),
         starts=[(1.0, -1.2)],
         settle=0.05,
+        bumpless=False,
     )
     tuner = GainTuner(problem, FAST)
     assert len(tuner.cameras) == 4 and [r[0] for r in tuner.rows].count("damping") == 2
@@ -79,7 +81,14 @@ def test_gradients_of_the_damping_rows_from_several_starts_match_central_differe
     _check_gradients(tuner)
 
 
-def _check_gradients(tuner):
+def _check_gradients(tuner, *, peak_atol=0.0):
+    """The tuner's exact derivatives against central differences.
+
+    ``peak_atol``: the arg-max sample's row is compared to that fraction of its
+    largest component as well as to 1e-5 of each (where the peak is early in
+    the run, the identifier's estimate from tiny integrals leaves the samples a
+    rounding noise that central differences cannot resolve in the small ones).
+    """
     import casadi as ca
 
     g0 = tuner.g0
@@ -101,7 +110,8 @@ def _check_gradients(tuner):
         np.testing.assert_allclose(Zrows[i], Zfd[i], rtol=1e-5, atol=1e-5 * scale)
         # The peak's gradient is that of its sample: checked at the arg-max too.
         k = np.unravel_index(np.argmax(np.abs(Zrows[i]).sum(axis=-1)), Zrows[i].shape[:2])
-        np.testing.assert_allclose(Zrows[i][k], Zfd[i][k], rtol=1e-5)
+        row = Zrows[i][k]
+        np.testing.assert_allclose(row, Zfd[i][k], rtol=1e-5, atol=peak_atol * np.abs(row).max())
 
 
 SAMPLED_KIN = vc.Scenario.paper().replace(
@@ -132,7 +142,9 @@ def test_sampled_gradients_match_central_differences(scenario, limits):
     # The rollout is the fused frame map over the frames, noise and lost frames
     # from camera.seed, without the rounding (piecewise constant); the joint
     # PD's gains are the sampled arm's parameters.
-    problem = TuneProblem(scenario, limits=limits, cameras=theta_cameras(-90, 90, 180))
+    problem = TuneProblem(
+        scenario, limits=limits, cameras=theta_cameras(-90, 90, 180), bumpless=False
+    )
     tuner = GainTuner(problem, FAST)
     assert np.allclose(np.diff(tuner.time), scenario.camera.frame_period, rtol=1e-12, atol=0)
     noisy = scenario.camera.noise_px > 0
@@ -154,7 +166,8 @@ def test_sampled_rollout_is_the_scenarios_run():
 def test_sampled_tuning_meets_the_limit_on_python_control():
     s = vc.Scenario.paper().replace(camera={"frame_rate": 100.0}, simulation={"duration": 0.5})
     # settle=0: the error's limit at the end only, which the check below reads.
-    r = tune(s, gains=("k1", "k0"), limits={"u": 2.0, "err_final": 1.0}, settle=0.0, options=FAST)
+    limits = {"u": 2.0, "err_final": 1.0}
+    r = tune(s, gains=("k1", "k0"), limits=limits, settle=0.0, options=FAST, bumpless=False)
     assert r.success and r.feasible, r.status
     assert r.before["peaks"]["u"][0] > 3.0  # the paper's gains are outside the limit
     run = vc.simulate(r.scenario.replace(simulation={"backend": "control"}))
@@ -168,7 +181,9 @@ def test_the_checks_figures_are_those_of_metrics_json():
     # The full-resolution check reads its figures from the run's reductions,
     # each joint's speed among them, as metrics.json has the rest.
     s = DYN.replace(simulation={"duration": 0.1})
-    problem = TuneProblem(s, gains=("kp",), limits={"tau": 200.0, "dq": 5.0, "err_final": 1.0})
+    problem = TuneProblem(
+        s, gains=("kp",), limits={"tau": 200.0, "dq": 5.0, "err_final": 1.0}, bumpless=False
+    )
     cam = GainTuner(problem, FAST).full_resolution(problem.start())["per_camera"][0]
     run = vc.simulate(s, backend="compiled")
     for key in ("err_final", "err_max", "tau_joint_peak"):
@@ -192,7 +207,8 @@ def test_grid_lands_on_switch_times_and_end():
 def tuned_dynamic():
     """The paper's dynamic case over 0.3 s tuned for 200 N m at six cameras, 60 degrees apart."""
     opts = TuneOptions(baselines=False, jit=False, max_iter=300)
-    return tune(DYN, limits={"tau": 200.0}, cameras=theta_cameras(-150, 150, 60), options=opts)
+    cams = theta_cameras(-150, 150, 60)
+    return tune(DYN, limits={"tau": 200.0}, cameras=cams, options=opts, bumpless=False)
 
 
 def test_torque_limit_met_on_the_grid_and_at_full_resolution(tuned_dynamic):
@@ -367,7 +383,8 @@ def test_kinematic_loop_has_no_joint_gains_or_torques():
 
 def test_tune_takes_a_scenario_file_and_a_span(tmp_path):
     opts = TuneOptions(baselines=False, jit=False, max_iter=30)
-    r = tune(scenario_file(tmp_path), gains=("k1",), limits={"u": 1.0}, span=2.0, options=opts)
+    f = scenario_file(tmp_path)
+    r = tune(f, gains=("k1",), limits={"u": 1.0}, span=2.0, options=opts, bumpless=False)
     start = np.array(list(r.start.values()))
     ratio = np.array(list(r.gains.values())) / start
     assert np.all((ratio >= 0.5 * (1 - 1e-9)) & (ratio <= 2.0 * (1 + 1e-9)))
@@ -380,7 +397,7 @@ def test_the_limit_excess_is_in_each_quantitys_own_units():
     # excess is told in m/s and px, as the torque's is in N m.
     s = vc.Scenario.paper().replace(simulation={"duration": 0.2})
     limits = {"u": 1.0, "err_final": 1e-3}
-    t = GainTuner(TuneProblem(s, gains=("k1",), limits=limits), FAST)
+    t = GainTuner(TuneProblem(s, gains=("k1",), limits=limits, bumpless=False), FAST)
     _, Z = t.values(t.g0)
     over = [t.peaks(Z)[k].max() / v for k, v in limits.items()]
     assert min(over) > 2.0
@@ -623,7 +640,7 @@ def test_command_line_writes_the_results(tmp_path, capsys):
     f = scenario_file(tmp_path)
     out = tmp_path / "out"
     args = ["tune", str(f), "--out", str(out), "--gains", "k1,k0", "--command-max", "1.0"]
-    args += ["--theta=0:60:60", "--max-iter", "50", "--err-final", "none"]
+    args += ["--theta=0:60:60", "--max-iter", "50", "--err-final", "none", "--no-bumpless"]
     assert main(args) == 0
     err = capsys.readouterr().err
     assert "iteration   0" in err and "iteration   1" in err
@@ -844,7 +861,7 @@ def test_command_line_says_when_nothing_but_the_bounds_held_the_gains(tmp_path, 
     f = tmp_path / "k.toml"
     f.write_text(scenario_toml(vc.Scenario.paper().replace(simulation={"duration": 1.0}), "k"))
     out = tmp_path / "o"
-    args = ["tune", str(f), "--out", str(out), "--no-baselines", "--no-figures"]
+    args = ["tune", str(f), "--out", str(out), "--no-baselines", "--no-figures", "--no-bumpless"]
     assert main([*args, "--err-final", "none"]) == 1  # no limit at all
     lines = capsys.readouterr().err.splitlines()
     # Said before the run, and again with the result.
@@ -1040,7 +1057,7 @@ def test_a_trial_point_far_past_the_starts_peak_is_an_evaluation_error(
     # past 10 times the start's (the start is past the limit), numbers below.
     import casadi as ca
 
-    tuner = GainTuner(TuneProblem(scenario, gains=gains, limits={kind: 1.0}), FAST)
+    tuner = GainTuner(TuneProblem(scenario, gains=gains, limits={kind: 1.0}, bumpless=False), FAST)
     nlp, _, _ = tuner.nlp()
     constraints = ca.Function("constraints", [nlp["x"]], [nlp["g"]])
     start = tuner.peaks(tuner.Z_start)[kind].max()
@@ -1210,8 +1227,12 @@ def test_an_error_in_progress_is_passed_on_and_a_bad_progress_or_options_refused
 def test_an_arm_with_its_own_tau_max_is_tuned_to_stay_inside_it():
     own = (150.0, 150.0)
     s = DYN.replace(robot={"tau_max": own})
-    assert TuneProblem(s).limits == {"tau": list(own), "err_final": 0.05, "damping": 0.5}
-    problem = TuneProblem(s, limits={"tau": list(own)})  # a run too short to settle
+    assert TuneProblem(s, bumpless=False).limits == {
+        "tau": list(own),
+        "err_final": 0.05,
+        "damping": 0.5,
+    }
+    problem = TuneProblem(s, limits={"tau": list(own)}, bumpless=False)  # a run too short to settle
     tuner = GainTuner(problem, TuneOptions(baselines=False, jit=False, max_iter=80))
     assert tuner.clamp_left_out
     # The given gains on the clamped arm cross a singular configuration; the
@@ -1225,7 +1246,7 @@ def test_an_arm_with_its_own_tau_max_is_tuned_to_stay_inside_it():
     run = vc.simulate(r.scenario, backend="compiled")
     assert np.isclose(run.metrics["ise"], r.after["objective"], rtol=1e-6)
     # A limit above the drives' leaves the clamp in: the tuned arm saturates.
-    assert not GainTuner(TuneProblem(s, limits={"tau": 300.0}), FAST).clamp_left_out
+    assert not GainTuner(TuneProblem(s, limits={"tau": 300.0}, bumpless=False), FAST).clamp_left_out
     # tune.md gives the failed run's reason; were the tuned gains infeasible, it
     # would point to a feasible point of the grid baseline.
     why = r.before["per_camera"][0]["error"]
@@ -1339,7 +1360,8 @@ def test_exchange_adds_the_camera_a_coarse_set_misses(tmp_path, capsys):
     f.write_text(scenario_toml(DYN))
     out = tmp_path / "out"
     args = ["tune", str(f), "--out", str(out), "--theta=0:120", "--no-baselines", "--no-figures"]
-    args += ["--err-final", "none", "--damping", "none"]  # the torque alone, on a short run
+    # The torque alone, on a short run, with the plain law's kick to hold.
+    args += ["--err-final", "none", "--damping", "none", "--no-bumpless"]
     assert main(args) == 0
     err = capsys.readouterr().err
     assert "exchange 0 round 0 iteration   0" in err and "exchange 1 round 0" in err
@@ -1400,7 +1422,9 @@ def test_an_interrupt_while_the_next_round_builds_keeps_the_rounds_so_far(monkey
         real(self, *args, **kwargs)
 
     monkeypatch.setattr(GainTuner, "__init__", init)
-    problem = TuneProblem(DYN, limits={"tau": 200.0}, cameras=vc.theta_range(0, 120))
+    problem = TuneProblem(
+        DYN, limits={"tau": 200.0}, cameras=vc.theta_range(0, 120), bumpless=False
+    )
     # Iterations enough for the first round to end and its dense check to add cameras.
     with pytest.raises(KeyboardInterrupt) as err:
         GainTuner(problem, dataclasses.replace(FAST, max_iter=400)).solve()

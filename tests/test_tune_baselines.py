@@ -144,7 +144,9 @@ def test_a_missing_package_is_named_with_the_extra_or_skipped_when_not_asked_for
 
 def test_a_gain_held_at_its_bound_is_named_everywhere(tmp_path):
     # ISE falls as k1 grows, and a loose command limit lets it: k1 ends at its upper bound.
-    problem = TuneProblem(KIN, gains=("k1",), limits={"u": 100.0}, bounds={"k1": (5.0, 12.0)})
+    problem = TuneProblem(
+        KIN, gains=("k1",), limits={"u": 100.0}, bounds={"k1": (5.0, 12.0)}, bumpless=False
+    )
     r = write_tune(problem, TuneOptions(jit=False, baselines=False), tmp_path, figures=False)
     assert r.gains["k1"] == pytest.approx(12.0, rel=1e-6)
     assert r.at_bound == {"k1": "upper"}
@@ -194,13 +196,15 @@ def test_a_torque_kick_at_the_start_is_named_as_a_step_references(tmp_path, blen
     s = vc.Scenario.paper("dynamic").replace(
         simulation={"duration": 0.1}, reference={"blend": blend}
     )
-    problem = TuneProblem(s, gains=("k1",), limits={"tau": 100.0}, bounds={"k1": (5.0, 20.0)})
+    problem = TuneProblem(
+        s, gains=("k1",), limits={"tau": 100.0}, bounds={"k1": (5.0, 20.0)}, bumpless=False
+    )
     opts = TuneOptions(baselines=False, jit=False, max_iter=5, recheck_rounds=0)
     r = write_tune(problem, opts, tmp_path, figures=False)
     at = limit_excess(r)["tau"]["t"]  # missed by far either way
     assert (at == 0.0) if not blend else (at > 0.0)
     message = str(tune_failure(r, problem, tmp_path / "tune.json"))
-    kicked = "a step reference's kick ([reference] blend removes it)" in message
+    kicked = "a step reference's kick ([controller] bumpless or [reference] blend" in message
     assert kicked == (not blend)
     if not blend:
         where = "at t = 0 s against 100, camera theta_deg 30, scale 75000, depth 1.5), a step"

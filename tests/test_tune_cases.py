@@ -84,7 +84,9 @@ def test_the_settled_error_holds_over_the_whole_window_on_python_control():
     limits = {"u": 10.0, "err_final": 20.0}
     # Each screen axis on its own: on 0.3 s the ISE hardly moves with one K0 factor,
     # which IPOPT climbs for hundreds of iterations; the window is the subject here.
-    r = vc.tune(s, gains=("k1", "k0"), limits=limits, settle=0.1, shared=(), options=FAST)
+    r = vc.tune(
+        s, gains=("k1", "k0"), limits=limits, settle=0.1, shared=(), options=FAST, bumpless=False
+    )
     assert r.success and r.feasible, r.status
     run = vc.simulate(r.scenario, backend="fused")
     t = run.signals["time"] if "time" in run.signals else r.scenario.simulation.time
@@ -94,7 +96,9 @@ def test_the_settled_error_holds_over_the_whole_window_on_python_control():
     assert r.after["per_camera"][0]["err_settled"] == pytest.approx(e[window].max(), rel=1e-6)
     assert settled_error(t, e**2, 0.1) == pytest.approx(e[window].max(), rel=1e-12)
     # The rollout's constrained samples are exactly those of the window.
-    tuner = GainTuner(TuneProblem(s, gains=("k1", "k0"), limits=limits, settle=0.1), FAST)
+    tuner = GainTuner(
+        TuneProblem(s, gains=("k1", "k0"), limits=limits, settle=0.1, bumpless=False), FAST
+    )
     tail = tuner.time[tuner.program.tail]
     assert tail[0] >= tuner.time[-1] - 0.1 - 1e-12 and tail[-1] == tuner.time[-1]
     before = tuner.time[: tuner.program.tail[0]]
@@ -160,7 +164,7 @@ def test_bad_starts_are_refused_naming_them(starts, match):
 def test_the_start_check_runs_the_tuned_gains_from_starts_not_tuned_for():
     far = (2.5, -0.8)
     problem = TuneProblem(DYN, limits={"tau": 200.0}, cameras=theta_cameras(0, 60, 60),
-                          check_starts=[DYN.arm.q0, far])  # fmt: skip
+                          check_starts=[DYN.arm.q0, far], bumpless=False)  # fmt: skip
     assert [(c.camera.theta_deg, c.arm.q0) for c in problem.check_scenarios()] == [
         (t, q) for t in (0.0, 60.0) for q in (DYN.arm.q0, far)
     ]

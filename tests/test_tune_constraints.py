@@ -160,6 +160,7 @@ def test_windowed_optimum_is_the_exact_one_and_meets_every_sample():
         DYN.replace(simulation={"duration": 0.3}),
         limits={"tau": 200.0},
         cameras=theta_cameras(-150, 150, 150),
+        bumpless=False,
     )
     found = {}
     for form in ("exact", "windows"):

@@ -21,7 +21,7 @@ def ranged():
     # One exchange round, cut short: its dense check misses the limit somewhere.
     opts = TuneOptions(baselines=False, jit=False, max_iter=15)
     cams = vc.theta_range(0, 20, resolution=1.0, max_rounds=1)
-    return vc.tune(DYN, limits={"tau": TAU}, cameras=cams, options=opts)
+    return vc.tune(DYN, limits={"tau": TAU}, cameras=cams, options=opts, bumpless=False)
 
 
 def _peak(run, n=2):

@@ -19,8 +19,8 @@ from .controllers import (
     calibrated_pi_controller,
     nominal_pi_controller,
     pi_controller,
-    pi_initial_state,
-    pi_parameters,
+    pi_start,
+    pi_values,
     transpose_jacobian_controller,
     transpose_parameters,
 )
@@ -64,7 +64,7 @@ def algebraic_pi(scenario: Scenario) -> ct.InputOutputSystem:
     scenario : Scenario
         The problem: its controller, camera, identifier prior and arm.
     """
-    return pi_controller(scenario.controller)
+    return pi_controller(scenario.controller, start=pi_start(scenario))
 
 
 def algebraic_pi_values(scenario: Scenario) -> Values:
@@ -75,8 +75,7 @@ def algebraic_pi_values(scenario: Scenario) -> Values:
     scenario : Scenario
         The problem: its controller, camera, identifier prior and arm.
     """
-    c = scenario.controller
-    return pi_parameters(c), pi_initial_state(c)
+    return pi_values(scenario)
 
 
 def calibrated_pi(scenario: Scenario) -> ct.InputOutputSystem:
@@ -87,7 +86,8 @@ def calibrated_pi(scenario: Scenario) -> ct.InputOutputSystem:
     scenario : Scenario
         The problem: its controller, camera, identifier prior and arm.
     """
-    return calibrated_pi_controller(scenario.camera.xi, scenario.controller)
+    c = scenario.controller
+    return calibrated_pi_controller(scenario.camera.xi, c, start=pi_start(scenario))
 
 
 def calibrated_pi_values(scenario: Scenario) -> Values:
@@ -98,8 +98,7 @@ def calibrated_pi_values(scenario: Scenario) -> Values:
     scenario : Scenario
         The problem: its controller, camera, identifier prior and arm.
     """
-    c = scenario.controller
-    return pi_parameters(c, scenario.camera.xi), pi_initial_state(c)
+    return pi_values(scenario, scenario.camera.xi)
 
 
 def nominal_pi(scenario: Scenario) -> ct.InputOutputSystem:
@@ -110,7 +109,8 @@ def nominal_pi(scenario: Scenario) -> ct.InputOutputSystem:
     scenario : Scenario
         The problem: its controller, camera, identifier prior and arm.
     """
-    return nominal_pi_controller(scenario.identifier.prior, scenario.controller)
+    c = scenario.controller
+    return nominal_pi_controller(scenario.identifier.prior, c, start=pi_start(scenario))
 
 
 def nominal_pi_values(scenario: Scenario) -> Values:
@@ -121,8 +121,7 @@ def nominal_pi_values(scenario: Scenario) -> Values:
     scenario : Scenario
         The problem: its controller, camera, identifier prior and arm.
     """
-    c = scenario.controller
-    return pi_parameters(c, scenario.identifier.prior), pi_initial_state(c)
+    return pi_values(scenario, scenario.identifier.prior)
 
 
 def transpose_jacobian(scenario: Scenario) -> ct.InputOutputSystem:

@@ -7,6 +7,7 @@ import control as ct
 import numpy as np
 
 from ..model.kinematics import jacobian, joint_velocity
+from ..registry.entries import PI_START_PARAMS
 from ..scenario.checks import spec_arg
 from ..scenario.sections import ArmSpec, ControllerSpec, RobotSpec
 from ..signals import labels
@@ -22,14 +23,18 @@ __all__ = [
     "transpose_parameters",
     "joint_pd",
     "pi_parameters",
+    "pi_values",
+    "pi_start",
     "pi_initial_state",
     "joint_pd_parameters",
     "joint_pd_initial_state",
 ]
 
 
-def pi_parameters(spec: ControllerSpec, xi: complex | None = None) -> tuple[float, ...]:
-    """Runtime parameters of the PI block: gains, and the true ``xi`` if calibrated.
+def pi_parameters(
+    spec: ControllerSpec, xi: complex | None = None, start: tuple | None = None
+) -> tuple[float, ...]:
+    """Runtime parameters of the PI block: gains, start offsets, and the true ``xi`` if calibrated.
 
     Parameters
     ----------
@@ -37,9 +42,40 @@ def pi_parameters(spec: ControllerSpec, xi: complex | None = None) -> tuple[floa
         The law's gains.
     xi : complex, optional
         The true ``xi``, for the calibrated law.
+    start : tuple of 4 float, optional
+        :data:`PI_START_PARAMS`: ``Scenario.law_start()`` for a bumpless
+        start; default zeros, the law of eq. (12) as it is.
     """
-    values = (*spec.k1, *spec.k0)
+    offsets = (0.0,) * 4 if start is None else tuple(float(v) for v in start)
+    values = (*spec.k1, *spec.k0, *offsets)
     return values if xi is None else values + (xi.real, xi.imag)
+
+
+def pi_values(scenario, xi: complex | None = None) -> tuple[tuple[float, ...], np.ndarray]:
+    """The PI block's ``(params, x0)`` for ``scenario``, bumpless if its controller is.
+
+    Parameters
+    ----------
+    scenario : Scenario
+        The problem: its controller, and for a bumpless start its camera,
+        arm and reference.
+    xi : complex, optional
+        The ``xi`` the law divides by where it is a parameter (calibrated,
+        nominal).
+    """
+    c = scenario.controller
+    return pi_parameters(c, xi, pi_start(scenario)), pi_initial_state(c)
+
+
+def pi_start(scenario) -> tuple[float, ...] | None:
+    """The PI block's start offsets for ``scenario``: ``law_start()`` if bumpless, else ``None``.
+
+    Parameters
+    ----------
+    scenario : Scenario
+        The problem.
+    """
+    return scenario.law_start() if scenario.controller.bumpless else None
 
 
 def pi_initial_state(spec: ControllerSpec) -> np.ndarray:
@@ -75,21 +111,22 @@ def joint_pd_initial_state(arm: ArmSpec) -> np.ndarray:
     return np.asarray(arm.q0, dtype=float)
 
 
-def _pi_block(spec: ControllerSpec, xi_input: bool, xi_true: complex, name: str):
+def _pi_block(spec: ControllerSpec, xi_input: bool, xi_true: complex, name: str, start=None):
     nu = 8 if xi_input else 6
-    t, ts, integral, u, p = symbols(2, nu, 4 if xi_input else 6)
+    t, ts, integral, u, p = symbols(2, nu, 8 if xi_input else 10)
     xs, xsd, dxsd = u[0:2], u[2:4], u[4:6]
-    k1, k0 = p[0:2], p[2:4]
-    xi = u[6:8] if xi_input else p[4:6]
+    k1, k0, dx0, dxsd0 = p[0:2], p[2:4], p[4:6], p[6:8]
+    xi = u[6:8] if xi_input else p[8:10]
     err = xs - xsd
-    v = dxsd - k1 * err - k0 * integral
+    # Zero offsets give eq. (12) to the bit; a bumpless start's make v(0) = 0.
+    v = (dxsd - dxsd0) - k1 * (err - dx0) - k0 * integral
     inputs = labels("xs", 2) + labels("xsd", 2) + labels("dxsd", 2)
-    params = ["k1_0", "k1_1", "k0_0", "k0_1"]
+    params = ["k1_0", "k1_1", "k0_0", "k0_1", *PI_START_PARAMS]
     if xi_input:
         inputs += labels("xi", 2)
     else:
         params += ["law_xi_re", "law_xi_im"]
-    values = pi_parameters(spec, None if xi_input else xi_true)
+    values = pi_parameters(spec, None if xi_input else xi_true, start)
     return Block(
         name,
         t=t,
@@ -109,18 +146,25 @@ def _pi_block(spec: ControllerSpec, xi_input: bool, xi_true: complex, name: str)
 
 
 def pi_controller(
-    spec: ControllerSpec | None = None, *, name: str = "controller"
+    spec: ControllerSpec | None = None, *, start=None, name: str = "controller"
 ) -> ct.NonlinearIOSystem:
     """Certainty-equivalence PI law of eq. (12) on the estimate ``xi``.
 
     ``v = dxsd - K1 (xs - xsd) - K0 int (xs - xsd)`` and ``u = v / xi`` (complex
     division, equal to ``alpha^-1 R(theta)^T v``).  With ``xi`` exact the error
-    obeys ``de/dt + K1 e + K0 int e = 0``.
+    obeys ``de/dt + K1 e + K0 int e = 0``.  A bumpless start subtracts the
+    error and ``dxsd`` at t = 0 (``start``) from ``xs - xsd`` and ``dxsd``:
+    the first command is zero and the error obeys the same dynamics less the
+    constant ``K1 e(0) - dxsd(0)``.
 
     Parameters
     ----------
     spec : ControllerSpec, optional
         Gains ``k1``, ``k0`` (default ``diag(10, 10)``, ``diag(25, 25)``).
+    start : tuple of 4 float, optional
+        The start offsets of a bumpless start (``controller.bumpless``):
+        ``(dx(0), dxsd(0))``, ``Scenario.law_start()``; by default zeros,
+        eq. (12) as it is.
     name : str
         System name.
 
@@ -136,11 +180,11 @@ def pi_controller(
     (['xi[0]', 'xi[1]'], ['u[0]', 'u[1]'])
     """
     spec = spec_arg(spec, ControllerSpec, "spec")
-    return _pi_block(spec, True, 0j, name)
+    return _pi_block(spec, True, 0j, name, start)
 
 
 def calibrated_pi_controller(
-    xi: complex, spec: ControllerSpec | None = None, *, name: str = "controller"
+    xi: complex, spec: ControllerSpec | None = None, *, start=None, name: str = "controller"
 ) -> ct.NonlinearIOSystem:
     """The PI law of eq. (12) with the true ``xi`` (a calibrated camera), for reference.
 
@@ -150,6 +194,10 @@ def calibrated_pi_controller(
         The true ``alpha exp(j theta)`` (px/m).
     spec : ControllerSpec, optional
         Gains.
+    start : tuple of 4 float, optional
+        The start offsets of a bumpless start (``controller.bumpless``):
+        ``(dx(0), dxsd(0))``, ``Scenario.law_start()``; by default zeros,
+        eq. (12) as it is.
     name : str
         System name.
 
@@ -159,11 +207,11 @@ def calibrated_pi_controller(
     ['xs[0]', 'xs[1]', 'xsd[0]', 'xsd[1]', 'dxsd[0]', 'dxsd[1]']
     """
     spec = spec_arg(spec, ControllerSpec, "spec")
-    return _pi_block(spec, False, complex(xi), name)
+    return _pi_block(spec, False, complex(xi), name, start)
 
 
 def nominal_pi_controller(
-    prior: complex, spec: ControllerSpec | None = None, *, name: str = "controller"
+    prior: complex, spec: ControllerSpec | None = None, *, start=None, name: str = "controller"
 ) -> ct.NonlinearIOSystem:
     """The PI law of eq. (12) on the prior ``xi0`` held for ever.
 
@@ -179,6 +227,10 @@ def nominal_pi_controller(
         The prior ``xi0`` the law divides by.
     spec : ControllerSpec, optional
         Gains ``k1``, ``k0``.
+    start : tuple of 4 float, optional
+        The start offsets of a bumpless start (``controller.bumpless``):
+        ``(dx(0), dxsd(0))``, ``Scenario.law_start()``; by default zeros,
+        eq. (12) as it is.
     name : str
         System name.
 
@@ -188,7 +240,7 @@ def nominal_pi_controller(
     'dxsd[1]'
     """
     spec = spec_arg(spec, ControllerSpec, "spec", law="nominal-pi")
-    return _pi_block(spec, False, complex(prior), name)
+    return _pi_block(spec, False, complex(prior), name, start)
 
 
 def transpose_parameters(spec: ControllerSpec, prior: complex, model: str) -> tuple[float, ...]:

@@ -128,6 +128,14 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         help="with --random, --starts or --check-starts: seed (default: 0)",
     )
     tn.add_argument(
+        "--bumpless",
+        action=argparse.BooleanOptionalAction,
+        default=None,
+        help="tune the PI law started bumpless, its first command zero (controller.bumpless, "
+        "written into tuned.toml): a step at the start is a torque kick no damped joint loop "
+        "holds under a limit (default: on; --no-bumpless tunes the law as the scenario has it)",
+    )
+    tn.add_argument(
         "--worst-case", action="store_true", help="minimise the worst camera instead of the sum"
     )
     tn.add_argument("--max-iter", type=int, default=None, help="IPOPT iterations (default: 300)")
@@ -207,6 +215,7 @@ def _tune(args, start: float) -> int:
             check_starts=check_starts,
             **({} if args.settle is None else {"settle": args.settle}),
             **({"shared": ()} if args.per_axis else {}),
+            **({} if args.bumpless is None else {"bumpless": args.bumpless}),
         )
         options = TuneOptions(
             baselines=False if args.no_baselines else (args.baselines or True),

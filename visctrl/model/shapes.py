@@ -6,12 +6,13 @@ the same expressions, so the path that is checked is the path that is flown.
 
 from __future__ import annotations
 
+import functools
 from typing import Any
 
 import casadi as ca
 import numpy as np
 
-__all__ = ["SHAPES", "path_point", "blend_step", "blended_point"]
+__all__ = ["SHAPES", "path_point", "path_start", "blend_step", "blended_point"]
 
 SHAPES: tuple[str, ...] = ("circle", "lemniscate", "point")
 
@@ -107,3 +108,33 @@ def path_point(shape: str, t: Any, center: Any, radius: Any, omega: Any):
     if shape == "point":
         return center[0] + 0 * t, center[1] + 0 * t
     raise ValueError(f"shape: unknown reference shape {shape!r}; known: {', '.join(SHAPES)}")
+
+
+@functools.cache
+def _start_function(shape: str) -> ca.Function:
+    t, c, r, w = ca.SX.sym("t"), ca.SX.sym("c", 2), ca.SX.sym("r"), ca.SX.sym("w")
+    p = ca.vertcat(*path_point(shape, t, c, r, w))
+    return ca.Function("path_start", [t, c, r, w], [p, ca.jacobian(p, t)])
+
+
+def path_start(shape: str, center: Any, radius: float, omega: float):
+    """A path's point and velocity at t = 0, from the expression the reference block flies.
+
+    Parameters
+    ----------
+    shape, center, radius, omega
+        As :func:`path_point`.
+
+    Returns
+    -------
+    point, velocity : numpy.ndarray
+        Each of shape (2,).
+
+    Examples
+    --------
+    >>> p, v = path_start("circle", (1.0, 2.0), 0.5, 2.0)
+    >>> p.tolist(), (v + 0.0).tolist()  # + 0.0: the derivative's -0.0 printed as 0.0
+    ([1.5, 2.0], [0.0, 1.0])
+    """
+    p, v = _start_function(shape)(0.0, ca.DM(center), radius, omega)
+    return np.asarray(p, dtype=float).ravel(), np.asarray(v, dtype=float).ravel()

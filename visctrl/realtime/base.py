@@ -30,6 +30,7 @@ import numpy as np
 from ..blocks.block import Block
 from ..errors import ScenarioError
 from ..errors import brief as _brief
+from ..registry.entries import PI_START_PARAMS
 from ..sampled.held import frame_step
 from .image import Handedness
 
@@ -258,6 +259,9 @@ class FrameObject:
         the first frame that arrives.
     """
 
+    #: Where a bumpless law's start offsets come from (see :class:`FrameLaw`).
+    _start_at: tuple[int, int, int] | None = None
+
     def __init__(self, block: Block, p, x0, z_ref=None):
         kinds = [s.split("[", 1)[0] for s in block.inputs]
         if "xm" not in kinds or kinds[-1] != "frame":
@@ -287,6 +291,7 @@ class FrameObject:
         self._frames.reset()
         self._last = -_INF
         self._z_pending = self._z_at is not None and not self._z_given
+        self._start_pending = self._start_at is not None
         self._count = 0
         self._skipped = 0
 
@@ -299,7 +304,8 @@ class FrameObject:
 
     def _kept(self) -> dict:
         # What a copy takes beside the block's arrays.
-        return {key: getattr(self, key) for key in ("_last", "_z_pending", "_count", "_skipped")}
+        keys = ("_last", "_z_pending", "_start_pending", "_count", "_skipped")
+        return {key: getattr(self, key) for key in keys}
 
     def _restore(self, kept: dict) -> None:
         for key, value in kept.items():
@@ -388,6 +394,13 @@ class FrameObject:
                 f.p[self._z_at] = re
                 f.p[self._z_at + 1] = im
                 self._z_pending = False
+            if self._start_pending:
+                xsd, dxsd, at = self._start_at
+                f.p[at] = re - u[xsd]
+                f.p[at + 1] = im - u[xsd + 1]
+                f.p[at + 2] = u[dxsd]
+                f.p[at + 3] = u[dxsd + 1]
+                self._start_pending = False
             u[i] = re
             u[i + 1] = im
             u[self._flag_at] = 1.0
@@ -617,7 +630,20 @@ class FrameLaw(FrameObject):
     z_ref : complex or pair, optional
         Its ``z_ref_0``, ``z_ref_1`` parameters, if it has them; by default
         the first frame that arrives.
+    bumpless : bool, optional
+        A PI law's bumpless start: its start offsets
+        (``visctrl.registry.PI_START_PARAMS``) taken from the first frame
+        that arrives, ``xs - xsd`` and ``dxsd``, so that its first command is zero.
     """
+
+    def __init__(self, block: Block, p, x0, z_ref=None, *, bumpless: bool = False):
+        if bumpless:
+            kinds = [s.split("[", 1)[0] for s in block.inputs]
+            if not set(PI_START_PARAMS) <= set(block.params) or "dxsd" not in kinds:
+                raise ValueError(f"bumpless: block {block.name!r} has no bumpless start")
+            at = block.params.index(PI_START_PARAMS[0])
+            self._start_at = (kinds.index("xsd"), kinds.index("dxsd"), at)
+        super().__init__(block, p, x0, z_ref)
 
     def update(self, t: float, xs, *inputs, **named):
         """Take the frame measured at ``t`` and return the command to hold until the next.

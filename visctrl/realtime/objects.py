@@ -263,7 +263,9 @@ class RegisteredLaw(FrameLaw):
         **keys,
     ):
         block = law_block(law, dt, scenario, latency_frames, **keys)
-        super().__init__(block, block.p_values, block.x0)
+        given = scenario.controller.bumpless if isinstance(scenario, Scenario) else False
+        bumpless = bool(keys.get("bumpless", given))
+        super().__init__(block, block.p_values, block.x0, bumpless=bumpless)
         self.law = law
         self.dt = period(dt)
 
@@ -636,6 +638,11 @@ class PILaw(RegisteredLaw):
         ``xs + xi (w_now - w_exposed)`` from the end point's mean velocities
         over the last L frames (:func:`visctrl.compensated`), which
         :meth:`update` then takes as ``vel`` or ``position=``.
+    bumpless : bool, default False
+        Start bumpless (``[controller] bumpless``): ``xs - xsd`` and ``dxsd``
+        of the first frame that arrives are the law's start offsets, so that
+        its first command is zero and the error still obeys eq. (12)'s
+        dynamics.
 
     Examples
     --------
@@ -650,13 +657,23 @@ class PILaw(RegisteredLaw):
     >>> late = PILaw(10.0, 0.0, 0.001, latency_frames=1)
     >>> late.update(0.0, 100.4 + 50j, 100 + 50j, 0j, -400 + 0j, 1.0 + 0j)  # 100.4 - 0.4
     0j
+
+    Bumpless, the first command is zero, the next the error's change times ``-K1``:
+
+    >>> soft = PILaw(10.0, 25.0, 0.001, bumpless=True)
+    >>> soft.update(0.0, 101 + 50j, 100 + 50j, 0j, -400 + 0j)
+    0j
+    >>> u = soft.update(0.001, 100.5 + 50j, 100 + 50j, 0j, -400 + 0j)
+    >>> round(u.real, 12), u.imag  # (-10 (0.5 - 1) - 25 * 0.001) / -400
+    (-0.0124375, 0.0)
     """
 
     @remember
-    def __init__(self, k1, k0, dt: float, *, latency_frames: int = 0):
+    def __init__(self, k1, k0, dt: float, *, latency_frames: int = 0, bumpless: bool = False):
         k1, k0 = _gains("k1", k1), _gains("k0", k0)
         period(dt)  # named before the gains' scenario checks
-        super().__init__("algebraic-pi", dt, k1=k1, k0=k0, latency_frames=latency_frames)
+        keys = dict(k1=k1, k0=k0, bumpless=bumpless)
+        super().__init__("algebraic-pi", dt, latency_frames=latency_frames, **keys)
 
     def update(self, t: float, xs, xsd, dxsd, xi, vel=None, *, position=None) -> complex:
         """Take the frame measured at ``t`` and return the command ``u`` to hold until the next.

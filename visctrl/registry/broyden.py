@@ -77,7 +77,7 @@ import math
 import casadi as ca
 
 from .definition import Definition
-from .entries import Param, register_estimator, register_law
+from .entries import PI_START_PARAMS, Param, register_estimator, register_law
 
 __all__ = ["similarity"]
 
@@ -85,7 +85,7 @@ _ESTIMATOR, _LAW = "broyden", "broyden-pi"
 _PARAMS = ("t0", "filter_rate", "broyden_beta", "broyden_gain", "broyden_epsilon")
 _PARAMS += ("z_ref_0", "z_ref_1")
 _FRAME_PARAMS = ("t0", "broyden_beta", "broyden_gain", "broyden_epsilon")
-_LAW_PARAMS = ("k1_0", "k1_1", "k0_0", "k0_1")
+_LAW_PARAMS = ("k1_0", "k1_1", "k0_0", "k0_1", *PI_START_PARAMS)
 
 
 def _positive(value: float) -> None:
@@ -287,18 +287,19 @@ def frame(spec, camera, *, z_ref=(0.0, 0.0), velocity_signal="vel", name="identi
 
 # ----------------------------------------------------------------------------- the law
 def law_values(scenario):
-    """``(params, x0)`` of :func:`law`: the gains, and a zero integral."""
+    """``(params, x0)`` of :func:`law`: the gains, the start offsets, and a zero integral."""
     c = scenario.controller
-    return (*c.k1, *c.k0), (0.0, 0.0)
+    start = scenario.law_start() if c.bumpless else (0.0,) * 4
+    return (*c.k1, *c.k0, *start), (0.0, 0.0)
 
 
 def law(scenario) -> Definition:
     """``u = J_hat^-1 (dxsd - K1 e - K0 int e)``: ``xs, xsd, dxsd, jac -> u``."""
     t, ts = ca.SX.sym("t"), ca.SX.sym("ts")
-    x, u, p = ca.SX.sym("x", 2), ca.SX.sym("u", 10), ca.SX.sym("p", 4)
+    x, u, p = ca.SX.sym("x", 2), ca.SX.sym("u", 10), ca.SX.sym("p", 8)
     xs, xsd, dxsd, J = u[0:2], u[2:4], u[4:6], u[6:10]
     err = xs - xsd
-    v = dxsd - p[0:2] * err - p[2:4] * x
+    v = (dxsd - p[6:8]) - p[0:2] * (err - p[4:6]) - p[2:4] * x
     det = J[0] * J[3] - J[1] * J[2]
     # python-control first calls every output with zero inputs: a singular
     # estimate gives no command rather than NaN.
@@ -363,4 +364,5 @@ register_law(
     inputs=("xs", "xsd", "dxsd", "jac"),
     summary="eq. (12) on the estimated image Jacobian (reads jac)",
     gains={"k1": ("k1_0", "k1_1"), "k0": ("k0_0", "k0_1")},
+    bumpless=True,
 )

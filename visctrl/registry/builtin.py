@@ -24,6 +24,7 @@ register_law(
     inputs=_PI_INPUTS + ("xi",),
     summary="eq. (12) on the estimate of xi",
     gains=_PI_GAINS,
+    bumpless=True,
 )
 register_law(
     "calibrated-pi",
@@ -32,6 +33,7 @@ register_law(
     inputs=_PI_INPUTS,
     summary="eq. (12) on the true xi (a reference)",
     gains=_PI_GAINS,
+    bumpless=True,
 )
 register_law(
     "nominal-pi",
@@ -40,6 +42,7 @@ register_law(
     inputs=_PI_INPUTS,
     summary="eq. (12) on the prior xi0 for ever",
     gains=_PI_GAINS,
+    bumpless=True,
 )
 register_law(
     "transpose-jacobian",

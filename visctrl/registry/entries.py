@@ -58,12 +58,17 @@ __all__ = [
     "on_change",
     "off_change",
     "forget",
+    "PI_START_PARAMS",
 ]
 
 #: What a law's block returns from a scenario: ``(params, x0)``.
 Values = tuple[Sequence[float], Sequence[float]]
 
 _NO_PARAMS: Mapping[str, Param] = MappingProxyType({})
+
+#: The parameters a bumpless PI law starts from (``Law.bumpless``): the image
+#: error and ``dxsd`` at t = 0, ``Scenario.law_start()``; zeros, the plain law.
+PI_START_PARAMS = ("law_dx0_0", "law_dx0_1", "law_dxsd0_0", "law_dxsd0_1")
 
 
 @dataclass(frozen=True)
@@ -108,6 +113,10 @@ class Law:
         The gains a tuning may set (``visctrl.tune``): each ``[controller]``
         key to the block's parameters it gives, one a value, in order
         (``{"k1": ("k1_0", "k1_1")}``); ``None`` where the law declares none.
+    bumpless : bool
+        The law honours ``[controller] bumpless``: its values give the
+        parameters :data:`PI_START_PARAMS` from ``Scenario.law_start()``, and
+        its per-frame form takes them from its first frame.
     """
 
     name: str
@@ -122,6 +131,7 @@ class Law:
     frame_values: Callable[[Scenario], Values] | None = None
     params: Mapping[str, Param] = field(default_factory=lambda: _NO_PARAMS)
     gains: Mapping[str, tuple[str, ...]] | None = None
+    bumpless: bool = False
 
     @property
     def estimates(self) -> tuple[str, ...]:
@@ -354,6 +364,7 @@ def register_law(
     frame_values: Callable | str | None = None,
     params: Mapping[str, Any] | None = None,
     gains: Mapping[str, Sequence[str]] | None = None,
+    bumpless: bool = False,
     replace: bool = False,
 ) -> Law:
     """Register a control law under ``name`` (see :class:`~visctrl.registry.Law` for the fields).
@@ -387,6 +398,9 @@ def register_law(
         The tunable gains: each ``[controller]`` key the law reads to the
         block's parameter labels it sets, one a value (see :class:`~visctrl.registry.Law`);
         without it a tuning of the law is refused.
+    bumpless : bool
+        The law honours ``[controller] bumpless`` (see
+        :class:`~visctrl.registry.Law`); a scenario that asks it of another is refused.
     replace : bool
         Replace an entry of the same name instead of refusing it.
 
@@ -420,6 +434,7 @@ def register_law(
     factory, values = _function("factory", factory), _function("values", values)
     frame, frame_values = _frame_pair(frame, frame_values)
     _bool("joint_space", joint_space)
+    _bool("bumpless", bumpless)
     if isinstance(models, str) or not isinstance(models, Sequence) or not models:
         raise TypeError(f"models: expected a non-empty sequence of models, got {models!r}")
     for m in models:
@@ -455,6 +470,7 @@ def register_law(
         frame_values=frame_values,
         params=schema(params, f"law {name!r}"),
         gains=gains,
+        bumpless=bumpless,
     )
     _LAWS[name] = law
     _changed("law", name)

@@ -48,6 +48,16 @@ NOISE_FRAMES = 1000
 NOISE_CLIP = 16.0
 
 
+def _root(square):
+    """``sqrt(square)`` for ``square >= 0``, and 0 below, with a derivative of 0 at 0.
+
+    A tuning differentiates the frames' sums: an arm at rest (a bumpless
+    start's first frame) moves by exactly nothing, where ``sqrt``'s
+    derivative is NaN.
+    """
+    return ca.if_else(square > 0, ca.sqrt(square), 0)
+
+
 def velocity_delay(camera: CameraSpec, velocity_signal: str) -> int:
     """Frames an estimator delays its velocity input to pair it with the frame delivered.
 
@@ -329,7 +339,7 @@ def sampled_identifier(
     # until then the prediction is the estimate from before, which a window
     # begun by a camera jump would miss again and again.
     tested = ca.logic_and(ca.logic_and(ok, on), S["own"] > 0.5)
-    exceed = ca.logic_and(ca.logic_and(tested, old), ca.sqrt(r2) > P["reset_level"])
+    exceed = ca.logic_and(ca.logic_and(tested, old), _root(r2) > P["reset_level"])
     if spec.reset != "residual":
         # No frame is set aside: the residuals (the noise estimate's) are
         # then those of consecutive frames, whatever the noise level given.
@@ -353,7 +363,7 @@ def sampled_identifier(
     if form in ("paper", "double-integral"):
         zx_b = ca.if_else(ok, ca.DM.zeros(2), S["zx"] + h * v)
         zc_a, zx_a = S["zc"], S["zx"]
-        speed = ca.sqrt(v[0] ** 2 + v[1] ** 2)
+        speed = _root(v[0] ** 2 + v[1] ** 2)
         b2a2 = h * (a + b)
         new["Zc"] = S["Zc"] + 0.5 * h * (zc_a + zc_b)
         new["Zx"] = S["Zx"] + 0.5 * h * (zx_a + zx_b)
@@ -392,13 +402,13 @@ def sampled_identifier(
             c2 = 4 * new["tt"] - 4 * b * new["gt"] + b * b * new["gg"]
         den = D - Nx  # xi D = Nc + xi Nx
         est = complex_div(Nc, den, safe=True)
-        size = ca.sqrt(den[0] ** 2 + den[1] ** 2)
+        size = _root(den[0] ** 2 + den[1] ** 2)
         good = ca.logic_and(size > P["guard"] * scale, scale > 0)
         # The image's motion in the window (px), from the numerator (xi den
         # and the frames' noise, not xi_hat times den, which a noisy
         # estimate inflates): scaled so that motion at a constant velocity
         # reads its displacement over the window.
-        nc = ca.sqrt(Nc[0] ** 2 + Nc[1] ** 2)
+        nc = _root(Nc[0] ** 2 + Nc[1] ** 2)
         moved = ca.if_else(b > 0, 2 * nc / b if form == "paper" else 6 * nc / (b * b), 0)
         noise2 = ca.fmax(c2, 0)
     else:
@@ -416,8 +426,8 @@ def sampled_identifier(
         good = ca.logic_and(Dr > P["guard"] * scale, scale > 0)
         # |xi| times the end point's spread about its mean, sqrt(12) times its
         # RMS: a constant velocity's displacement over the window.
-        spread = ca.sqrt(ca.fmax(Dr, 0))
-        nc = ca.sqrt(Nc[0] ** 2 + Nc[1] ** 2)
+        spread = _root(Dr)
+        nc = _root(Nc[0] ** 2 + Nc[1] ** 2)
         moved = ca.if_else(spread > 0, math.sqrt(12.0) * nc / (new["n"] * spread), 0)
         # Nc's noise: sum_k |n w_k - Sw|^2 = n Dr times a frame's.
         noise2 = new["n"] * ca.fmax(Dr, 0)

@@ -268,6 +268,13 @@ class ControllerSpec:
         ``xm + xi_hat * (w_k - w_{k-L})``, the identifier's estimate times the
         end point's displacement since the frame was taken
         (:func:`visctrl.compensated`).  No effect without latency.
+    bumpless : bool
+        Start a PI law bumpless: ``v = (dxsd - dxsd(0)) - K1 (dx - dx(0)) -
+        K0 int dx``, so that its first command is zero (the arm's own rest)
+        where the plain law's is the step ``dxsd(0) - K1 dx(0)``, which a joint
+        PD turns into a torque kick.  The error obeys the same
+        ``d2e/dt2 + K1 de/dt + K0 e = 0``, from ``de/dt(0) = -dxsd(0)``: it
+        goes to zero in the same time, without the kick.  Needs ``k0 > 0``.
     """
 
     law: str = "algebraic-pi"
@@ -278,18 +285,25 @@ class ControllerSpec:
     transpose_kv: tuple[float, ...] = (40.0, 10.0)
     params: ParamValues = field(default_factory=ParamValues)
     latency_compensation: bool = False
+    bumpless: bool = False
 
     def __post_init__(self):
         _choice("controller.law", self.law, _registry.law_names())
-        if not isinstance(self.latency_compensation, (bool, np.bool_)):
-            raise ScenarioError(
-                "controller.latency_compensation: expected true or false, got "
-                f"{_brief(self.latency_compensation)}"
-            )
-        _set(self, "latency_compensation", bool(self.latency_compensation))
+        for key in ("latency_compensation", "bumpless"):
+            value = getattr(self, key)
+            if not isinstance(value, (bool, np.bool_)):
+                raise ScenarioError(
+                    f"controller.{key}: expected true or false, got {_brief(value)}"
+                )
+            _set(self, key, bool(value))
         _set(self, "params", _registry.get_law(self.law).param_values(self.params))
         _set(self, "k1", _gains("controller.k1", self.k1, 2))
         _set(self, "k0", _gains("controller.k0", self.k0, 2, strict=False))
+        if self.bumpless and not min(self.k0) > 0:
+            raise ScenarioError(
+                f"controller.bumpless: needs k0 > 0 on both axes, got k0 = "
+                f"{list(self.k0)} (without the integral the error keeps its start)"
+            )
         _set(self, "transpose_gain", _gain("controller.transpose_gain", self.transpose_gain))
         _set(self, "transpose_kp", _gains("controller.transpose_kp", self.transpose_kp, 2))
         kv = _gains("controller.transpose_kv", self.transpose_kv, strict=False)

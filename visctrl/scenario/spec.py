@@ -19,7 +19,7 @@ import numpy as np
 
 from ..errors import ScenarioError
 from ..model.kinematics import kinematics_functions, reach_annulus
-from ..model.shapes import blend_step, blended_point, path_point
+from ..model.shapes import blend_step, blended_point, path_point, path_start
 from ..registry import entries as _registry
 from ..signals import MODELS
 from .bounds import check_count, held_substeps, limit_hint, limits, limits_read_once
@@ -231,6 +231,10 @@ class Scenario:
             raise ScenarioError(
                 f"controller.law: {self.controller.law!r} is no longer registered"
             ) from None
+        if self.controller.bumpless and not law.bumpless:
+            raise ScenarioError(
+                f"controller.bumpless: law {law.name!r} has no bumpless start (the PI laws do)"
+            )
         model = self.robot.model
         if model not in law.models:
             raise ScenarioError(
@@ -309,6 +313,37 @@ class Scenario:
             start = kinematics_functions(self.arm.link_lengths).position(self.arm.q0)
             p = np.vstack(blended_point(tuple(p), start, t, r.blend))
         return p
+
+    def law_start(self) -> tuple[float, float, float, float]:
+        """What a bumpless law starts from: the image error and ``dxsd`` at t = 0.
+
+        Returns
+        -------
+        tuple of float
+            ``(dx_0, dx_1, dxsd_0, dxsd_1)`` (px, px/s), with ``dx = xs - xsd``
+            as the true camera sees the arm's start, noise-free, and ``dxsd``
+            as the loop gives it: on a sampled camera its mean over the first
+            frame (``visctrl.sampled_reference``).  Zeros for a blended
+            reference, which starts there at rest.
+
+        Examples
+        --------
+        >>> [round(v, 3) for v in Scenario.paper().law_start()]
+        [-35.37, -147.408, 21.056, -36.47]
+        """
+        r, cam = self.reference, self.camera
+        if r.blend > 0:
+            return (0.0, 0.0, 0.0, 0.0)
+        p, v = path_start(r.shape, r.center, r.radius, r.omega)
+        xi, beta = (cam.xi, cam.beta_value) if r.frame == "task" else (1.0 + 0j, 0j)
+        xsd, dxsd = xi * complex(*p) + beta, xi * complex(*v)
+        if cam.frame_rate is not None:
+            T = cam.frame_period
+            nxt = xi * complex(*path_point(r.shape, T, r.center, r.radius, r.omega)) + beta
+            dxsd = (nxt - xsd) / T
+        end = kinematics_functions(self.arm.link_lengths).position(self.arm.q0)
+        err = cam.xi * complex(*end) + cam.beta_value - xsd
+        return (err.real, err.imag, dxsd.real, dxsd.imag)
 
     def _check_reachable(self):
         # What the path depends on, so that a sweep's many scenarios on one

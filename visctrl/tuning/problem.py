@@ -317,6 +317,12 @@ class TuneProblem:
         its dense set): the result says which hold the limits
         (``visctrl.tuning.check.start_check``), a start being part of the
         problem the tuning solves.
+    bumpless : bool
+        Tune the law started bumpless (``controller.bumpless`` set on in
+        :attr:`scenario`, and so in the tuned scenario), where it is a PI law
+        with ``k0 > 0``: a step at the start is a torque kick that no damped
+        joint loop holds under a torque limit.  ``False`` tunes the
+        scenario's law as it is.
     """
 
     scenario: Scenario
@@ -332,10 +338,18 @@ class TuneProblem:
     settle: float | None = None
     shared: Sequence[str] | None = None
     check_starts: Sequence[Sequence[float]] = ()
+    bumpless: bool = True
 
     def __post_init__(self):
         if not isinstance(self.scenario, Scenario):
             raise TypeError(f"scenario: expected a Scenario, got {type(self.scenario).__name__}")
+        if not isinstance(self.bumpless, (bool, np.bool_)):
+            raise TuneError(f"bumpless: expected True or False, got {self.bumpless!r}")
+        object.__setattr__(self, "bumpless", bool(self.bumpless))
+        c = self.scenario.controller
+        if self.bumpless and not c.bumpless and min(c.k0) > 0 and get_law(c.law).bumpless:
+            bumpless = self.scenario.replace(controller={"bumpless": True})
+            object.__setattr__(self, "scenario", bumpless)
         c = self.cameras
         if isinstance(c, CameraRange):  # checked as theta_range checks its arguments
             again = theta_range(c.start, c.stop, resolution=c.resolution, working=c.working or None,

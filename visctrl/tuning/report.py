@@ -180,14 +180,27 @@ def _excess_text(result: TuneResult, problem: TuneProblem) -> str:
             f"{joint}{when} against {e['limit']:.4g}, camera {label[repr(e['camera'])]})"
         )
         if e.get("t") is not None and _kicked(problem, e["t"]):
-            parts[-1] += ", a step reference's kick ([reference] blend removes it)"
+            parts[-1] += (
+                ", a step reference's kick ([controller] bumpless or [reference] blend removes it)"
+            )
     return "; ".join(parts)
 
 
 def _kicked(problem: TuneProblem, t: float) -> bool:
-    """Whether a torque peak at ``t`` is a step reference's kick: unblended, in the run's start."""
+    """Whether a torque peak at ``t`` is a step's kick: unblended, not bumpless, at the start."""
     sc = problem.scenario
-    return not sc.reference.blend and t <= _KICK_WINDOW * sc.simulation.duration
+    step = not (sc.reference.blend or sc.controller.bumpless)
+    return step and t <= _KICK_WINDOW * sc.simulation.duration
+
+
+def _start_text(problem: TuneProblem) -> str:
+    """How the law starts, where a tuning set it bumpless."""
+    if not problem.scenario.controller.bumpless:
+        return ""
+    return (
+        " The law starts bumpless (`[controller] bumpless`, in the tuned scenario too): its"
+        " first command is zero, not the step that a joint PD turns into a torque kick."
+    )
 
 
 #: The start of a run (of its duration) where a step reference's kick peaks:
@@ -222,7 +235,8 @@ def tune_report(result: TuneResult, problem: TuneProblem) -> str:
             if result.limits
             else ""
         )
-        + _noise_text(problem),
+        + _noise_text(problem)
+        + _start_text(problem),
         "",
         f"IPOPT: {result.status}, {result.iterations} iterations "
         f"({result.baselines['ipopt']['wall_s']:.1f} s); the whole tuning (building the "

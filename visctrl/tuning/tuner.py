@@ -380,6 +380,7 @@ def tune(
     settle: float | None = None,
     shared: Sequence[str] | None = None,
     check_starts: Sequence | None = None,
+    bumpless: bool | None = None,
     options: TuneOptions | None = None,
     progress: Callable[[dict], None] | None = None,
 ) -> TuneResult:
@@ -390,9 +391,9 @@ def tune(
     scenario : Scenario or path
         The loop and its starting gains (or a scenario file).
     gains, objective, limits, cameras, bounds, effort, worst_case, span, starts, settle, shared
-    check_starts
+    check_starts, bumpless
         As in :class:`TuneProblem` (``limits`` default ``visctrl.tuning.default_limits``,
-        ``span``, ``settle`` and ``shared`` its defaults).
+        ``span``, ``settle``, ``shared`` and ``bumpless`` its defaults).
     options : TuneOptions, optional
         Solver settings.
     progress : callable, optional
@@ -428,6 +429,7 @@ def tune(
             **({} if settle is None else {"settle": settle}),
             shared=shared,
             check_starts=() if check_starts is None else check_starts,
+            **({} if bumpless is None else {"bumpless": bumpless}),
         )
     for w in told:  # at the caller's line, not this one
         warnings.warn(w.message, w.category, stacklevel=2)
