@@ -21,8 +21,11 @@ the same run and on the same tuning grid, cameras and limits:
 Each method's row: its objective on the tuning grid, its worst relative limit
 excess there (0 inside the limits; 1 is twice a limit), its loop evaluations
 (one rollout of one camera; IPOPT's include those with derivatives) and its
-wall time.  CMA-ES and TPE need ``pip install 'visctrl[baselines]'``; a
-missing one is skipped and said so.
+wall time; for a derivative-free one also the loop evaluations after which
+its penalised objective first came within 1 % of IPOPT's objective, and that
+share of its wall time (each evaluation is the same rollout).  CMA-ES and
+TPE need ``pip install 'visctrl[baselines]'``; a missing one is skipped and
+said so.
 
 Run with ``python benchmarks/bench_baselines.py [--duration S] [--max-evals N]
 [--grid-points K] [--seed N]``; ``benchmarks/run.py`` writes its rows into
@@ -57,8 +60,14 @@ def main() -> None:
         max_evals=args.max_evals,
         seed=args.seed,
     )
-    r = visctrl.GainTuner(problem, opts).solve()
+    tuner = visctrl.GainTuner(problem, opts)
+    r = tuner.solve()
     print(tune_report(r, problem).split("## Baselines", 1)[-1])
+    # Within 1 % of IPOPT: the first evaluation whose penalised objective (the
+    # objective over its start value, plus the penalty on any excess) is at
+    # most 1.01 times IPOPT's objective over that start value.
+    fscale = tuner.objective_value(tuner.values(tuner.g0)[0])
+    target = 1.01 * r.baselines["ipopt"]["objective"] / fscale
     case = (
         f"tuning the paper's dynamic case, its first {args.duration:g} s ({len(r.gains)} gains, "
         f"|τ_i| ≤ 200 N m, 3 cameras); baselines on the same penalised objective from the "
@@ -76,11 +85,20 @@ def main() -> None:
         excess = "—" if excess is None else f"{excess:.3g}"
         label = {"ipopt": f"IPOPT (`{r.status}`, {r.iterations} iterations)",
                  "grid": f"coarse grid ({m.get('points')} points)"}.get(name, name)  # fmt: skip
+        reach = ""
+        if "trace" in m:
+            n = next((k for k, v in m["trace"] if v <= target), None)
+            reach = (
+                "; never within 1 % of IPOPT's objective"
+                if n is None
+                else f"; within 1 % of IPOPT's objective after {n} loop evaluations, "
+                f"**{m['wall_s'] * n / m['loop_evaluations']:.2f} s** pro rata"
+            )
         rows.append(
             Row(
                 f"{case}: {label}",
                 f"{obj}, worst limit excess {excess}, {m['loop_evaluations']} loop "
-                f"evaluations, {m['wall_s']:.1f} s",
+                f"evaluations, {m['wall_s']:.1f} s{reach}",
             )
         )
     report(__file__, rows)

@@ -115,7 +115,7 @@ class Law:
         (``{"k1": ("k1_0", "k1_1")}``); ``None`` where the law declares none.
     bumpless : bool
         The law honours ``[controller] bumpless``: its values give the
-        parameters :data:`PI_START_PARAMS` from ``Scenario.law_start()``, and
+        parameters ``visctrl.registry.PI_START_PARAMS`` from ``Scenario.law_start()``, and
         its per-frame form takes them from its first frame.
     """
 

@@ -319,7 +319,7 @@ class TuneProblem:
         problem the tuning solves.
     bumpless : bool
         Tune the law started bumpless (``controller.bumpless`` set on in
-        :attr:`scenario`, and so in the tuned scenario), where it is a PI law
+        ``scenario``, and so in the tuned scenario), where it is a PI law
         with ``k0 > 0``: a step at the start is a torque kick that no damped
         joint loop holds under a torque limit.  ``False`` tunes the
         scenario's law as it is.
