@@ -82,8 +82,10 @@ def test_law_start_is_the_runs_first_error_and_reference_velocity():
         dx0, dxsd0 = _c(r, "xs")[0] - _c(r, "xsd")[0], _c(r, "dxsd")[0]
         got = np.reshape(sc.law_start(), (2, 2)) @ [1, 1j]
         np.testing.assert_allclose(got, [dx0, dxsd0], rtol=1e-12, atol=1e-9)
-    # A blended reference starts where the arm is, at rest: nothing to subtract.
+    # A blended reference starts where the arm is, at rest: nothing to subtract;
+    # nor for the plain law.
     assert KIN.replace(reference={"blend": 1.0}).law_start() == (0.0,) * 4
+    assert KIN.replace(controller={"bumpless": False}).law_start() == (0.0,) * 4
 
 
 def test_the_sampled_loop_and_the_per_frame_law_agree_from_the_first_frame():

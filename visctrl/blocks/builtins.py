@@ -19,7 +19,6 @@ from .controllers import (
     calibrated_pi_controller,
     nominal_pi_controller,
     pi_controller,
-    pi_start,
     pi_values,
     transpose_jacobian_controller,
     transpose_parameters,
@@ -64,7 +63,7 @@ def algebraic_pi(scenario: Scenario) -> ct.InputOutputSystem:
     scenario : Scenario
         The problem: its controller, camera, identifier prior and arm.
     """
-    return pi_controller(scenario.controller, start=pi_start(scenario))
+    return pi_controller(scenario.controller, start=scenario.law_start())
 
 
 def algebraic_pi_values(scenario: Scenario) -> Values:
@@ -87,7 +86,7 @@ def calibrated_pi(scenario: Scenario) -> ct.InputOutputSystem:
         The problem: its controller, camera, identifier prior and arm.
     """
     c = scenario.controller
-    return calibrated_pi_controller(scenario.camera.xi, c, start=pi_start(scenario))
+    return calibrated_pi_controller(scenario.camera.xi, c, start=scenario.law_start())
 
 
 def calibrated_pi_values(scenario: Scenario) -> Values:
@@ -110,7 +109,7 @@ def nominal_pi(scenario: Scenario) -> ct.InputOutputSystem:
         The problem: its controller, camera, identifier prior and arm.
     """
     c = scenario.controller
-    return nominal_pi_controller(scenario.identifier.prior, c, start=pi_start(scenario))
+    return nominal_pi_controller(scenario.identifier.prior, c, start=scenario.law_start())
 
 
 def nominal_pi_values(scenario: Scenario) -> Values:

@@ -24,7 +24,6 @@ __all__ = [
     "joint_pd",
     "pi_parameters",
     "pi_values",
-    "pi_start",
     "pi_initial_state",
     "joint_pd_parameters",
     "joint_pd_initial_state",
@@ -43,8 +42,8 @@ def pi_parameters(
     xi : complex, optional
         The true ``xi``, for the calibrated law.
     start : tuple of 4 float, optional
-        :data:`PI_START_PARAMS`: ``Scenario.law_start()`` for a bumpless
-        start; default zeros, the law of eq. (12) as it is.
+        :data:`PI_START_PARAMS`, ``Scenario.law_start()``; default zeros,
+        the law of eq. (12) as it is.
     """
     offsets = (0.0,) * 4 if start is None else tuple(float(v) for v in start)
     values = (*spec.k1, *spec.k0, *offsets)
@@ -64,18 +63,7 @@ def pi_values(scenario, xi: complex | None = None) -> tuple[tuple[float, ...], n
         nominal).
     """
     c = scenario.controller
-    return pi_parameters(c, xi, pi_start(scenario)), pi_initial_state(c)
-
-
-def pi_start(scenario) -> tuple[float, ...] | None:
-    """The PI block's start offsets for ``scenario``: ``law_start()`` if bumpless, else ``None``.
-
-    Parameters
-    ----------
-    scenario : Scenario
-        The problem.
-    """
-    return scenario.law_start() if scenario.controller.bumpless else None
+    return pi_parameters(c, xi, scenario.law_start()), pi_initial_state(c)
 
 
 def pi_initial_state(spec: ControllerSpec) -> np.ndarray:

@@ -128,8 +128,8 @@ def law_block(
     scenario: Scenario | None = None,
     latency_frames: int | None = None,
     **keys,
-) -> Block:
-    """The per-frame block of the law ``law`` with a frame every ``dt`` s.
+) -> tuple[Block, Scenario]:
+    """The per-frame block of the law ``law`` with a frame every ``dt`` s, and its scenario.
 
     ``keys`` are ``[controller]`` settings of ``scenario`` (default: the
     paper's), which gives the law the rest (the arm, the prior, the model);
@@ -168,7 +168,7 @@ def law_block(
             )
         )
         block = block_of(as_system(entry.frame(sampled)))
-    return compensated(block, latency_frames)
+    return compensated(block, latency_frames), sc
 
 
 def _start_at_prior(block: Block, prior: complex) -> np.ndarray:
@@ -262,10 +262,8 @@ class RegisteredLaw(FrameLaw):
         latency_frames: int | None = None,
         **keys,
     ):
-        block = law_block(law, dt, scenario, latency_frames, **keys)
-        given = scenario.controller.bumpless if isinstance(scenario, Scenario) else False
-        bumpless = bool(keys.get("bumpless", given))
-        super().__init__(block, block.p_values, block.x0, bumpless=bumpless)
+        block, sc = law_block(law, dt, scenario, latency_frames, **keys)
+        super().__init__(block, block.p_values, block.x0, bumpless=sc.controller.bumpless)
         self.law = law
         self.dt = period(dt)
 

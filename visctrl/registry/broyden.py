@@ -289,8 +289,7 @@ def frame(spec, camera, *, z_ref=(0.0, 0.0), velocity_signal="vel", name="identi
 def law_values(scenario):
     """``(params, x0)`` of :func:`law`: the gains, the start offsets, and a zero integral."""
     c = scenario.controller
-    start = scenario.law_start() if c.bumpless else (0.0,) * 4
-    return (*c.k1, *c.k0, *start), (0.0, 0.0)
+    return (*c.k1, *c.k0, *scenario.law_start()), (0.0, 0.0)
 
 
 def law(scenario) -> Definition:

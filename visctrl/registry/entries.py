@@ -67,7 +67,7 @@ Values = tuple[Sequence[float], Sequence[float]]
 _NO_PARAMS: Mapping[str, Param] = MappingProxyType({})
 
 #: The parameters a bumpless PI law starts from (``Law.bumpless``): the image
-#: error and ``dxsd`` at t = 0, ``Scenario.law_start()``; zeros, the plain law.
+#: error and ``dxsd`` at t = 0, ``Scenario.law_start()`` (zeros: the plain law).
 PI_START_PARAMS = ("law_dx0_0", "law_dx0_1", "law_dxsd0_0", "law_dxsd0_1")
 
 

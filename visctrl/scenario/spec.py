@@ -315,24 +315,29 @@ class Scenario:
         return p
 
     def law_start(self) -> tuple[float, float, float, float]:
-        """What a bumpless law starts from: the image error and ``dxsd`` at t = 0.
+        """The PI law's start offsets: the image error and ``dxsd`` at t = 0 if bumpless.
 
         Returns
         -------
         tuple of float
-            ``(dx_0, dx_1, dxsd_0, dxsd_1)`` (px, px/s), with ``dx = xs - xsd``
-            as the true camera sees the arm's start, noise-free, and ``dxsd``
-            as the loop gives it: on a sampled camera its mean over the first
-            frame (``visctrl.sampled_reference``).  Zeros for a blended
-            reference, which starts there at rest.
+            ``(dx_0, dx_1, dxsd_0, dxsd_1)`` (px, px/s) where
+            ``controller.bumpless`` is on, with ``dx = xs - xsd`` as the true
+            camera sees the arm's start, noise-free, and ``dxsd`` as the loop
+            gives it: on a sampled camera its mean over the first frame
+            (``visctrl.sampled_reference``).  Zeros otherwise (the law of
+            eq. (12) as it is), and for a blended reference, which starts
+            there at rest.
 
         Examples
         --------
-        >>> [round(v, 3) for v in Scenario.paper().law_start()]
+        >>> sc = Scenario.paper()
+        >>> sc.law_start()
+        (0.0, 0.0, 0.0, 0.0)
+        >>> [round(v, 3) for v in sc.replace(controller={"bumpless": True}).law_start()]
         [-35.37, -147.408, 21.056, -36.47]
         """
         r, cam = self.reference, self.camera
-        if r.blend > 0:
+        if not self.controller.bumpless or r.blend > 0:
             return (0.0, 0.0, 0.0, 0.0)
         p, v = path_start(r.shape, r.center, r.radius, r.omega)
         xi, beta = (cam.xi, cam.beta_value) if r.frame == "task" else (1.0 + 0j, 0j)
