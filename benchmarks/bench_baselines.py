@@ -27,6 +27,13 @@ share of its wall time (each evaluation is the same rollout).  CMA-ES and
 TPE need ``pip install 'visctrl[baselines]'``; a missing one is skipped and
 said so.
 
+Then the race the tuning is judged by: IPOPT's first iterate that meets the
+limits (largest relative excess at most 1e-3 on the tuning grid, the threshold
+a baseline's result is judged by) with an objective no worse than the best
+baseline's, and IPOPT's wall time to it (its iteration callback's clock);
+against it, each derivative-free method's time, pro rata, to come within 1 %
+of that iterate's objective.
+
 Run with ``python benchmarks/bench_baselines.py [--duration S] [--max-evals N]
 [--grid-points K] [--seed N]``; ``benchmarks/run.py`` writes its rows into
 ``docs/benchmarks.md``.
@@ -36,6 +43,7 @@ from __future__ import annotations
 
 import argparse
 
+import numpy as np
 from _record import Row, report
 
 
@@ -101,7 +109,43 @@ def main() -> None:
                 f"evaluations, {m['wall_s']:.1f} s{reach}",
             )
         )
+    rows.append(race(tuner, r, fscale, case))
     report(__file__, rows)
+
+
+def race(tuner, r, fscale: float, case: str):
+    """IPOPT's time to the best baseline's objective against each method's time to within 1 %."""
+    done = {n: m for n, m in r.baselines.items() if n != "ipopt" and "skipped" not in m}
+    met = [m["objective"] for m in done.values() if m.get("feasible")]
+    best = min(met, default=np.inf)
+    point = None
+    for row in r.history:
+        J, Z = tuner.values(np.asarray(row["gains"]))
+        obj = tuner.objective_value(J)
+        if np.isfinite(obj) and tuner.violation(Z) <= 1e-3 and obj <= best:
+            point = (row, obj)
+            break
+    if point is None:
+        return Row(f"{case}: IPOPT against the best baseline", "no IPOPT iterate reaches it")
+    row, obj = point
+    parts = []
+    for name, m in done.items():
+        if "trace" not in m:
+            continue
+        n = next((k for k, v in m["trace"] if v <= 1.01 * obj / fscale), None)
+        t = None if n is None else m["wall_s"] * n / m["loop_evaluations"]
+        parts.append(f"{name} " + ("never" if t is None else f"{t:.2f} s"))
+        print(f"{name}: within 1 % of IPOPT's iterate after "
+              f"{'never' if t is None else f'{t:.2f} s'}")  # fmt: skip
+    print(f"IPOPT: iterate {row['iteration']} (objective {obj:.6g}, the best baseline's "
+          f"{best:.6g}) at {row['wall_s']:.2f} s")  # fmt: skip
+    return Row(
+        f"{case}: IPOPT's wall time to its first iterate within the limits and as good as the "
+        f"best baseline, against each derivative-free method's time to within 1 % of it",
+        f"IPOPT **{row['wall_s']:.2f} s** (iterate {row['iteration']}, objective {obj:.5g}; "
+        f"the best baseline's {best:.5g}); " + ", ".join(parts) + " (pro rata)",
+        "IPOPT first",
+    )
 
 
 if __name__ == "__main__":

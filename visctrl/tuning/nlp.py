@@ -383,9 +383,8 @@ class TuneNLP:
             ro = self.rollout
             samples = ro.time.size
             self._window_matrices = window_matrices(
-                self.windows[: self._per_camera], ro.nz * samples, max(len(self._rows), 1),
-                samples, 2 * ro.n_checks,
-            )  # fmt: skip
+                self.windows[: self._per_camera], max(len(self._rows), 1), samples
+            )
         return self._window_matrices
 
     @property
@@ -410,7 +409,7 @@ class TuneNLP:
         ng, per, size = len(ro.index), self._per_camera, ro.nz * ro.time.size
         z = ca.MX.sym("z", size)
         rlim = ca.MX.sym("rlim", max(len(self._rows), 1))
-        w = ca.MX.sym("w", M.weight.shape[1])
+        w = ca.MX.sym("w", max(2 * ro.n_checks * ro.time.size, 1))
         rs = ca.MX.sym("rs", self.n_corrections // ro.cameras)
         sharp, add = ca.MX.sym("sharp", per), ca.MX.sym("add", per)
         rho = self.rho * sharp.T
@@ -419,9 +418,10 @@ class TuneNLP:
                            [M.factors(rs) * bound + add])  # fmt: skip
         dz, e = ca.MX.sym("dz", size, ng), ca.MX.sym("e", ng)
         coef = M.coefficients(rlim, w)
-        _, soft = M.bounds(coef * ca.mtimes(M.select, z), rho)
-        entries = ca.mtimes(M.select, ca.mtimes(dz, ca.diag(e))) * ca.repmat(soft * coef, 1, ng)
-        gains = ca.mtimes(M.gather, entries) * ca.repmat(M.factors(rs), 1, ng)
+        _, soft = M.bounds(coef * z[M.sample.tolist()], rho)
+        rows_dz = ca.mtimes(dz, ca.diag(e))[M.sample.tolist(), :]
+        entries = rows_dz * ca.repmat(soft * coef, 1, ng)
+        gains = M.sums(entries) * ca.repmat(M.factors(rs), 1, ng)
         jac = ca.Function("tune_window_jac", [z, dz, e, rlim, w, rs, sharp], [gains])
         self._window_fns = (rows.map(ro.cameras, "serial"), jac.map(ro.cameras, "serial"))
         return self._window_fns

@@ -24,6 +24,7 @@ import numpy as np
 from ..backends.compiled import REFINE, CompiledLoop
 from ..errors import TuneError
 from ..model.kinematics import joint_inertias
+from ..run.batch import default_threads
 from ..scenario.bounds import check_count
 from ..scenario.sections import ArmSpec
 from ..scenario.spec import Scenario
@@ -303,7 +304,7 @@ class Rollout:
         self.n_checks = C.shape[0]
         self.nz = Zm.shape[0]
         one = ca.Function("tune_rollout_one", [g, x0, p, Wx, T, W], [J, Zm])
-        mapped = one.map(nc, "serial")
+        mapped = one.map(nc, "thread", _threads(nc))
         gs = ca.MX.sym("g", ng)
         Xs, Ps = ca.MX.sym("X0", f.nx, nc), ca.MX.sym("P", comp.p0.size, nc)
         Us = ca.MX.sym("U", f.nw, nc * (N + 1))
@@ -464,7 +465,7 @@ class Rollout:
         names = [fn.name_in(i) for i in range(fn.n_in())]
         outs = ["J", "Z", "dJ", "dZ"]
         self._blocks = ca.Function(
-            f"sensb_{fn.name()}", ins, one.map(nc, "serial")(*ins), names, outs
+            f"sensb_{fn.name()}", ins, one.map(nc, "thread", _threads(nc))(*ins), names, outs
         )
         Jc, Zc, dJc, dZc = self._blocks(*ins)
         # Camera by camera, as the rollout's outputs lay them out.
@@ -543,3 +544,12 @@ def _limit_rows(r: dict, limits: Sequence[str], n: int) -> list[tuple]:
         else:
             rows += [(kind, j, (r[f"{kind}[{j}]"],)) for j in range(n)]
     return rows
+
+
+def _threads(cameras: int) -> int:
+    """Threads of the rollout's map over the cameras: every core, as a batch, at most one a camera.
+
+    Each camera's rollout is its own, so the results are those of a serial
+    map bit for bit; the threads start and end within each call.
+    """
+    return max(1, min(cameras, default_threads()))

@@ -164,55 +164,57 @@ _PAD = -1e300
 
 @dataclass(frozen=True)
 class WindowMatrices:
-    """The windows as constant matrices, so that their bounds are a few vector operations.
+    """The windows as index vectors, so that their bounds are a few vector operations.
 
     Every window's entries (a sample of its row, twice for both signs of a
     signed limit) are one vector ``u`` of ``n`` entries, read from ``vec(Z)``
-    by ``select``; ``place`` lays them out as the columns of a matrix of
+    at ``sample``; ``slot`` lays them out as the columns of a matrix of
     ``length`` rows, one column a window, padded where a window is shorter.
     Built once per NLP for one camera's windows, which the NLP maps over the
     cameras, they keep the compiled NLP's size independent of the number of
     windows and of cameras: a window by window expression of hundreds of
     windows grew the generated code past what the compiler builds in
-    minutes, and matrices of every camera's windows by some 4 MB of C a
-    camera.
+    minutes.  Each is a gather (CasADi's ``GetNonzeros``, one load an
+    entry), where products with sparse selection matrices cost some 30 ns a
+    nonzero, in compiled code as in the virtual machine.
 
     Attributes
     ----------
-    select : casadi.DM
-        ``n x vec(Z)``: each entry's sample.
-    place : casadi.DM
-        ``(length * windows) x n``: each entry's place in its window's column.
-    pad : numpy.ndarray
-        ``length * windows``: zero at an entry's place, ``_PAD`` elsewhere.
-    gather : casadi.DM
-        ``windows x n``: each entry's window.
+    sample : numpy.ndarray
+        ``n``: each entry's sample, an index into ``vec(Z)``.
+    source : numpy.ndarray
+        ``n``: each entry's factor, an index into the reciprocal limits and
+        then the checks' weights, end to end.
     sign : numpy.ndarray
         Each entry's sign: +1 or -1 for a limit's, -1 for a check's (its
         least value is minus the bound of its negation).
-    row : casadi.DM
-        ``n x rows``: a limit entry's row (which reciprocal limit scales it).
-    weight : casadi.DM
-        ``n x weights``: a check entry's per-sample weight among
-        ``check_w`` and ``sign_w``, end to end.
-    correction : casadi.DM
-        ``windows x corrections``: a limit window's reciprocal correction.
+    slot : numpy.ndarray
+        ``length * windows``: the entry at each place of the matrix, column
+        by column, or ``n`` (the padding) where a window has no more.
+    place : numpy.ndarray
+        ``n``: each entry's place in that matrix.
+    correction : numpy.ndarray
+        Each window's reciprocal correction, an index into the limit
+        windows' (one past them for a check's window, which has none).
     check : numpy.ndarray
         ``-1`` for a check's window (its row is ``-KS(-v)``), 0 for a limit's.
     length : int
         The longest window's entries.
     """
 
-    select: ca.DM
-    place: ca.DM
-    pad: np.ndarray
-    gather: ca.DM
+    sample: np.ndarray
+    source: np.ndarray
     sign: np.ndarray
-    row: ca.DM
-    weight: ca.DM
-    correction: ca.DM
+    slot: np.ndarray
+    place: np.ndarray
+    correction: np.ndarray
     check: np.ndarray
     length: int
+
+    @property
+    def windows(self) -> int:
+        """The windows."""
+        return self.check.size
 
     def values(self, Zv, rlim, weights):
         """Each entry's value ``u`` from ``vec(Z)``, the reciprocal limits and the checks' weights.
@@ -226,7 +228,7 @@ class WindowMatrices:
         weights : casadi.MX
             The checks' per-sample weights, end to end.
         """
-        return self.coefficients(rlim, weights) * ca.mtimes(self.select, Zv)
+        return self.coefficients(rlim, weights) * Zv[self.sample.tolist()]
 
     def coefficients(self, rlim, weights):
         """Each entry's factor on its sample: its sign times its limit's or its check's weight.
@@ -236,8 +238,7 @@ class WindowMatrices:
         rlim, weights : casadi.MX
             As :meth:`values` takes them.
         """
-        scale = ca.mtimes(self.row, rlim) + ca.mtimes(self.weight, weights)
-        return ca.DM(self.sign) * scale
+        return ca.DM(self.sign) * ca.vertcat(rlim, weights)[self.source.tolist()]
 
     def bounds(self, u, rho):
         """Each window's bound :func:`ks` of its entries ``u``, and the softmax weights of them.
@@ -256,13 +257,25 @@ class WindowMatrices:
         soft : casadi.MX
             ``n x 1``: each entry's weight in its window's bound, its derivative.
         """
-        n_win = self.gather.shape[0]
-        U = ca.reshape(ca.mtimes(self.place, u) + ca.DM(self.pad), self.length, n_win)
+        L = self.length
+        U = ca.reshape(ca.vertcat(u, ca.DM(_PAD))[self.slot.tolist()], L, self.windows)
         m = _column_max(U)
-        E = ca.exp(ca.repmat(rho, self.length, 1) * (U - ca.repmat(m, self.length, 1)))
+        E = ca.exp(ca.repmat(rho, L, 1) * (U - ca.repmat(m, L, 1)))
         S = ca.sum1(E)
-        soft = ca.mtimes(self.place.T, ca.vec(E / ca.repmat(S, self.length, 1)))
+        soft = ca.vec(E / ca.repmat(S, L, 1))[self.place.tolist()]
         return (m + ca.log(S) / rho).T, soft
+
+    def sums(self, P):
+        """Each window's sum of the rows of ``P`` (``n x k``) that are its entries: ``windows x k``.
+
+        Parameters
+        ----------
+        P : casadi.MX
+            A row an entry.
+        """
+        k, L = P.shape[1], self.length
+        padded = ca.vertcat(P, ca.DM.zeros(1, k))[self.slot.tolist(), :]
+        return ca.reshape(ca.sum1(ca.reshape(padded, L, self.windows * k)), self.windows, k)
 
     def factors(self, rs):
         """Each window's row factor: its reciprocal correction, or -1 for a check's.
@@ -275,7 +288,7 @@ class WindowMatrices:
         rs = as_dm(rs)
         if rs.numel() == 0:  # no limit: every window a check's
             return ca.DM(self.check)
-        return ca.mtimes(self.correction, rs) + ca.DM(self.check)
+        return ca.vertcat(rs, 0.0)[self.correction.tolist()] + ca.DM(self.check)
 
 
 def as_dm(v):
@@ -302,21 +315,17 @@ def _column_max(U):
     return U
 
 
-def window_matrices(windows: list, nz: int, n_rows: int, per_row: int, n_checks: int):
+def window_matrices(windows: list, n_rows: int, per_row: int):
     """:class:`WindowMatrices` of the windows ``windows`` (:func:`window_layout`).
 
     Parameters
     ----------
     windows : list of Window
         The windows, in the NLP's row order.
-    nz : int
-        Entries of ``vec(Z)``.
     n_rows : int
         The limit rows (one reciprocal limit each), the first of ``Z``'s rows.
     per_row : int
         A check row's weights (one a sample of every camera).
-    n_checks : int
-        The check rows after the limit rows (a block's check, then its sign, each).
 
     Returns
     -------
@@ -343,22 +352,13 @@ def window_matrices(windows: list, nz: int, n_rows: int, per_row: int, n_checks:
         ent_window += [w_i] * count
         lengths.append(count)
     n, n_win, L = len(ent_sample), len(windows), max(lengths)
-    k = np.arange(n)
-    select = ca.DM(ca.Sparsity.triplet(n, nz, k.tolist(), ent_sample), 1.0)
-    slot = np.asarray(ent_window) * L + np.asarray(ent_pos)
-    place = ca.DM(ca.Sparsity.triplet(L * n_win, n, slot.tolist(), k.tolist()), 1.0)
-    pad = np.full(L * n_win, _PAD)
-    pad[slot] = 0.0
-    gather = ca.DM(ca.Sparsity.triplet(n_win, n, ent_window, k.tolist()), 1.0)
-    lim = [i for i in range(n) if ent_row[i] >= 0]
-    row = ca.DM(ca.Sparsity.triplet(n, n_rows, lim, [ent_row[i] for i in lim]), 1.0)
-    chk = [i for i in range(n) if ent_weight[i] >= 0]
-    n_weights = max(n_checks * per_row, 1)
-    weight = ca.DM(ca.Sparsity.triplet(n, n_weights, chk, [ent_weight[i] for i in chk]), 1.0)
-    limited = [i for i, w in enumerate(windows) if w.limit is not None]
-    correction = ca.DM(
-        ca.Sparsity.triplet(n_win, max(len(limited), 1), limited,
-                            [windows[i].limit for i in limited]), 1.0)  # fmt: skip
+    slot = np.full(L * n_win, n)
+    place = np.asarray(ent_window) * L + np.asarray(ent_pos, dtype=int)
+    slot[place] = np.arange(n)
+    # An entry's factor: its limit row's reciprocal, or (after them) its check's weight.
+    source = np.where(np.asarray(ent_row) >= 0, ent_row, n_rows + np.asarray(ent_weight))
+    n_limits = sum(w.limit is not None for w in windows)
+    correction = np.array([n_limits if w.limit is None else w.limit for w in windows])
     check = np.array([0.0 if w.limit is not None else -1.0 for w in windows])
-    return WindowMatrices(select, place, pad, gather, np.asarray(ent_sign), row, weight,
-                          correction, check, int(L))  # fmt: skip
+    return WindowMatrices(np.asarray(ent_sample, dtype=int), source.astype(int),
+                          np.asarray(ent_sign), slot, place, correction, check, int(L))  # fmt: skip
