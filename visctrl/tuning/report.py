@@ -621,7 +621,11 @@ def tune_warnings(result: TuneResult) -> list[str]:
         )
     sc = getattr(result, "start_check", None) or {}
     if sc.get("cameras") and sc["held"] < len(sc["starts"]):
-        out.append(f"{start_check_text(result)}; they hold only from the starts tuned for")
+        out.append(
+            f"{start_check_text(result)}; they hold only from the starts tuned for: "
+            "tune from those that matter ([arm] starts) or blend the reference in "
+            "([reference] blend)"
+        )
     if "err_final" not in result.limits and worst > max(10 * given, SETTLED_PX):
         out.append(
             f"the tuned gains end {worst:.3g} px off at their worst camera (the given ones "
