@@ -164,8 +164,8 @@ def formulations(problem, args) -> list:
         Row(
             f"tuning the paper's dynamic case ({case}): windowed constraints (24 windows, KS "
             f"bound, corrected) against the exact per-sample ones",
-            f"windows **{ww:.1f} s**, {iw} iterations, objective {ow:.5g} "
-            f"({ow / oe - 1:+.2%}), worst excess {xw:+.1e}; exact {we:.1f} s, {ie} "
+            f"windows **{ww:.2f} s**, {iw} iterations, objective {ow:.5g} "
+            f"({ow / oe - 1:+.2%}), worst excess {xw:+.1e}; exact {we:.2f} s, {ie} "
             f"iterations, objective {oe:.5g}, worst excess {xe:+.1e} (at full resolution). "
             f"At the same optimum: the exact solve from the windowed optimum ends at "
             f"{ew:.5g} (**{ow / ew - 1:+.2%}** of it), the windowed solve from the exact "
@@ -325,7 +325,7 @@ def main() -> None:
     rows = [
         Row(
             f"{case}: the whole tuning, compiled object from the cache",
-            f"**{whole:.1f} s** (best of {len(walls)}); IPOPT `{r.status}` in {r.iterations} "
+            f"**{whole:.2f} s** (best of {len(walls)}); IPOPT `{r.status}` in {r.iterations} "
             f"iterations and {ip['loop_evaluations']} loop evaluations, objective "
             f"{ip['objective']:.5g} px² s; torque peak {peaks.max():.2f} N m at full "
             f"resolution (the given gains: {min(given):,.0f}–{max(given):,.0f} N m)",

@@ -284,6 +284,52 @@ def test_a_closed_terminal_stops_a_sweep_and_keeps_its_rows(tmp_path):
     assert len(rows) == summary["runs"] > 0 and summary["complete"] is False
 
 
+_AFTER_HANGUP = """
+import os, signal, sys, time
+from visctrl import interrupts
+signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGHUP})
+with interrupts.stop_signals():
+    os.write(1, b"ready\\n")  # one write, which the terminal takes whole
+    time.sleep(0.5)  # the terminal hangs up meanwhile; its SIGHUP waits
+    try:
+        signal.pthread_sigmask(signal.SIG_UNBLOCK, {signal.SIGHUP})
+        time.sleep(5)
+    except KeyboardInterrupt:
+        print("stopped after the hang-up", flush=True)  # to the terminal that is gone
+        os._exit(7)
+os._exit(1)
+"""
+
+
+def test_a_hang_up_handled_after_the_terminal_is_gone_still_leaves_it(tmp_path):
+    # Once a terminal has hung up it no longer reads as one (every request
+    # to it fails with EIO): the handler, which may run only after that,
+    # still sends the writes that went to it nowhere.
+    pty = pytest.importorskip("pty")
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(HERE.parent), *sys.path])}
+    pid, fd = pty.fork()
+    if pid == 0:  # pragma: no cover - the child
+        os.execve(sys.executable, [sys.executable, "-c", _AFTER_HANGUP], env)
+    try:
+        seen, deadline = b"", time.monotonic() + 30
+        while b"\n" not in seen and time.monotonic() < deadline:
+            if select.select([fd], [], [], 0.05)[0]:
+                seen += os.read(fd, 4096)
+    finally:
+        os.close(fd)  # the terminal hangs up
+    for _ in range(200):
+        done, status = os.waitpid(pid, os.WNOHANG)
+        if done:
+            break
+        time.sleep(0.05)
+    else:
+        os.kill(pid, signal.SIGKILL)
+        os.waitpid(pid, 0)
+        pytest.fail("the child went on after its terminal closed")
+    assert b"ready" in seen
+    assert os.waitstatus_to_exitcode(status) == 7
+
+
 @pytest.mark.parametrize("where", ["_rank", "tuned_scenario"])
 def test_a_tuning_stopped_while_it_keeps_its_best_point_still_keeps_it(
     tmp_path, monkeypatch, capsys, where

@@ -439,6 +439,12 @@ def stop_signals():
     left so.  Every handler is put back at the end.
     """
     forget()  # of an earlier command in this process
+    global _terminals
+    # Which of standard output and error are a terminal, asked now: once the
+    # terminal hangs up, asking fails (a hung-up terminal answers every
+    # request with EIO), and the race between the hang-up and the handler
+    # would decide whether the writes still go to it.
+    _terminals = _tty_fds()
     previous = {}
     if threading.current_thread() is threading.main_thread():
         for s in REASONS:
@@ -451,6 +457,20 @@ def stop_signals():
     finally:
         for s, old in previous.items():
             signal.signal(s, old)
+        _terminals = None
+
+
+#: Standard output and error that were a terminal when the command started.
+_terminals: tuple[int, ...] | None = None
+
+
+def _tty_fds() -> tuple[int, ...]:
+    out = []
+    for fd in (1, 2):
+        with contextlib.suppress(OSError):
+            if os.isatty(fd):
+                out.append(fd)
+    return tuple(out)
 
 
 def _stop(signum, frame):
@@ -464,9 +484,9 @@ def _leave_terminal() -> None:
     # A hung-up terminal fails every write (EIO), and a progress bar or the
     # last message would turn the stop into an error: what went to it goes
     # nowhere now.  Standard output and error that are files or pipes stay.
-    for fd in (1, 2):
+    fds = _terminals if _terminals is not None else _tty_fds()
+    for fd in fds:
         with contextlib.suppress(OSError):
-            if os.isatty(fd):
-                null = os.open(os.devnull, os.O_WRONLY)
-                os.dup2(null, fd)
-                os.close(null)
+            null = os.open(os.devnull, os.O_WRONLY)
+            os.dup2(null, fd)
+            os.close(null)
