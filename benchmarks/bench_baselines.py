@@ -74,7 +74,7 @@ def main() -> None:
     # Within 1 % of IPOPT: the first evaluation whose penalised objective (the
     # objective over its start value, plus the penalty on any excess) is at
     # most 1.01 times IPOPT's objective over that start value.
-    fscale = tuner.objective_value(tuner.values(tuner.g0)[0])
+    fscale = tuner.objective_value(tuner.values(tuner.g0)[0]) or 1.0
     target = 1.01 * r.baselines["ipopt"]["objective"] / fscale
     case = (
         f"tuning the paper's dynamic case, its first {args.duration:g} s ({len(r.gains)} gains, "
@@ -117,7 +117,9 @@ def race(tuner, r, fscale: float, case: str):
     """IPOPT's time to the best baseline's objective against each method's time to within 1 %."""
     done = {n: m for n, m in r.baselines.items() if n != "ipopt" and "skipped" not in m}
     met = [m["objective"] for m in done.values() if m.get("feasible")]
-    best = min(met, default=np.inf)
+    if not met:
+        return Row(f"{case}: IPOPT against the best baseline", "no baseline met the limits")
+    best = min(met)
     point = None
     for row in r.history:
         J, Z = tuner.values(np.asarray(row["gains"]))

@@ -253,6 +253,8 @@ def test_a_closed_terminal_stops_a_sweep_and_keeps_its_rows(tmp_path):
     env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(HERE.parent), *sys.path])}
     pid, fd = pty.fork()
     if pid == 0:  # pragma: no cover - the child
+        # As a shell starts it, whoever started the tests (nohup ignores SIGHUP).
+        signal.signal(signal.SIGHUP, signal.SIG_DFL)
         os.execve(sys.executable, argv, env)
     try:
         # Until the staging folder holds some rows; the terminal reads what comes.
@@ -290,10 +292,12 @@ from visctrl import interrupts
 signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGHUP})
 with interrupts.stop_signals():
     os.write(1, b"ready\\n")  # one write, which the terminal takes whole
-    time.sleep(0.5)  # the terminal hangs up meanwhile; its SIGHUP waits
+    deadline = time.monotonic() + 60
+    while os.isatty(1) and time.monotonic() < deadline:
+        time.sleep(0.01)  # until the terminal has hung up; its SIGHUP waits
     try:
         signal.pthread_sigmask(signal.SIG_UNBLOCK, {signal.SIGHUP})
-        time.sleep(5)
+        time.sleep(60)
     except KeyboardInterrupt:
         print("stopped after the hang-up", flush=True)  # to the terminal that is gone
         os._exit(7)
@@ -309,6 +313,7 @@ def test_a_hang_up_handled_after_the_terminal_is_gone_still_leaves_it(tmp_path):
     env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(HERE.parent), *sys.path])}
     pid, fd = pty.fork()
     if pid == 0:  # pragma: no cover - the child
+        signal.signal(signal.SIGHUP, signal.SIG_DFL)  # as a shell starts it
         os.execve(sys.executable, [sys.executable, "-c", _AFTER_HANGUP], env)
     try:
         seen, deadline = b"", time.monotonic() + 30

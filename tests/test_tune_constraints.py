@@ -86,6 +86,31 @@ def test_the_compiled_windowed_nlps_size_does_not_grow_with_the_cameras():
     assert (eight - two) / 6 < 0.05 * two
 
 
+@pytest.mark.parametrize("limits", [{}, {"tau": 200.0}], ids=["checks-only", "limits"])
+def test_each_window_row_is_the_ks_bound_of_its_samples(limits):
+    # Against NumPy, window by window: a limit's KS bound of its values over
+    # the limit (both signs), a check's -KS(-v) of its weighted values; with
+    # no limit rows the checks' weights follow the one placeholder limit.
+    from visctrl.tuning.windows import ks_values
+
+    tuner = _tuner(scenario=DYN.replace(simulation={"duration": 0.3}), limits=limits)
+    prog, ro = tuner.program, tuner.rollout
+    nlp, bounds, _ = prog.nlp()
+    g = np.array(ca.Function("g", [nlp["x"]], [nlp["g"]])(bounds["x0"])).ravel()[1:]
+    zv = np.asarray(ro.values(tuner.g0)[1]).ravel(order="F")
+    k, per_row, lim = len(prog._rows), ro.cameras * ro.time.size, prog._divisors()
+    want = []
+    for w in prog.windows:
+        if w.limit is None:
+            v = -prog._check_weights[(w.row - k) * per_row + w.where] * zv[w.index]
+            want.append(-ks_values([v], prog.rho)[0][0])
+        else:
+            v = zv[w.index] / lim[w.row]
+            want.append(ks_values([np.concatenate([v, -v]) if w.signed else v], prog.rho)[0][0])
+    assert any(w.limit is None for w in prog.windows)
+    np.testing.assert_allclose(g, want, rtol=1e-12, atol=1e-12)
+
+
 def test_windowed_constraints_gradients_match_central_differences():
     # Every kind of row (a peak, a squared peak, the settled error, a block's
     # check and sign), with corrections other than one and tightened limits.

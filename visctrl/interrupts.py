@@ -440,13 +440,14 @@ def stop_signals():
     """
     forget()  # of an earlier command in this process
     global _terminals
-    # Which of standard output and error are a terminal, asked now: once the
-    # terminal hangs up, asking fails (a hung-up terminal answers every
-    # request with EIO), and the race between the hang-up and the handler
-    # would decide whether the writes still go to it.
-    _terminals = _tty_fds()
+    outer = _terminals
     previous = {}
     if threading.current_thread() is threading.main_thread():
+        # Which of standard output and error are a terminal, asked now: once
+        # the terminal hangs up, asking fails (a hung-up terminal answers
+        # every request with EIO), and the race between the hang-up and the
+        # handler would decide whether the writes still go to it.
+        _terminals = _tty_fds()
         for s in REASONS:
             old = signal.getsignal(s)
             if old is signal.default_int_handler or (s != signal.SIGINT and old is signal.SIG_DFL):
@@ -457,7 +458,7 @@ def stop_signals():
     finally:
         for s, old in previous.items():
             signal.signal(s, old)
-        _terminals = None
+        _terminals = outer
 
 
 #: Standard output and error that were a terminal when the command started.

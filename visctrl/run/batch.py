@@ -47,8 +47,10 @@ def _forget(kind: str, name: str) -> None:
 
 
 def default_threads() -> int:
-    """Threads a batch uses by default: every core."""
-    return max(1, os.cpu_count() or 1)
+    """Threads a batch uses by default: every core this process may run on."""
+    # The cores the process is pinned to (taskset, a container's cpuset), not the machine's.
+    cores = os.sched_getaffinity(0) if hasattr(os, "sched_getaffinity") else None
+    return max(1, len(cores) if cores else os.cpu_count() or 1)
 
 
 @dataclass

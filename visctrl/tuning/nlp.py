@@ -383,7 +383,7 @@ class TuneNLP:
             ro = self.rollout
             samples = ro.time.size
             self._window_matrices = window_matrices(
-                self.windows[: self._per_camera], max(len(self._rows), 1), samples
+                self.windows[: self._per_camera], len(self._rows), samples
             )
         return self._window_matrices
 

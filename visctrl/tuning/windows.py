@@ -323,7 +323,9 @@ def window_matrices(windows: list, n_rows: int, per_row: int):
     windows : list of Window
         The windows, in the NLP's row order.
     n_rows : int
-        The limit rows (one reciprocal limit each), the first of ``Z``'s rows.
+        The limit rows (one reciprocal limit each), the first of ``Z``'s rows;
+        the reciprocal limits are ``max(n_rows, 1)`` (one zero where there
+        are none), and the checks' weights come after them.
     per_row : int
         A check row's weights (one a sample of every camera).
 
@@ -351,12 +353,13 @@ def window_matrices(windows: list, n_rows: int, per_row: int):
         ent_pos += list(range(count))
         ent_window += [w_i] * count
         lengths.append(count)
-    n, n_win, L = len(ent_sample), len(windows), max(lengths)
+    n, n_win, L = len(ent_sample), len(windows), max(lengths, default=1)
     slot = np.full(L * n_win, n)
     place = np.asarray(ent_window) * L + np.asarray(ent_pos, dtype=int)
     slot[place] = np.arange(n)
     # An entry's factor: its limit row's reciprocal, or (after them) its check's weight.
-    source = np.where(np.asarray(ent_row) >= 0, ent_row, n_rows + np.asarray(ent_weight))
+    n_rlim = max(n_rows, 1)
+    source = np.where(np.asarray(ent_row) >= 0, ent_row, n_rlim + np.asarray(ent_weight, int))
     n_limits = sum(w.limit is not None for w in windows)
     correction = np.array([n_limits if w.limit is None else w.limit for w in windows])
     check = np.array([0.0 if w.limit is not None else -1.0 for w in windows])
