@@ -317,3 +317,44 @@ def test_the_compiled_loops_flags_change_no_result(cache):
     for a, b in zip(plain(*args), chosen(*args), strict=True):
         assert np.isfinite(np.array(a)).all()
         np.testing.assert_array_equal(np.array(b), np.array(a))
+
+
+def _thread_map(parallelization: str = "thread") -> ca.Function:
+    x = ca.SX.sym("x", 2)
+    f = ca.Function("thread_test", [x], [ca.sin(x) * x[::-1]])
+    return f.map(6, parallelization, 2) if parallelization == "thread" else f.map(6)
+
+
+@pytest.mark.skipif(os.name != "posix", reason="POSIX threads")
+@pytest.mark.parametrize("start", ["started", "refused"])
+def test_a_thread_maps_shares_run_in_the_caller_where_their_threads_cannot_start(cache, start):
+    # A refused start (a process at its thread limit) is simulated by a
+    # pthread_create that fails; CasADi's own code would join a handle it
+    # never got.  Every share is computed, as the serial map computes it.
+    F = _thread_map()
+    gen = ca.CodeGenerator("thread_test.c", {"with_header": False})
+    gen.add(F)
+    refuse = "#define pthread_create(t, attr, f, a) 11\n" if start == "refused" else ""
+    cache.mkdir(mode=0o700)
+    so = jit._build(jit.compiler(), jit.THREAD_PRELUDE + refuse + gen.dump(), cache, "t-")
+    X = np.arange(12.0).reshape(2, 6) / 7.0
+    got = np.array(ca.external(F.name(), str(so))(X))
+    np.testing.assert_array_equal(got, np.array(_thread_map("serial")(X)))
+
+
+def test_a_thread_map_is_compiled_with_the_prelude(cache, monkeypatch):
+    built = []
+    real = jit._build
+
+    def spy(cc, source, *args, **kwargs):
+        built.append(source)
+        return real(cc, source, *args, **kwargs)
+
+    monkeypatch.setattr(jit, "_build", spy)
+    X = np.arange(12.0).reshape(2, 6) / 7.0
+    F = _thread_map()
+    serial = np.array(_thread_map("serial")(X))
+    np.testing.assert_array_equal(np.array(jit.compiled_function(F)(X)), serial)
+    jit.compiled_function(_square())
+    assert built[0].startswith(jit.THREAD_PRELUDE) == (os.name == "posix")
+    assert not built[1].startswith(jit.THREAD_PRELUDE)  # no thread map, no prelude

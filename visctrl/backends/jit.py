@@ -71,6 +71,18 @@ FAST_FLAGS = ("-fno-semantic-interposition",)
 #: alone; and it changes results in the last digits.
 LOOP_FLAGS = ("-O3",)
 
+#: Put before a generated source with CasADi's ``thread`` map (the tuning's
+#: rollouts over the cameras): CasADi's code starts a POSIX thread a share,
+#: ignores a start that fails and then joins the handle it never got.  Here a
+#: share whose thread cannot start (a process at its thread limit) runs in
+#: the caller instead, and only the threads that started are joined.
+THREAD_PRELUDE = """#include <pthread.h>
+#define CASADI_THREAD_CREATE(t, f, a) \\
+  do { if (pthread_create(&(t), NULL, f, a)) { (t) = pthread_self(); (void)f(a); } } while (0)
+#define CASADI_THREAD_JOIN(t) \\
+  do { if (!pthread_equal((t), pthread_self())) pthread_join((t), NULL); } while (0)
+"""
+
 #: Temporary files older than this (s) are left over from a killed process.
 _STALE_S = 3600.0
 
@@ -309,6 +321,8 @@ def compiled_function(
     for other in extra:
         gen.add(other)
     source = gen.dump()
+    if os.name == "posix" and "CASADI_THREAD_CREATE" in source:
+        source = THREAD_PRELUDE + source
     flags = tuple(dict.fromkeys([*flags, *KEPT_FLAGS, *FAST_FLAGS]))
     machine = [sys.platform, platform.machine(), os.path.basename(cc), *flags, ca.__version__]
     key = hashlib.sha256("\0".join([source, *machine]).encode()).hexdigest()[:32]
