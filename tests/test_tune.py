@@ -81,6 +81,24 @@ def test_gradients_of_the_damping_rows_from_several_starts_match_central_differe
     _check_gradients(tuner)
 
 
+@pytest.mark.parametrize("threads", [2, 3])
+def test_the_cameras_rollouts_on_threads_are_the_serial_ones_bit_for_bit(monkeypatch, threads):
+    # Three cameras: on two threads the map pads a share; on three, one each.
+    rollout = importlib.import_module("visctrl.tuning.rollout")
+    problem = TuneProblem(DYN, limits={"tau": 200.0}, cameras=theta_cameras(-120, 120, 120))
+    out = {}
+    for n in (1, threads):
+        monkeypatch.setattr(rollout, "_threads", lambda cameras, n=n: n)
+        ro = GainTuner(problem, FAST).rollout
+        inner = [f.name() for f in ro.function.find_functions() if f.class_name() == "ThreadMap"]
+        assert [name.startswith(f"threadmap{n}_") for name in inner] == [True] * (n > 1)
+        J, Z = ro.values(problem.start())
+        sens = [np.array(v) for v in ro.sensitivities()(problem.start(), *ro.data)]
+        out[n] = [J, Z, *sens]
+    for a, b in zip(out[1], out[threads], strict=True):
+        np.testing.assert_array_equal(a, b)
+
+
 def _check_gradients(tuner, *, peak_atol=0.0):
     """The tuner's exact derivatives against central differences.
 
