@@ -656,3 +656,46 @@ def test_discretise_points_an_arm_or_a_reference_to_its_own_frame_map(make, matc
     moved = (fk.position(x1[:2]) - fk.position(x0[:2])) / 0.01
     assert_allclose(arm.output(0.01, x1, u)[2:4], np.ravel(moved), rtol=1e-12)
     assert np.linalg.norm(moved) > 1e-3
+
+
+@pytest.mark.parametrize(
+    "scenario",
+    [
+        vc.Scenario.paper().replace(camera={"frame_rate": 100.0}),
+        vc.Scenario.paper("dynamic").replace(camera={"frame_rate": 60.0}),
+        # Light links: the joint loop is stiff, and sets the count.
+        vc.Scenario.paper("dynamic").replace(
+            camera={"frame_rate": 60.0},
+            arm={
+                "masses": (1.0, 1.0),
+                "com_lengths": (0.15, 0.105),
+                "inertias": (0.3**2 / 12, 0.21**2 / 12),
+            },
+        ),
+    ],
+    ids=["kinematic", "dynamic", "stiff"],
+)
+def test_a_sampled_plants_default_substeps_are_the_sampled_loops(scenario):
+    from visctrl.loops import _plant, frame_substeps
+
+    T = scenario.camera.frame_period
+    plant = _plant(scenario)
+    n = frame_substeps(scenario)
+    assert vc.plant_substeps(plant, T) == n
+    given = vc.sampled_plant(plant, scenario.arm, T, substeps=n)
+    default = vc.sampled_plant(plant, scenario.arm, T)
+    x0, u = vc.initial_state(given), np.full(given.ninputs, 0.01)
+    np.testing.assert_array_equal(default.dynamics(0.0, x0, u), given.dynamics(0.0, x0, u))
+
+
+def test_a_plants_substeps_are_refused_by_name():
+    with pytest.raises(ValueError, match="^dt: "):
+        vc.plant_substeps(vc.kinematic_arm(), 0.0)
+    # A mode at 1e6 1/s asks for some 5e3 sub-steps of a 10 ms frame.
+    t, ts, x, u, p = vc.blocks.block.symbols(1, 1, 0)
+    stiff = vc.Block(
+        "stiff", t=t, ts=ts, x=x, u=u, p=p, y=x, dx=-1e6 * (x - u),
+        inputs=["u[0]"], outputs=["y[0]"], states=["s"], x0=[0.0],
+    )  # fmt: skip
+    with pytest.raises(vc.ScenarioError, match="^dt: .*fastest mode"):
+        vc.plant_substeps(stiff.iosys(), 0.01)

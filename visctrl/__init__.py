@@ -63,6 +63,7 @@ _NAMES = {
     "compensated": "sampled.latency",
     "sampled_camera": "sampled.camera",
     "sampled_plant": "sampled.held",
+    "plant_substeps": "sampled.held",
     "sampled_reference": "sampled.held",
     "sampled_identifier": "sampled.identifier",
     "reset_false_alarm_rate": "sampled.identifier",

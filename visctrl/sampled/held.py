@@ -15,6 +15,8 @@ import casadi as ca
 import control as ct
 import numpy as np
 
+from ..backends.compiled import rk4_substeps
+from ..backends.symbolic import largest_rate
 from ..blocks.block import Block, Check, block_of, block_transform
 from ..model.kinematics import forward_kinematics, kinematics_functions
 from ..scenario.bounds import MAX_FRAME_SUBSTEP, check_count, held_substeps
@@ -27,6 +29,7 @@ __all__ = [
     "sampled",
     "sampled_reference",
     "sampled_plant",
+    "plant_substeps",
     "held_options",
     "MAX_FRAME_SUBSTEP",
     "held_substeps",
@@ -451,8 +454,51 @@ def sampled_reference(sys: ct.InputOutputSystem, dt: float) -> ct.NonlinearIOSys
     ).iosys(name=sys.name)
 
 
+def plant_substeps(plant: ct.InputOutputSystem, dt: float) -> int:
+    """RK4 sub-steps of a plant over a frame of ``dt``: as a sampled loop's arm takes them.
+
+    Enough that a sub-step is at most ``MAX_FRAME_SUBSTEP`` (1 ms) and that
+    the plant's fastest mode at its initial state (CasADi's Jacobian of its
+    state map, the input zero) stays within the margin of RK4's stability
+    bound that the compiled back end keeps: ``visctrl.loops.frame_substeps``
+    of a scenario, for a plant of one's own.
+
+    Parameters
+    ----------
+    plant : control.InputOutputSystem
+        A continuous visctrl block, or a fused loop of them.
+    dt : float
+        Frame period (s).
+
+    Raises
+    ------
+    ScenarioError
+        For more sub-steps than ``limits().max_frame_substeps``, naming ``dt``.
+
+    Examples
+    --------
+    >>> import visctrl
+    >>> plant_substeps(visctrl.kinematic_arm(), 0.01)  # no mode: a millisecond a step
+    10
+    """
+    dt = frame_step(dt, 1)[0]
+    b = block_of(plant)
+    need = held_substeps(dt, "dt")
+    if b.x.numel():
+        jac = ca.Function("plant_jacobian", [b.t, b.ts, b.x, b.u, b.p], [ca.jacobian(b.dx, b.x)])
+        rate = largest_rate(jac(0.0, 0.0, b.x0, np.zeros(b.u.numel()), b.p_values))
+        need = max(need, int(rk4_substeps(dt, rate)))
+    advice = "the plant's fastest mode needs them; a shorter dt or a softer joint loop needs fewer"
+    return check_count("dt", need, "max_frame_substeps", "RK4 sub-steps a frame", advice)
+
+
 def sampled_plant(
-    plant: ct.InputOutputSystem, arm: ArmSpec, dt: float, *, substeps: int, name: str = "arm"
+    plant: ct.InputOutputSystem,
+    arm: ArmSpec,
+    dt: float,
+    *,
+    substeps: int | None = None,
+    name: str = "arm",
 ) -> ct.NonlinearIOSystem:
     """The arm (with its joint loop) over one frame under a held command.
 
@@ -472,8 +518,9 @@ def sampled_plant(
         and its value at the start (``q0``).
     dt : float
         Frame period (s).
-    substeps : int
-        RK4 steps per frame (keyword only).
+    substeps : int, optional
+        RK4 steps per frame (keyword only); by default :func:`plant_substeps`
+        of ``plant``, as a scenario's sampled loop chooses them.
     name : str, default 'arm'
         System name.
 
@@ -490,6 +537,8 @@ def sampled_plant(
     >>> s.output_labels
     ['q[0]', 'q[1]', 'vel[0]', 'vel[1]']
     """
+    if substeps is None:
+        substeps = plant_substeps(plant, dt)
     base = _held_block(block_of(plant), dt, substeps=substeps)
     n = arm.n
     iq = [base.outputs.index(s) for s in labels("q", n)]
