@@ -11,6 +11,7 @@ work here skips the tests that render (the reason says what was tried).
 from __future__ import annotations
 
 import copy
+import importlib
 import json
 import pickle
 import sys
@@ -383,3 +384,21 @@ def test_joint_pd_refuses_bad_input_naming_it():
         vc.JointPD(1e-3, kp=(-1.0, 1.0))
     with pytest.raises(ValueError, match=r"^dt: the frame period must be"):
         vc.JointPD(0.0)
+
+
+@needs_gl
+def test_a_marker_not_found_is_said_at_the_callers_line(monkeypatch):
+    # Two frames of three without the marker: the warning names this file, the
+    # line that called visctrl.simulate, not a line inside the back end.
+    loop = importlib.import_module("visctrl.mujoco.loop")
+    real, calls = loop.find_marker, []
+
+    def sometimes(image):
+        calls.append(1)
+        return real(image) if len(calls) % 3 == 0 else None
+
+    monkeypatch.setattr(loop, "find_marker", sometimes)
+    with pytest.warns(RuntimeWarning, match="the marker was not found") as said:
+        vc.simulate(paper(duration=0.2), backend="mujoco", mujoco=MujocoSpec(video_frames=0))
+    found = [w for w in said if "marker was not found" in str(w.message)]
+    assert [w.filename for w in found] == [__file__]

@@ -10,6 +10,8 @@ to its exit statuses (:mod:`visctrl.cli`): a :class:`UsageError` is a usage erro
 
 from __future__ import annotations
 
+import inspect
+import os
 from typing import Any
 
 __all__ = [
@@ -25,6 +27,7 @@ __all__ = [
     "ResultFolderError",
     "AlgebraicLoopError",
     "brief",
+    "user_stacklevel",
 ]
 
 
@@ -95,3 +98,23 @@ def brief(value: Any, width: int = 60) -> str:
         text = f"<a deeply nested {type(value).__name__}>"
     text = " ".join(text.split())
     return text if len(text) <= width else text[: width - 3] + "..."
+
+
+def user_stacklevel() -> int:
+    """The ``stacklevel`` that points a warning at the first caller outside visctrl.
+
+    For ``warnings.warn(..., stacklevel=user_stacklevel())`` in the function
+    that warns, however deep inside the package it was reached from (a back
+    end under :func:`visctrl.simulate`, say): the line the warning names is
+    the user's.
+
+    Examples
+    --------
+    >>> user_stacklevel() >= 1
+    True
+    """
+    package = os.path.dirname(os.path.abspath(__file__)) + os.sep
+    level, frame = 1, inspect.currentframe().f_back
+    while frame is not None and os.path.abspath(frame.f_code.co_filename).startswith(package):
+        frame, level = frame.f_back, level + 1
+    return level

@@ -23,7 +23,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ..errors import SimulationError
+from ..errors import SimulationError, user_stacklevel
 from ..errors import brief as _brief
 from ..model.kinematics import SINGULARITY_TOL, kinematics_functions
 from ..realtime.joint import JointPD
@@ -502,7 +502,7 @@ def run_mujoco(
             f"t = {missed[0]:.3f} s): out of the camera's view or at its border; see "
             f"camera.optical_axis and camera.image_center (docs/mujoco.md)",
             RuntimeWarning,
-            stacklevel=2,
+            stacklevel=user_stacklevel(),
         )
     return run
 

@@ -19,14 +19,13 @@ The built-in objects are these with their arguments named:
 from __future__ import annotations
 
 import dataclasses
-import inspect
-import os
 import warnings
 
 import numpy as np
 
 from ..blocks.block import Block, as_system, block_of
 from ..errors import brief as _brief
+from ..errors import user_stacklevel
 from ..registry.entries import get_estimator, get_law, pairs
 from ..sampled.held import discretise, held_options
 from ..sampled.latency import compensated
@@ -224,7 +223,7 @@ class RegisteredEstimator(FrameEstimator):
                 "camera (reset_threshold times 1e-3 px), which a real image's noise crosses "
                 "at nearly every frame; give the camera's noise_px (px per axis)",
                 RuntimeWarning,
-                stacklevel=_user_level(),
+                stacklevel=user_stacklevel(),
             )
         self.form = form
         self.dt = dt if dt is None else period(dt)
@@ -310,15 +309,6 @@ def for_law(law: str, dt: float, **keys) -> RegisteredLaw:
     (0.025+0j)
     """
     return RegisteredLaw(law, dt, **keys)
-
-
-def _user_level() -> int:
-    """The ``stacklevel`` of the first caller outside visctrl, for a warning of its caller."""
-    package = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
-    level, frame = 1, inspect.currentframe().f_back
-    while frame is not None and os.path.abspath(frame.f_code.co_filename).startswith(package):
-        frame, level = frame.f_back, level + 1
-    return level
 
 
 # ----------------------------------------------------------------------------- built-in
