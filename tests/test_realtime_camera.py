@@ -208,6 +208,11 @@ def test_a_stiff_sampled_loop_is_warned_of_before_the_compiled_back_end_runs_it(
     monkeypatch.setattr(batch, "_CACHE", {})
     with pytest.warns(RuntimeWarning, match=r"^camera.frame_rate: the arm needs 10 RK4 sub-steps"):
         batch.compiled_for(s, jit=False)
+    # Through visctrl.simulate, at the caller's line.
+    monkeypatch.setattr(batch, "_CACHE", {})
+    with pytest.warns(RuntimeWarning, match=r"^camera.frame_rate: the arm needs 10") as told:
+        vc.simulate(s, backend="compiled")
+    assert [w.filename for w in told if "sub-steps" in str(w.message)] == [__file__]
 
 
 def test_the_screen_reference_is_the_sampled_loops():

@@ -30,6 +30,7 @@ import numpy as np
 
 from ..blocks.block import SimulationError
 from ..errors import brief as _brief
+from ..errors import user_stacklevel
 from ..interrupts import watching
 from ..result import Result
 from ..scenario.bounds import MAX_FRAME_SUBSTEP, check_count
@@ -143,7 +144,7 @@ class CompiledLoop:
                 warnings.warn(
                     "no C compiler found: compiled loops run in CasADi's virtual machine",
                     RuntimeWarning,
-                    stacklevel=2,
+                    stacklevel=user_stacklevel(),
                 )
         self.jit = bool(jit)
         self._functions: dict[tuple, ca.Function] = {}

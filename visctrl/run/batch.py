@@ -16,7 +16,7 @@ import numpy as np
 
 from ..backends.compiled import CompiledLoop, compile
 from ..blocks.block import block_of
-from ..errors import ScenarioError
+from ..errors import ScenarioError, user_stacklevel
 from ..loops import build_loop, frame_substeps, loop_values
 from ..registry.entries import forget, on_change
 from ..sampled.camera import camera_inputs, frame_arrivals, frame_counts, show_lost_frames
@@ -121,7 +121,9 @@ def compiled_for(scenario: Scenario, *, jit: bool | None = None) -> CompiledLoop
     key = (scenario.structure(), jit, sub)
     if key not in _CACHE:
         if sub is not None and sub > STIFF_SUBSTEPS:
-            warnings.warn(_substeps_warning(scenario, sub), RuntimeWarning, stacklevel=2)
+            warnings.warn(
+                _substeps_warning(scenario, sub), RuntimeWarning, stacklevel=user_stacklevel()
+            )
         compiled = compile(build_loop(scenario), jit=jit)
         compiled.structure = scenario.structure()
         compiled.frame_substeps = sub
