@@ -9,9 +9,7 @@ import control as ct
 import numpy as np
 
 from . import sampled as sd
-from .backends.compiled import rk4_substeps
 from .backends.fused import fuse
-from .backends.symbolic import largest_rate
 from .blocks.adapter import HookedInterconnect, is_parameter_update
 from .blocks.arm import arm_initial_state, dynamic_arm, kinematic_arm
 from .blocks.block import as_system, block_of, check_param_names
@@ -22,6 +20,7 @@ from .errors import ScenarioError
 from .model.kinematics import kinematics_functions
 from .registry.entries import Estimator, Law, forget, get_estimator, get_law, on_change
 from .sampled.camera import SAMPLED_INPUTS
+from .sampled.held import mode_substeps, plant_jacobian
 from .sampled.identifier import velocity_delay
 from .scenario.bounds import check_count, held_substeps
 from .scenario.files import as_scenario
@@ -218,8 +217,6 @@ def frame_substeps(scenario: Scenario) -> int:
     >>> frame_substeps(s)
     10
     """
-    import casadi as ca
-
     if scenario.simulation.substeps is not None:
         return scenario.simulation.substeps
     T = scenario.camera.frame_period
@@ -227,19 +224,16 @@ def frame_substeps(scenario: Scenario) -> int:
     key = scenario.structure()
     fn = _PLANT_JACOBIANS.get(key)
     if fn is None:
-        b = block_of(_plant(scenario))
-        jac = ca.jacobian(b.dx, b.x) if b.x.numel() else ca.SX(0, 0)
-        fn = _PLANT_JACOBIANS[key] = ca.Function("plant_jacobian", [b.x, b.u, b.p], [jac])
+        fn = _PLANT_JACOBIANS[key] = plant_jacobian(block_of(_plant(scenario)))
     p, x0 = _sampled_arm_values(scenario)
     x0 = x0[:-2]  # not the end point of the frame before
     if x0.size:
-        rate = largest_rate(fn(x0, np.zeros(fn.nnz_in(1)), p))
-        stiff = float(rk4_substeps(T, rate))
+        stiff, rate = mode_substeps(fn, T, x0, p)
         if stiff > need:
             # Counted before the frame map is built: every frame runs that many.
             frames = round(scenario.simulation.duration / T)
             advice = (
-                f"the arm's fastest mode ({float(rate):.3g} 1/s) needs them; raise the frame "
+                f"the arm's fastest mode ({rate:.3g} 1/s) needs them; raise the frame "
                 "rate or lower robot.kp and robot.kv"
             )
             what = "RK4 sub-steps a frame"

@@ -485,11 +485,45 @@ def plant_substeps(plant: ct.InputOutputSystem, dt: float) -> int:
     b = block_of(plant)
     need = held_substeps(dt, "dt")
     if b.x.numel():
-        jac = ca.Function("plant_jacobian", [b.t, b.ts, b.x, b.u, b.p], [ca.jacobian(b.dx, b.x)])
-        rate = largest_rate(jac(0.0, 0.0, b.x0, np.zeros(b.u.numel()), b.p_values))
-        need = max(need, int(rk4_substeps(dt, rate)))
+        need = max(need, mode_substeps(plant_jacobian(b), dt, b.x0, b.p_values)[0])
     advice = "the plant's fastest mode needs them; a shorter dt or a softer joint loop needs fewer"
     return check_count("dt", need, "max_frame_substeps", "RK4 sub-steps a frame", advice)
+
+
+def plant_jacobian(block: Block) -> ca.Function:
+    """``(x, u, p) -> d(dx)/dx``: a plant block's Jacobian in its state, where its modes are.
+
+    Taken at ``t = 0``: an arm's state map does not read the time.
+
+    Parameters
+    ----------
+    block : Block
+        A continuous block (a plant, or a fused loop of them).
+    """
+    jac = ca.jacobian(block.dx, block.x) if block.x.numel() else ca.SX(0, 0)
+    jac = ca.substitute(jac, ca.vertcat(block.t, block.ts), ca.DM.zeros(2))
+    return ca.Function("plant_jacobian", [block.x, block.u, block.p], [jac])
+
+
+def mode_substeps(jacobian: ca.Function, dt: float, x, p) -> tuple[int, float]:
+    """RK4 sub-steps over ``dt`` that keep the fastest mode at ``x`` within the stability margin.
+
+    Returns the count and the mode's rate ``|lambda|`` (1/s).
+
+    The margin of RK4's stability bound that the compiled back end keeps
+    (``visctrl.backends.compiled.rk4_substeps``), the input zero.
+
+    Parameters
+    ----------
+    jacobian : casadi.Function
+        :func:`plant_jacobian` of the plant.
+    dt : float
+        The frame's length (s).
+    x, p : array_like
+        The state and the parameters where the modes are read.
+    """
+    rate = float(largest_rate(jacobian(x, np.zeros(jacobian.nnz_in(1)), p)))
+    return int(rk4_substeps(dt, rate)), rate
 
 
 def sampled_plant(
