@@ -241,21 +241,39 @@ def test_every_signal_stops_a_running_command_within_a_second(command):
             assert kept["tune_status"] != "Interrupted", where  # the tuned point stands
 
 
-def test_a_closed_terminal_stops_a_sweep_and_keeps_its_rows(tmp_path):
-    # SIGHUP as a terminal sends it: the command's terminal is gone, and so is
-    # every write to it.
+def _on_a_terminal(argv: list[str]) -> tuple[int, int]:
+    """``argv`` run on a terminal of its own (a pty): the child's pid and the terminal's fd."""
     pty = pytest.importorskip("pty")
-    f = tmp_path / "s.toml"
-    f.write_text("[arm]\nlink_lengths = [0.3, 0.21]\n[simulation]\nduration = 0.2\n")
-    out = tmp_path / "o"
-    argv = [sys.executable, "-m", "visctrl", "sweep", str(f), "--out", str(out)]
-    argv += ["--theta=0:359.9:0.1", "--chunk", "8"]
     env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(HERE.parent), *sys.path])}
     pid, fd = pty.fork()
     if pid == 0:  # pragma: no cover - the child
         # As a shell starts it, whoever started the tests (nohup ignores SIGHUP).
         signal.signal(signal.SIGHUP, signal.SIG_DFL)
         os.execve(sys.executable, argv, env)
+    return pid, fd
+
+
+def _exit_code(pid: int, seconds: float, what: str) -> int:
+    """The child's exit code once it ends within ``seconds``; killed and failed otherwise."""
+    deadline = time.monotonic() + seconds
+    while time.monotonic() < deadline:
+        done, status = os.waitpid(pid, os.WNOHANG)
+        if done:
+            return os.waitstatus_to_exitcode(status)
+        time.sleep(0.05)
+    os.kill(pid, signal.SIGKILL)
+    os.waitpid(pid, 0)
+    pytest.fail(f"{what} went on after its terminal closed")
+
+
+def test_a_closed_terminal_stops_a_sweep_and_keeps_its_rows(tmp_path):
+    # SIGHUP as a terminal sends it: the command's terminal is gone, and so is
+    # every write to it.
+    f = tmp_path / "s.toml"
+    f.write_text("[arm]\nlink_lengths = [0.3, 0.21]\n[simulation]\nduration = 0.2\n")
+    out = tmp_path / "o"
+    argv = [sys.executable, "-m", "visctrl", "sweep", str(f), "--out", str(out)]
+    pid, fd = _on_a_terminal(argv + ["--theta=0:359.9:0.1", "--chunk", "8"])
     try:
         # Until the staging folder holds some rows; the terminal reads what comes.
         deadline = time.monotonic() + 60
@@ -268,17 +286,9 @@ def test_a_closed_terminal_stops_a_sweep_and_keeps_its_rows(tmp_path):
     finally:
         os.close(fd)  # the terminal hangs up
     closed = time.monotonic()
-    for _ in range(300):
-        done, status = os.waitpid(pid, os.WNOHANG)
-        if done:
-            break
-        time.sleep(0.05)
-    else:
-        os.kill(pid, signal.SIGKILL)
-        os.waitpid(pid, 0)
-        pytest.fail("the sweep went on after its terminal closed")
+    code = _exit_code(pid, 15, "the sweep")
     assert time.monotonic() - closed < 5
-    assert os.waitstatus_to_exitcode(status) == 129
+    assert code == 129
     status = json.loads((out / "status.json").read_text())
     assert (status["complete"], status["reason"]) == (False, "hung up")
     rows = (out / "runs.csv").read_text().splitlines()[1:]
@@ -309,12 +319,7 @@ def test_a_hang_up_handled_after_the_terminal_is_gone_still_leaves_it(tmp_path):
     # Once a terminal has hung up it no longer reads as one (every request
     # to it fails with EIO): the handler, which may run only after that,
     # still sends the writes that went to it nowhere.
-    pty = pytest.importorskip("pty")
-    env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(HERE.parent), *sys.path])}
-    pid, fd = pty.fork()
-    if pid == 0:  # pragma: no cover - the child
-        signal.signal(signal.SIGHUP, signal.SIG_DFL)  # as a shell starts it
-        os.execve(sys.executable, [sys.executable, "-c", _AFTER_HANGUP], env)
+    pid, fd = _on_a_terminal([sys.executable, "-c", _AFTER_HANGUP])
     try:
         seen, deadline = b"", time.monotonic() + 30
         while b"\n" not in seen and time.monotonic() < deadline:
@@ -322,17 +327,9 @@ def test_a_hang_up_handled_after_the_terminal_is_gone_still_leaves_it(tmp_path):
                 seen += os.read(fd, 4096)
     finally:
         os.close(fd)  # the terminal hangs up
-    for _ in range(200):
-        done, status = os.waitpid(pid, os.WNOHANG)
-        if done:
-            break
-        time.sleep(0.05)
-    else:
-        os.kill(pid, signal.SIGKILL)
-        os.waitpid(pid, 0)
-        pytest.fail("the child went on after its terminal closed")
+    code = _exit_code(pid, 10, "the child")
     assert b"ready" in seen
-    assert os.waitstatus_to_exitcode(status) == 7
+    assert code == 7
 
 
 @pytest.mark.parametrize("where", ["_rank", "tuned_scenario"])
