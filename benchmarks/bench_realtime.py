@@ -26,7 +26,11 @@ What is measured
    doing the same sums (the paper form's trapezoid and closed-form sums, the
    prior until ``delta``, the guard; the PI law of eq. (12)), interleaved,
    best of ``--passes``; their commands are checked to agree (target: at
-   most 1.5×).
+   most 1.5×).  Beside them, the floor of any per-frame object built on
+   the blocks' CasADi functions: a class that writes the frame into the
+   same buffers and makes the same two calls, with no check, no lost frame
+   and no counter, its functions in CasADi's virtual machine (as the objects
+   run them) and compiled through the system C compiler.
 
 Run with ``python benchmarks/bench_realtime.py [--frames N] [--passes N] [--repeats N]
 [--duration S]``; ``benchmarks/run.py`` writes its rows into ``docs/benchmarks.md``.
@@ -41,6 +45,7 @@ import numpy as np
 from _record import Row, report, sci
 
 import visctrl
+from visctrl.backends import jit
 from visctrl.realtime.objects import AlgebraicIdentifier, PILaw
 
 TARGET = 100_000.0  # frames/s, identifier + PI law
@@ -140,6 +145,68 @@ class PurePI:
         return self.u
 
 
+class BufferFloor:
+    """A per-frame object's floor: its frame written into the buffers, one call, no check.
+
+    The frame function of ``obj`` (a :class:`~visctrl.realtime.FrameObject`),
+    compiled where ``compiled``, in the inputs' usual layout (``xm``, the
+    pairs, then the flag, which stays 1: no frame is lost); ``z_ref`` is what
+    ``obj`` takes from the first frame, where it takes one.  Each subclass's
+    ``update`` writes its inputs and calls inline: a helper shared by the two
+    would add a call to the floor.
+    """
+
+    def __init__(self, obj, compiled: bool, z_ref: complex):
+        frames = obj._frames
+        fn = jit.compiled_function(frames.function) if compiled else frames.function
+        p = np.array(frames._arrays[2])
+        if obj._z_at is not None:
+            p[obj._z_at : obj._z_at + 2] = z_ref.real, z_ref.imag
+        self.x0, t, u = frames.x0, np.zeros(1), np.zeros(fn.nnz_in(2))
+        self.x = [self.x0.copy(), self.x0.copy()]
+        u[-1] = 1.0
+        self.t, self.u, self.out = memoryview(t), memoryview(u), memoryview(np.zeros(fn.nnz_out(0)))
+        self.triggers, self._kept = [], [t, u, p]
+        for k in (0, 1):
+            buf, trigger = fn.buffer()
+            for i, a in enumerate((t, self.x[k], u, p)):
+                buf.set_arg(i, memoryview(a))
+            buf.set_res(0, self.out)
+            buf.set_res(1, memoryview(self.x[1 - k]))
+            self.triggers.append(trigger)
+            self._kept.append(buf)
+        self.reset()
+
+    def reset(self) -> None:
+        self.x[0][:] = self.x0
+        self.k = 0
+
+
+class FloorPaper(BufferFloor):
+    def update(self, t, xs, vel):
+        u = self.u
+        self.t[0] = t
+        u[0], u[1], u[2], u[3] = xs.real, xs.imag, vel.real, vel.imag
+        k = self.k
+        self.triggers[k]()
+        self.k = 1 - k
+        y = self.out
+        return complex(y[0], y[1])
+
+
+class FloorPI(BufferFloor):
+    def update(self, t, xs, xsd, dxsd, xi):
+        u = self.u
+        self.t[0] = t
+        u[0], u[1], u[2], u[3] = xs.real, xs.imag, xsd.real, xsd.imag
+        u[4], u[5], u[6], u[7] = dxsd.real, dxsd.imag, xi.real, xi.imag
+        k = self.k
+        self.triggers[k]()
+        self.k = 1 - k
+        y = self.out
+        return complex(y[0], y[1])
+
+
 def bench_pure(frames: int, passes: int) -> Row:
     """The per-frame objects against plain Python doing the same sums, interleaved."""
     dt, xi = 1e-3, -400.0 * complex(np.cos(0.5), np.sin(0.5))
@@ -149,10 +216,11 @@ def bench_pure(frames: int, passes: int) -> Row:
     xs = [complex(z) for z in 320.0 + 240.0j + xi * w]
     t = [dt * k for k in range(frames)]
     xsd, dxsd = 300.0 + 200.0j, 0j
-    pairs = {
-        "visctrl": (AlgebraicIdentifier(prior=-400.0), PILaw(10.0, 25.0, dt)),
-        "plain Python": (PurePaper(-400.0), PurePI(10.0, 25.0, dt)),
-    }
+    ours = (AlgebraicIdentifier(prior=-400.0), PILaw(10.0, 25.0, dt))
+    pairs = {"visctrl": ours, "plain Python": (PurePaper(-400.0), PurePI(10.0, 25.0, dt))}
+    if jit.compiler() is not None:  # the floors, where their functions compile
+        for name, compiled in (("floor, virtual machine", False), ("floor, compiled", True)):
+            pairs[name] = (FloorPaper(ours[0], compiled, xs[0]), FloorPI(ours[1], compiled, 0j))
     best, commands = dict.fromkeys(pairs, np.inf), {}
     for _ in range(passes):
         for name, (ident, law) in pairs.items():
@@ -165,16 +233,27 @@ def bench_pure(frames: int, passes: int) -> Row:
                 out.append(update_u(tk, zk, xsd, dxsd, update_xi(tk, zk, vk)))
             best[name] = min(best[name], time.perf_counter() - start)
             commands[name] = np.array(out)
-    a, b = commands["visctrl"], commands["plain Python"]
-    agree = float(np.max(np.abs(a - b)) / np.max(np.abs(b)))
-    ours, floor = (1e6 * best[k] / frames for k in ("visctrl", "plain Python"))
+    b = commands["plain Python"]
+    agree = max(float(np.max(np.abs(a - b)) / np.max(np.abs(b))) for a in commands.values())
+    us = {k: 1e6 * v / frames for k, v in best.items()}
+    ours, floor = us["visctrl"], us["plain Python"]
     print(f"3. the same frames, no losses: visctrl {ours:.2f} us/frame, plain Python "
           f"{floor:.2f} us/frame: {ours / floor:.2f}x; commands agree to {agree:.1e}")  # fmt: skip
+    floors = [k for k in us if k.startswith("floor")]
+    for k in floors:
+        print(f"   {k} (buffers written, one call each, no check): {us[k]:.2f} us/frame, "
+              f"{us[k] / floor:.2f}x plain Python")  # fmt: skip
+    beside = ""
+    if floors:
+        vm, compiled = (us[k] for k in floors)
+        beside = (f"; the buffers' floor (the frame written, one call each, no check) "
+                  f"{vm:.2f} µs in the virtual machine ({vm / floor:.2f}×), {compiled:.2f} µs "
+                  f"compiled ({compiled / floor:.2f}×)")  # fmt: skip
     return Row(
         "`update` of the real-time identifier (`paper`) and PI law against plain Python "
         "doing the same sums (the prior, the guard; no lost frames), interleaved",
         f"{ours:.2f} µs a frame against {floor:.2f} µs: **{ours / floor:.2f}×** (best of "
-        f"{passes} passes of {frames:,} frames; the commands agree to {sci(agree)})",
+        f"{passes} passes of {frames:,} frames; the commands agree to {sci(agree)}){beside}",
         "≤ 1.5×",
     )
 

@@ -5,6 +5,7 @@ from __future__ import annotations
 import gc
 import re
 
+import casadi as ca
 import control as ct
 import numpy as np
 import pytest
@@ -167,3 +168,32 @@ def test_block_of_plain_system_raises():
     with pytest.raises(TypeError, match=r"'plain_gain'"):
         block_of(plain)
     assert block_of(visctrl.camera()).name == "camera"
+
+
+def _pendulum(**changes):
+    t, ts, x, u, p = visctrl.blocks.block.symbols(2, 1, 1)
+    made = dict(
+        t=t, ts=ts, x=x, u=u, p=p, y=x, dx=ca.vertcat(x[1], -p[0] * ca.sin(x[0]) + u[0]),
+        inputs=["f[0]"], outputs=["q[0]", "q[1]"], states=["q0", "q1"], params=["g"],
+        p_values=[9.81], x0=[0.3, 0.0],
+    )  # fmt: skip
+    made.update(changes)
+    return visctrl.Block("pendulum", **{k: v(p, u) if callable(v) else v for k, v in made.items()})
+
+
+@pytest.mark.parametrize(
+    ("changes", "error", "match"),
+    [
+        # One derivative for two states: python-control would broadcast it to both.
+        ({"dx": lambda p, u: p[0] * u[0]}, ValueError, r"^dx: pendulum has 2 entries, got 1"),
+        ({"outputs": ["q", "q"]}, ValueError, r"^outputs: pendulum names 'q' twice"),
+        ({"states": ["s", "s"]}, ValueError, r"^states: pendulum names 's' twice"),
+        ({"x0": [float("nan"), 0.0]}, ValueError, r"^x0: pendulum's initial state must be fin"),
+        ({"dt": True}, TypeError, r"^dt: pendulum needs a sampling period \(s\), got True"),
+        ({"dt": "0.01"}, TypeError, r"^dt: pendulum needs a sampling period"),
+    ],
+)
+def test_a_block_that_python_control_would_misread_is_refused(changes, error, match):
+    with pytest.raises(error, match=match):
+        _pendulum(**changes)
+    assert _pendulum(dt=np.float32(0.01)).dt == pytest.approx(0.01)

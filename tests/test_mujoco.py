@@ -331,7 +331,18 @@ def test_gl_backend_choice(monkeypatch):
     monkeypatch.setattr(gl, "_chosen", None)
     monkeypatch.delenv("MUJOCO_GL")
     monkeypatch.setenv("DISPLAY", ":0")
-    assert gl.gl_backend() == "glfw"
+    monkeypatch.setattr(gl, "_probe", lambda name: probed.append(name))  # every one renders
+    probed.clear()
+    assert gl.gl_backend() == "glfw" and probed == ["glfw"]
+    # A display that does not render (a stale DISPLAY): the offscreen ones are tried.
+    monkeypatch.setattr(gl, "_chosen", None)
+    monkeypatch.setattr(gl, "_probe", lambda name: None if name == "egl" else f"no {name}")
+    assert gl.gl_backend() == "egl" and gl.os.environ["MUJOCO_GL"] == "egl"
+    monkeypatch.delenv("MUJOCO_GL")
+    monkeypatch.setattr(gl, "_chosen", None)
+    monkeypatch.setattr(gl, "_probe", lambda name: f"no {name} here")
+    with pytest.raises(RendererUnavailable, match=r"glfw: no glfw here; egl: no egl here"):
+        gl.gl_backend()
     monkeypatch.setattr(gl, "_chosen", None)
     monkeypatch.delenv("DISPLAY")
     monkeypatch.delenv("WAYLAND_DISPLAY", raising=False)
@@ -370,6 +381,24 @@ def test_joint_pd_is_the_joint_pd_block_held_over_a_step():
         np.testing.assert_array_equal(other.qd, pd.qd)
     pd.reset()
     np.testing.assert_array_equal(pd.qd, s.arm.q0)
+
+
+def test_joint_pd_puts_out_nothing_before_its_first_step():
+    pd = vc.JointPD(1e-3)
+    np.testing.assert_array_equal(pd.tau, [0.0, 0.0])
+    np.testing.assert_array_equal(pd.dqd, [0.0, 0.0])
+    assert np.abs(pd.update((2.1, -1.5), (0.0, 0.0), 0j)).max() > 100  # q off q0: a pull
+    pd.reset()
+    np.testing.assert_array_equal(pd.tau, [0.0, 0.0])
+
+
+def test_a_law_that_commands_the_joints_is_refused_before_the_run():
+    s = vc.Scenario.paper().replace(
+        camera={"frame_rate": 60.0}, controller={"law": "transpose-jacobian"}
+    )
+    loop = importlib.import_module("visctrl.mujoco.loop")
+    with pytest.raises(ValueError, match=r"^controller\.law: 'transpose-jacobian' commands the j"):
+        loop._law(s, s.camera.frame_period)
 
 
 def test_joint_pd_refuses_bad_input_naming_it():

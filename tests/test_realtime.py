@@ -394,6 +394,52 @@ def test_bad_law_inputs_are_refused_by_name(name):
         law.update(0.0, **args)
 
 
+def test_every_law_that_reads_xi_refuses_a_zero_and_an_input_given_twice():
+    for law in (PILaw(10.0, 25.0, 0.001), vc.for_law("algebraic-pi", 0.001)):
+        for zero in (0j, (0.0, 0.0), 0):
+            with pytest.raises(ValueError, match=r"^xi: must be non-zero"):
+                law.update(0.0, 1 + 1j, 0j, 0j, zero)
+        with pytest.raises(TypeError, match=r"xi"):  # PILaw's own signature says it too
+            law.update(0.0, 1 + 1j, 0j, 0j, -400 + 0j, xi=-1 + 0j)
+        assert law.frames == 0
+        assert law.update(0.0, 1 + 1j, 0j, 0j, xi=-400 + 0j) == 10 / 400 * (1 + 1j)
+
+
+def test_an_input_given_in_order_and_by_name_is_refused():
+    law = vc.for_law("algebraic-pi", 0.001)
+    with pytest.raises(TypeError, match=r"^xi: given twice, in order and by name"):
+        law.update(0.0, 1 + 1j, 0j, 0j, -400 + 0j, xi=-1 + 0j)
+    with pytest.raises(TypeError, match=r"^xsd: given twice"):
+        law.update(0.0, 1 + 1j, 0j, xsd=0j, xi=-1 + 0j)
+    assert law.frames == 0
+
+
+def test_a_joint_laws_command_is_an_array_whatever_its_joints():
+    # Two joints give two numbers, which are joint rates, not a point of the plane.
+    law = vc.for_law("transpose-jacobian", 0.001)
+    assert law.inputs == ("xsd", "q")
+    u = law.update(0.0, 101 + 50j, 100 + 50j, (2.0, -1.5))
+    assert isinstance(u, np.ndarray) and u.shape == (2,)
+    np.testing.assert_array_equal(law.command, u)
+    assert isinstance(PILaw(10.0, 25.0, 0.001).command, complex)
+
+
+def test_the_clock_is_the_time_given_not_the_callers_array():
+    est = AlgebraicIdentifier(prior=-400)
+    t = np.array(0.0)
+    est.update(t, 1 + 1j, 0j)
+    t[...] = 0.5  # the caller's buffer, reused
+    est.update(0.1, 2 + 1j, 0.1j)
+    assert est.frames == 2
+
+
+def test_link_lengths_are_numbers():
+    for bad in ("12", (True, True), 5, None):
+        with pytest.raises(TypeError, match=r"^lengths: expected link lengths \(m\)"):
+            vc.kinematics_functions(bad)
+    assert vc.kinematics_functions(np.array([0.3, 0.21])).lengths == (0.3, 0.21)
+
+
 def _docs_loop(substitutions: dict[str, str]) -> dict:
     """The loop of docs/realtime.md's example, run with its lines replaced as given."""
     from pathlib import Path

@@ -28,13 +28,26 @@ def test_image_point_takes_the_row_axis_up():
     assert vc.image_point(320.0, 240.0) == 320 - 240j
     np.testing.assert_array_equal(vc.image_point([1.0, 2.0], [3.0, 4.0]), [1 - 3j, 2 - 4j])
     assert vc.image_point(np.int64(3), 4) == 3 - 4j
-    with pytest.raises(ValueError, match=r"^column: must be finite"):
-        vc.image_point(np.nan, 1.0)
+    with pytest.raises(ValueError, match=r"^column: must be finite \(or NaN"):
+        vc.image_point(-np.inf, 1.0)
     with pytest.raises(ValueError, match=r"^row: must be finite"):
         vc.image_point(1.0, [2.0, np.inf])
+    with pytest.raises(ValueError, match=r"^row: \(3,\) coordinates against column's \(2,\)"):
+        vc.image_point([1.0, 2.0], [1.0, 2.0, 3.0])
     for bad in ("1", None, 1 + 1j, True):
         with pytest.raises(TypeError, match=r"^column: expected a pixel coordinate"):
             vc.image_point(bad, 2.0)
+
+
+def test_a_marker_not_found_is_a_frame_that_did_not_arrive():
+    # A detector's NaN centroid passes through image_point as NaN: a lost frame.
+    assert np.isnan(vc.image_point(np.nan, 3.0).real)
+    est = vc.AlgebraicIdentifier(prior=-400.0)
+    assert est.update(0.0, vc.image_point(np.nan, 3.0), 0j) == -400
+    assert est.frames_skipped == 1
+    law = vc.PILaw(10.0, 25.0, 1e-3)
+    assert law.update(0.0, vc.image_point(float("nan"), np.nan), 0j, 0j, -400 + 0j) == 0
+    assert law.frames_skipped == 1
 
 
 @pytest.mark.parametrize("form", ["paper", "double-integral", "least-squares"])

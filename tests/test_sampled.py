@@ -255,6 +255,49 @@ def test_discretise_holds_over_a_lost_frame():
     assert_allclose(xn[:2], x[:2] + 0.01 * u[:2], rtol=1e-12)
 
 
+def test_a_misspelt_or_missing_input_is_refused_naming_the_key():
+    # A misspelt rename would leave the law reading the true xs, wired without a word.
+    pi = vc.pi_controller()
+    with pytest.raises(ValueError, match=r"^rename: 'xz' is not an input of 'controller' \(xs,"):
+        discretise(pi, 0.01, rename={"xz": "xm"}, measured="xm")
+    with pytest.raises(ValueError, match=r"^measured: 'xs' is not an input of 'controller' aft"):
+        discretise(pi, 0.01, rename={"xs": "xm"}, measured="xs")
+    with pytest.raises(ValueError, match=r"^delay: 'q' is not an input of 'controller'"):
+        discretise(pi, 0.01, delay={"q": 1})
+    with pytest.raises(TypeError, match=r"^rename: expected a dict"):
+        discretise(pi, 0.01, rename=["xs"])
+    # A sampled block's dx is its next state, no derivative to hold over a frame.
+    with pytest.raises(ValueError, match=r"^block: 'controller' is sampled already \(every 0.01"):
+        discretise(discretise(pi, 0.01), 0.02)
+    made = discretise(pi, 0.01, rename={"xs": "xm"}, measured="xm", delay={"xm": 1})
+    assert made.input_labels[0] == "xm[0]" and made.input_labels[-1] == "frame[0]"
+
+
+def test_the_sampled_factories_name_what_they_cannot_build_from():
+    arm = vc.ArmSpec()
+    three = vc.ArmSpec(link_lengths=(0.3, 0.2, 0.1), q0=(2.0, -1.5, 0.5))
+    cases = [
+        (lambda: vc.sampled_plant(vc.kinematic_arm(arm), three, 0.01), ValueError,
+         r"^plant: 'arm' is not an arm of 3 joints: it puts out no q\[2\]"),
+        (lambda: vc.sampled_plant(vc.kinematic_arm(arm), None, 0.01), TypeError,
+         r"^arm: expected a visctrl.ArmSpec"),
+        (lambda: vc.sampled_reference(vc.kinematic_arm(arm), 0.01), ValueError,
+         r"^sys: 'arm' is not a reference: it puts out no xsd\[0\]"),
+        (lambda: vc.sampled_identifier(vc.IdentifierSpec(), vc.CameraSpec()), ValueError,
+         r"^camera: a sampled identifier needs the camera's frame_rate"),
+        (lambda: vc.sampled_identifier(vc.IdentifierSpec(), None), TypeError,
+         r"^camera: expected a visctrl.CameraSpec"),
+        (lambda: vc.sampled_identifier(None, vc.CameraSpec(frame_rate=100.0)), TypeError,
+         r"^spec: expected a visctrl.IdentifierSpec"),
+        (lambda: vc.sampled_identifier(
+            vc.IdentifierSpec(), vc.CameraSpec(frame_rate=100.0), z_ref=[1.0]), TypeError,
+         r"^z_ref: expected a pair of finite numbers \(px\), got \[1.0\]"),
+    ]  # fmt: skip
+    for make, error, match in cases:
+        with pytest.raises(error, match=match):
+            make()
+
+
 def test_frame_substeps_follow_the_arm():
     kin = vc.Scenario.paper().replace(camera={"frame_rate": 30.0})
     dyn = vc.Scenario.paper("dynamic").replace(camera={"frame_rate": 30.0})

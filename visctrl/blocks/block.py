@@ -16,6 +16,7 @@ import contextlib
 import difflib
 import hashlib
 import math
+import numbers
 import threading
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, replace
@@ -358,6 +359,10 @@ class Block:
         dt: float | None = None,
     ):
         self.name = name
+        if dt is not None and (
+            isinstance(dt, (bool, np.bool_)) or not isinstance(dt, numbers.Real)
+        ):
+            raise TypeError(f"dt: {name} needs a sampling period (s), got {_brief(dt)}")
         if dt is not None and not (math.isfinite(dt) and dt > 0):
             raise ValueError(f"dt: {name} needs a sampling period > 0, got {dt}")
         self.dt = None if dt is None else float(dt)
@@ -374,6 +379,7 @@ class Block:
         self.checks = tuple(checks)
         self.switch_times = tuple(sorted(float(s) for s in switch_times))
         sizes = {
+            "dx": (self.dx.numel(), x.numel()),
             "states": (len(self.states), x.numel()),
             "inputs": (len(self.inputs), u.numel()),
             "outputs": (len(self.outputs), self.y.numel()),
@@ -384,8 +390,14 @@ class Block:
         for what, (given, expected) in sizes.items():
             if given != expected:
                 raise ValueError(f"{what}: {name} has {expected} entries, got {given}")
-        if len(set(self.params)) != len(self.params):
-            raise ValueError(f"params: {name} names a parameter twice")
+        for what in ("params", "inputs", "outputs", "states"):
+            labels = getattr(self, what)
+            twice = [label for label in labels if labels.count(label) > 1]
+            if twice:
+                # python-control would keep one of each name and lose the others' columns.
+                raise ValueError(f"{what}: {name} names {twice[0]!r} twice")
+        if not np.isfinite(self.x0).all():
+            raise ValueError(f"x0: {name}'s initial state must be finite, got {self.x0.tolist()}")
         args = [t, ts, x, u, p]
         self.output_function = ca.Function(f"{name}_out", args, [self.y])
         chk = ca.vertcat(*[c.expr for c in self.checks]) if self.checks else ca.SX(0, 1)

@@ -333,9 +333,14 @@ def kinematics_functions(lengths) -> KinematicsFunctions:
     """
     lengths = getattr(lengths, "link_lengths", lengths)
     try:
+        # A string iterates into characters and a bool is a number: neither is a length.
+        if isinstance(lengths, (str, bytes)) or any(
+            isinstance(v, (bool, np.bool_)) for v in lengths
+        ):
+            raise TypeError
         key = tuple(float(v) for v in lengths)
     except (TypeError, ValueError):
-        raise TypeError(f"lengths: expected link lengths (m), got {lengths!r}") from None
+        raise TypeError(f"lengths: expected link lengths (m), got {_brief(lengths)}") from None
     if not key or not all(math.isfinite(v) and v > 0 for v in key):
         raise ValueError(f"lengths: expected finite link lengths > 0 (m), got {lengths!r}")
     return _shared(key)

@@ -35,8 +35,12 @@ GL_BACKENDS = ("egl", "osmesa")
 #: Seconds a child process may take to make a context (importing MuJoCo included).
 PROBE_TIMEOUT = 60.0
 
+# A renderer, not only a context: GLFW without a display makes a "context"
+# with nothing but warnings, and fails where MuJoCo's renderer is made.
 _PROBE = (
-    "import mujoco\ncontext = mujoco.GLContext(16, 16)\ncontext.make_current()\ncontext.free()\n"
+    "import mujoco\n"
+    "renderer = mujoco.Renderer(mujoco.MjModel.from_xml_string('<mujoco/>'), 16, 16)\n"
+    "renderer.close()\n"
 )
 
 _INSTALL = (
@@ -87,9 +91,10 @@ def gl_backend() -> str:
 
     ``MUJOCO_GL`` as set, if it is (tried first in a child process, if
     ``mujoco`` is not imported yet); ``"glfw"`` (MuJoCo's default) where a
-    display is there (``DISPLAY`` or ``WAYLAND_DISPLAY``); otherwise the first
-    of ``GL_BACKENDS`` that makes a context, tried in a child process and
-    then set in ``MUJOCO_GL`` for this process (and the processes it starts).
+    display is there (``DISPLAY`` or ``WAYLAND_DISPLAY``) and renders;
+    otherwise the first of ``GL_BACKENDS`` that makes a renderer, tried in a
+    child process and then set in ``MUJOCO_GL`` for this process (and the
+    processes it starts).
 
     Returns
     -------
@@ -127,7 +132,16 @@ def gl_backend() -> str:
                 )
         _chosen = given
         return given
-    if _has_display():
+    reasons = []
+    if _has_display() and "mujoco" not in sys.modules:
+        # A display that does not answer (a stale DISPLAY) leaves the offscreen ones.
+        _require_package()
+        why = _probe("glfw")
+        if why is None:
+            _chosen = "glfw"
+            return _chosen
+        reasons.append(f"glfw: {why}")
+    elif _has_display():
         _chosen = "glfw"
         return _chosen
     if "mujoco" in sys.modules:
@@ -136,7 +150,6 @@ def gl_backend() -> str:
             "change its OpenGL back end: set MUJOCO_GL=egl (or osmesa) before importing it"
         )
     _require_package()
-    reasons = []
     for name in GL_BACKENDS:
         why = _probe(name)
         if why is None:

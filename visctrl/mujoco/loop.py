@@ -265,6 +265,11 @@ def _law(sc: Scenario, dt: float):
             f"controller.law: {sc.controller.law!r} reads {unknown[0]!r}, which the mujoco back "
             f"end does not give it ({', '.join(sorted(known))})"
         )
+    if not isinstance(law.command, complex):  # a joint command (dqd, tau) is an array
+        raise ValueError(
+            f"controller.law: {sc.controller.law!r} commands the joints; the mujoco "
+            f"back end runs laws that command the end point's velocity u"
+        )
     return law
 
 
@@ -428,11 +433,6 @@ def run_mujoco(
             if "jac" in law.inputs:
                 given["jac"] = est.jacobian
             u = law.update(t, delivered, **{name: given[name] for name in law.inputs})
-            if not isinstance(u, complex):
-                raise ValueError(
-                    f"controller.law: {sc.controller.law!r} commands the joints; the mujoco "
-                    f"back end runs laws that command the end point's velocity u"
-                )
             clock.lap("visctrl")
             w_prev = w
             row = {

@@ -127,6 +127,16 @@ def _vector(name: str, value, n: int) -> np.ndarray:
     return a
 
 
+def _is_zero(name: str, z) -> bool:
+    """Whether the point ``z`` is zero (``False`` for what is no point: its check names it)."""
+    if z.__class__ is complex:
+        return z == 0
+    try:
+        return _point(name, z) == 0
+    except (TypeError, ValueError):
+        return False
+
+
 def _refusal(checks, err: Exception) -> Exception:
     """The error of the first argument check that fails (``err`` if none does).
 
@@ -410,7 +420,7 @@ class FrameObject:
         k = f.k
         f.triggers[k]()
         f.k = 1 - k
-        self._last = t
+        self._last = t if t.__class__ is float else float(t)  # not the caller's array
         self._count += 1
         return f.y
 
@@ -643,7 +653,9 @@ class FrameLaw(FrameObject):
                 raise ValueError(f"bumpless: block {block.name!r} has no bumpless start")
             at = block.params.index(PI_START_PARAMS[0])
             self._start_at = (kinds.index("xsd"), kinds.index("dxsd"), at)
+        self._task_space = tuple(block.outputs[:2]) == ("u[0]", "u[1]")
         super().__init__(block, p, x0, z_ref)
+        self._xi_at = self.inputs.index("xi") if "xi" in self.inputs else None
 
     def update(self, t: float, xs, *inputs, **named):
         """Take the frame measured at ``t`` and return the command to hold until the next.
@@ -690,10 +702,16 @@ class FrameLaw(FrameObject):
                     f"{unknown[0]}: not an input of this law ({', '.join(self.inputs)})"
                 )
             given = dict(zip(self.inputs, inputs))  # noqa: B905 (checked in _frame)
+            twice = [n for n in self.inputs if n in given and n in named]
+            if twice:
+                raise TypeError(f"{twice[0]}: given twice, in order and by name")
             missing = [n for n in self.inputs[len(inputs) :] if n not in named]
             if missing:
                 raise TypeError(f"{missing[0]}: missing")
             inputs = tuple(given.get(n, named.get(n)) for n in self.inputs)
+        at = self._xi_at
+        if at is not None and at < len(inputs) and _is_zero("xi", inputs[at]):
+            raise ValueError(f"xi: must be non-zero (the law divides by it), got {inputs[at]!r}")
         y = self._frame(t, xs, inputs, self.inputs)
         if position is not None:
             self._w_last = w
@@ -713,6 +731,8 @@ class FrameLaw(FrameObject):
         return self._command(self._frames.y)
 
     def _command(self, y):
-        if len(y) == 2:
+        # The end point's velocity u is a point of the plane; a joint command
+        # (dqd, tau) is an array, whatever the number of joints.
+        if self._task_space:
             return complex(y[0], y[1])
         return np.array(y)

@@ -39,7 +39,9 @@ def image_point(column, row) -> complex:
     ------
     TypeError, ValueError
         Naming the coordinate that is not real (a string, a complex number,
-        ``None``) or not finite.
+        ``None``) or infinite, or arrays of shapes that do not match.  NaN
+        (a marker the detector did not find) gives NaN, which the per-frame
+        objects take as a frame that did not arrive.
 
     Examples
     --------
@@ -47,6 +49,12 @@ def image_point(column, row) -> complex:
     (320-240j)
     """
     u, v = (_coordinates(name, c) for name, c in (("column", column), ("row", row)))
+    try:
+        np.broadcast_shapes(u.shape, v.shape)
+    except ValueError:
+        raise ValueError(
+            f"row: {v.shape} coordinates against column's {u.shape}; give as many of each"
+        ) from None
     z = u - 1j * v
     return complex(z) if z.ndim == 0 else z
 
@@ -58,8 +66,10 @@ def _coordinates(name: str, value) -> np.ndarray:
         what = "a pixel coordinate or an array of them"
         raise TypeError(f"{name}: expected {what}, got {_brief(value)}")
     a = a.astype(float)
-    if not np.isfinite(a).all():
-        raise ValueError(f"{name}: must be finite, got {_brief(value)}")
+    if np.isinf(a).any():
+        raise ValueError(
+            f"{name}: must be finite (or NaN, a marker not found), got {_brief(value)}"
+        )
     return a
 
 

@@ -82,6 +82,10 @@ class JointPD:
         self.arm = arm
         self._block = block
         self._frames = _Frames(block, block.p_values, joint_pd_initial_state(arm))
+        # No torque before the first step (the block's output at zero inputs
+        # would be the PD's pull from q = 0 to q0).
+        self._frames.y0[:] = 0.0
+        self._frames.reset()
         self._inputs = np.asarray(self._frames.u)  # a view: what the function reads
 
     def reset(self) -> None:
@@ -133,7 +137,7 @@ class JointPD:
 
     @property
     def dqd(self) -> np.ndarray:
-        """The last desired joint velocities ``J(q)^-1 u`` (rad/s)."""
+        """The last desired joint velocities ``J(q)^-1 u`` (rad/s); zero before the first step."""
         return np.array(self._frames.y[self.n : 2 * self.n])
 
     @property

@@ -37,7 +37,7 @@ from ..scenario.spec import Scenario
 from .base import (
     FrameEstimator,
     FrameLaw,
-    _point,
+    _is_zero,
     pair,
     period,
     prior_keys,
@@ -696,7 +696,7 @@ class PILaw(RegisteredLaw):
             Naming the argument that is not a number, a point or finite, a
             zero ``xi``, or a time that does not increase.
         """
-        if xi == 0 if xi.__class__ is complex else _point("xi", xi) == 0:
+        if _is_zero("xi", xi):
             raise ValueError(f"xi: must be non-zero (the law divides by it), got {xi!r}")
         if "vel" not in self.inputs:
             if vel is not None or position is not None:

@@ -18,6 +18,7 @@ import numpy as np
 from ..backends.compiled import rk4_substeps
 from ..backends.symbolic import largest_rate
 from ..blocks.block import Block, Check, block_of, block_transform
+from ..errors import brief as _brief
 from ..model.kinematics import forward_kinematics, kinematics_functions
 from ..scenario.bounds import MAX_FRAME_SUBSTEP, check_count, held_substeps
 from ..scenario.sections import ArmSpec
@@ -204,6 +205,12 @@ def discretise(
             "visctrl.sampled_reference(reference_system, dt), whose dxsd is the mean rate over "
             "the next frame, the feedforward with which the sampled PI law is exact"
         )
+    if block.dt is not None:
+        raise ValueError(
+            f"block: {block.name!r} is sampled already (every {block.dt:g} s); discretise "
+            "the continuous block"
+        )
+    _known_inputs(block, rename, measured, delay)
     return _held_block(
         block,
         dt,
@@ -214,6 +221,32 @@ def discretise(
         hold0=hold0,
         name=name,
     )
+
+
+def _known_inputs(block: Block, rename, measured, delay) -> None:
+    """Refuse a ``rename``, ``measured`` or ``delay`` that names no input of ``block``.
+
+    A misspelt one would leave the block reading the signal it read before
+    (the true ``xs`` for the measured ``xm``, say), which the interconnect
+    then wires without a word.
+    """
+    kinds = list(dict.fromkeys(s.split("[", 1)[0] for s in block.inputs))
+    for key, value in (("rename", rename), ("delay", delay)):
+        if value is not None and not isinstance(value, dict):
+            raise TypeError(f"{key}: expected a dict of input signal names, got {_brief(value)}")
+    have = ", ".join(kinds) or "none"
+    for old in rename or {}:
+        if old not in kinds:
+            raise ValueError(f"rename: {old!r} is not an input of {block.name!r} ({have})")
+    after = [(rename or {}).get(k, k) for k in kinds]
+    then = ", ".join(after) or "none"
+    if measured is not None and measured not in after:
+        raise ValueError(
+            f"measured: {measured!r} is not an input of {block.name!r} after rename ({then})"
+        )
+    for kind in delay or {}:
+        if kind not in after:
+            raise ValueError(f"delay: {kind!r} is not an input of {block.name!r} ({then})")
 
 
 def _held_block(
@@ -405,6 +438,15 @@ def sampled(sys: ct.InputOutputSystem, dt: float, **kw) -> ct.NonlinearIOSystem:
     return block.iosys(name=sys.name)
 
 
+def _puts_out(block: Block, wanted: list[str], name: str, what: str) -> None:
+    missing = [s for s in wanted if s not in block.outputs]
+    if missing:
+        raise ValueError(
+            f"{name}: {block.name!r} is not {what}: it puts out no {missing[0]} "
+            f"({', '.join(block.outputs)})"
+        )
+
+
 def sampled_reference(sys: ct.InputOutputSystem, dt: float) -> ct.NonlinearIOSystem:
     """The reference once a frame: ``xsd`` at the frame, ``dxsd`` its mean rate over the next.
 
@@ -433,6 +475,7 @@ def sampled_reference(sys: ct.InputOutputSystem, dt: float) -> ct.NonlinearIOSys
     ['xsd[0]', 'xsd[1]', 'dxsd[0]', 'dxsd[1]']
     """
     block = block_of(sys)
+    _puts_out(block, labels("xsd", 2) + labels("dxsd", 2), "sys", "a reference")
     base = _held_block(block, dt)
     ix = [base.outputs.index(s) for s in labels("xsd", 2)]
     idx = [base.outputs.index(s) for s in labels("dxsd", 2)]
@@ -571,6 +614,9 @@ def sampled_plant(
     >>> s.output_labels
     ['q[0]', 'q[1]', 'vel[0]', 'vel[1]']
     """
+    if not isinstance(arm, ArmSpec):
+        raise TypeError(f"arm: expected a visctrl.ArmSpec, got {_brief(arm)}")
+    _puts_out(block_of(plant), labels("q", arm.n), "plant", f"an arm of {arm.n} joints")
     if substeps is None:
         substeps = plant_substeps(plant, dt)
     base = _held_block(block_of(plant), dt, substeps=substeps)

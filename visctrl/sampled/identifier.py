@@ -16,7 +16,9 @@ import numpy as np
 from ..blocks.block import Block, symbols
 from ..blocks.identifier import velocity_labels
 from ..blocks.imaging import complex_div, complex_mul, complex_mul_conj
+from ..errors import brief as _brief
 from ..scenario.camera import CameraSpec
+from ..scenario.checks import is_number
 from ..scenario.sections import RESET_FRAMES, IdentifierSpec
 from ..signals import labels
 from .held import _finite
@@ -222,6 +224,25 @@ def sampled_identifier_values(
     return p, x0
 
 
+def _arguments(spec, camera, z_ref) -> tuple[float, float]:
+    """Refuse what :func:`sampled_identifier` cannot build from, naming it; ``z_ref`` as floats."""
+    if not isinstance(spec, IdentifierSpec):
+        raise TypeError(f"spec: expected a visctrl.IdentifierSpec, got {_brief(spec)}")
+    if not isinstance(camera, CameraSpec):
+        raise TypeError(f"camera: expected a visctrl.CameraSpec, got {_brief(camera)}")
+    if camera.frame_rate is None:
+        raise ValueError("camera: a sampled identifier needs the camera's frame_rate (Hz)")
+    try:
+        a, b = z_ref
+        if not (is_number(a) and is_number(b) and math.isfinite(a) and math.isfinite(b)):
+            raise TypeError
+    except (TypeError, ValueError):
+        raise TypeError(
+            f"z_ref: expected a pair of finite numbers (px), got {_brief(z_ref)}"
+        ) from None
+    return float(a), float(b)
+
+
 def sampled_identifier(
     spec: IdentifierSpec,
     camera: CameraSpec,
@@ -301,6 +322,7 @@ def sampled_identifier(
     >>> ident.input_labels, ident.dt
     (['xm[0]', 'xm[1]', 'vel[0]', 'vel[1]', 'frame[0]'], 0.01)
     """
+    z_ref = _arguments(spec, camera, z_ref)
     form = spec.form
     if form not in _EXACT_FORMS:
         raise ValueError(f"spec.form: {form!r} has no exact discrete form; use discretise()")
