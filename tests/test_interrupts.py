@@ -187,7 +187,8 @@ def test_each_signal_has_its_exit_status_and_reason(
         assert main(["simulate", str(f), "--out", str(out), "--no-figures"]) == code
     finally:
         signal.signal(signum, previous)
-    assert capsys.readouterr().err.strip().splitlines()[-1] == f"visctrl: {line}"
+    kept = f"; what was finished is in {out}, marked incomplete (status.json)"
+    assert capsys.readouterr().err.strip().splitlines()[-1] == f"visctrl: {line}{kept}"
     status = json.loads((out / "status.json").read_text())
     assert (status["complete"], status["reason"]) == (False, line)
 

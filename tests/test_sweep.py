@@ -177,7 +177,8 @@ def test_interrupted_sweep_keeps_every_finished_run(tmp_path, monkeypatch, capsy
     assert summary["runs"] == 6 and summary["planned"] == 10
     _adds_up(summary)
     assert json.loads((out / "status.json").read_text())["complete"] is False
-    assert capsys.readouterr().err.strip() == "visctrl: interrupted"
+    said = f"visctrl: interrupted; what was finished is in {out}, marked incomplete (status.json)"
+    assert capsys.readouterr().err.strip() == said
 
 
 @pytest.fixture
@@ -210,7 +211,10 @@ def test_sigterm_stops_a_sweep_as_ctrl_c_does_after_the_chunk_it_was_writing(
     f = scenario_file(tmp_path)
     out = tmp_path / "o"
     assert main(["sweep", str(f), "--out", str(out), "--theta=0:90:10", "--chunk", "3"]) == 143
-    assert capsys.readouterr().err.strip() == "visctrl: terminated"
+    assert (
+        capsys.readouterr().err.strip()
+        == f"visctrl: terminated; what was finished is in {out}, marked incomplete (status.json)"
+    )
     # The chunk it was counting was finished: the file and the counts agree.
     rows = _rows(out / "runs.csv")
     assert [int(r["index"]) for r in rows] == list(range(6)) == seen

@@ -613,7 +613,8 @@ def test_command_line_stopped_inside_ipopt_keeps_the_best_point_so_far(
     finally:
         signal.signal(signal.SIGINT, previous[0])
     assert signal.getsignal(signal.SIGTERM) is previous[1]  # put back
-    assert capsys.readouterr().err.splitlines()[-1] == said
+    kept = f"; what was finished is in {out}, marked incomplete (status.json)"
+    assert capsys.readouterr().err.splitlines()[-1] == said + kept
     data = json.loads((out / "tune.json").read_text())
     # IPOPT stopped there, noted as an interrupt (not as a failed solve): no
     # second round, no baselines.
@@ -1451,6 +1452,28 @@ def test_an_interrupt_while_the_next_round_builds_keeps_the_rounds_so_far(monkey
     (first,) = r.exchange["rounds"]
     assert first["added"] and r.gains == pytest.approx(first["gains"])
     assert first["working_set"] == [0.0, 60.0, 120.0]
+
+
+def test_an_interrupt_in_the_dense_check_says_the_range_is_not_checked(monkeypatch):
+    # IPOPT has finished: its point stands, checked at the working set's
+    # cameras; between them nothing is known, which tune.md says, not "missed".
+    exchange = importlib.import_module("visctrl.tuning.exchange")
+
+    def interrupted(*args, **kwargs):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(exchange, "_checked", interrupted)
+    problem = TuneProblem(
+        DYN, limits={"tau": 200.0}, cameras=vc.theta_range(0, 120), bumpless=False
+    )
+    with pytest.raises(KeyboardInterrupt) as err:
+        GainTuner(problem, FAST).solve()
+    r = err.value.partial
+    assert r.interrupted and r.status != "Interrupted" and r.exchange["dense"] is None
+    report = tune_report(r, problem)
+    assert "interrupted in the dense check over the angles" in report
+    assert "over the range not known (its dense check did not finish)" in report
+    assert "The limits are not met by the best point found" not in report
 
 
 def test_an_interrupt_inside_a_long_linear_solve_leaves_at_once(monkeypatch, interrupts):

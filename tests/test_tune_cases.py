@@ -14,7 +14,7 @@ from visctrl.run.metrics import tracking_error
 from visctrl.tuning import GainTuner, TuneOptions, TuneProblem, random_starts, theta_cameras
 from visctrl.tuning.check import damping_peaks, damping_ratio, settled_error
 from visctrl.tuning.exchange import violators
-from visctrl.tuning.report import scenario_toml, start_check_text
+from visctrl.tuning.report import scenario_toml, start_check_text, tune_report
 
 DYN = vc.Scenario.paper("dynamic").replace(simulation={"duration": 0.2})
 FAST = TuneOptions(baselines=False, jit=False, max_iter=200)
@@ -213,6 +213,7 @@ def test_an_interrupt_in_the_start_check_keeps_the_tuning(monkeypatch):
     partial = info.value.partial
     assert partial.interrupted and partial.start_check == {} and partial.iterations > 0
     assert partial.gains != partial.start
+    assert "interrupted in the start check" in tune_report(partial, problem)
 
 
 def test_violators_take_each_angles_worst_start():

@@ -201,11 +201,11 @@ def _dispatch(args, start: float) -> int:
         # A bad option's value is a usage error, as argparse's own are.
         return EXIT_USAGE if isinstance(err, UsageError) else EXIT_ERROR
     except KeyboardInterrupt:
-        return _interrupted()
+        return _interrupted(getattr(args, "folder", None))
     except Exception as err:
         if is_interrupt(err):
             # An interrupt inside a call into CasADi's bindings comes out wrapped.
-            return _interrupted()
+            return _interrupted(getattr(args, "folder", None))
         if os.environ.get("VISCTRL_DEBUG"):
             raise
         print(
@@ -228,9 +228,13 @@ if hasattr(signal, "SIGHUP"):
     _EXIT_BY_SIGNAL[signal.SIGHUP] = EXIT_HUNG_UP
 
 
-def _interrupted() -> int:
+def _interrupted(folder=None) -> int:
+    said = f"visctrl: {interrupts.interrupt_reason()}"
+    if folder is not None and folder.written is not None and not folder.complete:
+        # Where what was finished went: the folder, or beside it.
+        said += f"; what was finished is in {folder.written}, marked incomplete (status.json)"
     with contextlib.suppress(OSError):  # a hung-up terminal takes no more lines
-        print(f"visctrl: {interrupts.interrupt_reason()}", file=sys.stderr)
+        print(said, file=sys.stderr)
     return _EXIT_BY_SIGNAL.get(interrupts.received(), EXIT_INTERRUPTED)
 
 

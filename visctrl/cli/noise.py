@@ -54,7 +54,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         default=None,
         metavar="S[,S...]",
         help="times after identifier.t0 for the table, s (default: 10, 100 and 1000 frames, "
-        "those within the run, and the run's end)",
+        "those within the run, and the run's end where a longer one is left out)",
     )
     noise.add_argument(
         "--estimators",

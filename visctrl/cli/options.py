@@ -54,13 +54,17 @@ def _backend_option(parser):
 _RANGE = re.compile(r"^-[\d.]")
 
 
+#: Options whose value is a range that may start with '-'.
+_RANGE_OPTIONS = frozenset({"--theta", "--scale-range"})
+
+
 def _join_ranges(argv: list[str]) -> list[str]:
     # ``--theta -90:90:10`` (a space, as most type it): argparse would read the
     # range, which starts with '-', as an option.
     out, i = [], 0
     while i < len(argv):
-        if argv[i] == "--theta" and i + 1 < len(argv) and _RANGE.match(argv[i + 1]):
-            out.append(f"--theta={argv[i + 1]}")
+        if argv[i] in _RANGE_OPTIONS and i + 1 < len(argv) and _RANGE.match(argv[i + 1]):
+            out.append(f"{argv[i]}={argv[i + 1]}")
             i += 2
         else:
             out.append(argv[i])

@@ -45,7 +45,8 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     what.add_argument(
         "--theta",
         metavar="START:STOP:STEP",
-        help="camera angles in degrees, STOP included (e.g. --theta -175:180:5)",
+        help="camera angles in degrees from START every STEP up to STOP, STOP included where "
+        "a step lands on it (e.g. --theta -175:180:5)",
     )
     what.add_argument("--random", type=int, metavar="N", help="N random cameras and starts")
     sw.add_argument(

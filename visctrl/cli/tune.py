@@ -99,9 +99,9 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     cams.add_argument(
         "--theta",
         metavar="START:STOP[:STEP]",
-        help="camera angles in degrees, STOP included: every STEP, or without STEP every angle "
-        "of the range, by the exchange method, checked every degree (default: the scenario's "
-        "camera only)",
+        help="camera angles in degrees from START to STOP: every STEP (STOP included where a "
+        "step lands on it), or without STEP every angle of the range, by the exchange method, "
+        "checked every degree (default: the scenario's camera only)",
     )
     cams.add_argument("--random", type=int, metavar="N", help="N random cameras and starts")
     tn.add_argument(

@@ -93,10 +93,11 @@ def summary_table(rows: dict[str, dict]) -> str:
     """
     head = (
         "| case | xi rel. error (final) | alpha_hat | theta_hat (deg) | err @1 s (px) "
-        "| err @3 s (px) | err final (px) | err max (px) | ISE (px² s) | u peak (m/s) "
-        "| tau peak (N m) | wall (s) |"
+        "| err @3 s (px) | err final (px) | err max (px) | ISE (px² s) | \\|u\\| peak (m/s) "
+        "| \\|tau\\| peak (N m) | run (s) |"
     )
-    lines = [head, "|" + "---|" * (head.count("|") - 1)]
+    # The escaped bars (norms) are no column borders.
+    lines = [head, "|" + "---|" * (head.replace("\\|", "").count("|") - 1)]
     for case, m in rows.items():
         at = m.get("err_px_at", {})
         cells = [

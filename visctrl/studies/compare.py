@@ -177,7 +177,9 @@ def markdown(rows: Sequence[dict], scenario: Scenario, total: int | None = None)
         f"{scenario.reference.shape} reference\n\n"
         "Times in s, errors in px (`settle 1 px`: from when the error stays below 1 px; "
         "`t xi 1e-3`: from when |xi_hat - xi|/|xi| stays below 1e-3; — : never, or not "
-        "applicable).\n\n"
+        "applicable). `u peak` (m/s) and `tau peak` (N m) are the largest norms of the "
+        "command and of the torque vector, not a joint's torque (`tau_joint_peak` in a "
+        "run's `metrics.json`).\n\n"
     )
     cols = [c for c in COLUMNS if c not in ("law", "estimator")]
     lines = ["| " + " | ".join(c.replace("_", " ") for c in cols) + " |"]

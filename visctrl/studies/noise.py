@@ -586,7 +586,7 @@ def noise_study(
     horizons : sequence of float, optional
         Times after ``identifier.t0`` (s) for the table, at least a frame;
         default 10, 100 and 1000 frames, those within the run, and its end
-        (:func:`~visctrl.studies.noise.default_horizons`).
+        where a longer one is left out (:func:`~visctrl.studies.noise.default_horizons`).
     estimators : sequence of str, optional
         Estimator forms (default: every registered one).
     progress : bool

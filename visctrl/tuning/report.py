@@ -197,10 +197,13 @@ def _start_text(problem: TuneProblem) -> str:
     """How the law starts, where a tuning set it bumpless."""
     if not problem.scenario.controller.bumpless:
         return ""
-    return (
+    text = (
         " The law starts bumpless (`[controller] bumpless`, in the tuned scenario too): its"
-        " first command is zero, not the step that a joint PD turns into a torque kick."
+        " first command is zero"
     )
+    if problem.scenario.robot.model == "dynamic":  # a kinematic arm has no joint PD to kick
+        text += ", not the step that a joint PD turns into a torque kick"
+    return text + "."
 
 
 #: The start of a run (of its duration) where a step reference's kick peaks:
@@ -229,10 +232,14 @@ def tune_report(result: TuneResult, problem: TuneProblem) -> str:
         + (", ".join(_limit_text(k, v) for k, v in result.limits.items()) or "none")
         + "."
         + (
-            f" The settled error is the largest over the last {_settle(result):.3g} s of the run;"
-            " a damping ratio is each joint PD's, kv / (2 sqrt(kp M_jj(q))), at its least"
-            " over the run."
+            f" The settled error is the largest over the last {_settle(result):.3g} s of the run."
             if result.limits
+            else ""
+        )
+        + (
+            " A damping ratio is each joint PD's, kv / (2 sqrt(kp M_jj(q))), at its least"
+            " over the run."
+            if "damping" in result.limits
             else ""
         )
         + _noise_text(problem)
@@ -241,15 +248,14 @@ def tune_report(result: TuneResult, problem: TuneProblem) -> str:
         f"IPOPT: {result.status}, {result.iterations} iterations "
         f"({result.baselines['ipopt']['wall_s']:.1f} s); the whole tuning (building the "
         f"rollout, IPOPT and the full-resolution checks, not the baselines) "
-        f"{result.wall_s:.1f} s; limits met at full resolution: "
-        f"{'yes' if result.feasible else 'no'}.",
+        f"{result.wall_s:.1f} s; limits met at full resolution: {_met_text(result)}.",
         "",
     ]
     at_bound = getattr(result, "at_bound", None) or {}
     if at_bound:
         ends = _bound_text(at_bound)
         out += [f"Gains that end at a bound (a wider one may do better): {ends}.", ""]
-    if not result.feasible:
+    if not result.feasible and not _range_unchecked(result):
         missed = _excess_text(result, problem)
         out += [f"The limits are not met by the best point found: {missed or 'see below'}.", ""]
     grid = result.baselines.get("grid") or {}
@@ -260,12 +266,7 @@ def tune_report(result: TuneResult, problem: TuneProblem) -> str:
             "",
         ]
     if getattr(result, "interrupted", False):
-        cut = (
-            "IPOPT: the gains are the best point it had found, and no baselines were run"
-            if result.status == "Interrupted"
-            else "the baselines: those it had not finished are left out"
-        )
-        out += [f"The tuning was interrupted in {cut}.", ""]
+        out += [f"The tuning was interrupted in {_interrupted_in(result, problem)}.", ""]
     out += [
         "| gain | given | tuned |",
         "|---|---|---|",
@@ -318,6 +319,42 @@ def tune_report(result: TuneResult, problem: TuneProblem) -> str:
     out += exchange_section(result)
     out += start_check_section(result)
     return "\n".join(out)
+
+
+def _range_unchecked(result: TuneResult) -> bool:
+    """Whether a camera range's dense check did not finish (an interrupt came first)."""
+    ex = getattr(result, "exchange", None)
+    return bool(ex) and ex["dense"] is None and getattr(result, "interrupted", False)
+
+
+def _met_text(result: TuneResult) -> str:
+    if not _range_unchecked(result):
+        return "yes" if result.feasible else "no"
+    working = (
+        result.exchange["rounds"][-1]["feasible_on_working_set"]
+        if result.exchange["rounds"]
+        else False
+    )
+    return (
+        f"{'yes' if working else 'no'} at the working set's cameras; over the range not known "
+        "(its dense check did not finish)"
+    )
+
+
+def _interrupted_in(result: TuneResult, problem: TuneProblem) -> str:
+    """The stage an interrupt stopped, and what it left, as ``tune.md`` says it."""
+    if result.status == "Interrupted":
+        return "IPOPT: the gains are the best point it had found, and no check after it ran"
+    if _range_unchecked(result):
+        return (
+            "the dense check over the angles: the gains are IPOPT's, and whether they hold "
+            "the limits between the working set's cameras is not known"
+        )
+    if problem.check_starts and not getattr(result, "start_check", None):
+        return "the start check: the gains are IPOPT's, checked at the cameras tuned for"
+    if getattr(result, "exchange", None):
+        return "the checks after IPOPT: what they had not finished is left out"
+    return "the baselines: those it had not finished are left out"
 
 
 def start_check_text(result: TuneResult, markdown: bool = False) -> str | None:
