@@ -604,3 +604,17 @@ def test_a_law_without_an_estimate_has_no_identification_error_in_its_rows(tmp_p
     assert all(float(r["xi_rel_err_final"]) < 1e-6 for r in rows if r["law"] == "algebraic-pi")
     assert summary["by_law"]["nominal-pi"]["xi_rel_err_final_max"] is None
     assert summary["by_law"]["algebraic-pi"]["xi_rel_err_final_max"] < 1e-6
+
+
+def test_each_laws_summary_names_the_estimator_it_ran_with(tmp_path):
+    # broyden-pi reads the image Jacobian, which the paper form does not give:
+    # its runs take the estimator that does, and the summary says so.
+    base = vc.Scenario.paper().replace(simulation={"duration": 0.2})
+    cases = [{"camera": {"theta_deg": 0.0}}]
+    laws = ["algebraic-pi", "broyden-pi"]
+    summary = run_sweep(base, cases, ["theta_deg"], tmp_path, laws=laws, figures=False)
+    assert summary["by_law"]["algebraic-pi"]["estimator"] == "paper"
+    assert (
+        summary["by_law"]["broyden-pi"]["estimator"] == base.with_law("broyden-pi").identifier.form
+    )
+    assert summary["by_law"]["broyden-pi"]["estimator"] != "paper"

@@ -225,8 +225,10 @@ class _LawTally:
 class _Tally:
     """``runs.csv`` written as chunks finish, and the summary kept as running figures."""
 
-    def __init__(self, fh, fields, laws, n, varied, tol):
+    def __init__(self, fh, fields, laws, n, varied, tol, estimators=None):
         self.fh = fh
+        # Each law's estimator: the scenario's, or the one that gives what the law reads.
+        self.estimators = dict(estimators or {})
         self.writer = csv.DictWriter(fh, fieldnames=fields)
         self.writer.writeheader()
         fh.flush()
@@ -255,6 +257,8 @@ class _Tally:
 
     def summary(self, *, wall_s: float, complete: bool, reason: str | None) -> dict:
         by_law = {law: t.summary() for law, t in self.by_law.items()}
+        for law, form in self.estimators.items():
+            by_law[law]["estimator"] = form
         out: dict = {
             "complete": complete,
             "reason": reason,
@@ -538,7 +542,8 @@ def run_sweep(
         start = _time.perf_counter()
         bar = _Progress(n * len(laws), progress)
         with out.open("runs.csv", newline="") as fh:
-            tally = _Tally(fh, fields, laws, n, list(varied), tol)
+            forms = {law: b.identifier.form for law, b in zip(laws, bases, strict=True)}
+            tally = _Tally(fh, fields, laws, n, list(varied), tol, forms)
             try:
                 # Out of the watched block before the summary is written: an
                 # interrupt stops the runs, not the writing of what they did.
