@@ -9,7 +9,7 @@ import pytest
 from scipy import stats
 
 import visctrl.studies.noise as noise
-from visctrl import Scenario, ScenarioError, UsageError, simulate
+from visctrl import Scenario, ScenarioError, UsageError, load_scenario, simulate
 from visctrl.cli.app import main
 from visctrl.registry.entries import estimator_names
 from visctrl.run.metrics import xi_error
@@ -249,7 +249,14 @@ def test_cli_writes_the_table_the_figure_and_the_status(tmp_path, scenario_file,
     for r in rows[1:]:
         assert float(r[4]) == pytest.approx(float(r[2]) / float(r[3]), rel=1e-5)
     assert (out / "noise.png").stat().st_size > 10_000
-    assert json.loads((out / "status.json").read_text())["complete"] is True
+    status = json.loads((out / "status.json").read_text())
+    assert status["complete"] is True
+    # What the table was measured under, for a study run without its figure too.
+    sc = load_scenario(scenario_file)
+    assert status["sigma_px"] == noise.default_sigma(sc) and status["seed"] == 0
+    assert status["frame_rate"] == sc.camera.frame_rate and status["runs"] == 20
+    assert status["horizons_s"] == [0.01, 0.02]
+    assert status["estimators"] == ["least-squares", "paper"]
     assert "best least-squares" in capsys.readouterr().out
 
 

@@ -199,6 +199,28 @@ def test_sweep_histogram_counts_are_integers(tmp_path):
     assert all(is_png(p) for p in paths)
 
 
+def test_the_histogram_counts_every_run_with_a_final_error():
+    # 10 ** log10(v) rounds to either side of v: the outer edges are the
+    # extreme values themselves, so that no run falls outside the bins (about
+    # half of these sets lost one when the edges were the decades' alone).
+    from visctrl.plots.sweep import log_bins
+
+    rng = np.random.default_rng(0)
+    missed = None
+    for _ in range(300):
+        d = np.exp(rng.normal(-3.0, 2.0, 11)).astype(np.float32)
+        both = [d, d[:5] * 3]
+        bins = log_bins(both)
+        assert sum(np.histogram(x, bins)[0].sum() for x in both) == 16
+        decades = np.logspace(np.log10(float(d.min())), np.log10(float(d.max())), bins.size)
+        if missed is None and np.histogram(d, decades)[0].sum() < d.size:
+            missed = d
+    assert missed is not None
+    rows = [{"law": "algebraic-pi", "err_final": float(v)} for v in missed]
+    (ax,) = plots.sweep_figures(rows)["final_error_histogram.png"].axes
+    assert sum(p.get_height() for p in ax.patches) == missed.size
+
+
 def test_sweep_failures_are_drawn_in_axes_height():
     fig = plots.sweep_figures(sweep_rows())["final_error_vs_theta.png"]
     (ax,) = fig.axes

@@ -101,10 +101,12 @@ def _noise(args, start: float) -> int:
             if partial is not None and partial.runs:
                 # Its numbers, at once; no figure (as every command that is stopped).
                 _write_noise(partial, work, False)
+                folder.note(**_settings(partial))
             done = partial.runs if partial is not None else 0
             folder.note(runs=done, runs_planned=planned)  # what noise.csv rests on
             raise
         _write_noise(study, work, not args.no_figures)
+        folder.note(**_settings(study), runs=study.runs, runs_planned=planned)
     for h in study.horizons:
         row = study.best(h)
         print(
@@ -113,6 +115,21 @@ def _noise(args, start: float) -> int:
         )
     print(f"{study.runs} runs, wall {time.perf_counter() - start:.1f} s -> {folder.written}")
     return EXIT_OK
+
+
+def _settings(study) -> dict:
+    # What noise.csv was measured under, in status.json: the figure's title
+    # says it too, but a study run without figures has nothing else.
+    cam = study.scenario.camera
+    return {
+        "sigma_px": study.sigma,
+        "frame_rate": cam.frame_rate,
+        "latency_frames": cam.latency_frames,
+        "seed": study.seed,
+        "t0": study.t0,
+        "horizons_s": list(study.horizons),
+        "estimators": list(study.estimators),
+    }
 
 
 def _write_noise(study, out, figures: bool) -> None:

@@ -53,6 +53,30 @@ def _sweep_columns(data) -> dict[str, tuple[np.ndarray | None, np.ndarray]]:
     return out
 
 
+def log_bins(samples) -> np.ndarray:
+    """Logarithmic bin edges over every value of ``samples`` (arrays of positive numbers).
+
+    Two to the decade, 10 to 40 bins, at least a decade wide.  The outer
+    edges are the smallest and largest value themselves where the decades
+    reach no farther: ``10 ** log10(v)`` can round to just inside ``v``, and
+    the histogram would leave that run out.
+
+    Parameters
+    ----------
+    samples : sequence of array_like
+        The values of each histogram drawn on the bins.
+    """
+    smallest = min(float(np.min(d)) for d in samples)
+    largest = max(float(np.max(d)) for d in samples)
+    lo, hi = math.log10(smallest), math.log10(largest)
+    if hi - lo < 1.0:
+        mid = 0.5 * (lo + hi)
+        lo, hi = mid - 0.5, mid + 0.5
+    bins = np.logspace(lo, hi, int(np.clip(math.ceil(2 * (hi - lo)), 10, 40)) + 1)
+    bins[0], bins[-1] = min(bins[0], smallest), max(bins[-1], largest)
+    return bins
+
+
 def sweep_figures(data, *, tol: float | None = None, joined: bool = True) -> dict[str, Figure]:
     """The figures of a sweep, by file name.
 
@@ -158,12 +182,7 @@ def sweep_figures(data, *, tol: float | None = None, joined: bool = True) -> dic
             counts.append(_positive(err[ok]))
             names.append(law)
     if counts:
-        lo = math.log10(min(float(d.min()) for d in counts))
-        hi = math.log10(max(float(d.max()) for d in counts))
-        if hi - lo < 1.0:
-            mid = 0.5 * (lo + hi)
-            lo, hi = mid - 0.5, mid + 0.5
-        bins = np.logspace(lo, hi, int(np.clip(math.ceil(2 * (hi - lo)), 10, 40)) + 1)
+        bins = log_bins(counts)
         ax.hist(
             counts,
             bins=bins,

@@ -341,7 +341,7 @@ def check_options(
     horizons : sequence of float, optional
         Times after ``t0`` (s) to tabulate; default :func:`~visctrl.studies.noise.default_horizons`.
     estimators : sequence of str, optional
-        Registry names of the estimators to compare (default: every exact one).
+        Registry names of the estimators to compare (default: every registered one).
     flag : str
         Prefix of the option names in the messages (``"--"`` for the command line).
 
