@@ -171,15 +171,17 @@ def test_the_start_check_runs_the_tuned_gains_from_starts_not_tuned_for():
     result = GainTuner(problem, FAST).solve()
     sc = result.start_check
     assert sc["starts"] == [list(DYN.arm.q0), list(far)] and sc["cameras"] == 2
-    # The scenario's own start is the tuned cases': its excess is theirs.
+    # The starts run as tuned.toml runs them: its drives saturate at the limit.
+    shipped = result.scenario
+    assert result.feasible and shipped.robot.tau_max == (200.0, 200.0)
+    # The scenario's own start is the tuned cases' (the torque commanded, which
+    # the drives clip where it touched the limit).
     own = np.max(result.after["peaks"]["tau"]) / 200.0 - 1.0
-    assert sc["excess"]["tau"][0] == pytest.approx(own, rel=1e-9, abs=1e-12)
-    # The other, on python-control, at its worst camera (the arm as given: no clamp).
+    assert sc["excess"]["tau"][0] == pytest.approx(min(own, 0.0), abs=1e-6)
+    # The other, on python-control, at its worst camera, as tuned.toml runs it.
     w = sc["worst"]["tau"]
-    gains = np.array([result.gains[e.name] for e in problem.entries()])
-    at = DYN.replace(camera={"theta_deg": w["theta_deg"]}, arm={"q0": w["q0"]})
-    tuned = problem.with_gains(gains, at)
-    sig = vc.simulate(tuned, backend="control").signals
+    at = shipped.replace(camera={"theta_deg": w["theta_deg"]}, arm={"q0": w["q0"]})
+    sig = vc.simulate(at, backend="control").signals
     peak = max(np.abs(sig[k]).max() for k in ("tau[0]", "tau[1]"))
     assert max(sc["excess"]["tau"]) == w["excess"] == pytest.approx(peak / 200 - 1, abs=1e-4)
     holds = [e <= sc["tolerance"] for e in sc["excess"]["tau"]]
@@ -256,6 +258,13 @@ def test_command_line_starts_settle_and_damping(tmp_path, monkeypatch, capsys):
     assert asked[-1].check_starts == tuple(random_starts(vc.Scenario.paper("dynamic"), 8, 0))
     assert main([*args, f"--out={tmp_path / 'n'}", "--check-starts", "0"]) == 130
     assert asked[-1].check_starts == ()
+    # Random cameras bring their own starts from the same seed: none is checked again.
+    assert main([*args, f"--out={tmp_path / 'r'}", "--random", "4"]) == 130
+    own = [tuple(c.arm.q0) for c in asked[-1].camera_scenarios()]
+    checked = asked[-1].check_starts
+    assert len(checked) == 8 and not set(map(tuple, checked)) & set(own)
+    drawn = random_starts(vc.Scenario.paper("dynamic"), 12, seed=0)
+    assert set(own) & set(map(tuple, drawn))  # they would have been drawn again
     assert asked[0].shared == ("k1", "k0") and [e.name for e in asked[0].entries()][:2] == [
         "k1",
         "k0",

@@ -154,6 +154,8 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
 
 
 def _tune(args, start: float) -> int:
+    import numpy as np
+
     from ..errors import TuneError
     from ..scenario.bounds import check_count
     from ..tuning.cases import random_cameras, random_starts, theta_cameras, theta_range
@@ -197,12 +199,18 @@ def _tune(args, start: float) -> int:
         # One stream: the starts tuned for, then those checked, never the same draw.
         check_count("--starts", n, "max_cameras", "starts", error=UsageError)
         check_count("--check-starts", m, "max_cameras", "starts", error=UsageError)
+        # Random cameras bring starts of their own, drawn from the same seed:
+        # none of those is drawn again (as a start tuned for, or as one checked).
+        own = []
+        if args.random is not None:
+            own = [tuple(c["arm"]["q0"]) for c in cameras if "q0" in c.get("arm", {})]
         try:
-            drawn = random_starts(base, n + m, args.seed)
+            drawn = random_starts(base, n + m + len(own), args.seed) if n + m else []
         except TuneError as err:
             option = "--starts" if n else "--check-starts"
             raise UsageError(f"{option}: {str(err).partition(': ')[2]}") from None
-        starts, check_starts = drawn[:n], drawn[n:]
+        drawn = [q for q in drawn if not any(np.allclose(q, o, rtol=0, atol=1e-12) for o in own)]
+        starts, check_starts = drawn[:n], drawn[n : n + m]
         problem = TuneProblem(
             base,
             gains=args.gains,

@@ -557,7 +557,10 @@ def _write_result(result: TuneResult, problem: TuneProblem, out, *, figures: boo
     # (a fraction of a second): a stop never leaves one of them half written.
     data = result.to_dict()
     data["limit_excess"] = limit_excess(result)
-    toml = scenario_toml(result.scenario, f"Tuned by visctrl tune ({result.status}); see tune.md.")
+    how = result.status
+    if getattr(result, "interrupted", False) and how != "Interrupted":
+        how += ", then interrupted"  # IPOPT finished; a check after it did not
+    toml = scenario_toml(result.scenario, f"Tuned by visctrl tune ({how}); see tune.md.")
     report = tune_report(result, problem)
     with interrupts_held():
         out.write_text("tune.json", json.dumps(data, indent=2, default=_json) + "\n")
@@ -653,8 +656,9 @@ def tune_warnings(result: TuneResult) -> list[str]:
     at_bound = getattr(result, "at_bound", None) or {}
     if at_bound:
         out.append(
-            f"tuned gains at a bound: {_bound_text(at_bound)}; a wider bound "
-            f"(TuneProblem bounds or span) may do better"
+            f"tuned gains at a bound: {_bound_text(at_bound)}; a wider bound may do "
+            f"better (in Python: TuneProblem(bounds=..., span=...), span 100 by default, "
+            f"or given gains nearer the optimum in the scenario file)"
         )
     sc = getattr(result, "start_check", None) or {}
     if sc.get("cameras") and sc["held"] < len(sc["starts"]):
@@ -684,7 +688,11 @@ def tune_summary(result: TuneResult) -> str:
     """
     worst, _ = _final_errors(result)
     after = result.after
-    figures = [f"objective {result.before['objective']:.4g} -> {after['objective']:.4g}"]
+    # "Before" is the given gains in the tuned problem: started bumpless where it is.
+    tuned = getattr(result, "scenario", None)
+    bumpless = tuned is not None and tuned.controller.bumpless
+    given = "given gains, started bumpless" if bumpless else "given gains"
+    figures = [f"objective ({given}) {result.before['objective']:.4g} -> {after['objective']:.4g}"]
     before = result.before.get("peaks", {})
     figures += [
         f"{PEAK_KEYS[k]} {_worst(k, before[k]):.4g} -> {_worst(k, v):.4g}" if k in before

@@ -307,9 +307,15 @@ class GainTuner:
         return result
 
     def _start_check(self, result: TuneResult) -> None:
-        # The tuned gains from the starts not tuned for; an interrupt keeps the tuning.
+        # The tuned gains from the starts not tuned for, run as tuned.toml runs
+        # them: with the drives saturating at the torque limit where it sets
+        # them so (a start that asks for more then shows in the other limits,
+        # or as a run that fails); an interrupt keeps the tuning.
         every = exchange.COARSE
         cases = [c.replace(simulation=self.settings) for c in self.problem.check_scenarios(every)]
+        clamp = result.scenario.robot.tau_max
+        if clamp is not None and self.problem.scenario.robot.tau_max is None:
+            cases = [c.replace(robot={"tau_max": clamp}) for c in cases]
         gains = np.array([result.gains[n] for n in self.names])
         tol = self.options.recheck_tol
         try:
