@@ -696,7 +696,8 @@ class PILaw(RegisteredLaw):
             Naming the argument that is not a number, a point or finite, a
             zero ``xi``, or a time that does not increase.
         """
-        if _is_zero("xi", xi):
+        # A complex xi (the usual one) is compared inline: this is the hot path.
+        if xi == 0 if xi.__class__ is complex else _is_zero("xi", xi):
             raise ValueError(f"xi: must be non-zero (the law divides by it), got {xi!r}")
         if "vel" not in self.inputs:
             if vel is not None or position is not None:
