@@ -19,8 +19,9 @@ the exchange rounds, and whether the dense check held.
 
 Then the command's own start check (``tune.json``'s ``start_check``: the
 tuned gains from the eight random starts ``--check-starts`` draws by default,
-which the tuning did not include): how many hold the limits, the largest
-torque excess, and the runs that failed.
+which the tuning did not include, run as ``tuned.toml`` runs them, its drives
+saturating at the torque limit): how many hold the limits, the largest
+commanded torque's excess, and the runs that failed.
 
 Then the tuned gains at cameras and starts it did not tune, each run on the
 python-control back end (``backend="control"``): theta = 75, -135, 12 and 170
@@ -154,10 +155,11 @@ def main() -> None:
             Row(
                 f"the README command's start check: its tuned gains from the "
                 f"{len(checked['starts'])} random starts it did not tune for (`--check-starts`' "
-                f"default), each at {checked['cameras']} camera angles 5° apart, compiled back end",
+                f"default), each at {checked['cameras']} camera angles 5° apart, compiled back "
+                "end, run as `tuned.toml` runs them (the drives saturating at the torque limit)",
                 f"the limits hold from **{checked['held']} of {len(checked['starts'])}**; "
-                f"torque up to **{100 * worst.get('excess', float('nan')):+.0f} %** of the "
-                f"limit (of the runs that ran); {len(checked['failed'])} runs failed, from "
+                f"torque commanded up to **{100 * worst.get('excess', float('nan')):+.0f} %** of "
+                f"the limit (of the runs that ran); {len(checked['failed'])} runs failed, from "
                 f"{len(failed)} start(s) ("
                 + (
                     checked["failed"][0]["error"].split(" between")[0]
