@@ -65,6 +65,24 @@ def _weights(form, w, T):
     return 2 * lin - s[-1] * trap  # int (2 sigma - t - t0) z
 
 
+def test_the_efficient_band_holds_an_efficient_estimators_ratio_as_often_as_it_says():
+    # An efficient estimator's error: circular complex Gaussian of E|e|^2 = bound^2.
+    st = noise.NoiseStudy(
+        estimators=("least-squares",), sigma=0.5, runs=200, seed=0, horizons=(0.01,), t0=0.0,
+        time=np.zeros(1), rms={}, bound=np.ones(1), scenario=SAMPLED,
+    )  # fmt: skip
+    lo, hi = st.efficient_band()
+    assert (lo, hi) == pytest.approx(np.sqrt(stats.gamma.ppf([0.025, 0.975], 200) / 200))
+    rng = np.random.default_rng(5)
+    e = (rng.standard_normal((4000, 200)) + 1j * rng.standard_normal((4000, 200))) / np.sqrt(2)
+    ratio = np.sqrt(np.mean(np.abs(e) ** 2, axis=1))
+    inside = np.mean((lo <= ratio) & (ratio <= hi))
+    assert abs(inside - 0.95) < 4 * np.sqrt(0.95 * 0.05 / 4000)
+    assert st.efficient_band(0.5)[1] < hi
+    with pytest.raises(ValueError, match=r"^level: expected a probability in \(0, 1\)"):
+        st.efficient_band(1.0)
+
+
 def test_linear_estimators_have_their_analytic_error():
     # The windowed estimators are linear in the noise: xi_hat - xi =
     # sum c n / sum c w, circular complex Gaussian with E|e|^2 =
@@ -257,6 +275,9 @@ def test_cli_writes_the_table_the_figure_and_the_status(tmp_path, scenario_file,
     assert status["frame_rate"] == sc.camera.frame_rate and status["runs"] == 20
     assert status["horizons_s"] == [0.01, 0.02]
     assert status["estimators"] == ["least-squares", "paper"]
+    assert status["efficient_ratio_95"] == pytest.approx(
+        np.sqrt(stats.gamma.ppf([0.025, 0.975], 20) / 20)
+    )
     assert "best least-squares" in capsys.readouterr().out
 
 

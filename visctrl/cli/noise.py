@@ -113,7 +113,11 @@ def _noise(args, start: float) -> int:
             f"{h:g} s: best {row['estimator']}, {row['rms_rel_err']:.3g} "
             f"(bound {row['crlb_rel_err']:.3g}, ratio {row['ratio']:.3f})"
         )
-    print(f"{study.runs} runs, wall {time.perf_counter() - start:.1f} s -> {folder.written}")
+    lo, hi = study.efficient_band()
+    print(
+        f"{study.runs} runs (an efficient estimator's ratio falls in {lo:.3f}-{hi:.3f}, "
+        f"95 %), wall {time.perf_counter() - start:.1f} s -> {folder.written}"
+    )
     return EXIT_OK
 
 
@@ -129,6 +133,8 @@ def _settings(study) -> dict:
         "t0": study.t0,
         "horizons_s": list(study.horizons),
         "estimators": list(study.estimators),
+        # The Monte Carlo's scatter: where an efficient estimator's ratio falls.
+        "efficient_ratio_95": list(study.efficient_band()) if study.runs else None,
     }
 
 

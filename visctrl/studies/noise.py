@@ -231,6 +231,33 @@ class NoiseStudy:
                 )
         return out
 
+    def efficient_band(self, level: float = 0.95) -> tuple[float, float]:
+        """Where an efficient estimator's ratio to the bound falls, with probability ``level``.
+
+        Its error is circular complex Gaussian with ``E|e|^2`` the bound's
+        square, so ``runs RMS^2 / bound^2`` is Gamma(runs): a ratio outside
+        this band (below 1 too) says more than the Monte Carlo's scatter.
+
+        Parameters
+        ----------
+        level : float
+            The probability, in (0, 1).
+
+        Examples
+        --------
+        >>> from scipy import stats
+        >>> lo, hi = (float(v) for v in np.sqrt(stats.gamma.ppf([0.025, 0.975], 200) / 200))
+        >>> round(lo, 3), round(hi, 3)
+        (0.931, 1.069)
+        """
+        from scipy import stats
+
+        if not 0 < level < 1:
+            raise ValueError(f"level: expected a probability in (0, 1), got {level!r}")
+        tail = (1 - level) / 2
+        lo, hi = np.sqrt(stats.gamma.ppf([tail, 1 - tail], self.runs) / self.runs)
+        return float(lo), float(hi)
+
     def best(self, horizon: float) -> dict:
         """The row of the estimator closest to the bound at ``horizon``.
 
