@@ -618,3 +618,6 @@ def test_each_laws_summary_names_the_estimator_it_ran_with(tmp_path):
         summary["by_law"]["broyden-pi"]["estimator"] == base.with_law("broyden-pi").identifier.form
     )
     assert summary["by_law"]["broyden-pi"]["estimator"] != "paper"
+    # A law that reads no estimate runs with none.
+    one = run_sweep(base, cases, ["theta_deg"], tmp_path / "n", laws=["nominal-pi"], figures=False)
+    assert "estimator" not in one["by_law"]["nominal-pi"]

@@ -527,7 +527,8 @@ def test_an_interrupt_keeps_the_best_point_so_far(tmp_path, interrupts):
 
 def test_an_interrupt_in_the_baselines_keeps_the_tuned_point(monkeypatch):
     s = vc.Scenario.paper().replace(simulation={"duration": 0.2})
-    problem = TuneProblem(s, gains=("k1", "k0"), limits={"u": 1.0})
+    # With starts to check after the baselines: the stop is told as the baselines'.
+    problem = TuneProblem(s, gains=("k1", "k0"), limits={"u": 1.0}, check_starts=[(2.1, -1.4)])
     tuner = GainTuner(problem, TuneOptions(jit=False, grid_points=3))
 
     def stop():
@@ -537,10 +538,11 @@ def test_an_interrupt_in_the_baselines_keeps_the_tuned_point(monkeypatch):
     with pytest.raises(KeyboardInterrupt) as err:
         tuner.solve()
     r = err.value.partial
-    assert r.success and r.feasible and r.interrupted
-    assert set(r.baselines) == {"ipopt", "grid"}
+    assert r.success and r.feasible and r.interrupted and r.interrupted_in == "baselines"
+    assert set(r.baselines) == {"ipopt", "grid"} and r.start_check == {}
     report = tune_report(r, problem)
     assert "The tuning was interrupted in the baselines: those it had not finished" in report
+    assert r.to_dict()["interrupted_in"] == "baselines"
 
 
 def test_an_interrupt_as_the_first_round_ends_keeps_its_best_iterate(monkeypatch):
@@ -561,6 +563,7 @@ def test_an_interrupt_as_the_first_round_ends_keeps_its_best_iterate(monkeypatch
         tuner.solve()
     r = err.value.partial
     assert r.interrupted and r.status == "Interrupted" and not r.success
+    assert r.interrupted_in == "ipopt"
     seen = [np.asarray(h["gains"]) for h in r.history]
     assert seen and any(np.allclose(list(r.gains.values()), g, rtol=1e-12) for g in seen)
     assert r.rounds == []
@@ -1452,6 +1455,8 @@ def test_an_interrupt_while_the_next_round_builds_keeps_the_rounds_so_far(monkey
     (first,) = r.exchange["rounds"]
     assert first["added"] and r.gains == pytest.approx(first["gains"])
     assert first["working_set"] == [0.0, 60.0, 120.0]
+    assert r.interrupted_in == "next round"
+    assert "interrupted in building the next exchange round" in tune_report(r, problem)
 
 
 def test_an_interrupt_in_the_dense_check_says_the_range_is_not_checked(monkeypatch):
@@ -1470,6 +1475,7 @@ def test_an_interrupt_in_the_dense_check_says_the_range_is_not_checked(monkeypat
         GainTuner(problem, FAST).solve()
     r = err.value.partial
     assert r.interrupted and r.status != "Interrupted" and r.exchange["dense"] is None
+    assert r.interrupted_in == "dense check"
     report = tune_report(r, problem)
     assert "interrupted in the dense check over the angles" in report
     assert "over the range not known (its dense check did not finish)" in report

@@ -215,6 +215,7 @@ def test_an_interrupt_in_the_start_check_keeps_the_tuning(monkeypatch):
     partial = info.value.partial
     assert partial.interrupted and partial.start_check == {} and partial.iterations > 0
     assert partial.gains != partial.start
+    assert partial.interrupted_in == "start check"
     assert "interrupted in the start check" in tune_report(partial, problem)
 
 

@@ -397,7 +397,7 @@ class Block:
                 # python-control would keep one of each name and lose the others' columns.
                 raise ValueError(f"{what}: {name} names {twice[0]!r} twice")
         if not np.isfinite(self.x0).all():
-            raise ValueError(f"x0: {name}'s initial state must be finite, got {self.x0.tolist()}")
+            raise ValueError(f"x0: {name}'s initial state must be finite, got {_brief(self.x0)}")
         args = [t, ts, x, u, p]
         self.output_function = ca.Function(f"{name}_out", args, [self.y])
         chk = ca.vertcat(*[c.expr for c in self.checks]) if self.checks else ca.SX(0, 1)

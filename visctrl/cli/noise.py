@@ -105,8 +105,8 @@ def _noise(args, start: float) -> int:
             done = partial.runs if partial is not None else 0
             folder.note(runs=done, runs_planned=planned)  # what noise.csv rests on
             raise
-        _write_noise(study, work, not args.no_figures)
         folder.note(**_settings(study), runs=study.runs, runs_planned=planned)
+        _write_noise(study, work, not args.no_figures)
     for h in study.horizons:
         row = study.best(h)
         print(

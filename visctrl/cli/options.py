@@ -55,7 +55,7 @@ _RANGE = re.compile(r"^-[\d.]")
 
 
 #: Options whose value is a range that may start with '-'.
-_RANGE_OPTIONS = frozenset({"--theta", "--scale-range"})
+_RANGE_OPTIONS = frozenset({"--theta", "--scale-range", "--depth-range"})
 
 
 def _join_ranges(argv: list[str]) -> list[str]:

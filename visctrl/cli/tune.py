@@ -204,12 +204,20 @@ def _tune(args, start: float) -> int:
         own = []
         if args.random is not None:
             own = [tuple(c["arm"]["q0"]) for c in cameras if "q0" in c.get("arm", {})]
+
+        def others(drawn):
+            return [q for q in drawn if not any(np.allclose(q, o, rtol=0, atol=1e-12) for o in own)]
+
         try:
-            drawn = random_starts(base, n + m + len(own), args.seed) if n + m else []
+            # The stream's first n + m that are no camera's own (a draw of more
+            # starts begins with the same ones): the few skipped are drawn on.
+            drawn, count = [], n + m
+            while len(drawn) < n + m:
+                drawn = others(random_starts(base, count, args.seed)) if count else []
+                count += n + m - len(drawn)
         except TuneError as err:
             option = "--starts" if n else "--check-starts"
             raise UsageError(f"{option}: {str(err).partition(': ')[2]}") from None
-        drawn = [q for q in drawn if not any(np.allclose(q, o, rtol=0, atol=1e-12) for o in own)]
         starts, check_starts = drawn[:n], drawn[n : n + m]
         problem = TuneProblem(
             base,

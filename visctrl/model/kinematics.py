@@ -333,6 +333,8 @@ def kinematics_functions(lengths) -> KinematicsFunctions:
     """
     lengths = getattr(lengths, "link_lengths", lengths)
     try:
+        if not isinstance(lengths, (str, bytes)):
+            lengths = tuple(lengths)  # read once: an iterator is checked and used alike
         # A string iterates into characters and a bool is a number: neither is a length.
         if isinstance(lengths, (str, bytes)) or any(
             isinstance(v, (bool, np.bool_)) for v in lengths

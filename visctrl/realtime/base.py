@@ -710,8 +710,10 @@ class FrameLaw(FrameObject):
                 raise TypeError(f"{missing[0]}: missing")
             inputs = tuple(given.get(n, named.get(n)) for n in self.inputs)
         at = self._xi_at
-        if at is not None and at < len(inputs) and _is_zero("xi", inputs[at]):
-            raise ValueError(f"xi: must be non-zero (the law divides by it), got {inputs[at]!r}")
+        if at is not None and at < len(inputs):
+            xi = inputs[at]  # a complex one (the usual) compared inline: the hot path
+            if xi == 0 if xi.__class__ is complex else _is_zero("xi", xi):
+                raise ValueError(f"xi: must be non-zero (the law divides by it), got {xi!r}")
         y = self._frame(t, xs, inputs, self.inputs)
         if position is not None:
             self._w_last = w

@@ -542,7 +542,11 @@ def run_sweep(
         start = _time.perf_counter()
         bar = _Progress(n * len(laws), progress)
         with out.open("runs.csv", newline="") as fh:
-            forms = {law: b.identifier.form for law, b in zip(laws, bases, strict=True)}
+            forms = {
+                law: b.identifier.form
+                for law, b in zip(laws, bases, strict=True)
+                if get_law(law).uses_estimate  # a law that reads no estimate runs with none
+            }
             tally = _Tally(fh, fields, laws, n, list(varied), tol, forms)
             try:
                 # Out of the watched block before the summary is written: an

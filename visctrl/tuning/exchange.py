@@ -220,10 +220,12 @@ def _exchange(tuner: GainTuner, progress, opts, quiet) -> RangeTuneResult:
             if partial is None:  # before this round's first iterate
                 if not results:
                     raise
-                raise_partial(_joined(tuner, results, records, rng, check, tol, extra_s))
+                joined = _joined(tuner, results, records, rng, check, tol, extra_s)
+                raise_partial(joined, "ipopt")
             results.append(partial)
             records.append(_record(k, rng, partial, None, []))
-            raise_partial(_joined(tuner, results, records, rng, None, tol))
+            joined = _joined(tuner, results, records, rng, None, tol)
+            raise_partial(joined, partial.interrupted_in or "ipopt")
         results.append(result)
         gains = np.array([result.gains[n] for n in tuner.names])
         # More cameras only add constraints to a problem IPOPT found infeasible.
@@ -236,7 +238,7 @@ def _exchange(tuner: GainTuner, progress, opts, quiet) -> RangeTuneResult:
             if not is_interrupt(err):
                 raise
             records.append(_record(k, rng, result, None, []))
-            raise_partial(_joined(tuner, results, records, rng, None, tol))
+            raise_partial(_joined(tuner, results, records, rng, None, tol), "dense check")
         extra_s += _time.perf_counter() - began
         added = [] if last else added
         records.append(_record(k, rng, result, check, added, every))
@@ -249,7 +251,8 @@ def _exchange(tuner: GainTuner, progress, opts, quiet) -> RangeTuneResult:
         except (KeyboardInterrupt, SystemError) as err:
             if not is_interrupt(err):
                 raise
-            raise_partial(_joined(tuner, results, records, rng, check, tol, extra_s))
+            joined = _joined(tuner, results, records, rng, check, tol, extra_s)
+            raise_partial(joined, "next round")
         rng, start_gains = wider, gains
     joined = _joined(tuner, results, records, rng, check, tol, extra_s)
     try:
@@ -258,10 +261,10 @@ def _exchange(tuner: GainTuner, progress, opts, quiet) -> RangeTuneResult:
     except (KeyboardInterrupt, SystemError) as err:
         if not is_interrupt(err):
             raise
-        raise_partial(joined)
+        raise_partial(joined, "figures")
     tuner.options = opts
     if opts.baseline_names() and baselines_kept(tuner, joined.baselines):
-        raise_partial(joined)
+        raise_partial(joined, "baselines")
     return joined
 
 

@@ -50,6 +50,13 @@ _OPTION_COUNTS = {
 }
 
 
+#: What an interrupt of a tuning can stop (``TuneResult.interrupted_in``), in order.
+STAGES = (
+    "ipopt", "full-resolution check", "dense check", "next round", "figures", "baselines",
+    "start check",
+)  # fmt: skip
+
+
 @dataclass(frozen=True)
 class TuneOptions:
     """How the tuning is solved.
@@ -267,6 +274,11 @@ class TuneResult:
     interrupted : bool
         Whether an interrupt cut the tuning or its baselines short (the
         result is then the best point found so far).
+    interrupted_in : str or None
+        What the interrupt stopped, one of :data:`STAGES`: ``"ipopt"``, the
+        ``"full-resolution check"`` of its point, a range's ``"dense check"``,
+        the ``"next round"`` being built or the worst case's ``"figures"``,
+        the ``"baselines"``, the ``"start check"``; ``None`` if none came.
     limits : dict
         Each limit, one bound per joint (``u``, ``err_final``: one).
     signals : dict
@@ -297,6 +309,7 @@ class TuneResult:
     rounds: list
     feasible: bool = True
     interrupted: bool = False
+    interrupted_in: str | None = None
     limits: dict = field(default_factory=dict)
     signals: dict = field(default_factory=dict, repr=False)
     at_bound: dict = field(default_factory=dict)
@@ -310,6 +323,7 @@ class TuneResult:
             "success": self.success,
             "feasible": self.feasible,
             "interrupted": self.interrupted,
+            "interrupted_in": self.interrupted_in,
             "iterations": self.iterations,
             "wall_s": self.wall_s,
             "gains": self.gains,

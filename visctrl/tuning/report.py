@@ -341,20 +341,35 @@ def _met_text(result: TuneResult) -> str:
     )
 
 
+#: What ``tune.md`` says an interrupt left, by the stage it stopped (``TuneResult.interrupted_in``).
+_STOPPED = {
+    "ipopt": "IPOPT: the gains are the best point it had found, and no baselines were run",
+    "full-resolution check": (
+        "the full-resolution check of IPOPT's point: the gains are the best point checked"
+    ),
+    "dense check": (
+        "the dense check over the angles: the gains are IPOPT's, and whether they hold "
+        "the limits between the working set's cameras is not known"
+    ),
+    "next round": (
+        "building the next exchange round: the gains are the last round's, whose dense "
+        "check found cameras to add"
+    ),
+    "figures": "the worst case's figures: the gains and the dense check stand",
+    "baselines": "the baselines: those it had not finished are left out",
+    "start check": "the start check: the gains are IPOPT's, checked at the cameras tuned for",
+}
+
+
 def _interrupted_in(result: TuneResult, problem: TuneProblem) -> str:
     """The stage an interrupt stopped, and what it left, as ``tune.md`` says it."""
+    stage = getattr(result, "interrupted_in", None)
+    if stage in _STOPPED:
+        return _STOPPED[stage]
+    # A result made without the stage (a caller's own): what its fields say.
     if result.status == "Interrupted":
-        return "IPOPT: the gains are the best point it had found, and no check after it ran"
-    if _range_unchecked(result):
-        return (
-            "the dense check over the angles: the gains are IPOPT's, and whether they hold "
-            "the limits between the working set's cameras is not known"
-        )
-    if problem.check_starts and not getattr(result, "start_check", None):
-        return "the start check: the gains are IPOPT's, checked at the cameras tuned for"
-    if getattr(result, "exchange", None):
-        return "the checks after IPOPT: what they had not finished is left out"
-    return "the baselines: those it had not finished are left out"
+        return _STOPPED["ipopt"]
+    return _STOPPED["dense check" if _range_unchecked(result) else "baselines"]
 
 
 def start_check_text(result: TuneResult, markdown: bool = False) -> str | None:

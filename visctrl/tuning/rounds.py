@@ -84,7 +84,7 @@ def solve(
     ipopt_stats = {"rollouts": 0, "derivatives": 0, "wall_s": 0.0}
     before = tuner.full_resolution(tuner.g0)
     best = None  # (rank, gains, full-resolution check, IPOPT's status and success)
-    interrupted = False
+    interrupted, stage = False, None  # the stage an interrupt stopped (TuneResult.interrupted_in)
     for round_ in range(opts.recheck_rounds + 1):
         x0_round = None if x_start is None else np.array(x_start)
         try:
@@ -95,7 +95,7 @@ def solve(
         except (KeyboardInterrupt, SystemError) as err:
             if not is_interrupt(err):
                 raise
-            interrupted = True
+            interrupted, stage = True, "ipopt"
             rows = [h for h in history if h["round"] == round_]
             if best is None and rows:
                 # Stopped as the first round was ending (after an iterate, before
@@ -113,6 +113,7 @@ def solve(
         # caller's progress, say) is IPOPT's user-requested stop, which
         # nothing else here requests.
         interrupted = cb.interrupted or stats.get("return_status") == "User_Requested_Stop"
+        stage = "ipopt" if interrupted else stage
         ipopt_stats["wall_s"] += wall
         status = "Interrupted" if interrupted else stats.get("return_status", "unknown")
         success = bool(stats.get("success", False)) and not interrupted
@@ -132,7 +133,7 @@ def solve(
         except (KeyboardInterrupt, SystemError) as err:
             if not is_interrupt(err):
                 raise
-            interrupted = True
+            interrupted, stage = True, stage or "full-resolution check"
             if best is not None:
                 break  # keep the best of the rounds before
             # The first round's point, checked all the same: what the
@@ -148,7 +149,8 @@ def solve(
             rank = tuner._rank(x, after)
             if best is None or rank < best[0]:
                 best = (rank, x, after, status, success)
-        interrupted = interrupted or bool(came)
+        if came and not interrupted:
+            interrupted, stage = True, "full-resolution check"
         rounds.append(
             {
                 "round": round_,
@@ -180,7 +182,8 @@ def solve(
     with deferred() as came:  # one run: the best point's figures on the tuning grid
         J, Z = tuner.values(best_x)
         scenario = tuner.tuned_scenario(best_x, feasible=rank[0] == 0)
-    interrupted = interrupted or bool(came)
+    if came and not interrupted:
+        interrupted, stage = True, "full-resolution check"
     wall = tuner.build_s + _time.perf_counter() - start
     ipopt = {
         "objective": tuner.objective_value(J),
@@ -212,10 +215,10 @@ def solve(
         at_bound=gains_at_bound(tuner.names, best_x, tuner.lower, tuner.upper),
         settle=tuner.problem.settle,
     )
-    if not interrupted and opts.baseline_names():
-        interrupted = baselines_kept(tuner, baselines)
+    if not interrupted and opts.baseline_names() and baselines_kept(tuner, baselines):
+        interrupted, stage = True, "baselines"
     if interrupted:
-        raise_partial(result)
+        raise_partial(result, stage or "ipopt")
     return result
 
 
@@ -241,15 +244,18 @@ def baselines_kept(tuner: GainTuner, baselines: dict) -> bool:
     return False
 
 
-def raise_partial(result: TuneResult):
+def raise_partial(result: TuneResult, stage: str):
     """Raise the ``KeyboardInterrupt`` of an interrupted tuning, ``result`` its ``partial``.
 
     Parameters
     ----------
     result : TuneResult
         The best point found so far, marked ``interrupted``.
+    stage : str
+        What the interrupt stopped (:data:`visctrl.tuning.options.STAGES`).
     """
     result.interrupted = True
+    result.interrupted_in = stage
     err = KeyboardInterrupt("tuning interrupted")
     err.partial = result
     raise err

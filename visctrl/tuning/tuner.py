@@ -324,7 +324,7 @@ class GainTuner:
         except (KeyboardInterrupt, SystemError) as err:
             if not is_interrupt(err):
                 raise
-            rounds.raise_partial(result)
+            rounds.raise_partial(result, "start check")
 
     def _round(self, scale, x_start, history, progress, round_, before_s, stop_after=None):
         # One IPOPT solve (rounds.ipopt_round): the rounds and their replays call it here.
