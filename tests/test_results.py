@@ -150,6 +150,16 @@ def test_the_default_plot_groups_the_main_signals(kinematic):
     assert "kinematic arm" in cplt.figure.get_suptitle()
 
 
+def test_a_keyword_that_is_no_line_property_is_refused_naming_where_it_goes(kinematic):
+    with pytest.raises(TypeError, match=r"^plot: unrecognized keyword 'bogus' \(not a line pr"):
+        kinematic.plot(bogus=1)
+    # python-control's own plot's keyword: its plot of every output takes it.
+    with pytest.raises(TypeError, match=r"control.time_response_plot\(resp, plot_inputs=...\)$"):
+        kinematic.plot(plot_inputs=False)
+    assert isinstance(ct.time_response_plot(kinematic, plot_inputs=False), ct.ControlPlot)
+    plt.close("all")
+
+
 def test_a_dynamic_run_adds_torques_and_joint_velocities(dynamic):
     cplt = dynamic.plot()
     assert cplt.lines.shape == (3, 2)

@@ -283,7 +283,19 @@ class Result(ct.TimeResponseData):
         # the first line, with an AttributeError).
         unknown = [k for k in kwargs if not callable(getattr(Line2D, f"set_{k}", None))]
         if unknown:
-            raise TypeError(f"plot: unrecognized keyword {unknown[0]!r} (not a line property)")
+            import inspect
+
+            # One of python-control's own plot's keywords: say where it goes.
+            theirs = inspect.signature(ct.time_response_plot).parameters
+            where = (
+                "; python-control's plot of every output takes it: "
+                f"control.time_response_plot(resp, {unknown[0]}=...)"
+                if unknown[0] in theirs
+                else ""
+            )
+            raise TypeError(
+                f"plot: unrecognized keyword {unknown[0]!r} (not a line property){where}"
+            )
         panels = self._panels(signals)
         ncols = 2 if len(panels) > 2 else 1
         nrows = math.ceil(len(panels) / ncols)
