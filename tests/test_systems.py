@@ -146,8 +146,10 @@ def test_a_block_built_with_an_unknown_parameter_is_refused():
 
 
 def test_a_bad_parameter_value_names_the_key():
-    with pytest.raises(TypeError, match=r"'k1_0' of controller must be a real number"):
-        vc.pi_controller().output(0, np.zeros(2), np.zeros(8), params={"k1_0": "fast"})
+    # A number written as a string, or a bool, is no value, though NumPy would read one.
+    for bad in ("fast", "10", True):
+        with pytest.raises(TypeError, match=r"'k1_0' of controller must be a real number"):
+            vc.pi_controller().output(0, np.zeros(2), np.zeros(8), params={"k1_0": bad})
 
 
 def _user_loop(sc, wc=2000.0):

@@ -481,6 +481,9 @@ class Block:
             if key in params:
                 value = params[key]
                 try:
+                    # NumPy would read "10" as 10.0 and True as 1.0: neither is a value.
+                    if isinstance(value, (str, bytes, bool, np.bool_)):
+                        raise TypeError
                     out[i] = value
                 except (TypeError, ValueError):
                     raise TypeError(
