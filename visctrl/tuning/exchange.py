@@ -51,8 +51,8 @@ class RangeTuneResult(TuneResult):
     ----------
     gains, start, scenario, status, success, iterations, wall_s, before, after
         As in :class:`TuneResult`, over the rounds as above.
-    baselines, history, rounds, feasible, interrupted, limits, signals, at_bound, settle
-    start_check
+    baselines, history, rounds, feasible, interrupted, interrupted_in, limits, signals
+    at_bound, settle, start_check
         As in :class:`TuneResult`, over the rounds as above.
     exchange : dict
         ``range`` (its ends, resolution, dense cameras, ``per_round``,
