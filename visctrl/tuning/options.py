@@ -275,10 +275,11 @@ class TuneResult:
         Whether an interrupt cut the tuning or its baselines short (the
         result is then the best point found so far).
     interrupted_in : str or None
-        What the interrupt stopped, one of :data:`STAGES`: ``"ipopt"``, the
-        ``"full-resolution check"`` of its point, a range's ``"dense check"``,
-        the ``"next round"`` being built or the worst case's ``"figures"``,
-        the ``"baselines"``, the ``"start check"``; ``None`` if none came.
+        What the interrupt stopped, one of ``visctrl.tuning.options.STAGES``:
+        ``"ipopt"``, the ``"full-resolution check"`` of its point, a range's
+        ``"dense check"``, the ``"next round"`` being built or the worst
+        case's ``"figures"``, the ``"baselines"``, the ``"start check"``;
+        ``None`` if none came.
     limits : dict
         Each limit, one bound per joint (``u``, ``err_final``: one).
     signals : dict

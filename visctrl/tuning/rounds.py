@@ -252,7 +252,7 @@ def raise_partial(result: TuneResult, stage: str):
     result : TuneResult
         The best point found so far, marked ``interrupted``.
     stage : str
-        What the interrupt stopped (:data:`visctrl.tuning.options.STAGES`).
+        What the interrupt stopped (``visctrl.tuning.options.STAGES``).
     """
     result.interrupted = True
     result.interrupted_in = stage
