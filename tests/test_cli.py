@@ -301,12 +301,16 @@ def test_interrupt_and_internal_errors_are_told_as_such(tmp_path, run_cli, monke
     status = json.loads((tmp_path / "a" / "status.json").read_text())
     assert (status["complete"], status["reason"]) == (False, "interrupted")
 
-    def bug(*args, **kwargs):
-        raise TypeError("unexpected")
+    # A bug of visctrl's: raised with no frame of the test's own above visctrl's
+    # (one raised in a function of the user's is told as theirs, test_plugins.py).
+    import functools
+    import operator
 
-    monkeypatch.setattr(simulation, "simulate", bug)
+    # (A C function taking no keywords: the call itself fails, in visctrl's frame.)
+    monkeypatch.setattr(simulation, "simulate", functools.partial(operator.truediv, 1, 0))
     proc = run_cli("simulate", f, "--out", tmp_path / "b")
-    assert proc.returncode == 4 and "internal error (TypeError: unexpected)" in proc.stderr
+    assert proc.returncode == 4 and "internal error (TypeError: " in proc.stderr
+    assert "please report it" in proc.stderr
     assert "Traceback" not in proc.stderr and len(proc.stderr.strip().splitlines()) == 1
 
 

@@ -156,6 +156,40 @@ def test_a_plugin_that_fails_is_one_line_naming_the_option(plugin, module, match
     assert __import__("re").match(match, err.strip()), err
 
 
+def test_an_error_in_a_plugins_law_is_named_where_it_was_raised(tmp_path, monkeypatch, capsys):
+    # Not "internal error ... please report it": visctrl's own code did not raise.
+    (tmp_path / "visctrl_test_raising.py").write_text(
+        "import visctrl\n\n"
+        "def boom(scenario):\n"
+        "    return 1 / 0\n\n"
+        "visctrl.register_law('test-raising', boom, lambda s: ((), ()),\n"
+        "                     inputs=('xs', 'xsd', 'dxsd', 'xi'))\n"
+    )
+    monkeypatch.syspath_prepend(str(tmp_path))
+    f = tmp_path / "s.toml"
+    f.write_text(
+        "[arm]\nlink_lengths = [0.3, 0.21]\n[simulation]\nduration = 0.2\n"
+        '[controller]\nlaw = "test-raising"\n'
+    )
+    try:
+        args = [
+            "--plugin",
+            "visctrl_test_raising",
+            "simulate",
+            str(f),
+            "--out",
+            str(tmp_path / "o"),
+        ]
+        assert main(args) == 1
+    finally:
+        vc.unregister_law("test-raising")
+        sys.modules.pop("visctrl_test_raising", None)
+    (line,) = capsys.readouterr().err.strip().splitlines()
+    where = f"{tmp_path / 'visctrl_test_raising.py'}:4"
+    assert line.startswith("visctrl: error: ZeroDivisionError: division by zero (raised at ")
+    assert where in line and "internal error" not in line
+
+
 def test_plugin_option_is_repeatable(plugin, tmp_path, capsys):
     (tmp_path / "visctrl_test_second.py").write_text(
         "import visctrl_test_plugin\nvisctrl_test_plugin.register_twin()\n"

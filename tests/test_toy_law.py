@@ -195,3 +195,55 @@ def test_it_is_tuned(toy_law):
     assert r.scenario.controller.params["k"] == pytest.approx((r.gains["k_0"], r.gains["k_1"]))
     run = vc.simulate(r.scenario, backend="compiled")
     assert 2.0 * 0.99 <= run.metrics["u_peak"] <= 2.0 * (1 + opts.recheck_tol)
+
+
+def test_a_parameter_named_as_another_blocks_is_refused():
+    # python-control sets a loop's parameters by name: a law's own "t0" would
+    # take the identifier's value (or move its window) on python-control and
+    # not on the compiled back end, which names them by block.
+    def clash(scenario):
+        block = block_of_toy(scenario)
+        return Block(
+            "controller", t=block.t, ts=block.ts, x=block.x, u=block.u, p=block.p, y=block.y,
+            inputs=block.inputs, outputs=block.outputs, params=("t0", "toy_k_1"),
+            p_values=block.p_values,
+        ).iosys()  # fmt: skip
+
+    params = {"k": vc.registry.Param(K, _positive, "gains per axis (1/s)")}
+    vc.register_law(
+        "test-clash", clash, toy_values, inputs=INPUTS, params=params, summary="a clash (test)"
+    )
+    try:
+        sc = vc.Scenario.paper().replace(controller={"law": "test-clash"})
+        with pytest.raises(vc.ScenarioError, match=r"^params: 't0' is a parameter of both 'ide"):
+            vc.build_loop(sc)
+    finally:
+        vc.unregister_law("test-clash")
+
+
+def block_of_toy(scenario):
+    return vc.block_of(_toy(scenario, "xs", frame=False))
+
+
+def test_a_gain_named_as_the_joint_pds_is_refused_by_a_tuning():
+    # A tuning names the joint PD's gains kp and kv: a law's own "kp" would go
+    # untuned while the joint PD's took its place.
+    def values(scenario):
+        return scenario.controller.params["kp"], ()
+
+    vc.register_law(
+        "test-kp", toy, values, inputs=INPUTS, summary="a gain named kp (test)",
+        params={
+            "k": vc.registry.Param(K, _positive, "gains per axis (1/s)"),
+            "kp": vc.registry.Param(K, _positive, "the same, named as the joint PD's"),
+        },
+        gains={"kp": ("toy_k_0", "toy_k_1")},
+    )  # fmt: skip
+    try:
+        sc = vc.Scenario.paper("dynamic").replace(
+            controller={"law": "test-kp", "params": {"kp": K}}, simulation={"duration": 0.2}
+        )
+        with pytest.raises(vc.TuneError, match=r"^gains: the 'test-kp' law's gain 'kp' is named"):
+            vc.TuneProblem(sc, limits={"tau": 200.0})
+    finally:
+        vc.unregister_law("test-kp")

@@ -497,8 +497,29 @@ def loop_inputs(scenario: Scenario) -> tuple[str, ...]:
     return LOOP_INPUTS
 
 
+def _distinct_params(systems) -> None:
+    """Refuse a parameter name that two of the loop's blocks have.
+
+    python-control sets a loop's parameters by name: two blocks with one name
+    would take one value (a registered law's ``t0`` would move the
+    identifier's window), while the compiled back end, which names them by
+    block, would not.
+    """
+    owner: dict[str, str] = {}
+    for system in systems:
+        for key in system.params:
+            if key in owner and owner[key] != system.name:
+                raise ScenarioError(
+                    f"params: {key!r} is a parameter of both {owner[key]!r} and "
+                    f"{system.name!r}, which python-control would set to one value: "
+                    "give the registered block's parameter a name of its own"
+                )
+            owner.setdefault(key, system.name)
+
+
 def _interconnect(scenario: Scenario, name: str) -> ct.InterconnectedSystem:
     systems = [build() for _, build, _ in _loop_blocks(scenario)]
+    _distinct_params(systems)
     outputs = loop_outputs(scenario)
     inputs = list(loop_inputs(scenario))
     loop = ct.interconnect(

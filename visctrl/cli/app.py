@@ -208,12 +208,44 @@ def _dispatch(args, start: float) -> int:
             return _interrupted(getattr(args, "folder", None))
         if os.environ.get("VISCTRL_DEBUG"):
             raise
+        where = _outside_frame(err)
+        if where is not None:
+            # Raised in code of the user's (a --plugin's law or estimator, say), not visctrl's.
+            print(
+                f"visctrl: error: {type(err).__name__}: {err} (raised at {where}, outside "
+                f"visctrl: a plugin's code?); set VISCTRL_DEBUG=1 for the traceback",
+                file=sys.stderr,
+            )
+            return EXIT_ERROR
         print(
             f"visctrl: internal error ({type(err).__name__}: {err}); "
             f"set VISCTRL_DEBUG=1 for the traceback, and please report it",
             file=sys.stderr,
         )
         return EXIT_BUG
+
+
+def _outside_frame(err: BaseException) -> str | None:
+    """``FILE:LINE`` of the frame that raised ``err``, where it is not visctrl's or a library's.
+
+    A frame in the package, the standard library or an installed package
+    (``site-packages``) is none: only code of the user's own is named.
+    """
+    import traceback
+    from pathlib import Path
+
+    frames = traceback.extract_tb(err.__traceback__)
+    if not frames:
+        return None
+    last = frames[-1]
+    path = Path(last.filename).resolve()
+    package = Path(__file__).resolve().parents[1]
+    stdlib = Path(os.__file__).resolve().parent
+    if path.is_relative_to(package) or path.is_relative_to(stdlib) or "site-packages" in path.parts:
+        return None
+    if last.filename.startswith("<"):  # exec'd or frozen code
+        return None
+    return f"{last.filename}:{last.lineno}"
 
 
 def _printable(text: str, limit: int = 800) -> str:

@@ -202,6 +202,12 @@ def _loop_gains(scenario: Scenario) -> dict[str, tuple[str, str, tuple[str, ...]
     labels = set(_loop_param_labels(scenario))
     out = {}
     for name, params in (law.gains or {}).items():
+        if name in ROBOT_GAINS:
+            # A tuning names the joint PD's gains by these: it would set those instead.
+            raise TuneError(
+                f"gains: the {law.name!r} law's gain {name!r} is named as the joint PD's "
+                "[robot] gain; register it under a name of its own"
+            )
         section = "controller" if name in _CONTROLLER_KEYS else "controller.params"
         value = _section(scenario, section).get(name)
         size = len(value) if isinstance(value, tuple) else 1
