@@ -247,3 +247,19 @@ def test_a_gain_named_as_the_joint_pds_is_refused_by_a_tuning():
             vc.TuneProblem(sc, limits={"tau": 200.0})
     finally:
         vc.unregister_law("test-kp")
+
+
+def test_values_that_are_not_the_blocks_own_are_refused():
+    # python-control runs the block's own parameters, the compiled back end the
+    # entry's values: two different numbers would be two different loops.
+    def other(scenario):
+        return tuple(2 * k for k in _gains(scenario)), ()
+
+    params = {"k": vc.registry.Param(K, _positive, "gains per axis (1/s)")}
+    vc.register_law("test-values", toy, other, inputs=INPUTS, params=params, summary="(test)")
+    try:
+        sc = vc.Scenario.paper().replace(controller={"law": "test-values"})
+        with pytest.raises(vc.ScenarioError, match=r"^controller.law 'test-values': its regis"):
+            vc.build_loop(sc)
+    finally:
+        vc.unregister_law("test-values")

@@ -517,9 +517,39 @@ def _distinct_params(systems) -> None:
             owner.setdefault(key, system.name)
 
 
+def _values_agree(scenario: Scenario, blocks, systems) -> None:
+    """Refuse a registered entry whose ``values`` (or ``frame_values``) differ from its block.
+
+    python-control runs each block's own parameters and initial state; the
+    compiled back end, whose loop serves every scenario of a structure, sets
+    them from the entry's ``values(scenario)``.  Where the two disagree the
+    back ends would run two different loops.
+    """
+    for (name, _, values), system in zip(blocks, systems, strict=True):
+        if name not in ("identifier", "controller"):
+            continue  # visctrl's own blocks and values are one definition
+        block = block_of(system)
+        p, x0 = (np.asarray(v, dtype=float).ravel() for v in values())
+        what = (
+            f"identifier.form {scenario.identifier.form!r}"
+            if name == "identifier"
+            else f"controller.law {scenario.controller.law!r}"
+        )
+        for label, got, own in (("parameters", p, block.p_values), ("initial state", x0, block.x0)):
+            if got.shape != own.shape or not np.allclose(got, own, rtol=1e-12, atol=1e-300):
+                raise ScenarioError(
+                    f"{what}: its registered values give {got.size} {label} "
+                    f"{np.array2string(got, threshold=6, precision=6)} where its block has "
+                    f"{own.size} {np.array2string(own, threshold=6, precision=6)}; they must "
+                    "agree (the compiled back end runs the values, python-control the block)"
+                )
+
+
 def _interconnect(scenario: Scenario, name: str) -> ct.InterconnectedSystem:
-    systems = [build() for _, build, _ in _loop_blocks(scenario)]
+    blocks = _loop_blocks(scenario)
+    systems = [build() for _, build, _ in blocks]
     _distinct_params(systems)
+    _values_agree(scenario, blocks, systems)
     outputs = loop_outputs(scenario)
     inputs = list(loop_inputs(scenario))
     loop = ct.interconnect(
