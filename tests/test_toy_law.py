@@ -9,6 +9,8 @@ of its own (the law at the frame, its command held over a lost one), which
 the sampled loop and the per-frame object run.
 """
 
+import contextlib
+
 import casadi as ca
 import numpy as np
 import pytest
@@ -197,56 +199,46 @@ def test_it_is_tuned(toy_law):
     assert 2.0 * 0.99 <= run.metrics["u_peak"] <= 2.0 * (1 + opts.recheck_tol)
 
 
+@contextlib.contextmanager
+def _registered(name, factory, values, **keys):
+    """A law like the toy one (its ``k``, its inputs) registered for the block's time."""
+    keys.setdefault("params", {"k": vc.registry.Param(K, _positive, "gains per axis (1/s)")})
+    vc.register_law(name, factory, values, inputs=INPUTS, summary="(test)", **keys)
+    try:
+        yield vc.Scenario.paper().replace(controller={"law": name})
+    finally:
+        vc.unregister_law(name)
+
+
 def test_a_parameter_named_as_another_blocks_is_refused():
     # python-control sets a loop's parameters by name: a law's own "t0" would
     # take the identifier's value (or move its window) on python-control and
     # not on the compiled back end, which names them by block.
     def clash(scenario):
-        block = block_of_toy(scenario)
+        block = vc.block_of(toy(scenario))
         return Block(
             "controller", t=block.t, ts=block.ts, x=block.x, u=block.u, p=block.p, y=block.y,
             inputs=block.inputs, outputs=block.outputs, params=("t0", "toy_k_1"),
             p_values=block.p_values,
         ).iosys()  # fmt: skip
 
-    params = {"k": vc.registry.Param(K, _positive, "gains per axis (1/s)")}
-    vc.register_law(
-        "test-clash", clash, toy_values, inputs=INPUTS, params=params, summary="a clash (test)"
-    )
-    try:
-        sc = vc.Scenario.paper().replace(controller={"law": "test-clash"})
+    with _registered("test-clash", clash, toy_values) as sc:
         with pytest.raises(vc.ScenarioError, match=r"^params: 't0' is a parameter of both 'ide"):
             vc.build_loop(sc)
-    finally:
-        vc.unregister_law("test-clash")
-
-
-def block_of_toy(scenario):
-    return vc.block_of(_toy(scenario, "xs", frame=False))
 
 
 def test_a_gain_named_as_the_joint_pds_is_refused_by_a_tuning():
     # A tuning names the joint PD's gains kp and kv: a law's own "kp" would go
     # untuned while the joint PD's took its place.
-    def values(scenario):
-        return scenario.controller.params["kp"], ()
-
-    vc.register_law(
-        "test-kp", toy, values, inputs=INPUTS, summary="a gain named kp (test)",
-        params={
-            "k": vc.registry.Param(K, _positive, "gains per axis (1/s)"),
-            "kp": vc.registry.Param(K, _positive, "the same, named as the joint PD's"),
-        },
-        gains={"kp": ("toy_k_0", "toy_k_1")},
-    )  # fmt: skip
-    try:
-        sc = vc.Scenario.paper("dynamic").replace(
-            controller={"law": "test-kp", "params": {"kp": K}}, simulation={"duration": 0.2}
-        )
+    params = {
+        "k": vc.registry.Param(K, _positive, "gains per axis (1/s)"),
+        "kp": vc.registry.Param(K, _positive, "the same, named as the joint PD's"),
+    }
+    gains = {"kp": ("toy_k_0", "toy_k_1")}
+    with _registered("test-kp", toy, toy_values, params=params, gains=gains) as sc:
+        sc = sc.replace(robot={"model": "dynamic"}, simulation={"duration": 0.2})
         with pytest.raises(vc.TuneError, match=r"^gains: the 'test-kp' law's gain 'kp' is named"):
             vc.TuneProblem(sc, limits={"tau": 200.0})
-    finally:
-        vc.unregister_law("test-kp")
 
 
 def test_values_that_are_not_the_blocks_own_are_refused():
@@ -255,11 +247,6 @@ def test_values_that_are_not_the_blocks_own_are_refused():
     def other(scenario):
         return tuple(2 * k for k in _gains(scenario)), ()
 
-    params = {"k": vc.registry.Param(K, _positive, "gains per axis (1/s)")}
-    vc.register_law("test-values", toy, other, inputs=INPUTS, params=params, summary="(test)")
-    try:
-        sc = vc.Scenario.paper().replace(controller={"law": "test-values"})
+    with _registered("test-values", toy, other) as sc:
         with pytest.raises(vc.ScenarioError, match=r"^controller.law 'test-values': its regis"):
             vc.build_loop(sc)
-    finally:
-        vc.unregister_law("test-values")
