@@ -123,3 +123,34 @@ def test_an_interrupted_comparison_says_its_table_is_partial(tmp_path, monkeypat
     assert f"**Incomplete: 2 of {total} combinations finished**" in md
     assert len(_rows(out / "comparison.csv")) == 2
     assert json.loads((out / "status.json").read_text())["complete"] is False
+
+
+def test_a_law_whose_loop_cannot_be_built_fails_alone(tmp_path, capsys):
+    # A registered law whose values are not its block's own: its loop is
+    # refused, its combination is marked failed, the others run (exit 3).
+    import visctrl as vc
+    from visctrl.blocks.block import block_of
+
+    def law(scenario):
+        return vc.pi_controller()
+
+    def values(scenario):
+        p = block_of(vc.pi_controller()).p_values
+        return 2 * p, ()
+
+    vc.register_law("test-broken", law, values, inputs=("xs", "xsd", "dxsd", "xi"))
+    try:
+        f = tmp_path / "s.toml"
+        f.write_text(SHORT.replace("duration = 1.0", "duration = 0.2"))
+        out = tmp_path / "cmp"
+        assert main(["compare", str(f), "--out", str(out), "--no-figures"]) == 3
+    finally:
+        vc.unregister_law("test-broken")
+    rows = _rows(out / "comparison.csv")
+    broken = [r for r in rows if r["law"] == "test-broken"]
+    assert broken and all(
+        r["failed"].startswith("controller.law 'test-broken': its registered") for r in broken
+    )
+    by = {r["combination"]: r for r in rows}
+    assert by["nominal-pi"]["failed"] == "" and float(by["nominal-pi"]["err_final"]) >= 0
+    capsys.readouterr()

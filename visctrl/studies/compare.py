@@ -154,6 +154,10 @@ def _run(combo: Combination, backend: str | None) -> tuple[Result | None, str | 
         return simulate(combo.scenario, backend=backend), None
     except SimulationError as err:
         return getattr(err, "partial", None), str(err)
+    except ScenarioError as err:
+        # Its loop cannot be built (a registered law whose block and values
+        # disagree, say): that combination fails, the others run.
+        return None, str(err)
 
 
 def _fmt(value, spec=".3g") -> str:
