@@ -1459,6 +1459,16 @@ def test_an_interrupt_while_the_next_round_builds_keeps_the_rounds_so_far(monkey
     assert "interrupted in building the next exchange round" in tune_report(r, problem)
 
 
+def test_every_stage_an_interrupt_can_stop_is_told_and_no_other():
+    from visctrl.tuning.options import STAGES
+    from visctrl.tuning.report import _STOPPED
+    from visctrl.tuning.rounds import raise_partial
+
+    assert set(_STOPPED) == set(STAGES)
+    with pytest.raises(ValueError, match=r"^stage: expected one of ipopt, "):
+        raise_partial(None, "the dense chek")
+
+
 def test_an_interrupt_in_the_dense_check_says_the_range_is_not_checked(monkeypatch):
     # IPOPT has finished: its point stands, checked at the working set's
     # cameras; between them nothing is known, which tune.md says, not "missed".

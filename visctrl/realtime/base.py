@@ -137,6 +137,11 @@ def _is_zero(name: str, z) -> bool:
         return False
 
 
+def zero_xi(xi) -> ValueError:
+    """The error of a law given ``xi = 0``, which it divides by."""
+    return ValueError(f"xi: must be non-zero (the law divides by it), got {xi!r}")
+
+
 def _refusal(checks, err: Exception) -> Exception:
     """The error of the first argument check that fails (``err`` if none does).
 
@@ -713,7 +718,7 @@ class FrameLaw(FrameObject):
         if at is not None and at < len(inputs):
             xi = inputs[at]  # a complex one (the usual) compared inline: the hot path
             if xi == 0 if xi.__class__ is complex else _is_zero("xi", xi):
-                raise ValueError(f"xi: must be non-zero (the law divides by it), got {xi!r}")
+                raise zero_xi(xi)
         y = self._frame(t, xs, inputs, self.inputs)
         if position is not None:
             self._w_last = w

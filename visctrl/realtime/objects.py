@@ -45,6 +45,7 @@ from .base import (
     real,
     remember,
     spec_of,
+    zero_xi,
 )
 
 __all__ = [
@@ -698,7 +699,7 @@ class PILaw(RegisteredLaw):
         """
         # A complex xi (the usual one) is compared inline: this is the hot path.
         if xi == 0 if xi.__class__ is complex else _is_zero("xi", xi):
-            raise ValueError(f"xi: must be non-zero (the law divides by it), got {xi!r}")
+            raise zero_xi(xi)
         if "vel" not in self.inputs:
             if vel is not None or position is not None:
                 name = "vel" if vel is not None else "position"

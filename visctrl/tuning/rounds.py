@@ -23,7 +23,7 @@ from ..interrupts import deferred, interrupt_handlers, is_interrupt, pending, wa
 from .baselines import run_baselines
 from .check import public_summary
 from .nlp import ROW_CHECK, ROW_SIGNED, ROW_SQUARED
-from .options import TuneResult, gains_at_bound
+from .options import STAGES, TuneResult, gains_at_bound
 
 if TYPE_CHECKING:  # the tuner hands itself in
     from .tuner import GainTuner
@@ -84,7 +84,7 @@ def solve(
     ipopt_stats = {"rollouts": 0, "derivatives": 0, "wall_s": 0.0}
     before = tuner.full_resolution(tuner.g0)
     best = None  # (rank, gains, full-resolution check, IPOPT's status and success)
-    interrupted, stage = False, None  # the stage an interrupt stopped (TuneResult.interrupted_in)
+    stage = None  # what an interrupt stopped (TuneResult.interrupted_in), None while none came
     for round_ in range(opts.recheck_rounds + 1):
         x0_round = None if x_start is None else np.array(x_start)
         try:
@@ -95,7 +95,7 @@ def solve(
         except (KeyboardInterrupt, SystemError) as err:
             if not is_interrupt(err):
                 raise
-            interrupted, stage = True, "ipopt"
+            stage = "ipopt"
             rows = [h for h in history if h["round"] == round_]
             if best is None and rows:
                 # Stopped as the first round was ending (after an iterate, before
@@ -112,11 +112,11 @@ def solve(
         # An error in the iteration callback (an interrupt raised from the
         # caller's progress, say) is IPOPT's user-requested stop, which
         # nothing else here requests.
-        interrupted = cb.interrupted or stats.get("return_status") == "User_Requested_Stop"
-        stage = "ipopt" if interrupted else stage
+        if cb.interrupted or stats.get("return_status") == "User_Requested_Stop":
+            stage = "ipopt"
         ipopt_stats["wall_s"] += wall
-        status = "Interrupted" if interrupted else stats.get("return_status", "unknown")
-        success = bool(stats.get("success", False)) and not interrupted
+        status = "Interrupted" if stage else stats.get("return_status", "unknown")
+        success = bool(stats.get("success", False)) and not stage
         total_iter += int(stats.get("iter_count", 0))
         used = _ipopt_evaluations(stats, len(tuner.cameras))
         ipopt_stats["rollouts"] += used["rollouts"]
@@ -126,14 +126,14 @@ def solve(
             with watching():
                 if not success:
                     rows = [h for h in history if h["round"] == round_]
-                    if interrupted:
+                    if stage:
                         rows = _likely_best(rows)
                     x = tuner.best_iterate([h["gains"] for h in rows], x)
                 after = tuner.full_resolution(x)
         except (KeyboardInterrupt, SystemError) as err:
             if not is_interrupt(err):
                 raise
-            interrupted, stage = True, stage or "full-resolution check"
+            stage = stage or "full-resolution check"
             if best is not None:
                 break  # keep the best of the rounds before
             # The first round's point, checked all the same: what the
@@ -149,8 +149,8 @@ def solve(
             rank = tuner._rank(x, after)
             if best is None or rank < best[0]:
                 best = (rank, x, after, status, success)
-        if came and not interrupted:
-            interrupted, stage = True, "full-resolution check"
+        if came and not stage:
+            stage = "full-resolution check"
         rounds.append(
             {
                 "round": round_,
@@ -173,7 +173,7 @@ def solve(
             }
         )
         missed = {k: v for k, v in excess.items() if v > 1 + opts.recheck_tol}
-        if interrupted or not missed or not success or round_ == opts.recheck_rounds:
+        if stage or not missed or not success or round_ == opts.recheck_rounds:
             break
         for k, v in missed.items():
             # Aim a little inside: the grid's peak and the full run's differ.
@@ -182,8 +182,8 @@ def solve(
     with deferred() as came:  # one run: the best point's figures on the tuning grid
         J, Z = tuner.values(best_x)
         scenario = tuner.tuned_scenario(best_x, feasible=rank[0] == 0)
-    if came and not interrupted:
-        interrupted, stage = True, "full-resolution check"
+    if came and not stage:
+        stage = "full-resolution check"
     wall = tuner.build_s + _time.perf_counter() - start
     ipopt = {
         "objective": tuner.objective_value(J),
@@ -200,8 +200,8 @@ def solve(
         gains=dict(zip(tuner.names, map(float, best_x), strict=True)),
         start=dict(zip(tuner.names, map(float, tuner.g0), strict=True)),
         scenario=scenario,
-        status="Interrupted" if interrupted else status,
-        success=success and not interrupted,
+        status="Interrupted" if stage else status,
+        success=success and not stage,
         iterations=total_iter,
         wall_s=wall,
         before=public_summary(before),
@@ -215,10 +215,10 @@ def solve(
         at_bound=gains_at_bound(tuner.names, best_x, tuner.lower, tuner.upper),
         settle=tuner.problem.settle,
     )
-    if not interrupted and opts.baseline_names() and baselines_kept(tuner, baselines):
-        interrupted, stage = True, "baselines"
-    if interrupted:
-        raise_partial(result, stage or "ipopt")
+    if not stage and opts.baseline_names() and baselines_kept(tuner, baselines):
+        stage = "baselines"
+    if stage:
+        raise_partial(result, stage)
     return result
 
 
@@ -254,6 +254,8 @@ def raise_partial(result: TuneResult, stage: str):
     stage : str
         What the interrupt stopped (``visctrl.tuning.options.STAGES``).
     """
+    if stage not in STAGES:
+        raise ValueError(f"stage: expected one of {', '.join(STAGES)}, got {stage!r}")
     result.interrupted = True
     result.interrupted_in = stage
     err = KeyboardInterrupt("tuning interrupted")
