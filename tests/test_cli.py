@@ -244,6 +244,12 @@ def test_theta_with_a_space_is_read_as_a_range(tmp_path, run_cli, monkeypatch):
     proc = run_cli("sweep", f, "--out", tmp_path / "o", "--theta", "-90:90:90")
     assert proc.returncode == 0, proc.stderr
     assert seen["thetas"] == [-90.0, 0.0, 90.0]
+    # The random sweep's ranges too: a value that starts with '-' is the option's
+    # (its own check then names it), not argparse's "expected one argument".
+    for option in ("--scale-range", "--depth-range"):
+        proc = run_cli("sweep", f, "--out", tmp_path / "r", "--random", "3", option, "-1:5")
+        assert proc.returncode == 2 and f"{option}: need " in proc.stderr, option
+        assert "got -1.0:5.0" in proc.stderr, option
 
 
 def test_a_used_output_folder_is_refused_before_any_work(tmp_path, run_cli, monkeypatch):
