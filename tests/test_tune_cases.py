@@ -202,13 +202,17 @@ def test_bad_check_starts_are_refused_naming_them(starts, match):
         TuneProblem(DYN, check_starts=starts)
 
 
-def test_an_interrupt_in_the_start_check_keeps_the_tuning(monkeypatch):
+@pytest.mark.parametrize("where", ["the check", "its cases"])
+def test_an_interrupt_in_the_start_check_keeps_the_tuning(monkeypatch, where):
     tuner_module = importlib.import_module("visctrl.tuning.tuner")
 
     def interrupted(*args, **kwargs):
         raise KeyboardInterrupt
 
-    monkeypatch.setattr(tuner_module, "start_check", interrupted)
+    if where == "the check":
+        monkeypatch.setattr(tuner_module, "start_check", interrupted)
+    else:  # while the cases are made, before the check runs
+        monkeypatch.setattr(TuneProblem, "check_scenarios", interrupted)
     problem = TuneProblem(DYN, limits={"tau": 200.0}, check_starts=[(2.5, -0.8)])
     with pytest.raises(KeyboardInterrupt) as info:
         GainTuner(problem, FAST).solve()

@@ -310,16 +310,19 @@ class GainTuner:
         # The tuned gains from the starts not tuned for, run as tuned.toml runs
         # them: with the drives saturating at the torque limit where it sets
         # them so (a start that asks for more then shows in the other limits,
-        # or as a run that fails); an interrupt keeps the tuning.
-        every = exchange.COARSE
-        cases = [c.replace(simulation=self.settings) for c in self.problem.check_scenarios(every)]
-        clamp = result.scenario.robot.tau_max
-        if clamp is not None and self.problem.scenario.robot.tau_max is None:
-            cases = [c.replace(robot={"tau_max": clamp}) for c in cases]
-        gains = np.array([result.gains[n] for n in self.names])
-        tol = self.options.recheck_tol
+        # or as a run that fails). An interrupt anywhere in it, the cases'
+        # making too, keeps the tuning.
         try:
             with watching():
+                every, settings = exchange.COARSE, self.settings
+                cases = [
+                    c.replace(simulation=settings) for c in self.problem.check_scenarios(every)
+                ]
+                clamp = result.scenario.robot.tau_max
+                if clamp is not None and self.problem.scenario.robot.tau_max is None:
+                    cases = [c.replace(robot={"tau_max": clamp}) for c in cases]
+                gains = np.array([result.gains[n] for n in self.names])
+                tol = self.options.recheck_tol
                 result.start_check = start_check(self.problem, cases, gains, self.limits, tol)
         except (KeyboardInterrupt, SystemError) as err:
             if not is_interrupt(err):
