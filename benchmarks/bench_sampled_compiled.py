@@ -24,11 +24,14 @@ measured alike.
   case's sub-steps and for a quarter of them (``simulation.substeps``);
 - the largest distance between the two back ends' ``xs``;
 - the arm's frame map alone (its RK4 sub-steps folded over one frame, the
-  function both back ends call once a frame), in CasADi's virtual machine as
-  python-control's run calls it and compiled as the compiled chunk's C,
-  best of ``--repeats`` passes of 200 calls: what the sub-steps cost each
-  back end, and what is left of the python-control run beside them
-  (python-control's own work over the frames and the other blocks).
+  function each back end calls once a frame), in CasADi's virtual machine as
+  python-control's run calls it (plain sub-steps) and compiled as the
+  compiled chunk's C (sub-steps with rotated stages,
+  ``visctrl.sampled.rotated``), and the plain sub-steps compiled beside
+  them, best of ``--repeats`` passes of 200 calls: what the sub-steps cost
+  each back end, what the rotation saves, and what is left of the
+  python-control run beside them (python-control's own work over the frames
+  and the other blocks).
 
 Run with ``python benchmarks/bench_sampled_compiled.py [--repeats N]``;
 ``benchmarks/run.py`` writes its rows into ``docs/benchmarks.md``.
@@ -51,6 +54,7 @@ import visctrl as vc
 from visctrl.backends import jit
 from visctrl.loops import frame_substeps
 from visctrl.run import batch
+from visctrl.sampled.rotated import rotated_stages
 
 LENGTHS = (0.3, 0.21)
 
@@ -70,34 +74,48 @@ def paper_arm() -> vc.Scenario:
     return vc.Scenario.paper("dynamic").replace(camera={"frame_rate": 60.0})
 
 
-def source_bytes(sc: vc.Scenario) -> int:
-    """Bytes of the C generated for the compiled chunk of ``sc``'s loop."""
+def symbolic_chunk(sc: vc.Scenario, rotated: bool = True) -> ca.Function:
+    """The compiled chunk of ``sc``'s loop before compiling, as the compiled back end builds it."""
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", RuntimeWarning)  # the sub-steps' warning, seen once
-        chunk = vc.compile(vc.build_loop(sc), jit=False)._chunk()
+        if not rotated:
+            return vc.compile(vc.build_loop(sc), jit=False)._chunk()
+        with rotated_stages():
+            return vc.compile(vc.build_loop(sc), jit=False)._chunk()
+
+
+def source_bytes(sc: vc.Scenario) -> int:
+    """Bytes of the C generated for the compiled chunk of ``sc``'s loop."""
+    chunk = symbolic_chunk(sc)
     gen = ca.CodeGenerator("chunk.c", {"with_header": False})
     gen.add(chunk)
     return len(gen.dump())
 
 
-def frame_map_s(sc: vc.Scenario, repeats: int) -> tuple[float, float, int]:
-    """One call of the arm's frame map (s): virtual machine, compiled; and its frames."""
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore", RuntimeWarning)
-        chunk = vc.compile(vc.build_loop(sc), jit=False)._chunk()
-    vm = chunk.find_function("arm_frame")
-    c = jit.compiled_function(vm, flags=jit.LOOP_FLAGS)
+def frame_map_s(sc: vc.Scenario, repeats: int) -> tuple[float, float, float, int]:
+    """One call of the arm's frame map (s): virtual machine, compiled, compiled plain; frames."""
+    vm = symbolic_chunk(sc, rotated=False).find_function("arm_frame")
+    c = jit.compiled_function(symbolic_chunk(sc).find_function("arm_frame"), flags=jit.LOOP_FLAGS)
+    c_plain = jit.compiled_function(vm, flags=jit.LOOP_FLAGS)
     x0 = np.concatenate([np.asarray(sc.arm.q0, dtype=float)] * 2 + [np.zeros(sc.arm.n + 1)])
-    out = {}
-    for name, fn in (("vm", vm), ("c", c)):
+    calls, kept = {}, []
+    for name, fn in (("vm", vm), ("c", c), ("c_plain", c_plain)):
         held = np.full(fn.size1_in(1), 0.5)  # time, command, gains: any finite values
         arrays = [x0[: fn.size1_in(0)].copy(), held, np.zeros(fn.size1_out(0))]
         buf, trigger = fn.buffer()
         buf.set_arg(0, memoryview(arrays[0]))
         buf.set_arg(1, memoryview(arrays[1]))
         buf.set_res(0, memoryview(arrays[2]))
-        out[name], _ = best(lambda trigger=trigger: [trigger() for _ in range(200)], repeats)
-    return out["vm"] / 200, out["c"] / 200, round(sc.simulation.duration * sc.camera.frame_rate)
+        calls[name] = trigger
+        kept.append((buf, arrays))  # the buffers' arrays live while they are called
+    # Interleaved, so that the three see the same machine.
+    out = dict.fromkeys(calls, math.inf)
+    for _ in range(repeats):
+        for name, trigger in calls.items():
+            took, _ = best(lambda trigger=trigger: [trigger() for _ in range(200)], 1)
+            out[name] = min(out[name], took)
+    frames = round(sc.simulation.duration * sc.camera.frame_rate)
+    return out["vm"] / 200, out["c"] / 200, out["c_plain"] / 200, frames
 
 
 def best(fn, repeats: int) -> tuple[float, object]:
@@ -132,7 +150,7 @@ def measure(name: str, sc: vc.Scenario, repeats: int) -> dict:
         kept_s, comp = best(lambda: vc.simulate(sc, backend="compiled"), repeats)
         loaded_s, _ = best(reloaded, repeats)
         ctrl_s, ctrl = best(lambda: vc.simulate(sc), repeats)
-    vm_s, c_s, frames = frame_map_s(sc, repeats)
+    vm_s, c_s, plain_s, frames = frame_map_s(sc, repeats)
     gap = np.hypot(
         comp.signals["xs[0]"] - ctrl.signals["xs[0]"], comp.signals["xs[1]"] - ctrl.signals["xs[1]"]
     ).max()
@@ -155,6 +173,7 @@ def measure(name: str, sc: vc.Scenario, repeats: int) -> dict:
         "err_final": comp.metrics["err_final"],
         "vm_s": vm_s,
         "c_s": c_s,
+        "plain_s": plain_s,
         "frames": frames,
     }
     print(
@@ -168,7 +187,8 @@ def measure(name: str, sc: vc.Scenario, repeats: int) -> dict:
         f"  largest |xs_compiled - xs_control|: {gap:.2e} px; "
         f"final error {out['err_final']:.3g} px\n"
         f"  the arm's frame map: {vm_s * 1e6:.0f} us in the virtual machine, {c_s * 1e6:.0f} us "
-        f"compiled ({vm_s / c_s:.1f}x); over {frames} frames {vm_s * frames * 1e3:.0f} ms of "
+        f"compiled ({vm_s / c_s:.1f}x; {plain_s * 1e6:.0f} us with plain sub-steps, "
+        f"{plain_s / c_s:.2f}x); over {frames} frames {vm_s * frames * 1e3:.0f} ms of "
         f"python-control's {ctrl_s * 1e3:.0f} ms"
     )
     return out
@@ -184,7 +204,8 @@ def row(m: dict, what: str) -> Row:
         f"C {m['size'] / 1e3:.0f} kB ({m['size_q'] / 1e3:.0f} kB at {m['quarter']} sub-steps); "
         f"`xs` agree to {sci(m['gap'])} px; the arm's frame map alone {m['vm_s'] * 1e6:.0f} µs "
         f"in the virtual machine against {m['c_s'] * 1e6:.0f} µs compiled "
-        f"({m['vm_s'] / m['c_s']:.1f}×), {m['vm_s'] * m['frames'] * 1e3:.0f} ms of "
+        f"({m['vm_s'] / m['c_s']:.1f}×; {m['plain_s'] * 1e6:.0f} µs compiled with plain sub-steps, "
+        f"{m['plain_s'] / m['c_s']:.2f}×), {m['vm_s'] * m['frames'] * 1e3:.0f} ms of "
         f"python-control's {m['ctrl_s'] * 1e3:.0f} ms",
         "compile < 20 s, ≥ 10×",
     )

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import os
 import threading
 import time as _time
@@ -14,12 +15,13 @@ from itertools import islice
 
 import numpy as np
 
-from ..backends.compiled import CompiledLoop, compile
+from ..backends.compiled import CompiledLoop, compile, jit_available
 from ..blocks.block import block_of
 from ..errors import ScenarioError, user_stacklevel
 from ..loops import build_loop, frame_substeps, loop_values
 from ..registry.entries import forget, on_change
 from ..sampled.camera import camera_inputs, frame_arrivals, frame_counts, show_lost_frames
+from ..sampled.rotated import rotated_stages
 from ..scenario.bounds import (
     MAX_FRAME_SUBSTEP,
     check_count,
@@ -124,7 +126,11 @@ def compiled_for(scenario: Scenario, *, jit: bool | None = None) -> CompiledLoop
             warnings.warn(
                 _substeps_warning(scenario, sub), RuntimeWarning, stacklevel=user_stacklevel()
             )
-        compiled = compile(build_loop(scenario), jit=jit)
+        # Compiled to C, a frame's trigonometry is cheaper rotated than called.
+        on = jit is not False and sub is not None and jit_available()
+        with rotated_stages() if on else contextlib.nullcontext():
+            loop = build_loop(scenario)
+        compiled = compile(loop, jit=jit)
         compiled.structure = scenario.structure()
         compiled.frame_substeps = sub
         _CACHE[key] = compiled

@@ -23,6 +23,7 @@ from ..model.kinematics import forward_kinematics, kinematics_functions
 from ..scenario.bounds import MAX_FRAME_SUBSTEP, check_count, held_substeps
 from ..scenario.sections import ArmSpec
 from ..signals import labels
+from . import rotated
 
 __all__ = [
     "discretise",
@@ -93,7 +94,11 @@ def _held_integrator(name, dx, x, t, ts, u, p, dt, substeps, u_value):
     call that the block's expressions keep (never inlined), so that they, and
     the C the compiled back end generates from them, are the same size for
     ten sub-steps and for a thousand.  The switching clock is the frame's own
-    time: the law in force over a frame is decided when it starts.
+    time: the law in force over a frame is decided when it starts.  Built
+    within :func:`~visctrl.sampled.rotated.rotated_stages`, the frame takes
+    sub-steps whose later stages rotate the first stage's sines and cosines
+    (the same arithmetic to rounding), and the plain ones for a frame the
+    rotation's series cannot take.
     """
     n, nx = int(substeps), x.numel()
     h = float(dt) / n
@@ -116,12 +121,19 @@ def _held_integrator(name, dx, x, t, ts, u, p, dt, substeps, u_value):
     if n == 1:  # a law's frame: one step, inline
         return step(start, now)[:nx]
     z, hv = ca.MX.sym("z", nx + 1), ca.MX.sym("held", held.numel())
-    frame = ca.Function(
-        f"{name}_frame",
-        [z, hv],
-        [step.fold(n)(z, ca.repmat(hv, 1, n))[:nx]],
-        {"never_inline": True},
-    )
+    x_end = plain = step.fold(n)(z, ca.repmat(hv, 1, n))[:nx]
+    fast = rotated.rotated_substep(name, ode, nx, h) if rotated.active() else None
+    if fast is not None:
+        end = fast.fold(n)(ca.vertcat(z, 0), ca.repmat(hv, 1, n))
+        went = ca.MX.sym("went", nx)
+        # Short-circuit: the plain sub-steps run only for a frame the series cannot take.
+        redo = ca.Function.if_else(
+            f"{name}_frame_redo",
+            ca.Function(f"{name}_frame_kept", [went, z, hv], [went]),
+            ca.Function(f"{name}_frame_plain", [went, z, hv], [plain]),
+        )
+        x_end = redo(end[-1] <= rotated.DELTA_MAX, end[:nx], z, hv)
+    frame = ca.Function(f"{name}_frame", [z, hv], [x_end], {"never_inline": True})
     return frame(start, now)
 
 
