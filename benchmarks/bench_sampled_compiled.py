@@ -21,7 +21,8 @@ measured alike.
 - python-control: ``visctrl.simulate(scenario)``, whole calls, best of
   ``--repeats``; its ratio to the cached run (target: at least 10);
 - the generated C of the compiled chunk (CasADi's code generator), for the
-  case's sub-steps and for a quarter of them (``simulation.substeps``);
+  case's sub-steps and for twice as many (``simulation.substeps``; the
+  sub-steps shorter still, so rotated alike);
 - the largest distance between the two back ends' ``xs``;
 - the arm's frame map alone (its RK4 sub-steps folded over one frame, the
   function each back end calls once a frame), in CasADi's virtual machine as
@@ -154,13 +155,13 @@ def measure(name: str, sc: vc.Scenario, repeats: int) -> dict:
     gap = np.hypot(
         comp.signals["xs[0]"] - ctrl.signals["xs[0]"], comp.signals["xs[1]"] - ctrl.signals["xs[1]"]
     ).max()
-    quarter = max(1, math.ceil(sub / 4))
+    more = 2 * sub
     size = source_bytes(sc.replace(simulation={"substeps": sub}))
-    size_q = source_bytes(sc.replace(simulation={"substeps": quarter}))
+    size_more = source_bytes(sc.replace(simulation={"substeps": more}))
     out = {
         "name": name,
         "sub": sub,
-        "quarter": quarter,
+        "more": more,
         "compile_s": compile_s,
         "kept_s": kept_s,
         "loaded_s": loaded_s,
@@ -168,7 +169,7 @@ def measure(name: str, sc: vc.Scenario, repeats: int) -> dict:
         "ratio": ctrl_s / kept_s,
         "ratio_loaded": ctrl_s / loaded_s,
         "size": size,
-        "size_q": size_q,
+        "size_more": size_more,
         "gap": gap,
         "err_final": comp.metrics["err_final"],
         "vm_s": vm_s,
@@ -183,7 +184,7 @@ def measure(name: str, sc: vc.Scenario, repeats: int) -> dict:
         f"(built again, loaded from the disk cache)\n"
         f"  python-control: {ctrl_s * 1e3:.1f} ms; ratio {out['ratio']:.1f}x "
         f"({out['ratio_loaded']:.1f}x against the reloaded run) (target >= 10x)\n"
-        f"  generated C: {size / 1e3:.1f} kB ({size_q / 1e3:.1f} kB at {quarter} sub-steps)\n"
+        f"  generated C: {size / 1e3:.1f} kB ({size_more / 1e3:.1f} kB at {more} sub-steps)\n"
         f"  largest |xs_compiled - xs_control|: {gap:.2e} px; "
         f"final error {out['err_final']:.3g} px\n"
         f"  the arm's frame map: {vm_s * 1e6:.0f} us in the virtual machine, {c_s * 1e6:.0f} us "
@@ -201,7 +202,7 @@ def row(m: dict, what: str) -> Row:
         f"compile **{m['compile_s']:.2f} s**; a cached run **{m['kept_s'] * 1e3:.0f} ms** "
         f"({m['loaded_s'] * 1e3:.0f} ms built again and loaded from the cache) against "
         f"{m['ctrl_s'] * 1e3:.0f} ms: **{m['ratio']:.1f}×** ({m['ratio_loaded']:.1f}×); generated "
-        f"C {m['size'] / 1e3:.0f} kB ({m['size_q'] / 1e3:.0f} kB at {m['quarter']} sub-steps); "
+        f"C {m['size'] / 1e3:.0f} kB ({m['size_more'] / 1e3:.0f} kB at {m['more']} sub-steps); "
         f"`xs` agree to {sci(m['gap'])} px; the arm's frame map alone {m['vm_s'] * 1e6:.0f} µs "
         f"in the virtual machine against {m['c_s'] * 1e6:.0f} µs compiled "
         f"({m['vm_s'] / m['c_s']:.1f}×; {m['plain_s'] * 1e6:.0f} µs compiled with plain sub-steps, "

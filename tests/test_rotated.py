@@ -74,13 +74,37 @@ def test_the_angles_found_are_those_whose_trigonometry_the_ode_takes():
     assert rotated.direct_angles(summed, 0) == []
 
 
+# 0.02 s frames of 400 sub-steps: 50 us each, short enough to be rotated.
+DT, SUB = 0.02, 400
+
+
+def both(block: vc.Block, substeps: int = SUB) -> tuple[vc.Block, vc.Block]:
+    """``block`` sampled with plain sub-steps, and with rotated ones where they apply."""
+    plain = discretise(block, DT, substeps=substeps)
+    with rotated.rotated_stages():
+        fast = discretise(block, DT, substeps=substeps)
+    assert not rotated.active()
+    return plain, fast
+
+
+def substep_names(block: vc.Block) -> set[str]:
+    fn = block.dynamics_function
+    names = {f"{block.name}_substep", f"{block.name}_substep_rotated"}
+    found = set()
+    for name in names:
+        try:
+            fn.find_function(name)
+        except RuntimeError:
+            continue
+        found.add(name)
+    return found
+
+
 @pytest.mark.parametrize("coupled", [False, True])
 def test_a_rotated_frame_is_casadis_rk4_integrator_to_rounding(coupled):
-    block = pendulum(coupled)
-    plain = discretise(block, 0.02, substeps=40)
-    with rotated.rotated_stages():
-        fast = discretise(block, 0.02, substeps=40)
-    assert not rotated.active()
+    plain, fast = both(pendulum(coupled))
+    assert "pendulum_substep_rotated" in substep_names(fast)
+    assert substep_names(plain) == {"pendulum_substep"}
     rng = np.random.default_rng(3)
     for _ in range(5):
         x0, u0 = rng.normal(size=2), rng.normal()
@@ -89,14 +113,30 @@ def test_a_rotated_frame_is_casadis_rk4_integrator_to_rounding(coupled):
         assert np.abs(got - x0).max() > 1e-3  # the frame moved it
 
 
-def test_a_frame_beyond_the_series_range_is_the_plain_frame_bit_for_bit():
-    block = pendulum(True)
-    plain = discretise(block, 0.02, substeps=40)
-    with rotated.rotated_stages():
-        fast = discretise(block, 0.02, substeps=40)
-    # 0.0005 s sub-steps: a joint at 40 rad/s moves 0.02 rad in one, past DELTA_MAX.
-    for x0 in ([0.3, 40.0], [-1.0, -55.0]):
+def test_an_in_range_frame_is_the_rotated_sub_steps(monkeypatch):
+    # With the rotation made wrong on purpose (every stage sees the start's
+    # angle) the frame is off: it is the rotated sub-steps that it kept.
+    monkeypatch.setattr(rotated, "rotate", lambda S, C, d: (S, C))
+    plain, stale = both(pendulum(True))
+    x0 = [0.3, 2.0]
+    assert np.abs(frame(stale, x0, 0.4) - frame(plain, x0, 0.4)).max() > 1e-9
+
+
+def test_a_frame_beyond_the_series_range_is_the_plain_frame_bit_for_bit(monkeypatch):
+    # Were it kept, the wrong rotation would show: it is the plain frame instead.
+    monkeypatch.setattr(rotated, "rotate", lambda S, C, d: (S, C))
+    plain, fast = both(pendulum(True))
+    # 50 us sub-steps: a joint at 400 rad/s moves 0.02 rad in one, past DELTA_MAX.
+    for x0 in ([0.3, 400.0], [-1.0, -550.0]):
         assert np.array_equal(frame(fast, x0, 0.4), frame(plain, x0, 0.4))
+
+
+def test_longer_sub_steps_stay_plain():
+    # 0.5 ms sub-steps: a joint at 15.6 rad/s would send a frame to the plain
+    # sub-steps again, so these are not rotated at all.
+    assert 0.02 / 40 * rotated.MAX_RATE > rotated.DELTA_MAX
+    plain, fast = both(pendulum(True), substeps=40)
+    assert substep_names(fast) == substep_names(plain) == {"pendulum_substep"}
 
 
 STIFF = "ignore:.*sub-steps:RuntimeWarning"

@@ -2,7 +2,9 @@
 
 An arm's ODE takes the sine and cosine of each joint angle at each of RK4's
 four stages.  A later stage's angle is the sub-step's start ``q`` plus a
-small increment ``d`` (the stage's state minus the start's), so
+small increment ``d`` (the stage's ``c h k``: its fraction of the sub-step
+times the rate of the stage before; the state's change, before it is rounded
+into ``q + d``), so
 
     sin(q + d) = S + (C sin d + S (cos d - 1)),
     cos(q + d) = C + (C (cos d - 1) - S sin d),
@@ -13,15 +15,16 @@ quarters of the calls into libm's trigonometry out of a sub-step: in C, where
 a call costs as much as dozens of multiplications, a stiff frame map is faster
 (``benchmarks/bench_sampled_compiled.py``); in CasADi's virtual machine, where
 each operation is one instruction, the series cost more than the calls they
-replace.  So the compiled back end's
-own loops take these sub-steps (:func:`rotated_stages`, which
-``visctrl.run.batch.compiled_for`` sets while it builds a loop it compiles),
-and every other loop takes the plain ones.
+replace.  So the compiled back end's own loops take these sub-steps
+(:func:`rotated_stages`, which ``visctrl.run.batch.compiled_for`` sets while
+it builds a loop it compiles), and every other loop takes the plain ones.
 
 A frame in which some stage's ``|d|`` exceeds ``DELTA_MAX`` is taken again
-with the plain sub-steps (a joint faster than ``DELTA_MAX / h``: 7.8 rad/s on
-sub-steps of 1 ms, 170 rad/s on the 45 us of a stiff arm at 60 Hz), so that
-no result rests on a series outside its range.
+with the plain sub-steps, so that no result rests on a series outside its
+range; such a frame costs both.  So only sub-steps of at most
+``DELTA_MAX / MAX_RATE`` (78 us: a stiff arm's, 45 us at 60 Hz on 1 kg links)
+are rotated, where a frame is taken again only if a joint turns faster than
+``MAX_RATE``; longer sub-steps, whose frames cost little in C, stay plain.
 """
 
 from __future__ import annotations
@@ -32,12 +35,17 @@ from collections.abc import Iterator
 
 import casadi as ca
 
-__all__ = ["DELTA_MAX", "rotated_stages"]
+__all__ = ["DELTA_MAX", "MAX_RATE", "rotated_stages"]
 
 #: The largest stage increment (rad) the series take: there the first term
 #: they leave out is below half a unit in the last place of the terms kept
 #: (``d^6 / 5040`` of ``sin d``'s, ``d^6 / 20160`` of ``cos d - 1``'s).
 DELTA_MAX = 2.0**-7
+
+#: The joint rate (rad/s, 16 turns a second) below which a rotated frame is
+#: never taken again: the sub-steps rotated are those no longer than
+#: ``DELTA_MAX / MAX_RATE``.
+MAX_RATE = 100.0
 
 _ROTATED = contextvars.ContextVar("visctrl_rotated_stages", default=False)
 
@@ -96,7 +104,8 @@ def rotated_ode(ode: ca.Function, arg: int, angles: list[int], S: ca.SX, C: ca.S
     """``ode``'s algorithm on fresh symbols, the sine and cosine of ``angles`` read from ``S, C``.
 
     Returns the inputs (symbols shaped as ``ode``'s) and outputs, or ``None``
-    where ``ode`` holds an operation this does not replay (a call).
+    where ``ode`` holds an operation this does not replay (a call) or an
+    input or output that is not dense.
 
     Parameters
     ----------
@@ -109,6 +118,10 @@ def rotated_ode(ode: ca.Function, arg: int, angles: list[int], S: ca.SX, C: ca.S
     S, C : casadi.SX
         Their sines and cosines, a column of ``len(angles)`` each.
     """
+    dense = [ode.sparsity_in(i) for i in range(ode.n_in())]
+    dense += [ode.sparsity_out(i) for i in range(ode.n_out())]
+    if not all(sp.is_dense() for sp in dense):
+        return None
     ins_sym = [ca.SX.sym(f"i{i}", ode.sparsity_in(i)) for i in range(ode.n_in())]
     flat = [ca.vertsplit(ca.vec(s)) if s.numel() else [] for s in ins_sym]
     outs = [[ca.SX(0)] * ode.nnz_out(i) for i in range(ode.n_out())]
@@ -170,7 +183,8 @@ def rotated_substep(name: str, ode: ca.Function, nx: int, h: float) -> ca.Functi
 
     ``(z, held) -> z``: ``z`` the state, the sub-step's index and, last, the
     largest stage increment of an angle so far; the time is the index times
-    ``h``.  ``None`` where ``ode`` takes no angle's trigonometry, or holds an
+    ``h``.  ``None`` where ``h`` is longer than ``DELTA_MAX / MAX_RATE``,
+    where ``ode`` takes no angle's trigonometry, or where it holds an
     operation :func:`rotated_ode` does not replay.
 
     Parameters
@@ -185,6 +199,8 @@ def rotated_substep(name: str, ode: ca.Function, nx: int, h: float) -> ca.Functi
     h : float
         The sub-step (s).
     """
+    if h * MAX_RATE > DELTA_MAX:
+        return None
     angles = direct_angles(ode, 1)
     if not angles:
         return None
