@@ -25,11 +25,13 @@ What is measured
 3. The same pair on frames without losses against plain-Python classes
    doing the same sums (the paper form's trapezoid and closed-form sums, the
    prior until ``delta``, the guard; the PI law of eq. (12)), interleaved,
-   best of ``--passes``; their commands are checked to agree (target: at
-   most 1.5×).  Beside them, the floor of any per-frame object built on
-   the blocks' CasADi functions: a class that writes the frame into the
-   same buffers and makes the same two calls, with no check, no lost frame
-   and no counter, its functions in CasADi's virtual machine (as the objects
+   best of ``--passes``; their commands are checked to agree.  Beside them
+   ``visctrl.FrameServo``, the two in one compiled call a frame with every
+   check (the handedness check included, which these frames, whose image
+   spreads little, never let end) (target: at most 1.5×), and the floor of
+   any per-frame object built on the blocks' CasADi functions: a class that
+   writes the frame into the same buffers and makes the same two calls, with
+   no check, no lost frame and no counter, its functions in CasADi's virtual machine (as the objects
    run them) and compiled through the system C compiler.
 
 Run with ``python benchmarks/bench_realtime.py [--frames N] [--passes N] [--repeats N]
@@ -46,6 +48,7 @@ from _record import Row, report, sci
 
 import visctrl
 from visctrl.backends import jit
+from visctrl.realtime import FrameServo
 from visctrl.realtime.objects import AlgebraicIdentifier, PILaw
 
 TARGET = 100_000.0  # frames/s, identifier + PI law
@@ -221,24 +224,35 @@ def bench_pure(frames: int, passes: int) -> Row:
     if jit.compiler() is not None:  # the floors, where their functions compile
         for name, compiled in (("floor, virtual machine", False), ("floor, compiled", True)):
             pairs[name] = (FloorPaper(ours[0], compiled, xs[0]), FloorPI(ours[1], compiled, 0j))
+    servo = FrameServo(AlgebraicIdentifier(prior=-400.0), PILaw(10.0, 25.0, dt))
+    pairs["servo"] = (servo,)
     best, commands = dict.fromkeys(pairs, np.inf), {}
     for _ in range(passes):
-        for name, (ident, law) in pairs.items():
-            ident.reset()
-            law.reset()
-            update_xi, update_u = ident.update, law.update
+        for name, objects in pairs.items():
+            for obj in objects:
+                obj.reset()
             out = []
-            start = time.perf_counter()
-            for tk, zk, vk in zip(t, xs, v, strict=True):
-                out.append(update_u(tk, zk, xsd, dxsd, update_xi(tk, zk, vk)))
+            if len(objects) == 1:  # the servo: one call a frame
+                update = objects[0].update
+                start = time.perf_counter()
+                for tk, zk, vk in zip(t, xs, v, strict=True):
+                    out.append(update(tk, zk, vk, xsd, dxsd))
+            else:
+                update_xi, update_u = objects[0].update, objects[1].update
+                start = time.perf_counter()
+                for tk, zk, vk in zip(t, xs, v, strict=True):
+                    out.append(update_u(tk, zk, xsd, dxsd, update_xi(tk, zk, vk)))
             best[name] = min(best[name], time.perf_counter() - start)
             commands[name] = np.array(out)
     b = commands["plain Python"]
     agree = max(float(np.max(np.abs(a - b)) / np.max(np.abs(b))) for a in commands.values())
     us = {k: 1e6 * v / frames for k, v in best.items()}
-    ours, floor = us["visctrl"], us["plain Python"]
+    ours, floor, one = us["visctrl"], us["plain Python"], us["servo"]
     print(f"3. the same frames, no losses: visctrl {ours:.2f} us/frame, plain Python "
-          f"{floor:.2f} us/frame: {ours / floor:.2f}x; commands agree to {agree:.1e}")  # fmt: skip
+          f"{floor:.2f} us/frame: {ours / floor:.2f}x; commands agree to {agree:.1e}\n"
+          f"   FrameServo (the two in one compiled call, every check): {one:.2f} us/frame, "
+          f"{one / floor:.2f}x plain Python (target <= 1.5x); its handedness check "
+          f"{'ran throughout' if servo.handedness is None else 'ended'}")  # fmt: skip
     floors = [k for k in us if k.startswith("floor")]
     for k in floors:
         print(f"   {k} (buffers written, one call each, no check): {us[k]:.2f} us/frame, "
@@ -249,11 +263,14 @@ def bench_pure(frames: int, passes: int) -> Row:
         beside = (f"; the buffers' floor (the frame written, one call each, no check) "
                   f"{vm:.2f} µs in the virtual machine ({vm / floor:.2f}×), {compiled:.2f} µs "
                   f"compiled ({compiled / floor:.2f}×)")  # fmt: skip
+    check = "ran throughout" if servo.handedness is None else "ended"
     return Row(
         "`update` of the real-time identifier (`paper`) and PI law against plain Python "
         "doing the same sums (the prior, the guard; no lost frames), interleaved",
-        f"{ours:.2f} µs a frame against {floor:.2f} µs: **{ours / floor:.2f}×** (best of "
-        f"{passes} passes of {frames:,} frames; the commands agree to {sci(agree)}){beside}",
+        f"`FrameServo` (the two in one compiled call, every check; the handedness check "
+        f"{check}) {one:.2f} µs a frame against {floor:.2f} µs: **{one / floor:.2f}×**; the "
+        f"two objects {ours:.2f} µs ({ours / floor:.2f}×) (best of {passes} passes of "
+        f"{frames:,} frames; the commands agree to {sci(agree)}){beside}",
         "≤ 1.5×",
     )
 

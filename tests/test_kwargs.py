@@ -51,6 +51,13 @@ CALLS = {
     "spec_arg": lambda: spec_arg(None, visctrl.ArmSpec, "arm", **UNKNOWN),
     "Scenario.replace": lambda: visctrl.Scenario().replace(**UNKNOWN),
     "FrameLaw.update": lambda: visctrl.PILaw(10.0, 25.0, 0.01).update(0.0, 0j, **UNKNOWN),
+    # The class's update (a servo whose inputs are identifiers takes a generated one).
+    "FrameServo.update": lambda: visctrl.FrameServo.update(
+        visctrl.FrameServo(visctrl.AlgebraicIdentifier(), visctrl.PILaw(1.0, 1.0, 0.01)),
+        0.0,
+        0j,
+        **UNKNOWN,
+    ),
     "RegisteredEstimator": lambda: visctrl.realtime.RegisteredEstimator("paper", **UNKNOWN),
     "RegisteredLaw": lambda: visctrl.realtime.RegisteredLaw("algebraic-pi", 0.01, **UNKNOWN),
     "for_estimator": lambda: visctrl.for_estimator("rls", 0.01, **UNKNOWN),

@@ -91,6 +91,7 @@ _NAMES = {
     "kinematics_functions": "model.kinematics",
     "KinematicsFunctions": "model.kinematics",
     "FrameLaw": "realtime.base",
+    "FrameServo": "realtime.servo",
     "for_estimator": "realtime.objects",
     "for_law": "realtime.objects",
     # running

@@ -5,3 +5,4 @@ from .image import *  # noqa: F403
 from .joint import *  # noqa: F403
 from .objects import *  # noqa: F403
 from .reference import *  # noqa: F403
+from .servo import *  # noqa: F403

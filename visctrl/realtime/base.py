@@ -27,6 +27,7 @@ from collections.abc import Callable
 import casadi as ca
 import numpy as np
 
+from ..backends import jit
 from ..blocks.block import Block
 from ..errors import ScenarioError
 from ..errors import brief as _brief
@@ -187,10 +188,14 @@ class _Frames:
     fastest element access from Python.
     """
 
-    def __init__(self, block: Block, p: np.ndarray, x0: np.ndarray):
+    def __init__(self, block: Block, p: np.ndarray, x0: np.ndarray, *, compiled: bool = False):
         t, x, u = block.t, block.x, block.u
         y, xn = ca.substitute([block.y, block.dx], [block.ts], [t])
         self.function = ca.Function(f"{block.name}_frame", [t, x, u, block.p], [y, xn])
+        fn = self.function
+        if compiled:
+            fn, compiled = jit.compiled_or_virtual(fn, stacklevel=4)
+        self.compiled = compiled
         self.x0 = np.array(x0, dtype=float)
         self._arrays = [np.zeros(1), np.zeros(u.numel()), np.array(p, dtype=float)]
         self._arrays += [np.zeros(y.numel()), self.x0.copy(), self.x0.copy()]
@@ -198,7 +203,7 @@ class _Frames:
         self.x = (memoryview(self._arrays[4]), memoryview(self._arrays[5]))
         self._buffers, triggers = [], []
         for k in (0, 1):
-            buf, trigger = self.function.buffer()
+            buf, trigger = fn.buffer()
             for i, a in enumerate((self.t, self.x[k], self.u, self.p)):
                 if len(a):
                     buf.set_arg(i, a)
@@ -218,6 +223,13 @@ class _Frames:
         self._arrays[4][:] = self.x0
         self._arrays[3][:] = self.y0
         self.k = 0
+
+
+#: What a per-frame estimator says, once, where the frames follow a mirror image.
+MIRROR = (
+    "xs: the frames follow a mirror image of the arm's motion (xi conj(w) + beta), which no "
+    "xi represents: give image points with y up, xs = column - 1j * row (visctrl.image_point)"
+)
 
 
 def remember(init):
@@ -276,6 +288,10 @@ class FrameObject:
 
     #: Where a bumpless law's start offsets come from (see :class:`FrameLaw`).
     _start_at: tuple[int, int, int] | None = None
+    #: Whether the frame map is compiled through the system C compiler
+    #: (``None``: where one is found); a single object's is not, its frame
+    #: costing less than a compile (:class:`~visctrl.realtime.FrameServo` is).
+    _compile: bool | None = False
 
     def __init__(self, block: Block, p, x0, z_ref=None):
         kinds = [s.split("[", 1)[0] for s in block.inputs]
@@ -284,7 +300,10 @@ class FrameObject:
                 f"block: a per-frame block reads xm and ends with frame[0], got {block.inputs}"
             )
         self._block = block
-        self._frames = _Frames(block, p, x0)
+        compiled = self._compile
+        if compiled is None:
+            compiled = jit.compiler() is not None
+        self._frames = _Frames(block, p, x0, compiled=compiled)
         self._xs_at = kinds.index("xm")
         order = [k for k in dict.fromkeys(kinds) if k not in ("xm", "frame")]
         self.inputs = tuple(order)
@@ -543,13 +562,7 @@ class FrameEstimator(FrameObject):
         at = self._slots[0][0]
         xs = complex(u[i], u[i + 1]) if u[self._flag_at] == 1.0 else None
         if self._hand.add(xs, complex(u[at], u[at + 1]) * dt) == "mirror":
-            warnings.warn(
-                "xs: the frames follow a mirror image of the arm's motion (xi conj(w) + "
-                "beta), which no xi represents: give image points with y up, "
-                "xs = column - 1j * row (visctrl.image_point)",
-                RuntimeWarning,
-                stacklevel=3,
-            )
+            warnings.warn(MIRROR, RuntimeWarning, stacklevel=3)
 
     @property
     def handedness(self) -> str | None:
