@@ -192,13 +192,62 @@ def test_the_handedness_sums_are_the_checks_own():
         servo.update(tk, zk, vk, XSD, DXSD)
         check.add(zk, vk * (tk - before) if before is not None else 0j)
         before = tk
-    at = servo._sums_at
-    x = np.array(servo._frames.x[servo._frames.k])
-    got = [x[at], complex(*x[at + 1 : at + 3]), complex(*x[at + 3 : at + 5]), x[at + 5],
-           complex(*x[at + 6 : at + 8]), complex(*x[at + 8 : at + 10]), x[at + 10],
-           complex(*x[at + 11 : at + 13])]  # fmt: skip
+    st = servo.state
+
+    def pair(name):
+        return complex(st[f"servo.{name}_0"], st[f"servo.{name}_1"])
+
+    got = [st["servo.n"], pair("sw"), pair("sz"), st["servo.ww"], pair("zcw"), pair("zw"),
+           st["servo.zz"], pair("w2")]  # fmt: skip
     np.testing.assert_allclose(got, check._sums, rtol=1e-12)
     assert got[0] == 398
+
+
+@pytest.mark.parametrize("rate", [1000.0, 60.0, 20.0])
+@pytest.mark.parametrize("mirrored", [False, True])
+def test_the_verdict_comes_at_the_estimators_frame(rate, mirrored):
+    n = int(3 * rate)
+    t = [k / rate for k in range(n)]
+    w = [complex(c) for c in _curve(np.array(t))]
+    z = [complex(c) for c in XI * np.array(w) + BETA + 0.3 * np.sin(np.arange(n))]
+    if mirrored:
+        z = [c.conjugate() for c in z]
+    est = vc.AlgebraicIdentifier(prior=-400.0)
+    servo = FrameServo(vc.AlgebraicIdentifier(prior=-400.0), vc.PILaw(10.0, 25.0, 1 / rate))
+    at = {}
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)
+        for k in range(n):
+            est.update(t[k], z[k], position=w[k])
+            servo.update(t[k], z[k], position=w[k], xsd=XSD, dxsd=DXSD)
+            for name, obj in (("est", est), ("servo", servo)):
+                if obj.handedness is not None and name not in at:
+                    at[name] = (k, obj.handedness)
+    assert at["servo"] == at["est"]
+    assert at["est"][1] == ("mirror" if mirrored else "direct")
+
+
+def test_a_frozen_camera_is_refused_as_the_law_refuses_a_zero_estimate():
+    # The image stuck while the arm moves: the window's estimate is 0.
+    est = vc.AlgebraicIdentifier(prior=-400.0, delta=0.01)
+    law = vc.PILaw(10.0, 25.0, DT)
+    servo = FrameServo(vc.AlgebraicIdentifier(prior=-400.0, delta=0.01), vc.PILaw(10.0, 25.0, DT))
+    refused = 0
+    for k in range(60):
+        t, z, v = k * DT, 320 + 240j, 0.05 + 0.02j
+        xi = est.update(t, z, v)
+        try:
+            want = law.update(t, z, XSD, DXSD, xi)
+        except ValueError as err:
+            assert str(err).startswith("xi: must be non-zero")
+            before = (servo.state, servo.estimate, servo.command, servo.frames)
+            with pytest.raises(ValueError, match=r"^xi: the estimate at this frame is zero"):
+                servo.update(t, z, v, XSD, DXSD)
+            assert (servo.state, servo.estimate, servo.command, servo.frames) == before
+            refused += 1
+            continue
+        assert servo.update(t, z, v, XSD, DXSD) == pytest.approx(want, rel=1e-12, abs=1e-12)
+    assert refused > 40
 
 
 def test_mirrored_frames_are_told_once_at_the_callers_line():
@@ -241,3 +290,28 @@ def test_restart_begins_a_new_window():
     assert servo.resets == 1
     _run_servo(servo, [f[150:] for f in frames])
     assert servo.estimate == pytest.approx(XI, rel=1e-9)
+
+
+def test_the_lean_path_takes_only_names_no_local_shares():
+    from visctrl.realtime.servo import _lean_names
+
+    assert _lean_names(("vel", "xsd", "dxsd")) and _lean_names(("w", "f", "total"))
+    for odd in ("_u", "t", "xs", "position", "more", "self", "class", "ｆ", "a b", "x[0]"):
+        assert not _lean_names(("vel", odd)), odd
+
+
+def test_a_servo_is_freed_without_the_cycle_collector():
+    import gc
+    import weakref
+
+    servo = FrameServo(vc.AlgebraicIdentifier(), vc.PILaw(10.0, 25.0, DT), compiled=False)
+    assert isinstance(servo, FrameServo) and type(servo).__name__ == "FrameServo"
+    gone = weakref.ref(servo)
+    gc.disable()
+    try:
+        del servo
+        assert gone() is None
+    finally:
+        gc.enable()
+    with pytest.raises(TypeError, match=r"^compiled: expected True, False or None"):
+        FrameServo(vc.AlgebraicIdentifier(), vc.PILaw(10.0, 25.0, DT), compiled="no")

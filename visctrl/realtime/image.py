@@ -140,24 +140,6 @@ class Handedness:
         # The verdict needs the spread of many frames: looked for every few.
         return None if s[0] % _DECIDE_EVERY else self._decide()
 
-    def take(self, sums) -> str | None:
-        """Decide from the sums :meth:`add` keeps, added up elsewhere (a compiled frame map).
-
-        Returns the verdict if it is made now, else ``None``.
-
-        Parameters
-        ----------
-        sums : sequence
-            ``n``, the sums of ``w``, ``z``, ``|w|^2``, ``z conj(w)``,
-            ``z w``, ``|z|^2`` and ``w^2`` over the ``n`` frames that arrived
-            (``z`` the point, ``w`` the arm's displacement since the first
-            frame).
-        """
-        if self.verdict is not None:
-            return None
-        self._sums = list(sums)
-        return self._decide() if self._sums[0] >= 2 else None
-
     def _decide(self) -> str | None:
         n, sw, sz, ww, zw, zwm, zz, w2 = self._sums
         czz = zz - abs(sz) ** 2 / n
