@@ -109,11 +109,9 @@ def _held_integrator(name, dx, x, t, ts, u, p, dt, substeps, u_value):
         [tau, xv, held],
         [ca.substitute(dx, ca.vertcat(t, ts, x), ca.vertcat(t + tau, t, xv))],
     )
-    k1 = ode(tau, xv, held)
-    k2 = ode(tau + h / 2, xv + (h / 2) * k1, held)
-    k3 = ode(tau + h / 2, xv + (h / 2) * k2, held)
-    k4 = ode(tau + h, xv + h * k3, held)
-    xn = ca.substitute(xv + (h / 6) * (k1 + 2 * k2 + 2 * k3 + k4), tau, j * h)
+    # The first stage at tau itself: the expressions, and so the results, as before.
+    xn = rotated.rk4(lambda c, xs: ode(tau + c if c else tau, xs, held), xv, h)
+    xn = ca.substitute(xn, tau, j * h)
     # The sub-step's index rides with the state: its time is j h, as the
     # integrator's, and no constant of the code grows with the count.
     step = ca.Function(f"{name}_substep", [ca.vertcat(xv, j), held], [ca.vertcat(xn, j + 1)])

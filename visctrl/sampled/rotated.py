@@ -157,6 +157,25 @@ def rotated_ode(ode: ca.Function, arg: int, angles: list[int], S: ca.SX, C: ca.S
     return [ins_sym, shaped]
 
 
+def rk4(rate, x: ca.SX, h: float) -> ca.SX:
+    """One classical RK4 step of ``h`` from ``x``: the arithmetic of CasADi's RK4 ``integrator``.
+
+    Parameters
+    ----------
+    rate : callable
+        ``rate(c, x)``: the ODE at ``c`` (s) into the step (0 at its first
+        stage) and the stage's state ``x``.
+    x : casadi.SX
+        The state at the step's start.
+    h : float
+        The step (s).
+    """
+    k = [rate(0, x)]
+    for c in (h / 2, h / 2, h):
+        k.append(rate(c, x + c * k[-1]))
+    return x + (h / 6) * (k[0] + 2 * k[1] + 2 * k[2] + k[3])
+
+
 def rotate(S: ca.SX, C: ca.SX, d: ca.SX) -> tuple[ca.SX, ca.SX]:
     """``sin, cos`` of ``q + d`` from ``S, C = sin q, cos q``, exact to rounding for small ``d``.
 
@@ -214,12 +233,15 @@ def rotated_substep(name: str, ode: ca.Function, nx: int, h: float) -> ca.Functi
     held = ca.SX.sym("held", ode.sparsity_in(2))
     q = ca.vertcat(*[xv[a] for a in angles])
     S1, C1 = ca.sin(q), ca.cos(q)
-    k, worst = [odet(tau, xv, held, S1, C1)], m
-    for c in (h / 2, h / 2, h):
-        xs = xv + c * k[-1]
+    worst = [m]
+
+    def rate(c, xs):
+        if not c:
+            return odet(tau, xs, held, S1, C1)
         d = ca.vertcat(*[xs[a] for a in angles]) - q
-        worst = ca.fmax(worst, ca.mmax(ca.fabs(d)))
-        k.append(odet(tau + c, xs, held, *rotate(S1, C1, d)))
-    xn = xv + (h / 6) * (k[0] + 2 * k[1] + 2 * k[2] + k[3])
-    out = ca.substitute(ca.vertcat(xn, j + 1, worst), tau, j * h)
+        worst.append(ca.fmax(worst[-1], ca.mmax(ca.fabs(d))))
+        return odet(tau + c, xs, held, *rotate(S1, C1, d))
+
+    xn = rk4(rate, xv, h)
+    out = ca.substitute(ca.vertcat(xn, j + 1, worst[-1]), tau, j * h)
     return ca.Function(f"{name}_substep_rotated", [ca.vertcat(xv, j, m), held], [out])
