@@ -298,3 +298,23 @@ def test_a_local_cluster_refuses_bad_arguments(kwargs, message):
     with pytest.raises(UsageError, match="^" + message.replace("(", r"\(")):
         with local_cluster(**kwargs):
             pass
+
+
+def test_the_driver_waits_on_its_futures_own_status_within_its_poll():
+    # The futures' status is read where it is kept, with no call into the
+    # client's event loop (whose own wait has no bound): a wait ends at the
+    # first task that ends, and at the latest after the poll.
+    from types import SimpleNamespace
+
+    from visctrl.studies.cluster import _Driver, _Task
+
+    driver = _Driver(None, None, None, retries=0, worker_timeout=0.8, name=repr, note=print)
+    futures = [SimpleNamespace(status="pending") for _ in range(3)]
+    driver.pending = [_Task(i, (), future=f) for i, f in enumerate(futures)]
+    start = time.monotonic()
+    driver.wait()
+    assert 0.9 * driver.poll <= time.monotonic() - start < driver.poll + 0.5
+    futures[1].status = "finished"
+    start = time.monotonic()
+    driver.wait()
+    assert time.monotonic() - start < 0.1

@@ -61,6 +61,10 @@ LOCAL_TIMEOUT = 60.0
 #: Seconds at most between two looks at the tasks.
 POLL = 1.0
 
+#: Seconds between two looks at the futures' own status while waiting for a
+#: task to end.
+WAKE = 0.01
+
 #: Scheduler states of a task on its way to being computed: not stalled.
 _ON_ITS_WAY = frozenset({"waiting", "queued", "processing"})
 
@@ -366,16 +370,17 @@ class _Driver:
 
     # -- one look at every task
     def wait(self) -> None:
-        from dask.distributed import wait
-
-        # Woken by a task that ends (a lost result's future does not wake it);
-        # a stalled one is looked at again only after a pause.
+        # Until a task ends or ``poll`` has passed (a stalled one is looked at
+        # again only after a pause).  A future's status is the client's own
+        # record, read without a call; Dask's ``wait(..., timeout=)`` instead
+        # waits on the client's event loop with no bound of its own, and a
+        # sweep was once found waiting there when its notebook cell timed out.
         futures = [t.future for t in self.pending if t.stalled_since is None]
-        if not futures:
-            _time.sleep(self.poll)
-            return
-        with contextlib.suppress(Exception), self.client.as_current():
-            wait(futures, timeout=self.poll, return_when="FIRST_COMPLETED")
+        end = _time.monotonic() + self.poll
+        while _time.monotonic() < end:
+            if any(f.status != "pending" for f in futures):
+                return
+            _time.sleep(WAKE)
 
     def look(self) -> None:
         workers = self._call("ncores_running")
