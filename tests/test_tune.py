@@ -282,7 +282,9 @@ def test_evaluations_to_a_history_row_stop_the_replay_there_through_restorations
     # Far outside the limit IPOPT restores feasibility, and its callback then
     # comes once more than its iteration count: a history row is a callback.
     s = vc.Scenario.paper().replace(simulation={"duration": 0.2})
-    tuner = GainTuner(TuneProblem(s, gains=("k1", "k0"), limits={"u": 0.1}), FAST)
+    # About 160 iterations, a count that moves by a tenth with the last digit.
+    roomy = dataclasses.replace(FAST, max_iter=400)
+    tuner = GainTuner(TuneProblem(s, gains=("k1", "k0"), limits={"u": 0.1}), roomy)
     r = tuner.solve()
     rows = [h for h in r.history if h["round"] == 0]
     assert r.success and len(rows) > r.rounds[0]["iterations"] + 1
@@ -322,7 +324,9 @@ def test_worst_case_is_no_worse_at_its_worst_camera():
 
 def test_baselines_are_reported_beside_ipopt():
     s = vc.Scenario.paper().replace(simulation={"duration": 0.2})
-    opts = TuneOptions(jit=False, grid_points=4, max_evals=300)
+    # IPOPT creeps along a flat valley here (about 280 iterations, a count
+    # that moves by a tenth with the last digit of the rollout): room for it.
+    opts = TuneOptions(jit=False, grid_points=4, max_evals=300, max_iter=600)
     r = tune(s, gains=("k1", "k0"), limits={"u": 1.0}, options=opts)
     b = r.baselines
     assert set(b) == {"ipopt", "grid", "nelder-mead"}
@@ -662,7 +666,9 @@ def test_command_line_writes_the_results(tmp_path, capsys):
     f = scenario_file(tmp_path)
     out = tmp_path / "out"
     args = ["tune", str(f), "--out", str(out), "--gains", "k1,k0", "--command-max", "1.0"]
-    args += ["--theta=0:60:60", "--max-iter", "50", "--err-final", "none", "--no-bumpless"]
+    # IPOPT takes about 47 iterations here, a count that moves by a tenth with
+    # the last digit of the rollout: the budget leaves it room.
+    args += ["--theta=0:60:60", "--max-iter", "100", "--err-final", "none", "--no-bumpless"]
     assert main(args) == 0
     err = capsys.readouterr().err
     assert "iteration   0" in err and "iteration   1" in err

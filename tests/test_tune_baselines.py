@@ -215,6 +215,9 @@ def test_command_line_selects_the_baselines(tmp_path, capsys):
     f = scenario_file(tmp_path, SHORT)
     args = ["tune", str(f), "--gains", "k1,k0", "--command-max", "1.0", "--no-figures"]
     args += ["--err-final", "none"]  # the command alone, on a short run
+    # IPOPT creeps along a flat valley here (about 280 iterations, a count
+    # that moves by a tenth with the last digit of the rollout): room for it.
+    args += ["--max-iter", "600"]
     assert main([*args, "--out", str(tmp_path / "a"), "--baselines", "grid"]) == 0
     data = json.loads((tmp_path / "a" / "tune.json").read_text())
     assert set(data["baselines"]) == {"ipopt", "grid"}

@@ -1,5 +1,6 @@
 """Settled error, joint-loop damping and starts of a tuning, checked against their definitions."""
 
+import dataclasses
 import importlib
 import math
 
@@ -168,7 +169,8 @@ def test_the_start_check_runs_the_tuned_gains_from_starts_not_tuned_for():
     assert [(c.camera.theta_deg, c.arm.q0) for c in problem.check_scenarios()] == [
         (t, q) for t in (0.0, 60.0) for q in (DYN.arm.q0, far)
     ]
-    result = GainTuner(problem, FAST).solve()
+    # IPOPT takes 170-190 iterations here as the last digit of a limit moves.
+    result = GainTuner(problem, dataclasses.replace(FAST, max_iter=400)).solve()
     sc = result.start_check
     assert sc["starts"] == [list(DYN.arm.q0), list(far)] and sc["cameras"] == 2
     # The starts run as tuned.toml runs them: its drives saturate at the limit.
