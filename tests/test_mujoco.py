@@ -364,9 +364,10 @@ def test_joint_pd_is_the_joint_pd_block_held_over_a_step():
     kin = vc.kinematics_functions(s.arm)
     kp, kv = np.array(s.robot.kp), np.array(s.robot.kv)
     rng = np.random.default_rng(0)
-    qd = np.array(s.arm.q0)
+    qd = None
     for _ in range(5):
         q = np.array(s.arm.q0) + rng.normal(0, 0.05, 2)
+        qd = q if qd is None else qd  # from the first q read
         dq, u = rng.normal(0, 0.5, 2), complex(*rng.normal(0, 0.1, 2))
         dqd = np.linalg.solve(kin.jacobian(q), [u.real, u.imag])
         tau = pd.update(q, dq, u)
@@ -381,15 +382,21 @@ def test_joint_pd_is_the_joint_pd_block_held_over_a_step():
         np.testing.assert_array_equal(other.qd, pd.qd)
     pd.reset()
     np.testing.assert_array_equal(pd.qd, s.arm.q0)
+    np.testing.assert_allclose(pd.update(q, dq, u), kv * (dqd - dq), rtol=1e-12)  # qd from q
 
 
-def test_joint_pd_puts_out_nothing_before_its_first_step():
-    pd = vc.JointPD(1e-3)
+def test_joint_pd_puts_out_nothing_before_its_first_step_nor_pulls_from_where_it_starts():
+    pd = vc.JointPD(1e-3, arm=vc.ArmSpec(link_lengths=(0.4, 0.3)))  # q0: the paper's
     np.testing.assert_array_equal(pd.tau, [0.0, 0.0])
     np.testing.assert_array_equal(pd.dqd, [0.0, 0.0])
-    assert np.abs(pd.update((2.1, -1.5), (0.0, 0.0), 0j)).max() > 100  # q off q0: a pull
+    # A robot at rest far from the arm's q0, no command: no torque, qd where it is.
+    np.testing.assert_array_equal(pd.update((0.5, 1.2), (0.0, 0.0), 0j), [0.0, 0.0])
+    np.testing.assert_array_equal(pd.qd, [0.5, 1.2])
+    kp = np.array(vc.RobotSpec().kp)
+    np.testing.assert_allclose(pd.update((0.6, 1.2), (0.0, 0.0), 0j), kp * [-0.1, 0.0])
     pd.reset()
     np.testing.assert_array_equal(pd.tau, [0.0, 0.0])
+    np.testing.assert_array_equal(pd.update((0.6, 1.2), (0.0, 0.0), 0j), [0.0, 0.0])
 
 
 def test_a_law_that_commands_the_joints_is_refused_before_the_run():

@@ -99,19 +99,13 @@ def test_a_bumpless_law_starts_at_zero_in_the_servo_too():
     assert abs(want[-1]) > 1e-3
 
 
-def test_a_late_cameras_law_reads_the_estimators_velocity():
-    # The compensated law reads vel too: the servo reads it once, for both.
-    frames = _frames(lost=(50,))
-    est, law = vc.AlgebraicIdentifier(prior=-400.0), vc.PILaw(10.0, 25.0, DT, latency_frames=1)
+def test_a_late_cameras_law_is_refused():
+    # The compensated law reads the end point's motion now and its estimator
+    # the frame's: one vel (or position) a call cannot be both.
+    law = vc.PILaw(10.0, 25.0, DT, latency_frames=1)
     assert law.inputs == ("xsd", "dxsd", "xi", "vel")
-    want = [
-        law.update(t, z, XSD, DXSD, est.update(t, z, v), v) for t, z, v in zip(*frames, strict=True)
-    ]
-    servo = FrameServo(
-        vc.AlgebraicIdentifier(prior=-400.0), vc.PILaw(10.0, 25.0, DT, latency_frames=1)
-    )
-    assert servo.inputs == ("vel", "xsd", "dxsd")
-    np.testing.assert_allclose(_run_servo(servo, frames), want, rtol=1e-12, atol=1e-12)
+    with pytest.raises(ValueError, match=r"^law: .* compensates a late camera.* two objects$"):
+        FrameServo(vc.AlgebraicIdentifier(prior=-400.0), law)
 
 
 def test_inputs_by_name_and_positions_are_the_objects_own():

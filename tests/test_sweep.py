@@ -546,6 +546,26 @@ def test_the_default_tolerance_is_the_cameras_noise_band(tmp_path, capsys):
     assert "identifier.form = 'paper' on a camera with noise_px = 0.4" in capsys.readouterr().err
 
 
+def test_the_default_tolerance_is_the_tunings_settled_error_and_fits_the_paper_cases(tmp_path):
+    # One band for "settled": a sweep's default and the tuning's err_final.
+    from visctrl.tuning.problem import default_err_final
+
+    for cam in ({}, {"frame_rate": 60.0}, {"frame_rate": 60.0, "noise_px": 0.01},
+                {"frame_rate": 60.0, "noise_px": 2.0}):  # fmt: skip
+        s = vc.Scenario.paper("dynamic").replace(camera=cam)
+        assert sweep.default_tol(s) == default_err_final(s) == s.camera.settled_px
+    # The paper's dynamic case ends a few thousandths of a pixel behind its
+    # moving reference (the joint loop's lag), which the default calls settled.
+    for model in ("kinematic", "dynamic"):
+        base = vc.Scenario.paper(model)
+        varied, cases = theta_cases(-120, 120, 120)
+        summary = run_sweep(base, cases, varied, tmp_path / model, figures=False)
+        rows = _rows(tmp_path / model / "runs.csv")
+        assert summary["converged"] == summary["runs"] == 3, (model, rows)
+        final = max(float(r["err_final"]) for r in rows)
+        assert final <= sweep.TOL and (model == "kinematic" or final > 1e-3)
+
+
 def test_a_sweeps_rows_are_its_runs_as_one_batch_a_law(tmp_path):
     base = vc.Scenario.paper().replace(simulation={"duration": 0.3})
     varied, cases = random_cases(base, 7, seed=5)

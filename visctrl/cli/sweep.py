@@ -8,6 +8,7 @@ import time
 from ..errors import UsageError
 from ..registry.entries import law_names
 from ..scenario import Scenario, ScenarioError, check_count, check_seconds, load_scenario
+from ..scenario.camera import NOISE_BAND, SETTLED_PX
 from .exits import _EPILOG, EXIT_OK, EXIT_PARTIAL
 from .options import (
     _at_least,
@@ -72,8 +73,9 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         "--tol",
         type=float,
         default=None,
-        help="a run converged if its final error is at most this, in px (default: 1e-3, or "
-        "three times a noisy camera's camera.noise_px)",
+        help=f"a run converged if its final error is at most this, in px (default: "
+        f"{SETTLED_PX:g}, the tuning's settled error, or {NOISE_BAND:g} times a noisy "
+        f"camera's camera.noise_px)",
     )
     sw.add_argument("--chunk", type=int, default=64, help="runs per batch call (default: 64)")
     sw.add_argument(

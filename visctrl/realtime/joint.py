@@ -30,7 +30,8 @@ class JointPD:
     """The resolved-rate joint PD loop, one servo step of ``dt`` at a time.
 
     ``dqd = J(q)^-1 u``, ``tau = Kp (qd - q) + Kv (dqd - dq)``, and the desired
-    angles ``qd`` integrate ``dqd`` from the arm's ``q0``: the joint PD block
+    angles ``qd`` integrate ``dqd`` from the first ``q`` read (after
+    construction or :meth:`reset`), where the robot is: the joint PD block
     (:func:`visctrl.joint_pd`) with its inputs held over each step
     (:func:`visctrl.discretise`), so ``qd[k+1] = qd[k] + dt dqd[k]``.  Each
     :meth:`update` is one call of its CasADi function on preallocated arrays.
@@ -45,8 +46,7 @@ class JointPD:
         The gains, one per joint or one for every joint (N m/rad, N m s/rad);
         default the scenario's (:class:`~visctrl.RobotSpec`).
     arm : ArmSpec, optional
-        The arm, whose geometry gives ``J`` and whose ``q0`` starts ``qd``;
-        default the paper's.
+        The arm, whose geometry gives ``J``; default the paper's.
 
     Examples
     --------
@@ -56,6 +56,9 @@ class JointPD:
     ((2,), True)
     >>> bool(np.allclose(pd.qd, np.array([2.0, -1.5]) + 0.001 * pd.dqd))  # qd moves by dt dqd
     True
+    >>> pd.reset()
+    >>> pd.update((0.5, 1.2), (0.0, 0.0), 0j)  # at rest where it is read: no pull
+    array([0., 0.])
     """
 
     @remember
@@ -87,10 +90,14 @@ class JointPD:
         self._frames.y0[:] = 0.0
         self._frames.reset()
         self._inputs = np.asarray(self._frames.u)  # a view: what the function reads
+        # qd starts where the robot is first read, not at the arm's nominal q0,
+        # which a real robot need not be at: that would be a pull towards it.
+        self._started = False
 
     def reset(self) -> None:
-        """Back to the state at construction: ``qd`` at the arm's ``q0``."""
+        """Back to the state at construction: ``qd`` from the next ``q`` read."""
         self._frames.reset()
+        self._started = False
 
     def update(self, q, dq, u) -> np.ndarray:
         """Take the joints read at this step and the command; return the torques.
@@ -126,6 +133,9 @@ class JointPD:
         x[2 * n] = z.real
         x[2 * n + 1] = z.imag
         k = f.k
+        if not self._started:
+            np.asarray(f.x[k])[:n] = qa
+            self._started = True
         f.triggers[k]()
         f.k = 1 - k
         return np.array(f.y[:n])
@@ -142,18 +152,19 @@ class JointPD:
 
     @property
     def qd(self) -> np.ndarray:
-        """The desired joint angles for the next step (rad)."""
+        """The desired joint angles for the next step (rad); before the first, the arm's ``q0``."""
         f = self._frames
         return np.array(f.x[f.k][: self.n])
 
     def __reduce__(self):
         f = self._frames
-        state = {"x": np.array(f.x[f.k]), "p": np.array(f.p), "y": np.array(f.y), "kept": {}}
+        kept = {"started": self._started}
+        state = {"x": np.array(f.x[f.k]), "p": np.array(f.p), "y": np.array(f.y), "kept": kept}
         args, kwargs = self._given
         return (_rebuilt, (type(self), args, kwargs, state))
 
     def _restore(self, kept: dict) -> None:
-        pass  # nothing beside the block's arrays
+        self._started = kept["started"]
 
     def __repr__(self) -> str:
         return f"<JointPD of {self.n} joints, dt = {self.dt:g} s>"

@@ -206,8 +206,10 @@ class FrameServo(FrameEstimator):
     and is left as it was; the two objects would let the estimator take it.
     The handedness check is the estimator's, made at the same frames in the
     compiled map.  The servo starts from the two objects' initial states
-    with their settings (a prior, ``z_ref``, a bumpless or late camera's
-    law) and leaves the objects as they were.  It is an estimator
+    with their settings (a prior, ``z_ref``, a bumpless law) and leaves the
+    objects as they were.  A law that compensates a late camera
+    (``latency_frames``) is refused: it reads the end point's motion now, its
+    estimator at the frame's exposure, which one call cannot give both.  It is an estimator
     (:attr:`estimate`, :meth:`restart`, :attr:`resets`,
     :attr:`noise_estimate`, :attr:`handedness`) whose :meth:`update` returns
     the law's command, and :attr:`command` the last one.
@@ -269,6 +271,14 @@ class FrameServo(FrameEstimator):
             raise ValueError(f"law: {name} is no task-space law reading xi ({law.inputs})")
         if law._z_at is not None:
             raise ValueError(f"law: {law._block.name} takes a z_ref of its own")
+        if "vel" in law.inputs:
+            # One call gives both blocks one vel (or position): a late camera's
+            # law needs the end point's now, its estimator the frame's.
+            raise ValueError(
+                f"law: {law._block.name} compensates a late camera, which reads the end "
+                f"point's motion now where its estimator reads it at the frame's exposure; "
+                f"run the estimator and the law as two objects"
+            )
         if "jac[0]" in estimator._block.outputs or not estimator.inputs:
             name = estimator._block.name
             raise ValueError(f"estimator: {name} is no estimator of xi from the arm's velocity")

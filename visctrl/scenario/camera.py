@@ -24,13 +24,20 @@ from .checks import (
     check_vector,
 )
 
-__all__ = ["CameraSpec", "CameraJump", "NOISE_BAND"]
+__all__ = ["CameraSpec", "CameraJump", "NOISE_BAND", "SETTLED_PX"]
 
 #: On a noisy camera a settled image error is bounded by this many times its
 #: noise (``noise_px``): the loop follows its noisy measurements, and no gain
 #: settles it below their spread (the tuning's ``err_final`` and a sweep's
 #: tolerance by default).
 NOISE_BAND = 3.0
+
+#: A settled image error on a camera without noise (px): below a tenth of a
+#: pixel, which such a camera resolves by interpolation. It also takes in the
+#: lag a dynamic arm's joint loop keeps behind a moving reference (a few
+#: thousandths of a pixel in the paper's dynamic case), which no image-space
+#: law removes.
+SETTLED_PX = 0.05
 
 
 @dataclass(frozen=True)
@@ -281,6 +288,22 @@ class CameraSpec:
     def frame_period(self) -> float | None:
         """``1 / frame_rate`` (s), or ``None`` for the continuous camera."""
         return None if self.frame_rate is None else 1.0 / self.frame_rate
+
+    @property
+    def settled_px(self) -> float:
+        """The image error a loop seen by this camera settles within (px).
+
+        :data:`SETTLED_PX`, or :data:`NOISE_BAND` times ``noise_px`` where
+        that is larger: the loop follows its noisy measurements. It is the
+        tuning's settled-error limit and a sweep's tolerance by default.
+
+        Examples
+        --------
+        >>> from visctrl import CameraSpec
+        >>> CameraSpec().settled_px, CameraSpec(frame_rate=60.0, noise_px=0.5).settled_px
+        (0.05, 1.5)
+        """
+        return max(SETTLED_PX, NOISE_BAND * self.noise_px)
 
     @property
     def noise_level(self) -> float:

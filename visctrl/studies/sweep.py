@@ -27,7 +27,7 @@ from ..registry.entries import get_law, law_names
 from ..run.batch import BatchRun, compiled_for, run_batch
 from ..safedir import Folder, as_folder
 from ..scenario.bounds import check_count, check_seconds
-from ..scenario.camera import NOISE_BAND
+from ..scenario.camera import SETTLED_PX
 from ..scenario.spec import Scenario
 from .cases import (
     DEPTH_RANGE,
@@ -66,15 +66,17 @@ __all__ = [
     "LIMIT",
 ]
 
-#: A run of an ideal camera has converged when its final error is at most this (px).
-TOL = 1e-3
+#: A run seen by a camera without noise has converged when its final error is
+#: at most this (px): the tuning's settled error by default.
+TOL = SETTLED_PX
 
 
 def default_tol(scenario: Scenario) -> float:
-    """A sweep's tolerance by default: :data:`TOL`, or ``NOISE_BAND`` times a noisy camera's noise.
+    """A sweep's tolerance by default: the camera's ``settled_px``.
 
-    A noisy camera's error settles to a band set by its noise rather than to
-    zero.
+    That is :data:`TOL`, or ``NOISE_BAND`` times a noisy camera's noise, whose
+    error settles to a band set by its noise rather than to zero; the same
+    band as the tuning's settled error by default.
 
     Parameters
     ----------
@@ -86,9 +88,9 @@ def default_tol(scenario: Scenario) -> float:
     >>> import visctrl
     >>> s = visctrl.Scenario.paper()
     >>> default_tol(s), default_tol(s.replace(camera={"frame_rate": 60.0, "noise_px": 0.5}))
-    (0.001, 1.5)
+    (0.05, 1.5)
     """
-    return max(TOL, NOISE_BAND * scenario.camera.noise_px)
+    return scenario.camera.settled_px
 
 
 #: Columns of ``runs.csv`` after the index and the varied parameters.

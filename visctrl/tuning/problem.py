@@ -22,7 +22,7 @@ from ..registry.entries import get_law, laws
 from ..run.batch import compiled_for
 from ..scenario.bounds import check_count, limit_hint
 from ..scenario.bounds import limits as _limits
-from ..scenario.camera import NOISE_BAND
+from ..scenario.camera import NOISE_BAND, SETTLED_PX
 from ..scenario.sections import ControllerSpec
 from ..scenario.spec import Scenario
 from .cases import CameraRange, camera_override, theta_range
@@ -65,9 +65,9 @@ _ROBOT_BLOCKS = ("joint_pd", "arm")
 #: drives of a few hundred.
 DEFAULT_TAU_MAX = 200.0
 
-#: The default bound on the settled image error (px): below a tenth of a
-#: pixel, which a noise-free camera resolves by interpolation.
-DEFAULT_ERR_FINAL = 0.05
+#: The default bound on the settled image error (px) on a camera without noise
+#: (``visctrl.scenario.camera.SETTLED_PX``, a sweep's tolerance too).
+DEFAULT_ERR_FINAL = SETTLED_PX
 
 #: On a noisy camera the settled error is bounded by this many times its noise
 #: (``camera.noise_px``), where that is above ``DEFAULT_ERR_FINAL``: the loop
@@ -173,9 +173,7 @@ def default_err_final(scenario: Scenario) -> float:
     >>> default_err_final(sc), default_err_final(noisy)
     (0.05, 1.5)
     """
-    cam = scenario.camera
-    noise = float(cam.noise_px or 0.0) if cam.sampled else 0.0
-    return max(DEFAULT_ERR_FINAL, NOISE_ERR_FACTOR * noise)
+    return scenario.camera.settled_px
 
 
 # ----------------------------------------------------------------------------- gains
