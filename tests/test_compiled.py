@@ -376,6 +376,33 @@ def test_hand_wired_loop_compiles_and_matches_python_control():
     np.testing.assert_allclose(sig["xi[1]"], ref["xi[1]"], rtol=1e-6, atol=0)
 
 
+def test_a_compiled_loops_parameters_by_name_are_python_controls():
+    sc = vc.Scenario.paper().replace(simulation={"duration": 0.3})
+    loop = vc.kinematic_loop(sc)
+    c = vc.compile(loop)
+    T = sc.simulation.time
+    params = {"k1_0": 2.0, "k0_1": 3.0}
+    got = c.run(T, p=params).signals
+    ivp = {"rtol": 1e-9, "atol": 1e-9}
+    x0 = vc.initial_state(loop)
+    resp = ct.input_output_response(
+        loop, T, 0, x0, solve_ivp_method="DOP853", solve_ivp_kwargs=ivp, params=params
+    )
+    want = resp.outputs[loop.find_output("xs[0]")]
+    np.testing.assert_allclose(got["xs[0]"], want, rtol=0, atol=1e-3)
+    # A label sets that one entry; both forms give the same vector.
+    label = next(s for s in c.param_labels if s.endswith(".k1_0"))
+    np.testing.assert_array_equal(c.parameters({label: 2.0}), c.parameters({"k1_0": 2.0}))
+    assert c.parameters({"k1_0": 2.0})[c.param_labels.index(label)] == 2.0
+    assert not np.array_equal(got["xs[0]"], c.run(T).signals["xs[0]"])
+    with pytest.raises(
+        ValueError, match=r"^p: the loop has no parameter 'k9' \(see param_labels\)$"
+    ):
+        c.run(T, p={"k9": 1.0})
+    with pytest.raises(TypeError, match=r"^p\['k1_0'\]: expected a real number"):
+        c.parameters({"k1_0": "fast"})
+
+
 @pytest.mark.parametrize("key, value", [("t0", 0.1005), ("delta", 0.0035)])
 def test_switches_must_fall_on_the_step_grid(key, value):
     sc = vc.Scenario.paper().replace(simulation={"duration": 0.5})

@@ -183,7 +183,9 @@ def test_the_per_frame_law_takes_the_position_and_refuses_what_it_cannot_use():
         a = by_vel.update(k * T, 101 + 50j, xsd, 0j, xi, v)
         b = by_pos.update(k * T, 101 + 50j, xsd, 0j, xi, position=wk)
         assert abs(a - b) <= 1e-12
-    with pytest.raises(TypeError, match=r"^vel: missing"):
+    with pytest.raises(
+        TypeError, match=r"^vel: expected the end point's velocity now .* got None$"
+    ):
         by_vel.update(1.0, 101 + 50j, xsd, 0j, xi)
     with pytest.raises(TypeError, match=r"^vel: a law without latency_frames predicts nothing"):
         vc.PILaw(10.0, 25.0, T).update(0.0, 101 + 50j, xsd, 0j, xi, 0j)

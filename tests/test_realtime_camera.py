@@ -80,7 +80,7 @@ def test_velocity_and_position_are_one_or_the_other():
     obj = vc.AlgebraicIdentifier()
     with pytest.raises(TypeError, match=r"^vel: give the velocity or position=, not both$"):
         obj.update(0.0, 1 + 1j, 0j, position=0.1 + 0.2j)
-    with pytest.raises(TypeError, match=r"^vel: missing"):
+    with pytest.raises(TypeError, match=r"^vel: expected the end point's velocity .* got None$"):
         obj.update(0.0, 1 + 1j)
     with pytest.raises(TypeError, match=r"^position: expected a complex number"):
         obj.update(0.0, 1 + 1j, position="here")

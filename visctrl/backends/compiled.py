@@ -22,7 +22,7 @@ from __future__ import annotations
 
 import math
 import warnings
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 
 import casadi as ca
 import control as ct
@@ -135,8 +135,9 @@ class CompiledLoop:
         self.input_labels = fusion.input_labels
         self.output_labels = fusion.output_labels
         self.state_labels = fusion.state_labels
-        pairs = zip(fusion.block_names, fusion.blocks, strict=True)
+        pairs = list(zip(fusion.block_names, fusion.blocks, strict=True))
         self.param_labels = tuple(f"{n}.{p}" for n, b in pairs for p in b.params)
+        self._param_names = tuple(p for _, b in pairs for p in b.params)
         self.x0, self.p0 = fusion.x0, fusion.p0
         if jit is None:
             jit = jit_available()
@@ -535,7 +536,8 @@ class CompiledLoop:
         time : ndarray
             Uniform output times.
         x0, p : ndarray, optional
-            Initial state and parameters (default: the loop's).
+            Initial state and parameters (default: the loop's); ``p`` also as
+            a mapping of the parameters to change by name (:meth:`parameters`).
         substeps : int, optional
             RK4 steps per output step (default: :meth:`substeps_for`).
         inputs : ndarray, optional
@@ -553,6 +555,8 @@ class CompiledLoop:
         """
         time = _array_arg("time", time, None)
         x0 = self.x0 if x0 is None else _array_arg("x0", x0, self.x0.size, "states")
+        if isinstance(p, Mapping):
+            p = self.parameters(p)
         p = self.p0 if p is None else _array_arg("p", p, self.p0.size, "parameters")
         if inputs is not None:
             inputs = _real_array("inputs", inputs)
@@ -581,6 +585,51 @@ class CompiledLoop:
         # The rows the chunks wrote, kept as they are: a signal a row, strided.
         Y, X = kept.Y.T, kept.X[: time.size].T
         return Result._of_rows(time, self.output_labels, Y, self.state_labels, X, sysname=self.name)
+
+    def parameters(self, values: Mapping[str, float]) -> np.ndarray:
+        """The loop's parameters (``p0``) with ``values`` set by name.
+
+        A name is a label (``controller.k1_0``, :attr:`param_labels`), or a
+        block's own name for it (``k1_0``), which sets it in every block that
+        has it, as python-control's ``params=`` does in an interconnect.
+
+        Parameters
+        ----------
+        values : mapping of str to float
+            The parameters to set.
+
+        Returns
+        -------
+        ndarray
+            The parameter vector, for :meth:`run` and :meth:`batch`.
+
+        Raises
+        ------
+        ValueError
+            Naming a name the loop has no parameter by, or a value that is not
+            a finite real number.
+        """
+        p = np.array(self.p0, dtype=float)
+        for key, value in values.items():
+            hits = [
+                i
+                for i, (label, name) in enumerate(
+                    zip(self.param_labels, self._param_names, strict=True)
+                )
+                if key in (label, name)
+            ]
+            if not hits:
+                raise ValueError(f"p: the loop has no parameter {key!r} (see param_labels)")
+            try:
+                v = float(value)
+            except (TypeError, ValueError):
+                raise TypeError(
+                    f"p[{key!r}]: expected a real number, got {_brief(value)}"
+                ) from None
+            if not math.isfinite(v):
+                raise ValueError(f"p[{key!r}]: must be finite, got {v!r}")
+            p[hits] = v
+        return p
 
     def _partial(self, time, kept, k: int) -> tuple:
         """``(time, signals, states)`` of a run's first ``k`` output times."""

@@ -548,7 +548,10 @@ class FrameEstimator(FrameObject):
                 raise TypeError("vel: give the velocity or position=, not both")
             vel = mean_velocity(w, self._w_last, t, before)
         elif vel is None:
-            raise TypeError("vel: missing (the end point's velocity, or position=)")
+            raise TypeError(
+                "vel: expected the end point's velocity (a complex number or a pair) "
+                "or position=, got None"
+            )
         y = self._frame(t, xs, (vel,), self.inputs)
         if position is not None:
             self._w_last = w

@@ -710,5 +710,8 @@ class PILaw(RegisteredLaw):
                 raise TypeError("vel: give the velocity or position=, not both")
             return super().update(t, xs, xsd, dxsd, xi, position=position)
         if vel is None:
-            raise TypeError("vel: missing (the end point's velocity now, or position=)")
+            raise TypeError(
+                "vel: expected the end point's velocity now (a complex number or a pair) "
+                "or position=, got None"
+            )
         return self._command(self._frame(t, xs, (xsd, dxsd, xi, vel), self.inputs))
