@@ -512,10 +512,22 @@ def test_a_random_sweep_records_the_ranges_it_drew_from(tmp_path):
     args = ["sweep", str(f), "--out", str(tmp_path / "o"), "--random", "2", "--no-figures"]
     assert main([*args, "--depth-range", "1.2:1.8"]) == 0
     summary = json.loads((tmp_path / "o" / "summary.json").read_text())
-    assert summary["scale_range"] == list(sweep.SCALE_RANGE)  # the default
+    assert summary["scale_range"] == [50_000.0, 100_000.0]  # the default: the paper's ± a third
     assert summary["depth_range"] == [1.2, 1.8]
     rows = _rows(tmp_path / "o" / "runs.csv")
     assert all(1.2 <= float(r["depth"]) <= 1.8 for r in rows)
+
+
+def test_a_random_sweeps_cameras_are_like_the_scenarios_own():
+    small = vc.Scenario.paper().replace(camera={"scale": 20_000.0, "depth": 3.0})
+    assert sweep.camera_ranges(small) == {
+        "scale_range": (20_000.0 * 2 / 3, 20_000.0 * 4 / 3),
+        "depth_range": (2.0, 4.0),
+    }
+    cams = [c["camera"] for c in random_cases(small, 40, seed=3)[1]]
+    scales, depths = [c["scale"] for c in cams], [c["depth"] for c in cams]
+    assert 20_000 * 2 / 3 <= min(scales) < 20_000 < max(scales) <= 20_000 * 4 / 3
+    assert 2.0 <= min(depths) < 3.0 < max(depths) <= 4.0
 
 
 def test_a_sampled_random_sweep_gives_each_run_its_own_noise_seed():

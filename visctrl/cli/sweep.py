@@ -61,13 +61,15 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         "--scale-range",
         default=None,
         metavar="LO:HI",
-        help="range of the scale alpha0 in px/m for --random (default: 50000:100000)",
+        help="range of the scale alpha0 in px/m for --random (default: the scenario's "
+        "camera.scale from 2/3 to 4/3 of it; the paper's 75000 gives 50000:100000)",
     )
     sw.add_argument(
         "--depth-range",
         default=None,
         metavar="LO:HI",
-        help="range of the depth in m for --random (default: 1.0:2.0)",
+        help="range of the depth in m for --random (default: the scenario's camera.depth "
+        "from 2/3 to 4/3 of it; the paper's 1.5 gives 1:2)",
     )
     sw.add_argument(
         "--tol",
@@ -153,7 +155,7 @@ def _sweep(args, start: float) -> int:
             if text is not None
         }
         varied, cases = random_cases(base, args.random, args.seed, max_runs=max_runs, **ranges)
-        used = {"scale_range": sweep.SCALE_RANGE, "depth_range": sweep.DEPTH_RANGE} | ranges
+        used = sweep.camera_ranges(base) | ranges
         _check_random_cameras(base, used, ranges)
         describe = {"random": args.random, "seed": args.seed}
         describe.update({k: list(v) for k, v in used.items()})

@@ -32,8 +32,8 @@ __all__ = [
     "theta_cases",
     "random_cases",
     "run_seed",
-    "SCALE_RANGE",
-    "DEPTH_RANGE",
+    "RANGE_THIRDS",
+    "camera_ranges",
     "random_start",
     "SweepCases",
     "LIMIT",
@@ -257,9 +257,36 @@ def random_start(scenario: Scenario, rng: np.random.Generator, *, tries: int = 1
     return _StartSampler(scenario)(rng, tries)
 
 
-#: Uniform ranges of a random camera's scale (px/m) and depth (m), by default.
-SCALE_RANGE = (50_000.0, 100_000.0)
-DEPTH_RANGE = (1.0, 2.0)
+#: A random camera's scale and depth are uniform, by default, between these
+#: thirds of the scenario's own (:func:`camera_ranges`): the paper's
+#: 75,000 px/m and 1.5 m give 50,000 to 100,000 px/m and 1 to 2 m.
+RANGE_THIRDS = (2.0, 4.0)
+
+
+def camera_ranges(base: Scenario) -> dict[str, tuple[float, float]]:
+    """A random sweep's ranges of the scale (px/m) and depth (m) by default.
+
+    The scenario's own camera's, from :data:`RANGE_THIRDS` thirds of it:
+    cameras like the one the scenario describes, whatever its size.
+
+    Parameters
+    ----------
+    base : Scenario
+        The scenario varied.
+
+    Examples
+    --------
+    >>> import visctrl
+    >>> camera_ranges(visctrl.Scenario.paper())
+    {'scale_range': (50000.0, 100000.0), 'depth_range': (1.0, 2.0)}
+    """
+    cam = base.camera
+
+    def around(value: float) -> tuple[float, float]:
+        # Times the whole numbers first: the paper's values give round ranges.
+        return tuple(value * k / 3.0 for k in RANGE_THIRDS)
+
+    return {"scale_range": around(cam.scale), "depth_range": around(cam.depth)}
 
 
 def random_cases(
@@ -267,8 +294,8 @@ def random_cases(
     n: int,
     seed: int,
     *,
-    scale_range: tuple[float, float] = SCALE_RANGE,
-    depth_range: tuple[float, float] = DEPTH_RANGE,
+    scale_range: tuple[float, float] | None = None,
+    depth_range: tuple[float, float] | None = None,
     max_runs: int | None = LIMIT,
 ) -> tuple[list[str], SweepCases]:
     """``n`` random cameras and start configurations of ``base``, generated lazily.
@@ -288,8 +315,10 @@ def random_cases(
         Number of runs.
     seed : int
         Seed of the one generator the draws come from.
-    scale_range, depth_range : tuple of float
-        The uniform ranges of the camera's scale (px/m) and depth (m).
+    scale_range, depth_range : tuple of float, optional
+        The uniform ranges of the camera's scale (px/m) and depth (m); by
+        default the base camera's own, from two thirds to four thirds
+        (:func:`camera_ranges`).
     max_runs : int or None
         The most runs allowed (default: ``limits().max_runs``; None: no bound).
 
@@ -318,10 +347,11 @@ def random_cases(
             "--random: varies scale and depth, so the scenario's camera must be given by its "
             "physical parameters, not alpha"
         )
-    lo, hi = scale_range
+    ranges = camera_ranges(base)
+    lo, hi = ranges["scale_range"] if scale_range is None else scale_range
     if not 0 < lo <= hi:
         raise UsageError(f"--scale-range: need 0 < LO <= HI, got {lo}:{hi}")
-    dlo, dhi = depth_range
+    dlo, dhi = ranges["depth_range"] if depth_range is None else depth_range
     if not base.camera.focal_length < dlo <= dhi:
         raise UsageError(
             f"--depth-range: need focal_length ({base.camera.focal_length:g} m) < LO <= HI, "

@@ -30,10 +30,10 @@ from ..scenario.bounds import check_count, check_seconds
 from ..scenario.camera import SETTLED_PX
 from ..scenario.spec import Scenario
 from .cases import (
-    DEPTH_RANGE,
     LIMIT,
-    SCALE_RANGE,
+    RANGE_THIRDS,
     SweepCases,
+    camera_ranges,
     random_cases,
     random_start,
     run_seed,
@@ -52,8 +52,8 @@ __all__ = [
     "theta_cases",
     "random_cases",
     "run_seed",
-    "SCALE_RANGE",
-    "DEPTH_RANGE",
+    "RANGE_THIRDS",
+    "camera_ranges",
     "random_start",
     "SweepCases",
     "connect",
