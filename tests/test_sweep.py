@@ -556,6 +556,11 @@ def test_the_default_tolerance_is_the_cameras_noise_band(tmp_path, capsys):
     assert json.loads((out / "summary.json").read_text())["tol_px"] == pytest.approx(1.2)
     # The paper's identifier form under noise is hinted at.
     assert "identifier.form = 'paper' on a camera with noise_px = 0.4" in capsys.readouterr().err
+    # A usage error is its one line, without the hint before it.
+    args = ["sweep", str(f), "--out", str(tmp_path / "p"), "--theta", "0:10"]
+    assert main(args) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith("visctrl: error: --theta"), err
 
 
 def test_the_default_tolerance_is_the_tunings_settled_error_and_fits_the_paper_cases(tmp_path):

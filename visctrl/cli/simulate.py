@@ -115,9 +115,9 @@ def _simulate(args, start: float) -> int:
     rendered = args.backend == MUJOCO
     if args.backend is not None and not rendered:
         scenario = scenario.replace(simulation={"backend": args.backend})
-    _warn_hints(scenario)
     if rendered:
         _check_rendered(scenario)
+    _warn_hints(scenario)  # once the run can go ahead: a refusal is its one line
     folder = _result_folder(
         args, compiles=scenario.simulation.backend == "compiled" and not rendered
     )

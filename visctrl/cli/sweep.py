@@ -126,7 +126,6 @@ def _sweep(args, start: float) -> int:
     _only_with(args, "--scheduler", "--connect-timeout", "--worker-timeout")
     args.seed = 0 if args.seed is None else args.seed
     base = load_scenario(args.scenario).replace(simulation={"backend": "compiled"})
-    _warn_hints(base)
     if args.tol is not None:
         _finite_positive("--tol", args.tol)
     _at_least("--seed", args.seed, 0)
@@ -163,6 +162,8 @@ def _sweep(args, start: float) -> int:
     if args.law is not None:
         chosen = parse_laws(args.law, "--law")
         describe["laws"] = chosen
+    # Hints once the options are good: a usage error is then its one line.
+    _warn_hints(base)
     # Connected before the result folder is touched: a bad address writes nothing.
     client = None
     if args.scheduler is not None:
