@@ -309,3 +309,30 @@ def test_a_servo_is_freed_without_the_cycle_collector():
         gc.enable()
     with pytest.raises(TypeError, match=r"^compiled: expected True, False or None"):
         FrameServo(vc.AlgebraicIdentifier(), vc.PILaw(10.0, 25.0, DT), compiled="no")
+
+
+@pytest.mark.parametrize("servo", [False, True])
+def test_frames_at_another_rate_than_the_laws_dt_are_told_once(servo):
+    # PILaw(..., 1e-3) at a 50 Hz camera steps its integral by 1 ms a frame
+    # of 20 ms: its K0 is a twentieth of the one asked for.
+    def run(fps, dt=1e-3):
+        law = vc.PILaw(5.0, 6.0, dt)
+        obj = FrameServo(vc.LeastSquares(prior=-400.0), law, compiled=False) if servo else law
+        with warnings.catch_warnings(record=True) as seen:
+            warnings.simplefilter("always")
+            for k in range(6):
+                if servo:
+                    obj.update(k / fps, 320 + 240j, 0j, 300 + 200j, 0j)
+                else:
+                    obj.update(k / fps, 320 + 240j, 300 + 200j, 0j, -400 + 0j)
+        return [str(w.message) for w in seen if w.category is RuntimeWarning], seen
+
+    told, seen = run(50.0)
+    name = "FrameServo" if servo else "PILaw"
+    assert told == [
+        f"t: frames 20 ms apart, where {name} was made for dt = 1 ms: its law steps its "
+        "integral by dt a frame; give dt the camera's frame period"
+    ]
+    assert seen[0].filename == __file__  # the user's line
+    assert run(1000.0)[0] == [] and run(50.0, dt=0.02)[0] == []
+    assert run(1000.0 * 1.05)[0] == []  # a timestamp's jitter is no other rate

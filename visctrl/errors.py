@@ -114,7 +114,16 @@ def user_stacklevel() -> int:
     True
     """
     package = os.path.dirname(os.path.abspath(__file__)) + os.sep
+
+    def ours(name: str) -> bool:
+        # The package's files, and the code it generates (named "<visctrl. ...>").
+        return name.startswith(GENERATED) or os.path.abspath(name).startswith(package)
+
     level, frame = 1, inspect.currentframe().f_back
-    while frame is not None and os.path.abspath(frame.f_code.co_filename).startswith(package):
+    while frame is not None and ours(frame.f_code.co_filename):
         frame, level = frame.f_back, level + 1
     return level
+
+
+#: How the code visctrl generates names its source (``compile``'s filename).
+GENERATED = "<visctrl."

@@ -29,7 +29,7 @@ import numpy as np
 
 from ..backends import jit
 from ..blocks.block import Block
-from ..errors import ScenarioError
+from ..errors import ScenarioError, user_stacklevel
 from ..errors import brief as _brief
 from ..registry.entries import PI_START_PARAMS
 from ..sampled.held import frame_step
@@ -288,6 +288,9 @@ class FrameObject:
 
     #: Where a bumpless law's start offsets come from (see :class:`FrameLaw`).
     _start_at: tuple[int, int, int] | None = None
+    #: The frame period the block was made for (s), if it assumes one (a law
+    #: held over ``dt``): the first two frames' interval is held to it.
+    _period: float | None = None
     #: Whether the frame map is compiled through the system C compiler
     #: (``None``: where one is found); a single object's is not, its frame
     #: costing less than a compile (:class:`~visctrl.realtime.FrameServo` is).
@@ -441,12 +444,27 @@ class FrameObject:
         else:
             u[i] = u[i + 1] = u[self._flag_at] = 0.0
             self._skipped += 1
+        if self._count == 1 and self._period is not None:
+            self._check_interval(t - self._last)
         k = f.k
         f.triggers[k]()
         f.k = 1 - k
         self._last = t if t.__class__ is float else float(t)  # not the caller's array
         self._count += 1
         return f.y
+
+    def _check_interval(self, interval: float) -> None:
+        # A law's integral (and a late camera's prediction) steps by its dt a
+        # frame: frames at another rate scale its gains, with no other sign.
+        dt = self._period
+        if abs(interval - dt) > INTERVAL_RTOL * dt:
+            warnings.warn(
+                f"t: frames {interval * 1e3:.4g} ms apart, where {type(self).__name__} was "
+                f"made for dt = {dt * 1e3:.4g} ms: its law steps its integral by dt a frame; "
+                f"give dt the camera's frame period",
+                RuntimeWarning,
+                stacklevel=user_stacklevel(),
+            )
 
     def _time_error(self, t):
         t = real("t", t)
@@ -456,6 +474,12 @@ class FrameObject:
             raise ValueError(
                 f"t: must be later than the previous frame's ({self._last:g} s), got {t!r}"
             )
+
+
+#: How far (relative) the first two frames' interval may be from a law's dt
+#: before it is told: a camera's timestamps jitter, a dt copied from another
+#: rate is off by a factor.
+INTERVAL_RTOL = 0.1
 
 
 def _raise(err: Exception):

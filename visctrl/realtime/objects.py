@@ -263,9 +263,9 @@ class RegisteredLaw(FrameLaw):
         **keys,
     ):
         block, sc = law_block(law, dt, scenario, latency_frames, **keys)
+        self.dt = self._period = period(dt)
         super().__init__(block, block.p_values, block.x0, bumpless=sc.controller.bumpless)
         self.law = law
-        self.dt = period(dt)
 
 
 def for_estimator(form: str, dt: float | None = None, **keys) -> RegisteredEstimator:

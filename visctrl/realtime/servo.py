@@ -21,6 +21,7 @@ import casadi as ca
 import numpy as np
 
 from ..blocks.block import Block
+from ..errors import GENERATED
 from ..sampled.held import _finite
 from .base import MIRROR, FrameEstimator, FrameLaw, _point, mean_velocity, remember
 from .image import _DECIDE_EVERY, Handedness
@@ -292,6 +293,7 @@ class FrameServo(FrameEstimator):
         self._event_at = len(block.outputs) - 1
         self._calls_at = block.states.index("servo.calls")
         self._compile = compiled
+        self._period = law._period
         z_ref = None
         if estimator._z_given:
             z_ref = complex(e.p[estimator._z_at], e.p[estimator._z_at + 1])
@@ -396,8 +398,10 @@ class FrameServo(FrameEstimator):
             self._event(3)
         if w is not None:
             self._w_last = w
-        # Once the first frame has set what it sets, the usual frames take the lean path.
+        # Once the first frame has set what it sets (and the second's interval
+        # is held to the law's dt), the usual frames take the lean path.
         self._lean = self._usual and not (self._z_pending or self._start_pending)
+        self._lean = self._lean and (self._period is None or self._count > 1)
         i = self._law_y
         return complex(y[i], y[i + 1])
 
@@ -538,7 +542,8 @@ def update(self, t, xs, {", ".join(z + "=_MISSING" for z in names)}, *more, posi
     return self._checked(t, xs, [{", ".join(names)}], more, None)
 """
     scope = {"_MISSING": _MISSING}
-    exec(compile(source, f"<FrameServo.update of {', '.join(names)}>", "exec"), scope)  # noqa: S102
+    name = f"{GENERATED}FrameServo.update of {', '.join(names)}>"
+    exec(compile(source, name, "exec"), scope)  # noqa: S102
     fn = scope["update"]
     fn.__doc__ = FrameServo.update.__doc__
     fn.__qualname__ = "FrameServo.update"
