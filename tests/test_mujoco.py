@@ -15,6 +15,7 @@ import importlib
 import json
 import pickle
 import sys
+import warnings
 
 import casadi as ca
 import numpy as np
@@ -438,3 +439,25 @@ def test_a_marker_not_found_is_said_at_the_callers_line(monkeypatch):
         vc.simulate(paper(duration=0.2), backend="mujoco", mujoco=MujocoSpec(video_frames=0))
     found = [w for w in said if "marker was not found" in str(w.message)]
     assert [w.filename for w in found] == [__file__]
+
+
+def test_joint_pd_tells_once_of_a_singular_configuration():
+    # J^-1 u is held at zero where J is singular: a command that moves nothing.
+    pd = vc.JointPD(1e-3)
+    with warnings.catch_warnings(record=True) as seen:
+        warnings.simplefilter("always")
+        assert np.abs(pd.update((0.5, 1e-3), (0.0, 0.0), 0.01j)).max() > 0  # near: it moves
+        for _ in range(3):
+            pd.update((0.5, 0.0), (0.0, 0.0), 0.01j)
+        np.testing.assert_array_equal(pd.dqd, [0.0, 0.0])
+        pd.update((0.5, 0.0), (0.0, 0.0), 0j)  # no command: nothing to tell
+    told = [str(w.message) for w in seen if w.category is RuntimeWarning]
+    assert len(told) == 1 and told[0].startswith("q: (0.5, 0) is a singular configuration")
+    assert seen[0].filename == __file__
+    copied = pickle.loads(pickle.dumps(pd))  # told already: a copy too
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        copied.update((0.5, 0.0), (0.0, 0.0), 0.01j)
+    pd.reset()
+    with pytest.warns(RuntimeWarning, match="singular configuration"):
+        pd.update((0.5, 0.0), (0.0, 0.0), 0.01j)

@@ -10,12 +10,15 @@ and returns the torques to hold until the next step.
 from __future__ import annotations
 
 import dataclasses
+import warnings
 
 import numpy as np
 
 from ..blocks.block import block_of
 from ..blocks.controllers import joint_pd, joint_pd_initial_state
 from ..errors import brief as _brief
+from ..errors import user_stacklevel
+from ..model.kinematics import SINGULARITY_TOL
 from ..sampled.held import discretise
 from ..scenario.checks import is_number
 from ..scenario.sections import ArmSpec, RobotSpec
@@ -93,11 +96,12 @@ class JointPD:
         # qd starts where the robot is first read, not at the arm's nominal q0,
         # which a real robot need not be at: that would be a pull towards it.
         self._started = False
+        self._told = False  # of a singular configuration
 
     def reset(self) -> None:
         """Back to the state at construction: ``qd`` from the next ``q`` read."""
         self._frames.reset()
-        self._started = False
+        self._started = self._told = False
 
     def update(self, q, dq, u) -> np.ndarray:
         """Take the joints read at this step and the command; return the torques.
@@ -138,7 +142,19 @@ class JointPD:
             self._started = True
         f.triggers[k]()
         f.k = 1 - k
-        return np.array(f.y[:n])
+        y = f.y
+        # J^-1 u is set to zero where J is singular (a run stops there): a
+        # command that moves nothing is told, once until reset.
+        if y[n] == 0.0 and y[n + 1] == 0.0 and (z.real or z.imag) and not self._told:
+            self._told = True
+            warnings.warn(
+                f"q: ({', '.join(f'{v:g}' for v in qa)}) is a singular configuration "
+                f"(scale-free manipulability at most {SINGULARITY_TOL:g}): the desired joint "
+                f"velocity J^-1 u is held at zero there, and a simulated run stops",
+                RuntimeWarning,
+                stacklevel=user_stacklevel(),
+            )
+        return np.array(y[:n])
 
     @property
     def tau(self) -> np.ndarray:
@@ -158,13 +174,13 @@ class JointPD:
 
     def __reduce__(self):
         f = self._frames
-        kept = {"started": self._started}
+        kept = {"started": self._started, "told": self._told}
         state = {"x": np.array(f.x[f.k]), "p": np.array(f.p), "y": np.array(f.y), "kept": kept}
         args, kwargs = self._given
         return (_rebuilt, (type(self), args, kwargs, state))
 
     def _restore(self, kept: dict) -> None:
-        self._started = kept["started"]
+        self._started, self._told = kept["started"], kept["told"]
 
     def __repr__(self) -> str:
         return f"<JointPD of {self.n} joints, dt = {self.dt:g} s>"
