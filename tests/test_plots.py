@@ -392,3 +392,15 @@ def test_a_figure_cut_short_is_not_left_behind(tmp_path, monkeypatch):
         _save({"cut.png": Figure()}, out)
     assert sorted(p.name for p in (tmp_path / "out").iterdir()) == ["whole.png"]
     assert list(out.written()) == ["whole.png"]
+
+
+def test_the_torque_panel_draws_the_drives_limits(runs):
+    def limit_lines(result):
+        ax = plots.run_figures(result)["dynamic_response.png"].axes[1]
+        return sorted(line.get_ydata()[0] for line in ax.get_lines() if line.get_linestyle() == ":")
+
+    assert limit_lines(runs["dynamic"]) == []  # no tau_max: no drive saturates
+    sc = vc.Scenario.paper("dynamic").replace(
+        simulation={"duration": 0.08, "backend": "compiled"}, robot={"tau_max": (150.0, 80.0)}
+    )
+    assert limit_lines(vc.simulate(sc)) == [-150.0, -80.0, 80.0, 150.0]

@@ -182,6 +182,11 @@ def _dynamic_response(r: Result, name: str) -> Figure:
         taus.append(r.signals[f"tau[{i}]"])
         ax[1].plot(t, taus[-1], label=f"$\\tau_{i + 1}$")
     ax[1].set_ylabel(peaked_axis(ax[1], "torque (N m)", np.concatenate(taus)))
+    limits = r.scenario.robot.tau_max  # the drives saturate there
+    for i, limit in enumerate(limits or ()):
+        label = f"$\\pm\\tau_{{\\max,{i + 1}}}$"
+        ax[1].axhline(limit, color=f"C{i}", ls=":", lw=1, label=label)
+        ax[1].axhline(-limit, color=f"C{i}", ls=":", lw=1)
     ax[2].semilogy(
         t, _positive(tracking_error(r.signals)), color="k", lw=1.2, label="$|\\Delta x_s|$"
     )
