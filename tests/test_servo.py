@@ -330,9 +330,37 @@ def test_frames_at_another_rate_than_the_laws_dt_are_told_once(servo):
     told, seen = run(50.0)
     name = "FrameServo" if servo else "PILaw"
     assert told == [
-        f"t: frames 20 ms apart, where {name} was made for dt = 1 ms: its law steps its "
-        "integral by dt a frame; give dt the camera's frame period"
+        f"t: frames 20 ms apart, where {name} was made for dt = 1 ms, by which it steps "
+        "each frame; give dt the camera's frame period"
     ]
     assert seen[0].filename == __file__  # the user's line
     assert run(1000.0)[0] == [] and run(50.0, dt=0.02)[0] == []
     assert run(1000.0 * 1.05)[0] == []  # a timestamp's jitter is no other rate
+
+
+def test_the_interval_is_the_cameras_whatever_the_servo_refuses():
+    # The second frame refused (its estimate not finite): it still measured
+    # the camera's interval, told at most once, and never against the first
+    # frame across the refused one.
+    def run(dt):
+        servo = FrameServo(vc.LeastSquares(prior=-400.0), vc.PILaw(5.0, 6.0, dt), compiled=False)
+        with warnings.catch_warnings(record=True) as seen:
+            warnings.simplefilter("always")
+            servo.update(0.0, 320 + 240j, 0.01 + 0j, 300 + 200j, 0j)
+            with pytest.raises(ValueError, match="^xi: "):  # refused in the compiled map
+                servo.update(0.02, 1e307 + 240j, 0.01 + 0j, 300 + 200j, 0j)
+            for k in (2, 3, 4):
+                servo.update(0.02 * k, 320 + 240j - 0.08 * k, 0.01 + 0j, 300 + 200j, 0j)
+        return [str(w.message)[:27] for w in seen if w.category is RuntimeWarning]
+
+    assert run(0.02) == []
+    assert run(1e-3) == ["t: frames 20 ms apart, wher"]
+
+
+def test_an_estimator_made_for_another_dt_than_its_law_is_refused():
+    est = vc.for_estimator("gradient", 1e-3, prior=-400.0)
+    with pytest.raises(ValueError, match=r"^estimator: made for dt = 0.001 s and the law for 0.02"):
+        FrameServo(est, vc.PILaw(5.0, 6.0, 0.02), compiled=False)
+    with pytest.warns(RuntimeWarning, match=r"^t: frames 20 ms apart, where RegisteredEstimator"):
+        for k in range(3):
+            est.update(0.02 * k, 320 + 240j, 0.01j)

@@ -557,10 +557,11 @@ def test_the_default_tolerance_is_the_cameras_noise_band(tmp_path, capsys):
     # The paper's identifier form under noise is hinted at.
     assert "identifier.form = 'paper' on a camera with noise_px = 0.4" in capsys.readouterr().err
     # A usage error is its one line, without the hint before it.
-    args = ["sweep", str(f), "--out", str(tmp_path / "p"), "--theta", "0:10"]
-    assert main(args) == 2
-    err = capsys.readouterr().err.strip().splitlines()
-    assert len(err) == 1 and err[0].startswith("visctrl: error: --theta"), err
+    for extra, option in ((["--theta", "0:10"], "--theta"), (["--theta=0:10:10"], "--out")):
+        args = ["sweep", str(f), "--out", str(tmp_path / "o"), *extra]  # o holds a sweep
+        assert main(args) != 0
+        err = capsys.readouterr().err.strip().splitlines()
+        assert len(err) == 1 and err[0].startswith(f"visctrl: error: {option}"), err
 
 
 def test_the_default_tolerance_is_the_tunings_settled_error_and_fits_the_paper_cases(tmp_path):
@@ -658,3 +659,18 @@ def test_each_laws_summary_names_the_estimator_it_ran_with(tmp_path):
     # A law that reads no estimate runs with none.
     one = run_sweep(base, cases, ["theta_deg"], tmp_path / "n", laws=["nominal-pi"], figures=False)
     assert "estimator" not in one["by_law"]["nominal-pi"]
+
+
+def test_a_random_sweeps_depths_stay_beyond_the_lens():
+    near = vc.Scenario.paper().replace(camera={"depth": 0.011})  # 3 mm beyond f = 8 mm
+    lo, hi = sweep.camera_ranges(near)["depth_range"]
+    assert lo == pytest.approx((0.008 + 0.011) / 2) and hi == pytest.approx(0.011 * 4 / 3)
+    depths = [c["camera"]["depth"] for c in random_cases(near, 20, seed=1)[1]]
+    assert min(depths) > 0.008
+
+
+def test_a_quantised_cameras_band_is_its_rounding():
+    from visctrl.tuning.problem import default_err_final
+
+    s = vc.Scenario.paper().replace(camera={"frame_rate": 200.0, "quantize": True})
+    assert sweep.default_tol(s) == default_err_final(s) == pytest.approx(3 / math.sqrt(12))

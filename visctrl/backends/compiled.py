@@ -589,9 +589,9 @@ class CompiledLoop:
     def parameters(self, values: Mapping[str, float]) -> np.ndarray:
         """The loop's parameters (``p0``) with ``values`` set by name.
 
-        A name is a label (``controller.k1_0``, :attr:`param_labels`), or a
-        block's own name for it (``k1_0``), which sets it in every block that
-        has it, as python-control's ``params=`` does in an interconnect.
+        A name is a label (``controller.k1_0``, one of ``param_labels``), or
+        a block's own name for it (``k1_0``), which sets it in every block
+        that has it, as python-control's ``params=`` does in an interconnect.
 
         Parameters
         ----------
@@ -601,13 +601,15 @@ class CompiledLoop:
         Returns
         -------
         ndarray
-            The parameter vector, for :meth:`run` and :meth:`batch`.
+            The parameter vector, for :meth:`run` (and a batch's columns).
 
         Raises
         ------
         ValueError
-            Naming a name the loop has no parameter by, or a value that is not
-            a finite real number.
+            Naming a name the loop has no parameter by, or a value that is
+            not finite.
+        TypeError
+            Naming a value that is not a real number.
         """
         p = np.array(self.p0, dtype=float)
         for key, value in values.items():

@@ -117,10 +117,10 @@ def _simulate(args, start: float) -> int:
         scenario = scenario.replace(simulation={"backend": args.backend})
     if rendered:
         _check_rendered(scenario)
-    _warn_hints(scenario)  # once the run can go ahead: a refusal is its one line
     folder = _result_folder(
         args, compiles=scenario.simulation.backend == "compiled" and not rendered
     )
+    _warn_hints(scenario)  # once the run can go ahead: a refusal is its one line
     with folder as work:
         m = _run_one(scenario, work, not args.no_figures, MUJOCO if rendered else None)
     print(f"{_describe(m)}, {_timing(m, start)} -> {folder.written}")

@@ -77,7 +77,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         default=None,
         help=f"a run converged if its final error is at most this, in px (default: "
         f"{SETTLED_PX:g}, the tuning's settled error, or {NOISE_BAND:g} times a noisy "
-        f"camera's camera.noise_px)",
+        f"camera's spread, camera.noise_px and its rounding)",
     )
     sw.add_argument("--chunk", type=int, default=64, help="runs per batch call (default: 64)")
     sw.add_argument(
@@ -162,14 +162,14 @@ def _sweep(args, start: float) -> int:
     if args.law is not None:
         chosen = parse_laws(args.law, "--law")
         describe["laws"] = chosen
-    # Hints once the options are good: a usage error is then its one line.
-    _warn_hints(base)
     # Connected before the result folder is touched: a bad address writes nothing.
     client = None
     if args.scheduler is not None:
         client = connect(args.scheduler, timeout=timeouts["--connect-timeout"])
     try:
         folder = _result_folder(args)
+        # Hints once the options are good: a usage error is then its one line.
+        _warn_hints(base)
         with folder as work:
             summary = run_sweep(
                 base,

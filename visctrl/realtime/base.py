@@ -289,7 +289,8 @@ class FrameObject:
     #: Where a bumpless law's start offsets come from (see :class:`FrameLaw`).
     _start_at: tuple[int, int, int] | None = None
     #: The frame period the block was made for (s), if it assumes one (a law
-    #: held over ``dt``): the first two frames' interval is held to it.
+    #: held over ``dt``, an estimator that steps by it): the first two
+    #: frames' interval is held to it.
     _period: float | None = None
     #: Whether the frame map is compiled through the system C compiler
     #: (``None``: where one is found); a single object's is not, its frame
@@ -331,6 +332,7 @@ class FrameObject:
         self._start_pending = self._start_at is not None
         self._count = 0
         self._skipped = 0
+        self._interval_pending = self._period is not None
 
     def __reduce__(self):
         f = self._frames
@@ -341,7 +343,7 @@ class FrameObject:
 
     def _kept(self) -> dict:
         # What a copy takes beside the block's arrays.
-        keys = ("_last", "_z_pending", "_start_pending", "_count", "_skipped")
+        keys = ("_last", "_z_pending", "_start_pending", "_count", "_skipped", "_interval_pending")
         return {key: getattr(self, key) for key in keys}
 
     def _restore(self, kept: dict) -> None:
@@ -444,7 +446,10 @@ class FrameObject:
         else:
             u[i] = u[i + 1] = u[self._flag_at] = 0.0
             self._skipped += 1
-        if self._count == 1 and self._period is not None:
+        if self._interval_pending and self._count:
+            # The camera's rate against the block's dt, from the frames' first
+            # interval (a frame refused after this is still a frame of it).
+            self._interval_pending = False
             self._check_interval(t - self._last)
         k = f.k
         f.triggers[k]()
@@ -454,14 +459,15 @@ class FrameObject:
         return f.y
 
     def _check_interval(self, interval: float) -> None:
-        # A law's integral (and a late camera's prediction) steps by its dt a
-        # frame: frames at another rate scale its gains, with no other sign.
+        # A law's integral (and a late camera's prediction, an estimator's
+        # update) steps by its dt a frame: frames at another rate scale its
+        # gains, with no other sign.
         dt = self._period
         if abs(interval - dt) > INTERVAL_RTOL * dt:
             warnings.warn(
                 f"t: frames {interval * 1e3:.4g} ms apart, where {type(self).__name__} was "
-                f"made for dt = {dt * 1e3:.4g} ms: its law steps its integral by dt a frame; "
-                f"give dt the camera's frame period",
+                f"made for dt = {dt * 1e3:.4g} ms, by which it steps each frame; give dt the "
+                f"camera's frame period",
                 RuntimeWarning,
                 stacklevel=user_stacklevel(),
             )

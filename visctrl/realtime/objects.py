@@ -228,6 +228,9 @@ class RegisteredEstimator(FrameEstimator):
             )
         self.form = form
         self.dt = dt if dt is None else period(dt)
+        if get_estimator(form).frame is None:  # its block steps by dt a frame
+            self._period = self.dt
+            self._interval_pending = True  # reset() ran before the period was known
 
 
 class RegisteredLaw(FrameLaw):

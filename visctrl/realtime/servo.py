@@ -283,6 +283,12 @@ class FrameServo(FrameEstimator):
         if "jac[0]" in estimator._block.outputs or not estimator.inputs:
             name = estimator._block.name
             raise ValueError(f"estimator: {name} is no estimator of xi from the arm's velocity")
+        periods = {o._period for o in (estimator, law)} - {None}
+        if len(periods) > 1:
+            raise ValueError(
+                f"estimator: made for dt = {estimator._period:g} s and the law for "
+                f"{law._period:g} s; one camera gives both the same frames"
+            )
         e, lw = estimator._frames, law._frames
         block, p = series(estimator._block, law._block, np.array(e.p), np.array(lw.p))
         kinds = [_kind(s) for s in block.inputs]
@@ -293,7 +299,7 @@ class FrameServo(FrameEstimator):
         self._event_at = len(block.outputs) - 1
         self._calls_at = block.states.index("servo.calls")
         self._compile = compiled
-        self._period = law._period
+        self._period = periods.pop() if periods else None
         z_ref = None
         if estimator._z_given:
             z_ref = complex(e.p[estimator._z_at], e.p[estimator._z_at + 1])
@@ -401,7 +407,7 @@ class FrameServo(FrameEstimator):
         # Once the first frame has set what it sets (and the second's interval
         # is held to the law's dt), the usual frames take the lean path.
         self._lean = self._usual and not (self._z_pending or self._start_pending)
-        self._lean = self._lean and (self._period is None or self._count > 1)
+        self._lean = self._lean and not self._interval_pending
         i = self._law_y
         return complex(y[i], y[i + 1])
 

@@ -293,17 +293,21 @@ class CameraSpec:
     def settled_px(self) -> float:
         """The image error a loop seen by this camera settles within (px).
 
-        :data:`SETTLED_PX`, or :data:`NOISE_BAND` times ``noise_px`` where
-        that is larger: the loop follows its noisy measurements. It is the
-        tuning's settled-error limit and a sweep's tolerance by default.
+        :data:`SETTLED_PX`, or :data:`NOISE_BAND` times the measurement's
+        spread (:attr:`noise_level`: ``noise_px`` and a whole pixel's
+        rounding) where that is larger: the loop follows its noisy
+        measurements. It is the tuning's settled-error limit and a sweep's
+        tolerance by default.
 
         Examples
         --------
         >>> from visctrl import CameraSpec
         >>> CameraSpec().settled_px, CameraSpec(frame_rate=60.0, noise_px=0.5).settled_px
         (0.05, 1.5)
+        >>> round(CameraSpec(frame_rate=60.0, quantize=True).settled_px, 3)  # 3 / sqrt(12)
+        0.866
         """
-        return max(SETTLED_PX, NOISE_BAND * self.noise_px)
+        return max(SETTLED_PX, NOISE_BAND * self.noise_level)
 
     @property
     def noise_level(self) -> float:

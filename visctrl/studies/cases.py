@@ -267,7 +267,9 @@ def camera_ranges(base: Scenario) -> dict[str, tuple[float, float]]:
     """A random sweep's ranges of the scale (px/m) and depth (m) by default.
 
     The scenario's own camera's, from :data:`RANGE_THIRDS` thirds of it:
-    cameras like the one the scenario describes, whatever its size.
+    cameras like the one the scenario describes, whatever its size; the
+    depth stays beyond the lens (at least halfway from the focal length to
+    the scenario's depth).
 
     Parameters
     ----------
@@ -286,7 +288,9 @@ def camera_ranges(base: Scenario) -> dict[str, tuple[float, float]]:
         # Times the whole numbers first: the paper's values give round ranges.
         return tuple(value * k / 3.0 for k in RANGE_THIRDS)
 
-    return {"scale_range": around(cam.scale), "depth_range": around(cam.depth)}
+    lo, hi = around(cam.depth)
+    lo = max(lo, (cam.focal_length + cam.depth) / 2.0)
+    return {"scale_range": around(cam.scale), "depth_range": (lo, hi)}
 
 
 def random_cases(

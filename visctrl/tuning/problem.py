@@ -157,8 +157,10 @@ def default_limits(scenario: Scenario) -> dict:
 def default_err_final(scenario: Scenario) -> float:
     """The default bound on the settled image error (px): ``DEFAULT_ERR_FINAL``, or the noise's.
 
-    On a sampled camera with ``noise_px`` the bound is ``NOISE_ERR_FACTOR``
-    times it where that is larger: the loop follows its noisy measurements.
+    On a sampled camera with ``noise_px`` or ``quantize`` the bound is
+    ``NOISE_ERR_FACTOR`` times the measurement's spread (``noise_level``)
+    where that is larger: the loop follows its noisy measurements
+    (``CameraSpec.settled_px``).
 
     Parameters
     ----------

@@ -505,11 +505,12 @@ def exchange_section(result: TuneResult) -> list[str]:
 def _noise_text(problem: TuneProblem) -> str:
     # On a noisy camera the settled error's default follows the noise: say so.
     cam = problem.scenario.camera
-    if not (cam.sampled and cam.noise_px):
+    if not (cam.sampled and cam.noise_level):
         return ""
     return (
-        f" The camera's noise is {cam.noise_px:g} px; the settled error's default bound is "
-        f"{NOISE_ERR_FACTOR:g} times it where that is above {DEFAULT_ERR_FINAL:g} px."
+        f" The camera's measurement spreads by {cam.noise_level:.3g} px (noise and rounding); "
+        f"the settled error's default bound is {NOISE_ERR_FACTOR:g} times it where that is "
+        f"above {DEFAULT_ERR_FINAL:g} px."
     )
 
 
