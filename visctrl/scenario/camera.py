@@ -293,7 +293,7 @@ class CameraSpec:
     def settled_px(self) -> float:
         """The image error a loop seen by this camera settles within (px).
 
-        :data:`SETTLED_PX`, or :data:`NOISE_BAND` times the measurement's
+        ``SETTLED_PX``, or ``NOISE_BAND`` times the measurement's
         spread (:attr:`noise_level`: ``noise_px`` and a whole pixel's
         rounding) where that is larger: the loop follows its noisy
         measurements. It is the tuning's settled-error limit and a sweep's
