@@ -216,6 +216,9 @@ class RegisteredEstimator(FrameEstimator):
     ):
         real("noise_px", noise_px)
         block, _ = estimator_block(form, dt, prior, noise_px, **keys)
+        self.dt = dt if dt is None else period(dt)
+        if get_estimator(form).frame is None:  # its block steps by dt a frame
+            self._period = self.dt
         super().__init__(block, block.p_values, _start_at_prior(block, prior_of(prior)), z_ref)
         if keys.get("reset") == "residual" and noise_px == 0:
             # In a loop of its own a camera is a real one, and has noise.
@@ -227,10 +230,6 @@ class RegisteredEstimator(FrameEstimator):
                 stacklevel=user_stacklevel(),
             )
         self.form = form
-        self.dt = dt if dt is None else period(dt)
-        if get_estimator(form).frame is None:  # its block steps by dt a frame
-            self._period = self.dt
-            self._interval_pending = True  # reset() ran before the period was known
 
 
 class RegisteredLaw(FrameLaw):

@@ -406,8 +406,8 @@ class FrameServo(FrameEstimator):
             self._w_last = w
         # Once the first frame has set what it sets (and the second's interval
         # is held to the law's dt), the usual frames take the lean path.
-        self._lean = self._usual and not (self._z_pending or self._start_pending)
-        self._lean = self._lean and not self._interval_pending
+        pending = self._z_pending or self._start_pending or self._interval_pending
+        self._lean = self._usual and not pending
         i = self._law_y
         return complex(y[i], y[i + 1])
 

@@ -74,9 +74,9 @@ TOL = SETTLED_PX
 def default_tol(scenario: Scenario) -> float:
     """A sweep's tolerance by default: the camera's ``settled_px``.
 
-    That is :data:`TOL`, or ``NOISE_BAND`` times a noisy camera's noise, whose
-    error settles to a band set by its noise rather than to zero; the same
-    band as the tuning's settled error by default.
+    That is :data:`TOL`, or ``NOISE_BAND`` times a noisy camera's spread (its
+    noise and rounding), whose error settles to a band set by them rather than
+    to zero; the same band as the tuning's settled error by default.
 
     Parameters
     ----------

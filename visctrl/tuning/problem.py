@@ -69,8 +69,8 @@ DEFAULT_TAU_MAX = 200.0
 #: (``visctrl.scenario.camera.SETTLED_PX``, a sweep's tolerance too).
 DEFAULT_ERR_FINAL = SETTLED_PX
 
-#: On a noisy camera the settled error is bounded by this many times its noise
-#: (``camera.noise_px``), where that is above ``DEFAULT_ERR_FINAL``: the loop
+#: On a noisy camera the settled error is bounded by this many times its spread
+#: (``camera.noise_level``), where that is above ``DEFAULT_ERR_FINAL``: the loop
 #: follows its noisy measurements, and no gain settles it below their spread.
 NOISE_ERR_FACTOR = NOISE_BAND
 
